@@ -1,0 +1,36 @@
+cmake_minimum_required(VERSION 3.25)
+# C as well as CXX: ITK 5.2's HDF5 module runs a C try_compile.
+project(fluoro VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+option(FLUORO_BUILD_TESTS "Build the test suite" ON)
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(EPOXY REQUIRED IMPORTED_TARGET epoxy)
+pkg_check_modules(XRL REQUIRED IMPORTED_TARGET libxrl)
+find_package(glm REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+# pkg-config rather than OpenImageIO's CMake config: on Debian 12 that config names
+# /usr/include/opencv4 and the openimageio-tools binaries, which a renderer does not need.
+pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
+# Only the modules the CT reader needs: keeps configure and link small.
+find_package(ITK REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta)
+
+add_compile_options(-Wall -Wextra)
+
+# One target per top-level folder.
+add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
+add_subdirectory(cli)        # fluoro: the command line (render, info, phantom)
+
+if(FLUORO_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

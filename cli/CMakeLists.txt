@@ -1,0 +1,2 @@
+add_executable(fluoro main.cpp options.cpp)
+target_link_libraries(fluoro PRIVATE fluoro_renderer nlohmann_json::nlohmann_json)

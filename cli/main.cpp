@@ -1,0 +1,315 @@
+// fluoro: the command line. `fluoro render` renders one frame or a sweep of angles from a CT
+// volume or the built-in phantom; `fluoro info` describes a volume; `fluoro phantom` writes the
+// phantom to a file. Errors go to stderr with exit code 1 (2 for usage errors).
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "fluoro/renderer/attenuation.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/image_io.h"
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/reference.h"
+#include "fluoro/renderer/renderer.h"
+#include "fluoro/renderer/volume_io.h"
+#include "options.h"
+
+namespace fluoro::cli {
+namespace {
+
+struct UsageError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
+
+constexpr const char* kHelp = R"(fluoro: simulated X-ray (fluoroscopy) images from CT volumes
+
+Usage:
+  fluoro render (--volume PATH | --phantom) [options]   render one frame or a sweep
+  fluoro info VOLUME [--series UID]                     dimensions, spacing, HU range, GPU bytes
+  fluoro phantom --out FILE [--dims NxNxN] [--spacing X,Y,Z] [--implant] [--labels FILE]
+
+Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
+C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
+the view is AP with the tube under the table: the patient's right is on the image's left, the
+head at the top. The isocentre defaults to the centre of the volume box.
+
+Volume:
+  --volume PATH           DICOM folder, .nii/.nii.gz, .nrrd/.nhdr or .mha/.mhd (HU)
+  --series UID            the DICOM series to load when a folder holds several
+  --phantom               the built-in analytic thorax phantom
+  --dims NxNxN            phantom voxels (default 256x256x256 over a 360x360x330 mm field)
+  --spacing X,Y,Z         phantom voxel spacing in mm (e.g. 0.7,0.7,5); with --dims both apply
+  --implant               add a titanium pedicle screw to the phantom
+Geometry:
+  --primary-angle DEG     LAO (+) / RAO (-), -180..180 (default 0)
+  --secondary-angle DEG   CRA (+) / CAU (-), -90..90 (default 0)
+  --sid MM                source to detector distance (default 1100)
+  --sod MM                source to isocentre distance (default 750)
+  --isocenter X,Y,Z       LPS mm (default: centre of the volume box)
+  --table X,Y,Z           table shift in LPS mm; moves the isocentre by -shift in the patient
+  --detector-size WxH     mm (default 300x300)
+  --detector-pixels CxR   columns x rows (default 512x512)
+  --sweep FROM:TO:COUNT   render COUNT frames with the primary angle from FROM to TO
+Method:
+  --method M              seed | slices | raymarch | siddon (default raymarch), or the CPU
+                          references trilinear-ref | analytic (analytic: phantom only)
+  --step VOXELS           sample spacing in voxels for raymarch / slices (default 0.5 / 1)
+Attenuation (mu from HU):
+  --mu-water PER_MM       mu = mu_water (1 + HU/1000), clamped at 0 (default 0.0206)
+  --kev KEV               mu_water from xraylib at this effective energy
+  --tissue-model M        water (default) | water-bone (xraylib water/cortical bone mixing;
+                          needs --kev)
+Output:
+  --quantity Q            line-integral | intensity | display (default display)
+  --out FILE              .png (display, 8/16 bit), .tif or .exr (float32 for line-integral
+                          and intensity); a JSON sidecar FILE.json is written beside it
+  --bits 8|16             display bit depth (default 8)
+  --radiograph            display attenuating structures white (default: fluoroscopy, dark)
+  --window LO,HI          display window on the line integral (default: automatic)
+)";
+
+const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help"};
+
+std::string json_path(const std::string& out) {
+  const auto dot = out.find_last_of('.');
+  const auto slash = out.find_last_of('/');
+  const bool has_ext = dot != std::string::npos && (slash == std::string::npos || dot > slash);
+  return (has_ext ? out.substr(0, dot) : out) + ".json";
+}
+
+std::string frame_path(const std::string& out, int index, int count) {
+  if (count <= 1) return out;
+  char num[16];
+  std::snprintf(num, sizeof num, "_%03d", index);
+  const auto dot = out.find_last_of('.');
+  return out.substr(0, dot) + num + out.substr(dot);
+}
+
+Attenuation attenuation_from(const Options& o) {
+  const std::string model = o.str("--tissue-model").value_or("water");
+  if (o.has("--mu-water") && o.has("--kev")) throw UsageError("give --mu-water or --kev, not both");
+  if (model == "water-bone") {
+    if (!o.has("--kev")) throw UsageError("--tissue-model water-bone needs --kev");
+    return Attenuation::water_bone_kev(*o.number("--kev"));
+  }
+  if (model != "water") throw UsageError("--tissue-model must be water or water-bone");
+  if (o.has("--kev")) return Attenuation::water_linear_kev(*o.number("--kev"));
+  return Attenuation::water_linear(o.number("--mu-water").value_or(0.0206));
+}
+
+Volume phantom_volume(const Options& o, Phantom& ph) {
+  PhantomOptions po;
+  po.implant = o.has("--implant");
+  ph = Phantom::thorax(po);
+  glm::ivec3 dims(0);
+  glm::dvec3 spacing(0.0);
+  if (auto d = o.vec3("--dims")) {
+    for (int a = 0; a < 3; ++a) {
+      if ((*d)[a] < 1 || (*d)[a] > 2048 || (*d)[a] != std::floor((*d)[a]))
+        throw UsageError("--dims: each size must be a whole number in 1..2048");
+      dims[a] = int((*d)[a]);
+    }
+  }
+  if (auto s = o.vec3("--spacing")) {
+    for (int a = 0; a < 3; ++a)
+      if ((*s)[a] <= 0.0) throw UsageError("--spacing: must be > 0 mm on every axis");
+    spacing = *s;
+  }
+  if (dims == glm::ivec3(0) && spacing == glm::dvec3(0.0)) dims = glm::ivec3(256);
+  return ph.voxelize(Phantom::grid(dims, spacing));
+}
+
+nlohmann::json grid_json(const VolumeGrid& g) {
+  nlohmann::json dir = nlohmann::json::array();
+  for (int a = 0; a < 3; ++a) dir.push_back({g.direction[a].x, g.direction[a].y, g.direction[a].z});
+  return {{"dims", {g.dims.x, g.dims.y, g.dims.z}},
+          {"spacing_mm", {g.spacing.x, g.spacing.y, g.spacing.z}},
+          {"origin_lps_mm", {g.origin.x, g.origin.y, g.origin.z}},
+          {"direction_columns", dir}};
+}
+
+int cmd_render(const Options& o) {
+  o.allow_only({"--volume", "--series", "--phantom", "--dims", "--spacing", "--implant",
+                "--primary-angle", "--secondary-angle", "--sid", "--sod", "--isocenter", "--table",
+                "--detector-size", "--detector-pixels", "--sweep", "--method", "--step",
+                "--mu-water", "--kev", "--tissue-model", "--quantity", "--out", "--bits",
+                "--radiograph", "--window"});
+  if (o.has("--volume") == o.has("--phantom")) throw UsageError("give exactly one of --volume PATH or --phantom");
+  const auto out = o.str("--out");
+  if (!out) throw UsageError("--out FILE is required");
+
+  CArmPose pose;
+  pose.primary_deg = o.number("--primary-angle").value_or(0.0);
+  pose.secondary_deg = o.number("--secondary-angle").value_or(0.0);
+  pose.sid_mm = o.number("--sid").value_or(pose.sid_mm);
+  pose.sod_mm = o.number("--sod").value_or(pose.sod_mm);
+  pose.isocenter = o.vec3("--isocenter");
+  pose.table_mm = o.vec3("--table").value_or(glm::dvec3(0.0));
+  Detector det;
+  if (auto s = o.pair("--detector-size")) det.width_mm = s->x, det.height_mm = s->y;
+  if (auto p = o.pair("--detector-pixels")) {
+    if (p->x != std::floor(p->x) || p->y != std::floor(p->y)) throw UsageError("--detector-pixels: whole numbers");
+    det.cols = int(p->x), det.rows = int(p->y);
+  }
+  validate(pose);  // before any slow loading: a bad angle fails at once
+  validate(det);
+
+  const std::string method_name = o.str("--method").value_or("raymarch");
+  const bool cpu_ref = method_name == "trilinear-ref" || method_name == "analytic";
+  RenderSettings settings;
+  if (!cpu_ref) settings.method = method_from_string(method_name);
+  settings.step = o.number("--step").value_or(0.0);
+  settings.attenuation = attenuation_from(o);
+  const Quantity quantity = quantity_from_string(o.str("--quantity").value_or("display"));
+  DisplayOptions display;
+  display.radiograph = o.has("--radiograph");
+  display.bits = o.integer("--bits").value_or(8);
+  if (auto w = o.pair("--window")) display.window_lo = w->x, display.window_hi = w->y;
+
+  double from = pose.primary_deg, to = pose.primary_deg;
+  int count = 1;
+  if (auto s = o.str("--sweep")) {
+    double a, b;
+    int n;
+    char tail;
+    if (std::sscanf(s->c_str(), "%lf:%lf:%d%c", &a, &b, &n, &tail) != 3 || n < 1 || n > 10000 ||
+        !std::isfinite(a) || !std::isfinite(b))
+      throw UsageError("--sweep: expected FROM:TO:COUNT, e.g. -30:30:7");
+    from = a, to = b, count = n;
+  }
+
+  Phantom phantom;
+  auto volume = std::make_shared<Volume>(o.has("--phantom") ? phantom_volume(o, phantom)
+                                                            : load_volume(*o.str("--volume"), o.str("--series").value_or("")));
+  if (method_name == "analytic") {
+    if (!o.has("--phantom")) throw UsageError("--method analytic needs --phantom");
+    if (settings.attenuation.model() != Attenuation::Model::water_linear)
+      throw UsageError("--method analytic needs the water tissue model");
+  }
+  std::unique_ptr<Renderer> renderer;
+  int vid = 0;
+  if (!cpu_ref) {
+    renderer = std::make_unique<Renderer>();
+    vid = renderer->add_volume(volume);
+    std::cerr << "GL_RENDERER: " << renderer->gl_renderer() << " (" << renderer->egl_platform() << ")\n";
+  }
+  for (int f = 0; f < count; ++f) {
+    pose.primary_deg = count > 1 ? from + (to - from) * f / (count - 1) : from;
+    const Projection proj = Projection::from(pose, det, volume->grid.box_centre_lps());
+    RenderResult r;
+    if (cpu_ref) {
+      const auto t = std::chrono::steady_clock::now();
+      r.line_integral = method_name == "analytic"
+                            ? render_analytic(phantom, proj, settings.attenuation.mu_water())
+                            : render_trilinear_reference(*volume, proj, settings.attenuation);
+      r.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+    } else {
+      r = renderer->render(vid, proj, settings);
+    }
+    const std::string path = frame_path(*out, f, count);
+    write_image(path, r.line_integral, quantity, display);
+    const auto m = proj.matrix();
+    nlohmann::json side = {
+        {"method", method_name},
+        {"step_voxels", r.step},
+        {"quantity", o.str("--quantity").value_or("display")},
+        {"volume", volume->name},
+        {"grid", grid_json(volume->grid)},
+        {"attenuation", settings.attenuation.describe()},
+        {"pose", {{"primary_deg", pose.primary_deg}, {"secondary_deg", pose.secondary_deg},
+                  {"sid_mm", pose.sid_mm}, {"sod_mm", pose.sod_mm},
+                  {"table_lps_mm", {pose.table_mm.x, pose.table_mm.y, pose.table_mm.z}}}},
+        {"source_lps_mm", {proj.source.x, proj.source.y, proj.source.z}},
+        {"detector", {{"width_mm", det.width_mm}, {"height_mm", det.height_mm},
+                      {"cols", det.cols}, {"rows", det.rows},
+                      {"centre_lps_mm", {proj.detector_centre.x, proj.detector_centre.y, proj.detector_centre.z}},
+                      {"u", {proj.u.x, proj.u.y, proj.u.z}}, {"v", {proj.v.x, proj.v.y, proj.v.z}}}},
+        {"projection_matrix", {{m[0], m[1], m[2], m[3]}, {m[4], m[5], m[6], m[7]}, {m[8], m[9], m[10], m[11]}}},
+        {"projection_matrix_convention", "LPS mm -> continuous pixel (column, row); integers are pixel centres, row 0 at the top"},
+        {"timings_ms", {{"render", r.render_ms}, {"readback", r.readback_ms}}},
+        {"gl_renderer", renderer ? renderer->gl_renderer() : "none (CPU)"},
+    };
+    std::ofstream(json_path(path)) << side.dump(2) << "\n";
+    std::cout << path << "  " << method_name << "  primary " << pose.primary_deg << "  "
+              << r.render_ms << " ms\n";
+  }
+  return 0;
+}
+
+int cmd_info(const Options& o) {
+  o.allow_only({"--series"});
+  if (o.positional().size() != 1) throw UsageError("usage: fluoro info VOLUME [--series UID]");
+  const std::string path = o.positional()[0];
+  const Volume v = load_volume(path, o.str("--series").value_or(""));
+  const auto& g = v.grid;
+  const auto r = v.hu_range();
+  std::printf("volume      %s\n", path.c_str());
+  std::printf("dims        %d x %d x %d\n", g.dims.x, g.dims.y, g.dims.z);
+  std::printf("spacing     %.4f x %.4f x %.4f mm\n", g.spacing.x, g.spacing.y, g.spacing.z);
+  std::printf("origin      %.3f, %.3f, %.3f (LPS mm)\n", g.origin.x, g.origin.y, g.origin.z);
+  for (int a = 0; a < 3; ++a)
+    std::printf("axis %c      %+.4f, %+.4f, %+.4f (LPS)\n", "ijk"[a], g.direction[a].x, g.direction[a].y, g.direction[a].z);
+  const glm::dvec3 c = g.box_centre_lps();
+  std::printf("box centre  %.3f, %.3f, %.3f (LPS mm, the default isocentre)\n", c.x, c.y, c.z);
+  std::printf("HU range    %d .. %d\n", r[0], r[1]);
+  std::printf("GPU memory  %.1f MiB (16-bit texture)\n", v.gpu_bytes() / 1048576.0);
+  return 0;
+}
+
+int cmd_phantom(const Options& o) {
+  o.allow_only({"--out", "--dims", "--spacing", "--implant", "--labels"});
+  const auto out = o.str("--out");
+  if (!out) throw UsageError("--out FILE is required (.mha, .nii, .nii.gz, .nrrd)");
+  Phantom ph;
+  Volume v = phantom_volume(o, ph);
+  write_volume(v, *out);
+  std::printf("%s  %d x %d x %d  spacing %.4f x %.4f x %.4f mm\n", out->c_str(), v.grid.dims.x,
+              v.grid.dims.y, v.grid.dims.z, v.grid.spacing.x, v.grid.spacing.y, v.grid.spacing.z);
+  if (auto lp = o.str("--labels")) {
+    const auto labels = ph.voxelize_labels(v.grid);
+    Volume lv = v;
+    lv.hu.assign(labels.begin(), labels.end());
+    write_volume(lv, *lp);
+    std::printf("%s  vessel labels (1..10: aorta segments and branches)\n", lp->c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace fluoro::cli
+
+int main(int argc, char** argv) {
+  using namespace fluoro::cli;
+  std::vector<std::string> args(argv + 1, argv + argc);
+  if (args.empty() || args[0] == "--help" || args[0] == "-h" || args[0] == "help") {
+    std::fputs(kHelp, stdout);
+    return args.empty() ? 2 : 0;
+  }
+  const std::string cmd = args[0];
+  args.erase(args.begin());
+  try {
+    const Options o(args, kSwitches);
+    if (o.has("--help")) {
+      std::fputs(kHelp, stdout);
+      return 0;
+    }
+    if (cmd == "render") return cmd_render(o);
+    if (cmd == "info") return cmd_info(o);
+    if (cmd == "phantom") return cmd_phantom(o);
+    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom; see --help)\n", cmd.c_str());
+    return 2;
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "fluoro %s: %s\n", cmd.c_str(), e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fluoro %s: %s\n", cmd.c_str(), e.what());
+    return 1;
+  }
+}

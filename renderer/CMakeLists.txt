@@ -1,0 +1,16 @@
+add_library(fluoro_renderer
+  src/attenuation.cpp
+  src/compare.cpp
+  src/geometry.cpp
+  src/image_io.cpp
+  src/phantom.cpp
+  src/reference.cpp
+  src/volume.cpp
+  src/volume_io.cpp
+  src/gl/egl_context.cpp
+  src/gl/gl_renderer.cpp
+)
+target_include_directories(fluoro_renderer PUBLIC include PRIVATE src)
+target_link_libraries(fluoro_renderer
+  PUBLIC glm::glm Threads::Threads
+  PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO ${ITK_LIBRARIES})

@@ -1,0 +1,51 @@
+// HU -> linear attenuation coefficient mu (mm^-1). The renderer applies it on the GPU through a
+// lookup texture built from this object, so changing it never re-uploads a volume.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace fluoro {
+
+class Attenuation {
+ public:
+  enum class Model {
+    water_linear,   // mu = mu_water * (1 + HU/1000), clamped at 0
+    water_bone,     // air-water mix below 0 HU, water-bone mix above (bilinear model, xraylib)
+  };
+
+  // mu_water in mm^-1 (default 0.0206, water at 60 keV).
+  static Attenuation water_linear(double mu_water_per_mm);
+  // mu_water from xraylib's "Water, Liquid" at an effective energy in keV.
+  static Attenuation water_linear_kev(double kev);
+  // Bilinear tissue model: a CT scanner at ct_kev assigns cortical bone (ICRP) a HU; voxels
+  // above 0 HU are water-bone mixtures by that scale, rendered at the beam's kev.
+  static Attenuation water_bone_kev(double kev, double ct_kev = 70.0);
+
+  Model model() const { return model_; }
+  double mu_water() const { return mu_water_; }   // mm^-1 at the beam energy
+  double kev() const { return kev_; }              // 0 when given as mu_water directly
+  std::string describe() const;
+
+  // Exact mu for a HU value (after the air clamp); what the CPU references use.
+  double mu(double hu) const;
+
+  // Lookup table for the GPU: mu at kLutSize HU values 4 HU apart from kLutHuLo to kLutHuHi.
+  // The spacing puts the models' kinks (-1000 and 0 HU) on table entries, so linear
+  // interpolation between entries reproduces mu() exactly for the piecewise-linear models.
+  static constexpr int kLutSize = 8449;
+  static constexpr double kLutHuLo = -1024.0;
+  static constexpr double kLutHuHi = 32768.0;
+  std::vector<float> lut() const;
+
+  bool operator==(const Attenuation&) const = default;
+
+ private:
+  Model model_ = Model::water_linear;
+  double mu_water_ = 0.0206;
+  double kev_ = 0.0;
+  double mu_bone_ = 0.0;     // mm^-1 at the beam energy (water_bone)
+  double hu_bone_ = 0.0;     // HU the CT scanner gives cortical bone (water_bone)
+};
+
+}  // namespace fluoro

@@ -1,0 +1,74 @@
+// The renderer: CT volumes resident in GPU textures, rendered into detector images by one of
+// several methods (docs/PHYSICS.md compares their speed and error).
+//
+// Threading: a Renderer creates its own headless EGL/OpenGL context, current on the thread that
+// constructs it. Every member must be called from that thread (the render thread); other
+// threads post work to it. Not copyable.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "fluoro/renderer/attenuation.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/image.h"
+#include "fluoro/renderer/volume.h"
+
+namespace fluoro {
+
+enum class Method {
+  seed,      // the founding paper: 2D slice stack, paired textures, 8-bit blending (GPU)
+  slices,    // the slice stack made exact: obliquity-corrected mu*dl, float accumulation (GPU)
+  raymarch,  // per-pixel ray/box clip and trilinear march at a fixed step (GPU)
+  siddon,    // exact voxel-constant integrals, double precision (CPU, all cores)
+};
+const char* to_string(Method m);
+Method method_from_string(const std::string& s);  // throws std::invalid_argument
+
+struct RenderSettings {
+  Method method = Method::raymarch;
+  // Sample spacing in voxels (index space, so anisotropic voxels get as many samples each);
+  // 0 picks the method's default (default_step()). Ignored by siddon; seed derives its slice
+  // spacing from the voxel anisotropy as the paper does.
+  double step = 0.0;
+  Attenuation attenuation = Attenuation::water_linear(0.0206);
+};
+double default_step(Method m);
+
+struct RenderResult {
+  Image line_integral;          // p = integral of mu dl (unitless); I/I0 = exp(-p)
+  double render_ms = 0.0;       // GPU work (finished) or CPU compute
+  double readback_ms = 0.0;     // GPU -> host copy
+  double step = 0.0;            // the step used (voxels); 0 for siddon
+  int slice_axis = -1;          // seed/slices: volume axis of the stack (0 = i, 1 = j, 2 = k)
+  int slice_count = 0;          // seed/slices: planes drawn
+};
+
+class Renderer {
+ public:
+  Renderer();   // throws std::runtime_error when no EGL display works, listing what was tried
+  ~Renderer();
+  Renderer(const Renderer&) = delete;
+  Renderer& operator=(const Renderer&) = delete;
+
+  std::string gl_renderer() const;   // GL_RENDERER, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+  std::string gl_version() const;
+  std::string egl_platform() const;  // which EGL display was chosen
+
+  // Uploads the volume once (16 bits per voxel, padding clamped to air) and keeps it resident.
+  // The host copy is shared, not duplicated (the CPU method reads it). Throws
+  // std::runtime_error if the volume does not fit the GPU's texture limits or memory.
+  int add_volume(std::shared_ptr<const Volume> v);
+  void remove_volume(int id);
+  std::size_t gpu_bytes(int id) const;
+  std::vector<int> volume_ids() const;
+
+  RenderResult render(int volume_id, const Projection& p, const RenderSettings& s);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fluoro

@@ -1,0 +1,99 @@
+#include "fluoro/renderer/attenuation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include <xraylib/xraylib.h>
+
+namespace fluoro {
+namespace {
+
+// Linear attenuation (mm^-1) of a NIST compound at an energy, from xraylib's total cross
+// section (cm^2/g) and the compound's nominal density (g/cm^3).
+double nist_mu_per_mm(const char* name, double kev) {
+  xrl_error* err = nullptr;
+  compoundDataNIST* c = GetCompoundDataNISTByName(name, &err);
+  if (!c) {
+    std::string msg = err ? err->message : "unknown";
+    xrl_clear_error(&err);
+    throw std::runtime_error(std::string("xraylib: no compound '") + name + "': " + msg);
+  }
+  const double density = c->density;
+  FreeCompoundDataNIST(c);
+  const double cs = CS_Total_CP(name, kev, &err);
+  if (err) {
+    std::string msg = err->message;
+    xrl_clear_error(&err);
+    throw std::runtime_error("xraylib: " + msg);
+  }
+  return cs * density / 10.0;  // cm^-1 -> mm^-1
+}
+
+void check_kev(double kev, const char* what) {
+  if (!std::isfinite(kev) || kev < 1.0 || kev > 500.0)
+    throw std::invalid_argument(std::string(what) + " must be between 1 and 500 keV");
+}
+
+}  // namespace
+
+Attenuation Attenuation::water_linear(double mu_water_per_mm) {
+  if (!std::isfinite(mu_water_per_mm) || mu_water_per_mm <= 0.0 || mu_water_per_mm > 10.0)
+    throw std::invalid_argument("mu-water must be a finite value in (0, 10] mm^-1");
+  Attenuation a;
+  a.mu_water_ = mu_water_per_mm;
+  return a;
+}
+
+Attenuation Attenuation::water_linear_kev(double kev) {
+  check_kev(kev, "kev");
+  Attenuation a;
+  a.kev_ = kev;
+  a.mu_water_ = nist_mu_per_mm("Water, Liquid", kev);
+  return a;
+}
+
+Attenuation Attenuation::water_bone_kev(double kev, double ct_kev) {
+  check_kev(kev, "kev");
+  check_kev(ct_kev, "CT effective energy");
+  Attenuation a;
+  a.model_ = Model::water_bone;
+  a.kev_ = kev;
+  a.mu_water_ = nist_mu_per_mm("Water, Liquid", kev);
+  a.mu_bone_ = nist_mu_per_mm("Bone, Cortical (ICRP)", kev);
+  const double w_ct = nist_mu_per_mm("Water, Liquid", ct_kev);
+  const double b_ct = nist_mu_per_mm("Bone, Cortical (ICRP)", ct_kev);
+  a.hu_bone_ = 1000.0 * (b_ct - w_ct) / w_ct;
+  return a;
+}
+
+double Attenuation::mu(double hu) const {
+  hu = std::max(hu, double(kLutHuLo));
+  if (model_ == Model::water_bone && hu > 0.0) {
+    const double w = hu / hu_bone_;  // bone fraction of a water-bone mixture (extrapolates)
+    return (1.0 - w) * mu_water_ + w * mu_bone_;
+  }
+  return std::max(0.0, mu_water_ * (1.0 + hu / 1000.0));
+}
+
+std::vector<float> Attenuation::lut() const {
+  std::vector<float> t(kLutSize);
+  for (int i = 0; i < kLutSize; ++i)
+    t[i] = float(mu(kLutHuLo + (kLutHuHi - kLutHuLo) * i / (kLutSize - 1)));
+  return t;
+}
+
+std::string Attenuation::describe() const {
+  std::ostringstream s;
+  if (model_ == Model::water_bone)
+    s << "water-bone at " << kev_ << " keV (mu_water " << mu_water_ << ", mu_bone " << mu_bone_
+      << " mm^-1, bone = " << hu_bone_ << " HU)";
+  else if (kev_ > 0)
+    s << "water-linear at " << kev_ << " keV (mu_water " << mu_water_ << " mm^-1)";
+  else
+    s << "water-linear (mu_water " << mu_water_ << " mm^-1)";
+  return s.str();
+}
+
+}  // namespace fluoro

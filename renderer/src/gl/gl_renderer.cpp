@@ -1,0 +1,398 @@
+// The Renderer: GL resources and the GPU methods; the CPU method is dispatched from here too.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <optional>
+#include <stdexcept>
+
+#include <epoxy/gl.h>
+
+#include "egl_context.h"
+#include "fluoro/renderer/reference.h"
+#include "fluoro/renderer/renderer.h"
+#include "shaders.h"
+
+namespace fluoro {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+}
+
+GLuint compile(GLenum type, const std::string& src) {
+  GLuint s = glCreateShader(type);
+  const char* p = src.c_str();
+  glShaderSource(s, 1, &p, nullptr);
+  glCompileShader(s);
+  GLint ok = 0;
+  glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
+  if (!ok) {
+    char log[4096];
+    glGetShaderInfoLog(s, sizeof log, nullptr, log);
+    glDeleteShader(s);
+    throw std::logic_error(std::string("shader compile failed: ") + log);
+  }
+  return s;
+}
+
+GLuint link(const char* fragment_body) {
+  const GLuint vs = compile(GL_VERTEX_SHADER, gl::shaders::kVertex);
+  const GLuint fs = compile(GL_FRAGMENT_SHADER, std::string(gl::shaders::kCommon) + fragment_body);
+  const GLuint prog = glCreateProgram();
+  glAttachShader(prog, vs);
+  glAttachShader(prog, fs);
+  glLinkProgram(prog);
+  glDeleteShader(vs);
+  glDeleteShader(fs);
+  GLint ok = 0;
+  glGetProgramiv(prog, GL_LINK_STATUS, &ok);
+  if (!ok) {
+    char log[4096];
+    glGetProgramInfoLog(prog, sizeof log, nullptr, log);
+    throw std::logic_error(std::string("shader link failed: ") + log);
+  }
+  return prog;
+}
+
+void check_gl(const char* what) {
+  const GLenum e = glGetError();
+  if (e == GL_OUT_OF_MEMORY) throw std::runtime_error(std::string(what) + ": GPU out of memory");
+  if (e != GL_NO_ERROR) {
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "%s: OpenGL error 0x%04x", what, unsigned(e));
+    throw std::runtime_error(buf);
+  }
+}
+
+struct GpuVolume {
+  std::shared_ptr<const Volume> host;
+  GLuint texture = 0;
+  std::size_t bytes = 0;
+};
+
+// A colour texture + framebuffer of one size and format, reused across frames.
+struct Target {
+  GLuint fbo = 0, tex = 0;
+  int cols = 0, rows = 0;
+  GLenum format = 0;
+};
+
+}  // namespace
+
+const char* to_string(Method m) {
+  switch (m) {
+    case Method::seed: return "seed";
+    case Method::slices: return "slices";
+    case Method::raymarch: return "raymarch";
+    case Method::siddon: return "siddon";
+  }
+  return "?";
+}
+
+Method method_from_string(const std::string& s) {
+  for (Method m : {Method::seed, Method::slices, Method::raymarch, Method::siddon})
+    if (s == to_string(m)) return m;
+  throw std::invalid_argument("method must be one of seed, slices, raymarch, siddon (got '" + s + "')");
+}
+
+double default_step(Method m) {
+  switch (m) {
+    case Method::raymarch: return 0.5;   // see docs/PHYSICS.md: the accuracy study
+    case Method::slices: return 1.0;
+    default: return 0.0;
+  }
+}
+
+struct Renderer::Impl {
+  gl::EglContext ctx;
+  GLuint vao = 0, lut = 0;
+  GLuint prog_raymarch = 0, prog_slices = 0, prog_seed = 0;
+  std::optional<Attenuation> lut_for;
+  std::map<int, GpuVolume> volumes;
+  int next_id = 1;
+  Target float_target, byte_target;
+  GLint max_3d = 0;
+
+  Impl() {
+    glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max_3d);
+    GLint max_1d = 0;
+    glGetIntegerv(GL_MAX_TEXTURE_SIZE, &max_1d);
+    if (max_1d < Attenuation::kLutSize)
+      throw std::runtime_error("GL_MAX_TEXTURE_SIZE " + std::to_string(max_1d) + " is too small for the HU lookup table");
+    glGenVertexArrays(1, &vao);
+    prog_raymarch = link(gl::shaders::kRaymarch);
+    prog_slices = link(gl::shaders::kSlices);
+    prog_seed = link(gl::shaders::kSeed);
+    glGenTextures(1, &lut);
+    glBindTexture(GL_TEXTURE_1D, lut);
+    glTexStorage1D(GL_TEXTURE_1D, 1, GL_R32F, Attenuation::kLutSize);
+    glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    check_gl("renderer set-up");
+  }
+
+  ~Impl() {
+    for (auto& [id, v] : volumes) glDeleteTextures(1, &v.texture);
+    for (Target* t : {&float_target, &byte_target}) {
+      glDeleteFramebuffers(1, &t->fbo);
+      glDeleteTextures(1, &t->tex);
+    }
+    glDeleteTextures(1, &lut);
+    glDeleteProgram(prog_raymarch);
+    glDeleteProgram(prog_slices);
+    glDeleteProgram(prog_seed);
+    glDeleteVertexArrays(1, &vao);
+  }
+
+  void use_attenuation(const Attenuation& a) {
+    if (lut_for && *lut_for == a) return;  // the LUT is tiny, but unchanged is free
+    const auto table = a.lut();
+    glBindTexture(GL_TEXTURE_1D, lut);
+    glTexSubImage1D(GL_TEXTURE_1D, 0, 0, Attenuation::kLutSize, GL_RED, GL_FLOAT, table.data());
+    lut_for = a;
+  }
+
+  Target& target(Target& t, int cols, int rows, GLenum format) {
+    if (t.fbo && t.cols == cols && t.rows == rows) return t;
+    if (t.fbo) {
+      glDeleteFramebuffers(1, &t.fbo);
+      glDeleteTextures(1, &t.tex);
+    }
+    glGenTextures(1, &t.tex);
+    glBindTexture(GL_TEXTURE_2D, t.tex);
+    glTexStorage2D(GL_TEXTURE_2D, 1, format, cols, rows);
+    glGenFramebuffers(1, &t.fbo);
+    glBindFramebuffer(GL_FRAMEBUFFER, t.fbo);
+    glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, t.tex, 0);
+    if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+      throw std::runtime_error("render target " + std::to_string(cols) + "x" + std::to_string(rows) + " is incomplete");
+    check_gl("render target");
+    t.cols = cols;
+    t.rows = rows;
+    t.format = format;
+    return t;
+  }
+
+  // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm.
+  void set_common(GLuint prog, const GpuVolume& gv, const Projection& p) {
+    const VolumeGrid& g = gv.host->grid;
+    const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
+    const double pu = p.detector.width_mm / p.detector.cols, pv = p.detector.height_mm / p.detector.rows;
+    const glm::dvec3 mm0 = p.detector_centre - 0.5 * p.detector.cols * pu * p.u - 0.5 * p.detector.rows * pv * p.v;
+    const glm::dvec3 mm_u = pu * p.u, mm_v = pv * p.v;
+    auto set3 = [&](const char* name, glm::dvec3 x) {
+      glUniform3f(glGetUniformLocation(prog, name), float(x.x), float(x.y), float(x.z));
+    };
+    glUseProgram(prog);
+    set3("u_dims", glm::dvec3(g.dims));
+    set3("u_src", g.lps_to_index(p.source));
+    set3("u_pix0", inv * (mm0 - g.origin));
+    set3("u_pix_u", inv * mm_u);
+    set3("u_pix_v", inv * mm_v);
+    set3("u_src_mm", p.source);
+    set3("u_mm0", mm0);
+    set3("u_mm_u", mm_u);
+    set3("u_mm_v", mm_v);
+    // snorm texel value h = HU / 32767 -> LUT coordinate of that HU's texel.
+    const double n = Attenuation::kLutSize;
+    const double per = (Attenuation::kLutHuHi - Attenuation::kLutHuLo) / (n - 1);
+    glUniform2f(glGetUniformLocation(prog, "u_lut_map"), float(32767.0 / per / n),
+                float((-Attenuation::kLutHuLo / per + 0.5) / n));
+    glUniform1i(glGetUniformLocation(prog, "u_volume"), 0);
+    glUniform1i(glGetUniformLocation(prog, "u_lut"), 1);
+    glActiveTexture(GL_TEXTURE0);
+    glBindTexture(GL_TEXTURE_3D, gv.texture);
+    glActiveTexture(GL_TEXTURE1);
+    glBindTexture(GL_TEXTURE_1D, lut);
+  }
+
+  // The volume axis whose direction is closest to the beam (the stack axis).
+  static int stack_axis(const VolumeGrid& g, const Projection& p) {
+    int best = 0;
+    for (int a = 1; a < 3; ++a)
+      if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[best], p.d))) best = a;
+    return best;
+  }
+};
+
+Renderer::Renderer() : impl_(std::make_unique<Impl>()) {}
+Renderer::~Renderer() = default;
+
+std::string Renderer::gl_renderer() const { return impl_->ctx.renderer(); }
+std::string Renderer::gl_version() const { return impl_->ctx.version(); }
+std::string Renderer::egl_platform() const { return impl_->ctx.platform(); }
+
+int Renderer::add_volume(std::shared_ptr<const Volume> v) {
+  if (!v || v->hu.size() != v->grid.voxel_count()) throw std::invalid_argument("volume data does not match its dims");
+  v->grid.validate();
+  const glm::ivec3 n = v->grid.dims;
+  if (n.x > impl_->max_3d || n.y > impl_->max_3d || n.z > impl_->max_3d)
+    throw std::runtime_error(v->name + ": " + std::to_string(n.x) + "x" + std::to_string(n.y) + "x" +
+                             std::to_string(n.z) + " exceeds the GPU's 3D texture limit of " +
+                             std::to_string(impl_->max_3d) + " per axis");
+  while (glGetError() != GL_NO_ERROR) {}
+  GpuVolume gv;
+  gv.host = v;
+  gv.bytes = v->gpu_bytes();
+  glGenTextures(1, &gv.texture);
+  glBindTexture(GL_TEXTURE_3D, gv.texture);
+  glTexStorage3D(GL_TEXTURE_3D, 1, GL_R16_SNORM, n.x, n.y, n.z);
+  if (glGetError() != GL_NO_ERROR) {
+    glDeleteTextures(1, &gv.texture);
+    throw std::runtime_error(v->name + ": not enough GPU memory for " + std::to_string(gv.bytes >> 20) + " MiB");
+  }
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
+    glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_EDGE);
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  // Upload in slabs through a small staging buffer: padding (-2048, -3024 HU) is clamped to
+  // -1024 so that interpolation next to it sees air, and no full host copy is made.
+  const std::size_t slice = std::size_t(n.x) * n.y;
+  const int slab = std::max(1, int((8u << 20) / (slice * 2)));
+  std::vector<std::int16_t> staging(slice * std::min(slab, n.z));
+  for (int z = 0; z < n.z; z += slab) {
+    const int nz = std::min(slab, n.z - z);
+    const std::int16_t* src = v->hu.data() + slice * z;
+    for (std::size_t k = 0; k < slice * nz; ++k) staging[k] = std::max(src[k], kHuAirClamp);
+    glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
+  }
+  try {
+    check_gl("volume upload");
+  } catch (...) {
+    glDeleteTextures(1, &gv.texture);
+    throw;
+  }
+  const int id = impl_->next_id++;
+  impl_->volumes[id] = std::move(gv);
+  return id;
+}
+
+void Renderer::remove_volume(int id) {
+  auto it = impl_->volumes.find(id);
+  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  glDeleteTextures(1, &it->second.texture);
+  impl_->volumes.erase(it);
+}
+
+std::size_t Renderer::gpu_bytes(int id) const {
+  auto it = impl_->volumes.find(id);
+  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  return it->second.bytes;
+}
+
+std::vector<int> Renderer::volume_ids() const {
+  std::vector<int> ids;
+  for (const auto& [id, v] : impl_->volumes) ids.push_back(id);
+  return ids;
+}
+
+RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSettings& s) {
+  auto it = impl_->volumes.find(volume_id);
+  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
+  const GpuVolume& gv = it->second;
+  const VolumeGrid& g = gv.host->grid;
+  validate(p.detector);
+  RenderResult r;
+  const int cols = p.detector.cols, rows = p.detector.rows;
+
+  if (s.method == Method::siddon) {
+    const auto t = Clock::now();
+    r.line_integral = render_siddon(*gv.host, p, s.attenuation);
+    r.render_ms = ms_since(t);
+    return r;
+  }
+
+  r.step = s.step > 0 ? s.step : default_step(s.method);
+  if (s.method != Method::seed && (!std::isfinite(r.step) || r.step < 0.01 || r.step > 64.0))
+    throw std::invalid_argument("step must be between 0.01 and 64 voxels");
+  impl_->use_attenuation(s.attenuation);
+  const bool seed = s.method == Method::seed;
+  Target& tgt = seed ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
+                     : impl_->target(impl_->float_target, cols, rows, GL_R32F);
+  glBindFramebuffer(GL_FRAMEBUFFER, tgt.fbo);
+  glViewport(0, 0, cols, rows);
+  glBindVertexArray(impl_->vao);
+  glFinish();
+  const auto t = Clock::now();
+
+  if (s.method == Method::raymarch) {
+    glDisable(GL_BLEND);
+    impl_->set_common(impl_->prog_raymarch, gv, p);
+    glUniform1f(glGetUniformLocation(impl_->prog_raymarch, "u_step"), float(r.step));
+    glDrawArrays(GL_TRIANGLES, 0, 3);
+  } else {
+    const int axis = Impl::stack_axis(g, p);
+    const int na = g.dims[axis];
+    const double src_a = g.lps_to_index(p.source)[axis];
+    GLuint prog;
+    double spacing;
+    int planes;
+    if (seed) {
+      // Section 3.3: interpolate extra slices on the fly where voxels are elongated along the
+      // stack axis, so each slice stands for about one in-plane voxel of thickness.
+      const double inplane = std::min(g.spacing[(axis + 1) % 3], g.spacing[(axis + 2) % 3]);
+      const int sub = std::max(1, int(std::lround(g.spacing[axis] / inplane)));
+      planes = na * sub;
+      spacing = 1.0 / sub;
+      r.step = spacing;
+      prog = impl_->prog_seed;
+    } else {
+      planes = std::max(1, int(std::ceil(na / r.step - 1e-9)));
+      spacing = double(na) / planes;
+      r.step = spacing;
+      prog = impl_->prog_slices;
+    }
+    // Back to front, as the paper draws: the first plane is the one farthest from the source.
+    const bool far_is_high = src_a < 0.5 * (na - 1);
+    const double first = far_is_high ? na - 0.5 - 0.5 * spacing : -0.5 + 0.5 * spacing;
+    impl_->set_common(prog, gv, p);
+    glUniform1i(glGetUniformLocation(prog, "u_axis"), axis);
+    glUniform1f(glGetUniformLocation(prog, "u_first"), float(first));
+    glUniform1f(glGetUniformLocation(prog, "u_spacing"), float(far_is_high ? -spacing : spacing));
+    glEnable(GL_BLEND);
+    if (seed) {
+      glUniform1i(glGetUniformLocation(prog, "u_planes"), planes);
+      glUniform1f(glGetUniformLocation(prog, "u_dd_mm"), float(g.spacing[axis] * spacing));
+      glClearColor(1, 1, 1, 1);
+      glClear(GL_COLOR_BUFFER_BIT);
+      glBlendFunc(GL_ONE, GL_SRC_ALPHA);
+      glDrawArraysInstanced(GL_TRIANGLES, 0, 3, (planes + 1) / 2);
+    } else {
+      glClearColor(0, 0, 0, 0);
+      glClear(GL_COLOR_BUFFER_BIT);
+      glBlendFunc(GL_ONE, GL_ONE);
+      glDrawArraysInstanced(GL_TRIANGLES, 0, 3, planes);
+    }
+    glDisable(GL_BLEND);
+    r.slice_axis = axis;
+    r.slice_count = planes;
+  }
+  glFinish();
+  r.render_ms = ms_since(t);
+  check_gl(to_string(s.method));
+
+  const auto tr = Clock::now();
+  r.line_integral = Image(cols, rows);
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  if (seed) {
+    std::vector<std::uint8_t> rgba(std::size_t(cols) * rows * 4);
+    glReadPixels(0, 0, cols, rows, GL_RGBA, GL_UNSIGNED_BYTE, rgba.data());
+    // An 8-bit framebuffer cannot hold less than 1/255: a black pixel means "at least
+    // ln(510)", the method's saturation (reported by its error, not hidden).
+    for (std::size_t k = 0; k < r.line_integral.px.size(); ++k)
+      r.line_integral.px[k] = -std::log(std::max(rgba[4 * k] / 255.0, 0.5 / 255.0));
+  } else {
+    std::vector<float> px(std::size_t(cols) * rows);
+    glReadPixels(0, 0, cols, rows, GL_RED, GL_FLOAT, px.data());
+    std::copy(px.begin(), px.end(), r.line_integral.px.begin());
+  }
+  r.readback_ms = ms_since(tr);
+  check_gl("read-back");
+  return r;
+}
+
+}  // namespace fluoro

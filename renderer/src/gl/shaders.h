@@ -1,0 +1,118 @@
+// GLSL sources of the GPU methods. Positions are in volume index space (voxel centres at
+// integers, the box from -0.5 to n-0.5); lengths in mm come from the LPS pixel positions.
+#pragma once
+
+namespace fluoro::gl::shaders {
+
+// A full-screen triangle; instance i of a slice pass is its plane (or plane pair).
+inline constexpr const char* kVertex = R"(#version 450 core
+flat out int v_instance;
+void main() {
+  vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+  v_instance = gl_InstanceID;
+  gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+)";
+
+// Shared by every fragment shader: the pixel's ray and the volume's mu.
+inline constexpr const char* kCommon = R"(#version 450 core
+uniform sampler3D u_volume;   // R16_SNORM: HU / 32767, padding clamped to -1024
+uniform sampler1D u_lut;      // mu (mm^-1) over HU, see Attenuation::lut()
+uniform vec2 u_lut_map;       // snorm value -> LUT texture coordinate: x * value + y
+uniform vec3 u_dims;          // voxels per axis
+uniform vec3 u_src;           // source, index space
+uniform vec3 u_pix0, u_pix_u, u_pix_v;   // pixel (i, j) centre = pix0 + (i+.5) pix_u + (j+.5) pix_v
+uniform vec3 u_src_mm;        // the same in LPS mm, for lengths
+uniform vec3 u_mm0, u_mm_u, u_mm_v;
+
+float mu_at(vec3 x) {
+  float h = texture(u_volume, (x + 0.5) / u_dims).r;
+  return texture(u_lut, h * u_lut_map.x + u_lut_map.y).r;
+}
+vec3 pixel_index() { return u_pix0 + gl_FragCoord.x * u_pix_u + gl_FragCoord.y * u_pix_v; }
+float ray_length_mm() {
+  return length(u_mm0 + gl_FragCoord.x * u_mm_u + gl_FragCoord.y * u_mm_v - u_src_mm);
+}
+)";
+
+inline constexpr const char* kRaymarch = R"(
+uniform float u_step;         // voxels (index space)
+layout(location = 0) out float o_p;
+void main() {
+  vec3 dl = pixel_index() - u_src;
+  float t0 = 0.0, t1 = 1.0;   // the segment source -> pixel, clipped to the box
+  for (int a = 0; a < 3; ++a) {
+    float lo = -0.5, hi = u_dims[a] - 0.5;
+    if (abs(dl[a]) < 1e-20) {
+      if (u_src[a] < lo || u_src[a] > hi) { o_p = 0.0; return; }
+    } else {
+      float ta = (lo - u_src[a]) / dl[a], tb = (hi - u_src[a]) / dl[a];
+      t0 = max(t0, min(ta, tb));
+      t1 = min(t1, max(ta, tb));
+    }
+  }
+  if (t1 <= t0) { o_p = 0.0; return; }
+  int n = max(1, int(ceil((t1 - t0) * length(dl) / u_step)));
+  float dt = (t1 - t0) / float(n);
+  float sum = 0.0;
+  for (int k = 0; k < n; ++k) sum += mu_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+  o_p = sum * dt * ray_length_mm();   // midpoint rule
+}
+)";
+
+// One plane of the stack per instance: mu at the ray's crossing times the ray's length
+// between planes, added into a float target (GL_ONE, GL_ONE).
+inline constexpr const char* kSlices = R"(
+uniform int u_axis;           // stack axis
+uniform float u_first, u_spacing;   // plane k at index coordinate first + k * spacing
+flat in int v_instance;
+layout(location = 0) out float o_p;
+void main() {
+  vec3 dl = pixel_index() - u_src;
+  float da = dl[u_axis];
+  if (abs(da) < 1e-20) discard;
+  float t = (u_first + float(v_instance) * u_spacing - u_src[u_axis]) / da;
+  if (t <= 0.0 || t > 1.0) discard;
+  vec3 x = u_src + t * dl;
+  if (any(lessThan(x, vec3(-0.5))) || any(greaterThan(x, u_dims - 0.5))) discard;
+  o_p = mu_at(x) * (abs(u_spacing) / abs(da)) * ray_length_mm();
+}
+)";
+
+// The founding paper (Muniyandi, Cotin et al., section 3.2): two slices per pass; each slice's
+// alpha A = mu * dd is an 8-bit value (dd the constant slice spacing in mm, no obliquity
+// correction); the pass writes I_s = I_t0 A_t0 (1 - A_t1) + I_t1 A_t1 (here I_t = 0: the
+// slices attenuate, they do not emit) and A_s = (1 - A_t0)(1 - A_t1), quantised to 8 bits like
+// the register combiners' output, and the hardware blends it with (GL_ONE, GL_SRC_ALPHA) into
+// an 8-bit framebuffer that starts at 1 (I0): I_d' = I_s + I_d A_s.
+inline constexpr const char* kSeed = R"(
+uniform int u_axis;
+uniform float u_first, u_spacing;  // plane j at first + j * spacing; instance k draws 2k, 2k+1
+uniform int u_planes;
+uniform float u_dd_mm;             // constant slice spacing in mm (the paper's delta d)
+flat in int v_instance;
+layout(location = 0) out vec4 o_c;
+float q8(float a) { return floor(clamp(a, 0.0, 1.0) * 255.0 + 0.5) / 255.0; }
+bool plane_alpha(int j, vec3 dl, out float a) {
+  a = 0.0;
+  if (j < 0 || j >= u_planes) return false;
+  float da = dl[u_axis];
+  if (abs(da) < 1e-20) return false;
+  float t = (u_first + float(j) * u_spacing - u_src[u_axis]) / da;
+  if (t <= 0.0 || t > 1.0) return false;
+  vec3 x = u_src + t * dl;
+  if (any(lessThan(x, vec3(-0.5))) || any(greaterThan(x, u_dims - 0.5))) return false;
+  a = q8(mu_at(x) * u_dd_mm);       // the 8-bit alpha texel
+  return true;
+}
+void main() {
+  vec3 dl = pixel_index() - u_src;
+  float a0, a1;
+  bool h0 = plane_alpha(2 * v_instance, dl, a0);
+  bool h1 = plane_alpha(2 * v_instance + 1, dl, a1);
+  if (!h0 && !h1) discard;
+  o_c = vec4(0.0, 0.0, 0.0, q8((1.0 - a0) * (1.0 - a1)));
+}
+)";
+
+}  // namespace fluoro::gl::shaders

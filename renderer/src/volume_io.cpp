@@ -1,0 +1,174 @@
+// The only translation unit that includes ITK: keeps its templates out of everything else.
+#include "fluoro/renderer/volume_io.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <stdexcept>
+
+#include <itkGDCMImageIO.h>
+#include <itkGDCMSeriesFileNames.h>
+#include <itkImage.h>
+#include <itkImageFileReader.h>
+#include <itkImageFileWriter.h>
+#include <itkImageSeriesReader.h>
+#include <itkImportImageFilter.h>
+#include <itkMetaImageIO.h>
+#include <itkMetaDataObject.h>
+#include <itkNiftiImageIO.h>
+#include <itkNrrdImageIO.h>
+
+namespace fluoro {
+namespace {
+
+namespace fs = std::filesystem;
+using FloatImage = itk::Image<float, 3>;
+using ShortImage = itk::Image<short, 3>;
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  if (s.size() < suffix.size()) return false;
+  return std::equal(suffix.rbegin(), suffix.rend(), s.rbegin(),
+                    [](char a, char b) { return std::tolower(a) == std::tolower(b); });
+}
+
+itk::ImageIOBase::Pointer io_for(const std::string& path) {
+  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) return itk::NiftiImageIO::New().GetPointer();
+  if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) return itk::NrrdImageIO::New().GetPointer();
+  if (ends_with(path, ".mha") || ends_with(path, ".mhd")) return itk::MetaImageIO::New().GetPointer();
+  if (ends_with(path, ".dcm")) return itk::GDCMImageIO::New().GetPointer();
+  return nullptr;
+}
+
+std::string itk_reason(const itk::ExceptionObject& e) {
+  std::string d = e.GetDescription();
+  while (!d.empty() && (d.back() == '\n' || d.back() == ' ')) d.pop_back();
+  return d;
+}
+
+Volume from_itk(const FloatImage* img, const std::string& name) {
+  Volume v;
+  v.name = name;
+  const auto size = img->GetLargestPossibleRegion().GetSize();
+  const auto sp = img->GetSpacing();
+  const auto org = img->GetOrigin();
+  const auto dir = img->GetDirection();
+  for (int a = 0; a < 3; ++a) {
+    v.grid.dims[a] = int(size[a]);
+    v.grid.spacing[a] = sp[a];
+    v.grid.origin[a] = org[a];
+    for (int r = 0; r < 3; ++r) v.grid.direction[a][r] = dir(r, a);  // column a = axis a in LPS
+  }
+  try {
+    v.grid.validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(name + ": " + e.what());
+  }
+  const float* src = img->GetBufferPointer();
+  v.hu.resize(v.grid.voxel_count());
+  for (std::size_t n = 0; n < v.hu.size(); ++n) {
+    const float h = src[n];
+    if (!std::isfinite(h)) throw std::runtime_error(name + ": voxel " + std::to_string(n) + " is not a finite number");
+    v.hu[n] = std::int16_t(std::clamp(std::lround(h), -32768L, 32767L));
+  }
+  return v;
+}
+
+Volume load_dicom_folder(const std::string& folder, const std::string& series_uid) {
+  auto names = itk::GDCMSeriesFileNames::New();
+  names->SetUseSeriesDetails(true);
+  names->SetDirectory(folder);
+  const auto& uids = names->GetSeriesUIDs();
+  if (uids.empty()) throw std::runtime_error(folder + ": no DICOM series found in this folder");
+  std::string uid = series_uid;
+  if (uid.empty()) {
+    if (uids.size() > 1) {
+      std::string list;
+      for (const auto& u : uids) list += "\n  " + u;
+      throw std::runtime_error(folder + ": " + std::to_string(uids.size()) +
+                               " DICOM series in this folder; choose one with --series UID:" + list);
+    }
+    uid = uids.front();
+  } else if (std::find(uids.begin(), uids.end(), uid) == uids.end()) {
+    throw std::runtime_error(folder + ": no DICOM series with UID " + uid);
+  }
+  const auto files = names->GetFileNames(uid);  // ordered along the slice normal by position
+  if (files.size() < 1) throw std::runtime_error(folder + ": series " + uid + " has no files");
+  auto reader = itk::ImageSeriesReader<FloatImage>::New();
+  auto dicom = itk::GDCMImageIO::New();   // applies RescaleSlope / RescaleIntercept
+  reader->SetImageIO(dicom);
+  reader->SetFileNames(files);
+  try {
+    reader->Update();
+  } catch (const itk::ExceptionObject& e) {
+    throw std::runtime_error(folder + ": cannot read DICOM series " + uid + ": " + itk_reason(e));
+  }
+  return from_itk(reader->GetOutput(), folder);
+}
+
+}  // namespace
+
+std::vector<DicomSeries> list_dicom_series(const std::string& folder) {
+  auto names = itk::GDCMSeriesFileNames::New();
+  names->SetUseSeriesDetails(true);
+  names->SetDirectory(folder);
+  std::vector<DicomSeries> out;
+  for (const auto& uid : names->GetSeriesUIDs()) out.push_back({uid, names->GetFileNames(uid).size(), ""});
+  return out;
+}
+
+Volume load_volume(const std::string& path, const std::string& series_uid) {
+  std::error_code ec;
+  const auto status = fs::status(path, ec);
+  if (ec || !fs::exists(status)) throw std::runtime_error(path + ": no such file or folder");
+  if (fs::is_directory(status)) return load_dicom_folder(path, series_uid);
+  auto io = io_for(path);
+  if (!io)
+    throw std::runtime_error(path + ": unsupported file type (expected a DICOM folder, .nii, "
+                             ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
+  if (!io->CanReadFile(path.c_str()))
+    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+  auto reader = itk::ImageFileReader<FloatImage>::New();
+  reader->SetImageIO(io);
+  reader->SetFileName(path);
+  try {
+    reader->Update();
+  } catch (const itk::ExceptionObject& e) {
+    throw std::runtime_error(path + ": cannot read: " + itk_reason(e));
+  }
+  return from_itk(reader->GetOutput(), path);
+}
+
+void write_volume(const Volume& v, const std::string& path) {
+  auto io = io_for(path);
+  if (!io || ends_with(path, ".dcm"))
+    throw std::runtime_error(path + ": unsupported output type (use .mha, .mhd, .nii, .nii.gz, .nrrd or .nhdr)");
+  auto import = itk::ImportImageFilter<short, 3>::New();
+  ShortImage::SizeType size;
+  ShortImage::IndexType start;
+  start.Fill(0);
+  double origin[3], spacing[3];
+  ShortImage::DirectionType dir;
+  for (int a = 0; a < 3; ++a) {
+    size[a] = v.grid.dims[a];
+    origin[a] = v.grid.origin[a];
+    spacing[a] = v.grid.spacing[a];
+    for (int r = 0; r < 3; ++r) dir(r, a) = v.grid.direction[a][r];
+  }
+  import->SetRegion(ShortImage::RegionType(start, size));
+  import->SetOrigin(origin);
+  import->SetSpacing(spacing);
+  import->SetDirection(dir);
+  import->SetImportPointer(const_cast<short*>(v.hu.data()), v.hu.size(), false);
+  auto writer = itk::ImageFileWriter<ShortImage>::New();
+  writer->SetImageIO(io);
+  writer->SetFileName(path);
+  writer->SetInput(import->GetOutput());
+  writer->SetUseCompression(ends_with(path, ".gz"));
+  try {
+    writer->Update();
+  } catch (const itk::ExceptionObject& e) {
+    throw std::runtime_error(path + ": cannot write: " + itk_reason(e));
+  }
+}
+
+}  // namespace fluoro

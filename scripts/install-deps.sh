@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Installs Fluoro's build and test dependencies from Debian 12 packages.
+# Idempotent: packages already present are skipped, so a second run costs seconds.
+set -euo pipefail
+
+pkgs=(
+  build-essential cmake pkg-config
+  libinsighttoolkit5-dev libgdcm-tools          # CT I/O (GDCM tools: ITK's exported targets want them)
+  libopenimageio-dev                            # image files
+  libxrl-dev                                    # xraylib: attenuation data
+  libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
+  nlohmann-json3-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+if [ "${1:-}" = "--test" ]; then
+  pkgs+=(plastimatch)                           # the peer used as an oracle in the tests
+fi
+
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "install-deps: all ${#pkgs[@]} packages present"
+  exit 0
+fi
+echo "install-deps: installing ${missing[*]}"
+sudo_cmd=()
+[ "$(id -u)" -eq 0 ] || sudo_cmd=(sudo)
+export DEBIAN_FRONTEND=noninteractive
+"${sudo_cmd[@]}" apt-get update -qq
+"${sudo_cmd[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"

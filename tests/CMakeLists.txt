@@ -1,0 +1,27 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One executable per area; tests that render share the process's GL context (test_support.h).
+foreach(name reference)
+  add_executable(test_${name} test_${name}.cpp test_support.cpp)
+  target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
+  target_compile_definitions(test_${name} PRIVATE
+    FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
+  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endforeach()
+
+# The command line: bad input fails with a message naming the problem.
+set(F $<TARGET_FILE:fluoro>)
+function(cli_error name regex)
+  add_test(NAME cli.${name} COMMAND ${ARGN})
+  set_tests_properties(cli.${name} PROPERTIES WILL_FAIL TRUE)
+  add_test(NAME cli.${name}.message COMMAND ${ARGN})
+  set_tests_properties(cli.${name}.message PROPERTIES PASS_REGULAR_EXPRESSION "${regex}")
+endfunction()
+cli_error(nan_angle "primary-angle: 'nan' is not 1 finite numbers" ${F} render --phantom --primary-angle nan --out x.png)
+cli_error(inf_sid "sid: 'inf' is not 1 finite numbers" ${F} render --phantom --sid inf --out x.png)
+cli_error(negative_sod "sod must be > 0 mm" ${F} render --phantom --sod -5 --out x.png)
+cli_error(angle_range "primary-angle must be within" ${F} render --phantom --primary-angle 181 --out x.png)
+cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.mha)
+cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
+cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
