@@ -36,8 +36,10 @@ bool unit_ball_interval(const glm::vec<N, double>& q0, const glm::vec<N, double>
 
 glm::dmat3 frame_from_axis(glm::dvec3 axis) {
   const glm::dvec3 z = glm::normalize(axis);
+  // Local x stays as close to LPS x as the axis allows (Gram-Schmidt), so an elliptic
+  // cylinder along z has radius_x along the patient's left-right axis.
   const glm::dvec3 helper = std::abs(z.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0);
-  const glm::dvec3 x = glm::normalize(glm::cross(helper, z));
+  const glm::dvec3 x = glm::normalize(helper - glm::dot(helper, z) * z);
   const glm::dvec3 y = glm::cross(z, x);
   return glm::dmat3(x, y, z);
 }

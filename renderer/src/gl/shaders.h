@@ -60,8 +60,10 @@ void main() {
 }
 )";
 
-// One plane of the stack per instance: mu at the ray's crossing times the ray's length
-// between planes, added into a float target (GL_ONE, GL_ONE).
+// One plane of the stack per instance: mu at the ray's crossing times the length of the ray
+// inside this plane's slab and inside the box (so rays entering through a side face, or
+// starting inside the volume, count only what they cross), added into a float target
+// (GL_ONE, GL_ONE).
 inline constexpr const char* kSlices = R"(
 uniform int u_axis;           // stack axis
 uniform float u_first, u_spacing;   // plane k at index coordinate first + k * spacing
@@ -71,11 +73,22 @@ void main() {
   vec3 dl = pixel_index() - u_src;
   float da = dl[u_axis];
   if (abs(da) < 1e-20) discard;
-  float t = (u_first + float(v_instance) * u_spacing - u_src[u_axis]) / da;
-  if (t <= 0.0 || t > 1.0) discard;
-  vec3 x = u_src + t * dl;
-  if (any(lessThan(x, vec3(-0.5))) || any(greaterThan(x, u_dims - 0.5))) discard;
-  o_p = mu_at(x) * (abs(u_spacing) / abs(da)) * ray_length_mm();
+  float tc = (u_first + float(v_instance) * u_spacing - u_src[u_axis]) / da;
+  float half_dt = 0.5 * abs(u_spacing / da);
+  float t0 = max(0.0, tc - half_dt), t1 = min(1.0, tc + half_dt);
+  for (int a = 0; a < 3; ++a) {
+    if (a == u_axis) continue;
+    if (abs(dl[a]) < 1e-20) {
+      if (u_src[a] < -0.5 || u_src[a] > u_dims[a] - 0.5) discard;
+    } else {
+      float ta = (-0.5 - u_src[a]) / dl[a], tb = (u_dims[a] - 0.5 - u_src[a]) / dl[a];
+      t0 = max(t0, min(ta, tb));
+      t1 = min(t1, max(ta, tb));
+    }
+  }
+  if (t1 <= t0) discard;
+  // Sample on the plane, or where the clipped piece is if the plane point lies outside it.
+  o_p = mu_at(u_src + clamp(tc, t0, t1) * dl) * (t1 - t0) * ray_length_mm();
 }
 )";
 
