@@ -1,1 +1,172 @@
+// Reading and writing volumes: round trips keep LPS geometry, bad files fail naming the file
+// and the reason, and the real CT scans in the data folder load and render with every method.
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/reference.h"
+#include "fluoro/renderer/volume_io.h"
+#include "test_support.h"
+
+namespace fluoro {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp_dir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("fluoro_test_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// The message of the std::runtime_error thrown by f, or "" if none was thrown.
+template <class F>
+std::string error_of(F&& f) {
+  try {
+    f();
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(VolumeIo, RoundTripsKeepGeometryAndValues) {
+  auto v = test::random_volume({17, 12, 9}, {0.7, 0.9, 2.5}, -3024, 3071, 9);
+  v->grid.origin = {-120.5, 33.25, 410.0};
+  // An oblique, left-handed-looking acquisition: axes permuted and flipped.
+  v->grid.direction = glm::dmat3(glm::dvec3(0, 1, 0), glm::dvec3(-1, 0, 0), glm::dvec3(0, 0, -1));
+  const fs::path d = temp_dir("roundtrip");
+  for (const char* ext : {".mha", ".mhd", ".nii", ".nii.gz", ".nrrd", ".nhdr"}) {
+    const std::string path = (d / (std::string("v") + ext)).string();
+    write_volume(*v, path);
+    const Volume r = load_volume(path);
+    EXPECT_EQ(r.grid.dims, v->grid.dims) << ext;
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_NEAR(r.grid.spacing[a], v->grid.spacing[a], 1e-5) << ext;
+      EXPECT_NEAR(r.grid.origin[a], v->grid.origin[a], 1e-4) << ext;
+      for (int b = 0; b < 3; ++b) EXPECT_NEAR(r.grid.direction[a][b], v->grid.direction[a][b], 1e-6) << ext;
+    }
+    EXPECT_EQ(r.hu, v->hu) << ext;
+  }
+  fs::remove_all(d);
+}
+
+TEST(VolumeIo, BadInputsNameTheFileAndTheReason) {
+  const fs::path d = temp_dir("bad");
+  EXPECT_NE(error_of([&] { load_volume((d / "missing.nii").string()); }).find("missing.nii: no such file"), std::string::npos);
+  std::ofstream(d / "notes.txt") << "hello";
+  EXPECT_NE(error_of([&] { load_volume((d / "notes.txt").string()); }).find("unsupported file type"), std::string::npos);
+  std::ofstream(d / "garbage.mha") << "this is not a MetaImage header\n\x01\x02";
+  std::string e = error_of([&] { load_volume((d / "garbage.mha").string()); });
+  EXPECT_NE(e.find("garbage.mha"), std::string::npos) << e;
+  // A header promising more voxels than the file holds.
+  std::ofstream(d / "short.mha") << "ObjectType = Image\nNDims = 3\nDimSize = 64 64 64\n"
+                                    "ElementType = MET_SHORT\nElementDataFile = LOCAL\n" << std::string(100, '\0');
+  e = error_of([&] { load_volume((d / "short.mha").string()); });
+  EXPECT_NE(e.find("short.mha: pixel data is truncated"), std::string::npos) << e;
+  fs::create_directories(d / "empty");
+  e = error_of([&] { load_volume((d / "empty").string()); });
+  EXPECT_NE(e.find("no DICOM series"), std::string::npos) << e;
+  fs::remove_all(d);
+}
+
+// Real data: ../shared/data/ct (or $FLUORO_DATA_DIR/ct).
+struct RealCt {
+  const char* folder;
+  const char* file;  // "" for a DICOM folder
+  glm::ivec3 dims;
+  glm::dvec3 spacing;
+};
+const RealCt kScans[] = {
+    {"head_ct_invesalius_0051", "0051.mhd", {256, 256, 108}, {0.957, 0.957, 1.5}},
+    {"chest_ct_lidc_idri_0001", "", {512, 512, 133}, {0.703, 0.703, 2.5}},
+    {"abdomen_ct_pancreatic_ct_cbct_seg_001", "", {512, 512, 134}, {1.074, 1.074, 3.0}},
+};
+
+std::string scan_path(const RealCt& s) {
+  const fs::path dir = fs::path(test::data_dir()) / "ct" / s.folder;
+  if (!fs::exists(dir)) return "";
+  if (!*s.file) return dir.string();
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.path().extension() == ".mhd") return e.path().string();
+  return "";
+}
+
+TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
+  for (const RealCt& s : kScans) {
+    const std::string path = scan_path(s);
+    if (path.empty()) GTEST_SKIP() << "real CT data absent: " << test::data_dir() << "/ct/" << s.folder
+                                   << " not found (set FLUORO_DATA_DIR); skipped";
+    auto v = std::make_shared<Volume>(load_volume(path));
+    EXPECT_EQ(v->grid.dims, s.dims) << path;
+    for (int a = 0; a < 3; ++a) EXPECT_NEAR(v->grid.spacing[a], s.spacing[a], 2e-3) << path;
+    const auto range = v->hu_range();
+    EXPECT_LE(range[0], -1000) << path;   // air (or padding) is present
+    EXPECT_GE(range[1], 1500) << path;    // and bone
+    const int id = test::renderer().add_volume(v);
+    const Attenuation att = Attenuation::water_linear(0.0206);
+    for (auto [a, b] : {std::pair{0.0, 0.0}, std::pair{-35.0, 25.0}}) {
+      const Projection p = test::projection(a, b, 48, v->grid.box_centre_lps(), 1100, 750, 300);
+      const Image ref = render_trilinear_reference(*v, p, att);
+      for (Method m : {Method::raymarch, Method::slices, Method::seed, Method::siddon}) {
+        RenderSettings rs;
+        rs.method = m;
+        rs.attenuation = att;
+        const ErrorStats e = compare(test::renderer().render(id, p, rs).line_integral, ref);
+        std::printf("  %-40s %-8s pose %4.0f,%4.0f  mean %.2e  p99 %.2e\n", s.folder, to_string(m), a, b, e.mean_rel, e.p99_rel);
+        EXPECT_TRUE(e.finite);
+        EXPECT_GT(e.rays, 48 * 48 / 4) << "the scan should fill the detector";
+        const double bound = m == Method::seed ? 0.7 : m == Method::siddon ? 2e-2 : 2e-3;
+        EXPECT_LT(e.mean_rel, bound) << s.folder << " " << to_string(m);
+      }
+    }
+    test::renderer().remove_volume(id);
+  }
+}
+
+TEST(RealCt, DicomFolderProblems) {
+  const fs::path chest = fs::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+  const fs::path abdomen = fs::path(test::data_dir()) / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001";
+  if (!fs::exists(chest) || !fs::exists(abdomen))
+    GTEST_SKIP() << "real CT data absent under " << test::data_dir() << "/ct; skipped";
+  const fs::path d = temp_dir("dicom");
+  // Two series in one folder: the error lists both, and --series picks one.
+  int n = 0;
+  for (const fs::path& src : {chest, abdomen})
+    for (const auto& e : fs::directory_iterator(src))
+      if (e.path().extension() == ".dcm") fs::create_symlink(e.path(), d / (std::to_string(n++) + ".dcm"));
+  const auto series = list_dicom_series(d.string());
+  ASSERT_EQ(series.size(), 2u);
+  const std::string e = error_of([&] { load_volume(d.string()); });
+  EXPECT_NE(e.find("2 DICOM series"), std::string::npos) << e;
+  EXPECT_NE(e.find(series[0].uid), std::string::npos) << e;
+  EXPECT_NE(e.find(series[1].uid), std::string::npos) << e;
+  for (const auto& s : series) EXPECT_EQ(load_volume(d.string(), s.uid).grid.dims.z, int(s.files));
+  EXPECT_NE(error_of([&] { load_volume(d.string(), "1.2.3.4"); }).find("no DICOM series with UID 1.2.3.4"), std::string::npos);
+  // A corrupt slice: the real file cut short.
+  const fs::path bad = temp_dir("corrupt");
+  fs::path first;
+  for (const auto& e : fs::directory_iterator(chest))
+    if (e.path().extension() == ".dcm" && (first.empty() || e.path() < first)) first = e.path();
+  {
+    std::ifstream in(first, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    std::ofstream(bad / "cut.dcm", std::ios::binary) << bytes.substr(0, bytes.size() / 3);
+  }
+  const std::string ce = error_of([&] { load_volume((bad / "cut.dcm").string()); });
+  EXPECT_NE(ce.find("cut.dcm: pixel data is truncated"), std::string::npos) << "[" << ce << "]";
+  // And inside a series folder: the series read fails, naming the folder.
+  for (const auto& e : fs::directory_iterator(chest))
+    if (e.path().extension() == ".dcm" && e.path() != first) fs::create_symlink(e.path(), bad / e.path().filename());
+  const std::string se = error_of([&] { load_volume(bad.string()); });
+  EXPECT_NE(se.find("truncated or corrupt"), std::string::npos) << se;
+  fs::remove_all(d);
+  fs::remove_all(bad);
+}
+
+}  // namespace
+}  // namespace fluoro

@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <iostream>
+#include <sstream>
 #include <stdexcept>
 
 #include <itkGDCMImageIO.h>
@@ -39,6 +41,27 @@ itk::ImageIOBase::Pointer io_for(const std::string& path) {
   return nullptr;
 }
 
+// MetaIO and GDCM report truncated pixel data only as a warning on std::cerr ("data not read
+// completely", "Incomplete Pixel Data found, use file at own risk") and return zeros. A reader
+// must not hand such a volume to a trainee, so reads run under this capture and a truncation
+// warning becomes an error. GDCM's other chatter (private dictionary entries) is dropped.
+// std::cerr is process-wide: loads are serialised by the caller (one loader at a time).
+class CerrCapture {
+ public:
+  CerrCapture() : old_(std::cerr.rdbuf(buf_.rdbuf())) {}
+  ~CerrCapture() { std::cerr.rdbuf(old_); }
+  std::string truncation() const {
+    const std::string t = buf_.str();
+    for (const char* key : {"not read completely", "Incomplete Pixel Data", "Premature end"})
+      if (t.find(key) != std::string::npos) return key;
+    return "";
+  }
+
+ private:
+  std::ostringstream buf_;
+  std::streambuf* old_;
+};
+
 std::string itk_reason(const itk::ExceptionObject& e) {
   std::string d = e.GetDescription();
   while (!d.empty() && (d.back() == '\n' || d.back() == ' ')) d.pop_back();
@@ -73,6 +96,30 @@ Volume from_itk(const FloatImage* img, const std::string& name) {
   return v;
 }
 
+// GDCM reads a DICOM file whose pixel data was cut short with only a warning. The pixel data
+// is the last and largest element, so a file smaller than its pixels (plus the 128-byte
+// preamble and "DICM") is truncated; throws naming the file.
+void check_dicom_size(const std::string& file) {
+  auto io = itk::GDCMImageIO::New();
+  io->SetFileName(file);
+  try {
+    io->ReadImageInformation();
+  } catch (const itk::ExceptionObject& e) {
+    throw std::runtime_error(file + ": not a readable DICOM file: " + itk_reason(e));
+  }
+  // GetImageSizeInBytes() counts the rescaled (float) output; the file stores BitsAllocated.
+  std::string bits_text;
+  itk::ExposeMetaData<std::string>(io->GetMetaDataDictionary(), "0028|0100", bits_text);
+  const int bits = bits_text.empty() ? 16 : std::max(1, std::atoi(bits_text.c_str()));
+  const std::size_t pixels = io->GetImageSizeInPixels() * io->GetNumberOfComponents();
+  const std::size_t need = pixels * std::size_t((bits + 7) / 8) + 132;
+  std::error_code ec;
+  const auto have = fs::file_size(file, ec);
+  if (ec || std::size_t(have) < need)
+    throw std::runtime_error(file + ": pixel data is truncated or corrupt (" + std::to_string(have) +
+                             " bytes, the header promises " + std::to_string(need - 132) + " bytes of pixels)");
+}
+
 Volume load_dicom_folder(const std::string& folder, const std::string& series_uid) {
   auto names = itk::GDCMSeriesFileNames::New();
   names->SetUseSeriesDetails(true);
@@ -93,15 +140,19 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   }
   const auto files = names->GetFileNames(uid);  // ordered along the slice normal by position
   if (files.size() < 1) throw std::runtime_error(folder + ": series " + uid + " has no files");
+  for (const auto& f : files) check_dicom_size(f);
   auto reader = itk::ImageSeriesReader<FloatImage>::New();
   auto dicom = itk::GDCMImageIO::New();   // applies RescaleSlope / RescaleIntercept
   reader->SetImageIO(dicom);
   reader->SetFileNames(files);
+  CerrCapture capture;
   try {
     reader->Update();
   } catch (const itk::ExceptionObject& e) {
     throw std::runtime_error(folder + ": cannot read DICOM series " + uid + ": " + itk_reason(e));
   }
+  if (auto t = capture.truncation(); !t.empty())
+    throw std::runtime_error(folder + ": DICOM series " + uid + " is truncated or corrupt (" + t + ")");
   return from_itk(reader->GetOutput(), folder);
 }
 
@@ -127,14 +178,18 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
                              ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
   if (!io->CanReadFile(path.c_str()))
     throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+  if (ends_with(path, ".dcm")) check_dicom_size(path);
   auto reader = itk::ImageFileReader<FloatImage>::New();
   reader->SetImageIO(io);
   reader->SetFileName(path);
+  CerrCapture capture;
   try {
     reader->Update();
   } catch (const itk::ExceptionObject& e) {
     throw std::runtime_error(path + ": cannot read: " + itk_reason(e));
   }
+  if (auto t = capture.truncation(); !t.empty())
+    throw std::runtime_error(path + ": pixel data is truncated or corrupt (" + t + ")");
   return from_itk(reader->GetOutput(), path);
 }
 
