@@ -89,6 +89,7 @@ std::string frame_path(const std::string& out, int index, int count) {
   char num[16];
   std::snprintf(num, sizeof num, "_%03d", index);
   const auto dot = out.find_last_of('.');
+  if (dot == std::string::npos) return out + num;
   return out.substr(0, dot) + num + out.substr(dot);
 }
 

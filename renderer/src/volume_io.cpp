@@ -140,12 +140,12 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   }
   const auto files = names->GetFileNames(uid);  // ordered along the slice normal by position
   if (files.size() < 1) throw std::runtime_error(folder + ": series " + uid + " has no files");
+  CerrCapture capture;
   for (const auto& f : files) check_dicom_size(f);
   auto reader = itk::ImageSeriesReader<FloatImage>::New();
   auto dicom = itk::GDCMImageIO::New();   // applies RescaleSlope / RescaleIntercept
   reader->SetImageIO(dicom);
   reader->SetFileNames(files);
-  CerrCapture capture;
   try {
     reader->Update();
   } catch (const itk::ExceptionObject& e) {
@@ -178,11 +178,11 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
                              ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
   if (!io->CanReadFile(path.c_str()))
     throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+  CerrCapture capture;
   if (ends_with(path, ".dcm")) check_dicom_size(path);
   auto reader = itk::ImageFileReader<FloatImage>::New();
   reader->SetImageIO(io);
   reader->SetFileName(path);
-  CerrCapture capture;
   try {
     reader->Update();
   } catch (const itk::ExceptionObject& e) {
