@@ -25,3 +25,9 @@ cli_error(angle_range "primary-angle must be within" ${F} render --phantom --pri
 cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.mha)
 cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
 cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
+
+# No usable EGL vendor (libglvnd finds none): the error lists every display tried.
+cli_error(no_egl "no headless OpenGL 4.5 context could be created; tried:.*default EGL display"
+          ${F} render --phantom --dims 8x8x8 --out no_egl.png)
+set_tests_properties(cli.no_egl cli.no_egl.message PROPERTIES
+                     ENVIRONMENT "__EGL_VENDOR_LIBRARY_FILENAMES=/nonexistent/egl_vendor.json")
