@@ -45,23 +45,22 @@ TEST(Accuracy, PhantomAgainstAnalytic) {
   PhantomScene s({128, 128, 118});
   for (const Projection& p : poses(*s.v, 96)) {
     const Image truth = render_analytic(s.ph, p, kAtt.mu_water());
-    const ErrorStats sid = compare(render_siddon(*s.v, p, kAtt), truth);
-    const ErrorStats tri = compare(render_trilinear_reference(*s.v, p, kAtt), truth);
-    const ErrorStats ray = compare(gpu(s.id, p, Method::raymarch).line_integral, truth);
-    const ErrorStats sli = compare(gpu(s.id, p, Method::slices).line_integral, truth);
-    const ErrorStats seed = compare(gpu(s.id, p, Method::seed).line_integral, truth);
-    test::print("siddon vs analytic", sid);
-    test::print("trilinear-ref vs analytic", tri);
-    test::print("raymarch vs analytic", ray);
-    test::print("slices vs analytic", sli);
-    test::print("seed vs analytic", seed);
+    const ErrorStats sid = test::measure("siddon vs analytic", render_siddon(*s.v, p, kAtt), truth);
+    const ErrorStats tri = test::measure("trilinear-ref vs analytic",
+                                         render_trilinear_reference(*s.v, p, kAtt), truth);
+    const ErrorStats ray =
+        test::measure("raymarch vs analytic", gpu(s.id, p, Method::raymarch).line_integral, truth);
+    const ErrorStats sli =
+        test::measure("slices vs analytic", gpu(s.id, p, Method::slices).line_integral, truth);
+    const ErrorStats seed =
+        test::measure("seed vs analytic", gpu(s.id, p, Method::seed).line_integral, truth);
     for (const ErrorStats* e : {&sid, &tri, &ray, &sli}) {
       EXPECT_GT(e->rays, 8000);
       EXPECT_LT(e->mean_rel, 1e-2);
       EXPECT_LT(e->p99_rel, 6e-2);
       EXPECT_LT(e->max_rel, 0.15);
     }
-    EXPECT_GT(seed.mean_rel, 0.03);   // the paper's 8-bit method: large, pinned, not absent
+    EXPECT_GT(seed.mean_rel, 0.03);  // the paper's 8-bit method: large, pinned, not absent
     EXPECT_LT(seed.mean_rel, 0.4);
   }
 }
@@ -70,28 +69,28 @@ TEST(Accuracy, GpuAgainstTrilinearReference) {
   PhantomScene s({128, 128, 118});
   for (const Projection& p : poses(*s.v, 96)) {
     const Image ref = render_trilinear_reference(*s.v, p, kAtt);
-    const ErrorStats r1 = compare(gpu(s.id, p, Method::raymarch, 1.0).line_integral, ref);
-    const ErrorStats r05 = compare(gpu(s.id, p, Method::raymarch).line_integral, ref);  // default 0.5
-    const ErrorStats r025 = compare(gpu(s.id, p, Method::raymarch, 0.25).line_integral, ref);
-    const ErrorStats s1 = compare(gpu(s.id, p, Method::slices).line_integral, ref);      // default 1
-    const ErrorStats s025 = compare(gpu(s.id, p, Method::slices, 0.25).line_integral, ref);
-    test::print("raymarch step 1", r1);
-    test::print("raymarch step 0.5 (default)", r05);
-    test::print("raymarch step 0.25", r025);
-    test::print("slices step 1 (default)", s1);
-    test::print("slices step 0.25", s025);
+    const ErrorStats r1 =
+        test::measure("raymarch step 1", gpu(s.id, p, Method::raymarch, 1.0).line_integral, ref);
+    const ErrorStats r05 = test::measure("raymarch step 0.5 (default)",
+                                         gpu(s.id, p, Method::raymarch).line_integral, ref);
+    const ErrorStats r025 = test::measure("raymarch step 0.25",
+                                          gpu(s.id, p, Method::raymarch, 0.25).line_integral, ref);
+    const ErrorStats s1 =
+        test::measure("slices step 1 (default)", gpu(s.id, p, Method::slices).line_integral, ref);
+    const ErrorStats s025 =
+        test::measure("slices step 0.25", gpu(s.id, p, Method::slices, 0.25).line_integral, ref);
     EXPECT_LT(r05.mean_rel, 3e-4);
     EXPECT_LT(r05.p99_rel, 2e-3);
     EXPECT_LT(r05.max_rel, 2e-2);
     EXPECT_LT(r025.mean_rel, 1e-4);
-    EXPECT_LT(r025.mean_rel, r1.mean_rel / 3);   // second-order convergence in the step
+    EXPECT_LT(r025.mean_rel, r1.mean_rel / 3);  // second-order convergence in the step
     EXPECT_LT(s1.mean_rel, 2e-3);
     EXPECT_LT(s1.p99_rel, 2e-2);
     EXPECT_LT(s025.mean_rel, 2e-4);
-    const ErrorStats seed = compare(gpu(s.id, p, Method::seed).line_integral,
-                                    gpu(s.id, p, Method::slices).line_integral);
-    test::print("seed vs slices", seed);
-    EXPECT_GT(seed.mean_rel, 0.03);   // measured 0.07 (AP) and 0.21 (LAO 30 / CRA 20)
+    const ErrorStats seed =
+        test::measure("seed vs slices", gpu(s.id, p, Method::seed).line_integral,
+                      gpu(s.id, p, Method::slices).line_integral);
+    EXPECT_GT(seed.mean_rel, 0.03);  // measured 0.07 (AP) and 0.21 (LAO 30 / CRA 20)
     EXPECT_LT(seed.mean_rel, 0.4);
   }
 }
@@ -102,19 +101,20 @@ TEST(Accuracy, AnisotropicVoxels) {
   for (const Projection& p : {test::projection(0, 0, 96, {0, 0, 0}, 1100, 750, 120),
                               test::projection(60, 30, 96, {0, 0, 0}, 1100, 750, 120)}) {
     const Image ref = render_trilinear_reference(*s.v, p, kAtt);
-    const ErrorStats ray = compare(gpu(s.id, p, Method::raymarch).line_integral, ref);
-    const ErrorStats sli = compare(gpu(s.id, p, Method::slices).line_integral, ref);
+    const ErrorStats ray =
+        test::measure("aniso raymarch", gpu(s.id, p, Method::raymarch).line_integral, ref);
+    const ErrorStats sli =
+        test::measure("aniso slices", gpu(s.id, p, Method::slices).line_integral, ref);
     const RenderResult seed_r = gpu(s.id, p, Method::seed);
-    const ErrorStats seed = compare(seed_r.line_integral, ref);
-    test::print("aniso raymarch", ray);
-    test::print("aniso slices", sli);
-    test::print("aniso seed", seed);
+    const ErrorStats seed = test::measure("aniso seed", seed_r.line_integral, ref);
     EXPECT_LT(ray.mean_rel, 2e-5);
     EXPECT_LT(ray.max_rel, 1e-4);
     EXPECT_LT(sli.mean_rel, 5e-4);
     EXPECT_LT(seed.mean_rel, 0.4);
     EXPECT_GT(seed.mean_rel, 0.02);
-    if (seed_r.slice_axis == 2) EXPECT_EQ(seed_r.slice_count, 24 * 10);  // 5 mm / 0.5 mm: 10 per slice
+    if (seed_r.slice_axis == 2) {
+      EXPECT_EQ(seed_r.slice_count, 24 * 10);  // 5 mm / 0.5 mm: 10 per slice
+    }
   }
 }
 
@@ -130,7 +130,8 @@ TEST(HardCases, RaysMissingTheVolumeAreExactlyZero) {
   auto v = test::random_volume({32, 32, 32}, {2, 2, 2}, -500, 500, 1);
   const int id = test::renderer().add_volume(v);
   // Isocentre 400 mm beside the volume: no ray meets it.
-  const Projection p = test::projection(0, 0, 32, v->grid.box_centre_lps() + glm::dvec3(400, 0, 0), 1100, 750, 100);
+  const Projection p =
+      test::projection(0, 0, 32, v->grid.box_centre_lps() + glm::dvec3(400, 0, 0), 1100, 750, 100);
   for (Method m : {Method::raymarch, Method::slices, Method::seed, Method::siddon})
     for (double x : gpu(id, p, m).line_integral.px) ASSERT_EQ(x, 0.0) << to_string(m);
   test::renderer().remove_volume(id);
@@ -142,10 +143,10 @@ TEST(HardCases, SourceInsideTheVolume) {
   // SOD 30 mm: the source sits inside the 96 mm box.
   const Projection p = test::projection(20, 10, 48, v->grid.box_centre_lps(), 400, 30, 200);
   const Image ref = render_trilinear_reference(*v, p, kAtt);
-  const ErrorStats ray = compare(gpu(id, p, Method::raymarch).line_integral, ref);
-  const ErrorStats sli = compare(gpu(id, p, Method::slices).line_integral, ref);
-  test::print("source inside: raymarch", ray);
-  test::print("source inside: slices", sli);
+  const ErrorStats ray =
+      test::measure("source inside: raymarch", gpu(id, p, Method::raymarch).line_integral, ref);
+  const ErrorStats sli =
+      test::measure("source inside: slices", gpu(id, p, Method::slices).line_integral, ref);
   EXPECT_LT(ray.mean_rel, 1e-3);
   EXPECT_LT(sli.mean_rel, 5e-3);
   expect_clean(gpu(id, p, Method::seed).line_integral, "seed");
@@ -157,7 +158,8 @@ TEST(HardCases, AxisAlignedAndExtremeAngles) {
   // axis, rows and columns in planes of the grid).
   auto v = test::random_volume({40, 36, 30}, {2, 2, 3}, -1000, 1200, 4);
   const int id = test::renderer().add_volume(v);
-  for (auto [a, b] : {std::pair{180.0, 0.0}, {-180.0, 0.0}, {90.0, 0.0}, {0.0, 90.0}, {-90.0, -90.0}}) {
+  for (auto [a, b] :
+       {std::pair{180.0, 0.0}, {-180.0, 0.0}, {90.0, 0.0}, {0.0, 90.0}, {-90.0, -90.0}}) {
     const Projection p = test::projection(a, b, 40, v->grid.box_centre_lps(), 1100, 750, 200);
     const Image ref = render_trilinear_reference(*v, p, kAtt);
     const ErrorStats ray = compare(gpu(id, p, Method::raymarch).line_integral, ref);
@@ -225,14 +227,16 @@ TEST(Renderer, HoldsSeveralVolumesAndReportsTheirMemory) {
   test::renderer().remove_volume(ia);
   EXPECT_THROW(test::renderer().gpu_bytes(ia), std::invalid_argument);
   test::renderer().remove_volume(ib);
-  std::printf("  GL_RENDERER %s, %s\n", test::renderer().gl_renderer().c_str(), test::renderer().egl_platform().c_str());
+  std::printf("  GL_RENDERER %s, %s\n", test::renderer().gl_renderer().c_str(),
+              test::renderer().egl_platform().c_str());
 }
 
 TEST(Renderer, ChangingAttenuationNeedsNoReupload) {
   auto v = test::random_volume({24, 24, 24}, {2, 2, 2}, -1000, 1000, 8);
   const int id = test::renderer().add_volume(v);
   const Projection p = test::projection(10, 5, 24, v->grid.box_centre_lps(), 1100, 750, 100);
-  for (const Attenuation& att : {Attenuation::water_linear_kev(50), Attenuation::water_bone_kev(70)}) {
+  for (const Attenuation& att :
+       {Attenuation::water_linear_kev(50), Attenuation::water_bone_kev(70)}) {
     RenderSettings s;
     s.attenuation = att;
     const ErrorStats e = compare(test::renderer().render(id, p, s).line_integral,

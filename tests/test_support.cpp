@@ -50,4 +50,10 @@ void print(const std::string& what, const ErrorStats& e) {
               e.mean_rel, e.p99_rel, e.max_rel, e.rel_rms, e.rays);
 }
 
+ErrorStats measure(const std::string& what, const Image& a, const Image& ref) {
+  const ErrorStats e = compare(a, ref);
+  print(what, e);
+  return e;
+}
+
 }  // namespace fluoro::test

@@ -24,5 +24,7 @@ Projection projection(double primary, double secondary, int pixels, glm::dvec3 i
                       double sid = 1100, double sod = 750, double det_mm = 300);
 
 void print(const std::string& what, const ErrorStats& e);
+// compare(a, ref), printed under `what` so the log carries every measured error.
+ErrorStats measure(const std::string& what, const Image& a, const Image& ref);
 
 }  // namespace fluoro::test

@@ -161,10 +161,7 @@ Phantom Phantom::thorax(const PhantomOptions& options) {
   p.add(ellipsoid("lung_right", {-90, 10, 25}, {50, 70, 105}, -850));
   p.add(ellipsoid("lung_left", {90, 10, 25}, {50, 70, 105}, -850));
   // Heart (blood and myocardium ~ 50 HU), left of the midline, anterior.
-  {
-    Shape heart = ellipsoid("heart", {5, -25, -25}, {38, 45, 50}, 10);
-    p.add(heart);
-  }
+  p.add(ellipsoid("heart", {5, -25, -25}, {38, 45, 50}, 10));
   // Vertebral bodies (~ 700 HU), discs between them are soft tissue.
   for (int k = 0; k < 10; ++k) {
     const double z = -135.0 + 30.0 * k;

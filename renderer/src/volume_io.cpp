@@ -120,10 +120,16 @@ void check_dicom_size(const std::string& file) {
                              " bytes, the header promises " + std::to_string(need - 132) + " bytes of pixels)");
 }
 
-Volume load_dicom_folder(const std::string& folder, const std::string& series_uid) {
+// The series in a folder, each with its files ordered along the slice normal by position.
+itk::GDCMSeriesFileNames::Pointer scan_series(const std::string& folder) {
   auto names = itk::GDCMSeriesFileNames::New();
   names->SetUseSeriesDetails(true);
   names->SetDirectory(folder);
+  return names;
+}
+
+Volume load_dicom_folder(const std::string& folder, const std::string& series_uid) {
+  const auto names = scan_series(folder);
   const auto& uids = names->GetSeriesUIDs();
   if (uids.empty()) throw std::runtime_error(folder + ": no DICOM series found in this folder");
   std::string uid = series_uid;
@@ -138,7 +144,7 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   } else if (std::find(uids.begin(), uids.end(), uid) == uids.end()) {
     throw std::runtime_error(folder + ": no DICOM series with UID " + uid);
   }
-  const auto files = names->GetFileNames(uid);  // ordered along the slice normal by position
+  const auto files = names->GetFileNames(uid);
   if (files.size() < 1) throw std::runtime_error(folder + ": series " + uid + " has no files");
   CerrCapture capture;
   for (const auto& f : files) check_dicom_size(f);
@@ -159,11 +165,9 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
 }  // namespace
 
 std::vector<DicomSeries> list_dicom_series(const std::string& folder) {
-  auto names = itk::GDCMSeriesFileNames::New();
-  names->SetUseSeriesDetails(true);
-  names->SetDirectory(folder);
+  const auto names = scan_series(folder);
   std::vector<DicomSeries> out;
-  for (const auto& uid : names->GetSeriesUIDs()) out.push_back({uid, names->GetFileNames(uid).size(), ""});
+  for (const auto& uid : names->GetSeriesUIDs()) out.push_back({uid, names->GetFileNames(uid).size()});
   return out;
 }
 

@@ -21,19 +21,23 @@ double ms_since(Clock::time_point t) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
 }
 
+// Shader sources are part of the program, so a failure to build them is a bug: logic_error.
+template <class GetIv, class GetLog>
+void check_built(GLuint obj, GLenum status, GetIv get_iv, GetLog get_log, const char* what) {
+  GLint ok = 0;
+  get_iv(obj, status, &ok);
+  if (ok) return;
+  char log[4096];
+  get_log(obj, GLsizei(sizeof log), nullptr, log);
+  throw std::logic_error(std::string(what) + " failed: " + log);
+}
+
 GLuint compile(GLenum type, const std::string& src) {
   GLuint s = glCreateShader(type);
   const char* p = src.c_str();
   glShaderSource(s, 1, &p, nullptr);
   glCompileShader(s);
-  GLint ok = 0;
-  glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
-  if (!ok) {
-    char log[4096];
-    glGetShaderInfoLog(s, sizeof log, nullptr, log);
-    glDeleteShader(s);
-    throw std::logic_error(std::string("shader compile failed: ") + log);
-  }
+  check_built(s, GL_COMPILE_STATUS, glGetShaderiv, glGetShaderInfoLog, "shader compile");
   return s;
 }
 
@@ -46,13 +50,7 @@ GLuint link(const char* fragment_body) {
   glLinkProgram(prog);
   glDeleteShader(vs);
   glDeleteShader(fs);
-  GLint ok = 0;
-  glGetProgramiv(prog, GL_LINK_STATUS, &ok);
-  if (!ok) {
-    char log[4096];
-    glGetProgramInfoLog(prog, sizeof log, nullptr, log);
-    throw std::logic_error(std::string("shader link failed: ") + log);
-  }
+  check_built(prog, GL_LINK_STATUS, glGetProgramiv, glGetProgramInfoLog, "shader link");
   return prog;
 }
 
@@ -76,7 +74,17 @@ struct GpuVolume {
 struct Target {
   GLuint fbo = 0, tex = 0;
   int cols = 0, rows = 0;
-  GLenum format = 0;
+};
+
+// A linked program and the locations of its uniforms, looked up once (not per frame).
+struct Program {
+  GLuint id = 0;
+  std::map<std::string, GLint> loc;
+  GLint operator[](const char* name) {
+    auto it = loc.find(name);
+    if (it == loc.end()) it = loc.emplace(name, glGetUniformLocation(id, name)).first;
+    return it->second;
+  }
 };
 
 }  // namespace
@@ -108,7 +116,9 @@ double default_step(Method m) {
 struct Renderer::Impl {
   gl::EglContext ctx;
   GLuint vao = 0, lut = 0;
-  GLuint prog_raymarch = 0, prog_slices = 0, prog_seed = 0;
+  Program prog_raymarch, prog_slices, prog_seed;
+  std::vector<float> readback_f;          // read-back staging, reused across frames
+  std::vector<std::uint8_t> readback_rgba;
   std::optional<Attenuation> lut_for;
   std::map<int, GpuVolume> volumes;
   int next_id = 1;
@@ -122,9 +132,9 @@ struct Renderer::Impl {
     if (max_1d < Attenuation::kLutSize)
       throw std::runtime_error("GL_MAX_TEXTURE_SIZE " + std::to_string(max_1d) + " is too small for the HU lookup table");
     glGenVertexArrays(1, &vao);
-    prog_raymarch = link(gl::shaders::kRaymarch);
-    prog_slices = link(gl::shaders::kSlices);
-    prog_seed = link(gl::shaders::kSeed);
+    prog_raymarch.id = link(gl::shaders::kRaymarch);
+    prog_slices.id = link(gl::shaders::kSlices);
+    prog_seed.id = link(gl::shaders::kSeed);
     glGenTextures(1, &lut);
     glBindTexture(GL_TEXTURE_1D, lut);
     glTexStorage1D(GL_TEXTURE_1D, 1, GL_R32F, Attenuation::kLutSize);
@@ -141,9 +151,7 @@ struct Renderer::Impl {
       glDeleteTextures(1, &t->tex);
     }
     glDeleteTextures(1, &lut);
-    glDeleteProgram(prog_raymarch);
-    glDeleteProgram(prog_slices);
-    glDeleteProgram(prog_seed);
+    for (const Program* p : {&prog_raymarch, &prog_slices, &prog_seed}) glDeleteProgram(p->id);
     glDeleteVertexArrays(1, &vao);
   }
 
@@ -172,21 +180,20 @@ struct Renderer::Impl {
     check_gl("render target");
     t.cols = cols;
     t.rows = rows;
-    t.format = format;
     return t;
   }
 
   // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm.
-  void set_common(GLuint prog, const GpuVolume& gv, const Projection& p) {
+  void set_common(Program& prog, const GpuVolume& gv, const Projection& p) {
     const VolumeGrid& g = gv.host->grid;
     const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
     const double pu = p.detector.width_mm / p.detector.cols, pv = p.detector.height_mm / p.detector.rows;
     const glm::dvec3 mm0 = p.detector_centre - 0.5 * p.detector.cols * pu * p.u - 0.5 * p.detector.rows * pv * p.v;
     const glm::dvec3 mm_u = pu * p.u, mm_v = pv * p.v;
     auto set3 = [&](const char* name, glm::dvec3 x) {
-      glUniform3f(glGetUniformLocation(prog, name), float(x.x), float(x.y), float(x.z));
+      glUniform3f(prog[name], float(x.x), float(x.y), float(x.z));
     };
-    glUseProgram(prog);
+    glUseProgram(prog.id);
     set3("u_dims", glm::dvec3(g.dims));
     set3("u_src", g.lps_to_index(p.source));
     set3("u_pix0", inv * (mm0 - g.origin));
@@ -199,10 +206,10 @@ struct Renderer::Impl {
     // snorm texel value h = HU / 32767 -> LUT coordinate of that HU's texel.
     const double n = Attenuation::kLutSize;
     const double per = (Attenuation::kLutHuHi - Attenuation::kLutHuLo) / (n - 1);
-    glUniform2f(glGetUniformLocation(prog, "u_lut_map"), float(32767.0 / per / n),
+    glUniform2f(prog["u_lut_map"], float(32767.0 / per / n),
                 float((-Attenuation::kLutHuLo / per + 0.5) / n));
-    glUniform1i(glGetUniformLocation(prog, "u_volume"), 0);
-    glUniform1i(glGetUniformLocation(prog, "u_lut"), 1);
+    glUniform1i(prog["u_volume"], 0);
+    glUniform1i(prog["u_lut"], 1);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, gv.texture);
     glActiveTexture(GL_TEXTURE1);
@@ -322,13 +329,13 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   if (s.method == Method::raymarch) {
     glDisable(GL_BLEND);
     impl_->set_common(impl_->prog_raymarch, gv, p);
-    glUniform1f(glGetUniformLocation(impl_->prog_raymarch, "u_step"), float(r.step));
+    glUniform1f(impl_->prog_raymarch["u_step"], float(r.step));
     glDrawArrays(GL_TRIANGLES, 0, 3);
   } else {
     const int axis = Impl::stack_axis(g, p);
     const int na = g.dims[axis];
     const double src_a = g.lps_to_index(p.source)[axis];
-    GLuint prog;
+    Program* prog;
     double spacing;
     int planes;
     if (seed) {
@@ -339,24 +346,24 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       planes = na * sub;
       spacing = 1.0 / sub;
       r.step = spacing;
-      prog = impl_->prog_seed;
+      prog = &impl_->prog_seed;
     } else {
       planes = std::max(1, int(std::ceil(na / r.step - 1e-9)));
       spacing = double(na) / planes;
       r.step = spacing;
-      prog = impl_->prog_slices;
+      prog = &impl_->prog_slices;
     }
     // Back to front, as the paper draws: the first plane is the one farthest from the source.
     const bool far_is_high = src_a < 0.5 * (na - 1);
     const double first = far_is_high ? na - 0.5 - 0.5 * spacing : -0.5 + 0.5 * spacing;
-    impl_->set_common(prog, gv, p);
-    glUniform1i(glGetUniformLocation(prog, "u_axis"), axis);
-    glUniform1f(glGetUniformLocation(prog, "u_first"), float(first));
-    glUniform1f(glGetUniformLocation(prog, "u_spacing"), float(far_is_high ? -spacing : spacing));
+    impl_->set_common(*prog, gv, p);
+    glUniform1i((*prog)["u_axis"], axis);
+    glUniform1f((*prog)["u_first"], float(first));
+    glUniform1f((*prog)["u_spacing"], float(far_is_high ? -spacing : spacing));
     glEnable(GL_BLEND);
     if (seed) {
-      glUniform1i(glGetUniformLocation(prog, "u_planes"), planes);
-      glUniform1f(glGetUniformLocation(prog, "u_dd_mm"), float(g.spacing[axis] * spacing));
+      glUniform1i((*prog)["u_planes"], planes);
+      glUniform1f((*prog)["u_dd_mm"], float(g.spacing[axis] * spacing));
       glClearColor(1, 1, 1, 1);
       glClear(GL_COLOR_BUFFER_BIT);
       glBlendFunc(GL_ONE, GL_SRC_ALPHA);
@@ -379,14 +386,16 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   r.line_integral = Image(cols, rows);
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
   if (seed) {
-    std::vector<std::uint8_t> rgba(std::size_t(cols) * rows * 4);
+    auto& rgba = impl_->readback_rgba;
+    rgba.resize(std::size_t(cols) * rows * 4);
     glReadPixels(0, 0, cols, rows, GL_RGBA, GL_UNSIGNED_BYTE, rgba.data());
     // An 8-bit framebuffer cannot hold less than 1/255: a black pixel means "at least
     // ln(510)", the method's saturation (reported by its error, not hidden).
     for (std::size_t k = 0; k < r.line_integral.px.size(); ++k)
       r.line_integral.px[k] = -std::log(std::max(rgba[4 * k] / 255.0, 0.5 / 255.0));
   } else {
-    std::vector<float> px(std::size_t(cols) * rows);
+    auto& px = impl_->readback_f;
+    px.resize(std::size_t(cols) * rows);
     glReadPixels(0, 0, cols, rows, GL_RED, GL_FLOAT, px.data());
     std::copy(px.begin(), px.end(), r.line_integral.px.begin());
   }

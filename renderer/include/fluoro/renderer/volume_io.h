@@ -14,7 +14,6 @@ namespace fluoro {
 struct DicomSeries {
   std::string uid;
   std::size_t files = 0;
-  std::string description;
 };
 
 // The DICOM series found in a folder (empty if none).
