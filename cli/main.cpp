@@ -58,7 +58,7 @@ Geometry:
   --detector-pixels CxR   columns x rows (default 512x512)
   --sweep FROM:TO:COUNT   render COUNT frames with the primary angle from FROM to TO
 Method:
-  --method M              seed | slices | raymarch | siddon (default raymarch), or the CPU
+  --method M              seed | slices | raymarch | siddon | slices-cpu (default raymarch), or the CPU
                           references trilinear-ref | analytic (analytic: phantom only)
   --step VOXELS           sample spacing in voxels for raymarch / slices (default 0.5 / 1)
 Attenuation (mu from HU):

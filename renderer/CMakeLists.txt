@@ -1,6 +1,7 @@
 add_library(fluoro_renderer
   src/attenuation.cpp
   src/compare.cpp
+  src/cpu_slices.cpp
   src/geometry.cpp
   src/image_io.cpp
   src/phantom.cpp

@@ -222,8 +222,9 @@ TEST(Renderer, HoldsSeveralVolumesAndReportsTheirMemory) {
   auto a = test::uniform_volume({64, 32, 16}, {1, 1, 1}, 0);
   auto b = test::uniform_volume({10, 10, 10}, {1, 1, 1}, 0);
   const int ia = test::renderer().add_volume(a), ib = test::renderer().add_volume(b);
-  EXPECT_EQ(test::renderer().gpu_bytes(ia), 64u * 32 * 16 * 2);
-  EXPECT_EQ(test::renderer().gpu_bytes(ib), 2000u);
+  // 2 bytes per voxel plus one byte per 8x8x8 brick (0.2 % more: the goal allows 5 %).
+  EXPECT_EQ(test::renderer().gpu_bytes(ia), 64u * 32 * 16 * 2 + 8 * 4 * 2);
+  EXPECT_EQ(test::renderer().gpu_bytes(ib), 2000u + 2 * 2 * 2);
   test::renderer().remove_volume(ia);
   EXPECT_THROW(test::renderer().gpu_bytes(ia), std::invalid_argument);
   test::renderer().remove_volume(ib);
@@ -244,6 +245,63 @@ TEST(Renderer, ChangingAttenuationNeedsNoReupload) {
     EXPECT_LT(e.mean_rel, 1e-3) << att.describe();
   }
   test::renderer().remove_volume(id);
+}
+
+}  // namespace
+}  // namespace fluoro
+
+namespace fluoro {
+namespace {
+
+TEST(CpuSlices, MatchesTheGpuSlicesIntegral) {
+  // The same integral on the CPU: equal to the GPU slices method up to float rounding, at
+  // oblique poses, with planes through voxel centres and between them, and with the LUT path.
+  PhantomScene s({96, 96, 88});
+  for (const Projection& p : poses(*s.v, 64)) {
+    for (double step : {1.0, 0.5}) {
+      for (const Attenuation& att : {kAtt, Attenuation::water_bone_kev(60)}) {
+        RenderSettings rs;
+        rs.attenuation = att;
+        rs.step = step;
+        rs.method = Method::slices;
+        const Image gpu_img = test::renderer().render(s.id, p, rs).line_integral;
+        rs.method = Method::cpu_slices;
+        const RenderResult cpu = test::renderer().render(s.id, p, rs);
+        const ErrorStats e = test::measure("slices-cpu vs slices, step " + std::to_string(step), cpu.line_integral, gpu_img);
+        EXPECT_LT(e.max_rel, 2e-4);
+        EXPECT_LT(e.mean_rel, 2e-5);
+      }
+    }
+  }
+  // And source inside the volume, through the partial-slab path.
+  const Projection inside = test::projection(20, 10, 48, s.v->grid.box_centre_lps(), 400, 30, 200);
+  RenderSettings rs;
+  rs.method = Method::cpu_slices;
+  const Image ref = render_trilinear_reference(*s.v, inside, kAtt);
+  EXPECT_LT(test::measure("slices-cpu, source inside", test::renderer().render(s.id, inside, rs).line_integral, ref).mean_rel, 5e-3);
+}
+
+TEST(Optimisations, DoNotChangeTheResult) {
+  // Empty-space skipping and the LUT-free water law are speed-ups only: every combination
+  // gives the same image, on the phantom (air around the body) and on a volume with air holes.
+  PhantomScene s({96, 96, 88});
+  const Projection p = test::projection(35, -20, 64, s.v->grid.box_centre_lps(), 1100, 750, 400);
+  for (Method m : {Method::raymarch, Method::slices, Method::seed}) {
+    RenderSettings base;
+    base.method = m;
+    base.attenuation = kAtt;
+    base.skip_empty = false;
+    base.linear_mu = false;
+    const Image ref = test::renderer().render(s.id, p, base).line_integral;
+    for (int variant = 1; variant < 4; ++variant) {
+      RenderSettings v = base;
+      v.skip_empty = variant & 1;
+      v.linear_mu = variant & 2;
+      const ErrorStats e = compare(test::renderer().render(s.id, p, v).line_integral, ref);
+      EXPECT_LT(e.max_rel, m == Method::seed ? 1e-2 : 1e-5) << to_string(m) << " variant " << variant;
+      EXPECT_LT(e.max_abs, m == Method::seed ? 2e-2 : 1e-4) << to_string(m) << " variant " << variant;
+    }
+  }
 }
 
 }  // namespace

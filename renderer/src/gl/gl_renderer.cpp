@@ -11,6 +11,7 @@
 #include "egl_context.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/renderer.h"
+#include "cpu_slices.h"
 #include "shaders.h"
 
 namespace fluoro {
@@ -41,9 +42,10 @@ GLuint compile(GLenum type, const std::string& src) {
   return s;
 }
 
-GLuint link(const char* fragment_body) {
+GLuint link(const char* fragment_body, const std::string& defines) {
   const GLuint vs = compile(GL_VERTEX_SHADER, gl::shaders::kVertex);
-  const GLuint fs = compile(GL_FRAGMENT_SHADER, std::string(gl::shaders::kCommon) + fragment_body);
+  const GLuint fs = compile(GL_FRAGMENT_SHADER, std::string(gl::shaders::kVersion) + defines +
+                                                    gl::shaders::kCommon + fragment_body);
   const GLuint prog = glCreateProgram();
   glAttachShader(prog, vs);
   glAttachShader(prog, fs);
@@ -64,11 +66,47 @@ void check_gl(const char* what) {
   }
 }
 
+constexpr int kBrick = 8;  // voxels per brick edge in the empty-space grid
+
 struct GpuVolume {
   std::shared_ptr<const Volume> host;
-  GLuint texture = 0;
-  std::size_t bytes = 0;
+  GLuint texture = 0, occupancy = 0;
+  glm::ivec3 bricks{0};
+  std::size_t bytes = 0;    // volume texture + brick grid
 };
+
+// One byte per brick: 255 where the brick, or any of its 26 neighbours, holds a voxel above
+// -1000 HU within one voxel of the brick (the reach of trilinear interpolation); 0 where every
+// sample a ray can take there has mu = 0 under any model (HU <= -1000 is air for all of them).
+std::vector<std::uint8_t> occupancy_grid(const Volume& v, glm::ivec3 nb) {
+  const glm::ivec3 n = v.grid.dims;
+  std::vector<std::uint8_t> raw(std::size_t(nb.x) * nb.y * nb.z, 0), out(raw.size(), 0);
+  auto at = [&](std::vector<std::uint8_t>& g, int i, int j, int k) -> std::uint8_t& {
+    return g[(std::size_t(k) * nb.y + j) * nb.x + i];
+  };
+  for (int k = 0; k < n.z; ++k)
+    for (int j = 0; j < n.y; ++j)
+      for (int i = 0; i < n.x; ++i) {
+        if (v.at(i, j, k) <= -1000) continue;
+        // A voxel reaches the bricks whose range, widened by one voxel, contains it.
+        for (int bk = (k - 1) / kBrick; bk <= std::min(nb.z - 1, (k + 1) / kBrick); ++bk)
+          for (int bj = (j - 1) / kBrick; bj <= std::min(nb.y - 1, (j + 1) / kBrick); ++bj)
+            for (int bi = (i - 1) / kBrick; bi <= std::min(nb.x - 1, (i + 1) / kBrick); ++bi)
+              at(raw, std::max(bi, 0), std::max(bj, 0), std::max(bk, 0)) = 255;
+      }
+  for (int k = 0; k < nb.z; ++k)
+    for (int j = 0; j < nb.y; ++j)
+      for (int i = 0; i < nb.x; ++i) {
+        if (!at(raw, i, j, k)) continue;
+        for (int dk = -1; dk <= 1; ++dk)
+          for (int dj = -1; dj <= 1; ++dj)
+            for (int di = -1; di <= 1; ++di) {
+              const int a = i + di, b = j + dj, c = k + dk;
+              if (a >= 0 && b >= 0 && c >= 0 && a < nb.x && b < nb.y && c < nb.z) at(out, a, b, c) = 255;
+            }
+      }
+  return out;
+}
 
 // A colour texture + framebuffer of one size and format, reused across frames.
 struct Target {
@@ -95,20 +133,37 @@ const char* to_string(Method m) {
     case Method::slices: return "slices";
     case Method::raymarch: return "raymarch";
     case Method::siddon: return "siddon";
+    case Method::cpu_slices: return "slices-cpu";
   }
   return "?";
 }
 
+const char* to_string(TextureFormat f) {
+  switch (f) {
+    case TextureFormat::snorm16: return "snorm16";
+    case TextureFormat::half16: return "half16";
+    case TextureFormat::float32: return "float32";
+  }
+  return "?";
+}
+
+TextureFormat texture_format_from_string(const std::string& s) {
+  for (TextureFormat f : {TextureFormat::snorm16, TextureFormat::half16, TextureFormat::float32})
+    if (s == to_string(f)) return f;
+  throw std::invalid_argument("texture format must be snorm16, half16 or float32 (got '" + s + "')");
+}
+
 Method method_from_string(const std::string& s) {
-  for (Method m : {Method::seed, Method::slices, Method::raymarch, Method::siddon})
+  for (Method m : {Method::seed, Method::slices, Method::raymarch, Method::siddon, Method::cpu_slices})
     if (s == to_string(m)) return m;
-  throw std::invalid_argument("method must be one of seed, slices, raymarch, siddon (got '" + s + "')");
+  throw std::invalid_argument("method must be one of seed, slices, raymarch, siddon, slices-cpu (got '" + s + "')");
 }
 
 double default_step(Method m) {
   switch (m) {
     case Method::raymarch: return 0.5;   // see docs/PHYSICS.md: the accuracy study
-    case Method::slices: return 1.0;
+    case Method::slices:
+    case Method::cpu_slices: return 1.0;
     default: return 0.0;
   }
 }
@@ -116,7 +171,7 @@ double default_step(Method m) {
 struct Renderer::Impl {
   gl::EglContext ctx;
   GLuint vao = 0, lut = 0;
-  Program prog_raymarch, prog_slices, prog_seed;
+  std::map<int, Program> programs;        // by method and variant, linked on first use
   std::vector<float> readback_f;          // read-back staging, reused across frames
   std::vector<std::uint8_t> readback_rgba;
   std::optional<Attenuation> lut_for;
@@ -132,9 +187,6 @@ struct Renderer::Impl {
     if (max_1d < Attenuation::kLutSize)
       throw std::runtime_error("GL_MAX_TEXTURE_SIZE " + std::to_string(max_1d) + " is too small for the HU lookup table");
     glGenVertexArrays(1, &vao);
-    prog_raymarch.id = link(gl::shaders::kRaymarch);
-    prog_slices.id = link(gl::shaders::kSlices);
-    prog_seed.id = link(gl::shaders::kSeed);
     glGenTextures(1, &lut);
     glBindTexture(GL_TEXTURE_1D, lut);
     glTexStorage1D(GL_TEXTURE_1D, 1, GL_R32F, Attenuation::kLutSize);
@@ -145,14 +197,29 @@ struct Renderer::Impl {
   }
 
   ~Impl() {
-    for (auto& [id, v] : volumes) glDeleteTextures(1, &v.texture);
+    for (auto& [id, v] : volumes) {
+      glDeleteTextures(1, &v.texture);
+      glDeleteTextures(1, &v.occupancy);
+    }
     for (Target* t : {&float_target, &byte_target}) {
       glDeleteFramebuffers(1, &t->fbo);
       glDeleteTextures(1, &t->tex);
     }
     glDeleteTextures(1, &lut);
-    for (const Program* p : {&prog_raymarch, &prog_slices, &prog_seed}) glDeleteProgram(p->id);
+    for (auto& [key, p] : programs) glDeleteProgram(p.id);
     glDeleteVertexArrays(1, &vao);
+  }
+
+  Program& program(Method m, bool skip_empty, bool linear_mu) {
+    const int key = int(m) * 4 + skip_empty * 2 + linear_mu;
+    Program& p = programs[key];
+    if (!p.id) {
+      const std::string defines = std::string(skip_empty ? "#define SKIP_EMPTY\n" : "") +
+                                  (linear_mu ? "#define LINEAR_MU\n" : "");
+      p.id = link(m == Method::raymarch ? gl::shaders::kRaymarch
+                  : m == Method::slices ? gl::shaders::kSlices : gl::shaders::kSeed, defines);
+    }
+    return p;
   }
 
   void use_attenuation(const Attenuation& a) {
@@ -184,7 +251,8 @@ struct Renderer::Impl {
   }
 
   // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm.
-  void set_common(Program& prog, const GpuVolume& gv, const Projection& p) {
+  void set_common(Program& prog, const GpuVolume& gv, const Projection& p, const Attenuation& att,
+                  bool linear_mu) {
     const VolumeGrid& g = gv.host->grid;
     const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
     const double pu = p.detector.width_mm / p.detector.cols, pv = p.detector.height_mm / p.detector.rows;
@@ -203,17 +271,26 @@ struct Renderer::Impl {
     set3("u_mm0", mm0);
     set3("u_mm_u", mm_u);
     set3("u_mm_v", mm_v);
-    // snorm texel value h = HU / 32767 -> LUT coordinate of that HU's texel.
-    const double n = Attenuation::kLutSize;
-    const double per = (Attenuation::kLutHuHi - Attenuation::kLutHuLo) / (n - 1);
-    glUniform2f(prog["u_lut_map"], float(32767.0 / per / n),
-                float((-Attenuation::kLutHuLo / per + 0.5) / n));
+    if (linear_mu) {
+      // mu = mu_water (1 + HU/1000) with HU = 32767 h, clamped at 0 in the shader.
+      glUniform2f(prog["u_lut_map"], float(att.mu_water() * 32.767), float(att.mu_water()));
+    } else {
+      // snorm texel value h = HU / 32767 -> LUT coordinate of that HU's texel.
+      const double n = Attenuation::kLutSize;
+      const double per = (Attenuation::kLutHuHi - Attenuation::kLutHuLo) / (n - 1);
+      glUniform2f(prog["u_lut_map"], float(32767.0 / per / n),
+                  float((-Attenuation::kLutHuLo / per + 0.5) / n));
+    }
     glUniform1i(prog["u_volume"], 0);
     glUniform1i(prog["u_lut"], 1);
     glActiveTexture(GL_TEXTURE0);
     glBindTexture(GL_TEXTURE_3D, gv.texture);
     glActiveTexture(GL_TEXTURE1);
     glBindTexture(GL_TEXTURE_1D, lut);
+    glUniform1i(prog["u_occupancy"], 2);
+    glActiveTexture(GL_TEXTURE2);
+    glBindTexture(GL_TEXTURE_3D, gv.occupancy);
+    set3("u_occ_dims", glm::dvec3(gv.bricks * kBrick));
   }
 
   // The volume axis whose direction is closest to the beam (the stack axis).
@@ -232,7 +309,7 @@ std::string Renderer::gl_renderer() const { return impl_->ctx.renderer(); }
 std::string Renderer::gl_version() const { return impl_->ctx.version(); }
 std::string Renderer::egl_platform() const { return impl_->ctx.platform(); }
 
-int Renderer::add_volume(std::shared_ptr<const Volume> v) {
+int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
   if (!v || v->hu.size() != v->grid.voxel_count()) throw std::invalid_argument("volume data does not match its dims");
   v->grid.validate();
   const glm::ivec3 n = v->grid.dims;
@@ -243,10 +320,13 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v) {
   while (glGetError() != GL_NO_ERROR) {}
   GpuVolume gv;
   gv.host = v;
-  gv.bytes = v->gpu_bytes();
+  const bool snorm = format == TextureFormat::snorm16;
+  gv.bytes = v->grid.voxel_count() * (format == TextureFormat::float32 ? 4 : 2);
   glGenTextures(1, &gv.texture);
   glBindTexture(GL_TEXTURE_3D, gv.texture);
-  glTexStorage3D(GL_TEXTURE_3D, 1, GL_R16_SNORM, n.x, n.y, n.z);
+  glTexStorage3D(GL_TEXTURE_3D, 1,
+                 snorm ? GL_R16_SNORM : format == TextureFormat::half16 ? GL_R16F : GL_R32F, n.x,
+                 n.y, n.z);
   if (glGetError() != GL_NO_ERROR) {
     glDeleteTextures(1, &gv.texture);
     throw std::runtime_error(v->name + ": not enough GPU memory for " + std::to_string(gv.bytes >> 20) + " MiB");
@@ -260,17 +340,37 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v) {
   // -1024 so that interpolation next to it sees air, and no full host copy is made.
   const std::size_t slice = std::size_t(n.x) * n.y;
   const int slab = std::max(1, int((8u << 20) / (slice * 2)));
-  std::vector<std::int16_t> staging(slice * std::min(slab, n.z));
+  std::vector<std::int16_t> staging(snorm ? slice * std::min(slab, n.z) : 0);
+  std::vector<float> staging_f(snorm ? 0 : slice * std::min(slab, n.z));  // GL rounds to half
   for (int z = 0; z < n.z; z += slab) {
     const int nz = std::min(slab, n.z - z);
     const std::int16_t* src = v->hu.data() + slice * z;
-    for (std::size_t k = 0; k < slice * nz; ++k) staging[k] = std::max(src[k], kHuAirClamp);
-    glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
+    if (snorm) {
+      for (std::size_t k = 0; k < slice * nz; ++k) staging[k] = std::max(src[k], kHuAirClamp);
+      glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
+    } else {
+      for (std::size_t k = 0; k < slice * nz; ++k)
+        staging_f[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
+      glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_FLOAT, staging_f.data());
+    }
   }
+  gv.bricks = (n + kBrick - 1) / kBrick;
+  const auto occ = occupancy_grid(*v, gv.bricks);
+  glGenTextures(1, &gv.occupancy);
+  glBindTexture(GL_TEXTURE_3D, gv.occupancy);
+  glTexStorage3D(GL_TEXTURE_3D, 1, GL_R8, gv.bricks.x, gv.bricks.y, gv.bricks.z);
+  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, gv.bricks.x, gv.bricks.y, gv.bricks.z, GL_RED,
+                  GL_UNSIGNED_BYTE, occ.data());
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+  for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
+    glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_EDGE);
+  gv.bytes += occ.size();
   try {
     check_gl("volume upload");
   } catch (...) {
     glDeleteTextures(1, &gv.texture);
+    glDeleteTextures(1, &gv.occupancy);
     throw;
   }
   const int id = impl_->next_id++;
@@ -282,6 +382,7 @@ void Renderer::remove_volume(int id) {
   auto it = impl_->volumes.find(id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
   glDeleteTextures(1, &it->second.texture);
+  glDeleteTextures(1, &it->second.occupancy);
   impl_->volumes.erase(it);
 }
 
@@ -314,10 +415,25 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   }
 
   r.step = s.step > 0 ? s.step : default_step(s.method);
+  if (s.method == Method::cpu_slices) {
+    if (!std::isfinite(r.step) || r.step < 0.01 || r.step > 64.0)
+      throw std::invalid_argument("step must be between 0.01 and 64 voxels");
+    const auto stack = detail::slice_stack(g, p, r.step);
+    const auto t = Clock::now();
+    r.line_integral = detail::render_cpu_slices(*gv.host, p, s.attenuation, stack);
+    r.render_ms = ms_since(t);
+    r.step = stack.spacing;
+    r.slice_axis = stack.axis;
+    r.slice_count = stack.planes;
+    return r;
+  }
   if (s.method != Method::seed && (!std::isfinite(r.step) || r.step < 0.01 || r.step > 64.0))
     throw std::invalid_argument("step must be between 0.01 and 64 voxels");
   impl_->use_attenuation(s.attenuation);
   const bool seed = s.method == Method::seed;
+  const bool linear = s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
+  const bool skip = s.skip_empty && s.method == Method::raymarch;
+  Program& prog = impl_->program(s.method, skip, linear);
   Target& tgt = seed ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
                      : impl_->target(impl_->float_target, cols, rows, GL_R32F);
   glBindFramebuffer(GL_FRAMEBUFFER, tgt.fbo);
@@ -328,14 +444,16 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
 
   if (s.method == Method::raymarch) {
     glDisable(GL_BLEND);
-    impl_->set_common(impl_->prog_raymarch, gv, p);
-    glUniform1f(impl_->prog_raymarch["u_step"], float(r.step));
+    impl_->set_common(prog, gv, p, s.attenuation, linear);
+    glUniform1f(prog["u_step"], float(r.step));
+    // Groups of samples no longer than a brick, so a group's points stay within one brick of
+    // its midpoint (the grid is dilated by one brick).
+    glUniform1i(prog["u_group"], std::max(1, int(kBrick / r.step)));
     glDrawArrays(GL_TRIANGLES, 0, 3);
   } else {
     const int axis = Impl::stack_axis(g, p);
     const int na = g.dims[axis];
     const double src_a = g.lps_to_index(p.source)[axis];
-    Program* prog;
     double spacing;
     int planes;
     if (seed) {
@@ -346,24 +464,22 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       planes = na * sub;
       spacing = 1.0 / sub;
       r.step = spacing;
-      prog = &impl_->prog_seed;
     } else {
       planes = std::max(1, int(std::ceil(na / r.step - 1e-9)));
       spacing = double(na) / planes;
       r.step = spacing;
-      prog = &impl_->prog_slices;
     }
     // Back to front, as the paper draws: the first plane is the one farthest from the source.
     const bool far_is_high = src_a < 0.5 * (na - 1);
     const double first = far_is_high ? na - 0.5 - 0.5 * spacing : -0.5 + 0.5 * spacing;
-    impl_->set_common(*prog, gv, p);
-    glUniform1i((*prog)["u_axis"], axis);
-    glUniform1f((*prog)["u_first"], float(first));
-    glUniform1f((*prog)["u_spacing"], float(far_is_high ? -spacing : spacing));
+    impl_->set_common(prog, gv, p, s.attenuation, linear);
+    glUniform1i(prog["u_axis"], axis);
+    glUniform1f(prog["u_first"], float(first));
+    glUniform1f(prog["u_spacing"], float(far_is_high ? -spacing : spacing));
     glEnable(GL_BLEND);
     if (seed) {
-      glUniform1i((*prog)["u_planes"], planes);
-      glUniform1f((*prog)["u_dd_mm"], float(g.spacing[axis] * spacing));
+      glUniform1i(prog["u_planes"], planes);
+      glUniform1f(prog["u_dd_mm"], float(g.spacing[axis] * spacing));
       glClearColor(1, 1, 1, 1);
       glClear(GL_COLOR_BUFFER_BIT);
       glBlendFunc(GL_ONE, GL_SRC_ALPHA);

@@ -4,6 +4,8 @@
 
 namespace fluoro::gl::shaders {
 
+inline constexpr const char* kVersion = "#version 450 core\n";
+
 // A full-screen triangle; instance i of a slice pass is its plane (or plane pair).
 inline constexpr const char* kVertex = R"(#version 450 core
 flat out int v_instance;
@@ -14,11 +16,14 @@ void main() {
 }
 )";
 
-// Shared by every fragment shader: the pixel's ray and the volume's mu.
-inline constexpr const char* kCommon = R"(#version 450 core
-uniform sampler3D u_volume;   // R16_SNORM: HU / 32767, padding clamped to -1024
+// Shared by every fragment shader (after "#version" and the variant's #defines): the pixel's
+// ray and the volume's mu. LINEAR_MU: the water-linear model computed in the shader,
+// mu = max(0, x * h + y), the same function as its LUT without the dependent fetch.
+inline constexpr const char* kCommon = R"(
+uniform sampler3D u_volume;   // h = HU / 32767 (R16_SNORM, R16F or R32F), padding clamped to -1024
 uniform sampler1D u_lut;      // mu (mm^-1) over HU, see Attenuation::lut()
-uniform vec2 u_lut_map;       // snorm value -> LUT texture coordinate: x * value + y
+uniform vec2 u_lut_map;       // LUT: snorm value -> LUT texture coordinate (x * h + y)
+                              // LINEAR_MU: snorm value -> mu before the clamp at 0
 uniform vec3 u_dims;          // voxels per axis
 uniform vec3 u_src;           // source, index space
 uniform vec3 u_pix0, u_pix_u, u_pix_v;   // pixel (i, j) centre = pix0 + (i+.5) pix_u + (j+.5) pix_v
@@ -27,7 +32,11 @@ uniform vec3 u_mm0, u_mm_u, u_mm_v;
 
 float mu_at(vec3 x) {
   float h = texture(u_volume, (x + 0.5) / u_dims).r;
+#ifdef LINEAR_MU
+  return max(0.0, h * u_lut_map.x + u_lut_map.y);
+#else
   return texture(u_lut, h * u_lut_map.x + u_lut_map.y).r;
+#endif
 }
 vec3 pixel_index() { return u_pix0 + gl_FragCoord.x * u_pix_u + gl_FragCoord.y * u_pix_v; }
 float ray_length_mm() {
@@ -35,8 +44,17 @@ float ray_length_mm() {
 }
 )";
 
+// SKIP_EMPTY: samples are taken in groups of u_group; a group whose midpoint lies in a brick
+// that is empty with all its neighbours (u_occupancy, see Renderer) is skipped. Empty means
+// every voxel the group's trilinear samples can touch is <= -1000 HU, where mu is exactly 0, so
+// skipping changes nothing but the time: the samples stay on the same grid.
 inline constexpr const char* kRaymarch = R"(
 uniform float u_step;         // voxels (index space)
+#ifdef SKIP_EMPTY
+uniform sampler3D u_occupancy;   // R8, one texel per brick, dilated by one brick
+uniform vec3 u_occ_dims;         // bricks per axis * brick size
+uniform int u_group;             // samples per group (group length <= one brick)
+#endif
 layout(location = 0) out float o_p;
 void main() {
   vec3 dl = pixel_index() - u_src;
@@ -55,7 +73,16 @@ void main() {
   int n = max(1, int(ceil((t1 - t0) * length(dl) / u_step)));
   float dt = (t1 - t0) / float(n);
   float sum = 0.0;
+#ifdef SKIP_EMPTY
+  for (int g = 0; g < n; g += u_group) {
+    int e = min(n, g + u_group);
+    vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;
+    if (texture(u_occupancy, (mid + 0.5) / u_occ_dims).r == 0.0) continue;
+    for (int k = g; k < e; ++k) sum += mu_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+  }
+#else
   for (int k = 0; k < n; ++k) sum += mu_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+#endif
   o_p = sum * dt * ray_length_mm();   // midpoint rule
 }
 )";

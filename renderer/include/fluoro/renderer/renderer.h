@@ -22,9 +22,20 @@ enum class Method {
   slices,    // the slice stack made exact: obliquity-corrected mu*dl, float accumulation (GPU)
   raymarch,  // per-pixel ray/box clip and trilinear march at a fixed step (GPU)
   siddon,    // exact voxel-constant integrals, double precision (CPU, all cores)
+  cpu_slices,  // "slices-cpu": the slices integral computed natively on the CPU (all cores)
 };
 const char* to_string(Method m);
 Method method_from_string(const std::string& s);  // throws std::invalid_argument
+
+// How a volume's HU are held on the GPU. Every format stores h = HU / 32767 and filters it
+// trilinearly; they differ in bytes and precision (docs/BENCHMARKS.md measures both).
+enum class TextureFormat {
+  snorm16,   // exact for every int16 HU; 2 bytes per voxel (the default)
+  half16,    // half float: 11-bit mantissa (+-0.5 HU at 1000 HU); 2 bytes; faster on llvmpipe
+  float32,   // exact; 4 bytes per voxel (a baseline for the benchmark)
+};
+const char* to_string(TextureFormat f);
+TextureFormat texture_format_from_string(const std::string& s);  // throws std::invalid_argument
 
 struct RenderSettings {
   Method method = Method::raymarch;
@@ -33,6 +44,9 @@ struct RenderSettings {
   // spacing from the voxel anisotropy as the paper does.
   double step = 0.0;
   Attenuation attenuation = Attenuation::water_linear(0.0206);
+  // Optimisations (docs/BENCHMARKS.md measures each on and off; neither changes the result):
+  bool skip_empty = true;   // raymarch: skip groups of samples in air bricks (brick grid)
+  bool linear_mu = true;    // water-linear model: mu computed in the shader, no LUT fetch
 };
 double default_step(Method m);
 
@@ -56,10 +70,11 @@ class Renderer {
   std::string gl_version() const;
   std::string egl_platform() const;  // which EGL display was chosen
 
-  // Uploads the volume once (16 bits per voxel, padding clamped to air) and keeps it resident.
+  // Uploads the volume once (16 bits per voxel, padding clamped to air) and keeps it resident,
+  // with a brick grid (one byte per 8x8x8 voxels) marking where the volume is not air.
   // The host copy is shared, not duplicated (the CPU method reads it). Throws
   // std::runtime_error if the volume does not fit the GPU's texture limits or memory.
-  int add_volume(std::shared_ptr<const Volume> v);
+  int add_volume(std::shared_ptr<const Volume> v, TextureFormat format = TextureFormat::snorm16);
   void remove_volume(int id);
   std::size_t gpu_bytes(int id) const;
   std::vector<int> volume_ids() const;

@@ -1,0 +1,185 @@
+// The slice-stack integral of the `slices` GPU method, computed natively on the CPU: each ray
+// visits the planes of the stack in order, weighting mu at its crossing by the length of the
+// ray inside that plane's slab and inside the box. Planes through voxel centres need only a
+// bilinear lookup in one slice (4 loads), against 8 for a trilinear sample, and a ray's planes
+// lie in a thin sheet of the volume that stays in cache: the shear-warp idea without the warp.
+// Rays are spread over all cores by detector row.
+#include "cpu_slices.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "fluoro/renderer/reference.h"
+#include "parallel.h"
+
+namespace fluoro::detail {
+namespace {
+
+struct Strides {
+  std::ptrdiff_t a, b, c;  // element strides of the stack axis and the two in-plane axes
+};
+
+// mu of an interpolated HU value: the water law in arithmetic, other models through the
+// per-HU table with linear interpolation (piecewise linear between integer HU, like the LUT).
+struct Mu {
+  bool linear;
+  float w0, w1;            // mu = max(0, w0 + w1 * HU)
+  const MuTable* table;
+  float operator()(float hu) const {
+    if (linear) return std::max(0.0f, w0 + w1 * hu);
+    const float f = std::floor(hu);
+    const auto h0 = std::int16_t(std::clamp(f, -32768.0f, 32766.0f));
+    const float m0 = float((*table)(h0)), m1 = float((*table)(std::int16_t(h0 + 1)));
+    return m0 + (hu - f) * (m1 - m0);
+  }
+};
+
+// The hot loop: `count` whole slabs through voxel centres, the water law, bilinear in-plane.
+// (GCC 12 does not vectorise it: it has no 16-bit gathers; explicit 32-bit gathers are the
+// next step, see docs/BENCHMARKS.md.)
+float interior_water(const std::int16_t* base, Strides sd, int count, float xb, float xc,
+                     float dxb, float dxc, int nb, int nc, float w0, float w1) {
+  const float hb = float(nb - 1), hc = float(nc - 1);
+  float acc = 0.0f;
+  for (int k = 0; k < count; ++k) {
+    // Plain ternaries on values (not std::min/max on references): branch-free min/max.
+    float cb = xb + float(k) * dxb, cc = xc + float(k) * dxc;
+    cb = cb < 0.0f ? 0.0f : (cb > hb ? hb : cb);
+    cc = cc < 0.0f ? 0.0f : (cc > hc ? hc : cc);
+    int ib = int(cb), ic = int(cc);
+    ib = ib > nb - 2 ? nb - 2 : ib;
+    ic = ic > nc - 2 ? nc - 2 : ic;
+    const float fb = cb - float(ib), fc = cc - float(ic);
+    const std::int16_t* q = base + k * sd.a + ib * sd.b + ic * sd.c;
+    auto air = [](float v) { return v < -1024.0f ? -1024.0f : v; };
+    const float v00 = air(q[0]), v10 = air(q[sd.b]), v01 = air(q[sd.c]), v11 = air(q[sd.b + sd.c]);
+    const float c0 = v00 + fb * (v10 - v00), c1 = v01 + fb * (v11 - v01);
+    const float m = w0 + w1 * (c0 + fc * (c1 - c0));
+    acc += m > 0.0f ? m : 0.0f;
+  }
+  return acc;
+}
+
+}  // namespace
+
+SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
+  SliceStack s;
+  for (int a = 1; a < 3; ++a)
+    if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[s.axis], p.d))) s.axis = a;
+  s.planes = std::max(1, int(std::ceil(g.dims[s.axis] / step - 1e-9)));
+  s.spacing = double(g.dims[s.axis]) / s.planes;
+  return s;
+}
+
+Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
+                        const SliceStack& st) {
+  const VolumeGrid& g = v.grid;
+  const int A = st.axis, B = (A + 1) % 3, C = (A + 2) % 3;
+  const glm::ivec3 n = g.dims;
+  const std::ptrdiff_t stride[3] = {1, n.x, std::ptrdiff_t(n.x) * n.y};
+  const Strides sd{stride[A], stride[B], stride[C]};
+  const MuTable table(att);
+  const Mu mu{att.model() == Attenuation::Model::water_linear, float(att.mu_water()),
+              float(att.mu_water() / 1000.0), &table};
+  const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
+  const glm::dvec3 s = g.lps_to_index(p.source);
+  const double h = st.spacing;
+  const bool on_centres = std::abs(h - 1.0) < 1e-12;   // planes through voxel centres
+  const std::int16_t* hu = v.hu.data();
+  const int nb = n[B], nc = n[C], na = n[A];
+
+  // HU of the volume at plane position xa (index coordinate along A) and in-plane (xb, xc),
+  // clamped to the voxel-centre range like GL_CLAMP_TO_EDGE; padding reads as -1024.
+  auto sample = [&](double xa, double xb, double xc) -> float {
+    auto split = [](double x, int len, int& i0, float& f) {
+      const double c = std::clamp(x, 0.0, double(len - 1));
+      i0 = std::min(int(c), std::max(len - 2, 0));
+      f = float(c - i0);
+    };
+    int ib, ic;
+    float fb, fc;
+    split(xb, nb, ib, fb);
+    split(xc, nc, ic, fc);
+    const std::ptrdiff_t db = nb > 1 ? sd.b : 0, dc = nc > 1 ? sd.c : 0;
+    auto plane = [&](int ia) {
+      const std::int16_t* q = hu + ia * sd.a + ib * sd.b + ic * sd.c;
+      auto at = [&](std::ptrdiff_t o) { return float(std::max(q[o], kHuAirClamp)); };
+      const float c0 = at(0) + fb * (at(db) - at(0));
+      const float c1 = at(dc) + fb * (at(dc + db) - at(dc));
+      return c0 + fc * (c1 - c0);
+    };
+    if (on_centres) return plane(int(std::lround(std::clamp(xa, 0.0, double(na - 1)))));
+    int ia;
+    float fa;
+    split(xa, na, ia, fa);
+    const float h0 = plane(ia);
+    return na > 1 ? h0 + fa * (plane(ia + 1) - h0) : h0;
+  };
+
+  Image img(p.detector.cols, p.detector.rows);
+  parallel_for(img.rows, [&](int j) {
+    for (int i = 0; i < img.cols; ++i) {
+      const glm::dvec3 pix_mm = p.pixel_centre(i, j);
+      const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;   // source -> pixel, index space
+      if (std::abs(dl[A]) < 1e-12) continue;
+      double t0 = 0.0, t1 = 1.0;
+      bool miss = false;
+      for (int a = 0; a < 3 && !miss; ++a) {
+        const double lo = -0.5, hi = n[a] - 0.5;
+        if (dl[a] == 0.0) {
+          miss = s[a] < lo || s[a] > hi;
+        } else {
+          double ta = (lo - s[a]) / dl[a], tb = (hi - s[a]) / dl[a];
+          if (ta > tb) std::swap(ta, tb);
+          t0 = std::max(t0, ta);
+          t1 = std::min(t1, tb);
+        }
+      }
+      if (miss || t1 <= t0) continue;
+      // Plane k sits at xa = -0.5 + (k + 0.5) h; its slab spans h along A, i.e. dt = h/|dl_A|.
+      const double xa0 = s[A] + t0 * dl[A], xa1 = s[A] + t1 * dl[A];
+      const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h - 0.5)));
+      const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h - 0.5)));
+      const double dtc = h / dl[A];                 // t from one plane to the next
+      const double half_dt = 0.5 * std::abs(dtc);
+      auto plane_t = [&](int k) { return (-0.5 + (k + 0.5) * h - s[A]) / dl[A]; };
+      auto full = [&](int k) {   // the plane's whole slab lies inside [t0, t1]
+        const double tc = plane_t(k);
+        return tc - half_dt >= t0 && tc + half_dt <= t1;
+      };
+      double sum = 0.0;
+      // Partial slabs at the ends (entry and exit faces, a source inside the box): exact
+      // overlap weights, general sampling.
+      auto edge = [&](int k) {
+        const double tc = plane_t(k);
+        const double w = std::min(t1, tc + half_dt) - std::max(t0, tc - half_dt);
+        if (w <= 0.0) return;
+        const double t = std::clamp(tc, t0, t1);
+        sum += w * mu(sample(s[A] + t * dl[A], s[B] + t * dl[B], s[C] + t * dl[C]));
+      };
+      int a = k_lo, b = k_hi;
+      while (a <= b && !full(a)) edge(a++);
+      while (b >= a && !full(b)) edge(b--);
+      if (a <= b) {
+        // Interior planes: whole slabs, positions linear in k. Single precision from here:
+        // the in-plane coordinates stay below 2^13 voxels, far inside float's exact range.
+        const double ta = plane_t(a);
+        float xb = float(s[B] + ta * dl[B]), xc = float(s[C] + ta * dl[C]);
+        const float dxb = float(dtc * dl[B]), dxc = float(dtc * dl[C]);
+        float acc = 0.0f;
+        if (on_centres && mu.linear && nb > 1 && nc > 1) {
+          acc = interior_water(hu + std::ptrdiff_t(a) * sd.a, sd, b - a + 1, xb, xc, dxb, dxc,
+                               nb, nc, mu.w0, mu.w1);
+        } else {
+          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc)
+            acc += mu(sample(-0.5 + (k + 0.5) * h, xb, xc));
+        }
+        sum += double(acc) * 2.0 * half_dt;
+      }
+      img.at(i, j) = sum * glm::length(pix_mm - p.source);
+    }
+  });
+  return img;
+}
+
+}  // namespace fluoro::detail
