@@ -28,7 +28,8 @@ add_compile_options(-Wall -Wextra)
 
 # One target per top-level folder.
 add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
-add_subdirectory(cli)        # fluoro: the command line (render, info, phantom)
+add_subdirectory(bench)      # fluoro_bench: the speed-against-error benchmark (fluoro bench)
+add_subdirectory(cli)        # fluoro: the command line (render, info, phantom, bench)
 
 if(FLUORO_BUILD_TESTS)
   enable_testing()

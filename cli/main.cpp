@@ -3,6 +3,7 @@
 // phantom to a file. Errors go to stderr with exit code 1 (2 for usage errors).
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -12,6 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fluoro/bench/bench.h"
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image_io.h"
@@ -34,6 +36,7 @@ Usage:
   fluoro render (--volume PATH | --phantom) [options]   render one frame or a sweep
   fluoro info VOLUME [--series UID]                     dimensions, spacing, HU range, GPU bytes
   fluoro phantom --out FILE [--dims NxNxN] [--spacing X,Y,Z] [--implant] [--labels FILE]
+  fluoro bench [--quick] [options]                      speed against error, with the peer
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
 C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
@@ -73,9 +76,33 @@ Output:
   --bits 8|16             display bit depth (default 8)
   --radiograph            display attenuating structures white (default: fluoroscopy, dark)
   --window LO,HI          display window on the line integral (default: automatic)
+Bench (docs/BENCHMARKS.md):
+  --quick                 a small sweep (< 2 min) whose numbers are checked for sanity
+  --volumes LIST          phantom-NxNxN, head, chest, abdomen or paths (default: the paper's
+                          sizes as phantoms, head, chest)
+  --detectors LIST        N or COLSxROWS (default 256,512,1280x960)
+  --methods LIST          rows to run (default all; see the table)
+  --repeats N             timed frames after one warm-up (default 5)
+  --pose A,B              primary, secondary angle (default 0,0)
+  --json F --csv F --plot F.png --update-doc docs/BENCHMARKS.md   outputs
+  --data-dir DIR          the folder holding ct/ (default $FLUORO_DATA_DIR or ../shared/data)
 )";
 
-const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help"};
+const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help", "--quick"};
+
+std::vector<std::string> split_list(const std::string& s) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char c : s + ",") {
+    if (c == ',') {
+      if (!cur.empty()) out.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  return out;
+}
 
 std::string json_path(const std::string& out) {
   const auto dot = out.find_last_of('.');
@@ -264,6 +291,28 @@ int cmd_info(const Options& o) {
   return 0;
 }
 
+int cmd_bench(const Options& o) {
+  o.allow_only({"--quick", "--volumes", "--detectors", "--methods", "--repeats", "--pose", "--json",
+                "--csv", "--plot", "--update-doc", "--data-dir"});
+  std::string data = "../shared/data";
+  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) data = d;
+  data = o.str("--data-dir").value_or(data);
+  bench::Config c = o.has("--quick") ? bench::quick_config(data) : bench::full_config(data);
+  if (auto v = o.str("--volumes")) c.volumes = split_list(*v);
+  if (auto v = o.str("--detectors")) c.detectors = split_list(*v);
+  if (auto v = o.str("--methods")) c.methods = split_list(*v);
+  if (auto r = o.integer("--repeats")) {
+    if (*r < 1 || *r > 1000) throw UsageError("--repeats must be in 1..1000");
+    c.repeats = *r;
+  }
+  if (auto p = o.pair("--pose")) c.primary_deg = p->x, c.secondary_deg = p->y;
+  c.json = o.str("--json").value_or("");
+  c.csv = o.str("--csv").value_or("");
+  c.plot = o.str("--plot").value_or("");
+  c.update_doc = o.str("--update-doc").value_or("");
+  return bench::run(c);
+}
+
 int cmd_phantom(const Options& o) {
   o.allow_only({"--out", "--dims", "--spacing", "--implant", "--labels"});
   const auto out = o.str("--out");
@@ -304,7 +353,8 @@ int main(int argc, char** argv) {
     if (cmd == "render") return cmd_render(o);
     if (cmd == "info") return cmd_info(o);
     if (cmd == "phantom") return cmd_phantom(o);
-    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom; see --help)\n", cmd.c_str());
+    if (cmd == "bench") return cmd_bench(o);
+    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom, bench; see --help)\n", cmd.c_str());
     return 2;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "fluoro %s: %s\n", cmd.c_str(), e.what());

@@ -13,7 +13,7 @@ pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
 )
 if [ "${1:-}" = "--test" ]; then
-  pkgs+=(plastimatch)                           # the peer used as an oracle in the tests
+  pkgs+=(plastimatch gnuplot-nox)               # the peer (oracle and benchmark) and the plot
 fi
 
 missing=()

@@ -31,3 +31,15 @@ cli_error(no_egl "no headless OpenGL 4.5 context could be created; tried:.*defau
           ${F} render --phantom --dims 8x8x8 --out no_egl.png)
 set_tests_properties(cli.no_egl cli.no_egl.message PROPERTIES
                      ENVIRONMENT "__EGL_VENDOR_LIBRARY_FILENAMES=/nonexistent/egl_vendor.json")
+
+# The benchmark still runs and its numbers are sane (errors within bounds, every row filled,
+# the plot drawn). Speed is reported, never asserted.
+if(DEFINED ENV{FLUORO_DATA_DIR})
+  set(FLUORO_DATA "$ENV{FLUORO_DATA_DIR}")
+else()
+  set(FLUORO_DATA "${PROJECT_SOURCE_DIR}/../shared/data")
+endif()
+add_test(NAME bench.quick
+         COMMAND ${F} bench --quick --json bench_quick.json --csv bench_quick.csv --plot bench_quick.png
+                 --data-dir ${FLUORO_DATA})
+set_tests_properties(bench.quick PROPERTIES TIMEOUT 300)

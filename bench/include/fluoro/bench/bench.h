@@ -1,0 +1,35 @@
+// The speed-against-error benchmark (`fluoro bench`): every method and quality setting, on the
+// same volumes and detectors, timed the same way and judged against one common truth (the
+// double-precision trilinear integral), with plastimatch as a peer in the same run.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace fluoro::bench {
+
+struct Config {
+  // Volume specs: "phantom-NxNxN" (or "phantom-N"), "head", "chest", "abdomen" (the scans in
+  // <data_dir>/ct), or a path to a volume file or DICOM folder.
+  std::vector<std::string> volumes;
+  std::vector<std::string> detectors;   // "N" (square) or "COLSxROWS"
+  std::vector<std::string> methods;     // row names to keep (see rows()); empty: all
+  int repeats = 5;                      // timed frames after one warm-up frame
+  double primary_deg = 0, secondary_deg = 0;
+  std::string data_dir;                 // holds ct/
+  std::string json, csv, plot, update_doc;   // outputs; empty: not written
+  bool quick = false;                   // sanity bounds are checked (exit code 1 when broken)
+};
+
+// The quick configuration CI runs: a small phantom and the head CT at 128x128.
+Config quick_config(const std::string& data_dir);
+// The configuration behind docs/BENCHMARKS.md.
+Config full_config(const std::string& data_dir);
+
+// The names of the rows (method + quality setting) the benchmark knows.
+std::vector<std::string> rows();
+
+// Runs the sweep, prints the table, writes the outputs. Returns a process exit code.
+int run(const Config& c);
+
+}  // namespace fluoro::bench
