@@ -64,6 +64,8 @@ Method:
   --method M              seed | slices | raymarch | siddon | slices-cpu (default raymarch), or the CPU
                           references trilinear-ref | analytic (analytic: phantom only)
   --step VOXELS           sample spacing in voxels for raymarch / slices (default 0.5 / 1)
+  --rays-per-voxel R      cast at most R rays per voxel across the beam and resample to the
+                          detector (default: one ray per pixel)
 Attenuation (mu from HU):
   --mu-water PER_MM       mu = mu_water (1 + HU/1000), clamped at 0 (default 0.0206)
   --kev KEV               mu_water from xraylib at this effective energy
@@ -167,7 +169,7 @@ int cmd_render(const Options& o) {
   o.allow_only({"--volume", "--series", "--phantom", "--dims", "--spacing", "--implant",
                 "--primary-angle", "--secondary-angle", "--sid", "--sod", "--isocenter", "--table",
                 "--detector-size", "--detector-pixels", "--sweep", "--method", "--step",
-                "--mu-water", "--kev", "--tissue-model", "--quantity", "--out", "--bits",
+                "--mu-water", "--kev", "--tissue-model", "--quantity", "--out", "--bits", "--rays-per-voxel",
                 "--radiograph", "--window"});
   if (o.has("--volume") == o.has("--phantom")) throw UsageError("give exactly one of --volume PATH or --phantom");
   const auto out = o.str("--out");
@@ -194,6 +196,7 @@ int cmd_render(const Options& o) {
   RenderSettings settings;
   if (!cpu_ref) settings.method = method_from_string(method_name);
   settings.step = o.number("--step").value_or(0.0);
+  settings.rays_per_voxel = o.number("--rays-per-voxel").value_or(0.0);
   settings.attenuation = attenuation_from(o);
   const Quantity quantity = quantity_from_string(o.str("--quantity").value_or("display"));
   DisplayOptions display;

@@ -306,3 +306,30 @@ TEST(Optimisations, DoNotChangeTheResult) {
 
 }  // namespace
 }  // namespace fluoro
+
+namespace fluoro {
+namespace {
+
+TEST(Renderer, UnchangedFramesReuseTheStaticAnatomy) {
+  auto v = test::random_volume({32, 32, 32}, {2, 2, 2}, -500, 800, 12);
+  const int id = test::renderer().add_volume(v);
+  const Projection p = test::projection(10, 5, 32, v->grid.box_centre_lps(), 1100, 750, 120);
+  RenderSettings s;
+  const RenderResult a = test::renderer().render(id, p, s);
+  const RenderResult b = test::renderer().render(id, p, s);
+  EXPECT_FALSE(a.reused);
+  EXPECT_TRUE(b.reused);
+  EXPECT_EQ(b.render_ms, 0.0);
+  EXPECT_EQ(a.line_integral.px, b.line_integral.px);
+  // Any change renders afresh: the pose, a setting, or reuse switched off.
+  const RenderResult c = test::renderer().render(id, test::projection(11, 5, 32, v->grid.box_centre_lps(), 1100, 750, 120), s);
+  EXPECT_FALSE(c.reused);
+  s.step = 0.25;
+  EXPECT_FALSE(test::renderer().render(id, p, s).reused);
+  s.reuse_unchanged = false;
+  EXPECT_FALSE(test::renderer().render(id, p, s).reused);
+  test::renderer().remove_volume(id);
+}
+
+}  // namespace
+}  // namespace fluoro

@@ -36,6 +36,7 @@ struct RowSpec {
   bool skip_empty = true, linear_mu = true;
   TextureFormat format = TextureFormat::snorm16;
   bool peer = false;
+  double rays_per_voxel = 0;
 };
 
 const std::vector<RowSpec>& specs() {
@@ -50,6 +51,8 @@ const std::vector<RowSpec>& specs() {
       {"raymarch-1-lut", "step 1, LUT fetch", Method::raymarch, 1, true, false},
       {"raymarch-1-half16", "step 1, half-float texture", Method::raymarch, 1, true, true, TextureFormat::half16},
       {"raymarch-1-float32", "step 1, float32 texture", Method::raymarch, 1, true, true, TextureFormat::float32},
+      {"raymarch-1-rpv1", "step 1, 1 ray per voxel, resampled", Method::raymarch, 1, true, true, TextureFormat::snorm16, false, 1.0},
+      {"slices-cpu-rpv1", "step 1, native CPU, 1 ray per voxel", Method::cpu_slices, 1, true, true, TextureFormat::snorm16, false, 1.0},
       {"siddon", "CPU double, exact voxels", Method::siddon},
       {"plastimatch", "peer: -i exact, CPU", Method::siddon, 0, true, true, TextureFormat::snorm16, true},
   };
@@ -299,6 +302,8 @@ int run(const Config& c) {
           rs.attenuation = kAtt;
           rs.skip_empty = s.skip_empty;
           rs.linear_mu = s.linear_mu;
+          rs.rays_per_voxel = s.rays_per_voxel;
+          rs.reuse_unchanged = false;   // every frame is a fresh render
           const int reps = s.method == Method::siddon ? std::max(1, c.repeats / 2) : c.repeats;
           RenderResult res = renderer.render(id, proj, rs);  // warm-up
           for (int k = 0; k < reps; ++k) {
@@ -310,9 +315,10 @@ int run(const Config& c) {
             r.gpu_mb = renderer.gpu_bytes(id) / 1048576.0;
             r.upload_ms = upload_ms;
           }
-          if (s.method == Method::raymarch) samples = w.path / res.step;
+          const double ray_share = double(res.ray_cols) * res.ray_rows / (double(det.cols) * det.rows);
+          if (s.method == Method::raymarch) samples = ray_share * w.path / res.step;
           else if (s.method == Method::siddon) samples = w.crossings;
-          else samples = w.axis[res.slice_axis] / res.step;
+          else samples = ray_share * w.axis[res.slice_axis] / res.step;
         }
         r.ms_median = median(ms);
         r.ms_min = *std::min_element(ms.begin(), ms.end());

@@ -9,6 +9,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <immintrin.h>
+
 #include "fluoro/renderer/reference.h"
 #include "parallel.h"
 
@@ -35,13 +37,12 @@ struct Mu {
 };
 
 // The hot loop: `count` whole slabs through voxel centres, the water law, bilinear in-plane.
-// (GCC 12 does not vectorise it: it has no 16-bit gathers; explicit 32-bit gathers are the
-// next step, see docs/BENCHMARKS.md.)
-float interior_water(const std::int16_t* base, Strides sd, int count, float xb, float xc,
-                     float dxb, float dxc, int nb, int nc, float w0, float w1) {
+// `first` is plane 0 of the count; portable version.
+float interior_water_scalar(const std::int16_t* base, Strides sd, int first, int count, float xb,
+                            float xc, float dxb, float dxc, int nb, int nc, float w0, float w1) {
   const float hb = float(nb - 1), hc = float(nc - 1);
   float acc = 0.0f;
-  for (int k = 0; k < count; ++k) {
+  for (int k = first; k < first + count; ++k) {
     // Plain ternaries on values (not std::min/max on references): branch-free min/max.
     float cb = xb + float(k) * dxb, cc = xc + float(k) * dxc;
     cb = cb < 0.0f ? 0.0f : (cb > hb ? hb : cb);
@@ -58,6 +59,80 @@ float interior_water(const std::int16_t* base, Strides sd, int count, float xb, 
     acc += m > 0.0f ? m : 0.0f;
   }
   return acc;
+}
+
+// The same, 8 planes per step with AVX2 gathers (GCC 12 does not vectorise the loop above:
+// x86 has no 16-bit gather). A 32-bit gather at an int16 address loads the voxel and the next
+// one along x; when an in-plane axis is x (stride 1) that next voxel is the bilinear
+// neighbour, so two gathers fetch all four corners. The upper half may read one voxel past the
+// last: blocks that could reach the volume's end fall back to the scalar loop.
+__attribute__((target("avx2,fma"))) inline __m256 lo16(__m256i g) {
+  return _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(g, 16), 16));
+}
+__attribute__((target("avx2,fma"))) inline __m256 hi16(__m256i g) {
+  return _mm256_cvtepi32_ps(_mm256_srai_epi32(g, 16));
+}
+
+__attribute__((target("avx2,fma")))
+float interior_water_avx2(const std::int16_t* base, const std::int16_t* last, Strides sd, int count,
+                          float xb, float xc, float dxb, float dxc, int nb, int nc, float w0, float w1) {
+  const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256 hb = _mm256_set1_ps(float(nb - 1)), hc = _mm256_set1_ps(float(nc - 1));
+  const __m256i mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
+  const __m256i sa = _mm256_set1_epi32(int(sd.a)), sb = _mm256_set1_epi32(int(sd.b)),
+                sc = _mm256_set1_epi32(int(sd.c));
+  const __m256 air = _mm256_set1_ps(-1024.0f), zero = _mm256_setzero_ps();
+  const __m256 vw0 = _mm256_set1_ps(w0), vw1 = _mm256_set1_ps(w1);
+  const int* b32 = reinterpret_cast<const int*>(base);
+  const bool b_is_x = sd.b == 1, c_is_x = sd.c == 1;
+  __m256 acc = zero;
+  float tail = 0.0f;
+  int k = 0;
+  for (; k + 8 <= count; k += 8) {
+    const __m256 kf = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
+    __m256 cb = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxb), _mm256_set1_ps(xb));
+    __m256 cc = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxc), _mm256_set1_ps(xc));
+    cb = _mm256_min_ps(_mm256_max_ps(cb, zero), hb);
+    cc = _mm256_min_ps(_mm256_max_ps(cc, zero), hc);
+    const __m256i ib = _mm256_min_epi32(_mm256_cvttps_epi32(cb), mb);
+    const __m256i ic = _mm256_min_epi32(_mm256_cvttps_epi32(cc), mc);
+    const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
+    const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
+    const __m256i kk = _mm256_add_epi32(_mm256_set1_epi32(k), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(kk, sa),
+                                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
+    // The farthest voxel this block can touch is plane k+7's far corner, plus one for the
+    // gather's upper half.
+    const std::int16_t* reach = base + (std::ptrdiff_t(k + 7) * sd.a + std::ptrdiff_t(nb - 1) * sd.b +
+                                        std::ptrdiff_t(nc - 1) * sd.c) + 1;
+    if (reach > last) break;
+    __m256 v00, v10, v01, v11;
+    if (b_is_x || c_is_x) {
+      const __m256i other = b_is_x ? sc : sb;
+      const __m256i g0 = _mm256_i32gather_epi32(b32, off, 2);
+      const __m256i g1 = _mm256_i32gather_epi32(b32, _mm256_add_epi32(off, other), 2);
+      if (b_is_x) {  // g0 = (v00, v10), g1 = (v01, v11)
+        v00 = lo16(g0), v10 = hi16(g0), v01 = lo16(g1), v11 = hi16(g1);
+      } else {       // c is x: g0 = (v00, v01), g1 = (v10, v11)
+        v00 = lo16(g0), v01 = hi16(g0), v10 = lo16(g1), v11 = hi16(g1);
+      }
+    } else {
+      v00 = lo16(_mm256_i32gather_epi32(b32, off, 2));
+      v10 = lo16(_mm256_i32gather_epi32(b32, _mm256_add_epi32(off, sb), 2));
+      v01 = lo16(_mm256_i32gather_epi32(b32, _mm256_add_epi32(off, sc), 2));
+      v11 = lo16(_mm256_i32gather_epi32(b32, _mm256_add_epi32(off, _mm256_add_epi32(sb, sc)), 2));
+    }
+    v00 = _mm256_max_ps(v00, air), v10 = _mm256_max_ps(v10, air);
+    v01 = _mm256_max_ps(v01, air), v11 = _mm256_max_ps(v11, air);
+    const __m256 c0 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v10, v00), v00);
+    const __m256 c1 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v11, v01), v01);
+    const __m256 h = _mm256_fmadd_ps(fc, _mm256_sub_ps(c1, c0), c0);
+    acc = _mm256_add_ps(acc, _mm256_max_ps(_mm256_fmadd_ps(vw1, h, vw0), zero));
+  }
+  if (k < count) tail = interior_water_scalar(base, sd, k, count - k, xb, xc, dxb, dxc, nb, nc, w0, w1);
+  alignas(32) float v[8];
+  _mm256_store_ps(v, acc);
+  return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])) + tail;
 }
 
 }  // namespace
@@ -87,6 +162,10 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   const bool on_centres = std::abs(h - 1.0) < 1e-12;   // planes through voxel centres
   const std::int16_t* hu = v.hu.data();
   const int nb = n[B], nc = n[C], na = n[A];
+  const std::int16_t* last = hu + v.hu.size() - 1;
+  // 32-bit gather offsets: volumes under 2^31 voxels (2048 x 1024 x 1024) on AVX2 machines.
+  static const bool cpu_has_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  const bool use_avx2 = cpu_has_avx2 && v.hu.size() < (std::size_t(1) << 31);
 
   // HU of the volume at plane position xa (index coordinate along A) and in-plane (xb, xc),
   // clamped to the voxel-centre range like GL_CLAMP_TO_EDGE; padding reads as -1024.
@@ -168,8 +247,9 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
         const float dxb = float(dtc * dl[B]), dxc = float(dtc * dl[C]);
         float acc = 0.0f;
         if (on_centres && mu.linear && nb > 1 && nc > 1) {
-          acc = interior_water(hu + std::ptrdiff_t(a) * sd.a, sd, b - a + 1, xb, xc, dxb, dxc,
-                               nb, nc, mu.w0, mu.w1);
+          const std::int16_t* plane_a = hu + std::ptrdiff_t(a) * sd.a;
+          acc = use_avx2 ? interior_water_avx2(plane_a, last, sd, b - a + 1, xb, xc, dxb, dxc, nb, nc, mu.w0, mu.w1)
+                         : interior_water_scalar(plane_a, sd, 0, b - a + 1, xb, xc, dxb, dxc, nb, nc, mu.w0, mu.w1);
         } else {
           for (int k = a; k <= b; ++k, xb += dxb, xc += dxc)
             acc += mu(sample(-0.5 + (k + 0.5) * h, xb, xc));

@@ -179,6 +179,13 @@ struct Renderer::Impl {
   int next_id = 1;
   Target float_target, byte_target;
   GLint max_3d = 0;
+  struct Last {
+    int volume = 0;
+    Projection projection;
+    RenderSettings settings;
+    RenderResult result;
+  };
+  std::optional<Last> last;   // the previous frame, for RenderSettings::reuse_unchanged
 
   Impl() {
     glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max_3d);
@@ -384,6 +391,7 @@ void Renderer::remove_volume(int id) {
   glDeleteTextures(1, &it->second.texture);
   glDeleteTextures(1, &it->second.occupancy);
   impl_->volumes.erase(it);
+  if (impl_->last && impl_->last->volume == id) impl_->last.reset();
 }
 
 std::size_t Renderer::gpu_bytes(int id) const {
@@ -398,7 +406,71 @@ std::vector<int> Renderer::volume_ids() const {
   return ids;
 }
 
+namespace {
+
+// Bilinear resampling of a coarse image onto a finer pixel grid covering the same detector.
+Image upsample(const Image& c, int cols, int rows) {
+  Image out(cols, rows);
+  for (int j = 0; j < rows; ++j) {
+    const double y = std::clamp((j + 0.5) * c.rows / rows - 0.5, 0.0, double(c.rows - 1));
+    const int y0 = std::min(int(y), std::max(c.rows - 2, 0)), y1 = std::min(y0 + 1, c.rows - 1);
+    const double fy = y - y0;
+    for (int i = 0; i < cols; ++i) {
+      const double x = std::clamp((i + 0.5) * c.cols / cols - 0.5, 0.0, double(c.cols - 1));
+      const int x0 = std::min(int(x), std::max(c.cols - 2, 0)), x1 = std::min(x0 + 1, c.cols - 1);
+      const double fx = x - x0;
+      const double a = c.at(x0, y0) + fx * (c.at(x1, y0) - c.at(x0, y0));
+      const double b = c.at(x0, y1) + fx * (c.at(x1, y1) - c.at(x0, y1));
+      out.at(i, j) = a + fy * (b - a);
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
 RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSettings& s) {
+  if (s.reuse_unchanged) {
+    auto& last = impl_->last;
+    if (last && last->volume == volume_id && last->projection == p && last->settings == s &&
+        impl_->volumes.count(volume_id)) {
+      RenderResult r = last->result;
+      r.reused = true;
+      r.render_ms = r.readback_ms = 0.0;
+      return r;
+    }
+    RenderSettings fresh = s;
+    fresh.reuse_unchanged = false;
+    RenderResult r = render(volume_id, p, fresh);
+    last = Impl::Last{volume_id, p, s, r};
+    return r;
+  }
+  if (s.rays_per_voxel > 0.0) {
+    if (!std::isfinite(s.rays_per_voxel) || s.rays_per_voxel > 16.0)
+      throw std::invalid_argument("rays-per-voxel must be in (0, 16]");
+    auto it = impl_->volumes.find(volume_id);
+    if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
+    const VolumeGrid& g = it->second.host->grid;
+    const double voxel = std::min({g.spacing.x, g.spacing.y, g.spacing.z});
+    // Pixel pitch at the isocentre: detector pitch / magnification (SID / SOD).
+    const double sod = glm::dot(g.box_centre_lps() - p.source, p.d);
+    const double scale = sod > 0 ? sod / p.sid_mm : 1.0;
+    const double want = voxel / s.rays_per_voxel;
+    const int cols = p.detector.cols, rows = p.detector.rows;
+    const int rc = std::clamp(int(std::ceil(p.detector.width_mm * scale / want)), 1, cols);
+    const int rr = std::clamp(int(std::ceil(p.detector.height_mm * scale / want)), 1, rows);
+    RenderSettings inner = s;
+    inner.rays_per_voxel = 0.0;
+    if (rc == cols && rr == rows) return render(volume_id, p, inner);
+    Projection coarse = p;
+    coarse.detector.cols = rc;
+    coarse.detector.rows = rr;
+    RenderResult r = render(volume_id, coarse, inner);
+    const auto t = Clock::now();
+    r.line_integral = upsample(r.line_integral, cols, rows);
+    r.render_ms += ms_since(t);
+    return r;
+  }
   auto it = impl_->volumes.find(volume_id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
   const GpuVolume& gv = it->second;
@@ -406,6 +478,8 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   validate(p.detector);
   RenderResult r;
   const int cols = p.detector.cols, rows = p.detector.rows;
+  r.ray_cols = cols;
+  r.ray_rows = rows;
 
   if (s.method == Method::siddon) {
     const auto t = Clock::now();

@@ -28,6 +28,7 @@ struct Detector {
   double height_mm = 300.0;
   int cols = 512;
   int rows = 512;
+  bool operator==(const Detector&) const = default;
 };
 
 // Throws std::invalid_argument naming the field (primary-angle, sid, ...) and the reason.
@@ -48,6 +49,7 @@ struct Projection {
   // the top of the image).
   std::array<double, 12> matrix() const;
   glm::dvec2 project(glm::dvec3 lps) const;
+  bool operator==(const Projection&) const = default;
 };
 
 }  // namespace fluoro

@@ -47,6 +47,16 @@ struct RenderSettings {
   // Optimisations (docs/BENCHMARKS.md measures each on and off; neither changes the result):
   bool skip_empty = true;   // raymarch: skip groups of samples in air bricks (brick grid)
   bool linear_mu = true;    // water-linear model: mu computed in the shader, no LUT fetch
+  // Rays per voxel across the beam (0: one ray per detector pixel). Where the detector's pixels,
+  // projected to the isocentre, are finer than this calls for, the frame is rendered with fewer
+  // rays and resampled bilinearly to the detector: the image then holds no more detail than the
+  // volume does. An approximation with its own error, which the benchmark reports.
+  double rays_per_voxel = 0.0;
+  // When volume, projection and settings equal the previous frame's, return that frame's line
+  // integrals instead of rendering the static anatomy again (RenderResult::reused). Off for
+  // measuring fresh renders.
+  bool reuse_unchanged = true;
+  bool operator==(const RenderSettings&) const = default;
 };
 double default_step(Method m);
 
@@ -57,6 +67,8 @@ struct RenderResult {
   double step = 0.0;            // the step used (voxels); 0 for siddon
   int slice_axis = -1;          // seed/slices: volume axis of the stack (0 = i, 1 = j, 2 = k)
   int slice_count = 0;          // seed/slices: planes drawn
+  int ray_cols = 0, ray_rows = 0;  // rays actually cast (less than the detector with rays_per_voxel)
+  bool reused = false;          // the previous frame's image, nothing rendered (render_ms = 0)
 };
 
 class Renderer {
