@@ -1,4 +1,5 @@
 add_library(fluoro_renderer
+  src/adaptive_quality.cpp
   src/attenuation.cpp
   src/compare.cpp
   src/cpu_slices.cpp
