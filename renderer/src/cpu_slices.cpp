@@ -1,8 +1,8 @@
 // The slice-stack integral of the `slices` GPU method, computed natively on the CPU: each ray
 // visits the planes of the stack in order, weighting mu at its crossing by the length of the
-// ray inside that plane's slab and inside the box. Planes through voxel centres need only a
-// bilinear lookup in one slice (4 loads), against 8 for a trilinear sample, and a ray's planes
-// lie in a thin sheet of the volume that stays in cache: the shear-warp idea without the warp.
+// ray inside that plane's slab and inside the box. A ray's planes lie in a thin sheet of the
+// volume that stays in cache (the shear-warp idea without the warp), and along a plane's axis
+// the position is affine in the plane index, so 8 planes vectorise as one step.
 // Rays are spread over all cores by detector row.
 #include "cpu_slices.h"
 
@@ -36,36 +36,38 @@ struct Mu {
   }
 };
 
-// The hot loop: `count` whole slabs through voxel centres, the water law, bilinear in-plane.
-// `first` is plane 0 of the count; portable version.
-float interior_water_scalar(const std::int16_t* base, Strides sd, int first, int count, float xb,
-                            float xc, float dxb, float dxc, int nb, int nc, float w0, float w1) {
-  const float hb = float(nb - 1), hc = float(nc - 1);
+// The hot loop: `count` whole slabs, planes at xa0 + k h, the water law, trilinear (two
+// bilinear slices). Portable version; `first` is the first k.
+float interior_water_scalar(const std::int16_t* hu, Strides sd, int first, int count, float xa0,
+                            float h, float xb, float xc, float dxb, float dxc, int na, int nb,
+                            int nc, float w0, float w1) {
+  const float ha = float(na - 1), hb = float(nb - 1), hc = float(nc - 1);
   float acc = 0.0f;
   for (int k = first; k < first + count; ++k) {
     // Plain ternaries on values (not std::min/max on references): branch-free min/max.
-    float cb = xb + float(k) * dxb, cc = xc + float(k) * dxc;
+    float ca = xa0 + float(k) * h, cb = xb + float(k) * dxb, cc = xc + float(k) * dxc;
+    ca = ca < 0.0f ? 0.0f : (ca > ha ? ha : ca);
     cb = cb < 0.0f ? 0.0f : (cb > hb ? hb : cb);
     cc = cc < 0.0f ? 0.0f : (cc > hc ? hc : cc);
-    int ib = int(cb), ic = int(cc);
+    int ia = int(ca), ib = int(cb), ic = int(cc);
+    ia = ia > na - 2 ? na - 2 : ia;
     ib = ib > nb - 2 ? nb - 2 : ib;
     ic = ic > nc - 2 ? nc - 2 : ic;
-    const float fb = cb - float(ib), fc = cc - float(ic);
-    const std::int16_t* q = base + k * sd.a + ib * sd.b + ic * sd.c;
+    const float fa = ca - float(ia), fb = cb - float(ib), fc = cc - float(ic);
     auto air = [](float v) { return v < -1024.0f ? -1024.0f : v; };
-    const float v00 = air(q[0]), v10 = air(q[sd.b]), v01 = air(q[sd.c]), v11 = air(q[sd.b + sd.c]);
-    const float c0 = v00 + fb * (v10 - v00), c1 = v01 + fb * (v11 - v01);
-    const float m = w0 + w1 * (c0 + fc * (c1 - c0));
+    auto bilinear = [&](const std::int16_t* q) {
+      const float v00 = air(q[0]), v10 = air(q[sd.b]), v01 = air(q[sd.c]), v11 = air(q[sd.b + sd.c]);
+      const float c0 = v00 + fb * (v10 - v00), c1 = v01 + fb * (v11 - v01);
+      return c0 + fc * (c1 - c0);
+    };
+    const std::int16_t* q = hu + ia * sd.a + ib * sd.b + ic * sd.c;
+    const float s0 = bilinear(q), s1 = bilinear(q + sd.a);
+    const float m = w0 + w1 * (s0 + fa * (s1 - s0));
     acc += m > 0.0f ? m : 0.0f;
   }
   return acc;
 }
 
-// The same, 8 planes per step with AVX2 gathers (GCC 12 does not vectorise the loop above:
-// x86 has no 16-bit gather). A 32-bit gather at an int16 address loads the voxel and the next
-// one along x; when an in-plane axis is x (stride 1) that next voxel is the bilinear
-// neighbour, so two gathers fetch all four corners. The upper half may read one voxel past the
-// last: blocks that could reach the volume's end fall back to the scalar loop.
 __attribute__((target("avx2,fma"))) inline __m256 lo16(__m256i g) {
   return _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(g, 16), 16));
 }
@@ -73,49 +75,34 @@ __attribute__((target("avx2,fma"))) inline __m256 hi16(__m256i g) {
   return _mm256_cvtepi32_ps(_mm256_srai_epi32(g, 16));
 }
 
+// The same, 8 planes per step with AVX2 gathers (GCC 12 does not vectorise the loop above:
+// x86 has no 16-bit gather). A 32-bit gather at an int16 address loads the voxel and the next
+// one along x; when an in-plane axis is x (stride 1) that is the bilinear neighbour, so two
+// gathers per slice fetch its four corners. The upper half may read one voxel past the last:
+// blocks that could reach the volume's end fall back to the scalar loop.
 __attribute__((target("avx2,fma")))
-float interior_water_avx2(const std::int16_t* base, const std::int16_t* last, Strides sd, int count,
-                          float xb, float xc, float dxb, float dxc, int nb, int nc, float w0, float w1) {
+float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Strides sd, int count,
+                          float xa0, float h, float xb, float xc, float dxb, float dxc, int na,
+                          int nb, int nc, float w0, float w1) {
   const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
-  const __m256 hb = _mm256_set1_ps(float(nb - 1)), hc = _mm256_set1_ps(float(nc - 1));
-  const __m256i mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
+  const __m256 ha = _mm256_set1_ps(float(na - 1)), hb = _mm256_set1_ps(float(nb - 1)),
+               hc = _mm256_set1_ps(float(nc - 1));
+  const __m256i ma = _mm256_set1_epi32(na - 2), mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
   const __m256i sa = _mm256_set1_epi32(int(sd.a)), sb = _mm256_set1_epi32(int(sd.b)),
                 sc = _mm256_set1_epi32(int(sd.c));
   const __m256 air = _mm256_set1_ps(-1024.0f), zero = _mm256_setzero_ps();
   const __m256 vw0 = _mm256_set1_ps(w0), vw1 = _mm256_set1_ps(w1);
-  const int* b32 = reinterpret_cast<const int*>(base);
+  const int* b32 = reinterpret_cast<const int*>(hu);
   const bool b_is_x = sd.b == 1, c_is_x = sd.c == 1;
-  __m256 acc = zero;
-  float tail = 0.0f;
-  int k = 0;
-  for (; k + 8 <= count; k += 8) {
-    const __m256 kf = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
-    __m256 cb = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxb), _mm256_set1_ps(xb));
-    __m256 cc = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxc), _mm256_set1_ps(xc));
-    cb = _mm256_min_ps(_mm256_max_ps(cb, zero), hb);
-    cc = _mm256_min_ps(_mm256_max_ps(cc, zero), hc);
-    const __m256i ib = _mm256_min_epi32(_mm256_cvttps_epi32(cb), mb);
-    const __m256i ic = _mm256_min_epi32(_mm256_cvttps_epi32(cc), mc);
-    const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
-    const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
-    const __m256i kk = _mm256_add_epi32(_mm256_set1_epi32(k), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(kk, sa),
-                                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
-    // The farthest voxel this block can touch is plane k+7's far corner, plus one for the
-    // gather's upper half.
-    const std::int16_t* reach = base + (std::ptrdiff_t(k + 7) * sd.a + std::ptrdiff_t(nb - 1) * sd.b +
-                                        std::ptrdiff_t(nc - 1) * sd.c) + 1;
-    if (reach > last) break;
+  // The far corner of the volume, less one voxel of headroom for a gather's upper half.
+  const std::ptrdiff_t safe = (last - hu) - 1;
+  auto slice = [&](__m256i off, __m256 fb, __m256 fc) __attribute__((target("avx2,fma"))) {
     __m256 v00, v10, v01, v11;
     if (b_is_x || c_is_x) {
-      const __m256i other = b_is_x ? sc : sb;
       const __m256i g0 = _mm256_i32gather_epi32(b32, off, 2);
-      const __m256i g1 = _mm256_i32gather_epi32(b32, _mm256_add_epi32(off, other), 2);
-      if (b_is_x) {  // g0 = (v00, v10), g1 = (v01, v11)
-        v00 = lo16(g0), v10 = hi16(g0), v01 = lo16(g1), v11 = hi16(g1);
-      } else {       // c is x: g0 = (v00, v01), g1 = (v10, v11)
-        v00 = lo16(g0), v01 = hi16(g0), v10 = lo16(g1), v11 = hi16(g1);
-      }
+      const __m256i g1 = _mm256_i32gather_epi32(b32, _mm256_add_epi32(off, b_is_x ? sc : sb), 2);
+      if (b_is_x) v00 = lo16(g0), v10 = hi16(g0), v01 = lo16(g1), v11 = hi16(g1);
+      else v00 = lo16(g0), v01 = hi16(g0), v10 = lo16(g1), v11 = hi16(g1);
     } else {
       v00 = lo16(_mm256_i32gather_epi32(b32, off, 2));
       v10 = lo16(_mm256_i32gather_epi32(b32, _mm256_add_epi32(off, sb), 2));
@@ -126,10 +113,39 @@ float interior_water_avx2(const std::int16_t* base, const std::int16_t* last, St
     v01 = _mm256_max_ps(v01, air), v11 = _mm256_max_ps(v11, air);
     const __m256 c0 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v10, v00), v00);
     const __m256 c1 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v11, v01), v01);
-    const __m256 h = _mm256_fmadd_ps(fc, _mm256_sub_ps(c1, c0), c0);
-    acc = _mm256_add_ps(acc, _mm256_max_ps(_mm256_fmadd_ps(vw1, h, vw0), zero));
+    return _mm256_fmadd_ps(fc, _mm256_sub_ps(c1, c0), c0);
+  };
+  __m256 acc = zero;
+  int k = 0;
+  for (; k + 8 <= count; k += 8) {
+    const __m256 kf = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
+    __m256 ca = _mm256_fmadd_ps(kf, _mm256_set1_ps(h), _mm256_set1_ps(xa0));
+    __m256 cb = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxb), _mm256_set1_ps(xb));
+    __m256 cc = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxc), _mm256_set1_ps(xc));
+    ca = _mm256_min_ps(_mm256_max_ps(ca, zero), ha);
+    cb = _mm256_min_ps(_mm256_max_ps(cb, zero), hb);
+    cc = _mm256_min_ps(_mm256_max_ps(cc, zero), hc);
+    const __m256i ia = _mm256_min_epi32(_mm256_cvttps_epi32(ca), ma);
+    const __m256i ib = _mm256_min_epi32(_mm256_cvttps_epi32(cb), mb);
+    const __m256i ic = _mm256_min_epi32(_mm256_cvttps_epi32(cc), mc);
+    const __m256 fa = _mm256_sub_ps(ca, _mm256_cvtepi32_ps(ia));
+    const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
+    const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
+    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(ia, sa),
+                                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
+    // Reach of this block: its largest base offset plus one slice, one row and one column.
+    alignas(32) int o[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(o), off);
+    int top = o[0];
+    for (int l = 1; l < 8; ++l) top = o[l] > top ? o[l] : top;
+    if (std::ptrdiff_t(top) + sd.a + sd.b + sd.c > safe) break;
+    const __m256 s0 = slice(off, fb, fc), s1 = slice(_mm256_add_epi32(off, sa), fb, fc);
+    const __m256 m = _mm256_fmadd_ps(vw1, _mm256_fmadd_ps(fa, _mm256_sub_ps(s1, s0), s0), vw0);
+    acc = _mm256_add_ps(acc, _mm256_max_ps(m, zero));
   }
-  if (k < count) tail = interior_water_scalar(base, sd, k, count - k, xb, xc, dxb, dxc, nb, nc, w0, w1);
+  float tail = 0.0f;
+  if (k < count)
+    tail = interior_water_scalar(hu, sd, k, count - k, xa0, h, xb, xc, dxb, dxc, na, nb, nc, w0, w1);
   alignas(32) float v[8];
   _mm256_store_ps(v, acc);
   return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])) + tail;
@@ -141,8 +157,9 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
   SliceStack s;
   for (int a = 1; a < 3; ++a)
     if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[s.axis], p.d))) s.axis = a;
-  s.planes = std::max(1, int(std::ceil(g.dims[s.axis] / step - 1e-9)));
-  s.spacing = double(g.dims[s.axis]) / s.planes;
+  const int gaps = std::max(1, int(std::ceil(g.dims[s.axis] / step - 1e-9)));
+  s.spacing = double(g.dims[s.axis]) / gaps;
+  s.planes = gaps + 1;
   return s;
 }
 
@@ -159,7 +176,6 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
   const glm::dvec3 s = g.lps_to_index(p.source);
   const double h = st.spacing;
-  const bool on_centres = std::abs(h - 1.0) < 1e-12;   // planes through voxel centres
   const std::int16_t* hu = v.hu.data();
   const int nb = n[B], nc = n[C], na = n[A];
   const std::int16_t* last = hu + v.hu.size() - 1;
@@ -187,7 +203,6 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
       const float c1 = at(dc) + fb * (at(dc + db) - at(dc));
       return c0 + fc * (c1 - c0);
     };
-    if (on_centres) return plane(int(std::lround(std::clamp(xa, 0.0, double(na - 1)))));
     int ia;
     float fa;
     split(xa, na, ia, fa);
@@ -215,13 +230,13 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
         }
       }
       if (miss || t1 <= t0) continue;
-      // Plane k sits at xa = -0.5 + (k + 0.5) h; its slab spans h along A, i.e. dt = h/|dl_A|.
+      // Plane k sits at xa = -0.5 + k h; its slab spans h along A, i.e. dt = h/|dl_A|.
       const double xa0 = s[A] + t0 * dl[A], xa1 = s[A] + t1 * dl[A];
-      const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h - 0.5)));
-      const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h - 0.5)));
+      const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h)) - 1);
+      const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h)) + 1);
       const double dtc = h / dl[A];                 // t from one plane to the next
       const double half_dt = 0.5 * std::abs(dtc);
-      auto plane_t = [&](int k) { return (-0.5 + (k + 0.5) * h - s[A]) / dl[A]; };
+      auto plane_t = [&](int k) { return (-0.5 + k * h - s[A]) / dl[A]; };
       auto full = [&](int k) {   // the plane's whole slab lies inside [t0, t1]
         const double tc = plane_t(k);
         return tc - half_dt >= t0 && tc + half_dt <= t1;
@@ -246,13 +261,13 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
         float xb = float(s[B] + ta * dl[B]), xc = float(s[C] + ta * dl[C]);
         const float dxb = float(dtc * dl[B]), dxc = float(dtc * dl[C]);
         float acc = 0.0f;
-        if (on_centres && mu.linear && nb > 1 && nc > 1) {
-          const std::int16_t* plane_a = hu + std::ptrdiff_t(a) * sd.a;
-          acc = use_avx2 ? interior_water_avx2(plane_a, last, sd, b - a + 1, xb, xc, dxb, dxc, nb, nc, mu.w0, mu.w1)
-                         : interior_water_scalar(plane_a, sd, 0, b - a + 1, xb, xc, dxb, dxc, nb, nc, mu.w0, mu.w1);
+        const float xa = float(-0.5 + a * h), fh = float(h);
+        if (mu.linear && na > 1 && nb > 1 && nc > 1) {
+          const int count = b - a + 1;
+          acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na, nb, nc, mu.w0, mu.w1)
+                         : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb, nc, mu.w0, mu.w1);
         } else {
-          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc)
-            acc += mu(sample(-0.5 + (k + 0.5) * h, xb, xc));
+          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc) acc += mu(sample(-0.5 + k * h, xb, xc));
         }
         sum += double(acc) * 2.0 * half_dt;
       }

@@ -10,11 +10,14 @@ namespace fluoro::detail {
 
 struct SliceStack {
   int axis = 0;        // volume axis of the planes
-  int planes = 0;
+  int planes = 0;      // at index coordinate -0.5 + k * spacing, k = 0 .. planes - 1
   double spacing = 1;  // voxels between planes
 };
 
-// The volume axis whose direction is closest to the beam, and its planes at `step` voxels.
+// The volume axis whose direction is closest to the beam, and planes `step` voxels apart from
+// face to face of the box. At step 1 they lie midway between voxel centres: along the axis
+// the trilinear field is linear between centres, so a plane there is exact for its slab,
+// where a plane through the centres sits on the field's kink (measured: 2-3x the error).
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step);
 
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,

@@ -539,13 +539,17 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       spacing = 1.0 / sub;
       r.step = spacing;
     } else {
-      planes = std::max(1, int(std::ceil(na / r.step - 1e-9)));
-      spacing = double(na) / planes;
+      const auto stack = detail::slice_stack(g, p, r.step);
+      planes = stack.planes;
+      spacing = stack.spacing;
       r.step = spacing;
     }
     // Back to front, as the paper draws: the first plane is the one farthest from the source.
+    // seed's planes are the slices (voxel centres); slices' planes lie between them (see
+    // detail::slice_stack), from face to face.
     const bool far_is_high = src_a < 0.5 * (na - 1);
-    const double first = far_is_high ? na - 0.5 - 0.5 * spacing : -0.5 + 0.5 * spacing;
+    const double lo = seed ? -0.5 + 0.5 * spacing : -0.5;
+    const double first = far_is_high ? lo + (planes - 1) * spacing : lo;
     impl_->set_common(prog, gv, p, s.attenuation, linear);
     glUniform1i(prog["u_axis"], axis);
     glUniform1f(prog["u_first"], float(first));

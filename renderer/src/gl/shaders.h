@@ -103,8 +103,7 @@ void main() {
   float tc = (u_first + float(v_instance) * u_spacing - u_src[u_axis]) / da;
   float half_dt = 0.5 * abs(u_spacing / da);
   float t0 = max(0.0, tc - half_dt), t1 = min(1.0, tc + half_dt);
-  for (int a = 0; a < 3; ++a) {
-    if (a == u_axis) continue;
+  for (int a = 0; a < 3; ++a) {   // the box, all three axes (end planes lie on the faces)
     if (abs(dl[a]) < 1e-20) {
       if (u_src[a] < -0.5 || u_src[a] > u_dims[a] - 0.5) discard;
     } else {
