@@ -313,6 +313,8 @@ int cmd_bench(const Options& o) {
   c.csv = o.str("--csv").value_or("");
   c.plot = o.str("--plot").value_or("");
   c.update_doc = o.str("--update-doc").value_or("");
+  c.read_volume = [](const std::string& path) { return load_volume(path); };
+  c.write_volume = [](const Volume& v, const std::string& path) { write_volume(v, path); };
   return bench::run(c);
 }
 

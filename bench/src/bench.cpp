@@ -17,7 +17,6 @@
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/renderer.h"
-#include "fluoro/renderer/volume_io.h"
 
 namespace fluoro::bench {
 namespace {
@@ -74,7 +73,8 @@ struct Loaded {
   std::optional<Phantom> phantom;
 };
 
-std::optional<Loaded> load(const std::string& spec, const std::string& data_dir) {
+std::optional<Loaded> load(const std::string& spec, const Config& c) {
+  const std::string& data_dir = c.data_dir;
   Loaded l;
   l.name = spec;
   if (spec.rfind("phantom-", 0) == 0) {
@@ -92,6 +92,10 @@ std::optional<Loaded> load(const std::string& spec, const std::string& data_dir)
       {"head", "head_ct_invesalius_0051"},
       {"chest", "chest_ct_lidc_idri_0001"},
       {"abdomen", "abdomen_ct_pancreatic_ct_cbct_seg_001"}};
+  if (!c.read_volume) {
+    std::printf("volume %s: skipped, this build reads no volume files (phantoms only)\n", spec.c_str());
+    return std::nullopt;
+  }
   std::string path = spec;
   if (auto it = scans.find(spec); it != scans.end()) {
     const fs::path dir = fs::path(data_dir) / "ct" / it->second;
@@ -103,7 +107,7 @@ std::optional<Loaded> load(const std::string& spec, const std::string& data_dir)
     for (const auto& e : fs::directory_iterator(dir))
       if (e.path().extension() == ".mhd") path = e.path().string();
   }
-  l.volume = std::make_shared<Volume>(load_volume(path));
+  l.volume = std::make_shared<Volume>(c.read_volume(path));
   return l;
 }
 
@@ -232,7 +236,7 @@ int run(const Config& c) {
 
   std::vector<Row> out;
   for (const auto& vspec : c.volumes) {
-    const auto loaded = load(vspec, c.data_dir);
+    const auto loaded = load(vspec, c);
     if (!loaded) continue;
     const Volume& vol = *loaded->volume;
     const auto& dims = vol.grid.dims;
@@ -275,13 +279,15 @@ int run(const Config& c) {
         double samples = 0;
         if (s.peer) {
           PeerRun pr;
-          if (peer_file.empty()) {
+          if (peer_file.empty() && c.write_volume) {
             if (const auto same = with_identity_direction(vol)) {
               peer_file = (work_dir / "volume.mha").string();
-              write_volume(*same, peer_file);
+              c.write_volume(*same, peer_file);
             }
           }
-          if (peer_file.empty())
+          if (!c.write_volume)
+            pr.error = "this build writes no volume files for the peer";
+          else if (peer_file.empty())
             pr.error = "volume orientation is not diagonal; plastimatch ignores direction cosines";
           else
             pr = run_plastimatch(peer_file, proj, iso, c.repeats, work_dir.string());

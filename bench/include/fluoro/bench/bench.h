@@ -3,8 +3,11 @@
 // double-precision trilinear integral), with plastimatch as a peer in the same run.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <vector>
+
+#include "fluoro/renderer/volume.h"
 
 namespace fluoro::bench {
 
@@ -19,6 +22,11 @@ struct Config {
   std::string data_dir;                 // holds ct/
   std::string json, csv, plot, update_doc;   // outputs; empty: not written
   bool quick = false;                   // sanity bounds are checked (exit code 1 when broken)
+  // File I/O, passed in so that a build without ITK (bench/gpu.sh's fluoro-gpubench) can run
+  // the phantom rows: without read_volume only phantom-* volumes run, without write_volume
+  // the peer is skipped (it reads the volume from a file).
+  std::function<Volume(const std::string&)> read_volume;
+  std::function<void(const Volume&, const std::string&)> write_volume;
 };
 
 // The quick configuration CI runs: a small phantom and the head CT at 128x128.
