@@ -52,6 +52,7 @@ const std::vector<RowSpec>& specs() {
       {"raymarch-1-float32", "step 1, float32 texture", Method::raymarch, 1, true, true, TextureFormat::float32},
       {"raymarch-1-rpv1", "step 1, 1 ray per voxel, resampled", Method::raymarch, 1, true, true, TextureFormat::snorm16, false, 1.0},
       {"slices-cpu-rpv1", "step 1, native CPU, 1 ray per voxel", Method::cpu_slices, 1, true, true, TextureFormat::snorm16, false, 1.0},
+      {"slices-cpu-motion", "step 2, 0.75 ray per voxel (adaptive quality's cheapest level)", Method::cpu_slices, 2, true, true, TextureFormat::snorm16, false, 0.75},
       {"siddon", "CPU double, exact voxels", Method::siddon},
       {"plastimatch", "peer: -i exact, CPU", Method::siddon, 0, true, true, TextureFormat::snorm16, true},
   };
