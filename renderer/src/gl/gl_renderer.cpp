@@ -72,8 +72,13 @@ struct GpuVolume {
   std::shared_ptr<const Volume> host;
   GLuint texture = 0, occupancy = 0;
   glm::ivec3 bricks{0};
+  double empty_share = 0;   // fraction of bricks that are air (after dilation)
   std::size_t bytes = 0;    // volume texture + brick grid
 };
+
+// Below this share of air bricks the per-group test costs more than it saves (measured: the
+// head CT, which fills its box, ran 0.83x with skipping at 1280x960; docs/BENCHMARKS.md).
+constexpr double kMinEmptyShareForSkip = 0.3;
 
 // One byte per brick: 255 where the brick, or any of its 26 neighbours, holds a voxel above
 // -1000 HU within one voxel of the brick (the reach of trilinear interpolation); 0 where every
@@ -373,6 +378,7 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
   for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
     glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_EDGE);
   gv.bytes += occ.size();
+  gv.empty_share = double(std::count(occ.begin(), occ.end(), 0)) / double(occ.size());
   try {
     check_gl("volume upload");
   } catch (...) {
@@ -506,7 +512,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   impl_->use_attenuation(s.attenuation);
   const bool seed = s.method == Method::seed;
   const bool linear = s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
-  const bool skip = s.skip_empty && s.method == Method::raymarch;
+  const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
   Program& prog = impl_->program(s.method, skip, linear);
   Target& tgt = seed ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
                      : impl_->target(impl_->float_target, cols, rows, GL_R32F);
