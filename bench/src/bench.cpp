@@ -369,8 +369,10 @@ int run(const Config& c) {
   if (c.quick) {
     // Sanity, not speed: every row filled, errors within the bounds the tests pin.
     for (const Row& r : out) {
+      // Coarser rows have looser bounds: resampled (rpv) and motion levels trade error for time.
+      const bool coarse = r.method.find("rpv") != std::string::npos || r.method.find("motion") != std::string::npos;
       const double bound = r.method == "seed" ? 0.8 : r.method == "siddon" ? 5e-2
-                           : r.method == "plastimatch" ? 0.2 : 2e-3;
+                           : r.method == "plastimatch" ? 0.2 : coarse ? 5e-2 : 2e-3;
       const bool filled = std::isfinite(r.ms_median) && r.ms_median > 0 && std::isfinite(r.err_mean) &&
                           std::isfinite(r.msamples_per_s) && r.note.empty();
       if (!filled || !(r.err_mean < bound)) {
