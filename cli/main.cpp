@@ -92,20 +92,6 @@ Bench (docs/BENCHMARKS.md):
 
 const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help", "--quick"};
 
-std::vector<std::string> split_list(const std::string& s) {
-  std::vector<std::string> out;
-  std::string cur;
-  for (char c : s + ",") {
-    if (c == ',') {
-      if (!cur.empty()) out.push_back(cur);
-      cur.clear();
-    } else {
-      cur += c;
-    }
-  }
-  return out;
-}
-
 std::string json_path(const std::string& out) {
   const auto dot = out.find_last_of('.');
   const auto slash = out.find_last_of('/');
@@ -301,9 +287,9 @@ int cmd_bench(const Options& o) {
   if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) data = d;
   data = o.str("--data-dir").value_or(data);
   bench::Config c = o.has("--quick") ? bench::quick_config(data) : bench::full_config(data);
-  if (auto v = o.str("--volumes")) c.volumes = split_list(*v);
-  if (auto v = o.str("--detectors")) c.detectors = split_list(*v);
-  if (auto v = o.str("--methods")) c.methods = split_list(*v);
+  if (auto v = o.str("--volumes")) c.volumes = bench::split_list(*v);
+  if (auto v = o.str("--detectors")) c.detectors = bench::split_list(*v);
+  if (auto v = o.str("--methods")) c.methods = bench::split_list(*v);
   if (auto r = o.integer("--repeats")) {
     if (*r < 1 || *r > 1000) throw UsageError("--repeats must be in 1..1000");
     c.repeats = *r;

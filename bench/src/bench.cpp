@@ -190,6 +190,20 @@ std::string machine_cpu() {
 
 }  // namespace
 
+std::vector<std::string> split_list(const std::string& s) {
+  std::vector<std::string> out;
+  std::string cur;
+  for (char c : s + ",") {
+    if (c == ',') {
+      if (!cur.empty()) out.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  return out;
+}
+
 std::vector<std::string> rows() {
   std::vector<std::string> n;
   for (const auto& s : specs()) n.push_back(s.name);

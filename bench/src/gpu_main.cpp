@@ -12,24 +12,6 @@
 
 #include "fluoro/bench/bench.h"
 
-namespace {
-
-std::vector<std::string> split(const std::string& s) {
-  std::vector<std::string> out;
-  std::string cur;
-  for (char c : s + ",") {
-    if (c == ',') {
-      if (!cur.empty()) out.push_back(cur);
-      cur.clear();
-    } else {
-      cur += c;
-    }
-  }
-  return out;
-}
-
-}  // namespace
-
 int main(int argc, char** argv) {
   fluoro::bench::Config c;
   // phantom-512x512x133 stands in for the chest CT (same grid), which this build cannot read.
@@ -42,9 +24,9 @@ int main(int argc, char** argv) {
       const std::string a = argv[i];
       if (i + 1 >= argc) throw std::invalid_argument(a + ": missing value");
       const std::string v = argv[++i];
-      if (a == "--volumes") c.volumes = split(v);
-      else if (a == "--detectors") c.detectors = split(v);
-      else if (a == "--methods") c.methods = split(v);
+      if (a == "--volumes") c.volumes = fluoro::bench::split_list(v);
+      else if (a == "--detectors") c.detectors = fluoro::bench::split_list(v);
+      else if (a == "--methods") c.methods = fluoro::bench::split_list(v);
       else if (a == "--repeats") c.repeats = std::max(1, std::atoi(v.c_str()));
       else if (a == "--json") c.json = v;
       else if (a == "--csv") c.csv = v;

@@ -34,6 +34,9 @@ Config quick_config(const std::string& data_dir);
 // The configuration behind docs/BENCHMARKS.md.
 Config full_config(const std::string& data_dir);
 
+// "a,b,,c" -> {"a", "b", "c"}: the list options of the command lines.
+std::vector<std::string> split_list(const std::string& s);
+
 // The names of the rows (method + quality setting) the benchmark knows.
 std::vector<std::string> rows();
 
