@@ -27,6 +27,7 @@ find_package(ITK REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIF
 add_compile_options(-Wall -Wextra)
 
 # One target per top-level folder.
+add_subdirectory(protocol)   # fluoro_protocol: wire messages, validation, the binary frame header
 add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
 add_subdirectory(bench)      # fluoro_bench: the speed-against-error benchmark (fluoro bench)
 add_subdirectory(cli)        # fluoro: the command line (render, info, phantom, bench)

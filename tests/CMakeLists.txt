@@ -10,6 +10,10 @@ foreach(name reference accuracy geometry volume_io peer)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
 
+add_executable(test_protocol test_protocol.cpp)
+target_link_libraries(test_protocol PRIVATE fluoro_protocol GTest::gtest_main)
+gtest_discover_tests(test_protocol)
+
 # The command line: bad input fails with a message naming the problem.
 set(F $<TARGET_FILE:fluoro>)
 function(cli_error name regex)

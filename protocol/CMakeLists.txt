@@ -1,0 +1,3 @@
+add_library(fluoro_protocol src/messages.cpp)
+target_include_directories(fluoro_protocol PUBLIC include)
+target_link_libraries(fluoro_protocol PRIVATE nlohmann_json::nlohmann_json)

@@ -1,0 +1,86 @@
+// Wire messages between fluorod and its clients (docs/PROTOCOL.md): control messages as JSON
+// text, frames as a fixed little-endian binary header followed by the payload. Plain structs;
+// parsing validates a whole message and names the offending field (ProtocolError).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <variant>
+#include <vector>
+
+namespace fluoro::protocol {
+
+inline constexpr std::uint16_t kVersion = 1;
+inline constexpr std::size_t kMaxControlBytes = 64 * 1024;   // larger control messages are refused
+
+// A rejected message: which field (JSON path, e.g. "primary_deg"; "" for the whole message)
+// and why. what() reads "field: reason".
+class ProtocolError : public std::invalid_argument {
+ public:
+  ProtocolError(std::string field, std::string reason);
+  const std::string& field() const { return field_; }
+  const std::string& reason() const { return reason_; }
+
+ private:
+  std::string field_, reason_;
+};
+
+// C-arm pose; absent fields keep their current value (the latest state wins).
+struct Pose {
+  std::optional<double> primary_deg, secondary_deg, sid_mm, sod_mm;
+  std::optional<std::array<double, 3>> table_mm;   // LPS
+};
+struct DetectorSetting {
+  std::optional<double> width_mm, height_mm;
+  std::optional<int> cols, rows;
+};
+struct Pedal {
+  bool on = false;
+};
+struct Injection {
+  int label = 0;                      // vessel label (phantom: 1..10)
+  double rate_ml_s = 0, duration_s = 0;
+  double concentration_mg_ml = 300;   // iodine
+};
+struct FrameRate {
+  double fps = 30;
+};
+enum class PixelFormat : std::uint16_t { jpeg = 1, png16 = 2, raw16 = 3, float32 = 4 };
+struct Format {
+  PixelFormat format = PixelFormat::jpeg;
+};
+
+using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format>;
+struct Control {
+  std::uint64_t seq = 0;   // the client's sequence number, echoed in frames and replies
+  Body body;
+};
+
+// Parses and validates one control message. Throws ProtocolError.
+Control parse_control(const std::string& json_text);
+std::string to_json(const Control& c);
+const char* type_name(const Body& b);
+const char* to_string(PixelFormat f);
+
+// The binary frame header (little-endian, 152 bytes), then `payload_bytes` of payload.
+struct FrameHeader {
+  static constexpr std::array<char, 4> kMagic = {'F', 'L', 'R', 'O'};
+  static constexpr std::size_t kSize = 152;
+  std::uint16_t version = kVersion;
+  PixelFormat format = PixelFormat::jpeg;
+  std::uint64_t frame = 0;           // frame number in the session
+  std::uint64_t capture_us = 0;      // server steady-clock time of the render, microseconds
+  std::uint64_t last_seq = 0;        // the last control message the frame reflects
+  std::uint32_t render_us = 0, encode_us = 0;
+  std::uint32_t width = 0, height = 0;
+  std::uint32_t payload_bytes = 0;
+  std::array<double, 12> projection{};   // 3x4, row-major, LPS mm -> pixel (geometry.h)
+};
+std::vector<std::uint8_t> encode(const FrameHeader& h);
+// Throws ProtocolError when the bytes are short, the magic is wrong or the version unknown.
+FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size);
+
+}  // namespace fluoro::protocol

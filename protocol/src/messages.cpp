@@ -1,0 +1,274 @@
+#include "fluoro/protocol/messages.h"
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <initializer_list>
+
+#include <nlohmann/json.hpp>
+
+namespace fluoro::protocol {
+namespace {
+
+using nlohmann::json;
+
+void only(const json& j, std::initializer_list<const char*> allowed) {
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    bool ok = false;
+    for (const char* a : allowed) ok = ok || it.key() == a;
+    if (!ok) throw ProtocolError(it.key(), "unknown field");
+  }
+}
+
+std::optional<double> number(const json& j, const char* key, double lo, double hi, bool lo_open = false) {
+  auto it = j.find(key);
+  if (it == j.end()) return std::nullopt;
+  if (!it->is_number()) throw ProtocolError(key, "must be a number");
+  const double v = it->get<double>();
+  if (!std::isfinite(v)) throw ProtocolError(key, "must be finite");
+  if ((lo_open ? v <= lo : v < lo) || v > hi)
+    throw ProtocolError(key, "out of range (" + std::string(lo_open ? "(" : "[") + std::to_string(lo) + ", " +
+                                 std::to_string(hi) + "])");
+  return v;
+}
+
+double required(const json& j, const char* key, double lo, double hi, bool lo_open = false) {
+  auto v = number(j, key, lo, hi, lo_open);
+  if (!v) throw ProtocolError(key, "missing");
+  return *v;
+}
+
+std::optional<int> integer(const json& j, const char* key, int lo, int hi) {
+  auto it = j.find(key);
+  if (it == j.end()) return std::nullopt;
+  if (!it->is_number_integer()) throw ProtocolError(key, "must be a whole number");
+  const auto v = it->get<long long>();
+  if (v < lo || v > hi)
+    throw ProtocolError(key, "out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return int(v);
+}
+
+}  // namespace
+
+ProtocolError::ProtocolError(std::string field, std::string reason)
+    : std::invalid_argument(field.empty() ? reason : field + ": " + reason),
+      field_(std::move(field)),
+      reason_(std::move(reason)) {}
+
+const char* to_string(PixelFormat f) {
+  switch (f) {
+    case PixelFormat::jpeg: return "jpeg";
+    case PixelFormat::png16: return "png16";
+    case PixelFormat::raw16: return "raw16";
+    case PixelFormat::float32: return "float32";
+  }
+  return "?";
+}
+
+const char* type_name(const Body& b) {
+  static constexpr const char* names[] = {"pose", "detector", "pedal", "inject", "frame_rate", "format"};
+  return names[b.index()];
+}
+
+Control parse_control(const std::string& text) {
+  if (text.size() > kMaxControlBytes)
+    throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
+                                std::to_string(kMaxControlBytes) + "-byte limit");
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {   // syntax errors, and numbers beyond double (1e999)
+    throw ProtocolError("", std::string("malformed JSON: ") + e.what());
+  }
+  if (!j.is_object()) throw ProtocolError("", "a control message must be a JSON object");
+  auto t = j.find("type");
+  if (t == j.end()) throw ProtocolError("type", "missing");
+  if (!t->is_string()) throw ProtocolError("type", "must be a string");
+  auto s = j.find("seq");
+  if (s == j.end()) throw ProtocolError("seq", "missing");
+  if (!s->is_number_unsigned()) throw ProtocolError("seq", "must be a non-negative whole number");
+  Control c;
+  c.seq = s->get<std::uint64_t>();
+  const std::string type = t->get<std::string>();
+  if (type == "pose") {
+    only(j, {"type", "seq", "primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
+    Pose p;
+    p.primary_deg = number(j, "primary_deg", -180, 180);
+    p.secondary_deg = number(j, "secondary_deg", -90, 90);
+    p.sid_mm = number(j, "sid_mm", 0, 5000, true);
+    p.sod_mm = number(j, "sod_mm", 0, 5000, true);
+    if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm) throw ProtocolError("sod_mm", "must be smaller than sid_mm");
+    if (auto it = j.find("table_mm"); it != j.end()) {
+      if (!it->is_array() || it->size() != 3) throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
+      std::array<double, 3> v{};
+      for (int k = 0; k < 3; ++k) {
+        const json& e = (*it)[k];
+        if (!e.is_number() || !std::isfinite(e.get<double>()) || std::abs(e.get<double>()) > 2000)
+          throw ProtocolError("table_mm[" + std::to_string(k) + "]", "must be a finite number within +-2000 mm");
+        v[k] = e.get<double>();
+      }
+      p.table_mm = v;
+    }
+    c.body = p;
+  } else if (type == "detector") {
+    only(j, {"type", "seq", "width_mm", "height_mm", "cols", "rows"});
+    DetectorSetting d;
+    d.width_mm = number(j, "width_mm", 0, 2000, true);
+    d.height_mm = number(j, "height_mm", 0, 2000, true);
+    d.cols = integer(j, "cols", 1, 8192);
+    d.rows = integer(j, "rows", 1, 8192);
+    c.body = d;
+  } else if (type == "pedal") {
+    only(j, {"type", "seq", "on"});
+    auto it = j.find("on");
+    if (it == j.end()) throw ProtocolError("on", "missing");
+    if (!it->is_boolean()) throw ProtocolError("on", "must be true or false");
+    c.body = Pedal{it->get<bool>()};
+  } else if (type == "inject") {
+    only(j, {"type", "seq", "label", "rate_ml_s", "duration_s", "concentration_mg_ml"});
+    Injection in;
+    auto label = integer(j, "label", 1, 255);
+    if (!label) throw ProtocolError("label", "missing");
+    in.label = *label;
+    in.rate_ml_s = required(j, "rate_ml_s", 0, 50, true);
+    in.duration_s = required(j, "duration_s", 0, 60, true);
+    in.concentration_mg_ml = number(j, "concentration_mg_ml", 0, 400, true).value_or(300);
+    c.body = in;
+  } else if (type == "frame_rate") {
+    only(j, {"type", "seq", "fps"});
+    c.body = FrameRate{required(j, "fps", 1, 60)};
+  } else if (type == "format") {
+    only(j, {"type", "seq", "format"});
+    auto it = j.find("format");
+    if (it == j.end()) throw ProtocolError("format", "missing");
+    if (!it->is_string()) throw ProtocolError("format", "must be a string");
+    const std::string f = it->get<std::string>();
+    Format fmt;
+    if (f == "jpeg") fmt.format = PixelFormat::jpeg;
+    else if (f == "png16") fmt.format = PixelFormat::png16;
+    else if (f == "raw16") fmt.format = PixelFormat::raw16;
+    else if (f == "float32") fmt.format = PixelFormat::float32;
+    else throw ProtocolError("format", "must be jpeg, png16, raw16 or float32 (got '" + f + "')");
+    c.body = fmt;
+  } else {
+    throw ProtocolError("type", "unknown message type '" + type + "'");
+  }
+  return c;
+}
+
+std::string to_json(const Control& c) {
+  json j = {{"type", type_name(c.body)}, {"seq", c.seq}};
+  std::visit(
+      [&](const auto& b) {
+        using T = std::decay_t<decltype(b)>;
+        auto put = [&](const char* k, const auto& opt) {
+          if (opt) j[k] = *opt;
+        };
+        if constexpr (std::is_same_v<T, Pose>) {
+          put("primary_deg", b.primary_deg);
+          put("secondary_deg", b.secondary_deg);
+          put("sid_mm", b.sid_mm);
+          put("sod_mm", b.sod_mm);
+          put("table_mm", b.table_mm);
+        } else if constexpr (std::is_same_v<T, DetectorSetting>) {
+          put("width_mm", b.width_mm);
+          put("height_mm", b.height_mm);
+          put("cols", b.cols);
+          put("rows", b.rows);
+        } else if constexpr (std::is_same_v<T, Pedal>) {
+          j["on"] = b.on;
+        } else if constexpr (std::is_same_v<T, Injection>) {
+          j["label"] = b.label;
+          j["rate_ml_s"] = b.rate_ml_s;
+          j["duration_s"] = b.duration_s;
+          j["concentration_mg_ml"] = b.concentration_mg_ml;
+        } else if constexpr (std::is_same_v<T, FrameRate>) {
+          j["fps"] = b.fps;
+        } else {
+          j["format"] = to_string(b.format);
+        }
+      },
+      c.body);
+  return j.dump();
+}
+
+namespace {
+
+struct Writer {
+  std::vector<std::uint8_t>& out;
+  template <class T>
+  void put(T v) {   // little-endian whatever the host
+    std::uint8_t b[sizeof(T)];
+    std::memcpy(b, &v, sizeof(T));
+    if constexpr (std::endian::native == std::endian::big) std::reverse(b, b + sizeof(T));
+    out.insert(out.end(), b, b + sizeof(T));
+  }
+};
+
+struct Reader {
+  const std::uint8_t* p;
+  template <class T>
+  T get() {
+    std::uint8_t b[sizeof(T)];
+    std::memcpy(b, p, sizeof(T));
+    if constexpr (std::endian::native == std::endian::big) std::reverse(b, b + sizeof(T));
+    p += sizeof(T);
+    T v;
+    std::memcpy(&v, b, sizeof(T));
+    return v;
+  }
+};
+
+}  // namespace
+
+std::vector<std::uint8_t> encode(const FrameHeader& h) {
+  std::vector<std::uint8_t> out;
+  out.reserve(FrameHeader::kSize);
+  out.insert(out.end(), FrameHeader::kMagic.begin(), FrameHeader::kMagic.end());
+  Writer w{out};
+  w.put(h.version);
+  w.put(std::uint16_t(h.format));
+  w.put(h.frame);
+  w.put(h.capture_us);
+  w.put(h.last_seq);
+  w.put(h.render_us);
+  w.put(h.encode_us);
+  w.put(h.width);
+  w.put(h.height);
+  w.put(h.payload_bytes);
+  w.put(std::uint32_t(0));   // reserved
+  for (double m : h.projection) w.put(m);
+  return out;
+}
+
+FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
+  if (size < FrameHeader::kSize)
+    throw ProtocolError("", "frame of " + std::to_string(size) + " bytes is shorter than its " +
+                                std::to_string(FrameHeader::kSize) + "-byte header");
+  if (std::memcmp(data, FrameHeader::kMagic.data(), 4) != 0) throw ProtocolError("magic", "not a Fluoro frame");
+  Reader r{data + 4};
+  FrameHeader h;
+  h.version = r.get<std::uint16_t>();
+  if (h.version != kVersion)
+    throw ProtocolError("version", "protocol version " + std::to_string(h.version) + " is not " + std::to_string(kVersion));
+  const auto f = r.get<std::uint16_t>();
+  if (f < 1 || f > 4) throw ProtocolError("format", "unknown pixel format " + std::to_string(f));
+  h.format = PixelFormat(f);
+  h.frame = r.get<std::uint64_t>();
+  h.capture_us = r.get<std::uint64_t>();
+  h.last_seq = r.get<std::uint64_t>();
+  h.render_us = r.get<std::uint32_t>();
+  h.encode_us = r.get<std::uint32_t>();
+  h.width = r.get<std::uint32_t>();
+  h.height = r.get<std::uint32_t>();
+  h.payload_bytes = r.get<std::uint32_t>();
+  r.get<std::uint32_t>();
+  for (double& m : h.projection) m = r.get<double>();
+  if (size - FrameHeader::kSize != h.payload_bytes)
+    throw ProtocolError("payload_bytes", "header says " + std::to_string(h.payload_bytes) + " bytes, frame holds " +
+                                             std::to_string(size - FrameHeader::kSize));
+  return h;
+}
+
+}  // namespace fluoro::protocol

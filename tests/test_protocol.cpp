@@ -1,0 +1,110 @@
+// Wire messages: every control type round-trips; every bad message is rejected naming the
+// field and the reason; the binary frame header round-trips byte for byte.
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "fluoro/protocol/messages.h"
+
+namespace fluoro::protocol {
+namespace {
+
+// The field a rejected message names, or "<accepted>".
+std::string rejected_field(const std::string& text) {
+  try {
+    parse_control(text);
+  } catch (const ProtocolError& e) {
+    EXPECT_FALSE(e.reason().empty());
+    return e.field();
+  }
+  return "<accepted>";
+}
+
+TEST(Protocol, ControlMessagesRoundTrip) {
+  for (const char* text : {
+           R"({"type":"pose","seq":7,"primary_deg":-30.5,"secondary_deg":20,"sid_mm":1100,"sod_mm":750,"table_mm":[1,2,-3]})",
+           R"({"type":"pose","seq":8,"primary_deg":180})",
+           R"({"type":"detector","seq":9,"width_mm":300,"height_mm":300,"cols":512,"rows":512})",
+           R"({"type":"pedal","seq":10,"on":true})",
+           R"({"type":"inject","seq":11,"label":3,"rate_ml_s":4,"duration_s":2.5,"concentration_mg_ml":350})",
+           R"({"type":"frame_rate","seq":12,"fps":15})",
+           R"({"type":"format","seq":13,"format":"png16"})"}) {
+    const Control c = parse_control(text);
+    const Control again = parse_control(to_json(c));
+    EXPECT_EQ(to_json(again), to_json(c)) << text;
+  }
+  const Control c = parse_control(R"({"type":"pose","seq":7,"primary_deg":-30.5,"table_mm":[1,2,-3]})");
+  EXPECT_EQ(c.seq, 7u);
+  const Pose& p = std::get<Pose>(c.body);
+  EXPECT_EQ(*p.primary_deg, -30.5);
+  EXPECT_FALSE(p.sid_mm.has_value());   // absent: keep the current value
+  EXPECT_EQ((*p.table_mm)[2], -3.0);
+  EXPECT_EQ(std::get<Injection>(parse_control(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":3,"duration_s":1})").body)
+                .concentration_mg_ml, 300.0);
+}
+
+TEST(Protocol, BadMessagesNameTheField) {
+  EXPECT_EQ(rejected_field("{not json"), "");
+  EXPECT_EQ(rejected_field("[1,2]"), "");
+  EXPECT_EQ(rejected_field(R"({"seq":1})"), "type");
+  EXPECT_EQ(rejected_field(R"({"type":"warp","seq":1})"), "type");
+  EXPECT_EQ(rejected_field(R"({"type":"pose"})"), "seq");
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":-1})"), "seq");
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary":10})"), "primary");          // unknown field
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":"10"})"), "primary_deg"); // wrong type
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":181})"), "primary_deg"); // range
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":1e999})"), "");          // overflows double
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":NaN})"), "");            // not JSON
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"sid_mm":-5})"), "sid_mm");
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"sid_mm":700,"sod_mm":750})"), "sod_mm");
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"table_mm":[1,2]})"), "table_mm");
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"table_mm":[1,null,2]})"), "table_mm[1]");
+  EXPECT_EQ(rejected_field(R"({"type":"detector","seq":1,"cols":0})"), "cols");
+  EXPECT_EQ(rejected_field(R"({"type":"detector","seq":1,"cols":2.5})"), "cols");
+  EXPECT_EQ(rejected_field(R"({"type":"pedal","seq":1})"), "on");
+  EXPECT_EQ(rejected_field(R"({"type":"pedal","seq":1,"on":1})"), "on");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":-1,"duration_s":1})"), "rate_ml_s");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":1})"), "duration_s");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"rate_ml_s":1,"duration_s":1})"), "label");
+  EXPECT_EQ(rejected_field(R"({"type":"frame_rate","seq":1,"fps":61})"), "fps");
+  EXPECT_EQ(rejected_field(R"({"type":"format","seq":1,"format":"gif"})"), "format");
+  EXPECT_EQ(rejected_field(std::string(kMaxControlBytes + 1, ' ')), "");                   // oversized
+  try {
+    parse_control(R"({"type":"pose","seq":1,"primary_deg":181})");
+  } catch (const ProtocolError& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("primary_deg: out of range", 0), 0u) << e.what();
+  }
+}
+
+TEST(Protocol, FrameHeaderRoundTripsLittleEndian) {
+  FrameHeader h;
+  h.format = PixelFormat::raw16;
+  h.frame = 0x0102030405060708ull;
+  h.capture_us = 123456789;
+  h.last_seq = 42;
+  h.render_us = 3000;
+  h.encode_us = 700;
+  h.width = 512;
+  h.height = 384;
+  h.payload_bytes = 10;
+  for (int k = 0; k < 12; ++k) h.projection[k] = k * 1.5 - 3;
+  std::vector<std::uint8_t> bytes = encode(h);
+  ASSERT_EQ(bytes.size(), FrameHeader::kSize);
+  EXPECT_EQ(std::memcmp(bytes.data(), "FLRO", 4), 0);
+  EXPECT_EQ(bytes[4], 1);   // version, little-endian
+  EXPECT_EQ(bytes[5], 0);
+  EXPECT_EQ(bytes[8], 0x08);   // frame number, lowest byte first
+  bytes.resize(bytes.size() + 10, 0xAB);   // the payload
+  const FrameHeader d = decode_frame_header(bytes.data(), bytes.size());
+  EXPECT_EQ(d.frame, h.frame);
+  EXPECT_EQ(d.last_seq, 42u);
+  EXPECT_EQ(d.format, PixelFormat::raw16);
+  EXPECT_EQ(d.width, 512u);
+  EXPECT_EQ(d.projection, h.projection);
+  EXPECT_THROW(decode_frame_header(bytes.data(), 20), ProtocolError);
+  bytes[0] = 'X';
+  EXPECT_THROW(decode_frame_header(bytes.data(), bytes.size()), ProtocolError);
+}
+
+}  // namespace
+}  // namespace fluoro::protocol
