@@ -84,7 +84,6 @@ __attribute__((target("avx2,fma")))
 float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Strides sd, int count,
                           float xa0, float h, float xb, float xc, float dxb, float dxc, int na,
                           int nb, int nc, float w0, float w1) {
-  const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
   const __m256 ha = _mm256_set1_ps(float(na - 1)), hb = _mm256_set1_ps(float(nb - 1)),
                hc = _mm256_set1_ps(float(nc - 1));
   const __m256i ma = _mm256_set1_epi32(na - 2), mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
@@ -117,8 +116,13 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
   };
   __m256 acc = zero;
   int k = 0;
-  for (; k + 8 <= count; k += 8) {
-    const __m256 kf = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
+  const __m256i ilane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  for (; k < count; k += 8) {
+    // A last block shorter than 8 repeats its last plane in the spare lanes and masks them
+    // out of the sum, so every plane goes through the vector path.
+    const __m256i kk = _mm256_min_epi32(_mm256_add_epi32(_mm256_set1_epi32(k), ilane), _mm256_set1_epi32(count - 1));
+    const __m256 live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(count - k), ilane));
+    const __m256 kf = _mm256_cvtepi32_ps(kk);
     __m256 ca = _mm256_fmadd_ps(kf, _mm256_set1_ps(h), _mm256_set1_ps(xa0));
     __m256 cb = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxb), _mm256_set1_ps(xb));
     __m256 cc = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxc), _mm256_set1_ps(xc));
@@ -141,7 +145,7 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
     if (std::ptrdiff_t(top) + sd.a + sd.b + sd.c > safe) break;
     const __m256 s0 = slice(off, fb, fc), s1 = slice(_mm256_add_epi32(off, sa), fb, fc);
     const __m256 m = _mm256_fmadd_ps(vw1, _mm256_fmadd_ps(fa, _mm256_sub_ps(s1, s0), s0), vw0);
-    acc = _mm256_add_ps(acc, _mm256_max_ps(m, zero));
+    acc = _mm256_add_ps(acc, _mm256_and_ps(live, _mm256_max_ps(m, zero)));
   }
   float tail = 0.0f;
   if (k < count)
