@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include <immintrin.h>
 
@@ -174,9 +175,12 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   const glm::ivec3 n = g.dims;
   const std::ptrdiff_t stride[3] = {1, n.x, std::ptrdiff_t(n.x) * n.y};
   const Strides sd{stride[A], stride[B], stride[C]};
-  const MuTable table(att);
-  const Mu mu{att.model() == Attenuation::Model::water_linear, float(att.mu_water()),
-              float(att.mu_water() / 1000.0), &table};
+  // The per-HU table (512 KB) only for models the shader-style arithmetic cannot express:
+  // the water law, the common case, allocates nothing per frame.
+  const bool linear = att.model() == Attenuation::Model::water_linear;
+  std::optional<MuTable> table;
+  if (!linear) table.emplace(att);
+  const Mu mu{linear, float(att.mu_water()), float(att.mu_water() / 1000.0), table ? &*table : nullptr};
   const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
   const glm::dvec3 s = g.lps_to_index(p.source);
   const double h = st.spacing;
