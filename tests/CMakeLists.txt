@@ -47,3 +47,9 @@ add_test(NAME bench.quick
          COMMAND ${F} bench --quick --json bench_quick.json --csv bench_quick.csv --plot bench_quick.png
                  --data-dir ${FLUORO_DATA})
 set_tests_properties(bench.quick PROPERTIES TIMEOUT 300)
+
+# The file-less benchmark that bench/gpu.sh carries to GPU machines still runs (tiny sweep).
+add_test(NAME bench.gpubench_smoke
+         COMMAND $<TARGET_FILE:fluoro-gpubench> --volumes phantom-32 --detectors 32 --repeats 1
+                 --json gpubench_smoke.json)
+set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EXPRESSION "raymarch-1-float32")
