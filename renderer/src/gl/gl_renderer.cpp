@@ -304,14 +304,6 @@ struct Renderer::Impl {
     glBindTexture(GL_TEXTURE_3D, gv.occupancy);
     set3("u_occ_dims", glm::dvec3(gv.bricks * kBrick));
   }
-
-  // The volume axis whose direction is closest to the beam (the stack axis).
-  static int stack_axis(const VolumeGrid& g, const Projection& p) {
-    int best = 0;
-    for (int a = 1; a < 3; ++a)
-      if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[best], p.d))) best = a;
-    return best;
-  }
 };
 
 Renderer::Renderer() : impl_(std::make_unique<Impl>()) {}
@@ -531,7 +523,8 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     glUniform1i(prog["u_group"], std::max(1, int(kBrick / r.step)));
     glDrawArrays(GL_TRIANGLES, 0, 3);
   } else {
-    const int axis = Impl::stack_axis(g, p);
+    const auto stack = detail::slice_stack(g, p, seed ? 1.0 : r.step);   // the axis nearest the beam
+    const int axis = stack.axis;
     const int na = g.dims[axis];
     const double src_a = g.lps_to_index(p.source)[axis];
     double spacing;
@@ -545,7 +538,6 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       spacing = 1.0 / sub;
       r.step = spacing;
     } else {
-      const auto stack = detail::slice_stack(g, p, r.step);
       planes = stack.planes;
       spacing = stack.spacing;
       r.step = spacing;
