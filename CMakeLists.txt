@@ -18,6 +18,8 @@ pkg_check_modules(EPOXY REQUIRED IMPORTED_TARGET epoxy)
 pkg_check_modules(XRL REQUIRED IMPORTED_TARGET libxrl)
 find_package(glm REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(Boost 1.74 REQUIRED)              # header-only: Beast and Asio
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 # pkg-config rather than OpenImageIO's CMake config: on Debian 12 that config names
 # /usr/include/opencv4 and the openimageio-tools binaries, which a renderer does not need.
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
@@ -31,6 +33,8 @@ add_subdirectory(protocol)   # fluoro_protocol: wire messages, validation, the b
 add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
 add_subdirectory(bench)      # fluoro_bench: the speed-against-error benchmark (fluoro bench)
 add_subdirectory(cli)        # fluoro: the command line (render, info, phantom, bench)
+add_subdirectory(server)     # fluorod: the render server (HTTP, WebSocket, MJPEG)
+add_subdirectory(client-demo) # fluoro-trainer and fluoro-loadtest
 
 if(FLUORO_BUILD_TESTS)
   enable_testing()

@@ -49,6 +49,89 @@ std::optional<int> integer(const json& j, const char* key, int lo, int hi) {
   return int(v);
 }
 
+Pose pose_fields(const json& j) {
+  Pose p;
+  p.primary_deg = number(j, "primary_deg", -180, 180);
+  p.secondary_deg = number(j, "secondary_deg", -90, 90);
+  p.sid_mm = number(j, "sid_mm", 0, 5000, true);
+  p.sod_mm = number(j, "sod_mm", 0, 5000, true);
+  if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm) throw ProtocolError("sod_mm", "must be smaller than sid_mm");
+  if (auto it = j.find("table_mm"); it != j.end()) {
+    if (!it->is_array() || it->size() != 3) throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
+    std::array<double, 3> v{};
+    for (int k = 0; k < 3; ++k) {
+      const json& e = (*it)[k];
+      if (!e.is_number() || !std::isfinite(e.get<double>()) || std::abs(e.get<double>()) > 2000)
+        throw ProtocolError("table_mm[" + std::to_string(k) + "]", "must be a finite number within +-2000 mm");
+      v[k] = e.get<double>();
+    }
+    p.table_mm = v;
+  }
+  return p;
+}
+
+DetectorSetting detector_fields(const json& j) {
+  DetectorSetting d;
+  d.width_mm = number(j, "width_mm", 0, 2000, true);
+  d.height_mm = number(j, "height_mm", 0, 2000, true);
+  d.cols = integer(j, "cols", 1, 8192);
+  d.rows = integer(j, "rows", 1, 8192);
+  return d;
+}
+
+json parse_object(const std::string& text, const char* what) {
+  if (text.size() > kMaxControlBytes)
+    throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
+                                std::to_string(kMaxControlBytes) + "-byte limit");
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {   // syntax errors, and numbers beyond double (1e999)
+    throw ProtocolError("", std::string("malformed JSON: ") + e.what());
+  }
+  if (!j.is_object()) throw ProtocolError("", std::string(what) + " must be a JSON object");
+  return j;
+}
+
+std::string string_field(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (!it->is_string()) throw ProtocolError(key, "must be a string");
+  return it->get<std::string>();
+}
+
+// Runs f on the object j[key], prefixing the field of any error with "key.".
+template <class F>
+auto nested(const json& j, const char* key, F f) {
+  const json& o = j.at(key);
+  if (!o.is_object()) throw ProtocolError(key, "must be a JSON object");
+  try {
+    return f(o);
+  } catch (const ProtocolError& e) {
+    throw ProtocolError(std::string(key) + "." + e.field(), e.reason());
+  }
+}
+
+void put_pose(json& j, const Pose& b) {
+  auto put = [&](const char* k, const auto& opt) {
+    if (opt) j[k] = *opt;
+  };
+  put("primary_deg", b.primary_deg);
+  put("secondary_deg", b.secondary_deg);
+  put("sid_mm", b.sid_mm);
+  put("sod_mm", b.sod_mm);
+  put("table_mm", b.table_mm);
+}
+
+void put_detector(json& j, const DetectorSetting& b) {
+  auto put = [&](const char* k, const auto& opt) {
+    if (opt) j[k] = *opt;
+  };
+  put("width_mm", b.width_mm);
+  put("height_mm", b.height_mm);
+  put("cols", b.cols);
+  put("rows", b.rows);
+}
+
 }  // namespace
 
 ProtocolError::ProtocolError(std::string field, std::string reason)
@@ -72,16 +155,7 @@ const char* type_name(const Body& b) {
 }
 
 Control parse_control(const std::string& text) {
-  if (text.size() > kMaxControlBytes)
-    throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
-                                std::to_string(kMaxControlBytes) + "-byte limit");
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {   // syntax errors, and numbers beyond double (1e999)
-    throw ProtocolError("", std::string("malformed JSON: ") + e.what());
-  }
-  if (!j.is_object()) throw ProtocolError("", "a control message must be a JSON object");
+  const json j = parse_object(text, "a control message");
   auto t = j.find("type");
   if (t == j.end()) throw ProtocolError("type", "missing");
   if (!t->is_string()) throw ProtocolError("type", "must be a string");
@@ -93,32 +167,10 @@ Control parse_control(const std::string& text) {
   const std::string type = t->get<std::string>();
   if (type == "pose") {
     only(j, {"type", "seq", "primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
-    Pose p;
-    p.primary_deg = number(j, "primary_deg", -180, 180);
-    p.secondary_deg = number(j, "secondary_deg", -90, 90);
-    p.sid_mm = number(j, "sid_mm", 0, 5000, true);
-    p.sod_mm = number(j, "sod_mm", 0, 5000, true);
-    if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm) throw ProtocolError("sod_mm", "must be smaller than sid_mm");
-    if (auto it = j.find("table_mm"); it != j.end()) {
-      if (!it->is_array() || it->size() != 3) throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
-      std::array<double, 3> v{};
-      for (int k = 0; k < 3; ++k) {
-        const json& e = (*it)[k];
-        if (!e.is_number() || !std::isfinite(e.get<double>()) || std::abs(e.get<double>()) > 2000)
-          throw ProtocolError("table_mm[" + std::to_string(k) + "]", "must be a finite number within +-2000 mm");
-        v[k] = e.get<double>();
-      }
-      p.table_mm = v;
-    }
-    c.body = p;
+    c.body = pose_fields(j);
   } else if (type == "detector") {
     only(j, {"type", "seq", "width_mm", "height_mm", "cols", "rows"});
-    DetectorSetting d;
-    d.width_mm = number(j, "width_mm", 0, 2000, true);
-    d.height_mm = number(j, "height_mm", 0, 2000, true);
-    d.cols = integer(j, "cols", 1, 8192);
-    d.rows = integer(j, "rows", 1, 8192);
-    c.body = d;
+    c.body = detector_fields(j);
   } else if (type == "pedal") {
     only(j, {"type", "seq", "on"});
     auto it = j.find("on");
@@ -143,14 +195,7 @@ Control parse_control(const std::string& text) {
     auto it = j.find("format");
     if (it == j.end()) throw ProtocolError("format", "missing");
     if (!it->is_string()) throw ProtocolError("format", "must be a string");
-    const std::string f = it->get<std::string>();
-    Format fmt;
-    if (f == "jpeg") fmt.format = PixelFormat::jpeg;
-    else if (f == "png16") fmt.format = PixelFormat::png16;
-    else if (f == "raw16") fmt.format = PixelFormat::raw16;
-    else if (f == "float32") fmt.format = PixelFormat::float32;
-    else throw ProtocolError("format", "must be jpeg, png16, raw16 or float32 (got '" + f + "')");
-    c.body = fmt;
+    c.body = Format{pixel_format_from_string(it->get<std::string>())};
   } else {
     throw ProtocolError("type", "unknown message type '" + type + "'");
   }
@@ -162,20 +207,10 @@ std::string to_json(const Control& c) {
   std::visit(
       [&](const auto& b) {
         using T = std::decay_t<decltype(b)>;
-        auto put = [&](const char* k, const auto& opt) {
-          if (opt) j[k] = *opt;
-        };
         if constexpr (std::is_same_v<T, Pose>) {
-          put("primary_deg", b.primary_deg);
-          put("secondary_deg", b.secondary_deg);
-          put("sid_mm", b.sid_mm);
-          put("sod_mm", b.sod_mm);
-          put("table_mm", b.table_mm);
+          put_pose(j, b);
         } else if constexpr (std::is_same_v<T, DetectorSetting>) {
-          put("width_mm", b.width_mm);
-          put("height_mm", b.height_mm);
-          put("cols", b.cols);
-          put("rows", b.rows);
+          put_detector(j, b);
         } else if constexpr (std::is_same_v<T, Pedal>) {
           j["on"] = b.on;
         } else if constexpr (std::is_same_v<T, Injection>) {
@@ -191,6 +226,104 @@ std::string to_json(const Control& c) {
       },
       c.body);
   return j.dump();
+}
+
+PixelFormat pixel_format_from_string(const std::string& f) {
+  if (f == "jpeg") return PixelFormat::jpeg;
+  if (f == "png16") return PixelFormat::png16;
+  if (f == "raw16") return PixelFormat::raw16;
+  if (f == "float32") return PixelFormat::float32;
+  throw ProtocolError("format", "must be jpeg, png16, raw16 or float32 (got '" + f + "')");
+}
+
+const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : "continuous"; }
+
+SessionSpec parse_session_spec(const std::string& text) {
+  const json j = parse_object(text, "a session");
+  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "jpeg_quality", "radiograph", "adaptive"});
+  SessionSpec s;
+  if (j.contains("volume")) s.volume = string_field(j, "volume");
+  if (j.contains("pose"))
+    s.pose = nested(j, "pose", [](const json& o) {
+      only(o, {"primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
+      return pose_fields(o);
+    });
+  if (j.contains("detector"))
+    s.detector = nested(j, "detector", [](const json& o) {
+      only(o, {"width_mm", "height_mm", "cols", "rows"});
+      return detector_fields(o);
+    });
+  if (j.contains("method")) s.method = string_field(j, "method");
+  s.fps = number(j, "fps", 1, 60);
+  if (j.contains("format")) s.format = pixel_format_from_string(string_field(j, "format"));
+  if (j.contains("stream")) {
+    const std::string m = string_field(j, "stream");
+    if (m == "pedal") s.stream = StreamMode::pedal;
+    else if (m == "continuous") s.stream = StreamMode::continuous;
+    else throw ProtocolError("stream", "must be pedal or continuous (got '" + m + "')");
+  }
+  for (auto [key, out] : {std::pair{"pedal", &s.pedal}, std::pair{"radiograph", &s.radiograph}, std::pair{"adaptive", &s.adaptive}}) {
+    if (auto it = j.find(key); it != j.end()) {
+      if (!it->is_boolean()) throw ProtocolError(key, "must be true or false");
+      *out = it->get<bool>();
+    }
+  }
+  s.jpeg_quality = integer(j, "jpeg_quality", 1, 100);
+  return s;
+}
+
+std::string to_json(const SessionSpec& s) {
+  json j = json::object();
+  if (s.volume) j["volume"] = *s.volume;
+  json pose = json::object(), det = json::object();
+  put_pose(pose, s.pose);
+  put_detector(det, s.detector);
+  if (!pose.empty()) j["pose"] = pose;
+  if (!det.empty()) j["detector"] = det;
+  if (s.method) j["method"] = *s.method;
+  if (s.fps) j["fps"] = *s.fps;
+  if (s.format) j["format"] = to_string(*s.format);
+  if (s.stream) j["stream"] = to_string(*s.stream);
+  if (s.pedal) j["pedal"] = *s.pedal;
+  if (s.jpeg_quality) j["jpeg_quality"] = *s.jpeg_quality;
+  if (s.radiograph) j["radiograph"] = *s.radiograph;
+  if (s.adaptive) j["adaptive"] = *s.adaptive;
+  return j.dump();
+}
+
+Event parse_event(const std::string& text) {
+  json j;
+  try {
+    j = json::parse(text);
+  } catch (const json::exception& e) {
+    throw ProtocolError("", std::string("malformed JSON event: ") + e.what());
+  }
+  if (!j.is_object() || !j.contains("type") || !j["type"].is_string())
+    throw ProtocolError("type", "an event must be a JSON object with a string type");
+  Event e;
+  e.type = j["type"].get<std::string>();
+  if (j.contains("seq") && j["seq"].is_number_unsigned()) e.seq = j["seq"].get<std::uint64_t>();
+  auto str = [&](const char* k) { return j.contains(k) && j[k].is_string() ? j[k].get<std::string>() : std::string(); };
+  e.code = str("code");
+  e.field = str("field");
+  e.message = str("message");
+  e.json = text;
+  return e;
+}
+
+std::string ack_event(std::uint64_t seq, const std::string& applied) {
+  return json{{"type", "ack"}, {"seq", seq}, {"applied", applied}}.dump();
+}
+
+std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
+                        const std::string& message) {
+  json j = {{"type", "error"}, {"code", code}, {"field", field}, {"message", message}};
+  if (seq) j["seq"] = *seq;
+  return j.dump();
+}
+
+std::string closing_event(const std::string& reason) {
+  return json{{"type", "closing"}, {"message", reason}}.dump();
 }
 
 namespace {

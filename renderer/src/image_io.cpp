@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
 namespace fluoro {
@@ -75,6 +76,21 @@ void write_image(const std::string& path, const Image& p, Quantity q, const Disp
   spec.attribute("Software", "fluoro");
   if (!out->open(path, spec) || !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) || !out->close())
     throw std::runtime_error(path + ": cannot write: " + out->geterror());
+}
+
+std::vector<unsigned char> encode_png(const Image& display, int bits) {
+  if (bits != 8 && bits != 16) throw std::invalid_argument("display bits must be 8 or 16");
+  std::vector<unsigned char> bytes;
+  OIIO::Filesystem::IOVecOutput proxy(bytes);
+  auto out = OIIO::ImageOutput::create("png");
+  if (!out) throw std::runtime_error("cannot create a PNG writer: " + OIIO::geterror());
+  OIIO::ImageSpec spec(display.cols, display.rows, 1, bits == 16 ? OIIO::TypeDesc::UINT16 : OIIO::TypeDesc::UINT8);
+  spec.attribute("png:compressionLevel", 1);   // streaming: speed over size
+  std::vector<float> px(display.px.begin(), display.px.end());
+  if (!out->set_ioproxy(&proxy) || !out->open("frame.png", spec) ||
+      !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) || !out->close())
+    throw std::runtime_error("PNG encoding failed: " + out->geterror());
+  return bytes;
 }
 
 }  // namespace fluoro

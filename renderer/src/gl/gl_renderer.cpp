@@ -74,6 +74,9 @@ struct GpuVolume {
   glm::ivec3 bricks{0};
   double empty_share = 0;   // fraction of bricks that are air (after dilation)
   std::size_t bytes = 0;    // volume texture + brick grid
+  TextureFormat format = TextureFormat::snorm16;
+  int uploaded_z = 0;       // slices uploaded so far (staged upload)
+  bool complete = false;    // every slice and the brick grid are on the GPU
 };
 
 // Below this share of air bricks the per-group test costs more than it saves (measured: the
@@ -314,6 +317,17 @@ std::string Renderer::gl_version() const { return impl_->ctx.version(); }
 std::string Renderer::egl_platform() const { return impl_->ctx.platform(); }
 
 int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
+  const int id = begin_volume(std::move(v), format);
+  try {
+    while (!upload_step(id)) {}
+  } catch (...) {
+    remove_volume(id);
+    throw;
+  }
+  return id;
+}
+
+int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
   if (!v || v->hu.size() != v->grid.voxel_count()) throw std::invalid_argument("volume data does not match its dims");
   v->grid.validate();
   const glm::ivec3 n = v->grid.dims;
@@ -324,13 +338,15 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
   while (glGetError() != GL_NO_ERROR) {}
   GpuVolume gv;
   gv.host = v;
-  const bool snorm = format == TextureFormat::snorm16;
+  gv.format = format;
   gv.bytes = v->grid.voxel_count() * (format == TextureFormat::float32 ? 4 : 2);
   glGenTextures(1, &gv.texture);
   glBindTexture(GL_TEXTURE_3D, gv.texture);
   glTexStorage3D(GL_TEXTURE_3D, 1,
-                 snorm ? GL_R16_SNORM : format == TextureFormat::half16 ? GL_R16F : GL_R32F, n.x,
-                 n.y, n.z);
+                 format == TextureFormat::snorm16  ? GL_R16_SNORM
+                 : format == TextureFormat::half16 ? GL_R16F
+                                                   : GL_R32F,
+                 n.x, n.y, n.z);
   if (glGetError() != GL_NO_ERROR) {
     glDeleteTextures(1, &gv.texture);
     throw std::runtime_error(v->name + ": not enough GPU memory for " + std::to_string(gv.bytes >> 20) + " MiB");
@@ -339,27 +355,43 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
   glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
   for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
     glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_EDGE);
+  const int id = impl_->next_id++;
+  impl_->volumes[id] = std::move(gv);
+  return id;
+}
+
+bool Renderer::upload_step(int id, std::size_t max_bytes) {
+  auto it = impl_->volumes.find(id);
+  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  GpuVolume& gv = it->second;
+  if (gv.complete) return true;
+  const Volume& v = *gv.host;
+  const glm::ivec3 n = v.grid.dims;
+  const bool snorm = gv.format == TextureFormat::snorm16;
+  glBindTexture(GL_TEXTURE_3D, gv.texture);
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-  // Upload in slabs through a small staging buffer: padding (-2048, -3024 HU) is clamped to
-  // -1024 so that interpolation next to it sees air, and no full host copy is made.
+  // Slabs through a small staging buffer: padding (-2048, -3024 HU) is clamped to -1024 so
+  // that interpolation next to it sees air, and no full host copy is made.
   const std::size_t slice = std::size_t(n.x) * n.y;
-  const int slab = std::max(1, int((8u << 20) / (slice * 2)));
-  std::vector<std::int16_t> staging(snorm ? slice * std::min(slab, n.z) : 0);
-  std::vector<float> staging_f(snorm ? 0 : slice * std::min(slab, n.z));  // GL rounds to half
-  for (int z = 0; z < n.z; z += slab) {
-    const int nz = std::min(slab, n.z - z);
-    const std::int16_t* src = v->hu.data() + slice * z;
-    if (snorm) {
-      for (std::size_t k = 0; k < slice * nz; ++k) staging[k] = std::max(src[k], kHuAirClamp);
-      glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
-    } else {
-      for (std::size_t k = 0; k < slice * nz; ++k)
-        staging_f[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
-      glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_FLOAT, staging_f.data());
-    }
+  const int slab = std::max(1, int(std::min<std::size_t>(max_bytes, 8u << 20) / (slice * 2)));
+  const int z = gv.uploaded_z, nz = std::min(slab, n.z - z);
+  const std::int16_t* src = v.hu.data() + slice * z;
+  if (snorm) {
+    std::vector<std::int16_t> staging(slice * nz);
+    for (std::size_t k = 0; k < staging.size(); ++k) staging[k] = std::max(src[k], kHuAirClamp);
+    glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
+  } else {
+    std::vector<float> staging(slice * nz);   // GL rounds to half for half16
+    for (std::size_t k = 0; k < staging.size(); ++k) staging[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
+    glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_FLOAT, staging.data());
+  }
+  gv.uploaded_z += nz;
+  if (gv.uploaded_z < n.z) {
+    check_gl("volume upload");
+    return false;
   }
   gv.bricks = (n + kBrick - 1) / kBrick;
-  const auto occ = occupancy_grid(*v, gv.bricks);
+  const auto occ = occupancy_grid(v, gv.bricks);
   glGenTextures(1, &gv.occupancy);
   glBindTexture(GL_TEXTURE_3D, gv.occupancy);
   glTexStorage3D(GL_TEXTURE_3D, 1, GL_R8, gv.bricks.x, gv.bricks.y, gv.bricks.z);
@@ -371,16 +403,9 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
     glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_EDGE);
   gv.bytes += occ.size();
   gv.empty_share = double(std::count(occ.begin(), occ.end(), 0)) / double(occ.size());
-  try {
-    check_gl("volume upload");
-  } catch (...) {
-    glDeleteTextures(1, &gv.texture);
-    glDeleteTextures(1, &gv.occupancy);
-    throw;
-  }
-  const int id = impl_->next_id++;
-  impl_->volumes[id] = std::move(gv);
-  return id;
+  check_gl("volume upload");
+  gv.complete = true;
+  return true;
 }
 
 void Renderer::remove_volume(int id) {
@@ -472,6 +497,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   auto it = impl_->volumes.find(volume_id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
   const GpuVolume& gv = it->second;
+  if (!gv.complete) throw std::invalid_argument("volume " + std::to_string(volume_id) + " is still uploading");
   const VolumeGrid& g = gv.host->grid;
   validate(p.detector);
   RenderResult r;

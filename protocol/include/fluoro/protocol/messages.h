@@ -65,6 +65,42 @@ std::string to_json(const Control& c);
 const char* type_name(const Body& b);
 const char* to_string(PixelFormat f);
 
+// A session's settings, as POST /v1/sessions creates them and PATCH /v1/sessions/{id} changes
+// them (absent fields: defaults on create, unchanged on update). Validated whole.
+enum class StreamMode { pedal, continuous };   // frames only while the pedal is on, or always
+struct SessionSpec {
+  std::optional<std::string> volume;     // volume id (GET /v1/volumes)
+  Pose pose;
+  DetectorSetting detector;
+  std::optional<std::string> method;     // renderer method name (seed, slices, raymarch, ...)
+  std::optional<double> fps;             // [1, 60]
+  std::optional<PixelFormat> format;
+  std::optional<StreamMode> stream;
+  std::optional<bool> pedal;
+  std::optional<int> jpeg_quality;       // [1, 100]
+  std::optional<bool> radiograph;        // display look: false = fluoroscopy (dense is dark)
+  std::optional<bool> adaptive;          // cheaper quality levels while the C-arm moves (default on)
+};
+SessionSpec parse_session_spec(const std::string& json_text);   // throws ProtocolError
+std::string to_json(const SessionSpec& s);
+const char* to_string(StreamMode m);
+PixelFormat pixel_format_from_string(const std::string& s);     // throws ProtocolError("format")
+
+// A JSON event (server -> client text message): "ack" (seq, applied), "error" (seq when the
+// error answers a control message, code, field, message), "state" (the session's settings),
+// "injection" (the accepted injection, echoed), "closing" (reason; the session ends).
+struct Event {
+  std::string type;
+  std::optional<std::uint64_t> seq;
+  std::string code, field, message;   // errors; message also carries "closing" reasons
+  std::string json;                   // the whole event as received
+};
+Event parse_event(const std::string& json_text);   // throws ProtocolError
+std::string ack_event(std::uint64_t seq, const std::string& applied);
+std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
+                        const std::string& message);
+std::string closing_event(const std::string& reason);
+
 // The binary frame header (little-endian, 152 bytes), then `payload_bytes` of payload.
 struct FrameHeader {
   static constexpr std::array<char, 4> kMagic = {'F', 'L', 'R', 'O'};

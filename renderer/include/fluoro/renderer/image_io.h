@@ -3,6 +3,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "fluoro/renderer/image.h"
 
@@ -26,5 +27,9 @@ Image intensity_image(const Image& line_integral);   // I/I0 = exp(-p)
 // .png (display only, 8 or 16 bit), .tif / .tiff and .exr (float32 single channel for
 // line-integral and intensity; 8/16-bit for display). Throws std::runtime_error naming the file.
 void write_image(const std::string& path, const Image& line_integral, Quantity q, const DisplayOptions& o);
+
+// A display image (grey levels in [0, 1], display_image()) as PNG file bytes in memory, 8 or
+// 16 bit grey, fast compression (for streaming).
+std::vector<unsigned char> encode_png(const Image& display, int bits);
 
 }  // namespace fluoro

@@ -1,0 +1,281 @@
+#include "fluoro/protocol/client.h"
+
+#include <atomic>
+#include <chrono>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <nlohmann/json.hpp>
+
+namespace fluoro::protocol {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+using nlohmann::json;
+
+struct HostPort {
+  std::string host, port;
+};
+
+HostPort parse_base(const std::string& url) {
+  std::string s = url;
+  for (const char* scheme : {"http://", "ws://"})
+    if (s.rfind(scheme, 0) == 0) s = s.substr(std::string(scheme).size());
+  if (auto slash = s.find('/'); slash != std::string::npos) s = s.substr(0, slash);
+  const auto colon = s.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == s.size())
+    throw std::invalid_argument("url '" + url + "' must be http://host:port");
+  return {s.substr(0, colon), s.substr(colon + 1)};
+}
+
+// The error body every refusal carries: {"error": {"code", "field", "message"}}.
+[[noreturn]] void throw_refusal(const HttpReply& r, const std::string& what) {
+  std::string code, field, message = r.body;
+  try {
+    const json j = json::parse(r.body);
+    const json& e = j.at("error");
+    code = e.value("code", "");
+    field = e.value("field", "");
+    message = e.value("message", "");
+  } catch (const json::exception&) {
+  }
+  throw ClientError(r.status, code, field, what + ": HTTP " + std::to_string(r.status) + ": " + message);
+}
+
+}  // namespace
+
+ClientError::ClientError(int status, std::string code, std::string field, const std::string& message)
+    : std::runtime_error(message), status_(status), code_(std::move(code)), field_(std::move(field)) {}
+
+double steady_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+HttpReply http_request(const std::string& base_url, const std::string& method, const std::string& target,
+                       const std::string& body, const std::string& content_type, double timeout_s) {
+  const HostPort hp = parse_base(base_url);
+  asio::io_context ioc;
+  beast::tcp_stream stream(ioc);
+  const auto timeout = std::chrono::milliseconds(long(timeout_s * 1000));
+  try {
+    tcp::resolver resolver(ioc);
+    stream.expires_after(timeout);
+    stream.connect(resolver.resolve(hp.host, hp.port));
+    http::request<http::string_body> req(http::string_to_verb(method), target, 11);
+    if (req.method() == http::verb::unknown) throw std::invalid_argument("unknown HTTP method " + method);
+    req.set(http::field::host, hp.host + ":" + hp.port);
+    req.set(http::field::user_agent, "fluoro-client");
+    if (!body.empty() || req.method() == http::verb::post || req.method() == http::verb::put ||
+        req.method() == http::verb::patch) {
+      req.set(http::field::content_type, content_type);
+      req.body() = body;
+      req.prepare_payload();
+    }
+    stream.expires_after(timeout);
+    http::write(stream, req);
+    beast::flat_buffer buffer;
+    http::response_parser<http::string_body> parser;
+    parser.body_limit(std::uint64_t(1) << 32);
+    http::read(stream, buffer, parser);
+    auto& res = parser.get();
+    HttpReply r;
+    r.status = int(res.result_int());
+    r.content_type = std::string(res[http::field::content_type]);
+    r.body = std::move(res.body());
+    beast::error_code ec;
+    stream.socket().shutdown(tcp::socket::shutdown_both, ec);
+    return r;
+  } catch (const beast::system_error& e) {
+    throw std::runtime_error(method + " " + base_url + target + ": " + e.code().message());
+  }
+}
+
+struct SessionClient::Impl {
+  std::string base_url, id, created_json;
+  Handlers handlers;
+  asio::io_context ioc;
+  websocket::stream<beast::tcp_stream> ws{ioc};
+  beast::flat_buffer buffer;
+  std::thread thread;
+
+  std::mutex mutex;   // guards seq, sent and the write queue's producer side
+  std::uint64_t next_seq = 1;
+  std::map<std::uint64_t, double> sent;   // seq -> send time, until a frame reflects it
+  std::uint64_t last_reflected = 0;
+  std::deque<std::string> queue;          // on the io thread only
+  bool writing = false;
+  std::atomic<bool> open{false};
+  bool close_reported = false;
+
+  void connect() {
+    const HostPort hp = parse_base(base_url);
+    try {
+      tcp::resolver resolver(ioc);
+      beast::get_lowest_layer(ws).expires_after(std::chrono::seconds(10));
+      beast::get_lowest_layer(ws).connect(resolver.resolve(hp.host, hp.port));
+      beast::get_lowest_layer(ws).expires_never();
+      ws.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
+      ws.read_message_max(std::size_t(256) << 20);
+      ws.handshake(hp.host + ":" + hp.port, "/v1/sessions/" + id + "/ws");
+    } catch (const beast::system_error& e) {
+      throw std::runtime_error("WebSocket to session " + id + " at " + base_url + ": " + e.code().message());
+    }
+    open = true;
+    read();
+    thread = std::thread([this] { ioc.run(); });
+  }
+
+  void read() {
+    ws.async_read(buffer, [this](beast::error_code ec, std::size_t) {
+      if (ec) return closed(ec == websocket::error::closed ? "closed by the server" : ec.message());
+      const double now = steady_seconds();
+      const auto data = buffer.cdata();
+      if (ws.got_text()) {
+        const std::string text(static_cast<const char*>(data.data()), data.size());
+        buffer.consume(buffer.size());
+        if (handlers.on_event) {
+          try {
+            handlers.on_event(parse_event(text));
+          } catch (const ProtocolError&) {   // not an event: ignored, the stream goes on
+          }
+        }
+      } else {
+        ReceivedFrame f;
+        const auto* p = static_cast<const std::uint8_t*>(data.data());
+        try {
+          f.header = decode_frame_header(p, data.size());
+        } catch (const ProtocolError& e) {
+          buffer.consume(buffer.size());
+          return closed(std::string("bad frame: ") + e.what());
+        }
+        f.payload.assign(p + FrameHeader::kSize, p + data.size());
+        buffer.consume(buffer.size());
+        f.received_s = now;
+        {
+          std::lock_guard lock(mutex);
+          if (f.header.last_seq > last_reflected) {
+            last_reflected = f.header.last_seq;
+            if (auto it = sent.find(f.header.last_seq); it != sent.end()) f.latency_ms = (now - it->second) * 1e3;
+            sent.erase(sent.begin(), sent.upper_bound(f.header.last_seq));
+          }
+        }
+        if (handlers.on_frame) handlers.on_frame(f);
+      }
+      read();
+    });
+  }
+
+  void closed(const std::string& reason) {
+    open = false;
+    if (!close_reported && handlers.on_close) handlers.on_close(reason);
+    close_reported = true;
+  }
+
+  void enqueue(std::string text) {
+    asio::post(ioc, [this, t = std::move(text)]() mutable {
+      queue.push_back(std::move(t));
+      if (!writing) write_next();
+    });
+  }
+
+  void write_next() {
+    if (queue.empty() || !open) {
+      writing = false;
+      return;
+    }
+    writing = true;
+    ws.text(true);
+    ws.async_write(asio::buffer(queue.front()), [this](beast::error_code ec, std::size_t) {
+      queue.pop_front();
+      if (ec) {
+        writing = false;
+        return;
+      }
+      write_next();
+    });
+  }
+
+  void shutdown() {
+    if (!thread.joinable()) return;
+    asio::post(ioc, [this] {
+      if (!open) return ioc.stop();
+      ws.async_close(websocket::close_code::normal, [this](beast::error_code) {
+        open = false;
+        beast::error_code ec;
+        beast::get_lowest_layer(ws).socket().close(ec);
+      });
+    });
+    // The close handshake is short; a server that does not answer is cut off.
+    std::thread guard([this] {
+      for (int i = 0; i < 50 && !ioc.stopped(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      ioc.stop();
+    });
+    thread.join();
+    guard.join();
+  }
+};
+
+SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->base_url = std::move(base_url);
+  impl_->handlers = std::move(handlers);
+  const HttpReply r = http_request(impl_->base_url, "POST", "/v1/sessions", to_json(spec));
+  if (r.status != 201) throw_refusal(r, "create session");
+  impl_->created_json = r.body;
+  try {
+    impl_->id = json::parse(r.body).at("id").get<std::string>();
+  } catch (const json::exception& e) {
+    throw std::runtime_error(std::string("create session: reply has no id: ") + e.what());
+  }
+  impl_->connect();
+}
+
+SessionClient::SessionClient(std::string base_url, std::string session_id, Handlers handlers)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->base_url = std::move(base_url);
+  impl_->id = std::move(session_id);
+  impl_->handlers = std::move(handlers);
+  impl_->connect();
+}
+
+SessionClient::~SessionClient() { impl_->shutdown(); }
+
+const std::string& SessionClient::session_id() const { return impl_->id; }
+const std::string& SessionClient::session_json() const { return impl_->created_json; }
+bool SessionClient::connected() const { return impl_->open; }
+
+std::uint64_t SessionClient::send(const Body& body) {
+  Control c;
+  c.body = body;
+  {
+    std::lock_guard lock(impl_->mutex);
+    c.seq = impl_->next_seq++;
+    impl_->sent[c.seq] = steady_seconds();
+    // Messages no frame reflects (pedal off, a session that is not streaming) are forgotten.
+    while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
+  }
+  impl_->enqueue(to_json(c));
+  return c.seq;
+}
+
+void SessionClient::send_text(std::string raw) { impl_->enqueue(std::move(raw)); }
+
+void SessionClient::close() { impl_->shutdown(); }
+
+void SessionClient::remove() {
+  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + impl_->id);
+  if (r.status != 204 && r.status != 200) throw_refusal(r, "delete session " + impl_->id);
+}
+
+}  // namespace fluoro::protocol

@@ -1,0 +1,377 @@
+// The REST API (docs/PROTOCOL.md): routes, JSON bodies, and every refusal as an ApiError.
+#include <cstdio>
+
+#include <boost/asio/post.hpp>
+#include <nlohmann/json.hpp>
+
+#include "encode.h"
+#include "log.h"
+#include "server.h"
+
+namespace fluoro::server {
+namespace asio = boost::asio;
+using nlohmann::json;
+
+namespace {
+
+std::vector<std::string> split_path(const std::string& path) {
+  std::vector<std::string> out;
+  std::size_t i = 0;
+  while (i < path.size()) {
+    while (i < path.size() && path[i] == '/') ++i;
+    std::size_t j = path.find('/', i);
+    if (j == std::string::npos) j = path.size();
+    if (j > i) out.push_back(path.substr(i, j - i));
+    i = j;
+  }
+  return out;
+}
+
+std::string url_decode(const std::string& s) {
+  std::string out;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size() && std::isxdigit(static_cast<unsigned char>(s[i + 1])) &&
+        std::isxdigit(static_cast<unsigned char>(s[i + 2]))) {
+      out += char(std::stoi(s.substr(i + 1, 2), nullptr, 16));
+      i += 2;
+    } else {
+      out += s[i] == '+' ? ' ' : s[i];
+    }
+  }
+  return out;
+}
+
+std::map<std::string, std::string> parse_query(const std::string& q) {
+  std::map<std::string, std::string> out;
+  std::size_t i = 0;
+  while (i < q.size()) {
+    std::size_t amp = q.find('&', i);
+    if (amp == std::string::npos) amp = q.size();
+    const std::string kv = q.substr(i, amp - i);
+    const auto eq = kv.find('=');
+    if (!kv.empty()) out[url_decode(kv.substr(0, eq))] = eq == std::string::npos ? "" : url_decode(kv.substr(eq + 1));
+    i = amp + 1;
+  }
+  return out;
+}
+
+Response json_response(int status, const json& j) { return {status, "application/json", j.dump(), {}}; }
+
+json describe(const VolumeEntry& e) {
+  json j = {{"id", e.id},
+            {"name", e.name},
+            {"source", e.source},
+            {"state", e.ready ? "ready" : "loading"},
+            {"sessions", e.users},
+            {"gpu_bytes", e.gpu_bytes},
+            {"labels", e.labels}};
+  if (e.volume) {
+    const auto& g = e.volume->grid;
+    j["dims"] = {g.dims.x, g.dims.y, g.dims.z};
+    j["spacing_mm"] = {g.spacing.x, g.spacing.y, g.spacing.z};
+    j["origin_mm"] = {g.origin.x, g.origin.y, g.origin.z};
+    j["hu_range"] = {e.hu_range[0], e.hu_range[1]};
+  }
+  return j;
+}
+
+protocol::SessionSpec spec_from(const std::string& body) {
+  try {
+    return protocol::parse_session_spec(body.empty() ? "{}" : body);
+  } catch (const protocol::ProtocolError& e) {
+    throw ApiError(ErrorCode::bad_request, e.field(), e.what());
+  }
+}
+
+json parse_body(const std::string& body) {
+  try {
+    json j = json::parse(body);
+    if (!j.is_object()) throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
+    return j;
+  } catch (const json::exception& e) {
+    throw ApiError(ErrorCode::bad_request, "", std::string("malformed JSON: ") + e.what());
+  }
+}
+
+std::string string_or(const json& j, const char* key, const std::string& fallback) {
+  auto it = j.find(key);
+  if (it == j.end()) return fallback;
+  if (!it->is_string()) throw ApiError(ErrorCode::bad_request, key, "must be a string");
+  return it->get<std::string>();
+}
+
+// Answers a registry result: the entry (201 new, 200 already loaded) or the refusal.
+VolumeRegistry::Done reply_loaded(Reply reply) {
+  return [reply](VolumeRegistry::Result r) {
+    if (auto* e = std::get_if<ApiError>(&r)) return reply(error_response(*e));
+    const auto& l = std::get<VolumeRegistry::Loaded>(r);
+    reply(json_response(l.existing ? 200 : 201, describe(l.entry)));
+  };
+}
+
+}  // namespace
+
+Response error_response(const ApiError& e) { return {http_status(e.code()), "application/json", error_body(e), {}}; }
+
+Server::Server(Config config, asio::io_context& ioc)
+    : config_(std::move(config)),
+      ioc_(ioc),
+      render_(std::make_unique<RenderService>()),
+      volumes_(std::make_shared<VolumeRegistry>(*render_, metrics_, config_.data_root, config_.gpu_budget_bytes)),
+      encoders_(std::size_t(config_.encode_threads)),
+      started_(std::chrono::steady_clock::now()) {
+  FLUORO_LOG(info, "GL: " << render_->gl_renderer() << " (" << render_->egl_platform() << ")");
+  volumes_->add_phantom(config_.phantom_dims);
+  FLUORO_LOG(info, "built-in phantom loaded (" << config_.phantom_dims.x << "x" << config_.phantom_dims.y << "x"
+                                               << config_.phantom_dims.z << ")");
+}
+
+// The io threads have stopped by now (main.cpp). Sessions end first, then the render thread
+// stops (its queued jobs are dropped) and frees the GPU, then the encoders finish.
+Server::~Server() {
+  shutdown("server shutting down");
+  volumes_->stop();
+  render_.reset();
+  encoders_.join();
+}
+
+std::shared_ptr<Session> Server::session(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  auto it = sessions_.find(id);
+  return it == sessions_.end() ? nullptr : it->second;
+}
+
+void Server::end_session(const std::string& id, const std::string& reason) {
+  std::shared_ptr<Session> s;
+  {
+    std::lock_guard lock(mutex_);
+    auto it = sessions_.find(id);
+    if (it == sessions_.end()) return;
+    s = it->second;
+    sessions_.erase(it);
+  }
+  s->stop(reason);
+  metrics_.sessions_ended++;
+  FLUORO_LOG(info, "session " << id << " ended: " << reason);
+}
+
+void Server::shutdown(const std::string& reason) {
+  std::vector<std::string> ids;
+  {
+    std::lock_guard lock(mutex_);
+    for (const auto& [id, s] : sessions_) ids.push_back(id);
+  }
+  for (const auto& id : ids) end_session(id, reason);
+}
+
+std::string Server::health() const {
+  int sessions;
+  {
+    std::lock_guard lock(mutex_);
+    sessions = int(sessions_.size());
+  }
+  return json{{"status", "ok"},
+              {"gl_renderer", render_->gl_renderer()},
+              {"egl", render_->egl_platform()},
+              {"sessions", sessions},
+              {"max_sessions", config_.max_sessions},
+              {"volumes", volumes_->list().size()},
+              {"gpu_bytes", volumes_->gpu_bytes()},
+              {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}}
+      .dump();
+}
+
+void Server::handle(const Request& req, Reply reply) {
+  metrics_.http_requests++;
+  Reply counted = [this, reply](Response r) {
+    if (r.status >= 400) metrics_.http_errors++;
+    reply(std::move(r));
+  };
+  try {
+    const auto seg = split_path(req.path);
+    const std::string& m = req.method;
+    auto only = [&](std::initializer_list<const char*> methods) {
+      for (const char* x : methods)
+        if (m == x) return;
+      std::string allowed;
+      for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
+      throw ApiError(ErrorCode::method_not_allowed, "", m + " " + req.path + ": allowed: " + allowed);
+    };
+    if (seg.size() == 1 && seg[0] == "healthz") {
+      only({"GET"});
+      return counted({200, "application/json", health(), {}});
+    }
+    if (seg.size() == 1 && seg[0] == "metrics") {
+      only({"GET"});
+      Gauges g;
+      {
+        std::lock_guard lock(mutex_);
+        g.sessions = int(sessions_.size());
+      }
+      g.connections = connections_;
+      g.volumes = int(volumes_->list().size());
+      g.gpu_bytes = volumes_->gpu_bytes();
+      g.gpu_budget_bytes = volumes_->budget();
+      g.queue_depth = render_->queue_depth();
+      return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
+    }
+    if (seg.empty() || seg[0] != "v1")
+      throw ApiError(ErrorCode::not_found, "", "no route " + req.path + " (the API is under /v1)");
+    if (seg.size() == 1) {
+      only({"GET"});
+      return counted(json_response(200, {{"service", "fluorod"},
+                                         {"protocol_version", protocol::kVersion},
+                                         {"volumes", "/v1/volumes"},
+                                         {"sessions", "/v1/sessions"},
+                                         {"render", "/v1/render"}}));
+    }
+    if (seg[1] == "volumes") {
+      if (seg.size() == 2) {
+        only({"GET", "POST"});
+        if (m == "GET") {
+          json list = json::array();
+          for (const auto& e : volumes_->list()) list.push_back(describe(e));
+          return counted(json_response(200, {{"volumes", list}}));
+        }
+        return load_volume(req, counted);
+      }
+      if (seg.size() == 3 && seg[2] == "upload") {
+        only({"POST", "PUT"});
+        return upload_volume(req, counted);
+      }
+      if (seg.size() == 3) {
+        only({"GET", "DELETE"});
+        if (m == "GET") {
+          auto e = volumes_->find(seg[2]);
+          if (!e) throw ApiError(ErrorCode::not_found, "id", "no volume '" + seg[2] + "'");
+          return counted(json_response(200, describe(*e)));
+        }
+        volumes_->remove(seg[2]);
+        return counted({204, "application/json", "", {}});
+      }
+    }
+    if (seg[1] == "sessions") {
+      if (seg.size() == 2) {
+        only({"GET", "POST"});
+        if (m == "POST") return create_session(req, counted);
+        std::vector<std::shared_ptr<Session>> all;
+        {
+          std::lock_guard lock(mutex_);
+          for (const auto& [id, s] : sessions_) all.push_back(s);
+        }
+        json list = json::array();
+        for (const auto& s : all) list.push_back(json::parse(s->describe()));
+        return counted(json_response(200, {{"sessions", list}}));
+      }
+      if (seg.size() == 3) {
+        only({"GET", "PATCH", "DELETE"});
+        auto s = session(seg[2]);
+        if (!s) throw ApiError(ErrorCode::not_found, "id", "no session '" + seg[2] + "'");
+        if (m == "DELETE") {
+          end_session(seg[2], "deleted");
+          return counted({204, "application/json", "", {}});
+        }
+        if (m == "PATCH") s->update(spec_from(req.body));
+        return counted({200, "application/json", s->describe(), {}});
+      }
+    }
+    if (seg[1] == "render" && seg.size() == 2) {
+      only({"POST"});
+      return render_once(req, counted);
+    }
+    throw ApiError(ErrorCode::not_found, "", "no route " + req.path);
+  } catch (const ApiError& e) {
+    counted(error_response(e));
+  } catch (const std::exception& e) {
+    FLUORO_LOG(error, req.method << " " << req.path << ": " << e.what());
+    counted(error_response(ApiError(ErrorCode::internal, "", e.what())));
+  }
+}
+
+void Server::create_session(const Request& req, Reply& reply) {
+  const protocol::SessionSpec spec = spec_from(req.body);
+  SessionState initial;
+  initial.fps = config_.default_fps;
+  initial = Session::merged(initial, spec);
+  auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  std::shared_ptr<Session> s;
+  {
+    std::lock_guard lock(mutex_);
+    if (int(sessions_.size()) >= config_.max_sessions)
+      throw ApiError(ErrorCode::too_many_sessions, "",
+                     "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
+    const std::string id = "s" + std::to_string(next_session_++);
+    SessionDeps deps{ioc_, *render_, encoders_, metrics_, config_.session_idle_s,
+                     [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); }};
+    s = std::make_shared<Session>(id, deps, std::move(lease), initial);
+    sessions_[id] = s;
+  }
+  metrics_.sessions_created++;
+  s->start();
+  FLUORO_LOG(info, "session " << s->id() << " created on volume " << s->volume_id());
+  reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
+}
+
+void Server::load_volume(const Request& req, Reply reply) {
+  const json j = parse_body(req.body);
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (it.key() != "path" && it.key() != "series" && it.key() != "name")
+      throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
+  if (!j.contains("path")) throw ApiError(ErrorCode::bad_request, "path", "missing");
+  volumes_->load(string_or(j, "path", ""), string_or(j, "series", ""), string_or(j, "name", ""), reply_loaded(reply));
+}
+
+void Server::upload_volume(const Request& req, Reply reply) {
+  const auto q = parse_query(req.query);
+  auto f = q.find("filename");
+  if (f == q.end() || f->second.empty())
+    throw ApiError(ErrorCode::bad_request, "filename", "missing: ?filename=NAME.nii.gz (the format comes from it)");
+  if (req.body.empty()) throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
+  auto n = q.find("name");
+  volumes_->load_upload(req.body, f->second, n == q.end() ? "" : n->second, reply_loaded(reply));
+}
+
+void Server::render_once(const Request& req, Reply reply) {
+  const protocol::SessionSpec spec = spec_from(req.body);
+  const SessionState s = Session::merged(SessionState{}, spec);
+  auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  render_->submit_frame([this, s, lease, reply](Renderer& r) {
+    const VolumeEntry& e = lease->entry();
+    RenderResult res;
+    Projection p;
+    try {
+      p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
+      RenderSettings rs;
+      rs.method = s.method;
+      res = r.render(e.gl_id, p, rs);
+    } catch (const std::exception& ex) {
+      return reply(error_response(ApiError(ErrorCode::internal, "render", ex.what())));
+    }
+    metrics_.render_seconds.observe((res.render_ms + res.readback_ms) / 1e3);
+    asio::post(encoders_, [s, p, res = std::move(res), reply]() {
+      try {
+        const auto bytes = encode_payload(res.line_integral, s.format, {s.jpeg_quality, s.radiograph});
+        std::string m;
+        for (double v : p.matrix()) {
+          char b[40];
+          std::snprintf(b, sizeof b, "%s%.17g", m.empty() ? "" : ",", v);
+          m += b;
+        }
+        char ms[32];
+        std::snprintf(ms, sizeof ms, "%.3f", res.render_ms + res.readback_ms);
+        reply({200,
+               content_type(s.format),
+               std::string(bytes.begin(), bytes.end()),
+               {{"X-Fluoro-Width", std::to_string(s.detector.cols)},
+                {"X-Fluoro-Height", std::to_string(s.detector.rows)},
+                {"X-Fluoro-Format", protocol::to_string(s.format)},
+                {"X-Fluoro-Render-Ms", ms},
+                {"X-Fluoro-Projection", m}}});
+      } catch (const std::exception& ex) {
+        reply(error_response(ApiError(ErrorCode::internal, "encode", ex.what())));
+      }
+    });
+  });
+}
+
+}  // namespace fluoro::server

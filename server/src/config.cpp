@@ -1,0 +1,123 @@
+#include "config.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+namespace fluoro::server {
+namespace {
+
+using nlohmann::json;
+
+double to_number(const std::string& key, const std::string& v) {
+  std::size_t used = 0;
+  double d = 0;
+  try {
+    d = std::stod(v, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != v.size() || !std::isfinite(d)) throw std::invalid_argument(key + ": '" + v + "' is not a finite number");
+  return d;
+}
+
+double in_range(const std::string& key, double v, double lo, double hi) {
+  if (v < lo || v > hi)
+    throw std::invalid_argument(key + ": " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "]");
+  return v;
+}
+
+glm::ivec3 to_dims(const std::string& key, const std::string& v) {
+  glm::ivec3 d{0};
+  std::size_t n = 0;
+  if (std::sscanf(v.c_str(), "%dx%dx%d%zn", &d.x, &d.y, &d.z, &n) != 3 || n != v.size() || d.x < 2 || d.y < 2 ||
+      d.z < 2 || d.x > 1024 || d.y > 1024 || d.z > 1024)
+    throw std::invalid_argument(key + ": '" + v + "' must be NXxNYxNZ, each 2..1024");
+  return d;
+}
+
+// One setting by its key (flag name without "--", or the config file's key with '_' for '-').
+void set(Config& c, const std::string& key, const std::string& v) {
+  if (key == "bind") c.bind = v;
+  else if (key == "port") c.port = int(in_range(key, to_number(key, v), 0, 65535));
+  else if (key == "data-root") c.data_root = v;
+  else if (key == "gpu-budget-mb") c.gpu_budget_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 24)) << 20;
+  else if (key == "max-sessions") c.max_sessions = int(in_range(key, to_number(key, v), 1, 10000));
+  else if (key == "fps") c.default_fps = in_range(key, to_number(key, v), 1, 60);
+  else if (key == "log-level") c.log_level = v;
+  else if (key == "io-threads") c.io_threads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "encode-threads") c.encode_threads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "max-upload-mb") c.max_upload_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 16)) << 20;
+  else if (key == "session-idle-s") c.session_idle_s = in_range(key, to_number(key, v), 0.1, 86400);
+  else if (key == "phantom-dims") c.phantom_dims = to_dims(key, v);
+  else if (key == "port-file") c.port_file = v;
+  else if (key == "web-root") c.web_root = v;
+  else throw std::invalid_argument("unknown option --" + key);
+}
+
+void load_file(Config& c, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::invalid_argument("config: cannot read " + path);
+  json j;
+  try {
+    j = json::parse(in);
+  } catch (const json::exception& e) {
+    throw std::invalid_argument("config " + path + ": " + e.what());
+  }
+  if (!j.is_object()) throw std::invalid_argument("config " + path + ": must be a JSON object");
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    std::string key = it.key();
+    for (char& ch : key)
+      if (ch == '_') ch = '-';
+    const std::string v = it->is_string() ? it->get<std::string>() : it->dump();
+    try {
+      set(c, key, v);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument("config " + path + ": " + e.what());
+    }
+  }
+}
+
+}  // namespace
+
+const char* usage() {
+  return "usage: fluorod [--config FILE.json] [--bind ADDR] [--port N] [--data-root DIR]\n"
+         "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level error|warn|info|debug]\n"
+         "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] [--session-idle-s S]\n"
+         "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR]\n"
+         "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags win.\n"
+         "Defaults: 127.0.0.1:8080, data root $FLUORO_DATA_DIR or ../shared/data, 2048 MiB GPU budget,\n"
+         "32 sessions, 30 fps, a session without a connection ends after 60 s.\n";
+}
+
+Config parse_config(int argc, char** argv) {
+  Config c;
+  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) c.data_root = d;
+  else c.data_root = "../shared/data";
+  // The config file first, so that flags override it wherever they stand.
+  for (int i = 1; i + 1 < argc; ++i)
+    if (std::string(argv[i]) == "--config") load_file(c, argv[i + 1]);
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "--help" || a == "-h") throw HelpRequested{};
+    if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
+    std::string key = a.substr(2), value;
+    if (auto eq = key.find('='); eq != std::string::npos) {
+      value = key.substr(eq + 1);
+      key = key.substr(0, eq);
+    } else {
+      if (i + 1 >= argc) throw std::invalid_argument("--" + key + " needs a value");
+      value = argv[++i];
+    }
+    if (key == "config") continue;
+    set(c, key, value);
+  }
+  return c;
+}
+
+}  // namespace fluoro::server

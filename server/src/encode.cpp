@@ -1,0 +1,72 @@
+#include "encode.h"
+
+#include <algorithm>
+#include <bit>
+#include <cstring>
+#include <memory>
+#include <stdexcept>
+
+#include <turbojpeg.h>
+
+#include "fluoro/renderer/image_io.h"
+
+namespace fluoro::server {
+namespace {
+
+template <class T>
+void put_le(std::uint8_t* out, T v) {
+  std::memcpy(out, &v, sizeof v);
+  if constexpr (std::endian::native == std::endian::big) std::reverse(out, out + sizeof v);
+}
+
+std::vector<std::uint8_t> jpeg(const Image& display, int quality) {
+  std::vector<unsigned char> grey(display.px.size());
+  for (std::size_t k = 0; k < grey.size(); ++k) grey[k] = static_cast<unsigned char>(display.px[k] * 255.0 + 0.5);
+  std::unique_ptr<void, int (*)(tjhandle)> tj(tjInitCompress(), tjDestroy);
+  if (!tj) throw std::runtime_error(std::string("JPEG encoder: ") + tjGetErrorStr2(nullptr));
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
+  if (tjCompress2(tj.get(), grey.data(), display.cols, 0, display.rows, TJPF_GRAY, &buf, &size, TJSAMP_GRAY, quality,
+                  TJFLAG_FASTDCT) != 0) {
+    const std::string why = tjGetErrorStr2(tj.get());
+    tjFree(buf);
+    throw std::runtime_error("JPEG encoding failed: " + why);
+  }
+  std::vector<std::uint8_t> out(buf, buf + size);
+  tjFree(buf);
+  return out;
+}
+
+}  // namespace
+
+const char* content_type(protocol::PixelFormat f) {
+  switch (f) {
+    case protocol::PixelFormat::jpeg: return "image/jpeg";
+    case protocol::PixelFormat::png16: return "image/png";
+    default: return "application/octet-stream";
+  }
+}
+
+std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f, const EncodeOptions& o) {
+  using protocol::PixelFormat;
+  if (f == PixelFormat::float32) {
+    std::vector<std::uint8_t> out(p.px.size() * 4);
+    for (std::size_t k = 0; k < p.px.size(); ++k) put_le(out.data() + 4 * k, float(p.px[k]));
+    return out;
+  }
+  DisplayOptions d;
+  d.radiograph = o.radiograph;
+  d.bits = f == PixelFormat::jpeg ? 8 : 16;
+  const Image display = display_image(p, d);
+  if (f == PixelFormat::jpeg) return jpeg(display, o.jpeg_quality);
+  if (f == PixelFormat::png16) {
+    auto png = encode_png(display, 16);
+    return {png.begin(), png.end()};
+  }
+  std::vector<std::uint8_t> out(display.px.size() * 2);
+  for (std::size_t k = 0; k < display.px.size(); ++k)
+    put_le(out.data() + 2 * k, static_cast<std::uint16_t>(display.px[k] * 65535.0 + 0.5));
+  return out;
+}
+
+}  // namespace fluoro::server

@@ -1,0 +1,24 @@
+// Frame payloads: line integrals turned into the pixel formats of docs/PROTOCOL.md.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/image.h"
+
+namespace fluoro::server {
+
+struct EncodeOptions {
+  int jpeg_quality = 85;
+  bool radiograph = false;   // display look (image_io.h DisplayOptions)
+};
+
+// jpeg: 8-bit grey display image (libjpeg-turbo); png16: 16-bit grey display PNG; raw16:
+// the 16-bit display image, little-endian, row-major; float32: the line integrals p,
+// little-endian float32, row-major (I/I0 = exp(-p)).
+std::vector<std::uint8_t> encode_payload(const Image& line_integral, protocol::PixelFormat f, const EncodeOptions& o);
+const char* content_type(protocol::PixelFormat f);
+
+}  // namespace fluoro::server

@@ -1,0 +1,41 @@
+// Every refusal the daemon gives: a code, the field it concerns and a message naming the
+// problem. http_status() is the one place codes map to HTTP statuses (docs/PROTOCOL.md).
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace fluoro::server {
+
+enum class ErrorCode {
+  bad_request,         // malformed JSON, unknown field, wrong type, NaN, out of range
+  forbidden,           // a path outside the data root
+  not_found,           // no such volume, session, file or route
+  method_not_allowed,
+  conflict,            // e.g. deleting a volume sessions still use
+  payload_too_large,   // an upload or body over its limit
+  unprocessable,       // a file that is not a readable volume (corrupt DICOM, truncated)
+  gpu_budget,          // the volume does not fit the GPU memory budget
+  too_many_sessions,
+  internal,
+};
+
+const char* to_string(ErrorCode c);
+int http_status(ErrorCode c);
+
+class ApiError : public std::runtime_error {
+ public:
+  ApiError(ErrorCode code, std::string field, const std::string& message)
+      : std::runtime_error(message), code_(code), field_(std::move(field)) {}
+  ErrorCode code() const { return code_; }
+  const std::string& field() const { return field_; }
+
+ private:
+  ErrorCode code_;
+  std::string field_;
+};
+
+// {"error": {"code": ..., "field": ..., "message": ...}}
+std::string error_body(const ApiError& e);
+
+}  // namespace fluoro::server

@@ -1,0 +1,134 @@
+// A session: one C-arm on one volume, ticking at its own fixed rate from a steady clock.
+// Controls between ticks coalesce (a tick renders the latest state); a tick that finds the
+// session's previous frame still waiting for the render thread is skipped, never queued.
+// Finished frames go to the session's subscribers (WebSocket and MJPEG connections), each of
+// which keeps at most two unsent frames.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
+
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/adaptive_quality.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/renderer.h"
+#include "volumes.h"
+
+namespace fluoro::server {
+
+class RenderService;
+struct Metrics;
+
+// One frame, encoded once and shared by every subscriber.
+struct EncodedFrame {
+  std::uint64_t number = 0;
+  std::vector<std::uint8_t> message;   // WebSocket binary message: header + payload (session format)
+  std::vector<std::uint8_t> jpeg;      // for MJPEG subscribers (empty when none)
+};
+
+class Subscriber {
+ public:
+  virtual ~Subscriber() = default;
+  // Called from any thread; must not block (post to the connection's strand).
+  virtual void frame(std::shared_ptr<const EncodedFrame> f) = 0;
+  virtual void event(std::string json) = 0;
+  virtual void end(std::string reason) = 0;   // the session is over: close after telling
+  virtual bool wants_message() const { return true; }   // the session-format message
+  virtual bool wants_jpeg() const { return false; }     // MJPEG parts
+};
+
+struct SessionState {
+  CArmPose pose;
+  Detector detector{300.0, 300.0, 512, 512};
+  Method method = Method::raymarch;
+  double fps = 30;
+  protocol::PixelFormat format = protocol::PixelFormat::jpeg;
+  protocol::StreamMode stream = protocol::StreamMode::continuous;
+  bool pedal = false;
+  int jpeg_quality = 85;
+  bool radiograph = false;
+  bool adaptive = true;         // AdaptiveQuality while the C-arm moves
+  std::uint64_t last_seq = 0;   // the last control message applied
+};
+
+struct SessionDeps {
+  boost::asio::io_context& ioc;
+  RenderService& render;
+  boost::asio::thread_pool& encoders;
+  Metrics& metrics;
+  double idle_s;   // no subscriber this long: on_idle is called
+  std::function<void(const std::string& id)> on_idle;
+};
+
+class Session : public std::enable_shared_from_this<Session> {
+ public:
+  Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial);
+  ~Session();
+
+  void start();                          // begins ticking
+  void stop(const std::string& reason);  // tells subscribers, stops ticking
+
+  // A validated control message applied to the state. Throws ApiError when the merged state
+  // is invalid (SOD >= SID, an unknown label); nothing is applied then. Returns the ack event.
+  std::string apply(const protocol::Control& c);
+  // A PATCH: throws ApiError and applies nothing when any field is refused.
+  void update(const protocol::SessionSpec& spec);
+  // The settings a spec gives on top of `base` (POST /v1/sessions and PATCH); throws ApiError.
+  static SessionState merged(SessionState base, const protocol::SessionSpec& spec);
+
+  void subscribe(const std::shared_ptr<Subscriber>& s);
+  void unsubscribe(const Subscriber* s);
+  void count_dropped();   // a subscriber replaced an unsent frame
+
+  const std::string& id() const { return id_; }
+  const std::string& volume_id() const { return volume_->entry().id; }
+  int subscribers() const;
+  std::string describe() const;   // JSON: settings, counters, injections
+
+ private:
+  void schedule();
+  void tick();
+  void render(Renderer& r);
+  void deliver(std::shared_ptr<EncodedFrame> f);
+  bool streaming() const;   // under mutex_
+
+  const std::string id_;
+  SessionDeps deps_;
+  std::shared_ptr<VolumeRegistry::Lease> volume_;
+  boost::asio::strand<boost::asio::io_context::executor_type> strand_;
+  boost::asio::steady_timer timer_;
+  const std::chrono::steady_clock::time_point created_;
+  std::chrono::steady_clock::time_point next_tick_;
+
+  mutable std::mutex mutex_;   // guards everything below
+  SessionState state_;
+  bool stopped_ = false;
+  std::vector<std::weak_ptr<Subscriber>> subs_;
+  std::chrono::steady_clock::time_point idle_since_;
+  std::vector<std::string> injections_;   // accepted injections (JSON), echoed in describe()
+  double pedal_s_ = 0;                    // fluoroscopy time: seconds streamed under the pedal
+  std::optional<std::chrono::steady_clock::time_point> pedal_since_;
+  std::uint64_t frames_rendered_ = 0, frames_delivered_ = 0, frames_dropped_ = 0, ticks_skipped_ = 0;
+  std::uint64_t last_delivered_ = 0;
+  std::string last_error_;
+
+  std::atomic<bool> in_flight_{false};   // a frame is queued or rendering
+  // Render thread only:
+  AdaptiveQuality quality_{1000.0 / 30};
+  double quality_fps_ = 30;
+  std::optional<Projection> last_projection_;
+};
+
+}  // namespace fluoro::server

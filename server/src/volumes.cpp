@@ -1,0 +1,333 @@
+#include "volumes.h"
+
+#include <algorithm>
+#include <fstream>
+#include <unistd.h>
+
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/volume_io.h"
+#include "log.h"
+#include "metrics.h"
+#include "render_service.h"
+
+namespace fluoro::server {
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr std::size_t kUploadStepBytes = std::size_t(4) << 20;   // per render-thread step
+
+std::string mib(std::size_t b) {
+  char s[32];
+  std::snprintf(s, sizeof s, "%.1f MiB", double(b) / double(1 << 20));
+  return s;
+}
+
+// GPU bytes a volume will take: 2 per voxel plus the 8^3 brick grid (Renderer::add_volume).
+std::size_t estimate_bytes(const Volume& v) {
+  const glm::ivec3 b = (v.grid.dims + 7) / 8;
+  return v.gpu_bytes() + std::size_t(b.x) * b.y * b.z;
+}
+
+bool ends_with(const std::string& s, const std::string& end) {
+  return s.size() >= end.size() && s.compare(s.size() - end.size(), end.size(), end) == 0;
+}
+
+}  // namespace
+
+VolumeRegistry::Lease::~Lease() { registry_->release(entry_->id); }
+
+VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root, std::size_t budget)
+    : render_(render), metrics_(metrics), budget_(budget) {
+  std::error_code ec;
+  root_ = fs::canonical(data_root, ec);
+  if (ec || !fs::is_directory(root_)) {
+    FLUORO_LOG(warn, "data root '" << data_root << "' is not a folder: only uploads and the phantom can be loaded");
+    root_.clear();
+  }
+  upload_dir_ = fs::temp_directory_path() / ("fluorod-uploads-" + std::to_string(::getpid()));
+  fs::create_directories(upload_dir_);
+  loader_ = std::thread([this] {
+    for (;;) {
+      std::function<void()> job;
+      {
+        std::unique_lock lock(jobs_mutex_);
+        jobs_cv_.wait(lock, [&] { return stop_ || !jobs_.empty(); });
+        if (stop_) return;
+        job = std::move(jobs_.front());
+        jobs_.pop_front();
+      }
+      job();
+    }
+  });
+}
+
+VolumeRegistry::~VolumeRegistry() {
+  stop();
+  std::error_code ec;
+  fs::remove_all(upload_dir_, ec);
+}
+
+void VolumeRegistry::stop() {
+  {
+    std::lock_guard lock(jobs_mutex_);
+    stop_ = true;
+  }
+  jobs_cv_.notify_all();
+  if (loader_.joinable()) loader_.join();
+}
+
+void VolumeRegistry::enqueue(std::function<void()> job) {
+  {
+    std::lock_guard lock(jobs_mutex_);
+    jobs_.push_back(std::move(job));
+  }
+  jobs_cv_.notify_one();
+}
+
+void VolumeRegistry::add_phantom(glm::ivec3 dims) {
+  const Phantom ph = Phantom::thorax();
+  auto v = std::make_shared<Volume>(ph.voxelize(Phantom::grid(dims, glm::dvec3(0.0))));
+  v->name = "phantom";
+  auto e = std::make_shared<VolumeEntry>();
+  e->id = "phantom";
+  e->name = "built-in thorax phantom";
+  e->source = "built-in";
+  e->pinned = true;
+  for (const Shape& s : ph.shapes())
+    if (s.label > 0 && std::find(e->labels.begin(), e->labels.end(), s.label) == e->labels.end())
+      e->labels.push_back(s.label);
+  std::sort(e->labels.begin(), e->labels.end());
+  e->hu_range = v->hu_range();
+  e->volume = v;
+  e->gl_id = render_.call([v](Renderer& r) { return r.add_volume(v); });
+  e->gpu_bytes = render_.call([id = e->gl_id](Renderer& r) { return r.gpu_bytes(id); });
+  e->ready = true;
+  std::lock_guard lock(mutex_);
+  used_ += e->gpu_bytes;
+  entries_[e->id] = e;
+  metrics_.volumes_loaded++;
+}
+
+fs::path VolumeRegistry::resolve(const std::string& path) const {
+  if (path.empty()) throw ApiError(ErrorCode::bad_request, "path", "missing");
+  if (root_.empty())
+    throw ApiError(ErrorCode::forbidden, "path", "this server has no data root (--data-root is not a folder)");
+  const fs::path given(path);
+  std::error_code ec;
+  const fs::path full = fs::weakly_canonical(given.is_absolute() ? given : root_ / given, ec);
+  if (ec) throw ApiError(ErrorCode::forbidden, "path", "'" + path + "' cannot be resolved: " + ec.message());
+  // Symlinks and ".." are resolved first, so neither can lead outside the root.
+  auto [r, f] = std::mismatch(root_.begin(), root_.end(), full.begin(), full.end());
+  if (r != root_.end()) throw ApiError(ErrorCode::forbidden, "path", "'" + path + "' is outside the data root");
+  if (!fs::exists(full)) throw ApiError(ErrorCode::not_found, "path", "'" + path + "': no such file or folder under the data root");
+  return full;
+}
+
+void VolumeRegistry::load(const std::string& path, const std::string& series, const std::string& name, Done done) {
+  const fs::path full = resolve(path);
+  const std::string source = fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series);
+  auto e = std::make_shared<VolumeEntry>();
+  {
+    std::lock_guard lock(mutex_);
+    for (const auto& [id, other] : entries_) {
+      if (other->source != source) continue;
+      if (!other->ready) throw ApiError(ErrorCode::conflict, "path", "'" + path + "' is being loaded already, as " + id);
+      other->last_used = ++clock_;
+      done(Loaded{*other, true});
+      return;
+    }
+    e->id = "v" + std::to_string(next_id_++);
+    e->source = source;
+    e->name = name.empty() ? full.filename().string() : name;
+    entries_[e->id] = e;
+  }
+  read_and_upload(e, [full, series] { return load_volume(full.string(), series); }, std::move(done));
+}
+
+void VolumeRegistry::load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done) {
+  std::string lower = filename;
+  std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  std::string ext;
+  for (const char* x : {".nii.gz", ".nii", ".nrrd", ".mha"})
+    if (ends_with(lower, x)) {
+      ext = x;
+      break;
+    }
+  if (ext.empty())
+    throw ApiError(ErrorCode::bad_request, "filename",
+                   "'" + filename + "': an upload must be one file: .nii, .nii.gz, .nrrd or .mha (DICOM folders load by path)");
+  auto e = std::make_shared<VolumeEntry>();
+  {
+    std::lock_guard lock(mutex_);
+    e->id = "v" + std::to_string(next_id_++);
+    e->source = "upload";
+    e->name = name.empty() ? filename : name;
+    entries_[e->id] = e;
+  }
+  const fs::path file = upload_dir_ / (e->id + ext);
+  {
+    std::ofstream out(file, std::ios::binary);
+    out.write(bytes.data(), std::streamsize(bytes.size()));
+    if (!out) {
+      drop(e->id);
+      throw ApiError(ErrorCode::internal, "", "cannot store the upload in " + upload_dir_.string());
+    }
+  }
+  read_and_upload(
+      e,
+      [file] {
+        struct Remove {
+          fs::path f;
+          ~Remove() {
+            std::error_code ec;
+            fs::remove(f, ec);
+          }
+        } remove{file};
+        return load_volume(file.string());
+      },
+      std::move(done));
+}
+
+void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done) {
+  enqueue([this, e, read = std::move(read), done = std::move(done)] {
+    auto v = std::make_shared<Volume>();
+    try {
+      *v = read();
+      v->grid.validate();
+      const auto range = v->hu_range();
+      {
+        std::lock_guard lock(mutex_);
+        e->hu_range = range;
+        e->volume = v;
+        e->gpu_bytes = estimate_bytes(*v);
+      }
+      reserve(*e);
+    } catch (const ApiError& err) {
+      drop(e->id);
+      return done(err);
+    } catch (const std::exception& err) {   // ITK/GDCM: corrupt, truncated or not a volume
+      drop(e->id);
+      return done(ApiError(ErrorCode::unprocessable, "path", err.what()));
+    }
+    FLUORO_LOG(info, "volume " << e->id << " read: " << v->grid.dims.x << "x" << v->grid.dims.y << "x"
+                               << v->grid.dims.z << ", uploading " << mib(e->gpu_bytes));
+    // The upload runs a slab at a time between frames (render_service.h).
+    render_.submit_background([this, e, done](Renderer& r) {
+      try {
+        if (e->gl_id < 0) {
+          const int id = r.begin_volume(e->volume);
+          std::lock_guard lock(mutex_);
+          e->gl_id = id;
+        }
+        if (!r.upload_step(e->gl_id, kUploadStepBytes)) return false;
+        const std::size_t bytes = r.gpu_bytes(e->gl_id);
+        VolumeEntry copy;
+        {
+          std::lock_guard lock(mutex_);
+          used_ = used_ - e->gpu_bytes + bytes;
+          e->gpu_bytes = bytes;
+          e->ready = true;
+          e->last_used = ++clock_;
+          copy = *e;
+        }
+        metrics_.volumes_loaded++;
+        FLUORO_LOG(info, "volume " << e->id << " ready (" << mib(bytes) << " on the GPU)");
+        done(Loaded{copy, false});
+      } catch (const std::exception& err) {   // over the GPU's texture limits or memory
+        if (e->gl_id >= 0) r.remove_volume(e->gl_id);
+        {
+          std::lock_guard lock(mutex_);
+          used_ -= e->gpu_bytes;
+        }
+        drop(e->id);
+        done(ApiError(ErrorCode::gpu_budget, "", err.what()));
+      }
+      return true;
+    });
+  });
+}
+
+void VolumeRegistry::reserve(VolumeEntry& e) {
+  std::lock_guard lock(mutex_);
+  const std::size_t need = e.gpu_bytes;
+  if (need > budget_)
+    throw ApiError(ErrorCode::gpu_budget, "", e.name + " needs " + mib(need) + " of GPU memory, more than the whole budget of " +
+                                                  mib(budget_));
+  while (used_ + need > budget_) {
+    std::shared_ptr<VolumeEntry> lru;
+    for (const auto& [id, o] : entries_)
+      if (o->ready && o->users == 0 && !o->pinned && (!lru || o->last_used < lru->last_used)) lru = o;
+    if (!lru)
+      throw ApiError(ErrorCode::gpu_budget, "",
+                     e.name + " needs " + mib(need) + " of GPU memory; " + mib(used_) + " of the " + mib(budget_) +
+                         " budget are held by volumes in use");
+    used_ -= lru->gpu_bytes;
+    evicted_[lru->id] = "volume " + lru->id + " (" + lru->name + ") was evicted to make room for " + e.name + "; load it again";
+    FLUORO_LOG(info, "evicting volume " << lru->id << " (" << mib(lru->gpu_bytes) << ") for " << e.name);
+    render_.submit_frame([gl = lru->gl_id](Renderer& r) { r.remove_volume(gl); });
+    entries_.erase(lru->id);
+    metrics_.volumes_evicted++;
+  }
+  used_ += need;
+}
+
+void VolumeRegistry::drop(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  entries_.erase(id);
+}
+
+std::vector<VolumeEntry> VolumeRegistry::list() const {
+  std::lock_guard lock(mutex_);
+  std::vector<VolumeEntry> out;
+  for (const auto& [id, e] : entries_) out.push_back(*e);
+  return out;
+}
+
+std::optional<VolumeEntry> VolumeRegistry::find(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  auto it = entries_.find(id);
+  if (it == entries_.end()) return std::nullopt;
+  return *it->second;
+}
+
+void VolumeRegistry::remove(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  auto it = entries_.find(id);
+  if (it == entries_.end()) throw ApiError(ErrorCode::not_found, "id", "no volume '" + id + "'");
+  const auto& e = it->second;
+  if (!e->ready) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is still loading");
+  if (e->users > 0)
+    throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is in use by " + std::to_string(e->users) + " session(s)");
+  used_ -= e->gpu_bytes;
+  render_.submit_frame([gl = e->gl_id](Renderer& r) { r.remove_volume(gl); });
+  entries_.erase(it);
+}
+
+std::shared_ptr<VolumeRegistry::Lease> VolumeRegistry::acquire(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  auto it = entries_.find(id);
+  if (it == entries_.end()) {
+    if (auto ev = evicted_.find(id); ev != evicted_.end()) throw ApiError(ErrorCode::not_found, "volume", ev->second);
+    throw ApiError(ErrorCode::not_found, "volume", "no volume '" + id + "'");
+  }
+  if (!it->second->ready) throw ApiError(ErrorCode::conflict, "volume", "volume '" + id + "' is still loading");
+  it->second->users++;
+  it->second->last_used = ++clock_;
+  return std::make_shared<Lease>(shared_from_this(), it->second);
+}
+
+void VolumeRegistry::release(const std::string& id) {
+  std::lock_guard lock(mutex_);
+  if (auto it = entries_.find(id); it != entries_.end()) {
+    it->second->users--;
+    it->second->last_used = ++clock_;
+  }
+}
+
+std::size_t VolumeRegistry::gpu_bytes() const {
+  std::lock_guard lock(mutex_);
+  return used_;
+}
+
+}  // namespace fluoro::server

@@ -1,0 +1,120 @@
+// The volumes fluorod holds: read from files under the data root (or uploaded) on a loader
+// thread, uploaded to the GPU in steps on the render thread, shared by every session that uses
+// them (a Lease each), and evicted least-recently-used when a new volume needs their GPU bytes.
+#pragma once
+
+#include <array>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <variant>
+#include <vector>
+
+#include "errors.h"
+#include "fluoro/renderer/volume.h"
+
+namespace fluoro::server {
+
+class RenderService;
+struct Metrics;
+
+struct VolumeEntry {
+  std::string id, name, source;                 // source: path under the data root, "upload" or "built-in"
+  std::shared_ptr<const Volume> volume;
+  std::vector<int> labels;                      // vessel labels contrast can fill (phantom: 1..10)
+  std::array<std::int16_t, 2> hu_range{};
+  int gl_id = -1;                               // the Renderer's id, once the upload has begun
+  std::size_t gpu_bytes = 0;                    // reserved while loading, measured once ready
+  bool ready = false;
+  bool pinned = false;                          // the built-in phantom is never evicted
+  int users = 0;                                // sessions holding a lease
+  std::uint64_t last_used = 0;                  // LRU clock
+};
+
+class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
+ public:
+  // A session's hold on a volume: it cannot be evicted or deleted while a lease lives.
+  class Lease {
+   public:
+    Lease(std::shared_ptr<VolumeRegistry> r, std::shared_ptr<VolumeEntry> e) : registry_(std::move(r)), entry_(std::move(e)) {}
+    ~Lease();
+    const VolumeEntry& entry() const { return *entry_; }
+
+   private:
+    std::shared_ptr<VolumeRegistry> registry_;   // a lease may outlive the server's own reference
+    std::shared_ptr<VolumeEntry> entry_;
+  };
+
+  // The entry (a copy, taken when the load finished), and whether it was loaded before.
+  struct Loaded {
+    VolumeEntry entry;
+    bool existing = false;
+  };
+  using Result = std::variant<Loaded, ApiError>;
+  using Done = std::function<void(Result)>;   // called on the loader or the render thread
+
+  // Owned by a shared_ptr (leases keep it alive).
+  VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root, std::size_t budget_bytes);
+  ~VolumeRegistry();
+  void stop();   // ends the loader thread (a read under way finishes first); idempotent
+
+  // The built-in phantom, voxelised and uploaded before the server listens.
+  void add_phantom(glm::ivec3 dims);
+
+  // A path relative to the data root (or absolute inside it), symlinks resolved. Throws
+  // ApiError: forbidden outside the root, not_found when missing.
+  std::filesystem::path resolve(const std::string& path) const;
+
+  // Loads a volume file or DICOM folder under the data root; done gets the entry or the error.
+  // A path already loaded (same series) answers with the entry it has.
+  void load(const std::string& path, const std::string& series, const std::string& name, Done done);
+  // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha).
+  void load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done);
+
+  std::vector<VolumeEntry> list() const;   // copies, in id order
+  std::optional<VolumeEntry> find(const std::string& id) const;
+  // Throws ApiError: not_found, conflict (in use or loading).
+  void remove(const std::string& id);
+  // Throws ApiError not_found (or a hint that the volume was evicted) or conflict (loading).
+  std::shared_ptr<Lease> acquire(const std::string& id);
+
+  std::size_t gpu_bytes() const;   // held and reserved
+  std::size_t budget() const { return budget_; }
+  const std::filesystem::path& data_root() const { return root_; }
+
+ private:
+  void release(const std::string& id);
+  void enqueue(std::function<void()> job);
+  void read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done);
+  void reserve(VolumeEntry& e);   // evicts LRU unused volumes; throws ApiError gpu_budget
+  void drop(const std::string& id);
+
+  RenderService& render_;
+  Metrics& metrics_;
+  std::filesystem::path root_;
+  std::size_t budget_;
+  std::filesystem::path upload_dir_;
+
+  mutable std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<VolumeEntry>> entries_;
+  std::map<std::string, std::string> evicted_;   // id -> why, for a clear error later
+  std::size_t used_ = 0;
+  std::uint64_t clock_ = 0;
+  int next_id_ = 1;
+
+  std::mutex jobs_mutex_;
+  std::condition_variable jobs_cv_;
+  std::deque<std::function<void()>> jobs_;
+  bool stop_ = false;
+  std::thread loader_;
+};
+
+}  // namespace fluoro::server
