@@ -53,3 +53,16 @@ add_test(NAME bench.gpubench_smoke
          COMMAND $<TARGET_FILE:fluoro-gpubench> --volumes phantom-32 --detectors 32 --repeats 1
                  --json gpubench_smoke.json)
 set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EXPRESSION "raymarch-1-float32")
+
+# fluorod end to end (real daemon processes on loopback); one at a time, so that their frame
+# rates are measured against each other's load only.
+add_executable(test_server test_server.cpp)
+target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
+                      Boost::headers GTest::gtest_main Threads::Threads)
+target_compile_definitions(test_server PRIVATE
+  FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data"
+  FLUOROD_PATH="$<TARGET_FILE:fluorod>"
+  LOADTEST_PATH="$<TARGET_FILE:fluoro-loadtest>"
+  TRAINER_PATH="$<TARGET_FILE:fluoro-trainer>")
+add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
+gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)

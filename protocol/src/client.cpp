@@ -58,6 +58,12 @@ HostPort parse_base(const std::string& url) {
 ClientError::ClientError(int status, std::string code, std::string field, const std::string& message)
     : std::runtime_error(message), status_(status), code_(std::move(code)), field_(std::move(field)) {}
 
+std::string HttpReply::header(const std::string& name) const {
+  for (const auto& [k, v] : headers)
+    if (beast::iequals(k, name)) return v;
+  return "";
+}
+
 double steady_seconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
@@ -83,16 +89,20 @@ HttpReply http_request(const std::string& base_url, const std::string& method, c
       req.prepare_payload();
     }
     stream.expires_after(timeout);
-    http::write(stream, req);
+    beast::error_code write_error;
+    http::write(stream, req, write_error);   // a server may answer (413) before taking it all
     beast::flat_buffer buffer;
     http::response_parser<http::string_body> parser;
     parser.body_limit(std::uint64_t(1) << 32);
-    http::read(stream, buffer, parser);
+    beast::error_code read_error;
+    http::read(stream, buffer, parser, read_error);
+    if (read_error) throw beast::system_error(write_error ? write_error : read_error);
     auto& res = parser.get();
     HttpReply r;
     r.status = int(res.result_int());
     r.content_type = std::string(res[http::field::content_type]);
     r.body = std::move(res.body());
+    for (const auto& f : res) r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
     beast::error_code ec;
     stream.socket().shutdown(tcp::socket::shutdown_both, ec);
     return r;

@@ -141,7 +141,7 @@ std::shared_ptr<Session> Server::session(const std::string& id) const {
   return it == sessions_.end() ? nullptr : it->second;
 }
 
-void Server::end_session(const std::string& id, const std::string& reason) {
+void Server::end_session(const std::string& id, const std::string& reason, std::function<void()> done) {
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
@@ -151,6 +151,10 @@ void Server::end_session(const std::string& id, const std::string& reason) {
     sessions_.erase(it);
   }
   s->stop(reason);
+  render_->submit_frame([s, done = std::move(done)](Renderer&) {
+    s->release_volume();
+    if (done) done();
+  });
   metrics_.sessions_ended++;
   FLUORO_LOG(info, "session " << id << " ended: " << reason);
 }
@@ -267,10 +271,8 @@ void Server::handle(const Request& req, Reply reply) {
         only({"GET", "PATCH", "DELETE"});
         auto s = session(seg[2]);
         if (!s) throw ApiError(ErrorCode::not_found, "id", "no session '" + seg[2] + "'");
-        if (m == "DELETE") {
-          end_session(seg[2], "deleted");
-          return counted({204, "application/json", "", {}});
-        }
+        if (m == "DELETE")   // answered once the volume is released: it can be deleted next
+          return end_session(seg[2], "deleted", [counted] { counted({204, "application/json", "", {}}); });
         if (m == "PATCH") s->update(spec_from(req.body));
         return counted({200, "application/json", s->describe(), {}});
       }

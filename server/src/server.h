@@ -47,7 +47,8 @@ class Server {
   void handle(const Request& req, Reply reply);
 
   std::shared_ptr<Session> session(const std::string& id) const;   // null when there is none
-  void end_session(const std::string& id, const std::string& reason);
+  // Stops the session; its volume is released on the render thread, then done() is called.
+  void end_session(const std::string& id, const std::string& reason, std::function<void()> done = {});
   void shutdown(const std::string& reason);   // ends every session
 
   const Config& config() const { return config_; }

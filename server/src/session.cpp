@@ -34,6 +34,8 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
     : id_(std::move(id)),
       deps_(std::move(deps)),
       volume_(std::move(volume)),
+      volume_id_(volume_->entry().id),
+      labels_(volume_->entry().labels),
       strand_(asio::make_strand(deps_.ioc)),
       timer_(strand_),
       created_(Clock::now()),
@@ -155,6 +157,7 @@ void Session::tick() {
   schedule();
   if (!go) return;
   if (in_flight_.exchange(true)) {   // the previous frame is still queued or rendering
+    missed_tick_ = true;
     std::lock_guard lock(mutex_);
     ++ticks_skipped_;
     deps_.metrics.ticks_skipped++;
@@ -175,10 +178,16 @@ void Session::render(Renderer& r) {
         want_jpeg = want_jpeg || sub->wants_jpeg();
       }
   }
+  if (!volume_) {   // stopped and released
+    in_flight_ = false;
+    return;
+  }
   const VolumeEntry& e = volume_->entry();
   const auto t0 = Clock::now();
   RenderResult res;
   Projection p;
+  std::optional<FrameKey> key;
+  std::shared_ptr<const StillFrame> still;   // the C-arm has not moved: the last frame's payload
   try {
     p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
     if (s.fps != quality_fps_) {
@@ -190,9 +199,17 @@ void Session::render(Renderer& r) {
     const bool moving = last_projection_ && !(*last_projection_ == p);
     const RenderSettings rs = s.adaptive ? quality_.next(full, moving) : full;
     last_projection_ = p;
-    res = r.render(e.gl_id, p, rs);
-    if (s.adaptive && !res.reused) quality_.report(res.render_ms + res.readback_ms);
+    key = FrameKey{p, rs, s.format, s.jpeg_quality, s.radiograph, want_message, want_jpeg};
+    {
+      std::lock_guard lock(mutex_);
+      if (last_frame_ && last_frame_->key == *key) still = last_frame_;
+    }
+    if (!still) {
+      res = r.render(e.gl_id, p, rs);
+      if (s.adaptive && !res.reused) quality_.report(res.render_ms + res.readback_ms);
+    }
   } catch (const std::exception& ex) {
+    missed_tick_ = false;
     in_flight_ = false;
     deps_.metrics.render_errors++;
     FLUORO_LOG(warn, "session " << id_ << ": render failed: " << ex.what());
@@ -207,14 +224,21 @@ void Session::render(Renderer& r) {
     return;
   }
   const auto t1 = Clock::now();
-  in_flight_ = false;   // the next tick may queue a render while this one is encoded
+  // Behind: a tick came while this frame waited, so the session goes straight to the back of
+  // the queue again (one job each: every session behind gets the same share). Otherwise the
+  // next tick may queue a render while this one is encoded.
+  if (missed_tick_.exchange(false)) {
+    deps_.render.submit_frame([self = shared_from_this()](Renderer& r) { self->render(r); });
+  } else {
+    in_flight_ = false;
+  }
   std::uint64_t number;
   {
     std::lock_guard lock(mutex_);
     number = ++frames_rendered_;
   }
   deps_.metrics.frames_rendered++;
-  if (res.reused) deps_.metrics.frames_reused++;
+  if (still || res.reused) deps_.metrics.frames_reused++;
   deps_.metrics.render_seconds.observe(seconds(t1 - t0));
 
   protocol::FrameHeader h;
@@ -226,23 +250,31 @@ void Session::render(Renderer& r) {
   h.width = std::uint32_t(s.detector.cols);
   h.height = std::uint32_t(s.detector.rows);
   h.projection = p.matrix();
-  asio::post(deps_.encoders, [self = shared_from_this(), h, s, want_message, want_jpeg,
+  asio::post(deps_.encoders, [self = shared_from_this(), h, s, key = *key, still, want_message, want_jpeg,
                               img = std::move(res.line_integral)]() mutable {
     const auto t = Clock::now();
     auto f = std::make_shared<EncodedFrame>();
     f->number = h.frame;
     try {
-      const EncodeOptions o{s.jpeg_quality, s.radiograph};
-      std::vector<std::uint8_t> payload;
-      if (want_message) payload = encode_payload(img, s.format, o);
-      if (want_jpeg)
-        f->jpeg = want_message && s.format == protocol::PixelFormat::jpeg ? payload
-                                                                          : encode_payload(img, protocol::PixelFormat::jpeg, o);
+      if (!still) {
+        const EncodeOptions o{s.jpeg_quality, s.radiograph};
+        auto next = std::make_shared<StillFrame>();
+        next->key = key;
+        if (want_message) next->payload = encode_payload(img, s.format, o);
+        if (want_jpeg)
+          next->jpeg = want_message && s.format == protocol::PixelFormat::jpeg
+                           ? next->payload
+                           : encode_payload(img, protocol::PixelFormat::jpeg, o);
+        still = next;
+        std::lock_guard lock(self->mutex_);
+        self->last_frame_ = still;
+      }
+      f->jpeg = still->jpeg;
       const auto t2 = Clock::now();
       h.encode_us = std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(t2 - t).count());
-      h.payload_bytes = std::uint32_t(payload.size());
+      h.payload_bytes = std::uint32_t(still->payload.size());
       f->message = protocol::encode(h);
-      f->message.insert(f->message.end(), payload.begin(), payload.end());
+      f->message.insert(f->message.end(), still->payload.begin(), still->payload.end());
       self->deps_.metrics.encode_seconds.observe(seconds(t2 - t));
     } catch (const std::exception& ex) {
       FLUORO_LOG(warn, "session " << self->id_ << ": encode failed: " << ex.what());
@@ -285,12 +317,11 @@ std::string Session::apply(const protocol::Control& c) {
           } else if constexpr (std::is_same_v<T, protocol::Pedal>) {
             s.pedal = b.on;
           } else if constexpr (std::is_same_v<T, protocol::Injection>) {
-            const auto& labels = volume_->entry().labels;
-            if (std::find(labels.begin(), labels.end(), b.label) == labels.end()) {
+            if (std::find(labels_.begin(), labels_.end(), b.label) == labels_.end()) {
               std::string known;
-              for (int l : labels) known += (known.empty() ? "" : ", ") + std::to_string(l);
+              for (int l : labels_) known += (known.empty() ? "" : ", ") + std::to_string(l);
               throw ApiError(ErrorCode::bad_request, "label",
-                             "volume '" + volume_->entry().id + "' has no vessel label " + std::to_string(b.label) +
+                             "volume '" + volume_id_ + "' has no vessel label " + std::to_string(b.label) +
                                  " (labels: " + (known.empty() ? "none" : known) + ")");
             }
             json j = json::parse(protocol::to_json(c));
@@ -349,6 +380,8 @@ void Session::update(const protocol::SessionSpec& spec) {
   if (retime) asio::post(strand_, [self = shared_from_this()] { self->timer_.cancel(); });
 }
 
+void Session::release_volume() { volume_.reset(); }
+
 void Session::subscribe(const std::shared_ptr<Subscriber>& s) {
   std::lock_guard lock(mutex_);
   if (stopped_) return;
@@ -390,7 +423,7 @@ std::string Session::describe() const {
   for (const auto& w : subs_) subs += !w.expired();
   json j = {
       {"id", id_},
-      {"volume", volume_->entry().id},
+      {"volume", volume_id_},
       {"pose",
        {{"primary_deg", s.pose.primary_deg},
         {"secondary_deg", s.pose.secondary_deg},

@@ -72,6 +72,21 @@ struct SessionDeps {
   std::function<void(const std::string& id)> on_idle;
 };
 
+// What a frame's pixels depend on: equal keys give equal payloads, so a C-arm that has not
+// moved costs neither a render nor an encode (the scene has no time-varying effect yet).
+struct FrameKey {
+  Projection projection;
+  RenderSettings settings;
+  protocol::PixelFormat format;
+  int jpeg_quality;
+  bool radiograph, message, jpeg;
+  bool operator==(const FrameKey&) const = default;
+};
+struct StillFrame {
+  FrameKey key;
+  std::vector<std::uint8_t> payload, jpeg;
+};
+
 class Session : public std::enable_shared_from_this<Session> {
  public:
   Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial);
@@ -92,8 +107,12 @@ class Session : public std::enable_shared_from_this<Session> {
   void unsubscribe(const Subscriber* s);
   void count_dropped();   // a subscriber replaced an unsent frame
 
+  // Render thread: drops the volume lease of a stopped session, after any frame job of it that
+  // was queued, so the volume is free (deletable, evictable) once this has run.
+  void release_volume();
+
   const std::string& id() const { return id_; }
-  const std::string& volume_id() const { return volume_->entry().id; }
+  const std::string& volume_id() const { return volume_id_; }
   int subscribers() const;
   std::string describe() const;   // JSON: settings, counters, injections
 
@@ -106,7 +125,9 @@ class Session : public std::enable_shared_from_this<Session> {
 
   const std::string id_;
   SessionDeps deps_;
-  std::shared_ptr<VolumeRegistry::Lease> volume_;
+  std::shared_ptr<VolumeRegistry::Lease> volume_;   // render thread only after construction
+  const std::string volume_id_;
+  const std::vector<int> labels_;                   // the volume's vessel labels
   boost::asio::strand<boost::asio::io_context::executor_type> strand_;
   boost::asio::steady_timer timer_;
   const std::chrono::steady_clock::time_point created_;
@@ -123,8 +144,10 @@ class Session : public std::enable_shared_from_this<Session> {
   std::uint64_t frames_rendered_ = 0, frames_delivered_ = 0, frames_dropped_ = 0, ticks_skipped_ = 0;
   std::uint64_t last_delivered_ = 0;
   std::string last_error_;
+  std::shared_ptr<const StillFrame> last_frame_;
 
   std::atomic<bool> in_flight_{false};   // a frame is queued or rendering
+  std::atomic<bool> missed_tick_{false}; // a tick found one in flight: render again right after
   // Render thread only:
   AdaptiveQuality quality_{1000.0 / 30};
   double quality_fps_ = 30;

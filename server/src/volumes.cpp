@@ -1,6 +1,7 @@
 #include "volumes.h"
 
 #include <algorithm>
+#include <chrono>
 #include <fstream>
 #include <unistd.h>
 
@@ -216,11 +217,19 @@ void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::functi
     render_.submit_background([this, e, done](Renderer& r) {
       try {
         if (e->gl_id < 0) {
+          const auto t = std::chrono::steady_clock::now();
           const int id = r.begin_volume(e->volume);
+          const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+          FLUORO_LOG(debug, "volume " << e->id << " texture allocated in " << ms << " ms");
           std::lock_guard lock(mutex_);
           e->gl_id = id;
+          return false;   // the first slab in the next step: one GL call per step
         }
-        if (!r.upload_step(e->gl_id, kUploadStepBytes)) return false;
+        const auto t = std::chrono::steady_clock::now();
+        const bool complete = r.upload_step(e->gl_id, kUploadStepBytes);
+        const double step_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+        FLUORO_LOG(debug, "volume " << e->id << " upload step " << step_ms << " ms");
+        if (!complete) return false;
         const std::size_t bytes = r.gpu_bytes(e->gl_id);
         VolumeEntry copy;
         {

@@ -76,6 +76,7 @@ struct GpuVolume {
   std::size_t bytes = 0;    // volume texture + brick grid
   TextureFormat format = TextureFormat::snorm16;
   int uploaded_z = 0;       // slices uploaded so far (staged upload)
+  std::vector<std::uint8_t> marked;   // brick occupancy before dilation, while uploading
   bool complete = false;    // every slice and the brick grid are on the GPU
 };
 
@@ -86,13 +87,12 @@ constexpr double kMinEmptyShareForSkip = 0.3;
 // One byte per brick: 255 where the brick, or any of its 26 neighbours, holds a voxel above
 // -1000 HU within one voxel of the brick (the reach of trilinear interpolation); 0 where every
 // sample a ray can take there has mu = 0 under any model (HU <= -1000 is air for all of them).
-std::vector<std::uint8_t> occupancy_grid(const Volume& v, glm::ivec3 nb) {
+// Built in two passes so that a staged upload spreads the voxel pass over its steps:
+// mark_occupied() for slices [k0, k1), then dilate() once all are marked.
+void mark_occupied(const Volume& v, glm::ivec3 nb, std::vector<std::uint8_t>& raw, int k0, int k1) {
   const glm::ivec3 n = v.grid.dims;
-  std::vector<std::uint8_t> raw(std::size_t(nb.x) * nb.y * nb.z, 0), out(raw.size(), 0);
-  auto at = [&](std::vector<std::uint8_t>& g, int i, int j, int k) -> std::uint8_t& {
-    return g[(std::size_t(k) * nb.y + j) * nb.x + i];
-  };
-  for (int k = 0; k < n.z; ++k)
+  auto at = [&](int i, int j, int k) -> std::uint8_t& { return raw[(std::size_t(k) * nb.y + j) * nb.x + i]; };
+  for (int k = k0; k < k1; ++k)
     for (int j = 0; j < n.y; ++j)
       for (int i = 0; i < n.x; ++i) {
         if (v.at(i, j, k) <= -1000) continue;
@@ -100,17 +100,22 @@ std::vector<std::uint8_t> occupancy_grid(const Volume& v, glm::ivec3 nb) {
         for (int bk = (k - 1) / kBrick; bk <= std::min(nb.z - 1, (k + 1) / kBrick); ++bk)
           for (int bj = (j - 1) / kBrick; bj <= std::min(nb.y - 1, (j + 1) / kBrick); ++bj)
             for (int bi = (i - 1) / kBrick; bi <= std::min(nb.x - 1, (i + 1) / kBrick); ++bi)
-              at(raw, std::max(bi, 0), std::max(bj, 0), std::max(bk, 0)) = 255;
+              at(std::max(bi, 0), std::max(bj, 0), std::max(bk, 0)) = 255;
       }
+}
+
+std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& raw, glm::ivec3 nb) {
+  std::vector<std::uint8_t> out(raw.size(), 0);
+  auto idx = [&](int i, int j, int k) { return (std::size_t(k) * nb.y + j) * nb.x + i; };
   for (int k = 0; k < nb.z; ++k)
     for (int j = 0; j < nb.y; ++j)
       for (int i = 0; i < nb.x; ++i) {
-        if (!at(raw, i, j, k)) continue;
+        if (!raw[idx(i, j, k)]) continue;
         for (int dk = -1; dk <= 1; ++dk)
           for (int dj = -1; dj <= 1; ++dj)
             for (int di = -1; di <= 1; ++di) {
               const int a = i + di, b = j + dj, c = k + dk;
-              if (a >= 0 && b >= 0 && c >= 0 && a < nb.x && b < nb.y && c < nb.z) at(out, a, b, c) = 255;
+              if (a >= 0 && b >= 0 && c >= 0 && a < nb.x && b < nb.y && c < nb.z) out[idx(a, b, c)] = 255;
             }
       }
   return out;
@@ -385,13 +390,16 @@ bool Renderer::upload_step(int id, std::size_t max_bytes) {
     for (std::size_t k = 0; k < staging.size(); ++k) staging[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
     glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_FLOAT, staging.data());
   }
+  gv.bricks = (n + kBrick - 1) / kBrick;
+  if (gv.marked.empty()) gv.marked.assign(std::size_t(gv.bricks.x) * gv.bricks.y * gv.bricks.z, 0);
+  mark_occupied(v, gv.bricks, gv.marked, z, z + nz);
   gv.uploaded_z += nz;
   if (gv.uploaded_z < n.z) {
     check_gl("volume upload");
     return false;
   }
-  gv.bricks = (n + kBrick - 1) / kBrick;
-  const auto occ = occupancy_grid(v, gv.bricks);
+  const auto occ = dilate(gv.marked, gv.bricks);
+  gv.marked = {};
   glGenTextures(1, &gv.occupancy);
   glBindTexture(GL_TEXTURE_3D, gv.occupancy);
   glTexStorage3D(GL_TEXTURE_3D, 1, GL_R8, gv.bricks.x, gv.bricks.y, gv.bricks.z);

@@ -12,6 +12,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "fluoro/protocol/messages.h"
@@ -35,6 +36,8 @@ struct HttpReply {
   int status = 0;
   std::string content_type;
   std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;
+  std::string header(const std::string& name) const;   // case-insensitive; "" when absent
 };
 
 // One blocking HTTP/1.1 request on a fresh connection. base_url is "http://host:port" (a

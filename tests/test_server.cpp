@@ -1,0 +1,727 @@
+// fluorod end to end: a real daemon process on an ephemeral loopback port, real sockets, the
+// protocol library's client, real CT files. Rates are checked with a tolerance over seconds;
+// speed is never asserted.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/websocket.hpp>
+#include <nlohmann/json.hpp>
+
+#include "fluoro/protocol/client.h"
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/volume_io.h"
+
+extern char** environ;
+
+namespace fluoro::test {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using nlohmann::json;
+using protocol::http_request;
+using protocol::SessionClient;
+using protocol::SessionSpec;
+
+std::string data_dir() {
+  const char* d = std::getenv("FLUORO_DATA_DIR");
+  return d && *d ? d : FLUORO_DATA_DIR_DEFAULT;
+}
+
+fs::path scratch(const std::string& name) {
+  fs::path p = fs::temp_directory_path() / ("fluoro-test-" + std::to_string(::getpid()) + "-" + name);
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+// One fluorod process, stopped (SIGTERM) when the object goes.
+class Daemon {
+ public:
+  explicit Daemon(std::vector<std::string> args, const fs::path& dir = scratch("daemon")) : dir_(dir) {
+    port_file_ = dir_ / "port";
+    log_ = dir_ / "fluorod.log";
+    std::vector<std::string> all = {FLUOROD_PATH, "--port", "0", "--port-file", port_file_.string(), "--log-level", "debug"};
+    all.insert(all.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (auto& a : all) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 2, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+    if (posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ) != 0) throw std::runtime_error("spawn fluorod");
+    posix_spawn_file_actions_destroy(&fa);
+    for (int i = 0; i < 300 && !fs::exists(port_file_); ++i) {
+      int status;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        throw std::runtime_error("fluorod exited at start:\n" + log());
+      }
+      std::this_thread::sleep_for(50ms);
+    }
+    std::ifstream in(port_file_);
+    int port = 0;
+    in >> port;
+    if (port <= 0) throw std::runtime_error("fluorod did not start:\n" + log());
+    url_ = "http://127.0.0.1:" + std::to_string(port);
+  }
+  ~Daemon() {
+    if (pid_ > 0) stop();
+  }
+  const std::string& url() const { return url_; }
+  pid_t pid() const { return pid_; }
+  std::string log() const {
+    std::ifstream in(log_);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  }
+  // SIGTERM, then the exit status (-1 when it had to be killed after timeout_s).
+  int stop(double timeout_s = 10) {
+    kill(pid_, SIGTERM);
+    for (int i = 0; i < timeout_s * 50; ++i) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(20ms);
+    }
+    kill(pid_, SIGKILL);
+    waitpid(pid_, nullptr, 0);
+    pid_ = -1;
+    return -1;
+  }
+  long rss_kib() const {
+    std::ifstream in("/proc/" + std::to_string(pid_) + "/status");
+    std::string line;
+    while (std::getline(in, line))
+      if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
+    return -1;
+  }
+
+ private:
+  fs::path dir_, port_file_, log_;
+  pid_t pid_ = -1;
+  std::string url_;
+};
+
+json get_json(const std::string& url, const std::string& target) {
+  auto r = http_request(url, "GET", target);
+  EXPECT_EQ(r.status, 200) << target << ": " << r.body;
+  return json::parse(r.body);
+}
+
+// The refusal's HTTP status and the field it names.
+std::pair<int, std::string> refusal(const protocol::HttpReply& r) {
+  std::string field;
+  try {
+    field = json::parse(r.body).at("error").at("field").get<std::string>();
+  } catch (const json::exception&) {
+    field = "<no error body: " + r.body + ">";
+  }
+  return {r.status, field};
+}
+
+double metric(const std::string& url, const std::string& name) {
+  const std::string text = http_request(url, "GET", "/metrics").body;
+  const auto at = text.find("\n" + name + " ");
+  if (at == std::string::npos) return NAN;
+  return std::stod(text.substr(at + name.size() + 2));
+}
+
+// Frames and events of one session, with waits.
+struct Collector {
+  std::mutex mutex;
+  std::condition_variable cv;
+  std::vector<protocol::ReceivedFrame> frames;
+  std::vector<protocol::Event> events;
+  std::string closed;
+  bool keep_payloads = true;
+
+  SessionClient::Handlers handlers() {
+    SessionClient::Handlers h;
+    h.on_frame = [this](const protocol::ReceivedFrame& f) {
+      std::lock_guard lock(mutex);
+      frames.push_back(f);
+      if (!keep_payloads) frames.back().payload.clear();
+      cv.notify_all();
+    };
+    h.on_event = [this](const protocol::Event& e) {
+      std::lock_guard lock(mutex);
+      events.push_back(e);
+      cv.notify_all();
+    };
+    h.on_close = [this](const std::string& why) {
+      std::lock_guard lock(mutex);
+      closed = why.empty() ? "closed" : why;
+      cv.notify_all();
+    };
+    return h;
+  }
+  template <class P>
+  bool wait(P pred, std::chrono::milliseconds timeout = 10s) {
+    std::unique_lock lock(mutex);
+    return cv.wait_for(lock, timeout, [&] { return pred(); });
+  }
+  std::size_t frame_count() {
+    std::lock_guard lock(mutex);
+    return frames.size();
+  }
+};
+
+SessionSpec small_spec(int pixels, double fps, protocol::PixelFormat f = protocol::PixelFormat::jpeg) {
+  SessionSpec s;
+  s.detector.cols = s.detector.rows = pixels;
+  s.fps = fps;
+  s.format = f;
+  s.stream = protocol::StreamMode::continuous;
+  return s;
+}
+
+std::vector<float> floats(const std::vector<std::uint8_t>& b) {
+  std::vector<float> v(b.size() / 4);
+  std::memcpy(v.data(), b.data(), v.size() * 4);
+  return v;
+}
+
+double fps_of(const std::vector<protocol::ReceivedFrame>& f, double from_s, double to_s) {
+  std::vector<double> t;
+  for (const auto& x : f)
+    if (x.received_s >= from_s && x.received_s <= to_s) t.push_back(x.received_s);
+  return t.size() > 1 ? double(t.size() - 1) / (t.back() - t.front()) : 0.0;
+}
+
+// A data root for the daemon: real CT copied in (symlinks out of the root are refused), a
+// corrupt DICOM series, a file of garbage and two links that lead outside.
+struct DataRoot {
+  fs::path root, outside;
+  bool have_ct = false;
+  DataRoot() {
+    const fs::path base = scratch("data");
+    root = base / "root";
+    outside = base / "outside";
+    fs::create_directories(root);
+    fs::create_directories(outside);
+    const fs::path chest = fs::path(data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+    const fs::path head = fs::path(data_dir()) / "ct" / "head_ct_invesalius_0051";
+    have_ct = fs::is_directory(chest) && fs::is_directory(head);
+    if (have_ct) {
+      fs::copy(chest, root / "chest");
+      fs::copy(head, root / "head");
+      fs::permissions(root / "chest", fs::perms::owner_all, fs::perm_options::add);
+      // A series with one slice cut short: the reader must refuse it, not fill zeros.
+      fs::create_directories(root / "corrupt");
+      int k = 0;
+      for (const auto& e : fs::directory_iterator(chest)) {
+        if (e.path().extension() != ".dcm" || k >= 4) continue;
+        fs::copy_file(e.path(), root / "corrupt" / e.path().filename());
+        if (k++ == 2) {
+          fs::permissions(root / "corrupt" / e.path().filename(), fs::perms::owner_all, fs::perm_options::add);
+          fs::resize_file(root / "corrupt" / e.path().filename(), fs::file_size(e.path()) / 2);
+        }
+      }
+    }
+    std::ofstream(root / "garbage.nii") << std::string(4096, 'x');
+    std::ofstream(outside / "secret.nii") << "not for clients";
+    fs::create_symlink(outside / "secret.nii", root / "escape.nii");
+    fs::create_symlink(outside, root / "escape_dir");
+  }
+};
+
+// ------------------------------------------------------------------------------------------------
+
+TEST(Server, StartsWithThePhantomAndAnswersHealthAndMetrics) {
+  Daemon d({});
+  const json h = get_json(d.url(), "/healthz");
+  EXPECT_EQ(h["status"], "ok");
+  EXPECT_GT(h["gpu_bytes"].get<double>(), 3e6);
+  const json v = get_json(d.url(), "/v1/volumes");
+  ASSERT_EQ(v["volumes"].size(), 1u);
+  EXPECT_EQ(v["volumes"][0]["id"], "phantom");
+  EXPECT_EQ(v["volumes"][0]["labels"].size(), 10u);
+  EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0);
+  EXPECT_EQ(metric(d.url(), "fluoro_volumes"), 1);
+  EXPECT_NE(http_request(d.url(), "GET", "/metrics").body.find("fluoro_render_seconds_bucket{le=\"+Inf\"}"),
+            std::string::npos);
+}
+
+TEST(Server, FramesArriveAtTheRequestedRate) {
+  Daemon d({});
+  for (double fps : {10.0, 25.0}) {
+    Collector c;
+    c.keep_payloads = false;
+    SessionClient s(d.url(), small_spec(96, fps), c.handlers());
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+    const double t0 = protocol::steady_seconds();
+    std::this_thread::sleep_for(3s);
+    const double measured = [&] {
+      std::lock_guard lock(c.mutex);
+      return fps_of(c.frames, t0, t0 + 3.0);
+    }();
+    std::printf("requested %.0f fps, delivered %.2f fps\n", fps, measured);
+    EXPECT_NEAR(measured, fps, 0.12 * fps);
+    std::lock_guard lock(c.mutex);
+    const auto& f = c.frames.back();
+    EXPECT_EQ(f.header.width, 96u);
+    EXPECT_EQ(f.header.height, 96u);
+    EXPECT_EQ(f.header.format, protocol::PixelFormat::jpeg);
+    for (std::size_t k = 1; k < c.frames.size(); ++k) EXPECT_GT(c.frames[k].header.frame, c.frames[k - 1].header.frame);
+  }
+}
+
+TEST(Server, APoseChangeIsReflectedWithinTwoFramesAndMatchesAOneShotRender) {
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(64, 15, protocol::PixelFormat::float32);
+  spec.adaptive = false;   // the same settings as the one-shot render, so images compare exactly
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  std::size_t before;
+  std::vector<float> old_image;
+  {
+    std::lock_guard lock(c.mutex);
+    before = c.frames.size();
+    old_image = floats(c.frames.back().payload);
+  }
+  protocol::Pose pose;
+  pose.primary_deg = 35;
+  pose.secondary_deg = -20;
+  const std::uint64_t seq = s.send(pose);
+  ASSERT_TRUE(c.wait([&] { return !c.frames.empty() && c.frames.back().header.last_seq >= seq; }));
+  std::lock_guard lock(c.mutex);
+  int stale = 0;
+  for (std::size_t k = before; k < c.frames.size(); ++k) stale += c.frames[k].header.last_seq < seq;
+  EXPECT_LE(stale, 2) << "frames after the pose change that did not reflect it";
+  const auto& f = c.frames.back();
+  ASSERT_TRUE(f.latency_ms.has_value());
+  std::printf("pose-to-frame latency %.1f ms, %d stale frame(s)\n", *f.latency_ms, stale);
+
+  // The same pose as a one-shot render: the frame holds exactly that image and projection.
+  const auto r = http_request(d.url(), "POST", "/v1/render",
+                              R"({"format":"float32","detector":{"cols":64,"rows":64},"pose":{"primary_deg":35,"secondary_deg":-20}})");
+  ASSERT_EQ(r.status, 200) << r.body;
+  std::vector<std::uint8_t> bytes(r.body.begin(), r.body.end());
+  const auto ref = floats(bytes);
+  const auto got = floats(f.payload);
+  ASSERT_EQ(ref.size(), got.size());
+  double max_diff = 0, changed = 0;
+  for (std::size_t k = 0; k < ref.size(); ++k) {
+    max_diff = std::max(max_diff, double(std::abs(ref[k] - got[k])));
+    changed += std::abs(got[k] - old_image[k]);
+  }
+  EXPECT_LT(max_diff, 1e-6);
+  EXPECT_GT(changed / double(ref.size()), 1e-2) << "the image did not change with the pose";
+  // The header's projection is the one-shot render's (X-Fluoro-Projection).
+  std::stringstream list(r.header("X-Fluoro-Projection"));
+  std::string item;
+  for (int k = 0; k < 12; ++k) {
+    ASSERT_TRUE(std::getline(list, item, ','));
+    EXPECT_NEAR(f.header.projection[k], std::stod(item), 1e-9 * (1 + std::abs(std::stod(item))));
+  }
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.type == "ack" && e.seq == seq; }));
+}
+
+TEST(Server, TwoSessionsOnOneRealDicomVolumeUploadItOnce) {
+  DataRoot data;
+  if (!data.have_ct) GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  Daemon d({"--data-root", data.root.string()});
+  const double bytes0 = get_json(d.url(), "/healthz")["gpu_bytes"];
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json v = json::parse(r.body);
+  EXPECT_EQ(v["dims"][0], 512);
+  EXPECT_EQ(v["dims"][1], 512);
+  EXPECT_EQ(v["state"], "ready");
+  const double bytes1 = get_json(d.url(), "/healthz")["gpu_bytes"];
+  EXPECT_NEAR(bytes1 - bytes0, v["gpu_bytes"].get<double>(), 1.0);
+  EXPECT_GT(v["gpu_bytes"].get<double>(), 512.0 * 512 * 2 * 100);
+
+  Collector c1, c2;
+  c1.keep_payloads = c2.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = v["id"].get<std::string>();
+  SessionClient s1(d.url(), spec, c1.handlers());
+  SessionClient s2(d.url(), spec, c2.handlers());
+  ASSERT_TRUE(c1.wait([&] { return c1.frames.size() >= 2; }));
+  ASSERT_TRUE(c2.wait([&] { return c2.frames.size() >= 2; }));
+  EXPECT_EQ(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), bytes1) << "the second session re-uploaded";
+  EXPECT_EQ(get_json(d.url(), "/v1/volumes/" + spec.volume.value())["sessions"], 2);
+  // The same path again: the volume already held, not a second copy.
+  r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest/"})");
+  EXPECT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(json::parse(r.body)["id"], v["id"]);
+  // In use: refused; unused: deleted and its GPU bytes freed.
+  EXPECT_EQ(refusal(http_request(d.url(), "DELETE", "/v1/volumes/" + spec.volume.value())).first, 409);
+  s1.remove();
+  s2.remove();
+  EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/volumes/" + spec.volume.value()).status, 204);
+  EXPECT_EQ(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), bytes0);
+}
+
+TEST(Server, BadRequestsGetTheirDocumentedErrorsAndTheDaemonKeepsServing) {
+  DataRoot data;
+  Daemon d({"--data-root", data.root.string(), "--max-sessions", "3", "--max-upload-mb", "1"});
+  Collector live;
+  live.keep_payloads = false;
+  SessionClient watcher(d.url(), small_spec(64, 20), live.handlers());
+  ASSERT_TRUE(live.wait([&] { return live.frames.size() >= 2; }));
+  const double t0 = protocol::steady_seconds();
+
+  auto post = [&](const std::string& target, const std::string& body) {
+    return refusal(http_request(d.url(), "POST", target, body));
+  };
+  using P = std::pair<int, std::string>;
+  EXPECT_EQ(post("/v1/sessions", "{\"pose\": {"), (P{400, ""}));                                   // malformed
+  EXPECT_EQ(post("/v1/sessions", R"({"colour":"red"})"), (P{400, "colour"}));                      // unknown field
+  EXPECT_EQ(post("/v1/sessions", R"({"pose":{"primary_deg":NaN}})"), (P{400, ""}));                // NaN is not JSON
+  EXPECT_EQ(post("/v1/sessions", R"({"pose":{"primary_deg":1e999}})"), (P{400, ""}));              // overflows
+  EXPECT_EQ(post("/v1/sessions", R"({"pose":{"primary_deg":"left"}})"), (P{400, "pose.primary_deg"}));
+  EXPECT_EQ(post("/v1/sessions", R"({"pose":{"primary_deg":200}})"), (P{400, "pose.primary_deg"}));
+  EXPECT_EQ(post("/v1/sessions", R"({"pose":{"sid_mm":600}})"), (P{400, "pose"}));                 // SOD 750 >= SID
+  EXPECT_EQ(post("/v1/sessions", R"({"fps":0})"), (P{400, "fps"}));
+  EXPECT_EQ(post("/v1/sessions", R"({"method":"magic"})"), (P{400, "method"}));
+  EXPECT_EQ(post("/v1/sessions", R"({"volume":"v99"})"), (P{404, "volume"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"../outside/secret.nii"})"), (P{403, "path"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"/etc/passwd"})"), (P{403, "path"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"escape.nii"})"), (P{403, "path"}));                    // symlink out
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"escape_dir/secret.nii"})"), (P{403, "path"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"no-such.nii"})"), (P{404, "path"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":"garbage.nii"})"), (P{422, "path"}));
+  EXPECT_EQ(post("/v1/volumes", R"({"path":7})"), (P{400, "path"}));
+  if (data.have_ct) {
+    const auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"corrupt"})");
+    EXPECT_EQ(refusal(r), (P{422, "path"}));
+    EXPECT_NE(r.body.find("truncated"), std::string::npos) << r.body;
+  } else {
+    std::printf("real CT absent: the corrupt-DICOM case was not run\n");
+  }
+  EXPECT_EQ(post("/v1/volumes/upload?filename=big.nii", std::string(2 << 20, 'x')), (P{413, "body"}));
+  EXPECT_EQ(post("/v1/volumes/upload?filename=notes.txt", "hello"), (P{400, "filename"}));
+  EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v1/sessions/s999")), (P{404, "id"}));
+  EXPECT_EQ(refusal(http_request(d.url(), "PUT", "/v1/sessions")).first, 405);
+  EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v2/anything")).first, 404);
+  // Too many sessions: the watcher holds one of three.
+  std::vector<std::string> made;
+  for (int k = 0; k < 2; ++k) {
+    const auto r = http_request(d.url(), "POST", "/v1/sessions", "{}");
+    ASSERT_EQ(r.status, 201);
+    made.push_back(json::parse(r.body)["id"]);
+  }
+  EXPECT_EQ(post("/v1/sessions", "{}"), (P{503, ""}));
+  for (const auto& id : made) EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + id).status, 204);
+  EXPECT_EQ(http_request(d.url(), "POST", "/v1/sessions", "{}").status, 201);
+
+  // Through all of it the watcher's frames kept coming at its rate.
+  const double t1 = protocol::steady_seconds();
+  std::this_thread::sleep_for(500ms);
+  std::lock_guard lock(live.mutex);
+  EXPECT_TRUE(live.closed.empty()) << live.closed;
+  const double fps = fps_of(live.frames, t0, t1 + 0.5);
+  std::printf("watcher delivered %.1f fps (20 requested) during %.1f s of bad requests\n", fps, t1 - t0);
+  EXPECT_GT(fps, 15.0);
+  EXPECT_EQ(get_json(d.url(), "/healthz")["status"], "ok");
+}
+
+TEST(Server, BadControlMessagesGetAnErrorAndTheConnectionStaysUp) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  struct Case {
+    std::string text, field;
+  };
+  const std::vector<Case> cases = {
+      {"{\"type\":\"pose\",\"seq\":", ""},
+      {R"({"type":"warp","seq":101})", "type"},
+      {R"({"type":"pose","seq":102,"primary":10})", "primary"},
+      {R"({"type":"pose","seq":103,"primary_deg":NaN})", ""},
+      {R"({"type":"pose","seq":104,"primary_deg":-181})", "primary_deg"},
+      {R"({"type":"pose","seq":105,"sid_mm":500})", "pose"},   // merged with SOD 750: refused whole
+      {R"({"type":"pedal","seq":106,"on":"yes"})", "on"},
+      {R"({"type":"inject","seq":107,"label":42,"rate_ml_s":3,"duration_s":2})", "label"},
+      {R"({"type":"inject","seq":108,"label":3,"rate_ml_s":-1,"duration_s":2})", "rate_ml_s"},
+      {R"({"type":"frame_rate","seq":109,"fps":120})", "fps"},
+      {R"({"type":"pose","seq":110,"pad":")" + std::string(70000, 'x') + "\"}", ""},   // over 64 KiB
+  };
+  for (const auto& k : cases) s.send_text(k.text);
+  const std::uint64_t good = s.send(protocol::Injection{3, 4, 2, 300});
+  ASSERT_TRUE(c.wait([&] {
+    int errors = 0;
+    for (const auto& e : c.events) errors += e.type == "error";
+    return errors >= int(cases.size()) &&
+           std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.type == "ack" && e.seq == good; }) &&
+           std::any_of(c.events.begin(), c.events.end(), [](auto& e) { return e.type == "injection"; });
+  })) << "not every bad message was answered";
+  std::size_t n;
+  {
+    std::lock_guard lock(c.mutex);
+    std::vector<std::string> fields;
+    for (const auto& e : c.events)
+      if (e.type == "error") fields.push_back(e.field);
+    ASSERT_EQ(fields.size(), cases.size());
+    for (std::size_t k = 0; k < cases.size(); ++k) EXPECT_EQ(fields[k], cases[k].field) << cases[k].text.substr(0, 60);
+    EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(), [](auto& e) { return e.type == "injection"; }))
+        << "the accepted injection was not echoed";
+    EXPECT_TRUE(c.closed.empty());
+    n = c.frames.size();
+  }
+  EXPECT_TRUE(c.wait([&] { return c.frames.size() >= n + 5; })) << "frames stopped after bad messages";
+  const json state = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  EXPECT_EQ(state["injections"].size(), 1u);
+  EXPECT_GE(metric(d.url(), "fluoro_control_errors_total"), double(cases.size()));
+}
+
+TEST(Server, PedalGatesTheStream) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 20);
+  spec.stream = protocol::StreamMode::pedal;
+  spec.pedal = false;
+  SessionClient s(d.url(), spec, c.handlers());
+  std::this_thread::sleep_for(600ms);
+  EXPECT_EQ(c.frame_count(), 0u) << "frames while the pedal is up";
+  s.send(protocol::Pedal{true});
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 10; }));
+  const std::uint64_t off = s.send(protocol::Pedal{false});
+  ASSERT_TRUE(c.wait([&] {
+    for (const auto& e : c.events)
+      if (e.seq == off) return true;
+    return false;
+  }));
+  std::this_thread::sleep_for(300ms);   // frames rendered before the release may still arrive
+  const std::size_t n = c.frame_count();
+  std::this_thread::sleep_for(800ms);
+  EXPECT_EQ(c.frame_count(), n) << "frames after the pedal was released";
+  EXPECT_GT(get_json(d.url(), "/v1/sessions/" + s.session_id())["fluoro_time_s"].get<double>(), 0.3);
+}
+
+TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
+  Daemon d({});
+  // A session streaming 1 MiB frames to a client that never reads them.
+  const auto created = http_request(d.url(), "POST", "/v1/sessions",
+                                    R"({"format":"float32","fps":30,"detector":{"cols":512,"rows":512}})");
+  ASSERT_EQ(created.status, 201);
+  const std::string id = json::parse(created.body)["id"];
+  namespace beast = boost::beast;
+  boost::asio::io_context ioc;
+  beast::websocket::stream<beast::tcp_stream> stalled(ioc);
+  boost::asio::ip::tcp::resolver resolver(ioc);
+  const std::string port = d.url().substr(d.url().rfind(':') + 1);
+  beast::get_lowest_layer(stalled).connect(resolver.resolve("127.0.0.1", port));
+  stalled.handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
+
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  const long rss0 = d.rss_kib();
+  const double t0 = protocol::steady_seconds();
+  std::this_thread::sleep_for(4s);
+  const double t1 = protocol::steady_seconds();
+  const long rss1 = d.rss_kib();
+  const json st = get_json(d.url(), "/v1/sessions/" + id);
+  std::printf("stalled client: %lld frames dropped of %lld rendered; server RSS %+ld KiB\n",
+              st["frames_dropped"].get<long long>(), st["frames_rendered"].get<long long>(), rss1 - rss0);
+  EXPECT_GT(st["frames_dropped"].get<double>(), 10.0);
+  EXPECT_GT(metric(d.url(), "fluoro_frames_dropped_total"), 10.0);
+  EXPECT_LT(rss1 - rss0, 64 * 1024) << "server memory grew with the unread frames";
+  std::lock_guard lock(c.mutex);
+  const double fps = fps_of(c.frames, t0, t1);
+  std::printf("the other session: %.1f fps (20 requested)\n", fps);
+  EXPECT_NEAR(fps, 20.0, 3.0);
+}
+
+TEST(Server, AnAbruptDisconnectMidFrameLeavesNoSessionBehind) {
+  Daemon d({"--session-idle-s", "1.5"});
+  const auto created = http_request(d.url(), "POST", "/v1/sessions", R"({"format":"float32","detector":{"cols":256,"rows":256}})");
+  ASSERT_EQ(created.status, 201);
+  const std::string id = json::parse(created.body)["id"];
+  {
+    namespace beast = boost::beast;
+    boost::asio::io_context ioc;
+    beast::websocket::stream<beast::tcp_stream> ws(ioc);
+    boost::asio::ip::tcp::resolver resolver(ioc);
+    beast::get_lowest_layer(ws).connect(resolver.resolve("127.0.0.1", d.url().substr(d.url().rfind(':') + 1)));
+    ws.handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
+    // Read a little of the first frame (256 KiB) off the raw socket, then reset the connection.
+    auto& sock = beast::get_lowest_layer(ws).socket();
+    std::array<char, 4096> part{};
+    std::size_t got = 0;
+    while (got < 20000) got += sock.read_some(boost::asio::buffer(part));
+    linger lg{1, 0};   // RST, not FIN
+    ::setsockopt(sock.native_handle(), SOL_SOCKET, SO_LINGER, &lg, sizeof lg);
+    sock.close();
+  }
+  bool dropped_connection = false;
+  for (int i = 0; i < 50 && !dropped_connection; ++i) {
+    std::this_thread::sleep_for(50ms);
+    dropped_connection = get_json(d.url(), "/v1/sessions/" + id)["connections"] == 0;
+  }
+  EXPECT_TRUE(dropped_connection);
+  // With no connection the session ends after --session-idle-s.
+  int status = 200;
+  for (int i = 0; i < 60 && status == 200; ++i) {
+    std::this_thread::sleep_for(100ms);
+    status = http_request(d.url(), "GET", "/v1/sessions/" + id).status;
+  }
+  EXPECT_EQ(status, 404);
+  EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0);
+  EXPECT_EQ(metric(d.url(), "fluoro_connections"), 0);
+}
+
+TEST(Server, OverTheGpuBudgetUnusedVolumesAreEvictedAndALoadThatCannotFitIsRefused) {
+  DataRoot data;
+  if (!data.have_ct) GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  // Phantom 3.7 MiB + head 13.5 MiB fit 20 MiB; one more phantom-sized volume does not.
+  Daemon d({"--data-root", data.root.string(), "--gpu-budget-mb", "20", "--max-upload-mb", "16"});
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string head = json::parse(r.body)["id"];
+  const fs::path nii = scratch("upload") / "phantom.nii";
+  Volume ph = Phantom::thorax().voxelize(Phantom::grid({128, 128, 118}, glm::dvec3(0.0)));
+  write_volume(ph, nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=phantom.nii&name=uploaded", bytes,
+                   "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json up = json::parse(r.body);
+  EXPECT_EQ(up["dims"][2], 118);
+  EXPECT_EQ(http_request(d.url(), "GET", "/v1/volumes/" + head).status, 404) << "the unused head was not evicted";
+  EXPECT_EQ(metric(d.url(), "fluoro_volumes_evicted_total"), 1);
+  const auto gone = http_request(d.url(), "POST", "/v1/sessions", R"({"volume":")" + head + "\"}");
+  EXPECT_EQ(refusal(gone), (std::pair<int, std::string>{404, "volume"}));
+  EXPECT_NE(gone.body.find("evicted"), std::string::npos) << gone.body;
+  // With the upload in use nothing can be evicted: the head no longer fits.
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = up["id"].get<std::string>();
+  Collector c;
+  SessionClient s(d.url(), spec, c.handlers());
+  r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd"})");
+  EXPECT_EQ(r.status, 507) << r.body;
+  EXPECT_NE(r.body.find("budget"), std::string::npos) << r.body;
+  EXPECT_TRUE(c.wait([&] { return c.frames.size() >= 3; })) << "the session stalled after the refusal";
+  EXPECT_LE(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), 20.0 * (1 << 20));
+}
+
+TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
+  DataRoot data;
+  if (!data.have_ct) GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  Daemon d({"--data-root", data.root.string()});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  const double t0 = protocol::steady_seconds();
+  const auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest"})");
+  const double t1 = protocol::steady_seconds();
+  ASSERT_EQ(r.status, 201) << r.body;
+  std::lock_guard lock(c.mutex);
+  double worst = 0;
+  for (std::size_t k = 1; k < c.frames.size(); ++k)
+    if (c.frames[k].received_s > t0 && c.frames[k].received_s < t1 + 0.2)
+      worst = std::max(worst, c.frames[k].received_s - c.frames[k - 1].received_s);
+  std::printf("68 MB DICOM loaded in %.2f s; longest frame gap meanwhile %.0f ms (50 ms period)\n", t1 - t0, worst * 1e3);
+  // The read runs off the render thread and the upload in 4 MiB steps between frames; what is
+  // left is the texture allocation, one GL call that llvmpipe spends ~2.8 ms per MiB on (about
+  // 190 ms here: it zero-fills fresh pages). Frames go on around it.
+  EXPECT_LT(worst, 0.5);
+  EXPECT_GT(fps_of(c.frames, t0, t1), 14.0);
+}
+
+TEST(Server, SigtermTellsTheSessionsAndExitsCleanly) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  EXPECT_EQ(d.stop(), 0);
+  ASSERT_TRUE(c.wait([&] { return !c.closed.empty(); }, 3s));
+  std::lock_guard lock(c.mutex);
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(), [](auto& e) {
+    return e.type == "closing" && e.message.find("shutting down") != std::string::npos;
+  }));
+}
+
+TEST(Server, MjpegStreamServesJpegParts) {
+  Daemon d({});
+  const auto created = http_request(d.url(), "POST", "/v1/sessions", R"({"fps":20,"detector":{"cols":128,"rows":128}})");
+  const std::string id = json::parse(created.body)["id"];
+  namespace beast = boost::beast;
+  boost::asio::io_context ioc;
+  beast::tcp_stream stream(ioc);
+  boost::asio::ip::tcp::resolver resolver(ioc);
+  stream.connect(resolver.resolve("127.0.0.1", d.url().substr(d.url().rfind(':') + 1)));
+  const std::string req = "GET /v1/sessions/" + id + "/mjpeg HTTP/1.1\r\nHost: x\r\n\r\n";
+  boost::asio::write(stream, boost::asio::buffer(req));
+  std::string got;
+  std::array<char, 65536> buf{};
+  const auto until = std::chrono::steady_clock::now() + 2s;
+  while (std::chrono::steady_clock::now() < until) {
+    stream.expires_after(1s);
+    beast::error_code ec;
+    const std::size_t n = stream.read_some(boost::asio::buffer(buf), ec);
+    if (ec) break;
+    got.append(buf.data(), n);
+  }
+  EXPECT_EQ(got.rfind("HTTP/1.1 200 OK", 0), 0u);
+  EXPECT_NE(got.find("multipart/x-mixed-replace; boundary=fluoroframe"), std::string::npos);
+  std::size_t parts = 0, at = 0;
+  while ((at = got.find("--fluoroframe\r\nContent-Type: image/jpeg", at)) != std::string::npos) {
+    ++parts;
+    ++at;
+  }
+  std::printf("%zu MJPEG parts in 2 s at 20 fps\n", parts);
+  EXPECT_GE(parts, 30u);
+  EXPECT_NE(got.find("\xFF\xD8\xFF"), std::string::npos);   // JPEG start of image
+}
+
+TEST(Clients, LoadTestHarnessEightSessions) {
+  Daemon d({});
+  const fs::path out = scratch("loadtest") / "report.json";
+  const std::string cmd = std::string(LOADTEST_PATH) + " --url " + d.url() +
+                          " --sessions 8 --fps 10 --duration 5 --size 128x128 --json " + out.string();
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream in(out);
+  const json r = json::parse(in);
+  ASSERT_EQ(r["per_session"].size(), 8u);
+  for (const auto& s : r["per_session"]) {
+    EXPECT_GT(s["frames"].get<double>(), 10.0) << s.dump();
+    EXPECT_TRUE(s["errors"].empty()) << s.dump();
+    EXPECT_GT(s["fps"].get<double>(), 3.0) << s.dump();
+    EXPECT_LE(s["fps"].get<double>(), 11.0) << s.dump();
+    EXPECT_GT(s["latency_ms_p50"].get<double>(), 0.0) << s.dump();
+    EXPECT_GT(s["bytes_per_s"].get<double>(), 0.0) << s.dump();
+  }
+  EXPECT_TRUE(r["summary"]["ok"].get<bool>());
+  EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0) << "the harness left sessions behind";
+}
+
+TEST(Clients, TrainerDemoRunsItsScript) {
+  Daemon d({});
+  const std::string cmd = std::string(TRAINER_PATH) + " --url " + d.url() + " --duration 4 --size 128x128";
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+}
+
+}  // namespace
+}  // namespace fluoro::test
