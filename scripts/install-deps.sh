@@ -10,6 +10,7 @@ pkgs=(
   libxrl-dev                                    # xraylib: attenuation data
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
+  libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
   libgtest-dev libgmock-dev libbenchmark-dev
 )
 if [ "${1:-}" = "--test" ]; then

@@ -63,6 +63,7 @@ target_compile_definitions(test_server PRIVATE
   FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data"
   FLUOROD_PATH="$<TARGET_FILE:fluorod>"
   LOADTEST_PATH="$<TARGET_FILE:fluoro-loadtest>"
-  TRAINER_PATH="$<TARGET_FILE:fluoro-trainer>")
+  TRAINER_PATH="$<TARGET_FILE:fluoro-trainer>"
+  FLUORO_WEB_ROOT="${PROJECT_SOURCE_DIR}/client-demo/web")
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
 gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)

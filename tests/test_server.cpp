@@ -696,6 +696,16 @@ TEST(Server, MjpegStreamServesJpegParts) {
   EXPECT_NE(got.find("\xFF\xD8\xFF"), std::string::npos);   // JPEG start of image
 }
 
+TEST(Server, ServesTheWebPageFromItsWebRoot) {
+  Daemon d({"--web-root", FLUORO_WEB_ROOT});
+  const auto r = http_request(d.url(), "GET", "/");
+  EXPECT_EQ(r.status, 200);
+  EXPECT_EQ(r.content_type, "text/html; charset=utf-8");
+  EXPECT_NE(r.body.find("/v1/sessions"), std::string::npos);
+  EXPECT_EQ(http_request(d.url(), "GET", "/../CMakeLists.txt").status, 404);   // nothing outside the root
+  EXPECT_EQ(http_request(d.url(), "GET", "/no-such.js").status, 404);
+}
+
 TEST(Clients, LoadTestHarnessEightSessions) {
   Daemon d({});
   const fs::path out = scratch("loadtest") / "report.json";
