@@ -4,7 +4,9 @@
 //
 //   fluoro-loadtest --url http://127.0.0.1:8080 --sessions 8 --fps 30 --duration 5
 //                   [--size 256x256] [--format jpeg|png16|raw16|float32] [--volume phantom]
-//                   [--method raymarch] [--control-hz 60] [--json report.json]
+//                   [--method raymarch] [--control-hz 60] [--warmup 1] [--json report.json]
+// The first --warmup seconds (connecting, each session's first full-quality frame) are run but
+// not measured.
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -31,6 +33,7 @@ struct Options {
   std::string url = "http://127.0.0.1:8080";
   int sessions = 4;
   double fps = 30, duration = 5, control_hz = 60;
+  double warmup = 1;   // seconds at the start not measured (first full-quality frames, connects)
   int cols = 256, rows = 256;
   std::string format = "jpeg", volume = "phantom", method = "raymarch", json_path;
 };
@@ -39,7 +42,7 @@ struct Options {
   std::cerr << "fluoro-loadtest: " << why
             << "\nusage: fluoro-loadtest --url URL --sessions N --fps F --duration S [--size WxH]\n"
                "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
-               "                       [--control-hz HZ] [--json FILE]\n";
+               "                       [--control-hz HZ] [--warmup S] [--json FILE]\n";
   std::exit(2);
 }
 
@@ -67,6 +70,7 @@ Options parse(int argc, char** argv) {
     else if (a == "--fps") o.fps = number(a, v, 1, 60);
     else if (a == "--duration") o.duration = number(a, v, 0.5, 3600);
     else if (a == "--control-hz") o.control_hz = number(a, v, 1, 1000);
+    else if (a == "--warmup") o.warmup = number(a, v, 0, 60);
     else if (a == "--size") {
       if (std::sscanf(v.c_str(), "%dx%d", &o.cols, &o.rows) != 2 || o.cols < 1 || o.rows < 1 || o.cols > 8192 ||
           o.rows > 8192)
@@ -97,6 +101,7 @@ double percentile(std::vector<double> v, double q) {
 // What one session saw (filled on its client's thread, read after it stopped).
 struct Stats {
   std::mutex mutex;
+  double from_s = 1e300;   // frames before this (the warm-up) are not measured
   std::vector<double> arrivals, latencies_ms;
   std::uint64_t bytes = 0, gaps = 0, last_frame = 0, frames = 0;
   std::vector<std::string> errors;
@@ -123,6 +128,10 @@ int main(int argc, char** argv) {
     SessionClient::Handlers h;
     h.on_frame = [st](const ReceivedFrame& f) {
       std::lock_guard lock(st->mutex);
+      if (f.received_s < st->from_s) {
+        st->last_frame = f.header.frame;
+        return;
+      }
       st->arrivals.push_back(f.received_s);
       if (f.latency_ms) st->latencies_ms.push_back(*f.latency_ms);
       st->bytes += f.payload.size() + FrameHeader::kSize;
@@ -149,9 +158,13 @@ int main(int argc, char** argv) {
 
   // Every session sweeps its own C-arm path, so each tick renders a new pose.
   const double t0 = steady_seconds();
+  for (auto& st : stats) {
+    std::lock_guard lock(st->mutex);
+    st->from_s = t0 + o.warmup;
+  }
   const auto period = std::chrono::duration<double>(1.0 / o.control_hz);
   auto next = std::chrono::steady_clock::now();
-  while (steady_seconds() - t0 < o.duration) {
+  while (steady_seconds() - t0 < o.warmup + o.duration) {
     const double t = steady_seconds() - t0;
     for (int s = 0; s < o.sessions; ++s) {
       Pose p;
@@ -185,6 +198,7 @@ int main(int argc, char** argv) {
                  {"sessions", o.sessions},
                  {"fps_requested", o.fps},
                  {"duration_s", o.duration},
+                 {"warmup_s", o.warmup},
                  {"size", std::to_string(o.cols) + "x" + std::to_string(o.rows)},
                  {"format", o.format},
                  {"method", o.method},
@@ -205,7 +219,7 @@ int main(int argc, char** argv) {
     const double fps = st.arrivals.size() > 1 ? double(st.arrivals.size() - 1) / (st.arrivals.back() - st.arrivals.front())
                                               : 0.0;
     const std::uint64_t skipped = server_side[s].value("ticks_skipped", std::uint64_t(0));
-    const double kbps = double(st.bytes) / 1024.0 / (t_end - t0);
+    const double kbps = double(st.bytes) / 1024.0 / (t_end - t0 - o.warmup);
     std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6zu\n", clients[s]->session_id().c_str(),
                 (unsigned long long)st.frames, fps, percentile(intervals, 0.5), percentile(intervals, 0.99),
                 percentile(st.latencies_ms, 0.5), percentile(st.latencies_ms, 0.99), (unsigned long long)st.gaps,
@@ -219,7 +233,7 @@ int main(int argc, char** argv) {
                                      {"latency_ms_p99", percentile(st.latencies_ms, 0.99)},
                                      {"dropped", st.gaps},
                                      {"ticks_skipped", skipped},
-                                     {"bytes_per_s", double(st.bytes) / (t_end - t0)},
+                                     {"bytes_per_s", double(st.bytes) / (t_end - t0 - o.warmup)},
                                      {"errors", st.errors},
                                      {"closed", st.closed}});
     all_fps.push_back(fps);
@@ -240,7 +254,7 @@ int main(int argc, char** argv) {
   std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6llu\n", "all", (unsigned long long)total_frames,
               percentile(all_fps, 0.5), percentile(all_int, 0.5), percentile(all_int, 0.99), percentile(all_lat, 0.5),
               percentile(all_lat, 0.99), (unsigned long long)total_gaps, (unsigned long long)total_skipped,
-              double(total_bytes) / 1024.0 / (t_end - t0), (unsigned long long)total_errors);
+              double(total_bytes) / 1024.0 / (t_end - t0 - o.warmup), (unsigned long long)total_errors);
   std::printf("(fps: median over sessions, %.1f frames/s in all; int: frame interval ms; lat: pose-to-frame ms)\n",
               fps_sum);
   report["summary"] = {{"frames", total_frames},
@@ -252,7 +266,7 @@ int main(int argc, char** argv) {
                        {"latency_ms_p99", percentile(all_lat, 0.99)},
                        {"dropped", total_gaps},
                        {"ticks_skipped", total_skipped},
-                       {"bytes_per_s", double(total_bytes) / (t_end - t0)},
+                       {"bytes_per_s", double(total_bytes) / (t_end - t0 - o.warmup)},
                        {"errors", total_errors},
                        {"ok", ok}};
   if (!o.json_path.empty()) {

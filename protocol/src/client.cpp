@@ -135,6 +135,9 @@ struct SessionClient::Impl {
       beast::get_lowest_layer(ws).expires_after(std::chrono::seconds(10));
       beast::get_lowest_layer(ws).connect(resolver.resolve(hp.host, hp.port));
       beast::get_lowest_layer(ws).expires_never();
+      // Controls are small and frequent: without this, Nagle's algorithm and delayed ACKs
+      // hold each one back by up to ~40 ms (measured: a flat 33 ms pose-to-frame median).
+      beast::get_lowest_layer(ws).socket().set_option(tcp::no_delay(true));
       ws.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
       ws.read_message_max(std::size_t(256) << 20);
       ws.handshake(hp.host + ":" + hp.port, "/v1/sessions/" + id + "/ws");

@@ -440,7 +440,13 @@ class Listener : public std::enable_shared_from_this<Listener> {
   void accept() {
     acceptor_.async_accept(asio::make_strand(ioc_), [self = shared_from_this()](beast::error_code ec, tcp::socket s) {
       if (ec == asio::error::operation_aborted) return;
-      if (!ec) std::make_shared<HttpConnection>(std::move(s), self->server_)->run();
+      if (!ec) {
+        // Small writes (events, JPEG frames) go out at once: Nagle's algorithm with delayed
+        // ACKs held them back for ~40 ms.
+        beast::error_code nd;
+        s.set_option(tcp::no_delay(true), nd);
+        std::make_shared<HttpConnection>(std::move(s), self->server_)->run();
+      }
       self->accept();
     });
   }
