@@ -30,6 +30,13 @@ cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.m
 cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
 cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
 
+# fluorod's flags and config file: refused before anything starts, naming the setting.
+set(D $<TARGET_FILE:fluorod>)
+cli_error(fluorod_bad_port "port: 'abc' is not a finite number" ${D} --port abc)
+cli_error(fluorod_unknown_flag "unknown option --colour" ${D} --colour red)
+cli_error(fluorod_fps_range "fps: 90.000000 is outside" ${D} --fps 90)
+cli_error(fluorod_missing_config "config: cannot read /nonexistent/fluorod.json" ${D} --config /nonexistent/fluorod.json)
+
 # No usable EGL vendor (libglvnd finds none): the error lists every display tried.
 cli_error(no_egl "no headless OpenGL 4.5 context could be created; tried:.*default EGL display"
           ${F} render --phantom --dims 8x8x8 --out no_egl.png)

@@ -287,6 +287,46 @@ TEST(Server, FramesArriveAtTheRequestedRate) {
   }
 }
 
+TEST(Server, EveryPixelFormatArrivesAsDocumented) {
+  Daemon d({});
+  Collector c;
+  SessionClient s(d.url(), small_spec(48, 20, protocol::PixelFormat::jpeg), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return !c.frames.empty(); }));
+  using protocol::PixelFormat;
+  for (PixelFormat f : {PixelFormat::png16, PixelFormat::raw16, PixelFormat::float32, PixelFormat::jpeg}) {
+    const std::uint64_t seq = s.send(protocol::Format{f});
+    ASSERT_TRUE(c.wait([&] { return !c.frames.empty() && c.frames.back().header.last_seq >= seq; }));
+    std::lock_guard lock(c.mutex);
+    const auto& fr = c.frames.back();
+    EXPECT_EQ(fr.header.format, f);
+    EXPECT_EQ(fr.header.payload_bytes, fr.payload.size());
+    const auto& p = fr.payload;
+    switch (f) {
+      case PixelFormat::jpeg: EXPECT_TRUE(p.size() > 3 && p[0] == 0xFF && p[1] == 0xD8); break;
+      case PixelFormat::png16: EXPECT_TRUE(p.size() > 8 && p[1] == 'P' && p[2] == 'N' && p[3] == 'G'); break;
+      case PixelFormat::raw16: EXPECT_EQ(p.size(), 48u * 48 * 2); break;
+      case PixelFormat::float32: {
+        ASSERT_EQ(p.size(), 48u * 48 * 4);
+        const auto v = floats(p);
+        EXPECT_GT(*std::max_element(v.begin(), v.end()), 1.0f);   // through the body: p = integral of mu
+        EXPECT_GE(*std::min_element(v.begin(), v.end()), 0.0f);
+        break;
+      }
+    }
+  }
+}
+
+TEST(Server, TakesItsSettingsFromAConfigFileAndFlagsWin) {
+  const fs::path dir = scratch("config");
+  std::ofstream(dir / "fluorod.json") << R"({"max_sessions": 1, "fps": 12, "log_level": "warn"})";
+  Daemon d({"--config", (dir / "fluorod.json").string(), "--log-level", "info"});
+  const auto r = http_request(d.url(), "POST", "/v1/sessions", "{}");
+  ASSERT_EQ(r.status, 201);
+  EXPECT_EQ(json::parse(r.body)["fps"], 12.0);
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/sessions", "{}")).first, 503);
+  EXPECT_EQ(get_json(d.url(), "/healthz")["max_sessions"], 1);
+}
+
 TEST(Server, APoseChangeIsReflectedWithinTwoFramesAndMatchesAOneShotRender) {
   Daemon d({});
   Collector c;
