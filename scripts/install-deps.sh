@@ -13,9 +13,10 @@ pkgs=(
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
   libgtest-dev libgmock-dev libbenchmark-dev
 )
-if [ "${1:-}" = "--test" ]; then
-  pkgs+=(plastimatch gnuplot-nox)               # the peer (oracle and benchmark) and the plot
-fi
+case "${1:-}" in
+  --test) pkgs+=(plastimatch gnuplot-nox haproxy) ;;   # the peer, the plot, the multi-node test
+  --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh
+esac
 
 missing=()
 for p in "${pkgs[@]}"; do

@@ -71,6 +71,7 @@ target_compile_definitions(test_server PRIVATE
   FLUOROD_PATH="$<TARGET_FILE:fluorod>"
   LOADTEST_PATH="$<TARGET_FILE:fluoro-loadtest>"
   TRAINER_PATH="$<TARGET_FILE:fluoro-trainer>"
-  FLUORO_WEB_ROOT="${PROJECT_SOURCE_DIR}/client-demo/web")
+  FLUORO_WEB_ROOT="${PROJECT_SOURCE_DIR}/client-demo/web"
+  HAPROXY_CONFIG_SCRIPT="${PROJECT_SOURCE_DIR}/docker/haproxy-config.sh")
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
 gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)

@@ -33,7 +33,8 @@ struct Options {
   std::string url = "http://127.0.0.1:8080";
   int sessions = 4;
   double fps = 30, duration = 5, control_hz = 60;
-  double warmup = 1;   // seconds at the start not measured (first full-quality frames, connects)
+  double warmup = 1;
+  bool recreate = false;   // a session whose node dies is created again (through the same URL)   // seconds at the start not measured (first full-quality frames, connects)
   int cols = 256, rows = 256;
   std::string format = "jpeg", volume = "phantom", method = "raymarch", json_path;
 };
@@ -42,7 +43,7 @@ struct Options {
   std::cerr << "fluoro-loadtest: " << why
             << "\nusage: fluoro-loadtest --url URL --sessions N --fps F --duration S [--size WxH]\n"
                "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
-               "                       [--control-hz HZ] [--warmup S] [--json FILE]\n";
+               "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--json FILE]\n";
   std::exit(2);
 }
 
@@ -71,6 +72,7 @@ Options parse(int argc, char** argv) {
     else if (a == "--duration") o.duration = number(a, v, 0.5, 3600);
     else if (a == "--control-hz") o.control_hz = number(a, v, 1, 1000);
     else if (a == "--warmup") o.warmup = number(a, v, 0, 60);
+    else if (a == "--recreate") o.recreate = v == "on" || v == "1" || v == "true";
     else if (a == "--size") {
       if (std::sscanf(v.c_str(), "%dx%d", &o.cols, &o.rows) != 2 || o.cols < 1 || o.rows < 1 || o.cols > 8192 ||
           o.rows > 8192)
@@ -106,6 +108,7 @@ struct Stats {
   std::uint64_t bytes = 0, gaps = 0, last_frame = 0, frames = 0;
   std::vector<std::string> errors;
   std::string closed;
+  std::vector<std::string> ids;   // the session's ids: more than one when it was recreated
 };
 
 }  // namespace
@@ -140,8 +143,12 @@ int main(int argc, char** argv) {
       ++st->frames;
     };
     h.on_event = [st](const Event& e) {
-      if (e.type != "error") return;
       std::lock_guard lock(st->mutex);
+      if (e.type == "recreated") {
+        const auto j = json::parse(e.json);
+        st->ids.push_back(j.value("id", ""));
+      }
+      if (e.type != "error") return;
       st->errors.push_back(e.field + ": " + e.message);
     };
     h.on_close = [st](const std::string& why) {
@@ -149,7 +156,11 @@ int main(int argc, char** argv) {
       st->closed = why;
     };
     try {
-      clients.push_back(std::make_unique<SessionClient>(o.url, spec, h));
+      SessionClient::Options opt;
+      opt.recreate = o.recreate;
+      clients.push_back(std::make_unique<SessionClient>(o.url, spec, h, opt));
+      std::lock_guard lock(st->mutex);
+      st->ids.insert(st->ids.begin(), clients.back()->session_id());
     } catch (const std::exception& e) {
       std::cerr << "fluoro-loadtest: session " << s + 1 << ": " << e.what() << "\n";
       return 1;
@@ -235,6 +246,7 @@ int main(int argc, char** argv) {
                                      {"ticks_skipped", skipped},
                                      {"bytes_per_s", double(st.bytes) / (t_end - t0 - o.warmup)},
                                      {"errors", st.errors},
+                                     {"ids", st.ids},
                                      {"closed", st.closed}});
     all_fps.push_back(fps);
     all_int.insert(all_int.end(), intervals.begin(), intervals.end());

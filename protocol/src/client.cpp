@@ -115,7 +115,10 @@ struct SessionClient::Impl {
   std::string base_url, id, created_json;
   Handlers handlers;
   asio::io_context ioc;
-  websocket::stream<beast::tcp_stream> ws{ioc};
+  std::unique_ptr<websocket::stream<beast::tcp_stream>> ws;
+  std::vector<std::unique_ptr<websocket::stream<beast::tcp_stream>>> retired;
+  int generation = 0;   // of ws: completions of a retired stream are ignored
+  std::vector<std::deque<std::string>> retired_queues;
   beast::flat_buffer buffer;
   std::thread thread;
 
@@ -127,34 +130,101 @@ struct SessionClient::Impl {
   bool writing = false;
   std::atomic<bool> open{false};
   bool close_reported = false;
+  SessionClient::Options options;
+  SessionSpec spec;                       // the settings to recreate the session with (mutex)
+  std::atomic<bool> closing{false};       // close() was called: an end is not a loss
 
-  void connect() {
+  // Connects and upgrades to the session's WebSocket (blocking). Throws std::runtime_error.
+  void open_socket() {
     const HostPort hp = parse_base(base_url);
+    const std::string sid = current_id();
+    // A lost stream may still have a write pending: keep it until the client goes.
+    if (ws) retired.push_back(std::move(ws));
+    ++generation;
+    ws = std::make_unique<websocket::stream<beast::tcp_stream>>(ioc);
     try {
       tcp::resolver resolver(ioc);
-      beast::get_lowest_layer(ws).expires_after(std::chrono::seconds(10));
-      beast::get_lowest_layer(ws).connect(resolver.resolve(hp.host, hp.port));
-      beast::get_lowest_layer(ws).expires_never();
+      beast::get_lowest_layer(*ws).expires_after(std::chrono::seconds(10));
+      beast::get_lowest_layer(*ws).connect(resolver.resolve(hp.host, hp.port));
+      beast::get_lowest_layer(*ws).expires_never();
       // Controls are small and frequent: without this, Nagle's algorithm and delayed ACKs
       // hold each one back by up to ~40 ms (measured: a flat 33 ms pose-to-frame median).
-      beast::get_lowest_layer(ws).socket().set_option(tcp::no_delay(true));
-      ws.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
-      ws.read_message_max(std::size_t(256) << 20);
-      ws.handshake(hp.host + ":" + hp.port, "/v1/sessions/" + id + "/ws");
+      beast::get_lowest_layer(*ws).socket().set_option(tcp::no_delay(true));
+      ws->set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
+      ws->read_message_max(std::size_t(256) << 20);
+      ws->handshake(hp.host + ":" + hp.port, "/v1/sessions/" + sid + "/ws");
     } catch (const beast::system_error& e) {
-      throw std::runtime_error("WebSocket to session " + id + " at " + base_url + ": " + e.code().message());
+      throw std::runtime_error("WebSocket to session " + sid + " at " + base_url + ": " + e.code().message());
     }
     open = true;
+  }
+
+  void connect() {
+    open_socket();
     read();
     thread = std::thread([this] { ioc.run(); });
   }
 
+  std::string current_id() {
+    std::lock_guard lock(mutex);
+    return id;
+  }
+
+  // POST /v1/sessions with the current settings; returns the reply. Throws.
+  void create() {
+    std::string body;
+    {
+      std::lock_guard lock(mutex);
+      body = to_json(spec);
+    }
+    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body);
+    if (r.status != 201) throw_refusal(r, "create session");
+    std::string new_id;
+    try {
+      new_id = json::parse(r.body).at("id").get<std::string>();
+    } catch (const json::exception& e) {
+      throw std::runtime_error(std::string("create session: reply has no id: ") + e.what());
+    }
+    std::lock_guard lock(mutex);
+    id = new_id;
+    created_json = r.body;
+  }
+
+  // The session or its node is gone: create it again (through the same URL, so a proxy picks a
+  // live node) with the settings and pose last sent, and reopen the socket. On the io thread.
+  bool recreate(const std::string& why) {
+    const std::string old = current_id();
+    const double until = steady_seconds() + options.give_up_s;
+    std::string last_error;
+    while (!closing && steady_seconds() < until) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      try {
+        create();
+        open_socket();
+        writing = false;
+        retired_queues.push_back(std::move(queue));   // a retired write may still point into it
+        queue = {};
+        Event e;
+        e.type = "recreated";
+        e.message = "session " + old + " was lost (" + why + "); recreated as " + current_id();
+        e.json = json{{"type", "recreated"}, {"message", e.message}, {"id", current_id()}, {"was", old}}.dump();
+        if (handlers.on_event) handlers.on_event(e);
+        read();
+        return true;
+      } catch (const std::exception& ex) {
+        last_error = ex.what();
+      }
+    }
+    closed_for_good(why + "; recreating it failed: " + (last_error.empty() ? "closed" : last_error));
+    return false;
+  }
+
   void read() {
-    ws.async_read(buffer, [this](beast::error_code ec, std::size_t) {
+    ws->async_read(buffer, [this](beast::error_code ec, std::size_t) {
       if (ec) return closed(ec == websocket::error::closed ? "closed by the server" : ec.message());
       const double now = steady_seconds();
       const auto data = buffer.cdata();
-      if (ws.got_text()) {
+      if (ws->got_text()) {
         const std::string text(static_cast<const char*>(data.data()), data.size());
         buffer.consume(buffer.size());
         if (handlers.on_event) {
@@ -191,6 +261,15 @@ struct SessionClient::Impl {
 
   void closed(const std::string& reason) {
     open = false;
+    if (options.recreate && !closing) {
+      recreate(reason);
+      return;
+    }
+    closed_for_good(reason);
+  }
+
+  void closed_for_good(const std::string& reason) {
+    open = false;
     if (!close_reported && handlers.on_close) handlers.on_close(reason);
     close_reported = true;
   }
@@ -208,8 +287,9 @@ struct SessionClient::Impl {
       return;
     }
     writing = true;
-    ws.text(true);
-    ws.async_write(asio::buffer(queue.front()), [this](beast::error_code ec, std::size_t) {
+    ws->text(true);
+    ws->async_write(asio::buffer(queue.front()), [this, gen = generation](beast::error_code ec, std::size_t) {
+      if (gen != generation) return;
       queue.pop_front();
       if (ec) {
         writing = false;
@@ -221,12 +301,13 @@ struct SessionClient::Impl {
 
   void shutdown() {
     if (!thread.joinable()) return;
+    closing = true;
     asio::post(ioc, [this] {
       if (!open) return ioc.stop();
-      ws.async_close(websocket::close_code::normal, [this](beast::error_code) {
+      ws->async_close(websocket::close_code::normal, [this](beast::error_code) {
         open = false;
         beast::error_code ec;
-        beast::get_lowest_layer(ws).socket().close(ec);
+        beast::get_lowest_layer(*ws).socket().close(ec);
       });
     });
     // The close handshake is short; a server that does not answer is cut off.
@@ -239,18 +320,13 @@ struct SessionClient::Impl {
   }
 };
 
-SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers)
+SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers, Options options)
     : impl_(std::make_unique<Impl>()) {
   impl_->base_url = std::move(base_url);
   impl_->handlers = std::move(handlers);
-  const HttpReply r = http_request(impl_->base_url, "POST", "/v1/sessions", to_json(spec));
-  if (r.status != 201) throw_refusal(r, "create session");
-  impl_->created_json = r.body;
-  try {
-    impl_->id = json::parse(r.body).at("id").get<std::string>();
-  } catch (const json::exception& e) {
-    throw std::runtime_error(std::string("create session: reply has no id: ") + e.what());
-  }
+  impl_->options = options;
+  impl_->spec = spec;
+  impl_->create();
   impl_->connect();
 }
 
@@ -264,8 +340,11 @@ SessionClient::SessionClient(std::string base_url, std::string session_id, Handl
 
 SessionClient::~SessionClient() { impl_->shutdown(); }
 
-const std::string& SessionClient::session_id() const { return impl_->id; }
-const std::string& SessionClient::session_json() const { return impl_->created_json; }
+std::string SessionClient::session_id() const { return impl_->current_id(); }
+std::string SessionClient::session_json() const {
+  std::lock_guard lock(impl_->mutex);
+  return impl_->created_json;
+}
 bool SessionClient::connected() const { return impl_->open; }
 
 std::uint64_t SessionClient::send(const Body& body) {
@@ -275,6 +354,34 @@ std::uint64_t SessionClient::send(const Body& body) {
     std::lock_guard lock(impl_->mutex);
     c.seq = impl_->next_seq++;
     impl_->sent[c.seq] = steady_seconds();
+    // The state a recreated session starts from.
+    SessionSpec& s = impl_->spec;
+    std::visit(
+        [&](const auto& b) {
+          using T = std::decay_t<decltype(b)>;
+          auto merge = [](auto& into, const auto& from) {
+            if (from) into = from;
+          };
+          if constexpr (std::is_same_v<T, Pose>) {
+            merge(s.pose.primary_deg, b.primary_deg);
+            merge(s.pose.secondary_deg, b.secondary_deg);
+            merge(s.pose.sid_mm, b.sid_mm);
+            merge(s.pose.sod_mm, b.sod_mm);
+            merge(s.pose.table_mm, b.table_mm);
+          } else if constexpr (std::is_same_v<T, DetectorSetting>) {
+            merge(s.detector.width_mm, b.width_mm);
+            merge(s.detector.height_mm, b.height_mm);
+            merge(s.detector.cols, b.cols);
+            merge(s.detector.rows, b.rows);
+          } else if constexpr (std::is_same_v<T, Pedal>) {
+            s.pedal = b.on;
+          } else if constexpr (std::is_same_v<T, FrameRate>) {
+            s.fps = b.fps;
+          } else if constexpr (std::is_same_v<T, Format>) {
+            s.format = b.format;
+          }
+        },
+        body);
     // Messages no frame reflects (pedal off, a session that is not streaming) are forgotten.
     while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
   }
@@ -287,8 +394,9 @@ void SessionClient::send_text(std::string raw) { impl_->enqueue(std::move(raw));
 void SessionClient::close() { impl_->shutdown(); }
 
 void SessionClient::remove() {
-  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + impl_->id);
-  if (r.status != 204 && r.status != 200) throw_refusal(r, "delete session " + impl_->id);
+  const std::string sid = impl_->current_id();
+  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + sid);
+  if (r.status != 204 && r.status != 200) throw_refusal(r, "delete session " + sid);
 }
 
 }  // namespace fluoro::protocol

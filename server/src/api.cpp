@@ -175,6 +175,7 @@ std::string Server::health() const {
     sessions = int(sessions_.size());
   }
   return json{{"status", "ok"},
+              {"node", config_.node_id},
               {"gl_renderer", render_->gl_renderer()},
               {"egl", render_->egl_platform()},
               {"sessions", sessions},
@@ -302,7 +303,8 @@ void Server::create_session(const Request& req, Reply& reply) {
     if (int(sessions_.size()) >= config_.max_sessions)
       throw ApiError(ErrorCode::too_many_sessions, "",
                      "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
-    const std::string id = "s" + std::to_string(next_session_++);
+    const std::string id =
+        (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" + std::to_string(next_session_++);
     SessionDeps deps{ioc_, *render_, encoders_, metrics_, config_.session_idle_s,
                      [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); }};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial);

@@ -1,5 +1,7 @@
 #include "config.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -57,6 +59,12 @@ void set(Config& c, const std::string& key, const std::string& v) {
   else if (key == "phantom-dims") c.phantom_dims = to_dims(key, v);
   else if (key == "port-file") c.port_file = v;
   else if (key == "web-root") c.web_root = v;
+  else if (key == "node-id") {
+    const bool ok = !v.empty() && v.size() <= 32 &&
+                    std::all_of(v.begin(), v.end(), [](unsigned char ch) { return std::isalnum(ch) || ch == '_'; });
+    if (!ok) throw std::invalid_argument("node-id: '" + v + "' must be 1-32 letters, digits or '_'");
+    c.node_id = v;
+  }
   else throw std::invalid_argument("unknown option --" + key);
 }
 
@@ -89,10 +97,11 @@ const char* usage() {
   return "usage: fluorod [--config FILE.json] [--bind ADDR] [--port N] [--data-root DIR]\n"
          "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level error|warn|info|debug]\n"
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] [--session-idle-s S]\n"
-         "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR]\n"
+         "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id ID]\n"
          "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags win.\n"
          "Defaults: 127.0.0.1:8080, data root $FLUORO_DATA_DIR or ../shared/data, 2048 MiB GPU budget,\n"
-         "32 sessions, 30 fps, a session without a connection ends after 60 s.\n";
+         "32 sessions, 30 fps, a session without a connection ends after 60 s.\n"
+         "--node-id prefixes session ids (ID-s1), so a proxy in front of several nodes can route by id.\n";
 }
 
 Config parse_config(int argc, char** argv) {

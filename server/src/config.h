@@ -23,6 +23,7 @@ struct Config {
   glm::ivec3 phantom_dims{128, 128, 118};
   std::string port_file;               // written with the bound port once listening
   std::string web_root;                // static files served at / ("" = none)
+  std::string node_id;                 // prefixes session ids, "n1-s3" (several nodes behind a proxy)
 };
 
 // Throws std::invalid_argument naming the flag or key; "--help" throws HelpRequested.

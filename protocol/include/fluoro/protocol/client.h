@@ -64,17 +64,28 @@ class SessionClient {
     std::function<void(const std::string& reason)> on_close;   // the socket ended
   };
 
+  struct Options {
+    // When the socket ends without close() (the node died, the session was ended), create the
+    // session again through base_url with the settings and pose last sent, reopen the socket
+    // and report an event of type "recreated" (message: which session was lost and why, and its
+    // new id). Retried every 200 ms for give_up_s, then on_close.
+    bool recreate = false;
+    double give_up_s = 15;
+  };
+
   // Creates a session (POST /v1/sessions) and opens its WebSocket. Throws ClientError when the
   // server refuses the session, std::runtime_error when it cannot be reached.
-  SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers);
+  SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers, Options options);
+  SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers)
+      : SessionClient(std::move(base_url), spec, std::move(handlers), Options{}) {}
   // Opens the WebSocket of an existing session.
   SessionClient(std::string base_url, std::string session_id, Handlers handlers);
   ~SessionClient();   // closes the socket; the session itself stays until deleted or reaped
   SessionClient(const SessionClient&) = delete;
   SessionClient& operator=(const SessionClient&) = delete;
 
-  const std::string& session_id() const;
-  const std::string& session_json() const;   // the server's reply on creation ("" when attached)
+  std::string session_id() const;     // changes when the session is recreated
+  std::string session_json() const;   // the server's reply on creation ("" when attached)
 
   std::uint64_t send(const Body& body);      // assigns the next sequence number and returns it
   void send_text(std::string raw);           // a raw text message, unvalidated (for tests)
