@@ -14,7 +14,10 @@ pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
 )
 case "${1:-}" in
-  --test) pkgs+=(plastimatch gnuplot-nox haproxy) ;;   # the peer, the plot, the multi-node test
+  --test)
+    pkgs+=(plastimatch gnuplot-nox haproxy chromium)   # the peer, the plot, multi-node, the browser test
+    command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
+    ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh
 esac
 

@@ -75,3 +75,9 @@ target_compile_definitions(test_server PRIVATE
   HAPROXY_CONFIG_SCRIPT="${PROJECT_SOURCE_DIR}/docker/haproxy-config.sh")
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
 gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)
+
+# The web page in Debian's chromium (headless, playwright-core from npm) against fluorod.
+add_test(NAME browser.page
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/browser/run.sh $<TARGET_FILE:fluorod>
+                 ${PROJECT_SOURCE_DIR}/client-demo/web ${PROJECT_BINARY_DIR}/test-logs)
+set_tests_properties(browser.page PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)

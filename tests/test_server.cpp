@@ -742,7 +742,10 @@ TEST(Server, ServesTheWebPageFromItsWebRoot) {
   const auto r = http_request(d.url(), "GET", "/");
   EXPECT_EQ(r.status, 200);
   EXPECT_EQ(r.content_type, "text/html; charset=utf-8");
-  EXPECT_NE(r.body.find("/v1/sessions"), std::string::npos);
+  EXPECT_NE(r.body.find("app.js"), std::string::npos);
+  const auto js = http_request(d.url(), "GET", "/app.js");
+  EXPECT_EQ(js.content_type, "text/javascript; charset=utf-8");
+  EXPECT_NE(js.body.find("/v1/sessions"), std::string::npos);
   EXPECT_EQ(http_request(d.url(), "GET", "/../CMakeLists.txt").status, 404);   // nothing outside the root
   EXPECT_EQ(http_request(d.url(), "GET", "/no-such.js").status, 404);
 }

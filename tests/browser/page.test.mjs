@@ -1,0 +1,123 @@
+// The trainer page in a real browser: Debian's chromium, headless, driven by playwright-core,
+// against a real fluorod on loopback. Checks that the page loads, that frames arrive at the
+// session's rate while the pedal is held and stop when it is released, that dragging changes
+// the pose and the image, and that the page recovers by itself after the server restarts.
+// Saves a screenshot of the page.
+//   node page.test.mjs FLUOROD WEB_ROOT OUT_DIR
+import { spawn } from 'node:child_process';
+import { mkdtempSync, readFileSync, existsSync, mkdirSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+import { chromium } from 'playwright-core';
+
+const [fluorod, webRoot, outDir] = process.argv.slice(2);
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+let failures = 0;
+function check(ok, what) {
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
+  if (!ok) failures++;
+}
+
+async function startDaemon(port) {
+  const dir = mkdtempSync(join(tmpdir(), 'fluoro-browser-'));
+  const portFile = join(dir, 'port');
+  const p = spawn(fluorod, ['--port', String(port), '--port-file', portFile, '--web-root', webRoot], { stdio: ['ignore', 'ignore', 'inherit'] });
+  for (let i = 0; i < 200 && !existsSync(portFile); i++) await sleep(50);
+  if (!existsSync(portFile)) throw new Error('fluorod did not start');
+  return { p, port: Number(readFileSync(portFile, 'utf8')) };
+}
+async function stopDaemon(d) {
+  const exited = new Promise((r) => d.p.on('exit', r));
+  d.p.kill('SIGTERM');
+  await exited;
+}
+async function until(page, fn, arg, timeoutMs = 10000) {
+  try {
+    await page.waitForFunction(fn, arg, { timeout: timeoutMs, polling: 100 });
+    return true;
+  } catch {
+    return false;
+  }
+}
+const stats = (page) => page.evaluate(() => window.fluoro.stats());
+// A checksum of the canvas pixels, to tell whether the image changed.
+const imageSum = (page) => page.evaluate(() => {
+  const c = document.getElementById('image');
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let s = 0;
+  for (let i = 0; i < d.length; i += 4) s += d[i];
+  return s;
+});
+
+let daemon = await startDaemon(0);
+process.on('exit', () => daemon.p.kill('SIGKILL'));   // never leave a daemon behind
+const url = `http://127.0.0.1:${daemon.port}/`;
+// A fresh profile each run; the flags that work on these machines.
+const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), 'chromium-')), {
+  executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+  headless: true,
+  viewport: { width: 1000, height: 640 },
+  args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
+         '--disable-component-update', '--disable-sync'],
+});
+try {
+  const page = browser.pages()[0] ?? await browser.newPage();
+  page.on('pageerror', (e) => check(false, `no script error on the page (${e.message})`));
+  await page.goto(url);
+  check(await until(page, () => window.fluoro?.stats().connected), 'the page loads and opens its session');
+  await sleep(700);
+  check((await stats(page)).frames === 0, 'no frames while the pedal is up');
+
+  // Pedal down: frames at the session's rate (15 fps).
+  await page.keyboard.down('Space');
+  await sleep(3000);
+  let s = await stats(page);
+  console.log(`     pedal down: ${s.frames} frames, ${s.fps.toFixed(1)} fps delivered, pose-to-frame ${s.latencyMs?.toFixed(0)} ms`);
+  check(s.fps > 12.5 && s.fps < 16.5, `frames arrive at the session's rate (15 fps requested, ${s.fps.toFixed(1)} measured)`);
+
+  // Drag to the right: LAO grows and the image changes.
+  const before = await imageSum(page);
+  const box = await page.locator('#monitor').boundingBox();
+  await page.mouse.move(box.x + 256, box.y + 256);
+  await page.mouse.down();
+  for (let k = 1; k <= 10; k++) await page.mouse.move(box.x + 256 + 10 * k, box.y + 256), await sleep(30);
+  await page.mouse.up();
+  await sleep(600);
+  s = await stats(page);
+  check(s.pose.primary_deg >= 25 && s.pose.primary_deg <= 35, `dragging 100 px right turns the C-arm to LAO ${s.pose.primary_deg}°`);
+  const server = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+  check(server.pose.primary_deg === s.pose.primary_deg, `the server's pose follows the drag (${server.pose.primary_deg}°)`);
+  check((await imageSum(page)) !== before, 'the image changes with the pose');
+  mkdirSync(outDir, { recursive: true });
+  await page.screenshot({ path: join(outDir, 'web-page.png') });
+  console.log(`     screenshot: ${join(outDir, 'web-page.png')}`);
+
+  // Pedal up: the stream stops and the last image stays.
+  await page.keyboard.up('Space');
+  await sleep(500);
+  const n = (await stats(page)).frames;
+  await sleep(1000);
+  check((await stats(page)).frames === n, 'frames stop when the pedal is released');
+  check((await page.locator('#overlay').textContent()) === 'last image hold', 'the last image is held and labelled');
+
+  // The server restarts: the page says so, then recreates its session with its pose.
+  const port = daemon.port;
+  await stopDaemon(daemon);
+  check(await until(page, () => /ended the session|lost|cannot be reached/.test(document.getElementById('message').textContent)),
+        `a lost server is explained on the page ("${await page.locator('#message').textContent()}")`);
+  daemon = await startDaemon(port);
+  check(await until(page, () => /no longer exists/.test(document.getElementById('message').textContent) && window.fluoro.stats().connected, null, 15000),
+        `the page reconnects by itself ("${await page.locator('#message').textContent()}")`);
+  s = await stats(page);
+  const again = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+  check(again.pose.primary_deg === s.pose.primary_deg, `the recreated session has the page's pose (${again.pose.primary_deg}°)`);
+  await page.keyboard.down('Space');
+  const m = (await stats(page)).frames;
+  check(await until(page, (k) => window.fluoro.stats().frames > k + 5, m), 'frames flow again after the restart');
+  await page.keyboard.up('Space');
+} finally {
+  await browser.close();
+  await stopDaemon(daemon);
+}
+console.log(failures ? `${failures} check(s) failed` : 'all checks passed');
+process.exit(failures ? 1 : 0);
