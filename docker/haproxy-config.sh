@@ -28,6 +28,7 @@ defaults
     option redispatch        # a connection refused by a dead node is retried on another
     retries 2
     retry-on conn-failure empty-response
+    default-server init-addr last,libc,none   # start even before the nodes' names resolve
 
 frontend fluoro
     bind ${bind}

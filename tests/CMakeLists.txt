@@ -81,3 +81,11 @@ add_test(NAME browser.page
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/browser/run.sh $<TARGET_FILE:fluorod>
                  ${PROJECT_SOURCE_DIR}/client-demo/web ${PROJECT_BINARY_DIR}/test-logs)
 set_tests_properties(browser.page PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)
+
+# The main job as the container images run it, and the compose file's HAProxy config kept
+# current with its generator (Docker itself does not run on these machines).
+add_test(NAME main_job COMMAND bash ${PROJECT_SOURCE_DIR}/tests/main_job.sh)
+set_tests_properties(main_job PROPERTIES TIMEOUT 300 RESOURCE_LOCK fluorod)
+add_test(NAME docker.haproxy_cfg_current
+         COMMAND bash -c "diff <(bash docker/haproxy-config.sh '*:8080' n1=fluorod1:8080 n2=fluorod2:8080) docker/haproxy.cfg && haproxy -c -f docker/haproxy.cfg"
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
