@@ -4,13 +4,13 @@
 // the pose and the image, and that the page recovers by itself after the server restarts.
 // Saves a screenshot of the page.
 //   node page.test.mjs FLUOROD WEB_ROOT OUT_DIR
-import { spawn } from 'node:child_process';
-import { mkdtempSync, readFileSync, existsSync, mkdirSync } from 'node:fs';
+import { spawn, execFileSync } from 'node:child_process';
+import { mkdtempSync, readFileSync, existsSync, mkdirSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
 
-const [fluorod, webRoot, outDir] = process.argv.slice(2);
+const [fluorod, webRoot, outDir, haproxyConfig] = process.argv.slice(2);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 let failures = 0;
 function check(ok, what) {
@@ -18,10 +18,11 @@ function check(ok, what) {
   if (!ok) failures++;
 }
 
-async function startDaemon(port) {
+async function startDaemon(port, extra = []) {
   const dir = mkdtempSync(join(tmpdir(), 'fluoro-browser-'));
   const portFile = join(dir, 'port');
-  const p = spawn(fluorod, ['--port', String(port), '--port-file', portFile, '--web-root', webRoot], { stdio: ['ignore', 'ignore', 'inherit'] });
+  const p = spawn(fluorod, ['--port', String(port), '--port-file', portFile, '--web-root', webRoot, ...extra],
+                  { stdio: ['ignore', 'ignore', 'inherit'] });
   for (let i = 0; i < 200 && !existsSync(portFile); i++) await sleep(50);
   if (!existsSync(portFile)) throw new Error('fluorod did not start');
   return { p, port: Number(readFileSync(portFile, 'utf8')) };
@@ -115,6 +116,35 @@ try {
   const m = (await stats(page)).frames;
   check(await until(page, (k) => window.fluoro.stats().frames > k + 5, m), 'frames flow again after the restart');
   await page.keyboard.up('Space');
+
+  // Two nodes behind HAProxy: the node holding the page's session dies (SIGKILL); the page
+  // recreates its session on the other node through the proxy.
+  if (haproxyConfig) {
+    const nodes = [await startDaemon(0, ['--node-id', 'n1']), await startDaemon(0, ['--node-id', 'n2'])];
+    process.on('exit', () => nodes.forEach((n) => n.p.kill('SIGKILL')));
+    const proxyPort = 21000 + (process.pid % 20000);
+    const cfg = execFileSync('bash', [haproxyConfig, `127.0.0.1:${proxyPort}`,
+                                      ...nodes.map((n, k) => `n${k + 1}=127.0.0.1:${n.port}`)]);
+    const cfgFile = join(mkdtempSync(join(tmpdir(), 'haproxy-')), 'haproxy.cfg');
+    writeFileSync(cfgFile, cfg);
+    const proxy = spawn('haproxy', ['-db', '-f', cfgFile], { stdio: 'ignore' });
+    process.on('exit', () => proxy.kill('SIGKILL'));
+    await sleep(1500);
+    const p2 = await browser.newPage();
+    await p2.goto(`http://127.0.0.1:${proxyPort}/`);
+    check(await until(p2, () => window.fluoro?.stats().connected), 'the page opens a session through HAProxy');
+    const first = (await stats(p2)).sessionId;
+    const victim = nodes[first.startsWith('n1-') ? 0 : 1];
+    victim.p.kill('SIGKILL');
+    check(await until(p2, (id) => window.fluoro.stats().connected && window.fluoro.stats().sessionId !== id, first, 15000),
+          `after its node died, the page recreated ${first} as ${(await stats(p2)).sessionId} ("${await p2.locator('#message').textContent()}")`);
+    await p2.keyboard.down('Space');
+    const k = (await stats(p2)).frames;
+    check(await until(p2, (n) => window.fluoro.stats().frames > n + 5, k), 'frames flow from the other node');
+    await p2.keyboard.up('Space');
+    proxy.kill('SIGTERM');
+    for (const n of nodes) if (n !== victim) await stopDaemon(n);
+  }
 } finally {
   await browser.close();
   await stopDaemon(daemon);

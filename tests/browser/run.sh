@@ -11,4 +11,7 @@ command -v chromium > /dev/null || { echo "browser test: chromium is not install
 if [ ! -d "$here/node_modules/playwright-core" ]; then
   (cd "$here" && npm ci --no-audit --no-fund --loglevel=error)
 fi
-exec node "$here/page.test.mjs" "$fluorod" "$web_root" "$out"
+# With HAProxy installed the page is also tested behind it, losing a node.
+haproxy_config=""
+command -v haproxy > /dev/null && haproxy_config="$here/../../docker/haproxy-config.sh"
+exec node "$here/page.test.mjs" "$fluorod" "$web_root" "$out" $haproxy_config
