@@ -362,6 +362,22 @@ TEST(AdaptiveQuality, HoldsTheBudgetWhileMovingAndRestoresFullQuality) {
   EXPECT_GT(q.level(), 0);
 }
 
+TEST(AdaptiveQuality, AWarmStartSkipsTheLevelsKnownToBeOverBudget) {
+  const std::vector<double> cost = {40, 20, 12, 6, 4};
+  AdaptiveQuality learned(16.0);
+  for (int f = 0; f < 20; ++f) {
+    learned.next(RenderSettings{}, true);
+    learned.report(cost[learned.level()]);
+  }
+  AdaptiveQuality fresh(16.0);
+  fresh.seed(learned.measured());
+  fresh.next(RenderSettings{}, false);   // a new session's first, still frame: full quality
+  fresh.report(cost[0]);
+  fresh.next(RenderSettings{}, true);    // the first moving frame goes straight to the level that fits
+  EXPECT_EQ(fresh.level(), 2);
+  EXPECT_THROW(fresh.seed({1.0}), std::invalid_argument);
+}
+
 TEST(AdaptiveQuality, MovingFramesRenderCheaperAndSayHow) {
   PhantomScene s({96, 96, 88});
   const Projection p = test::projection(0, 0, 96, s.v->grid.box_centre_lps(), 1100, 750, 400);

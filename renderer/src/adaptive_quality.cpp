@@ -24,7 +24,8 @@ RenderSettings AdaptiveQuality::next(const RenderSettings& full, bool moving) {
   if (level_ == 0 && ema_ms_[0] < 0.0) {
     // First moving frame with nothing measured: start from full quality and learn.
   } else if (ema_ms_[level_] > target_ms_ && level_ < last) {
-    ++level_;   // over budget: cheaper
+    ++level_;   // over budget: cheaper, and past the levels already known to be over it too
+    while (level_ < last && ema_ms_[level_] > target_ms_) ++level_;
   } else if (level_ > 0) {
     // Under budget: go back up a level when its last measured time (or, unmeasured, this
     // level's with a 2x margin) fits.
@@ -38,6 +39,12 @@ RenderSettings AdaptiveQuality::next(const RenderSettings& full, bool moving) {
     s.rays_per_voxel = levels_[level_].rays_per_voxel;
   }
   return s;
+}
+
+void AdaptiveQuality::seed(const std::vector<double>& measured_ms) {
+  if (measured_ms.size() != ema_ms_.size()) throw std::invalid_argument("adaptive quality: seed has the wrong number of levels");
+  for (std::size_t k = 0; k < ema_ms_.size(); ++k)
+    if (ema_ms_[k] < 0.0) ema_ms_[k] = measured_ms[k];
 }
 
 void AdaptiveQuality::report(double render_ms) {

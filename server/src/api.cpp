@@ -306,7 +306,8 @@ void Server::create_session(const Request& req, Reply& reply) {
     const std::string id =
         (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" + std::to_string(next_session_++);
     SessionDeps deps{ioc_, *render_, encoders_, metrics_, config_.session_idle_s,
-                     [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); }};
+                     [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
+                     &quality_memory_};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial);
     sessions_[id] = s;
   }

@@ -74,6 +74,7 @@ class Server {
   std::map<std::string, std::shared_ptr<Session>> sessions_;
   std::uint64_t next_session_ = 1;
   std::atomic<int> connections_{0};
+  QualityMemory quality_memory_;   // render thread only (session.h)
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's

@@ -190,9 +190,15 @@ void Session::render(Renderer& r) {
   std::shared_ptr<const StillFrame> still;   // the C-arm has not moved: the last frame's payload
   try {
     p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
-    if (s.fps != quality_fps_) {
+    const std::string scene = e.id + " " + std::to_string(s.detector.cols) + "x" + std::to_string(s.detector.rows) + " " +
+                              std::to_string(s.detector.width_mm) + "x" + std::to_string(s.detector.height_mm) + " " +
+                              to_string(s.method);
+    auto& memory = (*deps_.quality_memory)[scene];
+    if (s.fps != quality_fps_ || scene != quality_scene_) {
       quality_ = AdaptiveQuality(kRenderShareOfFrame * 1000.0 / s.fps);
+      if (!memory.empty()) quality_.seed(memory);
       quality_fps_ = s.fps;
+      quality_scene_ = scene;
     }
     RenderSettings full;
     full.method = s.method;
@@ -206,7 +212,10 @@ void Session::render(Renderer& r) {
     }
     if (!still) {
       res = r.render(e.gl_id, p, rs);
-      if (s.adaptive && !res.reused) quality_.report(res.render_ms + res.readback_ms);
+      if (s.adaptive && !res.reused) {
+        quality_.report(res.render_ms + res.readback_ms);
+        memory = quality_.measured();
+      }
     }
   } catch (const std::exception& ex) {
     missed_tick_ = false;

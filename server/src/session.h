@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -63,6 +64,10 @@ struct SessionState {
   std::uint64_t last_seq = 0;   // the last control message applied
 };
 
+// What AdaptiveQuality has measured, per scene (volume, detector, method), so a new session
+// starts from its neighbours' measurements. Render thread only.
+using QualityMemory = std::map<std::string, std::vector<double>>;
+
 struct SessionDeps {
   boost::asio::io_context& ioc;
   RenderService& render;
@@ -70,6 +75,7 @@ struct SessionDeps {
   Metrics& metrics;
   double idle_s;   // no subscriber this long: on_idle is called
   std::function<void(const std::string& id)> on_idle;
+  QualityMemory* quality_memory;
 };
 
 // What a frame's pixels depend on: equal keys give equal payloads, so a C-arm that has not
@@ -150,7 +156,8 @@ class Session : public std::enable_shared_from_this<Session> {
   std::atomic<bool> missed_tick_{false}; // a tick found one in flight: render again right after
   // Render thread only:
   AdaptiveQuality quality_{1000.0 / 30};
-  double quality_fps_ = 30;
+  double quality_fps_ = 0;   // the fps and scene quality_ was made for
+  std::string quality_scene_;
   std::optional<Projection> last_projection_;
 };
 

@@ -30,6 +30,12 @@ class AdaptiveQuality {
 
   int level() const { return level_; }   // 0 = full quality
 
+  // The smoothed measured time of each level (ms; < 0: not measured), and a warm start from
+  // another controller's: levels this one has not measured take the given times, so a new
+  // session on the same scene need not learn from scratch.
+  const std::vector<double>& measured() const { return ema_ms_; }
+  void seed(const std::vector<double>& measured_ms);
+
  private:
   double target_ms_;
   std::vector<Level> levels_;
