@@ -2,13 +2,14 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One executable per area; tests that render share the process's GL context (test_support.h).
-foreach(name reference accuracy geometry volume_io peer)
+foreach(name reference accuracy geometry volume_io peer spectrum)
   add_executable(test_${name} test_${name}.cpp test_support.cpp)
   target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
   target_compile_definitions(test_${name} PRIVATE
     FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
+target_link_libraries(test_spectrum PRIVATE PkgConfig::XRL)   # compares against xraylib directly
 
 add_executable(test_protocol test_protocol.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol GTest::gtest_main)

@@ -1,0 +1,56 @@
+// Polychromatic beam physics (docs/PHYSICS.md, "Polychromatic beam"): a tungsten-anode tube
+// spectrum from kVp and filtration, the mass attenuation of the materials a scene separates
+// (xraylib), and the spectral sum that turns per-material path lengths into a transmitted
+// intensity. CPU only: the reference the contrast-and-realism work renders against.
+#pragma once
+
+#include <array>
+#include <vector>
+
+namespace fluoro {
+
+struct TubeSettings {
+  double kvp = 80.0;      // peak tube voltage, [40, 150] kV
+  double al_mm = 2.5;     // aluminium filtration (inherent + added), [0, 20] mm
+  double cu_mm = 0.1;     // copper filtration, [0, 2] mm
+  double bin_kev = 1.0;   // energy bin width, [0.25, 10] keV
+};
+
+// Photon fluence per energy bin, normalised to sum 1. Kramers' continuum for a thick tungsten
+// target, N(E) ~ (kVp - E) / E per keV, plus the W K lines (Ka2, Ka1, Kb1, from xraylib) above
+// the K edge (69.5 kV) with a share of the photons growing as (kVp / E_K - 1)^1.63 (Green and
+// Cosslett's scaling), then filtered through Al and Cu. An approximate model: its purpose is
+// the shape (beam hardening, the iodine K edge inside the spectrum), not absolute dose.
+struct Spectrum {
+  std::vector<double> kev;       // bin centres
+  std::vector<double> fluence;   // per bin, sums to 1
+  // Throws std::invalid_argument naming the field (kvp outside 40-150, negative or absurd
+  // filtration, a bin width out of range, or a spectrum left empty by the filtration).
+  static Spectrum tube(const TubeSettings& t);
+  double mean_kev() const;
+};
+
+enum class Material { air, soft_tissue, bone, iodine };
+inline constexpr std::array<Material, 4> kMaterials = {Material::air, Material::soft_tissue, Material::bone,
+                                                      Material::iodine};
+const char* to_string(Material m);
+// Mass attenuation coefficient mu/rho, cm^2/g (xraylib total cross section: NIST air, ICRU
+// soft tissue, ICRP cortical bone, element 53).
+double mass_attenuation(Material m, double kev);
+
+// mu/rho of each material at each bin of a spectrum, computed once per spectrum.
+class SpectralTable {
+ public:
+  explicit SpectralTable(Spectrum s);
+  const Spectrum& spectrum() const { return spectrum_; }
+  // I/I0 of one ray from its areal density (g/cm^2) in each material, kMaterials order:
+  // sum_E S(E) exp(-sum_m (mu/rho)_m(E) (rho l)_m). One pass over the bins per pixel, so a
+  // frame's cost grows with the bins only here, never in the volume traversal.
+  double transmission(const std::array<double, 4>& areal_g_cm2) const;
+
+ private:
+  Spectrum spectrum_;
+  std::vector<std::array<double, 4>> mu_rho_;   // per bin
+};
+
+}  // namespace fluoro

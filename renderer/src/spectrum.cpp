@@ -1,0 +1,128 @@
+#include "fluoro/renderer/spectrum.h"
+
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+#include <string>
+
+#include <xraylib/xraylib.h>
+
+namespace fluoro {
+namespace {
+
+[[noreturn]] void xrl_fail(xrl_error*& err, const std::string& what) {
+  const std::string msg = err ? err->message : "unknown error";
+  xrl_clear_error(&err);
+  throw std::runtime_error("xraylib: " + what + ": " + msg);
+}
+
+double compound_mu_rho(const char* nist_name, double kev) {
+  xrl_error* err = nullptr;
+  const double cs = CS_Total_CP(nist_name, kev, &err);
+  if (err) xrl_fail(err, nist_name);
+  return cs;
+}
+
+double element_mu_rho(int z, double kev) {
+  xrl_error* err = nullptr;
+  const double cs = CS_Total(z, kev, &err);
+  if (err) xrl_fail(err, "Z=" + std::to_string(z));
+  return cs;
+}
+
+void in_range(const char* field, double v, double lo, double hi) {
+  if (!std::isfinite(v) || v < lo || v > hi)
+    throw std::invalid_argument(std::string(field) + " must be within [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "] (got " + std::to_string(v) + ")");
+}
+
+constexpr int kTungsten = 74, kAluminium = 13, kCopper = 29;
+constexpr double kAlDensity = 2.699, kCuDensity = 8.96;   // g/cm^3
+
+}  // namespace
+
+const char* to_string(Material m) {
+  switch (m) {
+    case Material::air: return "air";
+    case Material::soft_tissue: return "soft tissue";
+    case Material::bone: return "bone";
+    case Material::iodine: return "iodine";
+  }
+  return "?";
+}
+
+double mass_attenuation(Material m, double kev) {
+  in_range("kev", kev, 1.0, 500.0);
+  switch (m) {
+    case Material::air: return compound_mu_rho("Air, Dry (near sea level)", kev);
+    case Material::soft_tissue: return compound_mu_rho("Tissue, Soft (ICRP)", kev);
+    case Material::bone: return compound_mu_rho("Bone, Cortical (ICRP)", kev);
+    case Material::iodine: return element_mu_rho(53, kev);
+  }
+  throw std::invalid_argument("unknown material");
+}
+
+Spectrum Spectrum::tube(const TubeSettings& t) {
+  in_range("kvp", t.kvp, 40.0, 150.0);
+  in_range("al_mm", t.al_mm, 0.0, 20.0);
+  in_range("cu_mm", t.cu_mm, 0.0, 2.0);
+  in_range("bin_kev", t.bin_kev, 0.25, 10.0);
+  Spectrum s;
+  // Continuum from 10 keV (below, any filtration removes it) up to the peak.
+  for (double lo = 10.0; lo + t.bin_kev <= t.kvp + 1e-9; lo += t.bin_kev) {
+    const double e = lo + 0.5 * t.bin_kev;
+    s.kev.push_back(e);
+    s.fluence.push_back((t.kvp - e) / e * t.bin_kev);
+  }
+  if (s.kev.empty()) throw std::invalid_argument("bin_kev leaves no energy bin below kvp");
+  const double continuum = std::accumulate(s.fluence.begin(), s.fluence.end(), 0.0);
+  xrl_error* err = nullptr;
+  const double k_edge = EdgeEnergy(kTungsten, K_SHELL, &err);
+  if (err) xrl_fail(err, "W K edge");
+  if (t.kvp > k_edge) {
+    // Characteristic share of all photons, ~(kVp/E_K - 1)^1.63 scaled to about 10 % at 100 kVp.
+    const double share = 0.1 * std::pow((t.kvp / k_edge - 1.0) / (100.0 / k_edge - 1.0), 1.63);
+    const std::array<std::pair<int, double>, 3> lines = {{{KA2_LINE, 0.30}, {KA1_LINE, 0.52}, {KB1_LINE, 0.18}}};
+    for (const auto& [line, weight] : lines) {
+      const double e = LineEnergy(kTungsten, line, &err);
+      if (err) xrl_fail(err, "W line");
+      const std::size_t bin = std::size_t((e - 10.0) / t.bin_kev);
+      if (bin < s.fluence.size()) s.fluence[bin] += share * continuum * weight;
+    }
+  }
+  for (std::size_t k = 0; k < s.kev.size(); ++k) {
+    const double e = s.kev[k];
+    s.fluence[k] *= std::exp(-element_mu_rho(kAluminium, e) * kAlDensity * t.al_mm / 10.0 -
+                             element_mu_rho(kCopper, e) * kCuDensity * t.cu_mm / 10.0);
+  }
+  const double total = std::accumulate(s.fluence.begin(), s.fluence.end(), 0.0);
+  if (!(total > 1e-300)) throw std::invalid_argument("the filtration leaves an empty spectrum");
+  for (double& f : s.fluence) f /= total;
+  return s;
+}
+
+double Spectrum::mean_kev() const {
+  double m = 0;
+  for (std::size_t k = 0; k < kev.size(); ++k) m += kev[k] * fluence[k];
+  return m;
+}
+
+SpectralTable::SpectralTable(Spectrum s) : spectrum_(std::move(s)) {
+  for (double e : spectrum_.kev) {
+    std::array<double, 4> row{};
+    for (std::size_t m = 0; m < kMaterials.size(); ++m) row[m] = mass_attenuation(kMaterials[m], e);
+    mu_rho_.push_back(row);
+  }
+}
+
+double SpectralTable::transmission(const std::array<double, 4>& areal) const {
+  double sum = 0;
+  for (std::size_t k = 0; k < mu_rho_.size(); ++k) {
+    double exponent = 0;
+    for (std::size_t m = 0; m < 4; ++m) exponent += mu_rho_[k][m] * areal[m];
+    sum += spectrum_.fluence[k] * std::exp(-exponent);
+  }
+  return sum;
+}
+
+}  // namespace fluoro
