@@ -2,6 +2,7 @@ add_library(fluoro_renderer
   src/adaptive_quality.cpp
   src/attenuation.cpp
   src/spectrum.cpp
+  src/contrast.cpp
   src/compare.cpp
   src/cpu_slices.cpp
   src/geometry.cpp

@@ -1,0 +1,61 @@
+// Contrast agent in the vessels (docs/PHYSICS.md, "Contrast bolus"; groundwork for the
+// contrast-and-realism issue): an injection at a catheter tip starts a bolus that travels
+// through a vessel label map. Arrival time = geodesic distance inside the vessels / flow
+// speed; the concentration at a voxel follows a gamma variate from its arrival on. The
+// distance field is computed once per injection site, off the frame path.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <glm/glm.hpp>
+
+#include "fluoro/renderer/volume.h"
+
+namespace fluoro {
+
+// One byte per voxel on a CT's grid: the vessel label, 0 outside every vessel.
+struct VesselMap {
+  VolumeGrid grid;
+  std::vector<std::uint8_t> label;
+};
+
+struct BolusModel {
+  double flow_speed_mm_s = 150.0;   // how fast the bolus front travels along the vessels
+  double blood_flow_ml_s = 20.0;    // flow the injected contrast mixes into at the tip
+  double alpha = 3.0;               // gamma-variate shape (wash-in steepness)
+};
+
+struct ContrastInjection {
+  glm::dvec3 tip_lps{0.0};          // catheter tip, LPS mm: must lie in a vessel
+  double rate_ml_s = 4.0;           // (0, 50]
+  double duration_s = 2.0;          // (0, 60]
+  double concentration_mg_ml = 300; // iodine in the syringe, (0, 400]
+  double start_s = 0.0;             // session time of the injection
+};
+
+class Bolus {
+ public:
+  // Throws std::invalid_argument naming the field: "tip" outside every vessel (or outside the
+  // grid), a non-positive or absurd rate, duration or concentration, or a bad model, or a map
+  // whose size does not match its grid.
+  Bolus(const VesselMap& vessels, const ContrastInjection& injection, const BolusModel& model = {});
+
+  // Geodesic distance (mm) from the tip through the vessels; infinity where unreachable.
+  const std::vector<float>& distance_mm() const { return distance_; }
+  double arrival_s(std::size_t voxel) const;   // session time the front reaches the voxel
+  // Iodine concentration (mg/ml of blood) at a voxel and session time: the diluted syringe
+  // concentration C·R/(R+Q) times g(tau), tau = t - arrival, with g a gamma variate of peak 1
+  // at tau = duration / 2 (wash-in) and a wash-out tail; 0 before arrival.
+  double concentration(std::size_t voxel, double t_s) const;
+  double curve(double tau_s) const;            // the concentration a voxel sees tau after its arrival
+  double washout_s() const;                    // tau after which the curve stays below 1e-3 of its peak
+
+ private:
+  ContrastInjection injection_;
+  BolusModel model_;
+  double beta_ = 0, peak_ = 0;
+  std::vector<float> distance_;
+};
+
+}  // namespace fluoro

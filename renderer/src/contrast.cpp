@@ -1,0 +1,104 @@
+#include "fluoro/renderer/contrast.h"
+
+#include <cmath>
+#include <limits>
+#include <queue>
+#include <stdexcept>
+#include <string>
+
+namespace fluoro {
+namespace {
+
+void in_range(const char* field, double v, double lo, double hi) {
+  if (!std::isfinite(v) || v <= lo || v > hi)
+    throw std::invalid_argument(std::string(field) + " must be within (" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "] (got " + std::to_string(v) + ")");
+}
+
+}  // namespace
+
+Bolus::Bolus(const VesselMap& vessels, const ContrastInjection& inj, const BolusModel& model)
+    : injection_(inj), model_(model) {
+  vessels.grid.validate();
+  if (vessels.label.size() != vessels.grid.voxel_count())
+    throw std::invalid_argument("labels: " + std::to_string(vessels.label.size()) + " voxels for a grid of " +
+                                std::to_string(vessels.grid.voxel_count()));
+  in_range("rate_ml_s", inj.rate_ml_s, 0, 50);
+  in_range("duration_s", inj.duration_s, 0, 60);
+  in_range("concentration_mg_ml", inj.concentration_mg_ml, 0, 400);
+  if (!std::isfinite(inj.start_s) || inj.start_s < 0) throw std::invalid_argument("start_s must be finite and >= 0");
+  in_range("flow_speed_mm_s", model.flow_speed_mm_s, 0, 5000);
+  in_range("blood_flow_ml_s", model.blood_flow_ml_s, 0, 500);
+  in_range("alpha", model.alpha, 0, 20);
+
+  const glm::ivec3 n = vessels.grid.dims;
+  const glm::dvec3 idx = vessels.grid.lps_to_index(inj.tip_lps);
+  const glm::ivec3 tip{int(std::lround(idx.x)), int(std::lround(idx.y)), int(std::lround(idx.z))};
+  auto at = [&](int i, int j, int k) { return (std::size_t(k) * n.y + j) * n.x + i; };
+  auto where = [&] {
+    return "(" + std::to_string(inj.tip_lps.x) + ", " + std::to_string(inj.tip_lps.y) + ", " +
+           std::to_string(inj.tip_lps.z) + ") mm";
+  };
+  if (glm::any(glm::lessThan(tip, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(tip, n)))
+    throw std::invalid_argument("tip: " + where() + " is outside the volume");
+  if (vessels.label[at(tip.x, tip.y, tip.z)] == 0)
+    throw std::invalid_argument("tip: " + where() + " is outside every vessel");
+
+  // Dijkstra over the 26-neighbourhood inside the vessels, edges weighted by their length in
+  // mm (anisotropic voxels included). Within ~8 % of the true geodesic (the 26-neighbour
+  // metric's error), below a voxel's uncertainty in the arrival time at these flow speeds.
+  constexpr float inf = std::numeric_limits<float>::infinity();
+  distance_.assign(vessels.label.size(), inf);
+  const glm::dvec3 sp = vessels.grid.spacing;
+  using Item = std::pair<float, std::size_t>;
+  std::priority_queue<Item, std::vector<Item>, std::greater<>> queue;
+  distance_[at(tip.x, tip.y, tip.z)] = 0.0f;
+  queue.push({0.0f, at(tip.x, tip.y, tip.z)});
+  while (!queue.empty()) {
+    const auto [d, v] = queue.top();
+    queue.pop();
+    if (d > distance_[v]) continue;
+    const int i = int(v % n.x), j = int((v / n.x) % n.y), k = int(v / (std::size_t(n.x) * n.y));
+    for (int dk = -1; dk <= 1; ++dk)
+      for (int dj = -1; dj <= 1; ++dj)
+        for (int di = -1; di <= 1; ++di) {
+          const int a = i + di, b = j + dj, c = k + dk;
+          if ((di | dj | dk) == 0 || a < 0 || b < 0 || c < 0 || a >= n.x || b >= n.y || c >= n.z) continue;
+          const std::size_t w = at(a, b, c);
+          if (!vessels.label[w]) continue;
+          const float nd = d + float(glm::length(glm::dvec3(di, dj, dk) * sp));
+          if (nd < distance_[w]) {
+            distance_[w] = nd;
+            queue.push({nd, w});
+          }
+        }
+  }
+  // g(tau) = (tau / tau_peak)^alpha * exp(alpha - tau / beta), tau_peak = alpha * beta: peak 1 at
+  // half the injection's duration.
+  beta_ = 0.5 * inj.duration_s / model.alpha;
+  peak_ = inj.concentration_mg_ml * inj.rate_ml_s / (inj.rate_ml_s + model.blood_flow_ml_s);
+}
+
+double Bolus::arrival_s(std::size_t voxel) const {
+  return injection_.start_s + double(distance_.at(voxel)) / model_.flow_speed_mm_s;
+}
+
+double Bolus::curve(double tau) const {
+  if (!(tau > 0)) return 0.0;
+  const double peak_tau = model_.alpha * beta_;
+  return peak_ * std::pow(tau / peak_tau, model_.alpha) * std::exp(model_.alpha - tau / beta_);
+}
+
+double Bolus::concentration(std::size_t voxel, double t_s) const {
+  const double a = arrival_s(voxel);
+  return std::isfinite(a) ? curve(t_s - a) : 0.0;
+}
+
+double Bolus::washout_s() const {
+  // Past the peak g falls monotonically: step until it stays under 1e-3.
+  double tau = model_.alpha * beta_;
+  while (curve(tau) >= 1e-3 * peak_) tau += 0.01 * beta_;
+  return tau;
+}
+
+}  // namespace fluoro

@@ -1,0 +1,114 @@
+// The contrast bolus on the phantom's vessel tree: it reaches a point at distance / speed, a
+// vessel near the injection site fills before one downstream, and concentration returns to
+// zero after wash-out. Bad injections are refused naming the field.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/phantom.h"
+
+namespace fluoro {
+namespace {
+
+struct Vessels {
+  VesselMap map;
+  Vessels() {
+    map.grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+    map.label = Phantom::thorax().voxelize_labels(map.grid);
+  }
+  std::size_t voxel(glm::dvec3 lps) const {
+    const glm::dvec3 f = map.grid.lps_to_index(lps);
+    const glm::ivec3 n = map.grid.dims;
+    return (std::size_t(std::lround(f.z)) * n.y + std::size_t(std::lround(f.y))) * n.x + std::size_t(std::lround(f.x));
+  }
+};
+
+// The descending aorta runs straight from (20, 45, 90) to (20, 45, -140) mm (label 3).
+const glm::dvec3 kTip{20, 45, 80};
+
+TEST(Contrast, TheBolusArrivesAtDistanceOverSpeed) {
+  const Vessels v;
+  BolusModel m;
+  m.flow_speed_mm_s = 200;
+  ContrastInjection inj;
+  inj.tip_lps = kTip;
+  inj.start_s = 1.0;
+  const Bolus b(v.map, inj, m);
+  for (double down : {50.0, 100.0, 180.0}) {
+    const std::size_t x = v.voxel(kTip - glm::dvec3(0, 0, down));
+    const double predicted = inj.start_s + down / m.flow_speed_mm_s;
+    std::printf("%.0f mm downstream: geodesic %.1f mm, arrival %.3f s (straight line %.3f s)\n", down,
+                b.distance_mm()[x], b.arrival_s(x), predicted);
+    // Within a voxel (2.8 mm) of the straight-line distance along this straight vessel.
+    EXPECT_NEAR(b.distance_mm()[x], down, 3.0);
+    EXPECT_EQ(b.concentration(x, b.arrival_s(x) - 0.005), 0.0);
+    EXPECT_GT(b.concentration(x, b.arrival_s(x) + 0.05), 0.0);
+  }
+}
+
+TEST(Contrast, NearVesselsFillBeforeFarOnesAndWashOut) {
+  const Vessels v;
+  ContrastInjection inj;
+  inj.tip_lps = kTip;
+  inj.rate_ml_s = 5;
+  inj.duration_s = 2;
+  const Bolus b(v.map, inj);
+  const std::size_t near = v.voxel(kTip - glm::dvec3(0, 0, 40));
+  const std::size_t renal = v.voxel({50, 50, -83});      // the left renal artery, off the aorta
+  const std::size_t iliac = v.voxel({50, 35, -154});     // the left iliac, further down
+  ASSERT_TRUE(std::isfinite(b.arrival_s(renal)) && std::isfinite(b.arrival_s(iliac))) << "both lie in vessels";
+  std::printf("arrival: aorta 40 mm down %.3f s, left renal %.3f s, left iliac %.3f s\n", b.arrival_s(near),
+              b.arrival_s(renal), b.arrival_s(iliac));
+  EXPECT_LT(b.arrival_s(near), b.arrival_s(renal));
+  EXPECT_LT(b.arrival_s(renal), b.arrival_s(iliac));
+  // The peak: the syringe's concentration diluted by the blood flow, at half the duration.
+  const double peak = 300.0 * 5 / (5 + 20);
+  EXPECT_NEAR(b.concentration(near, b.arrival_s(near) + 1.0), peak, 1e-9);
+  // Wash-out: back under 1e-3 of the peak, and to zero as time goes on.
+  const double out = b.arrival_s(iliac) + b.washout_s();
+  EXPECT_LT(b.concentration(iliac, out), 1e-3 * peak);
+  EXPECT_LT(b.concentration(iliac, out + 30), 1e-9);
+  // Outside the vessels nothing fills.
+  EXPECT_EQ(b.concentration(v.voxel({0, 0, 0}), 5.0), 0.0);
+  EXPECT_FALSE(std::isfinite(b.distance_mm()[v.voxel({0, 0, 0})]));
+}
+
+TEST(Contrast, BadInjectionsNameTheField) {
+  const Vessels v;
+  auto field = [&](ContrastInjection inj, BolusModel m = {}) -> std::string {
+    try {
+      Bolus b(v.map, inj, m);
+    } catch (const std::invalid_argument& e) {
+      const std::string w = e.what();
+      return w.substr(0, w.find(':') == std::string::npos ? w.find(' ') : w.find(':'));
+    }
+    return "<accepted>";
+  };
+  ContrastInjection ok;
+  ok.tip_lps = kTip;
+  EXPECT_EQ(field(ok), "<accepted>");
+  ContrastInjection bad = ok;
+  bad.tip_lps = {0, 0, 0};   // the heart's centre: no vessel label there
+  EXPECT_EQ(field(bad), "tip");
+  bad.tip_lps = {900, 0, 0};
+  EXPECT_EQ(field(bad), "tip");
+  bad = ok;
+  bad.rate_ml_s = -1;
+  EXPECT_EQ(field(bad), "rate_ml_s");
+  bad = ok;
+  bad.duration_s = 600;
+  EXPECT_EQ(field(bad), "duration_s");
+  bad = ok;
+  bad.concentration_mg_ml = NAN;
+  EXPECT_EQ(field(bad), "concentration_mg_ml");
+  BolusModel m;
+  m.flow_speed_mm_s = 0;
+  EXPECT_EQ(field(ok, m), "flow_speed_mm_s");
+  VesselMap wrong = v.map;
+  wrong.label.resize(10);
+  EXPECT_THROW(Bolus(wrong, ok), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace fluoro
