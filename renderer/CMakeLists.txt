@@ -3,6 +3,7 @@ add_library(fluoro_renderer
   src/attenuation.cpp
   src/spectrum.cpp
   src/contrast.cpp
+  src/detector.cpp
   src/compare.cpp
   src/cpu_slices.cpp
   src/geometry.cpp

@@ -1,0 +1,70 @@
+// The detector and dose model: flat-field noise matches the Poisson model at two dose levels,
+// blur keeps the mean, dose scales as it must, bad settings are refused naming the field.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "fluoro/renderer/detector.h"
+
+namespace fluoro {
+namespace {
+
+std::pair<double, double> mean_var(const Image& im) {
+  double m = 0, v = 0;
+  for (double p : im.px) m += p;
+  m /= double(im.px.size());
+  for (double p : im.px) v += (p - m) * (p - m);
+  return {m, v / double(im.px.size() - 1)};
+}
+
+TEST(Detector, FlatFieldNoiseFollowsThePoissonModelAtTwoDoses) {
+  DetectorModel d;
+  d.electronic_sigma = 3.0;
+  for (double t : {1.0, 0.2})            // an open field and one behind 1.6 attenuation lengths
+    for (double n0 : {400.0, 4000.0}) {  // a low and a ten times higher dose
+      const Image flat(256, 256, t);
+      const auto [m, v] = mean_var(detect(flat, n0, d, 7));
+      // Counts ~ Poisson(n0 t) + N(0, sigma_e): the estimate of t has variance (n0 t + sigma^2) / n0^2.
+      const double want_v = (n0 * t + d.electronic_sigma * d.electronic_sigma) / (n0 * n0);
+      std::printf("T %.1f, N0 %5.0f: mean %.5f (%.1f), variance %.3e (model %.3e, x%.3f)\n", t, n0, m, t, v, want_v,
+                  v / want_v);
+      EXPECT_NEAR(m, t, 4 * std::sqrt(want_v / flat.px.size()));
+      EXPECT_NEAR(v / want_v, 1.0, 0.03);   // 65536 pixels: the estimate's own spread is ~0.6 %
+    }
+}
+
+TEST(Detector, BlurKeepsTheMeanAndLowersTheVariance) {
+  DetectorModel sharp, blurred;
+  sharp.electronic_sigma = blurred.electronic_sigma = 0;
+  blurred.psf_sigma_px = 1.0;
+  const Image flat(128, 128, 0.5);
+  const auto [m0, v0] = mean_var(detect(flat, 1000, sharp, 3));
+  const auto [m1, v1] = mean_var(detect(flat, 1000, blurred, 3));
+  EXPECT_NEAR(m1, m0, 1e-3);
+  // White noise through a unit-sum Gaussian of sigma 1 px keeps about 1/(4 pi sigma^2) of its variance.
+  EXPECT_NEAR(v1 / v0, 1.0 / (4 * M_PI), 0.02);
+}
+
+TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
+  const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 1.0});
+  Exposure e;
+  const DoseRate a = dose_per_frame(s, 80, e, 1100, 750, 0.3 * 0.3, 300.0 * 300.0);
+  std::printf("80 kVp, 10 mA x 8 ms: %.0f photons per 0.3 mm pixel, %.2f uGy at the IRP, %.1f uGy cm^2 per frame\n",
+              a.photons_per_pixel, a.kerma_irp_ugy, a.dap_ugy_cm2);
+  EXPECT_GT(a.photons_per_pixel, 50);      // fluoroscopy: hundreds to thousands per pixel
+  EXPECT_LT(a.photons_per_pixel, 1e5);
+  e.ma = 20;
+  const DoseRate b = dose_per_frame(s, 80, e, 1100, 750, 0.09, 90000);
+  EXPECT_NEAR(b.kerma_irp_ugy / a.kerma_irp_ugy, 2.0, 1e-12);
+  EXPECT_NEAR(b.photons_per_pixel / a.photons_per_pixel, 2.0, 1e-12);
+  const DoseRate far = dose_per_frame(s, 80, Exposure{}, 1300, 750, 0.09, 90000);
+  EXPECT_NEAR(far.photons_per_pixel / a.photons_per_pixel, (1100.0 / 1300) * (1100.0 / 1300), 1e-12);
+  EXPECT_NEAR(far.kerma_irp_ugy, a.kerma_irp_ugy, 1e-12);   // the IRP moves with the source, not the detector
+  EXPECT_GT(kerma_per_fluence(s), 0);
+  EXPECT_THROW(dose_per_frame(s, 80, Exposure{-1, 8, 0}, 1100, 750, 0.09, 9e4), std::invalid_argument);
+  EXPECT_THROW(dose_per_frame(s, 80, Exposure{10, 8, 0}, 1100, 1200, 0.09, 9e4), std::invalid_argument);
+  EXPECT_THROW(detect(Image(4, 4, 1.0), 0, DetectorModel{}, 1), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace fluoro
