@@ -27,7 +27,9 @@
 #include <nlohmann/json.hpp>
 
 #include "fluoro/protocol/client.h"
+#include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/spectrum.h"
 #include "fluoro/renderer/volume_io.h"
 
 extern char** environ;
@@ -553,7 +555,17 @@ TEST(Server, PedalGatesTheStream) {
   const std::size_t n = c.frame_count();
   std::this_thread::sleep_for(800ms);
   EXPECT_EQ(c.frame_count(), n) << "frames after the pedal was released";
-  EXPECT_GT(get_json(d.url(), "/v1/sessions/" + s.session_id())["fluoro_time_s"].get<double>(), 0.3);
+  const json st = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  EXPECT_GT(st["fluoro_time_s"].get<double>(), 0.3);
+  // The dose readout: one modelled pulse per frame (80 kVp, 10 mA x 8 ms; renderer/detector.h).
+  const DoseRate per_frame = dose_per_frame(Spectrum::tube({80, 2.5, 0.1, 1.0}), 80, Exposure{}, 1100, 750,
+                                            (300.0 / 64) * (300.0 / 64), 300.0 * 300.0);
+  const double frames = st["frames_rendered"].get<double>();
+  std::printf("%.0f frames under the pedal: reference air kerma %.3f mGy, DAP %.4f Gy cm^2\n", frames,
+              st["air_kerma_mgy"].get<double>(), st["dap_gy_cm2"].get<double>());
+  EXPECT_NEAR(st["air_kerma_mgy"].get<double>(), frames * per_frame.kerma_irp_ugy / 1000, 1e-9 * frames);
+  EXPECT_NEAR(st["dap_gy_cm2"].get<double>(), frames * per_frame.dap_ugy_cm2 / 1e6, 1e-9 * frames);
+  EXPECT_GT(st["air_kerma_mgy"].get<double>(), 0.0);
 }
 
 TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {

@@ -27,7 +27,7 @@ const sentAt = new Map();          // seq -> performance.now() of a pose sent
 let lastReflected = 0;
 const arrivals = [];               // frame arrival times (ms), for the delivered rate
 const latencies = [];              // pose-to-frame samples (ms)
-let frames = 0, lastFrame = null, fluoroS = 0, decoding = false, queued = null;
+let frames = 0, lastFrame = null, fluoroS = 0, kermaMgy = 0, dapGyCm2 = 0, decoding = false, queued = null;
 let explained = false;             // a closing event already said why the socket ends
 
 function persist() { localStorage.setItem(STORE, JSON.stringify({ id: sessionId, state })); }
@@ -54,7 +54,7 @@ function stats() {
   const now = performance.now();
   while (arrivals.length && arrivals[0] < now - 2000) arrivals.shift();
   const fps = arrivals.length > 1 && pedal ? (arrivals.length - 1) / ((arrivals.at(-1) - arrivals[0]) / 1000) : 0;
-  return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, pedal, pose: { ...state.pose },
+  return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
            connected: ws?.readyState === WebSocket.OPEN, lastFrame };
 }
 window.fluoro = { stats };   // read by the browser test
@@ -63,7 +63,7 @@ function showStatus() {
   const s = stats();
   const lat = Number.isFinite(s.latencyMs) ? `${s.latencyMs.toFixed(0)} ms` : '–';
   $('status').textContent = `session ${sessionId ?? '–'} · ${s.fps.toFixed(1)} fps · pose→frame ${lat}` +
-    ` · fluoro time ${fluoroS.toFixed(1)} s · frames ${frames}`;
+    ` · fluoro ${fluoroS.toFixed(1)} s · Ka,r ${kermaMgy.toFixed(2)} mGy · DAP ${dapGyCm2.toFixed(3)} Gy·cm²`;
 }
 setInterval(showStatus, 250);
 
@@ -200,7 +200,12 @@ async function loadLabels(volume) {
 
 setInterval(async () => {   // fluoroscopy time, as the console shows it
   if (!sessionId || ws?.readyState !== WebSocket.OPEN) return;
-  try { fluoroS = (await api('GET', `/v1/sessions/${sessionId}`)).fluoro_time_s; } catch { /* the socket reports losses */ }
+  try {
+    const s = await api('GET', `/v1/sessions/${sessionId}`);
+    fluoroS = s.fluoro_time_s;
+    kermaMgy = s.air_kerma_mgy;
+    dapGyCm2 = s.dap_gy_cm2;
+  } catch { /* the socket reports losses */ }
 }, 1000);
 
 // --- controls -------------------------------------------------------------------------------

@@ -7,6 +7,8 @@
 #include <nlohmann/json.hpp>
 
 #include "encode.h"
+#include "fluoro/renderer/detector.h"
+#include "fluoro/renderer/spectrum.h"
 #include "errors.h"
 #include "log.h"
 #include "metrics.h"
@@ -24,6 +26,13 @@ std::uint64_t micros(Clock::time_point t) {
 }
 
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+// The tube the dose readout models until the realism issue makes it a session setting.
+constexpr double kDoseKvp = 80.0;
+const Spectrum& dose_spectrum() {
+  static const Spectrum s = Spectrum::tube({kDoseKvp, 2.5, 0.1, 1.0});
+  return s;
+}
 
 // Ahead of the wire: the frame budget left for encoding and sending.
 constexpr double kRenderShareOfFrame = 0.8;
@@ -241,10 +250,20 @@ void Session::render(Renderer& r) {
   } else {
     in_flight_ = false;
   }
+  // Each frame is one pulse of the (modelled) tube: its dose counts whether or not the C-arm
+  // moved.
+  if (!dose_ || dose_->first != DoseKey{s.pose.sid_mm, s.pose.sod_mm, s.detector}) {
+    const Detector& det = s.detector;
+    dose_ = {DoseKey{s.pose.sid_mm, s.pose.sod_mm, det},
+             dose_per_frame(dose_spectrum(), kDoseKvp, Exposure{}, s.pose.sid_mm, s.pose.sod_mm,
+                            (det.width_mm / det.cols) * (det.height_mm / det.rows), det.width_mm * det.height_mm)};
+  }
   std::uint64_t number;
   {
     std::lock_guard lock(mutex_);
     number = ++frames_rendered_;
+    air_kerma_ugy_ += dose_->second.kerma_irp_ugy;
+    dap_ugy_cm2_ += dose_->second.dap_ugy_cm2;
   }
   deps_.metrics.frames_rendered++;
   if (still || res.reused) deps_.metrics.frames_reused++;
@@ -459,6 +478,10 @@ std::string Session::describe() const {
       {"frames_dropped", frames_dropped_},
       {"ticks_skipped", ticks_skipped_},
       {"fluoro_time_s", fluoro_s},
+      // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and dose").
+      {"air_kerma_mgy", air_kerma_ugy_ / 1000.0},
+      {"dap_gy_cm2", dap_ugy_cm2_ / 1e6},
+      {"dose_model", "80 kVp, 2.5 mm Al + 0.1 mm Cu, 10 mA x 8 ms per frame; reference air kerma at the IRP"},
       {"injections", inj},
       {"last_error", last_error_},
       {"ws", "/v1/sessions/" + id_ + "/ws"},

@@ -23,6 +23,7 @@
 
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/adaptive_quality.h"
+#include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/renderer.h"
 #include "volumes.h"
@@ -151,6 +152,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::uint64_t last_delivered_ = 0;
   std::string last_error_;
   std::shared_ptr<const StillFrame> last_frame_;
+  double air_kerma_ugy_ = 0, dap_ugy_cm2_ = 0;   // cumulative dose readout
 
   std::atomic<bool> in_flight_{false};   // a frame is queued or rendering
   std::atomic<bool> missed_tick_{false}; // a tick found one in flight: render again right after
@@ -159,6 +161,12 @@ class Session : public std::enable_shared_from_this<Session> {
   double quality_fps_ = 0;   // the fps and scene quality_ was made for
   std::string quality_scene_;
   std::optional<Projection> last_projection_;
+  struct DoseKey {
+    double sid_mm, sod_mm;
+    Detector detector;
+    bool operator==(const DoseKey&) const = default;
+  };
+  std::optional<std::pair<DoseKey, DoseRate>> dose_;   // per-frame dose for the current geometry
 };
 
 }  // namespace fluoro::server

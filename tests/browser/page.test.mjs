@@ -100,6 +100,8 @@ try {
   await sleep(1000);
   check((await stats(page)).frames === n, 'frames stop when the pedal is released');
   check((await page.locator('#overlay').textContent()) === 'last image hold', 'the last image is held and labelled');
+  s = await stats(page);
+  check(s.kermaMgy > 0, `the status line shows the dose (${s.kermaMgy.toFixed(3)} mGy reference air kerma)`);
 
   // The server restarts: the page says so, then recreates its session with its pose.
   const port = daemon.port;
