@@ -677,6 +677,58 @@ TEST(Server, OverTheGpuBudgetUnusedVolumesAreEvictedAndALoadThatCannotFitIsRefus
   EXPECT_LE(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), 20.0 * (1 << 20));
 }
 
+TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
+  DataRoot data;
+  if (!data.have_ct) GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  // Labels 5 and 12 on the head CT's own grid, and a label volume on another grid.
+  const Volume head = load_volume((data.root / "head" / "head_ct_0051.mhd").string());
+  Volume labels = head;
+  std::fill(labels.hu.begin(), labels.hu.end(), std::int16_t(0));
+  for (std::size_t k = 0; k < labels.hu.size(); k += 997) labels.hu[k] = (k / 997) % 2 ? 5 : 12;
+  write_volume(labels, (data.root / "head_labels.nii").string());
+  Volume other = Phantom::thorax().voxelize(Phantom::grid({32, 32, 32}, glm::dvec3(0.0)));
+  std::fill(other.hu.begin(), other.hu.end(), std::int16_t(1));
+  write_volume(other, (data.root / "phantom_labels.nii").string());
+  Daemon d({"--data-root", data.root.string()});
+
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd","labels":"head_labels.nii"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json v = json::parse(r.body);
+  EXPECT_EQ(v["labels"], json::array({5, 12}));
+  const auto wrong = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd","labels":"phantom_labels.nii"})");
+  EXPECT_EQ(refusal(wrong), (std::pair<int, std::string>{422, "labels"}));
+  EXPECT_NE(wrong.body.find("does not match the CT"), std::string::npos) << wrong.body;
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/volumes",
+                                 R"({"path":"head/head_ct_0051.mhd","labels":"../outside/secret.nii"})")),
+            (std::pair<int, std::string>{403, "labels"}));
+
+  // An injection may name the label map's vessels, and only those.
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = v["id"].get<std::string>();
+  SessionClient s(d.url(), spec, c.handlers());
+  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300});
+  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300});
+  ASSERT_TRUE(c.wait([&] {
+    int seen = 0;
+    for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;
+    return seen >= 2;
+  }));
+  std::lock_guard lock(c.mutex);
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.seq == good && e.type == "ack"; }));
+  for (const auto& e : c.events) {
+    if (e.seq == good) {
+      EXPECT_NE(e.type, "error") << e.message;
+    }
+    if (e.seq == bad) {
+      EXPECT_EQ(e.type, "error");
+      EXPECT_EQ(e.field, "label");
+      EXPECT_NE(e.message.find("labels: 5, 12"), std::string::npos) << e.message;
+    }
+  }
+}
+
 TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
   DataRoot data;
   if (!data.have_ct) GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";

@@ -320,10 +320,11 @@ void Server::create_session(const Request& req, Reply& reply) {
 void Server::load_volume(const Request& req, Reply reply) {
   const json j = parse_body(req.body);
   for (auto it = j.begin(); it != j.end(); ++it)
-    if (it.key() != "path" && it.key() != "series" && it.key() != "name")
+    if (it.key() != "path" && it.key() != "series" && it.key() != "name" && it.key() != "labels")
       throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
   if (!j.contains("path")) throw ApiError(ErrorCode::bad_request, "path", "missing");
-  volumes_->load(string_or(j, "path", ""), string_or(j, "series", ""), string_or(j, "name", ""), reply_loaded(reply));
+  volumes_->load(string_or(j, "path", ""), string_or(j, "series", ""), string_or(j, "name", ""),
+                 string_or(j, "labels", ""), reply_loaded(reply));
 }
 
 void Server::upload_volume(const Request& req, Reply reply) {

@@ -1,6 +1,7 @@
 #include "volumes.h"
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <fstream>
 #include <unistd.h>
@@ -125,9 +126,39 @@ fs::path VolumeRegistry::resolve(const std::string& path) const {
   return full;
 }
 
-void VolumeRegistry::load(const std::string& path, const std::string& series, const std::string& name, Done done) {
+namespace {
+
+// A label volume must lie on the CT's grid voxel for voxel. Throws ApiError (field "labels").
+void check_same_grid(const VolumeGrid& ct, const VolumeGrid& lab) {
+  auto dims = [](const VolumeGrid& g) {
+    return std::to_string(g.dims.x) + "x" + std::to_string(g.dims.y) + "x" + std::to_string(g.dims.z);
+  };
+  std::string why;
+  if (ct.dims != lab.dims) why = "dims " + dims(lab) + " are not the CT's " + dims(ct);
+  for (int a = 0; a < 3 && why.empty(); ++a) {
+    if (std::abs(ct.spacing[a] - lab.spacing[a]) > 1e-4 * ct.spacing[a]) why = "its spacing differs from the CT's";
+    else if (std::abs(ct.origin[a] - lab.origin[a]) > 1e-3) why = "its origin differs from the CT's";
+    for (int b = 0; b < 3 && why.empty(); ++b)
+      if (std::abs(ct.direction[a][b] - lab.direction[a][b]) > 1e-6) why = "its direction differs from the CT's";
+  }
+  if (!why.empty()) throw ApiError(ErrorCode::unprocessable, "labels", "the label volume does not match the CT: " + why);
+}
+
+}  // namespace
+
+void VolumeRegistry::load(const std::string& path, const std::string& series, const std::string& name,
+                          const std::string& labels, Done done) {
   const fs::path full = resolve(path);
-  const std::string source = fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series);
+  fs::path labels_full;
+  if (!labels.empty()) {
+    try {
+      labels_full = resolve(labels);
+    } catch (const ApiError& e) {
+      throw ApiError(e.code(), "labels", e.what());
+    }
+  }
+  const std::string source = fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series) +
+                             (labels.empty() ? "" : " + labels " + fs::relative(labels_full, root_).string());
   auto e = std::make_shared<VolumeEntry>();
   {
     std::lock_guard lock(mutex_);
@@ -143,7 +174,36 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
     e->name = name.empty() ? full.filename().string() : name;
     entries_[e->id] = e;
   }
-  read_and_upload(e, [full, series] { return load_volume(full.string(), series); }, std::move(done));
+  read_and_upload(
+      e,
+      [this, e, full, series, labels_full] {
+        Volume ct = load_volume(full.string(), series);
+        if (labels_full.empty()) return ct;
+        Volume lab;
+        try {
+          lab = load_volume(labels_full.string());
+        } catch (const std::exception& err) {
+          throw ApiError(ErrorCode::unprocessable, "labels", err.what());
+        }
+        check_same_grid(ct.grid, lab.grid);
+        auto map = std::make_shared<VesselMap>();
+        map->grid = lab.grid;
+        map->label.resize(lab.hu.size());
+        std::vector<bool> seen(256, false);
+        for (std::size_t k = 0; k < lab.hu.size(); ++k) {
+          const int v = lab.hu[k];
+          if (v < 0 || v > 255)
+            throw ApiError(ErrorCode::unprocessable, "labels", "label values must be 0..255 (found " + std::to_string(v) + ")");
+          map->label[k] = std::uint8_t(v);
+          seen[std::size_t(v)] = true;
+        }
+        std::lock_guard lock(mutex_);
+        e->vessels = map;
+        for (int l = 1; l < 256; ++l)
+          if (seen[std::size_t(l)]) e->labels.push_back(l);
+        return ct;
+      },
+      std::move(done));
 }
 
 void VolumeRegistry::load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done) {

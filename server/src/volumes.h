@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "errors.h"
+#include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/volume.h"
 
 namespace fluoro::server {
@@ -30,6 +31,7 @@ struct VolumeEntry {
   std::string id, name, source;                 // source: path under the data root, "upload" or "built-in"
   std::shared_ptr<const Volume> volume;
   std::vector<int> labels;                      // vessel labels contrast can fill (phantom: 1..10)
+  std::shared_ptr<const VesselMap> vessels;     // the label map given with a CT (null: none)
   std::array<std::int16_t, 2> hu_range{};
   int gl_id = -1;                               // the Renderer's id, once the upload has begun
   std::size_t gpu_bytes = 0;                    // reserved while loading, measured once ready
@@ -74,8 +76,11 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   std::filesystem::path resolve(const std::string& path) const;
 
   // Loads a volume file or DICOM folder under the data root; done gets the entry or the error.
-  // A path already loaded (same series) answers with the entry it has.
-  void load(const std::string& path, const std::string& series, const std::string& name, Done done);
+  // A path already loaded (same series and labels) answers with the entry it has. `labels`, when
+  // given, is a label volume (NIfTI, NRRD, MHA) on the CT's grid: its non-zero values are the
+  // vessels an injection may name. A label volume on another grid is refused (field "labels").
+  void load(const std::string& path, const std::string& series, const std::string& name, const std::string& labels,
+            Done done);
   // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha).
   void load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done);
 
