@@ -143,6 +143,30 @@ std::pair<int, std::string> refusal(const protocol::HttpReply& r) {
   return {r.status, field};
 }
 
+namespace beast = boost::beast;
+using RawWebSocket = beast::websocket::stream<beast::tcp_stream>;
+
+// POST /v1/sessions; the new session's id. Throws when the server refuses.
+std::string create_session(const std::string& url, const std::string& body) {
+  const auto r = http_request(url, "POST", "/v1/sessions", body);
+  if (r.status != 201) throw std::runtime_error("create session: HTTP " + std::to_string(r.status) + ": " + r.body);
+  return json::parse(r.body)["id"];
+}
+
+// A TCP connection to the daemon, for clients that misbehave on purpose.
+void connect(beast::tcp_stream& s, const Daemon& d) {
+  boost::asio::ip::tcp::resolver resolver(s.get_executor());
+  s.connect(resolver.resolve("127.0.0.1", d.url().substr(d.url().rfind(':') + 1)));
+}
+
+// A bare WebSocket on a session: nothing reads from it unless the test does.
+std::unique_ptr<RawWebSocket> raw_websocket(boost::asio::io_context& ioc, const Daemon& d, const std::string& id) {
+  auto ws = std::make_unique<RawWebSocket>(ioc);
+  connect(beast::get_lowest_layer(*ws), d);
+  ws->handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
+  return ws;
+}
+
 double metric(const std::string& url, const std::string& name) {
   const std::string text = http_request(url, "GET", "/metrics").body;
   const auto at = text.find("\n" + name + " ");
@@ -571,17 +595,9 @@ TEST(Server, PedalGatesTheStream) {
 TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
   Daemon d({});
   // A session streaming 1 MiB frames to a client that never reads them.
-  const auto created = http_request(d.url(), "POST", "/v1/sessions",
-                                    R"({"format":"float32","fps":30,"detector":{"cols":512,"rows":512}})");
-  ASSERT_EQ(created.status, 201);
-  const std::string id = json::parse(created.body)["id"];
-  namespace beast = boost::beast;
+  const std::string id = create_session(d.url(), R"({"format":"float32","fps":30,"detector":{"cols":512,"rows":512}})");
   boost::asio::io_context ioc;
-  beast::websocket::stream<beast::tcp_stream> stalled(ioc);
-  boost::asio::ip::tcp::resolver resolver(ioc);
-  const std::string port = d.url().substr(d.url().rfind(':') + 1);
-  beast::get_lowest_layer(stalled).connect(resolver.resolve("127.0.0.1", port));
-  stalled.handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
+  const auto stalled = raw_websocket(ioc, d, id);
 
   Collector c;
   c.keep_payloads = false;
@@ -606,18 +622,12 @@ TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
 
 TEST(Server, AnAbruptDisconnectMidFrameLeavesNoSessionBehind) {
   Daemon d({"--session-idle-s", "1.5"});
-  const auto created = http_request(d.url(), "POST", "/v1/sessions", R"({"format":"float32","detector":{"cols":256,"rows":256}})");
-  ASSERT_EQ(created.status, 201);
-  const std::string id = json::parse(created.body)["id"];
+  const std::string id = create_session(d.url(), R"({"format":"float32","detector":{"cols":256,"rows":256}})");
   {
-    namespace beast = boost::beast;
     boost::asio::io_context ioc;
-    beast::websocket::stream<beast::tcp_stream> ws(ioc);
-    boost::asio::ip::tcp::resolver resolver(ioc);
-    beast::get_lowest_layer(ws).connect(resolver.resolve("127.0.0.1", d.url().substr(d.url().rfind(':') + 1)));
-    ws.handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
+    const auto ws = raw_websocket(ioc, d, id);
     // Read a little of the first frame (256 KiB) off the raw socket, then reset the connection.
-    auto& sock = beast::get_lowest_layer(ws).socket();
+    auto& sock = beast::get_lowest_layer(*ws).socket();
     std::array<char, 4096> part{};
     std::size_t got = 0;
     while (got < 20000) got += sock.read_some(boost::asio::buffer(part));
@@ -770,13 +780,10 @@ TEST(Server, SigtermTellsTheSessionsAndExitsCleanly) {
 
 TEST(Server, MjpegStreamServesJpegParts) {
   Daemon d({});
-  const auto created = http_request(d.url(), "POST", "/v1/sessions", R"({"fps":20,"detector":{"cols":128,"rows":128}})");
-  const std::string id = json::parse(created.body)["id"];
-  namespace beast = boost::beast;
+  const std::string id = create_session(d.url(), R"({"fps":20,"detector":{"cols":128,"rows":128}})");
   boost::asio::io_context ioc;
   beast::tcp_stream stream(ioc);
-  boost::asio::ip::tcp::resolver resolver(ioc);
-  stream.connect(resolver.resolve("127.0.0.1", d.url().substr(d.url().rfind(':') + 1)));
+  connect(stream, d);
   const std::string req = "GET /v1/sessions/" + id + "/mjpeg HTTP/1.1\r\nHost: x\r\n\r\n";
   boost::asio::write(stream, boost::asio::buffer(req));
   std::string got;

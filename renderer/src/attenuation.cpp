@@ -5,7 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include <xraylib/xraylib.h>
+#include "xrl_call.h"
 
 namespace fluoro {
 namespace {
@@ -22,13 +22,7 @@ double nist_mu_per_mm(const char* name, double kev) {
   }
   const double density = c->density;
   FreeCompoundDataNIST(c);
-  const double cs = CS_Total_CP(name, kev, &err);
-  if (err) {
-    std::string msg = err->message;
-    xrl_clear_error(&err);
-    throw std::runtime_error("xraylib: " + msg);
-  }
-  return cs * density / 10.0;  // cm^-1 -> mm^-1
+  return detail::xrl_call(name, CS_Total_CP, name, kev) * density / 10.0;  // cm^-1 -> mm^-1
 }
 
 void check_kev(double kev, const char* what) {

@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <string>
 
-#include <xraylib/xraylib.h>
+#include "xrl_call.h"
 
 namespace fluoro {
 namespace {
@@ -47,13 +47,7 @@ Image blur(const Image& in, double sigma) {
 double kerma_per_fluence(const Spectrum& s) {
   double k = 0;
   for (std::size_t b = 0; b < s.kev.size(); ++b) {
-    xrl_error* err = nullptr;
-    const double mu_en = CS_Energy_CP("Air, Dry (near sea level)", s.kev[b], &err);   // cm^2/g
-    if (err) {
-      const std::string msg = err->message;
-      xrl_clear_error(&err);
-      throw std::runtime_error("xraylib: " + msg);
-    }
+    const double mu_en = detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", s.kev[b]);   // cm^2/g
     k += s.fluence[b] * s.kev[b] * kJoulePerKev * mu_en * 1000.0;   // Gy per photon/cm^2
   }
   return k;

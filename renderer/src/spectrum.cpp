@@ -5,30 +5,14 @@
 #include <stdexcept>
 #include <string>
 
-#include <xraylib/xraylib.h>
+#include "xrl_call.h"
 
 namespace fluoro {
 namespace {
 
-[[noreturn]] void xrl_fail(xrl_error*& err, const std::string& what) {
-  const std::string msg = err ? err->message : "unknown error";
-  xrl_clear_error(&err);
-  throw std::runtime_error("xraylib: " + what + ": " + msg);
-}
+double compound_mu_rho(const char* nist_name, double kev) { return detail::xrl_call(nist_name, CS_Total_CP, nist_name, kev); }
 
-double compound_mu_rho(const char* nist_name, double kev) {
-  xrl_error* err = nullptr;
-  const double cs = CS_Total_CP(nist_name, kev, &err);
-  if (err) xrl_fail(err, nist_name);
-  return cs;
-}
-
-double element_mu_rho(int z, double kev) {
-  xrl_error* err = nullptr;
-  const double cs = CS_Total(z, kev, &err);
-  if (err) xrl_fail(err, "Z=" + std::to_string(z));
-  return cs;
-}
+double element_mu_rho(int z, double kev) { return detail::xrl_call("Z=" + std::to_string(z), CS_Total, z, kev); }
 
 void in_range(const char* field, double v, double lo, double hi) {
   if (!std::isfinite(v) || v < lo || v > hi)
@@ -76,16 +60,13 @@ Spectrum Spectrum::tube(const TubeSettings& t) {
   }
   if (s.kev.empty()) throw std::invalid_argument("bin_kev leaves no energy bin below kvp");
   const double continuum = std::accumulate(s.fluence.begin(), s.fluence.end(), 0.0);
-  xrl_error* err = nullptr;
-  const double k_edge = EdgeEnergy(kTungsten, K_SHELL, &err);
-  if (err) xrl_fail(err, "W K edge");
+  const double k_edge = detail::xrl_call("W K edge", EdgeEnergy, kTungsten, K_SHELL);
   if (t.kvp > k_edge) {
     // Characteristic share of all photons, ~(kVp/E_K - 1)^1.63 scaled to about 10 % at 100 kVp.
     const double share = 0.1 * std::pow((t.kvp / k_edge - 1.0) / (100.0 / k_edge - 1.0), 1.63);
     const std::array<std::pair<int, double>, 3> lines = {{{KA2_LINE, 0.30}, {KA1_LINE, 0.52}, {KB1_LINE, 0.18}}};
     for (const auto& [line, weight] : lines) {
-      const double e = LineEnergy(kTungsten, line, &err);
-      if (err) xrl_fail(err, "W line");
+      const double e = detail::xrl_call("W line", LineEnergy, kTungsten, line);
       const std::size_t bin = std::size_t((e - 10.0) / t.bin_kev);
       if (bin < s.fluence.size()) s.fluence[bin] += share * continuum * weight;
     }

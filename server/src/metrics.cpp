@@ -33,18 +33,6 @@ void Histogram::observe(double v) {
   ++count_;
 }
 
-double Histogram::quantile(double q) const {
-  std::lock_guard lock(mutex_);
-  if (count_ == 0) return 0;
-  const double want = q * double(count_);
-  std::uint64_t seen = 0;
-  for (std::size_t k = 0; k < bounds_.size(); ++k) {
-    seen += counts_[k];
-    if (double(seen) >= want) return bounds_[k];
-  }
-  return bounds_.back();
-}
-
 void Histogram::write(std::string& out, const std::string& name, const std::string& help) const {
   std::lock_guard lock(mutex_);
   out += "# HELP " + name + " " + help + "\n# TYPE " + name + " histogram\n";

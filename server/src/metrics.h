@@ -16,7 +16,6 @@ class Histogram {
   explicit Histogram(std::vector<double> bounds);
   void observe(double v);
   void write(std::string& out, const std::string& name, const std::string& help) const;
-  double quantile(double q) const;   // from the buckets (upper bound of the bucket holding q)
 
  private:
   std::vector<double> bounds_;

@@ -366,17 +366,8 @@ std::string Session::apply(const protocol::Control& c) {
           }
         },
         c.body);
-    const auto now = Clock::now();
-    const bool was = streaming() && state_.stream == protocol::StreamMode::pedal && state_.pedal;
     s.last_seq = c.seq;
-    state_ = s;
-    const bool is = streaming() && state_.stream == protocol::StreamMode::pedal && state_.pedal;
-    if (was && !is && pedal_since_) {
-      pedal_s_ += seconds(now - *pedal_since_);
-      pedal_since_.reset();
-    } else if (!was && is) {
-      pedal_since_ = now;
-    }
+    set_state(s);
     if (!broadcast.empty())
       for (auto& w : subs_)
         if (auto sub = w.lock()) subs.push_back(sub);
@@ -395,17 +386,23 @@ void Session::update(const protocol::SessionSpec& spec) {
     std::lock_guard lock(mutex_);
     const SessionState s = merged(state_, spec);
     retime = s.fps != state_.fps;
-    if (s.pedal != state_.pedal || s.stream != state_.stream) {
-      const auto now = Clock::now();
-      if (pedal_since_) {
-        pedal_s_ += seconds(now - *pedal_since_);
-        pedal_since_.reset();
-      }
-      if (s.stream == protocol::StreamMode::pedal && s.pedal) pedal_since_ = now;
-    }
-    state_ = s;
+    set_state(s);
   }
   if (retime) asio::post(strand_, [self = shared_from_this()] { self->timer_.cancel(); });
+}
+
+void Session::set_state(const SessionState& s) {
+  // Fluoroscopy time runs while the pedal is down in pedal mode.
+  const auto pedalled = [](const SessionState& x) { return x.stream == protocol::StreamMode::pedal && x.pedal; };
+  const bool was = pedalled(state_), is = pedalled(s);
+  const auto now = Clock::now();
+  if (was && !is && pedal_since_) {
+    pedal_s_ += seconds(now - *pedal_since_);
+    pedal_since_.reset();
+  } else if (!was && is) {
+    pedal_since_ = now;
+  }
+  state_ = s;
 }
 
 void Session::release_volume() { volume_.reset(); }

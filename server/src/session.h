@@ -128,7 +128,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void tick();
   void render(Renderer& r);
   void deliver(std::shared_ptr<EncodedFrame> f);
-  bool streaming() const;   // under mutex_
+  bool streaming() const;                // under mutex_
+  void set_state(const SessionState& s);  // under mutex_: the new state, and the pedal clock
 
   const std::string id_;
   SessionDeps deps_;
