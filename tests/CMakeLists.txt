@@ -2,7 +2,7 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One executable per area; tests that render share the process's GL context (test_support.h).
-foreach(name reference accuracy geometry volume_io peer spectrum contrast detector)
+foreach(name reference accuracy geometry volume_io peer spectrum contrast detector beam)
   add_executable(test_${name} test_${name}.cpp test_support.cpp)
   target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
   target_compile_definitions(test_${name} PRIVATE

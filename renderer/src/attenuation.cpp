@@ -5,6 +5,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "fluoro/renderer/spectrum.h"
 #include "xrl_call.h"
 
 namespace fluoro {
@@ -62,8 +63,27 @@ Attenuation Attenuation::water_bone_kev(double kev, double ct_kev) {
   return a;
 }
 
+Attenuation Attenuation::materials(const MaterialModel& m, double kev) {
+  check_kev(kev, "kev");
+  if (!(m.hu_bone > 0) || !(m.rho_tissue > 0) || !(m.rho_bone > 0))
+    throw std::invalid_argument("material model: hu_bone and the densities must be positive");
+  Attenuation a;
+  a.model_ = Model::materials;
+  a.kev_ = kev;
+  a.hu_bone_ = m.hu_bone;
+  a.rho_tissue_ = m.rho_tissue;
+  a.rho_bone_ = m.rho_bone;
+  a.mu_water_ = mass_attenuation(Material::soft_tissue, kev) * m.rho_tissue / 10.0;   // cm^-1 -> mm^-1
+  a.mu_bone_ = mass_attenuation(Material::bone, kev) * m.rho_bone / 10.0;
+  return a;
+}
+
 double Attenuation::mu(double hu) const {
   hu = std::max(hu, double(kLutHuLo));
+  if (model_ == Model::materials) {
+    const auto d = MaterialModel{hu_bone_, rho_tissue_, rho_bone_}.density(hu);
+    return mu_water_ * d[0] / rho_tissue_ + mu_bone_ * d[1] / rho_bone_;
+  }
   if (model_ == Model::water_bone && hu > 0.0) {
     const double w = hu / hu_bone_;  // bone fraction of a water-bone mixture (extrapolates)
     return (1.0 - w) * mu_water_ + w * mu_bone_;
@@ -80,7 +100,10 @@ std::vector<float> Attenuation::lut() const {
 
 std::string Attenuation::describe() const {
   std::ostringstream s;
-  if (model_ == Model::water_bone)
+  if (model_ == Model::materials)
+    s << "soft tissue + bone at " << kev_ << " keV (mu " << mu_water_ << ", " << mu_bone_ << " mm^-1, bone = "
+      << hu_bone_ << " HU)";
+  else if (model_ == Model::water_bone)
     s << "water-bone at " << kev_ << " keV (mu_water " << mu_water_ << ", mu_bone " << mu_bone_
       << " mm^-1, bone = " << hu_bone_ << " HU)";
   else if (kev_ > 0)

@@ -1,5 +1,6 @@
 #include "fluoro/renderer/contrast.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <queue>
@@ -92,6 +93,13 @@ double Bolus::curve(double tau) const {
 double Bolus::concentration(std::size_t voxel, double t_s) const {
   const double a = arrival_s(voxel);
   return std::isfinite(a) ? curve(t_s - a) : 0.0;
+}
+
+double Bolus::max_distance_mm() const {
+  double m = 0;
+  for (float d : distance_)
+    if (std::isfinite(d)) m = std::max(m, double(d));
+  return m;
 }
 
 double Bolus::washout_s() const {

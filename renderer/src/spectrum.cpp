@@ -1,5 +1,6 @@
 #include "fluoro/renderer/spectrum.h"
 
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -80,6 +81,33 @@ Spectrum Spectrum::tube(const TubeSettings& t) {
   if (!(total > 1e-300)) throw std::invalid_argument("the filtration leaves an empty spectrum");
   for (double& f : s.fluence) f /= total;
   return s;
+}
+
+Spectrum Spectrum::monochromatic(double kev) {
+  in_range("kev", kev, 1.0, 500.0);
+  return Spectrum{{kev}, {1.0}};
+}
+
+MaterialModel MaterialModel::from_ct(double ct_kev) {
+  in_range("ct_kev", ct_kev, 20.0, 150.0);
+  const double w = compound_mu_rho("Water, Liquid", ct_kev);
+  const double b = compound_mu_rho("Bone, Cortical (ICRP)", ct_kev);
+  MaterialModel m;
+  xrl_error* err = nullptr;
+  if (compoundDataNIST* c = GetCompoundDataNISTByName("Bone, Cortical (ICRP)", &err)) {
+    m.rho_bone = c->density;
+    FreeCompoundDataNIST(c);
+  } else {
+    xrl_clear_error(&err);
+  }
+  m.hu_bone = 4.0 * std::round(250.0 * (b * m.rho_bone - w) / w);
+  return m;
+}
+
+std::array<double, 2> MaterialModel::density(double hu) const {
+  if (hu <= 0.0) return {rho_tissue * std::max(0.0, 1.0 + hu / 1000.0), 0.0};
+  const double f = hu / hu_bone;
+  return {rho_tissue * std::max(0.0, 1.0 - f), rho_bone * f};
 }
 
 double Spectrum::mean_kev() const {

@@ -78,7 +78,37 @@ struct GpuVolume {
   int uploaded_z = 0;       // slices uploaded so far (staged upload)
   std::vector<std::uint8_t> marked;   // brick occupancy before dilation, while uploading
   bool complete = false;    // every slice and the brick grid are on the GPU
+  // Contrast (set_vessels, add_bolus_site): a mask and distance fields over the vessels' box.
+  GLuint vessel_mask = 0;
+  glm::ivec3 vessel_lo{0}, vessel_dims{0};
+  std::map<int, GLuint> sites;
+  int next_site = 1;
+  std::size_t contrast_bytes = 0;
 };
+
+void delete_textures(GpuVolume& v) {
+  glDeleteTextures(1, &v.texture);
+  glDeleteTextures(1, &v.occupancy);
+  glDeleteTextures(1, &v.vessel_mask);
+  for (auto& [id, t] : v.sites) glDeleteTextures(1, &t);
+}
+
+// A 3D texture over a box, filtered trilinearly, zero outside it (the border).
+GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum type, const void* data) {
+  GLuint t = 0;
+  glGenTextures(1, &t);
+  glBindTexture(GL_TEXTURE_3D, t);
+  glTexStorage3D(GL_TEXTURE_3D, 1, internal, dims.x, dims.y, dims.z);
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, dims.x, dims.y, dims.z, GL_RED, type, data);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  const float border[4] = {0, 0, 0, 0};
+  glTexParameterfv(GL_TEXTURE_3D, GL_TEXTURE_BORDER_COLOR, border);
+  for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
+    glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_BORDER);
+  return t;
+}
 
 // Below this share of air bricks the per-group test costs more than it saves (measured: the
 // head CT, which fills its box, ran 0.83x with skipping at 1280x960; docs/BENCHMARKS.md).
@@ -184,13 +214,15 @@ double default_step(Method m) {
 struct Renderer::Impl {
   gl::EglContext ctx;
   GLuint vao = 0, lut = 0;
-  std::map<int, Program> programs;        // by method and variant, linked on first use
+  std::map<std::pair<const char*, std::string>, Program> programs;   // by body and defines, linked on first use
   std::vector<float> readback_f;          // read-back staging, reused across frames
   std::vector<std::uint8_t> readback_rgba;
   std::optional<Attenuation> lut_for;
   std::map<int, GpuVolume> volumes;
   int next_id = 1;
-  Target float_target, byte_target;
+  Target float_target, byte_target, channel_target;
+  GLuint bins = 0;                                   // Beam: the spectral table, one texel per bin
+  std::shared_ptr<const SpectralTable> bins_for;     // the table in it
   GLint max_3d = 0;
   struct Last {
     int volume = 0;
@@ -213,33 +245,50 @@ struct Renderer::Impl {
     glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
     glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
     glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glGenTextures(1, &bins);
+    glBindTexture(GL_TEXTURE_1D, bins);
+    glTexStorage1D(GL_TEXTURE_1D, 1, GL_RGBA32F, GLsizei(kMaxSpectralBins));
+    glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+    glTexParameteri(GL_TEXTURE_1D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
     check_gl("renderer set-up");
   }
 
   ~Impl() {
-    for (auto& [id, v] : volumes) {
-      glDeleteTextures(1, &v.texture);
-      glDeleteTextures(1, &v.occupancy);
-    }
-    for (Target* t : {&float_target, &byte_target}) {
+    for (auto& [id, v] : volumes) delete_textures(v);
+    for (Target* t : {&float_target, &byte_target, &channel_target}) {
       glDeleteFramebuffers(1, &t->fbo);
       glDeleteTextures(1, &t->tex);
     }
     glDeleteTextures(1, &lut);
+    glDeleteTextures(1, &bins);
     for (auto& [key, p] : programs) glDeleteProgram(p.id);
     glDeleteVertexArrays(1, &vao);
   }
 
-  Program& program(Method m, bool skip_empty, bool linear_mu) {
-    const int key = int(m) * 4 + skip_empty * 2 + linear_mu;
-    Program& p = programs[key];
-    if (!p.id) {
-      const std::string defines = std::string(skip_empty ? "#define SKIP_EMPTY\n" : "") +
-                                  (linear_mu ? "#define LINEAR_MU\n" : "");
-      p.id = link(m == Method::raymarch ? gl::shaders::kRaymarch
-                  : m == Method::slices ? gl::shaders::kSlices : gl::shaders::kSeed, defines);
-    }
+  Program& program(const char* body, std::initializer_list<std::pair<bool, const char*>> flags) {
+    std::string defines;
+    for (const auto& [on, name] : flags)
+      if (on) defines += std::string("#define ") + name + "\n";
+    Program& p = programs[{body, defines}];
+    if (!p.id) p.id = link(body, defines);
     return p;
+  }
+
+  void use_spectrum(const std::shared_ptr<const SpectralTable>& t) {
+    if (bins_for == t) return;
+    const auto& mu = t->mu_rho();
+    const auto& f = t->spectrum().fluence;
+    if (mu.empty() || mu.size() > kMaxSpectralBins)
+      throw std::invalid_argument("beam: " + std::to_string(mu.size()) + " energy bins; 1 to " +
+                                  std::to_string(kMaxSpectralBins) + " are supported");
+    std::vector<float> texels;
+    for (std::size_t k = 0; k < mu.size(); ++k) {
+      const auto m = [&](Material x) { return float(mu[k][std::size_t(x)]); };
+      texels.insert(texels.end(), {m(Material::soft_tissue), m(Material::bone), m(Material::iodine), float(f[k])});
+    }
+    glBindTexture(GL_TEXTURE_1D, bins);
+    glTexSubImage1D(GL_TEXTURE_1D, 0, 0, GLsizei(mu.size()), GL_RGBA, GL_FLOAT, texels.data());
+    bins_for = t;
   }
 
   void use_attenuation(const Attenuation& a) {
@@ -268,6 +317,40 @@ struct Renderer::Impl {
     t.cols = cols;
     t.rows = rows;
     return t;
+  }
+
+  // IODINE: the vessel box, its distance fields (texture units 3..) and the boluses.
+  void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c) {
+    auto set3 = [&](const char* name, glm::dvec3 x) { glUniform3f(prog[name], float(x.x), float(x.y), float(x.z)); };
+    set3("u_vlo", glm::dvec3(gv.vessel_lo));
+    set3("u_vdims", glm::dvec3(gv.vessel_dims));
+    glUniform1i(prog["u_vessel"], 3);
+    glActiveTexture(GL_TEXTURE3);
+    glBindTexture(GL_TEXTURE_3D, gv.vessel_mask);
+    std::vector<int> used;   // site ids in texture order
+    std::vector<GLfloat> a, b;
+    for (const IodineBolus& bolus : c.boluses) {
+      auto at = std::find(used.begin(), used.end(), bolus.site);
+      if (at == used.end()) {
+        if (used.size() == std::size_t(kMaxBolusSites))
+          throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) + " sites per frame");
+        used.push_back(bolus.site);
+        at = used.end() - 1;
+      }
+      a.insert(a.end(), {GLfloat(at - used.begin()), GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s),
+                         GLfloat(bolus.peak_mg_ml)});
+      b.insert(b.end(), {GLfloat(bolus.alpha), GLfloat(1.0 / bolus.tau_peak_s)});
+    }
+    for (std::size_t k = 0; k < used.size(); ++k) {
+      const std::string name = "u_site[" + std::to_string(k) + "]";
+      glUniform1i(prog[name.c_str()], GLint(4 + k));
+      glActiveTexture(GLenum(GL_TEXTURE4 + k));
+      glBindTexture(GL_TEXTURE_3D, gv.sites.at(used[k]));
+    }
+    glUniform1i(prog["u_sites"], GLint(used.size()));
+    glUniform1i(prog["u_boluses"], GLint(c.boluses.size()));
+    glUniform4fv(prog["u_bolus_a"], GLsizei(c.boluses.size()), a.data());
+    glUniform2fv(prog["u_bolus_b"], GLsizei(c.boluses.size()), b.data());
   }
 
   // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm.
@@ -419,8 +502,7 @@ bool Renderer::upload_step(int id, std::size_t max_bytes) {
 void Renderer::remove_volume(int id) {
   auto it = impl_->volumes.find(id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
-  glDeleteTextures(1, &it->second.texture);
-  glDeleteTextures(1, &it->second.occupancy);
+  delete_textures(it->second);
   impl_->volumes.erase(it);
   if (impl_->last && impl_->last->volume == id) impl_->last.reset();
 }
@@ -428,13 +510,110 @@ void Renderer::remove_volume(int id) {
 std::size_t Renderer::gpu_bytes(int id) const {
   auto it = impl_->volumes.find(id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
-  return it->second.bytes;
+  return it->second.bytes + it->second.contrast_bytes;
 }
 
 std::vector<int> Renderer::volume_ids() const {
   std::vector<int> ids;
   for (const auto& [id, v] : impl_->volumes) ids.push_back(id);
   return ids;
+}
+
+namespace {
+
+GpuVolume& find_volume(std::map<int, GpuVolume>& volumes, int id) {
+  auto it = volumes.find(id);
+  if (it == volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  return it->second;
+}
+
+}  // namespace
+
+void Renderer::set_vessels(int volume_id, const VesselMap& map) {
+  GpuVolume& gv = find_volume(impl_->volumes, volume_id);
+  const VolumeGrid& g = gv.host->grid;
+  // The grids' geometry is the caller's to check (within its tolerance); the voxels must match.
+  if (map.grid.dims != g.dims || map.label.size() != g.voxel_count())
+    throw std::invalid_argument("labels: the vessel map's grid is not the volume's");
+  const glm::ivec3 n = g.dims;
+  glm::ivec3 lo = n, hi(-1);
+  for (int k = 0; k < n.z; ++k)
+    for (int j = 0; j < n.y; ++j)
+      for (int i = 0; i < n.x; ++i)
+        if (map.label[(std::size_t(k) * n.y + j) * n.x + i]) {
+          lo = glm::min(lo, glm::ivec3(i, j, k));
+          hi = glm::max(hi, glm::ivec3(i, j, k));
+        }
+  glDeleteTextures(1, &gv.vessel_mask);
+  for (auto& [id, t] : gv.sites) glDeleteTextures(1, &t);
+  gv.vessel_mask = 0;
+  gv.sites.clear();
+  gv.contrast_bytes = 0;
+  if (hi.x < 0) return;   // no vessel voxel: nothing to fill
+  // One voxel of margin, so the distance fields can be extended past the vessel wall.
+  lo = glm::max(lo - 1, glm::ivec3(0));
+  hi = glm::min(hi + 1, n - 1);
+  gv.vessel_lo = lo;
+  gv.vessel_dims = hi - lo + 1;
+  const glm::ivec3 d = gv.vessel_dims;
+  std::vector<std::uint8_t> mask(std::size_t(d.x) * d.y * d.z);
+  for (int k = 0; k < d.z; ++k)
+    for (int j = 0; j < d.y; ++j)
+      for (int i = 0; i < d.x; ++i)
+        mask[(std::size_t(k) * d.y + j) * d.x + i] =
+            map.label[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x] ? 255 : 0;
+  gv.vessel_mask = box_texture(GL_R8, d, GL_UNSIGNED_BYTE, mask.data());
+  gv.contrast_bytes = mask.size();
+  check_gl("vessel mask");
+}
+
+int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_mm) {
+  GpuVolume& gv = find_volume(impl_->volumes, volume_id);
+  const VolumeGrid& g = gv.host->grid;
+  if (!gv.vessel_mask) throw std::invalid_argument("volume " + std::to_string(volume_id) + " has no vessels");
+  if (distance_mm.size() != g.voxel_count())
+    throw std::invalid_argument("distance field: " + std::to_string(distance_mm.size()) + " voxels for a grid of " +
+                                std::to_string(g.voxel_count()));
+  if (gv.sites.size() >= std::size_t(kMaxBolusSites))
+    throw std::invalid_argument("at most " + std::to_string(kMaxBolusSites) + " injection sites per volume at a time");
+  // Cropped to the vessels' box, and extended one voxel outward (each outside voxel takes its
+  // nearest reached neighbour's distance) so trilinear filtering at the wall blends distances
+  // of the same vessel rather than a sentinel; the mask gives the wall its partial volume.
+  // Unreached voxels hold a distance no bolus arrives over (half float's largest finite).
+  constexpr float kNever = 65000.0f;
+  const glm::ivec3 n = g.dims, lo = gv.vessel_lo, d = gv.vessel_dims;
+  auto full = [&](int i, int j, int k) { return distance_mm[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x]; };
+  std::vector<float> box(std::size_t(d.x) * d.y * d.z, kNever);
+  for (int k = 0; k < d.z; ++k)
+    for (int j = 0; j < d.y; ++j)
+      for (int i = 0; i < d.x; ++i) {
+        float v = full(i, j, k);
+        if (!std::isfinite(v)) {
+          for (int dk = -1; dk <= 1; ++dk)
+            for (int dj = -1; dj <= 1; ++dj)
+              for (int di = -1; di <= 1; ++di) {
+                const int a = i + di, b = j + dj, c = k + dk;
+                if (a >= 0 && b >= 0 && c >= 0 && a < d.x && b < d.y && c < d.z) v = std::min(v, full(a, b, c));
+              }
+        }
+        box[(std::size_t(k) * d.y + j) * d.x + i] = std::isfinite(v) ? std::min(v, kNever) : kNever;
+      }
+  const GLuint t = box_texture(GL_R16F, d, GL_FLOAT, box.data());
+  check_gl("bolus distance field");
+  const int id = gv.next_site++;
+  gv.sites[id] = t;
+  gv.contrast_bytes += box.size() * 2;
+  return id;
+}
+
+void Renderer::remove_bolus_site(int volume_id, int site) {
+  GpuVolume& gv = find_volume(impl_->volumes, volume_id);
+  auto it = gv.sites.find(site);
+  if (it == gv.sites.end()) throw std::invalid_argument("no injection site " + std::to_string(site));
+  glDeleteTextures(1, &it->second);
+  gv.sites.erase(it);
+  gv.contrast_bytes -= std::size_t(gv.vessel_dims.x) * gv.vessel_dims.y * gv.vessel_dims.z * 2;
+  if (impl_->last && impl_->last->volume == volume_id) impl_->last.reset();
 }
 
 namespace {
@@ -537,11 +716,29 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     throw std::invalid_argument("step must be between 0.01 and 64 voxels");
   impl_->use_attenuation(s.attenuation);
   const bool seed = s.method == Method::seed;
-  const bool linear = s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
+  const bool channels = bool(s.beam.table);
+  const bool iodine = !s.contrast.boluses.empty();
+  if (channels && s.method != Method::raymarch)
+    throw std::invalid_argument("method: a polychromatic beam renders with raymarch only (got " +
+                                std::string(to_string(s.method)) + ")");
+  if (iodine && !channels) throw std::invalid_argument("contrast: iodine needs a beam table (RenderSettings::beam)");
+  if (iodine) {
+    if (!gv.vessel_mask) throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) + " has no vessels");
+    if (s.contrast.boluses.size() > std::size_t(kMaxBoluses))
+      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) + " boluses per frame");
+    for (const IodineBolus& b : s.contrast.boluses)
+      if (!gv.sites.count(b.site)) throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
+  }
+  if (channels) impl_->use_spectrum(s.beam.table);
+  const bool linear = !channels && s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
   const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
-  Program& prog = impl_->program(s.method, skip, linear);
-  Target& tgt = seed ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
-                     : impl_->target(impl_->float_target, cols, rows, GL_R32F);
+  Program& prog = impl_->program(s.method == Method::raymarch ? gl::shaders::kRaymarch
+                                 : s.method == Method::slices ? gl::shaders::kSlices
+                                                              : gl::shaders::kSeed,
+                                 {{skip, "SKIP_EMPTY"}, {linear, "LINEAR_MU"}, {channels, "CHANNELS"}, {iodine, "IODINE"}});
+  Target& tgt = seed       ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
+                : channels ? impl_->target(impl_->channel_target, cols, rows, GL_RGBA32F)
+                           : impl_->target(impl_->float_target, cols, rows, GL_R32F);
   glBindFramebuffer(GL_FRAMEBUFFER, tgt.fbo);
   glViewport(0, 0, cols, rows);
   glBindVertexArray(impl_->vao);
@@ -555,7 +752,26 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     // Groups of samples no longer than a brick, so a group's points stay within one brick of
     // its midpoint (the grid is dilated by one brick).
     glUniform1i(prog["u_group"], std::max(1, int(kBrick / r.step)));
+    if (channels) {
+      const MaterialModel& m = s.beam.materials;
+      glUniform3f(prog["u_mat"], float(m.rho_tissue), float(m.rho_bone), float(1.0 / m.hu_bone));
+    }
+    if (iodine) impl_->set_iodine(prog, gv, s.contrast);
     glDrawArrays(GL_TRIANGLES, 0, 3);
+    if (channels) {   // the spectral sum, channels -> p
+      Program& sum = impl_->program(gl::shaders::kSpectral, {});
+      Target& out = impl_->target(impl_->float_target, cols, rows, GL_R32F);
+      glBindFramebuffer(GL_FRAMEBUFFER, out.fbo);
+      glUseProgram(sum.id);
+      glActiveTexture(GL_TEXTURE0);
+      glBindTexture(GL_TEXTURE_2D, tgt.tex);
+      glActiveTexture(GL_TEXTURE1);
+      glBindTexture(GL_TEXTURE_1D, impl_->bins);
+      glUniform1i(sum["u_channels"], 0);
+      glUniform1i(sum["u_bins"], 1);
+      glUniform1i(sum["u_nbins"], GLint(s.beam.table->mu_rho().size()));
+      glDrawArrays(GL_TRIANGLES, 0, 3);
+    }
   } else {
     const auto stack = detail::slice_stack(g, p, seed ? 1.0 : r.step);   // the axis nearest the beam
     const int axis = stack.axis;

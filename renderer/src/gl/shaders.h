@@ -48,6 +48,10 @@ float ray_length_mm() {
 // that is empty with all its neighbours (u_occupancy, see Renderer) is skipped. Empty means
 // every voxel the group's trilinear samples can touch is <= -1000 HU, where mu is exactly 0, so
 // skipping changes nothing but the time: the samples stay on the same grid.
+// CHANNELS (Beam): the samples accumulate the densities of soft tissue and bone (MaterialModel,
+// the same function as its CPU twin) instead of mu, and the output is areal density, g/cm^2:
+// (tissue, bone, iodine, 0). IODINE adds a second march over the part of the ray inside the
+// vessels' bounding box, where the boluses' concentration is evaluated at the frame's time.
 inline constexpr const char* kRaymarch = R"(
 uniform float u_step;         // voxels (index space)
 #ifdef SKIP_EMPTY
@@ -55,35 +59,109 @@ uniform sampler3D u_occupancy;   // R8, one texel per brick, dilated by one bric
 uniform vec3 u_occ_dims;         // bricks per axis * brick size
 uniform int u_group;             // samples per group (group length <= one brick)
 #endif
+#ifdef CHANNELS
+uniform vec3 u_mat;              // rho_tissue, rho_bone (g/cm^3), 1 / hu_bone
+#define ACC vec2
+ACC sample_at(vec3 x) {
+  float hu = texture(u_volume, (x + 0.5) / u_dims).r * 32767.0;
+  if (hu <= 0.0) return vec2(u_mat.x * max(0.0, 1.0 + hu * 0.001), 0.0);
+  float f = hu * u_mat.z;
+  return vec2(u_mat.x * max(0.0, 1.0 - f), u_mat.y * f);
+}
+layout(location = 0) out vec4 o_c;
+#else
+#define ACC float
+ACC sample_at(vec3 x) { return mu_at(x); }
 layout(location = 0) out float o_p;
-void main() {
-  vec3 dl = pixel_index() - u_src;
-  float t0 = 0.0, t1 = 1.0;   // the segment source -> pixel, clipped to the box
+#endif
+#ifdef IODINE
+uniform sampler3D u_vessel;      // R8 vessel mask over the bounding box (border 0)
+uniform sampler3D u_site[4];     // R16F geodesic distance (mm) from each site, same box
+uniform int u_sites, u_boluses;
+uniform vec3 u_vlo, u_vdims;     // the box: first voxel (index space) and voxels per axis
+uniform vec4 u_bolus_a[8];       // site, time since the start (s), 1 / speed (s/mm), peak (mg/ml)
+uniform vec2 u_bolus_b[8];       // alpha, 1 / tau_peak (1/s)
+float iodine_at(vec3 x) {        // mg/ml
+  vec3 c = (x - u_vlo + 0.5) / u_vdims;
+  float m = texture(u_vessel, c).r;
+  if (m == 0.0) return 0.0;
+  float d[4];
+  for (int s = 0; s < u_sites; ++s) d[s] = texture(u_site[s], c).r;
+  float sum = 0.0;
+  for (int b = 0; b < u_boluses; ++b) {
+    float tau = u_bolus_a[b].y - d[int(u_bolus_a[b].x)] * u_bolus_a[b].z;
+    if (tau <= 0.0) continue;
+    float r = tau * u_bolus_b[b].y;
+    sum += u_bolus_a[b].w * pow(r, u_bolus_b[b].x) * exp(u_bolus_b[b].x * (1.0 - r));
+  }
+  return m * sum;
+}
+#endif
+bool clip(vec3 lo, vec3 hi, vec3 dl, inout float t0, inout float t1) {   // the segment in a box
   for (int a = 0; a < 3; ++a) {
-    float lo = -0.5, hi = u_dims[a] - 0.5;
     if (abs(dl[a]) < 1e-20) {
-      if (u_src[a] < lo || u_src[a] > hi) { o_p = 0.0; return; }
+      if (u_src[a] < lo[a] || u_src[a] > hi[a]) return false;
     } else {
-      float ta = (lo - u_src[a]) / dl[a], tb = (hi - u_src[a]) / dl[a];
+      float ta = (lo[a] - u_src[a]) / dl[a], tb = (hi[a] - u_src[a]) / dl[a];
       t0 = max(t0, min(ta, tb));
       t1 = min(t1, max(ta, tb));
     }
   }
-  if (t1 <= t0) { o_p = 0.0; return; }
-  int n = max(1, int(ceil((t1 - t0) * length(dl) / u_step)));
-  float dt = (t1 - t0) / float(n);
-  float sum = 0.0;
+  return t1 > t0;
+}
+void main() {
+  vec3 dl = pixel_index() - u_src;
+  float t0 = 0.0, t1 = 1.0;   // the segment source -> pixel, clipped to the box
+  ACC sum = ACC(0.0);
+  float len = ray_length_mm();
+  if (clip(vec3(-0.5), u_dims - 0.5, dl, t0, t1)) {
+    int n = max(1, int(ceil((t1 - t0) * length(dl) / u_step)));
+    float dt = (t1 - t0) / float(n);
 #ifdef SKIP_EMPTY
-  for (int g = 0; g < n; g += u_group) {
-    int e = min(n, g + u_group);
-    vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;
-    if (texture(u_occupancy, (mid + 0.5) / u_occ_dims).r == 0.0) continue;
-    for (int k = g; k < e; ++k) sum += mu_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
-  }
+    for (int g = 0; g < n; g += u_group) {
+      int e = min(n, g + u_group);
+      vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;
+      if (texture(u_occupancy, (mid + 0.5) / u_occ_dims).r == 0.0) continue;
+      for (int k = g; k < e; ++k) sum += sample_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+    }
 #else
-  for (int k = 0; k < n; ++k) sum += mu_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+    for (int k = 0; k < n; ++k) sum += sample_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
 #endif
-  o_p = sum * dt * ray_length_mm();   // midpoint rule
+    sum *= dt * len;   // midpoint rule, mm
+  }
+#ifdef CHANNELS
+  float iodine = 0.0;
+#ifdef IODINE
+  float v0 = 0.0, v1 = 1.0;
+  if (clip(u_vlo - 0.5, u_vlo + u_vdims - 0.5, dl, v0, v1)) {
+    int n = max(1, int(ceil((v1 - v0) * length(dl) / u_step)));
+    float dt = (v1 - v0) / float(n);
+    for (int k = 0; k < n; ++k) iodine += iodine_at(u_src + (v0 + (float(k) + 0.5) * dt) * dl);
+    iodine *= dt * len * 1e-3;   // mg/ml * mm -> g/cm^3 * mm
+  }
+#endif
+  o_c = vec4(sum, iodine, 0.0) * 0.1;   // g/cm^3 * mm -> g/cm^2
+#else
+  o_p = sum;
+#endif
+}
+)";
+
+// Beam, second pass: the spectral sum of each pixel's areal densities. One texel per bin:
+// (mu/rho of tissue, bone, iodine in cm^2/g, fluence), the fluences summing to 1.
+inline constexpr const char* kSpectral = R"(
+uniform sampler2D u_channels;
+uniform sampler1D u_bins;
+uniform int u_nbins;
+layout(location = 0) out float o_p;
+void main() {
+  vec3 a = texelFetch(u_channels, ivec2(gl_FragCoord.xy), 0).rgb;
+  float s = 0.0;
+  for (int k = 0; k < u_nbins; ++k) {
+    vec4 b = texelFetch(u_bins, k, 0);
+    s += b.w * exp(-dot(b.xyz, a));
+  }
+  o_p = -log(max(s, 1e-37));
 }
 )";
 

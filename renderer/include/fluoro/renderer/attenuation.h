@@ -7,11 +7,14 @@
 
 namespace fluoro {
 
+struct MaterialModel;
+
 class Attenuation {
  public:
   enum class Model {
     water_linear,   // mu = mu_water * (1 + HU/1000), clamped at 0
     water_bone,     // air-water mix below 0 HU, water-bone mix above (bilinear model, xraylib)
+    materials,      // MaterialModel's densities at one energy: the monochromatic twin of Beam
   };
 
   // mu_water in mm^-1 (default 0.0206, water at 60 keV).
@@ -21,6 +24,9 @@ class Attenuation {
   // Bilinear tissue model: a CT scanner at ct_kev assigns cortical bone (ICRP) a HU; voxels
   // above 0 HU are water-bone mixtures by that scale, rendered at the beam's kev.
   static Attenuation water_bone_kev(double kev, double ct_kev = 70.0);
+  // sum over soft tissue and bone of (mu/rho)(kev) * density(HU): one energy bin of the
+  // polychromatic beam (spectrum.h), rendered alone.
+  static Attenuation materials(const MaterialModel& m, double kev);
 
   Model model() const { return model_; }
   double mu_water() const { return mu_water_; }   // mm^-1 at the beam energy
@@ -45,7 +51,9 @@ class Attenuation {
   double mu_water_ = 0.0206;
   double kev_ = 0.0;
   double mu_bone_ = 0.0;     // mm^-1 at the beam energy (water_bone)
-  double hu_bone_ = 0.0;     // HU the CT scanner gives cortical bone (water_bone)
+  double hu_bone_ = 0.0;     // HU the CT scanner gives cortical bone (water_bone, materials)
+  double rho_tissue_ = 0.0, rho_bone_ = 0.0;   // g/cm^3 (materials); mu_water_/mu_bone_ are then
+                                               // mu/rho * rho in mm^-1 of the pure material
 };
 
 }  // namespace fluoro

@@ -50,6 +50,14 @@ class Bolus {
   double concentration(std::size_t voxel, double t_s) const;
   double curve(double tau_s) const;            // the concentration a voxel sees tau after its arrival
   double washout_s() const;                    // tau after which the curve stays below 1e-3 of its peak
+  // The curve's parameters, for the GPU (renderer.h, IodineBolus).
+  const ContrastInjection& injection() const { return injection_; }
+  const BolusModel& model() const { return model_; }
+  double peak_mg_ml() const { return peak_; }
+  double tau_peak_s() const { return model_.alpha * beta_; }
+  // The largest finite geodesic distance (mm): the bolus has passed everywhere by
+  // start + max_distance / speed + washout.
+  double max_distance_mm() const;
 
  private:
   ContrastInjection injection_;

@@ -11,8 +11,10 @@
 #include <vector>
 
 #include "fluoro/renderer/attenuation.h"
+#include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/spectrum.h"
 #include "fluoro/renderer/volume.h"
 
 namespace fluoro {
@@ -37,6 +39,37 @@ enum class TextureFormat {
 const char* to_string(TextureFormat f);
 TextureFormat texture_format_from_string(const std::string& s);  // throws std::invalid_argument
 
+// A polychromatic beam (docs/PHYSICS.md, "Polychromatic beam"). The volume is traversed once,
+// accumulating the areal density (g/cm^2) of soft tissue, bone and iodine in three channels of
+// one float target; a second pass takes the spectral sum per pixel,
+// p = -ln sum_E S(E) exp(-sum_m (mu/rho)_m(E) (rho l)_m), so the bins cost one cheap pass over
+// the pixels, not a traversal each. raymarch only.
+struct Beam {
+  std::shared_ptr<const SpectralTable> table;   // null: monochromatic (RenderSettings::attenuation)
+  MaterialModel materials;
+  bool operator==(const Beam&) const = default;   // the same table object, the same model
+};
+inline constexpr std::size_t kMaxSpectralBins = 1024;
+
+// One injection's bolus as the frame shader evaluates it (contrast.h, Bolus: the same curve):
+// c(x, t) = vessel_fraction(x) * peak * g(t - start - d_site(x) / speed), g the gamma variate
+// of shape alpha peaking at tau_peak.
+struct IodineBolus {
+  int site = 0;                   // add_bolus_site()
+  double start_s = 0;             // session time the injection began
+  double speed_mm_s = 150;
+  double peak_mg_ml = 0;          // diluted iodine concentration at the curve's peak
+  double tau_peak_s = 1, alpha = 3;
+  bool operator==(const IodineBolus&) const = default;
+};
+inline constexpr int kMaxBolusSites = 4;   // distance fields sampled per frame, at most
+inline constexpr int kMaxBoluses = 8;      // injections evaluated per frame, at most
+struct Contrast {
+  double time_s = 0;                 // session time of the frame
+  std::vector<IodineBolus> boluses;  // empty: no iodine, no cost
+  bool operator==(const Contrast&) const = default;
+};
+
 struct RenderSettings {
   Method method = Method::raymarch;
   // Sample spacing in voxels (index space, so anisotropic voxels get as many samples each);
@@ -56,6 +89,8 @@ struct RenderSettings {
   // integrals instead of rendering the static anatomy again (RenderResult::reused). Off for
   // measuring fresh renders.
   bool reuse_unchanged = true;
+  Beam beam;           // polychromatic when beam.table is set
+  Contrast contrast;   // iodine in the vessels (needs beam.table: a one-bin table is monochromatic)
   bool operator==(const RenderSettings&) const = default;
 };
 double default_step(Method m);
@@ -95,6 +130,16 @@ class Renderer {
   bool upload_step(int id, std::size_t max_bytes = std::size_t(8) << 20);
   void remove_volume(int id);
   std::size_t gpu_bytes(int id) const;
+
+  // Contrast: the volume's vessels, kept as a mask over their bounding box (voxels with a
+  // label > 0; partial volume comes from trilinear filtering). Throws std::invalid_argument
+  // when the map's grid is not the volume's.
+  void set_vessels(int volume_id, const VesselMap& vessels);
+  // A distance field (mm, one per voxel of the volume's grid, infinity outside the reach of the
+  // tip: Bolus::distance_mm()) for the frame shader; returns its site id. At most
+  // kMaxBolusSites per volume: remove the ones no longer needed.
+  int add_bolus_site(int volume_id, const std::vector<float>& distance_mm);
+  void remove_bolus_site(int volume_id, int site);
   std::vector<int> volume_ids() const;
 
   RenderResult render(int volume_id, const Projection& p, const RenderSettings& s);

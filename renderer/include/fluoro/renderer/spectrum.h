@@ -1,7 +1,8 @@
 // Polychromatic beam physics (docs/PHYSICS.md, "Polychromatic beam"): a tungsten-anode tube
 // spectrum from kVp and filtration, the mass attenuation of the materials a scene separates
 // (xraylib), and the spectral sum that turns per-material path lengths into a transmitted
-// intensity. CPU only: the reference the contrast-and-realism work renders against.
+// intensity. The renderer's polychromatic path (renderer.h, Beam) evaluates the same model on the
+// GPU; these CPU functions are its reference.
 #pragma once
 
 #include <array>
@@ -27,6 +28,8 @@ struct Spectrum {
   // Throws std::invalid_argument naming the field (kvp outside 40-150, negative or absurd
   // filtration, a bin width out of range, or a spectrum left empty by the filtration).
   static Spectrum tube(const TubeSettings& t);
+  // One bin at one energy: a monochromatic beam (the effective-energy approximation).
+  static Spectrum monochromatic(double kev);
   double mean_kev() const;
 };
 
@@ -38,11 +41,29 @@ const char* to_string(Material m);
 // soft tissue, ICRP cortical bone, element 53).
 double mass_attenuation(Material m, double kev);
 
+// How a voxel's HU splits into materials (g/cm^3 each), the bilinear model of Attenuation's
+// water_bone in densities: at or below 0 HU a mixture of water-equivalent soft tissue and air
+// (air's own density, 0.1 % of water's, is left out, so -1000 HU is empty), above 0 HU soft
+// tissue and cortical bone mixed by f = HU / hu_bone, bone alone past hu_bone. Iodine comes
+// from the contrast agent, never from HU.
+struct MaterialModel {
+  double hu_bone = 1000.0;       // HU the CT scanner gives cortical bone (a multiple of 4, see below)
+  double rho_tissue = 1.0;       // g/cm^3 of soft tissue at 0 HU (water-equivalent)
+  double rho_bone = 1.85;        // g/cm^3 of cortical bone (ICRP; from_ct reads xraylib's NIST table)
+  // hu_bone from mu of water and bone at the CT's effective energy, rounded to 4 HU so the kink
+  // falls on an entry of the renderer's HU table (Attenuation::kLutSize spacing).
+  static MaterialModel from_ct(double ct_kev = 70.0);
+  // Densities of soft tissue and bone (g/cm^3) in a voxel of this HU.
+  std::array<double, 2> density(double hu) const;
+  bool operator==(const MaterialModel&) const = default;
+};
+
 // mu/rho of each material at each bin of a spectrum, computed once per spectrum.
 class SpectralTable {
  public:
   explicit SpectralTable(Spectrum s);
   const Spectrum& spectrum() const { return spectrum_; }
+  const std::vector<std::array<double, 4>>& mu_rho() const { return mu_rho_; }   // cm^2/g, per bin
   // I/I0 of one ray from its areal density (g/cm^2) in each material, kMaterials order:
   // sum_E S(E) exp(-sum_m (mu/rho)_m(E) (rho l)_m). One pass over the bins per pixel, so a
   // frame's cost grows with the bins only here, never in the volume traversal.

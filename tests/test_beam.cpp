@@ -1,0 +1,197 @@
+// The renderer's polychromatic beam and iodine contrast on the GPU (renderer.h, Beam and
+// Contrast): the one-pass spectral render equals the brute-force sum of one monochromatic
+// render per energy bin; the beam hardens; iodine in the phantom's vessels attenuates by
+// (mu/rho)_I * concentration * chord, only where the vessels project, from the arrival time
+// on, and not after wash-out.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/renderer.h"
+#include "fluoro/renderer/spectrum.h"
+#include "test_support.h"
+
+namespace fluoro {
+namespace {
+
+RenderSettings fresh() {
+  RenderSettings s;
+  s.method = Method::raymarch;
+  s.reuse_unchanged = false;
+  return s;
+}
+
+Beam beam(const TubeSettings& t) {
+  return Beam{std::make_shared<SpectralTable>(Spectrum::tube(t)), MaterialModel::from_ct()};
+}
+
+struct PhantomScene {
+  std::shared_ptr<Volume> volume;
+  VesselMap vessels;
+  int id = 0;
+  PhantomScene() {
+    const Phantom ph = Phantom::thorax();
+    vessels.grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+    volume = std::make_shared<Volume>(ph.voxelize(vessels.grid));
+    vessels.label = ph.voxelize_labels(vessels.grid);
+    id = test::renderer().add_volume(volume);
+  }
+  ~PhantomScene() { test::renderer().remove_volume(id); }
+};
+
+double at(const Image& img, const Projection& p, glm::dvec3 lps) {
+  const glm::dvec2 px = p.project(lps);
+  return img.at(int(std::lround(px.x)), int(std::lround(px.y)));
+}
+
+TEST(Beam, OnePassEqualsTheSumOfMonochromaticRendersPerBin) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  for (const double primary : {0.0, 35.0}) {
+    const Projection p = test::projection(primary, 10, 128, scene.volume->grid.box_centre_lps());
+    RenderSettings poly = fresh();
+    poly.beam = beam({80.0, 2.5, 0.1, 2.0});
+    const Image one_pass = r.render(scene.id, p, poly).line_integral;
+    const Spectrum& sp = poly.beam.table->spectrum();
+    Image sum(p.detector.cols, p.detector.rows);
+    for (std::size_t k = 0; k < sp.kev.size(); ++k) {
+      RenderSettings mono = fresh();
+      mono.attenuation = Attenuation::materials(poly.beam.materials, sp.kev[k]);
+      const Image pk = r.render(scene.id, p, mono).line_integral;
+      for (std::size_t i = 0; i < sum.px.size(); ++i) sum.px[i] += sp.fluence[k] * std::exp(-pk.px[i]);
+    }
+    for (double& v : sum.px) v = -std::log(v);
+    const ErrorStats e = test::measure("one pass vs " + std::to_string(sp.kev.size()) + " monochromatic renders, primary " +
+                                           std::to_string(int(primary)),
+                                       one_pass, sum);
+    EXPECT_LT(e.max_abs, 2e-4) << "float tolerance on p up to " << *std::max_element(sum.px.begin(), sum.px.end());
+  }
+}
+
+TEST(Beam, HardensWithThickness) {
+  // Soft tissue slabs 50 and 300 mm thick, rays along k: the effective mu falls with depth.
+  Renderer& r = test::renderer();
+  RenderSettings poly = fresh();
+  poly.beam = beam({80.0, 2.5, 0.0, 1.0});
+  double mu_eff[2];
+  const int thick[2] = {50, 300};
+  for (int t = 0; t < 2; ++t) {
+    auto v = test::uniform_volume({64, 64, thick[t]}, glm::dvec3(1.0), 0);
+    const int id = r.add_volume(v);
+    const Projection p = test::projection(0, 90, 16, v->grid.box_centre_lps(), 1100, 750, 20);
+    const Image img = r.render(id, p, poly).line_integral;
+    mu_eff[t] = img.at(8, 8) / thick[t];
+    r.remove_volume(id);
+  }
+  const double at_mean = mass_attenuation(Material::soft_tissue, poly.beam.table->spectrum().mean_kev()) / 10.0;
+  std::printf("effective mu: %.5f /mm through 50 mm, %.5f /mm through 300 mm; mu at the mean energy %.5f /mm\n",
+              mu_eff[0], mu_eff[1], at_mean);
+  EXPECT_LT(mu_eff[1], 0.85 * mu_eff[0]);
+  EXPECT_LT(mu_eff[1], at_mean);
+}
+
+TEST(Beam, IodineInTheVesselsAttenuatesByConcentrationTimesChord) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  r.set_vessels(scene.id, scene.vessels);
+  ContrastInjection inj;
+  inj.tip_lps = {20, 45, 80};   // the descending aorta (label 3), radius 12 mm, along z
+  BolusModel m;
+  m.flow_speed_mm_s = 5000;     // everywhere at once: the whole tree near its peak together
+  const Bolus b(scene.vessels, inj, m);
+  const int site = r.add_bolus_site(scene.id, b.distance_mm());
+  const double kev = 60;
+  RenderSettings s = fresh();
+  s.beam = Beam{std::make_shared<SpectralTable>(Spectrum::monochromatic(kev)), MaterialModel::from_ct()};
+  const Projection p = test::projection(0, 0, 256, scene.volume->grid.box_centre_lps());
+  const Image mask = r.render(scene.id, p, s).line_integral;
+  s.contrast.time_s = b.tau_peak_s() + b.max_distance_mm() / m.flow_speed_mm_s;
+  s.contrast.boluses = {IodineBolus{site, 0.0, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
+  const Image live = r.render(scene.id, p, s).line_integral;
+  Image dsa = live;
+  for (std::size_t i = 0; i < dsa.px.size(); ++i) dsa.px[i] -= mask.px[i];
+
+  // One bin: p is linear in the areal densities, so the subtraction is iodine alone.
+  const double expected = mass_attenuation(Material::iodine, kev) * b.peak_mg_ml() / 1000.0 * 2.4;   // 24 mm chord
+  const double centre = at(dsa, p, {20, 45, -20});
+  std::printf("iodine through the aorta's centre: %.4f (expected %.4f: %.2f cm^2/g x %.1f mg/ml x 24 mm)\n", centre,
+              expected, mass_attenuation(Material::iodine, kev), b.peak_mg_ml());
+  EXPECT_NEAR(centre, expected, 0.1 * expected);
+  // Nothing where no vessel projects: right of x = -80 mm (patient right) lies no vessel;
+  // pixel positions are on the detector, magnified SID / SOD from the vessels' plane.
+  const double magnification = 1100.0 / 750.0;
+  double outside = 0;
+  int counted = 0;
+  for (int j = 0; j < dsa.rows; ++j)
+    for (int i = 0; i < dsa.cols; ++i) {
+      const glm::dvec3 x = p.pixel_centre(i, j);
+      if (x.x < -(80 + 5) * magnification) {
+        outside = std::max(outside, std::abs(dsa.at(i, j)));
+        ++counted;
+      }
+    }
+  std::printf("largest |DSA| over %d pixels where no vessel projects: %.2e\n", counted, outside);
+  ASSERT_GT(counted, 1000);
+  EXPECT_LT(outside, 1e-6);
+  r.remove_bolus_site(scene.id, site);
+}
+
+TEST(Beam, TheBolusFillsOnTimeAndWashesOut) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  r.set_vessels(scene.id, scene.vessels);
+  ContrastInjection inj;
+  inj.tip_lps = {20, 45, 80};
+  inj.start_s = 2.0;
+  BolusModel m;   // 150 mm/s
+  const Bolus b(scene.vessels, inj, m);
+  const int site = r.add_bolus_site(scene.id, b.distance_mm());
+  RenderSettings s = fresh();
+  s.beam = beam({80.0, 2.5, 0.1, 2.0});
+  const Projection p = test::projection(0, 0, 256, scene.volume->grid.box_centre_lps());
+  const Image mask = r.render(scene.id, p, s).line_integral;
+  s.contrast.boluses = {IodineBolus{site, inj.start_s, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
+  auto dsa_at = [&](double t, glm::dvec3 x) {
+    s.contrast.time_s = t;
+    return at(r.render(scene.id, p, s).line_integral, p, x) - at(mask, p, x);
+  };
+  const glm::dvec3 downstream{20, 45, -70};   // 150 mm down the aorta: arrival at 2 + 1 s
+  const double before = dsa_at(2.85, downstream), after = dsa_at(3.6, downstream);
+  const double near_early = dsa_at(2.85, {20, 45, 40});   // 40 mm from the tip: filling by then
+  std::printf("150 mm downstream: DSA %.4f at 2.85 s, %.4f at 3.6 s; 40 mm downstream at 2.85 s: %.4f\n", before,
+              after, near_early);
+  EXPECT_EQ(before, 0.0);
+  EXPECT_GT(after, 0.05);
+  EXPECT_GT(near_early, 0.05);
+  s.contrast.time_s = inj.start_s + b.max_distance_mm() / m.flow_speed_mm_s + b.washout_s() + 0.1;
+  const Image late = r.render(scene.id, p, s).line_integral;
+  double most = 0;
+  for (std::size_t i = 0; i < late.px.size(); ++i) most = std::max(most, std::abs(late.px[i] - mask.px[i]));
+  std::printf("after wash-out (%.2f s): largest |DSA| %.2e\n", s.contrast.time_s, most);
+  EXPECT_LT(most, 2e-3 * b.peak_mg_ml() / 50.0);
+  r.remove_bolus_site(scene.id, site);
+}
+
+TEST(Beam, RefusesWhatItCannotRender) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  const Projection p = test::projection(0, 0, 32, scene.volume->grid.box_centre_lps());
+  RenderSettings s = fresh();
+  s.beam = beam({80.0, 2.5, 0.1, 2.0});
+  s.method = Method::slices;
+  EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument);
+  s.method = Method::raymarch;
+  s.contrast.boluses = {IodineBolus{1}};
+  EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument) << "no vessels set";
+  VesselMap wrong = scene.vessels;
+  wrong.grid.dims.x -= 1;
+  EXPECT_THROW(r.set_vessels(scene.id, wrong), std::invalid_argument);
+  r.set_vessels(scene.id, scene.vessels);
+  EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument) << "no such site";
+}
+
+}  // namespace
+}  // namespace fluoro
