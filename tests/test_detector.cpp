@@ -66,5 +66,53 @@ TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
   EXPECT_THROW(detect(Image(4, 4, 1.0), 0, DetectorModel{}, 1), std::invalid_argument);
 }
 
+TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
+  const Image p(200, 100, 1.0);   // I/I0 = e^-1 everywhere
+  Acquisition a;
+  a.scatter.spr = 0.5;
+  const Image open = acquire(p, a, 1.0, 1);
+  // A uniform field: S / P = spr far from the edges (the blur clamps at the image border).
+  const double centre = std::exp(-open.at(100, 50)) / std::exp(-1.0) - 1.0;
+  std::printf("uniform field: scatter / primary %.4f (spr 0.5)\n", centre);
+  EXPECT_NEAR(centre, 0.5, 0.01);
+  a.collimation = {0.3, 0.3, 0.0, 0.0};   // a 40 % wide field
+  const Image narrow = acquire(p, a, 1.0, 1);
+  const double narrow_spr = std::exp(-narrow.at(100, 50)) / std::exp(-1.0) - 1.0;
+  std::printf("40 %% field: scatter / primary %.4f at its centre; behind a shutter I/I0 %.4f\n", narrow_spr,
+              std::exp(-narrow.at(5, 50)));
+  EXPECT_LT(narrow_spr, 0.9 * centre);   // less irradiated volume, less scatter
+  EXPECT_GT(narrow_spr, 0.2);
+  // Behind the shutters only scatter arrives, far less than the field's signal.
+  EXPECT_LT(std::exp(-narrow.at(5, 50)), 0.05 * std::exp(-1.0));
+  a.scatter.spr = 0;
+  const Image dark = acquire(p, a, 1.0, 1);
+  EXPECT_NEAR(dark.at(5, 50), -std::log(1e-6), 1e-9);
+  EXPECT_NEAR(dark.at(100, 50), 1.0, 1e-12);
+  const auto w = field_window(dark, a.collimation);
+  EXPECT_NEAR(w[1], 1.0, 1e-12) << "the window ignores the shuttered pixels";
+  a.collimation.left = 0.6;
+  EXPECT_THROW(acquire(p, a, 1.0, 1), std::invalid_argument);
+}
+
+TEST(Detector, AutomaticBrightnessHoldsTheSignalThroughThinAndThickAnatomy) {
+  // A synthetic tube and patient: signal = 100 photons per mA, times (kVp / 80)^3, times the
+  // transmission T of the anatomy in the beam.
+  auto signal = [](const AbcState& s, double t) { return 100.0 * s.ma * std::pow(s.kvp / 80.0, 3) * t; };
+  const double target = 1000;
+  for (double t : {1.0, 0.1}) {
+    AbcState s;
+    for (int frame = 0; frame < 60; ++frame) s = abc_step(s, signal(s, t), target);
+    std::printf("T %.2f: %.0f kVp, %.1f mA, signal %.0f (target %.0f)\n", t, s.kvp, s.ma, signal(s, t), target);
+    EXPECT_NEAR(signal(s, t), target, 0.05 * target);
+    if (t < 1) {
+      EXPECT_GT(s.kvp, 90) << "mA alone cannot: kVp rose";
+    } else {
+      EXPECT_LE(s.kvp, 80);
+    }
+  }
+  EXPECT_THROW(abc_step({}, 10, 0), std::invalid_argument);
+  EXPECT_EQ(central_signal(Image(8, 8, 0.0), 500, {}), 500);
+}
+
 }  // namespace
 }  // namespace fluoro

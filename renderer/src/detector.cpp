@@ -42,7 +42,122 @@ Image blur(const Image& in, double sigma) {
   return out;
 }
 
+// A wide Gaussian blur, cheaply: box-downsampled by `f`, blurred there, bilinearly upsampled.
+Image wide_blur(const Image& in, double sigma_px) {
+  const int f = std::clamp(int(sigma_px / 4), 1, 16);
+  const int cw = (in.cols + f - 1) / f, ch = (in.rows + f - 1) / f;
+  Image small(cw, ch);
+  std::vector<int> n(std::size_t(cw) * ch, 0);
+  for (int j = 0; j < in.rows; ++j)
+    for (int i = 0; i < in.cols; ++i) {
+      small.at(i / f, j / f) += in.at(i, j);
+      ++n[std::size_t(j / f) * cw + i / f];
+    }
+  for (std::size_t k = 0; k < small.px.size(); ++k) small.px[k] /= n[k];
+  const Image b = blur(small, sigma_px / f);
+  Image out(in.cols, in.rows);
+  for (int j = 0; j < in.rows; ++j) {
+    const double y = std::clamp((j + 0.5) / f - 0.5, 0.0, double(ch - 1));
+    const int y0 = std::min(int(y), std::max(ch - 2, 0)), y1 = std::min(y0 + 1, ch - 1);
+    for (int i = 0; i < in.cols; ++i) {
+      const double x = std::clamp((i + 0.5) / f - 0.5, 0.0, double(cw - 1));
+      const int x0 = std::min(int(x), std::max(cw - 2, 0)), x1 = std::min(x0 + 1, cw - 1);
+      const double fx = x - x0, fy = y - y0;
+      out.at(i, j) = (1 - fy) * ((1 - fx) * b.at(x0, y0) + fx * b.at(x1, y0)) + fy * ((1 - fx) * b.at(x0, y1) + fx * b.at(x1, y1));
+    }
+  }
+  return out;
+}
+
 }  // namespace
+
+bool Collimation::open(int i, int j, int cols, int rows) const {
+  const double x = (i + 0.5) / cols, y = (j + 0.5) / rows;
+  return x >= left && x <= 1 - right && y >= top && y <= 1 - bottom;
+}
+
+void Collimation::validate() const {
+  for (auto [name, v] : {std::pair{"left", left}, {"right", right}, {"top", top}, {"bottom", bottom}})
+    if (!std::isfinite(v) || v < 0 || v > 0.45)
+      throw std::invalid_argument(std::string("collimation.") + name + " must be within [0, 0.45] (got " +
+                                  std::to_string(v) + ")");
+}
+
+Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64_t seed) {
+  a.collimation.validate();
+  if (!std::isfinite(a.scatter.spr) || a.scatter.spr < 0 || a.scatter.spr > 10)
+    throw std::invalid_argument("scatter.spr must be within [0, 10]");
+  if (a.scatter.spr > 0) positive("scatter.sigma_mm", a.scatter.sigma_mm, 500);
+  positive("pixel_mm", pixel_mm, 100);
+  Image t(p.cols, p.rows);
+  const bool shutters = a.collimation.any();
+  for (int j = 0; j < p.rows; ++j)
+    for (int i = 0; i < p.cols; ++i)
+      t.at(i, j) = !shutters || a.collimation.open(i, j, p.cols, p.rows) ? std::exp(-p.at(i, j)) : 0.0;
+  if (a.scatter.spr > 0) {
+    const Image s = wide_blur(t, a.scatter.sigma_mm / pixel_mm);
+    for (std::size_t k = 0; k < t.px.size(); ++k) t.px[k] += a.scatter.spr * s.px[k];
+  }
+  double floor = 1e-6;
+  if (a.noise) {
+    t = detect(t, a.photons_per_pixel, a.detector, seed);
+    floor = 0.5 / a.photons_per_pixel;
+  } else if (a.detector.psf_sigma_px > 0) {
+    if (a.detector.psf_sigma_px > 50) throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
+    t = blur(t, a.detector.psf_sigma_px);
+  }
+  for (double& v : t.px) v = -std::log(std::max(v, floor));
+  return t;
+}
+
+std::array<double, 2> field_window(const Image& p, const Collimation& c) {
+  std::vector<double> hit;
+  for (int j = 0; j < p.rows; ++j)
+    for (int i = 0; i < p.cols; ++i)
+      if (c.open(i, j, p.cols, p.rows) && p.at(i, j) > 0) hit.push_back(p.at(i, j));
+  double hi = 1.0;
+  if (!hit.empty()) {
+    const std::size_t k = std::min(hit.size() - 1, std::size_t(0.995 * hit.size()));
+    std::nth_element(hit.begin(), hit.begin() + k, hit.end());
+    hi = std::max(hit[k], 1e-3);
+  }
+  return {0.0, hi};
+}
+
+double central_signal(const Image& p, double n0, const Collimation& c) {
+  // The central half of the open field in each direction.
+  const double x0 = c.left + 0.25 * (1 - c.left - c.right), x1 = 1 - c.right - 0.25 * (1 - c.left - c.right);
+  const double y0 = c.top + 0.25 * (1 - c.top - c.bottom), y1 = 1 - c.bottom - 0.25 * (1 - c.top - c.bottom);
+  double sum = 0;
+  long n = 0;
+  for (int j = int(y0 * p.rows); j < int(std::ceil(y1 * p.rows)); ++j)
+    for (int i = int(x0 * p.cols); i < int(std::ceil(x1 * p.cols)); ++i) {
+      sum += std::exp(-p.at(i, j));
+      ++n;
+    }
+  return n ? n0 * sum / double(n) : 0.0;
+}
+
+AbcState abc_step(const AbcState& now, double measured, double target, const AbcLimits& l) {
+  positive("abc target", target, 1e9);
+  if (!std::isfinite(measured) || measured < 0) throw std::invalid_argument("abc: the measured signal must be >= 0");
+  // Signal ~ mA exactly, and ~ kVp^k with k about 3 through a patient (output ~ kVp^2 times a
+  // transmission that rises with the energy); the ratio is bounded so one odd frame cannot
+  // swing the tube.
+  const double r = std::clamp(target / std::max(measured, 1e-9), 0.125, 8.0);
+  AbcState next = now;
+  next.ma = std::clamp(now.ma * r, l.ma_min, l.ma_max);
+  const double left = r * now.ma / next.ma;   // what mA could not give
+  if (left > 1.02 && now.kvp < l.kvp_max) {
+    next.kvp = std::min({l.kvp_max, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
+  } else if ((left < 0.98 || next.ma < 0.25 * l.ma_max) && now.kvp > l.kvp_min) {
+    // Too much even at the least current, or current to spare: lower kVp (better contrast),
+    // and let mA make up for it next frame.
+    next.kvp = std::max({l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+  }
+  next.kvp = std::round(next.kvp);
+  return next;
+}
 
 double kerma_per_fluence(const Spectrum& s) {
   double k = 0;

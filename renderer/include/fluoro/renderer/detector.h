@@ -4,6 +4,7 @@
 // each pixel, electronic noise, and the detector's blur. An approximate, documented model.
 #pragma once
 
+#include <array>
 #include <cstdint>
 
 #include "fluoro/renderer/image.h"
@@ -44,5 +45,61 @@ DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double
 // counts = Poisson(N0 I/I0) + N(0, sigma_e), blurred by the PSF, divided by N0. Deterministic
 // for a seed.
 Image detect(const Image& transmission, double photons_per_pixel, const DetectorModel& d, std::uint64_t seed);
+
+// Lead shutters closing in from each edge: the share of the detector's width (left, right) or
+// height (top, bottom) each covers, [0, 0.45]. Behind them the primary beam is stopped; the
+// field's area (and so DAP and scatter) shrinks with them.
+struct Collimation {
+  double left = 0, right = 0, top = 0, bottom = 0;
+  bool any() const { return left > 0 || right > 0 || top > 0 || bottom > 0; }
+  double open_share() const { return (1 - left - right) * (1 - top - bottom); }
+  bool open(int i, int j, int cols, int rows) const;   // pixel (i, j) inside the field
+  void validate() const;                               // throws std::invalid_argument naming the side
+  bool operator==(const Collimation&) const = default;
+};
+
+// Scatter as a scatter-to-primary ratio spread by a wide blur: S = spr * G_sigma * P over the
+// field (a uniform field gets S / P = spr; a small field less, as the blur reaches past its
+// edges). A simple model (docs/PHYSICS.md); 0 is off.
+struct ScatterModel {
+  double spr = 0;            // [0, 10]; a thorax in fluoroscopy without a grid is around 1-4
+  double sigma_mm = 40;      // blur width at the detector, (0, 500]
+  bool operator==(const ScatterModel&) const = default;
+};
+
+// The detector side of one frame, each stage off unless set.
+struct Acquisition {
+  Collimation collimation;
+  ScatterModel scatter;
+  bool noise = false;              // quantum and electronic noise at photons_per_pixel
+  double photons_per_pixel = 0;    // dose_per_frame(): unattenuated, absorbed, per frame
+  DetectorModel detector;          // psf_sigma_px > 0 blurs, with or without noise
+  bool any() const { return collimation.any() || scatter.spr > 0 || noise || detector.psf_sigma_px > 0; }
+};
+// Rendered line integrals p -> the detected ones: I = exp(-p) inside the field (0 behind the
+// shutters), plus scatter, then noise and blur, back to p = -ln I with I floored at half a
+// photon (or 1e-6 without noise). pixel_mm: the detector pitch, for the scatter blur.
+Image acquire(const Image& line_integral, const Acquisition& a, double pixel_mm, std::uint64_t seed);
+
+// A display window for p over the open field only (from 0 to its 99.5th percentile of rays that
+// met the volume), so shuttered pixels show black without washing the field out.
+std::array<double, 2> field_window(const Image& line_integral, const Collimation& c);
+
+// Automatic brightness control: holds the mean signal (photons per pixel, before noise) over
+// the central quarter of the field at a target as the anatomy in the beam changes, by mA first
+// and kVp when mA runs out, like a fluoroscope's dose-rate curve (docs/PHYSICS.md).
+struct AbcLimits {
+  double ma_min = 0.5, ma_max = 50;
+  double kvp_min = 60, kvp_max = 120;
+  double kvp_step_max = 5;   // kV per frame, so the image does not jump
+};
+struct AbcState {
+  double kvp = 80, ma = 10;
+};
+// The next frame's tube settings from this frame's, the measured signal and the target.
+// kVp is kept whole (a console's steps). Throws std::invalid_argument on a bad target.
+AbcState abc_step(const AbcState& now, double measured_photons, double target_photons, const AbcLimits& l = {});
+// The mean of N0 * exp(-p) over the central quarter of the field (the ABC's measuring area).
+double central_signal(const Image& line_integral, double photons_per_pixel, const Collimation& c);
 
 }  // namespace fluoro
