@@ -530,7 +530,7 @@ TEST(Server, BadControlMessagesGetAnErrorAndTheConnectionStaysUp) {
       {R"({"type":"pose","seq":110,"pad":")" + std::string(70000, 'x') + "\"}", ""},   // over 64 KiB
   };
   for (const auto& k : cases) s.send_text(k.text);
-  const std::uint64_t good = s.send(protocol::Injection{3, 4, 2, 300});
+  const std::uint64_t good = s.send(protocol::Injection{3, 4, 2, 300, std::nullopt});
   ASSERT_TRUE(c.wait([&] {
     int errors = 0;
     for (const auto& e : c.events) errors += e.type == "error";
@@ -718,8 +718,8 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   SessionSpec spec = small_spec(64, 10);
   spec.volume = v["id"].get<std::string>();
   SessionClient s(d.url(), spec, c.handlers());
-  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300});
-  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300});
+  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300, std::nullopt});
+  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300, std::nullopt});
   ASSERT_TRUE(c.wait([&] {
     int seen = 0;
     for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;

@@ -120,7 +120,7 @@ int main(int argc, char** argv) {
       streamed_from = steady_seconds();
     }
     if (!injected && t >= inject) {
-      client->send(Injection{3, 4.0, 2.0, 300.0});
+      client->send(Injection{3, 4.0, 2.0, 300.0, std::nullopt});
       injected = true;
     }
     if (!released && t >= release) {

@@ -79,6 +79,87 @@ DetectorSetting detector_fields(const json& j) {
   return d;
 }
 
+std::optional<bool> boolean(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end()) return std::nullopt;
+  if (!it->is_boolean()) throw ProtocolError(key, "must be true or false");
+  return it->get<bool>();
+}
+
+template <std::size_t N>
+std::optional<std::array<double, N>> numbers(const json& j, const char* key, double lo, double hi, const char* what) {
+  auto it = j.find(key);
+  if (it == j.end()) return std::nullopt;
+  if (!it->is_array() || it->size() != N)
+    throw ProtocolError(key, "must be an array of " + std::to_string(N) + " numbers (" + what + ")");
+  std::array<double, N> v{};
+  for (std::size_t k = 0; k < N; ++k) {
+    const json& e = (*it)[k];
+    if (!e.is_number() || !std::isfinite(e.get<double>()) || e.get<double>() < lo || e.get<double>() > hi)
+      throw ProtocolError(std::string(key) + "[" + std::to_string(k) + "]",
+                          "must be a finite number within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    v[k] = e.get<double>();
+  }
+  return v;
+}
+
+BeamSetting beam_fields(const json& j) {
+  only(j, {"kvp", "ma", "pulse_ms", "al_mm", "cu_mm", "polychromatic", "abc"});
+  BeamSetting b;
+  b.kvp = number(j, "kvp", 40, 150);
+  b.ma = number(j, "ma", 0, 1000, true);
+  b.pulse_ms = number(j, "pulse_ms", 0, 100, true);
+  b.al_mm = number(j, "al_mm", 0, 20);
+  b.cu_mm = number(j, "cu_mm", 0, 2);
+  b.polychromatic = boolean(j, "polychromatic");
+  b.abc = boolean(j, "abc");
+  return b;
+}
+
+Effects effects_fields(const json& j) {
+  only(j, {"noise", "blur_px", "scatter_spr", "collimation"});
+  Effects e;
+  e.noise = boolean(j, "noise");
+  e.blur_px = number(j, "blur_px", 0, 10);
+  e.scatter_spr = number(j, "scatter_spr", 0, 10);
+  e.collimation = numbers<4>(j, "collimation", 0, 0.45, "left, right, top, bottom shares of the detector");
+  return e;
+}
+
+Subtraction subtraction_from(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end()) throw ProtocolError(key, "missing");
+  if (!it->is_string()) throw ProtocolError(key, "must be a string");
+  const std::string m = it->get<std::string>();
+  if (m == "off") return Subtraction::off;
+  if (m == "dsa") return Subtraction::dsa;
+  if (m == "roadmap") return Subtraction::roadmap;
+  throw ProtocolError(key, "must be off, dsa or roadmap (got '" + m + "')");
+}
+
+void put_beam(json& j, const BeamSetting& b) {
+  auto put = [&](const char* k, const auto& opt) {
+    if (opt) j[k] = *opt;
+  };
+  put("kvp", b.kvp);
+  put("ma", b.ma);
+  put("pulse_ms", b.pulse_ms);
+  put("al_mm", b.al_mm);
+  put("cu_mm", b.cu_mm);
+  put("polychromatic", b.polychromatic);
+  put("abc", b.abc);
+}
+
+void put_effects(json& j, const Effects& e) {
+  auto put = [&](const char* k, const auto& opt) {
+    if (opt) j[k] = *opt;
+  };
+  put("noise", e.noise);
+  put("blur_px", e.blur_px);
+  put("scatter_spr", e.scatter_spr);
+  put("collimation", e.collimation);
+}
+
 json parse_object(const std::string& text, const char* what) {
   if (text.size() > kMaxControlBytes)
     throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
@@ -150,7 +231,9 @@ const char* to_string(PixelFormat f) {
 }
 
 const char* type_name(const Body& b) {
-  static constexpr const char* names[] = {"pose", "detector", "pedal", "inject", "frame_rate", "format"};
+  static constexpr const char* names[] = {"pose",   "detector", "pedal",       "inject", "frame_rate",
+                                          "format", "beam",     "effects",     "subtraction", "mask"};
+  static_assert(std::size(names) == std::variant_size_v<Body>);
   return names[b.index()];
 }
 
@@ -178,11 +261,12 @@ Control parse_control(const std::string& text) {
     if (!it->is_boolean()) throw ProtocolError("on", "must be true or false");
     c.body = Pedal{it->get<bool>()};
   } else if (type == "inject") {
-    only(j, {"type", "seq", "label", "rate_ml_s", "duration_s", "concentration_mg_ml"});
+    only(j, {"type", "seq", "label", "tip_mm", "rate_ml_s", "duration_s", "concentration_mg_ml"});
     Injection in;
     auto label = integer(j, "label", 1, 255);
-    if (!label) throw ProtocolError("label", "missing");
-    in.label = *label;
+    in.tip_mm = numbers<3>(j, "tip_mm", -5000, 5000, "the catheter tip, LPS mm");
+    if (!label && !in.tip_mm) throw ProtocolError("label", "missing: give label, tip_mm or both");
+    in.label = label.value_or(0);
     in.rate_ml_s = required(j, "rate_ml_s", 0, 50, true);
     in.duration_s = required(j, "duration_s", 0, 60, true);
     in.concentration_mg_ml = number(j, "concentration_mg_ml", 0, 400, true).value_or(300);
@@ -190,6 +274,22 @@ Control parse_control(const std::string& text) {
   } else if (type == "frame_rate") {
     only(j, {"type", "seq", "fps"});
     c.body = FrameRate{required(j, "fps", 1, 60)};
+  } else if (type == "beam") {
+    json body = j;
+    body.erase("type");
+    body.erase("seq");
+    c.body = beam_fields(body);
+  } else if (type == "effects") {
+    json body = j;
+    body.erase("type");
+    body.erase("seq");
+    c.body = effects_fields(body);
+  } else if (type == "subtraction") {
+    only(j, {"type", "seq", "mode"});
+    c.body = SubtractionSetting{subtraction_from(j, "mode")};
+  } else if (type == "mask") {
+    only(j, {"type", "seq"});
+    c.body = Mask{};
   } else if (type == "format") {
     only(j, {"type", "seq", "format"});
     auto it = j.find("format");
@@ -218,10 +318,18 @@ std::string to_json(const Control& c) {
           j["rate_ml_s"] = b.rate_ml_s;
           j["duration_s"] = b.duration_s;
           j["concentration_mg_ml"] = b.concentration_mg_ml;
+          if (b.tip_mm) j["tip_mm"] = *b.tip_mm;
+          if (!b.label) j.erase("label");
         } else if constexpr (std::is_same_v<T, FrameRate>) {
           j["fps"] = b.fps;
-        } else {
+        } else if constexpr (std::is_same_v<T, Format>) {
           j["format"] = to_string(b.format);
+        } else if constexpr (std::is_same_v<T, BeamSetting>) {
+          put_beam(j, b);
+        } else if constexpr (std::is_same_v<T, Effects>) {
+          put_effects(j, b);
+        } else if constexpr (std::is_same_v<T, SubtractionSetting>) {
+          j["mode"] = to_string(b.mode);
         }
       },
       c.body);
@@ -236,11 +344,16 @@ PixelFormat pixel_format_from_string(const std::string& f) {
   throw ProtocolError("format", "must be jpeg, png16, raw16 or float32 (got '" + f + "')");
 }
 
+const char* to_string(Subtraction m) {
+  return m == Subtraction::dsa ? "dsa" : m == Subtraction::roadmap ? "roadmap" : "off";
+}
+
 const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : "continuous"; }
 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
-  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "jpeg_quality", "radiograph", "adaptive"});
+  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "jpeg_quality", "radiograph",
+           "adaptive", "beam", "effects", "subtraction"});
   SessionSpec s;
   if (j.contains("volume")) s.volume = string_field(j, "volume");
   if (j.contains("pose"))
@@ -269,6 +382,9 @@ SessionSpec parse_session_spec(const std::string& text) {
     }
   }
   s.jpeg_quality = integer(j, "jpeg_quality", 1, 100);
+  if (j.contains("beam")) s.beam = nested(j, "beam", beam_fields);
+  if (j.contains("effects")) s.effects = nested(j, "effects", effects_fields);
+  if (j.contains("subtraction")) s.subtraction = subtraction_from(j, "subtraction");
   return s;
 }
 
@@ -288,6 +404,12 @@ std::string to_json(const SessionSpec& s) {
   if (s.jpeg_quality) j["jpeg_quality"] = *s.jpeg_quality;
   if (s.radiograph) j["radiograph"] = *s.radiograph;
   if (s.adaptive) j["adaptive"] = *s.adaptive;
+  json beam = json::object(), effects = json::object();
+  put_beam(beam, s.beam);
+  put_effects(effects, s.effects);
+  if (!beam.empty()) j["beam"] = beam;
+  if (!effects.empty()) j["effects"] = effects;
+  if (s.subtraction) j["subtraction"] = to_string(*s.subtraction);
   return j.dump();
 }
 

@@ -151,8 +151,8 @@ void Server::end_session(const std::string& id, const std::string& reason, std::
     sessions_.erase(it);
   }
   s->stop(reason);
-  render_->submit_frame([s, done = std::move(done)](Renderer&) {
-    s->release_volume();
+  render_->submit_frame([s, done = std::move(done)](Renderer& r) {
+    s->release_volume(r);
     if (done) done();
   });
   metrics_.sessions_ended++;
@@ -347,9 +347,7 @@ void Server::render_once(const Request& req, Reply reply) {
     Projection p;
     try {
       p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
-      RenderSettings rs;
-      rs.method = s.method;
-      res = r.render(e.gl_id, p, rs);
+      res = r.render(e.gl_id, p, beam_settings(s));
     } catch (const std::exception& ex) {
       return reply(error_response(ApiError(ErrorCode::internal, "render", ex.what())));
     }

@@ -56,6 +56,8 @@ std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f
   }
   DisplayOptions d;
   d.radiograph = o.radiograph;
+  d.window_lo = o.window_lo;
+  d.window_hi = o.window_hi;
   d.bits = f == PixelFormat::jpeg ? 8 : 16;
   const Image display = display_image(p, d);
   if (f == PixelFormat::jpeg) return jpeg(display, o.jpeg_quality);

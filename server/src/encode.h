@@ -13,6 +13,7 @@ namespace fluoro::server {
 struct EncodeOptions {
   int jpeg_quality = 85;
   bool radiograph = false;   // display look (image_io.h DisplayOptions)
+  double window_lo = 0, window_hi = 0;   // on p; both 0: automatic (DisplayOptions)
 };
 
 // jpeg: 8-bit grey display image (libjpeg-turbo); png16: 16-bit grey display PNG; raw16:

@@ -27,17 +27,68 @@ std::uint64_t micros(Clock::time_point t) {
 
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
-// The tube the dose readout models until the realism issue makes it a session setting.
-constexpr double kDoseKvp = 80.0;
-const Spectrum& dose_spectrum() {
-  static const Spectrum s = Spectrum::tube({kDoseKvp, 2.5, 0.1, 1.0});
-  return s;
+// Polychromatic bins: 35 at 80 kVp. The spectral pass costs little per bin (docs/BENCHMARKS.md).
+constexpr double kBinKev = 2.0;
+// The ABC holds the mean air kerma behind the patient at this per frame (a typical
+// fluoroscopy detector dose), converted to photons with the unattenuated spectrum.
+constexpr double kAbcTargetNgy = 30.0;
+
+const MaterialModel& materials() {
+  static const MaterialModel m = MaterialModel::from_ct();
+  return m;
 }
+
+// Tube spectra and their tables, shared by every session (the ABC revisits the same kVp).
+// Bounded: cleared when it grows past what a few sessions' ABC runs visit.
+class BeamCache {
+ public:
+  std::shared_ptr<const Spectrum> spectrum(const TubeState& t) {
+    std::lock_guard lock(mutex_);
+    auto& e = spectra_[{t.kvp, t.al_mm, t.cu_mm}];
+    if (!e) e = std::make_shared<Spectrum>(Spectrum::tube({t.kvp, t.al_mm, t.cu_mm, kBinKev}));
+    trim();
+    return e;
+  }
+  // Polychromatic: the spectrum's bins; otherwise one bin at its mean energy.
+  std::shared_ptr<const SpectralTable> table(const TubeState& t) {
+    const auto sp = spectrum(t);
+    std::lock_guard lock(mutex_);
+    auto& e = tables_[{t.kvp, t.al_mm, t.cu_mm, t.polychromatic}];
+    if (!e) e = std::make_shared<SpectralTable>(t.polychromatic ? *sp : Spectrum::monochromatic(sp->mean_kev()));
+    return e;
+  }
+
+ private:
+  void trim() {
+    if (spectra_.size() > 512) spectra_.clear();
+    if (tables_.size() > 512) tables_.clear();
+  }
+  std::mutex mutex_;
+  std::map<std::tuple<double, double, double>, std::shared_ptr<const Spectrum>> spectra_;
+  std::map<std::tuple<double, double, double, bool>, std::shared_ptr<const SpectralTable>> tables_;
+};
+BeamCache& beams() {
+  static BeamCache c;
+  return c;
+}
+
+// An ApiError for a renderer or physics refusal, naming the field the message starts with.
+ApiError refused(const char* field, const std::exception& e) { return ApiError(ErrorCode::bad_request, field, e.what()); }
 
 // Ahead of the wire: the frame budget left for encoding and sending.
 constexpr double kRenderShareOfFrame = 0.8;
 
 }  // namespace
+
+RenderSettings beam_settings(const SessionState& s) {
+  RenderSettings rs;
+  rs.method = s.method;
+  if (s.tube.polychromatic)
+    rs.beam = Beam{beams().table(s.tube), materials()};
+  else
+    rs.attenuation = Attenuation::materials(materials(), beams().spectrum(s.tube)->mean_kev());
+  return rs;
+}
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial)
     : id_(std::move(id)),
@@ -45,6 +96,7 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       volume_(std::move(volume)),
       volume_id_(volume_->entry().id),
       labels_(volume_->entry().labels),
+      vessels_(volume_->entry().vessels),
       strand_(asio::make_strand(deps_.ioc)),
       timer_(strand_),
       created_(Clock::now()),
@@ -93,6 +145,34 @@ SessionState Session::merged(SessionState s, const protocol::SessionSpec& spec) 
   if (spec.jpeg_quality) s.jpeg_quality = *spec.jpeg_quality;
   if (spec.radiograph) s.radiograph = *spec.radiograph;
   if (spec.adaptive) s.adaptive = *spec.adaptive;
+  const auto& b = spec.beam;
+  if (b.kvp) s.tube.kvp = *b.kvp;
+  if (b.ma) s.tube.ma = *b.ma;
+  if (b.pulse_ms) s.tube.pulse_ms = *b.pulse_ms;
+  if (b.al_mm) s.tube.al_mm = *b.al_mm;
+  if (b.cu_mm) s.tube.cu_mm = *b.cu_mm;
+  if (b.polychromatic) s.tube.polychromatic = *b.polychromatic;
+  if (b.abc) s.tube.abc = *b.abc;
+  if (b.kvp || b.al_mm || b.cu_mm) {
+    try {
+      beams().spectrum(s.tube);   // an empty spectrum (too much filtration) is refused here
+    } catch (const std::invalid_argument& e) {
+      throw refused("beam", e);
+    }
+  }
+  if (s.tube.polychromatic && s.method != Method::raymarch)
+    throw ApiError(ErrorCode::bad_request, "beam.polychromatic",
+                   std::string("the polychromatic beam renders with method raymarch (this session uses ") +
+                       to_string(s.method) + ")");
+  const auto& fx = spec.effects;
+  if (fx.noise) s.noise = *fx.noise;
+  if (fx.blur_px) s.blur_px = *fx.blur_px;
+  if (fx.scatter_spr) s.scatter_spr = *fx.scatter_spr;
+  if (fx.collimation) {
+    const auto& c = *fx.collimation;
+    s.collimation = Collimation{c[0], c[1], c[2], c[3]};
+  }
+  if (spec.subtraction) s.subtraction = *spec.subtraction;
   return s;
 }
 
@@ -193,15 +273,17 @@ void Session::render(Renderer& r) {
   }
   const VolumeEntry& e = volume_->entry();
   const auto t0 = Clock::now();
+  const double now_s = seconds(t0 - created_);
   RenderResult res;
   Projection p;
   std::optional<FrameKey> key;
   std::shared_ptr<const StillFrame> still;   // the C-arm has not moved: the last frame's payload
+  std::shared_ptr<const Spectrum> spectrum;
   try {
     p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
     const std::string scene = e.id + " " + std::to_string(s.detector.cols) + "x" + std::to_string(s.detector.rows) + " " +
                               std::to_string(s.detector.width_mm) + "x" + std::to_string(s.detector.height_mm) + " " +
-                              to_string(s.method);
+                              to_string(s.method) + (s.tube.polychromatic ? " poly" : "");
     auto& memory = (*deps_.quality_memory)[scene];
     if (s.fps != quality_fps_ || scene != quality_scene_) {
       quality_ = AdaptiveQuality(kRenderShareOfFrame * 1000.0 / s.fps);
@@ -209,13 +291,23 @@ void Session::render(Renderer& r) {
       quality_fps_ = s.fps;
       quality_scene_ = scene;
     }
-    RenderSettings full;
-    full.method = s.method;
+    RenderSettings full = beam_settings(s);
+    // Iodine needs the material channels; one bin at the effective energy gives the same
+    // tissue as the HU table does.
+    std::erase_if(boluses_, [&](const ActiveBolus& b) { return b.end_s < now_s; });
+    spectrum = beams().spectrum(s.tube);
+    if (!boluses_.empty()) {
+      full.beam = Beam{beams().table(s.tube), materials()};
+      full.contrast.time_s = now_s;
+      for (const ActiveBolus& b : boluses_) full.contrast.boluses.push_back(b.gpu);
+    }
     const bool moving = last_projection_ && !(*last_projection_ == p);
     const RenderSettings rs = s.adaptive ? quality_.next(full, moving) : full;
     last_projection_ = p;
-    key = FrameKey{p, rs, s.format, s.jpeg_quality, s.radiograph, want_message, want_jpeg};
-    {
+    const bool dynamic = s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off;
+    key = FrameKey{p, rs, s.format, s.jpeg_quality, s.radiograph, want_message, want_jpeg, s.collimation, s.blur_px,
+                   s.scatter_spr};
+    if (!dynamic) {
       std::lock_guard lock(mutex_);
       if (last_frame_ && last_frame_->key == *key) still = last_frame_;
     }
@@ -231,14 +323,11 @@ void Session::render(Renderer& r) {
     in_flight_ = false;
     deps_.metrics.render_errors++;
     FLUORO_LOG(warn, "session " << id_ << ": render failed: " << ex.what());
-    std::vector<std::shared_ptr<Subscriber>> subs;
     {
       std::lock_guard lock(mutex_);
       last_error_ = ex.what();
-      for (auto& w : subs_)
-        if (auto sub = w.lock()) subs.push_back(sub);
     }
-    for (auto& sub : subs) sub->event(protocol::error_event(std::nullopt, "internal", "render", ex.what()));
+    tell_all(protocol::error_event(std::nullopt, "internal", "render", ex.what()));
     return;
   }
   const auto t1 = Clock::now();
@@ -251,12 +340,26 @@ void Session::render(Renderer& r) {
     in_flight_ = false;
   }
   // Each frame is one pulse of the (modelled) tube: its dose counts whether or not the C-arm
-  // moved.
-  if (!dose_ || dose_->first != DoseKey{s.pose.sid_mm, s.pose.sod_mm, s.detector}) {
+  // moved. The field shrinks with the shutters.
+  const DoseKey dk{s.pose.sid_mm, s.pose.sod_mm, s.detector, s.tube, s.collimation};
+  if (!dose_ || dose_->first != dk) {
     const Detector& det = s.detector;
-    dose_ = {DoseKey{s.pose.sid_mm, s.pose.sod_mm, det},
-             dose_per_frame(dose_spectrum(), kDoseKvp, Exposure{}, s.pose.sid_mm, s.pose.sod_mm,
-                            (det.width_mm / det.cols) * (det.height_mm / det.rows), det.width_mm * det.height_mm)};
+    dose_ = {dk, dose_per_frame(*spectrum, s.tube.kvp, Exposure{s.tube.ma, s.tube.pulse_ms, 0.0}, s.pose.sid_mm,
+                                s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                                det.width_mm * det.height_mm * s.collimation.open_share())};
+  }
+  const double n0 = dose_->second.photons_per_pixel;
+  // Automatic brightness control, held while subtracting (a mask is only valid at one kVp).
+  if (s.tube.abc && s.subtraction == protocol::Subtraction::off && !still) {
+    const double kerma_ngy = dose_->second.kerma_irp_ugy * 1e3 *
+                             std::pow(std::max(s.pose.sod_mm - 150.0, 1.0) / s.pose.sid_mm, 2);   // at the detector
+    const double target = n0 * kAbcTargetNgy / kerma_ngy;
+    const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, central_signal(res.line_integral, n0, s.collimation), target);
+    std::lock_guard lock(mutex_);
+    if (state_.tube.abc) {
+      state_.tube.kvp = next.kvp;
+      state_.tube.ma = next.ma;
+    }
   }
   std::uint64_t number;
   {
@@ -264,6 +367,7 @@ void Session::render(Renderer& r) {
     number = ++frames_rendered_;
     air_kerma_ugy_ += dose_->second.kerma_irp_ugy;
     dap_ugy_cm2_ += dose_->second.dap_ugy_cm2;
+    active_boluses_ = int(boluses_.size());
   }
   deps_.metrics.frames_rendered++;
   if (still || res.reused) deps_.metrics.frames_reused++;
@@ -278,14 +382,15 @@ void Session::render(Renderer& r) {
   h.width = std::uint32_t(s.detector.cols);
   h.height = std::uint32_t(s.detector.rows);
   h.projection = p.matrix();
-  asio::post(deps_.encoders, [self = shared_from_this(), h, s, key = *key, still, want_message, want_jpeg,
+  asio::post(deps_.encoders, [self = shared_from_this(), h, s, p, n0, key = *key, still, want_message, want_jpeg,
                               img = std::move(res.line_integral)]() mutable {
     const auto t = Clock::now();
     auto f = std::make_shared<EncodedFrame>();
     f->number = h.frame;
     try {
       if (!still) {
-        const EncodeOptions o{s.jpeg_quality, s.radiograph};
+        EncodeOptions o{s.jpeg_quality, s.radiograph};
+        img = self->finish_frame(std::move(img), s, p, n0, h.frame, o);
         auto next = std::make_shared<StillFrame>();
         next->key = key;
         if (want_message) next->payload = encode_payload(img, s.format, o);
@@ -312,6 +417,54 @@ void Session::render(Renderer& r) {
   });
 }
 
+Image Session::finish_frame(Image p, const SessionState& s, const Projection& proj, double n0, std::uint64_t number,
+                            EncodeOptions& o) {
+  Acquisition a;
+  a.collimation = s.collimation;
+  a.scatter.spr = s.scatter_spr;
+  a.noise = s.noise;
+  a.photons_per_pixel = n0;
+  a.detector.psf_sigma_px = s.blur_px;
+  if (a.any()) p = acquire(p, a, s.detector.width_mm / s.detector.cols, number * 0x9E3779B97F4A7C15ull);
+  if (s.collimation.any()) {
+    const auto w = field_window(p, s.collimation);
+    o.window_lo = w[0];
+    o.window_hi = w[1];
+  }
+  if (s.subtraction == protocol::Subtraction::off) return p;
+  // Subtraction in the log domain against a mask frame, captured on the first frame at a pose
+  // (moving the C-arm captures a new one) or when asked for.
+  std::lock_guard lock(subtraction_mutex_);
+  bool recapture;
+  {
+    std::lock_guard state_lock(mutex_);
+    recapture = mask_requested_;
+    mask_requested_ = false;
+  }
+  if (recapture || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) || mask_->px.size() != p.px.size()) {
+    mask_ = std::make_shared<Image>(p);
+    mask_projection_ = proj;
+    roadmap_ = Image(p.cols, p.rows);
+  }
+  Image dsa = p;
+  for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask_->px[k];
+  if (s.subtraction == protocol::Subtraction::dsa) {
+    // A fixed window: background light grey, 0.6 of iodine attenuation black.
+    o.window_lo = -0.15;
+    o.window_hi = 0.6;
+    return dsa;
+  }
+  // Roadmap: the most opacified each pixel has been since the mask (the filled vessel tree),
+  // taken off the live image, so the vessels show white on live fluoroscopy. Differences below
+  // the noise floor are not kept, or the roadmap would gather the noise's maxima.
+  const double floor = s.noise ? 4.0 / std::sqrt(std::max(n0 * 0.05, 1.0)) : 0.01;
+  for (std::size_t k = 0; k < p.px.size(); ++k) {
+    if (dsa.px[k] > floor) roadmap_.px[k] = std::max(roadmap_.px[k], dsa.px[k]);
+    p.px[k] -= roadmap_.px[k];
+  }
+  return p;
+}
+
 void Session::deliver(std::shared_ptr<EncodedFrame> f) {
   std::vector<std::shared_ptr<Subscriber>> subs;
   {
@@ -328,6 +481,7 @@ void Session::deliver(std::shared_ptr<EncodedFrame> f) {
 std::string Session::apply(const protocol::Control& c) {
   std::vector<std::shared_ptr<Subscriber>> subs;
   std::string broadcast;
+  std::optional<ContrastInjection> inject;
   bool retime = false;
   {
     std::lock_guard lock(mutex_);
@@ -345,23 +499,41 @@ std::string Session::apply(const protocol::Control& c) {
           } else if constexpr (std::is_same_v<T, protocol::Pedal>) {
             s.pedal = b.on;
           } else if constexpr (std::is_same_v<T, protocol::Injection>) {
-            if (std::find(labels_.begin(), labels_.end(), b.label) == labels_.end()) {
+            if (b.label && std::find(labels_.begin(), labels_.end(), b.label) == labels_.end()) {
               std::string known;
               for (int l : labels_) known += (known.empty() ? "" : ", ") + std::to_string(l);
               throw ApiError(ErrorCode::bad_request, "label",
                              "volume '" + volume_id_ + "' has no vessel label " + std::to_string(b.label) +
                                  " (labels: " + (known.empty() ? "none" : known) + ")");
             }
+            if (s.method != Method::raymarch)
+              throw ApiError(ErrorCode::bad_request, "method",
+                             std::string("contrast renders with method raymarch (this session uses ") +
+                                 to_string(s.method) + ")");
+            const glm::dvec3 tip = injection_tip(b);
+            const double t_s = seconds(Clock::now() - created_);
             json j = json::parse(protocol::to_json(c));
             j["type"] = "injection";
-            j["t_s"] = seconds(Clock::now() - created_);
-            j["rendered"] = false;   // contrast rendering is a later issue; accepted and echoed
+            j["t_s"] = t_s;
+            j["tip_mm"] = {tip.x, tip.y, tip.z};
+            j["rendered"] = true;
             broadcast = j.dump();
             injections_.push_back(broadcast);
+            inject = ContrastInjection{tip, b.rate_ml_s, b.duration_s, b.concentration_mg_ml, t_s};
+          } else if constexpr (std::is_same_v<T, protocol::BeamSetting>) {
+            spec.beam = b;
+            s = merged(s, spec);
+          } else if constexpr (std::is_same_v<T, protocol::Effects>) {
+            spec.effects = b;
+            s = merged(s, spec);
+          } else if constexpr (std::is_same_v<T, protocol::SubtractionSetting>) {
+            s.subtraction = b.mode;
+          } else if constexpr (std::is_same_v<T, protocol::Mask>) {
+            mask_requested_ = true;
           } else if constexpr (std::is_same_v<T, protocol::FrameRate>) {
             s.fps = b.fps;
             retime = true;
-          } else {
+          } else if constexpr (std::is_same_v<T, protocol::Format>) {
             s.format = b.format;
           }
         },
@@ -375,7 +547,112 @@ std::string Session::apply(const protocol::Control& c) {
   deps_.metrics.controls++;
   if (retime) asio::post(strand_, [self = shared_from_this()] { self->timer_.cancel(); });
   for (auto& sub : subs) sub->event(broadcast);
+  if (inject) launch(*inject, broadcast);
   return protocol::ack_event(c.seq, protocol::type_name(c.body));
+}
+
+glm::dvec3 Session::injection_tip(const protocol::Injection& in) {
+  if (!vessels_)
+    throw ApiError(ErrorCode::bad_request, "label",
+                   "volume '" + volume_id_ + "' has no vessel map: load it with a label volume (labels)");
+  const VesselMap& m = *vessels_;
+  const glm::ivec3 n = m.grid.dims;
+  auto index = [&](glm::ivec3 v) { return (std::size_t(v.z) * n.y + v.y) * n.x + v.x; };
+  if (in.tip_mm) {
+    const glm::dvec3 tip{(*in.tip_mm)[0], (*in.tip_mm)[1], (*in.tip_mm)[2]};
+    const glm::dvec3 f = m.grid.lps_to_index(tip);
+    const glm::ivec3 v{int(std::lround(f.x)), int(std::lround(f.y)), int(std::lround(f.z))};
+    char where[96];
+    std::snprintf(where, sizeof where, "(%.1f, %.1f, %.1f) mm", tip.x, tip.y, tip.z);
+    if (glm::any(glm::lessThan(v, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(v, n)))
+      throw ApiError(ErrorCode::bad_request, "tip_mm", std::string(where) + " is outside the volume");
+    const int l = m.label[index(v)];
+    if (l == 0) throw ApiError(ErrorCode::bad_request, "tip_mm", std::string(where) + " is outside every vessel");
+    if (in.label && l != in.label)
+      throw ApiError(ErrorCode::bad_request, "tip_mm",
+                     std::string(where) + " lies in vessel " + std::to_string(l) + ", not in label " + std::to_string(in.label));
+    return tip;
+  }
+  // A label alone: its voxel nearest the label's centroid (mid-vessel), computed once.
+  if (auto it = label_entry_.find(in.label); it != label_entry_.end()) return it->second;
+  glm::dvec3 sum(0.0);
+  std::size_t count = 0;
+  for (int k = 0; k < n.z; ++k)
+    for (int j = 0; j < n.y; ++j)
+      for (int i = 0; i < n.x; ++i)
+        if (m.label[index({i, j, k})] == in.label) {
+          sum += glm::dvec3(i, j, k);
+          ++count;
+        }
+  if (!count) throw ApiError(ErrorCode::bad_request, "label", "label " + std::to_string(in.label) + " has no voxel");
+  const glm::dvec3 c = sum / double(count);
+  glm::ivec3 best{0};
+  double best_d = 1e300;
+  for (int k = 0; k < n.z; ++k)
+    for (int j = 0; j < n.y; ++j)
+      for (int i = 0; i < n.x; ++i)
+        if (m.label[index({i, j, k})] == in.label) {
+          const glm::dvec3 d = (glm::dvec3(i, j, k) - c) * m.grid.spacing;
+          if (glm::dot(d, d) < best_d) {
+            best_d = glm::dot(d, d);
+            best = {i, j, k};
+          }
+        }
+  return label_entry_[in.label] = m.grid.index_to_lps(glm::dvec3(best));
+}
+
+void Session::launch(ContrastInjection inj, std::string echo) {
+  // The distance field on an encoder thread (a Dijkstra over the vessel voxels), then the GPU.
+  asio::post(deps_.encoders, [self = shared_from_this(), inj, echo = std::move(echo)]() mutable {
+    std::shared_ptr<const Bolus> b;
+    try {
+      b = std::make_shared<Bolus>(*self->vessels_, inj);
+    } catch (const std::exception& e) {
+      self->tell_all(protocol::error_event(std::nullopt, "bad_request", "inject", e.what()));
+      return;
+    }
+    self->deps_.render.submit_frame([self, b, echo = std::move(echo)](Renderer& r) mutable { self->add_bolus(r, b, std::move(echo)); });
+  });
+}
+
+void Session::add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std::string echo) {
+  if (!volume_) return;   // the session ended meanwhile
+  const int gl = volume_->entry().gl_id;
+  try {
+    if (boluses_.size() >= std::size_t(kMaxBoluses))
+      throw std::invalid_argument("at most " + std::to_string(kMaxBoluses) + " injections may overlap; wait for one to wash out");
+    if (!r.has_vessels(gl)) r.set_vessels(gl, *vessels_);
+    const glm::dvec3 f = vessels_->grid.lps_to_index(b->injection().tip_lps);
+    const glm::ivec3 tip{int(std::lround(f.x)), int(std::lround(f.y)), int(std::lround(f.z))};
+    auto site = std::find_if(sites_.begin(), sites_.end(), [&](const Site& x) { return x.tip == tip; });
+    if (site == sites_.end()) {
+      // Sites no bolus uses any more make room first.
+      std::erase_if(sites_, [&](const Site& x) {
+        const bool unused = std::none_of(boluses_.begin(), boluses_.end(), [&](const ActiveBolus& a) { return a.gpu.site == x.id; });
+        if (unused) r.remove_bolus_site(gl, x.id);
+        return unused;
+      });
+      sites_.push_back({r.add_bolus_site(gl, b->distance_mm()), tip});
+      site = sites_.end() - 1;
+    }
+    const ContrastInjection& in = b->injection();
+    const BolusModel& m = b->model();
+    boluses_.push_back({IodineBolus{site->id, in.start_s, m.flow_speed_mm_s, b->peak_mg_ml(), b->tau_peak_s(), m.alpha},
+                        in.start_s + b->max_distance_mm() / m.flow_speed_mm_s + b->washout_s()});
+  } catch (const std::exception& e) {
+    FLUORO_LOG(warn, "session " << id_ << ": injection not rendered: " << e.what());
+    tell_all(protocol::error_event(std::nullopt, "bad_request", "inject", std::string(e.what()) + " (" + echo + ")"));
+  }
+}
+
+void Session::tell_all(const std::string& event) {
+  std::vector<std::shared_ptr<Subscriber>> subs;
+  {
+    std::lock_guard lock(mutex_);
+    for (auto& w : subs_)
+      if (auto sub = w.lock()) subs.push_back(sub);
+  }
+  for (auto& sub : subs) sub->event(event);
 }
 
 void Session::update(const protocol::SessionSpec& spec) {
@@ -405,7 +682,18 @@ void Session::set_state(const SessionState& s) {
   state_ = s;
 }
 
-void Session::release_volume() { volume_.reset(); }
+void Session::release_volume(Renderer& r) {
+  if (volume_)
+    for (const Site& x : sites_) {
+      try {
+        r.remove_bolus_site(volume_->entry().gl_id, x.id);
+      } catch (const std::exception&) {   // the volume is gone already: nothing to free
+      }
+    }
+  sites_.clear();
+  boluses_.clear();
+  volume_.reset();
+}
 
 void Session::subscribe(const std::shared_ptr<Subscriber>& s) {
   std::lock_guard lock(mutex_);
@@ -478,7 +766,22 @@ std::string Session::describe() const {
       // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and dose").
       {"air_kerma_mgy", air_kerma_ugy_ / 1000.0},
       {"dap_gy_cm2", dap_ugy_cm2_ / 1e6},
-      {"dose_model", "80 kVp, 2.5 mm Al + 0.1 mm Cu, 10 mA x 8 ms per frame; reference air kerma at the IRP"},
+      {"dose_model", "one pulse per frame at the tube's kVp, mA and pulse width; reference air kerma at the IRP"},
+      {"beam",
+       {{"kvp", s.tube.kvp},
+        {"ma", s.tube.ma},
+        {"pulse_ms", s.tube.pulse_ms},
+        {"al_mm", s.tube.al_mm},
+        {"cu_mm", s.tube.cu_mm},
+        {"polychromatic", s.tube.polychromatic},
+        {"abc", s.tube.abc}}},
+      {"effects",
+       {{"noise", s.noise},
+        {"blur_px", s.blur_px},
+        {"scatter_spr", s.scatter_spr},
+        {"collimation", {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
+      {"subtraction", protocol::to_string(s.subtraction)},
+      {"active_boluses", active_boluses_},
       {"injections", inj},
       {"last_error", last_error_},
       {"ws", "/v1/sessions/" + id_ + "/ws"},

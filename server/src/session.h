@@ -23,9 +23,11 @@
 
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/adaptive_quality.h"
+#include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/renderer.h"
+#include "encode.h"
 #include "volumes.h"
 
 namespace fluoro::server {
@@ -51,6 +53,14 @@ class Subscriber {
   virtual bool wants_jpeg() const { return false; }     // MJPEG parts
 };
 
+// The X-ray tube (docs/PHYSICS.md): its settings, the beam model and the brightness control.
+struct TubeState {
+  double kvp = 80, ma = 10, pulse_ms = 8, al_mm = 2.5, cu_mm = 0.1;
+  bool polychromatic = false;   // the spectral render; off: one effective energy (the mean)
+  bool abc = false;             // automatic brightness control (drives kvp and ma)
+  bool operator==(const TubeState&) const = default;
+};
+
 struct SessionState {
   CArmPose pose;
   Detector detector{300.0, 300.0, 512, 512};
@@ -62,8 +72,18 @@ struct SessionState {
   int jpeg_quality = 85;
   bool radiograph = false;
   bool adaptive = true;         // AdaptiveQuality while the C-arm moves
+  TubeState tube;
+  // Detector-side effects (detector.h, Acquisition), each off by default.
+  bool noise = false;
+  double blur_px = 0, scatter_spr = 0;
+  Collimation collimation;
+  protocol::Subtraction subtraction = protocol::Subtraction::off;
   std::uint64_t last_seq = 0;   // the last control message applied
 };
+
+// The render settings of a state without contrast: its method and its tube's beam (the
+// effective energy through the HU table, or the spectral channels when polychromatic).
+RenderSettings beam_settings(const SessionState& s);
 
 // What AdaptiveQuality has measured, per scene (volume, detector, method), so a new session
 // starts from its neighbours' measurements. Render thread only.
@@ -80,13 +100,16 @@ struct SessionDeps {
 };
 
 // What a frame's pixels depend on: equal keys give equal payloads, so a C-arm that has not
-// moved costs neither a render nor an encode (the scene has no time-varying effect yet).
+// moved costs neither a render nor an encode. Frames that change with time (noise, a bolus,
+// subtraction) are never still.
 struct FrameKey {
   Projection projection;
   RenderSettings settings;
   protocol::PixelFormat format;
   int jpeg_quality;
   bool radiograph, message, jpeg;
+  Collimation collimation;           // the static detector effects
+  double blur_px, scatter_spr;
   bool operator==(const FrameKey&) const = default;
 };
 struct StillFrame {
@@ -114,9 +137,10 @@ class Session : public std::enable_shared_from_this<Session> {
   void unsubscribe(const Subscriber* s);
   void count_dropped();   // a subscriber replaced an unsent frame
 
-  // Render thread: drops the volume lease of a stopped session, after any frame job of it that
-  // was queued, so the volume is free (deletable, evictable) once this has run.
-  void release_volume();
+  // Render thread: drops the volume lease of a stopped session (and its contrast sites), after
+  // any frame job of it that was queued, so the volume is free (deletable, evictable) once this
+  // has run.
+  void release_volume(Renderer& r);
 
   const std::string& id() const { return id_; }
   const std::string& volume_id() const { return volume_id_; }
@@ -130,12 +154,22 @@ class Session : public std::enable_shared_from_this<Session> {
   void deliver(std::shared_ptr<EncodedFrame> f);
   bool streaming() const;                // under mutex_
   void set_state(const SessionState& s);  // under mutex_: the new state, and the pedal clock
+  // Contrast: the tip an injection starts from (throws ApiError), then off the io threads the
+  // distance field (encoder pool) and its GPU site (render thread).
+  glm::dvec3 injection_tip(const protocol::Injection& in);
+  void launch(ContrastInjection inj, std::string echo);
+  void add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std::string echo);
+  void tell_all(const std::string& event);   // an event to every subscriber
+  // Encoder threads: the detector chain and subtraction for one frame.
+  Image finish_frame(Image p, const SessionState& s, const Projection& proj, double photons_per_pixel,
+                     std::uint64_t number, EncodeOptions& o);
 
   const std::string id_;
   SessionDeps deps_;
   std::shared_ptr<VolumeRegistry::Lease> volume_;   // render thread only after construction
   const std::string volume_id_;
   const std::vector<int> labels_;                   // the volume's vessel labels
+  const std::shared_ptr<const VesselMap> vessels_;  // and their map (null: none)
   boost::asio::strand<boost::asio::io_context::executor_type> strand_;
   boost::asio::steady_timer timer_;
   const std::chrono::steady_clock::time_point created_;
@@ -154,6 +188,14 @@ class Session : public std::enable_shared_from_this<Session> {
   std::string last_error_;
   std::shared_ptr<const StillFrame> last_frame_;
   double air_kerma_ugy_ = 0, dap_ugy_cm2_ = 0;   // cumulative dose readout
+  std::map<int, glm::dvec3> label_entry_;   // injection point of each label (computed once)
+  bool mask_requested_ = false;             // a "mask" control: recapture on the next frame
+  int active_boluses_ = 0;                  // boluses the last frame rendered (describe)
+
+  std::mutex subtraction_mutex_;   // encoder threads: the mask, the roadmap
+  std::shared_ptr<const Image> mask_;
+  std::optional<Projection> mask_projection_;
+  Image roadmap_;
 
   std::atomic<bool> in_flight_{false};   // a frame is queued or rendering
   std::atomic<bool> missed_tick_{false}; // a tick found one in flight: render again right after
@@ -165,8 +207,20 @@ class Session : public std::enable_shared_from_this<Session> {
   struct DoseKey {
     double sid_mm, sod_mm;
     Detector detector;
+    TubeState tube;
+    Collimation collimation;
     bool operator==(const DoseKey&) const = default;
   };
+  struct ActiveBolus {
+    IodineBolus gpu;
+    double end_s;     // the bolus has washed out of every voxel
+  };
+  std::vector<ActiveBolus> boluses_;
+  struct Site {
+    int id;
+    glm::ivec3 tip;   // voxel
+  };
+  std::vector<Site> sites_;   // this session's distance fields on the GPU
   std::optional<std::pair<DoseKey, DoseRate>> dose_;   // per-frame dose for the current geometry
 };
 

@@ -100,6 +100,10 @@ void VolumeRegistry::add_phantom(glm::ivec3 dims) {
     if (s.label > 0 && std::find(e->labels.begin(), e->labels.end(), s.label) == e->labels.end())
       e->labels.push_back(s.label);
   std::sort(e->labels.begin(), e->labels.end());
+  auto map = std::make_shared<VesselMap>();
+  map->grid = v->grid;
+  map->label = ph.voxelize_labels(v->grid);
+  e->vessels = map;
   e->hu_range = v->hu_range();
   e->volume = v;
   e->gl_id = render_.call([v](Renderer& r) { return r.add_volume(v); });

@@ -567,6 +567,8 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
   check_gl("vessel mask");
 }
 
+bool Renderer::has_vessels(int volume_id) const { return find_volume(impl_->volumes, volume_id).vessel_mask != 0; }
+
 int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_mm) {
   GpuVolume& gv = find_volume(impl_->volumes, volume_id);
   const VolumeGrid& g = gv.host->grid;

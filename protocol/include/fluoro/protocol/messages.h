@@ -41,10 +41,34 @@ struct Pedal {
   bool on = false;
 };
 struct Injection {
-  int label = 0;                      // vessel label (phantom: 1..10)
+  int label = 0;                      // vessel label (phantom: 1..10); 0: any vessel at tip_mm
   double rate_ml_s = 0, duration_s = 0;
   double concentration_mg_ml = 300;   // iodine
+  std::optional<std::array<double, 3>> tip_mm;   // catheter tip, LPS mm (in the label's vessel
+                                                 // when both are given); absent: the label's entry
 };
+// The X-ray tube and the beam model; absent fields keep their value.
+struct BeamSetting {
+  std::optional<double> kvp;            // [40, 150]
+  std::optional<double> ma;             // (0, 1000]
+  std::optional<double> pulse_ms;       // (0, 100]
+  std::optional<double> al_mm;          // [0, 20]
+  std::optional<double> cu_mm;          // [0, 2]
+  std::optional<bool> polychromatic;    // the spectral render (off: one effective energy)
+  std::optional<bool> abc;              // automatic brightness control of kVp and mA
+};
+// The detector-side effects; absent fields keep their value.
+struct Effects {
+  std::optional<bool> noise;                        // quantum and electronic noise
+  std::optional<double> blur_px;                    // detector PSF sigma, [0, 10] pixels
+  std::optional<double> scatter_spr;                // scatter-to-primary ratio, [0, 10]
+  std::optional<std::array<double, 4>> collimation; // shutters: left, right, top, bottom shares, [0, 0.45]
+};
+enum class Subtraction { off, dsa, roadmap };
+struct SubtractionSetting {
+  Subtraction mode = Subtraction::off;
+};
+struct Mask {};   // capture a new subtraction mask from the next frame
 struct FrameRate {
   double fps = 30;
 };
@@ -53,7 +77,8 @@ struct Format {
   PixelFormat format = PixelFormat::jpeg;
 };
 
-using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format>;
+using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting, Effects,
+                          SubtractionSetting, Mask>;
 struct Control {
   std::uint64_t seq = 0;   // the client's sequence number, echoed in frames and replies
   Body body;
@@ -64,6 +89,7 @@ Control parse_control(const std::string& json_text);
 std::string to_json(const Control& c);
 const char* type_name(const Body& b);
 const char* to_string(PixelFormat f);
+const char* to_string(Subtraction s);
 
 // A session's settings, as POST /v1/sessions creates them and PATCH /v1/sessions/{id} changes
 // them (absent fields: defaults on create, unchanged on update). Validated whole.
@@ -80,6 +106,9 @@ struct SessionSpec {
   std::optional<int> jpeg_quality;       // [1, 100]
   std::optional<bool> radiograph;        // display look: false = fluoroscopy (dense is dark)
   std::optional<bool> adaptive;          // cheaper quality levels while the C-arm moves (default on)
+  BeamSetting beam;
+  Effects effects;
+  std::optional<Subtraction> subtraction;
 };
 SessionSpec parse_session_spec(const std::string& json_text);   // throws ProtocolError
 std::string to_json(const SessionSpec& s);

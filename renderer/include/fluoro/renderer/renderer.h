@@ -135,6 +135,7 @@ class Renderer {
   // label > 0; partial volume comes from trilinear filtering). Throws std::invalid_argument
   // when the map's grid is not the volume's.
   void set_vessels(int volume_id, const VesselMap& vessels);
+  bool has_vessels(int volume_id) const;
   // A distance field (mm, one per voxel of the volume's grid, infinity outside the reach of the
   // tip: Bolus::distance_mm()) for the frame shader; returns its site id. At most
   // kMaxBolusSites per volume: remove the ones no longer needed.
