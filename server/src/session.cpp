@@ -304,7 +304,8 @@ void Session::render(Renderer& r) {
     const bool moving = last_projection_ && !(*last_projection_ == p);
     const RenderSettings rs = s.adaptive ? quality_.next(full, moving) : full;
     last_projection_ = p;
-    const bool dynamic = s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off;
+    // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
+    const bool dynamic = s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
     key = FrameKey{p, rs, s.format, s.jpeg_quality, s.radiograph, want_message, want_jpeg, s.collimation, s.blur_px,
                    s.scatter_spr};
     if (!dynamic) {
@@ -354,8 +355,10 @@ void Session::render(Renderer& r) {
     const double kerma_ngy = dose_->second.kerma_irp_ugy * 1e3 *
                              std::pow(std::max(s.pose.sod_mm - 150.0, 1.0) / s.pose.sid_mm, 2);   // at the detector
     const double target = n0 * kAbcTargetNgy / kerma_ngy;
-    const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, central_signal(res.line_integral, n0, s.collimation), target);
+    const double measured = central_signal(res.line_integral, n0, s.collimation);
+    const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, measured, target);
     std::lock_guard lock(mutex_);
+    abc_ratio_ = measured / target;
     if (state_.tube.abc) {
       state_.tube.kvp = next.kvp;
       state_.tube.ma = next.ma;
@@ -774,7 +777,8 @@ std::string Session::describe() const {
         {"al_mm", s.tube.al_mm},
         {"cu_mm", s.tube.cu_mm},
         {"polychromatic", s.tube.polychromatic},
-        {"abc", s.tube.abc}}},
+        {"abc", s.tube.abc},
+        {"abc_signal_ratio", abc_ratio_}}},
       {"effects",
        {{"noise", s.noise},
         {"blur_px", s.blur_px},

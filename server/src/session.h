@@ -191,6 +191,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::map<int, glm::dvec3> label_entry_;   // injection point of each label (computed once)
   bool mask_requested_ = false;             // a "mask" control: recapture on the next frame
   int active_boluses_ = 0;                  // boluses the last frame rendered (describe)
+  double abc_ratio_ = 0;                    // the ABC's last measured / target signal (0: off)
 
   std::mutex subtraction_mutex_;   // encoder threads: the mask, the roadmap
   std::shared_ptr<const Image> mask_;
