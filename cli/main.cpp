@@ -37,6 +37,8 @@ Usage:
   fluoro info VOLUME [--series UID]                     dimensions, spacing, HU range, GPU bytes
   fluoro phantom --out FILE [--dims NxNxN] [--spacing X,Y,Z] [--implant] [--labels FILE]
   fluoro bench [--quick] [options]                      speed against error, with the peer
+  fluoro bench-effects [--dims NxNxN] [--size N] [--frames N] [--images DIR] [--update-doc FILE]
+                                                        the cost of each realism effect, on and off
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
 C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
@@ -304,6 +306,28 @@ int cmd_bench(const Options& o) {
   return bench::run(c);
 }
 
+int cmd_bench_effects(const Options& o) {
+  o.allow_only({"--dims", "--size", "--frames", "--images", "--update-doc"});
+  bench::EffectsConfig c;
+  if (auto d = o.str("--dims")) {
+    int x = 0, y = 0, z = 0;
+    if (std::sscanf(d->c_str(), "%dx%dx%d", &x, &y, &z) != 3 || x < 8 || y < 8 || z < 8 || x > 1024 || y > 1024 || z > 1024)
+      throw UsageError("--dims must be NXxNYxNZ, 8..1024 each");
+    c.phantom_dims = {x, y, z};
+  }
+  if (auto n = o.integer("--size")) {
+    if (*n < 16 || *n > 4096) throw UsageError("--size must be in 16..4096");
+    c.size = *n;
+  }
+  if (auto n = o.integer("--frames")) {
+    if (*n < 1 || *n > 1000) throw UsageError("--frames must be in 1..1000");
+    c.frames = *n;
+  }
+  c.images = o.str("--images").value_or("");
+  c.update_doc = o.str("--update-doc").value_or("");
+  return bench::run_effects(c);
+}
+
 int cmd_phantom(const Options& o) {
   o.allow_only({"--out", "--dims", "--spacing", "--implant", "--labels"});
   const auto out = o.str("--out");
@@ -345,7 +369,8 @@ int main(int argc, char** argv) {
     if (cmd == "info") return cmd_info(o);
     if (cmd == "phantom") return cmd_phantom(o);
     if (cmd == "bench") return cmd_bench(o);
-    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom, bench; see --help)\n", cmd.c_str());
+    if (cmd == "bench-effects") return cmd_bench_effects(o);
+    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom, bench, bench-effects; see --help)\n", cmd.c_str());
     return 2;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "fluoro %s: %s\n", cmd.c_str(), e.what());

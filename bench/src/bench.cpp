@@ -180,6 +180,8 @@ std::optional<Volume> with_identity_direction(const Volume& v) {
   return out;
 }
 
+}  // namespace
+
 std::string machine_cpu() {
   std::ifstream f("/proc/cpuinfo");
   std::string line;
@@ -187,8 +189,6 @@ std::string machine_cpu() {
     if (line.rfind("model name", 0) == 0) return line.substr(line.find(':') + 2);
   return "unknown CPU";
 }
-
-}  // namespace
 
 std::vector<std::string> split_list(const std::string& s) {
   std::vector<std::string> out;

@@ -41,7 +41,12 @@ struct PeerRun {
 PeerRun run_plastimatch(const std::string& volume_file, const Projection& p, glm::dvec3 iso,
                         int runs, const std::string& workdir);
 
+std::string machine_cpu();   // /proc/cpuinfo's model name
+
 void print_table(const std::vector<Row>& rows, const Machine& m);
+// Replaces the text between "<!-- tag:begin" and "<!-- tag:end -->" in the file at path (the
+// markers included; `text` carries its own) or appends it when the markers are absent.
+void replace_section(const std::string& path, const std::string& tag, const std::string& text);
 void write_csv(const std::string& path, const std::vector<Row>& rows);
 void write_json(const std::string& path, const std::vector<Row>& rows, const Machine& m);
 // gnuplot (Debian gnuplot-nox); returns an error message, empty on success.

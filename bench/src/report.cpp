@@ -204,6 +204,10 @@ void update_doc(const std::string& path, const std::vector<Row>& rows, const Mac
       << (best ? num(1000.0 / best->ms_median, "%.2f") : "-") << " |\n";
   }
   s << "<!-- bench:end -->";
+  replace_section(path, "bench", s.str());
+}
+
+void replace_section(const std::string& path, const std::string& tag, const std::string& text) {
   std::string doc;
   {
     std::ifstream in(path);
@@ -211,13 +215,13 @@ void update_doc(const std::string& path, const std::vector<Row>& rows, const Mac
     b << in.rdbuf();
     doc = b.str();
   }
-  const std::string end_marker = "<!-- bench:end -->";
-  const auto a = doc.find("<!-- bench:begin"), e = doc.find(end_marker);
+  const std::string end_marker = "<!-- " + tag + ":end -->";
+  const auto a = doc.find("<!-- " + tag + ":begin"), e = doc.find(end_marker);
   std::ofstream out(path);
   if (a != std::string::npos && e != std::string::npos && e > a)
-    out << doc.substr(0, a) << s.str() << doc.substr(e + end_marker.size());
+    out << doc.substr(0, a) << text << doc.substr(e + end_marker.size());
   else
-    out << doc << "\n" << s.str() << "\n";
+    out << doc << "\n" << text << "\n";
 }
 
 }  // namespace fluoro::bench

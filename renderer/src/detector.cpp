@@ -201,9 +201,15 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> electronic(0.0, d.electronic_sigma > 0 ? d.electronic_sigma : 1.0);
   Image counts(t.cols, t.rows);
+  // Above kNormalFrom photons the Poisson law is drawn as its normal limit (mean and variance
+  // exact; skew below 0.1), several times faster than libstdc++'s Poisson sampler there.
+  constexpr double kNormalFrom = 100.0;
+  std::normal_distribution<double> unit(0.0, 1.0);
   for (std::size_t k = 0; k < t.px.size(); ++k) {
     const double mean = n0 * std::clamp(t.px[k], 0.0, 1.0);
-    double c = mean > 0 ? double(std::poisson_distribution<long long>(mean)(rng)) : 0.0;
+    double c = mean >= kNormalFrom ? std::max(0.0, mean + std::sqrt(mean) * unit(rng))
+               : mean > 0         ? double(std::poisson_distribution<long long>(mean)(rng))
+                                  : 0.0;
     if (d.electronic_sigma > 0) c += electronic(rng);
     counts.px[k] = c;
   }

@@ -79,8 +79,9 @@ struct GpuVolume {
   std::vector<std::uint8_t> marked;   // brick occupancy before dilation, while uploading
   bool complete = false;    // every slice and the brick grid are on the GPU
   // Contrast (set_vessels, add_bolus_site): a mask and distance fields over the vessels' box.
-  GLuint vessel_mask = 0;
-  glm::ivec3 vessel_lo{0}, vessel_dims{0};
+  std::vector<std::uint8_t> vessel_mask;   // over the box, 255 in a vessel (host copy: the sites carry it)
+  GLuint vessel_bricks = 0;                 // which of the box's bricks hold vessel
+  glm::ivec3 vessel_lo{0}, vessel_dims{0}, vessel_nb{0};
   std::map<int, GLuint> sites;
   int next_site = 1;
   std::size_t contrast_bytes = 0;
@@ -89,18 +90,18 @@ struct GpuVolume {
 void delete_textures(GpuVolume& v) {
   glDeleteTextures(1, &v.texture);
   glDeleteTextures(1, &v.occupancy);
-  glDeleteTextures(1, &v.vessel_mask);
+  glDeleteTextures(1, &v.vessel_bricks);
   for (auto& [id, t] : v.sites) glDeleteTextures(1, &t);
 }
 
 // A 3D texture over a box, filtered trilinearly, zero outside it (the border).
-GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum type, const void* data) {
+GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type, const void* data) {
   GLuint t = 0;
   glGenTextures(1, &t);
   glBindTexture(GL_TEXTURE_3D, t);
   glTexStorage3D(GL_TEXTURE_3D, 1, internal, dims.x, dims.y, dims.z);
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, dims.x, dims.y, dims.z, GL_RED, type, data);
+  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, dims.x, dims.y, dims.z, format, type, data);
   glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
   glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
   const float border[4] = {0, 0, 0, 0};
@@ -324,11 +325,12 @@ struct Renderer::Impl {
     auto set3 = [&](const char* name, glm::dvec3 x) { glUniform3f(prog[name], float(x.x), float(x.y), float(x.z)); };
     set3("u_vlo", glm::dvec3(gv.vessel_lo));
     set3("u_vdims", glm::dvec3(gv.vessel_dims));
-    glUniform1i(prog["u_vessel"], 3);
-    glActiveTexture(GL_TEXTURE3);
-    glBindTexture(GL_TEXTURE_3D, gv.vessel_mask);
+    glUniform1i(prog["u_vessel_bricks"], 8);
+    glActiveTexture(GL_TEXTURE8);
+    glBindTexture(GL_TEXTURE_3D, gv.vessel_bricks);
+    set3("u_vbrick_dims", glm::dvec3(gv.vessel_nb * kBrick));
     std::vector<int> used;   // site ids in texture order
-    std::vector<GLfloat> a, b;
+    std::vector<GLfloat> a, sel, rate;
     for (const IodineBolus& bolus : c.boluses) {
       auto at = std::find(used.begin(), used.end(), bolus.site);
       if (at == used.end()) {
@@ -337,20 +339,20 @@ struct Renderer::Impl {
         used.push_back(bolus.site);
         at = used.end() - 1;
       }
-      a.insert(a.end(), {GLfloat(at - used.begin()), GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s),
-                         GLfloat(bolus.peak_mg_ml)});
-      b.insert(b.end(), {GLfloat(bolus.alpha), GLfloat(1.0 / bolus.tau_peak_s)});
+      a.insert(a.end(), {GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s), GLfloat(bolus.peak_mg_ml),
+                         GLfloat(bolus.alpha)});
+      for (int k = 0; k < 4; ++k) sel.push_back(k == at - used.begin() ? 1.0f : 0.0f);
+      rate.push_back(GLfloat(1.0 / bolus.tau_peak_s));
     }
-    for (std::size_t k = 0; k < used.size(); ++k) {
-      const std::string name = "u_site[" + std::to_string(k) + "]";
+    for (std::size_t k = 0; k < std::size_t(kMaxBolusSites); ++k) {
+      const std::string name = "u_site" + std::to_string(k);
       glUniform1i(prog[name.c_str()], GLint(4 + k));
       glActiveTexture(GLenum(GL_TEXTURE4 + k));
-      glBindTexture(GL_TEXTURE_3D, gv.sites.at(used[k]));
+      glBindTexture(GL_TEXTURE_3D, k < used.size() ? gv.sites.at(used[k]) : 0);
     }
-    glUniform1i(prog["u_sites"], GLint(used.size()));
-    glUniform1i(prog["u_boluses"], GLint(c.boluses.size()));
     glUniform4fv(prog["u_bolus_a"], GLsizei(c.boluses.size()), a.data());
-    glUniform2fv(prog["u_bolus_b"], GLsizei(c.boluses.size()), b.data());
+    glUniform4fv(prog["u_bolus_site"], GLsizei(c.boluses.size()), sel.data());
+    glUniform1fv(prog["u_bolus_rate"], GLsizei(c.boluses.size()), rate.data());
   }
 
   // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm.
@@ -544,9 +546,10 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
           lo = glm::min(lo, glm::ivec3(i, j, k));
           hi = glm::max(hi, glm::ivec3(i, j, k));
         }
-  glDeleteTextures(1, &gv.vessel_mask);
+  glDeleteTextures(1, &gv.vessel_bricks);
   for (auto& [id, t] : gv.sites) glDeleteTextures(1, &t);
-  gv.vessel_mask = 0;
+  gv.vessel_mask.clear();
+  gv.vessel_bricks = 0;
   gv.sites.clear();
   gv.contrast_bytes = 0;
   if (hi.x < 0) return;   // no vessel voxel: nothing to fill
@@ -562,17 +565,42 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
       for (int i = 0; i < d.x; ++i)
         mask[(std::size_t(k) * d.y + j) * d.x + i] =
             map.label[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x] ? 255 : 0;
-  gv.vessel_mask = box_texture(GL_R8, d, GL_UNSIGNED_BYTE, mask.data());
-  gv.contrast_bytes = mask.size();
+  // Vessels are thin tubes in a large box: bricks with no vessel voxel within reach of a
+  // sample's trilinear footprint are skipped by the iodine march, as air is by the main one.
+  const glm::ivec3 nb = (d + kBrick - 1) / kBrick;
+  std::vector<std::uint8_t> raw(std::size_t(nb.x) * nb.y * nb.z, 0);
+  for (int k = 0; k < d.z; ++k)
+    for (int j = 0; j < d.y; ++j)
+      for (int i = 0; i < d.x; ++i) {
+        if (!mask[(std::size_t(k) * d.y + j) * d.x + i]) continue;
+        for (int bk = std::max(k - 1, 0) / kBrick; bk <= std::min(nb.z - 1, (k + 1) / kBrick); ++bk)
+          for (int bj = std::max(j - 1, 0) / kBrick; bj <= std::min(nb.y - 1, (j + 1) / kBrick); ++bj)
+            for (int bi = std::max(i - 1, 0) / kBrick; bi <= std::min(nb.x - 1, (i + 1) / kBrick); ++bi)
+              raw[(std::size_t(bk) * nb.y + bj) * nb.x + bi] = 255;
+      }
+  const auto bricks = dilate(raw, nb);
+  glGenTextures(1, &gv.vessel_bricks);
+  glBindTexture(GL_TEXTURE_3D, gv.vessel_bricks);
+  glTexStorage3D(GL_TEXTURE_3D, 1, GL_R8, nb.x, nb.y, nb.z);
+  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, nb.x, nb.y, nb.z, GL_RED, GL_UNSIGNED_BYTE, bricks.data());
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+  const float border[4] = {0, 0, 0, 0};
+  glTexParameterfv(GL_TEXTURE_3D, GL_TEXTURE_BORDER_COLOR, border);
+  for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
+    glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_BORDER);
+  gv.vessel_nb = nb;
+  gv.vessel_mask = std::move(mask);
+  gv.contrast_bytes = bricks.size();
   check_gl("vessel mask");
 }
 
-bool Renderer::has_vessels(int volume_id) const { return find_volume(impl_->volumes, volume_id).vessel_mask != 0; }
+bool Renderer::has_vessels(int volume_id) const { return find_volume(impl_->volumes, volume_id).vessel_bricks != 0; }
 
 int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_mm) {
   GpuVolume& gv = find_volume(impl_->volumes, volume_id);
   const VolumeGrid& g = gv.host->grid;
-  if (!gv.vessel_mask) throw std::invalid_argument("volume " + std::to_string(volume_id) + " has no vessels");
+  if (!gv.vessel_bricks) throw std::invalid_argument("volume " + std::to_string(volume_id) + " has no vessels");
   if (distance_mm.size() != g.voxel_count())
     throw std::invalid_argument("distance field: " + std::to_string(distance_mm.size()) + " voxels for a grid of " +
                                 std::to_string(g.voxel_count()));
@@ -580,12 +608,13 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
     throw std::invalid_argument("at most " + std::to_string(kMaxBolusSites) + " injection sites per volume at a time");
   // Cropped to the vessels' box, and extended one voxel outward (each outside voxel takes its
   // nearest reached neighbour's distance) so trilinear filtering at the wall blends distances
-  // of the same vessel rather than a sentinel; the mask gives the wall its partial volume.
-  // Unreached voxels hold a distance no bolus arrives over (half float's largest finite).
+  // of the same vessel rather than a sentinel. Each texel pairs the vessel mask (its partial
+  // volume at the wall) with the distance, so a sample takes one fetch per site. Unreached
+  // voxels hold a distance no bolus arrives over (half float's largest finite).
   constexpr float kNever = 65000.0f;
   const glm::ivec3 n = g.dims, lo = gv.vessel_lo, d = gv.vessel_dims;
   auto full = [&](int i, int j, int k) { return distance_mm[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x]; };
-  std::vector<float> box(std::size_t(d.x) * d.y * d.z, kNever);
+  std::vector<float> box(std::size_t(d.x) * d.y * d.z * 2, kNever);
   for (int k = 0; k < d.z; ++k)
     for (int j = 0; j < d.y; ++j)
       for (int i = 0; i < d.x; ++i) {
@@ -598,13 +627,15 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
                 if (a >= 0 && b >= 0 && c >= 0 && a < d.x && b < d.y && c < d.z) v = std::min(v, full(a, b, c));
               }
         }
-        box[(std::size_t(k) * d.y + j) * d.x + i] = std::isfinite(v) ? std::min(v, kNever) : kNever;
+        const std::size_t at = (std::size_t(k) * d.y + j) * d.x + i;
+        box[2 * at] = gv.vessel_mask[at] ? 1.0f : 0.0f;
+        box[2 * at + 1] = std::isfinite(v) ? std::min(v, kNever) : kNever;
       }
-  const GLuint t = box_texture(GL_R16F, d, GL_FLOAT, box.data());
+  const GLuint t = box_texture(GL_RG16F, d, GL_RG, GL_FLOAT, box.data());
   check_gl("bolus distance field");
   const int id = gv.next_site++;
   gv.sites[id] = t;
-  gv.contrast_bytes += box.size() * 2;
+  gv.contrast_bytes += box.size() * 2;   // two halves per voxel
   return id;
 }
 
@@ -614,7 +645,7 @@ void Renderer::remove_bolus_site(int volume_id, int site) {
   if (it == gv.sites.end()) throw std::invalid_argument("no injection site " + std::to_string(site));
   glDeleteTextures(1, &it->second);
   gv.sites.erase(it);
-  gv.contrast_bytes -= std::size_t(gv.vessel_dims.x) * gv.vessel_dims.y * gv.vessel_dims.z * 2;
+  gv.contrast_bytes -= std::size_t(gv.vessel_dims.x) * gv.vessel_dims.y * gv.vessel_dims.z * 4;
   if (impl_->last && impl_->last->volume == volume_id) impl_->last.reset();
 }
 
@@ -725,7 +756,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
                                 std::string(to_string(s.method)) + ")");
   if (iodine && !channels) throw std::invalid_argument("contrast: iodine needs a beam table (RenderSettings::beam)");
   if (iodine) {
-    if (!gv.vessel_mask) throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) + " has no vessels");
+ if (!gv.vessel_bricks) throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) + " has no vessels");
     if (s.contrast.boluses.size() > std::size_t(kMaxBoluses))
       throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) + " boluses per frame");
     for (const IodineBolus& b : s.contrast.boluses)
@@ -734,10 +765,18 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   if (channels) impl_->use_spectrum(s.beam.table);
   const bool linear = !channels && s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
   const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
+  std::string sites_define;   // IODINE: how many sites and boluses, compiled in (shaders.h says why)
+  if (iodine) {
+    std::vector<int> distinct;
+    for (const IodineBolus& b : s.contrast.boluses)
+      if (std::find(distinct.begin(), distinct.end(), b.site) == distinct.end()) distinct.push_back(b.site);
+    sites_define = "SITES " + std::to_string(distinct.size()) + "\n#define BOLUSES " + std::to_string(s.contrast.boluses.size());
+  }
   Program& prog = impl_->program(s.method == Method::raymarch ? gl::shaders::kRaymarch
                                  : s.method == Method::slices ? gl::shaders::kSlices
                                                               : gl::shaders::kSeed,
-                                 {{skip, "SKIP_EMPTY"}, {linear, "LINEAR_MU"}, {channels, "CHANNELS"}, {iodine, "IODINE"}});
+                                 {{skip, "SKIP_EMPTY"}, {linear, "LINEAR_MU"}, {channels, "CHANNELS"}, {iodine, "IODINE"},
+                                  {iodine, sites_define.c_str()}});
   Target& tgt = seed       ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
                 : channels ? impl_->target(impl_->channel_target, cols, rows, GL_RGBA32F)
                            : impl_->target(impl_->float_target, cols, rows, GL_R32F);

@@ -54,10 +54,10 @@ float ray_length_mm() {
 // vessels' bounding box, where the boluses' concentration is evaluated at the frame's time.
 inline constexpr const char* kRaymarch = R"(
 uniform float u_step;         // voxels (index space)
+uniform int u_group;             // samples per group (group length <= one brick)
 #ifdef SKIP_EMPTY
 uniform sampler3D u_occupancy;   // R8, one texel per brick, dilated by one brick
 uniform vec3 u_occ_dims;         // bricks per axis * brick size
-uniform int u_group;             // samples per group (group length <= one brick)
 #endif
 #ifdef CHANNELS
 uniform vec3 u_mat;              // rho_tissue, rho_bone (g/cm^3), 1 / hu_bone
@@ -75,26 +75,39 @@ ACC sample_at(vec3 x) { return mu_at(x); }
 layout(location = 0) out float o_p;
 #endif
 #ifdef IODINE
-uniform sampler3D u_vessel;      // R8 vessel mask over the bounding box (border 0)
-uniform sampler3D u_site[4];     // R16F geodesic distance (mm) from each site, same box
-uniform int u_sites, u_boluses;
+uniform sampler3D u_vessel_bricks;   // R8, one texel per brick of the box: vessel within reach
+uniform vec3 u_vbrick_dims;          // bricks per axis * brick size
+uniform sampler3D u_site0, u_site1, u_site2, u_site3;   // RG16F over the vessels' box (border
+                                 // 0): the vessel mask and the geodesic distance (mm) from a site
 uniform vec3 u_vlo, u_vdims;     // the box: first voxel (index space) and voxels per axis
-uniform vec4 u_bolus_a[8];       // site, time since the start (s), 1 / speed (s/mm), peak (mg/ml)
-uniform vec2 u_bolus_b[8];       // alpha, 1 / tau_peak (1/s)
+uniform vec4 u_bolus_a[8];       // time since the start (s), 1 / speed (s/mm), peak (mg/ml), alpha
+uniform vec4 u_bolus_site[8];    // one-hot: which site's distance the bolus travels
+uniform float u_bolus_rate[8];   // 1 / tau_peak (1/s)
+// SITES (1-4) and BOLUSES (1-8) are compiled in: a loop with a uniform bound costs llvmpipe
+// as much as four unrolled boluses (measured), and llvmpipe fetches inside a branch for every lane whatever the
+// branch decides (three unused fetches measured +35 ms at 256x256).
 float iodine_at(vec3 x) {        // mg/ml
   vec3 c = (x - u_vlo + 0.5) / u_vdims;
-  float m = texture(u_vessel, c).r;
-  if (m == 0.0) return 0.0;
-  float d[4];
-  for (int s = 0; s < u_sites; ++s) d[s] = texture(u_site[s], c).r;
+  vec2 md = texture(u_site0, c).rg;
+  if (md.r == 0.0) return 0.0;
+  vec4 d = vec4(md.g, 0.0, 0.0, 0.0);
+#if SITES > 1
+  d.y = texture(u_site1, c).g;
+#endif
+#if SITES > 2
+  d.z = texture(u_site2, c).g;
+#endif
+#if SITES > 3
+  d.w = texture(u_site3, c).g;
+#endif
   float sum = 0.0;
-  for (int b = 0; b < u_boluses; ++b) {
-    float tau = u_bolus_a[b].y - d[int(u_bolus_a[b].x)] * u_bolus_a[b].z;
-    if (tau <= 0.0) continue;
-    float r = tau * u_bolus_b[b].y;
-    sum += u_bolus_a[b].w * pow(r, u_bolus_b[b].x) * exp(u_bolus_b[b].x * (1.0 - r));
+  for (int b = 0; b < BOLUSES; ++b) {   // a constant bound: unrolled
+    vec4 a = u_bolus_a[b];
+    float r = (a.x - dot(d, u_bolus_site[b]) * a.y) * u_bolus_rate[b];   // tau / tau_peak
+    // g = r^alpha exp(alpha (1 - r)) = exp(alpha (ln r + 1 - r)), zero before arrival
+    if (r > 0.0) sum += a.z * exp(a.w * (log(r) + 1.0 - r));
   }
-  return m * sum;
+  return md.r * sum;
 }
 #endif
 bool clip(vec3 lo, vec3 hi, vec3 dl, inout float t0, inout float t1) {   // the segment in a box
@@ -136,7 +149,12 @@ void main() {
   if (clip(u_vlo - 0.5, u_vlo + u_vdims - 0.5, dl, v0, v1)) {
     int n = max(1, int(ceil((v1 - v0) * length(dl) / u_step)));
     float dt = (v1 - v0) / float(n);
-    for (int k = 0; k < n; ++k) iodine += iodine_at(u_src + (v0 + (float(k) + 0.5) * dt) * dl);
+    for (int g = 0; g < n; g += u_group) {   // groups as SKIP_EMPTY's, over vessel bricks
+      int e = min(n, g + u_group);
+      vec3 mid = u_src + (v0 + 0.5 * float(g + e) * dt) * dl;
+      if (texture(u_vessel_bricks, (mid - u_vlo + 0.5) / u_vbrick_dims).r == 0.0) continue;
+      for (int k = g; k < e; ++k) iodine += iodine_at(u_src + (v0 + (float(k) + 0.5) * dt) * dl);
+    }
     iodine *= dt * len * 1e-3;   // mg/ml * mm -> g/cm^3 * mm
   }
 #endif

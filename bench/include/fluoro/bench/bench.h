@@ -43,4 +43,15 @@ std::vector<std::string> rows();
 // Runs the sweep, prints the table, writes the outputs. Returns a process exit code.
 int run(const Config& c);
 
+// `fluoro bench-effects`: the per-frame cost of each contrast-and-realism effect, on and off,
+// on the phantom (docs/BENCHMARKS.md, "Effects"), and optionally the pictures docs/ shows.
+struct EffectsConfig {
+  glm::ivec3 phantom_dims{256, 256, 236};
+  int size = 512;                // detector pixels per side
+  int frames = 9;                // timed frames per row, after a warm-up
+  std::string images;            // folder for contrast-filled.png, dsa.png, low-dose.png; empty: none
+  std::string update_doc;        // the Markdown file whose "effects" section is replaced; empty: none
+};
+int run_effects(const EffectsConfig& c);
+
 }  // namespace fluoro::bench
