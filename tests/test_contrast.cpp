@@ -110,5 +110,42 @@ TEST(Contrast, BadInjectionsNameTheField) {
   EXPECT_THROW(Bolus(wrong, ok), std::invalid_argument);
 }
 
+TEST(Contrast, VesselsGrownFromASeedInAContrastEnhancedCtMatchTheLabels) {
+  // A contrast-enhanced CT of the phantom: +300 HU in the lumen.
+  const Vessels v;
+  Volume ct = Phantom::thorax().voxelize(v.map.grid);
+  for (std::size_t k = 0; k < ct.hu.size(); ++k)
+    if (v.map.label[k]) ct.hu[k] = std::int16_t(ct.hu[k] + 300);
+  const VesselMap grown = grow_vessels(ct, kTip, 250, 450);
+  std::size_t both = 0, a = 0, b = 0;
+  for (std::size_t k = 0; k < grown.label.size(); ++k) {
+    a += grown.label[k] != 0;
+    b += v.map.label[k] != 0;
+    both += grown.label[k] && v.map.label[k];
+  }
+  const double dice = 2.0 * double(both) / double(a + b);
+  std::printf("grown %zu voxels, labelled %zu, Dice %.3f\n", a, b, dice);
+  EXPECT_GT(dice, 0.9);
+  // The bolus runs through the grown tree as through the labels.
+  ContrastInjection inj;
+  inj.tip_lps = kTip;
+  const Bolus from_grown(grown, inj), from_labels(v.map, inj);
+  const std::size_t x = v.voxel({50, 50, -83});   // the left renal artery
+  EXPECT_NEAR(from_grown.distance_mm()[x], from_labels.distance_mm()[x], 6.0);
+  auto field = [&](glm::dvec3 seed, double lo, double hi, std::size_t max) -> std::string {
+    try {
+      grow_vessels(ct, seed, lo, hi, max);
+    } catch (const std::invalid_argument& e) {
+      const std::string w = e.what();
+      return w.substr(0, w.find(':'));
+    }
+    return "<accepted>";
+  };
+  EXPECT_EQ(field(kTip, -100, 450, 200000), "hu_min") << "a window that takes in the tissue leaks";
+  EXPECT_EQ(field({0, 0, 0}, 250, 450, 200000), "seed_mm") << "the heart's centre is no vessel";
+  EXPECT_EQ(field({900, 0, 0}, 250, 450, 200000), "seed_mm");
+  EXPECT_EQ(field(kTip, 450, 250, 200000), "hu_max");
+}
+
 }  // namespace
 }  // namespace fluoro

@@ -1062,6 +1062,53 @@ TEST(Realism, AutomaticBrightnessHoldsTheSignalAsTheCArmTurns) {
   EXPECT_GT(std::abs(std::log(output(lateral) / output(ap))), 0.2) << "the ABC did not react to the anatomy";
 }
 
+TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {
+  // A contrast-enhanced CT of the phantom (+300 HU in the lumen), uploaded.
+  const VolumeGrid grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+  Volume ct = Phantom::thorax().voxelize(grid);
+  const auto labels = Phantom::thorax().voxelize_labels(grid);
+  for (std::size_t k = 0; k < ct.hu.size(); ++k)
+    if (labels[k]) ct.hu[k] = std::int16_t(ct.hu[k] + 300);
+  const fs::path nii = scratch("cta") / "cta.nii";
+  write_volume(ct, nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  Daemon d({"--max-upload-mb", "32"});
+  auto r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=cta.nii&name=cta", bytes, "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string id = json::parse(r.body)["id"];
+  const std::string route = "/v1/volumes/" + id + "/vessels";
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route, R"({"seed_mm":[0,0,0],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{400, "seed_mm"}))
+      << "the heart's centre is no vessel";
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route, R"({"seed_mm":[20,45,80],"hu_min":450,"hu_max":250})")),
+            (std::pair<int, std::string>{400, "hu_max"}));
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route, R"({"seed_mm":[20,45],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{400, "seed_mm"}));
+  r = http_request(d.url(), "POST", route, R"({"seed_mm":[20,45,80],"hu_min":250,"hu_max":450})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  EXPECT_EQ(json::parse(r.body)["labels"], json::array({1}));
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route, R"({"seed_mm":[20,45,80],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{409, "id"}));
+
+  Collector c;
+  SessionSpec spec = small_spec(96, 20, protocol::PixelFormat::float32);
+  spec.volume = id;
+  spec.subtraction = protocol::Subtraction::dsa;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  s.send(protocol::Injection{0, 4, 2, 300, std::array<double, 3>{20, 45, 60}});
+  double peak = 0;
+  EXPECT_TRUE(c.wait(
+      [&] {
+        for (float v : floats(c.frames.back().payload)) peak = std::max(peak, double(v));
+        return peak > 0.3;
+      },
+      15s))
+      << "the grown vessels never filled (peak DSA " << peak << ")";
+  std::printf("grown vessels, injected at the descending aorta: peak DSA %.3f\n", peak);
+}
+
 TEST(Cluster, SessionsSpreadOverTwoNodesAndSurviveTheLossOfOne) {
   if (!have_haproxy()) GTEST_SKIP() << "haproxy is not installed (scripts/install-deps.sh --test installs it)";
   Daemon n1({"--node-id", "n1"}, scratch("n1"));

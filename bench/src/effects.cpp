@@ -194,27 +194,35 @@ int run_effects(const EffectsConfig& c) {
     // A filled vessel tree, its DSA, and a noisy low-dose frame, polychromatic.
     namespace fs = std::filesystem;
     fs::create_directories(c.images);
+    // The classic arch view, LAO 35, with the whole tree in a 400 mm field, 3.8 s after the
+    // start: the arch past its peak, the iliacs at theirs.
+    CArmPose lao;
+    lao.primary_deg = 35;
+    lao.sid_mm = 1000;
+    lao.sod_mm = 800;
+    const Projection view = Projection::from(lao, Detector{400, 400, c.size, c.size}, grid.box_centre_lps());
+    const double view_pixel = 400.0 / c.size;
     RenderSettings s = iodine_poly;
-    s.contrast.time_s = filled_s;
-    const Image filled = render(s);
-    const Image unfilled = render(poly35);
+    s.contrast.time_s = 3.8;
+    const Image filled = r.render(id, view, s).line_integral;
+    const Image unfilled = r.render(id, view, poly35).line_integral;
     DisplayOptions o;
     write_image(c.images + "/contrast-filled.png", filled, Quantity::display, o);
     Image dsa = filled;
     for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= unfilled.px[k];
     DisplayOptions w;   // fluorod's DSA window
-    w.window_lo = -0.15;
-    w.window_hi = 0.6;
+    w.window_lo = kDsaWindow[0];
+    w.window_hi = kDsaWindow[1];
     write_image(c.images + "/dsa.png", dsa, Quantity::display, w);
     Acquisition low;
     low.noise = true;
     low.detector.psf_sigma_px = 0.5;
-    low.scatter.spr = 1.0;
-    low.photons_per_pixel = dose_per_frame(spectrum, tube.kvp, Exposure{1.0, 4.0, 0.0}, pose.sid_mm, pose.sod_mm,
-                                           pixel_mm * pixel_mm, det.width_mm * det.height_mm)
+    low.scatter.spr = 0.5;
+    low.photons_per_pixel = dose_per_frame(spectrum, tube.kvp, Exposure{0.5, 4.0, 0.0}, lao.sid_mm, lao.sod_mm,
+                                           view_pixel * view_pixel, 400.0 * 400.0)
                                 .photons_per_pixel;
-    write_image(c.images + "/low-dose.png", acquire(filled, low, pixel_mm, 11), Quantity::display, o);
-    std::printf("pictures: %s/{contrast-filled,dsa,low-dose}.png (low dose: 1 mA x 4 ms, %.0f photons/pixel)\n",
+    write_image(c.images + "/low-dose.png", acquire(filled, low, view_pixel, 11), Quantity::display, o);
+    std::printf("pictures: %s/{contrast-filled,dsa,low-dose}.png (low dose: 0.5 mA x 4 ms, scatter 0.5, %.0f photons/pixel)\n",
                 c.images.c_str(), low.photons_per_pixel);
   }
   if (!c.update_doc.empty()) {

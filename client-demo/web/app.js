@@ -18,6 +18,10 @@ const state = saved?.state ?? {
   detector: { width_mm: 400, height_mm: 400, cols: 512, rows: 512 },
   volume: 'phantom',
 };
+// Settings added after a saved state was written take their defaults.
+state.beam ??= { kvp: 80, ma: 10, abc: false, polychromatic: false };
+state.effects ??= { noise: false, scatter_spr: 0, collimation: [0, 0, 0, 0] };
+state.subtraction ??= 'off';
 let sessionId = saved?.id ?? null;
 let ws = null;
 let seq = 0;
@@ -28,6 +32,7 @@ let lastReflected = 0;
 const arrivals = [];               // frame arrival times (ms), for the delivered rate
 const latencies = [];              // pose-to-frame samples (ms)
 let frames = 0, lastFrame = null, fluoroS = 0, kermaMgy = 0, dapGyCm2 = 0, decoding = false, queued = null;
+let tube = { kvp: 80, ma: 10 };    // as the server last reported it (the ABC moves it)
 let explained = false;             // a closing event already said why the socket ends
 
 function persist() { localStorage.setItem(STORE, JSON.stringify({ id: sessionId, state })); }
@@ -55,7 +60,7 @@ function stats() {
   while (arrivals.length && arrivals[0] < now - 2000) arrivals.shift();
   const fps = arrivals.length > 1 && pedal ? (arrivals.length - 1) / ((arrivals.at(-1) - arrivals[0]) / 1000) : 0;
   return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
-           connected: ws?.readyState === WebSocket.OPEN, lastFrame };
+           connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction };
 }
 window.fluoro = { stats };   // read by the browser test
 
@@ -63,6 +68,7 @@ function showStatus() {
   const s = stats();
   const lat = Number.isFinite(s.latencyMs) ? `${s.latencyMs.toFixed(0)} ms` : '–';
   $('status').textContent = `session ${sessionId ?? '–'} · ${s.fps.toFixed(1)} fps · pose→frame ${lat}` +
+    ` · ${tube.kvp.toFixed(0)} kVp ${tube.ma.toFixed(1)} mA` +
     ` · fluoro ${fluoroS.toFixed(1)} s · Ka,r ${kermaMgy.toFixed(2)} mGy · DAP ${dapGyCm2.toFixed(3)} Gy·cm²`;
 }
 setInterval(showStatus, 250);
@@ -125,7 +131,7 @@ function onEvent(e) {
     say(`The server refused that${e.field ? ` (${e.field})` : ''}: ${e.message}`);
   } else if (e.type === 'injection') {
     say(`Injected ${e.rate_ml_s} ml/s for ${e.duration_s} s into vessel ${e.label}` +
-        (e.rendered ? '.' : ' (accepted; this server does not render contrast yet).'), 'info');
+        (e.rendered ? '.' : ' (accepted; this server does not render contrast).'), 'info');
   } else if (e.type === 'closing') {
     explained = true;
     say(`The server ended the session: ${e.message}. Reconnecting…`);
@@ -159,6 +165,7 @@ async function createSession() {
   const s = await api('POST', '/v1/sessions', {
     volume: state.volume, pose: state.pose, detector: state.detector, fps: FPS,
     stream: 'pedal', pedal: false, format: 'jpeg',
+    beam: state.beam, effects: state.effects, subtraction: state.subtraction,
   });
   sessionId = s.id;
   persist();
@@ -205,6 +212,7 @@ setInterval(async () => {   // fluoroscopy time, as the console shows it
     fluoroS = s.fluoro_time_s;
     kermaMgy = s.air_kerma_mgy;
     dapGyCm2 = s.dap_gy_cm2;
+    tube = { kvp: s.beam.kvp, ma: s.beam.ma };
   } catch { /* the socket reports losses */ }
 }, 1000);
 
@@ -219,6 +227,12 @@ function syncInputs() {
   $('table-x').value = p.table_mm[0]; $('table-x-out').textContent = `${p.table_mm[0]} mm`;
   $('table-z').value = p.table_mm[2]; $('table-z-out').textContent = `${p.table_mm[2]} mm`;
   $('zoom').value = String(state.detector.width_mm);
+  const c = state.effects.collimation[0];
+  $('collimation').value = Math.round(c * 100); $('collimation-out').textContent = c ? `${Math.round(c * 100)} %` : 'open';
+  $('kvp').value = state.beam.kvp; $('ma').value = state.beam.ma;
+  $('abc').checked = state.beam.abc; $('polychromatic').checked = state.beam.polychromatic;
+  $('noise').checked = state.effects.noise; $('scatter').checked = state.effects.scatter_spr > 0;
+  $('subtraction').value = state.subtraction;
 }
 
 function setPose(change) {
@@ -240,13 +254,36 @@ $('zoom').addEventListener('change', (e) => {
   send('detector', { width_mm: state.detector.width_mm, height_mm: state.detector.height_mm });
   persist();
 });
-// Collimation shutters close in from the edges. They are drawn on the monitor only: the
-// server renders the whole field until the realism issue models the shutters (and their dose).
+// Collimation: the server's shutters close in from every edge (the field, the dose and the
+// scatter shrink with them).
 $('collimation').addEventListener('input', (e) => {
-  const v = Number(e.target.value);
-  $('shutters').style.borderWidth = `${(v / 100) * 512}px`;
-  $('collimation-out').textContent = v ? `${v} %` : 'open';
+  const v = Number(e.target.value) / 100;
+  $('collimation-out').textContent = v ? `${Math.round(v * 100)} %` : 'open';
+  setEffects({ collimation: [v, v, v, v] });
 });
+
+function setEffects(change) {
+  Object.assign(state.effects, change);
+  send('effects', change);
+  persist();
+}
+function setBeam(change) {
+  Object.assign(state.beam, change);
+  send('beam', change);
+  persist();
+}
+$('kvp').addEventListener('change', (e) => setBeam({ kvp: Number(e.target.value) }));
+$('ma').addEventListener('change', (e) => setBeam({ ma: Number(e.target.value) }));
+$('abc').addEventListener('change', (e) => setBeam({ abc: e.target.checked }));
+$('polychromatic').addEventListener('change', (e) => setBeam({ polychromatic: e.target.checked }));
+$('noise').addEventListener('change', (e) => setEffects({ noise: e.target.checked }));
+$('scatter').addEventListener('change', (e) => setEffects({ scatter_spr: e.target.checked ? 1 : 0 }));
+$('subtraction').addEventListener('change', (e) => {
+  state.subtraction = e.target.value;
+  send('subtraction', { mode: state.subtraction });
+  persist();
+});
+$('mask').addEventListener('click', () => send('mask', {}));
 
 // Drag: rotate (LAO/RAO horizontally, CRA/CAU vertically); shift-drag: pan the table.
 let drag = null;

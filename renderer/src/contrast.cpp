@@ -18,6 +18,45 @@ void in_range(const char* field, double v, double lo, double hi) {
 
 }  // namespace
 
+VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double hi, std::size_t max_voxels) {
+  v.grid.validate();
+  if (!std::isfinite(lo) || !std::isfinite(hi) || hi <= lo)
+    throw std::invalid_argument("hu_max: must be finite and above hu_min");
+  const glm::ivec3 n = v.grid.dims;
+  const glm::dvec3 f = v.grid.lps_to_index(seed_lps);
+  const glm::ivec3 s{int(std::lround(f.x)), int(std::lround(f.y)), int(std::lround(f.z))};
+  if (glm::any(glm::lessThan(s, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(s, n)))
+    throw std::invalid_argument("seed_mm: the seed is outside the volume");
+  auto at = [&](int i, int j, int k) { return (std::size_t(k) * n.y + j) * n.x + i; };
+  auto inside = [&](std::size_t x) { return v.hu[x] >= lo && v.hu[x] <= hi; };
+  if (!inside(at(s.x, s.y, s.z)))
+    throw std::invalid_argument("seed_mm: the seed's voxel is " + std::to_string(v.hu[at(s.x, s.y, s.z)]) +
+                                " HU, outside the window");
+  VesselMap m;
+  m.grid = v.grid;
+  m.label.assign(v.grid.voxel_count(), 0);
+  std::vector<glm::ivec3> stack = {s};
+  m.label[at(s.x, s.y, s.z)] = 1;
+  std::size_t count = 1;
+  const glm::ivec3 steps[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  while (!stack.empty()) {
+    const glm::ivec3 c = stack.back();
+    stack.pop_back();
+    for (const glm::ivec3& d : steps) {
+      const glm::ivec3 q = c + d;
+      if (glm::any(glm::lessThan(q, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(q, n))) continue;
+      const std::size_t x = at(q.x, q.y, q.z);
+      if (m.label[x] || !inside(x)) continue;
+      m.label[x] = 1;
+      if (++count > max_voxels)
+        throw std::invalid_argument("hu_min: the region grew past " + std::to_string(max_voxels) +
+                                    " voxels (it leaks into the tissue): narrow the window");
+      stack.push_back(q);
+    }
+  }
+  return m;
+}
+
 Bolus::Bolus(const VesselMap& vessels, const ContrastInjection& inj, const BolusModel& model)
     : injection_(inj), model_(model) {
   vessels.grid.validate();

@@ -205,11 +205,15 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
   // exact; skew below 0.1), several times faster than libstdc++'s Poisson sampler there.
   constexpr double kNormalFrom = 100.0;
   std::normal_distribution<double> unit(0.0, 1.0);
+  // There the electronic noise joins the same draw (variances add): one normal per pixel.
+  const double var_e = d.electronic_sigma * d.electronic_sigma;
   for (std::size_t k = 0; k < t.px.size(); ++k) {
     const double mean = n0 * std::clamp(t.px[k], 0.0, 1.0);
-    double c = mean >= kNormalFrom ? std::max(0.0, mean + std::sqrt(mean) * unit(rng))
-               : mean > 0         ? double(std::poisson_distribution<long long>(mean)(rng))
-                                  : 0.0;
+    if (mean >= kNormalFrom) {
+      counts.px[k] = mean + std::sqrt(mean + var_e) * unit(rng);
+      continue;
+    }
+    double c = mean > 0 ? double(std::poisson_distribution<long long>(mean)(rng)) : 0.0;
     if (d.electronic_sigma > 0) c += electronic(rng);
     counts.px[k] = c;
   }

@@ -244,6 +244,10 @@ void Server::handle(const Request& req, Reply reply) {
         only({"POST", "PUT"});
         return upload_volume(req, counted);
       }
+      if (seg.size() == 4 && seg[3] == "vessels") {
+        only({"POST"});
+        return counted(json_response(201, describe(grow_vessels(seg[2], req.body))));
+      }
       if (seg.size() == 3) {
         only({"GET", "DELETE"});
         if (m == "GET") {
@@ -335,6 +339,34 @@ void Server::upload_volume(const Request& req, Reply reply) {
   if (req.body.empty()) throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
   auto n = q.find("name");
   volumes_->load_upload(req.body, f->second, n == q.end() ? "" : n->second, reply_loaded(reply));
+}
+
+// POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}.
+VolumeEntry Server::grow_vessels(const std::string& id, const std::string& body) {
+  json j;
+  try {
+    j = json::parse(body);
+  } catch (const json::exception& e) {
+    throw ApiError(ErrorCode::bad_request, "", std::string("malformed JSON: ") + e.what());
+  }
+  if (!j.is_object()) throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (it.key() != "seed_mm" && it.key() != "hu_min" && it.key() != "hu_max")
+      throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
+  auto number = [&](const json& v, const std::string& field, double lo, double hi) {
+    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo || v.get<double>() > hi)
+      throw ApiError(ErrorCode::bad_request, field,
+                     "must be a finite number within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    return v.get<double>();
+  };
+  for (const char* k : {"seed_mm", "hu_min", "hu_max"})
+    if (!j.contains(k)) throw ApiError(ErrorCode::bad_request, k, "missing");
+  const json& s = j["seed_mm"];
+  if (!s.is_array() || s.size() != 3) throw ApiError(ErrorCode::bad_request, "seed_mm", "must be an array of 3 numbers (LPS mm)");
+  glm::dvec3 seed;
+  for (int k = 0; k < 3; ++k) seed[k] = number(s[k], "seed_mm[" + std::to_string(k) + "]", -5000, 5000);
+  return volumes_->grow_vessels(id, seed, number(j["hu_min"], "hu_min", -1024, 32767),
+                                number(j["hu_max"], "hu_max", -1024, 32767));
 }
 
 void Server::render_once(const Request& req, Reply reply) {

@@ -58,6 +58,7 @@ class Server {
  private:
   void create_session(const Request& req, Reply& reply);
   void render_once(const Request& req, Reply reply);
+  VolumeEntry grow_vessels(const std::string& id, const std::string& body);   // POST .../vessels
   void load_volume(const Request& req, Reply reply);
   void upload_volume(const Request& req, Reply reply);
   std::string health() const;

@@ -452,9 +452,8 @@ Image Session::finish_frame(Image p, const SessionState& s, const Projection& pr
   Image dsa = p;
   for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask_->px[k];
   if (s.subtraction == protocol::Subtraction::dsa) {
-    // A fixed window: background light grey, 0.6 of iodine attenuation black.
-    o.window_lo = -0.15;
-    o.window_hi = 0.6;
+    o.window_lo = kDsaWindow[0];   // fixed, so the vessels do not flicker as they fill
+    o.window_hi = kDsaWindow[1];
     return dsa;
   }
   // Roadmap: the most opacified each pixel has been since the mask (the filled vessel tree),

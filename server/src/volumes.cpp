@@ -390,6 +390,39 @@ std::shared_ptr<VolumeRegistry::Lease> VolumeRegistry::acquire(const std::string
   return std::make_shared<Lease>(shared_from_this(), it->second);
 }
 
+VolumeEntry VolumeRegistry::grow_vessels(const std::string& id, glm::dvec3 seed, double lo, double hi) {
+  auto check = [&]() -> std::shared_ptr<VolumeEntry> {   // under mutex_
+    auto it = entries_.find(id);
+    if (it == entries_.end()) throw ApiError(ErrorCode::not_found, "id", "no volume '" + id + "'");
+    const auto& e = it->second;
+    if (!e->ready) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is still loading");
+    if (e->vessels) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' has a vessel map already");
+    if (e->users > 0)
+      throw ApiError(ErrorCode::conflict, "id",
+                     "volume '" + id + "' is in use by " + std::to_string(e->users) + " session(s): grow its vessels first");
+    return e;
+  };
+  std::shared_ptr<const Volume> v;
+  {
+    std::lock_guard lock(mutex_);
+    v = check()->volume;
+  }
+  std::shared_ptr<VesselMap> map;
+  try {   // outside the lock: a flood fill over a large CT takes a moment
+    map = std::make_shared<VesselMap>(fluoro::grow_vessels(*v, seed, lo, hi));
+  } catch (const std::invalid_argument& e) {
+    const std::string w = e.what();
+    const auto colon = w.find(':');
+    throw ApiError(ErrorCode::bad_request, colon == std::string::npos ? "" : w.substr(0, colon),
+                   colon == std::string::npos ? w : w.substr(colon + 2));
+  }
+  std::lock_guard lock(mutex_);
+  auto e = check();
+  e->vessels = map;
+  e->labels = {1};
+  return *e;
+}
+
 void VolumeRegistry::release(const std::string& id) {
   std::lock_guard lock(mutex_);
   if (auto it = entries_.find(id); it != entries_.end()) {

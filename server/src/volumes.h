@@ -90,6 +90,10 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   void remove(const std::string& id);
   // Throws ApiError not_found (or a hint that the volume was evicted) or conflict (loading).
   std::shared_ptr<Lease> acquire(const std::string& id);
+  // Vessels grown from a seed inside a HU window (contrast.h grow_vessels) become the volume's
+  // label map, label 1. Throws ApiError: not_found; conflict when it has a map already or
+  // sessions use it (they keep the map they started with); bad_request naming the field.
+  VolumeEntry grow_vessels(const std::string& id, glm::dvec3 seed_lps, double hu_min, double hu_max);
 
   std::size_t gpu_bytes() const;   // held and reserved
   std::size_t budget() const { return budget_; }

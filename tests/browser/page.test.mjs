@@ -103,6 +103,21 @@ try {
   s = await stats(page);
   check(s.kermaMgy > 0, `the status line shows the dose (${s.kermaMgy.toFixed(3)} mGy reference air kerma)`);
 
+  // DSA, then an injection under the pedal: the server subtracts and fills the vessels.
+  const live = await imageSum(page);
+  await page.selectOption('#subtraction', 'dsa');
+  await page.keyboard.down('Space');
+  await sleep(800);
+  await page.click('#inject');
+  await sleep(2500);
+  await page.keyboard.up('Space');
+  const dsa = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+  check(dsa.subtraction === 'dsa' && dsa.injections.length === 1 && dsa.injections[0].rendered,
+        `the DSA control and the injection reach the session (subtraction ${dsa.subtraction}, ${dsa.injections.length} injection)`);
+  check(await until(page, () => /Injected/.test(document.getElementById('message').textContent)), 'the page confirms the injection');
+  check((await imageSum(page)) !== live, 'the monitor shows the subtracted image');
+  await page.selectOption('#subtraction', 'off');
+
   // The server restarts: the page says so, then recreates its session with its pose.
   const port = daemon.port;
   await stopDaemon(daemon);

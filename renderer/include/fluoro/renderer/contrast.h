@@ -20,6 +20,14 @@ struct VesselMap {
   std::vector<std::uint8_t> label;
 };
 
+// Vessels grown from a seed inside a HU window, for a contrast-enhanced CT whose lumen is
+// brighter than the tissue around it: the 6-connected voxels within [hu_lo, hu_hi] reachable
+// from the seed, label 1. Throws std::invalid_argument naming the field: "seed_mm" outside the
+// volume or outside the window, "hu_max" not above "hu_min", or "hu_min" when the region grows
+// past max_voxels (a leak into the surrounding tissue: narrow the window).
+VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double hu_lo, double hu_hi,
+                       std::size_t max_voxels = 4'000'000);
+
 struct BolusModel {
   double flow_speed_mm_s = 150.0;   // how fast the bolus front travels along the vessels
   double blood_flow_ml_s = 20.0;    // flow the injected contrast mixes into at the tip

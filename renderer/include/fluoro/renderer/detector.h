@@ -84,6 +84,9 @@ Image acquire(const Image& line_integral, const Acquisition& a, double pixel_mm,
 // A display window for p over the open field only (from 0 to its 99.5th percentile of rays that
 // met the volume), so shuttered pixels show black without washing the field out.
 std::array<double, 2> field_window(const Image& line_integral, const Collimation& c);
+// The display window of a DSA image (p - mask): the background light grey, a filled aorta
+// (about 2) black and a 7 mm renal artery (about 0.5) mid-grey.
+inline constexpr std::array<double, 2> kDsaWindow = {-0.1, 1.5};
 
 // Automatic brightness control: holds the mean signal (photons per pixel, before noise) over
 // the central quarter of the field at a target as the anatomy in the beam changes, by mA first
