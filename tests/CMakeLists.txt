@@ -56,6 +56,11 @@ add_test(NAME bench.quick
                  --data-dir ${FLUORO_DATA})
 set_tests_properties(bench.quick PROPERTIES TIMEOUT 300)
 
+# The per-effect benchmark runs every row and writes its pictures (a tiny phantom).
+add_test(NAME bench.effects_smoke
+         COMMAND ${F} bench-effects --dims 48x48x44 --size 64 --frames 1 --images effects_smoke)
+set_tests_properties(bench.effects_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EXPRESSION "four overlapping boluses")
+
 # The file-less benchmark that bench/gpu.sh carries to GPU machines still runs (tiny sweep).
 add_test(NAME bench.gpubench_smoke
          COMMAND $<TARGET_FILE:fluoro-gpubench> --volumes phantom-32 --detectors 32 --repeats 1
