@@ -28,7 +28,13 @@ TEST(Protocol, ControlMessagesRoundTrip) {
            R"({"type":"pedal","seq":10,"on":true})",
            R"({"type":"inject","seq":11,"label":3,"rate_ml_s":4,"duration_s":2.5,"concentration_mg_ml":350})",
            R"({"type":"frame_rate","seq":12,"fps":15})",
-           R"({"type":"format","seq":13,"format":"png16"})"}) {
+           R"({"type":"format","seq":13,"format":"png16"})",
+           R"({"type":"inject","seq":14,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
+           R"({"type":"inject","seq":15,"label":3,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
+           R"({"type":"beam","seq":16,"kvp":90,"ma":12.5,"pulse_ms":6,"al_mm":3,"cu_mm":0.2,"polychromatic":true,"abc":false})",
+           R"({"type":"effects","seq":17,"noise":true,"blur_px":0.7,"scatter_spr":1,"collimation":[0.1,0.1,0.2,0]})",
+           R"({"type":"subtraction","seq":18,"mode":"roadmap"})",
+           R"({"type":"mask","seq":19})"}) {
     const Control c = parse_control(text);
     const Control again = parse_control(to_json(c));
     EXPECT_EQ(to_json(again), to_json(c)) << text;
@@ -41,6 +47,29 @@ TEST(Protocol, ControlMessagesRoundTrip) {
   EXPECT_EQ((*p.table_mm)[2], -3.0);
   EXPECT_EQ(std::get<Injection>(parse_control(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":3,"duration_s":1})").body)
                 .concentration_mg_ml, 300.0);
+}
+
+TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
+  const SessionSpec s = parse_session_spec(
+      R"({"beam":{"kvp":70,"abc":true},"effects":{"noise":true,"collimation":[0.1,0.2,0.3,0.4]},"subtraction":"dsa"})");
+  EXPECT_EQ(*s.beam.kvp, 70.0);
+  EXPECT_TRUE(*s.beam.abc);
+  EXPECT_FALSE(s.beam.ma.has_value());
+  EXPECT_EQ((*s.effects.collimation)[3], 0.4);
+  EXPECT_EQ(*s.subtraction, Subtraction::dsa);
+  EXPECT_EQ(to_json(parse_session_spec(to_json(s))), to_json(s));
+  auto field = [](const std::string& text) -> std::string {
+    try {
+      parse_session_spec(text);
+    } catch (const ProtocolError& e) {
+      return e.field();
+    }
+    return "<accepted>";
+  };
+  EXPECT_EQ(field(R"({"beam":{"kvp":200}})"), "beam.kvp");
+  EXPECT_EQ(field(R"({"effects":{"blur_px":11}})"), "effects.blur_px");
+  EXPECT_EQ(field(R"({"effects":{"collimation":[0,0,0]}})"), "effects.collimation");
+  EXPECT_EQ(field(R"({"subtraction":"mask"})"), "subtraction");
 }
 
 TEST(Protocol, BadMessagesNameTheField) {
@@ -66,6 +95,19 @@ TEST(Protocol, BadMessagesNameTheField) {
   EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":-1,"duration_s":1})"), "rate_ml_s");
   EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":1})"), "duration_s");
   EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"rate_ml_s":1,"duration_s":1})"), "label");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"tip_mm":[1,2],"rate_ml_s":1,"duration_s":1})"), "tip_mm");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"tip_mm":[1,"a",2],"rate_ml_s":1,"duration_s":1})"), "tip_mm[1]");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"kvp":39})"), "kvp");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"kvp":151})"), "kvp");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"ma":0})"), "ma");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"cu_mm":3})"), "cu_mm");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"abc":"yes"})"), "abc");
+  EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"volts":80})"), "volts");
+  EXPECT_EQ(rejected_field(R"({"type":"effects","seq":1,"scatter_spr":-1})"), "scatter_spr");
+  EXPECT_EQ(rejected_field(R"({"type":"effects","seq":1,"collimation":[0.5,0,0,0]})"), "collimation[0]");
+  EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1})"), "mode");
+  EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1,"mode":"sideways"})"), "mode");
+  EXPECT_EQ(rejected_field(R"({"type":"mask","seq":1,"now":true})"), "now");
   EXPECT_EQ(rejected_field(R"({"type":"frame_rate","seq":1,"fps":61})"), "fps");
   EXPECT_EQ(rejected_field(R"({"type":"format","seq":1,"format":"gif"})"), "format");
   EXPECT_EQ(rejected_field(std::string(kMaxControlBytes + 1, ' ')), "");                   // oversized
