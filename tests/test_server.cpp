@@ -966,6 +966,34 @@ TEST(Realism, DsaIsZeroWithoutContrastAndShowsOnlyTheVesselsWithIt) {
   EXPECT_EQ(state["injections"][0]["rendered"], true);
 }
 
+TEST(Realism, DsaTakesItsMaskFromAFullQualityFrameAfterTheCArmMoves) {
+  // Large enough frames that AdaptiveQuality renders cheaper ones while the C-arm moves.
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(256, 30, protocol::PixelFormat::float32);
+  spec.subtraction = protocol::Subtraction::dsa;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  std::uint64_t last = 0;
+  for (int k = 1; k <= 10; ++k) {
+    protocol::Pose p;
+    p.primary_deg = 3.0 * k;
+    last = s.send(p);
+    std::this_thread::sleep_for(40ms);
+  }
+  // At rest again: a few frames later the mask is a full-quality frame at the new pose.
+  ASSERT_TRUE(c.wait([&] {
+    return std::count_if(c.frames.begin(), c.frames.end(), [&](const auto& f) { return f.header.last_seq >= last; }) >= 6;
+  }, 20s));
+  double worst = 0;
+  {
+    std::lock_guard lock(c.mutex);
+    for (float v : floats(c.frames.back().payload)) worst = std::max(worst, double(std::abs(v)));
+  }
+  std::printf("DSA at rest after moving (adaptive quality on): largest |p - mask| %.2e\n", worst);
+  EXPECT_LT(worst, 1e-6);
+}
+
 TEST(Realism, NoisyDsaWithoutContrastIsZeroWithinTheNoise) {
   Daemon d({});
   Collector c;

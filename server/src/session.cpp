@@ -279,6 +279,7 @@ void Session::render(Renderer& r) {
   std::optional<FrameKey> key;
   std::shared_ptr<const StillFrame> still;   // the C-arm has not moved: the last frame's payload
   std::shared_ptr<const Spectrum> spectrum;
+  bool full_quality = true;   // not one of AdaptiveQuality's cheaper levels
   try {
     p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
     const std::string scene = e.id + " " + std::to_string(s.detector.cols) + "x" + std::to_string(s.detector.rows) + " " +
@@ -303,6 +304,7 @@ void Session::render(Renderer& r) {
     }
     const bool moving = last_projection_ && !(*last_projection_ == p);
     const RenderSettings rs = s.adaptive ? quality_.next(full, moving) : full;
+    full_quality = rs == full;
     last_projection_ = p;
     // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
     const bool dynamic = s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
@@ -385,15 +387,15 @@ void Session::render(Renderer& r) {
   h.width = std::uint32_t(s.detector.cols);
   h.height = std::uint32_t(s.detector.rows);
   h.projection = p.matrix();
-  asio::post(deps_.encoders, [self = shared_from_this(), h, s, p, n0, key = *key, still, want_message, want_jpeg,
-                              img = std::move(res.line_integral)]() mutable {
+  asio::post(deps_.encoders, [self = shared_from_this(), h, s, p, n0, full_quality, key = *key, still, want_message,
+                              want_jpeg, img = std::move(res.line_integral)]() mutable {
     const auto t = Clock::now();
     auto f = std::make_shared<EncodedFrame>();
     f->number = h.frame;
     try {
       if (!still) {
         EncodeOptions o{s.jpeg_quality, s.radiograph};
-        img = self->finish_frame(std::move(img), s, p, n0, h.frame, o);
+        img = self->finish_frame(std::move(img), s, p, n0, h.frame, full_quality, o);
         auto next = std::make_shared<StillFrame>();
         next->key = key;
         if (want_message) next->payload = encode_payload(img, s.format, o);
@@ -421,7 +423,7 @@ void Session::render(Renderer& r) {
 }
 
 Image Session::finish_frame(Image p, const SessionState& s, const Projection& proj, double n0, std::uint64_t number,
-                            EncodeOptions& o) {
+                            bool full_quality, EncodeOptions& o) {
   Acquisition a;
   a.collimation = s.collimation;
   a.scatter.spr = s.scatter_spr;
@@ -445,6 +447,19 @@ Image Session::finish_frame(Image p, const SessionState& s, const Projection& pr
     mask_requested_ = false;
   }
   if (recapture || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) || mask_->px.size() != p.px.size()) {
+    if (!full_quality) {
+      // A moving C-arm: a mask from a cheaper frame would leave anatomy in every later
+      // subtraction. Until the C-arm stops, DSA shows a blank field and the roadmap the live
+      // image alone.
+      {
+        std::lock_guard state_lock(mutex_);
+        mask_requested_ = mask_requested_ || recapture;
+      }
+      if (s.subtraction == protocol::Subtraction::roadmap) return p;
+      o.window_lo = kDsaWindow[0];
+      o.window_hi = kDsaWindow[1];
+      return Image(p.cols, p.rows);
+    }
     mask_ = std::make_shared<Image>(p);
     mask_projection_ = proj;
     roadmap_ = Image(p.cols, p.rows);

@@ -161,8 +161,9 @@ class Session : public std::enable_shared_from_this<Session> {
   void add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std::string echo);
   void tell_all(const std::string& event);   // an event to every subscriber
   // Encoder threads: the detector chain and subtraction for one frame.
+  // full_quality: not one of AdaptiveQuality's cheaper levels (only those make a mask).
   Image finish_frame(Image p, const SessionState& s, const Projection& proj, double photons_per_pixel,
-                     std::uint64_t number, EncodeOptions& o);
+                     std::uint64_t number, bool full_quality, EncodeOptions& o);
 
   const std::string id_;
   SessionDeps deps_;
