@@ -953,7 +953,7 @@ TEST(Realism, DsaIsZeroWithoutContrastAndShowsOnlyTheVesselsWithIt) {
         peak = top;
         outside = out;
         lit = on;
-        return top > 0.5;
+        return top > 0.25;
       },
       15s))
       << "the bolus never opacified the aorta (peak DSA " << peak << ")";
@@ -1130,7 +1130,7 @@ TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {
   EXPECT_TRUE(c.wait(
       [&] {
         for (float v : floats(c.frames.back().payload)) peak = std::max(peak, double(v));
-        return peak > 0.3;
+        return peak > 0.1;
       },
       15s))
       << "the grown vessels never filled (peak DSA " << peak << ")";

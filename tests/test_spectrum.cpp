@@ -75,5 +75,17 @@ TEST(Spectrum, TheSpectralSumHardensTheBeam) {
   EXPECT_DOUBLE_EQ(t.transmission({0, 0, 0, 0}), 1.0);
 }
 
+TEST(Spectrum, TheEffectiveEnergyTableTakesIodineBehindTissue) {
+  const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 2.0});
+  const SpectralTable t = SpectralTable::effective(s);
+  ASSERT_EQ(t.mu_rho().size(), 1u);
+  const double hard = SpectralTable::hardened_mean_kev(s, 200);
+  std::printf("80 kVp: mean %.1f keV, after 200 mm of soft tissue %.1f keV\n", s.mean_kev(), hard);
+  EXPECT_GT(hard, s.mean_kev() + 5);
+  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::soft_tissue)], mass_attenuation(Material::soft_tissue, s.mean_kev()), 1e-12);
+  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::iodine)], mass_attenuation(Material::iodine, hard), 1e-12);
+  EXPECT_NEAR(SpectralTable::hardened_mean_kev(s, 0), s.mean_kev(), 1e-9);
+}
+
 }  // namespace
 }  // namespace fluoro

@@ -84,7 +84,7 @@ int run_effects(const EffectsConfig& c) {
     t.bin_kev = bin_kev;
     return std::make_shared<SpectralTable>(Spectrum::tube(t));
   };
-  const auto mono = std::make_shared<SpectralTable>(Spectrum::monochromatic(spectrum.mean_kev()));
+  const auto mono = std::make_shared<SpectralTable>(SpectralTable::effective(spectrum));   // the session default
   RenderSettings base;
   base.reuse_unchanged = false;
   base.attenuation = Attenuation::materials(materials, spectrum.mean_kev());

@@ -124,6 +124,25 @@ SpectralTable::SpectralTable(Spectrum s) : spectrum_(std::move(s)) {
   }
 }
 
+double SpectralTable::hardened_mean_kev(const Spectrum& s, double mm) {
+  in_range("soft_tissue_mm", mm, 0.0, 1000.0);
+  double num = 0, den = 0;
+  for (std::size_t k = 0; k < s.kev.size(); ++k) {
+    const double w = s.fluence[k] * std::exp(-mass_attenuation(Material::soft_tissue, s.kev[k]) * mm / 10.0);
+    num += w * s.kev[k];
+    den += w;
+  }
+  if (!(den > 0)) throw std::invalid_argument("soft_tissue_mm: nothing of the spectrum passes");
+  return num / den;
+}
+
+SpectralTable SpectralTable::effective(const Spectrum& s, double iodine_hardening_mm) {
+  SpectralTable t(Spectrum::monochromatic(s.mean_kev()));
+  t.mu_rho_[0][std::size_t(Material::iodine)] =
+      mass_attenuation(Material::iodine, hardened_mean_kev(s, iodine_hardening_mm));
+  return t;
+}
+
 double SpectralTable::transmission(const std::array<double, 4>& areal) const {
   double sum = 0;
   for (std::size_t k = 0; k < mu_rho_.size(); ++k) {

@@ -49,12 +49,12 @@ class BeamCache {
     trim();
     return e;
   }
-  // Polychromatic: the spectrum's bins; otherwise one bin at its mean energy.
+  // Polychromatic: the spectrum's bins; otherwise one bin, the effective energies.
   std::shared_ptr<const SpectralTable> table(const TubeState& t) {
     const auto sp = spectrum(t);
     std::lock_guard lock(mutex_);
     auto& e = tables_[{t.kvp, t.al_mm, t.cu_mm, t.polychromatic}];
-    if (!e) e = std::make_shared<SpectralTable>(t.polychromatic ? *sp : Spectrum::monochromatic(sp->mean_kev()));
+    if (!e) e = std::make_shared<SpectralTable>(t.polychromatic ? SpectralTable(*sp) : SpectralTable::effective(*sp));
     return e;
   }
 

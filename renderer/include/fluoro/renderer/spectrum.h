@@ -62,6 +62,13 @@ struct MaterialModel {
 class SpectralTable {
  public:
   explicit SpectralTable(Spectrum s);
+  // One bin for the effective-energy mode. Tissue and bone are taken at the spectrum's mean
+  // energy. Iodine is taken at the mean energy after `iodine_hardening_mm` of soft tissue: the
+  // beam that reaches a vessel is harder than the tube's, and at the tube's mean the iodine
+  // signal comes out 1.7x the polychromatic one on the phantom (1.1x after 200 mm;
+  // docs/PHYSICS.md).
+  static SpectralTable effective(const Spectrum& s, double iodine_hardening_mm = 200.0);
+  static double hardened_mean_kev(const Spectrum& s, double soft_tissue_mm);
   const Spectrum& spectrum() const { return spectrum_; }
   const std::vector<std::array<double, 4>>& mu_rho() const { return mu_rho_; }   // cm^2/g, per bin
   // I/I0 of one ray from its areal density (g/cm^2) in each material, kMaterials order:
