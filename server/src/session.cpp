@@ -303,7 +303,10 @@ void Session::render(Renderer& r) {
       for (const ActiveBolus& b : boluses_) full.contrast.boluses.push_back(b.gpu);
     }
     const bool moving = last_projection_ && !(*last_projection_ == p);
-    const RenderSettings rs = s.adaptive ? quality_.next(full, moving) : full;
+    // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
+    // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
+    const bool changing = moving || (!boluses_.empty() && s.subtraction == protocol::Subtraction::off);
+    const RenderSettings rs = s.adaptive ? quality_.next(full, changing) : full;
     full_quality = rs == full;
     last_projection_ = p;
     // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.

@@ -110,6 +110,8 @@ try {
   await sleep(800);
   await page.click('#inject');
   await sleep(2500);
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.screenshot({ path: join(outDir, 'web-dsa.png') });
   await page.keyboard.up('Space');
   const dsa = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
   check(dsa.subtraction === 'dsa' && dsa.injections.length === 1 && dsa.injections[0].rendered,
