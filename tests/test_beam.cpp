@@ -8,7 +8,12 @@
 #include <cmath>
 #include <cstdio>
 
+#include <filesystem>
+
 #include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/detector.h"
+#include "fluoro/renderer/image_io.h"
+#include "fluoro/renderer/volume_io.h"
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/renderer.h"
 #include "fluoro/renderer/spectrum.h"
@@ -173,6 +178,55 @@ TEST(Beam, TheBolusFillsOnTimeAndWashesOut) {
   std::printf("after wash-out (%.2f s): largest |DSA| %.2e\n", s.contrast.time_s, most);
   EXPECT_LT(most, 2e-3 * b.peak_mg_ml() / 50.0);
   r.remove_bolus_site(scene.id, site);
+}
+
+TEST(Beam, VesselsGrownInTheRealContrastChestCtFillOnTheGpu) {
+  // LIDC-IDRI-0001 was scanned with IV contrast: blood about 377 HU, heart chambers about 390.
+  const std::filesystem::path dir = std::filesystem::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+  if (!std::filesystem::is_directory(dir)) GTEST_SKIP() << "real CT data absent: " << dir << " (set FLUORO_DATA_DIR)";
+  auto ct = std::make_shared<Volume>(load_volume(dir.string()));
+  const glm::dvec3 seed{20.3, 60.3, -140.0};   // the descending aorta, beside the spine
+  const VesselMap blood = grow_vessels(*ct, seed, 300, 450);
+  std::size_t n = 0;
+  for (auto l : blood.label) n += l != 0;
+  const double ml = double(n) * ct->grid.spacing.x * ct->grid.spacing.y * ct->grid.spacing.z / 1000.0;
+  std::printf("blood pool grown from the descending aorta (300-450 HU): %zu voxels, %.0f ml\n", n, ml);
+  EXPECT_GT(ml, 100.0);   // the aorta, the heart's chambers and the great vessels, not the body
+  EXPECT_LT(ml, 1000.0);
+  Renderer& r = test::renderer();
+  const int id = r.add_volume(ct);
+  r.set_vessels(id, blood);
+  ContrastInjection inj;
+  inj.tip_lps = seed;
+  inj.rate_ml_s = 15;   // an aortogram
+  inj.duration_s = 2;
+  BolusModel cardiac;
+  cardiac.blood_flow_ml_s = 80;   // the cardiac output the contrast mixes into
+  const Bolus b(blood, inj, cardiac);
+  const int site = r.add_bolus_site(id, b.distance_mm());
+  RenderSettings s = fresh();
+  s.beam = beam({80.0, 2.5, 0.1, 2.0});
+  const Projection p = test::projection(0, 0, 256, ct->grid.box_centre_lps(), 1100, 750, 400);
+  const Image mask = r.render(id, p, s).line_integral;
+  s.contrast = Contrast{1.5, {IodineBolus{site, 0.0, b.model().flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), b.model().alpha}}};
+  const Image live = r.render(id, p, s).line_integral;
+  Image dsa = live;
+  double peak = 0, lowest = 0;
+  for (std::size_t k = 0; k < dsa.px.size(); ++k) {
+    dsa.px[k] -= mask.px[k];
+    peak = std::max(peak, dsa.px[k]);
+    lowest = std::min(lowest, dsa.px[k]);
+  }
+  std::printf("chest DSA 1.5 s into a 15 ml/s injection: peak %.3f, lowest %.2e\n", peak, lowest);
+  EXPECT_GT(peak, 0.3);
+  EXPECT_GT(lowest, -1e-4) << "iodine only adds attenuation";
+  // The picture, for the docs: build/test-logs/chest-dsa.png.
+  std::filesystem::create_directories("test-logs");
+  DisplayOptions w;
+  w.window_lo = kDsaWindow[0];
+  w.window_hi = kDsaWindow[1];
+  write_image("test-logs/chest-dsa.png", dsa, Quantity::display, w);
+  r.remove_volume(id);
 }
 
 TEST(Beam, RefusesWhatItCannotRender) {
