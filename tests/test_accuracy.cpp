@@ -284,14 +284,15 @@ TEST(CpuSlices, MatchesTheGpuSlicesIntegral) {
 }
 
 TEST(Optimisations, DoNotChangeTheResult) {
-  // Empty-space skipping and the LUT-free water law are speed-ups only: every combination
-  // gives the same image, on the phantom (air around the body) and on a volume with air holes.
+  // Empty-space skipping and the LUT-free mu are speed-ups only: every combination gives the
+  // same image, for every attenuation model, on the phantom (air around the body).
   PhantomScene s({96, 96, 88});
   const Projection p = test::projection(35, -20, 64, s.v->grid.box_centre_lps(), 1100, 750, 400);
+  for (const Attenuation& att : {kAtt, Attenuation::water_bone_kev(60), Attenuation::materials(MaterialModel::from_ct(), 47)})
   for (Method m : {Method::raymarch, Method::slices, Method::seed}) {
     RenderSettings base;
     base.method = m;
-    base.attenuation = kAtt;
+    base.attenuation = att;
     base.skip_empty = false;
     base.linear_mu = false;
     const Image ref = test::renderer().render(s.id, p, base).line_integral;
@@ -300,8 +301,8 @@ TEST(Optimisations, DoNotChangeTheResult) {
       v.skip_empty = variant & 1;
       v.linear_mu = variant & 2;
       const ErrorStats e = compare(test::renderer().render(s.id, p, v).line_integral, ref);
-      EXPECT_LT(e.max_rel, m == Method::seed ? 1e-2 : 1e-5) << to_string(m) << " variant " << variant;
-      EXPECT_LT(e.max_abs, m == Method::seed ? 2e-2 : 1e-4) << to_string(m) << " variant " << variant;
+      EXPECT_LT(e.max_rel, m == Method::seed ? 1e-2 : 1e-5) << to_string(m) << " variant " << variant << ", " << att.describe();
+      EXPECT_LT(e.max_abs, m == Method::seed ? 2e-2 : 1e-4) << to_string(m) << " variant " << variant << ", " << att.describe();
     }
   }
 }

@@ -91,6 +91,15 @@ double Attenuation::mu(double hu) const {
   return std::max(0.0, mu_water_ * (1.0 + hu / 1000.0));
 }
 
+Attenuation::Pieces Attenuation::pieces() const {
+  constexpr double s = 32767.0;   // HU per unit of h
+  const double a0 = mu_water_ * s / 1000.0, b0 = mu_water_;
+  if (model_ == Model::water_linear) return {a0, b0, a0, b0, 1e30, a0, b0};
+  const double a1 = s * (mu_bone_ - mu_water_) / hu_bone_;
+  if (model_ == Model::water_bone) return {a0, b0, a1, mu_water_, 1e30, a1, mu_water_};
+  return {a0, b0, a1, mu_water_, hu_bone_ / s, s * mu_bone_ / hu_bone_, 0.0};   // materials: bone alone past hu_bone
+}
+
 std::vector<float> Attenuation::lut() const {
   std::vector<float> t(kLutSize);
   for (int i = 0; i < kLutSize; ++i)

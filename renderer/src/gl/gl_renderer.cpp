@@ -377,8 +377,9 @@ struct Renderer::Impl {
     set3("u_mm_u", mm_u);
     set3("u_mm_v", mm_v);
     if (linear_mu) {
-      // mu = mu_water (1 + HU/1000) with HU = 32767 h, clamped at 0 in the shader.
-      glUniform2f(prog["u_lut_map"], float(att.mu_water() * 32.767), float(att.mu_water()));
+      const Attenuation::Pieces q = att.pieces();
+      glUniform4f(prog["u_mu_a"], float(q.a0), float(q.b0), float(q.a1), float(q.b1));
+      glUniform3f(prog["u_mu_b"], float(std::min(q.knee, 1e30)), float(q.a2), float(q.b2));
     } else {
       // snorm texel value h = HU / 32767 -> LUT coordinate of that HU's texel.
       const double n = Attenuation::kLutSize;
@@ -763,7 +764,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       if (!gv.sites.count(b.site)) throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
   }
   if (channels) impl_->use_spectrum(s.beam.table);
-  const bool linear = !channels && s.linear_mu && s.attenuation.model() == Attenuation::Model::water_linear;
+  const bool linear = !channels && s.linear_mu;
   const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
   std::string sites_define;   // IODINE: how many sites and boluses, compiled in (shaders.h says why)
   if (iodine) {

@@ -17,13 +17,14 @@ void main() {
 )";
 
 // Shared by every fragment shader (after "#version" and the variant's #defines): the pixel's
-// ray and the volume's mu. LINEAR_MU: the water-linear model computed in the shader,
-// mu = max(0, x * h + y), the same function as its LUT without the dependent fetch.
+// ray and the volume's mu. LINEAR_MU: the model's piecewise-linear mu computed in the shader,
+// the same function as its LUT without the dependent fetch.
 inline constexpr const char* kCommon = R"(
 uniform sampler3D u_volume;   // h = HU / 32767 (R16_SNORM, R16F or R32F), padding clamped to -1024
 uniform sampler1D u_lut;      // mu (mm^-1) over HU, see Attenuation::lut()
 uniform vec2 u_lut_map;       // LUT: snorm value -> LUT texture coordinate (x * h + y)
-                              // LINEAR_MU: snorm value -> mu before the clamp at 0
+uniform vec4 u_mu_a;          // LINEAR_MU (Attenuation::pieces): h <= 0: max(0, x h + y);
+uniform vec3 u_mu_b;          //   0 < h <= u_mu_b.x: z h + w; above: u_mu_b.y h + u_mu_b.z
 uniform vec3 u_dims;          // voxels per axis
 uniform vec3 u_src;           // source, index space
 uniform vec3 u_pix0, u_pix_u, u_pix_v;   // pixel (i, j) centre = pix0 + (i+.5) pix_u + (j+.5) pix_v
@@ -33,7 +34,8 @@ uniform vec3 u_mm0, u_mm_u, u_mm_v;
 float mu_at(vec3 x) {
   float h = texture(u_volume, (x + 0.5) / u_dims).r;
 #ifdef LINEAR_MU
-  return max(0.0, h * u_lut_map.x + u_lut_map.y);
+  return h <= 0.0 ? max(0.0, h * u_mu_a.x + u_mu_a.y)
+                  : (h <= u_mu_b.x ? h * u_mu_a.z + u_mu_a.w : h * u_mu_b.y + u_mu_b.z);
 #else
   return texture(u_lut, h * u_lut_map.x + u_lut_map.y).r;
 #endif

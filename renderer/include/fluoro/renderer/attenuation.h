@@ -44,6 +44,15 @@ class Attenuation {
   static constexpr double kLutHuHi = 32768.0;
   std::vector<float> lut() const;
 
+  // mu as three linear pieces of the texture's value h = HU / 32767 (mm^-1), for the shader to
+  // compute without the table (RenderSettings::linear_mu): h <= 0: max(0, a0 h + b0);
+  // 0 < h <= knee: a1 h + b1; above: a2 h + b2. Every model is piecewise linear, so this is
+  // mu() exactly (up to float rounding).
+  struct Pieces {
+    double a0, b0, a1, b1, knee, a2, b2;
+  };
+  Pieces pieces() const;
+
   bool operator==(const Attenuation&) const = default;
 
  private:

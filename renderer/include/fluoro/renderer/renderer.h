@@ -79,7 +79,7 @@ struct RenderSettings {
   Attenuation attenuation = Attenuation::water_linear(0.0206);
   // Optimisations (docs/BENCHMARKS.md measures each on and off; neither changes the result):
   bool skip_empty = true;   // raymarch: skip groups of samples in air bricks (brick grid)
-  bool linear_mu = true;    // water-linear model: mu computed in the shader, no LUT fetch
+  bool linear_mu = true;    // mu computed in the shader (Attenuation::pieces), no LUT fetch
   // Rays per voxel across the beam (0: one ray per detector pixel). Where the detector's pixels,
   // projected to the isocentre, are finer than this calls for, the frame is rendered with fewer
   // rays and resampled bilinearly to the detector: the image then holds no more detail than the
