@@ -49,6 +49,15 @@ class BeamCache {
     trim();
     return e;
   }
+  // The effective energy's mu through the HU table (xraylib, so computed once per tube).
+  Attenuation attenuation(const TubeState& t) {
+    const auto sp = spectrum(t);
+    std::lock_guard lock(mutex_);
+    auto it = attenuations_.find({t.kvp, t.al_mm, t.cu_mm});
+    if (it == attenuations_.end())
+      it = attenuations_.emplace(std::tuple{t.kvp, t.al_mm, t.cu_mm}, Attenuation::materials(materials(), sp->mean_kev())).first;
+    return it->second;
+  }
   // Polychromatic: the spectrum's bins; otherwise one bin, the effective energies.
   std::shared_ptr<const SpectralTable> table(const TubeState& t) {
     const auto sp = spectrum(t);
@@ -62,10 +71,12 @@ class BeamCache {
   void trim() {
     if (spectra_.size() > 512) spectra_.clear();
     if (tables_.size() > 512) tables_.clear();
+    if (attenuations_.size() > 512) attenuations_.clear();
   }
   std::mutex mutex_;
   std::map<std::tuple<double, double, double>, std::shared_ptr<const Spectrum>> spectra_;
   std::map<std::tuple<double, double, double, bool>, std::shared_ptr<const SpectralTable>> tables_;
+  std::map<std::tuple<double, double, double>, Attenuation> attenuations_;
 };
 BeamCache& beams() {
   static BeamCache c;
@@ -86,7 +97,7 @@ RenderSettings beam_settings(const SessionState& s) {
   if (s.tube.polychromatic)
     rs.beam = Beam{beams().table(s.tube), materials()};
   else
-    rs.attenuation = Attenuation::materials(materials(), beams().spectrum(s.tube)->mean_kev());
+    rs.attenuation = beams().attenuation(s.tube);
   return rs;
 }
 
