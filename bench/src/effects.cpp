@@ -36,6 +36,23 @@ double median_ms(int frames, const std::function<void()>& f) {
   return t[t.size() / 2];
 }
 
+// Off and on alternately, frame by frame, so that both see the same machine (shared and noisy:
+// rows timed one after the other moved by 15 % here).
+std::pair<double, double> paired_ms(int frames, const std::function<void()>& off, const std::function<void()>& on) {
+  off();
+  on();
+  std::vector<double> a, b;
+  for (int k = 0; k < frames; ++k)
+    for (auto [f, out] : {std::pair{&off, &a}, std::pair{&on, &b}}) {
+      const auto t = Clock::now();
+      (*f)();
+      out->push_back(std::chrono::duration<double, std::milli>(Clock::now() - t).count());
+    }
+  std::sort(a.begin(), a.end());
+  std::sort(b.begin(), b.end());
+  return {a[a.size() / 2], b[b.size() / 2]};
+}
+
 struct EffectRow {
   std::string effect, setting, where;
   double on_ms = kNaN, off_ms = kNaN;
@@ -100,36 +117,36 @@ int run_effects(const EffectsConfig& c) {
   const double filled_s = 2.6;   // the front past the iliacs, the arch near its peak
 
   auto render = [&](const RenderSettings& s) { return r.render(id, p, s).line_integral; };
-  auto timed = [&](const RenderSettings& s) { return median_ms(c.frames, [&] { render(s); }); };
   std::vector<EffectRow> rows;
-  const double base_ms = timed(base);
+  auto gpu_row = [&](const char* effect, const std::string& setting, const RenderSettings& off, const RenderSettings& on) {
+    const auto [off_ms, on_ms] = paired_ms(c.frames, [&] { render(off); }, [&] { render(on); });
+    rows.push_back({effect, setting, "GPU", on_ms, off_ms});
+  };
   RenderSettings linear;
   linear.reuse_unchanged = false;
   linear.attenuation = Attenuation::water_linear(base.attenuation.mu_water());
-  rows.push_back({"effective energy", "one energy (the spectrum's mean), HU table; the session default", "GPU", base_ms, base_ms});
-  rows.push_back({"water-linear mu", "mu in the shader, no table: the cheapest monochromatic model", "GPU", timed(linear), base_ms});
+  gpu_row("water-linear mu", "against the effective energy (both mu in the shader)", base, linear);
+  RenderSettings poly35 = base;
   for (double bin : {2.0, 1.0, 0.5}) {
     RenderSettings poly = base;
     poly.beam = Beam{table_of(bin), materials};
+    if (bin == 2.0) poly35 = poly;
     char setting[96];
     std::snprintf(setting, sizeof setting, "polychromatic, %zu bins of %.1f keV", poly.beam.table->mu_rho().size(), bin);
-    rows.push_back({"spectrum", setting, "GPU", timed(poly), base_ms});
+    gpu_row("spectrum", setting, base, poly);
   }
   RenderSettings channels = base;
   channels.beam = Beam{mono, materials};
-  const double channels_ms = timed(channels);
+  gpu_row("material channels", "the channel pass + 1 bin, without iodine", base, channels);
   RenderSettings iodine = channels;
   iodine.contrast = Contrast{filled_s, {gpu}};
-  rows.push_back({"iodine", "one bolus, effective energy (material channels + 1 bin)", "GPU", timed(iodine), base_ms});
-  rows.push_back({"  of which channels", "the material-channel pass without iodine", "GPU", channels_ms, base_ms});
-  RenderSettings iodine_poly = iodine;
-  iodine_poly.beam = Beam{table_of(2.0), materials};
-  RenderSettings poly35 = base;
-  poly35.beam = iodine_poly.beam;
-  rows.push_back({"iodine", "one bolus, polychromatic 35 bins", "GPU", timed(iodine_poly), timed(poly35)});
+  gpu_row("iodine", "one bolus, effective energy (material channels + 1 bin)", base, iodine);
+  RenderSettings iodine_poly = poly35;
+  iodine_poly.contrast = iodine.contrast;
+  gpu_row("iodine", "one bolus, against polychromatic 35 bins", poly35, iodine_poly);
   RenderSettings four = iodine;
   for (int k = 1; k < 4; ++k) four.contrast.boluses.push_back({site, 0.5 * k, gpu.speed_mm_s, gpu.peak_mg_ml, gpu.tau_peak_s, gpu.alpha});
-  rows.push_back({"iodine", "four overlapping boluses, effective energy", "GPU", timed(four), base_ms});
+  gpu_row("iodine", "four overlapping boluses, effective energy", base, four);
 
   // The detector chain on the rendered frame (fluorod: an encoder thread).
   const Image frame = render(base);
@@ -180,13 +197,14 @@ int run_effects(const EffectsConfig& c) {
   all.detector.psf_sigma_px = 0.7;
   all.scatter.spr = 1.0;
   all.collimation = shutters.collimation;
+  const auto [all_off, all_on] = paired_ms(
+      c.frames, [&] { render(base); },
+      [&] {
+        Image live = acquire(render(iodine_poly), all, pixel_mm, 9);
+        for (std::size_t k = 0; k < live.px.size(); ++k) live.px[k] -= mask.px[k];
+      });
   rows.push_back({"all of the above", "polychromatic 35 bins + 1 bolus + noise, blur, scatter, shutters, DSA", "GPU + CPU",
-                  median_ms(c.frames,
-                            [&] {
-                              Image live = acquire(render(iodine_poly), all, pixel_mm, 9);
-                              for (std::size_t k = 0; k < live.px.size(); ++k) live.px[k] -= mask.px[k];
-                            }),
-                  base_ms});
+                  all_on, all_off});
 
   std::printf("\n%s\n", table(rows).c_str());
 
@@ -234,7 +252,8 @@ int run_effects(const EffectsConfig& c) {
       << "Machine: " << cpu << ", " << cores << " cores; GL_RENDERER `" << r.gl_renderer() << "`; " << date
       << ". Phantom " << grid.dims.x << "x" << grid.dims.y << "x" << grid.dims.z << ", " << c.size << "x" << c.size
       << " detector, AP, raymarch step 0.5; medians of " << c.frames
-      << " frames. \"off\" is the same frame without the effect; GPU rows include the read-back.\n\n"
+      << " frames, off and on alternating. \"off\" is the session default (80 kVp, effective energy, mu in the "
+         "shader) without the effect; GPU rows include the read-back.\n\n"
       << table(rows) << "<!-- effects:end -->";
     replace_section(c.update_doc, "effects", s.str());
   }
