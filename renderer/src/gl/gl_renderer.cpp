@@ -94,16 +94,16 @@ void delete_textures(GpuVolume& v) {
   for (auto& [id, t] : v.sites) glDeleteTextures(1, &t);
 }
 
-// A 3D texture over a box, filtered trilinearly, zero outside it (the border).
-GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type, const void* data) {
+// A 3D texture over a box, zero outside it (the border).
+GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type, const void* data, GLenum filter) {
   GLuint t = 0;
   glGenTextures(1, &t);
   glBindTexture(GL_TEXTURE_3D, t);
   glTexStorage3D(GL_TEXTURE_3D, 1, internal, dims.x, dims.y, dims.z);
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
   glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, dims.x, dims.y, dims.z, format, type, data);
-  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, filter);
+  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, filter);
   const float border[4] = {0, 0, 0, 0};
   glTexParameterfv(GL_TEXTURE_3D, GL_TEXTURE_BORDER_COLOR, border);
   for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
@@ -580,16 +580,7 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
               raw[(std::size_t(bk) * nb.y + bj) * nb.x + bi] = 255;
       }
   const auto bricks = dilate(raw, nb);
-  glGenTextures(1, &gv.vessel_bricks);
-  glBindTexture(GL_TEXTURE_3D, gv.vessel_bricks);
-  glTexStorage3D(GL_TEXTURE_3D, 1, GL_R8, nb.x, nb.y, nb.z);
-  glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, 0, nb.x, nb.y, nb.z, GL_RED, GL_UNSIGNED_BYTE, bricks.data());
-  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-  glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-  const float border[4] = {0, 0, 0, 0};
-  glTexParameterfv(GL_TEXTURE_3D, GL_TEXTURE_BORDER_COLOR, border);
-  for (GLenum w : {GL_TEXTURE_WRAP_S, GL_TEXTURE_WRAP_T, GL_TEXTURE_WRAP_R})
-    glTexParameteri(GL_TEXTURE_3D, w, GL_CLAMP_TO_BORDER);
+  gv.vessel_bricks = box_texture(GL_R8, nb, GL_RED, GL_UNSIGNED_BYTE, bricks.data(), GL_NEAREST);
   gv.vessel_nb = nb;
   gv.vessel_mask = std::move(mask);
   gv.contrast_bytes = bricks.size();
@@ -632,7 +623,7 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
         box[2 * at] = gv.vessel_mask[at] ? 1.0f : 0.0f;
         box[2 * at + 1] = std::isfinite(v) ? std::min(v, kNever) : kNever;
       }
-  const GLuint t = box_texture(GL_RG16F, d, GL_RG, GL_FLOAT, box.data());
+  const GLuint t = box_texture(GL_RG16F, d, GL_RG, GL_FLOAT, box.data(), GL_LINEAR);
   check_gl("bolus distance field");
   const int id = gv.next_site++;
   gv.sites[id] = t;
