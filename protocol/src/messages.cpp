@@ -137,27 +137,27 @@ Subtraction subtraction_from(const json& j, const char* key) {
   throw ProtocolError(key, "must be off, dsa or roadmap (got '" + m + "')");
 }
 
+// An optional field goes into the JSON only when it is set.
+template <class T>
+void put_opt(json& j, const char* key, const std::optional<T>& v) {
+  if (v) j[key] = *v;
+}
+
 void put_beam(json& j, const BeamSetting& b) {
-  auto put = [&](const char* k, const auto& opt) {
-    if (opt) j[k] = *opt;
-  };
-  put("kvp", b.kvp);
-  put("ma", b.ma);
-  put("pulse_ms", b.pulse_ms);
-  put("al_mm", b.al_mm);
-  put("cu_mm", b.cu_mm);
-  put("polychromatic", b.polychromatic);
-  put("abc", b.abc);
+  put_opt(j, "kvp", b.kvp);
+  put_opt(j, "ma", b.ma);
+  put_opt(j, "pulse_ms", b.pulse_ms);
+  put_opt(j, "al_mm", b.al_mm);
+  put_opt(j, "cu_mm", b.cu_mm);
+  put_opt(j, "polychromatic", b.polychromatic);
+  put_opt(j, "abc", b.abc);
 }
 
 void put_effects(json& j, const Effects& e) {
-  auto put = [&](const char* k, const auto& opt) {
-    if (opt) j[k] = *opt;
-  };
-  put("noise", e.noise);
-  put("blur_px", e.blur_px);
-  put("scatter_spr", e.scatter_spr);
-  put("collimation", e.collimation);
+  put_opt(j, "noise", e.noise);
+  put_opt(j, "blur_px", e.blur_px);
+  put_opt(j, "scatter_spr", e.scatter_spr);
+  put_opt(j, "collimation", e.collimation);
 }
 
 json parse_object(const std::string& text, const char* what) {
@@ -193,24 +193,18 @@ auto nested(const json& j, const char* key, F f) {
 }
 
 void put_pose(json& j, const Pose& b) {
-  auto put = [&](const char* k, const auto& opt) {
-    if (opt) j[k] = *opt;
-  };
-  put("primary_deg", b.primary_deg);
-  put("secondary_deg", b.secondary_deg);
-  put("sid_mm", b.sid_mm);
-  put("sod_mm", b.sod_mm);
-  put("table_mm", b.table_mm);
+  put_opt(j, "primary_deg", b.primary_deg);
+  put_opt(j, "secondary_deg", b.secondary_deg);
+  put_opt(j, "sid_mm", b.sid_mm);
+  put_opt(j, "sod_mm", b.sod_mm);
+  put_opt(j, "table_mm", b.table_mm);
 }
 
 void put_detector(json& j, const DetectorSetting& b) {
-  auto put = [&](const char* k, const auto& opt) {
-    if (opt) j[k] = *opt;
-  };
-  put("width_mm", b.width_mm);
-  put("height_mm", b.height_mm);
-  put("cols", b.cols);
-  put("rows", b.rows);
+  put_opt(j, "width_mm", b.width_mm);
+  put_opt(j, "height_mm", b.height_mm);
+  put_opt(j, "cols", b.cols);
+  put_opt(j, "rows", b.rows);
 }
 
 }  // namespace

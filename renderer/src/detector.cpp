@@ -188,6 +188,7 @@ DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double
   const double photons_per_cm2 = k_det_gy / kerma_per_fluence(s);
   r.photons_per_pixel = photons_per_cm2 * pixel_area_mm2 / 100.0 * d.absorbed_fraction;
   r.kerma_irp_ugy = kerma_ugy_at(std::max(sod_mm - 150.0, 1.0));
+  r.kerma_detector_ugy = k_det_gy * 1e6;
   r.dap_ugy_cm2 = kerma_ugy_at(sid_mm) * field_area_mm2 / 100.0;   // the same at every plane
   return r;
 }

@@ -368,9 +368,7 @@ void Session::render(Renderer& r) {
   const double n0 = dose_->second.photons_per_pixel;
   // Automatic brightness control, held while subtracting (a mask is only valid at one kVp).
   if (s.tube.abc && s.subtraction == protocol::Subtraction::off && !still) {
-    const double kerma_ngy = dose_->second.kerma_irp_ugy * 1e3 *
-                             std::pow(std::max(s.pose.sod_mm - 150.0, 1.0) / s.pose.sid_mm, 2);   // at the detector
-    const double target = n0 * kAbcTargetNgy / kerma_ngy;
+    const double target = n0 * kAbcTargetNgy / (dose_->second.kerma_detector_ugy * 1e3);
     const double measured = central_signal(res.line_integral, n0, s.collimation);
     const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, measured, target);
     std::lock_guard lock(mutex_);

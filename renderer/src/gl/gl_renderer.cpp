@@ -320,8 +320,9 @@ struct Renderer::Impl {
     return t;
   }
 
-  // IODINE: the vessel box, its distance fields (texture units 3..) and the boluses.
-  void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c) {
+  // IODINE: the vessel box, its distance fields (texture units 4..) and the boluses; `sites`
+  // are the boluses' distinct sites in texture order (collected by render()).
+  void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c, const std::vector<int>& sites) {
     auto set3 = [&](const char* name, glm::dvec3 x) { glUniform3f(prog[name], float(x.x), float(x.y), float(x.z)); };
     set3("u_vlo", glm::dvec3(gv.vessel_lo));
     set3("u_vdims", glm::dvec3(gv.vessel_dims));
@@ -329,26 +330,19 @@ struct Renderer::Impl {
     glActiveTexture(GL_TEXTURE8);
     glBindTexture(GL_TEXTURE_3D, gv.vessel_bricks);
     set3("u_vbrick_dims", glm::dvec3(gv.vessel_nb * kBrick));
-    std::vector<int> used;   // site ids in texture order
     std::vector<GLfloat> a, sel, rate;
     for (const IodineBolus& bolus : c.boluses) {
-      auto at = std::find(used.begin(), used.end(), bolus.site);
-      if (at == used.end()) {
-        if (used.size() == std::size_t(kMaxBolusSites))
-          throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) + " sites per frame");
-        used.push_back(bolus.site);
-        at = used.end() - 1;
-      }
+      const auto at = std::find(sites.begin(), sites.end(), bolus.site) - sites.begin();
       a.insert(a.end(), {GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s), GLfloat(bolus.peak_mg_ml),
                          GLfloat(bolus.alpha)});
-      for (int k = 0; k < 4; ++k) sel.push_back(k == at - used.begin() ? 1.0f : 0.0f);
+      for (int k = 0; k < 4; ++k) sel.push_back(k == at ? 1.0f : 0.0f);
       rate.push_back(GLfloat(1.0 / bolus.tau_peak_s));
     }
     for (std::size_t k = 0; k < std::size_t(kMaxBolusSites); ++k) {
       const std::string name = "u_site" + std::to_string(k);
       glUniform1i(prog[name.c_str()], GLint(4 + k));
       glActiveTexture(GLenum(GL_TEXTURE4 + k));
-      glBindTexture(GL_TEXTURE_3D, k < used.size() ? gv.sites.at(used[k]) : 0);
+      glBindTexture(GL_TEXTURE_3D, k < sites.size() ? gv.sites.at(sites[k]) : 0);
     }
     glUniform4fv(prog["u_bolus_a"], GLsizei(c.boluses.size()), a.data());
     glUniform4fv(prog["u_bolus_site"], GLsizei(c.boluses.size()), sel.data());
@@ -743,6 +737,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   const bool seed = s.method == Method::seed;
   const bool channels = bool(s.beam.table);
   const bool iodine = !s.contrast.boluses.empty();
+  std::vector<int> sites;   // the boluses' distinct sites, in texture order
   if (channels && s.method != Method::raymarch)
     throw std::invalid_argument("method: a polychromatic beam renders with raymarch only (got " +
                                 std::string(to_string(s.method)) + ")");
@@ -751,19 +746,19 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
  if (!gv.vessel_bricks) throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) + " has no vessels");
     if (s.contrast.boluses.size() > std::size_t(kMaxBoluses))
       throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) + " boluses per frame");
-    for (const IodineBolus& b : s.contrast.boluses)
+    for (const IodineBolus& b : s.contrast.boluses) {
       if (!gv.sites.count(b.site)) throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
+      if (std::find(sites.begin(), sites.end(), b.site) == sites.end()) sites.push_back(b.site);
+    }
+    if (sites.size() > std::size_t(kMaxBolusSites))
+      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) + " sites per frame");
   }
   if (channels) impl_->use_spectrum(s.beam.table);
   const bool linear = !channels && s.linear_mu;
   const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
   std::string sites_define;   // IODINE: how many sites and boluses, compiled in (shaders.h says why)
-  if (iodine) {
-    std::vector<int> distinct;
-    for (const IodineBolus& b : s.contrast.boluses)
-      if (std::find(distinct.begin(), distinct.end(), b.site) == distinct.end()) distinct.push_back(b.site);
-    sites_define = "SITES " + std::to_string(distinct.size()) + "\n#define BOLUSES " + std::to_string(s.contrast.boluses.size());
-  }
+  if (iodine)
+    sites_define = "SITES " + std::to_string(sites.size()) + "\n#define BOLUSES " + std::to_string(s.contrast.boluses.size());
   Program& prog = impl_->program(s.method == Method::raymarch ? gl::shaders::kRaymarch
                                  : s.method == Method::slices ? gl::shaders::kSlices
                                                               : gl::shaders::kSeed,
@@ -789,7 +784,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       const MaterialModel& m = s.beam.materials;
       glUniform3f(prog["u_mat"], float(m.rho_tissue), float(m.rho_bone), float(1.0 / m.hu_bone));
     }
-    if (iodine) impl_->set_iodine(prog, gv, s.contrast);
+    if (iodine) impl_->set_iodine(prog, gv, s.contrast, sites);
     glDrawArrays(GL_TRIANGLES, 0, 3);
     if (channels) {   // the spectral sum, channels -> p
       Program& sum = impl_->program(gl::shaders::kSpectral, {});

@@ -35,6 +35,7 @@ double tube_output_ugy_per_mas(double kvp);
 struct DoseRate {
   double photons_per_pixel = 0;   // unattenuated, absorbed, per frame
   double kerma_irp_ugy = 0;       // per frame at the interventional reference point (SOD - 150 mm)
+  double kerma_detector_ugy = 0;  // per frame at the detector, unattenuated (what N0 is made of)
   double dap_ugy_cm2 = 0;         // per frame: air kerma times the field area at the detector
 };
 // Throws std::invalid_argument naming the field.
