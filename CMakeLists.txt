@@ -24,6 +24,7 @@ pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 # /usr/include/opencv4 and the openimageio-tools binaries, which a renderer does not need.
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
 # Only the modules the CT reader needs: keeps configure and link small.
+find_package(ZLIB REQUIRED)                     # .nii.gz completeness checks
 find_package(ITK REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta)
 
 add_compile_options(-Wall -Wextra)

@@ -784,7 +784,7 @@ TEST(Server, MjpegStreamServesJpegParts) {
   boost::asio::io_context ioc;
   beast::tcp_stream stream(ioc);
   connect(stream, d);
-  const std::string req = "GET /v1/sessions/" + id + "/mjpeg HTTP/1.1\r\nHost: x\r\n\r\n";
+  const std::string req = "GET /v1/sessions/" + id + "/mjpeg HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
   boost::asio::write(stream, boost::asio::buffer(req));
   std::string got;
   std::array<char, 65536> buf{};

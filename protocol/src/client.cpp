@@ -14,6 +14,8 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
+#include "fluoro/protocol/json_text.h"
+
 namespace fluoro::protocol {
 namespace {
 
@@ -207,7 +209,7 @@ struct SessionClient::Impl {
         Event e;
         e.type = "recreated";
         e.message = "session " + old + " was lost (" + why + "); recreated as " + current_id();
-        e.json = json{{"type", "recreated"}, {"message", e.message}, {"id", current_id()}, {"was", old}}.dump();
+        e.json = dump(json{{"type", "recreated"}, {"message", e.message}, {"id", current_id()}, {"was", old}});
         if (handlers.on_event) handlers.on_event(e);
         read();
         return true;

@@ -6,7 +6,7 @@
 #include <cstring>
 #include <initializer_list>
 
-#include <nlohmann/json.hpp>
+#include "fluoro/protocol/json_text.h"
 
 namespace fluoro::protocol {
 namespace {
@@ -327,7 +327,7 @@ std::string to_json(const Control& c) {
         }
       },
       c.body);
-  return j.dump();
+  return dump(j);
 }
 
 PixelFormat pixel_format_from_string(const std::string& f) {
@@ -404,7 +404,7 @@ std::string to_json(const SessionSpec& s) {
   if (!beam.empty()) j["beam"] = beam;
   if (!effects.empty()) j["effects"] = effects;
   if (s.subtraction) j["subtraction"] = to_string(*s.subtraction);
-  return j.dump();
+  return dump(j);
 }
 
 Event parse_event(const std::string& text) {
@@ -428,18 +428,18 @@ Event parse_event(const std::string& text) {
 }
 
 std::string ack_event(std::uint64_t seq, const std::string& applied) {
-  return json{{"type", "ack"}, {"seq", seq}, {"applied", applied}}.dump();
+  return dump(json{{"type", "ack"}, {"seq", seq}, {"applied", applied}});
 }
 
 std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
                         const std::string& message) {
   json j = {{"type", "error"}, {"code", code}, {"field", field}, {"message", message}};
   if (seq) j["seq"] = *seq;
-  return j.dump();
+  return dump(j);
 }
 
 std::string closing_event(const std::string& reason) {
-  return json{{"type", "closing"}, {"message", reason}}.dump();
+  return dump(json{{"type", "closing"}, {"message", reason}});
 }
 
 namespace {
@@ -518,6 +518,39 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
     throw ProtocolError("payload_bytes", "header says " + std::to_string(h.payload_bytes) + " bytes, frame holds " +
                                              std::to_string(size - FrameHeader::kSize));
   return h;
+}
+
+}  // namespace fluoro::protocol
+
+namespace fluoro::protocol {
+
+std::string printable(std::string_view raw, std::size_t max_bytes) {
+  std::string out;
+  std::size_t i = 0;
+  while (i < raw.size() && out.size() < max_bytes) {
+    const auto c = static_cast<unsigned char>(raw[i]);
+    // The length of a well-formed UTF-8 sequence starting here (0: not one).
+    std::size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 && c >= 0xC2 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E && c <= 0xF4 ? 4 : 0;
+    for (std::size_t k = 1; k < n; ++k)
+      if (i + k >= raw.size() || (static_cast<unsigned char>(raw[i + k]) & 0xC0) != 0x80) n = 0;
+    if (n == 3) {   // no overlong forms, no surrogates
+      const auto d = static_cast<unsigned char>(raw[i + 1]);
+      if ((c == 0xE0 && d < 0xA0) || (c == 0xED && d >= 0xA0)) n = 0;
+    } else if (n == 4) {
+      const auto d = static_cast<unsigned char>(raw[i + 1]);
+      if ((c == 0xF0 && d < 0x90) || (c == 0xF4 && d >= 0x90)) n = 0;
+    }
+    if (n == 1 && (c < 0x20 || c == 0x7F)) n = 0;   // control bytes would garble a log line
+    if (n == 0) {
+      out += '?';
+      ++i;
+    } else {
+      out.append(raw.substr(i, n));
+      i += n;
+    }
+  }
+  if (i < raw.size()) out += "...";
+  return out;
 }
 
 }  // namespace fluoro::protocol

@@ -7,6 +7,10 @@
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
+#include <cstring>
+#include <fstream>
+
+#include <zlib.h>
 
 #include <itkGDCMImageIO.h>
 #include <itkGDCMSeriesFileNames.h>
@@ -162,7 +166,153 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   return from_itk(reader->GetOutput(), folder);
 }
 
+// "Key = Value" (MetaImage) or "key: value" (NRRD) lines up to the first blank line (NRRD)
+// or the ElementDataFile line (MetaImage, which ends its header). At most 64 KiB is read.
+std::vector<std::pair<std::string, std::string>> header_fields(const std::string& path, char sep) {
+  std::ifstream file(path, std::ios::binary);
+  std::string text(65536, '\0');
+  file.read(text.data(), std::streamsize(text.size()));
+  text.resize(std::size_t(file.gcount()));
+  std::istringstream in(text);
+  std::vector<std::pair<std::string, std::string>> out;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) break;   // NRRD: the header ends, attached data follows
+    const auto at = line.find(sep);
+    if (at == std::string::npos) continue;
+    auto trim = [](std::string x) {
+      while (!x.empty() && std::isspace(static_cast<unsigned char>(x.back()))) x.pop_back();
+      std::size_t i = 0;
+      while (i < x.size() && std::isspace(static_cast<unsigned char>(x[i]))) ++i;
+      return x.substr(i);
+    };
+    std::string key = trim(line.substr(0, at));
+    std::transform(key.begin(), key.end(), key.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    out.emplace_back(key, trim(line.substr(at + 1)));
+    if (sep == '=' && key == "elementdatafile") break;
+  }
+  return out;
+}
+
+// The data file a header names, resolved against the header's folder; refuses lists and
+// patterns (several files, or names built at read time).
+std::string one_data_file(const std::string& header, const std::string& named) {
+  if (named == "LIST" || named.rfind("LIST ", 0) == 0 || named.find('%') != std::string::npos ||
+      named.find(' ') != std::string::npos)
+    throw std::runtime_error(header + ": its voxels are in a list or pattern of files ('" + named.substr(0, 60) +
+                             "'); only one data file is supported");
+  const fs::path p(named);
+  return (p.is_absolute() ? p : fs::path(header).parent_path() / p).lexically_normal().string();
+}
+
 }  // namespace
+
+VolumeHeader read_header(const std::string& path, bool open_data_files) {
+  auto io = io_for(path);
+  if (!io || ends_with(path, ".dcm")) throw std::runtime_error(path + ": not a NIfTI, NRRD or MetaImage file");
+  VolumeHeader h;
+  if (ends_with(path, ".mha") || ends_with(path, ".mhd")) {
+    for (const auto& [k, v] : header_fields(path, '='))
+      if (k == "elementdatafile" && v != "LOCAL" && v != "local" && v != "Local") h.data_files.push_back(one_data_file(path, v));
+  } else if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) {
+    for (const auto& [k, v] : header_fields(path, ':'))
+      if (k == "data file" || k == "datafile") h.data_files.push_back(one_data_file(path, v));
+  }
+  if (!h.data_files.empty() && !open_data_files) return h;   // the caller checks them before ITK opens one
+  if (!io->CanReadFile(path.c_str()))
+    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+  CerrCapture capture;
+  io->SetFileName(path);
+  try {
+    io->ReadImageInformation();
+  } catch (const itk::ExceptionObject& e) {
+    throw std::runtime_error(path + ": cannot read its header: " + itk_reason(e));
+  }
+  if (io->GetNumberOfDimensions() < 2 || io->GetNumberOfDimensions() > 4)
+    throw std::runtime_error(path + ": " + std::to_string(io->GetNumberOfDimensions()) + " dimensions (a CT has 3)");
+  std::size_t voxels = 1;
+  for (unsigned a = 0; a < io->GetNumberOfDimensions(); ++a) {
+    const auto n = io->GetDimensions(a);
+    if (n == 0 || n > (std::size_t(1) << 20)) throw std::runtime_error(path + ": dimension " + std::to_string(a) + " is " + std::to_string(n));
+    if (a < 3) h.dims[int(a)] = int(n);
+    if (voxels > (std::size_t(1) << 40) / n) throw std::runtime_error(path + ": the header declares an absurd number of voxels");
+    voxels *= n;
+  }
+  if (io->GetNumberOfDimensions() == 2) h.dims.z = 1;
+  h.voxel_bytes = voxels * io->GetNumberOfComponents() * io->GetComponentSize();
+  return h;
+}
+
+void check_complete(const std::string& path, const VolumeHeader& h, std::size_t max_extra) {
+  const bool gz = ends_with(path, ".nii.gz");
+  if (!gz && !ends_with(path, ".nii")) return;   // MetaIO and NRRD report short data themselves
+  // The NIfTI header: sizeof_hdr 348 (NIfTI-1, vox_offset a float at 108) or 540 (NIfTI-2, an
+  // int64 at 168), in either byte order.
+  std::string head(552, '\0');
+  std::size_t got = 0;
+  std::uint64_t total = 0;
+  if (gz) {
+    gzFile f = gzopen(path.c_str(), "rb");
+    if (!f) throw std::runtime_error(path + ": cannot open");
+    std::vector<char> buf(1 << 16);
+    const std::uint64_t limit = std::uint64_t(h.voxel_bytes) + 552 + max_extra;
+    int n;
+    bool over = false;
+    while ((n = gzread(f, buf.data(), unsigned(buf.size()))) > 0) {
+      if (got < head.size()) {
+        const std::size_t take = std::min(head.size() - got, std::size_t(n));
+        std::memcpy(head.data() + got, buf.data(), take);
+        got += take;
+      }
+      total += std::uint64_t(n);
+      if (total > limit) {
+        over = true;
+        break;
+      }
+    }
+    int err = Z_OK;
+    const char* msg = n < 0 ? gzerror(f, &err) : nullptr;
+    const std::string why = msg ? msg : "";
+    gzclose_r(f);
+    if (over)
+      throw std::runtime_error(path + ": decompresses to more than its header declares (" + std::to_string(h.voxel_bytes) +
+                               " bytes of voxels): refused");
+    if (n < 0) throw std::runtime_error(path + ": the gzip stream is truncated or corrupt (" + why + ")");
+  } else {
+    std::ifstream in(path, std::ios::binary);
+    in.read(head.data(), std::streamsize(head.size()));
+    got = std::size_t(in.gcount());
+    std::error_code ec;
+    total = fs::file_size(path, ec);
+  }
+  if (got < 348) throw std::runtime_error(path + ": shorter than a NIfTI header");
+  std::int32_t sizeof_hdr;
+  std::memcpy(&sizeof_hdr, head.data(), 4);
+  const bool swap = sizeof_hdr != 348 && sizeof_hdr != 540;
+  if (swap) sizeof_hdr = std::int32_t(__builtin_bswap32(std::uint32_t(sizeof_hdr)));
+  double offset = 0;
+  if (sizeof_hdr == 348) {
+    std::uint32_t raw;
+    std::memcpy(&raw, head.data() + 108, 4);
+    if (swap) raw = __builtin_bswap32(raw);
+    float f;
+    std::memcpy(&f, &raw, 4);
+    offset = f;
+  } else if (sizeof_hdr == 540 && got >= 176) {
+    std::uint64_t raw;
+    std::memcpy(&raw, head.data() + 168, 8);
+    if (swap) raw = __builtin_bswap64(raw);
+    offset = double(std::int64_t(raw));
+  } else {
+    throw std::runtime_error(path + ": not a NIfTI header (sizeof_hdr " + std::to_string(sizeof_hdr) + ")");
+  }
+  if (!std::isfinite(offset) || offset < 0 || offset > 1e9) throw std::runtime_error(path + ": vox_offset is corrupt");
+  const std::uint64_t need = std::uint64_t(std::max(offset, double(sizeof_hdr))) + h.voxel_bytes;
+  if (total < need)
+    throw std::runtime_error(path + ": pixel data is truncated (" + std::to_string(total) + " bytes" +
+                             (gz ? " decompressed" : "") + ", the header declares " + std::to_string(need) + ")");
+}
 
 std::vector<DicomSeries> list_dicom_series(const std::string& folder) {
   const auto names = scan_series(folder);
@@ -182,6 +332,7 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
                              ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
   if (!io->CanReadFile(path.c_str()))
     throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) check_complete(path, read_header(path));
   CerrCapture capture;
   if (ends_with(path, ".dcm")) check_dicom_size(path);
   auto reader = itk::ImageFileReader<FloatImage>::New();

@@ -1,8 +1,9 @@
 // The REST API (docs/PROTOCOL.md): routes, JSON bodies, and every refusal as an ApiError.
 #include <cstdio>
 
+#include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
-#include <nlohmann/json.hpp>
+#include "fluoro/protocol/json_text.h"
 
 #include "encode.h"
 #include "log.h"
@@ -55,7 +56,7 @@ std::map<std::string, std::string> parse_query(const std::string& q) {
   return out;
 }
 
-Response json_response(int status, const json& j) { return {status, "application/json", j.dump(), {}}; }
+Response json_response(int status, const json& j) { return {status, "application/json", protocol::dump(j), {}}; }
 
 json describe(const VolumeEntry& e) {
   json j = {{"id", e.id},
@@ -120,6 +121,13 @@ Server::Server(Config config, asio::io_context& ioc)
       volumes_(std::make_shared<VolumeRegistry>(*render_, metrics_, config_.data_root, config_.gpu_budget_bytes)),
       encoders_(std::size_t(config_.encode_threads)),
       started_(std::chrono::steady_clock::now()) {
+  if (!config_.auth_token_file.empty()) tokens_ = TokenStore::from_file(config_.auth_token_file);
+  if (tokens_.open() && !loopback_bind() && !config_.insecure_open)
+    throw std::runtime_error("no --auth-token-file: an open server binds to loopback only (bind " + config_.bind +
+                             " refused; give --auth-token-file FILE, or --insecure-open on a trusted network)");
+  volumes_->set_limits(config_.max_voxels);
+  FLUORO_LOG(info, (tokens_.open() ? std::string("access: open (no --auth-token-file)")
+                                   : "access: " + std::to_string(tokens_.size()) + " token(s)"));
   FLUORO_LOG(info, "GL: " << render_->gl_renderer() << " (" << render_->egl_platform() << ")");
   volumes_->add_phantom(config_.phantom_dims);
   FLUORO_LOG(info, "built-in phantom loaded (" << config_.phantom_dims.x << "x" << config_.phantom_dims.y << "x"
@@ -141,12 +149,55 @@ std::shared_ptr<Session> Server::session(const std::string& id) const {
   return it == sessions_.end() ? nullptr : it->second;
 }
 
-void Server::end_session(const std::string& id, const std::string& reason, std::function<void()> done) {
+std::shared_ptr<Session> Server::session_for(const std::string& id, const Principal& who) const {
+  auto s = session(id);
+  return s && who.may_see(s->owner()) ? s : nullptr;
+}
+
+bool Server::loopback_bind() const {
+  boost::system::error_code ec;
+  const auto a = asio::ip::make_address(config_.bind, ec);
+  return !ec && a.is_loopback();
+}
+
+UploadFile::~UploadFile() {
+  std::error_code ec;
+  if (!path.empty()) std::filesystem::remove(path, ec);
+}
+
+Slot Server::admit_connection(const std::string& ip) {
+  std::lock_guard lock(limits_mutex_);
+  if (tcp_connections_ >= config_.max_connections || per_ip_[ip] >= config_.max_connections_per_ip) {
+    if (per_ip_[ip] == 0) per_ip_.erase(ip);
+    return nullptr;
+  }
+  ++tcp_connections_;
+  ++per_ip_[ip];
+  return Slot(static_cast<void*>(this), [this, ip](void*) {
+    std::lock_guard l(limits_mutex_);
+    --tcp_connections_;
+    if (--per_ip_[ip] <= 0) per_ip_.erase(ip);
+  });
+}
+
+Slot Server::upload_slot() {
+  std::lock_guard lock(limits_mutex_);
+  if (uploads_ >= config_.max_uploads) return nullptr;
+  ++uploads_;
+  return Slot(static_cast<void*>(this), [this](void*) {
+    std::lock_guard l(limits_mutex_);
+    --uploads_;
+  });
+}
+
+std::shared_ptr<UploadFile> Server::new_upload_file(int& fd) { return volumes_->new_upload_file(fd); }
+
+bool Server::end_session(const std::string& id, const std::string& reason, std::function<void()> done) {
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
     auto it = sessions_.find(id);
-    if (it == sessions_.end()) return;
+    if (it == sessions_.end()) return false;
     s = it->second;
     sessions_.erase(it);
   }
@@ -157,6 +208,7 @@ void Server::end_session(const std::string& id, const std::string& reason, std::
   });
   metrics_.sessions_ended++;
   FLUORO_LOG(info, "session " << id << " ended: " << reason);
+  return true;
 }
 
 void Server::shutdown(const std::string& reason) {
@@ -174,7 +226,7 @@ std::string Server::health() const {
     std::lock_guard lock(mutex_);
     sessions = int(sessions_.size());
   }
-  return json{{"status", "ok"},
+  return protocol::dump(json{{"status", "ok"},
               {"node", config_.node_id},
               {"gl_renderer", render_->gl_renderer()},
               {"egl", render_->egl_platform()},
@@ -182,8 +234,7 @@ std::string Server::health() const {
               {"max_sessions", config_.max_sessions},
               {"volumes", volumes_->list().size()},
               {"gpu_bytes", volumes_->gpu_bytes()},
-              {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}}
-      .dump();
+              {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}});
 }
 
 void Server::handle(const Request& req, Reply reply) {
@@ -193,6 +244,31 @@ void Server::handle(const Request& req, Reply reply) {
     reply(std::move(r));
   };
   try {
+    route(req, counted);
+  } catch (const ApiError& e) {
+    counted(error_response(e));
+  } catch (const std::exception& e) {   // a last guard: a bug answers 500, the server serves on
+    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": " << protocol::printable(e.what(), 400));
+    counted(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
+  } catch (...) {
+    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": unknown exception");
+    counted(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
+  }
+}
+
+namespace {
+void require_operator(const Principal& who, const std::string& what) {
+  if (who.role != Role::operator_)
+    throw ApiError(ErrorCode::forbidden, "", "the trainee role may not " + what + " (an operator token may)");
+}
+}  // namespace
+
+SessionLimits Server::limits() const {
+  return {config_.max_job_samples, config_.max_cpu_job_samples, config_.max_session_connections};
+}
+
+void Server::route(const Request& req, const Reply& counted) {
+  {
     const auto seg = split_path(req.path);
     const std::string& m = req.method;
     auto only = [&](std::initializer_list<const char*> methods) {
@@ -200,7 +276,8 @@ void Server::handle(const Request& req, Reply reply) {
         if (m == x) return;
       std::string allowed;
       for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
-      throw ApiError(ErrorCode::method_not_allowed, "", m + " " + req.path + ": allowed: " + allowed);
+      throw ApiError(ErrorCode::method_not_allowed, "", protocol::printable(m) + " " + protocol::printable(req.path) +
+                                                            ": allowed: " + allowed);
     };
     if (seg.size() == 1 && seg[0] == "healthz") {
       only({"GET"});
@@ -208,6 +285,7 @@ void Server::handle(const Request& req, Reply reply) {
     }
     if (seg.size() == 1 && seg[0] == "metrics") {
       only({"GET"});
+      require_operator(req.who, "read the metrics");
       Gauges g;
       {
         std::lock_guard lock(mutex_);
@@ -221,7 +299,7 @@ void Server::handle(const Request& req, Reply reply) {
       return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
     }
     if (seg.empty() || seg[0] != "v1")
-      throw ApiError(ErrorCode::not_found, "", "no route " + req.path + " (the API is under /v1)");
+      throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path) + " (the API is under /v1)");
     if (seg.size() == 1) {
       only({"GET"});
       return counted(json_response(200, {{"service", "fluorod"},
@@ -238,23 +316,27 @@ void Server::handle(const Request& req, Reply reply) {
           for (const auto& e : volumes_->list()) list.push_back(describe(e));
           return counted(json_response(200, {{"volumes", list}}));
         }
+        require_operator(req.who, "load volumes");
         return load_volume(req, counted);
       }
       if (seg.size() == 3 && seg[2] == "upload") {
         only({"POST", "PUT"});
+        require_operator(req.who, "upload volumes");
         return upload_volume(req, counted);
       }
       if (seg.size() == 4 && seg[3] == "vessels") {
         only({"POST"});
-        return counted(json_response(201, describe(grow_vessels(seg[2], req.body))));
+        require_operator(req.who, "change volumes");
+        return grow_vessels(seg[2], req.body, counted);
       }
       if (seg.size() == 3) {
         only({"GET", "DELETE"});
         if (m == "GET") {
           auto e = volumes_->find(seg[2]);
-          if (!e) throw ApiError(ErrorCode::not_found, "id", "no volume '" + seg[2] + "'");
+          if (!e) throw ApiError(ErrorCode::not_found, "id", "no volume '" + protocol::printable(seg[2]) + "'");
           return counted(json_response(200, describe(*e)));
         }
+        require_operator(req.who, "delete volumes");
         volumes_->remove(seg[2]);
         return counted({204, "application/json", "", {}});
       }
@@ -266,7 +348,8 @@ void Server::handle(const Request& req, Reply reply) {
         std::vector<std::shared_ptr<Session>> all;
         {
           std::lock_guard lock(mutex_);
-          for (const auto& [id, s] : sessions_) all.push_back(s);
+          for (const auto& [id, s] : sessions_)
+            if (req.who.may_see(s->owner())) all.push_back(s);
         }
         json list = json::array();
         for (const auto& s : all) list.push_back(json::parse(s->describe()));
@@ -274,10 +357,14 @@ void Server::handle(const Request& req, Reply reply) {
       }
       if (seg.size() == 3) {
         only({"GET", "PATCH", "DELETE"});
-        auto s = session(seg[2]);
-        if (!s) throw ApiError(ErrorCode::not_found, "id", "no session '" + seg[2] + "'");
-        if (m == "DELETE")   // answered once the volume is released: it can be deleted next
-          return end_session(seg[2], "deleted", [counted] { counted({204, "application/json", "", {}}); });
+        auto s = session_for(seg[2], req.who);
+        if (!s) throw ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(seg[2]) + "'");
+        if (m == "DELETE") {   // answered once the volume is released: it can be deleted next
+          // A second DELETE racing this one finds the session gone: 404, never silence.
+          if (!end_session(seg[2], "deleted", [counted] { counted({204, "application/json", "", {}}); }))
+            throw ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(seg[2]) + "' (it ended)");
+          return;
+        }
         if (m == "PATCH") s->update(spec_from(req.body));
         return counted({200, "application/json", s->describe(), {}});
       }
@@ -286,21 +373,17 @@ void Server::handle(const Request& req, Reply reply) {
       only({"POST"});
       return render_once(req, counted);
     }
-    throw ApiError(ErrorCode::not_found, "", "no route " + req.path);
-  } catch (const ApiError& e) {
-    counted(error_response(e));
-  } catch (const std::exception& e) {
-    FLUORO_LOG(error, req.method << " " << req.path << ": " << e.what());
-    counted(error_response(ApiError(ErrorCode::internal, "", e.what())));
+    throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path));
   }
 }
 
-void Server::create_session(const Request& req, Reply& reply) {
+void Server::create_session(const Request& req, const Reply& reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
   SessionState initial;
   initial.fps = config_.default_fps;
   initial = Session::merged(initial, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  check_cost(initial, lease->entry().volume->grid.dims, limits());
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
@@ -308,11 +391,11 @@ void Server::create_session(const Request& req, Reply& reply) {
       throw ApiError(ErrorCode::too_many_sessions, "",
                      "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
     const std::string id =
-        (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" + std::to_string(next_session_++);
+        (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" + random_hex128();   // unguessable
     SessionDeps deps{ioc_, *render_, encoders_, metrics_, config_.session_idle_s,
                      [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
-                     &quality_memory_};
-    s = std::make_shared<Session>(id, deps, std::move(lease), initial);
+                     &quality_memory_, limits()};
+    s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
     sessions_[id] = s;
   }
   metrics_.sessions_created++;
@@ -336,13 +419,16 @@ void Server::upload_volume(const Request& req, Reply reply) {
   auto f = q.find("filename");
   if (f == q.end() || f->second.empty())
     throw ApiError(ErrorCode::bad_request, "filename", "missing: ?filename=NAME.nii.gz (the format comes from it)");
-  if (req.body.empty()) throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
+  std::error_code ec;
+  if (!req.upload || std::filesystem::file_size(req.upload->path, ec) == 0 || ec)
+    throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
   auto n = q.find("name");
-  volumes_->load_upload(req.body, f->second, n == q.end() ? "" : n->second, reply_loaded(reply));
+  volumes_->load_upload(req.upload, f->second, n == q.end() ? "" : n->second, reply_loaded(reply));
 }
 
-// POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}.
-VolumeEntry Server::grow_vessels(const std::string& id, const std::string& body) {
+// POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}. The flood
+// fill runs on the encoder pool, not on an io thread.
+void Server::grow_vessels(const std::string& id, const std::string& body, Reply reply) {
   json j;
   try {
     j = json::parse(body);
@@ -365,14 +451,34 @@ VolumeEntry Server::grow_vessels(const std::string& id, const std::string& body)
   if (!s.is_array() || s.size() != 3) throw ApiError(ErrorCode::bad_request, "seed_mm", "must be an array of 3 numbers (LPS mm)");
   glm::dvec3 seed;
   for (int k = 0; k < 3; ++k) seed[k] = number(s[k], "seed_mm[" + std::to_string(k) + "]", -5000, 5000);
-  return volumes_->grow_vessels(id, seed, number(j["hu_min"], "hu_min", -1024, 32767),
-                                number(j["hu_max"], "hu_max", -1024, 32767));
+  const double lo = number(j["hu_min"], "hu_min", -1024, 32767), hi = number(j["hu_max"], "hu_max", -1024, 32767);
+  asio::post(encoders_, [this, id, seed, lo, hi, reply] {
+    try {
+      reply(json_response(201, describe(volumes_->grow_vessels(id, seed, lo, hi))));
+    } catch (const ApiError& e) {
+      reply(error_response(e));
+    } catch (const std::exception& e) {
+      FLUORO_LOG(error, "vessels of " << protocol::printable(id) << ": " << protocol::printable(e.what(), 400));
+      reply(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
+    }
+  });
 }
 
 void Server::render_once(const Request& req, Reply reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
   const SessionState s = Session::merged(SessionState{}, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  check_cost(s, lease->entry().volume->grid.dims, limits());
+  // A bounded queue: one-shot renders share the render thread with every session's frames.
+  if (renders_.fetch_add(1) >= config_.max_renders) {
+    renders_--;
+    throw ApiError(ErrorCode::busy, "", "the server is rendering " + std::to_string(config_.max_renders) +
+                                             " one-shot frames already (--max-renders); try again shortly");
+  }
+  reply = [this, reply](Response r) {
+    renders_--;
+    reply(std::move(r));
+  };
   render_->submit_frame([this, s, lease, reply](Renderer& r) {
     const VolumeEntry& e = lease->entry();
     RenderResult res;
@@ -381,7 +487,7 @@ void Server::render_once(const Request& req, Reply reply) {
       p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
       res = r.render(e.gl_id, p, beam_settings(s));
     } catch (const std::exception& ex) {
-      return reply(error_response(ApiError(ErrorCode::internal, "render", ex.what())));
+      return reply(error_response(ApiError(ErrorCode::internal, "render", protocol::printable(ex.what(), 400))));
     }
     metrics_.render_seconds.observe((res.render_ms + res.readback_ms) / 1e3);
     asio::post(encoders_, [s, p, res = std::move(res), reply]() {
@@ -404,7 +510,7 @@ void Server::render_once(const Request& req, Reply reply) {
                 {"X-Fluoro-Render-Ms", ms},
                 {"X-Fluoro-Projection", m}}});
       } catch (const std::exception& ex) {
-        reply(error_response(ApiError(ErrorCode::internal, "encode", ex.what())));
+        reply(error_response(ApiError(ErrorCode::internal, "encode", protocol::printable(ex.what(), 400))));
       }
     });
   });

@@ -43,6 +43,23 @@ glm::ivec3 to_dims(const std::string& key, const std::string& v) {
   return d;
 }
 
+bool to_bool(const std::string& key, const std::string& v) {
+  if (v == "true" || v == "1") return true;
+  if (v == "false" || v == "0") return false;
+  throw std::invalid_argument(key + ": '" + v + "' is not true or false");
+}
+
+// Comma-separated, and repeatable: each flag adds to the list.
+void append_list(std::vector<std::string>& out, const std::string& v) {
+  std::size_t i = 0;
+  while (i <= v.size()) {
+    std::size_t j = v.find(',', i);
+    if (j == std::string::npos) j = v.size();
+    if (j > i) out.push_back(v.substr(i, j - i));
+    i = j + 1;
+  }
+}
+
 // One setting by its key (flag name without "--", or the config file's key with '_' for '-').
 void set(Config& c, const std::string& key, const std::string& v) {
   if (key == "bind") c.bind = v;
@@ -65,6 +82,20 @@ void set(Config& c, const std::string& key, const std::string& v) {
     if (!ok) throw std::invalid_argument("node-id: '" + v + "' must be 1-32 letters, digits or '_'");
     c.node_id = v;
   }
+  else if (key == "auth-token-file") c.auth_token_file = v;
+  else if (key == "insecure-open") c.insecure_open = to_bool(key, v);
+  else if (key == "allowed-origin") append_list(c.allowed_origins, v);
+  else if (key == "allowed-host") append_list(c.allowed_hosts, v);
+  else if (key == "max-connections") c.max_connections = int(in_range(key, to_number(key, v), 1, 1000000));
+  else if (key == "max-connections-per-ip") c.max_connections_per_ip = int(in_range(key, to_number(key, v), 1, 1000000));
+  else if (key == "max-session-connections") c.max_session_connections = int(in_range(key, to_number(key, v), 1, 10000));
+  else if (key == "max-uploads") c.max_uploads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "max-renders") c.max_renders = int(in_range(key, to_number(key, v), 1, 1024));
+  else if (key == "max-voxels") c.max_voxels = std::size_t(in_range(key, to_number(key, v), 8, 1e11));
+  else if (key == "max-job-samples") c.max_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+  else if (key == "max-cpu-job-samples") c.max_cpu_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+  else if (key == "max-controls-per-s") c.max_controls_per_s = in_range(key, to_number(key, v), 1, 1e6);
+  else if (key == "header-timeout-s") c.header_timeout_s = in_range(key, to_number(key, v), 0.1, 3600);
   else throw std::invalid_argument("unknown option --" + key);
 }
 
@@ -98,10 +129,19 @@ const char* usage() {
          "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level error|warn|info|debug]\n"
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] [--session-idle-s S]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id ID]\n"
+         "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
+         "                [--allowed-host NAME,...]\n"
+         "  limits:       [--max-connections N] [--max-connections-per-ip N] [--max-session-connections N]\n"
+         "                [--max-uploads N] [--max-renders N] [--max-voxels N] [--max-job-samples N]\n"
+         "                [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s S]\n"
          "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags win.\n"
          "Defaults: 127.0.0.1:8080, data root $FLUORO_DATA_DIR or ../shared/data, 2048 MiB GPU budget,\n"
          "32 sessions, 30 fps, a session without a connection ends after 60 s.\n"
-         "--node-id prefixes session ids (ID-s1), so a proxy in front of several nodes can route by id.\n";
+         "--node-id prefixes session ids (ID-s...), so a proxy in front of several nodes can route by id.\n"
+         "Without --auth-token-file anyone who reaches the port may do anything: the server then binds\n"
+         "only to loopback unless --insecure-open. The token file holds one bearer token per line\n"
+         "(operators), or JSON {\"tokens\": [{\"name\": N, \"token\": T, \"role\": \"operator\"|\"trainee\"}]}.\n"
+         "docs/SECURITY.md has every limit and its default.\n";
 }
 
 Config parse_config(int argc, char** argv) {
@@ -119,6 +159,8 @@ Config parse_config(int argc, char** argv) {
     if (auto eq = key.find('='); eq != std::string::npos) {
       value = key.substr(eq + 1);
       key = key.substr(0, eq);
+    } else if (key == "insecure-open") {
+      value = "true";   // a switch: no value follows
     } else {
       if (i + 1 >= argc) throw std::invalid_argument("--" + key + " needs a value");
       value = argv[++i];

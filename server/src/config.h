@@ -3,6 +3,7 @@
 
 #include <cstddef>
 #include <string>
+#include <vector>
 
 #include <glm/glm.hpp>
 
@@ -23,7 +24,26 @@ struct Config {
   glm::ivec3 phantom_dims{128, 128, 118};
   std::string port_file;               // written with the bound port once listening
   std::string web_root;                // static files served at / ("" = none)
-  std::string node_id;                 // prefixes session ids, "n1-s3" (several nodes behind a proxy)
+  std::string node_id;                 // prefixes session ids, "n1-s3..." (several nodes behind a proxy)
+
+  // Who may do what (docs/SECURITY.md). Without a token file the server is open to anyone who
+  // reaches it, so it then binds only to loopback unless insecure_open.
+  std::string auth_token_file;
+  bool insecure_open = false;
+  std::vector<std::string> allowed_origins;   // "" entries never; empty list: the server's own origin
+  std::vector<std::string> allowed_hosts;     // Host names; empty: loopback names when bound to loopback
+
+  // Limits: no client starves the others.
+  int max_connections = 512;            // open TCP connections in all
+  int max_connections_per_ip = 64;
+  int max_session_connections = 8;      // WebSocket + MJPEG per session
+  int max_uploads = 2;                  // uploads being received at once
+  int max_renders = 4;                  // one-shot renders (POST /v1/render) queued or running
+  std::size_t max_voxels = std::size_t(512) * 512 * 1024;
+  double max_job_samples = 4.3e9;       // rays x samples per GPU frame
+  double max_cpu_job_samples = 3e8;     // rays x voxel crossings per CPU frame (siddon, slices-cpu)
+  double max_controls_per_s = 300;      // per WebSocket; the excess is dropped with one error
+  double header_timeout_s = 15;         // a request's header (and a keep-alive wait) within this
 };
 
 // Throws std::invalid_argument naming the flag or key; "--help" throws HelpRequested.

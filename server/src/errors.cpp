@@ -1,12 +1,13 @@
 #include "errors.h"
 
-#include <nlohmann/json.hpp>
+#include "fluoro/protocol/json_text.h"
 
 namespace fluoro::server {
 
 const char* to_string(ErrorCode c) {
   switch (c) {
     case ErrorCode::bad_request: return "bad_request";
+    case ErrorCode::unauthorized: return "unauthorized";
     case ErrorCode::forbidden: return "forbidden";
     case ErrorCode::not_found: return "not_found";
     case ErrorCode::method_not_allowed: return "method_not_allowed";
@@ -15,6 +16,7 @@ const char* to_string(ErrorCode c) {
     case ErrorCode::unprocessable: return "unprocessable";
     case ErrorCode::gpu_budget: return "gpu_budget";
     case ErrorCode::too_many_sessions: return "too_many_sessions";
+    case ErrorCode::busy: return "busy";
     case ErrorCode::internal: return "internal";
   }
   return "internal";
@@ -23,6 +25,7 @@ const char* to_string(ErrorCode c) {
 int http_status(ErrorCode c) {
   switch (c) {
     case ErrorCode::bad_request: return 400;
+    case ErrorCode::unauthorized: return 401;
     case ErrorCode::forbidden: return 403;
     case ErrorCode::not_found: return 404;
     case ErrorCode::method_not_allowed: return 405;
@@ -31,13 +34,15 @@ int http_status(ErrorCode c) {
     case ErrorCode::unprocessable: return 422;
     case ErrorCode::gpu_budget: return 507;        // Insufficient Storage: the GPU budget is full
     case ErrorCode::too_many_sessions: return 503; // Service Unavailable: at --max-sessions
+    case ErrorCode::busy: return 503;
     case ErrorCode::internal: return 500;
   }
   return 500;
 }
 
 std::string error_body(const ApiError& e) {
-  return nlohmann::json{{"error", {{"code", to_string(e.code())}, {"field", e.field()}, {"message", e.what()}}}}.dump();
+  return protocol::dump(
+      nlohmann::json{{"error", {{"code", to_string(e.code())}, {"field", e.field()}, {"message", e.what()}}}});
 }
 
 }  // namespace fluoro::server

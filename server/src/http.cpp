@@ -13,9 +13,11 @@
 #include <boost/asio/strand.hpp>
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/http/file_body.hpp>
 #include <boost/beast/websocket.hpp>
-#include <nlohmann/json.hpp>
+#include "fluoro/protocol/json_text.h"
 
 #include "log.h"
 #include "server.h"
@@ -30,9 +32,50 @@ namespace asio = boost::asio;
 namespace fs = std::filesystem;
 using tcp = asio::ip::tcp;
 
-constexpr std::size_t kMaxEvents = 1024;   // events waiting for a slow client beyond this are dropped
+// Events waiting for a client that reads slowly: beyond this many bytes the oldest are dropped
+// (the message being written is held apart and never freed under Asio).
+constexpr std::size_t kMaxEventBytes = std::size_t(1) << 20;
 constexpr std::size_t kMaxWsMessage = std::size_t(1) << 20;   // larger: Beast closes the socket
-constexpr auto kHttpIdle = std::chrono::seconds(60);
+constexpr std::size_t kMaxHeaderBytes = 16 * 1024;
+constexpr auto kBodyTimeout = std::chrono::seconds(30);       // a JSON body, once its header is in
+constexpr auto kUploadTimeout = std::chrono::seconds(600);    // an upload's body
+constexpr auto kWriteTimeout = std::chrono::seconds(20);      // a frame or event a client does not take
+constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
+
+// The value of `key` in a query string ("" when absent); tokens hold no escapes (auth.cpp).
+std::string query_value(const std::string& query, const std::string& key) {
+  std::size_t i = 0;
+  while (i <= query.size()) {
+    std::size_t amp = query.find('&', i);
+    if (amp == std::string::npos) amp = query.size();
+    const std::string kv = query.substr(i, amp - i);
+    if (kv.rfind(key + "=", 0) == 0) return kv.substr(key.size() + 1);
+    i = amp + 1;
+  }
+  return "";
+}
+
+// A write that does not finish in kWriteTimeout closes the socket: a client that never reads
+// holds one message and its file descriptor only that long.
+class WriteTimer {
+ public:
+  template <class Executor>
+  explicit WriteTimer(Executor ex) : timer_(ex) {}
+  template <class Socket>
+  void arm(Socket& socket) {
+    timer_.expires_after(kWriteTimeout);
+    timer_.async_wait([&socket](beast::error_code ec) {
+      if (ec) return;
+      beast::error_code ignored;
+      socket.shutdown(tcp::socket::shutdown_both, ignored);
+      socket.close(ignored);
+    });
+  }
+  void disarm() { timer_.cancel(); }
+
+ private:
+  asio::steady_timer timer_;
+};
 
 // Splits "/v1/sessions/{id}/{what}" into id and what; false when the target is not that shape.
 bool session_target(const std::string& path, std::string& id, std::string& what) {
@@ -47,14 +90,15 @@ bool session_target(const std::string& path, std::string& id, std::string& what)
 }
 
 std::string state_event(const Session& s) {
-  return nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}}.dump();
+  return protocol::dump(nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}});
 }
 
 // ---------------------------------------------------------------------------------------------
 class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection> {
  public:
-  WsConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session)
-      : ws_(std::move(stream)), server_(server), session_(std::move(session)) {}
+  WsConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
+      : ws_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
+        write_timer_(ws_.get_executor()) {}
 
   void run(http::request<http::string_body> req) {
     beast::get_lowest_layer(ws_).expires_never();
@@ -64,23 +108,30 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       if (ec) return;
       self->open_ = true;
       self->server_.count_connection(+1);
-      self->session_->subscribe(self);
-      self->queue_event(state_event(*self->session_));
-      self->read();
+      switch (self->session_->subscribe(self)) {
+        case Session::Join::ok:
+          self->queue_event(state_event(*self->session_));
+          self->read();
+          return;
+        case Session::Join::ended:   // it ended while this socket was being accepted
+          return self->end("the session has ended");
+        case Session::Join::full:
+          self->queue_event(protocol::error_event(
+              std::nullopt, "busy", "",
+              "this session has " + std::to_string(self->server_.config().max_session_connections) +
+                  " connections already (--max-session-connections)"));
+          return self->end("too many connections to this session");
+      }
     });
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
     asio::post(ws_.get_executor(), [self = shared_from_this(), f = std::move(f)] {
       if (self->closing_ || !self->open_) return;
-      if (self->writing_) {
-        // At most two unsent frames: the one being written and the newest.
-        if (self->pending_) self->session_->count_dropped();
-        self->pending_ = f;
-        return;
-      }
+      // At most two unsent frames: the one being written and the newest.
+      if (self->pending_) self->session_->count_dropped();
       self->pending_ = f;
-      self->write_next();
+      if (!self->writing_) self->write_next();
     });
   }
 
@@ -92,8 +143,8 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
 
   void end(std::string reason) override {
     asio::post(ws_.get_executor(), [self = shared_from_this(), r = std::move(reason)] {
-      if (self->closing_) return;
-      self->events_.push_back(protocol::closing_event(r));
+      if (self->closing_ || !self->open_) return;
+      self->push_event(protocol::closing_event(r));
       self->closing_ = true;
       self->close_reason_ = r;
       self->pending_.reset();
@@ -104,23 +155,59 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
  private:
   void queue_event(std::string j) {
     if (closing_ || !open_) return;
-    if (events_.size() >= kMaxEvents) events_.pop_front();
-    events_.push_back(std::move(j));
+    push_event(std::move(j));
     if (!writing_) write_next();
+  }
+  // Bounded by bytes: the oldest waiting events make room (a client that does not read loses
+  // them, not the server's memory).
+  void push_event(std::string j) {
+    if (j.size() > kMaxEventBytes) return;
+    while (!events_.empty() && event_bytes_ + j.size() > kMaxEventBytes) {
+      event_bytes_ -= events_.front().size();
+      events_.pop_front();
+    }
+    event_bytes_ += j.size();
+    events_.push_back(std::move(j));
   }
 
   void read() {
     ws_.async_read(buffer_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec) return self->gone();
-      self->on_message();
+      try {
+        self->on_message();
+      } catch (const std::exception& e) {   // a last guard: a bug answers an error event
+        FLUORO_LOG(error, "session " << self->session_->id() << ": control failed: " << protocol::printable(e.what(), 400));
+        self->queue_event(protocol::error_event(std::nullopt, "internal", "", "internal error (logged)"));
+      }
       self->read();
     });
+  }
+
+  // Per-connection rate: past --max-controls-per-s in a second, messages are dropped, with one
+  // error event for the second (they coalesce anyway: only the latest pose is rendered).
+  bool over_rate() {
+    const auto now = std::chrono::steady_clock::now();
+    if (now - window_start_ >= std::chrono::seconds(1)) {
+      window_start_ = now;
+      window_count_ = 0;
+      window_warned_ = false;
+    }
+    if (++window_count_ <= server_.config().max_controls_per_s) return false;
+    server_.metrics().control_errors++;
+    if (!window_warned_) {
+      window_warned_ = true;
+      queue_event(protocol::error_event(std::nullopt, "busy", "",
+                                        "over " + std::to_string(int(server_.config().max_controls_per_s)) +
+                                            " control messages in a second: the rest of this second's are dropped"));
+    }
+    return true;
   }
 
   void on_message() {
     const bool text = ws_.got_text();
     std::string msg = beast::buffers_to_string(buffer_.data());
     buffer_.consume(buffer_.size());
+    if (over_rate()) return;
     Metrics& m = server_.metrics();
     if (!text) {
       m.control_errors++;
@@ -147,12 +234,21 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     }
   }
 
+  // What goes out next: events first, then the newest frame. The message being written lives
+  // in out_text_ or out_frame_ until its write completes; the queue is free to change meanwhile.
   void write_next() {
+    writing_ = false;
+    out_frame_.reset();
+    if (!open_) return;
     if (!events_.empty()) {
       writing_ = true;
+      out_text_ = std::move(events_.front());
+      events_.pop_front();
+      event_bytes_ -= out_text_.size();
       ws_.text(true);
-      ws_.async_write(asio::buffer(events_.front()), [self = shared_from_this()](beast::error_code ec, std::size_t) {
-        self->events_.pop_front();
+      write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+      ws_.async_write(asio::buffer(out_text_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+        self->write_timer_.disarm();
         if (ec) return self->gone();
         self->write_next();
       });
@@ -160,22 +256,26 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     }
     if (pending_) {
       writing_ = true;
-      current_ = std::move(pending_);
+      out_frame_ = std::move(pending_);
       pending_.reset();
       ws_.binary(true);
-      ws_.async_write(asio::buffer(current_->message), [self = shared_from_this()](beast::error_code ec, std::size_t) {
-        self->current_.reset();
+      write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+      ws_.async_write(asio::buffer(out_frame_->message), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+        self->write_timer_.disarm();
         if (ec) return self->gone();
         self->server_.metrics().frames_sent++;
         self->write_next();
       });
       return;
     }
-    writing_ = false;
-    if (closing_ && open_) {
+    if (closing_) {
       writing_ = true;   // nothing more goes out
-      ws_.async_close(websocket::close_reason(websocket::close_code::going_away, close_reason_.substr(0, 120)),
-                      [self = shared_from_this()](beast::error_code) { self->gone(); });
+      write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+      ws_.async_close(websocket::close_reason(websocket::close_code::going_away, protocol::printable(close_reason_, 120)),
+                      [self = shared_from_this()](beast::error_code) {
+                        self->write_timer_.disarm();
+                        self->gone();
+                      });
     }
   }
 
@@ -184,26 +284,35 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     open_ = false;
     session_->unsubscribe(this);
     server_.count_connection(-1);
-    events_.clear();
+    events_.clear();   // never the message being written: that is out_text_ / out_frame_
+    event_bytes_ = 0;
     pending_.reset();
   }
 
   websocket::stream<beast::tcp_stream> ws_;
   Server& server_;
   std::shared_ptr<Session> session_;
+  Slot slot_;
+  WriteTimer write_timer_;
   beast::flat_buffer buffer_;
   std::deque<std::string> events_;
-  std::shared_ptr<const EncodedFrame> pending_, current_;
+  std::size_t event_bytes_ = 0;
+  std::string out_text_;
+  std::shared_ptr<const EncodedFrame> pending_, out_frame_;
   bool writing_ = false, closing_ = false, open_ = false;
   std::string close_reason_;
+  std::chrono::steady_clock::time_point window_start_{};
+  double window_count_ = 0;
+  bool window_warned_ = false;
 };
 
 // ---------------------------------------------------------------------------------------------
 // multipart/x-mixed-replace: a plain <img src=".../mjpeg"> shows it.
 class MjpegConnection : public Subscriber, public std::enable_shared_from_this<MjpegConnection> {
  public:
-  MjpegConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session)
-      : stream_(std::move(stream)), server_(server), session_(std::move(session)) {}
+  MjpegConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
+      : stream_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
+        write_timer_(stream_.get_executor()) {}
 
   bool wants_message() const override { return false; }
   bool wants_jpeg() const override { return true; }
@@ -213,11 +322,13 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
     head_ =
         "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=fluoroframe\r\n"
         "Cache-Control: no-cache, no-store\r\nConnection: close\r\n\r\n";
+    write_timer_.arm(stream_.socket());
     asio::async_write(stream_, asio::buffer(head_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
-      if (ec) return self->gone();
+      self->write_timer_.disarm();
+      if (ec) return;
       self->open_ = true;
       self->server_.count_connection(+1);
-      self->session_->subscribe(self);
+      if (self->session_->subscribe(self) != Session::Join::ok) return self->end("");   // ended, or full
       self->watch();
     });
   }
@@ -258,7 +369,9 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
             "\r\n\r\n";
     static const std::string crlf = "\r\n";
     const std::array<asio::const_buffer, 3> bufs{asio::buffer(part_), asio::buffer(current_->jpeg), asio::buffer(crlf)};
+    write_timer_.arm(stream_.socket());
     asio::async_write(stream_, bufs, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      self->write_timer_.disarm();
       self->writing_ = false;
       self->current_.reset();
       if (ec) return self->gone();
@@ -282,6 +395,8 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
   beast::tcp_stream stream_;
   Server& server_;
   std::shared_ptr<Session> session_;
+  Slot slot_;
+  WriteTimer write_timer_;
   std::string head_, part_;
   std::array<char, 256> sink_{};
   std::shared_ptr<const EncodedFrame> pending_, current_;
@@ -302,44 +417,151 @@ const char* file_type(const fs::path& p) {
 
 class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
  public:
-  HttpConnection(tcp::socket&& socket, Server& server) : stream_(std::move(socket)), server_(server) {}
+  HttpConnection(tcp::socket&& socket, Server& server, Slot slot)
+      : stream_(std::move(socket)), server_(server), slot_(std::move(slot)) {}
 
   void run() {
     asio::post(stream_.get_executor(), [self = shared_from_this()] { self->read(); });
   }
 
  private:
+  using Header = http::request_parser<http::empty_body>;
+
+  // The header first, within --header-timeout-s (a slow or silent client is cut off there),
+  // then the body the route allows: 64 KiB of JSON, or an upload streamed to a file.
   void read() {
-    parser_.emplace();
-    // Uploads are the largest bodies; beyond the limit Beast stops with body_limit.
-    parser_->body_limit(server_.config().max_upload_bytes);
-    stream_.expires_after(kHttpIdle);
-    http::async_read(stream_, buffer_, *parser_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
-      self->on_read(ec);
+    header_.emplace();
+    header_->header_limit(kMaxHeaderBytes);
+    header_->body_limit(server_.config().max_upload_bytes);
+    stream_.expires_after(std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(server_.config().header_timeout_s)));
+    http::async_read_header(stream_, buffer_, *header_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      self->guarded([&] { self->on_header(ec); });
     });
   }
 
-  void on_read(beast::error_code ec) {
-    if (ec == http::error::body_limit) {
-      server_.metrics().http_requests++;
-      server_.metrics().http_errors++;
-      return respond(error_response(ApiError(ErrorCode::payload_too_large, "body",
-                                             "the body exceeds the " +
-                                                 std::to_string(server_.config().max_upload_bytes >> 20) +
-                                                 " MiB limit (--max-upload-mb)")),
-                     11, false);
+  // A last guard: whatever throws on this connection answers 500 and closes it; the io thread
+  // and every other connection go on.
+  template <class F>
+  void guarded(F f) {
+    try {
+      f();
+    } catch (const std::exception& e) {
+      FLUORO_LOG(error, "HTTP connection: " << protocol::printable(e.what(), 400));
+      fail(ApiError(ErrorCode::internal, "", "internal error (logged)"));
+    } catch (...) {
+      FLUORO_LOG(error, "HTTP connection: unknown exception");
+      fail(ApiError(ErrorCode::internal, "", "internal error (logged)"));
     }
-    if (ec) return close();
-    http::request<http::string_body> req = parser_->release();
-    const std::string target(req.target());
+  }
+
+  // A refusal before the body was read: answered, then the connection closes.
+  void fail(const ApiError& e) {
+    server_.metrics().http_requests++;
+    server_.metrics().http_errors++;
+    Response r = error_response(e);
+    if (e.code() == ErrorCode::unauthorized) r.headers.push_back({"WWW-Authenticate", "Bearer"});
+    respond(std::move(r), 11, false);
+  }
+
+  void on_header(beast::error_code ec) {
+    if (ec == http::error::header_limit)
+      return fail(ApiError(ErrorCode::bad_request, "", "the request header exceeds " + std::to_string(kMaxHeaderBytes) + " bytes"));
+    if (ec == http::error::body_limit)   // a Content-Length over the upload limit
+      return fail(too_large(server_.config().max_upload_bytes, "--max-upload-mb"));
+    if (ec) return close();   // timed out, reset, or not HTTP
+    const auto& h = header_->get();
+    const std::string target(h.target());
     const auto q = target.find('?');
-    const std::string path = target.substr(0, q);
-    const std::string query = q == std::string::npos ? "" : target.substr(q + 1);
+    path_ = target.substr(0, q);
+    query_ = q == std::string::npos ? "" : target.substr(q + 1);
+    const std::string method(h.method_string());
+    const std::string host(h[http::field::host]);
+    // DNS rebinding: a page on another name that resolves here. /healthz stays open to probes.
+    if (path_ != "/healthz" && !host_allowed(host, server_.config().allowed_hosts, server_.loopback_bind()))
+      return fail(ApiError(ErrorCode::forbidden, "Host", "Host '" + protocol::printable(host) + "' is not a name of this server (--allowed-host)"));
     std::string id, what;
-    if (session_target(path, id, what) && (what == "ws" || what == "mjpeg")) {
-      auto s = server_.session(id);
+    stream_target_ = session_target(path_, id, what) && (what == "ws" || what == "mjpeg");
+    const bool changes = stream_target_ || !(h.method() == http::verb::get || h.method() == http::verb::head ||
+                                             h.method() == http::verb::options);
+    const std::string origin(h[http::field::origin]);
+    if (changes && !origin_allowed(origin, host, "http", server_.config().allowed_origins))
+      return fail(ApiError(ErrorCode::forbidden, "Origin",
+                           "requests from the page at '" + protocol::printable(origin) + "' may not use this server (--allowed-origin)"));
+    // Who: the bearer token (the page's WebSocket and <img> cannot set headers: ?token= there).
+    std::string token = bearer_token(std::string(h[http::field::authorization]));
+    if (token.empty() && stream_target_) token = query_value(query_, "token");
+    const bool open_route = path_ == "/healthz" || (h.method() == http::verb::get && !path_.starts_with("/v1") && path_ != "/metrics");
+    who_.reset();
+    if (auto p = server_.authenticate(token)) who_ = *p;
+    else if (!open_route)
+      return fail(ApiError(ErrorCode::unauthorized, "Authorization",
+                           token.empty() ? "this server needs a token: Authorization: Bearer TOKEN (or ?token= on streams)"
+                                         : "the token is not one this server knows"));
+    const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) && path_ == "/v1/volumes/upload";
+    if (upload) return read_upload();
+    json_.emplace(std::move(*header_));
+    json_->body_limit(kMaxJsonBody);
+    stream_.expires_after(kBodyTimeout);
+    http::async_read(stream_, buffer_, *json_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      self->guarded([&] {
+        if (ec == http::error::body_limit) return self->fail(too_large(kMaxJsonBody, "JSON routes"));
+        if (ec) return self->close();
+        auto req = self->json_->release();
+        self->on_request(std::move(req), nullptr);
+      });
+    });
+  }
+
+  static ApiError too_large(std::size_t limit, const std::string& why) {
+    const std::string size = limit >= (std::size_t(1) << 20) ? std::to_string(limit >> 20) + " MiB" : std::to_string(limit >> 10) + " KiB";
+    return ApiError(ErrorCode::payload_too_large, "body", "the body exceeds the " + size + " limit (" + why + ")");
+  }
+
+  // An upload goes to a file in the registry's private folder as it arrives: never held in
+  // memory whole. At most --max-uploads at once.
+  void read_upload() {
+    upload_slot_ = server_.upload_slot();
+    if (!upload_slot_)
+      return fail(ApiError(ErrorCode::busy, "", std::to_string(server_.config().max_uploads) +
+                                                    " uploads are being received already (--max-uploads); try again shortly"));
+    int fd = -1;
+    upload_file_ = server_.new_upload_file(fd);
+    file_.emplace(std::move(*header_));
+    file_->body_limit(server_.config().max_upload_bytes);
+    beast::file f;
+    f.native_handle(fd);
+    beast::error_code ec;
+    file_->get().body().reset(std::move(f), ec);
+    if (ec) return fail(ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message()));
+    stream_.expires_after(kUploadTimeout);
+    http::async_read(stream_, buffer_, *file_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      self->guarded([&] {
+        self->upload_slot_.reset();
+        if (ec == http::error::body_limit) {
+          self->upload_file_.reset();
+          return self->fail(too_large(self->server_.config().max_upload_bytes, "--max-upload-mb"));
+        }
+        if (ec) {
+          self->upload_file_.reset();
+          return self->close();
+        }
+        auto msg = self->file_->release();
+        msg.body().close();   // flushed and closed before the loader opens it
+        http::request<http::string_body> req(static_cast<http::request_header<>&&>(msg));
+        self->on_request(std::move(req), std::move(self->upload_file_));
+      });
+    });
+  }
+
+  void on_request(http::request<http::string_body> req, std::shared_ptr<UploadFile> upload) {
+    if (stream_target_) {
+      std::string id, what;
+      session_target(path_, id, what);
+      const Principal who = who_ ? *who_ : Principal{};
+      auto s = server_.session_for(id, who);
       if (!s || (what == "ws" && !websocket::is_upgrade(req)) || (what == "mjpeg" && req.method() != http::verb::get)) {
-        const ApiError e = !s ? ApiError(ErrorCode::not_found, "id", "no session '" + id + "'")
+        const ApiError e = !s ? ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(id) + "'")
                               : ApiError(ErrorCode::bad_request, "", what == "ws" ? "expected a WebSocket upgrade"
                                                                                   : "MJPEG streams answer GET");
         server_.metrics().http_requests++;
@@ -347,12 +569,13 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
         return respond(error_response(e), req.version(), req.keep_alive());
       }
       server_.metrics().http_requests++;
-      if (what == "ws") return std::make_shared<WsConnection>(std::move(stream_), server_, s)->run(std::move(req));
-      return std::make_shared<MjpegConnection>(std::move(stream_), server_, s)->run();
+      if (what == "ws")
+        return std::make_shared<WsConnection>(std::move(stream_), server_, s, std::move(slot_))->run(std::move(req));
+      return std::make_shared<MjpegConnection>(std::move(stream_), server_, s, std::move(slot_))->run();
     }
-    if (req.method() == http::verb::get && serve_static(path, req.version(), req.keep_alive())) return;
-    Request r{std::string(req.method_string()), path, query, std::string(req[http::field::content_type]),
-              std::move(req.body())};
+    if (req.method() == http::verb::get && serve_static(path_, req.version(), req.keep_alive())) return;
+    Request r{std::string(req.method_string()), path_, query_, std::string(req[http::field::content_type]),
+              std::move(req.body()), std::move(upload), who_ ? *who_ : Principal{}};
     const unsigned version = req.version();
     const bool keep = req.keep_alive();
     server_.handle(r, [self = shared_from_this(), version, keep](Response res) {
@@ -395,7 +618,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     res->keep_alive(keep);
     res->body() = std::move(r.body);
     res->prepare_payload();
-    stream_.expires_after(kHttpIdle);
+    stream_.expires_after(kWriteTimeout);
     http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
       if (ec || !res->keep_alive()) return self->close();
       self->read();
@@ -419,14 +642,23 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
 
   beast::tcp_stream stream_;
   Server& server_;
+  Slot slot_;   // this TCP connection's place under the caps (moves on to a stream)
   std::array<char, 65536> sink_{};
   beast::flat_buffer buffer_;
-  std::optional<http::request_parser<http::string_body>> parser_;
+  std::optional<Header> header_;
+  std::optional<http::request_parser<http::string_body>> json_;
+  std::optional<http::request_parser<http::file_body>> file_;
+  Slot upload_slot_;
+  std::shared_ptr<UploadFile> upload_file_;
+  std::string path_, query_;
+  bool stream_target_ = false;
+  std::optional<Principal> who_;
 };
 
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
-  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at) : ioc_(ioc), acceptor_(ioc), server_(server) {
+  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at)
+      : ioc_(ioc), acceptor_(ioc), server_(server), backoff_(ioc) {
     beast::error_code ec;
     acceptor_.open(at.protocol(), ec);
     if (!ec) acceptor_.set_option(asio::socket_base::reuse_address(true), ec);
@@ -440,13 +672,19 @@ class Listener : public std::enable_shared_from_this<Listener> {
   void accept() {
     acceptor_.async_accept(asio::make_strand(ioc_), [self = shared_from_this()](beast::error_code ec, tcp::socket s) {
       if (ec == asio::error::operation_aborted) return;
-      if (!ec) {
-        // Small writes (events, JPEG frames) go out at once: Nagle's algorithm with delayed
-        // ACKs held them back for ~40 ms.
-        beast::error_code nd;
-        s.set_option(tcp::no_delay(true), nd);
-        std::make_shared<HttpConnection>(std::move(s), self->server_)->run();
+      if (ec) {
+        // Out of file descriptors (EMFILE/ENFILE) or another failure: wait before the next
+        // accept instead of spinning on the same error.
+        if (!self->warned_) FLUORO_LOG(warn, "accept failed: " << ec.message() << "; backing off");
+        self->warned_ = true;
+        self->backoff_.expires_after(kAcceptBackoff);
+        self->backoff_.async_wait([self](beast::error_code e) {
+          if (!e) self->accept();
+        });
+        return;
       }
+      self->warned_ = false;
+      self->admit(std::move(s));
       self->accept();
     });
   }
@@ -454,13 +692,41 @@ class Listener : public std::enable_shared_from_this<Listener> {
     asio::post(acceptor_.get_executor(), [self = shared_from_this()] {
       beast::error_code ec;
       self->acceptor_.close(ec);
+      self->backoff_.cancel();
     });
   }
 
  private:
+  void admit(tcp::socket s) {
+    beast::error_code ec;
+    const auto remote = s.remote_endpoint(ec);
+    if (ec) return;
+    Slot slot = server_.admit_connection(remote.address().to_string());
+    if (!slot) {
+      // Over a connection cap: one short answer, then the socket closes.
+      static const std::string busy = [] {
+        const std::string body = error_body(ApiError(ErrorCode::busy, "", "too many connections (--max-connections, --max-connections-per-ip)"));
+        return "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: close\r\nContent-Length: " +
+               std::to_string(body.size()) + "\r\n\r\n" + body;
+      }();
+      auto sock = std::make_shared<tcp::socket>(std::move(s));
+      asio::async_write(*sock, asio::buffer(busy), [sock](beast::error_code, std::size_t) {
+        beast::error_code e;
+        sock->shutdown(tcp::socket::shutdown_both, e);
+      });
+      return;
+    }
+    // Small writes (events, JPEG frames) go out at once: Nagle's algorithm with delayed ACKs
+    // held them back for ~40 ms.
+    s.set_option(tcp::no_delay(true), ec);
+    std::make_shared<HttpConnection>(std::move(s), server_, std::move(slot))->run();
+  }
+
   asio::io_context& ioc_;
   tcp::acceptor acceptor_;
   Server& server_;
+  asio::steady_timer backoff_;
+  bool warned_ = false;
 };
 
 }  // namespace

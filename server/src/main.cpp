@@ -53,9 +53,23 @@ int main(int argc, char** argv) {
       grace.expires_after(std::chrono::milliseconds(300));
       grace.async_wait([&](boost::system::error_code) { ioc.stop(); });
     });
+    // An exception out of a handler would end an io thread (and the process): the last guard
+    // logs it and the thread runs on (Asio's documented pattern).
+    auto serve = [&] {
+      for (;;) {
+        try {
+          ioc.run();
+          return;
+        } catch (const std::exception& e) {
+          FLUORO_LOG(error, "io thread: " << e.what() << " (serving on)");
+        } catch (...) {
+          FLUORO_LOG(error, "io thread: unknown exception (serving on)");
+        }
+      }
+    };
     std::vector<std::thread> threads;
-    for (int i = 1; i < config.io_threads; ++i) threads.emplace_back([&] { ioc.run(); });
-    ioc.run();
+    for (int i = 1; i < config.io_threads; ++i) threads.emplace_back(serve);
+    serve();
     for (auto& t : threads) t.join();
     server.reset();   // the render thread frees the GPU
     FLUORO_LOG(info, "stopped");

@@ -79,6 +79,8 @@ void RenderService::run(std::promise<void>& ready) {
         frame(*renderer);
       } catch (const std::exception& e) {   // jobs report their own errors; this is a last guard
         FLUORO_LOG(error, "render job failed: " << e.what());
+      } catch (...) {
+        FLUORO_LOG(error, "render job failed: unknown exception");
       }
       // One background step after each frame, so uploads progress under load too.
       std::lock_guard lock(mutex_);
@@ -94,6 +96,8 @@ void RenderService::run(std::promise<void>& ready) {
         done = (*bg)(*renderer);
       } catch (const std::exception& e) {
         FLUORO_LOG(error, "background job failed: " << e.what());
+      } catch (...) {
+        FLUORO_LOG(error, "background job failed: unknown exception");
       }
       if (!done) {
         std::lock_guard lock(mutex_);

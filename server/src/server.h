@@ -2,7 +2,10 @@
 // requests here): the render service, the volume registry, the sessions and the metrics.
 #pragma once
 
+#include <atomic>
 #include <chrono>
+#include <filesystem>
+#include <optional>
 #include <functional>
 #include <map>
 #include <memory>
@@ -13,6 +16,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/thread_pool.hpp>
 
+#include "auth.h"
 #include "config.h"
 #include "errors.h"
 #include "metrics.h"
@@ -22,11 +26,26 @@
 
 namespace fluoro::server {
 
+// A file an upload was streamed into (in the registry's private folder); removed when the
+// last reference goes, unless the registry has moved it on.
+struct UploadFile {
+  std::filesystem::path path;
+  ~UploadFile();
+};
+
 struct Request {
   std::string method, path, query;   // path without the query string
   std::string content_type;
-  std::string body;
+  std::string body;                  // JSON routes (at most kMaxJsonBody bytes)
+  std::shared_ptr<UploadFile> upload;   // the upload route's body, on disk
+  Principal who;                     // authenticated by the network side
 };
+
+inline constexpr std::size_t kMaxJsonBody = 64 * 1024;
+
+// A held place under a limit (a connection, an upload, a one-shot render); released when the
+// last copy goes.
+using Slot = std::shared_ptr<void>;
 
 struct Response {
   int status = 200;
@@ -47,18 +66,36 @@ class Server {
   void handle(const Request& req, Reply reply);
 
   std::shared_ptr<Session> session(const std::string& id) const;   // null when there is none
+  // The session when `who` may see it (its owner or an operator); null otherwise, so another
+  // trainee cannot tell a session exists.
+  std::shared_ptr<Session> session_for(const std::string& id, const Principal& who) const;
   // Stops the session; its volume is released on the render thread, then done() is called.
-  void end_session(const std::string& id, const std::string& reason, std::function<void()> done = {});
+  // False (and done never called) when there is no such session: it ended already.
+  bool end_session(const std::string& id, const std::string& reason, std::function<void()> done = {});
   void shutdown(const std::string& reason);   // ends every session
 
   const Config& config() const { return config_; }
   Metrics& metrics() { return metrics_; }
   void count_connection(int delta) { connections_ += delta; }
 
+  // Access: the principal a token names (nullopt: refused); the server is open without tokens.
+  std::optional<Principal> authenticate(const std::string& token) const { return tokens_.authenticate(token); }
+  bool auth_required() const { return !tokens_.open(); }
+  bool loopback_bind() const;
+
+  // Limits. A TCP connection from `ip` (null: over --max-connections or its per-address cap);
+  // an upload being received; both released when the Slot goes.
+  Slot admit_connection(const std::string& ip);
+  Slot upload_slot();
+  // A new file for an upload's body, created O_EXCL|O_NOFOLLOW in the private upload folder.
+  std::shared_ptr<UploadFile> new_upload_file(int& fd);
+
  private:
-  void create_session(const Request& req, Reply& reply);
+  void route(const Request& req, const Reply& reply);
+  void create_session(const Request& req, const Reply& reply);
+  SessionLimits limits() const;
   void render_once(const Request& req, Reply reply);
-  VolumeEntry grow_vessels(const std::string& id, const std::string& body);   // POST .../vessels
+  void grow_vessels(const std::string& id, const std::string& body, Reply reply);   // POST .../vessels
   void load_volume(const Request& req, Reply reply);
   void upload_volume(const Request& req, Reply reply);
   std::string health() const;
@@ -71,10 +108,15 @@ class Server {
   boost::asio::thread_pool encoders_;
   const std::chrono::steady_clock::time_point started_;
 
+  TokenStore tokens_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<Session>> sessions_;
-  std::uint64_t next_session_ = 1;
-  std::atomic<int> connections_{0};
+  std::atomic<int> connections_{0};   // WebSocket and MJPEG subscribers (the gauge)
+
+  std::mutex limits_mutex_;           // the counts below
+  int tcp_connections_ = 0, uploads_ = 0;
+  std::map<std::string, int> per_ip_;
+  std::atomic<int> renders_{0};       // one-shot renders queued or running
   QualityMemory quality_memory_;   // render thread only (session.h)
 };
 

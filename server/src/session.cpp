@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include <boost/asio/post.hpp>
-#include <nlohmann/json.hpp>
+#include "fluoro/protocol/json_text.h"
 
 #include "encode.h"
 #include "fluoro/renderer/detector.h"
@@ -86,6 +86,12 @@ BeamCache& beams() {
 // An ApiError for a renderer or physics refusal, naming the field the message starts with.
 ApiError refused(const char* field, const std::exception& e) { return ApiError(ErrorCode::bad_request, field, e.what()); }
 
+// Injections: the echoes describe() keeps, the distance fields one session may have queued,
+// and the share of a volume's bolus sites one session may hold (others get the rest).
+constexpr std::size_t kKeptInjections = 64;
+constexpr int kMaxPreparing = 2;
+constexpr int kMaxSitesPerSession = kMaxBolusSites / 2;
+
 // Ahead of the wire: the frame budget left for encoding and sending.
 constexpr double kRenderShareOfFrame = 0.8;
 
@@ -101,9 +107,29 @@ RenderSettings beam_settings(const SessionState& s) {
   return rs;
 }
 
-Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial)
+void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits) {
+  const double rays = double(s.detector.cols) * double(s.detector.rows);
+  const bool cpu = s.method == Method::siddon || s.method == Method::cpu_slices;
+  const double samples = s.method == Method::siddon ? double(dims.x) + dims.y + dims.z
+                                                    : glm::length(glm::dvec3(dims)) / default_step(s.method);
+  const double cost = rays * samples, limit = cpu ? limits.max_cpu_samples : limits.max_samples;
+  if (cost > limit) {
+    char m[240];
+    std::snprintf(m, sizeof m,
+                  "%d x %d rays with %s cost %.3g samples per frame on this %dx%dx%d volume, over the %.3g limit "
+                  "(--max-%sjob-samples): fewer pixels or another method",
+                  s.detector.cols, s.detector.rows, to_string(s.method), cost, dims.x, dims.y, dims.z, limit,
+                  cpu ? "cpu-" : "");
+    throw ApiError(ErrorCode::bad_request, "detector", m);
+  }
+}
+
+Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial,
+                 std::string owner)
     : id_(std::move(id)),
       deps_(std::move(deps)),
+      owner_(std::move(owner)),
+      dims_(volume->entry().volume->grid.dims),
       volume_(std::move(volume)),
       volume_id_(volume_->entry().id),
       labels_(volume_->entry().labels),
@@ -546,8 +572,7 @@ std::string Session::apply(const protocol::Control& c) {
             j["t_s"] = t_s;
             j["tip_mm"] = {tip.x, tip.y, tip.z};
             j["rendered"] = true;
-            broadcast = j.dump();
-            injections_.push_back(broadcast);
+            broadcast = protocol::dump(j);
             inject = ContrastInjection{tip, b.rate_ml_s, b.duration_s, b.concentration_mg_ml, t_s};
           } else if constexpr (std::is_same_v<T, protocol::BeamSetting>) {
             spec.beam = b;
@@ -568,6 +593,15 @@ std::string Session::apply(const protocol::Control& c) {
         },
         c.body);
     s.last_seq = c.seq;
+    check_cost(s, dims_, deps_.limits);
+    if (inject) {
+      if (injections_preparing_ >= kMaxPreparing)
+        throw ApiError(ErrorCode::busy, "inject",
+                       "this session has " + std::to_string(kMaxPreparing) + " injections being prepared; wait for their 'injection' events");
+      ++injections_preparing_;
+      injections_.push_back(broadcast);
+      if (injections_.size() > kKeptInjections) injections_.erase(injections_.begin());
+    }
     set_state(s);
     if (!broadcast.empty())
       for (auto& w : subs_)
@@ -637,10 +671,14 @@ void Session::launch(ContrastInjection inj, std::string echo) {
     try {
       b = std::make_shared<Bolus>(*self->vessels_, inj);
     } catch (const std::exception& e) {
+      self->prepared();
       self->tell_all(protocol::error_event(std::nullopt, "bad_request", "inject", e.what()));
       return;
     }
-    self->deps_.render.submit_frame([self, b, echo = std::move(echo)](Renderer& r) mutable { self->add_bolus(r, b, std::move(echo)); });
+    self->deps_.render.submit_frame([self, b, echo = std::move(echo)](Renderer& r) mutable {
+      self->prepared();
+      self->add_bolus(r, b, std::move(echo));
+    });
   });
 }
 
@@ -661,6 +699,10 @@ void Session::add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std:
         if (unused) r.remove_bolus_site(gl, x.id);
         return unused;
       });
+      // A fair share: the volume's other sessions keep sites of their own.
+      if (int(sites_.size()) >= kMaxSitesPerSession)
+        throw std::invalid_argument("a session may fill from at most " + std::to_string(kMaxSitesPerSession) +
+                                    " injection sites at once; wait for a bolus to wash out");
       sites_.push_back({r.add_bolus_site(gl, b->distance_mm()), tip});
       site = sites_.end() - 1;
     }
@@ -691,6 +733,7 @@ void Session::update(const protocol::SessionSpec& spec) {
   {
     std::lock_guard lock(mutex_);
     const SessionState s = merged(state_, spec);
+    check_cost(s, dims_, deps_.limits);
     retime = s.fps != state_.fps;
     set_state(s);
   }
@@ -724,10 +767,18 @@ void Session::release_volume(Renderer& r) {
   volume_.reset();
 }
 
-void Session::subscribe(const std::shared_ptr<Subscriber>& s) {
+Session::Join Session::subscribe(const std::shared_ptr<Subscriber>& s) {
   std::lock_guard lock(mutex_);
-  if (stopped_) return;
+  if (stopped_) return Join::ended;
+  std::erase_if(subs_, [](const auto& w) { return w.expired(); });
+  if (int(subs_.size()) >= deps_.limits.max_connections) return Join::full;
   subs_.push_back(s);
+  return Join::ok;
+}
+
+void Session::prepared() {
+  std::lock_guard lock(mutex_);
+  --injections_preparing_;
 }
 
 void Session::unsubscribe(const Subscriber* s) {
@@ -817,7 +868,7 @@ std::string Session::describe() const {
       {"ws", "/v1/sessions/" + id_ + "/ws"},
       {"mjpeg", "/v1/sessions/" + id_ + "/mjpeg"},
   };
-  return j.dump();
+  return protocol::dump(j);
 }
 
 }  // namespace fluoro::server

@@ -89,6 +89,17 @@ RenderSettings beam_settings(const SessionState& s);
 // starts from its neighbours' measurements. Render thread only.
 using QualityMemory = std::map<std::string, std::vector<double>>;
 
+// The per-session limits (fluorod's flags; docs/SECURITY.md).
+struct SessionLimits {
+  double max_samples = 4.3e9;       // rays x samples per GPU frame
+  double max_cpu_samples = 3e8;     // rays x voxel crossings per CPU frame
+  int max_connections = 8;          // WebSocket + MJPEG subscribers
+};
+// Refuses (ApiError bad_request, field "detector") a state whose frames cost more than the
+// limits on a volume of these dimensions: rays x samples, the samples a ray takes through the
+// volume's diagonal at the method's default step (siddon: its voxel crossings).
+void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits);
+
 struct SessionDeps {
   boost::asio::io_context& ioc;
   RenderService& render;
@@ -97,6 +108,7 @@ struct SessionDeps {
   double idle_s;   // no subscriber this long: on_idle is called
   std::function<void(const std::string& id)> on_idle;
   QualityMemory* quality_memory;
+  SessionLimits limits;
 };
 
 // What a frame's pixels depend on: equal keys give equal payloads, so a C-arm that has not
@@ -119,7 +131,9 @@ struct StillFrame {
 
 class Session : public std::enable_shared_from_this<Session> {
  public:
-  Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial);
+  // owner: the principal's name (auth.h) that created it; others (but operators) never see it.
+  Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial,
+          std::string owner = "");
   ~Session();
 
   void start();                          // begins ticking
@@ -133,7 +147,10 @@ class Session : public std::enable_shared_from_this<Session> {
   // The settings a spec gives on top of `base` (POST /v1/sessions and PATCH); throws ApiError.
   static SessionState merged(SessionState base, const protocol::SessionSpec& spec);
 
-  void subscribe(const std::shared_ptr<Subscriber>& s);
+  // ok, or why not: the session has ended (the caller says "closing" and closes), or it has
+  // --max-session-connections subscribers already.
+  enum class Join { ok, ended, full };
+  Join subscribe(const std::shared_ptr<Subscriber>& s);
   void unsubscribe(const Subscriber* s);
   void count_dropped();   // a subscriber replaced an unsent frame
 
@@ -143,6 +160,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void release_volume(Renderer& r);
 
   const std::string& id() const { return id_; }
+  const std::string& owner() const { return owner_; }
   const std::string& volume_id() const { return volume_id_; }
   int subscribers() const;
   std::string describe() const;   // JSON: settings, counters, injections
@@ -158,6 +176,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // distance field (encoder pool) and its GPU site (render thread).
   glm::dvec3 injection_tip(const protocol::Injection& in);
   void launch(ContrastInjection inj, std::string echo);
+  void prepared();   // an injection's distance field is done (or failed)
   void add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std::string echo);
   void tell_all(const std::string& event);   // an event to every subscriber
   // Encoder threads: the detector chain and subtraction for one frame.
@@ -167,6 +186,8 @@ class Session : public std::enable_shared_from_this<Session> {
 
   const std::string id_;
   SessionDeps deps_;
+  const std::string owner_;
+  const glm::ivec3 dims_;   // the volume's, for the cost check
   std::shared_ptr<VolumeRegistry::Lease> volume_;   // render thread only after construction
   const std::string volume_id_;
   const std::vector<int> labels_;                   // the volume's vessel labels
@@ -181,7 +202,8 @@ class Session : public std::enable_shared_from_this<Session> {
   bool stopped_ = false;
   std::vector<std::weak_ptr<Subscriber>> subs_;
   std::chrono::steady_clock::time_point idle_since_;
-  std::vector<std::string> injections_;   // accepted injections (JSON), echoed in describe()
+  std::vector<std::string> injections_;   // the last kKeptInjections accepted (JSON), echoed in describe()
+  int injections_preparing_ = 0;          // distance fields queued or being computed (bounded)
   double pedal_s_ = 0;                    // fluoroscopy time: seconds streamed under the pedal
   std::optional<std::chrono::steady_clock::time_point> pedal_since_;
   std::uint64_t frames_rendered_ = 0, frames_delivered_ = 0, frames_dropped_ = 0, ticks_skipped_ = 0;

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <chrono>
+#include <fcntl.h>
 #include <fstream>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include "fluoro/renderer/phantom.h"
@@ -11,6 +13,7 @@
 #include "log.h"
 #include "metrics.h"
 #include "render_service.h"
+#include "server.h"
 
 namespace fluoro::server {
 namespace fs = std::filesystem;
@@ -18,6 +21,13 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr std::size_t kUploadStepBytes = std::size_t(4) << 20;   // per render-thread step
+constexpr std::size_t kMaxQueuedLoads = 4;                        // reads waiting for the loader
+
+// Whether `p` (canonical) lies inside `root` (canonical).
+bool inside(const fs::path& root, const fs::path& p) {
+  auto [r, f] = std::mismatch(root.begin(), root.end(), p.begin(), p.end());
+  return r == root.end();
+}
 
 std::string mib(std::size_t b) {
   char s[32];
@@ -47,8 +57,11 @@ VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::str
     FLUORO_LOG(warn, "data root '" << data_root << "' is not a folder: only uploads and the phantom can be loaded");
     root_.clear();
   }
-  upload_dir_ = fs::temp_directory_path() / ("fluorod-uploads-" + std::to_string(::getpid()));
-  fs::create_directories(upload_dir_);
+  // A private folder (0700, a fresh random name): no other local user can place or read an
+  // upload there, nor swap a file for a link.
+  std::string tmpl = (fs::temp_directory_path() / "fluorod-uploads-XXXXXX").string();
+  if (!::mkdtemp(tmpl.data())) throw std::runtime_error("cannot create a private upload folder in " + fs::temp_directory_path().string());
+  upload_dir_ = tmpl;
   loader_ = std::thread([this] {
     for (;;) {
       std::function<void()> job;
@@ -59,7 +72,13 @@ VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::str
         job = std::move(jobs_.front());
         jobs_.pop_front();
       }
-      job();
+      try {
+        job();   // jobs answer their own errors; this is the last guard of the loader thread
+      } catch (const std::exception& e) {
+        FLUORO_LOG(error, "volume loader: " << protocol::printable(e.what(), 400));
+      } catch (...) {
+        FLUORO_LOG(error, "volume loader: unknown exception");
+      }
     }
   });
 }
@@ -82,6 +101,8 @@ void VolumeRegistry::stop() {
 void VolumeRegistry::enqueue(std::function<void()> job) {
   {
     std::lock_guard lock(jobs_mutex_);
+    if (jobs_.size() >= kMaxQueuedLoads)
+      throw ApiError(ErrorCode::busy, "", std::to_string(jobs_.size()) + " volume loads are waiting already; try again shortly");
     jobs_.push_back(std::move(job));
   }
   jobs_cv_.notify_one();
@@ -122,11 +143,15 @@ fs::path VolumeRegistry::resolve(const std::string& path) const {
   const fs::path given(path);
   std::error_code ec;
   const fs::path full = fs::weakly_canonical(given.is_absolute() ? given : root_ / given, ec);
-  if (ec) throw ApiError(ErrorCode::forbidden, "path", "'" + path + "' cannot be resolved: " + ec.message());
+  const std::string shown = protocol::printable(path);
+  if (ec) throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' cannot be resolved: " + ec.message());
   // Symlinks and ".." are resolved first, so neither can lead outside the root.
-  auto [r, f] = std::mismatch(root_.begin(), root_.end(), full.begin(), full.end());
-  if (r != root_.end()) throw ApiError(ErrorCode::forbidden, "path", "'" + path + "' is outside the data root");
-  if (!fs::exists(full)) throw ApiError(ErrorCode::not_found, "path", "'" + path + "': no such file or folder under the data root");
+  if (!inside(root_, full)) throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' is outside the data root");
+  const auto st = fs::status(full, ec);
+  if (ec || !fs::exists(st)) throw ApiError(ErrorCode::not_found, "path", "'" + shown + "': no such file or folder under the data root");
+  // A FIFO or a device would block the loader or never end: only files and folders.
+  if (!fs::is_regular_file(st) && !fs::is_directory(st))
+    throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' is not a regular file or folder");
   return full;
 }
 
@@ -161,6 +186,8 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
       throw ApiError(e.code(), "labels", e.what());
     }
   }
+  if (!labels_full.empty() && fs::is_directory(labels_full))
+    throw ApiError(ErrorCode::bad_request, "labels", "a label volume is one file (NIfTI, NRRD or MetaImage)");
   const std::string source = fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series) +
                              (labels.empty() ? "" : " + labels " + fs::relative(labels_full, root_).string());
   auto e = std::make_shared<VolumeEntry>();
@@ -181,13 +208,15 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
   read_and_upload(
       e,
       [this, e, full, series, labels_full] {
+        check_before_read(full, true, "path");
         Volume ct = load_volume(full.string(), series);
         if (labels_full.empty()) return ct;
         Volume lab;
+        check_before_read(labels_full, true, "labels");
         try {
           lab = load_volume(labels_full.string());
         } catch (const std::exception& err) {
-          throw ApiError(ErrorCode::unprocessable, "labels", err.what());
+          throw ApiError(ErrorCode::unprocessable, "labels", relative(err.what()));
         }
         check_same_grid(ct.grid, lab.grid);
         auto map = std::make_shared<VesselMap>();
@@ -210,7 +239,98 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
       std::move(done));
 }
 
-void VolumeRegistry::load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done) {
+std::shared_ptr<UploadFile> VolumeRegistry::new_upload_file(int& fd) {
+  auto f = std::make_shared<UploadFile>();
+  f->path = upload_dir_ / ("upload-" + std::to_string(next_upload_++) + ".part");
+  fd = ::open(f->path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+  if (fd < 0) {
+    f->path.clear();   // not ours: nothing to remove
+    throw ApiError(ErrorCode::internal, "", std::string("cannot store an upload: ") + std::strerror(errno));
+  }
+  return f;
+}
+
+void VolumeRegistry::set_limits(std::size_t max_voxels) {
+  max_voxels_ = max_voxels;
+  max_axis_ = render_.call([](Renderer& r) { return r.max_texture_3d(); });
+}
+
+std::string VolumeRegistry::relative(std::string m) const {
+  for (const fs::path& p : {root_, upload_dir_}) {
+    if (p.empty()) continue;
+    const std::string abs = p.string() + "/";
+    for (std::size_t at; (at = m.find(abs)) != std::string::npos;) m.replace(at, abs.size(), p == root_ ? "" : "upload:");
+    for (std::size_t at; (at = m.find(p.string())) != std::string::npos;) m.replace(at, p.string().size(), p == root_ ? "." : "upload:");
+  }
+  return protocol::printable(m, 400);
+}
+
+void VolumeRegistry::check_before_read(const fs::path& file, bool in_root, const std::string& field) const {
+  const std::string shown = in_root ? fs::relative(file, root_).string() : "the upload";
+  if (fs::is_directory(file)) {
+    // A DICOM folder: GDCM opens every file in it, so each must be a plain file inside the root.
+    std::error_code ec;
+    std::size_t n = 0;
+    for (const auto& d : fs::directory_iterator(file, ec)) {
+      if (++n > 100000) throw ApiError(ErrorCode::unprocessable, field, "'" + shown + "' holds over 100000 entries");
+      const fs::path c = fs::weakly_canonical(d.path(), ec);
+      if (ec || !inside(root_, c))
+        throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' holds a link that leads outside the data root");
+      const auto st = fs::status(c, ec);
+      if (!fs::is_regular_file(st) && !fs::is_directory(st))
+        throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' holds an entry that is not a regular file");
+    }
+    return;   // GDCM reads slices one at a time: the GPU budget is checked once they are read
+  }
+  VolumeHeader h;
+  try {
+    h = read_header(file.string());
+  } catch (const std::exception& e) {
+    throw ApiError(ErrorCode::unprocessable, field, relative(e.what()));
+  }
+  for (const std::string& d : h.data_files) {
+    if (!in_root)
+      throw ApiError(ErrorCode::unprocessable, field,
+                     "an upload must carry its voxels inline (its header names a data file, '" +
+                         protocol::printable(fs::path(d).filename().string()) + "')");
+    std::error_code ec;
+    const fs::path c = fs::weakly_canonical(d, ec);
+    if (ec || !inside(root_, c))
+      throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' names a data file outside the data root");
+    if (!fs::is_regular_file(fs::status(c, ec)))
+      throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' names a data file that is missing or not a regular file");
+  }
+  if (!h.data_files.empty()) {   // the data file is safe to open: now its header proper
+    try {
+      VolumeHeader full = read_header(file.string(), true);
+      h.dims = full.dims;
+      h.voxel_bytes = full.voxel_bytes;
+    } catch (const std::exception& e) {
+      throw ApiError(ErrorCode::unprocessable, field, relative(e.what()));
+    }
+  }
+  const std::size_t voxels = std::size_t(h.dims.x) * h.dims.y * h.dims.z;
+  const auto dims = std::to_string(h.dims.x) + "x" + std::to_string(h.dims.y) + "x" + std::to_string(h.dims.z);
+  if (voxels > max_voxels_)
+    throw ApiError(ErrorCode::unprocessable, field,
+                   "'" + shown + "' declares " + dims + " voxels, more than the " + std::to_string(max_voxels_) + " allowed (--max-voxels)");
+  if (std::max({h.dims.x, h.dims.y, h.dims.z}) > max_axis_)
+    throw ApiError(ErrorCode::gpu_budget, field,
+                   "'" + shown + "' is " + dims + ": over the GPU's 3D texture limit of " + std::to_string(max_axis_) + " per axis");
+  const glm::ivec3 b = (h.dims + 7) / 8;
+  const std::size_t need = voxels * 2 + std::size_t(b.x) * b.y * b.z;
+  if (need > budget_)
+    throw ApiError(ErrorCode::gpu_budget, field,
+                   "'" + shown + "' needs " + mib(need) + " of GPU memory, more than the whole budget of " + mib(budget_));
+  try {
+    check_complete(file.string(), h);
+  } catch (const std::exception& e) {
+    throw ApiError(ErrorCode::unprocessable, field, relative(e.what()));
+  }
+}
+
+void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename, const std::string& name,
+                                 Done done) {
   std::string lower = filename;
   std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return char(std::tolower(c)); });
   std::string ext;
@@ -221,44 +341,45 @@ void VolumeRegistry::load_upload(std::string bytes, const std::string& filename,
     }
   if (ext.empty())
     throw ApiError(ErrorCode::bad_request, "filename",
-                   "'" + filename + "': an upload must be one file: .nii, .nii.gz, .nrrd or .mha (DICOM folders load by path)");
+                   "'" + protocol::printable(filename) +
+                       "': an upload must be one file: .nii, .nii.gz, .nrrd or .mha (DICOM folders load by path)");
   auto e = std::make_shared<VolumeEntry>();
   {
     std::lock_guard lock(mutex_);
     e->id = "v" + std::to_string(next_id_++);
     e->source = "upload";
-    e->name = name.empty() ? filename : name;
+    e->name = protocol::printable(name.empty() ? filename : name);
     entries_[e->id] = e;
   }
+  // The format comes from the name: the file takes the entry's id and the extension.
   const fs::path file = upload_dir_ / (e->id + ext);
-  {
-    std::ofstream out(file, std::ios::binary);
-    out.write(bytes.data(), std::streamsize(bytes.size()));
-    if (!out) {
-      drop(e->id);
-      throw ApiError(ErrorCode::internal, "", "cannot store the upload in " + upload_dir_.string());
-    }
+  std::error_code ec;
+  fs::rename(upload->path, file, ec);
+  if (ec) {
+    drop(e->id);
+    throw ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message());
   }
-  read_and_upload(
-      e,
-      [file] {
-        struct Remove {
-          fs::path f;
-          ~Remove() {
-            std::error_code ec;
-            fs::remove(f, ec);
-          }
-        } remove{file};
-        return load_volume(file.string());
-      },
-      std::move(done));
+  upload->path = file;   // removed with the last reference, once read
+  try {
+    read_and_upload(
+        e,
+        [this, upload, file] {
+          check_before_read(file, false, "body");
+          return load_volume(file.string());
+        },
+        std::move(done));
+  } catch (...) {
+    drop(e->id);
+    throw;
+  }
 }
 
 void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done) {
-  enqueue([this, e, read = std::move(read), done = std::move(done)] {
+  enqueue([this, e, read = std::move(read), done = std::move(done)]() mutable {
     auto v = std::make_shared<Volume>();
     try {
       *v = read();
+      read = nullptr;   // an upload's file goes with the reader
       v->grid.validate();
       const auto range = v->hu_range();
       {
@@ -273,7 +394,7 @@ void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::functi
       return done(err);
     } catch (const std::exception& err) {   // ITK/GDCM: corrupt, truncated or not a volume
       drop(e->id);
-      return done(ApiError(ErrorCode::unprocessable, "path", err.what()));
+      return done(ApiError(ErrorCode::unprocessable, e->source == "upload" ? "body" : "path", relative(err.what())));
     }
     FLUORO_LOG(info, "volume " << e->id << " read: " << v->grid.dims.x << "x" << v->grid.dims.y << "x"
                                << v->grid.dims.z << ", uploading " << mib(e->gpu_bytes));
@@ -314,7 +435,7 @@ void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::functi
           used_ -= e->gpu_bytes;
         }
         drop(e->id);
-        done(ApiError(ErrorCode::gpu_budget, "", err.what()));
+        done(ApiError(ErrorCode::gpu_budget, "", relative(err.what())));
       }
       return true;
     });

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -26,6 +27,7 @@ namespace fluoro::server {
 
 class RenderService;
 struct Metrics;
+struct UploadFile;   // server.h
 
 struct VolumeEntry {
   std::string id, name, source;                 // source: path under the data root, "upload" or "built-in"
@@ -81,8 +83,15 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   // vessels an injection may name. A label volume on another grid is refused (field "labels").
   void load(const std::string& path, const std::string& series, const std::string& name, const std::string& labels,
             Done done);
-  // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha).
-  void load_upload(std::string bytes, const std::string& filename, const std::string& name, Done done);
+  // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha), streamed
+  // to disk by new_upload_file. Its voxels must be inline: a header naming another file is
+  // refused. The file is removed once read (or refused).
+  void load_upload(std::shared_ptr<UploadFile> file, const std::string& filename, const std::string& name, Done done);
+  // A new file in the private upload folder (mkdtemp, 0700), opened O_CREAT|O_EXCL|O_NOFOLLOW;
+  // fd is the caller's to close. Throws ApiError internal when it cannot be made.
+  std::shared_ptr<UploadFile> new_upload_file(int& fd);
+  // Refused before any voxel is read: more voxels than this, or an axis over the GPU's limit.
+  void set_limits(std::size_t max_voxels);
 
   std::vector<VolumeEntry> list() const;   // copies, in id order
   std::optional<VolumeEntry> find(const std::string& id) const;
@@ -103,6 +112,10 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   void release(const std::string& id);
   void enqueue(std::function<void()> job);
   void read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done);
+  // The header's checks, before ITK reads a voxel: data files (inside the root when
+  // `in_root`, else none at all), only regular files, the voxel, axis and GPU limits. Throws ApiError.
+  void check_before_read(const std::filesystem::path& file, bool in_root, const std::string& field) const;
+  std::string relative(std::string message) const;   // absolute server paths out of a message
   void reserve(VolumeEntry& e);   // evicts LRU unused volumes; throws ApiError gpu_budget
   void drop(const std::string& id);
 
@@ -111,6 +124,9 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   std::filesystem::path root_;
   std::size_t budget_;
   std::filesystem::path upload_dir_;
+  std::size_t max_voxels_ = std::size_t(1) << 28;
+  int max_axis_ = 2048;
+  std::atomic<std::uint64_t> next_upload_{0};
 
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<VolumeEntry>> entries_;

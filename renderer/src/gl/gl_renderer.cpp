@@ -504,6 +504,8 @@ void Renderer::remove_volume(int id) {
   if (impl_->last && impl_->last->volume == id) impl_->last.reset();
 }
 
+int Renderer::max_texture_3d() const { return impl_->max_3d; }
+
 std::size_t Renderer::gpu_bytes(int id) const {
   auto it = impl_->volumes.find(id);
   if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));

@@ -8,6 +8,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <variant>
 #include <vector>
 
@@ -129,6 +130,10 @@ std::string ack_event(std::uint64_t seq, const std::string& applied);
 std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
                         const std::string& message);
 std::string closing_event(const std::string& reason);
+
+// A client's or a file's bytes made fit to echo in a message or a log line: what is not
+// well-formed UTF-8, and control characters, become '?'; cut after max_bytes ("..." then).
+std::string printable(std::string_view raw, std::size_t max_bytes = 120);
 
 // The binary frame header (little-endian, 152 bytes), then `payload_bytes` of payload.
 struct FrameHeader {

@@ -130,6 +130,7 @@ class Renderer {
   bool upload_step(int id, std::size_t max_bytes = std::size_t(8) << 20);
   void remove_volume(int id);
   std::size_t gpu_bytes(int id) const;
+  int max_texture_3d() const;   // GL_MAX_3D_TEXTURE_SIZE: a volume's largest axis
 
   // Contrast: the volume's vessels, kept as a mask over their bounding box (voxels with a
   // label > 0; partial volume comes from trilinear filtering). Throws std::invalid_argument
