@@ -12,7 +12,7 @@ endforeach()
 target_link_libraries(test_spectrum PRIVATE PkgConfig::XRL)   # compares against xraylib directly
 
 add_executable(test_protocol test_protocol.cpp)
-target_link_libraries(test_protocol PRIVATE fluoro_protocol GTest::gtest_main)
+target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
 # The command line: bad input fails with a message naming the problem.
@@ -36,6 +36,9 @@ set(D $<TARGET_FILE:fluorod>)
 cli_error(fluorod_bad_port "port: 'abc' is not a finite number" ${D} --port abc)
 cli_error(fluorod_unknown_flag "unknown option --colour" ${D} --colour red)
 cli_error(fluorod_fps_range "fps: 90.000000 is outside" ${D} --fps 90)
+cli_error(fluorod_open_bind "an open server binds to loopback only" ${D} --bind 0.0.0.0 --port 0)
+cli_error(fluorod_bad_tokens "auth-token-file .*: line 2: a token must be 16 to 512 characters"
+          bash -c "printf '# tokens\\nshort\\n' > bad_tokens.txt && exec ${D} --port 0 --auth-token-file bad_tokens.txt")
 cli_error(fluorod_missing_config "config: cannot read /nonexistent/fluorod.json" ${D} --config /nonexistent/fluorod.json)
 
 # No usable EGL vendor (libglvnd finds none): the error lists every display tried.

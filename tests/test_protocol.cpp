@@ -4,6 +4,8 @@
 
 #include <cstring>
 
+#include <nlohmann/json.hpp>
+
 #include "fluoro/protocol/messages.h"
 
 namespace fluoro::protocol {
@@ -150,3 +152,16 @@ TEST(Protocol, FrameHeaderRoundTripsLittleEndian) {
 
 }  // namespace
 }  // namespace fluoro::protocol
+
+TEST(Protocol, PrintableKeepsUtf8AndReplacesWhatIsNot) {
+  using fluoro::protocol::printable;
+  EXPECT_EQ(printable("caf\xc3\xa9 ok"), "caf\xc3\xa9 ok");                  // well-formed UTF-8 stays
+  EXPECT_EQ(printable("\xe9" "a\xff"), "?a?");                                // stray bytes
+  EXPECT_EQ(printable("\xc0\xaf"), "??");                                     // overlong '/'
+  EXPECT_EQ(printable("\xed\xa0\x80"), "???");                                // a UTF-16 surrogate
+  EXPECT_EQ(printable("a\nb\x1b[2J"), "a?b?[2J");                             // control bytes
+  EXPECT_EQ(printable(std::string(300, 'x'), 10), std::string(10, 'x') + "...");
+  // Every event and error the server writes stays valid JSON whatever the message holds.
+  const std::string e = fluoro::protocol::error_event(std::nullopt, "bad_request", "\xff", "last read: '\xe9'");
+  EXPECT_NO_THROW((void)nlohmann::json::parse(e));
+}

@@ -31,6 +31,7 @@ using nlohmann::json;
 
 struct Options {
   std::string url = "http://127.0.0.1:8080";
+  std::string token = fluoro::protocol::token_from_env();   // --token, or $FLUORO_TOKEN
   int sessions = 4;
   double fps = 30, duration = 5, control_hz = 60;
   double warmup = 1;
@@ -41,7 +42,7 @@ struct Options {
 
 [[noreturn]] void usage_error(const std::string& why) {
   std::cerr << "fluoro-loadtest: " << why
-            << "\nusage: fluoro-loadtest --url URL --sessions N --fps F --duration S [--size WxH]\n"
+            << "\nusage: fluoro-loadtest --url URL [--token T] --sessions N --fps F --duration S [--size WxH]\n"
                "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
                "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--json FILE]\n";
   std::exit(2);
@@ -67,6 +68,7 @@ Options parse(int argc, char** argv) {
     if (i + 1 >= argc) usage_error(a + " needs a value");
     const std::string v = argv[++i];
     if (a == "--url") o.url = v;
+    else if (a == "--token") o.token = v;
     else if (a == "--sessions") o.sessions = int(number(a, v, 1, 1000));
     else if (a == "--fps") o.fps = number(a, v, 1, 60);
     else if (a == "--duration") o.duration = number(a, v, 0.5, 3600);
@@ -157,6 +159,7 @@ int main(int argc, char** argv) {
     };
     try {
       SessionClient::Options opt;
+      opt.token = o.token;
       opt.recreate = o.recreate;
       clients.push_back(std::make_unique<SessionClient>(o.url, spec, h, opt));
       std::lock_guard lock(st->mutex);
@@ -193,7 +196,7 @@ int main(int argc, char** argv) {
   std::vector<json> server_side(o.sessions);
   for (int s = 0; s < o.sessions; ++s) {
     try {
-      server_side[s] = json::parse(http_request(o.url, "GET", "/v1/sessions/" + clients[s]->session_id()).body);
+      server_side[s] = json::parse(http_request(o.url, "GET", "/v1/sessions/" + clients[s]->session_id(), "", "application/json", 30.0, o.token).body);
     } catch (const std::exception&) {
     }
   }

@@ -43,11 +43,13 @@ double arg(const std::string& flag, const std::string& v, double lo, double hi) 
 
 int main(int argc, char** argv) {
   std::string url = "http://127.0.0.1:8080", volume = "phantom";
+  std::string token = fluoro::protocol::token_from_env();   // --token, or $FLUORO_TOKEN
   double duration = 8, control_hz = 250, fps = 30;
   int cols = 512, rows = 512;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
     if (a == "--url") url = v;
+    else if (a == "--token") token = v;
     else if (a == "--volume") volume = v;
     else if (a == "--duration") duration = arg(a, v, 3, 3600);
     else if (a == "--control-hz") control_hz = arg(a, v, 1, 2000);
@@ -55,7 +57,7 @@ int main(int argc, char** argv) {
     else if (a == "--size" && std::sscanf(v.c_str(), "%dx%d", &cols, &rows) == 2) {
     } else {
       std::cerr << "fluoro-trainer: unknown or bad option " << a
-                << "\nusage: fluoro-trainer --url URL [--duration S] [--control-hz HZ] [--fps F] [--size WxH] "
+                << "\nusage: fluoro-trainer --url URL [--token T] [--duration S] [--control-hz HZ] [--fps F] [--size WxH] "
                    "[--volume ID]\n";
       return 2;
     }
@@ -94,7 +96,9 @@ int main(int argc, char** argv) {
   };
   std::unique_ptr<SessionClient> client;
   try {
-    client = std::make_unique<SessionClient>(url, spec, h);
+    SessionClient::Options opt;
+    opt.token = token;
+    client = std::make_unique<SessionClient>(url, spec, h, opt);
   } catch (const std::exception& e) {
     std::cerr << "fluoro-trainer: " << e.what() << "\n";
     return 1;

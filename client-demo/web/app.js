@@ -3,7 +3,7 @@
 // - C-arm controls send pose messages, coalesced to one per animation frame.
 // - A lost connection or session is recovered by itself: the page reattaches, or recreates the
 //   session with its settings, and says so in plain words.
-import { api, ApiError, decodeFrame } from './protocol.js';
+import { api, ApiError, decodeFrame, token } from './protocol.js';
 
 const $ = (id) => document.getElementById(id);
 const canvas = $('image');
@@ -141,7 +141,9 @@ function onEvent(e) {
 }
 
 function openSocket() {
-  const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/sessions/${sessionId}/ws`;
+  // Browsers cannot set a WebSocket's headers: the token goes in the query.
+  const auth = token() ? `?token=${encodeURIComponent(token())}` : '';
+  const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/sessions/${sessionId}/ws${auth}`;
   ws = new WebSocket(url);
   ws.binaryType = 'arraybuffer';
   ws.onopen = () => {
@@ -192,6 +194,11 @@ async function connect() {
     openSocket();
     say(note, 'info');   // clears the loss message, or says what was recreated
   } catch (e) {
+    if (e instanceof ApiError && e.status === 401) {
+      // No retry: a token will not appear by itself.
+      say(`This server needs a token: open the page as ${location.origin}/#token=YOUR_TOKEN (${e.message}).`);
+      return;
+    }
     say(e instanceof ApiError ? `The server refused the session: ${e.message}. Retrying…`
                               : 'The server cannot be reached. Retrying every second…');
     setTimeout(connect, 1000);

@@ -36,10 +36,24 @@ export class ApiError extends Error {
   }
 }
 
+// The bearer token of a server started with --auth-token-file: given once in the page's
+// fragment (http://host:port/#token=T, never sent to the server or written to its logs),
+// then kept for this tab only (sessionStorage) and taken out of the address bar.
+export function token() {
+  const m = /(?:^#|&)token=([^&]+)/.exec(location.hash);
+  if (m) {
+    sessionStorage.setItem('fluoro.token', decodeURIComponent(m[1]));
+    history.replaceState(null, '', location.pathname + location.search);
+  }
+  return sessionStorage.getItem('fluoro.token') || '';
+}
+
 export async function api(method, path, body) {
+  const headers = body === undefined ? {} : { 'Content-Type': 'application/json' };
+  if (token()) headers.Authorization = `Bearer ${token()}`;
   const r = await fetch(path, {
     method,
-    headers: body === undefined ? {} : { 'Content-Type': 'application/json' },
+    headers,
     body: body === undefined ? undefined : JSON.stringify(body),
   });
   if (!r.ok) {

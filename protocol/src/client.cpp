@@ -2,6 +2,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdlib>
 #include <deque>
 #include <map>
 #include <mutex>
@@ -70,8 +71,14 @@ double steady_seconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
+std::string token_from_env() {
+  const char* t = std::getenv("FLUORO_TOKEN");
+  return t ? t : "";
+}
+
 HttpReply http_request(const std::string& base_url, const std::string& method, const std::string& target,
-                       const std::string& body, const std::string& content_type, double timeout_s) {
+                       const std::string& body, const std::string& content_type, double timeout_s,
+                       const std::string& token) {
   const HostPort hp = parse_base(base_url);
   asio::io_context ioc;
   beast::tcp_stream stream(ioc);
@@ -84,6 +91,7 @@ HttpReply http_request(const std::string& base_url, const std::string& method, c
     if (req.method() == http::verb::unknown) throw std::invalid_argument("unknown HTTP method " + method);
     req.set(http::field::host, hp.host + ":" + hp.port);
     req.set(http::field::user_agent, "fluoro-client");
+    if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
     if (!body.empty() || req.method() == http::verb::post || req.method() == http::verb::put ||
         req.method() == http::verb::patch) {
       req.set(http::field::content_type, content_type);
@@ -154,6 +162,10 @@ struct SessionClient::Impl {
       beast::get_lowest_layer(*ws).socket().set_option(tcp::no_delay(true));
       ws->set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
       ws->read_message_max(std::size_t(256) << 20);
+      if (!options.token.empty())
+        ws->set_option(websocket::stream_base::decorator([t = options.token](websocket::request_type& r) {
+          r.set(http::field::authorization, "Bearer " + t);
+        }));
       ws->handshake(hp.host + ":" + hp.port, "/v1/sessions/" + sid + "/ws");
     } catch (const beast::system_error& e) {
       throw std::runtime_error("WebSocket to session " + sid + " at " + base_url + ": " + e.code().message());
@@ -179,7 +191,7 @@ struct SessionClient::Impl {
       std::lock_guard lock(mutex);
       body = to_json(spec);
     }
-    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body);
+    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body, "application/json", 30.0, options.token);
     if (r.status != 201) throw_refusal(r, "create session");
     std::string new_id;
     try {
@@ -332,9 +344,10 @@ SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Hand
   impl_->connect();
 }
 
-SessionClient::SessionClient(std::string base_url, std::string session_id, Handlers handlers)
+SessionClient::SessionClient(std::string base_url, std::string session_id, Handlers handlers, std::string token)
     : impl_(std::make_unique<Impl>()) {
   impl_->base_url = std::move(base_url);
+  impl_->options.token = std::move(token);
   impl_->id = std::move(session_id);
   impl_->handlers = std::move(handlers);
   impl_->connect();
@@ -397,7 +410,8 @@ void SessionClient::close() { impl_->shutdown(); }
 
 void SessionClient::remove() {
   const std::string sid = impl_->current_id();
-  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + sid);
+  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + sid, "", "application/json", 30.0,
+                                   impl_->options.token);
   if (r.status != 204 && r.status != 200) throw_refusal(r, "delete session " + sid);
 }
 

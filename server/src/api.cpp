@@ -166,27 +166,29 @@ UploadFile::~UploadFile() {
 }
 
 Slot Server::admit_connection(const std::string& ip) {
-  std::lock_guard lock(limits_mutex_);
-  if (tcp_connections_ >= config_.max_connections || per_ip_[ip] >= config_.max_connections_per_ip) {
-    if (per_ip_[ip] == 0) per_ip_.erase(ip);
+  auto c = counts_;
+  std::lock_guard lock(c->mutex);
+  if (c->tcp >= config_.max_connections || c->per_ip[ip] >= config_.max_connections_per_ip) {
+    if (c->per_ip[ip] == 0) c->per_ip.erase(ip);
     return nullptr;
   }
-  ++tcp_connections_;
-  ++per_ip_[ip];
-  return Slot(static_cast<void*>(this), [this, ip](void*) {
-    std::lock_guard l(limits_mutex_);
-    --tcp_connections_;
-    if (--per_ip_[ip] <= 0) per_ip_.erase(ip);
+  ++c->tcp;
+  ++c->per_ip[ip];
+  return Slot(static_cast<void*>(c.get()), [c, ip](void*) {
+    std::lock_guard l(c->mutex);
+    --c->tcp;
+    if (--c->per_ip[ip] <= 0) c->per_ip.erase(ip);
   });
 }
 
 Slot Server::upload_slot() {
-  std::lock_guard lock(limits_mutex_);
-  if (uploads_ >= config_.max_uploads) return nullptr;
-  ++uploads_;
-  return Slot(static_cast<void*>(this), [this](void*) {
-    std::lock_guard l(limits_mutex_);
-    --uploads_;
+  auto c = counts_;
+  std::lock_guard lock(c->mutex);
+  if (c->uploads >= config_.max_uploads) return nullptr;
+  ++c->uploads;
+  return Slot(static_cast<void*>(c.get()), [c](void*) {
+    std::lock_guard l(c->mutex);
+    --c->uploads;
   });
 }
 

@@ -500,6 +500,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
                                          : "the token is not one this server knows"));
     const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) && path_ == "/v1/volumes/upload";
     if (upload) return read_upload();
+    // The converted parser does not check a declared length again: refuse it here.
+    if (const auto n = header_->content_length(); n && *n > kMaxJsonBody) return fail(too_large(kMaxJsonBody, "JSON routes"));
     json_.emplace(std::move(*header_));
     json_->body_limit(kMaxJsonBody);
     stream_.expires_after(kBodyTimeout);

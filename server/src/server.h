@@ -113,9 +113,14 @@ class Server {
   std::map<std::string, std::shared_ptr<Session>> sessions_;
   std::atomic<int> connections_{0};   // WebSocket and MJPEG subscribers (the gauge)
 
-  std::mutex limits_mutex_;           // the counts below
-  int tcp_connections_ = 0, uploads_ = 0;
-  std::map<std::string, int> per_ip_;
+  // The counts under the caps; shared with the Slots, which may outlive the Server (a
+  // connection's handler destroyed with the io_context).
+  struct Counts {
+    std::mutex mutex;
+    int tcp = 0, uploads = 0;
+    std::map<std::string, int> per_ip;
+  };
+  std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
   std::atomic<int> renders_{0};       // one-shot renders queued or running
   QualityMemory quality_memory_;   // render thread only (session.h)
 };

@@ -41,11 +41,15 @@ struct HttpReply {
 };
 
 // One blocking HTTP/1.1 request on a fresh connection. base_url is "http://host:port" (a
-// trailing path is ignored); target starts with '/'. Throws std::runtime_error when the
+// trailing path is ignored); target starts with '/'. token, when not empty, goes as
+// "Authorization: Bearer" (fluorod --auth-token-file). Throws std::runtime_error when the
 // server cannot be reached or does not answer within timeout_s; any status is returned.
 HttpReply http_request(const std::string& base_url, const std::string& method, const std::string& target,
                        const std::string& body = "", const std::string& content_type = "application/json",
-                       double timeout_s = 30.0);
+                       double timeout_s = 30.0, const std::string& token = "");
+
+// The token a client program uses when none is given: $FLUORO_TOKEN, or "".
+std::string token_from_env();
 
 struct ReceivedFrame {
   FrameHeader header;
@@ -71,6 +75,7 @@ class SessionClient {
     // new id). Retried every 200 ms for give_up_s, then on_close.
     bool recreate = false;
     double give_up_s = 15;
+    std::string token;   // bearer token for every request and the WebSocket ("" : none)
   };
 
   // Creates a session (POST /v1/sessions) and opens its WebSocket. Throws ClientError when the
@@ -79,7 +84,7 @@ class SessionClient {
   SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers)
       : SessionClient(std::move(base_url), spec, std::move(handlers), Options{}) {}
   // Opens the WebSocket of an existing session.
-  SessionClient(std::string base_url, std::string session_id, Handlers handlers);
+  SessionClient(std::string base_url, std::string session_id, Handlers handlers, std::string token = "");
   ~SessionClient();   // closes the socket; the session itself stays until deleted or reaped
   SessionClient(const SessionClient&) = delete;
   SessionClient& operator=(const SessionClient&) = delete;
