@@ -164,6 +164,31 @@ try {
     proxy.kill('SIGTERM');
     for (const n of nodes) if (n !== victim) await stopDaemon(n);
   }
+  // A server with tokens: the page takes its token from the fragment (kept for the tab, taken
+  // out of the address bar), sends it on REST and the WebSocket, and explains a missing one.
+  {
+    const dir = mkdtempSync(join(tmpdir(), 'fluoro-tokens-'));
+    const tokenFile = join(dir, 'tokens.txt');
+    const token = 'page-test-token-0123456789';
+    writeFileSync(tokenFile, `${token}\n`);
+    const guarded = await startDaemon(0, ['--auth-token-file', tokenFile]);
+    try {
+      const p3 = await browser.newPage();   // a new tab: its sessionStorage starts empty
+      await p3.goto(`http://127.0.0.1:${guarded.port}/`);
+      check(await until(p3, () => /needs a token/.test(document.querySelector('#message').textContent)),
+            `without a token the page says: "${await p3.locator('#message').textContent()}"`);
+      await p3.goto(`http://127.0.0.1:${guarded.port}/#token=${token}`);
+      await p3.reload();   // a fragment change alone does not reload the page
+      check(await until(p3, () => window.fluoro?.stats().connected), 'with #token= the page opens its session');
+      check(!p3.url().includes(token), `the token is gone from the address bar (${p3.url()})`);
+      await p3.keyboard.down('Space');
+      check(await until(p3, () => window.fluoro.stats().frames > 5), 'frames flow over the token-guarded WebSocket');
+      await p3.keyboard.up('Space');
+      await p3.close();
+    } finally {
+      await stopDaemon(guarded);
+    }
+  }
 } finally {
   await browser.close();
   await stopDaemon(daemon);
