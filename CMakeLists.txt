@@ -11,6 +11,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(FLUORO_BUILD_TESTS "Build the test suite" ON)
+option(FLUORO_FUZZ "Build the libFuzzer targets (clang: the fuzz preset)" OFF)
 
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
@@ -24,6 +25,7 @@ pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
 # /usr/include/opencv4 and the openimageio-tools binaries, which a renderer does not need.
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
 # Only the modules the CT reader needs: keeps configure and link small.
+find_package(OpenSSL REQUIRED)                  # fluorod --tls-cert, the client's https:// (Boost.Asio SSL)
 find_package(ZLIB REQUIRED)                     # .nii.gz completeness checks
 find_package(ITK REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta)
 
@@ -40,4 +42,7 @@ add_subdirectory(client-demo) # fluoro-trainer and fluoro-loadtest
 if(FLUORO_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(FLUORO_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -11,11 +11,13 @@ pkgs=(
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
+  libssl-dev                                    # TLS (Boost.Asio SSL)
   libgtest-dev libgmock-dev libbenchmark-dev
 )
 case "${1:-}" in
   --test)
     pkgs+=(plastimatch gnuplot-nox haproxy chromium)   # the peer, the plot, multi-node, the browser test
+    pkgs+=(clang openssl curl)                         # fuzzing (libFuzzer), test certificates, the TLS check
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh

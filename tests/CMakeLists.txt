@@ -98,3 +98,12 @@ set_tests_properties(main_job PROPERTIES TIMEOUT 300 RESOURCE_LOCK fluorod)
 add_test(NAME docker.haproxy_cfg_current
          COMMAND bash -c "diff <(bash docker/haproxy-config.sh '*:8080' n1=fluorod1:8080 n2=fluorod2:8080) docker/haproxy.cfg && haproxy -c -f docker/haproxy.cfg"
          WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+
+# The soak (scripts/soak.sh: 30 minutes by hand, 2 here): 8 sessions of random traffic and a
+# volume upload/delete loop against one daemon; fails on an unexpected error or a dead daemon.
+add_executable(fluoro-soak soak.cpp)
+target_link_libraries(fluoro-soak PRIVATE fluoro_protocol nlohmann_json::nlohmann_json Threads::Threads)
+add_test(NAME soak.short COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/soak.sh --seconds 120
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(soak.short PROPERTIES TIMEOUT 300 RESOURCE_LOCK fluorod
+                     ENVIRONMENT "FLUORO_BUILD_DIR=${PROJECT_BINARY_DIR}")

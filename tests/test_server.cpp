@@ -98,21 +98,30 @@ class Daemon {
     std::ifstream in(log_);
     return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   }
-  // SIGTERM, then the exit status (-1 when it had to be killed after timeout_s).
-  int stop(double timeout_s = 10) {
+  // SIGTERM, then the exit status (-1 when it had to be killed after timeout_s). A sanitized
+  // fluorod (scripts/sanitizers.sh) that reported anything fails the test here.
+  int stop(double timeout_s = 30) {
     kill(pid_, SIGTERM);
-    for (int i = 0; i < timeout_s * 50; ++i) {
+    int code = -1;
+    for (int i = 0; i < timeout_s * 50 && pid_ > 0; ++i) {
       int status = 0;
       if (waitpid(pid_, &status, WNOHANG) == pid_) {
         pid_ = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+        code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      } else {
+        std::this_thread::sleep_for(20ms);
       }
-      std::this_thread::sleep_for(20ms);
     }
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-    return -1;
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+      pid_ = -1;
+    }
+    const std::string text = log();
+    for (const char* report : {"ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:", "WARNING: ThreadSanitizer"})
+      if (const auto at = text.find(report); at != std::string::npos)
+        ADD_FAILURE() << "fluorod's sanitizer report:\n" << text.substr(at > 2000 ? at - 2000 : 0, 12000);
+    return code;
   }
   long rss_kib() const {
     std::ifstream in("/proc/" + std::to_string(pid_) + "/status");
@@ -1504,6 +1513,45 @@ int open_fds(pid_t pid) {
   int n = 0;
   for ([[maybe_unused]] const auto& e : fs::directory_iterator("/proc/" + std::to_string(pid) + "/fd")) ++n;
   return n;
+}
+
+TEST(Hostile, TlsServesHttpsAndWssOnOnePortToCurlAndTheCppClient) {
+  const fs::path dir = scratch("tls");
+  const std::string cert = (dir / "cert.pem").string(), key = (dir / "key.pem").string();
+  const std::string make = "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=127.0.0.1 "
+                           "-addext subjectAltName=IP:127.0.0.1 -keyout " + key + " -out " + cert + " 2> /dev/null";
+  ASSERT_EQ(std::system(make.c_str()), 0) << "openssl could not make a test certificate";
+  Daemon d({"--tls-cert", cert, "--tls-key", key});
+  const std::string https = "https://" + d.url().substr(7);
+  // curl: trusts the test's certificate when told to, refuses it otherwise.
+  const std::string curl = "curl -sS --max-time 10 --cacert " + cert + " " + https + "/healthz";
+  std::FILE* out = ::popen(curl.c_str(), "r");
+  std::string got;
+  for (char b[512]; std::fgets(b, sizeof b, out);) got += b;
+  EXPECT_EQ(::pclose(out), 0);
+  EXPECT_NE(got.find("\"status\":\"ok\""), std::string::npos) << got;
+  EXPECT_NE(std::system(("curl -s --max-time 10 " + https + "/healthz > /dev/null").c_str()), 0) << "an unknown CA was trusted";
+  // Plain HTTP on the TLS port gets no answer: nothing travels in clear.
+  EXPECT_THROW(http_request(d.url(), "GET", "/healthz", "", "application/json", 3), std::runtime_error);
+  // The C++ client: REST and the session's WebSocket over TLS.
+  ::setenv("FLUORO_CA_FILE", cert.c_str(), 1);
+  EXPECT_EQ(http_request(https, "GET", "/healthz").status, 200);
+  {
+    Collector c;
+    c.keep_payloads = false;
+    SessionClient s(https, small_spec(32, 10), c.handlers());
+    EXPECT_TRUE(c.wait([&] { return c.frames.size() >= 3; })) << "no frames over WSS";
+    protocol::Pose pose;
+    pose.primary_deg = 20.0;
+    const std::uint64_t seq = s.send(pose);
+    EXPECT_TRUE(c.wait([&] {
+      return std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.type == "ack" && e.seq == seq; });
+    }));
+    s.remove();
+  }
+  ::unsetenv("FLUORO_CA_FILE");
+  EXPECT_THROW(http_request(https, "GET", "/healthz"), std::runtime_error) << "the client trusted an unknown CA";
+  EXPECT_TRUE(::kill(d.pid(), 0) == 0);
 }
 
 TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {

@@ -74,6 +74,45 @@ TEST(VolumeIo, BadInputsNameTheFileAndTheReason) {
   fs::remove_all(d);
 }
 
+TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
+  const fs::path d = temp_dir("headers");
+  const Volume v = Phantom::thorax().voxelize(Phantom::grid({20, 18, 16}, glm::dvec3(0.0)));
+  for (const char* ext : {".nii", ".nii.gz", ".nrrd", ".mha"}) {
+    const std::string f = (d / (std::string("v") + ext)).string();
+    write_volume(v, f);
+    const VolumeHeader h = read_header(f);
+    EXPECT_EQ(h.dims, glm::ivec3(20, 18, 16)) << ext;
+    EXPECT_EQ(h.voxel_bytes, 20u * 18 * 16 * 2) << ext;
+    EXPECT_TRUE(h.data_files.empty()) << ext;
+    EXPECT_NO_THROW(check_complete(f, h)) << ext;
+  }
+  // Cut at 40 %: a plain NIfTI short of its voxels, a gzip stream that does not end.
+  for (const char* ext : {".nii", ".nii.gz"}) {
+    const fs::path f = d / (std::string("v") + ext);
+    fs::resize_file(f, fs::file_size(f) * 4 / 10);
+    const std::string e = error_of([&] { load_volume(f.string()); });
+    EXPECT_NE(e.find("truncated"), std::string::npos) << ext << ": " << e;
+  }
+  // A header that names its data elsewhere is reported, not opened.
+  std::ofstream(d / "elsewhere.mhd") << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\n"
+                                        "ElementType = MET_SHORT\nElementDataFile = ../x/voxels.raw\n";
+  const VolumeHeader h = read_header((d / "elsewhere.mhd").string());
+  ASSERT_EQ(h.data_files.size(), 1u);
+  EXPECT_EQ(fs::path(h.data_files[0]), (d / "../x/voxels.raw").lexically_normal());
+  std::ofstream(d / "list.mhd") << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_SHORT\n"
+                                   "ElementDataFile = LIST\na.raw\nb.raw\n";
+  EXPECT_NE(error_of([&] { read_header((d / "list.mhd").string()); }).find("list or pattern"), std::string::npos);
+  std::ofstream(d / "far.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 4\nencoding: raw\ndata file: /dev/zero\n\n";
+  EXPECT_EQ(read_header((d / "far.nhdr").string()).data_files, std::vector<std::string>{"/dev/zero"});
+  // A gzip that inflates past what its header declares stops there (a decompression bomb).
+  const std::string gz = (d / "bomb.nii.gz").string();
+  write_volume(v, gz);
+  VolumeHeader small = read_header(gz);
+  small.voxel_bytes /= 8;   // as if the header promised an eighth
+  EXPECT_NE(error_of([&] { check_complete(gz, small, 0); }).find("more than its header declares"), std::string::npos);
+  fs::remove_all(d);
+}
+
 // Real data: ../shared/data/ct (or $FLUORO_DATA_DIR/ct).
 struct RealCt {
   const char* folder;

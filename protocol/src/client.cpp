@@ -3,6 +3,8 @@
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
+#include <cstring>
+#include <functional>
 #include <deque>
 #include <map>
 #include <mutex>
@@ -11,8 +13,11 @@
 #include <boost/asio/connect.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
+#include <boost/asio/ssl.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 #include <nlohmann/json.hpp>
 
 #include "fluoro/protocol/json_text.h"
@@ -27,20 +32,109 @@ namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
 using nlohmann::json;
 
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;
+
 struct HostPort {
   std::string host, port;
+  bool tls = false;   // https:// or wss://
 };
 
 HostPort parse_base(const std::string& url) {
   std::string s = url;
-  for (const char* scheme : {"http://", "ws://"})
-    if (s.rfind(scheme, 0) == 0) s = s.substr(std::string(scheme).size());
+  bool tls = false;
+  for (const char* scheme : {"http://", "ws://", "https://", "wss://"})
+    if (s.rfind(scheme, 0) == 0) {
+      tls = scheme[std::strlen(scheme) - 4] == 's';
+      s = s.substr(std::strlen(scheme));
+    }
   if (auto slash = s.find('/'); slash != std::string::npos) s = s.substr(0, slash);
   const auto colon = s.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == s.size())
-    throw std::invalid_argument("url '" + url + "' must be http://host:port");
-  return {s.substr(0, colon), s.substr(colon + 1)};
+    throw std::invalid_argument("url '" + url + "' must be http://host:port or https://host:port");
+  return {s.substr(0, colon), s.substr(colon + 1), tls};
 }
+
+// A client TLS context: the system's trust store, or $FLUORO_CA_FILE (a test's own CA).
+std::shared_ptr<asio::ssl::context> tls_context() {
+  auto ctx = std::make_shared<asio::ssl::context>(asio::ssl::context::tls_client);
+  ctx->set_default_verify_paths();
+  if (const char* ca = std::getenv("FLUORO_CA_FILE"); ca && *ca) ctx->load_verify_file(ca);
+  ctx->set_verify_mode(asio::ssl::verify_peer);
+  return ctx;
+}
+
+// Name the server (SNI) and check its certificate against that name, then shake hands.
+void tls_handshake(TlsStream& s, const std::string& host) {
+  if (!SSL_set_tlsext_host_name(s.native_handle(), host.c_str()))
+    throw beast::system_error(beast::error_code(int(::ERR_get_error()), asio::error::get_ssl_category()));
+  s.set_verify_callback(asio::ssl::host_name_verification(host));
+  s.handshake(asio::ssl::stream_base::client);
+}
+
+// One request and its answer on a connected stream (plain or TLS).
+template <class Stream>
+HttpReply exchange(Stream& stream, http::request<http::string_body>& req, std::chrono::milliseconds timeout) {
+  beast::get_lowest_layer(stream).expires_after(timeout);
+  beast::error_code write_error;
+  http::write(stream, req, write_error);   // a server may answer (413) before taking it all
+  beast::flat_buffer buffer;
+  http::response_parser<http::string_body> parser;
+  parser.body_limit(std::uint64_t(1) << 32);
+  beast::error_code read_error;
+  http::read(stream, buffer, parser, read_error);
+  if (read_error) throw beast::system_error(write_error ? write_error : read_error);
+  auto& res = parser.get();
+  HttpReply r;
+  r.status = int(res.result_int());
+  r.content_type = std::string(res[http::field::content_type]);
+  r.body = std::move(res.body());
+  for (const auto& f : res) r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
+  beast::error_code ec;
+  beast::get_lowest_layer(stream).socket().shutdown(tcp::socket::shutdown_both, ec);
+  return r;
+}
+
+// The session's WebSocket over plain TCP or TLS, behind one interface for the Impl.
+class AnyWebSocket {
+ public:
+  using Handler = std::function<void(beast::error_code, std::size_t)>;
+  virtual ~AnyWebSocket() = default;
+  virtual beast::tcp_stream& lowest() = 0;
+  virtual void handshake(const std::string& host, const std::string& target, const std::string& token) = 0;
+  virtual void async_read(beast::flat_buffer& b, Handler h) = 0;
+  virtual bool got_text() const = 0;
+  virtual void async_write_text(asio::const_buffer b, Handler h) = 0;
+  virtual void async_close(std::function<void(beast::error_code)> h) = 0;
+};
+
+template <class Stream>
+class WebSocketOf : public AnyWebSocket {
+ public:
+  template <class... Args>
+  explicit WebSocketOf(Args&&... args) : ws_(std::forward<Args>(args)...) {}
+  beast::tcp_stream& lowest() override { return beast::get_lowest_layer(ws_); }
+  void handshake(const std::string& host, const std::string& target, const std::string& token) override {
+    if constexpr (std::is_same_v<Stream, TlsStream>) tls_handshake(ws_.next_layer(), host.substr(0, host.rfind(':')));
+    ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
+    ws_.read_message_max(std::size_t(256) << 20);
+    if (!token.empty())
+      ws_.set_option(websocket::stream_base::decorator(
+          [token](websocket::request_type& r) { r.set(http::field::authorization, "Bearer " + token); }));
+    ws_.handshake(host, target);
+  }
+  void async_read(beast::flat_buffer& b, Handler h) override { ws_.async_read(b, std::move(h)); }
+  bool got_text() const override { return ws_.got_text(); }
+  void async_write_text(asio::const_buffer b, Handler h) override {
+    ws_.text(true);
+    ws_.async_write(b, std::move(h));
+  }
+  void async_close(std::function<void(beast::error_code)> h) override {
+    ws_.async_close(websocket::close_code::normal, std::move(h));
+  }
+
+ private:
+  websocket::stream<Stream> ws_;
+};
 
 // The error body every refusal carries: {"error": {"code", "field", "message"}}.
 [[noreturn]] void throw_refusal(const HttpReply& r, const std::string& what) {
@@ -81,12 +175,8 @@ HttpReply http_request(const std::string& base_url, const std::string& method, c
                        const std::string& token) {
   const HostPort hp = parse_base(base_url);
   asio::io_context ioc;
-  beast::tcp_stream stream(ioc);
   const auto timeout = std::chrono::milliseconds(long(timeout_s * 1000));
   try {
-    tcp::resolver resolver(ioc);
-    stream.expires_after(timeout);
-    stream.connect(resolver.resolve(hp.host, hp.port));
     http::request<http::string_body> req(http::string_to_verb(method), target, 11);
     if (req.method() == http::verb::unknown) throw std::invalid_argument("unknown HTTP method " + method);
     req.set(http::field::host, hp.host + ":" + hp.port);
@@ -98,24 +188,19 @@ HttpReply http_request(const std::string& base_url, const std::string& method, c
       req.body() = body;
       req.prepare_payload();
     }
+    tcp::resolver resolver(ioc);
+    if (hp.tls) {
+      const auto ctx = tls_context();
+      TlsStream stream(ioc, *ctx);
+      beast::get_lowest_layer(stream).expires_after(timeout);
+      beast::get_lowest_layer(stream).connect(resolver.resolve(hp.host, hp.port));
+      tls_handshake(stream, hp.host);
+      return exchange(stream, req, timeout);
+    }
+    beast::tcp_stream stream(ioc);
     stream.expires_after(timeout);
-    beast::error_code write_error;
-    http::write(stream, req, write_error);   // a server may answer (413) before taking it all
-    beast::flat_buffer buffer;
-    http::response_parser<http::string_body> parser;
-    parser.body_limit(std::uint64_t(1) << 32);
-    beast::error_code read_error;
-    http::read(stream, buffer, parser, read_error);
-    if (read_error) throw beast::system_error(write_error ? write_error : read_error);
-    auto& res = parser.get();
-    HttpReply r;
-    r.status = int(res.result_int());
-    r.content_type = std::string(res[http::field::content_type]);
-    r.body = std::move(res.body());
-    for (const auto& f : res) r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
-    beast::error_code ec;
-    stream.socket().shutdown(tcp::socket::shutdown_both, ec);
-    return r;
+    stream.connect(resolver.resolve(hp.host, hp.port));
+    return exchange(stream, req, timeout);
   } catch (const beast::system_error& e) {
     throw std::runtime_error(method + " " + base_url + target + ": " + e.code().message());
   }
@@ -125,8 +210,9 @@ struct SessionClient::Impl {
   std::string base_url, id, created_json;
   Handlers handlers;
   asio::io_context ioc;
-  std::unique_ptr<websocket::stream<beast::tcp_stream>> ws;
-  std::vector<std::unique_ptr<websocket::stream<beast::tcp_stream>>> retired;
+  std::unique_ptr<AnyWebSocket> ws;
+  std::vector<std::unique_ptr<AnyWebSocket>> retired;
+  std::shared_ptr<asio::ssl::context> tls;   // https:// base URLs
   int generation = 0;   // of ws: completions of a retired stream are ignored
   std::vector<std::deque<std::string>> retired_queues;
   beast::flat_buffer buffer;
@@ -151,22 +237,21 @@ struct SessionClient::Impl {
     // A lost stream may still have a write pending: keep it until the client goes.
     if (ws) retired.push_back(std::move(ws));
     ++generation;
-    ws = std::make_unique<websocket::stream<beast::tcp_stream>>(ioc);
+    if (hp.tls) {
+      if (!tls) tls = tls_context();
+      ws = std::make_unique<WebSocketOf<TlsStream>>(ioc, *tls);
+    } else {
+      ws = std::make_unique<WebSocketOf<beast::tcp_stream>>(ioc);
+    }
     try {
       tcp::resolver resolver(ioc);
-      beast::get_lowest_layer(*ws).expires_after(std::chrono::seconds(10));
-      beast::get_lowest_layer(*ws).connect(resolver.resolve(hp.host, hp.port));
-      beast::get_lowest_layer(*ws).expires_never();
+      ws->lowest().expires_after(std::chrono::seconds(10));
+      ws->lowest().connect(resolver.resolve(hp.host, hp.port));
       // Controls are small and frequent: without this, Nagle's algorithm and delayed ACKs
       // hold each one back by up to ~40 ms (measured: a flat 33 ms pose-to-frame median).
-      beast::get_lowest_layer(*ws).socket().set_option(tcp::no_delay(true));
-      ws->set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
-      ws->read_message_max(std::size_t(256) << 20);
-      if (!options.token.empty())
-        ws->set_option(websocket::stream_base::decorator([t = options.token](websocket::request_type& r) {
-          r.set(http::field::authorization, "Bearer " + t);
-        }));
-      ws->handshake(hp.host + ":" + hp.port, "/v1/sessions/" + sid + "/ws");
+      ws->lowest().socket().set_option(tcp::no_delay(true));
+      ws->handshake(hp.host + ":" + hp.port, "/v1/sessions/" + sid + "/ws", options.token);
+      ws->lowest().expires_never();
     } catch (const beast::system_error& e) {
       throw std::runtime_error("WebSocket to session " + sid + " at " + base_url + ": " + e.code().message());
     }
@@ -301,8 +386,7 @@ struct SessionClient::Impl {
       return;
     }
     writing = true;
-    ws->text(true);
-    ws->async_write(asio::buffer(queue.front()), [this, gen = generation](beast::error_code ec, std::size_t) {
+    ws->async_write_text(asio::buffer(queue.front()), [this, gen = generation](beast::error_code ec, std::size_t) {
       if (gen != generation) return;
       queue.pop_front();
       if (ec) {
@@ -318,10 +402,10 @@ struct SessionClient::Impl {
     closing = true;
     asio::post(ioc, [this] {
       if (!open) return ioc.stop();
-      ws->async_close(websocket::close_code::normal, [this](beast::error_code) {
+      ws->async_close([this](beast::error_code) {
         open = false;
         beast::error_code ec;
-        beast::get_lowest_layer(*ws).socket().close(ec);
+        ws->lowest().socket().close(ec);
       });
     });
     // The close handshake is short; a server that does not answer is cut off.

@@ -86,6 +86,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
   else if (key == "insecure-open") c.insecure_open = to_bool(key, v);
   else if (key == "allowed-origin") append_list(c.allowed_origins, v);
   else if (key == "allowed-host") append_list(c.allowed_hosts, v);
+  else if (key == "tls-cert") c.tls_cert = v;
+  else if (key == "tls-key") c.tls_key = v;
   else if (key == "max-connections") c.max_connections = int(in_range(key, to_number(key, v), 1, 1000000));
   else if (key == "max-connections-per-ip") c.max_connections_per_ip = int(in_range(key, to_number(key, v), 1, 1000000));
   else if (key == "max-session-connections") c.max_session_connections = int(in_range(key, to_number(key, v), 1, 10000));
@@ -130,7 +132,7 @@ const char* usage() {
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] [--session-idle-s S]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
-         "                [--allowed-host NAME,...]\n"
+         "                [--allowed-host NAME,...] [--tls-cert CERT.pem --tls-key KEY.pem]\n"
          "  limits:       [--max-connections N] [--max-connections-per-ip N] [--max-session-connections N]\n"
          "                [--max-uploads N] [--max-renders N] [--max-voxels N] [--max-job-samples N]\n"
          "                [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s S]\n"

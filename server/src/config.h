@@ -32,6 +32,7 @@ struct Config {
   bool insecure_open = false;
   std::vector<std::string> allowed_origins;   // "" entries never; empty list: the server's own origin
   std::vector<std::string> allowed_hosts;     // Host names; empty: loopback names when bound to loopback
+  std::string tls_cert, tls_key;              // PEM files: HTTPS and WSS on the port (both or neither)
 
   // Limits: no client starves the others.
   int max_connections = 512;            // open TCP connections in all

@@ -16,10 +16,13 @@
 #include <boost/asio/steady_timer.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/http/file_body.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
+#include <boost/beast/websocket/ssl.hpp>
 #include "fluoro/protocol/json_text.h"
 
 #include "log.h"
+#include "routing.h"
 #include "server.h"
 
 namespace fluoro::server {
@@ -31,6 +34,9 @@ namespace websocket = beast::websocket;
 namespace asio = boost::asio;
 namespace fs = std::filesystem;
 using tcp = asio::ip::tcp;
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;   // --tls-cert: HTTPS and WSS on the port
+template <class Stream>
+constexpr bool kTls = std::is_same_v<Stream, TlsStream>;
 
 // Events waiting for a client that reads slowly: beyond this many bytes the oldest are dropped
 // (the message being written is held apart and never freed under Asio).
@@ -41,19 +47,6 @@ constexpr auto kBodyTimeout = std::chrono::seconds(30);       // a JSON body, on
 constexpr auto kUploadTimeout = std::chrono::seconds(600);    // an upload's body
 constexpr auto kWriteTimeout = std::chrono::seconds(20);      // a frame or event a client does not take
 constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
-
-// The value of `key` in a query string ("" when absent); tokens hold no escapes (auth.cpp).
-std::string query_value(const std::string& query, const std::string& key) {
-  std::size_t i = 0;
-  while (i <= query.size()) {
-    std::size_t amp = query.find('&', i);
-    if (amp == std::string::npos) amp = query.size();
-    const std::string kv = query.substr(i, amp - i);
-    if (kv.rfind(key + "=", 0) == 0) return kv.substr(key.size() + 1);
-    i = amp + 1;
-  }
-  return "";
-}
 
 // A write that does not finish in kWriteTimeout closes the socket: a client that never reads
 // holds one message and its file descriptor only that long.
@@ -77,26 +70,15 @@ class WriteTimer {
   asio::steady_timer timer_;
 };
 
-// Splits "/v1/sessions/{id}/{what}" into id and what; false when the target is not that shape.
-bool session_target(const std::string& path, std::string& id, std::string& what) {
-  const std::string prefix = "/v1/sessions/";
-  if (path.rfind(prefix, 0) != 0) return false;
-  const std::string rest = path.substr(prefix.size());
-  const auto slash = rest.find('/');
-  if (slash == std::string::npos || slash == 0) return false;
-  id = rest.substr(0, slash);
-  what = rest.substr(slash + 1);
-  return what.find('/') == std::string::npos;
-}
-
 std::string state_event(const Session& s) {
   return protocol::dump(nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}});
 }
 
 // ---------------------------------------------------------------------------------------------
-class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection> {
+template <class Stream>
+class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection<Stream>> {
  public:
-  WsConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
+  WsConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
       : ws_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
         write_timer_(ws_.get_executor()) {}
 
@@ -104,7 +86,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     beast::get_lowest_layer(ws_).expires_never();
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
     ws_.read_message_max(kMaxWsMessage);
-    ws_.async_accept(req, [self = shared_from_this()](beast::error_code ec) {
+    ws_.async_accept(req, [self = this->shared_from_this()](beast::error_code ec) {
       if (ec) return;
       self->open_ = true;
       self->server_.count_connection(+1);
@@ -126,7 +108,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), f = std::move(f)] {
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
       if (self->closing_ || !self->open_) return;
       // At most two unsent frames: the one being written and the newest.
       if (self->pending_) self->session_->count_dropped();
@@ -136,13 +118,13 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void event(std::string json) override {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), j = std::move(json)]() mutable {
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), j = std::move(json)]() mutable {
       self->queue_event(std::move(j));
     });
   }
 
   void end(std::string reason) override {
-    asio::post(ws_.get_executor(), [self = shared_from_this(), r = std::move(reason)] {
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), r = std::move(reason)] {
       if (self->closing_ || !self->open_) return;
       self->push_event(protocol::closing_event(r));
       self->closing_ = true;
@@ -171,7 +153,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void read() {
-    ws_.async_read(buffer_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    ws_.async_read(buffer_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec) return self->gone();
       try {
         self->on_message();
@@ -247,7 +229,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       event_bytes_ -= out_text_.size();
       ws_.text(true);
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_write(asio::buffer(out_text_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      ws_.async_write(asio::buffer(out_text_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
         self->write_timer_.disarm();
         if (ec) return self->gone();
         self->write_next();
@@ -260,7 +242,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       pending_.reset();
       ws_.binary(true);
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_write(asio::buffer(out_frame_->message), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      ws_.async_write(asio::buffer(out_frame_->message), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
         self->write_timer_.disarm();
         if (ec) return self->gone();
         self->server_.metrics().frames_sent++;
@@ -272,7 +254,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       writing_ = true;   // nothing more goes out
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
       ws_.async_close(websocket::close_reason(websocket::close_code::going_away, protocol::printable(close_reason_, 120)),
-                      [self = shared_from_this()](beast::error_code) {
+                      [self = this->shared_from_this()](beast::error_code) {
                         self->write_timer_.disarm();
                         self->gone();
                       });
@@ -289,7 +271,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     pending_.reset();
   }
 
-  websocket::stream<beast::tcp_stream> ws_;
+  websocket::stream<Stream> ws_;
   Server& server_;
   std::shared_ptr<Session> session_;
   Slot slot_;
@@ -308,9 +290,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
 
 // ---------------------------------------------------------------------------------------------
 // multipart/x-mixed-replace: a plain <img src=".../mjpeg"> shows it.
-class MjpegConnection : public Subscriber, public std::enable_shared_from_this<MjpegConnection> {
+template <class Stream>
+class MjpegConnection : public Subscriber, public std::enable_shared_from_this<MjpegConnection<Stream>> {
  public:
-  MjpegConnection(beast::tcp_stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
+  MjpegConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
       : stream_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
         write_timer_(stream_.get_executor()) {}
 
@@ -318,12 +301,12 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
   bool wants_jpeg() const override { return true; }
 
   void run() {
-    stream_.expires_never();
+    beast::get_lowest_layer(stream_).expires_never();
     head_ =
         "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=fluoroframe\r\n"
         "Cache-Control: no-cache, no-store\r\nConnection: close\r\n\r\n";
-    write_timer_.arm(stream_.socket());
-    asio::async_write(stream_, asio::buffer(head_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    write_timer_.arm(beast::get_lowest_layer(stream_).socket());
+    asio::async_write(stream_, asio::buffer(head_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->write_timer_.disarm();
       if (ec) return;
       self->open_ = true;
@@ -334,7 +317,7 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
-    asio::post(stream_.get_executor(), [self = shared_from_this(), f = std::move(f)] {
+    asio::post(stream_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
       if (!self->open_ || f->jpeg.empty()) return;
       if (self->writing_) {
         if (self->pending_) self->session_->count_dropped();
@@ -346,9 +329,9 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
   }
   void event(std::string) override {}
   void end(std::string) override {
-    asio::post(stream_.get_executor(), [self = shared_from_this()] {
+    asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
       beast::error_code ec;
-      self->stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
+      beast::get_lowest_layer(self->stream_).socket().shutdown(tcp::socket::shutdown_both, ec);
       self->gone();
     });
   }
@@ -356,7 +339,7 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
  private:
   // A read that completes only when the client goes away (it sends nothing after the request).
   void watch() {
-    stream_.async_read_some(asio::buffer(sink_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    stream_.async_read_some(asio::buffer(sink_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec) return self->gone();
       self->watch();
     });
@@ -369,8 +352,8 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
             "\r\n\r\n";
     static const std::string crlf = "\r\n";
     const std::array<asio::const_buffer, 3> bufs{asio::buffer(part_), asio::buffer(current_->jpeg), asio::buffer(crlf)};
-    write_timer_.arm(stream_.socket());
-    asio::async_write(stream_, bufs, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    write_timer_.arm(beast::get_lowest_layer(stream_).socket());
+    asio::async_write(stream_, bufs, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->write_timer_.disarm();
       self->writing_ = false;
       self->current_.reset();
@@ -392,7 +375,7 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
     pending_.reset();
   }
 
-  beast::tcp_stream stream_;
+  Stream stream_;
   Server& server_;
   std::shared_ptr<Session> session_;
   Slot slot_;
@@ -415,17 +398,34 @@ const char* file_type(const fs::path& p) {
   return "application/octet-stream";
 }
 
-class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
+template <class Stream>
+class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream>> {
  public:
-  HttpConnection(tcp::socket&& socket, Server& server, Slot slot)
-      : stream_(std::move(socket)), server_(server), slot_(std::move(slot)) {}
+  HttpConnection(Stream&& stream, Server& server, Slot slot)
+      : stream_(std::move(stream)), server_(server), slot_(std::move(slot)) {}
 
   void run() {
-    asio::post(stream_.get_executor(), [self = shared_from_this()] { self->read(); });
+    asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
+      if constexpr (kTls<Stream>) {   // the TLS handshake within the header's time
+        self->lowest().expires_after(self->header_timeout());
+        self->stream_.async_handshake(asio::ssl::stream_base::server, [self](beast::error_code ec) {
+          if (ec) return;   // not TLS, or a bad client: nothing to answer
+          self->read();
+        });
+      } else {
+        self->read();
+      }
+    });
   }
 
  private:
   using Header = http::request_parser<http::empty_body>;
+
+  beast::tcp_stream& lowest() { return beast::get_lowest_layer(stream_); }
+  std::chrono::steady_clock::duration header_timeout() const {
+    return std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(server_.config().header_timeout_s));
+  }
 
   // The header first, within --header-timeout-s (a slow or silent client is cut off there),
   // then the body the route allows: 64 KiB of JSON, or an upload streamed to a file.
@@ -433,9 +433,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     header_.emplace();
     header_->header_limit(kMaxHeaderBytes);
     header_->body_limit(server_.config().max_upload_bytes);
-    stream_.expires_after(std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-        std::chrono::duration<double>(server_.config().header_timeout_s)));
-    http::async_read_header(stream_, buffer_, *header_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    lowest().expires_after(header_timeout());
+    http::async_read_header(stream_, buffer_, *header_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->guarded([&] { self->on_header(ec); });
     });
   }
@@ -485,7 +484,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     const bool changes = stream_target_ || !(h.method() == http::verb::get || h.method() == http::verb::head ||
                                              h.method() == http::verb::options);
     const std::string origin(h[http::field::origin]);
-    if (changes && !origin_allowed(origin, host, "http", server_.config().allowed_origins))
+    if (changes && !origin_allowed(origin, host, kTls<Stream> ? "https" : "http", server_.config().allowed_origins))
       return fail(ApiError(ErrorCode::forbidden, "Origin",
                            "requests from the page at '" + protocol::printable(origin) + "' may not use this server (--allowed-origin)"));
     // Who: the bearer token (the page's WebSocket and <img> cannot set headers: ?token= there).
@@ -504,8 +503,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     if (const auto n = header_->content_length(); n && *n > kMaxJsonBody) return fail(too_large(kMaxJsonBody, "JSON routes"));
     json_.emplace(std::move(*header_));
     json_->body_limit(kMaxJsonBody);
-    stream_.expires_after(kBodyTimeout);
-    http::async_read(stream_, buffer_, *json_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    lowest().expires_after(kBodyTimeout);
+    http::async_read(stream_, buffer_, *json_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->guarded([&] {
         if (ec == http::error::body_limit) return self->fail(too_large(kMaxJsonBody, "JSON routes"));
         if (ec) return self->close();
@@ -536,8 +535,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     beast::error_code ec;
     file_->get().body().reset(std::move(f), ec);
     if (ec) return fail(ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message()));
-    stream_.expires_after(kUploadTimeout);
-    http::async_read(stream_, buffer_, *file_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    lowest().expires_after(kUploadTimeout);
+    http::async_read(stream_, buffer_, *file_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       self->guarded([&] {
         self->upload_slot_.reset();
         if (ec == http::error::body_limit) {
@@ -572,15 +571,15 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
       }
       server_.metrics().http_requests++;
       if (what == "ws")
-        return std::make_shared<WsConnection>(std::move(stream_), server_, s, std::move(slot_))->run(std::move(req));
-      return std::make_shared<MjpegConnection>(std::move(stream_), server_, s, std::move(slot_))->run();
+        return std::make_shared<WsConnection<Stream>>(std::move(stream_), server_, s, std::move(slot_))->run(std::move(req));
+      return std::make_shared<MjpegConnection<Stream>>(std::move(stream_), server_, s, std::move(slot_))->run();
     }
     if (req.method() == http::verb::get && serve_static(path_, req.version(), req.keep_alive())) return;
     Request r{std::string(req.method_string()), path_, query_, std::string(req[http::field::content_type]),
               std::move(req.body()), std::move(upload), who_ ? *who_ : Principal{}};
     const unsigned version = req.version();
     const bool keep = req.keep_alive();
-    server_.handle(r, [self = shared_from_this(), version, keep](Response res) {
+    server_.handle(r, [self = this->shared_from_this(), version, keep](Response res) {
       asio::post(self->stream_.get_executor(),
                  [self, version, keep, res = std::move(res)]() mutable { self->respond(std::move(res), version, keep); });
     });
@@ -620,8 +619,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
     res->keep_alive(keep);
     res->body() = std::move(r.body);
     res->prepare_payload();
-    stream_.expires_after(kWriteTimeout);
-    http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
+    lowest().expires_after(kWriteTimeout);
+    http::async_write(stream_, *res, [self = this->shared_from_this(), res](beast::error_code ec, std::size_t) {
       if (ec || !res->keep_alive()) return self->close();
       self->read();
     });
@@ -631,18 +630,25 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
   // (or 5 s pass): closing with unread data would reset the connection, and a client still
   // writing a refused upload would lose the 413 that explains why.
   void close() {
-    beast::error_code ec;
-    stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
-    stream_.expires_after(std::chrono::seconds(5));
-    drain();
+    lowest().expires_after(std::chrono::seconds(5));
+    if constexpr (kTls<Stream>) {   // close_notify, then the socket
+      stream_.async_shutdown([self = this->shared_from_this()](beast::error_code) {
+        beast::error_code ec;
+        self->lowest().socket().shutdown(tcp::socket::shutdown_both, ec);
+      });
+    } else {
+      beast::error_code ec;
+      lowest().socket().shutdown(tcp::socket::shutdown_send, ec);
+      drain();
+    }
   }
   void drain() {
-    stream_.async_read_some(asio::buffer(sink_), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+    stream_.async_read_some(asio::buffer(sink_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
       if (!ec) self->drain();
     });
   }
 
-  beast::tcp_stream stream_;
+  Stream stream_;
   Server& server_;
   Slot slot_;   // this TCP connection's place under the caps (moves on to a stream)
   std::array<char, 65536> sink_{};
@@ -659,8 +665,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection> {
 
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
-  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at)
-      : ioc_(ioc), acceptor_(ioc), server_(server), backoff_(ioc) {
+  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at, std::shared_ptr<asio::ssl::context> tls)
+      : ioc_(ioc), acceptor_(ioc), server_(server), backoff_(ioc), tls_(std::move(tls)) {
     beast::error_code ec;
     acceptor_.open(at.protocol(), ec);
     if (!ec) acceptor_.set_option(asio::socket_base::reuse_address(true), ec);
@@ -721,7 +727,10 @@ class Listener : public std::enable_shared_from_this<Listener> {
     // Small writes (events, JPEG frames) go out at once: Nagle's algorithm with delayed ACKs
     // held them back for ~40 ms.
     s.set_option(tcp::no_delay(true), ec);
-    std::make_shared<HttpConnection>(std::move(s), server_, std::move(slot))->run();
+    if (tls_)
+      std::make_shared<HttpConnection<TlsStream>>(TlsStream(beast::tcp_stream(std::move(s)), *tls_), server_, std::move(slot))->run();
+    else
+      std::make_shared<HttpConnection<beast::tcp_stream>>(beast::tcp_stream(std::move(s)), server_, std::move(slot))->run();
   }
 
   asio::io_context& ioc_;
@@ -729,6 +738,7 @@ class Listener : public std::enable_shared_from_this<Listener> {
   Server& server_;
   asio::steady_timer backoff_;
   bool warned_ = false;
+  std::shared_ptr<asio::ssl::context> tls_;   // null: plain HTTP
 };
 
 }  // namespace
@@ -737,7 +747,25 @@ Listening listen(Server& server, asio::io_context& ioc, const std::string& bind,
   beast::error_code ec;
   const auto addr = asio::ip::make_address(bind, ec);
   if (ec) throw std::runtime_error("bind address '" + bind + "': " + ec.message());
-  auto l = std::make_shared<Listener>(ioc, server, tcp::endpoint(addr, port));
+  std::shared_ptr<asio::ssl::context> tls;
+  const Config& c = server.config();
+  if (!c.tls_cert.empty() || !c.tls_key.empty()) {
+    if (c.tls_cert.empty() || c.tls_key.empty()) throw std::runtime_error("TLS needs both --tls-cert and --tls-key");
+    tls = std::make_shared<asio::ssl::context>(asio::ssl::context::tls_server);
+    tls->set_options(asio::ssl::context::default_workarounds | asio::ssl::context::no_sslv2 | asio::ssl::context::no_sslv3 |
+                     asio::ssl::context::no_tlsv1 | asio::ssl::context::no_tlsv1_1 | asio::ssl::context::single_dh_use);
+    try {
+      tls->use_certificate_chain_file(c.tls_cert);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("tls-cert " + c.tls_cert + ": " + e.what());
+    }
+    try {
+      tls->use_private_key_file(c.tls_key, asio::ssl::context::pem);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("tls-key " + c.tls_key + ": " + e.what());
+    }
+  }
+  auto l = std::make_shared<Listener>(ioc, server, tcp::endpoint(addr, port), tls);
   l->accept();
   return {l->port(), [l] { l->stop(); }};
 }

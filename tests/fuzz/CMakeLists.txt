@@ -1,0 +1,24 @@
+# libFuzzer targets (Debian clang; the "fuzz" preset): scripts/fuzz.sh builds and runs them,
+# for seconds in CI or for hours by hand. corpus/<target>/ holds their seeds; a crash found
+# becomes a regression test (tests/test_server.cpp Hostile.*, tests/test_protocol.cpp).
+set(FUZZ_FLAGS -fsanitize=fuzzer,address,undefined)
+function(fuzz_target name)
+  add_executable(${name} ${name}.cpp ${ARGN})
+  target_link_options(${name} PRIVATE ${FUZZ_FLAGS})
+endfunction()
+
+fuzz_target(fuzz_control)
+fuzz_target(fuzz_session_spec)
+fuzz_target(fuzz_frame_header)
+foreach(t fuzz_control fuzz_session_spec fuzz_frame_header)
+  target_link_libraries(${t} PRIVATE fluoro_protocol)
+endforeach()
+
+fuzz_target(fuzz_router ${PROJECT_SOURCE_DIR}/server/src/routing.cpp ${PROJECT_SOURCE_DIR}/server/src/auth.cpp)
+target_include_directories(fuzz_router PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
+target_link_libraries(fuzz_router PRIVATE fluoro_protocol nlohmann_json::nlohmann_json)
+
+# The readers alone: volume_io.cpp and volume.cpp, without the GL renderer.
+fuzz_target(fuzz_volume ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
+target_include_directories(fuzz_volume PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include)
+target_link_libraries(fuzz_volume PRIVATE glm::glm ZLIB::ZLIB ${ITK_LIBRARIES})

@@ -1,0 +1,35 @@
+// libFuzzer: what fluorod does with a request's target and headers before any route runs:
+// path segments, the query, the stream routes, the token, Host and Origin checks, and the
+// token file's parser. Nothing may crash; every message made from the input stays printable.
+#include <cstdint>
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
+
+#include "auth.h"
+#include "fluoro/protocol/messages.h"
+#include "routing.h"
+
+using namespace fluoro::server;
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  const std::string in(reinterpret_cast<const char*>(data), size);
+  const auto q = in.find('?');
+  const std::string path = in.substr(0, q), query = q == std::string::npos ? "" : in.substr(q + 1);
+  for (const auto& seg : split_path(path))
+    if (seg.empty() || seg.find('/') != std::string::npos) std::abort();
+  for (const auto& [k, v] : parse_query(query)) (void)fluoro::protocol::printable(k + v);
+  (void)query_value(query, "token");
+  std::string id, what;
+  if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos)) std::abort();
+  (void)bearer_token(in);
+  (void)host_allowed(in, {}, true);
+  (void)origin_allowed(in, path, "http", {});
+  const std::string p = fluoro::protocol::printable(in, 64);
+  if (fluoro::protocol::printable(p, 1000) != p) std::abort();   // printable output is a fixed point
+  try {
+    (void)TokenStore::from_text(in);
+  } catch (const std::invalid_argument&) {
+  }
+  return 0;
+}
