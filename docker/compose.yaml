@@ -26,7 +26,10 @@ services:
     <<: *fluorod
     command: ["--node-id", "n2", "--auth-token-file", "/run/secrets/fluoro_tokens"]
   haproxy:
-    image: haproxy:2.6
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile.haproxy
+    image: fluoro-haproxy
     volumes:
       - ./haproxy.cfg:/usr/local/etc/haproxy/haproxy.cfg:ro
     ports:

@@ -1,6 +1,30 @@
 # fluorod: Beast and Asio stay in http.cpp, session.cpp, api.cpp and main.cpp.
-add_executable(fluorod
-  src/main.cpp src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp src/render_service.cpp
-  src/volumes.cpp src/encode.cpp src/session.cpp src/api.cpp src/http.cpp)
-target_link_libraries(fluorod PRIVATE fluoro_renderer fluoro_protocol nlohmann_json::nlohmann_json
-                      Boost::headers PkgConfig::TURBOJPEG OpenSSL::SSL Threads::Threads)
+set(FLUOROD_SOURCES
+  src/main.cpp src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
+  src/render_service.cpp src/volumes.cpp src/encode.cpp src/session.cpp src/api.cpp src/http.cpp)
+set(FLUOROD_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG OpenSSL::SSL
+                 Threads::Threads)
+add_executable(fluorod ${FLUOROD_SOURCES})
+target_link_libraries(fluorod PRIVATE fluoro_protocol ${FLUOROD_LIBS})
+
+# Sanitized twins for the server tests (tests/CMakeLists.txt, sanitize.*): everything a client's
+# bytes reach is instrumented: the server, the protocol, the volume readers, the contrast
+# distance fields. The GL renderer and the physics link as they are (uninstrumented), which
+# keeps the two extra builds to a few minutes.
+option(FLUORO_SANITIZED_DAEMONS "Build fluorod-asan (ASan + UBSan) and fluorod-tsan" ON)
+if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set(FLUORO_SANITIZE_asan -fsanitize=address,undefined -fno-sanitize-recover=undefined)
+  set(FLUORO_SANITIZE_tsan -fsanitize=thread)
+  set(FLUORO_SANITIZE_asan ${FLUORO_SANITIZE_asan} PARENT_SCOPE)
+  set(FLUORO_SANITIZE_tsan ${FLUORO_SANITIZE_tsan} PARENT_SCOPE)
+  foreach(kind asan tsan)
+    add_executable(fluorod-${kind} ${FLUOROD_SOURCES}
+      ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp
+      ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
+      ${PROJECT_SOURCE_DIR}/renderer/src/contrast.cpp)
+    target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
+    target_compile_options(fluorod-${kind} PRIVATE -O1 -g1 -fno-omit-frame-pointer ${FLUORO_SANITIZE_${kind}})
+    target_link_options(fluorod-${kind} PRIVATE ${FLUORO_SANITIZE_${kind}})
+    target_link_libraries(fluorod-${kind} PRIVATE ${FLUOROD_LIBS} ZLIB::ZLIB ${ITK_LIBRARIES})
+  endforeach()
+endif()

@@ -85,6 +85,43 @@ target_compile_definitions(test_server PRIVATE
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
 gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)
 
+# The same server tests against the sanitized daemons (server/CMakeLists.txt): a report in
+# fluorod's log fails the test (Daemon::stop). ASan + UBSan run every server, hostile and
+# realism test; TSan the threading ones (pacing, a client that stops reading, disconnects, a load
+# under streaming, shutdown, racing deletes and attaches, the hostile crowd). RSS bounds are
+# the sanitizers' then, not fluorod's (FLUORO_RSS_BOUNDS=off). LeakSanitizer stays off for the
+# daemon: xraylib 4.1 leaks the compound lists its CS_*_CP calls parse, and their strdup'd
+# children carry no libxrl frame (it has no frame pointers), so no suppression can name them;
+# it is on for the protocol tests and the fuzz targets. Suppressions: tests/sanitizers/.
+if(TARGET fluorod-asan)
+  set(SUPP ${PROJECT_SOURCE_DIR}/tests/sanitizers)
+  add_test(NAME sanitize.asan_server COMMAND test_server --gtest_filter=Server.*:Hostile.*:Realism.*)
+  set_tests_properties(sanitize.asan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
+    "FLUOROD=$<TARGET_FILE:fluorod-asan>;FLUORO_RSS_BOUNDS=off;ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1:suppressions=${SUPP}/ubsan.supp")
+  add_test(NAME sanitize.tsan_server COMMAND test_server
+    --gtest_filter=Server.FramesArriveAtTheRequestedRate:Server.AClientThatStopsReading*:Server.AnAbruptDisconnect*:Server.ALoadDoesNotStall*:Server.SigtermTells*:Server.MjpegStream*:Hostile.Racing*:Hostile.HostileClients*:Clients.LoadTest*)
+  set_tests_properties(sanitize.tsan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
+    "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
+  add_dependencies(test_server fluorod-asan fluorod-tsan)
+  # The protocol's parsers and the volume readers, instrumented with their unit tests.
+  add_executable(test_protocol_asan test_protocol.cpp ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+  target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
+  target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
+  add_executable(test_volume_io_asan test_volume_io.cpp test_support.cpp
+                 ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
+  target_include_directories(test_volume_io_asan PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include)
+  target_link_libraries(test_volume_io_asan PRIVATE fluoro_renderer ZLIB::ZLIB ${ITK_LIBRARIES} GTest::gtest_main)
+  target_compile_definitions(test_volume_io_asan PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
+  foreach(t test_protocol_asan test_volume_io_asan)
+    target_compile_options(${t} PRIVATE -O1 -g1 -fno-omit-frame-pointer ${FLUORO_SANITIZE_asan})
+    target_link_options(${t} PRIVATE ${FLUORO_SANITIZE_asan})
+  endforeach()
+  add_test(NAME sanitize.asan_protocol COMMAND test_protocol_asan)
+  add_test(NAME sanitize.asan_volume_io COMMAND test_volume_io_asan --gtest_filter=VolumeIo.*)
+  set_tests_properties(sanitize.asan_protocol sanitize.asan_volume_io PROPERTIES ENVIRONMENT
+    "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1;LSAN_OPTIONS=suppressions=${SUPP}/lsan.supp;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+endif()
+
 # The web page in Debian's chromium (headless, playwright-core from npm) against fluorod.
 add_test(NAME browser.page
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/browser/run.sh $<TARGET_FILE:fluorod>

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's main job, as the container images run it: scripts/run-demo.sh (install, build,
+# The README's main job: scripts/run-demo.sh (install, build,
 # exec fluorod) comes up, passes scripts/healthcheck.sh (the images' HEALTHCHECK), serves the
 # page, and exits 0 on SIGTERM.
 set -euo pipefail

@@ -85,7 +85,7 @@ void session_worker(const std::string& url, int seed, double until, Totals& tot)
     SessionClient::Handlers h;
     h.on_frame = [&](const ReceivedFrame&) { tot.frames++; };
     h.on_event = [&](const Event& e) {
-      if (e.type == "error") tot.error(e.code.empty() ? "error" : e.code);
+      if (e.type == "error") tot.error((e.code.empty() ? "error" : e.code) + (e.field.empty() ? "" : "/" + e.field));
     };
     std::unique_ptr<SessionClient> c;
     try {

@@ -58,13 +58,28 @@ fs::path scratch(const std::string& name) {
   return p;
 }
 
+// RSS bounds hold for fluorod itself; under a sanitizer its shadow memory and quarantine count.
+bool rss_bounds() {
+  const char* v = std::getenv("FLUORO_RSS_BOUNDS");
+  const bool on = !v || std::string(v) != "off";
+  if (!on) std::printf("(RSS bound not checked: a sanitized daemon)\n");
+  return on;
+}
+
+// The daemon under test: $FLUOROD (a sanitized build: tests/CMakeLists.txt asan.*, tsan.*), or
+// the one built beside this test.
+std::string fluorod_path() {
+  const char* p = std::getenv("FLUOROD");
+  return p && *p ? p : FLUOROD_PATH;
+}
+
 // One fluorod process, stopped (SIGTERM) when the object goes.
 class Daemon {
  public:
   explicit Daemon(std::vector<std::string> args, const fs::path& dir = scratch("daemon")) : dir_(dir) {
     port_file_ = dir_ / "port";
     log_ = dir_ / "fluorod.log";
-    std::vector<std::string> all = {FLUOROD_PATH, "--port", "0", "--port-file", port_file_.string(), "--log-level", "debug"};
+    std::vector<std::string> all = {fluorod_path(), "--port", "0", "--port-file", port_file_.string(), "--log-level", "debug"};
     all.insert(all.end(), args.begin(), args.end());
     std::vector<char*> argv;
     for (auto& a : all) argv.push_back(a.data());
@@ -624,7 +639,7 @@ TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
               st["frames_dropped"].get<long long>(), st["frames_rendered"].get<long long>(), rss1 - rss0);
   EXPECT_GT(st["frames_dropped"].get<double>(), 10.0);
   EXPECT_GT(metric(d.url(), "fluoro_frames_dropped_total"), 10.0);
-  EXPECT_LT(rss1 - rss0, 64 * 1024) << "server memory grew with the unread frames";
+  if (rss_bounds()) EXPECT_LT(rss1 - rss0, 64 * 1024) << "server memory grew with the unread frames";
   std::lock_guard lock(c.mutex);
   const double fps = fps_of(c.frames, t0, t1);
   std::printf("the other session: %.1f fps (20 requested)\n", fps);
@@ -1625,7 +1640,7 @@ TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {
   EXPECT_LE(fl["injections"].size(), 64u);
   EXPECT_GE(fps, 0.9 * 20);
   EXPECT_TRUE(alive(d));
-  EXPECT_LT(rss1 - rss0, 256 * 1024) << "KiB";
+  if (rss_bounds()) EXPECT_LT(rss1 - rss0, 256 * 1024) << "KiB";
   slow.clear();
   crowd.clear();
   unread.reset();
