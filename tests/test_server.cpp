@@ -1391,6 +1391,9 @@ TEST(Hostile, VolumeFilesCannotReachOutsideTheRootBlockTheLoaderOrBeCutShort) {
   EXPECT_EQ(upload("passwd.nrrd", "NRRD0004\ntype: short\ndimension: 3\nsizes: 8 8 8\nencoding: raw\nendian: little\ndata file: /etc/passwd\n"),
             (P{422, "body"}));
   EXPECT_NE(bodies.back().find("inline"), std::string::npos) << bodies.back();
+  // MetaIO spun for good on a negative NDims (the fuzzer's find): refused before it reads.
+  EXPECT_EQ(upload("spin.mha", "ObjectType = Image\nNDims = -1\nDimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n"),
+            (P{422, "body"}));
   std::ifstream cut(data.root / "cut.nii", std::ios::binary);
   EXPECT_EQ(upload("cut.nii", std::string((std::istreambuf_iterator<char>(cut)), std::istreambuf_iterator<char>())), (P{422, "body"}));
   // Nothing refused stayed loaded, and no answer named the server's folders.

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/reference.h"
@@ -104,6 +105,41 @@ TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
   EXPECT_NE(error_of([&] { read_header((d / "list.mhd").string()); }).find("list or pattern"), std::string::npos);
   std::ofstream(d / "far.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 4\nencoding: raw\ndata file: /dev/zero\n\n";
   EXPECT_EQ(read_header((d / "far.nhdr").string()).data_files, std::vector<std::string>{"/dev/zero"});
+  // Headers whose sizes would send a reader into a loop are refused before it runs: MetaIO
+  // spun for good on a negative NDims (found by the fuzzer, tests/fuzz/corpus/fuzz_volume).
+  const std::string mha_head = "ObjectType = Image\nElementType = MET_SHORT\n";
+  for (const auto& [name, fields] : std::vector<std::pair<std::string, std::string>>{
+           {"negative_ndims.mha", "NDims = -1\nDimSize = 4 4 4\n"},
+           {"huge_ndims.mha", "NDims = 1000000000\nDimSize = 4 4 4\n"},
+           {"short_dimsize.mha", "NDims = 3\nDimSize = 4 4\n"},
+           {"zero_dimsize.mha", "NDims = 3\nDimSize = 4 0 4\n"},
+           {"channels.mha", "NDims = 3\nDimSize = 4 4 4\nElementNumberOfChannels = 100000\n"}}) {
+    std::ofstream(d / name) << mha_head << fields << "ElementDataFile = LOCAL\n" << std::string(128, '\0');
+    const std::string e = error_of([&] { load_volume((d / name).string()); });
+    EXPECT_NE(e.find(name), std::string::npos) << name << ": " << e;
+  }
+  // A key longer than MetaIO's 255-byte field overflowed it (the fuzzer's third find).
+  std::ofstream(d / "long_key.mha") << "ObjectType = Image\nNDims = 3\n" << std::string(400, 'K') << " = 1\n"
+                                    << "DimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n" << std::string(128, '\0');
+  EXPECT_NE(error_of([&] { load_volume((d / "long_key.mha").string()); }).find("a key must be 1 to 64"), std::string::npos);
+  // MetaIO reads past a blank line: a data-file pattern after one divided by zero in MetaIO
+  // (the fuzzer's fourth find); the header check reads on as far as MetaIO does.
+  std::ofstream(d / "blank_then_pattern.mha") << "ObjectType = Image\nNDims = 3\n\nDimSize = 4 4 4\n"
+                                              << "ElementType = MET_SHORT\nElementDataFile = a%03d.raw\n";
+  EXPECT_NE(error_of([&] { load_volume((d / "blank_then_pattern.mha").string()); }).find("list or pattern"), std::string::npos);
+  std::ofstream(d / "dims.nrrd") << "NRRD0004\ntype: short\ndimension: -3\nsizes: 4 4 4\nencoding: raw\n\n";
+  EXPECT_NE(error_of([&] { load_volume((d / "dims.nrrd").string()); }).find("dimension must be"), std::string::npos);
+  // A NIfTI whose spacing is not finite made ITK abort the process (the fuzzer's second find).
+  {
+    const fs::path f = d / "nan_spacing.nii";
+    write_volume(v, f.string());
+    std::fstream io(f, std::ios::in | std::ios::out | std::ios::binary);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    io.seekp(80);   // pixdim[1]
+    io.write(reinterpret_cast<const char*>(&nan), 4);
+    io.close();
+    EXPECT_NE(error_of([&] { load_volume(f.string()); }).find("pixdim (voxel spacing or orientation) is nan"), std::string::npos);
+  }
   // A gzip that inflates past what its header declares stops there (a decompression bomb).
   const std::string gz = (d / "bomb.nii.gz").string();
   write_volume(v, gz);

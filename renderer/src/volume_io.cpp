@@ -2,6 +2,7 @@
 #include "fluoro/renderer/volume_io.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -12,17 +13,7 @@
 
 #include <zlib.h>
 
-#include <itkGDCMImageIO.h>
-#include <itkGDCMSeriesFileNames.h>
-#include <itkImage.h>
-#include <itkImageFileReader.h>
-#include <itkImageFileWriter.h>
-#include <itkImageSeriesReader.h>
-#include <itkImportImageFilter.h>
-#include <itkMetaImageIO.h>
-#include <itkMetaDataObject.h>
-#include <itkNiftiImageIO.h>
-#include <itkNrrdImageIO.h>
+#include "itk.h"
 
 namespace fluoro {
 namespace {
@@ -178,7 +169,10 @@ std::vector<std::pair<std::string, std::string>> header_fields(const std::string
   std::string line;
   while (std::getline(in, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) break;   // NRRD: the header ends, attached data follows
+    if (line.empty()) {
+      if (sep == ':') break;   // NRRD: the header ends, attached data follows
+      continue;                // MetaIO reads on past blank lines: so must this (the fuzzer's fourth find)
+    }
     const auto at = line.find(sep);
     if (at == std::string::npos) continue;
     auto trim = [](std::string x) {
@@ -195,6 +189,42 @@ std::vector<std::pair<std::string, std::string>> header_fields(const std::string
   return out;
 }
 
+// MetaIO copies each header key into a fixed 255-byte field (strcpy): a longer key overflowed it
+// and aborted the process (found by tests/fuzz/fuzz_volume). A MetaImage header is short lines
+// of "Key = Value" up to ElementDataFile, so that is what is let through: printable ASCII, keys
+// of letters, digits and '_' up to 64 characters, lines up to 1024, within the first 64 KiB.
+void check_meta_lines(const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  std::string text(65536, '\0');
+  file.read(text.data(), std::streamsize(text.size()));
+  text.resize(std::size_t(file.gcount()));
+  std::size_t at = 0;
+  int n = 0;
+  while (at < text.size()) {
+    std::size_t end = text.find('\n', at);
+    if (end == std::string::npos) break;
+    std::string line = text.substr(at, end - at);
+    at = end + 1;
+    ++n;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") == std::string::npos) continue;
+    const std::string where = path + ": header line " + std::to_string(n);
+    if (line.size() > 1024) throw std::runtime_error(where + " is over 1024 characters");
+    for (unsigned char c : line)
+      if ((c < 0x20 && c != '\t') || c >= 0x7F) throw std::runtime_error(where + " holds a byte that is not printable ASCII");
+    const auto eq = line.find('=');
+    if (eq == std::string::npos) throw std::runtime_error(where + " is not 'Key = Value'");
+    std::string key = line.substr(0, eq);
+    while (!key.empty() && (key.back() == ' ' || key.back() == '\t')) key.pop_back();
+    key.erase(0, key.find_first_not_of(" \t"));
+    if (key.empty() || key.size() > 64 ||
+        !std::all_of(key.begin(), key.end(), [](unsigned char c) { return std::isalnum(c) || c == '_'; }))
+      throw std::runtime_error(where + ": a key must be 1 to 64 letters, digits or '_'");
+    if (key == "ElementDataFile") return;   // the header ends here; the voxels follow
+  }
+  throw std::runtime_error(path + ": no ElementDataFile line in the first 64 KiB (not a MetaImage header)");
+}
+
 // The data file a header names, resolved against the header's folder; refuses lists and
 // patterns (several files, or names built at read time).
 std::string one_data_file(const std::string& header, const std::string& named) {
@@ -206,20 +236,121 @@ std::string one_data_file(const std::string& header, const std::string& named) {
   return (p.is_absolute() ? p : fs::path(header).parent_path() / p).lexically_normal().string();
 }
 
+// The first bytes of a NIfTI file (inflated for .nii.gz): its header.
+std::string nifti_head(const std::string& path) {
+  std::string head(552, '\0');
+  int got = 0;
+  if (ends_with(path, ".gz")) {
+    gzFile f = gzopen(path.c_str(), "rb");
+    if (!f) throw std::runtime_error(path + ": cannot open");
+    got = gzread(f, head.data(), unsigned(head.size()));
+    gzclose_r(f);
+  } else {
+    std::ifstream in(path, std::ios::binary);
+    in.read(head.data(), std::streamsize(head.size()));
+    got = int(in.gcount());
+  }
+  head.resize(std::size_t(std::max(got, 0)));
+  return head;
+}
+
+// ITK's NIfTI reader aborts the process (vnl asserts finite values in an SVD) on a header
+// whose spacing or orientation is not finite, and its SVD spins for good on absurd finite ones
+// (1e30 mm): both found by tests/fuzz/fuzz_volume. So the geometry a reader will use is held to
+// what a scan can have first: spacing 1e-4..1e4 mm, quaternion parts within [-1, 1], offsets
+// and affine rows within 1e6 mm. NIfTI-1 (floats) and NIfTI-2 (doubles), either byte order.
+void check_nifti_geometry(const std::string& path) {
+  const std::string h = nifti_head(path);
+  if (h.size() < 348) throw std::runtime_error(path + ": shorter than a NIfTI header");
+  std::int32_t size;
+  std::memcpy(&size, h.data(), 4);
+  const bool swap = size != 348 && size != 540;
+  if (swap) size = std::int32_t(__builtin_bswap32(std::uint32_t(size)));
+  // The standard's sizeof_hdr, which niftilib does not insist on (it goes by dim[0]).
+  if (size != 348 && size != 540) throw std::runtime_error(path + ": not a NIfTI-1 or NIfTI-2 header (sizeof_hdr)");
+  if (size == 540 && h.size() < 540) throw std::runtime_error(path + ": shorter than a NIfTI-2 header");
+  const bool v2 = size == 540;
+  auto raw = [&](std::size_t at, std::size_t n) {
+    std::uint64_t r = 0;
+    std::memcpy(&r, h.data() + at, n);
+    if (swap) r = n == 8 ? __builtin_bswap64(r) : __builtin_bswap32(std::uint32_t(r));
+    return r;
+  };
+  auto real = [&](std::size_t at) {   // a float (NIfTI-1) or a double (NIfTI-2)
+    if (v2) {
+      const std::uint64_t r = raw(at, 8);
+      double v;
+      std::memcpy(&v, &r, 8);
+      return v;
+    }
+    const auto r = std::uint32_t(raw(at, 4));
+    float v;
+    std::memcpy(&v, &r, 4);
+    return double(v);
+  };
+  const std::size_t w = v2 ? 8 : 4;
+  const long qform = v2 ? long(std::int32_t(raw(344, 4))) : long(std::int16_t(std::uint16_t(raw(252, 2) >> (swap ? 16 : 0))));
+  const long sform = v2 ? long(std::int32_t(raw(348, 4))) : long(std::int16_t(std::uint16_t(raw(254, 2) >> (swap ? 16 : 0))));
+  auto check = [&](const char* what, double v, double lo, double hi) {
+    if (!std::isfinite(v) || std::abs(v) < lo || std::abs(v) > hi)
+      throw std::runtime_error(path + ": its " + what + " (voxel spacing or orientation) is " + std::to_string(v) +
+                               ", not a scan's");
+  };
+  const std::size_t pixdim = v2 ? 104 : 76, quatern = v2 ? 352 : 256, srow = v2 ? 400 : 280;
+  for (std::size_t k = 1; k <= 3; ++k) check("pixdim", real(pixdim + w * k), 1e-4, 1e4);
+  if (qform > 0) {
+    for (std::size_t k = 0; k < 3; ++k) check("quatern", real(quatern + w * k), 0, 1.0001);
+    for (std::size_t k = 3; k < 6; ++k) check("qoffset", real(quatern + w * k), 0, 1e6);
+  }
+  if (sform > 0)
+    for (std::size_t k = 0; k < 12; ++k) check("srow", real(srow + w * k), 0, 1e6);
+}
+
 }  // namespace
 
 VolumeHeader read_header(const std::string& path, bool open_data_files) {
   auto io = io_for(path);
   if (!io || ends_with(path, ".dcm")) throw std::runtime_error(path + ": not a NIfTI, NRRD or MetaImage file");
   VolumeHeader h;
-  if (ends_with(path, ".mha") || ends_with(path, ".mhd")) {
-    for (const auto& [k, v] : header_fields(path, '='))
-      if (k == "elementdatafile" && v != "LOCAL" && v != "local" && v != "Local") h.data_files.push_back(one_data_file(path, v));
-  } else if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) {
-    for (const auto& [k, v] : header_fields(path, ':'))
-      if (k == "data file" || k == "datafile") h.data_files.push_back(one_data_file(path, v));
+  // The fields that size the reader's loops are checked before ITK sees them: MetaIO spins
+  // for good on "NDims = -1" (found by tests/fuzz/fuzz_volume), and counts follow NDims.
+  const bool meta = ends_with(path, ".mha") || ends_with(path, ".mhd");
+  const bool nrrd = ends_with(path, ".nrrd") || ends_with(path, ".nhdr");
+  if (meta) check_meta_lines(path);
+  if (meta || nrrd) {
+    const auto fields = header_fields(path, meta ? '=' : ':');
+    const std::string dims_key = meta ? "ndims" : "dimension", sizes_key = meta ? "dimsize" : "sizes";
+    long ndims = -1;
+    for (const auto& [k, v] : fields) {
+      if (k == dims_key) {
+        char* end = nullptr;
+        ndims = std::strtol(v.c_str(), &end, 10);
+        if (end == v.c_str() || *end != '\0' || ndims < 2 || ndims > 4)
+          throw std::runtime_error(path + ": " + (meta ? "NDims" : "dimension") + " must be 2, 3 or 4 (a CT has 3), not '" +
+                                   v.substr(0, 20) + "'");
+      }
+    }
+    for (const auto& [k, v] : fields) {
+      if (k == sizes_key) {
+        std::istringstream in(v);
+        long n = 0, count = 0;
+        while (in >> n) {
+          if (n < 1 || n > (1L << 20)) throw std::runtime_error(path + ": a size of " + std::to_string(n) + " voxels along an axis");
+          ++count;
+        }
+        if (!in.eof() || (ndims > 0 && count != ndims))
+          throw std::runtime_error(path + ": " + (meta ? "DimSize" : "sizes") + " must be " +
+                                   (ndims > 0 ? std::to_string(ndims) : "2 to 4") + " whole numbers, not '" + v.substr(0, 40) + "'");
+      }
+      if (meta && k == "elementnumberofchannels" && v != "1")
+        throw std::runtime_error(path + ": " + v.substr(0, 8) + " channels per voxel (a CT has 1)");
+      if (meta && k == "elementdatafile" && v != "LOCAL" && v != "local" && v != "Local")
+        h.data_files.push_back(one_data_file(path, v));
+      if (nrrd && (k == "data file" || k == "datafile")) h.data_files.push_back(one_data_file(path, v));
+    }
   }
   if (!h.data_files.empty() && !open_data_files) return h;   // the caller checks them before ITK opens one
+  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) check_nifti_geometry(path);
   if (!io->CanReadFile(path.c_str()))
     throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
   CerrCapture capture;
@@ -332,7 +463,9 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
                              ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
   if (!io->CanReadFile(path.c_str()))
     throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
-  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) check_complete(path, read_header(path));
+  // The header's checks first (sizes, data files named, completeness), so that no reader is
+  // handed a header that sends it into a loop or past the end of the file.
+  if (!ends_with(path, ".dcm")) check_complete(path, read_header(path, true));
   CerrCapture capture;
   if (ends_with(path, ".dcm")) check_dicom_size(path);
   auto reader = itk::ImageFileReader<FloatImage>::New();

@@ -7,18 +7,20 @@ function(fuzz_target name)
   target_link_options(${name} PRIVATE ${FUZZ_FLAGS})
 endfunction()
 
-fuzz_target(fuzz_control)
-fuzz_target(fuzz_session_spec)
-fuzz_target(fuzz_frame_header)
-foreach(t fuzz_control fuzz_session_spec fuzz_frame_header)
-  target_link_libraries(${t} PRIVATE fluoro_protocol)
-endforeach()
-
-fuzz_target(fuzz_router ${PROJECT_SOURCE_DIR}/server/src/routing.cpp ${PROJECT_SOURCE_DIR}/server/src/auth.cpp)
+# The protocol's messages.cpp compiled in (not the library: its Beast client is not fuzzed).
+set(MESSAGES ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+fuzz_target(fuzz_control ${MESSAGES})
+fuzz_target(fuzz_session_spec ${MESSAGES})
+fuzz_target(fuzz_frame_header ${MESSAGES})
+fuzz_target(fuzz_router ${MESSAGES} ${PROJECT_SOURCE_DIR}/server/src/routing.cpp ${PROJECT_SOURCE_DIR}/server/src/auth.cpp)
 target_include_directories(fuzz_router PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
-target_link_libraries(fuzz_router PRIVATE fluoro_protocol nlohmann_json::nlohmann_json)
+foreach(t fuzz_control fuzz_session_spec fuzz_frame_header fuzz_router)
+  target_include_directories(${t} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
+  target_link_libraries(${t} PRIVATE nlohmann_json::nlohmann_json)
+endforeach()
 
 # The readers alone: volume_io.cpp and volume.cpp, without the GL renderer.
 fuzz_target(fuzz_volume ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
-target_include_directories(fuzz_volume PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include)
+target_include_directories(fuzz_volume PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include
+                           ${PROJECT_SOURCE_DIR}/renderer/src)   # itk.h: ITK's headers under clang
 target_link_libraries(fuzz_volume PRIVATE glm::glm ZLIB::ZLIB ${ITK_LIBRARIES})
