@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 need=()
-command -v docker > /dev/null || need+=(docker.io)
+command -v dockerd > /dev/null || need+=(docker.io)   # the daemon: a docker CLI alone is not enough
 command -v docker-compose > /dev/null || need+=(docker-compose)
 command -v debootstrap > /dev/null || need+=(debootstrap)
 command -v curl > /dev/null || need+=(curl)
