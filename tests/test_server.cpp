@@ -1396,6 +1396,23 @@ TEST(Hostile, VolumeFilesCannotReachOutsideTheRootBlockTheLoaderOrBeCutShort) {
             (P{422, "body"}));
   std::ifstream cut(data.root / "cut.nii", std::ios::binary);
   EXPECT_EQ(upload("cut.nii", std::string((std::istreambuf_iterator<char>(cut)), std::istreambuf_iterator<char>())), (P{422, "body"}));
+  // A folder of two series: the answer asks for one but names no UID (a study's identity).
+  const fs::path chest = fs::path(data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+  const fs::path abdomen = fs::path(data_dir()) / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001";
+  if (fs::is_directory(chest) && fs::is_directory(abdomen)) {
+    fs::create_directories(data.root / "mixed");
+    for (const fs::path& dir : {chest, abdomen}) {
+      int k = 0;
+      for (const auto& e : fs::recursive_directory_iterator(dir))
+        if (e.path().extension() == ".dcm" && k++ < 2)
+          fs::copy_file(e.path(), data.root / "mixed" / (dir.filename().string() + e.path().filename().string()));
+    }
+    EXPECT_EQ(load("mixed"), (P{422, "path"}));
+    EXPECT_NE(bodies.back().find("fluoro info FOLDER lists them"), std::string::npos) << bodies.back();
+    EXPECT_EQ(bodies.back().find("1.3.6.1"), std::string::npos) << "a DICOM UID in: " << bodies.back();
+  } else {
+    std::printf("real CT absent: the two-series case was not run\n");
+  }
   // Nothing refused stayed loaded, and no answer named the server's folders.
   EXPECT_EQ(get_json(d.url(), "/v1/volumes")["volumes"].size(), 1u);
   for (const auto& b : bodies) {

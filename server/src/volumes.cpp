@@ -5,6 +5,7 @@
 #include <chrono>
 #include <fcntl.h>
 #include <fstream>
+#include <regex>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -256,6 +257,12 @@ void VolumeRegistry::set_limits(std::size_t max_voxels) {
 }
 
 std::string VolumeRegistry::relative(std::string m) const {
+  // DICOM UIDs (dotted digit groups) identify a patient's study: not for clients' eyes. The
+  // operator's `fluoro info FOLDER` lists a folder's series.
+  static const std::regex uid(R"(\b[0-9]+(\.[0-9]+){5,}\b)");
+  m = std::regex_replace(m, uid, "<UID>");
+  if (m.find("choose one with --series") != std::string::npos)
+    m = m.substr(0, m.find("choose one with --series")) + "choose one with \"series\" (fluoro info FOLDER lists them)";
   for (const fs::path& p : {root_, upload_dir_}) {
     if (p.empty()) continue;
     const std::string abs = p.string() + "/";
