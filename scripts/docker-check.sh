@@ -22,6 +22,7 @@ if ! docker info > /dev/null 2>&1; then
 fi
 if ! docker image inspect debian:12-slim > /dev/null 2>&1; then
   root=$(mktemp -d)
+  chmod 755 "$root"   # mktemp's 0700 would become the image's /, closed to the non-root user
   debootstrap --variant=minbase bookworm "$root" > /tmp/fluoro-debootstrap.log
   tar -C "$root" -c . | docker import - debian:12-slim
   rm -rf "$root"
