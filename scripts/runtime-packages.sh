@@ -7,4 +7,5 @@ bin=$1
 for lib in $(ldd "$bin" | awk '/=>/ {print $3}'); do
   dpkg -S "$lib" 2> /dev/null || dpkg -S "/usr$lib" 2> /dev/null || dpkg -S "$(readlink -f "$lib")" 2> /dev/null || true
 done | cut -d: -f1 | sort -u | grep -v -- '-dev$' | tr '\n' ' '
-echo libegl1 libegl-mesa0 libgl1-mesa-dri libglvnd0
+# libepoxy dlopens libGL.so.1 / libOpenGL.so.0 for the GL entry points (found by docker-check).
+echo libegl1 libegl-mesa0 libgl1-mesa-dri libglvnd0 libgl1 libopengl0
