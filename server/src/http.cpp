@@ -489,7 +489,10 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
                            "requests from the page at '" + protocol::printable(origin) + "' may not use this server (--allowed-origin)"));
     // Who: the bearer token (the page's WebSocket and <img> cannot set headers: ?token= there).
     std::string token = bearer_token(std::string(h[http::field::authorization]));
-    if (token.empty() && stream_target_) token = query_value(query_, "token");
+    if (token.empty() && stream_target_) {
+      const auto q = parse_query(query_);
+      if (auto t = q.find("token"); t != q.end()) token = t->second;
+    }
     const bool open_route = path_ == "/healthz" || (h.method() == http::verb::get && !path_.starts_with("/v1") && path_ != "/metrics");
     who_.reset();
     if (auto p = server_.authenticate(token)) who_ = *p;

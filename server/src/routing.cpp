@@ -45,18 +45,6 @@ std::map<std::string, std::string> parse_query(const std::string& q) {
   return out;
 }
 
-std::string query_value(const std::string& query, const std::string& key) {
-  std::size_t i = 0;
-  while (i <= query.size()) {
-    std::size_t amp = query.find('&', i);
-    if (amp == std::string::npos) amp = query.size();
-    const std::string kv = query.substr(i, amp - i);
-    if (kv.rfind(key + "=", 0) == 0) return kv.substr(key.size() + 1);
-    i = amp + 1;
-  }
-  return "";
-}
-
 bool session_target(const std::string& path, std::string& id, std::string& what) {
   const std::string prefix = "/v1/sessions/";
   if (path.rfind(prefix, 0) != 0) return false;

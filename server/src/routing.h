@@ -14,8 +14,6 @@ std::vector<std::string> split_path(const std::string& path);
 std::string url_decode(const std::string& s);
 // "a=1&b=%20" -> {a: "1", b: " "}; a key given twice keeps the last.
 std::map<std::string, std::string> parse_query(const std::string& query);
-// The raw value of `key` ("" when absent); tokens hold no escapes (auth.cpp).
-std::string query_value(const std::string& query, const std::string& key);
 // Splits "/v1/sessions/{id}/{what}" into id and what; false when the target is not that shape.
 bool session_target(const std::string& path, std::string& id, std::string& what);
 

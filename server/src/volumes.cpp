@@ -329,11 +329,7 @@ void VolumeRegistry::check_before_read(const fs::path& file, bool in_root, const
   if (need > budget_)
     throw ApiError(ErrorCode::gpu_budget, field,
                    "'" + shown + "' needs " + mib(need) + " of GPU memory, more than the whole budget of " + mib(budget_));
-  try {
-    check_complete(file.string(), h);
-  } catch (const std::exception& e) {
-    throw ApiError(ErrorCode::unprocessable, field, relative(e.what()));
-  }
+  // Completeness (a cut NIfTI, a gzip that does not end) is load_volume's own first check.
 }
 
 void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename, const std::string& name,

@@ -19,7 +19,6 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   for (const auto& seg : split_path(path))
     if (seg.empty() || seg.find('/') != std::string::npos) std::abort();
   for (const auto& [k, v] : parse_query(query)) (void)fluoro::protocol::printable(k + v);
-  (void)query_value(query, "token");
   std::string id, what;
   if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos)) std::abort();
   (void)bearer_token(in);
