@@ -92,7 +92,8 @@ Bench (docs/BENCHMARKS.md):
   --data-dir DIR          the folder holding ct/ (default $FLUORO_DATA_DIR or ../shared/data)
 )";
 
-const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help", "--quick"};
+const std::vector<std::string> kSwitches = {"--phantom", "--implant", "--radiograph", "--help",
+                                            "--quick"};
 
 std::string json_path(const std::string& out) {
   const auto dot = out.find_last_of('.');
@@ -154,12 +155,21 @@ nlohmann::json grid_json(const VolumeGrid& g) {
 }
 
 int cmd_render(const Options& o) {
-  o.allow_only({"--volume", "--series", "--phantom", "--dims", "--spacing", "--implant",
-                "--primary-angle", "--secondary-angle", "--sid", "--sod", "--isocenter", "--table",
-                "--detector-size", "--detector-pixels", "--sweep", "--method", "--step",
-                "--mu-water", "--kev", "--tissue-model", "--quantity", "--out", "--bits", "--rays-per-voxel",
-                "--radiograph", "--window"});
-  if (o.has("--volume") == o.has("--phantom")) throw UsageError("give exactly one of --volume PATH or --phantom");
+  o.allow_only({"--volume",        "--series",
+                "--phantom",       "--dims",
+                "--spacing",       "--implant",
+                "--primary-angle", "--secondary-angle",
+                "--sid",           "--sod",
+                "--isocenter",     "--table",
+                "--detector-size", "--detector-pixels",
+                "--sweep",         "--method",
+                "--step",          "--mu-water",
+                "--kev",           "--tissue-model",
+                "--quantity",      "--out",
+                "--bits",          "--rays-per-voxel",
+                "--radiograph",    "--window"});
+  if (o.has("--volume") == o.has("--phantom"))
+    throw UsageError("give exactly one of --volume PATH or --phantom");
   const auto out = o.str("--out");
   if (!out) throw UsageError("--out FILE is required");
 
@@ -173,7 +183,8 @@ int cmd_render(const Options& o) {
   Detector det;
   if (auto s = o.pair("--detector-size")) det.width_mm = s->x, det.height_mm = s->y;
   if (auto p = o.pair("--detector-pixels")) {
-    if (p->x != std::floor(p->x) || p->y != std::floor(p->y)) throw UsageError("--detector-pixels: whole numbers");
+    if (p->x != std::floor(p->x) || p->y != std::floor(p->y))
+      throw UsageError("--detector-pixels: whole numbers");
     det.cols = int(p->x), det.rows = int(p->y);
   }
   validate(pose);  // before any slow loading: a bad angle fails at once
@@ -205,8 +216,9 @@ int cmd_render(const Options& o) {
   }
 
   Phantom phantom;
-  auto volume = std::make_shared<Volume>(o.has("--phantom") ? phantom_volume(o, phantom)
-                                                            : load_volume(*o.str("--volume"), o.str("--series").value_or("")));
+  auto volume = std::make_shared<Volume>(
+      o.has("--phantom") ? phantom_volume(o, phantom)
+                         : load_volume(*o.str("--volume"), o.str("--series").value_or("")));
   if (method_name == "analytic") {
     if (!o.has("--phantom")) throw UsageError("--method analytic needs --phantom");
     if (settings.attenuation.model() != Attenuation::Model::water_linear)
@@ -217,7 +229,8 @@ int cmd_render(const Options& o) {
   if (!cpu_ref) {
     renderer = std::make_unique<Renderer>();
     vid = renderer->add_volume(volume);
-    std::cerr << "GL_RENDERER: " << renderer->gl_renderer() << " (" << renderer->egl_platform() << ")\n";
+    std::cerr << "GL_RENDERER: " << renderer->gl_renderer() << " (" << renderer->egl_platform()
+              << ")\n";
   }
   for (int f = 0; f < count; ++f) {
     pose.primary_deg = count > 1 ? from + (to - from) * f / (count - 1) : from;
@@ -228,7 +241,8 @@ int cmd_render(const Options& o) {
       r.line_integral = method_name == "analytic"
                             ? render_analytic(phantom, proj, settings.attenuation.mu_water())
                             : render_trilinear_reference(*volume, proj, settings.attenuation);
-      r.render_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+      r.render_ms =
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
     } else {
       r = renderer->render(vid, proj, settings);
     }
@@ -242,16 +256,26 @@ int cmd_render(const Options& o) {
         {"volume", volume->name},
         {"grid", grid_json(volume->grid)},
         {"attenuation", settings.attenuation.describe()},
-        {"pose", {{"primary_deg", pose.primary_deg}, {"secondary_deg", pose.secondary_deg},
-                  {"sid_mm", pose.sid_mm}, {"sod_mm", pose.sod_mm},
-                  {"table_lps_mm", {pose.table_mm.x, pose.table_mm.y, pose.table_mm.z}}}},
+        {"pose",
+         {{"primary_deg", pose.primary_deg},
+          {"secondary_deg", pose.secondary_deg},
+          {"sid_mm", pose.sid_mm},
+          {"sod_mm", pose.sod_mm},
+          {"table_lps_mm", {pose.table_mm.x, pose.table_mm.y, pose.table_mm.z}}}},
         {"source_lps_mm", {proj.source.x, proj.source.y, proj.source.z}},
-        {"detector", {{"width_mm", det.width_mm}, {"height_mm", det.height_mm},
-                      {"cols", det.cols}, {"rows", det.rows},
-                      {"centre_lps_mm", {proj.detector_centre.x, proj.detector_centre.y, proj.detector_centre.z}},
-                      {"u", {proj.u.x, proj.u.y, proj.u.z}}, {"v", {proj.v.x, proj.v.y, proj.v.z}}}},
-        {"projection_matrix", {{m[0], m[1], m[2], m[3]}, {m[4], m[5], m[6], m[7]}, {m[8], m[9], m[10], m[11]}}},
-        {"projection_matrix_convention", "LPS mm -> continuous pixel (column, row); integers are pixel centres, row 0 at the top"},
+        {"detector",
+         {{"width_mm", det.width_mm},
+          {"height_mm", det.height_mm},
+          {"cols", det.cols},
+          {"rows", det.rows},
+          {"centre_lps_mm",
+           {proj.detector_centre.x, proj.detector_centre.y, proj.detector_centre.z}},
+          {"u", {proj.u.x, proj.u.y, proj.u.z}},
+          {"v", {proj.v.x, proj.v.y, proj.v.z}}}},
+        {"projection_matrix",
+         {{m[0], m[1], m[2], m[3]}, {m[4], m[5], m[6], m[7]}, {m[8], m[9], m[10], m[11]}}},
+        {"projection_matrix_convention",
+         "LPS mm -> continuous pixel (column, row); integers are pixel centres, row 0 at the top"},
         {"timings_ms", {{"render", r.render_ms}, {"readback", r.readback_ms}}},
         {"gl_renderer", renderer ? renderer->gl_renderer() : "none (CPU)"},
     };
@@ -274,7 +298,8 @@ int cmd_info(const Options& o) {
   std::printf("spacing     %.4f x %.4f x %.4f mm\n", g.spacing.x, g.spacing.y, g.spacing.z);
   std::printf("origin      %.3f, %.3f, %.3f (LPS mm)\n", g.origin.x, g.origin.y, g.origin.z);
   for (int a = 0; a < 3; ++a)
-    std::printf("axis %c      %+.4f, %+.4f, %+.4f (LPS)\n", "ijk"[a], g.direction[a].x, g.direction[a].y, g.direction[a].z);
+    std::printf("axis %c      %+.4f, %+.4f, %+.4f (LPS)\n", "ijk"[a], g.direction[a].x,
+                g.direction[a].y, g.direction[a].z);
   const glm::dvec3 c = g.box_centre_lps();
   std::printf("box centre  %.3f, %.3f, %.3f (LPS mm, the default isocentre)\n", c.x, c.y, c.z);
   std::printf("HU range    %d .. %d\n", r[0], r[1]);
@@ -311,7 +336,8 @@ int cmd_bench_effects(const Options& o) {
   bench::EffectsConfig c;
   if (auto d = o.str("--dims")) {
     int x = 0, y = 0, z = 0;
-    if (std::sscanf(d->c_str(), "%dx%dx%d", &x, &y, &z) != 3 || x < 8 || y < 8 || z < 8 || x > 1024 || y > 1024 || z > 1024)
+    if (std::sscanf(d->c_str(), "%dx%dx%d", &x, &y, &z) != 3 || x < 8 || y < 8 || z < 8 ||
+        x > 1024 || y > 1024 || z > 1024)
       throw UsageError("--dims must be NXxNYxNZ, 8..1024 each");
     c.phantom_dims = {x, y, z};
   }
@@ -370,7 +396,10 @@ int main(int argc, char** argv) {
     if (cmd == "phantom") return cmd_phantom(o);
     if (cmd == "bench") return cmd_bench(o);
     if (cmd == "bench-effects") return cmd_bench_effects(o);
-    std::fprintf(stderr, "fluoro: unknown command '%s' (render, info, phantom, bench, bench-effects; see --help)\n", cmd.c_str());
+    std::fprintf(
+        stderr,
+        "fluoro: unknown command '%s' (render, info, phantom, bench, bench-effects; see --help)\n",
+        cmd.c_str());
     return 2;
   } catch (const UsageError& e) {
     std::fprintf(stderr, "fluoro %s: %s\n", cmd.c_str(), e.what());

@@ -7,8 +7,8 @@
 namespace fluoro::cli {
 namespace {
 
-std::vector<double> numbers(const std::string& flag, const std::string& text, const std::string& seps,
-                            std::size_t count) {
+std::vector<double> numbers(const std::string& flag, const std::string& text,
+                            const std::string& seps, std::size_t count) {
   std::vector<double> out;
   std::string cur;
   auto push = [&] {
@@ -20,17 +20,21 @@ std::vector<double> numbers(const std::string& flag, const std::string& text, co
       used = 0;
     }
     if (cur.empty() || used != cur.size() || !std::isfinite(v))
-      throw std::invalid_argument(flag + ": '" + text + "' is not " + std::to_string(count) + " finite numbers");
+      throw std::invalid_argument(flag + ": '" + text + "' is not " + std::to_string(count) +
+                                  " finite numbers");
     out.push_back(v);
     cur.clear();
   };
   for (char c : text) {
-    if (seps.find(c) != std::string::npos) push();
-    else cur += c;
+    if (seps.find(c) != std::string::npos)
+      push();
+    else
+      cur += c;
   }
   push();
   if (out.size() != count)
-    throw std::invalid_argument(flag + ": expected " + std::to_string(count) + " numbers, got '" + text + "'");
+    throw std::invalid_argument(flag + ": expected " + std::to_string(count) + " numbers, got '" +
+                                text + "'");
   return out;
 }
 
@@ -70,7 +74,8 @@ std::optional<double> Options::number(const std::string& f) const {
 std::optional<int> Options::integer(const std::string& f) const {
   auto v = number(f);
   if (!v) return std::nullopt;
-  if (*v != std::floor(*v) || std::abs(*v) > 1e9) throw std::invalid_argument(f + ": must be a whole number");
+  if (*v != std::floor(*v) || std::abs(*v) > 1e9)
+    throw std::invalid_argument(f + ": must be a whole number");
   return int(*v);
 }
 

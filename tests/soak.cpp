@@ -34,7 +34,7 @@ namespace {
 struct Totals {
   std::atomic<long> frames{0}, sessions{0}, reconnects{0}, injections{0}, uploads{0}, bad{0};
   std::mutex mutex;
-  std::map<std::string, long> errors;   // error events and refusals, by code
+  std::map<std::string, long> errors;  // error events and refusals, by code
   void error(const std::string& code) {
     std::lock_guard lock(mutex);
     ++errors[code];
@@ -75,7 +75,8 @@ double slope(const std::vector<std::pair<double, double>>& v) {
 void session_worker(const std::string& url, int seed, double until, Totals& tot) {
   std::mt19937 rng(seed);
   auto uni = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
-  const PixelFormat formats[] = {PixelFormat::jpeg, PixelFormat::png16, PixelFormat::raw16, PixelFormat::float32};
+  const PixelFormat formats[] = {PixelFormat::jpeg, PixelFormat::png16, PixelFormat::raw16,
+                                 PixelFormat::float32};
   while (steady_seconds() < until) {
     SessionSpec spec;
     spec.detector.cols = spec.detector.rows = int(uni(0, 1) < 0.5 ? 64 : 128);
@@ -85,11 +86,13 @@ void session_worker(const std::string& url, int seed, double until, Totals& tot)
     SessionClient::Handlers h;
     h.on_frame = [&](const ReceivedFrame&) { tot.frames++; };
     h.on_event = [&](const Event& e) {
-      if (e.type == "error") tot.error((e.code.empty() ? "error" : e.code) + (e.field.empty() ? "" : "/" + e.field));
+      if (e.type == "error")
+        tot.error((e.code.empty() ? "error" : e.code) + (e.field.empty() ? "" : "/" + e.field));
     };
     std::unique_ptr<SessionClient> c;
     try {
-      c = std::make_unique<SessionClient>(url, spec, h, SessionClient::Options{false, 15, token_from_env()});
+      c = std::make_unique<SessionClient>(url, spec, h,
+                                          SessionClient::Options{false, 15, token_from_env()});
     } catch (const ClientError& e) {
       tot.error("create " + std::to_string(e.status()) + " " + e.code());
       if (e.status() != 503) tot.bad++;
@@ -118,7 +121,7 @@ void session_worker(const std::string& url, int seed, double until, Totals& tot)
         tot.injections++;
       } else if (r < 0.5) {
         c->send(Format{formats[rng() % 4]});
-      } else if (r < 0.65) {   // a reconnect: the socket goes, the session stays and is reattached
+      } else if (r < 0.65) {  // a reconnect: the socket goes, the session stays and is reattached
         c.reset();
         c = std::make_unique<SessionClient>(url, id, h, token_from_env());
         tot.reconnects++;
@@ -138,7 +141,8 @@ void volume_worker(const std::string& url, const std::string& file, double until
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   const std::string token = token_from_env();
   while (steady_seconds() < until) {
-    const auto r = http_request(url, "POST", "/v1/volumes/upload?filename=soak.nii", bytes, "application/octet-stream", 30, token);
+    const auto r = http_request(url, "POST", "/v1/volumes/upload?filename=soak.nii", bytes,
+                                "application/octet-stream", 30, token);
     if (r.status != 201) {
       tot.error("upload " + std::to_string(r.status));
       if (r.status != 503) tot.bad++;
@@ -147,13 +151,17 @@ void volume_worker(const std::string& url, const std::string& file, double until
     }
     tot.uploads++;
     const std::string vid = json::parse(r.body)["id"];
-    const auto s = http_request(url, "POST", "/v1/sessions", json{{"volume", vid}, {"fps", 10}, {"detector", {{"cols", 64}, {"rows", 64}}}}.dump(),
-                                "application/json", 30, token);
+    const auto s = http_request(
+        url, "POST", "/v1/sessions",
+        json{{"volume", vid}, {"fps", 10}, {"detector", {{"cols", 64}, {"rows", 64}}}}.dump(),
+        "application/json", 30, token);
     if (s.status == 201) {
       std::this_thread::sleep_for(2s);
-      http_request(url, "DELETE", "/v1/sessions/" + json::parse(s.body)["id"].get<std::string>(), "", "application/json", 30, token);
+      http_request(url, "DELETE", "/v1/sessions/" + json::parse(s.body)["id"].get<std::string>(),
+                   "", "application/json", 30, token);
     }
-    const auto d = http_request(url, "DELETE", "/v1/volumes/" + vid, "", "application/json", 30, token);
+    const auto d =
+        http_request(url, "DELETE", "/v1/volumes/" + vid, "", "application/json", 30, token);
     if (d.status != 204) {
       tot.error("delete volume " + std::to_string(d.status));
       tot.bad++;
@@ -170,13 +178,19 @@ int main(int argc, char** argv) {
   double seconds = 120;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string a = argv[i], v = argv[i + 1];
-    if (a == "--url") url = v;
-    else if (a == "--pid") pid = std::stoi(v);
-    else if (a == "--seconds") seconds = std::stod(v);
-    else if (a == "--sessions") sessions = std::stoi(v);
-    else if (a == "--volume") volume = v;
+    if (a == "--url")
+      url = v;
+    else if (a == "--pid")
+      pid = std::stoi(v);
+    else if (a == "--seconds")
+      seconds = std::stod(v);
+    else if (a == "--sessions")
+      sessions = std::stoi(v);
+    else if (a == "--volume")
+      volume = v;
     else {
-      std::cerr << "usage: fluoro-soak --url URL --pid PID --seconds S [--sessions N] [--volume FILE.nii]\n";
+      std::cerr << "usage: fluoro-soak --url URL --pid PID --seconds S [--sessions N] [--volume "
+                   "FILE.nii]\n";
       return 2;
     }
   }
@@ -187,13 +201,16 @@ int main(int argc, char** argv) {
   Totals tot;
   const double t0 = steady_seconds(), until = t0 + seconds;
   std::vector<std::thread> workers;
-  for (int k = 0; k < sessions; ++k) workers.emplace_back(session_worker, url, 1000 + k, until, std::ref(tot));
+  for (int k = 0; k < sessions; ++k)
+    workers.emplace_back(session_worker, url, 1000 + k, until, std::ref(tot));
   if (!volume.empty()) workers.emplace_back(volume_worker, url, volume, until, std::ref(tot));
   std::vector<std::pair<double, double>> rss, fd;
-  std::printf("| t (s) | RSS (MiB) | fds | frames | sessions |\n| ---: | ---: | ---: | ---: | ---: |\n");
+  std::printf(
+      "| t (s) | RSS (MiB) | fds | frames | sessions |\n| ---: | ---: | ---: | ---: | ---: |\n");
   const double every = std::max(2.0, seconds / 20);
   for (double next = t0 + every; steady_seconds() < until; next += every) {
-    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.0, next - steady_seconds())));
+    std::this_thread::sleep_for(
+        std::chrono::duration<double>(std::max(0.0, next - steady_seconds())));
     const double t = steady_seconds() - t0;
     const long r = proc_value(pid, "VmRSS:");
     const int f = fds(pid);
@@ -206,16 +223,21 @@ int main(int argc, char** argv) {
       rss.push_back({t, r / 1024.0});
       fd.push_back({t, double(f)});
     }
-    std::printf("| %.0f | %.1f | %d | %ld | %ld |\n", t, r / 1024.0, f, tot.frames.load(), tot.sessions.load());
+    std::printf("| %.0f | %.1f | %d | %ld | %ld |\n", t, r / 1024.0, f, tot.frames.load(),
+                tot.sessions.load());
     std::fflush(stdout);
   }
   for (auto& w : workers) w.join();
-  std::this_thread::sleep_for(2s);   // sockets closing
-  std::printf("\nafter %.0f s with %d session workers%s: %ld frames delivered, %ld sessions, %ld reconnects, "
-              "%ld injections, %ld uploads; RSS slope %+.2f MiB/min and fd slope %+.2f /min over the second half; "
-              "fds at the end %d\n",
-              seconds, sessions, volume.empty() ? "" : " and a volume worker", tot.frames.load(), tot.sessions.load(),
-              tot.reconnects.load(), tot.injections.load(), tot.uploads.load(), slope(rss), slope(fd), fds(pid));
+  std::this_thread::sleep_for(2s);  // sockets closing
+  std::printf(
+      "\nafter %.0f s with %d session workers%s: %ld frames delivered, %ld sessions, %ld "
+      "reconnects, "
+      "%ld injections, %ld uploads; RSS slope %+.2f MiB/min and fd slope %+.2f /min over the "
+      "second half; "
+      "fds at the end %d\n",
+      seconds, sessions, volume.empty() ? "" : " and a volume worker", tot.frames.load(),
+      tot.sessions.load(), tot.reconnects.load(), tot.injections.load(), tot.uploads.load(),
+      slope(rss), slope(fd), fds(pid));
   std::printf("errors:");
   {
     std::lock_guard lock(tot.mutex);

@@ -269,7 +269,8 @@ TEST(CpuSlices, MatchesTheGpuSlicesIntegral) {
         const Image gpu_img = test::renderer().render(s.id, p, rs).line_integral;
         rs.method = Method::cpu_slices;
         const RenderResult cpu = test::renderer().render(s.id, p, rs);
-        const ErrorStats e = test::measure("slices-cpu vs slices, step " + std::to_string(step), cpu.line_integral, gpu_img);
+        const ErrorStats e = test::measure("slices-cpu vs slices, step " + std::to_string(step),
+                                           cpu.line_integral, gpu_img);
         EXPECT_LT(e.max_rel, 2e-4);
         EXPECT_LT(e.mean_rel, 2e-5);
       }
@@ -280,7 +281,10 @@ TEST(CpuSlices, MatchesTheGpuSlicesIntegral) {
   RenderSettings rs;
   rs.method = Method::cpu_slices;
   const Image ref = render_trilinear_reference(*s.v, inside, kAtt);
-  EXPECT_LT(test::measure("slices-cpu, source inside", test::renderer().render(s.id, inside, rs).line_integral, ref).mean_rel, 5e-3);
+  EXPECT_LT(test::measure("slices-cpu, source inside",
+                          test::renderer().render(s.id, inside, rs).line_integral, ref)
+                .mean_rel,
+            5e-3);
 }
 
 TEST(Optimisations, DoNotChangeTheResult) {
@@ -288,23 +292,26 @@ TEST(Optimisations, DoNotChangeTheResult) {
   // same image, for every attenuation model, on the phantom (air around the body).
   PhantomScene s({96, 96, 88});
   const Projection p = test::projection(35, -20, 64, s.v->grid.box_centre_lps(), 1100, 750, 400);
-  for (const Attenuation& att : {kAtt, Attenuation::water_bone_kev(60), Attenuation::materials(MaterialModel::from_ct(), 47)})
-  for (Method m : {Method::raymarch, Method::slices, Method::seed}) {
-    RenderSettings base;
-    base.method = m;
-    base.attenuation = att;
-    base.skip_empty = false;
-    base.linear_mu = false;
-    const Image ref = test::renderer().render(s.id, p, base).line_integral;
-    for (int variant = 1; variant < 4; ++variant) {
-      RenderSettings v = base;
-      v.skip_empty = variant & 1;
-      v.linear_mu = variant & 2;
-      const ErrorStats e = compare(test::renderer().render(s.id, p, v).line_integral, ref);
-      EXPECT_LT(e.max_rel, m == Method::seed ? 1e-2 : 1e-5) << to_string(m) << " variant " << variant << ", " << att.describe();
-      EXPECT_LT(e.max_abs, m == Method::seed ? 2e-2 : 1e-4) << to_string(m) << " variant " << variant << ", " << att.describe();
+  for (const Attenuation& att : {kAtt, Attenuation::water_bone_kev(60),
+                                 Attenuation::materials(MaterialModel::from_ct(), 47)})
+    for (Method m : {Method::raymarch, Method::slices, Method::seed}) {
+      RenderSettings base;
+      base.method = m;
+      base.attenuation = att;
+      base.skip_empty = false;
+      base.linear_mu = false;
+      const Image ref = test::renderer().render(s.id, p, base).line_integral;
+      for (int variant = 1; variant < 4; ++variant) {
+        RenderSettings v = base;
+        v.skip_empty = variant & 1;
+        v.linear_mu = variant & 2;
+        const ErrorStats e = compare(test::renderer().render(s.id, p, v).line_integral, ref);
+        EXPECT_LT(e.max_rel, m == Method::seed ? 1e-2 : 1e-5)
+            << to_string(m) << " variant " << variant << ", " << att.describe();
+        EXPECT_LT(e.max_abs, m == Method::seed ? 2e-2 : 1e-4)
+            << to_string(m) << " variant " << variant << ", " << att.describe();
+      }
     }
-  }
 }
 
 }  // namespace
@@ -325,7 +332,8 @@ TEST(Renderer, UnchangedFramesReuseTheStaticAnatomy) {
   EXPECT_EQ(b.render_ms, 0.0);
   EXPECT_EQ(a.line_integral.px, b.line_integral.px);
   // Any change renders afresh: the pose, a setting, or reuse switched off.
-  const RenderResult c = test::renderer().render(id, test::projection(11, 5, 32, v->grid.box_centre_lps(), 1100, 750, 120), s);
+  const RenderResult c = test::renderer().render(
+      id, test::projection(11, 5, 32, v->grid.box_centre_lps(), 1100, 750, 120), s);
   EXPECT_FALSE(c.reused);
   s.step = 0.25;
   EXPECT_FALSE(test::renderer().render(id, p, s).reused);
@@ -343,7 +351,7 @@ namespace {
 TEST(AdaptiveQuality, HoldsTheBudgetWhileMovingAndRestoresFullQuality) {
   // Given the measured cost of each level, the controller settles on the best level within
   // budget during motion and returns to full quality on the first still frame.
-  const std::vector<double> cost = {40, 20, 12, 6, 4};   // ms per level
+  const std::vector<double> cost = {40, 20, 12, 6, 4};  // ms per level
   AdaptiveQuality q(16.0);
   const RenderSettings full;
   std::vector<int> seen;
@@ -352,7 +360,7 @@ TEST(AdaptiveQuality, HoldsTheBudgetWhileMovingAndRestoresFullQuality) {
     q.report(cost[q.level()]);
     seen.push_back(q.level());
   }
-  EXPECT_EQ(seen.back(), 2);                              // 12 ms: the best within 16 ms
+  EXPECT_EQ(seen.back(), 2);  // 12 ms: the best within 16 ms
   EXPECT_EQ(std::count(seen.begin() + 6, seen.end(), 2), 14) << "it holds, no oscillation";
   const RenderSettings still = q.next(full, false);
   EXPECT_EQ(q.level(), 0);
@@ -372,9 +380,10 @@ TEST(AdaptiveQuality, AWarmStartSkipsTheLevelsKnownToBeOverBudget) {
   }
   AdaptiveQuality fresh(16.0);
   fresh.seed(learned.measured());
-  fresh.next(RenderSettings{}, false);   // a new session's first, still frame: full quality
+  fresh.next(RenderSettings{}, false);  // a new session's first, still frame: full quality
   fresh.report(cost[0]);
-  fresh.next(RenderSettings{}, true);    // the first moving frame goes straight to the level that fits
+  fresh.next(RenderSettings{},
+             true);  // the first moving frame goes straight to the level that fits
   EXPECT_EQ(fresh.level(), 2);
   EXPECT_THROW(fresh.seed({1.0}), std::invalid_argument);
 }
@@ -384,16 +393,16 @@ TEST(AdaptiveQuality, MovingFramesRenderCheaperAndSayHow) {
   const Projection p = test::projection(0, 0, 96, s.v->grid.box_centre_lps(), 1100, 750, 400);
   RenderSettings full;
   full.reuse_unchanged = false;
-  AdaptiveQuality q(1e-3);   // an impossible budget: it must go to the cheapest level
+  AdaptiveQuality q(1e-3);  // an impossible budget: it must go to the cheapest level
   RenderResult r;
   for (int f = 0; f < 8; ++f) {
     r = test::renderer().render(s.id, p, q.next(full, true));
     q.report(r.render_ms);
   }
   EXPECT_EQ(q.level(), 4);
-  EXPECT_EQ(r.step, 2.0);                                 // the quality used, with the frame
+  EXPECT_EQ(r.step, 2.0);  // the quality used, with the frame
   EXPECT_LT(r.ray_cols, 96);
-  EXPECT_EQ(r.line_integral.cols, 96);                    // still a full-size frame
+  EXPECT_EQ(r.line_integral.cols, 96);  // still a full-size frame
   const RenderResult still = test::renderer().render(s.id, p, q.next(full, false));
   EXPECT_EQ(still.step, default_step(Method::raymarch));
   EXPECT_EQ(still.ray_cols, 96);

@@ -13,10 +13,10 @@
 #include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/image_io.h"
-#include "fluoro/renderer/volume_io.h"
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/renderer.h"
 #include "fluoro/renderer/spectrum.h"
+#include "fluoro/renderer/volume_io.h"
 #include "test_support.h"
 
 namespace fluoro {
@@ -66,13 +66,16 @@ TEST(Beam, OnePassEqualsTheSumOfMonochromaticRendersPerBin) {
       RenderSettings mono = fresh();
       mono.attenuation = Attenuation::materials(poly.beam.materials, sp.kev[k]);
       const Image pk = r.render(scene.id, p, mono).line_integral;
-      for (std::size_t i = 0; i < sum.px.size(); ++i) sum.px[i] += sp.fluence[k] * std::exp(-pk.px[i]);
+      for (std::size_t i = 0; i < sum.px.size(); ++i)
+        sum.px[i] += sp.fluence[k] * std::exp(-pk.px[i]);
     }
     for (double& v : sum.px) v = -std::log(v);
-    const ErrorStats e = test::measure("one pass vs " + std::to_string(sp.kev.size()) + " monochromatic renders, primary " +
-                                           std::to_string(int(primary)),
-                                       one_pass, sum);
-    EXPECT_LT(e.max_abs, 2e-4) << "float tolerance on p up to " << *std::max_element(sum.px.begin(), sum.px.end());
+    const ErrorStats e =
+        test::measure("one pass vs " + std::to_string(sp.kev.size()) +
+                          " monochromatic renders, primary " + std::to_string(int(primary)),
+                      one_pass, sum);
+    EXPECT_LT(e.max_abs, 2e-4) << "float tolerance on p up to "
+                               << *std::max_element(sum.px.begin(), sum.px.end());
   }
 }
 
@@ -91,9 +94,12 @@ TEST(Beam, HardensWithThickness) {
     mu_eff[t] = img.at(8, 8) / thick[t];
     r.remove_volume(id);
   }
-  const double at_mean = mass_attenuation(Material::soft_tissue, poly.beam.table->spectrum().mean_kev()) / 10.0;
-  std::printf("effective mu: %.5f /mm through 50 mm, %.5f /mm through 300 mm; mu at the mean energy %.5f /mm\n",
-              mu_eff[0], mu_eff[1], at_mean);
+  const double at_mean =
+      mass_attenuation(Material::soft_tissue, poly.beam.table->spectrum().mean_kev()) / 10.0;
+  std::printf(
+      "effective mu: %.5f /mm through 50 mm, %.5f /mm through 300 mm; mu at the mean energy %.5f "
+      "/mm\n",
+      mu_eff[0], mu_eff[1], at_mean);
   EXPECT_LT(mu_eff[1], 0.85 * mu_eff[0]);
   EXPECT_LT(mu_eff[1], at_mean);
 }
@@ -103,27 +109,31 @@ TEST(Beam, IodineInTheVesselsAttenuatesByConcentrationTimesChord) {
   Renderer& r = test::renderer();
   r.set_vessels(scene.id, scene.vessels);
   ContrastInjection inj;
-  inj.tip_lps = {20, 45, 80};   // the descending aorta (label 3), radius 12 mm, along z
+  inj.tip_lps = {20, 45, 80};  // the descending aorta (label 3), radius 12 mm, along z
   BolusModel m;
-  m.flow_speed_mm_s = 5000;     // everywhere at once: the whole tree near its peak together
+  m.flow_speed_mm_s = 5000;  // everywhere at once: the whole tree near its peak together
   const Bolus b(scene.vessels, inj, m);
   const int site = r.add_bolus_site(scene.id, b.distance_mm());
   const double kev = 60;
   RenderSettings s = fresh();
-  s.beam = Beam{std::make_shared<SpectralTable>(Spectrum::monochromatic(kev)), MaterialModel::from_ct()};
+  s.beam =
+      Beam{std::make_shared<SpectralTable>(Spectrum::monochromatic(kev)), MaterialModel::from_ct()};
   const Projection p = test::projection(0, 0, 256, scene.volume->grid.box_centre_lps());
   const Image mask = r.render(scene.id, p, s).line_integral;
   s.contrast.time_s = b.tau_peak_s() + b.max_distance_mm() / m.flow_speed_mm_s;
-  s.contrast.boluses = {IodineBolus{site, 0.0, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
+  s.contrast.boluses = {
+      IodineBolus{site, 0.0, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
   const Image live = r.render(scene.id, p, s).line_integral;
   Image dsa = live;
   for (std::size_t i = 0; i < dsa.px.size(); ++i) dsa.px[i] -= mask.px[i];
 
   // One bin: p is linear in the areal densities, so the subtraction is iodine alone.
-  const double expected = mass_attenuation(Material::iodine, kev) * b.peak_mg_ml() / 1000.0 * 2.4;   // 24 mm chord
+  const double expected =
+      mass_attenuation(Material::iodine, kev) * b.peak_mg_ml() / 1000.0 * 2.4;  // 24 mm chord
   const double centre = at(dsa, p, {20, 45, -20});
-  std::printf("iodine through the aorta's centre: %.4f (expected %.4f: %.2f cm^2/g x %.1f mg/ml x 24 mm)\n", centre,
-              expected, mass_attenuation(Material::iodine, kev), b.peak_mg_ml());
+  std::printf(
+      "iodine through the aorta's centre: %.4f (expected %.4f: %.2f cm^2/g x %.1f mg/ml x 24 mm)\n",
+      centre, expected, mass_attenuation(Material::iodine, kev), b.peak_mg_ml());
   EXPECT_NEAR(centre, expected, 0.1 * expected);
   // Nothing where no vessel projects: right of x = -80 mm (patient right) lies no vessel;
   // pixel positions are on the detector, magnified SID / SOD from the vessels' plane.
@@ -151,30 +161,33 @@ TEST(Beam, TheBolusFillsOnTimeAndWashesOut) {
   ContrastInjection inj;
   inj.tip_lps = {20, 45, 80};
   inj.start_s = 2.0;
-  BolusModel m;   // 150 mm/s
+  BolusModel m;  // 150 mm/s
   const Bolus b(scene.vessels, inj, m);
   const int site = r.add_bolus_site(scene.id, b.distance_mm());
   RenderSettings s = fresh();
   s.beam = beam({80.0, 2.5, 0.1, 2.0});
   const Projection p = test::projection(0, 0, 256, scene.volume->grid.box_centre_lps());
   const Image mask = r.render(scene.id, p, s).line_integral;
-  s.contrast.boluses = {IodineBolus{site, inj.start_s, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
+  s.contrast.boluses = {
+      IodineBolus{site, inj.start_s, m.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), m.alpha}};
   auto dsa_at = [&](double t, glm::dvec3 x) {
     s.contrast.time_s = t;
     return at(r.render(scene.id, p, s).line_integral, p, x) - at(mask, p, x);
   };
-  const glm::dvec3 downstream{20, 45, -70};   // 150 mm down the aorta: arrival at 2 + 1 s
+  const glm::dvec3 downstream{20, 45, -70};  // 150 mm down the aorta: arrival at 2 + 1 s
   const double before = dsa_at(2.85, downstream), after = dsa_at(3.6, downstream);
-  const double near_early = dsa_at(2.85, {20, 45, 40});   // 40 mm from the tip: filling by then
-  std::printf("150 mm downstream: DSA %.4f at 2.85 s, %.4f at 3.6 s; 40 mm downstream at 2.85 s: %.4f\n", before,
-              after, near_early);
+  const double near_early = dsa_at(2.85, {20, 45, 40});  // 40 mm from the tip: filling by then
+  std::printf(
+      "150 mm downstream: DSA %.4f at 2.85 s, %.4f at 3.6 s; 40 mm downstream at 2.85 s: %.4f\n",
+      before, after, near_early);
   EXPECT_EQ(before, 0.0);
   EXPECT_GT(after, 0.05);
   EXPECT_GT(near_early, 0.05);
   s.contrast.time_s = inj.start_s + b.max_distance_mm() / m.flow_speed_mm_s + b.washout_s() + 0.1;
   const Image late = r.render(scene.id, p, s).line_integral;
   double most = 0;
-  for (std::size_t i = 0; i < late.px.size(); ++i) most = std::max(most, std::abs(late.px[i] - mask.px[i]));
+  for (std::size_t i = 0; i < late.px.size(); ++i)
+    most = std::max(most, std::abs(late.px[i] - mask.px[i]));
   std::printf("after wash-out (%.2f s): largest |DSA| %.2e\n", s.contrast.time_s, most);
   EXPECT_LT(most, 2e-3 * b.peak_mg_ml() / 50.0);
   r.remove_bolus_site(scene.id, site);
@@ -182,33 +195,39 @@ TEST(Beam, TheBolusFillsOnTimeAndWashesOut) {
 
 TEST(Beam, VesselsGrownInTheRealContrastChestCtFillOnTheGpu) {
   // LIDC-IDRI-0001 was scanned with IV contrast: blood about 377 HU, heart chambers about 390.
-  const std::filesystem::path dir = std::filesystem::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
-  if (!std::filesystem::is_directory(dir)) GTEST_SKIP() << "real CT data absent: " << dir << " (set FLUORO_DATA_DIR)";
+  const std::filesystem::path dir =
+      std::filesystem::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+  if (!std::filesystem::is_directory(dir))
+    GTEST_SKIP() << "real CT data absent: " << dir << " (set FLUORO_DATA_DIR)";
   auto ct = std::make_shared<Volume>(load_volume(dir.string()));
-  const glm::dvec3 seed{20.3, 60.3, -140.0};   // the descending aorta, beside the spine
+  const glm::dvec3 seed{20.3, 60.3, -140.0};  // the descending aorta, beside the spine
   const VesselMap blood = grow_vessels(*ct, seed, 300, 450);
   std::size_t n = 0;
   for (auto l : blood.label) n += l != 0;
-  const double ml = double(n) * ct->grid.spacing.x * ct->grid.spacing.y * ct->grid.spacing.z / 1000.0;
-  std::printf("blood pool grown from the descending aorta (300-450 HU): %zu voxels, %.0f ml\n", n, ml);
-  EXPECT_GT(ml, 100.0);   // the aorta, the heart's chambers and the great vessels, not the body
+  const double ml =
+      double(n) * ct->grid.spacing.x * ct->grid.spacing.y * ct->grid.spacing.z / 1000.0;
+  std::printf("blood pool grown from the descending aorta (300-450 HU): %zu voxels, %.0f ml\n", n,
+              ml);
+  EXPECT_GT(ml, 100.0);  // the aorta, the heart's chambers and the great vessels, not the body
   EXPECT_LT(ml, 1000.0);
   Renderer& r = test::renderer();
   const int id = r.add_volume(ct);
   r.set_vessels(id, blood);
   ContrastInjection inj;
   inj.tip_lps = seed;
-  inj.rate_ml_s = 15;   // an aortogram
+  inj.rate_ml_s = 15;  // an aortogram
   inj.duration_s = 2;
   BolusModel cardiac;
-  cardiac.blood_flow_ml_s = 80;   // the cardiac output the contrast mixes into
+  cardiac.blood_flow_ml_s = 80;  // the cardiac output the contrast mixes into
   const Bolus b(blood, inj, cardiac);
   const int site = r.add_bolus_site(id, b.distance_mm());
   RenderSettings s = fresh();
   s.beam = beam({80.0, 2.5, 0.1, 2.0});
   const Projection p = test::projection(0, 0, 256, ct->grid.box_centre_lps(), 1100, 750, 400);
   const Image mask = r.render(id, p, s).line_integral;
-  s.contrast = Contrast{1.5, {IodineBolus{site, 0.0, b.model().flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), b.model().alpha}}};
+  s.contrast = Contrast{1.5,
+                        {IodineBolus{site, 0.0, b.model().flow_speed_mm_s, b.peak_mg_ml(),
+                                     b.tau_peak_s(), b.model().alpha}}};
   const Image live = r.render(id, p, s).line_integral;
   Image dsa = live;
   double peak = 0, lowest = 0;

@@ -20,7 +20,8 @@ struct Vessels {
   std::size_t voxel(glm::dvec3 lps) const {
     const glm::dvec3 f = map.grid.lps_to_index(lps);
     const glm::ivec3 n = map.grid.dims;
-    return (std::size_t(std::lround(f.z)) * n.y + std::size_t(std::lround(f.y))) * n.x + std::size_t(std::lround(f.x));
+    return (std::size_t(std::lround(f.z)) * n.y + std::size_t(std::lround(f.y))) * n.x +
+           std::size_t(std::lround(f.x));
   }
 };
 
@@ -38,8 +39,8 @@ TEST(Contrast, TheBolusArrivesAtDistanceOverSpeed) {
   for (double down : {50.0, 100.0, 180.0}) {
     const std::size_t x = v.voxel(kTip - glm::dvec3(0, 0, down));
     const double predicted = inj.start_s + down / m.flow_speed_mm_s;
-    std::printf("%.0f mm downstream: geodesic %.1f mm, arrival %.3f s (straight line %.3f s)\n", down,
-                b.distance_mm()[x], b.arrival_s(x), predicted);
+    std::printf("%.0f mm downstream: geodesic %.1f mm, arrival %.3f s (straight line %.3f s)\n",
+                down, b.distance_mm()[x], b.arrival_s(x), predicted);
     // Within a voxel (2.8 mm) of the straight-line distance along this straight vessel.
     EXPECT_NEAR(b.distance_mm()[x], down, 3.0);
     EXPECT_EQ(b.concentration(x, b.arrival_s(x) - 0.005), 0.0);
@@ -55,11 +56,12 @@ TEST(Contrast, NearVesselsFillBeforeFarOnesAndWashOut) {
   inj.duration_s = 2;
   const Bolus b(v.map, inj);
   const std::size_t near = v.voxel(kTip - glm::dvec3(0, 0, 40));
-  const std::size_t renal = v.voxel({50, 50, -83});      // the left renal artery, off the aorta
-  const std::size_t iliac = v.voxel({50, 35, -154});     // the left iliac, further down
-  ASSERT_TRUE(std::isfinite(b.arrival_s(renal)) && std::isfinite(b.arrival_s(iliac))) << "both lie in vessels";
-  std::printf("arrival: aorta 40 mm down %.3f s, left renal %.3f s, left iliac %.3f s\n", b.arrival_s(near),
-              b.arrival_s(renal), b.arrival_s(iliac));
+  const std::size_t renal = v.voxel({50, 50, -83});   // the left renal artery, off the aorta
+  const std::size_t iliac = v.voxel({50, 35, -154});  // the left iliac, further down
+  ASSERT_TRUE(std::isfinite(b.arrival_s(renal)) && std::isfinite(b.arrival_s(iliac)))
+      << "both lie in vessels";
+  std::printf("arrival: aorta 40 mm down %.3f s, left renal %.3f s, left iliac %.3f s\n",
+              b.arrival_s(near), b.arrival_s(renal), b.arrival_s(iliac));
   EXPECT_LT(b.arrival_s(near), b.arrival_s(renal));
   EXPECT_LT(b.arrival_s(renal), b.arrival_s(iliac));
   // The peak: the syringe's concentration diluted by the blood flow, at half the duration.
@@ -89,7 +91,7 @@ TEST(Contrast, BadInjectionsNameTheField) {
   ok.tip_lps = kTip;
   EXPECT_EQ(field(ok), "<accepted>");
   ContrastInjection bad = ok;
-  bad.tip_lps = {0, 0, 0};   // the heart's centre: no vessel label there
+  bad.tip_lps = {0, 0, 0};  // the heart's centre: no vessel label there
   EXPECT_EQ(field(bad), "tip");
   bad.tip_lps = {900, 0, 0};
   EXPECT_EQ(field(bad), "tip");
@@ -130,7 +132,7 @@ TEST(Contrast, VesselsGrownFromASeedInAContrastEnhancedCtMatchTheLabels) {
   ContrastInjection inj;
   inj.tip_lps = kTip;
   const Bolus from_grown(grown, inj), from_labels(v.map, inj);
-  const std::size_t x = v.voxel({50, 50, -83});   // the left renal artery
+  const std::size_t x = v.voxel({50, 50, -83});  // the left renal artery
   EXPECT_NEAR(from_grown.distance_mm()[x], from_labels.distance_mm()[x], 6.0);
   auto field = [&](glm::dvec3 seed, double lo, double hi, std::size_t max) -> std::string {
     try {

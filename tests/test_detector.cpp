@@ -24,12 +24,13 @@ TEST(Detector, FlatFieldNoiseFollowsThePoissonModelAtTwoDoses) {
     for (double n0 : {400.0, 4000.0}) {  // a low and a ten times higher dose
       const Image flat(256, 256, t);
       const auto [m, v] = mean_var(detect(flat, n0, d, 7));
-      // Counts ~ Poisson(n0 t) + N(0, sigma_e): the estimate of t has variance (n0 t + sigma^2) / n0^2.
+      // Counts ~ Poisson(n0 t) + N(0, sigma_e): the estimate of t has variance (n0 t + sigma^2) /
+      // n0^2.
       const double want_v = (n0 * t + d.electronic_sigma * d.electronic_sigma) / (n0 * n0);
-      std::printf("T %.1f, N0 %5.0f: mean %.5f (%.1f), variance %.3e (model %.3e, x%.3f)\n", t, n0, m, t, v, want_v,
-                  v / want_v);
+      std::printf("T %.1f, N0 %5.0f: mean %.5f (%.1f), variance %.3e (model %.3e, x%.3f)\n", t, n0,
+                  m, t, v, want_v, v / want_v);
       EXPECT_NEAR(m, t, 4 * std::sqrt(want_v / flat.px.size()));
-      EXPECT_NEAR(v / want_v, 1.0, 0.03);   // 65536 pixels: the estimate's own spread is ~0.6 %
+      EXPECT_NEAR(v / want_v, 1.0, 0.03);  // 65536 pixels: the estimate's own spread is ~0.6 %
     }
 }
 
@@ -41,7 +42,8 @@ TEST(Detector, BlurKeepsTheMeanAndLowersTheVariance) {
   const auto [m0, v0] = mean_var(detect(flat, 1000, sharp, 3));
   const auto [m1, v1] = mean_var(detect(flat, 1000, blurred, 3));
   EXPECT_NEAR(m1, m0, 1e-3);
-  // White noise through a unit-sum Gaussian of sigma 1 px keeps about 1/(4 pi sigma^2) of its variance.
+  // White noise through a unit-sum Gaussian of sigma 1 px keeps about 1/(4 pi sigma^2) of its
+  // variance.
   EXPECT_NEAR(v1 / v0, 1.0 / (4 * M_PI), 0.02);
 }
 
@@ -49,25 +51,31 @@ TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
   const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 1.0});
   Exposure e;
   const DoseRate a = dose_per_frame(s, 80, e, 1100, 750, 0.3 * 0.3, 300.0 * 300.0);
-  std::printf("80 kVp, 10 mA x 8 ms: %.0f photons per 0.3 mm pixel, %.2f uGy at the IRP, %.1f uGy cm^2 per frame\n",
-              a.photons_per_pixel, a.kerma_irp_ugy, a.dap_ugy_cm2);
-  EXPECT_GT(a.photons_per_pixel, 50);      // fluoroscopy: hundreds to thousands per pixel
+  std::printf(
+      "80 kVp, 10 mA x 8 ms: %.0f photons per 0.3 mm pixel, %.2f uGy at the IRP, %.1f uGy cm^2 per "
+      "frame\n",
+      a.photons_per_pixel, a.kerma_irp_ugy, a.dap_ugy_cm2);
+  EXPECT_GT(a.photons_per_pixel, 50);  // fluoroscopy: hundreds to thousands per pixel
   EXPECT_LT(a.photons_per_pixel, 1e5);
   e.ma = 20;
   const DoseRate b = dose_per_frame(s, 80, e, 1100, 750, 0.09, 90000);
   EXPECT_NEAR(b.kerma_irp_ugy / a.kerma_irp_ugy, 2.0, 1e-12);
   EXPECT_NEAR(b.photons_per_pixel / a.photons_per_pixel, 2.0, 1e-12);
   const DoseRate far = dose_per_frame(s, 80, Exposure{}, 1300, 750, 0.09, 90000);
-  EXPECT_NEAR(far.photons_per_pixel / a.photons_per_pixel, (1100.0 / 1300) * (1100.0 / 1300), 1e-12);
-  EXPECT_NEAR(far.kerma_irp_ugy, a.kerma_irp_ugy, 1e-12);   // the IRP moves with the source, not the detector
+  EXPECT_NEAR(far.photons_per_pixel / a.photons_per_pixel, (1100.0 / 1300) * (1100.0 / 1300),
+              1e-12);
+  EXPECT_NEAR(far.kerma_irp_ugy, a.kerma_irp_ugy,
+              1e-12);  // the IRP moves with the source, not the detector
   EXPECT_GT(kerma_per_fluence(s), 0);
-  EXPECT_THROW(dose_per_frame(s, 80, Exposure{-1, 8, 0}, 1100, 750, 0.09, 9e4), std::invalid_argument);
-  EXPECT_THROW(dose_per_frame(s, 80, Exposure{10, 8, 0}, 1100, 1200, 0.09, 9e4), std::invalid_argument);
+  EXPECT_THROW(dose_per_frame(s, 80, Exposure{-1, 8, 0}, 1100, 750, 0.09, 9e4),
+               std::invalid_argument);
+  EXPECT_THROW(dose_per_frame(s, 80, Exposure{10, 8, 0}, 1100, 1200, 0.09, 9e4),
+               std::invalid_argument);
   EXPECT_THROW(detect(Image(4, 4, 1.0), 0, DetectorModel{}, 1), std::invalid_argument);
 }
 
 TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
-  const Image p(200, 100, 1.0);   // I/I0 = e^-1 everywhere
+  const Image p(200, 100, 1.0);  // I/I0 = e^-1 everywhere
   Acquisition a;
   a.scatter.spr = 0.5;
   const Image open = acquire(p, a, 1.0, 1);
@@ -75,12 +83,12 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
   const double centre = std::exp(-open.at(100, 50)) / std::exp(-1.0) - 1.0;
   std::printf("uniform field: scatter / primary %.4f (spr 0.5)\n", centre);
   EXPECT_NEAR(centre, 0.5, 0.01);
-  a.collimation = {0.3, 0.3, 0.0, 0.0};   // a 40 % wide field
+  a.collimation = {0.3, 0.3, 0.0, 0.0};  // a 40 % wide field
   const Image narrow = acquire(p, a, 1.0, 1);
   const double narrow_spr = std::exp(-narrow.at(100, 50)) / std::exp(-1.0) - 1.0;
-  std::printf("40 %% field: scatter / primary %.4f at its centre; behind a shutter I/I0 %.4f\n", narrow_spr,
-              std::exp(-narrow.at(5, 50)));
-  EXPECT_LT(narrow_spr, 0.9 * centre);   // less irradiated volume, less scatter
+  std::printf("40 %% field: scatter / primary %.4f at its centre; behind a shutter I/I0 %.4f\n",
+              narrow_spr, std::exp(-narrow.at(5, 50)));
+  EXPECT_LT(narrow_spr, 0.9 * centre);  // less irradiated volume, less scatter
   EXPECT_GT(narrow_spr, 0.2);
   // Behind the shutters only scatter arrives, far less than the field's signal.
   EXPECT_LT(std::exp(-narrow.at(5, 50)), 0.05 * std::exp(-1.0));
@@ -97,12 +105,15 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
 TEST(Detector, AutomaticBrightnessHoldsTheSignalThroughThinAndThickAnatomy) {
   // A synthetic tube and patient: signal = 100 photons per mA, times (kVp / 80)^3, times the
   // transmission T of the anatomy in the beam.
-  auto signal = [](const AbcState& s, double t) { return 100.0 * s.ma * std::pow(s.kvp / 80.0, 3) * t; };
+  auto signal = [](const AbcState& s, double t) {
+    return 100.0 * s.ma * std::pow(s.kvp / 80.0, 3) * t;
+  };
   const double target = 1000;
   for (double t : {1.0, 0.1}) {
     AbcState s;
     for (int frame = 0; frame < 60; ++frame) s = abc_step(s, signal(s, t), target);
-    std::printf("T %.2f: %.0f kVp, %.1f mA, signal %.0f (target %.0f)\n", t, s.kvp, s.ma, signal(s, t), target);
+    std::printf("T %.2f: %.0f kVp, %.1f mA, signal %.0f (target %.0f)\n", t, s.kvp, s.ma,
+                signal(s, t), target);
     EXPECT_NEAR(signal(s, t), target, 0.05 * target);
     if (t < 1) {
       EXPECT_GT(s.kvp, 90) << "mA alone cannot: kVp rose";

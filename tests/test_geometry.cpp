@@ -35,7 +35,8 @@ TEST(Geometry, TableShiftMovesTheIsocentre) {
   CArmPose pose;
   pose.table_mm = {10, 0, -20};
   const Projection p = Projection::from(pose, Detector{}, {0, 0, 0});
-  expect_vec(p.source, glm::dvec3(-10, 750, 20), "patient moved +t: isocentre at -t in the patient");
+  expect_vec(p.source, glm::dvec3(-10, 750, 20),
+             "patient moved +t: isocentre at -t in the patient");
 }
 
 TEST(Geometry, MatrixAgreesWithPixelCentres) {
@@ -110,18 +111,22 @@ TEST(Geometry, MarkerLandsWherePredicted) {
   Phantom body, marked;
   body.add(cylinder("body", {0, 0, -100}, {0, 0, 100}, 110, 80, 1040));
   marked = body;
-  const glm::dvec3 marker{45, -20, 35};   // patient left, anterior, superior
+  const glm::dvec3 marker{45, -20, 35};  // patient left, anterior, superior
   marked.add(ellipsoid("marker", marker, {4, 4, 4}, 3000));
   const VolumeGrid g = Phantom::grid({128, 96, 100}, {2, 2, 2});
   const int with = test::renderer().add_volume(std::make_shared<Volume>(marked.voxelize(g)));
   const int without = test::renderer().add_volume(std::make_shared<Volume>(body.voxelize(g)));
-  struct Pose { const char* name; double a, b; };
+  struct Pose {
+    const char* name;
+    double a, b;
+  };
   for (Pose pose : {Pose{"AP", 0, 0}, Pose{"LAO 90", 90, 0}, Pose{"RAO 30 / CAU 20", -30, -20},
                     Pose{"CRA 40", 0, 40}}) {
     const Projection p = test::projection(pose.a, pose.b, 128, {0, 0, 0}, 1100, 750, 300);
     const glm::dvec2 want = p.project(marker);
     const glm::dvec2 got = marker_centroid(with, without, p);
-    std::printf("  %-16s predicted (%.2f, %.2f)  rendered (%.2f, %.2f)\n", pose.name, want.x, want.y, got.x, got.y);
+    std::printf("  %-16s predicted (%.2f, %.2f)  rendered (%.2f, %.2f)\n", pose.name, want.x,
+                want.y, got.x, got.y);
     EXPECT_NEAR(got.x, want.x, 0.25) << pose.name;
     EXPECT_NEAR(got.y, want.y, 0.25) << pose.name;
     if (pose.a == 0 && pose.b == 0) {

@@ -28,7 +28,8 @@ Image read_pfm(const fs::path& path) {
   double scale = 0;
   f >> magic >> w >> h >> scale;
   f.get();
-  if (magic != "Pf" || w <= 0 || h <= 0 || scale >= 0) throw std::runtime_error(path.string() + ": not a little-endian grey PFM");
+  if (magic != "Pf" || w <= 0 || h <= 0 || scale >= 0)
+    throw std::runtime_error(path.string() + ": not a little-endian grey PFM");
   std::vector<float> px(std::size_t(w) * h);
   f.read(reinterpret_cast<char*>(px.data()), std::streamsize(px.size() * 4));
   if (!f) throw std::runtime_error(path.string() + ": truncated PFM");
@@ -39,7 +40,8 @@ Image read_pfm(const fs::path& path) {
 
 TEST(Peer, SiddonAgreesWithPlastimatchExact) {
   if (std::system("plastimatch --version > /dev/null 2>&1") != 0)
-    FAIL() << "plastimatch is not installed: run scripts/install-deps.sh --test (Debian package plastimatch)";
+    FAIL() << "plastimatch is not installed: run scripts/install-deps.sh --test (Debian package "
+              "plastimatch)";
   const fs::path dir = fs::temp_directory_path() / ("fluoro_peer_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   Volume v = Phantom::thorax().voxelize(Phantom::grid({96, 96, 88}, {0, 0, 0}));
@@ -48,15 +50,20 @@ TEST(Peer, SiddonAgreesWithPlastimatchExact) {
   write_volume(v, (dir / "ct.mha").string());
   const Attenuation att = Attenuation::water_linear(0.022);
   const int n = 64;
-  struct Pose { double a, b; };
+  struct Pose {
+    double a, b;
+  };
   for (Pose pose : {Pose{0, 0}, Pose{30, 20}, Pose{-60, -15}}) {
-    const Projection p = test::projection(pose.a, pose.b, n, v.grid.box_centre_lps(), 1100, 750, 300);
+    const Projection p =
+        test::projection(pose.a, pose.b, n, v.grid.box_centre_lps(), 1100, 750, 300);
     const glm::dvec3 iso = v.grid.box_centre_lps();
     char cmd[1024];
-    std::snprintf(cmd, sizeof cmd,
-                  "plastimatch drr -A cpu -i exact -t pfm -r \"%d %d\" -z \"300 300\" --sad 750 --sid 1100 "
-                  "-o \"%.9g %.9g %.9g\" -a 1 --nrm \"%.12g %.12g %.12g\" -O %s/pm %s/ct.mha > %s/log.txt 2>&1",
-                  n, n, iso.x, iso.y, iso.z, -p.d.x, -p.d.y, -p.d.z, dir.c_str(), dir.c_str(), dir.c_str());
+    std::snprintf(
+        cmd, sizeof cmd,
+        "plastimatch drr -A cpu -i exact -t pfm -r \"%d %d\" -z \"300 300\" --sad 750 --sid 1100 "
+        "-o \"%.9g %.9g %.9g\" -a 1 --nrm \"%.12g %.12g %.12g\" -O %s/pm %s/ct.mha > %s/log.txt "
+        "2>&1",
+        n, n, iso.x, iso.y, iso.z, -p.d.x, -p.d.y, -p.d.z, dir.c_str(), dir.c_str(), dir.c_str());
     ASSERT_EQ(std::system(cmd), 0) << cmd;
     const Image pm = read_pfm(dir / "pm0000.pfm");
     ASSERT_EQ(pm.cols, n);
@@ -64,9 +71,11 @@ TEST(Peer, SiddonAgreesWithPlastimatchExact) {
     for (int j = 0; j < n; ++j)
       for (int i = 0; i < n; ++i) mapped.at(i, j) = 10.0 * pm.at(n - 1 - i, j);  // columns reversed
     const ErrorStats e = compare(mapped, render_siddon(v, p, att));
-    test::print("plastimatch vs siddon, pose " + std::to_string(int(pose.a)) + "," + std::to_string(int(pose.b)), e);
+    test::print("plastimatch vs siddon, pose " + std::to_string(int(pose.a)) + "," +
+                    std::to_string(int(pose.b)),
+                e);
     EXPECT_GT(e.rays, n * n / 2);
-    EXPECT_LT(e.rel_rms, 1e-6);   // measured 4e-8: float32 rounding of plastimatch's output
+    EXPECT_LT(e.rel_rms, 1e-6);  // measured 4e-8: float32 rounding of plastimatch's output
     EXPECT_LT(e.max_rel, 1e-5);
   }
   fs::remove_all(dir);

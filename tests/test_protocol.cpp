@@ -23,32 +23,36 @@ std::string rejected_field(const std::string& text) {
 }
 
 TEST(Protocol, ControlMessagesRoundTrip) {
-  for (const char* text : {
-           R"({"type":"pose","seq":7,"primary_deg":-30.5,"secondary_deg":20,"sid_mm":1100,"sod_mm":750,"table_mm":[1,2,-3]})",
-           R"({"type":"pose","seq":8,"primary_deg":180})",
-           R"({"type":"detector","seq":9,"width_mm":300,"height_mm":300,"cols":512,"rows":512})",
-           R"({"type":"pedal","seq":10,"on":true})",
-           R"({"type":"inject","seq":11,"label":3,"rate_ml_s":4,"duration_s":2.5,"concentration_mg_ml":350})",
-           R"({"type":"frame_rate","seq":12,"fps":15})",
-           R"({"type":"format","seq":13,"format":"png16"})",
-           R"({"type":"inject","seq":14,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
-           R"({"type":"inject","seq":15,"label":3,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
-           R"({"type":"beam","seq":16,"kvp":90,"ma":12.5,"pulse_ms":6,"al_mm":3,"cu_mm":0.2,"polychromatic":true,"abc":false})",
-           R"({"type":"effects","seq":17,"noise":true,"blur_px":0.7,"scatter_spr":1,"collimation":[0.1,0.1,0.2,0]})",
-           R"({"type":"subtraction","seq":18,"mode":"roadmap"})",
-           R"({"type":"mask","seq":19})"}) {
+  for (
+      const char* text :
+      {R"({"type":"pose","seq":7,"primary_deg":-30.5,"secondary_deg":20,"sid_mm":1100,"sod_mm":750,"table_mm":[1,2,-3]})",
+       R"({"type":"pose","seq":8,"primary_deg":180})",
+       R"({"type":"detector","seq":9,"width_mm":300,"height_mm":300,"cols":512,"rows":512})",
+       R"({"type":"pedal","seq":10,"on":true})",
+       R"({"type":"inject","seq":11,"label":3,"rate_ml_s":4,"duration_s":2.5,"concentration_mg_ml":350})",
+       R"({"type":"frame_rate","seq":12,"fps":15})",
+       R"({"type":"format","seq":13,"format":"png16"})",
+       R"({"type":"inject","seq":14,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
+       R"({"type":"inject","seq":15,"label":3,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
+       R"({"type":"beam","seq":16,"kvp":90,"ma":12.5,"pulse_ms":6,"al_mm":3,"cu_mm":0.2,"polychromatic":true,"abc":false})",
+       R"({"type":"effects","seq":17,"noise":true,"blur_px":0.7,"scatter_spr":1,"collimation":[0.1,0.1,0.2,0]})",
+       R"({"type":"subtraction","seq":18,"mode":"roadmap"})", R"({"type":"mask","seq":19})"}) {
     const Control c = parse_control(text);
     const Control again = parse_control(to_json(c));
     EXPECT_EQ(to_json(again), to_json(c)) << text;
   }
-  const Control c = parse_control(R"({"type":"pose","seq":7,"primary_deg":-30.5,"table_mm":[1,2,-3]})");
+  const Control c =
+      parse_control(R"({"type":"pose","seq":7,"primary_deg":-30.5,"table_mm":[1,2,-3]})");
   EXPECT_EQ(c.seq, 7u);
   const Pose& p = std::get<Pose>(c.body);
   EXPECT_EQ(*p.primary_deg, -30.5);
-  EXPECT_FALSE(p.sid_mm.has_value());   // absent: keep the current value
+  EXPECT_FALSE(p.sid_mm.has_value());  // absent: keep the current value
   EXPECT_EQ((*p.table_mm)[2], -3.0);
-  EXPECT_EQ(std::get<Injection>(parse_control(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":3,"duration_s":1})").body)
-                .concentration_mg_ml, 300.0);
+  EXPECT_EQ(
+      std::get<Injection>(
+          parse_control(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":3,"duration_s":1})").body)
+          .concentration_mg_ml,
+      300.0);
 }
 
 TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
@@ -81,11 +85,14 @@ TEST(Protocol, BadMessagesNameTheField) {
   EXPECT_EQ(rejected_field(R"({"type":"warp","seq":1})"), "type");
   EXPECT_EQ(rejected_field(R"({"type":"pose"})"), "seq");
   EXPECT_EQ(rejected_field(R"({"type":"pose","seq":-1})"), "seq");
-  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary":10})"), "primary");          // unknown field
-  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":"10"})"), "primary_deg"); // wrong type
-  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":181})"), "primary_deg"); // range
-  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":1e999})"), "");          // overflows double
-  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":NaN})"), "");            // not JSON
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary":10})"), "primary");  // unknown field
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":"10"})"),
+            "primary_deg");  // wrong type
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":181})"),
+            "primary_deg");  // range
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":1e999})"),
+            "");  // overflows double
+  EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"primary_deg":NaN})"), "");  // not JSON
   EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"sid_mm":-5})"), "sid_mm");
   EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"sid_mm":700,"sod_mm":750})"), "sod_mm");
   EXPECT_EQ(rejected_field(R"({"type":"pose","seq":1,"table_mm":[1,2]})"), "table_mm");
@@ -94,11 +101,16 @@ TEST(Protocol, BadMessagesNameTheField) {
   EXPECT_EQ(rejected_field(R"({"type":"detector","seq":1,"cols":2.5})"), "cols");
   EXPECT_EQ(rejected_field(R"({"type":"pedal","seq":1})"), "on");
   EXPECT_EQ(rejected_field(R"({"type":"pedal","seq":1,"on":1})"), "on");
-  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":-1,"duration_s":1})"), "rate_ml_s");
+  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":-1,"duration_s":1})"),
+            "rate_ml_s");
   EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":1})"), "duration_s");
   EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"rate_ml_s":1,"duration_s":1})"), "label");
-  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"tip_mm":[1,2],"rate_ml_s":1,"duration_s":1})"), "tip_mm");
-  EXPECT_EQ(rejected_field(R"({"type":"inject","seq":1,"tip_mm":[1,"a",2],"rate_ml_s":1,"duration_s":1})"), "tip_mm[1]");
+  EXPECT_EQ(
+      rejected_field(R"({"type":"inject","seq":1,"tip_mm":[1,2],"rate_ml_s":1,"duration_s":1})"),
+      "tip_mm");
+  EXPECT_EQ(rejected_field(
+                R"({"type":"inject","seq":1,"tip_mm":[1,"a",2],"rate_ml_s":1,"duration_s":1})"),
+            "tip_mm[1]");
   EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"kvp":39})"), "kvp");
   EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"kvp":151})"), "kvp");
   EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"ma":0})"), "ma");
@@ -106,13 +118,14 @@ TEST(Protocol, BadMessagesNameTheField) {
   EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"abc":"yes"})"), "abc");
   EXPECT_EQ(rejected_field(R"({"type":"beam","seq":1,"volts":80})"), "volts");
   EXPECT_EQ(rejected_field(R"({"type":"effects","seq":1,"scatter_spr":-1})"), "scatter_spr");
-  EXPECT_EQ(rejected_field(R"({"type":"effects","seq":1,"collimation":[0.5,0,0,0]})"), "collimation[0]");
+  EXPECT_EQ(rejected_field(R"({"type":"effects","seq":1,"collimation":[0.5,0,0,0]})"),
+            "collimation[0]");
   EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1})"), "mode");
   EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1,"mode":"sideways"})"), "mode");
   EXPECT_EQ(rejected_field(R"({"type":"mask","seq":1,"now":true})"), "now");
   EXPECT_EQ(rejected_field(R"({"type":"frame_rate","seq":1,"fps":61})"), "fps");
   EXPECT_EQ(rejected_field(R"({"type":"format","seq":1,"format":"gif"})"), "format");
-  EXPECT_EQ(rejected_field(std::string(kMaxControlBytes + 1, ' ')), "");                   // oversized
+  EXPECT_EQ(rejected_field(std::string(kMaxControlBytes + 1, ' ')), "");  // oversized
   try {
     parse_control(R"({"type":"pose","seq":1,"primary_deg":181})");
   } catch (const ProtocolError& e) {
@@ -135,10 +148,10 @@ TEST(Protocol, FrameHeaderRoundTripsLittleEndian) {
   std::vector<std::uint8_t> bytes = encode(h);
   ASSERT_EQ(bytes.size(), FrameHeader::kSize);
   EXPECT_EQ(std::memcmp(bytes.data(), "FLRO", 4), 0);
-  EXPECT_EQ(bytes[4], 1);   // version, little-endian
+  EXPECT_EQ(bytes[4], 1);  // version, little-endian
   EXPECT_EQ(bytes[5], 0);
-  EXPECT_EQ(bytes[8], 0x08);   // frame number, lowest byte first
-  bytes.resize(bytes.size() + 10, 0xAB);   // the payload
+  EXPECT_EQ(bytes[8], 0x08);              // frame number, lowest byte first
+  bytes.resize(bytes.size() + 10, 0xAB);  // the payload
   const FrameHeader d = decode_frame_header(bytes.data(), bytes.size());
   EXPECT_EQ(d.frame, h.frame);
   EXPECT_EQ(d.last_seq, 42u);
@@ -155,13 +168,16 @@ TEST(Protocol, FrameHeaderRoundTripsLittleEndian) {
 
 TEST(Protocol, PrintableKeepsUtf8AndReplacesWhatIsNot) {
   using fluoro::protocol::printable;
-  EXPECT_EQ(printable("caf\xc3\xa9 ok"), "caf\xc3\xa9 ok");                  // well-formed UTF-8 stays
-  EXPECT_EQ(printable("\xe9" "a\xff"), "?a?");                                // stray bytes
-  EXPECT_EQ(printable("\xc0\xaf"), "??");                                     // overlong '/'
-  EXPECT_EQ(printable("\xed\xa0\x80"), "???");                                // a UTF-16 surrogate
-  EXPECT_EQ(printable("a\nb\x1b[2J"), "a?b?[2J");                             // control bytes
+  EXPECT_EQ(printable("caf\xc3\xa9 ok"), "caf\xc3\xa9 ok");  // well-formed UTF-8 stays
+  EXPECT_EQ(printable("\xe9"
+                      "a\xff"),
+            "?a?");                                // stray bytes
+  EXPECT_EQ(printable("\xc0\xaf"), "??");          // overlong '/'
+  EXPECT_EQ(printable("\xed\xa0\x80"), "???");     // a UTF-16 surrogate
+  EXPECT_EQ(printable("a\nb\x1b[2J"), "a?b?[2J");  // control bytes
   EXPECT_EQ(printable(std::string(300, 'x'), 10), std::string(10, 'x') + "...");
   // Every event and error the server writes stays valid JSON whatever the message holds.
-  const std::string e = fluoro::protocol::error_event(std::nullopt, "bad_request", "\xff", "last read: '\xe9'");
+  const std::string e =
+      fluoro::protocol::error_event(std::nullopt, "bad_request", "\xff", "last read: '\xe9'");
   EXPECT_NO_THROW((void)nlohmann::json::parse(e));
 }

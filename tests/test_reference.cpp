@@ -39,14 +39,16 @@ struct Uniform : ::testing::Test {
   void expect_exact(glm::dvec3 a, glm::dvec3 b, const char* what) {
     const double want = mu * box_chord(v->grid, a, b);
     EXPECT_NEAR(siddon_ray(*v, table, a, b), want, 1e-12 + 1e-10 * want) << what << " (siddon)";
-    EXPECT_NEAR(trilinear_ray(*v, kAtt, a, b), want, 1e-12 + 1e-10 * want) << what << " (trilinear)";
+    EXPECT_NEAR(trilinear_ray(*v, kAtt, a, b), want, 1e-12 + 1e-10 * want)
+        << what << " (trilinear)";
   }
 };
 
 TEST_F(Uniform, RandomRaysMatchClosedForm) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-60, 80);
-  for (int n = 0; n < 300; ++n) expect_exact({u(rng), u(rng), u(rng)}, {u(rng), u(rng), u(rng)}, "random");
+  for (int n = 0; n < 300; ++n)
+    expect_exact({u(rng), u(rng), u(rng)}, {u(rng), u(rng), u(rng)}, "random");
 }
 
 TEST_F(Uniform, RaysParallelToVoxelPlanes) {
@@ -65,7 +67,8 @@ TEST_F(Uniform, RaysThroughCornersAndEdges) {
   expect_exact(lo - (hi - lo), hi + (hi - lo), "main diagonal through corners");
   expect_exact({lo.x, lo.y, 10.0}, {hi.x, hi.y, 10.0}, "along a face diagonal at an edge");
   const glm::dvec3 s = v->grid.spacing;
-  expect_exact({-0.5 * s.x, -0.5 * s.y, -0.5 * s.z}, {6.5 * s.x, 6.5 * s.y, 6.5 * s.z}, "index diagonal");
+  expect_exact({-0.5 * s.x, -0.5 * s.y, -0.5 * s.z}, {6.5 * s.x, 6.5 * s.y, 6.5 * s.z},
+               "index diagonal");
 }
 
 TEST_F(Uniform, GrazingAndMissingRays) {
@@ -163,7 +166,8 @@ TEST(Reference, PaddingIsAir) {
       }
   const Projection p = test::projection(90, 10, 24, air->grid.box_centre_lps(), 1100, 750, 60);
   EXPECT_EQ(render_siddon(*air, p, kAtt).px, render_siddon(*padded, p, kAtt).px);
-  EXPECT_EQ(render_trilinear_reference(*air, p, kAtt).px, render_trilinear_reference(*padded, p, kAtt).px);
+  EXPECT_EQ(render_trilinear_reference(*air, p, kAtt).px,
+            render_trilinear_reference(*padded, p, kAtt).px);
 }
 
 TEST(Reference, MetalAndLongDensePathsUnderflowCleanly) {
@@ -174,8 +178,8 @@ TEST(Reference, MetalAndLongDensePathsUnderflowCleanly) {
     const Image d = display_image(img, {});
     for (std::size_t k = 0; k < img.px.size(); ++k) {
       ASSERT_TRUE(std::isfinite(img.px[k]));
-      EXPECT_GT(img.px[k], 200.0);      // hundreds of e-foldings of metal
-      EXPECT_GE(i.px[k], 0.0);           // I underflows towards 0, never NaN or negative
+      EXPECT_GT(img.px[k], 200.0);  // hundreds of e-foldings of metal
+      EXPECT_GE(i.px[k], 0.0);      // I underflows towards 0, never NaN or negative
       EXPECT_LT(i.px[k], 1e-80);
       ASSERT_TRUE(std::isfinite(d.px[k]));
     }
@@ -191,7 +195,8 @@ TEST(Reference, AnalyticPhantomChords) {
   EXPECT_EQ(ph.line_integral({-50, 11, 0}, {50, 11, 0}, 0.02), 0.0);
   ph.add(cylinder("rod", {0, 0, -5}, {0, 0, 5}, 2, 2, 1000));
   EXPECT_NEAR(ph.line_integral({0, 0, -50}, {0, 0, 50}, 0.02), 0.02 * (20 + 10), 1e-12);
-  EXPECT_NEAR(ph.line_integral({-50, 0, 3}, {50, 0, 3}, 0.02), 0.02 * (2 * std::sqrt(91.0) + 4), 1e-12);
+  EXPECT_NEAR(ph.line_integral({-50, 0, 3}, {50, 0, 3}, 0.02), 0.02 * (2 * std::sqrt(91.0) + 4),
+              1e-12);
 }
 
 TEST(Attenuation, XraylibWaterAndBone) {
@@ -206,8 +211,8 @@ TEST(Attenuation, XraylibWaterAndBone) {
   EXPECT_THROW(Attenuation::water_linear(-0.02), std::invalid_argument);
   // The LUT reproduces mu() at its kinks and between entries.
   const auto lut = Attenuation::water_linear(0.02).lut();
-  EXPECT_FLOAT_EQ(lut[6], 0.0f);                       // -1000 HU
-  EXPECT_FLOAT_EQ(lut[256], 0.02f);                    // 0 HU
+  EXPECT_FLOAT_EQ(lut[6], 0.0f);     // -1000 HU
+  EXPECT_FLOAT_EQ(lut[256], 0.02f);  // 0 HU
 }
 
 }  // namespace

@@ -21,8 +21,8 @@ TEST(Spectrum, IodineAttenuationJumpsAtItsKEdgeAsXraylibSays) {
   const double above = mass_attenuation(Material::iodine, edge + 0.1);
   EXPECT_DOUBLE_EQ(below, CS_Total(53, edge - 0.1, &err));
   EXPECT_DOUBLE_EQ(above, CS_Total(53, edge + 0.1, &err));
-  std::printf("iodine mu/rho: %.2f cm^2/g at %.2f keV, %.2f at %.2f keV (x%.2f)\n", below, edge - 0.1, above,
-              edge + 0.1, above / below);
+  std::printf("iodine mu/rho: %.2f cm^2/g at %.2f keV, %.2f at %.2f keV (x%.2f)\n", below,
+              edge - 0.1, above, edge + 0.1, above / below);
   EXPECT_GT(above / below, 4.0);
   EXPECT_LT(above / below, 7.0);
   // Away from edges, bone attenuates more than soft tissue, soft tissue about as air per gram.
@@ -35,7 +35,8 @@ TEST(Spectrum, TubeSpectraAreNormalisedAndHardenWithFiltration) {
   EXPECT_NEAR(std::accumulate(s80.fluence.begin(), s80.fluence.end(), 0.0), 1.0, 1e-12);
   EXPECT_LE(s80.kev.back(), 80.0);
   const Spectrum s80cu = Spectrum::tube({80, 2.5, 0.3, 1.0});
-  std::printf("80 kVp mean energy: %.1f keV (2.5 mm Al), %.1f keV (+0.3 mm Cu)\n", s80.mean_kev(), s80cu.mean_kev());
+  std::printf("80 kVp mean energy: %.1f keV (2.5 mm Al), %.1f keV (+0.3 mm Cu)\n", s80.mean_kev(),
+              s80cu.mean_kev());
   EXPECT_GT(s80cu.mean_kev(), s80.mean_kev() + 3.0);
   EXPECT_GT(s80.mean_kev(), 35.0);
   EXPECT_LT(s80.mean_kev(), 60.0);
@@ -43,8 +44,9 @@ TEST(Spectrum, TubeSpectraAreNormalisedAndHardenWithFiltration) {
   const Spectrum s120 = Spectrum::tube({120, 2.5, 0.0, 1.0});
   const std::size_t ka1 = std::size_t(59.3 - 10.0);
   EXPECT_GT(s120.fluence[ka1], 1.5 * s120.fluence[ka1 - 3]);
-  for (const TubeSettings bad : {TubeSettings{30, 2.5, 0, 1}, TubeSettings{160, 2.5, 0, 1}, TubeSettings{80, -1, 0, 1},
-                                 TubeSettings{80, 2.5, 5, 1}, TubeSettings{NAN, 2.5, 0, 1}})
+  for (const TubeSettings bad :
+       {TubeSettings{30, 2.5, 0, 1}, TubeSettings{160, 2.5, 0, 1}, TubeSettings{80, -1, 0, 1},
+        TubeSettings{80, 2.5, 5, 1}, TubeSettings{NAN, 2.5, 0, 1}})
     EXPECT_THROW(Spectrum::tube(bad), std::invalid_argument);
   try {
     Spectrum::tube({200, 2.5, 0, 1});
@@ -56,7 +58,8 @@ TEST(Spectrum, TubeSpectraAreNormalisedAndHardenWithFiltration) {
 TEST(Spectrum, TheSpectralSumHardensTheBeam) {
   const SpectralTable t(Spectrum::tube({80, 2.5, 0.1, 1.0}));
   // The one-pass sum equals the brute-force sum of monochromatic transmissions per bin.
-  const std::array<double, 4> areal = {0.001, 15.0, 2.0, 0.05};   // g/cm^2: air, tissue, bone, iodine
+  const std::array<double, 4> areal = {0.001, 15.0, 2.0,
+                                       0.05};  // g/cm^2: air, tissue, bone, iodine
   double brute = 0;
   for (std::size_t k = 0; k < t.spectrum().kev.size(); ++k) {
     const double e = t.spectrum().kev[k];
@@ -82,8 +85,10 @@ TEST(Spectrum, TheEffectiveEnergyTableTakesIodineBehindTissue) {
   const double hard = SpectralTable::hardened_mean_kev(s, 200);
   std::printf("80 kVp: mean %.1f keV, after 200 mm of soft tissue %.1f keV\n", s.mean_kev(), hard);
   EXPECT_GT(hard, s.mean_kev() + 5);
-  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::soft_tissue)], mass_attenuation(Material::soft_tissue, s.mean_kev()), 1e-12);
-  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::iodine)], mass_attenuation(Material::iodine, hard), 1e-12);
+  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::soft_tissue)],
+              mass_attenuation(Material::soft_tissue, s.mean_kev()), 1e-12);
+  EXPECT_NEAR(t.mu_rho()[0][std::size_t(Material::iodine)],
+              mass_attenuation(Material::iodine, hard), 1e-12);
   EXPECT_NEAR(SpectralTable::hardened_mean_kev(s, 0), s.mean_kev(), 1e-9);
 }
 

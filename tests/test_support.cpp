@@ -25,7 +25,8 @@ std::shared_ptr<Volume> uniform_volume(glm::ivec3 dims, glm::dvec3 spacing, std:
   return v;
 }
 
-std::shared_ptr<Volume> random_volume(glm::ivec3 dims, glm::dvec3 spacing, int lo, int hi, unsigned seed) {
+std::shared_ptr<Volume> random_volume(glm::ivec3 dims, glm::dvec3 spacing, int lo, int hi,
+                                      unsigned seed) {
   auto v = uniform_volume(dims, spacing, 0);
   std::mt19937 rng(seed);
   std::uniform_int_distribution<int> d(lo, hi);

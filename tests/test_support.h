@@ -12,13 +12,14 @@
 
 namespace fluoro::test {
 
-Renderer& renderer();           // created on first use, on the test thread (it owns the context)
-std::string data_dir();         // $FLUORO_DATA_DIR, else ../shared/data beside the checkout
+Renderer& renderer();    // created on first use, on the test thread (it owns the context)
+std::string data_dir();  // $FLUORO_DATA_DIR, else ../shared/data beside the checkout
 
 // A volume of constant HU, identity direction, origin at voxel (0,0,0) = LPS origin.
 std::shared_ptr<Volume> uniform_volume(glm::ivec3 dims, glm::dvec3 spacing, std::int16_t hu);
 // Deterministic pseudo-random HU in [lo, hi].
-std::shared_ptr<Volume> random_volume(glm::ivec3 dims, glm::dvec3 spacing, int lo, int hi, unsigned seed);
+std::shared_ptr<Volume> random_volume(glm::ivec3 dims, glm::dvec3 spacing, int lo, int hi,
+                                      unsigned seed);
 
 Projection projection(double primary, double secondary, int pixels, glm::dvec3 iso,
                       double sid = 1100, double sod = 750, double det_mm = 300);

@@ -18,7 +18,8 @@ namespace {
 namespace fs = std::filesystem;
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("fluoro_test_" + name + "_" + std::to_string(::getpid()));
+  const fs::path d =
+      fs::temp_directory_path() / ("fluoro_test_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
   fs::create_directories(d);
   return d;
@@ -49,7 +50,8 @@ TEST(VolumeIo, RoundTripsKeepGeometryAndValues) {
     for (int a = 0; a < 3; ++a) {
       EXPECT_NEAR(r.grid.spacing[a], v->grid.spacing[a], 1e-5) << ext;
       EXPECT_NEAR(r.grid.origin[a], v->grid.origin[a], 1e-4) << ext;
-      for (int b = 0; b < 3; ++b) EXPECT_NEAR(r.grid.direction[a][b], v->grid.direction[a][b], 1e-6) << ext;
+      for (int b = 0; b < 3; ++b)
+        EXPECT_NEAR(r.grid.direction[a][b], v->grid.direction[a][b], 1e-6) << ext;
     }
     EXPECT_EQ(r.hu, v->hu) << ext;
   }
@@ -58,15 +60,21 @@ TEST(VolumeIo, RoundTripsKeepGeometryAndValues) {
 
 TEST(VolumeIo, BadInputsNameTheFileAndTheReason) {
   const fs::path d = temp_dir("bad");
-  EXPECT_NE(error_of([&] { load_volume((d / "missing.nii").string()); }).find("missing.nii: no such file"), std::string::npos);
+  EXPECT_NE(error_of([&] {
+              load_volume((d / "missing.nii").string());
+            }).find("missing.nii: no such file"),
+            std::string::npos);
   std::ofstream(d / "notes.txt") << "hello";
-  EXPECT_NE(error_of([&] { load_volume((d / "notes.txt").string()); }).find("unsupported file type"), std::string::npos);
+  EXPECT_NE(
+      error_of([&] { load_volume((d / "notes.txt").string()); }).find("unsupported file type"),
+      std::string::npos);
   std::ofstream(d / "garbage.mha") << "this is not a MetaImage header\n\x01\x02";
   std::string e = error_of([&] { load_volume((d / "garbage.mha").string()); });
   EXPECT_NE(e.find("garbage.mha"), std::string::npos) << e;
   // A header promising more voxels than the file holds.
   std::ofstream(d / "short.mha") << "ObjectType = Image\nNDims = 3\nDimSize = 64 64 64\n"
-                                    "ElementType = MET_SHORT\nElementDataFile = LOCAL\n" << std::string(100, '\0');
+                                    "ElementType = MET_SHORT\nElementDataFile = LOCAL\n"
+                                 << std::string(100, '\0');
   e = error_of([&] { load_volume((d / "short.mha").string()); });
   EXPECT_NE(e.find("short.mha: pixel data is truncated"), std::string::npos) << e;
   fs::create_directories(d / "empty");
@@ -95,16 +103,21 @@ TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
     EXPECT_NE(e.find("truncated"), std::string::npos) << ext << ": " << e;
   }
   // A header that names its data elsewhere is reported, not opened.
-  std::ofstream(d / "elsewhere.mhd") << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\n"
-                                        "ElementType = MET_SHORT\nElementDataFile = ../x/voxels.raw\n";
+  std::ofstream(d / "elsewhere.mhd")
+      << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\n"
+         "ElementType = MET_SHORT\nElementDataFile = ../x/voxels.raw\n";
   const VolumeHeader h = read_header((d / "elsewhere.mhd").string());
   ASSERT_EQ(h.data_files.size(), 1u);
   EXPECT_EQ(fs::path(h.data_files[0]), (d / "../x/voxels.raw").lexically_normal());
-  std::ofstream(d / "list.mhd") << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_SHORT\n"
-                                   "ElementDataFile = LIST\na.raw\nb.raw\n";
-  EXPECT_NE(error_of([&] { read_header((d / "list.mhd").string()); }).find("list or pattern"), std::string::npos);
-  std::ofstream(d / "far.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 4\nencoding: raw\ndata file: /dev/zero\n\n";
-  EXPECT_EQ(read_header((d / "far.nhdr").string()).data_files, std::vector<std::string>{"/dev/zero"});
+  std::ofstream(d / "list.mhd")
+      << "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_SHORT\n"
+         "ElementDataFile = LIST\na.raw\nb.raw\n";
+  EXPECT_NE(error_of([&] { read_header((d / "list.mhd").string()); }).find("list or pattern"),
+            std::string::npos);
+  std::ofstream(d / "far.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 4 4\nencoding: "
+                                   "raw\ndata file: /dev/zero\n\n";
+  EXPECT_EQ(read_header((d / "far.nhdr").string()).data_files,
+            std::vector<std::string>{"/dev/zero"});
   // Headers whose sizes would send a reader into a loop are refused before it runs: MetaIO
   // spun for good on a negative NDims (found by the fuzzer, tests/fuzz/corpus/fuzz_volume).
   const std::string mha_head = "ObjectType = Image\nElementType = MET_SHORT\n";
@@ -114,38 +127,54 @@ TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
            {"short_dimsize.mha", "NDims = 3\nDimSize = 4 4\n"},
            {"zero_dimsize.mha", "NDims = 3\nDimSize = 4 0 4\n"},
            {"channels.mha", "NDims = 3\nDimSize = 4 4 4\nElementNumberOfChannels = 100000\n"}}) {
-    std::ofstream(d / name) << mha_head << fields << "ElementDataFile = LOCAL\n" << std::string(128, '\0');
+    std::ofstream(d / name) << mha_head << fields << "ElementDataFile = LOCAL\n"
+                            << std::string(128, '\0');
     const std::string e = error_of([&] { load_volume((d / name).string()); });
     EXPECT_NE(e.find(name), std::string::npos) << name << ": " << e;
   }
   // A key longer than MetaIO's 255-byte field overflowed it (the fuzzer's third find).
-  std::ofstream(d / "long_key.mha") << "ObjectType = Image\nNDims = 3\n" << std::string(400, 'K') << " = 1\n"
-                                    << "DimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n" << std::string(128, '\0');
-  EXPECT_NE(error_of([&] { load_volume((d / "long_key.mha").string()); }).find("a key must be 1 to 64"), std::string::npos);
+  std::ofstream(d / "long_key.mha")
+      << "ObjectType = Image\nNDims = 3\n"
+      << std::string(400, 'K') << " = 1\n"
+      << "DimSize = 4 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n"
+      << std::string(128, '\0');
+  EXPECT_NE(
+      error_of([&] { load_volume((d / "long_key.mha").string()); }).find("a key must be 1 to 64"),
+      std::string::npos);
   // MetaIO reads past a blank line: a data-file pattern after one divided by zero in MetaIO
   // (the fuzzer's fourth find); the header check reads on as far as MetaIO does.
-  std::ofstream(d / "blank_then_pattern.mha") << "ObjectType = Image\nNDims = 3\n\nDimSize = 4 4 4\n"
-                                              << "ElementType = MET_SHORT\nElementDataFile = a%03d.raw\n";
-  EXPECT_NE(error_of([&] { load_volume((d / "blank_then_pattern.mha").string()); }).find("list or pattern"), std::string::npos);
-  std::ofstream(d / "dims.nrrd") << "NRRD0004\ntype: short\ndimension: -3\nsizes: 4 4 4\nencoding: raw\n\n";
-  EXPECT_NE(error_of([&] { load_volume((d / "dims.nrrd").string()); }).find("dimension must be"), std::string::npos);
+  std::ofstream(d / "blank_then_pattern.mha")
+      << "ObjectType = Image\nNDims = 3\n\nDimSize = 4 4 4\n"
+      << "ElementType = MET_SHORT\nElementDataFile = a%03d.raw\n";
+  EXPECT_NE(error_of([&] {
+              load_volume((d / "blank_then_pattern.mha").string());
+            }).find("list or pattern"),
+            std::string::npos);
+  std::ofstream(d / "dims.nrrd")
+      << "NRRD0004\ntype: short\ndimension: -3\nsizes: 4 4 4\nencoding: raw\n\n";
+  EXPECT_NE(error_of([&] { load_volume((d / "dims.nrrd").string()); }).find("dimension must be"),
+            std::string::npos);
   // A NIfTI whose spacing is not finite made ITK abort the process (the fuzzer's second find).
   {
     const fs::path f = d / "nan_spacing.nii";
     write_volume(v, f.string());
     std::fstream io(f, std::ios::in | std::ios::out | std::ios::binary);
     const float nan = std::numeric_limits<float>::quiet_NaN();
-    io.seekp(80);   // pixdim[1]
+    io.seekp(80);  // pixdim[1]
     io.write(reinterpret_cast<const char*>(&nan), 4);
     io.close();
-    EXPECT_NE(error_of([&] { load_volume(f.string()); }).find("pixdim (voxel spacing or orientation) is nan"), std::string::npos);
+    EXPECT_NE(error_of([&] {
+                load_volume(f.string());
+              }).find("pixdim (voxel spacing or orientation) is nan"),
+              std::string::npos);
   }
   // A gzip that inflates past what its header declares stops there (a decompression bomb).
   const std::string gz = (d / "bomb.nii.gz").string();
   write_volume(v, gz);
   VolumeHeader small = read_header(gz);
-  small.voxel_bytes /= 8;   // as if the header promised an eighth
-  EXPECT_NE(error_of([&] { check_complete(gz, small, 0); }).find("more than its header declares"), std::string::npos);
+  small.voxel_bytes /= 8;  // as if the header promised an eighth
+  EXPECT_NE(error_of([&] { check_complete(gz, small, 0); }).find("more than its header declares"),
+            std::string::npos);
   fs::remove_all(d);
 }
 
@@ -174,14 +203,15 @@ std::string scan_path(const RealCt& s) {
 TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
   for (const RealCt& s : kScans) {
     const std::string path = scan_path(s);
-    if (path.empty()) GTEST_SKIP() << "real CT data absent: " << test::data_dir() << "/ct/" << s.folder
-                                   << " not found (set FLUORO_DATA_DIR); skipped";
+    if (path.empty())
+      GTEST_SKIP() << "real CT data absent: " << test::data_dir() << "/ct/" << s.folder
+                   << " not found (set FLUORO_DATA_DIR); skipped";
     auto v = std::make_shared<Volume>(load_volume(path));
     EXPECT_EQ(v->grid.dims, s.dims) << path;
     for (int a = 0; a < 3; ++a) EXPECT_NEAR(v->grid.spacing[a], s.spacing[a], 2e-3) << path;
     const auto range = v->hu_range();
-    EXPECT_LE(range[0], -1000) << path;   // air (or padding) is present
-    EXPECT_GE(range[1], 1500) << path;    // and bone
+    EXPECT_LE(range[0], -1000) << path;  // air (or padding) is present
+    EXPECT_GE(range[1], 1500) << path;   // and bone
     const int id = test::renderer().add_volume(v);
     const Attenuation att = Attenuation::water_linear(0.0206);
     for (auto [a, b] : {std::pair{0.0, 0.0}, std::pair{-35.0, 25.0}}) {
@@ -192,7 +222,8 @@ TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
         rs.method = m;
         rs.attenuation = att;
         const ErrorStats e = compare(test::renderer().render(id, p, rs).line_integral, ref);
-        std::printf("  %-40s %-8s pose %4.0f,%4.0f  mean %.2e  p99 %.2e\n", s.folder, to_string(m), a, b, e.mean_rel, e.p99_rel);
+        std::printf("  %-40s %-8s pose %4.0f,%4.0f  mean %.2e  p99 %.2e\n", s.folder, to_string(m),
+                    a, b, e.mean_rel, e.p99_rel);
         EXPECT_TRUE(e.finite);
         EXPECT_GT(e.rays, 48 * 48 / 4) << "the scan should fill the detector";
         const double bound = m == Method::seed ? 0.7 : m == Method::siddon ? 2e-2 : 2e-3;
@@ -205,7 +236,8 @@ TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
 
 TEST(RealCt, DicomFolderProblems) {
   const fs::path chest = fs::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
-  const fs::path abdomen = fs::path(test::data_dir()) / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001";
+  const fs::path abdomen =
+      fs::path(test::data_dir()) / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001";
   if (!fs::exists(chest) || !fs::exists(abdomen))
     GTEST_SKIP() << "real CT data absent under " << test::data_dir() << "/ct; skipped";
   const fs::path d = temp_dir("dicom");
@@ -213,7 +245,8 @@ TEST(RealCt, DicomFolderProblems) {
   int n = 0;
   for (const fs::path& src : {chest, abdomen})
     for (const auto& e : fs::directory_iterator(src))
-      if (e.path().extension() == ".dcm") fs::create_symlink(e.path(), d / (std::to_string(n++) + ".dcm"));
+      if (e.path().extension() == ".dcm")
+        fs::create_symlink(e.path(), d / (std::to_string(n++) + ".dcm"));
   const auto series = list_dicom_series(d.string());
   ASSERT_EQ(series.size(), 2u);
   const std::string e = error_of([&] { load_volume(d.string()); });
@@ -221,7 +254,10 @@ TEST(RealCt, DicomFolderProblems) {
   EXPECT_NE(e.find(series[0].uid), std::string::npos) << e;
   EXPECT_NE(e.find(series[1].uid), std::string::npos) << e;
   for (const auto& s : series) EXPECT_EQ(load_volume(d.string(), s.uid).grid.dims.z, int(s.files));
-  EXPECT_NE(error_of([&] { load_volume(d.string(), "1.2.3.4"); }).find("no DICOM series with UID 1.2.3.4"), std::string::npos);
+  EXPECT_NE(error_of([&] {
+              load_volume(d.string(), "1.2.3.4");
+            }).find("no DICOM series with UID 1.2.3.4"),
+            std::string::npos);
   // A corrupt slice: the real file cut short.
   const fs::path bad = temp_dir("corrupt");
   fs::path first;
@@ -236,7 +272,8 @@ TEST(RealCt, DicomFolderProblems) {
   EXPECT_NE(ce.find("cut.dcm: pixel data is truncated"), std::string::npos) << "[" << ce << "]";
   // And inside a series folder: the series read fails, naming the folder.
   for (const auto& e : fs::directory_iterator(chest))
-    if (e.path().extension() == ".dcm" && e.path() != first) fs::create_symlink(e.path(), bad / e.path().filename());
+    if (e.path().extension() == ".dcm" && e.path() != first)
+      fs::create_symlink(e.path(), bad / e.path().filename());
   const std::string se = error_of([&] { load_volume(bad.string()); });
   EXPECT_NE(se.find("truncated or corrupt"), std::string::npos) << se;
   fs::remove_all(d);

@@ -1,5 +1,6 @@
 // The sweep: volumes x detectors x rows (method + quality setting), each timed after a warm-up
 // frame and judged against the trilinear reference of the same volume and pose.
+#include <unistd.h>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -10,7 +11,6 @@
 #include <memory>
 #include <optional>
 #include <stdexcept>
-#include <unistd.h>
 
 #include "bench_internal.h"
 #include "fluoro/renderer/compare.h"
@@ -48,13 +48,19 @@ const std::vector<RowSpec>& specs() {
       {"raymarch-0.25", "step 0.25", Method::raymarch, 0.25},
       {"raymarch-1-noskip", "step 1, no empty-space skip", Method::raymarch, 1, false, true},
       {"raymarch-1-lut", "step 1, LUT fetch", Method::raymarch, 1, true, false},
-      {"raymarch-1-half16", "step 1, half-float texture", Method::raymarch, 1, true, true, TextureFormat::half16},
-      {"raymarch-1-float32", "step 1, float32 texture", Method::raymarch, 1, true, true, TextureFormat::float32},
-      {"raymarch-1-rpv1", "step 1, 1 ray per voxel, resampled", Method::raymarch, 1, true, true, TextureFormat::snorm16, false, 1.0},
-      {"slices-cpu-rpv1", "step 1, native CPU, 1 ray per voxel", Method::cpu_slices, 1, true, true, TextureFormat::snorm16, false, 1.0},
-      {"slices-cpu-motion", "step 2, 0.75 ray per voxel (adaptive quality's cheapest level)", Method::cpu_slices, 2, true, true, TextureFormat::snorm16, false, 0.75},
+      {"raymarch-1-half16", "step 1, half-float texture", Method::raymarch, 1, true, true,
+       TextureFormat::half16},
+      {"raymarch-1-float32", "step 1, float32 texture", Method::raymarch, 1, true, true,
+       TextureFormat::float32},
+      {"raymarch-1-rpv1", "step 1, 1 ray per voxel, resampled", Method::raymarch, 1, true, true,
+       TextureFormat::snorm16, false, 1.0},
+      {"slices-cpu-rpv1", "step 1, native CPU, 1 ray per voxel", Method::cpu_slices, 1, true, true,
+       TextureFormat::snorm16, false, 1.0},
+      {"slices-cpu-motion", "step 2, 0.75 ray per voxel (adaptive quality's cheapest level)",
+       Method::cpu_slices, 2, true, true, TextureFormat::snorm16, false, 0.75},
       {"siddon", "CPU double, exact voxels", Method::siddon},
-      {"plastimatch", "peer: -i exact, CPU", Method::siddon, 0, true, true, TextureFormat::snorm16, true},
+      {"plastimatch", "peer: -i exact, CPU", Method::siddon, 0, true, true, TextureFormat::snorm16,
+       true},
   };
   return s;
 }
@@ -82,7 +88,8 @@ std::optional<Loaded> load(const std::string& spec, const Config& c) {
     std::string dims = spec.substr(8);
     int x = 0, y = 0, z = 0;
     if (std::sscanf(dims.c_str(), "%dx%dx%d", &x, &y, &z) != 3) {
-      if (std::sscanf(dims.c_str(), "%d", &x) != 1) throw std::invalid_argument("bad phantom spec " + spec);
+      if (std::sscanf(dims.c_str(), "%d", &x) != 1)
+        throw std::invalid_argument("bad phantom spec " + spec);
       y = z = x;
     }
     l.phantom = Phantom::thorax();
@@ -94,14 +101,16 @@ std::optional<Loaded> load(const std::string& spec, const Config& c) {
       {"chest", "chest_ct_lidc_idri_0001"},
       {"abdomen", "abdomen_ct_pancreatic_ct_cbct_seg_001"}};
   if (!c.read_volume) {
-    std::printf("volume %s: skipped, this build reads no volume files (phantoms only)\n", spec.c_str());
+    std::printf("volume %s: skipped, this build reads no volume files (phantoms only)\n",
+                spec.c_str());
     return std::nullopt;
   }
   std::string path = spec;
   if (auto it = scans.find(spec); it != scans.end()) {
     const fs::path dir = fs::path(data_dir) / "ct" / it->second;
     if (!fs::exists(dir)) {
-      std::printf("volume %s: skipped, %s is absent (set FLUORO_DATA_DIR)\n", spec.c_str(), dir.c_str());
+      std::printf("volume %s: skipped, %s is absent (set FLUORO_DATA_DIR)\n", spec.c_str(),
+                  dir.c_str());
       return std::nullopt;
     }
     path = dir.string();
@@ -115,7 +124,8 @@ std::optional<Loaded> load(const std::string& spec, const Config& c) {
 Detector detector(const std::string& spec) {
   int c = 0, r = 0;
   if (std::sscanf(spec.c_str(), "%dx%d", &c, &r) != 2) {
-    if (std::sscanf(spec.c_str(), "%d", &c) != 1) throw std::invalid_argument("bad detector spec " + spec);
+    if (std::sscanf(spec.c_str(), "%d", &c) != 1)
+      throw std::invalid_argument("bad detector spec " + spec);
     r = c;
   }
   // 400 mm across the larger side, square pixels (1280x960 -> 400 x 300 mm).
@@ -230,10 +240,12 @@ Config full_config(const std::string& data_dir) {
 
 int run(const Config& c) {
   for (const auto& m : c.methods)
-    if (std::find_if(specs().begin(), specs().end(), [&](const RowSpec& s) { return s.name == m; }) == specs().end())
+    if (std::find_if(specs().begin(), specs().end(),
+                     [&](const RowSpec& s) { return s.name == m; }) == specs().end())
       throw std::invalid_argument("unknown bench row '" + m + "'");
   auto wanted = [&](const RowSpec& s) {
-    return c.methods.empty() || std::find(c.methods.begin(), c.methods.end(), s.name) != c.methods.end();
+    return c.methods.empty() ||
+           std::find(c.methods.begin(), c.methods.end(), s.name) != c.methods.end();
   };
   Renderer renderer;
   Machine machine;
@@ -244,9 +256,10 @@ int run(const Config& c) {
   const std::time_t now = std::time(nullptr);
   std::strftime(date, sizeof date, "%Y-%m-%d", std::gmtime(&now));
   machine.date = date;
-  std::printf("fluoro bench: %s, %d cores; GL_RENDERER %s (%s)\n", machine.cpu.c_str(), machine.cores,
-              machine.gl_renderer.c_str(), renderer.egl_platform().c_str());
-  const fs::path work_dir = fs::temp_directory_path() / ("fluoro_bench_" + std::to_string(::getpid()));
+  std::printf("fluoro bench: %s, %d cores; GL_RENDERER %s (%s)\n", machine.cpu.c_str(),
+              machine.cores, machine.gl_renderer.c_str(), renderer.egl_platform().c_str());
+  const fs::path work_dir =
+      fs::temp_directory_path() / ("fluoro_bench_" + std::to_string(::getpid()));
   fs::create_directories(work_dir);
 
   std::vector<Row> out;
@@ -324,7 +337,7 @@ int run(const Config& c) {
           rs.skip_empty = s.skip_empty;
           rs.linear_mu = s.linear_mu;
           rs.rays_per_voxel = s.rays_per_voxel;
-          rs.reuse_unchanged = false;   // every frame is a fresh render
+          rs.reuse_unchanged = false;  // every frame is a fresh render
           const int reps = s.method == Method::siddon ? std::max(1, c.repeats / 2) : c.repeats;
           RenderResult res = renderer.render(id, proj, rs);  // warm-up
           for (int k = 0; k < reps; ++k) {
@@ -336,10 +349,14 @@ int run(const Config& c) {
             r.gpu_mb = renderer.gpu_bytes(id) / 1048576.0;
             r.upload_ms = upload_ms;
           }
-          const double ray_share = double(res.ray_cols) * res.ray_rows / (double(det.cols) * det.rows);
-          if (s.method == Method::raymarch) samples = ray_share * w.path / res.step;
-          else if (s.method == Method::siddon) samples = w.crossings;
-          else samples = ray_share * w.axis[res.slice_axis] / res.step;
+          const double ray_share =
+              double(res.ray_cols) * res.ray_rows / (double(det.cols) * det.rows);
+          if (s.method == Method::raymarch)
+            samples = ray_share * w.path / res.step;
+          else if (s.method == Method::siddon)
+            samples = w.crossings;
+          else
+            samples = ray_share * w.axis[res.slice_axis] / res.step;
         }
         r.ms_median = median(ms);
         r.ms_min = *std::min_element(ms.begin(), ms.end());
@@ -360,7 +377,8 @@ int run(const Config& c) {
                                      [](const Row& r) { return r.method == "plastimatch"; });
       if (peer != out.end() && std::isfinite(peer->ms_median))
         for (auto it = out.begin() + first_row; it != out.end(); ++it)
-          if (it->method != "plastimatch" && std::isfinite(it->ms_median) && it->err_mean <= peer->err_mean)
+          if (it->method != "plastimatch" && std::isfinite(it->ms_median) &&
+              it->err_mean <= peer->err_mean)
             it->peer_speedup = peer->ms_median / it->ms_median;
     }
     for (const auto& [f, u] : uploaded) renderer.remove_volume(u.first);
@@ -384,18 +402,25 @@ int run(const Config& c) {
     // Sanity, not speed: every row filled, errors within the bounds the tests pin.
     for (const Row& r : out) {
       // Coarser rows have looser bounds: resampled (rpv) and motion levels trade error for time.
-      const bool coarse = r.method.find("rpv") != std::string::npos || r.method.find("motion") != std::string::npos;
-      const double bound = r.method == "seed" ? 0.8 : r.method == "siddon" ? 5e-2
-                           : r.method == "plastimatch" ? 0.2 : coarse ? 5e-2 : 2e-3;
-      const bool filled = std::isfinite(r.ms_median) && r.ms_median > 0 && std::isfinite(r.err_mean) &&
-                          std::isfinite(r.msamples_per_s) && r.note.empty();
+      const bool coarse =
+          r.method.find("rpv") != std::string::npos || r.method.find("motion") != std::string::npos;
+      const double bound = r.method == "seed"          ? 0.8
+                           : r.method == "siddon"      ? 5e-2
+                           : r.method == "plastimatch" ? 0.2
+                           : coarse                    ? 5e-2
+                                                       : 2e-3;
+      const bool filled = std::isfinite(r.ms_median) && r.ms_median > 0 &&
+                          std::isfinite(r.err_mean) && std::isfinite(r.msamples_per_s) &&
+                          r.note.empty();
       if (!filled || !(r.err_mean < bound)) {
-        std::printf("QUICK CHECK FAILED: %s %s %s: ms %.3g err %.3g (bound %.1e) %s\n", r.volume.c_str(),
-                    r.detector.c_str(), r.method.c_str(), r.ms_median, r.err_mean, bound, r.note.c_str());
+        std::printf("QUICK CHECK FAILED: %s %s %s: ms %.3g err %.3g (bound %.1e) %s\n",
+                    r.volume.c_str(), r.detector.c_str(), r.method.c_str(), r.ms_median, r.err_mean,
+                    bound, r.note.c_str());
         rc = 1;
       }
     }
-    std::printf("quick check: %zu rows, %s\n", out.size(), rc ? "FAILED" : "all filled and within bounds");
+    std::printf("quick check: %zu rows, %s\n", out.size(),
+                rc ? "FAILED" : "all filled and within bounds");
   }
   return rc;
 }

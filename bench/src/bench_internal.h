@@ -17,12 +17,12 @@ constexpr double kNaN = NAN;
 struct Row {
   std::string volume, detector, method, setting;
   double ms_median = kNaN, ms_min = kNaN;
-  double msamples_per_s = kNaN;          // nominal samples (or voxel crossings) per second
-  double err_mean = kNaN, err_p99 = kNaN, err_max = kNaN;   // vs the trilinear reference
-  double err_siddon = kNaN;              // mean relative difference from the siddon image
-  double err_analytic = kNaN;            // mean relative error vs the analytic phantom
+  double msamples_per_s = kNaN;  // nominal samples (or voxel crossings) per second
+  double err_mean = kNaN, err_p99 = kNaN, err_max = kNaN;  // vs the trilinear reference
+  double err_siddon = kNaN;    // mean relative difference from the siddon image
+  double err_analytic = kNaN;  // mean relative error vs the analytic phantom
   double gpu_mb = kNaN, upload_ms = kNaN, host_mb = kNaN;
-  double peer_speedup = kNaN;            // plastimatch ms / this ms, at equal or lower error
+  double peer_speedup = kNaN;  // plastimatch ms / this ms, at equal or lower error
   std::string note;
 };
 
@@ -36,12 +36,12 @@ struct Machine {
 struct PeerRun {
   Image image;
   std::vector<double> ms;
-  std::string error;   // non-empty when plastimatch is missing or failed
+  std::string error;  // non-empty when plastimatch is missing or failed
 };
 PeerRun run_plastimatch(const std::string& volume_file, const Projection& p, glm::dvec3 iso,
                         int runs, const std::string& workdir);
 
-std::string machine_cpu();   // /proc/cpuinfo's model name
+std::string machine_cpu();  // /proc/cpuinfo's model name
 
 void print_table(const std::vector<Row>& rows, const Machine& m);
 // Replaces the text between "<!-- tag:begin" and "<!-- tag:end -->" in the file at path (the

@@ -1,6 +1,7 @@
 // `fluoro bench-effects`: the per-frame cost of each contrast-and-realism effect, on and off,
 // as fluorod's sessions run them (GPU render, then the detector chain on an encoder thread),
 // and the pictures docs/ shows: a filled vessel tree, a DSA frame and a noisy low-dose frame.
+#include <unistd.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -9,7 +10,6 @@
 #include <filesystem>
 #include <functional>
 #include <sstream>
-#include <unistd.h>
 
 #include "bench_internal.h"
 #include "fluoro/renderer/contrast.h"
@@ -25,7 +25,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 double median_ms(int frames, const std::function<void()>& f) {
-  f();   // warm-up: programs linked, targets allocated, caches filled
+  f();  // warm-up: programs linked, targets allocated, caches filled
   std::vector<double> t;
   for (int k = 0; k < frames; ++k) {
     const auto a = Clock::now();
@@ -38,7 +38,8 @@ double median_ms(int frames, const std::function<void()>& f) {
 
 // Off and on alternately, frame by frame, so that both see the same machine (shared and noisy:
 // rows timed one after the other moved by 15 % here).
-std::pair<double, double> paired_ms(int frames, const std::function<void()>& off, const std::function<void()>& on) {
+std::pair<double, double> paired_ms(int frames, const std::function<void()>& off,
+                                    const std::function<void()>& on) {
   off();
   on();
   std::vector<double> a, b;
@@ -66,10 +67,11 @@ std::string fmt(double v) {
 
 std::string table(const std::vector<EffectRow>& rows) {
   std::ostringstream s;
-  s << "| effect | setting | off ms | on ms | cost ms | runs on |\n| --- | --- | --- | --- | --- | --- |\n";
+  s << "| effect | setting | off ms | on ms | cost ms | runs on |\n| --- | --- | --- | --- | --- | "
+       "--- |\n";
   for (const auto& r : rows)
-    s << "| " << r.effect << " | " << r.setting << " | " << fmt(r.off_ms) << " | " << fmt(r.on_ms) << " | "
-      << fmt(r.on_ms - r.off_ms) << " | " << r.where << " |\n";
+    s << "| " << r.effect << " | " << r.setting << " | " << fmt(r.off_ms) << " | " << fmt(r.on_ms)
+      << " | " << fmt(r.on_ms - r.off_ms) << " | " << r.where << " |\n";
   return s.str();
 }
 
@@ -79,20 +81,23 @@ int run_effects(const EffectsConfig& c) {
   Renderer r;
   const std::string cpu = machine_cpu();
   const int cores = int(sysconf(_SC_NPROCESSORS_ONLN));
-  std::printf("fluoro bench-effects: %s, %d cores; GL_RENDERER %s\n", cpu.c_str(), cores, r.gl_renderer().c_str());
+  std::printf("fluoro bench-effects: %s, %d cores; GL_RENDERER %s\n", cpu.c_str(), cores,
+              r.gl_renderer().c_str());
   const Phantom ph = Phantom::thorax();
   const VolumeGrid grid = Phantom::grid(c.phantom_dims, glm::dvec3(0.0));
   auto volume = std::make_shared<Volume>(ph.voxelize(grid));
   VesselMap vessels{grid, ph.voxelize_labels(grid)};
   const int id = r.add_volume(volume);
   r.set_vessels(id, vessels);
-  std::printf("phantom %dx%dx%d (%.2f mm voxels), detector %dx%d over 300 mm, %d timed frames per row\n", grid.dims.x,
-              grid.dims.y, grid.dims.z, grid.spacing.x, c.size, c.size, c.frames);
+  std::printf(
+      "phantom %dx%dx%d (%.2f mm voxels), detector %dx%d over 300 mm, %d timed frames per row\n",
+      grid.dims.x, grid.dims.y, grid.dims.z, grid.spacing.x, c.size, c.size, c.frames);
 
   // The session's defaults: 80 kVp, 2.5 mm Al + 0.1 mm Cu, 10 mA x 8 ms, raymarch at step 0.5.
   CArmPose pose;
   pose.secondary_deg = 0;
-  const Projection p = Projection::from(pose, Detector{300, 300, c.size, c.size}, grid.box_centre_lps());
+  const Projection p =
+      Projection::from(pose, Detector{300, 300, c.size, c.size}, grid.box_centre_lps());
   const MaterialModel materials = MaterialModel::from_ct();
   const TubeSettings tube{80, 2.5, 0.1, 2.0};
   const Spectrum spectrum = Spectrum::tube(tube);
@@ -101,7 +106,8 @@ int run_effects(const EffectsConfig& c) {
     t.bin_kev = bin_kev;
     return std::make_shared<SpectralTable>(Spectrum::tube(t));
   };
-  const auto mono = std::make_shared<SpectralTable>(SpectralTable::effective(spectrum));   // the session default
+  const auto mono =
+      std::make_shared<SpectralTable>(SpectralTable::effective(spectrum));  // the session default
   RenderSettings base;
   base.reuse_unchanged = false;
   base.attenuation = Attenuation::materials(materials, spectrum.mean_kev());
@@ -113,13 +119,20 @@ int run_effects(const EffectsConfig& c) {
   inj.duration_s = 4;
   const Bolus bolus(vessels, inj);
   const int site = r.add_bolus_site(id, bolus.distance_mm());
-  const IodineBolus gpu{site, 0.0, bolus.model().flow_speed_mm_s, bolus.peak_mg_ml(), bolus.tau_peak_s(), bolus.model().alpha};
-  const double filled_s = 2.6;   // the front past the iliacs, the arch near its peak
+  const IodineBolus gpu{site,
+                        0.0,
+                        bolus.model().flow_speed_mm_s,
+                        bolus.peak_mg_ml(),
+                        bolus.tau_peak_s(),
+                        bolus.model().alpha};
+  const double filled_s = 2.6;  // the front past the iliacs, the arch near its peak
 
   auto render = [&](const RenderSettings& s) { return r.render(id, p, s).line_integral; };
   std::vector<EffectRow> rows;
-  auto gpu_row = [&](const char* effect, const std::string& setting, const RenderSettings& off, const RenderSettings& on) {
-    const auto [off_ms, on_ms] = paired_ms(c.frames, [&] { render(off); }, [&] { render(on); });
+  auto gpu_row = [&](const char* effect, const std::string& setting, const RenderSettings& off,
+                     const RenderSettings& on) {
+    const auto [off_ms, on_ms] = paired_ms(
+        c.frames, [&] { render(off); }, [&] { render(on); });
     rows.push_back({effect, setting, "GPU", on_ms, off_ms});
   };
   RenderSettings linear;
@@ -132,7 +145,8 @@ int run_effects(const EffectsConfig& c) {
     poly.beam = Beam{table_of(bin), materials};
     if (bin == 2.0) poly35 = poly;
     char setting[96];
-    std::snprintf(setting, sizeof setting, "polychromatic, %zu bins of %.1f keV", poly.beam.table->mu_rho().size(), bin);
+    std::snprintf(setting, sizeof setting, "polychromatic, %zu bins of %.1f keV",
+                  poly.beam.table->mu_rho().size(), bin);
     gpu_row("spectrum", setting, base, poly);
   }
   RenderSettings channels = base;
@@ -145,14 +159,17 @@ int run_effects(const EffectsConfig& c) {
   iodine_poly.contrast = iodine.contrast;
   gpu_row("iodine", "one bolus, against polychromatic 35 bins", poly35, iodine_poly);
   RenderSettings four = iodine;
-  for (int k = 1; k < 4; ++k) four.contrast.boluses.push_back({site, 0.5 * k, gpu.speed_mm_s, gpu.peak_mg_ml, gpu.tau_peak_s, gpu.alpha});
+  for (int k = 1; k < 4; ++k)
+    four.contrast.boluses.push_back(
+        {site, 0.5 * k, gpu.speed_mm_s, gpu.peak_mg_ml, gpu.tau_peak_s, gpu.alpha});
   gpu_row("iodine", "four overlapping boluses, effective energy", base, four);
 
   // The detector chain on the rendered frame (fluorod: an encoder thread).
   const Image frame = render(base);
   const Detector& det = p.detector;
   const DoseRate dose = dose_per_frame(spectrum, tube.kvp, Exposure{}, pose.sid_mm, pose.sod_mm,
-                                       (det.width_mm / det.cols) * (det.height_mm / det.rows), det.width_mm * det.height_mm);
+                                       (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                                       det.width_mm * det.height_mm);
   const double pixel_mm = det.width_mm / det.cols;
   auto chain = [&](const Acquisition& a) {
     return median_ms(c.frames, [&] {
@@ -163,8 +180,9 @@ int run_effects(const EffectsConfig& c) {
   Acquisition noise;
   noise.noise = true;
   noise.photons_per_pixel = dose.photons_per_pixel;
-  rows.push_back({"quantum + electronic noise", "Poisson at 10 mA x 8 ms (" + fmt(dose.photons_per_pixel) + " photons/pixel)", "CPU",
-                  chain(noise), chain_off});
+  rows.push_back({"quantum + electronic noise",
+                  "Poisson at 10 mA x 8 ms (" + fmt(dose.photons_per_pixel) + " photons/pixel)",
+                  "CPU", chain(noise), chain_off});
   Acquisition blur;
   blur.detector.psf_sigma_px = 0.7;
   rows.push_back({"detector blur", "Gaussian PSF, sigma 0.7 px", "CPU", chain(blur), chain_off});
@@ -175,24 +193,31 @@ int run_effects(const EffectsConfig& c) {
   shutters.collimation = {0.15, 0.15, 0.1, 0.1};
   rows.push_back({"collimation", "shutters 15/15/10/10 %", "CPU", chain(shutters), chain_off});
   const Image mask = frame;
-  rows.push_back({"DSA", "log subtraction of the mask", "CPU", median_ms(c.frames, [&] {
-                    Image d = frame;
-                    for (std::size_t k = 0; k < d.px.size(); ++k) d.px[k] -= mask.px[k];
-                  }),
+  rows.push_back({"DSA", "log subtraction of the mask", "CPU",
+                  median_ms(c.frames,
+                            [&] {
+                              Image d = frame;
+                              for (std::size_t k = 0; k < d.px.size(); ++k) d.px[k] -= mask.px[k];
+                            }),
                   0.0});
-  rows.push_back({"roadmap", "running maximum of the DSA, off the live image", "CPU", median_ms(c.frames, [&] {
-                    Image road(frame.cols, frame.rows), live = frame;
-                    for (std::size_t k = 0; k < live.px.size(); ++k) {
-                      const double d = live.px[k] - mask.px[k];
-                      if (d > 0.01) road.px[k] = std::max(road.px[k], d);
-                      live.px[k] -= road.px[k];
-                    }
-                  }),
+  rows.push_back({"roadmap", "running maximum of the DSA, off the live image", "CPU",
+                  median_ms(c.frames,
+                            [&] {
+                              Image road(frame.cols, frame.rows), live = frame;
+                              for (std::size_t k = 0; k < live.px.size(); ++k) {
+                                const double d = live.px[k] - mask.px[k];
+                                if (d > 0.01) road.px[k] = std::max(road.px[k], d);
+                                live.px[k] -= road.px[k];
+                              }
+                            }),
                   0.0});
-  rows.push_back({"ABC", "mean signal over the central quarter, next kVp/mA", "render thread", median_ms(c.frames, [&] {
-                    abc_step({80, 10}, central_signal(frame, dose.photons_per_pixel, {}), 100.0);
-                  }),
-                  0.0});
+  rows.push_back(
+      {"ABC", "mean signal over the central quarter, next kVp/mA", "render thread",
+       median_ms(c.frames,
+                 [&] {
+                   abc_step({80, 10}, central_signal(frame, dose.photons_per_pixel, {}), 100.0);
+                 }),
+       0.0});
   Acquisition all = noise;
   all.detector.psf_sigma_px = 0.7;
   all.scatter.spr = 1.0;
@@ -203,8 +228,9 @@ int run_effects(const EffectsConfig& c) {
         Image live = acquire(render(iodine_poly), all, pixel_mm, 9);
         for (std::size_t k = 0; k < live.px.size(); ++k) live.px[k] -= mask.px[k];
       });
-  rows.push_back({"all of the above", "polychromatic 35 bins + 1 bolus + noise, blur, scatter, shutters, DSA", "GPU + CPU",
-                  all_on, all_off});
+  rows.push_back({"all of the above",
+                  "polychromatic 35 bins + 1 bolus + noise, blur, scatter, shutters, DSA",
+                  "GPU + CPU", all_on, all_off});
 
   std::printf("\n%s\n", table(rows).c_str());
 
@@ -218,7 +244,8 @@ int run_effects(const EffectsConfig& c) {
     lao.primary_deg = 35;
     lao.sid_mm = 1000;
     lao.sod_mm = 800;
-    const Projection view = Projection::from(lao, Detector{400, 400, c.size, c.size}, grid.box_centre_lps());
+    const Projection view =
+        Projection::from(lao, Detector{400, 400, c.size, c.size}, grid.box_centre_lps());
     const double view_pixel = 400.0 / c.size;
     RenderSettings s = iodine_poly;
     s.contrast.time_s = 3.8;
@@ -228,7 +255,7 @@ int run_effects(const EffectsConfig& c) {
     write_image(c.images + "/contrast-filled.png", filled, Quantity::display, o);
     Image dsa = filled;
     for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= unfilled.px[k];
-    DisplayOptions w;   // fluorod's DSA window
+    DisplayOptions w;  // fluorod's DSA window
     w.window_lo = kDsaWindow[0];
     w.window_hi = kDsaWindow[1];
     write_image(c.images + "/dsa.png", dsa, Quantity::display, w);
@@ -236,23 +263,28 @@ int run_effects(const EffectsConfig& c) {
     low.noise = true;
     low.detector.psf_sigma_px = 0.5;
     low.scatter.spr = 0.5;
-    low.photons_per_pixel = dose_per_frame(spectrum, tube.kvp, Exposure{0.5, 4.0, 0.0}, lao.sid_mm, lao.sod_mm,
-                                           view_pixel * view_pixel, 400.0 * 400.0)
+    low.photons_per_pixel = dose_per_frame(spectrum, tube.kvp, Exposure{0.5, 4.0, 0.0}, lao.sid_mm,
+                                           lao.sod_mm, view_pixel * view_pixel, 400.0 * 400.0)
                                 .photons_per_pixel;
-    write_image(c.images + "/low-dose.png", acquire(filled, low, view_pixel, 11), Quantity::display, o);
-    std::printf("pictures: %s/{contrast-filled,dsa,low-dose}.png (low dose: 0.5 mA x 4 ms, scatter 0.5, %.0f photons/pixel)\n",
-                c.images.c_str(), low.photons_per_pixel);
+    write_image(c.images + "/low-dose.png", acquire(filled, low, view_pixel, 11), Quantity::display,
+                o);
+    std::printf(
+        "pictures: %s/{contrast-filled,dsa,low-dose}.png (low dose: 0.5 mA x 4 ms, scatter 0.5, "
+        "%.0f photons/pixel)\n",
+        c.images.c_str(), low.photons_per_pixel);
   }
   if (!c.update_doc.empty()) {
     char date[32];
     const std::time_t now = std::time(nullptr);
     std::strftime(date, sizeof date, "%Y-%m-%d", std::gmtime(&now));
     std::ostringstream s;
-    s << "<!-- effects:begin (generated by `fluoro bench-effects`; edit outside these markers) -->\n"
-      << "Machine: " << cpu << ", " << cores << " cores; GL_RENDERER `" << r.gl_renderer() << "`; " << date
-      << ". Phantom " << grid.dims.x << "x" << grid.dims.y << "x" << grid.dims.z << ", " << c.size << "x" << c.size
-      << " detector, AP, raymarch step 0.5; medians of " << c.frames
-      << " frames, off and on alternating. \"off\" is the session default (80 kVp, effective energy, mu in the "
+    s << "<!-- effects:begin (generated by `fluoro bench-effects`; edit outside these markers) "
+         "-->\n"
+      << "Machine: " << cpu << ", " << cores << " cores; GL_RENDERER `" << r.gl_renderer() << "`; "
+      << date << ". Phantom " << grid.dims.x << "x" << grid.dims.y << "x" << grid.dims.z << ", "
+      << c.size << "x" << c.size << " detector, AP, raymarch step 0.5; medians of " << c.frames
+      << " frames, off and on alternating. \"off\" is the session default (80 kVp, effective "
+         "energy, mu in the "
          "shader) without the effect; GPU rows include the read-back.\n\n"
       << table(rows) << "<!-- effects:end -->";
     replace_section(c.update_doc, "effects", s.str());

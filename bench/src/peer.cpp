@@ -48,11 +48,12 @@ PeerRun run_plastimatch(const std::string& volume_file, const Projection& p, glm
   const std::string log = workdir + "/plastimatch.log";
   char cmd[2048];
   // -r is "ROWS COLS", -z "HEIGHT WIDTH" in mm; --nrm is the unit vector isocentre -> source.
-  std::snprintf(cmd, sizeof cmd,
-                "plastimatch drr -A cpu -i exact -t pfm -r \"%d %d\" -z \"%.9g %.9g\" --sad %.9g "
-                "--sid %.9g -o \"%.9g %.9g %.9g\" -a 1 --nrm \"%.12g %.12g %.12g\" -O %s/pm %s > %s 2>&1",
-                d.rows, d.cols, d.height_mm, d.width_mm, glm::length(iso - p.source), p.sid_mm,
-                iso.x, iso.y, iso.z, -p.d.x, -p.d.y, -p.d.z, workdir.c_str(), volume_file.c_str(), log.c_str());
+  std::snprintf(
+      cmd, sizeof cmd,
+      "plastimatch drr -A cpu -i exact -t pfm -r \"%d %d\" -z \"%.9g %.9g\" --sad %.9g "
+      "--sid %.9g -o \"%.9g %.9g %.9g\" -a 1 --nrm \"%.12g %.12g %.12g\" -O %s/pm %s > %s 2>&1",
+      d.rows, d.cols, d.height_mm, d.width_mm, glm::length(iso - p.source), p.sid_mm, iso.x, iso.y,
+      iso.z, -p.d.x, -p.d.y, -p.d.z, workdir.c_str(), volume_file.c_str(), log.c_str());
   for (int k = 0; k < runs; ++k) {
     if (std::system(cmd) != 0) {
       r.error = "plastimatch failed; see " + log;
@@ -69,7 +70,8 @@ PeerRun run_plastimatch(const std::string& volume_file, const Projection& p, glm
     }
     r.ms.push_back(total);
   }
-  if (!read_pfm(workdir + "/pm0000.pfm", r.image) || r.image.cols != d.cols || r.image.rows != d.rows)
+  if (!read_pfm(workdir + "/pm0000.pfm", r.image) || r.image.cols != d.cols ||
+      r.image.rows != d.rows)
     r.error = "cannot read plastimatch's image " + workdir + "/pm0000.pfm";
   return r;
 }

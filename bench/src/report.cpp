@@ -52,7 +52,8 @@ std::vector<const Row*> pareto(const std::vector<const Row*>& group) {
   std::vector<const Row*> sorted;
   for (const Row* r : group)
     if (std::isfinite(r->ms_median) && std::isfinite(r->err_mean)) sorted.push_back(r);
-  std::sort(sorted.begin(), sorted.end(), [](const Row* a, const Row* b) { return a->ms_median < b->ms_median; });
+  std::sort(sorted.begin(), sorted.end(),
+            [](const Row* a, const Row* b) { return a->ms_median < b->ms_median; });
   std::vector<const Row*> front;
   double best = INFINITY;
   for (const Row* r : sorted)
@@ -97,11 +98,13 @@ void print_table(const std::vector<Row>& rows, const Machine& m) {
     for (const Row& r : rows) n = std::max(n, c.get(r).size());
     w.push_back(n);
   }
-  std::printf("\n%s, %d cores, GL_RENDERER %s, %s\n", m.cpu.c_str(), m.cores, m.gl_renderer.c_str(), m.date.c_str());
+  std::printf("\n%s, %d cores, GL_RENDERER %s, %s\n", m.cpu.c_str(), m.cores, m.gl_renderer.c_str(),
+              m.date.c_str());
   for (std::size_t k = 0; k < w.size(); ++k) std::printf("%-*s  ", int(w[k]), columns()[k].title);
   std::printf("\n");
   for (const Row& r : rows) {
-    for (std::size_t k = 0; k < w.size(); ++k) std::printf("%-*s  ", int(w[k]), columns()[k].get(r).c_str());
+    for (std::size_t k = 0; k < w.size(); ++k)
+      std::printf("%-*s  ", int(w[k]), columns()[k].get(r).c_str());
     if (!r.note.empty()) std::printf("(%s)", r.note.c_str());
     std::printf("\n");
   }
@@ -113,29 +116,43 @@ void write_csv(const std::string& path, const std::vector<Row>& rows) {
        "err_vs_siddon,err_vs_analytic,gpu_mb,upload_ms,host_mb,peer_speedup,note\n";
   auto v = [](double x) { return std::isfinite(x) ? std::to_string(x) : std::string(); };
   for (const Row& r : rows)
-    f << r.volume << "," << r.detector << "," << r.method << ",\"" << r.setting << "\"," << v(r.ms_median)
-      << "," << v(r.ms_min) << "," << v(r.msamples_per_s) << "," << v(r.err_mean) << "," << v(r.err_p99)
-      << "," << v(r.err_max) << "," << v(r.err_siddon) << "," << v(r.err_analytic) << "," << v(r.gpu_mb)
-      << "," << v(r.upload_ms) << "," << v(r.host_mb) << "," << v(r.peer_speedup) << ",\"" << r.note << "\"\n";
+    f << r.volume << "," << r.detector << "," << r.method << ",\"" << r.setting << "\","
+      << v(r.ms_median) << "," << v(r.ms_min) << "," << v(r.msamples_per_s) << "," << v(r.err_mean)
+      << "," << v(r.err_p99) << "," << v(r.err_max) << "," << v(r.err_siddon) << ","
+      << v(r.err_analytic) << "," << v(r.gpu_mb) << "," << v(r.upload_ms) << "," << v(r.host_mb)
+      << "," << v(r.peer_speedup) << ",\"" << r.note << "\"\n";
 }
 
 void write_json(const std::string& path, const std::vector<Row>& rows, const Machine& m) {
   auto v = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(nullptr); };
   nlohmann::json a = nlohmann::json::array();
   for (const Row& r : rows)
-    a.push_back({{"volume", r.volume}, {"detector", r.detector}, {"method", r.method},
-                 {"setting", r.setting}, {"ms_median", v(r.ms_median)}, {"ms_min", v(r.ms_min)},
-                 {"msamples_per_s", v(r.msamples_per_s)}, {"err_mean", v(r.err_mean)},
-                 {"err_p99", v(r.err_p99)}, {"err_max", v(r.err_max)},
-                 {"err_vs_siddon", v(r.err_siddon)}, {"err_vs_analytic", v(r.err_analytic)},
-                 {"gpu_mb", v(r.gpu_mb)}, {"upload_ms", v(r.upload_ms)}, {"host_mb", v(r.host_mb)},
-                 {"peer_speedup", v(r.peer_speedup)}, {"note", r.note},
-                 {"cpu", m.cpu}, {"gl_renderer", m.gl_renderer}, {"date", m.date}});
+    a.push_back({{"volume", r.volume},
+                 {"detector", r.detector},
+                 {"method", r.method},
+                 {"setting", r.setting},
+                 {"ms_median", v(r.ms_median)},
+                 {"ms_min", v(r.ms_min)},
+                 {"msamples_per_s", v(r.msamples_per_s)},
+                 {"err_mean", v(r.err_mean)},
+                 {"err_p99", v(r.err_p99)},
+                 {"err_max", v(r.err_max)},
+                 {"err_vs_siddon", v(r.err_siddon)},
+                 {"err_vs_analytic", v(r.err_analytic)},
+                 {"gpu_mb", v(r.gpu_mb)},
+                 {"upload_ms", v(r.upload_ms)},
+                 {"host_mb", v(r.host_mb)},
+                 {"peer_speedup", v(r.peer_speedup)},
+                 {"note", r.note},
+                 {"cpu", m.cpu},
+                 {"gl_renderer", m.gl_renderer},
+                 {"date", m.date}});
   std::ofstream(path) << a.dump(2) << "\n";
 }
 
 std::string write_plot(const std::string& path, const std::vector<Row>& rows) {
-  if (std::system("command -v gnuplot > /dev/null 2>&1") != 0) return "gnuplot not installed (Debian gnuplot-nox)";
+  if (std::system("command -v gnuplot > /dev/null 2>&1") != 0)
+    return "gnuplot not installed (Debian gnuplot-nox)";
   const auto g = groups(rows);
   if (g.empty()) return "no rows";
   const std::string dat = path + ".dat", script = path + ".gp";
@@ -154,13 +171,17 @@ std::string write_plot(const std::string& path, const std::vector<Row>& rows) {
   std::ofstream s(script);
   s << "set terminal pngcairo size " << 520 * cols << "," << 440 * rws << " font 'sans,9'\n"
     << "set output '" << path << "'\nset logscale xy\nset grid\n"
-    << "set format y '%.0e'\nset xlabel 'ms per frame (median)'\nset ylabel 'mean relative error vs trilinear truth'\n"
+    << "set format y '%.0e'\nset xlabel 'ms per frame (median)'\nset ylabel 'mean relative error "
+       "vs trilinear truth'\n"
     << "set multiplot layout " << rws << "," << cols << "\n";
   for (int k = 0; k < n; ++k)
     s << "set title '" << g[k].first << "'\n"
-      << "plot '" << dat << "' index " << 2 * k << " using 1:2 with points pt 7 ps 1 lc rgb '#3060a0' notitle, "
-      << "'' index " << 2 * k << " using 1:2:3 with labels offset 0.6,0.5 left font 'sans,7' notitle, "
-      << "'' index " << 2 * k + 1 << " using 1:2 with linespoints lw 2 pt 6 ps 1.6 lc rgb '#c03020' title 'Pareto front'\n";
+      << "plot '" << dat << "' index " << 2 * k
+      << " using 1:2 with points pt 7 ps 1 lc rgb '#3060a0' notitle, "
+      << "'' index " << 2 * k
+      << " using 1:2:3 with labels offset 0.6,0.5 left font 'sans,7' notitle, "
+      << "'' index " << 2 * k + 1
+      << " using 1:2 with linespoints lw 2 pt 6 ps 1.6 lc rgb '#c03020' title 'Pareto front'\n";
   s << "unset multiplot\n";
   s.close();
   const std::string cmd = "gnuplot '" + script + "' 2> '" + path + ".log'";
@@ -181,7 +202,8 @@ void update_doc(const std::string& path, const std::vector<Row>& rows, const Mac
        "row's, where this row's mean error is no larger than plastimatch's.\n\n";
   s << markdown_table(rows) << "\n";
   if (!plot_path.empty()) {
-    const auto rel = std::filesystem::relative(plot_path, std::filesystem::path(path).parent_path());
+    const auto rel =
+        std::filesystem::relative(plot_path, std::filesystem::path(path).parent_path());
     s << "![speed against error](" << rel.string() << ")\n\n";
   }
   // The founding paper's Table 1 beside seed and the fastest row within 1e-3 mean error.
@@ -199,8 +221,9 @@ void update_doc(const std::string& path, const std::vector<Row>& rows, const Mac
       if (r.err_mean <= 1e-3 && (!best || r.ms_median < best->ms_median)) best = &r;
     }
     if (!seed && !best) continue;
-    s << "| " << vol << " | " << fps << " | " << (seed ? num(1000.0 / seed->ms_median, "%.2f") : "-")
-      << " | " << (best ? best->method : "-") << " | "
+    s << "| " << vol << " | " << fps << " | "
+      << (seed ? num(1000.0 / seed->ms_median, "%.2f") : "-") << " | "
+      << (best ? best->method : "-") << " | "
       << (best ? num(1000.0 / best->ms_median, "%.2f") : "-") << " |\n";
   }
   s << "<!-- bench:end -->";

@@ -31,20 +31,24 @@ using nlohmann::json;
 
 struct Options {
   std::string url = "http://127.0.0.1:8080";
-  std::string token = fluoro::protocol::token_from_env();   // --token, or $FLUORO_TOKEN
+  std::string token = fluoro::protocol::token_from_env();  // --token, or $FLUORO_TOKEN
   int sessions = 4;
   double fps = 30, duration = 5, control_hz = 60;
   double warmup = 1;
-  bool recreate = false;   // a session whose node dies is created again (through the same URL)   // seconds at the start not measured (first full-quality frames, connects)
+  bool recreate = false;  // a session whose node dies is created again (through the same URL)   //
+                          // seconds at the start not measured (first full-quality frames, connects)
   int cols = 256, rows = 256;
   std::string format = "jpeg", volume = "phantom", method = "raymarch", json_path;
 };
 
 [[noreturn]] void usage_error(const std::string& why) {
-  std::cerr << "fluoro-loadtest: " << why
-            << "\nusage: fluoro-loadtest --url URL [--token T] --sessions N --fps F --duration S [--size WxH]\n"
-               "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
-               "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--json FILE]\n";
+  std::cerr
+      << "fluoro-loadtest: " << why
+      << "\nusage: fluoro-loadtest --url URL [--token T] --sessions N --fps F --duration S [--size "
+         "WxH]\n"
+         "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
+         "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--json "
+         "FILE]\n";
   std::exit(2);
 }
 
@@ -57,7 +61,8 @@ double number(const std::string& flag, const std::string& v, double lo, double h
     used = 0;
   }
   if (used != v.size() || !std::isfinite(d) || d < lo || d > hi)
-    usage_error(flag + ": '" + v + "' must be a number in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    usage_error(flag + ": '" + v + "' must be a number in [" + std::to_string(lo) + ", " +
+                std::to_string(hi) + "]");
   return d;
 }
 
@@ -67,23 +72,36 @@ Options parse(int argc, char** argv) {
     const std::string a = argv[i];
     if (i + 1 >= argc) usage_error(a + " needs a value");
     const std::string v = argv[++i];
-    if (a == "--url") o.url = v;
-    else if (a == "--token") o.token = v;
-    else if (a == "--sessions") o.sessions = int(number(a, v, 1, 1000));
-    else if (a == "--fps") o.fps = number(a, v, 1, 60);
-    else if (a == "--duration") o.duration = number(a, v, 0.5, 3600);
-    else if (a == "--control-hz") o.control_hz = number(a, v, 1, 1000);
-    else if (a == "--warmup") o.warmup = number(a, v, 0, 60);
-    else if (a == "--recreate") o.recreate = v == "on" || v == "1" || v == "true";
+    if (a == "--url")
+      o.url = v;
+    else if (a == "--token")
+      o.token = v;
+    else if (a == "--sessions")
+      o.sessions = int(number(a, v, 1, 1000));
+    else if (a == "--fps")
+      o.fps = number(a, v, 1, 60);
+    else if (a == "--duration")
+      o.duration = number(a, v, 0.5, 3600);
+    else if (a == "--control-hz")
+      o.control_hz = number(a, v, 1, 1000);
+    else if (a == "--warmup")
+      o.warmup = number(a, v, 0, 60);
+    else if (a == "--recreate")
+      o.recreate = v == "on" || v == "1" || v == "true";
     else if (a == "--size") {
-      if (std::sscanf(v.c_str(), "%dx%d", &o.cols, &o.rows) != 2 || o.cols < 1 || o.rows < 1 || o.cols > 8192 ||
-          o.rows > 8192)
+      if (std::sscanf(v.c_str(), "%dx%d", &o.cols, &o.rows) != 2 || o.cols < 1 || o.rows < 1 ||
+          o.cols > 8192 || o.rows > 8192)
         usage_error("--size: '" + v + "' must be WxH");
-    } else if (a == "--format") o.format = v;
-    else if (a == "--volume") o.volume = v;
-    else if (a == "--method") o.method = v;
-    else if (a == "--json") o.json_path = v;
-    else usage_error("unknown option " + a);
+    } else if (a == "--format")
+      o.format = v;
+    else if (a == "--volume")
+      o.volume = v;
+    else if (a == "--method")
+      o.method = v;
+    else if (a == "--json")
+      o.json_path = v;
+    else
+      usage_error("unknown option " + a);
   }
   try {
     pixel_format_from_string(o.format);
@@ -105,12 +123,12 @@ double percentile(std::vector<double> v, double q) {
 // What one session saw (filled on its client's thread, read after it stopped).
 struct Stats {
   std::mutex mutex;
-  double from_s = 1e300;   // frames before this (the warm-up) are not measured
+  double from_s = 1e300;  // frames before this (the warm-up) are not measured
   std::vector<double> arrivals, latencies_ms;
   std::uint64_t bytes = 0, gaps = 0, last_frame = 0, frames = 0;
   std::vector<std::string> errors;
   std::string closed;
-  std::vector<std::string> ids;   // the session's ids: more than one when it was recreated
+  std::vector<std::string> ids;  // the session's ids: more than one when it was recreated
 };
 
 }  // namespace
@@ -140,7 +158,8 @@ int main(int argc, char** argv) {
       st->arrivals.push_back(f.received_s);
       if (f.latency_ms) st->latencies_ms.push_back(*f.latency_ms);
       st->bytes += f.payload.size() + FrameHeader::kSize;
-      if (st->last_frame && f.header.frame > st->last_frame + 1) st->gaps += f.header.frame - st->last_frame - 1;
+      if (st->last_frame && f.header.frame > st->last_frame + 1)
+        st->gaps += f.header.frame - st->last_frame - 1;
       st->last_frame = f.header.frame;
       ++st->frames;
     };
@@ -196,7 +215,10 @@ int main(int argc, char** argv) {
   std::vector<json> server_side(o.sessions);
   for (int s = 0; s < o.sessions; ++s) {
     try {
-      server_side[s] = json::parse(http_request(o.url, "GET", "/v1/sessions/" + clients[s]->session_id(), "", "application/json", 30.0, o.token).body);
+      server_side[s] =
+          json::parse(http_request(o.url, "GET", "/v1/sessions/" + clients[s]->session_id(), "",
+                                   "application/json", 30.0, o.token)
+                          .body);
     } catch (const std::exception&) {
     }
   }
@@ -208,36 +230,36 @@ int main(int argc, char** argv) {
     c->close();
   }
 
-  json report = {{"url", o.url},
-                 {"sessions", o.sessions},
-                 {"fps_requested", o.fps},
-                 {"duration_s", o.duration},
-                 {"warmup_s", o.warmup},
-                 {"size", std::to_string(o.cols) + "x" + std::to_string(o.rows)},
-                 {"format", o.format},
-                 {"method", o.method},
-                 {"volume", o.volume},
-                 {"per_session", json::array()}};
-  std::printf("fluoro-loadtest: %d session(s) x %.0f fps, %dx%d %s, %s, %.1f s\n", o.sessions, o.fps, o.cols, o.rows,
-              o.format.c_str(), o.method.c_str(), o.duration);
-  std::printf("%-8s %7s %7s %9s %9s %9s %9s %7s %7s %9s %6s\n", "session", "frames", "fps", "int p50", "int p99",
-              "lat p50", "lat p99", "dropped", "skipped", "KB/s", "errors");
+  json report = {
+      {"url", o.url},           {"sessions", o.sessions},
+      {"fps_requested", o.fps}, {"duration_s", o.duration},
+      {"warmup_s", o.warmup},   {"size", std::to_string(o.cols) + "x" + std::to_string(o.rows)},
+      {"format", o.format},     {"method", o.method},
+      {"volume", o.volume},     {"per_session", json::array()}};
+  std::printf("fluoro-loadtest: %d session(s) x %.0f fps, %dx%d %s, %s, %.1f s\n", o.sessions,
+              o.fps, o.cols, o.rows, o.format.c_str(), o.method.c_str(), o.duration);
+  std::printf("%-8s %7s %7s %9s %9s %9s %9s %7s %7s %9s %6s\n", "session", "frames", "fps",
+              "int p50", "int p99", "lat p50", "lat p99", "dropped", "skipped", "KB/s", "errors");
   std::vector<double> all_fps, all_int, all_lat;
-  std::uint64_t total_frames = 0, total_bytes = 0, total_errors = 0, total_gaps = 0, total_skipped = 0;
+  std::uint64_t total_frames = 0, total_bytes = 0, total_errors = 0, total_gaps = 0,
+                total_skipped = 0;
   bool ok = true;
   for (int s = 0; s < o.sessions; ++s) {
     Stats& st = *stats[s];
     std::lock_guard lock(st.mutex);
     std::vector<double> intervals;
-    for (std::size_t k = 1; k < st.arrivals.size(); ++k) intervals.push_back((st.arrivals[k] - st.arrivals[k - 1]) * 1e3);
-    const double fps = st.arrivals.size() > 1 ? double(st.arrivals.size() - 1) / (st.arrivals.back() - st.arrivals.front())
+    for (std::size_t k = 1; k < st.arrivals.size(); ++k)
+      intervals.push_back((st.arrivals[k] - st.arrivals[k - 1]) * 1e3);
+    const double fps = st.arrivals.size() > 1 ? double(st.arrivals.size() - 1) /
+                                                    (st.arrivals.back() - st.arrivals.front())
                                               : 0.0;
     const std::uint64_t skipped = server_side[s].value("ticks_skipped", std::uint64_t(0));
     const double kbps = double(st.bytes) / 1024.0 / (t_end - t0 - o.warmup);
-    std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6zu\n", clients[s]->session_id().c_str(),
-                (unsigned long long)st.frames, fps, percentile(intervals, 0.5), percentile(intervals, 0.99),
-                percentile(st.latencies_ms, 0.5), percentile(st.latencies_ms, 0.99), (unsigned long long)st.gaps,
-                (unsigned long long)skipped, kbps, st.errors.size());
+    std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6zu\n",
+                clients[s]->session_id().c_str(), (unsigned long long)st.frames, fps,
+                percentile(intervals, 0.5), percentile(intervals, 0.99),
+                percentile(st.latencies_ms, 0.5), percentile(st.latencies_ms, 0.99),
+                (unsigned long long)st.gaps, (unsigned long long)skipped, kbps, st.errors.size());
     report["per_session"].push_back({{"id", clients[s]->session_id()},
                                      {"frames", st.frames},
                                      {"fps", fps},
@@ -266,12 +288,16 @@ int main(int argc, char** argv) {
     for (double f : all_fps) a += f;
     return a;
   }();
-  std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6llu\n", "all", (unsigned long long)total_frames,
-              percentile(all_fps, 0.5), percentile(all_int, 0.5), percentile(all_int, 0.99), percentile(all_lat, 0.5),
-              percentile(all_lat, 0.99), (unsigned long long)total_gaps, (unsigned long long)total_skipped,
-              double(total_bytes) / 1024.0 / (t_end - t0 - o.warmup), (unsigned long long)total_errors);
-  std::printf("(fps: median over sessions, %.1f frames/s in all; int: frame interval ms; lat: pose-to-frame ms)\n",
-              fps_sum);
+  std::printf("%-8s %7llu %7.1f %9.1f %9.1f %9.1f %9.1f %7llu %7llu %9.0f %6llu\n", "all",
+              (unsigned long long)total_frames, percentile(all_fps, 0.5), percentile(all_int, 0.5),
+              percentile(all_int, 0.99), percentile(all_lat, 0.5), percentile(all_lat, 0.99),
+              (unsigned long long)total_gaps, (unsigned long long)total_skipped,
+              double(total_bytes) / 1024.0 / (t_end - t0 - o.warmup),
+              (unsigned long long)total_errors);
+  std::printf(
+      "(fps: median over sessions, %.1f frames/s in all; int: frame interval ms; lat: "
+      "pose-to-frame ms)\n",
+      fps_sum);
   report["summary"] = {{"frames", total_frames},
                        {"fps_median", percentile(all_fps, 0.5)},
                        {"fps_total", fps_sum},

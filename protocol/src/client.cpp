@@ -4,16 +4,16 @@
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
-#include <functional>
 #include <deque>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <thread>
 
 #include <boost/asio/connect.hpp>
 #include <boost/asio/ip/tcp.hpp>
-#include <boost/beast/core.hpp>
 #include <boost/asio/ssl.hpp>
+#include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
@@ -36,7 +36,7 @@ using TlsStream = beast::ssl_stream<beast::tcp_stream>;
 
 struct HostPort {
   std::string host, port;
-  bool tls = false;   // https:// or wss://
+  bool tls = false;  // https:// or wss://
 };
 
 HostPort parse_base(const std::string& url) {
@@ -66,17 +66,19 @@ std::shared_ptr<asio::ssl::context> tls_context() {
 // Name the server (SNI) and check its certificate against that name, then shake hands.
 void tls_handshake(TlsStream& s, const std::string& host) {
   if (!SSL_set_tlsext_host_name(s.native_handle(), host.c_str()))
-    throw beast::system_error(beast::error_code(int(::ERR_get_error()), asio::error::get_ssl_category()));
+    throw beast::system_error(
+        beast::error_code(int(::ERR_get_error()), asio::error::get_ssl_category()));
   s.set_verify_callback(asio::ssl::host_name_verification(host));
   s.handshake(asio::ssl::stream_base::client);
 }
 
 // One request and its answer on a connected stream (plain or TLS).
 template <class Stream>
-HttpReply exchange(Stream& stream, http::request<http::string_body>& req, std::chrono::milliseconds timeout) {
+HttpReply exchange(Stream& stream, http::request<http::string_body>& req,
+                   std::chrono::milliseconds timeout) {
   beast::get_lowest_layer(stream).expires_after(timeout);
   beast::error_code write_error;
-  http::write(stream, req, write_error);   // a server may answer (413) before taking it all
+  http::write(stream, req, write_error);  // a server may answer (413) before taking it all
   beast::flat_buffer buffer;
   http::response_parser<http::string_body> parser;
   parser.body_limit(std::uint64_t(1) << 32);
@@ -88,7 +90,8 @@ HttpReply exchange(Stream& stream, http::request<http::string_body>& req, std::c
   r.status = int(res.result_int());
   r.content_type = std::string(res[http::field::content_type]);
   r.body = std::move(res.body());
-  for (const auto& f : res) r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
+  for (const auto& f : res)
+    r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
   beast::error_code ec;
   beast::get_lowest_layer(stream).socket().shutdown(tcp::socket::shutdown_both, ec);
   return r;
@@ -100,7 +103,8 @@ class AnyWebSocket {
   using Handler = std::function<void(beast::error_code, std::size_t)>;
   virtual ~AnyWebSocket() = default;
   virtual beast::tcp_stream& lowest() = 0;
-  virtual void handshake(const std::string& host, const std::string& target, const std::string& token) = 0;
+  virtual void handshake(const std::string& host, const std::string& target,
+                         const std::string& token) = 0;
   virtual void async_read(beast::flat_buffer& b, Handler h) = 0;
   virtual bool got_text() const = 0;
   virtual void async_write_text(asio::const_buffer b, Handler h) = 0;
@@ -113,13 +117,16 @@ class WebSocketOf : public AnyWebSocket {
   template <class... Args>
   explicit WebSocketOf(Args&&... args) : ws_(std::forward<Args>(args)...) {}
   beast::tcp_stream& lowest() override { return beast::get_lowest_layer(ws_); }
-  void handshake(const std::string& host, const std::string& target, const std::string& token) override {
-    if constexpr (std::is_same_v<Stream, TlsStream>) tls_handshake(ws_.next_layer(), host.substr(0, host.rfind(':')));
+  void handshake(const std::string& host, const std::string& target,
+                 const std::string& token) override {
+    if constexpr (std::is_same_v<Stream, TlsStream>)
+      tls_handshake(ws_.next_layer(), host.substr(0, host.rfind(':')));
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
     ws_.read_message_max(std::size_t(256) << 20);
     if (!token.empty())
-      ws_.set_option(websocket::stream_base::decorator(
-          [token](websocket::request_type& r) { r.set(http::field::authorization, "Bearer " + token); }));
+      ws_.set_option(websocket::stream_base::decorator([token](websocket::request_type& r) {
+        r.set(http::field::authorization, "Bearer " + token);
+      }));
     ws_.handshake(host, target);
   }
   void async_read(beast::flat_buffer& b, Handler h) override { ws_.async_read(b, std::move(h)); }
@@ -147,13 +154,18 @@ class WebSocketOf : public AnyWebSocket {
     message = e.value("message", "");
   } catch (const json::exception&) {
   }
-  throw ClientError(r.status, code, field, what + ": HTTP " + std::to_string(r.status) + ": " + message);
+  throw ClientError(r.status, code, field,
+                    what + ": HTTP " + std::to_string(r.status) + ": " + message);
 }
 
 }  // namespace
 
-ClientError::ClientError(int status, std::string code, std::string field, const std::string& message)
-    : std::runtime_error(message), status_(status), code_(std::move(code)), field_(std::move(field)) {}
+ClientError::ClientError(int status, std::string code, std::string field,
+                         const std::string& message)
+    : std::runtime_error(message),
+      status_(status),
+      code_(std::move(code)),
+      field_(std::move(field)) {}
 
 std::string HttpReply::header(const std::string& name) const {
   for (const auto& [k, v] : headers)
@@ -170,15 +182,17 @@ std::string token_from_env() {
   return t ? t : "";
 }
 
-HttpReply http_request(const std::string& base_url, const std::string& method, const std::string& target,
-                       const std::string& body, const std::string& content_type, double timeout_s,
+HttpReply http_request(const std::string& base_url, const std::string& method,
+                       const std::string& target, const std::string& body,
+                       const std::string& content_type, double timeout_s,
                        const std::string& token) {
   const HostPort hp = parse_base(base_url);
   asio::io_context ioc;
   const auto timeout = std::chrono::milliseconds(long(timeout_s * 1000));
   try {
     http::request<http::string_body> req(http::string_to_verb(method), target, 11);
-    if (req.method() == http::verb::unknown) throw std::invalid_argument("unknown HTTP method " + method);
+    if (req.method() == http::verb::unknown)
+      throw std::invalid_argument("unknown HTTP method " + method);
     req.set(http::field::host, hp.host + ":" + hp.port);
     req.set(http::field::user_agent, "fluoro-client");
     if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
@@ -212,23 +226,23 @@ struct SessionClient::Impl {
   asio::io_context ioc;
   std::unique_ptr<AnyWebSocket> ws;
   std::vector<std::unique_ptr<AnyWebSocket>> retired;
-  std::shared_ptr<asio::ssl::context> tls;   // https:// base URLs
-  int generation = 0;   // of ws: completions of a retired stream are ignored
+  std::shared_ptr<asio::ssl::context> tls;  // https:// base URLs
+  int generation = 0;                       // of ws: completions of a retired stream are ignored
   std::vector<std::deque<std::string>> retired_queues;
   beast::flat_buffer buffer;
   std::thread thread;
 
-  std::mutex mutex;   // guards seq, sent and the write queue's producer side
+  std::mutex mutex;  // guards seq, sent and the write queue's producer side
   std::uint64_t next_seq = 1;
-  std::map<std::uint64_t, double> sent;   // seq -> send time, until a frame reflects it
+  std::map<std::uint64_t, double> sent;  // seq -> send time, until a frame reflects it
   std::uint64_t last_reflected = 0;
-  std::deque<std::string> queue;          // on the io thread only
+  std::deque<std::string> queue;  // on the io thread only
   bool writing = false;
   std::atomic<bool> open{false};
   bool close_reported = false;
   SessionClient::Options options;
-  SessionSpec spec;                       // the settings to recreate the session with (mutex)
-  std::atomic<bool> closing{false};       // close() was called: an end is not a loss
+  SessionSpec spec;                  // the settings to recreate the session with (mutex)
+  std::atomic<bool> closing{false};  // close() was called: an end is not a loss
 
   // Connects and upgrades to the session's WebSocket (blocking). Throws std::runtime_error.
   void open_socket() {
@@ -253,7 +267,8 @@ struct SessionClient::Impl {
       ws->handshake(hp.host + ":" + hp.port, "/v1/sessions/" + sid + "/ws", options.token);
       ws->lowest().expires_never();
     } catch (const beast::system_error& e) {
-      throw std::runtime_error("WebSocket to session " + sid + " at " + base_url + ": " + e.code().message());
+      throw std::runtime_error("WebSocket to session " + sid + " at " + base_url + ": " +
+                               e.code().message());
     }
     open = true;
   }
@@ -276,7 +291,8 @@ struct SessionClient::Impl {
       std::lock_guard lock(mutex);
       body = to_json(spec);
     }
-    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body, "application/json", 30.0, options.token);
+    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body, "application/json",
+                                     30.0, options.token);
     if (r.status != 201) throw_refusal(r, "create session");
     std::string new_id;
     try {
@@ -301,12 +317,13 @@ struct SessionClient::Impl {
         create();
         open_socket();
         writing = false;
-        retired_queues.push_back(std::move(queue));   // a retired write may still point into it
+        retired_queues.push_back(std::move(queue));  // a retired write may still point into it
         queue = {};
         Event e;
         e.type = "recreated";
         e.message = "session " + old + " was lost (" + why + "); recreated as " + current_id();
-        e.json = dump(json{{"type", "recreated"}, {"message", e.message}, {"id", current_id()}, {"was", old}});
+        e.json = dump(json{
+            {"type", "recreated"}, {"message", e.message}, {"id", current_id()}, {"was", old}});
         if (handlers.on_event) handlers.on_event(e);
         read();
         return true;
@@ -314,7 +331,8 @@ struct SessionClient::Impl {
         last_error = ex.what();
       }
     }
-    closed_for_good(why + "; recreating it failed: " + (last_error.empty() ? "closed" : last_error));
+    closed_for_good(why +
+                    "; recreating it failed: " + (last_error.empty() ? "closed" : last_error));
     return false;
   }
 
@@ -329,7 +347,7 @@ struct SessionClient::Impl {
         if (handlers.on_event) {
           try {
             handlers.on_event(parse_event(text));
-          } catch (const ProtocolError&) {   // not an event: ignored, the stream goes on
+          } catch (const ProtocolError&) {  // not an event: ignored, the stream goes on
           }
         }
       } else {
@@ -348,7 +366,8 @@ struct SessionClient::Impl {
           std::lock_guard lock(mutex);
           if (f.header.last_seq > last_reflected) {
             last_reflected = f.header.last_seq;
-            if (auto it = sent.find(f.header.last_seq); it != sent.end()) f.latency_ms = (now - it->second) * 1e3;
+            if (auto it = sent.find(f.header.last_seq); it != sent.end())
+              f.latency_ms = (now - it->second) * 1e3;
             sent.erase(sent.begin(), sent.upper_bound(f.header.last_seq));
           }
         }
@@ -386,15 +405,16 @@ struct SessionClient::Impl {
       return;
     }
     writing = true;
-    ws->async_write_text(asio::buffer(queue.front()), [this, gen = generation](beast::error_code ec, std::size_t) {
-      if (gen != generation) return;
-      queue.pop_front();
-      if (ec) {
-        writing = false;
-        return;
-      }
-      write_next();
-    });
+    ws->async_write_text(asio::buffer(queue.front()),
+                         [this, gen = generation](beast::error_code ec, std::size_t) {
+                           if (gen != generation) return;
+                           queue.pop_front();
+                           if (ec) {
+                             writing = false;
+                             return;
+                           }
+                           write_next();
+                         });
   }
 
   void shutdown() {
@@ -410,7 +430,8 @@ struct SessionClient::Impl {
     });
     // The close handshake is short; a server that does not answer is cut off.
     std::thread guard([this] {
-      for (int i = 0; i < 50 && !ioc.stopped(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      for (int i = 0; i < 50 && !ioc.stopped(); ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
       ioc.stop();
     });
     thread.join();
@@ -418,7 +439,8 @@ struct SessionClient::Impl {
   }
 };
 
-SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers, Options options)
+SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers,
+                             Options options)
     : impl_(std::make_unique<Impl>()) {
   impl_->base_url = std::move(base_url);
   impl_->handlers = std::move(handlers);
@@ -428,7 +450,8 @@ SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Hand
   impl_->connect();
 }
 
-SessionClient::SessionClient(std::string base_url, std::string session_id, Handlers handlers, std::string token)
+SessionClient::SessionClient(std::string base_url, std::string session_id, Handlers handlers,
+                             std::string token)
     : impl_(std::make_unique<Impl>()) {
   impl_->base_url = std::move(base_url);
   impl_->options.token = std::move(token);
@@ -494,8 +517,8 @@ void SessionClient::close() { impl_->shutdown(); }
 
 void SessionClient::remove() {
   const std::string sid = impl_->current_id();
-  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + sid, "", "application/json", 30.0,
-                                   impl_->options.token);
+  const HttpReply r = http_request(impl_->base_url, "DELETE", "/v1/sessions/" + sid, "",
+                                   "application/json", 30.0, impl_->options.token);
   if (r.status != 204 && r.status != 200) throw_refusal(r, "delete session " + sid);
 }
 

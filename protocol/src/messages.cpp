@@ -21,15 +21,16 @@ void only(const json& j, std::initializer_list<const char*> allowed) {
   }
 }
 
-std::optional<double> number(const json& j, const char* key, double lo, double hi, bool lo_open = false) {
+std::optional<double> number(const json& j, const char* key, double lo, double hi,
+                             bool lo_open = false) {
   auto it = j.find(key);
   if (it == j.end()) return std::nullopt;
   if (!it->is_number()) throw ProtocolError(key, "must be a number");
   const double v = it->get<double>();
   if (!std::isfinite(v)) throw ProtocolError(key, "must be finite");
   if ((lo_open ? v <= lo : v < lo) || v > hi)
-    throw ProtocolError(key, "out of range (" + std::string(lo_open ? "(" : "[") + std::to_string(lo) + ", " +
-                                 std::to_string(hi) + "])");
+    throw ProtocolError(key, "out of range (" + std::string(lo_open ? "(" : "[") +
+                                 std::to_string(lo) + ", " + std::to_string(hi) + "])");
   return v;
 }
 
@@ -45,7 +46,8 @@ std::optional<int> integer(const json& j, const char* key, int lo, int hi) {
   if (!it->is_number_integer()) throw ProtocolError(key, "must be a whole number");
   const auto v = it->get<long long>();
   if (v < lo || v > hi)
-    throw ProtocolError(key, "out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    throw ProtocolError(key,
+                        "out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
   return int(v);
 }
 
@@ -55,14 +57,17 @@ Pose pose_fields(const json& j) {
   p.secondary_deg = number(j, "secondary_deg", -90, 90);
   p.sid_mm = number(j, "sid_mm", 0, 5000, true);
   p.sod_mm = number(j, "sod_mm", 0, 5000, true);
-  if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm) throw ProtocolError("sod_mm", "must be smaller than sid_mm");
+  if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm)
+    throw ProtocolError("sod_mm", "must be smaller than sid_mm");
   if (auto it = j.find("table_mm"); it != j.end()) {
-    if (!it->is_array() || it->size() != 3) throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
+    if (!it->is_array() || it->size() != 3)
+      throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
     std::array<double, 3> v{};
     for (int k = 0; k < 3; ++k) {
       const json& e = (*it)[k];
       if (!e.is_number() || !std::isfinite(e.get<double>()) || std::abs(e.get<double>()) > 2000)
-        throw ProtocolError("table_mm[" + std::to_string(k) + "]", "must be a finite number within +-2000 mm");
+        throw ProtocolError("table_mm[" + std::to_string(k) + "]",
+                            "must be a finite number within +-2000 mm");
       v[k] = e.get<double>();
     }
     p.table_mm = v;
@@ -87,17 +92,21 @@ std::optional<bool> boolean(const json& j, const char* key) {
 }
 
 template <std::size_t N>
-std::optional<std::array<double, N>> numbers(const json& j, const char* key, double lo, double hi, const char* what) {
+std::optional<std::array<double, N>> numbers(const json& j, const char* key, double lo, double hi,
+                                             const char* what) {
   auto it = j.find(key);
   if (it == j.end()) return std::nullopt;
   if (!it->is_array() || it->size() != N)
-    throw ProtocolError(key, "must be an array of " + std::to_string(N) + " numbers (" + what + ")");
+    throw ProtocolError(key,
+                        "must be an array of " + std::to_string(N) + " numbers (" + what + ")");
   std::array<double, N> v{};
   for (std::size_t k = 0; k < N; ++k) {
     const json& e = (*it)[k];
-    if (!e.is_number() || !std::isfinite(e.get<double>()) || e.get<double>() < lo || e.get<double>() > hi)
+    if (!e.is_number() || !std::isfinite(e.get<double>()) || e.get<double>() < lo ||
+        e.get<double>() > hi)
       throw ProtocolError(std::string(key) + "[" + std::to_string(k) + "]",
-                          "must be a finite number within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+                          "must be a finite number within [" + std::to_string(lo) + ", " +
+                              std::to_string(hi) + "]");
     v[k] = e.get<double>();
   }
   return v;
@@ -122,7 +131,8 @@ Effects effects_fields(const json& j) {
   e.noise = boolean(j, "noise");
   e.blur_px = number(j, "blur_px", 0, 10);
   e.scatter_spr = number(j, "scatter_spr", 0, 10);
-  e.collimation = numbers<4>(j, "collimation", 0, 0.45, "left, right, top, bottom shares of the detector");
+  e.collimation =
+      numbers<4>(j, "collimation", 0, 0.45, "left, right, top, bottom shares of the detector");
   return e;
 }
 
@@ -167,7 +177,7 @@ json parse_object(const std::string& text, const char* what) {
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::exception& e) {   // syntax errors, and numbers beyond double (1e999)
+  } catch (const json::exception& e) {  // syntax errors, and numbers beyond double (1e999)
     throw ProtocolError("", std::string("malformed JSON: ") + e.what());
   }
   if (!j.is_object()) throw ProtocolError("", std::string(what) + " must be a JSON object");
@@ -216,17 +226,22 @@ ProtocolError::ProtocolError(std::string field, std::string reason)
 
 const char* to_string(PixelFormat f) {
   switch (f) {
-    case PixelFormat::jpeg: return "jpeg";
-    case PixelFormat::png16: return "png16";
-    case PixelFormat::raw16: return "raw16";
-    case PixelFormat::float32: return "float32";
+    case PixelFormat::jpeg:
+      return "jpeg";
+    case PixelFormat::png16:
+      return "png16";
+    case PixelFormat::raw16:
+      return "raw16";
+    case PixelFormat::float32:
+      return "float32";
   }
   return "?";
 }
 
 const char* type_name(const Body& b) {
-  static constexpr const char* names[] = {"pose",   "detector", "pedal",       "inject", "frame_rate",
-                                          "format", "beam",     "effects",     "subtraction", "mask"};
+  static constexpr const char* names[] = {"pose",        "detector", "pedal", "inject",
+                                          "frame_rate",  "format",   "beam",  "effects",
+                                          "subtraction", "mask"};
   static_assert(std::size(names) == std::variant_size_v<Body>);
   return names[b.index()];
 }
@@ -346,8 +361,8 @@ const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : 
 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
-  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "jpeg_quality", "radiograph",
-           "adaptive", "beam", "effects", "subtraction"});
+  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
+           "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction"});
   SessionSpec s;
   if (j.contains("volume")) s.volume = string_field(j, "volume");
   if (j.contains("pose"))
@@ -365,11 +380,15 @@ SessionSpec parse_session_spec(const std::string& text) {
   if (j.contains("format")) s.format = pixel_format_from_string(string_field(j, "format"));
   if (j.contains("stream")) {
     const std::string m = string_field(j, "stream");
-    if (m == "pedal") s.stream = StreamMode::pedal;
-    else if (m == "continuous") s.stream = StreamMode::continuous;
-    else throw ProtocolError("stream", "must be pedal or continuous (got '" + m + "')");
+    if (m == "pedal")
+      s.stream = StreamMode::pedal;
+    else if (m == "continuous")
+      s.stream = StreamMode::continuous;
+    else
+      throw ProtocolError("stream", "must be pedal or continuous (got '" + m + "')");
   }
-  for (auto [key, out] : {std::pair{"pedal", &s.pedal}, std::pair{"radiograph", &s.radiograph}, std::pair{"adaptive", &s.adaptive}}) {
+  for (auto [key, out] : {std::pair{"pedal", &s.pedal}, std::pair{"radiograph", &s.radiograph},
+                          std::pair{"adaptive", &s.adaptive}}) {
     if (auto it = j.find(key); it != j.end()) {
       if (!it->is_boolean()) throw ProtocolError(key, "must be true or false");
       *out = it->get<bool>();
@@ -419,7 +438,9 @@ Event parse_event(const std::string& text) {
   Event e;
   e.type = j["type"].get<std::string>();
   if (j.contains("seq") && j["seq"].is_number_unsigned()) e.seq = j["seq"].get<std::uint64_t>();
-  auto str = [&](const char* k) { return j.contains(k) && j[k].is_string() ? j[k].get<std::string>() : std::string(); };
+  auto str = [&](const char* k) {
+    return j.contains(k) && j[k].is_string() ? j[k].get<std::string>() : std::string();
+  };
   e.code = str("code");
   e.field = str("field");
   e.message = str("message");
@@ -431,8 +452,8 @@ std::string ack_event(std::uint64_t seq, const std::string& applied) {
   return dump(json{{"type", "ack"}, {"seq", seq}, {"applied", applied}});
 }
 
-std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
-                        const std::string& message) {
+std::string error_event(std::optional<std::uint64_t> seq, const std::string& code,
+                        const std::string& field, const std::string& message) {
   json j = {{"type", "error"}, {"code", code}, {"field", field}, {"message", message}};
   if (seq) j["seq"] = *seq;
   return dump(j);
@@ -447,7 +468,7 @@ namespace {
 struct Writer {
   std::vector<std::uint8_t>& out;
   template <class T>
-  void put(T v) {   // little-endian whatever the host
+  void put(T v) {  // little-endian whatever the host
     std::uint8_t b[sizeof(T)];
     std::memcpy(b, &v, sizeof(T));
     if constexpr (std::endian::native == std::endian::big) std::reverse(b, b + sizeof(T));
@@ -486,7 +507,7 @@ std::vector<std::uint8_t> encode(const FrameHeader& h) {
   w.put(h.width);
   w.put(h.height);
   w.put(h.payload_bytes);
-  w.put(std::uint32_t(0));   // reserved
+  w.put(std::uint32_t(0));  // reserved
   for (double m : h.projection) w.put(m);
   return out;
 }
@@ -495,12 +516,14 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
   if (size < FrameHeader::kSize)
     throw ProtocolError("", "frame of " + std::to_string(size) + " bytes is shorter than its " +
                                 std::to_string(FrameHeader::kSize) + "-byte header");
-  if (std::memcmp(data, FrameHeader::kMagic.data(), 4) != 0) throw ProtocolError("magic", "not a Fluoro frame");
+  if (std::memcmp(data, FrameHeader::kMagic.data(), 4) != 0)
+    throw ProtocolError("magic", "not a Fluoro frame");
   Reader r{data + 4};
   FrameHeader h;
   h.version = r.get<std::uint16_t>();
   if (h.version != kVersion)
-    throw ProtocolError("version", "protocol version " + std::to_string(h.version) + " is not " + std::to_string(kVersion));
+    throw ProtocolError("version", "protocol version " + std::to_string(h.version) + " is not " +
+                                       std::to_string(kVersion));
   const auto f = r.get<std::uint16_t>();
   if (f < 1 || f > 4) throw ProtocolError("format", "unknown pixel format " + std::to_string(f));
   h.format = PixelFormat(f);
@@ -515,7 +538,8 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
   r.get<std::uint32_t>();
   for (double& m : h.projection) m = r.get<double>();
   if (size - FrameHeader::kSize != h.payload_bytes)
-    throw ProtocolError("payload_bytes", "header says " + std::to_string(h.payload_bytes) + " bytes, frame holds " +
+    throw ProtocolError("payload_bytes", "header says " + std::to_string(h.payload_bytes) +
+                                             " bytes, frame holds " +
                                              std::to_string(size - FrameHeader::kSize));
   return h;
 }
@@ -530,17 +554,21 @@ std::string printable(std::string_view raw, std::size_t max_bytes) {
   while (i < raw.size() && out.size() < max_bytes) {
     const auto c = static_cast<unsigned char>(raw[i]);
     // The length of a well-formed UTF-8 sequence starting here (0: not one).
-    std::size_t n = c < 0x80 ? 1 : (c >> 5) == 0x6 && c >= 0xC2 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E && c <= 0xF4 ? 4 : 0;
+    std::size_t n = c < 0x80                        ? 1
+                    : (c >> 5) == 0x6 && c >= 0xC2  ? 2
+                    : (c >> 4) == 0xE               ? 3
+                    : (c >> 3) == 0x1E && c <= 0xF4 ? 4
+                                                    : 0;
     for (std::size_t k = 1; k < n; ++k)
       if (i + k >= raw.size() || (static_cast<unsigned char>(raw[i + k]) & 0xC0) != 0x80) n = 0;
-    if (n == 3) {   // no overlong forms, no surrogates
+    if (n == 3) {  // no overlong forms, no surrogates
       const auto d = static_cast<unsigned char>(raw[i + 1]);
       if ((c == 0xE0 && d < 0xA0) || (c == 0xED && d >= 0xA0)) n = 0;
     } else if (n == 4) {
       const auto d = static_cast<unsigned char>(raw[i + 1]);
       if ((c == 0xF0 && d < 0x90) || (c == 0xF4 && d >= 0x90)) n = 0;
     }
-    if (n == 1 && (c < 0x20 || c == 0x7F)) n = 0;   // control bytes would garble a log line
+    if (n == 1 && (c < 0x20 || c == 0x7F)) n = 0;  // control bytes would garble a log line
     if (n == 0) {
       out += '?';
       ++i;

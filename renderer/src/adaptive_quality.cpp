@@ -10,21 +10,22 @@ std::vector<AdaptiveQuality::Level> AdaptiveQuality::default_levels() {
 
 AdaptiveQuality::AdaptiveQuality(double target_ms, std::vector<Level> levels)
     : target_ms_(target_ms), levels_(std::move(levels)), ema_ms_(levels_.size(), -1.0) {
-  if (!(target_ms > 0.0)) throw std::invalid_argument("adaptive quality: target frame time must be > 0 ms");
+  if (!(target_ms > 0.0))
+    throw std::invalid_argument("adaptive quality: target frame time must be > 0 ms");
   if (levels_.empty()) throw std::invalid_argument("adaptive quality: no levels");
 }
 
 RenderSettings AdaptiveQuality::next(const RenderSettings& full, bool moving) {
   moving_ = moving;
   if (!moving) {
-    level_ = 0;   // still: full quality at once
+    level_ = 0;  // still: full quality at once
     return full;
   }
   const int last = int(levels_.size()) - 1;
   if (level_ == 0 && ema_ms_[0] < 0.0) {
     // First moving frame with nothing measured: start from full quality and learn.
   } else if (ema_ms_[level_] > target_ms_ && level_ < last) {
-    ++level_;   // over budget: cheaper, and past the levels already known to be over it too
+    ++level_;  // over budget: cheaper, and past the levels already known to be over it too
     while (level_ < last && ema_ms_[level_] > target_ms_) ++level_;
   } else if (level_ > 0) {
     // Under budget: go back up a level when its last measured time (or, unmeasured, this
@@ -42,7 +43,8 @@ RenderSettings AdaptiveQuality::next(const RenderSettings& full, bool moving) {
 }
 
 void AdaptiveQuality::seed(const std::vector<double>& measured_ms) {
-  if (measured_ms.size() != ema_ms_.size()) throw std::invalid_argument("adaptive quality: seed has the wrong number of levels");
+  if (measured_ms.size() != ema_ms_.size())
+    throw std::invalid_argument("adaptive quality: seed has the wrong number of levels");
   for (std::size_t k = 0; k < ema_ms_.size(); ++k)
     if (ema_ms_[k] < 0.0) ema_ms_[k] = measured_ms[k];
 }

@@ -73,7 +73,8 @@ Attenuation Attenuation::materials(const MaterialModel& m, double kev) {
   a.hu_bone_ = m.hu_bone;
   a.rho_tissue_ = m.rho_tissue;
   a.rho_bone_ = m.rho_bone;
-  a.mu_water_ = mass_attenuation(Material::soft_tissue, kev) * m.rho_tissue / 10.0;   // cm^-1 -> mm^-1
+  a.mu_water_ =
+      mass_attenuation(Material::soft_tissue, kev) * m.rho_tissue / 10.0;  // cm^-1 -> mm^-1
   a.mu_bone_ = mass_attenuation(Material::bone, kev) * m.rho_bone / 10.0;
   return a;
 }
@@ -92,12 +93,13 @@ double Attenuation::mu(double hu) const {
 }
 
 Attenuation::Pieces Attenuation::pieces() const {
-  constexpr double s = 32767.0;   // HU per unit of h
+  constexpr double s = 32767.0;  // HU per unit of h
   const double a0 = mu_water_ * s / 1000.0, b0 = mu_water_;
   if (model_ == Model::water_linear) return {a0, b0, a0, b0, 1e30, a0, b0};
   const double a1 = s * (mu_bone_ - mu_water_) / hu_bone_;
   if (model_ == Model::water_bone) return {a0, b0, a1, mu_water_, 1e30, a1, mu_water_};
-  return {a0, b0, a1, mu_water_, hu_bone_ / s, s * mu_bone_ / hu_bone_, 0.0};   // materials: bone alone past hu_bone
+  return {a0, b0, a1, mu_water_, hu_bone_ / s, s * mu_bone_ / hu_bone_,
+          0.0};  // materials: bone alone past hu_bone
 }
 
 std::vector<float> Attenuation::lut() const {
@@ -110,8 +112,8 @@ std::vector<float> Attenuation::lut() const {
 std::string Attenuation::describe() const {
   std::ostringstream s;
   if (model_ == Model::materials)
-    s << "soft tissue + bone at " << kev_ << " keV (mu " << mu_water_ << ", " << mu_bone_ << " mm^-1, bone = "
-      << hu_bone_ << " HU)";
+    s << "soft tissue + bone at " << kev_ << " keV (mu " << mu_water_ << ", " << mu_bone_
+      << " mm^-1, bone = " << hu_bone_ << " HU)";
   else if (model_ == Model::water_bone)
     s << "water-bone at " << kev_ << " keV (mu_water " << mu_water_ << ", mu_bone " << mu_bone_
       << " mm^-1, bone = " << hu_bone_ << " HU)";

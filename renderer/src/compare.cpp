@@ -8,7 +8,8 @@
 namespace fluoro {
 
 ErrorStats compare(const Image& a, const Image& ref, double floor) {
-  if (a.cols != ref.cols || a.rows != ref.rows) throw std::invalid_argument("compare: image sizes differ");
+  if (a.cols != ref.cols || a.rows != ref.rows)
+    throw std::invalid_argument("compare: image sizes differ");
   ErrorStats s;
   std::vector<double> rel;
   double num = 0, den = 0;

@@ -12,13 +12,14 @@ namespace {
 
 void in_range(const char* field, double v, double lo, double hi) {
   if (!std::isfinite(v) || v <= lo || v > hi)
-    throw std::invalid_argument(std::string(field) + " must be within (" + std::to_string(lo) + ", " +
-                                std::to_string(hi) + "] (got " + std::to_string(v) + ")");
+    throw std::invalid_argument(std::string(field) + " must be within (" + std::to_string(lo) +
+                                ", " + std::to_string(hi) + "] (got " + std::to_string(v) + ")");
 }
 
 }  // namespace
 
-VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double hi, std::size_t max_voxels) {
+VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double hi,
+                       std::size_t max_voxels) {
   v.grid.validate();
   if (!std::isfinite(lo) || !std::isfinite(hi) || hi <= lo)
     throw std::invalid_argument("hu_max: must be finite and above hu_min");
@@ -30,7 +31,8 @@ VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double h
   auto at = [&](int i, int j, int k) { return (std::size_t(k) * n.y + j) * n.x + i; };
   auto inside = [&](std::size_t x) { return v.hu[x] >= lo && v.hu[x] <= hi; };
   if (!inside(at(s.x, s.y, s.z)))
-    throw std::invalid_argument("seed_mm: the seed's voxel is " + std::to_string(v.hu[at(s.x, s.y, s.z)]) +
+    throw std::invalid_argument("seed_mm: the seed's voxel is " +
+                                std::to_string(v.hu[at(s.x, s.y, s.z)]) +
                                 " HU, outside the window");
   VesselMap m;
   m.grid = v.grid;
@@ -44,7 +46,8 @@ VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double h
     stack.pop_back();
     for (const glm::ivec3& d : steps) {
       const glm::ivec3 q = c + d;
-      if (glm::any(glm::lessThan(q, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(q, n))) continue;
+      if (glm::any(glm::lessThan(q, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(q, n)))
+        continue;
       const std::size_t x = at(q.x, q.y, q.z);
       if (m.label[x] || !inside(x)) continue;
       m.label[x] = 1;
@@ -61,12 +64,14 @@ Bolus::Bolus(const VesselMap& vessels, const ContrastInjection& inj, const Bolus
     : injection_(inj), model_(model) {
   vessels.grid.validate();
   if (vessels.label.size() != vessels.grid.voxel_count())
-    throw std::invalid_argument("labels: " + std::to_string(vessels.label.size()) + " voxels for a grid of " +
+    throw std::invalid_argument("labels: " + std::to_string(vessels.label.size()) +
+                                " voxels for a grid of " +
                                 std::to_string(vessels.grid.voxel_count()));
   in_range("rate_ml_s", inj.rate_ml_s, 0, 50);
   in_range("duration_s", inj.duration_s, 0, 60);
   in_range("concentration_mg_ml", inj.concentration_mg_ml, 0, 400);
-  if (!std::isfinite(inj.start_s) || inj.start_s < 0) throw std::invalid_argument("start_s must be finite and >= 0");
+  if (!std::isfinite(inj.start_s) || inj.start_s < 0)
+    throw std::invalid_argument("start_s must be finite and >= 0");
   in_range("flow_speed_mm_s", model.flow_speed_mm_s, 0, 5000);
   in_range("blood_flow_ml_s", model.blood_flow_ml_s, 0, 500);
   in_range("alpha", model.alpha, 0, 20);
@@ -103,7 +108,8 @@ Bolus::Bolus(const VesselMap& vessels, const ContrastInjection& inj, const Bolus
       for (int dj = -1; dj <= 1; ++dj)
         for (int di = -1; di <= 1; ++di) {
           const int a = i + di, b = j + dj, c = k + dk;
-          if ((di | dj | dk) == 0 || a < 0 || b < 0 || c < 0 || a >= n.x || b >= n.y || c >= n.z) continue;
+          if ((di | dj | dk) == 0 || a < 0 || b < 0 || c < 0 || a >= n.x || b >= n.y || c >= n.z)
+            continue;
           const std::size_t w = at(a, b, c);
           if (!vessels.label[w]) continue;
           const float nd = d + float(glm::length(glm::dvec3(di, dj, dk) * sp));

@@ -26,7 +26,7 @@ struct Strides {
 // per-HU table with linear interpolation (piecewise linear between integer HU, like the LUT).
 struct Mu {
   bool linear;
-  float w0, w1;            // mu = max(0, w0 + w1 * HU)
+  float w0, w1;  // mu = max(0, w0 + w1 * HU)
   const MuTable* table;
   float operator()(float hu) const {
     if (linear) return std::max(0.0f, w0 + w1 * hu);
@@ -57,7 +57,8 @@ float interior_water_scalar(const std::int16_t* hu, Strides sd, int first, int c
     const float fa = ca - float(ia), fb = cb - float(ib), fc = cc - float(ic);
     auto air = [](float v) { return v < -1024.0f ? -1024.0f : v; };
     auto bilinear = [&](const std::int16_t* q) {
-      const float v00 = air(q[0]), v10 = air(q[sd.b]), v01 = air(q[sd.c]), v11 = air(q[sd.b + sd.c]);
+      const float v00 = air(q[0]), v10 = air(q[sd.b]), v01 = air(q[sd.c]),
+                  v11 = air(q[sd.b + sd.c]);
       const float c0 = v00 + fb * (v10 - v00), c1 = v01 + fb * (v11 - v01);
       return c0 + fc * (c1 - c0);
     };
@@ -81,13 +82,13 @@ __attribute__((target("avx2,fma"))) inline __m256 hi16(__m256i g) {
 // one along x; when an in-plane axis is x (stride 1) that is the bilinear neighbour, so two
 // gathers per slice fetch its four corners. The upper half may read one voxel past the last:
 // blocks that could reach the volume's end fall back to the scalar loop.
-__attribute__((target("avx2,fma")))
-float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Strides sd, int count,
-                          float xa0, float h, float xb, float xc, float dxb, float dxc, int na,
-                          int nb, int nc, float w0, float w1) {
+__attribute__((target("avx2,fma"))) float interior_water_avx2(
+    const std::int16_t* hu, const std::int16_t* last, Strides sd, int count, float xa0, float h,
+    float xb, float xc, float dxb, float dxc, int na, int nb, int nc, float w0, float w1) {
   const __m256 ha = _mm256_set1_ps(float(na - 1)), hb = _mm256_set1_ps(float(nb - 1)),
                hc = _mm256_set1_ps(float(nc - 1));
-  const __m256i ma = _mm256_set1_epi32(na - 2), mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
+  const __m256i ma = _mm256_set1_epi32(na - 2), mb = _mm256_set1_epi32(nb - 2),
+                mc = _mm256_set1_epi32(nc - 2);
   const __m256i sa = _mm256_set1_epi32(int(sd.a)), sb = _mm256_set1_epi32(int(sd.b)),
                 sc = _mm256_set1_epi32(int(sd.c));
   const __m256 air = _mm256_set1_ps(-1024.0f), zero = _mm256_setzero_ps();
@@ -101,8 +102,10 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
     if (b_is_x || c_is_x) {
       const __m256i g0 = _mm256_i32gather_epi32(b32, off, 2);
       const __m256i g1 = _mm256_i32gather_epi32(b32, _mm256_add_epi32(off, b_is_x ? sc : sb), 2);
-      if (b_is_x) v00 = lo16(g0), v10 = hi16(g0), v01 = lo16(g1), v11 = hi16(g1);
-      else v00 = lo16(g0), v01 = hi16(g0), v10 = lo16(g1), v11 = hi16(g1);
+      if (b_is_x)
+        v00 = lo16(g0), v10 = hi16(g0), v01 = lo16(g1), v11 = hi16(g1);
+      else
+        v00 = lo16(g0), v01 = hi16(g0), v10 = lo16(g1), v11 = hi16(g1);
     } else {
       v00 = lo16(_mm256_i32gather_epi32(b32, off, 2));
       v10 = lo16(_mm256_i32gather_epi32(b32, _mm256_add_epi32(off, sb), 2));
@@ -121,8 +124,10 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
   for (; k < count; k += 8) {
     // A last block shorter than 8 repeats its last plane in the spare lanes and masks them
     // out of the sum, so every plane goes through the vector path.
-    const __m256i kk = _mm256_min_epi32(_mm256_add_epi32(_mm256_set1_epi32(k), ilane), _mm256_set1_epi32(count - 1));
-    const __m256 live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(count - k), ilane));
+    const __m256i kk = _mm256_min_epi32(_mm256_add_epi32(_mm256_set1_epi32(k), ilane),
+                                        _mm256_set1_epi32(count - 1));
+    const __m256 live =
+        _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(count - k), ilane));
     const __m256 kf = _mm256_cvtepi32_ps(kk);
     __m256 ca = _mm256_fmadd_ps(kf, _mm256_set1_ps(h), _mm256_set1_ps(xa0));
     __m256 cb = _mm256_fmadd_ps(kf, _mm256_set1_ps(dxb), _mm256_set1_ps(xb));
@@ -136,8 +141,9 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
     const __m256 fa = _mm256_sub_ps(ca, _mm256_cvtepi32_ps(ia));
     const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
     const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
-    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(ia, sa),
-                                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
+    const __m256i off =
+        _mm256_add_epi32(_mm256_mullo_epi32(ia, sa),
+                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
     // Reach of this block: its largest base offset plus one slice, one row and one column.
     alignas(32) int o[8];
     _mm256_store_si256(reinterpret_cast<__m256i*>(o), off);
@@ -150,7 +156,8 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
   }
   float tail = 0.0f;
   if (k < count)
-    tail = interior_water_scalar(hu, sd, k, count - k, xa0, h, xb, xc, dxb, dxc, na, nb, nc, w0, w1);
+    tail =
+        interior_water_scalar(hu, sd, k, count - k, xa0, h, xb, xc, dxb, dxc, na, nb, nc, w0, w1);
   alignas(32) float v[8];
   _mm256_store_ps(v, acc);
   return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])) + tail;
@@ -161,7 +168,8 @@ float interior_water_avx2(const std::int16_t* hu, const std::int16_t* last, Stri
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
   SliceStack s;
   for (int a = 1; a < 3; ++a)
-    if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[s.axis], p.d))) s.axis = a;
+    if (std::abs(glm::dot(g.direction[a], p.d)) > std::abs(glm::dot(g.direction[s.axis], p.d)))
+      s.axis = a;
   const int gaps = std::max(1, int(std::ceil(g.dims[s.axis] / step - 1e-9)));
   s.spacing = double(g.dims[s.axis]) / gaps;
   s.planes = gaps + 1;
@@ -180,7 +188,8 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   const bool linear = att.model() == Attenuation::Model::water_linear;
   std::optional<MuTable> table;
   if (!linear) table.emplace(att);
-  const Mu mu{linear, float(att.mu_water()), float(att.mu_water() / 1000.0), table ? &*table : nullptr};
+  const Mu mu{linear, float(att.mu_water()), float(att.mu_water() / 1000.0),
+              table ? &*table : nullptr};
   const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
   const glm::dvec3 s = g.lps_to_index(p.source);
   const double h = st.spacing;
@@ -222,7 +231,7 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   parallel_for(img.rows, [&](int j) {
     for (int i = 0; i < img.cols; ++i) {
       const glm::dvec3 pix_mm = p.pixel_centre(i, j);
-      const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;   // source -> pixel, index space
+      const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;  // source -> pixel, index space
       if (std::abs(dl[A]) < 1e-12) continue;
       double t0 = 0.0, t1 = 1.0;
       bool miss = false;
@@ -242,10 +251,10 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
       const double xa0 = s[A] + t0 * dl[A], xa1 = s[A] + t1 * dl[A];
       const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h)) - 1);
       const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h)) + 1);
-      const double dtc = h / dl[A];                 // t from one plane to the next
+      const double dtc = h / dl[A];  // t from one plane to the next
       const double half_dt = 0.5 * std::abs(dtc);
       auto plane_t = [&](int k) { return (-0.5 + k * h - s[A]) / dl[A]; };
-      auto full = [&](int k) {   // the plane's whole slab lies inside [t0, t1]
+      auto full = [&](int k) {  // the plane's whole slab lies inside [t0, t1]
         const double tc = plane_t(k);
         return tc - half_dt >= t0 && tc + half_dt <= t1;
       };
@@ -272,10 +281,13 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
         const float xa = float(-0.5 + a * h), fh = float(h);
         if (mu.linear && na > 1 && nb > 1 && nc > 1) {
           const int count = b - a + 1;
-          acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na, nb, nc, mu.w0, mu.w1)
-                         : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb, nc, mu.w0, mu.w1);
+          acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na,
+                                               nb, nc, mu.w0, mu.w1)
+                         : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb,
+                                                 nc, mu.w0, mu.w1);
         } else {
-          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc) acc += mu(sample(-0.5 + k * h, xb, xc));
+          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc)
+            acc += mu(sample(-0.5 + k * h, xb, xc));
         }
         sum += double(acc) * 2.0 * half_dt;
       }

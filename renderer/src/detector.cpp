@@ -13,8 +13,8 @@ namespace {
 
 void positive(const char* field, double v, double hi) {
   if (!std::isfinite(v) || v <= 0 || v > hi)
-    throw std::invalid_argument(std::string(field) + " must be within (0, " + std::to_string(hi) + "] (got " +
-                                std::to_string(v) + ")");
+    throw std::invalid_argument(std::string(field) + " must be within (0, " + std::to_string(hi) +
+                                "] (got " + std::to_string(v) + ")");
 }
 
 constexpr double kJoulePerKev = 1.602176634e-16;
@@ -63,7 +63,8 @@ Image wide_blur(const Image& in, double sigma_px) {
       const double x = std::clamp((i + 0.5) / f - 0.5, 0.0, double(cw - 1));
       const int x0 = std::min(int(x), std::max(cw - 2, 0)), x1 = std::min(x0 + 1, cw - 1);
       const double fx = x - x0, fy = y - y0;
-      out.at(i, j) = (1 - fy) * ((1 - fx) * b.at(x0, y0) + fx * b.at(x1, y0)) + fy * ((1 - fx) * b.at(x0, y1) + fx * b.at(x1, y1));
+      out.at(i, j) = (1 - fy) * ((1 - fx) * b.at(x0, y0) + fx * b.at(x1, y0)) +
+                     fy * ((1 - fx) * b.at(x0, y1) + fx * b.at(x1, y1));
     }
   }
   return out;
@@ -77,10 +78,11 @@ bool Collimation::open(int i, int j, int cols, int rows) const {
 }
 
 void Collimation::validate() const {
-  for (auto [name, v] : {std::pair{"left", left}, {"right", right}, {"top", top}, {"bottom", bottom}})
+  for (auto [name, v] :
+       {std::pair{"left", left}, {"right", right}, {"top", top}, {"bottom", bottom}})
     if (!std::isfinite(v) || v < 0 || v > 0.45)
-      throw std::invalid_argument(std::string("collimation.") + name + " must be within [0, 0.45] (got " +
-                                  std::to_string(v) + ")");
+      throw std::invalid_argument(std::string("collimation.") + name +
+                                  " must be within [0, 0.45] (got " + std::to_string(v) + ")");
 }
 
 Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64_t seed) {
@@ -93,7 +95,8 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
   const bool shutters = a.collimation.any();
   for (int j = 0; j < p.rows; ++j)
     for (int i = 0; i < p.cols; ++i)
-      t.at(i, j) = !shutters || a.collimation.open(i, j, p.cols, p.rows) ? std::exp(-p.at(i, j)) : 0.0;
+      t.at(i, j) =
+          !shutters || a.collimation.open(i, j, p.cols, p.rows) ? std::exp(-p.at(i, j)) : 0.0;
   if (a.scatter.spr > 0) {
     const Image s = wide_blur(t, a.scatter.sigma_mm / pixel_mm);
     for (std::size_t k = 0; k < t.px.size(); ++k) t.px[k] += a.scatter.spr * s.px[k];
@@ -103,7 +106,8 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
     t = detect(t, a.photons_per_pixel, a.detector, seed);
     floor = 0.5 / a.photons_per_pixel;
   } else if (a.detector.psf_sigma_px > 0) {
-    if (a.detector.psf_sigma_px > 50) throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
+    if (a.detector.psf_sigma_px > 50)
+      throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
     t = blur(t, a.detector.psf_sigma_px);
   }
   for (double& v : t.px) v = -std::log(std::max(v, floor));
@@ -126,8 +130,10 @@ std::array<double, 2> field_window(const Image& p, const Collimation& c) {
 
 double central_signal(const Image& p, double n0, const Collimation& c) {
   // The central half of the open field in each direction.
-  const double x0 = c.left + 0.25 * (1 - c.left - c.right), x1 = 1 - c.right - 0.25 * (1 - c.left - c.right);
-  const double y0 = c.top + 0.25 * (1 - c.top - c.bottom), y1 = 1 - c.bottom - 0.25 * (1 - c.top - c.bottom);
+  const double x0 = c.left + 0.25 * (1 - c.left - c.right),
+               x1 = 1 - c.right - 0.25 * (1 - c.left - c.right);
+  const double y0 = c.top + 0.25 * (1 - c.top - c.bottom),
+               y1 = 1 - c.bottom - 0.25 * (1 - c.top - c.bottom);
   double sum = 0;
   long n = 0;
   for (int j = int(y0 * p.rows); j < int(std::ceil(y1 * p.rows)); ++j)
@@ -140,20 +146,22 @@ double central_signal(const Image& p, double n0, const Collimation& c) {
 
 AbcState abc_step(const AbcState& now, double measured, double target, const AbcLimits& l) {
   positive("abc target", target, 1e9);
-  if (!std::isfinite(measured) || measured < 0) throw std::invalid_argument("abc: the measured signal must be >= 0");
+  if (!std::isfinite(measured) || measured < 0)
+    throw std::invalid_argument("abc: the measured signal must be >= 0");
   // Signal ~ mA exactly, and ~ kVp^k with k about 3 through a patient (output ~ kVp^2 times a
   // transmission that rises with the energy); the ratio is bounded so one odd frame cannot
   // swing the tube.
   const double r = std::clamp(target / std::max(measured, 1e-9), 0.125, 8.0);
   AbcState next = now;
   next.ma = std::clamp(now.ma * r, l.ma_min, l.ma_max);
-  const double left = r * now.ma / next.ma;   // what mA could not give
+  const double left = r * now.ma / next.ma;  // what mA could not give
   if (left > 1.02 && now.kvp < l.kvp_max) {
     next.kvp = std::min({l.kvp_max, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
   } else if ((left < 0.98 || next.ma < 0.25 * l.ma_max) && now.kvp > l.kvp_min) {
     // Too much even at the least current, or current to spare: lower kVp (better contrast),
     // and let mA make up for it next frame.
-    next.kvp = std::max({l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+    next.kvp = std::max(
+        {l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
   }
   next.kvp = std::round(next.kvp);
   return next;
@@ -162,16 +170,18 @@ AbcState abc_step(const AbcState& now, double measured, double target, const Abc
 double kerma_per_fluence(const Spectrum& s) {
   double k = 0;
   for (std::size_t b = 0; b < s.kev.size(); ++b) {
-    const double mu_en = detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", s.kev[b]);   // cm^2/g
-    k += s.fluence[b] * s.kev[b] * kJoulePerKev * mu_en * 1000.0;   // Gy per photon/cm^2
+    const double mu_en =
+        detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", s.kev[b]);  // cm^2/g
+    k += s.fluence[b] * s.kev[b] * kJoulePerKev * mu_en * 1000.0;  // Gy per photon/cm^2
   }
   return k;
 }
 
 double tube_output_ugy_per_mas(double kvp) { return 50.0 * (kvp / 80.0) * (kvp / 80.0); }
 
-DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm, double sod_mm,
-                        double pixel_area_mm2, double field_area_mm2, const DetectorModel& d) {
+DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm,
+                        double sod_mm, double pixel_area_mm2, double field_area_mm2,
+                        const DetectorModel& d) {
   positive("ma", e.ma, 1000);
   positive("pulse_ms", e.pulse_ms, 1000);
   if (e.output_ugy_per_mas != 0) positive("output_ugy_per_mas", e.output_ugy_per_mas, 1e4);
@@ -182,14 +192,16 @@ DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double
   positive("absorbed_fraction", d.absorbed_fraction, 1);
   const double mas = e.ma * e.pulse_ms / 1000.0;
   const double y = e.output_ugy_per_mas != 0 ? e.output_ugy_per_mas : tube_output_ugy_per_mas(kvp);
-  auto kerma_ugy_at = [&](double mm) { return y * mas * (1000.0 / mm) * (1000.0 / mm); };   // inverse square
+  auto kerma_ugy_at = [&](double mm) {
+    return y * mas * (1000.0 / mm) * (1000.0 / mm);
+  };  // inverse square
   DoseRate r;
   const double k_det_gy = kerma_ugy_at(sid_mm) * 1e-6;
   const double photons_per_cm2 = k_det_gy / kerma_per_fluence(s);
   r.photons_per_pixel = photons_per_cm2 * pixel_area_mm2 / 100.0 * d.absorbed_fraction;
   r.kerma_irp_ugy = kerma_ugy_at(std::max(sod_mm - 150.0, 1.0));
   r.kerma_detector_ugy = k_det_gy * 1e6;
-  r.dap_ugy_cm2 = kerma_ugy_at(sid_mm) * field_area_mm2 / 100.0;   // the same at every plane
+  r.dap_ugy_cm2 = kerma_ugy_at(sid_mm) * field_area_mm2 / 100.0;  // the same at every plane
   return r;
 }
 
@@ -200,7 +212,8 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
   if (!std::isfinite(d.psf_sigma_px) || d.psf_sigma_px < 0 || d.psf_sigma_px > 50)
     throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
   std::mt19937_64 rng(seed);
-  std::normal_distribution<double> electronic(0.0, d.electronic_sigma > 0 ? d.electronic_sigma : 1.0);
+  std::normal_distribution<double> electronic(0.0,
+                                              d.electronic_sigma > 0 ? d.electronic_sigma : 1.0);
   Image counts(t.cols, t.rows);
   // Above kNormalFrom photons the Poisson law is drawn as its normal limit (mean and variance
   // exact; skew below 0.1), several times faster than libstdc++'s Poisson sampler there.

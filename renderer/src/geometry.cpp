@@ -7,7 +7,8 @@ namespace fluoro {
 namespace {
 
 void finite(double x, const char* field) {
-  if (!std::isfinite(x)) throw std::invalid_argument(std::string(field) + " must be a finite number");
+  if (!std::isfinite(x))
+    throw std::invalid_argument(std::string(field) + " must be a finite number");
 }
 
 }  // namespace
@@ -47,7 +48,8 @@ Projection Projection::from(const CArmPose& pose, const Detector& det, glm::dvec
   Projection p;
   p.detector = det;
   p.sid_mm = pose.sid_mm;
-  p.d = std::cos(b) * glm::dvec3(std::sin(a), -std::cos(a), 0.0) + std::sin(b) * glm::dvec3(0, 0, 1);
+  p.d =
+      std::cos(b) * glm::dvec3(std::sin(a), -std::cos(a), 0.0) + std::sin(b) * glm::dvec3(0, 0, 1);
   p.u = {std::cos(a), std::sin(a), 0.0};
   p.v = glm::cross(p.u, p.d);
   // Moving the table by +t moves the patient by +t relative to the fixed C-arm, so the

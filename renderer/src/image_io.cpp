@@ -25,7 +25,8 @@ Quantity quantity_from_string(const std::string& s) {
   if (s == "line-integral") return Quantity::line_integral;
   if (s == "intensity") return Quantity::intensity;
   if (s == "display") return Quantity::display;
-  throw std::invalid_argument("quantity must be line-integral, intensity or display (got '" + s + "')");
+  throw std::invalid_argument("quantity must be line-integral, intensity or display (got '" + s +
+                              "')");
 }
 
 Image intensity_image(const Image& p) {
@@ -62,19 +63,23 @@ void write_image(const std::string& path, const Image& p, Quantity q, const Disp
   if (!png && ext != ".tif" && ext != ".tiff" && ext != ".exr")
     throw std::runtime_error(path + ": unsupported image type (use .png, .tif or .exr)");
   if (png && q != Quantity::display)
-    throw std::runtime_error(path + ": PNG holds only --quantity display; use .tif or .exr for float quantities");
+    throw std::runtime_error(
+        path + ": PNG holds only --quantity display; use .tif or .exr for float quantities");
   if (o.bits != 8 && o.bits != 16) throw std::invalid_argument("display bits must be 8 or 16");
-  const Image img = q == Quantity::display ? display_image(p, o)
-                    : q == Quantity::intensity ? intensity_image(p) : p;
+  const Image img = q == Quantity::display     ? display_image(p, o)
+                    : q == Quantity::intensity ? intensity_image(p)
+                                               : p;
   OIIO::TypeDesc type = q != Quantity::display ? OIIO::TypeDesc::FLOAT
-                        : o.bits == 16 ? OIIO::TypeDesc::UINT16 : OIIO::TypeDesc::UINT8;
+                        : o.bits == 16         ? OIIO::TypeDesc::UINT16
+                                               : OIIO::TypeDesc::UINT8;
   if (ext == ".exr" && q == Quantity::display) type = OIIO::TypeDesc::HALF;
   std::vector<float> px(img.px.begin(), img.px.end());
   auto out = OIIO::ImageOutput::create(path);
   if (!out) throw std::runtime_error(path + ": cannot create image writer: " + OIIO::geterror());
   OIIO::ImageSpec spec(img.cols, img.rows, 1, type);
   spec.attribute("Software", "fluoro");
-  if (!out->open(path, spec) || !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) || !out->close())
+  if (!out->open(path, spec) || !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) ||
+      !out->close())
     throw std::runtime_error(path + ": cannot write: " + out->geterror());
 }
 
@@ -84,8 +89,9 @@ std::vector<unsigned char> encode_png(const Image& display, int bits) {
   OIIO::Filesystem::IOVecOutput proxy(bytes);
   auto out = OIIO::ImageOutput::create("png");
   if (!out) throw std::runtime_error("cannot create a PNG writer: " + OIIO::geterror());
-  OIIO::ImageSpec spec(display.cols, display.rows, 1, bits == 16 ? OIIO::TypeDesc::UINT16 : OIIO::TypeDesc::UINT8);
-  spec.attribute("png:compressionLevel", 1);   // streaming: speed over size
+  OIIO::ImageSpec spec(display.cols, display.rows, 1,
+                       bits == 16 ? OIIO::TypeDesc::UINT16 : OIIO::TypeDesc::UINT8);
+  spec.attribute("png:compressionLevel", 1);  // streaming: speed over size
   std::vector<float> px(display.px.begin(), display.px.end());
   if (!out->set_ioproxy(&proxy) || !out->open("frame.png", spec) ||
       !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) || !out->close())

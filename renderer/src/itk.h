@@ -7,6 +7,10 @@
 #pragma once
 
 #if defined(__clang__)
+#include <pthread.h>
+#include <sys/stat.h>
+#include <sys/types.h>
+#include <unistd.h>
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -16,6 +20,7 @@
 #include <climits>
 #include <cmath>
 #include <complex>
+#include <condition_variable>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -46,11 +51,6 @@
 #include <unordered_map>
 #include <utility>
 #include <vector>
-#include <condition_variable>
-#include <unistd.h>
-#include <sys/types.h>
-#include <sys/stat.h>
-#include <pthread.h>
 #pragma clang diagnostic push
 #pragma clang diagnostic ignored "-Wbuiltin-macro-redefined"
 #pragma push_macro("__clang__")
@@ -70,8 +70,8 @@
 #include <itkImageFileWriter.h>
 #include <itkImageSeriesReader.h>
 #include <itkImportImageFilter.h>
-#include <itkMetaImageIO.h>
 #include <itkMetaDataObject.h>
+#include <itkMetaImageIO.h>
 #include <itkNiftiImageIO.h>
 #include <itkNrrdImageIO.h>
 

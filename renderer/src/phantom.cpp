@@ -229,7 +229,9 @@ Volume Phantom::voxelize(const VolumeGrid& g) const {
   v.hu.assign(g.voxel_count(), 0);
   const glm::dmat3 m = g.index_to_lps_linear();
   const double half_diag = 0.5 * glm::length(g.spacing);
-  struct Box { glm::ivec3 lo, hi; };
+  struct Box {
+    glm::ivec3 lo, hi;
+  };
   std::vector<Box> boxes(shapes_.size());
   for (std::size_t s = 0; s < shapes_.size(); ++s) {
     glm::dvec3 lo, hi;
@@ -248,8 +250,11 @@ Volume Phantom::voxelize(const VolumeGrid& g) const {
           const glm::dvec3 c = g.index_to_lps({i, j, k});
           double frac;
           switch (classify(sh, c, half_diag)) {
-            case Cover::outside: continue;
-            case Cover::inside: frac = 1.0; break;
+            case Cover::outside:
+              continue;
+            case Cover::inside:
+              frac = 1.0;
+              break;
             default: {
               int n = 0;
               for (int c3 = 0; c3 < kSub * kSub * kSub; ++c3) {

@@ -79,7 +79,8 @@ double trilinear_hu(const Volume& v, glm::dvec3 x) {
   const int i1 = std::min(i0[0] + 1, n.x - 1), j1 = std::min(i0[1] + 1, n.y - 1),
             k1 = std::min(i0[2] + 1, n.z - 1);
   auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
-  const double c00 = lerp(hu_clamped(v, i0[0], i0[1], i0[2]), hu_clamped(v, i1, i0[1], i0[2]), f[0]);
+  const double c00 =
+      lerp(hu_clamped(v, i0[0], i0[1], i0[2]), hu_clamped(v, i1, i0[1], i0[2]), f[0]);
   const double c10 = lerp(hu_clamped(v, i0[0], j1, i0[2]), hu_clamped(v, i1, j1, i0[2]), f[0]);
   const double c01 = lerp(hu_clamped(v, i0[0], i0[1], k1), hu_clamped(v, i1, i0[1], k1), f[0]);
   const double c11 = lerp(hu_clamped(v, i0[0], j1, k1), hu_clamped(v, i1, j1, k1), f[0]);
@@ -135,7 +136,8 @@ double trilinear_ray(const Volume& v, const Attenuation& att, glm::dvec3 a, glm:
     for (int half = 0; half < 2; ++half) {
       const double lo = ta + 0.5 * half * (tb - ta), hi = lo + 0.5 * (tb - ta);
       const double c = 0.5 * (lo + hi), r = 0.5 * (hi - lo);
-      for (int q = 0; q < 4; ++q) sum += gw[q] * r * att.mu(trilinear_hu(v, s + (c + r * gx[q]) * dl));
+      for (int q = 0; q < 4; ++q)
+        sum += gw[q] * r * att.mu(trilinear_hu(v, s + (c + r * gx[q]) * dl));
     }
   });
   return sum * glm::length(b - a);
@@ -151,7 +153,8 @@ Image render_trilinear_reference(const Volume& v, const Projection& p, const Att
 }
 
 Image render_analytic(const Phantom& ph, const Projection& p, double mu_water) {
-  return render_rows(p, [&](glm::dvec3 a, glm::dvec3 b) { return ph.line_integral(a, b, mu_water); });
+  return render_rows(p,
+                     [&](glm::dvec3 a, glm::dvec3 b) { return ph.line_integral(a, b, mu_water); });
 }
 
 }  // namespace fluoro

@@ -11,27 +11,35 @@
 namespace fluoro {
 namespace {
 
-double compound_mu_rho(const char* nist_name, double kev) { return detail::xrl_call(nist_name, CS_Total_CP, nist_name, kev); }
+double compound_mu_rho(const char* nist_name, double kev) {
+  return detail::xrl_call(nist_name, CS_Total_CP, nist_name, kev);
+}
 
-double element_mu_rho(int z, double kev) { return detail::xrl_call("Z=" + std::to_string(z), CS_Total, z, kev); }
+double element_mu_rho(int z, double kev) {
+  return detail::xrl_call("Z=" + std::to_string(z), CS_Total, z, kev);
+}
 
 void in_range(const char* field, double v, double lo, double hi) {
   if (!std::isfinite(v) || v < lo || v > hi)
-    throw std::invalid_argument(std::string(field) + " must be within [" + std::to_string(lo) + ", " +
-                                std::to_string(hi) + "] (got " + std::to_string(v) + ")");
+    throw std::invalid_argument(std::string(field) + " must be within [" + std::to_string(lo) +
+                                ", " + std::to_string(hi) + "] (got " + std::to_string(v) + ")");
 }
 
 constexpr int kTungsten = 74, kAluminium = 13, kCopper = 29;
-constexpr double kAlDensity = 2.699, kCuDensity = 8.96;   // g/cm^3
+constexpr double kAlDensity = 2.699, kCuDensity = 8.96;  // g/cm^3
 
 }  // namespace
 
 const char* to_string(Material m) {
   switch (m) {
-    case Material::air: return "air";
-    case Material::soft_tissue: return "soft tissue";
-    case Material::bone: return "bone";
-    case Material::iodine: return "iodine";
+    case Material::air:
+      return "air";
+    case Material::soft_tissue:
+      return "soft tissue";
+    case Material::bone:
+      return "bone";
+    case Material::iodine:
+      return "iodine";
   }
   return "?";
 }
@@ -39,10 +47,14 @@ const char* to_string(Material m) {
 double mass_attenuation(Material m, double kev) {
   in_range("kev", kev, 1.0, 500.0);
   switch (m) {
-    case Material::air: return compound_mu_rho("Air, Dry (near sea level)", kev);
-    case Material::soft_tissue: return compound_mu_rho("Tissue, Soft (ICRP)", kev);
-    case Material::bone: return compound_mu_rho("Bone, Cortical (ICRP)", kev);
-    case Material::iodine: return element_mu_rho(53, kev);
+    case Material::air:
+      return compound_mu_rho("Air, Dry (near sea level)", kev);
+    case Material::soft_tissue:
+      return compound_mu_rho("Tissue, Soft (ICRP)", kev);
+    case Material::bone:
+      return compound_mu_rho("Bone, Cortical (ICRP)", kev);
+    case Material::iodine:
+      return element_mu_rho(53, kev);
   }
   throw std::invalid_argument("unknown material");
 }
@@ -65,7 +77,8 @@ Spectrum Spectrum::tube(const TubeSettings& t) {
   if (t.kvp > k_edge) {
     // Characteristic share of all photons, ~(kVp/E_K - 1)^1.63 scaled to about 10 % at 100 kVp.
     const double share = 0.1 * std::pow((t.kvp / k_edge - 1.0) / (100.0 / k_edge - 1.0), 1.63);
-    const std::array<std::pair<int, double>, 3> lines = {{{KA2_LINE, 0.30}, {KA1_LINE, 0.52}, {KB1_LINE, 0.18}}};
+    const std::array<std::pair<int, double>, 3> lines = {
+        {{KA2_LINE, 0.30}, {KA1_LINE, 0.52}, {KB1_LINE, 0.18}}};
     for (const auto& [line, weight] : lines) {
       const double e = detail::xrl_call("W line", LineEnergy, kTungsten, line);
       const std::size_t bin = std::size_t((e - 10.0) / t.bin_kev);
@@ -128,7 +141,8 @@ double SpectralTable::hardened_mean_kev(const Spectrum& s, double mm) {
   in_range("soft_tissue_mm", mm, 0.0, 1000.0);
   double num = 0, den = 0;
   for (std::size_t k = 0; k < s.kev.size(); ++k) {
-    const double w = s.fluence[k] * std::exp(-mass_attenuation(Material::soft_tissue, s.kev[k]) * mm / 10.0);
+    const double w =
+        s.fluence[k] * std::exp(-mass_attenuation(Material::soft_tissue, s.kev[k]) * mm / 10.0);
     num += w * s.kev[k];
     den += w;
   }

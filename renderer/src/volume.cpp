@@ -22,9 +22,7 @@ glm::dvec3 VolumeGrid::lps_to_index(glm::dvec3 lps) const {
   return glm::inverse(index_to_lps_linear()) * (lps - origin);
 }
 
-glm::dvec3 VolumeGrid::box_centre_lps() const {
-  return index_to_lps(0.5 * glm::dvec3(dims - 1));
-}
+glm::dvec3 VolumeGrid::box_centre_lps() const { return index_to_lps(0.5 * glm::dvec3(dims - 1)); }
 
 void VolumeGrid::validate() const {
   for (int a = 0; a < 3; ++a) {

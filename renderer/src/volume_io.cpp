@@ -4,12 +4,12 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
-#include <cstring>
-#include <fstream>
 
 #include <zlib.h>
 
@@ -29,9 +29,12 @@ bool ends_with(const std::string& s, const std::string& suffix) {
 }
 
 itk::ImageIOBase::Pointer io_for(const std::string& path) {
-  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) return itk::NiftiImageIO::New().GetPointer();
-  if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) return itk::NrrdImageIO::New().GetPointer();
-  if (ends_with(path, ".mha") || ends_with(path, ".mhd")) return itk::MetaImageIO::New().GetPointer();
+  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz"))
+    return itk::NiftiImageIO::New().GetPointer();
+  if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr"))
+    return itk::NrrdImageIO::New().GetPointer();
+  if (ends_with(path, ".mha") || ends_with(path, ".mhd"))
+    return itk::MetaImageIO::New().GetPointer();
   if (ends_with(path, ".dcm")) return itk::GDCMImageIO::New().GetPointer();
   return nullptr;
 }
@@ -85,7 +88,8 @@ Volume from_itk(const FloatImage* img, const std::string& name) {
   v.hu.resize(v.grid.voxel_count());
   for (std::size_t n = 0; n < v.hu.size(); ++n) {
     const float h = src[n];
-    if (!std::isfinite(h)) throw std::runtime_error(name + ": voxel " + std::to_string(n) + " is not a finite number");
+    if (!std::isfinite(h))
+      throw std::runtime_error(name + ": voxel " + std::to_string(n) + " is not a finite number");
     v.hu[n] = std::int16_t(std::clamp(std::lround(h), -32768L, 32767L));
   }
   return v;
@@ -111,8 +115,9 @@ void check_dicom_size(const std::string& file) {
   std::error_code ec;
   const auto have = fs::file_size(file, ec);
   if (ec || std::size_t(have) < need)
-    throw std::runtime_error(file + ": pixel data is truncated or corrupt (" + std::to_string(have) +
-                             " bytes, the header promises " + std::to_string(need - 132) + " bytes of pixels)");
+    throw std::runtime_error(file + ": pixel data is truncated or corrupt (" +
+                             std::to_string(have) + " bytes, the header promises " +
+                             std::to_string(need - 132) + " bytes of pixels)");
 }
 
 // The series in a folder, each with its files ordered along the slice normal by position.
@@ -132,8 +137,9 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
     if (uids.size() > 1) {
       std::string list;
       for (const auto& u : uids) list += "\n  " + u;
-      throw std::runtime_error(folder + ": " + std::to_string(uids.size()) +
-                               " DICOM series in this folder; choose one with --series UID:" + list);
+      throw std::runtime_error(
+          folder + ": " + std::to_string(uids.size()) +
+          " DICOM series in this folder; choose one with --series UID:" + list);
     }
     uid = uids.front();
   } else if (std::find(uids.begin(), uids.end(), uid) == uids.end()) {
@@ -144,7 +150,7 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   CerrCapture capture;
   for (const auto& f : files) check_dicom_size(f);
   auto reader = itk::ImageSeriesReader<FloatImage>::New();
-  auto dicom = itk::GDCMImageIO::New();   // applies RescaleSlope / RescaleIntercept
+  auto dicom = itk::GDCMImageIO::New();  // applies RescaleSlope / RescaleIntercept
   reader->SetImageIO(dicom);
   reader->SetFileNames(files);
   try {
@@ -153,7 +159,8 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
     throw std::runtime_error(folder + ": cannot read DICOM series " + uid + ": " + itk_reason(e));
   }
   if (auto t = capture.truncation(); !t.empty())
-    throw std::runtime_error(folder + ": DICOM series " + uid + " is truncated or corrupt (" + t + ")");
+    throw std::runtime_error(folder + ": DICOM series " + uid + " is truncated or corrupt (" + t +
+                             ")");
   return from_itk(reader->GetOutput(), folder);
 }
 
@@ -170,8 +177,8 @@ std::vector<std::pair<std::string, std::string>> header_fields(const std::string
   while (std::getline(in, line)) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) {
-      if (sep == ':') break;   // NRRD: the header ends, attached data follows
-      continue;                // MetaIO reads on past blank lines: so must this (the fuzzer's fourth find)
+      if (sep == ':') break;  // NRRD: the header ends, attached data follows
+      continue;  // MetaIO reads on past blank lines: so must this (the fuzzer's fourth find)
     }
     const auto at = line.find(sep);
     if (at == std::string::npos) continue;
@@ -182,7 +189,8 @@ std::vector<std::pair<std::string, std::string>> header_fields(const std::string
       return x.substr(i);
     };
     std::string key = trim(line.substr(0, at));
-    std::transform(key.begin(), key.end(), key.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    std::transform(key.begin(), key.end(), key.begin(),
+                   [](unsigned char c) { return char(std::tolower(c)); });
     out.emplace_back(key, trim(line.substr(at + 1)));
     if (sep == '=' && key == "elementdatafile") break;
   }
@@ -211,18 +219,21 @@ void check_meta_lines(const std::string& path) {
     const std::string where = path + ": header line " + std::to_string(n);
     if (line.size() > 1024) throw std::runtime_error(where + " is over 1024 characters");
     for (unsigned char c : line)
-      if ((c < 0x20 && c != '\t') || c >= 0x7F) throw std::runtime_error(where + " holds a byte that is not printable ASCII");
+      if ((c < 0x20 && c != '\t') || c >= 0x7F)
+        throw std::runtime_error(where + " holds a byte that is not printable ASCII");
     const auto eq = line.find('=');
     if (eq == std::string::npos) throw std::runtime_error(where + " is not 'Key = Value'");
     std::string key = line.substr(0, eq);
     while (!key.empty() && (key.back() == ' ' || key.back() == '\t')) key.pop_back();
     key.erase(0, key.find_first_not_of(" \t"));
-    if (key.empty() || key.size() > 64 ||
-        !std::all_of(key.begin(), key.end(), [](unsigned char c) { return std::isalnum(c) || c == '_'; }))
+    if (key.empty() || key.size() > 64 || !std::all_of(key.begin(), key.end(), [](unsigned char c) {
+          return std::isalnum(c) || c == '_';
+        }))
       throw std::runtime_error(where + ": a key must be 1 to 64 letters, digits or '_'");
-    if (key == "ElementDataFile") return;   // the header ends here; the voxels follow
+    if (key == "ElementDataFile") return;  // the header ends here; the voxels follow
   }
-  throw std::runtime_error(path + ": no ElementDataFile line in the first 64 KiB (not a MetaImage header)");
+  throw std::runtime_error(
+      path + ": no ElementDataFile line in the first 64 KiB (not a MetaImage header)");
 }
 
 // The data file a header names, resolved against the header's folder; refuses lists and
@@ -230,8 +241,8 @@ void check_meta_lines(const std::string& path) {
 std::string one_data_file(const std::string& header, const std::string& named) {
   if (named == "LIST" || named.rfind("LIST ", 0) == 0 || named.find('%') != std::string::npos ||
       named.find(' ') != std::string::npos)
-    throw std::runtime_error(header + ": its voxels are in a list or pattern of files ('" + named.substr(0, 60) +
-                             "'); only one data file is supported");
+    throw std::runtime_error(header + ": its voxels are in a list or pattern of files ('" +
+                             named.substr(0, 60) + "'); only one data file is supported");
   const fs::path p(named);
   return (p.is_absolute() ? p : fs::path(header).parent_path() / p).lexically_normal().string();
 }
@@ -267,8 +278,10 @@ void check_nifti_geometry(const std::string& path) {
   const bool swap = size != 348 && size != 540;
   if (swap) size = std::int32_t(__builtin_bswap32(std::uint32_t(size)));
   // The standard's sizeof_hdr, which niftilib does not insist on (it goes by dim[0]).
-  if (size != 348 && size != 540) throw std::runtime_error(path + ": not a NIfTI-1 or NIfTI-2 header (sizeof_hdr)");
-  if (size == 540 && h.size() < 540) throw std::runtime_error(path + ": shorter than a NIfTI-2 header");
+  if (size != 348 && size != 540)
+    throw std::runtime_error(path + ": not a NIfTI-1 or NIfTI-2 header (sizeof_hdr)");
+  if (size == 540 && h.size() < 540)
+    throw std::runtime_error(path + ": shorter than a NIfTI-2 header");
   const bool v2 = size == 540;
   auto raw = [&](std::size_t at, std::size_t n) {
     std::uint64_t r = 0;
@@ -276,7 +289,7 @@ void check_nifti_geometry(const std::string& path) {
     if (swap) r = n == 8 ? __builtin_bswap64(r) : __builtin_bswap32(std::uint32_t(r));
     return r;
   };
-  auto real = [&](std::size_t at) {   // a float (NIfTI-1) or a double (NIfTI-2)
+  auto real = [&](std::size_t at) {  // a float (NIfTI-1) or a double (NIfTI-2)
     if (v2) {
       const std::uint64_t r = raw(at, 8);
       double v;
@@ -289,12 +302,14 @@ void check_nifti_geometry(const std::string& path) {
     return double(v);
   };
   const std::size_t w = v2 ? 8 : 4;
-  const long qform = v2 ? long(std::int32_t(raw(344, 4))) : long(std::int16_t(std::uint16_t(raw(252, 2) >> (swap ? 16 : 0))));
-  const long sform = v2 ? long(std::int32_t(raw(348, 4))) : long(std::int16_t(std::uint16_t(raw(254, 2) >> (swap ? 16 : 0))));
+  const long qform = v2 ? long(std::int32_t(raw(344, 4)))
+                        : long(std::int16_t(std::uint16_t(raw(252, 2) >> (swap ? 16 : 0))));
+  const long sform = v2 ? long(std::int32_t(raw(348, 4)))
+                        : long(std::int16_t(std::uint16_t(raw(254, 2) >> (swap ? 16 : 0))));
   auto check = [&](const char* what, double v, double lo, double hi) {
     if (!std::isfinite(v) || std::abs(v) < lo || std::abs(v) > hi)
-      throw std::runtime_error(path + ": its " + what + " (voxel spacing or orientation) is " + std::to_string(v) +
-                               ", not a scan's");
+      throw std::runtime_error(path + ": its " + what + " (voxel spacing or orientation) is " +
+                               std::to_string(v) + ", not a scan's");
   };
   const std::size_t pixdim = v2 ? 104 : 76, quatern = v2 ? 352 : 256, srow = v2 ? 400 : 280;
   for (std::size_t k = 1; k <= 3; ++k) check("pixdim", real(pixdim + w * k), 1e-4, 1e4);
@@ -310,7 +325,8 @@ void check_nifti_geometry(const std::string& path) {
 
 VolumeHeader read_header(const std::string& path, bool open_data_files) {
   auto io = io_for(path);
-  if (!io || ends_with(path, ".dcm")) throw std::runtime_error(path + ": not a NIfTI, NRRD or MetaImage file");
+  if (!io || ends_with(path, ".dcm"))
+    throw std::runtime_error(path + ": not a NIfTI, NRRD or MetaImage file");
   VolumeHeader h;
   // The fields that size the reader's loops are checked before ITK sees them: MetaIO spins
   // for good on "NDims = -1" (found by tests/fuzz/fuzz_volume), and counts follow NDims.
@@ -319,15 +335,17 @@ VolumeHeader read_header(const std::string& path, bool open_data_files) {
   if (meta) check_meta_lines(path);
   if (meta || nrrd) {
     const auto fields = header_fields(path, meta ? '=' : ':');
-    const std::string dims_key = meta ? "ndims" : "dimension", sizes_key = meta ? "dimsize" : "sizes";
+    const std::string dims_key = meta ? "ndims" : "dimension",
+                      sizes_key = meta ? "dimsize" : "sizes";
     long ndims = -1;
     for (const auto& [k, v] : fields) {
       if (k == dims_key) {
         char* end = nullptr;
         ndims = std::strtol(v.c_str(), &end, 10);
         if (end == v.c_str() || *end != '\0' || ndims < 2 || ndims > 4)
-          throw std::runtime_error(path + ": " + (meta ? "NDims" : "dimension") + " must be 2, 3 or 4 (a CT has 3), not '" +
-                                   v.substr(0, 20) + "'");
+          throw std::runtime_error(path + ": " + (meta ? "NDims" : "dimension") +
+                                   " must be 2, 3 or 4 (a CT has 3), not '" + v.substr(0, 20) +
+                                   "'");
       }
     }
     for (const auto& [k, v] : fields) {
@@ -335,24 +353,30 @@ VolumeHeader read_header(const std::string& path, bool open_data_files) {
         std::istringstream in(v);
         long n = 0, count = 0;
         while (in >> n) {
-          if (n < 1 || n > (1L << 20)) throw std::runtime_error(path + ": a size of " + std::to_string(n) + " voxels along an axis");
+          if (n < 1 || n > (1L << 20))
+            throw std::runtime_error(path + ": a size of " + std::to_string(n) +
+                                     " voxels along an axis");
           ++count;
         }
         if (!in.eof() || (ndims > 0 && count != ndims))
           throw std::runtime_error(path + ": " + (meta ? "DimSize" : "sizes") + " must be " +
-                                   (ndims > 0 ? std::to_string(ndims) : "2 to 4") + " whole numbers, not '" + v.substr(0, 40) + "'");
+                                   (ndims > 0 ? std::to_string(ndims) : "2 to 4") +
+                                   " whole numbers, not '" + v.substr(0, 40) + "'");
       }
       if (meta && k == "elementnumberofchannels" && v != "1")
         throw std::runtime_error(path + ": " + v.substr(0, 8) + " channels per voxel (a CT has 1)");
       if (meta && k == "elementdatafile" && v != "LOCAL" && v != "local" && v != "Local")
         h.data_files.push_back(one_data_file(path, v));
-      if (nrrd && (k == "data file" || k == "datafile")) h.data_files.push_back(one_data_file(path, v));
+      if (nrrd && (k == "data file" || k == "datafile"))
+        h.data_files.push_back(one_data_file(path, v));
     }
   }
-  if (!h.data_files.empty() && !open_data_files) return h;   // the caller checks them before ITK opens one
+  if (!h.data_files.empty() && !open_data_files)
+    return h;  // the caller checks them before ITK opens one
   if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) check_nifti_geometry(path);
   if (!io->CanReadFile(path.c_str()))
-    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() +
+                             " file (corrupt or truncated header)");
   CerrCapture capture;
   io->SetFileName(path);
   try {
@@ -361,13 +385,17 @@ VolumeHeader read_header(const std::string& path, bool open_data_files) {
     throw std::runtime_error(path + ": cannot read its header: " + itk_reason(e));
   }
   if (io->GetNumberOfDimensions() < 2 || io->GetNumberOfDimensions() > 4)
-    throw std::runtime_error(path + ": " + std::to_string(io->GetNumberOfDimensions()) + " dimensions (a CT has 3)");
+    throw std::runtime_error(path + ": " + std::to_string(io->GetNumberOfDimensions()) +
+                             " dimensions (a CT has 3)");
   std::size_t voxels = 1;
   for (unsigned a = 0; a < io->GetNumberOfDimensions(); ++a) {
     const auto n = io->GetDimensions(a);
-    if (n == 0 || n > (std::size_t(1) << 20)) throw std::runtime_error(path + ": dimension " + std::to_string(a) + " is " + std::to_string(n));
+    if (n == 0 || n > (std::size_t(1) << 20))
+      throw std::runtime_error(path + ": dimension " + std::to_string(a) + " is " +
+                               std::to_string(n));
     if (a < 3) h.dims[int(a)] = int(n);
-    if (voxels > (std::size_t(1) << 40) / n) throw std::runtime_error(path + ": the header declares an absurd number of voxels");
+    if (voxels > (std::size_t(1) << 40) / n)
+      throw std::runtime_error(path + ": the header declares an absurd number of voxels");
     voxels *= n;
   }
   if (io->GetNumberOfDimensions() == 2) h.dims.z = 1;
@@ -377,7 +405,7 @@ VolumeHeader read_header(const std::string& path, bool open_data_files) {
 
 void check_complete(const std::string& path, const VolumeHeader& h, std::size_t max_extra) {
   const bool gz = ends_with(path, ".nii.gz");
-  if (!gz && !ends_with(path, ".nii")) return;   // MetaIO and NRRD report short data themselves
+  if (!gz && !ends_with(path, ".nii")) return;  // MetaIO and NRRD report short data themselves
   // The NIfTI header: sizeof_hdr 348 (NIfTI-1, vox_offset a float at 108) or 540 (NIfTI-2, an
   // int64 at 168), in either byte order.
   std::string head(552, '\0');
@@ -407,9 +435,10 @@ void check_complete(const std::string& path, const VolumeHeader& h, std::size_t 
     const std::string why = msg ? msg : "";
     gzclose_r(f);
     if (over)
-      throw std::runtime_error(path + ": decompresses to more than its header declares (" + std::to_string(h.voxel_bytes) +
-                               " bytes of voxels): refused");
-    if (n < 0) throw std::runtime_error(path + ": the gzip stream is truncated or corrupt (" + why + ")");
+      throw std::runtime_error(path + ": decompresses to more than its header declares (" +
+                               std::to_string(h.voxel_bytes) + " bytes of voxels): refused");
+    if (n < 0)
+      throw std::runtime_error(path + ": the gzip stream is truncated or corrupt (" + why + ")");
   } else {
     std::ifstream in(path, std::ios::binary);
     in.read(head.data(), std::streamsize(head.size()));
@@ -436,19 +465,23 @@ void check_complete(const std::string& path, const VolumeHeader& h, std::size_t 
     if (swap) raw = __builtin_bswap64(raw);
     offset = double(std::int64_t(raw));
   } else {
-    throw std::runtime_error(path + ": not a NIfTI header (sizeof_hdr " + std::to_string(sizeof_hdr) + ")");
+    throw std::runtime_error(path + ": not a NIfTI header (sizeof_hdr " +
+                             std::to_string(sizeof_hdr) + ")");
   }
-  if (!std::isfinite(offset) || offset < 0 || offset > 1e9) throw std::runtime_error(path + ": vox_offset is corrupt");
+  if (!std::isfinite(offset) || offset < 0 || offset > 1e9)
+    throw std::runtime_error(path + ": vox_offset is corrupt");
   const std::uint64_t need = std::uint64_t(std::max(offset, double(sizeof_hdr))) + h.voxel_bytes;
   if (total < need)
-    throw std::runtime_error(path + ": pixel data is truncated (" + std::to_string(total) + " bytes" +
-                             (gz ? " decompressed" : "") + ", the header declares " + std::to_string(need) + ")");
+    throw std::runtime_error(path + ": pixel data is truncated (" + std::to_string(total) +
+                             " bytes" + (gz ? " decompressed" : "") + ", the header declares " +
+                             std::to_string(need) + ")");
 }
 
 std::vector<DicomSeries> list_dicom_series(const std::string& folder) {
   const auto names = scan_series(folder);
   std::vector<DicomSeries> out;
-  for (const auto& uid : names->GetSeriesUIDs()) out.push_back({uid, names->GetFileNames(uid).size()});
+  for (const auto& uid : names->GetSeriesUIDs())
+    out.push_back({uid, names->GetFileNames(uid).size()});
   return out;
 }
 
@@ -459,10 +492,12 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
   if (fs::is_directory(status)) return load_dicom_folder(path, series_uid);
   auto io = io_for(path);
   if (!io)
-    throw std::runtime_error(path + ": unsupported file type (expected a DICOM folder, .nii, "
+    throw std::runtime_error(path +
+                             ": unsupported file type (expected a DICOM folder, .nii, "
                              ".nii.gz, .nrrd, .nhdr, .mha, .mhd or .dcm)");
   if (!io->CanReadFile(path.c_str()))
-    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() + " file (corrupt or truncated header)");
+    throw std::runtime_error(path + ": not a readable " + io->GetNameOfClass() +
+                             " file (corrupt or truncated header)");
   // The header's checks first (sizes, data files named, completeness), so that no reader is
   // handed a header that sends it into a loop or past the end of the file.
   if (!ends_with(path, ".dcm")) check_complete(path, read_header(path, true));
@@ -484,7 +519,8 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
 void write_volume(const Volume& v, const std::string& path) {
   auto io = io_for(path);
   if (!io || ends_with(path, ".dcm"))
-    throw std::runtime_error(path + ": unsupported output type (use .mha, .mhd, .nii, .nii.gz, .nrrd or .nhdr)");
+    throw std::runtime_error(
+        path + ": unsupported output type (use .mha, .mhd, .nii, .nii.gz, .nrrd or .nhdr)");
   auto import = itk::ImportImageFilter<short, 3>::New();
   ShortImage::SizeType size;
   ShortImage::IndexType start;

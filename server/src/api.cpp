@@ -16,15 +16,14 @@ using nlohmann::json;
 
 namespace {
 
-Response json_response(int status, const json& j) { return {status, "application/json", protocol::dump(j), {}}; }
+Response json_response(int status, const json& j) {
+  return {status, "application/json", protocol::dump(j), {}};
+}
 
 json describe(const VolumeEntry& e) {
-  json j = {{"id", e.id},
-            {"name", e.name},
-            {"source", e.source},
-            {"state", e.ready ? "ready" : "loading"},
-            {"sessions", e.users},
-            {"gpu_bytes", e.gpu_bytes},
+  json j = {{"id", e.id},          {"name", e.name},
+            {"source", e.source},  {"state", e.ready ? "ready" : "loading"},
+            {"sessions", e.users}, {"gpu_bytes", e.gpu_bytes},
             {"labels", e.labels}};
   if (e.volume) {
     const auto& g = e.volume->grid;
@@ -47,7 +46,8 @@ protocol::SessionSpec spec_from(const std::string& body) {
 json parse_body(const std::string& body) {
   try {
     json j = json::parse(body);
-    if (!j.is_object()) throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
+    if (!j.is_object())
+      throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
     return j;
   } catch (const json::exception& e) {
     throw ApiError(ErrorCode::bad_request, "", std::string("malformed JSON: ") + e.what());
@@ -72,25 +72,30 @@ VolumeRegistry::Done reply_loaded(Reply reply) {
 
 }  // namespace
 
-Response error_response(const ApiError& e) { return {http_status(e.code()), "application/json", error_body(e), {}}; }
+Response error_response(const ApiError& e) {
+  return {http_status(e.code()), "application/json", error_body(e), {}};
+}
 
 Server::Server(Config config, asio::io_context& ioc)
     : config_(std::move(config)),
       ioc_(ioc),
       render_(std::make_unique<RenderService>()),
-      volumes_(std::make_shared<VolumeRegistry>(*render_, metrics_, config_.data_root, config_.gpu_budget_bytes)),
+      volumes_(std::make_shared<VolumeRegistry>(*render_, metrics_, config_.data_root,
+                                                config_.gpu_budget_bytes)),
       encoders_(std::size_t(config_.encode_threads)),
       started_(std::chrono::steady_clock::now()) {
   if (!config_.auth_token_file.empty()) tokens_ = TokenStore::from_file(config_.auth_token_file);
   if (tokens_.open() && !loopback_bind() && !config_.insecure_open)
-    throw std::runtime_error("no --auth-token-file: an open server binds to loopback only (bind " + config_.bind +
-                             " refused; give --auth-token-file FILE, or --insecure-open on a trusted network)");
+    throw std::runtime_error(
+        "no --auth-token-file: an open server binds to loopback only (bind " + config_.bind +
+        " refused; give --auth-token-file FILE, or --insecure-open on a trusted network)");
   volumes_->set_limits(config_.max_voxels);
   FLUORO_LOG(info, (tokens_.open() ? std::string("access: open (no --auth-token-file)")
                                    : "access: " + std::to_string(tokens_.size()) + " token(s)"));
   FLUORO_LOG(info, "GL: " << render_->gl_renderer() << " (" << render_->egl_platform() << ")");
   volumes_->add_phantom(config_.phantom_dims);
-  FLUORO_LOG(info, "built-in phantom loaded (" << config_.phantom_dims.x << "x" << config_.phantom_dims.y << "x"
+  FLUORO_LOG(info, "built-in phantom loaded (" << config_.phantom_dims.x << "x"
+                                               << config_.phantom_dims.y << "x"
                                                << config_.phantom_dims.z << ")");
 }
 
@@ -152,9 +157,12 @@ Slot Server::upload_slot() {
   });
 }
 
-std::shared_ptr<UploadFile> Server::new_upload_file(int& fd) { return volumes_->new_upload_file(fd); }
+std::shared_ptr<UploadFile> Server::new_upload_file(int& fd) {
+  return volumes_->new_upload_file(fd);
+}
 
-bool Server::end_session(const std::string& id, const std::string& reason, std::function<void()> done) {
+bool Server::end_session(const std::string& id, const std::string& reason,
+                         std::function<void()> done) {
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
@@ -188,15 +196,17 @@ std::string Server::health() const {
     std::lock_guard lock(mutex_);
     sessions = int(sessions_.size());
   }
-  return protocol::dump(json{{"status", "ok"},
-              {"node", config_.node_id},
-              {"gl_renderer", render_->gl_renderer()},
-              {"egl", render_->egl_platform()},
-              {"sessions", sessions},
-              {"max_sessions", config_.max_sessions},
-              {"volumes", volumes_->list().size()},
-              {"gpu_bytes", volumes_->gpu_bytes()},
-              {"uptime_s", std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}});
+  return protocol::dump(
+      json{{"status", "ok"},
+           {"node", config_.node_id},
+           {"gl_renderer", render_->gl_renderer()},
+           {"egl", render_->egl_platform()},
+           {"sessions", sessions},
+           {"max_sessions", config_.max_sessions},
+           {"volumes", volumes_->list().size()},
+           {"gpu_bytes", volumes_->gpu_bytes()},
+           {"uptime_s",
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}});
 }
 
 void Server::handle(const Request& req, Reply reply) {
@@ -209,8 +219,9 @@ void Server::handle(const Request& req, Reply reply) {
     route(req, counted);
   } catch (const ApiError& e) {
     counted(error_response(e));
-  } catch (const std::exception& e) {   // a last guard: a bug answers 500, the server serves on
-    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": " << protocol::printable(e.what(), 400));
+  } catch (const std::exception& e) {  // a last guard: a bug answers 500, the server serves on
+    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": "
+                                 << protocol::printable(e.what(), 400));
     counted(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
   } catch (...) {
     FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": unknown exception");
@@ -221,7 +232,8 @@ void Server::handle(const Request& req, Reply reply) {
 namespace {
 void require_operator(const Principal& who, const std::string& what) {
   if (who.role != Role::operator_)
-    throw ApiError(ErrorCode::forbidden, "", "the trainee role may not " + what + " (an operator token may)");
+    throw ApiError(ErrorCode::forbidden, "",
+                   "the trainee role may not " + what + " (an operator token may)");
 }
 }  // namespace
 
@@ -238,8 +250,9 @@ void Server::route(const Request& req, const Reply& counted) {
         if (m == x) return;
       std::string allowed;
       for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
-      throw ApiError(ErrorCode::method_not_allowed, "", protocol::printable(m) + " " + protocol::printable(req.path) +
-                                                            ": allowed: " + allowed);
+      throw ApiError(
+          ErrorCode::method_not_allowed, "",
+          protocol::printable(m) + " " + protocol::printable(req.path) + ": allowed: " + allowed);
     };
     if (seg.size() == 1 && seg[0] == "healthz") {
       only({"GET"});
@@ -261,7 +274,8 @@ void Server::route(const Request& req, const Reply& counted) {
       return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
     }
     if (seg.empty() || seg[0] != "v1")
-      throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path) + " (the API is under /v1)");
+      throw ApiError(ErrorCode::not_found, "",
+                     "no route " + protocol::printable(req.path) + " (the API is under /v1)");
     if (seg.size() == 1) {
       only({"GET"});
       return counted(json_response(200, {{"service", "fluorod"},
@@ -295,7 +309,9 @@ void Server::route(const Request& req, const Reply& counted) {
         only({"GET", "DELETE"});
         if (m == "GET") {
           auto e = volumes_->find(seg[2]);
-          if (!e) throw ApiError(ErrorCode::not_found, "id", "no volume '" + protocol::printable(seg[2]) + "'");
+          if (!e)
+            throw ApiError(ErrorCode::not_found, "id",
+                           "no volume '" + protocol::printable(seg[2]) + "'");
           return counted(json_response(200, describe(*e)));
         }
         require_operator(req.who, "delete volumes");
@@ -320,11 +336,16 @@ void Server::route(const Request& req, const Reply& counted) {
       if (seg.size() == 3) {
         only({"GET", "PATCH", "DELETE"});
         auto s = session_for(seg[2], req.who);
-        if (!s) throw ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(seg[2]) + "'");
-        if (m == "DELETE") {   // answered once the volume is released: it can be deleted next
+        if (!s)
+          throw ApiError(ErrorCode::not_found, "id",
+                         "no session '" + protocol::printable(seg[2]) + "'");
+        if (m == "DELETE") {  // answered once the volume is released: it can be deleted next
           // A second DELETE racing this one finds the session gone: 404, never silence.
-          if (!end_session(seg[2], "deleted", [counted] { counted({204, "application/json", "", {}}); }))
-            throw ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(seg[2]) + "' (it ended)");
+          if (!end_session(seg[2], "deleted", [counted] {
+                counted({204, "application/json", "", {}});
+              }))
+            throw ApiError(ErrorCode::not_found, "id",
+                           "no session '" + protocol::printable(seg[2]) + "' (it ended)");
           return;
         }
         if (m == "PATCH") s->update(spec_from(req.body));
@@ -350,13 +371,20 @@ void Server::create_session(const Request& req, const Reply& reply) {
   {
     std::lock_guard lock(mutex_);
     if (int(sessions_.size()) >= config_.max_sessions)
-      throw ApiError(ErrorCode::too_many_sessions, "",
-                     "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
-    const std::string id =
-        (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" + random_hex128();   // unguessable
-    SessionDeps deps{ioc_, *render_, encoders_, metrics_, config_.session_idle_s,
-                     [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
-                     &quality_memory_, limits()};
+      throw ApiError(
+          ErrorCode::too_many_sessions, "",
+          "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
+    const std::string id = (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" +
+                           random_hex128();  // unguessable
+    SessionDeps deps{
+        ioc_,
+        *render_,
+        encoders_,
+        metrics_,
+        config_.session_idle_s,
+        [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
+        &quality_memory_,
+        limits()};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
     sessions_[id] = s;
   }
@@ -380,7 +408,8 @@ void Server::upload_volume(const Request& req, Reply reply) {
   const auto q = parse_query(req.query);
   auto f = q.find("filename");
   if (f == q.end() || f->second.empty())
-    throw ApiError(ErrorCode::bad_request, "filename", "missing: ?filename=NAME.nii.gz (the format comes from it)");
+    throw ApiError(ErrorCode::bad_request, "filename",
+                   "missing: ?filename=NAME.nii.gz (the format comes from it)");
   std::error_code ec;
   if (!req.upload || std::filesystem::file_size(req.upload->path, ec) == 0 || ec)
     throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
@@ -402,25 +431,31 @@ void Server::grow_vessels(const std::string& id, const std::string& body, Reply 
     if (it.key() != "seed_mm" && it.key() != "hu_min" && it.key() != "hu_max")
       throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
   auto number = [&](const json& v, const std::string& field, double lo, double hi) {
-    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo || v.get<double>() > hi)
+    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo ||
+        v.get<double>() > hi)
       throw ApiError(ErrorCode::bad_request, field,
-                     "must be a finite number within [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+                     "must be a finite number within [" + std::to_string(lo) + ", " +
+                         std::to_string(hi) + "]");
     return v.get<double>();
   };
   for (const char* k : {"seed_mm", "hu_min", "hu_max"})
     if (!j.contains(k)) throw ApiError(ErrorCode::bad_request, k, "missing");
   const json& s = j["seed_mm"];
-  if (!s.is_array() || s.size() != 3) throw ApiError(ErrorCode::bad_request, "seed_mm", "must be an array of 3 numbers (LPS mm)");
+  if (!s.is_array() || s.size() != 3)
+    throw ApiError(ErrorCode::bad_request, "seed_mm", "must be an array of 3 numbers (LPS mm)");
   glm::dvec3 seed;
-  for (int k = 0; k < 3; ++k) seed[k] = number(s[k], "seed_mm[" + std::to_string(k) + "]", -5000, 5000);
-  const double lo = number(j["hu_min"], "hu_min", -1024, 32767), hi = number(j["hu_max"], "hu_max", -1024, 32767);
+  for (int k = 0; k < 3; ++k)
+    seed[k] = number(s[k], "seed_mm[" + std::to_string(k) + "]", -5000, 5000);
+  const double lo = number(j["hu_min"], "hu_min", -1024, 32767),
+               hi = number(j["hu_max"], "hu_max", -1024, 32767);
   asio::post(encoders_, [this, id, seed, lo, hi, reply] {
     try {
       reply(json_response(201, describe(volumes_->grow_vessels(id, seed, lo, hi))));
     } catch (const ApiError& e) {
       reply(error_response(e));
     } catch (const std::exception& e) {
-      FLUORO_LOG(error, "vessels of " << protocol::printable(id) << ": " << protocol::printable(e.what(), 400));
+      FLUORO_LOG(error, "vessels of " << protocol::printable(id) << ": "
+                                      << protocol::printable(e.what(), 400));
       reply(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
     }
   });
@@ -434,8 +469,9 @@ void Server::render_once(const Request& req, Reply reply) {
   // A bounded queue: one-shot renders share the render thread with every session's frames.
   if (renders_.fetch_add(1) >= config_.max_renders) {
     renders_--;
-    throw ApiError(ErrorCode::busy, "", "the server is rendering " + std::to_string(config_.max_renders) +
-                                             " one-shot frames already (--max-renders); try again shortly");
+    throw ApiError(ErrorCode::busy, "",
+                   "the server is rendering " + std::to_string(config_.max_renders) +
+                       " one-shot frames already (--max-renders); try again shortly");
   }
   reply = [this, reply](Response r) {
     renders_--;
@@ -449,12 +485,14 @@ void Server::render_once(const Request& req, Reply reply) {
       p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
       res = r.render(e.gl_id, p, beam_settings(s));
     } catch (const std::exception& ex) {
-      return reply(error_response(ApiError(ErrorCode::internal, "render", protocol::printable(ex.what(), 400))));
+      return reply(error_response(
+          ApiError(ErrorCode::internal, "render", protocol::printable(ex.what(), 400))));
     }
     metrics_.render_seconds.observe((res.render_ms + res.readback_ms) / 1e3);
     asio::post(encoders_, [s, p, res = std::move(res), reply]() {
       try {
-        const auto bytes = encode_payload(res.line_integral, s.format, {s.jpeg_quality, s.radiograph});
+        const auto bytes =
+            encode_payload(res.line_integral, s.format, {s.jpeg_quality, s.radiograph});
         std::string m;
         for (double v : p.matrix()) {
           char b[40];
@@ -472,7 +510,8 @@ void Server::render_once(const Request& req, Reply reply) {
                 {"X-Fluoro-Render-Ms", ms},
                 {"X-Fluoro-Projection", m}}});
       } catch (const std::exception& ex) {
-        reply(error_response(ApiError(ErrorCode::internal, "encode", protocol::printable(ex.what(), 400))));
+        reply(error_response(
+            ApiError(ErrorCode::internal, "encode", protocol::printable(ex.what(), 400))));
       }
     });
   });

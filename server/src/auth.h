@@ -10,10 +10,10 @@
 
 namespace fluoro::server {
 
-enum class Role { trainee, operator_ };   // operator: volumes, and every session
+enum class Role { trainee, operator_ };  // operator: volumes, and every session
 
 struct Principal {
-  std::string name;   // the token's name; sessions belong to it ("" when the server is open)
+  std::string name;  // the token's name; sessions belong to it ("" when the server is open)
   Role role = Role::operator_;
   bool may_see(const std::string& owner) const { return role == Role::operator_ || owner == name; }
 };
@@ -23,7 +23,7 @@ struct Principal {
 // "role"}]}. Throws std::invalid_argument naming the line or entry.
 class TokenStore {
  public:
-  TokenStore() = default;                              // open: everyone is an operator
+  TokenStore() = default;  // open: everyone is an operator
   static TokenStore from_file(const std::string& path);
   static TokenStore from_text(const std::string& text);
   bool open() const { return tokens_.empty(); }
@@ -48,7 +48,8 @@ std::string host_name(std::string_view host);
 // Whether the Host header names this server: in `allowed` when given, otherwise (bound to
 // loopback) a loopback name; any name when bound elsewhere with no list (tokens guard it).
 // No Host at all (HTTP/1.0 probes) passes: a browser always sends one.
-bool host_allowed(std::string_view host, const std::vector<std::string>& allowed, bool loopback_bind);
+bool host_allowed(std::string_view host, const std::vector<std::string>& allowed,
+                  bool loopback_bind);
 
 // Whether a request's Origin may change state: none (curl, native clients) or the server's
 // own origin (scheme://Host) or one in `allowed`. "null" and every other origin may not.

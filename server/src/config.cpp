@@ -23,22 +23,23 @@ double to_number(const std::string& key, const std::string& v) {
   } catch (const std::exception&) {
     used = 0;
   }
-  if (used != v.size() || !std::isfinite(d)) throw std::invalid_argument(key + ": '" + v + "' is not a finite number");
+  if (used != v.size() || !std::isfinite(d))
+    throw std::invalid_argument(key + ": '" + v + "' is not a finite number");
   return d;
 }
 
 double in_range(const std::string& key, double v, double lo, double hi) {
   if (v < lo || v > hi)
-    throw std::invalid_argument(key + ": " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " +
-                                std::to_string(hi) + "]");
+    throw std::invalid_argument(key + ": " + std::to_string(v) + " is outside [" +
+                                std::to_string(lo) + ", " + std::to_string(hi) + "]");
   return v;
 }
 
 glm::ivec3 to_dims(const std::string& key, const std::string& v) {
   glm::ivec3 d{0};
   std::size_t n = 0;
-  if (std::sscanf(v.c_str(), "%dx%dx%d%zn", &d.x, &d.y, &d.z, &n) != 3 || n != v.size() || d.x < 2 || d.y < 2 ||
-      d.z < 2 || d.x > 1024 || d.y > 1024 || d.z > 1024)
+  if (std::sscanf(v.c_str(), "%dx%dx%d%zn", &d.x, &d.y, &d.z, &n) != 3 || n != v.size() ||
+      d.x < 2 || d.y < 2 || d.z < 2 || d.x > 1024 || d.y > 1024 || d.z > 1024)
     throw std::invalid_argument(key + ": '" + v + "' must be NXxNYxNZ, each 2..1024");
   return d;
 }
@@ -62,43 +63,75 @@ void append_list(std::vector<std::string>& out, const std::string& v) {
 
 // One setting by its key (flag name without "--", or the config file's key with '_' for '-').
 void set(Config& c, const std::string& key, const std::string& v) {
-  if (key == "bind") c.bind = v;
-  else if (key == "port") c.port = int(in_range(key, to_number(key, v), 0, 65535));
-  else if (key == "data-root") c.data_root = v;
-  else if (key == "gpu-budget-mb") c.gpu_budget_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 24)) << 20;
-  else if (key == "max-sessions") c.max_sessions = int(in_range(key, to_number(key, v), 1, 10000));
-  else if (key == "fps") c.default_fps = in_range(key, to_number(key, v), 1, 60);
-  else if (key == "log-level") c.log_level = v;
-  else if (key == "io-threads") c.io_threads = int(in_range(key, to_number(key, v), 1, 64));
-  else if (key == "encode-threads") c.encode_threads = int(in_range(key, to_number(key, v), 1, 64));
-  else if (key == "max-upload-mb") c.max_upload_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 16)) << 20;
-  else if (key == "session-idle-s") c.session_idle_s = in_range(key, to_number(key, v), 0.1, 86400);
-  else if (key == "phantom-dims") c.phantom_dims = to_dims(key, v);
-  else if (key == "port-file") c.port_file = v;
-  else if (key == "web-root") c.web_root = v;
+  if (key == "bind")
+    c.bind = v;
+  else if (key == "port")
+    c.port = int(in_range(key, to_number(key, v), 0, 65535));
+  else if (key == "data-root")
+    c.data_root = v;
+  else if (key == "gpu-budget-mb")
+    c.gpu_budget_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 24)) << 20;
+  else if (key == "max-sessions")
+    c.max_sessions = int(in_range(key, to_number(key, v), 1, 10000));
+  else if (key == "fps")
+    c.default_fps = in_range(key, to_number(key, v), 1, 60);
+  else if (key == "log-level")
+    c.log_level = v;
+  else if (key == "io-threads")
+    c.io_threads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "encode-threads")
+    c.encode_threads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "max-upload-mb")
+    c.max_upload_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 16)) << 20;
+  else if (key == "session-idle-s")
+    c.session_idle_s = in_range(key, to_number(key, v), 0.1, 86400);
+  else if (key == "phantom-dims")
+    c.phantom_dims = to_dims(key, v);
+  else if (key == "port-file")
+    c.port_file = v;
+  else if (key == "web-root")
+    c.web_root = v;
   else if (key == "node-id") {
     const bool ok = !v.empty() && v.size() <= 32 &&
-                    std::all_of(v.begin(), v.end(), [](unsigned char ch) { return std::isalnum(ch) || ch == '_'; });
-    if (!ok) throw std::invalid_argument("node-id: '" + v + "' must be 1-32 letters, digits or '_'");
+                    std::all_of(v.begin(), v.end(),
+                                [](unsigned char ch) { return std::isalnum(ch) || ch == '_'; });
+    if (!ok)
+      throw std::invalid_argument("node-id: '" + v + "' must be 1-32 letters, digits or '_'");
     c.node_id = v;
-  }
-  else if (key == "auth-token-file") c.auth_token_file = v;
-  else if (key == "insecure-open") c.insecure_open = to_bool(key, v);
-  else if (key == "allowed-origin") append_list(c.allowed_origins, v);
-  else if (key == "allowed-host") append_list(c.allowed_hosts, v);
-  else if (key == "tls-cert") c.tls_cert = v;
-  else if (key == "tls-key") c.tls_key = v;
-  else if (key == "max-connections") c.max_connections = int(in_range(key, to_number(key, v), 1, 1000000));
-  else if (key == "max-connections-per-ip") c.max_connections_per_ip = int(in_range(key, to_number(key, v), 1, 1000000));
-  else if (key == "max-session-connections") c.max_session_connections = int(in_range(key, to_number(key, v), 1, 10000));
-  else if (key == "max-uploads") c.max_uploads = int(in_range(key, to_number(key, v), 1, 64));
-  else if (key == "max-renders") c.max_renders = int(in_range(key, to_number(key, v), 1, 1024));
-  else if (key == "max-voxels") c.max_voxels = std::size_t(in_range(key, to_number(key, v), 8, 1e11));
-  else if (key == "max-job-samples") c.max_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
-  else if (key == "max-cpu-job-samples") c.max_cpu_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
-  else if (key == "max-controls-per-s") c.max_controls_per_s = in_range(key, to_number(key, v), 1, 1e6);
-  else if (key == "header-timeout-s") c.header_timeout_s = in_range(key, to_number(key, v), 0.1, 3600);
-  else throw std::invalid_argument("unknown option --" + key);
+  } else if (key == "auth-token-file")
+    c.auth_token_file = v;
+  else if (key == "insecure-open")
+    c.insecure_open = to_bool(key, v);
+  else if (key == "allowed-origin")
+    append_list(c.allowed_origins, v);
+  else if (key == "allowed-host")
+    append_list(c.allowed_hosts, v);
+  else if (key == "tls-cert")
+    c.tls_cert = v;
+  else if (key == "tls-key")
+    c.tls_key = v;
+  else if (key == "max-connections")
+    c.max_connections = int(in_range(key, to_number(key, v), 1, 1000000));
+  else if (key == "max-connections-per-ip")
+    c.max_connections_per_ip = int(in_range(key, to_number(key, v), 1, 1000000));
+  else if (key == "max-session-connections")
+    c.max_session_connections = int(in_range(key, to_number(key, v), 1, 10000));
+  else if (key == "max-uploads")
+    c.max_uploads = int(in_range(key, to_number(key, v), 1, 64));
+  else if (key == "max-renders")
+    c.max_renders = int(in_range(key, to_number(key, v), 1, 1024));
+  else if (key == "max-voxels")
+    c.max_voxels = std::size_t(in_range(key, to_number(key, v), 8, 1e11));
+  else if (key == "max-job-samples")
+    c.max_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+  else if (key == "max-cpu-job-samples")
+    c.max_cpu_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+  else if (key == "max-controls-per-s")
+    c.max_controls_per_s = in_range(key, to_number(key, v), 1, 1e6);
+  else if (key == "header-timeout-s")
+    c.header_timeout_s = in_range(key, to_number(key, v), 0.1, 3600);
+  else
+    throw std::invalid_argument("unknown option --" + key);
 }
 
 void load_file(Config& c, const std::string& path) {
@@ -128,28 +161,41 @@ void load_file(Config& c, const std::string& path) {
 
 const char* usage() {
   return "usage: fluorod [--config FILE.json] [--bind ADDR] [--port N] [--data-root DIR]\n"
-         "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level error|warn|info|debug]\n"
-         "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] [--session-idle-s S]\n"
-         "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id ID]\n"
+         "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level "
+         "error|warn|info|debug]\n"
+         "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
+         "[--session-idle-s S]\n"
+         "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "
+         "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
          "                [--allowed-host NAME,...] [--tls-cert CERT.pem --tls-key KEY.pem]\n"
-         "  limits:       [--max-connections N] [--max-connections-per-ip N] [--max-session-connections N]\n"
-         "                [--max-uploads N] [--max-renders N] [--max-voxels N] [--max-job-samples N]\n"
-         "                [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s S]\n"
-         "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags win.\n"
-         "Defaults: 127.0.0.1:8080, data root $FLUORO_DATA_DIR or ../shared/data, 2048 MiB GPU budget,\n"
+         "  limits:       [--max-connections N] [--max-connections-per-ip N] "
+         "[--max-session-connections N]\n"
+         "                [--max-uploads N] [--max-renders N] [--max-voxels N] [--max-job-samples "
+         "N]\n"
+         "                [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s "
+         "S]\n"
+         "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags "
+         "win.\n"
+         "Defaults: 127.0.0.1:8080, data root $FLUORO_DATA_DIR or ../shared/data, 2048 MiB GPU "
+         "budget,\n"
          "32 sessions, 30 fps, a session without a connection ends after 60 s.\n"
-         "--node-id prefixes session ids (ID-s...), so a proxy in front of several nodes can route by id.\n"
-         "Without --auth-token-file anyone who reaches the port may do anything: the server then binds\n"
+         "--node-id prefixes session ids (ID-s...), so a proxy in front of several nodes can route "
+         "by id.\n"
+         "Without --auth-token-file anyone who reaches the port may do anything: the server then "
+         "binds\n"
          "only to loopback unless --insecure-open. The token file holds one bearer token per line\n"
-         "(operators), or JSON {\"tokens\": [{\"name\": N, \"token\": T, \"role\": \"operator\"|\"trainee\"}]}.\n"
+         "(operators), or JSON {\"tokens\": [{\"name\": N, \"token\": T, \"role\": "
+         "\"operator\"|\"trainee\"}]}.\n"
          "docs/SECURITY.md has every limit and its default.\n";
 }
 
 Config parse_config(int argc, char** argv) {
   Config c;
-  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) c.data_root = d;
-  else c.data_root = "../shared/data";
+  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d)
+    c.data_root = d;
+  else
+    c.data_root = "../shared/data";
   // The config file first, so that flags override it wherever they stand.
   for (int i = 1; i + 1 < argc; ++i)
     if (std::string(argv[i]) == "--config") load_file(c, argv[i + 1]);
@@ -162,7 +208,7 @@ Config parse_config(int argc, char** argv) {
       value = key.substr(eq + 1);
       key = key.substr(0, eq);
     } else if (key == "insecure-open") {
-      value = "true";   // a switch: no value follows
+      value = "true";  // a switch: no value follows
     } else {
       if (i + 1 >= argc) throw std::invalid_argument("--" + key + " needs a value");
       value = argv[++i];

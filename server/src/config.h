@@ -11,8 +11,8 @@ namespace fluoro::server {
 
 struct Config {
   std::string bind = "127.0.0.1";
-  int port = 8080;                     // 0: an ephemeral port (see port_file)
-  std::string data_root;               // the only folder volumes load from
+  int port = 8080;        // 0: an ephemeral port (see port_file)
+  std::string data_root;  // the only folder volumes load from
   std::size_t gpu_budget_bytes = std::size_t(2) << 30;
   int max_sessions = 32;
   double default_fps = 30;
@@ -20,31 +20,33 @@ struct Config {
   int io_threads = 2;
   int encode_threads = 2;
   std::size_t max_upload_bytes = std::size_t(1) << 30;
-  double session_idle_s = 60;          // a session with no connection this long is ended
+  double session_idle_s = 60;  // a session with no connection this long is ended
   glm::ivec3 phantom_dims{128, 128, 118};
-  std::string port_file;               // written with the bound port once listening
-  std::string web_root;                // static files served at / ("" = none)
-  std::string node_id;                 // prefixes session ids, "n1-s3..." (several nodes behind a proxy)
+  std::string port_file;  // written with the bound port once listening
+  std::string web_root;   // static files served at / ("" = none)
+  std::string node_id;    // prefixes session ids, "n1-s3..." (several nodes behind a proxy)
 
   // Who may do what (docs/SECURITY.md). Without a token file the server is open to anyone who
   // reaches it, so it then binds only to loopback unless insecure_open.
   std::string auth_token_file;
   bool insecure_open = false;
-  std::vector<std::string> allowed_origins;   // "" entries never; empty list: the server's own origin
-  std::vector<std::string> allowed_hosts;     // Host names; empty: loopback names when bound to loopback
-  std::string tls_cert, tls_key;              // PEM files: HTTPS and WSS on the port (both or neither)
+  std::vector<std::string>
+      allowed_origins;  // "" entries never; empty list: the server's own origin
+  std::vector<std::string>
+      allowed_hosts;              // Host names; empty: loopback names when bound to loopback
+  std::string tls_cert, tls_key;  // PEM files: HTTPS and WSS on the port (both or neither)
 
   // Limits: no client starves the others.
-  int max_connections = 512;            // open TCP connections in all
+  int max_connections = 512;  // open TCP connections in all
   int max_connections_per_ip = 64;
-  int max_session_connections = 8;      // WebSocket + MJPEG per session
-  int max_uploads = 2;                  // uploads being received at once
-  int max_renders = 4;                  // one-shot renders (POST /v1/render) queued or running
+  int max_session_connections = 8;  // WebSocket + MJPEG per session
+  int max_uploads = 2;              // uploads being received at once
+  int max_renders = 4;              // one-shot renders (POST /v1/render) queued or running
   std::size_t max_voxels = std::size_t(512) * 512 * 1024;
-  double max_job_samples = 4.3e9;       // rays x samples per GPU frame
-  double max_cpu_job_samples = 3e8;     // rays x voxel crossings per CPU frame (siddon, slices-cpu)
-  double max_controls_per_s = 300;      // per WebSocket; the excess is dropped with one error
-  double header_timeout_s = 15;         // a request's header (and a keep-alive wait) within this
+  double max_job_samples = 4.3e9;    // rays x samples per GPU frame
+  double max_cpu_job_samples = 3e8;  // rays x voxel crossings per CPU frame (siddon, slices-cpu)
+  double max_controls_per_s = 300;   // per WebSocket; the excess is dropped with one error
+  double header_timeout_s = 15;      // a request's header (and a keep-alive wait) within this
 };
 
 // Throws std::invalid_argument naming the flag or key; "--help" throws HelpRequested.

@@ -21,13 +21,14 @@ void put_le(std::uint8_t* out, T v) {
 
 std::vector<std::uint8_t> jpeg(const Image& display, int quality) {
   std::vector<unsigned char> grey(display.px.size());
-  for (std::size_t k = 0; k < grey.size(); ++k) grey[k] = static_cast<unsigned char>(display.px[k] * 255.0 + 0.5);
+  for (std::size_t k = 0; k < grey.size(); ++k)
+    grey[k] = static_cast<unsigned char>(display.px[k] * 255.0 + 0.5);
   std::unique_ptr<void, int (*)(tjhandle)> tj(tjInitCompress(), tjDestroy);
   if (!tj) throw std::runtime_error(std::string("JPEG encoder: ") + tjGetErrorStr2(nullptr));
   unsigned char* buf = nullptr;
   unsigned long size = 0;
-  if (tjCompress2(tj.get(), grey.data(), display.cols, 0, display.rows, TJPF_GRAY, &buf, &size, TJSAMP_GRAY, quality,
-                  TJFLAG_FASTDCT) != 0) {
+  if (tjCompress2(tj.get(), grey.data(), display.cols, 0, display.rows, TJPF_GRAY, &buf, &size,
+                  TJSAMP_GRAY, quality, TJFLAG_FASTDCT) != 0) {
     const std::string why = tjGetErrorStr2(tj.get());
     tjFree(buf);
     throw std::runtime_error("JPEG encoding failed: " + why);
@@ -41,13 +42,17 @@ std::vector<std::uint8_t> jpeg(const Image& display, int quality) {
 
 const char* content_type(protocol::PixelFormat f) {
   switch (f) {
-    case protocol::PixelFormat::jpeg: return "image/jpeg";
-    case protocol::PixelFormat::png16: return "image/png";
-    default: return "application/octet-stream";
+    case protocol::PixelFormat::jpeg:
+      return "image/jpeg";
+    case protocol::PixelFormat::png16:
+      return "image/png";
+    default:
+      return "application/octet-stream";
   }
 }
 
-std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f, const EncodeOptions& o) {
+std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f,
+                                         const EncodeOptions& o) {
   using protocol::PixelFormat;
   if (f == PixelFormat::float32) {
     std::vector<std::uint8_t> out(p.px.size() * 4);

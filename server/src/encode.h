@@ -12,14 +12,15 @@ namespace fluoro::server {
 
 struct EncodeOptions {
   int jpeg_quality = 85;
-  bool radiograph = false;   // display look (image_io.h DisplayOptions)
-  double window_lo = 0, window_hi = 0;   // on p; both 0: automatic (DisplayOptions)
+  bool radiograph = false;              // display look (image_io.h DisplayOptions)
+  double window_lo = 0, window_hi = 0;  // on p; both 0: automatic (DisplayOptions)
 };
 
 // jpeg: 8-bit grey display image (libjpeg-turbo); png16: 16-bit grey display PNG; raw16:
 // the 16-bit display image, little-endian, row-major; float32: the line integrals p,
 // little-endian float32, row-major (I/I0 = exp(-p)).
-std::vector<std::uint8_t> encode_payload(const Image& line_integral, protocol::PixelFormat f, const EncodeOptions& o);
+std::vector<std::uint8_t> encode_payload(const Image& line_integral, protocol::PixelFormat f,
+                                         const EncodeOptions& o);
 const char* content_type(protocol::PixelFormat f);
 
 }  // namespace fluoro::server

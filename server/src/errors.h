@@ -8,17 +8,18 @@
 namespace fluoro::server {
 
 enum class ErrorCode {
-  bad_request,         // malformed JSON, unknown field, wrong type, NaN, out of range
-  unauthorized,        // no token, or a wrong one (--auth-token-file)
-  forbidden,           // a path outside the data root, a role without the right, a foreign Origin or Host
-  not_found,           // no such volume, session, file or route
+  bad_request,   // malformed JSON, unknown field, wrong type, NaN, out of range
+  unauthorized,  // no token, or a wrong one (--auth-token-file)
+  forbidden,     // a path outside the data root, a role without the right, a foreign Origin or Host
+  not_found,     // no such volume, session, file or route
   method_not_allowed,
-  conflict,            // e.g. deleting a volume sessions still use
-  payload_too_large,   // an upload or body over its limit
-  unprocessable,       // a file that is not a readable volume (corrupt DICOM, truncated)
-  gpu_budget,          // the volume does not fit the GPU memory budget
+  conflict,           // e.g. deleting a volume sessions still use
+  payload_too_large,  // an upload or body over its limit
+  unprocessable,      // a file that is not a readable volume (corrupt DICOM, truncated)
+  gpu_budget,         // the volume does not fit the GPU memory budget
   too_many_sessions,
-  busy,                // a bounded queue is full (uploads, one-shot renders, loads, injections), or a connection cap
+  busy,  // a bounded queue is full (uploads, one-shot renders, loads, injections), or a connection
+         // cap
   internal,
 };
 

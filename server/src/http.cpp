@@ -10,10 +10,10 @@
 
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
-#include <boost/asio/steady_timer.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/http/file_body.hpp>
 #include <boost/beast/ssl.hpp>
@@ -34,18 +34,18 @@ namespace websocket = beast::websocket;
 namespace asio = boost::asio;
 namespace fs = std::filesystem;
 using tcp = asio::ip::tcp;
-using TlsStream = beast::ssl_stream<beast::tcp_stream>;   // --tls-cert: HTTPS and WSS on the port
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;  // --tls-cert: HTTPS and WSS on the port
 template <class Stream>
 constexpr bool kTls = std::is_same_v<Stream, TlsStream>;
 
 // Events waiting for a client that reads slowly: beyond this many bytes the oldest are dropped
 // (the message being written is held apart and never freed under Asio).
 constexpr std::size_t kMaxEventBytes = std::size_t(1) << 20;
-constexpr std::size_t kMaxWsMessage = std::size_t(1) << 20;   // larger: Beast closes the socket
+constexpr std::size_t kMaxWsMessage = std::size_t(1) << 20;  // larger: Beast closes the socket
 constexpr std::size_t kMaxHeaderBytes = 16 * 1024;
-constexpr auto kBodyTimeout = std::chrono::seconds(30);       // a JSON body, once its header is in
-constexpr auto kUploadTimeout = std::chrono::seconds(600);    // an upload's body
-constexpr auto kWriteTimeout = std::chrono::seconds(20);      // a frame or event a client does not take
+constexpr auto kBodyTimeout = std::chrono::seconds(30);     // a JSON body, once its header is in
+constexpr auto kUploadTimeout = std::chrono::seconds(600);  // an upload's body
+constexpr auto kWriteTimeout = std::chrono::seconds(20);  // a frame or event a client does not take
 constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
 
 // A write that does not finish in kWriteTimeout closes the socket: a client that never reads
@@ -71,7 +71,8 @@ class WriteTimer {
 };
 
 std::string state_event(const Session& s) {
-  return protocol::dump(nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}});
+  return protocol::dump(
+      nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}});
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -79,7 +80,10 @@ template <class Stream>
 class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection<Stream>> {
  public:
   WsConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
-      : ws_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
+      : ws_(std::move(stream)),
+        server_(server),
+        session_(std::move(session)),
+        slot_(std::move(slot)),
         write_timer_(ws_.get_executor()) {}
 
   void run(http::request<http::string_body> req) {
@@ -95,7 +99,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
           self->queue_event(state_event(*self->session_));
           self->read();
           return;
-        case Session::Join::ended:   // it ended while this socket was being accepted
+        case Session::Join::ended:  // it ended while this socket was being accepted
           return self->end("the session has ended");
         case Session::Join::full:
           self->queue_event(protocol::error_event(
@@ -118,9 +122,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void event(std::string json) override {
-    asio::post(ws_.get_executor(), [self = this->shared_from_this(), j = std::move(json)]() mutable {
-      self->queue_event(std::move(j));
-    });
+    asio::post(ws_.get_executor(),
+               [self = this->shared_from_this(), j = std::move(json)]() mutable {
+                 self->queue_event(std::move(j));
+               });
   }
 
   void end(std::string reason) override {
@@ -157,9 +162,11 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       if (ec) return self->gone();
       try {
         self->on_message();
-      } catch (const std::exception& e) {   // a last guard: a bug answers an error event
-        FLUORO_LOG(error, "session " << self->session_->id() << ": control failed: " << protocol::printable(e.what(), 400));
-        self->queue_event(protocol::error_event(std::nullopt, "internal", "", "internal error (logged)"));
+      } catch (const std::exception& e) {  // a last guard: a bug answers an error event
+        FLUORO_LOG(error, "session " << self->session_->id()
+                                     << ": control failed: " << protocol::printable(e.what(), 400));
+        self->queue_event(
+            protocol::error_event(std::nullopt, "internal", "", "internal error (logged)"));
       }
       self->read();
     });
@@ -178,9 +185,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     server_.metrics().control_errors++;
     if (!window_warned_) {
       window_warned_ = true;
-      queue_event(protocol::error_event(std::nullopt, "busy", "",
-                                        "over " + std::to_string(int(server_.config().max_controls_per_s)) +
-                                            " control messages in a second: the rest of this second's are dropped"));
+      queue_event(protocol::error_event(
+          std::nullopt, "busy", "",
+          "over " + std::to_string(int(server_.config().max_controls_per_s)) +
+              " control messages in a second: the rest of this second's are dropped"));
     }
     return true;
   }
@@ -193,8 +201,9 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     Metrics& m = server_.metrics();
     if (!text) {
       m.control_errors++;
-      return queue_event(protocol::error_event(std::nullopt, "bad_request", "",
-                                               "control messages are JSON text; binary messages are not accepted"));
+      return queue_event(protocol::error_event(
+          std::nullopt, "bad_request", "",
+          "control messages are JSON text; binary messages are not accepted"));
     }
     std::optional<std::uint64_t> seq;
     try {
@@ -206,7 +215,8 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       // Name the message's seq when it has a readable one, so a client can match the error.
       try {
         auto j = nlohmann::json::parse(msg);
-        if (j.is_object() && j.contains("seq") && j["seq"].is_number_unsigned()) seq = j["seq"].get<std::uint64_t>();
+        if (j.is_object() && j.contains("seq") && j["seq"].is_number_unsigned())
+          seq = j["seq"].get<std::uint64_t>();
       } catch (const nlohmann::json::exception&) {
       }
       queue_event(protocol::error_event(seq, "bad_request", e.field(), e.what()));
@@ -229,11 +239,12 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       event_bytes_ -= out_text_.size();
       ws_.text(true);
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_write(asio::buffer(out_text_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-        self->write_timer_.disarm();
-        if (ec) return self->gone();
-        self->write_next();
-      });
+      ws_.async_write(asio::buffer(out_text_),
+                      [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                        self->write_timer_.disarm();
+                        if (ec) return self->gone();
+                        self->write_next();
+                      });
       return;
     }
     if (pending_) {
@@ -242,18 +253,20 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       pending_.reset();
       ws_.binary(true);
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_write(asio::buffer(out_frame_->message), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-        self->write_timer_.disarm();
-        if (ec) return self->gone();
-        self->server_.metrics().frames_sent++;
-        self->write_next();
-      });
+      ws_.async_write(asio::buffer(out_frame_->message),
+                      [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                        self->write_timer_.disarm();
+                        if (ec) return self->gone();
+                        self->server_.metrics().frames_sent++;
+                        self->write_next();
+                      });
       return;
     }
     if (closing_) {
-      writing_ = true;   // nothing more goes out
+      writing_ = true;  // nothing more goes out
       write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_close(websocket::close_reason(websocket::close_code::going_away, protocol::printable(close_reason_, 120)),
+      ws_.async_close(websocket::close_reason(websocket::close_code::going_away,
+                                              protocol::printable(close_reason_, 120)),
                       [self = this->shared_from_this()](beast::error_code) {
                         self->write_timer_.disarm();
                         self->gone();
@@ -266,7 +279,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     open_ = false;
     session_->unsubscribe(this);
     server_.count_connection(-1);
-    events_.clear();   // never the message being written: that is out_text_ / out_frame_
+    events_.clear();  // never the message being written: that is out_text_ / out_frame_
     event_bytes_ = 0;
     pending_.reset();
   }
@@ -291,10 +304,14 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
 // ---------------------------------------------------------------------------------------------
 // multipart/x-mixed-replace: a plain <img src=".../mjpeg"> shows it.
 template <class Stream>
-class MjpegConnection : public Subscriber, public std::enable_shared_from_this<MjpegConnection<Stream>> {
+class MjpegConnection : public Subscriber,
+                        public std::enable_shared_from_this<MjpegConnection<Stream>> {
  public:
   MjpegConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
-      : stream_(std::move(stream)), server_(server), session_(std::move(session)), slot_(std::move(slot)),
+      : stream_(std::move(stream)),
+        server_(server),
+        session_(std::move(session)),
+        slot_(std::move(slot)),
         write_timer_(stream_.get_executor()) {}
 
   bool wants_message() const override { return false; }
@@ -306,14 +323,16 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
         "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=fluoroframe\r\n"
         "Cache-Control: no-cache, no-store\r\nConnection: close\r\n\r\n";
     write_timer_.arm(beast::get_lowest_layer(stream_).socket());
-    asio::async_write(stream_, asio::buffer(head_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      self->write_timer_.disarm();
-      if (ec) return;
-      self->open_ = true;
-      self->server_.count_connection(+1);
-      if (self->session_->subscribe(self) != Session::Join::ok) return self->end("");   // ended, or full
-      self->watch();
-    });
+    asio::async_write(stream_, asio::buffer(head_),
+                      [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                        self->write_timer_.disarm();
+                        if (ec) return;
+                        self->open_ = true;
+                        self->server_.count_connection(+1);
+                        if (self->session_->subscribe(self) != Session::Join::ok)
+                          return self->end("");  // ended, or full
+                        self->watch();
+                      });
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
@@ -339,32 +358,35 @@ class MjpegConnection : public Subscriber, public std::enable_shared_from_this<M
  private:
   // A read that completes only when the client goes away (it sends nothing after the request).
   void watch() {
-    stream_.async_read_some(asio::buffer(sink_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      if (ec) return self->gone();
-      self->watch();
-    });
+    stream_.async_read_some(asio::buffer(sink_),
+                            [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                              if (ec) return self->gone();
+                              self->watch();
+                            });
   }
 
   void write(std::shared_ptr<const EncodedFrame> f) {
     writing_ = true;
     current_ = std::move(f);
-    part_ = "--fluoroframe\r\nContent-Type: image/jpeg\r\nContent-Length: " + std::to_string(current_->jpeg.size()) +
-            "\r\n\r\n";
+    part_ = "--fluoroframe\r\nContent-Type: image/jpeg\r\nContent-Length: " +
+            std::to_string(current_->jpeg.size()) + "\r\n\r\n";
     static const std::string crlf = "\r\n";
-    const std::array<asio::const_buffer, 3> bufs{asio::buffer(part_), asio::buffer(current_->jpeg), asio::buffer(crlf)};
+    const std::array<asio::const_buffer, 3> bufs{asio::buffer(part_), asio::buffer(current_->jpeg),
+                                                 asio::buffer(crlf)};
     write_timer_.arm(beast::get_lowest_layer(stream_).socket());
-    asio::async_write(stream_, bufs, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      self->write_timer_.disarm();
-      self->writing_ = false;
-      self->current_.reset();
-      if (ec) return self->gone();
-      self->server_.metrics().frames_sent++;
-      if (self->pending_) {
-        auto next = std::move(self->pending_);
-        self->pending_.reset();
-        self->write(std::move(next));
-      }
-    });
+    asio::async_write(stream_, bufs,
+                      [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                        self->write_timer_.disarm();
+                        self->writing_ = false;
+                        self->current_.reset();
+                        if (ec) return self->gone();
+                        self->server_.metrics().frames_sent++;
+                        if (self->pending_) {
+                          auto next = std::move(self->pending_);
+                          self->pending_.reset();
+                          self->write(std::move(next));
+                        }
+                      });
   }
 
   void gone() {
@@ -406,10 +428,10 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
   void run() {
     asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
-      if constexpr (kTls<Stream>) {   // the TLS handshake within the header's time
+      if constexpr (kTls<Stream>) {  // the TLS handshake within the header's time
         self->lowest().expires_after(self->header_timeout());
         self->stream_.async_handshake(asio::ssl::stream_base::server, [self](beast::error_code ec) {
-          if (ec) return;   // not TLS, or a bad client: nothing to answer
+          if (ec) return;  // not TLS, or a bad client: nothing to answer
           self->read();
         });
       } else {
@@ -434,9 +456,10 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     header_->header_limit(kMaxHeaderBytes);
     header_->body_limit(server_.config().max_upload_bytes);
     lowest().expires_after(header_timeout());
-    http::async_read_header(stream_, buffer_, *header_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      self->guarded([&] { self->on_header(ec); });
-    });
+    http::async_read_header(stream_, buffer_, *header_,
+                            [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                              self->guarded([&] { self->on_header(ec); });
+                            });
   }
 
   // A last guard: whatever throws on this connection answers 500 and closes it; the io thread
@@ -465,10 +488,12 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
   void on_header(beast::error_code ec) {
     if (ec == http::error::header_limit)
-      return fail(ApiError(ErrorCode::bad_request, "", "the request header exceeds " + std::to_string(kMaxHeaderBytes) + " bytes"));
-    if (ec == http::error::body_limit)   // a Content-Length over the upload limit
+      return fail(
+          ApiError(ErrorCode::bad_request, "",
+                   "the request header exceeds " + std::to_string(kMaxHeaderBytes) + " bytes"));
+    if (ec == http::error::body_limit)  // a Content-Length over the upload limit
       return fail(too_large(server_.config().max_upload_bytes, "--max-upload-mb"));
-    if (ec) return close();   // timed out, reset, or not HTTP
+    if (ec) return close();  // timed out, reset, or not HTTP
     const auto& h = header_->get();
     const std::string target(h.target());
     const auto q = target.find('?');
@@ -477,49 +502,66 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     const std::string method(h.method_string());
     const std::string host(h[http::field::host]);
     // DNS rebinding: a page on another name that resolves here. /healthz stays open to probes.
-    if (path_ != "/healthz" && !host_allowed(host, server_.config().allowed_hosts, server_.loopback_bind()))
-      return fail(ApiError(ErrorCode::forbidden, "Host", "Host '" + protocol::printable(host) + "' is not a name of this server (--allowed-host)"));
+    if (path_ != "/healthz" &&
+        !host_allowed(host, server_.config().allowed_hosts, server_.loopback_bind()))
+      return fail(ApiError(ErrorCode::forbidden, "Host",
+                           "Host '" + protocol::printable(host) +
+                               "' is not a name of this server (--allowed-host)"));
     std::string id, what;
     stream_target_ = session_target(path_, id, what) && (what == "ws" || what == "mjpeg");
-    const bool changes = stream_target_ || !(h.method() == http::verb::get || h.method() == http::verb::head ||
-                                             h.method() == http::verb::options);
+    const bool changes =
+        stream_target_ || !(h.method() == http::verb::get || h.method() == http::verb::head ||
+                            h.method() == http::verb::options);
     const std::string origin(h[http::field::origin]);
-    if (changes && !origin_allowed(origin, host, kTls<Stream> ? "https" : "http", server_.config().allowed_origins))
+    if (changes && !origin_allowed(origin, host, kTls<Stream> ? "https" : "http",
+                                   server_.config().allowed_origins))
       return fail(ApiError(ErrorCode::forbidden, "Origin",
-                           "requests from the page at '" + protocol::printable(origin) + "' may not use this server (--allowed-origin)"));
+                           "requests from the page at '" + protocol::printable(origin) +
+                               "' may not use this server (--allowed-origin)"));
     // Who: the bearer token (the page's WebSocket and <img> cannot set headers: ?token= there).
     std::string token = bearer_token(std::string(h[http::field::authorization]));
     if (token.empty() && stream_target_) {
       const auto q = parse_query(query_);
       if (auto t = q.find("token"); t != q.end()) token = t->second;
     }
-    const bool open_route = path_ == "/healthz" || (h.method() == http::verb::get && !path_.starts_with("/v1") && path_ != "/metrics");
+    const bool open_route =
+        path_ == "/healthz" ||
+        (h.method() == http::verb::get && !path_.starts_with("/v1") && path_ != "/metrics");
     who_.reset();
-    if (auto p = server_.authenticate(token)) who_ = *p;
+    if (auto p = server_.authenticate(token))
+      who_ = *p;
     else if (!open_route)
-      return fail(ApiError(ErrorCode::unauthorized, "Authorization",
-                           token.empty() ? "this server needs a token: Authorization: Bearer TOKEN (or ?token= on streams)"
-                                         : "the token is not one this server knows"));
-    const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) && path_ == "/v1/volumes/upload";
+      return fail(ApiError(
+          ErrorCode::unauthorized, "Authorization",
+          token.empty()
+              ? "this server needs a token: Authorization: Bearer TOKEN (or ?token= on streams)"
+              : "the token is not one this server knows"));
+    const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) &&
+                        path_ == "/v1/volumes/upload";
     if (upload) return read_upload();
     // The converted parser does not check a declared length again: refuse it here.
-    if (const auto n = header_->content_length(); n && *n > kMaxJsonBody) return fail(too_large(kMaxJsonBody, "JSON routes"));
+    if (const auto n = header_->content_length(); n && *n > kMaxJsonBody)
+      return fail(too_large(kMaxJsonBody, "JSON routes"));
     json_.emplace(std::move(*header_));
     json_->body_limit(kMaxJsonBody);
     lowest().expires_after(kBodyTimeout);
-    http::async_read(stream_, buffer_, *json_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      self->guarded([&] {
-        if (ec == http::error::body_limit) return self->fail(too_large(kMaxJsonBody, "JSON routes"));
-        if (ec) return self->close();
-        auto req = self->json_->release();
-        self->on_request(std::move(req), nullptr);
-      });
-    });
+    http::async_read(stream_, buffer_, *json_,
+                     [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                       self->guarded([&] {
+                         if (ec == http::error::body_limit)
+                           return self->fail(too_large(kMaxJsonBody, "JSON routes"));
+                         if (ec) return self->close();
+                         auto req = self->json_->release();
+                         self->on_request(std::move(req), nullptr);
+                       });
+                     });
   }
 
   static ApiError too_large(std::size_t limit, const std::string& why) {
-    const std::string size = limit >= (std::size_t(1) << 20) ? std::to_string(limit >> 20) + " MiB" : std::to_string(limit >> 10) + " KiB";
-    return ApiError(ErrorCode::payload_too_large, "body", "the body exceeds the " + size + " limit (" + why + ")");
+    const std::string size = limit >= (std::size_t(1) << 20) ? std::to_string(limit >> 20) + " MiB"
+                                                             : std::to_string(limit >> 10) + " KiB";
+    return ApiError(ErrorCode::payload_too_large, "body",
+                    "the body exceeds the " + size + " limit (" + why + ")");
   }
 
   // An upload goes to a file in the registry's private folder as it arrives: never held in
@@ -527,8 +569,10 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   void read_upload() {
     upload_slot_ = server_.upload_slot();
     if (!upload_slot_)
-      return fail(ApiError(ErrorCode::busy, "", std::to_string(server_.config().max_uploads) +
-                                                    " uploads are being received already (--max-uploads); try again shortly"));
+      return fail(
+          ApiError(ErrorCode::busy, "",
+                   std::to_string(server_.config().max_uploads) +
+                       " uploads are being received already (--max-uploads); try again shortly"));
     int fd = -1;
     upload_file_ = server_.new_upload_file(fd);
     file_.emplace(std::move(*header_));
@@ -537,25 +581,29 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     f.native_handle(fd);
     beast::error_code ec;
     file_->get().body().reset(std::move(f), ec);
-    if (ec) return fail(ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message()));
+    if (ec)
+      return fail(ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message()));
     lowest().expires_after(kUploadTimeout);
-    http::async_read(stream_, buffer_, *file_, [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      self->guarded([&] {
-        self->upload_slot_.reset();
-        if (ec == http::error::body_limit) {
-          self->upload_file_.reset();
-          return self->fail(too_large(self->server_.config().max_upload_bytes, "--max-upload-mb"));
-        }
-        if (ec) {
-          self->upload_file_.reset();
-          return self->close();
-        }
-        auto msg = self->file_->release();
-        msg.body().close();   // flushed and closed before the loader opens it
-        http::request<http::string_body> req(static_cast<http::request_header<>&&>(msg));
-        self->on_request(std::move(req), std::move(self->upload_file_));
-      });
-    });
+    http::async_read(
+        stream_, buffer_, *file_,
+        [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+          self->guarded([&] {
+            self->upload_slot_.reset();
+            if (ec == http::error::body_limit) {
+              self->upload_file_.reset();
+              return self->fail(
+                  too_large(self->server_.config().max_upload_bytes, "--max-upload-mb"));
+            }
+            if (ec) {
+              self->upload_file_.reset();
+              return self->close();
+            }
+            auto msg = self->file_->release();
+            msg.body().close();  // flushed and closed before the loader opens it
+            http::request<http::string_body> req(static_cast<http::request_header<>&&>(msg));
+            self->on_request(std::move(req), std::move(self->upload_file_));
+          });
+        });
   }
 
   void on_request(http::request<http::string_body> req, std::shared_ptr<UploadFile> upload) {
@@ -564,27 +612,42 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
       session_target(path_, id, what);
       const Principal who = who_ ? *who_ : Principal{};
       auto s = server_.session_for(id, who);
-      if (!s || (what == "ws" && !websocket::is_upgrade(req)) || (what == "mjpeg" && req.method() != http::verb::get)) {
-        const ApiError e = !s ? ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(id) + "'")
-                              : ApiError(ErrorCode::bad_request, "", what == "ws" ? "expected a WebSocket upgrade"
-                                                                                  : "MJPEG streams answer GET");
+      if (!s || (what == "ws" && !websocket::is_upgrade(req)) ||
+          (what == "mjpeg" && req.method() != http::verb::get)) {
+        const ApiError e = !s ? ApiError(ErrorCode::not_found, "id",
+                                         "no session '" + protocol::printable(id) + "'")
+                              : ApiError(ErrorCode::bad_request, "",
+                                         what == "ws" ? "expected a WebSocket upgrade"
+                                                      : "MJPEG streams answer GET");
         server_.metrics().http_requests++;
         server_.metrics().http_errors++;
         return respond(error_response(e), req.version(), req.keep_alive());
       }
       server_.metrics().http_requests++;
       if (what == "ws")
-        return std::make_shared<WsConnection<Stream>>(std::move(stream_), server_, s, std::move(slot_))->run(std::move(req));
-      return std::make_shared<MjpegConnection<Stream>>(std::move(stream_), server_, s, std::move(slot_))->run();
+        return std::make_shared<WsConnection<Stream>>(std::move(stream_), server_, s,
+                                                      std::move(slot_))
+            ->run(std::move(req));
+      return std::make_shared<MjpegConnection<Stream>>(std::move(stream_), server_, s,
+                                                       std::move(slot_))
+          ->run();
     }
-    if (req.method() == http::verb::get && serve_static(path_, req.version(), req.keep_alive())) return;
-    Request r{std::string(req.method_string()), path_, query_, std::string(req[http::field::content_type]),
-              std::move(req.body()), std::move(upload), who_ ? *who_ : Principal{}};
+    if (req.method() == http::verb::get && serve_static(path_, req.version(), req.keep_alive()))
+      return;
+    Request r{std::string(req.method_string()),
+              path_,
+              query_,
+              std::string(req[http::field::content_type]),
+              std::move(req.body()),
+              std::move(upload),
+              who_ ? *who_ : Principal{}};
     const unsigned version = req.version();
     const bool keep = req.keep_alive();
     server_.handle(r, [self = this->shared_from_this(), version, keep](Response res) {
       asio::post(self->stream_.get_executor(),
-                 [self, version, keep, res = std::move(res)]() mutable { self->respond(std::move(res), version, keep); });
+                 [self, version, keep, res = std::move(res)]() mutable {
+                   self->respond(std::move(res), version, keep);
+                 });
     });
   }
 
@@ -594,7 +657,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     if (path.rfind("/v1", 0) == 0 || path == "/healthz" || path == "/metrics") return false;
     if (root.empty()) {
       if (path != "/") return false;
-      respond({200, "text/html; charset=utf-8",
+      respond({200,
+               "text/html; charset=utf-8",
                "<!doctype html><title>fluorod</title><p>fluorod is running: the API is under "
                "<a href=\"/v1\">/v1</a>, health at <a href=\"/healthz\">/healthz</a>.",
                {}},
@@ -604,18 +668,21 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     std::error_code ec;
     const fs::path base = fs::canonical(root, ec);
     if (ec) return false;
-    const fs::path file = fs::weakly_canonical(base / (path == "/" ? "index.html" : path.substr(1)), ec);
+    const fs::path file =
+        fs::weakly_canonical(base / (path == "/" ? "index.html" : path.substr(1)), ec);
     auto [b, f] = std::mismatch(base.begin(), base.end(), file.begin(), file.end());
     if (ec || b != base.end() || !fs::is_regular_file(file)) return false;
     std::ifstream in(file, std::ios::binary);
     std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     server_.metrics().http_requests++;
-    respond({200, file_type(file), std::move(body), {{"Cache-Control", "no-cache"}}}, version, keep);
+    respond({200, file_type(file), std::move(body), {{"Cache-Control", "no-cache"}}}, version,
+            keep);
     return true;
   }
 
   void respond(Response r, unsigned version, bool keep) {
-    auto res = std::make_shared<http::response<http::string_body>>(http::int_to_status(unsigned(r.status)), version);
+    auto res = std::make_shared<http::response<http::string_body>>(
+        http::int_to_status(unsigned(r.status)), version);
     res->set(http::field::server, "fluorod");
     if (!r.body.empty() || r.status != 204) res->set(http::field::content_type, r.content_type);
     for (const auto& [k, v] : r.headers) res->set(k, v);
@@ -623,10 +690,11 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     res->body() = std::move(r.body);
     res->prepare_payload();
     lowest().expires_after(kWriteTimeout);
-    http::async_write(stream_, *res, [self = this->shared_from_this(), res](beast::error_code ec, std::size_t) {
-      if (ec || !res->keep_alive()) return self->close();
-      self->read();
-    });
+    http::async_write(stream_, *res,
+                      [self = this->shared_from_this(), res](beast::error_code ec, std::size_t) {
+                        if (ec || !res->keep_alive()) return self->close();
+                        self->read();
+                      });
   }
 
   // Shut the sending side, then read and discard what the client still sends until it closes
@@ -634,7 +702,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   // writing a refused upload would lose the 413 that explains why.
   void close() {
     lowest().expires_after(std::chrono::seconds(5));
-    if constexpr (kTls<Stream>) {   // close_notify, then the socket
+    if constexpr (kTls<Stream>) {  // close_notify, then the socket
       stream_.async_shutdown([self = this->shared_from_this()](beast::error_code) {
         beast::error_code ec;
         self->lowest().socket().shutdown(tcp::socket::shutdown_both, ec);
@@ -646,14 +714,15 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     }
   }
   void drain() {
-    stream_.async_read_some(asio::buffer(sink_), [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-      if (!ec) self->drain();
-    });
+    stream_.async_read_some(asio::buffer(sink_),
+                            [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                              if (!ec) self->drain();
+                            });
   }
 
   Stream stream_;
   Server& server_;
-  Slot slot_;   // this TCP connection's place under the caps (moves on to a stream)
+  Slot slot_;  // this TCP connection's place under the caps (moves on to a stream)
   std::array<char, 65536> sink_{};
   beast::flat_buffer buffer_;
   std::optional<Header> header_;
@@ -668,7 +737,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
-  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at, std::shared_ptr<asio::ssl::context> tls)
+  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at,
+           std::shared_ptr<asio::ssl::context> tls)
       : ioc_(ioc), acceptor_(ioc), server_(server), backoff_(ioc), tls_(std::move(tls)) {
     beast::error_code ec;
     acceptor_.open(at.protocol(), ec);
@@ -676,28 +746,30 @@ class Listener : public std::enable_shared_from_this<Listener> {
     if (!ec) acceptor_.bind(at, ec);
     if (!ec) acceptor_.listen(asio::socket_base::max_listen_connections, ec);
     if (ec)
-      throw std::runtime_error("cannot listen on " + at.address().to_string() + ":" + std::to_string(at.port()) + ": " +
-                               ec.message());
+      throw std::runtime_error("cannot listen on " + at.address().to_string() + ":" +
+                               std::to_string(at.port()) + ": " + ec.message());
   }
   unsigned short port() const { return acceptor_.local_endpoint().port(); }
   void accept() {
-    acceptor_.async_accept(asio::make_strand(ioc_), [self = shared_from_this()](beast::error_code ec, tcp::socket s) {
-      if (ec == asio::error::operation_aborted) return;
-      if (ec) {
-        // Out of file descriptors (EMFILE/ENFILE) or another failure: wait before the next
-        // accept instead of spinning on the same error.
-        if (!self->warned_) FLUORO_LOG(warn, "accept failed: " << ec.message() << "; backing off");
-        self->warned_ = true;
-        self->backoff_.expires_after(kAcceptBackoff);
-        self->backoff_.async_wait([self](beast::error_code e) {
-          if (!e) self->accept();
+    acceptor_.async_accept(
+        asio::make_strand(ioc_), [self = shared_from_this()](beast::error_code ec, tcp::socket s) {
+          if (ec == asio::error::operation_aborted) return;
+          if (ec) {
+            // Out of file descriptors (EMFILE/ENFILE) or another failure: wait before the next
+            // accept instead of spinning on the same error.
+            if (!self->warned_)
+              FLUORO_LOG(warn, "accept failed: " << ec.message() << "; backing off");
+            self->warned_ = true;
+            self->backoff_.expires_after(kAcceptBackoff);
+            self->backoff_.async_wait([self](beast::error_code e) {
+              if (!e) self->accept();
+            });
+            return;
+          }
+          self->warned_ = false;
+          self->admit(std::move(s));
+          self->accept();
         });
-        return;
-      }
-      self->warned_ = false;
-      self->admit(std::move(s));
-      self->accept();
-    });
   }
   void stop() {
     asio::post(acceptor_.get_executor(), [self = shared_from_this()] {
@@ -716,8 +788,11 @@ class Listener : public std::enable_shared_from_this<Listener> {
     if (!slot) {
       // Over a connection cap: one short answer, then the socket closes.
       static const std::string busy = [] {
-        const std::string body = error_body(ApiError(ErrorCode::busy, "", "too many connections (--max-connections, --max-connections-per-ip)"));
-        return "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: close\r\nContent-Length: " +
+        const std::string body = error_body(
+            ApiError(ErrorCode::busy, "",
+                     "too many connections (--max-connections, --max-connections-per-ip)"));
+        return "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: "
+               "close\r\nContent-Length: " +
                std::to_string(body.size()) + "\r\n\r\n" + body;
       }();
       auto sock = std::make_shared<tcp::socket>(std::move(s));
@@ -731,9 +806,13 @@ class Listener : public std::enable_shared_from_this<Listener> {
     // held them back for ~40 ms.
     s.set_option(tcp::no_delay(true), ec);
     if (tls_)
-      std::make_shared<HttpConnection<TlsStream>>(TlsStream(beast::tcp_stream(std::move(s)), *tls_), server_, std::move(slot))->run();
+      std::make_shared<HttpConnection<TlsStream>>(TlsStream(beast::tcp_stream(std::move(s)), *tls_),
+                                                  server_, std::move(slot))
+          ->run();
     else
-      std::make_shared<HttpConnection<beast::tcp_stream>>(beast::tcp_stream(std::move(s)), server_, std::move(slot))->run();
+      std::make_shared<HttpConnection<beast::tcp_stream>>(beast::tcp_stream(std::move(s)), server_,
+                                                          std::move(slot))
+          ->run();
   }
 
   asio::io_context& ioc_;
@@ -741,22 +820,25 @@ class Listener : public std::enable_shared_from_this<Listener> {
   Server& server_;
   asio::steady_timer backoff_;
   bool warned_ = false;
-  std::shared_ptr<asio::ssl::context> tls_;   // null: plain HTTP
+  std::shared_ptr<asio::ssl::context> tls_;  // null: plain HTTP
 };
 
 }  // namespace
 
-Listening listen(Server& server, asio::io_context& ioc, const std::string& bind, unsigned short port) {
+Listening listen(Server& server, asio::io_context& ioc, const std::string& bind,
+                 unsigned short port) {
   beast::error_code ec;
   const auto addr = asio::ip::make_address(bind, ec);
   if (ec) throw std::runtime_error("bind address '" + bind + "': " + ec.message());
   std::shared_ptr<asio::ssl::context> tls;
   const Config& c = server.config();
   if (!c.tls_cert.empty() || !c.tls_key.empty()) {
-    if (c.tls_cert.empty() || c.tls_key.empty()) throw std::runtime_error("TLS needs both --tls-cert and --tls-key");
+    if (c.tls_cert.empty() || c.tls_key.empty())
+      throw std::runtime_error("TLS needs both --tls-cert and --tls-key");
     tls = std::make_shared<asio::ssl::context>(asio::ssl::context::tls_server);
-    tls->set_options(asio::ssl::context::default_workarounds | asio::ssl::context::no_sslv2 | asio::ssl::context::no_sslv3 |
-                     asio::ssl::context::no_tlsv1 | asio::ssl::context::no_tlsv1_1 | asio::ssl::context::single_dh_use);
+    tls->set_options(asio::ssl::context::default_workarounds | asio::ssl::context::no_sslv2 |
+                     asio::ssl::context::no_sslv3 | asio::ssl::context::no_tlsv1 |
+                     asio::ssl::context::no_tlsv1_1 | asio::ssl::context::single_dh_use);
     try {
       tls->use_certificate_chain_file(c.tls_cert);
     } catch (const std::exception& e) {

@@ -26,10 +26,11 @@ bool log_enabled(LogLevel l) { return int(l) <= g_level; }
 void log_line(LogLevel l, const std::string& message) {
   static const char* names[] = {"error", "warn", "info", "debug"};
   const auto now = std::chrono::system_clock::now();
-  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count();
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count();
   std::lock_guard lock(g_mutex);
-  std::fprintf(stderr, "fluorod %lld.%03lld %s: %s\n", (long long)(ms / 1000), (long long)(ms % 1000),
-               names[int(l)], message.c_str());
+  std::fprintf(stderr, "fluorod %lld.%03lld %s: %s\n", (long long)(ms / 1000),
+               (long long)(ms % 1000), names[int(l)], message.c_str());
   std::fflush(stderr);
 }
 

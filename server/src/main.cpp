@@ -35,11 +35,13 @@ int main(int argc, char** argv) {
     asio::io_context ioc(config.io_threads);
     auto server = std::make_unique<Server>(config, ioc);
     const Listening l = listen(*server, ioc, config.bind, static_cast<unsigned short>(config.port));
-    FLUORO_LOG(info, "listening on http://" << config.bind << ":" << l.port << " (data root "
-                                            << (config.data_root.empty() ? "none" : config.data_root) << ")");
+    FLUORO_LOG(info, "listening on http://"
+                         << config.bind << ":" << l.port << " (data root "
+                         << (config.data_root.empty() ? "none" : config.data_root) << ")");
     if (!config.port_file.empty()) {
       std::ofstream(config.port_file + ".tmp") << l.port << "\n";
-      std::rename((config.port_file + ".tmp").c_str(), config.port_file.c_str());   // readers see it whole
+      std::rename((config.port_file + ".tmp").c_str(),
+                  config.port_file.c_str());  // readers see it whole
     }
     // Shutdown: stop accepting, end every session (each connection gets a "closing" event and
     // a close frame), give the sockets a moment to flush, then stop the io threads.
@@ -71,7 +73,7 @@ int main(int argc, char** argv) {
     for (int i = 1; i < config.io_threads; ++i) threads.emplace_back(serve);
     serve();
     for (auto& t : threads) t.join();
-    server.reset();   // the render thread frees the GPU
+    server.reset();  // the render thread frees the GPU
     FLUORO_LOG(info, "stopped");
   } catch (const std::exception& e) {
     std::cerr << "fluorod: " << e.what() << "\n";

@@ -12,17 +12,19 @@ std::string num(double v) {
 }
 
 void counter(std::string& out, const char* name, const char* help, std::uint64_t v) {
-  out += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " counter\n" + name + " " +
-         std::to_string(v) + "\n";
+  out += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " counter\n" + name +
+         " " + std::to_string(v) + "\n";
 }
 
 void gauge(std::string& out, const char* name, const char* help, double v) {
-  out += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " gauge\n" + name + " " + num(v) + "\n";
+  out += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " gauge\n" + name + " " +
+         num(v) + "\n";
 }
 
 }  // namespace
 
-Histogram::Histogram(std::vector<double> bounds) : bounds_(std::move(bounds)), counts_(bounds_.size() + 1, 0) {}
+Histogram::Histogram(std::vector<double> bounds)
+    : bounds_(std::move(bounds)), counts_(bounds_.size() + 1, 0) {}
 
 void Histogram::observe(double v) {
   std::lock_guard lock(mutex_);
@@ -49,27 +51,38 @@ void Histogram::write(std::string& out, const std::string& name, const std::stri
 std::string prometheus_text(const Metrics& m, const Gauges& g) {
   std::string out;
   gauge(out, "fluoro_sessions", "Sessions open.", g.sessions);
-  gauge(out, "fluoro_connections", "WebSocket and MJPEG connections streaming frames.", g.connections);
+  gauge(out, "fluoro_connections", "WebSocket and MJPEG connections streaming frames.",
+        g.connections);
   gauge(out, "fluoro_volumes", "Volumes resident on the GPU.", g.volumes);
   gauge(out, "fluoro_gpu_bytes", "GPU bytes held by volumes.", double(g.gpu_bytes));
-  gauge(out, "fluoro_gpu_budget_bytes", "The GPU memory budget (--gpu-budget-mb).", double(g.gpu_budget_bytes));
-  gauge(out, "fluoro_render_queue_depth", "Render jobs waiting for the render thread.", double(g.queue_depth));
-  counter(out, "fluoro_frames_rendered_total", "Frames rendered (reused static frames included).", m.frames_rendered);
-  counter(out, "fluoro_frames_reused_total", "Frames whose pose and settings were unchanged (no GPU work).", m.frames_reused);
+  gauge(out, "fluoro_gpu_budget_bytes", "The GPU memory budget (--gpu-budget-mb).",
+        double(g.gpu_budget_bytes));
+  gauge(out, "fluoro_render_queue_depth", "Render jobs waiting for the render thread.",
+        double(g.queue_depth));
+  counter(out, "fluoro_frames_rendered_total", "Frames rendered (reused static frames included).",
+          m.frames_rendered);
+  counter(out, "fluoro_frames_reused_total",
+          "Frames whose pose and settings were unchanged (no GPU work).", m.frames_reused);
   counter(out, "fluoro_frames_sent_total", "Frames written to clients.", m.frames_sent);
-  counter(out, "fluoro_frames_dropped_total", "Frames replaced unsent because a client read too slowly.", m.frames_dropped);
-  counter(out, "fluoro_ticks_skipped_total", "Frame ticks skipped because rendering was behind.", m.ticks_skipped);
+  counter(out, "fluoro_frames_dropped_total",
+          "Frames replaced unsent because a client read too slowly.", m.frames_dropped);
+  counter(out, "fluoro_ticks_skipped_total", "Frame ticks skipped because rendering was behind.",
+          m.ticks_skipped);
   counter(out, "fluoro_render_errors_total", "Renders that failed.", m.render_errors);
   counter(out, "fluoro_controls_total", "Control messages applied.", m.controls);
   counter(out, "fluoro_control_errors_total", "Control messages refused.", m.control_errors);
   counter(out, "fluoro_http_requests_total", "HTTP requests answered.", m.http_requests);
   counter(out, "fluoro_http_errors_total", "HTTP requests refused (4xx/5xx).", m.http_errors);
   counter(out, "fluoro_volumes_loaded_total", "Volumes loaded.", m.volumes_loaded);
-  counter(out, "fluoro_volumes_evicted_total", "Unused volumes evicted to fit the GPU budget.", m.volumes_evicted);
+  counter(out, "fluoro_volumes_evicted_total", "Unused volumes evicted to fit the GPU budget.",
+          m.volumes_evicted);
   counter(out, "fluoro_sessions_created_total", "Sessions created.", m.sessions_created);
-  counter(out, "fluoro_sessions_ended_total", "Sessions ended (deleted, idle or at shutdown).", m.sessions_ended);
-  m.render_seconds.write(out, "fluoro_render_seconds", "Render time per frame (GPU work and read-back).");
-  m.encode_seconds.write(out, "fluoro_encode_seconds", "Encode time per frame (display mapping and compression).");
+  counter(out, "fluoro_sessions_ended_total", "Sessions ended (deleted, idle or at shutdown).",
+          m.sessions_ended);
+  m.render_seconds.write(out, "fluoro_render_seconds",
+                         "Render time per frame (GPU work and read-back).");
+  m.encode_seconds.write(out, "fluoro_encode_seconds",
+                         "Encode time per frame (display mapping and compression).");
   return out;
 }
 

@@ -20,15 +20,17 @@ class Histogram {
  private:
   std::vector<double> bounds_;
   mutable std::mutex mutex_;
-  std::vector<std::uint64_t> counts_;   // one per bound, then +Inf
+  std::vector<std::uint64_t> counts_;  // one per bound, then +Inf
   double sum_ = 0;
   std::uint64_t count_ = 0;
 };
 
 struct Metrics {
-  std::atomic<std::uint64_t> frames_rendered{0}, frames_sent{0}, frames_dropped{0}, ticks_skipped{0};
+  std::atomic<std::uint64_t> frames_rendered{0}, frames_sent{0}, frames_dropped{0},
+      ticks_skipped{0};
   std::atomic<std::uint64_t> frames_reused{0}, render_errors{0}, controls{0}, control_errors{0};
-  std::atomic<std::uint64_t> http_requests{0}, http_errors{0}, volumes_loaded{0}, volumes_evicted{0};
+  std::atomic<std::uint64_t> http_requests{0}, http_errors{0}, volumes_loaded{0},
+      volumes_evicted{0};
   std::atomic<std::uint64_t> sessions_created{0}, sessions_ended{0};
   Histogram render_seconds{{0.001, 0.002, 0.005, 0.01, 0.02, 0.033, 0.05, 0.1, 0.2, 0.5, 1, 2}};
   Histogram encode_seconds{{0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1}};

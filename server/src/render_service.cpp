@@ -77,14 +77,14 @@ void RenderService::run(std::promise<void>& ready) {
     if (frame) {
       try {
         frame(*renderer);
-      } catch (const std::exception& e) {   // jobs report their own errors; this is a last guard
+      } catch (const std::exception& e) {  // jobs report their own errors; this is a last guard
         FLUORO_LOG(error, "render job failed: " << e.what());
       } catch (...) {
         FLUORO_LOG(error, "render job failed: unknown exception");
       }
       // One background step after each frame, so uploads progress under load too.
       std::lock_guard lock(mutex_);
-      if (!background_.empty() && frames_.empty()) continue;   // the idle branch takes it
+      if (!background_.empty() && frames_.empty()) continue;  // the idle branch takes it
       if (!background_.empty()) {
         bg = std::move(background_.front());
         background_.pop_front();
@@ -105,7 +105,7 @@ void RenderService::run(std::promise<void>& ready) {
       }
     }
   }
-  renderer.reset();   // frees every texture and the context on this thread
+  renderer.reset();  // frees every texture and the context on this thread
 }
 
 }  // namespace fluoro::server

@@ -19,8 +19,8 @@ namespace fluoro::server {
 
 class RenderService {
  public:
-  RenderService();    // throws std::runtime_error when no EGL display works
-  ~RenderService();   // finishes the job running, drops the rest, frees the GPU
+  RenderService();   // throws std::runtime_error when no EGL display works
+  ~RenderService();  // finishes the job running, drops the rest, frees the GPU
 
   void submit_frame(std::function<void(Renderer&)> job);
   // step() is called on the render thread until it returns true. It handles its own errors

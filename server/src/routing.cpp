@@ -39,7 +39,9 @@ std::map<std::string, std::string> parse_query(const std::string& q) {
     if (amp == std::string::npos) amp = q.size();
     const std::string kv = q.substr(i, amp - i);
     const auto eq = kv.find('=');
-    if (!kv.empty()) out[url_decode(kv.substr(0, eq))] = eq == std::string::npos ? "" : url_decode(kv.substr(eq + 1));
+    if (!kv.empty())
+      out[url_decode(kv.substr(0, eq))] =
+          eq == std::string::npos ? "" : url_decode(kv.substr(eq + 1));
     i = amp + 1;
   }
   return out;

@@ -5,11 +5,11 @@
 #include <atomic>
 #include <chrono>
 #include <filesystem>
-#include <optional>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -34,11 +34,11 @@ struct UploadFile {
 };
 
 struct Request {
-  std::string method, path, query;   // path without the query string
+  std::string method, path, query;  // path without the query string
   std::string content_type;
-  std::string body;                  // JSON routes (at most kMaxJsonBody bytes)
-  std::shared_ptr<UploadFile> upload;   // the upload route's body, on disk
-  Principal who;                     // authenticated by the network side
+  std::string body;                    // JSON routes (at most kMaxJsonBody bytes)
+  std::shared_ptr<UploadFile> upload;  // the upload route's body, on disk
+  Principal who;                       // authenticated by the network side
 };
 
 inline constexpr std::size_t kMaxJsonBody = 64 * 1024;
@@ -53,33 +53,37 @@ struct Response {
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;
 };
-using Reply = std::function<void(Response)>;   // may be called on any thread, exactly once
+using Reply = std::function<void(Response)>;  // may be called on any thread, exactly once
 
 Response error_response(const ApiError& e);
 
 class Server {
  public:
-  Server(Config config, boost::asio::io_context& ioc);   // starts the render thread, loads the phantom
+  Server(Config config,
+         boost::asio::io_context& ioc);  // starts the render thread, loads the phantom
   ~Server();
 
   // Answers one REST request (everything but the WebSocket and MJPEG streams).
   void handle(const Request& req, Reply reply);
 
-  std::shared_ptr<Session> session(const std::string& id) const;   // null when there is none
+  std::shared_ptr<Session> session(const std::string& id) const;  // null when there is none
   // The session when `who` may see it (its owner or an operator); null otherwise, so another
   // trainee cannot tell a session exists.
   std::shared_ptr<Session> session_for(const std::string& id, const Principal& who) const;
   // Stops the session; its volume is released on the render thread, then done() is called.
   // False (and done never called) when there is no such session: it ended already.
-  bool end_session(const std::string& id, const std::string& reason, std::function<void()> done = {});
-  void shutdown(const std::string& reason);   // ends every session
+  bool end_session(const std::string& id, const std::string& reason,
+                   std::function<void()> done = {});
+  void shutdown(const std::string& reason);  // ends every session
 
   const Config& config() const { return config_; }
   Metrics& metrics() { return metrics_; }
   void count_connection(int delta) { connections_ += delta; }
 
   // Access: the principal a token names (nullopt: refused); the server is open without tokens.
-  std::optional<Principal> authenticate(const std::string& token) const { return tokens_.authenticate(token); }
+  std::optional<Principal> authenticate(const std::string& token) const {
+    return tokens_.authenticate(token);
+  }
   bool auth_required() const { return !tokens_.open(); }
   bool loopback_bind() const;
 
@@ -95,7 +99,8 @@ class Server {
   void create_session(const Request& req, const Reply& reply);
   SessionLimits limits() const;
   void render_once(const Request& req, Reply reply);
-  void grow_vessels(const std::string& id, const std::string& body, Reply reply);   // POST .../vessels
+  void grow_vessels(const std::string& id, const std::string& body,
+                    Reply reply);  // POST .../vessels
   void load_volume(const Request& req, Reply reply);
   void upload_volume(const Request& req, Reply reply);
   std::string health() const;
@@ -111,7 +116,7 @@ class Server {
   TokenStore tokens_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<Session>> sessions_;
-  std::atomic<int> connections_{0};   // WebSocket and MJPEG subscribers (the gauge)
+  std::atomic<int> connections_{0};  // WebSocket and MJPEG subscribers (the gauge)
 
   // The counts under the caps; shared with the Slots, which may outlive the Server (a
   // connection's handler destroyed with the io_context).
@@ -121,16 +126,17 @@ class Server {
     std::map<std::string, int> per_ip;
   };
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
-  std::atomic<int> renders_{0};       // one-shot renders queued or running
-  QualityMemory quality_memory_;   // render thread only (session.h)
+  std::atomic<int> renders_{0};   // one-shot renders queued or running
+  QualityMemory quality_memory_;  // render thread only (session.h)
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's
 // threads. Throws std::runtime_error when the address cannot be bound.
 struct Listening {
   unsigned short port = 0;
-  std::function<void()> stop;   // closes the listening socket (open connections stay)
+  std::function<void()> stop;  // closes the listening socket (open connections stay)
 };
-Listening listen(Server& server, boost::asio::io_context& ioc, const std::string& bind, unsigned short port);
+Listening listen(Server& server, boost::asio::io_context& ioc, const std::string& bind,
+                 unsigned short port);
 
 }  // namespace fluoro::server

@@ -7,9 +7,9 @@
 #include "fluoro/protocol/json_text.h"
 
 #include "encode.h"
+#include "errors.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/spectrum.h"
-#include "errors.h"
 #include "log.h"
 #include "metrics.h"
 #include "render_service.h"
@@ -22,7 +22,8 @@ using nlohmann::json;
 namespace {
 
 std::uint64_t micros(Clock::time_point t) {
-  return std::uint64_t(std::chrono::duration_cast<std::chrono::microseconds>(t.time_since_epoch()).count());
+  return std::uint64_t(
+      std::chrono::duration_cast<std::chrono::microseconds>(t.time_since_epoch()).count());
 }
 
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
@@ -55,7 +56,10 @@ class BeamCache {
     std::lock_guard lock(mutex_);
     auto it = attenuations_.find({t.kvp, t.al_mm, t.cu_mm});
     if (it == attenuations_.end())
-      it = attenuations_.emplace(std::tuple{t.kvp, t.al_mm, t.cu_mm}, Attenuation::materials(materials(), sp->mean_kev())).first;
+      it = attenuations_
+               .emplace(std::tuple{t.kvp, t.al_mm, t.cu_mm},
+                        Attenuation::materials(materials(), sp->mean_kev()))
+               .first;
     return it->second;
   }
   // Polychromatic: the spectrum's bins; otherwise one bin, the effective energies.
@@ -63,7 +67,9 @@ class BeamCache {
     const auto sp = spectrum(t);
     std::lock_guard lock(mutex_);
     auto& e = tables_[{t.kvp, t.al_mm, t.cu_mm, t.polychromatic}];
-    if (!e) e = std::make_shared<SpectralTable>(t.polychromatic ? SpectralTable(*sp) : SpectralTable::effective(*sp));
+    if (!e)
+      e = std::make_shared<SpectralTable>(t.polychromatic ? SpectralTable(*sp)
+                                                          : SpectralTable::effective(*sp));
     return e;
   }
 
@@ -84,7 +90,9 @@ BeamCache& beams() {
 }
 
 // An ApiError for a renderer or physics refusal, naming the field the message starts with.
-ApiError refused(const char* field, const std::exception& e) { return ApiError(ErrorCode::bad_request, field, e.what()); }
+ApiError refused(const char* field, const std::exception& e) {
+  return ApiError(ErrorCode::bad_request, field, e.what());
+}
 
 // Injections: the echoes describe() keeps, the distance fields one session may have queued,
 // and the share of a volume's bolus sites one session may hold (others get the rest).
@@ -110,22 +118,24 @@ RenderSettings beam_settings(const SessionState& s) {
 void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits) {
   const double rays = double(s.detector.cols) * double(s.detector.rows);
   const bool cpu = s.method == Method::siddon || s.method == Method::cpu_slices;
-  const double samples = s.method == Method::siddon ? double(dims.x) + dims.y + dims.z
-                                                    : glm::length(glm::dvec3(dims)) / default_step(s.method);
+  const double samples = s.method == Method::siddon
+                             ? double(dims.x) + dims.y + dims.z
+                             : glm::length(glm::dvec3(dims)) / default_step(s.method);
   const double cost = rays * samples, limit = cpu ? limits.max_cpu_samples : limits.max_samples;
   if (cost > limit) {
     char m[240];
     std::snprintf(m, sizeof m,
-                  "%d x %d rays with %s cost %.3g samples per frame on this %dx%dx%d volume, over the %.3g limit "
+                  "%d x %d rays with %s cost %.3g samples per frame on this %dx%dx%d volume, over "
+                  "the %.3g limit "
                   "(--max-%sjob-samples): fewer pixels or another method",
-                  s.detector.cols, s.detector.rows, to_string(s.method), cost, dims.x, dims.y, dims.z, limit,
-                  cpu ? "cpu-" : "");
+                  s.detector.cols, s.detector.rows, to_string(s.method), cost, dims.x, dims.y,
+                  dims.z, limit, cpu ? "cpu-" : "");
     throw ApiError(ErrorCode::bad_request, "detector", m);
   }
 }
 
-Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume, SessionState initial,
-                 std::string owner)
+Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
+                 SessionState initial, std::string owner)
     : id_(std::move(id)),
       deps_(std::move(deps)),
       owner_(std::move(owner)),
@@ -158,7 +168,7 @@ SessionState Session::merged(SessionState s, const protocol::SessionSpec& spec) 
   if (d.rows) s.detector.rows = *d.rows;
   try {
     validate(s.pose);
-  } catch (const std::invalid_argument& e) {   // e.g. SOD no longer below a new SID
+  } catch (const std::invalid_argument& e) {  // e.g. SOD no longer below a new SID
     throw ApiError(ErrorCode::bad_request, "pose", e.what());
   }
   try {
@@ -192,15 +202,16 @@ SessionState Session::merged(SessionState s, const protocol::SessionSpec& spec) 
   if (b.abc) s.tube.abc = *b.abc;
   if (b.kvp || b.al_mm || b.cu_mm) {
     try {
-      beams().spectrum(s.tube);   // an empty spectrum (too much filtration) is refused here
+      beams().spectrum(s.tube);  // an empty spectrum (too much filtration) is refused here
     } catch (const std::invalid_argument& e) {
       throw refused("beam", e);
     }
   }
   if (s.tube.polychromatic && s.method != Method::raymarch)
-    throw ApiError(ErrorCode::bad_request, "beam.polychromatic",
-                   std::string("the polychromatic beam renders with method raymarch (this session uses ") +
-                       to_string(s.method) + ")");
+    throw ApiError(
+        ErrorCode::bad_request, "beam.polychromatic",
+        std::string("the polychromatic beam renders with method raymarch (this session uses ") +
+            to_string(s.method) + ")");
   const auto& fx = spec.effects;
   if (fx.noise) s.noise = *fx.noise;
   if (fx.blur_px) s.blur_px = *fx.blur_px;
@@ -260,13 +271,16 @@ void Session::tick() {
   {
     std::lock_guard lock(mutex_);
     if (stopped_) return;
-    subs_.erase(std::remove_if(subs_.begin(), subs_.end(), [](const auto& w) { return w.expired(); }), subs_.end());
+    subs_.erase(
+        std::remove_if(subs_.begin(), subs_.end(), [](const auto& w) { return w.expired(); }),
+        subs_.end());
     fps = state_.fps;
     go = streaming() && !subs_.empty();
     idle = subs_.empty() && seconds(now - idle_since_) > deps_.idle_s;
   }
   // The next tick on the fixed grid; ticks already past are skipped, not caught up.
-  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / fps));
+  const auto period =
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / fps));
   next_tick_ += period;
   if (next_tick_ <= now) {
     const auto behind = (now - next_tick_) / period + 1;
@@ -276,13 +290,14 @@ void Session::tick() {
     deps_.metrics.ticks_skipped += std::uint64_t(behind);
   }
   if (idle) {
-    FLUORO_LOG(info, "session " << id_ << ": no connection for " << deps_.idle_s << " s, ending it");
+    FLUORO_LOG(info,
+               "session " << id_ << ": no connection for " << deps_.idle_s << " s, ending it");
     deps_.on_idle(id_);
     return;
   }
   schedule();
   if (!go) return;
-  if (in_flight_.exchange(true)) {   // the previous frame is still queued or rendering
+  if (in_flight_.exchange(true)) {  // the previous frame is still queued or rendering
     missed_tick_ = true;
     std::lock_guard lock(mutex_);
     ++ticks_skipped_;
@@ -296,7 +311,7 @@ void Session::render(Renderer& r) {
   SessionState s;
   bool want_message = false, want_jpeg = false;
   {
-    std::lock_guard lock(mutex_);   // the latest state wins: read when the render starts
+    std::lock_guard lock(mutex_);  // the latest state wins: read when the render starts
     s = state_;
     for (const auto& w : subs_)
       if (auto sub = w.lock()) {
@@ -304,7 +319,7 @@ void Session::render(Renderer& r) {
         want_jpeg = want_jpeg || sub->wants_jpeg();
       }
   }
-  if (!volume_) {   // stopped and released
+  if (!volume_) {  // stopped and released
     in_flight_ = false;
     return;
   }
@@ -314,14 +329,15 @@ void Session::render(Renderer& r) {
   RenderResult res;
   Projection p;
   std::optional<FrameKey> key;
-  std::shared_ptr<const StillFrame> still;   // the C-arm has not moved: the last frame's payload
+  std::shared_ptr<const StillFrame> still;  // the C-arm has not moved: the last frame's payload
   std::shared_ptr<const Spectrum> spectrum;
-  bool full_quality = true;   // not one of AdaptiveQuality's cheaper levels
+  bool full_quality = true;  // not one of AdaptiveQuality's cheaper levels
   try {
     p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
-    const std::string scene = e.id + " " + std::to_string(s.detector.cols) + "x" + std::to_string(s.detector.rows) + " " +
-                              std::to_string(s.detector.width_mm) + "x" + std::to_string(s.detector.height_mm) + " " +
-                              to_string(s.method) + (s.tube.polychromatic ? " poly" : "");
+    const std::string scene =
+        e.id + " " + std::to_string(s.detector.cols) + "x" + std::to_string(s.detector.rows) + " " +
+        std::to_string(s.detector.width_mm) + "x" + std::to_string(s.detector.height_mm) + " " +
+        to_string(s.method) + (s.tube.polychromatic ? " poly" : "");
     auto& memory = (*deps_.quality_memory)[scene];
     if (s.fps != quality_fps_ || scene != quality_scene_) {
       quality_ = AdaptiveQuality(kRenderShareOfFrame * 1000.0 / s.fps);
@@ -342,13 +358,23 @@ void Session::render(Renderer& r) {
     const bool moving = last_projection_ && !(*last_projection_ == p);
     // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
     // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
-    const bool changing = moving || (!boluses_.empty() && s.subtraction == protocol::Subtraction::off);
+    const bool changing =
+        moving || (!boluses_.empty() && s.subtraction == protocol::Subtraction::off);
     const RenderSettings rs = s.adaptive ? quality_.next(full, changing) : full;
     full_quality = rs == full;
     last_projection_ = p;
     // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
-    const bool dynamic = s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
-    key = FrameKey{p, rs, s.format, s.jpeg_quality, s.radiograph, want_message, want_jpeg, s.collimation, s.blur_px,
+    const bool dynamic =
+        s.noise || !boluses_.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
+    key = FrameKey{p,
+                   rs,
+                   s.format,
+                   s.jpeg_quality,
+                   s.radiograph,
+                   want_message,
+                   want_jpeg,
+                   s.collimation,
+                   s.blur_px,
                    s.scatter_spr};
     if (!dynamic) {
       std::lock_guard lock(mutex_);
@@ -387,8 +413,9 @@ void Session::render(Renderer& r) {
   const DoseKey dk{s.pose.sid_mm, s.pose.sod_mm, s.detector, s.tube, s.collimation};
   if (!dose_ || dose_->first != dk) {
     const Detector& det = s.detector;
-    dose_ = {dk, dose_per_frame(*spectrum, s.tube.kvp, Exposure{s.tube.ma, s.tube.pulse_ms, 0.0}, s.pose.sid_mm,
-                                s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
+    dose_ = {dk, dose_per_frame(*spectrum, s.tube.kvp, Exposure{s.tube.ma, s.tube.pulse_ms, 0.0},
+                                s.pose.sid_mm, s.pose.sod_mm,
+                                (det.width_mm / det.cols) * (det.height_mm / det.rows),
                                 det.width_mm * det.height_mm * s.collimation.open_share())};
   }
   const double n0 = dose_->second.photons_per_pixel;
@@ -421,54 +448,58 @@ void Session::render(Renderer& r) {
   h.frame = number;
   h.capture_us = micros(t1);
   h.last_seq = s.last_seq;
-  h.render_us = std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(t1 - t0).count());
+  h.render_us =
+      std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(t1 - t0).count());
   h.width = std::uint32_t(s.detector.cols);
   h.height = std::uint32_t(s.detector.rows);
   h.projection = p.matrix();
-  asio::post(deps_.encoders, [self = shared_from_this(), h, s, p, n0, full_quality, key = *key, still, want_message,
-                              want_jpeg, img = std::move(res.line_integral)]() mutable {
-    const auto t = Clock::now();
-    auto f = std::make_shared<EncodedFrame>();
-    f->number = h.frame;
-    try {
-      if (!still) {
-        EncodeOptions o{s.jpeg_quality, s.radiograph};
-        img = self->finish_frame(std::move(img), s, p, n0, h.frame, full_quality, o);
-        auto next = std::make_shared<StillFrame>();
-        next->key = key;
-        if (want_message) next->payload = encode_payload(img, s.format, o);
-        if (want_jpeg)
-          next->jpeg = want_message && s.format == protocol::PixelFormat::jpeg
-                           ? next->payload
-                           : encode_payload(img, protocol::PixelFormat::jpeg, o);
-        still = next;
-        std::lock_guard lock(self->mutex_);
-        self->last_frame_ = still;
-      }
-      f->jpeg = still->jpeg;
-      const auto t2 = Clock::now();
-      h.encode_us = std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(t2 - t).count());
-      h.payload_bytes = std::uint32_t(still->payload.size());
-      f->message = protocol::encode(h);
-      f->message.insert(f->message.end(), still->payload.begin(), still->payload.end());
-      self->deps_.metrics.encode_seconds.observe(seconds(t2 - t));
-    } catch (const std::exception& ex) {
-      FLUORO_LOG(warn, "session " << self->id_ << ": encode failed: " << ex.what());
-      return;
-    }
-    self->deliver(std::move(f));
-  });
+  asio::post(
+      deps_.encoders, [self = shared_from_this(), h, s, p, n0, full_quality, key = *key, still,
+                       want_message, want_jpeg, img = std::move(res.line_integral)]() mutable {
+        const auto t = Clock::now();
+        auto f = std::make_shared<EncodedFrame>();
+        f->number = h.frame;
+        try {
+          if (!still) {
+            EncodeOptions o{s.jpeg_quality, s.radiograph};
+            img = self->finish_frame(std::move(img), s, p, n0, h.frame, full_quality, o);
+            auto next = std::make_shared<StillFrame>();
+            next->key = key;
+            if (want_message) next->payload = encode_payload(img, s.format, o);
+            if (want_jpeg)
+              next->jpeg = want_message && s.format == protocol::PixelFormat::jpeg
+                               ? next->payload
+                               : encode_payload(img, protocol::PixelFormat::jpeg, o);
+            still = next;
+            std::lock_guard lock(self->mutex_);
+            self->last_frame_ = still;
+          }
+          f->jpeg = still->jpeg;
+          const auto t2 = Clock::now();
+          h.encode_us =
+              std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(t2 - t).count());
+          h.payload_bytes = std::uint32_t(still->payload.size());
+          f->message = protocol::encode(h);
+          f->message.insert(f->message.end(), still->payload.begin(), still->payload.end());
+          self->deps_.metrics.encode_seconds.observe(seconds(t2 - t));
+        } catch (const std::exception& ex) {
+          FLUORO_LOG(warn, "session " << self->id_ << ": encode failed: " << ex.what());
+          return;
+        }
+        self->deliver(std::move(f));
+      });
 }
 
-Image Session::finish_frame(Image p, const SessionState& s, const Projection& proj, double n0, std::uint64_t number,
-                            bool full_quality, EncodeOptions& o) {
+Image Session::finish_frame(Image p, const SessionState& s, const Projection& proj, double n0,
+                            std::uint64_t number, bool full_quality, EncodeOptions& o) {
   Acquisition a;
   a.collimation = s.collimation;
   a.scatter.spr = s.scatter_spr;
   a.noise = s.noise;
   a.photons_per_pixel = n0;
   a.detector.psf_sigma_px = s.blur_px;
-  if (a.any()) p = acquire(p, a, s.detector.width_mm / s.detector.cols, number * 0x9E3779B97F4A7C15ull);
+  if (a.any())
+    p = acquire(p, a, s.detector.width_mm / s.detector.cols, number * 0x9E3779B97F4A7C15ull);
   if (s.collimation.any()) {
     const auto w = field_window(p, s.collimation);
     o.window_lo = w[0];
@@ -484,7 +515,8 @@ Image Session::finish_frame(Image p, const SessionState& s, const Projection& pr
     recapture = mask_requested_;
     mask_requested_ = false;
   }
-  if (recapture || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) || mask_->px.size() != p.px.size()) {
+  if (recapture || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
+      mask_->px.size() != p.px.size()) {
     if (!full_quality) {
       // A moving C-arm: a mask from a cheaper frame would leave anatomy in every later
       // subtraction. Until the C-arm stops, DSA shows a blank field and the roadmap the live
@@ -505,7 +537,7 @@ Image Session::finish_frame(Image p, const SessionState& s, const Projection& pr
   Image dsa = p;
   for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask_->px[k];
   if (s.subtraction == protocol::Subtraction::dsa) {
-    o.window_lo = kDsaWindow[0];   // fixed, so the vessels do not flicker as they fill
+    o.window_lo = kDsaWindow[0];  // fixed, so the vessels do not flicker as they fill
     o.window_hi = kDsaWindow[1];
     return dsa;
   }
@@ -524,7 +556,7 @@ void Session::deliver(std::shared_ptr<EncodedFrame> f) {
   std::vector<std::shared_ptr<Subscriber>> subs;
   {
     std::lock_guard lock(mutex_);
-    if (stopped_ || f->number <= last_delivered_) return;   // two encoders may finish out of order
+    if (stopped_ || f->number <= last_delivered_) return;  // two encoders may finish out of order
     last_delivered_ = f->number;
     ++frames_delivered_;
     for (auto& w : subs_)
@@ -558,13 +590,15 @@ std::string Session::apply(const protocol::Control& c) {
               std::string known;
               for (int l : labels_) known += (known.empty() ? "" : ", ") + std::to_string(l);
               throw ApiError(ErrorCode::bad_request, "label",
-                             "volume '" + volume_id_ + "' has no vessel label " + std::to_string(b.label) +
+                             "volume '" + volume_id_ + "' has no vessel label " +
+                                 std::to_string(b.label) +
                                  " (labels: " + (known.empty() ? "none" : known) + ")");
             }
             if (s.method != Method::raymarch)
-              throw ApiError(ErrorCode::bad_request, "method",
-                             std::string("contrast renders with method raymarch (this session uses ") +
-                                 to_string(s.method) + ")");
+              throw ApiError(
+                  ErrorCode::bad_request, "method",
+                  std::string("contrast renders with method raymarch (this session uses ") +
+                      to_string(s.method) + ")");
             const glm::dvec3 tip = injection_tip(b);
             const double t_s = seconds(Clock::now() - created_);
             json j = json::parse(protocol::to_json(c));
@@ -597,7 +631,8 @@ std::string Session::apply(const protocol::Control& c) {
     if (inject) {
       if (injections_preparing_ >= kMaxPreparing)
         throw ApiError(ErrorCode::busy, "inject",
-                       "this session has " + std::to_string(kMaxPreparing) + " injections being prepared; wait for their 'injection' events");
+                       "this session has " + std::to_string(kMaxPreparing) +
+                           " injections being prepared; wait for their 'injection' events");
       ++injections_preparing_;
       injections_.push_back(broadcast);
       if (injections_.size() > kKeptInjections) injections_.erase(injections_.begin());
@@ -616,8 +651,9 @@ std::string Session::apply(const protocol::Control& c) {
 
 glm::dvec3 Session::injection_tip(const protocol::Injection& in) {
   if (!vessels_)
-    throw ApiError(ErrorCode::bad_request, "label",
-                   "volume '" + volume_id_ + "' has no vessel map: load it with a label volume (labels)");
+    throw ApiError(
+        ErrorCode::bad_request, "label",
+        "volume '" + volume_id_ + "' has no vessel map: load it with a label volume (labels)");
   const VesselMap& m = *vessels_;
   const glm::ivec3 n = m.grid.dims;
   auto index = [&](glm::ivec3 v) { return (std::size_t(v.z) * n.y + v.y) * n.x + v.x; };
@@ -628,12 +664,16 @@ glm::dvec3 Session::injection_tip(const protocol::Injection& in) {
     char where[96];
     std::snprintf(where, sizeof where, "(%.1f, %.1f, %.1f) mm", tip.x, tip.y, tip.z);
     if (glm::any(glm::lessThan(v, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(v, n)))
-      throw ApiError(ErrorCode::bad_request, "tip_mm", std::string(where) + " is outside the volume");
+      throw ApiError(ErrorCode::bad_request, "tip_mm",
+                     std::string(where) + " is outside the volume");
     const int l = m.label[index(v)];
-    if (l == 0) throw ApiError(ErrorCode::bad_request, "tip_mm", std::string(where) + " is outside every vessel");
+    if (l == 0)
+      throw ApiError(ErrorCode::bad_request, "tip_mm",
+                     std::string(where) + " is outside every vessel");
     if (in.label && l != in.label)
       throw ApiError(ErrorCode::bad_request, "tip_mm",
-                     std::string(where) + " lies in vessel " + std::to_string(l) + ", not in label " + std::to_string(in.label));
+                     std::string(where) + " lies in vessel " + std::to_string(l) +
+                         ", not in label " + std::to_string(in.label));
     return tip;
   }
   // A label alone: its voxel nearest the label's centroid (mid-vessel), computed once.
@@ -647,7 +687,9 @@ glm::dvec3 Session::injection_tip(const protocol::Injection& in) {
           sum += glm::dvec3(i, j, k);
           ++count;
         }
-  if (!count) throw ApiError(ErrorCode::bad_request, "label", "label " + std::to_string(in.label) + " has no voxel");
+  if (!count)
+    throw ApiError(ErrorCode::bad_request, "label",
+                   "label " + std::to_string(in.label) + " has no voxel");
   const glm::dvec3 c = sum / double(count);
   glm::ivec3 best{0};
   double best_d = 1e300;
@@ -683,36 +725,42 @@ void Session::launch(ContrastInjection inj, std::string echo) {
 }
 
 void Session::add_bolus(Renderer& r, const std::shared_ptr<const Bolus>& b, std::string echo) {
-  if (!volume_) return;   // the session ended meanwhile
+  if (!volume_) return;  // the session ended meanwhile
   const int gl = volume_->entry().gl_id;
   try {
     if (boluses_.size() >= std::size_t(kMaxBoluses))
-      throw std::invalid_argument("at most " + std::to_string(kMaxBoluses) + " injections may overlap; wait for one to wash out");
+      throw std::invalid_argument("at most " + std::to_string(kMaxBoluses) +
+                                  " injections may overlap; wait for one to wash out");
     if (!r.has_vessels(gl)) r.set_vessels(gl, *vessels_);
     const glm::dvec3 f = vessels_->grid.lps_to_index(b->injection().tip_lps);
     const glm::ivec3 tip{int(std::lround(f.x)), int(std::lround(f.y)), int(std::lround(f.z))};
-    auto site = std::find_if(sites_.begin(), sites_.end(), [&](const Site& x) { return x.tip == tip; });
+    auto site =
+        std::find_if(sites_.begin(), sites_.end(), [&](const Site& x) { return x.tip == tip; });
     if (site == sites_.end()) {
       // Sites no bolus uses any more make room first.
       std::erase_if(sites_, [&](const Site& x) {
-        const bool unused = std::none_of(boluses_.begin(), boluses_.end(), [&](const ActiveBolus& a) { return a.gpu.site == x.id; });
+        const bool unused = std::none_of(boluses_.begin(), boluses_.end(),
+                                         [&](const ActiveBolus& a) { return a.gpu.site == x.id; });
         if (unused) r.remove_bolus_site(gl, x.id);
         return unused;
       });
       // A fair share: the volume's other sessions keep sites of their own.
       if (int(sites_.size()) >= kMaxSitesPerSession)
-        throw std::invalid_argument("a session may fill from at most " + std::to_string(kMaxSitesPerSession) +
+        throw std::invalid_argument("a session may fill from at most " +
+                                    std::to_string(kMaxSitesPerSession) +
                                     " injection sites at once; wait for a bolus to wash out");
       sites_.push_back({r.add_bolus_site(gl, b->distance_mm()), tip});
       site = sites_.end() - 1;
     }
     const ContrastInjection& in = b->injection();
     const BolusModel& m = b->model();
-    boluses_.push_back({IodineBolus{site->id, in.start_s, m.flow_speed_mm_s, b->peak_mg_ml(), b->tau_peak_s(), m.alpha},
+    boluses_.push_back({IodineBolus{site->id, in.start_s, m.flow_speed_mm_s, b->peak_mg_ml(),
+                                    b->tau_peak_s(), m.alpha},
                         in.start_s + b->max_distance_mm() / m.flow_speed_mm_s + b->washout_s()});
   } catch (const std::exception& e) {
     FLUORO_LOG(warn, "session " << id_ << ": injection not rendered: " << e.what());
-    tell_all(protocol::error_event(std::nullopt, "bad_request", "inject", std::string(e.what()) + " (" + echo + ")"));
+    tell_all(protocol::error_event(std::nullopt, "bad_request", "inject",
+                                   std::string(e.what()) + " (" + echo + ")"));
   }
 }
 
@@ -728,7 +776,8 @@ void Session::tell_all(const std::string& event) {
 
 void Session::update(const protocol::SessionSpec& spec) {
   if (spec.volume && *spec.volume != volume_id())
-    throw ApiError(ErrorCode::bad_request, "volume", "a session's volume is fixed; create a new session for another");
+    throw ApiError(ErrorCode::bad_request, "volume",
+                   "a session's volume is fixed; create a new session for another");
   bool retime;
   {
     std::lock_guard lock(mutex_);
@@ -742,7 +791,9 @@ void Session::update(const protocol::SessionSpec& spec) {
 
 void Session::set_state(const SessionState& s) {
   // Fluoroscopy time runs while the pedal is down in pedal mode.
-  const auto pedalled = [](const SessionState& x) { return x.stream == protocol::StreamMode::pedal && x.pedal; };
+  const auto pedalled = [](const SessionState& x) {
+    return x.stream == protocol::StreamMode::pedal && x.pedal;
+  };
   const bool was = pedalled(state_), is = pedalled(s);
   const auto now = Clock::now();
   if (was && !is && pedal_since_) {
@@ -759,7 +810,7 @@ void Session::release_volume(Renderer& r) {
     for (const Site& x : sites_) {
       try {
         r.remove_bolus_site(volume_->entry().gl_id, x.id);
-      } catch (const std::exception&) {   // the volume is gone already: nothing to free
+      } catch (const std::exception&) {  // the volume is gone already: nothing to free
       }
     }
   sites_.clear();
@@ -843,10 +894,12 @@ std::string Session::describe() const {
       {"frames_dropped", frames_dropped_},
       {"ticks_skipped", ticks_skipped_},
       {"fluoro_time_s", fluoro_s},
-      // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and dose").
+      // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and
+      // dose").
       {"air_kerma_mgy", air_kerma_ugy_ / 1000.0},
       {"dap_gy_cm2", dap_ugy_cm2_ / 1e6},
-      {"dose_model", "one pulse per frame at the tube's kVp, mA and pulse width; reference air kerma at the IRP"},
+      {"dose_model",
+       "one pulse per frame at the tube's kVp, mA and pulse width; reference air kerma at the IRP"},
       {"beam",
        {{"kvp", s.tube.kvp},
         {"ma", s.tube.ma},
@@ -860,7 +913,8 @@ std::string Session::describe() const {
        {{"noise", s.noise},
         {"blur_px", s.blur_px},
         {"scatter_spr", s.scatter_spr},
-        {"collimation", {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
+        {"collimation",
+         {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
       {"subtraction", protocol::to_string(s.subtraction)},
       {"active_boluses", active_boluses_},
       {"injections", inj},

@@ -1,13 +1,13 @@
 #include "volumes.h"
 
-#include <algorithm>
-#include <cmath>
-#include <chrono>
 #include <fcntl.h>
-#include <fstream>
-#include <regex>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <regex>
 
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/volume_io.h"
@@ -21,8 +21,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr std::size_t kUploadStepBytes = std::size_t(4) << 20;   // per render-thread step
-constexpr std::size_t kMaxQueuedLoads = 4;                        // reads waiting for the loader
+constexpr std::size_t kUploadStepBytes = std::size_t(4) << 20;  // per render-thread step
+constexpr std::size_t kMaxQueuedLoads = 4;                      // reads waiting for the loader
 
 // Whether `p` (canonical) lies inside `root` (canonical).
 bool inside(const fs::path& root, const fs::path& p) {
@@ -50,18 +50,23 @@ bool ends_with(const std::string& s, const std::string& end) {
 
 VolumeRegistry::Lease::~Lease() { registry_->release(entry_->id); }
 
-VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root, std::size_t budget)
+VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root,
+                               std::size_t budget)
     : render_(render), metrics_(metrics), budget_(budget) {
   std::error_code ec;
   root_ = fs::canonical(data_root, ec);
   if (ec || !fs::is_directory(root_)) {
-    FLUORO_LOG(warn, "data root '" << data_root << "' is not a folder: only uploads and the phantom can be loaded");
+    FLUORO_LOG(warn, "data root '"
+                         << data_root
+                         << "' is not a folder: only uploads and the phantom can be loaded");
     root_.clear();
   }
   // A private folder (0700, a fresh random name): no other local user can place or read an
   // upload there, nor swap a file for a link.
   std::string tmpl = (fs::temp_directory_path() / "fluorod-uploads-XXXXXX").string();
-  if (!::mkdtemp(tmpl.data())) throw std::runtime_error("cannot create a private upload folder in " + fs::temp_directory_path().string());
+  if (!::mkdtemp(tmpl.data()))
+    throw std::runtime_error("cannot create a private upload folder in " +
+                             fs::temp_directory_path().string());
   upload_dir_ = tmpl;
   loader_ = std::thread([this] {
     for (;;) {
@@ -74,7 +79,7 @@ VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::str
         jobs_.pop_front();
       }
       try {
-        job();   // jobs answer their own errors; this is the last guard of the loader thread
+        job();  // jobs answer their own errors; this is the last guard of the loader thread
       } catch (const std::exception& e) {
         FLUORO_LOG(error, "volume loader: " << protocol::printable(e.what(), 400));
       } catch (...) {
@@ -103,7 +108,9 @@ void VolumeRegistry::enqueue(std::function<void()> job) {
   {
     std::lock_guard lock(jobs_mutex_);
     if (jobs_.size() >= kMaxQueuedLoads)
-      throw ApiError(ErrorCode::busy, "", std::to_string(jobs_.size()) + " volume loads are waiting already; try again shortly");
+      throw ApiError(
+          ErrorCode::busy, "",
+          std::to_string(jobs_.size()) + " volume loads are waiting already; try again shortly");
     jobs_.push_back(std::move(job));
   }
   jobs_cv_.notify_one();
@@ -140,16 +147,22 @@ void VolumeRegistry::add_phantom(glm::ivec3 dims) {
 fs::path VolumeRegistry::resolve(const std::string& path) const {
   if (path.empty()) throw ApiError(ErrorCode::bad_request, "path", "missing");
   if (root_.empty())
-    throw ApiError(ErrorCode::forbidden, "path", "this server has no data root (--data-root is not a folder)");
+    throw ApiError(ErrorCode::forbidden, "path",
+                   "this server has no data root (--data-root is not a folder)");
   const fs::path given(path);
   std::error_code ec;
   const fs::path full = fs::weakly_canonical(given.is_absolute() ? given : root_ / given, ec);
   const std::string shown = protocol::printable(path);
-  if (ec) throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' cannot be resolved: " + ec.message());
+  if (ec)
+    throw ApiError(ErrorCode::forbidden, "path",
+                   "'" + shown + "' cannot be resolved: " + ec.message());
   // Symlinks and ".." are resolved first, so neither can lead outside the root.
-  if (!inside(root_, full)) throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' is outside the data root");
+  if (!inside(root_, full))
+    throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' is outside the data root");
   const auto st = fs::status(full, ec);
-  if (ec || !fs::exists(st)) throw ApiError(ErrorCode::not_found, "path", "'" + shown + "': no such file or folder under the data root");
+  if (ec || !fs::exists(st))
+    throw ApiError(ErrorCode::not_found, "path",
+                   "'" + shown + "': no such file or folder under the data root");
   // A FIFO or a device would block the loader or never end: only files and folders.
   if (!fs::is_regular_file(st) && !fs::is_directory(st))
     throw ApiError(ErrorCode::forbidden, "path", "'" + shown + "' is not a regular file or folder");
@@ -161,23 +174,29 @@ namespace {
 // A label volume must lie on the CT's grid voxel for voxel. Throws ApiError (field "labels").
 void check_same_grid(const VolumeGrid& ct, const VolumeGrid& lab) {
   auto dims = [](const VolumeGrid& g) {
-    return std::to_string(g.dims.x) + "x" + std::to_string(g.dims.y) + "x" + std::to_string(g.dims.z);
+    return std::to_string(g.dims.x) + "x" + std::to_string(g.dims.y) + "x" +
+           std::to_string(g.dims.z);
   };
   std::string why;
   if (ct.dims != lab.dims) why = "dims " + dims(lab) + " are not the CT's " + dims(ct);
   for (int a = 0; a < 3 && why.empty(); ++a) {
-    if (std::abs(ct.spacing[a] - lab.spacing[a]) > 1e-4 * ct.spacing[a]) why = "its spacing differs from the CT's";
-    else if (std::abs(ct.origin[a] - lab.origin[a]) > 1e-3) why = "its origin differs from the CT's";
+    if (std::abs(ct.spacing[a] - lab.spacing[a]) > 1e-4 * ct.spacing[a])
+      why = "its spacing differs from the CT's";
+    else if (std::abs(ct.origin[a] - lab.origin[a]) > 1e-3)
+      why = "its origin differs from the CT's";
     for (int b = 0; b < 3 && why.empty(); ++b)
-      if (std::abs(ct.direction[a][b] - lab.direction[a][b]) > 1e-6) why = "its direction differs from the CT's";
+      if (std::abs(ct.direction[a][b] - lab.direction[a][b]) > 1e-6)
+        why = "its direction differs from the CT's";
   }
-  if (!why.empty()) throw ApiError(ErrorCode::unprocessable, "labels", "the label volume does not match the CT: " + why);
+  if (!why.empty())
+    throw ApiError(ErrorCode::unprocessable, "labels",
+                   "the label volume does not match the CT: " + why);
 }
 
 }  // namespace
 
-void VolumeRegistry::load(const std::string& path, const std::string& series, const std::string& name,
-                          const std::string& labels, Done done) {
+void VolumeRegistry::load(const std::string& path, const std::string& series,
+                          const std::string& name, const std::string& labels, Done done) {
   const fs::path full = resolve(path);
   fs::path labels_full;
   if (!labels.empty()) {
@@ -188,15 +207,19 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
     }
   }
   if (!labels_full.empty() && fs::is_directory(labels_full))
-    throw ApiError(ErrorCode::bad_request, "labels", "a label volume is one file (NIfTI, NRRD or MetaImage)");
-  const std::string source = fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series) +
-                             (labels.empty() ? "" : " + labels " + fs::relative(labels_full, root_).string());
+    throw ApiError(ErrorCode::bad_request, "labels",
+                   "a label volume is one file (NIfTI, NRRD or MetaImage)");
+  const std::string source =
+      fs::relative(full, root_).string() + (series.empty() ? "" : "#" + series) +
+      (labels.empty() ? "" : " + labels " + fs::relative(labels_full, root_).string());
   auto e = std::make_shared<VolumeEntry>();
   {
     std::lock_guard lock(mutex_);
     for (const auto& [id, other] : entries_) {
       if (other->source != source) continue;
-      if (!other->ready) throw ApiError(ErrorCode::conflict, "path", "'" + path + "' is being loaded already, as " + id);
+      if (!other->ready)
+        throw ApiError(ErrorCode::conflict, "path",
+                       "'" + path + "' is being loaded already, as " + id);
       other->last_used = ++clock_;
       done(Loaded{*other, true});
       return;
@@ -227,7 +250,8 @@ void VolumeRegistry::load(const std::string& path, const std::string& series, co
         for (std::size_t k = 0; k < lab.hu.size(); ++k) {
           const int v = lab.hu[k];
           if (v < 0 || v > 255)
-            throw ApiError(ErrorCode::unprocessable, "labels", "label values must be 0..255 (found " + std::to_string(v) + ")");
+            throw ApiError(ErrorCode::unprocessable, "labels",
+                           "label values must be 0..255 (found " + std::to_string(v) + ")");
           map->label[k] = std::uint8_t(v);
           seen[std::size_t(v)] = true;
         }
@@ -245,8 +269,9 @@ std::shared_ptr<UploadFile> VolumeRegistry::new_upload_file(int& fd) {
   f->path = upload_dir_ / ("upload-" + std::to_string(next_upload_++) + ".part");
   fd = ::open(f->path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
   if (fd < 0) {
-    f->path.clear();   // not ours: nothing to remove
-    throw ApiError(ErrorCode::internal, "", std::string("cannot store an upload: ") + std::strerror(errno));
+    f->path.clear();  // not ours: nothing to remove
+    throw ApiError(ErrorCode::internal, "",
+                   std::string("cannot store an upload: ") + std::strerror(errno));
   }
   return f;
 }
@@ -262,32 +287,40 @@ std::string VolumeRegistry::relative(std::string m) const {
   static const std::regex uid(R"(\b[0-9]+(\.[0-9]+){5,}\b)");
   m = std::regex_replace(m, uid, "<UID>");
   if (m.find("choose one with --series") != std::string::npos)
-    m = m.substr(0, m.find("choose one with --series")) + "choose one with \"series\" (fluoro info FOLDER lists them)";
+    m = m.substr(0, m.find("choose one with --series")) +
+        "choose one with \"series\" (fluoro info FOLDER lists them)";
   for (const fs::path& p : {root_, upload_dir_}) {
     if (p.empty()) continue;
     const std::string abs = p.string() + "/";
-    for (std::size_t at; (at = m.find(abs)) != std::string::npos;) m.replace(at, abs.size(), p == root_ ? "" : "upload:");
-    for (std::size_t at; (at = m.find(p.string())) != std::string::npos;) m.replace(at, p.string().size(), p == root_ ? "." : "upload:");
+    for (std::size_t at; (at = m.find(abs)) != std::string::npos;)
+      m.replace(at, abs.size(), p == root_ ? "" : "upload:");
+    for (std::size_t at; (at = m.find(p.string())) != std::string::npos;)
+      m.replace(at, p.string().size(), p == root_ ? "." : "upload:");
   }
   return protocol::printable(m, 400);
 }
 
-void VolumeRegistry::check_before_read(const fs::path& file, bool in_root, const std::string& field) const {
+void VolumeRegistry::check_before_read(const fs::path& file, bool in_root,
+                                       const std::string& field) const {
   const std::string shown = in_root ? fs::relative(file, root_).string() : "the upload";
   if (fs::is_directory(file)) {
     // A DICOM folder: GDCM opens every file in it, so each must be a plain file inside the root.
     std::error_code ec;
     std::size_t n = 0;
     for (const auto& d : fs::directory_iterator(file, ec)) {
-      if (++n > 100000) throw ApiError(ErrorCode::unprocessable, field, "'" + shown + "' holds over 100000 entries");
+      if (++n > 100000)
+        throw ApiError(ErrorCode::unprocessable, field,
+                       "'" + shown + "' holds over 100000 entries");
       const fs::path c = fs::weakly_canonical(d.path(), ec);
       if (ec || !inside(root_, c))
-        throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' holds a link that leads outside the data root");
+        throw ApiError(ErrorCode::forbidden, field,
+                       "'" + shown + "' holds a link that leads outside the data root");
       const auto st = fs::status(c, ec);
       if (!fs::is_regular_file(st) && !fs::is_directory(st))
-        throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' holds an entry that is not a regular file");
+        throw ApiError(ErrorCode::forbidden, field,
+                       "'" + shown + "' holds an entry that is not a regular file");
     }
-    return;   // GDCM reads slices one at a time: the GPU budget is checked once they are read
+    return;  // GDCM reads slices one at a time: the GPU budget is checked once they are read
   }
   VolumeHeader h;
   try {
@@ -303,11 +336,13 @@ void VolumeRegistry::check_before_read(const fs::path& file, bool in_root, const
     std::error_code ec;
     const fs::path c = fs::weakly_canonical(d, ec);
     if (ec || !inside(root_, c))
-      throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' names a data file outside the data root");
+      throw ApiError(ErrorCode::forbidden, field,
+                     "'" + shown + "' names a data file outside the data root");
     if (!fs::is_regular_file(fs::status(c, ec)))
-      throw ApiError(ErrorCode::forbidden, field, "'" + shown + "' names a data file that is missing or not a regular file");
+      throw ApiError(ErrorCode::forbidden, field,
+                     "'" + shown + "' names a data file that is missing or not a regular file");
   }
-  if (!h.data_files.empty()) {   // the data file is safe to open: now its header proper
+  if (!h.data_files.empty()) {  // the data file is safe to open: now its header proper
     try {
       VolumeHeader full = read_header(file.string(), true);
       h.dims = full.dims;
@@ -317,25 +352,30 @@ void VolumeRegistry::check_before_read(const fs::path& file, bool in_root, const
     }
   }
   const std::size_t voxels = std::size_t(h.dims.x) * h.dims.y * h.dims.z;
-  const auto dims = std::to_string(h.dims.x) + "x" + std::to_string(h.dims.y) + "x" + std::to_string(h.dims.z);
+  const auto dims =
+      std::to_string(h.dims.x) + "x" + std::to_string(h.dims.y) + "x" + std::to_string(h.dims.z);
   if (voxels > max_voxels_)
     throw ApiError(ErrorCode::unprocessable, field,
-                   "'" + shown + "' declares " + dims + " voxels, more than the " + std::to_string(max_voxels_) + " allowed (--max-voxels)");
+                   "'" + shown + "' declares " + dims + " voxels, more than the " +
+                       std::to_string(max_voxels_) + " allowed (--max-voxels)");
   if (std::max({h.dims.x, h.dims.y, h.dims.z}) > max_axis_)
     throw ApiError(ErrorCode::gpu_budget, field,
-                   "'" + shown + "' is " + dims + ": over the GPU's 3D texture limit of " + std::to_string(max_axis_) + " per axis");
+                   "'" + shown + "' is " + dims + ": over the GPU's 3D texture limit of " +
+                       std::to_string(max_axis_) + " per axis");
   const glm::ivec3 b = (h.dims + 7) / 8;
   const std::size_t need = voxels * 2 + std::size_t(b.x) * b.y * b.z;
   if (need > budget_)
     throw ApiError(ErrorCode::gpu_budget, field,
-                   "'" + shown + "' needs " + mib(need) + " of GPU memory, more than the whole budget of " + mib(budget_));
+                   "'" + shown + "' needs " + mib(need) +
+                       " of GPU memory, more than the whole budget of " + mib(budget_));
   // Completeness (a cut NIfTI, a gzip that does not end) is load_volume's own first check.
 }
 
-void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename, const std::string& name,
-                                 Done done) {
+void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename,
+                                 const std::string& name, Done done) {
   std::string lower = filename;
-  std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  std::transform(lower.begin(), lower.end(), lower.begin(),
+                 [](unsigned char c) { return char(std::tolower(c)); });
   std::string ext;
   for (const char* x : {".nii.gz", ".nii", ".nrrd", ".mha"})
     if (ends_with(lower, x)) {
@@ -345,7 +385,8 @@ void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::
   if (ext.empty())
     throw ApiError(ErrorCode::bad_request, "filename",
                    "'" + protocol::printable(filename) +
-                       "': an upload must be one file: .nii, .nii.gz, .nrrd or .mha (DICOM folders load by path)");
+                       "': an upload must be one file: .nii, .nii.gz, .nrrd or .mha (DICOM folders "
+                       "load by path)");
   auto e = std::make_shared<VolumeEntry>();
   {
     std::lock_guard lock(mutex_);
@@ -362,7 +403,7 @@ void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::
     drop(e->id);
     throw ApiError(ErrorCode::internal, "", "cannot store the upload: " + ec.message());
   }
-  upload->path = file;   // removed with the last reference, once read
+  upload->path = file;  // removed with the last reference, once read
   try {
     read_and_upload(
         e,
@@ -377,12 +418,13 @@ void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::
   }
 }
 
-void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done) {
+void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read,
+                                     Done done) {
   enqueue([this, e, read = std::move(read), done = std::move(done)]() mutable {
     auto v = std::make_shared<Volume>();
     try {
       *v = read();
-      read = nullptr;   // an upload's file goes with the reader
+      read = nullptr;  // an upload's file goes with the reader
       v->grid.validate();
       const auto range = v->hu_range();
       {
@@ -395,27 +437,31 @@ void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::functi
     } catch (const ApiError& err) {
       drop(e->id);
       return done(err);
-    } catch (const std::exception& err) {   // ITK/GDCM: corrupt, truncated or not a volume
+    } catch (const std::exception& err) {  // ITK/GDCM: corrupt, truncated or not a volume
       drop(e->id);
-      return done(ApiError(ErrorCode::unprocessable, e->source == "upload" ? "body" : "path", relative(err.what())));
+      return done(ApiError(ErrorCode::unprocessable, e->source == "upload" ? "body" : "path",
+                           relative(err.what())));
     }
-    FLUORO_LOG(info, "volume " << e->id << " read: " << v->grid.dims.x << "x" << v->grid.dims.y << "x"
-                               << v->grid.dims.z << ", uploading " << mib(e->gpu_bytes));
+    FLUORO_LOG(info, "volume " << e->id << " read: " << v->grid.dims.x << "x" << v->grid.dims.y
+                               << "x" << v->grid.dims.z << ", uploading " << mib(e->gpu_bytes));
     // The upload runs a slab at a time between frames (render_service.h).
     render_.submit_background([this, e, done](Renderer& r) {
       try {
         if (e->gl_id < 0) {
           const auto t = std::chrono::steady_clock::now();
           const int id = r.begin_volume(e->volume);
-          const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+          const double ms =
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t)
+                  .count();
           FLUORO_LOG(debug, "volume " << e->id << " texture allocated in " << ms << " ms");
           std::lock_guard lock(mutex_);
           e->gl_id = id;
-          return false;   // the first slab in the next step: one GL call per step
+          return false;  // the first slab in the next step: one GL call per step
         }
         const auto t = std::chrono::steady_clock::now();
         const bool complete = r.upload_step(e->gl_id, kUploadStepBytes);
-        const double step_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+        const double step_ms =
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
         FLUORO_LOG(debug, "volume " << e->id << " upload step " << step_ms << " ms");
         if (!complete) return false;
         const std::size_t bytes = r.gpu_bytes(e->gl_id);
@@ -431,7 +477,7 @@ void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::functi
         metrics_.volumes_loaded++;
         FLUORO_LOG(info, "volume " << e->id << " ready (" << mib(bytes) << " on the GPU)");
         done(Loaded{copy, false});
-      } catch (const std::exception& err) {   // over the GPU's texture limits or memory
+      } catch (const std::exception& err) {  // over the GPU's texture limits or memory
         if (e->gl_id >= 0) r.remove_volume(e->gl_id);
         {
           std::lock_guard lock(mutex_);
@@ -449,19 +495,23 @@ void VolumeRegistry::reserve(VolumeEntry& e) {
   std::lock_guard lock(mutex_);
   const std::size_t need = e.gpu_bytes;
   if (need > budget_)
-    throw ApiError(ErrorCode::gpu_budget, "", e.name + " needs " + mib(need) + " of GPU memory, more than the whole budget of " +
-                                                  mib(budget_));
+    throw ApiError(ErrorCode::gpu_budget, "",
+                   e.name + " needs " + mib(need) +
+                       " of GPU memory, more than the whole budget of " + mib(budget_));
   while (used_ + need > budget_) {
     std::shared_ptr<VolumeEntry> lru;
     for (const auto& [id, o] : entries_)
-      if (o->ready && o->users == 0 && !o->pinned && (!lru || o->last_used < lru->last_used)) lru = o;
+      if (o->ready && o->users == 0 && !o->pinned && (!lru || o->last_used < lru->last_used))
+        lru = o;
     if (!lru)
       throw ApiError(ErrorCode::gpu_budget, "",
-                     e.name + " needs " + mib(need) + " of GPU memory; " + mib(used_) + " of the " + mib(budget_) +
-                         " budget are held by volumes in use");
+                     e.name + " needs " + mib(need) + " of GPU memory; " + mib(used_) + " of the " +
+                         mib(budget_) + " budget are held by volumes in use");
     used_ -= lru->gpu_bytes;
-    evicted_[lru->id] = "volume " + lru->id + " (" + lru->name + ") was evicted to make room for " + e.name + "; load it again";
-    FLUORO_LOG(info, "evicting volume " << lru->id << " (" << mib(lru->gpu_bytes) << ") for " << e.name);
+    evicted_[lru->id] = "volume " + lru->id + " (" + lru->name + ") was evicted to make room for " +
+                        e.name + "; load it again";
+    FLUORO_LOG(info,
+               "evicting volume " << lru->id << " (" << mib(lru->gpu_bytes) << ") for " << e.name);
     render_.submit_frame([gl = lru->gl_id](Renderer& r) { r.remove_volume(gl); });
     entries_.erase(lru->id);
     metrics_.volumes_evicted++;
@@ -495,7 +545,8 @@ void VolumeRegistry::remove(const std::string& id) {
   const auto& e = it->second;
   if (!e->ready) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is still loading");
   if (e->users > 0)
-    throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is in use by " + std::to_string(e->users) + " session(s)");
+    throw ApiError(ErrorCode::conflict, "id",
+                   "volume '" + id + "' is in use by " + std::to_string(e->users) + " session(s)");
   used_ -= e->gpu_bytes;
   render_.submit_frame([gl = e->gl_id](Renderer& r) { r.remove_volume(gl); });
   entries_.erase(it);
@@ -505,25 +556,31 @@ std::shared_ptr<VolumeRegistry::Lease> VolumeRegistry::acquire(const std::string
   std::lock_guard lock(mutex_);
   auto it = entries_.find(id);
   if (it == entries_.end()) {
-    if (auto ev = evicted_.find(id); ev != evicted_.end()) throw ApiError(ErrorCode::not_found, "volume", ev->second);
+    if (auto ev = evicted_.find(id); ev != evicted_.end())
+      throw ApiError(ErrorCode::not_found, "volume", ev->second);
     throw ApiError(ErrorCode::not_found, "volume", "no volume '" + id + "'");
   }
-  if (!it->second->ready) throw ApiError(ErrorCode::conflict, "volume", "volume '" + id + "' is still loading");
+  if (!it->second->ready)
+    throw ApiError(ErrorCode::conflict, "volume", "volume '" + id + "' is still loading");
   it->second->users++;
   it->second->last_used = ++clock_;
   return std::make_shared<Lease>(shared_from_this(), it->second);
 }
 
-VolumeEntry VolumeRegistry::grow_vessels(const std::string& id, glm::dvec3 seed, double lo, double hi) {
-  auto check = [&]() -> std::shared_ptr<VolumeEntry> {   // under mutex_
+VolumeEntry VolumeRegistry::grow_vessels(const std::string& id, glm::dvec3 seed, double lo,
+                                         double hi) {
+  auto check = [&]() -> std::shared_ptr<VolumeEntry> {  // under mutex_
     auto it = entries_.find(id);
     if (it == entries_.end()) throw ApiError(ErrorCode::not_found, "id", "no volume '" + id + "'");
     const auto& e = it->second;
-    if (!e->ready) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is still loading");
-    if (e->vessels) throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' has a vessel map already");
+    if (!e->ready)
+      throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' is still loading");
+    if (e->vessels)
+      throw ApiError(ErrorCode::conflict, "id", "volume '" + id + "' has a vessel map already");
     if (e->users > 0)
       throw ApiError(ErrorCode::conflict, "id",
-                     "volume '" + id + "' is in use by " + std::to_string(e->users) + " session(s): grow its vessels first");
+                     "volume '" + id + "' is in use by " + std::to_string(e->users) +
+                         " session(s): grow its vessels first");
     return e;
   };
   std::shared_ptr<const Volume> v;
@@ -532,7 +589,7 @@ VolumeEntry VolumeRegistry::grow_vessels(const std::string& id, glm::dvec3 seed,
     v = check()->volume;
   }
   std::shared_ptr<VesselMap> map;
-  try {   // outside the lock: a flood fill over a large CT takes a moment
+  try {  // outside the lock: a flood fill over a large CT takes a moment
     map = std::make_shared<VesselMap>(fluoro::grow_vessels(*v, seed, lo, hi));
   } catch (const std::invalid_argument& e) {
     const std::string w = e.what();

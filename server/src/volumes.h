@@ -27,20 +27,20 @@ namespace fluoro::server {
 
 class RenderService;
 struct Metrics;
-struct UploadFile;   // server.h
+struct UploadFile;  // server.h
 
 struct VolumeEntry {
-  std::string id, name, source;                 // source: path under the data root, "upload" or "built-in"
+  std::string id, name, source;  // source: path under the data root, "upload" or "built-in"
   std::shared_ptr<const Volume> volume;
-  std::vector<int> labels;                      // vessel labels contrast can fill (phantom: 1..10)
-  std::shared_ptr<const VesselMap> vessels;     // the label map given with a CT (null: none)
+  std::vector<int> labels;                   // vessel labels contrast can fill (phantom: 1..10)
+  std::shared_ptr<const VesselMap> vessels;  // the label map given with a CT (null: none)
   std::array<std::int16_t, 2> hu_range{};
-  int gl_id = -1;                               // the Renderer's id, once the upload has begun
-  std::size_t gpu_bytes = 0;                    // reserved while loading, measured once ready
+  int gl_id = -1;             // the Renderer's id, once the upload has begun
+  std::size_t gpu_bytes = 0;  // reserved while loading, measured once ready
   bool ready = false;
-  bool pinned = false;                          // the built-in phantom is never evicted
-  int users = 0;                                // sessions holding a lease
-  std::uint64_t last_used = 0;                  // LRU clock
+  bool pinned = false;          // the built-in phantom is never evicted
+  int users = 0;                // sessions holding a lease
+  std::uint64_t last_used = 0;  // LRU clock
 };
 
 class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
@@ -48,12 +48,13 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   // A session's hold on a volume: it cannot be evicted or deleted while a lease lives.
   class Lease {
    public:
-    Lease(std::shared_ptr<VolumeRegistry> r, std::shared_ptr<VolumeEntry> e) : registry_(std::move(r)), entry_(std::move(e)) {}
+    Lease(std::shared_ptr<VolumeRegistry> r, std::shared_ptr<VolumeEntry> e)
+        : registry_(std::move(r)), entry_(std::move(e)) {}
     ~Lease();
     const VolumeEntry& entry() const { return *entry_; }
 
    private:
-    std::shared_ptr<VolumeRegistry> registry_;   // a lease may outlive the server's own reference
+    std::shared_ptr<VolumeRegistry> registry_;  // a lease may outlive the server's own reference
     std::shared_ptr<VolumeEntry> entry_;
   };
 
@@ -63,12 +64,13 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
     bool existing = false;
   };
   using Result = std::variant<Loaded, ApiError>;
-  using Done = std::function<void(Result)>;   // called on the loader or the render thread
+  using Done = std::function<void(Result)>;  // called on the loader or the render thread
 
   // Owned by a shared_ptr (leases keep it alive).
-  VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root, std::size_t budget_bytes);
+  VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root,
+                 std::size_t budget_bytes);
   ~VolumeRegistry();
-  void stop();   // ends the loader thread (a read under way finishes first); idempotent
+  void stop();  // ends the loader thread (a read under way finishes first); idempotent
 
   // The built-in phantom, voxelised and uploaded before the server listens.
   void add_phantom(glm::ivec3 dims);
@@ -81,19 +83,20 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   // A path already loaded (same series and labels) answers with the entry it has. `labels`, when
   // given, is a label volume (NIfTI, NRRD, MHA) on the CT's grid: its non-zero values are the
   // vessels an injection may name. A label volume on another grid is refused (field "labels").
-  void load(const std::string& path, const std::string& series, const std::string& name, const std::string& labels,
-            Done done);
+  void load(const std::string& path, const std::string& series, const std::string& name,
+            const std::string& labels, Done done);
   // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha), streamed
   // to disk by new_upload_file. Its voxels must be inline: a header naming another file is
   // refused. The file is removed once read (or refused).
-  void load_upload(std::shared_ptr<UploadFile> file, const std::string& filename, const std::string& name, Done done);
+  void load_upload(std::shared_ptr<UploadFile> file, const std::string& filename,
+                   const std::string& name, Done done);
   // A new file in the private upload folder (mkdtemp, 0700), opened O_CREAT|O_EXCL|O_NOFOLLOW;
   // fd is the caller's to close. Throws ApiError internal when it cannot be made.
   std::shared_ptr<UploadFile> new_upload_file(int& fd);
   // Refused before any voxel is read: more voxels than this, or an axis over the GPU's limit.
   void set_limits(std::size_t max_voxels);
 
-  std::vector<VolumeEntry> list() const;   // copies, in id order
+  std::vector<VolumeEntry> list() const;  // copies, in id order
   std::optional<VolumeEntry> find(const std::string& id) const;
   // Throws ApiError: not_found, conflict (in use or loading).
   void remove(const std::string& id);
@@ -102,9 +105,10 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   // Vessels grown from a seed inside a HU window (contrast.h grow_vessels) become the volume's
   // label map, label 1. Throws ApiError: not_found; conflict when it has a map already or
   // sessions use it (they keep the map they started with); bad_request naming the field.
-  VolumeEntry grow_vessels(const std::string& id, glm::dvec3 seed_lps, double hu_min, double hu_max);
+  VolumeEntry grow_vessels(const std::string& id, glm::dvec3 seed_lps, double hu_min,
+                           double hu_max);
 
-  std::size_t gpu_bytes() const;   // held and reserved
+  std::size_t gpu_bytes() const;  // held and reserved
   std::size_t budget() const { return budget_; }
   const std::filesystem::path& data_root() const { return root_; }
 
@@ -113,10 +117,12 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   void enqueue(std::function<void()> job);
   void read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done);
   // The header's checks, before ITK reads a voxel: data files (inside the root when
-  // `in_root`, else none at all), only regular files, the voxel, axis and GPU limits. Throws ApiError.
-  void check_before_read(const std::filesystem::path& file, bool in_root, const std::string& field) const;
-  std::string relative(std::string message) const;   // absolute server paths out of a message
-  void reserve(VolumeEntry& e);   // evicts LRU unused volumes; throws ApiError gpu_budget
+  // `in_root`, else none at all), only regular files, the voxel, axis and GPU limits. Throws
+  // ApiError.
+  void check_before_read(const std::filesystem::path& file, bool in_root,
+                         const std::string& field) const;
+  std::string relative(std::string message) const;  // absolute server paths out of a message
+  void reserve(VolumeEntry& e);  // evicts LRU unused volumes; throws ApiError gpu_budget
   void drop(const std::string& id);
 
   RenderService& render_;
@@ -130,7 +136,7 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
 
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<VolumeEntry>> entries_;
-  std::map<std::string, std::string> evicted_;   // id -> why, for a clear error later
+  std::map<std::string, std::string> evicted_;  // id -> why, for a clear error later
   std::size_t used_ = 0;
   std::uint64_t clock_ = 0;
   int next_id_ = 1;

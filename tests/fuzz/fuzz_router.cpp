@@ -20,12 +20,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (seg.empty() || seg.find('/') != std::string::npos) std::abort();
   for (const auto& [k, v] : parse_query(query)) (void)fluoro::protocol::printable(k + v);
   std::string id, what;
-  if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos)) std::abort();
+  if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos))
+    std::abort();
   (void)bearer_token(in);
   (void)host_allowed(in, {}, true);
   (void)origin_allowed(in, path, "http", {});
   const std::string p = fluoro::protocol::printable(in, 64);
-  if (fluoro::protocol::printable(p, 1000) != p) std::abort();   // printable output is a fixed point
+  if (fluoro::protocol::printable(p, 1000) != p) std::abort();  // printable output is a fixed point
   try {
     (void)TokenStore::from_text(in);
   } catch (const std::invalid_argument&) {

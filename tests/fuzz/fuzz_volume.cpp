@@ -22,7 +22,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   try {
     const auto h = fluoro::read_header(path);
-    if (h.data_files.empty() && std::size_t(h.dims.x) * h.dims.y * h.dims.z <= (std::size_t(1) << 22)) {
+    if (h.data_files.empty() &&
+        std::size_t(h.dims.x) * h.dims.y * h.dims.z <= (std::size_t(1) << 22)) {
       fluoro::check_complete(path, h);
       (void)fluoro::load_volume(path);
     }

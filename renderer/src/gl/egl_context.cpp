@@ -47,10 +47,15 @@ bool EglContext::try_display(EGLDisplay dpy, const std::string& what, std::strin
     const EGLint want[] = {EGL_SURFACE_TYPE, EGL_PBUFFER_BIT, EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT,
                            EGL_NONE};
     EGLint n = 0;
-    if (!eglChooseConfig(dpy, want, &config, 1, &n) || n < 1) return fail("no OpenGL pbuffer config");
+    if (!eglChooseConfig(dpy, want, &config, 1, &n) || n < 1)
+      return fail("no OpenGL pbuffer config");
   }
-  const EGLint attrs[] = {EGL_CONTEXT_MAJOR_VERSION, 4, EGL_CONTEXT_MINOR_VERSION, 5,
-                          EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
+  const EGLint attrs[] = {EGL_CONTEXT_MAJOR_VERSION,
+                          4,
+                          EGL_CONTEXT_MINOR_VERSION,
+                          5,
+                          EGL_CONTEXT_OPENGL_PROFILE_MASK,
+                          EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
                           EGL_NONE};
   EGLContext ctx = eglCreateContext(dpy, config, EGL_NO_CONTEXT, attrs);
   if (ctx == EGL_NO_CONTEXT) return fail("no OpenGL 4.5 core context");
@@ -83,12 +88,13 @@ EglContext::EglContext() {
     // Hardware devices first: on an NVIDIA box Mesa's software device is listed too.
     for (int pass = 0; pass < 2; ++pass)
       for (int i = 0; i < n; ++i) {
-        const bool software =
-            has_ext(eglQueryDeviceStringEXT(devices[i], EGL_EXTENSIONS), "EGL_MESA_device_software");
+        const bool software = has_ext(eglQueryDeviceStringEXT(devices[i], EGL_EXTENSIONS),
+                                      "EGL_MESA_device_software");
         if (software != (pass == 1)) continue;
         const std::string what =
             "EGL device " + std::to_string(i) + (software ? " (software)" : " (hardware)");
-        if (try_display(eglGetPlatformDisplayEXT(EGL_PLATFORM_DEVICE_EXT, devices[i], nullptr), what, why))
+        if (try_display(eglGetPlatformDisplayEXT(EGL_PLATFORM_DEVICE_EXT, devices[i], nullptr),
+                        what, why))
           return;
       }
     if (n == 0) why += "\n  EGL devices: none enumerated";
@@ -96,15 +102,17 @@ EglContext::EglContext() {
     why += "\n  EGL devices: EGL_EXT_device_enumeration/EGL_EXT_platform_device not offered";
   }
   if (has_ext(client, "EGL_MESA_platform_surfaceless")) {
-    if (try_display(eglGetPlatformDisplayEXT(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr),
-                    "Mesa surfaceless platform", why))
+    if (try_display(
+            eglGetPlatformDisplayEXT(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr),
+            "Mesa surfaceless platform", why))
       return;
   } else {
     why += "\n  Mesa surfaceless platform: EGL_MESA_platform_surfaceless not offered";
   }
   if (try_display(eglGetDisplay(EGL_DEFAULT_DISPLAY), "default EGL display", why)) return;
-  throw std::runtime_error("no headless OpenGL 4.5 context could be created; tried:" + why +
-                           "\n(install libegl1, libegl-mesa0 and libgl1-mesa-dri for Mesa's llvmpipe)");
+  throw std::runtime_error(
+      "no headless OpenGL 4.5 context could be created; tried:" + why +
+      "\n(install libegl1, libegl-mesa0 and libgl1-mesa-dri for Mesa's llvmpipe)");
 }
 
 EglContext::~EglContext() {

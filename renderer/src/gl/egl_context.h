@@ -17,9 +17,9 @@ class EglContext {
   EglContext(const EglContext&) = delete;
   EglContext& operator=(const EglContext&) = delete;
 
-  const std::string& platform() const { return platform_; }   // e.g. "EGL device 0 (hardware)"
-  const std::string& renderer() const { return renderer_; }   // GL_RENDERER
-  const std::string& version() const { return version_; }     // GL_VERSION
+  const std::string& platform() const { return platform_; }  // e.g. "EGL device 0 (hardware)"
+  const std::string& renderer() const { return renderer_; }  // GL_RENDERER
+  const std::string& version() const { return version_; }    // GL_VERSION
 
  private:
   bool try_display(EGLDisplay dpy, const std::string& what, std::string& why);

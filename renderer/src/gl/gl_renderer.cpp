@@ -8,10 +8,10 @@
 
 #include <epoxy/gl.h>
 
+#include "cpu_slices.h"
 #include "egl_context.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/renderer.h"
-#include "cpu_slices.h"
 #include "shaders.h"
 
 namespace fluoro {
@@ -72,15 +72,16 @@ struct GpuVolume {
   std::shared_ptr<const Volume> host;
   GLuint texture = 0, occupancy = 0;
   glm::ivec3 bricks{0};
-  double empty_share = 0;   // fraction of bricks that are air (after dilation)
-  std::size_t bytes = 0;    // volume texture + brick grid
+  double empty_share = 0;  // fraction of bricks that are air (after dilation)
+  std::size_t bytes = 0;   // volume texture + brick grid
   TextureFormat format = TextureFormat::snorm16;
-  int uploaded_z = 0;       // slices uploaded so far (staged upload)
-  std::vector<std::uint8_t> marked;   // brick occupancy before dilation, while uploading
-  bool complete = false;    // every slice and the brick grid are on the GPU
+  int uploaded_z = 0;                // slices uploaded so far (staged upload)
+  std::vector<std::uint8_t> marked;  // brick occupancy before dilation, while uploading
+  bool complete = false;             // every slice and the brick grid are on the GPU
   // Contrast (set_vessels, add_bolus_site): a mask and distance fields over the vessels' box.
-  std::vector<std::uint8_t> vessel_mask;   // over the box, 255 in a vessel (host copy: the sites carry it)
-  GLuint vessel_bricks = 0;                 // which of the box's bricks hold vessel
+  std::vector<std::uint8_t>
+      vessel_mask;           // over the box, 255 in a vessel (host copy: the sites carry it)
+  GLuint vessel_bricks = 0;  // which of the box's bricks hold vessel
   glm::ivec3 vessel_lo{0}, vessel_dims{0}, vessel_nb{0};
   std::map<int, GLuint> sites;
   int next_site = 1;
@@ -95,7 +96,8 @@ void delete_textures(GpuVolume& v) {
 }
 
 // A 3D texture over a box, zero outside it (the border).
-GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type, const void* data, GLenum filter) {
+GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type, const void* data,
+                   GLenum filter) {
   GLuint t = 0;
   glGenTextures(1, &t);
   glBindTexture(GL_TEXTURE_3D, t);
@@ -122,7 +124,9 @@ constexpr double kMinEmptyShareForSkip = 0.3;
 // mark_occupied() for slices [k0, k1), then dilate() once all are marked.
 void mark_occupied(const Volume& v, glm::ivec3 nb, std::vector<std::uint8_t>& raw, int k0, int k1) {
   const glm::ivec3 n = v.grid.dims;
-  auto at = [&](int i, int j, int k) -> std::uint8_t& { return raw[(std::size_t(k) * nb.y + j) * nb.x + i]; };
+  auto at = [&](int i, int j, int k) -> std::uint8_t& {
+    return raw[(std::size_t(k) * nb.y + j) * nb.x + i];
+  };
   for (int k = k0; k < k1; ++k)
     for (int j = 0; j < n.y; ++j)
       for (int i = 0; i < n.x; ++i) {
@@ -146,7 +150,8 @@ std::vector<std::uint8_t> dilate(const std::vector<std::uint8_t>& raw, glm::ivec
           for (int dj = -1; dj <= 1; ++dj)
             for (int di = -1; di <= 1; ++di) {
               const int a = i + di, b = j + dj, c = k + dk;
-              if (a >= 0 && b >= 0 && c >= 0 && a < nb.x && b < nb.y && c < nb.z) out[idx(a, b, c)] = 255;
+              if (a >= 0 && b >= 0 && c >= 0 && a < nb.x && b < nb.y && c < nb.z)
+                out[idx(a, b, c)] = 255;
             }
       }
   return out;
@@ -173,20 +178,28 @@ struct Program {
 
 const char* to_string(Method m) {
   switch (m) {
-    case Method::seed: return "seed";
-    case Method::slices: return "slices";
-    case Method::raymarch: return "raymarch";
-    case Method::siddon: return "siddon";
-    case Method::cpu_slices: return "slices-cpu";
+    case Method::seed:
+      return "seed";
+    case Method::slices:
+      return "slices";
+    case Method::raymarch:
+      return "raymarch";
+    case Method::siddon:
+      return "siddon";
+    case Method::cpu_slices:
+      return "slices-cpu";
   }
   return "?";
 }
 
 const char* to_string(TextureFormat f) {
   switch (f) {
-    case TextureFormat::snorm16: return "snorm16";
-    case TextureFormat::half16: return "half16";
-    case TextureFormat::float32: return "float32";
+    case TextureFormat::snorm16:
+      return "snorm16";
+    case TextureFormat::half16:
+      return "half16";
+    case TextureFormat::float32:
+      return "float32";
   }
   return "?";
 }
@@ -194,36 +207,43 @@ const char* to_string(TextureFormat f) {
 TextureFormat texture_format_from_string(const std::string& s) {
   for (TextureFormat f : {TextureFormat::snorm16, TextureFormat::half16, TextureFormat::float32})
     if (s == to_string(f)) return f;
-  throw std::invalid_argument("texture format must be snorm16, half16 or float32 (got '" + s + "')");
+  throw std::invalid_argument("texture format must be snorm16, half16 or float32 (got '" + s +
+                              "')");
 }
 
 Method method_from_string(const std::string& s) {
-  for (Method m : {Method::seed, Method::slices, Method::raymarch, Method::siddon, Method::cpu_slices})
+  for (Method m :
+       {Method::seed, Method::slices, Method::raymarch, Method::siddon, Method::cpu_slices})
     if (s == to_string(m)) return m;
-  throw std::invalid_argument("method must be one of seed, slices, raymarch, siddon, slices-cpu (got '" + s + "')");
+  throw std::invalid_argument(
+      "method must be one of seed, slices, raymarch, siddon, slices-cpu (got '" + s + "')");
 }
 
 double default_step(Method m) {
   switch (m) {
-    case Method::raymarch: return 0.5;   // see docs/PHYSICS.md: the accuracy study
+    case Method::raymarch:
+      return 0.5;  // see docs/PHYSICS.md: the accuracy study
     case Method::slices:
-    case Method::cpu_slices: return 1.0;
-    default: return 0.0;
+    case Method::cpu_slices:
+      return 1.0;
+    default:
+      return 0.0;
   }
 }
 
 struct Renderer::Impl {
   gl::EglContext ctx;
   GLuint vao = 0, lut = 0;
-  std::map<std::pair<const char*, std::string>, Program> programs;   // by body and defines, linked on first use
-  std::vector<float> readback_f;          // read-back staging, reused across frames
+  std::map<std::pair<const char*, std::string>, Program>
+      programs;                   // by body and defines, linked on first use
+  std::vector<float> readback_f;  // read-back staging, reused across frames
   std::vector<std::uint8_t> readback_rgba;
   std::optional<Attenuation> lut_for;
   std::map<int, GpuVolume> volumes;
   int next_id = 1;
   Target float_target, byte_target, channel_target;
-  GLuint bins = 0;                                   // Beam: the spectral table, one texel per bin
-  std::shared_ptr<const SpectralTable> bins_for;     // the table in it
+  GLuint bins = 0;                                // Beam: the spectral table, one texel per bin
+  std::shared_ptr<const SpectralTable> bins_for;  // the table in it
   GLint max_3d = 0;
   struct Last {
     int volume = 0;
@@ -231,14 +251,15 @@ struct Renderer::Impl {
     RenderSettings settings;
     RenderResult result;
   };
-  std::optional<Last> last;   // the previous frame, for RenderSettings::reuse_unchanged
+  std::optional<Last> last;  // the previous frame, for RenderSettings::reuse_unchanged
 
   Impl() {
     glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max_3d);
     GLint max_1d = 0;
     glGetIntegerv(GL_MAX_TEXTURE_SIZE, &max_1d);
     if (max_1d < Attenuation::kLutSize)
-      throw std::runtime_error("GL_MAX_TEXTURE_SIZE " + std::to_string(max_1d) + " is too small for the HU lookup table");
+      throw std::runtime_error("GL_MAX_TEXTURE_SIZE " + std::to_string(max_1d) +
+                               " is too small for the HU lookup table");
     glGenVertexArrays(1, &vao);
     glGenTextures(1, &lut);
     glBindTexture(GL_TEXTURE_1D, lut);
@@ -285,7 +306,8 @@ struct Renderer::Impl {
     std::vector<float> texels;
     for (std::size_t k = 0; k < mu.size(); ++k) {
       const auto m = [&](Material x) { return float(mu[k][std::size_t(x)]); };
-      texels.insert(texels.end(), {m(Material::soft_tissue), m(Material::bone), m(Material::iodine), float(f[k])});
+      texels.insert(texels.end(), {m(Material::soft_tissue), m(Material::bone), m(Material::iodine),
+                                   float(f[k])});
     }
     glBindTexture(GL_TEXTURE_1D, bins);
     glTexSubImage1D(GL_TEXTURE_1D, 0, 0, GLsizei(mu.size()), GL_RGBA, GL_FLOAT, texels.data());
@@ -313,7 +335,8 @@ struct Renderer::Impl {
     glBindFramebuffer(GL_FRAMEBUFFER, t.fbo);
     glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, t.tex, 0);
     if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
-      throw std::runtime_error("render target " + std::to_string(cols) + "x" + std::to_string(rows) + " is incomplete");
+      throw std::runtime_error("render target " + std::to_string(cols) + "x" +
+                               std::to_string(rows) + " is incomplete");
     check_gl("render target");
     t.cols = cols;
     t.rows = rows;
@@ -322,8 +345,11 @@ struct Renderer::Impl {
 
   // IODINE: the vessel box, its distance fields (texture units 4..) and the boluses; `sites`
   // are the boluses' distinct sites in texture order (collected by render()).
-  void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c, const std::vector<int>& sites) {
-    auto set3 = [&](const char* name, glm::dvec3 x) { glUniform3f(prog[name], float(x.x), float(x.y), float(x.z)); };
+  void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c,
+                  const std::vector<int>& sites) {
+    auto set3 = [&](const char* name, glm::dvec3 x) {
+      glUniform3f(prog[name], float(x.x), float(x.y), float(x.z));
+    };
     set3("u_vlo", glm::dvec3(gv.vessel_lo));
     set3("u_vdims", glm::dvec3(gv.vessel_dims));
     glUniform1i(prog["u_vessel_bricks"], 8);
@@ -333,8 +359,8 @@ struct Renderer::Impl {
     std::vector<GLfloat> a, sel, rate;
     for (const IodineBolus& bolus : c.boluses) {
       const auto at = std::find(sites.begin(), sites.end(), bolus.site) - sites.begin();
-      a.insert(a.end(), {GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s), GLfloat(bolus.peak_mg_ml),
-                         GLfloat(bolus.alpha)});
+      a.insert(a.end(), {GLfloat(c.time_s - bolus.start_s), GLfloat(1.0 / bolus.speed_mm_s),
+                         GLfloat(bolus.peak_mg_ml), GLfloat(bolus.alpha)});
       for (int k = 0; k < 4; ++k) sel.push_back(k == at ? 1.0f : 0.0f);
       rate.push_back(GLfloat(1.0 / bolus.tau_peak_s));
     }
@@ -354,8 +380,10 @@ struct Renderer::Impl {
                   bool linear_mu) {
     const VolumeGrid& g = gv.host->grid;
     const glm::dmat3 inv = glm::inverse(g.index_to_lps_linear());
-    const double pu = p.detector.width_mm / p.detector.cols, pv = p.detector.height_mm / p.detector.rows;
-    const glm::dvec3 mm0 = p.detector_centre - 0.5 * p.detector.cols * pu * p.u - 0.5 * p.detector.rows * pv * p.v;
+    const double pu = p.detector.width_mm / p.detector.cols,
+                 pv = p.detector.height_mm / p.detector.rows;
+    const glm::dvec3 mm0 =
+        p.detector_centre - 0.5 * p.detector.cols * pu * p.u - 0.5 * p.detector.rows * pv * p.v;
     const glm::dvec3 mm_u = pu * p.u, mm_v = pv * p.v;
     auto set3 = [&](const char* name, glm::dvec3 x) {
       glUniform3f(prog[name], float(x.x), float(x.y), float(x.z));
@@ -404,7 +432,8 @@ std::string Renderer::egl_platform() const { return impl_->ctx.platform(); }
 int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
   const int id = begin_volume(std::move(v), format);
   try {
-    while (!upload_step(id)) {}
+    while (!upload_step(id)) {
+    }
   } catch (...) {
     remove_volume(id);
     throw;
@@ -413,14 +442,16 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
 }
 
 int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
-  if (!v || v->hu.size() != v->grid.voxel_count()) throw std::invalid_argument("volume data does not match its dims");
+  if (!v || v->hu.size() != v->grid.voxel_count())
+    throw std::invalid_argument("volume data does not match its dims");
   v->grid.validate();
   const glm::ivec3 n = v->grid.dims;
   if (n.x > impl_->max_3d || n.y > impl_->max_3d || n.z > impl_->max_3d)
-    throw std::runtime_error(v->name + ": " + std::to_string(n.x) + "x" + std::to_string(n.y) + "x" +
-                             std::to_string(n.z) + " exceeds the GPU's 3D texture limit of " +
+    throw std::runtime_error(v->name + ": " + std::to_string(n.x) + "x" + std::to_string(n.y) +
+                             "x" + std::to_string(n.z) + " exceeds the GPU's 3D texture limit of " +
                              std::to_string(impl_->max_3d) + " per axis");
-  while (glGetError() != GL_NO_ERROR) {}
+  while (glGetError() != GL_NO_ERROR) {
+  }
   GpuVolume gv;
   gv.host = v;
   gv.format = format;
@@ -434,7 +465,8 @@ int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format
                  n.x, n.y, n.z);
   if (glGetError() != GL_NO_ERROR) {
     glDeleteTextures(1, &gv.texture);
-    throw std::runtime_error(v->name + ": not enough GPU memory for " + std::to_string(gv.bytes >> 20) + " MiB");
+    throw std::runtime_error(v->name + ": not enough GPU memory for " +
+                             std::to_string(gv.bytes >> 20) + " MiB");
   }
   glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
   glTexParameteri(GL_TEXTURE_3D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
@@ -447,7 +479,8 @@ int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format
 
 bool Renderer::upload_step(int id, std::size_t max_bytes) {
   auto it = impl_->volumes.find(id);
-  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  if (it == impl_->volumes.end())
+    throw std::invalid_argument("no volume with id " + std::to_string(id));
   GpuVolume& gv = it->second;
   if (gv.complete) return true;
   const Volume& v = *gv.host;
@@ -466,8 +499,9 @@ bool Renderer::upload_step(int id, std::size_t max_bytes) {
     for (std::size_t k = 0; k < staging.size(); ++k) staging[k] = std::max(src[k], kHuAirClamp);
     glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_SHORT, staging.data());
   } else {
-    std::vector<float> staging(slice * nz);   // GL rounds to half for half16
-    for (std::size_t k = 0; k < staging.size(); ++k) staging[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
+    std::vector<float> staging(slice * nz);  // GL rounds to half for half16
+    for (std::size_t k = 0; k < staging.size(); ++k)
+      staging[k] = float(std::max(src[k], kHuAirClamp)) / 32767.0f;
     glTexSubImage3D(GL_TEXTURE_3D, 0, 0, 0, z, n.x, n.y, nz, GL_RED, GL_FLOAT, staging.data());
   }
   gv.bricks = (n + kBrick - 1) / kBrick;
@@ -498,7 +532,8 @@ bool Renderer::upload_step(int id, std::size_t max_bytes) {
 
 void Renderer::remove_volume(int id) {
   auto it = impl_->volumes.find(id);
-  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  if (it == impl_->volumes.end())
+    throw std::invalid_argument("no volume with id " + std::to_string(id));
   delete_textures(it->second);
   impl_->volumes.erase(it);
   if (impl_->last && impl_->last->volume == id) impl_->last.reset();
@@ -508,7 +543,8 @@ int Renderer::max_texture_3d() const { return impl_->max_3d; }
 
 std::size_t Renderer::gpu_bytes(int id) const {
   auto it = impl_->volumes.find(id);
-  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+  if (it == impl_->volumes.end())
+    throw std::invalid_argument("no volume with id " + std::to_string(id));
   return it->second.bytes + it->second.contrast_bytes;
 }
 
@@ -549,7 +585,7 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
   gv.vessel_bricks = 0;
   gv.sites.clear();
   gv.contrast_bytes = 0;
-  if (hi.x < 0) return;   // no vessel voxel: nothing to fill
+  if (hi.x < 0) return;  // no vessel voxel: nothing to fill
   // One voxel of margin, so the distance fields can be extended past the vessel wall.
   lo = glm::max(lo - 1, glm::ivec3(0));
   hi = glm::min(hi + 1, n - 1);
@@ -571,8 +607,10 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
       for (int i = 0; i < d.x; ++i) {
         if (!mask[(std::size_t(k) * d.y + j) * d.x + i]) continue;
         for (int bk = std::max(k - 1, 0) / kBrick; bk <= std::min(nb.z - 1, (k + 1) / kBrick); ++bk)
-          for (int bj = std::max(j - 1, 0) / kBrick; bj <= std::min(nb.y - 1, (j + 1) / kBrick); ++bj)
-            for (int bi = std::max(i - 1, 0) / kBrick; bi <= std::min(nb.x - 1, (i + 1) / kBrick); ++bi)
+          for (int bj = std::max(j - 1, 0) / kBrick; bj <= std::min(nb.y - 1, (j + 1) / kBrick);
+               ++bj)
+            for (int bi = std::max(i - 1, 0) / kBrick; bi <= std::min(nb.x - 1, (i + 1) / kBrick);
+                 ++bi)
               raw[(std::size_t(bk) * nb.y + bj) * nb.x + bi] = 255;
       }
   const auto bricks = dilate(raw, nb);
@@ -583,17 +621,21 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
   check_gl("vessel mask");
 }
 
-bool Renderer::has_vessels(int volume_id) const { return find_volume(impl_->volumes, volume_id).vessel_bricks != 0; }
+bool Renderer::has_vessels(int volume_id) const {
+  return find_volume(impl_->volumes, volume_id).vessel_bricks != 0;
+}
 
 int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_mm) {
   GpuVolume& gv = find_volume(impl_->volumes, volume_id);
   const VolumeGrid& g = gv.host->grid;
-  if (!gv.vessel_bricks) throw std::invalid_argument("volume " + std::to_string(volume_id) + " has no vessels");
+  if (!gv.vessel_bricks)
+    throw std::invalid_argument("volume " + std::to_string(volume_id) + " has no vessels");
   if (distance_mm.size() != g.voxel_count())
-    throw std::invalid_argument("distance field: " + std::to_string(distance_mm.size()) + " voxels for a grid of " +
-                                std::to_string(g.voxel_count()));
+    throw std::invalid_argument("distance field: " + std::to_string(distance_mm.size()) +
+                                " voxels for a grid of " + std::to_string(g.voxel_count()));
   if (gv.sites.size() >= std::size_t(kMaxBolusSites))
-    throw std::invalid_argument("at most " + std::to_string(kMaxBolusSites) + " injection sites per volume at a time");
+    throw std::invalid_argument("at most " + std::to_string(kMaxBolusSites) +
+                                " injection sites per volume at a time");
   // Cropped to the vessels' box, and extended one voxel outward (each outside voxel takes its
   // nearest reached neighbour's distance) so trilinear filtering at the wall blends distances
   // of the same vessel rather than a sentinel. Each texel pairs the vessel mask (its partial
@@ -601,7 +643,9 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
   // voxels hold a distance no bolus arrives over (half float's largest finite).
   constexpr float kNever = 65000.0f;
   const glm::ivec3 n = g.dims, lo = gv.vessel_lo, d = gv.vessel_dims;
-  auto full = [&](int i, int j, int k) { return distance_mm[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x]; };
+  auto full = [&](int i, int j, int k) {
+    return distance_mm[(std::size_t(k + lo.z) * n.y + j + lo.y) * n.x + i + lo.x];
+  };
   std::vector<float> box(std::size_t(d.x) * d.y * d.z * 2, kNever);
   for (int k = 0; k < d.z; ++k)
     for (int j = 0; j < d.y; ++j)
@@ -612,7 +656,8 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
             for (int dj = -1; dj <= 1; ++dj)
               for (int di = -1; di <= 1; ++di) {
                 const int a = i + di, b = j + dj, c = k + dk;
-                if (a >= 0 && b >= 0 && c >= 0 && a < d.x && b < d.y && c < d.z) v = std::min(v, full(a, b, c));
+                if (a >= 0 && b >= 0 && c >= 0 && a < d.x && b < d.y && c < d.z)
+                  v = std::min(v, full(a, b, c));
               }
         }
         const std::size_t at = (std::size_t(k) * d.y + j) * d.x + i;
@@ -623,14 +668,15 @@ int Renderer::add_bolus_site(int volume_id, const std::vector<float>& distance_m
   check_gl("bolus distance field");
   const int id = gv.next_site++;
   gv.sites[id] = t;
-  gv.contrast_bytes += box.size() * 2;   // two halves per voxel
+  gv.contrast_bytes += box.size() * 2;  // two halves per voxel
   return id;
 }
 
 void Renderer::remove_bolus_site(int volume_id, int site) {
   GpuVolume& gv = find_volume(impl_->volumes, volume_id);
   auto it = gv.sites.find(site);
-  if (it == gv.sites.end()) throw std::invalid_argument("no injection site " + std::to_string(site));
+  if (it == gv.sites.end())
+    throw std::invalid_argument("no injection site " + std::to_string(site));
   glDeleteTextures(1, &it->second);
   gv.sites.erase(it);
   gv.contrast_bytes -= std::size_t(gv.vessel_dims.x) * gv.vessel_dims.y * gv.vessel_dims.z * 4;
@@ -680,7 +726,8 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     if (!std::isfinite(s.rays_per_voxel) || s.rays_per_voxel > 16.0)
       throw std::invalid_argument("rays-per-voxel must be in (0, 16]");
     auto it = impl_->volumes.find(volume_id);
-    if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
+    if (it == impl_->volumes.end())
+      throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
     const VolumeGrid& g = it->second.host->grid;
     const double voxel = std::min({g.spacing.x, g.spacing.y, g.spacing.z});
     // Pixel pitch at the isocentre: detector pitch / magnification (SID / SOD).
@@ -703,9 +750,11 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     return r;
   }
   auto it = impl_->volumes.find(volume_id);
-  if (it == impl_->volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
+  if (it == impl_->volumes.end())
+    throw std::invalid_argument("no volume with id " + std::to_string(volume_id));
   const GpuVolume& gv = it->second;
-  if (!gv.complete) throw std::invalid_argument("volume " + std::to_string(volume_id) + " is still uploading");
+  if (!gv.complete)
+    throw std::invalid_argument("volume " + std::to_string(volume_id) + " is still uploading");
   const VolumeGrid& g = gv.host->grid;
   validate(p.detector);
   RenderResult r;
@@ -739,32 +788,43 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
   const bool seed = s.method == Method::seed;
   const bool channels = bool(s.beam.table);
   const bool iodine = !s.contrast.boluses.empty();
-  std::vector<int> sites;   // the boluses' distinct sites, in texture order
+  std::vector<int> sites;  // the boluses' distinct sites, in texture order
   if (channels && s.method != Method::raymarch)
     throw std::invalid_argument("method: a polychromatic beam renders with raymarch only (got " +
                                 std::string(to_string(s.method)) + ")");
-  if (iodine && !channels) throw std::invalid_argument("contrast: iodine needs a beam table (RenderSettings::beam)");
+  if (iodine && !channels)
+    throw std::invalid_argument("contrast: iodine needs a beam table (RenderSettings::beam)");
   if (iodine) {
- if (!gv.vessel_bricks) throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) + " has no vessels");
+    if (!gv.vessel_bricks)
+      throw std::invalid_argument("contrast: volume " + std::to_string(volume_id) +
+                                  " has no vessels");
     if (s.contrast.boluses.size() > std::size_t(kMaxBoluses))
-      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) + " boluses per frame");
+      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) +
+                                  " boluses per frame");
     for (const IodineBolus& b : s.contrast.boluses) {
-      if (!gv.sites.count(b.site)) throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
+      if (!gv.sites.count(b.site))
+        throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
       if (std::find(sites.begin(), sites.end(), b.site) == sites.end()) sites.push_back(b.site);
     }
     if (sites.size() > std::size_t(kMaxBolusSites))
-      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) + " sites per frame");
+      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) +
+                                  " sites per frame");
   }
   if (channels) impl_->use_spectrum(s.beam.table);
   const bool linear = !channels && s.linear_mu;
-  const bool skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
-  std::string sites_define;   // IODINE: how many sites and boluses, compiled in (shaders.h says why)
+  const bool skip =
+      s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;
+  std::string sites_define;  // IODINE: how many sites and boluses, compiled in (shaders.h says why)
   if (iodine)
-    sites_define = "SITES " + std::to_string(sites.size()) + "\n#define BOLUSES " + std::to_string(s.contrast.boluses.size());
+    sites_define = "SITES " + std::to_string(sites.size()) + "\n#define BOLUSES " +
+                   std::to_string(s.contrast.boluses.size());
   Program& prog = impl_->program(s.method == Method::raymarch ? gl::shaders::kRaymarch
                                  : s.method == Method::slices ? gl::shaders::kSlices
                                                               : gl::shaders::kSeed,
-                                 {{skip, "SKIP_EMPTY"}, {linear, "LINEAR_MU"}, {channels, "CHANNELS"}, {iodine, "IODINE"},
+                                 {{skip, "SKIP_EMPTY"},
+                                  {linear, "LINEAR_MU"},
+                                  {channels, "CHANNELS"},
+                                  {iodine, "IODINE"},
                                   {iodine, sites_define.c_str()}});
   Target& tgt = seed       ? impl_->target(impl_->byte_target, cols, rows, GL_RGBA8)
                 : channels ? impl_->target(impl_->channel_target, cols, rows, GL_RGBA32F)
@@ -788,7 +848,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
     }
     if (iodine) impl_->set_iodine(prog, gv, s.contrast, sites);
     glDrawArrays(GL_TRIANGLES, 0, 3);
-    if (channels) {   // the spectral sum, channels -> p
+    if (channels) {  // the spectral sum, channels -> p
       Program& sum = impl_->program(gl::shaders::kSpectral, {});
       Target& out = impl_->target(impl_->float_target, cols, rows, GL_R32F);
       glBindFramebuffer(GL_FRAMEBUFFER, out.fbo);
@@ -803,7 +863,7 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
       glDrawArrays(GL_TRIANGLES, 0, 3);
     }
   } else {
-    const auto stack = detail::slice_stack(g, p, seed ? 1.0 : r.step);   // the axis nearest the beam
+    const auto stack = detail::slice_stack(g, p, seed ? 1.0 : r.step);  // the axis nearest the beam
     const int axis = stack.axis;
     const int na = g.dims[axis];
     const double src_a = g.lps_to_index(p.source)[axis];

@@ -15,13 +15,13 @@ struct Config {
   // Volume specs: "phantom-NxNxN" (or "phantom-N"), "head", "chest", "abdomen" (the scans in
   // <data_dir>/ct), or a path to a volume file or DICOM folder.
   std::vector<std::string> volumes;
-  std::vector<std::string> detectors;   // "N" (square) or "COLSxROWS"
-  std::vector<std::string> methods;     // row names to keep (see rows()); empty: all
-  int repeats = 5;                      // timed frames after one warm-up frame
+  std::vector<std::string> detectors;  // "N" (square) or "COLSxROWS"
+  std::vector<std::string> methods;    // row names to keep (see rows()); empty: all
+  int repeats = 5;                     // timed frames after one warm-up frame
   double primary_deg = 0, secondary_deg = 0;
-  std::string data_dir;                 // holds ct/
-  std::string json, csv, plot, update_doc;   // outputs; empty: not written
-  bool quick = false;                   // sanity bounds are checked (exit code 1 when broken)
+  std::string data_dir;                     // holds ct/
+  std::string json, csv, plot, update_doc;  // outputs; empty: not written
+  bool quick = false;                       // sanity bounds are checked (exit code 1 when broken)
   // File I/O, passed in so that a build without ITK (bench/gpu.sh's fluoro-gpubench) can run
   // the phantom rows: without read_volume only phantom-* volumes run, without write_volume
   // the peer is skipped (it reads the volume from a file).
@@ -47,10 +47,10 @@ int run(const Config& c);
 // on the phantom (docs/BENCHMARKS.md, "Effects"), and optionally the pictures docs/ shows.
 struct EffectsConfig {
   glm::ivec3 phantom_dims{256, 256, 236};
-  int size = 512;                // detector pixels per side
-  int frames = 9;                // timed frames per row, after a warm-up
-  std::string images;            // folder for contrast-filled.png, dsa.png, low-dose.png; empty: none
-  std::string update_doc;        // the Markdown file whose "effects" section is replaced; empty: none
+  int size = 512;          // detector pixels per side
+  int frames = 9;          // timed frames per row, after a warm-up
+  std::string images;      // folder for contrast-filled.png, dsa.png, low-dose.png; empty: none
+  std::string update_doc;  // the Markdown file whose "effects" section is replaced; empty: none
 };
 int run_effects(const EffectsConfig& c);
 

@@ -37,15 +37,16 @@ struct HttpReply {
   std::string content_type;
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;
-  std::string header(const std::string& name) const;   // case-insensitive; "" when absent
+  std::string header(const std::string& name) const;  // case-insensitive; "" when absent
 };
 
 // One blocking HTTP/1.1 request on a fresh connection. base_url is "http://host:port" (a
 // trailing path is ignored); target starts with '/'. token, when not empty, goes as
 // "Authorization: Bearer" (fluorod --auth-token-file). Throws std::runtime_error when the
 // server cannot be reached or does not answer within timeout_s; any status is returned.
-HttpReply http_request(const std::string& base_url, const std::string& method, const std::string& target,
-                       const std::string& body = "", const std::string& content_type = "application/json",
+HttpReply http_request(const std::string& base_url, const std::string& method,
+                       const std::string& target, const std::string& body = "",
+                       const std::string& content_type = "application/json",
                        double timeout_s = 30.0, const std::string& token = "");
 
 // The token a client program uses when none is given: $FLUORO_TOKEN, or "".
@@ -54,7 +55,7 @@ std::string token_from_env();
 struct ReceivedFrame {
   FrameHeader header;
   std::vector<std::uint8_t> payload;
-  double received_s = 0;   // client steady clock, seconds
+  double received_s = 0;  // client steady clock, seconds
   // Pose-to-frame latency: set on the first frame that reflects a control message this client
   // sent (header.last_seq), from that message's send time to this frame's arrival.
   std::optional<double> latency_ms;
@@ -65,7 +66,7 @@ class SessionClient {
   struct Handlers {
     std::function<void(const ReceivedFrame&)> on_frame;
     std::function<void(const Event&)> on_event;
-    std::function<void(const std::string& reason)> on_close;   // the socket ended
+    std::function<void(const std::string& reason)> on_close;  // the socket ended
   };
 
   struct Options {
@@ -75,7 +76,7 @@ class SessionClient {
     // new id). Retried every 200 ms for give_up_s, then on_close.
     bool recreate = false;
     double give_up_s = 15;
-    std::string token;   // bearer token for every request and the WebSocket ("" : none)
+    std::string token;  // bearer token for every request and the WebSocket ("" : none)
   };
 
   // Creates a session (POST /v1/sessions) and opens its WebSocket. Throws ClientError when the
@@ -84,19 +85,20 @@ class SessionClient {
   SessionClient(std::string base_url, const SessionSpec& spec, Handlers handlers)
       : SessionClient(std::move(base_url), spec, std::move(handlers), Options{}) {}
   // Opens the WebSocket of an existing session.
-  SessionClient(std::string base_url, std::string session_id, Handlers handlers, std::string token = "");
-  ~SessionClient();   // closes the socket; the session itself stays until deleted or reaped
+  SessionClient(std::string base_url, std::string session_id, Handlers handlers,
+                std::string token = "");
+  ~SessionClient();  // closes the socket; the session itself stays until deleted or reaped
   SessionClient(const SessionClient&) = delete;
   SessionClient& operator=(const SessionClient&) = delete;
 
-  std::string session_id() const;     // changes when the session is recreated
-  std::string session_json() const;   // the server's reply on creation ("" when attached)
+  std::string session_id() const;    // changes when the session is recreated
+  std::string session_json() const;  // the server's reply on creation ("" when attached)
 
-  std::uint64_t send(const Body& body);      // assigns the next sequence number and returns it
-  void send_text(std::string raw);           // a raw text message, unvalidated (for tests)
+  std::uint64_t send(const Body& body);  // assigns the next sequence number and returns it
+  void send_text(std::string raw);       // a raw text message, unvalidated (for tests)
   bool connected() const;
-  void close();                              // WebSocket close handshake, then the thread ends
-  void remove();                             // DELETE /v1/sessions/{id}
+  void close();   // WebSocket close handshake, then the thread ends
+  void remove();  // DELETE /v1/sessions/{id}
 
  private:
   struct Impl;

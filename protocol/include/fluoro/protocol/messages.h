@@ -15,7 +15,7 @@
 namespace fluoro::protocol {
 
 inline constexpr std::uint16_t kVersion = 1;
-inline constexpr std::size_t kMaxControlBytes = 64 * 1024;   // larger control messages are refused
+inline constexpr std::size_t kMaxControlBytes = 64 * 1024;  // larger control messages are refused
 
 // A rejected message: which field (JSON path, e.g. "primary_deg"; "" for the whole message)
 // and why. what() reads "field: reason".
@@ -32,7 +32,7 @@ class ProtocolError : public std::invalid_argument {
 // C-arm pose; absent fields keep their current value (the latest state wins).
 struct Pose {
   std::optional<double> primary_deg, secondary_deg, sid_mm, sod_mm;
-  std::optional<std::array<double, 3>> table_mm;   // LPS
+  std::optional<std::array<double, 3>> table_mm;  // LPS
 };
 struct DetectorSetting {
   std::optional<double> width_mm, height_mm;
@@ -42,34 +42,35 @@ struct Pedal {
   bool on = false;
 };
 struct Injection {
-  int label = 0;                      // vessel label (phantom: 1..10); 0: any vessel at tip_mm
+  int label = 0;  // vessel label (phantom: 1..10); 0: any vessel at tip_mm
   double rate_ml_s = 0, duration_s = 0;
-  double concentration_mg_ml = 300;   // iodine
-  std::optional<std::array<double, 3>> tip_mm;   // catheter tip, LPS mm (in the label's vessel
-                                                 // when both are given); absent: the label's entry
+  double concentration_mg_ml = 300;             // iodine
+  std::optional<std::array<double, 3>> tip_mm;  // catheter tip, LPS mm (in the label's vessel
+                                                // when both are given); absent: the label's entry
 };
 // The X-ray tube and the beam model; absent fields keep their value.
 struct BeamSetting {
-  std::optional<double> kvp;            // [40, 150]
-  std::optional<double> ma;             // (0, 1000]
-  std::optional<double> pulse_ms;       // (0, 100]
-  std::optional<double> al_mm;          // [0, 20]
-  std::optional<double> cu_mm;          // [0, 2]
-  std::optional<bool> polychromatic;    // the spectral render (off: one effective energy)
-  std::optional<bool> abc;              // automatic brightness control of kVp and mA
+  std::optional<double> kvp;          // [40, 150]
+  std::optional<double> ma;           // (0, 1000]
+  std::optional<double> pulse_ms;     // (0, 100]
+  std::optional<double> al_mm;        // [0, 20]
+  std::optional<double> cu_mm;        // [0, 2]
+  std::optional<bool> polychromatic;  // the spectral render (off: one effective energy)
+  std::optional<bool> abc;            // automatic brightness control of kVp and mA
 };
 // The detector-side effects; absent fields keep their value.
 struct Effects {
-  std::optional<bool> noise;                        // quantum and electronic noise
-  std::optional<double> blur_px;                    // detector PSF sigma, [0, 10] pixels
-  std::optional<double> scatter_spr;                // scatter-to-primary ratio, [0, 10]
-  std::optional<std::array<double, 4>> collimation; // shutters: left, right, top, bottom shares, [0, 0.45]
+  std::optional<bool> noise;          // quantum and electronic noise
+  std::optional<double> blur_px;      // detector PSF sigma, [0, 10] pixels
+  std::optional<double> scatter_spr;  // scatter-to-primary ratio, [0, 10]
+  std::optional<std::array<double, 4>>
+      collimation;  // shutters: left, right, top, bottom shares, [0, 0.45]
 };
 enum class Subtraction { off, dsa, roadmap };
 struct SubtractionSetting {
   Subtraction mode = Subtraction::off;
 };
-struct Mask {};   // capture a new subtraction mask from the next frame
+struct Mask {};  // capture a new subtraction mask from the next frame
 struct FrameRate {
   double fps = 30;
 };
@@ -78,10 +79,10 @@ struct Format {
   PixelFormat format = PixelFormat::jpeg;
 };
 
-using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting, Effects,
-                          SubtractionSetting, Mask>;
+using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting,
+                          Effects, SubtractionSetting, Mask>;
 struct Control {
-  std::uint64_t seq = 0;   // the client's sequence number, echoed in frames and replies
+  std::uint64_t seq = 0;  // the client's sequence number, echoed in frames and replies
   Body body;
 };
 
@@ -94,27 +95,27 @@ const char* to_string(Subtraction s);
 
 // A session's settings, as POST /v1/sessions creates them and PATCH /v1/sessions/{id} changes
 // them (absent fields: defaults on create, unchanged on update). Validated whole.
-enum class StreamMode { pedal, continuous };   // frames only while the pedal is on, or always
+enum class StreamMode { pedal, continuous };  // frames only while the pedal is on, or always
 struct SessionSpec {
-  std::optional<std::string> volume;     // volume id (GET /v1/volumes)
+  std::optional<std::string> volume;  // volume id (GET /v1/volumes)
   Pose pose;
   DetectorSetting detector;
-  std::optional<std::string> method;     // renderer method name (seed, slices, raymarch, ...)
-  std::optional<double> fps;             // [1, 60]
+  std::optional<std::string> method;  // renderer method name (seed, slices, raymarch, ...)
+  std::optional<double> fps;          // [1, 60]
   std::optional<PixelFormat> format;
   std::optional<StreamMode> stream;
   std::optional<bool> pedal;
-  std::optional<int> jpeg_quality;       // [1, 100]
-  std::optional<bool> radiograph;        // display look: false = fluoroscopy (dense is dark)
-  std::optional<bool> adaptive;          // cheaper quality levels while the C-arm moves (default on)
+  std::optional<int> jpeg_quality;  // [1, 100]
+  std::optional<bool> radiograph;   // display look: false = fluoroscopy (dense is dark)
+  std::optional<bool> adaptive;     // cheaper quality levels while the C-arm moves (default on)
   BeamSetting beam;
   Effects effects;
   std::optional<Subtraction> subtraction;
 };
-SessionSpec parse_session_spec(const std::string& json_text);   // throws ProtocolError
+SessionSpec parse_session_spec(const std::string& json_text);  // throws ProtocolError
 std::string to_json(const SessionSpec& s);
 const char* to_string(StreamMode m);
-PixelFormat pixel_format_from_string(const std::string& s);     // throws ProtocolError("format")
+PixelFormat pixel_format_from_string(const std::string& s);  // throws ProtocolError("format")
 
 // A JSON event (server -> client text message): "ack" (seq, applied), "error" (seq when the
 // error answers a control message, code, field, message), "state" (the session's settings),
@@ -122,13 +123,13 @@ PixelFormat pixel_format_from_string(const std::string& s);     // throws Protoc
 struct Event {
   std::string type;
   std::optional<std::uint64_t> seq;
-  std::string code, field, message;   // errors; message also carries "closing" reasons
-  std::string json;                   // the whole event as received
+  std::string code, field, message;  // errors; message also carries "closing" reasons
+  std::string json;                  // the whole event as received
 };
-Event parse_event(const std::string& json_text);   // throws ProtocolError
+Event parse_event(const std::string& json_text);  // throws ProtocolError
 std::string ack_event(std::uint64_t seq, const std::string& applied);
-std::string error_event(std::optional<std::uint64_t> seq, const std::string& code, const std::string& field,
-                        const std::string& message);
+std::string error_event(std::optional<std::uint64_t> seq, const std::string& code,
+                        const std::string& field, const std::string& message);
 std::string closing_event(const std::string& reason);
 
 // A client's or a file's bytes made fit to echo in a message or a log line: what is not
@@ -141,13 +142,13 @@ struct FrameHeader {
   static constexpr std::size_t kSize = 152;
   std::uint16_t version = kVersion;
   PixelFormat format = PixelFormat::jpeg;
-  std::uint64_t frame = 0;           // frame number in the session
-  std::uint64_t capture_us = 0;      // server steady-clock time of the render, microseconds
-  std::uint64_t last_seq = 0;        // the last control message the frame reflects
+  std::uint64_t frame = 0;       // frame number in the session
+  std::uint64_t capture_us = 0;  // server steady-clock time of the render, microseconds
+  std::uint64_t last_seq = 0;    // the last control message the frame reflects
   std::uint32_t render_us = 0, encode_us = 0;
   std::uint32_t width = 0, height = 0;
   std::uint32_t payload_bytes = 0;
-  std::array<double, 12> projection{};   // 3x4, row-major, LPS mm -> pixel (geometry.h)
+  std::array<double, 12> projection{};  // 3x4, row-major, LPS mm -> pixel (geometry.h)
 };
 std::vector<std::uint8_t> encode(const FrameHeader& h);
 // Throws ProtocolError when the bytes are short, the magic is wrong or the version unknown.

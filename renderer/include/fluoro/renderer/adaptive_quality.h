@@ -12,8 +12,8 @@ namespace fluoro {
 class AdaptiveQuality {
  public:
   struct Level {
-    double step;             // RenderSettings::step (voxels)
-    double rays_per_voxel;   // RenderSettings::rays_per_voxel (0: one ray per pixel)
+    double step;            // RenderSettings::step (voxels)
+    double rays_per_voxel;  // RenderSettings::rays_per_voxel (0: one ray per pixel)
   };
   // Best first: full quality, then step 1, then fewer rays (docs/BENCHMARKS.md has their
   // measured cost and error).
@@ -28,7 +28,7 @@ class AdaptiveQuality {
   // The measured render time of the frame rendered with the last settings next() returned.
   void report(double render_ms);
 
-  int level() const { return level_; }   // 0 = full quality
+  int level() const { return level_; }  // 0 = full quality
 
   // The smoothed measured time of each level (ms; < 0: not measured), and a warm start from
   // another controller's: levels this one has not measured take the given times, so a new
@@ -39,7 +39,7 @@ class AdaptiveQuality {
  private:
   double target_ms_;
   std::vector<Level> levels_;
-  std::vector<double> ema_ms_;   // smoothed measured time per level (< 0: not measured yet)
+  std::vector<double> ema_ms_;  // smoothed measured time per level (< 0: not measured yet)
   int level_ = 0;
   bool moving_ = false;
 };

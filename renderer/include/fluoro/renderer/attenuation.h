@@ -12,9 +12,9 @@ struct MaterialModel;
 class Attenuation {
  public:
   enum class Model {
-    water_linear,   // mu = mu_water * (1 + HU/1000), clamped at 0
-    water_bone,     // air-water mix below 0 HU, water-bone mix above (bilinear model, xraylib)
-    materials,      // MaterialModel's densities at one energy: the monochromatic twin of Beam
+    water_linear,  // mu = mu_water * (1 + HU/1000), clamped at 0
+    water_bone,    // air-water mix below 0 HU, water-bone mix above (bilinear model, xraylib)
+    materials,     // MaterialModel's densities at one energy: the monochromatic twin of Beam
   };
 
   // mu_water in mm^-1 (default 0.0206, water at 60 keV).
@@ -29,8 +29,8 @@ class Attenuation {
   static Attenuation materials(const MaterialModel& m, double kev);
 
   Model model() const { return model_; }
-  double mu_water() const { return mu_water_; }   // mm^-1 at the beam energy
-  double kev() const { return kev_; }              // 0 when given as mu_water directly
+  double mu_water() const { return mu_water_; }  // mm^-1 at the beam energy
+  double kev() const { return kev_; }            // 0 when given as mu_water directly
   std::string describe() const;
 
   // Exact mu for a HU value (after the air clamp); what the CPU references use.
@@ -59,10 +59,10 @@ class Attenuation {
   Model model_ = Model::water_linear;
   double mu_water_ = 0.0206;
   double kev_ = 0.0;
-  double mu_bone_ = 0.0;     // mm^-1 at the beam energy (water_bone)
-  double hu_bone_ = 0.0;     // HU the CT scanner gives cortical bone (water_bone, materials)
-  double rho_tissue_ = 0.0, rho_bone_ = 0.0;   // g/cm^3 (materials); mu_water_/mu_bone_ are then
-                                               // mu/rho * rho in mm^-1 of the pure material
+  double mu_bone_ = 0.0;  // mm^-1 at the beam energy (water_bone)
+  double hu_bone_ = 0.0;  // HU the CT scanner gives cortical bone (water_bone, materials)
+  double rho_tissue_ = 0.0, rho_bone_ = 0.0;  // g/cm^3 (materials); mu_water_/mu_bone_ are then
+                                              // mu/rho * rho in mm^-1 of the pure material
 };
 
 }  // namespace fluoro

@@ -29,17 +29,17 @@ VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double hu_lo, doubl
                        std::size_t max_voxels = 4'000'000);
 
 struct BolusModel {
-  double flow_speed_mm_s = 150.0;   // how fast the bolus front travels along the vessels
-  double blood_flow_ml_s = 20.0;    // flow the injected contrast mixes into at the tip
-  double alpha = 3.0;               // gamma-variate shape (wash-in steepness)
+  double flow_speed_mm_s = 150.0;  // how fast the bolus front travels along the vessels
+  double blood_flow_ml_s = 20.0;   // flow the injected contrast mixes into at the tip
+  double alpha = 3.0;              // gamma-variate shape (wash-in steepness)
 };
 
 struct ContrastInjection {
-  glm::dvec3 tip_lps{0.0};          // catheter tip, LPS mm: must lie in a vessel
-  double rate_ml_s = 4.0;           // (0, 50]
-  double duration_s = 2.0;          // (0, 60]
-  double concentration_mg_ml = 300; // iodine in the syringe, (0, 400]
-  double start_s = 0.0;             // session time of the injection
+  glm::dvec3 tip_lps{0.0};           // catheter tip, LPS mm: must lie in a vessel
+  double rate_ml_s = 4.0;            // (0, 50]
+  double duration_s = 2.0;           // (0, 60]
+  double concentration_mg_ml = 300;  // iodine in the syringe, (0, 400]
+  double start_s = 0.0;              // session time of the injection
 };
 
 class Bolus {
@@ -51,13 +51,13 @@ class Bolus {
 
   // Geodesic distance (mm) from the tip through the vessels; infinity where unreachable.
   const std::vector<float>& distance_mm() const { return distance_; }
-  double arrival_s(std::size_t voxel) const;   // session time the front reaches the voxel
+  double arrival_s(std::size_t voxel) const;  // session time the front reaches the voxel
   // Iodine concentration (mg/ml of blood) at a voxel and session time: the diluted syringe
   // concentration C·R/(R+Q) times g(tau), tau = t - arrival, with g a gamma variate of peak 1
   // at tau = duration / 2 (wash-in) and a wash-out tail; 0 before arrival.
   double concentration(std::size_t voxel, double t_s) const;
-  double curve(double tau_s) const;            // the concentration a voxel sees tau after its arrival
-  double washout_s() const;                    // tau after which the curve stays below 1e-3 of its peak
+  double curve(double tau_s) const;  // the concentration a voxel sees tau after its arrival
+  double washout_s() const;          // tau after which the curve stays below 1e-3 of its peak
   // The curve's parameters, for the GPU (renderer.h, IodineBolus).
   const ContrastInjection& injection() const { return injection_; }
   const BolusModel& model() const { return model_; }

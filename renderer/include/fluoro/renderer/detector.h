@@ -13,8 +13,8 @@
 namespace fluoro {
 
 struct Exposure {
-  double ma = 10.0;          // tube current, (0, 1000]
-  double pulse_ms = 8.0;     // pulse width per frame, (0, 1000]
+  double ma = 10.0;       // tube current, (0, 1000]
+  double pulse_ms = 8.0;  // pulse width per frame, (0, 1000]
   // Air kerma the tube gives at 1 m per mAs (uGy). 0: the default model, 50 uGy/mAs at 80 kVp
   // with 2.5 mm Al, scaling as kVp^2 (a typical diagnostic tube; the real value is measured per
   // tube).
@@ -22,9 +22,9 @@ struct Exposure {
 };
 
 struct DetectorModel {
-  double absorbed_fraction = 0.7;   // photons the scintillator stops (a quantum efficiency)
-  double electronic_sigma = 3.0;    // additive noise, in photons per pixel
-  double psf_sigma_px = 0.0;        // Gaussian blur (0: none)
+  double absorbed_fraction = 0.7;  // photons the scintillator stops (a quantum efficiency)
+  double electronic_sigma = 3.0;   // additive noise, in photons per pixel
+  double psf_sigma_px = 0.0;       // Gaussian blur (0: none)
 };
 
 // Air kerma (Gy) per photon per cm^2 of a spectrum: sum_E S(E) E (mu_en/rho)_air(E) (xraylib).
@@ -39,13 +39,15 @@ struct DoseRate {
   double dap_ugy_cm2 = 0;         // per frame: air kerma times the field area at the detector
 };
 // Throws std::invalid_argument naming the field.
-DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm, double sod_mm,
-                        double pixel_area_mm2, double field_area_mm2, const DetectorModel& d = {});
+DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm,
+                        double sod_mm, double pixel_area_mm2, double field_area_mm2,
+                        const DetectorModel& d = {});
 
 // What the detector reports for a transmission image (I/I0 per pixel), as an estimate of I/I0:
 // counts = Poisson(N0 I/I0) + N(0, sigma_e), blurred by the PSF, divided by N0. Deterministic
 // for a seed.
-Image detect(const Image& transmission, double photons_per_pixel, const DetectorModel& d, std::uint64_t seed);
+Image detect(const Image& transmission, double photons_per_pixel, const DetectorModel& d,
+             std::uint64_t seed);
 
 // Lead shutters closing in from each edge: the share of the detector's width (left, right) or
 // height (top, bottom) each covers, [0, 0.45]. Behind them the primary beam is stopped; the
@@ -54,8 +56,8 @@ struct Collimation {
   double left = 0, right = 0, top = 0, bottom = 0;
   bool any() const { return left > 0 || right > 0 || top > 0 || bottom > 0; }
   double open_share() const { return (1 - left - right) * (1 - top - bottom); }
-  bool open(int i, int j, int cols, int rows) const;   // pixel (i, j) inside the field
-  void validate() const;                               // throws std::invalid_argument naming the side
+  bool open(int i, int j, int cols, int rows) const;  // pixel (i, j) inside the field
+  void validate() const;  // throws std::invalid_argument naming the side
   bool operator==(const Collimation&) const = default;
 };
 
@@ -63,8 +65,8 @@ struct Collimation {
 // field (a uniform field gets S / P = spr; a small field less, as the blur reaches past its
 // edges). A simple model (docs/PHYSICS.md); 0 is off.
 struct ScatterModel {
-  double spr = 0;            // [0, 10]; a thorax in fluoroscopy without a grid is around 1-4
-  double sigma_mm = 40;      // blur width at the detector, (0, 500]
+  double spr = 0;        // [0, 10]; a thorax in fluoroscopy without a grid is around 1-4
+  double sigma_mm = 40;  // blur width at the detector, (0, 500]
   bool operator==(const ScatterModel&) const = default;
 };
 
@@ -72,15 +74,18 @@ struct ScatterModel {
 struct Acquisition {
   Collimation collimation;
   ScatterModel scatter;
-  bool noise = false;              // quantum and electronic noise at photons_per_pixel
-  double photons_per_pixel = 0;    // dose_per_frame(): unattenuated, absorbed, per frame
-  DetectorModel detector;          // psf_sigma_px > 0 blurs, with or without noise
-  bool any() const { return collimation.any() || scatter.spr > 0 || noise || detector.psf_sigma_px > 0; }
+  bool noise = false;            // quantum and electronic noise at photons_per_pixel
+  double photons_per_pixel = 0;  // dose_per_frame(): unattenuated, absorbed, per frame
+  DetectorModel detector;        // psf_sigma_px > 0 blurs, with or without noise
+  bool any() const {
+    return collimation.any() || scatter.spr > 0 || noise || detector.psf_sigma_px > 0;
+  }
 };
 // Rendered line integrals p -> the detected ones: I = exp(-p) inside the field (0 behind the
 // shutters), plus scatter, then noise and blur, back to p = -ln I with I floored at half a
 // photon (or 1e-6 without noise). pixel_mm: the detector pitch, for the scatter blur.
-Image acquire(const Image& line_integral, const Acquisition& a, double pixel_mm, std::uint64_t seed);
+Image acquire(const Image& line_integral, const Acquisition& a, double pixel_mm,
+              std::uint64_t seed);
 
 // A display window for p over the open field only (from 0 to its 99.5th percentile of rays that
 // met the volume), so shuttered pixels show black without washing the field out.
@@ -95,14 +100,15 @@ inline constexpr std::array<double, 2> kDsaWindow = {-0.1, 1.5};
 struct AbcLimits {
   double ma_min = 0.5, ma_max = 50;
   double kvp_min = 60, kvp_max = 120;
-  double kvp_step_max = 5;   // kV per frame, so the image does not jump
+  double kvp_step_max = 5;  // kV per frame, so the image does not jump
 };
 struct AbcState {
   double kvp = 80, ma = 10;
 };
 // The next frame's tube settings from this frame's, the measured signal and the target.
 // kVp is kept whole (a console's steps). Throws std::invalid_argument on a bad target.
-AbcState abc_step(const AbcState& now, double measured_photons, double target_photons, const AbcLimits& l = {});
+AbcState abc_step(const AbcState& now, double measured_photons, double target_photons,
+                  const AbcLimits& l = {});
 // The mean of N0 * exp(-p) over the central quarter of the field (the ABC's measuring area).
 double central_signal(const Image& line_integral, double photons_per_pixel, const Collimation& c);
 

@@ -15,12 +15,12 @@
 namespace fluoro {
 
 struct CArmPose {
-  double primary_deg = 0.0;     // LAO positive, RAO negative
-  double secondary_deg = 0.0;   // CRA positive, CAU negative
-  double sid_mm = 1100.0;       // source to detector
-  double sod_mm = 750.0;        // source to isocentre
+  double primary_deg = 0.0;             // LAO positive, RAO negative
+  double secondary_deg = 0.0;           // CRA positive, CAU negative
+  double sid_mm = 1100.0;               // source to detector
+  double sod_mm = 750.0;                // source to isocentre
   std::optional<glm::dvec3> isocenter;  // LPS mm; default: centre of the volume box
-  glm::dvec3 table_mm{0.0};     // table (and patient) shift relative to the C-arm, LPS mm
+  glm::dvec3 table_mm{0.0};             // table (and patient) shift relative to the C-arm, LPS mm
 };
 
 struct Detector {

@@ -8,7 +8,7 @@ namespace fluoro {
 
 struct Image {
   int cols = 0, rows = 0;
-  std::vector<double> px;   // cols * rows, row-major
+  std::vector<double> px;  // cols * rows, row-major
 
   Image() = default;
   Image(int c, int r, double fill = 0.0) : cols(c), rows(r), px(std::size_t(c) * r, fill) {}

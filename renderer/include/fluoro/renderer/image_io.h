@@ -10,11 +10,11 @@
 namespace fluoro {
 
 enum class Quantity { line_integral, intensity, display };
-Quantity quantity_from_string(const std::string& s);   // throws std::invalid_argument
+Quantity quantity_from_string(const std::string& s);  // throws std::invalid_argument
 
 struct DisplayOptions {
-  bool radiograph = false;   // false: fluoroscopy look (attenuating = dark); true: inverted
-  int bits = 8;              // 8 or 16
+  bool radiograph = false;  // false: fluoroscopy look (attenuating = dark); true: inverted
+  int bits = 8;             // 8 or 16
   // Window on the line integral p (log of the intensity). Both 0: automatic, from 0 (air) to
   // the 99.5th percentile of p over pixels whose ray met the volume.
   double window_lo = 0.0, window_hi = 0.0;
@@ -22,11 +22,12 @@ struct DisplayOptions {
 
 // Display grey levels in [0, 1] from line integrals.
 Image display_image(const Image& line_integral, const DisplayOptions& o);
-Image intensity_image(const Image& line_integral);   // I/I0 = exp(-p)
+Image intensity_image(const Image& line_integral);  // I/I0 = exp(-p)
 
 // .png (display only, 8 or 16 bit), .tif / .tiff and .exr (float32 single channel for
 // line-integral and intensity; 8/16-bit for display). Throws std::runtime_error naming the file.
-void write_image(const std::string& path, const Image& line_integral, Quantity q, const DisplayOptions& o);
+void write_image(const std::string& path, const Image& line_integral, Quantity q,
+                 const DisplayOptions& o);
 
 // A display image (grey levels in [0, 1], display_image()) as PNG file bytes in memory, 8 or
 // 16 bit grey, fast compression (for streaming).

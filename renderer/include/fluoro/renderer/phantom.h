@@ -17,11 +17,11 @@ struct Shape {
   enum class Kind { ellipsoid, cylinder };  // cylinder: elliptic, axis = local z, flat caps
   Kind kind = Kind::ellipsoid;
   std::string name;
-  int label = 0;               // 0: anatomy; > 0: a vessel segment that contrast can fill
-  glm::dvec3 centre{0.0};      // LPS mm
-  glm::dmat3 rotation{1.0};    // columns: local axes in LPS
-  glm::dvec3 half_extent{1.0}; // mm: semi-axes (ellipsoid) or radii x, y and half-length z
-  double amplitude = 0.0;      // HU added inside
+  int label = 0;                // 0: anatomy; > 0: a vessel segment that contrast can fill
+  glm::dvec3 centre{0.0};       // LPS mm
+  glm::dmat3 rotation{1.0};     // columns: local axes in LPS
+  glm::dvec3 half_extent{1.0};  // mm: semi-axes (ellipsoid) or radii x, y and half-length z
+  double amplitude = 0.0;       // HU added inside
 
   // Chord length (mm) of the segment a -> b (LPS mm) inside the shape.
   double chord_length(glm::dvec3 a, glm::dvec3 b) const;
@@ -35,7 +35,7 @@ Shape cylinder(std::string name, glm::dvec3 a, glm::dvec3 b, double radius_x, do
                double amplitude, int label = 0);
 
 struct PhantomOptions {
-  bool implant = false;        // a titanium pedicle screw in a lumbar-level vertebra
+  bool implant = false;  // a titanium pedicle screw in a lumbar-level vertebra
 };
 
 class Phantom {

@@ -20,10 +20,10 @@
 namespace fluoro {
 
 enum class Method {
-  seed,      // the founding paper: 2D slice stack, paired textures, 8-bit blending (GPU)
-  slices,    // the slice stack made exact: obliquity-corrected mu*dl, float accumulation (GPU)
-  raymarch,  // per-pixel ray/box clip and trilinear march at a fixed step (GPU)
-  siddon,    // exact voxel-constant integrals, double precision (CPU, all cores)
+  seed,        // the founding paper: 2D slice stack, paired textures, 8-bit blending (GPU)
+  slices,      // the slice stack made exact: obliquity-corrected mu*dl, float accumulation (GPU)
+  raymarch,    // per-pixel ray/box clip and trilinear march at a fixed step (GPU)
+  siddon,      // exact voxel-constant integrals, double precision (CPU, all cores)
   cpu_slices,  // "slices-cpu": the slices integral computed natively on the CPU (all cores)
 };
 const char* to_string(Method m);
@@ -32,9 +32,9 @@ Method method_from_string(const std::string& s);  // throws std::invalid_argumen
 // How a volume's HU are held on the GPU. Every format stores h = HU / 32767 and filters it
 // trilinearly; they differ in bytes and precision (docs/BENCHMARKS.md measures both).
 enum class TextureFormat {
-  snorm16,   // exact for every int16 HU; 2 bytes per voxel (the default)
-  half16,    // half float: 11-bit mantissa (+-0.5 HU at 1000 HU); 2 bytes; faster on llvmpipe
-  float32,   // exact; 4 bytes per voxel (a baseline for the benchmark)
+  snorm16,  // exact for every int16 HU; 2 bytes per voxel (the default)
+  half16,   // half float: 11-bit mantissa (+-0.5 HU at 1000 HU); 2 bytes; faster on llvmpipe
+  float32,  // exact; 4 bytes per voxel (a baseline for the benchmark)
 };
 const char* to_string(TextureFormat f);
 TextureFormat texture_format_from_string(const std::string& s);  // throws std::invalid_argument
@@ -45,9 +45,9 @@ TextureFormat texture_format_from_string(const std::string& s);  // throws std::
 // p = -ln sum_E S(E) exp(-sum_m (mu/rho)_m(E) (rho l)_m), so the bins cost one cheap pass over
 // the pixels, not a traversal each. raymarch only.
 struct Beam {
-  std::shared_ptr<const SpectralTable> table;   // null: monochromatic (RenderSettings::attenuation)
+  std::shared_ptr<const SpectralTable> table;  // null: monochromatic (RenderSettings::attenuation)
   MaterialModel materials;
-  bool operator==(const Beam&) const = default;   // the same table object, the same model
+  bool operator==(const Beam&) const = default;  // the same table object, the same model
 };
 inline constexpr std::size_t kMaxSpectralBins = 1024;
 
@@ -55,15 +55,15 @@ inline constexpr std::size_t kMaxSpectralBins = 1024;
 // c(x, t) = vessel_fraction(x) * peak * g(t - start - d_site(x) / speed), g the gamma variate
 // of shape alpha peaking at tau_peak.
 struct IodineBolus {
-  int site = 0;                   // add_bolus_site()
-  double start_s = 0;             // session time the injection began
+  int site = 0;        // add_bolus_site()
+  double start_s = 0;  // session time the injection began
   double speed_mm_s = 150;
-  double peak_mg_ml = 0;          // diluted iodine concentration at the curve's peak
+  double peak_mg_ml = 0;  // diluted iodine concentration at the curve's peak
   double tau_peak_s = 1, alpha = 3;
   bool operator==(const IodineBolus&) const = default;
 };
-inline constexpr int kMaxBolusSites = 4;   // distance fields sampled per frame, at most
-inline constexpr int kMaxBoluses = 8;      // injections evaluated per frame, at most
+inline constexpr int kMaxBolusSites = 4;  // distance fields sampled per frame, at most
+inline constexpr int kMaxBoluses = 8;     // injections evaluated per frame, at most
 struct Contrast {
   double time_s = 0;                 // session time of the frame
   std::vector<IodineBolus> boluses;  // empty: no iodine, no cost
@@ -78,8 +78,8 @@ struct RenderSettings {
   double step = 0.0;
   Attenuation attenuation = Attenuation::water_linear(0.0206);
   // Optimisations (docs/BENCHMARKS.md measures each on and off; neither changes the result):
-  bool skip_empty = true;   // raymarch: skip groups of samples in air bricks (brick grid)
-  bool linear_mu = true;    // mu computed in the shader (Attenuation::pieces), no LUT fetch
+  bool skip_empty = true;  // raymarch: skip groups of samples in air bricks (brick grid)
+  bool linear_mu = true;   // mu computed in the shader (Attenuation::pieces), no LUT fetch
   // Rays per voxel across the beam (0: one ray per detector pixel). Where the detector's pixels,
   // projected to the isocentre, are finer than this calls for, the frame is rendered with fewer
   // rays and resampled bilinearly to the detector: the image then holds no more detail than the
@@ -89,31 +89,32 @@ struct RenderSettings {
   // integrals instead of rendering the static anatomy again (RenderResult::reused). Off for
   // measuring fresh renders.
   bool reuse_unchanged = true;
-  Beam beam;           // polychromatic when beam.table is set
-  Contrast contrast;   // iodine in the vessels (needs beam.table: a one-bin table is monochromatic)
+  Beam beam;          // polychromatic when beam.table is set
+  Contrast contrast;  // iodine in the vessels (needs beam.table: a one-bin table is monochromatic)
   bool operator==(const RenderSettings&) const = default;
 };
 double default_step(Method m);
 
 struct RenderResult {
-  Image line_integral;          // p = integral of mu dl (unitless); I/I0 = exp(-p)
-  double render_ms = 0.0;       // GPU work (finished) or CPU compute
-  double readback_ms = 0.0;     // GPU -> host copy
-  double step = 0.0;            // the step used (voxels); 0 for siddon
-  int slice_axis = -1;          // seed/slices: volume axis of the stack (0 = i, 1 = j, 2 = k)
-  int slice_count = 0;          // seed/slices: planes drawn
-  int ray_cols = 0, ray_rows = 0;  // rays actually cast (less than the detector with rays_per_voxel)
-  bool reused = false;          // the previous frame's image, nothing rendered (render_ms = 0)
+  Image line_integral;       // p = integral of mu dl (unitless); I/I0 = exp(-p)
+  double render_ms = 0.0;    // GPU work (finished) or CPU compute
+  double readback_ms = 0.0;  // GPU -> host copy
+  double step = 0.0;         // the step used (voxels); 0 for siddon
+  int slice_axis = -1;       // seed/slices: volume axis of the stack (0 = i, 1 = j, 2 = k)
+  int slice_count = 0;       // seed/slices: planes drawn
+  int ray_cols = 0,
+      ray_rows = 0;     // rays actually cast (less than the detector with rays_per_voxel)
+  bool reused = false;  // the previous frame's image, nothing rendered (render_ms = 0)
 };
 
 class Renderer {
  public:
-  Renderer();   // throws std::runtime_error when no EGL display works, listing what was tried
+  Renderer();  // throws std::runtime_error when no EGL display works, listing what was tried
   ~Renderer();
   Renderer(const Renderer&) = delete;
   Renderer& operator=(const Renderer&) = delete;
 
-  std::string gl_renderer() const;   // GL_RENDERER, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+  std::string gl_renderer() const;  // GL_RENDERER, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
   std::string gl_version() const;
   std::string egl_platform() const;  // which EGL display was chosen
 
@@ -130,7 +131,7 @@ class Renderer {
   bool upload_step(int id, std::size_t max_bytes = std::size_t(8) << 20);
   void remove_volume(int id);
   std::size_t gpu_bytes(int id) const;
-  int max_texture_3d() const;   // GL_MAX_3D_TEXTURE_SIZE: a volume's largest axis
+  int max_texture_3d() const;  // GL_MAX_3D_TEXTURE_SIZE: a volume's largest axis
 
   // Contrast: the volume's vessels, kept as a mask over their bounding box (voxels with a
   // label > 0; partial volume comes from trilinear filtering). Throws std::invalid_argument

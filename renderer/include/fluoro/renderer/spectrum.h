@@ -11,10 +11,10 @@
 namespace fluoro {
 
 struct TubeSettings {
-  double kvp = 80.0;      // peak tube voltage, [40, 150] kV
-  double al_mm = 2.5;     // aluminium filtration (inherent + added), [0, 20] mm
-  double cu_mm = 0.1;     // copper filtration, [0, 2] mm
-  double bin_kev = 1.0;   // energy bin width, [0.25, 10] keV
+  double kvp = 80.0;     // peak tube voltage, [40, 150] kV
+  double al_mm = 2.5;    // aluminium filtration (inherent + added), [0, 20] mm
+  double cu_mm = 0.1;    // copper filtration, [0, 2] mm
+  double bin_kev = 1.0;  // energy bin width, [0.25, 10] keV
 };
 
 // Photon fluence per energy bin, normalised to sum 1. Kramers' continuum for a thick tungsten
@@ -23,8 +23,8 @@ struct TubeSettings {
 // Cosslett's scaling), then filtered through Al and Cu. An approximate model: its purpose is
 // the shape (beam hardening, the iodine K edge inside the spectrum), not absolute dose.
 struct Spectrum {
-  std::vector<double> kev;       // bin centres
-  std::vector<double> fluence;   // per bin, sums to 1
+  std::vector<double> kev;      // bin centres
+  std::vector<double> fluence;  // per bin, sums to 1
   // Throws std::invalid_argument naming the field (kvp outside 40-150, negative or absurd
   // filtration, a bin width out of range, or a spectrum left empty by the filtration).
   static Spectrum tube(const TubeSettings& t);
@@ -34,8 +34,8 @@ struct Spectrum {
 };
 
 enum class Material { air, soft_tissue, bone, iodine };
-inline constexpr std::array<Material, 4> kMaterials = {Material::air, Material::soft_tissue, Material::bone,
-                                                      Material::iodine};
+inline constexpr std::array<Material, 4> kMaterials = {Material::air, Material::soft_tissue,
+                                                       Material::bone, Material::iodine};
 const char* to_string(Material m);
 // Mass attenuation coefficient mu/rho, cm^2/g (xraylib total cross section: NIST air, ICRU
 // soft tissue, ICRP cortical bone, element 53).
@@ -47,9 +47,9 @@ double mass_attenuation(Material m, double kev);
 // tissue and cortical bone mixed by f = HU / hu_bone, bone alone past hu_bone. Iodine comes
 // from the contrast agent, never from HU.
 struct MaterialModel {
-  double hu_bone = 1000.0;       // HU the CT scanner gives cortical bone (a multiple of 4, see below)
-  double rho_tissue = 1.0;       // g/cm^3 of soft tissue at 0 HU (water-equivalent)
-  double rho_bone = 1.85;        // g/cm^3 of cortical bone (ICRP; from_ct reads xraylib's NIST table)
+  double hu_bone = 1000.0;  // HU the CT scanner gives cortical bone (a multiple of 4, see below)
+  double rho_tissue = 1.0;  // g/cm^3 of soft tissue at 0 HU (water-equivalent)
+  double rho_bone = 1.85;   // g/cm^3 of cortical bone (ICRP; from_ct reads xraylib's NIST table)
   // hu_bone from mu of water and bone at the CT's effective energy, rounded to 4 HU so the kink
   // falls on an entry of the renderer's HU table (Attenuation::kLutSize spacing).
   static MaterialModel from_ct(double ct_kev = 70.0);
@@ -70,7 +70,7 @@ class SpectralTable {
   static SpectralTable effective(const Spectrum& s, double iodine_hardening_mm = 200.0);
   static double hardened_mean_kev(const Spectrum& s, double soft_tissue_mm);
   const Spectrum& spectrum() const { return spectrum_; }
-  const std::vector<std::array<double, 4>>& mu_rho() const { return mu_rho_; }   // cm^2/g, per bin
+  const std::vector<std::array<double, 4>>& mu_rho() const { return mu_rho_; }  // cm^2/g, per bin
   // I/I0 of one ray from its areal density (g/cm^2) in each material, kMaterials order:
   // sum_E S(E) exp(-sum_m (mu/rho)_m(E) (rho l)_m). One pass over the bins per pixel, so a
   // frame's cost grows with the bins only here, never in the volume traversal.
@@ -78,7 +78,7 @@ class SpectralTable {
 
  private:
   Spectrum spectrum_;
-  std::vector<std::array<double, 4>> mu_rho_;   // per bin
+  std::vector<std::array<double, 4>> mu_rho_;  // per bin
 };
 
 }  // namespace fluoro

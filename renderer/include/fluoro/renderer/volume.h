@@ -14,29 +14,29 @@ namespace fluoro {
 // the volume box spans index -0.5 ... n-0.5 on each axis.
 //   lps = origin + direction * diag(spacing) * index
 struct VolumeGrid {
-  glm::ivec3 dims{0};             // voxels along i, j, k
-  glm::dvec3 spacing{1.0};        // mm between voxel centres along i, j, k
-  glm::dvec3 origin{0.0};         // LPS mm of the centre of voxel (0,0,0)
-  glm::dmat3 direction{1.0};      // columns: LPS unit vectors of the i, j, k axes
+  glm::ivec3 dims{0};         // voxels along i, j, k
+  glm::dvec3 spacing{1.0};    // mm between voxel centres along i, j, k
+  glm::dvec3 origin{0.0};     // LPS mm of the centre of voxel (0,0,0)
+  glm::dmat3 direction{1.0};  // columns: LPS unit vectors of the i, j, k axes
 
   std::size_t voxel_count() const { return std::size_t(dims.x) * dims.y * dims.z; }
-  glm::dmat3 index_to_lps_linear() const;          // direction * diag(spacing)
+  glm::dmat3 index_to_lps_linear() const;  // direction * diag(spacing)
   glm::dvec3 index_to_lps(glm::dvec3 index) const;
   glm::dvec3 lps_to_index(glm::dvec3 lps) const;
-  glm::dvec3 box_centre_lps() const;               // centre of the volume box (default isocentre)
+  glm::dvec3 box_centre_lps() const;  // centre of the volume box (default isocentre)
   // Throws std::invalid_argument naming the field when dims, spacing or direction are unusable.
   void validate() const;
 };
 
 struct Volume {
-  std::string name;               // where it came from (file, folder or "phantom")
+  std::string name;  // where it came from (file, folder or "phantom")
   VolumeGrid grid;
-  std::vector<std::int16_t> hu;   // x fastest, then y, then z; Hounsfield units
+  std::vector<std::int16_t> hu;  // x fastest, then y, then z; Hounsfield units
 
   std::int16_t at(int i, int j, int k) const {
     return hu[(std::size_t(k) * grid.dims.y + j) * grid.dims.x + i];
   }
-  std::array<std::int16_t, 2> hu_range() const;   // {min, max}
+  std::array<std::int16_t, 2> hu_range() const;  // {min, max}
   // Bytes a GPU-resident copy takes (one 16-bit texel per voxel).
   std::size_t gpu_bytes() const { return grid.voxel_count() * sizeof(std::int16_t); }
 };

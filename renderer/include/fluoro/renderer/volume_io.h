@@ -25,7 +25,7 @@ std::vector<DicomSeries> list_dicom_series(const std::string& folder);
 // refused before anything is allocated), and the files its voxels live in.
 struct VolumeHeader {
   glm::ivec3 dims{0};
-  std::size_t voxel_bytes = 0;   // the declared pixel data, in the file's own type
+  std::size_t voxel_bytes = 0;  // the declared pixel data, in the file's own type
   // Files other than the header that hold the voxels (MetaImage ElementDataFile, NRRD "data
   // file"), resolved against the header's folder; empty when the voxels are inline.
   std::vector<std::string> data_files;
@@ -38,7 +38,8 @@ VolumeHeader read_header(const std::string& path, bool open_data_files = false);
 // Checks that a file's declared voxel data is all there: a NIfTI file at least vox_offset plus
 // its voxels long; a .nii.gz whose gzip stream ends properly, holding no more than the header
 // declares plus max_extra bytes (a decompression bomb stops there). Throws naming the file.
-void check_complete(const std::string& path, const VolumeHeader& h, std::size_t max_extra = std::size_t(1) << 20);
+void check_complete(const std::string& path, const VolumeHeader& h,
+                    std::size_t max_extra = std::size_t(1) << 20);
 
 // series_uid selects one series when the folder holds several; with several and none given,
 // the error lists the UIDs found.
