@@ -1,11 +1,20 @@
-# fluorod: Beast and Asio stay in http.cpp, session.cpp, api.cpp and main.cpp.
-set(FLUOROD_SOURCES
-  src/main.cpp src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/volumes.cpp src/encode.cpp src/session.cpp src/api.cpp src/http.cpp)
-set(FLUOROD_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG OpenSSL::SSL
-                 Threads::Threads)
-add_executable(fluorod ${FLUOROD_SOURCES})
-target_link_libraries(fluorod PRIVATE fluoro_protocol ${FLUOROD_LIBS})
+# fluoro_server: everything fluorod is but its main(), as a library, so that the session state,
+# the subtractor and the routes are unit-tested in process (tests/server/); fluorod links it.
+# Beast and Asio stay in http.cpp, api.cpp, main.cpp and session/clock.*.
+set(FLUORO_SERVER_SOURCES
+  src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
+  src/render_service.cpp src/volumes.cpp src/encode.cpp src/api.cpp src/http.cpp
+  src/session/state.cpp src/session/beams.cpp src/session/clock.cpp src/session/viewers.cpp
+  src/session/contrast.cpp src/session/exposure.cpp src/session/subtractor.cpp
+  src/session/quality.cpp src/session/frames.cpp src/session/session.cpp)
+set(FLUORO_SERVER_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
+                       OpenSSL::SSL Threads::Threads)
+add_library(fluoro_server STATIC ${FLUORO_SERVER_SOURCES})
+# Private headers, public to the tests only: the server is not a library for others.
+target_include_directories(fluoro_server PUBLIC src)
+target_link_libraries(fluoro_server PUBLIC fluoro_protocol ${FLUORO_SERVER_LIBS})
+add_executable(fluorod src/main.cpp)
+target_link_libraries(fluorod PRIVATE fluoro_server)
 
 # Sanitized twins for the server tests (tests/CMakeLists.txt, sanitize.*): everything a client's
 # bytes reach is instrumented: the server, the protocol, the volume readers, the contrast
@@ -18,13 +27,13 @@ if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set(FLUORO_SANITIZE_asan ${FLUORO_SANITIZE_asan} PARENT_SCOPE)
   set(FLUORO_SANITIZE_tsan ${FLUORO_SANITIZE_tsan} PARENT_SCOPE)
   foreach(kind asan tsan)
-    add_executable(fluorod-${kind} ${FLUOROD_SOURCES}
+    add_executable(fluorod-${kind} src/main.cpp ${FLUORO_SERVER_SOURCES}
       ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/contrast.cpp)
-    target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
+    target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include src)
     target_compile_options(fluorod-${kind} PRIVATE -O1 -g1 -fno-omit-frame-pointer ${FLUORO_SANITIZE_${kind}})
     target_link_options(fluorod-${kind} PRIVATE ${FLUORO_SANITIZE_${kind}})
-    target_link_libraries(fluorod-${kind} PRIVATE ${FLUOROD_LIBS} ZLIB::ZLIB ${ITK_LIBRARIES})
+    target_link_libraries(fluorod-${kind} PRIVATE ${FLUORO_SERVER_LIBS} ZLIB::ZLIB ${ITK_LIBRARIES})
   endforeach()
 endif()

@@ -15,6 +15,13 @@ add_executable(test_protocol test_protocol.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
+# The server's pieces in process (fluoro_server): the session state, the subtractor, the
+# routes through Server::handle (no sockets; the routes' renders use this process's GL).
+add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
+               server/test_routes.cpp)
+target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
+gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
 # The command line: bad input fails with a message naming the problem.
 set(F $<TARGET_FILE:fluoro>)
 function(cli_error name regex)

@@ -9,6 +9,7 @@
 #include "log.h"
 #include "routing.h"
 #include "server.h"
+#include "session/beams.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -364,7 +365,7 @@ void Server::create_session(const Request& req, const Reply& reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
   SessionState initial;
   initial.fps = config_.default_fps;
-  initial = Session::merged(initial, spec);
+  initial = merged(initial, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
   check_cost(initial, lease->entry().volume->grid.dims, limits());
   std::shared_ptr<Session> s;
@@ -463,7 +464,7 @@ void Server::grow_vessels(const std::string& id, const std::string& body, Reply 
 
 void Server::render_once(const Request& req, Reply reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
-  const SessionState s = Session::merged(SessionState{}, spec);
+  const SessionState s = merged(SessionState{}, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
   check_cost(s, lease->entry().volume->grid.dims, limits());
   // A bounded queue: one-shot renders share the render thread with every session's frames.

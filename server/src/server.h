@@ -21,7 +21,7 @@
 #include "errors.h"
 #include "metrics.h"
 #include "render_service.h"
-#include "session.h"
+#include "session/session.h"
 #include "volumes.h"
 
 namespace fluoro::server {
@@ -127,7 +127,7 @@ class Server {
   };
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
   std::atomic<int> renders_{0};   // one-shot renders queued or running
-  QualityMemory quality_memory_;  // render thread only (session.h)
+  QualityMemory quality_memory_;  // render thread only (session/quality.h)
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's

@@ -1,0 +1,82 @@
+// A session's contrast: the injections it accepts (io threads) and the boluses they become on
+// the GPU (render thread).
+#pragma once
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <glm/glm.hpp>
+
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/renderer.h"
+
+namespace fluoro::server {
+
+// Injections one session may have queued, and the echoes describe() keeps.
+inline constexpr int kMaxPreparing = 2;
+inline constexpr std::size_t kKeptInjections = 64;
+// The share of a volume's bolus sites one session may hold (others get the rest).
+inline constexpr int kMaxSitesPerSession = kMaxBolusSites / 2;
+
+// Io threads (apply): checks an injection against the volume's vessels, finds its tip, bounds
+// the distance fields being prepared and keeps the echoes. Its mutex is taken under the
+// session's state mutex (lock order: state, then injections), never the other way.
+class Injections {
+ public:
+  Injections(std::string volume_id, std::vector<int> labels,
+             std::shared_ptr<const VesselMap> vessels);
+
+  struct Accepted {
+    ContrastInjection injection;
+    std::string echo;  // the "injection" event every subscriber is told
+  };
+  // Throws ApiError: an unknown label, a tip outside the volume or its vessel (field "label" or
+  // "tip_mm"), or kMaxPreparing being prepared already (busy, "inject").
+  Accepted accept(const protocol::Control& c, const protocol::Injection& in, double t_s);
+  void prepared();  // a distance field is done, or failed
+
+  std::vector<std::string> echoes() const;  // the last kKeptInjections accepted (JSON)
+  const std::shared_ptr<const VesselMap>& vessels() const { return vessels_; }
+
+ private:
+  glm::dvec3 tip(const protocol::Injection& in);  // under mutex_
+
+  const std::string volume_id_;
+  const std::vector<int> labels_;
+  const std::shared_ptr<const VesselMap> vessels_;  // null: the volume has none
+  mutable std::mutex mutex_;
+  std::map<int, glm::dvec3> label_entry_;  // the injection point of each label (computed once)
+  int preparing_ = 0;
+  std::vector<std::string> echoes_;
+};
+
+// Render thread only: the distance-field sites this session holds on its volume's texture and
+// the boluses filling from them.
+class Boluses {
+ public:
+  // Throws std::invalid_argument when kMaxBoluses overlap already, or the session holds its
+  // share of sites (sites no bolus uses any more make room first).
+  void add(Renderer& r, int gl_id, const VesselMap& vessels, const Bolus& b);
+  // The boluses still filling at t_s (session seconds); washed-out ones are dropped.
+  std::vector<IodineBolus> active(double t_s);
+  int count() const { return int(boluses_.size()); }
+  void release(Renderer& r, int gl_id);  // frees the sites (the volume may be gone already)
+
+ private:
+  struct Active {
+    IodineBolus gpu;
+    double end_s;  // the bolus has washed out of every voxel
+  };
+  struct Site {
+    int id;
+    glm::ivec3 tip;  // voxel
+  };
+  std::vector<Active> boluses_;
+  std::vector<Site> sites_;
+};
+
+}  // namespace fluoro::server

@@ -1,0 +1,391 @@
+#include "session.h"
+
+#include <cmath>
+
+#include <boost/asio/post.hpp>
+
+#include "../errors.h"
+#include "../log.h"
+#include "../metrics.h"
+#include "../render_service.h"
+#include "beams.h"
+#include "fluoro/protocol/json_text.h"
+
+namespace fluoro::server {
+namespace asio = boost::asio;
+using nlohmann::json;
+
+namespace {
+
+std::uint64_t micros(Session::Clock::time_point t) {
+  return std::uint64_t(
+      std::chrono::duration_cast<std::chrono::microseconds>(t.time_since_epoch()).count());
+}
+std::uint32_t micros(Session::Clock::duration d) {
+  return std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(d).count());
+}
+double seconds(Session::Clock::duration d) { return std::chrono::duration<double>(d).count(); }
+
+}  // namespace
+
+// One frame from its plan to its message. Made and filled on the render thread, then moved to
+// an encoder thread, which alone touches it from then on.
+struct Session::Frame {
+  SessionState s;  // the latest state when the render started
+  Viewers::Wants wants;
+  Clock::time_point t0, t1;  // render start and end
+  Projection projection;
+  RenderSettings settings;
+  bool full_quality = true;  // not one of AdaptiveQuality's cheaper levels (only those mask)
+  FrameKey key;
+  std::shared_ptr<const StillFrame> still;  // the C-arm has not moved: the last payloads
+  RenderResult result;
+  double n0 = 0;  // photons per pixel, unattenuated
+  std::uint64_t number = 0;
+};
+
+Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
+                 SessionState initial, std::string owner)
+    : id_(std::move(id)),
+      deps_(std::move(deps)),
+      owner_(std::move(owner)),
+      dims_(volume->entry().volume->grid.dims),
+      volume_(std::move(volume)),
+      volume_id_(volume_->entry().id),
+      created_(Clock::now()),
+      state_(initial),
+      clock_(deps_.ioc),
+      viewers_(deps_.limits.max_connections),
+      injections_(volume_id_, volume_->entry().labels, volume_->entry().vessels),
+      quality_(deps_.quality_memory) {
+  if (state_.pedalled()) pedal_since_ = created_;
+}
+
+Session::~Session() = default;
+
+double Session::seconds_since_start() const { return seconds(Clock::now() - created_); }
+
+void Session::start() {
+  clock_.start([self = shared_from_this()] { self->tick(); });
+}
+
+void Session::stop(const std::string& reason) {
+  if (viewers_.close(reason)) clock_.stop(shared_from_this());
+}
+
+void Session::tick() {
+  if (clock_.stopped()) return;
+  SessionState s;
+  {
+    std::lock_guard lock(mutex_);
+    s = state_;
+  }
+  if (const auto skipped = clock_.advance(s.fps)) {
+    ticks_skipped_ += skipped;
+    deps_.metrics.ticks_skipped += skipped;
+  }
+  if (viewers_.idle_s(Clock::now()) > deps_.idle_s) {
+    FLUORO_LOG(info,
+               "session " << id_ << ": no connection for " << deps_.idle_s << " s, ending it");
+    deps_.on_idle(id_);
+    return;
+  }
+  clock_.wait([self = shared_from_this()] { self->tick(); });
+  if (!s.streaming() || viewers_.count() == 0) return;
+  if (!clock_.begin()) {  // the previous frame is still queued or rendering
+    ++ticks_skipped_;
+    deps_.metrics.ticks_skipped++;
+    return;
+  }
+  submit();
+}
+
+void Session::submit() {
+  deps_.render.submit_frame([self = shared_from_this()](Renderer& r) { self->render(r); });
+}
+
+void Session::render(Renderer& r) {
+  if (!volume_) return clock_.fail();  // stopped and released
+  Frame f;
+  try {
+    f = plan();
+    if (!f.still) draw(r, f);
+  } catch (const std::exception& e) {
+    return render_failed(e);
+  }
+  if (clock_.end()) submit();  // behind: straight to the back of the queue again
+  account(f);
+  encode(std::move(f));
+}
+
+Session::Frame Session::plan() {
+  Frame f;
+  {
+    std::lock_guard lock(mutex_);  // the latest state wins: read when the render starts
+    f.s = state_;
+  }
+  const SessionState& s = f.s;
+  f.wants = viewers_.wants();
+  f.t0 = Clock::now();
+  const VolumeEntry& e = volume_->entry();
+  f.projection = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
+  RenderSettings full = beam_settings(s);
+  const std::vector<IodineBolus> boluses = boluses_.active(seconds(f.t0 - created_));
+  if (!boluses.empty()) {
+    // Iodine needs the material channels; one bin at the effective energy gives the same
+    // tissue as the HU table does.
+    full.beam = Beam{spectral_table(s.tube), materials()};
+    full.contrast.time_s = seconds(f.t0 - created_);
+    full.contrast.boluses = boluses;
+  }
+  const bool moving = last_projection_ && !(*last_projection_ == f.projection);
+  last_projection_ = f.projection;
+  // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
+  // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
+  const bool changing = moving || (!boluses.empty() && s.subtraction == protocol::Subtraction::off);
+  f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing) : full;
+  f.full_quality = f.settings == full;
+  f.key = FrameKey{f.projection,    f.settings,   s.format,      s.jpeg_quality, s.radiograph,
+                   f.wants.message, f.wants.jpeg, s.collimation, s.blur_px,      s.scatter_spr};
+  // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
+  const bool dynamic =
+      s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
+  if (!dynamic) f.still = stills_.find(f.key);
+  active_boluses_ = int(boluses.size());
+  return f;
+}
+
+void Session::draw(Renderer& r, Frame& f) {
+  f.result = r.render(volume_->entry().gl_id, f.projection, f.settings);
+  if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
+}
+
+void Session::render_failed(const std::exception& e) {
+  clock_.fail();
+  deps_.metrics.render_errors++;
+  FLUORO_LOG(warn, "session " << id_ << ": render failed: " << e.what());
+  {
+    std::lock_guard lock(mutex_);
+    last_error_ = e.what();
+  }
+  viewers_.tell(protocol::error_event(std::nullopt, "internal", "render", e.what()));
+}
+
+void Session::account(Frame& f) {
+  f.t1 = Clock::now();
+  const DoseRate dose = exposure_.account(f.s);
+  f.n0 = dose.photons_per_pixel;
+  if (!f.still)
+    if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose)) {
+      std::lock_guard lock(mutex_);
+      if (state_.tube.abc) {  // unless a control turned it off meanwhile
+        state_.tube.kvp = next->kvp;
+        state_.tube.ma = next->ma;
+      }
+    }
+  f.number = ++frames_rendered_;
+  deps_.metrics.frames_rendered++;
+  if (f.still || f.result.reused) deps_.metrics.frames_reused++;
+  deps_.metrics.render_seconds.observe(seconds(f.t1 - f.t0));
+}
+
+void Session::encode(Frame f) {
+  asio::post(deps_.encoders,
+             [self = shared_from_this(), f = std::move(f)]() mutable { self->finish(f); });
+}
+
+void Session::finish(Frame& f) {
+  const auto t = Clock::now();
+  const SessionState& s = f.s;
+  auto out = std::make_shared<EncodedFrame>();
+  out->number = f.number;
+  protocol::FrameHeader h;
+  try {
+    if (!f.still) {
+      EncodeOptions o{s.jpeg_quality, s.radiograph};
+      Image img = develop(std::move(f.result.line_integral), s, f.n0, f.number, o);
+      img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
+                              f.n0, o);
+      auto next = std::make_shared<StillFrame>();
+      next->key = f.key;
+      if (f.wants.message) next->payload = encode_payload(img, s.format, o);
+      if (f.wants.jpeg)
+        next->jpeg = f.wants.message && s.format == protocol::PixelFormat::jpeg
+                         ? next->payload
+                         : encode_payload(img, protocol::PixelFormat::jpeg, o);
+      stills_.keep(next);
+      f.still = std::move(next);
+    }
+    out->jpeg = f.still->jpeg;
+    h.format = s.format;
+    h.frame = f.number;
+    h.capture_us = micros(f.t1);
+    h.last_seq = s.last_seq;
+    h.render_us = micros(f.t1 - f.t0);
+    h.width = std::uint32_t(s.detector.cols);
+    h.height = std::uint32_t(s.detector.rows);
+    h.projection = f.projection.matrix();
+    const auto t2 = Clock::now();
+    h.encode_us = micros(t2 - t);
+    h.payload_bytes = std::uint32_t(f.still->payload.size());
+    out->message = protocol::encode(h);
+    out->message.insert(out->message.end(), f.still->payload.begin(), f.still->payload.end());
+    deps_.metrics.encode_seconds.observe(seconds(t2 - t));
+  } catch (const std::exception& e) {
+    FLUORO_LOG(warn, "session " << id_ << ": encode failed: " << e.what());
+    return;
+  }
+  if (viewers_.deliver(out)) ++frames_delivered_;
+}
+
+std::string Session::apply(const protocol::Control& c) {
+  Applied a;
+  std::optional<Injections::Accepted> accepted;
+  {
+    std::lock_guard lock(mutex_);
+    a = server::apply(state_, c, dims_, deps_.limits);
+    if (a.injection) accepted = injections_.accept(c, *a.injection, seconds_since_start());
+    set_state(a.state);
+  }
+  deps_.metrics.controls++;
+  if (a.retime) clock_.retime(shared_from_this());
+  if (a.mask) subtractor_.request_mask();
+  if (accepted) {
+    viewers_.tell(accepted->echo);
+    prepare(std::move(*accepted));
+  }
+  return protocol::ack_event(c.seq, protocol::type_name(c.body));
+}
+
+void Session::update(const protocol::SessionSpec& spec) {
+  if (spec.volume && *spec.volume != volume_id())
+    throw ApiError(ErrorCode::bad_request, "volume",
+                   "a session's volume is fixed; create a new session for another");
+  bool retime;
+  {
+    std::lock_guard lock(mutex_);
+    const SessionState s = merged(state_, spec);
+    check_cost(s, dims_, deps_.limits);
+    retime = s.fps != state_.fps;
+    set_state(s);
+  }
+  if (retime) clock_.retime(shared_from_this());
+}
+
+void Session::prepare(Injections::Accepted a) {
+  // The distance field on an encoder thread (a Dijkstra over the vessel voxels), then the GPU.
+  asio::post(deps_.encoders, [self = shared_from_this(), a = std::move(a)]() mutable {
+    std::shared_ptr<const Bolus> b;
+    try {
+      b = std::make_shared<Bolus>(*self->injections_.vessels(), a.injection);
+    } catch (const std::exception& e) {
+      self->injections_.prepared();
+      self->viewers_.tell(protocol::error_event(std::nullopt, "bad_request", "inject", e.what()));
+      return;
+    }
+    self->deps_.render.submit_frame([self, b, echo = std::move(a.echo)](Renderer& r) {
+      self->injections_.prepared();
+      if (!self->volume_) return;  // the session ended meanwhile
+      try {
+        self->boluses_.add(r, self->volume_->entry().gl_id, *self->injections_.vessels(), *b);
+      } catch (const std::exception& e) {
+        FLUORO_LOG(warn, "session " << self->id_ << ": injection not rendered: " << e.what());
+        self->viewers_.tell(protocol::error_event(std::nullopt, "bad_request", "inject",
+                                                  std::string(e.what()) + " (" + echo + ")"));
+      }
+    });
+  });
+}
+
+void Session::set_state(const SessionState& s) {
+  const bool was = state_.pedalled(), is = s.pedalled();
+  const auto now = Clock::now();
+  if (was && !is && pedal_since_) {
+    pedal_s_ += seconds(now - *pedal_since_);
+    pedal_since_.reset();
+  } else if (!was && is) {
+    pedal_since_ = now;
+  }
+  state_ = s;
+}
+
+void Session::release_volume(Renderer& r) {
+  if (volume_) boluses_.release(r, volume_->entry().gl_id);
+  volume_.reset();
+}
+
+void Session::count_dropped() {
+  ++frames_dropped_;
+  deps_.metrics.frames_dropped++;
+}
+
+std::string Session::describe() const {
+  json inj = json::array();
+  for (const auto& i : injections_.echoes()) inj.push_back(json::parse(i));
+  const int subs = viewers_.count();
+  const ExposureMeter::Totals dose = exposure_.totals();
+  std::lock_guard lock(mutex_);
+  const SessionState& s = state_;
+  double fluoro_s = pedal_s_;
+  if (pedal_since_) fluoro_s += seconds(Clock::now() - *pedal_since_);
+  json j = {
+      {"id", id_},
+      {"volume", volume_id_},
+      {"pose",
+       {{"primary_deg", s.pose.primary_deg},
+        {"secondary_deg", s.pose.secondary_deg},
+        {"sid_mm", s.pose.sid_mm},
+        {"sod_mm", s.pose.sod_mm},
+        {"table_mm", {s.pose.table_mm.x, s.pose.table_mm.y, s.pose.table_mm.z}}}},
+      {"detector",
+       {{"width_mm", s.detector.width_mm},
+        {"height_mm", s.detector.height_mm},
+        {"cols", s.detector.cols},
+        {"rows", s.detector.rows}}},
+      {"method", to_string(s.method)},
+      {"fps", s.fps},
+      {"format", protocol::to_string(s.format)},
+      {"stream", protocol::to_string(s.stream)},
+      {"pedal", s.pedal},
+      {"jpeg_quality", s.jpeg_quality},
+      {"radiograph", s.radiograph},
+      {"adaptive", s.adaptive},
+      {"last_seq", s.last_seq},
+      {"connections", subs},
+      {"frames_rendered", frames_rendered_.load()},
+      {"frames_delivered", frames_delivered_.load()},
+      {"frames_dropped", frames_dropped_.load()},
+      {"ticks_skipped", ticks_skipped_.load()},
+      {"fluoro_time_s", fluoro_s},
+      // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and
+      // dose").
+      {"air_kerma_mgy", dose.air_kerma_ugy / 1000.0},
+      {"dap_gy_cm2", dose.dap_ugy_cm2 / 1e6},
+      {"dose_model",
+       "one pulse per frame at the tube's kVp, mA and pulse width; reference air kerma at the IRP"},
+      {"beam",
+       {{"kvp", s.tube.kvp},
+        {"ma", s.tube.ma},
+        {"pulse_ms", s.tube.pulse_ms},
+        {"al_mm", s.tube.al_mm},
+        {"cu_mm", s.tube.cu_mm},
+        {"polychromatic", s.tube.polychromatic},
+        {"abc", s.tube.abc},
+        {"abc_signal_ratio", dose.abc_ratio}}},
+      {"effects",
+       {{"noise", s.noise},
+        {"blur_px", s.blur_px},
+        {"scatter_spr", s.scatter_spr},
+        {"collimation",
+         {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
+      {"subtraction", protocol::to_string(s.subtraction)},
+      {"active_boluses", active_boluses_.load()},
+      {"injections", inj},
+      {"last_error", last_error_},
+      {"ws", "/v1/sessions/" + id_ + "/ws"},
+      {"mjpeg", "/v1/sessions/" + id_ + "/mjpeg"},
+  };
+  return protocol::dump(j);
+}
+
+}  // namespace fluoro::server

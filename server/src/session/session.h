@@ -1,0 +1,145 @@
+// A session: one C-arm on one volume, ticking at its own fixed rate (clock.h). Controls
+// between ticks coalesce (a tick renders the latest state); finished frames go to the
+// session's viewers (viewers.h), each of which keeps at most two unsent frames.
+//
+// The Session is the conductor: a frame is plan -> render -> account -> encode, and each piece
+// of state has one owner:
+//   state_, the pedal clock, last_error_   mutex_ (io threads apply controls; every frame reads)
+//   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
+//   subscribers                            Viewers (own leaf mutex; never held while calling out)
+//   injections being accepted              Injections (io threads, own mutex)
+//   boluses, sites, quality, the lease     render thread only
+//   dose totals, ABC                       ExposureMeter (render thread writes, leaf mutex)
+//   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
+//   the last still frame                   StillCache (leaf mutex)
+//   counters                               atomics
+// Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection).
+// Every other lock is a leaf: nothing else is locked or called out under it.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/thread_pool.hpp>
+
+#include "../volumes.h"
+#include "clock.h"
+#include "contrast.h"
+#include "exposure.h"
+#include "fluoro/protocol/messages.h"
+#include "frames.h"
+#include "quality.h"
+#include "state.h"
+#include "subtractor.h"
+#include "viewers.h"
+
+namespace fluoro::server {
+
+class RenderService;
+struct Metrics;
+
+struct SessionDeps {
+  boost::asio::io_context& ioc;
+  RenderService& render;
+  boost::asio::thread_pool& encoders;
+  Metrics& metrics;
+  double idle_s;  // no subscriber this long: on_idle is called
+  std::function<void(const std::string& id)> on_idle;
+  QualityMemory* quality_memory;
+  SessionLimits limits;
+};
+
+class Session : public std::enable_shared_from_this<Session> {
+ public:
+  using Clock = std::chrono::steady_clock;
+  // owner: the principal's name (auth.h) that created it; others (but operators) never see it.
+  Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
+          SessionState initial, std::string owner = "");
+  ~Session();
+
+  void start();                          // begins ticking
+  void stop(const std::string& reason);  // tells subscribers, stops ticking
+
+  // A validated control message applied to the state. Throws ApiError when the merged state
+  // is invalid (SOD >= SID, an unknown label); nothing is applied then. Returns the ack event.
+  std::string apply(const protocol::Control& c);
+  // A PATCH: throws ApiError and applies nothing when any field is refused.
+  void update(const protocol::SessionSpec& spec);
+
+  // ok, or why not: the session has ended (the caller says "closing" and closes), or it has
+  // --max-session-connections subscribers already.
+  using Join = Viewers::Join;
+  Join subscribe(const std::shared_ptr<Subscriber>& s) { return viewers_.join(s); }
+  void unsubscribe(const Subscriber* s) { viewers_.leave(s); }
+  void count_dropped();  // a subscriber replaced an unsent frame
+
+  // Render thread: drops the volume lease of a stopped session (and its contrast sites), after
+  // any frame job of it that was queued, so the volume is free (deletable, evictable) once this
+  // has run.
+  void release_volume(Renderer& r);
+
+  const std::string& id() const { return id_; }
+  const std::string& owner() const { return owner_; }
+  const std::string& volume_id() const { return volume_id_; }
+  int subscribers() const { return viewers_.count(); }
+  std::string describe() const;  // JSON: settings, counters, injections
+
+ private:
+  struct Frame;  // one frame from its plan to its message (session.cpp)
+
+  // Strand.
+  void tick();
+  // Render thread: the four steps of a frame.
+  void render(Renderer& r);
+  Frame plan();
+  void draw(Renderer& r, Frame& f);
+  void account(Frame& f);
+  void encode(Frame f);
+  void submit();  // queues render() on the render thread
+  void render_failed(const std::exception& e);
+  // Encoder threads: the frame's payloads (unless still) and its message, to the viewers.
+  void finish(Frame& f);
+  // Contrast off the io threads: the distance field (encoder pool), then its GPU site.
+  void prepare(Injections::Accepted a);
+
+  void set_state(const SessionState& s);  // under mutex_: the new state, and the pedal clock
+  double seconds_since_start() const;
+
+  const std::string id_;
+  SessionDeps deps_;
+  const std::string owner_;
+  const glm::ivec3 dims_;                          // the volume's, for the cost check
+  std::shared_ptr<VolumeRegistry::Lease> volume_;  // render thread only after construction
+  const std::string volume_id_;
+  const Clock::time_point created_;
+
+  mutable std::mutex mutex_;  // guards state_, the pedal clock and last_error_
+  SessionState state_;
+  double pedal_s_ = 0;  // fluoroscopy time: seconds streamed under the pedal
+  std::optional<Clock::time_point> pedal_since_;
+  std::string last_error_;
+
+  FrameClock clock_;
+  Viewers viewers_;
+  Injections injections_;
+  Subtractor subtractor_;
+  StillCache stills_;
+  ExposureMeter exposure_;
+  // Render thread only.
+  Boluses boluses_;
+  SceneQuality quality_;
+  std::optional<Projection> last_projection_;
+
+  std::atomic<std::uint64_t> frames_rendered_{0}, frames_delivered_{0}, frames_dropped_{0},
+      ticks_skipped_{0};
+  std::atomic<int> active_boluses_{0};  // boluses the last frame rendered (describe)
+};
+
+}  // namespace fluoro::server

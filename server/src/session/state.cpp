@@ -1,0 +1,147 @@
+#include "state.h"
+
+#include <cstdio>
+#include <stdexcept>
+
+#include "../errors.h"
+#include "beams.h"
+
+namespace fluoro::server {
+namespace {
+
+// A renderer or physics refusal as an ApiError naming the setting.
+template <class F>
+void checked(const char* field, F&& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    throw ApiError(ErrorCode::bad_request, field, e.what());
+  }
+}
+
+template <class T>
+void take(T& into, const std::optional<T>& from) {
+  if (from) into = *from;
+}
+
+// TEMPORARY until protocol::as_spec lands (helper branch proto-table).
+std::optional<protocol::SessionSpec> spec_of(const protocol::Body& body) {
+  protocol::SessionSpec spec;
+  return std::visit(
+      [&](const auto& b) -> std::optional<protocol::SessionSpec> {
+        using T = std::decay_t<decltype(b)>;
+        if constexpr (std::is_same_v<T, protocol::Pose>)
+          spec.pose = b;
+        else if constexpr (std::is_same_v<T, protocol::DetectorSetting>)
+          spec.detector = b;
+        else if constexpr (std::is_same_v<T, protocol::Pedal>)
+          spec.pedal = b.on;
+        else if constexpr (std::is_same_v<T, protocol::FrameRate>)
+          spec.fps = b.fps;
+        else if constexpr (std::is_same_v<T, protocol::Format>)
+          spec.format = b.format;
+        else if constexpr (std::is_same_v<T, protocol::BeamSetting>)
+          spec.beam = b;
+        else if constexpr (std::is_same_v<T, protocol::Effects>)
+          spec.effects = b;
+        else if constexpr (std::is_same_v<T, protocol::SubtractionSetting>)
+          spec.subtraction = b.mode;
+        else
+          return std::nullopt;
+        return spec;
+      },
+      body);
+}
+
+}  // namespace
+
+SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
+  const auto& p = spec.pose;
+  take(s.pose.primary_deg, p.primary_deg);
+  take(s.pose.secondary_deg, p.secondary_deg);
+  take(s.pose.sid_mm, p.sid_mm);
+  take(s.pose.sod_mm, p.sod_mm);
+  if (p.table_mm) s.pose.table_mm = {(*p.table_mm)[0], (*p.table_mm)[1], (*p.table_mm)[2]};
+  const auto& d = spec.detector;
+  take(s.detector.width_mm, d.width_mm);
+  take(s.detector.height_mm, d.height_mm);
+  take(s.detector.cols, d.cols);
+  take(s.detector.rows, d.rows);
+  checked("pose", [&] { validate(s.pose); });  // e.g. SOD no longer below a new SID
+  checked("detector", [&] { validate(s.detector); });
+  if (std::size_t(s.detector.cols) * std::size_t(s.detector.rows) > std::size_t(4096) * 4096)
+    throw ApiError(ErrorCode::bad_request, "detector", "at most 4096 x 4096 pixels per frame");
+  if (spec.method) checked("method", [&] { s.method = method_from_string(*spec.method); });
+  take(s.fps, spec.fps);
+  take(s.format, spec.format);
+  take(s.stream, spec.stream);
+  take(s.pedal, spec.pedal);
+  take(s.jpeg_quality, spec.jpeg_quality);
+  take(s.radiograph, spec.radiograph);
+  take(s.adaptive, spec.adaptive);
+  const auto& b = spec.beam;
+  take(s.tube.kvp, b.kvp);
+  take(s.tube.ma, b.ma);
+  take(s.tube.pulse_ms, b.pulse_ms);
+  take(s.tube.al_mm, b.al_mm);
+  take(s.tube.cu_mm, b.cu_mm);
+  take(s.tube.polychromatic, b.polychromatic);
+  take(s.tube.abc, b.abc);
+  // An empty spectrum (too much filtration) is refused here, not at the first frame.
+  if (b.kvp || b.al_mm || b.cu_mm) checked("beam", [&] { spectrum(s.tube); });
+  if (s.tube.polychromatic && s.method != Method::raymarch)
+    throw ApiError(
+        ErrorCode::bad_request, "beam.polychromatic",
+        std::string("the polychromatic beam renders with method raymarch (this session uses ") +
+            to_string(s.method) + ")");
+  const auto& fx = spec.effects;
+  take(s.noise, fx.noise);
+  take(s.blur_px, fx.blur_px);
+  take(s.scatter_spr, fx.scatter_spr);
+  if (fx.collimation) {
+    const auto& c = *fx.collimation;
+    s.collimation = Collimation{c[0], c[1], c[2], c[3]};
+  }
+  take(s.subtraction, spec.subtraction);
+  return s;
+}
+
+Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
+              const SessionLimits& limits) {
+  Applied a{s};
+  if (const auto spec = spec_of(c.body)) {
+    a.state = merged(s, *spec);
+    a.retime = a.state.fps != s.fps;
+  } else if (const auto* in = std::get_if<protocol::Injection>(&c.body)) {
+    if (s.method != Method::raymarch)
+      throw ApiError(ErrorCode::bad_request, "method",
+                     std::string("contrast renders with method raymarch (this session uses ") +
+                         to_string(s.method) + ")");
+    a.injection = *in;
+  } else if (std::holds_alternative<protocol::Mask>(c.body)) {
+    a.mask = true;
+  }
+  a.state.last_seq = c.seq;
+  check_cost(a.state, dims, limits);
+  return a;
+}
+
+void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits) {
+  const double rays = double(s.detector.cols) * double(s.detector.rows);
+  const bool cpu = s.method == Method::siddon || s.method == Method::cpu_slices;
+  const double samples = s.method == Method::siddon
+                             ? double(dims.x) + dims.y + dims.z
+                             : glm::length(glm::dvec3(dims)) / default_step(s.method);
+  const double cost = rays * samples, limit = cpu ? limits.max_cpu_samples : limits.max_samples;
+  if (cost > limit) {
+    char m[240];
+    std::snprintf(m, sizeof m,
+                  "%d x %d rays with %s cost %.3g samples per frame on this %dx%dx%d volume, over "
+                  "the %.3g limit (--max-%sjob-samples): fewer pixels or another method",
+                  s.detector.cols, s.detector.rows, to_string(s.method), cost, dims.x, dims.y,
+                  dims.z, limit, cpu ? "cpu-" : "");
+    throw ApiError(ErrorCode::bad_request, "detector", m);
+  }
+}
+
+}  // namespace fluoro::server

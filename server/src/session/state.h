@@ -1,0 +1,79 @@
+// A session's settings and the pure rules that change them: a spec merged on top (POST and
+// PATCH), a control message applied, the cost check. No locks, no threads: the conductor
+// (session.h) holds the state under its mutex and calls these.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/detector.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/renderer.h"
+
+namespace fluoro::server {
+
+// The X-ray tube (docs/PHYSICS.md): its settings, the beam model and the brightness control.
+struct TubeState {
+  double kvp = 80, ma = 10, pulse_ms = 8, al_mm = 2.5, cu_mm = 0.1;
+  bool polychromatic = false;  // the spectral render; off: one effective energy (the mean)
+  bool abc = false;            // automatic brightness control (drives kvp and ma)
+  bool operator==(const TubeState&) const = default;
+};
+
+struct SessionState {
+  CArmPose pose;
+  Detector detector{300.0, 300.0, 512, 512};
+  Method method = Method::raymarch;
+  double fps = 30;
+  protocol::PixelFormat format = protocol::PixelFormat::jpeg;
+  protocol::StreamMode stream = protocol::StreamMode::continuous;
+  bool pedal = false;
+  int jpeg_quality = 85;
+  bool radiograph = false;
+  bool adaptive = true;  // AdaptiveQuality while the C-arm moves
+  TubeState tube;
+  // Detector-side effects (detector.h, Acquisition), each off by default.
+  bool noise = false;
+  double blur_px = 0, scatter_spr = 0;
+  Collimation collimation;
+  protocol::Subtraction subtraction = protocol::Subtraction::off;
+  std::uint64_t last_seq = 0;  // the last control message applied
+
+  // Frames go out: always, or while the pedal is down.
+  bool streaming() const { return stream == protocol::StreamMode::continuous || pedal; }
+  // Fluoroscopy time runs: the pedal is down in pedal mode.
+  bool pedalled() const { return stream == protocol::StreamMode::pedal && pedal; }
+};
+
+// The per-session limits (fluorod's flags; docs/SECURITY.md).
+struct SessionLimits {
+  double max_samples = 4.3e9;    // rays x samples per GPU frame
+  double max_cpu_samples = 3e8;  // rays x voxel crossings per CPU frame
+  int max_connections = 8;       // WebSocket + MJPEG subscribers
+};
+
+// The settings a spec gives on top of `base` (POST /v1/sessions, PATCH, and the settings
+// controls). Throws ApiError (bad_request, naming the field) when the result is invalid: SOD
+// no longer below a new SID, an unknown method, an empty spectrum, a polychromatic beam off
+// raymarch.
+SessionState merged(SessionState base, const protocol::SessionSpec& spec);
+
+// What a control message does: the new state (last_seq set), and the actions it asks for,
+// which the conductor carries out (the state holds none of them).
+struct Applied {
+  SessionState state;
+  bool retime = false;                           // the frame rate changed
+  bool mask = false;                             // capture a new subtraction mask
+  std::optional<protocol::Injection> injection;  // start a bolus (contrast.h checks it)
+};
+// Throws ApiError as merged() does, and when the new state costs more than the limits.
+Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
+              const SessionLimits& limits);
+
+// Refuses (ApiError bad_request, field "detector") a state whose frames cost more than the
+// limits on a volume of these dimensions: rays x samples, the samples a ray takes through the
+// volume's diagonal at the method's default step (siddon: its voxel crossings).
+void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits);
+
+}  // namespace fluoro::server

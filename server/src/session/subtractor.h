@@ -1,0 +1,44 @@
+// Digital subtraction (DSA) and the roadmap: a mask frame captured at a pose, taken off the
+// later frames in the log domain. Encoder threads call apply(); any thread may ask for a new
+// mask. Its own mutex guards the mask, the roadmap and the request (a leaf lock: nothing is
+// called under it).
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <optional>
+
+#include "../encode.h"
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/image.h"
+
+namespace fluoro::server {
+
+class Subtractor {
+ public:
+  // The next full-quality frame becomes the mask.
+  void request_mask();
+
+  // The frame `p` (line integrals at `proj`) as the mode shows it; sets o's window where the
+  // subtracted image needs a fixed one. A mask is captured on the first frame at a pose
+  // (moving the C-arm captures a new one) or when asked for, and only from a full-quality
+  // frame: a mask from one of AdaptiveQuality's cheaper frames would leave anatomy in every
+  // later subtraction. Until one is captured, DSA shows a blank field and the roadmap the live
+  // image alone. noisy: the detector adds quantum noise at n0 photons per pixel.
+  Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
+              bool noisy, double n0, EncodeOptions& o);
+
+  // The roadmap keeps a pixel's opacification only above this (or it would gather the
+  // noise's maxima): a few sigma of the subtracted noise.
+  static double roadmap_floor(bool noisy, double n0);
+
+ private:
+  std::mutex mutex_;
+  bool requested_ = false;
+  std::shared_ptr<const Image> mask_;
+  std::optional<Projection> mask_projection_;
+  Image roadmap_;  // per pixel, the most opacified it has been since the mask
+};
+
+}  // namespace fluoro::server

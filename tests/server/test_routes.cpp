@@ -1,0 +1,145 @@
+// The REST routes in process (server/src/api.cpp through Server::handle, no sockets): statuses,
+// error bodies naming the field, access by role, a session's life. And the request-target
+// helpers they rest on (routing.h). Renders on the test machine's GL (llvmpipe here).
+#include <chrono>
+#include <future>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <boost/asio/executor_work_guard.hpp>
+#include <nlohmann/json.hpp>
+
+#include "routing.h"
+#include "server.h"
+
+namespace fluoro::server {
+namespace {
+using nlohmann::json;
+
+TEST(Routing, PathsQueriesAndStreamTargetsComeApart) {
+  EXPECT_EQ(split_path("/v1//sessions/x/"), (std::vector<std::string>{"v1", "sessions", "x"}));
+  EXPECT_EQ(url_decode("%41+b%zz%4"), "A b%zz%4");  // malformed escapes stay
+  const auto q = parse_query("a=1&b=%20&a=3&flag");
+  EXPECT_EQ(q.at("a"), "3");  // the last of a repeated key
+  EXPECT_EQ(q.at("b"), " ");
+  std::string id, what;
+  ASSERT_TRUE(session_target("/v1/sessions/s42/ws", id, what));
+  EXPECT_EQ(id, "s42");
+  EXPECT_EQ(what, "ws");
+  EXPECT_FALSE(session_target("/v1/sessions/s42", id, what));
+  EXPECT_FALSE(session_target("/v2/sessions/s42/ws", id, what));
+}
+
+// One in-process server on a small phantom, its io threads running (sessions tick on them).
+class Routes : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    Config c;
+    c.phantom_dims = {32, 32, 30};
+    c.port = 0;
+    ioc_ = new boost::asio::io_context(1);
+    work_ = new Work(ioc_->get_executor());
+    server_ = new Server(c, *ioc_);
+    io_ = std::thread([] { ioc_->run(); });
+  }
+  static void TearDownTestSuite() {
+    server_->shutdown("tests over");
+    delete work_;
+    ioc_->stop();
+    io_.join();
+    delete server_;
+    delete ioc_;
+  }
+
+  static Response call(const std::string& method, const std::string& path,
+                       const std::string& body = "", Principal who = {}) {
+    Request r;
+    r.method = method;
+    r.path = path;
+    r.body = body;
+    r.who = std::move(who);
+    auto done = std::make_shared<std::promise<Response>>();
+    server_->handle(r, [done](Response res) { done->set_value(std::move(res)); });
+    auto f = done->get_future();
+    if (f.wait_for(std::chrono::seconds(60)) != std::future_status::ready) {
+      ADD_FAILURE() << method << " " << path << ": no reply in 60 s";
+      return {};
+    }
+    return f.get();
+  }
+  // The error body's code and field, checked as one string ("bad_request pose").
+  static std::string error_of(const Response& r) {
+    const json j = json::parse(r.body);
+    return j["error"]["code"].get<std::string>() + " " + j["error"]["field"].get<std::string>();
+  }
+
+  using Work = boost::asio::executor_work_guard<boost::asio::io_context::executor_type>;
+  static inline boost::asio::io_context* ioc_ = nullptr;
+  static inline Work* work_ = nullptr;
+  static inline Server* server_ = nullptr;
+  static inline std::thread io_;
+};
+
+TEST_F(Routes, UnknownRoutesAndMethodsAreRefusedByName) {
+  EXPECT_EQ(call("GET", "/healthz").status, 200);
+  const Response root = call("GET", "/v1");
+  EXPECT_EQ(root.status, 200);
+  EXPECT_EQ(json::parse(root.body)["service"], "fluorod");
+  const Response none = call("GET", "/v2/anything");
+  EXPECT_EQ(none.status, 404);
+  EXPECT_EQ(error_of(none), "not_found ");
+  EXPECT_NE(none.body.find("the API is under /v1"), std::string::npos) << none.body;
+  const Response method = call("DELETE", "/healthz");
+  EXPECT_EQ(method.status, 405);
+  EXPECT_NE(method.body.find("allowed: GET"), std::string::npos) << method.body;
+}
+
+TEST_F(Routes, ATraineeMayNotDoAnOperatorsWork) {
+  const Principal trainee{"trainee-1", Role::trainee};
+  const Response metrics = call("GET", "/metrics", "", trainee);
+  EXPECT_EQ(metrics.status, 403);
+  EXPECT_NE(metrics.body.find("an operator token may"), std::string::npos) << metrics.body;
+  EXPECT_EQ(call("DELETE", "/v1/volumes/phantom", "", trainee).status, 403);
+  EXPECT_EQ(call("GET", "/v1/volumes/phantom", "", trainee).status, 200);
+  EXPECT_EQ(call("GET", "/metrics").status, 200);
+}
+
+TEST_F(Routes, BadBodiesNameTheirField) {
+  EXPECT_EQ(error_of(call("POST", "/v1/sessions", R"({"pose":{"sod_mm":2000}})")),
+            "bad_request pose");
+  EXPECT_EQ(error_of(call("POST", "/v1/sessions", R"({"method":"magic"})")), "bad_request method");
+  EXPECT_EQ(error_of(call("POST", "/v1/sessions", R"({"fps":"fast"})")), "bad_request fps");
+  EXPECT_EQ(call("POST", "/v1/sessions", "{not json").status, 400);
+  EXPECT_EQ(error_of(call("POST", "/v1/sessions", R"({"volume":"nope"})")).substr(0, 9),
+            "not_found");
+}
+
+TEST_F(Routes, ASessionIsCreatedChangedSeenByItsOwnerAndDeleted) {
+  const Principal owner{"trainee-1", Role::trainee}, other{"trainee-2", Role::trainee};
+  const Response made =
+      call("POST", "/v1/sessions", R"({"detector":{"cols":32,"rows":32}})", owner);
+  ASSERT_EQ(made.status, 201) << made.body;
+  const std::string id = json::parse(made.body)["id"];
+  const std::string at = "/v1/sessions/" + id;
+  EXPECT_EQ(call("GET", at, "", other).status, 404);  // another trainee cannot tell it exists
+  EXPECT_EQ(call("GET", at).status, 200);             // an operator can
+
+  const Response patched = call("PATCH", at, R"({"beam":{"kvp":70},"subtraction":"dsa"})", owner);
+  ASSERT_EQ(patched.status, 200) << patched.body;
+  const json s = json::parse(patched.body);
+  EXPECT_EQ(s["beam"]["kvp"], 70);
+  EXPECT_EQ(s["subtraction"], "dsa");
+  EXPECT_EQ(s["detector"]["cols"], 32);  // kept
+
+  // A refused PATCH changes nothing.
+  EXPECT_EQ(error_of(call("PATCH", at, R"({"beam":{"kvp":90},"pose":{"sod_mm":5000}})", owner)),
+            "bad_request pose");
+  EXPECT_EQ(json::parse(call("GET", at, "", owner).body)["beam"]["kvp"], 70);
+
+  EXPECT_EQ(call("DELETE", at, "", owner).status, 204);
+  EXPECT_EQ(call("GET", at, "", owner).status, 404);
+  EXPECT_EQ(call("DELETE", at, "", owner).status, 404);  // never silence
+}
+
+}  // namespace
+}  // namespace fluoro::server

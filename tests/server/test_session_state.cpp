@@ -1,0 +1,173 @@
+// The session's pure rules (server/src/session/state.h): a spec merged on top of a state, a
+// control message applied, the cost check. No daemon, no GL.
+#include <gtest/gtest.h>
+
+#include "errors.h"
+#include "session/state.h"
+
+namespace fluoro::server {
+namespace {
+
+// The ApiError `f` throws: its field and message, or a failure when it throws none.
+template <class F>
+ApiError refusal(F&& f) {
+  try {
+    f();
+  } catch (const ApiError& e) {
+    return e;
+  }
+  ADD_FAILURE() << "no ApiError";
+  return ApiError(ErrorCode::internal, "none", "none");
+}
+
+protocol::Control control(std::uint64_t seq, protocol::Body b) { return {seq, std::move(b)}; }
+
+constexpr glm::ivec3 kDims{128, 128, 118};
+
+TEST(SessionState, MergeTakesPresentFieldsAndKeepsAbsentOnes) {
+  SessionState base;
+  base.pose.primary_deg = 10;
+  base.tube.ma = 7;
+  protocol::SessionSpec spec;
+  spec.pose.secondary_deg = -20;
+  spec.detector.cols = 64;
+  spec.beam.kvp = 70;
+  spec.effects.noise = true;
+  spec.effects.collimation = std::array<double, 4>{0.1, 0.2, 0.3, 0.4};
+  spec.subtraction = protocol::Subtraction::roadmap;
+  spec.fps = 12;
+  const SessionState s = merged(base, spec);
+  EXPECT_EQ(s.pose.primary_deg, 10);  // absent: kept
+  EXPECT_EQ(s.pose.secondary_deg, -20);
+  EXPECT_EQ(s.detector.cols, 64);
+  EXPECT_EQ(s.detector.rows, 512);
+  EXPECT_EQ(s.tube.kvp, 70);
+  EXPECT_EQ(s.tube.ma, 7);
+  EXPECT_TRUE(s.noise);
+  EXPECT_DOUBLE_EQ(s.collimation.top, 0.3);
+  EXPECT_EQ(s.subtraction, protocol::Subtraction::roadmap);
+  EXPECT_EQ(s.fps, 12);
+  EXPECT_EQ(s.method, Method::raymarch);
+}
+
+TEST(SessionState, MergeRefusesAnInvalidResultNamingTheField) {
+  const SessionState base;
+  protocol::SessionSpec sod;
+  sod.pose.sod_mm = base.pose.sid_mm + 10;  // each field valid, the pair not
+  EXPECT_EQ(refusal([&] { merged(base, sod); }).field(), "pose");
+
+  protocol::SessionSpec big;
+  big.detector.cols = 5000;
+  big.detector.rows = 5000;
+  const ApiError e = refusal([&] { merged(base, big); });
+  EXPECT_EQ(e.field(), "detector");
+  EXPECT_EQ(e.code(), ErrorCode::bad_request);
+
+  protocol::SessionSpec method;
+  method.method = "magic";
+  EXPECT_EQ(refusal([&] { merged(base, method); }).field(), "method");
+
+  protocol::SessionSpec poly;
+  poly.method = "slices";
+  poly.beam.polychromatic = true;
+  const ApiError p = refusal([&] { merged(base, poly); });
+  EXPECT_EQ(p.field(), "beam.polychromatic");
+  EXPECT_NE(std::string(p.what()).find("raymarch"), std::string::npos) << p.what();
+}
+
+TEST(SessionState, ControlsChangeOnlyWhatTheyName) {
+  const SessionState s;
+  protocol::Pose pose;
+  pose.primary_deg = 30;
+  Applied a = apply(s, control(5, pose), kDims, {});
+  EXPECT_EQ(a.state.pose.primary_deg, 30);
+  EXPECT_EQ(a.state.pose.secondary_deg, s.pose.secondary_deg);
+  EXPECT_EQ(a.state.last_seq, 5u);
+  EXPECT_FALSE(a.retime || a.mask || a.injection);
+
+  a = apply(s, control(6, protocol::FrameRate{15}), kDims, {});
+  EXPECT_EQ(a.state.fps, 15);
+  EXPECT_TRUE(a.retime);
+  a = apply(s, control(7, protocol::FrameRate{s.fps}), kDims, {});
+  EXPECT_FALSE(a.retime);  // the same rate: the grid goes on
+
+  a = apply(s, control(8, protocol::Pedal{true}), kDims, {});
+  EXPECT_TRUE(a.state.pedal);
+  a = apply(s, control(9, protocol::Format{protocol::PixelFormat::float32}), kDims, {});
+  EXPECT_EQ(a.state.format, protocol::PixelFormat::float32);
+  a = apply(s, control(10, protocol::SubtractionSetting{protocol::Subtraction::dsa}), kDims, {});
+  EXPECT_EQ(a.state.subtraction, protocol::Subtraction::dsa);
+
+  protocol::BeamSetting beam;
+  beam.kvp = 90;
+  beam.abc = true;
+  a = apply(s, control(11, beam), kDims, {});
+  EXPECT_EQ(a.state.tube.kvp, 90);
+  EXPECT_TRUE(a.state.tube.abc);
+  EXPECT_EQ(a.state.tube.ma, s.tube.ma);
+
+  protocol::Effects fx;
+  fx.blur_px = 1.5;
+  a = apply(s, control(12, fx), kDims, {});
+  EXPECT_EQ(a.state.blur_px, 1.5);
+  EXPECT_FALSE(a.state.noise);
+}
+
+TEST(SessionState, ActionsLeaveTheSettingsAlone) {
+  SessionState s;
+  s.pose.primary_deg = 12;
+  Applied a = apply(s, control(3, protocol::Mask{}), kDims, {});
+  EXPECT_TRUE(a.mask);
+  EXPECT_EQ(a.state.pose.primary_deg, 12);
+  EXPECT_EQ(a.state.last_seq, 3u);
+
+  protocol::Injection in;
+  in.label = 2;
+  in.rate_ml_s = 4;
+  in.duration_s = 2;
+  a = apply(s, control(4, in), kDims, {});
+  ASSERT_TRUE(a.injection);
+  EXPECT_EQ(a.injection->label, 2);
+
+  s.method = Method::siddon;  // contrast renders with raymarch only
+  const ApiError e = refusal([&] { apply(s, control(5, in), kDims, {}); });
+  EXPECT_EQ(e.field(), "method");
+  EXPECT_NE(std::string(e.what()).find("siddon"), std::string::npos) << e.what();
+}
+
+TEST(SessionState, CostIsRaysTimesSamplesAgainstTheMethodsLimit) {
+  SessionState s;
+  s.detector.cols = s.detector.rows = 4096;  // 16.8 M rays
+  const glm::ivec3 big{512, 512, 512};       // ~887 voxels across: ~1.7 k samples at 0.5
+  const ApiError e = refusal([&] { check_cost(s, big, {}); });
+  EXPECT_EQ(e.field(), "detector");
+  EXPECT_NE(std::string(e.what()).find("--max-job-samples"), std::string::npos) << e.what();
+  EXPECT_NO_THROW(check_cost(s, big, {1e12, 3e8, 8}));
+
+  s.method = Method::siddon;  // the CPU limit, and its own flag in the message
+  s.detector.cols = s.detector.rows = 1024;
+  const ApiError cpu = refusal([&] { check_cost(s, big, {}); });
+  EXPECT_NE(std::string(cpu.what()).find("--max-cpu-job-samples"), std::string::npos);
+  s.detector.cols = s.detector.rows = 256;  // 65 k rays x 1536 crossings = 1e8
+  EXPECT_NO_THROW(check_cost(s, big, {}));
+
+  // A control that raises the cost over the limit is refused whole.
+  SessionState ok;
+  protocol::DetectorSetting d;
+  d.cols = d.rows = 4096;
+  EXPECT_EQ(refusal([&] { apply(ok, control(1, d), big, {}); }).field(), "detector");
+}
+
+TEST(SessionState, PedalModeDecidesStreamingAndFluoroTime) {
+  SessionState s;
+  EXPECT_TRUE(s.streaming());  // continuous
+  EXPECT_FALSE(s.pedalled());
+  s.stream = protocol::StreamMode::pedal;
+  EXPECT_FALSE(s.streaming());
+  s.pedal = true;
+  EXPECT_TRUE(s.streaming());
+  EXPECT_TRUE(s.pedalled());
+}
+
+}  // namespace
+}  // namespace fluoro::server

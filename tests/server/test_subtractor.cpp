@@ -1,0 +1,109 @@
+// DSA and the roadmap (server/src/session/subtractor.h) on frames built in code: what the mask
+// takes off, when it is captured again, what a cheaper frame shows. No daemon, no GL.
+#include <gtest/gtest.h>
+
+#include "fluoro/renderer/detector.h"
+#include "session/subtractor.h"
+
+namespace fluoro::server {
+namespace {
+
+using protocol::Subtraction;
+
+Projection at(double primary_deg) {
+  CArmPose pose;
+  pose.primary_deg = primary_deg;
+  return Projection::from(pose, Detector{100, 100, 4, 4}, glm::dvec3(0));
+}
+
+Image frame(double value) {
+  Image p(4, 4);
+  for (auto& v : p.px) v = value;
+  return p;
+}
+
+TEST(Subtractor, OffPassesTheFrameThrough) {
+  Subtractor sub;
+  EncodeOptions o;
+  const Image out = sub.apply(frame(2), Subtraction::off, at(0), true, false, 1e4, o);
+  EXPECT_EQ(out.px, frame(2).px);
+  EXPECT_EQ(o.window_lo, 0);  // automatic window
+}
+
+TEST(Subtractor, DsaTakesTheMaskOffWithAFixedWindow) {
+  Subtractor sub;
+  EncodeOptions o;
+  Image first = sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
+  for (double v : first.px) EXPECT_DOUBLE_EQ(v, 0);  // the first frame is the mask
+  EXPECT_DOUBLE_EQ(o.window_lo, kDsaWindow[0]);
+  EXPECT_DOUBLE_EQ(o.window_hi, kDsaWindow[1]);
+  Image filled = frame(2);
+  filled.px[5] = 2.75;  // iodine in one pixel
+  const Image out = sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[5], 0.75, 1e-6);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+}
+
+TEST(Subtractor, ANewPoseOrARequestCapturesANewMask) {
+  Subtractor sub;
+  EncodeOptions o;
+  sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
+  // The C-arm moved: the new pose's first frame is its mask.
+  Image out = sub.apply(frame(3), Subtraction::dsa, at(20), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+  out = sub.apply(frame(3.5), Subtraction::dsa, at(20), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[0], 0.5, 1e-6);
+  sub.request_mask();
+  out = sub.apply(frame(3.5), Subtraction::dsa, at(20), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+}
+
+TEST(Subtractor, ACheaperFrameNeverBecomesTheMask) {
+  Subtractor sub;
+  EncodeOptions o;
+  // No mask yet and a cheaper (moving) frame: DSA shows a blank field, the roadmap the live
+  // image, and the request waits for a full-quality frame.
+  Image out = sub.apply(frame(2), Subtraction::dsa, at(0), false, false, 1e4, o);
+  for (double v : out.px) EXPECT_DOUBLE_EQ(v, 0);
+  EncodeOptions live;
+  out = sub.apply(frame(2), Subtraction::roadmap, at(0), false, false, 1e4, live);
+  EXPECT_EQ(out.px, frame(2).px);
+  EXPECT_EQ(live.window_lo, 0);
+  sub.apply(frame(1), Subtraction::dsa, at(0), true, false, 1e4, o);  // the mask
+  out = sub.apply(frame(1.25), Subtraction::dsa, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[0], 0.25, 1e-6);
+
+  // A requested mask is not taken from a cheaper frame either: the old one stays meanwhile.
+  sub.request_mask();
+  out = sub.apply(frame(1.5), Subtraction::dsa, at(0), false, false, 1e4, o);
+  for (double v : out.px) EXPECT_DOUBLE_EQ(v, 0);
+  out = sub.apply(frame(1.5), Subtraction::dsa, at(0), true, false, 1e4, o);  // captured now
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+}
+
+TEST(Subtractor, TheRoadmapKeepsEachPixelsMostOpacifiedAboveTheNoiseFloor) {
+  Subtractor sub;
+  EncodeOptions o;
+  sub.apply(frame(2), Subtraction::roadmap, at(0), true, false, 1e4, o);  // the mask
+  Image filling = frame(2);
+  filling.px[3] = 2.5;    // a vessel fills
+  filling.px[7] = 2.005;  // below the 0.01 floor without noise
+  Image out = sub.apply(filling, Subtraction::roadmap, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[3], 2.0, 1e-6);    // live minus the roadmap: the vessel white
+  EXPECT_NEAR(out.px[7], 2.005, 1e-6);  // noise is not kept
+  Image washing = frame(2);
+  washing.px[3] = 2.2;  // the contrast washes out; the roadmap keeps the 0.5
+  out = sub.apply(washing, Subtraction::roadmap, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(out.px[3], 1.7, 1e-6);
+  EXPECT_NEAR(out.px[0], 2.0, 1e-6);
+}
+
+TEST(Subtractor, TheNoiseFloorFollowsThePhotonCount) {
+  EXPECT_DOUBLE_EQ(Subtractor::roadmap_floor(false, 1e4), 0.01);
+  // 4 sigma of a difference at 5 % of the photons: 4 / sqrt(500).
+  EXPECT_NEAR(Subtractor::roadmap_floor(true, 1e4), 4.0 / std::sqrt(500.0), 1e-12);
+  EXPECT_DOUBLE_EQ(Subtractor::roadmap_floor(true, 1), 4.0);  // at least one photon
+}
+
+}  // namespace
+}  // namespace fluoro::server
