@@ -79,7 +79,9 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 
 # fluorod end to end (real daemon processes on loopback); one at a time, so that their frame
 # rates are measured against each other's load only.
-add_executable(test_server test_server.cpp)
+add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
+               server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp)
+target_include_directories(test_server PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})   # support/daemon.h
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE

@@ -39,8 +39,8 @@ json describe(const VolumeEntry& e) {
 protocol::SessionSpec spec_from(const std::string& body) {
   try {
     return protocol::parse_session_spec(body.empty() ? "{}" : body);
-  } catch (const protocol::ProtocolError& e) {
-    throw ApiError(ErrorCode::bad_request, e.field(), e.what());
+  } catch (const protocol::ProtocolError&) {
+    throw api_error(std::current_exception(), "");
   }
 }
 
@@ -218,15 +218,8 @@ void Server::handle(const Request& req, Reply reply) {
   };
   try {
     route(req, counted);
-  } catch (const ApiError& e) {
-    counted(error_response(e));
-  } catch (const std::exception& e) {  // a last guard: a bug answers 500, the server serves on
-    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": "
-                                 << protocol::printable(e.what(), 400));
-    counted(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
-  } catch (...) {
-    FLUORO_LOG(error, req.method << " " << protocol::printable(req.path) << ": unknown exception");
-    counted(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
+  } catch (...) {  // every refusal, and a last guard: a bug answers 500, the server serves on
+    counted(error_response(api_error(std::current_exception(), req.method + " " + req.path)));
   }
 }
 
@@ -452,12 +445,8 @@ void Server::grow_vessels(const std::string& id, const std::string& body, Reply 
   asio::post(encoders_, [this, id, seed, lo, hi, reply] {
     try {
       reply(json_response(201, describe(volumes_->grow_vessels(id, seed, lo, hi))));
-    } catch (const ApiError& e) {
-      reply(error_response(e));
-    } catch (const std::exception& e) {
-      FLUORO_LOG(error, "vessels of " << protocol::printable(id) << ": "
-                                      << protocol::printable(e.what(), 400));
-      reply(error_response(ApiError(ErrorCode::internal, "", "internal error (logged)")));
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "vessels of " + id)));
     }
   });
 }

@@ -1,6 +1,8 @@
 #include "errors.h"
 
 #include "fluoro/protocol/json_text.h"
+#include "fluoro/protocol/messages.h"
+#include "log.h"
 
 namespace fluoro::server {
 
@@ -67,6 +69,26 @@ int http_status(ErrorCode c) {
 std::string error_body(const ApiError& e) {
   return protocol::dump(nlohmann::json{
       {"error", {{"code", to_string(e.code())}, {"field", e.field()}, {"message", e.what()}}}});
+}
+
+ApiError api_error(std::exception_ptr e, const std::string& context) {
+  try {
+    std::rethrow_exception(e);
+  } catch (const ApiError& a) {
+    return a;
+  } catch (const protocol::ProtocolError& p) {
+    return ApiError(ErrorCode::bad_request, p.field(), p.what());
+  } catch (const std::exception& x) {  // a bug or a failure of ours: the log has it
+    FLUORO_LOG(error, protocol::printable(context, 200)
+                          << ": " << protocol::printable(x.what(), 400));
+  } catch (...) {
+    FLUORO_LOG(error, protocol::printable(context, 200) << ": unknown exception");
+  }
+  return ApiError(ErrorCode::internal, "", "internal error (logged)");
+}
+
+std::string error_event(const ApiError& e, std::optional<std::uint64_t> seq) {
+  return protocol::error_event(seq, to_string(e.code()), e.field(), e.what());
 }
 
 }  // namespace fluoro::server

@@ -2,6 +2,9 @@
 // problem. http_status() is the one place codes map to HTTP statuses (docs/PROTOCOL.md).
 #pragma once
 
+#include <cstdint>
+#include <exception>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -38,7 +41,16 @@ class ApiError : public std::runtime_error {
   std::string field_;
 };
 
+// The one path from an exception to a refusal. An ApiError stays as it is; a client's bad
+// message (protocol::ProtocolError) becomes bad_request naming its field; anything else is a
+// failure of ours: internal, logged with `context`, and clients are told only "internal error
+// (logged)". Then one form per channel: error_body (HTTP, error_response in server.h) and
+// error_event (a session's WebSocket).
+ApiError api_error(std::exception_ptr e, const std::string& context);
+
 // {"error": {"code": ..., "field": ..., "message": ...}}
 std::string error_body(const ApiError& e);
+// {"type": "error", "seq"?, "code", "field", "message"}; seq: the control message it answers.
+std::string error_event(const ApiError& e, std::optional<std::uint64_t> seq = std::nullopt);
 
 }  // namespace fluoro::server

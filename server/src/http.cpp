@@ -102,10 +102,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
         case Session::Join::ended:  // it ended while this socket was being accepted
           return self->end("the session has ended");
         case Session::Join::full:
-          self->queue_event(protocol::error_event(
-              std::nullopt, "busy", "",
+          self->queue_event(error_event(ApiError(
+              ErrorCode::busy, "",
               "this session has " + std::to_string(self->server_.config().max_session_connections) +
-                  " connections already (--max-session-connections)"));
+                  " connections already (--max-session-connections)")));
           return self->end("too many connections to this session");
       }
     });
@@ -162,11 +162,9 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       if (ec) return self->gone();
       try {
         self->on_message();
-      } catch (const std::exception& e) {  // a last guard: a bug answers an error event
-        FLUORO_LOG(error, "session " << self->session_->id()
-                                     << ": control failed: " << protocol::printable(e.what(), 400));
-        self->queue_event(
-            protocol::error_event(std::nullopt, "internal", "", "internal error (logged)"));
+      } catch (...) {  // a last guard: a bug answers an error event, the connection stays
+        self->queue_event(error_event(api_error(
+            std::current_exception(), "session " + self->session_->id() + ": control failed")));
       }
       self->read();
     });
@@ -185,10 +183,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     server_.metrics().control_errors++;
     if (!window_warned_) {
       window_warned_ = true;
-      queue_event(protocol::error_event(
-          std::nullopt, "busy", "",
-          "over " + std::to_string(int(server_.config().max_controls_per_s)) +
-              " control messages in a second: the rest of this second's are dropped"));
+      queue_event(error_event(
+          ApiError(ErrorCode::busy, "",
+                   "over " + std::to_string(int(server_.config().max_controls_per_s)) +
+                       " control messages in a second: the rest of this second's are dropped")));
     }
     return true;
   }
@@ -201,28 +199,26 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     Metrics& m = server_.metrics();
     if (!text) {
       m.control_errors++;
-      return queue_event(protocol::error_event(
-          std::nullopt, "bad_request", "",
-          "control messages are JSON text; binary messages are not accepted"));
+      return queue_event(error_event(
+          ApiError(ErrorCode::bad_request, "",
+                   "control messages are JSON text; binary messages are not accepted")));
     }
     std::optional<std::uint64_t> seq;
     try {
       const protocol::Control c = protocol::parse_control(msg);
       seq = c.seq;
       queue_event(session_->apply(c));
-    } catch (const protocol::ProtocolError& e) {
+    } catch (...) {
       m.control_errors++;
       // Name the message's seq when it has a readable one, so a client can match the error.
-      try {
-        auto j = nlohmann::json::parse(msg);
-        if (j.is_object() && j.contains("seq") && j["seq"].is_number_unsigned())
-          seq = j["seq"].get<std::uint64_t>();
-      } catch (const nlohmann::json::exception&) {
-      }
-      queue_event(protocol::error_event(seq, "bad_request", e.field(), e.what()));
-    } catch (const ApiError& e) {
-      m.control_errors++;
-      queue_event(protocol::error_event(seq, to_string(e.code()), e.field(), e.what()));
+      if (!seq) try {
+          auto j = nlohmann::json::parse(msg);
+          if (j.is_object() && j.contains("seq") && j["seq"].is_number_unsigned())
+            seq = j["seq"].get<std::uint64_t>();
+        } catch (const nlohmann::json::exception&) {
+        }
+      queue_event(error_event(
+          api_error(std::current_exception(), "session " + session_->id() + ": control"), seq));
     }
   }
 

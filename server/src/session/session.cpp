@@ -168,7 +168,7 @@ void Session::render_failed(const std::exception& e) {
     std::lock_guard lock(mutex_);
     last_error_ = e.what();
   }
-  viewers_.tell(protocol::error_event(std::nullopt, "internal", "render", e.what()));
+  viewers_.tell(error_event(ApiError(ErrorCode::internal, "render", e.what())));
 }
 
 void Session::account(Frame& f) {
@@ -280,7 +280,7 @@ void Session::prepare(Injections::Accepted a) {
       b = std::make_shared<Bolus>(*self->injections_.vessels(), a.injection);
     } catch (const std::exception& e) {
       self->injections_.prepared();
-      self->viewers_.tell(protocol::error_event(std::nullopt, "bad_request", "inject", e.what()));
+      self->viewers_.tell(error_event(ApiError(ErrorCode::bad_request, "inject", e.what())));
       return;
     }
     self->deps_.render.submit_frame([self, b, echo = std::move(a.echo)](Renderer& r) {
@@ -290,8 +290,8 @@ void Session::prepare(Injections::Accepted a) {
         self->boluses_.add(r, self->volume_->entry().gl_id, *self->injections_.vessels(), *b);
       } catch (const std::exception& e) {
         FLUORO_LOG(warn, "session " << self->id_ << ": injection not rendered: " << e.what());
-        self->viewers_.tell(protocol::error_event(std::nullopt, "bad_request", "inject",
-                                                  std::string(e.what()) + " (" + echo + ")"));
+        self->viewers_.tell(error_event(
+            ApiError(ErrorCode::bad_request, "inject", std::string(e.what()) + " (" + echo + ")")));
       }
     });
   });

@@ -1,0 +1,276 @@
+// Contrast and realism end to end: DSA, noise, the beam and effects settings, the ABC, vessels
+// grown from a seed.
+#include "support/daemon.h"
+
+namespace fluoro::test {
+namespace {
+
+// Pixels a set of LPS points project to through a frame's 3x4 matrix, each marked with its
+// 3x3 neighbourhood (the trilinear reach of a voxel's mask).
+std::vector<char> projected(const std::array<double, 12>& m, const std::vector<glm::dvec3>& points,
+                            int cols, int rows) {
+  std::vector<char> hit(std::size_t(cols) * rows, 0);
+  for (const auto& x : points) {
+    const double u = m[0] * x.x + m[1] * x.y + m[2] * x.z + m[3],
+                 v = m[4] * x.x + m[5] * x.y + m[6] * x.z + m[7],
+                 w = m[8] * x.x + m[9] * x.y + m[10] * x.z + m[11];
+    const int i = int(std::lround(u / w)), j = int(std::lround(v / w));
+    for (int dj = -2; dj <= 2; ++dj)
+      for (int di = -2; di <= 2; ++di)
+        if (i + di >= 0 && j + dj >= 0 && i + di < cols && j + dj < rows)
+          hit[std::size_t(j + dj) * cols + i + di] = 1;
+  }
+  return hit;
+}
+
+TEST(Realism, DsaIsZeroWithoutContrastAndShowsOnlyTheVesselsWithIt) {
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(128, 20, protocol::PixelFormat::float32);
+  spec.subtraction = protocol::Subtraction::dsa;
+  spec.adaptive = false;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 5; }));
+  double before = 0;
+  {
+    std::lock_guard lock(c.mutex);
+    for (float v : floats(c.frames.back().payload)) before = std::max(before, double(std::abs(v)));
+  }
+  std::printf("DSA before contrast: largest |p - mask| %.2e\n", before);
+  EXPECT_LT(before, 1e-6);
+
+  const std::size_t mark = c.frame_count();
+  s.send(protocol::Injection{3, 4, 2, 300, std::nullopt});  // the descending aorta
+  // The vessel voxels of the phantom the daemon builds (its default grid).
+  const VolumeGrid grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+  const auto labels = Phantom::thorax().voxelize_labels(grid);
+  std::vector<glm::dvec3> vessel_points;
+  for (int k = 0; k < grid.dims.z; ++k)
+    for (int j = 0; j < grid.dims.y; ++j)
+      for (int i = 0; i < grid.dims.x; ++i)
+        if (labels[(std::size_t(k) * grid.dims.y + j) * grid.dims.x + i])
+          vessel_points.push_back(grid.index_to_lps({i, j, k}));
+  double peak = 0;
+  std::size_t outside = 0, lit = 0;
+  ASSERT_TRUE(c.wait(
+      [&] {
+        if (c.frames.size() <= mark) return false;
+        const auto& f = c.frames.back();
+        const auto v = floats(f.payload);
+        const auto in = projected(f.header.projection, vessel_points, int(f.header.width),
+                                  int(f.header.height));
+        double top = 0;
+        std::size_t out = 0, on = 0;
+        for (std::size_t k = 0; k < v.size(); ++k) {
+          top = std::max(top, double(v[k]));
+          if (v[k] > 0.01) (in[k] ? on : out)++;
+        }
+        peak = top;
+        outside = out;
+        lit = on;
+        return top > 0.25;
+      },
+      15s))
+      << "the bolus never opacified the aorta (peak DSA " << peak << ")";
+  std::printf(
+      "DSA with contrast: peak %.3f, %zu pixels opacified on the projected vessels, %zu off them\n",
+      peak, lit, outside);
+  EXPECT_GT(lit, 100u);
+  EXPECT_EQ(outside, 0u);
+  const json state = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  EXPECT_EQ(state["active_boluses"], 1);
+  EXPECT_EQ(state["injections"][0]["rendered"], true);
+}
+
+TEST(Realism, DsaTakesItsMaskFromAFullQualityFrameAfterTheCArmMoves) {
+  // Large enough frames that AdaptiveQuality renders cheaper ones while the C-arm moves.
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(256, 30, protocol::PixelFormat::float32);
+  spec.subtraction = protocol::Subtraction::dsa;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  std::uint64_t last = 0;
+  for (int k = 1; k <= 10; ++k) {
+    protocol::Pose p;
+    p.primary_deg = 3.0 * k;
+    last = s.send(p);
+    std::this_thread::sleep_for(40ms);
+  }
+  // At rest again: a few frames later the mask is a full-quality frame at the new pose.
+  ASSERT_TRUE(c.wait(
+      [&] {
+        return std::count_if(c.frames.begin(), c.frames.end(),
+                             [&](const auto& f) { return f.header.last_seq >= last; }) >= 6;
+      },
+      20s));
+  double worst = 0;
+  {
+    std::lock_guard lock(c.mutex);
+    for (float v : floats(c.frames.back().payload)) worst = std::max(worst, double(std::abs(v)));
+  }
+  std::printf("DSA at rest after moving (adaptive quality on): largest |p - mask| %.2e\n", worst);
+  EXPECT_LT(worst, 1e-6);
+}
+
+TEST(Realism, NoisyDsaWithoutContrastIsZeroWithinTheNoise) {
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(128, 20, protocol::PixelFormat::float32);
+  spec.subtraction = protocol::Subtraction::dsa;
+  spec.effects.noise = true;
+  spec.beam.ma = 2;  // a low dose: visible noise
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 6; }));
+  std::lock_guard lock(c.mutex);
+  const auto a = floats(c.frames[c.frames.size() - 1].payload),
+             b = floats(c.frames[c.frames.size() - 2].payload);
+  // Over the middle of the field (inside the body): mean ~ 0, spread from the noise alone.
+  double sum = 0, sq = 0, diff = 0;
+  int n = 0;
+  for (int j = 32; j < 96; ++j)
+    for (int i = 32; i < 96; ++i) {
+      const double v = a[std::size_t(j) * 128 + i];
+      sum += v;
+      sq += v * v;
+      diff += std::abs(v - b[std::size_t(j) * 128 + i]);
+      ++n;
+    }
+  const double mean = sum / n, sd = std::sqrt(sq / n - mean * mean);
+  std::printf("noisy DSA without contrast: mean %.4f, sd %.4f over %d pixels\n", mean, sd, n);
+  EXPECT_LT(std::abs(mean), 4 * sd / std::sqrt(double(n)) + 0.01);
+  EXPECT_GT(sd, 0.01) << "noise is on: frames must differ from the mask";
+  EXPECT_GT(diff / n, 0.01) << "consecutive noisy frames differ";
+}
+
+TEST(Realism, BadBeamEffectAndInjectionSettingsNameTheFieldAndTheSessionKeepsStreaming) {
+  Daemon d({});
+  Collector c;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return !c.frames.empty(); }));
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {R"({"type":"inject","seq":201,"tip_mm":[-150,0,0],"rate_ml_s":4,"duration_s":2})", "tip_mm"},
+      {R"({"type":"inject","seq":202,"tip_mm":[9000,0,0],"rate_ml_s":4,"duration_s":2})",
+       "tip_mm[0]"},
+      {R"({"type":"inject","seq":203,"label":3,"tip_mm":[-30,30,-158],"rate_ml_s":4,"duration_s":2})",
+       "tip_mm"},
+      {R"({"type":"inject","seq":204,"label":3,"rate_ml_s":80,"duration_s":2})", "rate_ml_s"},
+      {R"({"type":"inject","seq":205,"label":3,"rate_ml_s":4,"duration_s":2,"concentration_mg_ml":900})",
+       "concentration_mg_ml"},
+      {R"({"type":"inject","seq":206,"label":77,"rate_ml_s":4,"duration_s":2})", "label"},
+      {R"({"type":"beam","seq":207,"kvp":200})", "kvp"},
+      {R"({"type":"beam","seq":208,"kvp":30})", "kvp"},
+      {R"({"type":"effects","seq":209,"collimation":[0.6,0,0,0]})", "collimation[0]"},
+      {R"({"type":"subtraction","seq":210,"mode":"sideways"})", "mode"},
+  };
+  for (const auto& [msg, field] : bad) {
+    s.send_text(msg);
+    const std::uint64_t seq = json::parse(msg)["seq"];
+    ASSERT_TRUE(c.wait([&] {
+      return std::any_of(c.events.begin(), c.events.end(),
+                         [&](const auto& e) { return e.type == "error" && e.seq == seq; });
+    })) << msg;
+    std::lock_guard lock(c.mutex);
+    const auto e = std::find_if(c.events.begin(), c.events.end(),
+                                [&](const auto& e) { return e.type == "error" && e.seq == seq; });
+    EXPECT_EQ(e->field, field) << msg << ": " << e->message;
+  }
+  // PATCH names the nested field; the polychromatic beam needs raymarch.
+  EXPECT_EQ(refusal(http_request(d.url(), "PATCH", "/v1/sessions/" + s.session_id(),
+                                 R"({"beam":{"kvp":151}})")),
+            (std::pair<int, std::string>{400, "beam.kvp"}));
+  EXPECT_EQ(refusal(http_request(d.url(), "PATCH", "/v1/sessions/" + s.session_id(),
+                                 R"({"method":"slices","beam":{"polychromatic":true}})")),
+            (std::pair<int, std::string>{400, "beam.polychromatic"}));
+  const std::size_t n = c.frame_count();
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= n + 5; })) << "the session stopped streaming";
+  const json state = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  EXPECT_EQ(state["beam"]["kvp"], 80.0);
+  EXPECT_EQ(state["injections"].size(), 0u);
+}
+
+TEST(Realism, AutomaticBrightnessHoldsTheSignalAsTheCArmTurns) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(96, 25);
+  spec.beam.abc = true;
+  spec.adaptive = false;
+  SessionClient s(d.url(), spec, c.handlers());
+  auto settle = [&](double primary) {
+    protocol::Pose p;
+    p.primary_deg = primary;
+    s.send(p);
+    std::this_thread::sleep_for(2500ms);
+    return get_json(d.url(), "/v1/sessions/" + s.session_id())["beam"];
+  };
+  const json ap = settle(0), lateral = settle(90);
+  std::printf("ABC: AP %.0f kVp %.1f mA (signal/target %.3f); lateral %.0f kVp %.1f mA (%.3f)\n",
+              ap["kvp"].get<double>(), ap["ma"].get<double>(), ap["abc_signal_ratio"].get<double>(),
+              lateral["kvp"].get<double>(), lateral["ma"].get<double>(),
+              lateral["abc_signal_ratio"].get<double>());
+  EXPECT_NEAR(ap["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  EXPECT_NEAR(lateral["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  // The phantom's lateral view crosses both lungs and is thinner in water than its AP view
+  // (spine and heart in the measuring field): the tube output (~ kVp^2 mA) follows.
+  auto output = [](const json& b) {
+    return b["kvp"].get<double>() * b["kvp"].get<double>() * b["ma"].get<double>();
+  };
+  EXPECT_GT(std::abs(std::log(output(lateral) / output(ap))), 0.2)
+      << "the ABC did not react to the anatomy";
+}
+
+TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {
+  // A contrast-enhanced CT of the phantom (+300 HU in the lumen), uploaded.
+  const VolumeGrid grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+  Volume ct = Phantom::thorax().voxelize(grid);
+  const auto labels = Phantom::thorax().voxelize_labels(grid);
+  for (std::size_t k = 0; k < ct.hu.size(); ++k)
+    if (labels[k]) ct.hu[k] = std::int16_t(ct.hu[k] + 300);
+  const fs::path nii = scratch("cta") / "cta.nii";
+  write_volume(ct, nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  Daemon d({"--max-upload-mb", "32"});
+  auto r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=cta.nii&name=cta", bytes,
+                        "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string id = json::parse(r.body)["id"];
+  const std::string route = "/v1/volumes/" + id + "/vessels";
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route,
+                                 R"({"seed_mm":[0,0,0],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{400, "seed_mm"}))
+      << "the heart's centre is no vessel";
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route,
+                                 R"({"seed_mm":[20,45,80],"hu_min":450,"hu_max":250})")),
+            (std::pair<int, std::string>{400, "hu_max"}));
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route,
+                                 R"({"seed_mm":[20,45],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{400, "seed_mm"}));
+  r = http_request(d.url(), "POST", route, R"({"seed_mm":[20,45,80],"hu_min":250,"hu_max":450})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  EXPECT_EQ(json::parse(r.body)["labels"], json::array({1}));
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", route,
+                                 R"({"seed_mm":[20,45,80],"hu_min":250,"hu_max":450})")),
+            (std::pair<int, std::string>{409, "id"}));
+
+  Collector c;
+  SessionSpec spec = small_spec(96, 20, protocol::PixelFormat::float32);
+  spec.volume = id;
+  spec.subtraction = protocol::Subtraction::dsa;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  s.send(protocol::Injection{0, 4, 2, 300, std::array<double, 3>{20, 45, 60}});
+  double peak = 0;
+  EXPECT_TRUE(c.wait(
+      [&] {
+        for (float v : floats(c.frames.back().payload)) peak = std::max(peak, double(v));
+        return peak > 0.1;
+      },
+      15s))
+      << "the grown vessels never filled (peak DSA " << peak << ")";
+  std::printf("grown vessels, injected at the descending aorta: peak DSA %.3f\n", peak);
+}
+
+}  // namespace
+}  // namespace fluoro::test

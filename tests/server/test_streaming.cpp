@@ -1,0 +1,302 @@
+// Frames end to end: rates, formats, pose changes, the pedal, slow and vanishing clients,
+// shutdown, MJPEG, and the client programs.
+#include "support/daemon.h"
+
+namespace fluoro::test {
+namespace {
+
+TEST(Server, FramesArriveAtTheRequestedRate) {
+  Daemon d({});
+  for (double fps : {10.0, 25.0}) {
+    Collector c;
+    c.keep_payloads = false;
+    SessionClient s(d.url(), small_spec(96, fps), c.handlers());
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+    const double t0 = protocol::steady_seconds();
+    std::this_thread::sleep_for(3s);
+    const double measured = [&] {
+      std::lock_guard lock(c.mutex);
+      return fps_of(c.frames, t0, t0 + 3.0);
+    }();
+    std::printf("requested %.0f fps, delivered %.2f fps\n", fps, measured);
+    EXPECT_NEAR(measured, fps, 0.12 * fps);
+    std::lock_guard lock(c.mutex);
+    const auto& f = c.frames.back();
+    EXPECT_EQ(f.header.width, 96u);
+    EXPECT_EQ(f.header.height, 96u);
+    EXPECT_EQ(f.header.format, protocol::PixelFormat::jpeg);
+    for (std::size_t k = 1; k < c.frames.size(); ++k)
+      EXPECT_GT(c.frames[k].header.frame, c.frames[k - 1].header.frame);
+  }
+}
+
+TEST(Server, EveryPixelFormatArrivesAsDocumented) {
+  Daemon d({});
+  Collector c;
+  SessionClient s(d.url(), small_spec(48, 20, protocol::PixelFormat::jpeg), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return !c.frames.empty(); }));
+  using protocol::PixelFormat;
+  for (PixelFormat f :
+       {PixelFormat::png16, PixelFormat::raw16, PixelFormat::float32, PixelFormat::jpeg}) {
+    const std::uint64_t seq = s.send(protocol::Format{f});
+    ASSERT_TRUE(
+        c.wait([&] { return !c.frames.empty() && c.frames.back().header.last_seq >= seq; }));
+    std::lock_guard lock(c.mutex);
+    const auto& fr = c.frames.back();
+    EXPECT_EQ(fr.header.format, f);
+    EXPECT_EQ(fr.header.payload_bytes, fr.payload.size());
+    const auto& p = fr.payload;
+    switch (f) {
+      case PixelFormat::jpeg:
+        EXPECT_TRUE(p.size() > 3 && p[0] == 0xFF && p[1] == 0xD8);
+        break;
+      case PixelFormat::png16:
+        EXPECT_TRUE(p.size() > 8 && p[1] == 'P' && p[2] == 'N' && p[3] == 'G');
+        break;
+      case PixelFormat::raw16:
+        EXPECT_EQ(p.size(), 48u * 48 * 2);
+        break;
+      case PixelFormat::float32: {
+        ASSERT_EQ(p.size(), 48u * 48 * 4);
+        const auto v = floats(p);
+        EXPECT_GT(*std::max_element(v.begin(), v.end()),
+                  1.0f);  // through the body: p = integral of mu
+        EXPECT_GE(*std::min_element(v.begin(), v.end()), 0.0f);
+        break;
+      }
+    }
+  }
+}
+
+TEST(Server, APoseChangeIsReflectedWithinTwoFramesAndMatchesAOneShotRender) {
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(64, 15, protocol::PixelFormat::float32);
+  spec.adaptive = false;  // the same settings as the one-shot render, so images compare exactly
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  std::size_t before;
+  std::vector<float> old_image;
+  {
+    std::lock_guard lock(c.mutex);
+    before = c.frames.size();
+    old_image = floats(c.frames.back().payload);
+  }
+  protocol::Pose pose;
+  pose.primary_deg = 35;
+  pose.secondary_deg = -20;
+  const std::uint64_t seq = s.send(pose);
+  ASSERT_TRUE(c.wait([&] { return !c.frames.empty() && c.frames.back().header.last_seq >= seq; }));
+  std::lock_guard lock(c.mutex);
+  int stale = 0;
+  for (std::size_t k = before; k < c.frames.size(); ++k) stale += c.frames[k].header.last_seq < seq;
+  EXPECT_LE(stale, 2) << "frames after the pose change that did not reflect it";
+  const auto& f = c.frames.back();
+  ASSERT_TRUE(f.latency_ms.has_value());
+  std::printf("pose-to-frame latency %.1f ms, %d stale frame(s)\n", *f.latency_ms, stale);
+
+  // The same pose as a one-shot render: the frame holds exactly that image and projection.
+  const auto r = http_request(
+      d.url(), "POST", "/v1/render",
+      R"({"format":"float32","detector":{"cols":64,"rows":64},"pose":{"primary_deg":35,"secondary_deg":-20}})");
+  ASSERT_EQ(r.status, 200) << r.body;
+  std::vector<std::uint8_t> bytes(r.body.begin(), r.body.end());
+  const auto ref = floats(bytes);
+  const auto got = floats(f.payload);
+  ASSERT_EQ(ref.size(), got.size());
+  double max_diff = 0, changed = 0;
+  for (std::size_t k = 0; k < ref.size(); ++k) {
+    max_diff = std::max(max_diff, double(std::abs(ref[k] - got[k])));
+    changed += std::abs(got[k] - old_image[k]);
+  }
+  EXPECT_LT(max_diff, 1e-6);
+  EXPECT_GT(changed / double(ref.size()), 1e-2) << "the image did not change with the pose";
+  // The header's projection is the one-shot render's (X-Fluoro-Projection).
+  std::stringstream list(r.header("X-Fluoro-Projection"));
+  std::string item;
+  for (int k = 0; k < 12; ++k) {
+    ASSERT_TRUE(std::getline(list, item, ','));
+    EXPECT_NEAR(f.header.projection[k], std::stod(item), 1e-9 * (1 + std::abs(std::stod(item))));
+  }
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(),
+                          [&](auto& e) { return e.type == "ack" && e.seq == seq; }));
+}
+
+TEST(Server, PedalGatesTheStream) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 20);
+  spec.stream = protocol::StreamMode::pedal;
+  spec.pedal = false;
+  SessionClient s(d.url(), spec, c.handlers());
+  std::this_thread::sleep_for(600ms);
+  EXPECT_EQ(c.frame_count(), 0u) << "frames while the pedal is up";
+  s.send(protocol::Pedal{true});
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 10; }));
+  const std::uint64_t off = s.send(protocol::Pedal{false});
+  ASSERT_TRUE(c.wait([&] {
+    for (const auto& e : c.events)
+      if (e.seq == off) return true;
+    return false;
+  }));
+  std::this_thread::sleep_for(300ms);  // frames rendered before the release may still arrive
+  const std::size_t n = c.frame_count();
+  std::this_thread::sleep_for(800ms);
+  EXPECT_EQ(c.frame_count(), n) << "frames after the pedal was released";
+  const json st = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  EXPECT_GT(st["fluoro_time_s"].get<double>(), 0.3);
+  // The dose readout: one modelled pulse per frame (80 kVp, 10 mA x 8 ms; renderer/detector.h).
+  const DoseRate per_frame = dose_per_frame(Spectrum::tube({80, 2.5, 0.1, 1.0}), 80, Exposure{},
+                                            1100, 750, (300.0 / 64) * (300.0 / 64), 300.0 * 300.0);
+  const double frames = st["frames_rendered"].get<double>();
+  std::printf("%.0f frames under the pedal: reference air kerma %.3f mGy, DAP %.4f Gy cm^2\n",
+              frames, st["air_kerma_mgy"].get<double>(), st["dap_gy_cm2"].get<double>());
+  EXPECT_NEAR(st["air_kerma_mgy"].get<double>(), frames * per_frame.kerma_irp_ugy / 1000,
+              1e-9 * frames);
+  EXPECT_NEAR(st["dap_gy_cm2"].get<double>(), frames * per_frame.dap_ugy_cm2 / 1e6, 1e-9 * frames);
+  EXPECT_GT(st["air_kerma_mgy"].get<double>(), 0.0);
+}
+
+TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
+  Daemon d({});
+  // A session streaming 1 MiB frames to a client that never reads them.
+  const std::string id = create_session(
+      d.url(), R"({"format":"float32","fps":30,"detector":{"cols":512,"rows":512}})");
+  boost::asio::io_context ioc;
+  const auto stalled = raw_websocket(ioc, d, id);
+
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  const long rss0 = d.rss_kib();
+  const double t0 = protocol::steady_seconds();
+  std::this_thread::sleep_for(4s);
+  const double t1 = protocol::steady_seconds();
+  const long rss1 = d.rss_kib();
+  const json st = get_json(d.url(), "/v1/sessions/" + id);
+  std::printf("stalled client: %lld frames dropped of %lld rendered; server RSS %+ld KiB\n",
+              st["frames_dropped"].get<long long>(), st["frames_rendered"].get<long long>(),
+              rss1 - rss0);
+  EXPECT_GT(st["frames_dropped"].get<double>(), 10.0);
+  EXPECT_GT(metric(d.url(), "fluoro_frames_dropped_total"), 10.0);
+  if (rss_bounds())
+    EXPECT_LT(rss1 - rss0, 64 * 1024) << "server memory grew with the unread frames";
+  std::lock_guard lock(c.mutex);
+  const double fps = fps_of(c.frames, t0, t1);
+  std::printf("the other session: %.1f fps (20 requested)\n", fps);
+  EXPECT_NEAR(fps, 20.0, 3.0);
+}
+
+TEST(Server, AnAbruptDisconnectMidFrameLeavesNoSessionBehind) {
+  Daemon d({"--session-idle-s", "1.5"});
+  const std::string id =
+      create_session(d.url(), R"({"format":"float32","detector":{"cols":256,"rows":256}})");
+  {
+    boost::asio::io_context ioc;
+    const auto ws = raw_websocket(ioc, d, id);
+    // Read a little of the first frame (256 KiB) off the raw socket, then reset the connection.
+    auto& sock = beast::get_lowest_layer(*ws).socket();
+    std::array<char, 4096> part{};
+    std::size_t got = 0;
+    while (got < 20000) got += sock.read_some(boost::asio::buffer(part));
+    linger lg{1, 0};  // RST, not FIN
+    ::setsockopt(sock.native_handle(), SOL_SOCKET, SO_LINGER, &lg, sizeof lg);
+    sock.close();
+  }
+  bool dropped_connection = false;
+  for (int i = 0; i < 50 && !dropped_connection; ++i) {
+    std::this_thread::sleep_for(50ms);
+    dropped_connection = get_json(d.url(), "/v1/sessions/" + id)["connections"] == 0;
+  }
+  EXPECT_TRUE(dropped_connection);
+  // With no connection the session ends after --session-idle-s.
+  int status = 200;
+  for (int i = 0; i < 60 && status == 200; ++i) {
+    std::this_thread::sleep_for(100ms);
+    status = http_request(d.url(), "GET", "/v1/sessions/" + id).status;
+  }
+  EXPECT_EQ(status, 404);
+  EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0);
+  EXPECT_EQ(metric(d.url(), "fluoro_connections"), 0);
+}
+
+TEST(Server, SigtermTellsTheSessionsAndExitsCleanly) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  EXPECT_EQ(d.stop(), 0);
+  ASSERT_TRUE(c.wait([&] { return !c.closed.empty(); }, 3s));
+  std::lock_guard lock(c.mutex);
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(), [](auto& e) {
+    return e.type == "closing" && e.message.find("shutting down") != std::string::npos;
+  }));
+}
+
+TEST(Server, MjpegStreamServesJpegParts) {
+  Daemon d({});
+  const std::string id =
+      create_session(d.url(), R"({"fps":20,"detector":{"cols":128,"rows":128}})");
+  boost::asio::io_context ioc;
+  beast::tcp_stream stream(ioc);
+  connect(stream, d);
+  const std::string req = "GET /v1/sessions/" + id + "/mjpeg HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+  boost::asio::write(stream, boost::asio::buffer(req));
+  std::string got;
+  std::array<char, 65536> buf{};
+  const auto until = std::chrono::steady_clock::now() + 2s;
+  while (std::chrono::steady_clock::now() < until) {
+    stream.expires_after(1s);
+    beast::error_code ec;
+    const std::size_t n = stream.read_some(boost::asio::buffer(buf), ec);
+    if (ec) break;
+    got.append(buf.data(), n);
+  }
+  EXPECT_EQ(got.rfind("HTTP/1.1 200 OK", 0), 0u);
+  EXPECT_NE(got.find("multipart/x-mixed-replace; boundary=fluoroframe"), std::string::npos);
+  std::size_t parts = 0, at = 0;
+  while ((at = got.find("--fluoroframe\r\nContent-Type: image/jpeg", at)) != std::string::npos) {
+    ++parts;
+    ++at;
+  }
+  std::printf("%zu MJPEG parts in 2 s at 20 fps\n", parts);
+  EXPECT_GE(parts, 30u);
+  EXPECT_NE(got.find("\xFF\xD8\xFF"), std::string::npos);  // JPEG start of image
+}
+
+TEST(Clients, LoadTestHarnessEightSessions) {
+  Daemon d({});
+  const fs::path out = scratch("loadtest") / "report.json";
+  const std::string cmd = std::string(LOADTEST_PATH) + " --url " + d.url() +
+                          " --sessions 8 --fps 10 --duration 5 --size 128x128 --json " +
+                          out.string();
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream in(out);
+  const json r = json::parse(in);
+  ASSERT_EQ(r["per_session"].size(), 8u);
+  for (const auto& s : r["per_session"]) {
+    EXPECT_GT(s["frames"].get<double>(), 10.0) << s.dump();
+    EXPECT_TRUE(s["errors"].empty()) << s.dump();
+    EXPECT_GT(s["fps"].get<double>(), 3.0) << s.dump();
+    EXPECT_LE(s["fps"].get<double>(), 11.0) << s.dump();
+    EXPECT_GT(s["latency_ms_p50"].get<double>(), 0.0) << s.dump();
+    EXPECT_GT(s["bytes_per_s"].get<double>(), 0.0) << s.dump();
+  }
+  EXPECT_TRUE(r["summary"]["ok"].get<bool>());
+  EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0) << "the harness left sessions behind";
+}
+
+TEST(Clients, TrainerDemoRunsItsScript) {
+  Daemon d({});
+  const std::string cmd =
+      std::string(TRAINER_PATH) + " --url " + d.url() + " --duration 4 --size 128x128";
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+}
+
+// Two nodes behind HAProxy (docker/haproxy-config.sh, the config the compose file uses too).
+
+}  // namespace
+}  // namespace fluoro::test

@@ -1,0 +1,172 @@
+// Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
+// streaming sessions.
+#include "support/daemon.h"
+
+namespace fluoro::test {
+namespace {
+
+TEST(Server, TwoSessionsOnOneRealDicomVolumeUploadItOnce) {
+  DataRoot data;
+  if (!data.have_ct)
+    GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  Daemon d({"--data-root", data.root.string()});
+  const double bytes0 = get_json(d.url(), "/healthz")["gpu_bytes"];
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json v = json::parse(r.body);
+  EXPECT_EQ(v["dims"][0], 512);
+  EXPECT_EQ(v["dims"][1], 512);
+  EXPECT_EQ(v["state"], "ready");
+  const double bytes1 = get_json(d.url(), "/healthz")["gpu_bytes"];
+  EXPECT_NEAR(bytes1 - bytes0, v["gpu_bytes"].get<double>(), 1.0);
+  EXPECT_GT(v["gpu_bytes"].get<double>(), 512.0 * 512 * 2 * 100);
+
+  Collector c1, c2;
+  c1.keep_payloads = c2.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = v["id"].get<std::string>();
+  SessionClient s1(d.url(), spec, c1.handlers());
+  SessionClient s2(d.url(), spec, c2.handlers());
+  ASSERT_TRUE(c1.wait([&] { return c1.frames.size() >= 2; }));
+  ASSERT_TRUE(c2.wait([&] { return c2.frames.size() >= 2; }));
+  EXPECT_EQ(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), bytes1)
+      << "the second session re-uploaded";
+  EXPECT_EQ(get_json(d.url(), "/v1/volumes/" + spec.volume.value())["sessions"], 2);
+  // The same path again: the volume already held, not a second copy.
+  r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest/"})");
+  EXPECT_EQ(r.status, 200) << r.body;
+  EXPECT_EQ(json::parse(r.body)["id"], v["id"]);
+  // In use: refused; unused: deleted and its GPU bytes freed.
+  EXPECT_EQ(refusal(http_request(d.url(), "DELETE", "/v1/volumes/" + spec.volume.value())).first,
+            409);
+  s1.remove();
+  s2.remove();
+  EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/volumes/" + spec.volume.value()).status, 204);
+  EXPECT_EQ(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), bytes0);
+}
+
+TEST(Server, OverTheGpuBudgetUnusedVolumesAreEvictedAndALoadThatCannotFitIsRefused) {
+  DataRoot data;
+  if (!data.have_ct)
+    GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  // Phantom 3.7 MiB + head 13.5 MiB fit 20 MiB; one more phantom-sized volume does not.
+  Daemon d({"--data-root", data.root.string(), "--gpu-budget-mb", "20", "--max-upload-mb", "16"});
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string head = json::parse(r.body)["id"];
+  const fs::path nii = scratch("upload") / "phantom.nii";
+  Volume ph = Phantom::thorax().voxelize(Phantom::grid({128, 128, 118}, glm::dvec3(0.0)));
+  write_volume(ph, nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=phantom.nii&name=uploaded", bytes,
+                   "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json up = json::parse(r.body);
+  EXPECT_EQ(up["dims"][2], 118);
+  EXPECT_EQ(http_request(d.url(), "GET", "/v1/volumes/" + head).status, 404)
+      << "the unused head was not evicted";
+  EXPECT_EQ(metric(d.url(), "fluoro_volumes_evicted_total"), 1);
+  const auto gone = http_request(d.url(), "POST", "/v1/sessions", R"({"volume":")" + head + "\"}");
+  EXPECT_EQ(refusal(gone), (std::pair<int, std::string>{404, "volume"}));
+  EXPECT_NE(gone.body.find("evicted"), std::string::npos) << gone.body;
+  // With the upload in use nothing can be evicted: the head no longer fits.
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = up["id"].get<std::string>();
+  Collector c;
+  SessionClient s(d.url(), spec, c.handlers());
+  r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"head/head_ct_0051.mhd"})");
+  EXPECT_EQ(r.status, 507) << r.body;
+  EXPECT_NE(r.body.find("budget"), std::string::npos) << r.body;
+  EXPECT_TRUE(c.wait([&] { return c.frames.size() >= 3; }))
+      << "the session stalled after the refusal";
+  EXPECT_LE(get_json(d.url(), "/healthz")["gpu_bytes"].get<double>(), 20.0 * (1 << 20));
+}
+
+TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
+  DataRoot data;
+  if (!data.have_ct)
+    GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  // Labels 5 and 12 on the head CT's own grid, and a label volume on another grid.
+  const Volume head = load_volume((data.root / "head" / "head_ct_0051.mhd").string());
+  Volume labels = head;
+  std::fill(labels.hu.begin(), labels.hu.end(), std::int16_t(0));
+  for (std::size_t k = 0; k < labels.hu.size(); k += 997) labels.hu[k] = (k / 997) % 2 ? 5 : 12;
+  write_volume(labels, (data.root / "head_labels.nii").string());
+  Volume other = Phantom::thorax().voxelize(Phantom::grid({32, 32, 32}, glm::dvec3(0.0)));
+  std::fill(other.hu.begin(), other.hu.end(), std::int16_t(1));
+  write_volume(other, (data.root / "phantom_labels.nii").string());
+  Daemon d({"--data-root", data.root.string()});
+
+  auto r = http_request(d.url(), "POST", "/v1/volumes",
+                        R"({"path":"head/head_ct_0051.mhd","labels":"head_labels.nii"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const json v = json::parse(r.body);
+  EXPECT_EQ(v["labels"], json::array({5, 12}));
+  const auto wrong =
+      http_request(d.url(), "POST", "/v1/volumes",
+                   R"({"path":"head/head_ct_0051.mhd","labels":"phantom_labels.nii"})");
+  EXPECT_EQ(refusal(wrong), (std::pair<int, std::string>{422, "labels"}));
+  EXPECT_NE(wrong.body.find("does not match the CT"), std::string::npos) << wrong.body;
+  EXPECT_EQ(
+      refusal(http_request(d.url(), "POST", "/v1/volumes",
+                           R"({"path":"head/head_ct_0051.mhd","labels":"../outside/secret.nii"})")),
+      (std::pair<int, std::string>{403, "labels"}));
+
+  // An injection may name the label map's vessels, and only those.
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(64, 10);
+  spec.volume = v["id"].get<std::string>();
+  SessionClient s(d.url(), spec, c.handlers());
+  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300, std::nullopt});
+  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300, std::nullopt});
+  ASSERT_TRUE(c.wait([&] {
+    int seen = 0;
+    for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;
+    return seen >= 2;
+  }));
+  std::lock_guard lock(c.mutex);
+  EXPECT_TRUE(std::any_of(c.events.begin(), c.events.end(),
+                          [&](auto& e) { return e.seq == good && e.type == "ack"; }));
+  for (const auto& e : c.events) {
+    if (e.seq == good) {
+      EXPECT_NE(e.type, "error") << e.message;
+    }
+    if (e.seq == bad) {
+      EXPECT_EQ(e.type, "error");
+      EXPECT_EQ(e.field, "label");
+      EXPECT_NE(e.message.find("labels: 5, 12"), std::string::npos) << e.message;
+    }
+  }
+}
+
+TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
+  DataRoot data;
+  if (!data.have_ct)
+    GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  Daemon d({"--data-root", data.root.string()});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  const double t0 = protocol::steady_seconds();
+  const auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest"})");
+  const double t1 = protocol::steady_seconds();
+  ASSERT_EQ(r.status, 201) << r.body;
+  std::lock_guard lock(c.mutex);
+  double worst = 0;
+  for (std::size_t k = 1; k < c.frames.size(); ++k)
+    if (c.frames[k].received_s > t0 && c.frames[k].received_s < t1 + 0.2)
+      worst = std::max(worst, c.frames[k].received_s - c.frames[k - 1].received_s);
+  std::printf("68 MB DICOM loaded in %.2f s; longest frame gap meanwhile %.0f ms (50 ms period)\n",
+              t1 - t0, worst * 1e3);
+  // The read runs off the render thread and the upload in 4 MiB steps between frames; what is
+  // left is the texture allocation, one GL call that llvmpipe spends ~2.8 ms per MiB on (about
+  // 190 ms here: it zero-fills fresh pages). Frames go on around it.
+  EXPECT_LT(worst, 0.5);
+  EXPECT_GT(fps_of(c.frames, t0, t1), 14.0);
+}
+
+}  // namespace
+}  // namespace fluoro::test
