@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fluoro/protocol/fields.h"
 #include "fluoro/protocol/messages.h"
 
 namespace fluoro::protocol {
@@ -76,6 +77,35 @@ TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
   EXPECT_EQ(field(R"({"effects":{"blur_px":11}})"), "effects.blur_px");
   EXPECT_EQ(field(R"({"effects":{"collimation":[0,0,0]}})"), "effects.collimation");
   EXPECT_EQ(field(R"({"subtraction":"mask"})"), "subtraction");
+}
+
+TEST(Protocol, FlagNumbersNameTheFlagAndTheText) {
+  EXPECT_EQ(parse_number("port", "8080"), 8080.0);
+  EXPECT_EQ(parse_number("fps", "2.5e1"), 25.0);
+  auto refusal = [](auto f) -> std::string {
+    try {
+      f();
+    } catch (const ProtocolError& e) {
+      return e.what();
+    }
+    return "<accepted>";
+  };
+  EXPECT_EQ(refusal([] { parse_number("port", "abc"); }), "port: 'abc' is not a finite number");
+  EXPECT_EQ(refusal([] { parse_number("port", "80x"); }), "port: '80x' is not a finite number");
+  EXPECT_EQ(refusal([] { parse_number("fps", "inf"); }), "fps: 'inf' is not a finite number");
+  EXPECT_EQ(refusal([] { parse_number("fps", "1e999"); }), "fps: '1e999' is not a finite number");
+  EXPECT_EQ(refusal([] { parse_number("fps", ""); }), "fps: '' is not a finite number");
+  EXPECT_EQ(parse_numbers("size", "512x384", ",x", 2), (std::vector<double>{512, 384}));
+  EXPECT_EQ(parse_numbers("at", "1,-2,3.5", ",x", 3), (std::vector<double>{1, -2, 3.5}));
+  EXPECT_EQ(refusal([] { parse_numbers("primary-angle", "nan", "", 1); }),
+            "primary-angle: 'nan' is not 1 finite numbers");
+  EXPECT_EQ(refusal([] { parse_numbers("at", "1,,3", ",x", 3); }),
+            "at: '1,,3' is not 3 finite numbers");
+  EXPECT_EQ(refusal([] { parse_numbers("at", "1,2,", ",x", 3); }),
+            "at: '1,2,' is not 3 finite numbers");
+  EXPECT_EQ(refusal([] { parse_numbers("at", "1,2", ",x", 3); }),
+            "at: expected 3 numbers, got '1,2'");
+  EXPECT_FALSE(finite_number("nan").has_value());
 }
 
 TEST(Protocol, BadMessagesNameTheField) {

@@ -2,10 +2,11 @@
 
 #include <algorithm>
 #include <bit>
-#include <cmath>
 #include <cstring>
-#include <initializer_list>
+#include <tuple>
+#include <type_traits>
 
+#include "fluoro/protocol/fields.h"
 #include "fluoro/protocol/json_text.h"
 
 namespace fluoro::protocol {
@@ -13,134 +14,69 @@ namespace {
 
 using nlohmann::json;
 
-void only(const json& j, std::initializer_list<const char*> allowed) {
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    bool ok = false;
-    for (const char* a : allowed) ok = ok || it.key() == a;
-    if (!ok) throw ProtocolError(it.key(), "unknown field");
-  }
-}
-
-std::optional<double> number(const json& j, const char* key, double lo, double hi,
-                             bool lo_open = false) {
-  auto it = j.find(key);
-  if (it == j.end()) return std::nullopt;
-  if (!it->is_number()) throw ProtocolError(key, "must be a number");
-  const double v = it->get<double>();
-  if (!std::isfinite(v)) throw ProtocolError(key, "must be finite");
-  if ((lo_open ? v <= lo : v < lo) || v > hi)
-    throw ProtocolError(key, "out of range (" + std::string(lo_open ? "(" : "[") +
-                                 std::to_string(lo) + ", " + std::to_string(hi) + "])");
-  return v;
-}
-
-double required(const json& j, const char* key, double lo, double hi, bool lo_open = false) {
-  auto v = number(j, key, lo, hi, lo_open);
-  if (!v) throw ProtocolError(key, "missing");
-  return *v;
-}
-
-std::optional<int> integer(const json& j, const char* key, int lo, int hi) {
-  auto it = j.find(key);
-  if (it == j.end()) return std::nullopt;
-  if (!it->is_number_integer()) throw ProtocolError(key, "must be a whole number");
-  const auto v = it->get<long long>();
-  if (v < lo || v > hi)
-    throw ProtocolError(key,
-                        "out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-  return int(v);
-}
-
+// The readers take a message's fields without its type and seq.
 Pose pose_fields(const json& j) {
+  only_fields(j, {"primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
   Pose p;
-  p.primary_deg = number(j, "primary_deg", -180, 180);
-  p.secondary_deg = number(j, "secondary_deg", -90, 90);
-  p.sid_mm = number(j, "sid_mm", 0, 5000, true);
-  p.sod_mm = number(j, "sod_mm", 0, 5000, true);
+  p.primary_deg = read_number(j, "primary_deg", -180, 180);
+  p.secondary_deg = read_number(j, "secondary_deg", -90, 90);
+  p.sid_mm = read_number(j, "sid_mm", 0, 5000, true);
+  p.sod_mm = read_number(j, "sod_mm", 0, 5000, true);
   if (p.sid_mm && p.sod_mm && *p.sod_mm >= *p.sid_mm)
     throw ProtocolError("sod_mm", "must be smaller than sid_mm");
-  if (auto it = j.find("table_mm"); it != j.end()) {
-    if (!it->is_array() || it->size() != 3)
-      throw ProtocolError("table_mm", "must be an array of 3 numbers (LPS mm)");
-    std::array<double, 3> v{};
-    for (int k = 0; k < 3; ++k) {
-      const json& e = (*it)[k];
-      if (!e.is_number() || !std::isfinite(e.get<double>()) || std::abs(e.get<double>()) > 2000)
-        throw ProtocolError("table_mm[" + std::to_string(k) + "]",
-                            "must be a finite number within +-2000 mm");
-      v[k] = e.get<double>();
-    }
-    p.table_mm = v;
-  }
+  p.table_mm = read_numbers<3>(j, "table_mm", -2000, 2000, "LPS mm",
+                               "must be a finite number within +-2000 mm");
   return p;
 }
 
 DetectorSetting detector_fields(const json& j) {
+  only_fields(j, {"width_mm", "height_mm", "cols", "rows"});
   DetectorSetting d;
-  d.width_mm = number(j, "width_mm", 0, 2000, true);
-  d.height_mm = number(j, "height_mm", 0, 2000, true);
-  d.cols = integer(j, "cols", 1, 8192);
-  d.rows = integer(j, "rows", 1, 8192);
+  d.width_mm = read_number(j, "width_mm", 0, 2000, true);
+  d.height_mm = read_number(j, "height_mm", 0, 2000, true);
+  d.cols = read_integer(j, "cols", 1, 8192);
+  d.rows = read_integer(j, "rows", 1, 8192);
   return d;
 }
 
-std::optional<bool> boolean(const json& j, const char* key) {
-  auto it = j.find(key);
-  if (it == j.end()) return std::nullopt;
-  if (!it->is_boolean()) throw ProtocolError(key, "must be true or false");
-  return it->get<bool>();
-}
-
-template <std::size_t N>
-std::optional<std::array<double, N>> numbers(const json& j, const char* key, double lo, double hi,
-                                             const char* what) {
-  auto it = j.find(key);
-  if (it == j.end()) return std::nullopt;
-  if (!it->is_array() || it->size() != N)
-    throw ProtocolError(key,
-                        "must be an array of " + std::to_string(N) + " numbers (" + what + ")");
-  std::array<double, N> v{};
-  for (std::size_t k = 0; k < N; ++k) {
-    const json& e = (*it)[k];
-    if (!e.is_number() || !std::isfinite(e.get<double>()) || e.get<double>() < lo ||
-        e.get<double>() > hi)
-      throw ProtocolError(std::string(key) + "[" + std::to_string(k) + "]",
-                          "must be a finite number within [" + std::to_string(lo) + ", " +
-                              std::to_string(hi) + "]");
-    v[k] = e.get<double>();
-  }
-  return v;
+Injection injection_fields(const json& j) {
+  only_fields(j, {"label", "tip_mm", "rate_ml_s", "duration_s", "concentration_mg_ml"});
+  Injection in;
+  auto label = read_integer(j, "label", 1, 255);
+  in.tip_mm = read_numbers<3>(j, "tip_mm", -5000, 5000, "the catheter tip, LPS mm");
+  if (!label && !in.tip_mm) throw ProtocolError("label", "missing: give label, tip_mm or both");
+  in.label = label.value_or(0);
+  in.rate_ml_s = required(read_number(j, "rate_ml_s", 0, 50, true), "rate_ml_s");
+  in.duration_s = required(read_number(j, "duration_s", 0, 60, true), "duration_s");
+  in.concentration_mg_ml = read_number(j, "concentration_mg_ml", 0, 400, true).value_or(300);
+  return in;
 }
 
 BeamSetting beam_fields(const json& j) {
-  only(j, {"kvp", "ma", "pulse_ms", "al_mm", "cu_mm", "polychromatic", "abc"});
+  only_fields(j, {"kvp", "ma", "pulse_ms", "al_mm", "cu_mm", "polychromatic", "abc"});
   BeamSetting b;
-  b.kvp = number(j, "kvp", 40, 150);
-  b.ma = number(j, "ma", 0, 1000, true);
-  b.pulse_ms = number(j, "pulse_ms", 0, 100, true);
-  b.al_mm = number(j, "al_mm", 0, 20);
-  b.cu_mm = number(j, "cu_mm", 0, 2);
-  b.polychromatic = boolean(j, "polychromatic");
-  b.abc = boolean(j, "abc");
+  b.kvp = read_number(j, "kvp", 40, 150);
+  b.ma = read_number(j, "ma", 0, 1000, true);
+  b.pulse_ms = read_number(j, "pulse_ms", 0, 100, true);
+  b.al_mm = read_number(j, "al_mm", 0, 20);
+  b.cu_mm = read_number(j, "cu_mm", 0, 2);
+  b.polychromatic = read_bool(j, "polychromatic");
+  b.abc = read_bool(j, "abc");
   return b;
 }
 
 Effects effects_fields(const json& j) {
-  only(j, {"noise", "blur_px", "scatter_spr", "collimation"});
+  only_fields(j, {"noise", "blur_px", "scatter_spr", "collimation"});
   Effects e;
-  e.noise = boolean(j, "noise");
-  e.blur_px = number(j, "blur_px", 0, 10);
-  e.scatter_spr = number(j, "scatter_spr", 0, 10);
+  e.noise = read_bool(j, "noise");
+  e.blur_px = read_number(j, "blur_px", 0, 10);
+  e.scatter_spr = read_number(j, "scatter_spr", 0, 10);
   e.collimation =
-      numbers<4>(j, "collimation", 0, 0.45, "left, right, top, bottom shares of the detector");
+      read_numbers<4>(j, "collimation", 0, 0.45, "left, right, top, bottom shares of the detector");
   return e;
 }
 
-Subtraction subtraction_from(const json& j, const char* key) {
-  auto it = j.find(key);
-  if (it == j.end()) throw ProtocolError(key, "missing");
-  if (!it->is_string()) throw ProtocolError(key, "must be a string");
-  const std::string m = it->get<std::string>();
+Subtraction subtraction_from(const char* key, const std::string& m) {
   if (m == "off") return Subtraction::off;
   if (m == "dsa") return Subtraction::dsa;
   if (m == "roadmap") return Subtraction::roadmap;
@@ -151,6 +87,29 @@ Subtraction subtraction_from(const json& j, const char* key) {
 template <class T>
 void put_opt(json& j, const char* key, const std::optional<T>& v) {
   if (v) j[key] = *v;
+}
+
+void put_pose(json& j, const Pose& b) {
+  put_opt(j, "primary_deg", b.primary_deg);
+  put_opt(j, "secondary_deg", b.secondary_deg);
+  put_opt(j, "sid_mm", b.sid_mm);
+  put_opt(j, "sod_mm", b.sod_mm);
+  put_opt(j, "table_mm", b.table_mm);
+}
+
+void put_detector(json& j, const DetectorSetting& b) {
+  put_opt(j, "width_mm", b.width_mm);
+  put_opt(j, "height_mm", b.height_mm);
+  put_opt(j, "cols", b.cols);
+  put_opt(j, "rows", b.rows);
+}
+
+void put_injection(json& j, const Injection& b) {
+  if (b.label) j["label"] = b.label;  // 0: any vessel at the tip, sent as no label
+  j["rate_ml_s"] = b.rate_ml_s;
+  j["duration_s"] = b.duration_s;
+  j["concentration_mg_ml"] = b.concentration_mg_ml;
+  put_opt(j, "tip_mm", b.tip_mm);
 }
 
 void put_beam(json& j, const BeamSetting& b) {
@@ -170,51 +129,83 @@ void put_effects(json& j, const Effects& e) {
   put_opt(j, "collimation", e.collimation);
 }
 
+// One control message type: its wire name, its reader and writer of the fields besides type
+// and seq, and the session settings it changes (nullptr for an action, which changes none:
+// SessionClient's recreate and the server's state both start from these patches).
+template <class T>
+struct Message {
+  using Type = T;
+  const char* name;
+  T (*read)(const json&);
+  void (*write)(json&, const T&);
+  void (*patch)(SessionSpec&, const T&);
+};
+
+// Every control message, in Body's order. A new one is one entry here, its Body alternative,
+// Session::apply in the server and its row in docs/PROTOCOL.md.
+constexpr std::tuple kMessages{
+    Message<Pose>{"pose", pose_fields, put_pose, [](SessionSpec& s, const Pose& b) { s.pose = b; }},
+    Message<DetectorSetting>{"detector", detector_fields, put_detector,
+                             [](SessionSpec& s, const DetectorSetting& b) { s.detector = b; }},
+    Message<Pedal>{"pedal",
+                   [](const json& j) {
+                     only_fields(j, {"on"});
+                     return Pedal{required(read_bool(j, "on"), "on")};
+                   },
+                   [](json& j, const Pedal& b) { j["on"] = b.on; },
+                   [](SessionSpec& s, const Pedal& b) { s.pedal = b.on; }},
+    Message<Injection>{"inject", injection_fields, put_injection, nullptr},
+    Message<FrameRate>{"frame_rate",
+                       [](const json& j) {
+                         only_fields(j, {"fps"});
+                         return FrameRate{required(read_number(j, "fps", 1, 60), "fps")};
+                       },
+                       [](json& j, const FrameRate& b) { j["fps"] = b.fps; },
+                       [](SessionSpec& s, const FrameRate& b) { s.fps = b.fps; }},
+    Message<Format>{"format",
+                    [](const json& j) {
+                      only_fields(j, {"format"});
+                      return Format{
+                          pixel_format_from_string(required(read_string(j, "format"), "format"))};
+                    },
+                    [](json& j, const Format& b) { j["format"] = to_string(b.format); },
+                    [](SessionSpec& s, const Format& b) { s.format = b.format; }},
+    Message<BeamSetting>{"beam", beam_fields, put_beam,
+                         [](SessionSpec& s, const BeamSetting& b) { s.beam = b; }},
+    Message<Effects>{"effects", effects_fields, put_effects,
+                     [](SessionSpec& s, const Effects& b) { s.effects = b; }},
+    Message<SubtractionSetting>{
+        "subtraction",
+        [](const json& j) {
+          only_fields(j, {"mode"});
+          return SubtractionSetting{
+              subtraction_from("mode", required(read_string(j, "mode"), "mode"))};
+        },
+        [](json& j, const SubtractionSetting& b) { j["mode"] = to_string(b.mode); },
+        [](SessionSpec& s, const SubtractionSetting& b) { s.subtraction = b.mode; }},
+    Message<Mask>{"mask",
+                  [](const json& j) {
+                    only_fields(j, {});
+                    return Mask{};
+                  },
+                  [](json&, const Mask&) {}, nullptr},
+};
+
+template <class... M>
+std::variant<typename M::Type...> variant_of(const std::tuple<M...>&);
+static_assert(std::is_same_v<decltype(variant_of(kMessages)), Body>,
+              "kMessages lists each Body alternative once, in Body's order");
+
+template <class T>
+constexpr const Message<T>& message_for(const T&) {
+  return std::get<Message<T>>(kMessages);
+}
+
 json parse_object(const std::string& text, const char* what) {
   if (text.size() > kMaxControlBytes)
     throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
                                 std::to_string(kMaxControlBytes) + "-byte limit");
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {  // syntax errors, and numbers beyond double (1e999)
-    throw ProtocolError("", std::string("malformed JSON: ") + e.what());
-  }
-  if (!j.is_object()) throw ProtocolError("", std::string(what) + " must be a JSON object");
-  return j;
-}
-
-std::string string_field(const json& j, const char* key) {
-  auto it = j.find(key);
-  if (!it->is_string()) throw ProtocolError(key, "must be a string");
-  return it->get<std::string>();
-}
-
-// Runs f on the object j[key], prefixing the field of any error with "key.".
-template <class F>
-auto nested(const json& j, const char* key, F f) {
-  const json& o = j.at(key);
-  if (!o.is_object()) throw ProtocolError(key, "must be a JSON object");
-  try {
-    return f(o);
-  } catch (const ProtocolError& e) {
-    throw ProtocolError(std::string(key) + "." + e.field(), e.reason());
-  }
-}
-
-void put_pose(json& j, const Pose& b) {
-  put_opt(j, "primary_deg", b.primary_deg);
-  put_opt(j, "secondary_deg", b.secondary_deg);
-  put_opt(j, "sid_mm", b.sid_mm);
-  put_opt(j, "sod_mm", b.sod_mm);
-  put_opt(j, "table_mm", b.table_mm);
-}
-
-void put_detector(json& j, const DetectorSetting& b) {
-  put_opt(j, "width_mm", b.width_mm);
-  put_opt(j, "height_mm", b.height_mm);
-  put_opt(j, "cols", b.cols);
-  put_opt(j, "rows", b.rows);
+  return parse_json_object(text, what);
 }
 
 }  // namespace
@@ -239,109 +230,29 @@ const char* to_string(PixelFormat f) {
 }
 
 const char* type_name(const Body& b) {
-  static constexpr const char* names[] = {"pose",        "detector", "pedal", "inject",
-                                          "frame_rate",  "format",   "beam",  "effects",
-                                          "subtraction", "mask"};
-  static_assert(std::size(names) == std::variant_size_v<Body>);
-  return names[b.index()];
+  return std::visit([](const auto& x) { return message_for(x).name; }, b);
 }
 
 Control parse_control(const std::string& text) {
-  const json j = parse_object(text, "a control message");
-  auto t = j.find("type");
-  if (t == j.end()) throw ProtocolError("type", "missing");
-  if (!t->is_string()) throw ProtocolError("type", "must be a string");
+  json j = parse_object(text, "a control message");
+  const std::string type = required(read_string(j, "type"), "type");
   auto s = j.find("seq");
   if (s == j.end()) throw ProtocolError("seq", "missing");
   if (!s->is_number_unsigned()) throw ProtocolError("seq", "must be a non-negative whole number");
   Control c;
   c.seq = s->get<std::uint64_t>();
-  const std::string type = t->get<std::string>();
-  if (type == "pose") {
-    only(j, {"type", "seq", "primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
-    c.body = pose_fields(j);
-  } else if (type == "detector") {
-    only(j, {"type", "seq", "width_mm", "height_mm", "cols", "rows"});
-    c.body = detector_fields(j);
-  } else if (type == "pedal") {
-    only(j, {"type", "seq", "on"});
-    auto it = j.find("on");
-    if (it == j.end()) throw ProtocolError("on", "missing");
-    if (!it->is_boolean()) throw ProtocolError("on", "must be true or false");
-    c.body = Pedal{it->get<bool>()};
-  } else if (type == "inject") {
-    only(j, {"type", "seq", "label", "tip_mm", "rate_ml_s", "duration_s", "concentration_mg_ml"});
-    Injection in;
-    auto label = integer(j, "label", 1, 255);
-    in.tip_mm = numbers<3>(j, "tip_mm", -5000, 5000, "the catheter tip, LPS mm");
-    if (!label && !in.tip_mm) throw ProtocolError("label", "missing: give label, tip_mm or both");
-    in.label = label.value_or(0);
-    in.rate_ml_s = required(j, "rate_ml_s", 0, 50, true);
-    in.duration_s = required(j, "duration_s", 0, 60, true);
-    in.concentration_mg_ml = number(j, "concentration_mg_ml", 0, 400, true).value_or(300);
-    c.body = in;
-  } else if (type == "frame_rate") {
-    only(j, {"type", "seq", "fps"});
-    c.body = FrameRate{required(j, "fps", 1, 60)};
-  } else if (type == "beam") {
-    json body = j;
-    body.erase("type");
-    body.erase("seq");
-    c.body = beam_fields(body);
-  } else if (type == "effects") {
-    json body = j;
-    body.erase("type");
-    body.erase("seq");
-    c.body = effects_fields(body);
-  } else if (type == "subtraction") {
-    only(j, {"type", "seq", "mode"});
-    c.body = SubtractionSetting{subtraction_from(j, "mode")};
-  } else if (type == "mask") {
-    only(j, {"type", "seq"});
-    c.body = Mask{};
-  } else if (type == "format") {
-    only(j, {"type", "seq", "format"});
-    auto it = j.find("format");
-    if (it == j.end()) throw ProtocolError("format", "missing");
-    if (!it->is_string()) throw ProtocolError("format", "must be a string");
-    c.body = Format{pixel_format_from_string(it->get<std::string>())};
-  } else {
-    throw ProtocolError("type", "unknown message type '" + type + "'");
-  }
+  j.erase("type");
+  j.erase("seq");
+  const bool known = std::apply(
+      [&](const auto&... m) { return ((type == m.name && (c.body = m.read(j), true)) || ...); },
+      kMessages);
+  if (!known) throw ProtocolError("type", "unknown message type '" + type + "'");
   return c;
 }
 
 std::string to_json(const Control& c) {
   json j = {{"type", type_name(c.body)}, {"seq", c.seq}};
-  std::visit(
-      [&](const auto& b) {
-        using T = std::decay_t<decltype(b)>;
-        if constexpr (std::is_same_v<T, Pose>) {
-          put_pose(j, b);
-        } else if constexpr (std::is_same_v<T, DetectorSetting>) {
-          put_detector(j, b);
-        } else if constexpr (std::is_same_v<T, Pedal>) {
-          j["on"] = b.on;
-        } else if constexpr (std::is_same_v<T, Injection>) {
-          j["label"] = b.label;
-          j["rate_ml_s"] = b.rate_ml_s;
-          j["duration_s"] = b.duration_s;
-          j["concentration_mg_ml"] = b.concentration_mg_ml;
-          if (b.tip_mm) j["tip_mm"] = *b.tip_mm;
-          if (!b.label) j.erase("label");
-        } else if constexpr (std::is_same_v<T, FrameRate>) {
-          j["fps"] = b.fps;
-        } else if constexpr (std::is_same_v<T, Format>) {
-          j["format"] = to_string(b.format);
-        } else if constexpr (std::is_same_v<T, BeamSetting>) {
-          put_beam(j, b);
-        } else if constexpr (std::is_same_v<T, Effects>) {
-          put_effects(j, b);
-        } else if constexpr (std::is_same_v<T, SubtractionSetting>) {
-          j["mode"] = to_string(b.mode);
-        }
-      },
-      c.body);
+  std::visit([&](const auto& b) { message_for(b).write(j, b); }, c.body);
   return dump(j);
 }
 
@@ -361,43 +272,30 @@ const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : 
 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
-  only(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
-           "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction"});
+  only_fields(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
+                  "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction"});
   SessionSpec s;
-  if (j.contains("volume")) s.volume = string_field(j, "volume");
-  if (j.contains("pose"))
-    s.pose = nested(j, "pose", [](const json& o) {
-      only(o, {"primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
-      return pose_fields(o);
-    });
-  if (j.contains("detector"))
-    s.detector = nested(j, "detector", [](const json& o) {
-      only(o, {"width_mm", "height_mm", "cols", "rows"});
-      return detector_fields(o);
-    });
-  if (j.contains("method")) s.method = string_field(j, "method");
-  s.fps = number(j, "fps", 1, 60);
-  if (j.contains("format")) s.format = pixel_format_from_string(string_field(j, "format"));
-  if (j.contains("stream")) {
-    const std::string m = string_field(j, "stream");
-    if (m == "pedal")
+  s.volume = read_string(j, "volume");
+  if (auto p = read_object(j, "pose", pose_fields)) s.pose = *p;
+  if (auto d = read_object(j, "detector", detector_fields)) s.detector = *d;
+  s.method = read_string(j, "method");
+  s.fps = read_number(j, "fps", 1, 60);
+  if (auto f = read_string(j, "format")) s.format = pixel_format_from_string(*f);
+  if (auto m = read_string(j, "stream")) {
+    if (*m == "pedal")
       s.stream = StreamMode::pedal;
-    else if (m == "continuous")
+    else if (*m == "continuous")
       s.stream = StreamMode::continuous;
     else
-      throw ProtocolError("stream", "must be pedal or continuous (got '" + m + "')");
+      throw ProtocolError("stream", "must be pedal or continuous (got '" + *m + "')");
   }
-  for (auto [key, out] : {std::pair{"pedal", &s.pedal}, std::pair{"radiograph", &s.radiograph},
-                          std::pair{"adaptive", &s.adaptive}}) {
-    if (auto it = j.find(key); it != j.end()) {
-      if (!it->is_boolean()) throw ProtocolError(key, "must be true or false");
-      *out = it->get<bool>();
-    }
-  }
-  s.jpeg_quality = integer(j, "jpeg_quality", 1, 100);
-  if (j.contains("beam")) s.beam = nested(j, "beam", beam_fields);
-  if (j.contains("effects")) s.effects = nested(j, "effects", effects_fields);
-  if (j.contains("subtraction")) s.subtraction = subtraction_from(j, "subtraction");
+  s.pedal = read_bool(j, "pedal");
+  s.radiograph = read_bool(j, "radiograph");
+  s.adaptive = read_bool(j, "adaptive");
+  s.jpeg_quality = read_integer(j, "jpeg_quality", 1, 100);
+  if (auto b = read_object(j, "beam", beam_fields)) s.beam = *b;
+  if (auto e = read_object(j, "effects", effects_fields)) s.effects = *e;
+  if (auto m = read_string(j, "subtraction")) s.subtraction = subtraction_from("subtraction", *m);
   return s;
 }
 
