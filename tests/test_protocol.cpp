@@ -79,6 +79,91 @@ TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
   EXPECT_EQ(field(R"({"subtraction":"mask"})"), "subtraction");
 }
 
+// A spec as JSON, to compare whole specs: to_json leaves out every absent field.
+nlohmann::json spec_json(const SessionSpec& s) { return nlohmann::json::parse(to_json(s)); }
+
+TEST(Protocol, EachSettingControlIsASpecPatchAndActionsAreNone) {
+  const std::pair<const char*, const char*> cases[] = {
+      {R"({"type":"pose","seq":1,"primary_deg":10,"table_mm":[1,2,3]})",
+       R"({"pose":{"primary_deg":10,"table_mm":[1,2,3]}})"},
+      {R"({"type":"detector","seq":1,"width_mm":200,"rows":64})",
+       R"({"detector":{"width_mm":200,"rows":64}})"},
+      {R"({"type":"pedal","seq":1,"on":true})", R"({"pedal":true})"},
+      {R"({"type":"pedal","seq":1,"on":false})", R"({"pedal":false})"},
+      {R"({"type":"frame_rate","seq":1,"fps":12})", R"({"fps":12})"},
+      {R"({"type":"format","seq":1,"format":"raw16"})", R"({"format":"raw16"})"},
+      {R"({"type":"beam","seq":1,"kvp":70,"abc":true})", R"({"beam":{"kvp":70,"abc":true}})"},
+      {R"({"type":"effects","seq":1,"noise":true,"collimation":[0.1,0,0,0.2]})",
+       R"({"effects":{"noise":true,"collimation":[0.1,0,0,0.2]}})"},
+      {R"({"type":"subtraction","seq":1,"mode":"dsa"})", R"({"subtraction":"dsa"})"},
+      {R"({"type":"subtraction","seq":1,"mode":"off"})", R"({"subtraction":"off"})"},
+  };
+  for (const auto& [control, patch] : cases) {
+    const auto s = as_spec(parse_control(control).body);
+    ASSERT_TRUE(s.has_value()) << control;
+    EXPECT_EQ(spec_json(*s), nlohmann::json::parse(patch)) << control;
+  }
+  EXPECT_FALSE(
+      as_spec(
+          parse_control(R"({"type":"inject","seq":1,"label":2,"rate_ml_s":3,"duration_s":1})").body)
+          .has_value());
+  EXPECT_FALSE(as_spec(Mask{}).has_value());
+  // Absent fields stay absent: a patch keeps what it does not name.
+  EXPECT_EQ(spec_json(*as_spec(Pose{})), nlohmann::json::object());
+  EXPECT_EQ(spec_json(*as_spec(BeamSetting{})), nlohmann::json::object());
+  EXPECT_EQ(spec_json(*as_spec(Effects{})), nlohmann::json::object());
+}
+
+TEST(Protocol, MergedReplacesThePatchsFieldsAndKeepsTheRest) {
+  const SessionSpec full = parse_session_spec(
+      R"({"volume":"v1","pose":{"primary_deg":10,"secondary_deg":5,"sid_mm":1000,"sod_mm":700,"table_mm":[1,2,3]},
+          "detector":{"width_mm":300,"height_mm":250,"cols":128,"rows":96},"method":"siddon","fps":20,
+          "format":"png16","stream":"pedal","pedal":true,"jpeg_quality":70,"radiograph":true,"adaptive":false,
+          "beam":{"kvp":90,"ma":5,"pulse_ms":4,"al_mm":3,"cu_mm":0.2,"polychromatic":true,"abc":true},
+          "effects":{"noise":true,"blur_px":1,"scatter_spr":0.5,"collimation":[0.1,0.1,0.1,0.1]},
+          "subtraction":"roadmap"})");
+  const SessionSpec other = parse_session_spec(
+      R"({"volume":"v2","pose":{"primary_deg":-10,"secondary_deg":-5,"sid_mm":1200,"sod_mm":800,"table_mm":[4,5,6]},
+          "detector":{"width_mm":200,"height_mm":150,"cols":64,"rows":32},"method":"raymarch","fps":30,
+          "format":"float32","stream":"continuous","pedal":false,"jpeg_quality":90,"radiograph":false,"adaptive":true,
+          "beam":{"kvp":60,"ma":8,"pulse_ms":6,"al_mm":1,"cu_mm":0,"polychromatic":false,"abc":false},
+          "effects":{"noise":false,"blur_px":2,"scatter_spr":1.5,"collimation":[0,0,0.2,0.2]},
+          "subtraction":"dsa"})");
+  // Every field is carried: nothing absent replaces, everything present does.
+  EXPECT_EQ(spec_json(merged(full, SessionSpec{})), spec_json(full));
+  EXPECT_EQ(spec_json(merged(SessionSpec{}, full)), spec_json(full));
+  EXPECT_EQ(spec_json(merged(full, other)), spec_json(other));
+  EXPECT_EQ(spec_json(merged(other, full)), spec_json(full));
+
+  // Within a group (pose, detector, beam, effects) field by field, not the group whole.
+  SessionSpec patch;
+  patch.pose.primary_deg = 45;
+  patch.detector.rows = 256;
+  patch.beam.kvp = 70;
+  patch.effects.noise = false;
+  patch.subtraction = Subtraction::off;
+  nlohmann::json want = spec_json(full);
+  want["pose"]["primary_deg"] = 45;
+  want["detector"]["rows"] = 256;
+  want["beam"]["kvp"] = 70;
+  want["effects"]["noise"] = false;
+  want["subtraction"] = "off";
+  EXPECT_EQ(spec_json(merged(full, patch)), want);
+
+  // The settings a client last sent, as SessionClient keeps them to recreate its session.
+  SessionSpec kept;
+  kept.volume = "v1";
+  for (const char* control :
+       {R"({"type":"beam","seq":1,"kvp":70})", R"({"type":"effects","seq":2,"noise":true})",
+        R"({"type":"subtraction","seq":3,"mode":"dsa"})", R"({"type":"beam","seq":4,"ma":3})",
+        R"({"type":"mask","seq":5})", R"({"type":"pose","seq":6,"sid_mm":1000})"})
+    if (auto p = as_spec(parse_control(control).body)) kept = merged(kept, *p);
+  EXPECT_EQ(
+      spec_json(kept),
+      nlohmann::json::parse(
+          R"({"volume":"v1","beam":{"kvp":70,"ma":3},"effects":{"noise":true},"subtraction":"dsa","pose":{"sid_mm":1000}})"));
+}
+
 TEST(Protocol, FlagNumbersNameTheFlagAndTheText) {
   EXPECT_EQ(parse_number("port", "8080"), 8080.0);
   EXPECT_EQ(parse_number("fps", "2.5e1"), 25.0);

@@ -256,6 +256,55 @@ std::string to_json(const Control& c) {
   return dump(j);
 }
 
+std::optional<SessionSpec> as_spec(const Body& b) {
+  return std::visit(
+      [](const auto& x) -> std::optional<SessionSpec> {
+        const auto& m = message_for(x);
+        if (!m.patch) return std::nullopt;
+        SessionSpec s;
+        m.patch(s, x);
+        return s;
+      },
+      b);
+}
+
+SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
+  auto over = [](auto& field, const auto& from) {
+    if (from) field = from;
+  };
+  over(into.volume, patch.volume);
+  over(into.pose.primary_deg, patch.pose.primary_deg);
+  over(into.pose.secondary_deg, patch.pose.secondary_deg);
+  over(into.pose.sid_mm, patch.pose.sid_mm);
+  over(into.pose.sod_mm, patch.pose.sod_mm);
+  over(into.pose.table_mm, patch.pose.table_mm);
+  over(into.detector.width_mm, patch.detector.width_mm);
+  over(into.detector.height_mm, patch.detector.height_mm);
+  over(into.detector.cols, patch.detector.cols);
+  over(into.detector.rows, patch.detector.rows);
+  over(into.method, patch.method);
+  over(into.fps, patch.fps);
+  over(into.format, patch.format);
+  over(into.stream, patch.stream);
+  over(into.pedal, patch.pedal);
+  over(into.jpeg_quality, patch.jpeg_quality);
+  over(into.radiograph, patch.radiograph);
+  over(into.adaptive, patch.adaptive);
+  over(into.beam.kvp, patch.beam.kvp);
+  over(into.beam.ma, patch.beam.ma);
+  over(into.beam.pulse_ms, patch.beam.pulse_ms);
+  over(into.beam.al_mm, patch.beam.al_mm);
+  over(into.beam.cu_mm, patch.beam.cu_mm);
+  over(into.beam.polychromatic, patch.beam.polychromatic);
+  over(into.beam.abc, patch.beam.abc);
+  over(into.effects.noise, patch.effects.noise);
+  over(into.effects.blur_px, patch.effects.blur_px);
+  over(into.effects.scatter_spr, patch.effects.scatter_spr);
+  over(into.effects.collimation, patch.effects.collimation);
+  over(into.subtraction, patch.subtraction);
+  return into;
+}
+
 PixelFormat pixel_format_from_string(const std::string& f) {
   if (f == "jpeg") return PixelFormat::jpeg;
   if (f == "png16") return PixelFormat::png16;

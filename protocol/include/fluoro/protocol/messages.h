@@ -117,6 +117,12 @@ std::string to_json(const SessionSpec& s);
 const char* to_string(StreamMode m);
 PixelFormat pixel_format_from_string(const std::string& s);  // throws ProtocolError("format")
 
+// The settings a control message changes, as a spec patch (pose, detector, pedal, fps,
+// format, beam, effects, subtraction); nullopt for actions (inject, mask).
+std::optional<SessionSpec> as_spec(const Body& b);
+// `patch` on top of `into`: its present fields replace, absent ones keep. volume too.
+SessionSpec merged(SessionSpec into, const SessionSpec& patch);
+
 // A JSON event (server -> client text message): "ack" (seq, applied), "error" (seq when the
 // error answers a control message, code, field, message), "state" (the session's settings),
 // "injection" (the accepted injection, echoed), "closing" (reason; the session ends).
