@@ -1320,6 +1320,43 @@ TEST(Cluster, SessionsSpreadOverTwoNodesAndSurviveTheLossOfOne) {
                            [](auto& e) { return e.type == "recreated"; }));
 }
 
+// A recreated session starts from every setting its client sent, beam, effects and subtraction
+// included, not only the pose, detector, pedal, rate and format (issue 12).
+TEST(Clients, ARecreatedSessionKeepsTheBeamEffectsAndSubtractionItWasSent) {
+  Daemon d({});
+  SessionClient::Options options;
+  options.recreate = true;
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient client(d.url(), small_spec(64, 10), c.handlers(), options);
+  protocol::BeamSetting beam;
+  beam.kvp = 70;
+  protocol::Effects effects;
+  effects.noise = true;
+  client.send(beam);
+  client.send(effects);
+  const std::uint64_t last = client.send(protocol::SubtractionSetting{protocol::Subtraction::dsa});
+  ASSERT_TRUE(c.wait([&] {
+    return std::any_of(c.events.begin(), c.events.end(),
+                       [&](auto& e) { return e.type == "ack" && e.seq == last; });
+  })) << "the controls were not acknowledged";
+  const std::string old_id = client.session_id();
+  ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
+  ASSERT_TRUE(c.wait(
+      [&] {
+        return std::any_of(c.events.begin(), c.events.end(),
+                           [](auto& e) { return e.type == "recreated"; });
+      },
+      15s))
+      << "the client did not recreate its deleted session: " << c.closed;
+  ASSERT_NE(client.session_id(), old_id);
+  const json s = get_json(d.url(), "/v1/sessions/" + client.session_id());
+  EXPECT_EQ(s["beam"]["kvp"], 70.0) << s.dump();
+  EXPECT_EQ(s["effects"]["noise"], true) << s.dump();
+  EXPECT_EQ(s["subtraction"], "dsa") << s.dump();
+  EXPECT_EQ(s["detector"]["cols"], 64) << s.dump();
+}
+
 // ------------------------------------------------------------------------------------------------
 // Hostile input (issue 11, docs/SECURITY.md): each attack gets a definite, well-formed answer and
 // the daemon keeps serving.

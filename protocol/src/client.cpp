@@ -476,34 +476,8 @@ std::uint64_t SessionClient::send(const Body& body) {
     std::lock_guard lock(impl_->mutex);
     c.seq = impl_->next_seq++;
     impl_->sent[c.seq] = steady_seconds();
-    // The state a recreated session starts from.
-    SessionSpec& s = impl_->spec;
-    std::visit(
-        [&](const auto& b) {
-          using T = std::decay_t<decltype(b)>;
-          auto merge = [](auto& into, const auto& from) {
-            if (from) into = from;
-          };
-          if constexpr (std::is_same_v<T, Pose>) {
-            merge(s.pose.primary_deg, b.primary_deg);
-            merge(s.pose.secondary_deg, b.secondary_deg);
-            merge(s.pose.sid_mm, b.sid_mm);
-            merge(s.pose.sod_mm, b.sod_mm);
-            merge(s.pose.table_mm, b.table_mm);
-          } else if constexpr (std::is_same_v<T, DetectorSetting>) {
-            merge(s.detector.width_mm, b.width_mm);
-            merge(s.detector.height_mm, b.height_mm);
-            merge(s.detector.cols, b.cols);
-            merge(s.detector.rows, b.rows);
-          } else if constexpr (std::is_same_v<T, Pedal>) {
-            s.pedal = b.on;
-          } else if constexpr (std::is_same_v<T, FrameRate>) {
-            s.fps = b.fps;
-          } else if constexpr (std::is_same_v<T, Format>) {
-            s.format = b.format;
-          }
-        },
-        body);
+    // The state a recreated session starts from: every setting sent, none of the actions.
+    if (auto patch = as_spec(body)) impl_->spec = merged(std::move(impl_->spec), *patch);
     // Messages no frame reflects (pedal off, a session that is not streaming) are forgotten.
     while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
   }
