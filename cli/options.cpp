@@ -4,41 +4,9 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "fluoro/protocol/fields.h"
+
 namespace fluoro::cli {
-namespace {
-
-std::vector<double> numbers(const std::string& flag, const std::string& text,
-                            const std::string& seps, std::size_t count) {
-  std::vector<double> out;
-  std::string cur;
-  auto push = [&] {
-    std::size_t used = 0;
-    double v;
-    try {
-      v = std::stod(cur, &used);
-    } catch (...) {
-      used = 0;
-    }
-    if (cur.empty() || used != cur.size() || !std::isfinite(v))
-      throw std::invalid_argument(flag + ": '" + text + "' is not " + std::to_string(count) +
-                                  " finite numbers");
-    out.push_back(v);
-    cur.clear();
-  };
-  for (char c : text) {
-    if (seps.find(c) != std::string::npos)
-      push();
-    else
-      cur += c;
-  }
-  push();
-  if (out.size() != count)
-    throw std::invalid_argument(flag + ": expected " + std::to_string(count) + " numbers, got '" +
-                                text + "'");
-  return out;
-}
-
-}  // namespace
 
 Options::Options(const std::vector<std::string>& args, const std::vector<std::string>& switches) {
   for (std::size_t i = 0; i < args.size(); ++i) {
@@ -68,7 +36,7 @@ std::optional<std::string> Options::str(const std::string& f) const {
 std::optional<double> Options::number(const std::string& f) const {
   auto s = str(f);
   if (!s) return std::nullopt;
-  return numbers(f, *s, "", 1)[0];
+  return protocol::parse_numbers(f, *s, "", 1)[0];
 }
 
 std::optional<int> Options::integer(const std::string& f) const {
@@ -82,14 +50,14 @@ std::optional<int> Options::integer(const std::string& f) const {
 std::optional<glm::dvec3> Options::vec3(const std::string& f) const {
   auto s = str(f);
   if (!s) return std::nullopt;
-  auto v = numbers(f, *s, ",x", 3);
+  auto v = protocol::parse_numbers(f, *s, ",x", 3);
   return glm::dvec3(v[0], v[1], v[2]);
 }
 
 std::optional<glm::dvec2> Options::pair(const std::string& f) const {
   auto s = str(f);
   if (!s) return std::nullopt;
-  auto v = numbers(f, *s, ",x", 2);
+  auto v = protocol::parse_numbers(f, *s, ",x", 2);
   return glm::dvec2(v[0], v[1]);
 }
 

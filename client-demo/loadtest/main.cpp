@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fluoro/protocol/client.h"
+#include "fluoro/protocol/fields.h"
 
 namespace {
 
@@ -53,17 +54,11 @@ struct Options {
 }
 
 double number(const std::string& flag, const std::string& v, double lo, double hi) {
-  std::size_t used = 0;
-  double d = 0;
-  try {
-    d = std::stod(v, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != v.size() || !std::isfinite(d) || d < lo || d > hi)
+  const auto d = finite_number(v);
+  if (!d || *d < lo || *d > hi)
     usage_error(flag + ": '" + v + "' must be a number in [" + std::to_string(lo) + ", " +
                 std::to_string(hi) + "]");
-  return d;
+  return *d;
 }
 
 Options parse(int argc, char** argv) {

@@ -10,23 +10,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fluoro/protocol/fields.h"
+
 namespace fluoro::server {
 namespace {
 
 using nlohmann::json;
-
-double to_number(const std::string& key, const std::string& v) {
-  std::size_t used = 0;
-  double d = 0;
-  try {
-    d = std::stod(v, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != v.size() || !std::isfinite(d))
-    throw std::invalid_argument(key + ": '" + v + "' is not a finite number");
-  return d;
-}
+using protocol::parse_number;
 
 double in_range(const std::string& key, double v, double lo, double hi) {
   if (v < lo || v > hi)
@@ -66,25 +56,25 @@ void set(Config& c, const std::string& key, const std::string& v) {
   if (key == "bind")
     c.bind = v;
   else if (key == "port")
-    c.port = int(in_range(key, to_number(key, v), 0, 65535));
+    c.port = int(in_range(key, parse_number(key, v), 0, 65535));
   else if (key == "data-root")
     c.data_root = v;
   else if (key == "gpu-budget-mb")
-    c.gpu_budget_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 24)) << 20;
+    c.gpu_budget_bytes = std::size_t(in_range(key, parse_number(key, v), 1, 1 << 24)) << 20;
   else if (key == "max-sessions")
-    c.max_sessions = int(in_range(key, to_number(key, v), 1, 10000));
+    c.max_sessions = int(in_range(key, parse_number(key, v), 1, 10000));
   else if (key == "fps")
-    c.default_fps = in_range(key, to_number(key, v), 1, 60);
+    c.default_fps = in_range(key, parse_number(key, v), 1, 60);
   else if (key == "log-level")
     c.log_level = v;
   else if (key == "io-threads")
-    c.io_threads = int(in_range(key, to_number(key, v), 1, 64));
+    c.io_threads = int(in_range(key, parse_number(key, v), 1, 64));
   else if (key == "encode-threads")
-    c.encode_threads = int(in_range(key, to_number(key, v), 1, 64));
+    c.encode_threads = int(in_range(key, parse_number(key, v), 1, 64));
   else if (key == "max-upload-mb")
-    c.max_upload_bytes = std::size_t(in_range(key, to_number(key, v), 1, 1 << 16)) << 20;
+    c.max_upload_bytes = std::size_t(in_range(key, parse_number(key, v), 1, 1 << 16)) << 20;
   else if (key == "session-idle-s")
-    c.session_idle_s = in_range(key, to_number(key, v), 0.1, 86400);
+    c.session_idle_s = in_range(key, parse_number(key, v), 0.1, 86400);
   else if (key == "phantom-dims")
     c.phantom_dims = to_dims(key, v);
   else if (key == "port-file")
@@ -111,25 +101,25 @@ void set(Config& c, const std::string& key, const std::string& v) {
   else if (key == "tls-key")
     c.tls_key = v;
   else if (key == "max-connections")
-    c.max_connections = int(in_range(key, to_number(key, v), 1, 1000000));
+    c.max_connections = int(in_range(key, parse_number(key, v), 1, 1000000));
   else if (key == "max-connections-per-ip")
-    c.max_connections_per_ip = int(in_range(key, to_number(key, v), 1, 1000000));
+    c.max_connections_per_ip = int(in_range(key, parse_number(key, v), 1, 1000000));
   else if (key == "max-session-connections")
-    c.max_session_connections = int(in_range(key, to_number(key, v), 1, 10000));
+    c.max_session_connections = int(in_range(key, parse_number(key, v), 1, 10000));
   else if (key == "max-uploads")
-    c.max_uploads = int(in_range(key, to_number(key, v), 1, 64));
+    c.max_uploads = int(in_range(key, parse_number(key, v), 1, 64));
   else if (key == "max-renders")
-    c.max_renders = int(in_range(key, to_number(key, v), 1, 1024));
+    c.max_renders = int(in_range(key, parse_number(key, v), 1, 1024));
   else if (key == "max-voxels")
-    c.max_voxels = std::size_t(in_range(key, to_number(key, v), 8, 1e11));
+    c.max_voxels = std::size_t(in_range(key, parse_number(key, v), 8, 1e11));
   else if (key == "max-job-samples")
-    c.max_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+    c.max_job_samples = in_range(key, parse_number(key, v), 1e3, 1e13);
   else if (key == "max-cpu-job-samples")
-    c.max_cpu_job_samples = in_range(key, to_number(key, v), 1e3, 1e13);
+    c.max_cpu_job_samples = in_range(key, parse_number(key, v), 1e3, 1e13);
   else if (key == "max-controls-per-s")
-    c.max_controls_per_s = in_range(key, to_number(key, v), 1, 1e6);
+    c.max_controls_per_s = in_range(key, parse_number(key, v), 1, 1e6);
   else if (key == "header-timeout-s")
-    c.header_timeout_s = in_range(key, to_number(key, v), 0.1, 3600);
+    c.header_timeout_s = in_range(key, parse_number(key, v), 0.1, 3600);
   else
     throw std::invalid_argument("unknown option --" + key);
 }
