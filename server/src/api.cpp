@@ -3,6 +3,7 @@
 
 #include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
+#include "fluoro/protocol/fields.h"
 #include "fluoro/protocol/json_text.h"
 
 #include "encode.h"
@@ -44,22 +45,14 @@ protocol::SessionSpec spec_from(const std::string& body) {
   }
 }
 
-json parse_body(const std::string& body) {
+// The protocol's field readers (fields.h), their refusals as ApiErrors with the same texts.
+template <class F>
+auto read_fields(F&& f) {
   try {
-    json j = json::parse(body);
-    if (!j.is_object())
-      throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
-    return j;
-  } catch (const json::exception& e) {
-    throw ApiError(ErrorCode::bad_request, "", std::string("malformed JSON: ") + e.what());
+    return f();
+  } catch (const protocol::ProtocolError& e) {
+    throw ApiError(ErrorCode::bad_request, e.field(), e.reason());
   }
-}
-
-std::string string_or(const json& j, const char* key, const std::string& fallback) {
-  auto it = j.find(key);
-  if (it == j.end()) return fallback;
-  if (!it->is_string()) throw ApiError(ErrorCode::bad_request, key, "must be a string");
-  return it->get<std::string>();
 }
 
 // Answers a registry result: the entry (201 new, 200 already loaded) or the refusal.
@@ -389,13 +382,18 @@ void Server::create_session(const Request& req, const Reply& reply) {
 }
 
 void Server::load_volume(const Request& req, Reply reply) {
-  const json j = parse_body(req.body);
-  for (auto it = j.begin(); it != j.end(); ++it)
-    if (it.key() != "path" && it.key() != "series" && it.key() != "name" && it.key() != "labels")
-      throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
-  if (!j.contains("path")) throw ApiError(ErrorCode::bad_request, "path", "missing");
-  volumes_->load(string_or(j, "path", ""), string_or(j, "series", ""), string_or(j, "name", ""),
-                 string_or(j, "labels", ""), reply_loaded(reply));
+  struct Load {
+    std::string path, series, name, labels;
+  };
+  const Load l = read_fields([&] {
+    const json j = protocol::parse_json_object(req.body, "the body");
+    protocol::only_fields(j, {"path", "series", "name", "labels"});
+    return Load{protocol::required(protocol::read_string(j, "path"), "path"),
+                protocol::read_string(j, "series").value_or(""),
+                protocol::read_string(j, "name").value_or(""),
+                protocol::read_string(j, "labels").value_or("")};
+  });
+  volumes_->load(l.path, l.series, l.name, l.labels, reply_loaded(reply));
 }
 
 void Server::upload_volume(const Request& req, Reply reply) {
@@ -414,34 +412,22 @@ void Server::upload_volume(const Request& req, Reply reply) {
 // POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}. The flood
 // fill runs on the encoder pool, not on an io thread.
 void Server::grow_vessels(const std::string& id, const std::string& body, Reply reply) {
-  json j;
-  try {
-    j = json::parse(body);
-  } catch (const json::exception& e) {
-    throw ApiError(ErrorCode::bad_request, "", std::string("malformed JSON: ") + e.what());
-  }
-  if (!j.is_object()) throw ApiError(ErrorCode::bad_request, "", "the body must be a JSON object");
-  for (auto it = j.begin(); it != j.end(); ++it)
-    if (it.key() != "seed_mm" && it.key() != "hu_min" && it.key() != "hu_max")
-      throw ApiError(ErrorCode::bad_request, it.key(), "unknown field");
-  auto number = [&](const json& v, const std::string& field, double lo, double hi) {
-    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo ||
-        v.get<double>() > hi)
-      throw ApiError(ErrorCode::bad_request, field,
-                     "must be a finite number within [" + std::to_string(lo) + ", " +
-                         std::to_string(hi) + "]");
-    return v.get<double>();
+  struct Grow {
+    glm::dvec3 seed;
+    double lo, hi;
   };
-  for (const char* k : {"seed_mm", "hu_min", "hu_max"})
-    if (!j.contains(k)) throw ApiError(ErrorCode::bad_request, k, "missing");
-  const json& s = j["seed_mm"];
-  if (!s.is_array() || s.size() != 3)
-    throw ApiError(ErrorCode::bad_request, "seed_mm", "must be an array of 3 numbers (LPS mm)");
-  glm::dvec3 seed;
-  for (int k = 0; k < 3; ++k)
-    seed[k] = number(s[k], "seed_mm[" + std::to_string(k) + "]", -5000, 5000);
-  const double lo = number(j["hu_min"], "hu_min", -1024, 32767),
-               hi = number(j["hu_max"], "hu_max", -1024, 32767);
+  const Grow g = read_fields([&] {
+    const json j = protocol::parse_json_object(body, "the body");
+    protocol::only_fields(j, {"seed_mm", "hu_min", "hu_max"});
+    for (const char* k : {"seed_mm", "hu_min", "hu_max"})  // every one present, before its value
+      if (!j.contains(k)) throw protocol::ProtocolError(k, "missing");
+    const auto s = *protocol::read_numbers<3>(j, "seed_mm", -5000, 5000, "LPS mm");
+    return Grow{{s[0], s[1], s[2]},
+                protocol::read_finite(j["hu_min"], "hu_min", -1024, 32767),
+                protocol::read_finite(j["hu_max"], "hu_max", -1024, 32767)};
+  });
+  const glm::dvec3 seed = g.seed;
+  const double lo = g.lo, hi = g.hi;
   asio::post(encoders_, [this, id, seed, lo, hi, reply] {
     try {
       reply(json_response(201, describe(volumes_->grow_vessels(id, seed, lo, hi))));

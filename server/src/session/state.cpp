@@ -24,35 +24,6 @@ void take(T& into, const std::optional<T>& from) {
   if (from) into = *from;
 }
 
-// TEMPORARY until protocol::as_spec lands (helper branch proto-table).
-std::optional<protocol::SessionSpec> spec_of(const protocol::Body& body) {
-  protocol::SessionSpec spec;
-  return std::visit(
-      [&](const auto& b) -> std::optional<protocol::SessionSpec> {
-        using T = std::decay_t<decltype(b)>;
-        if constexpr (std::is_same_v<T, protocol::Pose>)
-          spec.pose = b;
-        else if constexpr (std::is_same_v<T, protocol::DetectorSetting>)
-          spec.detector = b;
-        else if constexpr (std::is_same_v<T, protocol::Pedal>)
-          spec.pedal = b.on;
-        else if constexpr (std::is_same_v<T, protocol::FrameRate>)
-          spec.fps = b.fps;
-        else if constexpr (std::is_same_v<T, protocol::Format>)
-          spec.format = b.format;
-        else if constexpr (std::is_same_v<T, protocol::BeamSetting>)
-          spec.beam = b;
-        else if constexpr (std::is_same_v<T, protocol::Effects>)
-          spec.effects = b;
-        else if constexpr (std::is_same_v<T, protocol::SubtractionSetting>)
-          spec.subtraction = b.mode;
-        else
-          return std::nullopt;
-        return spec;
-      },
-      body);
-}
-
 }  // namespace
 
 SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
@@ -109,7 +80,7 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
               const SessionLimits& limits) {
   Applied a{s};
-  if (const auto spec = spec_of(c.body)) {
+  if (const auto spec = protocol::as_spec(c.body)) {
     a.state = merged(s, *spec);
     a.retime = a.state.fps != s.fps;
   } else if (const auto* in = std::get_if<protocol::Injection>(&c.body)) {
