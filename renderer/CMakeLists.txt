@@ -1,6 +1,7 @@
 add_library(fluoro_renderer
   src/adaptive_quality.cpp
   src/attenuation.cpp
+  src/brick_grid.cpp
   src/spectrum.cpp
   src/contrast.cpp
   src/detector.cpp
@@ -10,6 +11,7 @@ add_library(fluoro_renderer
   src/image_io.cpp
   src/phantom.cpp
   src/reference.cpp
+  src/resample.cpp
   src/volume.cpp
   src/volume_io.cpp
   src/gl/egl_context.cpp

@@ -11,6 +11,16 @@ foreach(name reference accuracy geometry volume_io peer spectrum contrast detect
 endforeach()
 target_link_libraries(test_spectrum PRIVATE PkgConfig::XRL)   # compares against xraylib directly
 
+# The renderer's GL-free parts on their own (private headers from renderer/src; no GL context).
+add_executable(test_brick_grid test_brick_grid.cpp)
+target_include_directories(test_brick_grid PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
+target_link_libraries(test_brick_grid PRIVATE fluoro_renderer GTest::gtest_main)
+gtest_discover_tests(test_brick_grid)
+add_executable(test_resample test_resample.cpp)
+target_include_directories(test_resample PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
+target_link_libraries(test_resample PRIVATE fluoro_renderer GTest::gtest_main)
+gtest_discover_tests(test_resample)
+
 add_executable(test_protocol test_protocol.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
