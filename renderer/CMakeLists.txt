@@ -11,11 +11,21 @@ add_library(fluoro_renderer
   src/image_io.cpp
   src/phantom.cpp
   src/reference.cpp
+  src/render_settings.cpp
   src/resample.cpp
   src/volume.cpp
   src/volume_io.cpp
   src/gl/egl_context.cpp
+  src/gl/contrast_textures.cpp
   src/gl/gl_renderer.cpp
+  src/gl/pass_common.cpp
+  src/gl/pass_raymarch.cpp
+  src/gl/pass_slices.cpp
+  src/gl/pass_spectral.cpp
+  src/gl/program.cpp
+  src/gl/tables.cpp
+  src/gl/targets.cpp
+  src/gl/volume_textures.cpp
 )
 target_include_directories(fluoro_renderer PUBLIC include PRIVATE src)
 target_link_libraries(fluoro_renderer

@@ -1,0 +1,61 @@
+#include "targets.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "program.h"
+
+namespace fluoro::gl {
+
+Target::~Target() {
+  glDeleteFramebuffers(1, &fbo_);
+  glDeleteTextures(1, &tex_);
+}
+
+void Target::bind(int cols, int rows) {
+  if (!fbo_ || cols_ != cols || rows_ != rows) {
+    if (fbo_) {
+      glDeleteFramebuffers(1, &fbo_);
+      glDeleteTextures(1, &tex_);
+    }
+    glGenTextures(1, &tex_);
+    glBindTexture(GL_TEXTURE_2D, tex_);
+    glTexStorage2D(GL_TEXTURE_2D, 1, format_, cols, rows);
+    glGenFramebuffers(1, &fbo_);
+    glBindFramebuffer(GL_FRAMEBUFFER, fbo_);
+    glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, tex_, 0);
+    if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+      throw std::runtime_error("render target " + std::to_string(cols) + "x" +
+                               std::to_string(rows) + " is incomplete");
+    check_gl("render target");
+    cols_ = cols;
+    rows_ = rows;
+  }
+  glBindFramebuffer(GL_FRAMEBUFFER, fbo_);
+  glViewport(0, 0, cols, rows);
+}
+
+Image Readback::line_integrals(int cols, int rows) {
+  Image out(cols, rows);
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  f_.resize(std::size_t(cols) * rows);
+  glReadPixels(0, 0, cols, rows, GL_RED, GL_FLOAT, f_.data());
+  std::copy(f_.begin(), f_.end(), out.px.begin());
+  return out;
+}
+
+Image Readback::from_transmission(int cols, int rows) {
+  Image out(cols, rows);
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  rgba_.resize(std::size_t(cols) * rows * 4);
+  glReadPixels(0, 0, cols, rows, GL_RGBA, GL_UNSIGNED_BYTE, rgba_.data());
+  // An 8-bit framebuffer cannot hold less than 1/255: a black pixel means "at least
+  // ln(510)", the method's saturation (reported by its error, not hidden).
+  for (std::size_t k = 0; k < out.px.size(); ++k)
+    out.px[k] = -std::log(std::max(rgba_[4 * k] / 255.0, 0.5 / 255.0));
+  return out;
+}
+
+}  // namespace fluoro::gl

@@ -1,0 +1,43 @@
+// Private: render targets (a colour texture and its framebuffer, reused across frames) and the
+// read-back of a finished frame into line integrals. Render thread only.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <epoxy/gl.h>
+
+#include "fluoro/renderer/image.h"
+
+namespace fluoro::gl {
+
+class Target {
+ public:
+  explicit Target(GLenum format) : format_(format) {}
+  Target(const Target&) = delete;
+  Target& operator=(const Target&) = delete;
+  ~Target();
+  // Binds the framebuffer for a frame of cols x rows, (re)allocating it when the size changed.
+  void bind(int cols, int rows);
+  GLuint texture() const { return tex_; }
+
+ private:
+  GLenum format_;
+  GLuint fbo_ = 0, tex_ = 0;
+  int cols_ = 0, rows_ = 0;
+};
+
+// Read-back of the bound framebuffer; the staging buffers are reused across frames.
+class Readback {
+ public:
+  // R32F targets: the line integrals themselves.
+  Image line_integrals(int cols, int rows);
+  // seed's RGBA8 target: transmission in red, converted to line integrals.
+  Image from_transmission(int cols, int rows);
+
+ private:
+  std::vector<float> f_;
+  std::vector<std::uint8_t> rgba_;
+};
+
+}  // namespace fluoro::gl
