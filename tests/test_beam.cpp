@@ -266,5 +266,55 @@ TEST(Beam, RefusesWhatItCannotRender) {
   EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument) << "no such site";
 }
 
+TEST(Beam, RefusalsNameTheSetting) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  const Projection p = test::projection(0, 0, 32, scene.volume->grid.box_centre_lps());
+  auto refused = [&](int id, const Projection& q, const RenderSettings& s) -> InvalidSetting {
+    try {
+      r.render(id, q, s);
+    } catch (const InvalidSetting& e) {
+      return e;
+    }
+    ADD_FAILURE() << "rendered";
+    return InvalidSetting("", "");
+  };
+  RenderSettings s = fresh();
+  s.step = 100;
+  InvalidSetting e = refused(scene.id, p, s);
+  EXPECT_EQ(e.field(), "step");
+  EXPECT_STREQ(e.what(), "step must be between 0.01 and 64 voxels");
+  EXPECT_EQ(e.reason(), e.what());
+  s = fresh();
+  s.rays_per_voxel = 17;
+  EXPECT_EQ(refused(scene.id, p, s).field(), "rays_per_voxel");
+  EXPECT_EQ(refused(scene.id + 1000, p, fresh()).field(), "volume");
+  EXPECT_STREQ(refused(scene.id + 1000, p, fresh()).what(),
+               ("no volume with id " + std::to_string(scene.id + 1000)).c_str());
+  Projection bad = p;
+  bad.detector.cols = 0;
+  e = refused(scene.id, bad, fresh());
+  EXPECT_EQ(e.field(), "detector");
+  EXPECT_STREQ(e.what(), "detector-pixels must be between 1 and 8192 on both axes");
+  s = fresh();
+  s.beam = beam({80.0, 2.5, 0.1, 2.0});
+  s.method = Method::slices;
+  e = refused(scene.id, p, s);
+  EXPECT_EQ(e.field(), "method");
+  EXPECT_STREQ(e.what(), "method: a polychromatic beam renders with raymarch only (got slices)");
+  EXPECT_EQ(e.reason(), "a polychromatic beam renders with raymarch only (got slices)");
+  s = fresh();
+  s.contrast.boluses = {IodineBolus{1}};
+  e = refused(scene.id, p, s);
+  EXPECT_EQ(e.field(), "contrast");
+  EXPECT_STREQ(e.what(), "contrast: iodine needs a beam table (RenderSettings::beam)");
+  try {
+    method_from_string("magic");
+    ADD_FAILURE() << "parsed";
+  } catch (const InvalidSetting& m) {
+    EXPECT_EQ(m.field(), "method");
+  }
+}
+
 }  // namespace
 }  // namespace fluoro

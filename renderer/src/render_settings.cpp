@@ -1,9 +1,16 @@
-// The GL-free part of renderer.h: method and format names, default steps.
+// The GL-free part of renderer.h: method and format names, default steps, InvalidSetting.
 #include <string>
 
 #include "fluoro/renderer/renderer.h"
 
 namespace fluoro {
+
+InvalidSetting::InvalidSetting(std::string field, const std::string& message)
+    : std::invalid_argument(message), field_(std::move(field)) {
+  const std::string prefix = field_ + ": ";
+  reason_ =
+      message.compare(0, prefix.size(), prefix) == 0 ? message.substr(prefix.size()) : message;
+}
 
 const char* to_string(Method m) {
   switch (m) {
@@ -44,7 +51,8 @@ Method method_from_string(const std::string& s) {
   for (Method m :
        {Method::seed, Method::slices, Method::raymarch, Method::siddon, Method::cpu_slices})
     if (s == to_string(m)) return m;
-  throw std::invalid_argument(
+  throw InvalidSetting(
+      "method",
       "method must be one of seed, slices, raymarch, siddon, slices-cpu (got '" + s + "')");
 }
 

@@ -72,7 +72,8 @@ struct Renderer::Impl {
 
   gl::GpuVolume& volume(int id) {
     auto it = volumes.find(id);
-    if (it == volumes.end()) throw std::invalid_argument("no volume with id " + std::to_string(id));
+    if (it == volumes.end())
+      throw InvalidSetting("volume", "no volume with id " + std::to_string(id));
     return it->second;
   }
 
@@ -197,48 +198,53 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
 // with several faults sees the same first one).
 gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSettings& s) {
   if (s.rays_per_voxel > 0.0 && (!std::isfinite(s.rays_per_voxel) || s.rays_per_voxel > 16.0))
-    throw std::invalid_argument("rays-per-voxel must be in (0, 16]");
+    throw InvalidSetting("rays_per_voxel", "rays-per-voxel must be in (0, 16]");
   gl::Frame f;
   const gl::GpuVolume& gv = volume(id);
   f.gv = &gv;
   if (!gv.complete)
-    throw std::invalid_argument("volume " + std::to_string(id) + " is still uploading");
-  fluoro::validate(p.detector);
+    throw InvalidSetting("volume", "volume " + std::to_string(id) + " is still uploading");
+  try {
+    fluoro::validate(p.detector);
+  } catch (const std::invalid_argument& e) {
+    throw InvalidSetting("detector", e.what());
+  }
   // The CPU methods read neither the beam nor the contrast.
   if (s.method == Method::siddon) return f;
   f.step = s.step > 0 ? s.step : default_step(s.method);
   if (s.method != Method::seed && !step_in_range(f.step))
-    throw std::invalid_argument("step must be between 0.01 and 64 voxels");
+    throw InvalidSetting("step", "step must be between 0.01 and 64 voxels");
   if (s.method == Method::cpu_slices) return f;
   f.seed = s.method == Method::seed;
   f.channels = bool(s.beam.table);
   f.iodine = !s.contrast.boluses.empty();
   if (f.channels && s.method != Method::raymarch)
-    throw std::invalid_argument("method: a polychromatic beam renders with raymarch only (got " +
-                                std::string(to_string(s.method)) + ")");
+    throw InvalidSetting("method", "method: a polychromatic beam renders with raymarch only (got " +
+                                       std::string(to_string(s.method)) + ")");
   if (f.iodine && !f.channels)
-    throw std::invalid_argument("contrast: iodine needs a beam table (RenderSettings::beam)");
+    throw InvalidSetting("contrast", "contrast: iodine needs a beam table (RenderSettings::beam)");
   if (f.iodine) {
     if (!gv.vessel_bricks)
-      throw std::invalid_argument("contrast: volume " + std::to_string(id) + " has no vessels");
+      throw InvalidSetting("contrast",
+                           "contrast: volume " + std::to_string(id) + " has no vessels");
     if (s.contrast.boluses.size() > std::size_t(kMaxBoluses))
-      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBoluses) +
-                                  " boluses per frame");
+      throw InvalidSetting(
+          "contrast", "contrast: at most " + std::to_string(kMaxBoluses) + " boluses per frame");
     for (const IodineBolus& b : s.contrast.boluses) {
       if (!gv.sites.count(b.site))
-        throw std::invalid_argument("contrast: no injection site " + std::to_string(b.site));
+        throw InvalidSetting("contrast", "contrast: no injection site " + std::to_string(b.site));
       if (std::find(f.sites.begin(), f.sites.end(), b.site) == f.sites.end())
         f.sites.push_back(b.site);
     }
     if (f.sites.size() > std::size_t(kMaxBolusSites))
-      throw std::invalid_argument("contrast: at most " + std::to_string(kMaxBolusSites) +
-                                  " sites per frame");
+      throw InvalidSetting(
+          "contrast", "contrast: at most " + std::to_string(kMaxBolusSites) + " sites per frame");
   }
   if (f.channels) {
     const std::size_t n = s.beam.table->mu_rho().size();
     if (n == 0 || n > kMaxSpectralBins)
-      throw std::invalid_argument("beam: " + std::to_string(n) + " energy bins; 1 to " +
-                                  std::to_string(kMaxSpectralBins) + " are supported");
+      throw InvalidSetting("beam", "beam: " + std::to_string(n) + " energy bins; 1 to " +
+                                       std::to_string(kMaxSpectralBins) + " are supported");
   }
   f.linear = !f.channels && s.linear_mu;
   f.skip = s.skip_empty && s.method == Method::raymarch && gv.empty_share >= kMinEmptyShareForSkip;

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,21 @@
 
 namespace fluoro {
 
+// A setting the renderer refuses (Renderer::render's preconditions, method_from_string). A
+// std::invalid_argument whose what() is the full message; field() names the setting as a
+// client sends it where one corresponds ("detector", "method", "beam", "volume"), else as
+// RenderSettings spells it ("step", "rays_per_voxel", "contrast"); reason() is the message
+// without a leading "<field>: ", for an error that carries the field on its own.
+class InvalidSetting : public std::invalid_argument {
+ public:
+  InvalidSetting(std::string field, const std::string& message);
+  const std::string& field() const noexcept { return field_; }
+  const std::string& reason() const noexcept { return reason_; }
+
+ private:
+  std::string field_, reason_;
+};
+
 enum class Method {
   seed,        // the founding paper: 2D slice stack, paired textures, 8-bit blending (GPU)
   slices,      // the slice stack made exact: obliquity-corrected mu*dl, float accumulation (GPU)
@@ -27,7 +43,7 @@ enum class Method {
   cpu_slices,  // "slices-cpu": the slices integral computed natively on the CPU (all cores)
 };
 const char* to_string(Method m);
-Method method_from_string(const std::string& s);  // throws std::invalid_argument
+Method method_from_string(const std::string& s);  // throws InvalidSetting
 
 // How a volume's HU are held on the GPU. Every format stores h = HU / 32767 and filters it
 // trilinearly; they differ in bytes and precision (docs/BENCHMARKS.md measures both).
@@ -145,6 +161,8 @@ class Renderer {
   void remove_bolus_site(int volume_id, int site);
   std::vector<int> volume_ids() const;
 
+  // Throws InvalidSetting when the settings, the projection's detector or the volume (unknown,
+  // still uploading, without the vessels or sites its contrast names) cannot be rendered.
   RenderResult render(int volume_id, const Projection& p, const RenderSettings& s);
 
  private:
