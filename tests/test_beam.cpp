@@ -266,6 +266,30 @@ TEST(Beam, RefusesWhatItCannotRender) {
   EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument) << "no such site";
 }
 
+// set_vessels drops the volume's sites (their fields were over the old box): a frame that still
+// names one is refused, not answered with the previous frame's iodine (RenderSettings::
+// reuse_unchanged once returned it, as the settings had not changed).
+TEST(Beam, NewVesselsRefuseTheOldSitesEvenWhenTheFrameIsUnchanged) {
+  const PhantomScene scene;
+  Renderer& r = test::renderer();
+  r.set_vessels(scene.id, scene.vessels);
+  ContrastInjection inj;
+  inj.tip_lps = {20, 45, 80};
+  const Bolus b(scene.vessels, inj, BolusModel{});
+  const int site = r.add_bolus_site(scene.id, b.distance_mm());
+  RenderSettings s = fresh();
+  s.reuse_unchanged = true;
+  s.beam =
+      Beam{std::make_shared<SpectralTable>(Spectrum::monochromatic(60)), MaterialModel::from_ct()};
+  s.contrast = Contrast{1.0, {IodineBolus{site, 0.0, 150, b.peak_mg_ml(), 1.0, 3.0}}};
+  const Projection p = test::projection(0, 0, 32, scene.volume->grid.box_centre_lps());
+  EXPECT_FALSE(r.render(scene.id, p, s).reused);
+  EXPECT_TRUE(r.render(scene.id, p, s).reused);
+  r.set_vessels(scene.id, scene.vessels);
+  EXPECT_THROW(r.render(scene.id, p, s), std::invalid_argument)
+      << "site " << site << " went with the old vessels";
+}
+
 TEST(Beam, RefusalsNameTheSetting) {
   const PhantomScene scene;
   Renderer& r = test::renderer();

@@ -1,6 +1,6 @@
 // The Renderer: owns the GL context and every GL object made in it (so, like the Renderer, all
 // of it belongs to the one thread that constructed it), the resident volumes and the previous
-// frame. render() reads cached -> validate -> resampled -> pass -> read back; the GL work lives
+// frame. render() reads validate -> cached -> resampled -> pass -> read back; the GL work lives
 // in program, targets, tables, volume_textures, contrast_textures and the pass_*.cpp files,
 // the GL-free grids and resampling in ../brick_grid.cpp and ../resample.cpp.
 #include <algorithm>
@@ -158,6 +158,7 @@ void Renderer::set_vessels(int volume_id, const VesselMap& map) {
   if (map.grid.dims != g.dims || map.label.size() != g.voxel_count())
     throw std::invalid_argument("labels: the vessel map's grid is not the volume's");
   gl::set_vessel_textures(gv, map);
+  impl_->forget_frames_of(volume_id);
 }
 
 bool Renderer::has_vessels(int volume_id) const {
@@ -187,8 +188,8 @@ void Renderer::remove_bolus_site(int volume_id, int site) {
 // ---- Rendering --------------------------------------------------------------------------------
 
 RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSettings& s) {
-  if (auto reused = impl_->cached(volume_id, p, s)) return *reused;
   const gl::Frame f = impl_->validate(volume_id, p, s);
+  if (auto reused = impl_->cached(volume_id, p, s)) return *reused;
   RenderResult r = impl_->resampled(f, p, s);
   if (s.reuse_unchanged) impl_->last = Impl::Last{volume_id, p, s, r};
   return r;
