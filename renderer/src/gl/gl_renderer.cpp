@@ -86,7 +86,8 @@ struct Renderer::Impl {
   std::optional<RenderResult> cached(int id, const Projection& p, const RenderSettings& s) const;
   RenderResult resampled(const gl::Frame& f, const Projection& p, const RenderSettings& s);
   RenderResult cast(const gl::Frame& f, const Projection& p, const RenderSettings& s);
-  RenderResult pass(const gl::Frame& f, const Projection& p, const RenderSettings& s);
+  void pass(const gl::Frame& f, const Projection& p, const RenderSettings& s, RenderResult& r);
+  void read_back(const gl::Frame& f, RenderResult& r);
 };
 
 Renderer::Renderer() : impl_(std::make_unique<Impl>()) {}
@@ -303,15 +304,15 @@ RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& p,
     r.slice_count = stack.planes;
     return r;
   }
-  return pass(f, p, s);
+  pass(f, p, s, r);
+  read_back(f, r);
+  return r;
 }
 
-RenderResult Renderer::Impl::pass(const gl::Frame& f, const Projection& p,
-                                  const RenderSettings& s) {
+// Draws the frame into its target (left bound for read_back) and times the GPU work.
+void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const RenderSettings& s,
+                          RenderResult& r) {
   const int cols = p.detector.cols, rows = p.detector.rows;
-  RenderResult r;
-  r.ray_cols = cols;
-  r.ray_rows = rows;
   r.step = f.step;
   lut.use(s.attenuation);
   if (f.channels) bins.use(s.beam.table);
@@ -339,13 +340,14 @@ RenderResult Renderer::Impl::pass(const gl::Frame& f, const Projection& p,
   glFinish();
   r.render_ms = ms_since(t);
   gl::check_gl(to_string(s.method));
+}
 
-  const auto tr = Clock::now();
-  r.line_integral =
-      f.seed ? readback.from_transmission(cols, rows) : readback.line_integrals(cols, rows);
-  r.readback_ms = ms_since(tr);
+void Renderer::Impl::read_back(const gl::Frame& f, RenderResult& r) {
+  const auto t = Clock::now();
+  r.line_integral = f.seed ? readback.from_transmission(r.ray_cols, r.ray_rows)
+                           : readback.line_integrals(r.ray_cols, r.ray_rows);
+  r.readback_ms = ms_since(t);
   gl::check_gl("read-back");
-  return r;
 }
 
 }  // namespace fluoro
