@@ -18,6 +18,7 @@ case "${1:-}" in
   --test)
     pkgs+=(plastimatch gnuplot-nox haproxy chromium)   # the peer, the plot, multi-node, the browser test
     pkgs+=(clang openssl curl)                         # fuzzing (libFuzzer), test certificates, the TLS check
+    pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh

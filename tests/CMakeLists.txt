@@ -1,9 +1,15 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# One executable per area; tests that render share the process's GL context (test_support.h).
-foreach(name reference accuracy geometry volume_io peer spectrum contrast detector beam)
-  add_executable(test_${name} test_${name}.cpp test_support.cpp)
+# The tests mirror the modules: tests/renderer/, tests/protocol/, tests/server/; what several
+# files share lives in tests/support/ (included as "support/...").
+include_directories(${CMAKE_CURRENT_SOURCE_DIR})
+
+# One executable per area; tests that render share the process's GL context
+# (support/renderer.h).
+foreach(name reference accuracy adaptive_quality geometry volume_io peer spectrum contrast detector
+             beam)
+  add_executable(test_${name} renderer/test_${name}.cpp support/renderer.cpp)
   target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
   target_compile_definitions(test_${name} PRIVATE
     FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
@@ -12,16 +18,14 @@ endforeach()
 target_link_libraries(test_spectrum PRIVATE PkgConfig::XRL)   # compares against xraylib directly
 
 # The renderer's GL-free parts on their own (private headers from renderer/src; no GL context).
-add_executable(test_brick_grid test_brick_grid.cpp)
-target_include_directories(test_brick_grid PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
-target_link_libraries(test_brick_grid PRIVATE fluoro_renderer GTest::gtest_main)
-gtest_discover_tests(test_brick_grid)
-add_executable(test_resample test_resample.cpp)
-target_include_directories(test_resample PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
-target_link_libraries(test_resample PRIVATE fluoro_renderer GTest::gtest_main)
-gtest_discover_tests(test_resample)
+foreach(name brick_grid resample)
+  add_executable(test_${name} renderer/test_${name}.cpp)
+  target_include_directories(test_${name} PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
+  target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
+  gtest_discover_tests(test_${name})
+endforeach()
 
-add_executable(test_protocol test_protocol.cpp)
+add_executable(test_protocol protocol/test_protocol.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
@@ -91,7 +95,6 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 # rates are measured against each other's load only.
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp)
-target_include_directories(test_server PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})   # support/daemon.h
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE
@@ -123,10 +126,10 @@ if(TARGET fluorod-asan)
     "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
   add_dependencies(test_server fluorod-asan fluorod-tsan)
   # The protocol's parsers and the volume readers, instrumented with their unit tests.
-  add_executable(test_protocol_asan test_protocol.cpp ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+  add_executable(test_protocol_asan protocol/test_protocol.cpp ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
   target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
   target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
-  add_executable(test_volume_io_asan test_volume_io.cpp test_support.cpp
+  add_executable(test_volume_io_asan renderer/test_volume_io.cpp support/renderer.cpp
                  ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
   target_include_directories(test_volume_io_asan PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include)
   target_link_libraries(test_volume_io_asan PRIVATE fluoro_renderer ZLIB::ZLIB ${ITK_LIBRARIES} GTest::gtest_main)

@@ -40,8 +40,8 @@ PeerRun run_plastimatch(const std::string& volume_file, const Projection& p, glm
   }
   const Detector& d = p.detector;
   if (d.cols != d.rows || d.width_mm != d.height_mm) {
-    // Square detectors agree with siddon to 4e-8 (tests/test_peer.cpp); for non-square ones
-    // no reading of -r/-z and of the PFM layout reproduced our image (best: 7 % apart).
+    // Square detectors agree with siddon to 4e-8 (tests/renderer/test_peer.cpp); for non-square
+    // ones no reading of -r/-z and of the PFM layout reproduced our image (best: 7 % apart).
     r.error = "non-square detector: plastimatch's row/column geometry not matched";
     return r;
   }

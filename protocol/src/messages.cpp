@@ -1,3 +1,12 @@
+// Sections:
+//   Field readers ...... (pose_fields and the other *_fields, subtraction_from)
+//   Field writers ...... (put_opt, put_pose, put_detector, put_injection, put_beam, put_effects)
+//   Message table ...... per control type (Message, kMessages, message_for, parse_object)
+//   Control messages ... (ProtocolError, parse_control, to_json(Control), as_spec, merged)
+//   Session specs ...... (pixel_format_from_string, parse_session_spec, to_json(SessionSpec))
+//   Events ............. JSON events (parse_event, ack_event, error_event, closing_event)
+//   Frame headers ...... binary, little-endian (Writer, Reader, encode, decode_frame_header)
+//   Printable text ..... safe UTF-8 for logs and errors (printable)
 #include "fluoro/protocol/messages.h"
 
 #include <algorithm>
@@ -14,6 +23,7 @@ namespace {
 
 using nlohmann::json;
 
+// ---- Field readers ----
 // The readers take a message's fields without its type and seq.
 Pose pose_fields(const json& j) {
   only_fields(j, {"primary_deg", "secondary_deg", "sid_mm", "sod_mm", "table_mm"});
@@ -83,6 +93,7 @@ Subtraction subtraction_from(const char* key, const std::string& m) {
   throw ProtocolError(key, "must be off, dsa or roadmap (got '" + m + "')");
 }
 
+// ---- Field writers ----
 // An optional field goes into the JSON only when it is set.
 template <class T>
 void put_opt(json& j, const char* key, const std::optional<T>& v) {
@@ -130,6 +141,7 @@ void put_effects(json& j, const Effects& e) {
 }
 
 // One control message type: its wire name, its reader and writer of the fields besides type
+// ---- Message table ----
 // and seq, and the session settings it changes (nullptr for an action, which changes none:
 // SessionClient's recreate and the server's state both start from these patches).
 template <class T>
@@ -210,6 +222,7 @@ json parse_object(const std::string& text, const char* what) {
 
 }  // namespace
 
+// ---- Control messages ----
 ProtocolError::ProtocolError(std::string field, std::string reason)
     : std::invalid_argument(field.empty() ? reason : field + ": " + reason),
       field_(std::move(field)),
@@ -305,6 +318,7 @@ SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
   return into;
 }
 
+// ---- Session specs ----
 PixelFormat pixel_format_from_string(const std::string& f) {
   if (f == "jpeg") return PixelFormat::jpeg;
   if (f == "png16") return PixelFormat::png16;
@@ -373,6 +387,7 @@ std::string to_json(const SessionSpec& s) {
   return dump(j);
 }
 
+// ---- Events ----
 Event parse_event(const std::string& text) {
   json j;
   try {
@@ -412,6 +427,7 @@ std::string closing_event(const std::string& reason) {
 
 namespace {
 
+// ---- Frame headers ----
 struct Writer {
   std::vector<std::uint8_t>& out;
   template <class T>
@@ -495,6 +511,7 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
 
 namespace fluoro::protocol {
 
+// ---- Printable text ----
 std::string printable(std::string_view raw, std::size_t max_bytes) {
   std::string out;
   std::size_t i = 0;

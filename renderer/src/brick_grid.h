@@ -1,7 +1,7 @@
 // Private: the empty-space brick grids that let a ray skip air (the volume's grid) or skip
 // everything but the vessels (the iodine march's grid), and the bolus sites' distance boxes.
-// Plain C++ with no GL, so the grids are unit-tested on their own (tests/test_brick_grid.cpp);
-// renderer/src/gl/ uploads what these build.
+// Plain C++ with no GL, so the grids are unit-tested on their own
+// (tests/renderer/test_brick_grid.cpp); renderer/src/gl/ uploads what these build.
 #pragma once
 
 #include <cstddef>

@@ -1,5 +1,7 @@
 #include "fluoro/renderer/contrast.h"
 
+#include "fluoro/renderer/renderer.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -22,18 +24,18 @@ VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double h
                        std::size_t max_voxels) {
   v.grid.validate();
   if (!std::isfinite(lo) || !std::isfinite(hi) || hi <= lo)
-    throw std::invalid_argument("hu_max: must be finite and above hu_min");
+    throw InvalidSetting("hu_max", "hu_max: must be finite and above hu_min");
   const glm::ivec3 n = v.grid.dims;
   const glm::dvec3 f = v.grid.lps_to_index(seed_lps);
   const glm::ivec3 s{int(std::lround(f.x)), int(std::lround(f.y)), int(std::lround(f.z))};
   if (glm::any(glm::lessThan(s, glm::ivec3(0))) || glm::any(glm::greaterThanEqual(s, n)))
-    throw std::invalid_argument("seed_mm: the seed is outside the volume");
+    throw InvalidSetting("seed_mm", "seed_mm: the seed is outside the volume");
   auto at = [&](int i, int j, int k) { return (std::size_t(k) * n.y + j) * n.x + i; };
   auto inside = [&](std::size_t x) { return v.hu[x] >= lo && v.hu[x] <= hi; };
   if (!inside(at(s.x, s.y, s.z)))
-    throw std::invalid_argument("seed_mm: the seed's voxel is " +
-                                std::to_string(v.hu[at(s.x, s.y, s.z)]) +
-                                " HU, outside the window");
+    throw InvalidSetting("seed_mm", "seed_mm: the seed's voxel is " +
+                                        std::to_string(v.hu[at(s.x, s.y, s.z)]) +
+                                        " HU, outside the window");
   VesselMap m;
   m.grid = v.grid;
   m.label.assign(v.grid.voxel_count(), 0);
@@ -52,8 +54,9 @@ VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double h
       if (m.label[x] || !inside(x)) continue;
       m.label[x] = 1;
       if (++count > max_voxels)
-        throw std::invalid_argument("hu_min: the region grew past " + std::to_string(max_voxels) +
-                                    " voxels (it leaks into the tissue): narrow the window");
+        throw InvalidSetting("hu_min", "hu_min: the region grew past " +
+                                           std::to_string(max_voxels) +
+                                           " voxels (it leaks into the tissue): narrow the window");
       stack.push_back(q);
     }
   }

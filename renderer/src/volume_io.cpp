@@ -1,4 +1,14 @@
 // The only translation unit that includes ITK: keeps its templates out of everything else.
+//
+// Sections:
+//   ITK helpers .......... cerr capture (io_for, CerrCapture, itk_reason, from_itk)
+//   DICOM ................ truncation, series (check_dicom_size, scan_series, load_dicom_folder)
+//   MetaImage and NRRD ... header lines (header_fields, check_meta_lines, one_data_file)
+//   NIfTI geometry ....... sane spacing, orientation (nifti_head, check_nifti_geometry)
+//   Headers .............. sizes and data files before a read (read_header)
+//   Completeness ......... all NIfTI voxels present, gzip bounded (check_complete)
+//   Loading .............. DICOM folders and files (list_dicom_series, load_volume)
+//   Writing .............. a Volume to a file (write_volume)
 #include "fluoro/renderer/volume_io.h"
 
 #include <algorithm>
@@ -18,6 +28,7 @@
 namespace fluoro {
 namespace {
 
+// ---- ITK helpers ----
 namespace fs = std::filesystem;
 using FloatImage = itk::Image<float, 3>;
 using ShortImage = itk::Image<short, 3>;
@@ -95,6 +106,7 @@ Volume from_itk(const FloatImage* img, const std::string& name) {
   return v;
 }
 
+// ---- DICOM ----
 // GDCM reads a DICOM file whose pixel data was cut short with only a warning. The pixel data
 // is the last and largest element, so a file smaller than its pixels (plus the 128-byte
 // preamble and "DICM") is truncated; throws naming the file.
@@ -164,6 +176,7 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   return from_itk(reader->GetOutput(), folder);
 }
 
+// ---- MetaImage and NRRD ----
 // "Key = Value" (MetaImage) or "key: value" (NRRD) lines up to the first blank line (NRRD)
 // or the ElementDataFile line (MetaImage, which ends its header). At most 64 KiB is read.
 std::vector<std::pair<std::string, std::string>> header_fields(const std::string& path, char sep) {
@@ -247,6 +260,7 @@ std::string one_data_file(const std::string& header, const std::string& named) {
   return (p.is_absolute() ? p : fs::path(header).parent_path() / p).lexically_normal().string();
 }
 
+// ---- NIfTI geometry ----
 // The first bytes of a NIfTI file (inflated for .nii.gz): its header.
 std::string nifti_head(const std::string& path) {
   std::string head(552, '\0');
@@ -323,6 +337,7 @@ void check_nifti_geometry(const std::string& path) {
 
 }  // namespace
 
+// ---- Headers ----
 VolumeHeader read_header(const std::string& path, bool open_data_files) {
   auto io = io_for(path);
   if (!io || ends_with(path, ".dcm"))
@@ -403,6 +418,7 @@ VolumeHeader read_header(const std::string& path, bool open_data_files) {
   return h;
 }
 
+// ---- Completeness ----
 void check_complete(const std::string& path, const VolumeHeader& h, std::size_t max_extra) {
   const bool gz = ends_with(path, ".nii.gz");
   if (!gz && !ends_with(path, ".nii")) return;  // MetaIO and NRRD report short data themselves
@@ -477,6 +493,7 @@ void check_complete(const std::string& path, const VolumeHeader& h, std::size_t 
                              std::to_string(need) + ")");
 }
 
+// ---- Loading ----
 std::vector<DicomSeries> list_dicom_series(const std::string& folder) {
   const auto names = scan_series(folder);
   std::vector<DicomSeries> out;
@@ -516,6 +533,7 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
   return from_itk(reader->GetOutput(), path);
 }
 
+// ---- Writing ----
 void write_volume(const Volume& v, const std::string& path) {
   auto io = io_for(path);
   if (!io || ends_with(path, ".dcm"))

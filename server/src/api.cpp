@@ -229,122 +229,120 @@ SessionLimits Server::limits() const {
 }
 
 void Server::route(const Request& req, const Reply& counted) {
-  {
-    const auto seg = split_path(req.path);
-    const std::string& m = req.method;
-    auto only = [&](std::initializer_list<const char*> methods) {
-      for (const char* x : methods)
-        if (m == x) return;
-      std::string allowed;
-      for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
-      throw ApiError(
-          ErrorCode::method_not_allowed, "",
-          protocol::printable(m) + " " + protocol::printable(req.path) + ": allowed: " + allowed);
-    };
-    if (seg.size() == 1 && seg[0] == "healthz") {
-      only({"GET"});
-      return counted({200, "application/json", health(), {}});
+  const auto seg = split_path(req.path);
+  const std::string& m = req.method;
+  auto only = [&](std::initializer_list<const char*> methods) {
+    for (const char* x : methods)
+      if (m == x) return;
+    std::string allowed;
+    for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
+    throw ApiError(
+        ErrorCode::method_not_allowed, "",
+        protocol::printable(m) + " " + protocol::printable(req.path) + ": allowed: " + allowed);
+  };
+  if (seg.size() == 1 && seg[0] == "healthz") {
+    only({"GET"});
+    return counted({200, "application/json", health(), {}});
+  }
+  if (seg.size() == 1 && seg[0] == "metrics") {
+    only({"GET"});
+    require_operator(req.who, "read the metrics");
+    Gauges g;
+    {
+      std::lock_guard lock(mutex_);
+      g.sessions = int(sessions_.size());
     }
-    if (seg.size() == 1 && seg[0] == "metrics") {
-      only({"GET"});
-      require_operator(req.who, "read the metrics");
-      Gauges g;
+    g.connections = connections_;
+    g.volumes = int(volumes_->list().size());
+    g.gpu_bytes = volumes_->gpu_bytes();
+    g.gpu_budget_bytes = volumes_->budget();
+    g.queue_depth = render_->queue_depth();
+    return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
+  }
+  if (seg.empty() || seg[0] != "v1")
+    throw ApiError(ErrorCode::not_found, "",
+                   "no route " + protocol::printable(req.path) + " (the API is under /v1)");
+  if (seg.size() == 1) {
+    only({"GET"});
+    return counted(json_response(200, {{"service", "fluorod"},
+                                       {"protocol_version", protocol::kVersion},
+                                       {"volumes", "/v1/volumes"},
+                                       {"sessions", "/v1/sessions"},
+                                       {"render", "/v1/render"}}));
+  }
+  if (seg[1] == "volumes") {
+    if (seg.size() == 2) {
+      only({"GET", "POST"});
+      if (m == "GET") {
+        json list = json::array();
+        for (const auto& e : volumes_->list()) list.push_back(describe(e));
+        return counted(json_response(200, {{"volumes", list}}));
+      }
+      require_operator(req.who, "load volumes");
+      return load_volume(req, counted);
+    }
+    if (seg.size() == 3 && seg[2] == "upload") {
+      only({"POST", "PUT"});
+      require_operator(req.who, "upload volumes");
+      return upload_volume(req, counted);
+    }
+    if (seg.size() == 4 && seg[3] == "vessels") {
+      only({"POST"});
+      require_operator(req.who, "change volumes");
+      return grow_vessels(seg[2], req.body, counted);
+    }
+    if (seg.size() == 3) {
+      only({"GET", "DELETE"});
+      if (m == "GET") {
+        auto e = volumes_->find(seg[2]);
+        if (!e)
+          throw ApiError(ErrorCode::not_found, "id",
+                         "no volume '" + protocol::printable(seg[2]) + "'");
+        return counted(json_response(200, describe(*e)));
+      }
+      require_operator(req.who, "delete volumes");
+      volumes_->remove(seg[2]);
+      return counted({204, "application/json", "", {}});
+    }
+  }
+  if (seg[1] == "sessions") {
+    if (seg.size() == 2) {
+      only({"GET", "POST"});
+      if (m == "POST") return create_session(req, counted);
+      std::vector<std::shared_ptr<Session>> all;
       {
         std::lock_guard lock(mutex_);
-        g.sessions = int(sessions_.size());
+        for (const auto& [id, s] : sessions_)
+          if (req.who.may_see(s->owner())) all.push_back(s);
       }
-      g.connections = connections_;
-      g.volumes = int(volumes_->list().size());
-      g.gpu_bytes = volumes_->gpu_bytes();
-      g.gpu_budget_bytes = volumes_->budget();
-      g.queue_depth = render_->queue_depth();
-      return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
+      json list = json::array();
+      for (const auto& s : all) list.push_back(json::parse(s->describe()));
+      return counted(json_response(200, {{"sessions", list}}));
     }
-    if (seg.empty() || seg[0] != "v1")
-      throw ApiError(ErrorCode::not_found, "",
-                     "no route " + protocol::printable(req.path) + " (the API is under /v1)");
-    if (seg.size() == 1) {
-      only({"GET"});
-      return counted(json_response(200, {{"service", "fluorod"},
-                                         {"protocol_version", protocol::kVersion},
-                                         {"volumes", "/v1/volumes"},
-                                         {"sessions", "/v1/sessions"},
-                                         {"render", "/v1/render"}}));
-    }
-    if (seg[1] == "volumes") {
-      if (seg.size() == 2) {
-        only({"GET", "POST"});
-        if (m == "GET") {
-          json list = json::array();
-          for (const auto& e : volumes_->list()) list.push_back(describe(e));
-          return counted(json_response(200, {{"volumes", list}}));
-        }
-        require_operator(req.who, "load volumes");
-        return load_volume(req, counted);
-      }
-      if (seg.size() == 3 && seg[2] == "upload") {
-        only({"POST", "PUT"});
-        require_operator(req.who, "upload volumes");
-        return upload_volume(req, counted);
-      }
-      if (seg.size() == 4 && seg[3] == "vessels") {
-        only({"POST"});
-        require_operator(req.who, "change volumes");
-        return grow_vessels(seg[2], req.body, counted);
-      }
-      if (seg.size() == 3) {
-        only({"GET", "DELETE"});
-        if (m == "GET") {
-          auto e = volumes_->find(seg[2]);
-          if (!e)
-            throw ApiError(ErrorCode::not_found, "id",
-                           "no volume '" + protocol::printable(seg[2]) + "'");
-          return counted(json_response(200, describe(*e)));
-        }
-        require_operator(req.who, "delete volumes");
-        volumes_->remove(seg[2]);
-        return counted({204, "application/json", "", {}});
-      }
-    }
-    if (seg[1] == "sessions") {
-      if (seg.size() == 2) {
-        only({"GET", "POST"});
-        if (m == "POST") return create_session(req, counted);
-        std::vector<std::shared_ptr<Session>> all;
-        {
-          std::lock_guard lock(mutex_);
-          for (const auto& [id, s] : sessions_)
-            if (req.who.may_see(s->owner())) all.push_back(s);
-        }
-        json list = json::array();
-        for (const auto& s : all) list.push_back(json::parse(s->describe()));
-        return counted(json_response(200, {{"sessions", list}}));
-      }
-      if (seg.size() == 3) {
-        only({"GET", "PATCH", "DELETE"});
-        auto s = session_for(seg[2], req.who);
-        if (!s)
+    if (seg.size() == 3) {
+      only({"GET", "PATCH", "DELETE"});
+      auto s = session_for(seg[2], req.who);
+      if (!s)
+        throw ApiError(ErrorCode::not_found, "id",
+                       "no session '" + protocol::printable(seg[2]) + "'");
+      if (m == "DELETE") {  // answered once the volume is released: it can be deleted next
+        // A second DELETE racing this one finds the session gone: 404, never silence.
+        if (!end_session(seg[2], "deleted", [counted] {
+              counted({204, "application/json", "", {}});
+            }))
           throw ApiError(ErrorCode::not_found, "id",
-                         "no session '" + protocol::printable(seg[2]) + "'");
-        if (m == "DELETE") {  // answered once the volume is released: it can be deleted next
-          // A second DELETE racing this one finds the session gone: 404, never silence.
-          if (!end_session(seg[2], "deleted", [counted] {
-                counted({204, "application/json", "", {}});
-              }))
-            throw ApiError(ErrorCode::not_found, "id",
-                           "no session '" + protocol::printable(seg[2]) + "' (it ended)");
-          return;
-        }
-        if (m == "PATCH") s->update(spec_from(req.body));
-        return counted({200, "application/json", s->describe(), {}});
+                         "no session '" + protocol::printable(seg[2]) + "' (it ended)");
+        return;
       }
+      if (m == "PATCH") s->update(spec_from(req.body));
+      return counted({200, "application/json", s->describe(), {}});
     }
-    if (seg[1] == "render" && seg.size() == 2) {
-      only({"POST"});
-      return render_once(req, counted);
-    }
-    throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path));
   }
+  if (seg[1] == "render" && seg.size() == 2) {
+    only({"POST"});
+    return render_once(req, counted);
+  }
+  throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path));
 }
 
 void Server::create_session(const Request& req, const Reply& reply) {

@@ -2,6 +2,7 @@
 
 #include "fluoro/protocol/json_text.h"
 #include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/renderer.h"
 #include "log.h"
 
 namespace fluoro::server {
@@ -78,6 +79,8 @@ ApiError api_error(std::exception_ptr e, const std::string& context) {
     return a;
   } catch (const protocol::ProtocolError& p) {
     return ApiError(ErrorCode::bad_request, p.field(), p.what());
+  } catch (const InvalidSetting& s) {
+    return ApiError(ErrorCode::bad_request, s.field(), s.what());
   } catch (const std::exception& x) {  // a bug or a failure of ours: the log has it
     FLUORO_LOG(error, protocol::printable(context, 200)
                           << ": " << protocol::printable(x.what(), 400));

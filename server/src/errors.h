@@ -42,7 +42,8 @@ class ApiError : public std::runtime_error {
 };
 
 // The one path from an exception to a refusal. An ApiError stays as it is; a client's bad
-// message (protocol::ProtocolError) becomes bad_request naming its field; anything else is a
+// message (protocol::ProtocolError) or a setting the renderer refuses (InvalidSetting) becomes
+// bad_request naming its field; anything else is a
 // failure of ours: internal, logged with `context`, and clients are told only "internal error
 // (logged)". Then one form per channel: error_body (HTTP, error_response in server.h) and
 // error_event (a session's WebSocket).

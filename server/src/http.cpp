@@ -2,6 +2,14 @@
 // REST requests to Server::handle, WebSocket session connections and MJPEG streams. Each
 // connection runs on a strand of its own; nothing here waits on the render thread, and the
 // render thread never waits on a socket (frames arrive through Subscriber::frame).
+//
+// Sections:
+//   Limits and helpers ... timeouts, caps, write deadline (kTls, WriteTimer, state_event)
+//   WebSocket sessions ... controls in, events and frames out (WsConnection)
+//   MJPEG streams ........ JPEG frames for a plain <img> (MjpegConnection)
+//   HTTP connections ..... checks, token, bodies, uploads, static (file_type, HttpConnection)
+//   Listener ............. accept, backoff, connection caps, TLS or plain (Listener)
+//   Entry point .......... bind address, TLS context, first accept (listen)
 #include <array>
 #include <deque>
 #include <filesystem>
@@ -28,6 +36,7 @@
 namespace fluoro::server {
 namespace {
 
+// ---- Limits and helpers ----
 namespace beast = boost::beast;
 namespace http = beast::http;
 namespace websocket = beast::websocket;
@@ -76,6 +85,7 @@ std::string state_event(const Session& s) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// ---- WebSocket sessions ----
 template <class Stream>
 class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection<Stream>> {
  public:
@@ -298,6 +308,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
 };
 
 // ---------------------------------------------------------------------------------------------
+// ---- MJPEG streams ----
 // multipart/x-mixed-replace: a plain <img src=".../mjpeg"> shows it.
 template <class Stream>
 class MjpegConnection : public Subscriber,
@@ -405,6 +416,7 @@ class MjpegConnection : public Subscriber,
 };
 
 // ---------------------------------------------------------------------------------------------
+// ---- HTTP connections ----
 const char* file_type(const fs::path& p) {
   const std::string e = p.extension().string();
   if (e == ".html") return "text/html; charset=utf-8";
@@ -731,6 +743,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   std::optional<Principal> who_;
 };
 
+// ---- Listener ----
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
   Listener(asio::io_context& ioc, Server& server, tcp::endpoint at,
@@ -821,6 +834,7 @@ class Listener : public std::enable_shared_from_this<Listener> {
 
 }  // namespace
 
+// ---- Entry point ----
 Listening listen(Server& server, asio::io_context& ioc, const std::string& bind,
                  unsigned short port) {
   beast::error_code ec;

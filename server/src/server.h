@@ -113,8 +113,8 @@ class Server {
   boost::asio::thread_pool encoders_;
   const std::chrono::steady_clock::time_point started_;
 
-  TokenStore tokens_;
-  mutable std::mutex mutex_;
+  TokenStore tokens_;         // read-only after construction
+  mutable std::mutex mutex_;  // guards sessions_ (io threads: routes, sessions ending idle)
   std::map<std::string, std::shared_ptr<Session>> sessions_;
   std::atomic<int> connections_{0};  // WebSocket and MJPEG subscribers (the gauge)
 

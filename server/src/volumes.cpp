@@ -1,3 +1,13 @@
+// Sections:
+//   Helpers ................ paths, sizes (inside, mib, estimate_bytes, ends_with)
+//   Lifetime and loader .... loader thread and queue (~Lease, VolumeRegistry, stop, enqueue)
+//   Built-in phantom ....... the pinned thorax volume (add_phantom)
+//   Loading by path ........ paths, label volumes (resolve, check_same_grid, load)
+//   Upload files, limits ... scrubbed error text (new_upload_file, set_limits, relative)
+//   Checks before a read ... links, data files, voxel and GPU limits (check_before_read)
+//   Uploads ................ an uploaded file, typed by its name (load_upload)
+//   Read and GPU upload .... slabs, LRU eviction (read_and_upload, reserve)
+//   Entries and leases ..... (drop, list, find, remove, acquire, grow_vessels, release, gpu_bytes)
 #include "volumes.h"
 
 #include <fcntl.h>
@@ -21,6 +31,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// ---- Helpers ----
 constexpr std::size_t kUploadStepBytes = std::size_t(4) << 20;  // per render-thread step
 constexpr std::size_t kMaxQueuedLoads = 4;                      // reads waiting for the loader
 
@@ -48,6 +59,7 @@ bool ends_with(const std::string& s, const std::string& end) {
 
 }  // namespace
 
+// ---- Lifetime and loader ----
 VolumeRegistry::Lease::~Lease() { registry_->release(entry_->id); }
 
 VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root,
@@ -116,6 +128,7 @@ void VolumeRegistry::enqueue(std::function<void()> job) {
   jobs_cv_.notify_one();
 }
 
+// ---- Built-in phantom ----
 void VolumeRegistry::add_phantom(glm::ivec3 dims) {
   const Phantom ph = Phantom::thorax();
   auto v = std::make_shared<Volume>(ph.voxelize(Phantom::grid(dims, glm::dvec3(0.0))));
@@ -144,6 +157,7 @@ void VolumeRegistry::add_phantom(glm::ivec3 dims) {
   metrics_.volumes_loaded++;
 }
 
+// ---- Loading by path ----
 fs::path VolumeRegistry::resolve(const std::string& path) const {
   if (path.empty()) throw ApiError(ErrorCode::bad_request, "path", "missing");
   if (root_.empty())
@@ -264,6 +278,7 @@ void VolumeRegistry::load(const std::string& path, const std::string& series,
       std::move(done));
 }
 
+// ---- Upload files, limits ----
 std::shared_ptr<UploadFile> VolumeRegistry::new_upload_file(int& fd) {
   auto f = std::make_shared<UploadFile>();
   f->path = upload_dir_ / ("upload-" + std::to_string(next_upload_++) + ".part");
@@ -300,6 +315,7 @@ std::string VolumeRegistry::relative(std::string m) const {
   return protocol::printable(m, 400);
 }
 
+// ---- Checks before a read ----
 void VolumeRegistry::check_before_read(const fs::path& file, bool in_root,
                                        const std::string& field) const {
   const std::string shown = in_root ? fs::relative(file, root_).string() : "the upload";
@@ -371,6 +387,7 @@ void VolumeRegistry::check_before_read(const fs::path& file, bool in_root,
   // Completeness (a cut NIfTI, a gzip that does not end) is load_volume's own first check.
 }
 
+// ---- Uploads ----
 void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename,
                                  const std::string& name, Done done) {
   std::string lower = filename;
@@ -418,6 +435,7 @@ void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::
   }
 }
 
+// ---- Read and GPU upload ----
 void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read,
                                      Done done) {
   enqueue([this, e, read = std::move(read), done = std::move(done)]() mutable {
@@ -519,6 +537,7 @@ void VolumeRegistry::reserve(VolumeEntry& e) {
   used_ += need;
 }
 
+// ---- Entries and leases ----
 void VolumeRegistry::drop(const std::string& id) {
   std::lock_guard lock(mutex_);
   entries_.erase(id);
@@ -591,11 +610,8 @@ VolumeEntry VolumeRegistry::grow_vessels(const std::string& id, glm::dvec3 seed,
   std::shared_ptr<VesselMap> map;
   try {  // outside the lock: a flood fill over a large CT takes a moment
     map = std::make_shared<VesselMap>(fluoro::grow_vessels(*v, seed, lo, hi));
-  } catch (const std::invalid_argument& e) {
-    const std::string w = e.what();
-    const auto colon = w.find(':');
-    throw ApiError(ErrorCode::bad_request, colon == std::string::npos ? "" : w.substr(0, colon),
-                   colon == std::string::npos ? w : w.substr(colon + 2));
+  } catch (const InvalidSetting& e) {
+    throw ApiError(ErrorCode::bad_request, e.field(), e.reason());
   }
   std::lock_guard lock(mutex_);
   auto e = check();

@@ -1,6 +1,6 @@
 # libFuzzer targets (Debian clang; the "fuzz" preset): scripts/fuzz.sh builds and runs them,
 # for seconds in CI or for hours by hand. corpus/<target>/ holds their seeds; a crash found
-# becomes a regression test (tests/test_server.cpp Hostile.*, tests/test_protocol.cpp).
+# becomes a regression test (tests/server/ Hostile.*, tests/protocol/test_protocol.cpp).
 set(FUZZ_FLAGS -fsanitize=fuzzer,address,undefined)
 function(fuzz_target name)
   add_executable(${name} ${name}.cpp ${ARGN})

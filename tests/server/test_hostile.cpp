@@ -1,10 +1,23 @@
 // Hostile input (docs/SECURITY.md): each attack gets a definite, well-formed answer and the
 // daemon keeps serving.
+//
+// Sections:
+//   Raw HTTP helpers ... (raw_http, status_of, body_of, valid_utf8, post_raw, alive)
+//   Invalid UTF-8 ...... (InvalidUtf8AnywhereGetsAWellFormedErrorAndTheDaemonServesOn)
+//   Limits ............. body, job, header (BodiesAndJobsOverTheirLimitsAreRefusedByName)
+//   Volume files ....... (mha, VolumeFilesCannotReachOutsideTheRootBlockTheLoaderOrBeCutShort)
+//   Races .............. delete vs attach (RacingDeletesAndAttachesEndWithADefiniteAnswer)
+//   Tokens ............. (token_file, TokensDecideWhoMayDoWhatAndTraineesSeeOnlyTheirOwnSessions)
+//   Origin and Host .... DNS rebinding, CSRF (OtherPagesAndOtherHostNamesCannotDriveTheServer)
+//   Descriptor count ... (open_fds, used by the last test)
+//   TLS ................ HTTPS, WSS (TlsServesHttpsAndWssOnOnePortToCurlAndTheCppClient)
+//   Hostile clients .... slowloris, floods (HostileClientsDoNotStarveAGoodSession)
 #include "support/daemon.h"
 
 namespace fluoro::test {
 namespace {
 
+// ---- Raw HTTP helpers ----
 // Bytes written as they are on a fresh connection; the whole answer, until the server closes
 // or `timeout` passes.
 std::string raw_http(const Daemon& d, const std::string& bytes,
@@ -50,6 +63,7 @@ bool alive(const Daemon& d) {
   return ::kill(d.pid(), 0) == 0 && http_request(d.url(), "GET", "/healthz").status == 200;
 }
 
+// ---- Invalid UTF-8 ----
 TEST(Hostile, InvalidUtf8AnywhereGetsAWellFormedErrorAndTheDaemonServesOn) {
   Daemon d({});
   struct Case {
@@ -108,6 +122,7 @@ TEST(Hostile, InvalidUtf8AnywhereGetsAWellFormedErrorAndTheDaemonServesOn) {
   EXPECT_EQ(d.log().find("terminate"), std::string::npos);
 }
 
+// ---- Limits ----
 TEST(Hostile, BodiesAndJobsOverTheirLimitsAreRefusedByName) {
   Daemon d({});
   using P = std::pair<int, std::string>;
@@ -134,6 +149,7 @@ TEST(Hostile, BodiesAndJobsOverTheirLimitsAreRefusedByName) {
   EXPECT_TRUE(alive(d));
 }
 
+// ---- Volume files ----
 // A MetaImage header whose voxels live in `data` (LOCAL: inline, then `inline_bytes` bytes).
 std::string mha(const std::string& data, const std::string& dims = "8 8 8",
                 std::size_t inline_bytes = 0) {
@@ -232,6 +248,7 @@ TEST(Hostile, VolumeFilesCannotReachOutsideTheRootBlockTheLoaderOrBeCutShort) {
   EXPECT_TRUE(alive(d));
 }
 
+// ---- Races ----
 TEST(Hostile, RacingDeletesAndAttachesEndWithADefiniteAnswer) {
   Daemon d({});
   for (int k = 0; k < 8; ++k) {
@@ -286,6 +303,7 @@ TEST(Hostile, RacingDeletesAndAttachesEndWithADefiniteAnswer) {
   EXPECT_TRUE(alive(d));
 }
 
+// ---- Tokens ----
 fs::path token_file(const fs::path& dir) {
   const fs::path f = dir / "tokens.json";
   std::ofstream(f) << R"({"tokens": [
@@ -358,6 +376,7 @@ TEST(Hostile, TokensDecideWhoMayDoWhatAndTraineesSeeOnlyTheirOwnSessions) {
             200);
 }
 
+// ---- Origin and Host ----
 TEST(Hostile, OtherPagesAndOtherHostNamesCannotDriveTheServer) {
   Daemon d({});
   const std::string host = "127.0.0.1:" + d.url().substr(d.url().rfind(':') + 1),
@@ -385,6 +404,7 @@ TEST(Hostile, OtherPagesAndOtherHostNamesCannotDriveTheServer) {
   EXPECT_EQ(status_of(raw_http(d, upgrade + "Origin: " + self + "\r\n\r\n", 1000ms)), 101);
 }
 
+// ---- Descriptor count ----
 int open_fds(pid_t pid) {
   int n = 0;
   for ([[maybe_unused]] const auto& e :
@@ -393,6 +413,7 @@ int open_fds(pid_t pid) {
   return n;
 }
 
+// ---- TLS ----
 TEST(Hostile, TlsServesHttpsAndWssOnOnePortToCurlAndTheCppClient) {
   const fs::path dir = scratch("tls");
   const std::string cert = (dir / "cert.pem").string(), key = (dir / "key.pem").string();
@@ -438,6 +459,7 @@ TEST(Hostile, TlsServesHttpsAndWssOnOnePortToCurlAndTheCppClient) {
   EXPECT_TRUE(::kill(d.pid(), 0) == 0);
 }
 
+// ---- Hostile clients ----
 TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {
   Daemon d(
       {"--header-timeout-s", "1", "--max-connections-per-ip", "1200", "--max-connections", "1300"});

@@ -195,7 +195,7 @@ inline void connect(beast::tcp_stream& s, const Daemon& d) {
 
 // A bare WebSocket on a session: nothing reads from it unless the test does.
 inline std::unique_ptr<RawWebSocket> raw_websocket(boost::asio::io_context& ioc, const Daemon& d,
-                                            const std::string& id) {
+                                                   const std::string& id) {
   auto ws = std::make_unique<RawWebSocket>(ioc);
   connect(beast::get_lowest_layer(*ws), d);
   ws->handshake("127.0.0.1", "/v1/sessions/" + id + "/ws");
@@ -250,7 +250,7 @@ struct Collector {
 };
 
 inline SessionSpec small_spec(int pixels, double fps,
-                       protocol::PixelFormat f = protocol::PixelFormat::jpeg) {
+                              protocol::PixelFormat f = protocol::PixelFormat::jpeg) {
   SessionSpec s;
   s.detector.cols = s.detector.rows = pixels;
   s.fps = fps;

@@ -22,7 +22,7 @@ struct VesselMap {
 
 // Vessels grown from a seed inside a HU window, for a contrast-enhanced CT whose lumen is
 // brighter than the tissue around it: the 6-connected voxels within [hu_lo, hu_hi] reachable
-// from the seed, label 1. Throws std::invalid_argument naming the field: "seed_mm" outside the
+// from the seed, label 1. Throws InvalidSetting naming the field: "seed_mm" outside the
 // volume or outside the window, "hu_max" not above "hu_min", or "hu_min" when the region grows
 // past max_voxels (a leak into the surrounding tissue: narrow the window).
 VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double hu_lo, double hu_hi,

@@ -17,7 +17,7 @@
 #include "fluoro/renderer/renderer.h"
 #include "fluoro/renderer/spectrum.h"
 #include "fluoro/renderer/volume_io.h"
-#include "test_support.h"
+#include "support/renderer.h"
 
 namespace fluoro {
 namespace {

@@ -7,7 +7,7 @@
 #include <random>
 
 #include "fluoro/renderer/phantom.h"
-#include "test_support.h"
+#include "support/renderer.h"
 
 namespace fluoro {
 namespace {

@@ -7,7 +7,7 @@
 
 #include "fluoro/renderer/image_io.h"
 #include "fluoro/renderer/reference.h"
-#include "test_support.h"
+#include "support/renderer.h"
 
 namespace fluoro {
 namespace {

@@ -1,4 +1,4 @@
-#include "test_support.h"
+#include "support/renderer.h"
 
 #include <cstdio>
 #include <cstdlib>

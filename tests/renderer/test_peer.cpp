@@ -13,7 +13,7 @@
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/volume_io.h"
-#include "test_support.h"
+#include "support/renderer.h"
 
 namespace fluoro {
 namespace {
