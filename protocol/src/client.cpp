@@ -444,7 +444,7 @@ SessionClient::SessionClient(std::string base_url, const SessionSpec& spec, Hand
     : impl_(std::make_unique<Impl>()) {
   impl_->base_url = std::move(base_url);
   impl_->handlers = std::move(handlers);
-  impl_->options = options;
+  impl_->options = std::move(options);
   impl_->spec = spec;
   impl_->create();
   impl_->connect();

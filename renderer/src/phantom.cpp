@@ -258,9 +258,9 @@ Volume Phantom::voxelize(const VolumeGrid& g) const {
             default: {
               int n = 0;
               for (int c3 = 0; c3 < kSub * kSub * kSub; ++c3) {
-                const glm::dvec3 o((c3 % kSub + 0.5) / kSub - 0.5,
-                                   ((c3 / kSub) % kSub + 0.5) / kSub - 0.5,
-                                   (c3 / (kSub * kSub) + 0.5) / kSub - 0.5);
+                const int i = c3 % kSub, j = (c3 / kSub) % kSub, k = c3 / (kSub * kSub);
+                const glm::dvec3 o((i + 0.5) / kSub - 0.5, (j + 0.5) / kSub - 0.5,
+                                   (k + 0.5) / kSub - 0.5);
                 n += sh.contains(c + m * o);
               }
               frac = double(n) / (kSub * kSub * kSub);

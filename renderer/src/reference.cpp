@@ -99,7 +99,7 @@ Image render_rows(const Projection& p, RayFn&& ray) {
 }  // namespace
 
 MuTable::MuTable(const Attenuation& a) : mu_(65536) {
-  for (int h = -32768; h <= 32767; ++h) mu_[std::size_t(h + 32768)] = a.mu(h);
+  for (std::size_t i = 0; i < mu_.size(); ++i) mu_[i] = a.mu(int(i) - 32768);
 }
 
 double siddon_ray(const Volume& v, const MuTable& mu, glm::dvec3 a, glm::dvec3 b) {

@@ -56,7 +56,7 @@ auto read_fields(F&& f) {
 }
 
 // Answers a registry result: the entry (201 new, 200 already loaded) or the refusal.
-VolumeRegistry::Done reply_loaded(Reply reply) {
+VolumeRegistry::Done reply_loaded(const Reply& reply) {
   return [reply](VolumeRegistry::Result r) {
     if (auto* e = std::get_if<ApiError>(&r)) return reply(error_response(*e));
     const auto& l = std::get<VolumeRegistry::Loaded>(r);
@@ -203,7 +203,7 @@ std::string Server::health() const {
             std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count()}});
 }
 
-void Server::handle(const Request& req, Reply reply) {
+void Server::handle(const Request& req, const Reply& reply) {
   metrics_.http_requests++;
   Reply counted = [this, reply](Response r) {
     if (r.status >= 400) metrics_.http_errors++;
@@ -379,7 +379,7 @@ void Server::create_session(const Request& req, const Reply& reply) {
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
 }
 
-void Server::load_volume(const Request& req, Reply reply) {
+void Server::load_volume(const Request& req, const Reply& reply) {
   struct Load {
     std::string path, series, name, labels;
   };
@@ -394,7 +394,7 @@ void Server::load_volume(const Request& req, Reply reply) {
   volumes_->load(l.path, l.series, l.name, l.labels, reply_loaded(reply));
 }
 
-void Server::upload_volume(const Request& req, Reply reply) {
+void Server::upload_volume(const Request& req, const Reply& reply) {
   const auto q = parse_query(req.query);
   auto f = q.find("filename");
   if (f == q.end() || f->second.empty())
@@ -409,7 +409,7 @@ void Server::upload_volume(const Request& req, Reply reply) {
 
 // POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}. The flood
 // fill runs on the encoder pool, not on an io thread.
-void Server::grow_vessels(const std::string& id, const std::string& body, Reply reply) {
+void Server::grow_vessels(const std::string& id, const std::string& body, const Reply& reply) {
   struct Grow {
     glm::dvec3 seed;
     double lo, hi;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <bit>
+#include <cmath>
 #include <cstring>
 #include <memory>
 #include <stdexcept>
@@ -22,7 +23,7 @@ void put_le(std::uint8_t* out, T v) {
 std::vector<std::uint8_t> jpeg(const Image& display, int quality) {
   std::vector<unsigned char> grey(display.px.size());
   for (std::size_t k = 0; k < grey.size(); ++k)
-    grey[k] = static_cast<unsigned char>(display.px[k] * 255.0 + 0.5);
+    grey[k] = static_cast<unsigned char>(std::lround(display.px[k] * 255.0));
   std::unique_ptr<void, int (*)(tjhandle)> tj(tjInitCompress(), tjDestroy);
   if (!tj) throw std::runtime_error(std::string("JPEG encoder: ") + tjGetErrorStr2(nullptr));
   unsigned char* buf = nullptr;
@@ -72,7 +73,7 @@ std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f
   }
   std::vector<std::uint8_t> out(display.px.size() * 2);
   for (std::size_t k = 0; k < display.px.size(); ++k)
-    put_le(out.data() + 2 * k, static_cast<std::uint16_t>(display.px[k] * 65535.0 + 0.5));
+    put_le(out.data() + 2 * k, static_cast<std::uint16_t>(std::lround(display.px[k] * 65535.0)));
   return out;
 }
 

@@ -56,10 +56,9 @@ int http_status(ErrorCode c) {
     case ErrorCode::unprocessable:
       return 422;
     case ErrorCode::gpu_budget:
-      return 507;  // Insufficient Storage: the GPU budget is full
-    case ErrorCode::too_many_sessions:
-      return 503;  // Service Unavailable: at --max-sessions
-    case ErrorCode::busy:
+      return 507;                       // Insufficient Storage: the GPU budget is full
+    case ErrorCode::too_many_sessions:  // Service Unavailable: at --max-sessions
+    case ErrorCode::busy:               // or a bounded queue is full
       return 503;
     case ErrorCode::internal:
       return 500;
@@ -72,7 +71,7 @@ std::string error_body(const ApiError& e) {
       {"error", {{"code", to_string(e.code())}, {"field", e.field()}, {"message", e.what()}}}});
 }
 
-ApiError api_error(std::exception_ptr e, const std::string& context) {
+ApiError api_error(const std::exception_ptr& e, const std::string& context) {
   try {
     std::rethrow_exception(e);
   } catch (const ApiError& a) {

@@ -47,7 +47,7 @@ class ApiError : public std::runtime_error {
 // failure of ours: internal, logged with `context`, and clients are told only "internal error
 // (logged)". Then one form per channel: error_body (HTTP, error_response in server.h) and
 // error_event (a session's WebSocket).
-ApiError api_error(std::exception_ptr e, const std::string& context);
+ApiError api_error(const std::exception_ptr& e, const std::string& context);
 
 // {"error": {"code": ..., "field": ..., "message": ...}}
 std::string error_body(const ApiError& e);

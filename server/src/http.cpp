@@ -51,7 +51,7 @@ constexpr bool kTls = std::is_same_v<Stream, TlsStream>;
 // (the message being written is held apart and never freed under Asio).
 constexpr std::size_t kMaxEventBytes = std::size_t(1) << 20;
 constexpr std::size_t kMaxWsMessage = std::size_t(1) << 20;  // larger: Beast closes the socket
-constexpr std::size_t kMaxHeaderBytes = 16 * 1024;
+constexpr std::size_t kMaxHeaderBytes = std::size_t{16} * 1024;
 constexpr auto kBodyTimeout = std::chrono::seconds(30);     // a JSON body, once its header is in
 constexpr auto kUploadTimeout = std::chrono::seconds(600);  // an upload's body
 constexpr auto kWriteTimeout = std::chrono::seconds(20);  // a frame or event a client does not take
@@ -490,7 +490,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     server_.metrics().http_requests++;
     server_.metrics().http_errors++;
     Response r = error_response(e);
-    if (e.code() == ErrorCode::unauthorized) r.headers.push_back({"WWW-Authenticate", "Bearer"});
+    if (e.code() == ErrorCode::unauthorized) r.headers.emplace_back("WWW-Authenticate", "Bearer");
     respond(std::move(r), 11, false);
   }
 
@@ -746,7 +746,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 // ---- Listener ----
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
-  Listener(asio::io_context& ioc, Server& server, tcp::endpoint at,
+  Listener(asio::io_context& ioc, Server& server, const tcp::endpoint& at,
            std::shared_ptr<asio::ssl::context> tls)
       : ioc_(ioc), acceptor_(ioc), server_(server), backoff_(ioc), tls_(std::move(tls)) {
     beast::error_code ec;

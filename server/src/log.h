@@ -16,7 +16,7 @@ void log_line(LogLevel l, const std::string& message);
   do {                                                                                    \
     if (::fluoro::server::log_enabled(::fluoro::server::LogLevel::level)) {               \
       std::ostringstream fluoro_log_os;                                                   \
-      fluoro_log_os << expr;                                                              \
+      fluoro_log_os << expr; /* NOLINT(bugprone-macro-parentheses): a << chain */         \
       ::fluoro::server::log_line(::fluoro::server::LogLevel::level, fluoro_log_os.str()); \
     }                                                                                     \
   } while (0)

@@ -41,7 +41,7 @@ struct Request {
   Principal who;                       // authenticated by the network side
 };
 
-inline constexpr std::size_t kMaxJsonBody = 64 * 1024;
+inline constexpr std::size_t kMaxJsonBody = std::size_t{64} * 1024;
 
 // A held place under a limit (a connection, an upload, a one-shot render); released when the
 // last copy goes.
@@ -64,7 +64,7 @@ class Server {
   ~Server();
 
   // Answers one REST request (everything but the WebSocket and MJPEG streams).
-  void handle(const Request& req, Reply reply);
+  void handle(const Request& req, const Reply& reply);
 
   std::shared_ptr<Session> session(const std::string& id) const;  // null when there is none
   // The session when `who` may see it (its owner or an operator); null otherwise, so another
@@ -100,9 +100,9 @@ class Server {
   SessionLimits limits() const;
   void render_once(const Request& req, Reply reply);
   void grow_vessels(const std::string& id, const std::string& body,
-                    Reply reply);  // POST .../vessels
-  void load_volume(const Request& req, Reply reply);
-  void upload_volume(const Request& req, Reply reply);
+                    const Reply& reply);  // POST .../vessels
+  void load_volume(const Request& req, const Reply& reply);
+  void upload_volume(const Request& req, const Reply& reply);
   std::string health() const;
 
   Config config_;

@@ -62,8 +62,8 @@ bool ends_with(const std::string& s, const std::string& end) {
 // ---- Lifetime and loader ----
 VolumeRegistry::Lease::~Lease() { registry_->release(entry_->id); }
 
-VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root,
-                               std::size_t budget)
+VolumeRegistry::VolumeRegistry(RenderService& render, Metrics& metrics,
+                               const std::string& data_root, std::size_t budget)
     : render_(render), metrics_(metrics), budget_(budget) {
   std::error_code ec;
   root_ = fs::canonical(data_root, ec);
@@ -165,7 +165,7 @@ fs::path VolumeRegistry::resolve(const std::string& path) const {
                    "this server has no data root (--data-root is not a folder)");
   const fs::path given(path);
   std::error_code ec;
-  const fs::path full = fs::weakly_canonical(given.is_absolute() ? given : root_ / given, ec);
+  fs::path full = fs::weakly_canonical(given.is_absolute() ? given : root_ / given, ec);
   const std::string shown = protocol::printable(path);
   if (ec)
     throw ApiError(ErrorCode::forbidden, "path",
@@ -388,8 +388,8 @@ void VolumeRegistry::check_before_read(const fs::path& file, bool in_root,
 }
 
 // ---- Uploads ----
-void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::string& filename,
-                                 const std::string& name, Done done) {
+void VolumeRegistry::load_upload(const std::shared_ptr<UploadFile>& upload,
+                                 const std::string& filename, const std::string& name, Done done) {
   std::string lower = filename;
   std::transform(lower.begin(), lower.end(), lower.begin(),
                  [](unsigned char c) { return char(std::tolower(c)); });
@@ -436,8 +436,8 @@ void VolumeRegistry::load_upload(std::shared_ptr<UploadFile> upload, const std::
 }
 
 // ---- Read and GPU upload ----
-void VolumeRegistry::read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read,
-                                     Done done) {
+void VolumeRegistry::read_and_upload(const std::shared_ptr<VolumeEntry>& e,
+                                     std::function<Volume()> read, Done done) {
   enqueue([this, e, read = std::move(read), done = std::move(done)]() mutable {
     auto v = std::make_shared<Volume>();
     try {

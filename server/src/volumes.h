@@ -67,7 +67,7 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   using Done = std::function<void(Result)>;  // called on the loader or the render thread
 
   // Owned by a shared_ptr (leases keep it alive).
-  VolumeRegistry(RenderService& render, Metrics& metrics, std::string data_root,
+  VolumeRegistry(RenderService& render, Metrics& metrics, const std::string& data_root,
                  std::size_t budget_bytes);
   ~VolumeRegistry();
   void stop();  // ends the loader thread (a read under way finishes first); idempotent
@@ -88,7 +88,7 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   // Loads an uploaded file (its name gives the format: .nii, .nii.gz, .nrrd, .mha), streamed
   // to disk by new_upload_file. Its voxels must be inline: a header naming another file is
   // refused. The file is removed once read (or refused).
-  void load_upload(std::shared_ptr<UploadFile> file, const std::string& filename,
+  void load_upload(const std::shared_ptr<UploadFile>& file, const std::string& filename,
                    const std::string& name, Done done);
   // A new file in the private upload folder (mkdtemp, 0700), opened O_CREAT|O_EXCL|O_NOFOLLOW;
   // fd is the caller's to close. Throws ApiError internal when it cannot be made.
@@ -115,7 +115,8 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
  private:
   void release(const std::string& id);
   void enqueue(std::function<void()> job);
-  void read_and_upload(std::shared_ptr<VolumeEntry> e, std::function<Volume()> read, Done done);
+  void read_and_upload(const std::shared_ptr<VolumeEntry>& e, std::function<Volume()> read,
+                       Done done);
   // The header's checks, before ITK reads a voxel: data files (inside the root when
   // `in_root`, else none at all), only regular files, the voxel, axis and GPU limits. Throws
   // ApiError.

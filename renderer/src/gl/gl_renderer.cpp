@@ -99,8 +99,8 @@ std::string Renderer::egl_platform() const { return impl_->ctx.platform(); }
 
 // ---- Volumes ----------------------------------------------------------------------------------
 
-int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
-  const int id = begin_volume(std::move(v), format);
+int Renderer::add_volume(const std::shared_ptr<const Volume>& v, TextureFormat format) {
+  const int id = begin_volume(v, format);
   try {
     while (!upload_step(id)) {
     }
@@ -111,7 +111,7 @@ int Renderer::add_volume(std::shared_ptr<const Volume> v, TextureFormat format) 
   return id;
 }
 
-int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
+int Renderer::begin_volume(const std::shared_ptr<const Volume>& v, TextureFormat format) {
   if (!v || v->hu.size() != v->grid.voxel_count())
     throw std::invalid_argument("volume data does not match its dims");
   v->grid.validate();
@@ -120,7 +120,7 @@ int Renderer::begin_volume(std::shared_ptr<const Volume> v, TextureFormat format
     throw std::runtime_error(v->name + ": " + std::to_string(n.x) + "x" + std::to_string(n.y) +
                              "x" + std::to_string(n.z) + " exceeds the GPU's 3D texture limit of " +
                              std::to_string(impl_->max_3d) + " per axis");
-  gl::GpuVolume gv = gl::allocate_volume(std::move(v), format);
+  gl::GpuVolume gv = gl::allocate_volume(v, format);
   const int id = impl_->next_id++;
   impl_->volumes[id] = std::move(gv);
   return id;

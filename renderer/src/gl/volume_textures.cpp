@@ -33,7 +33,7 @@ GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type,
   return t;
 }
 
-GpuVolume allocate_volume(std::shared_ptr<const Volume> v, TextureFormat format) {
+GpuVolume allocate_volume(const std::shared_ptr<const Volume>& v, TextureFormat format) {
   const glm::ivec3 n = v->grid.dims;
   // An earlier, unrelated error would otherwise read as this allocation failing.
   while (glGetError() != GL_NO_ERROR) {

@@ -44,7 +44,7 @@ GLuint box_texture(GLenum internal, glm::ivec3 dims, GLenum format, GLenum type,
 
 // Allocates the volume's texture (nothing uploaded yet). Throws std::runtime_error when the GPU
 // has no memory for it.
-GpuVolume allocate_volume(std::shared_ptr<const Volume> v, TextureFormat format);
+GpuVolume allocate_volume(const std::shared_ptr<const Volume>& v, TextureFormat format);
 
 // Uploads the next slab of at most max_bytes (and marks its bricks); once every slice is up,
 // builds the brick grid and returns true.

@@ -15,7 +15,8 @@
 namespace fluoro::protocol {
 
 inline constexpr std::uint16_t kVersion = 1;
-inline constexpr std::size_t kMaxControlBytes = 64 * 1024;  // larger control messages are refused
+inline constexpr std::size_t kMaxControlBytes =
+    std::size_t{64} * 1024;  // larger control messages are refused
 
 // A rejected message: which field (JSON path, e.g. "primary_deg"; "" for the whole message)
 // and why. what() reads "field: reason".

@@ -138,12 +138,14 @@ class Renderer {
   // with a brick grid (one byte per 8x8x8 voxels) marking where the volume is not air.
   // The host copy is shared, not duplicated (the CPU method reads it). Throws
   // std::runtime_error if the volume does not fit the GPU's texture limits or memory.
-  int add_volume(std::shared_ptr<const Volume> v, TextureFormat format = TextureFormat::snorm16);
+  int add_volume(const std::shared_ptr<const Volume>& v,
+                 TextureFormat format = TextureFormat::snorm16);
   // The same upload in steps, for a render thread that keeps serving frames while a large
   // volume goes up: begin_volume allocates the texture (throws as add_volume does); each
   // upload_step sends at most max_bytes of slices and returns true once the volume is complete.
   // Rendering an incomplete volume throws; remove_volume abandons the upload.
-  int begin_volume(std::shared_ptr<const Volume> v, TextureFormat format = TextureFormat::snorm16);
+  int begin_volume(const std::shared_ptr<const Volume>& v,
+                   TextureFormat format = TextureFormat::snorm16);
   bool upload_step(int id, std::size_t max_bytes = std::size_t(8) << 20);
   void remove_volume(int id);
   std::size_t gpu_bytes(int id) const;
