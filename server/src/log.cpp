@@ -9,7 +9,7 @@
 namespace fluoro::server {
 namespace {
 std::atomic<int> g_level{int(LogLevel::info)};
-std::mutex g_mutex;
+std::mutex g_mutex;  // one line at a time from any thread
 }  // namespace
 
 LogLevel log_level_from_string(const std::string& s) {

@@ -19,7 +19,7 @@ class Histogram {
 
  private:
   std::vector<double> bounds_;
-  mutable std::mutex mutex_;
+  mutable std::mutex mutex_;           // the render thread and encoders observe, /metrics reads
   std::vector<std::uint64_t> counts_;  // one per bound, then +Inf
   double sum_ = 0;
   std::uint64_t count_ = 0;

@@ -45,6 +45,8 @@ class RenderService {
   using Background = std::function<bool(Renderer&)>;
   void run(std::promise<void>& ready);
 
+  // The queues: any thread submits, the render thread (thread_) takes; everything GL is the
+  // render thread's alone.
   mutable std::mutex mutex_;
   std::condition_variable cv_;
   std::deque<std::function<void(Renderer&)>> frames_;

@@ -135,6 +135,9 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   int max_axis_ = 2048;
   std::atomic<std::uint64_t> next_upload_{0};
 
+  // The entries and the budget: io threads (routes, leases), the loader and the render thread
+  // (uploads) meet here. Never held across a read or a GL call; an eviction queues its GL
+  // removal under it (lock order: this, then RenderService's queue).
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<VolumeEntry>> entries_;
   std::map<std::string, std::string> evicted_;  // id -> why, for a clear error later
@@ -142,7 +145,7 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   std::uint64_t clock_ = 0;
   int next_id_ = 1;
 
-  std::mutex jobs_mutex_;
+  std::mutex jobs_mutex_;  // the loader queue: io threads push, loader_ pops (a leaf lock)
   std::condition_variable jobs_cv_;
   std::deque<std::function<void()>> jobs_;
   bool stop_ = false;

@@ -542,7 +542,9 @@ TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {
   EXPECT_LE(fl["injections"].size(), 64u);
   EXPECT_GE(fps, 0.9 * 20);
   EXPECT_TRUE(alive(d));
-  if (rss_bounds()) EXPECT_LT(rss1 - rss0, 256 * 1024) << "KiB";
+  if (rss_bounds()) {
+    EXPECT_LT(rss1 - rss0, 256 * 1024) << "KiB";
+  }
   slow.clear();
   crowd.clear();
   unread.reset();

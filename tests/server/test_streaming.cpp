@@ -181,8 +181,9 @@ TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {
               rss1 - rss0);
   EXPECT_GT(st["frames_dropped"].get<double>(), 10.0);
   EXPECT_GT(metric(d.url(), "fluoro_frames_dropped_total"), 10.0);
-  if (rss_bounds())
+  if (rss_bounds()) {
     EXPECT_LT(rss1 - rss0, 64 * 1024) << "server memory grew with the unread frames";
+  }
   std::lock_guard lock(c.mutex);
   const double fps = fps_of(c.frames, t0, t1);
   std::printf("the other session: %.1f fps (20 requested)\n", fps);
