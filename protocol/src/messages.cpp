@@ -140,8 +140,8 @@ void put_effects(json& j, const Effects& e) {
   put_opt(j, "collimation", e.collimation);
 }
 
-// One control message type: its wire name, its reader and writer of the fields besides type
 // ---- Message table ----
+// One control message type: its wire name, its reader and writer of the fields besides type
 // and seq, and the session settings it changes (nullptr for an action, which changes none:
 // SessionClient's recreate and the server's state both start from these patches).
 template <class T>

@@ -84,7 +84,6 @@ std::string state_event(const Session& s) {
       nlohmann::json{{"type", "state"}, {"session", nlohmann::json::parse(s.describe())}});
 }
 
-// ---------------------------------------------------------------------------------------------
 // ---- WebSocket sessions ----
 template <class Stream>
 class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection<Stream>> {
@@ -307,7 +306,6 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   bool window_warned_ = false;
 };
 
-// ---------------------------------------------------------------------------------------------
 // ---- MJPEG streams ----
 // multipart/x-mixed-replace: a plain <img src=".../mjpeg"> shows it.
 template <class Stream>
@@ -415,7 +413,6 @@ class MjpegConnection : public Subscriber,
   bool writing_ = false, open_ = false;
 };
 
-// ---------------------------------------------------------------------------------------------
 // ---- HTTP connections ----
 const char* file_type(const fs::path& p) {
   const std::string e = p.extension().string();
