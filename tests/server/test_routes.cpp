@@ -114,6 +114,36 @@ TEST_F(Routes, BadBodiesNameTheirField) {
             "not_found");
 }
 
+// The volume bodies, read through protocol/fields.h since this issue: hostile bytes get a
+// refusal naming the field, and the server serves on.
+TEST_F(Routes, HostileVolumeBodiesAreRefusedByField) {
+  const std::string grow = "/v1/volumes/phantom/vessels";
+  const std::vector<std::pair<std::string, std::string>> vessels = {
+      {"{\"\xff\xfe\":1}", "bad_request "},                                     // invalid UTF-8
+      {R"({"seed_mm":[0,0,0],"hu_min":0,"hu_max":1,"x":1})", "bad_request x"},  // unknown
+      {R"({"seed_mm":[0,0,0],"hu_min":1e999,"hu_max":1})", "bad_request "},     // not a double
+      {R"({"seed_mm":[0,0,1e308],"hu_min":0,"hu_max":1})", "bad_request seed_mm[2]"},
+      {R"({"seed_mm":[0,0,0,0],"hu_min":0,"hu_max":1})", "bad_request seed_mm"},
+      {R"({"seed_mm":"0,0,0","hu_min":0,"hu_max":1})", "bad_request seed_mm"},
+      {R"({"seed_mm":[0,0,0],"hu_max":1})", "bad_request hu_min"},  // missing
+      {R"({"seed_mm":[0,0,0],"hu_min":-99999,"hu_max":1})", "bad_request hu_min"},
+      {"[1,2,3]", "bad_request "},
+      {std::string(1 << 16, '['), "bad_request "},  // deep nesting
+  };
+  for (const auto& [body, want] : vessels) {
+    const Response r = call("POST", grow, body);
+    EXPECT_EQ(r.status, 400) << body.substr(0, 60);
+    EXPECT_EQ(error_of(r), want) << body.substr(0, 60);
+  }
+  EXPECT_EQ(error_of(call("POST", "/v1/volumes", R"({"path":7})")), "bad_request path");
+  EXPECT_EQ(error_of(call("POST", "/v1/volumes", R"({"series":"a"})")), "bad_request path");
+  EXPECT_EQ(error_of(call("POST", "/v1/volumes", R"({"path":"a","labels":[1]})")),
+            "bad_request labels");
+  EXPECT_EQ(error_of(call("POST", "/v1/volumes", "{\"path\":\"\xc3\x28\"}")).substr(0, 11),
+            "bad_request");
+  EXPECT_EQ(call("GET", "/healthz").status, 200);  // and it serves on
+}
+
 TEST_F(Routes, ASessionIsCreatedChangedSeenByItsOwnerAndDeleted) {
   const Principal owner{"trainee-1", Role::trainee}, other{"trainee-2", Role::trainee};
   const Response made =
