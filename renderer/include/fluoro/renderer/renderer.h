@@ -13,6 +13,7 @@
 
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/devices.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
 #include "fluoro/renderer/spectrum.h"
@@ -86,6 +87,18 @@ struct Contrast {
   bool operator==(const Contrast&) const = default;
 };
 
+// Interventional devices (devices.h): a pass of their own after the anatomy, its cost growing
+// with the pixels the devices cover. Every method renders them; the scene is validated once per
+// scene object.
+struct Devices {
+  std::shared_ptr<const DeviceScene> scene;  // null or no tubes: no device pass, no cost
+  // Each pixel takes the devices' mean chord over its square footprint (integrated across the
+  // device exactly, sampled along it), so a sub-pixel move changes no total; off: the chord
+  // of the one ray through the pixel's centre.
+  bool footprint = true;
+  bool operator==(const Devices&) const = default;  // the same scene object
+};
+
 struct RenderSettings {
   Method method = Method::raymarch;
   // Sample spacing in voxels (index space, so anisotropic voxels get as many samples each);
@@ -107,6 +120,7 @@ struct RenderSettings {
   bool reuse_unchanged = true;
   Beam beam;          // polychromatic when beam.table is set
   Contrast contrast;  // iodine in the vessels (needs beam.table: a one-bin table is monochromatic)
+  Devices devices;
   bool operator==(const RenderSettings&) const = default;
 };
 double default_step(Method m);

@@ -1,0 +1,80 @@
+// Interventional devices (guidewires, catheters, marker bands, coils) as the renderer sees them:
+// tubes of one material each along a polyline, added to the anatomy's line integral by a pass
+// of their own (docs/DEVICES.md). Beer-Lambert is additive along a ray, so a device never
+// changes the CT march: the frame's p gains sum_m mu_m(E) L_m, L_m the chord length of the
+// ray through the tubes of material m.
+//
+// A tube is the union of its segments, each a cylinder cut by the bisector planes of its joints
+// (flat caps at the two ends), so segments meet without overlap or gap on either side of a bend;
+// a wall (inner diameter > 0) is the outer tube less the inner one, cut by the same planes.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <glm/glm.hpp>
+
+namespace fluoro {
+
+// A radiopaque material: a mixture by mass of parts, each an xraylib compound formula
+// ("Pt", "NiTi", "BaSO4") or a name from xraylib's NIST compound database
+// ("Polyethylene"), at a stated density. mu follows the beam (xraylib's total cross section).
+struct DeviceMaterial {
+  std::string name;  // "nitinol", "pt_w", ... (device_materials() lists them)
+  std::string what;  // a line for docs and errors
+  double density_g_cm3 = 0;
+  std::vector<std::pair<std::string, double>> parts;  // mass fractions, summing to 1
+};
+// The catalogue, and a lookup that throws InvalidSetting("devices", ...) naming the known ones.
+const std::vector<DeviceMaterial>& device_materials();
+const DeviceMaterial& device_material(std::string_view name);
+// Iodinated contrast in a catheter's lumen: element 53 at `mg_ml` (DeviceTube::density_g_cm3
+// = mg_ml / 1000, material "iodine").
+inline constexpr const char* kLumenIodine = "iodine";
+// mu/rho in cm^2/g at `kev` (sum over the parts by mass fraction).
+double mass_attenuation(const DeviceMaterial& m, double kev);
+
+// One material along a polyline: a solid rod (inner_mm 0) or a tube wall.
+struct DeviceTube {
+  std::vector<glm::dvec3> points;  // LPS mm; >= 2, no segment shorter than kMinSegmentMm
+  double outer_mm = 0;             // diameters
+  double inner_mm = 0;             // < outer_mm; 0: solid
+  std::string material;            // device_materials() name, or kLumenIodine
+  double density_g_cm3 = 0;        // 0: the material's own (iodine needs one)
+  bool operator==(const DeviceTube&) const = default;
+};
+inline constexpr double kMinSegmentMm = 1e-3;
+inline constexpr int kMaxDeviceMaterials = 8;  // distinct (material, density) per frame
+inline constexpr std::size_t kMaxDeviceSegments = 1u << 17;
+
+// What a frame renders. Immutable once made: RenderSettings holds it by shared pointer and
+// compares the pointer, so a session makes a new scene when its devices change.
+struct DeviceScene {
+  std::vector<DeviceTube> tubes;
+};
+// Throws InvalidSetting("devices", ...) naming the tube and point: non-finite points, too few,
+// a zero-length segment, a bend sharper than the tube allows (the bisector planes of a segment's
+// two joints must not cross inside it: r (tan(a0/2) + tan(a1/2)) <= length, and no turn over
+// 90 degrees), diameters out of order, an unknown material, too many materials or segments.
+void validate(const DeviceScene& scene);
+
+// ---- Geometry helpers (GL-free; the session's device model builds tubes with them) ---------
+
+double polyline_length(const std::vector<glm::dvec3>& points);
+// The part of a polyline between arc lengths s0 < s1 (mm from its first point), clamped to it.
+std::vector<glm::dvec3> polyline_between(const std::vector<glm::dvec3>& points, double s0,
+                                         double s1);
+// A helix of `loop_mm` diameter and `pitch_mm` per turn around a centreline (parallel-transport
+// frame), `per_turn` points a turn.
+std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, double loop_mm,
+                                     double pitch_mm, int per_turn = 24, double phase_rad = 0);
+
+// ---- Exact CPU reference ---------------------------------------------------------------------
+
+// Length (mm) of the segment a -> b inside the tube's material (the wall for a tube), in double
+// precision: the reference the GPU pass is tested against.
+double chord_mm(const DeviceTube& tube, glm::dvec3 a, glm::dvec3 b);
+
+}  // namespace fluoro
