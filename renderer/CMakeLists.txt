@@ -5,6 +5,7 @@ add_library(fluoro_renderer
   src/spectrum.cpp
   src/contrast.cpp
   src/detector.cpp
+  src/devices.cpp
   src/compare.cpp
   src/cpu_slices.cpp
   src/geometry.cpp
@@ -17,6 +18,7 @@ add_library(fluoro_renderer
   src/volume_io.cpp
   src/gl/egl_context.cpp
   src/gl/contrast_textures.cpp
+  src/gl/device_pass.cpp
   src/gl/gl_renderer.cpp
   src/gl/pass_common.cpp
   src/gl/pass_raymarch.cpp

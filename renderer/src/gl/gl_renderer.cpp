@@ -14,6 +14,7 @@
 
 #include "contrast_textures.h"
 #include "cpu_slices.h"
+#include "device_pass.h"
 #include "egl_context.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/renderer.h"
@@ -47,6 +48,8 @@ struct Renderer::Impl {
   gl::SpectralBins bins;
   gl::Programs programs;
   gl::Target float_target{GL_R32F}, byte_target{GL_RGBA8}, channel_target{GL_RGBA32F};
+  gl::DevicePass devices;
+  gl::Target device_mu{GL_R32F}, device_slots{GL_RGBA32F, 2};
   gl::Readback readback;
   GLuint vao = 0;
   std::map<int, gl::GpuVolume> volumes;
@@ -85,9 +88,12 @@ struct Renderer::Impl {
   gl::Frame validate(int id, const Projection& p, const RenderSettings& s);
   std::optional<RenderResult> cached(int id, const Projection& p, const RenderSettings& s) const;
   RenderResult resampled(const gl::Frame& f, const Projection& p, const RenderSettings& s);
-  RenderResult cast(const gl::Frame& f, const Projection& p, const RenderSettings& s);
-  void pass(const gl::Frame& f, const Projection& p, const RenderSettings& s, RenderResult& r);
-  void read_back(const gl::Frame& f, RenderResult& r);
+  RenderResult cast(const gl::Frame& f, const Projection& rays, const Projection& p,
+                    const RenderSettings& s);
+  void pass(const gl::Frame& f, const Projection& rays, const Projection& p,
+            const RenderSettings& s, RenderResult& r);
+  void read_back(const gl::Frame& f, const Projection& p, RenderResult& r);
+  void add_devices(const Projection& p, const RenderSettings& s, RenderResult& r);
 };
 
 Renderer::Renderer() : impl_(std::make_unique<Impl>()) {}
@@ -211,6 +217,8 @@ gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSett
   } catch (const std::invalid_argument& e) {
     throw InvalidSetting("detector", e.what());
   }
+  f.devices = s.devices.scene && !s.devices.scene->tubes.empty();
+  if (f.devices) devices.use(s.devices.scene);  // validated once per scene
   // The CPU methods read neither the beam nor the contrast.
   if (s.method == Method::siddon) return f;
   f.step = s.step > 0 ? s.step : default_step(s.method);
@@ -268,22 +276,53 @@ std::optional<RenderResult> Renderer::Impl::cached(int id, const Projection& p,
 // resampled onto the detector (the resampling counts as render time).
 RenderResult Renderer::Impl::resampled(const gl::Frame& f, const Projection& p,
                                        const RenderSettings& s) {
-  if (s.rays_per_voxel <= 0.0) return cast(f, p, s);
-  const glm::ivec2 rays = detail::ray_grid(f.gv->host->grid, p, s.rays_per_voxel);
-  if (rays.x == p.detector.cols && rays.y == p.detector.rows) return cast(f, p, s);
-  Projection coarse = p;
-  coarse.detector.cols = rays.x;
-  coarse.detector.rows = rays.y;
-  RenderResult r = cast(f, coarse, s);
-  const auto t = Clock::now();
-  r.line_integral = detail::upsample(r.line_integral, p.detector.cols, p.detector.rows);
-  r.render_ms += ms_since(t);
+  Projection rays = p;
+  if (s.rays_per_voxel > 0.0) {
+    const glm::ivec2 n = detail::ray_grid(f.gv->host->grid, p, s.rays_per_voxel);
+    rays.detector.cols = n.x;
+    rays.detector.rows = n.y;
+  }
+  RenderResult r = cast(f, rays, p, s);
+  if (r.line_integral.cols != p.detector.cols || r.line_integral.rows != p.detector.rows) {
+    const auto t = Clock::now();
+    r.line_integral = detail::upsample(r.line_integral, p.detector.cols, p.detector.rows);
+    r.render_ms += ms_since(t);
+  }
+  // With a beam's channels the devices joined the spectral sum; otherwise mu l adds.
+  if (f.devices && !f.channels) add_devices(p, s, r);
   return r;
 }
 
-// One ray per pixel of p's detector: on the CPU, or a GPU pass and its read-back.
-RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& p,
-                                  const RenderSettings& s) {
+// The device pass on its own target at the detector's pixels, read back over the pixels it
+// covers and added to the line integrals (Beer-Lambert: the exponents add).
+void Renderer::Impl::add_devices(const Projection& p, const RenderSettings& s, RenderResult& r) {
+  gl::Program& prog = devices.program(programs, s.devices.footprint, false);
+  // A model given as mu_water alone names no energy: water's 0.0206 /mm is 60 keV's.
+  const std::vector<float> mu =
+      devices.slot_mu(s.attenuation.kev() > 0 ? s.attenuation.kev() : 60.0);
+  const auto t = Clock::now();
+  if (!devices.prepare(p)) return;
+  const int cols = p.detector.cols, rows = p.detector.rows;
+  device_mu.bind(cols, rows);
+  glClearColor(0, 0, 0, 0);
+  glClear(GL_COLOR_BUFFER_BIT);
+  devices.draw(prog, p, mu);
+  const glm::ivec4 b = devices.bounds();
+  std::vector<float> px(std::size_t(b.z - b.x) * (b.w - b.y));
+  glPixelStorei(GL_PACK_ALIGNMENT, 1);
+  glReadPixels(b.x, b.y, b.z - b.x, b.w - b.y, GL_RED, GL_FLOAT, px.data());
+  gl::check_gl("devices");
+  for (int j = b.y; j < b.w; ++j)
+    for (int i = b.x; i < b.z; ++i)
+      r.line_integral.at(i, j) += px[std::size_t(j - b.y) * (b.z - b.x) + (i - b.x)];
+  r.render_ms += ms_since(t);
+}
+
+// One ray per pixel of `rays`' detector (p's, or coarser): on the CPU, or a GPU pass and its
+// read-back. A beam's channels with devices come back at p's pixels, the rest at the rays'.
+RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& rays,
+                                  const Projection& full, const RenderSettings& s) {
+  const Projection& p = rays;
   RenderResult r;
   r.ray_cols = p.detector.cols;
   r.ray_rows = p.detector.rows;
@@ -304,22 +343,34 @@ RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& p,
     r.slice_count = stack.planes;
     return r;
   }
-  pass(f, p, s, r);
-  read_back(f, r);
+  pass(f, rays, full, s, r);
+  read_back(f, f.channels && f.devices ? full : rays, r);
   return r;
 }
 
 // Draws the frame into its target (left bound for read_back) and times the GPU work.
-void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const RenderSettings& s,
-                          RenderResult& r) {
+void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const Projection& full,
+                          const RenderSettings& s, RenderResult& r) {
   const int cols = p.detector.cols, rows = p.detector.rows;
+  const int full_cols = full.detector.cols, full_rows = full.detector.rows;
+  const bool spectral_devices = f.channels && f.devices;
+  const bool upsample = spectral_devices && (cols != full_cols || rows != full_rows);
   r.step = f.step;
   lut.use(s.attenuation);
   if (f.channels) bins.use(s.beam.table);
   const bool raymarch = s.method == Method::raymarch;
   gl::Program& prog =
       raymarch ? gl::raymarch_program(programs, f, s) : gl::slices_program(programs, f);
-  gl::Program* sum = f.channels ? &gl::spectral_program(programs) : nullptr;
+  gl::Program* sum =
+      f.channels ? &gl::spectral_program(programs, upsample, spectral_devices) : nullptr;
+  gl::Program* device_prog =
+      spectral_devices ? &devices.program(programs, s.devices.footprint, true) : nullptr;
+  std::vector<float> rho;
+  gl::SpectralDevices sd;
+  if (spectral_devices) {
+    rho = devices.slot_density();
+    sd.bins = devices.bins(s.beam.table);
+  }
   gl::Target& target = f.seed ? byte_target : f.channels ? channel_target : float_target;
   target.bind(cols, rows);
   glBindVertexArray(vao);
@@ -328,8 +379,21 @@ void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const RenderS
   if (raymarch) {
     gl::draw_raymarch(prog, f, p, s, lut.texture());
     if (sum) {
-      float_target.bind(cols, rows);
-      gl::draw_spectral(*sum, target.texture(), bins.texture(), int(s.beam.table->mu_rho().size()));
+      const int n = int(s.beam.table->mu_rho().size());
+      if (spectral_devices) {
+        device_slots.bind(full_cols, full_rows);
+        glClearColor(0, 0, 0, 0);
+        glClear(GL_COLOR_BUFFER_BIT);
+        if (devices.prepare(full)) devices.draw(*device_prog, full, rho);
+        glBindVertexArray(vao);
+        sd.slots0 = device_slots.texture(0);
+        sd.slots1 = device_slots.texture(1);
+        float_target.bind(full_cols, full_rows);
+        gl::draw_spectral(*sum, target.texture(), bins.texture(), n, full_cols, full_rows, &sd);
+      } else {
+        float_target.bind(cols, rows);
+        gl::draw_spectral(*sum, target.texture(), bins.texture(), n, cols, rows);
+      }
     }
   } else {
     const gl::SliceStackDrawn drawn = gl::draw_slices(prog, f, p, s, lut.texture());
@@ -342,10 +406,11 @@ void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const RenderS
   gl::check_gl(to_string(s.method));
 }
 
-void Renderer::Impl::read_back(const gl::Frame& f, RenderResult& r) {
+void Renderer::Impl::read_back(const gl::Frame& f, const Projection& p, RenderResult& r) {
   const auto t = Clock::now();
-  r.line_integral = f.seed ? readback.from_transmission(r.ray_cols, r.ray_rows)
-                           : readback.line_integrals(r.ray_cols, r.ray_rows);
+  const int cols = p.detector.cols, rows = p.detector.rows;
+  r.line_integral =
+      f.seed ? readback.from_transmission(cols, rows) : readback.line_integrals(cols, rows);
   r.readback_ms = ms_since(t);
   gl::check_gl("read-back");
 }

@@ -6,10 +6,25 @@
 
 namespace fluoro::gl {
 
-Program& spectral_program(Programs& programs) { return programs.get(shaders::kSpectral, {}); }
+Program& spectral_program(Programs& programs, bool upsample, bool devices) {
+  return programs.get(shaders::kSpectral, {{upsample, "UPSAMPLE"}, {devices, "DEVICES"}});
+}
 
-void draw_spectral(Program& prog, GLuint channels, GLuint bins, int bin_count) {
+void draw_spectral(Program& prog, GLuint channels, GLuint bins, int bin_count, int cols, int rows,
+                   const SpectralDevices* devices) {
   glUseProgram(prog.id);
+  glUniform2f(prog["u_inv_size"], 1.0f / float(cols), 1.0f / float(rows));  // UPSAMPLE
+  if (devices) {
+    glActiveTexture(GL_TEXTURE2);
+    glBindTexture(GL_TEXTURE_2D, devices->slots0);
+    glActiveTexture(GL_TEXTURE3);
+    glBindTexture(GL_TEXTURE_2D, devices->slots1);
+    glActiveTexture(GL_TEXTURE4);
+    glBindTexture(GL_TEXTURE_1D, devices->bins);
+    glUniform1i(prog["u_dev0"], 2);
+    glUniform1i(prog["u_dev1"], 3);
+    glUniform1i(prog["u_dbins"], 4);
+  }
   glActiveTexture(GL_TEXTURE0);
   glBindTexture(GL_TEXTURE_2D, channels);
   glActiveTexture(GL_TEXTURE1);

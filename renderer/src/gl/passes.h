@@ -23,6 +23,7 @@ struct Frame {
   bool iodine = false;     // boluses to evaluate (implies channels)
   bool linear = false;     // mu computed in the shader, no LUT fetch
   bool skip = false;       // raymarch skips air bricks (worth it on this volume)
+  bool devices = false;    // a device pass (RenderSettings::devices has tubes)
   std::vector<int> sites;  // the boluses' distinct sites, in texture order
 };
 
@@ -44,8 +45,16 @@ struct SliceStackDrawn {
 SliceStackDrawn draw_slices(Program& prog, const Frame& f, const Projection& p,
                             const RenderSettings& s, GLuint lut);
 
-Program& spectral_program(Programs& programs);
-// The per-pixel spectral sum, the channels texture -> p, into the bound R32F target.
-void draw_spectral(Program& prog, GLuint channels, GLuint bins, int bin_count);
+// upsample: the channels are coarser than the bound target; devices: add the device pass's
+// areal densities (SpectralDevices) to the sum.
+Program& spectral_program(Programs& programs, bool upsample = false, bool devices = false);
+struct SpectralDevices {
+  GLuint slots0 = 0, slots1 = 0;  // the device targets (slots 0-3, 4-7)
+  GLuint bins = 0;                // DevicePass::bins
+};
+// The per-pixel spectral sum, the channels texture -> p, into the bound R32F target of
+// cols x rows (the detector's pixels).
+void draw_spectral(Program& prog, GLuint channels, GLuint bins, int bin_count, int cols, int rows,
+                   const SpectralDevices* devices = nullptr);
 
 }  // namespace fluoro::gl

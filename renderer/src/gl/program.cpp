@@ -28,8 +28,8 @@ GLuint compile(GLenum type, const std::string& src) {
   return s;
 }
 
-GLuint link(const char* fragment_body, const std::string& defines) {
-  const GLuint vs = compile(GL_VERTEX_SHADER, shaders::kVertex);
+GLuint link(const char* vertex, const char* fragment_body, const std::string& defines) {
+  const GLuint vs = compile(GL_VERTEX_SHADER, vertex);
   const GLuint fs = compile(GL_FRAGMENT_SHADER, std::string(shaders::kVersion) + defines +
                                                     shaders::kCommon + fragment_body);
   const GLuint prog = glCreateProgram();
@@ -64,13 +64,14 @@ Programs::~Programs() {
   for (auto& [key, p] : programs_) glDeleteProgram(p.id);
 }
 
-Program& Programs::get(const char* body,
-                       std::initializer_list<std::pair<bool, const char*>> flags) {
+Program& Programs::get(const char* body, std::initializer_list<std::pair<bool, const char*>> flags,
+                       const char* vertex) {
+  if (!vertex) vertex = shaders::kVertex;
   std::string defines;
   for (const auto& [on, name] : flags)
     if (on) defines += std::string("#define ") + name + "\n";
-  Program& p = programs_[{body, defines}];
-  if (!p.id) p.id = link(body, defines);
+  Program& p = programs_[{vertex, body, defines}];
+  if (!p.id) p.id = link(vertex, body, defines);
   return p;
 }
 

@@ -5,6 +5,7 @@
 #include <initializer_list>
 #include <map>
 #include <string>
+#include <tuple>
 #include <utility>
 
 #include <epoxy/gl.h>
@@ -29,11 +30,13 @@ class Programs {
   Programs& operator=(const Programs&) = delete;
   ~Programs();
   // `body` is one of shaders.h's sources (compared by address); each flag that is on becomes
-  // "#define <name>" ahead of the common source.
-  Program& get(const char* body, std::initializer_list<std::pair<bool, const char*>> flags);
+  // "#define <name>" ahead of the common source. `vertex`: the full-screen triangle unless
+  // another of shaders.h's vertex shaders is named.
+  Program& get(const char* body, std::initializer_list<std::pair<bool, const char*>> flags,
+               const char* vertex = nullptr);
 
  private:
-  std::map<std::pair<const char*, std::string>, Program> programs_;
+  std::map<std::tuple<const char*, const char*, std::string>, Program> programs_;
 };
 
 }  // namespace fluoro::gl

@@ -169,19 +169,197 @@ void main() {
 
 // Beam, second pass: the spectral sum of each pixel's areal densities. One texel per bin:
 // (mu/rho of tissue, bone, iodine in cm^2/g, fluence), the fluences summing to 1.
+// UPSAMPLE: the channels were cast on a coarser grid (RenderSettings::rays_per_voxel) and are
+// filtered bilinearly here, at the detector's pixels, as detail::upsample would.
+// DEVICES: the device pass's areal densities per material slot (two RGBA targets) and two
+// texels of their mu/rho per bin; a pixel no device covers skips them.
 inline constexpr const char* kSpectral = R"(
 uniform sampler2D u_channels;
 uniform sampler1D u_bins;
 uniform int u_nbins;
+#ifdef UPSAMPLE
+uniform vec2 u_inv_size;      // 1 / detector pixels
+#endif
+#ifdef DEVICES
+uniform sampler2D u_dev0, u_dev1;
+uniform sampler1D u_dbins;    // texel 2k: mu/rho of slots 0-3 in bin k; 2k + 1: slots 4-7
+#endif
 layout(location = 0) out float o_p;
 void main() {
+#ifdef UPSAMPLE
+  vec3 a = texture(u_channels, gl_FragCoord.xy * u_inv_size).rgb;
+#else
   vec3 a = texelFetch(u_channels, ivec2(gl_FragCoord.xy), 0).rgb;
+#endif
   float s = 0.0;
+#ifdef DEVICES
+  vec4 d0 = texelFetch(u_dev0, ivec2(gl_FragCoord.xy), 0);
+  vec4 d1 = texelFetch(u_dev1, ivec2(gl_FragCoord.xy), 0);
+  if (any(notEqual(d0, vec4(0.0))) || any(notEqual(d1, vec4(0.0)))) {
+    for (int k = 0; k < u_nbins; ++k) {
+      vec4 b = texelFetch(u_bins, k, 0);
+      float e = dot(texelFetch(u_dbins, 2 * k, 0), d0) + dot(texelFetch(u_dbins, 2 * k + 1, 0), d1);
+      s += b.w * exp(-dot(b.xyz, a) - e);
+    }
+    o_p = -log(max(s, 1e-37));
+    return;
+  }
+#endif
   for (int k = 0; k < u_nbins; ++k) {
     vec4 b = texelFetch(u_bins, k, 0);
     s += b.w * exp(-dot(b.xyz, a));
   }
   o_p = -log(max(s, 1e-37));
+}
+)";
+
+// Devices (devices.h): one quad per segment covering the pixels whose footprint can meet it
+// (built on the CPU per frame: device_pass.cpp), blended additively into a cleared target.
+inline constexpr const char* kDeviceVertex = R"(#version 450 core
+layout(location = 0) in vec2 a_px;   // pixel coordinates, integers at pixel centres
+layout(location = 1) in int a_seg;
+uniform vec2 u_size;                 // detector pixels
+flat out int v_seg;
+void main() {
+  v_seg = a_seg;
+  gl_Position = vec4((a_px + 0.5) / u_size * 2.0 - 1.0, 0.0, 1.0);
+}
+)";
+
+// Each fragment computes its segment's chord in double precision: the source is a metre from
+// a wire a third of a millimetre thick, and float rays there are 0.1 um apart, a 1e-3 error
+// in a chord; doubles bring it far below the 1e-4 the tests ask. Trigonometry has no double
+// form in GLSL: the quadrature's angles are float (their error moves nodes, not the result).
+// A segment: the cylinder between the planes (x - p0).n0 >= 0 and (x - p1).n1 <= 0.
+// FOOTPRINT: the pixel's mean chord over its footprint: a box along the device, a tent two
+// pixels wide across it (so the tents of neighbouring pixels sum to one: the total, the
+// centroid and nearly the width of a sub-pixel wire stay as it moves). ROWS lines across the
+// pixel, along the pixel axis the device crosses most steeply; on each line the exact
+// interval where rays hit the cylinder (a quadratic: the ray-axis distance equals r), and the
+// chord integrated over it with s = c + h sin(phi), which takes the square root's edges out,
+// by 4-point Gauss-Legendre in phi. A wall is the outer integral less the inner one.
+// CHANNELS: areal density (g/cm^2) per material slot into two RGBA targets; otherwise mu l.
+inline constexpr const char* kDevices = R"(
+struct Seg {
+  dvec4 p0r;   // p0, r_out (mm)
+  dvec4 ar;    // axis (unit), r_in
+  dvec4 n0l;   // n0, length
+  dvec4 n1s;   // n1, slot
+};
+layout(std430, binding = 0) readonly buffer Segments { Seg segs[]; };
+flat in int v_seg;
+uniform dvec3 u_dsrc;                 // source, LPS mm
+uniform dvec3 u_dpix0, u_dpu, u_dpv;  // pixel (i, j) centre = pix0 + i pu + j pv
+#ifdef CHANNELS
+uniform float u_slot_rho[8];          // g/cm^3
+layout(location = 0) out vec4 o_a;
+layout(location = 1) out vec4 o_b;
+#else
+uniform float u_slot_mu[8];           // mm^-1
+layout(location = 0) out float o_p;
+#endif
+
+// The length in t of src + t D, t in [0, 1], inside the solid cylinder r and the planes.
+double interval(Seg s, double r, dvec3 D) {
+  dvec3 a = s.ar.xyz;
+  dvec3 w = u_dsrc - s.p0r.xyz;
+  dvec3 dp = D - dot(D, a) * a;
+  dvec3 wp = w - dot(w, a) * a;
+  double A = dot(dp, dp);
+  double t0 = 0.0LF, t1 = 1.0LF;
+  if (A < 1e-300LF) {
+    if (dot(wp, wp) > r * r) return 0.0LF;
+  } else {
+    dvec3 c = cross(dp, wp);
+    double disc = A * r * r - dot(c, c);   // Lagrange's form: no cancellation
+    if (disc <= 0.0LF) return 0.0LF;
+    double B = dot(wp, dp), q = sqrt(disc);
+    t0 = max(t0, (-B - q) / A);
+    t1 = min(t1, (-B + q) / A);
+  }
+  dvec3 n0 = s.n0l.xyz, n1 = s.n1s.xyz;
+  double a0 = dot(w, n0), b0 = dot(D, n0);
+  if (b0 == 0.0LF) { if (a0 < 0.0LF) return 0.0LF; }
+  else if (b0 > 0.0LF) t0 = max(t0, -a0 / b0);
+  else t1 = min(t1, -a0 / b0);
+  double a1 = -dot(w - s.n0l.w * a, n1), b1 = -dot(D, n1);
+  if (b1 == 0.0LF) { if (a1 < 0.0LF) return 0.0LF; }
+  else if (b1 > 0.0LF) t0 = max(t0, -a1 / b1);
+  else t1 = min(t1, -a1 / b1);
+  return max(t1 - t0, 0.0LF);
+}
+double chord(Seg s, double r, dvec3 X) {   // mm inside the solid cylinder along src -> X
+  dvec3 D = X - u_dsrc;
+  return interval(s, r, D) * length(D);
+}
+#ifdef FOOTPRINT
+const float kGx[4] = float[](-0.86113631, -0.33998104, 0.33998104, 0.86113631);
+const float kGw[4] = float[](0.34785485, 0.65214515, 0.65214515, 0.34785485);
+// The chord along src -> Xk + s es integrated over s in [-1, 1] with the tent weight 1 - |s|
+// (mm x pixels): the two halves separately, each where the rays hit the cylinder.
+double sweep(Seg s, double r, dvec3 Xk, dvec3 es) {
+  dvec3 a = s.ar.xyz;
+  dvec3 w = u_dsrc - s.p0r.xyz;
+  dvec3 g0 = cross(Xk - u_dsrc, a), g1 = cross(es, a);
+  double al0 = dot(w, g0), al1 = dot(w, g1), r2 = r * r;
+  // distance(ray(s), axis)^2 - r^2 has the sign of Q2 s^2 + 2 Q1 s + Q0
+  double Q2 = al1 * al1 - r2 * dot(g1, g1);
+  double Q1 = al0 * al1 - r2 * dot(g0, g1);
+  double Q0 = al0 * al0 - r2 * dot(g0, g0);
+  double sum = 0.0LF;
+  if (Q2 <= 0.0LF) {   // the line runs along the axis's image: no edges to take out
+    for (int m = 0; m < 4; ++m) {
+      double x = double(0.5 + 0.5 * kGx[m]);   // nodes on [0, 1], weight 1 - x
+      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord(s, r, Xk + x * es) + chord(s, r, Xk - x * es));
+    }
+    return sum;
+  }
+  double disc = Q1 * Q1 - Q2 * Q0;
+  if (disc <= 0.0LF) return 0.0LF;
+  double q = sqrt(disc), sa = (-Q1 - q) / Q2, sb = (-Q1 + q) / Q2;
+  double c = 0.5LF * (sa + sb), h = 0.5LF * (sb - sa);
+  for (int half_ = 0; half_ < 2; ++half_) {
+    double lo = max(sa, half_ == 0 ? -1.0LF : 0.0LF), hi = min(sb, half_ == 0 ? 0.0LF : 1.0LF);
+    if (hi <= lo) continue;
+    float f0 = asin(float(clamp((lo - c) / h, -1.0LF, 1.0LF)));
+    float f1 = asin(float(clamp((hi - c) / h, -1.0LF, 1.0LF)));
+    float mid = 0.5 * (f0 + f1), hw = 0.5 * (f1 - f0);
+    for (int m = 0; m < 4; ++m) {
+      float phi = mid + hw * kGx[m];
+      double x = c + h * double(sin(phi));
+      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord(s, r, Xk + x * es);
+    }
+  }
+  return sum;
+}
+#endif
+void main() {
+  Seg s = segs[v_seg];
+  dvec3 X = u_dpix0 + double(gl_FragCoord.x - 0.5) * u_dpu + double(gl_FragCoord.y - 0.5) * u_dpv;
+#ifdef FOOTPRINT
+  dvec3 a = s.ar.xyz;
+  bool across_v = abs(dot(a, u_dpu)) * length(u_dpv) >= abs(dot(a, u_dpv)) * length(u_dpu);
+  dvec3 es = across_v ? u_dpv : u_dpu, er = across_v ? u_dpu : u_dpv;
+  double L = 0.0LF;
+  for (int k = 0; k < ROWS; ++k) {
+    dvec3 Xk = X + ((double(k) + 0.5LF) / double(ROWS) - 0.5LF) * er;
+    L += sweep(s, s.p0r.w, Xk, es);
+    if (s.ar.w > 0.0LF) L -= sweep(s, s.ar.w, Xk, es);
+  }
+  L /= double(ROWS);
+#else
+  double L = chord(s, s.p0r.w, X);
+  if (s.ar.w > 0.0LF && L > 0.0LF) L -= chord(s, s.ar.w, X);
+#endif
+  if (L <= 0.0LF) discard;
+  int slot = int(s.n1s.w);
+#ifdef CHANNELS
+  float g = float(L) * u_slot_rho[slot] * 0.1;   // g/cm^3 * mm -> g/cm^2
+  o_a = slot < 4 ? vec4(equal(ivec4(slot), ivec4(0, 1, 2, 3))) * g : vec4(0.0);
+  o_b = slot >= 4 ? vec4(equal(ivec4(slot), ivec4(4, 5, 6, 7))) * g : vec4(0.0);
+#else
+  o_p = float(L) * u_slot_mu[slot];
+#endif
 }
 )";
 

@@ -9,23 +9,32 @@
 
 namespace fluoro::gl {
 
-Target::~Target() {
+Target::~Target() { release(); }
+
+void Target::release() {
+  if (!fbo_) return;
   glDeleteFramebuffers(1, &fbo_);
-  glDeleteTextures(1, &tex_);
+  glDeleteTextures(count_, tex_);
+  fbo_ = 0;
 }
 
 void Target::bind(int cols, int rows) {
   if (!fbo_ || cols_ != cols || rows_ != rows) {
-    if (fbo_) {
-      glDeleteFramebuffers(1, &fbo_);
-      glDeleteTextures(1, &tex_);
-    }
-    glGenTextures(1, &tex_);
-    glBindTexture(GL_TEXTURE_2D, tex_);
-    glTexStorage2D(GL_TEXTURE_2D, 1, format_, cols, rows);
+    release();
+    glGenTextures(count_, tex_);
     glGenFramebuffers(1, &fbo_);
     glBindFramebuffer(GL_FRAMEBUFFER, fbo_);
-    glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D, tex_, 0);
+    const GLenum buffers[2] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1};
+    for (int k = 0; k < count_; ++k) {
+      glBindTexture(GL_TEXTURE_2D, tex_[k]);
+      glTexStorage2D(GL_TEXTURE_2D, 1, format_, cols, rows);
+      glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+      glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+      glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+      glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+      glFramebufferTexture2D(GL_FRAMEBUFFER, buffers[k], GL_TEXTURE_2D, tex_[k], 0);
+    }
+    glDrawBuffers(count_, buffers);
     if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
       throw std::runtime_error("render target " + std::to_string(cols) + "x" +
                                std::to_string(rows) + " is incomplete");

@@ -11,19 +11,23 @@
 
 namespace fluoro::gl {
 
+// Textures filter linearly and clamp at the edges, for a pass that samples a coarser target.
 class Target {
  public:
-  explicit Target(GLenum format) : format_(format) {}
+  explicit Target(GLenum format, int attachments = 1)
+      : format_(format), count_(attachments) {}  // 1 or 2 colour attachments, one format
   Target(const Target&) = delete;
   Target& operator=(const Target&) = delete;
   ~Target();
   // Binds the framebuffer for a frame of cols x rows, (re)allocating it when the size changed.
   void bind(int cols, int rows);
-  GLuint texture() const { return tex_; }
+  GLuint texture(int k = 0) const { return tex_[k]; }
 
  private:
+  void release();
   GLenum format_;
-  GLuint fbo_ = 0, tex_ = 0;
+  int count_;
+  GLuint fbo_ = 0, tex_[2] = {0, 0};
   int cols_ = 0, rows_ = 0;
 };
 
