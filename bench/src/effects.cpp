@@ -14,6 +14,7 @@
 #include "bench_internal.h"
 #include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/detector.h"
+#include "fluoro/renderer/devices.h"
 #include "fluoro/renderer/image_io.h"
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/renderer.h"
@@ -163,6 +164,57 @@ int run_effects(const EffectsConfig& c) {
     four.contrast.boluses.push_back(
         {site, 0.5 * k, gpu.speed_mm_s, gpu.peak_mg_ml, gpu.tau_peak_s, gpu.alpha});
   gpu_row("iodine", "four overlapping boluses, effective energy", base, four);
+
+  // Devices (docs/DEVICES.md) up the phantom's aorta from the right iliac artery, at the
+  // detector's size and at twice it: the pass's cost follows the pixels the devices cover.
+  const std::vector<glm::dvec3> aorta = smooth_polyline(
+      {{-30, 30, -158}, {18, 45, -142}, {20, 45, 90}, {0, -25, 90}, {0, -25, 40}}, 1.0);
+  auto rod = [](std::vector<glm::dvec3> pts, double outer, double inner, const char* m) {
+    DeviceTube t;
+    t.points = std::move(pts);
+    t.outer_mm = outer;
+    t.inner_mm = inner;
+    t.material = m;
+    return t;
+  };
+  const double path = polyline_length(aorta);
+  const std::vector<glm::dvec3> wire_pts = smooth_polyline(aorta, path / 499);  // 500 points
+  auto wire = std::make_shared<DeviceScene>();
+  wire->tubes = {rod(polyline_between(wire_pts, 0, path - 30), 0.89, 0, "nitinol"),
+                 rod(polyline_between(wire_pts, path - 30, path), 0.89, 0, "pt_w")};
+  auto cath = std::make_shared<DeviceScene>(*wire);
+  const double cath_end = path - 60;  // the wire leads by 60 mm
+  cath->tubes.push_back(rod(polyline_between(aorta, 0, cath_end), 1.67, 1.07, "pebax_baso4_30"));
+  for (double at : {2.0, 12.0, 22.0, 32.0})  // bands 1 mm long, their distal edges from the tip
+    cath->tubes.push_back(
+        rod(polyline_between(aorta, cath_end - at - 1, cath_end - at), 1.77, 1.67, "pt_ir"));
+  auto coil = std::make_shared<DeviceScene>();
+  coil->tubes = {rod(helix_around({{20, 45, -60}, {20, 45, 0}}, 6, 0.3, 24), 0.25, 0, "platinum")};
+  const Projection p2 =
+      Projection::from(pose, Detector{300, 300, 2 * c.size, 2 * c.size}, grid.box_centre_lps());
+  struct DeviceRow {
+    const char* what;
+    std::shared_ptr<DeviceScene> scene;
+    bool footprint;
+  };
+  for (const Projection* view : {&p, &p2})
+    for (const DeviceRow& d :
+         {DeviceRow{"a 0.035\" guidewire, 500 points, 30 mm Pt-W tip", wire, true},
+          DeviceRow{"a 5 F catheter with 4 Pt-Ir bands over the wire", cath, true},
+          DeviceRow{"the same, one ray per pixel (no footprint)", cath, false},
+          DeviceRow{"a platinum coil, 5,000 points", coil, true}}) {
+      RenderSettings on = base;
+      on.devices.scene = d.scene;
+      on.devices.footprint = d.footprint;
+      std::size_t points = 0;
+      for (const DeviceTube& t : d.scene->tubes) points += t.points.size();
+      const auto [off_ms, on_ms] = paired_ms(
+          c.frames, [&] { r.render(id, *view, base); }, [&] { r.render(id, *view, on); });
+      char setting[160];
+      std::snprintf(setting, sizeof setting, "%s (%zu points), %dx%d", d.what, points,
+                    view->detector.cols, view->detector.rows);
+      rows.push_back({"devices", setting, "GPU", on_ms, off_ms});
+    }
 
   // The detector chain on the rendered frame (fluorod: an encoder thread).
   const Image frame = render(base);

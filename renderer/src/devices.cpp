@@ -118,6 +118,35 @@ std::vector<glm::dvec3> polyline_between(const std::vector<glm::dvec3>& points, 
   return out;
 }
 
+std::vector<glm::dvec3> smooth_polyline(const std::vector<glm::dvec3>& corners, double step_mm) {
+  std::vector<glm::dvec3> p = corners;
+  for (int round = 0; round < 6 && p.size() > 2; ++round) {
+    std::vector<glm::dvec3> q{p.front()};
+    for (std::size_t k = 0; k + 1 < p.size(); ++k) {
+      q.push_back(0.75 * p[k] + 0.25 * p[k + 1]);
+      q.push_back(0.25 * p[k] + 0.75 * p[k + 1]);
+    }
+    q.push_back(p.back());
+    p = std::move(q);
+  }
+  const double total = polyline_length(p);
+  if (!(step_mm > 0) || total <= 0) return p;
+  std::vector<glm::dvec3> out;
+  const int n = std::max(1, int(std::round(total / step_mm)));
+  double s = 0;
+  std::size_t k = 1;
+  for (int i = 0; i <= n; ++i) {
+    const double want = total * i / n;
+    while (k + 1 < p.size() && s + glm::distance(p[k - 1], p[k]) < want) {
+      s += glm::distance(p[k - 1], p[k]);
+      ++k;
+    }
+    const double len = glm::distance(p[k - 1], p[k]);
+    out.push_back(p[k - 1] + (p[k] - p[k - 1]) * std::clamp((want - s) / len, 0.0, 1.0));
+  }
+  return out;
+}
+
 std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, double loop_mm,
                                      double pitch_mm, int per_turn, double phase_rad) {
   std::vector<glm::dvec3> out;

@@ -259,46 +259,58 @@ uniform float u_slot_mu[8];           // mm^-1
 layout(location = 0) out float o_p;
 #endif
 
-// The length in t of src + t D, t in [0, 1], inside the solid cylinder r and the planes.
-double interval(Seg s, double r, dvec3 D) {
-  dvec3 a = s.ar.xyz;
+// What every ray of a fragment shares about its segment (w = src - p0).
+struct Pre {
+  dvec3 a, wp, n0, n1;
+  double a0, a1;   // the planes' offsets: w.n0 and -(w - length a).n1
+};
+Pre pre(Seg s) {
+  Pre p;
+  p.a = s.ar.xyz;
   dvec3 w = u_dsrc - s.p0r.xyz;
-  dvec3 dp = D - dot(D, a) * a;
-  dvec3 wp = w - dot(w, a) * a;
+  p.wp = w - dot(w, p.a) * p.a;
+  p.n0 = s.n0l.xyz;
+  p.n1 = s.n1s.xyz;
+  p.a0 = dot(w, p.n0);
+  p.a1 = -dot(w - s.n0l.w * p.a, p.n1);
+  return p;
+}
+// The length in t of src + t D, t in [0, 1], inside the solid cylinder r and the planes.
+double interval(Pre p, double r, dvec3 D) {
+  dvec3 dp = D - dot(D, p.a) * p.a;
   double A = dot(dp, dp);
   double t0 = 0.0LF, t1 = 1.0LF;
   if (A < 1e-300LF) {
-    if (dot(wp, wp) > r * r) return 0.0LF;
+    if (dot(p.wp, p.wp) > r * r) return 0.0LF;
   } else {
-    dvec3 c = cross(dp, wp);
+    dvec3 c = cross(dp, p.wp);
     double disc = A * r * r - dot(c, c);   // Lagrange's form: no cancellation
     if (disc <= 0.0LF) return 0.0LF;
-    double B = dot(wp, dp), q = sqrt(disc);
+    double B = dot(p.wp, dp), q = sqrt(disc);
     t0 = max(t0, (-B - q) / A);
     t1 = min(t1, (-B + q) / A);
   }
-  dvec3 n0 = s.n0l.xyz, n1 = s.n1s.xyz;
-  double a0 = dot(w, n0), b0 = dot(D, n0);
-  if (b0 == 0.0LF) { if (a0 < 0.0LF) return 0.0LF; }
-  else if (b0 > 0.0LF) t0 = max(t0, -a0 / b0);
-  else t1 = min(t1, -a0 / b0);
-  double a1 = -dot(w - s.n0l.w * a, n1), b1 = -dot(D, n1);
-  if (b1 == 0.0LF) { if (a1 < 0.0LF) return 0.0LF; }
-  else if (b1 > 0.0LF) t0 = max(t0, -a1 / b1);
-  else t1 = min(t1, -a1 / b1);
+  double b0 = dot(D, p.n0);
+  if (b0 == 0.0LF) { if (p.a0 < 0.0LF) return 0.0LF; }
+  else if (b0 > 0.0LF) t0 = max(t0, -p.a0 / b0);
+  else t1 = min(t1, -p.a0 / b0);
+  double b1 = -dot(D, p.n1);
+  if (b1 == 0.0LF) { if (p.a1 < 0.0LF) return 0.0LF; }
+  else if (b1 > 0.0LF) t0 = max(t0, -p.a1 / b1);
+  else t1 = min(t1, -p.a1 / b1);
   return max(t1 - t0, 0.0LF);
 }
-double chord(Seg s, double r, dvec3 X) {   // mm inside the solid cylinder along src -> X
+double chord(Pre p, double r, dvec3 X) {   // mm inside the solid cylinder along src -> X
   dvec3 D = X - u_dsrc;
-  return interval(s, r, D) * length(D);
+  return interval(p, r, D) * length(D);
 }
 #ifdef FOOTPRINT
 const float kGx[4] = float[](-0.86113631, -0.33998104, 0.33998104, 0.86113631);
 const float kGw[4] = float[](0.34785485, 0.65214515, 0.65214515, 0.34785485);
 // The chord along src -> Xk + s es integrated over s in [-1, 1] with the tent weight 1 - |s|
 // (mm x pixels): the two halves separately, each where the rays hit the cylinder.
-double sweep(Seg s, double r, dvec3 Xk, dvec3 es) {
-  dvec3 a = s.ar.xyz;
+double sweep(Seg s, Pre p, double r, dvec3 Xk, dvec3 es) {
+  dvec3 a = p.a;
   dvec3 w = u_dsrc - s.p0r.xyz;
   dvec3 g0 = cross(Xk - u_dsrc, a), g1 = cross(es, a);
   double al0 = dot(w, g0), al1 = dot(w, g1), r2 = r * r;
@@ -310,7 +322,7 @@ double sweep(Seg s, double r, dvec3 Xk, dvec3 es) {
   if (Q2 <= 0.0LF) {   // the line runs along the axis's image: no edges to take out
     for (int m = 0; m < 4; ++m) {
       double x = double(0.5 + 0.5 * kGx[m]);   // nodes on [0, 1], weight 1 - x
-      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord(s, r, Xk + x * es) + chord(s, r, Xk - x * es));
+      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord(p, r, Xk + x * es) + chord(p, r, Xk - x * es));
     }
     return sum;
   }
@@ -327,7 +339,7 @@ double sweep(Seg s, double r, dvec3 Xk, dvec3 es) {
     for (int m = 0; m < 4; ++m) {
       float phi = mid + hw * kGx[m];
       double x = c + h * double(sin(phi));
-      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord(s, r, Xk + x * es);
+      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord(p, r, Xk + x * es);
     }
   }
   return sum;
@@ -335,21 +347,31 @@ double sweep(Seg s, double r, dvec3 Xk, dvec3 es) {
 #endif
 void main() {
   Seg s = segs[v_seg];
+  Pre p = pre(s);
   dvec3 X = u_dpix0 + double(gl_FragCoord.x - 0.5) * u_dpu + double(gl_FragCoord.y - 0.5) * u_dpv;
 #ifdef FOOTPRINT
   dvec3 a = s.ar.xyz;
+  {  // Most fragments of a quad lie off the tube: the central ray's distance to the axis line
+     // against the radius and the footprint's reach there (1.12 px at a corner, 1.5 taken)
+     // sends them away before the sweeps.
+    dvec3 D = X - u_dsrc, w = u_dsrc - s.p0r.xyz, n = cross(D, a);
+    double nn = length(n);
+    double reach = 1.5LF * max(length(u_dpu), length(u_dpv)) * dot(-w, D) / dot(D, D);
+    if (nn > 1e-9LF * length(D) && abs(dot(w, n)) / nn > s.p0r.w + reach) discard;
+  }
   bool across_v = abs(dot(a, u_dpu)) * length(u_dpv) >= abs(dot(a, u_dpv)) * length(u_dpu);
   dvec3 es = across_v ? u_dpv : u_dpu, er = across_v ? u_dpu : u_dpv;
   double L = 0.0LF;
   for (int k = 0; k < ROWS; ++k) {
     dvec3 Xk = X + ((double(k) + 0.5LF) / double(ROWS) - 0.5LF) * er;
-    L += sweep(s, s.p0r.w, Xk, es);
-    if (s.ar.w > 0.0LF) L -= sweep(s, s.ar.w, Xk, es);
+    double outer = sweep(s, p, s.p0r.w, Xk, es);
+    if (outer > 0.0LF && s.ar.w > 0.0LF) outer -= sweep(s, p, s.ar.w, Xk, es);
+    L += outer;
   }
   L /= double(ROWS);
 #else
-  double L = chord(s, s.p0r.w, X);
-  if (s.ar.w > 0.0LF && L > 0.0LF) L -= chord(s, s.ar.w, X);
+  double L = chord(p, s.p0r.w, X);
+  if (s.ar.w > 0.0LF && L > 0.0LF) L -= chord(p, s.ar.w, X);
 #endif
   if (L <= 0.0LF) discard;
   int slot = int(s.n1s.w);

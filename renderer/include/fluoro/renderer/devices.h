@@ -66,6 +66,9 @@ double polyline_length(const std::vector<glm::dvec3>& points);
 // The part of a polyline between arc lengths s0 < s1 (mm from its first point), clamped to it.
 std::vector<glm::dvec3> polyline_between(const std::vector<glm::dvec3>& points, double s0,
                                          double s1);
+// A path through `corners` with its corners rounded (Chaikin's corner cutting, six rounds),
+// resampled every `step_mm` of arc length: a centreline a device can follow.
+std::vector<glm::dvec3> smooth_polyline(const std::vector<glm::dvec3>& corners, double step_mm);
 // A helix of `loop_mm` diameter and `pitch_mm` per turn around a centreline (parallel-transport
 // frame), `per_turn` points a turn.
 std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, double loop_mm,
