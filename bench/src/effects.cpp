@@ -324,6 +324,37 @@ int run_effects(const EffectsConfig& c) {
         "pictures: %s/{contrast-filled,dsa,low-dose}.png (low dose: 0.5 mA x 4 ms, scatter 0.5, "
         "%.0f photons/pixel)\n",
         c.images.c_str(), low.photons_per_pixel);
+
+    // Devices in the same view: the catheter and wire in the arch; a DSA whose mask was taken
+    // with the wire 40 mm further back (the static catheter cancels, the wire's advance and the
+    // filled vessels remain); the roadmap (the vessel map of a filled run with the wire held
+    // back, off the live image with the wire advanced, no contrast).
+    RenderSettings dev = poly35;
+    dev.devices.scene = cath;
+    const Image with_devices = r.render(id, view, dev).line_integral;
+    write_image(c.images + "/devices-phantom.png", with_devices, Quantity::display, o);
+    auto back = std::make_shared<DeviceScene>(*cath);
+    back->tubes[0] = rod(polyline_between(wire_pts, 0, path - 70), 0.89, 0, "nitinol");
+    back->tubes[1] = rod(polyline_between(wire_pts, path - 70, path - 40), 0.89, 0, "pt_w");
+    RenderSettings mask_s = poly35;
+    mask_s.devices.scene = back;
+    const Image device_mask = r.render(id, view, mask_s).line_integral;
+    RenderSettings filled_s = s;
+    filled_s.devices.scene = cath;
+    Image device_dsa = r.render(id, view, filled_s).line_integral;
+    for (std::size_t k = 0; k < device_dsa.px.size(); ++k) device_dsa.px[k] -= device_mask.px[k];
+    write_image(c.images + "/devices-dsa.png", device_dsa, Quantity::display, w);
+    // The vessel map from a filled run with the wire held back, then the wire advanced live.
+    RenderSettings back_filled = s;
+    back_filled.devices.scene = back;
+    const Image filled_back = r.render(id, view, back_filled).line_integral;
+    Image road(filled_back.cols, filled_back.rows);
+    for (std::size_t k = 0; k < road.px.size(); ++k)
+      road.px[k] = std::max(0.0, double(filled_back.px[k]) - device_mask.px[k]);
+    Image roadmap = with_devices;
+    for (std::size_t k = 0; k < roadmap.px.size(); ++k) roadmap.px[k] -= road.px[k];
+    write_image(c.images + "/devices-roadmap.png", roadmap, Quantity::display, o);
+    std::printf("pictures: %s/devices-{phantom,dsa,roadmap}.png\n", c.images.c_str());
   }
   if (!c.update_doc.empty()) {
     char date[32];
