@@ -24,12 +24,13 @@ DevicePass::DevicePass() {
   glGenBuffers(1, &vbo_);
   glGenVertexArrays(1, &vao_);
   glBindVertexArray(vao_);
-  glBindBuffer(GL_ARRAY_BUFFER, vbo_);
-  glEnableVertexAttribArray(0);
-  glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, sizeof(Vertex), nullptr);
-  glEnableVertexAttribArray(1);
-  glVertexAttribIPointer(1, 1, GL_INT, sizeof(Vertex),
-                         reinterpret_cast<const void*>(offsetof(Vertex, seg)));
+  glEnableVertexAttribArray(0);  // pixel position
+  glVertexAttribFormat(0, 2, GL_FLOAT, GL_FALSE, 0);
+  glVertexAttribBinding(0, 0);
+  glEnableVertexAttribArray(1);  // segment index
+  glVertexAttribIFormat(1, 1, GL_INT, GLuint(offsetof(Vertex, seg)));
+  glVertexAttribBinding(1, 0);
+  glBindVertexBuffer(0, vbo_, 0, sizeof(Vertex));
   glBindVertexArray(0);
   check_gl("device pass set-up");
 }
