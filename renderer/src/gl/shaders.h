@@ -307,22 +307,68 @@ double chord(Pre p, double r, dvec3 X) {   // mm inside the solid cylinder along
 #ifdef FOOTPRINT
 const float kGx[4] = float[](-0.86113631, -0.33998104, 0.33998104, 0.86113631);
 const float kGw[4] = float[](0.34785485, 0.65214515, 0.65214515, 0.34785485);
-// The chord along src -> Xk + s es integrated over s in [-1, 1] with the tent weight 1 - |s|
+// A line of rays src -> Xk + s es: every term interval() needs is a polynomial in s (the
+// perpendicular part of D is linear in s), so its coefficients are taken once per line, for
+// both radii, and each node costs a few multiplications.
+struct Line {
+  double A0, A1, A2;   // |D_perp|^2 = A0 + 2 A1 s + A2 s^2
+  double C0, C1, C2;   // |D_perp x wp|^2, likewise
+  double B0, B1;       // wp . D_perp
+  double E0, E1;       // D . n0
+  double F0, F1;       // -D . n1
+  double G0, G1, G2;   // |D|^2
+  dvec3 g0, g1;        // D0 x a, es x a: the ray-axis distance's terms
+};
+Line line(Pre p, dvec3 Xk, dvec3 es) {
+  Line l;
+  dvec3 D0 = Xk - u_dsrc;
+  dvec3 P0 = D0 - dot(D0, p.a) * p.a, P1 = es - dot(es, p.a) * p.a;
+  l.A0 = dot(P0, P0); l.A1 = dot(P0, P1); l.A2 = dot(P1, P1);
+  dvec3 c0 = cross(P0, p.wp), c1 = cross(P1, p.wp);
+  l.C0 = dot(c0, c0); l.C1 = dot(c0, c1); l.C2 = dot(c1, c1);
+  l.B0 = dot(p.wp, P0); l.B1 = dot(p.wp, P1);
+  l.E0 = dot(D0, p.n0); l.E1 = dot(es, p.n0);
+  l.F0 = -dot(D0, p.n1); l.F1 = -dot(es, p.n1);
+  l.G0 = dot(D0, D0); l.G1 = dot(D0, es); l.G2 = dot(es, es);
+  l.g0 = cross(D0, p.a); l.g1 = cross(es, p.a);
+  return l;
+}
+double chord_at(Pre p, Line l, double r, double x) {   // interval() * |D| at s = x
+  double A = l.A0 + x * (2.0LF * l.A1 + x * l.A2);
+  double t0 = 0.0LF, t1 = 1.0LF;
+  if (A < 1e-300LF) {
+    if (dot(p.wp, p.wp) > r * r) return 0.0LF;
+  } else {
+    double disc = A * r * r - (l.C0 + x * (2.0LF * l.C1 + x * l.C2));
+    if (disc <= 0.0LF) return 0.0LF;
+    double B = l.B0 + x * l.B1, q = sqrt(disc);
+    t0 = max(t0, (-B - q) / A);
+    t1 = min(t1, (-B + q) / A);
+  }
+  double b0 = l.E0 + x * l.E1;
+  if (b0 == 0.0LF) { if (p.a0 < 0.0LF) return 0.0LF; }
+  else if (b0 > 0.0LF) t0 = max(t0, -p.a0 / b0);
+  else t1 = min(t1, -p.a0 / b0);
+  double b1 = l.F0 + x * l.F1;
+  if (b1 == 0.0LF) { if (p.a1 < 0.0LF) return 0.0LF; }
+  else if (b1 > 0.0LF) t0 = max(t0, -p.a1 / b1);
+  else t1 = min(t1, -p.a1 / b1);
+  return max(t1 - t0, 0.0LF) * sqrt(l.G0 + x * (2.0LF * l.G1 + x * l.G2));
+}
+// The chord along the line's rays integrated over s in [-1, 1] with the tent weight 1 - |s|
 // (mm x pixels): the two halves separately, each where the rays hit the cylinder.
-double sweep(Seg s, Pre p, double r, dvec3 Xk, dvec3 es) {
-  dvec3 a = p.a;
+double sweep(Seg s, Pre p, Line l, double r) {
   dvec3 w = u_dsrc - s.p0r.xyz;
-  dvec3 g0 = cross(Xk - u_dsrc, a), g1 = cross(es, a);
-  double al0 = dot(w, g0), al1 = dot(w, g1), r2 = r * r;
+  double al0 = dot(w, l.g0), al1 = dot(w, l.g1), r2 = r * r;
   // distance(ray(s), axis)^2 - r^2 has the sign of Q2 s^2 + 2 Q1 s + Q0
-  double Q2 = al1 * al1 - r2 * dot(g1, g1);
-  double Q1 = al0 * al1 - r2 * dot(g0, g1);
-  double Q0 = al0 * al0 - r2 * dot(g0, g0);
+  double Q2 = al1 * al1 - r2 * dot(l.g1, l.g1);
+  double Q1 = al0 * al1 - r2 * dot(l.g0, l.g1);
+  double Q0 = al0 * al0 - r2 * dot(l.g0, l.g0);
   double sum = 0.0LF;
   if (Q2 <= 0.0LF) {   // the line runs along the axis's image: no edges to take out
     for (int m = 0; m < 4; ++m) {
       double x = double(0.5 + 0.5 * kGx[m]);   // nodes on [0, 1], weight 1 - x
-      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord(p, r, Xk + x * es) + chord(p, r, Xk - x * es));
+      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord_at(p, l, r, x) + chord_at(p, l, r, -x));
     }
     return sum;
   }
@@ -339,7 +385,7 @@ double sweep(Seg s, Pre p, double r, dvec3 Xk, dvec3 es) {
     for (int m = 0; m < 4; ++m) {
       float phi = mid + hw * kGx[m];
       double x = c + h * double(sin(phi));
-      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord(p, r, Xk + x * es);
+      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord_at(p, l, r, x);
     }
   }
   return sum;
@@ -364,8 +410,9 @@ void main() {
   double L = 0.0LF;
   for (int k = 0; k < ROWS; ++k) {
     dvec3 Xk = X + ((double(k) + 0.5LF) / double(ROWS) - 0.5LF) * er;
-    double outer = sweep(s, p, s.p0r.w, Xk, es);
-    if (outer > 0.0LF && s.ar.w > 0.0LF) outer -= sweep(s, p, s.ar.w, Xk, es);
+    Line l = line(p, Xk, es);
+    double outer = sweep(s, p, l, s.p0r.w);
+    if (outer > 0.0LF && s.ar.w > 0.0LF) outer -= sweep(s, p, l, s.ar.w);
     L += outer;
   }
   L /= double(ROWS);
