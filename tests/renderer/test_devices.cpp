@@ -317,6 +317,14 @@ TEST(DevicePass, ACurvedCatheterMatchesAVoxelisedOne) {
   std::printf(
       "  voxelised %.4f mm.px, GPU %.4f (ratio %.5f); mean |error| %.4f of the peak %.3f mm\n",
       sum_ref, sum_gpu, sum_gpu / sum_ref, abs_err / img.px.size() / peak, peak);
+  // The footprint integrates the same chords over each pixel: the same total, up to the
+  // ray-per-pixel sum's own sampling error.
+  const Image fp = sc.render({cath}, p, true);
+  double sum_fp = 0;
+  for (float v : fp.px) sum_fp += v / mu;
+  std::printf("  footprint total %.4f mm.px (ratio to the voxelised %.5f)\n", sum_fp,
+              sum_fp / sum_ref);
+  EXPECT_NEAR(sum_fp / sum_ref, 1.0, 0.005);
   EXPECT_GT(peak, 1.0);
   EXPECT_NEAR(sum_gpu / sum_ref, 1.0, 0.01);
   EXPECT_LT(abs_err / img.px.size() / peak, 0.01);
