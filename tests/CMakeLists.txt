@@ -25,7 +25,7 @@ foreach(name brick_grid resample)
   gtest_discover_tests(test_${name})
 endforeach()
 
-add_executable(test_protocol protocol/test_protocol.cpp)
+add_executable(test_protocol protocol/test_protocol.cpp protocol/test_devices.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
@@ -126,7 +126,8 @@ if(TARGET fluorod-asan)
     "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
   add_dependencies(test_server fluorod-asan fluorod-tsan)
   # The protocol's parsers and the volume readers, instrumented with their unit tests.
-  add_executable(test_protocol_asan protocol/test_protocol.cpp ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+  add_executable(test_protocol_asan protocol/test_protocol.cpp protocol/test_devices.cpp
+                 ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
   target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
   target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
   add_executable(test_volume_io_asan renderer/test_volume_io.cpp support/renderer.cpp

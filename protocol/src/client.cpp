@@ -107,7 +107,7 @@ class AnyWebSocket {
                          const std::string& token) = 0;
   virtual void async_read(beast::flat_buffer& b, Handler h) = 0;
   virtual bool got_text() const = 0;
-  virtual void async_write_text(asio::const_buffer b, Handler h) = 0;
+  virtual void async_write(asio::const_buffer b, bool binary, Handler h) = 0;
   virtual void async_close(std::function<void(beast::error_code)> h) = 0;
 };
 
@@ -131,8 +131,8 @@ class WebSocketOf : public AnyWebSocket {
   }
   void async_read(beast::flat_buffer& b, Handler h) override { ws_.async_read(b, std::move(h)); }
   bool got_text() const override { return ws_.got_text(); }
-  void async_write_text(asio::const_buffer b, Handler h) override {
-    ws_.text(true);
+  void async_write(asio::const_buffer b, bool binary, Handler h) override {
+    ws_.binary(binary);
     ws_.async_write(b, std::move(h));
   }
   void async_close(std::function<void(beast::error_code)> h) override {
@@ -228,7 +228,11 @@ struct SessionClient::Impl {
   std::vector<std::unique_ptr<AnyWebSocket>> retired;
   std::shared_ptr<asio::ssl::context> tls;  // https:// base URLs
   int generation = 0;                       // of ws: completions of a retired stream are ignored
-  std::vector<std::deque<std::string>> retired_queues;
+  struct Outgoing {
+    std::string bytes;
+    bool binary = false;  // an FLDP point update; text otherwise
+  };
+  std::vector<std::deque<Outgoing>> retired_queues;
   beast::flat_buffer buffer;
   std::thread thread;
 
@@ -236,7 +240,7 @@ struct SessionClient::Impl {
   std::uint64_t next_seq = 1;
   std::map<std::uint64_t, double> sent;  // seq -> send time, until a frame reflects it
   std::uint64_t last_reflected = 0;
-  std::deque<std::string> queue;  // on the io thread only
+  std::deque<Outgoing> queue;  // on the io thread only
   bool writing = false;
   std::atomic<bool> open{false};
   bool close_reported = false;
@@ -392,8 +396,8 @@ struct SessionClient::Impl {
     close_reported = true;
   }
 
-  void enqueue(std::string text) {
-    asio::post(ioc, [this, t = std::move(text)]() mutable {
+  void enqueue(std::string bytes, bool binary = false) {
+    asio::post(ioc, [this, t = Outgoing{std::move(bytes), binary}]() mutable {
       queue.push_back(std::move(t));
       if (!writing) write_next();
     });
@@ -405,16 +409,16 @@ struct SessionClient::Impl {
       return;
     }
     writing = true;
-    ws->async_write_text(asio::buffer(queue.front()),
-                         [this, gen = generation](beast::error_code ec, std::size_t) {
-                           if (gen != generation) return;
-                           queue.pop_front();
-                           if (ec) {
-                             writing = false;
-                             return;
-                           }
-                           write_next();
-                         });
+    ws->async_write(asio::buffer(queue.front().bytes), queue.front().binary,
+                    [this, gen = generation](beast::error_code ec, std::size_t) {
+                      if (gen != generation) return;
+                      queue.pop_front();
+                      if (ec) {
+                        writing = false;
+                        return;
+                      }
+                      write_next();
+                    });
   }
 
   void shutdown() {
@@ -484,6 +488,21 @@ std::uint64_t SessionClient::send(const Body& body) {
   impl_->enqueue(to_json(c));
   return c.seq;
 }
+
+std::uint64_t SessionClient::send_points(const DevicePoints& p) {
+  std::uint64_t seq;
+  {
+    std::lock_guard lock(impl_->mutex);
+    seq = impl_->next_seq++;
+    impl_->sent[seq] = steady_seconds();
+    while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
+  }
+  const std::vector<std::uint8_t> b = encode_device_points(seq, p);
+  impl_->enqueue(std::string(b.begin(), b.end()), true);
+  return seq;
+}
+
+void SessionClient::send_binary(std::string raw) { impl_->enqueue(std::move(raw), true); }
 
 void SessionClient::send_text(std::string raw) { impl_->enqueue(std::move(raw)); }
 

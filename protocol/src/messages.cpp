@@ -1,16 +1,21 @@
 // Sections:
 //   Field readers ...... (pose_fields and the other *_fields, subtraction_from)
+//   Devices ............ (check_device_points, device_fields, devices_field, device_json)
 //   Field writers ...... (put_opt, put_pose, put_detector, put_injection, put_beam, put_effects)
 //   Message table ...... per control type (Message, kMessages, message_for, parse_object)
 //   Control messages ... (ProtocolError, parse_control, to_json(Control), as_spec, merged)
 //   Session specs ...... (pixel_format_from_string, parse_session_spec, to_json(SessionSpec))
 //   Events ............. JSON events (parse_event, ack_event, error_event, closing_event)
 //   Frame headers ...... binary, little-endian (Writer, Reader, encode, decode_frame_header)
+//   Point updates ...... binary FLDP (parse_device_points, encode_device_points)
 //   Printable text ..... safe UTF-8 for logs and errors (printable)
 #include "fluoro/protocol/messages.h"
 
 #include <algorithm>
 #include <bit>
+#include <cctype>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <tuple>
 #include <type_traits>
@@ -49,12 +54,28 @@ DetectorSetting detector_fields(const json& j) {
   return d;
 }
 
+void check_device_id(const std::string& id, const std::string& field) {
+  if (id.empty() || id.size() > kMaxDeviceIdBytes)
+    throw ProtocolError(field, "must be 1 to " + std::to_string(kMaxDeviceIdBytes) +
+                                   " bytes (got " + std::to_string(id.size()) + ")");
+  for (char c : id)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '_' && c != '.' && c != '-')
+      throw ProtocolError(field, "'" + printable(id) + "' may hold only A-Z a-z 0-9 _ . -");
+}
+
 Injection injection_fields(const json& j) {
-  only_fields(j, {"label", "tip_mm", "rate_ml_s", "duration_s", "concentration_mg_ml"});
+  only_fields(j, {"label", "tip_mm", "device", "rate_ml_s", "duration_s", "concentration_mg_ml"});
   Injection in;
   auto label = read_integer(j, "label", 1, 255);
   in.tip_mm = read_numbers<3>(j, "tip_mm", -5000, 5000, "the catheter tip, LPS mm");
-  if (!label && !in.tip_mm) throw ProtocolError("label", "missing: give label, tip_mm or both");
+  in.device = read_string(j, "device");
+  if (in.device) {
+    check_device_id(*in.device, "device");
+    if (in.tip_mm)
+      throw ProtocolError("device", "give device or tip_mm, not both: the tip is the device's");
+  }
+  if (!label && !in.tip_mm && !in.device)
+    throw ProtocolError("label", "missing: give label, tip_mm (or device) or both");
   in.label = label.value_or(0);
   in.rate_ml_s = required(read_number(j, "rate_ml_s", 0, 50, true), "rate_ml_s");
   in.duration_s = required(read_number(j, "duration_s", 0, 60, true), "duration_s");
@@ -93,6 +114,198 @@ Subtraction subtraction_from(const char* key, const std::string& m) {
   throw ProtocolError(key, "must be off, dsa or roadmap (got '" + m + "')");
 }
 
+// ---- Devices ----
+std::string at(const std::string& field, std::size_t k) {
+  return field + "[" + std::to_string(k) + "]";
+}
+
+// f(), its errors named under `prefix` ("devices[2]" + "." + the field).
+template <class F>
+auto under(const std::string& prefix, F f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const ProtocolError& e) {
+    throw ProtocolError(e.field().empty() ? prefix : prefix + "." + e.field(), e.reason());
+  }
+}
+
+std::string mm(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g mm", v);
+  return b;
+}
+
+std::string material_field(const json& j, const char* key, const char* fallback) {
+  const std::string m = read_string(j, key).value_or(fallback);
+  const auto& known = device_material_names();
+  if (std::find(known.begin(), known.end(), m) != known.end()) return m;
+  std::string list;
+  for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+  throw ProtocolError(key, "unknown material '" + printable(m) + "' (known: " + list + ")");
+}
+
+// j[key] as points: parsed here, checked by check_device_points.
+std::vector<DevicePoint> points_field(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end()) throw ProtocolError(key, "missing");
+  if (!it->is_array()) throw ProtocolError(key, "must be an array of [x, y, z] points (LPS mm)");
+  if (it->size() < 2 || it->size() > kMaxDevicePoints)
+    throw ProtocolError(key, "has " + std::to_string(it->size()) + " points: 2 to " +
+                                 std::to_string(kMaxDevicePoints) + " are allowed");
+  std::vector<DevicePoint> out(it->size());
+  for (std::size_t k = 0; k < out.size(); ++k) {
+    const json& p = (*it)[k];
+    if (!p.is_array() || p.size() != 3 || !p[0].is_number() || !p[1].is_number() ||
+        !p[2].is_number())
+      throw ProtocolError(at(key, k), "must be 3 numbers (x, y, z LPS mm)");
+    for (int c = 0; c < 3; ++c) out[k][c] = p[c].get<double>();
+  }
+  return out;
+}
+
+DeviceTip tip_fields(const json& j) {
+  only_fields(j, {"length_mm", "material"});
+  DeviceTip t;
+  t.length_mm = required(read_number(j, "length_mm", 0, 100, true), "length_mm");
+  t.material = material_field(j, "material", "pt_w");
+  return t;
+}
+
+DeviceMarker marker_fields(const json& j) {
+  if (!j.is_object()) throw ProtocolError("", "must be a JSON object");
+  only_fields(j, {"at_mm", "length_mm", "material"});
+  DeviceMarker m;
+  m.at_mm = required(read_number(j, "at_mm", 0, 10000), "at_mm");
+  m.length_mm = required(read_number(j, "length_mm", 0, 5, true), "length_mm");
+  m.material = material_field(j, "material", "pt_ir");
+  return m;
+}
+
+Device device_fields(const json& j) {
+  if (!j.is_object()) throw ProtocolError("", "must be a JSON object");
+  Device d;
+  d.id = required(read_string(j, "id"), "id");
+  check_device_id(d.id, "id");
+  const std::string kind = required(read_string(j, "kind"), "kind");
+  if (kind == "guidewire") {
+    d.kind = DeviceKind::guidewire;
+    only_fields(j, {"id", "kind", "points", "diameter_mm", "material", "tip"});
+    d.diameter_mm = required(read_number(j, "diameter_mm", 0.1, 1.5), "diameter_mm");
+    d.material = material_field(j, "material", "nitinol");
+    d.tip = read_object(j, "tip", tip_fields);
+  } else if (kind == "catheter") {
+    d.kind = DeviceKind::catheter;
+    only_fields(j, {"id", "kind", "points", "outer_mm", "inner_mm", "material", "markers"});
+    d.outer_mm = required(read_number(j, "outer_mm", 0.6, 4.0), "outer_mm");
+    d.inner_mm = required(read_number(j, "inner_mm", 0.2, 4.0), "inner_mm");
+    if (d.inner_mm >= d.outer_mm)
+      throw ProtocolError("inner_mm", "must be smaller than outer_mm (" + mm(d.outer_mm) + ")");
+    d.material = material_field(j, "material", "pebax_baso4_30");
+    if (auto it = j.find("markers"); it != j.end()) {
+      if (!it->is_array()) throw ProtocolError("markers", "must be an array of marker bands");
+      if (it->size() > kMaxDeviceMarkers)
+        throw ProtocolError("markers", std::to_string(it->size()) + " bands: at most " +
+                                           std::to_string(kMaxDeviceMarkers));
+      for (std::size_t k = 0; k < it->size(); ++k)
+        d.markers.push_back(under(at("markers", k), [&] { return marker_fields((*it)[k]); }));
+    }
+  } else if (kind == "coil") {
+    d.kind = DeviceKind::coil;
+    only_fields(j, {"id", "kind", "points", "wire_mm", "loop_mm", "pitch_mm", "material"});
+    d.wire_mm = required(read_number(j, "wire_mm", 0.05, 0.5), "wire_mm");
+    d.loop_mm = required(read_number(j, "loop_mm", 0.5, 30), "loop_mm");
+    // A loop under twice the wire would wind the helix through its own axis.
+    if (d.loop_mm < 2 * d.wire_mm)
+      throw ProtocolError("loop_mm", "must be at least twice wire_mm (" + mm(d.wire_mm) + ")");
+    d.pitch_mm = required(read_number(j, "pitch_mm", 0, 10, true), "pitch_mm");
+    if (d.pitch_mm < d.wire_mm)  // closer turns would overlap
+      throw ProtocolError("pitch_mm", "must be at least wire_mm (" + mm(d.wire_mm) + ")");
+    d.material = material_field(j, "material", "platinum");
+  } else {
+    throw ProtocolError("kind",
+                        "must be guidewire, catheter or coil (got '" + printable(kind) + "')");
+  }
+  d.points = points_field(j, "points");
+  check_device_points(d.points, d.bend_radius_mm(), "points");
+  if (d.kind == DeviceKind::coil) {
+    double length = 0;
+    for (std::size_t k = 1; k < d.points.size(); ++k) {
+      const double dx = d.points[k][0] - d.points[k - 1][0],
+                   dy = d.points[k][1] - d.points[k - 1][1],
+                   dz = d.points[k][2] - d.points[k - 1][2];
+      length += std::sqrt(dx * dx + dy * dy + dz * dz);
+    }
+    const double helix = std::ceil(length / d.pitch_mm * kCoilPointsPerTurn) + 1;
+    if (helix > double(kMaxCoilPoints))
+      throw ProtocolError("points", "a coil " + mm(length) + " long at a " + mm(d.pitch_mm) +
+                                        " pitch is a helix of " + std::to_string(long(helix)) +
+                                        " points, over " + std::to_string(kMaxCoilPoints));
+  }
+  return d;
+}
+
+std::vector<Device> devices_field(const json& j, const char* key) {
+  auto it = j.find(key);
+  if (it == j.end()) throw ProtocolError(key, "missing");
+  if (!it->is_array()) throw ProtocolError(key, "must be an array of devices");
+  if (it->size() > kMaxDevices)
+    throw ProtocolError(key, std::to_string(it->size()) + " devices: at most " +
+                                 std::to_string(kMaxDevices) + " a session");
+  std::vector<Device> out;
+  out.reserve(it->size());
+  for (std::size_t k = 0; k < it->size(); ++k) {
+    out.push_back(under(at(key, k), [&] { return device_fields((*it)[k]); }));
+    for (std::size_t i = 0; i < k; ++i)
+      if (out[i].id == out[k].id)
+        throw ProtocolError(at(key, k) + ".id",
+                            "'" + out[k].id + "' is " + at(key, i) + "'s id already");
+  }
+  return out;
+}
+
+json device_json(const Device& d) {
+  json j = {
+      {"id", d.id}, {"kind", to_string(d.kind)}, {"points", d.points}, {"material", d.material}};
+  switch (d.kind) {
+    case DeviceKind::guidewire:
+      j["diameter_mm"] = d.diameter_mm;
+      if (d.tip) j["tip"] = {{"length_mm", d.tip->length_mm}, {"material", d.tip->material}};
+      break;
+    case DeviceKind::catheter: {
+      j["outer_mm"] = d.outer_mm;
+      j["inner_mm"] = d.inner_mm;
+      json m = json::array();
+      for (const DeviceMarker& b : d.markers)
+        m.push_back({{"at_mm", b.at_mm}, {"length_mm", b.length_mm}, {"material", b.material}});
+      if (!d.markers.empty()) j["markers"] = m;
+      break;
+    }
+    case DeviceKind::coil:
+      j["wire_mm"] = d.wire_mm;
+      j["loop_mm"] = d.loop_mm;
+      j["pitch_mm"] = d.pitch_mm;
+      break;
+  }
+  return j;
+}
+
+json devices_json(const std::vector<Device>& ds) {
+  json j = json::array();
+  for (const Device& d : ds) j.push_back(device_json(d));
+  return j;
+}
+
+DevicePoints device_points_fields(const json& j) {
+  only_fields(j, {"id", "points"});
+  DevicePoints p;
+  p.id = required(read_string(j, "id"), "id");
+  check_device_id(p.id, "id");
+  p.points = points_field(j, "points");
+  // The bend rule needs the device's radius: the session checks it against the device.
+  check_device_points(p.points, 0, "points");
+  return p;
+}
+
 // ---- Field writers ----
 // An optional field goes into the JSON only when it is set.
 template <class T>
@@ -121,6 +334,7 @@ void put_injection(json& j, const Injection& b) {
   j["duration_s"] = b.duration_s;
   j["concentration_mg_ml"] = b.concentration_mg_ml;
   put_opt(j, "tip_mm", b.tip_mm);
+  put_opt(j, "device", b.device);
 }
 
 void put_beam(json& j, const BeamSetting& b) {
@@ -151,6 +365,7 @@ struct Message {
   T (*read)(const json&);
   void (*write)(json&, const T&);
   void (*patch)(SessionSpec&, const T&);
+  std::size_t max_bytes = kMaxControlBytes;  // the message's text, whole
 };
 
 // Every control message, in Body's order. A new one is one entry here, its Body alternative,
@@ -201,6 +416,21 @@ constexpr std::tuple kMessages{
                     return Mask{};
                   },
                   [](json&, const Mask&) {}, nullptr},
+    Message<Devices>{"devices",
+                     [](const json& j) {
+                       only_fields(j, {"devices"});
+                       return Devices{devices_field(j, "devices")};
+                     },
+                     [](json& j, const Devices& b) { j["devices"] = devices_json(b.devices); },
+                     [](SessionSpec& s, const Devices& b) { s.devices = b.devices; },
+                     kMaxDeviceControlBytes},
+    // An action for the spec: it patches one device of a set the patch alone does not hold.
+    Message<DevicePoints>{"device_points", device_points_fields,
+                          [](json& j, const DevicePoints& b) {
+                            j["id"] = b.id;
+                            j["points"] = b.points;
+                          },
+                          nullptr, kMaxDeviceControlBytes},
 };
 
 template <class... M>
@@ -213,10 +443,16 @@ constexpr const Message<T>& message_for(const T&) {
   return std::get<Message<T>>(kMessages);
 }
 
+ProtocolError too_large(std::size_t size, std::size_t limit, const char* which) {
+  return ProtocolError("", "message of " + std::to_string(size) + " bytes exceeds the " +
+                               std::to_string(limit) + "-byte limit" + which);
+}
+
+// Texts up to the larger devices limit are parsed; the caller refuses one over its own type's
+// limit once the type is known (which may come last in the object).
 json parse_object(const std::string& text, const char* what) {
-  if (text.size() > kMaxControlBytes)
-    throw ProtocolError("", "message of " + std::to_string(text.size()) + " bytes exceeds the " +
-                                std::to_string(kMaxControlBytes) + "-byte limit");
+  if (text.size() > kMaxDeviceControlBytes)
+    throw too_large(text.size(), kMaxDeviceControlBytes, "");
   return parse_json_object(text, what);
 }
 
@@ -257,9 +493,15 @@ Control parse_control(const std::string& text) {
   j.erase("type");
   j.erase("seq");
   const bool known = std::apply(
-      [&](const auto&... m) { return ((type == m.name && (c.body = m.read(j), true)) || ...); },
+      [&](const auto&... m) {
+        return ((type == m.name &&
+                 (text.size() > m.max_bytes
+                      ? throw too_large(text.size(), m.max_bytes, " (devices messages: 1 MiB)")
+                      : (c.body = m.read(j), true))) ||
+                ...);
+      },
       kMessages);
-  if (!known) throw ProtocolError("type", "unknown message type '" + type + "'");
+  if (!known) throw ProtocolError("type", "unknown message type '" + printable(type) + "'");
   return c;
 }
 
@@ -315,6 +557,7 @@ SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
   over(into.effects.scatter_spr, patch.effects.scatter_spr);
   over(into.effects.collimation, patch.effects.collimation);
   over(into.subtraction, patch.subtraction);
+  over(into.devices, patch.devices);
   return into;
 }
 
@@ -335,8 +578,11 @@ const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : 
 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
-  only_fields(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
-                  "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction"});
+  only_fields(
+      j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
+          "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction", "devices"});
+  if (text.size() > kMaxControlBytes && !j.contains("devices"))
+    throw too_large(text.size(), kMaxControlBytes, " (a session with devices: 1 MiB)");
   SessionSpec s;
   s.volume = read_string(j, "volume");
   if (auto p = read_object(j, "pose", pose_fields)) s.pose = *p;
@@ -359,6 +605,7 @@ SessionSpec parse_session_spec(const std::string& text) {
   if (auto b = read_object(j, "beam", beam_fields)) s.beam = *b;
   if (auto e = read_object(j, "effects", effects_fields)) s.effects = *e;
   if (auto m = read_string(j, "subtraction")) s.subtraction = subtraction_from("subtraction", *m);
+  if (j.contains("devices")) s.devices = devices_field(j, "devices");
   return s;
 }
 
@@ -384,6 +631,7 @@ std::string to_json(const SessionSpec& s) {
   if (!beam.empty()) j["beam"] = beam;
   if (!effects.empty()) j["effects"] = effects;
   if (s.subtraction) j["subtraction"] = to_string(*s.subtraction);
+  if (s.devices) j["devices"] = devices_json(*s.devices);
   return dump(j);
 }
 
@@ -423,6 +671,81 @@ std::string error_event(std::optional<std::uint64_t> seq, const std::string& cod
 
 std::string closing_event(const std::string& reason) {
   return dump(json{{"type", "closing"}, {"message", reason}});
+}
+
+std::string tips_event(std::uint64_t frame, std::uint64_t seq, const std::vector<TipPixel>& tips) {
+  json t = json::array();
+  for (const TipPixel& p : tips) t.push_back({{"id", p.id}, {"px", p.px}});
+  return dump(json{{"type", "tips"}, {"frame", frame}, {"seq", seq}, {"tips", t}});
+}
+
+// ---- Devices ----
+const char* to_string(DeviceKind k) {
+  return k == DeviceKind::guidewire ? "guidewire" : k == DeviceKind::catheter ? "catheter" : "coil";
+}
+
+const std::vector<std::string>& device_material_names() {
+  // The renderer's catalogue (device_materials()); a server test keeps the two the same.
+  static const std::vector<std::string> names = {
+      "nitinol", "stainless_steel", "pt_w",           "pt_ir",          "platinum",   "cocr",
+      "pebax",   "pebax_baso4_20",  "pebax_baso4_30", "pebax_baso4_40", "pebax_w_20", "tantalum"};
+  return names;
+}
+
+double Device::bend_radius_mm() const {
+  switch (kind) {
+    case DeviceKind::guidewire:
+      return diameter_mm / 2;
+    case DeviceKind::catheter:  // a marker band sits on the outer surface
+      return outer_mm / 2 + kMarkerThicknessMm;
+    case DeviceKind::coil:  // the helix's envelope around the centreline
+      return (loop_mm + wire_mm) / 2;
+  }
+  return 0;
+}
+
+void check_device_points(const std::vector<DevicePoint>& p, double r, const std::string& field) {
+  const std::size_t n = p.size();
+  if (n < 2 || n > kMaxDevicePoints)
+    throw ProtocolError(field, "has " + std::to_string(n) + " points: 2 to " +
+                                   std::to_string(kMaxDevicePoints) + " are allowed");
+  for (std::size_t k = 0; k < n; ++k)
+    for (double v : p[k])
+      if (!std::isfinite(v) || std::abs(v) > kMaxDeviceCoordinateMm)
+        throw ProtocolError(at(field, k), "must be finite numbers within +-" +
+                                              mm(kMaxDeviceCoordinateMm) + " (LPS)");
+  // Segment vectors and lengths, then each joint's tan(a/2) = |d0 x d1| / (|d0||d1| + d0.d1).
+  std::vector<std::array<double, 3>> d(n - 1);
+  std::vector<double> len(n - 1), tan_half(n, 0.0);
+  for (std::size_t k = 0; k + 1 < n; ++k) {
+    for (int c = 0; c < 3; ++c) d[k][c] = p[k + 1][c] - p[k][c];
+    len[k] = std::sqrt(d[k][0] * d[k][0] + d[k][1] * d[k][1] + d[k][2] * d[k][2]);
+    if (!(len[k] >= kMinDeviceSegmentMm))
+      throw ProtocolError(at(field, k + 1), "lies within " + mm(kMinDeviceSegmentMm) + " of " +
+                                                at(field, k) + ": a zero-length segment");
+  }
+  for (std::size_t k = 1; k + 1 < n; ++k) {
+    const auto &a = d[k - 1], &b = d[k];
+    const double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2], ll = len[k - 1] * len[k];
+    const double cx = a[1] * b[2] - a[2] * b[1], cy = a[2] * b[0] - a[0] * b[2],
+                 cz = a[0] * b[1] - a[1] * b[0];
+    const double cross = std::sqrt(cx * cx + cy * cy + cz * cz);
+    if (dot < -1e-9 * ll) {
+      char m[96];
+      std::snprintf(m, sizeof m, "turns by %.1f degrees: at most 90 at a joint",
+                    std::atan2(cross, dot) * 180 / 3.14159265358979323846);
+      throw ProtocolError(at(field, k), m);
+    }
+    tan_half[k] = cross / (ll + dot);
+  }
+  for (std::size_t k = 0; k + 1 < n; ++k) {
+    const double need = r * (tan_half[k] + tan_half[k + 1]);
+    if (need > len[k] * (1 + 1e-9))
+      throw ProtocolError(at(field, k + 1),
+                          "the segment from " + at(field, k) + " is " + mm(len[k]) +
+                              ", shorter than its bends need for a tube of radius " + mm(r) +
+                              " (r (tan(a0/2) + tan(a1/2)) = " + mm(need) + ")");
+  }
 }
 
 namespace {
@@ -505,6 +828,72 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
                                              " bytes, frame holds " +
                                              std::to_string(size - FrameHeader::kSize));
   return h;
+}
+
+// ---- Point updates ----
+namespace {
+constexpr std::array<char, 4> kPointsMagic = {'F', 'L', 'D', 'P'};
+constexpr std::size_t kPointsHeader = 20;
+std::size_t points_offset(std::size_t id_bytes) { return (kPointsHeader + id_bytes + 3) / 4 * 4; }
+}  // namespace
+
+Control parse_device_points(const std::uint8_t* data, std::size_t size) {
+  if (size < kPointsHeader)
+    throw ProtocolError("", "a binary message of " + std::to_string(size) +
+                                " bytes is shorter than the 20-byte FLDP header");
+  if (std::memcmp(data, kPointsMagic.data(), 4) != 0)
+    throw ProtocolError("magic", "binary messages are FLDP point updates only");
+  Reader r{data + 4};
+  const auto version = r.get<std::uint16_t>();
+  if (version != 1)
+    throw ProtocolError("version", "FLDP version " + std::to_string(version) + " is not 1");
+  const auto n = r.get<std::uint8_t>();
+  const auto reserved = r.get<std::uint8_t>();
+  Control c;
+  c.seq = r.get<std::uint64_t>();
+  const auto k = r.get<std::uint32_t>();
+  if (n < 1 || n > kMaxDeviceIdBytes)
+    throw ProtocolError("id", "an id of " + std::to_string(n) + " bytes: 1 to " +
+                                  std::to_string(kMaxDeviceIdBytes) + " are allowed");
+  if (reserved != 0) throw ProtocolError("reserved", "must be 0");
+  if (k < 2 || k > kMaxDevicePoints)
+    throw ProtocolError("count", std::to_string(k) + " points: 2 to " +
+                                     std::to_string(kMaxDevicePoints) + " are allowed");
+  if (size < kPointsHeader + n)
+    throw ProtocolError("id", "its " + std::to_string(n) + " bytes run past the message's end");
+  const std::size_t from = points_offset(n), want = from + std::size_t(12) * k;
+  if (size != want)
+    throw ProtocolError("count", std::to_string(k) + " points with a " + std::to_string(n) +
+                                     "-byte id make " + std::to_string(want) +
+                                     " bytes; the message has " + std::to_string(size));
+  DevicePoints p;
+  p.id.assign(reinterpret_cast<const char*>(data + kPointsHeader), n);
+  check_device_id(p.id, "id");
+  for (std::size_t b = kPointsHeader + n; b < from; ++b)
+    if (data[b] != 0) throw ProtocolError("id", "the padding after the id must be zeros");
+  p.points.resize(k);
+  Reader pr{data + from};
+  for (auto& q : p.points)
+    for (double& v : q) v = pr.get<float>();
+  check_device_points(p.points, 0, "points");  // the bend rule: against the device (server)
+  c.body = std::move(p);
+  return c;
+}
+
+std::vector<std::uint8_t> encode_device_points(std::uint64_t seq, const DevicePoints& p) {
+  std::vector<std::uint8_t> out(kPointsMagic.begin(), kPointsMagic.end());
+  out.reserve(points_offset(p.id.size()) + 12 * p.points.size());
+  Writer w{out};
+  w.put(std::uint16_t(1));
+  w.put(std::uint8_t(p.id.size()));
+  w.put(std::uint8_t(0));
+  w.put(seq);
+  w.put(std::uint32_t(p.points.size()));
+  out.insert(out.end(), p.id.begin(), p.id.end());
+  out.resize(points_offset(p.id.size()), 0);
+  for (const auto& q : p.points)
+    for (double v : q) w.put(float(v));
+  return out;
 }
 
 }  // namespace fluoro::protocol

@@ -95,7 +95,11 @@ class SessionClient {
   std::string session_json() const;  // the server's reply on creation ("" when attached)
 
   std::uint64_t send(const Body& body);  // assigns the next sequence number and returns it
-  void send_text(std::string raw);       // a raw text message, unvalidated (for tests)
+  // A device's new points as one binary FLDP message (docs/PROTOCOL.md): the cheap form of
+  // device_points for a trainer's 250 Hz updates. Points go as float32.
+  std::uint64_t send_points(const DevicePoints& p);
+  void send_text(std::string raw);    // a raw text message, unvalidated (for tests)
+  void send_binary(std::string raw);  // a raw binary message, unvalidated (for tests)
   bool connected() const;
   void close();   // WebSocket close handshake, then the thread ends
   void remove();  // DELETE /v1/sessions/{id}

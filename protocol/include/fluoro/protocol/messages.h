@@ -17,6 +17,10 @@ namespace fluoro::protocol {
 inline constexpr std::uint16_t kVersion = 1;
 inline constexpr std::size_t kMaxControlBytes =
     std::size_t{64} * 1024;  // larger control messages are refused
+// A `devices` or `device_points` message (and a session spec with devices) may be larger: one
+// 4,096-point device in JSON at full double precision is about 300 KB. The WebSocket's own
+// message limit (1 MiB) is the same, so nothing between them is read and then refused.
+inline constexpr std::size_t kMaxDeviceControlBytes = std::size_t{1} << 20;
 
 // A rejected message: which field (JSON path, e.g. "primary_deg"; "" for the whole message)
 // and why. what() reads "field: reason".
@@ -48,6 +52,8 @@ struct Injection {
   double concentration_mg_ml = 300;             // iodine
   std::optional<std::array<double, 3>> tip_mm;  // catheter tip, LPS mm (in the label's vessel
                                                 // when both are given); absent: the label's entry
+  std::optional<std::string> device;  // instead of tip_mm: a catheter of the session's devices,
+                                      // its lumen filled first, the bolus from its last point
 };
 // The X-ray tube and the beam model; absent fields keep their value.
 struct BeamSetting {
@@ -80,8 +86,67 @@ struct Format {
   PixelFormat format = PixelFormat::jpeg;
 };
 
+// ---- Interventional devices (docs/PROTOCOL.md, "Devices") ----
+// Centrelines in LPS mm, proximal to distal: the last point is the tip.
+inline constexpr std::size_t kMaxDevices = 16;          // a session's whole set
+inline constexpr std::size_t kMaxDevicePoints = 4096;   // per device (2 at least)
+inline constexpr std::size_t kMaxDeviceMarkers = 16;    // per catheter
+inline constexpr std::size_t kMaxDeviceIdBytes = 32;    // [A-Za-z0-9_.-]
+inline constexpr std::size_t kMaxCoilPoints = 20000;    // the helix a coil becomes
+inline constexpr int kCoilPointsPerTurn = 24;           // the helix's points per turn
+inline constexpr double kMinDeviceSegmentMm = 1e-3;     // shorter segments are refused
+inline constexpr double kMaxDeviceCoordinateMm = 5000;  // |x|, |y|, |z|
+inline constexpr double kMarkerThicknessMm = 0.05;      // a band on the catheter's outer surface
+using DevicePoint = std::array<double, 3>;
+
+enum class DeviceKind { guidewire, catheter, coil };
+struct DeviceTip {  // a guidewire's radiopaque distal coil
+  double length_mm = 0;
+  std::string material = "pt_w";
+  bool operator==(const DeviceTip&) const = default;
+};
+struct DeviceMarker {  // a catheter's marker band
+  double at_mm = 0;    // arc length from the tip to the band's distal edge
+  double length_mm = 0;
+  std::string material = "pt_ir";
+  bool operator==(const DeviceMarker&) const = default;
+};
+struct Device {
+  std::string id;
+  DeviceKind kind = DeviceKind::guidewire;
+  std::vector<DevicePoint> points;
+  std::string material;                           // the kind's default when absent
+  double diameter_mm = 0;                         // guidewire
+  std::optional<DeviceTip> tip;                   // guidewire
+  double outer_mm = 0, inner_mm = 0;              // catheter
+  std::vector<DeviceMarker> markers;              // catheter
+  double wire_mm = 0, loop_mm = 0, pitch_mm = 0;  // coil
+  bool operator==(const Device&) const = default;
+  // The radius the bend rule checks the centreline against (mm): the tube's outer radius (a
+  // catheter's with a marker band on it; a coil's helix envelope).
+  double bend_radius_mm() const;
+};
+// The whole set: it replaces the previous one; empty removes every device.
+struct Devices {
+  std::vector<Device> devices;
+};
+// One device's new points, everything else kept (also the binary FLDP message).
+struct DevicePoints {
+  std::string id;
+  std::vector<DevicePoint> points;
+};
+const char* to_string(DeviceKind k);
+// The device materials fluorod knows (the renderer's catalogue, device_materials()).
+const std::vector<std::string>& device_material_names();
+// Throws ProtocolError naming `field` + "[k]": fewer than 2 or more than kMaxDevicePoints
+// points, a non-finite or out-of-range coordinate, a segment under kMinDeviceSegmentMm, a turn
+// over 90 degrees, or a bend sharper than a tube of radius r allows (the bisector planes of a
+// segment's two joints cross inside it: r (tan(a0/2) + tan(a1/2)) > its length).
+void check_device_points(const std::vector<DevicePoint>& points, double r_mm,
+                         const std::string& field);
+
 using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting,
-                          Effects, SubtractionSetting, Mask>;
+                          Effects, SubtractionSetting, Mask, Devices, DevicePoints>;
 struct Control {
   std::uint64_t seq = 0;  // the client's sequence number, echoed in frames and replies
   Body body;
@@ -89,6 +154,10 @@ struct Control {
 
 // Parses and validates one control message. Throws ProtocolError.
 Control parse_control(const std::string& json_text);
+// The binary point update (FLDP, docs/PROTOCOL.md): a DevicePoints control. Throws
+// ProtocolError naming the header field ("magic", "version", "id", "count", "points[k]", "").
+Control parse_device_points(const std::uint8_t* data, std::size_t size);
+std::vector<std::uint8_t> encode_device_points(std::uint64_t seq, const DevicePoints& p);
 std::string to_json(const Control& c);
 const char* type_name(const Body& b);
 const char* to_string(PixelFormat f);
@@ -112,6 +181,7 @@ struct SessionSpec {
   BeamSetting beam;
   Effects effects;
   std::optional<Subtraction> subtraction;
+  std::optional<std::vector<Device>> devices;  // the whole set (empty: none)
 };
 SessionSpec parse_session_spec(const std::string& json_text);  // throws ProtocolError
 std::string to_json(const SessionSpec& s);
@@ -119,7 +189,8 @@ const char* to_string(StreamMode m);
 PixelFormat pixel_format_from_string(const std::string& s);  // throws ProtocolError("format")
 
 // The settings a control message changes, as a spec patch (pose, detector, pedal, fps,
-// format, beam, effects, subtraction); nullopt for actions (inject, mask).
+// format, beam, effects, subtraction, devices); nullopt for actions (inject, mask) and for
+// device_points, which patches a device the spec alone does not hold.
 std::optional<SessionSpec> as_spec(const Body& b);
 // `patch` on top of `into`: its present fields replace, absent ones keep. volume too.
 SessionSpec merged(SessionSpec into, const SessionSpec& patch);
@@ -138,6 +209,12 @@ std::string ack_event(std::uint64_t seq, const std::string& applied);
 std::string error_event(std::optional<std::uint64_t> seq, const std::string& code,
                         const std::string& field, const std::string& message);
 std::string closing_event(const std::string& reason);
+// "tips": each device's tip (its last point) in a frame's pixels, sent just before the frame.
+struct TipPixel {
+  std::string id;
+  std::array<double, 2> px{};  // continuous pixel coordinates, integers at pixel centres
+};
+std::string tips_event(std::uint64_t frame, std::uint64_t seq, const std::vector<TipPixel>& tips);
 
 // A client's or a file's bytes made fit to echo in a message or a log line: what is not
 // well-formed UTF-8, and control characters, become '?'; cut after max_bytes ("..." then).
