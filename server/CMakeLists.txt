@@ -6,7 +6,8 @@ set(FLUORO_SERVER_SOURCES
   src/render_service.cpp src/volumes.cpp src/encode.cpp src/api.cpp src/http.cpp
   src/session/state.cpp src/session/beams.cpp src/session/clock.cpp src/session/viewers.cpp
   src/session/contrast.cpp src/session/exposure.cpp src/session/subtractor.cpp
-  src/session/quality.cpp src/session/frames.cpp src/session/session.cpp)
+  src/session/quality.cpp src/session/frames.cpp src/session/devices.cpp
+  src/session/session.cpp)
 set(FLUORO_SERVER_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
                        OpenSSL::SSL Threads::Threads)
 add_library(fluoro_server STATIC ${FLUORO_SERVER_SOURCES})

@@ -45,7 +45,7 @@ struct Config {
   std::size_t max_voxels = std::size_t(512) * 512 * 1024;
   double max_job_samples = 4.3e9;    // rays x samples per GPU frame
   double max_cpu_job_samples = 3e8;  // rays x voxel crossings per CPU frame (siddon, slices-cpu)
-  double max_controls_per_s = 300;   // per WebSocket; the excess is dropped with one error
+  double max_controls_per_s = 1000;  // per WebSocket; the excess is dropped with one error
   double header_timeout_s = 15;      // a request's header (and a keep-alive wait) within this
 };
 

@@ -206,26 +206,29 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     buffer_.consume(buffer_.size());
     if (over_rate()) return;
     Metrics& m = server_.metrics();
-    if (!text) {
-      m.control_errors++;
-      return queue_event(error_event(
-          ApiError(ErrorCode::bad_request, "",
-                   "control messages are JSON text; binary messages are not accepted")));
-    }
+    const auto* bytes = reinterpret_cast<const std::uint8_t*>(msg.data());
     std::optional<std::uint64_t> seq;
     try {
-      const protocol::Control c = protocol::parse_control(msg);
+      // Text is JSON; binary is the FLDP point update (docs/PROTOCOL.md): one apply path.
+      const protocol::Control c =
+          text ? protocol::parse_control(msg) : protocol::parse_device_points(bytes, msg.size());
       seq = c.seq;
       queue_event(session_->apply(c));
     } catch (...) {
       m.control_errors++;
       // Name the message's seq when it has a readable one, so a client can match the error.
-      if (!seq) try {
+      if (!seq && !text && msg.size() >= 16 && msg.compare(0, 4, "FLDP") == 0) {
+        std::uint64_t v = 0;
+        for (int k = 7; k >= 0; --k) v = v << 8 | bytes[8 + k];  // little-endian
+        seq = v;
+      } else if (!seq && text) {
+        try {
           auto j = nlohmann::json::parse(msg);
           if (j.is_object() && j.contains("seq") && j["seq"].is_number_unsigned())
             seq = j["seq"].get<std::uint64_t>();
         } catch (const nlohmann::json::exception&) {
         }
+      }
       queue_event(error_event(
           api_error(std::current_exception(), "session " + session_->id() + ": control"), seq));
     }
@@ -256,15 +259,18 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       writing_ = true;
       out_frame_ = std::move(pending_);
       pending_.reset();
-      ws_.binary(true);
-      write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-      ws_.async_write(asio::buffer(out_frame_->message),
-                      [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-                        self->write_timer_.disarm();
-                        if (ec) return self->gone();
-                        self->server_.metrics().frames_sent++;
-                        self->write_next();
-                      });
+      if (!out_frame_->tips.empty()) {  // the frame's own "tips" event, just before it
+        ws_.text(true);
+        write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+        ws_.async_write(asio::buffer(out_frame_->tips),
+                        [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                          self->write_timer_.disarm();
+                          if (ec) return self->gone();
+                          self->write_frame();
+                        });
+        return;
+      }
+      write_frame();
       return;
     }
     if (closing_) {
@@ -277,6 +283,19 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
                         self->gone();
                       });
     }
+  }
+
+  // The binary frame message of out_frame_ (its tips event went out first).
+  void write_frame() {
+    ws_.binary(true);
+    write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+    ws_.async_write(asio::buffer(out_frame_->message),
+                    [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
+                      self->write_timer_.disarm();
+                      if (ec) return self->gone();
+                      self->server_.metrics().frames_sent++;
+                      self->write_next();
+                    });
   }
 
   void gone() {
@@ -544,22 +563,28 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) &&
                         path_ == "/v1/volumes/upload";
     if (upload) return read_upload();
+    // A session's spec may carry its devices (protocol::kMaxDeviceControlBytes, as a devices
+    // control); every other JSON body is small.
+    const bool spec = path_.starts_with("/v1/sessions") &&
+                      (h.method() == http::verb::post || h.method() == http::verb::patch);
+    const std::size_t limit = spec ? kMaxSessionBody : kMaxJsonBody;
+    const char* which = spec ? "session specs" : "JSON routes";
     // The converted parser does not check a declared length again: refuse it here.
-    if (const auto n = header_->content_length(); n && *n > kMaxJsonBody)
-      return fail(too_large(kMaxJsonBody, "JSON routes"));
+    if (const auto n = header_->content_length(); n && *n > limit)
+      return fail(too_large(limit, which));
     json_.emplace(std::move(*header_));
-    json_->body_limit(kMaxJsonBody);
+    json_->body_limit(limit);
     lowest().expires_after(kBodyTimeout);
-    http::async_read(stream_, buffer_, *json_,
-                     [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-                       self->guarded([&] {
-                         if (ec == http::error::body_limit)
-                           return self->fail(too_large(kMaxJsonBody, "JSON routes"));
-                         if (ec) return self->close();
-                         auto req = self->json_->release();
-                         self->on_request(std::move(req), nullptr);
-                       });
-                     });
+    http::async_read(
+        stream_, buffer_, *json_,
+        [self = this->shared_from_this(), limit, which](beast::error_code ec, std::size_t) {
+          self->guarded([&] {
+            if (ec == http::error::body_limit) return self->fail(too_large(limit, which));
+            if (ec) return self->close();
+            auto req = self->json_->release();
+            self->on_request(std::move(req), nullptr);
+          });
+        });
   }
 
   static ApiError too_large(std::size_t limit, const std::string& why) {

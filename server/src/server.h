@@ -42,6 +42,7 @@ struct Request {
 };
 
 inline constexpr std::size_t kMaxJsonBody = std::size_t{64} * 1024;
+inline constexpr std::size_t kMaxSessionBody = protocol::kMaxDeviceControlBytes;  // with devices
 
 // A held place under a limit (a connection, an upload, a one-shot render); released when the
 // last copy goes.

@@ -15,7 +15,7 @@ Injections::Injections(std::string volume_id, std::vector<int> labels,
     : volume_id_(std::move(volume_id)), labels_(std::move(labels)), vessels_(std::move(vessels)) {}
 
 Injections::Accepted Injections::accept(const protocol::Control& c, const protocol::Injection& in,
-                                        double t_s) {
+                                        double t_s, double delay_s) {
   if (in.label && std::find(labels_.begin(), labels_.end(), in.label) == labels_.end()) {
     std::string known;
     for (int l : labels_) known += (known.empty() ? "" : ", ") + std::to_string(l);
@@ -34,8 +34,10 @@ Injections::Accepted Injections::accept(const protocol::Control& c, const protoc
   j["t_s"] = t_s;
   j["tip_mm"] = {at.x, at.y, at.z};
   j["rendered"] = true;
-  Accepted a{ContrastInjection{at, in.rate_ml_s, in.duration_s, in.concentration_mg_ml, t_s},
-             protocol::dump(j)};
+  if (in.device) j["lumen_fill_s"] = delay_s;
+  Accepted a{
+      ContrastInjection{at, in.rate_ml_s, in.duration_s, in.concentration_mg_ml, t_s + delay_s},
+      protocol::dump(j)};
   ++preparing_;
   echoes_.push_back(a.echo);
   if (echoes_.size() > kKeptInjections) echoes_.erase(echoes_.begin());

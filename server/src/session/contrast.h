@@ -35,8 +35,10 @@ class Injections {
     std::string echo;  // the "injection" event every subscriber is told
   };
   // Throws ApiError: an unknown label, a tip outside the volume or its vessel (field "label" or
-  // "tip_mm"), or kMaxPreparing being prepared already (busy, "inject").
-  Accepted accept(const protocol::Control& c, const protocol::Injection& in, double t_s);
+  // "tip_mm"), or kMaxPreparing being prepared already (busy, "inject"). The bolus starts
+  // delay_s after t_s (the time a catheter's lumen takes to fill: the echo's lumen_fill_s).
+  Accepted accept(const protocol::Control& c, const protocol::Injection& in, double t_s,
+                  double delay_s = 0);
   void prepared();  // a distance field is done, or failed
 
   std::vector<std::string> echoes() const;  // the last kKeptInjections accepted (JSON)

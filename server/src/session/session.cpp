@@ -26,6 +26,18 @@ std::uint32_t micros(Session::Clock::duration d) {
 }
 double seconds(Session::Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
+// The devices as a devices control gives them, each catheter with its lumen's fill (mm).
+json devices_json(const SessionState& s) {
+  if (!s.devices) return json::array();
+  protocol::SessionSpec spec;
+  spec.devices = *s.devices;
+  json j = json::parse(protocol::to_json(spec))["devices"];
+  for (const LumenFill& l : s.lumens)
+    for (json& d : j)
+      if (d["id"] == l.id) d["lumen_contrast_mg_ml"] = l.mg_ml;
+  return j;
+}
+
 }  // namespace
 
 // One frame from its plan to its message. Made and filled on the render thread, then moved to
@@ -130,6 +142,7 @@ Session::Frame Session::plan() {
   const VolumeEntry& e = volume_->entry();
   f.projection = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
   RenderSettings full = beam_settings(s);
+  full.devices.scene = frame_devices(s, seconds(f.t0 - created_));
   const std::vector<IodineBolus> boluses = boluses_.active(seconds(f.t0 - created_));
   if (!boluses.empty()) {
     // Iodine needs the material channels; one bin at the effective energy gives the same
@@ -153,6 +166,22 @@ Session::Frame Session::plan() {
   if (!dynamic) f.still = stills_.find(f.key);
   active_boluses_ = int(boluses.size());
   return f;
+}
+
+std::shared_ptr<const DeviceScene> Session::frame_devices(const SessionState& s, double t_s) {
+  if (s.lumens.empty() || !s.devices) return s.device_scene;
+  std::vector<double> filled;
+  for (const LumenFill& l : s.lumens) {
+    const protocol::Device& d = find_device(s, l.id, "device");
+    filled.push_back(std::min(polyline_length(lps_points(d.points)), l.filled_mm(t_s)));
+  }
+  LumenScene& c = lumen_scene_;
+  if (c.base != s.device_scene || c.filled_mm != filled) {
+    c.scene = device_scene(*s.devices, s.lumens, t_s);
+    c.base = s.device_scene;
+    c.filled_mm = std::move(filled);
+  }
+  return c.scene;
 }
 
 void Session::draw(Renderer& r, Frame& f) {
@@ -204,8 +233,12 @@ void Session::finish(Frame& f) {
     if (!f.still) {
       EncodeOptions o{s.jpeg_quality, s.radiograph};
       Image img = develop(std::move(f.result.line_integral), s, f.n0, f.number, o);
+      // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
+      std::vector<std::uint8_t> cover;
+      if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene)
+        cover = device_cover(*f.settings.devices.scene, f.projection, 1.5 + 3 * s.blur_px);
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o);
+                              f.n0, o, cover);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
       if (f.wants.message) next->payload = encode_payload(img, s.format, o);
@@ -217,6 +250,8 @@ void Session::finish(Frame& f) {
       f.still = std::move(next);
     }
     out->jpeg = f.still->jpeg;
+    if (s.devices)
+      out->tips = protocol::tips_event(f.number, s.last_seq, tip_pixels(*s.devices, f.projection));
     h.format = s.format;
     h.frame = f.number;
     h.capture_us = micros(f.t1);
@@ -244,7 +279,10 @@ std::string Session::apply(const protocol::Control& c) {
   {
     std::lock_guard lock(mutex_);
     a = server::apply(state_, c, dims_, deps_.limits);
-    if (a.injection) accepted = injections_.accept(c, *a.injection, seconds_since_start());
+    if (a.injection)
+      accepted = a.injection->device
+                     ? inject_through(a.state, c, *a.injection, seconds_since_start())
+                     : injections_.accept(c, *a.injection, seconds_since_start());
     set_state(a.state);
   }
   deps_.metrics.controls++;
@@ -270,6 +308,33 @@ void Session::update(const protocol::SessionSpec& spec) {
     set_state(s);
   }
   if (retime) clock_.retime(shared_from_this());
+}
+
+Injections::Accepted Session::inject_through(SessionState& s, const protocol::Control& c,
+                                             const protocol::Injection& in, double t_s) {
+  const protocol::Device& cath = find_device(s, *in.device, "device");
+  if (cath.kind != protocol::DeviceKind::catheter)
+    throw ApiError(ErrorCode::bad_request, "device",
+                   "'" + cath.id + "' is a " + protocol::to_string(cath.kind) +
+                       ": contrast goes through a catheter's lumen");
+  const double length = polyline_length(lps_points(cath.points));
+  double filled = 0;  // an earlier injection's contrast stays in the lumen
+  for (const LumenFill& l : s.lumens)
+    if (l.id == cath.id) filled = std::min(length, l.filled_mm(t_s));
+  // rate_ml_s * 1000 mm^3/ml over the lumen's cross-section: the contrast front's speed.
+  const double mm_per_s = in.rate_ml_s * 1000 / lumen_area_mm2(cath);
+  protocol::Injection at_tip = in;
+  at_tip.tip_mm = cath.points.back();
+  Injections::Accepted a;
+  try {
+    a = injections_.accept(c, at_tip, t_s, (length - filled) / mm_per_s);
+  } catch (const ApiError& e) {
+    if (e.field() != "tip_mm") throw;
+    throw ApiError(e.code(), "device", "the tip of '" + cath.id + "' at " + e.what());
+  }
+  std::erase_if(s.lumens, [&](const LumenFill& l) { return l.id == cath.id; });
+  s.lumens.push_back({cath.id, t_s, filled, mm_per_s, in.concentration_mg_ml});
+  return a;
 }
 
 void Session::prepare(Injections::Accepted a) {
@@ -379,6 +444,7 @@ std::string Session::describe() const {
         {"collimation",
          {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
       {"subtraction", protocol::to_string(s.subtraction)},
+      {"devices", devices_json(s)},
       {"active_boluses", active_boluses_.load()},
       {"injections", inj},
       {"last_error", last_error_},

@@ -110,6 +110,13 @@ class Session : public std::enable_shared_from_this<Session> {
   void prepare(Injections::Accepted a);
 
   void set_state(const SessionState& s);  // under mutex_: the new state, and the pedal clock
+  // Under mutex_: an injection through the catheter in.device, its bolus delayed by the lumen's
+  // fill and the fill recorded in s. Throws ApiError naming "device".
+  Injections::Accepted inject_through(SessionState& s, const protocol::Control& c,
+                                      const protocol::Injection& in, double t_s);
+  // Render thread: the frame's device scene at t_s, the state's own unless a lumen is filling
+  // (then one per change of the fill, the same object once it is full).
+  std::shared_ptr<const DeviceScene> frame_devices(const SessionState& s, double t_s);
   double seconds_since_start() const;
 
   const std::string id_;
@@ -136,6 +143,10 @@ class Session : public std::enable_shared_from_this<Session> {
   Boluses boluses_;
   SceneQuality quality_;
   std::optional<Projection> last_projection_;
+  struct LumenScene {
+    std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens
+    std::vector<double> filled_mm;
+  } lumen_scene_;
 
   std::atomic<std::uint64_t> frames_rendered_{0}, frames_delivered_{0}, frames_dropped_{0},
       ticks_skipped_{0};

@@ -1,5 +1,6 @@
 #include "state.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <stdexcept>
 
@@ -74,7 +75,32 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
     s.collimation = Collimation{c[0], c[1], c[2], c[3]};
   }
   take(s.subtraction, spec.subtraction);
+  if (spec.devices) {
+    s.device_scene = device_scene(*spec.devices);
+    s.devices = spec.devices->empty()
+                    ? nullptr
+                    : std::make_shared<const std::vector<protocol::Device>>(*spec.devices);
+    // A lumen keeps its contrast while its catheter is still in the set.
+    std::erase_if(s.lumens, [&](const LumenFill& f) {
+      return std::none_of(spec.devices->begin(), spec.devices->end(), [&](const auto& d) {
+        return d.id == f.id && d.kind == protocol::DeviceKind::catheter;
+      });
+    });
+  }
   return s;
+}
+
+const protocol::Device& find_device(const SessionState& s, const std::string& id,
+                                    const char* field) {
+  std::string known;
+  if (s.devices)
+    for (const protocol::Device& d : *s.devices) {
+      if (d.id == id) return d;
+      known += (known.empty() ? "" : ", ") + d.id;
+    }
+  throw ApiError(ErrorCode::bad_request, field,
+                 "this session has no device '" + id +
+                     "' (devices: " + (known.empty() ? "none" : known) + ")");
 }
 
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
@@ -91,6 +117,18 @@ Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims
     a.injection = *in;
   } else if (std::holds_alternative<protocol::Mask>(c.body)) {
     a.mask = true;
+  } else if (const auto* dp = std::get_if<protocol::DevicePoints>(&c.body)) {
+    const protocol::Device& old = find_device(s, dp->id, "id");
+    protocol::check_device_points(dp->points, old.bend_radius_mm(), "points");
+    auto next = std::make_shared<std::vector<protocol::Device>>(*s.devices);
+    for (protocol::Device& d : *next)
+      if (d.id == dp->id) d.points = dp->points;
+    try {
+      a.state.device_scene = device_scene(*next);
+    } catch (const ApiError& e) {  // a coil too long for its helix, say: the points did it
+      throw ApiError(e.code(), "points", e.what());
+    }
+    a.state.devices = std::move(next);
   }
   a.state.last_seq = c.seq;
   check_cost(a.state, dims, limits);

@@ -4,8 +4,11 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <optional>
+#include <vector>
 
+#include "devices.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
@@ -38,7 +41,13 @@ struct SessionState {
   double blur_px = 0, scatter_spr = 0;
   Collimation collimation;
   protocol::Subtraction subtraction = protocol::Subtraction::off;
-  std::uint64_t last_seq = 0;  // the last control message applied
+  // The devices as the client sent them and the tubes made from them (devices.h). Shared and
+  // immutable: a state copy costs two pointers, and a new scene object is made exactly when the
+  // devices change (the renderer compares it by pointer). Null: no devices, no device code.
+  std::shared_ptr<const std::vector<protocol::Device>> devices;
+  std::shared_ptr<const DeviceScene> device_scene;
+  std::vector<LumenFill> lumens;  // catheters an injection went through (the plan adds them)
+  std::uint64_t last_seq = 0;     // the last control message applied
 
   // Frames go out: always, or while the pedal is down.
   bool streaming() const { return stream == protocol::StreamMode::continuous || pedal; }
@@ -56,8 +65,12 @@ struct SessionLimits {
 // The settings a spec gives on top of `base` (POST /v1/sessions, PATCH, and the settings
 // controls). Throws ApiError (bad_request, naming the field) when the result is invalid: SOD
 // no longer below a new SID, an unknown method, an empty spectrum, a polychromatic beam off
-// raymarch.
+// raymarch, devices the renderer refuses (too many segments or materials in all).
 SessionState merged(SessionState base, const protocol::SessionSpec& spec);
+
+// The session's device named `id`, or ApiError(bad_request, field) listing the ones it has.
+const protocol::Device& find_device(const SessionState& s, const std::string& id,
+                                    const char* field);
 
 // What a control message does: the new state (last_seq set), and the actions it asks for,
 // which the conductor carries out (the state holds none of them).
@@ -67,7 +80,9 @@ struct Applied {
   bool mask = false;                             // capture a new subtraction mask
   std::optional<protocol::Injection> injection;  // start a bolus (contrast.h checks it)
 };
-// Throws ApiError as merged() does, and when the new state costs more than the limits.
+// device_points replaces one device's points (checked against its bend radius; an unknown id
+// is refused, field "id"). Throws ApiError as merged() does, and when the new state costs more
+// than the limits.
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
               const SessionLimits& limits);
 

@@ -17,7 +17,8 @@ double Subtractor::roadmap_floor(bool noisy, double n0) {
 }
 
 Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& proj,
-                        bool full_quality, bool noisy, double n0, EncodeOptions& o) {
+                        bool full_quality, bool noisy, double n0, EncodeOptions& o,
+                        const std::vector<std::uint8_t>& cover) {
   if (mode == protocol::Subtraction::off) return p;
   std::lock_guard lock(mutex_);
   const bool stale = requested_ || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
@@ -44,8 +45,10 @@ Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& p
   // Roadmap: the filled vessel tree taken off the live image, so the vessels show white on
   // live fluoroscopy.
   const double floor = roadmap_floor(noisy, n0);
+  const bool devices = cover.size() == p.px.size();
   for (std::size_t k = 0; k < p.px.size(); ++k) {
-    if (dsa.px[k] > floor) roadmap_.px[k] = std::max(roadmap_.px[k], dsa.px[k]);
+    if (dsa.px[k] > floor && !(devices && cover[k]))
+      roadmap_.px[k] = std::max(roadmap_.px[k], dsa.px[k]);
     p.px[k] -= roadmap_.px[k];
   }
   return p;

@@ -7,6 +7,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <vector>
 
 #include "../encode.h"
 #include "fluoro/protocol/messages.h"
@@ -26,8 +27,13 @@ class Subtractor {
   // frame: a mask from one of AdaptiveQuality's cheaper frames would leave anatomy in every
   // later subtraction. Until one is captured, DSA shows a blank field and the roadmap the live
   // image alone. noisy: the detector adds quantum noise at n0 photons per pixel.
+  // device_cover (devices.h; empty: none) marks the pixels a device covers now: the roadmap
+  // gathers no opacity there, so a device that moved since the mask stays on top of the vessel
+  // map (live) and leaves no trail in it. DSA takes it off with the mask like any anatomy: a
+  // device that has not moved cancels, one that moved appears.
   Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
-              bool noisy, double n0, EncodeOptions& o);
+              bool noisy, double n0, EncodeOptions& o,
+              const std::vector<std::uint8_t>& device_cover = {});
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the
   // noise's maxima): a few sigma of the subtracted noise.

@@ -18,6 +18,7 @@ struct EncodedFrame {
   std::uint64_t number = 0;
   std::vector<std::uint8_t> message;  // WebSocket binary message: header + payload (session format)
   std::vector<std::uint8_t> jpeg;     // for MJPEG subscribers (empty when none)
+  std::string tips;  // the "tips" event a WebSocket sends just before message ("": no devices)
 };
 
 class Subscriber {
