@@ -1,2 +1,5 @@
 add_executable(fluoro main.cpp options.cpp)
-target_link_libraries(fluoro PRIVATE fluoro_renderer fluoro_bench fluoro_protocol nlohmann_json::nlohmann_json)
+# fluoro_server for the session's device model (session/devices.h), so --devices renders what a
+# session would.
+target_link_libraries(fluoro PRIVATE fluoro_renderer fluoro_bench fluoro_protocol fluoro_server
+                      nlohmann_json::nlohmann_json)

@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fluoro/bench/bench.h"
+#include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image_io.h"
@@ -22,6 +23,7 @@
 #include "fluoro/renderer/renderer.h"
 #include "fluoro/renderer/volume_io.h"
 #include "options.h"
+#include "session/devices.h"
 
 namespace fluoro::cli {
 namespace {
@@ -78,6 +80,8 @@ Output:
   --out FILE              .png (display, 8/16 bit), .tif or .exr (float32 for line-integral
                           and intensity); a JSON sidecar FILE.json is written beside it
   --bits 8|16             display bit depth (default 8)
+  --devices FILE          interventional devices, {"devices": [...]} as a session spec gives them
+                          (docs/PROTOCOL.md, "Devices"); the tips' pixels go in the sidecar
   --radiograph            display attenuating structures white (default: fluoroscopy, dark)
   --window LO,HI          display window on the line integral (default: automatic)
 Bench (docs/BENCHMARKS.md):
@@ -167,7 +171,8 @@ int cmd_render(const Options& o) {
                 "--kev",           "--tissue-model",
                 "--quantity",      "--out",
                 "--bits",          "--rays-per-voxel",
-                "--radiograph",    "--window"});
+                "--radiograph",    "--window",
+                "--devices"});
   if (o.has("--volume") == o.has("--phantom"))
     throw UsageError("give exactly one of --volume PATH or --phantom");
   const auto out = o.str("--out");
@@ -213,6 +218,25 @@ int cmd_render(const Options& o) {
         !std::isfinite(a) || !std::isfinite(b))
       throw UsageError("--sweep: expected FROM:TO:COUNT, e.g. -30:30:7");
     from = a, to = b, count = n;
+  }
+
+  // Devices as a session spec gives them ({"devices": [...]}, docs/PROTOCOL.md), made into tubes
+  // the way fluorod makes them: the same image a session shows.
+  std::vector<protocol::Device> devices;
+  if (auto file = o.str("--devices")) {
+    if (cpu_ref) throw UsageError("--devices renders with the GPU methods, not " + method_name);
+    std::ifstream in(*file);
+    if (!in) throw std::runtime_error(*file + ": cannot read it");
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    try {
+      const protocol::SessionSpec spec = protocol::parse_session_spec(text);
+      if (!spec.devices || spec.volume || spec.method || spec.fps || spec.beam.kvp)
+        throw protocol::ProtocolError("", "expected {\"devices\": [...]} and nothing else");
+      devices = *spec.devices;
+      settings.devices.scene = server::device_scene(devices);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(*file + ": " + e.what());
+    }
   }
 
   Phantom phantom;
@@ -279,6 +303,12 @@ int cmd_render(const Options& o) {
         {"timings_ms", {{"render", r.render_ms}, {"readback", r.readback_ms}}},
         {"gl_renderer", renderer ? renderer->gl_renderer() : "none (CPU)"},
     };
+    if (!devices.empty()) {  // each tip's pixel, as a session's "tips" event gives it
+      nlohmann::json tips = nlohmann::json::array();
+      for (const auto& t : server::tip_pixels(devices, proj))
+        tips.push_back({{"id", t.id}, {"px", t.px}});
+      side["tips"] = tips;
+    }
     std::ofstream(json_path(path)) << side.dump(2) << "\n";
     std::cout << path << "  " << method_name << "  primary " << pose.primary_deg << "  "
               << r.render_ms << " ms\n";

@@ -51,6 +51,11 @@ cli_error(angle_range "primary-angle must be within" ${F} render --phantom --pri
 cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.mha)
 cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
 cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
+cli_error(devices_one_point "bad_devices.json: devices\\[0\\]\\.points: has 1 points"
+          bash -c "echo '{\"devices\":[{\"id\":\"w\",\"kind\":\"guidewire\",\"points\":[[0,0,0]],\"diameter_mm\":0.5}]}' > bad_devices.json && exec ${F} render --phantom --dims 8x8x8 --devices bad_devices.json --out x.png")
+# --devices renders a session's devices and names each tip's pixel in the sidecar.
+add_test(NAME cli.devices_render COMMAND bash -c
+  "echo '{\"devices\":[{\"id\":\"wire1\",\"kind\":\"guidewire\",\"points\":[[-40,0,0],[40,0,0]],\"diameter_mm\":0.89,\"tip\":{\"length_mm\":30}}]}' > devices_wire.json && ${F} render --phantom --dims 32x32x32 --detector-pixels 64x64 --devices devices_wire.json --quantity line-integral --out wire_out.pfm && grep -q '\"id\": \"wire1\"' wire_out.json")
 
 # fluorod's flags and config file: refused before anything starts, naming the setting.
 set(D $<TARGET_FILE:fluorod>)
@@ -94,6 +99,7 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 # fluorod end to end (real daemon processes on loopback); one at a time, so that their frame
 # rates are measured against each other's load only.
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
+               server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
