@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 seconds=${1:-20}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_control fuzz_session_spec fuzz_frame_header fuzz_router fuzz_volume)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_control fuzz_session_spec fuzz_frame_header fuzz_device_points fuzz_router fuzz_volume)
 command -v clang++ > /dev/null || { echo "fuzz: clang++ is not installed (scripts/install-deps.sh --test)"; exit 1; }
 cmake --preset fuzz > build-fuzz-configure.log 2>&1 || { cat build-fuzz-configure.log; exit 1; }
 cmake --build --preset fuzz --target "${targets[@]}"

@@ -55,7 +55,7 @@ cli_error(devices_one_point "bad_devices.json: devices\\[0\\]\\.points: has 1 po
           bash -c "echo '{\"devices\":[{\"id\":\"w\",\"kind\":\"guidewire\",\"points\":[[0,0,0]],\"diameter_mm\":0.5}]}' > bad_devices.json && exec ${F} render --phantom --dims 8x8x8 --devices bad_devices.json --out x.png")
 # --devices renders a session's devices and names each tip's pixel in the sidecar.
 add_test(NAME cli.devices_render COMMAND bash -c
-  "echo '{\"devices\":[{\"id\":\"wire1\",\"kind\":\"guidewire\",\"points\":[[-40,0,0],[40,0,0]],\"diameter_mm\":0.89,\"tip\":{\"length_mm\":30}}]}' > devices_wire.json && ${F} render --phantom --dims 32x32x32 --detector-pixels 64x64 --devices devices_wire.json --quantity line-integral --out wire_out.pfm && grep -q '\"id\": \"wire1\"' wire_out.json")
+  "echo '{\"devices\":[{\"id\":\"wire1\",\"kind\":\"guidewire\",\"points\":[[-40,0,0],[40,0,0]],\"diameter_mm\":0.89,\"tip\":{\"length_mm\":30}}]}' > devices_wire.json && ${F} render --phantom --dims 32x32x32 --detector-pixels 64x64 --devices devices_wire.json --quantity line-integral --out wire_out.tif && grep -q '\"id\": \"wire1\"' wire_out.json")
 
 # fluorod's flags and config file: refused before anything starts, naming the setting.
 set(D $<TARGET_FILE:fluorod>)

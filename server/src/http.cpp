@@ -563,9 +563,9 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) &&
                         path_ == "/v1/volumes/upload";
     if (upload) return read_upload();
-    // A session's spec may carry its devices (protocol::kMaxDeviceControlBytes, as a devices
-    // control); every other JSON body is small.
-    const bool spec = path_.starts_with("/v1/sessions") &&
+    // A session's spec (and a one-shot render's) may carry its devices
+    // (protocol::kMaxDeviceControlBytes, as a devices control); every other JSON body is small.
+    const bool spec = (path_.starts_with("/v1/sessions") || path_ == "/v1/render") &&
                       (h.method() == http::verb::post || h.method() == http::verb::patch);
     const std::size_t limit = spec ? kMaxSessionBody : kMaxJsonBody;
     const char* which = spec ? "session specs" : "JSON routes";

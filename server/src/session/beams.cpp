@@ -77,6 +77,7 @@ RenderSettings beam_settings(const SessionState& s) {
     rs.beam = Beam{beams().table(s.tube), materials()};
   else
     rs.attenuation = beams().attenuation(s.tube);
+  rs.devices.scene = s.device_scene;  // a session's plan adds a filling lumen to it
   return rs;
 }
 

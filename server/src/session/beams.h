@@ -17,8 +17,8 @@ std::shared_ptr<const Spectrum> spectrum(const TubeState& t);
 // Polychromatic: the spectrum's bins; otherwise one bin at the effective energy.
 std::shared_ptr<const SpectralTable> spectral_table(const TubeState& t);
 
-// The render settings of a state without contrast: its method and its tube's beam (the
-// effective energy through the HU table, or the spectral channels when polychromatic).
+// The render settings of a state without contrast: its method, its tube's beam (the effective
+// energy through the HU table, or the spectral channels when polychromatic) and its devices.
 RenderSettings beam_settings(const SessionState& s);
 
 }  // namespace fluoro::server
