@@ -13,6 +13,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "errors.h"
 #include "fluoro/bench/bench.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/attenuation.h"
@@ -234,6 +235,8 @@ int cmd_render(const Options& o) {
         throw protocol::ProtocolError("", "expected {\"devices\": [...]} and nothing else");
       devices = *spec.devices;
       settings.devices.scene = server::device_scene(devices);
+    } catch (const server::ApiError& e) {  // the converter's: its field is not in what()
+      throw std::runtime_error(*file + ": " + e.field() + ": " + e.what());
     } catch (const std::exception& e) {
       throw std::runtime_error(*file + ": " + e.what());
     }

@@ -8,7 +8,8 @@
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
-//   boluses, sites, quality, the lease     render thread only
+//   boluses, sites, quality, the lease,    render thread only
+//   the scene with a filling lumen
 //   dose totals, ABC                       ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
