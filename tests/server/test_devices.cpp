@@ -305,5 +305,69 @@ TEST(Devices, AnInjectionThroughACatheterFillsItsLumenBeforeTheBolusStarts) {
   std::printf("lumen full: distal p %.3f -> %.3f\n", d0, d2);
 }
 
+// DSA and roadmap with a device, against one-shot renders of the same devices (no contrast):
+// DSA is the live image less the mask's, so a device that has not moved cancels and one that
+// moved shows where it went and where it was; the roadmap equals the live image exactly (the
+// device on top, no trail), since it gathers no opacity under a device.
+TEST(Devices, DsaShowsAMovedDeviceAndTheRoadmapTheLiveOneOnTop) {
+  Daemon d({});
+  Collector c;
+  SessionSpec spec = small_spec(64, 15, protocol::PixelFormat::float32);
+  spec.adaptive = false;
+  auto live = [&](const std::vector<DevicePoint>& points) {
+    SessionSpec one = spec;
+    one.devices = std::vector<Device>{wire(points)};
+    const auto r = http_request(d.url(), "POST", "/v1/render", protocol::to_json(one));
+    EXPECT_EQ(r.status, 200) << r.body;
+    return floats(std::vector<std::uint8_t>(r.body.begin(), r.body.end()));
+  };
+  const auto a = up_the_aorta(-100, 0), b = up_the_aorta(-80, 20), cc = up_the_aorta(-120, -20),
+             dd = up_the_aorta(-110, -10);
+  spec.subtraction = protocol::Subtraction::dsa;
+  spec.devices = std::vector<Device>{wire(a)};
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+  auto frame_after = [&](std::uint64_t seq) {
+    std::vector<float> v;
+    EXPECT_TRUE(c.wait([&] {
+      if (c.frames.empty() || c.frames.back().header.last_seq < seq) return false;
+      v = floats(c.frames.back().payload);
+      return true;
+    }));
+    return v;
+  };
+  auto max_abs_diff = [](const std::vector<float>& x, const std::vector<float>& y) {
+    double m = 0;
+    for (std::size_t k = 0; k < x.size(); ++k) m = std::max(m, double(std::abs(x[k] - y[k])));
+    return x.size() == y.size() ? m : 1e9;
+  };
+  const std::vector<float> zero(64 * 64, 0.0f);
+  {
+    std::lock_guard lock(c.mutex);
+    EXPECT_LT(max_abs_diff(floats(c.frames.back().payload), zero), 1e-6);  // unmoved: cancels
+  }
+  const auto ref_a = live(a), ref_b = live(b);
+  const auto moved = frame_after(s.send_points({"wire1", b}));
+  std::vector<float> want(ref_a.size());
+  double shown = 0;
+  for (std::size_t k = 0; k < want.size(); ++k) {
+    want[k] = ref_b[k] - ref_a[k];
+    shown = std::max(shown, double(std::abs(want[k])));
+  }
+  const double dsa_error = max_abs_diff(moved, want);
+  std::printf("DSA of a wire moved 20 mm: largest |live - mask| %.3f, off the one-shot renders' "
+              "difference by %.2e\n", shown, dsa_error);
+  EXPECT_GT(shown, 0.05);
+  EXPECT_LT(dsa_error, 1e-4);
+  // Roadmap from the same mask (the wire at a): moved twice more, no contrast.
+  s.send(protocol::SubtractionSetting{protocol::Subtraction::roadmap});
+  frame_after(s.send_points({"wire1", cc}));
+  const auto road = frame_after(s.send_points({"wire1", dd}));
+  const auto ref_d = live(dd);
+  const double road_error = max_abs_diff(road, ref_d);
+  std::printf("roadmap after moving the wire: off the live one-shot render by %.2e\n", road_error);
+  EXPECT_LT(road_error, 1e-4);
+}
+
 }  // namespace
 }  // namespace fluoro::test
