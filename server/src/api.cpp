@@ -37,6 +37,29 @@ json describe(const VolumeEntry& e) {
   return j;
 }
 
+// GET /v1/volumes/{id}/vessels: the axes computed when the volume's labels were set.
+json vessels_of(const std::optional<VolumeEntry>& e, const std::string& id) {
+  const std::string shown = protocol::printable(id);
+  if (!e) throw ApiError(ErrorCode::not_found, "id", "no volume '" + shown + "'");
+  if (!e->ready)
+    throw ApiError(ErrorCode::conflict, "id", "volume '" + shown + "' is still loading");
+  if (!e->axes)
+    throw ApiError(ErrorCode::not_found, "id",
+                   "volume '" + shown +
+                       "' has no vessel labels: load it with \"labels\" (a label volume on its "
+                       "grid) or grow them (POST /v1/volumes/" +
+                       shown + "/vessels)");
+  json list = json::array();
+  for (const VesselAxis& a : *e->axes)
+    list.push_back(
+        {{"label", a.label},
+         {"voxels", a.voxels},
+         {"radius_mm", a.radius_mm},
+         {"centreline",
+          {{a.ends[0].x, a.ends[0].y, a.ends[0].z}, {a.ends[1].x, a.ends[1].y, a.ends[1].z}}}});
+  return {{"vessels", list}};
+}
+
 protocol::SessionSpec spec_from(const std::string& body) {
   try {
     return protocol::parse_session_spec(body.empty() ? "{}" : body);
@@ -287,7 +310,9 @@ void Server::route(const Request& req, const Reply& counted) {
       return upload_volume(req, counted);
     }
     if (seg.size() == 4 && seg[3] == "vessels") {
-      only({"POST"});
+      only({"GET", "POST"});
+      if (m == "GET")
+        return counted(json_response(200, vessels_of(volumes_->find(seg[2]), seg[2])));
       require_operator(req.who, "change volumes");
       return grow_vessels(seg[2], req.body, counted);
     }

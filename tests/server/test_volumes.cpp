@@ -1,5 +1,5 @@
 // Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
-// streaming sessions.
+// streaming sessions, the vessels' axes.
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -166,6 +166,94 @@ TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
   // 190 ms here: it zero-fills fresh pages). Frames go on around it.
   EXPECT_LT(worst, 0.5);
   EXPECT_GT(fps_of(c.frames, t0, t1), 14.0);
+}
+
+// The axes the server gives for the phantom's labels lie on the phantom's own cylinders: each
+// cylinder's end points within a voxel of the reported line, the reported ends within a voxel
+// of them along it, and the radius within 10 %. Labels that a later label overwrites where they
+// meet (the phantom's labels are painted in order: 2 over 1 at the arch, 9 and 10 over 3 at the
+// bifurcation...) lose an end cap or a chunk; that loss is what the wider tolerance of those ends
+// allows, and the allowance is asserted too (it stays under two voxels).
+TEST(Server, VesselAxesOfThePhantomLieOnItsCylinders) {
+  Daemon d({"--phantom-dims", "128x128x118"});
+  const VolumeGrid g = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+  const double voxel = std::max({g.spacing.x, g.spacing.y, g.spacing.z});  // 2.81 mm
+  const auto r = http_request(d.url(), "GET", "/v1/volumes/phantom/vessels");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json j = json::parse(r.body);
+  std::map<int, json> got;
+  for (const json& v : j["vessels"]) got[v["label"].get<int>()] = v;
+  int checked = 0;
+  const Phantom phantom = Phantom::thorax();
+  for (const Shape& s : phantom.shapes()) {
+    if (s.label == 0) continue;
+    ASSERT_TRUE(got.count(s.label)) << "label " << s.label << " (" << s.name << ") missing";
+    const json& v = got[s.label];
+    const glm::dvec3 axis = s.rotation[2];
+    const glm::dvec3 a = s.centre - s.half_extent.z * axis, b = s.centre + s.half_extent.z * axis;
+    auto point = [](const json& p) { return glm::dvec3(p[0], p[1], p[2]); };
+    glm::dvec3 e0 = point(v["centreline"][0]), e1 = point(v["centreline"][1]);
+    // The line's direction, then the phantom's ends' distances from the line.
+    const glm::dvec3 u = glm::normalize(e1 - e0);
+    auto off_line = [&](glm::dvec3 p) {
+      const glm::dvec3 q = p - e0;
+      return glm::length(q - glm::dot(q, u) * u);
+    };
+    const bool flipped = glm::length(e0 - b) < glm::length(e0 - a);
+    if (flipped) std::swap(e0, e1);
+    const double along0 = glm::length(e0 - a), along1 = glm::length(e1 - b);
+    const double radius = v["radius_mm"].get<double>();
+    std::printf(
+        "label %2d %-17s %5d voxels  line off the axis %.2f / %.2f mm  ends off %.2f / %.2f mm  "
+        "radius %.2f mm (phantom %.1f)\n",
+        s.label, s.name.c_str(), v["voxels"].get<int>(), off_line(a), off_line(b), along0, along1,
+        radius, s.half_extent.x);
+    EXPECT_LT(off_line(a), voxel) << s.name;
+    EXPECT_LT(off_line(b), voxel) << s.name;
+    EXPECT_LT(std::max(along0, along1), 2 * voxel) << s.name;
+    EXPECT_LT(std::min(along0, along1), voxel) << s.name;
+    EXPECT_NEAR(radius, s.half_extent.x, 0.1 * s.half_extent.x) << s.name;
+    // The ends run along the axis's largest LPS component (docs/PROTOCOL.md).
+    int big = 0;
+    for (int c = 1; c < 3; ++c)
+      if (std::abs(u[c]) > std::abs(u[big])) big = c;
+    EXPECT_GT(u[big], 0.0) << s.name;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 10);
+  EXPECT_EQ(got.size(), 10u) << r.body;
+}
+
+// A volume without labels has no vessels to give: 404 naming the id and saying how to get them;
+// grown vessels (label 1) have an axis as soon as they are grown.
+TEST(Server, VesselsOfAVolumeWithoutLabelsAreRefusedUntilTheyAreGrown) {
+  Daemon d({"--phantom-dims", "32x32x30"});
+  const fs::path nii = scratch("vessels") / "phantom.nii";
+  write_volume(Phantom::thorax().voxelize(Phantom::grid({64, 64, 60}, glm::dvec3(0.0))),
+               nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  auto r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=phantom.nii", bytes,
+                        "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string id = json::parse(r.body)["id"];
+  r = http_request(d.url(), "GET", "/v1/volumes/" + id + "/vessels");
+  EXPECT_EQ(refusal(r), (std::pair<int, std::string>{404, "id"}));
+  EXPECT_NE(r.body.find("has no vessel labels"), std::string::npos) << r.body;
+  r = http_request(d.url(), "GET", "/v1/volumes/nosuch/vessels");
+  EXPECT_EQ(refusal(r), (std::pair<int, std::string>{404, "id"}));
+  EXPECT_NE(r.body.find("no volume 'nosuch'"), std::string::npos) << r.body;
+  EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/volumes/phantom/vessels").status, 405);
+  // Blood in the descending aorta is 50 HU, the tissue around it 40 HU.
+  r = http_request(d.url(), "POST", "/v1/volumes/" + id + "/vessels",
+                   R"({"seed_mm":[20,45,0],"hu_min":45,"hu_max":55})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  r = http_request(d.url(), "GET", "/v1/volumes/" + id + "/vessels");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json v = json::parse(r.body)["vessels"];
+  ASSERT_EQ(v.size(), 1u) << r.body;
+  EXPECT_EQ(v[0]["label"], 1);
+  EXPECT_GT(v[0]["voxels"].get<int>(), 100) << r.body;
 }
 
 }  // namespace
