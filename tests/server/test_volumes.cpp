@@ -1,5 +1,6 @@
 // Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
 // streaming sessions, the vessels' axes.
+#include "../../client-demo/trainer/vessel_path.h"  // header-only: fluoro-trainer's path
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -254,6 +255,118 @@ TEST(Server, VesselsOfAVolumeWithoutLabelsAreRefusedUntilTheyAreGrown) {
   ASSERT_EQ(v.size(), 1u) << r.body;
   EXPECT_EQ(v[0]["label"], 1);
   EXPECT_GT(v[0]["voxels"].get<int>(), 100) << r.body;
+}
+
+// fluoro-trainer's path up the aorta, built from the server's axes (right iliac, descending
+// aorta, arch, ascending aorta): it starts at the iliac's far end and ends at the aortic root,
+// keeps every sample inside the phantom's own cylinders with room for the thickest catheter,
+// and bends gently enough for the protocol's rules at every joint, a device's cut tip included.
+TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
+  Daemon d({"--phantom-dims", "128x128x118"});
+  const json j = get_json(d.url(), "/v1/volumes/phantom/vessels");
+  std::map<int, trainer::VesselAxis> axes;
+  for (const json& v : j["vessels"]) {
+    trainer::VesselAxis a;
+    a.label = v["label"];
+    for (int c = 0; c < 3; ++c) {
+      a.a[c] = v["centreline"][0][c];
+      a.b[c] = v["centreline"][1][c];
+    }
+    a.radius_mm = v["radius_mm"];
+    axes[a.label] = a;
+  }
+  const std::vector<int> labels = {9, 3, 2, 1};
+  std::vector<trainer::VesselAxis> chain;
+  for (int l : labels) chain.push_back(axes.at(l));
+  const trainer::VesselPath path = trainer::vessel_path(chain);
+  const auto& p = path.points;
+  ASSERT_GT(p.size(), 300u);
+
+  const Phantom phantom = Phantom::thorax();
+  std::vector<Shape> vessels;
+  for (const Shape& s : phantom.shapes())
+    if (std::find(labels.begin(), labels.end(), s.label) != labels.end()) vessels.push_back(s);
+  ASSERT_EQ(vessels.size(), 4u);
+  auto to_glm = [](trainer::Vec3 v) { return glm::dvec3(v[0], v[1], v[2]); };
+  // Clearance: how far inside the roomiest of the four cylinders a point lies (negative: out).
+  auto clearance = [&](trainer::Vec3 q) {
+    double best = -1e9;
+    for (const Shape& s : vessels) {
+      const glm::dvec3 l = glm::transpose(s.rotation) * (to_glm(q) - s.centre);
+      const double wall = s.half_extent.x - std::hypot(l.x, l.y);
+      const double cap = s.half_extent.z - std::abs(l.z);
+      best = std::max(best, std::min(wall, cap + s.half_extent.x));  // joints overlap the caps
+    }
+    return best;
+  };
+  const glm::dvec3 iliac_end(-30, 30, -158), root(0, -25, 10);
+  double worst_clearance = 1e9, worst_turn = 0, worst_rule = 0, min_step = 1e9, max_step = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    worst_clearance = std::min(worst_clearance, clearance(p[i]));
+    if (i + 1 < p.size()) {
+      const double step = trainer::norm(p[i + 1] - p[i]);
+      min_step = std::min(min_step, step);
+      max_step = std::max(max_step, step);
+    }
+  }
+  // The bend rule of docs/PROTOCOL.md for a 1.4 mm-radius tube, on whole paths and on cut ones.
+  auto check_rules = [&](const std::vector<trainer::Vec3>& q) {
+    auto turn = [&](std::size_t i) {  // at joint i (0 at the ends)
+      if (i == 0 || i + 1 >= q.size()) return 0.0;
+      return std::acos(std::clamp(
+          trainer::dot(trainer::unit(q[i] - q[i - 1]), trainer::unit(q[i + 1] - q[i])), -1.0, 1.0));
+    };
+    for (std::size_t i = 0; i + 1 < q.size(); ++i) {
+      worst_turn = std::max(worst_turn, turn(i));
+      const double need =
+          trainer::kMaxTubeRadiusMm * (std::tan(turn(i) / 2) + std::tan(turn(i + 1) / 2));
+      worst_rule = std::max(worst_rule, need / trainer::norm(q[i + 1] - q[i]));
+    }
+  };
+  check_rules(p);
+  std::size_t cuts = 0;
+  for (double tip = 3.0; tip < path.length_mm; tip += 7.37, ++cuts) {
+    const auto q = trainer::path_between(path, 0.0, tip);
+    ASSERT_GE(q.size(), 2u) << tip;
+    check_rules(q);
+    // The cut's tip lies on the path at arc length `tip` (the samples step_mm apart).
+    const double x = tip / path.step_mm;
+    const auto i = std::size_t(x);
+    const trainer::Vec3 want = p[i] + (x - double(i)) * (p[i + 1] - p[i]);
+    EXPECT_LT(trainer::norm(q.back() - want), 1e-9) << tip;
+    EXPECT_LT(trainer::norm(q.front() - p.front()), 1e-9) << tip;
+    EXPECT_GE(trainer::norm(q.back() - q[q.size() - 2]), 0.5 * path.step_mm - 1e-9) << tip;
+  }
+  std::printf(
+      "path: %zu points, %.1f mm, steps %.3f-%.3f mm, fillets %.1f / %.1f / %.1f mm; clearance "
+      ">= %.2f mm; sharpest joint %.2f deg; bend rule at most %.3f of a segment (%zu cuts)\n",
+      p.size(), path.length_mm, min_step, max_step, path.fillet_mm.at(0), path.fillet_mm.at(1),
+      path.fillet_mm.at(2), worst_clearance, worst_turn * 180 / M_PI, worst_rule, cuts);
+  EXPECT_LT(glm::length(to_glm(p.front()) - iliac_end), 3.0);
+  EXPECT_LT(glm::length(to_glm(p.back()) - root), 3.0);
+  EXPECT_GT(path.length_mm, 400.0);
+  EXPECT_LT(path.length_mm, 430.0);
+  EXPECT_GT(min_step, 0.99 * path.step_mm);  // chords of arcs of R >= 14 mm
+  EXPECT_LE(max_step, path.step_mm + 1e-9);
+  EXPECT_NEAR(path.step_mm, 1.0, 0.01);
+  EXPECT_GT(worst_clearance, trainer::kMaxTubeRadiusMm);
+  EXPECT_LT(worst_turn, 5.0 * M_PI / 180);
+  EXPECT_LT(worst_rule, 1.0);
+  ASSERT_EQ(path.fillet_mm.size(), 3u);
+  // Refused chains name the labels: a vessel that turns straight back, one of no length.
+  trainer::VesselAxis back = chain[1];
+  back.label = 42;
+  std::swap(back.a, back.b);
+  back.a = back.a + trainer::Vec3{1, 0, 0};
+  EXPECT_THROW(trainer::vessel_path({chain[1], back}), std::invalid_argument);
+  trainer::VesselAxis dot = chain[0];
+  dot.b = dot.a;
+  try {
+    trainer::vessel_path({dot, chain[1]});
+    ADD_FAILURE() << "a zero-length vessel was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("label 9"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
