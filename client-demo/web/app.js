@@ -3,7 +3,11 @@
 // - C-arm controls send pose messages, coalesced to one per animation frame.
 // - A lost connection or session is recovered by itself: the page reattaches, or recreates the
 //   session with its settings, and says so in plain words.
+// - A guidewire (and a catheter following it) can be advanced and retracted along a path built
+//   from the volume's vessel axes; the session's devices are listed with their tip pixels (the
+//   `tips` event) and marked on the image.
 import { api, ApiError, decodeFrame, token } from './protocol.js';
+import { pathBetween, project, routes, vesselPath } from './vessels.js';
 
 const $ = (id) => document.getElementById(id);
 const canvas = $('image');
@@ -35,6 +39,19 @@ let frames = 0, lastFrame = null, fluoroS = 0, kermaMgy = 0, dapGyCm2 = 0, decod
 let tube = { kvp: 80, ma: 10 };    // as the server last reported it (the ABC moves it)
 let explained = false;             // a closing event already said why the socket ends
 
+// The devices panel: the path the wire follows, how far it is in, and what the session shows.
+const WIRE_MIN_MM = 5;             // a shorter wire is taken out of the set
+const CATHETER_LAG_MM = 30;        // the catheter's tip this far behind the wire's
+const HOLD_MM_S = 25;              // advance or retract speed while a button is held
+const dev = {
+  routes: [], path: null, inserted: 0, follow: true,
+  ids: '',                         // the ids of the set last sent, to tell a new set from a move
+  current: [],                     // the devices last sent
+  pending: false,                  // a send is scheduled for the next animation frame
+  tipsEvent: null,                 // the tips event waiting for its frame
+  tips: [], tipsFrame: null, projection: null, size: [512, 512],
+};
+
 function persist() { localStorage.setItem(STORE, JSON.stringify({ id: sessionId, state })); }
 
 function say(text, kind = 'error') {
@@ -62,7 +79,13 @@ function stats() {
   return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
            connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction };
 }
-window.fluoro = { stats };   // read by the browser test
+function devicesView() {
+  return { routes: dev.routes.map((r) => r.name), route: $('device-path').value, inserted: dev.inserted,
+           lengthMm: dev.path?.lengthMm ?? 0, stepMm: dev.path?.stepMm ?? 0, pathPoints: dev.path?.points ?? [], follow: dev.follow,
+           current: structuredClone(dev.current), tips: structuredClone(dev.tips), tipsFrame: dev.tipsFrame,
+           projection: dev.projection, size: dev.size };
+}
+window.fluoro = { stats, devices: devicesView, vesselPath, pathBetween, project };   // read by the browser test
 
 function showStatus() {
   const s = stats();
@@ -92,14 +115,22 @@ function schedulePose() {
   requestAnimationFrame(() => { posePending = false; sendPose(); });
 }
 
-async function draw(payload) {
+async function draw(frame) {
   // One decode at a time; a frame that arrives meanwhile replaces the one waiting.
-  if (decoding) { queued = payload; return; }
+  if (decoding) { queued = frame; return; }
   decoding = true;
   try {
-    const bitmap = await createImageBitmap(new Blob([payload], { type: 'image/jpeg' }));
+    const bitmap = await createImageBitmap(new Blob([frame.payload], { type: 'image/jpeg' }));
     ctx.drawImage(bitmap, 0, 0, canvas.width, canvas.height);
     bitmap.close();
+    // A ring around each device's tip, where the server says it is in this frame.
+    ctx.strokeStyle = '#ffd37a';
+    ctx.lineWidth = 1.5;
+    for (const t of frame.tips) {
+      ctx.beginPath();
+      ctx.arc((t.px[0] + 0.5) * canvas.width / frame.width, (t.px[1] + 0.5) * canvas.height / frame.height, 7, 0, 2 * Math.PI);
+      ctx.stroke();
+    }
   } catch (e) {
     say(`A frame could not be decoded: ${e.message}`);
   } finally {
@@ -122,8 +153,16 @@ function onFrame(data) {
     }
     for (const k of sentAt.keys()) if (k <= header.lastSeq) sentAt.delete(k);
   }
+  // The tips event comes just before its frame; a frame without one has no devices.
+  const tips = dev.tipsEvent?.frame === header.frame ? dev.tipsEvent.tips : [];
+  dev.tipsEvent = null;
+  dev.tips = tips;
+  dev.tipsFrame = tips.length ? header.frame : null;
+  dev.projection = header.projection;
+  dev.size = [header.width, header.height];
+  showDevices();
   overlay();
-  draw(payload.slice());
+  draw({ payload: payload.slice(), tips, width: header.width, height: header.height });
 }
 
 function onEvent(e) {
@@ -137,6 +176,8 @@ function onEvent(e) {
     say(`The server ended the session: ${e.message}. Reconnecting…`);
   } else if (e.type === 'state') {
     fluoroS = e.session.fluoro_time_s;
+  } else if (e.type === 'tips') {
+    dev.tipsEvent = e;
   }
 }
 
@@ -149,6 +190,7 @@ function openSocket() {
   ws.onopen = () => {
     sendPose();
     if (pedal) send('pedal', { on: true });
+    if (wantedDevices().length) sendDevices(true);   // a recreated session gets them again
   };
   ws.onmessage = (m) => {
     if (typeof m.data === 'string') onEvent(JSON.parse(m.data));
@@ -191,6 +233,7 @@ async function connect() {
       s = await createSession();
     }
     await loadLabels(s.volume);
+    await loadVessels(s.volume);
     openSocket();
     say(note, 'info');   // clears the loss message, or says what was recreated
   } catch (e) {
@@ -210,6 +253,26 @@ async function loadLabels(volume) {
   const sel = $('label');
   sel.replaceChildren(...v.labels.map((l) => new Option(`label ${l}`, l)));
   $('inject').disabled = v.labels.length === 0;
+}
+
+// The routes the volume's vessel axes allow; a volume without labels has none (404).
+async function loadVessels(volume) {
+  let vessels = [];
+  try {
+    vessels = (await api('GET', `/v1/volumes/${volume}/vessels`)).vessels;
+  } catch (e) {
+    if (!(e instanceof ApiError && e.status === 404)) throw e;
+  }
+  dev.routes = routes(vessels);
+  const sel = $('device-path');
+  const keep = state.devicePath;
+  sel.replaceChildren(...dev.routes.map((r) => new Option(r.name, r.name)));
+  if (keep && dev.routes.some((r) => r.name === keep)) sel.value = keep;
+  const none = dev.routes.length === 0;
+  for (const id of ['device-path', 'inserted', 'advance', 'retract', 'catheter']) $(id).disabled = none;
+  $('devices-hint').textContent = none ? `Volume ${volume} has no vessel labels: no path to follow.`
+    : 'Hold a button, or focus the slider and use the arrow keys (shift: 10 mm).';
+  choosePath(false);
 }
 
 setInterval(async () => {   // fluoroscopy time, as the console shows it
@@ -327,6 +390,11 @@ for (const end of ['pointerup', 'pointerleave', 'pointercancel']) $('pedal').add
 addEventListener('keydown', (e) => {
   if (e.target.tagName === 'INPUT' && e.target.type === 'number') return;
   const step = e.shiftKey ? 10 : 2;
+  if (e.target.id === 'inserted' && e.code.startsWith('Arrow')) {   // the slider's arrows move the wire
+    e.preventDefault();
+    setInserted(dev.inserted + (e.code === 'ArrowUp' || e.code === 'ArrowRight' ? step : -step));
+    return;
+  }
   if (e.code === 'Space') { e.preventDefault(); if (!e.repeat) setPedal(true); }
   else if (e.code === 'ArrowLeft') setPose({ primary_deg: state.pose.primary_deg - step });
   else if (e.code === 'ArrowRight') setPose({ primary_deg: state.pose.primary_deg + step });
@@ -337,6 +405,111 @@ addEventListener('keydown', (e) => {
 });
 addEventListener('keyup', (e) => { if (e.code === 'Space') setPedal(false); });
 addEventListener('blur', () => setPedal(false));   // a pedal never sticks down
+
+// --- devices ----------------------------------------------------------------------------------
+// A 0.035" nitinol guidewire with a 30 mm Pt-W tip along the chosen path, its tip `inserted` mm
+// from the path's start; a 5 F catheter (two Pt-Ir bands) 30 mm behind it. Points to the um.
+const um = (p) => p.map((q) => q.map((x) => Math.round(x * 1000) / 1000));
+function wantedDevices() {
+  if (!dev.path) return [];
+  const out = [];
+  const wire = dev.inserted, cath = dev.inserted - CATHETER_LAG_MM;
+  if (dev.follow && cath >= WIRE_MIN_MM) {
+    out.push({ id: 'cath1', kind: 'catheter', points: um(pathBetween(dev.path, 0, cath)), outer_mm: 1.67, inner_mm: 1.07,
+               material: 'pebax_baso4_30', markers: [{ at_mm: 1.5, length_mm: 1, material: 'pt_ir' },
+                                                     { at_mm: 21.5, length_mm: 1, material: 'pt_ir' }] });
+  }
+  if (wire >= WIRE_MIN_MM) {
+    out.push({ id: 'wire1', kind: 'guidewire', points: um(pathBetween(dev.path, 0, wire)), diameter_mm: 0.89,
+               material: 'nitinol', tip: { length_mm: 30, material: 'pt_w' } });
+  }
+  return out;
+}
+
+// A new set (a device in or out, a new path) goes as `devices`; a move as one `device_points`
+// a device.
+function sendDevices(whole = false) {
+  const want = wantedDevices();
+  const ids = want.map((d) => d.id).join(',');
+  if (whole || ids !== dev.ids) {
+    if (send('devices', { devices: want }) === null) return;
+  } else {
+    for (const d of want) {
+      const before = dev.current.find((c) => c.id === d.id);
+      if (JSON.stringify(before?.points) !== JSON.stringify(d.points)) send('device_points', { id: d.id, points: d.points });
+    }
+  }
+  dev.ids = ids;
+  dev.current = want;
+}
+
+function scheduleDevices() {
+  if (dev.pending) return;
+  dev.pending = true;
+  requestAnimationFrame(() => { dev.pending = false; sendDevices(); });
+}
+
+function setInserted(mm) {
+  const max = dev.path ? Math.floor(dev.path.lengthMm) : 0;
+  dev.inserted = Math.max(0, Math.min(max, mm));
+  $('inserted').max = String(max);
+  $('inserted').value = String(Math.round(dev.inserted));
+  $('inserted-out').textContent = `${Math.round(dev.inserted)} mm`;
+  state.deviceInserted = dev.inserted;
+  persist();
+  scheduleDevices();
+}
+
+function choosePath(send) {
+  const r = dev.routes.find((x) => x.name === $('device-path').value);
+  try {
+    dev.path = r ? vesselPath(r.chain) : null;
+  } catch (e) {
+    dev.path = null;
+    say(`No device path along ${r.name}: ${e.message}`);
+  }
+  state.devicePath = r?.name;
+  if (send) {
+    dev.ids = '';   // a new path: the whole set again
+    setInserted(dev.inserted);
+  } else {
+    dev.inserted = Math.min(state.deviceInserted ?? 0, dev.path ? Math.floor(dev.path.lengthMm) : 0);
+    setInserted(dev.inserted);
+  }
+}
+
+function showDevices() {
+  const list = $('device-list');
+  const text = dev.tips.map((t) => {
+    const d = dev.current.find((c) => c.id === t.id);
+    return `${t.id}${d ? ` (${d.kind})` : ''} tip ${t.px[0].toFixed(1)}, ${t.px[1].toFixed(1)} px`;
+  });
+  if (list.dataset.text === text.join('|')) return;
+  list.dataset.text = text.join('|');
+  list.replaceChildren(...text.map((x) => Object.assign(document.createElement('li'), { textContent: x })));
+}
+
+$('device-path').addEventListener('change', () => choosePath(true));
+$('inserted').addEventListener('input', (e) => setInserted(Number(e.target.value)));
+$('catheter').addEventListener('change', (e) => { dev.follow = e.target.checked; scheduleDevices(); });
+// Held buttons move the wire at HOLD_MM_S, each animation frame by the time since the last.
+for (const [id, sign] of [['advance', 1], ['retract', -1]]) {
+  let hold = null;
+  const step = (now) => {
+    if (!hold) return;
+    setInserted(dev.inserted + sign * HOLD_MM_S * (now - hold.t) / 1000);
+    hold.t = now;
+    hold.raf = requestAnimationFrame(step);
+  };
+  $(id).addEventListener('pointerdown', () => {
+    setInserted(dev.inserted + sign * 2);   // a click moves 2 mm at least
+    hold = { t: performance.now() };
+    hold.raf = requestAnimationFrame(step);
+  });
+  for (const end of ['pointerup', 'pointerleave', 'pointercancel']) {
+    $(id).addEventListener(end, () => { if (hold) cancelAnimationFrame(hold.raf); hold = null; });
+  }
+}
 
 $('inject').addEventListener('click', () => {
   const s = send('inject', { label: Number($('label').value), rate_ml_s: Number($('rate').value),

@@ -1,8 +1,9 @@
 // The trainer page in a real browser: Debian's chromium, headless, driven by playwright-core,
 // against a real fluorod on loopback. Checks that the page loads, that frames arrive at the
 // session's rate while the pedal is held and stop when it is released, that dragging changes
-// the pose and the image, and that the page recovers by itself after the server restarts.
-// Saves a screenshot of the page.
+// the pose and the image, that a guidewire advanced along the phantom's aorta moves its tip
+// (the tips event) and darkens the image where it lies, and that the page recovers by itself
+// after the server restarts. Saves screenshots of the page.
 //   node page.test.mjs FLUOROD WEB_ROOT OUT_DIR
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, existsSync, mkdirSync, writeFileSync } from 'node:fs';
@@ -50,6 +51,42 @@ const imageSum = (page) => page.evaluate(() => {
   return s;
 });
 
+const devices = (page) => page.evaluate(() => window.fluoro.devices());
+// The mean red of the canvas along the path's samples from s0 to s1 mm, dx pixels to the side.
+const along = (page, s0, s1, dx) => page.evaluate(([s0, s1, dx]) => {
+  const d = window.fluoro.devices();
+  const c = document.getElementById('image');
+  const img = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let sum = 0, n = 0;
+  for (let i = Math.ceil(s0 / d.stepMm); i * d.stepMm <= s1; i++) {
+    const [x, y] = window.fluoro.project(d.projection, d.pathPoints[i]);
+    const cx = Math.round((x + 0.5) * c.width / d.size[0] - 0.5) + dx, cy = Math.round((y + 0.5) * c.height / d.size[1] - 0.5);
+    sum += img[(cy * c.width + cx) * 4];
+    n++;
+  }
+  return sum / n;
+}, [s0, s1, dx]);
+// In the page: the largest distance between a tip the server reported and the page's own
+// projection of the tip it sent, through the same frame's matrix (Infinity: one is missing).
+const tipFns = `
+  window.tipError = () => {
+    const d = window.fluoro.devices();
+    if (!d.projection || !d.current.length) return Infinity;
+    let worst = 0;
+    for (const c of d.current) {
+      const t = d.tips.find((x) => x.id === c.id);
+      if (!t) return Infinity;
+      const own = window.fluoro.project(d.projection, c.points.at(-1));
+      worst = Math.max(worst, Math.hypot(t.px[0] - own[0], t.px[1] - own[1]));
+    }
+    return worst;
+  };
+  window.tipsMatch = (n, inserted) => {
+    const d = window.fluoro.devices();
+    return d.current.length === n && d.tips.length === n && (inserted === undefined || d.inserted === inserted) &&
+           window.tipError() < 0.05;
+  };`;
+
 let daemon = await startDaemon(0);
 process.on('exit', () => daemon.p.kill('SIGKILL'));   // never leave a daemon behind
 const url = `http://127.0.0.1:${daemon.port}/`;
@@ -64,6 +101,7 @@ const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir()
 try {
   const page = browser.pages()[0] ?? await browser.newPage();
   page.on('pageerror', (e) => check(false, `no script error on the page (${e.message})`));
+  await page.addInitScript(tipFns);
   await page.goto(url);
   check(await until(page, () => window.fluoro?.stats().connected), 'the page loads and opens its session');
   await sleep(700);
@@ -92,6 +130,82 @@ try {
   mkdirSync(outDir, { recursive: true });
   await page.screenshot({ path: join(outDir, 'web-page.png') });
   console.log(`     screenshot: ${join(outDir, 'web-page.png')}`);
+
+  // Devices: a path up the aorta from the vessel axes, a wire advanced along it (pedal down).
+  let dv = await devices(page);
+  check(dv.routes[0] === 'right iliac → ascending aorta' && dv.lengthMm > 400 && dv.lengthMm < 430 &&
+        Math.abs(dv.stepMm - 1) < 0.01,
+        `the page offers ${dv.routes.length} vessel paths, the first ${dv.routes[0]} (${dv.lengthMm.toFixed(1)} mm in ${dv.stepMm.toFixed(3)} mm steps)`);
+  // Every path it offers keeps the protocol's bend rule for a 1.4 mm tube, cut anywhere.
+  const worst = await page.evaluate(async () => {
+    const { routes } = await import('./vessels.js');
+    const vessels = (await (await fetch('/v1/volumes/phantom/vessels')).json()).vessels;
+    let rule = 0, turn = 0, n = 0;
+    const angle = (q, i) => {
+      if (i === 0 || i + 1 >= q.length) return 0;
+      const a = q[i].map((x, k) => x - q[i - 1][k]), b = q[i + 1].map((x, k) => x - q[i][k]);
+      const dot = a.reduce((s, x, k) => s + x * b[k], 0) / Math.hypot(...a) / Math.hypot(...b);
+      return Math.acos(Math.max(-1, Math.min(1, dot)));
+    };
+    for (const r of routes(vessels)) {
+      const path = window.fluoro.vesselPath(r.chain);
+      n++;
+      for (let tip = 3; tip < path.lengthMm; tip += 7.37) {
+        const q = window.fluoro.pathBetween(path, 0, tip);
+        for (let i = 0; i + 1 < q.length; i++) {
+          turn = Math.max(turn, angle(q, i));
+          const len = Math.hypot(...q[i + 1].map((x, k) => x - q[i][k]));
+          rule = Math.max(rule, 1.4 * (Math.tan(angle(q, i) / 2) + Math.tan(angle(q, i + 1) / 2)) / len);
+        }
+      }
+    }
+    return { routes: n, rule, turnDeg: turn * 180 / Math.PI };
+  });
+  check(worst.routes === dv.routes.length && worst.rule < 1 && worst.turnDeg < 10,
+        `all ${worst.routes} paths keep the bend rule cut anywhere (at most ${worst.rule.toFixed(3)} of a segment, sharpest joint ${worst.turnDeg.toFixed(2)}°)`);
+  check(dv.tips.length === 0 && dv.current.length === 0, 'no devices and no tips before the wire goes in');
+  await page.click('#catheter');   // the wire alone first
+  await sleep(500);
+  const bare = { wire: await along(page, 150, 185, 0), side: await along(page, 150, 185, 25) };
+  await page.focus('#inserted');
+  for (let k = 0; k < 12; k++) await page.keyboard.press('Shift+ArrowUp');
+  check(await until(page, () => tipsMatch(1)), 'the wire goes in with the arrow keys and its tip is reported');
+  dv = await devices(page);
+  const tip120 = dv.tips.find((t) => t.id === 'wire1')?.px ?? [NaN, NaN];
+  check(dv.inserted === 120, `shift+arrow up 12 times inserts 120 mm (${dv.inserted} mm)`);
+  for (let k = 0; k < 8; k++) await page.keyboard.press('Shift+ArrowUp');
+  const matched = await until(page, () => tipsMatch(1, 200));
+  dv = await devices(page);
+  const tip200 = dv.tips.find((t) => t.id === 'wire1')?.px ?? [NaN, NaN];
+  const errPx = await page.evaluate(() => tipError());
+  check(matched && errPx < 0.05, `the reported tip is the wire's tip through the frame's matrix (${errPx.toExponential(1)} px)`);
+  const moved = Math.hypot(tip200[0] - tip120[0], tip200[1] - tip120[1]);
+  check(moved > 100, `advancing 80 mm moves the tip ${moved.toFixed(0)} px (from ${tip120.map((x) => x.toFixed(1))} to ${tip200.map((x) => x.toFixed(1))})`);
+  await sleep(500);
+  const wired = { wire: await along(page, 150, 185, 0), side: await along(page, 150, 185, 25) };
+  console.log(`     grey on the wire's path ${bare.wire.toFixed(1)} -> ${wired.wire.toFixed(1)}, 25 px beside it ${bare.side.toFixed(1)} -> ${wired.side.toFixed(1)}`);
+  check(bare.wire - wired.wire > 15, `the image darkens where the wire lies (${(bare.wire - wired.wire).toFixed(1)} grey levels)`);
+  check(Math.abs(bare.side - wired.side) < 5, `and not beside it (${(wired.side - bare.side).toFixed(1)} grey levels)`);
+  // The catheter follows: both devices in the list, both tips reported where they are.
+  await page.click('#catheter');
+  check(await until(page, () => tipsMatch(2)), 'with the catheter both tips are reported where they are');
+  const items = await page.locator('#device-list li').allTextContents();
+  check(items.length === 2 && items.some((t) => /^wire1 \(guidewire\) tip/.test(t)) && items.some((t) => /^cath1 \(catheter\) tip/.test(t)),
+        `the page lists the session's devices (${items.join('; ')})`);
+  await page.screenshot({ path: join(outDir, 'web-devices.png') });
+  const held = (await devices(page)).inserted;
+  const adv = await page.locator('#advance').boundingBox();
+  await page.mouse.move(adv.x + adv.width / 2, adv.y + adv.height / 2);
+  await page.mouse.down();
+  await sleep(1000);
+  await page.mouse.up();
+  const gain = (await devices(page)).inserted - held;
+  check(gain > 15 && gain < 45, `holding Advance for 1 s advances ${gain.toFixed(1)} mm (25 mm/s)`);
+  await page.focus('#inserted');
+  await page.keyboard.press('Home');
+  check(await until(page, () => window.fluoro.devices().current.length === 0 && window.fluoro.devices().tips.length === 0 &&
+                    window.fluoro.stats().frames > 0),
+        'pulled out, the devices leave the session and its frames');
 
   // Pedal up: the stream stops and the last image stays.
   await page.keyboard.up('Space');
