@@ -81,7 +81,8 @@ function stats() {
 }
 function devicesView() {
   return { routes: dev.routes.map((r) => r.name), route: $('device-path').value, inserted: dev.inserted,
-           lengthMm: dev.path?.lengthMm ?? 0, stepMm: dev.path?.stepMm ?? 0, pathPoints: dev.path?.points ?? [], follow: dev.follow,
+           lengthMm: dev.path?.lengthMm ?? 0, stepMm: dev.path?.stepMm ?? 0, pathPoints: dev.path?.points ?? [],
+           filletsMm: dev.path?.filletsMm ?? [], follow: dev.follow,
            current: structuredClone(dev.current), tips: structuredClone(dev.tips), tipsFrame: dev.tipsFrame,
            projection: dev.projection, size: dev.size };
 }

@@ -133,9 +133,11 @@ try {
 
   // Devices: a path up the aorta from the vessel axes, a wire advanced along it (pedal down).
   let dv = await devices(page);
-  check(dv.routes[0] === 'right iliac → ascending aorta' && dv.lengthMm > 400 && dv.lengthMm < 430 &&
-        Math.abs(dv.stepMm - 1) < 0.01,
-        `the page offers ${dv.routes.length} vessel paths, the first ${dv.routes[0]} (${dv.lengthMm.toFixed(1)} mm in ${dv.stepMm.toFixed(3)} mm steps)`);
+  // The numbers fluoro-trainer's C++ construction gives for the same axes (test_volumes.cpp).
+  const same = [420.101, 14.765, 19.446, 20.987];
+  check(dv.routes[0] === 'right iliac → ascending aorta' && Math.abs(dv.stepMm - 1) < 0.01 &&
+        [dv.lengthMm, ...dv.filletsMm].every((x, k) => Math.abs(x - same[k]) < 0.002) && dv.filletsMm.length === 3,
+        `the page offers ${dv.routes.length} vessel paths, the first ${dv.routes[0]}: ${dv.lengthMm.toFixed(3)} mm, fillets ${dv.filletsMm.map((x) => x.toFixed(3)).join(' / ')} mm as the trainer builds it`);
   // Every path it offers keeps the protocol's bend rule for a 1.4 mm tube, cut anywhere.
   const worst = await page.evaluate(async () => {
     const { routes } = await import('./vessels.js');
