@@ -1,5 +1,6 @@
 // Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
-// streaming sessions.
+// streaming sessions, the vessels' axes.
+#include "../../client-demo/trainer/vessel_path.h"  // header-only: fluoro-trainer's path
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -166,6 +167,206 @@ TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
   // 190 ms here: it zero-fills fresh pages). Frames go on around it.
   EXPECT_LT(worst, 0.5);
   EXPECT_GT(fps_of(c.frames, t0, t1), 14.0);
+}
+
+// The axes the server gives for the phantom's labels lie on the phantom's own cylinders: each
+// cylinder's end points within a voxel of the reported line, the reported ends within a voxel
+// of them along it, and the radius within 10 %. Labels that a later label overwrites where they
+// meet (the phantom's labels are painted in order: 2 over 1 at the arch, 9 and 10 over 3 at the
+// bifurcation...) lose an end cap or a chunk; that loss is what the wider tolerance of those ends
+// allows, and the allowance is asserted too (it stays under two voxels).
+TEST(Server, VesselAxesOfThePhantomLieOnItsCylinders) {
+  Daemon d({"--phantom-dims", "128x128x118"});
+  const VolumeGrid g = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
+  const double voxel = std::max({g.spacing.x, g.spacing.y, g.spacing.z});  // 2.81 mm
+  const auto r = http_request(d.url(), "GET", "/v1/volumes/phantom/vessels");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json j = json::parse(r.body);
+  std::map<int, json> got;
+  for (const json& v : j["vessels"]) got[v["label"].get<int>()] = v;
+  int checked = 0;
+  const Phantom phantom = Phantom::thorax();
+  for (const Shape& s : phantom.shapes()) {
+    if (s.label == 0) continue;
+    ASSERT_TRUE(got.count(s.label)) << "label " << s.label << " (" << s.name << ") missing";
+    const json& v = got[s.label];
+    const glm::dvec3 axis = s.rotation[2];
+    const glm::dvec3 a = s.centre - s.half_extent.z * axis, b = s.centre + s.half_extent.z * axis;
+    auto point = [](const json& p) { return glm::dvec3(p[0], p[1], p[2]); };
+    glm::dvec3 e0 = point(v["centreline"][0]), e1 = point(v["centreline"][1]);
+    // The line's direction, then the phantom's ends' distances from the line.
+    const glm::dvec3 u = glm::normalize(e1 - e0);
+    auto off_line = [&](glm::dvec3 p) {
+      const glm::dvec3 q = p - e0;
+      return glm::length(q - glm::dot(q, u) * u);
+    };
+    const bool flipped = glm::length(e0 - b) < glm::length(e0 - a);
+    if (flipped) std::swap(e0, e1);
+    const double along0 = glm::length(e0 - a), along1 = glm::length(e1 - b);
+    const double radius = v["radius_mm"].get<double>();
+    std::printf(
+        "label %2d %-17s %5d voxels  line off the axis %.2f / %.2f mm  ends off %.2f / %.2f mm  "
+        "radius %.2f mm (phantom %.1f)\n",
+        s.label, s.name.c_str(), v["voxels"].get<int>(), off_line(a), off_line(b), along0, along1,
+        radius, s.half_extent.x);
+    EXPECT_LT(off_line(a), voxel) << s.name;
+    EXPECT_LT(off_line(b), voxel) << s.name;
+    EXPECT_LT(std::max(along0, along1), 2 * voxel) << s.name;
+    EXPECT_LT(std::min(along0, along1), voxel) << s.name;
+    EXPECT_NEAR(radius, s.half_extent.x, 0.1 * s.half_extent.x) << s.name;
+    // The ends run along the axis's largest LPS component (docs/PROTOCOL.md).
+    int big = 0;
+    for (int c = 1; c < 3; ++c)
+      if (std::abs(u[c]) > std::abs(u[big])) big = c;
+    EXPECT_GT(u[big], 0.0) << s.name;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 10);
+  EXPECT_EQ(got.size(), 10u) << r.body;
+}
+
+// A volume without labels has no vessels to give: 404 naming the id and saying how to get them;
+// grown vessels (label 1) have an axis as soon as they are grown.
+TEST(Server, VesselsOfAVolumeWithoutLabelsAreRefusedUntilTheyAreGrown) {
+  Daemon d({"--phantom-dims", "32x32x30"});
+  const fs::path nii = scratch("vessels") / "phantom.nii";
+  write_volume(Phantom::thorax().voxelize(Phantom::grid({64, 64, 60}, glm::dvec3(0.0))),
+               nii.string());
+  std::ifstream in(nii, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  auto r = http_request(d.url(), "POST", "/v1/volumes/upload?filename=phantom.nii", bytes,
+                        "application/octet-stream");
+  ASSERT_EQ(r.status, 201) << r.body;
+  const std::string id = json::parse(r.body)["id"];
+  r = http_request(d.url(), "GET", "/v1/volumes/" + id + "/vessels");
+  EXPECT_EQ(refusal(r), (std::pair<int, std::string>{404, "id"}));
+  EXPECT_NE(r.body.find("has no vessel labels"), std::string::npos) << r.body;
+  r = http_request(d.url(), "GET", "/v1/volumes/nosuch/vessels");
+  EXPECT_EQ(refusal(r), (std::pair<int, std::string>{404, "id"}));
+  EXPECT_NE(r.body.find("no volume 'nosuch'"), std::string::npos) << r.body;
+  EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/volumes/phantom/vessels").status, 405);
+  // Blood in the descending aorta is 50 HU, the tissue around it 40 HU.
+  r = http_request(d.url(), "POST", "/v1/volumes/" + id + "/vessels",
+                   R"({"seed_mm":[20,45,0],"hu_min":45,"hu_max":55})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  r = http_request(d.url(), "GET", "/v1/volumes/" + id + "/vessels");
+  ASSERT_EQ(r.status, 200) << r.body;
+  const json v = json::parse(r.body)["vessels"];
+  ASSERT_EQ(v.size(), 1u) << r.body;
+  EXPECT_EQ(v[0]["label"], 1);
+  EXPECT_GT(v[0]["voxels"].get<int>(), 100) << r.body;
+}
+
+// fluoro-trainer's path up the aorta, built from the server's axes (right iliac, descending
+// aorta, arch, ascending aorta): it starts at the iliac's far end and ends at the aortic root,
+// keeps every sample inside the phantom's own cylinders with room for the thickest catheter,
+// and bends gently enough for the protocol's rules at every joint, a device's cut tip included.
+TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
+  Daemon d({"--phantom-dims", "128x128x118"});
+  const json j = get_json(d.url(), "/v1/volumes/phantom/vessels");
+  std::map<int, trainer::VesselAxis> axes;
+  for (const json& v : j["vessels"]) {
+    trainer::VesselAxis a;
+    a.label = v["label"];
+    for (int c = 0; c < 3; ++c) {
+      a.a[c] = v["centreline"][0][c];
+      a.b[c] = v["centreline"][1][c];
+    }
+    a.radius_mm = v["radius_mm"];
+    axes[a.label] = a;
+  }
+  const std::vector<int> labels = {9, 3, 2, 1};
+  std::vector<trainer::VesselAxis> chain;
+  for (int l : labels) chain.push_back(axes.at(l));
+  const trainer::VesselPath path = trainer::vessel_path(chain);
+  const auto& p = path.points;
+  ASSERT_GT(p.size(), 300u);
+
+  const Phantom phantom = Phantom::thorax();
+  std::vector<Shape> vessels;
+  for (const Shape& s : phantom.shapes())
+    if (std::find(labels.begin(), labels.end(), s.label) != labels.end()) vessels.push_back(s);
+  ASSERT_EQ(vessels.size(), 4u);
+  auto to_glm = [](trainer::Vec3 v) { return glm::dvec3(v[0], v[1], v[2]); };
+  // Clearance: how far inside the roomiest of the four cylinders a point lies (negative: out).
+  auto clearance = [&](trainer::Vec3 q) {
+    double best = -1e9;
+    for (const Shape& s : vessels) {
+      const glm::dvec3 l = glm::transpose(s.rotation) * (to_glm(q) - s.centre);
+      const double wall = s.half_extent.x - std::hypot(l.x, l.y);
+      const double cap = s.half_extent.z - std::abs(l.z);
+      best = std::max(best, std::min(wall, cap + s.half_extent.x));  // joints overlap the caps
+    }
+    return best;
+  };
+  const glm::dvec3 iliac_end(-30, 30, -158), root(0, -25, 10);
+  double worst_clearance = 1e9, worst_turn = 0, worst_rule = 0, min_step = 1e9, max_step = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    worst_clearance = std::min(worst_clearance, clearance(p[i]));
+    if (i + 1 < p.size()) {
+      const double step = trainer::norm(p[i + 1] - p[i]);
+      min_step = std::min(min_step, step);
+      max_step = std::max(max_step, step);
+    }
+  }
+  // The bend rule of docs/PROTOCOL.md for a 1.4 mm-radius tube, on whole paths and on cut ones.
+  auto check_rules = [&](const std::vector<trainer::Vec3>& q) {
+    auto turn = [&](std::size_t i) {  // at joint i (0 at the ends)
+      if (i == 0 || i + 1 >= q.size()) return 0.0;
+      return std::acos(std::clamp(
+          trainer::dot(trainer::unit(q[i] - q[i - 1]), trainer::unit(q[i + 1] - q[i])), -1.0, 1.0));
+    };
+    for (std::size_t i = 0; i + 1 < q.size(); ++i) {
+      worst_turn = std::max(worst_turn, turn(i));
+      const double need =
+          trainer::kMaxTubeRadiusMm * (std::tan(turn(i) / 2) + std::tan(turn(i + 1) / 2));
+      worst_rule = std::max(worst_rule, need / trainer::norm(q[i + 1] - q[i]));
+    }
+  };
+  check_rules(p);
+  std::size_t cuts = 0;
+  for (double tip = 3.0; tip < path.length_mm; tip += 7.37, ++cuts) {
+    const auto q = trainer::path_between(path, 0.0, tip);
+    ASSERT_GE(q.size(), 2u) << tip;
+    check_rules(q);
+    // The cut's tip lies on the path at arc length `tip` (the samples step_mm apart).
+    const double x = tip / path.step_mm;
+    const auto i = std::size_t(x);
+    const trainer::Vec3 want = p[i] + (x - double(i)) * (p[i + 1] - p[i]);
+    EXPECT_LT(trainer::norm(q.back() - want), 1e-9) << tip;
+    EXPECT_LT(trainer::norm(q.front() - p.front()), 1e-9) << tip;
+    EXPECT_GE(trainer::norm(q.back() - q[q.size() - 2]), 0.5 * path.step_mm - 1e-9) << tip;
+  }
+  std::printf(
+      "path: %zu points, %.1f mm, steps %.3f-%.3f mm, fillets %.1f / %.1f / %.1f mm; clearance "
+      ">= %.2f mm; sharpest joint %.2f deg; bend rule at most %.3f of a segment (%zu cuts)\n",
+      p.size(), path.length_mm, min_step, max_step, path.fillet_mm.at(0), path.fillet_mm.at(1),
+      path.fillet_mm.at(2), worst_clearance, worst_turn * 180 / M_PI, worst_rule, cuts);
+  EXPECT_LT(glm::length(to_glm(p.front()) - iliac_end), 3.0);
+  EXPECT_LT(glm::length(to_glm(p.back()) - root), 3.0);
+  EXPECT_GT(path.length_mm, 400.0);
+  EXPECT_LT(path.length_mm, 430.0);
+  EXPECT_GT(min_step, 0.99 * path.step_mm);  // chords of arcs of R >= 14 mm
+  EXPECT_LE(max_step, path.step_mm + 1e-9);
+  EXPECT_NEAR(path.step_mm, 1.0, 0.01);
+  EXPECT_GT(worst_clearance, trainer::kMaxTubeRadiusMm);
+  EXPECT_LT(worst_turn, 5.0 * M_PI / 180);
+  EXPECT_LT(worst_rule, 1.0);
+  ASSERT_EQ(path.fillet_mm.size(), 3u);
+  // Refused chains name the labels: a vessel that turns straight back, one of no length.
+  trainer::VesselAxis back = chain[1];
+  back.label = 42;
+  std::swap(back.a, back.b);
+  back.a = back.a + trainer::Vec3{1, 0, 0};
+  EXPECT_THROW(trainer::vessel_path({chain[1], back}), std::invalid_argument);
+  trainer::VesselAxis dot = chain[0];
+  dot.b = dot.a;
+  try {
+    trainer::vessel_path({dot, chain[1]});
+    ADD_FAILURE() << "a zero-length vessel was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("label 9"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
