@@ -25,14 +25,14 @@ foreach(name brick_grid resample)
   gtest_discover_tests(test_${name})
 endforeach()
 
-add_executable(test_protocol protocol/test_protocol.cpp)
+add_executable(test_protocol protocol/test_protocol.cpp protocol/test_devices.cpp)
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
 # The server's pieces in process (fluoro_server): the session state, the subtractor, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
-               server/test_routes.cpp)
+               server/test_routes.cpp server/test_devices_state.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -51,6 +51,11 @@ cli_error(angle_range "primary-angle must be within" ${F} render --phantom --pri
 cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.mha)
 cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
 cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
+cli_error(devices_one_point "bad_devices.json: devices\\[0\\]\\.points: has 1 points"
+          bash -c "echo '{\"devices\":[{\"id\":\"w\",\"kind\":\"guidewire\",\"points\":[[0,0,0]],\"diameter_mm\":0.5}]}' > bad_devices.json && exec ${F} render --phantom --dims 8x8x8 --devices bad_devices.json --out x.png")
+# --devices renders a session's devices and names each tip's pixel in the sidecar.
+add_test(NAME cli.devices_render COMMAND bash -c
+  "echo '{\"devices\":[{\"id\":\"wire1\",\"kind\":\"guidewire\",\"points\":[[-40,0,0],[40,0,0]],\"diameter_mm\":0.89,\"tip\":{\"length_mm\":30}}]}' > devices_wire.json && ${F} render --phantom --dims 32x32x32 --detector-pixels 64x64 --devices devices_wire.json --quantity line-integral --out wire_out.tif && grep -q '\"id\": \"wire1\"' wire_out.json")
 
 # fluorod's flags and config file: refused before anything starts, naming the setting.
 set(D $<TARGET_FILE:fluorod>)
@@ -94,6 +99,7 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 # fluorod end to end (real daemon processes on loopback); one at a time, so that their frame
 # rates are measured against each other's load only.
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
+               server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
@@ -126,7 +132,8 @@ if(TARGET fluorod-asan)
     "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
   add_dependencies(test_server fluorod-asan fluorod-tsan)
   # The protocol's parsers and the volume readers, instrumented with their unit tests.
-  add_executable(test_protocol_asan protocol/test_protocol.cpp ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+  add_executable(test_protocol_asan protocol/test_protocol.cpp protocol/test_devices.cpp
+                 ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
   target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
   target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
   add_executable(test_volume_io_asan renderer/test_volume_io.cpp support/renderer.cpp
