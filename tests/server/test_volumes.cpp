@@ -338,7 +338,7 @@ TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
     EXPECT_GE(trainer::norm(q.back() - q[q.size() - 2]), 0.5 * path.step_mm - 1e-9) << tip;
   }
   std::printf(
-      "path: %zu points, %.1f mm, steps %.3f-%.3f mm, fillets %.1f / %.1f / %.1f mm; clearance "
+      "path: %zu points, %.3f mm, steps %.3f-%.3f mm, fillets %.3f / %.3f / %.3f mm; clearance "
       ">= %.2f mm; sharpest joint %.2f deg; bend rule at most %.3f of a segment (%zu cuts)\n",
       p.size(), path.length_mm, min_step, max_step, path.fillet_mm.at(0), path.fillet_mm.at(1),
       path.fillet_mm.at(2), worst_clearance, worst_turn * 180 / M_PI, worst_rule, cuts);
@@ -353,6 +353,12 @@ TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
   EXPECT_LT(worst_turn, 5.0 * M_PI / 180);
   EXPECT_LT(worst_rule, 1.0);
   ASSERT_EQ(path.fillet_mm.size(), 3u);
+  // The page builds the same path in JS (client-demo/web/vessels.js); tests/browser/page.test.mjs
+  // pins the same numbers, so the two constructions cannot drift apart unnoticed.
+  EXPECT_NEAR(path.length_mm, 420.101, 0.002);
+  EXPECT_NEAR(path.fillet_mm[0], 14.765, 0.002);
+  EXPECT_NEAR(path.fillet_mm[1], 19.446, 0.002);
+  EXPECT_NEAR(path.fillet_mm[2], 20.987, 0.002);
   // Refused chains name the labels: a vessel that turns straight back, one of no length.
   trainer::VesselAxis back = chain[1];
   back.label = 42;
@@ -367,6 +373,49 @@ TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("label 9"), std::string::npos) << e.what();
   }
+}
+
+// fluoro-trainer --devices end to end: a catheter and a wire up the phantom's aorta at 250 Hz
+// (FLDP), the wire out, an injection through the catheter. Its own checks make it exit 0 (no
+// error event, every frame with its tips event, each tip within 0.05 px of the trainer's own
+// projection); here its numbers are read back and bounded too.
+TEST(Clients, TrainerDrivesACatheterAndWireUpTheAorta) {
+  Daemon d({});
+  const std::string cmd = std::string(TRAINER_PATH) + " --url " + d.url() +
+                          " --devices --duration 6 --size 128x128 --fps 20 2>&1";
+  std::FILE* out = ::popen(cmd.c_str(), "r");
+  ASSERT_NE(out, nullptr);
+  std::string text;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, out)) text += buf;
+  const int status = ::pclose(out);
+  std::printf("%s", text.c_str());
+  EXPECT_EQ(WEXITSTATUS(status), 0) << cmd;
+  // The lines it prints (client-demo/trainer/main.cpp), read back.
+  auto line = [&](const std::string& start) {
+    const auto at = text.find("\n" + start);
+    return at == std::string::npos ? std::string() : text.substr(at + 1, text.find('\n', at + 1));
+  };
+  unsigned long long updates = 0;
+  double hz = 0, fps = 0, p50 = 1, worst = 1;
+  std::size_t frames = 0, tips = 0;
+  EXPECT_EQ(std::sscanf(line("device updates sent").c_str(),
+                        "device updates sent %llu (%lf Hz while moving", &updates, &hz),
+            2)
+      << text;
+  EXPECT_EQ(
+      std::sscanf(line("frames received").c_str(), "frames received %zu, %lf fps", &frames, &fps),
+      2)
+      << text;
+  EXPECT_EQ(std::sscanf(line("tip pixel error").c_str(),
+                        "tip pixel error p50 %lf px, max %lf px (%zu tips", &p50, &worst, &tips),
+            3)
+      << text;
+  EXPECT_GT(hz, 200.0) << "the 250 Hz device loop fell behind";
+  EXPECT_GT(fps, 15.0) << "20 fps requested";
+  EXPECT_GT(tips, frames) << "two devices most of the time: more tips than frames";
+  EXPECT_LE(worst, 0.05);
+  EXPECT_NE(text.find("injection echoed     yes"), std::string::npos) << text;
 }
 
 }  // namespace
