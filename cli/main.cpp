@@ -41,7 +41,7 @@ Usage:
   fluoro phantom --out FILE [--dims NxNxN] [--spacing X,Y,Z] [--implant] [--labels FILE]
   fluoro bench [--quick] [options]                      speed against error, with the peer
   fluoro bench-effects [--dims NxNxN] [--size N] [--frames N] [--images DIR] [--update-doc FILE]
-                                                        the cost of each realism effect, on and off
+                       [--data-dir DIR]                 the cost of each realism effect, on and off
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
 C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
@@ -340,12 +340,17 @@ int cmd_info(const Options& o) {
   return 0;
 }
 
+// The folder holding ct/: --data-dir, else $FLUORO_DATA_DIR, else ../shared/data.
+std::string data_dir(const Options& o) {
+  std::string data = "../shared/data";
+  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) data = d;
+  return o.str("--data-dir").value_or(data);
+}
+
 int cmd_bench(const Options& o) {
   o.allow_only({"--quick", "--volumes", "--detectors", "--methods", "--repeats", "--pose", "--json",
                 "--csv", "--plot", "--update-doc", "--data-dir"});
-  std::string data = "../shared/data";
-  if (const char* d = std::getenv("FLUORO_DATA_DIR"); d && *d) data = d;
-  data = o.str("--data-dir").value_or(data);
+  const std::string data = data_dir(o);
   bench::Config c = o.has("--quick") ? bench::quick_config(data) : bench::full_config(data);
   if (auto v = o.str("--volumes")) c.volumes = bench::split_list(*v);
   if (auto v = o.str("--detectors")) c.detectors = bench::split_list(*v);
@@ -365,7 +370,7 @@ int cmd_bench(const Options& o) {
 }
 
 int cmd_bench_effects(const Options& o) {
-  o.allow_only({"--dims", "--size", "--frames", "--images", "--update-doc"});
+  o.allow_only({"--dims", "--size", "--frames", "--images", "--update-doc", "--data-dir"});
   bench::EffectsConfig c;
   if (auto d = o.str("--dims")) {
     int x = 0, y = 0, z = 0;
@@ -384,6 +389,8 @@ int cmd_bench_effects(const Options& o) {
   }
   c.images = o.str("--images").value_or("");
   c.update_doc = o.str("--update-doc").value_or("");
+  c.chest_ct = data_dir(o) + "/ct/chest_ct_lidc_idri_0001";
+  c.read_volume = [](const std::string& path) { return load_volume(path); };
   return bench::run_effects(c);
 }
 

@@ -76,6 +76,70 @@ std::string table(const std::vector<EffectRow>& rows) {
   return s.str();
 }
 
+// The catheter and wire over the real chest CT (LIDC-IDRI-0001, contrast-enhanced): up the
+// descending aorta, over the arch and into the ascending aorta, along the lumen's centre
+// tracked slice by slice (the blood at HU 150-600; every point of the smoothed path has 5 mm of
+// it around). The live image, LAO 35, polychromatic 80 kVp as over the phantom, and a DSA whose
+// mask had the wire 40 mm further back.
+void chest_pictures(const EffectsConfig& c, Renderer& r, RenderSettings s, const DisplayOptions& o,
+                    const DisplayOptions& dsa_window) {
+  namespace fs = std::filesystem;
+  if (c.chest_ct.empty() || !c.read_volume) return;
+  if (!fs::exists(c.chest_ct)) {
+    std::printf("chest pictures: skipped, %s is absent (set FLUORO_DATA_DIR or --data-dir)\n",
+                c.chest_ct.c_str());
+    return;
+  }
+  auto chest = std::make_shared<Volume>(c.read_volume(c.chest_ct));
+  const int id = r.add_volume(chest);
+  const std::vector<glm::dvec3> aorta = smooth_polyline(
+      {{30.8, 3.6, -287.5},   {30.6, 7.7, -277.5},   {30.9, 11.2, -267.5},  {29.9, 17.0, -257.5},
+       {29.6, 20.6, -247.5},  {26.7, 25.9, -237.5},  {25.4, 30.2, -227.5},  {24.4, 34.7, -217.5},
+       {24.5, 39.8, -207.5},  {23.7, 45.1, -197.5},  {22.9, 50.0, -187.5},  {23.3, 54.3, -177.5},
+       {22.8, 56.7, -167.5},  {22.5, 58.3, -157.5},  {22.4, 59.3, -147.5},  {21.5, 58.3, -137.5},
+       {21.0, 56.7, -127.5},  {20.8, 53.4, -117.5},  {20.3, 48.7, -107.5},  {19.6, 40.5, -101},
+       {18, 30, -93},         {15, 12, -88},         {8, -3, -92},          {4.5, -11.4, -100},
+       {0.6, -16.9, -105},    {-0.9, -21.8, -112.5}, {-2.4, -25.8, -120},   {-2.7, -27.6, -127.5}},
+      1.0);
+  const double path = polyline_length(aorta);
+  auto devices = [&](double wire_tip) {
+    auto scene = std::make_shared<DeviceScene>();
+    auto tube = [&](double s0, double s1, double outer, double inner, const char* m) {
+      DeviceTube t;
+      t.points = polyline_between(aorta, s0, s1);
+      t.outer_mm = outer;
+      t.inner_mm = inner;
+      t.material = m;
+      scene->tubes.push_back(std::move(t));
+    };
+    const double cath_end = path - 40;  // the catheter's tip over the arch
+    tube(0, wire_tip - 30, 0.89, 0, "nitinol");
+    tube(wire_tip - 30, wire_tip, 0.89, 0, "pt_w");
+    tube(0, cath_end, 1.67, 1.07, "pebax_baso4_30");
+    for (double at : {2.0, 12.0, 22.0, 32.0})
+      tube(cath_end - at - 1, cath_end - at, 1.77, 1.67, "pt_ir");
+    return scene;
+  };
+  CArmPose lao;
+  lao.primary_deg = 35;
+  lao.sid_mm = 1000;
+  lao.sod_mm = 800;
+  const Projection view =
+      Projection::from(lao, Detector{300, 300, c.size, c.size}, glm::dvec3(12, 15, -170));
+  s.reuse_unchanged = false;
+  s.devices.scene = devices(path);
+  const Image live = r.render(id, view, s).line_integral;
+  write_image(c.images + "/devices-chest.png", live, Quantity::display, o);
+  s.devices.scene = devices(path - 40);
+  Image dsa = live;
+  const Image mask = r.render(id, view, s).line_integral;
+  for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask.px[k];
+  write_image(c.images + "/devices-chest-dsa.png", dsa, Quantity::display, dsa_window);
+  r.remove_volume(id);
+  std::printf("pictures: %s/devices-chest{,-dsa}.png (%s, a %.0f mm path up the aorta)\n",
+              c.images.c_str(), c.chest_ct.c_str(), path);
+}
+
 }  // namespace
 
 int run_effects(const EffectsConfig& c) {
@@ -355,6 +419,7 @@ int run_effects(const EffectsConfig& c) {
     for (std::size_t k = 0; k < roadmap.px.size(); ++k) roadmap.px[k] -= road.px[k];
     write_image(c.images + "/devices-roadmap.png", roadmap, Quantity::display, o);
     std::printf("pictures: %s/devices-{phantom,dsa,roadmap}.png\n", c.images.c_str());
+    chest_pictures(c, r, poly35, o, w);
   }
   if (!c.update_doc.empty()) {
     char date[32];

@@ -253,7 +253,8 @@ std::vector<fluoro::trainer::VesselAxis> fetch_chain(const Options& o) {
     throw std::runtime_error("GET /v1/volumes/" + o.volume +
                              "/vessels: " + std::to_string(r.status) + " " + r.body);
   std::map<int, fluoro::trainer::VesselAxis> by_label;
-  for (const json& v : json::parse(r.body).at("vessels")) {
+  const json reply = json::parse(r.body);  // kept: a range-for over a temporary's member dangles
+  for (const json& v : reply.at("vessels")) {
     fluoro::trainer::VesselAxis a;
     a.label = v.at("label").get<int>();
     const json& c = v.at("centreline");

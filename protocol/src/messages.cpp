@@ -129,6 +129,8 @@ auto under(const std::string& prefix, F f) -> decltype(f()) {
   }
 }
 
+constexpr double kPi = 3.14159265358979323846;
+
 std::string mm(double v) {
   char b[32];
   std::snprintf(b, sizeof b, "%.4g mm", v);
@@ -221,26 +223,35 @@ Device device_fields(const json& j) {
     if (d.pitch_mm < d.wire_mm)  // closer turns would overlap
       throw ProtocolError("pitch_mm", "must be at least wire_mm (" + mm(d.wire_mm) + ")");
     d.material = material_field(j, "material", "platinum");
+  } else if (kind == "stent") {
+    d.kind = DeviceKind::stent;
+    only_fields(j, {"id", "kind", "points", "diameter_mm", "wire_mm", "pitch_mm", "wires",
+                    "material"});
+    d.diameter_mm = required(read_number(j, "diameter_mm", 2, 40), "diameter_mm");
+    d.wire_mm = required(read_number(j, "wire_mm", 0.05, 0.3), "wire_mm");
+    d.pitch_mm = required(read_number(j, "pitch_mm", 0, 50, true), "pitch_mm");
+    if (d.pitch_mm < d.wire_mm)  // closer turns of one wire would overlap
+      throw ProtocolError("pitch_mm", "must be at least wire_mm (" + mm(d.wire_mm) + ")");
+    d.wires = required(read_integer(j, "wires", 1, kMaxStentWires), "wires");
+    // Neighbouring wires of one hand are parallel helices pi D / wires apart around the
+    // circumference, pi D / wires cos(helix angle) apart square to the wire: at least wire_mm.
+    const double around = kPi * d.diameter_mm;
+    const double gap = around / d.wires * d.pitch_mm / std::hypot(around, d.pitch_mm);
+    if (gap < d.wire_mm)
+      throw ProtocolError("wires", std::to_string(d.wires) + " wires of each hand " +
+                                       mm(d.diameter_mm) + " across at a " + mm(d.pitch_mm) +
+                                       " pitch are " + mm(gap) + " apart: under wire_mm");
+    d.material = material_field(j, "material", "nitinol");
   } else {
-    throw ProtocolError("kind",
-                        "must be guidewire, catheter or coil (got '" + printable(kind) + "')");
+    throw ProtocolError("kind", "must be guidewire, catheter, coil or stent (got '" +
+                                    printable(kind) + "')");
   }
   d.points = points_field(j, "points");
   check_device_points(d.points, d.bend_radius_mm(), "points");
-  if (d.kind == DeviceKind::coil) {
-    double length = 0;
-    for (std::size_t k = 1; k < d.points.size(); ++k) {
-      const double dx = d.points[k][0] - d.points[k - 1][0],
-                   dy = d.points[k][1] - d.points[k - 1][1],
-                   dz = d.points[k][2] - d.points[k - 1][2];
-      length += std::sqrt(dx * dx + dy * dy + dz * dz);
-    }
-    const double helix = std::ceil(length / d.pitch_mm * kCoilPointsPerTurn) + 1;
-    if (helix > double(kMaxCoilPoints))
-      throw ProtocolError("points", "a coil " + mm(length) + " long at a " + mm(d.pitch_mm) +
-                                        " pitch is a helix of " + std::to_string(long(helix)) +
-                                        " points, over " + std::to_string(kMaxCoilPoints));
-  }
+  if (const double helix = d.helix_points(); helix > double(kMaxHelixPoints))
+    throw ProtocolError("points", std::string("a ") + to_string(d.kind) + " at a " +
+                                      mm(d.pitch_mm) + " pitch is " + std::to_string(long(helix)) +
+                                      " helix points, over " + std::to_string(kMaxHelixPoints));
   return d;
 }
 
@@ -284,6 +295,11 @@ json device_json(const Device& d) {
       j["wire_mm"] = d.wire_mm;
       j["loop_mm"] = d.loop_mm;
       j["pitch_mm"] = d.pitch_mm;
+      break;    case DeviceKind::stent:
+      j["diameter_mm"] = d.diameter_mm;
+      j["wire_mm"] = d.wire_mm;
+      j["pitch_mm"] = d.pitch_mm;
+      j["wires"] = d.wires;
       break;
   }
   return j;
@@ -681,7 +697,17 @@ std::string tips_event(std::uint64_t frame, std::uint64_t seq, const std::vector
 
 // ---- Devices ----
 const char* to_string(DeviceKind k) {
-  return k == DeviceKind::guidewire ? "guidewire" : k == DeviceKind::catheter ? "catheter" : "coil";
+  switch (k) {
+    case DeviceKind::guidewire:
+      return "guidewire";
+    case DeviceKind::catheter:
+      return "catheter";
+    case DeviceKind::coil:
+      return "coil";
+    case DeviceKind::stent:
+      return "stent";
+  }
+  return "?";
 }
 
 const std::vector<std::string>& device_material_names() {
@@ -700,8 +726,22 @@ double Device::bend_radius_mm() const {
       return outer_mm / 2 + kMarkerThicknessMm;
     case DeviceKind::coil:  // the helix's envelope around the centreline
       return (loop_mm + wire_mm) / 2;
+    case DeviceKind::stent:  // the outer layer's wires lie wire_mm / 2 outside diameter_mm
+      return diameter_mm / 2 + wire_mm;
   }
   return 0;
+}
+
+double Device::helix_points() const {
+  if (kind != DeviceKind::coil && kind != DeviceKind::stent) return 0;
+  double length = 0;
+  for (std::size_t k = 1; k < points.size(); ++k) {
+    const double dx = points[k][0] - points[k - 1][0], dy = points[k][1] - points[k - 1][1],
+                 dz = points[k][2] - points[k - 1][2];
+    length += std::sqrt(dx * dx + dy * dy + dz * dz);
+  }
+  const double one = std::ceil(length / pitch_mm * kHelixPointsPerTurn) + 1;
+  return kind == DeviceKind::coil ? one : 2.0 * wires * one;
 }
 
 void check_device_points(const std::vector<DevicePoint>& p, double r, const std::string& field) {

@@ -148,7 +148,8 @@ std::vector<glm::dvec3> smooth_polyline(const std::vector<glm::dvec3>& corners, 
 }
 
 std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, double loop_mm,
-                                     double pitch_mm, int per_turn, double phase_rad) {
+                                     double pitch_mm, int per_turn, double phase_rad,
+                                     bool left_handed) {
   std::vector<glm::dvec3> out;
   const double total = polyline_length(centreline);
   if (centreline.size() < 2 || total <= 0 || pitch_mm <= 0 || per_turn < 3) return out;
@@ -173,7 +174,7 @@ std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, 
     }
     const glm::dvec3 c = centreline[k - 1] + t * std::min(s - seg_start, seg_len);
     const glm::dvec3 b = glm::cross(t, n);
-    const double phi = phase_rad + 2.0 * M_PI * s / pitch_mm;
+    const double phi = phase_rad + (left_handed ? -2.0 : 2.0) * M_PI * s / pitch_mm;
     out.push_back(c + radius * (std::cos(phi) * n + std::sin(phi) * b));
   }
   return out;

@@ -136,6 +136,48 @@ TEST(Devices, TheDevicesControlRoundTripsAndFillsDefaults) {
       std::get<Devices>(parse_control(devices_message(json::array())).body).devices.empty());
 }
 
+// A stent: a braid of `wires` helices of each hand around its centreline.
+TEST(Devices, AStentIsABraidWithItsOwnLimits) {
+  json st = {{"id", "stent1"}, {"kind", "stent"}, {"points", arc(41)}, {"diameter_mm", 8.0},
+             {"wire_mm", 0.1}, {"pitch_mm", 6.0}, {"wires", 6}};
+  const Control c = parse_control(devices_message(json::array({st})));
+  const Device& d = std::get<Devices>(c.body).devices.at(0);
+  EXPECT_EQ(d.kind, DeviceKind::stent);
+  EXPECT_EQ(d.material, "nitinol");  // the kind's default
+  EXPECT_EQ(d.wires, 6);
+  EXPECT_NEAR(d.bend_radius_mm(), 4.1, 1e-12);  // the outer layer's surface
+  // 20 mm at a 6 mm pitch: ceil(20 / 6 * 24) + 1 = 81 points a wire, 12 wires.
+  EXPECT_NEAR(d.helix_points(), 12 * 81, 1e-9);
+  EXPECT_EQ(std::get<Devices>(parse_control(to_json(c)).body).devices.at(0), d);
+  auto with = [&](const char* key, json v) {
+    json x = st;
+    x[key] = std::move(v);
+    return refused_devices(json::array({x}));
+  };
+  EXPECT_EQ(with("wires", 0), "devices[0].wires");
+  EXPECT_EQ(with("wires", 25), "devices[0].wires");
+  EXPECT_EQ(with("wires", 2.5), "devices[0].wires");
+  EXPECT_EQ(with("pitch_mm", 0.05), "devices[0].pitch_mm");  // under wire_mm: turns overlap
+  EXPECT_EQ(with("diameter_mm", 1.0), "devices[0].diameter_mm");
+  EXPECT_EQ(with("wire_mm", 0.5), "devices[0].wire_mm");
+  EXPECT_EQ(with("material", "lead"), "devices[0].material");
+  EXPECT_EQ(with("loop_mm", 4), "devices[0].loop_mm");  // a coil's field
+  // 24 wires a hand at a 1 mm pitch: neighbours 0.04 mm apart, under the wire's 0.1 mm.
+  json dense = st;
+  dense["wires"] = 24;
+  dense["pitch_mm"] = 1.0;
+  EXPECT_EQ(refused_devices(json::array({dense})), "devices[0].wires");
+  // 24 wires a hand over 200 mm at a 6 mm pitch: 48 x 801 helix points, over 20,000.
+  json longer = st;
+  longer["wires"] = 24;
+  longer["points"] = arc(401);
+  EXPECT_EQ(refused_devices(json::array({longer})), "devices[0].points");
+  // Its centreline keeps the bend rule at the stent's own radius, not its wire's.
+  json tight = st;
+  tight["points"] = {{0, 0, 0}, {2, 0, 0}, {3, 2, 0}};  // 63 degrees: 4.05 tan(32) > 2 mm
+  EXPECT_EQ(refused_devices(json::array({tight})), "devices[0].points[1]");  // the joint
+}
+
 TEST(Devices, DevicesAreASettingAndPointUpdatesAnAction) {
   const Control c = parse_control(devices_message(json::array({wire()})));
   const auto spec = as_spec(c.body);
@@ -205,7 +247,7 @@ TEST(Devices, EveryLimitIsRefusedNamingTheFieldPath) {
   EXPECT_EQ(with(0, "id", "wire 1"), "devices[0].id");
   EXPECT_EQ(with(0, "id", "w\xc3\xa9"), "devices[0].id");
   EXPECT_EQ(with(2, "id", "wire1"), "devices[2].id");
-  EXPECT_EQ(with(1, "kind", "stent"), "devices[1].kind");
+  EXPECT_EQ(with(1, "kind", "balloon"), "devices[1].kind");
   EXPECT_EQ(with(1, "colour", "red"), "devices[1].colour");    // unknown fields
   EXPECT_EQ(with(0, "outer_mm", 1.0), "devices[0].outer_mm");  // another kind's field
   // Diameters and materials.

@@ -423,6 +423,35 @@ const std::map<std::string, std::array<double, 3>> kNist = {
     {"Pt", {1.245E+01, 4.339E+00, 8.731E+00}},
 };
 // Element mass fractions of the compounds the catalogue names (standard atomic weights).
+// A braided stent (what fluorod makes of a `stent` device: wires of each hand, the right-handed
+// a wire's thickness outside the left-handed, so none overlaps another): with the footprint, the
+// image's integral over the detector, taken back to the isocentre plane, is mu times the wires'
+// volume (each a mitred tube: its centreline's length times its cross-section).
+TEST(DeviceFootprint, ABraidedStentIntegratesToItsWiresVolume) {
+  Scene sc;
+  const double d = 8, w = 0.1, pitch = 6, mag = 1100.0 / 750.0;
+  const int wires = 6, px = 256;
+  const double det = 24;  // mm on the detector: the stent's 12 mm length, magnified, inside
+  const Projection p = test::projection(0, 0, px, {0, 0, 0}, 1100, 750, det);
+  std::vector<DeviceTube> tubes;
+  double volume = 0;
+  for (int k = 0; k < wires; ++k)
+    for (bool left : {false, true}) {
+      tubes.push_back(tube(helix_around({{-6, 0, 0}, {6, 0, 0}}, d + (left ? -w : w), pitch, 24,
+                                        2 * M_PI * k / wires, left),
+                           w, 0, "cocr"));
+      volume += polyline_length(tubes.back().points) * M_PI * w * w / 4;
+    }
+  const Image img = sc.render(tubes, p, true);
+  double sum = 0;
+  for (double v : img.px) sum += v;
+  const double pixel_at_iso = det / px / mag;
+  const double got = sum * pixel_at_iso * pixel_at_iso / mu60("cocr");
+  std::printf("  stent of %zu wires: integral %.5f mm^3, wires' volume %.5f mm^3 (%.4f %%)\n",
+              tubes.size(), got, volume, 100 * (got / volume - 1));
+  EXPECT_NEAR(got / volume - 1, 0, 5e-4);  // measured 0.0016 %: the cone beam's depth spread
+}
+
 std::map<std::string, double> elements_of(const std::string& part) {
   const std::map<std::string, double> amu = {{"H", 1.008},   {"C", 12.011}, {"N", 14.007},
                                              {"O", 15.999},  {"S", 32.06},  {"Ba", 137.327},

@@ -20,6 +20,7 @@
 namespace fluoro::server {
 namespace {
 
+constexpr double kPi = 3.14159265358979323846;
 using protocol::Device;
 using protocol::DeviceKind;
 
@@ -134,6 +135,51 @@ TEST(Devices, EachKindBecomesItsTubes) {
   EXPECT_EQ(scene->tubes[0].points.size(), std::size_t(std::floor(10 / (0.35 / 24))) + 1);
   for (const glm::dvec3& q : scene->tubes[0].points)
     EXPECT_NEAR(std::hypot(q.y, q.z), 2.0, 1e-9);  // loop_mm / 2 from the axis
+  // A stent: 6 wires of each hand, 8 mm across at a 6 mm pitch, phases 60 degrees apart; each
+  // step of a wire a chord of its helix (24 a turn).
+  Device st;
+  st.id = "stent1";
+  st.kind = DeviceKind::stent;
+  st.points = line(11);
+  st.diameter_mm = 8;
+  st.wire_mm = 0.1;
+  st.pitch_mm = 6;
+  st.wires = 6;
+  st.material = "cocr";
+  scene = device_scene({st});
+  ASSERT_EQ(scene->tubes.size(), 12u);
+  int right = 0, left = 0;
+  std::vector<double> phases;
+  for (const DeviceTube& t : scene->tubes) {
+    EXPECT_EQ(t.material, "cocr");
+    EXPECT_EQ(t.outer_mm, 0.1);
+    ASSERT_EQ(t.points.size(), 41u);  // 10 mm / (6 / 24) + 1
+    const double a0 = std::atan2(t.points[0].z, t.points[0].y),
+                 a1 = std::atan2(t.points[1].z, t.points[1].y);
+    const double turn = std::remainder(a1 - a0, 2 * kPi);  // about the +x axis
+    EXPECT_NEAR(std::abs(turn), 2 * kPi / 24, 1e-9);
+    // Right-handed wires outside, left-handed inside, a wire's thickness apart: no overlaps.
+    const double radius = turn > 0 ? 4.05 : 3.95;
+    EXPECT_NEAR(polyline_length(t.points),
+                40 * std::hypot(2 * radius * std::sin(kPi / 24), 6.0 / 24), 1e-9);
+    for (const glm::dvec3& q : t.points) EXPECT_NEAR(std::hypot(q.y, q.z), radius, 1e-9);
+    (turn > 0 ? right : left)++;
+    phases.push_back(a0);
+  }
+  EXPECT_EQ(right, 6);
+  EXPECT_EQ(left, 6);
+  for (std::size_t w = 0; w < 12; w += 2) {  // both hands start together, each pair 60 deg on
+    EXPECT_NEAR(phases[w + 1], phases[w], 1e-9);
+    EXPECT_NEAR(std::remainder(phases[(w + 2) % 12] - phases[w], 2 * kPi), kPi / 3, 1e-9);
+  }
+  // device_points can make it longer than its helices may be: refused naming the device.
+  st.pitch_mm = 0.1;
+  try {
+    device_scene({st});
+    ADD_FAILURE() << "a 10 mm stent at a 0.1 mm pitch with 12 wires was accepted";
+  } catch (const ApiError& e) {
+    EXPECT_EQ(e.field(), "devices[0].points") << e.what();
+  }
   EXPECT_FALSE(device_scene({}));                  // no devices: no scene, no device pass
 }
 

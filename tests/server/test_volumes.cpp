@@ -120,8 +120,8 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   SessionSpec spec = small_spec(64, 10);
   spec.volume = v["id"].get<std::string>();
   SessionClient s(d.url(), spec, c.handlers());
-  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300, std::nullopt});
-  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300, std::nullopt});
+  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300, std::nullopt, std::nullopt});
+  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300, std::nullopt, std::nullopt});
   ASSERT_TRUE(c.wait([&] {
     int seen = 0;
     for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;
@@ -380,7 +380,7 @@ TEST(Server, APathUpTheAortaStaysInsideTheVesselsAndBendsGently) {
 // error event, every frame with its tips event, each tip within 0.05 px of the trainer's own
 // projection); here its numbers are read back and bounded too.
 TEST(Clients, TrainerDrivesACatheterAndWireUpTheAorta) {
-  Daemon d({});
+  Daemon d({"--phantom-dims", "128x128x118"});  // the iliacs inside (the default is 64^3)
   const std::string cmd = std::string(TRAINER_PATH) + " --url " + d.url() +
                           " --devices --duration 6 --size 128x128 --fps 20 2>&1";
   std::FILE* out = ::popen(cmd.c_str(), "r");

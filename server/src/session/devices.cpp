@@ -58,6 +58,17 @@ void add(std::vector<DeviceTube>& into, std::vector<glm::dvec3> points, double o
 
 std::string device_field(std::size_t k) { return "devices[" + std::to_string(k) + "]"; }
 
+// A coil's or a stent's helix, refused naming the device when it is too short to have a step.
+std::vector<glm::dvec3> helix(const protocol::Device& d, std::size_t k,
+                              std::vector<glm::dvec3> points) {
+  if (points.size() < 2)
+    throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
+                   std::string("a ") + protocol::to_string(d.kind) +
+                       " shorter than one step of its helix (pitch / " +
+                       std::to_string(protocol::kHelixPointsPerTurn) + ")");
+  return points;
+}
+
 }  // namespace
 
 std::vector<glm::dvec3> lps_points(const std::vector<protocol::DevicePoint>& p) {
@@ -77,6 +88,12 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
     const protocol::Device& d = devices[k];
     const std::vector<glm::dvec3> p = lps_points(d.points);
     const double length = polyline_length(p), r = d.bend_radius_mm();
+    // Checked when parsed too; here again since device_points may lengthen a coil or a stent.
+    if (const double n = d.helix_points(); n > double(protocol::kMaxHelixPoints))
+      throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
+                     std::string("a ") + protocol::to_string(d.kind) + " of " +
+                         std::to_string(long(n)) + " helix points, over " +
+                         std::to_string(protocol::kMaxHelixPoints));
     std::vector<DeviceTube> tubes;
     switch (d.kind) {
       case DeviceKind::guidewire: {
@@ -105,20 +122,25 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
           }
         break;
       }
-      case DeviceKind::coil: {
-        std::vector<glm::dvec3> helix =
-            helix_around(p, d.loop_mm, d.pitch_mm, protocol::kCoilPointsPerTurn);
-        if (helix.size() > protocol::kMaxCoilPoints)
-          throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
-                         "the coil's helix has " + std::to_string(helix.size()) + " points, over " +
-                             std::to_string(protocol::kMaxCoilPoints));
-        if (helix.size() < 2)
-          throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
-                         "a coil shorter than one step of its helix (pitch / " +
-                             std::to_string(protocol::kCoilPointsPerTurn) + ")");
-        add(tubes, std::move(helix), d.wire_mm, 0, d.material);
+      case DeviceKind::coil:
+        add(tubes, helix(d, k, helix_around(p, d.loop_mm, d.pitch_mm, protocol::kHelixPointsPerTurn)),
+            d.wire_mm, 0, d.material);
         break;
-      }
+      case DeviceKind::stent:
+        // A braid: `wires` wires of each hand, evenly spaced around the centreline. A real braid
+        // passes each wire over and under the others; here the right-handed ones lie a wire's
+        // thickness outside the left-handed ones (diameter_mm between them), so no two wires
+        // overlap and none is counted twice, and the projection differs from a woven one only
+        // by where along a wire its 0.1 mm jog in depth falls.
+        for (int w = 0; w < d.wires; ++w)
+          for (bool left : {false, true})
+            add(tubes,
+                helix(d, k,
+                      helix_around(p, d.diameter_mm + (left ? -d.wire_mm : d.wire_mm),
+                                   d.pitch_mm, protocol::kHelixPointsPerTurn,
+                                   2 * kPi * w / d.wires, left)),
+                d.wire_mm, 0, d.material);
+        break;
     }
     // The device alone first, so that a refusal names it; the set's own limits below.
     try {

@@ -105,7 +105,8 @@ const protocol::Device& find_device(const SessionState& s, const std::string& id
 
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
               const SessionLimits& limits) {
-  Applied a{s};
+  Applied a;
+  a.state = s;
   if (const auto spec = protocol::as_spec(c.body)) {
     a.state = merged(s, *spec);
     a.retime = a.state.fps != s.fps;

@@ -92,14 +92,15 @@ inline constexpr std::size_t kMaxDevices = 16;          // a session's whole set
 inline constexpr std::size_t kMaxDevicePoints = 4096;   // per device (2 at least)
 inline constexpr std::size_t kMaxDeviceMarkers = 16;    // per catheter
 inline constexpr std::size_t kMaxDeviceIdBytes = 32;    // [A-Za-z0-9_.-]
-inline constexpr std::size_t kMaxCoilPoints = 20000;    // the helix a coil becomes
-inline constexpr int kCoilPointsPerTurn = 24;           // the helix's points per turn
+inline constexpr std::size_t kMaxHelixPoints = 20000;   // a coil's helix, a stent's wires together
+inline constexpr int kHelixPointsPerTurn = 24;          // a helix's points per turn
+inline constexpr int kMaxStentWires = 24;               // a stent's braid: wires of each hand
 inline constexpr double kMinDeviceSegmentMm = 1e-3;     // shorter segments are refused
 inline constexpr double kMaxDeviceCoordinateMm = 5000;  // |x|, |y|, |z|
 inline constexpr double kMarkerThicknessMm = 0.05;      // a band on the catheter's outer surface
 using DevicePoint = std::array<double, 3>;
 
-enum class DeviceKind { guidewire, catheter, coil };
+enum class DeviceKind { guidewire, catheter, coil, stent };
 struct DeviceTip {  // a guidewire's radiopaque distal coil
   double length_mm = 0;
   std::string material = "pt_w";
@@ -116,15 +117,18 @@ struct Device {
   DeviceKind kind = DeviceKind::guidewire;
   std::vector<DevicePoint> points;
   std::string material;                           // the kind's default when absent
-  double diameter_mm = 0;                         // guidewire
+  double diameter_mm = 0;                         // guidewire; stent (its braid's diameter)
   std::optional<DeviceTip> tip;                   // guidewire
   double outer_mm = 0, inner_mm = 0;              // catheter
   std::vector<DeviceMarker> markers;              // catheter
-  double wire_mm = 0, loop_mm = 0, pitch_mm = 0;  // coil
+  double wire_mm = 0, loop_mm = 0, pitch_mm = 0;  // coil (wire_mm, pitch_mm: stent too)
+  int wires = 0;                                  // stent: wires of each hand in its braid
   bool operator==(const Device&) const = default;
   // The radius the bend rule checks the centreline against (mm): the tube's outer radius (a
-  // catheter's with a marker band on it; a coil's helix envelope).
+  // catheter's with a marker band on it; a coil's or a stent's helix envelope).
   double bend_radius_mm() const;
+  // The points of the helices a coil or a stent becomes (0 for the other kinds).
+  double helix_points() const;
 };
 // The whole set: it replaces the previous one; empty removes every device.
 struct Devices {

@@ -70,9 +70,11 @@ std::vector<glm::dvec3> polyline_between(const std::vector<glm::dvec3>& points, 
 // resampled every `step_mm` of arc length: a centreline a device can follow.
 std::vector<glm::dvec3> smooth_polyline(const std::vector<glm::dvec3>& corners, double step_mm);
 // A helix of `loop_mm` diameter and `pitch_mm` per turn around a centreline (parallel-transport
-// frame), `per_turn` points a turn.
+// frame), `per_turn` points a turn, starting at `phase_rad`; right-handed unless `left_handed`
+// (a braid winds wires of both hands).
 std::vector<glm::dvec3> helix_around(const std::vector<glm::dvec3>& centreline, double loop_mm,
-                                     double pitch_mm, int per_turn = 24, double phase_rad = 0);
+                                     double pitch_mm, int per_turn = 24, double phase_rad = 0,
+                                     bool left_handed = false);
 
 // ---- Exact CPU reference ---------------------------------------------------------------------
 
