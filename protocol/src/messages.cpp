@@ -225,8 +225,8 @@ Device device_fields(const json& j) {
     d.material = material_field(j, "material", "platinum");
   } else if (kind == "stent") {
     d.kind = DeviceKind::stent;
-    only_fields(j, {"id", "kind", "points", "diameter_mm", "wire_mm", "pitch_mm", "wires",
-                    "material"});
+    only_fields(
+        j, {"id", "kind", "points", "diameter_mm", "wire_mm", "pitch_mm", "wires", "material"});
     d.diameter_mm = required(read_number(j, "diameter_mm", 2, 40), "diameter_mm");
     d.wire_mm = required(read_number(j, "wire_mm", 0.05, 0.3), "wire_mm");
     d.pitch_mm = required(read_number(j, "pitch_mm", 0, 50, true), "pitch_mm");
@@ -243,8 +243,8 @@ Device device_fields(const json& j) {
                                        " pitch are " + mm(gap) + " apart: under wire_mm");
     d.material = material_field(j, "material", "nitinol");
   } else {
-    throw ProtocolError("kind", "must be guidewire, catheter, coil or stent (got '" +
-                                    printable(kind) + "')");
+    throw ProtocolError(
+        "kind", "must be guidewire, catheter, coil or stent (got '" + printable(kind) + "')");
   }
   d.points = points_field(j, "points");
   check_device_points(d.points, d.bend_radius_mm(), "points");
@@ -295,7 +295,8 @@ json device_json(const Device& d) {
       j["wire_mm"] = d.wire_mm;
       j["loop_mm"] = d.loop_mm;
       j["pitch_mm"] = d.pitch_mm;
-      break;    case DeviceKind::stent:
+      break;
+    case DeviceKind::stent:
       j["diameter_mm"] = d.diameter_mm;
       j["wire_mm"] = d.wire_mm;
       j["pitch_mm"] = d.pitch_mm;

@@ -355,8 +355,10 @@ TEST(Devices, DsaShowsAMovedDeviceAndTheRoadmapTheLiveOneOnTop) {
     shown = std::max(shown, double(std::abs(want[k])));
   }
   const double dsa_error = max_abs_diff(moved, want);
-  std::printf("DSA of a wire moved 20 mm: largest |live - mask| %.3f, off the one-shot renders' "
-              "difference by %.2e\n", shown, dsa_error);
+  std::printf(
+      "DSA of a wire moved 20 mm: largest |live - mask| %.3f, off the one-shot renders' "
+      "difference by %.2e\n",
+      shown, dsa_error);
   EXPECT_GT(shown, 0.05);
   EXPECT_LT(dsa_error, 1e-4);
   // Roadmap from the same mask (the wire at a): moved twice more, no contrast.

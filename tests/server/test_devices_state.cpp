@@ -180,7 +180,7 @@ TEST(Devices, EachKindBecomesItsTubes) {
   } catch (const ApiError& e) {
     EXPECT_EQ(e.field(), "devices[0].points") << e.what();
   }
-  EXPECT_FALSE(device_scene({}));                  // no devices: no scene, no device pass
+  EXPECT_FALSE(device_scene({}));  // no devices: no scene, no device pass
 }
 
 TEST(Devices, CutsAtABendKeepTheBendRule) {

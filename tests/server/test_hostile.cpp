@@ -505,7 +505,8 @@ TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {
   Collector flood;
   flood.keep_payloads = false;
   SessionClient f(d.url(), small_spec(32, 5), flood.handlers());
-  for (int k = 0; k < 1000; ++k) f.send(protocol::Injection{3, 4, 2, 300, std::nullopt, std::nullopt});
+  for (int k = 0; k < 1000; ++k)
+    f.send(protocol::Injection{3, 4, 2, 300, std::nullopt, std::nullopt});
   // An unread WebSocket fed with messages whose errors echo 60 KB each, then half-closed.
   const std::string deaf = create_session(d.url(), R"({"fps":5,"detector":{"cols":32,"rows":32}})");
   auto unread = raw_websocket(ioc, d, deaf);

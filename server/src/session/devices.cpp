@@ -123,7 +123,8 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
         break;
       }
       case DeviceKind::coil:
-        add(tubes, helix(d, k, helix_around(p, d.loop_mm, d.pitch_mm, protocol::kHelixPointsPerTurn)),
+        add(tubes,
+            helix(d, k, helix_around(p, d.loop_mm, d.pitch_mm, protocol::kHelixPointsPerTurn)),
             d.wire_mm, 0, d.material);
         break;
       case DeviceKind::stent:
@@ -136,9 +137,8 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
           for (bool left : {false, true})
             add(tubes,
                 helix(d, k,
-                      helix_around(p, d.diameter_mm + (left ? -d.wire_mm : d.wire_mm),
-                                   d.pitch_mm, protocol::kHelixPointsPerTurn,
-                                   2 * kPi * w / d.wires, left)),
+                      helix_around(p, d.diameter_mm + (left ? -d.wire_mm : d.wire_mm), d.pitch_mm,
+                                   protocol::kHelixPointsPerTurn, 2 * kPi * w / d.wires, left)),
                 d.wire_mm, 0, d.material);
         break;
     }
