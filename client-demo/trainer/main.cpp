@@ -397,8 +397,8 @@ int run_devices(const Options& o) {
       newest_latency.push_back((f.received_s - std::prev(upto)->second.at_s) * 1e3);
     pending.erase(pending.begin(), upto);
     // The tips: the server's pixel against this frame's matrix applied to the tip as sent.
-    std::optional<json> tips = std::move(last_tips);
-    last_tips.reset();
+    std::optional<json> tips;
+    tips.swap(last_tips);  // taken: the next frame needs its own event
     if (!tips || (*tips)["frame"].get<std::uint64_t>() != f.header.frame) {
       ++frames_without_tips;
       return;

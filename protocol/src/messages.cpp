@@ -138,7 +138,7 @@ std::string mm(double v) {
 }
 
 std::string material_field(const json& j, const char* key, const char* fallback) {
-  const std::string m = read_string(j, key).value_or(fallback);
+  std::string m = read_string(j, key).value_or(fallback);
   const auto& known = device_material_names();
   if (std::find(known.begin(), known.end(), m) != known.end()) return m;
   std::string list;

@@ -65,7 +65,7 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       volume_(std::move(volume)),
       volume_id_(volume_->entry().id),
       created_(Clock::now()),
-      state_(initial),
+      state_(std::move(initial)),
       clock_(deps_.ioc),
       viewers_(deps_.limits.max_connections),
       injections_(volume_id_, volume_->entry().labels, volume_->entry().vessels),
