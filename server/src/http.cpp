@@ -123,6 +123,10 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   void frame(std::shared_ptr<const EncodedFrame> f) override {
     asio::post(ws_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
       if (self->closing_ || !self->open_) return;
+      // Two encoder threads may hand over frames k + 1 and k in that order (Viewers::deliver
+      // calls out unlocked): the older one is dropped, never sent after the newer.
+      if (f->number <= self->newest_) return self->session_->count_dropped();
+      self->newest_ = f->number;
       // At most two unsent frames: the one being written and the newest.
       if (self->pending_) self->session_->count_dropped();
       self->pending_ = f;
@@ -318,6 +322,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   std::size_t event_bytes_ = 0;
   std::string out_text_;
   std::shared_ptr<const EncodedFrame> pending_, out_frame_;
+  std::uint64_t newest_ = 0;  // the newest frame number taken (strand)
   bool writing_ = false, closing_ = false, open_ = false;
   std::string close_reason_;
   std::chrono::steady_clock::time_point window_start_{};
@@ -362,6 +367,8 @@ class MjpegConnection : public Subscriber,
   void frame(std::shared_ptr<const EncodedFrame> f) override {
     asio::post(stream_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
       if (!self->open_ || f->jpeg.empty()) return;
+      if (f->number <= self->newest_) return self->session_->count_dropped();  // as on the WS
+      self->newest_ = f->number;
       if (self->writing_) {
         if (self->pending_) self->session_->count_dropped();
         self->pending_ = f;
@@ -429,6 +436,7 @@ class MjpegConnection : public Subscriber,
   std::string head_, part_;
   std::array<char, 256> sink_{};
   std::shared_ptr<const EncodedFrame> pending_, current_;
+  std::uint64_t newest_ = 0;  // the newest frame number taken (strand)
   bool writing_ = false, open_ = false;
 };
 

@@ -165,7 +165,8 @@ TEST(Server, ALoadDoesNotStallTheFramesOfOtherSessions) {
   // The read runs off the render thread and the upload in 4 MiB steps between frames; what is
   // left is the texture allocation, one GL call that llvmpipe spends ~2.8 ms per MiB on (about
   // 190 ms here: it zero-fills fresh pages). Frames go on around it.
-  EXPECT_LT(worst, 0.5);
+  // A sanitized daemon (ThreadSanitizer: 5-15x slower) is only held to not stopping.
+  EXPECT_LT(worst, std::getenv("FLUOROD") ? 2.0 : 0.5);
   EXPECT_GT(fps_of(c.frames, t0, t1), 14.0);
 }
 
