@@ -32,7 +32,7 @@ gtest_discover_tests(test_protocol)
 # The server's pieces in process (fluoro_server): the session state, the subtractor, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
-               server/test_routes.cpp server/test_devices_state.cpp)
+               server/test_routes.cpp server/test_devices_state.cpp server/test_exposure.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 

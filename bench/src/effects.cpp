@@ -283,7 +283,7 @@ int run_effects(const EffectsConfig& c) {
   // The detector chain on the rendered frame (fluorod: an encoder thread).
   const Image frame = render(base);
   const Detector& det = p.detector;
-  const DoseRate dose = dose_per_frame(spectrum, tube.kvp, Exposure{}, pose.sid_mm, pose.sod_mm,
+  const DoseRate dose = dose_per_frame(spectrum, tube, Exposure{}, pose.sid_mm, pose.sod_mm,
                                        (det.width_mm / det.cols) * (det.height_mm / det.rows),
                                        det.width_mm * det.height_mm);
   const double pixel_mm = det.width_mm / det.cols;
@@ -379,7 +379,7 @@ int run_effects(const EffectsConfig& c) {
     low.noise = true;
     low.detector.psf_sigma_px = 0.5;
     low.scatter.spr = 0.5;
-    low.photons_per_pixel = dose_per_frame(spectrum, tube.kvp, Exposure{0.5, 4.0, 0.0}, lao.sid_mm,
+    low.photons_per_pixel = dose_per_frame(spectrum, tube, Exposure{0.5, 4.0, 0.0}, lao.sid_mm,
                                            lao.sod_mm, view_pixel * view_pixel, 400.0 * 400.0)
                                 .photons_per_pixel;
     write_image(c.images + "/low-dose.png", acquire(filled, low, view_pixel, 11), Quantity::display,

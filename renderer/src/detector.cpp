@@ -5,6 +5,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "xrl_call.h"
 
@@ -177,9 +178,40 @@ double kerma_per_fluence(const Spectrum& s) {
   return k;
 }
 
-double tube_output_ugy_per_mas(double kvp) { return 50.0 * (kvp / 80.0) * (kvp / 80.0); }
+double hvl_mm_al(const Spectrum& s) {
+  std::vector<double> weight(s.kev.size()), mu(s.kev.size());  // kerma per bin, Al's mu (1/mm)
+  for (std::size_t b = 0; b < s.kev.size(); ++b) {
+    const double e = s.kev[b];
+    weight[b] =
+        s.fluence[b] * e * detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", e);
+    mu[b] = detail::xrl_call("Al", CS_Total, 13, e) * 2.699 / 10.0;
+  }
+  auto kerma = [&](double mm) {
+    double k = 0;
+    for (std::size_t b = 0; b < weight.size(); ++b) k += weight[b] * std::exp(-mu[b] * mm);
+    return k;
+  };
+  const double half = 0.5 * kerma(0);
+  double lo = 0, hi = 50;
+  if (kerma(hi) > half) throw std::invalid_argument("hvl: over 50 mm Al");
+  for (int k = 0; k < 60; ++k) {  // kerma falls monotonically with the thickness
+    const double mid = 0.5 * (lo + hi);
+    (kerma(mid) > half ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
 
-DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm,
+double tube_output_ugy_per_mas(const TubeSettings& t) {
+  TubeSettings reference = t;  // what the 50 uGy/mAs is quoted for: 2.5 mm Al, no copper
+  reference.al_mm = 2.5;
+  reference.cu_mm = 0;
+  const Spectrum filtered = Spectrum::tube(t), open = Spectrum::tube(reference);
+  const double ratio = filtered.transmitted * kerma_per_fluence(filtered) /
+                       (open.transmitted * kerma_per_fluence(open));
+  return 50.0 * (t.kvp / 80.0) * (t.kvp / 80.0) * ratio;
+}
+
+DoseRate dose_per_frame(const Spectrum& s, const TubeSettings& t, const Exposure& e, double sid_mm,
                         double sod_mm, double pixel_area_mm2, double field_area_mm2,
                         const DetectorModel& d) {
   positive("ma", e.ma, 1000);
@@ -191,7 +223,7 @@ DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double
   positive("field_area_mm2", field_area_mm2, 4e6);
   positive("absorbed_fraction", d.absorbed_fraction, 1);
   const double mas = e.ma * e.pulse_ms / 1000.0;
-  const double y = e.output_ugy_per_mas != 0 ? e.output_ugy_per_mas : tube_output_ugy_per_mas(kvp);
+  const double y = e.output_ugy_per_mas != 0 ? e.output_ugy_per_mas : tube_output_ugy_per_mas(t);
   auto kerma_ugy_at = [&](double mm) {
     return y * mas * (1000.0 / mm) * (1000.0 / mm);
   };  // inverse square

@@ -26,7 +26,15 @@ void in_range(const char* field, double v, double lo, double hi) {
 }
 
 constexpr int kTungsten = 74, kAluminium = 13, kCopper = 29;
-constexpr double kAlDensity = 2.699, kCuDensity = 8.96;  // g/cm^3
+constexpr double kAlDensity = 2.699, kCuDensity = 8.96, kWDensity = 19.3;  // g/cm^3
+// The anode's self-filtration: Kramers' law gives the photons where the electrons make them,
+// inside the target; they leave through the tungsten above, microns of it at the anode angle,
+// which hardens the beam before any filter. As one inherent-filtration equivalent, 4 um of W:
+// with 2.5 mm Al the first HVL is then 2.17 / 2.91 / 3.98 mm Al at 60 / 80 / 100 kVp, against
+// IEC 61267's RQR4 / RQR6 / RQR8 2.19 / 3.01 / 3.97 (SpekPy 2.77-2.92 at 80 kVp; without it,
+// 1.90 / 2.51 / 3.45). A path growing with the electrons' depth (~kVp^1.67) made 100 kVp 10 %
+// too hard.
+constexpr double kAnodeTungstenUm = 4.0;
 
 }  // namespace
 
@@ -85,14 +93,18 @@ Spectrum Spectrum::tube(const TubeSettings& t) {
       if (bin < s.fluence.size()) s.fluence[bin] += share * continuum * weight;
     }
   }
+  const double produced = std::accumulate(s.fluence.begin(), s.fluence.end(), 0.0);
+  const double anode_cm = kAnodeTungstenUm * 1e-4;
   for (std::size_t k = 0; k < s.kev.size(); ++k) {
     const double e = s.kev[k];
-    s.fluence[k] *= std::exp(-element_mu_rho(kAluminium, e) * kAlDensity * t.al_mm / 10.0 -
+    s.fluence[k] *= std::exp(-element_mu_rho(kTungsten, e) * kWDensity * anode_cm -
+                             element_mu_rho(kAluminium, e) * kAlDensity * t.al_mm / 10.0 -
                              element_mu_rho(kCopper, e) * kCuDensity * t.cu_mm / 10.0);
   }
   const double total = std::accumulate(s.fluence.begin(), s.fluence.end(), 0.0);
   if (!(total > 1e-300)) throw std::invalid_argument("the filtration leaves an empty spectrum");
   for (double& f : s.fluence) f /= total;
+  s.transmitted = total / produced;
   return s;
 }
 

@@ -100,7 +100,9 @@ TEST(Beam, HardensWithThickness) {
       "effective mu: %.5f /mm through 50 mm, %.5f /mm through 300 mm; mu at the mean energy %.5f "
       "/mm\n",
       mu_eff[0], mu_eff[1], at_mean);
-  EXPECT_LT(mu_eff[1], 0.85 * mu_eff[0]);
+  // The anode's self-filtration (renderer/spectrum.cpp) leaves less to harden: 0.859 (0.84
+  // without it).
+  EXPECT_LT(mu_eff[1], 0.9 * mu_eff[0]);
   EXPECT_LT(mu_eff[1], at_mean);
 }
 

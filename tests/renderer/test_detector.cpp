@@ -48,9 +48,10 @@ TEST(Detector, BlurKeepsTheMeanAndLowersTheVariance) {
 }
 
 TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
-  const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 1.0});
+  const TubeSettings t{80, 2.5, 0.1, 1.0};
+  const Spectrum s = Spectrum::tube(t);
   Exposure e;
-  const DoseRate a = dose_per_frame(s, 80, e, 1100, 750, 0.3 * 0.3, 300.0 * 300.0);
+  const DoseRate a = dose_per_frame(s, t, e, 1100, 750, 0.3 * 0.3, 300.0 * 300.0);
   std::printf(
       "80 kVp, 10 mA x 8 ms: %.0f photons per 0.3 mm pixel, %.2f uGy at the IRP, %.1f uGy cm^2 per "
       "frame\n",
@@ -58,20 +59,68 @@ TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
   EXPECT_GT(a.photons_per_pixel, 50);  // fluoroscopy: hundreds to thousands per pixel
   EXPECT_LT(a.photons_per_pixel, 1e5);
   e.ma = 20;
-  const DoseRate b = dose_per_frame(s, 80, e, 1100, 750, 0.09, 90000);
+  const DoseRate b = dose_per_frame(s, t, e, 1100, 750, 0.09, 90000);
   EXPECT_NEAR(b.kerma_irp_ugy / a.kerma_irp_ugy, 2.0, 1e-12);
   EXPECT_NEAR(b.photons_per_pixel / a.photons_per_pixel, 2.0, 1e-12);
-  const DoseRate far = dose_per_frame(s, 80, Exposure{}, 1300, 750, 0.09, 90000);
+  const DoseRate far = dose_per_frame(s, t, Exposure{}, 1300, 750, 0.09, 90000);
   EXPECT_NEAR(far.photons_per_pixel / a.photons_per_pixel, (1100.0 / 1300) * (1100.0 / 1300),
               1e-12);
   EXPECT_NEAR(far.kerma_irp_ugy, a.kerma_irp_ugy,
               1e-12);  // the IRP moves with the source, not the detector
   EXPECT_GT(kerma_per_fluence(s), 0);
-  EXPECT_THROW(dose_per_frame(s, 80, Exposure{-1, 8, 0}, 1100, 750, 0.09, 9e4),
+  EXPECT_THROW(dose_per_frame(s, t, Exposure{-1, 8, 0}, 1100, 750, 0.09, 9e4),
                std::invalid_argument);
-  EXPECT_THROW(dose_per_frame(s, 80, Exposure{10, 8, 0}, 1100, 1200, 0.09, 9e4),
+  EXPECT_THROW(dose_per_frame(s, t, Exposure{10, 8, 0}, 1100, 1200, 0.09, 9e4),
                std::invalid_argument);
   EXPECT_THROW(detect(Image(4, 4, 1.0), 0, DetectorModel{}, 1), std::invalid_argument);
+}
+
+// The tube's output follows its filtration (issue 15, item 1): 50 uGy/mAs at 1 m is quoted for
+// 80 kVp through 2.5 mm Al; 0.1 mm Cu more leaves 0.499 of the air kerma by this spectrum, and
+// 0.467 by TASMIP's (Boone and Seibert, Med. Phys. 24 (1997) 1661): 7 % above, as the anode's
+// self-filtration that gives the IEC HVLs below hardens the beam the copper sees (without it,
+// 0.456).
+TEST(Detector, TheTubeOutputFollowsTheFiltration) {
+  EXPECT_NEAR(tube_output_ugy_per_mas({80, 2.5, 0, 1.0}), 50.0, 1e-9);
+  EXPECT_NEAR(tube_output_ugy_per_mas({100, 2.5, 0, 1.0}), 50.0 * 1.5625, 1e-9);  // kVp^2
+  const double cu = tube_output_ugy_per_mas({80, 2.5, 0.1, 1.0}) / 50.0;
+  const double al = tube_output_ugy_per_mas({80, 4.5, 0, 1.0}) / 50.0;
+  std::printf("80 kVp: 0.1 mm Cu leaves %.3f of the output (TASMIP 0.467), 2 mm Al more %.3f\n", cu,
+              al);
+  EXPECT_NEAR(cu, 0.467, 0.04);
+  EXPECT_LT(al, 1.0);
+  EXPECT_GT(al, cu);  // 2 mm Al hardens less than 0.1 mm Cu (about 3.5 mm Al equivalent)
+  // The bin width does not move it.
+  EXPECT_NEAR(tube_output_ugy_per_mas({80, 2.5, 0.1, 0.5}) / 50.0, cu, 2e-3);
+  // Photons and dose per frame follow.
+  const TubeSettings open{80, 2.5, 0, 1.0}, filtered{80, 2.5, 0.1, 1.0};
+  const DoseRate a = dose_per_frame(Spectrum::tube(open), open, {}, 1100, 750, 0.09, 9e4);
+  const DoseRate b = dose_per_frame(Spectrum::tube(filtered), filtered, {}, 1100, 750, 0.09, 9e4);
+  EXPECT_NEAR(b.kerma_irp_ugy / a.kerma_irp_ugy, cu, 1e-9);
+  EXPECT_LT(b.photons_per_pixel / a.photons_per_pixel, 1.0);
+}
+
+// Beam quality (issue 15, item 4): the first HVL with 2.5 mm Al against IEC 61267:2005's RQR
+// radiation qualities (RQR4 60 kV 2.19, RQR6 80 kV 3.01, RQR8 100 kV 3.97 mm Al), within 5 %;
+// at 80 kVp at least the 2.9 mm Al 21 CFR 1020.30(m)(1) asks of fluoroscopes; and the default
+// beam (80 kVp, 2.5 mm Al + 0.1 mm Cu) against SpekPy's 4.43-4.55 mm Al, within 5 %.
+TEST(Detector, HalfValueLayersMatchPublishedBeamQualities) {
+  const double rqr[3][2] = {{60, 2.19}, {80, 3.01}, {100, 3.97}};
+  for (const auto& [kvp, want] : rqr) {
+    const double hvl = hvl_mm_al(Spectrum::tube({kvp, 2.5, 0, 0.5}));
+    std::printf("%.0f kVp, 2.5 mm Al: HVL %.3f mm Al (RQR %.2f, %+.1f %%)\n", kvp, hvl, want,
+                100 * (hvl / want - 1));
+    EXPECT_NEAR(hvl / want, 1.0, 0.05) << kvp << " kVp";
+  }
+  EXPECT_GE(hvl_mm_al(Spectrum::tube({80, 2.5, 0, 0.5})), 2.9);
+  const double def = hvl_mm_al(Spectrum::tube({80, 2.5, 0.1, 0.5}));
+  std::printf("80 kVp, 2.5 mm Al + 0.1 mm Cu: HVL %.3f mm Al (SpekPy 4.43-4.55)\n", def);
+  EXPECT_NEAR(def / 4.49, 1.0, 0.05);
+  // Copper hardens: more of it, a larger HVL. A monochromatic beam's is ln 2 / mu_Al: at 60 keV
+  // NIST XCOM gives Al mu/rho = 0.2778 cm^2/g (density 2.699), 9.245 mm.
+  EXPECT_GT(hvl_mm_al(Spectrum::tube({80, 2.5, 0.3, 0.5})), def);
+  EXPECT_NEAR(hvl_mm_al(Spectrum::monochromatic(60)), std::log(2.0) / (0.2778 * 2.699 / 10),
+              0.01 * 9.245);
 }
 
 TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {

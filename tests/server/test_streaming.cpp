@@ -146,16 +146,47 @@ TEST(Server, PedalGatesTheStream) {
   EXPECT_EQ(c.frame_count(), n) << "frames after the pedal was released";
   const json st = get_json(d.url(), "/v1/sessions/" + s.session_id());
   EXPECT_GT(st["fluoro_time_s"].get<double>(), 0.3);
-  // The dose readout: one modelled pulse per frame (80 kVp, 10 mA x 8 ms; renderer/detector.h).
-  const DoseRate per_frame = dose_per_frame(Spectrum::tube({80, 2.5, 0.1, 1.0}), 80, Exposure{},
-                                            1100, 750, (300.0 / 64) * (300.0 / 64), 300.0 * 300.0);
-  const double frames = st["frames_rendered"].get<double>();
-  std::printf("%.0f frames under the pedal: reference air kerma %.3f mGy, DAP %.4f Gy cm^2\n",
-              frames, st["air_kerma_mgy"].get<double>(), st["dap_gy_cm2"].get<double>());
-  EXPECT_NEAR(st["air_kerma_mgy"].get<double>(), frames * per_frame.kerma_irp_ugy / 1000,
-              1e-9 * frames);
-  EXPECT_NEAR(st["dap_gy_cm2"].get<double>(), frames * per_frame.dap_ugy_cm2 / 1e6, 1e-9 * frames);
+  // The dose readout: one modelled pulse per tick under the pedal, rendered or not (80 kVp,
+  // 10 mA x 8 ms; renderer/detector.h).
+  const TubeSettings tube{80, 2.5, 0.1, 1.0};
+  const DoseRate per_pulse = dose_per_frame(Spectrum::tube(tube), tube, Exposure{}, 1100, 750,
+                                            (300.0 / 64) * (300.0 / 64), 300.0 * 300.0);
+  const double pulses = st["pulses"].get<double>(), frames = st["frames_rendered"].get<double>();
+  std::printf(
+      "%.0f pulses, %.0f frames under the pedal: reference air kerma %.3f mGy, DAP %.4f "
+      "Gy cm^2\n",
+      pulses, frames, st["air_kerma_mgy"].get<double>(), st["dap_gy_cm2"].get<double>());
+  EXPECT_GE(pulses, frames);
+  EXPECT_NEAR(st["air_kerma_mgy"].get<double>(), pulses * per_pulse.kerma_irp_ugy / 1000,
+              1e-9 * pulses);
+  EXPECT_NEAR(st["dap_gy_cm2"].get<double>(), pulses * per_pulse.dap_ugy_cm2 / 1e6, 1e-9 * pulses);
   EXPECT_GT(st["air_kerma_mgy"].get<double>(), 0.0);
+}
+
+// The tube pulses on the session's clock, not at the render rate (issue 15, item 3): a 30 fps
+// session whose frames take longer than a period to render still counts 30 pulses a second of
+// pedal. A 512x512 float32 frame of the phantom takes ~100 ms on llvmpipe, so there the rendered
+// frames fall well short of the pulses; on a fast GPU the two agree, and the test holds either way.
+TEST(Server, DoseCountsThePulsesOfTheClockNotTheFramesRendered) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(512, 30, protocol::PixelFormat::float32);
+  spec.adaptive = false;  // every frame at full quality: the slow case
+  spec.stream = protocol::StreamMode::pedal;
+  spec.pedal = false;
+  SessionClient s(d.url(), spec, c.handlers());
+  s.send(protocol::Pedal{true});
+  std::this_thread::sleep_for(3s);
+  s.send(protocol::Pedal{false});
+  std::this_thread::sleep_for(500ms);
+  const json st = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  const double pulses = st["pulses"].get<double>(), frames = st["frames_rendered"].get<double>();
+  const double on_s = st["fluoro_time_s"].get<double>();
+  std::printf("%.2f s of pedal at 30 fps: %.0f pulses, %.0f frames rendered, %.0f ticks skipped\n",
+              on_s, pulses, frames, st["ticks_skipped"].get<double>());
+  EXPECT_NEAR(pulses, 30 * on_s, 2 + 0.05 * 30 * on_s);
+  EXPECT_LE(frames, pulses);
 }
 
 TEST(Server, AClientThatStopsReadingCostsOnlyItsOwnFrames) {

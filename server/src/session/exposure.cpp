@@ -1,5 +1,7 @@
 #include "exposure.h"
 
+#include <algorithm>
+
 #include "beams.h"
 
 namespace fluoro::server {
@@ -8,24 +10,37 @@ namespace {
 // The ABC holds the mean air kerma behind the patient at this per frame (a typical
 // fluoroscopy detector dose), converted to photons with the unattenuated spectrum.
 constexpr double kAbcTargetNgy = 30.0;
+// 21 CFR 1020.32(d)(3)(i): in normal mode the air kerma rate may not pass 88 mGy/min, measured
+// for a C-arm 30 cm from the input surface of the image receptor, toward the source.
+constexpr double kDoseRateCapMgyMin = 88.0, kCapPointFromDetectorMm = 300.0;
 
 }  // namespace
 
-DoseRate ExposureMeter::account(const SessionState& s) {
+DoseRate ExposureMeter::rate_locked(const SessionState& s) const {
   const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector, s.tube, s.collimation};
   if (!dose_ || dose_->first != k) {
     const Detector& det = s.detector;
     // The field shrinks with the shutters.
     dose_ = {k,
-             dose_per_frame(*spectrum(s.tube), s.tube.kvp,
+             dose_per_frame(*spectrum(s.tube), TubeSettings{s.tube.kvp, s.tube.al_mm, s.tube.cu_mm},
                             fluoro::Exposure{s.tube.ma, s.tube.pulse_ms, 0.0}, s.pose.sid_mm,
                             s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
                             det.width_mm * det.height_mm * s.collimation.open_share())};
   }
-  std::lock_guard lock(mutex_);
-  totals_.air_kerma_ugy += dose_->second.kerma_irp_ugy;
-  totals_.dap_ugy_cm2 += dose_->second.dap_ugy_cm2;
   return dose_->second;
+}
+
+DoseRate ExposureMeter::rate(const SessionState& s) const {
+  std::lock_guard lock(mutex_);
+  return rate_locked(s);
+}
+
+void ExposureMeter::pulse(const SessionState& s, std::uint64_t count) {
+  std::lock_guard lock(mutex_);
+  const DoseRate d = rate_locked(s);
+  totals_.air_kerma_ugy += double(count) * d.kerma_irp_ugy;
+  totals_.dap_ugy_cm2 += double(count) * d.dap_ugy_cm2;
+  totals_.pulses += count;
 }
 
 std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const Image& line_integral,
@@ -34,11 +49,29 @@ std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const I
   const double n0 = d.photons_per_pixel;
   const double target = n0 * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
   const double measured = central_signal(line_integral, n0, s.collimation);
-  const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, measured, target);
+  // The most current the cap allows at this kVp: air kerma is linear in mA. The ABC takes it as
+  // its top, so once there it raises kVp instead, as a dose-rate-limited console does.
+  const double rate_per_ma = dose_rate_mgy_min(s, d) / s.tube.ma;
+  AbcLimits limits;
+  const double ma_cap = kDoseRateCapMgyMin / rate_per_ma;
+  limits.ma_max = std::max(limits.ma_min, std::min(limits.ma_max, ma_cap));
+  const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, measured, target, limits);
   std::lock_guard lock(mutex_);
   totals_.abc_ratio = measured / target;
+  // Held back: the ABC asked for more current than the cap leaves.
+  totals_.abc_dose_capped =
+      ma_cap < AbcLimits{}.ma_max && next.ma >= limits.ma_max - 1e-9 && measured < 0.98 * target;
   return next;
 }
+
+double dose_rate_mgy_min(const SessionState& s, const DoseRate& d) {
+  const double sid = s.pose.sid_mm;
+  const double from_source = std::max(sid - kCapPointFromDetectorMm, 0.25 * sid);
+  const double per_pulse_ugy = d.kerma_detector_ugy * (sid / from_source) * (sid / from_source);
+  return per_pulse_ugy * s.fps * 60.0 / 1000.0;
+}
+
+double dose_rate_cap_mgy_min() { return kDoseRateCapMgyMin; }
 
 ExposureMeter::Totals ExposureMeter::totals() const {
   std::lock_guard lock(mutex_);

@@ -1,9 +1,11 @@
-// Dose and the automatic brightness control (docs/PHYSICS.md, "Detector and dose"). Each frame
-// is one pulse of the modelled tube: its dose counts whether or not the C-arm moved.
-// Threads: the render thread accounts frames (the per-geometry dose cache is its alone); any
-// thread reads the totals, which a leaf mutex guards.
+// Dose and the automatic brightness control (docs/PHYSICS.md, "Detector and dose"). The tube
+// pulses on the session's clock: every tick on which a frame is due (streaming, someone
+// watching) is one pulse, whether the frame was rendered, skipped because the last one was
+// still rendering, or reused. Threads: the session's strand counts pulses, the render thread
+// asks for the rate; the per-geometry dose cache and the totals are under one leaf mutex.
 #pragma once
 
+#include <cstdint>
 #include <mutex>
 #include <optional>
 
@@ -13,10 +15,17 @@
 
 namespace fluoro::server {
 
+// The air kerma rate (mGy/min) where 21 CFR 1020.32 limits it (30 cm from the detector toward
+// the source), at the state's frame rate as its pulse rate; and the limit (normal mode, 88).
+double dose_rate_mgy_min(const SessionState& s, const DoseRate& d);
+double dose_rate_cap_mgy_min();
+
 class ExposureMeter {
  public:
-  // Render thread: one frame's dose at the state's geometry and tube, added to the totals.
-  DoseRate account(const SessionState& s);
+  // One pulse's dose at the state's geometry and tube (cached while they stay the same).
+  DoseRate rate(const SessionState& s) const;
+  // `count` pulses at the state's tube, added to the totals.
+  void pulse(const SessionState& s, std::uint64_t count);
   // Render thread: the ABC's tube settings for the next frame, from this frame's line
   // integrals; nullopt when the ABC is off, or held while subtracting (a mask is only valid at
   // one kVp).
@@ -25,7 +34,10 @@ class ExposureMeter {
 
   struct Totals {
     double air_kerma_ugy = 0, dap_ugy_cm2 = 0;  // cumulative, as a C-arm console shows them
-    double abc_ratio = 0;                       // the ABC's last measured / target signal (0: off)
+    std::uint64_t pulses = 0;
+    double abc_ratio = 0;  // the ABC's last measured / target signal (0: off)
+    bool abc_dose_capped =
+        false;  // the last step wanted more current than the dose-rate cap allows
   };
   Totals totals() const;
 
@@ -37,8 +49,9 @@ class ExposureMeter {
     Collimation collimation;
     bool operator==(const Key&) const = default;
   };
-  std::optional<std::pair<Key, DoseRate>> dose_;  // render thread
+  DoseRate rate_locked(const SessionState& s) const;
   mutable std::mutex mutex_;
+  mutable std::optional<std::pair<Key, DoseRate>> dose_;  // a cache
   Totals totals_;
 };
 

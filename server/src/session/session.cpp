@@ -92,7 +92,8 @@ void Session::tick() {
     std::lock_guard lock(mutex_);
     s = state_;
   }
-  if (const auto skipped = clock_.advance(s.fps)) {
+  const auto skipped = clock_.advance(s.fps);
+  if (skipped) {
     ticks_skipped_ += skipped;
     deps_.metrics.ticks_skipped += skipped;
   }
@@ -104,6 +105,8 @@ void Session::tick() {
   }
   clock_.wait([self = shared_from_this()] { self->tick(); });
   if (!s.streaming() || viewers_.count() == 0) return;
+  // The tube pulses on the clock: this tick and any the clock skipped, rendered or not.
+  exposure_.pulse(s, 1 + skipped);
   if (!clock_.begin()) {  // the previous frame is still queued or rendering
     ++ticks_skipped_;
     deps_.metrics.ticks_skipped++;
@@ -202,7 +205,7 @@ void Session::render_failed(const std::exception& e) {
 
 void Session::account(Frame& f) {
   f.t1 = Clock::now();
-  const DoseRate dose = exposure_.account(f.s);
+  const DoseRate dose = exposure_.rate(f.s);
   f.n0 = dose.photons_per_pixel;
   if (!f.still)
     if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose)) {
@@ -426,8 +429,10 @@ std::string Session::describe() const {
       // dose").
       {"air_kerma_mgy", dose.air_kerma_ugy / 1000.0},
       {"dap_gy_cm2", dose.dap_ugy_cm2 / 1e6},
+      {"pulses", dose.pulses},
       {"dose_model",
-       "one pulse per frame at the tube's kVp, mA and pulse width; reference air kerma at the IRP"},
+       "one pulse per tick while frames are due (rendered or not) at the tube's kVp, mA, pulse "
+       "width and filtration; reference air kerma at the IRP"},
       {"beam",
        {{"kvp", s.tube.kvp},
         {"ma", s.tube.ma},
@@ -436,7 +441,10 @@ std::string Session::describe() const {
         {"cu_mm", s.tube.cu_mm},
         {"polychromatic", s.tube.polychromatic},
         {"abc", s.tube.abc},
-        {"abc_signal_ratio", dose.abc_ratio}}},
+        {"abc_signal_ratio", dose.abc_ratio},
+        {"abc_dose_capped", dose.abc_dose_capped},
+        {"dose_rate_mgy_min", dose_rate_mgy_min(s, exposure_.rate(s))},
+        {"dose_rate_cap_mgy_min", dose_rate_cap_mgy_min()}}},
       {"effects",
        {{"noise", s.noise},
         {"blur_px", s.blur_px},

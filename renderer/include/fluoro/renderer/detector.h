@@ -15,9 +15,7 @@ namespace fluoro {
 struct Exposure {
   double ma = 10.0;       // tube current, (0, 1000]
   double pulse_ms = 8.0;  // pulse width per frame, (0, 1000]
-  // Air kerma the tube gives at 1 m per mAs (uGy). 0: the default model, 50 uGy/mAs at 80 kVp
-  // with 2.5 mm Al, scaling as kVp^2 (a typical diagnostic tube; the real value is measured per
-  // tube).
+  // Air kerma the tube gives at 1 m per mAs (uGy). 0: the default model, tube_output_ugy_per_mas.
   double output_ugy_per_mas = 0.0;
 };
 
@@ -29,8 +27,15 @@ struct DetectorModel {
 
 // Air kerma (Gy) per photon per cm^2 of a spectrum: sum_E S(E) E (mu_en/rho)_air(E) (xraylib).
 double kerma_per_fluence(const Spectrum& s);
-// The default tube output model (Exposure::output_ugy_per_mas == 0).
-double tube_output_ugy_per_mas(double kvp);
+// The first half-value layer of a spectrum, mm of aluminium: the thickness that halves its air
+// kerma (narrow beam; xraylib's Al and air). Throws std::invalid_argument past 50 mm.
+double hvl_mm_al(const Spectrum& s);
+// The default tube output model (Exposure::output_ugy_per_mas == 0): 50 uGy/mAs at 1 m at
+// 80 kVp with 2.5 mm Al, scaling as kVp^2 (a typical diagnostic tube; the real value is
+// measured per tube), times what further filtration leaves of it: the ratio of the air kermas
+// of the filtered spectrum and of the same kVp through 2.5 mm Al alone (0.1 mm Cu at 80 kVp:
+// 0.46). Throws as Spectrum::tube does.
+double tube_output_ugy_per_mas(const TubeSettings& t);
 
 struct DoseRate {
   double photons_per_pixel = 0;   // unattenuated, absorbed, per frame
@@ -38,8 +43,8 @@ struct DoseRate {
   double kerma_detector_ugy = 0;  // per frame at the detector, unattenuated (what N0 is made of)
   double dap_ugy_cm2 = 0;         // per frame: air kerma times the field area at the detector
 };
-// Throws std::invalid_argument naming the field.
-DoseRate dose_per_frame(const Spectrum& s, double kvp, const Exposure& e, double sid_mm,
+// `s` is Spectrum::tube(t). Throws std::invalid_argument naming the field.
+DoseRate dose_per_frame(const Spectrum& s, const TubeSettings& t, const Exposure& e, double sid_mm,
                         double sod_mm, double pixel_area_mm2, double field_area_mm2,
                         const DetectorModel& d = {});
 

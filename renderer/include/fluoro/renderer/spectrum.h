@@ -20,11 +20,17 @@ struct TubeSettings {
 // Photon fluence per energy bin, normalised to sum 1. Kramers' continuum for a thick tungsten
 // target, N(E) ~ (kVp - E) / E per keV, plus the W K lines (Ka2, Ka1, Kb1, from xraylib) above
 // the K edge (69.5 kV) with a share of the photons growing as (kVp / E_K - 1)^1.63 (Green and
-// Cosslett's scaling), then filtered through Al and Cu. An approximate model: its purpose is
-// the shape (beam hardening, the iodine K edge inside the spectrum), not absolute dose.
+// Cosslett's scaling), then filtered through 4 um of the anode's own tungsten (its
+// self-filtration, matching IEC 61267's HVLs at 60-100 kVp within 4 %), Al and Cu. An
+// approximate model: its purpose is the shape (beam hardening, the iodine K edge inside the
+// spectrum), not absolute dose.
 struct Spectrum {
   std::vector<double> kev;      // bin centres
   std::vector<double> fluence;  // per bin, sums to 1
+  // The share of the target's photons (continuum and lines) the filtration lets through: what
+  // the normalisation took out, so that two filtrations' outputs can be compared (1 when
+  // monochromatic).
+  double transmitted = 1.0;
   // Throws std::invalid_argument naming the field (kvp outside 40-150, negative or absurd
   // filtration, a bin width out of range, or a spectrum left empty by the filtration).
   static Spectrum tube(const TubeSettings& t);
