@@ -168,13 +168,18 @@ AbcState abc_step(const AbcState& now, double measured, double target, const Abc
   return next;
 }
 
+namespace {
+// Air's mass energy-absorption coefficient, cm^2/g (xraylib).
+double air_mu_en(double kev) {
+  return detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", kev);
+}
+
+}  // namespace
+
 double kerma_per_fluence(const Spectrum& s) {
   double k = 0;
-  for (std::size_t b = 0; b < s.kev.size(); ++b) {
-    const double mu_en =
-        detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", s.kev[b]);  // cm^2/g
-    k += s.fluence[b] * s.kev[b] * kJoulePerKev * mu_en * 1000.0;  // Gy per photon/cm^2
-  }
+  for (std::size_t b = 0; b < s.kev.size(); ++b)
+    k += s.fluence[b] * s.kev[b] * kJoulePerKev * air_mu_en(s.kev[b]) * 1000.0;  // Gy/(1/cm^2)
   return k;
 }
 

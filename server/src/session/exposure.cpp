@@ -17,17 +17,26 @@ constexpr double kDoseRateCapMgyMin = 88.0, kCapPointFromDetectorMm = 300.0;
 }  // namespace
 
 DoseRate ExposureMeter::rate_locked(const SessionState& s) const {
-  const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector, s.tube, s.collimation};
-  if (!dose_ || dose_->first != k) {
+  // Cached per mAs: dose is linear in it, and the ABC moves mA every frame, which would
+  // otherwise rebuild two spectra for the output model each time.
+  const TubeSettings tube{s.tube.kvp, s.tube.al_mm, s.tube.cu_mm};
+  const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector,   tube.kvp,
+              tube.al_mm,    tube.cu_mm,    s.collimation};
+  if (!per_mas_ || per_mas_->first != k) {
     const Detector& det = s.detector;
     // The field shrinks with the shutters.
-    dose_ = {k,
-             dose_per_frame(*spectrum(s.tube), TubeSettings{s.tube.kvp, s.tube.al_mm, s.tube.cu_mm},
-                            fluoro::Exposure{s.tube.ma, s.tube.pulse_ms, 0.0}, s.pose.sid_mm,
-                            s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
-                            det.width_mm * det.height_mm * s.collimation.open_share())};
+    per_mas_ = {k, dose_per_frame(*spectrum(s.tube), tube, fluoro::Exposure{1.0, 1000.0, 0.0},
+                                  s.pose.sid_mm, s.pose.sod_mm,
+                                  (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                                  det.width_mm * det.height_mm * s.collimation.open_share())};
   }
-  return dose_->second;
+  const double mas = s.tube.ma * s.tube.pulse_ms / 1000.0;
+  DoseRate d = per_mas_->second;
+  d.photons_per_pixel *= mas;
+  d.kerma_irp_ugy *= mas;
+  d.kerma_detector_ugy *= mas;
+  d.dap_ugy_cm2 *= mas;
+  return d;
 }
 
 DoseRate ExposureMeter::rate(const SessionState& s) const {

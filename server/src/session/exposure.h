@@ -45,13 +45,13 @@ class ExposureMeter {
   struct Key {
     double sid_mm, sod_mm;
     Detector detector;
-    TubeState tube;
+    double kvp, al_mm, cu_mm;
     Collimation collimation;
     bool operator==(const Key&) const = default;
   };
   DoseRate rate_locked(const SessionState& s) const;
   mutable std::mutex mutex_;
-  mutable std::optional<std::pair<Key, DoseRate>> dose_;  // a cache
+  mutable std::optional<std::pair<Key, DoseRate>> per_mas_;  // a cache: the dose of 1 mAs
   Totals totals_;
 };
 
