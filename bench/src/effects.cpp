@@ -177,12 +177,14 @@ int run_effects(const EffectsConfig& c) {
   base.reuse_unchanged = false;
   base.attenuation = Attenuation::materials(materials, spectrum.mean_kev());
 
-  // A bolus from the aortic arch down the tree, 6 ml/s for 4 s.
+  // A bolus from the aortic arch down the tree, 6 ml/s for 4 s, into the arch's resting flow.
   ContrastInjection inj;
   inj.tip_lps = {2, -20, 90};
   inj.rate_ml_s = 6;
   inj.duration_s = 4;
-  const Bolus bolus(vessels, inj);
+  BolusModel arch;
+  arch.blood_flow_ml_s = resting_blood_flow_ml_s("aorta_arch");
+  const Bolus bolus(vessels, inj, arch);
   const int site = r.add_bolus_site(id, bolus.distance_mm());
   const IodineBolus gpu{site,
                         0.0,
@@ -371,9 +373,10 @@ int run_effects(const EffectsConfig& c) {
     write_image(c.images + "/contrast-filled.png", filled, Quantity::display, o);
     Image dsa = filled;
     for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= unfilled.px[k];
-    DisplayOptions w;  // fluorod's DSA window
-    w.window_lo = kDsaWindow[0];
-    w.window_hi = kDsaWindow[1];
+    DisplayOptions w;  // fluorod's DSA window, from this one frame
+    const auto dsa_window = DsaWindow().update(dsa, {});
+    w.window_lo = dsa_window[0];
+    w.window_hi = dsa_window[1];
     write_image(c.images + "/dsa.png", dsa, Quantity::display, w);
     Acquisition low;
     low.noise = true;

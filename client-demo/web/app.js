@@ -24,7 +24,7 @@ const state = saved?.state ?? {
 };
 // Settings added after a saved state was written take their defaults.
 state.beam ??= { kvp: 80, ma: 10, abc: false, polychromatic: false };
-state.effects ??= { noise: false, scatter_spr: 0, collimation: [0, 0, 0, 0] };
+state.effects ??= { noise: false, scatter: false, collimation: [0, 0, 0, 0] };
 state.subtraction ??= 'off';
 let sessionId = saved?.id ?? null;
 let ws = null;
@@ -302,7 +302,7 @@ function syncInputs() {
   $('collimation').value = Math.round(c * 100); $('collimation-out').textContent = c ? `${Math.round(c * 100)} %` : 'open';
   $('kvp').value = state.beam.kvp; $('ma').value = state.beam.ma;
   $('abc').checked = state.beam.abc; $('polychromatic').checked = state.beam.polychromatic;
-  $('noise').checked = state.effects.noise; $('scatter').checked = state.effects.scatter_spr > 0;
+  $('noise').checked = state.effects.noise; $('scatter').checked = !!state.effects.scatter;
   $('subtraction').value = state.subtraction;
 }
 
@@ -348,7 +348,7 @@ $('ma').addEventListener('change', (e) => setBeam({ ma: Number(e.target.value) }
 $('abc').addEventListener('change', (e) => setBeam({ abc: e.target.checked }));
 $('polychromatic').addEventListener('change', (e) => setBeam({ polychromatic: e.target.checked }));
 $('noise').addEventListener('change', (e) => setEffects({ noise: e.target.checked }));
-$('scatter').addEventListener('change', (e) => setEffects({ scatter_spr: e.target.checked ? 1 : 0 }));
+$('scatter').addEventListener('change', (e) => setEffects({ scatter: e.target.checked }));
 $('subtraction').addEventListener('change', (e) => {
   state.subtraction = e.target.value;
   send('subtraction', { mode: state.subtraction });

@@ -64,7 +64,8 @@ void check_device_id(const std::string& id, const std::string& field) {
 }
 
 Injection injection_fields(const json& j) {
-  only_fields(j, {"label", "tip_mm", "device", "rate_ml_s", "duration_s", "concentration_mg_ml"});
+  only_fields(j, {"label", "tip_mm", "device", "rate_ml_s", "duration_s", "concentration_mg_ml",
+                  "blood_flow_ml_s"});
   Injection in;
   auto label = read_integer(j, "label", 1, 255);
   in.tip_mm = read_numbers<3>(j, "tip_mm", -5000, 5000, "the catheter tip, LPS mm");
@@ -80,6 +81,7 @@ Injection injection_fields(const json& j) {
   in.rate_ml_s = required(read_number(j, "rate_ml_s", 0, 50, true), "rate_ml_s");
   in.duration_s = required(read_number(j, "duration_s", 0, 60, true), "duration_s");
   in.concentration_mg_ml = read_number(j, "concentration_mg_ml", 0, 400, true).value_or(300);
+  in.blood_flow_ml_s = read_number(j, "blood_flow_ml_s", 0, 500, true);
   return in;
 }
 
@@ -97,9 +99,11 @@ BeamSetting beam_fields(const json& j) {
 }
 
 Effects effects_fields(const json& j) {
-  only_fields(j, {"noise", "blur_px", "scatter_spr", "collimation"});
+  only_fields(j, {"noise", "blur_px", "scatter_spr", "scatter", "grid", "collimation"});
   Effects e;
   e.noise = read_bool(j, "noise");
+  e.scatter = read_bool(j, "scatter");
+  e.grid = read_bool(j, "grid");
   e.blur_px = read_number(j, "blur_px", 0, 10);
   e.scatter_spr = read_number(j, "scatter_spr", 0, 10);
   e.collimation =
@@ -352,6 +356,7 @@ void put_injection(json& j, const Injection& b) {
   j["concentration_mg_ml"] = b.concentration_mg_ml;
   put_opt(j, "tip_mm", b.tip_mm);
   put_opt(j, "device", b.device);
+  put_opt(j, "blood_flow_ml_s", b.blood_flow_ml_s);
 }
 
 void put_beam(json& j, const BeamSetting& b) {
@@ -368,6 +373,8 @@ void put_effects(json& j, const Effects& e) {
   put_opt(j, "noise", e.noise);
   put_opt(j, "blur_px", e.blur_px);
   put_opt(j, "scatter_spr", e.scatter_spr);
+  put_opt(j, "scatter", e.scatter);
+  put_opt(j, "grid", e.grid);
   put_opt(j, "collimation", e.collimation);
 }
 
@@ -572,6 +579,8 @@ SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
   over(into.effects.noise, patch.effects.noise);
   over(into.effects.blur_px, patch.effects.blur_px);
   over(into.effects.scatter_spr, patch.effects.scatter_spr);
+  over(into.effects.scatter, patch.effects.scatter);
+  over(into.effects.grid, patch.effects.grid);
   over(into.effects.collimation, patch.effects.collimation);
   over(into.subtraction, patch.subtraction);
   over(into.devices, patch.devices);

@@ -20,6 +20,28 @@ void in_range(const char* field, double v, double lo, double hi) {
 
 }  // namespace
 
+double resting_blood_flow_ml_s(std::string_view vessel) {
+  // Resting adult means; the sources are in docs/PHYSICS.md ("Contrast bolus", the flow table).
+  // The aorta loses each branch's flow on the way: 80 - 10 = 70 past the brachiocephalic trunk,
+  // 70 - 6 - 4 = 60 past the left carotid and subclavian.
+  struct Entry {
+    std::string_view name;
+    double ml_s;
+  };
+  static constexpr Entry kTable[] = {
+      {"aorta_ascending", 80.0},  // the cardiac output, 5 L/min, less ~4 % to the coronaries
+      {"aorta_arch", 70.0},      {"aorta_descending", 60.0},
+      {"brachiocephalic", 10.0},  // a common carotid plus a subclavian
+      {"carotid_left", 6.0},      // common carotid, 6.0 +- 1.3 ml/s (Holdsworth 1999)
+      {"subclavian_left", 4.0},   // a vertebral artery and an arm at rest
+      {"renal_left", 9.0},       {"renal_right", 9.0},  // 1.1 L/min for both kidneys
+      {"iliac_left", 8.0},       {"iliac_right", 8.0},  // half the infrarenal aorta at rest
+  };
+  for (const Entry& e : kTable)
+    if (e.name == vessel) return e.ml_s;
+  return 0.0;
+}
+
 VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double lo, double hi,
                        std::size_t max_voxels) {
   v.grid.validate();
@@ -125,7 +147,7 @@ Bolus::Bolus(const VesselMap& vessels, const ContrastInjection& inj, const Bolus
   // g(tau) = (tau / tau_peak)^alpha * exp(alpha - tau / beta), tau_peak = alpha * beta: peak 1 at
   // half the injection's duration.
   beta_ = 0.5 * inj.duration_s / model.alpha;
-  peak_ = inj.concentration_mg_ml * inj.rate_ml_s / (inj.rate_ml_s + model.blood_flow_ml_s);
+  peak_ = diluted_mg_ml(inj, model.blood_flow_ml_s);
 }
 
 double Bolus::arrival_s(std::size_t voxel) const {

@@ -99,8 +99,13 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
       t.at(i, j) =
           !shutters || a.collimation.open(i, j, p.cols, p.rows) ? std::exp(-p.at(i, j)) : 0.0;
   if (a.scatter.spr > 0) {
+    // Scaled so that S / P over the ABC's measuring area is spr, whatever the blur loses past
+    // the field's edges: the ratio the scatter model (estimate_scatter) gives for the centre.
     const Image s = wide_blur(t, a.scatter.sigma_mm / pixel_mm);
-    for (std::size_t k = 0; k < t.px.size(); ++k) t.px[k] += a.scatter.spr * s.px[k];
+    const double primary = central_signal(p, 1.0, a.collimation);
+    const double blurred = central_mean(s, a.collimation);
+    const double k = blurred > 0 ? a.scatter.spr * primary / blurred : a.scatter.spr;
+    for (std::size_t i = 0; i < t.px.size(); ++i) t.px[i] += k * s.px[i];
   }
   double floor = 1e-6;
   if (a.noise) {
@@ -129,40 +134,131 @@ std::array<double, 2> field_window(const Image& p, const Collimation& c) {
   return {0.0, hi};
 }
 
-double central_signal(const Image& p, double n0, const Collimation& c) {
-  // The central half of the open field in each direction.
+namespace {
+// The mean of f(pixel) over the central half of the open field in each direction.
+template <class F>
+double over_centre(const Image& img, const Collimation& c, F f) {
   const double x0 = c.left + 0.25 * (1 - c.left - c.right),
                x1 = 1 - c.right - 0.25 * (1 - c.left - c.right);
   const double y0 = c.top + 0.25 * (1 - c.top - c.bottom),
                y1 = 1 - c.bottom - 0.25 * (1 - c.top - c.bottom);
   double sum = 0;
   long n = 0;
-  for (int j = int(y0 * p.rows); j < int(std::ceil(y1 * p.rows)); ++j)
-    for (int i = int(x0 * p.cols); i < int(std::ceil(x1 * p.cols)); ++i) {
-      sum += std::exp(-p.at(i, j));
+  for (int j = int(y0 * img.rows); j < int(std::ceil(y1 * img.rows)); ++j)
+    for (int i = int(x0 * img.cols); i < int(std::ceil(x1 * img.cols)); ++i) {
+      sum += f(img.at(i, j));
       ++n;
     }
-  return n ? n0 * sum / double(n) : 0.0;
+  return n ? sum / double(n) : 0.0;
+}
+}  // namespace
+
+double central_mean(const Image& img, const Collimation& c) {
+  return over_centre(img, c, [](double v) { return v; });
+}
+
+double central_signal(const Image& p, double n0, const Collimation& c) {
+  return n0 * over_centre(p, c, [](double v) { return std::exp(-v); });
+}
+
+std::array<double, 2> DsaWindow::update(const Image& dsa, const Collimation& c) {
+  std::vector<double> open;
+  open.reserve(dsa.px.size());
+  for (int j = 0; j < dsa.rows; ++j)
+    for (int i = 0; i < dsa.cols; ++i)
+      if (c.open(i, j, dsa.cols, dsa.rows)) open.push_back(dsa.at(i, j));
+  if (!open.empty()) {
+    const std::size_t k = std::min(open.size() - 1, std::size_t(0.995 * double(open.size())));
+    std::nth_element(open.begin(), open.begin() + std::ptrdiff_t(k), open.end());
+    if (std::isfinite(open[k])) hi_ = std::max(hi_, 1.1 * open[k]);
+  }
+  return {-hi_ / 15.0, hi_};
+}
+
+double water_equivalent_mm(const Spectrum& s, double transmission) {
+  if (!std::isfinite(transmission) || transmission <= 0 || transmission > 1)
+    throw std::invalid_argument("transmission must be within (0, 1] (got " +
+                                std::to_string(transmission) + ")");
+  std::vector<double> mu(s.kev.size());  // water, 1/mm (xraylib's NIST compound)
+  for (std::size_t b = 0; b < s.kev.size(); ++b)
+    mu[b] = detail::xrl_call("water", CS_Total_CP, "Water, Liquid", s.kev[b]) / 10.0;
+  auto through = [&](double mm) {
+    double t = 0;
+    for (std::size_t b = 0; b < mu.size(); ++b) t += s.fluence[b] * std::exp(-mu[b] * mm);
+    return t;
+  };
+  double lo = 0, hi = 1000;
+  if (through(hi) >= transmission) return hi;
+  for (int k = 0; k < 50; ++k) {  // the transmission falls monotonically with the thickness
+    const double mid = 0.5 * (lo + hi);
+    (through(mid) > transmission ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+ScatterEstimate estimate_scatter(double water_mm, double field_area_mm2, const AntiScatterGrid& g) {
+  if (!std::isfinite(water_mm) || water_mm < 0)
+    throw std::invalid_argument("water_mm must be finite and >= 0");
+  if (!std::isfinite(field_area_mm2) || field_area_mm2 < 0)
+    throw std::invalid_argument("field_area_mm2 must be finite and >= 0");
+  if (g.present) {
+    positive("grid.primary", g.primary, 1);
+    positive("grid.scatter", g.scatter, 1);
+  }
+  // Fitted to the published SPR of water slabs without a grid (docs/PHYSICS.md, "Scatter"):
+  // about 1.5, 4 and 7.5 behind 100, 200 and 300 mm at a 300 x 300 mm field, and about 0.6 of
+  // that at 100 x 100 mm.
+  constexpr double kSideMm = 120.0;
+  const double side = std::sqrt(field_area_mm2);
+  const double field = (1 - std::exp(-side / kSideMm)) / (1 - std::exp(-300.0 / kSideMm));
+  ScatterEstimate e;
+  e.water_mm = water_mm;
+  e.spr_no_grid = 1.5 * std::pow(water_mm / 100.0, 1.45) * field;
+  e.spr = e.spr_no_grid * g.scatter_share() / g.primary_share();
+  return e;
 }
 
 AbcState abc_step(const AbcState& now, double measured, double target, const AbcLimits& l) {
   positive("abc target", target, 1e9);
   if (!std::isfinite(measured) || measured < 0)
     throw std::invalid_argument("abc: the measured signal must be >= 0");
-  // Signal ~ mA exactly, and ~ kVp^k with k about 3 through a patient (output ~ kVp^2 times a
-  // transmission that rises with the energy); the ratio is bounded so one odd frame cannot
-  // swing the tube.
+  // Signal ~ mA and pulse width exactly, and ~ kVp^k with k about 3 through a patient (output ~
+  // kVp^2 times a transmission that rises with the energy); the ratio is bounded so one odd
+  // frame cannot swing the tube.
   const double r = std::clamp(target / std::max(measured, 1e-9), 0.125, 8.0);
   AbcState next = now;
   next.ma = std::clamp(now.ma * r, l.ma_min, l.ma_max);
   const double left = r * now.ma / next.ma;  // what mA could not give
-  if (left > 1.02 && now.kvp < l.kvp_max) {
-    next.kvp = std::min({l.kvp_max, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
-  } else if ((left < 0.98 || next.ma < 0.25 * l.ma_max) && now.kvp > l.kvp_min) {
-    // Too much even at the least current, or current to spare: lower kVp (better contrast),
-    // and let mA make up for it next frame.
-    next.kvp = std::max(
-        {l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+  // The wheel's step at or next to the copper now, and one either side.
+  const auto& cu = l.cu_steps_mm;
+  std::size_t at = 0;
+  for (std::size_t k = 1; k < cu.size(); ++k)
+    if (std::abs(cu[k] - now.cu_mm) < std::abs(cu[at] - now.cu_mm)) at = k;
+  const bool on_step = std::abs(cu[at] - now.cu_mm) < 1e-9;
+  const bool more_cu = on_step ? at + 1 < cu.size() : true;
+  const bool less_cu = on_step ? at > 0 : true;
+  const double with_more = on_step ? cu[std::min(at + 1, cu.size() - 1)] : cu[at];
+  const double with_less = on_step ? cu[at > 0 ? at - 1 : 0] : cu[at];
+  if (left > 1.02) {  // dark at the most current
+    if (!l.dose_capped && now.pulse_ms < l.pulse_ms_max) {
+      next.pulse_ms = std::min(l.pulse_ms_max, now.pulse_ms * left);
+    } else if (!l.dose_capped && less_cu && now.cu_mm > cu.front()) {
+      next.cu_mm = with_less;
+    } else if (now.kvp < l.kvp_max) {
+      next.kvp = std::min({l.kvp_max, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
+    }
+  } else if (left < 0.98 || next.ma < 0.25 * l.ma_max) {
+    // Too bright at the least current, or current to spare: filter more (less skin dose for
+    // the same image), then a shorter pulse, then a lower kVp (better contrast); mA makes up
+    // for each next frame.
+    if (more_cu && now.cu_mm < cu.back()) {
+      next.cu_mm = with_more;
+    } else if (now.pulse_ms > l.pulse_ms_min) {
+      next.pulse_ms = std::max(l.pulse_ms_min, now.pulse_ms * (left < 0.98 ? left : 0.8));
+    } else if (now.kvp > l.kvp_min) {
+      next.kvp = std::max(
+          {l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+    }
   }
   next.kvp = std::round(next.kvp);
   return next;
@@ -227,6 +323,7 @@ DoseRate dose_per_frame(const Spectrum& s, const TubeSettings& t, const Exposure
   positive("pixel_area_mm2", pixel_area_mm2, 1e4);
   positive("field_area_mm2", field_area_mm2, 4e6);
   positive("absorbed_fraction", d.absorbed_fraction, 1);
+  if (d.grid.present) positive("grid.primary", d.grid.primary, 1);
   const double mas = e.ma * e.pulse_ms / 1000.0;
   const double y = e.output_ugy_per_mas != 0 ? e.output_ugy_per_mas : tube_output_ugy_per_mas(t);
   auto kerma_ugy_at = [&](double mm) {
@@ -235,7 +332,8 @@ DoseRate dose_per_frame(const Spectrum& s, const TubeSettings& t, const Exposure
   DoseRate r;
   const double k_det_gy = kerma_ugy_at(sid_mm) * 1e-6;
   const double photons_per_cm2 = k_det_gy / kerma_per_fluence(s);
-  r.photons_per_pixel = photons_per_cm2 * pixel_area_mm2 / 100.0 * d.absorbed_fraction;
+  r.photons_per_pixel =
+      photons_per_cm2 * pixel_area_mm2 / 100.0 * d.grid.primary_share() * d.absorbed_fraction;
   r.kerma_irp_ugy = kerma_ugy_at(std::max(sod_mm - 150.0, 1.0));
   r.kerma_detector_ugy = k_det_gy * 1e6;
   r.dap_ugy_cm2 = kerma_ugy_at(sid_mm) * field_area_mm2 / 100.0;  // the same at every plane

@@ -50,13 +50,20 @@ json vessels_of(const std::optional<VolumeEntry>& e, const std::string& id) {
                        "grid) or grow them (POST /v1/volumes/" +
                        shown + "/vessels)");
   json list = json::array();
-  for (const VesselAxis& a : *e->axes)
+  for (const VesselAxis& a : *e->axes) {
+    const auto name = e->label_names.find(a.label);
+    const bool named = name != e->label_names.end();
+    const double flow = named ? resting_blood_flow_ml_s(name->second) : 0.0;
     list.push_back(
         {{"label", a.label},
+         {"name", named ? json(name->second) : json(nullptr)},
+         // Resting flow the contrast mixes into (docs/PHYSICS.md); null where not known.
+         {"blood_flow_ml_s", flow > 0 ? json(flow) : json(nullptr)},
          {"voxels", a.voxels},
          {"radius_mm", a.radius_mm},
          {"centreline",
           {{a.ends[0].x, a.ends[0].y, a.ends[0].z}, {a.ends[1].x, a.ends[1].y, a.ends[1].z}}}});
+  }
   return {{"vessels", list}};
 }
 

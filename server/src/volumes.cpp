@@ -142,8 +142,10 @@ void VolumeRegistry::add_phantom(glm::ivec3 dims) {
   e->source = "built-in";
   e->pinned = true;
   for (const Shape& s : ph.shapes())
-    if (s.label > 0 && std::find(e->labels.begin(), e->labels.end(), s.label) == e->labels.end())
+    if (s.label > 0 && std::find(e->labels.begin(), e->labels.end(), s.label) == e->labels.end()) {
       e->labels.push_back(s.label);
+      e->label_names[s.label] = s.name;
+    }
   std::sort(e->labels.begin(), e->labels.end());
   auto map = std::make_shared<VesselMap>();
   map->grid = v->grid;

@@ -50,6 +50,7 @@ struct VolumeEntry {
   std::string id, name, source;  // source: path under the data root, "upload" or "built-in"
   std::shared_ptr<const Volume> volume;
   std::vector<int> labels;                   // vessel labels contrast can fill (phantom: 1..10)
+  std::map<int, std::string> label_names;    // the vessels' names, where known (the phantom's)
   std::shared_ptr<const VesselMap> vessels;  // the label map given with a CT (null: none)
   // Its labels' axes, computed once when the map is set (null with it).
   std::shared_ptr<const std::vector<VesselAxis>> axes;

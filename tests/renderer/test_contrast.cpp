@@ -48,6 +48,46 @@ TEST(Contrast, TheBolusArrivesAtDistanceOverSpeed) {
   }
 }
 
+// The blood flow the contrast mixes into is the vessel's (issue 15, item 5). Resting adult
+// means: the cardiac output is 5 L/min, 83 ml/s (Guyton and Hall, Textbook of Medical
+// Physiology, 13th ed., 2016, ch. 20), the ascending aorta carrying it less ~4 % to the coronary
+// arteries; a common carotid 6.0 +- 1.3 ml/s (Holdsworth et al., Physiol. Meas. 20 (1999) 219,
+// 17 volunteers); the kidneys 1.1 L/min together, 22 % of the output (Guyton and Hall, ch. 27),
+// 9 ml/s a renal artery. So 15 ml/s of 300 mgI/ml into the descending aorta (60 ml/s) peaks at
+// 60 mgI/ml, and 5 ml/s into a renal artery at 107 mgI/ml: with the old fixed 20 ml/s they read
+// 129 (x2.1) and 60 (x0.56).
+TEST(Contrast, TheBolusMixesIntoItsVesselsOwnFlow) {
+  EXPECT_DOUBLE_EQ(resting_blood_flow_ml_s("aorta_ascending"), 80.0);
+  EXPECT_DOUBLE_EQ(resting_blood_flow_ml_s("aorta_descending"), 60.0);
+  EXPECT_DOUBLE_EQ(resting_blood_flow_ml_s("carotid_left"), 6.0);
+  EXPECT_DOUBLE_EQ(resting_blood_flow_ml_s("renal_left"), 9.0);
+  EXPECT_DOUBLE_EQ(resting_blood_flow_ml_s("renal_right"), 9.0);
+  EXPECT_EQ(resting_blood_flow_ml_s("portal_vein"), 0.0);  // not in the table
+  // Every label of the phantom has a flow, and the aorta's branches add up: what leaves the
+  // ascending aorta reaches the descending one or its three arch branches.
+  const Phantom phantom = Phantom::thorax();
+  for (const Shape& sh : phantom.shapes())
+    if (sh.label > 0) EXPECT_GT(resting_blood_flow_ml_s(sh.name), 0.0) << sh.name;
+  EXPECT_DOUBLE_EQ(
+      resting_blood_flow_ml_s("aorta_ascending"),
+      resting_blood_flow_ml_s("aorta_descending") + resting_blood_flow_ml_s("brachiocephalic") +
+          resting_blood_flow_ml_s("carotid_left") + resting_blood_flow_ml_s("subclavian_left"));
+  ContrastInjection aorta;
+  aorta.rate_ml_s = 15;
+  EXPECT_NEAR(diluted_mg_ml(aorta, resting_blood_flow_ml_s("aorta_descending")), 60.0, 1e-12);
+  ContrastInjection renal;
+  renal.rate_ml_s = 5;
+  EXPECT_NEAR(diluted_mg_ml(renal, resting_blood_flow_ml_s("renal_left")), 107.14, 0.01);
+  // The bolus peaks there.
+  const Vessels v;
+  aorta.tip_lps = kTip;
+  BolusModel m;
+  m.blood_flow_ml_s = 60;
+  const Bolus b(v.map, aorta, m);
+  EXPECT_NEAR(b.peak_mg_ml(), 60.0, 1e-12);
+  EXPECT_NEAR(b.concentration(v.voxel(kTip), b.tau_peak_s()), 60.0, 1e-9);
+}
+
 TEST(Contrast, NearVesselsFillBeforeFarOnesAndWashOut) {
   const Vessels v;
   ContrastInjection inj;

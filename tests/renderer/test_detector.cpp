@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/detector.h"
 
 namespace fluoro {
@@ -137,10 +138,12 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
   const double narrow_spr = std::exp(-narrow.at(100, 50)) / std::exp(-1.0) - 1.0;
   std::printf("40 %% field: scatter / primary %.4f at its centre; behind a shutter I/I0 %.4f\n",
               narrow_spr, std::exp(-narrow.at(5, 50)));
-  EXPECT_LT(narrow_spr, 0.9 * centre);  // less irradiated volume, less scatter
-  EXPECT_GT(narrow_spr, 0.2);
+  // The ratio is held over the measuring area (the field's size enters through the SPR the
+  // scatter model gives, estimate_scatter), so the centre is near it; the edges get less.
+  EXPECT_NEAR(narrow_spr, 0.5, 0.03);
+  EXPECT_LT(std::exp(-narrow.at(61, 50)) / std::exp(-1.0) - 1.0, 0.9 * narrow_spr);
   // Behind the shutters only scatter arrives, far less than the field's signal.
-  EXPECT_LT(std::exp(-narrow.at(5, 50)), 0.05 * std::exp(-1.0));
+  EXPECT_LT(std::exp(-narrow.at(5, 50)), 0.1 * std::exp(-1.0));
   a.scatter.spr = 0;
   const Image dark = acquire(p, a, 1.0, 1);
   EXPECT_NEAR(dark.at(5, 50), -std::log(1e-6), 1e-9);
@@ -151,27 +154,152 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
   EXPECT_THROW(acquire(p, a, 1.0, 1), std::invalid_argument);
 }
 
-TEST(Detector, AutomaticBrightnessHoldsTheSignalThroughThinAndThickAnatomy) {
-  // A synthetic tube and patient: signal = 100 photons per mA, times (kVp / 80)^3, times the
-  // transmission T of the anatomy in the beam.
+TEST(Detector, AutomaticBrightnessFollowsADoseRateCurve) {
+  // A synthetic tube and patient: signal = 100 photons per mA at 8 ms, times (kVp / 80)^3,
+  // times what the copper leaves (e^(-1.5 cu_mm)), times the transmission T of the anatomy.
   auto signal = [](const AbcState& s, double t) {
-    return 100.0 * s.ma * std::pow(s.kvp / 80.0, 3) * t;
+    return 100.0 * s.ma * (s.pulse_ms / 8.0) * std::pow(s.kvp / 80.0, 3) *
+           std::exp(-1.5 * s.cu_mm) * t;
   };
   const double target = 1000;
-  for (double t : {1.0, 0.1}) {
+  auto settle = [&](double t, const AbcLimits& l, bool reachable = true) {
     AbcState s;
-    for (int frame = 0; frame < 60; ++frame) s = abc_step(s, signal(s, t), target);
-    std::printf("T %.2f: %.0f kVp, %.1f mA, signal %.0f (target %.0f)\n", t, s.kvp, s.ma,
+    for (int frame = 0; frame < 120; ++frame) s = abc_step(s, signal(s, t), target, l);
+    std::printf("T %.3f%s: %.0f kVp, %.1f mA, %.1f ms, %.1f mm Cu, signal %.0f (target %.0f)\n", t,
+                l.dose_capped ? " (dose capped at 20 mA)" : "", s.kvp, s.ma, s.pulse_ms, s.cu_mm,
                 signal(s, t), target);
-    EXPECT_NEAR(signal(s, t), target, 0.05 * target);
-    if (t < 1) {
-      EXPECT_GT(s.kvp, 90) << "mA alone cannot: kVp rose";
-    } else {
-      EXPECT_LE(s.kvp, 80);
-    }
-  }
+    if (reachable) EXPECT_NEAR(signal(s, t), target, 0.05 * target);
+    EXPECT_EQ(abc_step(s, signal(s, t), target, l), s) << "it settled: no move left to make";
+    return s;
+  };
+  // Thin: current to spare, so copper goes in (less skin dose for the same image) until mA is
+  // back above a quarter of its range.
+  const AbcState thin = settle(1.0, {});
+  EXPECT_GT(thin.cu_mm, 0.1);
+  EXPECT_EQ(thin.kvp, 80);
+  EXPECT_GE(thin.ma, 0.25 * AbcLimits{}.ma_max);
+  // Very thin: at the least current, all the copper, the shortest pulse, then a lower kVp.
+  const AbcState very_thin = settle(50.0, {});
+  EXPECT_DOUBLE_EQ(very_thin.cu_mm, 0.9);
+  EXPECT_DOUBLE_EQ(very_thin.pulse_ms, AbcLimits{}.pulse_ms_min);
+  EXPECT_LT(very_thin.kvp, 80);
+  // Thick: at the most current, a longer pulse, then no copper, then kVp.
+  const AbcState thick = settle(0.1, {});
+  EXPECT_DOUBLE_EQ(thick.ma, AbcLimits{}.ma_max);
+  EXPECT_DOUBLE_EQ(thick.pulse_ms, AbcLimits{}.pulse_ms_max);
+  EXPECT_DOUBLE_EQ(thick.cu_mm, 0.0);
+  EXPECT_GT(thick.kvp, 80);
+  // Under the dose-rate cap, pulse and copper would only raise the dose rate: kVp alone moves.
+  AbcLimits capped;
+  capped.ma_max = 20;
+  capped.dose_capped = true;
+  const AbcState held = settle(0.1, capped, false);  // the cap leaves the image dark
+  EXPECT_DOUBLE_EQ(held.pulse_ms, 8.0);
+  EXPECT_DOUBLE_EQ(held.cu_mm, 0.1);
+  EXPECT_DOUBLE_EQ(held.kvp, AbcLimits{}.kvp_max);
+  EXPECT_LT(signal(held, 0.1), target);
+  // A copper value off the wheel goes to its nearest step.
+  AbcState off_wheel;
+  off_wheel.cu_mm = 0.27;
+  off_wheel.ma = 1;
+  EXPECT_DOUBLE_EQ(abc_step(off_wheel, 1000, 1000).cu_mm, 0.3);
   EXPECT_THROW(abc_step({}, 10, 0), std::invalid_argument);
   EXPECT_EQ(central_signal(Image(8, 8, 0.0), 500, {}), 500);
+}
+
+// The anti-scatter grid (issue 15, item 6): the dose's photons are the primary behind it.
+TEST(Detector, TheGridStopsPartOfThePrimary) {
+  const TubeSettings t{80, 2.5, 0.1, 1.0};
+  const Spectrum s = Spectrum::tube(t);
+  DetectorModel with, without;
+  without.grid.present = false;
+  const DoseRate a = dose_per_frame(s, t, Exposure{}, 1100, 750, 0.09, 9e4, with);
+  const DoseRate b = dose_per_frame(s, t, Exposure{}, 1100, 750, 0.09, 9e4, without);
+  EXPECT_NEAR(a.photons_per_pixel / b.photons_per_pixel, 0.72, 1e-12);
+  EXPECT_DOUBLE_EQ(a.kerma_irp_ugy, b.kerma_irp_ugy);  // the patient's dose is the same
+}
+
+// The scatter model (issue 15, item 6; docs/PHYSICS.md, "Scatter"). Published scatter-to-
+// primary ratios of water slabs without a grid, at the centre of a 300 x 300 mm field at
+// 70-90 kVp: about 1.5 behind 100 mm, 4 behind 200 mm and 7-8 behind 300 mm, and about 60 % of
+// that at 100 x 100 mm (Bushberg, Seibert, Leidholdt and Boone, The Essential Physics of Medical
+// Imaging, 3rd ed., 2012, the chapter on radiography; Kalender, Phys. Med. Biol. 26 (1981) 835).
+// An interventional grid passes T_p 0.72 and T_s 0.12 (IEC 60627's quantities; Aichinger et al.,
+// Radiation Exposure and Image Quality in X-Ray Diagnostic Radiology, 2nd ed., 2012), so
+// behind it the SPR is a sixth: 0.5-1 for an abdomen.
+TEST(Detector, ScatterFollowsThicknessFieldAndGrid) {
+  AntiScatterGrid none;
+  none.present = false;
+  const double field = 300.0 * 300.0;
+  EXPECT_NEAR(estimate_scatter(100, field, none).spr, 1.5, 0.01);
+  EXPECT_NEAR(estimate_scatter(200, field, none).spr, 4.0, 0.2);
+  EXPECT_NEAR(estimate_scatter(300, field, none).spr, 7.5, 0.5);
+  EXPECT_NEAR(
+      estimate_scatter(200, 100.0 * 100.0, none).spr / estimate_scatter(200, field, none).spr, 0.6,
+      0.05);
+  const ScatterEstimate g = estimate_scatter(200, field, AntiScatterGrid{});
+  EXPECT_DOUBLE_EQ(g.spr_no_grid, estimate_scatter(200, field, none).spr);
+  EXPECT_NEAR(g.spr, g.spr_no_grid * 0.12 / 0.72, 1e-12);
+  EXPECT_GT(g.spr, 0.5);
+  EXPECT_LT(g.spr, 1.0);
+  EXPECT_EQ(estimate_scatter(0, field, none).spr, 0.0);
+  EXPECT_THROW(estimate_scatter(-1, field, none), std::invalid_argument);
+  EXPECT_THROW(estimate_scatter(NAN, field, none), std::invalid_argument);
+  // The water-equivalent thickness inverts the spectrum's transmission through water.
+  const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 1.0});
+  for (double mm : {0.0, 50.0, 200.0, 350.0}) {
+    double through = 0;
+    for (std::size_t b = 0; b < s.kev.size(); ++b)
+      through += s.fluence[b] * std::exp(-Attenuation::water_linear_kev(s.kev[b]).mu_water() * mm);
+    EXPECT_NEAR(water_equivalent_mm(s, through), mm, 1e-3) << mm << " mm";
+  }
+  const Spectrum one = Spectrum::monochromatic(60);
+  EXPECT_NEAR(water_equivalent_mm(one, std::exp(-0.0206 * 100)), 100, 1.0);
+  EXPECT_THROW(water_equivalent_mm(s, 0), std::invalid_argument);
+  EXPECT_THROW(water_equivalent_mm(s, 1.5), std::invalid_argument);
+}
+
+// acquire() scales the blurred scatter so the measuring area sees S / P = spr exactly, in a
+// small field too, where the blur loses scatter past the field's edges.
+TEST(Detector, ScatterRatioHoldsOverTheMeasuringArea) {
+  Image p(200, 200, 2.0);
+  for (int j = 0; j < 200; ++j)
+    for (int i = 0; i < 200; ++i) p.at(i, j) = 1.5 + 0.5 * std::sin(i * 0.05) * std::cos(j * 0.04);
+  for (const Collimation c : {Collimation{}, Collimation{0.3, 0.3, 0.35, 0.2}}) {
+    Acquisition a;
+    a.collimation = c;
+    a.scatter.spr = 0.7;
+    const Image out = acquire(p, a, 1.0, 1);
+    const double total = central_signal(out, 1.0, c), primary = central_signal(p, 1.0, c);
+    std::printf("field %.0f %%: S / P over the measuring area %.6f (spr 0.7)\n",
+                100 * c.open_share(), total / primary - 1);
+    EXPECT_NEAR(total / primary - 1, 0.7, 1e-9);
+  }
+}
+
+// The DSA window follows the signal (issue 15, item 5): it widens with the iodine, never
+// narrows within a run (no flicker as the bolus washes out), and starts again at a new mask.
+TEST(Detector, TheDsaWindowFollowsTheSignal) {
+  DsaWindow w;
+  const Image empty(100, 100, 0.0);
+  auto at_start = w.update(empty, {});
+  EXPECT_DOUBLE_EQ(at_start[1], kDsaWindow[1]);
+  EXPECT_DOUBLE_EQ(at_start[0], -kDsaWindow[1] / 15);
+  Image filled(100, 100, 0.0);
+  for (int j = 0; j < 100; ++j)
+    for (int i = 70; i < 90; ++i) filled.at(i, j) = 2.4;  // 20 % of the field: an aorta
+  const auto full = w.update(filled, {});
+  EXPECT_NEAR(full[1], 1.1 * 2.4, 1e-12);
+  EXPECT_NEAR(full[0], -1.1 * 2.4 / 15, 1e-12);
+  EXPECT_EQ(w.update(empty, {}), full) << "washing out does not narrow it";
+  // Behind the shutters does not count.
+  w.reset();
+  EXPECT_DOUBLE_EQ(w.update(filled, Collimation{0.0, 0.0, 0.0, 0.0})[1], 1.1 * 2.4);
+  w.reset();
+  const Collimation off_aorta{0.0, 0.35, 0.0, 0.0};  // the open field ends left of it
+  EXPECT_DOUBLE_EQ(w.update(filled, off_aorta)[1], kDsaWindow[1]);
+  w.reset();
+  EXPECT_DOUBLE_EQ(w.update(empty, {})[1], kDsaWindow[1]);
 }
 
 }  // namespace

@@ -332,11 +332,12 @@ TEST(Devices, DsaShowsAMovedDeviceAndTheRoadmapKeepsTheLiveDeviceOnTop) {
     EXPECT_NEAR(moved.px[1], 0.5, 1e-6);   // and the contrast
   }
   Subtractor road;
-  road.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o, cover_at(3));
+  road.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o, {},
+             cover_at(3));
   // The vessel fills while the wire advances 3 -> 4 -> 5 -> 6.
   for (int at = 4; at <= 6; ++at) {
     const Image out = road.apply(frame(0.5, at), protocol::Subtraction::roadmap, proj, true, false,
-                                 1e4, o, cover_at(at));
+                                 1e4, o, {}, cover_at(at));
     EXPECT_NEAR(out.px[1], 2.0, 1e-6) << at;       // the vessel map: live 2.5 less 0.5
     EXPECT_NEAR(out.px[at], 2.3, 1e-6) << at;      // the live wire on top, not taken off
     EXPECT_NEAR(out.px[at - 1], 2.0, 1e-6) << at;  // no trail behind it

@@ -27,6 +27,8 @@ SessionState settle(ExposureMeter& m, SessionState s, double p) {
     if (!next) break;
     s.tube.kvp = next->kvp;
     s.tube.ma = next->ma;
+    s.tube.pulse_ms = next->pulse_ms;
+    s.tube.cu_mm = next->cu_mm;
   }
   return s;
 }
@@ -43,9 +45,10 @@ TEST(Exposure, TheAbcStopsAtTheDoseRateCapAndSaysSo) {
   const SessionState thick = settle(thick_meter, abc_state(0), 8.0);
   const double thick_rate = dose_rate_mgy_min(thick, thick_meter.rate(thick));
   std::printf(
-      "thin: %.0f kVp %.1f mA, %.1f mGy/min; thick: %.0f kVp %.1f mA, %.1f mGy/min, "
-      "signal %.2f of the target, capped %d\n",
-      thin.tube.kvp, thin.tube.ma, thin_rate, thick.tube.kvp, thick.tube.ma, thick_rate,
+      "thin: %.0f kVp %.1f mA %.1f ms %.1f mm Cu, %.1f mGy/min; thick: %.0f kVp %.1f mA %.1f ms "
+      "%.1f mm Cu, %.1f mGy/min, signal %.2f of the target, capped %d\n",
+      thin.tube.kvp, thin.tube.ma, thin.tube.pulse_ms, thin.tube.cu_mm, thin_rate, thick.tube.kvp,
+      thick.tube.ma, thick.tube.pulse_ms, thick.tube.cu_mm, thick_rate,
       thick_meter.totals().abc_ratio, int(thick_meter.totals().abc_dose_capped));
   EXPECT_LT(thin_rate, 88.0);
   EXPECT_LE(thick_rate, 88.0 * 1.001);

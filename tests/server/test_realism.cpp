@@ -189,6 +189,26 @@ TEST(Realism, BadBeamEffectAndInjectionSettingsNameTheFieldAndTheSessionKeepsStr
   EXPECT_EQ(state["injections"].size(), 0u);
 }
 
+// The ABC's settings after 2.5 s at a C-arm angle.
+json settle_abc(const std::string& url, SessionClient& s, double primary_deg) {
+  protocol::Pose p;
+  p.primary_deg = primary_deg;
+  s.send(p);
+  std::this_thread::sleep_for(2500ms);
+  return get_json(url, "/v1/sessions/" + s.session_id());
+}
+
+void print_abc(const char* what, const json& st) {
+  const json& b = st["beam"];
+  std::printf(
+      "%s: %.0f kVp %.1f mA %.1f ms %.1f mm Cu, %.1f mGy/min (signal/target %.3f), "
+      "water-equivalent %.0f mm\n",
+      what, b["kvp"].get<double>(), b["ma"].get<double>(), b["pulse_ms"].get<double>(),
+      b["cu_mm"].get<double>(), b["dose_rate_mgy_min"].get<double>(),
+      b["abc_signal_ratio"].get<double>(),
+      st["effects"]["scatter_model"]["water_equivalent_mm"].get<double>());
+}
+
 TEST(Realism, AutomaticBrightnessHoldsTheSignalAsTheCArmTurns) {
   Daemon d({});
   Collector c;
@@ -197,27 +217,158 @@ TEST(Realism, AutomaticBrightnessHoldsTheSignalAsTheCArmTurns) {
   spec.beam.abc = true;
   spec.adaptive = false;
   SessionClient s(d.url(), spec, c.handlers());
-  auto settle = [&](double primary) {
-    protocol::Pose p;
-    p.primary_deg = primary;
-    s.send(p);
-    std::this_thread::sleep_for(2500ms);
-    return get_json(d.url(), "/v1/sessions/" + s.session_id())["beam"];
-  };
-  const json ap = settle(0), lateral = settle(90);
-  std::printf("ABC: AP %.0f kVp %.1f mA (signal/target %.3f); lateral %.0f kVp %.1f mA (%.3f)\n",
-              ap["kvp"].get<double>(), ap["ma"].get<double>(), ap["abc_signal_ratio"].get<double>(),
-              lateral["kvp"].get<double>(), lateral["ma"].get<double>(),
-              lateral["abc_signal_ratio"].get<double>());
-  EXPECT_NEAR(ap["abc_signal_ratio"].get<double>(), 1.0, 0.1);
-  EXPECT_NEAR(lateral["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  const json ap = settle_abc(d.url(), s, 0), lateral = settle_abc(d.url(), s, 90);
+  print_abc("phantom AP", ap);
+  print_abc("phantom lateral", lateral);
+  EXPECT_NEAR(ap["beam"]["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  EXPECT_NEAR(lateral["beam"]["abc_signal_ratio"].get<double>(), 1.0, 0.1);
   // The phantom's lateral view crosses both lungs and is thinner in water than its AP view
-  // (spine and heart in the measuring field): the tube output (~ kVp^2 mA) follows.
-  auto output = [](const json& b) {
-    return b["kvp"].get<double>() * b["kvp"].get<double>() * b["ma"].get<double>();
+  // (spine and heart in the measuring field; it has no arms): the dose rate follows.
+  const double rate_ap = ap["beam"]["dose_rate_mgy_min"],
+               rate_lat = lateral["beam"]["dose_rate_mgy_min"];
+  EXPECT_GT(std::abs(std::log(rate_lat / rate_ap)), 0.2) << "the ABC did not react to the anatomy";
+}
+
+// A real patient needs more dose lateral than AP (issue 15, item 7): through the chest's width
+// rather than its depth. The European reference entrance doses for chest radiographs are
+// 0.3 mGy PA and 1.5 mGy lateral (European Guidelines on Quality Criteria for Diagnostic
+// Radiographic Images, EUR 16260, 1996): five times, as entrance doses, each at its own
+// technique. This CT was taken with the arms raised, and the ABC's measuring area (the central
+// quarter of a 300 mm field) sees the mediastinum and lungs either way: its water-equivalent
+// thickness is 183 mm AP and 189 mm lateral, and the lateral dose rate 1.12 times the AP one
+// (docs/PHYSICS.md). The test holds the order, with a margin.
+TEST(Realism, OnTheChestCtTheAbcGivesMoreDoseLateralThanAp) {
+  DataRoot data;
+  if (!data.have_ct)
+    GTEST_SKIP() << "real CT not found under " << data_dir() << "/ct (set FLUORO_DATA_DIR)";
+  Daemon d({"--data-root", data.root.string()});
+  auto r = http_request(d.url(), "POST", "/v1/volumes", R"({"path":"chest"})");
+  ASSERT_EQ(r.status, 201) << r.body;
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(96, 25);
+  spec.volume = json::parse(r.body)["id"].get<std::string>();
+  spec.beam.abc = true;
+  spec.adaptive = false;
+  spec.effects.scatter = true;  // the ABC sees the scatter too; its water_equivalent_mm is shown
+  SessionClient s(d.url(), spec, c.handlers());
+  const json ap = settle_abc(d.url(), s, 0), lateral = settle_abc(d.url(), s, 90);
+  print_abc("chest CT AP", ap);
+  print_abc("chest CT lateral", lateral);
+  EXPECT_NEAR(ap["beam"]["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  EXPECT_NEAR(lateral["beam"]["abc_signal_ratio"].get<double>(), 1.0, 0.1);
+  EXPECT_GT(lateral["effects"]["scatter_model"]["water_equivalent_mm"].get<double>(),
+            ap["effects"]["scatter_model"]["water_equivalent_mm"].get<double>());
+  const double rate_ap = ap["beam"]["dose_rate_mgy_min"],
+               rate_lat = lateral["beam"]["dose_rate_mgy_min"];
+  std::printf("chest CT: lateral / AP dose rate %.3f\n", rate_lat / rate_ap);
+  EXPECT_GT(rate_lat / rate_ap, 1.05);
+}
+
+// The bolus mixes into its vessel's flow (issue 15, item 5; the values and their sources in
+// tests/renderer/test_contrast.cpp and docs/PHYSICS.md), or the injection's own.
+TEST(Realism, ContrastMixesIntoTheVesselsOwnFlow) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(d.url(), small_spec(64, 20), c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 2; }));
+  auto echo = [&](const protocol::Injection& in) {
+    const std::uint64_t seq = s.send(in);
+    json e;
+    EXPECT_TRUE(c.wait([&] {
+      for (const auto& ev : c.events)
+        if (ev.type == "injection" && ev.seq == seq) {
+          e = json::parse(ev.json);
+          return true;
+        }
+      return false;
+    }));
+    return e;
   };
-  EXPECT_GT(std::abs(std::log(output(lateral) / output(ap))), 0.2)
-      << "the ABC did not react to the anatomy";
+  protocol::Injection aorta;
+  aorta.label = 3;
+  aorta.rate_ml_s = 15;
+  aorta.duration_s = 2;
+  const json a = echo(aorta);
+  EXPECT_EQ(a["blood_flow_ml_s"], 60.0);
+  EXPECT_EQ(a["blood_flow_from"], "vessel aorta_descending");
+  EXPECT_NEAR(a["peak_mg_ml"].get<double>(), 60.0, 1e-9);
+  protocol::Injection renal;
+  renal.tip_mm = std::array<double, 3>{70, 52, -84};  // in the left renal artery (label 8)
+  renal.rate_ml_s = 5;
+  renal.duration_s = 2;
+  const json b = echo(renal);
+  EXPECT_EQ(b["vessel_label"], 8);
+  EXPECT_EQ(b["blood_flow_ml_s"], 9.0);
+  EXPECT_NEAR(b["peak_mg_ml"].get<double>(), 107.14, 0.01);
+  // Two distance fields are prepared at a time: the third waits for them.
+  for (int k = 0;
+       k < 100 && get_json(d.url(), "/v1/sessions/" + s.session_id())["active_boluses"] != 2; ++k)
+    std::this_thread::sleep_for(100ms);
+  protocol::Injection own = aorta;
+  own.blood_flow_ml_s = 30;
+  EXPECT_EQ(echo(own)["blood_flow_from"], "injection");
+  std::printf("aorta 15 ml/s: %.1f mgI/ml; renal 5 ml/s: %.1f mgI/ml\n",
+              a["peak_mg_ml"].get<double>(), b["peak_mg_ml"].get<double>());
+  const json vessels = get_json(d.url(), "/v1/volumes/phantom/vessels")["vessels"];
+  ASSERT_EQ(vessels.size(), 10u);
+  EXPECT_EQ(vessels[0]["name"], "aorta_ascending");
+  EXPECT_EQ(vessels[0]["blood_flow_ml_s"], 80.0);
+  EXPECT_EQ(vessels[7]["name"], "renal_left");
+  EXPECT_EQ(vessels[7]["blood_flow_ml_s"], 9.0);
+  EXPECT_EQ(refusal(http_request(d.url(), "PATCH", "/v1/sessions/" + s.session_id(),
+                                 R"({"effects":{"grid":"yes"}})")),
+            (std::pair<int, std::string>{400, "effects.grid"}));
+  s.send_text(
+      R"({"type":"inject","seq":900,"label":3,"rate_ml_s":4,"duration_s":2,"blood_flow_ml_s":0})");
+  ASSERT_TRUE(c.wait([&] {
+    return std::any_of(c.events.begin(), c.events.end(), [](const auto& e) {
+      return e.type == "error" && e.seq == 900 && e.field == "blood_flow_ml_s";
+    });
+  }));
+}
+
+// The scatter model and the grid (issue 15, item 6), end to end: the status shows the
+// estimate; the grid takes the SPR to T_s / T_p of it and the ABC, which sees primary and
+// scatter, needs less primary dose with the scatter than without it.
+TEST(Realism, TheScatterModelFollowsThePatientAndTheGrid) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(96, 25);
+  spec.adaptive = false;
+  spec.beam.abc = true;
+  SessionClient s(d.url(), spec, c.handlers());
+  const json without = settle_abc(d.url(), s, 0);
+  protocol::Effects on;
+  on.scatter = true;
+  s.send(on);
+  const json with = settle_abc(d.url(), s, 0);
+  print_abc("phantom AP, no scatter", without);
+  print_abc("phantom AP, scatter and grid", with);
+  const json m = with["effects"]["scatter_model"];
+  std::printf("scatter model: %.0f mm water, SPR %.2f without the grid, %.3f behind it\n",
+              m["water_equivalent_mm"].get<double>(), m["spr_no_grid"].get<double>(),
+              m["spr"].get<double>());
+  EXPECT_EQ(with["effects"]["grid"], true);
+  EXPECT_GT(m["water_equivalent_mm"].get<double>(), 100);
+  EXPECT_LT(m["water_equivalent_mm"].get<double>(), 400);
+  EXPECT_NEAR(m["spr"].get<double>(), m["spr_no_grid"].get<double>() * 0.12 / 0.72, 1e-9);
+  const double spr = m["spr"];
+  const double ratio = with["beam"]["dose_rate_mgy_min"].get<double>() /
+                       without["beam"]["dose_rate_mgy_min"].get<double>();
+  std::printf("dose rate with scatter / without: %.3f (1 / (1 + SPR) = %.3f)\n", ratio,
+              1 / (1 + spr));
+  EXPECT_NEAR(ratio, 1 / (1 + spr), 0.1);
+  protocol::Effects no_grid;
+  no_grid.grid = false;
+  s.send(no_grid);
+  const json bare = settle_abc(d.url(), s, 0);
+  const json mb = bare["effects"]["scatter_model"];
+  EXPECT_EQ(bare["effects"]["grid"], false);
+  EXPECT_NEAR(mb["spr"].get<double>(), mb["spr_no_grid"].get<double>(), 1e-12);
+  EXPECT_GT(mb["spr"].get<double>(), 5 * m["spr"].get<double>());
 }
 
 TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {

@@ -30,18 +30,29 @@ TEST(Subtractor, OffPassesTheFrameThrough) {
   EXPECT_EQ(o.window_lo, 0);  // automatic window
 }
 
-TEST(Subtractor, DsaTakesTheMaskOffWithAFixedWindow) {
+TEST(Subtractor, DsaTakesTheMaskOffWithAWindowThatFollowsTheSignal) {
   Subtractor sub;
   EncodeOptions o;
   Image first = sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
   for (double v : first.px) EXPECT_DOUBLE_EQ(v, 0);  // the first frame is the mask
-  EXPECT_DOUBLE_EQ(o.window_lo, kDsaWindow[0]);
+  EXPECT_NEAR(o.window_lo, kDsaWindow[0], 1e-12);
   EXPECT_DOUBLE_EQ(o.window_hi, kDsaWindow[1]);
   Image filled = frame(2);
   filled.px[5] = 2.75;  // iodine in one pixel
-  const Image out = sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
+  Image out = sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
   EXPECT_NEAR(out.px[5], 0.75, 1e-6);
   EXPECT_NEAR(out.px[0], 0, 1e-6);
+  // Iodine over a quarter of the field: the window widens to 1.1 x its 99.5th percentile, and
+  // keeps that as the bolus washes out, until the next mask.
+  for (std::size_t k = 0; k < 4; ++k) filled.px[k] = 4.0;
+  sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(o.window_hi, 1.1 * 2.0, 1e-12);
+  EXPECT_NEAR(o.window_lo, -1.1 * 2.0 / 15, 1e-12);
+  sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
+  EXPECT_NEAR(o.window_hi, 1.1 * 2.0, 1e-12);
+  sub.request_mask();
+  sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
+  EXPECT_DOUBLE_EQ(o.window_hi, kDsaWindow[1]);
 }
 
 TEST(Subtractor, ANewPoseOrARequestCapturesANewMask) {

@@ -11,8 +11,11 @@ namespace fluoro::server {
 using nlohmann::json;
 
 Injections::Injections(std::string volume_id, std::vector<int> labels,
-                       std::shared_ptr<const VesselMap> vessels)
-    : volume_id_(std::move(volume_id)), labels_(std::move(labels)), vessels_(std::move(vessels)) {}
+                       std::map<int, std::string> names, std::shared_ptr<const VesselMap> vessels)
+    : volume_id_(std::move(volume_id)),
+      labels_(std::move(labels)),
+      names_(std::move(names)),
+      vessels_(std::move(vessels)) {}
 
 Injections::Accepted Injections::accept(const protocol::Control& c, const protocol::Injection& in,
                                         double t_s, double delay_s) {
@@ -24,7 +27,19 @@ Injections::Accepted Injections::accept(const protocol::Control& c, const protoc
                        " (labels: " + (known.empty() ? "none" : known) + ")");
   }
   std::lock_guard lock(mutex_);
-  const glm::dvec3 at = tip(in);
+  const auto [at, label] = tip(in);
+  // The flow the contrast mixes into: the injection's, else its vessel's resting flow.
+  BolusModel model;
+  std::string flow_from = "injection";
+  if (in.blood_flow_ml_s) {
+    model.blood_flow_ml_s = *in.blood_flow_ml_s;
+  } else if (const auto n = names_.find(label);
+             n != names_.end() && resting_blood_flow_ml_s(n->second) > 0) {
+    model.blood_flow_ml_s = resting_blood_flow_ml_s(n->second);
+    flow_from = "vessel " + n->second;
+  } else {
+    flow_from = "default: the vessel's flow is not known";
+  }
   if (preparing_ >= kMaxPreparing)
     throw ApiError(ErrorCode::busy, "inject",
                    "this session has " + std::to_string(kMaxPreparing) +
@@ -35,9 +50,13 @@ Injections::Accepted Injections::accept(const protocol::Control& c, const protoc
   j["tip_mm"] = {at.x, at.y, at.z};
   j["rendered"] = true;
   if (in.device) j["lumen_fill_s"] = delay_s;
-  Accepted a{
-      ContrastInjection{at, in.rate_ml_s, in.duration_s, in.concentration_mg_ml, t_s + delay_s},
-      protocol::dump(j)};
+  const ContrastInjection injection{at, in.rate_ml_s, in.duration_s, in.concentration_mg_ml,
+                                    t_s + delay_s};
+  j["vessel_label"] = label;
+  j["blood_flow_ml_s"] = model.blood_flow_ml_s;
+  j["blood_flow_from"] = flow_from;
+  j["peak_mg_ml"] = diluted_mg_ml(injection, model.blood_flow_ml_s);
+  Accepted a{injection, model, protocol::dump(j)};
   ++preparing_;
   echoes_.push_back(a.echo);
   if (echoes_.size() > kKeptInjections) echoes_.erase(echoes_.begin());
@@ -54,7 +73,7 @@ std::vector<std::string> Injections::echoes() const {
   return echoes_;
 }
 
-glm::dvec3 Injections::tip(const protocol::Injection& in) {
+std::pair<glm::dvec3, int> Injections::tip(const protocol::Injection& in) {
   if (!vessels_)
     throw ApiError(
         ErrorCode::bad_request, "label",
@@ -79,10 +98,11 @@ glm::dvec3 Injections::tip(const protocol::Injection& in) {
       throw ApiError(ErrorCode::bad_request, "tip_mm",
                      std::string(where) + " lies in vessel " + std::to_string(l) +
                          ", not in label " + std::to_string(in.label));
-    return tip;
+    return {tip, l};
   }
   // A label alone: its voxel nearest the label's centroid (mid-vessel), computed once.
-  if (auto it = label_entry_.find(in.label); it != label_entry_.end()) return it->second;
+  if (auto it = label_entry_.find(in.label); it != label_entry_.end())
+    return {it->second, in.label};
   glm::dvec3 sum(0.0);
   std::size_t count = 0;
   for (int k = 0; k < n.z; ++k)
@@ -108,7 +128,7 @@ glm::dvec3 Injections::tip(const protocol::Injection& in) {
             best = {i, j, k};
           }
         }
-  return label_entry_[in.label] = m.grid.index_to_lps(glm::dvec3(best));
+  return {label_entry_[in.label] = m.grid.index_to_lps(glm::dvec3(best)), in.label};
 }
 
 void Boluses::add(Renderer& r, int gl, const VesselMap& vessels, const Bolus& b) {

@@ -27,11 +27,14 @@ inline constexpr int kMaxSitesPerSession = kMaxBolusSites / 2;
 // session's state mutex (lock order: state, then injections), never the other way.
 class Injections {
  public:
-  Injections(std::string volume_id, std::vector<int> labels,
+  // names: the labels' vessel names where known, for their blood flow (contrast.h,
+  // resting_blood_flow_ml_s).
+  Injections(std::string volume_id, std::vector<int> labels, std::map<int, std::string> names,
              std::shared_ptr<const VesselMap> vessels);
 
   struct Accepted {
     ContrastInjection injection;
+    BolusModel model;  // its blood flow: the injection's, the vessel's, or the default
     std::string echo;  // the "injection" event every subscriber is told
   };
   // Throws ApiError: an unknown label, a tip outside the volume or its vessel (field "label" or
@@ -45,10 +48,12 @@ class Injections {
   const std::shared_ptr<const VesselMap>& vessels() const { return vessels_; }
 
  private:
-  glm::dvec3 tip(const protocol::Injection& in);  // under mutex_
+  // Under mutex_: the tip and the label it lies in.
+  std::pair<glm::dvec3, int> tip(const protocol::Injection& in);
 
   const std::string volume_id_;
   const std::vector<int> labels_;
+  const std::map<int, std::string> names_;
   const std::shared_ptr<const VesselMap> vessels_;  // null: the volume has none
   mutable std::mutex mutex_;
   std::map<int, glm::dvec3> label_entry_;  // the injection point of each label (computed once)

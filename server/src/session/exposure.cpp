@@ -20,15 +20,17 @@ DoseRate ExposureMeter::rate_locked(const SessionState& s) const {
   // Cached per mAs: dose is linear in it, and the ABC moves mA every frame, which would
   // otherwise rebuild two spectra for the output model each time.
   const TubeSettings tube{s.tube.kvp, s.tube.al_mm, s.tube.cu_mm};
-  const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector,   tube.kvp,
-              tube.al_mm,    tube.cu_mm,    s.collimation};
+  const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector,    tube.kvp,
+              tube.al_mm,    tube.cu_mm,    s.collimation, s.grid};
   if (!per_mas_ || per_mas_->first != k) {
     const Detector& det = s.detector;
-    // The field shrinks with the shutters.
-    per_mas_ = {k, dose_per_frame(*spectrum(s.tube), tube, fluoro::Exposure{1.0, 1000.0, 0.0},
-                                  s.pose.sid_mm, s.pose.sod_mm,
-                                  (det.width_mm / det.cols) * (det.height_mm / det.rows),
-                                  det.width_mm * det.height_mm * s.collimation.open_share())};
+    // The field shrinks with the shutters; the grid stops part of the primary.
+    DetectorModel model;
+    model.grid.present = s.grid;
+    per_mas_ = {k, dose_per_frame(
+                       *spectrum(s.tube), tube, fluoro::Exposure{1.0, 1000.0, 0.0}, s.pose.sid_mm,
+                       s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                       det.width_mm * det.height_mm * s.collimation.open_share(), model)};
   }
   const double mas = s.tube.ma * s.tube.pulse_ms / 1000.0;
   DoseRate d = per_mas_->second;
@@ -52,19 +54,26 @@ void ExposureMeter::pulse(const SessionState& s, std::uint64_t count) {
   totals_.pulses += count;
 }
 
+void ExposureMeter::scattered(const ScatterEstimate& e) {
+  std::lock_guard lock(mutex_);
+  totals_.scatter = e;
+}
+
 std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const Image& line_integral,
-                                                  const DoseRate& d) {
+                                                  const DoseRate& d, double spr) {
   if (!s.tube.abc || s.subtraction != protocol::Subtraction::off) return std::nullopt;
   const double n0 = d.photons_per_pixel;
   const double target = n0 * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
-  const double measured = central_signal(line_integral, n0, s.collimation);
+  const double measured = central_signal(line_integral, n0, s.collimation) * (1.0 + spr);
   // The most current the cap allows at this kVp: air kerma is linear in mA. The ABC takes it as
   // its top, so once there it raises kVp instead, as a dose-rate-limited console does.
   const double rate_per_ma = dose_rate_mgy_min(s, d) / s.tube.ma;
   AbcLimits limits;
   const double ma_cap = kDoseRateCapMgyMin / rate_per_ma;
   limits.ma_max = std::max(limits.ma_min, std::min(limits.ma_max, ma_cap));
-  const AbcState next = abc_step({s.tube.kvp, s.tube.ma}, measured, target, limits);
+  limits.dose_capped = ma_cap < AbcLimits{}.ma_max;
+  const AbcState next =
+      abc_step({s.tube.kvp, s.tube.ma, s.tube.pulse_ms, s.tube.cu_mm}, measured, target, limits);
   std::lock_guard lock(mutex_);
   totals_.abc_ratio = measured / target;
   // Held back: the ABC asked for more current than the cap leaves.

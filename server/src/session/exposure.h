@@ -29,15 +29,20 @@ class ExposureMeter {
   // Render thread: the ABC's tube settings for the next frame, from this frame's line
   // integrals; nullopt when the ABC is off, or held while subtracting (a mask is only valid at
   // one kVp).
+  // The ABC sees what the detector does: the primary and the scatter, spr of it over the
+  // measuring area.
   std::optional<AbcState> brightness(const SessionState& s, const Image& line_integral,
-                                     const DoseRate& d);
+                                     const DoseRate& d, double spr = 0);
+  // Render thread: the scatter model's last estimate, for the session's status.
+  void scattered(const ScatterEstimate& e);
 
   struct Totals {
     double air_kerma_ugy = 0, dap_ugy_cm2 = 0;  // cumulative, as a C-arm console shows them
     std::uint64_t pulses = 0;
     double abc_ratio = 0;  // the ABC's last measured / target signal (0: off)
     bool abc_dose_capped =
-        false;  // the last step wanted more current than the dose-rate cap allows
+        false;                // the last step wanted more current than the dose-rate cap allows
+    ScatterEstimate scatter;  // the scatter model's last frame (zero while it is off)
   };
   Totals totals() const;
 
@@ -47,6 +52,7 @@ class ExposureMeter {
     Detector detector;
     double kvp, al_mm, cu_mm;
     Collimation collimation;
+    bool grid;
     bool operator==(const Key&) const = default;
   };
   DoseRate rate_locked(const SessionState& s) const;

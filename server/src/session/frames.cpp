@@ -1,5 +1,9 @@
 #include "frames.h"
 
+#include <algorithm>
+
+#include "beams.h"
+
 namespace fluoro::server {
 
 std::shared_ptr<const StillFrame> StillCache::find(const FrameKey& k) const {
@@ -12,10 +16,11 @@ void StillCache::keep(std::shared_ptr<const StillFrame> f) {
   last_ = std::move(f);
 }
 
-Image develop(Image p, const SessionState& s, double n0, std::uint64_t number, EncodeOptions& o) {
+Image develop(Image p, const SessionState& s, double n0, double spr, std::uint64_t number,
+              EncodeOptions& o) {
   Acquisition a;
   a.collimation = s.collimation;
-  a.scatter.spr = s.scatter_spr;
+  a.scatter.spr = spr;
   a.noise = s.noise;
   a.photons_per_pixel = n0;
   a.detector.psf_sigma_px = s.blur_px;
@@ -27,6 +32,16 @@ Image develop(Image p, const SessionState& s, double n0, std::uint64_t number, E
     o.window_hi = w[1];
   }
   return p;
+}
+
+ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral) {
+  if (s.scatter_spr > 0) return {0.0, 0.0, s.scatter_spr};
+  if (!s.scatter) return {};
+  AntiScatterGrid g;
+  g.present = s.grid;
+  const double t = std::clamp(central_signal(line_integral, 1.0, s.collimation), 1e-12, 1.0);
+  const double field_mm2 = s.detector.width_mm * s.detector.height_mm * s.collimation.open_share();
+  return estimate_scatter(water_equivalent_mm(*spectrum(s.tube), t), field_mm2, g);
 }
 
 }  // namespace fluoro::server

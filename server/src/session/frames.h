@@ -25,6 +25,7 @@ struct FrameKey {
   bool radiograph, message, jpeg;
   Collimation collimation;  // the static detector effects
   double blur_px, scatter_spr;
+  bool scatter, grid;
   bool operator==(const FrameKey&) const = default;
 };
 struct StillFrame {
@@ -43,9 +44,16 @@ class StillCache {
   std::shared_ptr<const StillFrame> last_;
 };
 
-// The detector chain on a frame's line integrals (noise, blur, scatter, shutters: the state's
-// effects at n0 photons per pixel; `number` seeds the noise), and the display window the
-// shutters call for.
-Image develop(Image p, const SessionState& s, double n0, std::uint64_t number, EncodeOptions& o);
+// The detector chain on a frame's line integrals (noise, blur, scatter at `spr` (0: none),
+// shutters: the state's effects at n0 photons per pixel; `number` seeds the noise), and the
+// display window the shutters call for.
+Image develop(Image p, const SessionState& s, double n0, double spr, std::uint64_t number,
+              EncodeOptions& o);
+
+// The scatter-to-primary ratio a frame gets behind the grid: the state's fixed scatter_spr, or
+// the scatter model's from the frame's line integrals (their water-equivalent thickness over
+// the ABC's measuring area, through the tube's spectrum) and the open field's area; 0 without
+// scatter.
+ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral);
 
 }  // namespace fluoro::server

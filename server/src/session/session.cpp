@@ -52,7 +52,8 @@ struct Session::Frame {
   FrameKey key;
   std::shared_ptr<const StillFrame> still;  // the C-arm has not moved: the last payloads
   RenderResult result;
-  double n0 = 0;  // photons per pixel, unattenuated
+  double n0 = 0;            // photons per pixel, unattenuated
+  ScatterEstimate scatter;  // this frame's scatter-to-primary ratio (frames.h, frame_scatter)
   std::uint64_t number = 0;
 };
 
@@ -68,7 +69,8 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       state_(std::move(initial)),
       clock_(deps_.ioc),
       viewers_(deps_.limits.max_connections),
-      injections_(volume_id_, volume_->entry().labels, volume_->entry().vessels),
+      injections_(volume_id_, volume_->entry().labels, volume_->entry().label_names,
+                  volume_->entry().vessels),
       quality_(deps_.quality_memory) {
   if (state_.pedalled()) pedal_since_ = created_;
 }
@@ -161,8 +163,9 @@ Session::Frame Session::plan() {
   const bool changing = moving || (!boluses.empty() && s.subtraction == protocol::Subtraction::off);
   f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing) : full;
   f.full_quality = f.settings == full;
-  f.key = FrameKey{f.projection,    f.settings,   s.format,      s.jpeg_quality, s.radiograph,
-                   f.wants.message, f.wants.jpeg, s.collimation, s.blur_px,      s.scatter_spr};
+  f.key = FrameKey{f.projection, f.settings,      s.format,     s.jpeg_quality,
+                   s.radiograph, f.wants.message, f.wants.jpeg, s.collimation,
+                   s.blur_px,    s.scatter_spr,   s.scatter,    s.grid};
   // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
   const bool dynamic =
       s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
@@ -207,14 +210,19 @@ void Session::account(Frame& f) {
   f.t1 = Clock::now();
   const DoseRate dose = exposure_.rate(f.s);
   f.n0 = dose.photons_per_pixel;
-  if (!f.still)
-    if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose)) {
+  if (!f.still) {
+    f.scatter = frame_scatter(f.s, f.result.line_integral);
+    if (f.s.scatter) exposure_.scattered(f.scatter);
+    if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose, f.scatter.spr)) {
       std::lock_guard lock(mutex_);
       if (state_.tube.abc) {  // unless a control turned it off meanwhile
         state_.tube.kvp = next->kvp;
         state_.tube.ma = next->ma;
+        state_.tube.pulse_ms = next->pulse_ms;
+        state_.tube.cu_mm = next->cu_mm;
       }
     }
+  }
   f.number = ++frames_rendered_;
   deps_.metrics.frames_rendered++;
   if (f.still || f.result.reused) deps_.metrics.frames_reused++;
@@ -235,13 +243,13 @@ void Session::finish(Frame& f) {
   try {
     if (!f.still) {
       EncodeOptions o{s.jpeg_quality, s.radiograph};
-      Image img = develop(std::move(f.result.line_integral), s, f.n0, f.number, o);
+      Image img = develop(std::move(f.result.line_integral), s, f.n0, f.scatter.spr, f.number, o);
       // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
       std::vector<std::uint8_t> cover;
       if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene)
         cover = device_cover(*f.settings.devices.scene, f.projection, 1.5 + 3 * s.blur_px);
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o, cover);
+                              f.n0, o, s.collimation, cover);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
       if (f.wants.message) next->payload = encode_payload(img, s.format, o);
@@ -345,7 +353,7 @@ void Session::prepare(Injections::Accepted a) {
   asio::post(deps_.encoders, [self = shared_from_this(), a = std::move(a)]() mutable {
     std::shared_ptr<const Bolus> b;
     try {
-      b = std::make_shared<Bolus>(*self->injections_.vessels(), a.injection);
+      b = std::make_shared<Bolus>(*self->injections_.vessels(), a.injection, a.model);
     } catch (const std::exception& e) {
       self->injections_.prepared();
       self->viewers_.tell(error_event(ApiError(ErrorCode::bad_request, "inject", e.what())));
@@ -449,6 +457,12 @@ std::string Session::describe() const {
        {{"noise", s.noise},
         {"blur_px", s.blur_px},
         {"scatter_spr", s.scatter_spr},
+        {"scatter", s.scatter},
+        {"grid", s.grid},
+        {"scatter_model",
+         {{"water_equivalent_mm", dose.scatter.water_mm},
+          {"spr_no_grid", dose.scatter.spr_no_grid},
+          {"spr", dose.scatter.spr}}},
         {"collimation",
          {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
       {"subtraction", protocol::to_string(s.subtraction)},

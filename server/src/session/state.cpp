@@ -70,6 +70,8 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
   take(s.noise, fx.noise);
   take(s.blur_px, fx.blur_px);
   take(s.scatter_spr, fx.scatter_spr);
+  take(s.scatter, fx.scatter);
+  take(s.grid, fx.grid);
   if (fx.collimation) {
     const auto& c = *fx.collimation;
     s.collimation = Collimation{c[0], c[1], c[2], c[3]};

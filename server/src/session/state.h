@@ -20,7 +20,7 @@ namespace fluoro::server {
 struct TubeState {
   double kvp = 80, ma = 10, pulse_ms = 8, al_mm = 2.5, cu_mm = 0.1;
   bool polychromatic = false;  // the spectral render; off: one effective energy (the mean)
-  bool abc = false;            // automatic brightness control (drives kvp and ma)
+  bool abc = false;            // automatic brightness control (drives kvp, ma, pulse_ms and cu_mm)
   bool operator==(const TubeState&) const = default;
 };
 
@@ -38,7 +38,9 @@ struct SessionState {
   TubeState tube;
   // Detector-side effects (detector.h, Acquisition), each off by default.
   bool noise = false;
-  double blur_px = 0, scatter_spr = 0;
+  double blur_px = 0, scatter_spr = 0;  // scatter_spr > 0: a fixed ratio, not the model's
+  bool scatter = false;                 // the scatter model (detector.h, estimate_scatter)
+  bool grid = true;                     // the anti-scatter grid
   Collimation collimation;
   protocol::Subtraction subtraction = protocol::Subtraction::off;
   // The devices as the client sent them and the tubes made from them (devices.h). Shared and

@@ -18,7 +18,7 @@ double Subtractor::roadmap_floor(bool noisy, double n0) {
 
 Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& proj,
                         bool full_quality, bool noisy, double n0, EncodeOptions& o,
-                        const std::vector<std::uint8_t>& cover) {
+                        const Collimation& c, const std::vector<std::uint8_t>& cover) {
   if (mode == protocol::Subtraction::off) return p;
   std::lock_guard lock(mutex_);
   const bool stale = requested_ || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
@@ -34,12 +34,14 @@ Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& p
     mask_ = std::make_shared<Image>(p);
     mask_projection_ = proj;
     roadmap_ = Image(p.cols, p.rows);
+    window_.reset();
   }
   Image dsa = p;
   for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask_->px[k];
   if (mode == protocol::Subtraction::dsa) {
-    o.window_lo = kDsaWindow[0];  // fixed, so the vessels do not flicker as they fill
-    o.window_hi = kDsaWindow[1];
+    const auto w = window_.update(dsa, c);  // widens only: the vessels do not flicker
+    o.window_lo = w[0];
+    o.window_hi = w[1];
     return dsa;
   }
   // Roadmap: the filled vessel tree taken off the live image, so the vessels show white on

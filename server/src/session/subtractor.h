@@ -11,6 +11,7 @@
 
 #include "../encode.h"
 #include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
 
@@ -31,8 +32,10 @@ class Subtractor {
   // gathers no opacity there, so a device that moved since the mask stays on top of the vessel
   // map (live) and leaves no trail in it. DSA takes it off with the mask like any anatomy: a
   // device that has not moved cancels, one that moved appears.
+  // DSA's window follows the signal from each mask on (detector.h, DsaWindow) over the open
+  // field of `c`.
   Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
-              bool noisy, double n0, EncodeOptions& o,
+              bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
               const std::vector<std::uint8_t>& device_cover = {});
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the
@@ -45,6 +48,7 @@ class Subtractor {
   std::shared_ptr<const Image> mask_;
   std::optional<Projection> mask_projection_;
   Image roadmap_;  // per pixel, the most opacified it has been since the mask
+  DsaWindow window_;
 };
 
 }  // namespace fluoro::server

@@ -52,8 +52,10 @@ struct Injection {
   double concentration_mg_ml = 300;             // iodine
   std::optional<std::array<double, 3>> tip_mm;  // catheter tip, LPS mm (in the label's vessel
                                                 // when both are given); absent: the label's entry
-  std::optional<std::string> device;  // instead of tip_mm: a catheter of the session's devices,
-                                      // its lumen filled first, the bolus from its last point
+  std::optional<std::string> device;      // instead of tip_mm: a catheter of the session's devices,
+                                          // its lumen filled first, the bolus from its last point
+  std::optional<double> blood_flow_ml_s;  // (0, 500]: the flow it mixes into; absent: the
+                                          // vessel's (docs/PHYSICS.md's table)
 };
 // The X-ray tube and the beam model; absent fields keep their value.
 struct BeamSetting {
@@ -69,7 +71,10 @@ struct BeamSetting {
 struct Effects {
   std::optional<bool> noise;          // quantum and electronic noise
   std::optional<double> blur_px;      // detector PSF sigma, [0, 10] pixels
-  std::optional<double> scatter_spr;  // scatter-to-primary ratio, [0, 10]
+  std::optional<double> scatter_spr;  // a fixed scatter-to-primary ratio, [0, 10]; 0: none or
+                                      // the model's
+  std::optional<bool> scatter;        // the scatter model: SPR from thickness and field area
+  std::optional<bool> grid;           // the anti-scatter grid (on by default)
   std::optional<std::array<double, 4>>
       collimation;  // shutters: left, right, top, bottom shares, [0, 0.45]
 };

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 #include <vector>
 
 #include <glm/glm.hpp>
@@ -28,10 +29,19 @@ struct VesselMap {
 VesselMap grow_vessels(const Volume& v, glm::dvec3 seed_lps, double hu_lo, double hu_hi,
                        std::size_t max_voxels = 4'000'000);
 
+// Resting mean blood flow of an adult's vessel (ml/s), by the names the built-in phantom gives
+// its labels (aorta_ascending, aorta_arch, aorta_descending, brachiocephalic, carotid_left,
+// subclavian_left, renal_left/right, iliac_left/right; docs/PHYSICS.md gives each source); 0
+// for a name the table does not know.
+double resting_blood_flow_ml_s(std::string_view vessel);
+// The flow an injection mixes into where neither the vessel table nor the injection says: a
+// medium artery (between a renal artery and the descending aorta).
+inline constexpr double kUnknownVesselFlowMlS = 20.0;
+
 struct BolusModel {
-  double flow_speed_mm_s = 150.0;  // how fast the bolus front travels along the vessels
-  double blood_flow_ml_s = 20.0;   // flow the injected contrast mixes into at the tip
-  double alpha = 3.0;              // gamma-variate shape (wash-in steepness)
+  double flow_speed_mm_s = 150.0;                  // how fast the bolus front travels
+  double blood_flow_ml_s = kUnknownVesselFlowMlS;  // flow the contrast mixes into at the tip
+  double alpha = 3.0;                              // gamma-variate shape (wash-in steepness)
 };
 
 struct ContrastInjection {
@@ -41,6 +51,11 @@ struct ContrastInjection {
   double concentration_mg_ml = 300;  // iodine in the syringe, (0, 400]
   double start_s = 0.0;              // session time of the injection
 };
+
+// The syringe's iodine fully mixed into the blood at the tip: C·R/(R+Q), mg/ml. The bolus's peak.
+inline double diluted_mg_ml(const ContrastInjection& in, double blood_flow_ml_s) {
+  return in.concentration_mg_ml * in.rate_ml_s / (in.rate_ml_s + blood_flow_ml_s);
+}
 
 class Bolus {
  public:

@@ -19,10 +19,22 @@ struct Exposure {
   double output_ugy_per_mas = 0.0;
 };
 
+// The anti-scatter grid in front of the detector, in place by default as on every
+// interventional C-arm: it passes `primary` of the primary beam and `scatter` of the scattered
+// photons (IEC 60627's T_p and T_s; a 15:1, 80 lines/cm interventional grid). The grid costs
+// dose: the ABC makes up for the primary it stops.
+struct AntiScatterGrid {
+  bool present = true;
+  double primary = 0.72, scatter = 0.12;
+  double primary_share() const { return present ? primary : 1.0; }
+  double scatter_share() const { return present ? scatter : 1.0; }
+};
+
 struct DetectorModel {
   double absorbed_fraction = 0.7;  // photons the scintillator stops (a quantum efficiency)
   double electronic_sigma = 3.0;   // additive noise, in photons per pixel
   double psf_sigma_px = 0.0;       // Gaussian blur (0: none)
+  AntiScatterGrid grid;            // photons_per_pixel counts the primary behind it
 };
 
 // Air kerma (Gy) per photon per cm^2 of a spectrum: sum_E S(E) E (mu_en/rho)_air(E) (xraylib).
@@ -38,7 +50,7 @@ double hvl_mm_al(const Spectrum& s);
 double tube_output_ugy_per_mas(const TubeSettings& t);
 
 struct DoseRate {
-  double photons_per_pixel = 0;   // unattenuated, absorbed, per frame
+  double photons_per_pixel = 0;   // unattenuated, through the grid, absorbed, per frame
   double kerma_irp_ugy = 0;       // per frame at the interventional reference point (SOD - 150 mm)
   double kerma_detector_ugy = 0;  // per frame at the detector, unattenuated (what N0 is made of)
   double dap_ugy_cm2 = 0;         // per frame: air kerma times the field area at the detector
@@ -66,14 +78,26 @@ struct Collimation {
   bool operator==(const Collimation&) const = default;
 };
 
-// Scatter as a scatter-to-primary ratio spread by a wide blur: S = spr * G_sigma * P over the
-// field (a uniform field gets S / P = spr; a small field less, as the blur reaches past its
-// edges). A simple model (docs/PHYSICS.md); 0 is off.
+// Scatter as a scatter-to-primary ratio spread by a wide blur: S = k * G_sigma * P, with k such
+// that S / P over the central quarter of the field (the ABC's measuring area) is spr. 0 is off.
 struct ScatterModel {
-  double spr = 0;        // [0, 10]; a thorax in fluoroscopy without a grid is around 1-4
+  double spr = 0;        // [0, 10], as the detector sees it (behind the grid, if any)
   double sigma_mm = 40;  // blur width at the detector, (0, 500]
   bool operator==(const ScatterModel&) const = default;
 };
+
+// The water thickness (mm) whose photon transmission of spectrum `s` equals `transmission`
+// (0, 1]: the patient's water-equivalent thickness. Capped at 1000 mm.
+double water_equivalent_mm(const Spectrum& s, double transmission);
+// The scatter-to-primary ratio at the centre of a field of `field_area_mm2` at the detector
+// behind `water_mm` of water (docs/PHYSICS.md, "Scatter"): without a grid
+// 1.5 (t / 100 mm)^1.45 at a 300 x 300 mm field, rising with the field's side d as
+// 1 - exp(-d / 120 mm) (1 at 300 mm); a grid multiplies it by T_s / T_p. Throws
+// std::invalid_argument on a negative or non-finite input.
+struct ScatterEstimate {
+  double water_mm = 0, spr_no_grid = 0, spr = 0;
+};
+ScatterEstimate estimate_scatter(double water_mm, double field_area_mm2, const AntiScatterGrid& g);
 
 // The detector side of one frame, each stage off unless set.
 struct Acquisition {
@@ -95,26 +119,48 @@ Image acquire(const Image& line_integral, const Acquisition& a, double pixel_mm,
 // A display window for p over the open field only (from 0 to its 99.5th percentile of rays that
 // met the volume), so shuttered pixels show black without washing the field out.
 std::array<double, 2> field_window(const Image& line_integral, const Collimation& c);
-// The display window of a DSA image (p - mask): the background light grey, a filled aorta
-// (about 2) black and a 7 mm renal artery (about 0.5) mid-grey.
-inline constexpr std::array<double, 2> kDsaWindow = {-0.1, 1.5};
+// The display window of a DSA image (p - mask) before any iodine has arrived (the noise and
+// misregistration floor); DsaWindow widens it to the signal.
+inline constexpr std::array<double, 2> kDsaWindow = {-0.02, 0.3};
+// The DSA window of a run: from the mask on, it widens to 1.1 x the 99.5th percentile of the
+// subtracted signal over the open field, and never narrows until the next mask (so the vessels
+// do not flicker as they fill and wash out). lo = -hi / 15: the background light grey.
+class DsaWindow {
+ public:
+  void reset() { hi_ = kDsaWindow[1]; }
+  std::array<double, 2> update(const Image& dsa, const Collimation& c);
+
+ private:
+  double hi_ = kDsaWindow[1];
+};
 
 // Automatic brightness control: holds the mean signal (photons per pixel, before noise) over
-// the central quarter of the field at a target as the anatomy in the beam changes, by mA first
-// and kVp when mA runs out, like a fluoroscope's dose-rate curve (docs/PHYSICS.md).
+// the central quarter of the field at a target as the anatomy in the beam changes, along a
+// dose-rate curve of the usual shape (docs/PHYSICS.md, "The ABC's curve"): mA first; when mA
+// runs out, a longer pulse, then less copper, then more kVp; when the image is too bright, or
+// current is to spare, more copper (a lower skin dose for the same image), a shorter pulse, then
+// less kVp. Under the dose-rate cap only kVp is left (a harder beam gives more image per mGy).
 struct AbcLimits {
   double ma_min = 0.5, ma_max = 50;
   double kvp_min = 60, kvp_max = 120;
   double kvp_step_max = 5;  // kV per frame, so the image does not jump
+  double pulse_ms_min = 4, pulse_ms_max = 12;
+  std::array<double, 6> cu_steps_mm = {0.0, 0.1, 0.2, 0.3, 0.6, 0.9};  // the filter wheel
+  bool dose_capped = false;  // ma_max is the dose-rate cap's, not the tube's
 };
 struct AbcState {
-  double kvp = 80, ma = 10;
+  double kvp = 80, ma = 10, pulse_ms = 8, cu_mm = 0.1;
+  bool operator==(const AbcState&) const = default;
 };
-// The next frame's tube settings from this frame's, the measured signal and the target.
-// kVp is kept whole (a console's steps). Throws std::invalid_argument on a bad target.
+// The next frame's tube settings from this frame's, the measured signal and the target: one
+// move besides mA per frame, so each is measured before the next. kVp is kept whole (a
+// console's steps); copper moves one step of the wheel (a value between steps goes to the
+// nearest). Throws std::invalid_argument on a bad target.
 AbcState abc_step(const AbcState& now, double measured_photons, double target_photons,
                   const AbcLimits& l = {});
 // The mean of N0 * exp(-p) over the central quarter of the field (the ABC's measuring area).
 double central_signal(const Image& line_integral, double photons_per_pixel, const Collimation& c);
+// The plain mean of an image over the same area.
+double central_mean(const Image& img, const Collimation& c);
 
 }  // namespace fluoro
