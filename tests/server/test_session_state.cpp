@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "errors.h"
+#include "session/quality.h"
 #include "session/state.h"
 
 namespace fluoro::server {
@@ -167,6 +168,32 @@ TEST(SessionState, PedalModeDecidesStreamingAndFluoroTime) {
   s.pedal = true;
   EXPECT_TRUE(s.streaming());
   EXPECT_TRUE(s.pedalled());
+}
+
+// "Still" is still for three periods (issue 14, the lock-in): poses a little slower than the
+// frame rate keep the session moving, so AdaptiveQuality never falls back to full quality
+// between them; the first frame three periods after the last pose is still.
+TEST(SessionState, TheCArmIsStillOnlyAfterThreePeriodsWithoutAMove) {
+  using namespace std::chrono_literals;
+  MotionHold hold;
+  const auto t0 = MotionHold::Clock::now();
+  EXPECT_FALSE(hold.moving(false, t0, 20)) << "never moved: still";
+  EXPECT_TRUE(hold.moving(true, t0, 20));
+  // Ticks every 50 ms, poses every 55 ms: a tick with no new pose is still moving.
+  int still = 0;
+  for (int tick = 1; tick <= 120; ++tick) {
+    const auto t = t0 + tick * 50ms;
+    const bool pose_since_last_tick = (tick * 50) / 55 != ((tick - 1) * 50) / 55;
+    still += !hold.moving(pose_since_last_tick, t, 20);
+  }
+  EXPECT_EQ(still, 0);
+  // The poses stop at 6 s (the last at 5995 ms): moving at +100 ms, still from +150 ms on.
+  const auto last = t0 + 5995ms;
+  hold.moving(true, last, 20);
+  EXPECT_TRUE(hold.moving(false, last + 100ms, 20));
+  EXPECT_FALSE(hold.moving(false, last + 151ms, 20));
+  // At 30 fps three periods are 100 ms.
+  EXPECT_FALSE(hold.moving(false, last + 101ms, 30));
 }
 
 }  // namespace

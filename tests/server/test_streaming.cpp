@@ -30,6 +30,54 @@ TEST(Server, FramesArriveAtTheRequestedRate) {
   }
 }
 
+// Issue 14's lock-in: poses a little slower than the frame rate (every 55 ms to a 20 fps
+// session) left some ticks without a new pose; those were rendered at full quality (5-10x the
+// cost at 512^2 on llvmpipe), the session fell behind, and it could stay there (11.4 fps
+// delivered of 20 in one run). Still now means three periods without a move: while the poses
+// come, no frame is rendered at full quality, and the rate holds.
+TEST(Server, PosesJustBelowTheFrameRateKeepTheCheaperLevelsAndTheRate) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(512, 20);
+  spec.adaptive = true;
+  SessionClient s(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }, 30s));
+  // Warm up the levels' measured times with a short sweep, then measure.
+  auto sweep = [&](double seconds, double from_deg) {
+    protocol::Pose p;
+    const int n = int(seconds / 0.055);
+    for (int k = 0; k < n; ++k) {
+      p.primary_deg = from_deg + 0.5 * k;
+      s.send(p);
+      std::this_thread::sleep_for(55ms);
+    }
+  };
+  sweep(2.0, -40);
+  const std::string path = "/v1/sessions/" + s.session_id();
+  const json before = get_json(d.url(), path);
+  const double t0 = protocol::steady_seconds();
+  sweep(6.0, -20);
+  const double t1 = protocol::steady_seconds();
+  const json after = get_json(d.url(), path);
+  const double fps = [&] {
+    std::lock_guard lock(c.mutex);
+    return fps_of(c.frames, t0, t1);
+  }();
+  const auto full = after["frames_full_quality"].get<std::uint64_t>() -
+                    before["frames_full_quality"].get<std::uint64_t>();
+  const auto rendered = after["frames_rendered"].get<std::uint64_t>() -
+                        before["frames_rendered"].get<std::uint64_t>();
+  std::printf(
+      "poses every 55 ms to a 20 fps 512^2 session: %.1f fps delivered, %llu of %llu "
+      "frames at full quality\n",
+      fps, static_cast<unsigned long long>(full), static_cast<unsigned long long>(rendered));
+  // A pose that reaches the server over 150 ms after the one before (a stalled client thread on
+  // a loaded machine) makes one full-quality frame; two are allowed.
+  EXPECT_LE(full, 2u);
+  EXPECT_GE(fps, (std::getenv("FLUOROD") ? 0.5 : 0.8) * 20);
+}
+
 TEST(Server, EveryPixelFormatArrivesAsDocumented) {
   Daemon d({});
   Collector c;

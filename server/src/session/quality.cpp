@@ -1,5 +1,7 @@
 #include "quality.h"
 
+#include <algorithm>
+
 namespace fluoro::server {
 namespace {
 
@@ -22,6 +24,12 @@ RenderSettings SceneQuality::pick(const std::string& volume_id, const SessionSta
     scene_ = scene;
   }
   return quality_.next(full, changing);
+}
+
+bool MotionHold::moving(bool moved, Clock::time_point now, double fps) {
+  if (moved) last_move_ = now;
+  return last_move_ && std::chrono::duration<double>(now - *last_move_).count() <
+                           kStillPeriods / std::max(fps, 1e-3);
 }
 
 void SceneQuality::report(double ms) {

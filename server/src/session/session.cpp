@@ -156,7 +156,8 @@ Session::Frame Session::plan() {
     full.contrast.time_s = seconds(f.t0 - created_);
     full.contrast.boluses = boluses;
   }
-  const bool moving = last_projection_ && !(*last_projection_ == f.projection);
+  const bool moving =
+      motion_.moving(last_projection_ && !(*last_projection_ == f.projection), f.t0, s.fps);
   last_projection_ = f.projection;
   // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
   // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
@@ -193,6 +194,7 @@ std::shared_ptr<const DeviceScene> Session::frame_devices(const SessionState& s,
 void Session::draw(Renderer& r, Frame& f) {
   f.result = r.render(volume_->entry().gl_id, f.projection, f.settings);
   if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
+  if (f.full_quality && !f.result.reused) ++frames_full_quality_;
 }
 
 void Session::render_failed(const std::exception& e) {
@@ -429,6 +431,7 @@ std::string Session::describe() const {
       {"last_seq", s.last_seq},
       {"connections", subs},
       {"frames_rendered", frames_rendered_.load()},
+      {"frames_full_quality", frames_full_quality_.load()},
       {"frames_delivered", frames_delivered_.load()},
       {"frames_dropped", frames_dropped_.load()},
       {"ticks_skipped", ticks_skipped_.load()},

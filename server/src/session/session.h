@@ -144,13 +144,14 @@ class Session : public std::enable_shared_from_this<Session> {
   Boluses boluses_;
   SceneQuality quality_;
   std::optional<Projection> last_projection_;
+  MotionHold motion_;
   struct LumenScene {
     std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens
     std::vector<double> filled_mm;
   } lumen_scene_;
 
-  std::atomic<std::uint64_t> frames_rendered_{0}, frames_delivered_{0}, frames_dropped_{0},
-      ticks_skipped_{0};
+  std::atomic<std::uint64_t> frames_rendered_{0}, frames_full_quality_{0}, frames_delivered_{0},
+      frames_dropped_{0}, ticks_skipped_{0};
   std::atomic<int> active_boluses_{0};  // boluses the last frame rendered (describe)
 };
 
