@@ -329,8 +329,17 @@ int run_effects(const EffectsConfig& c) {
                               }
                             }),
                   0.0});
+  rows.push_back({"scatter model",
+                  "water-equivalent thickness over the central quarter, SPR (grid in)",
+                  "render thread",
+                  median_ms(c.frames,
+                            [&] {
+                              const double t = std::max(central_signal(frame, 1.0, {}), 1e-12);
+                              estimate_scatter(water_equivalent_mm(spectrum, t), 300.0 * 300.0, {});
+                            }),
+                  0.0});
   rows.push_back(
-      {"ABC", "mean signal over the central quarter, next kVp/mA", "render thread",
+      {"ABC", "mean signal over the central quarter, next kVp/mA/pulse/copper", "render thread",
        median_ms(c.frames,
                  [&] {
                    abc_step({80, 10}, central_signal(frame, dose.photons_per_pixel, {}), 100.0);

@@ -302,7 +302,7 @@ function syncInputs() {
   $('collimation').value = Math.round(c * 100); $('collimation-out').textContent = c ? `${Math.round(c * 100)} %` : 'open';
   $('kvp').value = state.beam.kvp; $('ma').value = state.beam.ma;
   $('abc').checked = state.beam.abc; $('polychromatic').checked = state.beam.polychromatic;
-  $('noise').checked = state.effects.noise; $('scatter').checked = !!state.effects.scatter;
+  $('noise').checked = state.effects.noise; $('scatter').checked = !!state.effects.scatter || state.effects.scatter_spr > 0;
   $('subtraction').value = state.subtraction;
 }
 
@@ -348,7 +348,7 @@ $('ma').addEventListener('change', (e) => setBeam({ ma: Number(e.target.value) }
 $('abc').addEventListener('change', (e) => setBeam({ abc: e.target.checked }));
 $('polychromatic').addEventListener('change', (e) => setBeam({ polychromatic: e.target.checked }));
 $('noise').addEventListener('change', (e) => setEffects({ noise: e.target.checked }));
-$('scatter').addEventListener('change', (e) => setEffects({ scatter: e.target.checked }));
+$('scatter').addEventListener('change', (e) => setEffects({ scatter: e.target.checked, scatter_spr: 0 }));
 $('subtraction').addEventListener('change', (e) => {
   state.subtraction = e.target.value;
   send('subtraction', { mode: state.subtraction });

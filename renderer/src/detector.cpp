@@ -20,6 +20,11 @@ void positive(const char* field, double v, double hi) {
 
 constexpr double kJoulePerKev = 1.602176634e-16;
 
+// The ABC curve's knee (abc_step): below it only the thinnest patients take kVp lower; above
+// it kVp rises once pulse and copper are spent. Interventional curves hold 70-75 kVp through
+// the middle of their range.
+constexpr double kAbcKneeKvp = 70.0;
+
 // Separable Gaussian blur with clamped edges.
 Image blur(const Image& in, double sigma) {
   const int r = int(std::ceil(3 * sigma));
@@ -162,16 +167,25 @@ double central_signal(const Image& p, double n0, const Collimation& c) {
 }
 
 std::array<double, 2> DsaWindow::update(const Image& dsa, const Collimation& c) {
-  std::vector<double> open;
-  open.reserve(dsa.px.size());
-  for (int j = 0; j < dsa.rows; ++j)
-    for (int i = 0; i < dsa.cols; ++i)
-      if (c.open(i, j, dsa.cols, dsa.rows)) open.push_back(dsa.at(i, j));
-  if (!open.empty()) {
-    const std::size_t k = std::min(open.size() - 1, std::size_t(0.995 * double(open.size())));
-    std::nth_element(open.begin(), open.begin() + std::ptrdiff_t(k), open.end());
-    if (std::isfinite(open[k])) hi_ = std::max(hi_, 1.1 * open[k]);
-  }
+  // The largest 5 x 5 mean over the open field: a vessel of a few pixels' width counts however
+  // small a share of the field it fills, and the mean takes the noise's tail down fivefold.
+  const int w = dsa.cols, h = dsa.rows, r = 2;
+  std::vector<double> rows(dsa.px.size(), 0.0);
+  for (int j = 0; j < h; ++j)
+    for (int i = 0; i < w; ++i) {
+      double sum = 0;
+      for (int d = -r; d <= r; ++d) sum += dsa.at(std::clamp(i + d, 0, w - 1), j);
+      rows[std::size_t(j) * w + i] = sum / (2 * r + 1);
+    }
+  double top = 0;
+  for (int j = 0; j < h; ++j)
+    for (int i = 0; i < w; ++i) {
+      if (!c.open(i, j, w, h)) continue;
+      double sum = 0;
+      for (int d = -r; d <= r; ++d) sum += rows[std::size_t(std::clamp(j + d, 0, h - 1)) * w + i];
+      top = std::max(top, sum / (2 * r + 1));
+    }
+  if (std::isfinite(top)) hi_ = std::max(hi_, 1.1 * top);
   return {-hi_ / 15.0, hi_};
 }
 
@@ -214,7 +228,8 @@ ScatterEstimate estimate_scatter(double water_mm, double field_area_mm2, const A
   ScatterEstimate e;
   e.water_mm = water_mm;
   e.spr_no_grid = 1.5 * std::pow(water_mm / 100.0, 1.45) * field;
-  e.spr = e.spr_no_grid * g.scatter_share() / g.primary_share();
+  // Held to the detector chain's range (a 400 mm water-equivalent patient without a grid).
+  e.spr = std::min(e.spr_no_grid * g.scatter_share() / g.primary_share(), 10.0);
   return e;
 }
 
@@ -229,35 +244,56 @@ AbcState abc_step(const AbcState& now, double measured, double target, const Abc
   AbcState next = now;
   next.ma = std::clamp(now.ma * r, l.ma_min, l.ma_max);
   const double left = r * now.ma / next.ma;  // what mA could not give
-  // The wheel's step at or next to the copper now, and one either side.
-  const auto& cu = l.cu_steps_mm;
-  std::size_t at = 0;
-  for (std::size_t k = 1; k < cu.size(); ++k)
-    if (std::abs(cu[k] - now.cu_mm) < std::abs(cu[at] - now.cu_mm)) at = k;
-  const bool on_step = std::abs(cu[at] - now.cu_mm) < 1e-9;
-  const bool more_cu = on_step ? at + 1 < cu.size() : true;
-  const bool less_cu = on_step ? at > 0 : true;
-  const double with_more = on_step ? cu[std::min(at + 1, cu.size() - 1)] : cu[at];
-  const double with_less = on_step ? cu[at > 0 ? at - 1 : 0] : cu[at];
+  // The curve, from the thinnest patient to the thickest, in four segments: kVp from its least
+  // to the knee, the pulse from its shortest to its longest, copper from the most to none, kVp
+  // from the knee to its most. Darker moves the first segment not at its thick end one move
+  // on; brighter moves the last segment not at its thin end one move back: the same path both
+  // ways, so where the ABC settles does not depend on where it came from (within mA's band).
+  const double knee = std::clamp(kAbcKneeKvp, l.kvp_min, l.kvp_max);
+  const auto& cu = l.cu_steps_mm;  // ascending
+  auto step_less = [&] {           // the wheel's step below the copper now
+    double v = cu.front();
+    for (double c : cu)
+      if (c < now.cu_mm - 1e-9) v = c;
+    return v;
+  };
+  auto step_more = [&] {  // the step above
+    for (double c : cu)
+      if (c > now.cu_mm + 1e-9) return c;
+    return cu.back();
+  };
+  auto kvp_up = [&](double to) {
+    next.kvp = std::min({to, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
+  };
+  auto kvp_down = [&](double to) {
+    next.kvp =
+        std::max({to, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+  };
   if (left > 1.02) {  // dark at the most current
-    if (!l.dose_capped && now.pulse_ms < l.pulse_ms_max) {
+    if (l.dose_capped) {
+      // Under the cap a longer pulse or less copper only raises the dose rate; a harder beam
+      // gives more image per mGy.
+      if (now.kvp < l.kvp_max) kvp_up(l.kvp_max);
+    } else if (now.kvp < knee) {
+      kvp_up(knee);
+    } else if (now.pulse_ms < l.pulse_ms_max) {
       next.pulse_ms = std::min(l.pulse_ms_max, now.pulse_ms * left);
-    } else if (!l.dose_capped && less_cu && now.cu_mm > cu.front()) {
-      next.cu_mm = with_less;
+    } else if (now.cu_mm > cu.front() + 1e-9) {
+      next.cu_mm = step_less();
     } else if (now.kvp < l.kvp_max) {
-      next.kvp = std::min({l.kvp_max, now.kvp * std::cbrt(left), now.kvp + l.kvp_step_max});
+      kvp_up(l.kvp_max);
     }
   } else if (left < 0.98 || next.ma < 0.25 * l.ma_max) {
-    // Too bright at the least current, or current to spare: filter more (less skin dose for
-    // the same image), then a shorter pulse, then a lower kVp (better contrast); mA makes up
-    // for each next frame.
-    if (more_cu && now.cu_mm < cu.back()) {
-      next.cu_mm = with_more;
+    // Too bright at the least current, or current to spare; mA makes up for each move next
+    // frame.
+    if (now.kvp > knee) {
+      kvp_down(knee);
+    } else if (now.cu_mm < cu.back() - 1e-9) {
+      next.cu_mm = step_more();  // less skin dose for the same image
     } else if (now.pulse_ms > l.pulse_ms_min) {
       next.pulse_ms = std::max(l.pulse_ms_min, now.pulse_ms * (left < 0.98 ? left : 0.8));
     } else if (now.kvp > l.kvp_min) {
-      next.kvp = std::max(
-          {l.kvp_min, now.kvp * (left < 0.98 ? std::cbrt(left) : 0.98), now.kvp - l.kvp_step_max});
+      kvp_down(l.kvp_min);
     }
   }
   next.kvp = std::round(next.kvp);

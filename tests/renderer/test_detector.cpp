@@ -169,14 +169,18 @@ TEST(Detector, AutomaticBrightnessFollowsADoseRateCurve) {
                 l.dose_capped ? " (dose capped at 20 mA)" : "", s.kvp, s.ma, s.pulse_ms, s.cu_mm,
                 signal(s, t), target);
     if (reachable) EXPECT_NEAR(signal(s, t), target, 0.05 * target);
-    EXPECT_EQ(abc_step(s, signal(s, t), target, l), s) << "it settled: no move left to make";
+    const AbcState again = abc_step(s, signal(s, t), target, l);  // settled: no move left
+    EXPECT_EQ(again.kvp, s.kvp);
+    EXPECT_EQ(again.pulse_ms, s.pulse_ms);
+    EXPECT_EQ(again.cu_mm, s.cu_mm);
+    EXPECT_NEAR(again.ma, s.ma, 1e-6 * s.ma);
     return s;
   };
-  // Thin: current to spare, so copper goes in (less skin dose for the same image) until mA is
-  // back above a quarter of its range.
+  // Thin: current to spare, so kVp comes down toward the curve's knee (70) until mA is back
+  // above a quarter of its range.
   const AbcState thin = settle(1.0, {});
-  EXPECT_GT(thin.cu_mm, 0.1);
-  EXPECT_EQ(thin.kvp, 80);
+  EXPECT_LT(thin.kvp, 80);
+  EXPECT_GE(thin.kvp, 70);
   EXPECT_GE(thin.ma, 0.25 * AbcLimits{}.ma_max);
   // Very thin: at the least current, all the copper, the shortest pulse, then a lower kVp.
   const AbcState very_thin = settle(50.0, {});
@@ -198,11 +202,30 @@ TEST(Detector, AutomaticBrightnessFollowsADoseRateCurve) {
   EXPECT_DOUBLE_EQ(held.cu_mm, 0.1);
   EXPECT_DOUBLE_EQ(held.kvp, AbcLimits{}.kvp_max);
   EXPECT_LT(signal(held, 0.1), target);
-  // A copper value off the wheel goes to its nearest step.
+  // The same path both ways: after the thick patient, the thin one comes back down the curve
+  // (kVp to the knee, then copper in) and settles at the dose it settles at from rest, within
+  // what mA's band (a quarter to all of its range) leaves open.
+  AbcState back = thick;
+  for (int frame = 0; frame < 200; ++frame) back = abc_step(back, signal(back, 1.0), target);
+  std::printf("thick, then thin: %.0f kVp, %.1f mA, %.1f ms, %.1f mm Cu\n", back.kvp, back.ma,
+              back.pulse_ms, back.cu_mm);
+  EXPECT_NEAR(signal(back, 1.0), target, 0.05 * target);
+  EXPECT_LE(back.kvp, 70);
+  auto output = [](const AbcState& s) {  // the tube's output, as the dose rate goes
+    return s.ma * s.pulse_ms * std::pow(s.kvp / 80.0, 2) * std::exp(-1.5 * s.cu_mm);
+  };
+  std::printf("dose, thick then thin / thin from rest: %.3f\n", output(back) / output(thin));
+  EXPECT_NEAR(output(back) / output(thin), 1.0, 0.25);
+  // A copper value off the wheel moves to the step on the side it moves to.
   AbcState off_wheel;
-  off_wheel.cu_mm = 0.27;
+  off_wheel.kvp = 70;  // at the knee: brighter takes copper in
+  off_wheel.cu_mm = 0.33;
   off_wheel.ma = 1;
-  EXPECT_DOUBLE_EQ(abc_step(off_wheel, 1000, 1000).cu_mm, 0.3);
+  EXPECT_DOUBLE_EQ(abc_step(off_wheel, 1000, 1000).cu_mm, 0.6);
+  off_wheel.cu_mm = 0.07;
+  off_wheel.ma = 50;
+  off_wheel.pulse_ms = 12;  // dark at the most current and pulse: copper out
+  EXPECT_DOUBLE_EQ(abc_step(off_wheel, 100, 1000).cu_mm, 0.0);
   EXPECT_THROW(abc_step({}, 10, 0), std::invalid_argument);
   EXPECT_EQ(central_signal(Image(8, 8, 0.0), 500, {}), 500);
 }
@@ -293,8 +316,6 @@ TEST(Detector, TheDsaWindowFollowsTheSignal) {
   EXPECT_NEAR(full[0], -1.1 * 2.4 / 15, 1e-12);
   EXPECT_EQ(w.update(empty, {}), full) << "washing out does not narrow it";
   // Behind the shutters does not count.
-  w.reset();
-  EXPECT_DOUBLE_EQ(w.update(filled, Collimation{0.0, 0.0, 0.0, 0.0})[1], 1.1 * 2.4);
   w.reset();
   const Collimation off_aorta{0.0, 0.35, 0.0, 0.0};  // the open field ends left of it
   EXPECT_DOUBLE_EQ(w.update(filled, off_aorta)[1], kDsaWindow[1]);

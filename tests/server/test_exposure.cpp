@@ -59,6 +59,27 @@ TEST(Exposure, TheAbcStopsAtTheDoseRateCapAndSaysSo) {
   EXPECT_DOUBLE_EQ(dose_rate_cap_mgy_min(), 88.0);
 }
 
+// The grid costs dose (issue 15, item 6): the ABC holds the detector's own signal, so with the
+// grid's T_p = 0.72 in the beam it needs 1 / 0.72 = 1.39 times the dose rate (the Bucky factor
+// without scatter).
+TEST(Exposure, TheGridCostsTheDoseItStops) {
+  SessionState with = abc_state(0.1), without = abc_state(0.1);
+  without.grid = false;
+  ExposureMeter a, b;
+  with = settle(a, with, 4.0);
+  without = settle(b, without, 4.0);
+  const double rate_with = dose_rate_mgy_min(with, a.rate(with));
+  const double rate_without = dose_rate_mgy_min(without, b.rate(without));
+  std::printf(
+      "grid: %.0f kVp %.1f mA %.1f ms %.1f mm Cu, %.2f mGy/min; none: %.0f kVp %.1f mA "
+      "%.1f ms %.1f mm Cu, %.2f mGy/min\n",
+      with.tube.kvp, with.tube.ma, with.tube.pulse_ms, with.tube.cu_mm, rate_with, without.tube.kvp,
+      without.tube.ma, without.tube.pulse_ms, without.tube.cu_mm, rate_without);
+  EXPECT_NEAR(a.totals().abc_ratio, 1.0, 0.03);
+  EXPECT_NEAR(b.totals().abc_ratio, 1.0, 0.03);
+  EXPECT_NEAR(rate_with / rate_without, 1 / 0.72, 0.05);
+}
+
 TEST(Exposure, PulsesAddTheirDose) {
   ExposureMeter m;
   const SessionState s = abc_state(0.1);

@@ -235,7 +235,7 @@ TEST(Realism, AutomaticBrightnessHoldsTheSignalAsTheCArmTurns) {
 // Radiographic Images, EUR 16260, 1996): five times, as entrance doses, each at its own
 // technique. This CT was taken with the arms raised, and the ABC's measuring area (the central
 // quarter of a 300 mm field) sees the mediastinum and lungs either way: its water-equivalent
-// thickness is 183 mm AP and 189 mm lateral, and the lateral dose rate 1.12 times the AP one
+// thickness is 184 mm AP and 191 mm lateral, and the lateral dose rate 1.15 times the AP one
 // (docs/PHYSICS.md). The test holds the order, with a margin.
 TEST(Realism, OnTheChestCtTheAbcGivesMoreDoseLateralThanAp) {
   DataRoot data;

@@ -64,17 +64,17 @@ TEST(Server, PosesJustBelowTheFrameRateKeepTheCheaperLevelsAndTheRate) {
     std::lock_guard lock(c.mutex);
     return fps_of(c.frames, t0, t1);
   }();
-  const auto full = after["frames_full_quality"].get<std::uint64_t>() -
-                    before["frames_full_quality"].get<std::uint64_t>();
+  const auto still =
+      after["frames_still"].get<std::uint64_t>() - before["frames_still"].get<std::uint64_t>();
   const auto rendered = after["frames_rendered"].get<std::uint64_t>() -
                         before["frames_rendered"].get<std::uint64_t>();
   std::printf(
       "poses every 55 ms to a 20 fps 512^2 session: %.1f fps delivered, %llu of %llu "
-      "frames at full quality\n",
-      fps, static_cast<unsigned long long>(full), static_cast<unsigned long long>(rendered));
+      "frames taken for still\n",
+      fps, static_cast<unsigned long long>(still), static_cast<unsigned long long>(rendered));
   // A pose that reaches the server over 150 ms after the one before (a stalled client thread on
-  // a loaded machine) makes one full-quality frame; two are allowed.
-  EXPECT_LE(full, 2u);
+  // a loaded machine) makes one still frame; two are allowed.
+  EXPECT_LE(still, 2u);
   EXPECT_GE(fps, (std::getenv("FLUOROD") ? 0.5 : 0.8) * 20);
 }
 

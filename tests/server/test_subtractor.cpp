@@ -42,9 +42,9 @@ TEST(Subtractor, DsaTakesTheMaskOffWithAWindowThatFollowsTheSignal) {
   Image out = sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
   EXPECT_NEAR(out.px[5], 0.75, 1e-6);
   EXPECT_NEAR(out.px[0], 0, 1e-6);
-  // Iodine over a quarter of the field: the window widens to 1.1 x its 99.5th percentile, and
+  // Iodine over the field: the window widens to 1.1 x its largest 5 x 5 mean, and
   // keeps that as the bolus washes out, until the next mask.
-  for (std::size_t k = 0; k < 4; ++k) filled.px[k] = 4.0;
+  for (double& v : filled.px) v = 4.0;
   sub.apply(filled, Subtraction::dsa, at(0), true, false, 1e4, o);
   EXPECT_NEAR(o.window_hi, 1.1 * 2.0, 1e-12);
   EXPECT_NEAR(o.window_lo, -1.1 * 2.0 / 15, 1e-12);

@@ -7,7 +7,7 @@
 namespace fluoro::server {
 namespace {
 
-// The ABC holds the mean air kerma behind the patient at this per frame (a typical
+// The ABC holds the mean air kerma behind the patient and the grid at this per frame (a typical
 // fluoroscopy detector dose), converted to photons with the unattenuated spectrum.
 constexpr double kAbcTargetNgy = 30.0;
 // 21 CFR 1020.32(d)(3)(i): in normal mode the air kerma rate may not pass 88 mGy/min, measured
@@ -63,7 +63,11 @@ std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const I
                                                   const DoseRate& d, double spr) {
   if (!s.tube.abc || s.subtraction != protocol::Subtraction::off) return std::nullopt;
   const double n0 = d.photons_per_pixel;
-  const double target = n0 * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
+  // n0 counts the primary behind the grid: the target is the signal 30 nGy gives the detector
+  // itself, so the grid costs the dose it stops (1 / T_p).
+  AntiScatterGrid grid;
+  grid.present = s.grid;
+  const double target = n0 / grid.primary_share() * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
   const double measured = central_signal(line_integral, n0, s.collimation) * (1.0 + spr);
   // The most current the cap allows at this kVp: air kerma is linear in mA. The ABC takes it as
   // its top, so once there it raises kVp instead, as a dose-rate-limited console does.
@@ -71,14 +75,20 @@ std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const I
   AbcLimits limits;
   const double ma_cap = kDoseRateCapMgyMin / rate_per_ma;
   limits.ma_max = std::max(limits.ma_min, std::min(limits.ma_max, ma_cap));
-  limits.dose_capped = ma_cap < AbcLimits{}.ma_max;
+  // A longer pulse only as far as the cap allows at the tube's most current; and within 25 %
+  // of the cap the ABC counts as capped, since taking a copper step out raises the dose rate
+  // per mAs by about that much.
+  const double hardware = AbcLimits{}.ma_max;
+  limits.pulse_ms_max = std::clamp(s.tube.pulse_ms * ma_cap / hardware, limits.pulse_ms_min,
+                                   AbcLimits{}.pulse_ms_max);
+  limits.dose_capped = ma_cap < 1.25 * hardware;
   const AbcState next =
       abc_step({s.tube.kvp, s.tube.ma, s.tube.pulse_ms, s.tube.cu_mm}, measured, target, limits);
   std::lock_guard lock(mutex_);
   totals_.abc_ratio = measured / target;
   // Held back: the ABC asked for more current than the cap leaves.
   totals_.abc_dose_capped =
-      ma_cap < AbcLimits{}.ma_max && next.ma >= limits.ma_max - 1e-9 && measured < 0.98 * target;
+      ma_cap < hardware && next.ma >= limits.ma_max - 1e-9 && measured < 0.98 * target;
   return next;
 }
 

@@ -41,7 +41,12 @@ ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral)
   g.present = s.grid;
   const double t = std::clamp(central_signal(line_integral, 1.0, s.collimation), 1e-12, 1.0);
   const double field_mm2 = s.detector.width_mm * s.detector.height_mm * s.collimation.open_share();
-  return estimate_scatter(water_equivalent_mm(*spectrum(s.tube), t), field_mm2, g);
+  // The thickness through the beam the frame was rendered with: one bin at the mean energy
+  // in the effective-energy mode.
+  const auto beam = spectrum(s.tube);
+  const Spectrum& through =
+      s.tube.polychromatic ? *beam : Spectrum::monochromatic(beam->mean_kev());
+  return estimate_scatter(water_equivalent_mm(through, t), field_mm2, g);
 }
 
 }  // namespace fluoro::server

@@ -162,6 +162,7 @@ Session::Frame Session::plan() {
   // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
   // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
   const bool changing = moving || (!boluses.empty() && s.subtraction == protocol::Subtraction::off);
+  if (!changing) ++frames_still_;  // at rest: full quality (the lock-in's measure, issue 14)
   f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing) : full;
   f.full_quality = f.settings == full;
   f.key = FrameKey{f.projection, f.settings,      s.format,     s.jpeg_quality,
@@ -194,7 +195,6 @@ std::shared_ptr<const DeviceScene> Session::frame_devices(const SessionState& s,
 void Session::draw(Renderer& r, Frame& f) {
   f.result = r.render(volume_->entry().gl_id, f.projection, f.settings);
   if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
-  if (f.full_quality && !f.result.reused) ++frames_full_quality_;
 }
 
 void Session::render_failed(const std::exception& e) {
@@ -214,7 +214,7 @@ void Session::account(Frame& f) {
   f.n0 = dose.photons_per_pixel;
   if (!f.still) {
     f.scatter = frame_scatter(f.s, f.result.line_integral);
-    if (f.s.scatter) exposure_.scattered(f.scatter);
+    exposure_.scattered(f.s.scatter ? f.scatter : ScatterEstimate{});
     if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose, f.scatter.spr)) {
       std::lock_guard lock(mutex_);
       if (state_.tube.abc) {  // unless a control turned it off meanwhile
@@ -431,7 +431,7 @@ std::string Session::describe() const {
       {"last_seq", s.last_seq},
       {"connections", subs},
       {"frames_rendered", frames_rendered_.load()},
-      {"frames_full_quality", frames_full_quality_.load()},
+      {"frames_still", frames_still_.load()},
       {"frames_delivered", frames_delivered_.load()},
       {"frames_dropped", frames_dropped_.load()},
       {"ticks_skipped", ticks_skipped_.load()},

@@ -150,7 +150,7 @@ class Session : public std::enable_shared_from_this<Session> {
     std::vector<double> filled_mm;
   } lumen_scene_;
 
-  std::atomic<std::uint64_t> frames_rendered_{0}, frames_full_quality_{0}, frames_delivered_{0},
+  std::atomic<std::uint64_t> frames_rendered_{0}, frames_still_{0}, frames_delivered_{0},
       frames_dropped_{0}, ticks_skipped_{0};
   std::atomic<int> active_boluses_{0};  // boluses the last frame rendered (describe)
 };

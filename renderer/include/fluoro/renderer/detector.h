@@ -90,7 +90,7 @@ struct ScatterModel {
 // (0, 1]: the patient's water-equivalent thickness. Capped at 1000 mm.
 double water_equivalent_mm(const Spectrum& s, double transmission);
 // The scatter-to-primary ratio at the centre of a field of `field_area_mm2` at the detector
-// behind `water_mm` of water (docs/PHYSICS.md, "Scatter"): without a grid
+// behind `water_mm` of water (docs/PHYSICS.md, "Scatter"), at most 10: without a grid
 // 1.5 (t / 100 mm)^1.45 at a 300 x 300 mm field, rising with the field's side d as
 // 1 - exp(-d / 120 mm) (1 at 300 mm); a grid multiplies it by T_s / T_p. Throws
 // std::invalid_argument on a negative or non-finite input.
@@ -122,7 +122,7 @@ std::array<double, 2> field_window(const Image& line_integral, const Collimation
 // The display window of a DSA image (p - mask) before any iodine has arrived (the noise and
 // misregistration floor); DsaWindow widens it to the signal.
 inline constexpr std::array<double, 2> kDsaWindow = {-0.02, 0.3};
-// The DSA window of a run: from the mask on, it widens to 1.1 x the 99.5th percentile of the
+// The DSA window of a run: from the mask on, it widens to 1.1 x the largest 5 x 5 mean of the
 // subtracted signal over the open field, and never narrows until the next mask (so the vessels
 // do not flicker as they fill and wash out). lo = -hi / 15: the background light grey.
 class DsaWindow {
@@ -136,10 +136,12 @@ class DsaWindow {
 
 // Automatic brightness control: holds the mean signal (photons per pixel, before noise) over
 // the central quarter of the field at a target as the anatomy in the beam changes, along a
-// dose-rate curve of the usual shape (docs/PHYSICS.md, "The ABC's curve"): mA first; when mA
-// runs out, a longer pulse, then less copper, then more kVp; when the image is too bright, or
-// current is to spare, more copper (a lower skin dose for the same image), a shorter pulse, then
-// less kVp. Under the dose-rate cap only kVp is left (a harder beam gives more image per mGy).
+// dose-rate curve of the usual shape (docs/PHYSICS.md, "Automatic brightness control"): mA
+// first; when mA runs out, kVp up to the curve's knee (70), a longer pulse, less copper, then
+// more kVp; when the image is too bright, or current is to spare, the same path back: kVp down
+// to the knee, more copper (a lower skin dose for the same image), a shorter pulse, then kVp
+// below the knee. Under the dose-rate cap only kVp is left (a harder beam gives more image per
+// mGy).
 struct AbcLimits {
   double ma_min = 0.5, ma_max = 50;
   double kvp_min = 60, kvp_max = 120;
@@ -154,8 +156,8 @@ struct AbcState {
 };
 // The next frame's tube settings from this frame's, the measured signal and the target: one
 // move besides mA per frame, so each is measured before the next. kVp is kept whole (a
-// console's steps); copper moves one step of the wheel (a value between steps goes to the
-// nearest). Throws std::invalid_argument on a bad target.
+// console's steps); copper moves one step of the wheel (from a value between steps, to the
+// step on the side it moves to). Throws std::invalid_argument on a bad target.
 AbcState abc_step(const AbcState& now, double measured_photons, double target_photons,
                   const AbcLimits& l = {});
 // The mean of N0 * exp(-p) over the central quarter of the field (the ABC's measuring area).
