@@ -13,12 +13,14 @@ pkgs=(
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
   libssl-dev                                    # TLS (Boost.Asio SSL)
   libgtest-dev libgmock-dev libbenchmark-dev
+  python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)
 )
 case "${1:-}" in
   --test)
     pkgs+=(plastimatch gnuplot-nox haproxy chromium)   # the peer, the plot, multi-node, the browser test
     pkgs+=(clang openssl curl)                         # fuzzing (libFuzzer), test certificates, the TLS check
     pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
+    pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh

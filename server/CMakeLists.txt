@@ -7,10 +7,25 @@ set(FLUORO_SERVER_SOURCES
   src/session/state.cpp src/session/beams.cpp src/session/clock.cpp src/session/viewers.cpp
   src/session/contrast.cpp src/session/exposure.cpp src/session/subtractor.cpp
   src/session/quality.cpp src/session/frames.cpp src/session/devices.cpp
-  src/session/session.cpp)
+  src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+# docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
+# yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target
+# makes it, so that the targets compiling it never run the generator side by side.
+find_program(FLUORO_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+find_program(FLUORO_PYTHON3 python3)
+add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
+  COMMAND ${FLUORO_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/embed_openapi.py
+          ${PROJECT_SOURCE_DIR}/docs/openapi.yaml ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
+  DEPENDS embed_openapi.py ${PROJECT_SOURCE_DIR}/docs/openapi.yaml
+  COMMENT "Embedding docs/openapi.yaml")
+add_custom_target(fluoro_openapi_json DEPENDS ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 set(FLUORO_SERVER_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
                        OpenSSL::SSL Threads::Threads)
+# fluoro_build_info in /metrics (metrics.cpp alone, so that a new version rebuilds one file).
+set_source_files_properties(src/metrics.cpp PROPERTIES COMPILE_DEFINITIONS
+  "FLUORO_VERSION=\"${PROJECT_VERSION}\";FLUORO_BUILD_TYPE=\"${CMAKE_BUILD_TYPE}\"")
 add_library(fluoro_server STATIC ${FLUORO_SERVER_SOURCES})
+add_dependencies(fluoro_server fluoro_openapi_json)
 # Private headers, public to the tests only: the server is not a library for others.
 target_include_directories(fluoro_server PUBLIC src)
 target_link_libraries(fluoro_server PUBLIC fluoro_protocol ${FLUORO_SERVER_LIBS})
@@ -36,5 +51,6 @@ if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     target_compile_options(fluorod-${kind} PRIVATE -O1 -g1 -fno-omit-frame-pointer ${FLUORO_SANITIZE_${kind}})
     target_link_options(fluorod-${kind} PRIVATE ${FLUORO_SANITIZE_${kind}})
     target_link_libraries(fluorod-${kind} PRIVATE ${FLUORO_SERVER_LIBS} ZLIB::ZLIB ${ITK_LIBRARIES})
+    add_dependencies(fluorod-${kind} fluoro_openapi_json)
   endforeach()
 endif()

@@ -8,6 +8,7 @@
 
 #include "encode.h"
 #include "log.h"
+#include "openapi.h"
 #include "routing.h"
 #include "server.h"
 #include "session/beams.h"
@@ -201,7 +202,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     if (done) done();
   });
   metrics_.sessions_ended++;
-  FLUORO_LOG(info, "session " << id << " ended: " << reason);
+  FLUORO_EVENT(info, "session_ended", LogFields{.session = id}, "session ended: " << reason);
   return true;
 }
 
@@ -298,7 +299,12 @@ void Server::route(const Request& req, const Reply& counted) {
                                        {"protocol_version", protocol::kVersion},
                                        {"volumes", "/v1/volumes"},
                                        {"sessions", "/v1/sessions"},
-                                       {"render", "/v1/render"}}));
+                                       {"render", "/v1/render"},
+                                       {"openapi", "/v1/openapi.json"}}));
+  }
+  if (seg.size() == 2 && seg[1] == "openapi.json") {
+    only({"GET"});
+    return counted({200, "application/json", openapi_json(), {}});
   }
   if (seg[1] == "volumes") {
     if (seg.size() == 2) {
@@ -407,7 +413,9 @@ void Server::create_session(const Request& req, const Reply& reply) {
   }
   metrics_.sessions_created++;
   s->start();
-  FLUORO_LOG(info, "session " << s->id() << " created on volume " << s->volume_id());
+  FLUORO_EVENT(info, "session_created", LogFields{.session = s->id()},
+               "session created on volume "
+                   << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name));
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
 }
 

@@ -67,6 +67,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.default_fps = in_range(key, parse_number(key, v), 1, 60);
   else if (key == "log-level")
     c.log_level = v;
+  else if (key == "log-format")
+    c.log_format = v;
   else if (key == "io-threads")
     c.io_threads = int(in_range(key, parse_number(key, v), 1, 64));
   else if (key == "encode-threads")
@@ -153,6 +155,7 @@ const char* usage() {
   return "usage: fluorod [--config FILE.json] [--bind ADDR] [--port N] [--data-root DIR]\n"
          "               [--gpu-budget-mb N] [--max-sessions N] [--fps F] [--log-level "
          "error|warn|info|debug]\n"
+         "               [--log-format text|json]\n"
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
          "[--session-idle-s S]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "

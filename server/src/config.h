@@ -17,6 +17,7 @@ struct Config {
   int max_sessions = 32;
   double default_fps = 30;
   std::string log_level = "info";
+  std::string log_format = "text";  // or "json": one object per line (log.h)
   int io_threads = 2;
   int encode_threads = 2;
   std::size_t max_upload_bytes = std::size_t(1) << 30;

@@ -95,9 +95,13 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
         slot_(std::move(slot)),
         write_timer_(ws_.get_executor()) {}
 
-  void run(http::request<http::string_body> req) {
+  void run(http::request<http::string_body> req, const std::string& request_id) {
     beast::get_lowest_layer(ws_).expires_never();
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    ws_.set_option(websocket::stream_base::decorator([request_id](websocket::response_type& res) {
+      res.set(http::field::server, "fluorod");
+      res.set("X-Request-Id", request_id);
+    }));
     ws_.read_message_max(kMaxWsMessage);
     ws_.async_accept(req, [self = this->shared_from_this()](beast::error_code ec) {
       if (ec) return;
@@ -346,11 +350,12 @@ class MjpegConnection : public Subscriber,
   bool wants_message() const override { return false; }
   bool wants_jpeg() const override { return true; }
 
-  void run() {
+  void run(const std::string& request_id) {
     beast::get_lowest_layer(stream_).expires_never();
     head_ =
         "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=fluoroframe\r\n"
-        "Cache-Control: no-cache, no-store\r\nConnection: close\r\n\r\n";
+        "Cache-Control: no-cache, no-store\r\nX-Request-Id: " +
+        request_id + "\r\nConnection: close\r\n\r\n";
     write_timer_.arm(beast::get_lowest_layer(stream_).socket());
     asio::async_write(stream_, asio::buffer(head_),
                       [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
@@ -519,6 +524,15 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   }
 
   void on_header(beast::error_code ec) {
+    started_ = std::chrono::steady_clock::now();
+    request_id_ = random_hex128().substr(0, 16);
+    method_ = "-";  // until the header says (a header over the limit never does)
+    path_.clear();
+    if (remote_.empty()) {
+      beast::error_code e;
+      const auto at = lowest().socket().remote_endpoint(e);
+      if (!e) remote_ = at.address().to_string() + ":" + std::to_string(at.port());
+    }
     if (ec == http::error::header_limit)
       return fail(
           ApiError(ErrorCode::bad_request, "",
@@ -532,6 +546,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     path_ = target.substr(0, q);
     query_ = q == std::string::npos ? "" : target.substr(q + 1);
     const std::string method(h.method_string());
+    method_ = protocol::printable(method, 16);
+    if (const std::string id(h["X-Request-Id"]); valid_request_id(id)) request_id_ = id;
     const std::string host(h[http::field::host]);
     // DNS rebinding: a page on another name that resolves here. /healthz stays open to probes.
     if (path_ != "/healthz" &&
@@ -662,13 +678,14 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
         return respond(error_response(e), req.version(), req.keep_alive());
       }
       server_.metrics().http_requests++;
+      answered(what == "ws" ? 101 : 200, s->id());
       if (what == "ws")
         return std::make_shared<WsConnection<Stream>>(std::move(stream_), server_, s,
                                                       std::move(slot_))
-            ->run(std::move(req));
+            ->run(std::move(req), request_id_);
       return std::make_shared<MjpegConnection<Stream>>(std::move(stream_), server_, s,
                                                        std::move(slot_))
-          ->run();
+          ->run(request_id_);
     }
     if (req.method() == http::verb::get && serve_static(path_, req.version(), req.keep_alive()))
       return;
@@ -718,10 +735,33 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     return true;
   }
 
+  // Every answer: its request id, its time in the route's histogram and one access-log line
+  // (info; debug for the page's files and the probes, which would drown the rest).
+  void answered(int status, const std::string& session = "") {
+    const double s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+    const std::string route = route_template(path_);
+    server_.metrics().http_seconds.observe(route, method_label(method_), s);
+    LogFields f{session,
+                request_id_,
+                remote_,
+                method_,
+                path_.empty() ? "-" : protocol::printable(path_, 200),
+                status,
+                s * 1e3};
+    const std::string line = method_ + " " + f.path + " " + std::to_string(status);
+    if (route == "static" || route == "/healthz" || route == "/metrics")
+      FLUORO_EVENT(debug, "http_request", f, line);
+    else
+      FLUORO_EVENT(info, "http_request", f, line);
+  }
+
   void respond(Response r, unsigned version, bool keep) {
+    answered(r.status);
     auto res = std::make_shared<http::response<http::string_body>>(
         http::int_to_status(unsigned(r.status)), version);
     res->set(http::field::server, "fluorod");
+    res->set("X-Request-Id", request_id_);
     if (!r.body.empty() || r.status != 204) res->set(http::field::content_type, r.content_type);
     for (const auto& [k, v] : r.headers) res->set(k, v);
     res->keep_alive(keep);
@@ -769,6 +809,8 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   Slot upload_slot_;
   std::shared_ptr<UploadFile> upload_file_;
   std::string path_, query_;
+  std::string request_id_, method_, remote_;  // for the answer's header and the access log
+  std::chrono::steady_clock::time_point started_;
   bool stream_target_ = false;
   std::optional<Principal> who_;
 };

@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   try {
     config = parse_config(argc, argv);
     set_log_level(log_level_from_string(config.log_level));
+    set_log_format(log_format_from_string(config.log_format));
   } catch (const HelpRequested&) {
     std::cout << usage();
     return 0;
@@ -35,9 +36,10 @@ int main(int argc, char** argv) {
     asio::io_context ioc(config.io_threads);
     auto server = std::make_unique<Server>(config, ioc);
     const Listening l = listen(*server, ioc, config.bind, static_cast<unsigned short>(config.port));
-    FLUORO_LOG(info, "listening on http://"
-                         << config.bind << ":" << l.port << " (data root "
-                         << (config.data_root.empty() ? "none" : config.data_root) << ")");
+    FLUORO_EVENT(info, "listening", {},
+                 "listening on http://" << config.bind << ":" << l.port << " (data root "
+                                        << (config.data_root.empty() ? "none" : config.data_root)
+                                        << ")");
     if (!config.port_file.empty()) {
       std::ofstream(config.port_file + ".tmp") << l.port << "\n";
       std::rename((config.port_file + ".tmp").c_str(),

@@ -2,6 +2,8 @@
 
 #include <cstdio>
 
+#include "fluoro/protocol/messages.h"
+
 namespace fluoro::server {
 namespace {
 
@@ -36,20 +38,51 @@ void Histogram::observe(double v) {
 }
 
 void Histogram::write(std::string& out, const std::string& name, const std::string& help) const {
-  std::lock_guard lock(mutex_);
   out += "# HELP " + name + " " + help + "\n# TYPE " + name + " histogram\n";
+  write_series(out, name, "");
+}
+
+void Histogram::write_series(std::string& out, const std::string& name,
+                             const std::string& labels) const {
+  std::lock_guard lock(mutex_);
+  const std::string more = labels.empty() ? "" : labels + ",";
+  const std::string own = labels.empty() ? "" : "{" + labels + "}";
   std::uint64_t cum = 0;
   for (std::size_t k = 0; k < bounds_.size(); ++k) {
     cum += counts_[k];
-    out += name + "_bucket{le=\"" + num(bounds_[k]) + "\"} " + std::to_string(cum) + "\n";
+    out +=
+        name + "_bucket{" + more + "le=\"" + num(bounds_[k]) + "\"} " + std::to_string(cum) + "\n";
   }
   cum += counts_.back();
-  out += name + "_bucket{le=\"+Inf\"} " + std::to_string(cum) + "\n";
-  out += name + "_sum " + num(sum_) + "\n" + name + "_count " + std::to_string(count_) + "\n";
+  out += name + "_bucket{" + more + "le=\"+Inf\"} " + std::to_string(cum) + "\n";
+  out += name + "_sum" + own + " " + num(sum_) + "\n" + name + "_count" + own + " " +
+         std::to_string(count_) + "\n";
+}
+
+void RouteHistograms::observe(const std::string& route, const std::string& method, double seconds) {
+  std::lock_guard lock(mutex_);
+  auto& h = series_[{route, method}];
+  if (!h)
+    h = std::make_unique<Histogram>(
+        std::vector<double>{0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 10});
+  h->observe(seconds);
+}
+
+void RouteHistograms::write(std::string& out, const std::string& name,
+                            const std::string& help) const {
+  out += "# HELP " + name + " " + help + "\n# TYPE " + name + " histogram\n";
+  std::lock_guard lock(mutex_);
+  for (const auto& [key, h] : series_)  // labels from the fixed sets: nothing to escape
+    h->write_series(out, name, "route=\"" + key.first + "\",method=\"" + key.second + "\"");
 }
 
 std::string prometheus_text(const Metrics& m, const Gauges& g) {
   std::string out;
+  out +=
+      "# HELP fluoro_build_info The build: its version and the protocol version it speaks.\n"
+      "# TYPE fluoro_build_info gauge\n"
+      "fluoro_build_info{version=\"" FLUORO_VERSION "\",protocol_version=\"" +
+      std::to_string(protocol::kVersion) + "\",build_type=\"" FLUORO_BUILD_TYPE "\"} 1\n";
   gauge(out, "fluoro_sessions", "Sessions open.", g.sessions);
   gauge(out, "fluoro_connections", "WebSocket and MJPEG connections streaming frames.",
         g.connections);
@@ -83,6 +116,9 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
                          "Render time per frame (GPU work and read-back).");
   m.encode_seconds.write(out, "fluoro_encode_seconds",
                          "Encode time per frame (display mapping and compression).");
+  m.http_seconds.write(out, "fluoro_http_request_duration_seconds",
+                       "HTTP requests by route and method: the header read to the answer written "
+                       "(to the upgrade for a stream).");
   return out;
 }
 

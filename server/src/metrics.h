@@ -4,6 +4,8 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <map>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -16,6 +18,8 @@ class Histogram {
   explicit Histogram(std::vector<double> bounds);
   void observe(double v);
   void write(std::string& out, const std::string& name, const std::string& help) const;
+  // The buckets, sum and count alone, with labels ('route="/v1",method="GET"') on each.
+  void write_series(std::string& out, const std::string& name, const std::string& labels) const;
 
  private:
   std::vector<double> bounds_;
@@ -23,6 +27,18 @@ class Histogram {
   std::vector<std::uint64_t> counts_;  // one per bound, then +Inf
   double sum_ = 0;
   std::uint64_t count_ = 0;
+};
+
+// One histogram per route and method (routing.h's route_template and method_label: a bounded
+// set), made when first observed.
+class RouteHistograms {
+ public:
+  void observe(const std::string& route, const std::string& method, double seconds);
+  void write(std::string& out, const std::string& name, const std::string& help) const;
+
+ private:
+  mutable std::mutex mutex_;
+  std::map<std::pair<std::string, std::string>, std::unique_ptr<Histogram>> series_;
 };
 
 struct Metrics {
@@ -34,6 +50,8 @@ struct Metrics {
   std::atomic<std::uint64_t> sessions_created{0}, sessions_ended{0};
   Histogram render_seconds{{0.001, 0.002, 0.005, 0.01, 0.02, 0.033, 0.05, 0.1, 0.2, 0.5, 1, 2}};
   Histogram encode_seconds{{0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1}};
+  // From the request's header to its answer written (to the upgrade, for a stream).
+  RouteHistograms http_seconds;
 };
 
 // Gauges sampled when /metrics is read.

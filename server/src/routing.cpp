@@ -58,4 +58,38 @@ bool session_target(const std::string& path, std::string& id, std::string& what)
   return what.find('/') == std::string::npos;
 }
 
+std::string route_template(const std::string& path) {
+  const auto seg = split_path(path);
+  if (seg.size() == 1 && (seg[0] == "healthz" || seg[0] == "metrics")) return "/" + seg[0];
+  if (seg.empty() || seg[0] != "v1") return "static";
+  if (seg.size() == 1) return "/v1";
+  const std::string& what = seg[1];
+  if (seg.size() == 2 &&
+      (what == "volumes" || what == "sessions" || what == "render" || what == "openapi.json"))
+    return "/v1/" + what;
+  if (what == "volumes" && seg.size() == 3)
+    return seg[2] == "upload" ? "/v1/volumes/upload" : "/v1/volumes/{id}";
+  if (what == "volumes" && seg.size() == 4 && seg[3] == "vessels")
+    return "/v1/volumes/{id}/vessels";
+  if (what == "sessions" && seg.size() == 3) return "/v1/sessions/{id}";
+  if (what == "sessions" && seg.size() == 4 && (seg[3] == "ws" || seg[3] == "mjpeg"))
+    return "/v1/sessions/{id}/" + seg[3];
+  return "other";
+}
+
+std::string method_label(const std::string& method) {
+  for (const char* m : {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+    if (method == m) return method;
+  return "other";
+}
+
+bool valid_request_id(const std::string& id) {
+  if (id.empty() || id.size() > 128) return false;
+  for (const char c : id)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != ':' &&
+        c != '-')
+      return false;
+  return true;
+}
+
 }  // namespace fluoro::server

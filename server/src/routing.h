@@ -16,5 +16,14 @@ std::string url_decode(const std::string& s);
 std::map<std::string, std::string> parse_query(const std::string& query);
 // Splits "/v1/sessions/{id}/{what}" into id and what; false when the target is not that shape.
 bool session_target(const std::string& path, std::string& id, std::string& what);
+// The route a path takes, as its template ("/v1/sessions/{id}"): one of a fixed set, so that a
+// metric's label cannot grow with what clients send. "static" for the page's files, "other"
+// for a path no route knows.
+std::string route_template(const std::string& path);
+// An HTTP method as a metric label: the methods a route answers, or "other".
+std::string method_label(const std::string& method);
+// A client's X-Request-Id is kept when it is 1-128 characters of [A-Za-z0-9._:-] (safe in a log
+// line and a header); otherwise the server makes one.
+bool valid_request_id(const std::string& id);
 
 }  // namespace fluoro::server

@@ -501,7 +501,8 @@ void VolumeRegistry::read_and_upload(const std::shared_ptr<VolumeEntry>& e,
           copy = *e;
         }
         metrics_.volumes_loaded++;
-        FLUORO_LOG(info, "volume " << e->id << " ready (" << mib(bytes) << " on the GPU)");
+        FLUORO_EVENT(info, "volume_ready", {},
+                     "volume " << e->id << " ready (" << mib(bytes) << " on the GPU)");
         done(Loaded{copy, false});
       } catch (const std::exception& err) {  // over the GPU's texture limits or memory
         if (e->gl_id >= 0) r.remove_volume(e->gl_id);

@@ -1,6 +1,7 @@
 // libFuzzer: what fluorod does with a request's target and headers before any route runs:
-// path segments, the query, the stream routes, the token, Host and Origin checks, and the
-// token file's parser. Nothing may crash; every message made from the input stays printable.
+// path segments, the query, the stream routes, the metric labels, the request id, the token, Host
+// and Origin checks, and the token file's parser. Nothing may crash; every message made from the
+// input stays printable.
 #include <cstdint>
 #include <cstdlib>
 #include <stdexcept>
@@ -22,6 +23,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   std::string id, what;
   if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos))
     std::abort();
+  // A metric label from a route or a method is one of a fixed set, whatever the client sent.
+  const std::string route = route_template(path);
+  if (route != "static" && route != "other" && route.rfind('/', 0) != 0) std::abort();
+  if (route.size() > 32 || method_label(in).size() > 7) std::abort();
+  if (valid_request_id(in) && fluoro::protocol::printable(in, 200) != in) std::abort();
   (void)bearer_token(in);
   (void)host_allowed(in, {}, true);
   (void)origin_allowed(in, path, "http", {});

@@ -200,7 +200,7 @@ void Session::draw(Renderer& r, Frame& f) {
 void Session::render_failed(const std::exception& e) {
   clock_.fail();
   deps_.metrics.render_errors++;
-  FLUORO_LOG(warn, "session " << id_ << ": render failed: " << e.what());
+  FLUORO_EVENT(warn, "render_failed", LogFields{.session = id_}, "render failed: " << e.what());
   {
     std::lock_guard lock(mutex_);
     last_error_ = e.what();
@@ -280,7 +280,7 @@ void Session::finish(Frame& f) {
     out->message.insert(out->message.end(), f.still->payload.begin(), f.still->payload.end());
     deps_.metrics.encode_seconds.observe(seconds(t2 - t));
   } catch (const std::exception& e) {
-    FLUORO_LOG(warn, "session " << id_ << ": encode failed: " << e.what());
+    FLUORO_EVENT(warn, "encode_failed", LogFields{.session = id_}, "encode failed: " << e.what());
     return;
   }
   if (viewers_.deliver(out)) ++frames_delivered_;
