@@ -329,7 +329,11 @@ struct SessionClient::Impl {
   std::atomic<bool> open{false};
   bool close_reported = false;
   SessionClient::Options options;
-  SessionSpec spec;                  // the settings to recreate the session with (mutex)
+  SessionSpec spec;  // the settings to recreate the session with: those acknowledged (mutex)
+  // Settings sent and not yet answered, by seq: an ack merges one into spec, an error drops it
+  // (a refused setting would make every recreation fail). Those unanswered when the socket is
+  // lost join spec then (mutex).
+  std::map<std::uint64_t, SessionSpec> pending;
   std::atomic<bool> closing{false};  // close() was called: an end is not a loss
 
   // Connects and upgrades to the session's WebSocket (blocking). Throws std::runtime_error.
@@ -372,11 +376,21 @@ struct SessionClient::Impl {
     return id;
   }
 
+  void settle(std::uint64_t seq, const std::string& how) {
+    std::lock_guard lock(mutex);
+    const auto it = pending.find(seq);
+    if (it == pending.end()) return;
+    if (how == "ack") spec = merged(std::move(spec), it->second);
+    pending.erase(it);
+  }
+
   // POST /v1/sessions with the current settings; returns the reply. Throws.
   void create() {
     std::string body;
     {
       std::lock_guard lock(mutex);
+      for (auto& [seq, patch] : pending) spec = merged(std::move(spec), patch);
+      pending.clear();
       body = to_json(spec);
     }
     const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body, "application/json",
@@ -433,12 +447,13 @@ struct SessionClient::Impl {
         const std::string text(static_cast<const char*>(data.data()), data.size());
         buffer.consume(buffer.size());
         wire_event(current_id(), text);
-        if (handlers.on_event) {
-          try {
-            handlers.on_event(parse_event(text));
-          } catch (const ProtocolError&) {  // not an event: ignored, the stream goes on
-          }
+        std::optional<Event> e;
+        try {
+          e = parse_event(text);
+        } catch (const ProtocolError&) {  // not an event: ignored, the stream goes on
         }
+        if (e && e->seq && (e->type == "ack" || e->type == "error")) settle(*e->seq, e->type);
+        if (e && handlers.on_event) handlers.on_event(*e);
       } else {
         ReceivedFrame f;
         const auto* p = static_cast<const std::uint8_t*>(data.data());
@@ -566,8 +581,9 @@ std::uint64_t SessionClient::send(const Body& body) {
     std::lock_guard lock(impl_->mutex);
     c.seq = impl_->next_seq++;
     impl_->sent[c.seq] = steady_seconds();
-    // The state a recreated session starts from: every setting sent, none of the actions.
-    if (auto patch = as_spec(body)) impl_->spec = merged(std::move(impl_->spec), *patch);
+    // The state a recreated session starts from: the settings sent (once acknowledged), none
+    // of the actions.
+    if (auto patch = as_spec(body)) impl_->pending[c.seq] = *patch;
     // Messages no frame reflects (pedal off, a session that is not streaming) are forgotten.
     while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
   }

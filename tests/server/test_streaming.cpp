@@ -386,7 +386,8 @@ TEST(Clients, TrainerDemoRunsItsScript) {
 // Two nodes behind HAProxy (docker/haproxy-config.sh, the config the compose file uses too).
 
 // A recreated session starts from every setting its client sent, beam, effects and subtraction
-// included, not only the pose, detector, pedal, rate and format (issue 12).
+// included, not only the pose, detector, pedal, rate and format (issue 12); a setting the server
+// refused is not among them, or every recreation would be refused too.
 TEST(Clients, ARecreatedSessionKeepsTheBeamEffectsAndSubtractionItWasSent) {
   Daemon d({});
   SessionClient::Options options;
@@ -400,11 +401,14 @@ TEST(Clients, ARecreatedSessionKeepsTheBeamEffectsAndSubtractionItWasSent) {
   effects.noise = true;
   client.send(beam);
   client.send(effects);
-  const std::uint64_t last = client.send(protocol::SubtractionSetting{protocol::Subtraction::dsa});
+  client.send(protocol::SubtractionSetting{protocol::Subtraction::dsa});
+  protocol::BeamSetting refused;
+  refused.kvp = 500;
+  const std::uint64_t last = client.send(refused);
   ASSERT_TRUE(c.wait([&] {
     return std::any_of(c.events.begin(), c.events.end(),
-                       [&](auto& e) { return e.type == "ack" && e.seq == last; });
-  })) << "the controls were not acknowledged";
+                       [&](auto& e) { return e.type == "error" && e.seq == last; });
+  })) << "the 500 kVp beam was not refused";
   const std::string old_id = client.session_id();
   ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
   ASSERT_TRUE(c.wait(
