@@ -1,0 +1,345 @@
+"""The Python client (client-demo/python) against a real fluorod on loopback.
+
+    /usr/bin/python3 tests/python/test_client.py FLUOROD_PATH [unittest options]
+
+Needs websockets (10.4, Debian's python3-websockets) and numpy. One daemon serves every test
+(a 64x64x60 phantom, small frames); it is stopped with SIGTERM at the end and must exit 0.
+"""
+
+from __future__ import annotations
+
+import atexit
+import csv
+import math
+import os
+import pathlib
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+from typing import Any
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+DEMO = ROOT / "client-demo" / "python"
+sys.path.insert(0, str(DEMO))
+
+from fluoro_client import (  # noqa: E402
+    Client, FluoroError, Session, SessionClosed, encode_device_points, project)
+
+FLUOROD = os.environ.get("FLUOROD", "")
+AORTA = 3  # the phantom's descending aorta
+
+# 64 x 48 pixels of 12.5 mm: the field at the isocentre (545 x 409 mm) is wider than the
+# phantom's box (358 x 358 x 330 mm), so the corner pixels see only air.
+WIDE = {"detector": {"width_mm": 800, "height_mm": 600, "cols": 64, "rows": 48},
+        "format": "float32", "fps": 20}
+
+
+class Daemon:
+    """fluorod on an ephemeral loopback port (as tests/support/daemon.h starts it)."""
+
+    def __init__(self, path: str, args: list[str]) -> None:
+        self.dir = tempfile.TemporaryDirectory(prefix="fluoro-pytest-")
+        d = pathlib.Path(self.dir.name)
+        (d / "data").mkdir()
+        port_file = d / "port"
+        self.log_path = d / "fluorod.log"
+        with open(self.log_path, "wb") as log:
+            self.proc = subprocess.Popen(
+                [path, "--port", "0", "--port-file", str(port_file), "--data-root",
+                 str(d / "data"), *args], stdout=subprocess.DEVNULL, stderr=log)
+        deadline = time.monotonic() + 30
+        while not (port_file.exists() and port_file.read_text().strip()):
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"fluorod exited at start:\n{self.log()}")
+            if time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"fluorod did not start:\n{self.log()}")
+            time.sleep(0.05)
+        self.url = f"http://127.0.0.1:{int(port_file.read_text())}"
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def stop(self) -> int:
+        """SIGTERM, then the exit status (killed after 20 s: -9)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+daemon: Daemon | None = None
+
+
+def setUpModule() -> None:
+    global daemon
+    if not FLUOROD or not os.access(FLUOROD, os.X_OK):
+        raise RuntimeError(f"no fluorod at '{FLUOROD}': pass its path as the first argument")
+    daemon = Daemon(FLUOROD, ["--phantom-dims", "64x64x60", "--log-level", "warn",
+                              "--session-idle-s", "20", "--fps", "20"])
+    atexit.register(daemon.stop)  # an interrupted run too
+
+
+def tearDownModule() -> None:
+    if daemon is not None:
+        code = daemon.stop()
+        daemon.dir.cleanup()
+        if code != 0:
+            raise RuntimeError(f"fluorod exited with {code} on SIGTERM")
+
+
+class ClientTest(unittest.TestCase):
+    def setUp(self) -> None:
+        assert daemon is not None
+        self.client = Client(daemon.url)
+        self.sessions: list[Session] = []
+
+    def tearDown(self) -> None:
+        for s in self.sessions:
+            s.close()
+            try:
+                self.client.delete_session(s.id)
+            except FluoroError as e:
+                self.assertEqual(e.status, 404)  # the test deleted it already
+
+    def open(self, spec: dict[str, Any], **options: Any) -> Session:
+        s = Session(self.client, spec, **options)
+        self.sessions.append(s)
+        return s
+
+    def test_volumes_and_the_session_json(self) -> None:
+        phantom = next(v for v in self.client.volumes() if v["id"] == "phantom")
+        self.assertEqual(phantom["dims"], [64, 64, 60])
+        self.assertIn(AORTA, phantom["labels"])
+        self.assertEqual(self.client.health()["status"], "ok")
+
+        created = self.client.create_session({**WIDE, "pose": {"primary_deg": 12.5}})
+        sid = created["id"]
+        try:
+            self.assertRegex(sid, r"^s[0-9a-f]{32}$")
+            self.assertEqual(created["volume"], "phantom")
+            self.assertEqual(created["detector"]["cols"], 64)
+            self.assertEqual(created["detector"]["rows"], 48)
+            self.assertEqual(created["format"], "float32")
+            self.assertEqual(created["pose"]["primary_deg"], 12.5)
+            self.assertEqual(created["last_seq"], 0)
+            self.assertIn(sid, [s["id"] for s in self.client.sessions()])
+            patched = self.client.update_session(sid, {"fps": 7, "pose": {"secondary_deg": -5}})
+            self.assertEqual(patched["fps"], 7)
+            self.assertEqual(patched["pose"]["secondary_deg"], -5)
+            self.assertEqual(patched["pose"]["primary_deg"], 12.5)
+            self.assertEqual(self.client.get_session(sid)["fps"], 7)
+        finally:
+            self.client.delete_session(sid)
+        with self.assertRaises(FluoroError) as e:
+            self.client.get_session(sid)
+        self.assertEqual((e.exception.status, e.exception.code), (404, "not_found"))
+
+    def test_frames_are_line_integrals_of_the_phantom(self) -> None:
+        s = self.open(WIDE)
+        self.assertEqual(s.wait_event("state")["session"]["id"], s.id)
+        f = s.next_frame()
+        h = f.header
+        self.assertEqual((h.format, h.width, h.height, h.version), ("float32", 64, 48, 1))
+        self.assertEqual(h.payload_bytes, 64 * 48 * 4)
+        self.assertEqual(f.image.dtype, np.float32)
+        self.assertEqual(f.image.shape, (48, 64))
+        p = f.image
+        self.assertTrue(np.isfinite(p).all())
+        self.assertGreaterEqual(float(p.min()), 0.0)
+        centre = float(p[20:28, 28:36].mean())
+        corners = [float(p[0, 0]), float(p[0, -1]), float(p[-1, 0]), float(p[-1, -1])]
+        print(f"\nAP line integrals: centre {centre:.3f}, corners {corners}, max {p.max():.3f}")
+        self.assertLess(max(corners), 1e-3, "the corners see air")
+        self.assertGreater(centre, 1.0, "the thorax attenuates")
+
+        # The volume box's centre (the isocentre) lands on the image centre.
+        v = self.client.volume("phantom")
+        box_centre = (np.array(v["origin_mm"])
+                      + np.array(v["spacing_mm"]) * (np.array(v["dims"]) - 1) / 2)
+        px = project(h.projection, box_centre)
+        np.testing.assert_allclose(px, [(64 - 1) / 2, (48 - 1) / 2], atol=0.05)
+        self.assertEqual(h.projection.shape, (3, 4))
+
+    def test_a_pose_change_is_reflected(self) -> None:
+        s = self.open(WIDE)
+        before = s.next_frame()
+        self.assertEqual(before.header.last_seq, 0)
+        seq = s.pose(primary_deg=30, secondary_deg=10)
+        self.assertEqual(s.wait_event("ack", seq=seq)["applied"], "pose")
+        after = s.wait_frame(min_seq=seq)
+        self.assertEqual(after.header.last_seq, seq)
+        self.assertIsNotNone(after.latency_ms)
+        self.assertTrue(0 < after.latency_ms < 5000, after.latency_ms)
+        self.assertGreater(after.header.frame, before.header.frame)
+        self.assertGreater(float(np.abs(after.image - before.image).max()), 0.1)
+        self.assertFalse(np.allclose(after.header.projection, before.header.projection))
+        info = s.info()
+        self.assertEqual(info["pose"]["primary_deg"], 30)
+        self.assertGreaterEqual(info["last_seq"], seq)
+        print(f"\npose-to-frame latency {after.latency_ms:.1f} ms")
+
+    def test_an_injection_is_echoed(self) -> None:
+        s = self.open(WIDE)
+        s.next_frame()
+        seq = s.inject(label=AORTA, rate_ml_s=4, duration_s=2)
+        self.assertEqual(s.wait_event("ack", seq=seq)["applied"], "inject")
+        e = s.wait_event("injection", seq=seq)
+        self.assertEqual(e["vessel_label"], AORTA)
+        self.assertTrue(e["rendered"])
+        self.assertEqual(len(e["tip_mm"]), 3)
+        self.assertGreater(e["peak_mg_ml"], 0)
+        self.assertGreaterEqual(e["t_s"], 0)
+
+    def test_invalid_controls_name_the_field(self) -> None:
+        s = self.open(WIDE)
+        s.next_frame()
+        seq = s.pose(primary_deg=500)
+        e = s.wait_event("error", seq=seq)
+        self.assertEqual((e["code"], e["field"]), ("bad_request", "primary_deg"))
+        seq = s.send("pose", primary_deg=1, bogus=2)
+        self.assertEqual(s.wait_event("error", seq=seq)["field"], "bogus")
+        seq = s.send("warp", speed=9)
+        self.assertEqual(s.wait_event("error", seq=seq)["field"], "type")
+        # NaN is not JSON: the client refuses to send it; the server, raw, as malformed.
+        with self.assertRaises(ValueError):
+            s.pose(primary_deg=math.nan)
+        s.send_text('{"type":"pose","seq":900,"primary_deg":NaN}')
+        e = s.wait_event("error")  # malformed: no seq to name
+        self.assertEqual((e["code"], e["field"]), ("bad_request", ""))
+        # FLDP: a device that is not there is refused, naming id and echoing the header's seq.
+        s.send_binary(encode_device_points(901, "nowhere", [[0, 0, 0], [0, 0, 10]]))
+        e = s.wait_event("error", seq=901)
+        self.assertEqual(e["field"], "id")
+        # The stream goes on.
+        seq = s.pose(primary_deg=-15)
+        self.assertEqual(s.wait_frame(min_seq=seq).header.last_seq, seq)
+
+    def test_devices_and_binary_point_updates(self) -> None:
+        s = self.open(WIDE)
+        wire = {"id": "wire", "kind": "guidewire", "diameter_mm": 0.89,
+                "points": [[0, 0, -60], [0, 0, -20]]}
+        seq = s.devices([wire])
+        self.assertEqual(s.wait_event("ack", seq=seq)["applied"], "devices")
+        tip = [10.0, 5.0, 20.0]
+        seq = s.device_points("wire", np.array([[0, 0, -60], [0, 0, -20], tip]))
+        self.assertEqual(s.wait_event("ack", seq=seq)["applied"], "device_points")
+        f = s.wait_frame(min_seq=seq)
+        tips = s.wait_event("tips", where=lambda e: e["frame"] == f.header.frame)
+        self.assertEqual(tips["seq"], f.header.last_seq)
+        self.assertEqual(tips["tips"][0]["id"], "wire")
+        np.testing.assert_allclose(tips["tips"][0]["px"], project(f.header.projection, tip),
+                                   atol=0.01)
+        self.assertEqual(s.info()["devices"][0]["points"][-1], tip)
+        seq = s.device_points("wire", [[0, 0, -60], [0, 0, -30]], binary=False)
+        self.assertEqual(s.wait_event("ack", seq=seq)["applied"], "device_points")
+
+    def test_http_refusals_raise_fluoro_error(self) -> None:
+        with self.assertRaises(FluoroError) as e:
+            self.client.create_session({"volume": "nope"})
+        self.assertEqual((e.exception.status, e.exception.code, e.exception.field),
+                         (404, "not_found", "volume"))
+        with self.assertRaises(FluoroError) as e:
+            Session(self.client, {"fps": 500})
+        self.assertEqual((e.exception.status, e.exception.code, e.exception.field),
+                         (400, "bad_request", "fps"))
+        with self.assertRaises(FluoroError) as e:
+            Session(self.client, session_id="s" + "0" * 32)  # no such session: 404 upgrade
+        self.assertEqual(e.exception.status, 404)
+
+    def test_a_one_shot_render(self) -> None:
+        r = self.client.render({**WIDE, "pose": {"primary_deg": 90}})
+        self.assertEqual((r.format, r.width, r.height), ("float32", 64, 48))
+        self.assertEqual(r.image.shape, (48, 64))
+        self.assertGreater(float(r.image.max()), 1.0)
+        self.assertEqual(r.projection.shape, (3, 4))
+        raw = self.client.render({**WIDE, "format": "raw16"})
+        self.assertEqual((raw.image.dtype, raw.image.shape), (np.uint16, (48, 64)))
+        self.assertGreater(int(raw.image.max()), int(raw.image.min()))
+
+    def test_a_lost_session_is_recreated(self) -> None:
+        s = self.open(WIDE, recreate=True, give_up_s=10)
+        s.next_frame()
+        s.beam(kvp=70)
+        s.pose(primary_deg=500)  # refused: not part of the recreated session
+        seq = s.pose(primary_deg=25)
+        s.wait_event("ack", seq=seq)
+        old = s.id
+        self.client.delete_session(old)
+        e = s.wait_event("recreated", timeout_s=15)
+        self.assertEqual(e["was"], old)
+        self.assertEqual(e["id"], s.id)
+        self.assertNotEqual(s.id, old)
+        info = s.info()
+        self.assertEqual(info["pose"]["primary_deg"], 25)
+        self.assertEqual(info["beam"]["kvp"], 70)
+        self.assertEqual(info["detector"]["rows"], 48)
+        seq = s.pose(primary_deg=26)
+        f = s.wait_frame(min_seq=seq)
+        self.assertEqual(f.header.last_seq, seq)
+        self.assertTrue(s.connected)
+        with self.assertRaises(FluoroError) as gone:
+            self.client.get_session(old)
+        self.assertEqual(gone.exception.status, 404)
+
+    def test_a_lost_session_without_recreate_ends_the_stream(self) -> None:
+        s = self.open(WIDE)
+        s.next_frame()
+        self.client.delete_session(s.id)
+        self.assertIn("deleted", s.wait_event("closing")["message"])
+        with self.assertRaises(SessionClosed):
+            while True:
+                s.next_frame(timeout_s=5)
+        with self.assertRaises(SessionClosed):
+            s.pose(primary_deg=1)
+
+    def test_the_example_sweep(self) -> None:
+        with tempfile.TemporaryDirectory() as out:
+            run = subprocess.run(
+                [sys.executable, str(DEMO / "example_sweep.py"), "--url", daemon.url, "--out",
+                 out, "--frames", "5", "--size", "64", "--fps", "20"],
+                capture_output=True, text=True, timeout=60)
+            self.assertEqual(run.returncode, 0, run.stderr)
+            print("\n" + run.stdout.strip())
+            pngs = sorted(pathlib.Path(out).glob("frame_*.png"))
+            self.assertEqual(len(pngs), 5)
+            for png in pngs:
+                data = png.read_bytes()
+                self.assertEqual(data[:8], b"\x89PNG\r\n\x1a\n", png)
+                self.assertEqual(data[12:16], b"IHDR")
+                width, height, depth, colour = struct.unpack(">IIBB", data[16:26])
+                self.assertEqual((width, height, depth, colour), (64, 64, 16, 0))
+            with open(pathlib.Path(out) / "latency.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
+            self.assertEqual(len(rows), 5)
+            self.assertEqual([float(r["primary_deg"]) for r in rows], [-40, -20, 0, 20, 40])
+            for r in rows:
+                latency = float(r["latency_ms"])
+                self.assertTrue(math.isfinite(latency) and latency > 0, r)
+                self.assertGreater(int(r["render_us"]), 0)
+            self.assertEqual(len({r["last_seq"] for r in rows}), 5)
+
+    def test_the_gym_loop(self) -> None:
+        run = subprocess.run(
+            [sys.executable, str(DEMO / "gym_loop.py"), "--url", daemon.url, "--steps", "6",
+             "--size", "32"], capture_output=True, text=True, timeout=60)
+        self.assertEqual(run.returncode, 0, run.stderr)
+        print("\n" + run.stdout.strip())
+        self.assertIn("6 steps", run.stdout)
+        self.assertIn("observation float32 (32, 32)", run.stdout)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and not sys.argv[1].startswith("-"):
+        FLUOROD = sys.argv.pop(1)
+    unittest.main(verbosity=2)
