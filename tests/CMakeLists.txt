@@ -32,7 +32,8 @@ gtest_discover_tests(test_protocol)
 # The server's pieces in process (fluoro_server): the session state, the subtractor, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
-               server/test_routes.cpp server/test_devices_state.cpp server/test_exposure.cpp)
+               server/test_routes.cpp server/test_devices_state.cpp server/test_exposure.cpp
+               server/test_operations_units.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -100,7 +101,8 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 # rates are measured against each other's load only.
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
                server/test_devices.cpp
-               server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp)
+               server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
+               server/test_operations.cpp)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE
@@ -111,7 +113,25 @@ target_compile_definitions(test_server PRIVATE
   FLUORO_WEB_ROOT="${PROJECT_SOURCE_DIR}/client-demo/web"
   HAPROXY_CONFIG_SCRIPT="${PROJECT_SOURCE_DIR}/docker/haproxy-config.sh")
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
-gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod)
+# Each end-to-end test appends what its clients received (every HTTP answer, event and frame
+# header) to the wire log (FLUORO_WIRE_LOG, protocol/src/client.cpp); conformance.api then checks
+# all of it against docs/openapi.yaml and docs/asyncapi.yaml. Cleared first in every run.
+set(WIRE_LOG ${PROJECT_BINARY_DIR}/wire/test_server.jsonl)
+add_test(NAME conformance.wire_reset
+         COMMAND bash -c "rm -rf ${PROJECT_BINARY_DIR}/wire && mkdir -p ${PROJECT_BINARY_DIR}/wire")
+set_tests_properties(conformance.wire_reset PROPERTIES FIXTURES_SETUP wire_reset)
+gtest_discover_tests(test_server DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 RESOURCE_LOCK fluorod
+                     ENVIRONMENT "FLUORO_WIRE_LOG=${WIRE_LOG}"
+                     FIXTURES_REQUIRED wire_reset FIXTURES_SETUP wire)
+add_test(NAME conformance.api
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/conformance/run.sh ${WIRE_LOG} $<TARGET_FILE:fluorod>)
+set_tests_properties(conformance.api PROPERTIES TIMEOUT 300 RESOURCE_LOCK fluorod FIXTURES_REQUIRED wire)
+
+# The Python client (client-demo/python) against a real fluorod, in Debian's python3 (with
+# python3-websockets and python3-numpy), whatever python3 comes first on PATH.
+add_test(NAME python.client
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/python/test_client.py $<TARGET_FILE:fluorod>)
+set_tests_properties(python.client PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)
 
 # The same server tests against the sanitized daemons (server/CMakeLists.txt): a report in
 # fluorod's log fails the test (Daemon::stop). ASan + UBSan run every server, hostile and
