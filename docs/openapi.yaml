@@ -1,0 +1,1546 @@
+openapi: 3.1.0
+# The REST side of fluorod (docs/PROTOCOL.md is the guide). This file is the contract that
+# tests/conformance/validate.mjs checks every recorded answer against (ctest conformance.*):
+# objects the server writes with a fixed set of fields are closed (additionalProperties: false),
+# so a renamed, missing or extra field fails. fluorod serves this document as JSON at
+# GET /v1/openapi.json. The WebSocket's messages are in docs/asyncapi.yaml, which refers to the
+# schemas below (Session, Device, InjectionEcho, the settings).
+info:
+  title: fluorod
+  version: "1"  # protocol::kVersion (protocol/include/fluoro/protocol/messages.h)
+  summary: Real-time X-ray (fluoroscopy) render server
+  description: |
+    REST with JSON bodies, one WebSocket per session for controls and frames
+    (docs/asyncapi.yaml), and an MJPEG stream for the simplest clients. Everything is under
+    `/v1` except `/healthz` and `/metrics`.
+
+    **Access.** With `--auth-token-file`, every request but `GET /healthz` and the page's static
+    files needs a token: `Authorization: Bearer TOKEN`, or `?token=TOKEN` on the WebSocket and
+    MJPEG routes. An **operator** token may load, upload, change and delete volumes, read
+    `/metrics`, and see every session; a **trainee** token may create sessions and drive and see
+    only its own (another trainee's session answers 404). Operator-only operations name the role
+    in their security requirement (`bearerAuth: [operator]`) and in `x-fluoro-roles`. Without a
+    token file the server is open (the empty security requirement `{}`), and binds to loopback
+    only unless `--insecure-open`.
+
+    **Refusals before routing** (any route): a request header over 16 KiB (400), no or an unknown
+    token (401, `WWW-Authenticate: Bearer`), a `Host` that is not this server's name (403, field
+    `Host`; not on `/healthz`), an `Origin` of another page on a state-changing method or a
+    stream upgrade (403, field `Origin`), a body over its route's limit or a declared
+    `Content-Length` over `--max-upload-mb` (413, field `body`), a connection cap (503 `busy`,
+    then the connection closes), a bug (500 `internal`).
+
+    **Request ids.** Every answer carries `X-Request-Id`: the request's own `X-Request-Id` echoed
+    when it is 1 to 128 characters of `[A-Za-z0-9._:-]`, else 16 hex characters the server made.
+
+    **Methods.** A method a path does not have answers 405 `method_not_allowed` (the message
+    lists the allowed ones), except on the stream routes (400). `x-fluoro-other-methods` on each
+    path gives those answers. A path under `/v1` that no route has answers 404 `not_found`
+    (`x-fluoro-unknown-route`).
+  license:
+    name: see the repository
+    identifier: LicenseRef-Fluoro
+servers:
+  - url: http://127.0.0.1:8080
+    description: a local fluorod (`--port 8080`; `https://` with `--tls-cert`/`--tls-key`)
+security:
+  - bearerAuth: []
+  - {}
+tags:
+  - name: service
+  - name: volumes
+  - name: sessions
+  - name: render
+  - name: streams
+
+x-fluoro-unknown-route:
+  description: A path under /v1 (or any non-GET request) that no route has.
+  $ref: '#/components/responses/NotFound'
+
+paths:
+  /healthz:
+    get:
+      operationId: getHealth
+      tags: [service]
+      summary: Health and load (open to probes; no token, no Host check)
+      security: []
+      responses:
+        '200':
+          description: The server is up.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Health'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /metrics:
+    get:
+      operationId: getMetrics
+      tags: [service]
+      summary: Prometheus text (operator)
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      responses:
+        '200':
+          description: |
+            Prometheus text exposition 0.0.4: gauges, `_total` counters and histograms
+            (docs/PROTOCOL.md, "Metrics"). The schema asks for each documented series.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            text/plain; version=0.0.4:
+              schema: {$ref: '#/components/schemas/MetricsText'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1:
+    get:
+      operationId: getIndex
+      tags: [service]
+      summary: The service, its protocol version and its collections
+      responses:
+        '200':
+          description: The index.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Index'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/openapi.json:
+    get:
+      operationId: getOpenApi
+      tags: [service]
+      summary: This document, as JSON
+      description: docs/openapi.yaml converted to JSON when fluorod is built.
+      responses:
+        '200':
+          description: The OpenAPI document.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/OpenApiDocument'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/volumes:
+    get:
+      operationId: listVolumes
+      tags: [volumes]
+      summary: Every volume, loaded or loading
+      responses:
+        '200':
+          description: The volumes.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties: false
+                required: [volumes]
+                properties:
+                  volumes:
+                    type: array
+                    items: {$ref: '#/components/schemas/Volume'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    post:
+      operationId: loadVolume
+      tags: [volumes]
+      summary: Load a volume from the data root (operator)
+      description: |
+        A **path** is relative to the data root, or absolute inside it: a DICOM folder (`series`
+        picks one of several) or a `.nii`/`.nii.gz`/`.nrrd`/`.nhdr`/`.mha`/`.mhd` file. Answered
+        once the volume is on the GPU: 201 new, 200 when that path (and series, and labels) was
+        loaded already. `labels` names a label volume on the CT's own grid.
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      requestBody:
+        required: true
+        description: At most 64 KiB.
+        content:
+          application/json:
+            schema: {$ref: '#/components/schemas/LoadVolume'}
+            example: {path: chest, name: chest CT}
+      responses:
+        '200':
+          description: That path was loaded already; its volume.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Volume'}
+        '201':
+          description: Loaded; the new volume (state ready).
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Volume'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403':
+          description: |
+            A trainee token; a path outside the data root (after `..` and symlinks), a FIFO or
+            device, a header's data file outside the root, no data root; a foreign Origin or Host.
+          $ref: '#/components/responses/Forbidden'
+        '404':
+          description: No such file or folder under the data root (field `path` or `labels`).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: That path is being loaded already (field `path`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '422':
+          description: Not a readable volume (corrupt, truncated, over `--max-voxels`), or a label volume on another grid (field `labels`).
+          $ref: '#/components/responses/Unprocessable'
+        '500': {$ref: '#/components/responses/Internal'}
+        '503':
+          description: 4 volume loads are waiting already; a connection cap.
+          $ref: '#/components/responses/Busy'
+        '507': {$ref: '#/components/responses/GpuBudget'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/volumes/upload:
+    parameters:
+      - name: filename
+        in: query
+        required: true
+        description: The file's name; its extension gives the format (`.nii`, `.nii.gz`, `.nrrd`, `.mha`).
+        schema: {type: string, minLength: 1}
+      - name: name
+        in: query
+        required: false
+        description: The volume's display name (default the filename).
+        schema: {type: string}
+    post:
+      operationId: uploadVolume
+      tags: [volumes]
+      summary: Upload one volume file (operator)
+      description: |
+        The body is the file's bytes, streamed to a private file (at most `--max-upload-mb`,
+        at most `--max-uploads` at once). A header naming a data file is refused (uploads carry
+        their voxels inline).
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      requestBody: {$ref: '#/components/requestBodies/VolumeFile'}
+      responses: &uploadResponses
+        '201':
+          description: Uploaded and on the GPU; the new volume (source `upload`).
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Volume'}
+        '400':
+          description: No `filename`, an unknown extension (field `filename`), an empty body (field `body`).
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413':
+          description: The upload is over `--max-upload-mb` (the server reads and discards the rest).
+          $ref: '#/components/responses/PayloadTooLarge'
+        '422':
+          description: Not a readable volume; a header naming a data file (field `body`).
+          $ref: '#/components/responses/Unprocessable'
+        '500': {$ref: '#/components/responses/Internal'}
+        '503':
+          description: '`--max-uploads` are being received; 4 loads wait; a connection cap.'
+          $ref: '#/components/responses/Busy'
+        '507': {$ref: '#/components/responses/GpuBudget'}
+    put:
+      operationId: uploadVolumePut
+      tags: [volumes]
+      summary: Upload one volume file (operator); as POST
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      requestBody: {$ref: '#/components/requestBodies/VolumeFile'}
+      responses: *uploadResponses
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/volumes/{id}:
+    parameters:
+      - $ref: '#/components/parameters/VolumeId'
+    get:
+      operationId: getVolume
+      tags: [volumes]
+      summary: One volume
+      responses:
+        '200':
+          description: The volume.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Volume'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    delete:
+      operationId: deleteVolume
+      tags: [volumes]
+      summary: Delete a volume (operator)
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      responses:
+        '204':
+          description: Deleted; its GPU memory is freed.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: Sessions use it, or it is still loading (field `id`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/volumes/{id}/vessels:
+    parameters:
+      - $ref: '#/components/parameters/VolumeId'
+    get:
+      operationId: getVessels
+      tags: [volumes]
+      summary: Each vessel label's axis (computed when the labels were set)
+      responses:
+        '200':
+          description: The vessel axes.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Vessels'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume, or it has no labels (field `id`; the message says how to give it some).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: The volume is still loading (field `id`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    post:
+      operationId: growVessels
+      tags: [volumes]
+      summary: Grow vessel label 1 from a seed inside an HU window (operator)
+      security:
+        - bearerAuth: [operator]
+        - {}
+      x-fluoro-roles: [operator]
+      requestBody:
+        required: true
+        description: At most 64 KiB.
+        content:
+          application/json:
+            schema: {$ref: '#/components/schemas/GrowVessels'}
+            example: {seed_mm: [20, 45, 80], hu_min: 250, hu_max: 450}
+      responses:
+        '201':
+          description: The volume, with `labels` [1].
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Volume'}
+        '400':
+          description: Naming `seed_mm` (outside the volume or the window), `hu_max` (not above `hu_min`), `hu_min` (the region leaks past 4 M voxels), or the body.
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: The volume has a vessel map already, sessions use it, or it loads (field `id`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/sessions:
+    get:
+      operationId: listSessions
+      tags: [sessions]
+      summary: The sessions this token may see (an operator all, a trainee its own)
+      responses:
+        '200':
+          description: The sessions.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties: false
+                required: [sessions]
+                properties:
+                  sessions:
+                    type: array
+                    items: {$ref: '#/components/schemas/Session'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    post:
+      operationId: createSession
+      tags: [sessions]
+      summary: Create a session (operator or trainee; the token that made it owns it)
+      requestBody: {$ref: '#/components/requestBodies/SessionSpec'}
+      responses:
+        '201':
+          description: The new session; it starts ticking at once.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Location:
+              description: The session's own path, `/v1/sessions/{id}`.
+              required: true
+              schema: {type: string, pattern: '^/v1/sessions/([A-Za-z0-9_]{1,32}-)?s[0-9a-f]{32}$'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Session'}
+        '400':
+          description: Malformed JSON, an unknown field, a wrong type, an out-of-range number, an invalid merged state (SOD >= SID), a frame over the cost limits (field `detector`), a spec without devices over 64 KiB.
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume, or it was evicted (field `volume`).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: The volume is still loading (field `volume`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503':
+          description: At `--max-sessions` (`too_many_sessions`); a connection cap (`busy`).
+          $ref: '#/components/responses/Unavailable'
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/sessions/{id}:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+    get:
+      operationId: getSession
+      tags: [sessions]
+      summary: One session (a trainee's own only)
+      responses:
+        '200':
+          description: The session.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Session'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    patch:
+      operationId: updateSession
+      tags: [sessions]
+      summary: Change a session's settings (any subset of a spec; all or nothing)
+      requestBody: {$ref: '#/components/requestBodies/SessionSpec'}
+      responses:
+        '200':
+          description: The session after the change.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Session'}
+        '400':
+          description: As for POST /v1/sessions; another `volume` than the session's (field `volume`). Nothing changes.
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    delete:
+      operationId: deleteSession
+      tags: [sessions]
+      summary: End a session
+      description: Answered once its volume is released (the volume can be deleted next). Its connections get a `closing` event and a close frame.
+      responses:
+        '204':
+          description: Ended.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, another trainee's, or a racing DELETE ended it (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/sessions/{id}/ws:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+      - $ref: '#/components/parameters/StreamToken'
+    get:
+      operationId: openSessionSocket
+      tags: [streams]
+      summary: The session's WebSocket (controls in, events and frames out; docs/asyncapi.yaml)
+      description: |
+        A WebSocket upgrade. The first event is `state`. Past `--max-session-connections`
+        subscribers the upgrade completes, then an `error` event (`busy`) and a close frame follow.
+        An upgrade from a page of another origin is refused (403, field `Origin`).
+      security:
+        - bearerAuth: []
+        - tokenQuery: []
+        - {}
+      parameters:
+        - name: Upgrade
+          in: header
+          required: true
+          schema: {type: string, const: websocket}
+        - name: Connection
+          in: header
+          required: true
+          schema: {type: string}
+        - name: Sec-WebSocket-Key
+          in: header
+          required: true
+          schema: {type: string}
+        - name: Sec-WebSocket-Version
+          in: header
+          required: true
+          schema: {type: string, const: '13'}
+      responses:
+        '101':
+          description: Switching protocols; the session's control and frame stream (docs/asyncapi.yaml).
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Upgrade:
+              required: true
+              schema: {type: string}
+            Sec-WebSocket-Accept:
+              required: true
+              schema: {type: string}
+        '400':
+          description: Not a WebSocket upgrade ("expected a WebSocket upgrade").
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '400':
+        description: Any other method ("expected a WebSocket upgrade").
+        $ref: '#/components/responses/BadRequest'
+      '404': {$ref: '#/components/responses/NotFound'}
+
+  /v1/sessions/{id}/mjpeg:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+      - $ref: '#/components/parameters/StreamToken'
+    get:
+      operationId: streamSessionMjpeg
+      tags: [streams]
+      summary: The session's frames as MJPEG, for a plain <img>
+      description: One JPEG part per frame until the session ends or the client goes (the connection closes after it).
+      security:
+        - bearerAuth: []
+        - tokenQuery: []
+        - {}
+      responses:
+        '200':
+          description: The stream.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Cache-Control:
+              required: true
+              schema: {type: string, const: 'no-cache, no-store'}
+          content:
+            multipart/x-mixed-replace; boundary=fluoroframe:
+              schema:
+                type: string
+                description: '`--fluoroframe`, `Content-Type: image/jpeg`, `Content-Length: N`, a blank line, N bytes of JPEG and CRLF, for each frame.'
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '400':
+        description: Any other method ("MJPEG streams answer GET").
+        $ref: '#/components/responses/BadRequest'
+      '404': {$ref: '#/components/responses/NotFound'}
+
+  /v1/render:
+    post:
+      operationId: renderOnce
+      tags: [render]
+      summary: One image from a session spec, without a session
+      description: |
+        Rendered on the render thread between the sessions' frames; at most `--max-renders`
+        queued or running. The body is the pixel format's bytes: `jpeg` image/jpeg, `png16`
+        image/png, `raw16` (2 bytes a pixel) and `float32` (4 bytes a pixel, the line integrals)
+        application/octet-stream, little-endian, row-major.
+      requestBody: {$ref: '#/components/requestBodies/SessionSpec'}
+      responses:
+        '200':
+          description: The image.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            X-Fluoro-Width:
+              description: Pixels across (the detector's cols).
+              required: true
+              schema: {type: integer, minimum: 1, maximum: 8192}
+            X-Fluoro-Height:
+              description: Pixels down (the detector's rows).
+              required: true
+              schema: {type: integer, minimum: 1, maximum: 8192}
+            X-Fluoro-Format:
+              required: true
+              schema: {$ref: '#/components/schemas/PixelFormat'}
+            X-Fluoro-Render-Ms:
+              description: Render and read-back time, ms, 3 decimals.
+              required: true
+              schema: {type: string, pattern: '^[0-9]+\.[0-9]{3}$'}
+            X-Fluoro-Projection:
+              description: The 3x4 projection matrix, row-major, LPS mm to pixel (docs/GEOMETRY.md), 12 comma-separated numbers (%.17g).
+              required: true
+              schema:
+                type: string
+                pattern: '^[-+0-9.eE]+(,[-+0-9.eE]+){11}$'
+          content:
+            image/jpeg:
+              schema: {type: string, contentMediaType: image/jpeg}
+            image/png:
+              schema: {type: string, contentMediaType: image/png}
+            application/octet-stream:
+              schema: {type: string, contentMediaType: application/octet-stream}
+        '400':
+          description: As for POST /v1/sessions (a frame over the cost limits names `detector`).
+          $ref: '#/components/responses/BadRequest'
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such volume (field `volume`).
+          $ref: '#/components/responses/NotFound'
+        '409':
+          description: The volume is still loading (field `volume`).
+          $ref: '#/components/responses/Conflict'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500':
+          description: The render or the encode failed (fields `render`, `encode`), or a bug.
+          $ref: '#/components/responses/Internal'
+        '503':
+          description: '`--max-renders` one-shot frames are queued already; a connection cap.'
+          $ref: '#/components/responses/Busy'
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+components:
+  securitySchemes:
+    bearerAuth:
+      type: http
+      scheme: bearer
+      description: |
+        A token from `--auth-token-file`: an `operator` (every route, every session) or a
+        `trainee` (sessions and renders; only its own sessions). Without a token file the server
+        is open and needs none.
+    tokenQuery:
+      type: apiKey
+      in: query
+      name: token
+      description: The same token as `?token=TOKEN`, on the WebSocket and MJPEG routes only (browsers cannot set a WebSocket's headers).
+
+  parameters:
+    VolumeId:
+      name: id
+      in: path
+      required: true
+      description: A volume id (`phantom`, `v1`, ...).
+      schema: {type: string, minLength: 1}
+    SessionId:
+      name: id
+      in: path
+      required: true
+      description: A session id (`s` and 32 hex digits, after `NODE-` with `--node-id`).
+      schema: {type: string, minLength: 1}
+    StreamToken:
+      name: token
+      in: query
+      required: false
+      description: The bearer token, for clients that cannot set headers (used only when there is no Authorization header).
+      schema: {type: string}
+
+  headers:
+    X-Request-Id:
+      description: The request's `X-Request-Id` when it is 1 to 128 characters of `[A-Za-z0-9._:-]`; else 16 hex characters the server made. In every answer and in the server's log lines for the request.
+      required: true
+      schema:
+        type: string
+        pattern: '^[A-Za-z0-9._:-]{1,128}$'
+    WWW-Authenticate:
+      description: The token scheme.
+      required: true
+      schema: {type: string, const: Bearer}
+
+  requestBodies:
+    SessionSpec:
+      required: false
+      description: A session spec (an empty body is `{}`). At most 1 MiB with `devices`, else 64 KiB.
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/SessionSpec'}
+          example:
+            pose: {primary_deg: 30, secondary_deg: -10}
+            detector: {cols: 256, rows: 256}
+            fps: 15
+            format: jpeg
+    VolumeFile:
+      required: true
+      description: The volume file's bytes (at most `--max-upload-mb`).
+      content:
+        application/octet-stream:
+          schema: {type: string, contentMediaType: application/octet-stream}
+
+  responses:
+    BadRequest:
+      description: '`bad_request`: malformed JSON, an unknown field, a wrong type, a non-finite or out-of-range number, an invalid merged state; a request header over 16 KiB.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/BadRequestError'}
+    Unauthorized:
+      description: '`unauthorized`: no token, or one the server does not know (field `Authorization`).'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+        WWW-Authenticate: {$ref: '#/components/headers/WWW-Authenticate'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/UnauthorizedError'}
+    Forbidden:
+      description: '`forbidden`: a trainee doing an operator''s work; a foreign `Origin` (state-changing requests and upgrades) or `Host`; a path outside the data root.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/ForbiddenError'}
+    NotFound:
+      description: '`not_found`: no such volume, session, file or route.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/NotFoundError'}
+    MethodNotAllowed:
+      description: '`method_not_allowed`: the route exists, the method does not ("...: allowed: GET, POST").'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/MethodNotAllowedError'}
+    Conflict:
+      description: '`conflict`: the volume is in use, still loading, or has its vessels already.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/ConflictError'}
+    PayloadTooLarge:
+      description: '`payload_too_large`: a body over its route''s limit (64 KiB of JSON, 1 MiB for a session spec, `--max-upload-mb` for an upload, and any declared Content-Length over `--max-upload-mb`), field `body`.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/PayloadTooLargeError'}
+    Unprocessable:
+      description: '`unprocessable`: a file that is not a readable volume.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/UnprocessableError'}
+    GpuBudget:
+      description: '`gpu_budget`: the volume does not fit the GPU budget, even after evicting unused volumes.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/GpuBudgetError'}
+    Busy:
+      description: '`busy`: a bounded queue is full, or a connection cap (the answer comes before the connection closes).'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/BusyError'}
+    Unavailable:
+      description: '`too_many_sessions` at `--max-sessions`, or `busy`.'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/UnavailableError'}
+    Internal:
+      description: '`internal`: anything else (a bug: logged; the message says only "internal error").'
+      headers:
+        X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/InternalError'}
+
+  schemas:
+    # ---- Errors ----
+    ErrorCode:
+      description: The refusal's code; each maps to one status (server/src/errors.cpp).
+      type: string
+      enum: [bad_request, unauthorized, forbidden, not_found, method_not_allowed, conflict,
+             payload_too_large, unprocessable, gpu_budget, too_many_sessions, busy, internal]
+    Error:
+      description: 'Every refusal: `{"error": {"code", "field", "message"}}`.'
+      type: object
+      additionalProperties: false
+      required: [error]
+      properties:
+        error:
+          type: object
+          additionalProperties: false
+          required: [code, field, message]
+          properties:
+            code: {$ref: '#/components/schemas/ErrorCode'}
+            field:
+              description: The offending field as a path (`pose.primary_deg`, `devices[1].points[17]`, `Origin`), or "" for the whole message.
+              type: string
+            message:
+              description: Why, in words (never the client's raw bytes; paths relative to the data root).
+              type: string
+              minLength: 1
+    BadRequestError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: bad_request}}}}}
+    UnauthorizedError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: unauthorized}, field: {const: Authorization}}}}}
+    ForbiddenError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: forbidden}}}}}
+    NotFoundError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: not_found}}}}}
+    MethodNotAllowedError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: method_not_allowed}, message: {pattern: 'allowed: '}}}}}
+    ConflictError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: conflict}}}}}
+    PayloadTooLargeError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: payload_too_large}, field: {const: body}}}}}
+    UnprocessableError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: unprocessable}}}}}
+    GpuBudgetError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: gpu_budget}}}}}
+    BusyError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: busy}}}}}
+    UnavailableError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {enum: [busy, too_many_sessions]}}}}}
+    InternalError:
+      allOf:
+        - {$ref: '#/components/schemas/Error'}
+        - {type: object, properties: {error: {type: object, properties: {code: {const: internal}}}}}
+
+    # ---- Service ----
+    Health:
+      type: object
+      additionalProperties: false
+      required: [status, node, gl_renderer, egl, sessions, max_sessions, volumes, gpu_bytes, uptime_s]
+      properties:
+        status: {type: string, const: ok}
+        node:
+          description: '`--node-id`, "" without one.'
+          type: string
+          pattern: '^[A-Za-z0-9_]{0,32}$'
+        gl_renderer: {type: string, description: 'The OpenGL renderer string (llvmpipe, a GPU).'}
+        egl: {type: string, description: The EGL platform in use.}
+        sessions: {type: integer, minimum: 0}
+        max_sessions: {type: integer, minimum: 1}
+        volumes: {type: integer, minimum: 0}
+        gpu_bytes: {type: integer, minimum: 0}
+        uptime_s: {type: number, minimum: 0}
+    Index:
+      type: object
+      additionalProperties: false
+      required: [service, protocol_version, volumes, sessions, render, openapi]
+      properties:
+        service: {type: string, const: fluorod}
+        protocol_version: {type: integer, const: 1, description: protocol::kVersion}
+        volumes: {type: string, const: /v1/volumes}
+        sessions: {type: string, const: /v1/sessions}
+        render: {type: string, const: /v1/render}
+        openapi: {type: string, const: /v1/openapi.json}
+    OpenApiDocument:
+      description: This document (docs/openapi.yaml as JSON).
+      type: object
+      required: [openapi, info, paths, components]
+      properties:
+        openapi: {type: string, const: 3.1.0}
+        info:
+          type: object
+          required: [version]
+          properties:
+            version: {type: string, const: '1'}
+    MetricsText:
+      description: Prometheus text; each documented series must be there.
+      type: string
+      allOf:
+        - {pattern: '(^|\n)fluoro_sessions [0-9]'}
+        - {pattern: '(^|\n)fluoro_connections [0-9]'}
+        - {pattern: '(^|\n)fluoro_volumes [0-9]'}
+        - {pattern: '(^|\n)fluoro_gpu_bytes [0-9]'}
+        - {pattern: '(^|\n)fluoro_gpu_budget_bytes [0-9]'}
+        - {pattern: '(^|\n)fluoro_render_queue_depth [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_rendered_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_reused_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_sent_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_dropped_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_ticks_skipped_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_render_errors_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_controls_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_control_errors_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_http_requests_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_http_errors_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_volumes_loaded_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_volumes_evicted_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_sessions_created_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_sessions_ended_total [0-9]'}
+        - {pattern: '(^|\n)# TYPE fluoro_render_seconds histogram'}
+        - {pattern: '(^|\n)fluoro_render_seconds_count [0-9]'}
+        - {pattern: '(^|\n)# TYPE fluoro_encode_seconds histogram'}
+        - {pattern: '(^|\n)fluoro_encode_seconds_count [0-9]'}
+
+    # ---- Volumes ----
+    LoadVolume:
+      type: object
+      additionalProperties: false
+      required: [path]
+      properties:
+        path:
+          description: Relative to the data root, or absolute inside it.
+          type: string
+          minLength: 1
+        series: {type: string, description: 'Which DICOM series of a folder of several.'}
+        name: {type: string, description: 'The display name (default the file or folder name).'}
+        labels: {type: string, description: 'A label volume file under the data root, on the CT''s grid.'}
+    GrowVessels:
+      type: object
+      additionalProperties: false
+      required: [seed_mm, hu_min, hu_max]
+      properties:
+        seed_mm:
+          description: LPS mm, inside the volume and the window.
+          type: array
+          items: {type: number, minimum: -5000, maximum: 5000}
+          minItems: 3
+          maxItems: 3
+        hu_min: {type: number, minimum: -1024, maximum: 32767}
+        hu_max: {type: number, minimum: -1024, maximum: 32767, description: Above hu_min.}
+    Volume:
+      description: A volume. `dims`, `spacing_mm`, `origin_mm` and `hu_range` appear once its file is read (a loading volume may lack them).
+      type: object
+      additionalProperties: false
+      required: [id, name, source, state, sessions, gpu_bytes, labels]
+      properties:
+        id:
+          type: string
+          pattern: '^(phantom|v[0-9]+)$'
+        name: {type: string}
+        source:
+          description: '`built-in`, `upload`, or the path under the data root (`#series`, ` + labels FILE`).'
+          type: string
+          minLength: 1
+        state: {type: string, enum: [ready, loading]}
+        sessions: {type: integer, minimum: 0, description: Sessions using it.}
+        gpu_bytes: {type: integer, minimum: 0}
+        labels:
+          description: The vessel labels an injection may name (the phantom has 1-10).
+          type: array
+          uniqueItems: true
+          items: {type: integer, minimum: 1, maximum: 255}
+        dims:
+          type: array
+          items: {type: integer, minimum: 1}
+          minItems: 3
+          maxItems: 3
+        spacing_mm:
+          type: array
+          items: {type: number, exclusiveMinimum: 0}
+          minItems: 3
+          maxItems: 3
+        origin_mm:
+          type: array
+          items: {type: number}
+          minItems: 3
+          maxItems: 3
+        hu_range:
+          type: array
+          items: {type: integer, minimum: -32768, maximum: 32767}
+          minItems: 2
+          maxItems: 2
+    Vessels:
+      type: object
+      additionalProperties: false
+      required: [vessels]
+      properties:
+        vessels:
+          type: array
+          items: {$ref: '#/components/schemas/VesselAxis'}
+    VesselAxis:
+      description: One vessel label summarised as a straight line (the principal axis of its voxel centres).
+      type: object
+      additionalProperties: false
+      required: [label, name, blood_flow_ml_s, voxels, radius_mm, centreline]
+      properties:
+        label: {type: integer, minimum: 1, maximum: 255}
+        name:
+          description: The vessel's name where known (the phantom's), else null.
+          type: [string, 'null']
+        blood_flow_ml_s:
+          description: The vessel's resting blood flow (docs/PHYSICS.md), null where not known.
+          type: [number, 'null']
+          exclusiveMinimum: 0
+        voxels: {type: integer, minimum: 1}
+        radius_mm: {type: number, exclusiveMinimum: 0}
+        centreline:
+          description: The two ends, LPS mm, in the direction of the axis's largest component.
+          type: array
+          minItems: 2
+          maxItems: 2
+          items: {$ref: '#/components/schemas/Point3'}
+
+    # ---- Shared pieces ----
+    Point3:
+      type: array
+      items: {type: number}
+      minItems: 3
+      maxItems: 3
+    PixelFormat:
+      type: string
+      enum: [jpeg, png16, raw16, float32]
+    Method:
+      type: string
+      enum: [seed, slices, raymarch, siddon, slices-cpu]
+    StreamMode:
+      type: string
+      enum: [continuous, pedal]
+    SubtractionMode:
+      type: string
+      enum: ['off', dsa, roadmap]
+    Material:
+      type: string
+      enum: [nitinol, stainless_steel, pt_w, pt_ir, platinum, cocr, pebax, pebax_baso4_20,
+             pebax_baso4_30, pebax_baso4_40, pebax_w_20, tantalum]
+    DeviceId:
+      type: string
+      pattern: '^[A-Za-z0-9_.-]{1,32}$'
+    DevicePoints:
+      description: LPS mm, proximal to distal (the last point is the tip); 2 to 4096 points within +-5000 mm. The server also refuses segments under 0.001 mm, turns over 90 degrees and bends sharper than the tube.
+      type: array
+      minItems: 2
+      maxItems: 4096
+      items:
+        type: array
+        items: {type: number, minimum: -5000, maximum: 5000}
+        minItems: 3
+        maxItems: 3
+
+    # ---- Settings (a session spec's parts; the WebSocket's controls of the same names) ----
+    PoseSetting:
+      description: The C-arm. Each optional; absent fields keep their value. SOD < SID (checked on the merged pose too).
+      type: object
+      additionalProperties: false
+      properties:
+        primary_deg: {type: number, minimum: -180, maximum: 180, description: 'LAO (+) / RAO (-).'}
+        secondary_deg: {type: number, minimum: -90, maximum: 90, description: 'Cranial (+) / caudal (-).'}
+        sid_mm: {type: number, exclusiveMinimum: 0, maximum: 5000, description: Source to image.}
+        sod_mm: {type: number, exclusiveMinimum: 0, maximum: 5000, description: Source to object (isocentre); below sid_mm.}
+        table_mm:
+          description: The table's offset, LPS mm, each within +-2000.
+          type: array
+          items: {type: number, minimum: -2000, maximum: 2000}
+          minItems: 3
+          maxItems: 3
+    DetectorSetting:
+      description: Each optional. A session's frame has at most 4096 x 4096 pixels in all (cols x rows; either may reach 8192), within the cost limits.
+      type: object
+      additionalProperties: false
+      properties:
+        width_mm: {type: number, exclusiveMinimum: 0, maximum: 2000}
+        height_mm: {type: number, exclusiveMinimum: 0, maximum: 2000}
+        cols: {type: integer, minimum: 1, maximum: 8192}
+        rows: {type: integer, minimum: 1, maximum: 8192}
+    BeamSetting:
+      description: The X-ray tube. Each optional. A spectrum the filtration leaves empty is refused (field `beam`); `polychromatic` needs method raymarch.
+      type: object
+      additionalProperties: false
+      properties:
+        kvp: {type: number, minimum: 40, maximum: 150}
+        ma: {type: number, exclusiveMinimum: 0, maximum: 1000}
+        pulse_ms: {type: number, exclusiveMinimum: 0, maximum: 100}
+        al_mm: {type: number, minimum: 0, maximum: 20}
+        cu_mm: {type: number, minimum: 0, maximum: 2}
+        polychromatic: {type: boolean}
+        abc: {type: boolean, description: 'Automatic brightness control (moves kvp, ma, pulse_ms, cu_mm).'}
+    EffectsSetting:
+      description: The detector-side effects. Each optional.
+      type: object
+      additionalProperties: false
+      properties:
+        noise: {type: boolean}
+        blur_px: {type: number, minimum: 0, maximum: 10}
+        scatter_spr: {type: number, minimum: 0, maximum: 10, description: A fixed scatter-to-primary ratio instead of the model's; 0 none.}
+        scatter: {type: boolean, description: The scatter model.}
+        grid: {type: boolean, description: 'The anti-scatter grid (default true).'}
+        collimation:
+          description: Left, right, top, bottom shares of the detector.
+          type: array
+          items: {type: number, minimum: 0, maximum: 0.45}
+          minItems: 4
+          maxItems: 4
+
+    # ---- Devices ----
+    DeviceSpec:
+      description: 'A device as a client sends it (docs/PROTOCOL.md, "Devices"): each kind takes only its own fields.'
+      type: object
+      required: [id, kind, points]
+      properties:
+        kind: {type: string, enum: [guidewire, catheter, coil, stent]}
+      allOf:
+        - if: {type: object, required: [kind], properties: {kind: {const: guidewire}}}
+          then: {$ref: '#/components/schemas/GuidewireSpec'}
+        - if: {type: object, required: [kind], properties: {kind: {const: catheter}}}
+          then: {$ref: '#/components/schemas/CatheterSpec'}
+        - if: {type: object, required: [kind], properties: {kind: {const: coil}}}
+          then: {$ref: '#/components/schemas/CoilSpec'}
+        - if: {type: object, required: [kind], properties: {kind: {const: stent}}}
+          then: {$ref: '#/components/schemas/StentSpec'}
+    GuidewireSpec:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, diameter_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: guidewire}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        diameter_mm: {type: number, minimum: 0.1, maximum: 1.5, description: '0.014" 0.36, 0.018" 0.46, 0.035" 0.89.'}
+        material: {$ref: '#/components/schemas/Material', description: Default nitinol.}
+        tip:
+          description: The radiopaque distal coil, the last length_mm of the wire.
+          type: object
+          additionalProperties: false
+          required: [length_mm]
+          properties:
+            length_mm: {type: number, exclusiveMinimum: 0, maximum: 100}
+            material: {$ref: '#/components/schemas/Material', description: Default pt_w.}
+    CatheterSpec:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, outer_mm, inner_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: catheter}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        outer_mm: {type: number, minimum: 0.6, maximum: 4.0, description: '4-8 F: 1.33-2.67 mm.'}
+        inner_mm: {type: number, minimum: 0.2, maximum: 4.0, description: Below outer_mm.}
+        material: {$ref: '#/components/schemas/Material', description: Default pebax_baso4_30.}
+        markers:
+          type: array
+          maxItems: 16
+          items: {$ref: '#/components/schemas/Marker'}
+    Marker:
+      description: A marker band, 0.05 mm thick on the outer surface.
+      type: object
+      additionalProperties: false
+      required: [at_mm, length_mm]
+      properties:
+        at_mm: {type: number, minimum: 0, maximum: 10000, description: Arc length from the tip to the band's distal edge.}
+        length_mm: {type: number, exclusiveMinimum: 0, maximum: 5}
+        material: {$ref: '#/components/schemas/Material', description: Default pt_ir.}
+    CoilSpec:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, wire_mm, loop_mm, pitch_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: coil}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        wire_mm: {type: number, minimum: 0.05, maximum: 0.5}
+        loop_mm: {type: number, minimum: 0.5, maximum: 30, description: At least twice wire_mm.}
+        pitch_mm: {type: number, exclusiveMinimum: 0, maximum: 10, description: At least wire_mm.}
+        material: {$ref: '#/components/schemas/Material', description: Default platinum.}
+    StentSpec:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, diameter_mm, wire_mm, pitch_mm, wires]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: stent}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        diameter_mm: {type: number, minimum: 2, maximum: 40}
+        wire_mm: {type: number, minimum: 0.05, maximum: 0.3}
+        pitch_mm: {type: number, exclusiveMinimum: 0, maximum: 50, description: At least wire_mm.}
+        wires: {type: integer, minimum: 1, maximum: 24, description: Wires of each hand.}
+        material: {$ref: '#/components/schemas/Material', description: Default nitinol.}
+    DeviceSet:
+      description: The whole set, replacing the last; at most 16 devices, ids unique.
+      type: array
+      maxItems: 16
+      items: {$ref: '#/components/schemas/DeviceSpec'}
+
+    Device:
+      description: 'A device as the server gives it back (`devices` of a session): the kind''s default material filled in, a catheter an injection went through with `lumen_contrast_mg_ml`.'
+      type: object
+      required: [id, kind, points, material]
+      properties:
+        kind: {type: string, enum: [guidewire, catheter, coil, stent]}
+      allOf:
+        - if: {type: object, required: [kind], properties: {kind: {const: guidewire}}}
+          then: {$ref: '#/components/schemas/Guidewire'}
+        - if: {type: object, required: [kind], properties: {kind: {const: catheter}}}
+          then: {$ref: '#/components/schemas/Catheter'}
+        - if: {type: object, required: [kind], properties: {kind: {const: coil}}}
+          then: {$ref: '#/components/schemas/Coil'}
+        - if: {type: object, required: [kind], properties: {kind: {const: stent}}}
+          then: {$ref: '#/components/schemas/Stent'}
+    Guidewire:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, material, diameter_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: guidewire}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        material: {$ref: '#/components/schemas/Material'}
+        diameter_mm: {$ref: '#/components/schemas/GuidewireSpec/properties/diameter_mm'}
+        tip:
+          type: object
+          additionalProperties: false
+          required: [length_mm, material]
+          properties:
+            length_mm: {type: number, exclusiveMinimum: 0, maximum: 100}
+            material: {$ref: '#/components/schemas/Material'}
+    Catheter:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, material, outer_mm, inner_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: catheter}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        material: {$ref: '#/components/schemas/Material'}
+        outer_mm: {$ref: '#/components/schemas/CatheterSpec/properties/outer_mm'}
+        inner_mm: {$ref: '#/components/schemas/CatheterSpec/properties/inner_mm'}
+        markers:
+          description: Present when the catheter has bands.
+          type: array
+          minItems: 1
+          maxItems: 16
+          items:
+            type: object
+            additionalProperties: false
+            required: [at_mm, length_mm, material]
+            properties:
+              at_mm: {type: number, minimum: 0, maximum: 10000}
+              length_mm: {type: number, exclusiveMinimum: 0, maximum: 5}
+              material: {$ref: '#/components/schemas/Material'}
+        lumen_contrast_mg_ml:
+          description: The iodine filling the lumen after an injection through it.
+          type: number
+          exclusiveMinimum: 0
+          maximum: 400
+    Coil:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, material, wire_mm, loop_mm, pitch_mm]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: coil}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        material: {$ref: '#/components/schemas/Material'}
+        wire_mm: {$ref: '#/components/schemas/CoilSpec/properties/wire_mm'}
+        loop_mm: {$ref: '#/components/schemas/CoilSpec/properties/loop_mm'}
+        pitch_mm: {$ref: '#/components/schemas/CoilSpec/properties/pitch_mm'}
+    Stent:
+      type: object
+      additionalProperties: false
+      required: [id, kind, points, material, diameter_mm, wire_mm, pitch_mm, wires]
+      properties:
+        id: {$ref: '#/components/schemas/DeviceId'}
+        kind: {type: string, const: stent}
+        points: {$ref: '#/components/schemas/DevicePoints'}
+        material: {$ref: '#/components/schemas/Material'}
+        diameter_mm: {$ref: '#/components/schemas/StentSpec/properties/diameter_mm'}
+        wire_mm: {$ref: '#/components/schemas/StentSpec/properties/wire_mm'}
+        pitch_mm: {$ref: '#/components/schemas/StentSpec/properties/pitch_mm'}
+        wires: {$ref: '#/components/schemas/StentSpec/properties/wires'}
+
+    # ---- Sessions ----
+    SessionSpec:
+      description: A session's settings, all optional (defaults on create, unchanged on PATCH). Validated whole; unknown fields are refused.
+      type: object
+      additionalProperties: false
+      properties:
+        volume: {type: string, minLength: 1, description: 'A volume id (default phantom). Fixed for a session.'}
+        pose: {$ref: '#/components/schemas/PoseSetting'}
+        detector: {$ref: '#/components/schemas/DetectorSetting'}
+        method: {$ref: '#/components/schemas/Method'}
+        fps: {type: number, minimum: 1, maximum: 60}
+        format: {$ref: '#/components/schemas/PixelFormat'}
+        stream: {$ref: '#/components/schemas/StreamMode'}
+        pedal: {type: boolean}
+        jpeg_quality: {type: integer, minimum: 1, maximum: 100}
+        radiograph: {type: boolean, description: 'Display look: false = fluoroscopy (dense is dark).'}
+        adaptive: {type: boolean, description: Cheaper quality levels while the C-arm moves.}
+        beam: {$ref: '#/components/schemas/BeamSetting'}
+        effects: {$ref: '#/components/schemas/EffectsSetting'}
+        subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        devices: {$ref: '#/components/schemas/DeviceSet'}
+
+    Session:
+      description: A session's settings as they are now, its counters, dose and devices.
+      type: object
+      additionalProperties: false
+      required: [id, volume, pose, detector, method, fps, format, stream, pedal, jpeg_quality,
+                 radiograph, adaptive, last_seq, connections, frames_rendered, frames_still,
+                 frames_delivered, frames_dropped, ticks_skipped, fluoro_time_s, air_kerma_mgy,
+                 dap_gy_cm2, pulses, dose_model, beam, effects, subtraction, devices,
+                 active_boluses, injections, last_error, ws, mjpeg]
+      properties:
+        id:
+          type: string
+          pattern: '^([A-Za-z0-9_]{1,32}-)?s[0-9a-f]{32}$'
+        volume: {type: string, minLength: 1}
+        pose:
+          type: object
+          additionalProperties: false
+          required: [primary_deg, secondary_deg, sid_mm, sod_mm, table_mm]
+          properties:
+            primary_deg: {$ref: '#/components/schemas/PoseSetting/properties/primary_deg'}
+            secondary_deg: {$ref: '#/components/schemas/PoseSetting/properties/secondary_deg'}
+            sid_mm: {$ref: '#/components/schemas/PoseSetting/properties/sid_mm'}
+            sod_mm: {$ref: '#/components/schemas/PoseSetting/properties/sod_mm'}
+            table_mm: {$ref: '#/components/schemas/PoseSetting/properties/table_mm'}
+        detector:
+          type: object
+          additionalProperties: false
+          required: [width_mm, height_mm, cols, rows]
+          properties:
+            width_mm: {$ref: '#/components/schemas/DetectorSetting/properties/width_mm'}
+            height_mm: {$ref: '#/components/schemas/DetectorSetting/properties/height_mm'}
+            cols: {$ref: '#/components/schemas/DetectorSetting/properties/cols'}
+            rows: {$ref: '#/components/schemas/DetectorSetting/properties/rows'}
+        method: {$ref: '#/components/schemas/Method'}
+        fps: {type: number, minimum: 1, maximum: 60}
+        format: {$ref: '#/components/schemas/PixelFormat'}
+        stream: {$ref: '#/components/schemas/StreamMode'}
+        pedal: {type: boolean}
+        jpeg_quality: {type: integer, minimum: 1, maximum: 100}
+        radiograph: {type: boolean}
+        adaptive: {type: boolean}
+        last_seq: {type: integer, minimum: 0, description: The last control message applied.}
+        connections: {type: integer, minimum: 0, description: WebSocket and MJPEG subscribers.}
+        frames_rendered: {type: integer, minimum: 0}
+        frames_still: {type: integer, minimum: 0, description: Frames at rest (full quality).}
+        frames_delivered: {type: integer, minimum: 0}
+        frames_dropped: {type: integer, minimum: 0}
+        ticks_skipped: {type: integer, minimum: 0}
+        fluoro_time_s: {type: number, minimum: 0, description: Time with the pedal down in pedal mode.}
+        air_kerma_mgy: {type: number, minimum: 0, description: Cumulative reference air kerma.}
+        dap_gy_cm2: {type: number, minimum: 0, description: Cumulative dose-area product.}
+        pulses: {type: integer, minimum: 0, description: One per tick on which a frame is due.}
+        dose_model: {type: string, minLength: 1}
+        beam:
+          description: The tube as it is now (the ABC moves kvp, ma, pulse_ms and cu_mm).
+          type: object
+          additionalProperties: false
+          required: [kvp, ma, pulse_ms, al_mm, cu_mm, polychromatic, abc, abc_signal_ratio,
+                     abc_dose_capped, dose_rate_mgy_min, dose_rate_cap_mgy_min]
+          properties:
+            kvp: {$ref: '#/components/schemas/BeamSetting/properties/kvp'}
+            ma: {$ref: '#/components/schemas/BeamSetting/properties/ma'}
+            pulse_ms: {$ref: '#/components/schemas/BeamSetting/properties/pulse_ms'}
+            al_mm: {$ref: '#/components/schemas/BeamSetting/properties/al_mm'}
+            cu_mm: {$ref: '#/components/schemas/BeamSetting/properties/cu_mm'}
+            polychromatic: {type: boolean}
+            abc: {type: boolean}
+            abc_signal_ratio: {type: number, minimum: 0, description: The last frame's measured over target signal (0 while the ABC is off).}
+            abc_dose_capped: {type: boolean, description: The ABC wanted more current than the dose-rate cap allows.}
+            dose_rate_mgy_min: {type: number, minimum: 0, description: 'Air kerma rate 30 cm from the detector toward the source (21 CFR 1020.32).'}
+            dose_rate_cap_mgy_min: {type: number, exclusiveMinimum: 0, description: The cap (88).}
+        effects:
+          type: object
+          additionalProperties: false
+          required: [noise, blur_px, scatter_spr, scatter, grid, scatter_model, collimation]
+          properties:
+            noise: {type: boolean}
+            blur_px: {$ref: '#/components/schemas/EffectsSetting/properties/blur_px'}
+            scatter_spr: {$ref: '#/components/schemas/EffectsSetting/properties/scatter_spr'}
+            scatter: {type: boolean}
+            grid: {type: boolean}
+            scatter_model:
+              description: The scatter model's last estimate (zeros while it is off).
+              type: object
+              additionalProperties: false
+              required: [water_equivalent_mm, spr_no_grid, spr]
+              properties:
+                water_equivalent_mm: {type: number, minimum: 0}
+                spr_no_grid: {type: number, minimum: 0}
+                spr: {type: number, minimum: 0}
+            collimation: {$ref: '#/components/schemas/EffectsSetting/properties/collimation'}
+        subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        devices:
+          type: array
+          maxItems: 16
+          items: {$ref: '#/components/schemas/Device'}
+        active_boluses: {type: integer, minimum: 0, maximum: 8}
+        injections:
+          description: The last 64 accepted injections, as their `injection` events.
+          type: array
+          maxItems: 64
+          items: {$ref: '#/components/schemas/InjectionEcho'}
+        last_error: {type: string, description: The last render failure ("" when none).}
+        ws:
+          type: string
+          pattern: '^/v1/sessions/[^/]+/ws$'
+        mjpeg:
+          type: string
+          pattern: '^/v1/sessions/[^/]+/mjpeg$'
+
+    InjectionEcho:
+      description: |
+        An accepted `inject` control, echoed (the WebSocket's `injection` event, and a session's
+        `injections`): the control's fields with type `injection`, plus where and how it starts.
+      type: object
+      additionalProperties: false
+      required: [type, seq, rate_ml_s, duration_s, concentration_mg_ml, tip_mm, t_s, rendered,
+                 vessel_label, blood_flow_ml_s, blood_flow_from, peak_mg_ml]
+      properties:
+        type: {type: string, const: injection}
+        seq: {type: integer, minimum: 0}
+        label: {type: integer, minimum: 1, maximum: 255, description: The label the control named (absent when it named none).}
+        device: {$ref: '#/components/schemas/DeviceId', description: The catheter it went through.}
+        rate_ml_s: {type: number, exclusiveMinimum: 0, maximum: 50}
+        duration_s: {type: number, exclusiveMinimum: 0, maximum: 60}
+        concentration_mg_ml: {type: number, exclusiveMinimum: 0, maximum: 400}
+        tip_mm:
+          description: Where it starts, LPS mm (the catheter's tip through a device; the label's mid-vessel voxel for a label alone).
+          $ref: '#/components/schemas/Point3'
+        t_s: {type: number, minimum: 0, description: Session time it was accepted.}
+        rendered: {type: boolean, const: true}
+        lumen_fill_s: {type: number, minimum: 0, description: 'Through a catheter, the time its lumen takes to fill before the bolus starts.'}
+        vessel_label: {type: integer, minimum: 1, maximum: 255, description: The label at the tip.}
+        blood_flow_ml_s: {type: number, exclusiveMinimum: 0, maximum: 500, description: The flow it mixes into.}
+        blood_flow_from:
+          type: string
+          pattern: '^(injection|vessel .+|default: .+)$'
+        peak_mg_ml: {type: number, minimum: 0, description: 'Iodine at the bolus''s peak, C R / (R + Q).'}
+      allOf:
+        - if: {type: object, required: [device]}
+          then: {type: object, required: [lumen_fill_s]}
+          else: {type: object, not: {required: [lumen_fill_s]}}
