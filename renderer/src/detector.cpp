@@ -193,9 +193,16 @@ double water_equivalent_mm(const Spectrum& s, double transmission) {
   if (!std::isfinite(transmission) || transmission <= 0 || transmission > 1)
     throw std::invalid_argument("transmission must be within (0, 1] (got " +
                                 std::to_string(transmission) + ")");
-  std::vector<double> mu(s.kev.size());  // water, 1/mm (xraylib's NIST compound)
-  for (std::size_t b = 0; b < s.kev.size(); ++b)
-    mu[b] = detail::xrl_call("water", CS_Total_CP, "Water, Liquid", s.kev[b]) / 10.0;
+  // Water's mu (1/mm, xraylib's NIST compound) at the spectrum's energies. A session asks every
+  // frame with the same few spectra, and xraylib parses the compound on each call: kept per
+  // thread for the last energy grid seen.
+  thread_local std::vector<double> kev_seen, mu;
+  if (kev_seen != s.kev) {
+    mu.resize(s.kev.size());
+    for (std::size_t b = 0; b < s.kev.size(); ++b)
+      mu[b] = detail::xrl_call("water", CS_Total_CP, "Water, Liquid", s.kev[b]) / 10.0;
+    kev_seen = s.kev;
+  }
   auto through = [&](double mm) {
     double t = 0;
     for (std::size_t b = 0; b < mu.size(); ++b) t += s.fluence[b] * std::exp(-mu[b] * mm);

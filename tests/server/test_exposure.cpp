@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "session/exposure.h"
+#include "session/frames.h"
 
 namespace fluoro::server {
 namespace {
@@ -21,9 +22,9 @@ SessionState abc_state(double cu_mm) {
 
 // Runs the ABC over a uniform patient of line integral p until it settles; returns the state.
 SessionState settle(ExposureMeter& m, SessionState s, double p) {
-  const Image patient(64, 64, p);
+  const double transmission = central_transmission(s, Image(64, 64, p));
   for (int k = 0; k < 300; ++k) {
-    const auto next = m.brightness(s, patient, m.rate(s));
+    const auto next = m.brightness(s, transmission, m.rate(s));
     if (!next) break;
     s.tube.kvp = next->kvp;
     s.tube.ma = next->ma;

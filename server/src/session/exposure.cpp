@@ -59,7 +59,7 @@ void ExposureMeter::scattered(const ScatterEstimate& e) {
   totals_.scatter = e;
 }
 
-std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const Image& line_integral,
+std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, double transmission,
                                                   const DoseRate& d, double spr) {
   if (!s.tube.abc || s.subtraction != protocol::Subtraction::off) return std::nullopt;
   const double n0 = d.photons_per_pixel;
@@ -68,7 +68,7 @@ std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, const I
   AntiScatterGrid grid;
   grid.present = s.grid;
   const double target = n0 / grid.primary_share() * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
-  const double measured = central_signal(line_integral, n0, s.collimation) * (1.0 + spr);
+  const double measured = n0 * transmission * (1.0 + spr);
   // The most current the cap allows at this kVp: air kerma is linear in mA. The ABC takes it as
   // its top, so once there it raises kVp instead, as a dose-rate-limited console does.
   const double rate_per_ma = dose_rate_mgy_min(s, d) / s.tube.ma;

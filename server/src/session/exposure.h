@@ -26,13 +26,13 @@ class ExposureMeter {
   DoseRate rate(const SessionState& s) const;
   // `count` pulses at the state's tube, added to the totals.
   void pulse(const SessionState& s, std::uint64_t count);
-  // Render thread: the ABC's tube settings for the next frame, from this frame's line
-  // integrals; nullopt when the ABC is off, or held while subtracting (a mask is only valid at
-  // one kVp).
+  // Render thread: the ABC's tube settings for the next frame, from this frame's mean primary
+  // transmission over the measuring area (frames.h, central_transmission); nullopt when the ABC
+  // is off, or held while subtracting (a mask is only valid at one kVp).
   // The ABC sees what the detector does: the primary and the scatter, spr of it over the
   // measuring area.
-  std::optional<AbcState> brightness(const SessionState& s, const Image& line_integral,
-                                     const DoseRate& d, double spr = 0);
+  std::optional<AbcState> brightness(const SessionState& s, double transmission, const DoseRate& d,
+                                     double spr = 0);
   // Render thread: the scatter model's last estimate, for the session's status.
   void scattered(const ScatterEstimate& e);
 

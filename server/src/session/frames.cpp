@@ -34,12 +34,16 @@ Image develop(Image p, const SessionState& s, double n0, double spr, std::uint64
   return p;
 }
 
-ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral) {
+double central_transmission(const SessionState& s, const Image& line_integral) {
+  return central_signal(line_integral, 1.0, s.collimation);
+}
+
+ScatterEstimate frame_scatter(const SessionState& s, double transmission) {
   if (s.scatter_spr > 0) return {0.0, 0.0, s.scatter_spr};
   if (!s.scatter) return {};
   AntiScatterGrid g;
   g.present = s.grid;
-  const double t = std::clamp(central_signal(line_integral, 1.0, s.collimation), 1e-12, 1.0);
+  const double t = std::clamp(transmission, 1e-12, 1.0);
   const double field_mm2 = s.detector.width_mm * s.detector.height_mm * s.collimation.open_share();
   // The thickness through the beam the frame was rendered with: one bin at the mean energy
   // in the effective-energy mode.

@@ -50,10 +50,13 @@ class StillCache {
 Image develop(Image p, const SessionState& s, double n0, double spr, std::uint64_t number,
               EncodeOptions& o);
 
+// A frame's mean primary transmission exp(-p) over the ABC's measuring area (the centre of the
+// open field): what the scatter model and the ABC both start from, computed once a frame.
+double central_transmission(const SessionState& s, const Image& line_integral);
+
 // The scatter-to-primary ratio a frame gets behind the grid: the state's fixed scatter_spr, or
-// the scatter model's from the frame's line integrals (their water-equivalent thickness over
-// the ABC's measuring area, through the tube's spectrum) and the open field's area; 0 without
-// scatter.
-ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral);
+// the scatter model's from the frame's central transmission (its water-equivalent thickness,
+// through the tube's spectrum) and the open field's area; 0 without scatter.
+ScatterEstimate frame_scatter(const SessionState& s, double transmission);
 
 }  // namespace fluoro::server

@@ -213,9 +213,10 @@ void Session::account(Frame& f) {
   const DoseRate dose = exposure_.rate(f.s);
   f.n0 = dose.photons_per_pixel;
   if (!f.still) {
-    f.scatter = frame_scatter(f.s, f.result.line_integral);
+    const double transmission = central_transmission(f.s, f.result.line_integral);
+    f.scatter = frame_scatter(f.s, transmission);
     exposure_.scattered(f.s.scatter ? f.scatter : ScatterEstimate{});
-    if (const auto next = exposure_.brightness(f.s, f.result.line_integral, dose, f.scatter.spr)) {
+    if (const auto next = exposure_.brightness(f.s, transmission, dose, f.scatter.spr)) {
       std::lock_guard lock(mutex_);
       if (state_.tube.abc) {  // unless a control turned it off meanwhile
         state_.tube.kvp = next->kvp;
