@@ -34,7 +34,7 @@ info:
     when it is 1 to 128 characters of `[A-Za-z0-9._:-]`, else 16 hex characters the server made.
 
     **Methods.** A method a path does not have answers 405 `method_not_allowed` (the message
-    lists the allowed ones), except on the stream routes (400). `x-fluoro-other-methods` on each
+    lists the allowed ones), the stream routes included. `x-fluoro-other-methods` on each
     path gives those answers. A path under `/v1` that no route has answers 404 `not_found`
     (`x-fluoro-unknown-route`).
   license:
@@ -463,7 +463,7 @@ paths:
             application/json:
               schema: {$ref: '#/components/schemas/Session'}
         '400':
-          description: Malformed JSON, an unknown field, a wrong type, an out-of-range number, an invalid merged state (SOD >= SID), a frame over the cost limits (field `detector`), a spec without devices over 64 KiB.
+          description: Malformed JSON, an unknown field, a wrong type, an out-of-range number, an invalid merged state (SOD >= SID), a frame over the cost limits (field `detector`).
           $ref: '#/components/responses/BadRequest'
         '401': {$ref: '#/components/responses/Unauthorized'}
         '403': {$ref: '#/components/responses/Forbidden'}
@@ -607,9 +607,7 @@ paths:
         '500': {$ref: '#/components/responses/Internal'}
         '503': {$ref: '#/components/responses/Busy'}
     x-fluoro-other-methods:
-      '400':
-        description: Any other method ("expected a WebSocket upgrade").
-        $ref: '#/components/responses/BadRequest'
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
       '404': {$ref: '#/components/responses/NotFound'}
 
   /v1/sessions/{id}/mjpeg:
@@ -648,9 +646,7 @@ paths:
         '500': {$ref: '#/components/responses/Internal'}
         '503': {$ref: '#/components/responses/Busy'}
     x-fluoro-other-methods:
-      '400':
-        description: Any other method ("MJPEG streams answer GET").
-        $ref: '#/components/responses/BadRequest'
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
       '404': {$ref: '#/components/responses/NotFound'}
 
   /v1/render:

@@ -75,6 +75,16 @@ void tls_handshake(TlsStream& s, const std::string& host) {
   s.handshake(asio::ssl::stream_base::client);
 }
 
+HttpReply reply_of(http::response<http::string_body>&& res) {
+  HttpReply r;
+  r.status = int(res.result_int());
+  r.content_type = std::string(res[http::field::content_type]);
+  r.body = std::move(res.body());
+  for (const auto& f : res)
+    r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
+  return r;
+}
+
 // One request and its answer on a connected stream (plain or TLS).
 template <class Stream>
 HttpReply exchange(Stream& stream, http::request<http::string_body>& req,
@@ -88,19 +98,15 @@ HttpReply exchange(Stream& stream, http::request<http::string_body>& req,
   beast::error_code read_error;
   http::read(stream, buffer, parser, read_error);
   if (read_error) throw beast::system_error(write_error ? write_error : read_error);
-  auto& res = parser.get();
-  HttpReply r;
-  r.status = int(res.result_int());
-  r.content_type = std::string(res[http::field::content_type]);
-  r.body = std::move(res.body());
-  for (const auto& f : res)
-    r.headers.emplace_back(std::string(f.name_string()), std::string(f.value()));
+  HttpReply r = reply_of(parser.release());
   beast::error_code ec;
   beast::get_lowest_layer(stream).socket().shutdown(tcp::socket::shutdown_both, ec);
   return r;
 }
 
 // The session's WebSocket over plain TCP or TLS, behind one interface for the Impl.
+void wire_http(const std::string& method, const std::string& target, const HttpReply& r);
+
 class AnyWebSocket {
  public:
   using Handler = std::function<void(beast::error_code, std::size_t)>;
@@ -130,7 +136,14 @@ class WebSocketOf : public AnyWebSocket {
       ws_.set_option(websocket::stream_base::decorator([token](websocket::request_type& r) {
         r.set(http::field::authorization, "Bearer " + token);
       }));
-    ws_.handshake(host, target);
+    websocket::response_type res;
+    try {
+      ws_.handshake(res, host, target);
+    } catch (const beast::system_error&) {
+      wire_http("GET", target, reply_of(std::move(res)));  // a refused upgrade, its error body
+      throw;
+    }
+    wire_http("GET", target, reply_of(std::move(res)));  // the 101
   }
   void async_read(beast::flat_buffer& b, Handler h) override { ws_.async_read(b, std::move(h)); }
   bool got_text() const override { return ws_.got_text(); }

@@ -69,6 +69,15 @@ json vessels_of(const std::optional<VolumeEntry>& e, const std::string& id) {
 }
 
 protocol::SessionSpec spec_from(const std::string& body) {
+  // Only devices let a spec past the 64 KiB of every other JSON body (the network side let it
+  // through for them): without, the body is too large (413, as for any JSON route), not bad.
+  if (body.size() > kMaxJsonBody) {
+    const json j = json::parse(body, nullptr, false);
+    if (j.is_object() && !j.contains("devices"))
+      throw ApiError(ErrorCode::payload_too_large, "body",
+                     "the body exceeds the " + std::to_string(kMaxJsonBody >> 10) +
+                         " KiB limit of a session spec without devices");
+  }
   try {
     return protocol::parse_session_spec(body.empty() ? "{}" : body);
   } catch (const protocol::ProtocolError&) {

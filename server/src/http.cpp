@@ -666,13 +666,14 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
       session_target(path_, id, what);
       const Principal who = who_ ? *who_ : Principal{};
       auto s = server_.session_for(id, who);
-      if (!s || (what == "ws" && !websocket::is_upgrade(req)) ||
-          (what == "mjpeg" && req.method() != http::verb::get)) {
-        const ApiError e = !s ? ApiError(ErrorCode::not_found, "id",
-                                         "no session '" + protocol::printable(id) + "'")
-                              : ApiError(ErrorCode::bad_request, "",
-                                         what == "ws" ? "expected a WebSocket upgrade"
-                                                      : "MJPEG streams answer GET");
+      const bool get = req.method() == http::verb::get;
+      if (!s || !get || (what == "ws" && !websocket::is_upgrade(req))) {
+        const ApiError e =
+            !s     ? ApiError(ErrorCode::not_found, "id",
+                              "no session '" + protocol::printable(id) + "'")
+            : !get ? ApiError(ErrorCode::method_not_allowed, "",
+                              method_ + " " + protocol::printable(path_) + ": allowed: GET")
+                   : ApiError(ErrorCode::bad_request, "", "expected a WebSocket upgrade");
         server_.metrics().http_requests++;
         server_.metrics().http_errors++;
         return respond(error_response(e), req.version(), req.keep_alive());
@@ -867,17 +868,24 @@ class Listener : public std::enable_shared_from_this<Listener> {
     if (ec) return;
     Slot slot = server_.admit_connection(remote.address().to_string());
     if (!slot) {
-      // Over a connection cap: one short answer, then the socket closes.
-      static const std::string busy = [] {
-        const std::string body = error_body(
-            ApiError(ErrorCode::busy, "",
-                     "too many connections (--max-connections, --max-connections-per-ip)"));
-        return "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nConnection: "
-               "close\r\nContent-Length: " +
-               std::to_string(body.size()) + "\r\n\r\n" + body;
-      }();
+      // Over a connection cap: one short answer (before any request is read: the id is the
+      // server's), then the socket closes.
+      static const std::string body = error_body(
+          ApiError(ErrorCode::busy, "",
+                   "too many connections (--max-connections, --max-connections-per-ip)"));
+      const std::string id = random_hex128().substr(0, 16);
+      FLUORO_EVENT(
+          debug, "http_request",
+          (LogFields{.request_id = id,
+                     .remote = remote.address().to_string() + ":" + std::to_string(remote.port()),
+                     .status = 503}),
+          "connection refused: over a connection cap");
+      auto busy = std::make_shared<std::string>(
+          "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nX-Request-Id: " +
+          id + "\r\nConnection: close\r\nContent-Length: " + std::to_string(body.size()) +
+          "\r\n\r\n" + body);
       auto sock = std::make_shared<tcp::socket>(std::move(s));
-      asio::async_write(*sock, asio::buffer(busy), [sock](beast::error_code, std::size_t) {
+      asio::async_write(*sock, asio::buffer(*busy), [sock, busy](beast::error_code, std::size_t) {
         beast::error_code e;
         sock->shutdown(tcp::socket::shutdown_both, e);
       });

@@ -131,9 +131,15 @@ TEST(Hostile, BodiesAndJobsOverTheirLimitsAreRefusedByName) {
   EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/volumes",
                                  "{\"pad\":\"" + std::string(100 << 10, 'x') + "\"}")),
             (P{413, "body"}));
+  // Under 1 MiB it is read, but only devices may take a spec past 64 KiB: without, 413 as for
+  // any JSON body; with devices, refused for what it says.
   EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/sessions",
                                  "{\"pad\":\"" + std::string(100 << 10, 'x') + "\"}")),
-            (P{400, "pad"}));  // under 1 MiB: read, and refused for what it says
+            (P{413, "body"}));
+  EXPECT_EQ(
+      refusal(http_request(d.url(), "POST", "/v1/sessions",
+                           "{\"devices\":[],\"pad\":\"" + std::string(100 << 10, 'x') + "\"}")),
+      (P{400, "pad"}));
   EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/sessions",
                                  "{\"pad\":\"" + std::string(1100 << 10, 'x') + "\"}")),
             (P{413, "body"}));

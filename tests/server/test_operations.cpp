@@ -15,8 +15,9 @@ namespace {
 namespace http = boost::beast::http;
 
 // One raw request with the headers a test chooses; the answer's status and headers.
-http::response<http::string_body> raw_get(const Daemon& d, const std::string& target,
-                                          const std::vector<std::pair<std::string, std::string>>& h) {
+http::response<http::string_body> raw_get(
+    const Daemon& d, const std::string& target,
+    const std::vector<std::pair<std::string, std::string>>& h) {
   boost::asio::io_context ioc;
   beast::tcp_stream s(ioc);
   connect(s, d);
@@ -73,13 +74,27 @@ TEST(Operations, EveryAnswerCarriesARequestId) {
   EXPECT_NE(head.find("X-Request-Id: mjpeg-1\r\n"), std::string::npos) << head;
 }
 
+// The spec this build was made with (docs/openapi.yaml, built in), whose every route the
+// conformance test (tests/conformance) holds the recorded answers to.
+TEST(Operations, ServesItsOwnOpenApiDocument) {
+  Daemon d({});
+  const json spec = get_json(d.url(), "/v1/openapi.json");
+  EXPECT_EQ(spec["openapi"], "3.1.0");
+  EXPECT_EQ(spec["info"]["version"], std::to_string(protocol::kVersion));
+  for (const char* path :
+       {"/healthz", "/metrics", "/v1", "/v1/openapi.json", "/v1/volumes", "/v1/volumes/upload",
+        "/v1/volumes/{id}", "/v1/volumes/{id}/vessels", "/v1/sessions", "/v1/sessions/{id}",
+        "/v1/sessions/{id}/ws", "/v1/sessions/{id}/mjpeg", "/v1/render"})
+    EXPECT_TRUE(spec["paths"].contains(path)) << "the spec has no " << path;
+  EXPECT_EQ(http_request(d.url(), "POST", "/v1/openapi.json", "{}").status, 405);
+}
+
 TEST(Operations, JsonLogsAreOneObjectALineWithEachRequestsContext) {
   Daemon d({"--log-format", "json"});
   EXPECT_EQ(raw_get(d, "/v1", {{"X-Request-Id", "log-check-1"}}).result_int(), 200);
   const std::string id = create_session(d.url(), "{}");
   EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + id).status, 204);
-  EXPECT_EQ(raw_get(d, "/v1/volumes/nothing", {{"X-Request-Id", "log-check-2"}}).result_int(),
-            404);
+  EXPECT_EQ(raw_get(d, "/v1/volumes/nothing", {{"X-Request-Id", "log-check-2"}}).result_int(), 404);
   EXPECT_EQ(d.stop(), 0);
   std::istringstream in(d.log());
   std::string line;
@@ -137,9 +152,8 @@ TEST(Operations, MetricsPassPromtoolAndTimeEachRoute) {
   const fs::path dir = scratch("metrics");
   const fs::path file = dir / "metrics.txt", out = dir / "promtool.txt";
   std::ofstream(file) << text;
-  const int rc =
-      std::system(("promtool check metrics < " + file.string() + " > " + out.string() + " 2>&1")
-                      .c_str());
+  const int rc = std::system(
+      ("promtool check metrics < " + file.string() + " > " + out.string() + " 2>&1").c_str());
   std::ifstream o(out);
   const std::string said((std::istreambuf_iterator<char>(o)), std::istreambuf_iterator<char>());
   EXPECT_EQ(rc, 0) << "promtool check metrics:\n" << said;

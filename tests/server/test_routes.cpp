@@ -114,6 +114,19 @@ TEST_F(Routes, BadBodiesNameTheirField) {
             "not_found");
 }
 
+// Every method renders one-shot through the route, the paper's seed included (its cost once
+// counted as infinite, so every seed request was refused).
+TEST_F(Routes, EveryMethodRendersOneShot) {
+  for (const char* m : {"seed", "slices", "raymarch", "siddon", "slices-cpu"}) {
+    const Response r =
+        call("POST", "/v1/render",
+             std::string(R"({"format":"float32","detector":{"cols":32,"rows":32},)") +
+                 R"("method":")" + m + "\"}");
+    EXPECT_EQ(r.status, 200) << m << ": " << r.body;
+    EXPECT_EQ(r.body.size(), 32u * 32u * 4u) << m;
+  }
+}
+
 // The volume bodies, read through protocol/fields.h since this issue: hostile bytes get a
 // refusal naming the field, and the server serves on.
 TEST_F(Routes, HostileVolumeBodiesAreRefusedByField) {

@@ -151,6 +151,11 @@ TEST(SessionState, CostIsRaysTimesSamplesAgainstTheMethodsLimit) {
   EXPECT_NE(std::string(cpu.what()).find("--max-cpu-job-samples"), std::string::npos);
   s.detector.cols = s.detector.rows = 256;  // 65 k rays x 1536 crossings = 1e8
   EXPECT_NO_THROW(check_cost(s, big, {}));
+  s.method = Method::seed;  // a slice a voxel: 1024^2 x 887 = 9.3e8, under the GPU's limit
+  s.detector.cols = s.detector.rows = 1024;
+  EXPECT_NO_THROW(check_cost(s, big, {}));
+  s.detector.cols = s.detector.rows = 4096;
+  EXPECT_EQ(refusal([&] { check_cost(s, big, {}); }).field(), "detector");
 
   // A control that raises the cost over the limit is refused whole.
   SessionState ok;

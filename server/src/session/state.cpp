@@ -141,9 +141,12 @@ Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims
 void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits) {
   const double rays = double(s.detector.cols) * double(s.detector.rows);
   const bool cpu = s.method == Method::siddon || s.method == Method::cpu_slices;
-  const double samples = s.method == Method::siddon
-                             ? double(dims.x) + dims.y + dims.z
-                             : glm::length(glm::dvec3(dims)) / default_step(s.method);
+  // The seed has no step (its slices are the voxels', one a voxel along the main axis): about
+  // one sample a voxel, as the slices' default. Its default_step of 0 made every seed session
+  // cost infinity, refused at any size.
+  const double step = s.method == Method::seed ? 1.0 : default_step(s.method);
+  const double samples = s.method == Method::siddon ? double(dims.x) + dims.y + dims.z
+                                                    : glm::length(glm::dvec3(dims)) / step;
   const double cost = rays * samples, limit = cpu ? limits.max_cpu_samples : limits.max_samples;
   if (cost > limit) {
     char m[240];
