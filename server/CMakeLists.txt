@@ -13,6 +13,12 @@ set(FLUORO_SERVER_SOURCES
 # makes it, so that the targets compiling it never run the generator side by side.
 find_program(FLUORO_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 find_program(FLUORO_PYTHON3 python3)
+execute_process(COMMAND ${FLUORO_PYTHON3} -c "import yaml" RESULT_VARIABLE FLUORO_PYTHON3_YAML
+                OUTPUT_QUIET ERROR_QUIET)
+if(NOT FLUORO_PYTHON3_YAML EQUAL 0)
+  message(FATAL_ERROR "fluorod embeds docs/openapi.yaml with python3 and its yaml module: "
+                      "'${FLUORO_PYTHON3}' has none (scripts/install-deps.sh installs python3-yaml)")
+endif()
 add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
   COMMAND ${FLUORO_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/embed_openapi.py
           ${PROJECT_SOURCE_DIR}/docs/openapi.yaml ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp

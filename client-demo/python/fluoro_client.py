@@ -45,8 +45,9 @@ JSON, so ``pose(primary_deg=float("nan"))`` raises ValueError before anything is
 
 With ``recreate=True``, a socket that ends without ``close()`` (the session was deleted or
 reaped, the node died) makes the client create the session again through the same URL, with
-the settings and pose it last sent (less those the server refused), reopen the socket and
-report an event ``{"type": "recreated", "message", "id", "was"}``. It retries every 200 ms for
+the settings and pose it last sent (less those the server refused; one it never answered, as
+over ``--max-controls-per-s``, counts as applied), reopen the socket and report an event
+``{"type": "recreated", "message", "id", "was"}``. It retries every 200 ms for
 ``give_up_s``, like the C++ client's ``SessionClient::Options::recreate``.
 """
 
@@ -392,8 +393,11 @@ class Session:
         self._next_seq = 1
         self._sent: dict[int, float] = {}  # seq -> send time, until a frame reflects it
         self._last_reflected = 0
-        # Controls not yet acknowledged: seq -> their change to _spec (applied on ack).
-        self._pending: dict[int, Callable[[dict[str, Any]], None] | None] = {}
+        # Settings sent and not yet answered: seq -> their change to _spec, in seq order (see
+        # _settle).
+        self._pending: dict[int, Callable[[dict[str, Any]], None]] = {}
+        # Set under _cond, so that a send() or a recreate's new session is either before it or
+        # sees it.
         self._closing = threading.Event()
         self._ended: str | None = None  # why the stream ended, once it has
         self._open = False  # the socket (set on the loop thread)
@@ -407,12 +411,15 @@ class Session:
         self._thread = threading.Thread(target=self._loop.run_forever, daemon=True,
                                         name=f"fluoro-{session_id}")
         self._thread.start()
+        self._ws: websockets.WebSocketClientProtocol  # set on the loop thread
         try:
-            self._ws = asyncio.run_coroutine_threadsafe(self._connect(), self._loop).result()
+            self._task = asyncio.run_coroutine_threadsafe(self._start(), self._loop).result()
         except BaseException:
             self._stop_loop()
+            if self.created is not None:  # made for this stream alone: else left to the reaper
+                with contextlib.suppress(OSError, FluoroError):
+                    client.delete_session(session_id)
             raise
-        self._task = asyncio.run_coroutine_threadsafe(self._run(), self._loop)
 
     # ---- state ----
     @property
@@ -457,7 +464,7 @@ class Session:
             text = _dumps({"type": kind, "seq": seq, **fields})  # ValueError: nothing sent
             self._next_seq += 1
             self._remember(seq, _spec_patch(kind, json.loads(_dumps(fields))))
-            self._loop.call_soon_threadsafe(self._outgoing.put_nowait, text)
+            self._enqueue(text)
         return seq
 
     def pose(self, primary_deg: float | None = None, secondary_deg: float | None = None,
@@ -532,7 +539,7 @@ class Session:
             self._next_seq += 1
             self._remember(seq, _spec_patch("device_points", {
                 "id": device_id, "points": np.asarray(points, dtype=np.float64).tolist()}))
-            self._loop.call_soon_threadsafe(self._outgoing.put_nowait, message)
+            self._enqueue(message)
         return seq
 
     def send_text(self, raw: str) -> None:
@@ -546,20 +553,37 @@ class Session:
     def _send_raw(self, message: str | bytes) -> None:
         with self._cond:
             self._check_open()
-            self._loop.call_soon_threadsafe(self._outgoing.put_nowait, message)
+            self._enqueue(message)
 
     def _check_open(self) -> None:
         if self._closing.is_set() or self._ended is not None:
             raise SessionClosed(self._ended or "closed")
 
+    def _enqueue(self, message: str | bytes) -> None:
+        """Hands a message to the loop thread. Under _cond, after _check_open: close() sets
+        _closing under _cond before it stops the loop, so the loop is still open here."""
+        self._loop.call_soon_threadsafe(self._outgoing.put_nowait, message)
+
     def _remember(self, seq: int, patch: Callable[[dict[str, Any]], None] | None) -> None:
         self._sent[seq] = time.monotonic()
-        self._pending[seq] = patch
         # Controls no frame reflects (pedal off, a paused stream) are forgotten.
         while len(self._sent) > 4096:
             del self._sent[next(iter(self._sent))]
-        while len(self._pending) > 4096:
-            del self._pending[next(iter(self._pending))]
+        if patch is not None:  # a setting (actions change nothing a recreation starts from)
+            self._pending[seq] = patch
+
+    def _settle(self, seq: int, applied: bool) -> None:
+        """An ack (applied) or error event for seq, under _cond. The server handles controls in
+        order but does not answer every one: it drops those over --max-controls-per-s unparsed,
+        and a slow reader loses old events. So an answer to seq settles every earlier setting
+        as applied (the client meant it), in seq order, before seq's own (an error drops it: a
+        refused setting would make every recreation fail). That keeps _pending bounded, and an
+        older setting can never undo a newer one."""
+        for earlier in [s for s in self._pending if s < seq]:  # dict order is seq order
+            self._pending.pop(earlier)(self._spec)
+        patch = self._pending.pop(seq, None)
+        if patch is not None and applied:
+            patch(self._spec)
 
     # ---- frames and events ----
     def next_frame(self, timeout_s: float = 10.0) -> Frame:
@@ -627,20 +651,20 @@ class Session:
     # ---- closing ----
     def close(self) -> None:
         """Closes the socket (a close handshake) and ends the client's thread. The session
-        stays until deleted or reaped (--session-idle-s)."""
-        if self._closing.is_set():
-            return
-        self._closing.set()
-        with contextlib.suppress(Exception):
-            asyncio.run_coroutine_threadsafe(self._ws_close(), self._loop).result(2)
-        with contextlib.suppress(Exception):
-            self._task.result(2)
-        self._task.cancel()
-        self._stop_loop()
+        (the one id names, a recreated one too) stays until deleted or reaped
+        (--session-idle-s)."""
         with self._cond:
-            if self._ended is None:
-                self._ended = "closed"
-            self._cond.notify_all()
+            if self._closing.is_set():
+                return
+            self._closing.set()
+        try:
+            asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(10)
+        finally:
+            self._stop_loop()
+            with self._cond:
+                if self._ended is None:
+                    self._ended = "closed"
+                self._cond.notify_all()
 
     def __enter__(self) -> Session:
         return self
@@ -654,8 +678,19 @@ class Session:
         self._loop.close()
 
     # ---- the loop thread ----
-    async def _ws_close(self) -> None:
+    async def _start(self) -> asyncio.Task[None]:
+        """Opens the socket, then runs the stream in a task (_shutdown ends it)."""
+        self._ws = await self._connect()
+        return asyncio.create_task(self._run())
+
+    async def _shutdown(self) -> None:
+        """close()'s part: the close handshake, then _run cancelled and awaited here, so that it
+        has ended before the loop stops (it may be recreating: sleeping, connecting, or waiting
+        for a create, which finishes in its thread, see _create_again)."""
         await self._ws.close()
+        self._task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await self._task
 
     async def _connect(self) -> websockets.WebSocketClientProtocol:
         scheme = "wss" if self.client.url.startswith("https") else "ws"
@@ -715,10 +750,10 @@ class Session:
         None once it has, or why it gave up."""
         old = self.id
         with self._cond:
-            # What the lost session had not acknowledged may have been applied: keep it.
+            # What the lost session had not answered may have been applied: keep it, in seq
+            # order, on top of what it had.
             for patch in self._pending.values():
-                if patch:
-                    patch(self._spec)
+                patch(self._spec)
             self._pending.clear()
             spec = copy.deepcopy(self._spec)
         while not self._outgoing.empty():  # meant for the lost session
@@ -728,10 +763,8 @@ class Session:
         while not self._closing.is_set() and time.monotonic() < until:
             await asyncio.sleep(0.2)
             try:
-                created = await asyncio.to_thread(self.client.create_session, spec)
-                with self._cond:
-                    self._id = created["id"]
-                    self.created = created
+                if not await asyncio.to_thread(self._create_again, spec):
+                    return "closed"
                 self._ws = await self._connect()
             except (OSError, FluoroError, asyncio.TimeoutError,
                     websockets.exceptions.WebSocketException) as e:
@@ -745,6 +778,20 @@ class Session:
                               "was": old})
             return None
         return f"{why}; recreating it failed: {last_error}"
+
+    def _create_again(self, spec: dict[str, Any]) -> bool:
+        """On a worker thread: creates the session from spec and makes it this client's (True),
+        unless close() has begun (False): then nothing would use it, and it is deleted. It runs
+        to its end even when close() cancels the recreate that awaits it."""
+        created = self.client.create_session(spec)
+        with self._cond:
+            if not self._closing.is_set():
+                self._id = created["id"]
+                self.created = created
+                return True
+        with contextlib.suppress(OSError, FluoroError):
+            self.client.delete_session(created["id"])
+        return False
 
     def _receive(self, message: str | bytes) -> None:
         now = time.monotonic()
@@ -773,9 +820,9 @@ class Session:
     def _push_event(self, event: dict[str, Any]) -> None:
         with self._cond:
             seq = event.get("seq")
-            if event["type"] in ("ack", "error") and seq in self._pending:
-                patch = self._pending.pop(seq)
-                if patch and event["type"] == "ack":
-                    patch(self._spec)
+            # send_text and send_binary may carry seqs this client never gave: those settle
+            # nothing.
+            if event["type"] in ("ack", "error") and isinstance(seq, int) and seq < self._next_seq:
+                self._settle(seq, applied=event["type"] == "ack")
             self._events.append(event)
             self._cond.notify_all()

@@ -139,8 +139,11 @@ class WebSocketOf : public AnyWebSocket {
     websocket::response_type res;
     try {
       ws_.handshake(res, host, target);
-    } catch (const beast::system_error&) {
-      wire_http("GET", target, reply_of(std::move(res)));  // a refused upgrade, its error body
+    } catch (const beast::system_error& e) {
+      // A refused upgrade has an answer (and its error body) to record; a reset or a timeout
+      // has none, and res is then only a default 200.
+      if (e.code() == websocket::error::upgrade_declined)
+        wire_http("GET", target, reply_of(std::move(res)));
       throw;
     }
     wire_http("GET", target, reply_of(std::move(res)));  // the 101
@@ -344,8 +347,11 @@ struct SessionClient::Impl {
   SessionClient::Options options;
   SessionSpec spec;  // the settings to recreate the session with: those acknowledged (mutex)
   // Settings sent and not yet answered, by seq: an ack merges one into spec, an error drops it
-  // (a refused setting would make every recreation fail). Those unanswered when the socket is
-  // lost join spec then (mutex).
+  // (a refused setting would make every recreation fail). The server answers in order but not
+  // always (a control over --max-controls-per-s is dropped unparsed; a slow reader loses old
+  // events): an answer to seq N settles every earlier one as applied first, so the map stays
+  // bounded and a newer setting is never undone by an older. Those unanswered when the socket
+  // is lost join spec then (mutex).
   std::map<std::uint64_t, SessionSpec> pending;
   std::atomic<bool> closing{false};  // close() was called: an end is not a loss
 
@@ -391,8 +397,10 @@ struct SessionClient::Impl {
 
   void settle(std::uint64_t seq, const std::string& how) {
     std::lock_guard lock(mutex);
-    const auto it = pending.find(seq);
-    if (it == pending.end()) return;
+    auto it = pending.begin();
+    for (; it != pending.end() && it->first < seq; it = pending.erase(it))
+      spec = merged(std::move(spec), it->second);  // unanswered: the client meant it
+    if (it == pending.end() || it->first != seq) return;
     if (how == "ack") spec = merged(std::move(spec), it->second);
     pending.erase(it);
   }

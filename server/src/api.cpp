@@ -70,10 +70,12 @@ json vessels_of(const std::optional<VolumeEntry>& e, const std::string& id) {
 
 protocol::SessionSpec spec_from(const std::string& body) {
   // Only devices let a spec past the 64 KiB of every other JSON body (the network side let it
-  // through for them): without, the body is too large (413, as for any JSON route), not bad.
+  // through for them): anything else that large (no devices, an empty list, not JSON) is too
+  // large (413, as for any JSON route), not merely bad.
   if (body.size() > kMaxJsonBody) {
     const json j = json::parse(body, nullptr, false);
-    if (j.is_object() && !j.contains("devices"))
+    const auto d = j.is_object() ? j.find("devices") : j.end();
+    if (!j.is_object() || d == j.end() || !d->is_array() || d->empty())
       throw ApiError(ErrorCode::payload_too_large, "body",
                      "the body exceeds the " + std::to_string(kMaxJsonBody >> 10) +
                          " KiB limit of a session spec without devices");
@@ -211,7 +213,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     if (done) done();
   });
   metrics_.sessions_ended++;
-  FLUORO_EVENT(info, "session_ended", LogFields{.session = id}, "session ended: " << reason);
+  FLUORO_EVENT(info, "session_ended", session_fields(id), "session ended: " << reason);
   return true;
 }
 
@@ -422,7 +424,7 @@ void Server::create_session(const Request& req, const Reply& reply) {
   }
   metrics_.sessions_created++;
   s->start();
-  FLUORO_EVENT(info, "session_created", LogFields{.session = s->id()},
+  FLUORO_EVENT(info, "session_created", session_fields(s->id()),
                "session created on volume "
                    << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name));
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});

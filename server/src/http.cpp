@@ -525,9 +525,9 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
   void on_header(beast::error_code ec) {
     started_ = std::chrono::steady_clock::now();
-    request_id_ = random_hex128().substr(0, 16);
     method_ = "-";  // until the header says (a header over the limit never does)
     path_.clear();
+    request_id_ = make_request_id();
     if (remote_.empty()) {
       beast::error_code e;
       const auto at = lowest().socket().remote_endpoint(e);
@@ -537,8 +537,12 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
       return fail(
           ApiError(ErrorCode::bad_request, "",
                    "the request header exceeds " + std::to_string(kMaxHeaderBytes) + " bytes"));
-    if (ec == http::error::body_limit)  // a Content-Length over the upload limit
+    if (ec == http::error::body_limit) {  // a Content-Length over the upload limit
+      const std::string target(header_->get().target());
+      path_ = target.substr(0, target.find('?'));  // for the access line and its histogram
+      method_ = protocol::printable(std::string(header_->get().method_string()), 16);
       return fail(too_large(server_.config().max_upload_bytes, "--max-upload-mb"));
+    }
     if (ec) return close();  // timed out, reset, or not HTTP
     const auto& h = header_->get();
     const std::string target(h.target());
@@ -766,8 +770,12 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     if (!r.body.empty() || r.status != 204) res->set(http::field::content_type, r.content_type);
     for (const auto& [k, v] : r.headers) res->set(k, v);
     res->keep_alive(keep);
-    res->body() = std::move(r.body);
-    res->prepare_payload();
+    if (method_ == "HEAD") {  // the length GET would have, and no body: the client reads none
+      res->content_length(r.body.size());
+    } else {
+      res->body() = std::move(r.body);
+      res->prepare_payload();
+    }
     lowest().expires_after(kWriteTimeout);
     http::async_write(stream_, *res,
                       [self = this->shared_from_this(), res](beast::error_code ec, std::size_t) {
@@ -873,13 +881,12 @@ class Listener : public std::enable_shared_from_this<Listener> {
       static const std::string body = error_body(
           ApiError(ErrorCode::busy, "",
                    "too many connections (--max-connections, --max-connections-per-ip)"));
-      const std::string id = random_hex128().substr(0, 16);
-      FLUORO_EVENT(
-          debug, "http_request",
-          (LogFields{.request_id = id,
-                     .remote = remote.address().to_string() + ":" + std::to_string(remote.port()),
-                     .status = 503}),
-          "connection refused: over a connection cap");
+      LogFields f;
+      f.request_id = make_request_id();
+      f.remote = remote.address().to_string() + ":" + std::to_string(remote.port());
+      f.status = 503;
+      FLUORO_EVENT(debug, "http_request", f, "connection refused: over a connection cap");
+      const std::string& id = f.request_id;
       auto busy = std::make_shared<std::string>(
           "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\nX-Request-Id: " +
           id + "\r\nConnection: close\r\nContent-Length: " + std::to_string(body.size()) +

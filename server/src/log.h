@@ -25,6 +25,11 @@ struct LogFields {
   int status = 0;
   double duration_ms = -1;
 };
+inline LogFields session_fields(std::string session) {
+  LogFields f;
+  f.session = std::move(session);
+  return f;
+}
 
 // "2026-12-21T15:50:01.123Z" for a time in milliseconds since the epoch.
 std::string iso8601_utc(long long epoch_ms);

@@ -117,8 +117,8 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
   m.encode_seconds.write(out, "fluoro_encode_seconds",
                          "Encode time per frame (display mapping and compression).");
   m.http_seconds.write(out, "fluoro_http_request_duration_seconds",
-                       "HTTP requests by route and method: the header read to the answer written "
-                       "(to the upgrade for a stream).");
+                       "HTTP requests by route and method: the header read to the answer handed to "
+                       "the socket (to the upgrade's start for a stream).");
   return out;
 }
 

@@ -50,7 +50,8 @@ struct Metrics {
   std::atomic<std::uint64_t> sessions_created{0}, sessions_ended{0};
   Histogram render_seconds{{0.001, 0.002, 0.005, 0.01, 0.02, 0.033, 0.05, 0.1, 0.2, 0.5, 1, 2}};
   Histogram encode_seconds{{0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1}};
-  // From the request's header to its answer written (to the upgrade, for a stream).
+  // From the request's header to its answer handed to the socket (the upgrade's start, for a
+  // stream).
   RouteHistograms http_seconds;
 };
 

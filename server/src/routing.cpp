@@ -1,6 +1,10 @@
 #include "routing.h"
 
 #include <cctype>
+#include <chrono>
+#include <functional>
+#include <random>
+#include <thread>
 
 namespace fluoro::server {
 
@@ -59,6 +63,7 @@ bool session_target(const std::string& path, std::string& id, std::string& what)
 }
 
 std::string route_template(const std::string& path) {
+  if (path.empty()) return "other";  // refused before the target was read
   const auto seg = split_path(path);
   if (seg.size() == 1 && (seg[0] == "healthz" || seg[0] == "metrics")) return "/" + seg[0];
   if (seg.empty() || seg[0] != "v1") return "static";
@@ -81,6 +86,18 @@ std::string method_label(const std::string& method) {
   for (const char* m : {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
     if (method == m) return method;
   return "other";
+}
+
+std::string make_request_id() {
+  thread_local std::mt19937_64 gen(
+      std::uint64_t(std::chrono::steady_clock::now().time_since_epoch().count()) ^
+      (std::hash<std::thread::id>{}(std::this_thread::get_id()) * 0x9E3779B97F4A7C15ull));
+  static const char* hex = "0123456789abcdef";
+  std::uint64_t v = gen();
+  char out[17];
+  for (int i = 15; i >= 0; --i, v >>= 4) out[i] = hex[v & 15];
+  out[16] = 0;
+  return out;
 }
 
 bool valid_request_id(const std::string& id) {

@@ -25,5 +25,9 @@ std::string method_label(const std::string& method);
 // A client's X-Request-Id is kept when it is 1-128 characters of [A-Za-z0-9._:-] (safe in a log
 // line and a header); otherwise the server makes one.
 bool valid_request_id(const std::string& id);
+// A request id of the server's: 16 hex digits from a per-thread generator, seeded once. No
+// system call that can fail (getrandom can), since it runs in the accept and header handlers;
+// ids need to be distinct, not secret.
+std::string make_request_id();
 
 }  // namespace fluoro::server

@@ -2,14 +2,17 @@
 
     /usr/bin/python3 tests/python/test_client.py FLUOROD_PATH [unittest options]
 
-Needs websockets (10.4, Debian's python3-websockets) and numpy. One daemon serves every test
-(a 64x64x60 phantom, small frames); it is stopped with SIGTERM at the end and must exit 0.
+Needs websockets (10.4, Debian's python3-websockets) and numpy. One daemon serves the tests
+(a 64x64x60 phantom, small frames), a second the rate limit's; each is stopped with SIGTERM at
+the end and must exit 0.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import csv
+import gc
 import math
 import os
 import pathlib
@@ -18,9 +21,11 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import unittest
-from typing import Any
+import weakref
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -33,6 +38,8 @@ from fluoro_client import (  # noqa: E402
 
 FLUOROD = os.environ.get("FLUOROD", "")
 AORTA = 3  # the phantom's descending aorta
+DAEMON_ARGS = ["--phantom-dims", "64x64x60", "--log-level", "warn", "--session-idle-s", "20",
+               "--fps", "20"]
 
 # 64 x 48 pixels of 12.5 mm: the field at the isocentre (545 x 409 mm) is wider than the
 # phantom's box (358 x 358 x 330 mm), so the corner pixels see only air.
@@ -83,19 +90,61 @@ daemon: Daemon | None = None
 
 def setUpModule() -> None:
     global daemon
-    if not FLUOROD or not os.access(FLUOROD, os.X_OK):
-        raise RuntimeError(f"no fluorod at '{FLUOROD}': pass its path as the first argument")
-    daemon = Daemon(FLUOROD, ["--phantom-dims", "64x64x60", "--log-level", "warn",
-                              "--session-idle-s", "20", "--fps", "20"])
-    atexit.register(daemon.stop)  # an interrupted run too
+    daemon = start(DAEMON_ARGS)
 
 
 def tearDownModule() -> None:
     if daemon is not None:
-        code = daemon.stop()
-        daemon.dir.cleanup()
-        if code != 0:
-            raise RuntimeError(f"fluorod exited with {code} on SIGTERM")
+        stop(daemon)
+
+
+def start(args: list[str]) -> Daemon:
+    if not FLUOROD or not os.access(FLUOROD, os.X_OK):
+        raise RuntimeError(f"no fluorod at '{FLUOROD}': pass its path as the first argument")
+    d = Daemon(FLUOROD, args)
+    atexit.register(d.stop)  # an interrupted run too
+    return d
+
+
+def stop(d: Daemon) -> None:
+    code = d.stop()
+    d.dir.cleanup()
+    if code != 0:
+        raise RuntimeError(f"fluorod exited with {code} on SIGTERM")
+
+
+class GatedClient(Client):
+    """A Client whose create_session, once armed, waits for release (a recreate caught in the
+    middle of its create), and which records the sessions it creates and deletes."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        self.armed = False
+        self.entered = threading.Event()
+        self.release = threading.Event()
+        self.created_ids: list[str] = []
+        self.deleted_ids: list[str] = []
+        self.deleted = threading.Event()
+
+    def create_session(self, spec: dict[str, Any] | None = None) -> dict[str, Any]:
+        if self.armed:
+            self.entered.set()
+            self.release.wait(10)
+        created = super().create_session(spec)
+        self.created_ids.append(created["id"])
+        return created
+
+    def delete_session(self, session_id: str) -> None:
+        super().delete_session(session_id)
+        self.deleted_ids.append(session_id)
+        self.deleted.set()
+
+
+class NoSocketSession(Session):
+    """A Session whose WebSocket is always refused."""
+
+    async def _connect(self) -> NoReturn:
+        raise FluoroError(503, "busy", "", "refused by the test")
 
 
 class ClientTest(unittest.TestCase):
@@ -303,6 +352,71 @@ class ClientTest(unittest.TestCase):
         with self.assertRaises(SessionClosed):
             s.pose(primary_deg=1)
 
+    def test_a_failed_socket_deletes_the_session_it_created(self) -> None:
+        before = {x["id"] for x in self.client.sessions()}
+        with self.assertRaises(FluoroError):
+            NoSocketSession(self.client, WIDE)
+        self.assertEqual({x["id"] for x in self.client.sessions()} - before, set())
+        # A session it attached to is not its own: it stays.
+        sid = self.client.create_session(WIDE)["id"]
+        try:
+            with self.assertRaises(FluoroError):
+                NoSocketSession(self.client, session_id=sid)
+            self.assertEqual(self.client.get_session(sid)["id"], sid)
+        finally:
+            self.client.delete_session(sid)
+
+    def test_close_during_a_recreate(self) -> None:
+        client = GatedClient(self.client.url)
+        self.addCleanup(client.release.set)
+        s = Session(client, WIDE, recreate=True, give_up_s=10)
+        try:
+            s.next_frame()
+            old = s.id
+            client.armed = True
+            self.client.delete_session(old)
+            self.assertTrue(client.entered.wait(10), "the recreate did not begin")
+        finally:
+            s.close()  # while its create_session waits
+        self.assertEqual((s.closed_reason, s.id), ("closed", old))
+        client.release.set()
+        # The create finishes after close() began: nothing would use that session.
+        self.assertTrue(client.deleted.wait(10), "the late session was not deleted")
+        late = client.created_ids[-1]
+        self.assertNotEqual(late, old)
+        self.assertEqual(client.deleted_ids, [late])
+        with self.assertRaises(FluoroError) as gone:
+            self.client.get_session(late)
+        self.assertEqual(gone.exception.status, 404)
+        # close() awaited the stream's task: none is destroyed pending when the client goes.
+        ref = weakref.ref(s)
+        del s
+        with self.assertNoLogs("asyncio"):
+            deadline = time.monotonic() + 5
+            while ref() is not None and time.monotonic() < deadline:
+                gc.collect()  # the create's thread may hold it a moment longer
+                time.sleep(0.01)
+        self.assertIsNone(ref(), "the session was not collected")
+
+    def test_a_send_racing_close_raises_session_closed(self) -> None:
+        s = self.open(WIDE)
+        s.next_frame()
+        failures: list[BaseException] = []
+
+        def send_until_closed() -> None:
+            try:
+                while True:
+                    s.pose(primary_deg=1)
+            except Exception as e:  # SessionClosed; a closed loop's RuntimeError was the bug
+                failures.append(e)
+
+        sender = threading.Thread(target=send_until_closed)
+        sender.start()
+        time.sleep(0.05)
+        s.close()
+        sender.join(5)
+        self.assertEqual([type(e) for e in failures], [SessionClosed])
+
     def test_the_example_sweep(self) -> None:
         with tempfile.TemporaryDirectory() as out:
             run = subprocess.run(
@@ -337,6 +451,51 @@ class ClientTest(unittest.TestCase):
         print("\n" + run.stdout.strip())
         self.assertIn("6 steps", run.stdout)
         self.assertIn("observation float32 (32, 32)", run.stdout)
+
+
+class RateLimitTest(unittest.TestCase):
+    """A daemon that answers at most 2 controls a second per connection: the rest it drops
+    unanswered."""
+
+    rated: Daemon
+
+    @classmethod
+    def setUpClass(cls) -> None:
+        cls.rated = start([*DAEMON_ARGS, "--max-controls-per-s", "2"])
+
+    @classmethod
+    def tearDownClass(cls) -> None:
+        stop(cls.rated)
+
+    def test_unanswered_settings_count_as_applied_in_seq_order(self) -> None:
+        client = Client(self.rated.url)
+        s = Session(client, WIDE, recreate=True, give_up_s=10)
+        try:
+            s.next_frame()
+            # One second's two controls, then two dropped without an answer.
+            s.pose(primary_deg=10)
+            answered = s.pose(primary_deg=20)
+            s.beam(kvp=70)
+            s.pose(primary_deg=30)
+            busy = s.wait_event("error", where=lambda e: "seq" not in e)
+            self.assertEqual(busy["code"], "busy")
+            s.wait_event("ack", seq=answered)
+            time.sleep(1.2)  # the next second's window
+            newer = s.beam(kvp=95)
+            refused = s.pose(primary_deg=500)
+            s.wait_event("ack", seq=newer)
+            s.wait_event("error", seq=refused)
+            self.assertFalse(s._pending, "every answer settles the settings before it")
+            old = s.id
+            client.delete_session(old)
+            self.assertEqual(s.wait_event("recreated", timeout_s=15)["was"], old)
+            info = s.info()
+            self.assertEqual(info["beam"]["kvp"], 95)  # not undone by the older, dropped 70
+            self.assertEqual(info["pose"]["primary_deg"], 30)  # dropped: the client meant it
+        finally:
+            s.close()
+            with contextlib.suppress(FluoroError):  # a failed recreate left none
+                client.delete_session(s.id)
 
 
 if __name__ == "__main__":

@@ -139,7 +139,12 @@ TEST(Hostile, BodiesAndJobsOverTheirLimitsAreRefusedByName) {
   EXPECT_EQ(
       refusal(http_request(d.url(), "POST", "/v1/sessions",
                            "{\"devices\":[],\"pad\":\"" + std::string(100 << 10, 'x') + "\"}")),
-      (P{400, "pad"}));
+      (P{413, "body"}));  // an empty list buys no room
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/sessions",
+                                 R"({"devices":[{"id":"w","kind":"guidewire","diameter_mm":0.5,)"
+                                 R"("points":[[0,0,0],[1,0,0]]}],"pad":")" +
+                                     std::string(100 << 10, 'x') + "\"}")),
+            (P{400, "pad"}));
   EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/sessions",
                                  "{\"pad\":\"" + std::string(1100 << 10, 'x') + "\"}")),
             (P{413, "body"}));

@@ -89,6 +89,31 @@ TEST(Operations, ServesItsOwnOpenApiDocument) {
   EXPECT_EQ(http_request(d.url(), "POST", "/v1/openapi.json", "{}").status, 405);
 }
 
+// A HEAD answer has GET's headers and no body, so the next answer on the connection is whole.
+TEST(Operations, AHeadAnswerHasNoBodyAndKeepsTheConnectionUsable) {
+  Daemon d({});
+  boost::asio::io_context ioc;
+  beast::tcp_stream s(ioc);
+  connect(s, d);
+  beast::flat_buffer b;
+  http::request<http::empty_body> head(http::verb::head, "/v1", 11);
+  head.set(http::field::host, "127.0.0.1");
+  http::write(s, head);
+  http::response_parser<http::string_body> p;
+  p.skip(true);  // a HEAD answer: no body follows, whatever its length says
+  http::read(s, b, p);
+  EXPECT_EQ(p.get().result_int(), 405);  // /v1 answers GET
+  EXPECT_GT(std::stoul(std::string(p.get()[http::field::content_length])), 0u);
+  EXPECT_FALSE(p.get()["X-Request-Id"].empty());
+  http::request<http::empty_body> get(http::verb::get, "/v1", 11);
+  get.set(http::field::host, "127.0.0.1");
+  http::write(s, get);
+  http::response<http::string_body> next;
+  http::read(s, b, next);
+  EXPECT_EQ(next.result_int(), 200);
+  EXPECT_EQ(json::parse(next.body())["service"], "fluorod") << next.body();
+}
+
 TEST(Operations, JsonLogsAreOneObjectALineWithEachRequestsContext) {
   Daemon d({"--log-format", "json"});
   EXPECT_EQ(raw_get(d, "/v1", {{"X-Request-Id", "log-check-1"}}).result_int(), 200);

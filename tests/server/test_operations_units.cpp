@@ -69,6 +69,7 @@ TEST(Routing, RouteLabelsAreAFixedSet) {
   EXPECT_EQ(route_template("/app.js"), "static");
   EXPECT_EQ(route_template("/v1/sessions/s1/x/y"), "other");
   EXPECT_EQ(route_template("/v1/\"}injected"), "other");  // never a label of the client's
+  EXPECT_EQ(route_template(""), "other");                 // refused before the target was read
   EXPECT_EQ(method_label("PATCH"), "PATCH");
   EXPECT_EQ(method_label("BREW"), "other");
 }
@@ -81,6 +82,10 @@ TEST(Routing, ARequestIdIsKeptOnlyWhenItIsSafe) {
   EXPECT_FALSE(valid_request_id("a b"));
   EXPECT_FALSE(valid_request_id("a\r\nSet-Cookie: x"));
   EXPECT_FALSE(valid_request_id("caf\xc3\xa9"));
+  const std::string a = make_request_id(), b = make_request_id();
+  EXPECT_TRUE(std::regex_match(a, std::regex("[0-9a-f]{16}"))) << a;
+  EXPECT_NE(a, b);
+  EXPECT_TRUE(valid_request_id(a));
 }
 
 TEST(Metrics, BuildInfoAndOneHistogramPerRouteAndMethod) {

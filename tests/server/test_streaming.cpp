@@ -426,5 +426,51 @@ TEST(Clients, ARecreatedSessionKeepsTheBeamEffectsAndSubtractionItWasSent) {
   EXPECT_EQ(s["detector"]["cols"], 64) << s.dump();
 }
 
+// The server answers controls in order but drops those over --max-controls-per-s unanswered: a
+// newer acknowledged setting must not be undone at recreation by an older one left unanswered.
+TEST(Clients, ARecreatedSessionKeepsTheNewestSettingWhenAnOlderOneWentUnanswered) {
+  Daemon d({"--max-controls-per-s", "2"});
+  SessionClient::Options options;
+  options.recreate = true;
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient client(d.url(), small_spec(32, 5), c.handlers(), options);
+  auto beam = [](double kvp) {
+    protocol::BeamSetting b;
+    b.kvp = kvp;
+    return b;
+  };
+  auto answered = [&](std::uint64_t seq) {
+    return c.wait([&] {
+      return std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.seq == seq; });
+    });
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  client.send(beam(70));
+  client.send(beam(75));
+  const std::uint64_t dropped = client.send(beam(80));  // the third in the second: dropped
+  ASSERT_TRUE(c.wait([&] {
+    return std::any_of(c.events.begin(), c.events.end(),
+                       [](auto& e) { return e.type == "error" && e.code == "busy" && !e.seq; });
+  })) << "the rate limit did not speak";
+  std::this_thread::sleep_until(t0 + 1200ms);
+  const std::uint64_t newest = client.send(beam(90));
+  ASSERT_TRUE(answered(newest));
+  EXPECT_FALSE(
+      std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.seq == dropped; }));
+  EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + client.session_id())["beam"]["kvp"], 90.0);
+  const std::string old_id = client.session_id();
+  ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
+  ASSERT_TRUE(c.wait(
+      [&] {
+        return std::any_of(c.events.begin(), c.events.end(),
+                           [](auto& e) { return e.type == "recreated"; });
+      },
+      15s))
+      << c.closed;
+  EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + client.session_id())["beam"]["kvp"], 90.0)
+      << "an older unanswered setting undid the newest";
+}
+
 }  // namespace
 }  // namespace fluoro::test

@@ -200,7 +200,7 @@ void Session::draw(Renderer& r, Frame& f) {
 void Session::render_failed(const std::exception& e) {
   clock_.fail();
   deps_.metrics.render_errors++;
-  FLUORO_EVENT(warn, "render_failed", LogFields{.session = id_}, "render failed: " << e.what());
+  FLUORO_EVENT(warn, "render_failed", session_fields(id_), "render failed: " << e.what());
   {
     std::lock_guard lock(mutex_);
     last_error_ = e.what();
@@ -213,7 +213,11 @@ void Session::account(Frame& f) {
   const DoseRate dose = exposure_.rate(f.s);
   f.n0 = dose.photons_per_pixel;
   if (!f.still) {
-    const double transmission = central_transmission(f.s, f.result.line_integral);
+    // Only the scatter model and the ABC read it: a session with neither pays nothing.
+    const bool model = f.s.scatter && f.s.scatter_spr <= 0;
+    const bool abc = f.s.tube.abc && f.s.subtraction == protocol::Subtraction::off;
+    const double transmission =
+        model || abc ? central_transmission(f.s, f.result.line_integral) : 1.0;
     f.scatter = frame_scatter(f.s, transmission);
     exposure_.scattered(f.s.scatter ? f.scatter : ScatterEstimate{});
     if (const auto next = exposure_.brightness(f.s, transmission, dose, f.scatter.spr)) {
@@ -281,7 +285,7 @@ void Session::finish(Frame& f) {
     out->message.insert(out->message.end(), f.still->payload.begin(), f.still->payload.end());
     deps_.metrics.encode_seconds.observe(seconds(t2 - t));
   } catch (const std::exception& e) {
-    FLUORO_EVENT(warn, "encode_failed", LogFields{.session = id_}, "encode failed: " << e.what());
+    FLUORO_EVENT(warn, "encode_failed", session_fields(id_), "encode failed: " << e.what());
     return;
   }
   if (viewers_.deliver(out)) ++frames_delivered_;
