@@ -117,7 +117,9 @@ std::pair<double, double> trainer_run(int per_segment, double seconds) {
       sent, points, t1 - t0, sent / (t1 - t0), fps, latency.size(), percentile(latency, 0.5),
       percentile(latency, 0.99), percentile(render_ms, 0.5), percentile(render_ms, 0.99));
   EXPECT_GT(sent / (t1 - t0), 200.0);  // the client kept its rate
-  EXPECT_GT(latency.size(), std::size_t(10 * seconds));
+  // Most frames reflect a newer update (bounds in frames delivered, not in a speed: the
+  // frame rate is this machine's).
+  EXPECT_GT(double(latency.size()), 0.5 * fps * seconds);
   EXPECT_EQ(metric(d.url(), "fluoro_control_errors_total"), 0.0);
   // Every frame's tips event: the frame's seq, and the tip the client projects itself with
   // the frame header's matrix, to 0.05 px.
@@ -149,15 +151,17 @@ std::pair<double, double> trainer_run(int per_segment, double seconds) {
   }
   std::printf("tips events checked against the header's projection: %zu, worst %.2e px\n", checked,
               worst);
-  EXPECT_GT(checked, std::size_t(10 * seconds));
+  EXPECT_GT(double(checked), 0.5 * fps * seconds);
   EXPECT_LE(worst, 0.05);
   return {fps, percentile(render_ms, 0.5)};
 }
 
 TEST(Devices, At250HzTheSessionHoldsItsFrameRateAndTheTipsMatchTheProjection) {
-  // A 300-point wire: the device pass is cheap, so 250 Hz updates must leave 30 fps standing
-  // (a generous 20: not a speed claim).
-  EXPECT_GE(trainer_run(1, 3.0).first, 20.0);
+  // A 300-point wire: the device pass is cheap, so 250 Hz updates must leave the session the
+  // frame rate its render time allows, up to the 30 asked (within 20 %: not a speed claim; a
+  // fixed 20 fps failed on a slower day's llvmpipe, 52 ms a frame, with or without updates).
+  const auto [fps, render_ms] = trainer_run(1, 3.0);
+  EXPECT_GE(fps, 0.8 * std::min(30.0, 1000.0 / render_ms));
 }
 
 TEST(Devices, At250HzA2000PointWireCostsTheSessionOnlyItsRenderTime) {
