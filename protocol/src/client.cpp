@@ -239,6 +239,15 @@ void wire_frame(const std::string& session, const FrameHeader& h, std::size_t by
                           {"projection", h.projection}}}});
 }
 
+// A point update as a change of the spec a session is recreated with: its device's points.
+std::function<void(SessionSpec&)> moved(const DevicePoints& p) {
+  return [p](SessionSpec& s) {
+    if (!s.devices) return;
+    for (Device& d : *s.devices)
+      if (d.id == p.id) d.points = p.points;
+  };
+}
+
 // The error body every refusal carries: {"error": {"code", "field", "message"}}.
 [[noreturn]] void throw_refusal(const HttpReply& r, const std::string& what) {
   std::string code, field, message = r.body;
@@ -352,7 +361,9 @@ struct SessionClient::Impl {
   // events): an answer to seq N settles every earlier one as applied first, so the map stays
   // bounded and a newer setting is never undone by an older. Those unanswered when the socket
   // is lost join spec then (mutex).
-  std::map<std::uint64_t, SessionSpec> pending;
+  // Each entry is how its control changes the spec: a setting merges its patch, a point update
+  // moves its device (JSON device_points or FLDP alike).
+  std::map<std::uint64_t, std::function<void(SessionSpec&)>> pending;
   std::atomic<bool> closing{false};  // close() was called: an end is not a loss
 
   // Connects and upgrades to the session's WebSocket (blocking). Throws std::runtime_error.
@@ -399,9 +410,9 @@ struct SessionClient::Impl {
     std::lock_guard lock(mutex);
     auto it = pending.begin();
     for (; it != pending.end() && it->first < seq; it = pending.erase(it))
-      spec = merged(std::move(spec), it->second);  // unanswered: the client meant it
+      it->second(spec);  // unanswered: the client meant it
     if (it == pending.end() || it->first != seq) return;
-    if (how == "ack") spec = merged(std::move(spec), it->second);
+    if (how == "ack") it->second(spec);
     pending.erase(it);
   }
 
@@ -410,7 +421,7 @@ struct SessionClient::Impl {
     std::string body;
     {
       std::lock_guard lock(mutex);
-      for (auto& [seq, patch] : pending) spec = merged(std::move(spec), patch);
+      for (auto& [seq, change] : pending) change(spec);
       pending.clear();
       body = to_json(spec);
     }
@@ -438,7 +449,23 @@ struct SessionClient::Impl {
       std::this_thread::sleep_for(std::chrono::milliseconds(200));
       try {
         create();
+      } catch (const std::exception& ex) {
+        last_error = ex.what();
+        continue;
+      }
+      try {
         open_socket();
+      } catch (const std::exception& ex) {
+        // Not left to the idle reaper: the next try creates another.
+        last_error = ex.what();
+        try {
+          http_request(base_url, "DELETE", "/v1/sessions/" + current_id(), "", "application/json",
+                       5.0, options.token);
+        } catch (const std::exception&) {  // best effort: the node may be the one that is gone
+        }
+        continue;
+      }
+      try {
         writing = false;
         retired_queues.push_back(std::move(queue));  // a retired write may still point into it
         queue = {};
@@ -602,9 +629,12 @@ std::uint64_t SessionClient::send(const Body& body) {
     std::lock_guard lock(impl_->mutex);
     c.seq = impl_->next_seq++;
     impl_->sent[c.seq] = steady_seconds();
-    // The state a recreated session starts from: the settings sent (once acknowledged), none
-    // of the actions.
-    if (auto patch = as_spec(body)) impl_->pending[c.seq] = *patch;
+    // The state a recreated session starts from: the settings sent and the devices' last
+    // points (once acknowledged), none of the actions.
+    if (auto patch = as_spec(body))
+      impl_->pending[c.seq] = [p = *patch](SessionSpec& s) { s = merged(std::move(s), p); };
+    else if (const auto* points = std::get_if<DevicePoints>(&body))
+      impl_->pending[c.seq] = moved(*points);
     // Messages no frame reflects (pedal off, a session that is not streaming) are forgotten.
     while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
   }
@@ -618,6 +648,7 @@ std::uint64_t SessionClient::send_points(const DevicePoints& p) {
     std::lock_guard lock(impl_->mutex);
     seq = impl_->next_seq++;
     impl_->sent[seq] = steady_seconds();
+    impl_->pending[seq] = moved(p);
     while (impl_->sent.size() > 4096) impl_->sent.erase(impl_->sent.begin());
   }
   const std::vector<std::uint8_t> b = encode_device_points(seq, p);

@@ -171,6 +171,39 @@ TEST(Devices, At250HzA2000PointWireCostsTheSessionOnlyItsRenderTime) {
   EXPECT_GE(fps, 0.8 * std::min(30.0, 1000.0 / render_ms));
 }
 
+// A recreated session has its devices where the last point updates put them (FLDP and JSON
+// alike), not where the session's spec first had them.
+TEST(Devices, ARecreatedSessionKeepsTheDevicesLastPoints) {
+  Daemon d({});
+  SessionClient::Options options;
+  options.recreate = true;
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(32, 5);
+  spec.devices = std::vector<Device>{wire(up_the_aorta(-120, 20))};
+  SessionClient client(d.url(), spec, c.handlers(), options);
+  protocol::DevicePoints moved{"wire1", up_the_aorta(-120, 35)};
+  const std::uint64_t seq = client.send_points(moved);
+  ASSERT_TRUE(c.wait([&] {
+    return std::any_of(c.events.begin(), c.events.end(),
+                       [&](auto& e) { return e.type == "ack" && e.seq == seq; });
+  })) << "the point update was not acknowledged";
+  const std::string old_id = client.session_id();
+  ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
+  ASSERT_TRUE(c.wait(
+      [&] {
+        return std::any_of(c.events.begin(), c.events.end(),
+                           [](auto& e) { return e.type == "recreated"; });
+      },
+      15s))
+      << c.closed;
+  const json s = get_json(d.url(), "/v1/sessions/" + client.session_id());
+  ASSERT_EQ(s["devices"].size(), 1u) << s.dump();
+  const json tip = s["devices"][0]["points"].back();
+  EXPECT_NEAR(tip[2].get<double>(), moved.points.back()[2], 1e-3) << s["devices"].dump();
+  EXPECT_EQ(s["devices"][0]["points"].size(), moved.points.size());
+}
+
 TEST(Devices, BadDevicesAndHostileBinaryAreRefusedByFieldAndTheSessionStreamsOn) {
   Daemon d({});
   Collector c;
