@@ -184,19 +184,11 @@ TEST(Devices, ARecreatedSessionKeepsTheDevicesLastPoints) {
   SessionClient client(d.url(), spec, c.handlers(), options);
   protocol::DevicePoints moved{"wire1", up_the_aorta(-120, 35)};
   const std::uint64_t seq = client.send_points(moved);
-  ASSERT_TRUE(c.wait([&] {
-    return std::any_of(c.events.begin(), c.events.end(),
-                       [&](auto& e) { return e.type == "ack" && e.seq == seq; });
-  })) << "the point update was not acknowledged";
+  ASSERT_TRUE(c.wait_event([&](auto& e) { return e.type == "ack" && e.seq == seq; }))
+      << "the point update was not acknowledged";
   const std::string old_id = client.session_id();
   ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
-  ASSERT_TRUE(c.wait(
-      [&] {
-        return std::any_of(c.events.begin(), c.events.end(),
-                           [](auto& e) { return e.type == "recreated"; });
-      },
-      15s))
-      << c.closed;
+  ASSERT_TRUE(c.wait_event([](auto& e) { return e.type == "recreated"; }, 15s)) << c.closed;
   const json s = get_json(d.url(), "/v1/sessions/" + client.session_id());
   ASSERT_EQ(s["devices"].size(), 1u) << s.dump();
   const json tip = s["devices"][0]["points"].back();
@@ -308,10 +300,7 @@ TEST(Devices, AnInjectionThroughACatheterFillsItsLumenBeforeTheBolusStarts) {
   in.duration_s = 5;
   in.device = "cath1";
   const std::uint64_t seq = s.send(in);
-  ASSERT_TRUE(c.wait([&] {
-    return std::any_of(c.events.begin(), c.events.end(),
-                       [&](auto& e) { return e.type == "injection" && e.seq == seq; });
-  }));
+  ASSERT_TRUE(c.wait_event([&](auto& e) { return e.type == "injection" && e.seq == seq; }));
   const json echo = events_of(c, "injection").back();
   const double area = 3.14159265358979 * 0.535 * 0.535;
   std::printf("injection through cath1: lumen fill %.3f s (180 mm x %.3f mm^2 / 100 mm^3/s)\n",

@@ -405,18 +405,11 @@ TEST(Clients, ARecreatedSessionKeepsTheBeamEffectsAndSubtractionItWasSent) {
   protocol::BeamSetting refused;
   refused.kvp = 500;
   const std::uint64_t last = client.send(refused);
-  ASSERT_TRUE(c.wait([&] {
-    return std::any_of(c.events.begin(), c.events.end(),
-                       [&](auto& e) { return e.type == "error" && e.seq == last; });
-  })) << "the 500 kVp beam was not refused";
+  ASSERT_TRUE(c.wait_event([&](auto& e) { return e.type == "error" && e.seq == last; }))
+      << "the 500 kVp beam was not refused";
   const std::string old_id = client.session_id();
   ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
-  ASSERT_TRUE(c.wait(
-      [&] {
-        return std::any_of(c.events.begin(), c.events.end(),
-                           [](auto& e) { return e.type == "recreated"; });
-      },
-      15s))
+  ASSERT_TRUE(c.wait_event([](auto& e) { return e.type == "recreated"; }, 15s))
       << "the client did not recreate its deleted session: " << c.closed;
   ASSERT_NE(client.session_id(), old_id);
   const json s = get_json(d.url(), "/v1/sessions/" + client.session_id());
@@ -441,18 +434,14 @@ TEST(Clients, ARecreatedSessionKeepsTheNewestSettingWhenAnOlderOneWentUnanswered
     return b;
   };
   auto answered = [&](std::uint64_t seq) {
-    return c.wait([&] {
-      return std::any_of(c.events.begin(), c.events.end(), [&](auto& e) { return e.seq == seq; });
-    });
+    return c.wait_event([&](auto& e) { return e.seq == seq; });
   };
   const auto t0 = std::chrono::steady_clock::now();
   client.send(beam(70));
   client.send(beam(75));
   const std::uint64_t dropped = client.send(beam(80));  // the third in the second: dropped
-  ASSERT_TRUE(c.wait([&] {
-    return std::any_of(c.events.begin(), c.events.end(),
-                       [](auto& e) { return e.type == "error" && e.code == "busy" && !e.seq; });
-  })) << "the rate limit did not speak";
+  ASSERT_TRUE(c.wait_event([](auto& e) { return e.type == "error" && e.code == "busy" && !e.seq; }))
+      << "the rate limit did not speak";
   std::this_thread::sleep_until(t0 + 1200ms);
   const std::uint64_t newest = client.send(beam(90));
   ASSERT_TRUE(answered(newest));
@@ -461,13 +450,7 @@ TEST(Clients, ARecreatedSessionKeepsTheNewestSettingWhenAnOlderOneWentUnanswered
   EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + client.session_id())["beam"]["kvp"], 90.0);
   const std::string old_id = client.session_id();
   ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + old_id).status, 204);
-  ASSERT_TRUE(c.wait(
-      [&] {
-        return std::any_of(c.events.begin(), c.events.end(),
-                           [](auto& e) { return e.type == "recreated"; });
-      },
-      15s))
-      << c.closed;
+  ASSERT_TRUE(c.wait_event([](auto& e) { return e.type == "recreated"; }, 15s)) << c.closed;
   EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + client.session_id())["beam"]["kvp"], 90.0)
       << "an older unanswered setting undid the newest";
 }

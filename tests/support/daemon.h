@@ -243,6 +243,11 @@ struct Collector {
     std::unique_lock lock(mutex);
     return cv.wait_for(lock, timeout, [&] { return pred(); });
   }
+  // Waits for an event that pred accepts (among all received so far).
+  template <class P>
+  bool wait_event(P pred, std::chrono::milliseconds timeout = 10s) {
+    return wait([&] { return std::any_of(events.begin(), events.end(), pred); }, timeout);
+  }
   std::size_t frame_count() {
     std::lock_guard lock(mutex);
     return frames.size();
