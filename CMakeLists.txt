@@ -34,6 +34,7 @@ add_compile_options(-Wall -Wextra)
 # One target per top-level folder.
 add_subdirectory(protocol)   # fluoro_protocol: wire messages, validation, the binary frame header
 add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
+add_subdirectory(dicom)      # fluoro_dicom: recorded runs as DICOM XA files (DCMTK)
 add_subdirectory(bench)      # fluoro_bench: the speed-against-error benchmark (fluoro bench)
 add_subdirectory(cli)        # fluoro: the command line (render, info, phantom, bench)
 add_subdirectory(server)     # fluorod: the render server (HTTP, WebSocket, MJPEG)

@@ -1,9 +1,11 @@
 // fluoro: the command line. `fluoro render` renders one frame or a sweep of angles from a CT
 // volume or the built-in phantom; `fluoro info` describes a volume; `fluoro phantom` writes the
 // phantom to a file. Errors go to stderr with exit code 1 (2 for usage errors).
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -15,6 +17,7 @@
 
 #include "errors.h"
 #include "fluoro/bench/bench.h"
+#include "fluoro/dicom/run.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/geometry.h"
@@ -25,6 +28,7 @@
 #include "fluoro/renderer/volume_io.h"
 #include "options.h"
 #include "session/devices.h"
+#include "session/exposure.h"
 
 namespace fluoro::cli {
 namespace {
@@ -79,7 +83,10 @@ Attenuation (mu from HU):
 Output:
   --quantity Q            line-integral | intensity | display (default display)
   --out FILE              .png (display, 8/16 bit), .tif or .exr (float32 for line-integral
-                          and intensity); a JSON sidecar FILE.json is written beside it
+                          and intensity); a JSON sidecar FILE.json is written beside it.
+                          .dcm: the whole sweep as one DICOM XA multi-frame run (16-bit display,
+                          the window of its first frame)
+  --fps N                 a .dcm run's cine rate (default 30)
   --bits 8|16             display bit depth (default 8)
   --devices FILE          interventional devices, {"devices": [...]} as a session spec gives them
                           (docs/PROTOCOL.md, "Devices"); the tips' pixels go in the sidecar
@@ -159,6 +166,85 @@ nlohmann::json grid_json(const VolumeGrid& g) {
           {"direction_columns", dir}};
 }
 
+std::string lower_ext(const std::string& path) {
+  const auto dot = path.find_last_of('.');
+  const auto slash = path.find_last_of('/');
+  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
+  std::string e = path.substr(dot);
+  for (char& c : e) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return e;
+}
+
+// A sweep as one DICOM run: the window fixed at the first frame (or --window), one pulse a
+// frame at fluorod's default tube, the dose from fluorod's model.
+class RunWriter {
+ public:
+  RunWriter(const CArmPose& pose, const Detector& det, const DisplayOptions& display, double fps)
+      : display_(display), fps_(fps) {
+    state_.pose = pose;
+    state_.detector = det;
+    state_.fps = fps;
+    state_.radiograph = display.radiograph;
+    display_.bits = 16;
+  }
+  void add(const Image& p, const Projection& proj, const CArmPose& pose) {
+    dicom::Run& r = run_;
+    if (r.frames.empty()) {
+      const DisplayWindow w = display_window(p, display_);
+      display_.window_lo = w.lo;
+      display_.window_hi = w.hi;
+      r.window_lo = w.lo;
+      r.window_hi = w.hi;
+      const Detector& det = state_.detector;
+      r.cols = det.cols;
+      r.rows = det.rows;
+      r.radiograph = display_.radiograph;
+      r.pixel_spacing_mm[0] = det.height_mm / det.rows;
+      r.pixel_spacing_mm[1] = det.width_mm / det.cols;
+      r.sid_mm = pose.sid_mm;
+      r.sod_mm = pose.sod_mm;
+      r.table_mm = {pose.table_mm.x, pose.table_mm.y, pose.table_mm.z};
+      r.u = {proj.u.x, proj.u.y, proj.u.z};
+      r.v = {proj.v.x, proj.v.y, proj.v.z};
+      const server::TubeState& t = state_.tube;
+      r.kvp = t.kvp, r.ma = t.ma, r.pulse_ms = t.pulse_ms, r.al_mm = t.al_mm, r.cu_mm = t.cu_mm;
+      r.fps = fps_;
+      const std::time_t now = std::time(nullptr);
+      std::tm tm{};
+      gmtime_r(&now, &tm);
+      char date[16], time[16];
+      std::strftime(date, sizeof date, "%Y%m%d", &tm);
+      std::strftime(time, sizeof time, "%H%M%S", &tm);
+      r.date = date;
+      r.time = time;
+      r.description = "Sweep (fluoro render)";
+      r.software_version = "fluoro render";
+    }
+    dicom::RunFrame f;
+    f.pixels =
+        std::make_shared<const std::vector<std::uint16_t>>(display_u16(display_image(p, display_)));
+    f.time_ms = 1000.0 * double(r.frames.size()) / fps_;
+    f.primary_deg = pose.primary_deg;
+    f.secondary_deg = pose.secondary_deg;
+    r.frames.push_back(std::move(f));
+    meter_.pulse(state_, 1);
+  }
+  void write(const std::string& path) {
+    const auto dose = meter_.totals();
+    run_.air_kerma_mgy = dose.air_kerma_ugy / 1000;
+    run_.dap_gy_cm2 = dose.dap_ugy_cm2 / 1e6;
+    dicom::write_run_file(run_, path);
+    std::cout << path << ": DICOM XA, " << run_.frames.size() << " frames\n";
+  }
+
+ private:
+  DisplayOptions display_;
+  double fps_;
+  server::SessionState state_;
+  server::ExposureMeter meter_;
+  dicom::Run run_;
+};
+
 int cmd_render(const Options& o) {
   o.allow_only({"--volume",        "--series",
                 "--phantom",       "--dims",
@@ -173,7 +259,7 @@ int cmd_render(const Options& o) {
                 "--quantity",      "--out",
                 "--bits",          "--rays-per-voxel",
                 "--radiograph",    "--window",
-                "--devices"});
+                "--devices",       "--fps"});
   if (o.has("--volume") == o.has("--phantom"))
     throw UsageError("give exactly one of --volume PATH or --phantom");
   const auto out = o.str("--out");
@@ -259,6 +345,13 @@ int cmd_render(const Options& o) {
     std::cerr << "GL_RENDERER: " << renderer->gl_renderer() << " (" << renderer->egl_platform()
               << ")\n";
   }
+  // A .dcm out is one DICOM XA multi-frame run of the whole sweep, not a file per frame.
+  const bool dcm = lower_ext(*out) == ".dcm";
+  if (dcm && quantity != Quantity::display)
+    throw UsageError("--out .dcm holds display images: leave --quantity at display");
+  const double fps = o.number("--fps").value_or(30.0);
+  if (fps < 1 || fps > 60) throw UsageError("--fps: 1..60 frames per second");
+  RunWriter run(pose, det, display, fps);
   for (int f = 0; f < count; ++f) {
     pose.primary_deg = count > 1 ? from + (to - from) * f / (count - 1) : from;
     const Projection proj = Projection::from(pose, det, volume->grid.box_centre_lps());
@@ -272,6 +365,12 @@ int cmd_render(const Options& o) {
           std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
     } else {
       r = renderer->render(vid, proj, settings);
+    }
+    if (dcm) {
+      run.add(r.line_integral, proj, pose);
+      std::cout << *out << " frame " << f + 1 << "  " << method_name << "  primary "
+                << pose.primary_deg << "  " << r.render_ms << " ms\n";
+      continue;
     }
     const std::string path = frame_path(*out, f, count);
     write_image(path, r.line_integral, quantity, display);
@@ -316,6 +415,7 @@ int cmd_render(const Options& o) {
     std::cout << path << "  " << method_name << "  primary " << pose.primary_deg << "  "
               << r.render_ms << " ms\n";
   }
+  if (dcm) run.write(*out);
   return 0;
 }
 

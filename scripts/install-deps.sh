@@ -14,6 +14,7 @@ pkgs=(
   libssl-dev                                    # TLS (Boost.Asio SSL)
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)
+  libdcmtk-dev                                  # DCMTK: recorded runs as DICOM XA (dicom/)
 )
 case "${1:-}" in
   --test)
@@ -21,6 +22,7 @@ case "${1:-}" in
     pkgs+=(clang openssl curl)                         # fuzzing (libFuzzer), test certificates, the TLS check
     pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
     pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
+    pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh

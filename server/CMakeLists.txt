@@ -7,7 +7,7 @@ set(FLUORO_SERVER_SOURCES
   src/session/state.cpp src/session/beams.cpp src/session/clock.cpp src/session/viewers.cpp
   src/session/contrast.cpp src/session/exposure.cpp src/session/subtractor.cpp
   src/session/quality.cpp src/session/frames.cpp src/session/devices.cpp
-  src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+  src/session/recorder.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target
 # makes it, so that the targets compiling it never run the generator side by side.
@@ -25,7 +25,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
   DEPENDS embed_openapi.py ${PROJECT_SOURCE_DIR}/docs/openapi.yaml
   COMMENT "Embedding docs/openapi.yaml")
 add_custom_target(fluoro_openapi_json DEPENDS ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
-set(FLUORO_SERVER_LIBS fluoro_renderer nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
+set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
                        OpenSSL::SSL Threads::Threads)
 # fluoro_build_info in /metrics (metrics.cpp alone, so that a new version rebuilds one file).
 set_source_files_properties(src/metrics.cpp PROPERTIES COMPILE_DEFINITIONS

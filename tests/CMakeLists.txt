@@ -29,6 +29,12 @@ add_executable(test_protocol protocol/test_protocol.cpp protocol/test_devices.cp
 target_link_libraries(test_protocol PRIVATE fluoro_protocol nlohmann_json::nlohmann_json GTest::gtest_main)
 gtest_discover_tests(test_protocol)
 
+# Recorded runs as DICOM XA: dciodvfy (Debian dicom3tools) and DCMTK reading the files back.
+find_package(DCMTK REQUIRED)
+add_executable(test_dicom dicom/test_dicom.cpp)
+target_link_libraries(test_dicom PRIVATE fluoro_dicom DCMTK::dcmdata GTest::gtest_main)
+gtest_discover_tests(test_dicom)
+
 # The server's pieces in process (fluoro_server): the session state, the subtractor, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp

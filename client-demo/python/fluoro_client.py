@@ -311,6 +311,17 @@ class Client:
     def delete_session(self, session_id: str) -> None:
         self.request("DELETE", f"/v1/sessions/{urllib.parse.quote(session_id)}")
 
+    def runs(self, session_id: str) -> list[dict[str, Any]]:
+        """The session's recorded runs (GET /v1/sessions/{id}/runs): run, frames, subtraction,
+        dose, whether it is still recording, and its DICOM path."""
+        return self._json("GET", f"/v1/sessions/{urllib.parse.quote(session_id)}/runs")["runs"]
+
+    def run_dicom(self, session_id: str, run: int) -> bytes:
+        """One run as a DICOM XA multi-frame file's bytes."""
+        _, _, data = self.request(
+            "GET", f"/v1/sessions/{urllib.parse.quote(session_id)}/runs/{int(run)}")
+        return data
+
     def render(self, spec: dict[str, Any] | None = None) -> Render:
         """One image of a session spec, without a session (POST /v1/render)."""
         _, headers, data = self.request("POST", "/v1/render", spec or {})
@@ -346,8 +357,9 @@ def _spec_patch(kind: str, fields: dict[str, Any]) -> Callable[[dict[str, Any]],
     action, which changes none: inject, mask)."""
     if kind in _NESTED:
         patch = {kind: fields}
-    elif kind in ("pedal", "frame_rate", "format", "subtraction", "devices"):
-        key, spec_key = {"pedal": ("on", "pedal"), "frame_rate": ("fps", "fps"),
+    elif kind in ("pedal", "record", "frame_rate", "format", "subtraction", "devices"):
+        key, spec_key = {"pedal": ("on", "pedal"), "record": ("on", "record"),
+                         "frame_rate": ("fps", "fps"),
                          "format": ("format", "format"), "subtraction": ("mode", "subtraction"),
                          "devices": ("devices", "devices")}[kind]
         if key not in fields:
@@ -481,6 +493,10 @@ class Session:
 
     def pedal(self, on: bool) -> int:
         return self.send("pedal", on=on)
+
+    def record(self, on: bool) -> int:
+        """Recording on: each pedal-down sequence becomes a run (Client.runs)."""
+        return self.send("record", on=on)
 
     def inject(self, *, rate_ml_s: float, duration_s: float, label: int | None = None,
                tip_mm: Sequence[float] | None = None, device: str | None = None,

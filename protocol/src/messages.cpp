@@ -455,6 +455,13 @@ constexpr std::tuple kMessages{
                             j["points"] = b.points;
                           },
                           nullptr, kMaxDeviceControlBytes},
+    Message<Record>{"record",
+                    [](const json& j) {
+                      only_fields(j, {"on"});
+                      return Record{required(read_bool(j, "on"), "on")};
+                    },
+                    [](json& j, const Record& b) { j["on"] = b.on; },
+                    [](SessionSpec& s, const Record& b) { s.record = b.on; }},
 };
 
 template <class... M>
@@ -566,6 +573,7 @@ SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
   over(into.format, patch.format);
   over(into.stream, patch.stream);
   over(into.pedal, patch.pedal);
+  over(into.record, patch.record);
   over(into.jpeg_quality, patch.jpeg_quality);
   over(into.radiograph, patch.radiograph);
   over(into.adaptive, patch.adaptive);
@@ -605,7 +613,7 @@ const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
   only_fields(
-      j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
+      j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "record",
           "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction", "devices"});
   if (text.size() > kMaxControlBytes && !j.contains("devices"))
     throw too_large(text.size(), kMaxControlBytes, " (a session with devices: 1 MiB)");
@@ -625,6 +633,7 @@ SessionSpec parse_session_spec(const std::string& text) {
       throw ProtocolError("stream", "must be pedal or continuous (got '" + *m + "')");
   }
   s.pedal = read_bool(j, "pedal");
+  s.record = read_bool(j, "record");
   s.radiograph = read_bool(j, "radiograph");
   s.adaptive = read_bool(j, "adaptive");
   s.jpeg_quality = read_integer(j, "jpeg_quality", 1, 100);
@@ -648,6 +657,7 @@ std::string to_json(const SessionSpec& s) {
   if (s.format) j["format"] = to_string(*s.format);
   if (s.stream) j["stream"] = to_string(*s.stream);
   if (s.pedal) j["pedal"] = *s.pedal;
+  if (s.record) j["record"] = *s.record;
   if (s.jpeg_quality) j["jpeg_quality"] = *s.jpeg_quality;
   if (s.radiograph) j["radiograph"] = *s.radiograph;
   if (s.adaptive) j["adaptive"] = *s.adaptive;

@@ -35,7 +35,7 @@ Image intensity_image(const Image& p) {
   return out;
 }
 
-Image display_image(const Image& p, const DisplayOptions& o) {
+DisplayWindow display_window(const Image& p, const DisplayOptions& o) {
   double lo = o.window_lo, hi = o.window_hi;
   if (lo == 0.0 && hi == 0.0) {
     std::vector<double> hit;
@@ -49,11 +49,23 @@ Image display_image(const Image& p, const DisplayOptions& o) {
     if (hi <= lo) hi = lo + 1.0;
   }
   if (!(hi > lo)) throw std::invalid_argument("window must have hi > lo");
+  return {lo, hi};
+}
+
+Image display_image(const Image& p, const DisplayOptions& o) {
+  const auto [lo, hi] = display_window(p, o);
   Image out(p.cols, p.rows);
   for (std::size_t k = 0; k < p.px.size(); ++k) {
     const double g = std::clamp((p.px[k] - lo) / (hi - lo), 0.0, 1.0);
     out.px[k] = o.radiograph ? g : 1.0 - g;
   }
+  return out;
+}
+
+std::vector<std::uint16_t> display_u16(const Image& display) {
+  std::vector<std::uint16_t> out(display.px.size());
+  for (std::size_t k = 0; k < out.size(); ++k)
+    out[k] = static_cast<std::uint16_t>(std::lround(display.px[k] * 65535.0));
   return out;
 }
 

@@ -1,4 +1,5 @@
 // The REST API (docs/PROTOCOL.md): routes, JSON bodies, and every refusal as an ApiError.
+#include <algorithm>
 #include <cstdio>
 
 #include <boost/asio/ip/address.hpp>
@@ -7,6 +8,7 @@
 #include "fluoro/protocol/json_text.h"
 
 #include "encode.h"
+#include "fluoro/dicom/run.h"
 #include "log.h"
 #include "openapi.h"
 #include "routing.h"
@@ -106,6 +108,29 @@ VolumeRegistry::Done reply_loaded(const Reply& reply) {
   };
 }
 
+// A session's runs (GET /v1/sessions/{id}/runs), and the budget they share with the others.
+json runs_of(const Session& s, const RecordingBudget& budget) {
+  json list = json::array();
+  for (const Recorder::Summary& r : s.runs().list())
+    list.push_back({{"run", r.run},
+                    {"started", r.started},
+                    {"frames", r.frames},
+                    {"duration_s", r.duration_s},
+                    {"subtraction", protocol::to_string(r.subtraction)},
+                    {"masks", r.masks},
+                    {"cols", r.cols},
+                    {"rows", r.rows},
+                    {"air_kerma_mgy", r.air_kerma_mgy},
+                    {"dap_gy_cm2", r.dap_gy_cm2},
+                    {"bytes", r.bytes},
+                    {"recording", s.recording_into(r)},
+                    {"truncated", r.truncated},
+                    {"dicom", "/v1/sessions/" + s.id() + "/runs/" + std::to_string(r.run)}});
+  return {{"runs", list},
+          {"recording_budget_bytes", budget.cap},
+          {"recording_used_bytes", budget.used.load()}};
+}
+
 }  // namespace
 
 Response error_response(const ApiError& e) {
@@ -119,7 +144,9 @@ Server::Server(Config config, asio::io_context& ioc)
       volumes_(std::make_shared<VolumeRegistry>(*render_, metrics_, config_.data_root,
                                                 config_.gpu_budget_bytes)),
       encoders_(std::size_t(config_.encode_threads)),
-      started_(std::chrono::steady_clock::now()) {
+      started_(std::chrono::steady_clock::now()),
+      recording_(std::make_shared<RecordingBudget>(
+          std::int64_t(config_.max_recording_mib * 1024 * 1024))) {
   if (!config_.auth_token_file.empty()) tokens_ = TokenStore::from_file(config_.auth_token_file);
   if (tokens_.open() && !loopback_bind() && !config_.insecure_open)
     throw std::runtime_error(
@@ -386,6 +413,15 @@ void Server::route(const Request& req, const Reply& counted) {
       if (m == "PATCH") s->update(spec_from(req.body));
       return counted({200, "application/json", s->describe(), {}});
     }
+    if ((seg.size() == 4 || seg.size() == 5) && seg[3] == "runs") {
+      only({"GET"});
+      auto s = session_for(seg[2], req.who);
+      if (!s)
+        throw ApiError(ErrorCode::not_found, "id",
+                       "no session '" + protocol::printable(seg[2]) + "'");
+      if (seg.size() == 4) return counted(json_response(200, runs_of(*s, *recording_)));
+      return download_run(s, seg[4], counted);
+    }
   }
   if (seg[1] == "render" && seg.size() == 2) {
     only({"POST"});
@@ -418,7 +454,8 @@ void Server::create_session(const Request& req, const Reply& reply) {
         config_.session_idle_s,
         [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
         &quality_memory_,
-        limits()};
+        limits(),
+        recording_};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
     sessions_[id] = s;
   }
@@ -428,6 +465,35 @@ void Server::create_session(const Request& req, const Reply& reply) {
                "session created on volume "
                    << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name));
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
+}
+
+// The DICOM file is written on the encoder pool: a long run is hundreds of MB to copy.
+void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
+                          const Reply& reply) {
+  int number = 0;
+  const bool digits =
+      !which.empty() && which.size() <= 6 &&
+      std::all_of(which.begin(), which.end(), [](char c) { return c >= '0' && c <= '9'; });
+  if (digits) number = std::stoi(which);
+  std::optional<dicom::Run> run;
+  if (number > 0) run = s->runs().run(number);
+  if (!run)
+    throw ApiError(ErrorCode::not_found, "run",
+                   "session " + s->id() + " has no run '" + protocol::printable(which) +
+                       "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
+  run->software_version = std::string("fluorod ") + build_version();
+  asio::post(encoders_, [run = std::move(*run), id = s->id(), number, reply]() mutable {
+    try {
+      const std::vector<std::uint8_t> bytes = dicom::write_run(run);
+      reply({200,
+             "application/dicom",
+             std::string(bytes.begin(), bytes.end()),
+             {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
+                                          std::to_string(number) + ".dcm\""}}});
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
 }
 
 void Server::load_volume(const Request& req, const Reply& reply) {

@@ -112,6 +112,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.max_uploads = int(in_range(key, parse_number(key, v), 1, 64));
   else if (key == "max-renders")
     c.max_renders = int(in_range(key, parse_number(key, v), 1, 1024));
+  else if (key == "max-recording-mib")
+    c.max_recording_mib = in_range(key, parse_number(key, v), 0, 1e6);
   else if (key == "max-voxels")
     c.max_voxels = std::size_t(in_range(key, parse_number(key, v), 8, 1e11));
   else if (key == "max-job-samples")
@@ -164,9 +166,10 @@ const char* usage() {
          "                [--allowed-host NAME,...] [--tls-cert CERT.pem --tls-key KEY.pem]\n"
          "  limits:       [--max-connections N] [--max-connections-per-ip N] "
          "[--max-session-connections N]\n"
-         "                [--max-uploads N] [--max-renders N] [--max-voxels N] [--max-job-samples "
-         "N]\n"
-         "                [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s "
+         "                [--max-uploads N] [--max-renders N] [--max-recording-mib N] "
+         "[--max-voxels N]\n"
+         "                [--max-job-samples N]"
+         " [--max-cpu-job-samples N] [--max-controls-per-s N] [--header-timeout-s "
          "S]\n"
          "The config file holds the same settings as keys (data_root, gpu_budget_mb, ...); flags "
          "win.\n"

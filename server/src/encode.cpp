@@ -71,9 +71,9 @@ std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f
     auto png = encode_png(display, 16);
     return {png.begin(), png.end()};
   }
-  std::vector<std::uint8_t> out(display.px.size() * 2);
-  for (std::size_t k = 0; k < display.px.size(); ++k)
-    put_le(out.data() + 2 * k, static_cast<std::uint16_t>(std::lround(display.px[k] * 65535.0)));
+  const std::vector<std::uint16_t> grey = display_u16(display);
+  std::vector<std::uint8_t> out(grey.size() * 2);
+  for (std::size_t k = 0; k < grey.size(); ++k) put_le(out.data() + 2 * k, grey[k]);
   return out;
 }
 

@@ -76,6 +76,8 @@ void RouteHistograms::write(std::string& out, const std::string& name,
     h->write_series(out, name, "route=\"" + key.first + "\",method=\"" + key.second + "\"");
 }
 
+const char* build_version() { return FLUORO_VERSION; }
+
 std::string prometheus_text(const Metrics& m, const Gauges& g) {
   std::string out;
   out +=

@@ -62,5 +62,6 @@ struct Gauges {
 };
 
 std::string prometheus_text(const Metrics& m, const Gauges& g);
+const char* build_version();  // the project's version (CMake's), as fluoro_build_info gives it
 
 }  // namespace fluoro::server

@@ -79,6 +79,9 @@ std::string route_template(const std::string& path) {
   if (what == "sessions" && seg.size() == 3) return "/v1/sessions/{id}";
   if (what == "sessions" && seg.size() == 4 && (seg[3] == "ws" || seg[3] == "mjpeg"))
     return "/v1/sessions/{id}/" + seg[3];
+  if (what == "sessions" && seg.size() == 4 && seg[3] == "runs") return "/v1/sessions/{id}/runs";
+  if (what == "sessions" && seg.size() == 5 && seg[3] == "runs")
+    return "/v1/sessions/{id}/runs/{run}";
   return "other";
 }
 

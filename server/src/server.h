@@ -100,6 +100,9 @@ class Server {
   void create_session(const Request& req, const Reply& reply);
   SessionLimits limits() const;
   void render_once(const Request& req, Reply reply);
+  // GET /v1/sessions/{id}/runs/{run}: the run as a DICOM XA file.
+  void download_run(const std::shared_ptr<Session>& s, const std::string& which,
+                    const Reply& reply);
   void grow_vessels(const std::string& id, const std::string& body,
                     const Reply& reply);  // POST .../vessels
   void load_volume(const Request& req, const Reply& reply);
@@ -129,6 +132,8 @@ class Server {
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
   std::atomic<int> renders_{0};   // one-shot renders queued or running
   QualityMemory quality_memory_;  // render thread only (session/quality.h)
+  // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
+  std::shared_ptr<RecordingBudget> recording_;
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's

@@ -55,6 +55,8 @@ struct Session::Frame {
   double n0 = 0;            // photons per pixel, unattenuated
   ScatterEstimate scatter;  // this frame's scatter-to-primary ratio (frames.h, frame_scatter)
   std::uint64_t number = 0;
+  ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
+  DoseRate pulse;
 };
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
@@ -71,8 +73,10 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       viewers_(deps_.limits.max_connections),
       injections_(volume_id_, volume_->entry().labels, volume_->entry().label_names,
                   volume_->entry().vessels),
+      recorder_(deps_.recording),
       quality_(deps_.quality_memory) {
   if (state_.pedalled()) pedal_since_ = created_;
+  if (state_.recording()) state_.take = 1;
 }
 
 Session::~Session() = default;
@@ -171,7 +175,8 @@ Session::Frame Session::plan() {
   // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
   const bool dynamic =
       s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
-  if (!dynamic) f.still = stills_.find(f.key);
+  // A recorded frame needs its pixels (the renderer may still reuse its image).
+  if (!dynamic && !s.recording()) f.still = stills_.find(f.key);
   active_boluses_ = int(boluses.size());
   return f;
 }
@@ -212,6 +217,10 @@ void Session::account(Frame& f) {
   f.t1 = Clock::now();
   const DoseRate dose = exposure_.rate(f.s);
   f.n0 = dose.photons_per_pixel;
+  if (f.s.recording()) {
+    f.dose = exposure_.totals();
+    f.pulse = dose;
+  }
   if (!f.still) {
     // Only the scatter model and the ABC read it: a session with neither pays nothing.
     const bool model = f.s.scatter && f.s.scatter_spr <= 0;
@@ -255,8 +264,13 @@ void Session::finish(Frame& f) {
       std::vector<std::uint8_t> cover;
       if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene)
         cover = device_cover(*f.settings.devices.scene, f.projection, 1.5 + 3 * s.blur_px);
+      std::optional<Image> native;  // a recorded run keeps the unsubtracted frame
+      const double window_lo = o.window_lo, window_hi = o.window_hi;
+      if (s.recording()) native = img;
+      bool mask = false;
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o, s.collimation, cover);
+                              f.n0, o, s.collimation, cover, &mask);
+      if (native) record(f, *native, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
       if (f.wants.message) next->payload = encode_payload(img, s.format, o);
@@ -291,9 +305,37 @@ void Session::finish(Frame& f) {
   if (viewers_.deliver(out)) ++frames_delivered_;
 }
 
+void Session::record(const Frame& f, const Image& native, double window_lo, double window_hi,
+                     bool mask) {
+  Recorder::FrameIn in;
+  in.number = f.number;
+  // The capture time on the wall clock: DICOM's acquisition times.
+  in.captured =
+      std::chrono::system_clock::now() -
+      std::chrono::duration_cast<std::chrono::system_clock::duration>(Clock::now() - f.t1);
+  in.s = &f.s;
+  in.projection = &f.projection;
+  in.native = &native;
+  in.window_lo = window_lo;
+  in.window_hi = window_hi;
+  in.mask = mask;
+  in.contrast = !f.settings.contrast.boluses.empty();
+  in.air_kerma_mgy = f.dose.air_kerma_ugy / 1000;
+  in.dap_gy_cm2 = f.dose.dap_ugy_cm2 / 1e6;
+  in.pulse_kerma_mgy = f.pulse.kerma_irp_ugy / 1000;
+  in.pulse_dap_gy_cm2 = f.pulse.dap_ugy_cm2 / 1e6;
+  recorder_.add(in);
+}
+
+bool Session::recording_into(const Recorder::Summary& r) const {
+  std::lock_guard lock(mutex_);
+  return state_.recording() && state_.take == r.take;
+}
+
 std::string Session::apply(const protocol::Control& c) {
   Applied a;
   std::optional<Injections::Accepted> accepted;
+  bool dsa_run = false;
   {
     std::lock_guard lock(mutex_);
     a = server::apply(state_, c, dims_, deps_.limits);
@@ -301,11 +343,11 @@ std::string Session::apply(const protocol::Control& c) {
       accepted = a.injection->device
                      ? inject_through(a.state, c, *a.injection, seconds_since_start())
                      : injections_.accept(c, *a.injection, seconds_since_start());
-    set_state(a.state);
+    dsa_run = set_state(a.state);
   }
   deps_.metrics.controls++;
   if (a.retime) clock_.retime(shared_from_this());
-  if (a.mask) subtractor_.request_mask();
+  if (a.mask || dsa_run) subtractor_.request_mask();
   if (accepted) {
     viewers_.tell(accepted->echo);
     prepare(std::move(*accepted));
@@ -317,15 +359,16 @@ void Session::update(const protocol::SessionSpec& spec) {
   if (spec.volume && *spec.volume != volume_id())
     throw ApiError(ErrorCode::bad_request, "volume",
                    "a session's volume is fixed; create a new session for another");
-  bool retime;
+  bool retime, dsa_run;
   {
     std::lock_guard lock(mutex_);
     const SessionState s = merged(state_, spec);
     check_cost(s, dims_, deps_.limits);
     retime = s.fps != state_.fps;
-    set_state(s);
+    dsa_run = set_state(s);
   }
   if (retime) clock_.retime(shared_from_this());
+  if (dsa_run) subtractor_.request_mask();
 }
 
 Injections::Accepted Session::inject_through(SessionState& s, const protocol::Control& c,
@@ -380,7 +423,17 @@ void Session::prepare(Injections::Accepted a) {
   });
 }
 
-void Session::set_state(const SessionState& s) {
+bool Session::set_state(const SessionState& next) {
+  SessionState s = next;
+  const SessionState& before = state_;
+  // A run is one kind of image throughout: a new one when recording starts, or when the
+  // subtraction, the matrix or the display look changes while it records.
+  const bool new_run =
+      s.recording() &&
+      (!before.recording() || s.subtraction != before.subtraction ||
+       s.detector.cols != before.detector.cols || s.detector.rows != before.detector.rows ||
+       s.radiograph != before.radiograph);
+  s.take = before.take + (new_run ? 1 : 0);
   const bool was = state_.pedalled(), is = s.pedalled();
   const auto now = Clock::now();
   if (was && !is && pedal_since_) {
@@ -390,6 +443,7 @@ void Session::set_state(const SessionState& s) {
     pedal_since_ = now;
   }
   state_ = s;
+  return new_run && s.subtraction == protocol::Subtraction::dsa;
 }
 
 void Session::release_volume(Renderer& r) {
@@ -430,6 +484,7 @@ std::string Session::describe() const {
       {"format", protocol::to_string(s.format)},
       {"stream", protocol::to_string(s.stream)},
       {"pedal", s.pedal},
+      {"record", s.record},
       {"jpeg_quality", s.jpeg_quality},
       {"radiograph", s.radiograph},
       {"adaptive", s.adaptive},
@@ -480,6 +535,7 @@ std::string Session::describe() const {
       {"last_error", last_error_},
       {"ws", "/v1/sessions/" + id_ + "/ws"},
       {"mjpeg", "/v1/sessions/" + id_ + "/mjpeg"},
+      {"runs", "/v1/sessions/" + id_ + "/runs"},
   };
   return protocol::dump(j);
 }

@@ -13,6 +13,7 @@
 //   dose totals, ABC                       ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
+//   recorded runs                          Recorder (encoder threads add, io threads read; leaf)
 //   counters                               atomics
 // Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection).
 // Every other lock is a leaf: nothing else is locked or called out under it.
@@ -37,6 +38,7 @@
 #include "fluoro/protocol/messages.h"
 #include "frames.h"
 #include "quality.h"
+#include "recorder.h"
 #include "state.h"
 #include "subtractor.h"
 #include "viewers.h"
@@ -55,6 +57,7 @@ struct SessionDeps {
   std::function<void(const std::string& id)> on_idle;
   QualityMemory* quality_memory;
   SessionLimits limits;
+  std::shared_ptr<RecordingBudget> recording;  // shared by the server's sessions
 };
 
 class Session : public std::enable_shared_from_this<Session> {
@@ -91,6 +94,9 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string& volume_id() const { return volume_id_; }
   int subscribers() const { return viewers_.count(); }
   std::string describe() const;  // JSON: settings, counters, injections
+  const Recorder& runs() const { return recorder_; }
+  // Whether run `r` of the list is still growing (the session records into it now).
+  bool recording_into(const Recorder::Summary& r) const;
 
  private:
   struct Frame;  // one frame from its plan to its message (session.cpp)
@@ -107,10 +113,14 @@ class Session : public std::enable_shared_from_this<Session> {
   void render_failed(const std::exception& e);
   // Encoder threads: the frame's payloads (unless still) and its message, to the viewers.
   void finish(Frame& f);
+  // Encoder threads: a recorded frame (unsubtracted, with the shutters' window) to its run.
+  void record(const Frame& f, const Image& native, double window_lo, double window_hi, bool mask);
   // Contrast off the io threads: the distance field (encoder pool), then its GPU site.
   void prepare(Injections::Accepted a);
 
-  void set_state(const SessionState& s);  // under mutex_: the new state, and the pedal clock
+  // Under mutex_: the new state, the pedal clock, and the run frames go into (a new take when
+  // recording starts or a run's kind changes). True when a DSA run began: it takes a new mask.
+  bool set_state(const SessionState& s);
   // Under mutex_: an injection through the catheter in.device, its bolus delayed by the lumen's
   // fill and the fill recorded in s. Throws ApiError naming "device".
   Injections::Accepted inject_through(SessionState& s, const protocol::Control& c,
@@ -140,6 +150,7 @@ class Session : public std::enable_shared_from_this<Session> {
   Subtractor subtractor_;
   StillCache stills_;
   ExposureMeter exposure_;
+  Recorder recorder_;
   // Render thread only.
   Boluses boluses_;
   SceneQuality quality_;

@@ -48,6 +48,7 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
   take(s.format, spec.format);
   take(s.stream, spec.stream);
   take(s.pedal, spec.pedal);
+  take(s.record, spec.record);
   take(s.jpeg_quality, spec.jpeg_quality);
   take(s.radiograph, spec.radiograph);
   take(s.adaptive, spec.adaptive);

@@ -32,6 +32,8 @@ struct SessionState {
   protocol::PixelFormat format = protocol::PixelFormat::jpeg;
   protocol::StreamMode stream = protocol::StreamMode::continuous;
   bool pedal = false;
+  bool record = false;     // keep runs (recorder.h)
+  std::uint64_t take = 0;  // the run a recorded frame belongs to (Session::set_state counts)
   int jpeg_quality = 85;
   bool radiograph = false;
   bool adaptive = true;  // AdaptiveQuality while the C-arm moves
@@ -53,6 +55,8 @@ struct SessionState {
 
   // Frames go out: always, or while the pedal is down.
   bool streaming() const { return stream == protocol::StreamMode::continuous || pedal; }
+  // Frames go into a run.
+  bool recording() const { return record && streaming(); }
   // Fluoroscopy time runs: the pedal is down in pedal mode.
   bool pedalled() const { return stream == protocol::StreamMode::pedal && pedal; }
 };

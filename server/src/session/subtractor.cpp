@@ -18,7 +18,8 @@ double Subtractor::roadmap_floor(bool noisy, double n0) {
 
 Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& proj,
                         bool full_quality, bool noisy, double n0, EncodeOptions& o,
-                        const Collimation& c, const std::vector<std::uint8_t>& cover) {
+                        const Collimation& c, const std::vector<std::uint8_t>& cover,
+                        bool* captured) {
   if (mode == protocol::Subtraction::off) return p;
   std::lock_guard lock(mutex_);
   const bool stale = requested_ || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
@@ -31,6 +32,7 @@ Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& p
       return Image(p.cols, p.rows);
     }
     requested_ = false;
+    if (captured) *captured = true;
     mask_ = std::make_shared<Image>(p);
     mask_projection_ = proj;
     roadmap_ = Image(p.cols, p.rows);

@@ -32,11 +32,12 @@ class Subtractor {
   // gathers no opacity there, so a device that moved since the mask stays on top of the vessel
   // map (live) and leaves no trail in it. DSA takes it off with the mask like any anatomy: a
   // device that has not moved cancels, one that moved appears.
+  // captured (when given) is set when this frame became the mask.
   // DSA's window follows the signal from each mask on (detector.h, DsaWindow) over the open
   // field of `c`.
   Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
               bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
-              const std::vector<std::uint8_t>& device_cover = {});
+              const std::vector<std::uint8_t>& device_cover = {}, bool* captured = nullptr);
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the
   // noise's maxima): a few sigma of the subtracted noise.

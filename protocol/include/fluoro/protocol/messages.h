@@ -46,6 +46,11 @@ struct DetectorSetting {
 struct Pedal {
   bool on = false;
 };
+// Recording on or off: while on, each pedal-down sequence (or stretch of continuous streaming)
+// is kept as a run, downloadable as DICOM (GET /v1/sessions/{id}/runs).
+struct Record {
+  bool on = false;
+};
 struct Injection {
   int label = 0;  // vessel label (phantom: 1..10); 0: any vessel at tip_mm
   double rate_ml_s = 0, duration_s = 0;
@@ -155,7 +160,7 @@ void check_device_points(const std::vector<DevicePoint>& points, double r_mm,
                          const std::string& field);
 
 using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting,
-                          Effects, SubtractionSetting, Mask, Devices, DevicePoints>;
+                          Effects, SubtractionSetting, Mask, Devices, DevicePoints, Record>;
 struct Control {
   std::uint64_t seq = 0;  // the client's sequence number, echoed in frames and replies
   Body body;
@@ -184,6 +189,7 @@ struct SessionSpec {
   std::optional<PixelFormat> format;
   std::optional<StreamMode> stream;
   std::optional<bool> pedal;
+  std::optional<bool> record;       // keep runs (Record)
   std::optional<int> jpeg_quality;  // [1, 100]
   std::optional<bool> radiograph;   // display look: false = fluoroscopy (dense is dark)
   std::optional<bool> adaptive;     // cheaper quality levels while the C-arm moves (default on)

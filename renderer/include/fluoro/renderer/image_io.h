@@ -2,6 +2,7 @@
 // image files (OpenImageIO inside).
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -20,8 +21,15 @@ struct DisplayOptions {
   double window_lo = 0.0, window_hi = 0.0;
 };
 
+// The window on p a display uses: o's, or the automatic one (both 0) for this image.
+struct DisplayWindow {
+  double lo, hi;
+};
+DisplayWindow display_window(const Image& line_integral, const DisplayOptions& o);
 // Display grey levels in [0, 1] from line integrals.
 Image display_image(const Image& line_integral, const DisplayOptions& o);
+// Grey levels in [0, 1] as 16-bit values (0..65535, rounded): raw16 frames, recorded runs.
+std::vector<std::uint16_t> display_u16(const Image& display);
 Image intensity_image(const Image& line_integral);  // I/I0 = exp(-p)
 
 // .png (display only, 8 or 16 bit), .tif / .tiff and .exr (float32 single channel for

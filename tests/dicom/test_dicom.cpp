@@ -1,0 +1,216 @@
+// Recorded runs as DICOM XA (dicom/): dicom3tools' dciodvfy finds no error in what
+// fluoro_dicom writes, and DCMTK reads back the frames, the timing, the angles, the masks, the
+// dose and the Modality LUT as they were given.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include <dcmtk/dcmdata/dcdeftag.h>
+#include <dcmtk/dcmdata/dcfilefo.h>
+#include <dcmtk/dcmdata/dcitem.h>
+
+#include "fluoro/dicom/run.h"
+
+namespace fluoro::dicom {
+namespace {
+
+// A 32 x 24 run of five frames: a ramp shifted by the frame number, the C-arm rotating 5
+// degrees a frame, a mask at frame 1 and another at frame 4, the blades in from two sides.
+Run sample_run() {
+  Run r;
+  r.cols = 32;
+  r.rows = 24;
+  r.window_lo = 0.5;
+  r.window_hi = 6.5;
+  r.pixel_spacing_mm[0] = 12.5;
+  r.pixel_spacing_mm[1] = 9.375;
+  r.sid_mm = 1100;
+  r.sod_mm = 750;
+  r.table_mm = {10, -20, 30};
+  r.collimation[0] = 0.25;  // left
+  r.collimation[3] = 0.5;   // bottom
+  r.kvp = 72;
+  r.ma = 12.5;
+  r.pulse_ms = 6;
+  r.fps = 15;
+  r.air_kerma_mgy = 1.25;
+  r.dap_gy_cm2 = 0.0375;
+  r.contrast = true;
+  r.masks = {{1, 1, 3}, {4, 4, 5}};
+  r.date = "20261221";
+  r.time = "101500.250000";
+  r.description = "DSA run 1";
+  for (int k = 0; k < 5; ++k) {
+    auto px = std::make_shared<std::vector<std::uint16_t>>(std::size_t(r.cols * r.rows));
+    for (std::size_t i = 0; i < px->size(); ++i) (*px)[i] = std::uint16_t(i * 50 + k * 1000);
+    r.frames.push_back({px, k * 66.7 + (k >= 3 ? 66.7 : 0), -10.0 + 5 * k, 2.0});
+  }
+  return r;
+}
+
+std::string run_command(const std::string& cmd) {
+  std::string out;
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) throw std::runtime_error("cannot run " + cmd);
+  char buf[4096];
+  while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  pclose(p);
+  return out;
+}
+
+std::filesystem::path temp_file(const std::string& name) {
+  return std::filesystem::temp_directory_path() /
+         ("fluoro-test-" + std::to_string(getpid()) + "-" + name);
+}
+
+double number(DcmItem& d, const DcmTagKey& tag, unsigned long at = 0) {
+  Float64 v = 0;
+  EXPECT_TRUE(d.findAndGetFloat64(tag, v, at).good())
+      << DcmTag(tag).getTagName() << "[" << at << "]";
+  return v;
+}
+std::string text(DcmItem& d, const DcmTagKey& tag) {
+  OFString v;
+  d.findAndGetOFStringArray(tag, v);
+  return v.c_str();
+}
+
+TEST(DicomRun, DciodvfyFindsNoErrorInADsaRun) {
+  if (run_command("command -v dciodvfy").empty())
+    FAIL() << "dciodvfy is not installed (Debian dicom3tools; scripts/install-deps.sh --test)";
+  const auto path = temp_file("dsa.dcm");
+  write_run_file(sample_run(), path.string());
+  const std::string report = run_command("dciodvfy " + path.string());
+  EXPECT_NE(report.find("XAImage"), std::string::npos) << report;
+  EXPECT_EQ(report.find("Error"), std::string::npos) << report;
+  std::filesystem::remove(path);
+}
+
+TEST(DicomRun, ReadsBackAsWritten) {
+  const dicom::Run r = sample_run();
+  const auto path = temp_file("read.dcm");
+  write_run_file(r, path.string());
+  DcmFileFormat file;
+  ASSERT_TRUE(file.loadFile(path.c_str()).good());
+  DcmDataset& d = *file.getDataset();
+  EXPECT_EQ(text(d, DCM_SOPClassUID), "1.2.840.10008.5.1.4.1.1.12.1");  // XA Image Storage
+  EXPECT_EQ(text(d, DCM_Modality), "XA");
+  EXPECT_EQ(text(d, DCM_PatientName), "TRAINING^PATIENT");
+  EXPECT_EQ(text(d, DCM_NumberOfFrames), "5");
+  Uint16 rows = 0, cols = 0;
+  d.findAndGetUint16(DCM_Rows, rows);
+  d.findAndGetUint16(DCM_Columns, cols);
+  EXPECT_EQ(rows, 24);
+  EXPECT_EQ(cols, 32);
+  // Every frame's pixels, in order.
+  const Uint16* px = nullptr;
+  unsigned long count = 0;
+  ASSERT_TRUE(d.findAndGetUint16Array(DCM_PixelData, px, &count).good());
+  ASSERT_EQ(count, 5ul * 32 * 24);
+  for (int k = 0; k < 5; ++k)
+    for (std::size_t i = 0; i < 32 * 24; i += 97)
+      ASSERT_EQ(px[k * 32 * 24 + i], (*r.frames[std::size_t(k)].pixels)[i]) << k << " " << i;
+  // Frame times (the fourth came a tick late) and the C-arm's steps.
+  const double times[] = {0, 66.7, 66.7, 133.4, 66.7};
+  for (unsigned long k = 0; k < 5; ++k) {
+    EXPECT_NEAR(number(d, DCM_FrameTimeVector, k), times[k], 1e-6) << k;
+    EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, k), k ? 5.0 : 0.0, 1e-9) << k;
+    EXPECT_NEAR(number(d, DCM_PositionerSecondaryAngleIncrement, k), 0.0, 1e-9) << k;
+  }
+  EXPECT_EQ(text(d, DCM_PositionerMotion), "DYNAMIC");
+  EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngle), -10, 1e-9);
+  EXPECT_NEAR(number(d, DCM_PositionerSecondaryAngle), 2, 1e-9);
+  EXPECT_NEAR(number(d, DCM_DistanceSourceToDetector), 1100, 1e-9);
+  EXPECT_NEAR(number(d, DCM_DistanceSourceToPatient), 750, 1e-9);
+  EXPECT_NEAR(number(d, DCM_ImagerPixelSpacing, 0), 12.5, 1e-9);
+  EXPECT_NEAR(number(d, DCM_ImagerPixelSpacing, 1), 9.375, 1e-9);
+  EXPECT_NEAR(number(d, DCM_KVP), 72, 1e-9);
+  EXPECT_EQ(text(d, DCM_XRayTubeCurrent), "13");  // IS: whole mA
+  EXPECT_NEAR(number(d, DCM_XRayTubeCurrentInmA), 12.5, 1e-9);
+  EXPECT_EQ(text(d, DCM_ExposureInuAs), "75");
+  EXPECT_EQ(text(d, DCM_RadiationSetting), "GR");
+  EXPECT_NEAR(number(d, DCM_EntranceDoseInmGy), 1.25, 1e-9);
+  EXPECT_NEAR(number(d, DCM_ImageAndFluoroscopyAreaDoseProduct), 0.375, 1e-9);  // dGy cm^2
+  EXPECT_NEAR(number(d, DCM_TableTopLongitudinalPosition), 30, 1e-9);
+  EXPECT_NEAR(number(d, DCM_TableTopVerticalPosition), 20, 1e-9);
+  // The blades: 8 of 32 columns from the left, 12 of 24 rows from the bottom.
+  EXPECT_EQ(text(d, DCM_CollimatorLeftVerticalEdge), "9");
+  EXPECT_EQ(text(d, DCM_CollimatorRightVerticalEdge), "32");
+  EXPECT_EQ(text(d, DCM_CollimatorUpperHorizontalEdge), "1");
+  EXPECT_EQ(text(d, DCM_CollimatorLowerHorizontalEdge), "12");
+  EXPECT_EQ(text(d, DCM_ContrastBolusAgent), "IODINE");
+  // The masks: frame 1 off frames 1-3, frame 4 off frames 4-5.
+  EXPECT_EQ(text(d, DCM_RecommendedViewingMode), "SUB");
+  for (int k = 0; k < 2; ++k) {
+    DcmItem* m = nullptr;
+    ASSERT_TRUE(d.findAndGetSequenceItem(DCM_MaskSubtractionSequence, m, k).good());
+    EXPECT_EQ(text(*m, DCM_MaskOperation), "AVG_SUB");
+    EXPECT_EQ(text(*m, DCM_MaskFrameNumbers), k ? "4" : "1");
+    EXPECT_EQ(text(*m, DCM_ApplicableFrameRange), k ? "4\\5" : "1\\3");
+  }
+  // The Modality LUT gives I/I0 back: stored 0 is p = hi, 65535 is p = lo (fluoroscopy look).
+  DcmItem* lut = nullptr;
+  ASSERT_TRUE(d.findAndGetSequenceItem(DCM_ModalityLUTSequence, lut, 0).good());
+  const Uint16* data = nullptr;
+  ASSERT_TRUE(lut->findAndGetUint16Array(DCM_LUTData, data, &count).good());
+  ASSERT_EQ(count, 65536ul);
+  EXPECT_NEAR(data[0], 65535 * std::exp(-6.5), 0.5);
+  EXPECT_NEAR(data[65535], 65535 * std::exp(-0.5), 0.5);
+  EXPECT_NEAR(data[32768], 65535 * std::exp(-(0.5 + (1 - 32768 / 65535.0) * 6.0)), 0.5);
+  std::filesystem::remove(path);
+}
+
+TEST(DicomRun, AStillFluoroscopyRunHasNoMasksOrIncrements) {
+  dicom::Run r = sample_run();
+  r.masks.clear();
+  r.contrast = false;
+  for (auto& f : r.frames) f.primary_deg = 30;
+  const auto path = temp_file("still.dcm");
+  write_run_file(r, path.string());
+  DcmFileFormat file;
+  ASSERT_TRUE(file.loadFile(path.c_str()).good());
+  DcmDataset& d = *file.getDataset();
+  EXPECT_EQ(text(d, DCM_PositionerMotion), "STATIC");
+  EXPECT_FALSE(d.tagExists(DCM_PositionerPrimaryAngleIncrement));
+  EXPECT_FALSE(d.tagExists(DCM_MaskSubtractionSequence));
+  EXPECT_FALSE(d.tagExists(DCM_ContrastBolusAgent));
+  EXPECT_EQ(text(d, DCM_RadiationSetting), "SC");
+  const std::string report = run_command("dciodvfy " + path.string());
+  EXPECT_EQ(report.find("Error"), std::string::npos) << report;
+  std::filesystem::remove(path);
+}
+
+TEST(DicomRun, InconsistentRunsAreRefusedByName) {
+  dicom::Run r = sample_run();
+  r.frames[2].pixels = std::make_shared<std::vector<std::uint16_t>>(10);
+  try {
+    write_run(r);
+    FAIL() << "a short frame was written";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "frame 3 is not 32 x 24");
+  }
+  r = sample_run();
+  r.masks = {{6, 1, 5}};
+  EXPECT_THROW(write_run(r), std::invalid_argument);
+  r = sample_run();
+  r.frames.clear();
+  EXPECT_THROW(write_run(r), std::invalid_argument);
+  r = sample_run();
+  r.window_hi = r.window_lo;
+  EXPECT_THROW(write_run(r), std::invalid_argument);
+  EXPECT_THROW(write_run_file(sample_run(), "/nonexistent/dir/x.dcm"), std::runtime_error);
+}
+
+TEST(DicomRun, ClinicalAngleNotation) {
+  EXPECT_EQ(clinical_angles(30, 15), "LAO 30 CRA 15");
+  EXPECT_EQ(clinical_angles(-45.4, -20.6), "RAO 45 CAU 21");
+  EXPECT_EQ(clinical_angles(0, 0), "LAO 0 CRA 0");
+}
+
+}  // namespace
+}  // namespace fluoro::dicom
