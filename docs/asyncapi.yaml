@@ -84,6 +84,7 @@ channels:
       pose: {$ref: '#/components/messages/pose'}
       detector: {$ref: '#/components/messages/detector'}
       pedal: {$ref: '#/components/messages/pedal'}
+      record: {$ref: '#/components/messages/record'}
       inject: {$ref: '#/components/messages/inject'}
       beam: {$ref: '#/components/messages/beam'}
       effects: {$ref: '#/components/messages/effects'}
@@ -112,6 +113,7 @@ operations:
       - $ref: '#/channels/session/messages/pose'
       - $ref: '#/channels/session/messages/detector'
       - $ref: '#/channels/session/messages/pedal'
+      - $ref: '#/channels/session/messages/record'
       - $ref: '#/channels/session/messages/inject'
       - $ref: '#/channels/session/messages/beam'
       - $ref: '#/channels/session/messages/effects'
@@ -181,6 +183,14 @@ components:
       x-fluoro-max-bytes: 65536
       examples:
         - payload: {type: pedal, seq: 3, 'on': true}
+    record:
+      name: record
+      title: Recording on or off (each pedal-down sequence becomes a run, GET /v1/sessions/{id}/runs)
+      contentType: application/json
+      payload: {$ref: '#/components/schemas/RecordControl'}
+      x-fluoro-max-bytes: 65536
+      examples:
+        - payload: {type: record, seq: 4, 'on': true}
     inject:
       name: inject
       title: Inject contrast
@@ -398,7 +408,7 @@ components:
     ControlType:
       type: string
       enum: [pose, detector, pedal, inject, frame_rate, format, beam, effects, subtraction, mask,
-             devices, device_points]
+             devices, device_points, record]
 
     # ---- Controls ----
     PoseControl:
@@ -430,6 +440,14 @@ components:
       required: [type, seq, 'on']
       properties:
         type: {type: string, const: pedal}
+        seq: {$ref: '#/components/schemas/Seq'}
+        'on': {type: boolean}
+    RecordControl:
+      type: object
+      additionalProperties: false
+      required: [type, seq, 'on']
+      properties:
+        type: {type: string, const: record}
         seq: {$ref: '#/components/schemas/Seq'}
         'on': {type: boolean}
     InjectControl:

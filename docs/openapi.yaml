@@ -649,6 +649,78 @@ paths:
       '405': {$ref: '#/components/responses/MethodNotAllowed'}
       '404': {$ref: '#/components/responses/NotFound'}
 
+  /v1/sessions/{id}/runs:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+    get:
+      operationId: listRuns
+      tags: [sessions]
+      summary: The session's recorded runs (while `record` is on, each pedal-down sequence)
+      description: |
+        A run is one pedal-down sequence (streaming continuously: one stretch with `record` on),
+        and a new one starts when the subtraction mode, the detector matrix or the display look
+        changes. At most 16 a session; all sessions' frames share `--max-recording-mib`, the
+        session's oldest finished run going first when it is spent (and failing that the run
+        stops growing, `truncated`). Runs end with their session.
+      responses:
+        '200':
+          description: The runs, oldest first, and the server's recording budget.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/RunList'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/sessions/{id}/runs/{run}:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+      - name: run
+        in: path
+        required: true
+        description: The run's number (`run` in the list).
+        schema: {type: string, minLength: 1}
+    get:
+      operationId: downloadRun
+      tags: [sessions]
+      summary: One run as a DICOM X-Ray Angiographic (XA) multi-frame file
+      description: |
+        Explicit VR little endian. The frames are the native 16-bit display images in the run's
+        fixed window; a DSA run carries its masks (Mask Subtraction Sequence, AVG_SUB) for the
+        viewer to subtract. docs/PROTOCOL.md, "Recorded runs", lists the attributes.
+      responses:
+        '200':
+          description: The file.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Content-Disposition:
+              required: true
+              schema: {type: string, pattern: '^attachment; filename="fluoro-[^"/]+-run[0-9]+\.dcm"$'}
+          content:
+            application/dicom:
+              schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such session (field `id`), or no run of that number with frames (field `run`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
   /v1/render:
     post:
       operationId: renderOnce
@@ -1390,6 +1462,7 @@ components:
         format: {$ref: '#/components/schemas/PixelFormat'}
         stream: {$ref: '#/components/schemas/StreamMode'}
         pedal: {type: boolean}
+        record: {type: boolean, description: 'Keep runs (GET /v1/sessions/{id}/runs); default false.'}
         jpeg_quality: {type: integer, minimum: 1, maximum: 100}
         radiograph: {type: boolean, description: 'Display look: false = fluoroscopy (dense is dark).'}
         adaptive: {type: boolean, description: Cheaper quality levels while the C-arm moves.}
@@ -1402,11 +1475,11 @@ components:
       description: A session's settings as they are now, its counters, dose and devices.
       type: object
       additionalProperties: false
-      required: [id, volume, pose, detector, method, fps, format, stream, pedal, jpeg_quality,
+      required: [id, volume, pose, detector, method, fps, format, stream, pedal, record, jpeg_quality,
                  radiograph, adaptive, last_seq, connections, frames_rendered, frames_still,
                  frames_delivered, frames_dropped, ticks_skipped, fluoro_time_s, air_kerma_mgy,
                  dap_gy_cm2, pulses, dose_model, beam, effects, subtraction, devices,
-                 active_boluses, injections, last_error, ws, mjpeg]
+                 active_boluses, injections, last_error, ws, mjpeg, runs]
       properties:
         id:
           type: string
@@ -1436,6 +1509,7 @@ components:
         format: {$ref: '#/components/schemas/PixelFormat'}
         stream: {$ref: '#/components/schemas/StreamMode'}
         pedal: {type: boolean}
+        record: {type: boolean}
         jpeg_quality: {type: integer, minimum: 1, maximum: 100}
         radiograph: {type: boolean}
         adaptive: {type: boolean}
@@ -1507,6 +1581,45 @@ components:
         mjpeg:
           type: string
           pattern: '^/v1/sessions/[^/]+/mjpeg$'
+        runs:
+          type: string
+          pattern: '^/v1/sessions/[^/]+/runs$'
+
+    RunList:
+      type: object
+      additionalProperties: false
+      required: [runs, recording_budget_bytes, recording_used_bytes]
+      properties:
+        runs:
+          type: array
+          maxItems: 16
+          items: {$ref: '#/components/schemas/Run'}
+        recording_budget_bytes: {type: integer, minimum: 0, description: '--max-recording-mib, in bytes: all sessions together.'}
+        recording_used_bytes: {type: integer, minimum: 0}
+
+    Run:
+      description: A recorded run.
+      type: object
+      additionalProperties: false
+      required: [run, started, frames, duration_s, subtraction, masks, cols, rows, air_kerma_mgy,
+                 dap_gy_cm2, bytes, recording, truncated, dicom]
+      properties:
+        run: {type: integer, minimum: 1, description: 'Its number in the session, from 1.'}
+        started: {type: string, format: date-time, description: The first frame's capture time (UTC).}
+        frames: {type: integer, minimum: 0}
+        duration_s: {type: number, minimum: 0, description: From the first frame to the last.}
+        subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        masks: {type: integer, minimum: 0, description: 'DSA masks taken during the run (each run takes its own at its start).'}
+        cols: {type: integer, minimum: 1}
+        rows: {type: integer, minimum: 1}
+        air_kerma_mgy: {type: number, minimum: 0, description: Reference air kerma of the run's pulses.}
+        dap_gy_cm2: {type: number, minimum: 0, description: Its kerma-area product.}
+        bytes: {type: integer, minimum: 0, description: Memory its frames hold (2 bytes a pixel).}
+        recording: {type: boolean, description: The session records into it now.}
+        truncated: {type: boolean, description: The recording budget was spent; later frames were not kept.}
+        dicom:
+          type: string
+          pattern: '^/v1/sessions/[^/]+/runs/[0-9]+$'
 
     InjectionEcho:
       description: |

@@ -39,7 +39,7 @@ gtest_discover_tests(test_dicom)
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
                server/test_routes.cpp server/test_devices_state.cpp server/test_exposure.cpp
-               server/test_operations_units.cpp)
+               server/test_operations_units.cpp server/test_recorder.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -138,6 +138,12 @@ set_tests_properties(conformance.api PROPERTIES TIMEOUT 300 RESOURCE_LOCK fluoro
 add_test(NAME python.client
          COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/python/test_client.py $<TARGET_FILE:fluorod>)
 set_tests_properties(python.client PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)
+# Recorded runs end to end: fluorod's and `fluoro render --out .dcm`'s DICOM through dciodvfy,
+# dcmdump and pydicom (python3-pydicom), the frames against the streamed ones.
+add_test(NAME python.runs
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/python/test_runs.py
+                 $<TARGET_FILE:fluorod> $<TARGET_FILE:fluoro>)
+set_tests_properties(python.runs PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)
 
 # The same server tests against the sanitized daemons (server/CMakeLists.txt): a report in
 # fluorod's log fails the test (Daemon::stop). ASan + UBSan run every server, hostile and

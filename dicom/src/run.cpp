@@ -15,6 +15,7 @@
 #include <dcmtk/dcmdata/dcfilefo.h>
 #include <dcmtk/dcmdata/dcitem.h>
 #include <dcmtk/dcmdata/dcostrmb.h>
+#include <dcmtk/dcmdata/dcpixel.h>
 #include <dcmtk/dcmdata/dcuid.h>
 
 namespace fluoro::dicom {
@@ -248,33 +249,36 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
     put(d, DCM_RecommendedViewingMode, "SUB");
   }
 
-  std::vector<Uint16> pixels;
-  pixels.reserve(std::size_t(count) * std::size_t(r.cols) * std::size_t(r.rows));
-  for (const RunFrame& f : r.frames)
-    pixels.insert(pixels.end(), f.pixels->begin(), f.pixels->end());
-  if (d.putAndInsertUint16Array(DCM_PixelData, pixels.data(),
-                                static_cast<unsigned long>(pixels.size()))
-          .bad())
+  // Written straight into DCMTK's own buffer: a long run is hundreds of MB.
+  const std::size_t n = std::size_t(r.cols) * std::size_t(r.rows);
+  if (std::size_t(count) * n > 0x7fffffffu) throw std::invalid_argument("a run over 2^31 pixels");
+  auto pixels = std::make_unique<DcmPixelData>(DCM_PixelData);
+  pixels->setVR(EVR_OW);
+  Uint16* out = nullptr;
+  if (pixels->createUint16Array(Uint32(std::size_t(count) * n), out).bad() || !out)
+    throw std::runtime_error("DICOM: cannot allocate the pixel data");
+  for (const RunFrame& f : r.frames) out = std::copy(f.pixels->begin(), f.pixels->end(), out);
+  if (d.insert(pixels.get(), true).bad())
     throw std::runtime_error("DICOM: cannot set the pixel data");
+  (void)pixels.release();  // the dataset owns it now
   return file;
 }
 
 }  // namespace
 
-std::vector<std::uint8_t> write_run(const Run& run) {
+std::string write_run(const Run& run) {
   auto file = dataset_of(run);
   const E_TransferSyntax xfer = EXS_LittleEndianExplicit;
   if (OFCondition c = file->validateMetaInfo(xfer); c.bad())
     throw std::runtime_error(std::string("DICOM: ") + c.text());
-  std::vector<std::uint8_t> out;
+  std::string out;
   std::vector<char> buffer(1 << 20);
   DcmOutputBufferStream stream(buffer.data(), offile_off_t(buffer.size()));
   const auto drain = [&] {
     void* p = nullptr;
     offile_off_t n = 0;
     stream.flushBuffer(p, n);
-    out.insert(out.end(), static_cast<const std::uint8_t*>(p),
-               static_cast<const std::uint8_t*>(p) + n);
+    out.append(static_cast<const char*>(p), std::size_t(n));
   };
   file->transferInit();
   OFCondition c;
@@ -288,9 +292,9 @@ std::vector<std::uint8_t> write_run(const Run& run) {
 }
 
 void write_run_file(const Run& run, const std::string& path) {
-  const std::vector<std::uint8_t> bytes = write_run(run);
+  const std::string bytes = write_run(run);
   std::ofstream f(path, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+  f.write(bytes.data(), std::streamsize(bytes.size()));
   if (!f.flush()) throw std::runtime_error(path + ": cannot write it");
 }
 

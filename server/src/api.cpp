@@ -482,12 +482,21 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
                    "session " + s->id() + " has no run '" + protocol::printable(which) +
                        "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
   run->software_version = std::string("fluorod ") + build_version();
-  asio::post(encoders_, [run = std::move(*run), id = s->id(), number, reply]() mutable {
+  // A file being written holds about twice its run: two at a time.
+  if (downloads_.fetch_add(1) >= kMaxRunDownloads) {
+    downloads_--;
+    throw ApiError(ErrorCode::busy, "",
+                   "two recorded runs are being written already; try again shortly");
+  }
+  asio::post(encoders_, [this, run = std::move(*run), id = s->id(), number, reply]() mutable {
+    struct Done {
+      std::atomic<int>& n;
+      ~Done() { n--; }
+    } done{downloads_};
     try {
-      const std::vector<std::uint8_t> bytes = dicom::write_run(run);
       reply({200,
              "application/dicom",
-             std::string(bytes.begin(), bytes.end()),
+             dicom::write_run(run),
              {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
                                           std::to_string(number) + ".dcm\""}}});
     } catch (...) {

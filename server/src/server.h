@@ -130,8 +130,10 @@ class Server {
     std::map<std::string, int> per_ip;
   };
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
-  std::atomic<int> renders_{0};   // one-shot renders queued or running
-  QualityMemory quality_memory_;  // render thread only (session/quality.h)
+  std::atomic<int> renders_{0};  // one-shot renders queued or running
+  static constexpr int kMaxRunDownloads = 2;
+  std::atomic<int> downloads_{0};  // recorded runs being written as DICOM
+  QualityMemory quality_memory_;   // render thread only (session/quality.h)
   // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
   std::shared_ptr<RecordingBudget> recording_;
 };

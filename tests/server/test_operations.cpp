@@ -184,5 +184,44 @@ TEST(Operations, MetricsPassPromtoolAndTimeEachRoute) {
   EXPECT_EQ(rc, 0) << "promtool check metrics:\n" << said;
 }
 
+// A recorded run through the C++ client: listed, downloaded as a DICOM Part 10 file, and
+// refused by name where it does not exist (tests/python/test_runs.py checks the file itself).
+TEST(Operations, ARecordedRunIsListedAndDownloadsAsDicom) {
+  Daemon d({});
+  const std::string id = create_session(
+      d.url(), R"({"detector": {"cols": 32, "rows": 24}, "format": "raw16", "record": true})");
+  {
+    boost::asio::io_context ioc;
+    auto ws = raw_websocket(ioc, d, id);
+    for (int frames = 0; frames < 5;) {
+      beast::flat_buffer b;
+      ws->read(b);
+      if (!ws->got_text()) ++frames;
+    }
+  }
+  ASSERT_EQ(http_request(d.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status,
+            200);
+  const json list = get_json(d.url(), "/v1/sessions/" + id + "/runs");
+  ASSERT_EQ(list["runs"].size(), 1u) << list;
+  const json& run = list["runs"][0];
+  EXPECT_EQ(run["run"], 1);
+  EXPECT_GE(run["frames"].get<int>(), 5);
+  EXPECT_EQ(run["recording"], false);
+  EXPECT_EQ(run["dicom"], "/v1/sessions/" + id + "/runs/1");
+  EXPECT_EQ(list["recording_budget_bytes"], 512ll * 1024 * 1024);
+  const auto file = http_request(d.url(), "GET", "/v1/sessions/" + id + "/runs/1");
+  ASSERT_EQ(file.status, 200);
+  EXPECT_EQ(file.content_type, "application/dicom");
+  EXPECT_EQ(file.header("Content-Disposition"),
+            "attachment; filename=\"fluoro-" + id + "-run1.dcm\"");
+  ASSERT_GT(file.body.size(), 132u + std::size_t(run["frames"].get<int>()) * 32 * 24 * 2);
+  EXPECT_EQ(file.body.substr(128, 4), "DICM");
+  EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v1/sessions/" + id + "/runs/2")),
+            std::make_pair(404, std::string("run")));
+  EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + id + "/runs/1").status, 405);
+  EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + id)["record"], false);
+  EXPECT_EQ(d.stop(), 0);
+}
+
 }  // namespace
 }  // namespace fluoro::test

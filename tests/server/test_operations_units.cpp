@@ -65,6 +65,8 @@ TEST(Routing, RouteLabelsAreAFixedSet) {
   EXPECT_EQ(route_template("/v1//sessions/s123"), "/v1/sessions/{id}");
   EXPECT_EQ(route_template("/v1/sessions/s123/ws"), "/v1/sessions/{id}/ws");
   EXPECT_EQ(route_template("/v1/sessions/s123/mjpeg"), "/v1/sessions/{id}/mjpeg");
+  EXPECT_EQ(route_template("/v1/sessions/s123/runs"), "/v1/sessions/{id}/runs");
+  EXPECT_EQ(route_template("/v1/sessions/s123/runs/7"), "/v1/sessions/{id}/runs/{run}");
   EXPECT_EQ(route_template("/v1/render"), "/v1/render");
   EXPECT_EQ(route_template("/app.js"), "static");
   EXPECT_EQ(route_template("/v1/sessions/s1/x/y"), "other");

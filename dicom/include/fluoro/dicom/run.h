@@ -63,7 +63,7 @@ struct Run {
 
 // The Part 10 file's bytes (explicit VR little endian). Throws std::invalid_argument naming
 // what is inconsistent (no frames, a frame of the wrong size, a mask outside the run).
-std::vector<std::uint8_t> write_run(const Run& run);
+std::string write_run(const Run& run);
 // The same written to `path`; throws std::runtime_error naming the file.
 void write_run_file(const Run& run, const std::string& path);
 

@@ -1,0 +1,86 @@
+// A session's recorded runs (docs/PROTOCOL.md, "Recorded runs"): while `record` is on, each
+// pedal-down sequence (or, streaming continuously, each stretch with recording on) is a run,
+// and so is each change of subtraction mode, detector matrix or display look. Frames are kept
+// as the 16-bit display image of the native (unsubtracted) frame, in one window fixed at the
+// run's first frame, so that a DSA run's masks subtract in the viewer as they did on the
+// stream. Memory is bounded by a budget the whole server shares: when it is spent the session
+// drops its own oldest finished run, and failing that the current run stops growing
+// (truncated). Encoder threads add frames (in any order: they are kept by frame number); io
+// threads list and export. One leaf mutex.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "fluoro/dicom/run.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/image.h"
+#include "state.h"
+
+namespace fluoro::server {
+
+// The bytes all sessions' runs may hold (fluorod --max-recording-mib).
+struct RecordingBudget {
+  explicit RecordingBudget(std::int64_t bytes) : cap(bytes) {}
+  const std::int64_t cap;
+  std::atomic<std::int64_t> used{0};
+  bool take(std::int64_t n);  // false (and nothing taken) when it would pass the cap
+  void give(std::int64_t n) { used -= n; }
+};
+
+class Recorder {
+ public:
+  static constexpr std::size_t kMaxRuns = 16;  // per session; the oldest goes first
+
+  explicit Recorder(std::shared_ptr<RecordingBudget> budget) : budget_(std::move(budget)) {}
+  ~Recorder();
+  Recorder(const Recorder&) = delete;
+  Recorder& operator=(const Recorder&) = delete;
+
+  struct FrameIn {
+    std::uint64_t number = 0;
+    std::chrono::system_clock::time_point captured;
+    const SessionState* s = nullptr;  // the frame's state (s->take names its run)
+    const Projection* projection = nullptr;
+    const Image* native = nullptr;        // line integrals after the detector chain, unsubtracted
+    double window_lo = 0, window_hi = 0;  // the shutters' window on p (0, 0: automatic)
+    bool mask = false;                    // the subtractor took this frame as its mask
+    bool contrast = false;                // a bolus was in this frame
+    double air_kerma_mgy = 0, dap_gy_cm2 = 0;  // the session's totals after this frame's pulse
+    double pulse_kerma_mgy = 0, pulse_dap_gy_cm2 = 0;  // one pulse's
+  };
+  void add(const FrameIn& f);
+
+  struct Summary {
+    int run = 0;          // 1, 2, ... in the session
+    std::string started;  // ISO 8601 UTC
+    int frames = 0;
+    double duration_s = 0;
+    protocol::Subtraction subtraction = protocol::Subtraction::off;
+    int masks = 0;
+    int cols = 0, rows = 0;
+    double air_kerma_mgy = 0, dap_gy_cm2 = 0;
+    std::int64_t bytes = 0;
+    bool truncated = false;
+    std::uint64_t take = 0;
+  };
+  std::vector<Summary> list() const;
+  // The run numbered `run` as a DICOM dataset description, or nullopt.
+  std::optional<dicom::Run> run(int run) const;
+
+ private:
+  struct Stored;
+  std::shared_ptr<RecordingBudget> budget_;
+  mutable std::mutex mutex_;
+  std::deque<std::shared_ptr<Stored>> runs_;
+  int next_run_ = 1;
+};
+
+}  // namespace fluoro::server
