@@ -3,6 +3,8 @@
 // - C-arm controls send pose messages, coalesced to one per animation frame.
 // - A lost connection or session is recovered by itself: the page reattaches, or recreates the
 //   session with its settings, and says so in plain words.
+// - The case (a volume the server has) is chosen from a list; a new case is a new session.
+// - With "record" on, each pedal press is a run, listed and downloadable as DICOM XA.
 // - A guidewire (and a catheter following it) can be advanced and retracted along a path built
 //   from the volume's vessel axes; the session's devices are listed with their tip pixels (the
 //   `tips` event) and marked on the image.
@@ -26,6 +28,7 @@ const state = saved?.state ?? {
 state.beam ??= { kvp: 80, ma: 10, abc: false, polychromatic: false };
 state.effects ??= { noise: false, scatter: false, collimation: [0, 0, 0, 0] };
 state.subtraction ??= 'off';
+state.record ??= false;
 let sessionId = saved?.id ?? null;
 let ws = null;
 let seq = 0;
@@ -38,6 +41,8 @@ const latencies = [];              // pose-to-frame samples (ms)
 let frames = 0, lastFrame = null, fluoroS = 0, kermaMgy = 0, dapGyCm2 = 0, decoding = false, queued = null;
 let tube = { kvp: 80, ma: 10 };    // as the server last reported it (the ABC moves it)
 let explained = false;             // a closing event already said why the socket ends
+let cases = [];                    // the volumes the server has (GET /v1/volumes)
+let runs = [];                     // the session's recorded runs (GET .../runs)
 
 // The devices panel: the path the wire follows, how far it is in, and what the session shows.
 const WIRE_MIN_MM = 5;             // a shorter wire is taken out of the set
@@ -77,7 +82,18 @@ function stats() {
   while (arrivals.length && arrivals[0] < now - 2000) arrivals.shift();
   const fps = arrivals.length > 1 && pedal ? (arrivals.length - 1) / ((arrivals.at(-1) - arrivals[0]) / 1000) : 0;
   return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
-           connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction };
+           connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction,
+           caseId: state.volume, cases: cases.map((v) => v.id), record: state.record, runs: structuredClone(runs),
+           angles: clinicalAngles(state.pose) };
+}
+// The C-arm's angles as a radiologist writes them: "LAO 30 CRA 15".
+function clinicalAngles(p) {
+  const part = (v, pos, neg) => `${v < 0 ? neg : pos} ${Math.abs(Math.round(v))}`;
+  return `${part(p.primary_deg, 'LAO', 'RAO')} ${part(p.secondary_deg, 'CRA', 'CAU')}`;
+}
+function caseName(id) {
+  const v = cases.find((c) => c.id === id);
+  return v ? (v.name || v.id) : id;
 }
 function devicesView() {
   return { routes: dev.routes.map((r) => r.name), route: $('device-path').value, inserted: dev.inserted,
@@ -91,7 +107,7 @@ window.fluoro = { stats, devices: devicesView, vesselPath, pathBetween, project 
 function showStatus() {
   const s = stats();
   const lat = Number.isFinite(s.latencyMs) ? `${s.latencyMs.toFixed(0)} ms` : '–';
-  $('status').textContent = `session ${sessionId ?? '–'} · ${s.fps.toFixed(1)} fps · pose→frame ${lat}` +
+  $('status').textContent = `${caseName(state.volume)} · ${s.angles} · session ${sessionId ?? '–'} · ${s.fps.toFixed(1)} fps · pose→frame ${lat}` +
     ` · ${tube.kvp.toFixed(0)} kVp ${tube.ma.toFixed(1)} mA` +
     ` · fluoro ${fluoroS.toFixed(1)} s · Ka,r ${kermaMgy.toFixed(2)} mGy · DAP ${dapGyCm2.toFixed(3)} Gy·cm²`;
 }
@@ -174,7 +190,7 @@ function onEvent(e) {
         (e.rendered ? '.' : ' (accepted; this server does not render contrast).'), 'info');
   } else if (e.type === 'closing') {
     explained = true;
-    say(`The server ended the session: ${e.message}. Reconnecting…`);
+    if (sessionId) say(`The server ended the session: ${e.message}. Reconnecting…`);   // else: a new case
   } else if (e.type === 'state') {
     fluoroS = e.session.fluoro_time_s;
   } else if (e.type === 'tips') {
@@ -209,7 +225,7 @@ function openSocket() {
 async function createSession() {
   const s = await api('POST', '/v1/sessions', {
     volume: state.volume, pose: state.pose, detector: state.detector, fps: FPS,
-    stream: 'pedal', pedal: false, format: 'jpeg',
+    stream: 'pedal', pedal: false, format: 'jpeg', record: state.record,
     beam: state.beam, effects: state.effects, subtraction: state.subtraction,
   });
   sessionId = s.id;
@@ -233,8 +249,13 @@ async function connect() {
     } else {
       s = await createSession();
     }
-    await loadLabels(s.volume);
-    await loadVessels(s.volume);
+    state.volume = s.volume;
+    await loadCases();
+    const vessels = await fetchVessels(s.volume);
+    await loadLabels(s.volume, vessels);
+    loadVessels(s.volume, vessels);
+    runs = [];
+    showRuns();
     openSocket();
     say(note, 'info');   // clears the loss message, or says what was recreated
   } catch (e) {
@@ -249,21 +270,58 @@ async function connect() {
   }
 }
 
-async function loadLabels(volume) {
+// The cases: every volume the server has, by name; the session's is selected.
+async function loadCases() {
+  cases = (await api('GET', '/v1/volumes')).volumes;
+  const sel = $('case');
+  const shown = cases.map((v) => `${v.id}:${v.state}`).join(',');
+  if (sel.dataset.shown !== shown) {
+    sel.dataset.shown = shown;
+    sel.replaceChildren(...cases.map((v) => {
+      const o = new Option(`${v.name || v.id}${v.dims ? ` (${v.dims.join('×')})` : ''}`, v.id);
+      o.disabled = v.state !== 'ready';
+      return o;
+    }));
+  }
+  sel.value = state.volume;
+  const v = cases.find((c) => c.id === state.volume);
+  $('case-info').textContent = v ? `${v.source}${v.labels.length ? `, ${v.labels.length} vessel labels` : ', no vessel labels'}` : '';
+}
+setInterval(() => { if (sessionId) loadCases().catch(() => {}); }, 3000);   // volumes loaded meanwhile
+
+// Another case: a new session on its volume (a session's volume is fixed); the old one ends.
+$('case').addEventListener('change', (e) => {
+  const old = sessionId;
+  state.volume = e.target.value;
+  sessionId = null;
+  persist();
+  say(`Opening ${caseName(state.volume)}…`, 'info');
+  explained = true;   // the old socket's close is ours
+  if (old) api('DELETE', `/v1/sessions/${old}`).catch(() => {});
+  if (ws) ws.close(); else connect();
+});
+
+// A volume's vessels ({label, name, ...}); one without labels has none (404).
+async function fetchVessels(volume) {
+  try {
+    return (await api('GET', `/v1/volumes/${volume}/vessels`)).vessels;
+  } catch (e) {
+    if (!(e instanceof ApiError && e.status === 404)) throw e;
+    return [];
+  }
+}
+
+// The injection's vessels, by name where the volume names them.
+async function loadLabels(volume, vessels) {
   const v = await api('GET', `/v1/volumes/${volume}`);
+  const names = new Map(vessels.map((x) => [x.label, x.name]));
   const sel = $('label');
-  sel.replaceChildren(...v.labels.map((l) => new Option(`label ${l}`, l)));
+  sel.replaceChildren(...v.labels.map((l) => new Option(names.get(l) ? `${names.get(l)} (${l})` : `label ${l}`, l)));
   $('inject').disabled = v.labels.length === 0;
 }
 
-// The routes the volume's vessel axes allow; a volume without labels has none (404).
-async function loadVessels(volume) {
-  let vessels = [];
-  try {
-    vessels = (await api('GET', `/v1/volumes/${volume}/vessels`)).vessels;
-  } catch (e) {
-    if (!(e instanceof ApiError && e.status === 404)) throw e;
-  }
+// The routes the volume's vessel axes allow.
+function loadVessels(volume, vessels) {
   dev.routes = routes(vessels);
   const sel = $('device-path');
   const keep = state.devicePath;
@@ -284,8 +342,44 @@ setInterval(async () => {   // fluoroscopy time, as the console shows it
     kermaMgy = s.air_kerma_mgy;
     dapGyCm2 = s.dap_gy_cm2;
     tube = { kvp: s.beam.kvp, ma: s.beam.ma };
+    const listed = (await api('GET', `/v1/sessions/${sessionId}/runs`)).runs;
+    if (JSON.stringify(listed) !== JSON.stringify(runs)) { runs = listed; showRuns(); }
   } catch { /* the socket reports losses */ }
 }, 1000);
+
+// --- recorded runs ----------------------------------------------------------------------------
+function showRuns() {
+  const list = $('runs');
+  list.replaceChildren(...runs.map((r) => {
+    const li = document.createElement('li');
+    const what = r.subtraction === 'dsa' ? 'DSA' : 'fluoro';
+    li.textContent = `Run ${r.run}: ${what}, ${r.frames} frames, ${r.duration_s.toFixed(1)} s, ` +
+      `Ka,r ${r.air_kerma_mgy.toFixed(3)} mGy${r.recording ? ' (recording)' : ''}${r.truncated ? ' (memory full: cut short)' : ''} `;
+    const b = Object.assign(document.createElement('button'), { type: 'button', textContent: 'download .dcm' });
+    b.disabled = r.frames === 0;
+    b.addEventListener('click', () => download(r));
+    li.append(b);
+    return li;
+  }));
+}
+// The file goes through fetch, so that a token-guarded server gets its header too.
+async function download(r) {
+  try {
+    const res = await fetch(r.dicom, { headers: token() ? { Authorization: `Bearer ${token()}` } : {} });
+    if (!res.ok) throw new Error((await res.json()).error?.message ?? `HTTP ${res.status}`);
+    const a = Object.assign(document.createElement('a'), {
+      href: URL.createObjectURL(await res.blob()), download: `fluoro-${sessionId}-run${r.run}.dcm` });
+    a.click();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  } catch (e) {
+    say(`Run ${r.run} could not be downloaded: ${e.message}`);
+  }
+}
+$('record').addEventListener('change', (e) => {
+  state.record = e.target.checked;
+  send('record', { on: state.record });
+  persist();
+});
 
 // --- controls -------------------------------------------------------------------------------
 function angleText(v, pos, neg) { return v === 0 ? (pos === 'LAO' ? 'AP' : '0°') : `${pos === 'LAO' ? (v > 0 ? 'LAO' : 'RAO') : (v > 0 ? 'CRA' : 'CAU')} ${Math.abs(v)}°`; }
@@ -304,6 +398,7 @@ function syncInputs() {
   $('abc').checked = state.beam.abc; $('polychromatic').checked = state.beam.polychromatic;
   $('noise').checked = state.effects.noise; $('scatter').checked = !!state.effects.scatter || state.effects.scatter_spr > 0;
   $('subtraction').value = state.subtraction;
+  $('record').checked = state.record;
 }
 
 function setPose(change) {

@@ -8,10 +8,13 @@
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, existsSync, mkdirSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
-import { join } from 'node:path';
+import { join, resolve } from 'node:path';
 import { chromium } from 'playwright-core';
 
 const [fluorod, webRoot, outDir, haproxyConfig] = process.argv.slice(2);
+// The real CT scans: $FLUORO_DATA_DIR, or ../shared/data beside the checkout.
+const dataRoot = process.env.FLUORO_DATA_DIR || resolve(webRoot, '../../../shared/data');
+const CHEST = 'ct/chest_ct_lidc_idri_0001';
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 let failures = 0;
 function check(ok, what) {
@@ -87,7 +90,7 @@ const tipFns = `
            window.tipError() < 0.05;
   };`;
 
-let daemon = await startDaemon(0);
+let daemon = await startDaemon(0, ['--data-root', dataRoot]);
 process.on('exit', () => daemon.p.kill('SIGKILL'));   // never leave a daemon behind
 const url = `http://127.0.0.1:${daemon.port}/`;
 // A fresh profile each run; the flags that work on these machines.
@@ -236,12 +239,59 @@ try {
   check((await imageSum(page)) !== live, 'the monitor shows the subtracted image');
   await page.selectOption('#subtraction', 'off');
 
+  // Cases and recorded runs: the phantom's vessels by name; the real chest CT chosen from the
+  // list (an operator loaded it), a run recorded under the pedal, downloaded from the page and
+  // checked with dicom3tools' dciodvfy.
+  const labelText = await page.locator('#label').evaluate((sel) => [...sel.options].map((o) => o.text));
+  check(labelText.some((t) => /aorta/.test(t)), `the phantom's vessels are offered by name (${labelText.slice(0, 3).join(', ')}, ...)`);
+  check(/^built-in thorax phantom · (LAO|RAO) \d+ (CRA|CAU) \d+ · session /.test(await page.locator('#status').textContent()),
+        `the status line names the case and the angles ("${(await page.locator('#status').textContent()).slice(0, 40)}...")`);
+  if (!existsSync(join(dataRoot, CHEST))) {
+    console.log(`SKIP the chest CT case: ${join(dataRoot, CHEST)} is absent (set FLUORO_DATA_DIR)`);
+  } else {
+    const loaded = await fetch(`${url}v1/volumes`, { method: 'POST', body: JSON.stringify({ path: CHEST, name: 'LIDC-IDRI-0001 chest' }) });
+    const chest = await loaded.json();
+    check(loaded.status === 201 || loaded.status === 200, `the operator loads the chest CT (${loaded.status}, ${chest.id}, ${chest.dims?.join('×')})`);
+    check(await until(page, (id) => window.fluoro.stats().cases.includes(id), chest.id),
+          'the page lists the chest CT among its cases');
+    const before = (await stats(page)).sessionId;
+    await page.selectOption('#case', chest.id);
+    check(await until(page, ([id, old]) => { const t = window.fluoro.stats(); return t.connected && t.caseId === id && t.sessionId !== old; },
+                      [chest.id, before], 20000),
+          'choosing the chest CT opens a session on it');
+    s = await stats(page);
+    const onChest = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+    check(onChest.volume === chest.id, `the server's session is on the chest CT (${onChest.volume})`);
+    check(/^LIDC-IDRI-0001 chest · /.test(await page.locator('#status').textContent()), 'the status line names the chest case');
+    await page.check('#record');
+    await page.keyboard.down('Space');
+    check(await until(page, (k) => window.fluoro.stats().frames > k + 8, s.frames, 15000), 'fluoroscopy frames of the chest CT arrive');
+    await page.keyboard.up('Space');
+    check(await until(page, () => { const r = window.fluoro.stats().runs; return r.length === 1 && !r[0].recording && r[0].frames > 8; }, null, 10000),
+          'the page lists one recorded run');
+    await sleep(1200);   // a frame still on its way joins the run; the list shows it next second
+    const run = (await stats(page)).runs[0];
+    await page.screenshot({ path: join(outDir, 'web-chest-run.png') });
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click('#runs button')]);
+    const file = join(mkdtempSync(join(tmpdir(), 'fluoro-run-')), download.suggestedFilename());
+    await download.saveAs(file);
+    const report = execFileSync('bash', ['-c', `dciodvfy "${file}" 2>&1 || true`]).toString();
+    check(/XAImage/.test(report) && !/^Error/m.test(report),
+          `the downloaded run (${download.suggestedFilename()}, ${run.frames} frames) passes dciodvfy${/^Error/m.test(report) ? `:\n${report}` : ''}`);
+    const dump = execFileSync('dcmdump', ['+P', 'NumberOfFrames', '+P', 'Rows', file]).toString();
+    check(new RegExp(`\\[${run.frames}\\]`).test(dump) && /US 512/.test(dump), `dcmdump reads ${run.frames} frames of 512 rows`);
+    await page.uncheck('#record');
+    await page.selectOption('#case', 'phantom');   // the restart below recreates the phantom's session
+    check(await until(page, () => { const t = window.fluoro.stats(); return t.connected && t.caseId === 'phantom'; }, null, 20000),
+          'back on the phantom');
+  }
+
   // The server restarts: the page says so, then recreates its session with its pose.
   const port = daemon.port;
   await stopDaemon(daemon);
   check(await until(page, () => /ended the session|lost|cannot be reached/.test(document.getElementById('message').textContent)),
         `a lost server is explained on the page ("${await page.locator('#message').textContent()}")`);
-  daemon = await startDaemon(port);
+  daemon = await startDaemon(port, ['--data-root', dataRoot]);
   check(await until(page, () => /no longer exists/.test(document.getElementById('message').textContent) && window.fluoro.stats().connected, null, 15000),
         `the page reconnects by itself ("${await page.locator('#message').textContent()}")`);
   s = await stats(page);
