@@ -41,11 +41,6 @@ std::string joined(const std::vector<T>& values, std::string (*f)(double)) {
   return s;
 }
 
-std::string new_uid() {
-  char uid[100];
-  return dcmGenerateUniqueIdentifier(uid, SITE_INSTANCE_UID_ROOT);
-}
-
 void put(DcmItem& item, const DcmTagKey& tag, const std::string& value) {
   const OFCondition c = item.putAndInsertString(tag, value.c_str());
   if (c.bad())
@@ -95,7 +90,7 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
   // SOP Common, Patient, General Study, General Series, General Equipment.
   put(d, DCM_SpecificCharacterSet, "ISO_IR 192");
   put(d, DCM_SOPClassUID, UID_XRayAngiographicImageStorage);
-  put(d, DCM_SOPInstanceUID, new_uid());
+  put(d, DCM_SOPInstanceUID, r.sop_uid.empty() ? new_uid() : r.sop_uid);
   put(d, DCM_InstanceCreationDate, r.date);
   put(d, DCM_InstanceCreationTime, r.time);
   put(d, DCM_PatientName, r.identity.patient_name);
@@ -109,7 +104,7 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
   put(d, DCM_StudyID, "FLUORO");
   put(d, DCM_AccessionNumber, "");
   put(d, DCM_Modality, "XA");
-  put(d, DCM_SeriesInstanceUID, new_uid());
+  put(d, DCM_SeriesInstanceUID, r.series_uid.empty() ? new_uid() : r.series_uid);
   put(d, DCM_Laterality, "");
   put(d, DCM_SeriesNumber, std::to_string(r.series_number));
   put(d, DCM_SeriesDescription, r.description);
@@ -266,12 +261,19 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
 
 }  // namespace
 
+std::string new_uid() {
+  char uid[100];
+  return dcmGenerateUniqueIdentifier(uid, SITE_INSTANCE_UID_ROOT);
+}
+
 std::string write_run(const Run& run) {
   auto file = dataset_of(run);
   const E_TransferSyntax xfer = EXS_LittleEndianExplicit;
   if (OFCondition c = file->validateMetaInfo(xfer); c.bad())
     throw std::runtime_error(std::string("DICOM: ") + c.text());
   std::string out;
+  // The pixels, the Modality LUT and the header: one allocation, not a doubling string.
+  out.reserve(run.frames.size() * std::size_t(run.cols) * std::size_t(run.rows) * 2 + (1 << 18));
   std::vector<char> buffer(1 << 20);
   DcmOutputBufferStream stream(buffer.data(), offile_off_t(buffer.size()));
   const auto drain = [&] {

@@ -169,6 +169,7 @@ Server::~Server() {
   volumes_->stop();
   render_.reset();
   encoders_.join();
+  dicom_writer_.join();
 }
 
 std::shared_ptr<Session> Server::session(const std::string& id) const {
@@ -482,23 +483,23 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
                    "session " + s->id() + " has no run '" + protocol::printable(which) +
                        "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
   run->software_version = std::string("fluorod ") + build_version();
-  // A file being written holds about twice its run: two at a time.
-  if (downloads_.fetch_add(1) >= kMaxRunDownloads) {
-    downloads_--;
+  // A file being written holds about twice its run: two at a time, counted until sent.
+  if (downloads_->fetch_add(1) >= kMaxRunDownloads) {
+    (*downloads_)--;
     throw ApiError(ErrorCode::busy, "",
                    "two recorded runs are being written already; try again shortly");
   }
-  asio::post(encoders_, [this, run = std::move(*run), id = s->id(), number, reply]() mutable {
-    struct Done {
-      std::atomic<int>& n;
-      ~Done() { n--; }
-    } done{downloads_};
+  std::shared_ptr<void> slot(nullptr, [n = downloads_](void*) { (*n)--; });
+  asio::post(dicom_writer_, [run = std::move(*run), id = s->id(), number, reply, slot]() mutable {
     try {
-      reply({200,
-             "application/dicom",
-             dicom::write_run(run),
-             {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
-                                          std::to_string(number) + ".dcm\""}}});
+      Response r{200,
+                 "application/dicom",
+                 dicom::write_run(run),
+                 {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
+                                              std::to_string(number) + ".dcm\""}},
+                 std::move(slot)};
+      run = {};  // the frames are in the file now
+      reply(std::move(r));
     } catch (...) {
       reply(error_response(api_error(std::current_exception(), "run")));
     }

@@ -113,7 +113,7 @@ void set(Config& c, const std::string& key, const std::string& v) {
   else if (key == "max-renders")
     c.max_renders = int(in_range(key, parse_number(key, v), 1, 1024));
   else if (key == "max-recording-mib")
-    c.max_recording_mib = in_range(key, parse_number(key, v), 0, 1e6);
+    c.max_recording_mib = in_range(key, parse_number(key, v), 0, 4000);  // a run < 2^31 pixels
   else if (key == "max-voxels")
     c.max_voxels = std::size_t(in_range(key, parse_number(key, v), 8, 1e11));
   else if (key == "max-job-samples")

@@ -776,9 +776,12 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
       res->body() = std::move(r.body);
       res->prepare_payload();
     }
-    lowest().expires_after(kWriteTimeout);
+    // A large answer (a recorded run) gets 20 s more for every 8 MiB: a slow client keeps
+    // getting it, one that reads nothing is still cut off.
+    lowest().expires_after(kWriteTimeout * (1 + res->body().size() / (8u << 20)));
     http::async_write(stream_, *res,
-                      [self = this->shared_from_this(), res](beast::error_code ec, std::size_t) {
+                      [self = this->shared_from_this(), res, hold = std::move(r.hold)](
+                          beast::error_code ec, std::size_t) {
                         if (ec || !res->keep_alive()) return self->close();
                         self->read();
                       });

@@ -53,6 +53,7 @@ struct Response {
   std::string content_type = "application/json";
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;
+  std::shared_ptr<void> hold = nullptr;  // kept until the answer is written (a download's slot)
 };
 using Reply = std::function<void(Response)>;  // may be called on any thread, exactly once
 
@@ -131,9 +132,12 @@ class Server {
   };
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
   std::atomic<int> renders_{0};  // one-shot renders queued or running
+  // Recorded runs written as DICOM: on a thread of their own (never delaying the sessions'
+  // frames on the encoders), at most two written or being sent at once.
   static constexpr int kMaxRunDownloads = 2;
-  std::atomic<int> downloads_{0};  // recorded runs being written as DICOM
-  QualityMemory quality_memory_;   // render thread only (session/quality.h)
+  std::shared_ptr<std::atomic<int>> downloads_ = std::make_shared<std::atomic<int>>(0);
+  boost::asio::thread_pool dicom_writer_{1};
+  QualityMemory quality_memory_;  // render thread only (session/quality.h)
   // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
   std::shared_ptr<RecordingBudget> recording_;
 };

@@ -18,16 +18,21 @@ bool RecordingBudget::take(std::int64_t n) {
 struct Recorder::Stored {
   int number = 0;
   std::uint64_t take = 0;
-  dicom::Run run;  // frames kept in frame-number order
+  dicom::Run run;  // frames kept in frame-number order; their times set on export
   std::vector<std::uint64_t> numbers;
-  std::chrono::system_clock::time_point first_captured;
-  DisplayOptions display;       // the window fixed at the first frame
-  double kerma0 = 0, dap0 = 0;  // the totals before the first frame's pulse
+  std::vector<std::chrono::system_clock::time_point> captured;
+  std::chrono::system_clock::time_point first_captured;  // the earliest frame's
+  DisplayOptions display;       // the window fixed at the first frame to arrive
+  double kerma0 = 0, dap0 = 0;  // the totals before the earliest frame's pulse
+  double kerma1 = 0, dap1 = 0;  // after the latest's
   std::int64_t bytes = 0;
   bool truncated = false;
   protocol::Subtraction subtraction = protocol::Subtraction::off;
-  std::vector<std::uint64_t> mask_numbers;  // each mask's frame number, in order
+  std::vector<std::uint64_t> mask_numbers;  // each mask's frame number, sorted
 };
+
+Recorder::Recorder(std::shared_ptr<RecordingBudget> budget)
+    : budget_(std::move(budget)), study_uid_(dicom::new_uid()) {}
 
 Recorder::~Recorder() {
   for (const auto& r : runs_) budget_->give(r->bytes);
@@ -58,13 +63,19 @@ std::vector<dicom::Mask> masks_of(const std::vector<std::uint64_t>& numbers,
                                   const std::vector<std::uint64_t>& masks) {
   std::vector<dicom::Mask> out;
   for (std::uint64_t m : masks) {
-    const auto at = std::find(numbers.begin(), numbers.end(), m);
-    if (at == numbers.end()) continue;
+    const auto at = std::lower_bound(numbers.begin(), numbers.end(), m);
+    if (at == numbers.end() || *at != m) continue;
     const int k = int(at - numbers.begin()) + 1;
     if (!out.empty()) out.back().last = k - 1;
     out.push_back({k, k, int(numbers.size())});
   }
   return out;
+}
+
+// Capacity for one more element (doubling), so that the inserts after it cannot throw.
+template <class V>
+void room_for_one(V& v) {
+  if (v.size() == v.capacity()) v.reserve(std::max<std::size_t>(16, 2 * v.size()));
 }
 
 }  // namespace
@@ -73,89 +84,109 @@ void Recorder::add(const FrameIn& f) {
   const SessionState& s = *f.s;
   const int cols = s.detector.cols, rows = s.detector.rows;
   const std::int64_t frame_bytes = std::int64_t(cols) * rows * 2;
-  std::lock_guard lock(mutex_);
-  std::shared_ptr<Stored> r = runs_.empty() ? nullptr : runs_.back();
-  if (r && f.s->take < r->take) return;  // a late frame of a run already closed
-  if (!r || r->take != s.take) {
-    r = std::make_shared<Stored>();
-    r->number = next_run_++;
-    r->take = s.take;
-    r->first_captured = f.captured;
-    r->subtraction = s.subtraction;
-    r->display.radiograph = s.radiograph;
-    const DisplayWindow w = display_window(*f.native, {s.radiograph, 16, f.window_lo, f.window_hi});
-    r->display.window_lo = w.lo;
-    r->display.window_hi = w.hi;
-    r->kerma0 = f.air_kerma_mgy - f.pulse_kerma_mgy;
-    r->dap0 = f.dap_gy_cm2 - f.pulse_dap_gy_cm2;
-    dicom::Run& d = r->run;
-    d.cols = cols;
-    d.rows = rows;
-    d.radiograph = s.radiograph;
-    d.window_lo = w.lo;
-    d.window_hi = w.hi;
-    d.pixel_spacing_mm[0] = s.detector.height_mm / rows;
-    d.pixel_spacing_mm[1] = s.detector.width_mm / cols;
-    d.sid_mm = s.pose.sid_mm;
-    d.sod_mm = s.pose.sod_mm;
-    d.table_mm = {s.pose.table_mm.x, s.pose.table_mm.y, s.pose.table_mm.z};
-    d.u = {f.projection->u.x, f.projection->u.y, f.projection->u.z};
-    d.v = {f.projection->v.x, f.projection->v.y, f.projection->v.z};
-    d.collimation[0] = s.collimation.left;
-    d.collimation[1] = s.collimation.right;
-    d.collimation[2] = s.collimation.top;
-    d.collimation[3] = s.collimation.bottom;
-    d.kvp = s.tube.kvp;
-    d.ma = s.tube.ma;
-    d.pulse_ms = s.tube.pulse_ms;
-    d.al_mm = s.tube.al_mm;
-    d.cu_mm = s.tube.cu_mm;
-    d.grid = s.grid;
-    d.fps = s.fps;
-    d.date = utc(f.captured, "%Y%m%d", false);
-    d.time = utc(f.captured, "%H%M%S", true);
-    d.series_number = r->number;
-    d.description =
-        std::string(s.subtraction == protocol::Subtraction::dsa ? "DSA run " : "Fluoroscopy run ") +
-        std::to_string(r->number);
-    if (s.subtraction == protocol::Subtraction::roadmap) d.description += " (roadmap on screen)";
-    runs_.push_back(r);
-    while (runs_.size() > kMaxRuns) {
-      budget_->give(runs_.front()->bytes);
-      runs_.pop_front();
+  std::shared_ptr<Stored> r;
+  DisplayOptions display;
+  {
+    std::lock_guard lock(mutex_);
+    r = runs_.empty() ? nullptr : runs_.back();
+    if (r && s.take < r->take) return;  // a late frame of a run already closed
+    if (!r || r->take != s.take) {
+      r = std::make_shared<Stored>();
+      r->number = next_run_++;
+      r->take = s.take;
+      r->first_captured = f.captured;
+      r->subtraction = s.subtraction;
+      const DisplayWindow w =
+          display_window(*f.native, {s.radiograph, 16, f.window_lo, f.window_hi});
+      r->display = {s.radiograph, 16, w.lo, w.hi};
+      r->kerma0 = f.air_kerma_mgy - f.pulse_kerma_mgy;
+      r->dap0 = f.dap_gy_cm2 - f.pulse_dap_gy_cm2;
+      dicom::Run& d = r->run;
+      d.cols = cols;
+      d.rows = rows;
+      d.radiograph = s.radiograph;
+      d.window_lo = w.lo;
+      d.window_hi = w.hi;
+      d.pixel_spacing_mm[0] = s.detector.height_mm / rows;
+      d.pixel_spacing_mm[1] = s.detector.width_mm / cols;
+      d.sid_mm = s.pose.sid_mm;
+      d.sod_mm = s.pose.sod_mm;
+      d.table_mm = {s.pose.table_mm.x, s.pose.table_mm.y, s.pose.table_mm.z};
+      d.u = {f.projection->u.x, f.projection->u.y, f.projection->u.z};
+      d.v = {f.projection->v.x, f.projection->v.y, f.projection->v.z};
+      d.collimation[0] = s.collimation.left;
+      d.collimation[1] = s.collimation.right;
+      d.collimation[2] = s.collimation.top;
+      d.collimation[3] = s.collimation.bottom;
+      d.kvp = s.tube.kvp;
+      d.ma = s.tube.ma;
+      d.pulse_ms = s.tube.pulse_ms;
+      d.al_mm = s.tube.al_mm;
+      d.cu_mm = s.tube.cu_mm;
+      d.grid = s.grid;
+      d.fps = s.fps;
+      d.series_number = r->number;
+      d.series_uid = dicom::new_uid();
+      d.sop_uid = dicom::new_uid();
+      d.identity.study_uid = study_uid_;
+      d.description =
+          std::string(s.subtraction == protocol::Subtraction::dsa ? "DSA run "
+                                                                  : "Fluoroscopy run ") +
+          std::to_string(r->number);
+      if (s.subtraction == protocol::Subtraction::roadmap) d.description += " (roadmap on screen)";
+      runs_.push_back(r);
+      while (runs_.size() > kMaxRuns) {
+        budget_->give(runs_.front()->bytes);
+        runs_.pop_front();
+      }
     }
+    if (r->truncated) return;
+    display = r->display;
   }
-  if (r->truncated) return;
-  // Room for the frame: this session's oldest finished runs go first.
+  // The 16-bit image outside the lock: list() and the downloads do not wait for it.
+  auto pixels = std::make_shared<const std::vector<std::uint16_t>>(
+      display_u16(display_image(*f.native, display)));
+  std::lock_guard lock(mutex_);
+  if (std::find(runs_.begin(), runs_.end(), r) == runs_.end() || r->truncated) return;
+  // Room for the frame: this session's oldest finished runs go first, but only when that makes
+  // room (other sessions may hold the rest of the budget).
+  std::int64_t others = 0;
+  for (const auto& o : runs_)
+    if (o != r) others += o->bytes;
   while (!budget_->take(frame_bytes)) {
-    if (runs_.front() == r) {
+    if (runs_.front() == r || budget_->used.load() - others + frame_bytes > budget_->cap) {
       r->truncated = true;
       return;
     }
+    others -= runs_.front()->bytes;
     budget_->give(runs_.front()->bytes);
     runs_.pop_front();
   }
   r->bytes += frame_bytes;
-  Image display = display_image(*f.native, r->display);
   dicom::RunFrame out;
-  out.pixels = std::make_shared<const std::vector<std::uint16_t>>(display_u16(display));
-  out.time_ms = std::chrono::duration<double, std::milli>(f.captured - r->first_captured).count();
+  out.pixels = std::move(pixels);
   out.primary_deg = s.pose.primary_deg;
   out.secondary_deg = s.pose.secondary_deg;
-  const auto at = std::upper_bound(r->numbers.begin(), r->numbers.end(), f.number);
-  const auto k = at - r->numbers.begin();
-  r->numbers.insert(at, f.number);
+  const auto k =
+      std::upper_bound(r->numbers.begin(), r->numbers.end(), f.number) - r->numbers.begin();
+  room_for_one(r->run.frames);
+  room_for_one(r->numbers);
+  room_for_one(r->captured);
+  if (f.mask) room_for_one(r->mask_numbers);
+  // Nothing below allocates: the three stay in step.
   r->run.frames.insert(r->run.frames.begin() + k, std::move(out));
-  if (f.mask) {
-    r->mask_numbers.push_back(f.number);
-    std::sort(r->mask_numbers.begin(), r->mask_numbers.end());
-  }
+  r->numbers.insert(r->numbers.begin() + k, f.number);
+  r->captured.insert(r->captured.begin() + k, f.captured);
+  if (f.mask)
+    r->mask_numbers.insert(
+        std::upper_bound(r->mask_numbers.begin(), r->mask_numbers.end(), f.number), f.number);
+  r->first_captured = std::min(r->first_captured, f.captured);
   r->run.contrast = r->run.contrast || f.contrast;
-  // The totals only grow: the latest frame's are the run's end.
-  r->run.air_kerma_mgy = std::max(r->run.air_kerma_mgy, f.air_kerma_mgy - r->kerma0);
-  r->run.dap_gy_cm2 = std::max(r->run.dap_gy_cm2, f.dap_gy_cm2 - r->dap0);
-  if (r->subtraction == protocol::Subtraction::dsa)
-    r->run.masks = masks_of(r->numbers, r->mask_numbers);
+  // The totals only grow: the earliest frame's start and the latest frame's end.
+  r->kerma0 = std::min(r->kerma0, f.air_kerma_mgy - f.pulse_kerma_mgy);
+  r->dap0 = std::min(r->dap0, f.dap_gy_cm2 - f.pulse_dap_gy_cm2);
+  r->kerma1 = std::max(r->kerma1, f.air_kerma_mgy);
+  r->dap1 = std::max(r->dap1, f.dap_gy_cm2);
 }
 
 std::vector<Recorder::Summary> Recorder::list() const {
@@ -167,13 +198,16 @@ std::vector<Recorder::Summary> Recorder::list() const {
     m.take = r->take;
     m.started = utc(r->first_captured, "%Y-%m-%dT%H:%M:%S", false) + "Z";
     m.frames = int(r->run.frames.size());
-    m.duration_s = r->run.frames.empty() ? 0 : r->run.frames.back().time_ms / 1000;
+    m.duration_s =
+        r->captured.empty()
+            ? 0
+            : std::chrono::duration<double>(r->captured.back() - r->captured.front()).count();
     m.subtraction = r->subtraction;
-    m.masks = int(r->run.masks.size());
+    m.masks = int(masks_of(r->numbers, r->mask_numbers).size());
     m.cols = r->run.cols;
     m.rows = r->run.rows;
-    m.air_kerma_mgy = r->run.air_kerma_mgy;
-    m.dap_gy_cm2 = r->run.dap_gy_cm2;
+    m.air_kerma_mgy = r->captured.empty() ? 0 : r->kerma1 - r->kerma0;
+    m.dap_gy_cm2 = r->captured.empty() ? 0 : r->dap1 - r->dap0;
     m.bytes = r->bytes;
     m.truncated = r->truncated;
     out.push_back(m);
@@ -183,8 +217,20 @@ std::vector<Recorder::Summary> Recorder::list() const {
 
 std::optional<dicom::Run> Recorder::run(int number) const {
   std::lock_guard lock(mutex_);
-  for (const auto& r : runs_)
-    if (r->number == number && !r->run.frames.empty()) return r->run;
+  for (const auto& r : runs_) {
+    if (r->number != number || r->run.frames.empty()) continue;
+    dicom::Run d = r->run;  // the pixels are shared, not copied
+    for (std::size_t k = 0; k < d.frames.size(); ++k)
+      d.frames[k].time_ms =
+          std::chrono::duration<double, std::milli>(r->captured[k] - r->captured[0]).count();
+    d.date = utc(r->captured[0], "%Y%m%d", false);
+    d.time = utc(r->captured[0], "%H%M%S", true);
+    d.air_kerma_mgy = r->kerma1 - r->kerma0;
+    d.dap_gy_cm2 = r->dap1 - r->dap0;
+    if (r->subtraction == protocol::Subtraction::dsa)
+      d.masks = masks_of(r->numbers, r->mask_numbers);
+    return d;
+  }
   return std::nullopt;
 }
 

@@ -2,11 +2,11 @@
 // pedal-down sequence (or, streaming continuously, each stretch with recording on) is a run,
 // and so is each change of subtraction mode, detector matrix or display look. Frames are kept
 // as the 16-bit display image of the native (unsubtracted) frame, in one window fixed at the
-// run's first frame, so that a DSA run's masks subtract in the viewer as they did on the
-// stream. Memory is bounded by a budget the whole server shares: when it is spent the session
-// drops its own oldest finished run, and failing that the current run stops growing
-// (truncated). Encoder threads add frames (in any order: they are kept by frame number); io
-// threads list and export. One leaf mutex.
+// run's first frame to arrive, so that a DSA run's masks subtract in the viewer as they did on
+// the stream. The conversion to 16 bits runs outside the lock. Memory is bounded by a budget the
+// whole server shares: when it is spent the session drops its own oldest finished run, and failing
+// that the current run stops growing (truncated). Encoder threads add frames (in any order: they
+// are kept by frame number); io threads list and export. One leaf mutex.
 #pragma once
 
 #include <atomic>
@@ -39,7 +39,7 @@ class Recorder {
  public:
   static constexpr std::size_t kMaxRuns = 16;  // per session; the oldest goes first
 
-  explicit Recorder(std::shared_ptr<RecordingBudget> budget) : budget_(std::move(budget)) {}
+  explicit Recorder(std::shared_ptr<RecordingBudget> budget);
   ~Recorder();
   Recorder(const Recorder&) = delete;
   Recorder& operator=(const Recorder&) = delete;
@@ -78,6 +78,7 @@ class Recorder {
  private:
   struct Stored;
   std::shared_ptr<RecordingBudget> budget_;
+  const std::string study_uid_;  // the session's runs are one study
   mutable std::mutex mutex_;
   std::deque<std::shared_ptr<Stored>> runs_;
   int next_run_ = 1;

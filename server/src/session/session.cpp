@@ -269,7 +269,7 @@ void Session::finish(Frame& f) {
       if (s.recording()) native = img;
       bool mask = false;
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o, s.collimation, cover, &mask);
+                              f.n0, o, s.collimation, cover, &mask, s.take);
       if (native) record(f, *native, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
@@ -324,7 +324,11 @@ void Session::record(const Frame& f, const Image& native, double window_lo, doub
   in.dap_gy_cm2 = f.dose.dap_ugy_cm2 / 1e6;
   in.pulse_kerma_mgy = f.pulse.kerma_irp_ugy / 1000;
   in.pulse_dap_gy_cm2 = f.pulse.dap_ugy_cm2 / 1e6;
-  recorder_.add(in);
+  try {  // a run that cannot keep a frame costs the stream nothing
+    recorder_.add(in);
+  } catch (const std::exception& e) {
+    FLUORO_EVENT(warn, "record_failed", session_fields(id_), "frame not recorded: " << e.what());
+  }
 }
 
 bool Session::recording_into(const Recorder::Summary& r) const {
@@ -336,6 +340,7 @@ std::string Session::apply(const protocol::Control& c) {
   Applied a;
   std::optional<Injections::Accepted> accepted;
   bool dsa_run = false;
+  std::uint64_t take = 0;
   {
     std::lock_guard lock(mutex_);
     a = server::apply(state_, c, dims_, deps_.limits);
@@ -344,10 +349,11 @@ std::string Session::apply(const protocol::Control& c) {
                      ? inject_through(a.state, c, *a.injection, seconds_since_start())
                      : injections_.accept(c, *a.injection, seconds_since_start());
     dsa_run = set_state(a.state);
+    take = state_.take;
   }
   deps_.metrics.controls++;
   if (a.retime) clock_.retime(shared_from_this());
-  if (a.mask || dsa_run) subtractor_.request_mask();
+  if (a.mask || dsa_run) subtractor_.request_mask(dsa_run ? take : 0);
   if (accepted) {
     viewers_.tell(accepted->echo);
     prepare(std::move(*accepted));
@@ -360,15 +366,17 @@ void Session::update(const protocol::SessionSpec& spec) {
     throw ApiError(ErrorCode::bad_request, "volume",
                    "a session's volume is fixed; create a new session for another");
   bool retime, dsa_run;
+  std::uint64_t take;
   {
     std::lock_guard lock(mutex_);
     const SessionState s = merged(state_, spec);
     check_cost(s, dims_, deps_.limits);
     retime = s.fps != state_.fps;
     dsa_run = set_state(s);
+    take = state_.take;
   }
   if (retime) clock_.retime(shared_from_this());
-  if (dsa_run) subtractor_.request_mask();
+  if (dsa_run) subtractor_.request_mask(take);
 }
 
 Injections::Accepted Session::inject_through(SessionState& s, const protocol::Control& c,

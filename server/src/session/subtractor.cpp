@@ -7,9 +7,10 @@
 
 namespace fluoro::server {
 
-void Subtractor::request_mask() {
+void Subtractor::request_mask(std::uint64_t from_take) {
   std::lock_guard lock(mutex_);
   requested_ = true;
+  requested_take_ = std::max(requested_take_, from_take);
 }
 
 double Subtractor::roadmap_floor(bool noisy, double n0) {
@@ -19,11 +20,11 @@ double Subtractor::roadmap_floor(bool noisy, double n0) {
 Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& proj,
                         bool full_quality, bool noisy, double n0, EncodeOptions& o,
                         const Collimation& c, const std::vector<std::uint8_t>& cover,
-                        bool* captured) {
+                        bool* captured, std::uint64_t take) {
   if (mode == protocol::Subtraction::off) return p;
   std::lock_guard lock(mutex_);
-  const bool stale = requested_ || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
-                     mask_->px.size() != p.px.size();
+  const bool stale = (requested_ && take >= requested_take_) || !mask_ || !mask_projection_ ||
+                     !(*mask_projection_ == proj) || mask_->px.size() != p.px.size();
   if (stale) {
     if (!full_quality) {  // the request stays for the first full-quality frame
       if (mode == protocol::Subtraction::roadmap) return p;

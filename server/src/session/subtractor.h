@@ -19,8 +19,9 @@ namespace fluoro::server {
 
 class Subtractor {
  public:
-  // The next full-quality frame becomes the mask.
-  void request_mask();
+  // The next full-quality frame becomes the mask (of take from_take or later: a DSA run's own
+  // mask is never taken from a late frame of the run before).
+  void request_mask(std::uint64_t from_take = 0);
 
   // The frame `p` (line integrals at `proj`) as the mode shows it; sets o's window where the
   // subtracted image needs a fixed one. A mask is captured on the first frame at a pose
@@ -37,7 +38,8 @@ class Subtractor {
   // field of `c`.
   Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
               bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
-              const std::vector<std::uint8_t>& device_cover = {}, bool* captured = nullptr);
+              const std::vector<std::uint8_t>& device_cover = {}, bool* captured = nullptr,
+              std::uint64_t take = 0);
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the
   // noise's maxima): a few sigma of the subtracted noise.
@@ -46,6 +48,7 @@ class Subtractor {
  private:
   std::mutex mutex_;
   bool requested_ = false;
+  std::uint64_t requested_take_ = 0;
   std::shared_ptr<const Image> mask_;
   std::optional<Projection> mask_projection_;
   Image roadmap_;  // per pixel, the most opacified it has been since the mask

@@ -56,7 +56,8 @@ struct Run {
   // Acquisition start, UTC: YYYYMMDD and HHMMSS.ffffff.
   std::string date, time;
   int series_number = 1;
-  std::string description;  // Series Description
+  std::string series_uid, sop_uid;  // empty: new ones (keep them to export a run twice alike)
+  std::string description;          // Series Description
   Identity identity;
   std::string software_version;
 };
@@ -66,6 +67,9 @@ struct Run {
 std::string write_run(const Run& run);
 // The same written to `path`; throws std::runtime_error naming the file.
 void write_run_file(const Run& run, const std::string& path);
+
+// A new DICOM UID (DCMTK's generator, under its site root).
+std::string new_uid();
 
 // "LAO 30 CRA 15": the angles in the clinical notation.
 std::string clinical_angles(double primary_deg, double secondary_deg);
