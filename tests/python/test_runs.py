@@ -164,10 +164,18 @@ class RunsTest(unittest.TestCase):
                                delta=1e-6 + 1e-6 * run["air_kerma_mgy"])
         self.assertAlmostEqual(float(ds.ImageAndFluoroscopyAreaDoseProduct),
                                run["dap_gy_cm2"] * 10, delta=1e-6 + 1e-6 * run["dap_gy_cm2"])
-        # A second pedal press is a second run.
+        # Downloaded again, the same instance; a second pedal press is a second run of the
+        # same study.
+        again = pydicom.dcmread(io.BytesIO(self.client.run_dicom(s.id, 1)))
+        self.assertEqual((again.SOPInstanceUID, again.SeriesInstanceUID),
+                         (ds.SOPInstanceUID, ds.SeriesInstanceUID))
         self.pedal_run(s, 3)
         runs = self.finished_runs(self.client, s.id, 2)
         self.assertEqual([r["run"] for r in runs], [1, 2])
+        second = pydicom.dcmread(io.BytesIO(self.client.run_dicom(s.id, 2)))
+        self.assertEqual(second.StudyInstanceUID, ds.StudyInstanceUID)
+        self.assertNotEqual(second.SeriesInstanceUID, ds.SeriesInstanceUID)
+        self.assertEqual(int(second.SeriesNumber), 2)
 
     def test_a_moving_c_arm_gives_per_frame_angles(self) -> None:
         s = self.open({**SPEC, "stream": "continuous", "record": False})

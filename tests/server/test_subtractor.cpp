@@ -69,6 +69,24 @@ TEST(Subtractor, ANewPoseOrARequestCapturesANewMask) {
   EXPECT_NEAR(out.px[0], 0, 1e-6);
 }
 
+// A DSA run's own mask: a late frame of the run before (an older take) does not take it.
+TEST(Subtractor, ARunsMaskRequestWaitsForAFrameOfThatRun) {
+  Subtractor sub;
+  EncodeOptions o;
+  bool captured = false;
+  sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 1);
+  EXPECT_TRUE(captured);
+  sub.request_mask(2);
+  captured = false;
+  Image out =
+      sub.apply(frame(3), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 1);
+  EXPECT_FALSE(captured);
+  EXPECT_NEAR(out.px[0], 1, 1e-6);  // still the old mask
+  out = sub.apply(frame(3), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 2);
+  EXPECT_TRUE(captured);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+}
+
 TEST(Subtractor, ACheaperFrameNeverBecomesTheMask) {
   Subtractor sub;
   EncodeOptions o;
