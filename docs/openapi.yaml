@@ -152,6 +152,35 @@ paths:
     x-fluoro-other-methods:
       '405': {$ref: '#/components/responses/MethodNotAllowed'}
 
+  /v1/files:
+    get:
+      operationId: listRootFiles
+      tags: [volumes]
+      summary: What an operator may load from the data root (operators only)
+      description: |
+        Volume files (`.nii`, `.nii.gz`, `.nrrd`, `.nhdr`, `.mha`, `.mhd`) and folders holding
+        `.dcm` files, relative to the data root, sorted; four folders deep at most, 10000
+        entries looked at and 500 listed (`truncated`). Symbolic links are neither listed nor
+        followed. A path here is what `POST /v1/volumes` takes.
+      responses:
+        '200':
+          description: The files.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/RootFileList'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403':
+          description: A trainee, or a server without a data root.
+          $ref: '#/components/responses/Forbidden'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
   /v1/volumes:
     get:
       operationId: listVolumes
@@ -1584,6 +1613,25 @@ components:
         runs:
           type: string
           pattern: '^/v1/sessions/[^/]+/runs$'
+
+    RootFileList:
+      type: object
+      additionalProperties: false
+      required: [files, truncated]
+      properties:
+        files:
+          type: array
+          maxItems: 500
+          items:
+            type: object
+            additionalProperties: false
+            required: [path, kind, bytes, files]
+            properties:
+              path: {type: string, minLength: 1, description: Relative to the data root.}
+              kind: {type: string, enum: [volume, dicom], description: 'A volume file, or a folder of DICOM files (a series, or several: `series` picks one).'}
+              bytes: {type: integer, minimum: 0}
+              files: {type: integer, minimum: 1, description: A DICOM folder's .dcm files (1 for a volume file).}
+        truncated: {type: boolean, description: A limit was reached; the list is not complete.}
 
     RunList:
       type: object

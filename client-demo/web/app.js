@@ -250,7 +250,7 @@ async function connect() {
       s = await createSession();
     }
     state.volume = s.volume;
-    await loadCases();
+    await loadCases(true);
     const vessels = await fetchVessels(s.volume);
     await loadLabels(s.volume, vessels);
     loadVessels(s.volume, vessels);
@@ -270,18 +270,35 @@ async function connect() {
   }
 }
 
-// The cases: every volume the server has, by name; the session's is selected.
-async function loadCases() {
+// The cases: every volume the server has, by name, the session's selected; for an operator
+// also what the data root holds to load (GET /v1/files; a trainee gets 403 and sees none).
+let rootFiles = [];
+async function loadCases(withFiles = false) {
   cases = (await api('GET', '/v1/volumes')).volumes;
+  if (withFiles) {
+    try {
+      rootFiles = (await api('GET', '/v1/files')).files;
+    } catch (e) {
+      if (!(e instanceof ApiError && e.status === 403)) throw e;
+      rootFiles = [];
+    }
+  }
+  const loaded = new Set(cases.map((v) => v.source));
+  const loadable = rootFiles.filter((f) => !loaded.has(f.path));
   const sel = $('case');
-  const shown = cases.map((v) => `${v.id}:${v.state}`).join(',');
+  const shown = [...cases.map((v) => `${v.id}:${v.state}`), ...loadable.map((f) => f.path)].join(',');
   if (sel.dataset.shown !== shown) {
     sel.dataset.shown = shown;
-    sel.replaceChildren(...cases.map((v) => {
+    const here = Object.assign(document.createElement('optgroup'), { label: 'On the server' });
+    here.append(...cases.map((v) => {
       const o = new Option(`${v.name || v.id}${v.dims ? ` (${v.dims.join('×')})` : ''}`, v.id);
       o.disabled = v.state !== 'ready';
       return o;
     }));
+    const root = Object.assign(document.createElement('optgroup'), { label: 'Load from the data root' });
+    root.append(...loadable.map((f) => new Option(
+      `${f.path} (${f.kind === 'dicom' ? `${f.files} DICOM files` : `${(f.bytes / 1048576).toFixed(0)} MB`})`, `file:${f.path}`)));
+    sel.replaceChildren(here, ...(loadable.length ? [root] : []));
   }
   sel.value = state.volume;
   const v = cases.find((c) => c.id === state.volume);
@@ -290,9 +307,27 @@ async function loadCases() {
 setInterval(() => { if (sessionId) loadCases().catch(() => {}); }, 3000);   // volumes loaded meanwhile
 
 // Another case: a new session on its volume (a session's volume is fixed); the old one ends.
-$('case').addEventListener('change', (e) => {
+// A file from the data root is loaded first (POST /v1/volumes: it answers once on the GPU).
+$('case').addEventListener('change', async (e) => {
+  const sel = e.target;
+  let volume = sel.value;
+  if (volume.startsWith('file:')) {
+    const path = volume.slice(5);
+    sel.disabled = true;
+    say(`Loading ${path}…`, 'info');
+    try {
+      volume = (await api('POST', '/v1/volumes', { path })).id;
+      await loadCases(true);
+    } catch (err) {
+      say(`${path} could not be loaded: ${err.message}`);
+      sel.value = state.volume;
+      return;
+    } finally {
+      sel.disabled = false;
+    }
+  }
   const old = sessionId;
-  state.volume = e.target.value;
+  state.volume = volume;
   sessionId = null;
   persist();
   say(`Opening ${caseName(state.volume)}…`, 'info');

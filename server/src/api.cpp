@@ -345,6 +345,24 @@ void Server::route(const Request& req, const Reply& counted) {
     only({"GET"});
     return counted({200, "application/json", openapi_json(), {}});
   }
+  if (seg[1] == "files" && seg.size() == 2) {
+    only({"GET"});
+    require_operator(req.who, "list the data root's files");
+    // On the encoder pool: a walk of the data root's folders is file-system I/O.
+    asio::post(encoders_, [this, counted] {
+      try {
+        const VolumeRegistry::RootListing l = volumes_->root_files();
+        json files = json::array();
+        for (const auto& f : l.files)
+          files.push_back(
+              {{"path", f.path}, {"kind", f.kind}, {"bytes", f.bytes}, {"files", f.files}});
+        counted(json_response(200, {{"files", files}, {"truncated", l.truncated}}));
+      } catch (...) {
+        counted(error_response(api_error(std::current_exception(), "files")));
+      }
+    });
+    return;
+  }
   if (seg[1] == "volumes") {
     if (seg.size() == 2) {
       only({"GET", "POST"});

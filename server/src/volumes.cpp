@@ -15,12 +15,16 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <limits>
 #include <numbers>
 #include <regex>
+
+#include <nlohmann/json.hpp>
 
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/volume_io.h"
@@ -276,14 +280,116 @@ void VolumeRegistry::load(const std::string& path, const std::string& series,
           seen[std::size_t(v)] = true;
         }
         auto axes = std::make_shared<const std::vector<VesselAxis>>(vessel_axes(*map));
+        std::map<int, std::string> names = label_names_beside(labels_full, seen);
         std::lock_guard lock(mutex_);
         e->vessels = map;
         e->axes = axes;
+        e->label_names = std::move(names);
         for (int l = 1; l < 256; ++l)
           if (seen[std::size_t(l)]) e->labels.push_back(l);
         return ct;
       },
       std::move(done));
+}
+
+VolumeRegistry::RootListing VolumeRegistry::root_files() const {
+  RootListing out;
+  if (root_.empty())
+    throw ApiError(ErrorCode::forbidden, "",
+                   "this server has no data root (--data-root is not a folder)");
+  constexpr int kMaxDepth = 4, kMaxSeen = 10000;
+  constexpr std::size_t kMaxListed = 500;
+  std::map<std::string, RootFile> dicom;  // folder -> its .dcm files
+  std::error_code ec;
+  int seen = 0;
+  auto lower = [](std::string x) {
+    for (char& c : x) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return x;
+  };
+  for (auto it = fs::recursive_directory_iterator(
+           root_, fs::directory_options::skip_permission_denied, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (++seen > kMaxSeen) {
+      out.truncated = true;
+      break;
+    }
+    const fs::file_status st = it->symlink_status(ec);
+    if (ec) break;
+    if (fs::is_directory(st) && it.depth() + 1 >= kMaxDepth) it.disable_recursion_pending();
+    if (!fs::is_regular_file(st)) continue;  // links, devices, FIFOs and folders themselves
+    const std::string name = lower(it->path().filename().string());
+    const std::string rel = fs::relative(it->path(), root_, ec).string();
+    if (ec || protocol::printable(rel, 1000) != rel) continue;  // a name no client could echo
+    if (ends_with(name, ".dcm")) {
+      const std::string folder = fs::relative(it->path().parent_path(), root_, ec).string();
+      RootFile& f = dicom[folder];
+      if (f.path.empty()) f = {folder, "dicom", 0, 0};
+      f.files++;
+      f.bytes += it->file_size(ec);
+      continue;
+    }
+    if (ends_with(name, ".names.json")) continue;
+    for (const char* ext : {".nii.gz", ".nii", ".nrrd", ".nhdr", ".mha", ".mhd"})
+      if (ends_with(name, ext)) {
+        out.files.push_back({rel, "volume", it->file_size(ec), 1});
+        break;
+      }
+  }
+  for (auto& [folder, f] : dicom)
+    if (folder != "." && protocol::printable(folder, 1000) == folder) out.files.push_back(f);
+  std::sort(out.files.begin(), out.files.end(),
+            [](const RootFile& a, const RootFile& b) { return a.path < b.path; });
+  if (out.files.size() > kMaxListed) {
+    out.files.resize(kMaxListed);
+    out.truncated = true;
+  }
+  return out;
+}
+
+std::map<int, std::string> VolumeRegistry::label_names_beside(const fs::path& labels,
+                                                              const std::vector<bool>& seen) const {
+  std::string stem = labels.filename().string();
+  for (const char* ext : {".nii.gz", ".nii", ".nrrd", ".nhdr", ".mha", ".mhd"})
+    if (ends_with(stem, ext)) {
+      stem.resize(stem.size() - std::strlen(ext));
+      break;
+    }
+  const fs::path file = labels.parent_path() / (stem + ".names.json");
+  std::error_code ec;
+  if (!fs::exists(fs::symlink_status(file, ec))) return {};
+  const std::string shown = fs::relative(file, root_, ec).string();
+  const auto refuse = [&](const std::string& why) {
+    return ApiError(ErrorCode::unprocessable, "labels", shown + ": " + why);
+  };
+  const fs::path full = fs::weakly_canonical(file, ec);
+  if (ec || !inside(root_, full)) throw refuse("the names file leads outside the data root");
+  if (!fs::is_regular_file(full, ec)) throw refuse("the names file is not a regular file");
+  constexpr std::uintmax_t kMaxBytes = 64 * 1024;
+  const auto size = fs::file_size(full, ec);
+  if (ec || size > kMaxBytes) throw refuse("a names file is at most 64 KiB");
+  std::ifstream in(full, std::ios::binary);
+  std::string text(std::size_t(size), '\0');
+  if (!in.read(text.data(), std::streamsize(size))) throw refuse("cannot read it");
+  const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);  // not UTF-8: refused too
+  if (j.is_discarded() || !j.is_object())
+    throw refuse(R"(expected a JSON object of label names, {"1": "aorta", ...})");
+  std::map<int, std::string> names;
+  for (const auto& [key, value] : j.items()) {
+    const bool digits =
+        !key.empty() && key.size() <= 3 &&
+        std::all_of(key.begin(), key.end(), [](char c) { return c >= '0' && c <= '9'; });
+    const int label = digits ? std::stoi(key) : 0;
+    if (label < 1 || label > 255 || !seen[std::size_t(label)])
+      throw refuse("'" + protocol::printable(key, 40) +
+                   "' is not one of the label volume's labels");
+    if (!value.is_string()) throw refuse("the name of label " + key + " must be a string");
+    const std::string name = value.get<std::string>();
+    if (name.empty() || name.size() > 64 || protocol::printable(name, 64) != name)
+      throw refuse("the name of label " + key +
+                   " must be 1 to 64 bytes of printable UTF-8 (no control characters)");
+    names[label] = name;
+  }
+  return names;
 }
 
 // ---- Upload files, limits ----

@@ -132,7 +132,29 @@ class VolumeRegistry : public std::enable_shared_from_this<VolumeRegistry> {
   std::size_t budget() const { return budget_; }
   const std::filesystem::path& data_root() const { return root_; }
 
+  // What an operator may load from the data root: volume files (.nii, .nii.gz, .nrrd, .nhdr,
+  // .mha, .mhd) and folders holding .dcm files, as paths relative to the root, sorted. Four
+  // folders deep at most, 10000 entries looked at, 500 listed; symbolic links are neither
+  // listed nor followed.
+  struct RootFile {
+    std::string path, kind;  // kind: "volume" or "dicom"
+    std::uintmax_t bytes = 0;
+    int files = 1;  // a DICOM folder's .dcm files
+  };
+  struct RootListing {
+    std::vector<RootFile> files;
+    bool truncated = false;  // a limit was reached
+  };
+  RootListing root_files() const;
+
  private:
+  // The names file beside a label volume (`seg.nii.gz` -> `seg.names.json`: {"1": "aorta",
+  // ...}), or none. Throws ApiError (unprocessable, field "labels") naming what is wrong: a
+  // file outside the root or not regular, over 64 KiB, not a JSON object, a key that is not
+  // one of the volume's labels (`seen`), a name that is empty, over 64 bytes, not UTF-8 or
+  // holds control characters.
+  std::map<int, std::string> label_names_beside(const std::filesystem::path& labels,
+                                                const std::vector<bool>& seen) const;
   void release(const std::string& id);
   void enqueue(std::function<void()> job);
   void read_and_upload(const std::shared_ptr<VolumeEntry>& e, std::function<Volume()> read,

@@ -249,20 +249,20 @@ try {
   if (!existsSync(join(dataRoot, CHEST))) {
     console.log(`SKIP the chest CT case: ${join(dataRoot, CHEST)} is absent (set FLUORO_DATA_DIR)`);
   } else {
-    const loaded = await fetch(`${url}v1/volumes`, { method: 'POST', body: JSON.stringify({ path: CHEST, name: 'LIDC-IDRI-0001 chest' }) });
-    const chest = await loaded.json();
-    check(loaded.status === 201 || loaded.status === 200, `the operator loads the chest CT (${loaded.status}, ${chest.id}, ${chest.dims?.join('×')})`);
-    check(await until(page, (id) => window.fluoro.stats().cases.includes(id), chest.id),
-          'the page lists the chest CT among its cases');
+    // The operator's view of the data root: the chest CT's folder, loaded from the list.
+    check(await until(page, (p) => [...document.querySelectorAll('#case option')].some((o) => o.value === `file:${p}`), CHEST),
+          'the page offers the data root\'s chest CT folder to load');
     const before = (await stats(page)).sessionId;
-    await page.selectOption('#case', chest.id);
-    check(await until(page, ([id, old]) => { const t = window.fluoro.stats(); return t.connected && t.caseId === id && t.sessionId !== old; },
-                      [chest.id, before], 20000),
-          'choosing the chest CT opens a session on it');
+    await page.selectOption('#case', `file:${CHEST}`);
+    check(await until(page, (old) => { const t = window.fluoro.stats(); return t.connected && t.caseId !== 'phantom' && t.sessionId !== old; },
+                      before, 60000),
+          'choosing it loads the chest CT and opens a session on it');
+    const chest = await (await fetch(`${url}v1/volumes/${(await stats(page)).caseId}`)).json();
+    check(chest.source === CHEST && chest.dims?.join('x') === '512x512x133', `the case is the chest CT (${chest.source}, ${chest.dims?.join('×')})`);
     s = await stats(page);
     const onChest = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
     check(onChest.volume === chest.id, `the server's session is on the chest CT (${onChest.volume})`);
-    check(/^LIDC-IDRI-0001 chest · /.test(await page.locator('#status').textContent()), 'the status line names the chest case');
+    check(/^chest_ct_lidc_idri_0001 · /.test(await page.locator('#status').textContent()), 'the status line names the chest case');
     await page.check('#record');
     await page.keyboard.down('Space');
     check(await until(page, (k) => window.fluoro.stats().frames > k + 8, s.frames, 15000), 'fluoroscopy frames of the chest CT arrive');

@@ -360,7 +360,9 @@ TEST(Hostile, TokensDecideWhoMayDoWhatAndTraineesSeeOnlyTheirOwnSessions) {
   EXPECT_EQ(refusal(as(alice, "POST", "/v1/volumes", R"({"path":"x.nii"})")).first, 403);
   EXPECT_EQ(refusal(as(alice, "DELETE", "/v1/volumes/phantom")).first, 403);
   EXPECT_EQ(refusal(as(op, "POST", "/v1/volumes", R"({"path":"no-such.nii"})")).first,
-            404);  // allowed, then not found
+            404);                                                // allowed, then not found
+  EXPECT_EQ(refusal(as(alice, "GET", "/v1/files")).first, 403);  // the data root's contents
+  EXPECT_EQ(as(op, "GET", "/v1/files").status, 200);
   EXPECT_EQ(as(alice, "GET", "/metrics").status, 403);
   EXPECT_EQ(as(op, "GET", "/metrics").status, 200);
   // Streams: the token in the header (the C++ client) or the query (browsers), and only the

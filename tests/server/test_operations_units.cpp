@@ -59,6 +59,7 @@ TEST(Routing, RouteLabelsAreAFixedSet) {
   EXPECT_EQ(route_template("/v1"), "/v1");
   EXPECT_EQ(route_template("/v1/openapi.json"), "/v1/openapi.json");
   EXPECT_EQ(route_template("/v1/volumes"), "/v1/volumes");
+  EXPECT_EQ(route_template("/v1/files"), "/v1/files");
   EXPECT_EQ(route_template("/v1/volumes/upload"), "/v1/volumes/upload");
   EXPECT_EQ(route_template("/v1/volumes/phantom"), "/v1/volumes/{id}");
   EXPECT_EQ(route_template("/v1/volumes/ct-1/vessels"), "/v1/volumes/{id}/vessels");

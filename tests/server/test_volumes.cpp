@@ -1,6 +1,8 @@
 // Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
 // streaming sessions, the vessels' axes.
+#include <fstream>
 #include "../../client-demo/trainer/vessel_path.h"  // header-only: fluoro-trainer's path
+
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -113,6 +115,49 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
       refusal(http_request(d.url(), "POST", "/v1/volumes",
                            R"({"path":"head/head_ct_0051.mhd","labels":"../outside/secret.nii"})")),
       (std::pair<int, std::string>{403, "labels"}));
+
+  // A names file beside a label volume names its vessels; one that lies is refused by name.
+  EXPECT_TRUE(get_json(d.url(), "/v1/volumes/" + v["id"].get<std::string>() +
+                                    "/vessels")["vessels"][0]["name"]
+                  .is_null());
+  for (const char* copy : {"named", "unknown", "notutf8", "escape", "control"})
+    write_volume(labels, (data.root / (std::string(copy) + ".nii")).string());
+  std::ofstream(data.root / "named.names.json") << R"({"5": "left renal artery", "12": "aorta"})";
+  std::ofstream(data.root / "unknown.names.json") << R"({"5": "renal", "7": "not there"})";
+  std::ofstream(data.root / "notutf8.names.json") << "{\"5\": \"bad \xc3\x28 byte\"}";
+  std::ofstream(data.root / "control.names.json") << R"({"5": "line\nbreak"})";
+  fs::create_symlink("/etc/passwd", data.root / "escape.names.json");
+  const auto named = http_request(d.url(), "POST", "/v1/volumes",
+                                  R"({"path":"head/head_ct_0051.mhd","labels":"named.nii"})");
+  ASSERT_EQ(named.status, 201) << named.body;
+  const json axes = get_json(
+      d.url(), "/v1/volumes/" + json::parse(named.body)["id"].get<std::string>() + "/vessels");
+  ASSERT_EQ(axes["vessels"].size(), 2u);
+  EXPECT_EQ(axes["vessels"][0]["name"], "left renal artery");
+  EXPECT_EQ(axes["vessels"][1]["name"], "aorta");
+  for (const auto& [copy, why] : std::vector<std::pair<std::string, std::string>>{
+           {"unknown", "'7' is not one of the label volume's labels"},
+           {"notutf8", "expected a JSON object"},
+           {"control", "printable UTF-8"},
+           {"escape", "leads outside the data root"}}) {
+    const auto r =
+        http_request(d.url(), "POST", "/v1/volumes",
+                     R"({"path":"head/head_ct_0051.mhd","labels":")" + copy + R"(.nii"})");
+    EXPECT_EQ(refusal(r), (std::pair<int, std::string>{422, "labels"})) << copy << ": " << r.body;
+    EXPECT_NE(r.body.find(copy + ".names.json: " + why), std::string::npos) << r.body;
+  }
+
+  // What an operator may load: the volume files and no link (the names file's included).
+  fs::create_symlink("/etc/passwd", data.root / "link.nii");
+  const json files = get_json(d.url(), "/v1/files");
+  EXPECT_EQ(files["truncated"], false);
+  std::vector<std::string> paths;
+  for (const auto& f : files["files"]) paths.push_back(f["path"]);
+  EXPECT_NE(std::find(paths.begin(), paths.end(), "head/head_ct_0051.mhd"), paths.end()) << files;
+  EXPECT_NE(std::find(paths.begin(), paths.end(), "named.nii"), paths.end()) << files;
+  EXPECT_EQ(std::find(paths.begin(), paths.end(), "link.nii"), paths.end()) << files;
+  EXPECT_EQ(std::find(paths.begin(), paths.end(), "named.names.json"), paths.end()) << files;
+  EXPECT_EQ(http_request(d.url(), "POST", "/v1/files", "{}").status, 405);
 
   // An injection may name the label map's vessels, and only those.
   Collector c;
