@@ -69,9 +69,8 @@ std::string route_template(const std::string& path) {
   if (seg.empty() || seg[0] != "v1") return "static";
   if (seg.size() == 1) return "/v1";
   const std::string& what = seg[1];
-  if (seg.size() == 2 &&
-      (what == "volumes" || what == "sessions" || what == "render" || what == "openapi.json" ||
-       what == "files"))
+  if (seg.size() == 2 && (what == "volumes" || what == "sessions" || what == "render" ||
+                          what == "openapi.json" || what == "files"))
     return "/v1/" + what;
   if (what == "volumes" && seg.size() == 3)
     return seg[2] == "upload" ? "/v1/volumes/upload" : "/v1/volumes/{id}";
