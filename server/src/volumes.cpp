@@ -357,14 +357,15 @@ std::map<int, std::string> VolumeRegistry::label_names_beside(const fs::path& la
   const fs::path file = labels.parent_path() / (stem + ".names.json");
   std::error_code ec;
   if (!fs::exists(fs::symlink_status(file, ec))) return {};
-  const std::string shown = fs::relative(file, root_, ec).string();
+  // Lexically: fs::relative would follow a link and name where it leads.
+  const std::string shown = protocol::printable(file.lexically_relative(root_).string());
   const auto refuse = [&](const std::string& why) {
     return ApiError(ErrorCode::unprocessable, "labels", shown + ": " + why);
   };
   const fs::path full = fs::weakly_canonical(file, ec);
   if (ec || !inside(root_, full)) throw refuse("the names file leads outside the data root");
   if (!fs::is_regular_file(full, ec)) throw refuse("the names file is not a regular file");
-  constexpr std::uintmax_t kMaxBytes = 64 * 1024;
+  constexpr std::uintmax_t kMaxBytes = std::uintmax_t{64} << 10;
   const auto size = fs::file_size(full, ec);
   if (ec || size > kMaxBytes) throw refuse("a names file is at most 64 KiB");
   std::ifstream in(full, std::ios::binary);

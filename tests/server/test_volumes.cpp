@@ -120,13 +120,13 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   EXPECT_TRUE(get_json(d.url(), "/v1/volumes/" + v["id"].get<std::string>() +
                                     "/vessels")["vessels"][0]["name"]
                   .is_null());
-  for (const char* copy : {"named", "unknown", "notutf8", "escape", "control"})
+  for (const char* copy : {"named", "unknown", "notutf8", "outbound", "control"})
     write_volume(labels, (data.root / (std::string(copy) + ".nii")).string());
   std::ofstream(data.root / "named.names.json") << R"({"5": "left renal artery", "12": "aorta"})";
   std::ofstream(data.root / "unknown.names.json") << R"({"5": "renal", "7": "not there"})";
   std::ofstream(data.root / "notutf8.names.json") << "{\"5\": \"bad \xc3\x28 byte\"}";
   std::ofstream(data.root / "control.names.json") << R"({"5": "line\nbreak"})";
-  fs::create_symlink("/etc/passwd", data.root / "escape.names.json");
+  fs::create_symlink("/etc/passwd", data.root / "outbound.names.json");
   const auto named = http_request(d.url(), "POST", "/v1/volumes",
                                   R"({"path":"head/head_ct_0051.mhd","labels":"named.nii"})");
   ASSERT_EQ(named.status, 201) << named.body;
@@ -138,8 +138,8 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   for (const auto& [copy, why] : std::vector<std::pair<std::string, std::string>>{
            {"unknown", "'7' is not one of the label volume's labels"},
            {"notutf8", "expected a JSON object"},
-           {"control", "printable UTF-8"},
-           {"escape", "leads outside the data root"}}) {
+           {"control", "the name of label 5 must be 1 to 64 bytes of printable UTF-8"},
+           {"outbound", "the names file leads outside the data root"}}) {
     const auto r =
         http_request(d.url(), "POST", "/v1/volumes",
                      R"({"path":"head/head_ct_0051.mhd","labels":")" + copy + R"(.nii"})");
@@ -156,6 +156,8 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   EXPECT_NE(std::find(paths.begin(), paths.end(), "head/head_ct_0051.mhd"), paths.end()) << files;
   EXPECT_NE(std::find(paths.begin(), paths.end(), "named.nii"), paths.end()) << files;
   EXPECT_EQ(std::find(paths.begin(), paths.end(), "link.nii"), paths.end()) << files;
+  EXPECT_EQ(std::find(paths.begin(), paths.end(), "escape.nii"), paths.end()) << files;
+  EXPECT_NE(std::find(paths.begin(), paths.end(), "chest"), paths.end()) << files;  // .dcm files
   EXPECT_EQ(std::find(paths.begin(), paths.end(), "named.names.json"), paths.end()) << files;
   EXPECT_EQ(http_request(d.url(), "POST", "/v1/files", "{}").status, 405);
 
