@@ -243,6 +243,17 @@ void check_meta_lines(const std::string& path) {
           return std::isalnum(c) || c == '_';
         }))
       throw std::runtime_error(where + ": a key must be 1 to 64 letters, digits or '_'");
+    // Voxels written as text: MetaIO's text reader (ITK 5.2) writes past its buffer on a 4-D
+    // file and corrupted the heap (the fuzzer's fifth find). A CT is never stored so; MetaIO
+    // reads binary when the value starts with T, t or 1, and when the key is absent.
+    if (key == "BinaryData") {
+      std::string value = line.substr(eq + 1);
+      value.erase(0, value.find_first_not_of(" \t"));
+      if (value.empty() || (value[0] != 'T' && value[0] != 't' && value[0] != '1'))
+        throw std::runtime_error(where +
+                                 ": voxels written as text (BinaryData = " + value.substr(0, 20) +
+                                 ") are not supported; write the volume with binary data");
+    }
     if (key == "ElementDataFile") return;  // the header ends here; the voxels follow
   }
   throw std::runtime_error(

@@ -150,6 +150,23 @@ TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
               load_volume((d / "blank_then_pattern.mha").string());
             }).find("list or pattern"),
             std::string::npos);
+  // Voxels as text in a 4-D MetaImage corrupted MetaIO's heap (the fuzzer's fifth find): text
+  // voxels are refused by name, binary ones still load.
+  for (const char* value : {"False", "no", "0", ""}) {
+    std::ofstream(d / "text.mha") << "ObjectType = Image\nNDims = 4\nBinaryData = " << value
+                                  << "\nDimSize = 2 2 2 2\nElementType = MET_SHORT\n"
+                                     "ElementDataFile = LOCAL\n1 2 3 4 5 6 7 8 9 10 11 12\n";
+    EXPECT_NE(error_of([&] {
+                load_volume((d / "text.mha").string());
+              }).find("header line 3: voxels written as text"),
+              std::string::npos)
+        << value;
+  }
+  std::ofstream(d / "binary.mha") << "ObjectType = Image\nNDims = 3\nBinaryData = True\n"
+                                     "DimSize = 2 2 2\nElementType = MET_SHORT\n"
+                                     "ElementDataFile = LOCAL\n"
+                                  << std::string(16, '\x01');
+  EXPECT_EQ(load_volume((d / "binary.mha").string()).grid.dims, glm::ivec3(2, 2, 2));
   std::ofstream(d / "dims.nrrd")
       << "NRRD0004\ntype: short\ndimension: -3\nsizes: 4 4 4\nencoding: raw\n\n";
   EXPECT_NE(error_of([&] { load_volume((d / "dims.nrrd").string()); }).find("dimension must be"),

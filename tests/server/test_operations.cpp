@@ -136,7 +136,9 @@ TEST(Operations, JsonLogsAreOneObjectALineWithEachRequestsContext) {
     EXPECT_TRUE(j.contains("level") && j.contains("event") && j.contains("message")) << line;
     events.push_back(j["event"]);
     if (j["event"] == "http_request") by_request[j.value("request_id", "")] = j;
-    if (j["event"] == "session_created") EXPECT_EQ(j["session"], id) << line;
+    if (j["event"] == "session_created") {
+      EXPECT_EQ(j["session"], id) << line;
+    }
   }
   EXPECT_GT(lines, 5);
   ASSERT_TRUE(by_request.count("log-check-1"));

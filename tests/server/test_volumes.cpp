@@ -167,8 +167,10 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   SessionSpec spec = small_spec(64, 10);
   spec.volume = v["id"].get<std::string>();
   SessionClient s(d.url(), spec, c.handlers());
-  const std::uint64_t good = s.send(protocol::Injection{12, 3, 2, 300, std::nullopt, std::nullopt});
-  const std::uint64_t bad = s.send(protocol::Injection{3, 3, 2, 300, std::nullopt, std::nullopt});
+  const std::uint64_t good =
+      s.send(protocol::Injection{.label = 12, .rate_ml_s = 3, .duration_s = 2});
+  const std::uint64_t bad =
+      s.send(protocol::Injection{.label = 3, .rate_ml_s = 3, .duration_s = 2});
   ASSERT_TRUE(c.wait([&] {
     int seen = 0;
     for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;
