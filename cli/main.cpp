@@ -29,6 +29,7 @@
 #include "options.h"
 #include "session/devices.h"
 #include "session/exposure.h"
+#include "session/recorder.h"
 
 namespace fluoro::cli {
 namespace {
@@ -87,6 +88,8 @@ Output:
                           .dcm: the whole sweep as one DICOM XA multi-frame run (16-bit display,
                           the window of its first frame)
   --fps N                 a .dcm run's cine rate (default 30)
+  --runs-identity WHO     a .dcm run's patient: anonymous (default) or patient (a DICOM CT's
+                          name, ID, birth date and sex, when its tags pass the checks)
   --bits 8|16             display bit depth (default 8)
   --devices FILE          interventional devices, {"devices": [...]} as a session spec gives them
                           (docs/PROTOCOL.md, "Devices"); the tips' pixels go in the sidecar
@@ -179,8 +182,9 @@ std::string lower_ext(const std::string& path) {
 // frame at fluorod's default tube, the dose from fluorod's model.
 class RunWriter {
  public:
-  RunWriter(const CArmPose& pose, const Detector& det, const DisplayOptions& display, double fps)
-      : display_(display), fps_(fps) {
+  RunWriter(const CArmPose& pose, const Detector& det, const DisplayOptions& display, double fps,
+            dicom::Identity identity)
+      : display_(display), fps_(fps), identity_(std::move(identity)) {
     state_.pose = pose;
     state_.detector = det;
     state_.fps = fps;
@@ -193,22 +197,10 @@ class RunWriter {
       const DisplayWindow w = display_window(p, display_);
       display_.window_lo = w.lo;
       display_.window_hi = w.hi;
-      r.window_lo = w.lo;
-      r.window_hi = w.hi;
-      const Detector& det = state_.detector;
-      r.cols = det.cols;
-      r.rows = det.rows;
-      r.radiograph = display_.radiograph;
-      r.pixel_spacing_mm[0] = det.height_mm / det.rows;
-      r.pixel_spacing_mm[1] = det.width_mm / det.cols;
-      r.sid_mm = pose.sid_mm;
-      r.sod_mm = pose.sod_mm;
-      r.table_mm = {pose.table_mm.x, pose.table_mm.y, pose.table_mm.z};
-      r.u = {proj.u.x, proj.u.y, proj.u.z};
-      r.v = {proj.v.x, proj.v.y, proj.v.z};
-      const server::TubeState& t = state_.tube;
-      r.kvp = t.kvp, r.ma = t.ma, r.pulse_ms = t.pulse_ms, r.al_mm = t.al_mm, r.cu_mm = t.cu_mm;
-      r.fps = fps_;
+      server::SessionState first = state_;
+      first.pose = pose;
+      r = server::run_header(first, proj, w.lo, w.hi);
+      r.identity = identity_;
       const std::time_t now = std::time(nullptr);
       std::tm tm{};
       gmtime_r(&now, &tm);
@@ -240,6 +232,7 @@ class RunWriter {
  private:
   DisplayOptions display_;
   double fps_;
+  dicom::Identity identity_;
   server::SessionState state_;
   server::ExposureMeter meter_;
   dicom::Run run_;
@@ -259,7 +252,8 @@ int cmd_render(const Options& o) {
                 "--quantity",      "--out",
                 "--bits",          "--rays-per-voxel",
                 "--radiograph",    "--window",
-                "--devices",       "--fps"});
+                "--devices",       "--fps",
+                "--runs-identity"});
   if (o.has("--volume") == o.has("--phantom"))
     throw UsageError("give exactly one of --volume PATH or --phantom");
   const auto out = o.str("--out");
@@ -351,7 +345,16 @@ int cmd_render(const Options& o) {
     throw UsageError("--out .dcm holds display images: leave --quantity at display");
   const double fps = o.number("--fps").value_or(30.0);
   if (fps < 1 || fps > 60) throw UsageError("--fps: 1..60 frames per second");
-  RunWriter run(pose, det, display, fps);
+  // The CT's patient only when asked (as fluorod --runs-identity); refused tags say why.
+  const std::string who = o.str("--runs-identity").value_or("anonymous");
+  if (who != "anonymous" && who != "patient")
+    throw UsageError("--runs-identity: 'anonymous' or 'patient'");
+  std::string refused;
+  const auto identity = server::run_identity(volume->patient, who == "patient", &refused);
+  if (!refused.empty())
+    std::cerr << "--runs-identity patient: the CT's tags are not used (" << refused
+              << "); the run is anonymous\n";
+  RunWriter run(pose, det, display, fps, identity.value_or(dicom::Identity{}));
   for (int f = 0; f < count; ++f) {
     pose.primary_deg = count > 1 ? from + (to - from) * f / (count - 1) : from;
     const Projection proj = Projection::from(pose, det, volume->grid.box_centre_lps());

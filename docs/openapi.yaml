@@ -1180,6 +1180,13 @@ components:
           items: {type: integer, minimum: -32768, maximum: 32767}
           minItems: 2
           maxItems: 2
+        runs_identity:
+          type: string
+          enum: [anonymous, patient]
+          description: Whose name its recorded runs carry. `patient` only under `fluorod --runs-identity patient`, for a DICOM CT whose patient tags pass the checks.
+        runs_identity_refused:
+          type: string
+          description: Why the CT's patient tags were not used (the tag and the rule, never its value); present only when the operator allowed them.
     Vessels:
       type: object
       additionalProperties: false

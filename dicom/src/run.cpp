@@ -261,6 +261,45 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
 
 }  // namespace
 
+Identity patient_identity(const std::string& name, const std::string& id,
+                          const std::string& birth_date, const std::string& sex) {
+  auto text = [](const char* tag, const std::string& v) {
+    if (v.size() > 64)
+      throw std::invalid_argument(std::string(tag) + " is " + std::to_string(v.size()) +
+                                  " characters (at most 64)");
+    for (unsigned char c : v)
+      if (c < 0x20 || c > 0x7E || c == '\\')
+        throw std::invalid_argument(std::string(tag) +
+                                    (c == '\\' ? " holds '\\' (several values)"
+                                               : " holds a byte that is not printable ASCII"));
+  };
+  text("PatientName (0010,0010)", name);
+  text("PatientID (0010,0020)", id);
+  if (name.empty() && id.empty())
+    throw std::invalid_argument("PatientName (0010,0010) and PatientID (0010,0020) are empty");
+  if (!birth_date.empty()) {
+    const bool digits =
+        birth_date.size() == 8 && std::all_of(birth_date.begin(), birth_date.end(),
+                                              [](unsigned char c) { return c >= '0' && c <= '9'; });
+    const int y = digits ? std::stoi(birth_date.substr(0, 4)) : 0,
+              m = digits ? std::stoi(birth_date.substr(4, 2)) : 0,
+              d = digits ? std::stoi(birth_date.substr(6, 2)) : 0;
+    static const int days[] = {31, 29, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+    const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    if (!digits || y < 1850 || m < 1 || m > 12 || d < 1 || d > days[m - 1] ||
+        (m == 2 && d == 29 && !leap))
+      throw std::invalid_argument("PatientBirthDate (0010,0030) is not a date (YYYYMMDD)");
+  }
+  if (!sex.empty() && sex != "M" && sex != "F" && sex != "O")
+    throw std::invalid_argument("PatientSex (0010,0040) is not M, F or O");
+  Identity out;
+  out.patient_name = name;
+  out.patient_id = id;
+  out.birth_date = birth_date;
+  out.sex = sex;
+  return out;
+}
+
 std::string new_uid() {
   char uid[100];
   return dcmGenerateUniqueIdentifier(uid, SITE_INSTANCE_UID_ROOT);

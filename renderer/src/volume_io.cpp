@@ -173,7 +173,16 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
   if (auto t = capture.truncation(); !t.empty())
     throw std::runtime_error(folder + ": DICOM series " + uid + " is truncated or corrupt (" + t +
                              ")");
-  return from_itk(reader->GetOutput(), folder);
+  Volume v = from_itk(reader->GetOutput(), folder);
+  // The Patient module as the series' files hold it (GDCM pads values to even length).
+  auto tag = [&](const char* key) {
+    std::string value;
+    itk::ExposeMetaData<std::string>(dicom->GetMetaDataDictionary(), key, value);
+    while (!value.empty() && (value.back() == ' ' || value.back() == '\0')) value.pop_back();
+    return value;
+  };
+  v.patient = {tag("0010|0010"), tag("0010|0020"), tag("0010|0030"), tag("0010|0040")};
+  return v;
 }
 
 // ---- MetaImage and NRRD ----

@@ -25,7 +25,9 @@ Response json_response(int status, const json& j) {
   return {status, "application/json", protocol::dump(j), {}};
 }
 
-json describe(const VolumeEntry& e) {
+// runs_identity: whose name its recorded runs carry (fluorod --runs-identity; the reason when
+// the operator allowed the patient's but its tags did not pass).
+json describe(const VolumeEntry& e, bool patient_identity) {
   json j = {{"id", e.id},          {"name", e.name},
             {"source", e.source},  {"state", e.ready ? "ready" : "loading"},
             {"sessions", e.users}, {"gpu_bytes", e.gpu_bytes},
@@ -36,6 +38,10 @@ json describe(const VolumeEntry& e) {
     j["spacing_mm"] = {g.spacing.x, g.spacing.y, g.spacing.z};
     j["origin_mm"] = {g.origin.x, g.origin.y, g.origin.z};
     j["hu_range"] = {e.hu_range[0], e.hu_range[1]};
+    std::string refused;
+    const bool patient = run_identity(e.volume->patient, patient_identity, &refused).has_value();
+    j["runs_identity"] = patient ? "patient" : "anonymous";
+    if (!refused.empty()) j["runs_identity_refused"] = refused;
   }
   return j;
 }
@@ -100,11 +106,11 @@ auto read_fields(F&& f) {
 }
 
 // Answers a registry result: the entry (201 new, 200 already loaded) or the refusal.
-VolumeRegistry::Done reply_loaded(const Reply& reply) {
-  return [reply](VolumeRegistry::Result r) {
+VolumeRegistry::Done reply_loaded(const Reply& reply, bool patient_identity) {
+  return [reply, patient_identity](VolumeRegistry::Result r) {
     if (auto* e = std::get_if<ApiError>(&r)) return reply(error_response(*e));
     const auto& l = std::get<VolumeRegistry::Loaded>(r);
-    reply(json_response(l.existing ? 200 : 201, describe(l.entry)));
+    reply(json_response(l.existing ? 200 : 201, describe(l.entry, patient_identity)));
   };
 }
 
@@ -368,7 +374,8 @@ void Server::route(const Request& req, const Reply& counted) {
       only({"GET", "POST"});
       if (m == "GET") {
         json list = json::array();
-        for (const auto& e : volumes_->list()) list.push_back(describe(e));
+        for (const auto& e : volumes_->list())
+          list.push_back(describe(e, config_.runs_patient_identity));
         return counted(json_response(200, {{"volumes", list}}));
       }
       require_operator(req.who, "load volumes");
@@ -393,7 +400,7 @@ void Server::route(const Request& req, const Reply& counted) {
         if (!e)
           throw ApiError(ErrorCode::not_found, "id",
                          "no volume '" + protocol::printable(seg[2]) + "'");
-        return counted(json_response(200, describe(*e)));
+        return counted(json_response(200, describe(*e, config_.runs_patient_identity)));
       }
       require_operator(req.who, "delete volumes");
       volumes_->remove(seg[2]);
@@ -474,7 +481,8 @@ void Server::create_session(const Request& req, const Reply& reply) {
         [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
         &quality_memory_,
         limits(),
-        recording_};
+        recording_,
+        config_.runs_patient_identity};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
     sessions_[id] = s;
   }
@@ -536,7 +544,8 @@ void Server::load_volume(const Request& req, const Reply& reply) {
                 protocol::read_string(j, "name").value_or(""),
                 protocol::read_string(j, "labels").value_or("")};
   });
-  volumes_->load(l.path, l.series, l.name, l.labels, reply_loaded(reply));
+  volumes_->load(l.path, l.series, l.name, l.labels,
+                 reply_loaded(reply, config_.runs_patient_identity));
 }
 
 void Server::upload_volume(const Request& req, const Reply& reply) {
@@ -549,7 +558,8 @@ void Server::upload_volume(const Request& req, const Reply& reply) {
   if (!req.upload || std::filesystem::file_size(req.upload->path, ec) == 0 || ec)
     throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
   auto n = q.find("name");
-  volumes_->load_upload(req.upload, f->second, n == q.end() ? "" : n->second, reply_loaded(reply));
+  volumes_->load_upload(req.upload, f->second, n == q.end() ? "" : n->second,
+                        reply_loaded(reply, config_.runs_patient_identity));
 }
 
 // POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}. The flood
@@ -573,7 +583,8 @@ void Server::grow_vessels(const std::string& id, const std::string& body, const 
   const double lo = g.lo, hi = g.hi;
   asio::post(encoders_, [this, id, seed, lo, hi, reply] {
     try {
-      reply(json_response(201, describe(volumes_->grow_vessels(id, seed, lo, hi))));
+      reply(json_response(
+          201, describe(volumes_->grow_vessels(id, seed, lo, hi), config_.runs_patient_identity)));
     } catch (...) {
       reply(error_response(api_error(std::current_exception(), "vessels of " + id)));
     }

@@ -114,7 +114,12 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.max_renders = int(in_range(key, parse_number(key, v), 1, 1024));
   else if (key == "max-recording-mib")
     c.max_recording_mib = in_range(key, parse_number(key, v), 0, 4000);  // a run < 2^31 pixels
-  else if (key == "max-voxels")
+  else if (key == "runs-identity") {
+    if (v != "anonymous" && v != "patient")
+      throw std::invalid_argument("--runs-identity must be 'anonymous' or 'patient', not '" +
+                                  v.substr(0, 20) + "'");
+    c.runs_patient_identity = v == "patient";
+  } else if (key == "max-voxels")
     c.max_voxels = std::size_t(in_range(key, parse_number(key, v), 8, 1e11));
   else if (key == "max-job-samples")
     c.max_job_samples = in_range(key, parse_number(key, v), 1e3, 1e13);
@@ -160,6 +165,7 @@ const char* usage() {
          "               [--log-format text|json]\n"
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
          "[--session-idle-s S]\n"
+         "               [--runs-identity anonymous|patient]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "
          "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
@@ -183,6 +189,9 @@ const char* usage() {
          "only to loopback unless --insecure-open. The token file holds one bearer token per line\n"
          "(operators), or JSON {\"tokens\": [{\"name\": N, \"token\": T, \"role\": "
          "\"operator\"|\"trainee\"}]}.\n"
+         "--runs-identity patient lets recorded runs carry a DICOM CT's patient name, ID, birth "
+         "date\n"
+         "and sex (default: an anonymous training patient).\n"
          "docs/SECURITY.md has every limit and its default.\n";
 }
 

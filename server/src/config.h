@@ -44,6 +44,9 @@ struct Config {
   int max_uploads = 2;              // uploads being received at once
   int max_renders = 4;              // one-shot renders (POST /v1/render) queued or running
   double max_recording_mib = 512;   // recorded runs' frames, all sessions together
+  // Whose name recorded runs carry: an anonymous training patient, or (the operator allowing
+  // it) the patient of a DICOM CT, from its tags once they pass dicom::patient_identity.
+  bool runs_patient_identity = false;
   std::size_t max_voxels = std::size_t(512) * 512 * 1024;
   double max_job_samples = 4.3e9;    // rays x samples per GPU frame
   double max_cpu_job_samples = 3e8;  // rays x voxel crossings per CPU frame (siddon, slices-cpu)

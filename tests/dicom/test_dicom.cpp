@@ -206,6 +206,52 @@ TEST(DicomRun, InconsistentRunsAreRefusedByName) {
   EXPECT_THROW(write_run_file(sample_run(), "/nonexistent/dir/x.dcm"), std::runtime_error);
 }
 
+// A CT's patient tags are file bytes: each refusal names the tag; what passes is written as is.
+TEST(DicomRun, APatientsIdentityIsCheckedBeforeARunCarriesIt) {
+  const Identity ok = patient_identity("Pancreas-CT-CB_001", "Pancreas-CT-CB_001", "", "M");
+  EXPECT_EQ(ok.patient_name, "Pancreas-CT-CB_001");
+  EXPECT_EQ(ok.sex, "M");
+  EXPECT_TRUE(ok.study_uid.empty());
+  EXPECT_EQ(patient_identity("", "LIDC-IDRI-0001", "", "").patient_id, "LIDC-IDRI-0001");
+  EXPECT_EQ(patient_identity("DOE^JANE", "7", "20000229", "F").birth_date, "20000229");
+  auto refusal = [](const std::string& name, const std::string& id, const std::string& birth,
+                    const std::string& sex) {
+    try {
+      patient_identity(name, id, birth, sex);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_EQ(refusal(std::string(65, 'A'), "1", "", ""),
+            "PatientName (0010,0010) is 65 characters (at most 64)");
+  EXPECT_EQ(refusal("M\xc3\xbcller", "1", "", ""),
+            "PatientName (0010,0010) holds a byte that is not printable ASCII");
+  EXPECT_EQ(refusal("A\nB", "1", "", ""),
+            "PatientName (0010,0010) holds a byte that is not printable ASCII");
+  EXPECT_EQ(refusal(std::string("A\0B", 3), "1", "", ""),
+            "PatientName (0010,0010) holds a byte that is not printable ASCII");
+  EXPECT_EQ(refusal("A", "1\\2", "", ""), "PatientID (0010,0020) holds '\\' (several values)");
+  EXPECT_EQ(refusal("", "", "", ""), "PatientName (0010,0010) and PatientID (0010,0020) are empty");
+  for (const char* date : {"2001", "20010230", "19000229", "2001-1-1", "18000101", "20011301"})
+    EXPECT_EQ(refusal("A", "1", date, ""), "PatientBirthDate (0010,0030) is not a date (YYYYMMDD)")
+        << date;
+  EXPECT_EQ(refusal("A", "1", "", "male"), "PatientSex (0010,0040) is not M, F or O");
+  // What passes writes a file dciodvfy accepts, with the patient's tags.
+  dicom::Run r = sample_run();
+  r.identity = ok;
+  const auto path = temp_file("identity.dcm");
+  write_run_file(r, path.string());
+  DcmFileFormat file;
+  ASSERT_TRUE(file.loadFile(path.c_str()).good());
+  EXPECT_EQ(text(*file.getDataset(), DCM_PatientName), "Pancreas-CT-CB_001");
+  EXPECT_EQ(text(*file.getDataset(), DCM_PatientSex), "M");
+  const std::string report = run_command("dciodvfy " + path.string());
+  EXPECT_NE(report.find("XAImage"), std::string::npos) << report;
+  EXPECT_EQ(report.find("Error"), std::string::npos) << report;
+  std::filesystem::remove(path);
+}
+
 TEST(DicomRun, ClinicalAngleNotation) {
   EXPECT_EQ(clinical_angles(30, 15), "LAO 30 CRA 15");
   EXPECT_EQ(clinical_angles(-45.4, -20.6), "RAO 45 CAU 21");

@@ -147,10 +147,16 @@ class NoSocketSession(Session):
         raise FluoroError(503, "busy", "", "refused by the test")
 
 
-class ClientTest(unittest.TestCase):
-    def setUp(self) -> None:
+class SessionTest(unittest.TestCase):
+    """A client of the module's daemon (daemon_url) and the sessions a test opens, each closed
+    and deleted after it. No tests of its own: test_runs.py builds on it too."""
+
+    def daemon_url(self) -> str:
         assert daemon is not None
-        self.client = Client(daemon.url)
+        return daemon.url
+
+    def setUp(self) -> None:
+        self.client = Client(self.daemon_url())
         self.sessions: list[Session] = []
 
     def tearDown(self) -> None:
@@ -161,11 +167,14 @@ class ClientTest(unittest.TestCase):
             except FluoroError as e:
                 self.assertEqual(e.status, 404)  # the test deleted it already
 
-    def open(self, spec: dict[str, Any], **options: Any) -> Session:
-        s = Session(self.client, spec, **options)
+    def open(self, spec: dict[str, Any], client: Client | None = None,
+             **options: Any) -> Session:
+        s = Session(client or self.client, spec, **options)
         self.sessions.append(s)
         return s
 
+
+class ClientTest(SessionTest):
     def test_volumes_and_the_session_json(self) -> None:
         phantom = next(v for v in self.client.volumes() if v["id"] == "phantom")
         self.assertEqual(phantom["dims"], [64, 64, 60])

@@ -12,6 +12,7 @@ scripts/install-deps.sh --test).
 from __future__ import annotations
 
 import io
+import os
 import pathlib
 import shutil
 import subprocess
@@ -67,23 +68,14 @@ def dcmdump(data: bytes) -> str:
     return r.stdout
 
 
-class RunsTest(unittest.TestCase):
-    def setUp(self) -> None:
+class RunsTest(tc.SessionTest):
+    def daemon_url(self) -> str:
         assert daemon is not None
-        self.client = Client(daemon.url)
-        self.sessions: list[Session] = []
+        return daemon.url
 
-    def tearDown(self) -> None:
-        for s in self.sessions:
-            s.close()
-            try:
-                self.client.delete_session(s.id)
-            except FluoroError as e:
-                self.assertEqual(e.status, 404)
-
-    def open(self, spec: dict[str, Any], client: Client | None = None) -> Session:
-        s = Session(client or self.client, spec, max_frames=256)
-        self.sessions.append(s)
+    def open(self, spec: dict[str, Any], client: Client | None = None,
+             **options: Any) -> Session:
+        s = super().open(spec, client, max_frames=256, **options)
         s.wait_event("state")
         return s
 
@@ -298,6 +290,30 @@ class RunsTest(unittest.TestCase):
         px = ds.pixel_array.astype(np.int64)
         for k in range(4):
             self.assertGreater(np.abs(px[k] - px[k + 1]).max(), 1000, k)
+
+    def test_fluoro_render_carries_a_dicom_cts_patient_only_when_asked(self) -> None:
+        data = pathlib.Path(os.environ.get("FLUORO_DATA_DIR") or
+                            pathlib.Path(__file__).resolve().parents[3] / "shared" / "data")
+        abdomen = data / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001"
+        if not abdomen.is_dir():
+            self.skipTest(f"real CT absent: {abdomen} not found (set FLUORO_DATA_DIR)")
+        with tempfile.TemporaryDirectory() as d:
+            ct = pathlib.Path(d) / "ct"
+            ct.mkdir()
+            for f in sorted(abdomen.glob("*.dcm"))[:6]:  # six real slices: a quick load
+                shutil.copy(f, ct / f.name)
+            names = []
+            for who in ("anonymous", "patient"):
+                out = pathlib.Path(d) / f"{who}.dcm"
+                r = subprocess.run([FLUORO, "render", "--volume", str(ct), "--detector-pixels",
+                                    "32x24", "--sweep", "0:10:2", "--out", str(out),
+                                    "--runs-identity", who], capture_output=True, text=True)
+                self.assertEqual(r.returncode, 0, r.stderr)
+                ds = pydicom.dcmread(out)
+                self.assertEqual(dciodvfy_errors(out.read_bytes()), [])
+                names.append((str(ds.PatientName), str(ds.PatientID), str(ds.PatientSex)))
+        self.assertEqual(names[0], ("TRAINING^PATIENT", "FLUORO-TRAINING", ""))
+        self.assertEqual(names[1], ("Pancreas-CT-CB_001", "Pancreas-CT-CB_001", "M"))
 
 
 if __name__ == "__main__":

@@ -201,11 +201,20 @@ struct RealCt {
   const char* file;  // "" for a DICOM folder
   glm::ivec3 dims;
   glm::dvec3 spacing;
+  PatientTags patient;  // as the files hold them (dcmdump); a MetaImage holds none
 };
 const RealCt kScans[] = {
-    {"head_ct_invesalius_0051", "0051.mhd", {256, 256, 108}, {0.957, 0.957, 1.5}},
-    {"chest_ct_lidc_idri_0001", "", {512, 512, 133}, {0.703, 0.703, 2.5}},
-    {"abdomen_ct_pancreatic_ct_cbct_seg_001", "", {512, 512, 134}, {1.074, 1.074, 3.0}},
+    {"head_ct_invesalius_0051", "0051.mhd", {256, 256, 108}, {0.957, 0.957, 1.5}, {}},
+    {"chest_ct_lidc_idri_0001",
+     "",
+     {512, 512, 133},
+     {0.703, 0.703, 2.5},
+     {"", "LIDC-IDRI-0001", "", ""}},
+    {"abdomen_ct_pancreatic_ct_cbct_seg_001",
+     "",
+     {512, 512, 134},
+     {1.074, 1.074, 3.0},
+     {"Pancreas-CT-CB_001", "Pancreas-CT-CB_001", "", "M"}},
 };
 
 std::string scan_path(const RealCt& s) {
@@ -225,6 +234,10 @@ TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
                    << " not found (set FLUORO_DATA_DIR); skipped";
     auto v = std::make_shared<Volume>(load_volume(path));
     EXPECT_EQ(v->grid.dims, s.dims) << path;
+    EXPECT_EQ(v->patient.name, s.patient.name) << path;
+    EXPECT_EQ(v->patient.id, s.patient.id) << path;
+    EXPECT_EQ(v->patient.birth_date, s.patient.birth_date) << path;
+    EXPECT_EQ(v->patient.sex, s.patient.sex) << path;
     for (int a = 0; a < 3; ++a) EXPECT_NEAR(v->grid.spacing[a], s.spacing[a], 2e-3) << path;
     const auto range = v->hu_range();
     EXPECT_LE(range[0], -1000) << path;  // air (or padding) is present

@@ -124,8 +124,7 @@ TEST(Server, BadControlMessagesGetAnErrorAndTheConnectionStaysUp) {
       {R"({"type":"pose","seq":110,"pad":")" + std::string(70000, 'x') + "\"}", ""},  // over 64 KiB
   };
   for (const auto& k : cases) s.send_text(k.text);
-  const std::uint64_t good =
-      s.send(protocol::Injection{.label = 3, .rate_ml_s = 4, .duration_s = 2});
+  const std::uint64_t good = s.send(injection(3, 4, 2));
   ASSERT_TRUE(c.wait([&] {
     int errors = 0;
     for (const auto& e : c.events) errors += e.type == "error";

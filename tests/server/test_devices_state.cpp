@@ -206,7 +206,9 @@ TEST(Devices, TheSceneIsRemadeExactlyWhenTheDevicesChange) {
   ASSERT_TRUE(s.device_scene && s.devices);
   const auto scene = s.device_scene;
   // Another control: the same scene object (the renderer's caches compare the pointer).
-  protocol::Control pose{1, protocol::Pose{10.0}};
+  protocol::Pose turned;
+  turned.primary_deg = 10.0;
+  protocol::Control pose{1, turned};
   Applied a = apply(s, pose, dims, limits);
   EXPECT_EQ(a.state.device_scene, scene);
   EXPECT_EQ(a.state.devices, s.devices);

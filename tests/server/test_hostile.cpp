@@ -525,8 +525,7 @@ TEST(Hostile, HostileClientsDoNotStarveAGoodSession) {
   Collector flood;
   flood.keep_payloads = false;
   SessionClient f(d.url(), small_spec(32, 5), flood.handlers());
-  for (int k = 0; k < 1000; ++k)
-    f.send(protocol::Injection{.label = 3, .rate_ml_s = 4, .duration_s = 2});
+  for (int k = 0; k < 1000; ++k) f.send(injection(3, 4, 2));
   // An unread WebSocket fed with messages whose errors echo 60 KB each, then half-closed.
   const std::string deaf = create_session(d.url(), R"({"fps":5,"detector":{"cols":32,"rows":32}})");
   auto unread = raw_websocket(ioc, d, deaf);

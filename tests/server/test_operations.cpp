@@ -1,7 +1,9 @@
 // What an operator sees of a running fluorod: a request id on every answer (kept from the
 // client when safe), --log-format json lines with each request's context, and /metrics as
 // Prometheus's own promtool reads it, with one duration histogram per route and the build.
+#include <algorithm>
 #include <regex>
+#include <vector>
 
 #include <boost/asio/read_until.hpp>
 #include <boost/asio/streambuf.hpp>
@@ -223,6 +225,63 @@ TEST(Operations, ARecordedRunIsListedAndDownloadsAsDicom) {
   EXPECT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + id + "/runs/1").status, 405);
   EXPECT_EQ(get_json(d.url(), "/v1/sessions/" + id)["record"], false);
   EXPECT_EQ(d.stop(), 0);
+}
+
+// Whose name a recorded run carries: the anonymous training patient unless the operator starts
+// fluorod with --runs-identity patient, and then the DICOM CT's patient (real files: six slices
+// of the abdomen series), the volume saying which.
+TEST(Operations, RecordedRunsCarryTheCtsPatientOnlyWhenTheOperatorAllowsIt) {
+  const fs::path abdomen = fs::path(data_dir()) / "ct" / "abdomen_ct_pancreatic_ct_cbct_seg_001";
+  if (!fs::is_directory(abdomen))
+    GTEST_SKIP() << "real CT absent: " << abdomen << " not found (set FLUORO_DATA_DIR); skipped";
+  DataRoot data;
+  fs::create_directories(data.root / "abdomen");
+  std::vector<fs::path> slices;
+  for (const auto& e : fs::directory_iterator(abdomen))
+    if (e.path().extension() == ".dcm") slices.push_back(e.path());
+  std::sort(slices.begin(), slices.end());
+  ASSERT_GE(slices.size(), 6u);
+  for (std::size_t k = 0; k < 6; ++k)
+    fs::copy_file(slices[k], data.root / "abdomen" / slices[k].filename());
+  for (const bool allowed : {false, true}) {
+    std::vector<std::string> args = {"--data-root", data.root.string()};
+    if (allowed) args.insert(args.end(), {"--runs-identity", "patient"});
+    Daemon d(args);
+    const auto loaded = http_request(d.url(), "POST", "/v1/volumes", R"({"path": "abdomen"})");
+    ASSERT_EQ(loaded.status, 201) << loaded.body;
+    const json volume = json::parse(loaded.body);
+    EXPECT_EQ(volume["runs_identity"], allowed ? "patient" : "anonymous") << volume;
+    EXPECT_EQ(get_json(d.url(), "/v1/volumes/phantom")["runs_identity"], "anonymous");
+    const std::string id =
+        create_session(d.url(), R"({"volume": ")" + volume["id"].get<std::string>() +
+                                    R"(", "detector": {"cols": 32, "rows": 24}, "format": )"
+                                    R"("raw16", "record": true})");
+    {
+      boost::asio::io_context ioc;
+      auto ws = raw_websocket(ioc, d, id);
+      for (int frames = 0; frames < 3;) {
+        beast::flat_buffer b;
+        ws->read(b);
+        if (!ws->got_text()) ++frames;
+      }
+    }
+    ASSERT_EQ(http_request(d.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status,
+              200);
+    const auto file = http_request(d.url(), "GET", "/v1/sessions/" + id + "/runs/1");
+    ASSERT_EQ(file.status, 200);
+    // PN and LO values as the file holds them: padded to even length.
+    EXPECT_EQ(file.body.find("Pancreas-CT-CB_001") != std::string::npos, allowed);
+    EXPECT_EQ(file.body.find("TRAINING^PATIENT") != std::string::npos, !allowed);
+    EXPECT_EQ(d.stop(), 0);
+  }
+  try {
+    Daemon wrong({"--runs-identity", "everyone"});
+    ADD_FAILURE() << "fluorod started with --runs-identity everyone";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("--runs-identity must be 'anonymous' or 'patient'"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 }  // namespace

@@ -40,7 +40,7 @@ TEST(Realism, DsaIsZeroWithoutContrastAndShowsOnlyTheVesselsWithIt) {
   EXPECT_LT(before, 1e-6);
 
   const std::size_t mark = c.frame_count();
-  s.send(protocol::Injection{.label = 3, .rate_ml_s = 4, .duration_s = 2});  // the descending aorta
+  s.send(injection(3, 4, 2));  // the descending aorta
   // The vessel voxels of the phantom the daemon builds (its default grid).
   const VolumeGrid grid = Phantom::grid({128, 128, 118}, glm::dvec3(0.0));
   const auto labels = Phantom::thorax().voxelize_labels(grid);
@@ -411,8 +411,9 @@ TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {
   spec.subtraction = protocol::Subtraction::dsa;
   SessionClient s(d.url(), spec, c.handlers());
   ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
-  s.send(protocol::Injection{
-      .label = 0, .rate_ml_s = 4, .duration_s = 2, .tip_mm = std::array<double, 3>{20, 45, 60}});
+  protocol::Injection at_tip = injection(0, 4, 2);
+  at_tip.tip_mm = std::array<double, 3>{20, 45, 60};
+  s.send(at_tip);
   double peak = 0;
   EXPECT_TRUE(c.wait(
       [&] {

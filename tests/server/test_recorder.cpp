@@ -36,6 +36,34 @@ struct Frames {
 
 constexpr std::int64_t kFrameBytes = 8 * 6 * 2;
 
+// Whose runs: the CT's patient only when the operator allows it and its tags pass; the runs
+// of one recorder share a study that is not the CT's.
+TEST(Recorder, RunsCarryThePatientOnlyWhenAllowedAndItsTagsPass) {
+  const PatientTags ct{"Pancreas-CT-CB_001", "Pancreas-CT-CB_001", "", "M"};
+  EXPECT_FALSE(run_identity(ct, false));
+  EXPECT_FALSE(run_identity(PatientTags{}, true));
+  std::string refused;
+  EXPECT_FALSE(run_identity({"M\xfcller", "7", "", ""}, true, &refused));
+  EXPECT_EQ(refused, "PatientName (0010,0010) holds a byte that is not printable ASCII");
+  const auto id = run_identity(ct, true);
+  ASSERT_TRUE(id);
+  Recorder r(std::make_shared<RecordingBudget>(1 << 20), *id);
+  Frames f;
+  f.add(r, 1);
+  f.s.take = 2;
+  f.add(r, 2);
+  const auto one = r.run(1), two = r.run(2);
+  ASSERT_TRUE(one && two);
+  EXPECT_EQ(one->identity.patient_name, "Pancreas-CT-CB_001");
+  EXPECT_EQ(one->identity.sex, "M");
+  EXPECT_FALSE(one->identity.study_uid.empty());
+  EXPECT_EQ(one->identity.study_uid, two->identity.study_uid);
+  Recorder anonymous(std::make_shared<RecordingBudget>(1 << 20));
+  f.add(anonymous, 1);
+  EXPECT_EQ(anonymous.run(1)->identity.patient_name, "TRAINING^PATIENT");
+  EXPECT_NE(anonymous.run(1)->identity.study_uid, one->identity.study_uid);
+}
+
 TEST(Recorder, FramesKeepTheirOrderAndRunsSplitByTake) {
   auto budget = std::make_shared<RecordingBudget>(1 << 20);
   Recorder r(budget);

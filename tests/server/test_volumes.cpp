@@ -1,5 +1,7 @@
 // Volumes end to end: real DICOM uploaded once, the GPU budget, label volumes, loads beside
 // streaming sessions, the vessels' axes.
+#include <sys/stat.h>
+
 #include <fstream>
 #include "../../client-demo/trainer/vessel_path.h"  // header-only: fluoro-trainer's path
 
@@ -120,13 +122,17 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   EXPECT_TRUE(get_json(d.url(), "/v1/volumes/" + v["id"].get<std::string>() +
                                     "/vessels")["vessels"][0]["name"]
                   .is_null());
-  for (const char* copy : {"named", "unknown", "notutf8", "outbound", "control"})
+  for (const char* copy : {"named", "unknown", "notutf8", "outbound", "control", "huge", "fifo"})
     write_volume(labels, (data.root / (std::string(copy) + ".nii")).string());
   std::ofstream(data.root / "named.names.json") << R"({"5": "left renal artery", "12": "aorta"})";
   std::ofstream(data.root / "unknown.names.json") << R"({"5": "renal", "7": "not there"})";
   std::ofstream(data.root / "notutf8.names.json") << "{\"5\": \"bad \xc3\x28 byte\"}";
   std::ofstream(data.root / "control.names.json") << R"({"5": "line\nbreak"})";
   fs::create_symlink("/etc/passwd", data.root / "outbound.names.json");
+  // Valid JSON, but padded past 64 KiB; and a FIFO, whose read would never end.
+  std::ofstream(data.root / "huge.names.json")
+      << "{\"5\": \"renal\"" << std::string(70 << 10, ' ') << "}";
+  ASSERT_EQ(::mkfifo((data.root / "fifo.names.json").c_str(), 0600), 0);
   const auto named = http_request(d.url(), "POST", "/v1/volumes",
                                   R"({"path":"head/head_ct_0051.mhd","labels":"named.nii"})");
   ASSERT_EQ(named.status, 201) << named.body;
@@ -139,7 +145,9 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
            {"unknown", "'7' is not one of the label volume's labels"},
            {"notutf8", "expected a JSON object"},
            {"control", "the name of label 5 must be 1 to 64 bytes of printable UTF-8"},
-           {"outbound", "the names file leads outside the data root"}}) {
+           {"outbound", "the names file leads outside the data root"},
+           {"huge", "a names file is at most 64 KiB"},
+           {"fifo", "the names file is not a regular file"}}) {
     const auto r =
         http_request(d.url(), "POST", "/v1/volumes",
                      R"({"path":"head/head_ct_0051.mhd","labels":")" + copy + R"(.nii"})");
@@ -167,10 +175,8 @@ TEST(Server, ALabelVolumeOnTheCtGridNamesItsVessels) {
   SessionSpec spec = small_spec(64, 10);
   spec.volume = v["id"].get<std::string>();
   SessionClient s(d.url(), spec, c.handlers());
-  const std::uint64_t good =
-      s.send(protocol::Injection{.label = 12, .rate_ml_s = 3, .duration_s = 2});
-  const std::uint64_t bad =
-      s.send(protocol::Injection{.label = 3, .rate_ml_s = 3, .duration_s = 2});
+  const std::uint64_t good = s.send(injection(12, 3, 2));
+  const std::uint64_t bad = s.send(injection(3, 3, 2));
   ASSERT_TRUE(c.wait([&] {
     int seen = 0;
     for (const auto& e : c.events) seen += e.seq == good || e.seq == bad;

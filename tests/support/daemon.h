@@ -40,6 +40,15 @@ extern char** environ;
 
 namespace fluoro::test {
 
+// An injection into `label` (the other fields at their defaults: 300 mg/ml at the label's entry).
+inline protocol::Injection injection(int label, double rate_ml_s, double duration_s) {
+  protocol::Injection i;
+  i.label = label;
+  i.rate_ml_s = rate_ml_s;
+  i.duration_s = duration_s;
+  return i;
+}
+
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using nlohmann::json;

@@ -22,6 +22,7 @@
 #include "fluoro/dicom/run.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/volume.h"
 #include "state.h"
 
 namespace fluoro::server {
@@ -35,11 +36,24 @@ struct RecordingBudget {
   void give(std::int64_t n) { used -= n; }
 };
 
+// A run's description from the state and projection of its first frame, with its window on p:
+// the matrix, the geometry, the collimator, the tube (what fluorod's runs and `fluoro render
+// --sweep --out run.dcm` share). Series, UIDs, times, dose and frames are the caller's.
+dicom::Run run_header(const SessionState& s, const Projection& p, double window_lo,
+                      double window_hi);
+
+// The identity recorded runs of a volume carry: its patient's (tags from a DICOM CT) when
+// `allowed` (fluorod --runs-identity patient) and they pass dicom::patient_identity; nullopt
+// (the anonymous training patient) otherwise, `refused` (when given) getting the reason.
+std::optional<dicom::Identity> run_identity(const PatientTags& tags, bool allowed,
+                                            std::string* refused = nullptr);
+
 class Recorder {
  public:
   static constexpr std::size_t kMaxRuns = 16;  // per session; the oldest goes first
 
-  explicit Recorder(std::shared_ptr<RecordingBudget> budget);
+  // `identity`: whose runs these are (run_identity); the study UID is the recorder's own.
+  explicit Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity = {});
   ~Recorder();
   Recorder(const Recorder&) = delete;
   Recorder& operator=(const Recorder&) = delete;
@@ -78,7 +92,7 @@ class Recorder {
  private:
   struct Stored;
   std::shared_ptr<RecordingBudget> budget_;
-  const std::string study_uid_;  // the session's runs are one study
+  dicom::Identity identity_;  // with the study UID: the session's runs are one study
   mutable std::mutex mutex_;
   std::deque<std::shared_ptr<Stored>> runs_;
   int next_run_ = 1;

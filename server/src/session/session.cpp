@@ -73,7 +73,9 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       viewers_(deps_.limits.max_connections),
       injections_(volume_id_, volume_->entry().labels, volume_->entry().label_names,
                   volume_->entry().vessels),
-      recorder_(deps_.recording),
+      recorder_(deps_.recording,
+                run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
+                    .value_or(dicom::Identity{})),
       quality_(deps_.quality_memory) {
   if (state_.pedalled()) pedal_since_ = created_;
   if (state_.recording()) state_.take = 1;
@@ -264,13 +266,14 @@ void Session::finish(Frame& f) {
       std::vector<std::uint8_t> cover;
       if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene)
         cover = device_cover(*f.settings.devices.scene, f.projection, 1.5 + 3 * s.blur_px);
-      std::optional<Image> native;  // a recorded run keeps the unsubtracted frame
+      // A recorded run keeps the unsubtracted frame: a copy only where subtraction changes it.
+      std::optional<Image> native;
       const double window_lo = o.window_lo, window_hi = o.window_hi;
-      if (s.recording()) native = img;
+      if (s.recording() && s.subtraction != protocol::Subtraction::off) native = img;
       bool mask = false;
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
                               f.n0, o, s.collimation, cover, &mask, s.take);
-      if (native) record(f, *native, window_lo, window_hi, mask);
+      if (s.recording()) record(f, native ? *native : img, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
       if (f.wants.message) next->payload = encode_payload(img, s.format, o);

@@ -58,6 +58,7 @@ struct SessionDeps {
   QualityMemory* quality_memory;
   SessionLimits limits;
   std::shared_ptr<RecordingBudget> recording;  // shared by the server's sessions
+  bool runs_patient_identity = false;          // fluorod --runs-identity patient
 };
 
 class Session : public std::enable_shared_from_this<Session> {

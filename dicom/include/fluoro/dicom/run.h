@@ -68,6 +68,15 @@ std::string write_run(const Run& run);
 // The same written to `path`; throws std::runtime_error naming the file.
 void write_run_file(const Run& run, const std::string& path);
 
+// The identity of a CT's patient (the tags as its files hold them: hostile bytes), checked
+// before a run carries it: PN and LO values of 1 to 64 characters of printable ASCII (DICOM's
+// default repertoire; no backslash, which would make several values), a birth date that is a real
+// YYYYMMDD or empty, a sex of M, F, O or empty, and a name or an ID. Throws
+// std::invalid_argument naming the tag and what is wrong. The study UID stays empty (a run's
+// study is its session's, not the CT's).
+Identity patient_identity(const std::string& name, const std::string& id,
+                          const std::string& birth_date, const std::string& sex);
+
 // A new DICOM UID (DCMTK's generator, under its site root).
 std::string new_uid();
 

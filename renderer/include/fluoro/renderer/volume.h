@@ -28,9 +28,18 @@ struct VolumeGrid {
   void validate() const;
 };
 
+// The patient's tags of a DICOM series (its files' Patient module), exactly as the file holds
+// them: unchecked bytes (dicom::patient_identity checks them before any is written out).
+// Empty for the other formats, which carry no identity.
+struct PatientTags {
+  std::string name, id, birth_date, sex;  // (0010,0010), (0010,0020), (0010,0030), (0010,0040)
+  bool empty() const { return name.empty() && id.empty() && birth_date.empty() && sex.empty(); }
+};
+
 struct Volume {
   std::string name;  // where it came from (file, folder or "phantom")
   VolumeGrid grid;
+  PatientTags patient;
   std::vector<std::int16_t> hu;  // x fastest, then y, then z; Hounsfield units
 
   std::int16_t at(int i, int j, int k) const {
