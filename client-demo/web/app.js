@@ -302,7 +302,9 @@ async function loadCases(withFiles = false) {
   }
   sel.value = state.volume;
   const v = cases.find((c) => c.id === state.volume);
-  $('case-info').textContent = v ? `${v.source}${v.labels.length ? `, ${v.labels.length} vessel labels` : ', no vessel labels'}` : '';
+  // Whose name the recorded runs carry (fluorod --runs-identity): an educator shares them knowingly.
+  const who = v?.runs_identity === 'patient' ? ", runs carry the CT's patient" : ', runs anonymous';
+  $('case-info').textContent = v ? `${v.source}${v.labels.length ? `, ${v.labels.length} vessel labels` : ', no vessel labels'}${who}` : '';
 }
 setInterval(() => { if (sessionId) loadCases().catch(() => {}); }, 3000);   // volumes loaded meanwhile
 

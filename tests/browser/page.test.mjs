@@ -263,6 +263,8 @@ try {
     const onChest = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
     check(onChest.volume === chest.id, `the server's session is on the chest CT (${onChest.volume})`);
     check(/^chest_ct_lidc_idri_0001 · /.test(await page.locator('#status').textContent()), 'the status line names the chest case');
+    check(chest.runs_identity === 'anonymous' && /runs anonymous$/.test(await page.locator('#case-info').textContent()),
+          `the page says its runs are anonymous (fluorod without --runs-identity: "${await page.locator('#case-info').textContent()}")`);
     await page.check('#record');
     await page.keyboard.down('Space');
     check(await until(page, (k) => window.fluoro.stats().frames > k + 8, s.frames, 15000), 'fluoroscopy frames of the chest CT arrive');
@@ -278,8 +280,9 @@ try {
     const report = execFileSync('bash', ['-c', `dciodvfy "${file}" 2>&1 || true`]).toString();
     check(/XAImage/.test(report) && !/^Error/m.test(report),
           `the downloaded run (${download.suggestedFilename()}, ${run.frames} frames) passes dciodvfy${/^Error/m.test(report) ? `:\n${report}` : ''}`);
-    const dump = execFileSync('dcmdump', ['+P', 'NumberOfFrames', '+P', 'Rows', file]).toString();
+    const dump = execFileSync('dcmdump', ['+P', 'NumberOfFrames', '+P', 'Rows', '+P', 'PatientName', file]).toString();
     check(new RegExp(`\\[${run.frames}\\]`).test(dump) && /US 512/.test(dump), `dcmdump reads ${run.frames} frames of 512 rows`);
+    check(/\[TRAINING\^PATIENT\]/.test(dump) && !/LIDC/.test(dump), 'the run is the anonymous training patient, not the CT\'s');
     await page.uncheck('#record');
     await page.selectOption('#case', 'phantom');   // the restart below recreates the phantom's session
     check(await until(page, () => { const t = window.fluoro.stats(); return t.connected && t.caseId === 'phantom'; }, null, 20000),
