@@ -27,6 +27,7 @@ pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
 # Only the modules the CT reader needs: keeps configure and link small.
 find_package(OpenSSL REQUIRED)                  # fluorod --tls-cert, the client's https:// (Boost.Asio SSL)
 find_package(ZLIB REQUIRED)                     # .nii.gz completeness checks
+find_package(PNG REQUIRED)                      # PNG frames in memory (fluorod's png16)
 find_package(ITK REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta)
 
 add_compile_options(-Wall -Wextra)

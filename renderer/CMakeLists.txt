@@ -10,6 +10,7 @@ add_library(fluoro_renderer
   src/cpu_slices.cpp
   src/geometry.cpp
   src/image_io.cpp
+  src/image_files.cpp
   src/phantom.cpp
   src/reference.cpp
   src/render_settings.cpp
@@ -32,7 +33,7 @@ add_library(fluoro_renderer
 target_include_directories(fluoro_renderer PUBLIC include PRIVATE src)
 target_link_libraries(fluoro_renderer
   PUBLIC glm::glm Threads::Threads
-  PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO ZLIB::ZLIB ${ITK_LIBRARIES})
+  PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO PNG::PNG ZLIB::ZLIB ${ITK_LIBRARIES})
 # AVX2 code is compiled per function (target attributes) and chosen at run time; the ABI note
 # GCC prints for such functions does not apply: nothing with AVX types crosses a plain call.
 set_source_files_properties(src/cpu_slices.cpp PROPERTIES COMPILE_OPTIONS "-Wno-psabi")

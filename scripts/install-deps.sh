@@ -7,6 +7,7 @@ pkgs=(
   build-essential cmake pkg-config
   libinsighttoolkit5-dev libgdcm-tools          # CT I/O (GDCM tools: ITK's exported targets want them)
   libopenimageio-dev                            # image files
+  libpng-dev                                    # PNG frames in memory (fluorod)
   libxrl-dev                                    # xraylib: attenuation data
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
@@ -23,6 +24,7 @@ case "${1:-}" in
     pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
     pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
     pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
+    pkgs+=(xz-utils)                                   # bench/gpu.sh rehearse: the GPU bundle
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
   --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh

@@ -117,7 +117,11 @@ void session_worker(const std::string& url, int seed, double until, Totals& tot)
       }
       const double r = uni(0, 1);
       if (r < 0.3) {
-        c->send(Injection{3, uni(1, 6), uni(0.5, 2), 300, std::nullopt, std::nullopt});
+        Injection in;
+        in.label = 3;
+        in.rate_ml_s = uni(1, 6);
+        in.duration_s = uni(0.5, 2);
+        c->send(in);
         tot.injections++;
       } else if (r < 0.5) {
         c->send(Format{formats[rng() % 4]});

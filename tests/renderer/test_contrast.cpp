@@ -66,8 +66,11 @@ TEST(Contrast, TheBolusMixesIntoItsVesselsOwnFlow) {
   // Every label of the phantom has a flow, and the aorta's branches add up: what leaves the
   // ascending aorta reaches the descending one or its three arch branches.
   const Phantom phantom = Phantom::thorax();
-  for (const Shape& sh : phantom.shapes())
-    if (sh.label > 0) EXPECT_GT(resting_blood_flow_ml_s(sh.name), 0.0) << sh.name;
+  for (const Shape& sh : phantom.shapes()) {
+    if (sh.label > 0) {
+      EXPECT_GT(resting_blood_flow_ml_s(sh.name), 0.0) << sh.name;
+    }
+  }
   EXPECT_DOUBLE_EQ(
       resting_blood_flow_ml_s("aorta_ascending"),
       resting_blood_flow_ml_s("aorta_descending") + resting_blood_flow_ml_s("brachiocephalic") +

@@ -7,6 +7,9 @@
 #include <fstream>
 #include <limits>
 
+#include <png.h>
+
+#include "fluoro/renderer/image_io.h"
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/reference.h"
 #include "fluoro/renderer/volume_io.h"
@@ -224,6 +227,41 @@ std::string scan_path(const RealCt& s) {
   for (const auto& e : fs::directory_iterator(dir))
     if (e.path().extension() == ".mhd") return e.path().string();
   return "";
+}
+
+// PNG frames (fluorod's png16, POST /v1/render) decode, with a second reader (libpng's own
+// simplified API), to exactly the values raw16 frames carry; 8-bit to the same rounding.
+TEST(ImageIo, PngFramesDecodeToTheDisplayValues) {
+  Image display(37, 23);  // odd sizes: rows are not padded
+  for (std::size_t k = 0; k < display.px.size(); ++k)
+    display.px[k] = double((k * 7919) % 1000) / 999.0;
+  display.px[0] = 0.0;
+  display.px[1] = 1.0;
+  const std::vector<std::uint16_t> raw16 = display_u16(display);
+  for (int bits : {16, 8}) {
+    const std::vector<unsigned char> file = encode_png(display, bits);
+    png_image img{};
+    img.version = PNG_IMAGE_VERSION;
+    ASSERT_TRUE(png_image_begin_read_from_memory(&img, file.data(), file.size())) << img.message;
+    EXPECT_EQ(img.width, 37u);
+    EXPECT_EQ(img.height, 23u);
+    EXPECT_EQ(PNG_IMAGE_SAMPLE_CHANNELS(img.format), 1u) << "grey";
+    EXPECT_EQ(PNG_IMAGE_SAMPLE_COMPONENT_SIZE(img.format), unsigned(bits / 8));
+    // Read back linear: libpng's simplified API would apply the sRGB curve to 8-bit into 16.
+    img.format = bits == 16 ? PNG_FORMAT_LINEAR_Y : PNG_FORMAT_GRAY;
+    std::vector<unsigned char> px(PNG_IMAGE_SIZE(img));
+    ASSERT_TRUE(png_image_finish_read(&img, nullptr, px.data(), 0, nullptr)) << img.message;
+    int wrong = 0;
+    for (std::size_t k = 0; k < raw16.size(); ++k) {
+      const unsigned got =
+          bits == 16 ? reinterpret_cast<const std::uint16_t*>(px.data())[k] : px[k];
+      const unsigned want = bits == 16 ? raw16[k] : unsigned(std::lround(display.px[k] * 255.0));
+      wrong += got != want;
+    }
+    EXPECT_EQ(wrong, 0) << bits << "-bit";
+  }
+  EXPECT_THROW(encode_png(display, 12), std::invalid_argument);
+  EXPECT_THROW(encode_png(Image(0, 0), 16), std::invalid_argument);
 }
 
 TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {

@@ -1,5 +1,5 @@
-// What a render is turned into for people and files: quantities, the display mapping and
-// image files (OpenImageIO inside).
+// What a render is turned into for people and files: quantities, the display mapping, PNG
+// frames in memory (libpng, image_io.cpp) and image files (OpenImageIO, image_files.cpp).
 #pragma once
 
 #include <cstdint>
