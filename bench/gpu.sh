@@ -94,7 +94,9 @@ measure() {
     k=$((k + 1))
   done
   local most=${sessions[-1]}
-  "$dir/fluorod" --port 0 --port-file "$dir/port" --log-level warn --max-sessions $((most + 8)) \
+  # No data root travels (the phantom is the sessions' volume): the rehearsal names none too.
+  "$dir/fluorod" --port 0 --port-file "$dir/port" --data-root "$dir/no-data" --log-level warn \
+    --max-sessions $((most + 8)) \
     --max-connections-per-ip $((4 * most + 16)) > "$out/fluorod.log" 2>&1 &
   local daemon=$!
   for _ in $(seq 300); do [ -s "$dir/port" ] && break; sleep 0.1; done

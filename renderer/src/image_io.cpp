@@ -66,11 +66,13 @@ namespace {
 
 void append_bytes(png_structp png, png_bytep data, png_size_t n) {
   auto* out = static_cast<std::vector<unsigned char>*>(png_get_io_ptr(png));
+  bool failed = false;
   try {
     out->insert(out->end(), data, data + n);
-  } catch (...) {
-    png_error(png, "out of memory");
+  } catch (...) {  // png_error longjmps: never from inside the handler
+    failed = true;
   }
+  if (failed) png_error(png, "out of memory");
 }
 void no_flush(png_structp) {}
 
@@ -91,12 +93,14 @@ bool png_frame(png_structp png, png_infop info, std::vector<unsigned char>* out,
 std::vector<unsigned char> encode_png(const Image& display, int bits) {
   if (bits != 8 && bits != 16) throw std::invalid_argument("display bits must be 8 or 16");
   if (display.cols < 1 || display.rows < 1) throw std::invalid_argument("an empty image");
-  // Grey levels rounded as display_u16 does, 16-bit samples big-endian as PNG stores them.
+  // Grey levels rounded as display_u16 does (NaN as 0), 16-bit samples big-endian as PNG
+  // stores them.
   const int bytes = bits / 8;
   const double top = bits == 16 ? 65535.0 : 255.0;
   std::vector<unsigned char> samples(display.px.size() * std::size_t(bytes));
   for (std::size_t k = 0; k < display.px.size(); ++k) {
-    const auto v = static_cast<unsigned>(std::lround(std::clamp(display.px[k], 0.0, 1.0) * top));
+    const double g = display.px[k] > 0 ? std::min(display.px[k], 1.0) : 0.0;
+    const auto v = static_cast<unsigned>(std::lround(g * top));
     if (bytes == 2) {
       samples[2 * k] = static_cast<unsigned char>(v >> 8);
       samples[2 * k + 1] = static_cast<unsigned char>(v & 0xFF);
