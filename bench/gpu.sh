@@ -20,18 +20,21 @@
 # are left out (CPU-only, measured here).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+build=${FLUORO_BUILD_DIR:-build}  # where the programs come from (ctest passes its own)
+# Libraries the machine's own glibc and GL loaders provide, by name: never bundled.
+system='^(libc|libm|libdl|libpthread|librt|libresolv|libmvec|libutil|libanl|ld-linux[^ ]*|lib(GL|EGL|GLX|GLdispatch|OpenGL|GLES)[^ ]*)\.so'
 
-# fluoro-gpubench, fluorod and fluoro-loadtest from build/ with everything they link but glibc
+# fluoro-gpubench, fluorod and fluoro-loadtest from $build with everything they link but glibc
 # and the GL loaders (those come from .gl and the driver), as DIR/fluoro.tar.xz.
 bundle() {
   local dir=$1 stage
   stage=$(mktemp -d)
   mkdir -p "$stage/lib" "$dir"
-  local bins=(build/bench/fluoro-gpubench build/server/fluorod build/client-demo/fluoro-loadtest)
+  local bins=("$build/bench/fluoro-gpubench" "$build/server/fluorod"
+              "$build/client-demo/fluoro-loadtest")
   cp "${bins[@]}" "$stage/"
-  ldd "${bins[@]}" | awk '/=> \//{print $3}' | sort -u |
-    grep -v -E '/(libc|libm|libdl|libpthread|librt|ld-linux[^/]*)\.so|/lib(GL|EGL|GLX|GLdispatch|OpenGL|GLES)' |
-    xargs -r -I{} cp -L {} "$stage/lib/"
+  ldd "${bins[@]}" | awk '/=> \//{print $1" "$3}' | grep -v -E "$system" | awk '{print $2}' |
+    sort -u | xargs -r -I{} cp -L {} "$stage/lib/"
   tar -C "$stage" -cf - . | xz -T2 -6 > "$dir/fluoro.tar.xz"
   rm -rf "$stage"
   local mib=$(($(stat -c %s "$dir/fluoro.tar.xz") >> 20))
@@ -57,13 +60,15 @@ measure() {
   tar -C "$dir" -xJf "$bundle_dir/fluoro.tar.xz" 2> /dev/null ||
     python3 -c "import sys, tarfile; tarfile.open(sys.argv[1]).extractall(sys.argv[2])" \
       "$bundle_dir/fluoro.tar.xz" "$dir"
-  export LD_LIBRARY_PATH="$dir/lib"
+  # The bundle's libraries for its three programs only: python3, nvidia-smi and the shell's
+  # tools keep the machine's own (a bundled libstdc++ older than theirs would break them).
+  local lib="$dir/lib"
   # Every library from the bundle but glibc and the GL loaders: here too, where the system has
   # them all, a library the bundle lacks shows.
   for b in fluoro-gpubench fluorod fluoro-loadtest; do
     local stray
-    stray=$(ldd "$dir/$b" | awk '/=>/{print $1" "$3}' | grep -v " $dir/lib/" |
-      grep -v -E '^(libc|libm|libdl|libpthread|librt|ld-linux[^ ]*|lib(GL|EGL|GLX|GLdispatch|OpenGL|GLES)[^ ]*)\.so' || true)
+    stray=$(LD_LIBRARY_PATH="$lib" ldd "$dir/$b" | awk '/=>/{print $1" "$3}' |
+      grep -v " $lib/" | grep -v -E "$system" || true)
     if [ -n "$stray" ]; then
       echo "gpu.sh: $b needs libraries the bundle lacks:" >&2
       echo "$stray" >&2
@@ -71,16 +76,19 @@ measure() {
     fi
   done
   mkdir -p "$out"
-  local smi=""
-  if command -v nvidia-smi > /dev/null; then
-    smi="$out/smi.csv"
-    nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$out/gpu-name.txt" || true
+  # The sampler and fluorod end with the script however it ends (else a failed step would leave
+  # the sampler holding tee's pipe open, and the one GPU call would hang to its limit).
+  sampler="" daemon=""
+  trap '[ -z "$sampler" ] || kill "$sampler" 2> /dev/null; [ -z "$daemon" ] || kill "$daemon" 2> /dev/null; true' EXIT
+  if [ "$mode" = run ] && command -v nvidia-smi > /dev/null; then
+    nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader \
+      > "$out/gpu-name.txt" 2> /dev/null || true
     # One sample a second: epoch seconds, GPU utilisation %, memory used MiB.
     (while :; do
-      echo "$(date +%s.%N),$(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader,nounits | head -1)"
+      echo "$(date +%s.%N),$(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader,nounits 2>&1 | head -1)"
       sleep 1
-    done) > "$smi" &
-    local sampler=$!
+    done) > "$out/smi.csv" 2> /dev/null &
+    sampler=$!
   fi
   : > "$out/phases.txt"
   phase() { echo "$1 $(date +%s.%N)" >> "$out/phases.txt"; }
@@ -88,29 +96,31 @@ measure() {
   for s in "${sweeps[@]}"; do
     read -r volume detector <<< "$s"
     phase "sweep-$k-start"
-    "$dir/fluoro-gpubench" --volumes "$volume" --detectors "$detector" --methods "$methods" \
+    LD_LIBRARY_PATH="$lib" "$dir/fluoro-gpubench" --volumes "$volume" --detectors "$detector" --methods "$methods" \
       --repeats "$repeats" --json "$out/sweep-$k.json" --csv "$out/sweep-$k.csv"
     phase "sweep-$k-end"
     k=$((k + 1))
   done
   local most=${sessions[-1]}
   # No data root travels (the phantom is the sessions' volume): the rehearsal names none too.
-  "$dir/fluorod" --port 0 --port-file "$dir/port" --data-root "$dir/no-data" --log-level warn \
+  LD_LIBRARY_PATH="$lib" "$dir/fluorod" --port 0 --port-file "$dir/port" --data-root "$dir/no-data" --log-level warn \
     --max-sessions $((most + 8)) \
     --max-connections-per-ip $((4 * most + 16)) > "$out/fluorod.log" 2>&1 &
-  local daemon=$!
+  daemon=$!
   for _ in $(seq 300); do [ -s "$dir/port" ] && break; sleep 0.1; done
   [ -s "$dir/port" ] || { echo "gpu.sh: fluorod did not start:" >&2; cat "$out/fluorod.log" >&2; exit 1; }
   local url="http://127.0.0.1:$(cat "$dir/port")"
   for n in "${sessions[@]}"; do
     phase "load-$n-start"
-    "$dir/fluoro-loadtest" --url "$url" --sessions "$n" --fps "$fps" --duration "$duration" \
+    LD_LIBRARY_PATH="$lib" "$dir/fluoro-loadtest" --url "$url" --sessions "$n" --fps "$fps" --duration "$duration" \
       --warmup "$warmup" --size "$size" --format jpeg --json "$out/load-$n.json" || true
     phase "load-$n-end"
   done
-  kill -TERM "$daemon"
+  kill -TERM "$daemon" 2> /dev/null || true  # it may have died under load: the report says so
   wait "$daemon" || true
-  [ -n "$smi" ] && kill "$sampler" 2> /dev/null || true
+  daemon=""
+  [ -z "$sampler" ] || kill "$sampler" 2> /dev/null || true
+  sampler=""
   python3 bench/gpu_report.py "$mode" "$out" > "$out/gpu.json"
   rm -rf "$dir"
   echo "gpu.sh: $out/gpu.json written"
@@ -127,6 +137,8 @@ case "${1:-}" in
     du -sh .gpu .gl
     ;;
   run)
+    [ -f .gpu/fluoro.tar.xz ] && compgen -G '.gl/*.deb' > /dev/null ||
+      { echo "gpu.sh: no .gpu/fluoro.tar.xz or .gl/*.deb: run 'bash bench/gpu.sh pack' here, then carry [\".gpu\", \".gl\"]" >&2; exit 1; }
     for f in .gl/*.deb; do dpkg -x "$f" /; done
     ldconfig
     vendor=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json

@@ -53,8 +53,11 @@ def main() -> None:
     gpu = None
     name = out / "gpu-name.txt"
     if name.exists() and name.read_text().strip():
-        card, driver, memory = [p.strip() for p in name.read_text().splitlines()[0].split(",")]
-        gpu = {"name": card, "driver": driver, "memory_total": memory}
+        line = name.read_text().splitlines()[0]
+        parts = [p.strip() for p in line.split(",")]
+        # "NVIDIA H100 80GB HBM3, 580.95.05, 81559 MiB"; anything else (an NVML error) as read.
+        gpu = ({"name": parts[0], "driver": parts[1], "memory_total": parts[2]}
+               if len(parts) == 3 else {"nvidia_smi": line})
     print(json.dumps({"mode": mode, "gpu": gpu, "renderer": renderer, "loadtest": loadtest,
                       "nvidia_smi_samples": len(samples)}, indent=2))
 

@@ -354,6 +354,9 @@ int cmd_render(const Options& o) {
   if (!refused.empty())
     std::cerr << "--runs-identity patient: the CT's tags are not used (" << refused
               << "); the run is anonymous\n";
+  else if (who == "patient" && volume->patient.empty() && dcm)
+    std::cerr << "--runs-identity patient: " << volume->name
+              << " names no patient (not DICOM, or its files disagree); the run is anonymous\n";
   RunWriter run(pose, det, display, fps, identity.value_or(dicom::Identity{}));
   for (int f = 0; f < count; ++f) {
     pose.primary_deg = count > 1 ? from + (to - from) * f / (count - 1) : from;

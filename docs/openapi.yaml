@@ -1139,7 +1139,7 @@ components:
         hu_min: {type: number, minimum: -1024, maximum: 32767}
         hu_max: {type: number, minimum: -1024, maximum: 32767, description: Above hu_min.}
     Volume:
-      description: A volume. `dims`, `spacing_mm`, `origin_mm` and `hu_range` appear once its file is read (a loading volume may lack them).
+      description: A volume. `dims`, `spacing_mm`, `origin_mm`, `hu_range` and `runs_identity` appear once its file is read (a loading volume may lack them).
       type: object
       additionalProperties: false
       required: [id, name, source, state, sessions, gpu_bytes, labels]

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <fstream>
 #include <stdexcept>
 
@@ -286,9 +287,15 @@ Identity patient_identity(const std::string& name, const std::string& id,
               d = digits ? std::stoi(birth_date.substr(6, 2)) : 0;
     static const int days[] = {31, 29, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
     const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    const std::time_t now = std::time(nullptr);
+    std::tm utc{};
+    gmtime_r(&now, &utc);
+    char today[16];
+    std::strftime(today, sizeof today, "%Y%m%d", &utc);
     if (!digits || y < 1850 || m < 1 || m > 12 || d < 1 || d > days[m - 1] ||
-        (m == 2 && d == 29 && !leap))
-      throw std::invalid_argument("PatientBirthDate (0010,0030) is not a date (YYYYMMDD)");
+        (m == 2 && d == 29 && !leap) || birth_date > today)
+      throw std::invalid_argument(
+          "PatientBirthDate (0010,0030) is not a date (YYYYMMDD, 1850 to today)");
   }
   if (!sex.empty() && sex != "M" && sex != "F" && sex != "O")
     throw std::invalid_argument("PatientSex (0010,0040) is not M, F or O");

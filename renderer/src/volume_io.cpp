@@ -132,6 +132,17 @@ void check_dicom_size(const std::string& file) {
                              std::to_string(need - 132) + " bytes of pixels)");
 }
 
+// A DICOM file's Patient module as it holds it (GDCM pads values to even length).
+PatientTags patient_of(const itk::MetaDataDictionary& d) {
+  auto tag = [&](const char* key) {
+    std::string value;
+    itk::ExposeMetaData<std::string>(d, key, value);
+    while (!value.empty() && (value.back() == ' ' || value.back() == '\0')) value.pop_back();
+    return value;
+  };
+  return PatientTags{tag("0010|0010"), tag("0010|0020"), tag("0010|0030"), tag("0010|0040")};
+}
+
 // The series in a folder, each with its files ordered along the slice normal by position.
 itk::GDCMSeriesFileNames::Pointer scan_series(const std::string& folder) {
   auto names = itk::GDCMSeriesFileNames::New();
@@ -174,14 +185,20 @@ Volume load_dicom_folder(const std::string& folder, const std::string& series_ui
     throw std::runtime_error(folder + ": DICOM series " + uid + " is truncated or corrupt (" + t +
                              ")");
   Volume v = from_itk(reader->GetOutput(), folder);
-  // The Patient module as the series' files hold it (GDCM pads values to even length).
-  auto tag = [&](const char* key) {
-    std::string value;
-    itk::ExposeMetaData<std::string>(dicom->GetMetaDataDictionary(), key, value);
-    while (!value.empty() && (value.back() == ' ' || value.back() == '\0')) value.pop_back();
-    return value;
-  };
-  v.patient = {tag("0010|0010"), tag("0010|0020"), tag("0010|0030"), tag("0010|0040")};
+  // The Patient module only where every file holds the same: a series whose files name
+  // different patients names none.
+  const auto* slices = reader->GetMetaDataDictionaryArray();
+  if (slices && !slices->empty()) {
+    v.patient = patient_of(*slices->front());
+    for (const itk::MetaDataDictionary* d : *slices) {
+      const PatientTags p = patient_of(*d);
+      if (p.name != v.patient.name || p.id != v.patient.id ||
+          p.birth_date != v.patient.birth_date || p.sex != v.patient.sex) {
+        v.patient = {};
+        break;
+      }
+    }
+  }
   return v;
 }
 
@@ -550,7 +567,9 @@ Volume load_volume(const std::string& path, const std::string& series_uid) {
   }
   if (auto t = capture.truncation(); !t.empty())
     throw std::runtime_error(path + ": pixel data is truncated or corrupt (" + t + ")");
-  return from_itk(reader->GetOutput(), path);
+  Volume v = from_itk(reader->GetOutput(), path);
+  if (ends_with(path, ".dcm")) v.patient = patient_of(io->GetMetaDataDictionary());
+  return v;
 }
 
 // ---- Writing ----

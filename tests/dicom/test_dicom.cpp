@@ -233,8 +233,10 @@ TEST(DicomRun, APatientsIdentityIsCheckedBeforeARunCarriesIt) {
             "PatientName (0010,0010) holds a byte that is not printable ASCII");
   EXPECT_EQ(refusal("A", "1\\2", "", ""), "PatientID (0010,0020) holds '\\' (several values)");
   EXPECT_EQ(refusal("", "", "", ""), "PatientName (0010,0010) and PatientID (0010,0020) are empty");
-  for (const char* date : {"2001", "20010230", "19000229", "2001-1-1", "18000101", "20011301"})
-    EXPECT_EQ(refusal("A", "1", date, ""), "PatientBirthDate (0010,0030) is not a date (YYYYMMDD)")
+  for (const char* date :
+       {"2001", "20010230", "19000229", "2001-1-1", "18000101", "20011301", "29991231"})
+    EXPECT_EQ(refusal("A", "1", date, ""),
+              "PatientBirthDate (0010,0030) is not a date (YYYYMMDD, 1850 to today)")
         << date;
   EXPECT_EQ(refusal("A", "1", "", "male"), "PatientSex (0010,0040) is not M, F or O");
   // What passes writes a file dciodvfy accepts, with the patient's tags.

@@ -2,10 +2,13 @@
 // and the reason, and the real CT scans in the data folder load and render with every method.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <vector>
 
 #include <png.h>
 
@@ -170,6 +173,12 @@ TEST(VolumeIo, HeadersAreReadWithoutTheirVoxelsAndCutFilesAreRefused) {
                                      "ElementDataFile = LOCAL\n"
                                   << std::string(16, '\x01');
   EXPECT_EQ(load_volume((d / "binary.mha").string()).grid.dims, glm::ivec3(2, 2, 2));
+  // Without the key MetaIO reads binary too (measured with ITK 5.2), and so the check lets it by.
+  std::ofstream(d / "no_key.mha") << "ObjectType = Image\nNDims = 3\nDimSize = 2 2 2\n"
+                                     "ElementType = MET_SHORT\nElementDataFile = LOCAL\n"
+                                  << std::string(16, '\x01');
+  for (const char* name : {"binary.mha", "no_key.mha"})
+    EXPECT_EQ(load_volume((d / name).string()).hu[7], 257) << name;  // 0x0101
   std::ofstream(d / "dims.nrrd")
       << "NRRD0004\ntype: short\ndimension: -3\nsizes: 4 4 4\nencoding: raw\n\n";
   EXPECT_NE(error_of([&] { load_volume((d / "dims.nrrd").string()); }).find("dimension must be"),
@@ -300,6 +309,36 @@ TEST(RealCt, EachScanLoadsAndRendersWithEveryMethod) {
     }
     test::renderer().remove_volume(id);
   }
+}
+
+// The patient is the series' own only where every file names the same one (dcmodify, DCMTK,
+// gives one file another PatientID); a single .dcm file names its own.
+TEST(RealCt, ThePatientIsTheSeriesOwnOnlyWhenEveryFileAgrees) {
+  const fs::path chest = fs::path(test::data_dir()) / "ct" / "chest_ct_lidc_idri_0001";
+  if (!fs::exists(chest))
+    GTEST_SKIP() << "real CT data absent: " << chest << " not found (set FLUORO_DATA_DIR)";
+  if (std::system("command -v dcmodify > /dev/null") != 0)
+    FAIL() << "dcmodify is not installed (Debian dcmtk; scripts/install-deps.sh --test)";
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(chest))
+    if (e.path().extension() == ".dcm") files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  ASSERT_GE(files.size(), 4u);
+  const fs::path d = temp_dir("patients");
+  for (std::size_t k = 0; k < 4; ++k) {
+    fs::copy_file(files[k], d / files[k].filename());
+    fs::permissions(d / files[k].filename(), fs::perms::owner_write, fs::perm_options::add);
+  }
+  EXPECT_EQ(load_volume(d.string()).patient.id, "LIDC-IDRI-0001");
+  EXPECT_EQ(load_volume((d / files[0].filename()).string()).patient.id, "LIDC-IDRI-0001");
+  const std::string edit =
+      "dcmodify -nb -m \"(0010,0020)=SOMEONE-ELSE\" " + (d / files[2].filename()).string();
+  ASSERT_EQ(std::system((edit + " > /dev/null").c_str()), 0) << edit;
+  const Volume mixed = load_volume(d.string());
+  EXPECT_EQ(mixed.grid.dims.z, 4);
+  EXPECT_TRUE(mixed.patient.empty()) << mixed.patient.id;
+  EXPECT_EQ(load_volume((d / files[2].filename()).string()).patient.id, "SOMEONE-ELSE");
+  fs::remove_all(d);
 }
 
 TEST(RealCt, DicomFolderProblems) {

@@ -69,9 +69,9 @@ std::string write_run(const Run& run);
 void write_run_file(const Run& run, const std::string& path);
 
 // The identity of a CT's patient (the tags as its files hold them: hostile bytes), checked
-// before a run carries it: PN and LO values of 1 to 64 characters of printable ASCII (DICOM's
+// before a run carries it: PN and LO values of at most 64 characters of printable ASCII (DICOM's
 // default repertoire; no backslash, which would make several values), a birth date that is a real
-// YYYYMMDD or empty, a sex of M, F, O or empty, and a name or an ID. Throws
+// YYYYMMDD from 1850 to today or empty, a sex of M, F, O or empty, and a name or an ID. Throws
 // std::invalid_argument naming the tag and what is wrong. The study UID stays empty (a run's
 // study is its session's, not the CT's).
 Identity patient_identity(const std::string& name, const std::string& id,
