@@ -188,23 +188,28 @@ TEST(Operations, MetricsPassPromtoolAndTimeEachRoute) {
   EXPECT_EQ(rc, 0) << "promtool check metrics:\n" << said;
 }
 
+// A recording session's first `n` frames read over its WebSocket, then recording turned off
+// (the run ends); false when the PATCH is refused.
+bool record_frames(const Daemon& d, const std::string& id, int n) {
+  {
+    boost::asio::io_context ioc;
+    auto ws = raw_websocket(ioc, d, id);
+    for (int frames = 0; frames < n;) {
+      beast::flat_buffer b;
+      ws->read(b);
+      if (!ws->got_text()) ++frames;
+    }
+  }
+  return http_request(d.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status == 200;
+}
+
 // A recorded run through the C++ client: listed, downloaded as a DICOM Part 10 file, and
 // refused by name where it does not exist (tests/python/test_runs.py checks the file itself).
 TEST(Operations, ARecordedRunIsListedAndDownloadsAsDicom) {
   Daemon d({});
   const std::string id = create_session(
       d.url(), R"({"detector": {"cols": 32, "rows": 24}, "format": "raw16", "record": true})");
-  {
-    boost::asio::io_context ioc;
-    auto ws = raw_websocket(ioc, d, id);
-    for (int frames = 0; frames < 5;) {
-      beast::flat_buffer b;
-      ws->read(b);
-      if (!ws->got_text()) ++frames;
-    }
-  }
-  ASSERT_EQ(http_request(d.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status,
-            200);
+  ASSERT_TRUE(record_frames(d, id, 5));
   const json list = get_json(d.url(), "/v1/sessions/" + id + "/runs");
   ASSERT_EQ(list["runs"].size(), 1u) << list;
   const json& run = list["runs"][0];
@@ -256,17 +261,7 @@ TEST(Operations, RecordedRunsCarryTheCtsPatientOnlyWhenTheOperatorAllowsIt) {
         create_session(d.url(), R"({"volume": ")" + volume["id"].get<std::string>() +
                                     R"(", "detector": {"cols": 32, "rows": 24}, "format": )"
                                     R"("raw16", "record": true})");
-    {
-      boost::asio::io_context ioc;
-      auto ws = raw_websocket(ioc, d, id);
-      for (int frames = 0; frames < 3;) {
-        beast::flat_buffer b;
-        ws->read(b);
-        if (!ws->got_text()) ++frames;
-      }
-    }
-    ASSERT_EQ(http_request(d.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status,
-              200);
+    ASSERT_TRUE(record_frames(d, id, 3));
     const auto file = http_request(d.url(), "GET", "/v1/sessions/" + id + "/runs/1");
     ASSERT_EQ(file.status, 200);
     // PN and LO values as the file holds them: padded to even length.
