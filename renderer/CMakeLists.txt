@@ -11,6 +11,7 @@ add_library(fluoro_renderer
   src/geometry.cpp
   src/image_io.cpp
   src/image_files.cpp
+  src/motion.cpp
   src/phantom.cpp
   src/reference.cpp
   src/render_settings.cpp

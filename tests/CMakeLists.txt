@@ -8,7 +8,7 @@ include_directories(${CMAKE_CURRENT_SOURCE_DIR})
 # One executable per area; tests that render share the process's GL context
 # (support/renderer.h).
 foreach(name reference accuracy adaptive_quality geometry volume_io peer spectrum contrast detector
-             beam devices)
+             beam devices motion)
   add_executable(test_${name} renderer/test_${name}.cpp support/renderer.cpp)
   target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)
   target_compile_definitions(test_${name} PRIVATE

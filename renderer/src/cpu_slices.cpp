@@ -177,7 +177,8 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
 }
 
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
-                        const SliceStack& st) {
+                        const SliceStack& st, const Motion* motion) {
+  if (motion && !motion->active()) motion = nullptr;
   const VolumeGrid& g = v.grid;
   const int A = st.axis, B = (A + 1) % 3, C = (A + 2) % 3;
   const glm::ivec3 n = g.dims;
@@ -202,7 +203,7 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
 
   // HU of the volume at plane position xa (index coordinate along A) and in-plane (xb, xc),
   // clamped to the voxel-centre range like GL_CLAMP_TO_EDGE; padding reads as -1024.
-  auto sample = [&](double xa, double xb, double xc) -> float {
+  auto static_sample = [&](double xa, double xb, double xc) -> float {
     auto split = [](double x, int len, int& i0, float& f) {
       const double c = std::clamp(x, 0.0, double(len - 1));
       i0 = std::min(int(c), std::max(len - 2, 0));
@@ -225,6 +226,15 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     split(xa, na, ia, fa);
     const float h0 = plane(ia);
     return na > 1 ? h0 + fa * (plane(ia + 1) - h0) : h0;
+  };
+  // With motion, the index point (in A, B, C order) moved through the field first.
+  const glm::dmat3 i2mm = g.index_to_lps_linear();
+  auto sample = [&](double xa, double xb, double xc) -> float {
+    if (!motion) return static_sample(xa, xb, xc);
+    glm::dvec3 x;
+    x[A] = xa, x[B] = xb, x[C] = xc;
+    const glm::dvec3 w = x + inv * motion->backward_mm(g.origin + i2mm * x);
+    return static_sample(w[A], w[B], w[C]);
   };
 
   Image img(p.detector.cols, p.detector.rows);
@@ -279,15 +289,19 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
         const float dxb = float(dtc * dl[B]), dxc = float(dtc * dl[C]);
         float acc = 0.0f;
         const float xa = float(-0.5 + a * h), fh = float(h);
-        if (mu.linear && na > 1 && nb > 1 && nc > 1) {
+        if (mu.linear && na > 1 && nb > 1 && nc > 1 && !motion) {
           const int count = b - a + 1;
           acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na,
                                                nb, nc, mu.w0, mu.w1)
                          : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb,
                                                  nc, mu.w0, mu.w1);
         } else {
-          for (int k = a; k <= b; ++k, xb += dxb, xc += dxc)
-            acc += mu(sample(-0.5 + k * h, xb, xc));
+          // Positions from k, not summed up plane by plane (float steps drift by 1e-3 voxel
+          // over a few hundred planes, visible at a bone's edge).
+          for (int k = a; k <= b; ++k) {
+            const double tk = plane_t(k);
+            acc += mu(sample(-0.5 + k * h, s[B] + tk * dl[B], s[C] + tk * dl[C]));
+          }
         }
         sum += double(acc) * 2.0 * half_dt;
       }

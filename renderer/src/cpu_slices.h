@@ -4,6 +4,7 @@
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/volume.h"
 
 namespace fluoro::detail {
@@ -20,7 +21,9 @@ struct SliceStack {
 // where a plane through the centres sits on the field's kink (measured: 2-3x the error).
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step);
 
+// motion: mu sampled through the backward field (motion.h) at every plane, by the general
+// path (no vector loop); null or inactive: the static volume.
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
-                        const SliceStack& stack);
+                        const SliceStack& stack, const Motion* motion = nullptr);
 
 }  // namespace fluoro::detail

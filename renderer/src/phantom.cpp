@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 #include "parallel.h"
 
@@ -288,6 +289,28 @@ std::vector<std::uint8_t> Phantom::voxelize_labels(const VolumeGrid& g) const {
       }
   });
   return labels;
+}
+
+}  // namespace fluoro
+
+namespace fluoro {
+
+RespiratoryAnatomy Phantom::respiratory_anatomy() const {
+  double dome = std::numeric_limits<double>::infinity(), spine = dome;
+  for (const Shape& s : shapes_) {
+    if (s.name.starts_with("lung_")) dome = std::min(dome, s.centre.z - s.half_extent.z);
+    if (s.name.starts_with("vertebra_")) spine = std::min(spine, s.centre.y - s.half_extent.y);
+  }
+  if (!std::isfinite(dome) || !std::isfinite(spine))
+    throw std::logic_error("phantom: no lungs or no vertebrae to breathe with");
+  return {dome, spine};
+}
+
+CardiacAnatomy Phantom::cardiac_anatomy() const {
+  for (const Shape& s : shapes_)
+    if (s.name == "heart")
+      return {s.centre, std::cbrt(s.half_extent.x * s.half_extent.y * s.half_extent.z)};
+  throw std::logic_error("phantom: no heart");
 }
 
 }  // namespace fluoro

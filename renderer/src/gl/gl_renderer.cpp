@@ -61,6 +61,22 @@ struct Renderer::Impl {
     RenderResult result;
   };
   std::optional<Last> last;  // the previous frame, for RenderSettings::reuse_unchanged
+  struct MovedDevices {      // the devices where the motion of the frame carries them
+    std::shared_ptr<const DeviceScene> base, scene;
+    Motion motion;
+  } moved;
+
+  // The scene with every point moved by the motion (Motion::moved), remade when either changes.
+  std::shared_ptr<const DeviceScene> moved_devices(const std::shared_ptr<const DeviceScene>& base,
+                                                   const Motion& m) {
+    if (moved.base != base || !(moved.motion == m)) {
+      auto scene = std::make_shared<DeviceScene>(*base);
+      for (DeviceTube& t : scene->tubes)
+        for (glm::dvec3& q : t.points) q = m.moved(q);
+      moved = {base, std::move(scene), m};
+    }
+    return moved.scene;
+  }
 
   Impl() {
     glGetIntegerv(GL_MAX_3D_TEXTURE_SIZE, &max_3d);
@@ -217,8 +233,23 @@ gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSett
   } catch (const std::invalid_argument& e) {
     throw InvalidSetting("detector", e.what());
   }
+  f.motion = s.motion.active();
+  if (f.motion) {
+    fluoro::validate(s.motion);
+    if (s.method == Method::siddon)
+      throw InvalidSetting("method",
+                           "method: siddon integrates the voxels as they lie and cannot follow "
+                           "motion; use raymarch, slices or slices-cpu");
+    // In index space the field's slope grows by the voxels' anisotropy at most.
+    const VolumeGrid& g = gv.host->grid;
+    const double lo = std::min({g.spacing.x, g.spacing.y, g.spacing.z}),
+                 hi = std::max({g.spacing.x, g.spacing.y, g.spacing.z});
+    f.lipschitz = s.motion.lipschitz() * hi / lo;
+    f.pad_voxels = s.motion.max_displacement_mm() / lo;
+  }
   f.devices = s.devices.scene && !s.devices.scene->tubes.empty();
-  if (f.devices) devices.use(s.devices.scene);  // validated once per scene
+  if (f.devices)  // validated once per scene
+    devices.use(f.motion ? moved_devices(s.devices.scene, s.motion) : s.devices.scene);
   // The CPU methods read neither the beam nor the contrast.
   if (s.method == Method::siddon) return f;
   f.step = s.step > 0 ? s.step : default_step(s.method);
@@ -336,7 +367,8 @@ RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& rays,
   if (s.method == Method::cpu_slices) {
     const auto stack = detail::slice_stack(host.grid, p, f.step);
     const auto t = Clock::now();
-    r.line_integral = detail::render_cpu_slices(host, p, s.attenuation, stack);
+    r.line_integral = detail::render_cpu_slices(host, p, s.attenuation, stack,
+                                                f.motion ? &s.motion : nullptr);
     r.render_ms = ms_since(t);
     r.step = stack.spacing;
     r.slice_axis = stack.axis;

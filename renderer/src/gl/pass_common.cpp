@@ -1,9 +1,30 @@
 #include <algorithm>
 
+#include <glm/gtc/type_ptr.hpp>
+
 #include "brick_grid.h"
+#include "fluoro/renderer/motion.h"
 #include "passes.h"
 
 namespace fluoro::gl {
+
+void set_motion(Program& prog, const GpuVolume& gv, const Motion& m) {
+  const VolumeGrid& g = gv.host->grid;
+  const glm::mat3 i2mm(g.index_to_lps_linear()), mm2i(glm::inverse(g.index_to_lps_linear()));
+  glUniformMatrix3fv(prog["u_i2mm"], 1, GL_FALSE, glm::value_ptr(i2mm));
+  glUniformMatrix3fv(prog["u_mm2i"], 1, GL_FALSE, glm::value_ptr(mm2i));
+  glUniform3f(prog["u_org"], float(g.origin.x), float(g.origin.y), float(g.origin.z));
+  const RespiratoryAnatomy lungs = m.lungs.value_or(RespiratoryAnatomy{});
+  glUniform4f(prog["u_lungs"], float(lungs.dome_mm), float(lungs.spine_mm),
+              float(m.breathing() ? m.breath_mm * m.inhale : 0.0), float(m.ap_ratio));
+  glUniform4f(prog["u_reach"], float(kLungFalloffMm), float(kAbdomenPlateauMm),
+              float(kAbdomenFalloffMm), float(kSpineFalloffMm));
+  const CardiacAnatomy heart = m.heart.value_or(CardiacAnatomy{{0, 0, 0}, 1.0});
+  glUniform4f(prog["u_heart"], float(heart.centre_mm.x), float(heart.centre_mm.y),
+              float(heart.centre_mm.z), float(heart.radius_mm));
+  const double b = m.beating() ? m.beat_mm * m.contraction : 0.0;
+  glUniform2f(prog["u_beat"], float(b / (heart.radius_mm - b)), float(kHeartReachMm));
+}
 
 void set_common(Program& prog, const GpuVolume& gv, const Projection& p, const Attenuation& att,
                 bool linear_mu, GLuint lut) {

@@ -12,9 +12,10 @@ namespace fluoro::gl {
 namespace {
 
 // IODINE: the vessel box, its distance fields (texture units 4..) and the boluses; `sites`
-// are the boluses' distinct sites in texture order.
+// are the boluses' distinct sites in texture order; `pad` (voxels) grows the box by the
+// largest displacement of the motion, whose vessels may have moved out of it.
 void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c,
-                const std::vector<int>& sites) {
+                const std::vector<int>& sites, double pad) {
   auto set3 = [&](const char* name, glm::dvec3 x) {
     glUniform3f(prog[name], float(x.x), float(x.y), float(x.z));
   };
@@ -24,6 +25,7 @@ void set_iodine(Program& prog, const GpuVolume& gv, const Contrast& c,
   glActiveTexture(GL_TEXTURE8);
   glBindTexture(GL_TEXTURE_3D, gv.vessel_bricks);
   set3("u_vbrick_dims", glm::dvec3(gv.vessel_nb * detail::kBrick));
+  set3("u_vpad", glm::dvec3(pad));
   std::vector<GLfloat> a, sel, rate;
   for (const IodineBolus& bolus : c.boluses) {
     const auto at = std::find(sites.begin(), sites.end(), bolus.site) - sites.begin();
@@ -54,6 +56,7 @@ Program& raymarch_program(Programs& programs, const Frame& f, const RenderSettin
                                            {f.linear, "LINEAR_MU"},
                                            {f.channels, "CHANNELS"},
                                            {f.iodine, "IODINE"},
+                                           {f.motion, "MOTION"},
                                            {f.iodine, sites_define.c_str()}});
 }
 
@@ -63,13 +66,16 @@ void draw_raymarch(Program& prog, const Frame& f, const Projection& p, const Ren
   set_common(prog, *f.gv, p, s.attenuation, f.linear, lut);
   glUniform1f(prog["u_step"], float(f.step));
   // Groups of samples no longer than a brick, so a group's points stay within one brick of
-  // its midpoint (the grid is dilated by one brick).
-  glUniform1i(prog["u_group"], std::max(1, int(detail::kBrick / f.step)));
+  // its midpoint (the grid is dilated by one brick); with motion, shorter by the field's
+  // stretch, so the warped points do too.
+  const double stretch = f.motion ? 1.0 + f.lipschitz : 1.0;
+  glUniform1i(prog["u_group"], std::max(1, int(detail::kBrick / (f.step * stretch))));
+  if (f.motion) set_motion(prog, *f.gv, s.motion);
   if (f.channels) {
     const MaterialModel& m = s.beam.materials;
     glUniform3f(prog["u_mat"], float(m.rho_tissue), float(m.rho_bone), float(1.0 / m.hu_bone));
   }
-  if (f.iodine) set_iodine(prog, *f.gv, s.contrast, f.sites);
+  if (f.iodine) set_iodine(prog, *f.gv, s.contrast, f.sites, f.pad_voxels);
   glDrawArrays(GL_TRIANGLES, 0, 3);
 }
 

@@ -11,7 +11,8 @@
 namespace fluoro::gl {
 
 Program& slices_program(Programs& programs, const Frame& f) {
-  return programs.get(f.seed ? shaders::kSeed : shaders::kSlices, {{f.linear, "LINEAR_MU"}});
+  return programs.get(f.seed ? shaders::kSeed : shaders::kSlices,
+                      {{f.linear, "LINEAR_MU"}, {f.motion, "MOTION"}});
 }
 
 SliceStackDrawn draw_slices(Program& prog, const Frame& f, const Projection& p,
@@ -42,6 +43,7 @@ SliceStackDrawn draw_slices(Program& prog, const Frame& f, const Projection& p,
   const double lo = seed ? -0.5 + 0.5 * spacing : -0.5;
   const double first = far_is_high ? lo + (planes - 1) * spacing : lo;
   set_common(prog, *f.gv, p, s.attenuation, f.linear, lut);
+  if (f.motion) set_motion(prog, *f.gv, s.motion);
   glUniform1i(prog["u_axis"], axis);
   glUniform1f(prog["u_first"], float(first));
   glUniform1f(prog["u_spacing"], float(far_is_high ? -spacing : spacing));

@@ -40,6 +40,34 @@ float mu_at(vec3 x) {
   return texture(u_lut, h * u_lut_map.x + u_lut_map.y).r;
 #endif
 }
+// MOTION (motion.h, the same field as Motion::backward_mm): the frame shows at index point x
+// what the CT holds at warp(x). Breathing: a weight of the height above or below the dome and
+// of the depth in front of the spine; the heartbeat: a scale about the heart's centre inside
+// its sphere, fading out around it. Without MOTION warp is the identity and costs nothing.
+#ifdef MOTION
+uniform mat3 u_i2mm;          // lps = u_org + u_i2mm x
+uniform vec3 u_org;
+uniform mat3 u_mm2i;          // its inverse: mm -> index
+uniform vec4 u_lungs;         // dome z, spine face y, amplitude x signal (mm), anterior share
+uniform vec4 u_reach;         // lung falloff, abdomen plateau, abdomen falloff, spine falloff (mm)
+uniform vec4 u_heart;         // centre (mm), radius (mm)
+uniform vec2 u_beat;          // backward scale (0: no beat), reach around the sphere (mm)
+vec3 warp(vec3 x) {
+  vec3 p = u_org + u_i2mm * x;
+  float dz = p.z - u_lungs.x;
+  float w = dz > 0.0 ? 1.0 - smoothstep(0.0, u_reach.x, dz)
+                     : 1.0 - smoothstep(u_reach.y, u_reach.y + u_reach.z, -dz);
+  w *= 1.0 - smoothstep(u_lungs.y - u_reach.w, u_lungs.y, p.y);
+  vec3 u = u_lungs.z * w * vec3(0.0, u_lungs.w, 1.0);
+  vec3 v = p + u - u_heart.xyz;
+  float r = length(v), R = u_heart.w;
+  u += r <= R ? u_beat.x * v
+              : u_beat.x * R * (1.0 - smoothstep(R, R + u_beat.y, r)) / r * v;
+  return x + u_mm2i * u;
+}
+#else
+#define warp(x) (x)
+#endif
 vec3 pixel_index() { return u_pix0 + gl_FragCoord.x * u_pix_u + gl_FragCoord.y * u_pix_v; }
 float ray_length_mm() {
   return length(u_mm0 + gl_FragCoord.x * u_mm_u + gl_FragCoord.y * u_mm_v - u_src_mm);
@@ -49,7 +77,9 @@ float ray_length_mm() {
 // SKIP_EMPTY: samples are taken in groups of u_group; a group whose midpoint lies in a brick
 // that is empty with all its neighbours (u_occupancy, see Renderer) is skipped. Empty means
 // every voxel the group's trilinear samples can touch is <= -1000 HU, where mu is exactly 0, so
-// skipping changes nothing but the time: the samples stay on the same grid.
+// skipping changes nothing but the time: the samples stay on the same grid. With MOTION the
+// test is at the warped midpoint, and the groups are shorter by 1 + the field's Lipschitz
+// bound, so their warped samples still lie within half a brick of it.
 // CHANNELS (Beam): the samples accumulate the densities of soft tissue and bone (MaterialModel,
 // the same function as its CPU twin) instead of mu, and the output is areal density, g/cm^2:
 // (tissue, bone, iodine, 0). IODINE adds a second march over the part of the ray inside the
@@ -82,6 +112,7 @@ uniform vec3 u_vbrick_dims;          // bricks per axis * brick size
 uniform sampler3D u_site0, u_site1, u_site2, u_site3;   // RG16F over the vessels' box (border
                                  // 0): the vessel mask and the geodesic distance (mm) from a site
 uniform vec3 u_vlo, u_vdims;     // the box: first voxel (index space) and voxels per axis
+uniform vec3 u_vpad;             // MOTION: the box grown by the largest displacement (voxels)
 uniform vec4 u_bolus_a[8];       // time since the start (s), 1 / speed (s/mm), peak (mg/ml), alpha
 uniform vec4 u_bolus_site[8];    // one-hot: which site's distance the bolus travels
 uniform float u_bolus_rate[8];   // 1 / tau_peak (1/s)
@@ -136,11 +167,12 @@ void main() {
     for (int g = 0; g < n; g += u_group) {
       int e = min(n, g + u_group);
       vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;
-      if (texture(u_occupancy, (mid + 0.5) / u_occ_dims).r == 0.0) continue;
-      for (int k = g; k < e; ++k) sum += sample_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+      if (texture(u_occupancy, (warp(mid) + 0.5) / u_occ_dims).r == 0.0) continue;
+      for (int k = g; k < e; ++k)
+        sum += sample_at(warp(u_src + (t0 + (float(k) + 0.5) * dt) * dl));
     }
 #else
-    for (int k = 0; k < n; ++k) sum += sample_at(u_src + (t0 + (float(k) + 0.5) * dt) * dl);
+    for (int k = 0; k < n; ++k) sum += sample_at(warp(u_src + (t0 + (float(k) + 0.5) * dt) * dl));
 #endif
     sum *= dt * len;   // midpoint rule, mm
   }
@@ -148,14 +180,16 @@ void main() {
   float iodine = 0.0;
 #ifdef IODINE
   float v0 = 0.0, v1 = 1.0;
-  if (clip(u_vlo - 0.5, u_vlo + u_vdims - 0.5, dl, v0, v1)) {
+  if (clip(u_vlo - 0.5 - u_vpad, u_vlo + u_vdims - 0.5 + u_vpad, dl, v0, v1)) {
     int n = max(1, int(ceil((v1 - v0) * length(dl) / u_step)));
     float dt = (v1 - v0) / float(n);
     for (int g = 0; g < n; g += u_group) {   // groups as SKIP_EMPTY's, over vessel bricks
       int e = min(n, g + u_group);
       vec3 mid = u_src + (v0 + 0.5 * float(g + e) * dt) * dl;
-      if (texture(u_vessel_bricks, (mid - u_vlo + 0.5) / u_vbrick_dims).r == 0.0) continue;
-      for (int k = g; k < e; ++k) iodine += iodine_at(u_src + (v0 + (float(k) + 0.5) * dt) * dl);
+      vec3 vb = clamp((warp(mid) - u_vlo + 0.5) / u_vbrick_dims, 0.0, 1.0);   // the pad: the edge
+      if (texture(u_vessel_bricks, vb).r == 0.0) continue;
+      for (int k = g; k < e; ++k)
+        iodine += iodine_at(warp(u_src + (v0 + (float(k) + 0.5) * dt) * dl));
     }
     iodine *= dt * len * 1e-3;   // mg/ml * mm -> g/cm^3 * mm
   }
@@ -459,7 +493,7 @@ void main() {
   }
   if (t1 <= t0) discard;
   // Sample on the plane, or where the clipped piece is if the plane point lies outside it.
-  o_p = mu_at(u_src + clamp(tc, t0, t1) * dl) * (t1 - t0) * ray_length_mm();
+  o_p = mu_at(warp(u_src + clamp(tc, t0, t1) * dl)) * (t1 - t0) * ray_length_mm();
 }
 )";
 
@@ -486,7 +520,7 @@ bool plane_alpha(int j, vec3 dl, out float a) {
   if (t <= 0.0 || t > 1.0) return false;
   vec3 x = u_src + t * dl;
   if (any(lessThan(x, vec3(-0.5))) || any(greaterThan(x, u_dims - 0.5))) return false;
-  a = q8(mu_at(x) * u_dd_mm);       // the 8-bit alpha texel
+  a = q8(mu_at(warp(x)) * u_dd_mm);   // the 8-bit alpha texel
   return true;
 }
 void main() {

@@ -9,6 +9,7 @@
 
 #include <glm/glm.hpp>
 
+#include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/volume.h"
 
 namespace fluoro {
@@ -47,6 +48,11 @@ class Phantom {
   const std::vector<Shape>& shapes() const { return shapes_; }
 
   double hu(glm::dvec3 p) const;
+  // Where breathing and the heartbeat act (motion.h), from the shapes: the dome at the lungs'
+  // lowest point, the spine's face at the vertebrae's front, the heart's centre and the
+  // radius of a sphere of its volume. Throws std::logic_error when a scene lacks the shapes.
+  RespiratoryAnatomy respiratory_anatomy() const;
+  CardiacAnatomy cardiac_anatomy() const;
   // Exact integral of mu = mu_water * (1 + HU/1000) along the segment a -> b (LPS mm).
   // Valid while HU >= -1000 everywhere (true for the thorax: nothing subtracts below air).
   double line_integral(glm::dvec3 a, glm::dvec3 b, double mu_water) const;

@@ -16,6 +16,7 @@
 #include "fluoro/renderer/devices.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/spectrum.h"
 #include "fluoro/renderer/volume.h"
 
@@ -121,6 +122,9 @@ struct RenderSettings {
   Beam beam;          // polychromatic when beam.table is set
   Contrast contrast;  // iodine in the vessels (needs beam.table: a one-bin table is monochromatic)
   Devices devices;
+  // Breathing and the heartbeat at the frame's phase (motion.h): the anatomy, the iodine and
+  // the devices follow it. Inactive: no motion code, no cost. siddon refuses it.
+  Motion motion;
   bool operator==(const RenderSettings&) const = default;
 };
 double default_step(Method m);
