@@ -54,7 +54,8 @@ channels:
     description: |
       The first event after the upgrade is `state`. Then an `ack` or an `error` answers each
       control; `injection` goes to every connection of the session when an injection is accepted;
-      each frame (binary) follows its `tips` event when the session has devices; `closing` and a
+      each frame (binary) follows its `motion` event when the patient breathes or the heart beats,
+      then its `tips` event when the session has devices; `closing` and a
       close frame end it (deleted, idle, server shutting down).
     x-fluoro-limits:
       max_control_bytes: 65536
@@ -85,6 +86,7 @@ channels:
       detector: {$ref: '#/components/messages/detector'}
       pedal: {$ref: '#/components/messages/pedal'}
       record: {$ref: '#/components/messages/record'}
+      motion: {$ref: '#/components/messages/motion'}
       inject: {$ref: '#/components/messages/inject'}
       beam: {$ref: '#/components/messages/beam'}
       effects: {$ref: '#/components/messages/effects'}
@@ -100,6 +102,7 @@ channels:
       error: {$ref: '#/components/messages/error'}
       injection: {$ref: '#/components/messages/injection'}
       tips: {$ref: '#/components/messages/tips'}
+      motion_signals: {$ref: '#/components/messages/motion_signals'}
       closing: {$ref: '#/components/messages/closing'}
       frame: {$ref: '#/components/messages/frame'}
 
@@ -114,6 +117,7 @@ operations:
       - $ref: '#/channels/session/messages/detector'
       - $ref: '#/channels/session/messages/pedal'
       - $ref: '#/channels/session/messages/record'
+      - $ref: '#/channels/session/messages/motion'
       - $ref: '#/channels/session/messages/inject'
       - $ref: '#/channels/session/messages/beam'
       - $ref: '#/channels/session/messages/effects'
@@ -135,6 +139,7 @@ operations:
       - $ref: '#/channels/session/messages/error'
       - $ref: '#/channels/session/messages/injection'
       - $ref: '#/channels/session/messages/tips'
+      - $ref: '#/channels/session/messages/motion_signals'
       - $ref: '#/channels/session/messages/closing'
   sendFrame:
     action: send
@@ -191,6 +196,15 @@ components:
       x-fluoro-max-bytes: 65536
       examples:
         - payload: {type: record, seq: 4, 'on': true}
+    motion:
+      name: motion
+      title: Breathing and the heartbeat (docs/PHYSICS.md, "Patient motion")
+      contentType: application/json
+      payload: {$ref: '#/components/schemas/MotionControl'}
+      x-fluoro-max-bytes: 65536
+      examples:
+        - payload: {type: motion, seq: 4, respiration: {'on': true, period_s: 4, amplitude_mm: 12}, cardiac: {'on': true, rate_bpm: 70}}
+        - payload: {type: motion, seq: 9, respiration: {hold: true}}
     inject:
       name: inject
       title: Inject contrast
@@ -341,6 +355,14 @@ components:
       payload: {$ref: '#/components/schemas/TipsEvent'}
       examples:
         - payload: {type: tips, frame: 17, seq: 12, tips: [{id: wire, px: [255.5, 240.25]}]}
+    motion_signals:
+      name: motion
+      title: The breathing and cardiac signals of the next frame
+      summary: Sent just before each frame of a session whose patient breathes or whose heart beats (before its tips), never apart from it; a trainer gates on it.
+      contentType: application/json
+      payload: {$ref: '#/components/schemas/MotionEvent'}
+      examples:
+        - payload: {type: motion, frame: 40, seq: 4, t_us: 81234567, breathing: {phase: 0.37, signal: 0.69, hold: false}, cardiac: {phase: 0.12, signal: 0.28, r_waves_us: [81200000]}}
     closing:
       name: closing
       title: The session ends (deleted, idle, server shutting down); a close frame follows
@@ -408,7 +430,7 @@ components:
     ControlType:
       type: string
       enum: [pose, detector, pedal, inject, frame_rate, format, beam, effects, subtraction, mask,
-             devices, device_points, record]
+             devices, device_points, record, motion]
 
     # ---- Controls ----
     PoseControl:
@@ -450,6 +472,15 @@ components:
         type: {type: string, const: record}
         seq: {$ref: '#/components/schemas/Seq'}
         'on': {type: boolean}
+    MotionControl:
+      type: object
+      additionalProperties: false
+      required: [type, seq]
+      properties:
+        type: {type: string, const: motion}
+        seq: {$ref: '#/components/schemas/Seq'}
+        respiration: {$ref: './openapi.yaml#/components/schemas/MotionSetting/properties/respiration'}
+        cardiac: {$ref: './openapi.yaml#/components/schemas/MotionSetting/properties/cardiac'}
     InjectControl:
       description: Rate, duration and a tip (`tip_mm` or `device`) or a label required; `device` and `tip_mm` not both.
       type: object
@@ -617,6 +648,36 @@ components:
                 items: {type: number}
                 minItems: 2
                 maxItems: 2
+    MotionEvent:
+      type: object
+      additionalProperties: false
+      required: [type, frame, seq, t_us]
+      properties:
+        type: {type: string, const: motion}
+        frame: {type: integer, minimum: 1, description: The frame it goes with (the header's frame number).}
+        seq: {$ref: '#/components/schemas/Seq', description: The frame's last_seq.}
+        t_us: {type: integer, minimum: 0, description: 'The instant the frame shows, on the frame header''s clock (capture_us, microseconds).'}
+        breathing:
+          description: Present while respiration is on.
+          type: object
+          additionalProperties: false
+          required: [phase, signal, hold]
+          properties:
+            phase: {type: number, minimum: 0, exclusiveMaximum: 1, description: 0 at end-expiration.}
+            signal: {type: number, minimum: 0, maximum: 1, description: 'The inspiration share: 0 end-expiration (the CT''s phase), 1 full inspiration.'}
+            hold: {type: boolean}
+        cardiac:
+          description: Present while the heart beats.
+          type: object
+          additionalProperties: false
+          required: [phase, signal, r_waves_us]
+          properties:
+            phase: {type: number, minimum: 0, exclusiveMaximum: 1, description: 0 at the R wave.}
+            signal: {type: number, minimum: 0, maximum: 1, description: 'The contraction: 0 end-diastole (the CT''s phase), 1 end-systole.'}
+            r_waves_us:
+              description: The R waves since the previous frame, on the header's clock.
+              type: array
+              items: {type: integer, minimum: 0}
     ClosingEvent:
       type: object
       additionalProperties: false

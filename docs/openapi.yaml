@@ -1308,6 +1308,68 @@ components:
           minItems: 4
           maxItems: 4
 
+    MotionSetting:
+      description: 'Patient motion (docs/PHYSICS.md, "Patient motion"), each kind off by default; absent fields keep their value. A volume that does not come with its anatomy (the phantom does) needs dome_mm and spine_mm, or centre_mm and radius_mm, before the kind can be on.'
+      type: object
+      additionalProperties: false
+      properties:
+        respiration:
+          type: object
+          additionalProperties: false
+          properties:
+            'on': {type: boolean}
+            period_s: {type: number, minimum: 1, maximum: 30, description: 'One breath (default 4).'}
+            amplitude_mm: {type: number, minimum: 0, maximum: 30, description: 'The diaphragm dome''s inferior excursion at full inspiration (default 12).'}
+            shape: {type: integer, minimum: 1, maximum: 4, description: 'n of the trace sin^2n (Lujan et al. 1999; default 2): larger rests longer at end-expiration.'}
+            hold: {type: boolean, description: Breath-hold - the trace stops where it is.}
+            dome_mm: {type: number, minimum: -5000, maximum: 5000, description: 'S (z) of the diaphragm dome, LPS mm.'}
+            spine_mm: {type: number, minimum: -5000, maximum: 5000, description: 'P (y) of the vertebral bodies'' anterior face, LPS mm: nothing behind it moves.'}
+        cardiac:
+          type: object
+          additionalProperties: false
+          properties:
+            'on': {type: boolean}
+            rate_bpm: {type: number, minimum: 30, maximum: 200, description: 'Default 70.'}
+            amplitude_mm: {type: number, minimum: 0, maximum: 15, description: 'The heart surface''s inward excursion at end-systole (default 8).'}
+            centre_mm:
+              description: The heart's centre, LPS mm.
+              type: array
+              items: {type: number, minimum: -5000, maximum: 5000}
+              minItems: 3
+              maxItems: 3
+            radius_mm: {type: number, exclusiveMinimum: 0, maximum: 150, description: A sphere of the heart's volume.}
+    MotionState:
+      description: The motion settings as they are now; the anatomy null where the volume gives none and no client has.
+      type: object
+      additionalProperties: false
+      required: [respiration, cardiac]
+      properties:
+        respiration:
+          type: object
+          additionalProperties: false
+          required: ['on', period_s, amplitude_mm, shape, hold, dome_mm, spine_mm]
+          properties:
+            'on': {type: boolean}
+            period_s: {$ref: '#/components/schemas/MotionSetting/properties/respiration/properties/period_s'}
+            amplitude_mm: {$ref: '#/components/schemas/MotionSetting/properties/respiration/properties/amplitude_mm'}
+            shape: {$ref: '#/components/schemas/MotionSetting/properties/respiration/properties/shape'}
+            hold: {type: boolean}
+            dome_mm: {type: [number, 'null']}
+            spine_mm: {type: [number, 'null']}
+        cardiac:
+          type: object
+          additionalProperties: false
+          required: ['on', rate_bpm, amplitude_mm, centre_mm, radius_mm]
+          properties:
+            'on': {type: boolean}
+            rate_bpm: {$ref: '#/components/schemas/MotionSetting/properties/cardiac/properties/rate_bpm'}
+            amplitude_mm: {$ref: '#/components/schemas/MotionSetting/properties/cardiac/properties/amplitude_mm'}
+            centre_mm:
+              oneOf:
+                - {type: 'null'}
+                - {type: array, items: {type: number}, minItems: 3, maxItems: 3}
+            radius_mm: {type: [number, 'null']}
+
     # ---- Devices ----
     DeviceSpec:
       description: 'A device as a client sends it (docs/PROTOCOL.md, "Devices"): each kind takes only its own fields.'
@@ -1506,6 +1568,7 @@ components:
         effects: {$ref: '#/components/schemas/EffectsSetting'}
         subtraction: {$ref: '#/components/schemas/SubtractionMode'}
         devices: {$ref: '#/components/schemas/DeviceSet'}
+        motion: {$ref: '#/components/schemas/MotionSetting'}
 
     Session:
       description: A session's settings as they are now, its counters, dose and devices.
@@ -1514,7 +1577,7 @@ components:
       required: [id, volume, pose, detector, method, fps, format, stream, pedal, record, jpeg_quality,
                  radiograph, adaptive, last_seq, connections, frames_rendered, frames_still,
                  frames_delivered, frames_dropped, ticks_skipped, fluoro_time_s, air_kerma_mgy,
-                 dap_gy_cm2, pulses, dose_model, beam, effects, subtraction, devices,
+                 dap_gy_cm2, pulses, dose_model, beam, effects, subtraction, motion, devices,
                  active_boluses, injections, last_error, ws, mjpeg, runs]
       properties:
         id:
@@ -1600,6 +1663,7 @@ components:
                 spr: {type: number, minimum: 0}
             collimation: {$ref: '#/components/schemas/EffectsSetting/properties/collimation'}
         subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        motion: {$ref: '#/components/schemas/MotionState'}
         devices:
           type: array
           maxItems: 16

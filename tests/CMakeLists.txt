@@ -109,7 +109,7 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
-               server/test_operations.cpp)
+               server/test_operations.cpp server/test_motion.cpp)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE

@@ -231,6 +231,30 @@ int run_effects(const EffectsConfig& c) {
         {site, 0.5 * k, gpu.speed_mm_s, gpu.peak_mg_ml, gpu.tau_peak_s, gpu.alpha});
   gpu_row("iodine", "four overlapping boluses, effective energy", base, four);
 
+  // Patient motion (renderer/motion.h) at the session defaults, mid-breath and mid-systole.
+  Motion breath;
+  breath.lungs = ph.respiratory_anatomy();
+  breath.breath_mm = 12;
+  breath.inhale = 0.5;
+  Motion both = breath;
+  both.heart = ph.cardiac_anatomy();
+  both.beat_mm = 8;
+  both.contraction = 0.5;
+  RenderSettings breathing = base, beating = base, moving_iodine = iodine;
+  breathing.motion = breath;
+  beating.motion = both;
+  moving_iodine.motion = both;
+  gpu_row("patient motion", "breathing, 12 mm at mid-inspiration", base, breathing);
+  gpu_row("patient motion", "breathing and the heartbeat (8 mm, mid-systole)", base, beating);
+  gpu_row("patient motion", "both, one bolus following them (against the bolus alone)", iodine,
+          moving_iodine);
+  RenderSettings slices_cpu = base, cpu_moving = breathing;
+  slices_cpu.method = cpu_moving.method = Method::cpu_slices;
+  const auto [cpu_off, cpu_on] = paired_ms(
+      c.frames, [&] { render(slices_cpu); }, [&] { render(cpu_moving); });
+  rows.push_back(
+      {"patient motion", "breathing, slices-cpu (its general loop)", "CPU", cpu_on, cpu_off});
+
   // Devices (docs/DEVICES.md) up the phantom's aorta from the right iliac artery, at the
   // detector's size and at twice it: the pass's cost follows the pixels the devices cover.
   const std::vector<glm::dvec3> aorta = smooth_polyline(
@@ -431,6 +455,15 @@ int run_effects(const EffectsConfig& c) {
     for (std::size_t k = 0; k < roadmap.px.size(); ++k) roadmap.px[k] -= road.px[k];
     write_image(c.images + "/devices-roadmap.png", roadmap, Quantity::display, o);
     std::printf("pictures: %s/devices-{phantom,dsa,roadmap}.png\n", c.images.c_str());
+    // A DSA whose mask was taken at end-expiration, the frame at 60 % of a 12 mm breath: the
+    // dome and the ribs misregister, the spine does not.
+    RenderSettings breath_frame = poly35;
+    breath_frame.motion = breath;
+    breath_frame.motion.inhale = 0.6;
+    Image misregistered = r.render(id, view, breath_frame).line_integral;
+    for (std::size_t k = 0; k < misregistered.px.size(); ++k) misregistered.px[k] -= unfilled.px[k];
+    write_image(c.images + "/dsa-breathing.png", misregistered, Quantity::display, w);
+    std::printf("pictures: %s/dsa-breathing.png\n", c.images.c_str());
     chest_pictures(c, r, poly35, o, w);
   }
   if (!c.update_doc.empty()) {

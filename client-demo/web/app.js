@@ -29,6 +29,8 @@ state.beam ??= { kvp: 80, ma: 10, abc: false, polychromatic: false };
 state.effects ??= { noise: false, scatter: false, collimation: [0, 0, 0, 0] };
 state.subtraction ??= 'off';
 state.record ??= false;
+state.motion ??= { respiration: { on: false, hold: false }, cardiac: { on: false } };
+let motionSignals = null;          // the last frame's "motion" event
 let sessionId = saved?.id ?? null;
 let ws = null;
 let seq = 0;
@@ -84,7 +86,8 @@ function stats() {
   return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
            connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction,
            caseId: state.volume, cases: cases.map((v) => v.id), record: state.record, runs: structuredClone(runs),
-           angles: clinicalAngles(state.pose) };
+           angles: clinicalAngles(state.pose), motion: structuredClone(state.motion),
+           motionSignals: structuredClone(motionSignals) };
 }
 // The C-arm's angles as a radiologist writes them: "LAO 30 CRA 15".
 function clinicalAngles(p) {
@@ -109,7 +112,17 @@ function showStatus() {
   const lat = Number.isFinite(s.latencyMs) ? `${s.latencyMs.toFixed(0)} ms` : '–';
   $('status').textContent = `${caseName(state.volume)} · ${s.angles} · session ${sessionId ?? '–'} · ${s.fps.toFixed(1)} fps · pose→frame ${lat}` +
     ` · ${tube.kvp.toFixed(0)} kVp ${tube.ma.toFixed(1)} mA` +
-    ` · fluoro ${fluoroS.toFixed(1)} s · Ka,r ${kermaMgy.toFixed(2)} mGy · DAP ${dapGyCm2.toFixed(3)} Gy·cm²`;
+    ` · fluoro ${fluoroS.toFixed(1)} s · Ka,r ${kermaMgy.toFixed(2)} mGy · DAP ${dapGyCm2.toFixed(3)} Gy·cm²` +
+    motionText();
+}
+// The breathing (inspiration share) and the heart's phase of the last frame, when they move.
+function motionText() {
+  const m = motionSignals;
+  if (!m) return '';
+  let t = '';
+  if (m.breathing) t += ` · breath ${Math.round(m.breathing.signal * 100)} %${m.breathing.hold ? ' (held)' : ''}`;
+  if (m.cardiac) t += ` · ECG phase ${m.cardiac.phase.toFixed(2)}`;
+  return t;
 }
 setInterval(showStatus, 250);
 
@@ -195,6 +208,8 @@ function onEvent(e) {
     fluoroS = e.session.fluoro_time_s;
   } else if (e.type === 'tips') {
     dev.tipsEvent = e;
+  } else if (e.type === 'motion') {
+    motionSignals = e;
   }
 }
 
@@ -227,6 +242,7 @@ async function createSession() {
     volume: state.volume, pose: state.pose, detector: state.detector, fps: FPS,
     stream: 'pedal', pedal: false, format: 'jpeg', record: state.record,
     beam: state.beam, effects: state.effects, subtraction: state.subtraction,
+    ...(motionAllowed() ? { motion: state.motion } : {}),
   });
   sessionId = s.id;
   persist();
@@ -250,6 +266,7 @@ async function connect() {
       s = await createSession();
     }
     state.volume = s.volume;
+    syncInputs();
     await loadCases(true);
     const vessels = await fetchVessels(s.volume);
     await loadLabels(s.volume, vessels);
@@ -331,6 +348,8 @@ $('case').addEventListener('change', async (e) => {
   const old = sessionId;
   state.volume = volume;
   sessionId = null;
+  motionSignals = null;
+  syncInputs();
   persist();
   say(`Opening ${caseName(state.volume)}…`, 'info');
   explained = true;   // the old socket's close is ours
@@ -436,6 +455,22 @@ function syncInputs() {
   $('noise').checked = state.effects.noise; $('scatter').checked = !!state.effects.scatter || state.effects.scatter_spr > 0;
   $('subtraction').value = state.subtraction;
   $('record').checked = state.record;
+  const m = state.motion, allowed = motionAllowed();
+  $('breathing').checked = m.respiration.on && allowed;
+  $('breath-hold').checked = m.respiration.hold;
+  $('heartbeat').checked = m.cardiac.on && allowed;
+  for (const id of ['breathing', 'breath-hold', 'heartbeat']) $(id).disabled = !allowed;
+  $('motion-hint').hidden = allowed;
+}
+
+// The phantom knows where its diaphragm, spine and heart are; a CT's session would need them.
+function motionAllowed() { return state.volume === 'phantom'; }
+function setMotion(change) {
+  for (const k of ['respiration', 'cardiac']) Object.assign(state.motion[k], change[k] ?? {});
+  if (!change.respiration?.on && !change.cardiac?.on && !state.motion.respiration.on && !state.motion.cardiac.on)
+    motionSignals = null;
+  send('motion', change);
+  persist();
 }
 
 function setPose(change) {
@@ -487,6 +522,9 @@ $('subtraction').addEventListener('change', (e) => {
   persist();
 });
 $('mask').addEventListener('click', () => send('mask', {}));
+$('breathing').addEventListener('change', (e) => setMotion({ respiration: { on: e.target.checked } }));
+$('breath-hold').addEventListener('change', (e) => setMotion({ respiration: { hold: e.target.checked } }));
+$('heartbeat').addEventListener('change', (e) => setMotion({ cardiac: { on: e.target.checked } }));
 
 // Drag: rotate (LAO/RAO horizontally, CRA/CAU vertically); shift-drag: pan the table.
 let drag = null;

@@ -111,6 +111,38 @@ Effects effects_fields(const json& j) {
   return e;
 }
 
+Respiration respiration_fields(const json& j) {
+  only_fields(j, {"on", "period_s", "amplitude_mm", "shape", "hold", "dome_mm", "spine_mm"});
+  Respiration r;
+  r.on = read_bool(j, "on");
+  r.period_s = read_number(j, "period_s", 1, 30);
+  r.amplitude_mm = read_number(j, "amplitude_mm", 0, 30);
+  r.shape = read_integer(j, "shape", 1, 4);
+  r.hold = read_bool(j, "hold");
+  r.dome_mm = read_number(j, "dome_mm", -5000, 5000);
+  r.spine_mm = read_number(j, "spine_mm", -5000, 5000);
+  return r;
+}
+
+Cardiac cardiac_fields(const json& j) {
+  only_fields(j, {"on", "rate_bpm", "amplitude_mm", "centre_mm", "radius_mm"});
+  Cardiac c;
+  c.on = read_bool(j, "on");
+  c.rate_bpm = read_number(j, "rate_bpm", 30, 200);
+  c.amplitude_mm = read_number(j, "amplitude_mm", 0, 15);
+  c.centre_mm = read_numbers<3>(j, "centre_mm", -5000, 5000, "the heart's centre, LPS mm");
+  c.radius_mm = read_number(j, "radius_mm", 0, 150, true);
+  return c;
+}
+
+MotionSetting motion_fields(const json& j) {
+  only_fields(j, {"respiration", "cardiac"});
+  MotionSetting m;
+  if (auto r = read_object(j, "respiration", respiration_fields)) m.respiration = *r;
+  if (auto c = read_object(j, "cardiac", cardiac_fields)) m.cardiac = *c;
+  return m;
+}
+
 Subtraction subtraction_from(const char* key, const std::string& m) {
   if (m == "off") return Subtraction::off;
   if (m == "dsa") return Subtraction::dsa;
@@ -378,6 +410,24 @@ void put_effects(json& j, const Effects& e) {
   put_opt(j, "collimation", e.collimation);
 }
 
+void put_motion(json& j, const MotionSetting& m) {
+  json r = json::object(), c = json::object();
+  put_opt(r, "on", m.respiration.on);
+  put_opt(r, "period_s", m.respiration.period_s);
+  put_opt(r, "amplitude_mm", m.respiration.amplitude_mm);
+  put_opt(r, "shape", m.respiration.shape);
+  put_opt(r, "hold", m.respiration.hold);
+  put_opt(r, "dome_mm", m.respiration.dome_mm);
+  put_opt(r, "spine_mm", m.respiration.spine_mm);
+  put_opt(c, "on", m.cardiac.on);
+  put_opt(c, "rate_bpm", m.cardiac.rate_bpm);
+  put_opt(c, "amplitude_mm", m.cardiac.amplitude_mm);
+  put_opt(c, "centre_mm", m.cardiac.centre_mm);
+  put_opt(c, "radius_mm", m.cardiac.radius_mm);
+  if (!r.empty()) j["respiration"] = r;
+  if (!c.empty()) j["cardiac"] = c;
+}
+
 // ---- Message table ----
 // One control message type: its wire name, its reader and writer of the fields besides type
 // and seq, and the session settings it changes (nullptr for an action, which changes none:
@@ -462,6 +512,8 @@ constexpr std::tuple kMessages{
                     },
                     [](json& j, const Record& b) { j["on"] = b.on; },
                     [](SessionSpec& s, const Record& b) { s.record = b.on; }},
+    Message<MotionSetting>{"motion", motion_fields, put_motion,
+                           [](SessionSpec& s, const MotionSetting& b) { s.motion = b; }},
 };
 
 template <class... M>
@@ -592,6 +644,22 @@ SessionSpec merged(SessionSpec into, const SessionSpec& patch) {
   over(into.effects.collimation, patch.effects.collimation);
   over(into.subtraction, patch.subtraction);
   over(into.devices, patch.devices);
+  Respiration& r = into.motion.respiration;
+  const Respiration& pr = patch.motion.respiration;
+  over(r.on, pr.on);
+  over(r.period_s, pr.period_s);
+  over(r.amplitude_mm, pr.amplitude_mm);
+  over(r.shape, pr.shape);
+  over(r.hold, pr.hold);
+  over(r.dome_mm, pr.dome_mm);
+  over(r.spine_mm, pr.spine_mm);
+  Cardiac& c = into.motion.cardiac;
+  const Cardiac& pc = patch.motion.cardiac;
+  over(c.on, pc.on);
+  over(c.rate_bpm, pc.rate_bpm);
+  over(c.amplitude_mm, pc.amplitude_mm);
+  over(c.centre_mm, pc.centre_mm);
+  over(c.radius_mm, pc.radius_mm);
   return into;
 }
 
@@ -612,9 +680,9 @@ const char* to_string(StreamMode m) { return m == StreamMode::pedal ? "pedal" : 
 
 SessionSpec parse_session_spec(const std::string& text) {
   const json j = parse_object(text, "a session");
-  only_fields(
-      j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal", "record",
-          "jpeg_quality", "radiograph", "adaptive", "beam", "effects", "subtraction", "devices"});
+  only_fields(j, {"volume", "pose", "detector", "method", "fps", "format", "stream", "pedal",
+                  "record", "jpeg_quality", "radiograph", "adaptive", "beam", "effects",
+                  "subtraction", "devices", "motion"});
   if (text.size() > kMaxControlBytes && !j.contains("devices"))
     throw too_large(text.size(), kMaxControlBytes, " (a session with devices: 1 MiB)");
   SessionSpec s;
@@ -641,6 +709,7 @@ SessionSpec parse_session_spec(const std::string& text) {
   if (auto e = read_object(j, "effects", effects_fields)) s.effects = *e;
   if (auto m = read_string(j, "subtraction")) s.subtraction = subtraction_from("subtraction", *m);
   if (j.contains("devices")) s.devices = devices_field(j, "devices");
+  if (auto m = read_object(j, "motion", motion_fields)) s.motion = *m;
   return s;
 }
 
@@ -668,6 +737,9 @@ std::string to_json(const SessionSpec& s) {
   if (!effects.empty()) j["effects"] = effects;
   if (s.subtraction) j["subtraction"] = to_string(*s.subtraction);
   if (s.devices) j["devices"] = devices_json(*s.devices);
+  json motion = json::object();
+  put_motion(motion, s.motion);
+  if (!motion.empty()) j["motion"] = motion;
   return dump(j);
 }
 
@@ -713,6 +785,17 @@ std::string tips_event(std::uint64_t frame, std::uint64_t seq, const std::vector
   json t = json::array();
   for (const TipPixel& p : tips) t.push_back({{"id", p.id}, {"px", p.px}});
   return dump(json{{"type", "tips"}, {"frame", frame}, {"seq", seq}, {"tips", t}});
+}
+
+std::string motion_event(std::uint64_t frame, std::uint64_t seq, const MotionSignals& m) {
+  json j{{"type", "motion"}, {"frame", frame}, {"seq", seq}, {"t_us", m.t_us}};
+  if (m.breathing_phase)
+    j["breathing"] = {
+        {"phase", *m.breathing_phase}, {"signal", *m.breathing_signal}, {"hold", m.hold}};
+  if (m.cardiac_phase)
+    j["cardiac"] = {
+        {"phase", *m.cardiac_phase}, {"signal", *m.cardiac_signal}, {"r_waves_us", m.r_waves_us}};
+  return dump(j);
 }
 
 // ---- Devices ----

@@ -87,6 +87,13 @@ double mass_attenuation(const DeviceMaterial& m, double kev) {
 
 // ---- Polylines -------------------------------------------------------------------------------
 
+DeviceScene moved_by(const DeviceScene& scene, const Motion& m) {
+  DeviceScene out = scene;
+  for (DeviceTube& t : out.tubes)
+    for (glm::dvec3& q : t.points) q = m.moved(q);
+  return out;
+}
+
 double polyline_length(const std::vector<glm::dvec3>& points) {
   double s = 0;
   for (std::size_t k = 1; k < points.size(); ++k) s += glm::distance(points[k - 1], points[k]);

@@ -81,8 +81,7 @@ double Motion::lipschitz() const {
   if (breathing())
     lr = breath_mm * inhale * std::hypot(1.0, ap_ratio) *
          (kMaxSlope / std::min(kLungFalloffMm, kAbdomenFalloffMm) + kMaxSlope / kSpineFalloffMm);
-  if (beating())
-    lh = heart_scale(*this) * (1.0 + kMaxSlope * heart->radius_mm / kHeartReachMm);
+  if (beating()) lh = heart_scale(*this) * (1.0 + kMaxSlope * heart->radius_mm / kHeartReachMm);
   return lr + lh * (1.0 + lr);
 }
 
@@ -130,9 +129,9 @@ namespace {
 double trilinear_hu(const Volume& v, glm::dvec3 w) {
   const glm::ivec3 n = v.grid.dims;
   auto hu = [&](int i, int j, int k) {
-    return double(std::max(v.at(std::clamp(i, 0, n.x - 1), std::clamp(j, 0, n.y - 1),
-                                 std::clamp(k, 0, n.z - 1)),
-                            kHuAirClamp));
+    return double(std::max(
+        v.at(std::clamp(i, 0, n.x - 1), std::clamp(j, 0, n.y - 1), std::clamp(k, 0, n.z - 1)),
+        kHuAirClamp));
   };
   w = glm::clamp(w, glm::dvec3(0.0), glm::dvec3(n - 1));
   const glm::ivec3 b = glm::min(glm::ivec3(glm::floor(w)), glm::max(n - 2, 0));

@@ -460,8 +460,9 @@ void Server::create_session(const Request& req, const Reply& reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
   SessionState initial;
   initial.fps = config_.default_fps;
-  initial = merged(initial, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  with_anatomy(initial, lease->entry());
+  initial = merged(initial, spec);
   check_cost(initial, lease->entry().volume->grid.dims, limits());
   std::shared_ptr<Session> s;
   {
@@ -593,8 +594,10 @@ void Server::grow_vessels(const std::string& id, const std::string& body, const 
 
 void Server::render_once(const Request& req, Reply reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
-  const SessionState s = merged(SessionState{}, spec);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  SessionState s;
+  with_anatomy(s, lease->entry());
+  s = merged(s, spec);
   check_cost(s, lease->entry().volume->grid.dims, limits());
   // A bounded queue: one-shot renders share the render thread with every session's frames.
   if (renders_.fetch_add(1) >= config_.max_renders) {

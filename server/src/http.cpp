@@ -267,18 +267,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       writing_ = true;
       out_frame_ = std::move(pending_);
       pending_.reset();
-      if (!out_frame_->tips.empty()) {  // the frame's own "tips" event, just before it
-        ws_.text(true);
-        write_timer_.arm(beast::get_lowest_layer(ws_).socket());
-        ws_.async_write(asio::buffer(out_frame_->tips),
-                        [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-                          self->write_timer_.disarm();
-                          if (ec) return self->gone();
-                          self->write_frame();
-                        });
-        return;
-      }
-      write_frame();
+      write_frame(0);
       return;
     }
     if (closing_) {
@@ -293,8 +282,19 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     }
   }
 
-  // The binary frame message of out_frame_ (its tips event went out first).
-  void write_frame() {
+  // The binary frame message of out_frame_, after its own events from the k-th on.
+  void write_frame(std::size_t k) {
+    if (k < out_frame_->events.size()) {
+      ws_.text(true);
+      write_timer_.arm(beast::get_lowest_layer(ws_).socket());
+      ws_.async_write(asio::buffer(out_frame_->events[k]),
+                      [self = this->shared_from_this(), k](beast::error_code ec, std::size_t) {
+                        self->write_timer_.disarm();
+                        if (ec) return self->gone();
+                        self->write_frame(k + 1);
+                      });
+      return;
+    }
     ws_.binary(true);
     write_timer_.arm(beast::get_lowest_layer(ws_).socket());
     ws_.async_write(asio::buffer(out_frame_->message),

@@ -157,6 +157,8 @@ void VolumeRegistry::add_phantom(glm::ivec3 dims) {
   e->vessels = map;
   e->axes = std::make_shared<const std::vector<VesselAxis>>(vessel_axes(*map));
   e->hu_range = v->hu_range();
+  e->lungs = ph.respiratory_anatomy();
+  e->heart = ph.cardiac_anatomy();
   e->volume = v;
   e->gl_id = render_.call([v](Renderer& r) { return r.add_volume(v); });
   e->gpu_bytes = render_.call([id = e->gl_id](Renderer& r) { return r.gpu_bytes(id); });

@@ -21,6 +21,7 @@
 
 #include "errors.h"
 #include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/volume.h"
 
 namespace fluoro::server {
@@ -55,6 +56,10 @@ struct VolumeEntry {
   // Its labels' axes, computed once when the map is set (null with it).
   std::shared_ptr<const std::vector<VesselAxis>> axes;
   std::array<std::int16_t, 2> hu_range{};
+  // Where breathing and the heartbeat act (motion.h), where known (the phantom's); a session
+  // on another volume gives them.
+  std::optional<RespiratoryAnatomy> lungs;
+  std::optional<CardiacAnatomy> heart;
   int gl_id = -1;             // the Renderer's id, once the upload has begun
   std::size_t gpu_bytes = 0;  // reserved while loading, measured once ready
   bool ready = false;

@@ -239,6 +239,21 @@ try {
   check((await imageSum(page)) !== live, 'the monitor shows the subtracted image');
   await page.selectOption('#subtraction', 'off');
 
+  // The patient breathes and the heart beats on request: the session has them, each frame's
+  // motion event reaches the page, and the status line shows the breath.
+  await page.check('#breathing');
+  await page.check('#heartbeat');
+  await page.keyboard.down('Space');
+  check(await until(page, () => { const m = window.fluoro.stats().motionSignals; return m?.breathing && m?.cardiac; }, null, 10000),
+        'each frame\'s breathing and cardiac signals reach the page');
+  const moving = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+  check(moving.motion.respiration.on && moving.motion.cardiac.on, 'the session breathes and beats');
+  check(await until(page, () => / · breath \d+ % · ECG phase/.test(document.getElementById('status').textContent)),
+        'the status line shows the breath and the ECG phase');
+  await page.keyboard.up('Space');
+  await page.uncheck('#breathing');
+  await page.uncheck('#heartbeat');
+
   // Cases and recorded runs: the phantom's vessels by name; the real chest CT chosen from the
   // list (an operator loaded it), a run recorded under the pedal, downloaded from the page and
   // checked with dicom3tools' dciodvfy.

@@ -7,9 +7,11 @@
 #include <cmath>
 #include <cstdio>
 
+#include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/phantom.h"
 #include "fluoro/renderer/reference.h"
+#include "fluoro/renderer/spectrum.h"
 #include "support/renderer.h"
 
 namespace fluoro {
@@ -30,8 +32,7 @@ Motion thorax_motion(double inhale, double contraction) {
   return m;
 }
 
-RenderResult render(int id, const Projection& p, Method method, const Motion& m,
-                    bool skip = true) {
+RenderResult render(int id, const Projection& p, Method method, const Motion& m, bool skip = true) {
   RenderSettings s;
   s.method = method;
   s.attenuation = kAtt;
@@ -159,13 +160,14 @@ TEST(Motion, MatchesTheVolumeResampledThroughTheField) {
         test::measure("static vs moving (the motion itself)", ref_static, ref_moving);
     EXPECT_GT(change.mean_rel, 1e-2);
     // The resampled CT carries its grid's own interpolation (refine 3: a third of a voxel).
-    const ErrorStats res = test::measure("resampled CT (refine 3) vs moving truth",
-                                         render_trilinear_reference(resampled, p, kAtt), ref_moving);
+    const ErrorStats res =
+        test::measure("resampled CT (refine 3) vs moving truth",
+                      render_trilinear_reference(resampled, p, kAtt), ref_moving);
     EXPECT_LT(res.mean_rel, 5e-4);
     for (Method method : {Method::raymarch, Method::slices, Method::cpu_slices}) {
-      const ErrorStats st = test::measure(std::string(to_string(method)) + " static",
-                                          render(s.id, p, method, Motion{}).line_integral,
-                                          ref_static);
+      const ErrorStats st =
+          test::measure(std::string(to_string(method)) + " static",
+                        render(s.id, p, method, Motion{}).line_integral, ref_static);
       const ErrorStats mo = test::measure(std::string(to_string(method)) + " moving",
                                           render(s.id, p, method, m).line_integral, ref_moving);
       // Within the method's own error: the displaced field is no harder to sample.
@@ -199,8 +201,7 @@ TEST(Motion, DevicesMoveWithTheAnatomy) {
   wire.outer_mm = 0.9;
   wire.material = "nitinol";
   auto scene = std::make_shared<DeviceScene>(DeviceScene{{wire}});
-  auto moved_scene = std::make_shared<DeviceScene>(*scene);
-  for (glm::dvec3& q : moved_scene->tubes[0].points) q = m.moved(q);
+  auto moved_scene = std::make_shared<DeviceScene>(moved_by(*scene, m));
   auto frame = [&](const std::shared_ptr<const DeviceScene>& d, const Motion& motion) {
     RenderSettings s;
     s.attenuation = kAtt;
@@ -215,6 +216,64 @@ TEST(Motion, DevicesMoveWithTheAnatomy) {
   EXPECT_LT(compare(with_motion, moved_by_hand, 1e-3).max_abs, 1e-5);
   EXPECT_GT(compare(with_motion, unmoved, 1e-3).max_abs, 0.05);
   test::renderer().remove_volume(id);
+}
+
+TEST(Motion, TheBolusMovesWithTheVesselItFills) {
+  // A vessel below the dome (label 1, 5 mm radius, 40 mm long) filled at its peak: its iodine
+  // (live minus mask, both at the same phase) moves as the anatomy does, where Motion::moved
+  // puts the vessel's centre, and keeps its amount.
+  Phantom ph;
+  ph.add(cylinder("vessel", {30, 0, -90}, {30, 0, -130}, 5, 5, 1040, 1));
+  const VolumeGrid grid = Phantom::grid({160, 160, 200}, glm::dvec3(1.5));
+  auto v = std::make_shared<Volume>(ph.voxelize(grid));
+  const VesselMap vessels{grid, ph.voxelize_labels(grid)};
+  Renderer& r = test::renderer();
+  const int id = r.add_volume(v);
+  r.set_vessels(id, vessels);
+  ContrastInjection inj;
+  inj.tip_lps = {30, 0, -92};
+  BolusModel model;
+  model.flow_speed_mm_s = 5000;  // the whole vessel at its peak together
+  const Bolus b(vessels, inj, model);
+  const int site = r.add_bolus_site(id, b.distance_mm());
+  const Projection p = test::projection(0, 0, 128, {30, 0, -115}, 1100, 750, 150);
+  auto iodine = [&](const Motion& m) {
+    RenderSettings s;
+    s.reuse_unchanged = false;
+    s.beam = Beam{std::make_shared<SpectralTable>(Spectrum::monochromatic(60)),
+                  MaterialModel::from_ct()};
+    s.motion = m;
+    const Image mask = r.render(id, p, s).line_integral;
+    s.contrast.time_s = b.tau_peak_s() + b.max_distance_mm() / model.flow_speed_mm_s;
+    s.contrast.boluses = {
+        IodineBolus{site, 0.0, model.flow_speed_mm_s, b.peak_mg_ml(), b.tau_peak_s(), model.alpha}};
+    Image dsa = r.render(id, p, s).line_integral;
+    for (std::size_t k = 0; k < dsa.px.size(); ++k) dsa.px[k] -= mask.px[k];
+    return dsa;
+  };
+  auto moments = [](const Image& img) {
+    double w = 0;
+    glm::dvec2 c(0.0);
+    for (int j = 0; j < img.rows; ++j)
+      for (int i = 0; i < img.cols; ++i) {
+        w += img.at(i, j);
+        c += img.at(i, j) * glm::dvec2(i, j);
+      }
+    return std::pair{w, c / w};
+  };
+  Motion m = thorax_motion(0.8, 0.0);
+  m.breath_mm = 10;
+  const auto [w0, c0] = moments(iodine(Motion{}));
+  const auto [w1, c1] = moments(iodine(m));
+  const glm::dvec3 centre{30, 0, -110};
+  const glm::dvec2 predicted = p.project(m.moved(centre)) - p.project(centre);
+  std::printf("iodine moved %.2f px (predicted %.2f px), its sum %.4f -> %.4f\n",
+              glm::length(c1 - c0), glm::length(predicted), w0, w1);
+  EXPECT_GT(glm::length(predicted), 8.0);
+  EXPECT_LT(glm::length(c1 - c0 - predicted), 0.05);
+  EXPECT_NEAR(w1, w0, 0.02 * w0);
+  r.remove_bolus_site(id, site);
+  r.remove_volume(id);
 }
 
 TEST(Motion, SignalsAndLimits) {

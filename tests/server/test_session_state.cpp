@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "errors.h"
+#include "fluoro/renderer/phantom.h"
+#include "session/physiology.h"
 #include "session/quality.h"
 #include "session/state.h"
 
@@ -199,6 +201,95 @@ TEST(SessionState, TheCArmIsStillOnlyAfterThreePeriodsWithoutAMove) {
   EXPECT_FALSE(hold.moving(false, last + 151ms, 20));
   // At 30 fps three periods are 100 ms.
   EXPECT_FALSE(hold.moving(false, last + 101ms, 30));
+}
+
+}  // namespace
+}  // namespace fluoro::server
+
+namespace fluoro::server {
+namespace {
+
+struct Anatomy {  // a volume entry's motion anatomy (VolumeEntry's two fields)
+  std::optional<RespiratoryAnatomy> lungs;
+  std::optional<CardiacAnatomy> heart;
+};
+const Anatomy kPhantom{Phantom::thorax().respiratory_anatomy(),
+                       Phantom::thorax().cardiac_anatomy()};
+
+TEST(SessionState, MotionNeedsItsAnatomyAndAMethodThatFollowsIt) {
+  protocol::SessionSpec breathe;
+  breathe.motion.respiration.on = true;
+  // A CT that does not say where its diaphragm is: refused, naming what to give.
+  EXPECT_EQ(refusal([&] { merged(SessionState{}, breathe); }).field(),
+            "motion.respiration.dome_mm");
+  protocol::SessionSpec given = breathe;
+  given.motion.respiration.dome_mm = -80;
+  given.motion.respiration.spine_mm = 60;
+  EXPECT_TRUE(merged(SessionState{}, given).breathing.on);
+  protocol::SessionSpec beat;
+  beat.motion.cardiac.on = true;
+  EXPECT_EQ(refusal([&] { merged(SessionState{}, beat); }).field(), "motion.cardiac.centre_mm");
+  // The phantom knows both.
+  SessionState phantom;
+  with_anatomy(phantom, kPhantom);
+  const SessionState both = merged(merged(phantom, breathe), beat);
+  EXPECT_TRUE(both.breathing.on && both.heart.on);
+  EXPECT_DOUBLE_EQ(*both.breathing.dome_mm, -80.0);
+  EXPECT_TRUE(both.motion(1, 1).active());
+  EXPECT_FALSE(both.motion(0, 0).active());  // end-expiration, end-diastole: the CT itself
+  // siddon cannot follow it, either way round.
+  protocol::SessionSpec siddon;
+  siddon.method = "siddon";
+  EXPECT_EQ(refusal([&] { merged(both, siddon); }).field(), "method");
+  EXPECT_EQ(refusal([&] { merged(merged(phantom, siddon), breathe); }).field(), "method");
+  // A beat the heart cannot take (the tissue around it would fold).
+  protocol::SessionSpec big = beat;
+  big.motion.cardiac.amplitude_mm = 15;
+  big.motion.cardiac.radius_mm = 31;
+  EXPECT_EQ(refusal([&] { merged(phantom, big); }).field(), "motion");
+  // The motion control patches only what it names.
+  protocol::MotionSetting hold;
+  hold.respiration.hold = true;
+  const Applied a = apply(both, control(7, hold), kDims, SessionLimits{});
+  EXPECT_TRUE(a.state.breathing.hold);
+  EXPECT_TRUE(a.state.heart.on);
+  EXPECT_EQ(a.state.breathing.period_s, both.breathing.period_s);
+}
+
+TEST(SessionState, PhysiologyIntegratesItsPhasesAndCountsTheRWaves) {
+  SessionState s;
+  with_anatomy(s, kPhantom);
+  s.breathing.on = s.heart.on = true;
+  s.breathing.period_s = 4;
+  s.heart.rate_bpm = 120;  // an R wave every 0.5 s
+  Physiology p;
+  std::vector<double> r_waves;
+  double last_signal = 0;
+  for (int k = 1; k <= 40; ++k) {  // 20 fps for 2 s
+    const auto f = p.at(s, 0.05 * k);
+    r_waves.insert(r_waves.end(), f.r_waves_s.begin(), f.r_waves_s.end());
+    EXPECT_NEAR(*f.breathing_signal, breathing_signal(0.05 * k, 4, 2), 1e-12);
+    EXPECT_DOUBLE_EQ(f.motion.inhale, *f.breathing_signal);
+    last_signal = *f.breathing_signal;
+  }
+  ASSERT_EQ(r_waves.size(), 4u);
+  for (std::size_t k = 0; k < 4; ++k) EXPECT_NEAR(r_waves[k], 0.5 * double(k + 1), 1e-9);
+  // A breath-hold stops the trace where it is; the heart goes on.
+  s.breathing.hold = true;
+  for (int k = 41; k <= 60; ++k) {
+    const auto f = p.at(s, 0.05 * k);
+    EXPECT_DOUBLE_EQ(*f.breathing_signal, last_signal);
+  }
+  // Released at a new period: the phase goes on from where it stopped, no jump.
+  s.breathing.hold = false;
+  s.breathing.period_s = 2;
+  const auto f = p.at(s, 3.05);
+  EXPECT_NEAR(*f.breathing_phase, 0.5 + 0.05 / 2, 1e-9);
+  // Both off: no motion and no signals.
+  s.breathing.on = s.heart.on = false;
+  const auto none = p.at(s, 3.1);
+  EXPECT_FALSE(none.motion.active());
+  EXPECT_FALSE(none.breathing_phase || none.cardiac_phase);
 }
 
 }  // namespace

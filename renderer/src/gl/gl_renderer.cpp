@@ -66,15 +66,11 @@ struct Renderer::Impl {
     Motion motion;
   } moved;
 
-  // The scene with every point moved by the motion (Motion::moved), remade when either changes.
+  // The scene where the motion carries it (moved_by), remade when either changes.
   std::shared_ptr<const DeviceScene> moved_devices(const std::shared_ptr<const DeviceScene>& base,
                                                    const Motion& m) {
-    if (moved.base != base || !(moved.motion == m)) {
-      auto scene = std::make_shared<DeviceScene>(*base);
-      for (DeviceTube& t : scene->tubes)
-        for (glm::dvec3& q : t.points) q = m.moved(q);
-      moved = {base, std::move(scene), m};
-    }
+    if (moved.base != base || !(moved.motion == m))
+      moved = {base, std::make_shared<DeviceScene>(moved_by(*base, m)), m};
     return moved.scene;
   }
 
@@ -367,8 +363,8 @@ RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& rays,
   if (s.method == Method::cpu_slices) {
     const auto stack = detail::slice_stack(host.grid, p, f.step);
     const auto t = Clock::now();
-    r.line_integral = detail::render_cpu_slices(host, p, s.attenuation, stack,
-                                                f.motion ? &s.motion : nullptr);
+    r.line_integral =
+        detail::render_cpu_slices(host, p, s.attenuation, stack, f.motion ? &s.motion : nullptr);
     r.render_ms = ms_since(t);
     r.step = stack.spacing;
     r.slice_axis = stack.axis;

@@ -159,12 +159,12 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
 }
 
 std::vector<protocol::TipPixel> tip_pixels(const std::vector<protocol::Device>& devices,
-                                           const Projection& p) {
+                                           const Projection& p, const Motion& motion) {
   std::vector<protocol::TipPixel> out;
   out.reserve(devices.size());
   for (const protocol::Device& d : devices) {
     const auto& q = d.points.back();
-    const glm::dvec2 px = p.project({q[0], q[1], q[2]});
+    const glm::dvec2 px = p.project(motion.moved({q[0], q[1], q[2]}));
     out.push_back({d.id, {px.x, px.y}});
   }
   return out;

@@ -14,6 +14,7 @@
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/devices.h"
 #include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/motion.h"
 
 namespace fluoro::server {
 
@@ -40,9 +41,9 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
                                                 const std::vector<LumenFill>& lumens = {},
                                                 double t_s = 0);
 
-// Each device's tip (its last point) in the frame's pixels.
+// Each device's tip (its last point) in the frame's pixels, where the frame's motion carries it.
 std::vector<protocol::TipPixel> tip_pixels(const std::vector<protocol::Device>& devices,
-                                           const Projection& p);
+                                           const Projection& p, const Motion& motion = {});
 
 // The detector pixels within margin_px of a device's silhouette (1: covered): where the
 // roadmap must not gather opacity, since a device that moved since the mask is not contrast.

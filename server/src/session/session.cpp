@@ -38,6 +38,28 @@ json devices_json(const SessionState& s) {
   return j;
 }
 
+// The motion settings as a motion control gives them, the anatomy null where none is known.
+json motion_json(const SessionState& s) {
+  auto opt = [](const auto& v) { return v ? json(*v) : json(nullptr); };
+  const BreathingState& b = s.breathing;
+  const HeartState& h = s.heart;
+  return {{"respiration",
+           {{"on", b.on},
+            {"period_s", b.period_s},
+            {"amplitude_mm", b.amplitude_mm},
+            {"shape", b.shape},
+            {"hold", b.hold},
+            {"dome_mm", opt(b.dome_mm)},
+            {"spine_mm", opt(b.spine_mm)}}},
+          {"cardiac",
+           {{"on", h.on},
+            {"rate_bpm", h.rate_bpm},
+            {"amplitude_mm", h.amplitude_mm},
+            {"centre_mm",
+             h.centre_mm ? json{h.centre_mm->x, h.centre_mm->y, h.centre_mm->z} : json(nullptr)},
+            {"radius_mm", opt(h.radius_mm)}}}};
+}
+
 }  // namespace
 
 // One frame from its plan to its message. Made and filled on the render thread, then moved to
@@ -57,6 +79,7 @@ struct Session::Frame {
   std::uint64_t number = 0;
   ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
   DoseRate pulse;
+  Physiology::Frame physiology;  // breathing and the heartbeat at t0 (their "motion" event)
 };
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
@@ -154,6 +177,8 @@ Session::Frame Session::plan() {
   f.projection = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
   RenderSettings full = beam_settings(s);
   full.devices.scene = frame_devices(s, seconds(f.t0 - created_));
+  f.physiology = physiology_.at(s, seconds(f.t0 - created_));
+  full.motion = f.physiology.motion;
   const std::vector<IodineBolus> boluses = boluses_.active(seconds(f.t0 - created_));
   if (!boluses.empty()) {
     // Iodine needs the material channels; one bin at the effective energy gives the same
@@ -165,9 +190,11 @@ Session::Frame Session::plan() {
   const bool moving =
       motion_.moving(last_projection_ && !(*last_projection_ == f.projection), f.t0, s.fps);
   last_projection_ = f.projection;
-  // A filling bolus changes the image every frame as a moving C-arm does, so it may use the
-  // cheaper levels too; not while subtracting, where only full-quality frames match the mask.
-  const bool changing = moving || (!boluses.empty() && s.subtraction == protocol::Subtraction::off);
+  // A filling bolus or a breathing patient changes the image every frame as a moving C-arm
+  // does, so it may use the cheaper levels too; not while subtracting, where only full-quality
+  // frames match the mask.
+  const bool changing = moving || ((!boluses.empty() || full.motion.active()) &&
+                                   s.subtraction == protocol::Subtraction::off);
   if (!changing) ++frames_still_;  // at rest: full quality (the lock-in's measure, issue 14)
   f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing) : full;
   f.full_quality = f.settings == full;
@@ -175,8 +202,8 @@ Session::Frame Session::plan() {
                    s.radiograph, f.wants.message, f.wants.jpeg, s.collimation,
                    s.blur_px,    s.scatter_spr,   s.scatter,    s.grid};
   // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
-  const bool dynamic =
-      s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off || s.tube.abc;
+  const bool dynamic = s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off ||
+                       s.tube.abc || full.motion.active();
   // A recorded frame needs its pixels (the renderer may still reuse its image).
   if (!dynamic && !s.recording()) f.still = stills_.find(f.key);
   active_boluses_ = int(boluses.size());
@@ -264,8 +291,11 @@ void Session::finish(Frame& f) {
       Image img = develop(std::move(f.result.line_integral), s, f.n0, f.scatter.spr, f.number, o);
       // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
       std::vector<std::uint8_t> cover;
-      if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene)
-        cover = device_cover(*f.settings.devices.scene, f.projection, 1.5 + 3 * s.blur_px);
+      if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene) {
+        const DeviceScene& here = *f.settings.devices.scene;
+        cover = device_cover(f.settings.motion.active() ? moved_by(here, f.settings.motion) : here,
+                             f.projection, 1.5 + 3 * s.blur_px);
+      }
       // A recorded run keeps the unsubtracted frame: a copy only where subtraction changes it.
       std::optional<Image> native;
       const double window_lo = o.window_lo, window_hi = o.window_hi;
@@ -285,8 +315,10 @@ void Session::finish(Frame& f) {
       f.still = std::move(next);
     }
     out->jpeg = f.still->jpeg;
+    if (s.moving_patient()) out->events.push_back(motion_event(f));
     if (s.devices)
-      out->tips = protocol::tips_event(f.number, s.last_seq, tip_pixels(*s.devices, f.projection));
+      out->events.push_back(protocol::tips_event(
+          f.number, s.last_seq, tip_pixels(*s.devices, f.projection, f.settings.motion)));
     h.format = s.format;
     h.frame = f.number;
     h.capture_us = micros(f.t1);
@@ -306,6 +338,23 @@ void Session::finish(Frame& f) {
     return;
   }
   if (viewers_.deliver(out)) ++frames_delivered_;
+}
+
+std::string Session::motion_event(const Frame& f) const {
+  const Physiology::Frame& ph = f.physiology;
+  protocol::MotionSignals m;
+  auto at = [&](double t_s) {
+    return micros(created_ +
+                  std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(t_s)));
+  };
+  m.t_us = micros(f.t0);
+  m.breathing_phase = ph.breathing_phase;
+  m.breathing_signal = ph.breathing_signal;
+  m.hold = f.s.breathing.on && f.s.breathing.hold;
+  m.cardiac_phase = ph.cardiac_phase;
+  m.cardiac_signal = ph.cardiac_signal;
+  for (double t : ph.r_waves_s) m.r_waves_us.push_back(at(t));
+  return protocol::motion_event(f.number, f.s.last_seq, m);
 }
 
 void Session::record(const Frame& f, const Image& native, double window_lo, double window_hi,
@@ -540,6 +589,7 @@ std::string Session::describe() const {
         {"collimation",
          {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
       {"subtraction", protocol::to_string(s.subtraction)},
+      {"motion", motion_json(s)},
       {"devices", devices_json(s)},
       {"active_boluses", active_boluses_.load()},
       {"injections", inj},

@@ -8,8 +8,8 @@
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
-//   boluses, sites, quality, the lease,    render thread only
-//   the scene with a filling lumen
+//   boluses, sites, quality, physiology,   render thread only
+//   the lease, the scene with a filling lumen
 //   dose totals, ABC                       ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
@@ -37,6 +37,7 @@
 #include "exposure.h"
 #include "fluoro/protocol/messages.h"
 #include "frames.h"
+#include "physiology.h"
 #include "quality.h"
 #include "recorder.h"
 #include "state.h"
@@ -116,6 +117,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void finish(Frame& f);
   // Encoder threads: a recorded frame (unsubtracted, with the shutters' window) to its run.
   void record(const Frame& f, const Image& native, double window_lo, double window_hi, bool mask);
+  std::string motion_event(const Frame& f) const;  // the frame's signals (breathing, heartbeat)
   // Contrast off the io threads: the distance field (encoder pool), then its GPU site.
   void prepare(Injections::Accepted a);
 
@@ -157,6 +159,7 @@ class Session : public std::enable_shared_from_this<Session> {
   SceneQuality quality_;
   std::optional<Projection> last_projection_;
   MotionHold motion_;
+  Physiology physiology_;
   struct LumenScene {
     std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens
     std::vector<double> filled_mm;

@@ -25,7 +25,56 @@ void take(T& into, const std::optional<T>& from) {
   if (from) into = *from;
 }
 
+void merge_motion(SessionState& s, const protocol::MotionSetting& m) {
+  const auto& r = m.respiration;
+  BreathingState& b = s.breathing;
+  take(b.on, r.on);
+  take(b.hold, r.hold);
+  take(b.period_s, r.period_s);
+  take(b.amplitude_mm, r.amplitude_mm);
+  take(b.shape, r.shape);
+  if (r.dome_mm) b.dome_mm = r.dome_mm;
+  if (r.spine_mm) b.spine_mm = r.spine_mm;
+  const auto& c = m.cardiac;
+  HeartState& h = s.heart;
+  take(h.on, c.on);
+  take(h.rate_bpm, c.rate_bpm);
+  take(h.amplitude_mm, c.amplitude_mm);
+  if (c.centre_mm)
+    h.centre_mm = glm::dvec3((*c.centre_mm)[0], (*c.centre_mm)[1], (*c.centre_mm)[2]);
+  if (c.radius_mm) h.radius_mm = c.radius_mm;
+  if (b.on && !(b.dome_mm && b.spine_mm))
+    throw ApiError(ErrorCode::bad_request, "motion.respiration.dome_mm",
+                   "this volume does not say where its diaphragm and spine are: give "
+                   "motion.respiration.dome_mm and spine_mm (LPS mm)");
+  if (h.on && !(h.centre_mm && h.radius_mm))
+    throw ApiError(ErrorCode::bad_request, "motion.cardiac.centre_mm",
+                   "this volume does not say where its heart is: give motion.cardiac.centre_mm "
+                   "and radius_mm (LPS mm)");
+  if (s.moving_patient() && s.method == Method::siddon)
+    throw ApiError(ErrorCode::bad_request, "method",
+                   "siddon integrates the voxels as they lie and cannot follow patient motion: "
+                   "use raymarch, slices or slices-cpu, or turn the motion off");
+  // The field at its largest (full inspiration, end-systole) must be one the renderer takes.
+  checked("motion", [&] { validate(s.motion(1.0, 1.0)); });
+}
+
 }  // namespace
+
+Motion SessionState::motion(double inhale, double contraction) const {
+  Motion m;
+  if (breathing.on) {
+    m.lungs = RespiratoryAnatomy{*breathing.dome_mm, *breathing.spine_mm};
+    m.breath_mm = breathing.amplitude_mm;
+    m.inhale = inhale;
+  }
+  if (heart.on) {
+    m.heart = CardiacAnatomy{*heart.centre_mm, *heart.radius_mm};
+    m.beat_mm = heart.amplitude_mm;
+    m.contraction = contraction;
+  }
+  return m;
+}
 
 SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
   const auto& p = spec.pose;
@@ -78,6 +127,7 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
     s.collimation = Collimation{c[0], c[1], c[2], c[3]};
   }
   take(s.subtraction, spec.subtraction);
+  merge_motion(s, spec.motion);
   if (spec.devices) {
     s.device_scene = device_scene(*spec.devices);
     s.devices = spec.devices->empty()

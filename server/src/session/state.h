@@ -24,6 +24,23 @@ struct TubeState {
   bool operator==(const TubeState&) const = default;
 };
 
+// Patient motion (motion.h, docs/PHYSICS.md), each off by default. The anatomy comes from the
+// volume where it knows it (the phantom) and may be given for any other.
+struct BreathingState {
+  bool on = false, hold = false;
+  double period_s = 4, amplitude_mm = 12;  // a resting adult: 15 breaths a minute
+  int shape = 2;                           // n of the sin^2n trace
+  std::optional<double> dome_mm, spine_mm;
+  bool operator==(const BreathingState&) const = default;
+};
+struct HeartState {
+  bool on = false;
+  double rate_bpm = 70, amplitude_mm = 8;
+  std::optional<glm::dvec3> centre_mm;
+  std::optional<double> radius_mm;
+  bool operator==(const HeartState&) const = default;
+};
+
 struct SessionState {
   CArmPose pose;
   Detector detector{300.0, 300.0, 512, 512};
@@ -52,6 +69,8 @@ struct SessionState {
   std::shared_ptr<const DeviceScene> device_scene;
   std::vector<LumenFill> lumens;  // catheters an injection went through (the plan adds them)
   std::uint64_t last_seq = 0;     // the last control message applied
+  BreathingState breathing;
+  HeartState heart;
 
   // Frames go out: always, or while the pedal is down.
   bool streaming() const { return stream == protocol::StreamMode::continuous || pedal; }
@@ -59,6 +78,9 @@ struct SessionState {
   bool recording() const { return record && streaming(); }
   // Fluoroscopy time runs: the pedal is down in pedal mode.
   bool pedalled() const { return stream == protocol::StreamMode::pedal && pedal; }
+  bool moving_patient() const { return breathing.on || heart.on; }
+  // The renderer's field at these signals (breathing [0, 1], heartbeat [0, 1]).
+  Motion motion(double inhale, double contraction) const;
 };
 
 // The per-session limits (fluorod's flags; docs/SECURITY.md).
@@ -71,8 +93,23 @@ struct SessionLimits {
 // The settings a spec gives on top of `base` (POST /v1/sessions, PATCH, and the settings
 // controls). Throws ApiError (bad_request, naming the field) when the result is invalid: SOD
 // no longer below a new SID, an unknown method, an empty spectrum, a polychromatic beam off
-// raymarch, devices the renderer refuses (too many segments or materials in all).
+// raymarch, devices the renderer refuses (too many segments or materials in all), motion
+// without its anatomy (a CT that does not come with it), with siddon, or too large a beat for
+// the heart.
 SessionState merged(SessionState base, const protocol::SessionSpec& spec);
+
+// The volume's own motion anatomy (VolumeEntry) as the state's defaults, before a spec.
+template <class Entry>
+void with_anatomy(SessionState& s, const Entry& e) {
+  if (e.lungs) {
+    s.breathing.dome_mm = e.lungs->dome_mm;
+    s.breathing.spine_mm = e.lungs->spine_mm;
+  }
+  if (e.heart) {
+    s.heart.centre_mm = e.heart->centre_mm;
+    s.heart.radius_mm = e.heart->radius_mm;
+  }
+}
 
 // The session's device named `id`, or ApiError(bad_request, field) listing the ones it has.
 const protocol::Device& find_device(const SessionState& s, const std::string& id,

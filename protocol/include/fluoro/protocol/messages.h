@@ -83,6 +83,29 @@ struct Effects {
   std::optional<std::array<double, 4>>
       collimation;  // shutters: left, right, top, bottom shares, [0, 0.45]
 };
+// Patient motion (docs/PHYSICS.md, "Patient motion"); absent fields keep their value, each
+// kind off by default. The anatomy fields say where the field acts on a CT that does not come
+// with them (the phantom does).
+struct Respiration {
+  std::optional<bool> on;
+  std::optional<double> period_s;      // [1, 30]
+  std::optional<double> amplitude_mm;  // [0, 30]: the diaphragm's inferior excursion
+  std::optional<int> shape;            // [1, 4]: n in Lujan's sin^2n trace
+  std::optional<bool> hold;            // breath-hold: the trace stops where it is
+  std::optional<double> dome_mm;       // S (z) of the diaphragm dome, LPS mm
+  std::optional<double> spine_mm;      // P (y) of the vertebral bodies' anterior face, LPS mm
+};
+struct Cardiac {
+  std::optional<bool> on;
+  std::optional<double> rate_bpm;                  // [30, 200]
+  std::optional<double> amplitude_mm;              // [0, 15]: the heart surface's inward excursion
+  std::optional<std::array<double, 3>> centre_mm;  // the heart's centre, LPS mm
+  std::optional<double> radius_mm;                 // (0, 150]: a sphere of the heart's volume
+};
+struct MotionSetting {
+  Respiration respiration;
+  Cardiac cardiac;
+};
 enum class Subtraction { off, dsa, roadmap };
 struct SubtractionSetting {
   Subtraction mode = Subtraction::off;
@@ -159,8 +182,9 @@ const std::vector<std::string>& device_material_names();
 void check_device_points(const std::vector<DevicePoint>& points, double r_mm,
                          const std::string& field);
 
-using Body = std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting,
-                          Effects, SubtractionSetting, Mask, Devices, DevicePoints, Record>;
+using Body =
+    std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting, Effects,
+                 SubtractionSetting, Mask, Devices, DevicePoints, Record, MotionSetting>;
 struct Control {
   std::uint64_t seq = 0;  // the client's sequence number, echoed in frames and replies
   Body body;
@@ -197,6 +221,7 @@ struct SessionSpec {
   Effects effects;
   std::optional<Subtraction> subtraction;
   std::optional<std::vector<Device>> devices;  // the whole set (empty: none)
+  MotionSetting motion;
 };
 SessionSpec parse_session_spec(const std::string& json_text);  // throws ProtocolError
 std::string to_json(const SessionSpec& s);
@@ -230,6 +255,16 @@ struct TipPixel {
   std::array<double, 2> px{};  // continuous pixel coordinates, integers at pixel centres
 };
 std::string tips_event(std::uint64_t frame, std::uint64_t seq, const std::vector<TipPixel>& tips);
+// "motion": the signals of a frame with breathing or a heartbeat on, sent just before it, so a
+// trainer can gate (docs/PROTOCOL.md). Times are the frame header's clock (capture_us).
+struct MotionSignals {
+  std::uint64_t t_us = 0;                                   // the instant the frame shows
+  std::optional<double> breathing_phase, breathing_signal;  // [0, 1): 0 end-expiration; [0, 1]
+  bool hold = false;
+  std::optional<double> cardiac_phase, cardiac_signal;  // [0, 1): 0 the R wave; [0, 1]
+  std::vector<std::uint64_t> r_waves_us;                // R waves since the previous frame
+};
+std::string motion_event(std::uint64_t frame, std::uint64_t seq, const MotionSignals& m);
 
 // A client's or a file's bytes made fit to echo in a message or a log line: what is not
 // well-formed UTF-8, and control characters, become '?'; cut after max_bytes ("..." then).

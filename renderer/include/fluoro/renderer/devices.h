@@ -16,6 +16,8 @@
 
 #include <glm/glm.hpp>
 
+#include "fluoro/renderer/motion.h"
+
 namespace fluoro {
 
 // A radiopaque material: a mixture by mass of parts, each an xraylib compound formula
@@ -61,6 +63,10 @@ struct DeviceScene {
 void validate(const DeviceScene& scene);
 
 // ---- Geometry helpers (GL-free; the session's device model builds tubes with them) ---------
+
+// The scene with every point where the motion carries it (Motion::moved): devices ride on the
+// anatomy they lie in.
+DeviceScene moved_by(const DeviceScene& scene, const Motion& m);
 
 double polyline_length(const std::vector<glm::dvec3>& points);
 // The part of a polyline between arc lengths s0 < s1 (mm from its first point), clamped to it.
