@@ -230,6 +230,8 @@ gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSett
     throw InvalidSetting("detector", e.what());
   }
   f.motion = s.motion.active();
+  f.breath = s.motion.breathing();
+  f.beat = s.motion.beating();
   if (f.motion) {
     fluoro::validate(s.motion);
     if (s.method == Method::siddon)

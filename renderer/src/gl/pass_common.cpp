@@ -10,20 +10,30 @@ namespace fluoro::gl {
 
 void set_motion(Program& prog, const GpuVolume& gv, const Motion& m) {
   const VolumeGrid& g = gv.host->grid;
-  const glm::mat3 i2mm(g.index_to_lps_linear()), mm2i(glm::inverse(g.index_to_lps_linear()));
-  glUniformMatrix3fv(prog["u_i2mm"], 1, GL_FALSE, glm::value_ptr(i2mm));
-  glUniformMatrix3fv(prog["u_mm2i"], 1, GL_FALSE, glm::value_ptr(mm2i));
-  glUniform3f(prog["u_org"], float(g.origin.x), float(g.origin.y), float(g.origin.z));
-  const RespiratoryAnatomy lungs = m.lungs.value_or(RespiratoryAnatomy{});
-  glUniform4f(prog["u_lungs"], float(lungs.dome_mm), float(lungs.spine_mm),
-              float(m.breathing() ? m.breath_mm * m.inhale : 0.0), float(m.ap_ratio));
-  glUniform4f(prog["u_reach"], float(kLungFalloffMm), float(kAbdomenPlateauMm),
-              float(kAbdomenFalloffMm), float(kSpineFalloffMm));
-  const CardiacAnatomy heart = m.heart.value_or(CardiacAnatomy{{0, 0, 0}, 1.0});
-  glUniform4f(prog["u_heart"], float(heart.centre_mm.x), float(heart.centre_mm.y),
-              float(heart.centre_mm.z), float(heart.radius_mm));
-  const double b = m.beating() ? m.beat_mm * m.contraction : 0.0;
-  glUniform2f(prog["u_beat"], float(b / (heart.radius_mm - b)), float(kHeartReachMm));
+  const glm::dmat3 i2mm = g.index_to_lps_linear(), mm2i = glm::inverse(i2mm);
+  if (m.breathing()) {
+    // Rows of lps = origin + i2mm x (glm is column-major: row r is i2mm[c][r]).
+    auto row = [&](int r) {
+      return glm::vec4(float(i2mm[0][r]), float(i2mm[1][r]), float(i2mm[2][r]),
+                       float(g.origin[r]));
+    };
+    glUniform4fv(prog["u_zrow"], 1, glm::value_ptr(row(2)));
+    glUniform4fv(prog["u_yrow"], 1, glm::value_ptr(row(1)));
+    glUniform4f(prog["u_lung"], float(m.lungs->dome_mm), float(1.0 / kLungFalloffMm),
+                float(kAbdomenPlateauMm), float(1.0 / kAbdomenFalloffMm));
+    glUniform2f(prog["u_spine"], float(m.lungs->spine_mm - kSpineFalloffMm),
+                float(1.0 / kSpineFalloffMm));
+    const glm::vec3 full(mm2i * (m.breath_mm * m.inhale * glm::dvec3(0.0, m.ap_ratio, 1.0)));
+    glUniform3fv(prog["u_breath"], 1, glm::value_ptr(full));
+  }
+  if (m.beating()) {
+    const glm::mat3 i2mm_f(i2mm);
+    glUniformMatrix3fv(prog["u_i2mm"], 1, GL_FALSE, glm::value_ptr(i2mm_f));
+    const glm::vec3 c(g.lps_to_index(m.heart->centre_mm));
+    glUniform3fv(prog["u_heart_c"], 1, glm::value_ptr(c));
+    const double R = m.heart->radius_mm, b = m.beat_mm * m.contraction, k = b / (R - b);
+    glUniform4f(prog["u_heart"], float(R), float(k), float(1.0 / kHeartReachMm), float(k * R));
+  }
 }
 
 void set_common(Program& prog, const GpuVolume& gv, const Projection& p, const Attenuation& att,

@@ -56,7 +56,8 @@ Program& raymarch_program(Programs& programs, const Frame& f, const RenderSettin
                                            {f.linear, "LINEAR_MU"},
                                            {f.channels, "CHANNELS"},
                                            {f.iodine, "IODINE"},
-                                           {f.motion, "MOTION"},
+                                           {f.breath, "BREATH"},
+                                           {f.beat, "BEAT"},
                                            {f.iodine, sites_define.c_str()}});
 }
 

@@ -12,7 +12,7 @@ namespace fluoro::gl {
 
 Program& slices_program(Programs& programs, const Frame& f) {
   return programs.get(f.seed ? shaders::kSeed : shaders::kSlices,
-                      {{f.linear, "LINEAR_MU"}, {f.motion, "MOTION"}});
+                      {{f.linear, "LINEAR_MU"}, {f.breath, "BREATH"}, {f.beat, "BEAT"}});
 }
 
 SliceStackDrawn draw_slices(Program& prog, const Frame& f, const Projection& p,

@@ -25,6 +25,7 @@ struct Frame {
   bool skip = false;       // raymarch skips air bricks (worth it on this volume)
   bool devices = false;    // a device pass (RenderSettings::devices has tubes)
   bool motion = false;     // RenderSettings::motion is active: the march samples warp(x)
+  bool breath = false, beat = false;  // which parts of it move (compiled in: shaders.h)
   double lipschitz = 0;    // motion: Motion::lipschitz() in index space (voxels per voxel)
   double pad_voxels = 0;   // motion: Motion::max_displacement_mm() in voxels
   std::vector<int> sites;  // the boluses' distinct sites, in texture order
@@ -34,7 +35,7 @@ struct Frame {
 // volume, its brick grid and mu (LUT or pieces). Also makes `prog` current.
 void set_common(Program& prog, const GpuVolume& gv, const Projection& p, const Attenuation& att,
                 bool linear_mu, GLuint lut);
-// MOTION's uniforms (shaders.h, warp): the field of `m` in the volume's index space.
+// BREATH's and BEAT's uniforms (shaders.h, warp): the field of `m` in the volume's index space.
 void set_motion(Program& prog, const GpuVolume& gv, const Motion& m);
 
 // Programs are fetched (linked on first use) before a frame's timer starts.
