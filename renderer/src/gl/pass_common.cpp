@@ -14,8 +14,7 @@ void set_motion(Program& prog, const GpuVolume& gv, const Motion& m) {
   if (m.breathing()) {
     // Rows of lps = origin + i2mm x (glm is column-major: row r is i2mm[c][r]).
     auto row = [&](int r) {
-      return glm::vec4(float(i2mm[0][r]), float(i2mm[1][r]), float(i2mm[2][r]),
-                       float(g.origin[r]));
+      return glm::vec4(float(i2mm[0][r]), float(i2mm[1][r]), float(i2mm[2][r]), float(g.origin[r]));
     };
     glUniform4fv(prog["u_zrow"], 1, glm::value_ptr(row(2)));
     glUniform4fv(prog["u_yrow"], 1, glm::value_ptr(row(1)));

@@ -17,14 +17,14 @@ namespace fluoro::gl {
 // A frame that passed Renderer::render's validation, as the GPU passes read it.
 struct Frame {
   const GpuVolume* gv = nullptr;
-  double step = 0;         // voxels: the setting, or the method's default when it is 0
-  bool seed = false;       // Method::seed: 8-bit transmission, not line integrals
-  bool channels = false;   // a polychromatic beam: areal densities, then the spectral sum
-  bool iodine = false;     // boluses to evaluate (implies channels)
-  bool linear = false;     // mu computed in the shader, no LUT fetch
-  bool skip = false;       // raymarch skips air bricks (worth it on this volume)
-  bool devices = false;    // a device pass (RenderSettings::devices has tubes)
-  bool motion = false;     // RenderSettings::motion is active: the march samples warp(x)
+  double step = 0;        // voxels: the setting, or the method's default when it is 0
+  bool seed = false;      // Method::seed: 8-bit transmission, not line integrals
+  bool channels = false;  // a polychromatic beam: areal densities, then the spectral sum
+  bool iodine = false;    // boluses to evaluate (implies channels)
+  bool linear = false;    // mu computed in the shader, no LUT fetch
+  bool skip = false;      // raymarch skips air bricks (worth it on this volume)
+  bool devices = false;   // a device pass (RenderSettings::devices has tubes)
+  bool motion = false;    // RenderSettings::motion is active: the march samples warp(x)
   bool breath = false, beat = false;  // which parts of it move (compiled in: shaders.h)
   double lipschitz = 0;    // motion: Motion::lipschitz() in index space (voxels per voxel)
   double pad_voxels = 0;   // motion: Motion::max_displacement_mm() in voxels
