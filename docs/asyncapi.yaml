@@ -675,8 +675,9 @@ components:
             phase: {type: number, minimum: 0, exclusiveMaximum: 1, description: 0 at the R wave.}
             signal: {type: number, minimum: 0, maximum: 1, description: 'The contraction: 0 end-diastole (the CT''s phase), 1 end-systole.'}
             r_waves_us:
-              description: The R waves since the previous frame, on the header's clock.
+              description: The R waves since the previous frame (those of the last second at most), on the header's clock.
               type: array
+              maxItems: 4
               items: {type: integer, minimum: 0}
     ClosingEvent:
       type: object

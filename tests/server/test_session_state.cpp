@@ -285,6 +285,12 @@ TEST(SessionState, PhysiologyIntegratesItsPhasesAndCountsTheRWaves) {
   s.breathing.period_s = 2;
   const auto f = p.at(s, 3.05);
   EXPECT_NEAR(*f.breathing_phase, 0.5 + 0.05 / 2, 1e-9);
+  // After a long pause (the pedal up for an hour) only the last second's R waves.
+  s.heart.rate_bpm = 200;
+  const auto late = p.at(s, 3600.0);
+  EXPECT_LE(late.r_waves_s.size(), 4u);
+  EXPECT_GE(late.r_waves_s.size(), 3u);
+  for (double t : late.r_waves_s) EXPECT_GE(t, 3599.0 - 1e-9);
   // Both off: no motion and no signals.
   s.breathing.on = s.heart.on = false;
   const auto none = p.at(s, 3.1);

@@ -246,8 +246,19 @@ gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSett
     f.pad_voxels = s.motion.max_displacement_mm() / lo;
   }
   f.devices = s.devices.scene && !s.devices.scene->tubes.empty();
-  if (f.devices)  // validated once per scene
-    devices.use(f.motion ? moved_devices(s.devices.scene, s.motion) : s.devices.scene);
+  if (f.devices) {  // validated once per scene
+    if (!f.motion) {
+      devices.use(s.devices.scene);
+    } else {
+      // A device at the bend rule's limit may break it once the motion bends it further: it
+      // is then drawn where the CT frame has it rather than failing every frame.
+      try {
+        devices.use(moved_devices(s.devices.scene, s.motion));
+      } catch (const InvalidSetting&) {
+        devices.use(s.devices.scene);
+      }
+    }
+  }
   // The CPU methods read neither the beam nor the contrast.
   if (s.method == Method::siddon) return f;
   f.step = s.step > 0 ? s.step : default_step(s.method);

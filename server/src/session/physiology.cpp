@@ -23,9 +23,11 @@ Physiology::Frame Physiology::at(const SessionState& s, double t_s) {
   if (s.heart.on) {
     const double per_s = s.heart.rate_bpm / 60.0, before = beat_;
     beat_ += dt * per_s;
-    // Each whole cycle crossed is an R wave, at the time the phase passed it.
-    for (double k = std::floor(before) + 1; k <= beat_; ++k)
-      f.r_waves_s.push_back(t_s - (beat_ - k) / per_s);
+    // Each whole cycle crossed is an R wave, at the time the phase passed it; after a long
+    // pause (the pedal up for an hour) only those of the last second, not thousands.
+    const double first =
+        std::max(std::floor(before) + 1, std::ceil(beat_ - kRWavesWithinS * per_s));
+    for (double k = first; k <= beat_; ++k) f.r_waves_s.push_back(t_s - (beat_ - k) / per_s);
     const double phase = beat_ - std::floor(beat_);
     contraction = cardiac_signal(phase);
     f.cardiac_phase = phase;

@@ -13,13 +13,17 @@
 
 namespace fluoro::server {
 
+// The R waves a frame reports go back this far at most (at 200 bpm: 4).
+inline constexpr double kRWavesWithinS = 1.0;
+
 class Physiology {
  public:
   struct Frame {
     Motion motion;  // inactive when neither is on
     std::optional<double> breathing_phase, breathing_signal;
     std::optional<double> cardiac_phase, cardiac_signal;
-    std::vector<double> r_waves_s;  // session time of each R wave since the previous frame
+    std::vector<double> r_waves_s;  // session time of each R wave since the previous frame,
+                                    // within the last kRWavesWithinS
   };
   // The frame at session time t_s (non-decreasing from call to call).
   Frame at(const SessionState& s, double t_s);
