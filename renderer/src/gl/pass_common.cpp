@@ -32,6 +32,13 @@ void set_motion(Program& prog, const GpuVolume& gv, const Motion& m) {
     glUniform3fv(prog["u_heart_c"], 1, glm::value_ptr(c));
     const double R = m.heart->radius_mm, b = m.beat_mm * m.contraction, k = b / (R - b);
     glUniform4f(prog["u_heart"], float(R), float(k), float(1.0 / kHeartReachMm), float(k * R));
+    // A sample moves with the heart only within R + reach of its centre, after the breathing
+    // moved it by up to its largest displacement; 1 mm for float rounding.
+    Motion lungs_only = m;
+    lungs_only.heart.reset();
+    const double near = R + kHeartReachMm + lungs_only.max_displacement_mm() + 1.0;
+    const glm::dvec3 at = m.heart->centre_mm;
+    glUniform4f(prog["u_heart_mm"], float(at.x), float(at.y), float(at.z), float(near));
   }
 }
 

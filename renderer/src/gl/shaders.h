@@ -61,6 +61,17 @@ uniform vec3 u_heart_c;       // the heart's centre (index space)
 uniform vec4 u_heart;         // radius (mm), backward scale, 1 / reach (mm), scale x radius
 #endif
 #ifdef MOTION
+vec3 warp_lungs(vec3 x) {   // the breathing alone: for rays that pass far from the heart
+  vec3 u = vec3(0.0);
+#ifdef BREATH
+  float dz = dot(u_zrow.xyz, x) + u_zrow.w - u_lung.x;
+  float t = dz > 0.0 ? dz * u_lung.y : (-dz - u_lung.z) * u_lung.w;
+  float w = (1.0 - smoothstep(0.0, 1.0, t)) *
+            (1.0 - smoothstep(0.0, 1.0, (dot(u_yrow.xyz, x) + u_yrow.w - u_spine.x) * u_spine.y));
+  u = w * u_breath;
+#endif
+  return x + u;
+}
 vec3 warp(vec3 x) {
   vec3 u = vec3(0.0);
 #ifdef BREATH
@@ -71,8 +82,6 @@ vec3 warp(vec3 x) {
   u = w * u_breath;
 #endif
 #ifdef BEAT
-  // No test for rays that pass far from the heart: a branch per sample cost llvmpipe more
-  // than the arithmetic it saved (measured +41 % on the heartbeat's cost at 512^2).
   vec3 d = x + u - u_heart_c;
   float r = length(u_i2mm * d);
   u += (r <= u_heart.x ? u_heart.y
@@ -83,6 +92,16 @@ vec3 warp(vec3 x) {
 }
 #else
 #define warp(x) (x)
+#define warp_lungs(x) (x)
+#endif
+#ifdef BEAT
+uniform vec4 u_heart_mm;      // the centre (mm) and how near a ray must pass to be moved by it
+// Whether the segment a -> b (mm) passes within u_heart_mm.w of the heart's centre.
+bool near_heart(vec3 a, vec3 b) {
+  vec3 ab = b - a;
+  float t = clamp(dot(u_heart_mm.xyz - a, ab) / dot(ab, ab), 0.0, 1.0);
+  return length(a + t * ab - u_heart_mm.xyz) <= u_heart_mm.w;
+}
 #endif
 vec3 pixel_index() { return u_pix0 + gl_FragCoord.x * u_pix_u + gl_FragCoord.y * u_pix_v; }
 float ray_length_mm() {
@@ -180,15 +199,29 @@ void main() {
     int n = max(1, int(ceil((t1 - t0) * length(dl) / u_step)));
     float dt = (t1 - t0) / float(n);
 #ifdef SKIP_EMPTY
-    for (int g = 0; g < n; g += u_group) {
-      int e = min(n, g + u_group);
-      vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;
-      if (texture(u_occupancy, (warp(mid) + 0.5) / u_occ_dims).r == 0.0) continue;
-      for (int k = g; k < e; ++k)
-        sum += sample_at(warp(u_src + (t0 + (float(k) + 0.5) * dt) * dl));
+#define MARCH(W)                                                                 \
+    for (int g = 0; g < n; g += u_group) {                                       \
+      int e = min(n, g + u_group);                                               \
+      vec3 mid = u_src + (t0 + 0.5 * float(g + e) * dt) * dl;                    \
+      if (texture(u_occupancy, (W(mid) + 0.5) / u_occ_dims).r == 0.0) continue;  \
+      for (int k = g; k < e; ++k)                                                \
+        sum += sample_at(W(u_src + (t0 + (float(k) + 0.5) * dt) * dl));          \
     }
 #else
-    for (int k = 0; k < n; ++k) sum += sample_at(warp(u_src + (t0 + (float(k) + 0.5) * dt) * dl));
+#define MARCH(W) \
+    for (int k = 0; k < n; ++k) sum += sample_at(W(u_src + (t0 + (float(k) + 0.5) * dt) * dl));
+#endif
+#ifdef BEAT
+    // Most rays pass far from the heart, where its part of the field is exactly 0: they march
+    // with the breathing alone. One test per ray, the loop written twice (a test per sample
+    // cost llvmpipe more than the arithmetic it saved: +41 % on the heartbeat's cost).
+    if (near_heart(u_src_mm, u_mm0 + gl_FragCoord.x * u_mm_u + gl_FragCoord.y * u_mm_v)) {
+      MARCH(warp)
+    } else {
+      MARCH(warp_lungs)
+    }
+#else
+    MARCH(warp)
 #endif
     sum *= dt * len;   // midpoint rule, mm
   }
