@@ -8,6 +8,7 @@
 
 #include "fluoro/renderer/renderer.h"
 #include "parallel.h"
+#include "trilinear.h"
 
 namespace fluoro {
 namespace {
@@ -122,61 +123,24 @@ void validate(const Motion& m) {
   }
 }
 
-namespace {
-
-// v's trilinear HU at index point w, clamped to the voxel centres (GL_CLAMP_TO_EDGE), padding
-// as air.
-double trilinear_hu(const Volume& v, glm::dvec3 w) {
-  const glm::ivec3 n = v.grid.dims;
-  auto hu = [&](int i, int j, int k) {
-    return double(std::max(
-        v.at(std::clamp(i, 0, n.x - 1), std::clamp(j, 0, n.y - 1), std::clamp(k, 0, n.z - 1)),
-        kHuAirClamp));
-  };
-  w = glm::clamp(w, glm::dvec3(0.0), glm::dvec3(n - 1));
-  const glm::ivec3 b = glm::min(glm::ivec3(glm::floor(w)), glm::max(n - 2, 0));
-  const glm::dvec3 f = w - glm::dvec3(b);
-  double sum = 0;
-  for (int c = 0; c < 8; ++c) {
-    const glm::ivec3 o(c & 1, (c >> 1) & 1, c >> 2);
-    const double wt = (o.x ? f.x : 1 - f.x) * (o.y ? f.y : 1 - f.y) * (o.z ? f.z : 1 - f.z);
-    if (wt != 0) sum += wt * hu(b.x + o.x, b.y + o.y, b.z + o.z);
-  }
-  return sum;
-}
-
-}  // namespace
-
 Image render_motion_reference(const Volume& v, const Projection& p, const Attenuation& att,
                               const Motion& m, double step) {
   const VolumeGrid& g = v.grid;
   const glm::dmat3 i2mm = g.index_to_lps_linear(), mm2i = glm::inverse(i2mm);
   const glm::dvec3 s = g.lps_to_index(p.source);
-  const glm::dvec3 n(g.dims);
   Image img(p.detector.cols, p.detector.rows);
   detail::parallel_for(img.rows, [&](int j) {
     for (int i = 0; i < img.cols; ++i) {
       const glm::dvec3 pix = p.pixel_centre(i, j);
       const glm::dvec3 dl = g.lps_to_index(pix) - s;
       double t0 = 0, t1 = 1;
-      bool miss = false;
-      for (int a = 0; a < 3 && !miss; ++a) {
-        if (dl[a] == 0) {
-          miss = s[a] < -0.5 || s[a] > n[a] - 0.5;
-        } else {
-          double ta = (-0.5 - s[a]) / dl[a], tb = (n[a] - 0.5 - s[a]) / dl[a];
-          if (ta > tb) std::swap(ta, tb);
-          t0 = std::max(t0, ta);
-          t1 = std::min(t1, tb);
-        }
-      }
-      if (miss || t1 <= t0) continue;
+      if (!detail::clip_to_box(s, dl, g.dims, t0, t1)) continue;
       const int k = std::max(1, int(std::ceil((t1 - t0) * glm::length(dl) / step)));
       const double dt = (t1 - t0) / k;
       double sum = 0;
       for (int q = 0; q < k; ++q) {
         const glm::dvec3 x = s + (t0 + (q + 0.5) * dt) * dl;
-        sum += att.mu(trilinear_hu(v, x + mm2i * m.backward_mm(g.origin + i2mm * x)));
+        sum += att.mu(detail::trilinear_hu(v, x + mm2i * m.backward_mm(g.origin + i2mm * x)));
       }
       img.at(i, j) = sum * dt * glm::length(pix - p.source);
     }
@@ -204,7 +168,7 @@ Volume displaced(const Volume& v, const Motion& m, int refine) {
     for (int j = 0; j < on.y; ++j)
       for (int i = 0; i < on.x; ++i) {
         const glm::dvec3 x = glm::dvec3(i, j, k) / r + shift;
-        const double sum = trilinear_hu(v, x + mm2i * m.backward_mm(g.origin + i2mm * x));
+        const double sum = detail::trilinear_hu(v, x + mm2i * m.backward_mm(g.origin + i2mm * x));
         out.hu[(std::size_t(k) * on.y + j) * on.x + i] = std::int16_t(std::lround(sum));
       }
   });

@@ -5,13 +5,19 @@
 #include <limits>
 
 #include "parallel.h"
+#include "trilinear.h"
 
 namespace fluoro {
 namespace {
 
-constexpr double kInf = std::numeric_limits<double>::infinity();
+double hu_clamped(const Volume& v, int i, int j, int k) {
+  return std::max<double>(v.at(i, j, k), kHuAirClamp);
+}
 
-// Parameter range [t0, t1] within [0, 1] where s + t*dl lies in the box [-0.5, n-0.5]^3.
+}  // namespace
+
+namespace detail {
+
 bool clip_to_box(glm::dvec3 s, glm::dvec3 dl, glm::ivec3 n, double& t0, double& t1) {
   t0 = 0.0;
   t1 = 1.0;
@@ -28,6 +34,34 @@ bool clip_to_box(glm::dvec3 s, glm::dvec3 dl, glm::ivec3 n, double& t0, double& 
   }
   return t1 > t0;
 }
+
+double trilinear_hu(const Volume& v, glm::dvec3 x) {
+  const glm::ivec3 n = v.grid.dims;
+  int i0[3];
+  double f[3];
+  for (int a = 0; a < 3; ++a) {
+    const double c = std::clamp(x[a], 0.0, double(n[a] - 1));
+    i0[a] = std::min(int(std::floor(c)), std::max(n[a] - 2, 0));
+    f[a] = c - i0[a];
+  }
+  const int i1 = std::min(i0[0] + 1, n.x - 1), j1 = std::min(i0[1] + 1, n.y - 1),
+            k1 = std::min(i0[2] + 1, n.z - 1);
+  auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
+  const double c00 =
+      lerp(hu_clamped(v, i0[0], i0[1], i0[2]), hu_clamped(v, i1, i0[1], i0[2]), f[0]);
+  const double c10 = lerp(hu_clamped(v, i0[0], j1, i0[2]), hu_clamped(v, i1, j1, i0[2]), f[0]);
+  const double c01 = lerp(hu_clamped(v, i0[0], i0[1], k1), hu_clamped(v, i1, i0[1], k1), f[0]);
+  const double c11 = lerp(hu_clamped(v, i0[0], j1, k1), hu_clamped(v, i1, j1, k1), f[0]);
+  return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
+}
+
+}  // namespace detail
+
+namespace {
+using detail::clip_to_box;
+using detail::trilinear_hu;
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // Walks s + t*dl over [t0, t1], cutting it at every plane x_a = m + offset (m integer) on each
 // axis, and calls piece(ta, tb) for every piece in order. The next crossing on each axis is
@@ -59,32 +93,6 @@ void traverse(glm::dvec3 s, glm::dvec3 dl, double t0, double t1, double offset, 
       }
     t = tn;
   }
-}
-
-double hu_clamped(const Volume& v, int i, int j, int k) {
-  return std::max<double>(v.at(i, j, k), kHuAirClamp);
-}
-
-// Trilinear HU at a continuous index position, clamped to the voxel-centre range (the same
-// edge rule as GL_CLAMP_TO_EDGE on a texture whose texels are the voxels).
-double trilinear_hu(const Volume& v, glm::dvec3 x) {
-  const glm::ivec3 n = v.grid.dims;
-  int i0[3];
-  double f[3];
-  for (int a = 0; a < 3; ++a) {
-    const double c = std::clamp(x[a], 0.0, double(n[a] - 1));
-    i0[a] = std::min(int(std::floor(c)), std::max(n[a] - 2, 0));
-    f[a] = c - i0[a];
-  }
-  const int i1 = std::min(i0[0] + 1, n.x - 1), j1 = std::min(i0[1] + 1, n.y - 1),
-            k1 = std::min(i0[2] + 1, n.z - 1);
-  auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
-  const double c00 =
-      lerp(hu_clamped(v, i0[0], i0[1], i0[2]), hu_clamped(v, i1, i0[1], i0[2]), f[0]);
-  const double c10 = lerp(hu_clamped(v, i0[0], j1, i0[2]), hu_clamped(v, i1, j1, i0[2]), f[0]);
-  const double c01 = lerp(hu_clamped(v, i0[0], i0[1], k1), hu_clamped(v, i1, i0[1], k1), f[0]);
-  const double c11 = lerp(hu_clamped(v, i0[0], j1, k1), hu_clamped(v, i1, j1, k1), f[0]);
-  return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
 }
 
 template <class RayFn>

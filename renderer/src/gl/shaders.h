@@ -73,22 +73,15 @@ vec3 warp_lungs(vec3 x) {   // the breathing alone: for rays that pass far from 
   return x + u;
 }
 vec3 warp(vec3 x) {
-  vec3 u = vec3(0.0);
-#ifdef BREATH
-  float dz = dot(u_zrow.xyz, x) + u_zrow.w - u_lung.x;
-  float t = dz > 0.0 ? dz * u_lung.y : (-dz - u_lung.z) * u_lung.w;
-  float w = (1.0 - smoothstep(0.0, 1.0, t)) *
-            (1.0 - smoothstep(0.0, 1.0, (dot(u_yrow.xyz, x) + u_yrow.w - u_spine.x) * u_spine.y));
-  u = w * u_breath;
-#endif
+  vec3 y = warp_lungs(x);   // the heart rides on the breathing
 #ifdef BEAT
-  vec3 d = x + u - u_heart_c;
+  vec3 d = y - u_heart_c;
   float r = length(u_i2mm * d);
-  u += (r <= u_heart.x ? u_heart.y
+  y += (r <= u_heart.x ? u_heart.y
                        : u_heart.w * (1.0 - smoothstep(0.0, 1.0, (r - u_heart.x) * u_heart.z)) / r) *
        d;
 #endif
-  return x + u;
+  return y;
 }
 #else
 #define warp(x) (x)
