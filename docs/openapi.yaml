@@ -1095,6 +1095,7 @@ components:
         - {pattern: '(^|\n)fluoro_render_queue_depth [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_rendered_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_reused_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_reduced_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_sent_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_dropped_total [0-9]'}
         - {pattern: '(^|\n)fluoro_ticks_skipped_total [0-9]'}

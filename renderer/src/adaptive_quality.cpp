@@ -15,6 +15,12 @@ AdaptiveQuality::AdaptiveQuality(double target_ms, std::vector<Level> levels)
   if (levels_.empty()) throw std::invalid_argument("adaptive quality: no levels");
 }
 
+void AdaptiveQuality::retarget(double target_ms) {
+  if (!(target_ms > 0.0))
+    throw std::invalid_argument("adaptive quality: target frame time must be > 0 ms");
+  target_ms_ = target_ms;
+}
+
 RenderSettings AdaptiveQuality::next(const RenderSettings& full, bool moving) {
   moving_ = moving;
   if (!moving) {

@@ -28,6 +28,7 @@ DisplayWindow display_window(const Image& p, const DisplayOptions& o) {
   double lo = o.window_lo, hi = o.window_hi;
   if (lo == 0.0 && hi == 0.0) {
     std::vector<double> hit;
+    hit.reserve(p.px.size());
     for (double v : p.px)
       if (v > 0.0) hit.push_back(v);
     if (!hit.empty()) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 namespace fluoro::detail {
 
@@ -16,19 +17,40 @@ glm::ivec2 ray_grid(const VolumeGrid& g, const Projection& p, double rays_per_vo
           std::clamp(int(std::ceil(p.detector.height_mm * scale / want)), 1, rows)};
 }
 
+namespace {
+
+struct Tap {  // one output coordinate's two input neighbours and the weight of the second
+  int lo, hi;
+  double f;
+};
+
+std::vector<Tap> taps(int in, int out) {
+  std::vector<Tap> t(static_cast<std::size_t>(out));
+  for (int i = 0; i < out; ++i) {
+    const double x = std::clamp((i + 0.5) * in / out - 0.5, 0.0, double(in - 1));
+    const int lo = std::min(int(x), std::max(in - 2, 0));
+    t[std::size_t(i)] = {lo, std::min(lo + 1, in - 1), x - lo};
+  }
+  return t;
+}
+
+}  // namespace
+
+// The columns' taps once per image, not once per pixel: this runs on the render thread for
+// every frame of the cheaper adaptive levels.
 Image upsample(const Image& c, int cols, int rows) {
   Image out(cols, rows);
+  const std::vector<Tap> tx = taps(c.cols, cols), ty = taps(c.rows, rows);
   for (int j = 0; j < rows; ++j) {
-    const double y = std::clamp((j + 0.5) * c.rows / rows - 0.5, 0.0, double(c.rows - 1));
-    const int y0 = std::min(int(y), std::max(c.rows - 2, 0)), y1 = std::min(y0 + 1, c.rows - 1);
-    const double fy = y - y0;
+    const Tap& y = ty[std::size_t(j)];
+    const double* r0 = &c.px[std::size_t(y.lo) * c.cols];
+    const double* r1 = &c.px[std::size_t(y.hi) * c.cols];
+    double* o = &out.px[std::size_t(j) * cols];
     for (int i = 0; i < cols; ++i) {
-      const double x = std::clamp((i + 0.5) * c.cols / cols - 0.5, 0.0, double(c.cols - 1));
-      const int x0 = std::min(int(x), std::max(c.cols - 2, 0)), x1 = std::min(x0 + 1, c.cols - 1);
-      const double fx = x - x0;
-      const double a = c.at(x0, y0) + fx * (c.at(x1, y0) - c.at(x0, y0));
-      const double b = c.at(x0, y1) + fx * (c.at(x1, y1) - c.at(x0, y1));
-      out.at(i, j) = a + fy * (b - a);
+      const Tap& x = tx[std::size_t(i)];
+      const double a = r0[x.lo] + x.f * (r0[x.hi] - r0[x.lo]);
+      const double b = r1[x.lo] + x.f * (r1[x.hi] - r1[x.lo]);
+      o[i] = a + y.f * (b - a);
     }
   }
   return out;

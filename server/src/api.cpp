@@ -481,6 +481,7 @@ void Server::create_session(const Request& req, const Reply& reply) {
         config_.session_idle_s,
         [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
         &quality_memory_,
+        demand_,
         limits(),
         recording_,
         config_.runs_patient_identity};

@@ -98,6 +98,9 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
           m.frames_rendered);
   counter(out, "fluoro_frames_reused_total",
           "Frames whose pose and settings were unchanged (no GPU work).", m.frames_reused);
+  counter(out, "fluoro_frames_reduced_total",
+          "Frames rendered at a cheaper adaptive-quality level (the image was changing).",
+          m.frames_reduced);
   counter(out, "fluoro_frames_sent_total", "Frames written to clients.", m.frames_sent);
   counter(out, "fluoro_frames_dropped_total",
           "Frames replaced unsent because a client read too slowly.", m.frames_dropped);

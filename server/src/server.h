@@ -138,6 +138,7 @@ class Server {
   std::shared_ptr<std::atomic<int>> downloads_ = std::make_shared<std::atomic<int>>(0);
   boost::asio::thread_pool dicom_writer_{1};
   QualityMemory quality_memory_;  // render thread only (session/quality.h)
+  std::shared_ptr<FrameDemand> demand_ = std::make_shared<FrameDemand>();
   // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
   std::shared_ptr<RecordingBudget> recording_;
 };

@@ -203,6 +203,47 @@ TEST(SessionState, TheCArmIsStillOnlyAfterThreePeriodsWithoutAMove) {
   EXPECT_FALSE(hold.moving(false, last + 101ms, 30));
 }
 
+// Sessions on one render thread share its second (issue 14): a level that fits one session's
+// period but not its share of the thread makes every session late.
+TEST(SceneQuality, SessionsSharingTheRenderThreadShareItsSecond) {
+  QualityMemory memory;
+  SceneQuality q(&memory);
+  SessionState s;
+  s.fps = 30;
+  const RenderSettings full;
+  // Alone, a 10 ms frame fits the 26.7 ms budget (0.8 of the period): full quality.
+  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
+  q.report(10);
+  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
+  q.report(10);
+  // Eight sessions at 30 fps: 3.3 ms each, so a cheaper level.
+  const RenderSettings shared = q.pick("phantom", s, full, true, 240);
+  EXPECT_FALSE(shared == full);
+  EXPECT_GT(shared.rays_per_voxel + shared.step, 0.0);
+  q.report(3);
+  // The others gone: full quality again, its 10 ms known to fit.
+  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
+  // A demand below the session's own rate (not yet renewed) is its own rate.
+  q.report(10);
+  EXPECT_EQ(q.pick("phantom", s, full, true, 0), full);
+}
+
+TEST(SceneQuality, TheDemandIsTheSumOfTheRatesRenewedInTheLastSecond) {
+  using namespace std::chrono_literals;
+  FrameDemand d;
+  const auto t0 = FrameDemand::Clock::now();
+  int a = 0, b = 0;
+  EXPECT_EQ(d.fps(t0), 0.0);
+  d.renew(&a, 30, t0);
+  d.renew(&b, 20, t0);
+  d.renew(&a, 25, t0 + 100ms);  // a session renews its own claim, never adds a second
+  EXPECT_DOUBLE_EQ(d.fps(t0 + 200ms), 45.0);
+  EXPECT_DOUBLE_EQ(d.fps(t0 + 1050ms), 25.0) << "b stopped renewing: stale after 1 s";
+  EXPECT_DOUBLE_EQ(d.fps(t0 + 1200ms), 0.0);
+  d.renew(&b, 20, t0 + 1300ms);
+  EXPECT_DOUBLE_EQ(d.fps(t0 + 1300ms), 20.0);
+}
+
 }  // namespace
 }  // namespace fluoro::server
 

@@ -11,7 +11,7 @@ constexpr double kRenderShareOfFrame = 0.8;
 }  // namespace
 
 RenderSettings SceneQuality::pick(const std::string& volume_id, const SessionState& s,
-                                  const RenderSettings& full, bool changing) {
+                                  const RenderSettings& full, bool changing, double demanded_fps) {
   const Detector& d = s.detector;
   const std::string scene = volume_id + " " + std::to_string(d.cols) + "x" +
                             std::to_string(d.rows) + " " + std::to_string(d.width_mm) + "x" +
@@ -23,7 +23,30 @@ RenderSettings SceneQuality::pick(const std::string& volume_id, const SessionSta
     fps_ = s.fps;
     scene_ = scene;
   }
+  // Sessions that share the thread share its second: a level that fits one session's period
+  // but not its share makes every session late (8 x 30 fps at 256^2: 70 frames/s in all
+  // with whole periods, 240 with shares; docs/BENCHMARKS.md).
+  quality_.retarget(kRenderShareOfFrame * 1000.0 / std::max(s.fps, demanded_fps));
   return quality_.next(full, changing);
+}
+
+void FrameDemand::renew(const void* who, double fps, Clock::time_point now) {
+  std::lock_guard lock(mutex_);
+  claims_[who] = Claim{fps, now};
+}
+
+double FrameDemand::fps(Clock::time_point now) const {
+  std::lock_guard lock(mutex_);
+  double total = 0;
+  for (auto it = claims_.begin(); it != claims_.end();) {
+    if (now - it->second.renewed > kStale) {
+      it = claims_.erase(it);
+    } else {
+      total += it->second.fps;
+      ++it;
+    }
+  }
+  return total;
 }
 
 bool MotionHold::moving(bool moved, Clock::time_point now, double fps) {

@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -16,12 +17,34 @@ namespace fluoro::server {
 
 using QualityMemory = std::map<std::string, std::vector<double>>;
 
+// The frame rates asked of the server's one render thread. Each streaming session renews its
+// own at every tick (`who` names it); one not renewed for a second no longer counts. A frame's
+// fair share of the thread is then 1 / fps() seconds: one session alone has its whole period,
+// eight at 30 fps a 240th of a second each. Any thread.
+class FrameDemand {
+ public:
+  using Clock = std::chrono::steady_clock;
+  static constexpr std::chrono::seconds kStale{1};
+  void renew(const void* who, double fps, Clock::time_point now = Clock::now());
+  double fps(Clock::time_point now = Clock::now()) const;  // the total
+
+ private:
+  struct Claim {
+    double fps;
+    Clock::time_point renewed;
+  };
+  mutable std::mutex mutex_;
+  mutable std::map<const void*, Claim> claims_;  // stale ones pruned by fps()
+};
+
 class SceneQuality {
  public:
   explicit SceneQuality(QualityMemory* memory) : memory_(memory) {}
-  // The settings for one frame: `full`, or a cheaper level while `changing`.
+  // The settings for one frame: `full`, or a cheaper level while `changing`. demanded_fps:
+  // what all the sessions on this render thread ask of it (FrameDemand::fps); the
+  // budget is this session's share of the thread, not its whole period.
   RenderSettings pick(const std::string& volume_id, const SessionState& s,
-                      const RenderSettings& full, bool changing);
+                      const RenderSettings& full, bool changing, double demanded_fps);
   void report(double ms);  // the frame's render and readback time
 
  private:

@@ -136,6 +136,7 @@ void Session::tick() {
   }
   clock_.wait([self = shared_from_this()] { self->tick(); });
   if (!s.streaming() || viewers_.count() == 0) return;
+  deps_.demand->renew(this, s.fps);
   // The tube pulses on the clock: this tick and any the clock skipped, rendered or not.
   exposure_.pulse(s, 1 + skipped);
   if (!clock_.begin()) {  // the previous frame is still queued or rendering
@@ -196,7 +197,7 @@ Session::Frame Session::plan() {
   const bool changing = moving || ((!boluses.empty() || full.motion.active()) &&
                                    s.subtraction == protocol::Subtraction::off);
   if (!changing) ++frames_still_;  // at rest: full quality (the lock-in's measure, issue 14)
-  f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing) : full;
+  f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing, deps_.demand->fps()) : full;
   f.full_quality = f.settings == full;
   f.key = FrameKey{f.projection, f.settings,      s.format,     s.jpeg_quality,
                    s.radiograph, f.wants.message, f.wants.jpeg, s.collimation,
@@ -271,6 +272,7 @@ void Session::account(Frame& f) {
   f.number = ++frames_rendered_;
   deps_.metrics.frames_rendered++;
   if (f.still || f.result.reused) deps_.metrics.frames_reused++;
+  if (!f.still && !f.full_quality) deps_.metrics.frames_reduced++;
   deps_.metrics.render_seconds.observe(seconds(f.t1 - f.t0));
 }
 

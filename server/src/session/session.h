@@ -57,6 +57,7 @@ struct SessionDeps {
   double idle_s;  // no subscriber this long: on_idle is called
   std::function<void(const std::string& id)> on_idle;
   QualityMemory* quality_memory;
+  std::shared_ptr<FrameDemand> demand;  // the render thread's, shared by the server's sessions
   SessionLimits limits;
   std::shared_ptr<RecordingBudget> recording;  // shared by the server's sessions
   bool runs_patient_identity = false;          // fluorod --runs-identity patient

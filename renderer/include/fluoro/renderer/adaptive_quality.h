@@ -29,6 +29,10 @@ class AdaptiveQuality {
   void report(double render_ms);
 
   int level() const { return level_; }  // 0 = full quality
+  // A new budget (the frame's share of a render thread that more sessions now share); what
+  // was measured stays.
+  void retarget(double target_ms);
+  double target_ms() const { return target_ms_; }
 
   // The smoothed measured time of each level (ms; < 0: not measured), and a warm start from
   // another controller's: levels this one has not measured take the given times, so a new
