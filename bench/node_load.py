@@ -59,10 +59,11 @@ def metric(url, name):
     return float(m.group(1)) if m else float("nan")
 
 
-def loadtest(loadtest_bin, url, sessions, size, duration, warmup, out):
+def loadtest(loadtest_bin, url, sessions, size, duration, warmup, out, control_hz=60):
     subprocess.run([loadtest_bin, "--url", url, "--sessions", str(sessions), "--fps", "30",
                     "--duration", str(duration), "--size", size, "--warmup", str(warmup),
-                    "--json", out], check=True, stdout=subprocess.DEVNULL)
+                    "--control-hz", str(control_hz), "--json", out], check=True,
+                   stdout=subprocess.DEVNULL)
     return json.load(open(out))
 
 
@@ -112,7 +113,7 @@ def cluster_case(a, daemon, sessions, size, tmp):
             p.wait()
 
 
-def join_case(a, daemon, first, joiners, size, tmp):
+def join_case(a, daemon, first, joiners, size, control_hz, tmp):
     port = free_port()
     url = "http://127.0.0.1:%d" % port
     p = start_node(daemon, port)
@@ -122,7 +123,7 @@ def join_case(a, daemon, first, joiners, size, tmp):
                                "--duration", "10", "--size", size, "--warmup", "2",
                                "--json", out], stdout=subprocess.DEVNULL)
         time.sleep(4)  # the first ones stream; then the joiners arrive
-        loadtest(a.loadtest, url, joiners, size, 6, 0, tmp + "/joiners.json")
+        loadtest(a.loadtest, url, joiners, size, 6, 0, tmp + "/joiners.json", control_hz)
         lt.wait()
         return summary_row(json.load(open(out)))
     finally:
@@ -142,7 +143,8 @@ def main():
     ap.add_argument("--node", default="1x256,4x256,8x256,16x256,1x512,4x512,16x512",
                     help="SESSIONSxSIZE,... for one node")
     ap.add_argument("--cluster", default="4x256,8x256", help="SESSIONSxSIZE,... for two nodes")
-    ap.add_argument("--join", default="4+12x512,4+12x256", help="FIRST+JOINERSxSIZE,...")
+    ap.add_argument("--join", default="4+12x512,4+12x256,4+12x512@1",
+                    help="FIRST+JOINERSxSIZE[@HZ],...: HZ the joiners' control rate (60)")
     ap.add_argument("--json", default="")
     a = ap.parse_args()
     daemons = [d.split("=", 1) for d in a.daemon]
@@ -166,12 +168,15 @@ def main():
                 results["cluster"].append({"daemon": label, "sessions": int(n), "size": size,
                                            **r})
                 print("cluster", label, n, size, r, file=sys.stderr)
-        for n, size in cases(a.join):
+        for c in filter(None, a.join.split(",")):
+            n, rest = c.split("x")
+            px, _, hz = rest.partition("@")
             first, joiners = map(int, n.split("+"))
+            size, hz = "%sx%s" % (px, px), float(hz or 60)
             for label, path in daemons:
-                r = join_case(a, path, first, joiners, size, tmp)
+                r = join_case(a, path, first, joiners, size, hz, tmp)
                 results["join"].append({"daemon": label, "first": first, "joiners": joiners,
-                                        "size": size, **r})
+                                        "size": size, "control_hz": hz, **r})
                 print("join", label, n, size, r, file=sys.stderr)
 
     print("| nodes | daemon | sessions | size | fps per session (median) | frames/s in all | "
@@ -186,12 +191,13 @@ def main():
                 r["fps_total"], r["interval_p50"], r["interval_p99"], r["latency_p50"],
                 r["latency_p99"], cell(100 * share, "%.0f %%"), r["dropped"], r["errors"]))
     print()
-    print("| daemon | streaming | joining at +4 s | size | their fps (median) | their interval "
-          "ms p50 / p99 | p99 in periods |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| daemon | streaming | joining at +4 s | joiners' controls/s | size | their fps "
+          "(median) | their interval ms p50 / p99 | p99 in periods |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in results["join"]:
-        print("| %s | %d | %d | %s | %.1f | %.1f / %.1f | %.1f |" % (
-            r["daemon"], r["first"], r["joiners"], r["size"].replace("x", "×"), r["fps_median"],
+        print("| %s | %d | %d | %g | %s | %.1f | %.1f / %.1f | %.1f |" % (
+            r["daemon"], r["first"], r["joiners"], r["control_hz"], r["size"].replace("x", "×"),
+            r["fps_median"],
             r["interval_p50"], r["interval_p99"], r["interval_p99"] / (1000 / 30)))
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1))

@@ -1096,6 +1096,7 @@ components:
         - {pattern: '(^|\n)fluoro_frames_rendered_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_reused_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_reduced_total [0-9]'}
+        - {pattern: '(^|\n)fluoro_frames_banded_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_sent_total [0-9]'}
         - {pattern: '(^|\n)fluoro_frames_dropped_total [0-9]'}
         - {pattern: '(^|\n)fluoro_ticks_skipped_total [0-9]'}

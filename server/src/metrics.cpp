@@ -101,6 +101,9 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
   counter(out, "fluoro_frames_reduced_total",
           "Frames rendered at a cheaper adaptive-quality level (the image was changing).",
           m.frames_reduced);
+  counter(out, "fluoro_frames_banded_total",
+          "Full-quality frames rendered in bands of rows between other sessions' frames.",
+          m.frames_banded);
   counter(out, "fluoro_frames_sent_total", "Frames written to clients.", m.frames_sent);
   counter(out, "fluoro_frames_dropped_total",
           "Frames replaced unsent because a client read too slowly.", m.frames_dropped);

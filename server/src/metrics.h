@@ -44,8 +44,8 @@ class RouteHistograms {
 struct Metrics {
   std::atomic<std::uint64_t> frames_rendered{0}, frames_sent{0}, frames_dropped{0},
       ticks_skipped{0};
-  std::atomic<std::uint64_t> frames_reused{0}, frames_reduced{0}, render_errors{0}, controls{0},
-      control_errors{0};
+  std::atomic<std::uint64_t> frames_reused{0}, frames_reduced{0}, frames_banded{0},
+      render_errors{0}, controls{0}, control_errors{0};
   std::atomic<std::uint64_t> http_requests{0}, http_errors{0}, volumes_loaded{0},
       volumes_evicted{0};
   std::atomic<std::uint64_t> sessions_created{0}, sessions_ended{0};

@@ -539,6 +539,85 @@ TEST(DevicePass, EveryMethodAddsTheDevices) {
   }
 }
 
+// ---- A frame in bands of rows (issue 14: a long frame as short render-thread jobs) --------------
+
+// Every band, put together, is the frame rendered whole: bit for bit, for each GPU method with
+// a device crossing the bands, and for a polychromatic beam; what cannot go in bands says so.
+TEST(RowBands, AFrameRenderedInBandsIsTheFrameRenderedWhole) {
+  test::PhantomScene ph({48, 48, 40});
+  Renderer& r = test::renderer();
+  const Projection p = test::projection(20, -10, 45, ph.v->grid.box_centre_lps());
+  const glm::dvec3 c = ph.v->grid.box_centre_lps();
+  auto scene = std::make_shared<DeviceScene>();
+  scene->tubes = {
+      tube({c + dvec3(-80, 0, -90), c + dvec3(10, 5, 0), c + dvec3(60, -5, 90)}, 0.89, 0, "pt_w")};
+  const std::vector<RowBand> bands = {{0, 13}, {13, 13}, {26, 11}, {37, 8}};
+  auto check = [&](RenderSettings s, const std::string& what) {
+    s.reuse_unchanged = false;
+    const Image whole = r.render(ph.id, p, s).line_integral;
+    Image joined(whole.cols, whole.rows, -1.0);
+    for (const RowBand& b : bands) {
+      const Image part = r.render(ph.id, p, s, b).line_integral;
+      for (int j = 0; j < part.rows; ++j)
+        for (int i = 0; i < part.cols; ++i) {
+          const bool inside = j >= b.first && j < b.first + b.count;
+          if (inside) {
+            joined.at(i, j) = part.at(i, j);
+          } else {
+            ASSERT_EQ(part.at(i, j), 0.0) << what << ": row " << j << " outside band " << b.first;
+          }
+        }
+    }
+    double worst = 0, peak = 0;
+    for (std::size_t k = 0; k < whole.px.size(); ++k) {
+      worst = std::max(worst, std::abs(joined.px[k] - whole.px[k]));
+      peak = std::max(peak, whole.px[k]);
+    }
+    std::printf("  %s: peak p %.3f, bands against whole %.1e\n", what.c_str(), peak, worst);
+    EXPECT_GT(peak, 1.0) << what;
+    EXPECT_EQ(worst, 0.0) << what;
+  };
+  for (Method m : {Method::raymarch, Method::slices, Method::seed}) {
+    RenderSettings s;
+    s.method = m;
+    s.devices.scene = scene;
+    check(s, std::string(to_string(m)) + " with a device");
+  }
+  RenderSettings poly;
+  poly.beam = Beam{std::make_shared<SpectralTable>(Spectrum::tube({80, 2.5, 0.1, 2.0})),
+                   MaterialModel::from_ct()};
+  check(poly, "raymarch, polychromatic");
+
+  auto refused = [&](RenderSettings s, RowBand b, const std::string& says) {
+    s.reuse_unchanged = false;
+    try {
+      r.render(ph.id, p, s, b);
+      ADD_FAILURE() << "accepted; expected: " << says;
+    } catch (const InvalidSetting& e) {
+      EXPECT_EQ(e.field(), "rows");
+      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+    }
+  };
+  refused({}, {40, 6}, "outside the detector's 45 rows");
+  refused({}, {-1, 3}, "outside");
+  refused({}, {3, -2}, "outside");
+  RenderSettings cpu;
+  cpu.method = Method::cpu_slices;
+  refused(cpu, {0, 8}, "raymarch, slices or seed");
+  RenderSettings coarse;
+  coarse.rays_per_voxel = 1;
+  refused(coarse, {0, 8}, "one ray per pixel");
+  RenderSettings late = poly;
+  late.devices.scene = scene;
+  refused(late, {0, 8}, "polychromatic");
+  // A band of an unchanged frame is that frame, reused (a superset of the band's rows).
+  RenderSettings reuse;
+  const RenderResult first = r.render(ph.id, p, reuse);
+  const RenderResult again = r.render(ph.id, p, reuse, {8, 8});
+  EXPECT_TRUE(again.reused);
+  EXPECT_EQ(again.line_integral.px, first.line_integral.px);
+}
+
 // ---- Refusals -----------------------------------------------------------------------------------
 
 void expect_refused(std::vector<DeviceTube> tubes, const std::string& says) {

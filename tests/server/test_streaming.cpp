@@ -1,5 +1,8 @@
 // Frames end to end: rates, formats, pose changes, the pedal, slow and vanishing clients,
 // shutdown, MJPEG, and the client programs.
+#include <atomic>
+#include <cstring>
+#include <thread>
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -76,6 +79,66 @@ TEST(Server, PosesJustBelowTheFrameRateKeepTheCheaperLevelsAndTheRate) {
   // a loaded machine) makes one still frame; two are allowed.
   EXPECT_LE(still, 2u);
   EXPECT_GE(fps, (std::getenv("FLUOROD") ? 0.5 : 0.8) * 20);
+}
+
+// A full-quality frame while another session streams goes in bands of rows, each a short job
+// between the other session's frames (issue 14), and still arrives whole; the moving session
+// keeps streaming meanwhile.
+TEST(Server, AStillFrameBesideAMovingSessionIsRenderedInBands) {
+  Daemon d({});
+  Collector ca, cb;
+  ca.keep_payloads = false;
+  SessionSpec spec = small_spec(256, 30);
+  spec.adaptive = true;
+  SessionClient a(d.url(), spec, ca.handlers());
+  ASSERT_TRUE(ca.wait([&] { return ca.frames.size() >= 3; }, 30s));
+  auto banded = [&] {
+    const std::string text = http_request(d.url(), "GET", "/metrics").body;
+    const auto at = text.find("\nfluoro_frames_banded_total ");
+    return at == std::string::npos ? -1.0 : std::stod(text.substr(at + 28));
+  };
+  EXPECT_EQ(banded(), 0.0) << "alone, a session renders its frames whole";
+  std::atomic<bool> sweeping{true};
+  std::thread sweep([&] {
+    protocol::Pose p;
+    for (int k = 0; sweeping; ++k) {
+      p.primary_deg = -30 + 0.5 * (k % 120);
+      a.send(p);
+      std::this_thread::sleep_for(20ms);
+    }
+  });
+  std::this_thread::sleep_for(1s);  // a's levels measured, its rate claimed
+  const std::size_t a_before = [&] {
+    std::lock_guard lock(ca.mutex);
+    return ca.frames.size();
+  }();
+  SessionClient b(d.url(), small_spec(256, 30, protocol::PixelFormat::float32), cb.handlers());
+  const bool arrived = cb.wait([&] { return !cb.frames.empty(); }, 30s);
+  const double bands = banded();
+  sweeping = false;
+  sweep.join();
+  ASSERT_TRUE(arrived);
+  const std::size_t a_after = [&] {
+    std::lock_guard lock(ca.mutex);
+    return ca.frames.size();
+  }();
+  std::printf("b's still first frame: %.0f banded frame(s); a got %zu frames meanwhile\n", bands,
+              a_after - a_before);
+  EXPECT_GE(bands, 1.0);
+  EXPECT_GT(a_after, a_before);
+  std::lock_guard lock(cb.mutex);
+  const auto& f = cb.frames.front();
+  ASSERT_EQ(f.payload.size(), std::size_t(256 * 256 * 4));
+  // Whole: no row left empty (every row of the phantom's frame sees some attenuation).
+  for (int j = 0; j < 256; ++j) {
+    float row_max = 0;
+    for (int i = 0; i < 256; ++i) {
+      float v;
+      std::memcpy(&v, f.payload.data() + 4 * (std::size_t(j) * 256 + i), 4);
+      row_max = std::max(row_max, v);
+    }
+    EXPECT_GT(row_max, 0.0f) << "row " << j;
+  }
 }
 
 TEST(Server, EveryPixelFormatArrivesAsDocumented) {

@@ -105,7 +105,7 @@ struct Renderer::Impl {
   void pass(const gl::Frame& f, const Projection& rays, const Projection& p,
             const RenderSettings& s, RenderResult& r);
   void read_back(const gl::Frame& f, const Projection& p, RenderResult& r);
-  void add_devices(const Projection& p, const RenderSettings& s, RenderResult& r);
+  void add_devices(const Projection& p, const RenderSettings& s, RowBand band, RenderResult& r);
 };
 
 Renderer::Renderer() : impl_(std::make_unique<Impl>()) {}
@@ -207,10 +207,57 @@ void Renderer::remove_bolus_site(int volume_id, int site) {
 // ---- Rendering --------------------------------------------------------------------------------
 
 RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSettings& s) {
-  const gl::Frame f = impl_->validate(volume_id, p, s);
-  if (auto reused = impl_->cached(volume_id, p, s)) return *reused;
+  return render(volume_id, p, s, RowBand{});
+}
+
+bool renders_in_bands(const RenderSettings& s) {
+  const bool gpu =
+      s.method == Method::raymarch || s.method == Method::slices || s.method == Method::seed;
+  const bool late_devices = s.beam.table && s.devices.scene && !s.devices.scene->tubes.empty();
+  return gpu && !(s.rays_per_voxel > 0.0) && !late_devices;
+}
+
+namespace {
+
+// The band as a scissor rectangle over everything the frame draws, clears and reads, so that
+// a band costs its share of the rows (llvmpipe bins by tile and skips the tiles outside).
+class ScissorRows {
+ public:
+  ScissorRows(const RowBand& b, int cols) : on_(!b.all()) {
+    if (!on_) return;
+    glEnable(GL_SCISSOR_TEST);
+    glScissor(0, b.first, cols, b.count);
+  }
+  ~ScissorRows() {
+    if (on_) glDisable(GL_SCISSOR_TEST);
+  }
+  ScissorRows(const ScissorRows&) = delete;
+  ScissorRows& operator=(const ScissorRows&) = delete;
+
+ private:
+  bool on_;
+};
+
+}  // namespace
+
+RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSettings& s,
+                              RowBand rows) {
+  gl::Frame f = impl_->validate(volume_id, p, s);
+  if (!rows.all()) {
+    if (!renders_in_bands(s))
+      throw InvalidSetting("rows",
+                           "rows: a band of rows needs raymarch, slices or seed with one "
+                           "ray per pixel (and no devices with a polychromatic beam)");
+    if (rows.first < 0 || rows.count < 1 || rows.first > p.detector.rows - rows.count)
+      throw InvalidSetting("rows", "rows: the band " + std::to_string(rows.first) + "+" +
+                                       std::to_string(rows.count) + " is outside the detector's " +
+                                       std::to_string(p.detector.rows) + " rows");
+    f.band = rows;
+  }
+  if (auto reused = impl_->cached(volume_id, p, s)) return *reused;  // a band of it too
+  const ScissorRows scissor(rows, p.detector.cols);
   RenderResult r = impl_->resampled(f, p, s);
-  if (s.reuse_unchanged) impl_->last = Impl::Last{volume_id, p, s, r};
+  if (s.reuse_unchanged && rows.all()) impl_->last = Impl::Last{volume_id, p, s, r};
   return r;
 }
 
@@ -329,13 +376,14 @@ RenderResult Renderer::Impl::resampled(const gl::Frame& f, const Projection& p,
     r.render_ms += ms_since(t);
   }
   // With a beam's channels the devices joined the spectral sum; otherwise mu l adds.
-  if (f.devices && !f.channels) add_devices(p, s, r);
+  if (f.devices && !f.channels) add_devices(p, s, f.band, r);
   return r;
 }
 
 // The device pass on its own target at the detector's pixels, read back over the pixels it
 // covers and added to the line integrals (Beer-Lambert: the exponents add).
-void Renderer::Impl::add_devices(const Projection& p, const RenderSettings& s, RenderResult& r) {
+void Renderer::Impl::add_devices(const Projection& p, const RenderSettings& s, RowBand band,
+                                 RenderResult& r) {
   gl::Program& prog = devices.program(programs, s.devices.footprint, false);
   // A model given as mu_water alone names no energy: water's 0.0206 /mm is 60 keV's.
   const std::vector<float> mu =
@@ -347,7 +395,12 @@ void Renderer::Impl::add_devices(const Projection& p, const RenderSettings& s, R
   glClearColor(0, 0, 0, 0);
   glClear(GL_COLOR_BUFFER_BIT);
   devices.draw(prog, p, mu);
-  const glm::ivec4 b = devices.bounds();
+  glm::ivec4 b = devices.bounds();
+  if (!band.all()) {  // the scissor kept the rest of the target as it was: not ours to read
+    b.y = std::max(b.y, band.first);
+    b.w = std::min(b.w, band.first + band.count);
+    if (b.w <= b.y) return;
+  }
   std::vector<float> px(std::size_t(b.z - b.x) * (b.w - b.y));
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
   glReadPixels(b.x, b.y, b.z - b.x, b.w - b.y, GL_RED, GL_FLOAT, px.data());
@@ -450,8 +503,8 @@ void Renderer::Impl::pass(const gl::Frame& f, const Projection& p, const Project
 void Renderer::Impl::read_back(const gl::Frame& f, const Projection& p, RenderResult& r) {
   const auto t = Clock::now();
   const int cols = p.detector.cols, rows = p.detector.rows;
-  r.line_integral =
-      f.seed ? readback.from_transmission(cols, rows) : readback.line_integrals(cols, rows);
+  r.line_integral = f.seed ? readback.from_transmission(cols, rows, f.band)
+                           : readback.line_integrals(cols, rows, f.band);
   r.readback_ms = ms_since(t);
   gl::check_gl("read-back");
 }

@@ -29,6 +29,7 @@ struct Frame {
   double lipschitz = 0;    // motion: Motion::lipschitz() in index space (voxels per voxel)
   double pad_voxels = 0;   // motion: Motion::max_displacement_mm() in voxels
   std::vector<int> sites;  // the boluses' distinct sites, in texture order
+  RowBand band;            // the rows to render (Renderer::render's band; all by default)
 };
 
 // Uniforms shared by every GPU method: the pixel grid mapped into index space and LPS mm, the

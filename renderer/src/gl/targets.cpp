@@ -46,24 +46,27 @@ void Target::bind(int cols, int rows) {
   glViewport(0, 0, cols, rows);
 }
 
-Image Readback::line_integrals(int cols, int rows) {
+Image Readback::line_integrals(int cols, int rows, RowBand band) {
   Image out(cols, rows);
+  const int first = band.all() ? 0 : band.first, count = band.all() ? rows : band.count;
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
-  f_.resize(std::size_t(cols) * rows);
-  glReadPixels(0, 0, cols, rows, GL_RED, GL_FLOAT, f_.data());
-  std::copy(f_.begin(), f_.end(), out.px.begin());
+  f_.resize(std::size_t(cols) * count);
+  glReadPixels(0, first, cols, count, GL_RED, GL_FLOAT, f_.data());
+  std::copy(f_.begin(), f_.end(), out.px.begin() + std::ptrdiff_t(first) * cols);
   return out;
 }
 
-Image Readback::from_transmission(int cols, int rows) {
+Image Readback::from_transmission(int cols, int rows, RowBand band) {
   Image out(cols, rows);
+  const int first = band.all() ? 0 : band.first, count = band.all() ? rows : band.count;
   glPixelStorei(GL_PACK_ALIGNMENT, 1);
-  rgba_.resize(std::size_t(cols) * rows * 4);
-  glReadPixels(0, 0, cols, rows, GL_RGBA, GL_UNSIGNED_BYTE, rgba_.data());
+  rgba_.resize(std::size_t(cols) * count * 4);
+  glReadPixels(0, first, cols, count, GL_RGBA, GL_UNSIGNED_BYTE, rgba_.data());
   // An 8-bit framebuffer cannot hold less than 1/255: a black pixel means "at least
   // ln(510)", the method's saturation (reported by its error, not hidden).
-  for (std::size_t k = 0; k < out.px.size(); ++k)
-    out.px[k] = -std::log(std::max(rgba_[4 * k] / 255.0, 0.5 / 255.0));
+  double* px = out.px.data() + std::ptrdiff_t(first) * cols;
+  for (std::size_t k = 0; k < std::size_t(cols) * count; ++k)
+    px[k] = -std::log(std::max(rgba_[4 * k] / 255.0, 0.5 / 255.0));
   return out;
 }
 

@@ -8,6 +8,7 @@
 #include <epoxy/gl.h>
 
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/renderer.h"
 
 namespace fluoro::gl {
 
@@ -34,10 +35,11 @@ class Target {
 // Read-back of the bound framebuffer; the staging buffers are reused across frames.
 class Readback {
  public:
-  // R32F targets: the line integrals themselves.
-  Image line_integrals(int cols, int rows);
+  // R32F targets: the line integrals themselves. Only the band's rows are read (the others
+  // are 0).
+  Image line_integrals(int cols, int rows, RowBand band = {});
   // seed's RGBA8 target: transmission in red, converted to line integrals.
-  Image from_transmission(int cols, int rows);
+  Image from_transmission(int cols, int rows, RowBand band = {});
 
  private:
   std::vector<float> f_;

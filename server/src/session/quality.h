@@ -46,6 +46,8 @@ class SceneQuality {
   RenderSettings pick(const std::string& volume_id, const SessionState& s,
                       const RenderSettings& full, bool changing, double demanded_fps);
   void report(double ms);  // the frame's render and readback time
+  // Full quality's measured time on this scene (ms; < 0: not measured yet), by any session.
+  double full_ms() const { return quality_.measured().front(); }
 
  private:
   QualityMemory* memory_;

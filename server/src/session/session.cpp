@@ -80,6 +80,7 @@ struct Session::Frame {
   ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
   DoseRate pulse;
   Physiology::Frame physiology;  // breathing and the heartbeat at t0 (their "motion" event)
+  int bands = 0, band = 0;       // rendered in `bands` bands of rows (0: not decided), `band` next
 };
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
@@ -155,9 +156,28 @@ void Session::render(Renderer& r) {
   if (!volume_) return clock_.fail();  // stopped and released
   Frame f;
   try {
-    f = plan();
-    if (!f.still) draw(r, f);
+    bool resumed = false;
+    if (banded_) {
+      f = std::move(*banded_);
+      banded_.reset();
+      // The latest pose wins: a C-arm moved since makes the frame stale, and the next plan a
+      // cheaper moving one. Anything else (a pedal, an injection) lets the frame finish, so
+      // that such controls faster than the bands cannot starve it.
+      SessionState now;
+      {
+        std::lock_guard lock(mutex_);
+        now = state_;
+      }
+      resumed = Projection::from(now.pose, now.detector,
+                                 volume_->entry().volume->grid.box_centre_lps()) == f.projection;
+    }
+    if (!resumed) f = plan();
+    if (!f.still && !draw(r, f)) {
+      banded_ = std::make_unique<Frame>(std::move(f));
+      return submit();  // the next band, after the frames the others have queued
+    }
   } catch (const std::exception& e) {
+    banded_.reset();
     return render_failed(e);
   }
   if (clock_.end()) submit();  // behind: straight to the back of the queue again
@@ -227,9 +247,45 @@ std::shared_ptr<const DeviceScene> Session::frame_devices(const SessionState& s,
   return c.scene;
 }
 
-void Session::draw(Renderer& r, Frame& f) {
-  f.result = r.render(volume_->entry().gl_id, f.projection, f.settings);
+bool Session::draw(Renderer& r, Frame& f) {
+  const int id = volume_->entry().gl_id;
+  if (f.bands == 0) f.bands = bands_for(f);
+  if (f.bands == 1) {
+    f.result = r.render(id, f.projection, f.settings);
+  } else {
+    const int rows = f.projection.detector.rows, cols = f.projection.detector.cols;
+    const int first = rows * f.band / f.bands, next = rows * (f.band + 1) / f.bands;
+    RenderResult part = r.render(id, f.projection, f.settings, RowBand{first, next - first});
+    if (f.band == 0 || part.reused) {  // a reused frame is whole already
+      if (part.reused) f.band = f.bands - 1;
+      f.result = std::move(part);
+    } else {
+      const auto at = std::ptrdiff_t(first) * cols;
+      std::copy_n(part.line_integral.px.begin() + at, std::size_t(next - first) * cols,
+                  f.result.line_integral.px.begin() + at);
+      f.result.render_ms += part.render_ms;
+      f.result.readback_ms += part.readback_ms;
+    }
+    if (++f.band < f.bands) return false;
+    deps_.metrics.frames_banded++;
+  }
   if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
+  return true;
+}
+
+// A full-quality frame costs 5-10x a moving one (0.2-0.4 s at 512^2 on llvmpipe). In one job it
+// would hold every other session's next frame that long, so while others share the thread it
+// goes in bands of about one frame's share each, never under kMinBandMs (each band pays the
+// pass's set-up and a read-back) nor under 8 rows.
+int Session::bands_for(const Frame& f) const {
+  constexpr double kMinBandMs = 8;
+  if (!f.s.adaptive || !f.full_quality || !renders_in_bands(f.settings)) return 1;
+  const double demand = deps_.demand->fps();
+  const double full_ms = quality_.full_ms();        // unknown before this scene's first full frame
+  if (demand <= f.s.fps || full_ms <= 0) return 1;  // alone, one job is quickest
+  const double band_ms = std::max(kMinBandMs, 800.0 / demand);
+  const int most = std::max(1, f.projection.detector.rows / 8);
+  return std::clamp(int(std::ceil(full_ms / band_ms)), 1, most);
 }
 
 void Session::render_failed(const std::exception& e) {

@@ -109,7 +109,10 @@ class Session : public std::enable_shared_from_this<Session> {
   // Render thread: the four steps of a frame.
   void render(Renderer& r);
   Frame plan();
-  void draw(Renderer& r, Frame& f);
+  // Renders f, or its next band of rows; false while bands remain (the frame is then parked in
+  // banded_ and the session queued again, behind the other sessions' frames).
+  bool draw(Renderer& r, Frame& f);
+  int bands_for(const Frame& f) const;
   void account(Frame& f);
   void encode(Frame f);
   void submit();  // queues render() on the render thread
@@ -158,6 +161,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // Render thread only.
   Boluses boluses_;
   SceneQuality quality_;
+  std::unique_ptr<Frame> banded_;  // a full-quality frame part rendered (issue 14)
   std::optional<Projection> last_projection_;
   MotionHold motion_;
   Physiology physiology_;

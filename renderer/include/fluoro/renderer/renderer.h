@@ -141,6 +141,17 @@ struct RenderResult {
   bool reused = false;  // the previous frame's image, nothing rendered (render_ms = 0)
 };
 
+// Detector rows [first, first + count) of a frame: a long frame rendered in parts, each a
+// short job between other sessions' frames (count 0: every row).
+struct RowBand {
+  int first = 0, count = 0;
+  bool all() const { return count == 0; }
+};
+// Whether render() takes a band with these settings: the GPU methods with one ray per pixel,
+// but not a polychromatic beam with devices (those devices join at the detector's pixels
+// after the sum).
+bool renders_in_bands(const RenderSettings& s);
+
 class Renderer {
  public:
   Renderer();  // throws std::runtime_error when no EGL display works, listing what was tried
@@ -184,6 +195,10 @@ class Renderer {
   // Throws InvalidSetting when the settings, the projection's detector or the volume (unknown,
   // still uploading, without the vessels or sites its contrast names) cannot be rendered.
   RenderResult render(int volume_id, const Projection& p, const RenderSettings& s);
+  // Only the band's rows are rendered and filled (the others are 0), each as the whole frame
+  // would have them. Throws InvalidSetting naming "rows" for a band outside the detector or
+  // settings that renders_in_bands() refuses.
+  RenderResult render(int volume_id, const Projection& p, const RenderSettings& s, RowBand rows);
 
  private:
   struct Impl;
