@@ -36,6 +36,7 @@ struct RowSpec {
   TextureFormat format = TextureFormat::snorm16;
   bool peer = false;
   double rays_per_voxel = 0;
+  double refine_tolerance = 0;
 };
 
 const std::vector<RowSpec>& specs() {
@@ -56,6 +57,11 @@ const std::vector<RowSpec>& specs() {
        TextureFormat::snorm16, false, 1.0},
       {"slices-cpu-rpv1", "step 1, native CPU, 1 ray per voxel", Method::cpu_slices, 1, true, true,
        TextureFormat::snorm16, false, 1.0},
+      {"slices-cpu-refine", "step 1, native CPU, every other ray, the rest where curved (3e-3)",
+       Method::cpu_slices, 1, true, true, TextureFormat::snorm16, false, 0, 3e-3},
+      {"slices-cpu-refine-1e-2",
+       "step 1, native CPU, every other ray, the rest where curved (1e-2)", Method::cpu_slices, 1,
+       true, true, TextureFormat::snorm16, false, 0, 1e-2},
       {"slices-cpu-motion", "step 2, 0.75 ray per voxel (adaptive quality's cheapest level)",
        Method::cpu_slices, 2, true, true, TextureFormat::snorm16, false, 0.75},
       {"siddon", "CPU double, exact voxels", Method::siddon},
@@ -337,6 +343,7 @@ int run(const Config& c) {
           rs.skip_empty = s.skip_empty;
           rs.linear_mu = s.linear_mu;
           rs.rays_per_voxel = s.rays_per_voxel;
+          rs.refine_tolerance = s.refine_tolerance;
           rs.reuse_unchanged = false;  // every frame is a fresh render
           const int reps = s.method == Method::siddon ? std::max(1, c.repeats / 2) : c.repeats;
           RenderResult res = renderer.render(id, proj, rs);  // warm-up
@@ -401,9 +408,11 @@ int run(const Config& c) {
   if (c.quick) {
     // Sanity, not speed: every row filled, errors within the bounds the tests pin.
     for (const Row& r : out) {
-      // Coarser rows have looser bounds: resampled (rpv) and motion levels trade error for time.
-      const bool coarse =
-          r.method.find("rpv") != std::string::npos || r.method.find("motion") != std::string::npos;
+      // Coarser rows have looser bounds: resampled (rpv), refined (interpolated where smooth)
+      // and motion levels trade error for time.
+      const bool coarse = r.method.find("rpv") != std::string::npos ||
+                          r.method.find("refine") != std::string::npos ||
+                          r.method.find("motion") != std::string::npos;
       const double bound = r.method == "seed"          ? 0.8
                            : r.method == "siddon"      ? 5e-2
                            : r.method == "plastimatch" ? 0.2

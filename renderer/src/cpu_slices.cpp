@@ -177,7 +177,8 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
 }
 
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
-                        const SliceStack& st, const Motion* motion) {
+                        const SliceStack& st, const Motion* motion,
+                        const std::vector<std::uint8_t>* cast) {
   if (motion && !motion->active()) motion = nullptr;
   const VolumeGrid& g = v.grid;
   const int A = st.axis, B = (A + 1) % 3, C = (A + 2) % 3;
@@ -239,7 +240,10 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
 
   Image img(p.detector.cols, p.detector.rows);
   parallel_for(img.rows, [&](int j) {
+    const std::uint8_t* wanted = cast ? cast->data() + std::size_t(j) * img.cols : nullptr;
+    if (wanted && std::find(wanted, wanted + img.cols, 1) == wanted + img.cols) return;
     for (int i = 0; i < img.cols; ++i) {
+      if (wanted && !wanted[i]) continue;
       const glm::dvec3 pix_mm = p.pixel_centre(i, j);
       const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;  // source -> pixel, index space
       if (std::abs(dl[A]) < 1e-12) continue;
@@ -308,6 +312,100 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
       img.at(i, j) = sum * glm::length(pix_mm - p.source);
     }
   });
+  return img;
+}
+
+namespace {
+
+// The first rays' positions along one axis: every other pixel, and the last one, so that every
+// pixel lies on or between two of them.
+std::vector<int> first_rays(int n) {
+  std::vector<int> at;
+  for (int i = 0; i < n; i += 2) at.push_back(i);
+  if (at.back() != n - 1) at.push_back(n - 1);
+  return at;
+}
+
+}  // namespace
+
+// Two passes. The first casts the rays at (xs[a], ys[b]). A cell between four of them is
+// smooth when its corners' second differences along x and along y (over the first rays'
+// grid, so about 4 px^2 times the image's curvature) add to at most 8 * tolerance * max(p,
+// 0.05): bilinear interpolation's error at the cell's centre is about h^2 |f''| / 8 along
+// each axis. The second pass casts the rest of every cell that is not smooth.
+Image render_cpu_slices_refined(const Volume& v, const Projection& p, const Attenuation& att,
+                                const SliceStack& st, const Motion* motion, double tolerance,
+                                double* cast_share) {
+  const int cols = p.detector.cols, rows = p.detector.rows;
+  const std::vector<int> xs = first_rays(cols), ys = first_rays(rows);
+  const int nx = int(xs.size()), ny = int(ys.size());
+  std::vector<std::uint8_t> cast(std::size_t(cols) * rows, 0);
+  for (int y : ys)
+    for (int x : xs) cast[std::size_t(y) * cols + x] = 1;
+  Image img = render_cpu_slices(v, p, att, st, motion, &cast);
+  auto first = [&](int a, int b) { return img.at(xs[std::size_t(a)], ys[std::size_t(b)]); };
+  // |second difference| at each first ray, along x and y (0 at the grid's ends: the
+  // neighbouring cell's inner corners cover it).
+  std::vector<double> dxx(std::size_t(nx) * ny, 0.0), dyy(std::size_t(nx) * ny, 0.0);
+  for (int b = 0; b < ny; ++b)
+    for (int a = 0; a < nx; ++a) {
+      const std::size_t k = std::size_t(b) * nx + a;
+      if (a > 0 && a < nx - 1)
+        dxx[k] = std::abs(first(a - 1, b) - 2 * first(a, b) + first(a + 1, b));
+      if (b > 0 && b < ny - 1)
+        dyy[k] = std::abs(first(a, b - 1) - 2 * first(a, b) + first(a, b + 1));
+    }
+  std::vector<std::uint8_t> smooth(std::size_t(nx - 1) * std::max(ny - 1, 0), 0);
+  std::fill(cast.begin(), cast.end(), 0);
+  std::size_t second = 0;
+  for (int b = 0; b + 1 < ny; ++b)
+    for (int a = 0; a + 1 < nx; ++a) {
+      double cx = 0, cy = 0, top = 0.05;
+      for (int db = 0; db < 2; ++db)
+        for (int da = 0; da < 2; ++da) {
+          const std::size_t k = std::size_t(b + db) * nx + a + da;
+          cx = std::max(cx, dxx[k]);
+          cy = std::max(cy, dyy[k]);
+          top = std::max(top, first(a + da, b + db));
+        }
+      if (cx + cy <= 8 * tolerance * top) {
+        smooth[std::size_t(b) * (nx - 1) + a] = 1;
+        continue;
+      }
+      for (int y = ys[std::size_t(b)]; y <= ys[std::size_t(b) + 1]; ++y)
+        for (int x = xs[std::size_t(a)]; x <= xs[std::size_t(a) + 1]; ++x) {
+          const bool cast_first = (y == ys[std::size_t(b)] || y == ys[std::size_t(b) + 1]) &&
+                                  (x == xs[std::size_t(a)] || x == xs[std::size_t(a) + 1]);
+          if (!cast_first && !cast[std::size_t(y) * cols + x]) {
+            cast[std::size_t(y) * cols + x] = 1;
+            ++second;
+          }
+        }
+    }
+  const Image rest = render_cpu_slices(v, p, att, st, motion, &cast);
+  for (std::size_t k = 0; k < cast.size(); ++k)
+    if (cast[k]) img.px[k] = rest.px[k];
+  // The smooth cells' inner pixels, bilinear from their corners (a pixel on the edge of a
+  // cell that was cast keeps its ray).
+  for (int b = 0; b + 1 < ny; ++b)
+    for (int a = 0; a + 1 < nx; ++a) {
+      if (!smooth[std::size_t(b) * (nx - 1) + a]) continue;
+      const int x0 = xs[std::size_t(a)], x1 = xs[std::size_t(a) + 1];
+      const int y0 = ys[std::size_t(b)], y1 = ys[std::size_t(b) + 1];
+      const double c00 = first(a, b), c10 = first(a + 1, b), c01 = first(a, b + 1),
+                   c11 = first(a + 1, b + 1);
+      for (int y = y0; y <= y1; ++y)
+        for (int x = x0; x <= x1; ++x) {
+          const std::size_t k = std::size_t(y) * cols + x;
+          const bool is_first = (y == y0 || y == y1) && (x == x0 || x == x1);
+          if (is_first || cast[k]) continue;
+          const double fx = x1 > x0 ? double(x - x0) / (x1 - x0) : 0.0;
+          const double fy = y1 > y0 ? double(y - y0) / (y1 - y0) : 0.0;
+          const double top = c00 + fx * (c10 - c00), bottom = c01 + fx * (c11 - c01);
+          img.px[k] = top + fy * (bottom - top);
+        }
+    }
+  if (cast_share) *cast_share = double(std::size_t(nx) * ny + second) / (double(cols) * rows);
   return img;
 }
 

@@ -1,6 +1,9 @@
 // Private: the native CPU slice-stack method (Method::cpu_slices), see cpu_slices.cpp.
 #pragma once
 
+#include <cstdint>
+#include <vector>
+
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
@@ -23,7 +26,15 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step);
 
 // motion: mu sampled through the backward field (motion.h) at every plane, by the general
 // path (no vector loop); null or inactive: the static volume.
+// cast: only the pixels k with cast[k] != 0 (the others are 0); null: every pixel.
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
-                        const SliceStack& stack, const Motion* motion = nullptr);
+                        const SliceStack& stack, const Motion* motion = nullptr,
+                        const std::vector<std::uint8_t>* cast = nullptr);
+
+// RenderSettings::refine_tolerance: the first rays, then the rest where they curve. Returns
+// the image and, in `cast_share`, the share of the pixels whose rays were cast.
+Image render_cpu_slices_refined(const Volume& v, const Projection& p, const Attenuation& att,
+                                const SliceStack& stack, const Motion* motion, double tolerance,
+                                double* cast_share = nullptr);
 
 }  // namespace fluoro::detail

@@ -87,6 +87,60 @@ TEST(Accuracy, GpuAgainstTrilinearReference) {
   }
 }
 
+// RenderSettings::refine_tolerance: a quarter of the rays first, the rest where the image
+// curves. Against the trilinear truth it stays within 1e-3 of the full-resolution frame's mean
+// error on the phantom with fewer rays, and on a volume of random 4 mm voxels (curved
+// everywhere) it casts nearly every ray and matches the full frame.
+TEST(Accuracy, RefinedCpuSlicesCastFewerRaysWithinTheirTolerance) {
+  PhantomScene s({128, 128, 118});
+  Renderer& r = test::renderer();
+  auto settings = [](double tolerance) {
+    RenderSettings x;
+    x.method = Method::cpu_slices;
+    x.attenuation = kAtt;
+    x.reuse_unchanged = false;
+    x.refine_tolerance = tolerance;
+    return x;
+  };
+  for (const Projection& p : poses(*s.v, 160)) {
+    const Image ref = render_trilinear_reference(*s.v, p, kAtt);
+    const ErrorStats whole =
+        test::measure("slices-cpu", r.render(s.id, p, settings(0)).line_integral, ref);
+    const RenderResult got = r.render(s.id, p, settings(3e-3));
+    const ErrorStats e = test::measure("slices-cpu refined (3e-3)", got.line_integral, ref);
+    const RenderResult loose = r.render(s.id, p, settings(1e-2));
+    std::printf("  rays cast: %.1f %% of the pixels (%.1f %% at 1e-2)\n", 100 * got.cast_share,
+                100 * loose.cast_share);
+    EXPECT_GE(got.cast_share, 0.25);
+    EXPECT_LT(got.cast_share, 0.9);
+    EXPECT_LT(loose.cast_share, got.cast_share);
+    EXPECT_LT(e.mean_rel, whole.mean_rel + 1e-3);
+  }
+  const auto voxels = test::random_volume({16, 16, 16}, {4, 4, 4}, -1000, 1500, 7);
+  const int id = r.add_volume(voxels);
+  const Projection p = test::projection(15, 10, 96, voxels->grid.box_centre_lps(), 1100, 750, 120);
+  const Image whole = r.render(id, p, settings(0)).line_integral;
+  const RenderResult got = r.render(id, p, settings(3e-3));
+  const ErrorStats e =
+      test::measure("random voxels, refined against whole", got.line_integral, whole);
+  std::printf("  rays cast: %.1f %% of the pixels\n", 100 * got.cast_share);
+  EXPECT_GT(got.cast_share, 0.9);
+  EXPECT_LT(e.mean_rel, 1e-3);
+  r.remove_volume(id);
+  // Only slices-cpu refines, and only within (0, 0.1].
+  for (auto [m, tol] : {std::pair{Method::raymarch, 1e-3}, std::pair{Method::cpu_slices, -1.0},
+                        std::pair{Method::cpu_slices, 0.5}}) {
+    RenderSettings bad = settings(tol);
+    bad.method = m;
+    try {
+      r.render(s.id, poses(*s.v, 16)[0], bad);
+      ADD_FAILURE() << "accepted " << tol;
+    } catch (const InvalidSetting& x) {
+      EXPECT_EQ(x.field(), "refine_tolerance");
+    }
+  }
+}
+
 TEST(Accuracy, AnisotropicVoxels) {
   // 0.5 x 0.5 x 5 mm: the founding paper's section 3.3 case.
   PhantomScene s({160, 160, 24}, {0.5, 0.5, 5.0});

@@ -266,6 +266,11 @@ RenderResult Renderer::render(int volume_id, const Projection& p, const RenderSe
 gl::Frame Renderer::Impl::validate(int id, const Projection& p, const RenderSettings& s) {
   if (s.rays_per_voxel > 0.0 && (!std::isfinite(s.rays_per_voxel) || s.rays_per_voxel > 16.0))
     throw InvalidSetting("rays_per_voxel", "rays-per-voxel must be in (0, 16]");
+  if (s.refine_tolerance != 0.0 && !(s.refine_tolerance > 0.0 && s.refine_tolerance <= 0.1))
+    throw InvalidSetting("refine_tolerance", "refine-tolerance must be in (0, 0.1] (0: off)");
+  if (s.refine_tolerance > 0.0 && s.method != Method::cpu_slices)
+    throw InvalidSetting("refine_tolerance", "refine-tolerance needs slices-cpu (got " +
+                                                 std::string(to_string(s.method)) + ")");
   gl::Frame f;
   const gl::GpuVolume& gv = volume(id);
   f.gv = &gv;
@@ -429,8 +434,11 @@ RenderResult Renderer::Impl::cast(const gl::Frame& f, const Projection& rays,
   if (s.method == Method::cpu_slices) {
     const auto stack = detail::slice_stack(host.grid, p, f.step);
     const auto t = Clock::now();
-    r.line_integral =
-        detail::render_cpu_slices(host, p, s.attenuation, stack, f.motion ? &s.motion : nullptr);
+    const Motion* motion = f.motion ? &s.motion : nullptr;
+    r.line_integral = s.refine_tolerance > 0.0
+                          ? detail::render_cpu_slices_refined(host, p, s.attenuation, stack, motion,
+                                                              s.refine_tolerance, &r.cast_share)
+                          : detail::render_cpu_slices(host, p, s.attenuation, stack, motion);
     r.render_ms = ms_since(t);
     r.step = stack.spacing;
     r.slice_axis = stack.axis;

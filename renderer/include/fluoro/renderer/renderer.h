@@ -115,6 +115,12 @@ struct RenderSettings {
   // rays and resampled bilinearly to the detector: the image then holds no more detail than the
   // volume does. An approximation with its own error, which the benchmark reports.
   double rays_per_voxel = 0.0;
+  // slices-cpu: cast every other pixel of every other row first, then the pixels between them
+  // only where those rays' second differences say bilinear interpolation would miss by more
+  // than this fraction of p (of 0.05 at least); interpolate the rest. 0: cast every pixel.
+  // A thin structure that falls wholly between the first rays can be missed: the benchmark
+  // reports the error.
+  double refine_tolerance = 0.0;
   // When volume, projection and settings equal the previous frame's, return that frame's line
   // integrals instead of rendering the static anatomy again (RenderResult::reused). Off for
   // measuring fresh renders.
@@ -137,8 +143,9 @@ struct RenderResult {
   int slice_axis = -1;       // seed/slices: volume axis of the stack (0 = i, 1 = j, 2 = k)
   int slice_count = 0;       // seed/slices: planes drawn
   int ray_cols = 0,
-      ray_rows = 0;     // rays actually cast (less than the detector with rays_per_voxel)
-  bool reused = false;  // the previous frame's image, nothing rendered (render_ms = 0)
+      ray_rows = 0;         // rays actually cast (less than the detector with rays_per_voxel)
+  bool reused = false;      // the previous frame's image, nothing rendered (render_ms = 0)
+  double cast_share = 1.0;  // refine_tolerance: the share of the pixels whose rays were cast
 };
 
 // Detector rows [first, first + count) of a frame: a long frame rendered in parts, each a
