@@ -76,6 +76,8 @@ Method:
   --step VOXELS           sample spacing in voxels for raymarch / slices (default 0.5 / 1)
   --rays-per-voxel R      cast at most R rays per voxel across the beam and resample to the
                           detector (default: one ray per pixel)
+  --refine-tolerance T    slices-cpu: every other ray first, the rest only where bilinear
+                          interpolation would miss by more than T x p (default 0: every ray)
 Attenuation (mu from HU):
   --mu-water PER_MM       mu = mu_water (1 + HU/1000), clamped at 0 (default 0.0206)
   --kev KEV               mu_water from xraylib at this effective energy
@@ -239,20 +241,35 @@ class RunWriter {
 };
 
 int cmd_render(const Options& o) {
-  o.allow_only({"--volume",        "--series",
-                "--phantom",       "--dims",
-                "--spacing",       "--implant",
-                "--primary-angle", "--secondary-angle",
-                "--sid",           "--sod",
-                "--isocenter",     "--table",
-                "--detector-size", "--detector-pixels",
-                "--sweep",         "--method",
-                "--step",          "--mu-water",
-                "--kev",           "--tissue-model",
-                "--quantity",      "--out",
-                "--bits",          "--rays-per-voxel",
-                "--radiograph",    "--window",
-                "--devices",       "--fps",
+  o.allow_only({"--volume",
+                "--series",
+                "--phantom",
+                "--dims",
+                "--spacing",
+                "--implant",
+                "--primary-angle",
+                "--secondary-angle",
+                "--sid",
+                "--sod",
+                "--isocenter",
+                "--table",
+                "--detector-size",
+                "--detector-pixels",
+                "--sweep",
+                "--method",
+                "--step",
+                "--mu-water",
+                "--kev",
+                "--tissue-model",
+                "--quantity",
+                "--out",
+                "--bits",
+                "--rays-per-voxel",
+                "--refine-tolerance",
+                "--radiograph",
+                "--window",
+                "--devices",
+                "--fps",
                 "--runs-identity"});
   if (o.has("--volume") == o.has("--phantom"))
     throw UsageError("give exactly one of --volume PATH or --phantom");
@@ -282,6 +299,7 @@ int cmd_render(const Options& o) {
   if (!cpu_ref) settings.method = method_from_string(method_name);
   settings.step = o.number("--step").value_or(0.0);
   settings.rays_per_voxel = o.number("--rays-per-voxel").value_or(0.0);
+  settings.refine_tolerance = o.number("--refine-tolerance").value_or(0.0);
   settings.attenuation = attenuation_from(o);
   const Quantity quantity = quantity_from_string(o.str("--quantity").value_or("display"));
   DisplayOptions display;
