@@ -337,6 +337,11 @@ Image render_cpu_slices_refined(const Volume& v, const Projection& p, const Atte
                                 const SliceStack& st, const Motion* motion, double tolerance,
                                 double* cast_share) {
   const int cols = p.detector.cols, rows = p.detector.rows;
+  // A second difference needs three first rays along each axis: smaller detectors cast all.
+  if (cols < 5 || rows < 5) {
+    if (cast_share) *cast_share = 1.0;
+    return render_cpu_slices(v, p, att, st, motion);
+  }
   const std::vector<int> xs = first_rays(cols), ys = first_rays(rows);
   const int nx = int(xs.size()), ny = int(ys.size());
   std::vector<std::uint8_t> cast(std::size_t(cols) * rows, 0);

@@ -127,6 +127,19 @@ TEST(Accuracy, RefinedCpuSlicesCastFewerRaysWithinTheirTolerance) {
   EXPECT_GT(got.cast_share, 0.9);
   EXPECT_LT(e.mean_rel, 1e-3);
   r.remove_volume(id);
+  // Narrow detectors (a line, three pixels) are cast whole: every pixel filled, as without.
+  for (const auto [c, rr] :
+       {std::pair{1, 9}, std::pair{9, 1}, std::pair{3, 12}, std::pair{12, 4}}) {
+    CArmPose pose;
+    pose.primary_deg = 30;
+    pose.secondary_deg = 20;
+    const Projection q =
+        Projection::from(pose, Detector{20.0 * c, 20.0 * rr, c, rr}, s.v->grid.box_centre_lps());
+    const Image want = r.render(s.id, q, settings(0)).line_integral;
+    const RenderResult narrow = r.render(s.id, q, settings(3e-3));
+    EXPECT_EQ(narrow.line_integral.px, want.px) << c << "x" << rr;
+    EXPECT_EQ(narrow.cast_share, 1.0);
+  }
   // Only slices-cpu refines, and only within (0, 0.1].
   for (auto [m, tol] : {std::pair{Method::raymarch, 1e-3}, std::pair{Method::cpu_slices, -1.0},
                         std::pair{Method::cpu_slices, 0.5}}) {

@@ -223,9 +223,14 @@ TEST(SceneQuality, SessionsSharingTheRenderThreadShareItsSecond) {
   q.report(3);
   // The others gone: full quality again, its 10 ms known to fit.
   EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
-  // A demand below the session's own rate (not yet renewed) is its own rate.
-  q.report(10);
-  EXPECT_EQ(q.pick("phantom", s, full, true, 0), full);
+  // A demand below the session's own rate (not yet renewed) is its own rate: a 30 ms frame is
+  // over its 26.7 ms budget (an unbounded budget would keep it at full quality).
+  SceneQuality alone(&memory);
+  SessionState other = s;
+  other.method = Method::slices;  // another scene: nothing learnt yet
+  EXPECT_EQ(alone.pick("phantom", other, full, true, 0), full);
+  alone.report(30);
+  EXPECT_FALSE(alone.pick("phantom", other, full, true, 0) == full);
 }
 
 TEST(SceneQuality, TheDemandIsTheSumOfTheRatesRenewedInTheLastSecond) {

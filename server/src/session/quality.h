@@ -17,8 +17,9 @@ namespace fluoro::server {
 
 using QualityMemory = std::map<std::string, std::vector<double>>;
 
-// The frame rates asked of the server's one render thread. Each streaming session renews its
-// own at every tick (`who` names it); one not renewed for a second no longer counts. A frame's
+// The frame rates asked of the server's one render thread. Each session renews its own with
+// every frame it renders (`who` names it); one not renewed for a second (at rest, or no longer
+// streaming) no longer counts. A frame's
 // fair share of the thread is then 1 / fps() seconds: one session alone has its whole period,
 // eight at 30 fps a 240th of a second each. Any thread.
 class FrameDemand {

@@ -137,7 +137,6 @@ void Session::tick() {
   }
   clock_.wait([self = shared_from_this()] { self->tick(); });
   if (!s.streaming() || viewers_.count() == 0) return;
-  deps_.demand->renew(this, s.fps);
   // The tube pulses on the clock: this tick and any the clock skipped, rendered or not.
   exposure_.pulse(s, 1 + skipped);
   if (!clock_.begin()) {  // the previous frame is still queued or rendering
@@ -153,7 +152,10 @@ void Session::submit() {
 }
 
 void Session::render(Renderer& r) {
-  if (!volume_) return clock_.fail();  // stopped and released
+  if (!volume_) {  // stopped and released
+    banded_.reset();
+    return clock_.fail();
+  }
   Frame f;
   try {
     bool resumed = false;
@@ -172,6 +174,9 @@ void Session::render(Renderer& r) {
                                  volume_->entry().volume->grid.box_centre_lps()) == f.projection;
     }
     if (!resumed) f = plan();
+    // What this session asks of the thread: frames it renders, not still ones the encoders
+    // repeat for free (a session at rest drops out of the demand after a second).
+    if (!f.still) deps_.demand->renew(this, f.s.fps);
     if (!f.still && !draw(r, f)) {
       banded_ = std::make_unique<Frame>(std::move(f));
       return submit();  // the next band, after the frames the others have queued
@@ -267,7 +272,7 @@ bool Session::draw(Renderer& r, Frame& f) {
       f.result.readback_ms += part.readback_ms;
     }
     if (++f.band < f.bands) return false;
-    deps_.metrics.frames_banded++;
+    if (!f.result.reused) deps_.metrics.frames_banded++;
   }
   if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
   return true;
@@ -567,6 +572,7 @@ bool Session::set_state(const SessionState& next) {
 void Session::release_volume(Renderer& r) {
   if (volume_) boluses_.release(r, volume_->entry().gl_id);
   volume_.reset();
+  banded_.reset();
 }
 
 void Session::count_dropped() {
