@@ -19,9 +19,8 @@ using QualityMemory = std::map<std::string, std::vector<double>>;
 
 // The frame rates asked of the server's one render thread. Each session renews its own with
 // every frame it renders (`who` names it); one not renewed for a second (at rest, or no longer
-// streaming) no longer counts. A frame's
-// fair share of the thread is then 1 / fps() seconds: one session alone has its whole period,
-// eight at 30 fps a 240th of a second each. Any thread.
+// streaming) no longer counts. A frame's fair share of the thread is then 1 / fps() seconds:
+// one session alone has its whole period, eight at 30 fps a 240th of a second each. Any thread.
 class FrameDemand {
  public:
   using Clock = std::chrono::steady_clock;
