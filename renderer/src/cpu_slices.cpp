@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <optional>
 
 #include <immintrin.h>
@@ -163,7 +164,130 @@ __attribute__((target("avx2,fma"))) float interior_water_avx2(
   return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7])) + tail;
 }
 
+// Eight rays of one detector row at a time, plane by plane (the hot path on AVX-512 machines).
+// Every ray crosses plane k at the same index coordinate along the stack axis, and where one
+// in-plane axis is x (stride 1), the eight rays of a row usually share their voxel row along
+// the other axis and lie within a few voxels along x. Two 32-byte loads of that row and one
+// two-source word permute (vpermt2w) then give each lane its two neighbours along x, so a plane
+// costs eight loads and four permutes for eight rays where the per-ray loop spends four gathers on
+// eight planes of one ray. Planes where the rays straddle two rows, spread over more than 30
+// voxels, or could read past the volume's end take the gathers, or the scalar loop.
+// Where plane k reads the stack axis: the offset of its lower voxel slice, and the weight of
+// the upper one (the same for every ray).
+struct PlaneAt {
+  std::ptrdiff_t offset;
+  float fa;
+};
+
+struct Tile {
+  int first = 0, last = -1;        // the planes any lane needs
+  alignas(32) int a[8], b[8];      // each lane's interior planes (a > b: none)
+  alignas(32) float pb[8], pc[8];  // in-plane position (B, C) at plane `first`
+  alignas(32) float db[8], dc[8];  // ... and its change per plane
+};
+
+// hu: the volume of `size` voxels. x_is_c: the stride-1 in-plane axis is C (else B).
+// Writes each lane's sum of mu over its interior planes to `out`.
+__attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_water_tile(
+    const std::int16_t* hu, std::size_t size, Strides sd, bool x_is_c, int nb, int nc,
+    const PlaneAt* planes, float w0, float w1, const Tile& t, float* out) {
+  const int nx = x_is_c ? nc : nb, ny = x_is_c ? nb : nc;
+  const std::ptrdiff_t sy = x_is_c ? sd.b : sd.c;
+  const __m256 hx = _mm256_set1_ps(float(nx - 1)), hy = _mm256_set1_ps(float(ny - 1));
+  const __m256i mx = _mm256_set1_epi32(nx - 2), my = _mm256_set1_epi32(ny - 2);
+  const __m256i air = _mm256_set1_epi16(kHuAirClamp), one = _mm256_set1_epi32(1);
+  const __m256i ia_lo = _mm256_load_si256(reinterpret_cast<const __m256i*>(t.a));
+  const __m256i ib_hi = _mm256_load_si256(reinterpret_cast<const __m256i*>(t.b));
+  const __m256 px = _mm256_load_ps(x_is_c ? t.pc : t.pb), py = _mm256_load_ps(x_is_c ? t.pb : t.pc);
+  const __m256 dx = _mm256_load_ps(x_is_c ? t.dc : t.db), dy = _mm256_load_ps(x_is_c ? t.db : t.dc);
+  const __m256 zero = _mm256_setzero_ps(), vw0 = _mm256_set1_ps(w0);
+  const __m256 vw1 = _mm256_set1_ps(w1 / 16384.0f);
+  const __m256i sxy = _mm256_set1_epi32(int(sy));
+  // A 32-bit gather reads the voxel after its offset, at most the last along x (clamped to
+  // nx - 2): always inside the volume.
+  const int* b32 = reinterpret_cast<const int*>(hu);
+  __m256 acc = zero;
+  for (int k = t.first; k <= t.last; ++k) {
+    const __m256i kk = _mm256_set1_epi32(k);
+    const __mmask8 live = _mm256_cmple_epi32_mask(ia_lo, kk) & _mm256_cmple_epi32_mask(kk, ib_hi);
+    if (!live) continue;
+    // The plane's position along the stack axis: the same for every lane.
+    const std::ptrdiff_t plane = planes[k].offset;
+    const __m256 fa = _mm256_set1_ps(planes[k].fa);
+    const __m256 kf = _mm256_set1_ps(float(k - t.first));
+    const __m256 cx = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dx, px), zero), hx);
+    const __m256 cy = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dy, py), zero), hy);
+    const __m256i ix = _mm256_min_epi32(_mm256_cvttps_epi32(cx), mx);
+    const __m256i iy = _mm256_min_epi32(_mm256_cvttps_epi32(cy), my);
+    const __m256 fx = _mm256_sub_ps(cx, _mm256_cvtepi32_ps(ix));
+    const __m256 fy = _mm256_sub_ps(cy, _mm256_cvtepi32_ps(iy));
+    // Lanes are in detector order, so x is usually monotonic across them: the lowest is lane
+    // 0's or lane 7's.
+    const int y0 = _mm256_cvtsi256_si32(iy), y7 = _mm256_extract_epi32(iy, 7);
+    const int x0 = _mm256_cvtsi256_si32(ix), x7 = _mm256_extract_epi32(ix, 7);
+    const int xlo = std::min(x0, x7), ylo = std::min(y0, y7);
+    const std::ptrdiff_t base = plane + std::ptrdiff_t(ylo) * sy + xlo;
+    __m256i r00, r01, r10, r11;  // (slice, row): words (x, x + 1) in each 32-bit lane
+    // Each live lane's x within the 32 words loaded (dead lanes read any of them), and its
+    // row the lowest or the next (an oblique row of rays crosses voxel rows).
+    const __m256i d = _mm256_sub_epi32(ix, _mm256_set1_epi32(xlo));
+    const __m256i e = _mm256_sub_epi32(iy, _mm256_set1_epi32(ylo));
+    const __mmask8 up = _mm256_mask_cmpeq_epi32_mask(live, e, one);
+    if (_mm256_mask_cmpgt_epu32_mask(live, e, one) == 0 &&
+        _mm256_mask_cmpgt_epu32_mask(live, d, _mm256_set1_epi32(30)) == 0 &&
+        base + sd.a + (up ? 2 : 1) * sy + 32 <= std::ptrdiff_t(size)) {
+      const __m256i idx = _mm256_or_si256(d, _mm256_slli_epi32(_mm256_add_epi32(d, one), 16));
+      auto row = [&](std::ptrdiff_t o)
+          __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+        const auto* q = reinterpret_cast<const __m256i*>(hu + o);
+        return _mm256_permutex2var_epi16(_mm256_loadu_si256(q), idx, _mm256_loadu_si256(q + 1));
+      };
+      r00 = row(base), r01 = row(base + sy), r10 = row(base + sd.a), r11 = row(base + sd.a + sy);
+      if (up) {
+        // Lanes on the next row: its row and the one after.
+        const __m256i r02 = row(base + 2 * sy), r12 = row(base + sd.a + 2 * sy);
+        r00 = _mm256_mask_blend_epi32(up, r00, r01), r01 = _mm256_mask_blend_epi32(up, r01, r02);
+        r10 = _mm256_mask_blend_epi32(up, r10, r11), r11 = _mm256_mask_blend_epi32(up, r11, r12);
+      }
+    } else {
+      const __m256i off = _mm256_add_epi32(_mm256_set1_epi32(int(plane)),
+                                           _mm256_add_epi32(_mm256_mullo_epi32(iy, sxy), ix));
+      const __m256i sa = _mm256_set1_epi32(int(sd.a));
+      r00 = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live, off, b32, 2);
+      r01 = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live, _mm256_add_epi32(off, sxy),
+                                         b32, 2);
+      r10 = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live, _mm256_add_epi32(off, sa),
+                                         b32, 2);
+      r11 = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live,
+                                         _mm256_add_epi32(off, _mm256_add_epi32(sa, sxy)), b32, 2);
+    }
+    // Along x in fixed point: one multiply-add of the word pair by weights (1 - fx, fx) in
+    // units of 2^-14 (a shift of the sample by at most 2^-15 voxel), the result 2^14 times
+    // the HU, a scale folded into mu's slope.
+    const __m256i wx1 = _mm256_cvtps_epi32(_mm256_mul_ps(fx, _mm256_set1_ps(16384.0f)));
+    const __m256i wx = _mm256_or_si256(_mm256_sub_epi32(_mm256_set1_epi32(16384), wx1),
+                                       _mm256_slli_epi32(wx1, 16));
+    auto slice = [&](__m256i row0, __m256i row1)
+        __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+      const __m256 c0 = _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(row0, air), wx));
+      const __m256 c1 = _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(row1, air), wx));
+      return _mm256_fmadd_ps(fy, _mm256_sub_ps(c1, c0), c0);
+    };
+    const __m256 s0 = slice(r00, r01), s1 = slice(r10, r11);
+    const __m256 m = _mm256_fmadd_ps(vw1, _mm256_fmadd_ps(fa, _mm256_sub_ps(s1, s0), s0), vw0);
+    acc = _mm256_mask_add_ps(acc, live, acc, _mm256_max_ps(m, zero));
+  }
+  _mm256_storeu_ps(out, acc);
+}
+
 }  // namespace
+
+bool cpu_slices_tiles_available() {
+  static const bool yes = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+                          __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+                          __builtin_cpu_supports("avx512vl");
+  return yes;
+}
 
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
   SliceStack s;
@@ -178,7 +302,7 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
 
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
                         const SliceStack& st, const Motion* motion,
-                        const std::vector<std::uint8_t>* cast) {
+                        const std::vector<std::uint8_t>* cast, CpuSlicesKernel kernel) {
   if (motion && !motion->active()) motion = nullptr;
   const VolumeGrid& g = v.grid;
   const int A = st.axis, B = (A + 1) % 3, C = (A + 2) % 3;
@@ -238,78 +362,140 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     return static_sample(w[A], w[B], w[C]);
   };
 
+  // A ray's set-up: where it enters and leaves the box, its partial end slabs (summed here),
+  // and its interior planes, whose in-plane positions are affine in the plane index.
+  struct Ray {
+    double sum = 0.0;     // the end slabs
+    double weight = 0.0;  // the interior sum of mu times this: its slabs' length in t
+    double length = 0.0;  // source to pixel, mm
+    int a = 1, b = 0;     // the interior planes (a > b: none)
+    double pb = 0.0, pc = 0.0, db = 0.0, dc = 0.0;  // (B, C) at plane 0, and per plane
+  };
+  auto set_up = [&](int i, int j, Ray& r) {
+    r = Ray{};
+    const glm::dvec3 pix_mm = p.pixel_centre(i, j);
+    const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;  // source -> pixel, index space
+    if (std::abs(dl[A]) < 1e-12) return;
+    r.length = glm::length(pix_mm - p.source);
+    // The line first, for rays that miss too: a tile's lanes stay in order along x.
+    const double dtc = h / dl[A];  // t from one plane to the next
+    const double t_0 = (-0.5 - s[A]) / dl[A];
+    r.pb = s[B] + t_0 * dl[B], r.pc = s[C] + t_0 * dl[C];
+    r.db = dtc * dl[B], r.dc = dtc * dl[C];
+    double t0 = 0.0, t1 = 1.0;
+    for (int a = 0; a < 3; ++a) {
+      const double lo = -0.5, hi = n[a] - 0.5;
+      if (dl[a] == 0.0) {
+        if (s[a] < lo || s[a] > hi) return;
+      } else {
+        double ta = (lo - s[a]) / dl[a], tb = (hi - s[a]) / dl[a];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+      }
+    }
+    if (t1 <= t0) return;
+    // Plane k sits at xa = -0.5 + k h; its slab spans h along A, i.e. dt = h/|dl_A|.
+    const double xa0 = s[A] + t0 * dl[A], xa1 = s[A] + t1 * dl[A];
+    const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h)) - 1);
+    const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h)) + 1);
+    const double half_dt = 0.5 * std::abs(dtc);
+    auto plane_t = [&](int k) { return (-0.5 + k * h - s[A]) / dl[A]; };
+    auto full = [&](int k) {  // the plane's whole slab lies inside [t0, t1]
+      const double tc = plane_t(k);
+      return tc - half_dt >= t0 && tc + half_dt <= t1;
+    };
+    // Partial slabs at the ends (entry and exit faces, a source inside the box): exact
+    // overlap weights, general sampling.
+    auto edge = [&](int k) {
+      const double tc = plane_t(k);
+      const double w = std::min(t1, tc + half_dt) - std::max(t0, tc - half_dt);
+      if (w <= 0.0) return;
+      const double t = std::clamp(tc, t0, t1);
+      r.sum += w * mu(sample(s[A] + t * dl[A], s[B] + t * dl[B], s[C] + t * dl[C]));
+    };
+    int a = k_lo, b = k_hi;
+    while (a <= b && !full(a)) edge(a++);
+    while (b >= a && !full(b)) edge(b--);
+    r.a = a, r.b = b;
+    r.weight = 2.0 * half_dt;
+  };
+  // The interior of one ray: whole slabs, positions linear in k. Single precision from here:
+  // the in-plane coordinates stay below 2^13 voxels, far inside float's exact range.
+  const bool fast = mu.linear && na > 1 && nb > 1 && nc > 1 && !motion;
+  auto interior = [&](const Ray& r) -> double {
+    if (r.a > r.b) return 0.0;
+    const float xb = float(r.pb + r.a * r.db), xc = float(r.pc + r.a * r.dc);
+    const float dxb = float(r.db), dxc = float(r.dc);
+    const float xa = float(-0.5 + r.a * h), fh = float(h);
+    float acc = 0.0f;
+    if (fast) {
+      const int count = r.b - r.a + 1;
+      acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na, nb,
+                                           nc, mu.w0, mu.w1)
+                     : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb, nc,
+                                             mu.w0, mu.w1);
+    } else {
+      // Positions from k, not summed up plane by plane (float steps drift by 1e-3 voxel
+      // over a few hundred planes, visible at a bone's edge).
+      for (int k = r.a; k <= r.b; ++k)
+        acc += mu(sample(-0.5 + k * h, r.pb + k * r.db, r.pc + k * r.dc));
+    }
+    return double(acc);
+  };
+  // Eight rays at a time where an in-plane axis is x and the machine has AVX-512 (BW, VL).
+  const bool tiles = fast && use_avx2 && cpu_slices_tiles_available() && (sd.b == 1 || sd.c == 1) &&
+                     kernel != CpuSlicesKernel::per_ray;
+  std::vector<PlaneAt> planes;
+  if (tiles) {
+    planes.resize(std::size_t(st.planes));
+    for (int k = 0; k < st.planes; ++k) {
+      // As the per-ray loop: the position in float, clamped to the voxel centres.
+      float ca = float(-0.5 + k * h);
+      ca = std::clamp(ca, 0.0f, float(na - 1));
+      const int ia = std::min(int(ca), na - 2);
+      planes[std::size_t(k)] = {std::ptrdiff_t(ia) * sd.a, ca - float(ia)};
+    }
+  }
+
   Image img(p.detector.cols, p.detector.rows);
   parallel_for(img.rows, [&](int j) {
     const std::uint8_t* wanted = cast ? cast->data() + std::size_t(j) * img.cols : nullptr;
-    if (wanted && std::find(wanted, wanted + img.cols, 1) == wanted + img.cols) return;
-    for (int i = 0; i < img.cols; ++i) {
-      if (wanted && !wanted[i]) continue;
-      const glm::dvec3 pix_mm = p.pixel_centre(i, j);
-      const glm::dvec3 dl = inv * (pix_mm - g.origin) - s;  // source -> pixel, index space
-      if (std::abs(dl[A]) < 1e-12) continue;
-      double t0 = 0.0, t1 = 1.0;
-      bool miss = false;
-      for (int a = 0; a < 3 && !miss; ++a) {
-        const double lo = -0.5, hi = n[a] - 0.5;
-        if (dl[a] == 0.0) {
-          miss = s[a] < lo || s[a] > hi;
-        } else {
-          double ta = (lo - s[a]) / dl[a], tb = (hi - s[a]) / dl[a];
-          if (ta > tb) std::swap(ta, tb);
-          t0 = std::max(t0, ta);
-          t1 = std::min(t1, tb);
+    // This row's rays, in detector order.
+    std::vector<int> columns;
+    columns.reserve(std::size_t(img.cols));
+    for (int i = 0; i < img.cols; ++i)
+      if (!wanted || wanted[i]) columns.push_back(i);
+    Ray ray[8];
+    for (std::size_t first = 0; first < columns.size(); first += 8) {
+      const int lanes = int(std::min<std::size_t>(8, columns.size() - first));
+      for (int l = 0; l < lanes; ++l) set_up(columns[first + std::size_t(l)], j, ray[l]);
+      float acc[8] = {};
+      if (tiles) {
+        Tile t;
+        t.first = std::numeric_limits<int>::max();
+        for (int l = 0; l < 8; ++l) {
+          // Spare lanes repeat the last ray's line with no planes: x stays monotonic.
+          const Ray& r = ray[std::min(l, lanes - 1)];
+          t.a[l] = l < lanes ? r.a : 1, t.b[l] = l < lanes ? r.b : 0;
+          if (t.a[l] <= t.b[l])
+            t.first = std::min(t.first, t.a[l]), t.last = std::max(t.last, t.b[l]);
         }
-      }
-      if (miss || t1 <= t0) continue;
-      // Plane k sits at xa = -0.5 + k h; its slab spans h along A, i.e. dt = h/|dl_A|.
-      const double xa0 = s[A] + t0 * dl[A], xa1 = s[A] + t1 * dl[A];
-      const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h)) - 1);
-      const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h)) + 1);
-      const double dtc = h / dl[A];  // t from one plane to the next
-      const double half_dt = 0.5 * std::abs(dtc);
-      auto plane_t = [&](int k) { return (-0.5 + k * h - s[A]) / dl[A]; };
-      auto full = [&](int k) {  // the plane's whole slab lies inside [t0, t1]
-        const double tc = plane_t(k);
-        return tc - half_dt >= t0 && tc + half_dt <= t1;
-      };
-      double sum = 0.0;
-      // Partial slabs at the ends (entry and exit faces, a source inside the box): exact
-      // overlap weights, general sampling.
-      auto edge = [&](int k) {
-        const double tc = plane_t(k);
-        const double w = std::min(t1, tc + half_dt) - std::max(t0, tc - half_dt);
-        if (w <= 0.0) return;
-        const double t = std::clamp(tc, t0, t1);
-        sum += w * mu(sample(s[A] + t * dl[A], s[B] + t * dl[B], s[C] + t * dl[C]));
-      };
-      int a = k_lo, b = k_hi;
-      while (a <= b && !full(a)) edge(a++);
-      while (b >= a && !full(b)) edge(b--);
-      if (a <= b) {
-        // Interior planes: whole slabs, positions linear in k. Single precision from here:
-        // the in-plane coordinates stay below 2^13 voxels, far inside float's exact range.
-        const double ta = plane_t(a);
-        float xb = float(s[B] + ta * dl[B]), xc = float(s[C] + ta * dl[C]);
-        const float dxb = float(dtc * dl[B]), dxc = float(dtc * dl[C]);
-        float acc = 0.0f;
-        const float xa = float(-0.5 + a * h), fh = float(h);
-        if (mu.linear && na > 1 && nb > 1 && nc > 1 && !motion) {
-          const int count = b - a + 1;
-          acc = use_avx2 ? interior_water_avx2(hu, last, sd, count, xa, fh, xb, xc, dxb, dxc, na,
-                                               nb, nc, mu.w0, mu.w1)
-                         : interior_water_scalar(hu, sd, 0, count, xa, fh, xb, xc, dxb, dxc, na, nb,
-                                                 nc, mu.w0, mu.w1);
-        } else {
-          // Positions from k, not summed up plane by plane (float steps drift by 1e-3 voxel
-          // over a few hundred planes, visible at a bone's edge).
-          for (int k = a; k <= b; ++k) {
-            const double tk = plane_t(k);
-            acc += mu(sample(-0.5 + k * h, s[B] + tk * dl[B], s[C] + tk * dl[C]));
+        if (t.first <= t.last) {
+          for (int l = 0; l < 8; ++l) {
+            const Ray& r = ray[std::min(l, lanes - 1)];
+            t.pb[l] = float(r.pb + t.first * r.db), t.pc[l] = float(r.pc + t.first * r.dc);
+            t.db[l] = float(r.db), t.dc[l] = float(r.dc);
           }
+          interior_water_tile(hu, v.hu.size(), sd, sd.c == 1, nb, nc, planes.data(), mu.w0, mu.w1,
+                              t, acc);
         }
-        sum += double(acc) * 2.0 * half_dt;
       }
-      img.at(i, j) = sum * glm::length(pix_mm - p.source);
+      for (int l = 0; l < lanes; ++l) {
+        const Ray& r = ray[l];
+        const double in = tiles ? double(acc[l]) : interior(r);
+        img.at(columns[first + std::size_t(l)], j) = (r.sum + in * r.weight) * r.length;
+      }
     }
   });
   return img;

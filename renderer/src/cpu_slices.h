@@ -24,12 +24,19 @@ struct SliceStack {
 // where a plane through the centres sits on the field's kink (measured: 2-3x the error).
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step);
 
+// How the interior slabs are summed: `best` takes eight rays of a row at a time where the
+// machine has AVX-512 (BW, VL) and an in-plane axis is x, else one ray at a time (AVX2 or
+// portable); `per_ray` always one ray at a time (tests compare the two).
+enum class CpuSlicesKernel { best, per_ray };
+bool cpu_slices_tiles_available();  // this CPU runs the eight-ray kernel
+
 // motion: mu sampled through the backward field (motion.h) at every plane, by the general
 // path (no vector loop); null or inactive: the static volume.
 // cast: only the pixels k with cast[k] != 0 (the others are 0); null: every pixel.
 Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
                         const SliceStack& stack, const Motion* motion = nullptr,
-                        const std::vector<std::uint8_t>* cast = nullptr);
+                        const std::vector<std::uint8_t>* cast = nullptr,
+                        CpuSlicesKernel kernel = CpuSlicesKernel::best);
 
 // RenderSettings::refine_tolerance: the first rays, then the rest where they curve. Returns
 // the image and, in `cast_share`, the share of the pixels whose rays were cast.
