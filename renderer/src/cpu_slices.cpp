@@ -362,6 +362,7 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     return static_sample(w[A], w[B], w[C]);
   };
 
+  const bool fast = mu.linear && na > 1 && nb > 1 && nc > 1 && !motion;
   // A ray's set-up: where it enters and leaves the box, its partial end slabs (summed here),
   // and its interior planes, whose in-plane positions are affine in the plane index.
   struct Ray {
@@ -378,8 +379,10 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     if (std::abs(dl[A]) < 1e-12) return;
     r.length = glm::length(pix_mm - p.source);
     // The line first, for rays that miss too: a tile's lanes stay in order along x.
-    const double dtc = h / dl[A];  // t from one plane to the next
-    const double t_0 = (-0.5 - s[A]) / dl[A];
+    // (Reciprocals, not divisions: a dozen divisions per ray cost a tenth of the frame.)
+    const double rA = 1.0 / dl[A];
+    const double dtc = h * rA;  // t from one plane to the next
+    const double t_0 = (-0.5 - s[A]) * rA;
     r.pb = s[B] + t_0 * dl[B], r.pc = s[C] + t_0 * dl[C];
     r.db = dtc * dl[B], r.dc = dtc * dl[C];
     double t0 = 0.0, t1 = 1.0;
@@ -388,7 +391,8 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
       if (dl[a] == 0.0) {
         if (s[a] < lo || s[a] > hi) return;
       } else {
-        double ta = (lo - s[a]) / dl[a], tb = (hi - s[a]) / dl[a];
+        const double ra = 1.0 / dl[a];
+        double ta = (lo - s[a]) * ra, tb = (hi - s[a]) * ra;
         if (ta > tb) std::swap(ta, tb);
         t0 = std::max(t0, ta);
         t1 = std::min(t1, tb);
@@ -400,7 +404,7 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     const int k_lo = std::max(0, int(std::floor((std::min(xa0, xa1) + 0.5) / h)) - 1);
     const int k_hi = std::min(st.planes - 1, int(std::ceil((std::max(xa0, xa1) + 0.5) / h)) + 1);
     const double half_dt = 0.5 * std::abs(dtc);
-    auto plane_t = [&](int k) { return (-0.5 + k * h - s[A]) / dl[A]; };
+    auto plane_t = [&](int k) { return t_0 + k * dtc; };
     auto full = [&](int k) {  // the plane's whole slab lies inside [t0, t1]
       const double tc = plane_t(k);
       return tc - half_dt >= t0 && tc + half_dt <= t1;
@@ -422,7 +426,6 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
   };
   // The interior of one ray: whole slabs, positions linear in k. Single precision from here:
   // the in-plane coordinates stay below 2^13 voxels, far inside float's exact range.
-  const bool fast = mu.linear && na > 1 && nb > 1 && nc > 1 && !motion;
   auto interior = [&](const Ray& r) -> double {
     if (r.a > r.b) return 0.0;
     const float xb = float(r.pb + r.a * r.db), xc = float(r.pc + r.a * r.dc);
