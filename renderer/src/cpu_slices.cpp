@@ -280,6 +280,57 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
   _mm256_storeu_ps(out, acc);
 }
 
+// The same where the stack axis is x (lateral views): no in-plane axis is contiguous, but a
+// plane's two voxel slices are, so one 32-bit gather per in-plane corner fetches both slices
+// and one multiply-add weighs them (1 - fa, fa): four gathers for eight rays, where the
+// per-ray loop needs eight for eight planes of one ray.
+__attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_water_tile_across_x(
+    const std::int16_t* hu, Strides sd, int nb, int nc, const PlaneAt* planes, float w0, float w1,
+    const Tile& t, float* out) {
+  const __m256 hb = _mm256_set1_ps(float(nb - 1)), hc = _mm256_set1_ps(float(nc - 1));
+  const __m256i mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
+  const __m256i air = _mm256_set1_epi16(kHuAirClamp);
+  const __m256i ia_lo = _mm256_load_si256(reinterpret_cast<const __m256i*>(t.a));
+  const __m256i ib_hi = _mm256_load_si256(reinterpret_cast<const __m256i*>(t.b));
+  const __m256 pb = _mm256_load_ps(t.pb), pc = _mm256_load_ps(t.pc);
+  const __m256 db = _mm256_load_ps(t.db), dc = _mm256_load_ps(t.dc);
+  const __m256 zero = _mm256_setzero_ps(), vw0 = _mm256_set1_ps(w0);
+  const __m256 vw1 = _mm256_set1_ps(w1 / 16384.0f);
+  const __m256i sb = _mm256_set1_epi32(int(sd.b)), sc = _mm256_set1_epi32(int(sd.c));
+  // The gather's upper word is the next slice, at most the last (ia <= na - 2).
+  const int* b32 = reinterpret_cast<const int*>(hu);
+  __m256 acc = zero;
+  for (int k = t.first; k <= t.last; ++k) {
+    const __m256i kk = _mm256_set1_epi32(k);
+    const __mmask8 live = _mm256_cmple_epi32_mask(ia_lo, kk) & _mm256_cmple_epi32_mask(kk, ib_hi);
+    if (!live) continue;
+    const int wa1 = int(std::lround(planes[k].fa * 16384.0f));
+    const __m256i wa = _mm256_set1_epi32((16384 - wa1) | (wa1 << 16));
+    const __m256 kf = _mm256_set1_ps(float(k - t.first));
+    const __m256 cb = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, db, pb), zero), hb);
+    const __m256 cc = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dc, pc), zero), hc);
+    const __m256i ib = _mm256_min_epi32(_mm256_cvttps_epi32(cb), mb);
+    const __m256i ic = _mm256_min_epi32(_mm256_cvttps_epi32(cc), mc);
+    const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
+    const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
+    const __m256i off =
+        _mm256_add_epi32(_mm256_set1_epi32(int(planes[k].offset)),
+                         _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
+    auto corner = [&](__m256i o) __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+      const __m256i g = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live, o, b32, 2);
+      return _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(g, air), wa));
+    };
+    const __m256 v00 = corner(off), v10 = corner(_mm256_add_epi32(off, sb));
+    const __m256 v01 = corner(_mm256_add_epi32(off, sc));
+    const __m256 v11 = corner(_mm256_add_epi32(off, _mm256_add_epi32(sb, sc)));
+    const __m256 c0 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v10, v00), v00);
+    const __m256 c1 = _mm256_fmadd_ps(fb, _mm256_sub_ps(v11, v01), v01);
+    const __m256 m = _mm256_fmadd_ps(vw1, _mm256_fmadd_ps(fc, _mm256_sub_ps(c1, c0), c0), vw0);
+    acc = _mm256_mask_add_ps(acc, live, acc, _mm256_max_ps(m, zero));
+  }
+  _mm256_storeu_ps(out, acc);
+}
+
 }  // namespace
 
 bool cpu_slices_tiles_available() {
@@ -446,9 +497,9 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     }
     return double(acc);
   };
-  // Eight rays at a time where an in-plane axis is x and the machine has AVX-512 (BW, VL).
-  const bool tiles = fast && use_avx2 && cpu_slices_tiles_available() && (sd.b == 1 || sd.c == 1) &&
-                     kernel != CpuSlicesKernel::per_ray;
+  // Eight rays at a time where the machine has AVX-512 (BW, VL).
+  const bool tiles =
+      fast && use_avx2 && cpu_slices_tiles_available() && kernel != CpuSlicesKernel::per_ray;
   std::vector<PlaneAt> planes;
   if (tiles) {
     planes.resize(std::size_t(st.planes));
@@ -490,8 +541,11 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
             t.pb[l] = float(r.pb + t.first * r.db), t.pc[l] = float(r.pc + t.first * r.dc);
             t.db[l] = float(r.db), t.dc[l] = float(r.dc);
           }
-          interior_water_tile(hu, v.hu.size(), sd, sd.c == 1, nb, nc, planes.data(), mu.w0, mu.w1,
-                              t, acc);
+          if (sd.a == 1)
+            interior_water_tile_across_x(hu, sd, nb, nc, planes.data(), mu.w0, mu.w1, t, acc);
+          else
+            interior_water_tile(hu, v.hu.size(), sd, sd.c == 1, nb, nc, planes.data(), mu.w0, mu.w1,
+                                t, acc);
         }
       }
       for (int l = 0; l < lanes; ++l) {

@@ -25,8 +25,8 @@ struct SliceStack {
 SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step);
 
 // How the interior slabs are summed: `best` takes eight rays of a row at a time where the
-// machine has AVX-512 (BW, VL) and an in-plane axis is x, else one ray at a time (AVX2 or
-// portable); `per_ray` always one ray at a time (tests compare the two).
+// machine has AVX-512 (BW, VL), else one ray at a time (AVX2 or portable); `per_ray` always
+// one ray at a time (tests compare the two).
 enum class CpuSlicesKernel { best, per_ray };
 bool cpu_slices_tiles_available();  // this CPU runs the eight-ray kernel
 

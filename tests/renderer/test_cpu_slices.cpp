@@ -1,8 +1,8 @@
 // The slices-cpu kernels against each other without a GL context (renderer/src/cpu_slices.h):
 // eight rays of a row at a time (AVX-512) must give the frame that one ray at a time gives, at
 // every pose, detector density, plane step and cast mask, including the planes that leave the
-// tile's fast path (rays straddling two voxel rows, spread over more than 30 voxels, near the
-// volume's last voxel) and rays that start inside the box.
+// tile's fast path (rays spread over more than two voxel rows or 30 voxels), the rays through
+// the volume's last voxels, and rays that start inside the box.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -74,7 +74,7 @@ TEST(CpuSlicesKernels, EightRaysAtATimeEqualOneRayAtATime) {
     double primary, secondary;
   };
   // AP and oblique (planes across y, x in-plane as C), steep cranial (planes across z, x as
-  // B), lateral (planes across x: one ray at a time in both).
+  // B), lateral and steep oblique (planes across x: the gathers of both slices at once).
   const Pose poses[] = {{0, 0}, {30, 20}, {-30, -35}, {20, 80}, {90, 0}};
   for (const Volume* v : {&thorax, &noise}) {
     const glm::dvec3 iso = v->grid.box_centre_lps();
