@@ -87,6 +87,36 @@ TEST(Subtractor, ARunsMaskRequestWaitsForAFrameOfThatRun) {
   EXPECT_NEAR(out.px[0], 0, 1e-6);
 }
 
+// A Mask control: a frame rendered from the state before it (already rendering when the
+// control arrived, finished after) does not take the mask, even at a new pose, and leaves the
+// request for the first frame that applied the control. (Seen in the daemon under load: a
+// breathing frame became the breath-hold mask.)
+TEST(Subtractor, AMaskRequestWaitsForAFrameThatAppliedIt) {
+  Subtractor sub;
+  EncodeOptions o;
+  bool captured = false;
+  sub.apply(frame(2), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 0, 3);
+  EXPECT_TRUE(captured);
+  sub.request_mask(0, 7);
+  captured = false;
+  Image out =
+      sub.apply(frame(3), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 0, 6);
+  EXPECT_FALSE(captured);
+  EXPECT_NEAR(out.px[0], 1, 1e-6);  // still the old mask
+  // An older frame at a new pose is that pose's mask, but the request stays.
+  out = sub.apply(frame(4), Subtraction::dsa, at(20), true, false, 1e4, o, {}, {}, &captured, 0, 6);
+  EXPECT_TRUE(captured);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+  captured = false;
+  out = sub.apply(frame(5), Subtraction::dsa, at(20), true, false, 1e4, o, {}, {}, &captured, 0, 7);
+  EXPECT_TRUE(captured);
+  EXPECT_NEAR(out.px[0], 0, 1e-6);
+  captured = false;
+  out = sub.apply(frame(6), Subtraction::dsa, at(20), true, false, 1e4, o, {}, {}, &captured, 0, 8);
+  EXPECT_FALSE(captured);
+  EXPECT_NEAR(out.px[0], 1, 1e-6);
+}
+
 TEST(Subtractor, ACheaperFrameNeverBecomesTheMask) {
   Subtractor sub;
   EncodeOptions o;

@@ -365,7 +365,7 @@ void Session::finish(Frame& f) {
       if (s.recording() && s.subtraction != protocol::Subtraction::off) native = img;
       bool mask = false;
       img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o, s.collimation, cover, &mask, s.take);
+                              f.n0, o, s.collimation, cover, &mask, s.take, s.applied);
       if (s.recording()) record(f, native ? *native : img, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
@@ -455,7 +455,7 @@ std::string Session::apply(const protocol::Control& c) {
   Applied a;
   std::optional<Injections::Accepted> accepted;
   bool dsa_run = false;
-  std::uint64_t take = 0;
+  std::uint64_t take = 0, applied = 0;
   {
     std::lock_guard lock(mutex_);
     a = server::apply(state_, c, dims_, deps_.limits);
@@ -465,10 +465,11 @@ std::string Session::apply(const protocol::Control& c) {
                      : injections_.accept(c, *a.injection, seconds_since_start());
     dsa_run = set_state(a.state);
     take = state_.take;
+    applied = state_.applied;
   }
   deps_.metrics.controls++;
   if (a.retime) clock_.retime(shared_from_this());
-  if (a.mask || dsa_run) subtractor_.request_mask(dsa_run ? take : 0);
+  if (a.mask || dsa_run) subtractor_.request_mask(dsa_run ? take : 0, applied);
   if (accepted) {
     viewers_.tell(accepted->echo);
     prepare(std::move(*accepted));

@@ -185,6 +185,7 @@ Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims
     a.state.devices = std::move(next);
   }
   a.state.last_seq = c.seq;
+  ++a.state.applied;
   check_cost(a.state, dims, limits);
   return a;
 }

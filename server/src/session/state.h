@@ -69,6 +69,8 @@ struct SessionState {
   std::shared_ptr<const DeviceScene> device_scene;
   std::vector<LumenFill> lumens;  // catheters an injection went through (the plan adds them)
   std::uint64_t last_seq = 0;     // the last control message applied
+  std::uint64_t applied = 0;      // controls applied in all: the server's count (client seqs
+                                  // need not increase)
   BreathingState breathing;
   HeartState heart;
 

@@ -7,10 +7,11 @@
 
 namespace fluoro::server {
 
-void Subtractor::request_mask(std::uint64_t from_take) {
+void Subtractor::request_mask(std::uint64_t from_take, std::uint64_t from_applied) {
   std::lock_guard lock(mutex_);
   requested_ = true;
   requested_take_ = std::max(requested_take_, from_take);
+  requested_applied_ = std::max(requested_applied_, from_applied);
 }
 
 double Subtractor::roadmap_floor(bool noisy, double n0) {
@@ -20,11 +21,12 @@ double Subtractor::roadmap_floor(bool noisy, double n0) {
 Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& proj,
                         bool full_quality, bool noisy, double n0, EncodeOptions& o,
                         const Collimation& c, const std::vector<std::uint8_t>& cover,
-                        bool* captured, std::uint64_t take) {
+                        bool* captured, std::uint64_t take, std::uint64_t applied) {
   if (mode == protocol::Subtraction::off) return p;
   std::lock_guard lock(mutex_);
-  const bool stale = (requested_ && take >= requested_take_) || !mask_ || !mask_projection_ ||
-                     !(*mask_projection_ == proj) || mask_->px.size() != p.px.size();
+  const bool asked = requested_ && take >= requested_take_ && applied >= requested_applied_;
+  const bool stale = asked || !mask_ || !mask_projection_ || !(*mask_projection_ == proj) ||
+                     mask_->px.size() != p.px.size();
   if (stale) {
     if (!full_quality) {  // the request stays for the first full-quality frame
       if (mode == protocol::Subtraction::roadmap) return p;
@@ -32,7 +34,7 @@ Image Subtractor::apply(Image p, protocol::Subtraction mode, const Projection& p
       o.window_hi = kDsaWindow[1];
       return Image(p.cols, p.rows);
     }
-    requested_ = false;
+    if (asked) requested_ = false;  // an older frame at a new pose leaves the request
     if (captured) *captured = true;
     mask_ = std::make_shared<Image>(p);
     mask_projection_ = proj;
