@@ -128,6 +128,9 @@ TEST(Server, AStillFrameBesideAMovingSessionIsRenderedInBands) {
   EXPECT_GT(a_after, a_before);
   std::lock_guard lock(cb.mutex);
   const auto& f = cb.frames.front();
+  // Its render time is the render thread's time on its bands, not the span with a's frames.
+  std::printf("b's first frame: render_us %u\n", f.header.render_us);
+  EXPECT_GT(f.header.render_us, 0u);
   ASSERT_EQ(f.payload.size(), std::size_t(256 * 256 * 4));
   // Whole: no row left empty (every row of the phantom's frame sees some attenuation).
   for (int j = 0; j < 256; ++j) {

@@ -48,6 +48,8 @@ class SceneQuality {
   void report(double ms);  // the frame's render and readback time
   // Full quality's measured time on this scene (ms; < 0: not measured yet), by any session.
   double full_ms() const { return quality_.measured().front(); }
+  // The last frame's budget (ms): its share of the render thread, as pick() set it.
+  double budget_ms() const { return quality_.target_ms(); }
 
  private:
   QualityMemory* memory_;

@@ -68,6 +68,7 @@ struct Session::Frame {
   SessionState s;  // the latest state when the render started
   Viewers::Wants wants;
   Clock::time_point t0, t1;  // render start and end
+  Clock::duration busy{};    // the render thread's time on it (a banded frame's waits excluded)
   Projection projection;
   RenderSettings settings;
   bool full_quality = true;  // not one of AdaptiveQuality's cheaper levels (only those mask)
@@ -156,6 +157,7 @@ void Session::render(Renderer& r) {
     banded_.reset();
     return clock_.fail();
   }
+  const auto start = Clock::now();
   Frame f;
   try {
     bool resumed = false;
@@ -165,19 +167,23 @@ void Session::render(Renderer& r) {
       // The latest pose wins: a C-arm moved since makes the frame stale, and the next plan a
       // cheaper moving one. Anything else (a pedal, an injection) lets the frame finish, so
       // that such controls faster than the bands cannot starve it.
-      SessionState now;
+      CArmPose pose;
+      Detector detector;
       {
         std::lock_guard lock(mutex_);
-        now = state_;
+        pose = state_.pose;
+        detector = state_.detector;
       }
-      resumed = Projection::from(now.pose, now.detector,
-                                 volume_->entry().volume->grid.box_centre_lps()) == f.projection;
+      resumed = Projection::from(pose, detector, volume_->entry().volume->grid.box_centre_lps()) ==
+                f.projection;
     }
     if (!resumed) f = plan();
     // What this session asks of the thread: frames it renders, not still ones the encoders
     // repeat for free (a session at rest drops out of the demand after a second).
     if (!f.still) deps_.demand->renew(this, f.s.fps);
-    if (!f.still && !draw(r, f)) {
+    const bool done = f.still || draw(r, f);
+    f.busy += Clock::now() - start;
+    if (!done) {
       banded_ = std::make_unique<Frame>(std::move(f));
       return submit();  // the next band, after the frames the others have queued
     }
@@ -288,7 +294,7 @@ int Session::bands_for(const Frame& f) const {
   const double demand = deps_.demand->fps();
   const double full_ms = quality_.full_ms();        // unknown before this scene's first full frame
   if (demand <= f.s.fps || full_ms <= 0) return 1;  // alone, one job is quickest
-  const double band_ms = std::max(kMinBandMs, 800.0 / demand);
+  const double band_ms = std::max(kMinBandMs, quality_.budget_ms());
   const int most = std::max(1, f.projection.detector.rows / 8);
   return std::clamp(int(std::ceil(full_ms / band_ms)), 1, most);
 }
@@ -334,7 +340,7 @@ void Session::account(Frame& f) {
   deps_.metrics.frames_rendered++;
   if (f.still || f.result.reused) deps_.metrics.frames_reused++;
   if (!f.still && !f.full_quality) deps_.metrics.frames_reduced++;
-  deps_.metrics.render_seconds.observe(seconds(f.t1 - f.t0));
+  deps_.metrics.render_seconds.observe(seconds(f.busy));
 }
 
 void Session::encode(Frame f) {
@@ -386,7 +392,7 @@ void Session::finish(Frame& f) {
     h.frame = f.number;
     h.capture_us = micros(f.t1);
     h.last_seq = s.last_seq;
-    h.render_us = micros(f.t1 - f.t0);
+    h.render_us = micros(f.busy);
     h.width = std::uint32_t(s.detector.cols);
     h.height = std::uint32_t(s.detector.rows);
     h.projection = f.projection.matrix();
