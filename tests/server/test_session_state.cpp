@@ -249,6 +249,25 @@ TEST(SceneQuality, TheDemandIsTheSumOfTheRatesRenewedInTheLastSecond) {
   EXPECT_DOUBLE_EQ(d.fps(t0 + 1300ms), 20.0);
 }
 
+// One full-quality frame in bands at a time, server-wide: the others wait (at their moving
+// level) until the holder releases, or until it has held the slot past kRefineStale.
+TEST(SceneQuality, OneSessionAtATimeRefinesInBands) {
+  using namespace std::chrono_literals;
+  FrameDemand d;
+  const auto t0 = FrameDemand::Clock::now();
+  int a = 0, b = 0, c = 0;
+  EXPECT_TRUE(d.claim_refine(&a, t0));
+  EXPECT_FALSE(d.claim_refine(&b, t0 + 10ms));
+  EXPECT_TRUE(d.claim_refine(&a, t0 + 20ms)) << "the holder's next band";
+  d.release_refine(&b);  // not b's: nothing changes
+  EXPECT_FALSE(d.claim_refine(&c, t0 + 30ms));
+  d.release_refine(&a);
+  EXPECT_TRUE(d.claim_refine(&c, t0 + 40ms));
+  EXPECT_FALSE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale - 1ms));
+  EXPECT_TRUE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale)) << "c held it too long";
+  EXPECT_FALSE(d.claim_refine(&c, t0 + 50ms + FrameDemand::kRefineStale));
+}
+
 }  // namespace
 }  // namespace fluoro::server
 

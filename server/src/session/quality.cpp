@@ -49,6 +49,19 @@ double FrameDemand::fps(Clock::time_point now) const {
   return total;
 }
 
+bool FrameDemand::claim_refine(const void* who, Clock::time_point now) {
+  std::lock_guard lock(mutex_);
+  if (refining_ && refining_ != who && now - refining_since_ < kRefineStale) return false;
+  if (refining_ != who) refining_since_ = now;
+  refining_ = who;
+  return true;
+}
+
+void FrameDemand::release_refine(const void* who) {
+  std::lock_guard lock(mutex_);
+  if (refining_ == who) refining_ = nullptr;
+}
+
 bool MotionHold::moving(bool moved, Clock::time_point now, double fps) {
   if (moved) last_move_ = now;
   return last_move_ && std::chrono::duration<double>(now - *last_move_).count() <

@@ -28,6 +28,15 @@ class FrameDemand {
   void renew(const void* who, double fps, Clock::time_point now = Clock::now());
   double fps(Clock::time_point now = Clock::now()) const;  // the total
 
+  // One full-quality frame in bands at a time: a still scene refines when the thread has
+  // room, not every still scene at once (twelve sessions each coming to rest once a second ask
+  // 12 x 0.3 s of full frames a second at 512^2 on llvmpipe, and the streaming sessions' frames
+  // wait behind them). true: `who` may render one now (again true for the holder); a holder
+  // that has neither released nor finished in kRefineStale loses it.
+  static constexpr std::chrono::seconds kRefineStale{5};
+  bool claim_refine(const void* who, Clock::time_point now = Clock::now());
+  void release_refine(const void* who);  // done, or given up (no-op for another's)
+
  private:
   struct Claim {
     double fps;
@@ -35,6 +44,8 @@ class FrameDemand {
   };
   mutable std::mutex mutex_;
   mutable std::map<const void*, Claim> claims_;  // stale ones pruned by fps()
+  const void* refining_ = nullptr;
+  Clock::time_point refining_since_;
 };
 
 class SceneQuality {

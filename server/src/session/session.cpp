@@ -155,6 +155,7 @@ void Session::submit() {
 void Session::render(Renderer& r) {
   if (!volume_) {  // stopped and released
     banded_.reset();
+    deps_.demand->release_refine(this);
     return clock_.fail();
   }
   const auto start = Clock::now();
@@ -189,9 +190,11 @@ void Session::render(Renderer& r) {
     }
   } catch (const std::exception& e) {
     banded_.reset();
+    deps_.demand->release_refine(this);
     return render_failed(e);
   }
-  if (clock_.end()) submit();  // behind: straight to the back of the queue again
+  deps_.demand->release_refine(this);  // a full frame finished, or none was in bands
+  if (clock_.end()) submit();          // behind: straight to the back of the queue again
   account(f);
   encode(std::move(f));
 }
@@ -237,7 +240,17 @@ Session::Frame Session::plan() {
   const bool dynamic = s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off ||
                        s.tube.abc || full.motion.active();
   // A recorded frame needs its pixels (the renderer may still reuse its image).
-  if (!dynamic && !s.recording()) f.still = stills_.find(f.key);
+  const bool may_repeat = !dynamic && !s.recording();
+  if (may_repeat) f.still = stills_.find(f.key);
+  if (!f.still && f.full_quality && !changing && bands_for(f) > 1 &&
+      !deps_.demand->claim_refine(this)) {
+    // Another session's full frame is in bands: this one stays at the level it would move at,
+    // its last frame repeated when that was it (its cheap frame at this pose, just rendered).
+    f.settings = quality_.pick(e.id, s, full, true, deps_.demand->fps());
+    f.full_quality = f.settings == full;
+    f.key.settings = f.settings;
+    if (may_repeat) f.still = stills_.find(f.key);
+  }
   active_boluses_ = int(boluses.size());
   return f;
 }
@@ -580,6 +593,7 @@ void Session::release_volume(Renderer& r) {
   if (volume_) boluses_.release(r, volume_->entry().gl_id);
   volume_.reset();
   banded_.reset();
+  deps_.demand->release_refine(this);
 }
 
 void Session::count_dropped() {
