@@ -98,7 +98,7 @@ TEST(CpuSlicesKernels, EightRaysAtATimeEqualOneRayAtATime) {
                 v == &noise);
     // A cast mask (as the refined render's passes give): tiles of scattered rays.
     const Projection p = view(30, 20, {96, 96}, iso);
-    std::vector<std::uint8_t> cast(96 * 96);
+    std::vector<std::uint8_t> cast(std::size_t(96) * 96);
     std::mt19937 rng(5);
     for (auto& c : cast) c = std::uint8_t(rng() % 3 == 0);
     expect_same(*v, p, 1.0, &cast, v->name + " a third of the rays", v == &noise);
