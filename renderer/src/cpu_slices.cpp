@@ -186,11 +186,32 @@ struct Tile {
   alignas(32) float db[8], dc[8];  // ... and its change per plane
 };
 
+#define FLUORO_AVX512 __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl")))
+
+// The lanes that need plane k: those whose interior planes [a, b] hold it.
+FLUORO_AVX512 inline __mmask8 live_at(int k, __m256i a, __m256i b) {
+  const __m256i kk = _mm256_set1_epi32(k);
+  return _mm256_cmple_epi32_mask(a, kk) & _mm256_cmple_epi32_mask(kk, b);
+}
+
+// One in-plane axis of the eight lanes at plane `first + kf`: the voxel at or below each
+// position (clamped to the voxel centres [0, top], at most `last`) and the weight of the next.
+struct AxisAt {
+  __m256i i;
+  __m256 f;
+};
+FLUORO_AVX512 inline AxisAt axis_at(__m256 kf, __m256 d, __m256 p, __m256 top, __m256i last) {
+  const __m256 c =
+      _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, d, p), _mm256_setzero_ps()), top);
+  const __m256i i = _mm256_min_epi32(_mm256_cvttps_epi32(c), last);
+  return {i, _mm256_sub_ps(c, _mm256_cvtepi32_ps(i))};
+}
+
 // hu: the volume of `size` voxels. x_is_c: the stride-1 in-plane axis is C (else B).
 // Writes each lane's sum of mu over its interior planes to `out`.
-__attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_water_tile(
-    const std::int16_t* hu, std::size_t size, Strides sd, bool x_is_c, int nb, int nc,
-    const PlaneAt* planes, float w0, float w1, const Tile& t, float* out) {
+FLUORO_AVX512 void interior_water_tile(const std::int16_t* hu, std::size_t size, Strides sd,
+                                       bool x_is_c, int nb, int nc, const PlaneAt* planes, float w0,
+                                       float w1, const Tile& t, float* out) {
   const int nx = x_is_c ? nc : nb, ny = x_is_c ? nb : nc;
   const std::ptrdiff_t sy = x_is_c ? sd.b : sd.c;
   const __m256 hx = _mm256_set1_ps(float(nx - 1)), hy = _mm256_set1_ps(float(ny - 1));
@@ -208,19 +229,15 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
   const int* b32 = reinterpret_cast<const int*>(hu);
   __m256 acc = zero;
   for (int k = t.first; k <= t.last; ++k) {
-    const __m256i kk = _mm256_set1_epi32(k);
-    const __mmask8 live = _mm256_cmple_epi32_mask(ia_lo, kk) & _mm256_cmple_epi32_mask(kk, ib_hi);
+    const __mmask8 live = live_at(k, ia_lo, ib_hi);
     if (!live) continue;
     // The plane's position along the stack axis: the same for every lane.
     const std::ptrdiff_t plane = planes[k].offset;
     const __m256 fa = _mm256_set1_ps(planes[k].fa);
     const __m256 kf = _mm256_set1_ps(float(k - t.first));
-    const __m256 cx = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dx, px), zero), hx);
-    const __m256 cy = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dy, py), zero), hy);
-    const __m256i ix = _mm256_min_epi32(_mm256_cvttps_epi32(cx), mx);
-    const __m256i iy = _mm256_min_epi32(_mm256_cvttps_epi32(cy), my);
-    const __m256 fx = _mm256_sub_ps(cx, _mm256_cvtepi32_ps(ix));
-    const __m256 fy = _mm256_sub_ps(cy, _mm256_cvtepi32_ps(iy));
+    const AxisAt ax = axis_at(kf, dx, px, hx, mx), ay = axis_at(kf, dy, py, hy, my);
+    const __m256i ix = ax.i, iy = ay.i;
+    const __m256 fx = ax.f, fy = ay.f;  // (named: lambdas below capture them)
     // Lanes are in detector order, so x is usually monotonic across them: the lowest is lane
     // 0's or lane 7's.
     const int y0 = _mm256_cvtsi256_si32(iy), y7 = _mm256_extract_epi32(iy, 7);
@@ -237,8 +254,7 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
         _mm256_mask_cmpgt_epu32_mask(live, d, _mm256_set1_epi32(30)) == 0 &&
         base + sd.a + (up ? 2 : 1) * sy + 32 <= std::ptrdiff_t(size)) {
       const __m256i idx = _mm256_or_si256(d, _mm256_slli_epi32(_mm256_add_epi32(d, one), 16));
-      auto row = [&](std::ptrdiff_t o)
-          __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+      auto row = [&](std::ptrdiff_t o) FLUORO_AVX512 {
         const auto* q = reinterpret_cast<const __m256i*>(hu + o);
         return _mm256_permutex2var_epi16(_mm256_loadu_si256(q), idx, _mm256_loadu_si256(q + 1));
       };
@@ -267,8 +283,7 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
     const __m256i wx1 = _mm256_cvtps_epi32(_mm256_mul_ps(fx, _mm256_set1_ps(16384.0f)));
     const __m256i wx = _mm256_or_si256(_mm256_sub_epi32(_mm256_set1_epi32(16384), wx1),
                                        _mm256_slli_epi32(wx1, 16));
-    auto slice = [&](__m256i row0, __m256i row1)
-        __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+    auto slice = [&](__m256i row0, __m256i row1) FLUORO_AVX512 {
       const __m256 c0 = _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(row0, air), wx));
       const __m256 c1 = _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(row1, air), wx));
       return _mm256_fmadd_ps(fy, _mm256_sub_ps(c1, c0), c0);
@@ -284,9 +299,9 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
 // plane's two voxel slices are, so one 32-bit gather per in-plane corner fetches both slices
 // and one multiply-add weighs them (1 - fa, fa): four gathers for eight rays, where the
 // per-ray loop needs eight for eight planes of one ray.
-__attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_water_tile_across_x(
-    const std::int16_t* hu, Strides sd, int nb, int nc, const PlaneAt* planes, float w0, float w1,
-    const Tile& t, float* out) {
+FLUORO_AVX512 void interior_water_tile_across_x(const std::int16_t* hu, Strides sd, int nb, int nc,
+                                                const PlaneAt* planes, float w0, float w1,
+                                                const Tile& t, float* out) {
   const __m256 hb = _mm256_set1_ps(float(nb - 1)), hc = _mm256_set1_ps(float(nc - 1));
   const __m256i mb = _mm256_set1_epi32(nb - 2), mc = _mm256_set1_epi32(nc - 2);
   const __m256i air = _mm256_set1_epi16(kHuAirClamp);
@@ -301,22 +316,18 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
   const int* b32 = reinterpret_cast<const int*>(hu);
   __m256 acc = zero;
   for (int k = t.first; k <= t.last; ++k) {
-    const __m256i kk = _mm256_set1_epi32(k);
-    const __mmask8 live = _mm256_cmple_epi32_mask(ia_lo, kk) & _mm256_cmple_epi32_mask(kk, ib_hi);
+    const __mmask8 live = live_at(k, ia_lo, ib_hi);
     if (!live) continue;
     const int wa1 = int(std::lround(planes[k].fa * 16384.0f));
     const __m256i wa = _mm256_set1_epi32((16384 - wa1) | (wa1 << 16));
     const __m256 kf = _mm256_set1_ps(float(k - t.first));
-    const __m256 cb = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, db, pb), zero), hb);
-    const __m256 cc = _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(kf, dc, pc), zero), hc);
-    const __m256i ib = _mm256_min_epi32(_mm256_cvttps_epi32(cb), mb);
-    const __m256i ic = _mm256_min_epi32(_mm256_cvttps_epi32(cc), mc);
-    const __m256 fb = _mm256_sub_ps(cb, _mm256_cvtepi32_ps(ib));
-    const __m256 fc = _mm256_sub_ps(cc, _mm256_cvtepi32_ps(ic));
+    const AxisAt ab = axis_at(kf, db, pb, hb, mb), ac = axis_at(kf, dc, pc, hc, mc);
+    const __m256i ib = ab.i, ic = ac.i;
+    const __m256 fb = ab.f, fc = ac.f;
     const __m256i off =
         _mm256_add_epi32(_mm256_set1_epi32(int(planes[k].offset)),
                          _mm256_add_epi32(_mm256_mullo_epi32(ib, sb), _mm256_mullo_epi32(ic, sc)));
-    auto corner = [&](__m256i o) __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) {
+    auto corner = [&](__m256i o) FLUORO_AVX512 {
       const __m256i g = _mm256_mmask_i32gather_epi32(_mm256_setzero_si256(), live, o, b32, 2);
       return _mm256_cvtepi32_ps(_mm256_madd_epi16(_mm256_max_epi16(g, air), wa));
     };
@@ -330,6 +341,8 @@ __attribute__((target("avx2,fma,avx512f,avx512bw,avx512vl"))) void interior_wate
   }
   _mm256_storeu_ps(out, acc);
 }
+
+#undef FLUORO_AVX512
 
 }  // namespace
 
