@@ -364,9 +364,13 @@ SliceStack slice_stack(const VolumeGrid& g, const Projection& p, double step) {
   return s;
 }
 
-Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
-                        const SliceStack& st, const Motion* motion,
-                        const std::vector<std::uint8_t>* cast, CpuSlicesKernel kernel) {
+namespace {
+
+// render_cpu_slices into `img` (the detector's size): only the pixels `cast` marks (all
+// without), the others left as they are.
+void cpu_slices_into(const Volume& v, const Projection& p, const Attenuation& att,
+                     const SliceStack& st, const Motion* motion,
+                     const std::vector<std::uint8_t>* cast, CpuSlicesKernel kernel, Image& img) {
   if (motion && !motion->active()) motion = nullptr;
   const VolumeGrid& g = v.grid;
   const int A = st.axis, B = (A + 1) % 3, C = (A + 2) % 3;
@@ -525,7 +529,6 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
     }
   }
 
-  Image img(p.detector.cols, p.detector.rows);
   parallel_for(img.rows, [&](int j) {
     const std::uint8_t* wanted = cast ? cast->data() + std::size_t(j) * img.cols : nullptr;
     // This row's rays, in detector order.
@@ -568,6 +571,15 @@ Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation&
       }
     }
   });
+}
+
+}  // namespace
+
+Image render_cpu_slices(const Volume& v, const Projection& p, const Attenuation& att,
+                        const SliceStack& st, const Motion* motion,
+                        const std::vector<std::uint8_t>* cast, CpuSlicesKernel kernel) {
+  Image img(p.detector.cols, p.detector.rows);
+  cpu_slices_into(v, p, att, st, motion, cast, kernel, img);
   return img;
 }
 
@@ -643,9 +655,7 @@ Image render_cpu_slices_refined(const Volume& v, const Projection& p, const Atte
           }
         }
     }
-  const Image rest = render_cpu_slices(v, p, att, st, motion, &cast);
-  for (std::size_t k = 0; k < cast.size(); ++k)
-    if (cast[k]) img.px[k] = rest.px[k];
+  cpu_slices_into(v, p, att, st, motion, &cast, CpuSlicesKernel::best, img);
   // The smooth cells' inner pixels, bilinear from their corners (a pixel on the edge of a
   // cell that was cast keeps its ray).
   for (int b = 0; b + 1 < ny; ++b)
