@@ -58,6 +58,9 @@ cli_error(negative_sod "sod must be > 0 mm" ${F} render --phantom --sod -5 --out
 cli_error(angle_range "primary-angle must be within" ${F} render --phantom --primary-angle 181 --out x.png)
 cli_error(missing_file "no-such.mha: no such file or folder" ${F} info no-such.mha)
 cli_error(unknown_method "method must be one of" ${F} render --phantom --method magic --out x.png)
+cli_error(refine_range "refine-tolerance must be in .0, 0.1. .0: off." ${F} render --phantom --dims 16x16x16 --method slices-cpu --refine-tolerance 0.5 --out x.png)
+cli_error(refine_nan "refine-tolerance: 'nan' is not 1 finite numbers" ${F} render --phantom --method slices-cpu --refine-tolerance nan --out x.png)
+cli_error(refine_method "refine-tolerance needs slices-cpu" ${F} render --phantom --dims 16x16x16 --refine-tolerance 1e-3 --out x.png)
 cli_error(unknown_option "unknown option --colour" ${F} render --phantom --colour red --out x.png)
 cli_error(devices_one_point "bad_devices.json: devices\\[0\\]\\.points: has 1 points"
           bash -c "echo '{\"devices\":[{\"id\":\"w\",\"kind\":\"guidewire\",\"points\":[[0,0,0]],\"diameter_mm\":0.5}]}' > bad_devices.json && exec ${F} render --phantom --dims 8x8x8 --devices bad_devices.json --out x.png")

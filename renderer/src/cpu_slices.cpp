@@ -170,8 +170,10 @@ __attribute__((target("avx2,fma"))) float interior_water_avx2(
 // the other axis and lie within a few voxels along x. Two 32-byte loads of that row and one
 // two-source word permute (vpermt2w) then give each lane its two neighbours along x, so a plane
 // costs eight loads and four permutes for eight rays where the per-ray loop spends four gathers on
-// eight planes of one ray. Planes where the rays straddle two rows, spread over more than 30
-// voxels, or could read past the volume's end take the gathers, or the scalar loop.
+// eight planes of one ray. Rays that straddle two rows load a third and blend; planes where
+// they spread over more than two rows or 30 voxels, or whose loads would pass the volume's
+// end, take masked gathers.
+
 // Where plane k reads the stack axis: the offset of its lower voxel slice, and the weight of
 // the upper one (the same for every ray).
 struct PlaneAt {
