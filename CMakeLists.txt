@@ -36,6 +36,7 @@ add_compile_options(-Wall -Wextra)
 add_subdirectory(protocol)   # fluoro_protocol: wire messages, validation, the binary frame header
 add_subdirectory(renderer)   # fluoro_renderer: volumes, phantom, physics, geometry, GL methods, references
 add_subdirectory(dicom)      # fluoro_dicom: recorded runs as DICOM XA files (DCMTK)
+add_subdirectory(sim)        # fluoro_sim: devices, exposure, the detector chain, the frame function
 add_subdirectory(bench)      # fluoro_bench: the speed-against-error benchmark (fluoro bench)
 add_subdirectory(cli)        # fluoro: the command line (render, info, phantom, bench)
 add_subdirectory(server)     # fluorod: the render server (HTTP, WebSocket, MJPEG)

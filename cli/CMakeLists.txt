@@ -1,5 +1,5 @@
-add_executable(fluoro main.cpp options.cpp)
-# fluoro_server for the session's device model (session/devices.h), so --devices renders what a
-# session would.
-target_link_libraries(fluoro PRIVATE fluoro_renderer fluoro_bench fluoro_protocol fluoro_server fluoro_dicom
+add_executable(fluoro main.cpp render.cpp options.cpp)
+# fluoro_sim for the frame a session makes (sim/frame.h): `fluoro render` renders a session spec
+# through the same frame function as fluorod.
+target_link_libraries(fluoro PRIVATE fluoro_sim fluoro_renderer fluoro_bench fluoro_protocol fluoro_dicom
                       nlohmann_json::nlohmann_json)

@@ -5,6 +5,7 @@ add_library(fluoro_renderer
   src/spectrum.cpp
   src/contrast.cpp
   src/detector.cpp
+  src/bends.cpp
   src/devices.cpp
   src/compare.cpp
   src/cpu_slices.cpp

@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -f build/compile_commands.json ] || { echo "tidy: no build/compile_commands.json (run scripts/build.sh)"; exit 1; }
-mapfile -t files < <(git ls-files 'renderer/src/*.cpp' 'protocol/src/*.cpp' 'server/src/*.cpp' 'dicom/src/*.cpp' \
+mapfile -t files < <(git ls-files 'renderer/src/*.cpp' 'protocol/src/*.cpp' 'sim/src/*.cpp' 'server/src/*.cpp' 'dicom/src/*.cpp' \
   'cli/*.cpp' 'bench/src/*.cpp' 'client-demo/*.cpp')
 echo "tidy: ${#files[@]} files"
 if run-clang-tidy -quiet -p build -j "${FLUORO_TIDY_JOBS:-2}" "${files[@]}" > build/tidy.log 2>&1; then

@@ -1,13 +1,13 @@
 # fluoro_server: everything fluorod is but its main(), as a library, so that the session state,
 # the subtractor and the routes are unit-tested in process (tests/server/); fluorod links it.
-# Beast and Asio stay in http.cpp, api.cpp, main.cpp and session/clock.*.
+# Beast and Asio stay in http.cpp, api.cpp, main.cpp and session/clock.*. What a frame is made
+# of is the simulation's (sim/, fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
   src/render_service.cpp src/volumes.cpp src/encode.cpp src/api.cpp src/http.cpp
-  src/session/state.cpp src/session/beams.cpp src/session/clock.cpp src/session/viewers.cpp
-  src/session/contrast.cpp src/session/exposure.cpp src/session/subtractor.cpp
-  src/session/quality.cpp src/session/frames.cpp src/session/devices.cpp
-  src/session/recorder.cpp src/session/physiology.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+  src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
+  src/session/subtractor.cpp src/session/quality.cpp src/session/stills.cpp
+  src/session/recorder.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target
 # makes it, so that the targets compiling it never run the generator side by side.
@@ -34,7 +34,7 @@ add_library(fluoro_server STATIC ${FLUORO_SERVER_SOURCES})
 add_dependencies(fluoro_server fluoro_openapi_json)
 # Private headers, public to the tests only: the server is not a library for others.
 target_include_directories(fluoro_server PUBLIC src)
-target_link_libraries(fluoro_server PUBLIC fluoro_protocol ${FLUORO_SERVER_LIBS})
+target_link_libraries(fluoro_server PUBLIC fluoro_sim fluoro_protocol ${FLUORO_SERVER_LIBS})
 add_executable(fluorod src/main.cpp)
 target_link_libraries(fluorod PRIVATE fluoro_server)
 # --as-needed drops the libraries the renderer's archive lists but fluorod never references
@@ -44,8 +44,8 @@ target_link_options(fluorod PRIVATE -Wl,--as-needed)
 
 # Sanitized twins for the server tests (tests/CMakeLists.txt, sanitize.*): everything a client's
 # bytes reach is instrumented: the server, the protocol, the volume readers, the contrast
-# distance fields. The GL renderer and the physics link as they are (uninstrumented), which
-# keeps the two extra builds to a few minutes.
+# distance fields, the simulation's state rules and device model. The GL renderer and the
+# physics link as they are (uninstrumented), which keeps the two extra builds to a few minutes.
 option(FLUORO_SANITIZED_DAEMONS "Build fluorod-asan (ASan + UBSan) and fluorod-tsan" ON)
 if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set(FLUORO_SANITIZE_asan -fsanitize=address,undefined -fno-sanitize-recover=undefined)
@@ -54,10 +54,11 @@ if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set(FLUORO_SANITIZE_tsan ${FLUORO_SANITIZE_tsan} PARENT_SCOPE)
   foreach(kind asan tsan)
     add_executable(fluorod-${kind} src/main.cpp ${FLUORO_SERVER_SOURCES}
-      ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp
+      ${FLUORO_PROTOCOL_MESSAGES} ${FLUORO_SIM_SOURCES}
       ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/contrast.cpp)
-    target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include src)
+    target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include
+                               ${PROJECT_SOURCE_DIR}/sim/include src)
     target_compile_options(fluorod-${kind} PRIVATE -O1 -g1 -fno-omit-frame-pointer ${FLUORO_SANITIZE_${kind}})
     target_link_options(fluorod-${kind} PRIVATE ${FLUORO_SANITIZE_${kind}} -Wl,--as-needed)
     target_link_libraries(fluorod-${kind} PRIVATE ${FLUORO_SERVER_LIBS} ZLIB::ZLIB ${ITK_LIBRARIES})

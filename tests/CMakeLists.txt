@@ -1,8 +1,8 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# The tests mirror the modules: tests/renderer/, tests/protocol/, tests/server/; what several
-# files share lives in tests/support/ (included as "support/...").
+# The tests mirror the modules: tests/renderer/, tests/protocol/, tests/sim/, tests/server/; what
+# several files share lives in tests/support/ (included as "support/...").
 include_directories(${CMAKE_CURRENT_SOURCE_DIR})
 
 # One executable per area; tests that render share the process's GL context
@@ -36,11 +36,18 @@ add_executable(test_dicom dicom/test_dicom.cpp)
 target_link_libraries(test_dicom PRIVATE fluoro_dicom DCMTK::dcmdata GTest::gtest_main)
 gtest_discover_tests(test_dicom)
 
-# The server's pieces in process (fluoro_server): the session state, the subtractor, the
+# The simulation (fluoro_sim) in process: its state rules, devices, dose, the settings lists and
+# the frame function's steps (the frame tests render, through this process's GL).
+add_executable(test_sim sim/test_state.cpp sim/test_devices.cpp sim/test_exposure.cpp
+               sim/test_settings.cpp sim/test_frame.cpp sim/test_beams.cpp support/renderer.cpp)
+target_link_libraries(test_sim PRIVATE fluoro_sim GTest::gtest_main)
+target_compile_definitions(test_sim PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
+gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# The server's pieces in process (fluoro_server): quality, the subtractor, the recorder, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
-add_executable(test_server_units server/test_session_state.cpp server/test_subtractor.cpp
-               server/test_routes.cpp server/test_devices_state.cpp server/test_exposure.cpp
-               server/test_operations_units.cpp server/test_recorder.cpp)
+add_executable(test_server_units server/test_quality.cpp server/test_subtractor.cpp server/test_stills.cpp
+               server/test_routes.cpp server/test_operations_units.cpp server/test_recorder.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -112,7 +119,7 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
-               server/test_operations.cpp server/test_motion.cpp)
+               server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE
@@ -120,9 +127,10 @@ target_compile_definitions(test_server PRIVATE
   FLUOROD_PATH="$<TARGET_FILE:fluorod>"
   LOADTEST_PATH="$<TARGET_FILE:fluoro-loadtest>"
   TRAINER_PATH="$<TARGET_FILE:fluoro-trainer>"
+  FLUORO_CLI_PATH="$<TARGET_FILE:fluoro>"
   FLUORO_WEB_ROOT="${PROJECT_SOURCE_DIR}/client-demo/web"
   HAPROXY_CONFIG_SCRIPT="${PROJECT_SOURCE_DIR}/docker/haproxy-config.sh")
-add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer)
+add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer fluoro)
 # Each end-to-end test appends what its clients received (every HTTP answer, event and frame
 # header) to the wire log (FLUORO_WIRE_LOG, protocol/src/client.cpp); conformance.api then checks
 # all of it against docs/openapi.yaml and docs/asyncapi.yaml. Cleared first in every run.
@@ -175,7 +183,7 @@ if(TARGET fluorod-asan)
   add_dependencies(test_server fluorod-asan fluorod-tsan)
   # The protocol's parsers and the volume readers, instrumented with their unit tests.
   add_executable(test_protocol_asan protocol/test_protocol.cpp protocol/test_devices.cpp
-                 ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+                 ${FLUORO_PROTOCOL_MESSAGES})
   target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
   target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
   add_executable(test_volume_io_asan renderer/test_volume_io.cpp support/renderer.cpp

@@ -32,6 +32,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fluoro/protocol/client.h"
+#include "fluoro/sim/devices.h"
 #include "vessel_path.h"
 
 namespace {
@@ -353,8 +354,10 @@ int run_devices(const Options& o) {
   fluoro::trainer::VesselPath path;
   try {
     path = fluoro::trainer::vessel_path(fetch_chain(o));
-    // The protocol's own point rules, checked here for the thickest tube the path carries.
-    check_device_points(as_points(path.points), fluoro::trainer::kMaxTubeRadiusMm, "path");
+    // The protocol's point rules and the bend rule, checked here for the thickest tube the path
+    // carries.
+    check_device_points(as_points(path.points), "path");
+    fluoro::sim::check_bends(as_points(path.points), fluoro::trainer::kMaxTubeRadiusMm, "path");
   } catch (const std::exception& e) {
     std::cerr << "fluoro-trainer: " << e.what() << "\n";
     return 1;

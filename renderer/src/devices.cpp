@@ -195,10 +195,6 @@ std::string at_point(std::size_t tube, std::size_t point) {
   return "devices: tube " + std::to_string(tube) + ", point " + std::to_string(point);
 }
 
-double tan_half_turn(glm::dvec3 a, glm::dvec3 b) {  // a, b unit directions
-  return glm::length(glm::cross(a, b)) / (1.0 + glm::dot(a, b));
-}
-
 }  // namespace
 
 namespace detail {
@@ -243,17 +239,26 @@ DeviceSegments cut(const DeviceScene& scene) {
       if (!std::isfinite(p[k].x) || !std::isfinite(p[k].y) || !std::isfinite(p[k].z) ||
           glm::length(p[k]) > 1e5)
         throw InvalidSetting("devices", at_point(ti, k) + " is not finite or beyond 100 m");
+    const double r = 0.5 * t.outer_mm;
+    if (const auto f = bend_fault(p, r)) {
+      using Kind = BendFault::Kind;
+      const std::string where = at_point(ti, f->point);
+      if (f->kind == Kind::short_segment)
+        throw InvalidSetting(
+            "devices", where + ": a segment shorter than " + std::to_string(kMinSegmentMm) + " mm");
+      if (f->kind == Kind::sharp_turn)
+        throw InvalidSetting("devices", where + ": a turn of more than 90 degrees");
+      throw InvalidSetting("devices", where + ": a bend sharper than the tube (radius " +
+                                          std::to_string(r) + " mm) allows on a " +
+                                          std::to_string(f->length_mm) + " mm segment");
+    }
     const std::size_t n = p.size() - 1;
     std::vector<glm::dvec3> dir(n);
     std::vector<double> len(n);
     for (std::size_t k = 0; k < n; ++k) {
       len[k] = glm::distance(p[k], p[k + 1]);
-      if (len[k] < kMinSegmentMm)
-        throw InvalidSetting("devices", at_point(ti, k + 1) + ": a segment shorter than " +
-                                            std::to_string(kMinSegmentMm) + " mm");
       dir[k] = (p[k + 1] - p[k]) / len[k];
     }
-    const double r = 0.5 * t.outer_mm;
     for (std::size_t k = 0; k < n; ++k) {
       DeviceSegment s;
       s.p0 = p[k];
@@ -264,27 +269,17 @@ DeviceSegments cut(const DeviceScene& scene) {
       s.slot = slot;
       double h0 = 0, h1 = 0;
       if (k > 0) {
-        if (glm::dot(dir[k - 1], dir[k]) < 0)
-          throw InvalidSetting("devices", at_point(ti, k) + ": a turn of more than 90 degrees");
         s.n0 = glm::normalize(dir[k - 1] + dir[k]);
         h0 = tan_half_turn(dir[k - 1], dir[k]);
       } else {
         s.n0 = dir[k];
       }
       if (k + 1 < n) {
-        if (glm::dot(dir[k], dir[k + 1]) < 0)
-          throw InvalidSetting("devices", at_point(ti, k + 1) + ": a turn of more than 90 degrees");
         s.n1 = glm::normalize(dir[k] + dir[k + 1]);
         h1 = tan_half_turn(dir[k], dir[k + 1]);
       } else {
         s.n1 = dir[k];
       }
-      // The two planes must not cross inside the tube, or its inner side would fold over.
-      if (r * (h0 + h1) > len[k] * (1 + 1e-9))
-        throw InvalidSetting("devices", at_point(ti, k + 1) +
-                                            ": a bend sharper than the tube (radius " +
-                                            std::to_string(r) + " mm) allows on a " +
-                                            std::to_string(len[k]) + " mm segment");
       s.overhang = r * std::max(h0, h1);
       out.segments.push_back(s);
     }

@@ -50,4 +50,19 @@ void write_image(const std::string& path, const Image& p, Quantity q, const Disp
     throw std::runtime_error(path + ": cannot write: " + out->geterror());
 }
 
+Image read_image(const std::string& path) {
+  auto in = OIIO::ImageInput::open(path);
+  if (!in) throw std::runtime_error(path + ": cannot read: " + OIIO::geterror());
+  const OIIO::ImageSpec& spec = in->spec();
+  if (spec.width < 1 || spec.height < 1 || spec.nchannels < 1 ||
+      std::size_t(spec.width) * std::size_t(spec.height) > std::size_t(8192) * 8192)
+    throw std::runtime_error(path + ": not a single image of at most 8192 x 8192 pixels");
+  std::vector<float> px(std::size_t(spec.width) * spec.height * spec.nchannels);
+  if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, px.data()))
+    throw std::runtime_error(path + ": cannot read: " + in->geterror());
+  Image img(spec.width, spec.height);
+  for (std::size_t k = 0; k < img.px.size(); ++k) img.px[k] = px[k * std::size_t(spec.nchannels)];
+  return img;
+}
+
 }  // namespace fluoro

@@ -1,5 +1,7 @@
 // The REST API (docs/PROTOCOL.md): routes, JSON bodies, and every refusal as an ApiError.
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <cstdio>
 
 #include <boost/asio/ip/address.hpp>
@@ -9,11 +11,11 @@
 
 #include "encode.h"
 #include "fluoro/dicom/run.h"
+#include "fluoro/sim/frame.h"
 #include "log.h"
 #include "openapi.h"
 #include "routing.h"
 #include "server.h"
-#include "session/beams.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -39,7 +41,8 @@ json describe(const VolumeEntry& e, bool patient_identity) {
     j["origin_mm"] = {g.origin.x, g.origin.y, g.origin.z};
     j["hu_range"] = {e.hu_range[0], e.hu_range[1]};
     std::string refused;
-    const bool patient = run_identity(e.volume->patient, patient_identity, &refused).has_value();
+    const bool patient =
+        sim::run_identity(e.volume->patient, patient_identity, &refused).has_value();
     j["runs_identity"] = patient ? "patient" : "anonymous";
     if (!refused.empty()) j["runs_identity_refused"] = refused;
   }
@@ -59,7 +62,7 @@ json vessels_of(const std::optional<VolumeEntry>& e, const std::string& id) {
                        "grid) or grow them (POST /v1/volumes/" +
                        shown + "/vessels)");
   json list = json::array();
-  for (const VesselAxis& a : *e->axes) {
+  for (const sim::VesselAxis& a : *e->axes) {
     const auto name = e->label_names.find(a.label);
     const bool named = name != e->label_names.end();
     const double flow = named ? resting_blood_flow_ml_s(name->second) : 0.0;
@@ -300,7 +303,7 @@ void require_operator(const Principal& who, const std::string& what) {
 }
 }  // namespace
 
-SessionLimits Server::limits() const {
+sim::SessionLimits Server::limits() const {
   return {config_.max_job_samples, config_.max_cpu_job_samples, config_.max_session_connections};
 }
 
@@ -456,14 +459,20 @@ void Server::route(const Request& req, const Reply& counted) {
   throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path));
 }
 
+sim::SessionState Server::initial_state(const protocol::SessionSpec& spec,
+                                        const VolumeEntry& volume) const {
+  sim::SessionState s;
+  s.fps = config_.default_fps;
+  sim::with_anatomy(s, volume);
+  s = sim::merged(s, spec);
+  sim::check_cost(s, volume.volume->grid.dims, limits());
+  return s;
+}
+
 void Server::create_session(const Request& req, const Reply& reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
-  SessionState initial;
-  initial.fps = config_.default_fps;
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
-  with_anatomy(initial, lease->entry());
-  initial = merged(initial, spec);
-  check_cost(initial, lease->entry().volume->grid.dims, limits());
+  const sim::SessionState initial = initial_state(spec, lease->entry());
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
@@ -593,13 +602,27 @@ void Server::grow_vessels(const std::string& id, const std::string& body, const 
   });
 }
 
+// The first frame the spec would stream (or frame N of it: ?frame=N, its noise and its time,
+// (N - 1) / fps), made by the simulation's frame function as a session's frames are: planned,
+// rendered and exposed on the render thread, developed and encoded on an encoder.
 void Server::render_once(const Request& req, Reply reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
+  // A session's mask is an earlier frame of its own: one image has none to subtract.
+  if (spec.subtraction && *spec.subtraction != protocol::Subtraction::off)
+    throw ApiError(ErrorCode::bad_request, "subtraction",
+                   "a one-shot render is one native frame: subtraction needs a session's mask "
+                   "(an earlier frame); leave it off here");
+  std::uint64_t number = 1;
+  const auto query = parse_query(req.query);
+  if (auto f = query.find("frame"); f != query.end()) {
+    const auto v = protocol::finite_number(f->second);
+    if (!v || *v < 1 || *v > 1e9 || *v != std::floor(*v))
+      throw ApiError(ErrorCode::bad_request, "frame",
+                     "'" + protocol::printable(f->second) + "' is not a frame number in 1..1e9");
+    number = std::uint64_t(*v);
+  }
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
-  SessionState s;
-  with_anatomy(s, lease->entry());
-  s = merged(s, spec);
-  check_cost(s, lease->entry().volume->grid.dims, limits());
+  const sim::SessionState s = initial_state(spec, lease->entry());
   // A bounded queue: one-shot renders share the render thread with every session's frames.
   if (renders_.fetch_add(1) >= config_.max_renders) {
     renders_--;
@@ -611,38 +634,53 @@ void Server::render_once(const Request& req, Reply reply) {
     renders_--;
     reply(std::move(r));
   };
-  render_->submit_frame([this, s, lease, reply](Renderer& r) {
+  const sim::FrameTime at{double(number - 1) / s.fps, number};
+  render_->submit_frame([this, s, at, lease, reply](Renderer& r) {
     const VolumeEntry& e = lease->entry();
-    RenderResult res;
-    Projection p;
+    auto f = std::make_shared<sim::Frame>();
     try {
-      p = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
-      res = r.render(e.gl_id, p, beam_settings(s));
+      *f = sim::render_frame(r, e.gl_id, s, e.volume->grid.box_centre_lps(), at);
     } catch (const std::exception& ex) {
       return reply(error_response(
           ApiError(ErrorCode::internal, "render", protocol::printable(ex.what(), 400))));
     }
-    metrics_.render_seconds.observe((res.render_ms + res.readback_ms) / 1e3);
-    asio::post(encoders_, [s, p, res = std::move(res), reply]() {
+    metrics_.render_seconds.observe((f->render.render_ms + f->render.readback_ms) / 1e3);
+    asio::post(encoders_, [s, at, f, reply]() {
       try {
-        const auto bytes =
-            encode_payload(res.line_integral, s.format, {s.jpeg_quality, s.radiograph});
-        std::string m;
-        for (double v : p.matrix()) {
-          char b[40];
-          std::snprintf(b, sizeof b, "%s%.17g", m.empty() ? "" : ",", v);
-          m += b;
-        }
+        const sim::Developed d = sim::develop(std::move(*f), s, at.number);
+        const EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo,
+                              d.window_hi};
+        const auto bytes = encode_payload(d.image, s.display.format, o);
+        auto numbers = [](const auto& list) {
+          std::string out;
+          for (double v : list) {
+            char b[40];
+            std::snprintf(b, sizeof b, "%s%.17g", out.empty() ? "" : ",", v);
+            out += b;
+          }
+          return out;
+        };
         char ms[32];
-        std::snprintf(ms, sizeof ms, "%.3f", res.render_ms + res.readback_ms);
-        reply({200,
-               content_type(s.format),
-               std::string(bytes.begin(), bytes.end()),
-               {{"X-Fluoro-Width", std::to_string(s.detector.cols)},
-                {"X-Fluoro-Height", std::to_string(s.detector.rows)},
-                {"X-Fluoro-Format", protocol::to_string(s.format)},
-                {"X-Fluoro-Render-Ms", ms},
-                {"X-Fluoro-Projection", m}}});
+        std::snprintf(ms, sizeof ms, "%.3f", f->render.render_ms + f->render.readback_ms);
+        Response out{
+            200,
+            content_type(s.display.format),
+            std::string(bytes.begin(), bytes.end()),
+            {{"X-Fluoro-Width", std::to_string(s.detector.cols)},
+             {"X-Fluoro-Height", std::to_string(s.detector.rows)},
+             {"X-Fluoro-Format", protocol::to_string(s.display.format)},
+             {"X-Fluoro-Render-Ms", ms},
+             {"X-Fluoro-Projection", numbers(f->plan.projection.matrix())},
+             {"X-Fluoro-Frame", std::to_string(at.number)},
+             // One pulse's reference air kerma (mGy) and dose-area product (Gy cm^2).
+             {"X-Fluoro-Pulse-Dose", numbers(std::array{f->exposure.pulse.kerma_irp_ugy / 1000,
+                                                        f->exposure.pulse.dap_ugy_cm2 / 1e6})}}};
+        if (!f->tips.empty()) {
+          json tips = json::array();
+          for (const auto& t : f->tips) tips.push_back({{"id", t.id}, {"px", t.px}});
+          out.headers.emplace_back("X-Fluoro-Tips", protocol::dump(tips));
+        }
+        reply(std::move(out));
       } catch (const std::exception& ex) {
         reply(error_response(
             ApiError(ErrorCode::internal, "encode", protocol::printable(ex.what(), 400))));

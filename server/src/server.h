@@ -99,7 +99,11 @@ class Server {
  private:
   void route(const Request& req, const Reply& reply);
   void create_session(const Request& req, const Reply& reply);
-  SessionLimits limits() const;
+  // A spec on the volume as a new session starts it (fluorod's default fps, the volume's
+  // anatomy, the cost check); POST /v1/render starts from the same. Throws as sim::merged.
+  sim::SessionState initial_state(const protocol::SessionSpec& spec,
+                                  const VolumeEntry& volume) const;
+  sim::SessionLimits limits() const;
   void render_once(const Request& req, Reply reply);
   // GET /v1/sessions/{id}/runs/{run}: the run as a DICOM XA file.
   void download_run(const std::shared_ptr<Session>& s, const std::string& which,

@@ -23,29 +23,13 @@
 #include "fluoro/renderer/contrast.h"
 #include "fluoro/renderer/motion.h"
 #include "fluoro/renderer/volume.h"
+#include "fluoro/sim/vessels.h"
 
 namespace fluoro::server {
 
 class RenderService;
 struct Metrics;
 struct UploadFile;  // server.h
-
-// A vessel label's straight-line summary (GET /v1/volumes/{id}/vessels): the principal axis of
-// its voxel centres (PCA, LPS mm), its ends at the extreme projections of those centres onto the
-// axis, and the radius of the cylinder of that length holding the label's volume. A curved or
-// branching label is summarised by one line all the same: it suits straight vessels (the
-// phantom's) and gives a rough direction for others.
-struct VesselAxis {
-  int label = 0;
-  std::size_t voxels = 0;
-  double radius_mm = 0;  // sqrt(voxels * voxel volume / (pi * length))
-  // ends[0] -> ends[1] runs along the axis's largest LPS component (+x, +y or +z); a label of
-  // one voxel has both ends at its centre.
-  std::array<glm::dvec3, 2> ends{};
-};
-// Every non-zero label of the map, in label order. Two passes over the map (moments, then the
-// extreme projections); a map whose size does not match its grid gives an empty list.
-std::vector<VesselAxis> vessel_axes(const VesselMap& map);
 
 struct VolumeEntry {
   std::string id, name, source;  // source: path under the data root, "upload" or "built-in"
@@ -54,7 +38,7 @@ struct VolumeEntry {
   std::map<int, std::string> label_names;    // the vessels' names, where known (the phantom's)
   std::shared_ptr<const VesselMap> vessels;  // the label map given with a CT (null: none)
   // Its labels' axes, computed once when the map is set (null with it).
-  std::shared_ptr<const std::vector<VesselAxis>> axes;
+  std::shared_ptr<const std::vector<sim::VesselAxis>> axes;
   std::array<std::int16_t, 2> hu_range{};
   // Where breathing and the heartbeat act (motion.h), where known (the phantom's); a session
   // on another volume gives them.

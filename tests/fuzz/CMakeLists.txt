@@ -7,8 +7,8 @@ function(fuzz_target name)
   target_link_options(${name} PRIVATE ${FUZZ_FLAGS})
 endfunction()
 
-# The protocol's messages.cpp compiled in (not the library: its Beast client is not fuzzed).
-set(MESSAGES ${PROJECT_SOURCE_DIR}/protocol/src/messages.cpp)
+# The protocol's message files compiled in (not the library: its Beast client is not fuzzed).
+set(MESSAGES ${FLUORO_PROTOCOL_MESSAGES})
 fuzz_target(fuzz_control ${MESSAGES})
 fuzz_target(fuzz_session_spec ${MESSAGES})
 fuzz_target(fuzz_frame_header ${MESSAGES})

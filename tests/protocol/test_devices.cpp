@@ -172,10 +172,7 @@ TEST(Devices, AStentIsABraidWithItsOwnLimits) {
   longer["wires"] = 24;
   longer["points"] = arc(401);
   EXPECT_EQ(refused_devices(json::array({longer})), "devices[0].points");
-  // Its centreline keeps the bend rule at the stent's own radius, not its wire's.
-  json tight = st;
-  tight["points"] = {{0, 0, 0}, {2, 0, 0}, {3, 2, 0}};  // 63 degrees: 4.05 tan(32) > 2 mm
-  EXPECT_EQ(refused_devices(json::array({tight})), "devices[0].points[1]");  // the joint
+  // Its centreline's bend rule is the simulation's (tests/sim/test_devices.cpp).
 }
 
 TEST(Devices, DevicesAreASettingAndPointUpdatesAnAction) {
@@ -206,7 +203,8 @@ TEST(Devices, EveryLimitIsRefusedNamingTheFieldPath) {
   auto with = [](int which, const char* key, json v) {
     return refused_change(which, [&](json& d) { d[key] = v; });
   };
-  // Points: too few, too many, not three numbers, out of range, a zero-length segment.
+  // Points: too few, too many, not three numbers, out of range. What needs the geometry (a
+  // zero-length segment, a turn, a bend) is the bend rule: tests/sim/test_devices.cpp.
   EXPECT_EQ(with(0, "points", arc(1)), "devices[0].points");
   EXPECT_EQ(with(1, "points", arc(4097, 0.05)), "devices[1].points");
   EXPECT_EQ(with(1, "points", arc(4096, 0.05)), "<accepted>");
@@ -217,20 +215,6 @@ TEST(Devices, EveryLimitIsRefusedNamingTheFieldPath) {
                            }),
             "devices[0].points[4]");
   EXPECT_EQ(refused_change(2, [](json& d) { d["points"][5][1] = 5001.0; }), "devices[2].points[5]");
-  EXPECT_EQ(refused_change(1, [](json& d) { d["points"][17] = d["points"][16]; }),
-            "devices[1].points[17]");
-  EXPECT_EQ(refused_change(1,
-                           [](json& d) {
-                             d["points"][17][0] = d["points"][16][0].get<double>() + 5e-4;
-                             d["points"][17][1] = d["points"][16][1];
-                           }),
-            "devices[1].points[17]");
-  // Bends: a joint over 90 degrees; a bend sharper than the tube (short segments, big radius).
-  EXPECT_EQ(with(0, "points", json{{0, 0, 0}, {10, 0, 0}, {0, 1, 0}}), "devices[0].points[1]");
-  EXPECT_EQ(with(0, "points", json{{0, 0, 0}, {10, 0, 0}, {10, 10, 0}}), "<accepted>");  // 90
-  // 60-degree joints 0.3 mm apart: a 0.89 mm wire needs 0.445 * 2 tan(30) = 0.51 mm.
-  EXPECT_EQ(with(0, "points", json{{0, 0, 0}, {5, 0, 0}, {5.15, 0.2598, 0}, {5.45, 0.2598, 0}}),
-            "devices[0].points[2]");
   // NaN and infinity are not JSON: such a message is malformed, refused as a whole.
   EXPECT_EQ(
       refused(
@@ -306,8 +290,7 @@ TEST(Devices, EveryLimitIsRefusedNamingTheFieldPath) {
   EXPECT_EQ(dp("wire1", arc(5)), "<accepted>");
   EXPECT_EQ(dp("wire1", arc(1)), "points");
   EXPECT_EQ(dp("", arc(5)), "id");
-  EXPECT_EQ(dp("wire1", json{{0, 0, 0}, {0, 0, 0}}), "points[1]");
-  EXPECT_EQ(dp("wire1", json{{0, 0, 0}, {0, 0, 1}, {0, 0, 0.5}}), "points[1]");  // turns back
+  // A zero-length segment or a turn back: the bend rule's, where it is applied (tests/sim).
   // Injections through a device: a catheter's id instead of tip_mm, never both.
   EXPECT_EQ(refused(R"({"type":"inject","seq":1,"device":"cath1","rate_ml_s":4,"duration_s":2})"),
             "<accepted>");
@@ -408,11 +391,6 @@ TEST(Devices, BinaryPointUpdatesRoundTripAndHostileOnesAreRefusedByField) {
   EXPECT_EQ(with_float(0, 2, std::numeric_limits<float>::infinity()), "points[0]");
   EXPECT_EQ(with_float(1999, 0, -std::numeric_limits<float>::infinity()), "points[1999]");
   EXPECT_EQ(with_float(5, 0, 6000.f), "points[5]");
-  {
-    auto x = b;  // point 9 onto point 8: a zero-length segment
-    std::memcpy(x.data() + 28 + 12 * 9, x.data() + 28 + 12 * 8, 12);
-    EXPECT_EQ(refused_binary(x), "points[9]");
-  }
 }
 
 // Parse cost of a 2,000-point update, JSON and FLDP, as % of one core at 250 Hz (printed for

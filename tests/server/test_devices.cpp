@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "support/daemon.h"
+#include "support/devices.h"
 
 namespace fluoro::test {
 namespace {
@@ -12,37 +13,6 @@ namespace {
 using protocol::Device;
 using protocol::DeviceKind;
 using protocol::DevicePoint;
-
-// Points along the phantom's descending aorta (x 20, y 45, z from 90 down to -140; 12 mm
-// radius), proximal (low z) to distal, 0.5 mm apart, offset dy in y.
-std::vector<DevicePoint> up_the_aorta(double z0, double z1, double dy = 0) {
-  std::vector<DevicePoint> p;
-  for (double z = z0; z <= z1 + 1e-9; z += 0.5) p.push_back({20, 45 + dy, z});
-  return p;
-}
-
-Device catheter(std::vector<DevicePoint> p) {
-  Device d;
-  d.id = "cath1";
-  d.kind = DeviceKind::catheter;
-  d.points = std::move(p);
-  d.outer_mm = 1.67;
-  d.inner_mm = 1.07;
-  d.material = "pebax_baso4_30";
-  d.markers = {{1.5, 1.0, "pt_ir"}};
-  return d;
-}
-
-Device wire(std::vector<DevicePoint> p) {
-  Device d;
-  d.id = "wire1";
-  d.kind = DeviceKind::guidewire;
-  d.points = std::move(p);
-  d.diameter_mm = 0.89;
-  d.material = "nitinol";
-  d.tip = protocol::DeviceTip{30, "pt_w"};
-  return d;
-}
 
 glm::dvec2 project(const std::array<double, 12>& m, const DevicePoint& x) {
   const double w = m[8] * x[0] + m[9] * x[1] + m[10] * x[2] + m[11];
@@ -342,6 +312,7 @@ TEST(Devices, DsaShowsAMovedDeviceAndTheRoadmapTheLiveOneOnTop) {
   spec.adaptive = false;
   auto live = [&](const std::vector<DevicePoint>& points) {
     SessionSpec one = spec;
+    one.subtraction.reset();  // the native frame: a one-shot render has no mask to subtract
     one.devices = std::vector<Device>{wire(points)};
     const auto r = http_request(d.url(), "POST", "/v1/render", protocol::to_json(one));
     EXPECT_EQ(r.status, 200) << r.body;

@@ -9,7 +9,7 @@ namespace fluoro::server {
 namespace {
 
 struct Frames {
-  SessionState s;
+  sim::SessionState s;
   Projection projection = Projection::from(CArmPose{}, Detector{80, 60, 8, 6}, glm::dvec3(0));
   Image p{8, 6};
   Frames() {
@@ -40,12 +40,12 @@ constexpr std::int64_t kFrameBytes = 8 * 6 * 2;
 // of one recorder share a study that is not the CT's.
 TEST(Recorder, RunsCarryThePatientOnlyWhenAllowedAndItsTagsPass) {
   const PatientTags ct{"Pancreas-CT-CB_001", "Pancreas-CT-CB_001", "", "M"};
-  EXPECT_FALSE(run_identity(ct, false));
-  EXPECT_FALSE(run_identity(PatientTags{}, true));
+  EXPECT_FALSE(sim::run_identity(ct, false));
+  EXPECT_FALSE(sim::run_identity(PatientTags{}, true));
   std::string refused;
-  EXPECT_FALSE(run_identity({"M\xfcller", "7", "", ""}, true, &refused));
+  EXPECT_FALSE(sim::run_identity({"M\xfcller", "7", "", ""}, true, &refused));
   EXPECT_EQ(refused, "PatientName (0010,0010) holds a byte that is not printable ASCII");
-  const auto id = run_identity(ct, true);
+  const auto id = sim::run_identity(ct, true);
   ASSERT_TRUE(id);
   Recorder r(std::make_shared<RecordingBudget>(1 << 20), *id);
   Frames f;

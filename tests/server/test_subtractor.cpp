@@ -164,5 +164,54 @@ TEST(Subtractor, TheNoiseFloorFollowsThePhotonCount) {
   EXPECT_DOUBLE_EQ(Subtractor::roadmap_floor(true, 1), 4.0);  // at least one photon
 }
 
+// DSA and roadmap with a device, on 8 x 1 frames: pixel 1 a vessel that fills, pixels 3..6 the
+// places a wire lies. Line integrals: anatomy 2, the vessel's iodine +0.5, the wire +0.3.
+TEST(Subtractor, DsaShowsAMovedDeviceAndTheRoadmapKeepsTheLiveDeviceOnTop) {
+  const Projection proj = Projection::from(CArmPose{}, Detector{100, 100, 8, 1}, glm::dvec3(0));
+  auto frame = [](double iodine, int wire_at) {
+    Image p(8, 1);
+    for (auto& v : p.px) v = 2;
+    p.px[1] += iodine;
+    if (wire_at >= 0) p.px[wire_at] += 0.3;
+    return p;
+  };
+  auto cover_at = [](int k) {
+    std::vector<std::uint8_t> c(8, 0);
+    c[k] = 1;
+    return c;
+  };
+  EncodeOptions o;
+  {
+    Subtractor dsa;
+    dsa.apply(frame(0, 3), protocol::Subtraction::dsa, proj, true, false, 1e4, o);  // the mask
+    Image still = dsa.apply(frame(0, 3), protocol::Subtraction::dsa, proj, true, false, 1e4, o);
+    for (double v : still.px) EXPECT_NEAR(v, 0, 1e-6);  // an unmoved wire cancels
+    Image moved = dsa.apply(frame(0.5, 4), protocol::Subtraction::dsa, proj, true, false, 1e4, o);
+    EXPECT_NEAR(moved.px[4], 0.3, 1e-6);   // where it went: it appears
+    EXPECT_NEAR(moved.px[3], -0.3, 1e-6);  // where it was: the mask's wire, taken off
+    EXPECT_NEAR(moved.px[1], 0.5, 1e-6);   // and the contrast
+  }
+  Subtractor road;
+  road.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o, {},
+             cover_at(3));
+  // The vessel fills while the wire advances 3 -> 4 -> 5 -> 6.
+  for (int at = 4; at <= 6; ++at) {
+    const Image out = road.apply(frame(0.5, at), protocol::Subtraction::roadmap, proj, true, false,
+                                 1e4, o, {}, cover_at(at));
+    EXPECT_NEAR(out.px[1], 2.0, 1e-6) << at;       // the vessel map: live 2.5 less 0.5
+    EXPECT_NEAR(out.px[at], 2.3, 1e-6) << at;      // the live wire on top, not taken off
+    EXPECT_NEAR(out.px[at - 1], 2.0, 1e-6) << at;  // no trail behind it
+  }
+  // Without the cover, the old rule gathers the wire: it vanishes from the roadmap and its
+  // path stays white (the failure the cover exists for).
+  Subtractor old;
+  old.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
+  old.apply(frame(0.5, 4), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
+  const Image bad =
+      old.apply(frame(0.5, 5), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
+  EXPECT_NEAR(bad.px[4], 1.7, 1e-6);  // a white trail where the wire was
+  EXPECT_NEAR(bad.px[5], 2.0, 1e-6);  // the live wire taken off
+}
+
 }  // namespace
 }  // namespace fluoro::server

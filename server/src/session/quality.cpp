@@ -10,7 +10,7 @@ constexpr double kRenderShareOfFrame = 0.8;
 
 }  // namespace
 
-RenderSettings SceneQuality::pick(const std::string& volume_id, const SessionState& s,
+RenderSettings SceneQuality::pick(const std::string& volume_id, const sim::SessionState& s,
                                   const RenderSettings& full, bool changing, double demanded_fps) {
   const Detector& d = s.detector;
   const std::string scene = volume_id + " " + std::to_string(d.cols) + "x" +

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "fluoro/renderer/adaptive_quality.h"
-#include "state.h"
+#include "fluoro/sim/state.h"
 
 namespace fluoro::server {
 
@@ -54,7 +54,7 @@ class SceneQuality {
   // The settings for one frame: `full`, or a cheaper level while `changing`. demanded_fps:
   // what all the sessions on this render thread ask of it (FrameDemand::fps); the
   // budget is this session's share of the thread, not its whole period.
-  RenderSettings pick(const std::string& volume_id, const SessionState& s,
+  RenderSettings pick(const std::string& volume_id, const sim::SessionState& s,
                       const RenderSettings& full, bool changing, double demanded_fps);
   void report(double ms);  // the frame's render and readback time
   // Full quality's measured time on this scene (ms; < 0: not measured yet), by any session.

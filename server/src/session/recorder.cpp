@@ -31,46 +31,6 @@ struct Recorder::Stored {
   std::vector<std::uint64_t> mask_numbers;  // each mask's frame number, sorted
 };
 
-dicom::Run run_header(const SessionState& s, const Projection& p, double window_lo,
-                      double window_hi) {
-  dicom::Run d;
-  d.cols = s.detector.cols;
-  d.rows = s.detector.rows;
-  d.radiograph = s.radiograph;
-  d.window_lo = window_lo;
-  d.window_hi = window_hi;
-  d.pixel_spacing_mm[0] = s.detector.height_mm / s.detector.rows;
-  d.pixel_spacing_mm[1] = s.detector.width_mm / s.detector.cols;
-  d.sid_mm = s.pose.sid_mm;
-  d.sod_mm = s.pose.sod_mm;
-  d.table_mm = {s.pose.table_mm.x, s.pose.table_mm.y, s.pose.table_mm.z};
-  d.u = {p.u.x, p.u.y, p.u.z};
-  d.v = {p.v.x, p.v.y, p.v.z};
-  d.collimation[0] = s.collimation.left;
-  d.collimation[1] = s.collimation.right;
-  d.collimation[2] = s.collimation.top;
-  d.collimation[3] = s.collimation.bottom;
-  d.kvp = s.tube.kvp;
-  d.ma = s.tube.ma;
-  d.pulse_ms = s.tube.pulse_ms;
-  d.al_mm = s.tube.al_mm;
-  d.cu_mm = s.tube.cu_mm;
-  d.grid = s.grid;
-  d.fps = s.fps;
-  return d;
-}
-
-std::optional<dicom::Identity> run_identity(const PatientTags& tags, bool allowed,
-                                            std::string* refused) {
-  if (!allowed || tags.empty()) return std::nullopt;
-  try {
-    return dicom::patient_identity(tags.name, tags.id, tags.birth_date, tags.sex);
-  } catch (const std::invalid_argument& e) {
-    if (refused) *refused = e.what();
-    return std::nullopt;
-  }
-}
-
 Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity)
     : budget_(std::move(budget)), identity_(std::move(identity)) {
   if (identity_.study_uid.empty()) identity_.study_uid = dicom::new_uid();
@@ -123,7 +83,7 @@ void room_for_one(V& v) {
 }  // namespace
 
 void Recorder::add(const FrameIn& f) {
-  const SessionState& s = *f.s;
+  const sim::SessionState& s = *f.s;
   const int cols = s.detector.cols, rows = s.detector.rows;
   const std::int64_t frame_bytes = std::int64_t(cols) * rows * 2;
   std::shared_ptr<Stored> r;
@@ -139,11 +99,11 @@ void Recorder::add(const FrameIn& f) {
       r->first_captured = f.captured;
       r->subtraction = s.subtraction;
       const DisplayWindow w =
-          display_window(*f.native, {s.radiograph, 16, f.window_lo, f.window_hi});
-      r->display = {s.radiograph, 16, w.lo, w.hi};
+          display_window(*f.native, {s.display.radiograph, 16, f.window_lo, f.window_hi});
+      r->display = {s.display.radiograph, 16, w.lo, w.hi};
       r->kerma0 = f.air_kerma_mgy - f.pulse_kerma_mgy;
       r->dap0 = f.dap_gy_cm2 - f.pulse_dap_gy_cm2;
-      r->run = run_header(s, *f.projection, w.lo, w.hi);
+      r->run = sim::run_header(s, *f.projection, w.lo, w.hi);
       dicom::Run& d = r->run;
       d.series_number = r->number;
       d.series_uid = dicom::new_uid();

@@ -23,7 +23,8 @@
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
 #include "fluoro/renderer/volume.h"
-#include "state.h"
+#include "fluoro/sim/run_header.h"
+#include "fluoro/sim/state.h"
 
 namespace fluoro::server {
 
@@ -36,23 +37,11 @@ struct RecordingBudget {
   void give(std::int64_t n) { used -= n; }
 };
 
-// A run's description from the state and projection of its first frame, with its window on p:
-// the matrix, the geometry, the collimator, the tube (what fluorod's runs and `fluoro render
-// --sweep --out run.dcm` share). Series, UIDs, times, dose and frames are the caller's.
-dicom::Run run_header(const SessionState& s, const Projection& p, double window_lo,
-                      double window_hi);
-
-// The identity recorded runs of a volume carry: its patient's (tags from a DICOM CT) when
-// `allowed` (fluorod --runs-identity patient) and they pass dicom::patient_identity; nullopt
-// (the anonymous training patient) otherwise, `refused` (when given) getting the reason.
-std::optional<dicom::Identity> run_identity(const PatientTags& tags, bool allowed,
-                                            std::string* refused = nullptr);
-
 class Recorder {
  public:
   static constexpr std::size_t kMaxRuns = 16;  // per session; the oldest goes first
 
-  // `identity`: whose runs these are (run_identity); the study UID is the recorder's own.
+  // `identity`: whose runs these are (sim::run_identity); the study UID is the recorder's own.
   explicit Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity = {});
   ~Recorder();
   Recorder(const Recorder&) = delete;
@@ -61,7 +50,7 @@ class Recorder {
   struct FrameIn {
     std::uint64_t number = 0;
     std::chrono::system_clock::time_point captured;
-    const SessionState* s = nullptr;  // the frame's state (s->take names its run)
+    const sim::SessionState* s = nullptr;  // the frame's state (s->take names its run)
     const Projection* projection = nullptr;
     const Image* native = nullptr;        // line integrals after the detector chain, unsubtracted
     double window_lo = 0, window_hi = 0;  // the shutters' window on p (0, 0: automatic)

@@ -8,8 +8,8 @@
 #include "../log.h"
 #include "../metrics.h"
 #include "../render_service.h"
-#include "beams.h"
 #include "fluoro/protocol/json_text.h"
+#include "fluoro/sim/frame.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -26,46 +26,12 @@ std::uint32_t micros(Session::Clock::duration d) {
 }
 double seconds(Session::Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
-// The devices as a devices control gives them, each catheter with its lumen's fill (mm).
-json devices_json(const SessionState& s) {
-  if (!s.devices) return json::array();
-  protocol::SessionSpec spec;
-  spec.devices = *s.devices;
-  json j = json::parse(protocol::to_json(spec))["devices"];
-  for (const LumenFill& l : s.lumens)
-    for (json& d : j)
-      if (d["id"] == l.id) d["lumen_contrast_mg_ml"] = l.mg_ml;
-  return j;
-}
-
-// The motion settings as a motion control gives them, the anatomy null where none is known.
-json motion_json(const SessionState& s) {
-  auto opt = [](const auto& v) { return v ? json(*v) : json(nullptr); };
-  const BreathingState& b = s.breathing;
-  const HeartState& h = s.heart;
-  return {{"respiration",
-           {{"on", b.on},
-            {"period_s", b.period_s},
-            {"amplitude_mm", b.amplitude_mm},
-            {"shape", b.shape},
-            {"hold", b.hold},
-            {"dome_mm", opt(b.dome_mm)},
-            {"spine_mm", opt(b.spine_mm)}}},
-          {"cardiac",
-           {{"on", h.on},
-            {"rate_bpm", h.rate_bpm},
-            {"amplitude_mm", h.amplitude_mm},
-            {"centre_mm",
-             h.centre_mm ? json{h.centre_mm->x, h.centre_mm->y, h.centre_mm->z} : json(nullptr)},
-            {"radius_mm", opt(h.radius_mm)}}}};
-}
-
 }  // namespace
 
 // One frame from its plan to its message. Made and filled on the render thread, then moved to
 // an encoder thread, which alone touches it from then on.
 struct Session::Frame {
-  SessionState s;  // the latest state when the render started
+  sim::SessionState s;  // the latest state when the render started
   Viewers::Wants wants;
   Clock::time_point t0, t1;  // render start and end
   Clock::duration busy{};    // the render thread's time on it (a banded frame's waits excluded)
@@ -75,17 +41,16 @@ struct Session::Frame {
   FrameKey key;
   std::shared_ptr<const StillFrame> still;  // the C-arm has not moved: the last payloads
   RenderResult result;
-  double n0 = 0;            // photons per pixel, unattenuated
-  ScatterEstimate scatter;  // this frame's scatter-to-primary ratio (frames.h, frame_scatter)
+  sim::Exposed exposure;  // the pulse, the scatter, the ABC's measure (sim/frame.h, expose)
   std::uint64_t number = 0;
-  ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
+  sim::ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
   DoseRate pulse;
-  Physiology::Frame physiology;  // breathing and the heartbeat at t0 (their "motion" event)
-  int bands = 0, band = 0;       // rendered in `bands` bands of rows (0: not decided), `band` next
+  sim::Physiology::Frame physiology;  // breathing and the heartbeat at t0 (their "motion" event)
+  int bands = 0, band = 0;  // rendered in `bands` bands of rows (0: not decided), `band` next
 };
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
-                 SessionState initial, std::string owner)
+                 sim::SessionState initial, std::string owner)
     : id_(std::move(id)),
       deps_(std::move(deps)),
       owner_(std::move(owner)),
@@ -99,7 +64,7 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       injections_(volume_id_, volume_->entry().labels, volume_->entry().label_names,
                   volume_->entry().vessels),
       recorder_(deps_.recording,
-                run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
+                sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
                     .value_or(dicom::Identity{})),
       quality_(deps_.quality_memory) {
   if (state_.pedalled()) pedal_since_ = created_;
@@ -120,7 +85,7 @@ void Session::stop(const std::string& reason) {
 
 void Session::tick() {
   if (clock_.stopped()) return;
-  SessionState s;
+  sim::SessionState s;
   {
     std::lock_guard lock(mutex_);
     s = state_;
@@ -205,39 +170,31 @@ Session::Frame Session::plan() {
     std::lock_guard lock(mutex_);  // the latest state wins: read when the render starts
     f.s = state_;
   }
-  const SessionState& s = f.s;
+  const sim::SessionState& s = f.s;
   f.wants = viewers_.wants();
   f.t0 = Clock::now();
   const VolumeEntry& e = volume_->entry();
-  f.projection = Projection::from(s.pose, s.detector, e.volume->grid.box_centre_lps());
-  RenderSettings full = beam_settings(s);
-  full.devices.scene = frame_devices(s, seconds(f.t0 - created_));
-  f.physiology = physiology_.at(s, seconds(f.t0 - created_));
-  full.motion = f.physiology.motion;
-  const std::vector<IodineBolus> boluses = boluses_.active(seconds(f.t0 - created_));
-  if (!boluses.empty()) {
-    // Iodine needs the material channels; one bin at the effective energy gives the same
-    // tissue as the HU table does.
-    full.beam = Beam{spectral_table(s.tube), materials()};
-    full.contrast.time_s = seconds(f.t0 - created_);
-    full.contrast.boluses = boluses;
-  }
+  const double t_s = seconds(f.t0 - created_);
+  sim::FramePlan plan = sim::plan_frame(s, e.volume->grid.box_centre_lps(), physiology_.at(s, t_s),
+                                        frame_devices(s, t_s), boluses_.active(t_s), t_s);
+  f.projection = plan.projection;
+  f.physiology = std::move(plan.physiology);
+  const RenderSettings& full = plan.settings;
+  const bool boluses = !full.contrast.boluses.empty();
   const bool moving =
       motion_.moving(last_projection_ && !(*last_projection_ == f.projection), f.t0, s.fps);
   last_projection_ = f.projection;
   // A filling bolus or a breathing patient changes the image every frame as a moving C-arm
   // does, so it may use the cheaper levels too; not while subtracting, where only full-quality
   // frames match the mask.
-  const bool changing = moving || ((!boluses.empty() || full.motion.active()) &&
-                                   s.subtraction == protocol::Subtraction::off);
+  const bool changing =
+      moving || ((boluses || full.motion.active()) && s.subtraction == protocol::Subtraction::off);
   if (!changing) ++frames_still_;  // at rest: full quality (the lock-in's measure, issue 14)
   f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing, deps_.demand->fps()) : full;
   f.full_quality = f.settings == full;
-  f.key = FrameKey{f.projection, f.settings,      s.format,     s.jpeg_quality,
-                   s.radiograph, f.wants.message, f.wants.jpeg, s.collimation,
-                   s.blur_px,    s.scatter_spr,   s.scatter,    s.grid};
+  f.key = FrameKey{f.projection, f.settings, s.display, s.effects, f.wants.message, f.wants.jpeg};
   // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
-  const bool dynamic = s.noise || !boluses.empty() || s.subtraction != protocol::Subtraction::off ||
+  const bool dynamic = s.effects.noise || boluses || s.subtraction != protocol::Subtraction::off ||
                        s.tube.abc || full.motion.active();
   // A recorded frame needs its pixels (the renderer may still reuse its image).
   const bool may_repeat = !dynamic && !s.recording();
@@ -251,20 +208,20 @@ Session::Frame Session::plan() {
     f.key.settings = f.settings;
     if (may_repeat) f.still = stills_.find(f.key);
   }
-  active_boluses_ = int(boluses.size());
+  active_boluses_ = int(full.contrast.boluses.size());
   return f;
 }
 
-std::shared_ptr<const DeviceScene> Session::frame_devices(const SessionState& s, double t_s) {
+std::shared_ptr<const DeviceScene> Session::frame_devices(const sim::SessionState& s, double t_s) {
   if (s.lumens.empty() || !s.devices) return s.device_scene;
   std::vector<double> filled;
-  for (const LumenFill& l : s.lumens) {
-    const protocol::Device& d = find_device(s, l.id, "device");
-    filled.push_back(std::min(polyline_length(lps_points(d.points)), l.filled_mm(t_s)));
+  for (const sim::LumenFill& l : s.lumens) {
+    const protocol::Device& d = sim::find_device(s, l.id, "device");
+    filled.push_back(std::min(polyline_length(sim::lps_points(d.points)), l.filled_mm(t_s)));
   }
   LumenScene& c = lumen_scene_;
   if (c.base != s.device_scene || c.filled_mm != filled) {
-    c.scene = device_scene(*s.devices, s.lumens, t_s);
+    c.scene = sim::device_scene(*s.devices, s.lumens, t_s);
     c.base = s.device_scene;
     c.filled_mm = std::move(filled);
   }
@@ -326,20 +283,16 @@ void Session::render_failed(const std::exception& e) {
 void Session::account(Frame& f) {
   f.t1 = Clock::now();
   const DoseRate dose = exposure_.rate(f.s);
-  f.n0 = dose.photons_per_pixel;
+  f.exposure.pulse = dose;
   if (f.s.recording()) {
     f.dose = exposure_.totals();
     f.pulse = dose;
   }
   if (!f.still) {
-    // Only the scatter model and the ABC read it: a session with neither pays nothing.
-    const bool model = f.s.scatter && f.s.scatter_spr <= 0;
-    const bool abc = f.s.tube.abc && f.s.subtraction == protocol::Subtraction::off;
-    const double transmission =
-        model || abc ? central_transmission(f.s, f.result.line_integral) : 1.0;
-    f.scatter = frame_scatter(f.s, transmission);
-    exposure_.scattered(f.s.scatter ? f.scatter : ScatterEstimate{});
-    if (const auto next = exposure_.brightness(f.s, transmission, dose, f.scatter.spr)) {
+    f.exposure = sim::expose(f.s, dose, f.result.line_integral);
+    const ScatterEstimate& scatter = f.exposure.scatter;
+    exposure_.scattered(f.s.effects.scatter ? scatter : ScatterEstimate{});
+    if (const auto next = exposure_.brightness(f.s, f.exposure.transmission, dose, scatter.spr)) {
       std::lock_guard lock(mutex_);
       if (state_.tube.abc) {  // unless a control turned it off meanwhile
         state_.tube.kvp = next->kvp;
@@ -363,34 +316,37 @@ void Session::encode(Frame f) {
 
 void Session::finish(Frame& f) {
   const auto t = Clock::now();
-  const SessionState& s = f.s;
+  const sim::SessionState& s = f.s;
   auto out = std::make_shared<EncodedFrame>();
   out->number = f.number;
   protocol::FrameHeader h;
   try {
     if (!f.still) {
-      EncodeOptions o{s.jpeg_quality, s.radiograph};
-      Image img = develop(std::move(f.result.line_integral), s, f.n0, f.scatter.spr, f.number, o);
+      sim::Developed d = sim::develop(std::move(f.result.line_integral), s, f.exposure, f.number);
+      EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi};
+      Image img = std::move(d.image);
       // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
       std::vector<std::uint8_t> cover;
       if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene) {
         const DeviceScene& here = *f.settings.devices.scene;
-        cover = device_cover(f.settings.motion.active() ? moved_by(here, f.settings.motion) : here,
-                             f.projection, 1.5 + 3 * s.blur_px);
+        cover =
+            sim::device_cover(f.settings.motion.active() ? moved_by(here, f.settings.motion) : here,
+                              f.projection, 1.5 + 3 * s.effects.blur_px);
       }
       // A recorded run keeps the unsubtracted frame: a copy only where subtraction changes it.
       std::optional<Image> native;
       const double window_lo = o.window_lo, window_hi = o.window_hi;
       if (s.recording() && s.subtraction != protocol::Subtraction::off) native = img;
       bool mask = false;
-      img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality, s.noise,
-                              f.n0, o, s.collimation, cover, &mask, s.take, s.applied);
+      img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality,
+                              s.effects.noise, f.exposure.pulse.photons_per_pixel, o,
+                              s.effects.collimation, cover, &mask, s.take, s.applied);
       if (s.recording()) record(f, native ? *native : img, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
-      if (f.wants.message) next->payload = encode_payload(img, s.format, o);
+      if (f.wants.message) next->payload = encode_payload(img, s.display.format, o);
       if (f.wants.jpeg)
-        next->jpeg = f.wants.message && s.format == protocol::PixelFormat::jpeg
+        next->jpeg = f.wants.message && s.display.format == protocol::PixelFormat::jpeg
                          ? next->payload
                          : encode_payload(img, protocol::PixelFormat::jpeg, o);
       stills_.keep(next);
@@ -400,8 +356,8 @@ void Session::finish(Frame& f) {
     if (s.moving_patient()) out->events.push_back(motion_event(f));
     if (s.devices)
       out->events.push_back(protocol::tips_event(
-          f.number, s.last_seq, tip_pixels(*s.devices, f.projection, f.settings.motion)));
-    h.format = s.format;
+          f.number, s.last_seq, sim::tip_pixels(*s.devices, f.projection, f.settings.motion)));
+    h.format = s.display.format;
     h.frame = f.number;
     h.capture_us = micros(f.t1);
     h.last_seq = s.last_seq;
@@ -423,7 +379,7 @@ void Session::finish(Frame& f) {
 }
 
 std::string Session::motion_event(const Frame& f) const {
-  const Physiology::Frame& ph = f.physiology;
+  const sim::Physiology::Frame& ph = f.physiology;
   protocol::MotionSignals m;
   auto at = [&](double t_s) {
     return micros(created_ +
@@ -471,13 +427,13 @@ bool Session::recording_into(const Recorder::Summary& r) const {
 }
 
 std::string Session::apply(const protocol::Control& c) {
-  Applied a;
+  sim::Applied a;
   std::optional<Injections::Accepted> accepted;
   bool dsa_run = false;
   std::uint64_t take = 0, applied = 0;
   {
     std::lock_guard lock(mutex_);
-    a = server::apply(state_, c, dims_, deps_.limits);
+    a = sim::apply(state_, c, dims_, deps_.limits);
     if (a.injection)
       accepted = a.injection->device
                      ? inject_through(a.state, c, *a.injection, seconds_since_start())
@@ -504,8 +460,8 @@ void Session::update(const protocol::SessionSpec& spec) {
   std::uint64_t take;
   {
     std::lock_guard lock(mutex_);
-    const SessionState s = merged(state_, spec);
-    check_cost(s, dims_, deps_.limits);
+    const sim::SessionState s = sim::merged(state_, spec);
+    sim::check_cost(s, dims_, deps_.limits);
     retime = s.fps != state_.fps;
     dsa_run = set_state(s);
     take = state_.take;
@@ -514,19 +470,19 @@ void Session::update(const protocol::SessionSpec& spec) {
   if (dsa_run) subtractor_.request_mask(take);
 }
 
-Injections::Accepted Session::inject_through(SessionState& s, const protocol::Control& c,
+Injections::Accepted Session::inject_through(sim::SessionState& s, const protocol::Control& c,
                                              const protocol::Injection& in, double t_s) {
-  const protocol::Device& cath = find_device(s, *in.device, "device");
+  const protocol::Device& cath = sim::find_device(s, *in.device, "device");
   if (cath.kind != protocol::DeviceKind::catheter)
     throw ApiError(ErrorCode::bad_request, "device",
                    "'" + cath.id + "' is a " + protocol::to_string(cath.kind) +
                        ": contrast goes through a catheter's lumen");
-  const double length = polyline_length(lps_points(cath.points));
+  const double length = polyline_length(sim::lps_points(cath.points));
   double filled = 0;  // an earlier injection's contrast stays in the lumen
-  for (const LumenFill& l : s.lumens)
+  for (const sim::LumenFill& l : s.lumens)
     if (l.id == cath.id) filled = std::min(length, l.filled_mm(t_s));
   // rate_ml_s * 1000 mm^3/ml over the lumen's cross-section: the contrast front's speed.
-  const double mm_per_s = in.rate_ml_s * 1000 / lumen_area_mm2(cath);
+  const double mm_per_s = in.rate_ml_s * 1000 / sim::lumen_area_mm2(cath);
   protocol::Injection at_tip = in;
   at_tip.tip_mm = cath.points.back();
   Injections::Accepted a;
@@ -536,7 +492,7 @@ Injections::Accepted Session::inject_through(SessionState& s, const protocol::Co
     if (e.field() != "tip_mm") throw;
     throw ApiError(e.code(), "device", "the tip of '" + cath.id + "' at " + e.what());
   }
-  std::erase_if(s.lumens, [&](const LumenFill& l) { return l.id == cath.id; });
+  std::erase_if(s.lumens, [&](const sim::LumenFill& l) { return l.id == cath.id; });
   s.lumens.push_back({cath.id, t_s, filled, mm_per_s, in.concentration_mg_ml});
   return a;
 }
@@ -566,16 +522,16 @@ void Session::prepare(Injections::Accepted a) {
   });
 }
 
-bool Session::set_state(const SessionState& next) {
-  SessionState s = next;
-  const SessionState& before = state_;
+bool Session::set_state(const sim::SessionState& next) {
+  sim::SessionState s = next;
+  const sim::SessionState& before = state_;
   // A run is one kind of image throughout: a new one when recording starts, or when the
   // subtraction, the matrix or the display look changes while it records.
   const bool new_run =
       s.recording() &&
       (!before.recording() || s.subtraction != before.subtraction ||
        s.detector.cols != before.detector.cols || s.detector.rows != before.detector.rows ||
-       s.radiograph != before.radiograph);
+       s.display.radiograph != before.display.radiograph);
   s.take = before.take + (new_run ? 1 : 0);
   const bool was = state_.pedalled(), is = s.pedalled();
   const auto now = Clock::now();
@@ -605,34 +561,21 @@ std::string Session::describe() const {
   json inj = json::array();
   for (const auto& i : injections_.echoes()) inj.push_back(json::parse(i));
   const int subs = viewers_.count();
-  const ExposureMeter::Totals dose = exposure_.totals();
+  const sim::ExposureMeter::Totals dose = exposure_.totals();
   std::lock_guard lock(mutex_);
-  const SessionState& s = state_;
+  const sim::SessionState& s = state_;
   double fluoro_s = pedal_s_;
   if (pedal_since_) fluoro_s += seconds(Clock::now() - *pedal_since_);
-  json j = {
+  // The settings as the protocol writes a spec (unknown anatomy and no seed as null), then what
+  // the session has counted and measured.
+  protocol::SessionSpec spec = sim::spec_of(s);
+  spec.volume = volume_id_;
+  json j = json::parse(protocol::to_json(spec, protocol::Unset::null));
+  for (const sim::LumenFill& l : s.lumens)
+    for (json& d : j["devices"])
+      if (d["id"] == l.id) d["lumen_contrast_mg_ml"] = l.mg_ml;
+  j.update(json{
       {"id", id_},
-      {"volume", volume_id_},
-      {"pose",
-       {{"primary_deg", s.pose.primary_deg},
-        {"secondary_deg", s.pose.secondary_deg},
-        {"sid_mm", s.pose.sid_mm},
-        {"sod_mm", s.pose.sod_mm},
-        {"table_mm", {s.pose.table_mm.x, s.pose.table_mm.y, s.pose.table_mm.z}}}},
-      {"detector",
-       {{"width_mm", s.detector.width_mm},
-        {"height_mm", s.detector.height_mm},
-        {"cols", s.detector.cols},
-        {"rows", s.detector.rows}}},
-      {"method", to_string(s.method)},
-      {"fps", s.fps},
-      {"format", protocol::to_string(s.format)},
-      {"stream", protocol::to_string(s.stream)},
-      {"pedal", s.pedal},
-      {"record", s.record},
-      {"jpeg_quality", s.jpeg_quality},
-      {"radiograph", s.radiograph},
-      {"adaptive", s.adaptive},
       {"last_seq", s.last_seq},
       {"connections", subs},
       {"frames_rendered", frames_rendered_.load()},
@@ -649,40 +592,20 @@ std::string Session::describe() const {
       {"dose_model",
        "one pulse per tick while frames are due (rendered or not) at the tube's kVp, mA, pulse "
        "width and filtration; reference air kerma at the IRP"},
-      {"beam",
-       {{"kvp", s.tube.kvp},
-        {"ma", s.tube.ma},
-        {"pulse_ms", s.tube.pulse_ms},
-        {"al_mm", s.tube.al_mm},
-        {"cu_mm", s.tube.cu_mm},
-        {"polychromatic", s.tube.polychromatic},
-        {"abc", s.tube.abc},
-        {"abc_signal_ratio", dose.abc_ratio},
-        {"abc_dose_capped", dose.abc_dose_capped},
-        {"dose_rate_mgy_min", dose_rate_mgy_min(s, exposure_.rate(s))},
-        {"dose_rate_cap_mgy_min", dose_rate_cap_mgy_min()}}},
-      {"effects",
-       {{"noise", s.noise},
-        {"blur_px", s.blur_px},
-        {"scatter_spr", s.scatter_spr},
-        {"scatter", s.scatter},
-        {"grid", s.grid},
-        {"scatter_model",
-         {{"water_equivalent_mm", dose.scatter.water_mm},
-          {"spr_no_grid", dose.scatter.spr_no_grid},
-          {"spr", dose.scatter.spr}}},
-        {"collimation",
-         {s.collimation.left, s.collimation.right, s.collimation.top, s.collimation.bottom}}}},
-      {"subtraction", protocol::to_string(s.subtraction)},
-      {"motion", motion_json(s)},
-      {"devices", devices_json(s)},
       {"active_boluses", active_boluses_.load()},
       {"injections", inj},
       {"last_error", last_error_},
       {"ws", "/v1/sessions/" + id_ + "/ws"},
       {"mjpeg", "/v1/sessions/" + id_ + "/mjpeg"},
       {"runs", "/v1/sessions/" + id_ + "/runs"},
-  };
+  });
+  j["beam"].update(json{{"abc_signal_ratio", dose.abc_ratio},
+                        {"abc_dose_capped", dose.abc_dose_capped},
+                        {"dose_rate_mgy_min", sim::dose_rate_mgy_min(s, exposure_.rate(s))},
+                        {"dose_rate_cap_mgy_min", sim::dose_rate_cap_mgy_min()}});
+  j["effects"]["scatter_model"] = {{"water_equivalent_mm", dose.scatter.water_mm},
+                                   {"spr_no_grid", dose.scatter.spr_no_grid},
+                                   {"spr", dose.scatter.spr}};
   return protocol::dump(j);
 }
 

@@ -10,7 +10,7 @@
 //   injections being accepted              Injections (io threads, own mutex)
 //   boluses, sites, quality, physiology,   render thread only
 //   the lease, the scene with a filling lumen
-//   dose totals, ABC                       ExposureMeter (render thread writes, leaf mutex)
+//   dose totals, ABC                       sim::ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
 //   recorded runs                          Recorder (encoder threads add, io threads read; leaf)
@@ -34,13 +34,13 @@
 #include "../volumes.h"
 #include "clock.h"
 #include "contrast.h"
-#include "exposure.h"
 #include "fluoro/protocol/messages.h"
-#include "frames.h"
-#include "physiology.h"
+#include "fluoro/sim/exposure.h"
+#include "fluoro/sim/physiology.h"
+#include "fluoro/sim/state.h"
 #include "quality.h"
 #include "recorder.h"
-#include "state.h"
+#include "stills.h"
 #include "subtractor.h"
 #include "viewers.h"
 
@@ -58,7 +58,7 @@ struct SessionDeps {
   std::function<void(const std::string& id)> on_idle;
   QualityMemory* quality_memory;
   std::shared_ptr<FrameDemand> demand;  // the render thread's, shared by the server's sessions
-  SessionLimits limits;
+  sim::SessionLimits limits;
   std::shared_ptr<RecordingBudget> recording;  // shared by the server's sessions
   bool runs_patient_identity = false;          // fluorod --runs-identity patient
 };
@@ -68,7 +68,7 @@ class Session : public std::enable_shared_from_this<Session> {
   using Clock = std::chrono::steady_clock;
   // owner: the principal's name (auth.h) that created it; others (but operators) never see it.
   Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
-          SessionState initial, std::string owner = "");
+          sim::SessionState initial, std::string owner = "");
   ~Session();
 
   void start();                          // begins ticking
@@ -127,14 +127,14 @@ class Session : public std::enable_shared_from_this<Session> {
 
   // Under mutex_: the new state, the pedal clock, and the run frames go into (a new take when
   // recording starts or a run's kind changes). True when a DSA run began: it takes a new mask.
-  bool set_state(const SessionState& s);
+  bool set_state(const sim::SessionState& s);
   // Under mutex_: an injection through the catheter in.device, its bolus delayed by the lumen's
   // fill and the fill recorded in s. Throws ApiError naming "device".
-  Injections::Accepted inject_through(SessionState& s, const protocol::Control& c,
+  Injections::Accepted inject_through(sim::SessionState& s, const protocol::Control& c,
                                       const protocol::Injection& in, double t_s);
   // Render thread: the frame's device scene at t_s, the state's own unless a lumen is filling
   // (then one per change of the fill, the same object once it is full).
-  std::shared_ptr<const DeviceScene> frame_devices(const SessionState& s, double t_s);
+  std::shared_ptr<const DeviceScene> frame_devices(const sim::SessionState& s, double t_s);
   double seconds_since_start() const;
 
   const std::string id_;
@@ -146,7 +146,7 @@ class Session : public std::enable_shared_from_this<Session> {
   const Clock::time_point created_;
 
   mutable std::mutex mutex_;  // guards state_, the pedal clock and last_error_
-  SessionState state_;
+  sim::SessionState state_;
   double pedal_s_ = 0;  // fluoroscopy time: seconds streamed under the pedal
   std::optional<Clock::time_point> pedal_since_;
   std::string last_error_;
@@ -156,7 +156,7 @@ class Session : public std::enable_shared_from_this<Session> {
   Injections injections_;
   Subtractor subtractor_;
   StillCache stills_;
-  ExposureMeter exposure_;
+  sim::ExposureMeter exposure_;
   Recorder recorder_;
   // Render thread only.
   Boluses boluses_;
@@ -164,7 +164,7 @@ class Session : public std::enable_shared_from_this<Session> {
   std::unique_ptr<Frame> banded_;  // a full-quality frame part rendered (issue 14)
   std::optional<Projection> last_projection_;
   MotionHold motion_;
-  Physiology physiology_;
+  sim::Physiology physiology_;
   struct LumenScene {
     std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens
     std::vector<double> filled_mm;

@@ -31,17 +31,17 @@ class Subtractor {
   // frame: a mask from one of AdaptiveQuality's cheaper frames would leave anatomy in every
   // later subtraction. Until one is captured, DSA shows a blank field and the roadmap the live
   // image alone. noisy: the detector adds quantum noise at n0 photons per pixel.
-  // device_cover (devices.h; empty: none) marks the pixels a device covers now: the roadmap
+  // cover (sim::device_cover; empty: none) marks the pixels a device covers now: the roadmap
   // gathers no opacity there, so a device that moved since the mask stays on top of the vessel
   // map (live) and leaves no trail in it. DSA takes it off with the mask like any anatomy: a
   // device that has not moved cancels, one that moved appears.
   // captured (when given) is set when this frame became the mask. take, applied: those of
-  // the state the frame was rendered from (SessionState).
+  // the state the frame was rendered from (sim::SessionState).
   // DSA's window follows the signal from each mask on (detector.h, DsaWindow) over the open
   // field of `c`.
   Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
               bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
-              const std::vector<std::uint8_t>& device_cover = {}, bool* captured = nullptr,
+              const std::vector<std::uint8_t>& cover = {}, bool* captured = nullptr,
               std::uint64_t take = 0, std::uint64_t applied = 0);
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the

@@ -34,12 +34,16 @@ inline nlohmann::json parse_json_object(const std::string& text, const std::stri
 
 // The first field of `j` not in `allowed` is refused: a misspelt field would otherwise be
 // ignored silently.
-inline void only_fields(const nlohmann::json& j, std::initializer_list<std::string_view> allowed) {
+template <class Names>
+void only_fields_of(const nlohmann::json& j, const Names& allowed) {
   for (auto it = j.begin(); it != j.end(); ++it) {
     bool ok = false;
     for (std::string_view a : allowed) ok = ok || it.key() == a;
     if (!ok) throw ProtocolError(it.key(), "unknown field");
   }
+}
+inline void only_fields(const nlohmann::json& j, std::initializer_list<std::string_view> allowed) {
+  only_fields_of(j, allowed);
 }
 
 template <class T>

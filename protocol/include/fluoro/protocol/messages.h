@@ -81,7 +81,8 @@ struct Effects {
   std::optional<bool> scatter;        // the scatter model: SPR from thickness and field area
   std::optional<bool> grid;           // the anti-scatter grid (on by default)
   std::optional<std::array<double, 4>>
-      collimation;  // shutters: left, right, top, bottom shares, [0, 0.45]
+      collimation;                          // shutters: left, right, top, bottom shares, [0, 0.45]
+  std::optional<std::uint64_t> noise_seed;  // [0, 2^53 - 1]: frame n's noise drawn from it and n
 };
 // Patient motion (docs/PHYSICS.md, "Patient motion"); absent fields keep their value, each
 // kind off by default. The anatomy fields say where the field acts on a CT that does not come
@@ -176,11 +177,10 @@ const char* to_string(DeviceKind k);
 // The device materials fluorod knows (the renderer's catalogue, device_materials()).
 const std::vector<std::string>& device_material_names();
 // Throws ProtocolError naming `field` + "[k]": fewer than 2 or more than kMaxDevicePoints
-// points, a non-finite or out-of-range coordinate, a segment under kMinDeviceSegmentMm, a turn
-// over 90 degrees, or a bend sharper than a tube of radius r allows (the bisector planes of a
-// segment's two joints cross inside it: r (tan(a0/2) + tan(a1/2)) > its length).
-void check_device_points(const std::vector<DevicePoint>& points, double r_mm,
-                         const std::string& field);
+// points, a non-finite or out-of-range coordinate. What needs the device's geometry (a segment
+// under kMinDeviceSegmentMm, a turn over 90 degrees, a bend sharper than its tube allows) is
+// the bend rule, checked where the device becomes tubes (sim/devices.h, check_bends).
+void check_device_points(const std::vector<DevicePoint>& points, const std::string& field);
 
 using Body =
     std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting, Effects,
@@ -224,7 +224,11 @@ struct SessionSpec {
   MotionSetting motion;
 };
 SessionSpec parse_session_spec(const std::string& json_text);  // throws ProtocolError
-std::string to_json(const SessionSpec& s);
+// The fields that are set; with Unset::null every settings field, the unset ones as null (a
+// whole state's settings, sim/state.h spec_of, where null means "none"; volume and devices are
+// left out when unset).
+enum class Unset { omitted, null };
+std::string to_json(const SessionSpec& s, Unset unset = Unset::omitted);
 const char* to_string(StreamMode m);
 PixelFormat pixel_format_from_string(const std::string& s);  // throws ProtocolError("format")
 

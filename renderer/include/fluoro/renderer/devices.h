@@ -10,6 +10,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -57,10 +58,26 @@ struct DeviceScene {
   std::vector<DeviceTube> tubes;
 };
 // Throws InvalidSetting("devices", ...) naming the tube and point: non-finite points, too few,
-// a zero-length segment, a bend sharper than the tube allows (the bisector planes of a segment's
-// two joints must not cross inside it: r (tan(a0/2) + tan(a1/2)) <= length, and no turn over
-// 90 degrees), diameters out of order, an unknown material, too many materials or segments.
+// a bend_fault, diameters out of order, an unknown material, too many materials or segments.
 void validate(const DeviceScene& scene);
+
+// The bend rule, the one place it is written (validate() here and the simulation's device model,
+// sim/devices.h, both call it): a tube of radius r along a polyline keeps a wall of its own when
+// no segment is shorter than kMinSegmentMm, no joint turns by more than 90 degrees, and the
+// bisector planes of each segment's two joints do not cross inside it: r (tan(a0/2) +
+// tan(a1/2)) <= its length. The first rule broken (all lengths first, then the turns, then the
+// bends, each from the first point on), or nothing. GL-free and allocation-light (bends.cpp).
+struct BendFault {
+  enum class Kind { short_segment, sharp_turn, tight_bend };
+  Kind kind = Kind::short_segment;
+  std::size_t point = 0;  // short_segment, tight_bend: the segment's end; sharp_turn: the joint
+  double length_mm = 0;   // short_segment, tight_bend: the segment's length
+  double turn_deg = 0;    // sharp_turn: the turn
+  double need_mm = 0;     // tight_bend: r (tan(a0/2) + tan(a1/2))
+};
+std::optional<BendFault> bend_fault(const std::vector<glm::dvec3>& points, double r_mm);
+// tan(a/2) of the turn a between directions a and b (any lengths; 0 for a straight joint).
+double tan_half_turn(glm::dvec3 a, glm::dvec3 b);
 
 // ---- Geometry helpers (GL-free; the session's device model builds tubes with them) ---------
 

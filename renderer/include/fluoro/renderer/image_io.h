@@ -36,6 +36,10 @@ Image intensity_image(const Image& line_integral);  // I/I0 = exp(-p)
 // line-integral and intensity; 8/16-bit for display). Throws std::runtime_error naming the file.
 void write_image(const std::string& path, const Image& line_integral, Quantity q,
                  const DisplayOptions& o);
+// A single-channel image file's first channel as float (what write_image wrote as float32:
+// `fluoro render --quantity line-integral` gives p back). Throws std::runtime_error naming the
+// file.
+Image read_image(const std::string& path);
 
 // A display image (grey levels in [0, 1], display_image()) as PNG file bytes in memory, 8 or
 // 16 bit grey, fast compression (for streaming).

@@ -1,6 +1,7 @@
-// A session's settings and the pure rules that change them: a spec merged on top (POST and
-// PATCH), a control message applied, the cost check. No locks, no threads: the conductor
-// (session.h) holds the state under its mutex and calls these.
+// A simulation's settings and the pure rules that change them: a spec merged on top (a session's
+// POST and PATCH, a one-shot render's body, `fluoro render --spec`), a control message applied,
+// the cost check. No locks, no threads: the server's session holds the state under its mutex
+// and calls these.
 #pragma once
 
 #include <cstdint>
@@ -8,15 +9,19 @@
 #include <optional>
 #include <vector>
 
-#include "devices.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/renderer.h"
+#include "fluoro/sim/devices.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
+
+// Each group of settings has the members its list in protocol/settings.h names, by the same
+// names: the lists make the merge (merged) and the way back (spec_of) from them.
 
 // The X-ray tube (docs/PHYSICS.md): its settings, the beam model and the brightness control.
+// The spec's "beam".
 struct TubeState {
   double kvp = 80, ma = 10, pulse_ms = 8, al_mm = 2.5, cu_mm = 0.1;
   bool polychromatic = false;  // the spectral render; off: one effective energy (the mean)
@@ -24,8 +29,30 @@ struct TubeState {
   bool operator==(const TubeState&) const = default;
 };
 
+// Detector-side effects (detector.h, Acquisition), each off by default. The spec's "effects".
+struct EffectsState {
+  bool noise = false;
+  double blur_px = 0, scatter_spr = 0;  // scatter_spr > 0: a fixed ratio, not the model's
+  bool scatter = false;                 // the scatter model (detector.h, estimate_scatter)
+  bool grid = true;                     // the anti-scatter grid
+  Collimation collimation;
+  // Set: the noise of frame n is drawn from (noise_seed, n), the same in a session, a one-shot
+  // render and the CLI; unset: from n alone.
+  std::optional<std::uint64_t> noise_seed;
+  bool operator==(const EffectsState&) const = default;
+};
+
+// How a frame is encoded and shown (top-level in a spec).
+struct DisplayState {
+  protocol::PixelFormat format = protocol::PixelFormat::jpeg;
+  int jpeg_quality = 85;
+  bool radiograph = false;  // dense is white; off: fluoroscopy (dense is dark)
+  bool operator==(const DisplayState&) const = default;
+};
+
 // Patient motion (motion.h, docs/PHYSICS.md), each off by default. The anatomy comes from the
-// volume where it knows it (the phantom) and may be given for any other.
+// volume where it knows it (the phantom) and may be given for any other. The spec's
+// "motion.respiration" and "motion.cardiac".
 struct BreathingState {
   bool on = false, hold = false;
   double period_s = 4, amplitude_mm = 12;  // a resting adult: 15 breaths a minute
@@ -46,21 +73,14 @@ struct SessionState {
   Detector detector{300.0, 300.0, 512, 512};
   Method method = Method::raymarch;
   double fps = 30;
-  protocol::PixelFormat format = protocol::PixelFormat::jpeg;
   protocol::StreamMode stream = protocol::StreamMode::continuous;
   bool pedal = false;
   bool record = false;     // keep runs (recorder.h)
   std::uint64_t take = 0;  // the run a recorded frame belongs to (Session::set_state counts)
-  int jpeg_quality = 85;
-  bool radiograph = false;
-  bool adaptive = true;  // AdaptiveQuality while the C-arm moves
+  bool adaptive = true;    // AdaptiveQuality while the C-arm moves
+  DisplayState display;
   TubeState tube;
-  // Detector-side effects (detector.h, Acquisition), each off by default.
-  bool noise = false;
-  double blur_px = 0, scatter_spr = 0;  // scatter_spr > 0: a fixed ratio, not the model's
-  bool scatter = false;                 // the scatter model (detector.h, estimate_scatter)
-  bool grid = true;                     // the anti-scatter grid
-  Collimation collimation;
+  EffectsState effects;
   protocol::Subtraction subtraction = protocol::Subtraction::off;
   // The devices as the client sent them and the tubes made from them (devices.h). Shared and
   // immutable: a state copy costs two pointers, and a new scene object is made exactly when the
@@ -93,12 +113,17 @@ struct SessionLimits {
 };
 
 // The settings a spec gives on top of `base` (POST /v1/sessions, PATCH, and the settings
-// controls). Throws ApiError (bad_request, naming the field) when the result is invalid: SOD
-// no longer below a new SID, an unknown method, an empty spectrum, a polychromatic beam off
-// raymarch, devices the renderer refuses (too many segments or materials in all), motion
+// controls). Throws InvalidSetting (naming the field; a bad_request on the wire) when the result is
+// invalid: SOD no longer below a new SID, an unknown method, an empty spectrum, a polychromatic
+// beam off raymarch, devices the renderer refuses (too many segments or materials in all), motion
 // without its anatomy (a CT that does not come with it), with siddon, or too large a beat for
 // the heart.
 SessionState merged(SessionState base, const protocol::SessionSpec& spec);
+
+// The state's settings as a spec with every field set (the anatomy and the noise seed only where
+// known): merged(SessionState{}, spec_of(s)) gives s's settings back. A session's description
+// is this spec on the wire plus its counters.
+protocol::SessionSpec spec_of(const SessionState& s);
 
 // The volume's own motion anatomy (VolumeEntry) as the state's defaults, before a spec.
 template <class Entry>
@@ -113,7 +138,7 @@ void with_anatomy(SessionState& s, const Entry& e) {
   }
 }
 
-// The session's device named `id`, or ApiError(bad_request, field) listing the ones it has.
+// The session's device named `id`, or InvalidSetting(field) listing the ones it has.
 const protocol::Device& find_device(const SessionState& s, const std::string& id,
                                     const char* field);
 
@@ -126,14 +151,14 @@ struct Applied {
   std::optional<protocol::Injection> injection;  // start a bolus (contrast.h checks it)
 };
 // device_points replaces one device's points (checked against its bend radius; an unknown id
-// is refused, field "id"). Throws ApiError as merged() does, and when the new state costs more
-// than the limits.
+// is refused, field "id"). Throws InvalidSetting as merged() does, and when the new state costs
+// more than the limits.
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
               const SessionLimits& limits);
 
-// Refuses (ApiError bad_request, field "detector") a state whose frames cost more than the
+// Refuses (InvalidSetting, field "detector") a state whose frames cost more than the
 // limits on a volume of these dimensions: rays x samples, the samples a ray takes through the
 // volume's diagonal at the method's default step (siddon: its voxel crossings).
 void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& limits);
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

@@ -1,9 +1,9 @@
-#include "physiology.h"
+#include "fluoro/sim/physiology.h"
 
 #include <algorithm>
 #include <cmath>
 
-namespace fluoro::server {
+namespace fluoro::sim {
 
 Physiology::Frame Physiology::at(const SessionState& s, double t_s) {
   const double dt = std::max(0.0, t_s - last_t_);
@@ -37,4 +37,4 @@ Physiology::Frame Physiology::at(const SessionState& s, double t_s) {
   return f;
 }
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

@@ -1,14 +1,14 @@
-// The session's dose (issue 15): pulses counted on the clock, the tube output after its
-// filtration, and the ABC held at the dose-rate cap of 21 CFR 1020.32 (88 mGy/min in normal mode,
-// 30 cm from the detector toward the source).
+// The simulation's dose (sim/exposure.h; issue 15): pulses counted on the clock, the tube output
+// after its filtration, and the ABC held at the dose-rate cap of 21 CFR 1020.32 (88 mGy/min in
+// normal mode, 30 cm from the detector toward the source).
 #include <gtest/gtest.h>
 
 #include <cstdio>
 
-#include "session/exposure.h"
-#include "session/frames.h"
+#include "fluoro/sim/exposure.h"
+#include "fluoro/sim/frame.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
 SessionState abc_state(double cu_mm) {
@@ -65,7 +65,7 @@ TEST(Exposure, TheAbcStopsAtTheDoseRateCapAndSaysSo) {
 // without scatter).
 TEST(Exposure, TheGridCostsTheDoseItStops) {
   SessionState with = abc_state(0.1), without = abc_state(0.1);
-  without.grid = false;
+  without.effects.grid = false;
   ExposureMeter a, b;
   with = settle(a, with, 4.0);
   without = settle(b, without, 4.0);
@@ -90,6 +90,9 @@ TEST(Exposure, PulsesAddTheirDose) {
   EXPECT_EQ(m.totals().pulses, 32u);
   EXPECT_NEAR(m.totals().air_kerma_ugy, 32 * d.kerma_irp_ugy, 1e-9);
   EXPECT_NEAR(m.totals().dap_ugy_cm2, 32 * d.dap_ugy_cm2, 1e-9);
+  // The meter's cached rate is the frame function's pulse, to the bit.
+  EXPECT_EQ(pulse_dose(s).kerma_irp_ugy, d.kerma_irp_ugy);
+  EXPECT_EQ(pulse_dose(s).photons_per_pixel, d.photons_per_pixel);
   // 80 kVp, 2.5 mm Al + 0.1 mm Cu, 10 mA x 8 ms at 30 pulses/s: the output after the copper.
   const double rate = dose_rate_mgy_min(s, d);
   std::printf(
@@ -105,4 +108,4 @@ TEST(Exposure, PulsesAddTheirDose) {
 }
 
 }  // namespace
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

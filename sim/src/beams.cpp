@@ -1,10 +1,10 @@
-#include "beams.h"
+#include "fluoro/sim/beams.h"
 
 #include <map>
 #include <mutex>
 #include <tuple>
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
 // Polychromatic bins: 35 at 80 kVp. The spectral pass costs little per bin
@@ -81,4 +81,4 @@ RenderSettings beam_settings(const SessionState& s) {
   return rs;
 }
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

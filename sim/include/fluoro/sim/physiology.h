@@ -9,9 +9,9 @@
 #include <vector>
 
 #include "fluoro/renderer/motion.h"
-#include "state.h"
+#include "fluoro/sim/state.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 
 // The R waves a frame reports go back this far at most (at 200 bpm: 4).
 inline constexpr double kRWavesWithinS = 1.0;
@@ -33,4 +33,4 @@ class Physiology {
   double breath_ = 0, beat_ = 0;  // phases in cycles (whole cycles kept: R waves count them)
 };
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

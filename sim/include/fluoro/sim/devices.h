@@ -16,7 +16,7 @@
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/motion.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 
 // Contrast pushed into a catheter's lumen by an injection through it (protocol
 // Injection::device): it fills from the first point at rate / lumen area and stays (no flush).
@@ -33,9 +33,16 @@ struct LumenFill {
 std::vector<glm::dvec3> lps_points(const std::vector<protocol::DevicePoint>& p);
 double lumen_area_mm2(const protocol::Device& catheter);
 
+// The bend rule (renderer/devices.h, bend_fault) on a device's centreline, for a tube of radius
+// r_mm (protocol::Device::bend_radius_mm): InvalidSetting naming `field` + "[k]", the point
+// where it breaks (a zero-length segment, a turn over 90 degrees, a bend sharper than the tube).
+void check_bends(const std::vector<protocol::DevicePoint>& points, double r_mm,
+                 const std::string& field);
+
 // The tubes of a device set (guidewire: core and tip; catheter: wall, marker bands, and the
 // lumen's contrast up to each fill's length at t_s; coil: its helix), validated by the
-// renderer's rules. Null for no devices. Throws ApiError(bad_request) naming the device
+// renderer's rules, each centreline first by the bend rule (check_bends, field
+// "devices[k].points"). Null for no devices. Throws InvalidSetting naming the device
 // ("devices[2]") or "devices" for the whole set (too many segments or materials).
 std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Device>& devices,
                                                 const std::vector<LumenFill>& lumens = {},
@@ -50,4 +57,4 @@ std::vector<protocol::TipPixel> tip_pixels(const std::vector<protocol::Device>& 
 std::vector<std::uint8_t> device_cover(const DeviceScene& scene, const Projection& p,
                                        double margin_px);
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

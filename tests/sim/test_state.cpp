@@ -1,27 +1,16 @@
-// The session's pure rules (server/src/session/state.h): a spec merged on top of a state, a
-// control message applied, the cost check. No daemon, no GL.
+// The simulation's pure rules (sim/state.h): a spec merged on top of a state, a control
+// message applied, the cost check; and the physiology's phases. No daemon, no GL.
 #include <gtest/gtest.h>
 
-#include "errors.h"
 #include "fluoro/renderer/phantom.h"
-#include "session/physiology.h"
-#include "session/quality.h"
-#include "session/state.h"
+#include "fluoro/sim/physiology.h"
+#include "fluoro/sim/state.h"
+#include "support/refusal.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
-// The ApiError `f` throws: its field and message, or a failure when it throws none.
-template <class F>
-ApiError refusal(F&& f) {
-  try {
-    f();
-  } catch (const ApiError& e) {
-    return e;
-  }
-  ADD_FAILURE() << "no ApiError";
-  return ApiError(ErrorCode::internal, "none", "none");
-}
+using test::refusal;
 
 protocol::Control control(std::uint64_t seq, protocol::Body b) { return {seq, std::move(b)}; }
 
@@ -46,8 +35,8 @@ TEST(SessionState, MergeTakesPresentFieldsAndKeepsAbsentOnes) {
   EXPECT_EQ(s.detector.rows, 512);
   EXPECT_EQ(s.tube.kvp, 70);
   EXPECT_EQ(s.tube.ma, 7);
-  EXPECT_TRUE(s.noise);
-  EXPECT_DOUBLE_EQ(s.collimation.top, 0.3);
+  EXPECT_TRUE(s.effects.noise);
+  EXPECT_DOUBLE_EQ(s.effects.collimation.top, 0.3);
   EXPECT_EQ(s.subtraction, protocol::Subtraction::roadmap);
   EXPECT_EQ(s.fps, 12);
   EXPECT_EQ(s.method, Method::raymarch);
@@ -62,9 +51,8 @@ TEST(SessionState, MergeRefusesAnInvalidResultNamingTheField) {
   protocol::SessionSpec big;
   big.detector.cols = 5000;
   big.detector.rows = 5000;
-  const ApiError e = refusal([&] { merged(base, big); });
+  const InvalidSetting e = refusal([&] { merged(base, big); });
   EXPECT_EQ(e.field(), "detector");
-  EXPECT_EQ(e.code(), ErrorCode::bad_request);
 
   protocol::SessionSpec method;
   method.method = "magic";
@@ -73,7 +61,7 @@ TEST(SessionState, MergeRefusesAnInvalidResultNamingTheField) {
   protocol::SessionSpec poly;
   poly.method = "slices";
   poly.beam.polychromatic = true;
-  const ApiError p = refusal([&] { merged(base, poly); });
+  const InvalidSetting p = refusal([&] { merged(base, poly); });
   EXPECT_EQ(p.field(), "beam.polychromatic");
   EXPECT_NE(std::string(p.what()).find("raymarch"), std::string::npos) << p.what();
 }
@@ -97,7 +85,7 @@ TEST(SessionState, ControlsChangeOnlyWhatTheyName) {
   a = apply(s, control(8, protocol::Pedal{true}), kDims, {});
   EXPECT_TRUE(a.state.pedal);
   a = apply(s, control(9, protocol::Format{protocol::PixelFormat::float32}), kDims, {});
-  EXPECT_EQ(a.state.format, protocol::PixelFormat::float32);
+  EXPECT_EQ(a.state.display.format, protocol::PixelFormat::float32);
   a = apply(s, control(10, protocol::SubtractionSetting{protocol::Subtraction::dsa}), kDims, {});
   EXPECT_EQ(a.state.subtraction, protocol::Subtraction::dsa);
 
@@ -112,8 +100,8 @@ TEST(SessionState, ControlsChangeOnlyWhatTheyName) {
   protocol::Effects fx;
   fx.blur_px = 1.5;
   a = apply(s, control(12, fx), kDims, {});
-  EXPECT_EQ(a.state.blur_px, 1.5);
-  EXPECT_FALSE(a.state.noise);
+  EXPECT_EQ(a.state.effects.blur_px, 1.5);
+  EXPECT_FALSE(a.state.effects.noise);
 }
 
 TEST(SessionState, ActionsLeaveTheSettingsAlone) {
@@ -133,7 +121,7 @@ TEST(SessionState, ActionsLeaveTheSettingsAlone) {
   EXPECT_EQ(a.injection->label, 2);
 
   s.method = Method::siddon;  // contrast renders with raymarch only
-  const ApiError e = refusal([&] { apply(s, control(5, in), kDims, {}); });
+  const InvalidSetting e = refusal([&] { apply(s, control(5, in), kDims, {}); });
   EXPECT_EQ(e.field(), "method");
   EXPECT_NE(std::string(e.what()).find("siddon"), std::string::npos) << e.what();
 }
@@ -142,14 +130,14 @@ TEST(SessionState, CostIsRaysTimesSamplesAgainstTheMethodsLimit) {
   SessionState s;
   s.detector.cols = s.detector.rows = 4096;  // 16.8 M rays
   const glm::ivec3 big{512, 512, 512};       // ~887 voxels across: ~1.7 k samples at 0.5
-  const ApiError e = refusal([&] { check_cost(s, big, {}); });
+  const InvalidSetting e = refusal([&] { check_cost(s, big, {}); });
   EXPECT_EQ(e.field(), "detector");
   EXPECT_NE(std::string(e.what()).find("--max-job-samples"), std::string::npos) << e.what();
   EXPECT_NO_THROW(check_cost(s, big, {1e12, 3e8, 8}));
 
   s.method = Method::siddon;  // the CPU limit, and its own flag in the message
   s.detector.cols = s.detector.rows = 1024;
-  const ApiError cpu = refusal([&] { check_cost(s, big, {}); });
+  const InvalidSetting cpu = refusal([&] { check_cost(s, big, {}); });
   EXPECT_NE(std::string(cpu.what()).find("--max-cpu-job-samples"), std::string::npos);
   s.detector.cols = s.detector.rows = 256;  // 65 k rays x 1536 crossings = 1e8
   EXPECT_NO_THROW(check_cost(s, big, {}));
@@ -176,103 +164,6 @@ TEST(SessionState, PedalModeDecidesStreamingAndFluoroTime) {
   EXPECT_TRUE(s.streaming());
   EXPECT_TRUE(s.pedalled());
 }
-
-// "Still" is still for three periods (issue 14, the lock-in): poses a little slower than the
-// frame rate keep the session moving, so AdaptiveQuality never falls back to full quality
-// between them; the first frame three periods after the last pose is still.
-TEST(SessionState, TheCArmIsStillOnlyAfterThreePeriodsWithoutAMove) {
-  using namespace std::chrono_literals;
-  MotionHold hold;
-  const auto t0 = MotionHold::Clock::now();
-  EXPECT_FALSE(hold.moving(false, t0, 20)) << "never moved: still";
-  EXPECT_TRUE(hold.moving(true, t0, 20));
-  // Ticks every 50 ms, poses every 55 ms: a tick with no new pose is still moving.
-  int still = 0;
-  for (int tick = 1; tick <= 120; ++tick) {
-    const auto t = t0 + tick * 50ms;
-    const bool pose_since_last_tick = (tick * 50) / 55 != ((tick - 1) * 50) / 55;
-    still += !hold.moving(pose_since_last_tick, t, 20);
-  }
-  EXPECT_EQ(still, 0);
-  // The poses stop at 6 s (the last at 5995 ms): moving at +100 ms, still from +150 ms on.
-  const auto last = t0 + 5995ms;
-  hold.moving(true, last, 20);
-  EXPECT_TRUE(hold.moving(false, last + 100ms, 20));
-  EXPECT_FALSE(hold.moving(false, last + 151ms, 20));
-  // At 30 fps three periods are 100 ms.
-  EXPECT_FALSE(hold.moving(false, last + 101ms, 30));
-}
-
-// Sessions on one render thread share its second (issue 14): a level that fits one session's
-// period but not its share of the thread makes every session late.
-TEST(SceneQuality, SessionsSharingTheRenderThreadShareItsSecond) {
-  QualityMemory memory;
-  SceneQuality q(&memory);
-  SessionState s;
-  s.fps = 30;
-  const RenderSettings full;
-  // Alone, a 10 ms frame fits the 26.7 ms budget (0.8 of the period): full quality.
-  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
-  q.report(10);
-  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
-  q.report(10);
-  // Eight sessions at 30 fps: 3.3 ms each, so a cheaper level.
-  const RenderSettings shared = q.pick("phantom", s, full, true, 240);
-  EXPECT_FALSE(shared == full);
-  EXPECT_GT(shared.rays_per_voxel + shared.step, 0.0);
-  q.report(3);
-  // The others gone: full quality again, its 10 ms known to fit.
-  EXPECT_EQ(q.pick("phantom", s, full, true, 30), full);
-  // A demand below the session's own rate (not yet renewed) is its own rate: a 30 ms frame is
-  // over its 26.7 ms budget (an unbounded budget would keep it at full quality).
-  SceneQuality alone(&memory);
-  SessionState other = s;
-  other.method = Method::slices;  // another scene: nothing learnt yet
-  EXPECT_EQ(alone.pick("phantom", other, full, true, 0), full);
-  alone.report(30);
-  EXPECT_FALSE(alone.pick("phantom", other, full, true, 0) == full);
-}
-
-TEST(SceneQuality, TheDemandIsTheSumOfTheRatesRenewedInTheLastSecond) {
-  using namespace std::chrono_literals;
-  FrameDemand d;
-  const auto t0 = FrameDemand::Clock::now();
-  int a = 0, b = 0;
-  EXPECT_EQ(d.fps(t0), 0.0);
-  d.renew(&a, 30, t0);
-  d.renew(&b, 20, t0);
-  d.renew(&a, 25, t0 + 100ms);  // a session renews its own claim, never adds a second
-  EXPECT_DOUBLE_EQ(d.fps(t0 + 200ms), 45.0);
-  EXPECT_DOUBLE_EQ(d.fps(t0 + 1050ms), 25.0) << "b stopped renewing: stale after 1 s";
-  EXPECT_DOUBLE_EQ(d.fps(t0 + 1200ms), 0.0);
-  d.renew(&b, 20, t0 + 1300ms);
-  EXPECT_DOUBLE_EQ(d.fps(t0 + 1300ms), 20.0);
-}
-
-// One full-quality frame in bands at a time, server-wide: the others wait (at their moving
-// level) until the holder releases, or until it has held the slot past kRefineStale.
-TEST(SceneQuality, OneSessionAtATimeRefinesInBands) {
-  using namespace std::chrono_literals;
-  FrameDemand d;
-  const auto t0 = FrameDemand::Clock::now();
-  int a = 0, b = 0, c = 0;
-  EXPECT_TRUE(d.claim_refine(&a, t0));
-  EXPECT_FALSE(d.claim_refine(&b, t0 + 10ms));
-  EXPECT_TRUE(d.claim_refine(&a, t0 + 20ms)) << "the holder's next band";
-  d.release_refine(&b);  // not b's: nothing changes
-  EXPECT_FALSE(d.claim_refine(&c, t0 + 30ms));
-  d.release_refine(&a);
-  EXPECT_TRUE(d.claim_refine(&c, t0 + 40ms));
-  EXPECT_FALSE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale - 1ms));
-  EXPECT_TRUE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale)) << "c held it too long";
-  EXPECT_FALSE(d.claim_refine(&c, t0 + 50ms + FrameDemand::kRefineStale));
-}
-
-}  // namespace
-}  // namespace fluoro::server
-
-namespace fluoro::server {
-namespace {
 
 struct Anatomy {  // a volume entry's motion anatomy (VolumeEntry's two fields)
   std::optional<RespiratoryAnatomy> lungs;
@@ -364,4 +255,4 @@ TEST(SessionState, PhysiologyIntegratesItsPhasesAndCountsTheRWaves) {
 }
 
 }  // namespace
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

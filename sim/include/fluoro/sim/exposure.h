@@ -11,14 +11,17 @@
 
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/image.h"
-#include "state.h"
+#include "fluoro/sim/state.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 
 // The air kerma rate (mGy/min) where 21 CFR 1020.32 limits it (30 cm from the detector toward
 // the source), at the state's frame rate as its pulse rate; and the limit (normal mode, 88).
 double dose_rate_mgy_min(const SessionState& s, const DoseRate& d);
 double dose_rate_cap_mgy_min();
+
+// One pulse's dose at the state's geometry and tube (ExposureMeter::rate caches it).
+DoseRate pulse_dose(const SessionState& s);
 
 class ExposureMeter {
  public:
@@ -61,4 +64,4 @@ class ExposureMeter {
   Totals totals_;
 };
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

@@ -1,19 +1,24 @@
-#include "devices.h"
+#include "fluoro/sim/devices.h"
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
-#include "../errors.h"
+#include "fluoro/renderer/renderer.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// tan(a/2) of the turn at a joint between directions a and b (any lengths).
-double tan_half(glm::dvec3 a, glm::dvec3 b) {
-  const double ll = glm::length(a) * glm::length(b);
-  return glm::length(glm::cross(a, b)) / (ll + glm::dot(a, b));
+std::string at(const std::string& field, std::size_t k) {
+  return field + "[" + std::to_string(k) + "]";
+}
+
+std::string mm(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.4g mm", v);
+  return b;
 }
 
 // The arc length s moved, where it must be, to a place a tube of radius r may be cut: at least
@@ -27,8 +32,8 @@ double cuttable(const std::vector<glm::dvec3>& p, double s, double r) {
     const double len = glm::distance(p[k], p[k + 1]), b = a + len;
     if (s <= b || k + 2 == p.size()) {
       if (s <= a || s >= b) return s;
-      const double h0 = k > 0 ? tan_half(p[k] - p[k - 1], p[k + 1] - p[k]) : 0;
-      const double h1 = k + 2 < p.size() ? tan_half(p[k + 1] - p[k], p[k + 2] - p[k + 1]) : 0;
+      const double h0 = k > 0 ? tan_half_turn(p[k] - p[k - 1], p[k + 1] - p[k]) : 0;
+      const double h1 = k + 2 < p.size() ? tan_half_turn(p[k + 1] - p[k], p[k + 2] - p[k + 1]) : 0;
       // A straight joint may be cut anywhere (polyline_between drops a sliver under
       // kMinSegmentMm); a bent one needs its reach and a margin.
       const double lo = h0 > 1e-9 ? a + r * h0 + margin : a;
@@ -62,10 +67,10 @@ std::string device_field(std::size_t k) { return "devices[" + std::to_string(k) 
 std::vector<glm::dvec3> helix(const protocol::Device& d, std::size_t k,
                               std::vector<glm::dvec3> points) {
   if (points.size() < 2)
-    throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
-                   std::string("a ") + protocol::to_string(d.kind) +
-                       " shorter than one step of its helix (pitch / " +
-                       std::to_string(protocol::kHelixPointsPerTurn) + ")");
+    throw InvalidSetting(device_field(k) + ".points",
+                         std::string("a ") + protocol::to_string(d.kind) +
+                             " shorter than one step of its helix (pitch / " +
+                             std::to_string(protocol::kHelixPointsPerTurn) + ")");
   return points;
 }
 
@@ -79,6 +84,29 @@ std::vector<glm::dvec3> lps_points(const std::vector<protocol::DevicePoint>& p) 
 
 double lumen_area_mm2(const protocol::Device& c) { return kPi * 0.25 * c.inner_mm * c.inner_mm; }
 
+void check_bends(const std::vector<protocol::DevicePoint>& points, double r_mm,
+                 const std::string& field) {
+  const auto f = bend_fault(lps_points(points), r_mm);
+  if (!f) return;
+  using Kind = BendFault::Kind;
+  const std::string here = at(field, f->point);
+  switch (f->kind) {
+    case Kind::short_segment:
+      throw InvalidSetting(here, "lies within " + mm(kMinSegmentMm) + " of " +
+                                     at(field, f->point - 1) + ": a zero-length segment");
+    case Kind::sharp_turn: {
+      char m[96];
+      std::snprintf(m, sizeof m, "turns by %.1f degrees: at most 90 at a joint", f->turn_deg);
+      throw InvalidSetting(here, m);
+    }
+    case Kind::tight_bend:
+      throw InvalidSetting(
+          here, "the segment from " + at(field, f->point - 1) + " is " + mm(f->length_mm) +
+                    ", shorter than its bends need for a tube of radius " + mm(r_mm) +
+                    " (r (tan(a0/2) + tan(a1/2)) = " + mm(f->need_mm) + ")");
+  }
+}
+
 std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Device>& devices,
                                                 const std::vector<LumenFill>& lumens, double t_s) {
   if (devices.empty()) return nullptr;
@@ -86,14 +114,16 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
   using protocol::DeviceKind;
   for (std::size_t k = 0; k < devices.size(); ++k) {
     const protocol::Device& d = devices[k];
+    const double r = d.bend_radius_mm();
+    check_bends(d.points, r, device_field(k) + ".points");
     const std::vector<glm::dvec3> p = lps_points(d.points);
-    const double length = polyline_length(p), r = d.bend_radius_mm();
+    const double length = polyline_length(p);
     // Checked when parsed too; here again since device_points may lengthen a coil or a stent.
     if (const double n = d.helix_points(); n > double(protocol::kMaxHelixPoints))
-      throw ApiError(ErrorCode::bad_request, device_field(k) + ".points",
-                     std::string("a ") + protocol::to_string(d.kind) + " of " +
-                         std::to_string(long(n)) + " helix points, over " +
-                         std::to_string(protocol::kMaxHelixPoints));
+      throw InvalidSetting(device_field(k) + ".points",
+                           std::string("a ") + protocol::to_string(d.kind) + " of " +
+                               std::to_string(long(n)) + " helix points, over " +
+                               std::to_string(protocol::kMaxHelixPoints));
     std::vector<DeviceTube> tubes;
     switch (d.kind) {
       case DeviceKind::guidewire: {
@@ -146,14 +176,14 @@ std::shared_ptr<const DeviceScene> device_scene(const std::vector<protocol::Devi
     try {
       validate(DeviceScene{tubes});
     } catch (const std::exception& e) {
-      throw ApiError(ErrorCode::bad_request, device_field(k), e.what());
+      throw InvalidSetting(device_field(k), e.what());
     }
     for (DeviceTube& t : tubes) scene->tubes.push_back(std::move(t));
   }
   try {
     validate(*scene);
   } catch (const std::exception& e) {
-    throw ApiError(ErrorCode::bad_request, "devices", e.what());
+    throw InvalidSetting("devices", e.what());
   }
   return scene;
 }
@@ -206,4 +236,4 @@ std::vector<std::uint8_t> device_cover(const DeviceScene& scene, const Projectio
   return cover;
 }
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

@@ -1,8 +1,7 @@
-// A session's devices in process (server/src/session/devices.h, state.h, subtractor.h): the
-// tubes each kind becomes, the scene remade exactly when the devices change, point updates
-// checked against their device, the lumen's contrast, the tips' pixels, DSA and the roadmap
-// with a device in them, and the parse + apply cost of a 2,000-point update (printed for
-// docs/BENCHMARKS.md). No daemon, no GL.
+// The simulation's devices (sim/devices.h, state.h): the tubes each kind becomes, the bend
+// rule, the scene remade exactly when the devices change, point updates checked against their
+// device, the lumen's contrast, the tips' pixels, and the parse + apply cost of a 2,000-point
+// update (printed for docs/BENCHMARKS.md). No daemon, no GL.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -11,59 +10,25 @@
 #include <functional>
 #include <optional>
 
-#include "errors.h"
 #include "fluoro/protocol/messages.h"
-#include "session/devices.h"
-#include "session/state.h"
-#include "session/subtractor.h"
+#include "fluoro/sim/devices.h"
+#include "fluoro/sim/state.h"
+#include "support/devices.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 using protocol::Device;
 using protocol::DeviceKind;
 
-// n points along +x from (x0, 0, 0), step_mm apart.
-std::vector<protocol::DevicePoint> line(int n, double step_mm = 1.0, double x0 = 0) {
-  std::vector<protocol::DevicePoint> p;
-  for (int k = 0; k < n; ++k) p.push_back({x0 + k * step_mm, 0, 0});
-  return p;
-}
+using test::coil;
+using test::line;
+using test::wire;
 
-Device wire(std::vector<protocol::DevicePoint> p, double tip_mm = 30) {
-  Device d;
-  d.id = "wire1";
-  d.kind = DeviceKind::guidewire;
-  d.points = std::move(p);
-  d.diameter_mm = 0.89;
-  d.material = "nitinol";
-  if (tip_mm > 0) d.tip = protocol::DeviceTip{tip_mm, "pt_w"};
-  return d;
-}
-
+// The catheter with two bands (1.5 mm and 20 mm from the tip).
 Device catheter(std::vector<protocol::DevicePoint> p) {
-  Device d;
-  d.id = "cath1";
-  d.kind = DeviceKind::catheter;
-  d.points = std::move(p);
-  d.outer_mm = 1.67;
-  d.inner_mm = 1.07;
-  d.material = "pebax_baso4_30";
-  d.markers = {{1.5, 1.0, "pt_ir"}, {20, 2.0, "pt_ir"}};
-  return d;
-}
-
-Device coil(std::vector<protocol::DevicePoint> p) {
-  Device d;
-  d.id = "coil1";
-  d.kind = DeviceKind::coil;
-  d.points = std::move(p);
-  d.wire_mm = 0.25;
-  d.loop_mm = 4;
-  d.pitch_mm = 0.35;
-  d.material = "platinum";
-  return d;
+  return test::catheter(std::move(p), {{1.5, 1.0, "pt_ir"}, {20, 2.0, "pt_ir"}});
 }
 
 protocol::SessionSpec with_devices(std::vector<Device> ds) {
@@ -75,7 +40,7 @@ protocol::SessionSpec with_devices(std::vector<Device> ds) {
 std::string refused_field(const std::function<void()>& f) {
   try {
     f();
-  } catch (const ApiError& e) {
+  } catch (const InvalidSetting& e) {
     return e.field();
   } catch (const protocol::ProtocolError& e) {
     return e.field();
@@ -177,10 +142,68 @@ TEST(Devices, EachKindBecomesItsTubes) {
   try {
     device_scene({st});
     ADD_FAILURE() << "a 10 mm stent at a 0.1 mm pitch with 12 wires was accepted";
-  } catch (const ApiError& e) {
+  } catch (const InvalidSetting& e) {
     EXPECT_EQ(e.field(), "devices[0].points") << e.what();
   }
   EXPECT_FALSE(device_scene({}));  // no devices: no scene, no device pass
+}
+
+// The bend rule (renderer/devices.h, bend_fault), where a device becomes tubes: refused naming
+// the point where it breaks, in a session spec ("devices[k].points[j]") as in a point update
+// ("points[j]"). The wire's radius 0.445 mm; the stent's 4.1 mm (its outer layer).
+TEST(Devices, TheBendRuleNamesThePointWhereItBreaks) {
+  auto refused_points = [](Device d, std::vector<protocol::DevicePoint> p) {
+    d.points = std::move(p);
+    return refused_field([&] { merged(SessionState{}, with_devices({wire(line(20)), d})); });
+  };
+  const Device w = wire(line(20));
+  std::vector<protocol::DevicePoint> zero = line(20);
+  zero[17] = zero[16];  // a zero-length segment, and one under 1 um
+  EXPECT_EQ(refused_points(w, zero), "devices[1].points[17]");
+  zero[17] = {zero[16][0] + 5e-4, 0, 0};
+  EXPECT_EQ(refused_points(w, zero), "devices[1].points[17]");
+  // A joint over 90 degrees; exactly 90 is allowed.
+  EXPECT_EQ(refused_points(w, {{0, 0, 0}, {10, 0, 0}, {0, 1, 0}}), "devices[1].points[1]");
+  EXPECT_EQ(refused_points(w, {{0, 0, 0}, {10, 0, 0}, {10, 10, 0}}), "<accepted>");
+  // 60-degree joints 0.3 mm apart: a 0.89 mm wire needs 0.445 * 2 tan(30) = 0.51 mm.
+  const std::vector<protocol::DevicePoint> sharp = {
+      {0, 0, 0}, {5, 0, 0}, {5.15, 0.2598, 0}, {5.45, 0.2598, 0}};
+  EXPECT_EQ(refused_points(w, sharp), "devices[1].points[2]");
+  try {
+    check_bends(sharp, w.bend_radius_mm(), "points");
+    ADD_FAILURE() << "accepted";
+  } catch (const InvalidSetting& e) {
+    EXPECT_EQ(e.field(), "points[2]");
+    EXPECT_STREQ(e.what(),
+                 "the segment from points[1] is 0.3 mm, shorter than its bends need for a tube of "
+                 "radius 0.445 mm (r (tan(a0/2) + tan(a1/2)) = 0.5138 mm)");
+  }
+  // A stent's centreline keeps the rule at the stent's own radius, not its wire's: 63 degrees
+  // needs 4.1 tan(32) = 2.6 mm, over the 2 mm segment.
+  Device st;
+  st.id = "stent1";
+  st.kind = DeviceKind::stent;
+  st.diameter_mm = 8;
+  st.wire_mm = 0.1;
+  st.pitch_mm = 6;
+  st.wires = 6;
+  st.material = "nitinol";
+  EXPECT_EQ(refused_points(st, {{0, 0, 0}, {2, 0, 0}, {3, 2, 0}}), "devices[1].points[1]");
+  // The FLDP update's zero-length segment: parsed, then refused where it is applied.
+  const SessionState s = merged(SessionState{}, with_devices({w}));
+  std::vector<protocol::DevicePoint> moved = line(20);
+  moved[9] = moved[8];
+  const auto bin = protocol::encode_device_points(3, {"wire1", moved});
+  const protocol::Control c = protocol::parse_device_points(bin.data(), bin.size());
+  EXPECT_EQ(refused_field([&] { apply(s, c, {64, 64, 64}, {}); }), "points[9]");
+  auto dp = [&](std::vector<protocol::DevicePoint> p) {
+    return refused_field([&] {
+      apply(s, protocol::Control{4, protocol::DevicePoints{"wire1", std::move(p)}}, {64, 64, 64},
+            {});
+    });
+  };
+  EXPECT_EQ(dp({{0, 0, 0}, {0, 0, 0}}), "points[1]");
+  EXPECT_EQ(dp({{0, 0, 0}, {0, 0, 1}, {0, 0, 0.5}}), "points[1]");  // turns back
 }
 
 TEST(Devices, CutsAtABendKeepTheBendRule) {
@@ -234,7 +257,7 @@ TEST(Devices, TheSceneIsRemadeExactlyWhenTheDevicesChange) {
               apply(s, protocol::Control{3, protocol::DevicePoints{"wire1", sharp}}, dims, limits);
             }),
             "points[2]");
-  EXPECT_NO_THROW(protocol::check_device_points(sharp, 0, "points"));
+  EXPECT_NO_THROW(check_bends(sharp, 0, "points"));
   // The devices control replaces the set; [] removes it and the scene with it.
   a = apply(s, protocol::Control{4, protocol::Devices{{coil(line(11))}}}, dims, limits);
   ASSERT_EQ(a.state.devices->size(), 1u);
@@ -306,55 +329,6 @@ TEST(Devices, TipsAreTheLastPointsInTheFramesPixels) {
   EXPECT_LT(covered, 1200);
 }
 
-// DSA and roadmap with a device, on 8 x 1 frames: pixel 1 a vessel that fills, pixels 3..6 the
-// places a wire lies. Line integrals: anatomy 2, the vessel's iodine +0.5, the wire +0.3.
-TEST(Devices, DsaShowsAMovedDeviceAndTheRoadmapKeepsTheLiveDeviceOnTop) {
-  const Projection proj = Projection::from(CArmPose{}, Detector{100, 100, 8, 1}, glm::dvec3(0));
-  auto frame = [](double iodine, int wire_at) {
-    Image p(8, 1);
-    for (auto& v : p.px) v = 2;
-    p.px[1] += iodine;
-    if (wire_at >= 0) p.px[wire_at] += 0.3;
-    return p;
-  };
-  auto cover_at = [](int k) {
-    std::vector<std::uint8_t> c(8, 0);
-    c[k] = 1;
-    return c;
-  };
-  EncodeOptions o;
-  {
-    Subtractor dsa;
-    dsa.apply(frame(0, 3), protocol::Subtraction::dsa, proj, true, false, 1e4, o);  // the mask
-    Image still = dsa.apply(frame(0, 3), protocol::Subtraction::dsa, proj, true, false, 1e4, o);
-    for (double v : still.px) EXPECT_NEAR(v, 0, 1e-6);  // an unmoved wire cancels
-    Image moved = dsa.apply(frame(0.5, 4), protocol::Subtraction::dsa, proj, true, false, 1e4, o);
-    EXPECT_NEAR(moved.px[4], 0.3, 1e-6);   // where it went: it appears
-    EXPECT_NEAR(moved.px[3], -0.3, 1e-6);  // where it was: the mask's wire, taken off
-    EXPECT_NEAR(moved.px[1], 0.5, 1e-6);   // and the contrast
-  }
-  Subtractor road;
-  road.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o, {},
-             cover_at(3));
-  // The vessel fills while the wire advances 3 -> 4 -> 5 -> 6.
-  for (int at = 4; at <= 6; ++at) {
-    const Image out = road.apply(frame(0.5, at), protocol::Subtraction::roadmap, proj, true, false,
-                                 1e4, o, {}, cover_at(at));
-    EXPECT_NEAR(out.px[1], 2.0, 1e-6) << at;       // the vessel map: live 2.5 less 0.5
-    EXPECT_NEAR(out.px[at], 2.3, 1e-6) << at;      // the live wire on top, not taken off
-    EXPECT_NEAR(out.px[at - 1], 2.0, 1e-6) << at;  // no trail behind it
-  }
-  // Without the cover, the old rule gathers the wire: it vanishes from the roadmap and its
-  // path stays white (the failure the cover exists for).
-  Subtractor old;
-  old.apply(frame(0, 3), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
-  old.apply(frame(0.5, 4), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
-  const Image bad =
-      old.apply(frame(0.5, 5), protocol::Subtraction::roadmap, proj, true, false, 1e4, o);
-  EXPECT_NEAR(bad.px[4], 1.7, 1e-6);  // a white trail where the wire was
-  EXPECT_NEAR(bad.px[5], 2.0, 1e-6);  // the live wire taken off
-}
-
 // The server's whole cost of a 2,000-point update at 250 Hz: parse (JSON or FLDP) and apply
 // (points checked against the device, the scene made, the renderer's validate).
 TEST(Devices, ParseAndApplyCostOfA2000PointUpdate) {
@@ -404,4 +378,4 @@ TEST(Devices, ParseAndApplyCostOfA2000PointUpdate) {
 }
 
 }  // namespace
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

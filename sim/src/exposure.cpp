@@ -1,10 +1,10 @@
-#include "exposure.h"
+#include "fluoro/sim/exposure.h"
 
 #include <algorithm>
 
-#include "beams.h"
+#include "fluoro/sim/beams.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
 // The ABC holds the mean air kerma behind the patient and the grid at this per frame (a typical
@@ -14,31 +14,37 @@ constexpr double kAbcTargetNgy = 30.0;
 // for a C-arm 30 cm from the input surface of the image receptor, toward the source.
 constexpr double kDoseRateCapMgyMin = 88.0, kCapPointFromDetectorMm = 300.0;
 
-}  // namespace
-
-DoseRate ExposureMeter::rate_locked(const SessionState& s) const {
-  // Cached per mAs: dose is linear in it, and the ABC moves mA every frame, which would
-  // otherwise rebuild two spectra for the output model each time.
+DoseRate dose_per_mas(const SessionState& s) {
+  const Detector& det = s.detector;
   const TubeSettings tube{s.tube.kvp, s.tube.al_mm, s.tube.cu_mm};
-  const Key k{s.pose.sid_mm, s.pose.sod_mm, s.detector,    tube.kvp,
-              tube.al_mm,    tube.cu_mm,    s.collimation, s.grid};
-  if (!per_mas_ || per_mas_->first != k) {
-    const Detector& det = s.detector;
-    // The field shrinks with the shutters; the grid stops part of the primary.
-    DetectorModel model;
-    model.grid.present = s.grid;
-    per_mas_ = {k, dose_per_frame(
-                       *spectrum(s.tube), tube, fluoro::Exposure{1.0, 1000.0, 0.0}, s.pose.sid_mm,
-                       s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
-                       det.width_mm * det.height_mm * s.collimation.open_share(), model)};
-  }
+  // The field shrinks with the shutters; the grid stops part of the primary.
+  DetectorModel model;
+  model.grid.present = s.effects.grid;
+  return dose_per_frame(*spectrum(s.tube), tube, fluoro::Exposure{1.0, 1000.0, 0.0}, s.pose.sid_mm,
+                        s.pose.sod_mm, (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                        det.width_mm * det.height_mm * s.effects.collimation.open_share(), model);
+}
+
+DoseRate at_mas(DoseRate d, const SessionState& s) {
   const double mas = s.tube.ma * s.tube.pulse_ms / 1000.0;
-  DoseRate d = per_mas_->second;
   d.photons_per_pixel *= mas;
   d.kerma_irp_ugy *= mas;
   d.kerma_detector_ugy *= mas;
   d.dap_ugy_cm2 *= mas;
   return d;
+}
+
+}  // namespace
+
+DoseRate pulse_dose(const SessionState& s) { return at_mas(dose_per_mas(s), s); }
+
+DoseRate ExposureMeter::rate_locked(const SessionState& s) const {
+  // Cached per mAs: dose is linear in it, and the ABC moves mA every frame, which would
+  // otherwise rebuild two spectra for the output model each time.
+  const Key k{s.pose.sid_mm, s.pose.sod_mm,         s.detector,    s.tube.kvp, s.tube.al_mm,
+              s.tube.cu_mm,  s.effects.collimation, s.effects.grid};
+  if (!per_mas_ || per_mas_->first != k) per_mas_ = {k, dose_per_mas(s)};
+  return at_mas(per_mas_->second, s);
 }
 
 DoseRate ExposureMeter::rate(const SessionState& s) const {
@@ -66,7 +72,7 @@ std::optional<AbcState> ExposureMeter::brightness(const SessionState& s, double 
   // n0 counts the primary behind the grid: the target is the signal 30 nGy gives the detector
   // itself, so the grid costs the dose it stops (1 / T_p).
   AntiScatterGrid grid;
-  grid.present = s.grid;
+  grid.present = s.effects.grid;
   const double target = n0 / grid.primary_share() * kAbcTargetNgy / (d.kerma_detector_ugy * 1e3);
   const double measured = n0 * transmission * (1.0 + spr);
   // The most current the cap allows at this kVp: air kerma is linear in mA. The ABC takes it as
@@ -106,4 +112,4 @@ ExposureMeter::Totals ExposureMeter::totals() const {
   return totals_;
 }
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

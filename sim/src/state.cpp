@@ -1,60 +1,96 @@
-#include "state.h"
+#include "fluoro/sim/state.h"
 
 #include <algorithm>
 #include <cstdio>
 #include <stdexcept>
 
-#include "../errors.h"
-#include "beams.h"
+#include "fluoro/protocol/settings.h"
+#include "fluoro/renderer/renderer.h"
+#include "fluoro/sim/beams.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 namespace {
 
-// A renderer or physics refusal as an ApiError naming the setting.
+// A renderer or physics refusal as an InvalidSetting naming the setting.
 template <class F>
 void checked(const char* field, F&& f) {
   try {
     f();
   } catch (const std::invalid_argument& e) {
-    throw ApiError(ErrorCode::bad_request, field, e.what());
+    throw InvalidSetting(field, e.what());
   }
 }
 
+// A spec's value into the state's member of the same name (merged), and back (spec_of).
 template <class T>
-void take(T& into, const std::optional<T>& from) {
-  if (from) into = *from;
+void assign(T& into, const T& v) {
+  into = v;
+}
+void assign(glm::dvec3& into, const std::array<double, 3>& v) { into = {v[0], v[1], v[2]}; }
+void assign(std::optional<glm::dvec3>& into, const std::array<double, 3>& v) {
+  into = glm::dvec3(v[0], v[1], v[2]);
+}
+template <class T>
+void assign(std::optional<T>& into, const T& v) {
+  into = v;
+}
+void assign(Collimation& into, const std::array<double, 4>& v) {
+  into = Collimation{v[0], v[1], v[2], v[3]};
+}
+void assign(Method& into, const std::string& name) {
+  checked("method", [&] { into = method_from_string(name); });
 }
 
-void merge_motion(SessionState& s, const protocol::MotionSetting& m) {
-  const auto& r = m.respiration;
-  BreathingState& b = s.breathing;
-  take(b.on, r.on);
-  take(b.hold, r.hold);
-  take(b.period_s, r.period_s);
-  take(b.amplitude_mm, r.amplitude_mm);
-  take(b.shape, r.shape);
-  if (r.dome_mm) b.dome_mm = r.dome_mm;
-  if (r.spine_mm) b.spine_mm = r.spine_mm;
-  const auto& c = m.cardiac;
-  HeartState& h = s.heart;
-  take(h.on, c.on);
-  take(h.rate_bpm, c.rate_bpm);
-  take(h.amplitude_mm, c.amplitude_mm);
-  if (c.centre_mm)
-    h.centre_mm = glm::dvec3((*c.centre_mm)[0], (*c.centre_mm)[1], (*c.centre_mm)[2]);
-  if (c.radius_mm) h.radius_mm = c.radius_mm;
+template <class T>
+void put(std::optional<T>& out, const T& v) {
+  out = v;
+}
+template <class T>
+void put(std::optional<T>& out, const std::optional<T>& v) {
+  out = v;
+}
+void put(std::optional<std::array<double, 3>>& out, const glm::dvec3& v) {
+  out = std::array<double, 3>{v.x, v.y, v.z};
+}
+void put(std::optional<std::array<double, 3>>& out, const std::optional<glm::dvec3>& v) {
+  if (v) put(out, *v);
+}
+void put(std::optional<std::array<double, 4>>& out, const Collimation& c) {
+  out = std::array<double, 4>{c.left, c.right, c.top, c.bottom};
+}
+void put(std::optional<std::string>& out, Method m) { out = to_string(m); }
+
+struct Take {  // list(Take{}, state group, spec group)
+  template <class R, class S, class W>
+  void operator()(const char*, const R&, S& state, const std::optional<W>& spec) const {
+    if (spec) assign(state, *spec);
+  }
+};
+struct Give {  // list(Give{}, state group, spec group)
+  template <class R, class S, class W>
+  void operator()(const char*, const R&, const S& state, std::optional<W>& spec) const {
+    put(spec, state);
+  }
+};
+
+// The motion's anatomy and method checks, once the motion fields are merged.
+void check_motion(const SessionState& s) {
+  const BreathingState& b = s.breathing;
+  const HeartState& h = s.heart;
   if (b.on && !(b.dome_mm && b.spine_mm))
-    throw ApiError(ErrorCode::bad_request, "motion.respiration.dome_mm",
-                   "this volume does not say where its diaphragm and spine are: give "
-                   "motion.respiration.dome_mm and spine_mm (LPS mm)");
+    throw InvalidSetting("motion.respiration.dome_mm",
+                         "this volume does not say where its diaphragm and spine are: give "
+                         "motion.respiration.dome_mm and spine_mm (LPS mm)");
   if (h.on && !(h.centre_mm && h.radius_mm))
-    throw ApiError(ErrorCode::bad_request, "motion.cardiac.centre_mm",
-                   "this volume does not say where its heart is: give motion.cardiac.centre_mm "
-                   "and radius_mm (LPS mm)");
+    throw InvalidSetting(
+        "motion.cardiac.centre_mm",
+        "this volume does not say where its heart is: give motion.cardiac.centre_mm "
+        "and radius_mm (LPS mm)");
   if (s.moving_patient() && s.method == Method::siddon)
-    throw ApiError(ErrorCode::bad_request, "method",
-                   "siddon integrates the voxels as they lie and cannot follow patient motion: "
-                   "use raymarch, slices or slices-cpu, or turn the motion off");
+    throw InvalidSetting(
+        "method",
+        "siddon integrates the voxels as they lie and cannot follow patient motion: "
+        "use raymarch, slices or slices-cpu, or turn the motion off");
   // The field at its largest (full inspiration, end-systole) must be one the renderer takes.
   checked("motion", [&] { validate(s.motion(1.0, 1.0)); });
 }
@@ -77,57 +113,28 @@ Motion SessionState::motion(double inhale, double contraction) const {
 }
 
 SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
-  const auto& p = spec.pose;
-  take(s.pose.primary_deg, p.primary_deg);
-  take(s.pose.secondary_deg, p.secondary_deg);
-  take(s.pose.sid_mm, p.sid_mm);
-  take(s.pose.sod_mm, p.sod_mm);
-  if (p.table_mm) s.pose.table_mm = {(*p.table_mm)[0], (*p.table_mm)[1], (*p.table_mm)[2]};
-  const auto& d = spec.detector;
-  take(s.detector.width_mm, d.width_mm);
-  take(s.detector.height_mm, d.height_mm);
-  take(s.detector.cols, d.cols);
-  take(s.detector.rows, d.rows);
+  using namespace protocol;
+  pose_fields(Take{}, s.pose, spec.pose);
+  detector_fields(Take{}, s.detector, spec.detector);
   checked("pose", [&] { validate(s.pose); });  // e.g. SOD no longer below a new SID
   checked("detector", [&] { validate(s.detector); });
   if (std::size_t(s.detector.cols) * std::size_t(s.detector.rows) > std::size_t(4096) * 4096)
-    throw ApiError(ErrorCode::bad_request, "detector", "at most 4096 x 4096 pixels per frame");
-  if (spec.method) checked("method", [&] { s.method = method_from_string(*spec.method); });
-  take(s.fps, spec.fps);
-  take(s.format, spec.format);
-  take(s.stream, spec.stream);
-  take(s.pedal, spec.pedal);
-  take(s.record, spec.record);
-  take(s.jpeg_quality, spec.jpeg_quality);
-  take(s.radiograph, spec.radiograph);
-  take(s.adaptive, spec.adaptive);
-  const auto& b = spec.beam;
-  take(s.tube.kvp, b.kvp);
-  take(s.tube.ma, b.ma);
-  take(s.tube.pulse_ms, b.pulse_ms);
-  take(s.tube.al_mm, b.al_mm);
-  take(s.tube.cu_mm, b.cu_mm);
-  take(s.tube.polychromatic, b.polychromatic);
-  take(s.tube.abc, b.abc);
+    throw InvalidSetting("detector", "at most 4096 x 4096 pixels per frame");
+  session_fields(Take{}, s, spec);
+  display_fields(Take{}, s.display, spec);
+  beam_fields(Take{}, s.tube, spec.beam);
   // An empty spectrum (too much filtration) is refused here, not at the first frame.
+  const auto& b = spec.beam;
   if (b.kvp || b.al_mm || b.cu_mm) checked("beam", [&] { spectrum(s.tube); });
   if (s.tube.polychromatic && s.method != Method::raymarch)
-    throw ApiError(
-        ErrorCode::bad_request, "beam.polychromatic",
+    throw InvalidSetting(
+        "beam.polychromatic",
         std::string("the polychromatic beam renders with method raymarch (this session uses ") +
             to_string(s.method) + ")");
-  const auto& fx = spec.effects;
-  take(s.noise, fx.noise);
-  take(s.blur_px, fx.blur_px);
-  take(s.scatter_spr, fx.scatter_spr);
-  take(s.scatter, fx.scatter);
-  take(s.grid, fx.grid);
-  if (fx.collimation) {
-    const auto& c = *fx.collimation;
-    s.collimation = Collimation{c[0], c[1], c[2], c[3]};
-  }
-  take(s.subtraction, spec.subtraction);
-  merge_motion(s, spec.motion);
+  effects_fields(Take{}, s.effects, spec.effects);
+  respiration_fields(Take{}, s.breathing, spec.motion.respiration);
+  cardiac_fields(Take{}, s.heart, spec.motion.cardiac);
+  check_motion(s);
   if (spec.devices) {
     s.device_scene = device_scene(*spec.devices);
     s.devices = spec.devices->empty()
@@ -143,6 +150,21 @@ SessionState merged(SessionState s, const protocol::SessionSpec& spec) {
   return s;
 }
 
+protocol::SessionSpec spec_of(const SessionState& s) {
+  using namespace protocol;
+  SessionSpec spec;
+  pose_fields(Give{}, s.pose, spec.pose);
+  detector_fields(Give{}, s.detector, spec.detector);
+  session_fields(Give{}, s, spec);
+  display_fields(Give{}, s.display, spec);
+  beam_fields(Give{}, s.tube, spec.beam);
+  effects_fields(Give{}, s.effects, spec.effects);
+  respiration_fields(Give{}, s.breathing, spec.motion.respiration);
+  cardiac_fields(Give{}, s.heart, spec.motion.cardiac);
+  spec.devices = s.devices ? *s.devices : std::vector<protocol::Device>{};
+  return spec;
+}
+
 const protocol::Device& find_device(const SessionState& s, const std::string& id,
                                     const char* field) {
   std::string known;
@@ -151,9 +173,8 @@ const protocol::Device& find_device(const SessionState& s, const std::string& id
       if (d.id == id) return d;
       known += (known.empty() ? "" : ", ") + d.id;
     }
-  throw ApiError(ErrorCode::bad_request, field,
-                 "this session has no device '" + id +
-                     "' (devices: " + (known.empty() ? "none" : known) + ")");
+  throw InvalidSetting(field, "this session has no device '" + id +
+                                  "' (devices: " + (known.empty() ? "none" : known) + ")");
 }
 
 Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims,
@@ -165,22 +186,22 @@ Applied apply(const SessionState& s, const protocol::Control& c, glm::ivec3 dims
     a.retime = a.state.fps != s.fps;
   } else if (const auto* in = std::get_if<protocol::Injection>(&c.body)) {
     if (s.method != Method::raymarch)
-      throw ApiError(ErrorCode::bad_request, "method",
-                     std::string("contrast renders with method raymarch (this session uses ") +
-                         to_string(s.method) + ")");
+      throw InvalidSetting(
+          "method", std::string("contrast renders with method raymarch (this session uses ") +
+                        to_string(s.method) + ")");
     a.injection = *in;
   } else if (std::holds_alternative<protocol::Mask>(c.body)) {
     a.mask = true;
   } else if (const auto* dp = std::get_if<protocol::DevicePoints>(&c.body)) {
     const protocol::Device& old = find_device(s, dp->id, "id");
-    protocol::check_device_points(dp->points, old.bend_radius_mm(), "points");
+    check_bends(dp->points, old.bend_radius_mm(), "points");
     auto next = std::make_shared<std::vector<protocol::Device>>(*s.devices);
     for (protocol::Device& d : *next)
       if (d.id == dp->id) d.points = dp->points;
     try {
       a.state.device_scene = device_scene(*next);
-    } catch (const ApiError& e) {  // a coil too long for its helix, say: the points did it
-      throw ApiError(e.code(), "points", e.what());
+    } catch (const InvalidSetting& e) {  // a coil too long for its helix, say: the points did it
+      throw InvalidSetting("points", e.what());
     }
     a.state.devices = std::move(next);
   }
@@ -207,8 +228,8 @@ void check_cost(const SessionState& s, glm::ivec3 dims, const SessionLimits& lim
                   "the %.3g limit (--max-%sjob-samples): fewer pixels or another method",
                   s.detector.cols, s.detector.rows, to_string(s.method), cost, dims.x, dims.y,
                   dims.z, limit, cpu ? "cpu-" : "");
-    throw ApiError(ErrorCode::bad_request, "detector", m);
+    throw InvalidSetting("detector", m);
   }
 }
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

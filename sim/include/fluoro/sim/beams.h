@@ -7,9 +7,9 @@
 #include "fluoro/renderer/attenuation.h"
 #include "fluoro/renderer/renderer.h"
 #include "fluoro/renderer/spectrum.h"
-#include "state.h"
+#include "fluoro/sim/state.h"
 
-namespace fluoro::server {
+namespace fluoro::sim {
 
 const MaterialModel& materials();
 // Throws std::invalid_argument for a tube whose filtration leaves no spectrum.
@@ -21,4 +21,4 @@ std::shared_ptr<const SpectralTable> spectral_table(const TubeState& t);
 // energy through the HU table, or the spectral channels when polychromatic) and its devices.
 RenderSettings beam_settings(const SessionState& s);
 
-}  // namespace fluoro::server
+}  // namespace fluoro::sim

@@ -1,0 +1,24 @@
+// The `fluoro` sub-commands (main.cpp dispatches): what they share.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+#include "fluoro/renderer/phantom.h"
+#include "fluoro/renderer/volume.h"
+#include "options.h"
+
+namespace fluoro::cli {
+
+// A bad command line: exit code 2 (other errors: 1).
+struct UsageError : std::invalid_argument {
+  using std::invalid_argument::invalid_argument;
+};
+
+// The phantom the flags ask for (--dims, --spacing, --implant), voxelised; `ph` is its shapes.
+Volume phantom_volume(const Options& o, Phantom& ph);
+
+// `fluoro render` (render.cpp): one frame or a sweep, from flags or a session spec.
+int cmd_render(const Options& o);
+
+}  // namespace fluoro::cli

@@ -1,0 +1,93 @@
+// One frame of the simulation: what a session streams, POST /v1/render answers and `fluoro
+// render` writes, made by the same functions in the same order, so that the three cannot drift.
+// The steps are apart so that a session can run them on its own threads (the render thread
+// plans, renders, perhaps in bands, and exposes; an encoder thread develops); render_frame()
+// runs them all for a caller with one thread.
+//
+//   plan_frame   the projection and the full-quality render settings: the tube's beam, the
+//                devices (a filling lumen with them), the motion at the frame's phases, boluses
+//   (render)     Renderer::render, whole or in bands of rows
+//   expose       the pulse's dose and photons, the frame's scatter and the ABC's measure
+//   develop      the detector chain (scatter, blur, noise, shutters) and the display window
+//
+// Nothing here makes a GL call itself: the Renderer does, on the thread that owns its context.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include <glm/glm.hpp>
+
+#include "fluoro/protocol/messages.h"
+#include "fluoro/renderer/contrast.h"
+#include "fluoro/renderer/detector.h"
+#include "fluoro/renderer/devices.h"
+#include "fluoro/renderer/geometry.h"
+#include "fluoro/renderer/image.h"
+#include "fluoro/renderer/renderer.h"
+#include "fluoro/sim/physiology.h"
+#include "fluoro/sim/state.h"
+
+namespace fluoro::sim {
+
+// When a frame is made.
+struct FrameTime {
+  double t_s = 0;            // seconds since the simulation began: motion, contrast, lumens
+  std::uint64_t number = 1;  // the frame's number, from 1: it seeds the noise
+};
+
+struct FramePlan {
+  Projection projection;
+  RenderSettings settings;       // full quality (a session may take a cheaper level)
+  Physiology::Frame physiology;  // breathing and the heartbeat; settings.motion is its field
+};
+// devices: the state's scene with any filling lumen at t_s (a session keeps one per fill), or
+// the state's own; boluses: the contrast filling at t_s (they need the material channels).
+FramePlan plan_frame(const SessionState& s, glm::dvec3 box_centre, Physiology::Frame physiology,
+                     std::shared_ptr<const DeviceScene> devices, std::vector<IodineBolus> boluses,
+                     double t_s);
+
+struct Exposed {
+  DoseRate pulse;           // one pulse's dose; photons_per_pixel is the frame's n0
+  double transmission = 1;  // mean primary exp(-p) over the ABC's area (1 when nothing reads it)
+  ScatterEstimate scatter;  // the frame's scatter-to-primary ratio behind the grid (0: none)
+};
+// The rendered line integrals' exposure at one pulse of `pulse` (pulse_dose(s), or a cache).
+Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_integral);
+
+struct Developed {
+  Image image;                          // the line integrals after the detector chain
+  double window_lo = 0, window_hi = 0;  // on image: the open field's (both 0: automatic)
+};
+// The detector chain at the exposure; frame `number`'s noise (seeded by effects.noise_seed
+// when set).
+Developed develop(Image line_integral, const SessionState& s, const Exposed& e,
+                  std::uint64_t number);
+
+// A frame's mean primary transmission exp(-p) over the ABC's measuring area (the centre of the
+// open field): what the scatter model and the ABC both start from, computed once a frame.
+double central_transmission(const SessionState& s, const Image& line_integral);
+// The scatter-to-primary ratio a frame gets behind the grid: the state's fixed scatter_spr, or
+// the scatter model's from the frame's central transmission (its water-equivalent thickness,
+// through the tube's spectrum) and the open field's area; 0 without scatter.
+ScatterEstimate frame_scatter(const SessionState& s, double transmission);
+
+// A frame of a simulation at rest from time 0 (no boluses; the breathing and the heartbeat at
+// phase t_s / period; lumens filled to t_s): planned, rendered and exposed on the caller's
+// thread, which must own r's GL context (the render thread's part of a session's frame); then
+// develop() it, on any thread (an encoder's part).
+struct Frame {
+  FramePlan plan;
+  RenderResult render;  // the renderer's line integrals, before the detector chain
+  Exposed exposure;
+  std::vector<protocol::TipPixel> tips;  // each device's tip, where the motion carries it
+};
+// adjust (when given) tunes the plan's settings before the render: the command line's step and
+// reference attenuation models.
+Frame render_frame(Renderer& r, int volume_id, const SessionState& s, glm::dvec3 box_centre,
+                   const FrameTime& t, const std::function<void(RenderSettings&)>& adjust = {});
+Developed develop(Frame&& f, const SessionState& s, std::uint64_t number);
+
+}  // namespace fluoro::sim

@@ -1,0 +1,115 @@
+#include "fluoro/sim/frame.h"
+
+#include <algorithm>
+#include <utility>
+
+#include "fluoro/sim/beams.h"
+#include "fluoro/sim/devices.h"
+#include "fluoro/sim/exposure.h"
+
+namespace fluoro::sim {
+namespace {
+
+std::uint64_t splitmix64(std::uint64_t z) {
+  z += 0x9E3779B97F4A7C15ull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+// Frame n's noise: from the seed and n when the state has a seed; from n alone otherwise.
+std::uint64_t noise_seed(const SessionState& s, std::uint64_t number) {
+  if (!s.effects.noise_seed) return number * 0x9E3779B97F4A7C15ull;
+  return splitmix64(splitmix64(*s.effects.noise_seed) + number);
+}
+
+}  // namespace
+
+FramePlan plan_frame(const SessionState& s, glm::dvec3 box_centre, Physiology::Frame physiology,
+                     std::shared_ptr<const DeviceScene> devices, std::vector<IodineBolus> boluses,
+                     double t_s) {
+  FramePlan p;
+  p.projection = Projection::from(s.pose, s.detector, box_centre);
+  p.settings = beam_settings(s);
+  p.settings.devices.scene = std::move(devices);
+  p.physiology = std::move(physiology);
+  p.settings.motion = p.physiology.motion;
+  if (!boluses.empty()) {
+    // Iodine needs the material channels; one bin at the effective energy gives the same
+    // tissue as the HU table does.
+    p.settings.beam = Beam{spectral_table(s.tube), materials()};
+    p.settings.contrast.time_s = t_s;
+    p.settings.contrast.boluses = std::move(boluses);
+  }
+  return p;
+}
+
+Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_integral) {
+  Exposed e;
+  e.pulse = pulse;
+  // Only the scatter model and the ABC read the transmission: a frame with neither pays nothing.
+  const bool model = s.effects.scatter && s.effects.scatter_spr <= 0;
+  const bool abc = s.tube.abc && s.subtraction == protocol::Subtraction::off;
+  if (model || abc) e.transmission = central_transmission(s, line_integral);
+  e.scatter = frame_scatter(s, e.transmission);
+  return e;
+}
+
+Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_t number) {
+  const EffectsState& fx = s.effects;
+  Acquisition a;
+  a.collimation = fx.collimation;
+  a.scatter.spr = e.scatter.spr;
+  a.noise = fx.noise;
+  a.photons_per_pixel = e.pulse.photons_per_pixel;
+  a.detector.psf_sigma_px = fx.blur_px;
+  Developed d;
+  d.image = a.any() ? acquire(p, a, s.detector.width_mm / s.detector.cols, noise_seed(s, number))
+                    : std::move(p);
+  if (fx.collimation.any()) {
+    const auto w = field_window(d.image, fx.collimation);
+    d.window_lo = w[0];
+    d.window_hi = w[1];
+  }
+  return d;
+}
+
+double central_transmission(const SessionState& s, const Image& line_integral) {
+  return central_signal(line_integral, 1.0, s.effects.collimation);
+}
+
+ScatterEstimate frame_scatter(const SessionState& s, double transmission) {
+  const EffectsState& fx = s.effects;
+  if (fx.scatter_spr > 0) return {0.0, 0.0, fx.scatter_spr};
+  if (!fx.scatter) return {};
+  AntiScatterGrid g;
+  g.present = fx.grid;
+  const double t = std::clamp(transmission, 1e-12, 1.0);
+  const double field_mm2 = s.detector.width_mm * s.detector.height_mm * fx.collimation.open_share();
+  // The thickness through the beam the frame was rendered with: one bin at the mean energy
+  // in the effective-energy mode.
+  const auto beam = spectrum(s.tube);
+  const Spectrum& through =
+      s.tube.polychromatic ? *beam : Spectrum::monochromatic(beam->mean_kev());
+  return estimate_scatter(water_equivalent_mm(through, t), field_mm2, g);
+}
+
+Frame render_frame(Renderer& r, int volume_id, const SessionState& s, glm::dvec3 box_centre,
+                   const FrameTime& t, const std::function<void(RenderSettings&)>& adjust) {
+  Frame f;
+  Physiology physiology;
+  std::shared_ptr<const DeviceScene> devices =
+      s.devices && !s.lumens.empty() ? device_scene(*s.devices, s.lumens, t.t_s) : s.device_scene;
+  f.plan = plan_frame(s, box_centre, physiology.at(s, t.t_s), std::move(devices), {}, t.t_s);
+  if (adjust) adjust(f.plan.settings);
+  f.render = r.render(volume_id, f.plan.projection, f.plan.settings);
+  f.exposure = expose(s, pulse_dose(s), f.render.line_integral);
+  if (s.devices) f.tips = tip_pixels(*s.devices, f.plan.projection, f.plan.settings.motion);
+  return f;
+}
+
+Developed develop(Frame&& f, const SessionState& s, std::uint64_t number) {
+  return develop(std::move(f.render.line_integral), s, f.exposure, number);
+}
+
+}  // namespace fluoro::sim

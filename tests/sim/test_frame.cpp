@@ -1,0 +1,105 @@
+// The frame function (sim/frame.h) on the phantom: its steps in order are render_frame's, the
+// detector chain leaves a frame without effects untouched to the bit, and the noise of frame n
+// is the same wherever it is drawn when the spec has a seed. The three callers (a session,
+// POST /v1/render, fluoro render) agreeing end to end: tests/server/test_one_frame.cpp.
+#include <gtest/gtest.h>
+
+#include "fluoro/renderer/compare.h"
+#include "fluoro/sim/exposure.h"
+#include "fluoro/sim/frame.h"
+#include "support/renderer.h"
+
+namespace fluoro::sim {
+namespace {
+
+SessionState small(int px) {
+  SessionState s;
+  s.detector = Detector{300, 300, px, px};
+  s.pose.primary_deg = 20;
+  return s;
+}
+
+double rel_rms(const Image& a, const Image& b) {
+  double d = 0, n = 0;
+  for (std::size_t k = 0; k < a.px.size(); ++k) {
+    d += (double(a.px[k]) - b.px[k]) * (double(a.px[k]) - b.px[k]);
+    n += double(b.px[k]) * b.px[k];
+  }
+  return std::sqrt(d / n);
+}
+
+TEST(Frame, TheStepsInOrderAreTheFrameAndNoEffectsLeaveItAsRendered) {
+  test::PhantomScene scene({64, 64, 60});
+  Renderer& r = test::renderer();
+  const glm::dvec3 centre = scene.v->grid.box_centre_lps();
+  SessionState s = small(48);
+  Frame f = render_frame(r, scene.id, s, centre, {});
+  const Image rendered = f.render.line_integral;
+  // By hand: plan, render, expose, develop.
+  FramePlan plan = plan_frame(s, centre, Physiology{}.at(s, 0), s.device_scene, {}, 0);
+  EXPECT_TRUE(plan.projection == f.plan.projection);
+  const RenderResult again = r.render(scene.id, plan.projection, plan.settings);
+  ASSERT_EQ(again.line_integral.px, rendered.px);
+  const Developed plain = develop(std::move(f), s, 1);
+  EXPECT_EQ(plain.image.px, rendered.px) << "no effects: the renderer's image, untouched";
+  EXPECT_EQ(plain.window_lo, 0.0);
+  // With blur, scatter and shutters the image changes, deterministically, and the shutters
+  // give the display window of the open field.
+  s.effects.blur_px = 1.5;
+  s.effects.scatter = true;
+  s.effects.collimation = Collimation{0.1, 0.05, 0.12, 0};
+  const Exposed e = expose(s, pulse_dose(s), rendered);
+  EXPECT_GT(e.scatter.spr, 0.1);
+  EXPECT_LT(e.transmission, 1.0);
+  const Developed a = develop(rendered, s, e, 1), b = develop(rendered, s, e, 7);
+  EXPECT_EQ(a.image.px, b.image.px) << "no noise: the frame number changes nothing";
+  EXPECT_GT(rel_rms(a.image, rendered), 0.05);
+  EXPECT_LT(a.window_lo, a.window_hi);
+}
+
+TEST(Frame, ASeedMakesFrameNsNoiseTheSameWhereverItIsDrawn) {
+  const Image p(32, 32, 2.0);
+  SessionState s = small(32);
+  s.effects.noise = true;
+  const Exposed e = expose(s, pulse_dose(s), p);
+  // Unseeded: frame n's noise depends on n alone (as before there was a seed).
+  EXPECT_EQ(develop(p, s, e, 3).image.px, develop(p, s, e, 3).image.px);
+  EXPECT_NE(develop(p, s, e, 3).image.px, develop(p, s, e, 4).image.px);
+  // Seeded: the same (seed, n) draws the same noise; another seed or another n does not.
+  s.effects.noise_seed = 42;
+  const Developed a = develop(p, s, e, 3);
+  EXPECT_EQ(a.image.px, develop(p, s, e, 3).image.px);
+  EXPECT_NE(a.image.px, develop(p, s, e, 4).image.px);
+  SessionState other = s;
+  other.effects.noise_seed = 43;
+  EXPECT_NE(a.image.px, develop(p, other, e, 3).image.px);
+  SessionState unseeded = s;
+  unseeded.effects.noise_seed.reset();
+  EXPECT_NE(a.image.px, develop(p, unseeded, e, 3).image.px);
+  // Noise it is: the mean holds, each pixel scatters by about 1 / sqrt(N) in the log domain.
+  double mean = 0;
+  for (float v : a.image.px) mean += v;
+  mean /= double(a.image.px.size());
+  EXPECT_NEAR(mean, 2.0, 0.05);
+}
+
+// A one-shot frame at a breathing phase: the motion of frame N at (N - 1) / fps, the same as
+// the physiology integrated from 0 to that time.
+TEST(Frame, AFramesMotionIsItsPhaseAtItsTime) {
+  SessionState s = small(16);
+  const Phantom ph = Phantom::thorax();
+  s.breathing.on = true;
+  s.breathing.dome_mm = ph.respiratory_anatomy().dome_mm;
+  s.breathing.spine_mm = ph.respiratory_anatomy().spine_mm;
+  const auto at0 = Physiology{}.at(s, 0);
+  ASSERT_TRUE(at0.breathing_phase);
+  EXPECT_EQ(*at0.breathing_phase, 0.0);
+  const auto at1 = Physiology{}.at(s, 1.0);
+  EXPECT_NEAR(*at1.breathing_phase, 1.0 / s.breathing.period_s, 1e-12);
+  const FramePlan p = plan_frame(s, glm::dvec3(0), at1, nullptr, {}, 1.0);
+  EXPECT_TRUE(p.settings.motion.active());
+  EXPECT_NEAR(p.settings.motion.inhale, *at1.breathing_signal, 1e-12);
+}
+
+}  // namespace
+}  // namespace fluoro::sim
