@@ -9,6 +9,8 @@ add_library(fluoro_renderer
   src/devices.cpp
   src/compare.cpp
   src/cpu_slices.cpp
+  src/cpu_slices_ray.cpp
+  src/cpu_slices_tile.cpp
   src/geometry.cpp
   src/image_io.cpp
   src/image_files.cpp
@@ -38,4 +40,5 @@ target_link_libraries(fluoro_renderer
   PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO PNG::PNG ZLIB::ZLIB ${ITK_LIBRARIES})
 # AVX2 code is compiled per function (target attributes) and chosen at run time; the ABI note
 # GCC prints for such functions does not apply: nothing with AVX types crosses a plain call.
-set_source_files_properties(src/cpu_slices.cpp PROPERTIES COMPILE_OPTIONS "-Wno-psabi")
+set_source_files_properties(src/cpu_slices_ray.cpp src/cpu_slices_tile.cpp PROPERTIES
+  COMPILE_OPTIONS "-Wno-psabi")
