@@ -21,6 +21,8 @@ add_library(fluoro_renderer
   src/resample.cpp
   src/volume.cpp
   src/volume_io.cpp
+  src/volume_io_checks.cpp
+  src/volume_io_dicom.cpp
   src/gl/egl_context.cpp
   src/gl/contrast_textures.cpp
   src/gl/device_pass.cpp

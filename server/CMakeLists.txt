@@ -55,7 +55,8 @@ if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   foreach(kind asan tsan)
     add_executable(fluorod-${kind} src/main.cpp ${FLUORO_SERVER_SOURCES}
       ${FLUORO_PROTOCOL_MESSAGES} ${FLUORO_SIM_SOURCES}
-      ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
+      ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_checks.cpp
+      ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_dicom.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/contrast.cpp)
     target_include_directories(fluorod-${kind} PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include
                                ${PROJECT_SOURCE_DIR}/sim/include src)

@@ -187,7 +187,8 @@ if(TARGET fluorod-asan)
   target_include_directories(test_protocol_asan PRIVATE ${PROJECT_SOURCE_DIR}/protocol/include)
   target_link_libraries(test_protocol_asan PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
   add_executable(test_volume_io_asan renderer/test_volume_io.cpp support/renderer.cpp
-                 ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
+                 ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_checks.cpp
+                 ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_dicom.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
   target_include_directories(test_volume_io_asan PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include)
   target_link_libraries(test_volume_io_asan PRIVATE fluoro_renderer ZLIB::ZLIB PNG::PNG ${ITK_LIBRARIES} GTest::gtest_main)
   target_compile_definitions(test_volume_io_asan PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")

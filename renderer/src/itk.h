@@ -1,4 +1,4 @@
-// The ITK headers volume_io.cpp uses (it is the only file that includes ITK).
+// The ITK headers volume_io*.cpp use (the only files that include ITK).
 //
 // Debian's ITK 5.2 headers accept only the compiler they were built with (GCC). The libFuzzer
 // targets are built with clang (tests/fuzz), so for clang ITK's compiler detection is shown the

@@ -20,8 +20,10 @@ foreach(t fuzz_control fuzz_session_spec fuzz_frame_header fuzz_device_points fu
   target_link_libraries(${t} PRIVATE nlohmann_json::nlohmann_json)
 endforeach()
 
-# The readers alone: volume_io.cpp and volume.cpp, without the GL renderer.
-fuzz_target(fuzz_volume ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
+# The readers alone: volume_io*.cpp and volume.cpp, without the GL renderer.
+set(VOLUME_IO ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_checks.cpp
+              ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_dicom.cpp)
+fuzz_target(fuzz_volume ${VOLUME_IO} ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp)
 target_include_directories(fuzz_volume PRIVATE ${PROJECT_SOURCE_DIR}/renderer/include
                            ${PROJECT_SOURCE_DIR}/renderer/src)   # itk.h: ITK's headers under clang
 target_link_libraries(fuzz_volume PRIVATE glm::glm ZLIB::ZLIB ${ITK_LIBRARIES})
