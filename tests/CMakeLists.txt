@@ -132,8 +132,8 @@ target_compile_definitions(test_server PRIVATE
   HAPROXY_CONFIG_SCRIPT="${PROJECT_SOURCE_DIR}/docker/haproxy-config.sh")
 add_dependencies(test_server fluorod fluoro-loadtest fluoro-trainer fluoro)
 # Each end-to-end test appends what its clients received (every HTTP answer, event and frame
-# header) to the wire log (FLUORO_WIRE_LOG, protocol/src/client.cpp); conformance.api then checks
-# all of it against docs/openapi.yaml and docs/asyncapi.yaml. Cleared first in every run.
+# header) to the wire log (FLUORO_WIRE_LOG, protocol/src/client_wire_log.cpp); conformance.api
+# then checks all of it against docs/openapi.yaml and docs/asyncapi.yaml. Cleared first in every run.
 set(WIRE_LOG ${PROJECT_BINARY_DIR}/wire/test_server.jsonl)
 add_test(NAME conformance.wire_reset
          COMMAND bash -c "rm -rf ${PROJECT_BINARY_DIR}/wire && mkdir -p ${PROJECT_BINARY_DIR}/wire")

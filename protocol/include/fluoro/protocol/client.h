@@ -1,6 +1,6 @@
 // A small C++ client for fluorod (docs/PROTOCOL.md): one-shot HTTP requests, and a session
 // client that creates a session, keeps its WebSocket open, sends control messages and hands
-// decoded frames and events to callbacks. Boost.Beast stays inside client.cpp.
+// decoded frames and events to callbacks. Boost.Beast stays inside client*.cpp.
 //
 // Threading: each SessionClient runs its socket on a thread of its own; the handlers are
 // called on that thread, one at a time. send() may be called from any thread.
