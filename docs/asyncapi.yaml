@@ -533,6 +533,7 @@ components:
         scatter: {type: boolean}
         grid: {type: boolean}
         collimation: {$ref: './openapi.yaml#/components/schemas/EffectsSetting/properties/collimation'}
+        noise_seed: {$ref: './openapi.yaml#/components/schemas/EffectsSetting/properties/noise_seed'}
     SubtractionControl:
       type: object
       additionalProperties: false

@@ -756,10 +756,22 @@ paths:
       tags: [render]
       summary: One image from a session spec, without a session
       description: |
-        Rendered on the render thread between the sessions' frames; at most `--max-renders`
-        queued or running. The body is the pixel format's bytes: `jpeg` image/jpeg, `png16`
-        image/png, `raw16` (2 bytes a pixel) and `float32` (4 bytes a pixel, the line integrals)
-        application/octet-stream, little-endian, row-major.
+        The frame a session of the same spec streams first (or its frame `frame`), made by the
+        same frame function: the tube's beam, the detector effects, the devices, the motion at
+        the frame's time ((frame - 1) / fps) and, with `effects.noise_seed`, the same noise.
+        `pedal`, `stream` and `record` say when a session's frames go out and are taken as
+        meaning nothing here; `subtraction` other than `off` is refused (a mask is an earlier
+        frame of a session). Rendered on the render thread between the sessions' frames; at most
+        `--max-renders` queued or running. The body is the pixel format's bytes: `jpeg`
+        image/jpeg, `png16` image/png, `raw16` (2 bytes a pixel) and `float32` (4 bytes a pixel,
+        the line integrals after the detector chain) application/octet-stream, little-endian,
+        row-major.
+      parameters:
+        - name: frame
+          in: query
+          required: false
+          description: The frame's number in a session of this spec (default 1)
+          schema: {type: integer, minimum: 1, maximum: 1000000000}
       requestBody: {$ref: '#/components/requestBodies/SessionSpec'}
       responses:
         '200':
@@ -787,6 +799,20 @@ paths:
               schema:
                 type: string
                 pattern: '^[-+0-9.eE]+(,[-+0-9.eE]+){11}$'
+            X-Fluoro-Frame:
+              description: The frame's number (the query's `frame`, 1 by default).
+              required: true
+              schema: {type: integer, minimum: 1}
+            X-Fluoro-Pulse-Dose:
+              description: 'One pulse at the spec''s tube: reference air kerma (mGy) and dose-area product (Gy cm^2), comma-separated.'
+              required: true
+              schema:
+                type: string
+                pattern: '^[-+0-9.eE]+,[-+0-9.eE]+$'
+            X-Fluoro-Tips:
+              description: 'With devices: each tip''s pixel, as a session''s `tips` event gives them (a JSON array of {id, px}).'
+              required: false
+              schema: {type: string, minLength: 2}
           content:
             image/jpeg:
               schema: {type: string, contentMediaType: image/jpeg}
@@ -1309,6 +1335,11 @@ components:
           items: {type: number, minimum: 0, maximum: 0.45}
           minItems: 4
           maxItems: 4
+        noise_seed:
+          description: 'Frame n''s noise drawn from this seed and n: the same in a session, a one-shot render and `fluoro render --spec`. Absent: from n alone.'
+          type: integer
+          minimum: 0
+          maximum: 9007199254740991
 
     MotionSetting:
       description: 'Patient motion (docs/PHYSICS.md, "Patient motion"), each kind off by default; absent fields keep their value. A volume that does not come with its anatomy (the phantom does) needs dome_mm and spine_mm, or centre_mm and radius_mm, before the kind can be on.'
@@ -1647,7 +1678,7 @@ components:
         effects:
           type: object
           additionalProperties: false
-          required: [noise, blur_px, scatter_spr, scatter, grid, scatter_model, collimation]
+          required: [noise, blur_px, scatter_spr, scatter, grid, scatter_model, collimation, noise_seed]
           properties:
             noise: {type: boolean}
             blur_px: {$ref: '#/components/schemas/EffectsSetting/properties/blur_px'}
@@ -1664,6 +1695,11 @@ components:
                 spr_no_grid: {type: number, minimum: 0}
                 spr: {type: number, minimum: 0}
             collimation: {$ref: '#/components/schemas/EffectsSetting/properties/collimation'}
+            noise_seed:
+              description: The seed, or null when none was given.
+              type: [integer, 'null']
+              minimum: 0
+              maximum: 9007199254740991
         subtraction: {$ref: '#/components/schemas/SubtractionMode'}
         motion: {$ref: '#/components/schemas/MotionState'}
         devices:
