@@ -301,7 +301,8 @@ function readSource(rel) {
 function checkSource() {
   const h = readSource('protocol/include/fluoro/protocol/messages.h');
   const cpp = readSource('protocol/src/messages.cpp');
-  if (!h || !cpp) {
+  const devices = readSource('protocol/src/devices.cpp');
+  if (!h || !cpp || !devices) {
     console.log('(the C++ source is not beside the documents: its constants are not compared)');
     return;
   }
@@ -334,7 +335,7 @@ function checkSource() {
   same('markers maxItems (kMaxDeviceMarkers)', s.CatheterSpec?.properties?.markers?.maxItems, num(/kMaxDeviceMarkers = (\d+);/));
   same('StentSpec wires maximum (kMaxStentWires)', s.StentSpec?.properties?.wires?.maximum, num(/kMaxStentWires = (\d+);/));
   same('DeviceId pattern (kMaxDeviceIdBytes)', s.DeviceId?.pattern, `^[A-Za-z0-9_.-]{1,${num(/kMaxDeviceIdBytes = (\d+);/)}}$`);
-  const names = /device_material_names\(\) \{[\s\S]*?\{([\s\S]*?)\};/.exec(cpp)?.[1];
+  const names = /device_material_names\(\) \{[\s\S]*?\{([\s\S]*?)\};/.exec(devices)?.[1];
   same('Material enum (device_material_names)', s.Material?.enum, [...(names ?? '').matchAll(/"(\w+)"/g)].map((x) => x[1]));
   const controls = [...cpp.matchAll(/Message<\w+>\{\s*"(\w+)"/g)].map((x) => x[1]);
   same('ControlType enum (kMessages)', [...(a.ControlType?.enum ?? [])].sort(), [...controls].sort());
