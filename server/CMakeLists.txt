@@ -4,9 +4,10 @@
 # of is the simulation's (sim/, fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/volumes.cpp src/encode.cpp src/api.cpp src/http.cpp
+  src/render_service.cpp src/volumes.cpp src/volume_files.cpp src/encode.cpp src/api.cpp src/http.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
-  src/session/subtractor.cpp src/session/quality.cpp src/session/stills.cpp
+  src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
+  src/session/stills.cpp src/session/frames.cpp
   src/session/recorder.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "session/quality.h"
+#include "session/scheduler.h"
 
 namespace fluoro::server {
 namespace {
@@ -98,6 +99,29 @@ TEST(SceneQuality, OneSessionAtATimeRefinesInBands) {
   EXPECT_FALSE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale - 1ms));
   EXPECT_TRUE(d.claim_refine(&b, t0 + 40ms + FrameDemand::kRefineStale)) << "c held it too long";
   EXPECT_FALSE(d.claim_refine(&c, t0 + 50ms + FrameDemand::kRefineStale));
+}
+
+// The refine slot is held by the frame that claimed it: moved with it, given back when it goes
+// (drawn, dropped for a fresher plan, or failed), so no path can leave it held.
+TEST(FrameScheduler, ARefineClaimIsGivenBackWhenItsFrameGoes) {
+  auto demand = std::make_shared<FrameDemand>();
+  QualityMemory memory;
+  int x = 0, y = 0;
+  FrameScheduler a(demand, &memory, &x), b(demand, &memory, &y);
+  {
+    RefineClaim claim = a.claim_refine();
+    EXPECT_TRUE(claim);
+    EXPECT_FALSE(b.claim_refine()) << "a holds it";
+    RefineClaim moved = std::move(claim);
+    EXPECT_FALSE(claim);  // NOLINT(bugprone-use-after-move): what a move leaves is the point
+    EXPECT_TRUE(moved);
+    EXPECT_FALSE(b.claim_refine());
+  }
+  EXPECT_TRUE(b.claim_refine()) << "the frame went, and the slot with it";
+  RefineClaim held = a.claim_refine();
+  held.release();
+  EXPECT_FALSE(held);
+  EXPECT_TRUE(b.claim_refine());
 }
 
 }  // namespace

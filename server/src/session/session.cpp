@@ -1,3 +1,6 @@
+// The session as a conductor (session.h): its clock's ticks, the render thread's job (plan, draw
+// perhaps in bands, account, encode: the steps are in frames.cpp), the controls and patches, the
+// description. What a frame is made of is the simulation's (sim/frame.h).
 #include "session.h"
 
 #include <cmath>
@@ -10,6 +13,7 @@
 #include "../render_service.h"
 #include "fluoro/protocol/json_text.h"
 #include "fluoro/sim/frame.h"
+#include "session_frame.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -17,37 +21,9 @@ using nlohmann::json;
 
 namespace {
 
-std::uint64_t micros(Session::Clock::time_point t) {
-  return std::uint64_t(
-      std::chrono::duration_cast<std::chrono::microseconds>(t.time_since_epoch()).count());
-}
-std::uint32_t micros(Session::Clock::duration d) {
-  return std::uint32_t(std::chrono::duration_cast<std::chrono::microseconds>(d).count());
-}
 double seconds(Session::Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
 }  // namespace
-
-// One frame from its plan to its message. Made and filled on the render thread, then moved to
-// an encoder thread, which alone touches it from then on.
-struct Session::Frame {
-  sim::SessionState s;  // the latest state when the render started
-  Viewers::Wants wants;
-  Clock::time_point t0, t1;  // render start and end
-  Clock::duration busy{};    // the render thread's time on it (a banded frame's waits excluded)
-  Projection projection;
-  RenderSettings settings;
-  bool full_quality = true;  // not one of AdaptiveQuality's cheaper levels (only those mask)
-  FrameKey key;
-  std::shared_ptr<const StillFrame> still;  // the C-arm has not moved: the last payloads
-  RenderResult result;
-  sim::Exposed exposure;  // the pulse, the scatter, the ABC's measure (sim/frame.h, expose)
-  std::uint64_t number = 0;
-  sim::ExposureMeter::Totals dose;  // the session's, after this frame's pulse (recorded runs)
-  DoseRate pulse;
-  sim::Physiology::Frame physiology;  // breathing and the heartbeat at t0 (their "motion" event)
-  int bands = 0, band = 0;  // rendered in `bands` bands of rows (0: not decided), `band` next
-};
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
                  sim::SessionState initial, std::string owner)
@@ -66,7 +42,7 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       recorder_(deps_.recording,
                 sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
                     .value_or(dicom::Identity{})),
-      quality_(deps_.quality_memory) {
+      scheduler_(deps_.demand, deps_.quality_memory, this) {
   if (state_.pedalled()) pedal_since_ = created_;
   if (state_.recording()) state_.take = 1;
 }
@@ -120,7 +96,6 @@ void Session::submit() {
 void Session::render(Renderer& r) {
   if (!volume_) {  // stopped and released
     banded_.reset();
-    deps_.demand->release_refine(this);
     return clock_.fail();
   }
   const auto start = Clock::now();
@@ -130,9 +105,9 @@ void Session::render(Renderer& r) {
     if (banded_) {
       f = std::move(*banded_);
       banded_.reset();
-      // The latest pose wins: a C-arm moved since makes the frame stale, and the next plan a
-      // cheaper moving one. Anything else (a pedal, an injection) lets the frame finish, so
-      // that such controls faster than the bands cannot starve it.
+      // The latest pose wins: a C-arm moved since makes the frame stale (its refine claim goes
+      // with it), and the next plan a cheaper moving one. Anything else (a pedal, an injection)
+      // lets the frame finish, so that such controls faster than the bands cannot starve it.
       CArmPose pose;
       Detector detector;
       {
@@ -143,10 +118,13 @@ void Session::render(Renderer& r) {
       resumed = Projection::from(pose, detector, volume_->entry().volume->grid.box_centre_lps()) ==
                 f.projection;
     }
-    if (!resumed) f = plan();
+    if (!resumed) {
+      f.refine.release();  // a stale frame's claim first: the new plan may claim the slot again
+      f = plan();
+    }
     // What this session asks of the thread: frames it renders, not still ones the encoders
     // repeat for free (a session at rest drops out of the demand after a second).
-    if (!f.still) deps_.demand->renew(this, f.s.fps);
+    if (!f.still) scheduler_.renew(f.s.fps);
     const bool done = f.still || draw(r, f);
     f.busy += Clock::now() - start;
     if (!done) {
@@ -155,270 +133,12 @@ void Session::render(Renderer& r) {
     }
   } catch (const std::exception& e) {
     banded_.reset();
-    deps_.demand->release_refine(this);
-    return render_failed(e);
+    return render_failed(e);  // f's refine claim, if any, goes with it
   }
-  deps_.demand->release_refine(this);  // a full frame finished, or none was in bands
-  if (clock_.end()) submit();          // behind: straight to the back of the queue again
+  f.refine.release();          // the full frame is drawn: another may refine
+  if (clock_.end()) submit();  // behind: straight to the back of the queue again
   account(f);
   encode(std::move(f));
-}
-
-Session::Frame Session::plan() {
-  Frame f;
-  {
-    std::lock_guard lock(mutex_);  // the latest state wins: read when the render starts
-    f.s = state_;
-  }
-  const sim::SessionState& s = f.s;
-  f.wants = viewers_.wants();
-  f.t0 = Clock::now();
-  const VolumeEntry& e = volume_->entry();
-  const double t_s = seconds(f.t0 - created_);
-  sim::FramePlan plan = sim::plan_frame(s, e.volume->grid.box_centre_lps(), physiology_.at(s, t_s),
-                                        frame_devices(s, t_s), boluses_.active(t_s), t_s);
-  f.projection = plan.projection;
-  f.physiology = std::move(plan.physiology);
-  const RenderSettings& full = plan.settings;
-  const bool boluses = !full.contrast.boluses.empty();
-  const bool moving =
-      motion_.moving(last_projection_ && !(*last_projection_ == f.projection), f.t0, s.fps);
-  last_projection_ = f.projection;
-  // A filling bolus or a breathing patient changes the image every frame as a moving C-arm
-  // does, so it may use the cheaper levels too; not while subtracting, where only full-quality
-  // frames match the mask.
-  const bool changing =
-      moving || ((boluses || full.motion.active()) && s.subtraction == protocol::Subtraction::off);
-  if (!changing) ++frames_still_;  // at rest: full quality (the lock-in's measure, issue 14)
-  f.settings = s.adaptive ? quality_.pick(e.id, s, full, changing, deps_.demand->fps()) : full;
-  f.full_quality = f.settings == full;
-  f.key = FrameKey{f.projection, f.settings, s.display, s.effects, f.wants.message, f.wants.jpeg};
-  // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
-  const bool dynamic = s.effects.noise || boluses || s.subtraction != protocol::Subtraction::off ||
-                       s.tube.abc || full.motion.active();
-  // A recorded frame needs its pixels (the renderer may still reuse its image).
-  const bool may_repeat = !dynamic && !s.recording();
-  if (may_repeat) f.still = stills_.find(f.key);
-  if (!f.still && f.full_quality && !changing && bands_for(f) > 1 &&
-      !deps_.demand->claim_refine(this)) {
-    // Another session's full frame is in bands: this one stays at the level it would move at,
-    // its last frame repeated when that was it (its cheap frame at this pose, just rendered).
-    f.settings = quality_.pick(e.id, s, full, true, deps_.demand->fps());
-    f.full_quality = f.settings == full;
-    f.key.settings = f.settings;
-    if (may_repeat) f.still = stills_.find(f.key);
-  }
-  active_boluses_ = int(full.contrast.boluses.size());
-  return f;
-}
-
-std::shared_ptr<const DeviceScene> Session::frame_devices(const sim::SessionState& s, double t_s) {
-  if (s.lumens.empty() || !s.devices) return s.device_scene;
-  std::vector<double> filled;
-  for (const sim::LumenFill& l : s.lumens) {
-    const protocol::Device& d = sim::find_device(s, l.id, "device");
-    filled.push_back(std::min(polyline_length(sim::lps_points(d.points)), l.filled_mm(t_s)));
-  }
-  LumenScene& c = lumen_scene_;
-  if (c.base != s.device_scene || c.filled_mm != filled) {
-    c.scene = sim::device_scene(*s.devices, s.lumens, t_s);
-    c.base = s.device_scene;
-    c.filled_mm = std::move(filled);
-  }
-  return c.scene;
-}
-
-bool Session::draw(Renderer& r, Frame& f) {
-  const int id = volume_->entry().gl_id;
-  if (f.bands == 0) f.bands = bands_for(f);
-  if (f.bands == 1) {
-    f.result = r.render(id, f.projection, f.settings);
-  } else {
-    const int rows = f.projection.detector.rows, cols = f.projection.detector.cols;
-    const int first = rows * f.band / f.bands, next = rows * (f.band + 1) / f.bands;
-    RenderResult part = r.render(id, f.projection, f.settings, RowBand{first, next - first});
-    if (f.band == 0 || part.reused) {  // a reused frame is whole already
-      if (part.reused) f.band = f.bands - 1;
-      f.result = std::move(part);
-    } else {
-      const auto at = std::ptrdiff_t(first) * cols;
-      std::copy_n(part.line_integral.px.begin() + at, std::size_t(next - first) * cols,
-                  f.result.line_integral.px.begin() + at);
-      f.result.render_ms += part.render_ms;
-      f.result.readback_ms += part.readback_ms;
-    }
-    if (++f.band < f.bands) return false;
-    if (!f.result.reused) deps_.metrics.frames_banded++;
-  }
-  if (f.s.adaptive && !f.result.reused) quality_.report(f.result.render_ms + f.result.readback_ms);
-  return true;
-}
-
-// A full-quality frame costs 5-10x a moving one (0.2-0.4 s at 512^2 on llvmpipe). In one job it
-// would hold every other session's next frame that long, so while others share the thread it
-// goes in bands of about one frame's share each, never under kMinBandMs (each band pays the
-// pass's set-up and a read-back) nor under 8 rows.
-int Session::bands_for(const Frame& f) const {
-  constexpr double kMinBandMs = 8;
-  if (!f.s.adaptive || !f.full_quality || !renders_in_bands(f.settings)) return 1;
-  const double demand = deps_.demand->fps();
-  const double full_ms = quality_.full_ms();        // unknown before this scene's first full frame
-  if (demand <= f.s.fps || full_ms <= 0) return 1;  // alone, one job is quickest
-  const double band_ms = std::max(kMinBandMs, quality_.budget_ms());
-  const int most = std::max(1, f.projection.detector.rows / 8);
-  return std::clamp(int(std::ceil(full_ms / band_ms)), 1, most);
-}
-
-void Session::render_failed(const std::exception& e) {
-  clock_.fail();
-  deps_.metrics.render_errors++;
-  FLUORO_EVENT(warn, "render_failed", session_fields(id_), "render failed: " << e.what());
-  {
-    std::lock_guard lock(mutex_);
-    last_error_ = e.what();
-  }
-  viewers_.tell(error_event(ApiError(ErrorCode::internal, "render", e.what())));
-}
-
-void Session::account(Frame& f) {
-  f.t1 = Clock::now();
-  const DoseRate dose = exposure_.rate(f.s);
-  f.exposure.pulse = dose;
-  if (f.s.recording()) {
-    f.dose = exposure_.totals();
-    f.pulse = dose;
-  }
-  if (!f.still) {
-    f.exposure = sim::expose(f.s, dose, f.result.line_integral);
-    const ScatterEstimate& scatter = f.exposure.scatter;
-    exposure_.scattered(f.s.effects.scatter ? scatter : ScatterEstimate{});
-    if (const auto next = exposure_.brightness(f.s, f.exposure.transmission, dose, scatter.spr)) {
-      std::lock_guard lock(mutex_);
-      if (state_.tube.abc) {  // unless a control turned it off meanwhile
-        state_.tube.kvp = next->kvp;
-        state_.tube.ma = next->ma;
-        state_.tube.pulse_ms = next->pulse_ms;
-        state_.tube.cu_mm = next->cu_mm;
-      }
-    }
-  }
-  f.number = ++frames_rendered_;
-  deps_.metrics.frames_rendered++;
-  if (f.still || f.result.reused) deps_.metrics.frames_reused++;
-  if (!f.still && !f.full_quality) deps_.metrics.frames_reduced++;
-  deps_.metrics.render_seconds.observe(seconds(f.busy));
-}
-
-void Session::encode(Frame f) {
-  asio::post(deps_.encoders,
-             [self = shared_from_this(), f = std::move(f)]() mutable { self->finish(f); });
-}
-
-void Session::finish(Frame& f) {
-  const auto t = Clock::now();
-  const sim::SessionState& s = f.s;
-  auto out = std::make_shared<EncodedFrame>();
-  out->number = f.number;
-  protocol::FrameHeader h;
-  try {
-    if (!f.still) {
-      sim::Developed d = sim::develop(std::move(f.result.line_integral), s, f.exposure, f.number);
-      EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi};
-      Image img = std::move(d.image);
-      // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
-      std::vector<std::uint8_t> cover;
-      if (s.subtraction == protocol::Subtraction::roadmap && f.settings.devices.scene) {
-        const DeviceScene& here = *f.settings.devices.scene;
-        cover =
-            sim::device_cover(f.settings.motion.active() ? moved_by(here, f.settings.motion) : here,
-                              f.projection, 1.5 + 3 * s.effects.blur_px);
-      }
-      // A recorded run keeps the unsubtracted frame: a copy only where subtraction changes it.
-      std::optional<Image> native;
-      const double window_lo = o.window_lo, window_hi = o.window_hi;
-      if (s.recording() && s.subtraction != protocol::Subtraction::off) native = img;
-      bool mask = false;
-      img = subtractor_.apply(std::move(img), s.subtraction, f.projection, f.full_quality,
-                              s.effects.noise, f.exposure.pulse.photons_per_pixel, o,
-                              s.effects.collimation, cover, &mask, s.take, s.applied);
-      if (s.recording()) record(f, native ? *native : img, window_lo, window_hi, mask);
-      auto next = std::make_shared<StillFrame>();
-      next->key = f.key;
-      if (f.wants.message) next->payload = encode_payload(img, s.display.format, o);
-      if (f.wants.jpeg)
-        next->jpeg = f.wants.message && s.display.format == protocol::PixelFormat::jpeg
-                         ? next->payload
-                         : encode_payload(img, protocol::PixelFormat::jpeg, o);
-      stills_.keep(next);
-      f.still = std::move(next);
-    }
-    out->jpeg = f.still->jpeg;
-    if (s.moving_patient()) out->events.push_back(motion_event(f));
-    if (s.devices)
-      out->events.push_back(protocol::tips_event(
-          f.number, s.last_seq, sim::tip_pixels(*s.devices, f.projection, f.settings.motion)));
-    h.format = s.display.format;
-    h.frame = f.number;
-    h.capture_us = micros(f.t1);
-    h.last_seq = s.last_seq;
-    h.render_us = micros(f.busy);
-    h.width = std::uint32_t(s.detector.cols);
-    h.height = std::uint32_t(s.detector.rows);
-    h.projection = f.projection.matrix();
-    const auto t2 = Clock::now();
-    h.encode_us = micros(t2 - t);
-    h.payload_bytes = std::uint32_t(f.still->payload.size());
-    out->message = protocol::encode(h);
-    out->message.insert(out->message.end(), f.still->payload.begin(), f.still->payload.end());
-    deps_.metrics.encode_seconds.observe(seconds(t2 - t));
-  } catch (const std::exception& e) {
-    FLUORO_EVENT(warn, "encode_failed", session_fields(id_), "encode failed: " << e.what());
-    return;
-  }
-  if (viewers_.deliver(out)) ++frames_delivered_;
-}
-
-std::string Session::motion_event(const Frame& f) const {
-  const sim::Physiology::Frame& ph = f.physiology;
-  protocol::MotionSignals m;
-  auto at = [&](double t_s) {
-    return micros(created_ +
-                  std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(t_s)));
-  };
-  m.t_us = micros(f.t0);
-  m.breathing_phase = ph.breathing_phase;
-  m.breathing_signal = ph.breathing_signal;
-  m.hold = f.s.breathing.on && f.s.breathing.hold;
-  m.cardiac_phase = ph.cardiac_phase;
-  m.cardiac_signal = ph.cardiac_signal;
-  for (double t : ph.r_waves_s) m.r_waves_us.push_back(at(t));
-  return protocol::motion_event(f.number, f.s.last_seq, m);
-}
-
-void Session::record(const Frame& f, const Image& native, double window_lo, double window_hi,
-                     bool mask) {
-  Recorder::FrameIn in;
-  in.number = f.number;
-  // The capture time on the wall clock: DICOM's acquisition times.
-  in.captured =
-      std::chrono::system_clock::now() -
-      std::chrono::duration_cast<std::chrono::system_clock::duration>(Clock::now() - f.t1);
-  in.s = &f.s;
-  in.projection = &f.projection;
-  in.native = &native;
-  in.window_lo = window_lo;
-  in.window_hi = window_hi;
-  in.mask = mask;
-  in.contrast = !f.settings.contrast.boluses.empty();
-  in.air_kerma_mgy = f.dose.air_kerma_ugy / 1000;
-  in.dap_gy_cm2 = f.dose.dap_ugy_cm2 / 1e6;
-  in.pulse_kerma_mgy = f.pulse.kerma_irp_ugy / 1000;
-  in.pulse_dap_gy_cm2 = f.pulse.dap_ugy_cm2 / 1e6;
-  try {  // a run that cannot keep a frame costs the stream nothing
-    recorder_.add(in);
-  } catch (const std::exception& e) {
-    FLUORO_EVENT(warn, "record_failed", session_fields(id_), "frame not recorded: " << e.what());
-  }
 }
 
 bool Session::recording_into(const Recorder::Summary& r) const {
@@ -548,8 +268,7 @@ bool Session::set_state(const sim::SessionState& next) {
 void Session::release_volume(Renderer& r) {
   if (volume_) boluses_.release(r, volume_->entry().gl_id);
   volume_.reset();
-  banded_.reset();
-  deps_.demand->release_refine(this);
+  banded_.reset();  // a parked frame's refine claim with it
 }
 
 void Session::count_dropped() {

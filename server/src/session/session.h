@@ -8,8 +8,9 @@
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
-//   boluses, sites, quality, physiology,   render thread only
-//   the lease, the scene with a filling lumen
+//   boluses, sites, the scheduler          render thread only
+//   (quality, bands), physiology, the
+//   lease, the scene with a filling lumen
 //   dose totals, ABC                       sim::ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
@@ -40,6 +41,7 @@
 #include "fluoro/sim/state.h"
 #include "quality.h"
 #include "recorder.h"
+#include "scheduler.h"
 #include "stills.h"
 #include "subtractor.h"
 #include "viewers.h"
@@ -112,7 +114,6 @@ class Session : public std::enable_shared_from_this<Session> {
   // Renders f, or its next band of rows; false while bands remain (the frame is then parked in
   // banded_ and the session queued again, behind the other sessions' frames).
   bool draw(Renderer& r, Frame& f);
-  int bands_for(const Frame& f) const;
   void account(Frame& f);
   void encode(Frame f);
   void submit();  // queues render() on the render thread
@@ -160,10 +161,8 @@ class Session : public std::enable_shared_from_this<Session> {
   Recorder recorder_;
   // Render thread only.
   Boluses boluses_;
-  SceneQuality quality_;
+  FrameScheduler scheduler_;       // the quality level, bands and the refine slot
   std::unique_ptr<Frame> banded_;  // a full-quality frame part rendered (issue 14)
-  std::optional<Projection> last_projection_;
-  MotionHold motion_;
   sim::Physiology physiology_;
   struct LumenScene {
     std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens

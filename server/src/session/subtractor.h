@@ -4,12 +4,13 @@
 // called under it).
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <vector>
 
-#include "../encode.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/detector.h"
 #include "fluoro/renderer/geometry.h"
@@ -25,24 +26,34 @@ class Subtractor {
   // from the state before it, is not taken).
   void request_mask(std::uint64_t from_take = 0, std::uint64_t from_applied = 0);
 
-  // The frame `p` (line integrals at `proj`) as the mode shows it; sets o's window where the
-  // subtracted image needs a fixed one. A mask is captured on the first frame at a pose
-  // (moving the C-arm captures a new one) or when asked for, and only from a full-quality
-  // frame: a mask from one of AdaptiveQuality's cheaper frames would leave anatomy in every
-  // later subtraction. Until one is captured, DSA shows a blank field and the roadmap the live
-  // image alone. noisy: the detector adds quantum noise at n0 photons per pixel.
-  // cover (sim::device_cover; empty: none) marks the pixels a device covers now: the roadmap
-  // gathers no opacity there, so a device that moved since the mask stays on top of the vessel
-  // map (live) and leaves no trail in it. DSA takes it off with the mask like any anatomy: a
-  // device that has not moved cancels, one that moved appears.
-  // captured (when given) is set when this frame became the mask. take, applied: those of
-  // the state the frame was rendered from (sim::SessionState).
+  // A frame as the subtractor sees it.
+  struct Input {
+    protocol::Subtraction mode = protocol::Subtraction::off;
+    Projection projection;     // the frame's: a mask is only valid at its own
+    bool full_quality = true;  // not one of AdaptiveQuality's cheaper levels
+    bool noisy = false;        // quantum noise at n0 photons per pixel (the roadmap's floor)
+    double n0 = 0;
+    Collimation collimation;  // the open field, which DSA's window follows
+    // The pixels a device covers now (sim::device_cover; null or empty: none).
+    const std::vector<std::uint8_t>* cover = nullptr;
+    std::uint64_t take = 0, applied = 0;  // those of the state the frame was rendered from
+  };
+  struct Shown {
+    Image image;
+    bool captured = false;  // this frame became the mask
+    // The window on the image the subtraction fixes (DSA's; none: the frame's own).
+    std::optional<std::array<double, 2>> window;
+  };
+  // The frame `p` as the mode shows it. A mask is captured on the first frame at a pose (moving
+  // the C-arm captures a new one) or when asked for, and only from a full-quality frame: a mask
+  // from one of AdaptiveQuality's cheaper frames would leave anatomy in every later
+  // subtraction. Until one is captured, DSA shows a blank field and the roadmap the live image
+  // alone. The roadmap gathers no opacity under the cover, so a device that moved since the
+  // mask stays on top of the vessel map (live) and leaves no trail in it. DSA takes it off with
+  // the mask like any anatomy: a device that has not moved cancels, one that moved appears.
   // DSA's window follows the signal from each mask on (detector.h, DsaWindow) over the open
-  // field of `c`.
-  Image apply(Image p, protocol::Subtraction mode, const Projection& proj, bool full_quality,
-              bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
-              const std::vector<std::uint8_t>& cover = {}, bool* captured = nullptr,
-              std::uint64_t take = 0, std::uint64_t applied = 0);
+  // field.
+  Shown apply(Image p, const Input& in);
 
   // The roadmap keeps a pixel's opacification only above this (or it would gather the
   // noise's maxima): a few sigma of the subtracted noise.
