@@ -5,6 +5,11 @@
 // tuning (--step, --rays-per-voxel, --refine-tolerance, --isocenter), the CPU references
 // (trilinear-ref, analytic) and the reference attenuation models (--mu-water, --kev,
 // --tissue-model), which replace the tube's beam and are named so in the sidecar.
+// Sections:
+//   Helpers ......... paths, the reference models, the capped spec file (read_capped)
+//   Flags ........... the flags that are spec fields (flags_over)
+//   Runs ............ a sweep as one DICOM XA run (RunWriter)
+//   cmd_render ...... the state, the frames, the files and their sidecars
 #include <chrono>
 #include <cmath>
 #include <cstdio>

@@ -1,3 +1,10 @@
+// The detector and its dose (detector.h): what reaches the image after the line integrals.
+// Sections:
+//   Blur and scatter ...... the PSF and the scatter kernel (blur, wide_blur), acquire
+//   Windows ............... the shutters' field, the ABC's measuring area, DSA's window
+//   Scatter and the ABC ... water-equivalent thickness, the scatter estimate, abc_step
+//   Dose .................. air kerma, HVL, the tube's output, dose_per_frame
+//   Detection ............. quantum and electronic noise (detect)
 #include "fluoro/renderer/detector.h"
 
 #include <algorithm>

@@ -3,6 +3,11 @@
 // frame. render() reads validate -> cached -> resampled -> pass -> read back; the GL work lives
 // in program, targets, tables, volume_textures, contrast_textures and the pass_*.cpp files,
 // the GL-free grids and resampling in ../brick_grid.cpp and ../resample.cpp.
+// Sections:
+//   (top) ........ the context, Impl and its caches
+//   Volumes ...... add, begin and step an upload, remove
+//   Contrast ..... vessels and bolus sites on a volume
+//   Rendering .... render (whole or a band), validate, the pass, read_back
 #include <algorithm>
 #include <chrono>
 #include <cmath>

@@ -1,5 +1,14 @@
 // GLSL sources of the GPU methods. Positions are in volume index space (voxel centres at
 // integers, the box from -0.5 to n-0.5); lengths in mm come from the LPS pixel positions.
+// Sections (one source each):
+//   kVertex ........ the full-screen triangle (and a slice pass's plane)
+//   kCommon ........ the pixel's ray, mu, the motion field (BREATH, BEAT)
+//   kRaymarch ...... the ray march, empty-space skipping, material channels, iodine
+//   kSpectral ...... the spectral sum of the channels (Beam), upsampling, devices' materials
+//   kDeviceVertex .. one quad per device segment
+//   kDevices ....... the devices' footprint integral
+//   kSlices ........ the slice stack made exact
+//   kSeed .......... the founding paper's 8-bit slices
 #pragma once
 
 namespace fluoro::gl::shaders {
