@@ -281,10 +281,18 @@ std::string Session::describe() const {
   for (const auto& i : injections_.echoes()) inj.push_back(json::parse(i));
   const int subs = viewers_.count();
   const sim::ExposureMeter::Totals dose = exposure_.totals();
-  std::lock_guard lock(mutex_);
-  const sim::SessionState& s = state_;
-  double fluoro_s = pedal_s_;
-  if (pedal_since_) fluoro_s += seconds(Clock::now() - *pedal_since_);
+  // The state and the pedal clock copied under the lock, the rest made after it: no other lock
+  // is taken under mutex_ but Injections' (apply's), the order ARCHITECTURE.md gives.
+  sim::SessionState s;
+  double fluoro_s = 0;
+  std::string last_error;
+  {
+    std::lock_guard lock(mutex_);
+    s = state_;
+    fluoro_s = pedal_s_;
+    if (pedal_since_) fluoro_s += seconds(Clock::now() - *pedal_since_);
+    last_error = last_error_;
+  }
   // The settings as the protocol writes a spec (unknown anatomy and no seed as null), then what
   // the session has counted and measured.
   protocol::SessionSpec spec = sim::spec_of(s);
@@ -313,7 +321,7 @@ std::string Session::describe() const {
        "width and filtration; reference air kerma at the IRP"},
       {"active_boluses", active_boluses_.load()},
       {"injections", inj},
-      {"last_error", last_error_},
+      {"last_error", last_error},
       {"ws", "/v1/sessions/" + id_ + "/ws"},
       {"mjpeg", "/v1/sessions/" + id_ + "/mjpeg"},
       {"runs", "/v1/sessions/" + id_ + "/runs"},
