@@ -44,6 +44,10 @@ target_link_libraries(test_sim PRIVATE fluoro_sim GTest::gtest_main)
 target_compile_definitions(test_sim PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
+# The layering: sim/ includes no GL, EGL, Asio or Beast; cli and bench do not link the server.
+add_test(NAME layering COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/layering.sh ${PROJECT_SOURCE_DIR}
+                               ${PROJECT_BINARY_DIR} ${CMAKE_CXX_COMPILER})
+
 # The server's pieces in process (fluoro_server): quality, the subtractor, the recorder, the
 # routes through Server::handle (no sockets; the routes' renders use this process's GL).
 add_executable(test_server_units server/test_quality.cpp server/test_subtractor.cpp server/test_stills.cpp
