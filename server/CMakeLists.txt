@@ -3,7 +3,7 @@
 # Beast and Asio stay in http.cpp, api.cpp, main.cpp and session/clock.*. What a frame is made
 # of is the simulation's (sim/, fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
-  src/config.cpp src/auth.cpp src/routing.cpp src/log.cpp src/errors.cpp src/metrics.cpp
+  src/config.cpp src/auth.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
   src/render_service.cpp src/volumes.cpp src/volume_files.cpp src/encode.cpp src/api.cpp src/http.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp

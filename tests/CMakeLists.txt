@@ -123,10 +123,14 @@ set_tests_properties(bench.gpubench_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EX
 
 # fluorod end to end (real daemon processes on loopback); one at a time, so that their frame
 # rates are measured against each other's load only.
+# The route table (server/src/routes.cpp, with the path splitting it rests on) compiled in: the
+# spec is checked against the server's own list of routes.
 add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/test_volumes.cpp
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
-               server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp)
+               server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp
+               ${PROJECT_SOURCE_DIR}/server/src/routes.cpp ${PROJECT_SOURCE_DIR}/server/src/routing.cpp)
+target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
                       Boost::headers GTest::gtest_main Threads::Threads)
 target_compile_definitions(test_server PRIVATE

@@ -14,6 +14,7 @@
 #include "fluoro/sim/frame.h"
 #include "log.h"
 #include "openapi.h"
+#include "routes.h"
 #include "routing.h"
 #include "server.h"
 
@@ -296,123 +297,101 @@ void Server::handle(const Request& req, const Reply& reply) {
 }
 
 namespace {
-void require_operator(const Principal& who, const std::string& what) {
+void require_operator(const Principal& who, std::string_view work) {
   if (who.role != Role::operator_)
     throw ApiError(ErrorCode::forbidden, "",
-                   "the trainee role may not " + what + " (an operator token may)");
+                   "the trainee role may not " + std::string(work) + " (an operator token may)");
 }
 }  // namespace
+
+Response method_not_allowed(const std::string& method, const std::string& path,
+                            const Route& route) {
+  return error_response(ApiError(ErrorCode::method_not_allowed, "",
+                                 protocol::printable(method) + " " + protocol::printable(path) +
+                                     ": allowed: " + allowed_methods(route)));
+}
 
 sim::SessionLimits Server::limits() const {
   return {config_.max_job_samples, config_.max_cpu_job_samples, config_.max_session_connections};
 }
 
+// The route table (routes.h) decides the route, whether it has the method (405) and whether
+// the caller's role may use it (403); the handler it names is a case here.
 void Server::route(const Request& req, const Reply& counted) {
-  const auto seg = split_path(req.path);
-  const std::string& m = req.method;
-  auto only = [&](std::initializer_list<const char*> methods) {
-    for (const char* x : methods)
-      if (m == x) return;
-    std::string allowed;
-    for (const char* x : methods) allowed += (allowed.empty() ? "" : ", ") + std::string(x);
-    throw ApiError(
-        ErrorCode::method_not_allowed, "",
-        protocol::printable(m) + " " + protocol::printable(req.path) + ": allowed: " + allowed);
-  };
-  if (seg.size() == 1 && seg[0] == "healthz") {
-    only({"GET"});
-    return counted({200, "application/json", health(), {}});
-  }
-  if (seg.size() == 1 && seg[0] == "metrics") {
-    only({"GET"});
-    require_operator(req.who, "read the metrics");
-    Gauges g;
-    {
-      std::lock_guard lock(mutex_);
-      g.sessions = int(sessions_.size());
-    }
-    g.connections = connections_;
-    g.volumes = int(volumes_->list().size());
-    g.gpu_bytes = volumes_->gpu_bytes();
-    g.gpu_budget_bytes = volumes_->budget();
-    g.queue_depth = render_->queue_depth();
-    return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
-  }
-  if (seg.empty() || seg[0] != "v1")
+  const RouteMatch match = match_route(req.path);
+  if (!match.route)
     throw ApiError(ErrorCode::not_found, "",
-                   "no route " + protocol::printable(req.path) + " (the API is under /v1)");
-  if (seg.size() == 1) {
-    only({"GET"});
-    return counted(json_response(200, {{"service", "fluorod"},
-                                       {"protocol_version", protocol::kVersion},
-                                       {"volumes", "/v1/volumes"},
-                                       {"sessions", "/v1/sessions"},
-                                       {"render", "/v1/render"},
-                                       {"openapi", "/v1/openapi.json"}}));
-  }
-  if (seg.size() == 2 && seg[1] == "openapi.json") {
-    only({"GET"});
-    return counted({200, "application/json", openapi_json(), {}});
-  }
-  if (seg[1] == "files" && seg.size() == 2) {
-    only({"GET"});
-    require_operator(req.who, "list the data root's files");
-    // On the encoder pool: a walk of the data root's folders is file-system I/O.
-    asio::post(encoders_, [this, counted] {
-      try {
-        const VolumeRegistry::RootListing l = volumes_->root_files();
-        json files = json::array();
-        for (const auto& f : l.files)
-          files.push_back(
-              {{"path", f.path}, {"kind", f.kind}, {"bytes", f.bytes}, {"files", f.files}});
-        counted(json_response(200, {{"files", files}, {"truncated", l.truncated}}));
-      } catch (...) {
-        counted(error_response(api_error(std::current_exception(), "files")));
+                   "no route " + protocol::printable(req.path) +
+                       (api_path(req.path) ? "" : " (the API is under /v1)"));
+  const MethodRule* rule = match.route->rule(req.method);
+  if (!rule) return counted(method_not_allowed(req.method, req.path, *match.route));
+  if (rule->access == Access::operator_) require_operator(req.who, rule->work);
+  const std::string& m = req.method;
+  const std::vector<std::string>& p = match.params;
+  switch (match.route->handler) {
+    case Handler::health:
+      return counted({200, "application/json", health(), {}});
+    case Handler::metrics: {
+      Gauges g;
+      {
+        std::lock_guard lock(mutex_);
+        g.sessions = int(sessions_.size());
       }
-    });
-    return;
-  }
-  if (seg[1] == "volumes") {
-    if (seg.size() == 2) {
-      only({"GET", "POST"});
+      g.connections = connections_;
+      g.volumes = int(volumes_->list().size());
+      g.gpu_bytes = volumes_->gpu_bytes();
+      g.gpu_budget_bytes = volumes_->budget();
+      g.queue_depth = render_->queue_depth();
+      return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
+    }
+    case Handler::index:
+      return counted(json_response(200, {{"service", "fluorod"},
+                                         {"protocol_version", protocol::kVersion},
+                                         {"volumes", "/v1/volumes"},
+                                         {"sessions", "/v1/sessions"},
+                                         {"render", "/v1/render"},
+                                         {"openapi", "/v1/openapi.json"}}));
+    case Handler::openapi:
+      return counted({200, "application/json", openapi_json(), {}});
+    case Handler::files:
+      // On the encoder pool: a walk of the data root's folders is file-system I/O.
+      asio::post(encoders_, [this, counted] {
+        try {
+          const VolumeRegistry::RootListing l = volumes_->root_files();
+          json files = json::array();
+          for (const auto& f : l.files)
+            files.push_back(
+                {{"path", f.path}, {"kind", f.kind}, {"bytes", f.bytes}, {"files", f.files}});
+          counted(json_response(200, {{"files", files}, {"truncated", l.truncated}}));
+        } catch (...) {
+          counted(error_response(api_error(std::current_exception(), "files")));
+        }
+      });
+      return;
+    case Handler::volumes:
       if (m == "GET") {
         json list = json::array();
         for (const auto& e : volumes_->list())
           list.push_back(describe(e, config_.runs_patient_identity));
         return counted(json_response(200, {{"volumes", list}}));
       }
-      require_operator(req.who, "load volumes");
       return load_volume(req, counted);
-    }
-    if (seg.size() == 3 && seg[2] == "upload") {
-      only({"POST", "PUT"});
-      require_operator(req.who, "upload volumes");
+    case Handler::upload:
       return upload_volume(req, counted);
-    }
-    if (seg.size() == 4 && seg[3] == "vessels") {
-      only({"GET", "POST"});
-      if (m == "GET")
-        return counted(json_response(200, vessels_of(volumes_->find(seg[2]), seg[2])));
-      require_operator(req.who, "change volumes");
-      return grow_vessels(seg[2], req.body, counted);
-    }
-    if (seg.size() == 3) {
-      only({"GET", "DELETE"});
+    case Handler::vessels:
+      if (m == "GET") return counted(json_response(200, vessels_of(volumes_->find(p[0]), p[0])));
+      return grow_vessels(p[0], req.body, counted);
+    case Handler::volume:
       if (m == "GET") {
-        auto e = volumes_->find(seg[2]);
+        auto e = volumes_->find(p[0]);
         if (!e)
           throw ApiError(ErrorCode::not_found, "id",
-                         "no volume '" + protocol::printable(seg[2]) + "'");
+                         "no volume '" + protocol::printable(p[0]) + "'");
         return counted(json_response(200, describe(*e, config_.runs_patient_identity)));
       }
-      require_operator(req.who, "delete volumes");
-      volumes_->remove(seg[2]);
+      volumes_->remove(p[0]);
       return counted({204, "application/json", "", {}});
-    }
-  }
-  if (seg[1] == "sessions") {
-    if (seg.size() == 2) {
-      only({"GET", "POST"});
+    case Handler::sessions: {
       if (m == "POST") return create_session(req, counted);
       std::vector<std::shared_ptr<Session>> all;
       {
@@ -424,39 +403,39 @@ void Server::route(const Request& req, const Reply& counted) {
       for (const auto& s : all) list.push_back(json::parse(s->describe()));
       return counted(json_response(200, {{"sessions", list}}));
     }
-    if (seg.size() == 3) {
-      only({"GET", "PATCH", "DELETE"});
-      auto s = session_for(seg[2], req.who);
+    case Handler::session: {
+      auto s = session_for(p[0], req.who);
       if (!s)
         throw ApiError(ErrorCode::not_found, "id",
-                       "no session '" + protocol::printable(seg[2]) + "'");
+                       "no session '" + protocol::printable(p[0]) + "'");
       if (m == "DELETE") {  // answered once the volume is released: it can be deleted next
         // A second DELETE racing this one finds the session gone: 404, never silence.
-        if (!end_session(seg[2], "deleted", [counted] {
+        if (!end_session(p[0], "deleted", [counted] {
               counted({204, "application/json", "", {}});
             }))
           throw ApiError(ErrorCode::not_found, "id",
-                         "no session '" + protocol::printable(seg[2]) + "' (it ended)");
+                         "no session '" + protocol::printable(p[0]) + "' (it ended)");
         return;
       }
       if (m == "PATCH") s->update(spec_from(req.body));
       return counted({200, "application/json", s->describe(), {}});
     }
-    if ((seg.size() == 4 || seg.size() == 5) && seg[3] == "runs") {
-      only({"GET"});
-      auto s = session_for(seg[2], req.who);
+    case Handler::runs: {
+      auto s = session_for(p[0], req.who);
       if (!s)
         throw ApiError(ErrorCode::not_found, "id",
-                       "no session '" + protocol::printable(seg[2]) + "'");
-      if (seg.size() == 4) return counted(json_response(200, runs_of(*s, *recording_)));
-      return download_run(s, seg[4], counted);
+                       "no session '" + protocol::printable(p[0]) + "'");
+      if (p.size() == 1) return counted(json_response(200, runs_of(*s, *recording_)));
+      return download_run(s, p[1], counted);
     }
+    case Handler::render:
+      return render_once(req, counted);
+    case Handler::stream:  // the network side upgrades these before a request is made of them
+      throw ApiError(ErrorCode::bad_request, "",
+                     protocol::printable(req.path) +
+                         " is a stream: a GET on a connection of its own (a WebSocket upgrade, "
+                         "or the MJPEG answer)");
   }
-  if (seg[1] == "render" && seg.size() == 2) {
-    only({"POST"});
-    return render_once(req, counted);
-  }
-  throw ApiError(ErrorCode::not_found, "", "no route " + protocol::printable(req.path));
 }
 
 sim::SessionState Server::initial_state(const protocol::SessionSpec& spec,

@@ -30,6 +30,7 @@
 #include "fluoro/protocol/json_text.h"
 
 #include "log.h"
+#include "routes.h"
 #include "routing.h"
 #include "server.h"
 
@@ -552,15 +553,18 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     const std::string method(h.method_string());
     method_ = protocol::printable(method, 16);
     if (const std::string id(h["X-Request-Id"]); valid_request_id(id)) request_id_ = id;
+    route_ = match_route(path_);
     const std::string host(h[http::field::host]);
-    // DNS rebinding: a page on another name that resolves here. /healthz stays open to probes.
-    if (path_ != "/healthz" &&
+    // DNS rebinding: a page on another name that resolves here. A route open to all (/healthz)
+    // skips it: probes call it by an address.
+    if (!(route_.route && route_.route->open()) &&
         !host_allowed(host, server_.config().allowed_hosts, server_.loopback_bind()))
       return fail(ApiError(ErrorCode::forbidden, "Host",
                            "Host '" + protocol::printable(host) +
                                "' is not a name of this server (--allowed-host)"));
-    std::string id, what;
-    stream_target_ = session_target(path_, id, what) && (what == "ws" || what == "mjpeg");
+    // A stream route whatever the method, so that its refusals (404, 405, 400) come from
+    // on_request after the same checks an upgrade gets.
+    stream_target_ = route_.route && route_.route->stream() != Body::none;
     const bool changes =
         stream_target_ || !(h.method() == http::verb::get || h.method() == http::verb::head ||
                             h.method() == http::verb::options);
@@ -576,25 +580,20 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
       const auto q = parse_query(query_);
       if (auto t = q.find("token"); t != q.end()) token = t->second;
     }
-    const bool open_route =
-        path_ == "/healthz" ||
-        (h.method() == http::verb::get && !path_.starts_with("/v1") && path_ != "/metrics");
     who_.reset();
     if (auto p = server_.authenticate(token))
       who_ = *p;
-    else if (!open_route)
+    else if (needs_token(route_, path_, method))
       return fail(ApiError(
           ErrorCode::unauthorized, "Authorization",
           token.empty()
               ? "this server needs a token: Authorization: Bearer TOKEN (or ?token= on streams)"
               : "the token is not one this server knows"));
-    const bool upload = (h.method() == http::verb::post || h.method() == http::verb::put) &&
-                        path_ == "/v1/volumes/upload";
-    if (upload) return read_upload();
+    const Body body = body_of(route_, method);
+    if (body == Body::upload) return read_upload();
     // A session's spec (and a one-shot render's) may carry its devices
     // (protocol::kMaxDeviceControlBytes, as a devices control); every other JSON body is small.
-    const bool spec = (path_.starts_with("/v1/sessions") || path_ == "/v1/render") &&
-                      (h.method() == http::verb::post || h.method() == http::verb::patch);
+    const bool spec = body == Body::session;
     const std::size_t limit = spec ? kMaxSessionBody : kMaxJsonBody;
     const char* which = spec ? "session specs" : "JSON routes";
     // The converted parser does not check a declared length again: refuse it here.
@@ -666,25 +665,28 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
   void on_request(http::request<http::string_body> req, std::shared_ptr<UploadFile> upload) {
     if (stream_target_) {
-      std::string id, what;
-      session_target(path_, id, what);
+      const std::string& id = route_.params[0];
       const Principal who = who_ ? *who_ : Principal{};
       auto s = server_.session_for(id, who);
-      const bool get = req.method() == http::verb::get;
-      if (!s || !get || (what == "ws" && !websocket::is_upgrade(req))) {
-        const ApiError e =
-            !s     ? ApiError(ErrorCode::not_found, "id",
-                              "no session '" + protocol::printable(id) + "'")
-            : !get ? ApiError(ErrorCode::method_not_allowed, "",
-                              method_ + " " + protocol::printable(path_) + ": allowed: GET")
-                   : ApiError(ErrorCode::bad_request, "", "expected a WebSocket upgrade");
+      const std::string method(req.method_string());
+      const bool ws = route_.route->stream() == Body::websocket;
+      const bool allowed = route_.route->rule(method) != nullptr;
+      if (!s || !allowed || (ws && !websocket::is_upgrade(req))) {
+        Response r;
+        if (!s)
+          r = error_response(
+              ApiError(ErrorCode::not_found, "id", "no session '" + protocol::printable(id) + "'"));
+        else if (!allowed)
+          r = method_not_allowed(method, path_, *route_.route);
+        else
+          r = error_response(ApiError(ErrorCode::bad_request, "", "expected a WebSocket upgrade"));
         server_.metrics().http_requests++;
         server_.metrics().http_errors++;
-        return respond(error_response(e), req.version(), req.keep_alive());
+        return respond(std::move(r), req.version(), req.keep_alive());
       }
       server_.metrics().http_requests++;
-      answered(what == "ws" ? 101 : 200, s->id());
-      if (what == "ws")
+      answered(ws ? 101 : 200, s->id());
+      if (ws)
         return std::make_shared<WsConnection<Stream>>(std::move(stream_), server_, s,
                                                       std::move(slot_))
             ->run(std::move(req), request_id_);
@@ -711,10 +713,11 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
     });
   }
 
-  // The web page (client-demo/web) from --web-root; "/" is its index.html.
+  // The web page (client-demo/web) from --web-root; "/" is its index.html. Only a path no
+  // route has outside /v1 is one of its files.
   bool serve_static(const std::string& path, unsigned version, bool keep) {
     const std::string& root = server_.config().web_root;
-    if (path.rfind("/v1", 0) == 0 || path == "/healthz" || path == "/metrics") return false;
+    if (route_template(path) != "static") return false;
     if (root.empty()) {
       if (path != "/") return false;
       respond({200,
@@ -823,6 +826,7 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
   std::string path_, query_;
   std::string request_id_, method_, remote_;  // for the answer's header and the access log
   std::chrono::steady_clock::time_point started_;
+  RouteMatch route_;  // the request's route in the table, from its header
   bool stream_target_ = false;
   std::optional<Principal> who_;
 };

@@ -51,40 +51,6 @@ std::map<std::string, std::string> parse_query(const std::string& q) {
   return out;
 }
 
-bool session_target(const std::string& path, std::string& id, std::string& what) {
-  const std::string prefix = "/v1/sessions/";
-  if (path.rfind(prefix, 0) != 0) return false;
-  const std::string rest = path.substr(prefix.size());
-  const auto slash = rest.find('/');
-  if (slash == std::string::npos || slash == 0) return false;
-  id = rest.substr(0, slash);
-  what = rest.substr(slash + 1);
-  return what.find('/') == std::string::npos;
-}
-
-std::string route_template(const std::string& path) {
-  if (path.empty()) return "other";  // refused before the target was read
-  const auto seg = split_path(path);
-  if (seg.size() == 1 && (seg[0] == "healthz" || seg[0] == "metrics")) return "/" + seg[0];
-  if (seg.empty() || seg[0] != "v1") return "static";
-  if (seg.size() == 1) return "/v1";
-  const std::string& what = seg[1];
-  if (seg.size() == 2 && (what == "volumes" || what == "sessions" || what == "render" ||
-                          what == "openapi.json" || what == "files"))
-    return "/v1/" + what;
-  if (what == "volumes" && seg.size() == 3)
-    return seg[2] == "upload" ? "/v1/volumes/upload" : "/v1/volumes/{id}";
-  if (what == "volumes" && seg.size() == 4 && seg[3] == "vessels")
-    return "/v1/volumes/{id}/vessels";
-  if (what == "sessions" && seg.size() == 3) return "/v1/sessions/{id}";
-  if (what == "sessions" && seg.size() == 4 && (seg[3] == "ws" || seg[3] == "mjpeg"))
-    return "/v1/sessions/{id}/" + seg[3];
-  if (what == "sessions" && seg.size() == 4 && seg[3] == "runs") return "/v1/sessions/{id}/runs";
-  if (what == "sessions" && seg.size() == 5 && seg[3] == "runs")
-    return "/v1/sessions/{id}/runs/{run}";
-  return "other";
-}
-
 std::string method_label(const std::string& method) {
   for (const char* m : {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
     if (method == m) return method;

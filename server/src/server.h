@@ -1,5 +1,5 @@
-// fluorod's state and its REST API, apart from the network (http.cpp speaks Beast and hands
-// requests here): the render service, the volume registry, the sessions and the metrics.
+// fluorod's state and its REST API, apart from the network (http_connection.cpp speaks Beast and
+// hands requests here): the render service, the volume registry, the sessions and the metrics.
 #pragma once
 
 #include <atomic>
@@ -58,6 +58,9 @@ struct Response {
 using Reply = std::function<void(Response)>;  // may be called on any thread, exactly once
 
 Response error_response(const ApiError& e);
+struct Route;
+// 405 for a method the route does not have: the message lists its methods.
+Response method_not_allowed(const std::string& method, const std::string& path, const Route& route);
 
 class Server {
  public:
@@ -97,7 +100,7 @@ class Server {
   std::shared_ptr<UploadFile> new_upload_file(int& fd);
 
  private:
-  void route(const Request& req, const Reply& reply);
+  void route(const Request& req, const Reply& reply);  // by the route table (routes.h)
   void create_session(const Request& req, const Reply& reply);
   // A spec on the volume as a new session starts it (fluorod's default fps, the volume's
   // anatomy, the cost check); POST /v1/render starts from the same. Throws as sim::merged.

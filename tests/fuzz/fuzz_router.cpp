@@ -1,7 +1,8 @@
 // libFuzzer: what fluorod does with a request's target and headers before any route runs:
-// path segments, the query, the stream routes, the metric labels, the request id, the token, Host
-// and Origin checks, and the token file's parser. Nothing may crash; every message made from the
-// input stays printable.
+// path segments, the query, the route table's match (its parameters, the token and body it
+// asks), the metric labels, the request id, the token, Host and Origin checks, and the token
+// file's parser. Nothing may crash; every message made from the input stays printable.
+#include <algorithm>
 #include <cstdint>
 #include <cstdlib>
 #include <stdexcept>
@@ -9,6 +10,7 @@
 
 #include "auth.h"
 #include "fluoro/protocol/messages.h"
+#include "routes.h"
 #include "routing.h"
 
 using namespace fluoro::server;
@@ -20,12 +22,21 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   for (const auto& seg : split_path(path))
     if (seg.empty() || seg.find('/') != std::string::npos) std::abort();
   for (const auto& [k, v] : parse_query(query)) (void)fluoro::protocol::printable(k + v);
-  std::string id, what;
-  if (session_target(path, id, what) && (id.empty() || what.find('/') != std::string::npos))
-    std::abort();
+  // A route's parameters are whole segments, one for each "{...}" of its template.
+  const RouteMatch m = match_route(path);
+  if (m.route) {
+    const auto braces = std::count(m.route->path.begin(), m.route->path.end(), '{');
+    if (m.params.size() != std::size_t(braces)) std::abort();
+    for (const auto& p : m.params)
+      if (p.empty() || p.find('/') != std::string::npos) std::abort();
+    (void)allowed_methods(*m.route);
+  }
+  (void)needs_token(m, path, in);
+  (void)body_of(m, in);
   // A metric label from a route or a method is one of a fixed set, whatever the client sent.
   const std::string route = route_template(path);
   if (route != "static" && route != "other" && route.rfind('/', 0) != 0) std::abort();
+  if (m.route && route != m.route->path) std::abort();
   if (route.size() > 32 || method_label(in).size() > 7) std::abort();
   if (valid_request_id(in) && fluoro::protocol::printable(in, 200) != in) std::abort();
   (void)bearer_token(in);

@@ -365,6 +365,11 @@ TEST(Hostile, TokensDecideWhoMayDoWhatAndTraineesSeeOnlyTheirOwnSessions) {
   EXPECT_EQ(as(op, "GET", "/v1/files").status, 200);
   EXPECT_EQ(as(alice, "GET", "/metrics").status, 403);
   EXPECT_EQ(as(op, "GET", "/metrics").status, 200);
+  // A route spelt another way ("//metrics" splits as "/metrics" does) asks the same token and
+  // role: such spellings once passed for the page's files, open to all, and reached the route.
+  for (const char* t : {"//metrics", "/metrics/", "//v1/sessions", "//v1/files", "/v1//volumes"})
+    EXPECT_EQ(refusal(as("", "GET", t)), (P{401, "Authorization"})) << t;
+  EXPECT_EQ(as(alice, "GET", "//metrics").status, 403);
   // Streams: the token in the header (the C++ client) or the query (browsers), and only the
   // owner's.
   Collector c;

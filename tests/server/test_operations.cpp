@@ -9,6 +9,7 @@
 #include <boost/asio/streambuf.hpp>
 #include <boost/beast/http.hpp>
 
+#include "routes.h"
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -83,11 +84,16 @@ TEST(Operations, ServesItsOwnOpenApiDocument) {
   const json spec = get_json(d.url(), "/v1/openapi.json");
   EXPECT_EQ(spec["openapi"], "3.1.0");
   EXPECT_EQ(spec["info"]["version"], std::to_string(protocol::kVersion));
-  for (const char* path :
-       {"/healthz", "/metrics", "/v1", "/v1/openapi.json", "/v1/volumes", "/v1/volumes/upload",
-        "/v1/volumes/{id}", "/v1/volumes/{id}/vessels", "/v1/sessions", "/v1/sessions/{id}",
-        "/v1/sessions/{id}/ws", "/v1/sessions/{id}/mjpeg", "/v1/render"})
-    EXPECT_TRUE(spec["paths"].contains(path)) << "the spec has no " << path;
+  for (const server::Route& r : server::routes()) {  // the server's own table
+    const std::string path(r.path);
+    ASSERT_TRUE(spec["paths"].contains(path)) << "the spec has no " << path;
+    for (const server::MethodRule& m : r.methods) {
+      std::string method(m.method);
+      std::transform(method.begin(), method.end(), method.begin(), ::tolower);
+      EXPECT_TRUE(spec["paths"][path].contains(method))
+          << "the spec has no " << m.method << " " << path;
+    }
+  }
   EXPECT_EQ(http_request(d.url(), "POST", "/v1/openapi.json", "{}").status, 405);
 }
 

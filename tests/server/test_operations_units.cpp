@@ -1,6 +1,7 @@
 // What an operator reads: log lines (ISO-8601 UTC, text or one JSON object a line), the route
-// and method labels of /metrics (a fixed set whatever clients send), the request id kept from a
-// client, and the Prometheus text with fluoro_build_info and the per-route histograms.
+// and method labels of /metrics (a fixed set whatever clients send: the route table's), the
+// request id kept from a client, and the Prometheus text with fluoro_build_info and the
+// per-route histograms.
 #include <gtest/gtest.h>
 
 #include <regex>
@@ -9,6 +10,7 @@
 
 #include "log.h"
 #include "metrics.h"
+#include "routes.h"
 #include "routing.h"
 
 using namespace fluoro::server;
@@ -75,6 +77,20 @@ TEST(Routing, RouteLabelsAreAFixedSet) {
   EXPECT_EQ(route_template(""), "other");                 // refused before the target was read
   EXPECT_EQ(method_label("PATCH"), "PATCH");
   EXPECT_EQ(method_label("BREW"), "other");
+}
+
+// Each route of the table is its own label, so no route is counted under "other", and no route
+// hides another (a parameter before a literal in the table would take its paths).
+TEST(Routing, EveryRouteIsItsOwnMetricLabel) {
+  ASSERT_FALSE(routes().empty());
+  for (const Route& r : routes()) {
+    std::string path;  // the template, each parameter filled in
+    for (const std::string& seg : split_path(std::string(r.path)))
+      path += "/" + (seg.front() == '{' ? "x7" : seg);
+    EXPECT_EQ(route_template(path), r.path);
+    EXPECT_EQ(route_template(path + "/"), r.path);
+    EXPECT_FALSE(r.methods.empty()) << r.path;
+  }
 }
 
 TEST(Routing, ARequestIdIsKeptOnlyWhenItIsSafe) {

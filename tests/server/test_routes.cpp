@@ -9,6 +9,7 @@
 #include <boost/asio/executor_work_guard.hpp>
 #include <nlohmann/json.hpp>
 
+#include "routes.h"
 #include "routing.h"
 #include "server.h"
 
@@ -16,18 +17,51 @@ namespace fluoro::server {
 namespace {
 using nlohmann::json;
 
-TEST(Routing, PathsQueriesAndStreamTargetsComeApart) {
+TEST(Routing, PathsQueriesAndRoutesComeApart) {
   EXPECT_EQ(split_path("/v1//sessions/x/"), (std::vector<std::string>{"v1", "sessions", "x"}));
   EXPECT_EQ(url_decode("%41+b%zz%4"), "A b%zz%4");  // malformed escapes stay
   const auto q = parse_query("a=1&b=%20&a=3&flag");
   EXPECT_EQ(q.at("a"), "3");  // the last of a repeated key
   EXPECT_EQ(q.at("b"), " ");
-  std::string id, what;
-  ASSERT_TRUE(session_target("/v1/sessions/s42/ws", id, what));
-  EXPECT_EQ(id, "s42");
-  EXPECT_EQ(what, "ws");
-  EXPECT_FALSE(session_target("/v1/sessions/s42", id, what));
-  EXPECT_FALSE(session_target("/v2/sessions/s42/ws", id, what));
+  const RouteMatch ws = match_route("/v1/sessions/s42/ws");
+  ASSERT_TRUE(ws.route);
+  EXPECT_EQ(ws.route->stream(), Body::websocket);
+  EXPECT_EQ(ws.params, (std::vector<std::string>{"s42"}));
+  const RouteMatch run = match_route("/v1//sessions/s42/runs/3/");
+  ASSERT_TRUE(run.route);
+  EXPECT_EQ(run.route->path, "/v1/sessions/{id}/runs/{run}");
+  EXPECT_EQ(run.params, (std::vector<std::string>{"s42", "3"}));
+  EXPECT_EQ(match_route("/v1/volumes/upload").route->handler, Handler::upload);  // not an {id}
+  EXPECT_FALSE(match_route("/v2/sessions/s42/ws").route);
+  EXPECT_FALSE(match_route("/v1/sessions/s42/ws/x").route);
+}
+
+// What the network side asks of the table before a handler runs: the token, and the body.
+TEST(Routing, TheTableSaysWhoNeedsATokenAndHowABodyIsRead) {
+  auto token = [](const std::string& method, const std::string& path) {
+    return needs_token(match_route(path), path, method);
+  };
+  EXPECT_FALSE(token("GET", "/healthz"));
+  EXPECT_FALSE(token("DELETE", "/healthz"));  // its 405 too: the route is open to all
+  EXPECT_FALSE(token("GET", "/app.js"));      // the page's files
+  EXPECT_FALSE(token("GET", "/"));
+  EXPECT_TRUE(token("POST", "/app.js"));
+  EXPECT_TRUE(token("GET", "/metrics"));
+  EXPECT_TRUE(token("GET", "//metrics"));  // the route, however it is spelt
+  EXPECT_TRUE(token("GET", "/v1"));
+  EXPECT_TRUE(token("GET", "/v1/no-such-route"));
+  EXPECT_TRUE(token("GET", "/v1/sessions/s1/ws"));
+  auto body = [](const std::string& method, const std::string& path) {
+    return body_of(match_route(path), method);
+  };
+  EXPECT_EQ(body("POST", "/v1/sessions"), Body::session);
+  EXPECT_EQ(body("PATCH", "/v1/sessions/s1"), Body::session);
+  EXPECT_EQ(body("POST", "/v1/render"), Body::session);
+  EXPECT_EQ(body("POST", "/v1/volumes"), Body::json);
+  EXPECT_EQ(body("PUT", "/v1/volumes/upload"), Body::upload);
+  EXPECT_EQ(body("GET", "/v1/sessions/s1/mjpeg"), Body::mjpeg);
+  EXPECT_EQ(body("POST", "/v1/sessions/s1"), Body::none);  // a method the route lacks: 405
+  EXPECT_EQ(body("POST", "/v1/nothing"), Body::none);
 }
 
 // One in-process server on a small phantom, its io threads running (sessions tick on them).
