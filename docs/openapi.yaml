@@ -34,7 +34,7 @@ info:
     when it is 1 to 128 characters of `[A-Za-z0-9._:-]`, else 16 hex characters the server made.
 
     **Methods.** A method a path does not have answers 405 `method_not_allowed` (the message
-    lists the allowed ones), the stream routes included. `x-fluoro-other-methods` on each
+    and the `Allow` header list the allowed ones), the stream routes included. `x-fluoro-other-methods` on each
     path gives those answers. A path under `/v1` that no route has answers 404 `not_found`
     (`x-fluoro-unknown-route`).
   license:
@@ -887,6 +887,12 @@ components:
       description: The token scheme.
       required: true
       schema: {type: string, const: Bearer}
+    Allow:
+      description: The methods the route has (RFC 9110 15.5.6), as the 405's message lists them.
+      required: true
+      schema:
+        type: string
+        pattern: '^[A-Z]+(, [A-Z]+)*$'
 
   requestBodies:
     SessionSpec:
@@ -938,9 +944,10 @@ components:
         application/json:
           schema: {$ref: '#/components/schemas/NotFoundError'}
     MethodNotAllowed:
-      description: '`method_not_allowed`: the route exists, the method does not ("...: allowed: GET, POST").'
+      description: '`method_not_allowed`: the route exists, the method does not ("...: allowed: GET, POST"); `Allow` lists the same methods.'
       headers:
         X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+        Allow: {$ref: '#/components/headers/Allow'}
       content:
         application/json:
           schema: {$ref: '#/components/schemas/MethodNotAllowedError'}

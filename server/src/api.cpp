@@ -306,9 +306,12 @@ void require_operator(const Principal& who, std::string_view work) {
 
 Response method_not_allowed(const std::string& method, const std::string& path,
                             const Route& route) {
-  return error_response(ApiError(ErrorCode::method_not_allowed, "",
-                                 protocol::printable(method) + " " + protocol::printable(path) +
-                                     ": allowed: " + allowed_methods(route)));
+  const std::string allowed = allowed_methods(route);
+  Response r = error_response(ApiError(
+      ErrorCode::method_not_allowed, "",
+      protocol::printable(method) + " " + protocol::printable(path) + ": allowed: " + allowed));
+  r.headers.emplace_back("Allow", allowed);  // RFC 9110 15.5.6: a 405 lists the route's methods
+  return r;
 }
 
 sim::SessionLimits Server::limits() const {

@@ -59,7 +59,7 @@ using Reply = std::function<void(Response)>;  // may be called on any thread, ex
 
 Response error_response(const ApiError& e);
 struct Route;
-// 405 for a method the route does not have: the message lists its methods.
+// 405 for a method the route does not have: the message and the Allow header list its methods.
 Response method_not_allowed(const std::string& method, const std::string& path, const Route& route);
 
 class Server {

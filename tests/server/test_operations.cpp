@@ -97,6 +97,23 @@ TEST(Operations, ServesItsOwnOpenApiDocument) {
   EXPECT_EQ(http_request(d.url(), "POST", "/v1/openapi.json", "{}").status, 405);
 }
 
+// A method a route lacks, through the network side: 405 with an Allow header naming the route's
+// methods, a stream route's (refused by its connection, not the router) as well.
+TEST(Operations, AMethodARouteLacksIsAnsweredWithAllow) {
+  Daemon d({});
+  const auto sessions = http_request(d.url(), "PUT", "/v1/sessions");
+  EXPECT_EQ(sessions.status, 405);
+  EXPECT_EQ(sessions.header("Allow"), "GET, POST");
+  const auto health = http_request(d.url(), "DELETE", "/healthz");
+  EXPECT_EQ(health.status, 405);
+  EXPECT_EQ(health.header("Allow"), "GET");
+  const std::string id = create_session(d.url(), R"({"detector": {"cols": 32, "rows": 32}})");
+  const auto ws = http_request(d.url(), "POST", "/v1/sessions/" + id + "/ws", "{}");
+  EXPECT_EQ(ws.status, 405);
+  EXPECT_EQ(ws.header("Allow"), "GET");
+  EXPECT_NE(ws.body.find("allowed: GET"), std::string::npos) << ws.body;
+}
+
 // A HEAD answer has GET's headers and no body, so the next answer on the connection is whole.
 TEST(Operations, AHeadAnswerHasNoBodyAndKeepsTheConnectionUsable) {
   Daemon d({});
@@ -111,6 +128,7 @@ TEST(Operations, AHeadAnswerHasNoBodyAndKeepsTheConnectionUsable) {
   p.skip(true);  // a HEAD answer: no body follows, whatever its length says
   http::read(s, b, p);
   EXPECT_EQ(p.get().result_int(), 405);  // /v1 answers GET
+  EXPECT_EQ(p.get()[http::field::allow], "GET");
   EXPECT_GT(std::stoul(std::string(p.get()[http::field::content_length])), 0u);
   EXPECT_FALSE(p.get()["X-Request-Id"].empty());
   http::request<http::empty_body> get(http::verb::get, "/v1", 11);

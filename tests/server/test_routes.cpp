@@ -128,6 +128,37 @@ TEST_F(Routes, UnknownRoutesAndMethodsAreRefusedByName) {
   EXPECT_NE(method.body.find("allowed: GET"), std::string::npos) << method.body;
 }
 
+// A method a route does not have: 405, its Allow header listing exactly the route's methods
+// (RFC 9110 15.5.6), in the message too. Every route of the table, the streams' included.
+TEST_F(Routes, AMethodARouteLacksIsRefusedWithItsAllowHeader) {
+  for (const Route& route : routes()) {
+    std::string path;  // the template, each parameter filled in
+    for (const std::string& seg : split_path(std::string(route.path)))
+      path += "/" + (seg.front() == '{' ? "x7" : seg);
+    std::vector<std::string> want;
+    for (const MethodRule& m : route.methods) want.emplace_back(m.method);
+    for (const char* method : {"GET", "POST", "PUT", "PATCH", "DELETE", "HEAD", "BREW"}) {
+      if (route.rule(method)) continue;
+      const Response r = call(method, path);
+      EXPECT_EQ(r.status, 405) << method << " " << path;
+      std::vector<std::string> allow;
+      for (const auto& [k, v] : r.headers)
+        if (k == "Allow")
+          for (std::size_t at = 0; at <= v.size();) {
+            const std::size_t comma = std::min(v.find(", ", at), v.size());
+            allow.push_back(v.substr(at, comma - at));
+            at = comma + 2;
+          }
+      EXPECT_EQ(allow, want) << method << " " << path;
+      EXPECT_NE(r.body.find("allowed: " + allowed_methods(route)), std::string::npos) << r.body;
+    }
+  }
+  const Response session = call("PUT", "/v1/sessions/s1");
+  ASSERT_EQ(session.headers.size(), 1u);
+  EXPECT_EQ(session.headers[0],
+            (std::pair<std::string, std::string>{"Allow", "GET, PATCH, DELETE"}));
+}
+
 TEST_F(Routes, ATraineeMayNotDoAnOperatorsWork) {
   const Principal trainee{"trainee-1", Role::trainee};
   const Response metrics = call("GET", "/metrics", "", trainee);
