@@ -1,10 +1,13 @@
 # fluoro_server: everything fluorod is but its main(), as a library, so that the session state,
 # the subtractor and the routes are unit-tested in process (tests/server/); fluorod links it.
-# Beast and Asio stay in http.cpp, api.cpp, main.cpp and session/clock.*. What a frame is made
-# of is the simulation's (sim/, fluoro_sim); the server keeps threads, clocks and viewers.
+# Beast stays in the network files (net.h and the listener, HTTP, WebSocket and MJPEG
+# connections); Asio in those, main.cpp, session/clock.*, and server.h and api.cpp for the
+# io_context and the thread pools. What a frame is made of is the simulation's (sim/,
+# fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/volumes.cpp src/volume_files.cpp src/encode.cpp src/api.cpp src/http.cpp
+  src/render_service.cpp src/volumes.cpp src/volume_files.cpp src/encode.cpp src/api.cpp
+  src/listener.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
   src/session/stills.cpp src/session/frames.cpp
