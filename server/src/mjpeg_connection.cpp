@@ -7,19 +7,18 @@
 #include <boost/asio/write.hpp>
 
 #include "net.h"
+#include "session_stream.h"
 
 namespace fluoro::server::net {
 namespace {
 
 template <class Stream>
-class MjpegConnection : public Subscriber,
+class MjpegConnection : public SessionStream,
                         public std::enable_shared_from_this<MjpegConnection<Stream>> {
  public:
   MjpegConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
-      : stream_(std::move(stream)),
-        server_(server),
-        session_(std::move(session)),
-        slot_(std::move(slot)),
+      : SessionStream(server, std::move(session), std::move(slot)),
+        stream_(std::move(stream)),
         write_timer_(stream_.get_executor()) {}
 
   bool wants_message() const override { return false; }
@@ -36,33 +35,26 @@ class MjpegConnection : public Subscriber,
                       [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
                         self->write_timer_.disarm();
                         if (ec) return;
-                        self->open_ = true;
-                        self->server_.count_connection(+1);
-                        if (self->session_->subscribe(self) != Session::Join::ok)
+                        if (self->join(self) != Session::Join::ok)
                           return self->end("");  // ended, or full
                         self->watch();
                       });
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
-    asio::post(stream_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
-      if (!self->open_ || f->jpeg.empty()) return;
-      if (f->number <= self->newest_) return self->session_->count_dropped();  // as on the WS
-      self->newest_ = f->number;
-      if (self->writing_) {
-        if (self->pending_) self->session_->count_dropped();
-        self->pending_ = f;
-        return;
-      }
-      self->write(f);
-    });
+    asio::post(stream_.get_executor(),
+               [self = this->shared_from_this(), f = std::move(f)]() mutable {
+                 if (!self->open_ || f->jpeg.empty()) return;
+                 self->keep(std::move(f));
+                 if (!self->writing_) self->write_next();
+               });
   }
   void event(std::string) override {}
   void end(std::string) override {
     asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
       beast::error_code ec;
       beast::get_lowest_layer(self->stream_).socket().shutdown(tcp::socket::shutdown_both, ec);
-      self->gone();
+      self->leave();
     });
   }
 
@@ -71,14 +63,16 @@ class MjpegConnection : public Subscriber,
   void watch() {
     stream_.async_read_some(asio::buffer(sink_),
                             [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
-                              if (ec) return self->gone();
+                              if (ec) return self->leave();
                               self->watch();
                             });
   }
 
-  void write(std::shared_ptr<const EncodedFrame> f) {
+  // The newest frame as one part, when one is waiting; the next goes once it is written.
+  void write_next() {
+    current_ = latest_.take();
+    if (!current_) return;
     writing_ = true;
-    current_ = std::move(f);
     part_ = "--fluoroframe\r\nContent-Type: image/jpeg\r\nContent-Length: " +
             std::to_string(current_->jpeg.size()) + "\r\n\r\n";
     static const std::string crlf = "\r\n";
@@ -90,34 +84,18 @@ class MjpegConnection : public Subscriber,
                         self->write_timer_.disarm();
                         self->writing_ = false;
                         self->current_.reset();
-                        if (ec) return self->gone();
+                        if (ec) return self->leave();
                         self->server_.metrics().frames_sent++;
-                        if (self->pending_) {
-                          auto next = std::move(self->pending_);
-                          self->pending_.reset();
-                          self->write(std::move(next));
-                        }
+                        self->write_next();
                       });
   }
 
-  void gone() {
-    if (!open_) return;
-    open_ = false;
-    session_->unsubscribe(this);
-    server_.count_connection(-1);
-    pending_.reset();
-  }
-
   Stream stream_;
-  Server& server_;
-  std::shared_ptr<Session> session_;
-  Slot slot_;
   WriteTimer write_timer_;
   std::string head_, part_;
   std::array<char, 256> sink_{};
-  std::shared_ptr<const EncodedFrame> pending_, current_;
-  std::uint64_t newest_ = 0;  // the newest frame number taken (strand)
-  bool writing_ = false, open_ = false;
+  std::shared_ptr<const EncodedFrame> current_;  // the part being written
+  bool writing_ = false;
 };
 
 }  // namespace

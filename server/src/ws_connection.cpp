@@ -10,6 +10,7 @@
 #include "fluoro/protocol/json_text.h"
 
 #include "net.h"
+#include "session_stream.h"
 
 namespace fluoro::server::net {
 namespace {
@@ -27,13 +28,12 @@ std::string state_event(const Session& s) {
 }
 
 template <class Stream>
-class WsConnection : public Subscriber, public std::enable_shared_from_this<WsConnection<Stream>> {
+class WsConnection : public SessionStream,
+                     public std::enable_shared_from_this<WsConnection<Stream>> {
  public:
   WsConnection(Stream&& stream, Server& server, std::shared_ptr<Session> session, Slot slot)
-      : ws_(std::move(stream)),
-        server_(server),
-        session_(std::move(session)),
-        slot_(std::move(slot)),
+      : SessionStream(server, std::move(session), std::move(slot)),
+        ws_(std::move(stream)),
         write_timer_(ws_.get_executor()) {}
 
   void run(http::request<http::string_body> req, const std::string& request_id) {
@@ -46,9 +46,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
     ws_.read_message_max(kMaxWsMessage);
     ws_.async_accept(req, [self = this->shared_from_this()](beast::error_code ec) {
       if (ec) return;
-      self->open_ = true;
-      self->server_.count_connection(+1);
-      switch (self->session_->subscribe(self)) {
+      switch (self->join(self)) {
         case Session::Join::ok:
           self->queue_event(state_event(*self->session_));
           self->read();
@@ -66,15 +64,9 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void frame(std::shared_ptr<const EncodedFrame> f) override {
-    asio::post(ws_.get_executor(), [self = this->shared_from_this(), f = std::move(f)] {
+    asio::post(ws_.get_executor(), [self = this->shared_from_this(), f = std::move(f)]() mutable {
       if (self->closing_ || !self->open_) return;
-      // Two encoder threads may hand over frames k + 1 and k in that order (Viewers::deliver
-      // calls out unlocked): the older one is dropped, never sent after the newer.
-      if (f->number <= self->newest_) return self->session_->count_dropped();
-      self->newest_ = f->number;
-      // At most two unsent frames: the one being written and the newest.
-      if (self->pending_) self->session_->count_dropped();
-      self->pending_ = f;
+      self->keep(std::move(f));
       if (!self->writing_) self->write_next();
     });
   }
@@ -92,7 +84,7 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
       self->push_event(protocol::closing_event(r));
       self->closing_ = true;
       self->close_reason_ = r;
-      self->pending_.reset();
+      self->latest_.clear();
       if (!self->writing_) self->write_next();
     });
   }
@@ -204,10 +196,9 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
                       });
       return;
     }
-    if (pending_) {
+    if (auto f = latest_.take()) {
       writing_ = true;
-      out_frame_ = std::move(pending_);
-      pending_.reset();
+      out_frame_ = std::move(f);
       write_frame(0);
       return;
     }
@@ -248,27 +239,19 @@ class WsConnection : public Subscriber, public std::enable_shared_from_this<WsCo
   }
 
   void gone() {
-    if (!open_) return;
-    open_ = false;
-    session_->unsubscribe(this);
-    server_.count_connection(-1);
+    leave();
     events_.clear();  // never the message being written: that is out_text_ / out_frame_
     event_bytes_ = 0;
-    pending_.reset();
   }
 
   websocket::stream<Stream> ws_;
-  Server& server_;
-  std::shared_ptr<Session> session_;
-  Slot slot_;
   WriteTimer write_timer_;
   beast::flat_buffer buffer_;
   std::deque<std::string> events_;
   std::size_t event_bytes_ = 0;
   std::string out_text_;
-  std::shared_ptr<const EncodedFrame> pending_, out_frame_;
-  std::uint64_t newest_ = 0;  // the newest frame number taken (strand)
-  bool writing_ = false, closing_ = false, open_ = false;
+  std::shared_ptr<const EncodedFrame> out_frame_;
+  bool writing_ = false, closing_ = false;
   std::string close_reason_;
   std::chrono::steady_clock::time_point window_start_{};
   double window_count_ = 0;

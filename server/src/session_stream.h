@@ -1,0 +1,72 @@
+// What a session's two kinds of stream connection share (ws_connection.cpp, mjpeg_connection.cpp):
+// the slot of the newest frame not yet sent, and the one way in and out of the session's
+// subscribers. No network here: LatestFrame is unit-tested on its own.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <utility>
+
+#include "server.h"
+
+namespace fluoro::server {
+
+// The newest frame a stream has not sent yet. A newer frame replaces a stale unsent one, so that
+// at most two are unsent: the one being written and this. A frame older than one offered before
+// is dropped: two encoder threads may hand over frames k + 1 and k in that order
+// (Viewers::deliver calls out unlocked), and k must never follow k + 1. One strand only.
+class LatestFrame {
+ public:
+  // Keeps f as the next frame to send. True when a frame was dropped for it (the session counts
+  // those): f itself, older than one offered already, or the unsent frame it replaces.
+  bool offer(std::shared_ptr<const EncodedFrame> f) {
+    if (f->number <= newest_) return true;
+    newest_ = f->number;
+    const bool replaced = pending_ != nullptr;
+    pending_ = std::move(f);
+    return replaced;
+  }
+  // The frame to send next, leaving the slot empty; null when there is none.
+  std::shared_ptr<const EncodedFrame> take() { return std::exchange(pending_, nullptr); }
+  void clear() { pending_.reset(); }
+
+ private:
+  std::shared_ptr<const EncodedFrame> pending_;
+  std::uint64_t newest_ = 0;  // the newest frame number offered
+};
+
+// A stream connection's place among its session's subscribers, counted in the connections
+// gauge from join() to leave(), and its newest unsent frame. The connection's strand only.
+class SessionStream : public Subscriber {
+ protected:
+  SessionStream(Server& server, std::shared_ptr<Session> session, Slot slot)
+      : server_(server), session_(std::move(session)), slot_(std::move(slot)) {}
+
+  // Once the stream is open (the upgrade accepted, the answer's head written).
+  Session::Join join(const std::shared_ptr<Subscriber>& self) {
+    open_ = true;
+    server_.count_connection(+1);
+    return session_->subscribe(self);
+  }
+  // The one teardown, whichever comes first: a failed read or write, or the session's end.
+  // Once: later calls find the stream gone.
+  void leave() {
+    if (!open_) return;
+    open_ = false;
+    session_->unsubscribe(this);
+    server_.count_connection(-1);
+    latest_.clear();
+  }
+  // A frame handed over by an encoder, on the strand: the next to send, or a drop counted.
+  void keep(std::shared_ptr<const EncodedFrame> f) {
+    if (latest_.offer(std::move(f))) session_->count_dropped();
+  }
+
+  Server& server_;
+  std::shared_ptr<Session> session_;
+  Slot slot_;  // the TCP connection's place under the caps
+  LatestFrame latest_;
+  bool open_ = false;  // joined and not yet left
+};
+
+}  // namespace fluoro::server
