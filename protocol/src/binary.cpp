@@ -140,6 +140,11 @@ Control parse_device_points(const std::uint8_t* data, std::size_t size) {
   return c;
 }
 
+std::optional<std::uint64_t> device_points_seq(const std::uint8_t* data, std::size_t size) {
+  if (size < 16 || std::memcmp(data, kPointsMagic.data(), 4) != 0) return std::nullopt;
+  return Reader{data + 8}.get<std::uint64_t>();
+}
+
 std::vector<std::uint8_t> encode_device_points(std::uint64_t seq, const DevicePoints& p) {
   std::vector<std::uint8_t> out(kPointsMagic.begin(), kPointsMagic.end());
   out.reserve(points_offset(p.id.size()) + 12 * p.points.size());

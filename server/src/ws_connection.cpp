@@ -158,10 +158,8 @@ class WsConnection : public SessionStream,
     } catch (...) {
       m.control_errors++;
       // Name the message's seq when it has a readable one, so a client can match the error.
-      if (!seq && !text && msg.size() >= 16 && msg.compare(0, 4, "FLDP") == 0) {
-        std::uint64_t v = 0;
-        for (int k = 7; k >= 0; --k) v = v << 8 | bytes[8 + k];  // little-endian
-        seq = v;
+      if (!seq && !text) {
+        seq = protocol::device_points_seq(bytes, msg.size());
       } else if (!seq && text) {
         try {
           auto j = nlohmann::json::parse(msg);

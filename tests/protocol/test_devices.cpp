@@ -393,6 +393,26 @@ TEST(Devices, BinaryPointUpdatesRoundTripAndHostileOnesAreRefusedByField) {
   EXPECT_EQ(with_float(5, 0, 6000.f), "points[5]");
 }
 
+// The seq an error event names comes from the header as far as the seq, whatever is wrong after
+// it; a message that is not FLDP, or too short to hold it, has none.
+TEST(Devices, APointUpdatesSeqIsReadFromItsHeaderAlone) {
+  const std::uint64_t seq = 0x0102030405060708;
+  const std::vector<std::uint8_t> b = encode_device_points(seq, some_points(3));
+  EXPECT_EQ(device_points_seq(b.data(), b.size()), seq);
+  EXPECT_EQ(device_points_seq(b.data(), 16), seq);  // cut just after the seq
+  EXPECT_EQ(device_points_seq(b.data(), 15), std::nullopt);
+  auto x = b;
+  x[4] = 9;   // a version it does not know
+  x[7] = 1;   // reserved not 0
+  x[16] = 0;  // no points
+  EXPECT_EQ(refused_binary(x), "version");
+  EXPECT_EQ(device_points_seq(x.data(), x.size()), seq);
+  x = b;
+  x[3] = 'X';  // "FLDX"
+  EXPECT_EQ(device_points_seq(x.data(), x.size()), std::nullopt);
+  EXPECT_EQ(device_points_seq(nullptr, 0), std::nullopt);
+}
+
 // Parse cost of a 2,000-point update, JSON and FLDP, as % of one core at 250 Hz (printed for
 // docs/BENCHMARKS.md; the binary form must be at least 5x cheaper, or it has no reason to be).
 TEST(Devices, ParseCostOfA2000PointUpdate) {

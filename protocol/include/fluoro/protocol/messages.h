@@ -195,6 +195,9 @@ Control parse_control(const std::string& json_text);
 // The binary point update (FLDP, docs/PROTOCOL.md): a DevicePoints control. Throws
 // ProtocolError naming the header field ("magic", "version", "id", "count", "points[k]", "").
 Control parse_device_points(const std::uint8_t* data, std::size_t size);
+// The seq of a binary message whose FLDP header is there as far as its seq (the magic and 16
+// bytes), valid or not, so that the error event refusing it can name it; nullopt otherwise.
+std::optional<std::uint64_t> device_points_seq(const std::uint8_t* data, std::size_t size);
 std::vector<std::uint8_t> encode_device_points(std::uint64_t seq, const DevicePoints& p);
 std::string to_json(const Control& c);
 const char* type_name(const Body& b);
