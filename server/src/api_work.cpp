@@ -1,0 +1,253 @@
+// The routes that start work off the io threads (api.h): a session, a one-shot render through
+// the simulation's frame function, a run's DICOM file, loads, uploads and grown vessels.
+#include <array>
+#include <cmath>
+#include <cstdio>
+
+#include <boost/asio/post.hpp>
+
+#include "api.h"
+#include "encode.h"
+#include "fluoro/dicom/run.h"
+#include "fluoro/protocol/fields.h"
+#include "fluoro/protocol/json_text.h"
+#include "fluoro/sim/frame.h"
+#include "log.h"
+#include "routing.h"
+
+namespace fluoro::server {
+namespace asio = boost::asio;
+using nlohmann::json;
+using namespace api;
+
+sim::SessionState Server::initial_state(const protocol::SessionSpec& spec,
+                                        const VolumeEntry& volume) const {
+  sim::SessionState s;
+  s.fps = config_.default_fps;
+  sim::with_anatomy(s, volume);
+  s = sim::merged(s, spec);
+  sim::check_cost(s, volume.volume->grid.dims, limits());
+  return s;
+}
+
+void Server::create_session(const Request& req, const Reply& reply) {
+  const protocol::SessionSpec spec = spec_from(req.body);
+  auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  const sim::SessionState initial = initial_state(spec, lease->entry());
+  std::shared_ptr<Session> s;
+  {
+    std::lock_guard lock(mutex_);
+    if (int(sessions_.size()) >= config_.max_sessions)
+      throw ApiError(
+          ErrorCode::too_many_sessions, "",
+          "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
+    const std::string id = (config_.node_id.empty() ? "" : config_.node_id + "-") + "s" +
+                           random_hex128();  // unguessable
+    SessionDeps deps{
+        ioc_,
+        *render_,
+        encoders_,
+        metrics_,
+        config_.session_idle_s,
+        [this](const std::string& sid) { end_session(sid, "no connection for a while (idle)"); },
+        &quality_memory_,
+        demand_,
+        limits(),
+        recording_,
+        config_.runs_patient_identity};
+    s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
+    sessions_[id] = s;
+  }
+  metrics_.sessions_created++;
+  s->start();
+  FLUORO_EVENT(info, "session_created", session_fields(s->id()),
+               "session created on volume "
+                   << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name));
+  reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
+}
+
+// The DICOM file is written on the encoder pool: a long run is hundreds of MB to copy.
+void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
+                          const Reply& reply) {
+  int number = 0;
+  const bool digits =
+      !which.empty() && which.size() <= 6 &&
+      std::all_of(which.begin(), which.end(), [](char c) { return c >= '0' && c <= '9'; });
+  if (digits) number = std::stoi(which);
+  std::optional<dicom::Run> run;
+  if (number > 0) run = s->runs().run(number);
+  if (!run)
+    throw ApiError(ErrorCode::not_found, "run",
+                   "session " + s->id() + " has no run '" + protocol::printable(which) +
+                       "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
+  run->software_version = std::string("fluorod ") + build_version();
+  // A file being written holds about twice its run: two at a time, counted until sent.
+  if (downloads_->fetch_add(1) >= kMaxRunDownloads) {
+    (*downloads_)--;
+    throw ApiError(ErrorCode::busy, "",
+                   "two recorded runs are being written already; try again shortly");
+  }
+  std::shared_ptr<void> slot(nullptr, [n = downloads_](void*) { (*n)--; });
+  asio::post(dicom_writer_, [run = std::move(*run), id = s->id(), number, reply, slot]() mutable {
+    try {
+      Response r{200,
+                 "application/dicom",
+                 dicom::write_run(run),
+                 {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
+                                              std::to_string(number) + ".dcm\""}},
+                 std::move(slot)};
+      run = {};  // the frames are in the file now
+      reply(std::move(r));
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
+}
+
+void Server::load_volume(const Request& req, const Reply& reply) {
+  struct Load {
+    std::string path, series, name, labels;
+  };
+  const Load l = read_fields([&] {
+    const json j = protocol::parse_json_object(req.body, "the body");
+    protocol::only_fields(j, {"path", "series", "name", "labels"});
+    return Load{protocol::required(protocol::read_string(j, "path"), "path"),
+                protocol::read_string(j, "series").value_or(""),
+                protocol::read_string(j, "name").value_or(""),
+                protocol::read_string(j, "labels").value_or("")};
+  });
+  volumes_->load(l.path, l.series, l.name, l.labels,
+                 reply_loaded(reply, config_.runs_patient_identity));
+}
+
+void Server::upload_volume(const Request& req, const Reply& reply) {
+  const auto q = parse_query(req.query);
+  auto f = q.find("filename");
+  if (f == q.end() || f->second.empty())
+    throw ApiError(ErrorCode::bad_request, "filename",
+                   "missing: ?filename=NAME.nii.gz (the format comes from it)");
+  std::error_code ec;
+  if (!req.upload || std::filesystem::file_size(req.upload->path, ec) == 0 || ec)
+    throw ApiError(ErrorCode::bad_request, "body", "the upload is empty");
+  auto n = q.find("name");
+  volumes_->load_upload(req.upload, f->second, n == q.end() ? "" : n->second,
+                        reply_loaded(reply, config_.runs_patient_identity));
+}
+
+// POST /v1/volumes/{id}/vessels: {"seed_mm": [x, y, z], "hu_min": lo, "hu_max": hi}. The flood
+// fill runs on the encoder pool, not on an io thread.
+void Server::grow_vessels(const std::string& id, const std::string& body, const Reply& reply) {
+  struct Grow {
+    glm::dvec3 seed;
+    double lo, hi;
+  };
+  const Grow g = read_fields([&] {
+    const json j = protocol::parse_json_object(body, "the body");
+    protocol::only_fields(j, {"seed_mm", "hu_min", "hu_max"});
+    for (const char* k : {"seed_mm", "hu_min", "hu_max"})  // every one present, before its value
+      if (!j.contains(k)) throw protocol::ProtocolError(k, "missing");
+    const auto s = *protocol::read_numbers<3>(j, "seed_mm", -5000, 5000, "LPS mm");
+    return Grow{{s[0], s[1], s[2]},
+                protocol::read_finite(j["hu_min"], "hu_min", -1024, 32767),
+                protocol::read_finite(j["hu_max"], "hu_max", -1024, 32767)};
+  });
+  const glm::dvec3 seed = g.seed;
+  const double lo = g.lo, hi = g.hi;
+  asio::post(encoders_, [this, id, seed, lo, hi, reply] {
+    try {
+      reply(json_response(
+          201, describe(volumes_->grow_vessels(id, seed, lo, hi), config_.runs_patient_identity)));
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "vessels of " + id)));
+    }
+  });
+}
+
+// The first frame the spec would stream (or frame N of it: ?frame=N, its noise and its time,
+// (N - 1) / fps), made by the simulation's frame function as a session's frames are: planned,
+// rendered and exposed on the render thread, developed and encoded on an encoder.
+void Server::render_once(const Request& req, Reply reply) {
+  const protocol::SessionSpec spec = spec_from(req.body);
+  // A session's mask is an earlier frame of its own: one image has none to subtract.
+  if (spec.subtraction && *spec.subtraction != protocol::Subtraction::off)
+    throw ApiError(ErrorCode::bad_request, "subtraction",
+                   "a one-shot render is one native frame: subtraction needs a session's mask "
+                   "(an earlier frame); leave it off here");
+  std::uint64_t number = 1;
+  const auto query = parse_query(req.query);
+  if (auto f = query.find("frame"); f != query.end()) {
+    const auto v = protocol::finite_number(f->second);
+    if (!v || *v < 1 || *v > 1e9 || *v != std::floor(*v))
+      throw ApiError(ErrorCode::bad_request, "frame",
+                     "'" + protocol::printable(f->second) + "' is not a frame number in 1..1e9");
+    number = std::uint64_t(*v);
+  }
+  auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
+  const sim::SessionState s = initial_state(spec, lease->entry());
+  // A bounded queue: one-shot renders share the render thread with every session's frames.
+  if (renders_.fetch_add(1) >= config_.max_renders) {
+    renders_--;
+    throw ApiError(ErrorCode::busy, "",
+                   "the server is rendering " + std::to_string(config_.max_renders) +
+                       " one-shot frames already (--max-renders); try again shortly");
+  }
+  reply = [this, reply](Response r) {
+    renders_--;
+    reply(std::move(r));
+  };
+  const sim::FrameTime at{double(number - 1) / s.fps, number};
+  render_->submit_frame([this, s, at, lease, reply](Renderer& r) {
+    const VolumeEntry& e = lease->entry();
+    auto f = std::make_shared<sim::Frame>();
+    try {
+      *f = sim::render_frame(r, e.gl_id, s, e.volume->grid.box_centre_lps(), at);
+    } catch (const std::exception& ex) {
+      return reply(error_response(
+          ApiError(ErrorCode::internal, "render", protocol::printable(ex.what(), 400))));
+    }
+    metrics_.render_seconds.observe((f->render.render_ms + f->render.readback_ms) / 1e3);
+    asio::post(encoders_, [s, at, f, reply]() {
+      try {
+        const sim::Developed d = sim::develop(std::move(*f), s, at.number);
+        const EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo,
+                              d.window_hi};
+        const auto bytes = encode_payload(d.image, s.display.format, o);
+        auto numbers = [](const auto& list) {
+          std::string out;
+          for (double v : list) {
+            char b[40];
+            std::snprintf(b, sizeof b, "%s%.17g", out.empty() ? "" : ",", v);
+            out += b;
+          }
+          return out;
+        };
+        char ms[32];
+        std::snprintf(ms, sizeof ms, "%.3f", f->render.render_ms + f->render.readback_ms);
+        Response out{
+            200,
+            content_type(s.display.format),
+            std::string(bytes.begin(), bytes.end()),
+            {{"X-Fluoro-Width", std::to_string(s.detector.cols)},
+             {"X-Fluoro-Height", std::to_string(s.detector.rows)},
+             {"X-Fluoro-Format", protocol::to_string(s.display.format)},
+             {"X-Fluoro-Render-Ms", ms},
+             {"X-Fluoro-Projection", numbers(f->plan.projection.matrix())},
+             {"X-Fluoro-Frame", std::to_string(at.number)},
+             // One pulse's reference air kerma (mGy) and dose-area product (Gy cm^2).
+             {"X-Fluoro-Pulse-Dose", numbers(std::array{f->exposure.pulse.kerma_irp_ugy / 1000,
+                                                        f->exposure.pulse.dap_ugy_cm2 / 1e6})}}};
+        if (!f->tips.empty()) {
+          json tips = json::array();
+          for (const auto& t : f->tips) tips.push_back({{"id", t.id}, {"px", t.px}});
+          out.headers.emplace_back("X-Fluoro-Tips", protocol::dump(tips));
+        }
+        reply(std::move(out));
+      } catch (const std::exception& ex) {
+        reply(error_response(
+            ApiError(ErrorCode::internal, "encode", protocol::printable(ex.what(), 400))));
+      }
+    });
+  });
+}
+
+}  // namespace fluoro::server
