@@ -1,7 +1,8 @@
 // Readers for JSON fields and for numbers given as flags or config values. Every parser that
 // refuses a client's or an operator's input does it the same way: a ProtocolError naming the
 // field and the reason (docs/PROTOCOL.md, "Errors"), so the texts cannot drift between them.
-// Header-only: the sanitized daemons and test_protocol_asan compile messages.cpp on its own.
+// Header-only: the sanitized daemons and test_protocol_asan compile the message files on their
+// own (FLUORO_PROTOCOL_MESSAGES).
 #pragma once
 
 #include <array>
