@@ -349,7 +349,7 @@ int cmd_render(const Options& o) {
   const glm::dvec3 centre = volume->grid.box_centre_lps();
   for (int k = 0; k < count; ++k) {
     s.pose.primary_deg = count > 1 ? from + (to - from) * k / (count - 1) : from;
-    const std::uint64_t number = std::uint64_t(first + k);
+    const std::uint64_t number = std::uint64_t(first) + std::uint64_t(k);
     const sim::FrameTime at{double(number - 1) / s.fps, number};
     sim::Frame f;
     if (cpu_ref) {

@@ -87,7 +87,7 @@ struct Names {
   std::vector<std::string_view>& out;
   template <class R, class T>
   void operator()(const char* k, const R&, const T&) const {
-    out.push_back(k);
+    out.emplace_back(k);
   }
 };
 
