@@ -5,6 +5,7 @@ add_library(fluoro_renderer
   src/spectrum.cpp
   src/contrast.cpp
   src/detector.cpp
+  src/noise.cpp
   src/bends.cpp
   src/devices.cpp
   src/compare.cpp
@@ -36,11 +37,13 @@ add_library(fluoro_renderer
   src/gl/targets.cpp
   src/gl/volume_textures.cpp
 )
-target_include_directories(fluoro_renderer PUBLIC include PRIVATE src)
+# Random123 (Debian librandom123-dev, header-only): the counter-based generator of the noise.
+find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
+target_include_directories(fluoro_renderer PUBLIC include PRIVATE src ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(fluoro_renderer
   PUBLIC glm::glm Threads::Threads
   PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO PNG::PNG ZLIB::ZLIB ${ITK_LIBRARIES})
 # AVX2 code is compiled per function (target attributes) and chosen at run time; the ABI note
 # GCC prints for such functions does not apply: nothing with AVX types crosses a plain call.
-set_source_files_properties(src/cpu_slices_ray.cpp src/cpu_slices_tile.cpp PROPERTIES
+set_source_files_properties(src/cpu_slices_ray.cpp src/cpu_slices_tile.cpp src/noise.cpp PROPERTIES
   COMPILE_OPTIONS "-Wno-psabi")

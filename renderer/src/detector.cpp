@@ -9,11 +9,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <random>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "fluoro/renderer/noise.h"
 #include "xrl_call.h"
 
 namespace fluoro {
@@ -396,25 +396,21 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
     throw std::invalid_argument("electronic_sigma must be finite and >= 0");
   if (!std::isfinite(d.psf_sigma_px) || d.psf_sigma_px < 0 || d.psf_sigma_px > 50)
     throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<double> electronic(0.0,
-                                              d.electronic_sigma > 0 ? d.electronic_sigma : 1.0);
   Image counts(t.cols, t.rows);
-  // Above kNormalFrom photons the Poisson law is drawn as its normal limit (mean and variance
-  // exact; skew below 0.1), several times faster than libstdc++'s Poisson sampler there.
+  // One normal deviate per pixel, and each Poisson pixel's own stream: pixel k's noise is a
+  // function of (seed, k) alone (noise.h), so a frame is reproducible and can be drawn in any
+  // order. Above kNormalFrom photons the Poisson law is drawn as its normal limit (mean and
+  // variance exact; skew below 0.1), and the electronic noise joins the same draw (variances
+  // add); below, the count is an exact Poisson deviate plus the electronic noise.
   constexpr double kNormalFrom = 100.0;
-  std::normal_distribution<double> unit(0.0, 1.0);
-  // There the electronic noise joins the same draw (variances add): one normal per pixel.
+  std::vector<float> z(t.px.size());
+  noise::standard_normals(seed, z.data(), z.size());
   const double var_e = d.electronic_sigma * d.electronic_sigma;
   for (std::size_t k = 0; k < t.px.size(); ++k) {
-    const double mean = n0 * std::clamp(t.px[k], 0.0, 1.0);
-    if (mean >= kNormalFrom) {
-      counts.px[k] = mean + std::sqrt(mean + var_e) * unit(rng);
-      continue;
-    }
-    double c = mean > 0 ? double(std::poisson_distribution<long long>(mean)(rng)) : 0.0;
-    if (d.electronic_sigma > 0) c += electronic(rng);
-    counts.px[k] = c;
+    const double mean = std::isnan(t.px[k]) ? 0.0 : n0 * std::clamp(t.px[k], 0.0, 1.0);
+    counts.px[k] = mean >= kNormalFrom
+                       ? mean + std::sqrt(mean + var_e) * double(z[k])
+                       : double(noise::poisson(seed, k, mean)) + d.electronic_sigma * double(z[k]);
   }
   if (d.psf_sigma_px > 0) counts = blur(counts, d.psf_sigma_px);
   for (double& c : counts.px) c /= n0;
