@@ -45,5 +45,9 @@ target_link_libraries(fluoro_renderer
   PRIVATE PkgConfig::EPOXY PkgConfig::XRL PkgConfig::OIIO PNG::PNG ZLIB::ZLIB ${ITK_LIBRARIES})
 # AVX2 code is compiled per function (target attributes) and chosen at run time; the ABI note
 # GCC prints for such functions does not apply: nothing with AVX types crosses a plain call.
-set_source_files_properties(src/cpu_slices_ray.cpp src/cpu_slices_tile.cpp src/noise.cpp PROPERTIES
+set_source_files_properties(src/cpu_slices_ray.cpp src/cpu_slices_tile.cpp PROPERTIES
   COMPILE_OPTIONS "-Wno-psabi")
+# The noise's loops vectorise only if sqrt may be computed where its result is not used (both
+# sides of a select): neither errno nor FP traps are read anywhere in Fluoro.
+set_source_files_properties(src/noise.cpp PROPERTIES
+  COMPILE_OPTIONS "-Wno-psabi;-fno-math-errno;-fno-trapping-math")

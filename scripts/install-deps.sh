@@ -9,6 +9,7 @@ pkgs=(
   libopenimageio-dev                            # image files
   libpng-dev                                    # PNG frames in memory (fluorod)
   libxrl-dev                                    # xraylib: attenuation data
+  librandom123-dev                              # Random123: counter-based noise (Philox)
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames

@@ -397,21 +397,11 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
   if (!std::isfinite(d.psf_sigma_px) || d.psf_sigma_px < 0 || d.psf_sigma_px > 50)
     throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
   Image counts(t.cols, t.rows);
-  // One normal deviate per pixel, and each Poisson pixel's own stream: pixel k's noise is a
-  // function of (seed, k) alone (noise.h), so a frame is reproducible and can be drawn in any
-  // order. Above kNormalFrom photons the Poisson law is drawn as its normal limit (mean and
-  // variance exact; skew below 0.1), and the electronic noise joins the same draw (variances
-  // add); below, the count is an exact Poisson deviate plus the electronic noise.
-  constexpr double kNormalFrom = 100.0;
-  std::vector<float> z(t.px.size());
-  noise::standard_normals(seed, z.data(), z.size());
-  const double var_e = d.electronic_sigma * d.electronic_sigma;
-  for (std::size_t k = 0; k < t.px.size(); ++k) {
-    const double mean = std::isnan(t.px[k]) ? 0.0 : n0 * std::clamp(t.px[k], 0.0, 1.0);
-    counts.px[k] = mean >= kNormalFrom
-                       ? mean + std::sqrt(mean + var_e) * double(z[k])
-                       : double(noise::poisson(seed, k, mean)) + d.electronic_sigma * double(z[k]);
-  }
+  // Pixel k's noise is a function of (seed, k) alone (noise.h): reproducible, in any order.
+  std::vector<double> mean(t.px.size());
+  for (std::size_t k = 0; k < t.px.size(); ++k)
+    mean[k] = std::isnan(t.px[k]) ? 0.0 : n0 * std::clamp(t.px[k], 0.0, 1.0);
+  noise::detector_counts(seed, mean.data(), mean.size(), d.electronic_sigma, counts.px.data());
   if (d.psf_sigma_px > 0) counts = blur(counts, d.psf_sigma_px);
   for (double& c : counts.px) c /= n0;
   return counts;
