@@ -220,6 +220,12 @@ add_test(NAME browser.page
                  ${PROJECT_SOURCE_DIR}/client-demo/web ${PROJECT_BINARY_DIR}/test-logs)
 set_tests_properties(browser.page PROPERTIES TIMEOUT 180 RESOURCE_LOCK fluorod)
 
+# A stream through a 5 Mbit/s link (a network namespace, tbf): at most a frame unsent in the kernel.
+add_test(NAME net.slow_link
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/slow_link.sh $<TARGET_FILE:fluorod>
+                 $<TARGET_FILE:fluoro-loadtest>)
+set_tests_properties(net.slow_link PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77 RESOURCE_LOCK fluorod)
+
 # The main job as the container images run it, and the compose file's HAProxy config kept
 # current with its generator (Docker itself does not run on these machines).
 add_test(NAME main_job COMMAND bash ${PROJECT_SOURCE_DIR}/tests/main_job.sh)

@@ -4,7 +4,8 @@
 //
 //   fluoro-loadtest --url http://127.0.0.1:8080 --sessions 8 --fps 30 --duration 5
 //                   [--size 256x256] [--format jpeg|png16|raw16|float32] [--volume phantom]
-//                   [--method raymarch] [--control-hz 60] [--warmup 1] [--json report.json]
+//                   [--method raymarch] [--control-hz 60] [--warmup 1] [--noise on|off]
+//                   [--json report.json]
 // The first --warmup seconds (connecting, each session's first full-quality frame) are run but
 // not measured.
 #include <algorithm>
@@ -36,8 +37,8 @@ struct Options {
   int sessions = 4;
   double fps = 30, duration = 5, control_hz = 60;
   double warmup = 1;
-  bool recreate = false;  // a session whose node dies is created again (through the same URL)   //
-                          // seconds at the start not measured (first full-quality frames, connects)
+  bool recreate = false;  // a session whose node dies is created again (through the same URL)
+  bool noise = false;     // the detector's quantum noise (the heaviest frames to send)
   int cols = 256, rows = 256;
   std::string format = "jpeg", volume = "phantom", method = "raymarch", json_path;
 };
@@ -48,8 +49,9 @@ struct Options {
       << "\nusage: fluoro-loadtest --url URL [--token T] --sessions N --fps F --duration S [--size "
          "WxH]\n"
          "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
-         "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--json "
-         "FILE]\n";
+         "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--noise "
+         "on|off]\n"
+         "                       [--json FILE]\n";
   std::exit(2);
 }
 
@@ -83,6 +85,8 @@ Options parse(int argc, char** argv) {
       o.warmup = number(a, v, 0, 60);
     else if (a == "--recreate")
       o.recreate = v == "on" || v == "1" || v == "true";
+    else if (a == "--noise")
+      o.noise = v == "on" || v == "1" || v == "true";
     else if (a == "--size") {
       if (std::sscanf(v.c_str(), "%dx%d", &o.cols, &o.rows) != 2 || o.cols < 1 || o.rows < 1 ||
           o.cols > 8192 || o.rows > 8192)
@@ -143,6 +147,7 @@ int main(int argc, char** argv) {
     spec.stream = StreamMode::continuous;
     spec.detector.cols = o.cols;
     spec.detector.rows = o.rows;
+    if (o.noise) spec.effects.noise = true;
     SessionClient::Handlers h;
     h.on_frame = [st](const ReceivedFrame& f) {
       std::lock_guard lock(st->mutex);
@@ -225,12 +230,17 @@ int main(int argc, char** argv) {
     c->close();
   }
 
-  json report = {
-      {"url", o.url},           {"sessions", o.sessions},
-      {"fps_requested", o.fps}, {"duration_s", o.duration},
-      {"warmup_s", o.warmup},   {"size", std::to_string(o.cols) + "x" + std::to_string(o.rows)},
-      {"format", o.format},     {"method", o.method},
-      {"volume", o.volume},     {"per_session", json::array()}};
+  json report = {{"url", o.url},
+                 {"sessions", o.sessions},
+                 {"fps_requested", o.fps},
+                 {"duration_s", o.duration},
+                 {"warmup_s", o.warmup},
+                 {"size", std::to_string(o.cols) + "x" + std::to_string(o.rows)},
+                 {"format", o.format},
+                 {"method", o.method},
+                 {"volume", o.volume},
+                 {"noise", o.noise},
+                 {"per_session", json::array()}};
   std::printf("fluoro-loadtest: %d session(s) x %.0f fps, %dx%d %s, %s, %.1f s\n", o.sessions,
               o.fps, o.cols, o.rows, o.format.c_str(), o.method.c_str(), o.duration);
   std::printf("%-8s %7s %7s %9s %9s %9s %9s %7s %7s %9s %6s\n", "session", "frames", "fps",

@@ -52,10 +52,17 @@ Server::Server(Config config, asio::io_context& ioc)
 // The io threads have stopped by now (main.cpp). Sessions end first, then the render thread
 // stops (its queued jobs are dropped) and frees the GPU, then the encoders finish.
 Server::~Server() {
+  const auto t0 = std::chrono::steady_clock::now();
+  auto ms = [&] {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  };
   shutdown("server shutting down");
   volumes_->stop();
+  FLUORO_LOG(info, "shutdown: volumes stopped at " << ms() << " ms");
   render_.reset();
+  FLUORO_LOG(info, "shutdown: render thread stopped at " << ms() << " ms");
   encoders_.join();
+  FLUORO_LOG(info, "shutdown: encoders done at " << ms() << " ms");
   dicom_writer_.join();
 }
 

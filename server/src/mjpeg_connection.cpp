@@ -26,6 +26,7 @@ class MjpegConnection : public SessionStream,
 
   void run(const std::string& request_id) {
     beast::get_lowest_layer(stream_).expires_never();
+    bound_unsent(beast::get_lowest_layer(stream_).socket());
     head_ =
         "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=fluoroframe\r\n"
         "Cache-Control: no-cache, no-store\r\nX-Request-Id: " +

@@ -12,6 +12,10 @@
 #include <string>
 #include <type_traits>
 
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/beast/core.hpp>
@@ -53,6 +57,18 @@ class WriteTimer {
  private:
   asio::steady_timer timer_;
 };
+
+// What a stream's socket may hold unsent in the kernel (TCP_NOTSENT_LOWAT). A frame's write then
+// completes only when the frame has nearly left, so the next frame waits in LatestFrame, where a
+// newer one replaces it, and not in a send buffer that holds seconds of frames on a slow link
+// (Linux autotunes it to megabytes). 16 KiB: a tenth of a 5 Mbit/s link's 30 ms, and on
+// loopback a wake-up per 16 KiB sent.
+constexpr int kUnsentBytes = 16 * 1024;
+inline void bound_unsent(tcp::socket& socket) {
+  const int bytes = kUnsentBytes;
+  // Best effort: a kernel without the option sends as before.
+  (void)::setsockopt(socket.native_handle(), IPPROTO_TCP, TCP_NOTSENT_LOWAT, &bytes, sizeof bytes);
+}
 
 // How each role hands a connection on: Stream is beast::tcp_stream or TlsStream (each file
 // instantiates both). `slot` is the TCP connection's place under the caps, moving with it.

@@ -38,6 +38,7 @@ class WsConnection : public SessionStream,
 
   void run(http::request<http::string_body> req, const std::string& request_id) {
     beast::get_lowest_layer(ws_).expires_never();
+    bound_unsent(beast::get_lowest_layer(ws_).socket());
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
     ws_.set_option(websocket::stream_base::decorator([request_id](websocket::response_type& res) {
       res.set(http::field::server, "fluorod");

@@ -157,14 +157,37 @@ void Session::account(Frame& f) {
   deps_.metrics.render_seconds.observe(seconds(f.busy));
 }
 
+// Latest wins at the encoders too: a frame still waiting for one when a newer frame arrives is
+// dropped unless a run records it. Where encoding is slower than rendering (1024² with noise),
+// frames would otherwise queue in the pool without bound, seconds of them, each one encoded
+// only for the viewers to find a newer one sent already. One job per frame posted; a job that
+// finds nothing waiting (its frame was superseded) does nothing.
 void Session::encode(Frame f) {
-  asio::post(deps_.encoders,
-             [self = shared_from_this(), f = std::move(f)]() mutable { self->finish(f); });
+  std::size_t superseded = 0;
+  {
+    std::lock_guard lock(encode_mutex_);
+    superseded = std::erase_if(waiting_, [](const Frame& w) { return !w.s.recording(); });
+    waiting_.push_back(std::move(f));
+  }
+  for (std::size_t k = 0; k < superseded; ++k) count_dropped();
+  asio::post(deps_.encoders, [self = shared_from_this()] {
+    std::optional<Frame> next;
+    {
+      std::lock_guard lock(self->encode_mutex_);
+      if (self->waiting_.empty()) return;
+      next.emplace(std::move(self->waiting_.front()));
+      self->waiting_.erase(self->waiting_.begin());
+    }
+    self->finish(*next);
+  });
 }
 
 void Session::finish(Frame& f) {
   const auto t = Clock::now();
   const sim::SessionState& s = f.s;
+  // A frame of an ended session that no run records goes nowhere: dropped before its noise and
+  // encoding, so that frames queued behind slow encoders do not hold up a shutdown.
+  if (!s.recording() && viewers_.closed()) return;
   auto out = std::make_shared<EncodedFrame>();
   out->number = f.number;
   protocol::FrameHeader h;

@@ -28,6 +28,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/thread_pool.hpp>
@@ -163,6 +164,9 @@ class Session : public std::enable_shared_from_this<Session> {
   Boluses boluses_;
   FrameScheduler scheduler_;       // the quality level, bands and the refine slot
   std::unique_ptr<Frame> banded_;  // a full-quality frame part rendered (issue 14)
+  // Frames handed to the encoder pool and not yet taken by an encoder, oldest first (encode()).
+  std::mutex encode_mutex_;
+  std::vector<Frame> waiting_;
   sim::Physiology physiology_;
   struct LumenScene {
     std::shared_ptr<const DeviceScene> base, scene;  // the state's scene, and it with lumens

@@ -31,6 +31,11 @@ void Viewers::leave(const Subscriber* s) {
   if (subs_.empty()) idle_since_ = Clock::now();
 }
 
+bool Viewers::closed() const {
+  std::lock_guard lock(mutex_);
+  return closed_;
+}
+
 bool Viewers::close(const std::string& reason) {
   std::vector<std::shared_ptr<Subscriber>> subs;
   {

@@ -44,6 +44,7 @@ class Viewers {
   void leave(const Subscriber* s);
   // Ends every subscriber with `reason`; later joins are refused. False when closed already.
   bool close(const std::string& reason);
+  bool closed() const;  // close() has been called: no frame will go out any more
 
   void tell(const std::string& event);  // to every subscriber
   // A finished frame to every subscriber; dropped when a later one went out already (two
