@@ -225,6 +225,11 @@ add_test(NAME net.slow_link
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/slow_link.sh $<TARGET_FILE:fluorod>
                  $<TARGET_FILE:fluoro-loadtest>)
 set_tests_properties(net.slow_link PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77 RESOURCE_LOCK fluorod)
+# SIGTERM while four 1024² noisy sessions stream: out within 2 s, the encoders' backlog dropped.
+add_test(NAME net.shutdown_while_streaming
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/shutdown.sh $<TARGET_FILE:fluorod>
+                 $<TARGET_FILE:fluoro-loadtest>)
+set_tests_properties(net.shutdown_while_streaming PROPERTIES TIMEOUT 60 RESOURCE_LOCK fluorod)
 
 # The main job as the container images run it, and the compose file's HAProxy config kept
 # current with its generator (Docker itself does not run on these machines).
