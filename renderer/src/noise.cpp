@@ -108,15 +108,15 @@ FLUORO_AVX2 inline void mulhilo8(__m256i a, __m256i m, __m256i& hi, __m256i& lo)
   lo = _mm256_blend_epi32(even, _mm256_slli_epi64(odd, 32), 0xaa);
   hi = _mm256_blend_epi32(_mm256_srli_epi64(even, 32), odd, 0xaa);
 }
-// Counters (index[i], stream, 0) for i < 8: index's low and high words, the stream in word 2.
-FLUORO_AVX2 void philox8(const std::uint64_t* index, std::uint32_t stream, std::uint32_t key0,
-                         std::uint32_t key1, std::uint32_t* out) {
+// Counters (first + i, 0, 0) for i < 8: the index's low and high words, stream 0 (the normals).
+FLUORO_AVX2 void philox8(std::uint64_t first, std::uint32_t key0, std::uint32_t key1,
+                         std::uint32_t* out) {
   alignas(32) std::uint32_t lo_w[8], hi_w[8];
-  for (int i = 0; i < 8; ++i)
-    lo_w[i] = std::uint32_t(index[i]), hi_w[i] = std::uint32_t(index[i] >> 32);
+  for (std::uint64_t i = 0; i < 8; ++i)
+    lo_w[i] = std::uint32_t(first + i), hi_w[i] = std::uint32_t((first + i) >> 32);
   __m256i c0 = _mm256_load_si256(reinterpret_cast<const __m256i*>(lo_w));
   __m256i c1 = _mm256_load_si256(reinterpret_cast<const __m256i*>(hi_w));
-  __m256i c2 = _mm256_set1_epi32(int(stream)), c3 = _mm256_setzero_si256();
+  __m256i c2 = _mm256_setzero_si256(), c3 = _mm256_setzero_si256();
   const __m256i m0 = _mm256_set1_epi32(int(PHILOX_M4x32_0)),
                 m1 = _mm256_set1_epi32(int(PHILOX_M4x32_1));
   std::uint32_t k0 = key0, k1 = key1;
@@ -154,11 +154,8 @@ void normals_chunk(std::uint64_t key, std::size_t first, float* z, std::size_t n
   alignas(32) std::uint32_t words[kChunk];
   const std::size_t b0 = first / 4, blocks = (n + 31) / 32 * 8;  // first is a multiple of 4
   if (avx2) {
-    for (std::size_t b = 0; b < blocks; b += 8) {
-      std::uint64_t index[8];
-      for (std::size_t i = 0; i < 8; ++i) index[i] = b0 + b + i;
-      philox8(index, 0, std::uint32_t(key), std::uint32_t(key >> 32), &words[4 * b]);
-    }
+    for (std::size_t b = 0; b < blocks; b += 8)
+      philox8(b0 + b, std::uint32_t(key), std::uint32_t(key >> 32), &words[4 * b]);
     normals_avx2(words, z, n);
     return;
   }
