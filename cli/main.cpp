@@ -26,7 +26,7 @@ Usage:
   fluoro phantom --out FILE [--dims NxNxN] [--spacing X,Y,Z] [--implant] [--labels FILE]
   fluoro bench [--quick] [options]                      speed against error, with the peer
   fluoro bench-effects [--dims NxNxN] [--size N] [--frames N] [--images DIR] [--update-doc FILE]
-                       [--data-dir DIR]                 the cost of each realism effect, on and off
+                       [--data-dir DIR] [--only EFFECT] the cost of each realism effect, on and off
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
 C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
@@ -72,7 +72,8 @@ Reference attenuation models (mu from HU, in place of the spec's beam; default: 
 Output:
   --quantity Q            line-integral | intensity | display (default display)
   --out FILE              .png (display, 8/16 bit), .tif or .exr (float32 for line-integral
-                          and intensity); a JSON sidecar FILE.json is written beside it.
+                          and intensity); a JSON sidecar beside it, its extension replaced
+                          (r.tif writes r.json).
                           .dcm: the whole sweep as one DICOM XA multi-frame run (16-bit display,
                           the window of its first frame)
   --fps N                 the spec's fps: a .dcm run's cine rate, the frames' times (default 30)
@@ -175,7 +176,8 @@ int cmd_bench(const Options& o) {
 }
 
 int cmd_bench_effects(const Options& o) {
-  o.allow_only({"--dims", "--size", "--frames", "--images", "--update-doc", "--data-dir"});
+  o.allow_only(
+      {"--dims", "--size", "--frames", "--images", "--update-doc", "--data-dir", "--only"});
   bench::EffectsConfig c;
   if (auto d = o.str("--dims")) {
     int x = 0, y = 0, z = 0;
@@ -194,6 +196,9 @@ int cmd_bench_effects(const Options& o) {
   }
   c.images = o.str("--images").value_or("");
   c.update_doc = o.str("--update-doc").value_or("");
+  c.only = o.str("--only").value_or("");
+  if (!c.only.empty() && !(c.images.empty() && c.update_doc.empty()))
+    throw UsageError("--only measures part of the table: not with --images or --update-doc");
   c.chest_ct = data_dir(o) + "/ct/chest_ct_lidc_idri_0001";
   c.read_volume = [](const std::string& path) { return load_volume(path); };
   return bench::run_effects(c);

@@ -115,6 +115,15 @@ set_tests_properties(bench.quick PROPERTIES TIMEOUT 300)
 add_test(NAME bench.effects_smoke
          COMMAND ${F} bench-effects --dims 48x48x44 --size 64 --frames 1 --images effects_smoke)
 set_tests_properties(bench.effects_smoke PROPERTIES TIMEOUT 120 PASS_REGULAR_EXPRESSION "four overlapping boluses")
+# --only: that effect's rows and no other (no bolus row), and a name the table lacks refused.
+add_test(NAME bench.effects_only
+         COMMAND ${F} bench-effects --dims 48x48x44 --size 64 --frames 1 --only devices)
+set_tests_properties(bench.effects_only PROPERTIES TIMEOUT 120
+  PASS_REGULAR_EXPRESSION "a 5 F catheter with 4 Pt-Ir bands" FAIL_REGULAR_EXPRESSION "boluses")
+add_test(NAME bench.effects_only_unknown
+         COMMAND ${F} bench-effects --dims 48x48x44 --size 64 --frames 1 --only shimmer)
+set_tests_properties(bench.effects_only_unknown PROPERTIES TIMEOUT 60
+  PASS_REGULAR_EXPRESSION "--only 'shimmer' names no effect of the table")
 
 # The file-less benchmark that bench/gpu.sh carries to GPU machines still runs (tiny sweep).
 add_test(NAME bench.gpubench_smoke

@@ -196,8 +196,11 @@ int run_effects(const EffectsConfig& c) {
 
   auto render = [&](const RenderSettings& s) { return r.render(id, p, s).line_integral; };
   std::vector<EffectRow> rows;
+  // --only: the rows of one effect (the table's first column), nothing else.
+  auto want = [&](std::string_view effect) { return c.only.empty() || c.only == effect; };
   auto gpu_row = [&](const char* effect, const std::string& setting, const RenderSettings& off,
                      const RenderSettings& on) {
+    if (!want(effect)) return;
     const auto [off_ms, on_ms] = paired_ms(
         c.frames, [&] { render(off); }, [&] { render(on); });
     rows.push_back({effect, setting, "GPU", on_ms, off_ms});
@@ -248,12 +251,14 @@ int run_effects(const EffectsConfig& c) {
   gpu_row("patient motion", "breathing and the heartbeat (8 mm, mid-systole)", base, beating);
   gpu_row("patient motion", "both, one bolus following them (against the bolus alone)", iodine,
           moving_iodine);
-  RenderSettings slices_cpu = base, cpu_moving = breathing;
-  slices_cpu.method = cpu_moving.method = Method::cpu_slices;
-  const auto [cpu_off, cpu_on] = paired_ms(
-      c.frames, [&] { render(slices_cpu); }, [&] { render(cpu_moving); });
-  rows.push_back(
-      {"patient motion", "breathing, slices-cpu (its general loop)", "CPU", cpu_on, cpu_off});
+  if (want("patient motion")) {
+    RenderSettings slices_cpu = base, cpu_moving = breathing;
+    slices_cpu.method = cpu_moving.method = Method::cpu_slices;
+    const auto [cpu_off, cpu_on] = paired_ms(
+        c.frames, [&] { render(slices_cpu); }, [&] { render(cpu_moving); });
+    rows.push_back(
+        {"patient motion", "breathing, slices-cpu (its general loop)", "CPU", cpu_on, cpu_off});
+  }
 
   // Devices (docs/DEVICES.md) up the phantom's aorta from the right iliac artery, at the
   // detector's size and at twice it: the pass's cost follows the pixels the devices cover.
@@ -287,12 +292,14 @@ int run_effects(const EffectsConfig& c) {
     std::shared_ptr<DeviceScene> scene;
     bool footprint;
   };
+  std::vector<DeviceRow> device_rows;
+  if (want("devices"))
+    device_rows = {{"a 0.035\" guidewire, 500 points, 30 mm Pt-W tip", wire, true},
+                   {"a 5 F catheter with 4 Pt-Ir bands over the wire", cath, true},
+                   {"the same, one ray per pixel (no footprint)", cath, false},
+                   {"a platinum coil, 5,000 points", coil, true}};
   for (const Projection* view : {&p, &p2})
-    for (const DeviceRow& d :
-         {DeviceRow{"a 0.035\" guidewire, 500 points, 30 mm Pt-W tip", wire, true},
-          DeviceRow{"a 5 F catheter with 4 Pt-Ir bands over the wire", cath, true},
-          DeviceRow{"the same, one ray per pixel (no footprint)", cath, false},
-          DeviceRow{"a platinum coil, 5,000 points", coil, true}}) {
+    for (const DeviceRow& d : device_rows) {
       RenderSettings on = base;
       on.devices.scene = d.scene;
       on.devices.footprint = d.footprint;
@@ -307,82 +314,89 @@ int run_effects(const EffectsConfig& c) {
     }
 
   // The detector chain on the rendered frame (fluorod: an encoder thread).
-  const Image frame = render(base);
-  const Detector& det = p.detector;
-  const DoseRate dose = dose_per_frame(spectrum, tube, Exposure{}, pose.sid_mm, pose.sod_mm,
-                                       (det.width_mm / det.cols) * (det.height_mm / det.rows),
-                                       det.width_mm * det.height_mm);
-  const double pixel_mm = det.width_mm / det.cols;
-  auto chain = [&](const Acquisition& a) {
-    return median_ms(c.frames, [&] {
-      if (a.any()) acquire(frame, a, pixel_mm, 7);
-    });
-  };
-  const double chain_off = chain(Acquisition{});
-  Acquisition noise;
-  noise.noise = true;
-  noise.photons_per_pixel = dose.photons_per_pixel;
-  rows.push_back({"quantum + electronic noise",
-                  "Poisson at 10 mA x 8 ms (" + fmt(dose.photons_per_pixel) + " photons/pixel)",
-                  "CPU", chain(noise), chain_off});
-  Acquisition blur;
-  blur.detector.psf_sigma_px = 0.7;
-  rows.push_back({"detector blur", "Gaussian PSF, sigma 0.7 px", "CPU", chain(blur), chain_off});
-  Acquisition scatter;
-  scatter.scatter.spr = 1.0;
-  rows.push_back({"scatter", "SPR 1, 40 mm blur", "CPU", chain(scatter), chain_off});
-  Acquisition shutters;
-  shutters.collimation = {0.15, 0.15, 0.1, 0.1};
-  rows.push_back({"collimation", "shutters 15/15/10/10 %", "CPU", chain(shutters), chain_off});
-  const Image mask = frame;
-  rows.push_back({"DSA", "log subtraction of the mask", "CPU",
-                  median_ms(c.frames,
-                            [&] {
-                              Image d = frame;
-                              for (std::size_t k = 0; k < d.px.size(); ++k) d.px[k] -= mask.px[k];
-                            }),
-                  0.0});
-  rows.push_back({"roadmap", "running maximum of the DSA, off the live image", "CPU",
-                  median_ms(c.frames,
-                            [&] {
-                              Image road(frame.cols, frame.rows), live = frame;
-                              for (std::size_t k = 0; k < live.px.size(); ++k) {
-                                const double d = live.px[k] - mask.px[k];
-                                if (d > 0.01) road.px[k] = std::max(road.px[k], d);
-                                live.px[k] -= road.px[k];
-                              }
-                            }),
-                  0.0});
-  rows.push_back({"scatter model",
-                  "water-equivalent thickness over the central quarter, SPR (grid in)",
-                  "render thread",
-                  median_ms(c.frames,
-                            [&] {
-                              const double t = std::max(central_signal(frame, 1.0, {}), 1e-12);
-                              estimate_scatter(water_equivalent_mm(spectrum, t), 300.0 * 300.0, {});
-                            }),
-                  0.0});
-  rows.push_back(
-      {"ABC", "mean signal over the central quarter, next kVp/mA/pulse/copper", "render thread",
-       median_ms(c.frames,
-                 [&] {
-                   abc_step({80, 10}, central_signal(frame, dose.photons_per_pixel, {}), 100.0);
-                 }),
-       0.0});
-  Acquisition all = noise;
-  all.detector.psf_sigma_px = 0.7;
-  all.scatter.spr = 1.0;
-  all.collimation = shutters.collimation;
-  const auto [all_off, all_on] = paired_ms(
-      c.frames, [&] { render(base); },
-      [&] {
-        Image live = acquire(render(iodine_poly), all, pixel_mm, 9);
-        for (std::size_t k = 0; k < live.px.size(); ++k) live.px[k] -= mask.px[k];
+  if (c.only.empty()) {
+    const Image frame = render(base);
+    const Detector& det = p.detector;
+    const DoseRate dose = dose_per_frame(spectrum, tube, Exposure{}, pose.sid_mm, pose.sod_mm,
+                                         (det.width_mm / det.cols) * (det.height_mm / det.rows),
+                                         det.width_mm * det.height_mm);
+    const double pixel_mm = det.width_mm / det.cols;
+    auto chain = [&](const Acquisition& a) {
+      return median_ms(c.frames, [&] {
+        if (a.any()) acquire(frame, a, pixel_mm, 7);
       });
-  rows.push_back({"all of the above",
-                  "polychromatic 35 bins + 1 bolus + noise, blur, scatter, shutters, DSA",
-                  "GPU + CPU", all_on, all_off});
+    };
+    const double chain_off = chain(Acquisition{});
+    Acquisition noise;
+    noise.noise = true;
+    noise.photons_per_pixel = dose.photons_per_pixel;
+    rows.push_back({"quantum + electronic noise",
+                    "Poisson at 10 mA x 8 ms (" + fmt(dose.photons_per_pixel) + " photons/pixel)",
+                    "CPU", chain(noise), chain_off});
+    Acquisition blur;
+    blur.detector.psf_sigma_px = 0.7;
+    rows.push_back({"detector blur", "Gaussian PSF, sigma 0.7 px", "CPU", chain(blur), chain_off});
+    Acquisition scatter;
+    scatter.scatter.spr = 1.0;
+    rows.push_back({"scatter", "SPR 1, 40 mm blur", "CPU", chain(scatter), chain_off});
+    Acquisition shutters;
+    shutters.collimation = {0.15, 0.15, 0.1, 0.1};
+    rows.push_back({"collimation", "shutters 15/15/10/10 %", "CPU", chain(shutters), chain_off});
+    const Image mask = frame;
+    rows.push_back({"DSA", "log subtraction of the mask", "CPU",
+                    median_ms(c.frames,
+                              [&] {
+                                Image d = frame;
+                                for (std::size_t k = 0; k < d.px.size(); ++k) d.px[k] -= mask.px[k];
+                              }),
+                    0.0});
+    rows.push_back({"roadmap", "running maximum of the DSA, off the live image", "CPU",
+                    median_ms(c.frames,
+                              [&] {
+                                Image road(frame.cols, frame.rows), live = frame;
+                                for (std::size_t k = 0; k < live.px.size(); ++k) {
+                                  const double d = live.px[k] - mask.px[k];
+                                  if (d > 0.01) road.px[k] = std::max(road.px[k], d);
+                                  live.px[k] -= road.px[k];
+                                }
+                              }),
+                    0.0});
+    rows.push_back(
+        {"scatter model", "water-equivalent thickness over the central quarter, SPR (grid in)",
+         "render thread",
+         median_ms(c.frames,
+                   [&] {
+                     const double t = std::max(central_signal(frame, 1.0, {}), 1e-12);
+                     estimate_scatter(water_equivalent_mm(spectrum, t), 300.0 * 300.0, {});
+                   }),
+         0.0});
+    rows.push_back(
+        {"ABC", "mean signal over the central quarter, next kVp/mA/pulse/copper", "render thread",
+         median_ms(c.frames,
+                   [&] {
+                     abc_step({80, 10}, central_signal(frame, dose.photons_per_pixel, {}), 100.0);
+                   }),
+         0.0});
+    Acquisition all = noise;
+    all.detector.psf_sigma_px = 0.7;
+    all.scatter.spr = 1.0;
+    all.collimation = shutters.collimation;
+    const auto [all_off, all_on] = paired_ms(
+        c.frames, [&] { render(base); },
+        [&] {
+          Image live = acquire(render(iodine_poly), all, pixel_mm, 9);
+          for (std::size_t k = 0; k < live.px.size(); ++k) live.px[k] -= mask.px[k];
+        });
+    rows.push_back({"all of the above",
+                    "polychromatic 35 bins + 1 bolus + noise, blur, scatter, shutters, DSA",
+                    "GPU + CPU", all_on, all_off});
+  }
 
+  if (rows.empty()) {
+    std::fprintf(stderr, "fluoro bench-effects: --only '%s' names no effect of the table\n",
+                 c.only.c_str());
+    return 2;
+  }
   std::printf("\n%s\n", table(rows).c_str());
 
   if (!c.images.empty()) {

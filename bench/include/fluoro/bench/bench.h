@@ -51,6 +51,7 @@ struct EffectsConfig {
   int frames = 9;          // timed frames per row, after a warm-up
   std::string images;      // folder for contrast-filled.png, dsa.png, low-dose.png; empty: none
   std::string update_doc;  // the Markdown file whose "effects" section is replaced; empty: none
+  std::string only;        // one effect's rows (the table's first column, "devices"); empty: all
   // With images: the devices over this chest CT too (a DICOM folder; absent: said, skipped).
   std::string chest_ct;
   std::function<Volume(const std::string&)> read_volume;
