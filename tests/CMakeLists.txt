@@ -19,7 +19,7 @@ target_link_libraries(test_spectrum PRIVATE PkgConfig::XRL)   # compares against
 target_link_libraries(test_volume_io PRIVATE PNG::PNG)         # reads PNG frames back
 
 # The renderer's GL-free parts on their own (private headers from renderer/src; no GL context).
-foreach(name brick_grid resample cpu_slices noise)
+foreach(name brick_grid resample cpu_slices noise device_rims)
   add_executable(test_${name} renderer/test_${name}.cpp)
   target_include_directories(test_${name} PRIVATE ${PROJECT_SOURCE_DIR}/renderer/src)
   target_link_libraries(test_${name} PRIVATE fluoro_renderer GTest::gtest_main)

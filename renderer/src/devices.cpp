@@ -267,20 +267,20 @@ DeviceSegments cut(const DeviceScene& scene) {
       s.r_out = r;
       s.r_in = 0.5 * t.inner_mm;
       s.slot = slot;
-      double h0 = 0, h1 = 0;
       if (k > 0) {
         s.n0 = glm::normalize(dir[k - 1] + dir[k]);
-        h0 = tan_half_turn(dir[k - 1], dir[k]);
+        s.tan0 = tan_half_turn(dir[k - 1], dir[k]);
       } else {
         s.n0 = dir[k];
+        s.cap0 = true;
       }
       if (k + 1 < n) {
         s.n1 = glm::normalize(dir[k] + dir[k + 1]);
-        h1 = tan_half_turn(dir[k], dir[k + 1]);
+        s.tan1 = tan_half_turn(dir[k], dir[k + 1]);
       } else {
         s.n1 = dir[k];
+        s.cap1 = true;
       }
-      s.overhang = r * std::max(h0, h1);
       out.segments.push_back(s);
     }
   }
@@ -323,6 +323,63 @@ bool ray_interval(const DeviceSegment& s, double r, glm::dvec3 o, glm::dvec3 D, 
   if (!half(s.n0, glm::dot(w, s.n0), true)) return false;
   if (!half(s.n1, glm::dot(o - s.p1(), s.n1), false)) return false;
   return t1 > t0;
+}
+
+std::optional<std::pair<double, double>> rim_extent(const DeviceSegment& s, int plane, double r,
+                                                    const std::array<double, 12>& m,
+                                                    glm::dvec2 dir) {
+  const glm::dvec3 c = plane == 0 ? s.p0 : s.p1(), n = plane == 0 ? s.n0 : s.n1, a = s.axis;
+  const glm::dvec3 b1 = glm::normalize(
+      glm::cross(a, std::abs(a.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0)));
+  const glm::dvec3 b2 = glm::cross(a, b1);
+  // The rim: c + cos(th) e1 + sin(th) e2, each direction across the axis taken along it back
+  // onto the plane (a.n >= cos 45 degrees: no joint turns by more than 90).
+  const double an = glm::dot(a, n);
+  const glm::dvec3 e1 = r * (b1 - glm::dot(b1, n) / an * a);
+  const glm::dvec3 e2 = r * (b2 - glm::dot(b2, n) / an * a);
+  const glm::dvec3 num(dir.x * m[0] + dir.y * m[4], dir.x * m[1] + dir.y * m[5],
+                       dir.x * m[2] + dir.y * m[6]);
+  const glm::dvec3 den(m[8], m[9], m[10]);
+  const double a0 = glm::dot(num, c) + dir.x * m[3] + dir.y * m[7];
+  const double a1 = glm::dot(num, e1), a2 = glm::dot(num, e2);
+  const double d0 = glm::dot(den, c) + m[11], d1 = glm::dot(den, e1), d2 = glm::dot(den, e2);
+  if (!(d0 > std::hypot(d1, d2) * (1 + 1e-9))) return std::nullopt;
+  // f = N / D along the rim; f' = 0 where P sin(th) + Q cos(th) + R = 0.
+  const double P = a0 * d1 - a1 * d0, Q = a2 * d0 - a0 * d2, R = a2 * d1 - a1 * d2;
+  const double rho = std::hypot(P, Q);
+  if (!(rho > 0)) return std::make_pair(a0 / d0, a0 / d0);
+  auto f = [&](double th) {
+    return (a0 + a1 * std::cos(th) + a2 * std::sin(th)) /
+           (d0 + d1 * std::cos(th) + d2 * std::sin(th));
+  };
+  const double psi = std::atan2(P, Q), delta = std::acos(std::clamp(-R / rho, -1.0, 1.0));
+  const double f1 = f(psi + delta), f2 = f(psi - delta);
+  return std::make_pair(std::min(f1, f2), std::max(f1, f2));
+}
+
+std::pair<double, double> rim_contacts(const DeviceSegment& s, int plane, double r,
+                                       const std::array<double, 12>& m, glm::dvec2 dir,
+                                       glm::dvec3 source) {
+  const glm::dvec3 c = plane == 0 ? s.p0 : s.p1(), n = plane == 0 ? s.n0 : s.n1, a = s.axis;
+  const glm::dvec3 b1 = glm::normalize(
+      glm::cross(a, std::abs(a.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0)));
+  const glm::dvec3 b2 = glm::cross(a, b1);
+  const double an = glm::dot(a, n);
+  const glm::dvec3 e1 = r * (b1 - glm::dot(b1, n) / an * a);
+  const glm::dvec3 e2 = r * (b2 - glm::dot(b2, n) / an * a);
+  // A ray from the source grazes the surface point at th where (c - source).n(th) = -r, n(th)
+  // = cos(th) b1 + sin(th) b2 the surface's normal there.
+  const double A = glm::dot(c - source, b1), B = glm::dot(c - source, b2);
+  const double rho = std::hypot(A, B);
+  const double psi = std::atan2(B, A), delta = std::acos(std::clamp(-r / rho, -1.0, 1.0));
+  auto at = [&](double th) {
+    const glm::dvec3 x = c + std::cos(th) * e1 + std::sin(th) * e2;
+    const double w = m[8] * x.x + m[9] * x.y + m[10] * x.z + m[11];
+    return (dir.x * (m[0] * x.x + m[1] * x.y + m[2] * x.z + m[3]) +
+            dir.y * (m[4] * x.x + m[5] * x.y + m[6] * x.z + m[7])) /
+           w;
+  };
+  return {at(psi + delta), at(psi - delta)};
 }
 
 }  // namespace detail

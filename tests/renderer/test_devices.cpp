@@ -1,8 +1,9 @@
 // Devices (devices.h): the exact chord reference against closed forms; the GPU pass against
 // both (one ray per pixel) for straight wires, walls, bends, crossings, devices outside the CT
 // box or behind the source; against a voxelised catheter at an oblique pose; the pixel
-// footprint keeping a sub-pixel wire's signal (no flicker); the materials against NIST's
-// tables; the polychromatic sum; the refusals.
+// footprint keeping a sub-pixel wire's signal (no flicker) and integrated exactly at caps
+// (a closed form), joints (brute force over the union), bands and curved wires; the materials
+// against NIST's tables; the polychromatic sum; the refusals.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -427,6 +428,184 @@ const std::map<std::string, std::array<double, 3>> kNist = {
 // a wire's thickness outside the left-handed, so none overlaps another): with the footprint, the
 // image's integral over the detector, taken back to the isocentre plane, is mu times the wires'
 // volume (each a mitred tube: its centreline's length times its cross-section).
+// ---- The footprint integrated exactly: caps, joints, bands ------------------------------------
+
+// The tent-weighted mean chord across a straight rod seen broadside in a parallel beam, in
+// closed form: the integral of (1 - |s|) 2 sqrt(r^2 - (x0 + p s)^2) over s in [-1, 1] (p mm per
+// pixel, x0 the axis's offset from the pixel centre), from the antiderivatives of
+// sqrt(r^2 - x^2) and x sqrt(r^2 - x^2).
+double tent_chord(double x0, double p, double r) {
+  auto G0 = [&](double x) {  // of 2 sqrt(r^2 - x^2)
+    x = std::clamp(x, -r, r);
+    return x * std::sqrt(r * r - x * x) + r * r * std::asin(x / r);
+  };
+  auto G1 = [&](double x) {  // of 2 x sqrt(r^2 - x^2)
+    x = std::clamp(x, -r, r);
+    return -2.0 / 3.0 * std::pow(r * r - x * x, 1.5);
+  };
+  // s = (x - x0) / p; weight 1 + s on [x0 - p, x0], 1 - s on [x0, x0 + p].
+  const double a = x0 - p, b = x0, c = x0 + p;
+  const double left = (1 - x0 / p) * (G0(b) - G0(a)) + (G1(b) - G1(a)) / p;
+  const double right = (1 + x0 / p) * (G0(c) - G0(b)) - (G1(c) - G1(b)) / p;
+  return (left + right) / p;
+}
+
+// A beam from 5 m (the longest SID a pose takes) onto a 24 mm detector: parallel to 3e-4 rad
+// at most, so the closed forms hold near the central ray to second order in that (1e-7).
+constexpr double kFar = 5000;
+
+TEST(DeviceFootprint, AFlatCapMatchesTheClosedForm) {
+  // A rod along the columns ending in a flat cap, seen broadside: its image is the tent's
+  // closed form across times the part of the pixel's box (along) short of the cap. The cap moves
+  // through a pixel in 0.1 px steps.
+  Scene sc;
+  const int px = 24;
+  const double det = 24, pitch = det / px * (kFar - 1000) / kFar;  // mm per pixel at the rod
+  const Projection p = test::projection(0, 0, px, {0, 0, 0}, kFar, kFar - 1000, det);
+  const double r = 0.9, mu = mu60("nitinol");
+  double worst = 0, peak = 0;
+  for (int k = 0; k <= 10; ++k) {
+    const double cap = 0.3 + 0.1 * k * pitch, z0 = 0.37 * pitch;
+    const Image img = sc.render({tube({{-40, 0, z0}, {cap, 0, z0}}, 2 * r)}, p, true);
+    const glm::dvec2 c = p.project({cap, 0, z0});
+    const double du = p.project({cap + 1, 0, z0}).x - c.x;  // the rod runs towards -du
+    for (int j = 0; j < px; ++j)
+      for (int i = 0; i < px; ++i) {
+        const double along = std::clamp(du > 0 ? c.x - (i - 0.5) : (i + 0.5) - c.x, 0.0, 1.0);
+        const double want = along * tent_chord((j - c.y) * pitch, pitch, r);
+        peak = std::max(peak, want);
+        worst = std::max(worst, std::abs(img.at(i, j) / mu - want));
+      }
+  }
+  std::printf("  flat cap, 11 positions: worst pixel %.2e of the peak (%.4f mm)\n", worst / peak,
+              peak);
+  EXPECT_LT(worst / peak, 1e-4);
+}
+
+// The footprint integral of pixel (i, j) by brute force: the mean of chord_mm over an n x 2n
+// grid of rays across the box (along `er`) and the tent (along `es`). Exact to O(1/n^2) where
+// the chord is continuous (a tube's body, its joints); a cap is a step, and takes closed forms.
+double brute_footprint(const std::vector<DeviceTube>& tubes, const Projection& p, int i, int j,
+                       bool across_v, int n) {
+  const double pu = p.detector.width_mm / p.detector.cols;
+  const dvec3 er = across_v ? pu * p.u : pu * p.v, es = across_v ? pu * p.v : pu * p.u;
+  const dvec3 X = p.pixel_centre(i, j);
+  double sum = 0;
+  for (int a = 0; a < n; ++a)
+    for (int b = 0; b < 2 * n; ++b) {
+      const double u = -0.5 + (a + 0.5) / n, s = -1 + (b + 0.5) / n;
+      for (const DeviceTube& t : tubes)
+        sum += (1 - std::abs(s)) * chord_mm(t, p.source, X + u * er + s * es);
+    }
+  return sum / (n * n);
+}
+
+TEST(DeviceFootprint, MitredJointsMatchTheReference) {
+  // A rod bent symmetrically about the columns (both segments then take the same box axis),
+  // in the detector's plane (the joint's rim seen edge-on: for each segment its shadow is a
+  // step) and in an oblique view: the image against the footprint integrated by brute force
+  // over the union, which is continuous across the joint.
+  Scene sc;
+  const int px = 24;
+  const double r = 0.3, mu = mu60("nitinol");
+  for (bool oblique : {false, true})
+    for (double turn : {1.0, 5.0, 10.0, 20.0, 60.0, 89.0}) {
+      const Projection p = oblique ? test::projection(23, -17, px, {0, 0, 0}, 1100, 750, 14)
+                                   : test::projection(0, 0, px, {0, 0, 0}, kFar, kFar - 1000, 24);
+      const double a = 0.5 * turn * M_PI / 180;
+      const dvec3 j0(0.11, 0, 0.07), e1(std::cos(a), 0, -std::sin(a)),
+          e2(std::cos(a), 0, std::sin(a));
+      const std::vector<DeviceTube> t = {tube({j0 - 30.0 * e1, j0, j0 + 30.0 * e2}, 2 * r)};
+      auto along_u = [&](dvec3 e) {
+        return std::abs(glm::dot(e, p.u)) >= std::abs(glm::dot(e, p.v));
+      };
+      if (along_u(e1) != along_u(e2)) continue;  // (oblique at 89: the segments' boxes differ)
+      const Image img = sc.render(t, p, true);
+      const glm::dvec2 q = p.project(j0);
+      double worst = 0, peak = 0;
+      for (int j = int(q.y) - 3; j <= int(q.y) + 3; ++j)
+        for (int i = int(q.x) - 3; i <= int(q.x) + 3; ++i) {
+          const double want = brute_footprint(t, p, i, j, along_u(e1), 100);
+          peak = std::max(peak, want);
+          worst = std::max(worst, std::abs(img.at(i, j) / mu - want));
+        }
+      std::printf("  %s joint of %4.0f deg: worst pixel %.2e of the peak\n",
+                  oblique ? "oblique " : "edge-on", turn, worst / peak);
+      // A joint cut at (over 20 degrees) is exact to 1e-3 of the peak; one integrated across
+      // (device_pass.cpp) errs by its crease, about 2e-4 of the peak per degree edge-on (4.0e-3
+      // at 20), a quarter of that oblique. The bound: 0.5 % of the peak.
+      EXPECT_LT(worst / peak, turn > 20 ? 1e-3 : 5e-3);
+    }
+}
+
+// A 1 mm Pt-Ir band on a 5 F catheter (a ring 0.05 mm thick), advanced along its axis in 0.1 px
+// steps in a plane square to the beam (so its magnification stays): its image's total stays,
+// and equals its volume's.
+TEST(DeviceFootprint, AMarkerBandAdvancedAlongItsAxisHoldsStill) {
+  Scene sc;
+  const int px = 192;
+  const double det = 300, mag = 1100.0 / 750.0, pitch = det / px / mag;  // mm per px at iso
+  const Projection p = test::projection(0, 0, px, {0, 0, 0}, 1100, 750, det);
+  const dvec3 e(std::cos(M_PI / 6), 0, std::sin(M_PI / 6));  // 30 degrees off the columns
+  const double ro = 0.885, ri = 0.835, mu = mu60("pt_ir");
+  const double volume = M_PI * (ro * ro - ri * ri) * 1.0;
+  double lo = 1e300, hi = 0;
+  for (int k = 0; k <= 10; ++k) {
+    const dvec3 c = (0.3 + 0.1 * k * pitch) * e + dvec3(0, 0, 0.37 * pitch);
+    const Image img = sc.render({tube({c, c + 1.0 * e}, 2 * ro, 2 * ri, "pt_ir")}, p, true);
+    double total = 0;
+    for (float v : img.px) total += v;
+    total *= pitch * pitch / mu;
+    lo = std::min(lo, total);
+    hi = std::max(hi, total);
+  }
+  std::printf("  band: total varies %.4f %%, %.4f %% off its volume\n", 100 * (hi - lo) / hi,
+              100 * (0.5 * (lo + hi) / volume - 1));
+  EXPECT_LT((hi - lo) / hi, 1e-3);
+  EXPECT_NEAR(0.5 * (lo + hi) / volume, 1, 1e-3);
+}
+
+// A curved 0.35 mm wire's 10 mm Pt-W tip (an arc of 15 mm radius, 20 joints of 1.9 degrees)
+// moved in 0.1 px steps at 30 degrees to the columns, in a plane square to the beam: across the
+// box (the rows here), where the tent keeps a profile's centroid, its image's centroid follows
+// the projected shift. (Along the box it cannot: a box keeps a profile's total, not its
+// centroid; that is the documented footprint.)
+TEST(DeviceFootprint, ACurvedWiresCentroidFollowsItsShift) {
+  Scene sc;
+  const int px = 192;
+  const double det = 300, mag = 1100.0 / 750.0, pitch = det / px / mag;
+  const Projection p = test::projection(0, 0, px, {0, 0, 0}, 1100, 750, det);
+  std::vector<dvec3> arc;
+  for (int k = 0; k <= 20; ++k) {
+    const double a = 10.0 / 15.0 * k / 20;
+    arc.push_back({15 * std::sin(a), 0, 15 * (1 - std::cos(a))});
+  }
+  auto centroid = [&](const Image& img) {
+    double m0 = 0, mx = 0, my = 0;
+    for (int j = 0; j < img.rows; ++j)
+      for (int i = 0; i < img.cols; ++i) {
+        m0 += img.at(i, j);
+        mx += img.at(i, j) * i;
+        my += img.at(i, j) * j;
+      }
+    return glm::dvec2(mx / m0, my / m0);
+  };
+  const dvec3 step = 0.1 * pitch * dvec3(std::cos(M_PI / 6), 0, std::sin(M_PI / 6));
+  glm::dvec2 first(0);
+  double worst = 0;
+  for (int k = 0; k <= 10; ++k) {
+    std::vector<dvec3> moved = arc;
+    for (dvec3& x : moved) x += double(k) * step;
+    const Image im = sc.render({tube(moved, 0.35, 0, "pt_w")}, p, true);
+    const glm::dvec2 c = centroid(im);
+    if (k == 0) first = c;
+    const glm::dvec2 want = p.project(double(k) * step) - p.project(dvec3(0));
+    worst = std::max(worst, std::abs((c - first - want).y));
+  }
+  std::printf("  curved wire: centroid within %.4f px of its shift\n", worst);
+  EXPECT_LT(worst, 0.005);
+}
+
 TEST(DeviceFootprint, ABraidedStentIntegratesToItsWiresVolume) {
   Scene sc;
   const double d = 8, w = 0.1, pitch = 6, mag = 1100.0 / 750.0;
@@ -449,7 +628,7 @@ TEST(DeviceFootprint, ABraidedStentIntegratesToItsWiresVolume) {
   const double got = sum * pixel_at_iso * pixel_at_iso / mu60("cocr");
   std::printf("  stent of %zu wires: integral %.5f mm^3, wires' volume %.5f mm^3 (%.4f %%)\n",
               tubes.size(), got, volume, 100 * (got / volume - 1));
-  EXPECT_NEAR(got / volume - 1, 0, 5e-4);  // measured 0.0016 %: the cone beam's depth spread
+  EXPECT_NEAR(got / volume - 1, 0, 5e-4);  // measured 0.007 %: the cone beam's depth spread
 }
 
 std::map<std::string, double> elements_of(const std::string& part) {

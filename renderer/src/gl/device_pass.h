@@ -1,7 +1,8 @@
 // Private: the device pass (devices.h). The scene's segments live in a shader storage buffer,
 // uploaded once per scene object; each frame the CPU builds one quad per segment that can
-// reach the detector (its projected end points widened by the projected radius and a pixel),
-// so the fragments shaded are the pixels the devices cover, not the detector's. Blended
+// reach the detector (the hull of its rims' images widened by the footprint's reach) and the
+// rims' shadows the footprint integral cuts at, so the fragments shaded are the pixels the
+// devices cover, not the detector's. Blended
 // additively into a cleared target: mu l (monochromatic) or areal density per material slot
 // (two RGBA targets, for the spectral pass). Render thread only.
 #pragma once
@@ -47,7 +48,7 @@ class DevicePass {
  private:
   std::shared_ptr<const DeviceScene> scene_;
   detail::DeviceSegments cut_;
-  GLuint ssbo_ = 0, vbo_ = 0, vao_ = 0, bins_tex_ = 0;
+  GLuint ssbo_ = 0, frames_ssbo_ = 0, vbo_ = 0, vao_ = 0, bins_tex_ = 0;
   std::shared_ptr<const SpectralTable> bins_for_;  // reset when the slots change
   mutable double mu_kev_ = -1;                     // slot_mu's last answer, likewise
   mutable std::vector<float> mu_;
@@ -56,6 +57,10 @@ class DevicePass {
     GLint seg;
   };
   std::vector<Vertex> quads_;
+  // Per segment and frame, as the shader's Frame (shaders.h): the rims' shadows along the box's
+  // pixel axis (outer, inner), the shadows the box is cut at (likewise), then the axis (1:
+  // columns), the planes cut at and the Gauss points off the shadows.
+  std::vector<double> frames_;
   glm::ivec4 bounds_{0};
 };
 

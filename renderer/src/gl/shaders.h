@@ -318,11 +318,13 @@ void main() {
 // A segment: the cylinder between the planes (x - p0).n0 >= 0 and (x - p1).n1 <= 0.
 // FOOTPRINT: the pixel's mean chord over its footprint: a box along the device, a tent two
 // pixels wide across it (so the tents of neighbouring pixels sum to one: the total, the
-// centroid and nearly the width of a sub-pixel wire stay as it moves). ROWS lines across the
-// pixel, along the pixel axis the device crosses most steeply; on each line the exact
-// interval where rays hit the cylinder (a quadratic: the ray-axis distance equals r), and the
-// chord integrated over it with s = c + h sin(phi), which takes the square root's edges out,
-// by 4-point Gauss-Legendre in phi. A wall is the outer integral less the inner one.
+// centroid and nearly the width of a sub-pixel wire stay as it moves), along the pixel axis the
+// device crosses most steeply. Integrated exactly to the quadrature's order: lines across the
+// pixel at Gauss points of the box, the box cut where the planes' rims' shadows begin and end;
+// on each line the exact interval where rays hit the cylinder (a quadratic: the ray-axis
+// distance equals r), cut where its rays pass through a rim (another quadratic), each piece by
+// 5-point Gauss-Legendre after s = c + h sin(phi), which takes the square root's edges out.
+// A wall is the outer integral less the inner one.
 // CHANNELS: areal density (g/cm^2) per material slot into two RGBA targets; otherwise mu l.
 inline constexpr const char* kDevices = R"(
 struct Seg {
@@ -390,8 +392,28 @@ double chord(Pre p, double r, dvec3 X) {   // mm inside the solid cylinder along
   return interval(p, r, D) * length(D);
 }
 #ifdef FOOTPRINT
-const float kGx[4] = float[](-0.86113631, -0.33998104, 0.33998104, 0.86113631);
-const float kGw[4] = float[](0.34785485, 0.65214515, 0.65214515, 0.34785485);
+// Gauss-Legendre across, 5 points for a rod under a pixel in radius (a rod a third of a pixel
+// thick: its tent integral to 5e-5 of the peak; 4 points: 1e-3), 4 for a thicker one (1e-4
+// at 0.75 px, 4e-6 at 1.5 px): rows 0-4 and 5-8.
+const float kGx[9] = float[](-0.90617985, -0.53846931, 0.0, 0.53846931, 0.90617985,
+                             -0.86113631, -0.33998104, 0.33998104, 0.86113631);
+const float kGw[9] = float[](0.23692689, 0.47862867, 0.56888889, 0.47862867, 0.23692689,
+                             0.34785485, 0.65214515, 0.65214515, 0.34785485);
+int g_first = 0, g_count = 5;   // the rule the segment takes (main)
+// What the CPU works out per segment and frame (device_pass.cpp, prepare): along the box's pixel
+// axis (columns when f.x is 1, rows otherwise), the shadow of each plane's rim (the ellipse
+// where the plane cuts the cylinder): [min, max] of plane 0, then of plane 1, for the outer
+// radius (uo) and the inner one (ui). A line of the box crosses a rim's shadow only between
+// those, so there and only there the chord along it has kinks, and the box's integral has
+// square-root ends. The box is cut at co, ci: the shadows of the nearest planes cut at (f.y:
+// which of the segment's own are), at or before plane 0 and at or after plane 1, so that two
+// segments meeting at a joint not cut at take the same Gauss points. f.z: the Gauss points of a
+// box piece off the shadows.
+struct Frame {
+  dvec4 uo, ui, co, ci, f, to, ti;   // to, ti: where the cut planes' rims touch the edges
+  dvec4 g;                           // the segments whose planes co, ci are (plane 0, plane 1)
+};
+layout(std430, binding = 1) readonly buffer Frames { Frame frames[]; };
 // A line of rays src -> Xk + s es: every term interval() needs is a polynomial in s (the
 // perpendicular part of D is linear in s), so its coefficients are taken once per line, for
 // both radii, and each node costs a few multiplications.
@@ -402,16 +424,18 @@ struct Line {
   double E0, E1;       // D . n0
   double F0, F1;       // -D . n1
   double G0, G1, G2;   // |D|^2
+  dvec3 P0, P1;        // D_perp = P0 + s P1
   dvec3 g0, g1;        // D0 x a, es x a: the ray-axis distance's terms
 };
 Line line(Pre p, dvec3 Xk, dvec3 es) {
   Line l;
   dvec3 D0 = Xk - u_dsrc;
-  dvec3 P0 = D0 - dot(D0, p.a) * p.a, P1 = es - dot(es, p.a) * p.a;
-  l.A0 = dot(P0, P0); l.A1 = dot(P0, P1); l.A2 = dot(P1, P1);
-  dvec3 c0 = cross(P0, p.wp), c1 = cross(P1, p.wp);
+  l.P0 = D0 - dot(D0, p.a) * p.a;
+  l.P1 = es - dot(es, p.a) * p.a;
+  l.A0 = dot(l.P0, l.P0); l.A1 = dot(l.P0, l.P1); l.A2 = dot(l.P1, l.P1);
+  dvec3 c0 = cross(l.P0, p.wp), c1 = cross(l.P1, p.wp);
   l.C0 = dot(c0, c0); l.C1 = dot(c0, c1); l.C2 = dot(c1, c1);
-  l.B0 = dot(p.wp, P0); l.B1 = dot(p.wp, P1);
+  l.B0 = dot(p.wp, l.P0); l.B1 = dot(p.wp, l.P1);
   l.E0 = dot(D0, p.n0); l.E1 = dot(es, p.n0);
   l.F0 = -dot(D0, p.n1); l.F1 = -dot(es, p.n1);
   l.G0 = dot(D0, D0); l.G1 = dot(D0, es); l.G2 = dot(es, es);
@@ -440,38 +464,171 @@ double chord_at(Pre p, Line l, double r, double x) {   // interval() * |D| at s 
   else t1 = min(t1, -p.a1 / b1);
   return max(t1 - t0, 0.0LF) * sqrt(l.G0 + x * (2.0LF * l.G1 + x * l.G2));
 }
+// Where the line's rays pass through a plane's rim: the ray's crossing of the plane, w + t D
+// with t = -off / (E0 + E1 s), at distance r from the axis; times the denominator its
+// perpendicular part is V0 + s V1, so the condition is a quadratic in s. Its roots, or 1e300.
+dvec2 rim_roots(Pre p, Line l, double E0, double E1, double off, double r) {
+  dvec3 V0 = E0 * p.wp - off * l.P0, V1 = E1 * p.wp - off * l.P1;
+  double r2 = r * r;
+  double q2 = dot(V1, V1) - r2 * E1 * E1, q1 = dot(V0, V1) - r2 * E0 * E1;
+  double q0 = dot(V0, V0) - r2 * E0 * E0, disc = q1 * q1 - q2 * q0;
+  dvec2 x = dvec2(1e300LF);
+  if (disc < 0.0LF) return x;
+  double q = -(q1 + (q1 >= 0.0LF ? 1.0LF : -1.0LF) * sqrt(disc));   // no cancellation
+  if (q != 0.0LF) x.x = q0 / q;
+  if (q2 != 0.0LF) x.y = q / q2;
+  return x;
+}
 // The chord along the line's rays integrated over s in [-1, 1] with the tent weight 1 - |s|
-// (mm x pixels): the two halves separately, each where the rays hit the cylinder.
-double sweep(Seg s, Pre p, Line l, double r) {
+// (mm x pixels), where the rays hit the cylinder, cut at the tent's peak and, for each plane
+// whose rim the line crosses (rim0, rim1), where its rays pass through that rim: on each piece
+// the chord is smooth, so Gauss-Legendre is exact to its order there. With the cylinder's
+// edges sa, sb the pieces are integrated after s = c + h sin(phi), which takes the square root
+// out of the edges.
+double sweep(Seg s, Pre p, Line l, double r, bool rim0, bool rim1, bool test0, bool test1) {
   dvec3 w = u_dsrc - s.p0r.xyz;
   double al0 = dot(w, l.g0), al1 = dot(w, l.g1), r2 = r * r;
   // distance(ray(s), axis)^2 - r^2 has the sign of Q2 s^2 + 2 Q1 s + Q0
   double Q2 = al1 * al1 - r2 * dot(l.g1, l.g1);
   double Q1 = al0 * al1 - r2 * dot(l.g0, l.g1);
   double Q0 = al0 * al0 - r2 * dot(l.g0, l.g0);
-  double sum = 0.0LF;
-  if (Q2 <= 0.0LF) {   // the line runs along the axis's image: no edges to take out
-    for (int m = 0; m < 4; ++m) {
-      double x = double(0.5 + 0.5 * kGx[m]);   // nodes on [0, 1], weight 1 - x
-      sum += double(0.5 * kGw[m]) * (1.0LF - x) * (chord_at(p, l, r, x) + chord_at(p, l, r, -x));
-    }
-    return sum;
+  bool edges = Q2 > 0.0LF;   // otherwise the line runs along the axis's image: no edges
+  double lo = -1.0LF, hi = 1.0LF, c = 0.0LF, h = 1.0LF;
+  if (edges) {
+    double disc = Q1 * Q1 - Q2 * Q0;
+    if (disc <= 0.0LF) return 0.0LF;
+    double q = sqrt(disc), sa = (-Q1 - q) / Q2, sb = (-Q1 + q) / Q2;
+    c = 0.5LF * (sa + sb);
+    h = 0.5LF * (sb - sa);
+    lo = max(lo, sa);
+    hi = min(hi, sb);
+    if (hi <= lo) return 0.0LF;
   }
-  double disc = Q1 * Q1 - Q2 * Q0;
-  if (disc <= 0.0LF) return 0.0LF;
-  double q = sqrt(disc), sa = (-Q1 - q) / Q2, sb = (-Q1 + q) / Q2;
-  double c = 0.5LF * (sa + sb), h = 0.5LF * (sb - sa);
-  for (int half_ = 0; half_ < 2; ++half_) {
-    double lo = max(sa, half_ == 0 ? -1.0LF : 0.0LF), hi = min(sb, half_ == 0 ? 0.0LF : 1.0LF);
-    if (hi <= lo) continue;
-    float f0 = asin(float(clamp((lo - c) / h, -1.0LF, 1.0LF)));
-    float f1 = asin(float(clamp((hi - c) / h, -1.0LF, 1.0LF)));
-    float mid = 0.5 * (f0 + f1), hw = 0.5 * (f1 - f0);
-    for (int m = 0; m < 4; ++m) {
-      float phi = mid + hw * kGx[m];
-      double x = c + h * double(sin(phi));
-      sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord_at(p, l, r, x);
+  if (test0 || test1) {
+    // No ray of the line passes through that plane's rim: all of it lies on one side. One ray
+    // inside the cylinder (the middle one, at its closest to the axis) tells which.
+    double x = clamp(c, lo, hi);
+    dvec3 D = l.P0 + x * l.P1;   // the perpendicular part: enough for the closest point
+    double A = dot(D, D);
+    if (A > 1e-300LF) {
+      double t = -(l.B0 + x * l.B1) / A;
+      if ((test0 && p.a0 + t * (l.E0 + x * l.E1) < 0.0LF) ||
+          (test1 && p.a1 + t * (l.F0 + x * l.F1) < 0.0LF))
+        return 0.0LF;
     }
+  }
+  // The pieces in order: from each cut to the nearest one above it (no arrays: llvmpipe
+  // miscompiles sorting a local array of doubles).
+  dvec4 cut = dvec4(rim0 ? rim_roots(p, l, l.E0, l.E1, p.a0, r) : dvec2(1e300LF),
+                    rim1 ? rim_roots(p, l, l.F0, l.F1, p.a1, r) : dvec2(1e300LF));
+  double sum = 0.0LF, a = lo;
+  float f1 = edges ? asin(float(clamp((lo - c) / h, -1.0LF, 1.0LF))) : 0.0;
+  for (int k = 0; k < 6 && a < hi; ++k) {
+    double b = hi;
+    if (a < 0.0LF && 0.0LF < b) b = 0.0LF;
+    if (a < cut.x && cut.x < b) b = cut.x;
+    if (a < cut.y && cut.y < b) b = cut.y;
+    if (a < cut.z && cut.z < b) b = cut.z;
+    if (a < cut.w && cut.w < b) b = cut.w;
+    if (edges) {
+      float f0 = f1;
+      f1 = asin(float(clamp((b - c) / h, -1.0LF, 1.0LF)));
+      float mid = 0.5 * (f0 + f1), hw = 0.5 * (f1 - f0);
+      for (int m = g_first; m < g_first + g_count; ++m) {
+        float phi = mid + hw * kGx[m];
+        double x = c + h * double(sin(phi));
+        sum += double(kGw[m] * hw * cos(phi)) * h * (1.0LF - abs(x)) * chord_at(p, l, r, x);
+      }
+    } else {
+      double mid = 0.5LF * (a + b), hw = 0.5LF * (b - a);
+      for (int m = g_first; m < g_first + g_count; ++m) {
+        double x = mid + hw * double(kGx[m]);
+        sum += double(kGw[m]) * hw * (1.0LF - abs(x)) * chord_at(p, l, r, x);
+      }
+    }
+    a = b;
+  }
+  return sum;
+}
+// The box along the device: the mean over u in [-0.5, 0.5] px (U + u along the box's pixel
+// axis) of the line integrals, the range cut wherever the integrand's shape changes: where
+// the cut planes' rims' shadows begin and end, where those rims touch the cylinder's edges,
+// and where they cross the tent's peak and ends (the lines s = -1, 0, 1 along the box: the
+// quadratic of rim_roots along them). Between cuts a line's integral is smooth in u; entering
+// a shadow it grows like the square root of the distance, so a piece that begins where a
+// shadow begins is integrated after u = a + (b - a) t^2, one that ends where a shadow ends
+// after u = b - (b - a) t^2, one that does both after u = m + h sin(phi), each by 3 Gauss
+// points; the others by `plain`.
+const float kG3x[3] = float[](-0.77459667, 0.0, 0.77459667);
+const float kG3w[3] = float[](0.55555556, 0.88888889, 0.55555556);
+// Where the lines s = -1, 0, 1 of the box through X cross the rim of plane `plane` of
+// segment `k` (radius r), as offsets along er: 6 values, 1e300 where none.
+void tent_crossings(int k, int plane, dvec3 X, dvec3 es, dvec3 er, double r, out dvec4 c01,
+                    out dvec2 c2) {
+  Pre q = pre(segs[k]);
+  dvec2 x[3];
+  for (int i = 0; i < 3; ++i) {
+    Line l = line(q, X + double(i - 1) * es, er);
+    x[i] = plane == 0 ? rim_roots(q, l, l.E0, l.E1, q.a0, r) : rim_roots(q, l, l.F0, l.F1, q.a1, r);
+  }
+  c01 = dvec4(x[0], x[1]);
+  c2 = x[2];
+}
+double box(Seg s, Pre p, dvec3 X, dvec3 es, dvec3 er, double U, dvec4 rims, dvec4 cuts,
+           dvec4 touch, dvec2 near, double r, int split, int plain) {
+  bool s0 = (split & 1) != 0, s1 = (split & 2) != 0;   // the segment's own planes cut at
+  dvec4 cut = cuts - U;   // x, z: where a shadow begins; y, w: where it ends
+  dvec4 t = touch - U;
+  dvec4 k0 = dvec4(1e300LF), k1 = dvec4(1e300LF);
+  dvec2 k0b = dvec2(1e300LF), k1b = dvec2(1e300LF);
+  if (cut.y > -0.5LF && cut.x < 0.5LF) tent_crossings(int(near.x), 0, X, es, er, r, k0, k0b);
+  if (cut.w > -0.5LF && cut.z < 0.5LF) tent_crossings(int(near.y), 1, X, es, er, r, k1, k1b);
+  double sum = 0.0LF, a = -0.5LF;
+  bool left = false;      // a shadow begins at a
+  for (int k = 0; k < 24 && a < 0.5LF; ++k) {
+    double b = 0.5LF;
+    bool right = false, begins = false;   // a shadow ends at b; one begins there
+    if (a < cut.x && cut.x < b) { b = cut.x; right = false; begins = true; }
+    if (a < cut.y && cut.y < b) { b = cut.y; right = true; begins = false; }
+    if (a < cut.z && cut.z < b) { b = cut.z; right = false; begins = true; }
+    if (a < cut.w && cut.w < b) { b = cut.w; right = true; begins = false; }
+    double o = b;   // the nearest of the other cuts (kinks: no square root)
+    for (int i = 0; i < 4; ++i) {
+      if (a < t[i] && t[i] < o) o = t[i];
+      if (a < k0[i] && k0[i] < o) o = k0[i];
+      if (a < k1[i] && k1[i] < o) o = k1[i];
+    }
+    for (int i = 0; i < 2; ++i) {
+      if (a < k0b[i] && k0b[i] < o) o = k0b[i];
+      if (a < k1b[i] && k1b[i] < o) o = k1b[i];
+    }
+    if (o < b) { b = o; right = false; begins = false; }
+    double w = b - a;
+    for (int q = 0; q < 3; ++q) {
+      double u, wt;
+      double gx = double(kG3x[q]), gw = double(kG3w[q]);
+      if (left && right) {
+        double phi = 1.5707963267948966LF * gx;
+        u = a + 0.5LF * w * (1.0LF + double(sin(float(phi))));
+        wt = gw * 1.5707963267948966LF * double(cos(float(phi))) * 0.5LF * w;
+      } else if (left || right) {
+        double tt = 0.5LF + 0.5LF * gx;
+        u = left ? a + w * tt * tt : b - w * tt * tt;
+        wt = gw * w * tt;   // du = 2 w t dt, dt = dx / 2
+      } else if (plain == 3) {
+        u = a + 0.5LF * w * (1.0LF + gx);
+        wt = 0.5LF * w * gw;
+      } else {
+        if (q == 2) break;
+        u = a + 0.5LF * w * (1.0LF + (q == 0 ? -0.5773502691896258LF : 0.5773502691896258LF));
+        wt = 0.5LF * w;
+      }
+      double um = U + u;
+      bool in0 = s0 && um > rims.x && um < rims.y, in1 = s1 && um > rims.z && um < rims.w;
+      sum += wt * sweep(s, p, line(p, X + u * er, es), r, in0, in1, s0 && !in0, s1 && !in1);
+    }
+    a = b;
+    left = begins;
   }
   return sum;
 }
@@ -481,26 +638,25 @@ void main() {
   Pre p = pre(s);
   dvec3 X = u_dpix0 + double(gl_FragCoord.x - 0.5) * u_dpu + double(gl_FragCoord.y - 0.5) * u_dpv;
 #ifdef FOOTPRINT
-  dvec3 a = s.ar.xyz;
-  {  // Most fragments of a quad lie off the tube: the central ray's distance to the axis line
-     // against the radius and the footprint's reach there (1.12 px at a corner, 1.5 taken)
-     // sends them away before the sweeps.
-    dvec3 D = X - u_dsrc, w = u_dsrc - s.p0r.xyz, n = cross(D, a);
+  Frame F = frames[v_seg];
+  bool across_v = F.f.x > 0.5LF;   // the lines run along rows' v: the box is along columns
+  double U = double(across_v ? gl_FragCoord.x : gl_FragCoord.y) - 0.5LF;
+  // The segment's image is the hull of its rims' (convex): a box that misses their shadows'
+  // span misses it.
+  if (U + 0.5LF < min(F.uo.x, F.uo.z) || U - 0.5LF > max(F.uo.y, F.uo.w)) discard;
+  {  // Across, the central ray's distance to the axis line against the radius and the
+     // footprint's reach there (its corner, 1.12 px) sends most of a quad's fragments away.
+    dvec3 D = X - u_dsrc, w = u_dsrc - s.p0r.xyz, n = cross(D, s.ar.xyz);
     double nn = length(n);
-    double reach = 1.5LF * max(length(u_dpu), length(u_dpv)) * dot(-w, D) / dot(D, D);
+    double reach = 1.125LF * max(length(u_dpu), length(u_dpv)) * dot(-w, D) / dot(D, D);
     if (nn > 1e-9LF * length(D) && abs(dot(w, n)) / nn > s.p0r.w + reach) discard;
   }
-  bool across_v = abs(dot(a, u_dpu)) * length(u_dpv) >= abs(dot(a, u_dpv)) * length(u_dpu);
   dvec3 es = across_v ? u_dpv : u_dpu, er = across_v ? u_dpu : u_dpv;
-  double L = 0.0LF;
-  for (int k = 0; k < ROWS; ++k) {
-    dvec3 Xk = X + ((double(k) + 0.5LF) / double(ROWS) - 0.5LF) * er;
-    Line l = line(p, Xk, es);
-    double outer = sweep(s, p, l, s.p0r.w);
-    if (outer > 0.0LF && s.ar.w > 0.0LF) outer -= sweep(s, p, l, s.ar.w);
-    L += outer;
-  }
-  L /= double(ROWS);
+  int split = int(F.f.y), plain = int(F.f.z);
+  if (F.f.w > 4.5LF) { g_first = 0; g_count = 5; } else { g_first = 5; g_count = 4; }
+  double L = box(s, p, X, es, er, U, F.uo, F.co, F.to, F.g.xy, s.p0r.w, split, plain);
+  if (L > 0.0LF && s.ar.w > 0.0LF)
+    L -= box(s, p, X, es, er, U, F.ui, F.ci, F.ti, F.g.xy, s.ar.w, split, plain);
 #else
   double L = chord(p, s.p0r.w, X);
   if (s.ar.w > 0.0LF && L > 0.0LF) L -= chord(p, s.ar.w, X);
