@@ -325,18 +325,33 @@ bool ray_interval(const DeviceSegment& s, double r, glm::dvec3 o, glm::dvec3 D, 
   return t1 > t0;
 }
 
+namespace {
+
+// A plane's rim: c + cos(th) e1 + sin(th) e2, the point of the cylinder's surface in the
+// direction cos(th) b1 + sin(th) b2 across the axis, taken along the axis onto the plane
+// (a.n >= cos 45 degrees: no joint turns by more than 90).
+struct Rim {
+  glm::dvec3 c, b1, b2, e1, e2;
+};
+Rim rim_of(const DeviceSegment& s, int plane, double r) {
+  Rim k;
+  const glm::dvec3 n = plane == 0 ? s.n0 : s.n1, a = s.axis;
+  k.c = plane == 0 ? s.p0 : s.p1();
+  k.b1 = glm::normalize(
+      glm::cross(a, std::abs(a.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0)));
+  k.b2 = glm::cross(a, k.b1);
+  const double an = glm::dot(a, n);
+  k.e1 = r * (k.b1 - glm::dot(k.b1, n) / an * a);
+  k.e2 = r * (k.b2 - glm::dot(k.b2, n) / an * a);
+  return k;
+}
+
+}  // namespace
+
 std::optional<std::pair<double, double>> rim_extent(const DeviceSegment& s, int plane, double r,
                                                     const std::array<double, 12>& m,
                                                     glm::dvec2 dir) {
-  const glm::dvec3 c = plane == 0 ? s.p0 : s.p1(), n = plane == 0 ? s.n0 : s.n1, a = s.axis;
-  const glm::dvec3 b1 = glm::normalize(
-      glm::cross(a, std::abs(a.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0)));
-  const glm::dvec3 b2 = glm::cross(a, b1);
-  // The rim: c + cos(th) e1 + sin(th) e2, each direction across the axis taken along it back
-  // onto the plane (a.n >= cos 45 degrees: no joint turns by more than 90).
-  const double an = glm::dot(a, n);
-  const glm::dvec3 e1 = r * (b1 - glm::dot(b1, n) / an * a);
-  const glm::dvec3 e2 = r * (b2 - glm::dot(b2, n) / an * a);
+  const auto [c, b1, b2, e1, e2] = rim_of(s, plane, r);
   const glm::dvec3 num(dir.x * m[0] + dir.y * m[4], dir.x * m[1] + dir.y * m[5],
                        dir.x * m[2] + dir.y * m[6]);
   const glm::dvec3 den(m[8], m[9], m[10]);
@@ -360,16 +375,12 @@ std::optional<std::pair<double, double>> rim_extent(const DeviceSegment& s, int 
 std::pair<double, double> rim_contacts(const DeviceSegment& s, int plane, double r,
                                        const std::array<double, 12>& m, glm::dvec2 dir,
                                        glm::dvec3 source) {
-  const glm::dvec3 c = plane == 0 ? s.p0 : s.p1(), n = plane == 0 ? s.n0 : s.n1, a = s.axis;
-  const glm::dvec3 b1 = glm::normalize(
-      glm::cross(a, std::abs(a.x) < 0.9 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 1, 0)));
-  const glm::dvec3 b2 = glm::cross(a, b1);
-  const double an = glm::dot(a, n);
-  const glm::dvec3 e1 = r * (b1 - glm::dot(b1, n) / an * a);
-  const glm::dvec3 e2 = r * (b2 - glm::dot(b2, n) / an * a);
+  // (No structured binding: clang 15 does not let a lambda capture one.)
+  const Rim k = rim_of(s, plane, r);
+  const glm::dvec3 &c = k.c, &e1 = k.e1, &e2 = k.e2;
   // A ray from the source grazes the surface point at th where (c - source).n(th) = -r, n(th)
   // = cos(th) b1 + sin(th) b2 the surface's normal there.
-  const double A = glm::dot(c - source, b1), B = glm::dot(c - source, b2);
+  const double A = glm::dot(c - source, k.b1), B = glm::dot(c - source, k.b2);
   const double rho = std::hypot(A, B);
   const double psi = std::atan2(B, A), delta = std::acos(std::clamp(-r / rho, -1.0, 1.0));
   auto at = [&](double th) {
