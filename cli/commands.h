@@ -20,5 +20,7 @@ Volume phantom_volume(const Options& o, Phantom& ph);
 
 // `fluoro render` (render.cpp): one frame or a sweep, from flags or a session spec.
 int cmd_render(const Options& o);
+// `fluoro bench-stream` (stream_bench.cpp): bytes, SSIM and encode time of JPEG and H.264 frames.
+int cmd_bench_stream(const Options& o);
 
 }  // namespace fluoro::cli

@@ -27,6 +27,9 @@ Usage:
   fluoro bench [--quick] [options]                      speed against error, with the peer
   fluoro bench-effects [--dims NxNxN] [--size N] [--frames N] [--images DIR] [--update-doc FILE]
                        [--data-dir DIR] [--only EFFECT] the cost of each realism effect, on and off
+  fluoro bench-stream [--sizes 512,1024] [--frames N] [--deg-per-s D] [--kbps N] [--fps F]
+                      [--dims X,Y,Z]                    a stream's bytes, SSIM and encode time:
+                                                        JPEG against H.264, noise off and on
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
 C-arm angles follow DICOM XA: primary LAO+ / RAO-, secondary CRA+ / CAU-, in degrees. At 0, 0
@@ -246,6 +249,7 @@ int main(int argc, char** argv) {
     if (cmd == "phantom") return cmd_phantom(o);
     if (cmd == "bench") return cmd_bench(o);
     if (cmd == "bench-effects") return cmd_bench_effects(o);
+    if (cmd == "bench-stream") return cmd_bench_stream(o);
     std::fprintf(
         stderr,
         "fluoro: unknown command '%s' (render, info, phantom, bench, bench-effects; see --help)\n",

@@ -92,6 +92,7 @@ channels:
       effects: {$ref: '#/components/messages/effects'}
       subtraction: {$ref: '#/components/messages/subtraction'}
       mask: {$ref: '#/components/messages/mask'}
+      keyframe: {$ref: '#/components/messages/keyframe'}
       frame_rate: {$ref: '#/components/messages/frame_rate'}
       format: {$ref: '#/components/messages/format'}
       devices: {$ref: '#/components/messages/devices'}
@@ -123,6 +124,7 @@ operations:
       - $ref: '#/channels/session/messages/effects'
       - $ref: '#/channels/session/messages/subtraction'
       - $ref: '#/channels/session/messages/mask'
+      - $ref: '#/channels/session/messages/keyframe'
       - $ref: '#/channels/session/messages/frame_rate'
       - $ref: '#/channels/session/messages/format'
       - $ref: '#/channels/session/messages/devices'
@@ -248,6 +250,15 @@ components:
       x-fluoro-max-bytes: 65536
       examples:
         - payload: {type: mask, seq: 8}
+    keyframe:
+      name: keyframe
+      title: The next h264 frame an IDR
+      summary: For a decoder that lost its reference. Requests coalesce; at most one forced IDR a quarter of a second.
+      contentType: application/json
+      payload: {$ref: '#/components/schemas/KeyframeControl'}
+      x-fluoro-max-bytes: 65536
+      examples:
+        - payload: {type: keyframe, seq: 9}
     frame_rate:
       name: frame_rate
       title: The frame rate (the tick grid restarts at it)
@@ -381,7 +392,7 @@ components:
         | --- | --- | --- |
         | 0 | char[4] | magic `FLRO` |
         | 4 | u16 | protocol version (1) |
-        | 6 | u16 | pixel format: 1 jpeg, 2 png16, 3 raw16, 4 float32 |
+        | 6 | u16 | pixel format: 1 jpeg, 2 png16, 3 raw16, 4 float32, 5 h264 |
         | 8 | u64 | frame number in the session (gaps: frames replaced unsent) |
         | 16 | u64 | capture time: server steady clock, us, when the render finished |
         | 24 | u64 | `last_seq`: the last control message this frame reflects |
@@ -390,13 +401,15 @@ components:
         | 40 | u32 | width |
         | 44 | u32 | height |
         | 48 | u32 | payload bytes |
-        | 52 | u32 | reserved (0) |
+        | 52 | u32 | flags: bit 0 a key frame (h264: an IDR); the other bits 0 |
         | 56 | f64[12] | projection matrix, 3x4 row-major, LPS mm to pixel (docs/GEOMETRY.md) |
 
         Payloads: `jpeg` an 8-bit grey display image; `png16` a 16-bit grey display PNG; `raw16`
         the 16-bit display image, little-endian, row-major (2 bytes a pixel); `float32` the line
         integrals p after the detector effects (and the subtraction), little-endian, row-major
-        (4 bytes a pixel). The display image is log-windowed per frame.
+        (4 bytes a pixel); `h264` one Annex-B access unit of the session's H.264 stream (an IDR,
+        flagged, begins with its SPS and PPS; pictures are padded to even sizes, crop to width x
+        height). The display image is log-windowed per frame.
       contentType: application/octet-stream
       headers: {$ref: '#/components/schemas/FrameHeader'}
       payload:
@@ -417,7 +430,7 @@ components:
           - {offset: 40, size: 4, type: u32, field: width}
           - {offset: 44, size: 4, type: u32, field: height}
           - {offset: 48, size: 4, type: u32, field: payload_bytes}
-          - {offset: 52, size: 4, type: u32, field: reserved}
+          - {offset: 52, size: 4, type: u32, field: flags}
           - {offset: 56, size: 96, type: 'f64[12]', field: projection}
       x-fluoro-bytes-per-pixel: {raw16: 2, float32: 4}
 
@@ -429,7 +442,7 @@ components:
       maximum: 18446744073709551615
     ControlType:
       type: string
-      enum: [pose, detector, pedal, inject, frame_rate, format, beam, effects, subtraction, mask,
+      enum: [pose, detector, pedal, inject, frame_rate, format, beam, effects, subtraction, mask, keyframe,
              devices, device_points, record, motion]
 
     # ---- Controls ----
@@ -548,6 +561,13 @@ components:
       required: [type, seq]
       properties:
         type: {type: string, const: mask}
+        seq: {$ref: '#/components/schemas/Seq'}
+    KeyframeControl:
+      type: object
+      additionalProperties: false
+      required: [type, seq]
+      properties:
+        type: {type: string, const: keyframe}
         seq: {$ref: '#/components/schemas/Seq'}
     FrameRateControl:
       type: object
@@ -690,11 +710,11 @@ components:
 
     # ---- Frames ----
     FrameHeader:
-      description: The frame's 152-byte header, decoded (magic and reserved checked and dropped; the format by name).
+      description: The frame's 152-byte header, decoded (the magic checked and dropped; the format by name).
       type: object
       additionalProperties: false
       required: [version, format, frame, capture_us, last_seq, render_us, encode_us, width, height,
-                 payload_bytes, projection]
+                 payload_bytes, flags, projection]
       properties:
         version: {type: integer, const: 1, description: protocol::kVersion.}
         format: {$ref: './openapi.yaml#/components/schemas/PixelFormat'}
@@ -706,6 +726,7 @@ components:
         width: {type: integer, minimum: 1, maximum: 8192, description: 'The detector''s cols (cols x rows at most 4096 x 4096).'}
         height: {type: integer, minimum: 1, maximum: 8192, description: The detector's rows.}
         payload_bytes: {type: integer, minimum: 1, maximum: 4294967295}
+        flags: {type: integer, enum: [0, 1], description: 'Bit 0: a key frame (h264: an IDR, where a decoder can start).'}
         projection:
           description: 3x4, row-major, LPS mm to pixel (docs/GEOMETRY.md).
           type: array

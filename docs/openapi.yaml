@@ -1261,7 +1261,7 @@ components:
       maxItems: 3
     PixelFormat:
       type: string
-      enum: [jpeg, png16, raw16, float32]
+      enum: [jpeg, png16, raw16, float32, h264]
     Method:
       type: string
       enum: [seed, slices, raymarch, siddon, slices-cpu]
@@ -1602,6 +1602,7 @@ components:
         pedal: {type: boolean}
         record: {type: boolean, description: 'Keep runs (GET /v1/sessions/{id}/runs); default false.'}
         jpeg_quality: {type: integer, minimum: 1, maximum: 100}
+        video_kbps: {type: integer, minimum: 0, maximum: 100000, description: "h264's ceiling in kbit/s (one frame of VBV); 0: by the frame's area."}
         radiograph: {type: boolean, description: 'Display look: false = fluoroscopy (dense is dark).'}
         adaptive: {type: boolean, description: Cheaper quality levels while the C-arm moves.}
         beam: {$ref: '#/components/schemas/BeamSetting'}
@@ -1614,7 +1615,7 @@ components:
       description: A session's settings as they are now, its counters, dose and devices.
       type: object
       additionalProperties: false
-      required: [id, volume, pose, detector, method, fps, format, stream, pedal, record, jpeg_quality,
+      required: [id, volume, pose, detector, method, fps, format, stream, pedal, record, jpeg_quality, video_kbps,
                  radiograph, adaptive, last_seq, connections, frames_rendered, frames_still,
                  frames_delivered, frames_dropped, ticks_skipped, fluoro_time_s, air_kerma_mgy,
                  dap_gy_cm2, pulses, dose_model, beam, effects, subtraction, motion, devices,
@@ -1650,6 +1651,7 @@ components:
         pedal: {type: boolean}
         record: {type: boolean}
         jpeg_quality: {type: integer, minimum: 1, maximum: 100}
+        video_kbps: {type: integer, minimum: 0, maximum: 100000}
         radiograph: {type: boolean}
         adaptive: {type: boolean}
         last_seq: {type: integer, minimum: 0, description: The last control message applied.}

@@ -13,6 +13,7 @@ pkgs=(
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
+  libavcodec-dev libavutil-dev                  # H.264 frames (libx264 through libavcodec; clients decode)
   libssl-dev                                    # TLS (Boost.Asio SSL)
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)
@@ -25,6 +26,7 @@ case "${1:-}" in
     pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
     pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
     pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
+    pkgs+=(ffmpeg python3-av)                          # H.264 streams: ffprobe, the Python client's decoder
     pkgs+=(xz-utils)                                   # bench/gpu.sh rehearse: the GPU bundle
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;

@@ -39,7 +39,8 @@ gtest_discover_tests(test_dicom)
 # The simulation (fluoro_sim) in process: its state rules, devices, dose, the settings lists and
 # the frame function's steps (the frame tests render, through this process's GL).
 add_executable(test_sim sim/test_state.cpp sim/test_devices.cpp sim/test_exposure.cpp
-               sim/test_settings.cpp sim/test_frame.cpp sim/test_beams.cpp support/renderer.cpp)
+               sim/test_settings.cpp sim/test_frame.cpp sim/test_beams.cpp sim/test_video.cpp
+               support/renderer.cpp)
 target_link_libraries(test_sim PRIVATE fluoro_sim GTest::gtest_main)
 target_compile_definitions(test_sim PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_sim DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
@@ -54,7 +55,7 @@ add_test(NAME layering COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/layering.sh ${PR
 add_executable(test_server_units server/test_quality.cpp server/test_subtractor.cpp server/test_stills.cpp
                server/test_clock.cpp server/test_viewers.cpp server/test_contrast.cpp
                server/test_routes.cpp server/test_operations_units.cpp server/test_recorder.cpp
-               server/test_latest_frame.cpp support/renderer.cpp)
+               server/test_latest_frame.cpp server/test_video_stream.cpp support/renderer.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 target_compile_definitions(test_server_units PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
@@ -139,6 +140,7 @@ add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
                server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp
+               server/test_video.cpp
                ${PROJECT_SOURCE_DIR}/server/src/routes.cpp ${PROJECT_SOURCE_DIR}/server/src/routing.cpp)
 target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json

@@ -3,11 +3,12 @@
 // latency, dropped frames and bytes per second. Prints a table, writes JSON, stops by itself.
 //
 //   fluoro-loadtest --url http://127.0.0.1:8080 --sessions 8 --fps 30 --duration 5
-//                   [--size 256x256] [--format jpeg|png16|raw16|float32] [--volume phantom]
+//                   [--size 256x256] [--format jpeg|png16|raw16|float32|h264] [--volume phantom]
 //                   [--method raymarch] [--control-hz 60] [--warmup 1] [--noise on|off]
 //                   [--json report.json]
 // The first --warmup seconds (connecting, each session's first full-quality frame) are run but
-// not measured.
+// not measured. h264 frames are decoded as they come (libavcodec, protocol/video.h): a frame that
+// does not decode is an error.
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -25,6 +26,7 @@
 
 #include "fluoro/protocol/client.h"
 #include "fluoro/protocol/fields.h"
+#include "fluoro/protocol/video.h"
 
 namespace {
 
@@ -48,7 +50,8 @@ struct Options {
       << "fluoro-loadtest: " << why
       << "\nusage: fluoro-loadtest --url URL [--token T] --sessions N --fps F --duration S [--size "
          "WxH]\n"
-         "                       [--format jpeg|png16|raw16|float32] [--volume ID] [--method M]\n"
+         "                       [--format jpeg|png16|raw16|float32|h264] [--volume ID] [--method "
+         "M]\n"
          "                       [--control-hz HZ] [--warmup S] [--recreate on|off] [--noise "
          "on|off]\n"
          "                       [--json FILE]\n";
@@ -127,7 +130,9 @@ struct Stats {
   std::uint64_t bytes = 0, gaps = 0, last_frame = 0, frames = 0;
   std::vector<std::string> errors;
   std::string closed;
-  std::vector<std::string> ids;  // the session's ids: more than one when it was recreated
+  std::vector<std::string> ids;          // the session's ids: more than one when it was recreated
+  std::unique_ptr<H264Decoder> decoder;  // h264: every frame decoded, the warm-up's too
+  std::vector<double> decode_ms;
 };
 
 }  // namespace
@@ -149,8 +154,25 @@ int main(int argc, char** argv) {
     spec.detector.rows = o.rows;
     if (o.noise) spec.effects.noise = true;
     SessionClient::Handlers h;
+    if (spec.format == PixelFormat::h264) st->decoder = std::make_unique<H264Decoder>();
     h.on_frame = [st](const ReceivedFrame& f) {
       std::lock_guard lock(st->mutex);
+      if (st->decoder) {
+        const auto t = std::chrono::steady_clock::now();
+        try {
+          if (!st->decoder->decode(f.payload.data(), f.payload.size(), int(f.header.width),
+                                   int(f.header.height)))
+            st->errors.push_back("h264: frame " + std::to_string(f.header.frame) +
+                                 " gave no picture");
+        } catch (const std::exception& e) {
+          st->errors.push_back(std::string("frame ") + std::to_string(f.header.frame) + ": " +
+                               e.what());
+        }
+        if (f.received_s >= st->from_s)
+          st->decode_ms.push_back(
+              std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t)
+                  .count());
+      }
       if (f.received_s < st->from_s) {
         st->last_frame = f.header.frame;
         return;
@@ -276,6 +298,7 @@ int main(int argc, char** argv) {
                                      {"ticks_skipped", skipped},
                                      {"bytes_per_s", double(st.bytes) / (t_end - t0 - o.warmup)},
                                      {"errors", st.errors},
+                                     {"decode_ms_p50", percentile(st.decode_ms, 0.5)},
                                      {"ids", st.ids},
                                      {"closed", st.closed}});
     all_fps.push_back(fps);

@@ -36,8 +36,9 @@ A session's stream::
         s.device_points("wire", [[0, 0, -100], [0, 0, -40]])   # as a binary FLDP message
 
 Frames: ``Frame.image`` is a float32 array of line integrals p (I/I0 = exp(-p)) for the
-``float32`` format, the uint16 display image for ``raw16``, and the encoded bytes for ``jpeg``
-and ``png16`` (``Frame.payload`` always holds the payload as received).
+``float32`` format, the uint16 display image for ``raw16``, the uint8 display image for
+``h264`` (decoded with PyAV, Debian's python3-av, imported only for h264), and the encoded bytes
+for ``jpeg`` and ``png16`` (``Frame.payload`` always holds the payload as received).
 
 Controls are not validated here: the server refuses a bad one with an ``error`` event naming
 the field (``wait_event("error", seq=seq)``); the stream goes on. Non-finite numbers are not
@@ -79,6 +80,7 @@ __all__ = [
     "FluoroError",
     "Frame",
     "FrameHeader",
+    "H264Decoder",
     "ProtocolError",
     "Render",
     "Session",
@@ -90,11 +92,12 @@ __all__ = [
 ]
 
 PROTOCOL_VERSION = 1
-FORMATS = {1: "jpeg", 2: "png16", 3: "raw16", 4: "float32"}
+FORMATS = {1: "jpeg", 2: "png16", 3: "raw16", 4: "float32", 5: "h264"}
+KEY_FRAME = 1  # the header's flags: an h264 IDR, where a decoder can start
 
 # The frame header (docs/PROTOCOL.md, "frames"; protocol/src/messages.cpp encode): magic,
 # version, format, frame, capture_us, last_seq, render_us, encode_us, width, height,
-# payload_bytes, reserved, then the 3x4 projection as 12 doubles.
+# payload_bytes, flags, then the 3x4 projection as 12 doubles.
 _HEADER = struct.Struct("<4sHHQQQIIIIII12d")
 HEADER_BYTES = _HEADER.size  # 152
 # The FLDP point update: magic, version, id length, reserved, seq, point count; then the id,
@@ -135,13 +138,14 @@ class FrameHeader:
     height: int
     payload_bytes: int
     projection: np.ndarray  # 3x4, LPS mm -> pixel (docs/GEOMETRY.md)
+    key: bool = False  # h264: an IDR, where a decoder can start
 
 
 @dataclasses.dataclass(frozen=True)
 class Frame:
     header: FrameHeader
     payload: bytes
-    image: np.ndarray | bytes  # decode_image(): an array for float32 and raw16, else bytes
+    image: np.ndarray | bytes | None  # decode_image(), or h264's picture (None before an IDR)
     received_s: float  # time.monotonic() on arrival
     # Pose-to-frame latency: set on the first frame that reflects a control this client sent,
     # from that control's send time to this frame's arrival.
@@ -185,7 +189,10 @@ def decode_frame(message: bytes) -> tuple[FrameHeader, bytes]:
         height=fields[9],
         payload_bytes=fields[10],
         projection=np.array(fields[12:], dtype=np.float64).reshape(3, 4),
+        key=bool(fields[11] & KEY_FRAME),
     )
+    if fields[11] & ~KEY_FRAME:
+        raise ProtocolError(f"flags: unknown flags {fields[11]}")
     if len(message) - HEADER_BYTES != header.payload_bytes:
         raise ProtocolError(
             f"payload_bytes: header says {header.payload_bytes} bytes, "
@@ -203,6 +210,31 @@ def decode_image(fmt: str, width: int, height: int, payload: bytes) -> np.ndarra
     if pixels.size != width * height:
         raise ProtocolError(f"{fmt} payload of {len(payload)} bytes is not {width}x{height}")
     return pixels.reshape(height, width).astype(dtype[1:])  # native order, writable
+
+
+class H264Decoder:
+    """One h264 stream's decoder (PyAV): feed it every frame's payload in order. The display
+    image as uint8 (height, width), cropped from the stream's even-sized picture; None while
+    it has no picture (before the stream's first IDR)."""
+
+    def __init__(self) -> None:
+        import av  # Debian's python3-av; only h264 needs it
+        self._av = av
+        self._codec = av.CodecContext.create("h264", "r")
+        self._codec.thread_count = 1  # no frame threads: a picture for each access unit
+
+    def decode(self, payload: bytes, width: int, height: int) -> np.ndarray | None:
+        try:
+            pictures = self._codec.decode(self._av.Packet(payload))
+        except self._av.AVError as e:  # type: ignore[attr-defined]
+            raise ProtocolError(f"h264: the access unit did not decode: {e}") from e
+        if not pictures:
+            return None
+        luma = pictures[-1].to_ndarray(format="gray")
+        if luma.shape[0] < height or luma.shape[1] < width:
+            raise ProtocolError(f"h264: a {luma.shape[1]}x{luma.shape[0]} picture for a "
+                                f"{width}x{height} frame")
+        return np.ascontiguousarray(luma[:height, :width])
 
 
 def project(projection: np.ndarray, points: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -329,8 +361,9 @@ class Client:
         fmt, width, height = (h["x-fluoro-format"], int(h["x-fluoro-width"]),
                               int(h["x-fluoro-height"]))
         projection = np.array([float(v) for v in h["x-fluoro-projection"].split(",")]).reshape(3, 4)
-        return Render(fmt, width, height, float(h["x-fluoro-render-ms"]), projection, data,
-                      decode_image(fmt, width, height, data))
+        image = (H264Decoder().decode(data, width, height) if fmt == "h264"
+                 else decode_image(fmt, width, height, data))
+        return Render(fmt, width, height, float(h["x-fluoro-render-ms"]), projection, data, image)
 
 
 def _refusal(status: int, body: bytes) -> FluoroError:
@@ -413,6 +446,7 @@ class Session:
         self._closing = threading.Event()
         self._ended: str | None = None  # why the stream ended, once it has
         self._open = False  # the socket (set on the loop thread)
+        self._video: H264Decoder | None = None  # h264 (on the loop thread)
         self.created: dict[str, Any] | None = None  # the server's reply when this created it
         if session_id is None:
             self.created = client.create_session(self._spec)
@@ -820,7 +854,14 @@ class Session:
                 self._push_event(event)
             return
         header, payload = decode_frame(message)
-        image = decode_image(header.format, header.width, header.height, payload)
+        image: np.ndarray | bytes | None
+        if header.format == "h264":
+            if header.key:  # a stream starts (again) here: a new socket, a lost frame
+                self._video = H264Decoder()
+            image = (self._video.decode(payload, header.width, header.height)
+                     if self._video is not None else None)
+        else:
+            image = decode_image(header.format, header.width, header.height, payload)
         latency_ms = None
         with self._cond:
             if header.last_seq > self._last_reflected:

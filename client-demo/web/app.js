@@ -8,6 +8,8 @@
 // - A guidewire (and a catheter following it) can be advanced and retracted along a path built
 //   from the volume's vessel axes; the session's devices are listed with their tip pixels (the
 //   `tips` event) and marked on the image.
+// - Frames come as H.264, decoded with WebCodecs (VideoDecoder, optimizeForLatency), where the
+//   browser has it: about a tenth of JPEG's bytes. Elsewhere, or with ?format=jpeg, JPEG.
 import { api, ApiError, decodeFrame, token } from './protocol.js';
 import { pathBetween, project, routes, vesselPath } from './vessels.js';
 
@@ -43,6 +45,12 @@ const latencies = [];              // pose-to-frame samples (ms)
 let frames = 0, lastFrame = null, fluoroS = 0, kermaMgy = 0, dapGyCm2 = 0, decoding = false, queued = null;
 let tube = { kvp: 80, ma: 10 };    // as the server last reported it (the ABC moves it)
 let explained = false;             // a closing event already said why the socket ends
+// The stream's format (chooseFormat) and its decoder. An h264 decoder needs every frame since
+// the last IDR: after an error it waits for one and asks the server (`keyframe`).
+const VIDEO_CODEC = 'avc1.64002a';  // High profile: what the server's libx264 writes
+let streamFormat = 'jpeg';
+const video = { decoder: null, needKey: true, decoded: 0, keys: 0, errors: 0, meta: new Map(),
+                capture: false, picture: null };
 let cases = [];                    // the volumes the server has (GET /v1/volumes)
 let runs = [];                     // the session's recorded runs (GET .../runs)
 
@@ -105,7 +113,16 @@ function devicesView() {
            current: structuredClone(dev.current), tips: structuredClone(dev.tips), tipsFrame: dev.tipsFrame,
            projection: dev.projection, size: dev.size };
 }
-window.fluoro = { stats, devices: devicesView, vesselPath, pathBetween, project };   // read by the browser test
+function streamView() {
+  return { format: streamFormat, decoded: video.decoded, keys: video.keys, errors: video.errors };
+}
+// The browser test's view of a decoded picture: the next one's grey levels (luma), cropped.
+function capturePicture() {
+  video.picture = null;
+  video.capture = true;
+}
+window.fluoro = { stats, devices: devicesView, vesselPath, pathBetween, project, stream: streamView,
+                  capturePicture, picture: () => video.picture };   // read by the browser test
 
 function showStatus() {
   const s = stats();
@@ -145,22 +162,92 @@ function schedulePose() {
   requestAnimationFrame(() => { posePending = false; sendPose(); });
 }
 
+// A decoded picture (an ImageBitmap or a VideoFrame, its top-left width x height shown: an
+// h264 picture is padded to even sizes), then a ring around each device's tip, where the
+// server says it is in this frame.
+function paint(picture, frame) {
+  ctx.drawImage(picture, 0, 0, frame.width, frame.height, 0, 0, canvas.width, canvas.height);
+  ctx.strokeStyle = '#ffd37a';
+  ctx.lineWidth = 1.5;
+  for (const t of frame.tips) {
+    ctx.beginPath();
+    ctx.arc((t.px[0] + 0.5) * canvas.width / frame.width, (t.px[1] + 0.5) * canvas.height / frame.height, 7, 0, 2 * Math.PI);
+    ctx.stroke();
+  }
+}
+
+// H.264 where WebCodecs decodes it (unless the address asks ?format=jpeg), else JPEG.
+async function chooseFormat() {
+  if (new URLSearchParams(location.search).get('format') === 'jpeg' || !('VideoDecoder' in window)) return 'jpeg';
+  try {
+    const { supported } = await VideoDecoder.isConfigSupported({ codec: VIDEO_CODEC, optimizeForLatency: true });
+    return supported ? 'h264' : 'jpeg';
+  } catch {
+    return 'jpeg';
+  }
+}
+
+function resetVideo() {
+  if (video.decoder && video.decoder.state !== 'closed') video.decoder.close();
+  video.decoder = null;
+  video.needKey = true;
+  video.meta.clear();
+}
+
+async function showVideoFrame(picture) {
+  const frame = video.meta.get(picture.timestamp);
+  for (const k of video.meta.keys()) if (k <= picture.timestamp) video.meta.delete(k);
+  try {
+    video.decoded++;
+    if (!frame) return;
+    paint(picture, frame);
+    if (video.capture) {
+      video.capture = false;
+      const bytes = new Uint8Array(picture.allocationSize());
+      const [luma] = await picture.copyTo(bytes);
+      const grey = new Uint8Array(frame.width * frame.height);
+      for (let y = 0; y < frame.height; y++)
+        grey.set(bytes.subarray(luma.offset + y * luma.stride, luma.offset + y * luma.stride + frame.width), y * frame.width);
+      video.picture = { frame: frame.number, width: frame.width, height: frame.height, format: picture.format, grey: Array.from(grey) };
+    }
+  } finally {
+    picture.close();
+  }
+}
+
+// An h264 frame into the decoder, in order; nothing before the first IDR (or after an error,
+// until the next one, which the server is asked for).
+function decodeVideo(frame) {
+  if (video.needKey && !frame.key) return;
+  if (!video.decoder) {
+    video.decoder = new VideoDecoder({
+      output: (picture) => { showVideoFrame(picture); },
+      error: (e) => {
+        video.errors++;
+        say(`A video frame could not be decoded (${e.message}); waiting for a key frame.`);
+        video.decoder = null;
+        video.needKey = true;
+        send('keyframe', {});
+      },
+    });
+    video.decoder.configure({ codec: VIDEO_CODEC, optimizeForLatency: true });
+  }
+  if (frame.key) video.keys++;
+  video.needKey = false;
+  video.meta.set(frame.number, frame);
+  video.decoder.decode(new EncodedVideoChunk({ type: frame.key ? 'key' : 'delta', timestamp: frame.number, data: frame.payload }));
+}
+
 async function draw(frame) {
+  if (frame.format === 'h264') return decodeVideo(frame);
+  if (video.decoder) resetVideo();  // another format now: a later h264 stream starts afresh
   // One decode at a time; a frame that arrives meanwhile replaces the one waiting.
   if (decoding) { queued = frame; return; }
   decoding = true;
   try {
     const bitmap = await createImageBitmap(new Blob([frame.payload], { type: 'image/jpeg' }));
-    ctx.drawImage(bitmap, 0, 0, canvas.width, canvas.height);
+    paint(bitmap, frame);
     bitmap.close();
-    // A ring around each device's tip, where the server says it is in this frame.
-    ctx.strokeStyle = '#ffd37a';
-    ctx.lineWidth = 1.5;
-    for (const t of frame.tips) {
-      ctx.beginPath();
-      ctx.arc((t.px[0] + 0.5) * canvas.width / frame.width, (t.px[1] + 0.5) * canvas.height / frame.height, 7, 0, 2 * Math.PI);
-      ctx.stroke();
-    }
   } catch (e) {
     say(`A frame could not be decoded: ${e.message}`);
   } finally {
@@ -192,7 +279,8 @@ function onFrame(data) {
   dev.size = [header.width, header.height];
   showDevices();
   overlay();
-  draw({ payload: payload.slice(), tips, width: header.width, height: header.height });
+  draw({ payload: payload.slice(), tips, width: header.width, height: header.height,
+         format: header.format, key: header.key, number: header.frame });
 }
 
 function onEvent(e) {
@@ -219,7 +307,9 @@ function openSocket() {
   const url = `${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/v1/sessions/${sessionId}/ws${auth}`;
   ws = new WebSocket(url);
   ws.binaryType = 'arraybuffer';
+  resetVideo();  // a new socket's stream starts at an IDR
   ws.onopen = () => {
+    send('format', { format: streamFormat });   // a session reattached may stream another
     sendPose();
     if (pedal) send('pedal', { on: true });
     if (wantedDevices().length) sendDevices(true);   // a recreated session gets them again
@@ -240,7 +330,7 @@ function openSocket() {
 async function createSession() {
   const s = await api('POST', '/v1/sessions', {
     volume: state.volume, pose: state.pose, detector: state.detector, fps: FPS,
-    stream: 'pedal', pedal: false, format: 'jpeg', record: state.record,
+    stream: 'pedal', pedal: false, format: streamFormat, record: state.record,
     beam: state.beam, effects: state.effects, subtraction: state.subtraction,
     ...(motionAllowed() ? { motion: state.motion } : {}),
   });
@@ -252,6 +342,7 @@ async function createSession() {
 // Reattach to the session if the server still has it, else create it again with our settings.
 async function connect() {
   try {
+    streamFormat = await chooseFormat();
     let s = null, note = '';
     if (sessionId) {
       try {

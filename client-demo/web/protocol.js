@@ -2,7 +2,8 @@
 // whose refusals become readable errors.
 
 export const HEADER_BYTES = 152;
-export const FORMATS = { 1: 'jpeg', 2: 'png16', 3: 'raw16', 4: 'float32' };
+export const FORMATS = { 1: 'jpeg', 2: 'png16', 3: 'raw16', 4: 'float32', 5: 'h264' };
+export const KEY_FRAME = 1;   // the header's flags: an h264 IDR
 
 // Decodes one binary WebSocket message: {header, payload (Uint8Array)}. Throws on a bad frame.
 export function decodeFrame(buffer) {
@@ -21,6 +22,7 @@ export function decodeFrame(buffer) {
     width: v.getUint32(40, true),
     height: v.getUint32(44, true),
     payloadBytes: v.getUint32(48, true),
+    key: (v.getUint32(52, true) & KEY_FRAME) !== 0,
     projection: Array.from({ length: 12 }, (_, k) => v.getFloat64(56 + 8 * k, true)),
   };
   return { header, payload: new Uint8Array(buffer, HEADER_BYTES, header.payloadBytes) };

@@ -53,7 +53,7 @@ std::vector<std::uint8_t> encode(const FrameHeader& h) {
   w.put(h.width);
   w.put(h.height);
   w.put(h.payload_bytes);
-  w.put(std::uint32_t(0));  // reserved
+  w.put(h.flags);
   for (double m : h.projection) w.put(m);
   return out;
 }
@@ -71,7 +71,7 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
     throw ProtocolError("version", "protocol version " + std::to_string(h.version) + " is not " +
                                        std::to_string(kVersion));
   const auto f = r.get<std::uint16_t>();
-  if (f < 1 || f > 4) throw ProtocolError("format", "unknown pixel format " + std::to_string(f));
+  if (f < 1 || f > 5) throw ProtocolError("format", "unknown pixel format " + std::to_string(f));
   h.format = PixelFormat(f);
   h.frame = r.get<std::uint64_t>();
   h.capture_us = r.get<std::uint64_t>();
@@ -81,7 +81,9 @@ FrameHeader decode_frame_header(const std::uint8_t* data, std::size_t size) {
   h.width = r.get<std::uint32_t>();
   h.height = r.get<std::uint32_t>();
   h.payload_bytes = r.get<std::uint32_t>();
-  r.get<std::uint32_t>();
+  h.flags = r.get<std::uint32_t>();
+  if ((h.flags & ~FrameHeader::kKeyFrame) != 0)
+    throw ProtocolError("flags", "unknown flags " + std::to_string(h.flags));
   for (double& m : h.projection) m = r.get<double>();
   if (size - FrameHeader::kSize != h.payload_bytes)
     throw ProtocolError("payload_bytes", "header says " + std::to_string(h.payload_bytes) +

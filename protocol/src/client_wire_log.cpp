@@ -89,6 +89,7 @@ void wire_frame(const std::string& session, const FrameHeader& h, std::size_t by
                           {"width", h.width},
                           {"height", h.height},
                           {"payload_bytes", h.payload_bytes},
+                          {"flags", h.flags},
                           {"projection", h.projection}}}});
 }
 

@@ -129,6 +129,12 @@ constexpr std::tuple kMessages{
                     return Mask{};
                   },
                   [](json&, const Mask&) {}, nullptr},
+    Message<Keyframe>{"keyframe",
+                      [](const json& j) {
+                        only_fields(j, {});
+                        return Keyframe{};
+                      },
+                      [](json&, const Keyframe&) {}, nullptr},
     Message<Devices>{"devices",
                      [](const json& j) {
                        only_fields(j, {"devices"});

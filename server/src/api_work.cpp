@@ -7,11 +7,11 @@
 #include <boost/asio/post.hpp>
 
 #include "api.h"
-#include "encode.h"
 #include "fluoro/dicom/run.h"
 #include "fluoro/protocol/fields.h"
 #include "fluoro/protocol/json_text.h"
 #include "fluoro/sim/frame.h"
+#include "fluoro/sim/payload.h"
 #include "log.h"
 #include "routing.h"
 
@@ -209,9 +209,9 @@ void Server::render_once(const Request& req, Reply reply) {
     asio::post(encoders_, [s, at, f, reply]() {
       try {
         const sim::Developed d = sim::develop(std::move(*f), s, at.number);
-        const EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo,
-                              d.window_hi};
-        const auto bytes = encode_payload(d.image, s.display.format, o);
+        const sim::EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo,
+                                   d.window_hi};
+        const auto bytes = sim::encode_payload(d.image, s.display.format, o);
         auto numbers = [](const auto& list) {
           std::string out;
           for (double v : list) {
@@ -225,7 +225,7 @@ void Server::render_once(const Request& req, Reply reply) {
         std::snprintf(ms, sizeof ms, "%.3f", f->render.render_ms + f->render.readback_ms);
         Response out{
             200,
-            content_type(s.display.format),
+            sim::content_type(s.display.format),
             std::string(bytes.begin(), bytes.end()),
             {{"X-Fluoro-Width", std::to_string(s.detector.cols)},
              {"X-Fluoro-Height", std::to_string(s.detector.rows)},

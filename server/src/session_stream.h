@@ -14,17 +14,41 @@ namespace fluoro::server {
 // The newest frame a stream has not sent yet. A newer frame replaces a stale unsent one, so that
 // at most two are unsent: the one being written and this. A frame older than one offered before
 // is dropped: two encoder threads may hand over frames k + 1 and k in that order
-// (Viewers::deliver calls out unlocked), and k must never follow k + 1. One strand only.
+// (Viewers::deliver calls out unlocked), and k must never follow k + 1.
+// An h264 frame needs every frame since the last IDR: once one is lost (replaced unsent, or
+// stale), the stream takes nothing but an IDR, and says so (want_key), so that a decoder is
+// never left without its reference. One strand only.
 class LatestFrame {
  public:
-  // Keeps f as the next frame to send. True when a frame was dropped for it (the session counts
-  // those): f itself, older than one offered already, or the unsent frame it replaces.
-  bool offer(std::shared_ptr<const EncodedFrame> f) {
-    if (f->number <= newest_) return true;
-    newest_ = f->number;
-    const bool replaced = pending_ != nullptr;
-    pending_ = std::move(f);
-    return replaced;
+  struct Offered {
+    int dropped = 0;        // frames dropped: the one f replaced, or f itself (the session counts)
+    bool want_key = false;  // h264: the stream lost a frame and waits for an IDR
+  };
+  // Keeps f as the next frame to send, or drops it.
+  Offered offer(std::shared_ptr<const EncodedFrame> f) {
+    Offered r;
+    const bool video = f->video, key = f->key;
+    if (video && !key && !decodable_) {  // waits for an IDR, asked for already
+      r.dropped = 1;
+      return r;
+    }
+    bool kept = false;
+    if (f->number <= newest_) {
+      r.dropped = 1;
+    } else {
+      newest_ = f->number;
+      r.dropped = pending_ != nullptr ? 1 : 0;
+      pending_ = std::move(f);
+      kept = true;
+      if (video && key) decodable_ = true;
+    }
+    if (r.dropped && video && !(kept && key)) {  // an IDR that replaces a frame loses nothing
+      if (pending_) ++r.dropped;                 // f, or a newer frame that needs the stale f
+      pending_.reset();
+      decodable_ = false;
+      r.want_key = true;
+    }
+    return r;
   }
   // The frame to send next, leaving the slot empty; null when there is none.
   std::shared_ptr<const EncodedFrame> take() { return std::exchange(pending_, nullptr); }
@@ -33,6 +57,7 @@ class LatestFrame {
  private:
   std::shared_ptr<const EncodedFrame> pending_;
   std::uint64_t newest_ = 0;  // the newest frame number offered
+  bool decodable_ = false;    // h264: every frame since the last IDR sent or waiting to be
 };
 
 // A stream connection's place among its session's subscribers, counted in the connections
@@ -57,9 +82,12 @@ class SessionStream : public Subscriber {
     server_.count_connection(-1);
     latest_.clear();
   }
-  // A frame handed over by an encoder, on the strand: the next to send, or a drop counted.
+  // A frame handed over by an encoder, on the strand: the next to send, or a drop counted (and
+  // an IDR asked for when the h264 stream lost a frame).
   void keep(std::shared_ptr<const EncodedFrame> f) {
-    if (latest_.offer(std::move(f))) session_->count_dropped();
+    const LatestFrame::Offered r = latest_.offer(std::move(f));
+    for (int k = 0; k < r.dropped; ++k) session_->count_dropped();
+    if (r.want_key) session_->want_keyframe();
   }
 
   Server& server_;

@@ -3,7 +3,9 @@
 // session's rate while the pedal is held and stop when it is released, that dragging changes
 // the pose and the image, that a guidewire advanced along the phantom's aorta moves its tip
 // (the tips event) and darkens the image where it lies, and that the page recovers by itself
-// after the server restarts. Saves screenshots of the page.
+// after the server restarts; that its frames are H.264 decoded by WebCodecs, showing the image
+// the server renders (the decoded luma against the raw16 image of the same spec), with JPEG
+// where asked (?format=jpeg). Saves screenshots of the page.
 //   node page.test.mjs FLUOROD WEB_ROOT OUT_DIR
 import { spawn, execFileSync } from 'node:child_process';
 import { mkdtempSync, readFileSync, existsSync, mkdirSync, writeFileSync } from 'node:fs';
@@ -116,6 +118,31 @@ try {
   let s = await stats(page);
   console.log(`     pedal down: ${s.frames} frames, ${s.fps.toFixed(1)} fps delivered, pose-to-frame ${s.latencyMs?.toFixed(0)} ms`);
   check(s.fps > 12.5 && s.fps < 16.5, `frames arrive at the session's rate (15 fps requested, ${s.fps.toFixed(1)} measured)`);
+  // H.264 through WebCodecs: every frame decoded, and the picture is the server's image.
+  const st = await page.evaluate(() => window.fluoro.stream());
+  check(st.format === 'h264' && st.decoded >= s.frames - 2 && st.errors === 0 && st.keys >= 1,
+        `the frames are H.264 decoded by WebCodecs (${st.format}: ${st.decoded} of ${s.frames} decoded, ${st.keys} key frame(s), ${st.errors} errors)`);
+  await page.evaluate(() => window.fluoro.capturePicture());
+  check(await until(page, () => window.fluoro.picture() !== null), 'a decoded picture is captured');
+  {
+    const pic = await page.evaluate(() => window.fluoro.picture());
+    const sess = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+    const spec = { volume: sess.volume, pose: sess.pose, detector: sess.detector, method: sess.method,
+                   beam: sess.beam, effects: sess.effects, radiograph: sess.radiograph, format: 'raw16' };
+    const r = await fetch(`${url}v1/render`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(spec) });
+    const raw = Buffer.from(await r.arrayBuffer());
+    let sum = 0, worst = 0, lit = 0;
+    const n = pic ? pic.width * pic.height : 0;
+    for (let k = 0; k < n; k++) {
+      const d = Math.abs(pic.grey[k] - raw.readUInt16LE(2 * k) / 257);
+      sum += d;
+      worst = Math.max(worst, d);
+      lit += pic.grey[k] > 16;
+    }
+    const mean = n ? sum / n : Infinity;
+    check(r.ok && raw.length === 2 * n && n === sess.detector.cols * sess.detector.rows && mean < 1.5 && lit > n / 4,
+          `the decoded picture (${pic?.width}x${pic?.height}, ${pic?.format}) is the raw16 image of the session's spec: mean |diff| ${mean.toFixed(2)}, worst ${worst.toFixed(0)} grey levels`);
+  }
 
   // Drag to the right: LAO grows and the image changes.
   const before = await imageSum(page);
@@ -361,12 +388,14 @@ try {
       await p3.goto(`http://127.0.0.1:${guarded.port}/`);
       check(await until(p3, () => /needs a token/.test(document.querySelector('#message').textContent)),
             `without a token the page says: "${await p3.locator('#message').textContent()}"`);
-      await p3.goto(`http://127.0.0.1:${guarded.port}/#token=${token}`);
+      await p3.goto(`http://127.0.0.1:${guarded.port}/?format=jpeg#token=${token}`);
       await p3.reload();   // a fragment change alone does not reload the page
       check(await until(p3, () => window.fluoro?.stats().connected), 'with #token= the page opens its session');
       check(!p3.url().includes(token), `the token is gone from the address bar (${p3.url()})`);
       await p3.keyboard.down('Space');
       check(await until(p3, () => window.fluoro.stats().frames > 5), 'frames flow over the token-guarded WebSocket');
+      const jpeg = await p3.evaluate(() => window.fluoro.stream());
+      check(jpeg.format === 'jpeg' && jpeg.decoded === 0, `with ?format=jpeg the page streams JPEG (${jpeg.format})`);
       await p3.keyboard.up('Space');
       await p3.close();
     } finally {

@@ -270,7 +270,7 @@ function checkExamples() {
 // The binary layouts are contiguous, and their decoded schemas have their fields.
 function checkLayouts() {
   const msgs = asyncapi.components?.messages ?? {};
-  for (const [name, dropped] of [['frame', ['magic', 'reserved']], ['fldp', []]]) {
+  for (const [name, dropped] of [['frame', ['magic']], ['fldp', []]]) {
     const layout = msgs[name]?.['x-fluoro-layout'];
     if (!layout) {
       fail(0, 'docs/asyncapi.yaml', `message ${name}: no x-fluoro-layout`);

@@ -37,7 +37,8 @@ TEST(Protocol, ControlMessagesRoundTrip) {
        R"({"type":"inject","seq":15,"label":3,"tip_mm":[20,45,80],"rate_ml_s":4,"duration_s":2})",
        R"({"type":"beam","seq":16,"kvp":90,"ma":12.5,"pulse_ms":6,"al_mm":3,"cu_mm":0.2,"polychromatic":true,"abc":false})",
        R"({"type":"effects","seq":17,"noise":true,"blur_px":0.7,"scatter_spr":1,"collimation":[0.1,0.1,0.2,0]})",
-       R"({"type":"subtraction","seq":18,"mode":"roadmap"})", R"({"type":"mask","seq":19})"}) {
+       R"({"type":"subtraction","seq":18,"mode":"roadmap"})", R"({"type":"mask","seq":19})",
+       R"({"type":"keyframe","seq":20})"}) {
     const Control c = parse_control(text);
     const Control again = parse_control(to_json(c));
     EXPECT_EQ(to_json(again), to_json(c)) << text;
@@ -238,6 +239,7 @@ TEST(Protocol, BadMessagesNameTheField) {
   EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1})"), "mode");
   EXPECT_EQ(rejected_field(R"({"type":"subtraction","seq":1,"mode":"sideways"})"), "mode");
   EXPECT_EQ(rejected_field(R"({"type":"mask","seq":1,"now":true})"), "now");
+  EXPECT_EQ(rejected_field(R"({"type":"keyframe","seq":1,"idr":true})"), "idr");
   EXPECT_EQ(rejected_field(R"({"type":"frame_rate","seq":1,"fps":61})"), "fps");
   EXPECT_EQ(rejected_field(R"({"type":"format","seq":1,"format":"gif"})"), "format");
   EXPECT_EQ(rejected_field(std::string(kMaxControlBytes + 1, ' ')), "");  // oversized
@@ -275,6 +277,31 @@ TEST(Protocol, FrameHeaderRoundTripsLittleEndian) {
   EXPECT_EQ(d.projection, h.projection);
   EXPECT_THROW(decode_frame_header(bytes.data(), 20), ProtocolError);
   bytes[0] = 'X';
+  EXPECT_THROW(decode_frame_header(bytes.data(), bytes.size()), ProtocolError);
+}
+
+// h264 frames: format 5 and the key-frame flag at offset 52; unknown flags are refused.
+TEST(Protocol, AnH264HeaderCarriesItsKeyFrameFlag) {
+  FrameHeader h;
+  h.format = PixelFormat::h264;
+  h.flags = FrameHeader::kKeyFrame;
+  h.width = h.height = 8;
+  h.payload_bytes = 0;
+  std::vector<std::uint8_t> bytes = encode(h);
+  EXPECT_EQ(bytes[6], 5);
+  EXPECT_EQ(bytes[52], 1);
+  const FrameHeader d = decode_frame_header(bytes.data(), bytes.size());
+  EXPECT_EQ(d.format, PixelFormat::h264);
+  EXPECT_EQ(d.flags, FrameHeader::kKeyFrame);
+  bytes[52] = 2;
+  try {
+    decode_frame_header(bytes.data(), bytes.size());
+    ADD_FAILURE() << "an unknown flag was taken";
+  } catch (const ProtocolError& e) {
+    EXPECT_EQ(e.field(), "flags");
+  }
+  bytes[52] = 0;
+  bytes[6] = 6;
   EXPECT_THROW(decode_frame_header(bytes.data(), bytes.size()), ProtocolError);
 }
 

@@ -229,6 +229,26 @@ class ClientTest(SessionTest):
         np.testing.assert_allclose(px, [(64 - 1) / 2, (48 - 1) / 2], atol=0.05)
         self.assertEqual(h.projection.shape, (3, 4))
 
+    def test_h264_frames_decode_to_the_raw16_image(self) -> None:
+        """h264 (PyAV): the first frame an IDR, each frame a uint8 picture, the last one the
+        raw16 image of the same spec to a grey level; POST /v1/render answers one IDR."""
+        spec = {**WIDE, "format": "h264", "adaptive": False, "pose": {"primary_deg": 15}}
+        s = self.open(spec)
+        first = s.next_frame()
+        self.assertTrue(first.header.key)
+        self.assertEqual(first.header.format, "h264")
+        frames = [first] + [s.next_frame() for _ in range(8)]
+        for f in frames:
+            self.assertIsInstance(f.image, np.ndarray)
+            self.assertEqual((f.image.dtype, f.image.shape), (np.uint8, (48, 64)))
+        raw = self.client.render({**spec, "format": "raw16"}).image
+        diff = np.abs(frames[-1].image.astype(float) - raw.astype(float) / 257)
+        print(f"\nh264 against raw16: mean {diff.mean():.3f}, worst {diff.max():.1f} grey levels")
+        self.assertLess(float(diff.mean()), 1.0)
+        one = self.client.render(spec)
+        self.assertEqual((one.format, one.image.shape), ("h264", (48, 64)))
+        self.assertLess(float(np.abs(one.image.astype(float) - raw / 257).mean()), 2.0)
+
     def test_a_pose_change_is_reflected(self) -> None:
         s = self.open(WIDE)
         before = s.next_frame()

@@ -2,8 +2,8 @@
 // takes off, when it is captured again, what a cheaper frame shows. No daemon, no GL.
 #include <gtest/gtest.h>
 
-#include "encode.h"
 #include "fluoro/renderer/detector.h"
+#include "fluoro/sim/payload.h"
 #include "session/subtractor.h"
 
 namespace fluoro::server {
@@ -14,7 +14,7 @@ using protocol::Subtraction;
 // The subtractor's frame as the session hands it one, its window going into o as the session's
 // encode options take it.
 Image apply(Subtractor& sub, Image p, Subtraction mode, const Projection& proj, bool full_quality,
-            bool noisy, double n0, EncodeOptions& o, const Collimation& c = {},
+            bool noisy, double n0, sim::EncodeOptions& o, const Collimation& c = {},
             const std::vector<std::uint8_t>& cover = {}, bool* captured = nullptr,
             std::uint64_t take = 0, std::uint64_t applied = 0) {
   Subtractor::Input in;
@@ -50,7 +50,7 @@ Image frame(double value) {
 
 TEST(Subtractor, OffPassesTheFrameThrough) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   const Image out = apply(sub, frame(2), Subtraction::off, at(0), true, false, 1e4, o);
   EXPECT_EQ(out.px, frame(2).px);
   EXPECT_EQ(o.window_lo, 0);  // automatic window
@@ -58,7 +58,7 @@ TEST(Subtractor, OffPassesTheFrameThrough) {
 
 TEST(Subtractor, DsaTakesTheMaskOffWithAWindowThatFollowsTheSignal) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   Image first = apply(sub, frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
   for (double v : first.px) EXPECT_DOUBLE_EQ(v, 0);  // the first frame is the mask
   EXPECT_NEAR(o.window_lo, kDsaWindow[0], 1e-12);
@@ -83,7 +83,7 @@ TEST(Subtractor, DsaTakesTheMaskOffWithAWindowThatFollowsTheSignal) {
 
 TEST(Subtractor, ANewPoseOrARequestCapturesANewMask) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   apply(sub, frame(2), Subtraction::dsa, at(0), true, false, 1e4, o);
   // The C-arm moved: the new pose's first frame is its mask.
   Image out = apply(sub, frame(3), Subtraction::dsa, at(20), true, false, 1e4, o);
@@ -98,7 +98,7 @@ TEST(Subtractor, ANewPoseOrARequestCapturesANewMask) {
 // A DSA run's own mask: a late frame of the run before (an older take) does not take it.
 TEST(Subtractor, ARunsMaskRequestWaitsForAFrameOfThatRun) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   bool captured = false;
   apply(sub, frame(2), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 1);
   EXPECT_TRUE(captured);
@@ -119,7 +119,7 @@ TEST(Subtractor, ARunsMaskRequestWaitsForAFrameOfThatRun) {
 // breathing frame became the breath-hold mask.)
 TEST(Subtractor, AMaskRequestWaitsForAFrameThatAppliedIt) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   bool captured = false;
   apply(sub, frame(2), Subtraction::dsa, at(0), true, false, 1e4, o, {}, {}, &captured, 0, 3);
   EXPECT_TRUE(captured);
@@ -148,12 +148,12 @@ TEST(Subtractor, AMaskRequestWaitsForAFrameThatAppliedIt) {
 
 TEST(Subtractor, ACheaperFrameNeverBecomesTheMask) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   // No mask yet and a cheaper (moving) frame: DSA shows a blank field, the roadmap the live
   // image, and the request waits for a full-quality frame.
   Image out = apply(sub, frame(2), Subtraction::dsa, at(0), false, false, 1e4, o);
   for (double v : out.px) EXPECT_DOUBLE_EQ(v, 0);
-  EncodeOptions live;
+  sim::EncodeOptions live;
   out = apply(sub, frame(2), Subtraction::roadmap, at(0), false, false, 1e4, live);
   EXPECT_EQ(out.px, frame(2).px);
   EXPECT_EQ(live.window_lo, 0);
@@ -171,7 +171,7 @@ TEST(Subtractor, ACheaperFrameNeverBecomesTheMask) {
 
 TEST(Subtractor, TheRoadmapKeepsEachPixelsMostOpacifiedAboveTheNoiseFloor) {
   Subtractor sub;
-  EncodeOptions o;
+  sim::EncodeOptions o;
   apply(sub, frame(2), Subtraction::roadmap, at(0), true, false, 1e4, o);  // the mask
   Image filling = frame(2);
   filling.px[3] = 2.5;    // a vessel fills
@@ -209,7 +209,7 @@ TEST(Subtractor, DsaShowsAMovedDeviceAndTheRoadmapKeepsTheLiveDeviceOnTop) {
     c[k] = 1;
     return c;
   };
-  EncodeOptions o;
+  sim::EncodeOptions o;
   {
     Subtractor dsa;
     apply(dsa, frame(0, 3), protocol::Subtraction::dsa, proj, true, false, 1e4, o);  // the mask

@@ -8,12 +8,12 @@
 
 #include <boost/asio/post.hpp>
 
-#include "../encode.h"
 #include "../errors.h"
 #include "../log.h"
 #include "../metrics.h"
 #include "fluoro/protocol/json_text.h"
 #include "fluoro/sim/frame.h"
+#include "fluoro/sim/payload.h"
 #include "session_frame.h"
 
 namespace fluoro::server {
@@ -190,11 +190,12 @@ void Session::finish(Frame& f) {
   if (!s.recording() && viewers_.closed()) return;
   auto out = std::make_shared<EncodedFrame>();
   out->number = f.number;
+  const bool video = f.wants.message && s.display.format == protocol::PixelFormat::h264;
   protocol::FrameHeader h;
   try {
     if (!f.still) {
       sim::Developed d = sim::develop(std::move(f.result.line_integral), s, f.exposure, f.number);
-      EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi};
+      sim::EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi};
       Image img = std::move(d.image);
       // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
       const RenderSettings& drawn = f.level.settings;
@@ -228,11 +229,14 @@ void Session::finish(Frame& f) {
       if (s.recording()) record(f, native ? *native : img, window_lo, window_hi, mask);
       auto next = std::make_shared<StillFrame>();
       next->key = f.key;
-      if (f.wants.message) next->payload = encode_payload(img, s.display.format, o);
+      if (f.wants.message && video)
+        next->grey = sim::display_grey(img, o);
+      else if (f.wants.message)
+        next->payload = sim::encode_payload(img, s.display.format, o);
       if (f.wants.jpeg)
         next->jpeg = f.wants.message && s.display.format == protocol::PixelFormat::jpeg
                          ? next->payload
-                         : encode_payload(img, protocol::PixelFormat::jpeg, o);
+                         : sim::encode_payload(img, protocol::PixelFormat::jpeg, o);
       stills_.keep(next);
       f.still = std::move(next);
     }
@@ -250,17 +254,47 @@ void Session::finish(Frame& f) {
     h.width = std::uint32_t(s.detector.cols);
     h.height = std::uint32_t(s.detector.rows);
     h.projection = f.projection.matrix();
-    const auto t2 = Clock::now();
-    h.encode_us = micros(t2 - t);
-    h.payload_bytes = std::uint32_t(f.still->payload.size());
-    out->message = protocol::encode(h);
-    out->message.insert(out->message.end(), f.still->payload.begin(), f.still->payload.end());
-    deps_.metrics.encode_seconds.observe(seconds(t2 - t));
+    auto finish_message = [&](const std::vector<std::uint8_t>& payload) {
+      const auto t2 = Clock::now();
+      h.encode_us = micros(t2 - t);
+      h.payload_bytes = std::uint32_t(payload.size());
+      out->message = protocol::encode(h);
+      out->message.insert(out->message.end(), payload.begin(), payload.end());
+      deps_.metrics.encode_seconds.observe(seconds(t2 - t));
+    };
+    if (video) {
+      // The stream's pictures in frame order, handed to the viewers in that order too.
+      sim::VideoOptions v;
+      v.width = s.detector.cols;
+      v.height = s.detector.rows;
+      v.fps = s.fps;
+      v.max_kbps = s.display.video_kbps;
+      const bool sent =
+          video_.encode(f.number, f.still->grey.data(), v, [&](const sim::H264Encoder::Unit& u) {
+            h.flags = u.key ? protocol::FrameHeader::kKeyFrame : 0;
+            out->video = true;
+            out->key = u.key;
+            finish_message(u.bytes);
+            deliver(out);
+          });
+      if (!sent) count_dropped();
+      return;
+    }
+    if (f.wants.message) video_.stop();
+    finish_message(f.still->payload);
   } catch (const std::exception& e) {
     FLUORO_EVENT(warn, "encode_failed", session_fields(id_), "encode failed: " << e.what());
     return;
   }
-  if (viewers_.deliver(out)) ++frames_delivered_;
+  deliver(out);
+}
+
+void Session::deliver(const std::shared_ptr<const EncodedFrame>& out) {
+  if (viewers_.deliver(out)) {
+    ++frames_delivered_;
+  } else if (out->video) {
+    video_.want_key();  // encoded but seen by no one (a later frame went out first)
+  }
 }
 
 std::string Session::motion_event(const Frame& f) const {

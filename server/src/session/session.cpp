@@ -165,6 +165,7 @@ std::string Session::apply(const protocol::Control& c) {
   deps_.metrics.controls++;
   if (a.retime) clock_.retime(shared_from_this());
   if (a.mask || dsa_run) subtractor_.request_mask(dsa_run ? take : 0, applied);
+  if (std::holds_alternative<protocol::Keyframe>(c.body)) video_.want_key();
   if (accepted) {
     viewers_.tell(accepted->echo);
     prepare(std::move(*accepted));

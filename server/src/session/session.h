@@ -14,6 +14,7 @@
 //   dose totals, ABC                       sim::ExposureMeter (render thread writes, leaf mutex)
 //   mask and roadmap                       Subtractor (encoder threads, leaf mutex)
 //   the last still frame                   StillCache (leaf mutex)
+//   the H.264 encoder and its key frames   VideoStream (encoder threads; calls Viewers under it)
 //   recorded runs                          Recorder (encoder threads add, io threads read; leaf)
 //   counters                               atomics
 // Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection).
@@ -45,6 +46,7 @@
 #include "scheduler.h"
 #include "stills.h"
 #include "subtractor.h"
+#include "video_stream.h"
 #include "viewers.h"
 
 namespace fluoro::server {
@@ -86,7 +88,14 @@ class Session : public std::enable_shared_from_this<Session> {
   // ok, or why not: the session has ended (the caller says "closing" and closes), or it has
   // --max-session-connections subscribers already.
   using Join = Viewers::Join;
-  Join subscribe(const std::shared_ptr<Subscriber>& s) { return viewers_.join(s); }
+  // A viewer that joins needs a key frame to start from (h264).
+  Join subscribe(const std::shared_ptr<Subscriber>& s) {
+    const Join j = viewers_.join(s);
+    if (j == Join::ok && s->wants_message()) video_.want_key();
+    return j;
+  }
+  // A viewer lost a frame of the h264 stream (latest-wins replaced it): it waits for an IDR.
+  void want_keyframe() { video_.want_key(); }
   void unsubscribe(const Subscriber* s) { viewers_.leave(s); }
   void count_dropped();  // a subscriber replaced an unsent frame
 
@@ -121,6 +130,7 @@ class Session : public std::enable_shared_from_this<Session> {
   void render_failed(const std::exception& e);
   // Encoder threads: the frame's payloads (unless still) and its message, to the viewers.
   void finish(Frame& f);
+  void deliver(const std::shared_ptr<const EncodedFrame>& out);  // to the viewers, counted
   // Encoder threads: a recorded frame (unsubtracted, with the shutters' window) to its run.
   void record(const Frame& f, const Image& native, double window_lo, double window_hi, bool mask);
   std::string motion_event(const Frame& f) const;  // the frame's signals (breathing, heartbeat)
@@ -158,6 +168,7 @@ class Session : public std::enable_shared_from_this<Session> {
   Injections injections_;
   Subtractor subtractor_;
   StillCache stills_;
+  VideoStream video_;
   sim::ExposureMeter exposure_;
   Recorder recorder_;
   // Render thread only.

@@ -1,5 +1,5 @@
 // The last frame's payloads, kept so that a C-arm that has not moved costs neither a render nor
-// an encode.
+// an encode (but h264's, whose stream needs every picture).
 #pragma once
 
 #include <cstdint>
@@ -27,6 +27,9 @@ struct FrameKey {
 struct StillFrame {
   FrameKey key;
   std::vector<std::uint8_t> payload, jpeg;
+  // h264: the display picture, encoded again each frame (a repeated picture is a few bytes of
+  // skipped macroblocks, and the session's encoder must see every frame it sends).
+  std::vector<std::uint8_t> grey;
 };
 
 // The last frame's payloads. The encoders keep, the render thread finds; a leaf mutex.

@@ -18,6 +18,9 @@ struct EncodedFrame {
   std::uint64_t number = 0;
   std::vector<std::uint8_t> message;  // WebSocket binary message: header + payload (session format)
   std::vector<std::uint8_t> jpeg;     // for MJPEG subscribers (empty when none)
+  // message is an h264 access unit: a viewer can show it only after every frame since the last
+  // key frame (SessionStream).
+  bool video = false, key = false;
   // The frame's own events a WebSocket sends just before message, in order: "motion" (breathing
   // or a heartbeat on), "tips" (devices). Empty: none.
   std::vector<std::string> events;

@@ -111,11 +111,12 @@ enum class Subtraction { off, dsa, roadmap };
 struct SubtractionSetting {
   Subtraction mode = Subtraction::off;
 };
-struct Mask {};  // capture a new subtraction mask from the next frame
+struct Mask {};      // capture a new subtraction mask from the next frame
+struct Keyframe {};  // h264: the next frame an IDR (a decoder that lost its reference)
 struct FrameRate {
   double fps = 30;
 };
-enum class PixelFormat : std::uint16_t { jpeg = 1, png16 = 2, raw16 = 3, float32 = 4 };
+enum class PixelFormat : std::uint16_t { jpeg = 1, png16 = 2, raw16 = 3, float32 = 4, h264 = 5 };
 struct Format {
   PixelFormat format = PixelFormat::jpeg;
 };
@@ -184,7 +185,7 @@ void check_device_points(const std::vector<DevicePoint>& points, const std::stri
 
 using Body =
     std::variant<Pose, DetectorSetting, Pedal, Injection, FrameRate, Format, BeamSetting, Effects,
-                 SubtractionSetting, Mask, Devices, DevicePoints, Record, MotionSetting>;
+                 SubtractionSetting, Mask, Keyframe, Devices, DevicePoints, Record, MotionSetting>;
 struct Control {
   std::uint64_t seq = 0;  // the client's sequence number, echoed in frames and replies
   Body body;
@@ -218,6 +219,7 @@ struct SessionSpec {
   std::optional<bool> pedal;
   std::optional<bool> record;       // keep runs (Record)
   std::optional<int> jpeg_quality;  // [1, 100]
+  std::optional<int> video_kbps;    // h264's ceiling, kbit/s: [0, 100000], 0 by the frame's area
   std::optional<bool> radiograph;   // display look: false = fluoroscopy (dense is dark)
   std::optional<bool> adaptive;     // cheaper quality levels while the C-arm moves (default on)
   BeamSetting beam;
@@ -281,6 +283,7 @@ std::string printable(std::string_view raw, std::size_t max_bytes = 120);
 struct FrameHeader {
   static constexpr std::array<char, 4> kMagic = {'F', 'L', 'R', 'O'};
   static constexpr std::size_t kSize = 152;
+  static constexpr std::uint32_t kKeyFrame = 1;  // h264: an IDR, where a decoder can start
   std::uint16_t version = kVersion;
   PixelFormat format = PixelFormat::jpeg;
   std::uint64_t frame = 0;       // frame number in the session
@@ -289,6 +292,7 @@ struct FrameHeader {
   std::uint32_t render_us = 0, encode_us = 0;
   std::uint32_t width = 0, height = 0;
   std::uint32_t payload_bytes = 0;
+  std::uint32_t flags = 0;              // kKeyFrame
   std::array<double, 12> projection{};  // 3x4, row-major, LPS mm -> pixel (geometry.h)
 };
 std::vector<std::uint8_t> encode(const FrameHeader& h);

@@ -42,10 +42,11 @@ struct Choice {  // one of the names
   std::array<std::pair<E, const char*>, N> names;
 };
 
-inline constexpr Choice<PixelFormat, 4> kFormats{{{{PixelFormat::jpeg, "jpeg"},
+inline constexpr Choice<PixelFormat, 5> kFormats{{{{PixelFormat::jpeg, "jpeg"},
                                                    {PixelFormat::png16, "png16"},
                                                    {PixelFormat::raw16, "raw16"},
-                                                   {PixelFormat::float32, "float32"}}}};
+                                                   {PixelFormat::float32, "float32"},
+                                                   {PixelFormat::h264, "h264"}}}};
 inline constexpr Choice<StreamMode, 2> kStreams{
     {{{StreamMode::pedal, "pedal"}, {StreamMode::continuous, "continuous"}}}};
 inline constexpr Choice<Subtraction, 3> kSubtractions{
@@ -144,6 +145,7 @@ struct DisplayFields {
   void operator()(F&& f, G&... g) const {
     f("format", rule::kFormats, g.format...);
     f("jpeg_quality", rule::Integer{1, 100}, g.jpeg_quality...);
+    f("video_kbps", rule::Integer{0, 100000}, g.video_kbps...);
     f("radiograph", rule::Flag{}, g.radiograph...);
   }
 };

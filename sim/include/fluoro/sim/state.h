@@ -46,6 +46,7 @@ struct EffectsState {
 struct DisplayState {
   protocol::PixelFormat format = protocol::PixelFormat::jpeg;
   int jpeg_quality = 85;
+  int video_kbps = 0;       // h264's ceiling (sim/video.h); 0: by the frame's area
   bool radiograph = false;  // dense is white; off: fluoroscopy (dense is dark)
   bool operator==(const DisplayState&) const = default;
 };

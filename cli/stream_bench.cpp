@@ -1,0 +1,241 @@
+// `fluoro bench-stream`: what a stream costs the link and what it keeps of the image, per frame
+// format. A C-arm sweep of the phantom at the session's frame rate, each frame made by the
+// session's frame function (sim/frame.h) and developed as fluorod develops it, then encoded
+// as JPEG (q85, the default stream) and as H.264 through the encoder a session uses
+// (sim/video.h, its default ceiling), the H.264 decoded again by the clients' decoder
+// (protocol/video.h) and compared with the uncompressed display frame without noise.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "commands.h"
+#include "fluoro/protocol/video.h"
+#include "fluoro/renderer/image_io.h"
+#include "fluoro/renderer/renderer.h"
+#include "fluoro/sim/frame.h"
+#include "fluoro/sim/payload.h"
+#include "fluoro/sim/video.h"
+
+namespace fluoro::cli {
+namespace {
+
+using Ms = std::chrono::duration<double, std::milli>;
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : (v[n / 2 - 1] + v[n / 2]) / 2;
+}
+double mean(const std::vector<double>& v) {
+  return v.empty() ? 0 : std::accumulate(v.begin(), v.end(), 0.0) / double(v.size());
+}
+
+// Separable 11-tap Gaussian (sigma 1.5) of a w x h plane, the window edges clamped.
+std::vector<double> gauss(const std::vector<double>& in, int w, int h) {
+  double k[11], sum = 0;
+  for (int i = 0; i < 11; ++i) sum += k[i] = std::exp(-(i - 5) * (i - 5) / (2 * 1.5 * 1.5));
+  for (double& v : k) v /= sum;
+  std::vector<double> mid(in.size()), out(in.size());
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      double a = 0;
+      for (int i = 0; i < 11; ++i)
+        a += k[i] * in[std::size_t(y) * w + std::clamp(x + i - 5, 0, w - 1)];
+      mid[std::size_t(y) * w + x] = a;
+    }
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      double a = 0;
+      for (int i = 0; i < 11; ++i)
+        a += k[i] * mid[std::size_t(std::clamp(y + i - 5, 0, h - 1)) * w + x];
+      out[std::size_t(y) * w + x] = a;
+    }
+  return out;
+}
+
+// Mean SSIM of two 8-bit images (Wang et al. 2004: Gaussian window, K1 0.01, K2 0.03, L 255).
+double ssim(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b, int w, int h) {
+  const std::size_t n = a.size();
+  std::vector<double> x(n), y(n), xx(n), yy(n), xy(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    x[i] = a[i], y[i] = b[i];
+    xx[i] = x[i] * x[i], yy[i] = y[i] * y[i], xy[i] = x[i] * y[i];
+  }
+  const auto mx = gauss(x, w, h), my = gauss(y, w, h), sxx = gauss(xx, w, h), syy = gauss(yy, w, h),
+             sxy = gauss(xy, w, h);
+  const double c1 = std::pow(0.01 * 255, 2), c2 = std::pow(0.03 * 255, 2);
+  double total = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double vx = sxx[i] - mx[i] * mx[i], vy = syy[i] - my[i] * my[i],
+                 cxy = sxy[i] - mx[i] * my[i];
+    total += (2 * mx[i] * my[i] + c1) * (2 * cxy + c2) /
+             ((mx[i] * mx[i] + my[i] * my[i] + c1) * (vx + vy + c2));
+  }
+  return total / double(n);
+}
+
+// The pixels where the noise-free display is flat (its 3 x 3 neighbourhood within one grey
+// level, off the frame's edge): where the noise is measured.
+std::vector<std::size_t> flat_pixels(const std::vector<std::uint8_t>& ref, int w, int h) {
+  std::vector<std::size_t> out;
+  for (int y = 1; y + 1 < h; ++y)
+    for (int x = 1; x + 1 < w; ++x) {
+      int lo = 255, hi = 0;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int v = ref[std::size_t(y + dy) * w + (x + dx)];
+          lo = std::min(lo, v), hi = std::max(hi, v);
+        }
+      if (hi - lo <= 1 && lo > 8 && hi < 247) out.push_back(std::size_t(y) * w + x);
+    }
+  return out;
+}
+double deviation(const std::vector<std::uint8_t>& img, const std::vector<std::uint8_t>& ref,
+                 const std::vector<std::size_t>& at) {
+  if (at.empty()) return 0;
+  double s = 0, ss = 0;
+  for (std::size_t i : at) {
+    const double d = double(img[i]) - double(ref[i]);
+    s += d, ss += d * d;
+  }
+  const double m = s / double(at.size());
+  return std::sqrt(std::max(0.0, ss / double(at.size()) - m * m));
+}
+
+struct Row {
+  int size = 0;
+  bool noise = false;
+  std::string format;
+  std::vector<double> bytes, encode_ms, ssim, sigma_ratio;
+  int keys = 0;
+};
+
+std::vector<int> size_list(const std::string& s) {
+  std::vector<int> out;
+  std::stringstream in(s);
+  for (std::string item; std::getline(in, item, ',');) {
+    char* end = nullptr;
+    const long v = std::strtol(item.c_str(), &end, 10);
+    if (item.empty() || *end || v < 16 || v > 4096)
+      throw UsageError("--sizes: comma-separated detector sizes in 16..4096, e.g. 512,1024");
+    out.push_back(int(v));
+  }
+  return out;
+}
+
+}  // namespace
+
+int cmd_bench_stream(const Options& o) {
+  o.allow_only({"--dims", "--sizes", "--frames", "--deg-per-s", "--kbps", "--fps"});
+  Options phantom_flags({"--dims", o.str("--dims").value_or("128,128,118")}, {});
+  const std::vector<int> sizes = size_list(o.str("--sizes").value_or("512,1024"));
+  const int frames = o.integer("--frames").value_or(60);
+  if (frames < 2 || frames > 3000) throw UsageError("--frames must be in 2..3000");
+  const double deg_per_s = o.number("--deg-per-s").value_or(10);
+  if (std::abs(deg_per_s) > 360) throw UsageError("--deg-per-s: at most 360");
+  const int kbps = o.integer("--kbps").value_or(0);
+  if (kbps < 0 || kbps > 100000) throw UsageError("--kbps must be in 0..100000 (0: by the area)");
+  const double fps = o.number("--fps").value_or(30);
+  if (!(fps >= 1 && fps <= 60)) throw UsageError("--fps must be in 1..60");
+
+  Phantom shapes;
+  auto volume = std::make_shared<Volume>(phantom_volume(phantom_flags, shapes));
+  Renderer renderer;
+  const int vid = renderer.add_volume(volume);
+  const glm::dvec3 centre = volume->grid.box_centre_lps();
+  std::cerr << "GL_RENDERER: " << renderer.gl_renderer() << "\n";
+
+  std::vector<Row> rows;
+  for (int size : sizes) {
+    Row jpeg_clean{size, false, "jpeg"}, jpeg_noisy{size, true, "jpeg"};
+    Row h264_clean{size, false, "h264"}, h264_noisy{size, true, "h264"};
+    sim::VideoOptions v;
+    v.width = v.height = size;
+    v.fps = fps;
+    v.max_kbps = kbps;
+    sim::H264Encoder enc_clean(v), enc_noisy(v);
+    protocol::H264Decoder dec_clean, dec_noisy;
+    sim::SessionState s;
+    s.fps = fps;
+    s.detector.cols = s.detector.rows = size;
+    sim::SessionState noisy = s;
+    noisy.effects.noise = true;
+    noisy.effects.noise_seed = 1;
+    for (int k = 0; k < frames; ++k) {
+      const double t = k / fps;
+      s.pose.primary_deg = noisy.pose.primary_deg = -deg_per_s * frames / fps / 2 + deg_per_s * t;
+      const auto number = std::uint64_t(k + 1);
+      sim::Frame f = sim::render_frame(renderer, vid, s, centre, {t, number});
+      Image p = f.render.line_integral;
+      const sim::Developed clean =
+          sim::develop(std::move(f.render.line_integral), s, f.exposure, number);
+      const sim::Developed shot = sim::develop(std::move(p), noisy, f.exposure, number);
+      // Both shown through the noise-free frame's window, so that they differ by the noise alone.
+      DisplayOptions d;
+      d.window_lo = clean.window_lo, d.window_hi = clean.window_hi;
+      const DisplayWindow win = display_window(clean.image, d);
+      const sim::EncodeOptions eo{85, false, win.lo, win.hi};
+      const std::vector<std::uint8_t> ref = sim::display_grey(clean.image, eo);
+      const std::vector<std::uint8_t> grain = sim::display_grey(shot.image, eo);
+      const std::vector<std::size_t> flat = flat_pixels(ref, size, size);
+      const double server_sigma = deviation(grain, ref, flat);
+      auto run = [&](const sim::Developed& dev, const std::vector<std::uint8_t>& grey,
+                     sim::H264Encoder& enc, protocol::H264Decoder& dec, Row& jr, Row& hr) {
+        auto t0 = std::chrono::steady_clock::now();
+        const auto j = sim::encode_payload(dev.image, protocol::PixelFormat::jpeg, eo);
+        jr.encode_ms.push_back(Ms(std::chrono::steady_clock::now() - t0).count());
+        jr.bytes.push_back(double(j.size()));
+        t0 = std::chrono::steady_clock::now();
+        const sim::H264Encoder::Unit u = enc.encode(grey.data(), k == 0);
+        hr.encode_ms.push_back(Ms(std::chrono::steady_clock::now() - t0).count());
+        hr.bytes.push_back(double(u.bytes.size()));
+        hr.keys += u.key;
+        const auto pic = dec.decode(u.bytes.data(), u.bytes.size(), size, size);
+        if (!pic)
+          throw std::runtime_error("bench-stream: frame " + std::to_string(k + 1) +
+                                   " did not decode");
+        hr.ssim.push_back(ssim(ref, pic->grey, size, size));
+        if (server_sigma > 0)
+          hr.sigma_ratio.push_back(deviation(pic->grey, ref, flat) / server_sigma);
+      };
+      run(clean, ref, enc_clean, dec_clean, jpeg_clean, h264_clean);
+      run(shot, grain, enc_noisy, dec_noisy, jpeg_noisy, h264_noisy);
+      std::cerr << "\r" << size << "^2 frame " << k + 1 << "/" << frames << std::flush;
+    }
+    std::cerr << "\n";
+    for (Row* r : {&jpeg_clean, &h264_clean, &jpeg_noisy, &h264_noisy})
+      rows.push_back(std::move(*r));
+  }
+
+  std::printf("\n%d frames a size, %.0f fps, the C-arm turning %.1f deg/s; h264 ceiling %s\n\n",
+              frames, fps, deg_per_s,
+              kbps ? (std::to_string(kbps) + " kbit/s").c_str() : "by the area");
+  std::printf(
+      "| detector | noise | format | kB/frame (median) | Mbit/s (mean) | SSIM vs noise-free (mean, "
+      "min) | noise sigma / server's | encode ms (median) | key frames |\n");
+  std::printf("| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
+  for (const Row& r : rows) {
+    const double mbit = mean(r.bytes) * 8 * fps / 1e6;
+    char quality[64] = "not decoded here", sigma[32] = "";
+    if (!r.ssim.empty())
+      std::snprintf(quality, sizeof quality, "%.4f, %.4f", mean(r.ssim),
+                    *std::min_element(r.ssim.begin(), r.ssim.end()));
+    if (!r.sigma_ratio.empty() && r.noise)
+      std::snprintf(sigma, sizeof sigma, "%.2f", median(r.sigma_ratio));
+    std::printf("| %d² | %s | %s | %.2f | %.3f | %s | %s | %.2f | %s |\n", r.size,
+                r.noise ? "on" : "off", r.format.c_str(), median(r.bytes) / 1e3, mbit, quality,
+                sigma, median(r.encode_ms),
+                r.format == "h264" ? std::to_string(r.keys).c_str() : "");
+  }
+  return 0;
+}
+
+}  // namespace fluoro::cli

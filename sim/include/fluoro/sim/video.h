@@ -1,0 +1,50 @@
+// H.264 frames (docs/PROTOCOL.md, "h264"): libx264 through libavcodec, tuned for latency over
+// size: no B-frames, no lookahead, one access unit out for each picture in, a VBV of one frame
+// so that no picture is larger than the link can carry in one period. libavcodec stays behind
+// this header (video.cpp).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace fluoro::sim {
+
+struct VideoOptions {
+  int width = 0, height = 0;  // the frame's; odd sizes are padded to even (the header says which)
+  double fps = 30;
+  // The VBV's ceiling, kbit/s (one frame's buffer). 0: by the frame's area, kAutoKbpsPerMpx.
+  int max_kbps = 0;
+  int crf = 23;  // quality under the ceiling (x264 CRF, 1..51: lower is better; 0 is taken as 1)
+};
+inline constexpr double kAutoKbpsPerMpx = 4000;  // at 30 fps: 1.05 Mbit/s at 512², 4.2 at 1024²
+inline constexpr int kMinAutoKbps = 500;         // small frames: an IDR still fits a period
+
+// One encoder: a stream's pictures in order. Not thread-safe (one caller at a time).
+class H264Encoder {
+ public:
+  // Throws std::runtime_error naming what failed (no libx264, a size x264 refuses).
+  explicit H264Encoder(const VideoOptions& o);
+  ~H264Encoder();
+  H264Encoder(const H264Encoder&) = delete;
+  H264Encoder& operator=(const H264Encoder&) = delete;
+
+  struct Unit {
+    std::vector<std::uint8_t> bytes;  // one Annex-B access unit; an IDR's starts with SPS and PPS
+    bool key = false;                 // an IDR: a decoder can start here
+  };
+  // The next picture: width x height 8-bit grey levels, row-major. key: an IDR now.
+  Unit encode(const std::uint8_t* grey, bool key);
+
+  const VideoOptions& options() const;
+  std::uint64_t pictures() const;  // encoded so far
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// The kbit/s ceiling an encoder of these options has (max_kbps, or by the area).
+int video_max_kbps(const VideoOptions& o);
+
+}  // namespace fluoro::sim

@@ -1,0 +1,89 @@
+// A session's H.264 stream (session/video_stream.h) without a daemon: its pictures in frame
+// order, and key frames when asked, at most one a kMinKeyGap however often.
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include "session/video_stream.h"
+
+namespace fluoro::server {
+namespace {
+
+struct Sent {
+  std::vector<bool> keys;
+  void operator()(const sim::H264Encoder::Unit& u) { keys.push_back(u.key); }
+};
+
+sim::VideoOptions options(int size = 64, double fps = 20) {
+  sim::VideoOptions o;
+  o.width = o.height = size;
+  o.fps = fps;
+  return o;
+}
+
+TEST(VideoStream, StartsWithAnIdrAndMakesOneWhenAsked) {
+  VideoStream v;
+  std::vector<std::uint8_t> grey(64 * 64, 100);
+  Sent sent;
+  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  for (std::uint64_t n = 1; n <= 10; ++n) EXPECT_TRUE(v.encode(n, grey.data(), options(), send));
+  EXPECT_TRUE(sent.keys[0]);
+  for (std::size_t k = 1; k < 10; ++k) EXPECT_FALSE(sent.keys[k]) << k;
+  v.want_key();
+  EXPECT_TRUE(v.encode(11, grey.data(), options(), send));
+  EXPECT_TRUE(sent.keys.back());
+  EXPECT_EQ(v.keys(), 2u);
+}
+
+// Two encoder threads: frame 5 reaching the stream after 6 is not encoded (6 went out first).
+TEST(VideoStream, AFrameBehindOneEncodedAlreadyIsNotEncoded) {
+  VideoStream v;
+  std::vector<std::uint8_t> grey(64 * 64, 100);
+  int sent = 0;
+  auto send = [&](const sim::H264Encoder::Unit&) { ++sent; };
+  EXPECT_TRUE(v.encode(6, grey.data(), options(), send));
+  EXPECT_FALSE(v.encode(5, grey.data(), options(), send));
+  EXPECT_FALSE(v.encode(6, grey.data(), options(), send));
+  EXPECT_TRUE(v.encode(7, grey.data(), options(), send));
+  EXPECT_EQ(sent, 2);
+}
+
+// A flood of requests (a `keyframe` control each frame, viewers dropping frames) coalesces: at
+// 20 fps, at most one IDR every ceil(0.25 * 20) = 5 frames.
+TEST(VideoStream, AFloodOfRequestsMakesAtMostOneIdrAQuarterSecond) {
+  VideoStream v;
+  std::vector<std::uint8_t> grey(64 * 64, 100);
+  Sent sent;
+  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  for (std::uint64_t n = 1; n <= 100; ++n) {
+    v.want_key();
+    v.want_key();
+    ASSERT_TRUE(v.encode(n, grey.data(), options(), send));
+  }
+  int keys = 0;
+  for (std::size_t k = 0; k < sent.keys.size(); ++k)
+    if (sent.keys[k]) {
+      ++keys;
+      EXPECT_EQ(k % 5, 0u) << "an IDR " << k << " frames in";
+    }
+  EXPECT_EQ(keys, 20);
+}
+
+// A new size or rate is a new stream: it starts from an IDR at once.
+TEST(VideoStream, ANewSizeStartsANewStreamFromAnIdr) {
+  VideoStream v;
+  std::vector<std::uint8_t> grey(96 * 96, 100);
+  Sent sent;
+  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  EXPECT_TRUE(v.encode(1, grey.data(), options(64), send));
+  EXPECT_TRUE(v.encode(2, grey.data(), options(64), send));
+  EXPECT_TRUE(v.encode(3, grey.data(), options(96), send));
+  EXPECT_TRUE(v.encode(4, grey.data(), options(96, 30), send));
+  EXPECT_EQ(sent.keys, (std::vector<bool>{true, false, true, true}));
+  v.stop();  // frames in another format between: the next h264 frame is an IDR
+  EXPECT_TRUE(v.encode(6, grey.data(), options(96, 30), send));
+  EXPECT_TRUE(sent.keys.back());
+}
+
+}  // namespace
+}  // namespace fluoro::server
