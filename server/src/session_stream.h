@@ -3,6 +3,7 @@
 // subscribers. No network here: LatestFrame is unit-tested on its own.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <memory>
 #include <utility>
@@ -85,9 +86,19 @@ class SessionStream : public Subscriber {
   // A frame handed over by an encoder, on the strand: the next to send, or a drop counted (and
   // an IDR asked for when the h264 stream lost a frame).
   void keep(std::shared_ptr<const EncodedFrame> f) {
+    const bool video = f->video;
     const LatestFrame::Offered r = latest_.offer(std::move(f));
     for (int k = 0; k < r.dropped; ++k) session_->count_dropped();
     if (r.want_key) session_->want_keyframe();
+    if (video && r.dropped) session_->congested(this, write_kbps_);
+  }
+  // A frame's message written: what the link carried while the write waited on it (a write
+  // that completes at once says nothing of the link). An average of the last few.
+  void wrote(std::size_t bytes, std::chrono::steady_clock::duration took) {
+    const double s = std::chrono::duration<double>(took).count();
+    if (s < 0.004) return;
+    const double kbps = double(bytes) * 8 / s / 1000;
+    write_kbps_ = write_kbps_ > 0 ? 0.7 * write_kbps_ + 0.3 * kbps : kbps;
   }
 
   Server& server_;
@@ -95,6 +106,7 @@ class SessionStream : public Subscriber {
   Slot slot_;  // the TCP connection's place under the caps
   LatestFrame latest_;
   bool open_ = false;  // joined and not yet left
+  double write_kbps_ = 0;  // what the link carried while writes waited (0: not yet measured)
 };
 
 }  // namespace fluoro::server

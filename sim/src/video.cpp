@@ -57,6 +57,12 @@ struct H264Encoder::Impl {
   std::unique_ptr<AVFrame, FrameFree> frame;
   std::unique_ptr<AVPacket, PacketFree> packet;
   std::uint64_t pictures = 0;
+  int kbps = 0;  // the ceiling now
+  void apply(int k) {
+    kbps = k;
+    ctx->rc_max_rate = std::int64_t(k) * 1000;
+    ctx->rc_buffer_size = int(std::lround(k * 1000 / o.fps));  // one frame's worth
+  }
 };
 
 H264Encoder::H264Encoder(const VideoOptions& o) : impl_(std::make_unique<Impl>()) {
@@ -84,9 +90,7 @@ H264Encoder::H264Encoder(const VideoOptions& o) : impl_(std::make_unique<Impl>()
   c.max_b_frames = 0;
   c.gop_size = 10 * fps;  // a key frame every 10 s at least; viewers ask for more (Session)
   c.thread_count = 1;     // one core a stream: streams run side by side on the encoder pool
-  const int kbps = video_max_kbps(o);
-  c.rc_max_rate = std::int64_t(kbps) * 1000;
-  c.rc_buffer_size = int(std::lround(kbps * 1000 / o.fps));  // one frame's worth
+  m.apply(video_max_kbps(o));
   av_opt_set(c.priv_data, "preset", "veryfast", 0);
   av_opt_set(c.priv_data, "tune", "zerolatency", 0);
   av_opt_set_int(c.priv_data, "forced-idr", 1, 0);  // a forced key frame is an IDR
@@ -107,6 +111,12 @@ H264Encoder::H264Encoder(const VideoOptions& o) : impl_(std::make_unique<Impl>()
 H264Encoder::~H264Encoder() = default;
 
 const VideoOptions& H264Encoder::options() const { return impl_->o; }
+int H264Encoder::max_kbps() const { return impl_->kbps; }
+void H264Encoder::set_max_kbps(int kbps) {
+  // libavcodec's libx264 wrapper compares these with x264's before each picture and calls
+  // x264_encoder_reconfig when they differ.
+  impl_->apply(kbps > 0 ? kbps : video_max_kbps(impl_->o));
+}
 std::uint64_t H264Encoder::pictures() const { return impl_->pictures; }
 
 H264Encoder::Unit H264Encoder::encode(const std::uint8_t* grey, bool key) {

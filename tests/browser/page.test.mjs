@@ -127,8 +127,11 @@ try {
   {
     const pic = await page.evaluate(() => window.fluoro.picture());
     const sess = await (await fetch(`${url}v1/sessions/${s.sessionId}`)).json();
+    const pick = (o, keys) => Object.fromEntries(keys.map((k) => [k, o[k]]));
     const spec = { volume: sess.volume, pose: sess.pose, detector: sess.detector, method: sess.method,
-                   beam: sess.beam, effects: sess.effects, radiograph: sess.radiograph, format: 'raw16' };
+                   beam: pick(sess.beam, ['kvp', 'ma', 'pulse_ms', 'al_mm', 'cu_mm', 'polychromatic', 'abc']),
+                   effects: pick(sess.effects, ['noise', 'blur_px', 'scatter', 'scatter_spr', 'grid', 'collimation']),
+                   radiograph: sess.radiograph, format: 'raw16' };
     const r = await fetch(`${url}v1/render`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(spec) });
     const raw = Buffer.from(await r.arrayBuffer());
     let sum = 0, worst = 0, lit = 0;

@@ -85,5 +85,49 @@ TEST(VideoStream, ANewSizeStartsANewStreamFromAnIdr) {
   EXPECT_TRUE(sent.keys.back());
 }
 
+// A congested viewer brings the ceiling down to what its link carried, at once and in the same
+// stream (no IDR); two seconds without a loss and it climbs back, 15 % a second.
+TEST(VideoStream, ACongestedViewerLowersTheCeilingUntilItsLinkKeepsUp) {
+  VideoStream v;
+  sim::VideoOptions o = options(256, 20);
+  o.max_kbps = 4000;  // 25 kB a frame
+  std::vector<std::uint8_t> noise(256 * 256);
+  std::uint32_t x = 3;
+  std::vector<std::size_t> sizes;
+  std::vector<bool> keys;
+  auto send = [&](const sim::H264Encoder::Unit& u) {
+    sizes.push_back(u.bytes.size());
+    keys.push_back(u.key);
+  };
+  auto t = VideoStream::Clock::time_point{} + std::chrono::hours(1);
+  std::uint64_t n = 0;
+  auto frames = [&](int count) {
+    for (int k = 0; k < count; ++k) {
+      for (auto& p : noise) p = std::uint8_t((x = x * 1664525u + 1013904223u) >> 24);
+      t += std::chrono::milliseconds(50);
+      ASSERT_TRUE(v.encode(++n, noise.data(), o, send, t));
+    }
+  };
+  frames(5);
+  EXPECT_EQ(v.max_kbps(), 4000);
+  EXPECT_GT(sizes.back(), 15000u) << "pure noise fills the ceiling";
+  const int viewer = 0;
+  v.congested(&viewer, 800, t);  // its link carried 800 kbit/s
+  frames(5);
+  EXPECT_EQ(v.max_kbps(), 680);  // 0.85 of what it carried
+  for (std::size_t k = 6; k < sizes.size(); ++k) {
+    EXPECT_LT(sizes[k], 680 * 1000 / 8 / 20 * 3 / 2) << "frame " << k + 1;
+    EXPECT_FALSE(keys[k]) << "a new ceiling is no new stream";
+  }
+  v.congested(&viewer, 0, t);  // the same backlog, again at once: counted once
+  EXPECT_EQ(v.max_kbps(), 680);
+  frames(40);  // 2 s: no loss since the cut
+  EXPECT_GT(v.max_kbps(), 680);
+  EXPECT_LT(v.max_kbps(), 4000);
+  v.forget(&viewer);
+  frames(1);
+  EXPECT_EQ(v.max_kbps(), 4000);
+}
+
 }  // namespace
 }  // namespace fluoro::server

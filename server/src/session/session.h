@@ -96,7 +96,12 @@ class Session : public std::enable_shared_from_this<Session> {
   }
   // A viewer lost a frame of the h264 stream (latest-wins replaced it): it waits for an IDR.
   void want_keyframe() { video_.want_key(); }
-  void unsubscribe(const Subscriber* s) { viewers_.leave(s); }
+  // Its link is slower than the stream: the h264 ceiling drops to what it carries.
+  void congested(const Subscriber* s, double measured_kbps) { video_.congested(s, measured_kbps); }
+  void unsubscribe(const Subscriber* s) {
+    viewers_.leave(s);
+    video_.forget(s);
+  }
   void count_dropped();  // a subscriber replaced an unsent frame
 
   // Render thread: drops the volume lease of a stopped session (and its contrast sites), after

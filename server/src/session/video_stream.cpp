@@ -20,11 +20,50 @@ std::uint64_t VideoStream::keys() const {
   return keys_;
 }
 
+int VideoStream::max_kbps() const {
+  std::lock_guard lock(mutex_);
+  return kbps_;
+}
+
+void VideoStream::congested(const void* viewer, double measured_kbps, Clock::time_point now) {
+  std::lock_guard lock(mutex_);
+  if (kbps_ == 0) return;  // nothing encoded yet
+  Limit& l = limits_[viewer];
+  if (l.kbps > 0 && now - l.cut < std::chrono::milliseconds(500)) return;  // one backlog, once
+  const double current = l.kbps > 0 ? std::min(l.kbps, double(kbps_)) : double(kbps_);
+  double next = 0.7 * current;
+  if (measured_kbps > 0) next = std::min(next, 0.85 * measured_kbps);
+  l.kbps = std::max(double(kMinKbps), next);
+  l.cut = l.raised = now;
+}
+
+void VideoStream::forget(const void* viewer) {
+  std::lock_guard lock(mutex_);
+  limits_.erase(viewer);
+}
+
 bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const sim::VideoOptions& o,
-                         const std::function<void(const sim::H264Encoder::Unit&)>& send) {
+                         const std::function<void(const sim::H264Encoder::Unit&)>& send,
+                         Clock::time_point now) {
   std::lock_guard lock(mutex_);
   if (number <= last_) return false;
   last_ = number;
+  // The slowest congested viewer's ceiling, each climbing back after 2 s without a loss.
+  const int own = sim::video_max_kbps(o);
+  double ceiling = own;
+  for (auto it = limits_.begin(); it != limits_.end();) {
+    Limit& l = it->second;
+    if (now - l.cut > std::chrono::seconds(2) && now - l.raised >= std::chrono::seconds(1)) {
+      l.kbps *= 1.15;
+      l.raised = now;
+    }
+    if (l.kbps >= own) {
+      it = limits_.erase(it);
+      continue;
+    }
+    ceiling = std::min(ceiling, l.kbps);
+    ++it;
+  }
   bool key = false;
   if (encoder_) {
     const sim::VideoOptions& was = encoder_->options();
@@ -36,6 +75,9 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
     encoder_ = std::make_unique<sim::H264Encoder>(o);
     key = true;
   }
+  const int kbps = int(std::lround(ceiling));
+  if (encoder_->max_kbps() != kbps) encoder_->set_max_kbps(kbps);
+  kbps_ = kbps;
   const auto gap = std::uint64_t(std::max(1.0, std::ceil(kMinKeyGap * o.fps)));
   if (wanted_ && since_key_ >= gap) key = true;
   sim::H264Encoder::Unit u;

@@ -4,10 +4,20 @@
 // since the last IDR, so a viewer that joins, asks (`keyframe`) or lost a frame to latest-wins
 // waits for the next IDR (SessionStream) and asks for one here. Requests coalesce: at most one
 // forced IDR every kMinKeyGap of a second, however many viewers or controls ask.
+//
+// The rate follows the slowest viewer's link: a viewer that lost a frame to latest-wins says
+// so (congested, with the rate its writes measured), and the ceiling drops to what that link
+// carries (multiplicatively, once a half second at most); two seconds without a loss and it
+// climbs back, 15 % a second, to the session's own. With a VBV of one frame no frame is then
+// larger than the link carries in one period, so the viewer's frame rate holds; the others
+// keep theirs too (they get the smaller frames, never fewer). One trainee a session, the
+// usual case, makes this the per-viewer rate.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 
@@ -17,7 +27,9 @@ namespace fluoro::server {
 
 class VideoStream {
  public:
+  using Clock = std::chrono::steady_clock;
   static constexpr double kMinKeyGap = 0.25;  // seconds of frames between forced IDRs
+  static constexpr int kMinKbps = 64;         // the lowest ceiling a congested link brings
 
   void want_key();  // any thread
   // Encoder threads: the session streams another format now; a later h264 frame starts a new
@@ -30,9 +42,16 @@ class VideoStream {
   // encoder thread got there first; this one's picture would come after its successor).
   // Throws what the encoder throws (the next picture is then an IDR).
   bool encode(std::uint64_t number, const std::uint8_t* grey, const sim::VideoOptions& o,
-              const std::function<void(const sim::H264Encoder::Unit&)>& send);
+              const std::function<void(const sim::H264Encoder::Unit&)>& send,
+              Clock::time_point now = Clock::now());
+
+  // Any thread: `viewer` lost a frame (its link is slower than the stream); measured_kbps is
+  // what its last writes carried (0: not known).
+  void congested(const void* viewer, double measured_kbps, Clock::time_point now = Clock::now());
+  void forget(const void* viewer);  // it left
 
   std::uint64_t keys() const;  // IDRs made so far
+  int max_kbps() const;        // the ceiling the last picture had (0: none yet)
 
  private:
   mutable std::mutex mutex_;  // a leaf but for `send`'s Viewers::deliver (Viewers' own leaf)
@@ -41,6 +60,12 @@ class VideoStream {
   std::uint64_t since_key_ = 0;  // pictures since the last IDR
   bool wanted_ = true;           // a key frame was asked for and not yet made
   std::uint64_t keys_ = 0;
+  struct Limit {
+    double kbps = 0;
+    Clock::time_point cut, raised;
+  };
+  std::map<const void*, Limit> limits_;  // congested viewers
+  int kbps_ = 0;                         // the ceiling applied last
 };
 
 }  // namespace fluoro::server

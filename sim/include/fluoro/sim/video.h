@@ -38,6 +38,10 @@ class H264Encoder {
 
   const VideoOptions& options() const;
   std::uint64_t pictures() const;  // encoded so far
+  // A new ceiling from the next picture on, in the same stream (no IDR): libx264 reconfigures
+  // its VBV. 0: the options' own.
+  void set_max_kbps(int kbps);
+  int max_kbps() const;  // the ceiling now
 
  private:
   struct Impl;
