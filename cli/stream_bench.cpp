@@ -156,6 +156,7 @@ int cmd_bench_stream(const Options& o) {
   std::vector<Row> rows;
   for (int size : sizes) {
     Row jpeg_clean{size, false, "jpeg"}, jpeg_noisy{size, true, "jpeg"};
+    Row server_noisy{size, true, "uncompressed"};  // the server's own noisy frame: the reference
     Row h264_clean{size, false, "h264"}, h264_noisy{size, true, "h264"};
     sim::VideoOptions v;
     v.width = v.height = size;
@@ -187,6 +188,10 @@ int cmd_bench_stream(const Options& o) {
       const std::vector<std::uint8_t> grain = sim::display_grey(shot.image, eo);
       const std::vector<std::size_t> flat = flat_pixels(ref, size, size);
       const double server_sigma = deviation(grain, ref, flat);
+      server_noisy.ssim.push_back(ssim(ref, grain, size, size));
+      server_noisy.bytes.push_back(double(grain.size()));
+      server_noisy.encode_ms.push_back(0);
+      if (server_sigma > 0) server_noisy.sigma_ratio.push_back(1);
       auto run = [&](const sim::Developed& dev, const std::vector<std::uint8_t>& grey,
                      sim::H264Encoder& enc, protocol::H264Decoder& dec, Row& jr, Row& hr) {
         auto t0 = std::chrono::steady_clock::now();
@@ -211,7 +216,7 @@ int cmd_bench_stream(const Options& o) {
       std::cerr << "\r" << size << "^2 frame " << k + 1 << "/" << frames << std::flush;
     }
     std::cerr << "\n";
-    for (Row* r : {&jpeg_clean, &h264_clean, &jpeg_noisy, &h264_noisy})
+    for (Row* r : {&jpeg_clean, &h264_clean, &server_noisy, &jpeg_noisy, &h264_noisy})
       rows.push_back(std::move(*r));
   }
 

@@ -94,6 +94,9 @@ H264Encoder::H264Encoder(const VideoOptions& o) : impl_(std::make_unique<Impl>()
   av_opt_set(c.priv_data, "preset", "veryfast", 0);
   av_opt_set(c.priv_data, "tune", "zerolatency", 0);
   av_opt_set_int(c.priv_data, "forced-idr", 1, 0);  // a forced key frame is an IDR
+  // No IDR of x264's own at a "scene cut" (noise looks like one to it): key frames come when
+  // the stream starts, when a viewer needs one, and every gop_size.
+  av_opt_set(c.priv_data, "x264-params", "scenecut=0", 0);
   // CRF 0 is lossless, which no VBV bounds: 1 is the best quality a ceiling still holds.
   av_opt_set_double(c.priv_data, "crf", std::clamp(o.crf, 1, 51), 0);
   if (const int e = avcodec_open2(&c, codec, nullptr); e < 0)

@@ -224,5 +224,26 @@ TEST(Video, AViewerThatFallsBehindResumesAtAnIdrAndCostsTheOtherNothing) {
   decode_all(fa);  // and its stream stays decodable through the IDRs made for the slow one
 }
 
+// A session ended while its frames are being encoded: the unit that reaches no viewer must
+// leave the encoder threads free (it once deadlocked both: the session asked its stream for a
+// key frame from inside the stream's lock). Other sessions go on streaming; SIGTERM still ends
+// the daemon.
+TEST(Video, SessionsEndedMidStreamLeaveTheEncodersFree) {
+  Daemon d({});
+  for (int round = 0; round < 6; ++round) {
+    Collector c;
+    SessionSpec spec = small_spec(1024, 30, PixelFormat::h264);
+    spec.effects.noise = true;  // tens of ms on an encoder thread: the session ends inside them
+    auto s = std::make_unique<SessionClient>(d.url(), spec, c.handlers());
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; })) << "round " << round;
+    s->remove();  // DELETE while frames are in flight
+    s.reset();
+  }
+  Collector after;
+  SessionClient s(d.url(), small_spec(128, 20, PixelFormat::h264), after.handlers());
+  EXPECT_TRUE(after.wait([&] { return after.frames.size() >= 10; }))
+      << "a new session got no frames: the encoder threads are stuck";
+}
+
 }  // namespace
 }  // namespace fluoro::test

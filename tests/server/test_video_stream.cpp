@@ -25,7 +25,10 @@ TEST(VideoStream, StartsWithAnIdrAndMakesOneWhenAsked) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  auto send = [&](const sim::H264Encoder::Unit& u) {
+    sent(u);
+    return true;
+  };
   for (std::uint64_t n = 1; n <= 10; ++n) EXPECT_TRUE(v.encode(n, grey.data(), options(), send));
   EXPECT_TRUE(sent.keys[0]);
   for (std::size_t k = 1; k < 10; ++k) EXPECT_FALSE(sent.keys[k]) << k;
@@ -40,7 +43,10 @@ TEST(VideoStream, AFrameBehindOneEncodedAlreadyIsNotEncoded) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
   int sent = 0;
-  auto send = [&](const sim::H264Encoder::Unit&) { ++sent; };
+  auto send = [&](const sim::H264Encoder::Unit&) {
+    ++sent;
+    return true;
+  };
   EXPECT_TRUE(v.encode(6, grey.data(), options(), send));
   EXPECT_FALSE(v.encode(5, grey.data(), options(), send));
   EXPECT_FALSE(v.encode(6, grey.data(), options(), send));
@@ -54,7 +60,10 @@ TEST(VideoStream, AFloodOfRequestsMakesAtMostOneIdrAQuarterSecond) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  auto send = [&](const sim::H264Encoder::Unit& u) {
+    sent(u);
+    return true;
+  };
   for (std::uint64_t n = 1; n <= 100; ++n) {
     v.want_key();
     v.want_key();
@@ -74,14 +83,24 @@ TEST(VideoStream, ANewSizeStartsANewStreamFromAnIdr) {
   VideoStream v;
   std::vector<std::uint8_t> grey(96 * 96, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) { sent(u); };
+  auto send = [&](const sim::H264Encoder::Unit& u) {
+    sent(u);
+    return true;
+  };
   EXPECT_TRUE(v.encode(1, grey.data(), options(64), send));
   EXPECT_TRUE(v.encode(2, grey.data(), options(64), send));
   EXPECT_TRUE(v.encode(3, grey.data(), options(96), send));
   EXPECT_TRUE(v.encode(4, grey.data(), options(96, 30), send));
   EXPECT_EQ(sent.keys, (std::vector<bool>{true, false, true, true}));
-  v.stop();  // frames in another format between: the next h264 frame is an IDR
+  // A unit no viewer took (a later frame went out first): the next is an IDR.
+  EXPECT_TRUE(v.encode(5, grey.data(), options(96, 30), [&](const sim::H264Encoder::Unit& u) {
+    sent(u);
+    return false;
+  }));
   EXPECT_TRUE(v.encode(6, grey.data(), options(96, 30), send));
+  EXPECT_EQ(sent.keys, (std::vector<bool>{true, false, true, true, false, true}));
+  v.stop();  // frames in another format between: the next h264 frame is an IDR
+  EXPECT_TRUE(v.encode(7, grey.data(), options(96, 30), send));
   EXPECT_TRUE(sent.keys.back());
 }
 
@@ -98,6 +117,7 @@ TEST(VideoStream, ACongestedViewerLowersTheCeilingUntilItsLinkKeepsUp) {
   auto send = [&](const sim::H264Encoder::Unit& u) {
     sizes.push_back(u.bytes.size());
     keys.push_back(u.key);
+    return true;
   };
   auto t = VideoStream::Clock::time_point{} + std::chrono::hours(1);
   std::uint64_t n = 0;

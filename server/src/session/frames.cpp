@@ -275,7 +275,7 @@ void Session::finish(Frame& f) {
             out->video = true;
             out->key = u.key;
             finish_message(u.bytes);
-            deliver(out);
+            return deliver(out);
           });
       if (!sent) count_dropped();
       return;
@@ -289,12 +289,10 @@ void Session::finish(Frame& f) {
   deliver(out);
 }
 
-void Session::deliver(const std::shared_ptr<const EncodedFrame>& out) {
-  if (viewers_.deliver(out)) {
-    ++frames_delivered_;
-  } else if (out->video) {
-    video_.want_key();  // encoded but seen by no one (a later frame went out first)
-  }
+bool Session::deliver(const std::shared_ptr<const EncodedFrame>& out) {
+  if (!viewers_.deliver(out)) return false;
+  ++frames_delivered_;
+  return true;
 }
 
 std::string Session::motion_event(const Frame& f) const {

@@ -135,7 +135,8 @@ class Session : public std::enable_shared_from_this<Session> {
   void render_failed(const std::exception& e);
   // Encoder threads: the frame's payloads (unless still) and its message, to the viewers.
   void finish(Frame& f);
-  void deliver(const std::shared_ptr<const EncodedFrame>& out);  // to the viewers, counted
+  // To the viewers, counted; false when none took it (closed, or a later frame went out).
+  bool deliver(const std::shared_ptr<const EncodedFrame>& out);
   // Encoder threads: a recorded frame (unsubtracted, with the shutters' window) to its run.
   void record(const Frame& f, const Image& native, double window_lo, double window_hi, bool mask);
   std::string motion_event(const Frame& f) const;  // the frame's signals (breathing, heartbeat)

@@ -43,7 +43,7 @@ void VideoStream::forget(const void* viewer) {
 }
 
 bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const sim::VideoOptions& o,
-                         const std::function<void(const sim::H264Encoder::Unit&)>& send,
+                         const std::function<bool(const sim::H264Encoder::Unit&)>& send,
                          Clock::time_point now) {
   std::lock_guard lock(mutex_);
   if (number <= last_) return false;
@@ -79,7 +79,7 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
   if (encoder_->max_kbps() != kbps) encoder_->set_max_kbps(kbps);
   kbps_ = kbps;
   const auto gap = std::uint64_t(std::max(1.0, std::ceil(kMinKeyGap * o.fps)));
-  if (wanted_ && since_key_ >= gap) key = true;
+  if ((wanted_ && since_key_ >= gap) || lost_) key = true;
   sim::H264Encoder::Unit u;
   try {
     u = encoder_->encode(grey, key);
@@ -89,11 +89,13 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
   }
   if (u.key) {
     since_key_ = 0;
-    wanted_ = false;
+    wanted_ = lost_ = false;
     ++keys_;
   }
   ++since_key_;
-  send(u);
+  // Seen by no one (a later frame went out first): whoever watches lacks this picture, and the
+  // next one refers to it, so the next is an IDR whatever the gap.
+  if (!send(u)) lost_ = true;
   return true;
 }
 

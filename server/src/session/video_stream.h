@@ -40,9 +40,11 @@ class VideoStream {
   // `send`, both under the stream's lock, so that access units leave in the order they were
   // encoded. False, and nothing encoded, when a later frame has been encoded already (its
   // encoder thread got there first; this one's picture would come after its successor).
+  // `send` says whether any viewer took the unit; when none did, the next picture is an IDR
+  // (a viewer may have missed it). It must not call back into this stream.
   // Throws what the encoder throws (the next picture is then an IDR).
   bool encode(std::uint64_t number, const std::uint8_t* grey, const sim::VideoOptions& o,
-              const std::function<void(const sim::H264Encoder::Unit&)>& send,
+              const std::function<bool(const sim::H264Encoder::Unit&)>& send,
               Clock::time_point now = Clock::now());
 
   // Any thread: `viewer` lost a frame (its link is slower than the stream); measured_kbps is
@@ -59,6 +61,7 @@ class VideoStream {
   std::uint64_t last_ = 0;       // the last frame number encoded
   std::uint64_t since_key_ = 0;  // pictures since the last IDR
   bool wanted_ = true;           // a key frame was asked for and not yet made
+  bool lost_ = false;            // the last unit reached no viewer: the next must be an IDR
   std::uint64_t keys_ = 0;
   struct Limit {
     double kbps = 0;
