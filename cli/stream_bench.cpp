@@ -173,7 +173,7 @@ int cmd_bench_stream(const Options& o) {
     for (int k = 0; k < frames; ++k) {
       const double t = k / fps;
       s.pose.primary_deg = noisy.pose.primary_deg = -deg_per_s * frames / fps / 2 + deg_per_s * t;
-      const auto number = std::uint64_t(k + 1);
+      const std::uint64_t number = std::uint64_t(k) + 1;
       sim::Frame f = sim::render_frame(renderer, vid, s, centre, {t, number});
       Image p = f.render.line_integral;
       const sim::Developed clean =

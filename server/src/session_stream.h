@@ -105,7 +105,7 @@ class SessionStream : public Subscriber {
   std::shared_ptr<Session> session_;
   Slot slot_;  // the TCP connection's place under the caps
   LatestFrame latest_;
-  bool open_ = false;  // joined and not yet left
+  bool open_ = false;      // joined and not yet left
   double write_kbps_ = 0;  // what the link carried while writes waited (0: not yet measured)
 };
 

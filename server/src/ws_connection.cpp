@@ -229,8 +229,8 @@ class WsConnection : public SessionStream,
     ws_.binary(true);
     write_timer_.arm(beast::get_lowest_layer(ws_).socket());
     ws_.async_write(asio::buffer(out_frame_->message),
-                    [self = this->shared_from_this(),
-                     t = std::chrono::steady_clock::now()](beast::error_code ec, std::size_t n) {
+                    [self = this->shared_from_this(), t = std::chrono::steady_clock::now()](
+                        beast::error_code ec, std::size_t n) {
                       self->write_timer_.disarm();
                       if (ec) return self->gone();
                       self->wrote(n, std::chrono::steady_clock::now() - t);
