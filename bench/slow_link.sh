@@ -7,7 +7,7 @@
 #   bash bench/slow_link.sh [--daemon NAME=PATH ...] [--cases "5mbit:512:on 20mbit:1024:on ..."]
 #                           [--fps 20] [--duration 8]
 # A case is RATE:SIZE:NOISE[:SESSIONS[:FORMAT]]; RATE "none" is plain loopback (no tbf, lo's own
-# MTU); FORMAT jpeg (the default) or h264 (each frame decoded by the client).
+# MTU); FORMAT jpeg (the default) or h264.
 # The defaults are issue 29's: 512² with noise through 5 Mbit/s, 1024² with noise through
 # 20 Mbit/s, 512² without noise through 5 Mbit/s, a 20 fps session and a pose every 50 ms.
 set -euo pipefail

@@ -13,7 +13,7 @@ pkgs=(
   libepoxy-dev libglm-dev libegl-dev libegl1 libegl-mesa0 libgl1-mesa-dri   # headless GL
   nlohmann-json3-dev
   libboost-dev libturbojpeg0-dev                # fluorod: Beast/Asio (header-only), JPEG frames
-  libavcodec-dev libavutil-dev                  # H.264 frames (libx264 through libavcodec; clients decode)
+  libx264-dev libavcodec-dev libavutil-dev      # H.264 frames: libx264 encodes, libavcodec decodes (clients)
   libssl-dev                                    # TLS (Boost.Asio SSL)
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)

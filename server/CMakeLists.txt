@@ -30,7 +30,7 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
   COMMENT "Embedding docs/openapi.yaml")
 add_custom_target(fluoro_openapi_json DEPENDS ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
-                       PkgConfig::AVCODEC
+                       PkgConfig::X264
                        OpenSSL::SSL Threads::Threads)
 # fluoro_build_info in /metrics (metrics.cpp alone, so that a new version rebuilds one file).
 set_source_files_properties(src/metrics.cpp PROPERTIES COMPILE_DEFINITIONS

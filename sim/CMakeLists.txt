@@ -1,7 +1,7 @@
 # fluoro_sim: what a frame is made of beyond the line integrals (docs/ARCHITECTURE.md): the
 # state and its rules, devices as tubes, the tube's spectra, exposure and the ABC, the detector
 # chain, physiology, vessel axes, the run header, the one frame function the session,
-# POST /v1/render and `fluoro render` call, and its payloads (JPEG, PNG, raw, H.264). Its own code makes no GL call and uses no Asio or
+# POST /v1/render and `fluoro render` call, and its payloads (JPEG, PNG, raw, H.264 by libx264). Its own code makes no GL call and uses no Asio or
 # Beast: it links the renderer (whose Renderer owns the GL) and the protocol (its messages).
 # The sanitized daemons compile FLUORO_SIM_SOURCES themselves (server/CMakeLists.txt).
 set(FLUORO_SIM_SOURCES
@@ -12,4 +12,4 @@ set(FLUORO_SIM_SOURCES ${FLUORO_SIM_SOURCES} PARENT_SCOPE)
 add_library(fluoro_sim STATIC ${FLUORO_SIM_SOURCES})
 target_include_directories(fluoro_sim PUBLIC include)
 target_link_libraries(fluoro_sim PUBLIC fluoro_renderer fluoro_protocol fluoro_dicom
-                      PRIVATE PkgConfig::TURBOJPEG PkgConfig::AVCODEC)
+                      PRIVATE PkgConfig::TURBOJPEG PkgConfig::X264)
