@@ -17,7 +17,8 @@
 //   the H.264 encoder and its key frames   VideoStream (encoder threads; calls Viewers under it)
 //   recorded runs                          Recorder (encoder threads add, io threads read; leaf)
 //   counters                               atomics
-// Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection).
+// Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection);
+// VideoStream's, then Viewers' (a unit is delivered under it; Subscriber::frame only posts).
 // Every other lock is a leaf: nothing else is locked or called out under it.
 #pragma once
 
