@@ -78,6 +78,15 @@ TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
   EXPECT_EQ(field(R"({"effects":{"blur_px":11}})"), "effects.blur_px");
   EXPECT_EQ(field(R"({"effects":{"collimation":[0,0,0]}})"), "effects.collimation");
   EXPECT_EQ(field(R"({"subtraction":"mask"})"), "subtraction");
+  // h264's ceiling: a whole number of kbit/s in [0, 100000], anything else named.
+  EXPECT_EQ(*parse_session_spec(R"({"format":"h264","video_kbps":2000})").video_kbps, 2000);
+  for (const char* bad :
+       {R"({"video_kbps":-1})", R"({"video_kbps":100001})", R"({"video_kbps":1.5})",
+        R"({"video_kbps":"2000"})", R"({"video_kbps":1e300})", R"({"video_kbps":null})"})
+    EXPECT_EQ(field(bad), "video_kbps") << bad;
+  // Bytes that are not UTF-8 are no JSON at all: the whole body is refused (no field).
+  EXPECT_EQ(field("{\"video_kbps\":\"\xff\xfe\"}"), "");
+  EXPECT_EQ(field(R"({"format":"h265"})"), "format");
 }
 
 // A spec as JSON, to compare whole specs: to_json leaves out every absent field.

@@ -2,6 +2,7 @@
 // order, and key frames when asked, at most one a kMinKeyGap however often.
 #include <gtest/gtest.h>
 
+#include <functional>
 #include <vector>
 
 #include "session/video_stream.h"
@@ -9,9 +10,18 @@
 namespace fluoro::server {
 namespace {
 
+// What the stream handed its viewers: each unit's key flag and size. callback(taken) is the
+// `send` VideoStream::encode calls; taken false: no viewer took the unit.
 struct Sent {
   std::vector<bool> keys;
-  void operator()(const sim::H264Encoder::Unit& u) { keys.push_back(u.key); }
+  std::vector<std::size_t> sizes;
+  std::function<bool(const sim::H264Encoder::Unit&)> callback(bool taken = true) {
+    return [this, taken](const sim::H264Encoder::Unit& u) {
+      keys.push_back(u.key);
+      sizes.push_back(u.bytes.size());
+      return taken;
+    };
+  }
 };
 
 sim::VideoOptions options(int size = 64, double fps = 20) {
@@ -25,10 +35,7 @@ TEST(VideoStream, StartsWithAnIdrAndMakesOneWhenAsked) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) {
-    sent(u);
-    return true;
-  };
+  const auto send = sent.callback();
   for (std::uint64_t n = 1; n <= 10; ++n) EXPECT_TRUE(v.encode(n, grey.data(), options(), send));
   EXPECT_TRUE(sent.keys[0]);
   for (std::size_t k = 1; k < 10; ++k) EXPECT_FALSE(sent.keys[k]) << k;
@@ -42,16 +49,13 @@ TEST(VideoStream, StartsWithAnIdrAndMakesOneWhenAsked) {
 TEST(VideoStream, AFrameBehindOneEncodedAlreadyIsNotEncoded) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
-  int sent = 0;
-  auto send = [&](const sim::H264Encoder::Unit&) {
-    ++sent;
-    return true;
-  };
+  Sent sent;
+  const auto send = sent.callback();
   EXPECT_TRUE(v.encode(6, grey.data(), options(), send));
   EXPECT_FALSE(v.encode(5, grey.data(), options(), send));
   EXPECT_FALSE(v.encode(6, grey.data(), options(), send));
   EXPECT_TRUE(v.encode(7, grey.data(), options(), send));
-  EXPECT_EQ(sent, 2);
+  EXPECT_EQ(sent.keys.size(), 2u);
 }
 
 // A flood of requests (a `keyframe` control each frame, viewers dropping frames) coalesces: at
@@ -60,10 +64,7 @@ TEST(VideoStream, AFloodOfRequestsMakesAtMostOneIdrAQuarterSecond) {
   VideoStream v;
   std::vector<std::uint8_t> grey(64 * 64, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) {
-    sent(u);
-    return true;
-  };
+  const auto send = sent.callback();
   for (std::uint64_t n = 1; n <= 100; ++n) {
     v.want_key();
     v.want_key();
@@ -83,20 +84,14 @@ TEST(VideoStream, ANewSizeStartsANewStreamFromAnIdr) {
   VideoStream v;
   std::vector<std::uint8_t> grey(96 * 96, 100);
   Sent sent;
-  auto send = [&](const sim::H264Encoder::Unit& u) {
-    sent(u);
-    return true;
-  };
+  const auto send = sent.callback();
   EXPECT_TRUE(v.encode(1, grey.data(), options(64), send));
   EXPECT_TRUE(v.encode(2, grey.data(), options(64), send));
   EXPECT_TRUE(v.encode(3, grey.data(), options(96), send));
   EXPECT_TRUE(v.encode(4, grey.data(), options(96, 30), send));
   EXPECT_EQ(sent.keys, (std::vector<bool>{true, false, true, true}));
   // A unit no viewer took (a later frame went out first): the next is an IDR.
-  EXPECT_TRUE(v.encode(5, grey.data(), options(96, 30), [&](const sim::H264Encoder::Unit& u) {
-    sent(u);
-    return false;
-  }));
+  EXPECT_TRUE(v.encode(5, grey.data(), options(96, 30), sent.callback(false)));
   EXPECT_TRUE(v.encode(6, grey.data(), options(96, 30), send));
   EXPECT_EQ(sent.keys, (std::vector<bool>{true, false, true, true, false, true}));
   v.stop();  // frames in another format between: the next h264 frame is an IDR
@@ -112,13 +107,10 @@ TEST(VideoStream, ACongestedViewerLowersTheCeilingUntilItsLinkKeepsUp) {
   o.max_kbps = 4000;  // 25 kB a frame
   std::vector<std::uint8_t> noise(256 * 256);
   std::uint32_t x = 3;
-  std::vector<std::size_t> sizes;
-  std::vector<bool> keys;
-  auto send = [&](const sim::H264Encoder::Unit& u) {
-    sizes.push_back(u.bytes.size());
-    keys.push_back(u.key);
-    return true;
-  };
+  Sent sent;
+  const auto send = sent.callback();
+  const std::vector<std::size_t>& sizes = sent.sizes;
+  const std::vector<bool>& keys = sent.keys;
   auto t = VideoStream::Clock::time_point{} + std::chrono::hours(1);
   std::uint64_t n = 0;
   auto frames = [&](int count) {
