@@ -247,6 +247,10 @@ int cmd_render(const Options& o) {
     throw UsageError("give exactly one of --volume PATH or --phantom");
   if (spec.subtraction && *spec.subtraction != protocol::Subtraction::off)
     throw UsageError("the spec's subtraction needs a session's mask: leave it off here");
+  if (spec.effects.temporal_filter.value_or(0) > 0 && !o.has("--sweep"))
+    throw UsageError(
+        "the spec's effects.temporal_filter filters a run: give --sweep (its first frame starts "
+        "the filter), or leave it 0 here");
 
   const std::string method_name = o.str("--method").value_or(spec.method.value_or("raymarch"));
   const bool cpu_ref = method_name == "trilinear-ref" || method_name == "analytic";
@@ -347,6 +351,7 @@ int cmd_render(const Options& o) {
   const int first = o.integer("--frame").value_or(1);
   if (first < 1) throw UsageError("--frame: a frame number from 1");
   const glm::dvec3 centre = volume->grid.box_centre_lps();
+  sim::TemporalFilter history;  // a sweep is a run: effects.temporal_filter filters it in order
   for (int k = 0; k < count; ++k) {
     s.pose.primary_deg = count > 1 ? from + (to - from) * k / (count - 1) : from;
     const std::uint64_t number = std::uint64_t(first) + std::uint64_t(k);
@@ -373,7 +378,8 @@ int cmd_render(const Options& o) {
     const sim::FramePlan& plan = f.plan;
     const RenderResult& timing = f.render;  // its times and step (its image is developed)
     const DoseRate pulse = f.exposure.pulse;
-    sim::Developed d = sim::develop(std::move(f.render.line_integral), s, f.exposure, number);
+    sim::Developed d =
+        sim::develop(std::move(f.render.line_integral), s, f.exposure, number, &history);
     DisplayOptions shown = display;
     if (window) {
       shown.window_lo = window->x, shown.window_hi = window->y;

@@ -13,6 +13,7 @@
 #include <numeric>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "commands.h"
@@ -82,6 +83,20 @@ double ssim(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>&
   return total / double(n);
 }
 
+// The signal's SSIM: both images smoothed by the same Gaussian (sigma 1.5 px) first, which takes
+// the grain down fivefold and leaves what the noise is laid over.
+double signal_ssim(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b, int w,
+                   int h) {
+  auto smooth = [&](const std::vector<std::uint8_t>& img) {
+    const auto g = gauss(std::vector<double>(img.begin(), img.end()), w, h);
+    std::vector<std::uint8_t> out(g.size());
+    for (std::size_t i = 0; i < g.size(); ++i)
+      out[i] = std::uint8_t(std::clamp(std::lround(g[i]), 0L, 255L));
+    return out;
+  };
+  return ssim(smooth(a), smooth(b), w, h);
+}
+
 // The pixels where the noise-free display is flat (its 3 x 3 neighbourhood within one grey
 // level, off the frame's edge): where the noise is measured.
 std::vector<std::size_t> flat_pixels(const std::vector<std::uint8_t>& ref, int w, int h) {
@@ -111,10 +126,12 @@ double deviation(const std::vector<std::uint8_t>& img, const std::vector<std::ui
 }
 
 struct Row {
+  Row(int size_, bool noise_, std::string format_)
+      : size(size_), noise(noise_), format(std::move(format_)) {}
   int size = 0;
   bool noise = false;
   std::string format;
-  std::vector<double> bytes, encode_ms, ssim, sigma_ratio;
+  std::vector<double> bytes, encode_ms, ssim, signal, sigma_ratio, sigma_grey;
   int keys = 0;
 };
 
@@ -134,7 +151,8 @@ std::vector<int> size_list(const std::string& s) {
 }  // namespace
 
 int cmd_bench_stream(const Options& o) {
-  o.allow_only({"--dims", "--sizes", "--frames", "--deg-per-s", "--kbps", "--fps"});
+  o.allow_only({"--dims", "--sizes", "--frames", "--deg-per-s", "--kbps", "--fps",
+                "--temporal-filter", "--crf"});
   Options phantom_flags({"--dims", o.str("--dims").value_or("128,128,118")}, {});
   const std::vector<int> sizes = size_list(o.str("--sizes").value_or("512,1024"));
   const int frames = o.integer("--frames").value_or(60);
@@ -145,6 +163,10 @@ int cmd_bench_stream(const Options& o) {
   if (kbps < 0 || kbps > 100000) throw UsageError("--kbps must be in 0..100000 (0: by the area)");
   const double fps = o.number("--fps").value_or(30);
   if (!(fps >= 1 && fps <= 60)) throw UsageError("--fps must be in 1..60");
+  const int crf = o.integer("--crf").value_or(0);
+  if (crf < 0 || crf > 51) throw UsageError("--crf must be in 0..51 (0: the session's choice)");
+  const double weight = o.number("--temporal-filter").value_or(0);
+  if (!(weight >= 0 && weight <= 0.95)) throw UsageError("--temporal-filter must be in 0..0.95");
 
   Phantom shapes;
   auto volume = std::make_shared<Volume>(phantom_volume(phantom_flags, shapes));
@@ -162,11 +184,18 @@ int cmd_bench_stream(const Options& o) {
     v.width = v.height = size;
     v.fps = fps;
     v.max_kbps = kbps;
-    sim::H264Encoder enc_clean(v), enc_noisy(v);
+    v.crf = crf;
+    sim::VideoOptions grain = v;
+    grain.grain = true;  // as a session encodes a noisy stream
+    sim::H264Encoder enc_clean(v), enc_noisy(grain);
     protocol::H264Decoder dec_clean, dec_noisy;
     sim::SessionState s;
     s.fps = fps;
     s.detector.cols = s.detector.rows = size;
+    // Both filtered alike, so that the clean frame lags as the noisy one does and the two
+    // differ by the (filtered) noise alone.
+    s.effects.temporal_filter = weight;
+    sim::TemporalFilter clean_history, noisy_history;
     sim::SessionState noisy = s;
     noisy.effects.noise = true;
     noisy.effects.noise_seed = 1;
@@ -177,8 +206,9 @@ int cmd_bench_stream(const Options& o) {
       sim::Frame f = sim::render_frame(renderer, vid, s, centre, {t, number});
       Image p = f.render.line_integral;
       const sim::Developed clean =
-          sim::develop(std::move(f.render.line_integral), s, f.exposure, number);
-      const sim::Developed shot = sim::develop(std::move(p), noisy, f.exposure, number);
+          sim::develop(std::move(f.render.line_integral), s, f.exposure, number, &clean_history);
+      const sim::Developed shot =
+          sim::develop(std::move(p), noisy, f.exposure, number, &noisy_history);
       // Both shown through the noise-free frame's window, so that they differ by the noise alone.
       DisplayOptions d;
       d.window_lo = clean.window_lo, d.window_hi = clean.window_hi;
@@ -189,9 +219,13 @@ int cmd_bench_stream(const Options& o) {
       const std::vector<std::size_t> flat = flat_pixels(ref, size, size);
       const double server_sigma = deviation(grain, ref, flat);
       server_noisy.ssim.push_back(ssim(ref, grain, size, size));
+      server_noisy.signal.push_back(signal_ssim(ref, grain, size, size));
       server_noisy.bytes.push_back(double(grain.size()));
       server_noisy.encode_ms.push_back(0);
-      if (server_sigma > 0) server_noisy.sigma_ratio.push_back(1);
+      if (server_sigma > 0) {
+        server_noisy.sigma_ratio.push_back(1);
+        server_noisy.sigma_grey.push_back(server_sigma);
+      }
       auto run = [&](const sim::Developed& dev, const std::vector<std::uint8_t>& grey,
                      sim::H264Encoder& enc, protocol::H264Decoder& dec, Row& jr, Row& hr) {
         auto t0 = std::chrono::steady_clock::now();
@@ -208,6 +242,7 @@ int cmd_bench_stream(const Options& o) {
           throw std::runtime_error("bench-stream: frame " + std::to_string(k + 1) +
                                    " did not decode");
         hr.ssim.push_back(ssim(ref, pic->grey, size, size));
+        if (&dev == &shot) hr.signal.push_back(signal_ssim(ref, pic->grey, size, size));
         if (server_sigma > 0)
           hr.sigma_ratio.push_back(deviation(pic->grey, ref, flat) / server_sigma);
       };
@@ -220,24 +255,29 @@ int cmd_bench_stream(const Options& o) {
       rows.push_back(std::move(*r));
   }
 
-  std::printf("\n%d frames a size, %.0f fps, the C-arm turning %.1f deg/s; h264 ceiling %s\n\n",
-              frames, fps, deg_per_s,
-              kbps ? (std::to_string(kbps) + " kbit/s").c_str() : "by the area");
+  std::printf(
+      "\n%d frames a size, %.0f fps, the C-arm turning %.1f deg/s; h264 ceiling %s, CRF %s; "
+      "temporal filter %.2f\n\n",
+      frames, fps, deg_per_s, kbps ? (std::to_string(kbps) + " kbit/s").c_str() : "by the area",
+      crf ? std::to_string(crf).c_str() : "the session's", weight);
   std::printf(
       "| detector | noise | format | kB/frame (median) | Mbit/s (mean) | SSIM vs noise-free (mean, "
-      "min) | noise sigma / server's | encode ms (median) | key frames |\n");
-  std::printf("| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
+      "min) | signal SSIM (mean) | noise sigma / server's | encode ms (median) | key frames |\n");
+  std::printf("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n");
   for (const Row& r : rows) {
     const double mbit = mean(r.bytes) * 8 * fps / 1e6;
-    char quality[64] = "not decoded here", sigma[32] = "";
+    char quality[64] = "not decoded here", sigma[64] = "", signal[32] = "";
+    if (!r.signal.empty()) std::snprintf(signal, sizeof signal, "%.4f", mean(r.signal));
     if (!r.ssim.empty())
       std::snprintf(quality, sizeof quality, "%.4f, %.4f", mean(r.ssim),
                     *std::min_element(r.ssim.begin(), r.ssim.end()));
     if (!r.sigma_ratio.empty() && r.noise)
       std::snprintf(sigma, sizeof sigma, "%.2f", median(r.sigma_ratio));
-    std::printf("| %d² | %s | %s | %.2f | %.3f | %s | %s | %.2f | %s |\n", r.size,
+    if (!r.sigma_grey.empty())  // the server's own: in grey levels
+      std::snprintf(sigma, sizeof sigma, "1 (%.2f grey levels)", median(r.sigma_grey));
+    std::printf("| %d² | %s | %s | %.2f | %.3f | %s | %s | %s | %.2f | %s |\n", r.size,
                 r.noise ? "on" : "off", r.format.c_str(), median(r.bytes) / 1e3, mbit, quality,
-                sigma, median(r.encode_ms),
+                signal, sigma, median(r.encode_ms),
                 r.format == "h264" ? std::to_string(r.keys).c_str() : "");
   }
   return 0;

@@ -546,6 +546,7 @@ components:
         scatter: {type: boolean}
         grid: {type: boolean}
         collimation: {$ref: './openapi.yaml#/components/schemas/EffectsSetting/properties/collimation'}
+        temporal_filter: {$ref: './openapi.yaml#/components/schemas/EffectsSetting/properties/temporal_filter'}
         noise_seed: {$ref: './openapi.yaml#/components/schemas/EffectsSetting/properties/noise_seed'}
     SubtractionControl:
       type: object

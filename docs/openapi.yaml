@@ -1342,6 +1342,7 @@ components:
           items: {type: number, minimum: 0, maximum: 0.45}
           minItems: 4
           maxItems: 4
+        temporal_filter: {type: number, minimum: 0, maximum: 0.95, description: "Recursive temporal filtering's weight w: frame n shows w times the last shown plus (1 - w) times its own, in the log domain (a session's frames only: a one-shot render refuses it). 0: off."}
         noise_seed:
           description: 'Frame n''s noise drawn from this seed and n: the same in a session, a one-shot render and `fluoro render --spec`. Absent: from n alone.'
           type: integer
@@ -1687,7 +1688,7 @@ components:
         effects:
           type: object
           additionalProperties: false
-          required: [noise, blur_px, scatter_spr, scatter, grid, scatter_model, collimation, noise_seed]
+          required: [noise, blur_px, scatter_spr, scatter, grid, scatter_model, collimation, temporal_filter, noise_seed]
           properties:
             noise: {type: boolean}
             blur_px: {$ref: '#/components/schemas/EffectsSetting/properties/blur_px'}
@@ -1704,6 +1705,7 @@ components:
                 spr_no_grid: {type: number, minimum: 0}
                 spr: {type: number, minimum: 0}
             collimation: {$ref: '#/components/schemas/EffectsSetting/properties/collimation'}
+            temporal_filter: {$ref: '#/components/schemas/EffectsSetting/properties/temporal_filter'}
             noise_seed:
               description: The seed, or null when none was given.
               type: [integer, 'null']

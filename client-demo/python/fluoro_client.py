@@ -551,10 +551,13 @@ class Session:
 
     def effects(self, noise: bool | None = None, blur_px: float | None = None,
                 scatter_spr: float | None = None, scatter: bool | None = None,
-                grid: bool | None = None, collimation: Sequence[float] | None = None) -> int:
+                grid: bool | None = None, collimation: Sequence[float] | None = None,
+                temporal_filter: float | None = None) -> int:
+        """temporal_filter: recursive filtering's weight in [0, 0.95] (0: off)."""
         return self.send("effects", **_present(noise=noise, blur_px=blur_px,
                                                scatter_spr=scatter_spr, scatter=scatter,
-                                               grid=grid, collimation=collimation))
+                                               grid=grid, collimation=collimation,
+                                               temporal_filter=temporal_filter))
 
     def subtraction(self, mode: str) -> int:
         """off, dsa or roadmap."""

@@ -173,6 +173,10 @@ void Server::render_once(const Request& req, Reply reply) {
     throw ApiError(ErrorCode::bad_request, "subtraction",
                    "a one-shot render is one native frame: subtraction needs a session's mask "
                    "(an earlier frame); leave it off here");
+  if (spec.effects.temporal_filter.value_or(0) > 0)
+    throw ApiError(ErrorCode::bad_request, "effects.temporal_filter",
+                   "a one-shot render is one frame: the recursive filter needs a session's "
+                   "earlier frames; leave it 0 here");
   std::uint64_t number = 1;
   const auto query = parse_query(req.query);
   if (auto f = query.find("frame"); f != query.end()) {
@@ -210,7 +214,7 @@ void Server::render_once(const Request& req, Reply reply) {
       try {
         const sim::Developed d = sim::develop(std::move(*f), s, at.number);
         const sim::EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo,
-                                   d.window_hi};
+                                   d.window_hi, s.effects.noise};
         const auto bytes = sim::encode_payload(d.image, s.display.format, o);
         auto numbers = [](const auto& list) {
           std::string out;

@@ -55,7 +55,22 @@ Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_i
   return e;
 }
 
-Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_t number) {
+void TemporalFilter::apply(Image& img, double weight, std::uint64_t number) {
+  std::lock_guard lock(mutex_);
+  if (last_.cols == img.cols && last_.rows == img.rows && number_ != 0) {
+    const double w = std::clamp(weight, 0.0, 1.0);
+    for (std::size_t k = 0; k < img.px.size(); ++k) img.px[k] += w * (last_.px[k] - img.px[k]);
+  } else {
+    number_ = 0;  // another size: this frame starts the history
+  }
+  if (number > number_) {
+    last_ = img;
+    number_ = number;
+  }
+}
+
+Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_t number,
+                  TemporalFilter* history) {
   const EffectsState& fx = s.effects;
   Acquisition a;
   a.collimation = fx.collimation;
@@ -66,6 +81,7 @@ Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_
   Developed d;
   d.image = a.any() ? acquire(p, a, s.detector.width_mm / s.detector.cols, noise_seed(s, number))
                     : std::move(p);
+  if (history && fx.temporal_filter > 0) history->apply(d.image, fx.temporal_filter, number);
   if (fx.collimation.any()) {
     const auto w = field_window(d.image, fx.collimation);
     d.window_lo = w[0];
@@ -108,8 +124,8 @@ Frame render_frame(Renderer& r, int volume_id, const SessionState& s, glm::dvec3
   return f;
 }
 
-Developed develop(Frame&& f, const SessionState& s, std::uint64_t number) {
-  return develop(std::move(f.render.line_integral), s, f.exposure, number);
+Developed develop(Frame&& f, const SessionState& s, std::uint64_t number, TemporalFilter* history) {
+  return develop(std::move(f.render.line_integral), s, f.exposure, number, history);
 }
 
 }  // namespace fluoro::sim

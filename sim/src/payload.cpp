@@ -83,6 +83,7 @@ std::vector<std::uint8_t> encode_payload(const Image& p, protocol::PixelFormat f
     VideoOptions v;
     v.width = p.cols;
     v.height = p.rows;
+    v.grain = o.grain;
     H264Encoder one(v);
     return one.encode(display_grey(p, o).data(), true).bytes;
   }

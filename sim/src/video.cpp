@@ -13,7 +13,13 @@ namespace fluoro::sim {
 int video_max_kbps(const VideoOptions& o) {
   if (o.max_kbps > 0) return o.max_kbps;
   const double mpx = double(o.width) * double(o.height) / 1e6;
-  return std::max(kMinAutoKbps, int(std::lround(kAutoKbpsPerMpx * mpx * o.fps / 30)));
+  const double per_mpx = o.grain ? kGrainKbpsPerMpx : kAutoKbpsPerMpx;
+  return std::max(kMinAutoKbps, int(std::lround(per_mpx * mpx * o.fps / 30)));
+}
+
+int video_crf(const VideoOptions& o) {
+  if (o.crf == 0) return o.grain ? kGrainCrf : kDefaultCrf;
+  return std::clamp(o.crf, 1, 51);
 }
 
 struct H264Encoder::Impl {
@@ -65,8 +71,7 @@ H264Encoder::H264Encoder(const VideoOptions& o) : impl_(std::make_unique<Impl>()
   p.b_annexb = 1;
   p.i_log_level = X264_LOG_NONE;  // failures are said in the exceptions below
   p.rc.i_rc_method = X264_RC_CRF;
-  // CRF 0 is lossless, which no VBV bounds: 1 is the best quality a ceiling still holds.
-  p.rc.f_rf_constant = float(std::clamp(o.crf, 1, 51));
+  p.rc.f_rf_constant = float(video_crf(o));
   m.ceiling(video_max_kbps(o));
   if (x264_param_apply_profile(&p, "high") < 0)
     throw std::runtime_error("H.264: libx264 refused the High profile");

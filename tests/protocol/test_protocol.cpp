@@ -77,6 +77,13 @@ TEST(Protocol, SessionSpecsCarryTheBeamTheEffectsAndSubtraction) {
   EXPECT_EQ(field(R"({"beam":{"kvp":200}})"), "beam.kvp");
   EXPECT_EQ(field(R"({"effects":{"blur_px":11}})"), "effects.blur_px");
   EXPECT_EQ(field(R"({"effects":{"collimation":[0,0,0]}})"), "effects.collimation");
+  EXPECT_EQ(*parse_session_spec(R"({"effects":{"temporal_filter":0.9}})").effects.temporal_filter,
+            0.9);
+  for (const char* bad :
+       {R"({"effects":{"temporal_filter":0.96}})", R"({"effects":{"temporal_filter":-0.1}})",
+        R"({"effects":{"temporal_filter":"0.5"}})", R"({"effects":{"temporal_filter":1e300}})",
+        R"({"effects":{"temporal_filter":null}})"})
+    EXPECT_EQ(field(bad), "effects.temporal_filter") << bad;
   EXPECT_EQ(field(R"({"subtraction":"mask"})"), "subtraction");
   // h264's ceiling: a whole number of kbit/s in [0, 100000], anything else named.
   EXPECT_EQ(*parse_session_spec(R"({"format":"h264","video_kbps":2000})").video_kbps, 2000);

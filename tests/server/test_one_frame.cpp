@@ -106,7 +106,9 @@ TEST(OneFrame, ASpecGivesTheSameImageInASessionAOneShotRenderAndTheCli) {
     EXPECT_LT(to_cli, 1e-4);
     if (name == "plain") plain_image = streamed;
     // Each spec's image is its own: the effects, devices and beam all show.
-    if (name != "plain") EXPECT_GT(rel_rms(streamed, plain_image), 1e-2);
+    if (name != "plain") {
+      EXPECT_GT(rel_rms(streamed, plain_image), 1e-2);
+    }
   }
   // A seed draws frame n's noise: another frame number, other noise.
   EXPECT_GT(rel_rms(one_shot(d, noisy, 4), one_shot(d, noisy, 3)), 1e-3);
@@ -118,6 +120,10 @@ TEST(OneFrame, AOneShotRefusesWhatNeedsASessionAndABadFrameNumber) {
   dsa.subtraction = protocol::Subtraction::dsa;
   EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/render", protocol::to_json(dsa))),
             (std::pair<int, std::string>{400, "subtraction"}));
+  SessionSpec filtered = small_spec(32, 5, protocol::PixelFormat::float32);
+  filtered.effects.temporal_filter = 0.5;
+  EXPECT_EQ(refusal(http_request(d.url(), "POST", "/v1/render", protocol::to_json(filtered))),
+            (std::pair<int, std::string>{400, "effects.temporal_filter"}));
   for (const char* bad : {"0", "-3", "1.5", "nan", "1e30", "x"})
     EXPECT_EQ(refusal(http_request(d.url(), "POST", std::string("/v1/render?frame=") + bad,
                                    R"({"detector":{"cols":16,"rows":16}})")),
@@ -129,6 +135,62 @@ TEST(OneFrame, AOneShotRefusesWhatNeedsASessionAndABadFrameNumber) {
   pedal.record = true;
   pedal.stream = protocol::StreamMode::pedal;
   EXPECT_EQ(http_request(d.url(), "POST", "/v1/render", protocol::to_json(pedal)).status, 200);
+}
+
+// The recursive filter runs over a run: a session's frames 1..4 are the CLI's sweep of four
+// frames at the same pose, frame by frame, and the filter shows (the noise falls).
+TEST(OneFrame, ATemporallyFilteredSessionIsTheCliSweepFrameByFrame) {
+  Daemon d({});
+  SessionSpec spec = small_spec(96, 5, protocol::PixelFormat::float32);
+  spec.pose.primary_deg = 25;
+  spec.effects.noise = true;
+  spec.effects.noise_seed = 20261224;
+  spec.effects.temporal_filter = 0.75;
+  Collector c;
+  SessionClient session(d.url(), spec, c.handlers());
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 4; }, 20s)) << c.frames.size();
+  const fs::path dir = scratch("one_frame");
+  const fs::path spec_file = dir / "filtered.json", out = dir / "filtered.tif";
+  std::ofstream(spec_file) << protocol::to_json(spec);
+  const std::string cli = std::string(FLUORO_CLI_PATH) +
+                          " render --phantom --dims 128x128x118 --spec " + spec_file.string() +
+                          " --quantity line-integral --frame 1";
+  const std::string log = " > " + (dir / "filtered.log").string() + " 2>&1";
+  // One frame alone cannot be filtered: the CLI says so (exit 2, a usage error).
+  EXPECT_EQ(WEXITSTATUS(std::system((cli + " --out " + out.string() + log).c_str())), 2);
+  ASSERT_EQ(std::system((cli + " --sweep 25:25:4 --out " + out.string() + log).c_str()), 0);
+  std::vector<float> first;
+  for (int k = 0; k < 4; ++k) {
+    SCOPED_TRACE(k + 1);
+    // Every frame reached the encoder (a frame superseded there would leave the filter's
+    // history short of it): the numbers run 1, 2, 3, 4.
+    ASSERT_EQ(c.frames[std::size_t(k)].header.frame, std::uint64_t(k + 1));
+    const auto streamed = floats(c.frames[std::size_t(k)].payload);
+    char name[32];
+    std::snprintf(name, sizeof name, "filtered_%03d.tif", k);
+    const Image swept = read_image((dir / name).string());
+    const std::vector<float> cli_frame(swept.px.begin(), swept.px.end());
+    ASSERT_EQ(cli_frame.size(), streamed.size());
+    EXPECT_LT(rel_rms(cli_frame, streamed), 1e-4);
+    if (k == 0) first = streamed;
+  }
+  // The fourth frame's grain against the first's (unfiltered): the filter's
+  // sqrt(w^6 + (1 - w^6) (1 - w) / (1 + w)) = 0.54 for w = 0.75 three frames on, over the
+  // pixels' differences from the noise-free frame a one-shot render gives.
+  SessionSpec clean = spec;
+  clean.effects.noise = false;
+  clean.effects.temporal_filter = 0;
+  const auto truth = one_shot(d, clean, 4);
+  auto grain = [&](const std::vector<float>& img) {
+    double ss = 0;
+    for (std::size_t k = 0; k < img.size(); ++k) ss += (img[k] - truth[k]) * (img[k] - truth[k]);
+    return std::sqrt(ss / double(img.size()));
+  };
+  const double ratio = grain(floats(c.frames[3].payload)) / grain(first);
+  const double w6 = std::pow(0.75, 6);
+  std::printf("grain of frame 4 / frame 1: %.3f (predicted %.3f)\n", ratio,
+              std::sqrt(w6 + (1 - w6) * 0.25 / 1.75));
+  EXPECT_NEAR(ratio, std::sqrt(w6 + (1 - w6) * 0.25 / 1.75), 0.05);
 }
 
 }  // namespace

@@ -178,6 +178,9 @@ TEST(Server, EveryPixelFormatArrivesAsDocumented) {
         EXPECT_GE(*std::min_element(v.begin(), v.end()), 0.0f);
         break;
       }
+      case PixelFormat::h264:  // not in this list: tests/server/test_video.cpp
+        ADD_FAILURE() << "h264 is tested in test_video.cpp";
+        break;
     }
   }
 }

@@ -26,10 +26,13 @@ protocol::Picture decode_all(const std::vector<protocol::ReceivedFrame>& frames)
   for (std::size_t k = 0; k < frames.size(); ++k) {
     const auto& f = frames[k];
     EXPECT_EQ(f.header.format, PixelFormat::h264);
-    if (k == 0) EXPECT_TRUE(key(f)) << "a viewer's first frame must be an IDR";
-    if (k > 0 && f.header.frame != frames[k - 1].header.frame + 1)
+    if (k == 0) {
+      EXPECT_TRUE(key(f)) << "a viewer's first frame must be an IDR";
+    }
+    if (k > 0 && f.header.frame != frames[k - 1].header.frame + 1) {
       EXPECT_TRUE(key(f)) << "frame " << f.header.frame << " follows " << frames[k - 1].header.frame
                           << " but is no IDR";
+    }
     auto pic =
         dec.decode(f.payload.data(), f.payload.size(), int(f.header.width), int(f.header.height));
     EXPECT_TRUE(pic) << "frame " << f.header.frame << " gave no picture";

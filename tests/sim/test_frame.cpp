@@ -2,6 +2,8 @@
 // detector chain leaves a frame without effects untouched to the bit, and the noise of frame n
 // is the same wherever it is drawn when the spec has a seed. The three callers (a session,
 // POST /v1/render, fluoro render) agreeing end to end: tests/server/test_one_frame.cpp.
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "fluoro/renderer/compare.h"
@@ -99,6 +101,66 @@ TEST(Frame, AFramesMotionIsItsPhaseAtItsTime) {
   const FramePlan p = plan_frame(s, glm::dvec3(0), at1, nullptr, {}, 1.0);
   EXPECT_TRUE(p.settings.motion.active());
   EXPECT_NEAR(p.settings.motion.inhale, *at1.breathing_signal, 1e-12);
+}
+
+// Recursive temporal filtering (effects.temporal_filter): a flat field's noise falls to
+// sqrt((1 - w) / (1 + w)) of its sigma once settled, its mean stays, and a step reaches
+// 1 - w^k of its height after k frames.
+double mean_of(const Image& img) {
+  double s = 0;
+  for (double v : img.px) s += v;
+  return s / double(img.px.size());
+}
+double sigma_of(const Image& img) {
+  const double m = mean_of(img);
+  double ss = 0;
+  for (double v : img.px) ss += (v - m) * (v - m);
+  return std::sqrt(ss / double(img.px.size() - 1));
+}
+
+TEST(TemporalFilter, NoiseFallsAsTheWeightSaysAndTheMeanStays) {
+  SessionState s = small(96);
+  s.effects.noise = true;
+  s.effects.noise_seed = 7;
+  Exposed e;
+  e.pulse.photons_per_pixel = 2000;  // 271 photons behind p = 2: sigma of p about 0.061
+  const Image flat(96, 96, 2.0);
+  const Image raw = develop(flat, s, e, 40).image;
+  const double sigma0 = sigma_of(raw);
+  EXPECT_NEAR(sigma0, 1 / std::sqrt(2000 * std::exp(-2.0)), 0.004);
+  for (double w : {0.5, 0.75, 0.9}) {
+    SCOPED_TRACE(w);
+    s.effects.temporal_filter = w;
+    TemporalFilter history;
+    Image last;
+    for (std::uint64_t n = 1; n <= 80; ++n) last = develop(flat, s, e, n, &history).image;
+    // After 80 frames the transient's share (w^160) is gone even at w = 0.9.
+    EXPECT_NEAR(sigma_of(last) / sigma0, std::sqrt((1 - w) / (1 + w)), 0.04);
+    EXPECT_NEAR(mean_of(last), mean_of(raw), 0.002);
+  }
+}
+
+TEST(TemporalFilter, AStepSettlesAsOneMinusWToTheKAndOrderAndSizeAreKept) {
+  SessionState s = small(16);
+  s.effects.temporal_filter = 0.6;
+  const Exposed e;
+  TemporalFilter history;
+  for (std::uint64_t n = 1; n <= 3; ++n)
+    EXPECT_DOUBLE_EQ(develop(Image(16, 16, 1.0), s, e, n, &history).image.px[5], 1.0);
+  for (int k = 1; k <= 6; ++k) {  // p steps from 1 to 2 at frame 4: 2 - 0.6^k after k frames
+    const Image y = develop(Image(16, 16, 2.0), s, e, std::uint64_t(3 + k), &history).image;
+    EXPECT_NEAR(y.px[77], 2 - std::pow(0.6, k), 1e-12) << k;
+  }
+  const double settled = 2 - std::pow(0.6, 6);  // frame 9's
+  // A late frame (number 8, after 9) is filtered against the newest and not kept.
+  EXPECT_NEAR(develop(Image(16, 16, 0.0), s, e, 8, &history).image.px[0], 0.6 * settled, 1e-12);
+  EXPECT_NEAR(develop(Image(16, 16, 2.0), s, e, 10, &history).image.px[0], 0.6 * settled + 0.4 * 2,
+              1e-12);
+  // Another size starts afresh; no history (a one-shot render) and weight 0 show the frame.
+  EXPECT_DOUBLE_EQ(develop(Image(8, 8, 3.0), s, e, 11, &history).image.px[0], 3.0);
+  EXPECT_DOUBLE_EQ(develop(Image(16, 16, 5.0), s, e, 12).image.px[0], 5.0);
+  s.effects.temporal_filter = 0;
+  EXPECT_DOUBLE_EQ(develop(Image(8, 8, 4.0), s, e, 13, &history).image.px[0], 4.0);
 }
 
 }  // namespace

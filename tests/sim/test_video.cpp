@@ -52,7 +52,9 @@ TEST(Video, EachPictureIsOneAccessUnitThatDecodesToItself) {
     const H264Encoder::Unit u = enc.encode(src.data(), false);
     ASSERT_FALSE(u.bytes.empty());
     EXPECT_EQ(u.key, k == 0) << "picture " << k;
-    if (k == 0) EXPECT_TRUE(starts_with_sps(u.bytes));
+    if (k == 0) {
+      EXPECT_TRUE(starts_with_sps(u.bytes));
+    }
     const auto pic = dec.decode(u.bytes.data(), u.bytes.size(), o.width, o.height);
     ASSERT_TRUE(pic) << "picture " << k << " held back: the stream must have no delay";
     ASSERT_EQ(pic->grey.size(), src.size());
@@ -70,7 +72,9 @@ TEST(Video, AForcedKeyFrameIsAnIdrADecoderCanStartFrom) {
   EXPECT_TRUE(units[7].key);
   EXPECT_TRUE(starts_with_sps(units[7].bytes));
   for (int k = 1; k < 12; ++k)
-    if (k != 7) EXPECT_FALSE(units[k].key) << k;
+    if (k != 7) {
+      EXPECT_FALSE(units[k].key) << k;
+    }
   // A viewer that joins at the IDR decodes from there on.
   protocol::H264Decoder late;
   for (int k = 7; k < 12; ++k) {
@@ -116,7 +120,9 @@ TEST(Video, TheCeilingHoldsEveryPictureToOneFramesShare) {
     for (auto& v : noise) v = std::uint8_t((x = x * 1664525u + 1013904223u) >> 24);
     const auto u = enc.encode(noise.data(), false);
     total += double(u.bytes.size());
-    if (k > 0) EXPECT_LT(u.bytes.size(), 2 * 2500u) << "picture " << k;
+    if (k > 0) {
+      EXPECT_LT(u.bytes.size(), 2 * 2500u) << "picture " << k;
+    }
   }
   EXPECT_LT(total * 8 / 1000, 1.2 * 600) << "kbit over a second (30 frames) of pure noise";
   EXPECT_EQ(video_max_kbps(o), 600);
@@ -125,6 +131,15 @@ TEST(Video, TheCeilingHoldsEveryPictureToOneFramesShare) {
   EXPECT_EQ(video_max_kbps(o), 1049);  // 4 Mbit/s per megapixel at 30 fps
   o.width = o.height = 64;
   EXPECT_EQ(video_max_kbps(o), kMinAutoKbps);
+  // Grain: twice the area's ceiling nearly and a lower CRF; an explicit CRF is kept, within 1..51.
+  o.width = o.height = 512;
+  o.crf = 0;
+  EXPECT_EQ(video_crf(o), kDefaultCrf);
+  o.grain = true;
+  EXPECT_EQ(video_max_kbps(o), 1992);  // 7.6 Mbit/s per megapixel
+  EXPECT_EQ(video_crf(o), kGrainCrf);
+  o.crf = 60;
+  EXPECT_EQ(video_crf(o), 51);
 }
 
 TEST(Video, GarbageBytesAreRefusedOrIgnoredNeverACrash) {

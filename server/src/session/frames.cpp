@@ -53,9 +53,10 @@ Session::Frame Session::plan() {
   if (!f.level.changing) ++frames_still_;  // at rest: full quality (the lock-in's measure)
   f.key =
       FrameKey{f.projection, f.level.settings, s.display, s.effects, f.wants.message, f.wants.jpeg};
-  // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too.
+  // The ABC measures every frame, so its frames are rendered (or reused by the renderer) too;
+  // the temporal filter's frames keep settling after the C-arm stops.
   const bool dynamic = s.effects.noise || boluses || s.subtraction != protocol::Subtraction::off ||
-                       s.tube.abc || full.motion.active();
+                       s.tube.abc || full.motion.active() || s.effects.temporal_filter > 0;
   // A recorded frame needs its pixels (the renderer may still reuse its image).
   const bool may_repeat = !dynamic && !s.recording();
   if (may_repeat) f.still = stills_.find(f.key);
@@ -194,8 +195,10 @@ void Session::finish(Frame& f) {
   protocol::FrameHeader h;
   try {
     if (!f.still) {
-      sim::Developed d = sim::develop(std::move(f.result.line_integral), s, f.exposure, f.number);
-      sim::EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi};
+      sim::Developed d =
+          sim::develop(std::move(f.result.line_integral), s, f.exposure, f.number, &history_);
+      sim::EncodeOptions o{s.display.jpeg_quality, s.display.radiograph, d.window_lo, d.window_hi,
+                           s.effects.noise};
       Image img = std::move(d.image);
       // The roadmap gathers contrast only: never where a device is now (with the PSF's reach).
       const RenderSettings& drawn = f.level.settings;
@@ -269,6 +272,7 @@ void Session::finish(Frame& f) {
       v.height = s.detector.rows;
       v.fps = s.fps;
       v.max_kbps = s.display.video_kbps;
+      v.grain = s.effects.noise;
       const bool sent =
           video_.encode(f.number, f.still->grey.data(), v, [&](const sim::H264Encoder::Unit& u) {
             h.flags = u.key ? protocol::FrameHeader::kKeyFrame : 0;

@@ -40,6 +40,7 @@
 #include "contrast.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/sim/exposure.h"
+#include "fluoro/sim/frame.h"
 #include "fluoro/sim/physiology.h"
 #include "fluoro/sim/state.h"
 #include "quality.h"
@@ -174,6 +175,7 @@ class Session : public std::enable_shared_from_this<Session> {
   Viewers viewers_;
   Injections injections_;
   Subtractor subtractor_;
+  sim::TemporalFilter history_;  // effects.temporal_filter's last frame (encoders; a leaf lock)
   StillCache stills_;
   VideoStream video_;
   sim::ExposureMeter exposure_;

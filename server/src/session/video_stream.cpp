@@ -68,7 +68,7 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
   if (encoder_) {
     const sim::VideoOptions& was = encoder_->options();
     if (was.width != o.width || was.height != o.height || was.fps != o.fps ||
-        was.max_kbps != o.max_kbps || was.crf != o.crf)
+        was.max_kbps != o.max_kbps || was.crf != o.crf || was.grain != o.grain)
       encoder_.reset();  // a new size or rate: a new stream, from an IDR
   }
   if (!encoder_) {

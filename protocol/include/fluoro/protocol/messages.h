@@ -82,6 +82,7 @@ struct Effects {
   std::optional<bool> grid;           // the anti-scatter grid (on by default)
   std::optional<std::array<double, 4>>
       collimation;                          // shutters: left, right, top, bottom shares, [0, 0.45]
+  std::optional<double> temporal_filter;    // recursive filtering's weight, [0, 0.95]; 0: off
   std::optional<std::uint64_t> noise_seed;  // [0, 2^53 - 1]: frame n's noise drawn from it and n
 };
 // Patient motion (docs/PHYSICS.md, "Patient motion"); absent fields keep their value, each

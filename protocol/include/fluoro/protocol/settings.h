@@ -108,6 +108,7 @@ struct EffectsFields {
     f("grid", rule::Flag{}, g.grid...);
     f("collimation", rule::Numbers<4>{0, 0.45, "left, right, top, bottom shares of the detector"},
       g.collimation...);
+    f("temporal_filter", rule::Number{0, 0.95}, g.temporal_filter...);
     f("noise_seed", rule::Seed{}, g.noise_seed...);
   }
 };

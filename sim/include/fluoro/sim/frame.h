@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include <glm/glm.hpp>
@@ -57,14 +58,33 @@ struct Exposed {
 // The rendered line integrals' exposure at one pulse of `pulse` (pulse_dose(s), or a cache).
 Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_integral);
 
+// Recursive temporal filtering (effects.temporal_filter, weight w), as a fluoroscope's image
+// processor does it: frame n shows y_n = w y_{n-1} + (1 - w) x_n of the developed line
+// integrals (the log domain, which the display windows). Noise that is independent from frame
+// to frame falls to sqrt((1 - w) / (1 + w)) of its sigma (0.58 at w = 0.5), and a change (the
+// C-arm moving, a bolus arriving) reaches 1 - w^k of its step after k frames: the lag is part
+// of the look. Frames may come from several threads and out of order: each is filtered against
+// the newest kept before it and kept only when newer. A frame of another size starts afresh.
+// Its own mutex is a leaf lock.
+class TemporalFilter {
+ public:
+  void apply(Image& img, double weight, std::uint64_t number);
+
+ private:
+  std::mutex mutex_;
+  Image last_;
+  std::uint64_t number_ = 0;
+};
+
 struct Developed {
   Image image;                          // the line integrals after the detector chain
   double window_lo = 0, window_hi = 0;  // on image: the open field's (both 0: automatic)
 };
 // The detector chain at the exposure; frame `number`'s noise (seeded by effects.noise_seed
-// when set).
+// when set); with effects.temporal_filter, filtered through `history` (null: the first frame
+// of a run, which the filter shows as it is: a one-shot render).
 Developed develop(Image line_integral, const SessionState& s, const Exposed& e,
-                  std::uint64_t number);
+                  std::uint64_t number, TemporalFilter* history = nullptr);
 
 // A frame's mean primary transmission exp(-p) over the ABC's measuring area (the centre of the
 // open field): what the scatter model and the ABC both start from, computed once a frame.
@@ -88,6 +108,7 @@ struct Frame {
 // reference attenuation models.
 Frame render_frame(Renderer& r, int volume_id, const SessionState& s, glm::dvec3 box_centre,
                    const FrameTime& t, const std::function<void(RenderSettings&)>& adjust = {});
-Developed develop(Frame&& f, const SessionState& s, std::uint64_t number);
+Developed develop(Frame&& f, const SessionState& s, std::uint64_t number,
+                  TemporalFilter* history = nullptr);
 
 }  // namespace fluoro::sim

@@ -15,6 +15,7 @@ struct EncodeOptions {
   int jpeg_quality = 85;
   bool radiograph = false;              // display look (image_io.h DisplayOptions)
   double window_lo = 0, window_hi = 0;  // on p; both 0: automatic (DisplayOptions)
+  bool grain = false;                   // quantum noise in the frame (h264: VideoOptions::grain)
 };
 
 // The 8-bit grey display image, row-major: what jpeg and h264 frames encode.

@@ -36,6 +36,7 @@ struct EffectsState {
   bool scatter = false;                 // the scatter model (detector.h, estimate_scatter)
   bool grid = true;                     // the anti-scatter grid
   Collimation collimation;
+  double temporal_filter = 0;  // recursive filtering's weight w (frame.h, TemporalFilter); 0: off
   // Set: the noise of frame n is drawn from (noise_seed, n), the same in a session, a one-shot
   // render and the CLI; unset: from n alone.
   std::optional<std::uint64_t> noise_seed;

@@ -17,10 +17,18 @@ struct VideoOptions {
   double fps = 30;
   // The VBV's ceiling, kbit/s (one frame's buffer). 0: by the frame's area, kAutoKbpsPerMpx.
   int max_kbps = 0;
-  int crf = 23;  // quality under the ceiling (x264 CRF, 1..51: lower is better; 0 is taken as 1)
+  // Quality under the ceiling (x264 CRF, 1..51: lower is better). 0: by the pictures, 23, or
+  // kGrainCrf for grain.
+  int crf = 0;
+  // The pictures carry quantum noise, which is incompressible: a lower CRF and twice the area's
+  // ceiling, or H.264 smooths the grain away (docs/BENCHMARKS.md, "H.264 frames": at CRF 23
+  // under 1 Mbit/s it keeps half the noise's sigma at 512²).
+  bool grain = false;
 };
-inline constexpr double kAutoKbpsPerMpx = 4000;  // at 30 fps: 1.05 Mbit/s at 512², 4.2 at 1024²
-inline constexpr int kMinAutoKbps = 500;         // small frames: an IDR still fits a period
+inline constexpr double kAutoKbpsPerMpx = 4000;   // at 30 fps: 1.05 Mbit/s at 512², 4.2 at 1024²
+inline constexpr double kGrainKbpsPerMpx = 7600;  // with grain: 2 Mbit/s at 512², 8 at 1024²
+inline constexpr int kMinAutoKbps = 500;          // small frames: an IDR still fits a period
+inline constexpr int kDefaultCrf = 23, kGrainCrf = 20;
 
 // One encoder: a stream's pictures in order. Not thread-safe (one caller at a time).
 class H264Encoder {
@@ -52,5 +60,8 @@ class H264Encoder {
 
 // The kbit/s ceiling an encoder of these options has (max_kbps, or by the area).
 int video_max_kbps(const VideoOptions& o);
+// The CRF it encodes at (crf, or by the pictures), within 1..51: CRF 0 is lossless, which no
+// VBV bounds, so 1 is the best quality a ceiling still holds.
+int video_crf(const VideoOptions& o);
 
 }  // namespace fluoro::sim
