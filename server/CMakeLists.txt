@@ -10,7 +10,8 @@ set(FLUORO_SERVER_SOURCES
   src/listener.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
-  src/session/stills.cpp src/session/video_stream.cpp src/session/frames.cpp
+  src/session/stills.cpp src/session/video_stream.cpp src/session/jpeg_quality.cpp
+  src/session/frames.cpp
   src/session/recorder.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target

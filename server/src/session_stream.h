@@ -90,7 +90,7 @@ class SessionStream : public Subscriber {
     const LatestFrame::Offered r = latest_.offer(std::move(f));
     for (int k = 0; k < r.dropped; ++k) session_->count_dropped();
     if (r.want_key) session_->want_keyframe();
-    if (video && r.dropped) session_->congested(this, write_kbps_);
+    if (r.dropped) session_->congested(this, write_kbps_, video);
   }
   // A frame's message written: what the link carried while the write waited on it (a write
   // that completes at once says nothing of the link). An average of the last few.

@@ -38,6 +38,9 @@ Session::Frame Session::plan() {
     std::lock_guard lock(mutex_);  // the latest state wins: read when the render starts
     f.s = state_;
   }
+  // JPEG's quality under a congested viewer's link (jpeg_quality.h): in the frame's own state,
+  // so that a still frame at another quality is not taken for this one.
+  f.s.display.jpeg_quality = jpeg_quality_.quality(f.s.display.jpeg_quality, Clock::now());
   const sim::SessionState& s = f.s;
   f.wants = viewers_.wants();
   f.t0 = Clock::now();
@@ -285,6 +288,11 @@ void Session::finish(Frame& f) {
       return;
     }
     if (f.wants.message) video_.stop();
+    // The JPEG's size for its quality's control: the message's, or the MJPEG stream's.
+    const bool jpeg_message = f.wants.message && s.display.format == protocol::PixelFormat::jpeg;
+    if (jpeg_message || !f.still->jpeg.empty())
+      jpeg_quality_.encoded(s.display.jpeg_quality,
+                            (jpeg_message ? f.still->payload : f.still->jpeg).size(), s.fps);
     finish_message(f.still->payload);
   } catch (const std::exception& e) {
     FLUORO_EVENT(warn, "encode_failed", session_fields(id_), "encode failed: " << e.what());

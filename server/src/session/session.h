@@ -43,6 +43,7 @@
 #include "fluoro/sim/frame.h"
 #include "fluoro/sim/physiology.h"
 #include "fluoro/sim/state.h"
+#include "jpeg_quality.h"
 #include "quality.h"
 #include "recorder.h"
 #include "scheduler.h"
@@ -98,11 +99,18 @@ class Session : public std::enable_shared_from_this<Session> {
   }
   // A viewer lost a frame of the h264 stream (latest-wins replaced it): it waits for an IDR.
   void want_keyframe() { video_.want_key(); }
-  // Its link is slower than the stream: the h264 ceiling drops to what it carries.
-  void congested(const Subscriber* s, double measured_kbps) { video_.congested(s, measured_kbps); }
+  // Its link is slower than the stream (it lost a frame of `video` or not): the h264 ceiling,
+  // or the JPEG quality, drops to what it carries.
+  void congested(const Subscriber* s, double measured_kbps, bool video) {
+    if (video)
+      video_.congested(s, measured_kbps);
+    else
+      jpeg_quality_.congested(s, measured_kbps);
+  }
   void unsubscribe(const Subscriber* s) {
     viewers_.leave(s);
     video_.forget(s);
+    jpeg_quality_.forget(s);
   }
   void count_dropped();  // a subscriber replaced an unsent frame
 
@@ -178,6 +186,7 @@ class Session : public std::enable_shared_from_this<Session> {
   sim::TemporalFilter history_;  // effects.temporal_filter's last frame (encoders; a leaf lock)
   StillCache stills_;
   VideoStream video_;
+  JpegQuality jpeg_quality_;
   sim::ExposureMeter exposure_;
   Recorder recorder_;
   // Render thread only.
