@@ -28,7 +28,8 @@ Usage:
   fluoro bench-effects [--dims NxNxN] [--size N] [--frames N] [--images DIR] [--update-doc FILE]
                        [--data-dir DIR] [--only EFFECT] the cost of each realism effect, on and off
   fluoro bench-stream [--sizes 512,1024] [--frames N] [--deg-per-s D] [--kbps N] [--fps F]
-                      [--dims X,Y,Z]                    a stream's bytes, SSIM and encode time:
+                      [--dims X,Y,Z] [--temporal-filter W] [--crf N]
+                                                        a stream's bytes, SSIM and encode time:
                                                         JPEG against H.264, noise off and on
 
 Conventions: patient frame DICOM LPS (x -> patient left, y -> posterior, z -> superior), mm.
