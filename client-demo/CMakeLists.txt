@@ -6,6 +6,5 @@ target_link_libraries(fluoro-trainer PRIVATE fluoro_sim fluoro_protocol nlohmann
 target_link_options(fluoro-trainer PRIVATE -Wl,--as-needed)
 add_executable(fluoro-loadtest loadtest/main.cpp)
 target_link_libraries(fluoro-loadtest PRIVATE fluoro_protocol nlohmann_json::nlohmann_json Threads::Threads)
-# --as-needed: the protocol library's H.264 decoder (libavcodec) is not linked in; it would bring
-# a hundred libraries into the bundle bench/gpu.sh carries.
-target_link_options(fluoro-loadtest PRIVATE -Wl,--as-needed)
+# The protocol library opens libavcodec at run time (its H.264 decoder): it is not among the
+# libraries the bundle bench/gpu.sh carries.

@@ -337,5 +337,5 @@ TEST(Protocol, PrintableKeepsUtf8AndReplacesWhatIsNot) {
   // Every event and error the server writes stays valid JSON whatever the message holds.
   const std::string e =
       fluoro::protocol::error_event(std::nullopt, "bad_request", "\xff", "last read: '\xe9'");
-  EXPECT_NO_THROW((void)nlohmann::json::parse(e));
+  EXPECT_TRUE(nlohmann::json::parse(e).is_object());
 }

@@ -445,6 +445,25 @@ TEST(Clients, LoadTestHarnessEightSessions) {
   EXPECT_EQ(metric(d.url(), "fluoro_sessions"), 0) << "the harness left sessions behind";
 }
 
+// h264 through the harness: every frame it got decodes (libavcodec, opened at run time; a
+// frame that does not is an error in the report), warm-up frames included.
+TEST(Clients, LoadTestHarnessDecodesH264) {
+  Daemon d({});
+  const fs::path out = scratch("loadtest") / "h264.json";
+  const std::string cmd = std::string(LOADTEST_PATH) + " --url " + d.url() +
+                          " --sessions 2 --fps 10 --duration 3 --size 96x96 --noise on" +
+                          " --format h264 --json " + out.string();
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream in(out);
+  const json r = json::parse(in);
+  EXPECT_EQ(r["summary"]["decoder"], "libavcodec");
+  EXPECT_EQ(r["summary"]["errors"], 0);
+  for (const auto& s : r["per_session"]) {
+    EXPECT_GT(s["frames"].get<double>(), 5.0) << s.dump();
+    EXPECT_GE(s["decoded"].get<double>(), s["frames"].get<double>()) << s.dump();
+  }
+}
+
 TEST(Clients, TrainerDemoRunsItsScript) {
   Daemon d({});
   const std::string cmd =

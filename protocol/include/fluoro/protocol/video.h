@@ -1,10 +1,13 @@
 // The client's side of h264 frames (docs/PROTOCOL.md, "H.264 frames"): libavcodec's decoder
-// behind this header (video.cpp). One decoder a stream: feed it every frame's payload in order.
+// behind this header (video.cpp), opened at run time: a program that links this library starts
+// where libavcodec is not installed, and a decoder made there throws. One decoder a stream:
+// feed it every frame's payload in order.
 #pragma once
 
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <string>
 #include <vector>
 
 namespace fluoro::protocol {
@@ -16,7 +19,10 @@ struct Picture {
 
 class H264Decoder {
  public:
-  H264Decoder();  // throws std::runtime_error when libavcodec has no H.264 decoder
+  // Throws std::runtime_error when libavcodec is not installed or has no H.264 decoder.
+  H264Decoder();
+  // Why no decoder can be made here (libavcodec missing), or empty when one can.
+  static std::string unavailable();
   ~H264Decoder();
   H264Decoder(const H264Decoder&) = delete;
   H264Decoder& operator=(const H264Decoder&) = delete;
