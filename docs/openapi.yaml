@@ -1662,7 +1662,7 @@ components:
         frames_delivered: {type: integer, minimum: 0}
         frames_dropped: {type: integer, minimum: 0}
         ticks_skipped: {type: integer, minimum: 0}
-        fluoro_time_s: {type: number, minimum: 0, description: Time with the pedal down in pedal mode.}
+        fluoro_time_s: {type: number, minimum: 0, description: 'Fluoroscopy (beam-on) time: while frames are due, always in continuous mode, with the pedal down in pedal mode.'}
         air_kerma_mgy: {type: number, minimum: 0, description: Cumulative reference air kerma.}
         dap_gy_cm2: {type: number, minimum: 0, description: Cumulative dose-area product.}
         pulses: {type: integer, minimum: 0, description: One per tick on which a frame is due.}

@@ -11,6 +11,7 @@
 #include <ctime>
 #include <fstream>
 #include <stdexcept>
+#include <utility>
 
 #include <dcmtk/dcmdata/dcdeftag.h>
 #include <dcmtk/dcmdata/dcfilefo.h>
@@ -40,6 +41,18 @@ std::string joined(const std::vector<T>& values, std::string (*f)(double)) {
     s += f(double(values[k]));
   }
   return s;
+}
+
+// The most a multi-valued DS holds in explicit VR little endian (a 16-bit, even length); past it
+// DCMTK writes the element as UN, which readers cannot read.
+constexpr std::size_t kMaxValueBytes = 65534;
+
+// Angles to 0.1 degree, in at most 7 characters ("-180.0\\"): what a long run's increments
+// fall back to.
+std::string tenth(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f", std::abs(v) < 0.05 ? 0.0 : v);
+  return buf;
 }
 
 void put(DcmItem& item, const DcmTagKey& tag, const std::string& value) {
@@ -158,20 +171,37 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
   }
   put(d, DCM_NumberOfFrames, std::to_string(count));
 
+  // Per frame: the interval from the frame before (the first is 0), and the C-arm's angles as
+  // offsets from the first frame's (PS3.3 C.8.7.5.1.3: an angle is the first frame's plus its
+  // increment, not the sum of the increments before it).
   bool moved = false;
   std::vector<double> times, primary, secondary;
   for (int k = 0; k < count; ++k) {
     const RunFrame& f = r.frames[std::size_t(k)];
     const RunFrame& before = r.frames[std::size_t(std::max(0, k - 1))];
-    times.push_back(f.time_ms - before.time_ms);  // the first is 0
-    primary.push_back(f.primary_deg - before.primary_deg);
-    secondary.push_back(f.secondary_deg - before.secondary_deg);
+    times.push_back(f.time_ms - before.time_ms);
+    primary.push_back(f.primary_deg - first.primary_deg);
+    secondary.push_back(f.secondary_deg - first.secondary_deg);
     moved = moved || f.primary_deg != first.primary_deg || f.secondary_deg != first.secondary_deg;
   }
-  // Frame Time Vector: skipped ticks make the intervals irregular.
-  if (d.putAndInsertTagKey(DCM_FrameIncrementPointer, DCM_FrameTimeVector).bad())
-    throw std::runtime_error("DICOM: cannot set the Frame Increment Pointer");
-  put(d, DCM_FrameTimeVector, joined(times, ds));
+  // Frame Time when the frames came at one rate (or when the vector would not fit a DS value:
+  // then the mean interval), the Frame Time Vector when skipped ticks made them irregular.
+  double lo = 1e300, hi = -1e300, sum = 0;
+  for (int k = 1; k < count; ++k) {
+    lo = std::min(lo, times[std::size_t(k)]);
+    hi = std::max(hi, times[std::size_t(k)]);
+    sum += times[std::size_t(k)];
+  }
+  const std::string vector = joined(times, ds);
+  if (count > 1 && hi - lo > 0.01 && vector.size() <= kMaxValueBytes) {
+    if (d.putAndInsertTagKey(DCM_FrameIncrementPointer, DCM_FrameTimeVector).bad())
+      throw std::runtime_error("DICOM: cannot set the Frame Increment Pointer");
+    put(d, DCM_FrameTimeVector, vector);
+  } else {
+    if (d.putAndInsertTagKey(DCM_FrameIncrementPointer, DCM_FrameTime).bad())
+      throw std::runtime_error("DICOM: cannot set the Frame Increment Pointer");
+    put(d, DCM_FrameTime, ds(count > 1 ? sum / (count - 1) : 1000.0 / std::max(r.fps, 1e-3)));
+  }
   put(d, DCM_CineRate, is(r.fps));
   put(d, DCM_RecommendedDisplayFrameRate, is(r.fps));
   put(d, DCM_ActualFrameDuration, is(std::max(1.0, r.pulse_ms)));
@@ -184,11 +214,14 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
   put(d, DCM_RadiationMode, "PULSED");
   put(d, DCM_XRayTubeCurrent, is(r.ma));
   put(d, DCM_XRayTubeCurrentInmA, ds(r.ma));
-  put(d, DCM_ExposureTime, is(r.pulse_ms));
-  put(d, DCM_ExposureTimeInms, ds(r.pulse_ms));
+  // Over the run (C.8.7.2.1.1: a multi-frame image's exposure time is the pulse width times the
+  // frames); the pulse itself is the Average Pulse Width.
+  const double run_ms = r.pulse_ms * count;
+  put(d, DCM_ExposureTime, is(run_ms));
+  put(d, DCM_ExposureTimeInms, ds(run_ms));
   put(d, DCM_AveragePulseWidth, ds(r.pulse_ms));
-  put(d, DCM_Exposure, is(r.ma * r.pulse_ms / 1000));
-  put(d, DCM_ExposureInuAs, is(r.ma * r.pulse_ms));
+  put(d, DCM_Exposure, is(r.ma * run_ms / 1000));
+  put(d, DCM_ExposureInuAs, is(r.ma * run_ms));
   put(d, DCM_Grid, r.grid ? "IN" : "NONE");
   put(d, DCM_ImagerPixelSpacing, ds(r.pixel_spacing_mm[0]) + "\\" + ds(r.pixel_spacing_mm[1]));
   put(d, DCM_FieldOfViewShape, "RECTANGLE");
@@ -216,9 +249,17 @@ std::unique_ptr<DcmFileFormat> dataset_of(const Run& r) {
   put(d, DCM_PositionerMotion, moved ? "DYNAMIC" : "STATIC");
   put(d, DCM_PositionerPrimaryAngle, ds(first.primary_deg));
   put(d, DCM_PositionerSecondaryAngle, ds(first.secondary_deg));
-  if (moved) {  // per frame, the change from the frame before (the first is 0)
-    put(d, DCM_PositionerPrimaryAngleIncrement, joined(primary, ds));
-    put(d, DCM_PositionerSecondaryAngleIncrement, joined(secondary, ds));
+  if (moved) {  // per frame, the offset from the first frame's angle (the first is 0)
+    for (auto [tag, values] : {std::pair{DCM_PositionerPrimaryAngleIncrement, &primary},
+                               std::pair{DCM_PositionerSecondaryAngleIncrement, &secondary}}) {
+      std::string text = joined(*values, ds);
+      if (text.size() > kMaxValueBytes) text = joined(*values, tenth);
+      if (text.size() > kMaxValueBytes || count > kMaxRunFrames)
+        throw std::runtime_error("DICOM: a moving run of " + std::to_string(count) +
+                                 " frames: its angle increments do not fit a DS value (at most " +
+                                 std::to_string(kMaxRunFrames) + " frames a run)");
+      put(d, tag, text);
+    }
   }
   put(d, DCM_TableTopLateralPosition, ds(r.table_mm[0]));
   put(d, DCM_TableTopLongitudinalPosition, ds(r.table_mm[2]));

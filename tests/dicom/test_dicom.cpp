@@ -115,13 +115,18 @@ TEST(DicomRun, ReadsBackAsWritten) {
   for (int k = 0; k < 5; ++k)
     for (std::size_t i = 0; i < 32 * 24; i += 97)
       ASSERT_EQ(px[k * 32 * 24 + i], (*r.frames[std::size_t(k)].pixels)[i]) << k << " " << i;
-  // Frame times (the fourth came a tick late) and the C-arm's steps.
+  // Frame times (the fourth came a tick late: a vector) and the C-arm's angles, each the first
+  // frame's plus its increment (PS3.3 C.8.7.5.1.3): -10, -5, 0, 5, 10.
   const double times[] = {0, 66.7, 66.7, 133.4, 66.7};
   for (unsigned long k = 0; k < 5; ++k) {
     EXPECT_NEAR(number(d, DCM_FrameTimeVector, k), times[k], 1e-6) << k;
-    EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, k), k ? 5.0 : 0.0, 1e-9) << k;
+    EXPECT_NEAR(
+        number(d, DCM_PositionerPrimaryAngle) + number(d, DCM_PositionerPrimaryAngleIncrement, k),
+        -10.0 + 5.0 * double(k), 1e-9)
+        << k;
     EXPECT_NEAR(number(d, DCM_PositionerSecondaryAngleIncrement, k), 0.0, 1e-9) << k;
   }
+  EXPECT_FALSE(d.tagExists(DCM_FrameTime));
   EXPECT_EQ(text(d, DCM_PositionerMotion), "DYNAMIC");
   EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngle), -10, 1e-9);
   EXPECT_NEAR(number(d, DCM_PositionerSecondaryAngle), 2, 1e-9);
@@ -132,7 +137,12 @@ TEST(DicomRun, ReadsBackAsWritten) {
   EXPECT_NEAR(number(d, DCM_KVP), 72, 1e-9);
   EXPECT_EQ(text(d, DCM_XRayTubeCurrent), "13");  // IS: whole mA
   EXPECT_NEAR(number(d, DCM_XRayTubeCurrentInmA), 12.5, 1e-9);
-  EXPECT_EQ(text(d, DCM_ExposureInuAs), "75");
+  // Over the run's 5 pulses of 6 ms at 12.5 mA (C.8.7.2.1.1), the pulse itself apart.
+  EXPECT_EQ(text(d, DCM_ExposureTime), "30");
+  EXPECT_NEAR(number(d, DCM_ExposureTimeInms), 30, 1e-9);
+  EXPECT_NEAR(number(d, DCM_AveragePulseWidth), 6, 1e-9);
+  EXPECT_EQ(text(d, DCM_ExposureInuAs), "375");
+  EXPECT_EQ(text(d, DCM_Exposure), "0");  // IS mAs: 0.375 rounds to 0
   EXPECT_EQ(text(d, DCM_RadiationSetting), "GR");
   EXPECT_NEAR(number(d, DCM_EntranceDoseInmGy), 1.25, 1e-9);
   EXPECT_NEAR(number(d, DCM_ImageAndFluoroscopyAreaDoseProduct), 0.375, 1e-9);  // dGy cm^2
@@ -163,6 +173,40 @@ TEST(DicomRun, ReadsBackAsWritten) {
   EXPECT_NEAR(data[65535], 65535 * std::exp(-0.5), 0.5);
   EXPECT_NEAR(data[32768], 65535 * std::exp(-(0.5 + (1 - 32768 / 65535.0) * 6.0)), 0.5);
   std::filesystem::remove(path);
+}
+
+// A run at one rate has a Frame Time, not a vector; a long moving run stays readable: no value
+// past the 64 KiB a DS holds (DCMTK would write it as UN), the angles to 0.1 degree there, and
+// past kMaxRunFrames a clear refusal.
+TEST(DicomRun, LongAndRegularRunsFitTheirValues) {
+  dicom::Run r = sample_run();
+  r.masks.clear();
+  r.frames.resize(1);
+  for (int k = 1; k < 7000; ++k)
+    r.frames.push_back({r.frames[0].pixels, k * 1000.0 / 15, -10.0 + 0.0031234567 * k, 2.0});
+  const auto path = temp_file("long.dcm");
+  write_run_file(r, path.string());
+  DcmFileFormat file;
+  ASSERT_TRUE(file.loadFile(path.c_str()).good());
+  DcmDataset& d = *file.getDataset();
+  EXPECT_FALSE(d.tagExists(DCM_FrameTimeVector));
+  EXPECT_NEAR(number(d, DCM_FrameTime), 1000.0 / 15, 1e-6);
+  DcmElement* e = nullptr;
+  ASSERT_TRUE(d.findAndGetElement(DCM_PositionerPrimaryAngleIncrement, e).good());
+  EXPECT_EQ(e->getVR(), EVR_DS);
+  EXPECT_EQ(e->getVM(), 7000ul);
+  EXPECT_LE(e->getLength(), 65534u);
+  EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, 6999), 0.0031234567 * 6999, 0.05);
+  EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, 5), 0.0, 1e-9);  // 0.0156 at 0.1 degree
+  std::filesystem::remove(path);
+  r.frames.resize(std::size_t(kMaxRunFrames) + 100, r.frames.back());
+  for (std::size_t k = 7000; k < r.frames.size(); ++k) r.frames[k].time_ms = double(k) * 66.7;
+  try {
+    write_run_file(r, path.string());
+    ADD_FAILURE() << "a run past kMaxRunFrames was written";
+  } catch (const std::runtime_error& ex) {
+    EXPECT_NE(std::string(ex.what()).find("angle increments"), std::string::npos) << ex.what();
+  }
 }
 
 TEST(DicomRun, AStillFluoroscopyRunHasNoMasksOrIncrements) {

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import pydicom
+from pydicom.tag import Tag
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import test_client as tc  # noqa: E402  (its Daemon and the client it puts on the path)
@@ -67,6 +68,14 @@ def dcmdump(data: bytes) -> str:
     assert r.returncode == 0, r.stderr
     return r.stdout
 
+
+
+def frame_times(ds) -> list[float]:
+    """Each frame's interval from the one before (the first 0): the Frame Time Vector, or the
+    Frame Time repeated when the run had one rate."""
+    if "FrameTimeVector" in ds:
+        return [float(v) for v in ds.FrameTimeVector]
+    return [0.0] + [float(ds.FrameTime)] * (int(ds.NumberOfFrames) - 1)
 
 class RunsTest(tc.SessionTest):
     def daemon_url(self) -> str:
@@ -142,8 +151,9 @@ class RunsTest(tc.SessionTest):
         self.assertEqual(float(ds.KVP), 80.0)
         self.assertEqual(ds.RadiationSetting, "SC")
         self.assertEqual(int(ds.CineRate), 20)
-        # The frame times add up to the run's duration; the first is 0.
-        times = [float(v) for v in ds.FrameTimeVector]
+        # The frame times add up to the run's duration; the first is 0. A vector when ticks
+        # were skipped, else one Frame Time.
+        times = frame_times(ds)
         self.assertEqual(times[0], 0.0)
         self.assertTrue(all(t > 0 for t in times[1:]), times)
         self.assertAlmostEqual(sum(times) / 1000, run["duration_s"], delta=1e-3)
@@ -182,7 +192,8 @@ class RunsTest(tc.SessionTest):
         ds = pydicom.dcmread(io.BytesIO(self.client.run_dicom(s.id, run["run"])))
         self.assertEqual(dciodvfy_errors(self.client.run_dicom(s.id, run["run"])), [])
         self.assertEqual(ds.PositionerMotion, "DYNAMIC")
-        angles = float(ds.PositionerPrimaryAngle) + np.cumsum(
+        # PS3.3 C.8.7.5.1.3: each frame's angle is the first frame's plus its increment.
+        angles = float(ds.PositionerPrimaryAngle) + np.array(
             [float(v) for v in ds.PositionerPrimaryAngleIncrement])
         self.assertEqual(len(angles), run["frames"])
         self.assertAlmostEqual(angles[0], -20, places=6)
@@ -282,9 +293,16 @@ class RunsTest(tc.SessionTest):
         self.assertEqual(int(ds.NumberOfFrames), 5)
         self.assertEqual(ds.pixel_array.shape, (5, 48, 64))
         self.assertEqual(float(ds.PositionerPrimaryAngle), -10.0)
-        self.assertEqual([float(v) for v in ds.PositionerPrimaryAngleIncrement], [0, 5, 5, 5, 5])
-        self.assertEqual([round(float(v), 3) for v in ds.FrameTimeVector],
-                         [0, 66.667, 66.667, 66.667, 66.667])
+        self.assertEqual([float(v) for v in ds.PositionerPrimaryAngleIncrement],
+                         [0, 5, 10, 15, 20])
+        # One rate: a Frame Time, not a vector.
+        self.assertNotIn("FrameTimeVector", ds)
+        self.assertEqual(ds.FrameIncrementPointer, Tag(0x0018, 0x1063))  # Frame Time
+        self.assertAlmostEqual(float(ds.FrameTime), 66.667, places=3)
+        # Exposure over the run (C.8.7.2.1.1): 5 pulses of 8 ms at 10 mA.
+        self.assertEqual(int(ds.ExposureTime), 40)
+        self.assertEqual(int(ds.ExposureInuAs), 400)
+        self.assertEqual(float(ds.AveragePulseWidth), 8.0)
         self.assertGreater(float(ds.EntranceDoseInmGy), 0)
         # The frames differ as the C-arm turns.
         px = ds.pixel_array.astype(np.int64)

@@ -280,6 +280,36 @@ TEST(Server, PedalGatesTheStream) {
   EXPECT_GT(st["air_kerma_mgy"].get<double>(), 0.0);
 }
 
+// Fluoroscopy time is beam-on time in every stream mode: a continuous session counts it from
+// its start (it read 0 before: only pedal time counted), over the same time as its pulses, and
+// a PATCH to pedal mode with the pedal up stops it.
+TEST(Server, FluoroscopyTimeIsBeamOnTimeInContinuousMode) {
+  Daemon d({});
+  Collector c;
+  c.keep_payloads = false;
+  const SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+  SessionClient s(d.url(), spec, c.handlers());
+  const auto t0 = std::chrono::steady_clock::now();
+  std::this_thread::sleep_for(1500ms);
+  const json on = get_json(d.url(), "/v1/sessions/" + s.session_id());
+  const double waited =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double fluoro = on["fluoro_time_s"].get<double>();
+  std::printf("continuous: %.2f s of fluoroscopy time in %.2f s, %.0f pulses at 20 fps\n", fluoro,
+              waited, on["pulses"].get<double>());
+  EXPECT_GT(fluoro, 1.2);
+  EXPECT_LT(fluoro, waited + 0.5);  // the session was made just before t0
+  EXPECT_NEAR(on["pulses"].get<double>(), 20 * fluoro, 3 + 0.1 * 20 * fluoro);
+  const auto patched = http_request(d.url(), "PATCH", "/v1/sessions/" + s.session_id(),
+                                    R"({"stream":"pedal","pedal":false})");
+  ASSERT_EQ(patched.status, 200) << patched.body;
+  const double stopped = get_json(d.url(), "/v1/sessions/" + s.session_id())["fluoro_time_s"];
+  std::this_thread::sleep_for(500ms);
+  EXPECT_NEAR(get_json(d.url(), "/v1/sessions/" + s.session_id())["fluoro_time_s"].get<double>(),
+              stopped, 1e-9)
+      << "the pedal is up: no beam";
+}
+
 // The tube pulses on the session's clock, not at the render rate (issue 15, item 3): a 30 fps
 // session whose frames take longer than a period to render still counts 30 pulses a second of
 // pedal. A 512x512 float32 frame of the phantom takes ~100 ms on llvmpipe, so there the rendered

@@ -156,13 +156,11 @@ TEST(SessionState, CostIsRaysTimesSamplesAgainstTheMethodsLimit) {
 
 TEST(SessionState, PedalModeDecidesStreamingAndFluoroTime) {
   SessionState s;
-  EXPECT_TRUE(s.streaming());  // continuous
-  EXPECT_FALSE(s.pedalled());
+  EXPECT_TRUE(s.streaming());  // continuous: the beam is on
   s.stream = protocol::StreamMode::pedal;
   EXPECT_FALSE(s.streaming());
   s.pedal = true;
   EXPECT_TRUE(s.streaming());
-  EXPECT_TRUE(s.pedalled());
 }
 
 struct Anatomy {  // a volume entry's motion anatomy (VolumeEntry's two fields)

@@ -128,6 +128,10 @@ void Recorder::add(const FrameIn& f) {
       display_u16(display_image(*f.native, display)));
   std::lock_guard lock(mutex_);
   if (std::find(runs_.begin(), runs_.end(), r) == runs_.end() || r->truncated) return;
+  if (r->run.frames.size() >= std::size_t(dicom::kMaxRunFrames)) {  // what one XA file holds
+    r->truncated = true;
+    return;
+  }
   // Room for the frame: this session's oldest finished runs go first, but only when that makes
   // room (other sessions may hold the rest of the budget).
   std::int64_t others = 0;

@@ -43,7 +43,7 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
                 sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
                     .value_or(dicom::Identity{})),
       scheduler_(deps_.demand, deps_.quality_memory, this) {
-  if (state_.pedalled()) pedal_since_ = created_;
+  if (state_.streaming()) beam_since_ = created_;
   if (state_.recording()) state_.take = 1;
 }
 
@@ -254,13 +254,15 @@ bool Session::set_state(const sim::SessionState& next) {
        s.detector.cols != before.detector.cols || s.detector.rows != before.detector.rows ||
        s.display.radiograph != before.display.radiograph);
   s.take = before.take + (new_run ? 1 : 0);
-  const bool was = state_.pedalled(), is = s.pedalled();
+  // Fluoroscopy time is beam-on time: while frames are due, in either stream mode (the dose
+  // counts a pulse a tick over the same time).
+  const bool was = state_.streaming(), is = s.streaming();
   const auto now = Clock::now();
-  if (was && !is && pedal_since_) {
-    pedal_s_ += seconds(now - *pedal_since_);
-    pedal_since_.reset();
+  if (was && !is && beam_since_) {
+    beam_s_ += seconds(now - *beam_since_);
+    beam_since_.reset();
   } else if (!was && is) {
-    pedal_since_ = now;
+    beam_since_ = now;
   }
   state_ = s;
   return new_run && s.subtraction == protocol::Subtraction::dsa;
@@ -282,7 +284,7 @@ std::string Session::describe() const {
   for (const auto& i : injections_.echoes()) inj.push_back(json::parse(i));
   const int subs = viewers_.count();
   const sim::ExposureMeter::Totals dose = exposure_.totals();
-  // The state and the pedal clock copied under the lock, the rest made after it: no other lock
+  // The state and the beam's clock copied under the lock, the rest made after it: no other lock
   // is taken under mutex_ but Injections' (apply's), the order ARCHITECTURE.md gives.
   sim::SessionState s;
   double fluoro_s = 0;
@@ -290,8 +292,8 @@ std::string Session::describe() const {
   {
     std::lock_guard lock(mutex_);
     s = state_;
-    fluoro_s = pedal_s_;
-    if (pedal_since_) fluoro_s += seconds(Clock::now() - *pedal_since_);
+    fluoro_s = beam_s_;
+    if (beam_since_) fluoro_s += seconds(Clock::now() - *beam_since_);
     last_error = last_error_;
   }
   // The settings as the protocol writes a spec (unknown anatomy and no seed as null), then what

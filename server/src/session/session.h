@@ -173,10 +173,10 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string volume_id_;
   const Clock::time_point created_;
 
-  mutable std::mutex mutex_;  // guards state_, the pedal clock and last_error_
+  mutable std::mutex mutex_;  // guards state_, the beam's clock and last_error_
   sim::SessionState state_;
-  double pedal_s_ = 0;  // fluoroscopy time: seconds streamed under the pedal
-  std::optional<Clock::time_point> pedal_since_;
+  double beam_s_ = 0;  // fluoroscopy time: seconds with the beam on (frames due), before now
+  std::optional<Clock::time_point> beam_since_;  // on since then
   std::string last_error_;
 
   FrameClock clock_;

@@ -31,6 +31,10 @@ struct Identity {
   std::string study_uid;        // empty: a new one
 };
 
+// The most frames a run holds: a moving run's angle increments (to 0.1 degree past about 4,000
+// frames) fit one DS value up to about 9,300. A recorder stops a run's growth here.
+inline constexpr int kMaxRunFrames = 9000;
+
 struct Run {
   int cols = 0, rows = 0;
   std::vector<RunFrame> frames;

@@ -96,12 +96,11 @@ struct SessionState {
   BreathingState breathing;
   HeartState heart;
 
-  // Frames go out: always, or while the pedal is down.
+  // Frames go out, and the beam is on (the dose and the fluoroscopy time run): always, or while
+  // the pedal is down.
   bool streaming() const { return stream == protocol::StreamMode::continuous || pedal; }
   // Frames go into a run.
   bool recording() const { return record && streaming(); }
-  // Fluoroscopy time runs: the pedal is down in pedal mode.
-  bool pedalled() const { return stream == protocol::StreamMode::pedal && pedal; }
   bool moving_patient() const { return breathing.on || heart.on; }
   // The renderer's field at these signals (breathing [0, 1], heartbeat [0, 1]).
   Motion motion(double inhale, double contraction) const;
