@@ -4,7 +4,7 @@
 //
 // The Session is the conductor: a frame is plan -> render -> account -> encode, and each piece
 // of state has one owner:
-//   state_, the pedal clock, last_error_   mutex_ (io threads apply controls; every frame reads)
+//   state_, the beam clock, last_error_     mutex_ (io threads apply controls; every frame reads)
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
@@ -153,7 +153,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // Contrast off the io threads: the distance field (encoder pool), then its GPU site.
   void prepare(Injections::Accepted a);
 
-  // Under mutex_: the new state, the pedal clock, and the run frames go into (a new take when
+  // Under mutex_: the new state, the beam clock, and the run frames go into (a new take when
   // recording starts or a run's kind changes). True when a DSA run began: it takes a new mask.
   bool set_state(const sim::SessionState& s);
   // Under mutex_: an injection through the catheter in.device, its bolus delayed by the lumen's
