@@ -4,7 +4,7 @@
 //
 // The Session is the conductor: a frame is plan -> render -> account -> encode, and each piece
 // of state has one owner:
-//   state_, the beam clock, last_error_     mutex_ (io threads apply controls; every frame reads)
+//   state_, the beam clock, last_error_    mutex_ (io threads apply controls; every frame reads)
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
