@@ -69,6 +69,12 @@ void TemporalFilter::apply(Image& img, double weight, std::uint64_t number) {
   }
 }
 
+void TemporalFilter::reset() {
+  std::lock_guard lock(mutex_);
+  last_ = Image{};
+  number_ = 0;
+}
+
 Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_t number,
                   TemporalFilter* history) {
   const EffectsState& fx = s.effects;
@@ -81,7 +87,10 @@ Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_
   Developed d;
   d.image = a.any() ? acquire(p, a, s.detector.width_mm / s.detector.cols, noise_seed(s, number))
                     : std::move(p);
-  if (history && fx.temporal_filter > 0) history->apply(d.image, fx.temporal_filter, number);
+  if (history && fx.temporal_filter > 0)
+    history->apply(d.image, fx.temporal_filter, number);
+  else if (history)
+    history->reset();
   if (fx.collimation.any()) {
     const auto w = field_window(d.image, fx.collimation);
     d.window_lo = w[0];

@@ -161,6 +161,10 @@ TEST(TemporalFilter, AStepSettlesAsOneMinusWToTheKAndOrderAndSizeAreKept) {
   EXPECT_DOUBLE_EQ(develop(Image(16, 16, 5.0), s, e, 12).image.px[0], 5.0);
   s.effects.temporal_filter = 0;
   EXPECT_DOUBLE_EQ(develop(Image(8, 8, 4.0), s, e, 13, &history).image.px[0], 4.0);
+  // Turned on again, it starts from the frame it is given, not from frame 11's 3.0.
+  s.effects.temporal_filter = 0.6;
+  EXPECT_DOUBLE_EQ(develop(Image(8, 8, 6.0), s, e, 14, &history).image.px[0], 6.0);
+  EXPECT_NEAR(develop(Image(8, 8, 1.0), s, e, 15, &history).image.px[0], 0.6 * 6 + 0.4 * 1, 1e-12);
 }
 
 }  // namespace

@@ -69,6 +69,8 @@ Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_i
 class TemporalFilter {
  public:
   void apply(Image& img, double weight, std::uint64_t number);
+  // The filter turned off: turned on again, it starts afresh rather than from a stale frame.
+  void reset();
 
  private:
   std::mutex mutex_;
