@@ -197,7 +197,8 @@ TEST(DicomRun, LongAndRegularRunsFitTheirValues) {
   EXPECT_EQ(e->getVM(), 7000ul);
   EXPECT_LE(e->getLength(), 65534u);
   EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, 6999), 0.0031234567 * 6999, 0.05);
-  EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, 5), 0.0, 1e-9);  // 0.0156 at 0.1 degree
+  // Frame 5's 0.0156 degrees, at 0.1 degree:
+  EXPECT_NEAR(number(d, DCM_PositionerPrimaryAngleIncrement, 5), 0.0, 1e-9);
   std::filesystem::remove(path);
   r.frames.resize(std::size_t(kMaxRunFrames) + 100, r.frames.back());
   for (std::size_t k = 7000; k < r.frames.size(); ++k) r.frames[k].time_ms = double(k) * 66.7;

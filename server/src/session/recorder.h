@@ -5,8 +5,9 @@
 // run's first frame to arrive, so that a DSA run's masks subtract in the viewer as they did on
 // the stream. The conversion to 16 bits runs outside the lock. Memory is bounded by a budget the
 // whole server shares: when it is spent the session drops its own oldest finished run, and failing
-// that the current run stops growing (truncated), as it does at dicom::kMaxRunFrames. Encoder threads add frames (in any order: they
-// are kept by frame number); io threads list and export. One leaf mutex.
+// that the current run stops growing (truncated), as it does at dicom::kMaxRunFrames. Encoder
+// threads add frames (in any order: they are kept by frame number); io threads list and export. One
+// leaf mutex.
 #pragma once
 
 #include <atomic>
