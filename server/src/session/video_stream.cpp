@@ -66,10 +66,8 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
   }
   bool key = false;
   if (encoder_) {
-    const sim::VideoOptions& was = encoder_->options();
-    if (was.width != o.width || was.height != o.height || was.fps != o.fps ||
-        was.max_kbps != o.max_kbps || was.crf != o.crf || was.grain != o.grain)
-      encoder_.reset();  // a new size or rate: a new stream, from an IDR
+    // A new size, rate or quality: a new stream, from an IDR.
+    if (!(encoder_->options() == o)) encoder_.reset();
   }
   if (!encoder_) {
     encoder_ = std::make_unique<sim::H264Encoder>(o);

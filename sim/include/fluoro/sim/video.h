@@ -24,6 +24,7 @@ struct VideoOptions {
   // ceiling, or H.264 smooths the grain away (docs/BENCHMARKS.md, "H.264 frames": at CRF 23
   // under 1 Mbit/s it keeps half the noise's sigma at 512²).
   bool grain = false;
+  bool operator==(const VideoOptions&) const = default;
 };
 inline constexpr double kAutoKbpsPerMpx = 4000;   // at 30 fps: 1.05 Mbit/s at 512², 4.2 at 1024²
 inline constexpr double kGrainKbpsPerMpx = 7600;  // with grain: 2 Mbit/s at 512², 8 at 1024²
