@@ -2,9 +2,12 @@
 // stream decoded by the clients' decoder (protocol/video.h) and compared with the raw16 image
 // of the same spec; key frames for a viewer that joins, asks or falls behind.
 #include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <string>
+#include <vector>
 
 #include "fluoro/protocol/video.h"
 #include "support/daemon.h"
@@ -17,22 +20,155 @@ using protocol::PixelFormat;
 
 bool key(const protocol::ReceivedFrame& f) { return f.header.flags & FrameHeader::kKeyFrame; }
 
-// Every frame a viewer received, decoded in order: each one must decode (a decoder is never
-// handed a frame whose reference it lost), and a gap in the frame numbers (frames replaced
-// unsent) comes only before an IDR. Returns the last picture.
-protocol::Picture decode_all(const std::vector<protocol::ReceivedFrame>& frames) {
-  protocol::H264Decoder dec;
-  std::optional<protocol::Picture> last;
+// The reference chain a decoder follows (ITU-T H.264 7.3.2.1.1 and 7.3.3): each access unit's
+// frame_num, and whether it is a reference. A P picture after a reference picture has the next
+// frame_num; a gap is a lost reference, which the decoder conceals and does not report.
+// Frame numbers in the headers cannot say so: a frame that reached its encoder thread after its
+// successor was never encoded, and its number is missing from every viewer's stream.
+class SliceHeaders {
+ public:
+  struct Picture {
+    bool idr = false, reference = false;
+    bool after_sps = false;  // an SPS came before it (else frame_num is unknown)
+    std::uint32_t frame_num = 0;
+  };
+  std::uint32_t max_frame_num() const { return max_frame_num_; }
+
+  Picture read(const std::vector<std::uint8_t>& au) {
+    Picture out;
+    bool slice = false;
+    for (const auto& nal : units(au)) {
+      if (nal.empty()) continue;
+      const int type = nal[0] & 0x1f;
+      Bits b(nal);
+      b.u(8);  // the NAL header
+      if (type == 7) {
+        sps(b);
+      } else if ((type == 1 || type == 5) && !slice) {
+        slice = true;
+        out.after_sps = max_frame_num_ > 0;
+        b.ue();  // first_mb_in_slice
+        b.ue();  // slice_type
+        b.ue();  // pic_parameter_set_id
+        out.frame_num = b.u(log2_max_frame_num_);
+        out.idr = type == 5;
+        out.reference = (nal[0] & 0x60) != 0;
+      }
+    }
+    EXPECT_TRUE(slice) << "an access unit without a slice";
+    return out;
+  }
+
+ private:
+  struct Bits {
+    std::vector<std::uint8_t> rbsp;  // emulation prevention bytes removed
+    std::size_t at = 0;
+    explicit Bits(const std::vector<std::uint8_t>& nal) {
+      int zeros = 0;
+      for (std::uint8_t c : nal) {
+        if (zeros >= 2 && c == 3) {
+          zeros = 0;
+          continue;
+        }
+        zeros = c == 0 ? zeros + 1 : 0;
+        rbsp.push_back(c);
+      }
+    }
+    std::uint32_t bit() {
+      if (at >= rbsp.size() * 8) {
+        ADD_FAILURE() << "a NAL unit ends inside its header";
+        return 0;
+      }
+      const std::uint32_t v = (rbsp[at / 8] >> (7 - at % 8)) & 1u;
+      ++at;
+      return v;
+    }
+    std::uint32_t u(int n) {
+      std::uint32_t v = 0;
+      for (int k = 0; k < n; ++k) v = (v << 1) | bit();
+      return v;
+    }
+    std::uint32_t ue() {
+      int zeros = 0;
+      while (bit() == 0 && zeros < 32) ++zeros;
+      return (std::uint32_t(1) << zeros) - 1 + u(zeros);
+    }
+  };
+
+  static std::vector<std::vector<std::uint8_t>> units(const std::vector<std::uint8_t>& au) {
+    std::vector<std::vector<std::uint8_t>> out;
+    std::size_t k = 0, start = std::string::npos;
+    while (k + 2 < au.size()) {
+      if (au[k] == 0 && au[k + 1] == 0 && au[k + 2] == 1) {
+        if (start != std::string::npos) {
+          std::size_t end = k;
+          while (end > start && au[end - 1] == 0) --end;  // a 4-byte start code's leading zero
+          out.emplace_back(au.begin() + std::ptrdiff_t(start), au.begin() + std::ptrdiff_t(end));
+        }
+        k += 3;
+        start = k;
+      } else {
+        ++k;
+      }
+    }
+    if (start != std::string::npos) out.emplace_back(au.begin() + std::ptrdiff_t(start), au.end());
+    return out;
+  }
+
+  void sps(Bits& b) {
+    const std::uint32_t profile = b.u(8);
+    b.u(16);  // constraint flags, level_idc
+    b.ue();   // seq_parameter_set_id
+    if (profile == 100 || profile == 110 || profile == 122 || profile == 244 || profile == 44 ||
+        profile == 83 || profile == 86 || profile == 118 || profile == 128 || profile == 138 ||
+        profile == 139 || profile == 134 || profile == 135) {
+      if (b.ue() == 3) b.u(1);  // chroma_format_idc, separate_colour_plane_flag
+      b.ue();                   // bit_depth_luma_minus8
+      b.ue();                   // bit_depth_chroma_minus8
+      b.u(1);                   // qpprime_y_zero_transform_bypass_flag
+      EXPECT_EQ(b.u(1), 0u) << "scaling matrices in the SPS (this reader skips none)";
+    }
+    log2_max_frame_num_ = int(b.ue()) + 4;
+    max_frame_num_ = std::uint32_t(1) << log2_max_frame_num_;
+  }
+
+  int log2_max_frame_num_ = 0;
+  std::uint32_t max_frame_num_ = 0;
+};
+
+// Where a viewer's stream breaks its reference chain: its first frame is no IDR, or a P picture
+// lacks the reference before it (a frame replaced unsent, and no IDR after the gap). Empty when
+// a decoder gets every reference it needs.
+std::string chain_break(const std::vector<protocol::ReceivedFrame>& frames) {
+  SliceHeaders slices;
+  SliceHeaders::Picture before;
   for (std::size_t k = 0; k < frames.size(); ++k) {
     const auto& f = frames[k];
+    const SliceHeaders::Picture p = slices.read(f.payload);
+    const std::string at = "frame " + std::to_string(f.header.frame);
+    if (!p.after_sps) return at + ": a slice before any SPS";
+    if (p.idr != key(f)) return at + ": the key flag is not the IDR's";
+    if (k == 0 && !p.idr) return at + ": a viewer's first frame must be an IDR";
+    if (k > 0 && !p.idr) {
+      const std::uint32_t next =
+          before.reference ? (before.frame_num + 1) % slices.max_frame_num() : before.frame_num;
+      if (p.frame_num != next)
+        return at + " follows " + std::to_string(frames[k - 1].header.frame) +
+               " but lacks a reference between them and is no IDR";
+    }
+    before = p;
+  }
+  return {};
+}
+
+// Every frame a viewer received, decoded in order: each one must decode, and none lacks its
+// reference. Returns the last picture.
+protocol::Picture decode_all(const std::vector<protocol::ReceivedFrame>& frames) {
+  EXPECT_EQ(chain_break(frames), "");
+  protocol::H264Decoder dec;
+  std::optional<protocol::Picture> last;
+  for (const auto& f : frames) {
     EXPECT_EQ(f.header.format, PixelFormat::h264);
-    if (k == 0) {
-      EXPECT_TRUE(key(f)) << "a viewer's first frame must be an IDR";
-    }
-    if (k > 0 && f.header.frame != frames[k - 1].header.frame + 1) {
-      EXPECT_TRUE(key(f)) << "frame " << f.header.frame << " follows " << frames[k - 1].header.frame
-                          << " but is no IDR";
-    }
     auto pic =
         dec.decode(f.payload.data(), f.payload.size(), int(f.header.width), int(f.header.height));
     EXPECT_TRUE(pic) << "frame " << f.header.frame << " gave no picture";
@@ -66,6 +202,15 @@ TEST(Video, AnH264StreamDecodesToTheRaw16ImageOfItsSpec) {
   int keys = 0;
   for (const auto& f : frames) keys += key(f);
   EXPECT_EQ(keys, 1) << "one IDR for one viewer of a still C-arm";
+  // The chain check sees a lost reference that the decoder would conceal.
+  {
+    auto broken = frames;
+    broken.erase(broken.begin() + 5);
+    EXPECT_NE(chain_break(broken), "");
+    broken = frames;
+    broken.erase(broken.begin());
+    EXPECT_NE(chain_break(broken), "");
+  }
   // A still picture's later frames are a few bytes of skipped macroblocks.
   EXPECT_LT(frames.back().payload.size(), 200u);
 
