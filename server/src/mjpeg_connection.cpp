@@ -50,6 +50,10 @@ class MjpegConnection : public SessionStream,
                  if (!self->writing_) self->write_next();
                });
   }
+  Path path() const override {
+    auto& stream = const_cast<Stream&>(stream_);
+    return net::path(beast::get_lowest_layer(stream).socket().native_handle());
+  }
   void event(std::string) override {}
   void end(std::string) override {
     asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
@@ -84,6 +88,7 @@ class MjpegConnection : public SessionStream,
                       [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
                         self->write_timer_.disarm();
                         self->writing_ = false;
+                        if (!ec) self->sent(*self->current_, self->current_->jpeg.size());
                         self->current_.reset();
                         if (ec) return self->leave();
                         self->server_.metrics().frames_sent++;

@@ -23,6 +23,7 @@
 #include <boost/beast/ssl.hpp>
 
 #include "server.h"
+#include "tcp_rate.h"
 
 namespace fluoro::server::net {
 
@@ -58,12 +59,7 @@ class WriteTimer {
   asio::steady_timer timer_;
 };
 
-// What a stream's socket may hold unsent in the kernel (TCP_NOTSENT_LOWAT). A frame's write then
-// completes only when the frame has nearly left, so the next frame waits in LatestFrame, where a
-// newer one replaces it, and not in a send buffer that holds seconds of frames on a slow link
-// (Linux autotunes it to megabytes). 16 KiB: a tenth of a 5 Mbit/s link's 30 ms, and on
-// loopback a wake-up per 16 KiB sent.
-constexpr int kUnsentBytes = 16 * 1024;
+// kUnsentBytes (tcp_rate.h) is what a stream's socket may hold unsent.
 inline void bound_unsent(tcp::socket& socket) {
   const int bytes = kUnsentBytes;
   // Best effort: a kernel without the option sends as before.

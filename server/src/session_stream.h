@@ -3,12 +3,14 @@
 // subscribers. No network here: LatestFrame is unit-tested on its own.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <cstdint>
 #include <memory>
 #include <utility>
 
 #include "server.h"
+#include "tcp_rate.h"
 
 namespace fluoro::server {
 
@@ -24,6 +26,7 @@ class LatestFrame {
   struct Offered {
     int dropped = 0;        // frames dropped: the one f replaced, or f itself (the session counts)
     bool want_key = false;  // h264: the stream lost a frame and waits for an IDR
+    bool behind = false;    // f replaced a frame still unsent: the link is slower than the stream
   };
   // Keeps f as the next frame to send, or drops it.
   Offered offer(std::shared_ptr<const EncodedFrame> f) {
@@ -38,7 +41,8 @@ class LatestFrame {
       r.dropped = 1;
     } else {
       newest_ = f->number;
-      r.dropped = pending_ != nullptr ? 1 : 0;
+      r.behind = pending_ != nullptr;
+      r.dropped = r.behind ? 1 : 0;
       pending_ = std::move(f);
       kept = true;
       if (video && key) decodable_ = true;
@@ -84,29 +88,43 @@ class SessionStream : public Subscriber {
     latest_.clear();
   }
   // A frame handed over by an encoder, on the strand: the next to send, or a drop counted (and
-  // an IDR asked for when the h264 stream lost a frame).
+  // an IDR asked for when the h264 stream lost a frame, and the link's rate told the session
+  // when it fell behind).
   void keep(std::shared_ptr<const EncodedFrame> f) {
     const bool video = f->video;
     const LatestFrame::Offered r = latest_.offer(std::move(f));
     for (int k = 0; k < r.dropped; ++k) session_->count_dropped();
     if (r.want_key) session_->want_keyframe();
-    if (r.dropped) session_->congested(this, write_kbps_, video);
+    // A stale frame (two encoders finished out of order) says nothing of the link.
+    if (r.behind) session_->congested(this, measured(path()), video);
   }
-  // A frame's message written: what the link carried while the write waited on it (a write
-  // that completes at once says nothing of the link). An average of the last few.
-  void wrote(std::size_t bytes, std::chrono::steady_clock::duration took) {
-    const double s = std::chrono::duration<double>(took).count();
-    if (s < 0.004) return;
-    const double kbps = double(bytes) * 8 / s / 1000;
-    write_kbps_ = write_kbps_ > 0 ? 0.7 * write_kbps_ + 0.3 * kbps : kbps;
+  // A frame's `bytes` written (into the kernel): when what waits in the connection's path takes
+  // longer than kMaxQueuePeriods of the stream to drain, the link is slower than the stream
+  // before any frame is lost, and the session hears so at once. Latest-wins alone reacts only
+  // once two frames wait here, behind a full kernel queue: hundreds of ms late on a 1 Mbit/s
+  // link. While the kernel's rate sample is app-limited (at a connection's start it is the
+  // handshake's, gigabits), the queue is measured in frames instead: over two of them, and over
+  // what the socket may hold unsent anyway.
+  void sent(const EncodedFrame& f, std::size_t bytes) {
+    if (!(f.fps > 0)) return;
+    const net::Path p = path();
+    const bool behind =
+        p.app_limited
+            ? p.queued_bytes > std::max<std::size_t>(std::size_t(net::kUnsentBytes), 2 * bytes)
+            : p.queued_s() > kMaxQueuePeriods / f.fps;
+    if (behind) session_->congested(this, measured(p), f.video);
   }
-
+  // The rate to cut to: an app-limited sample measures nothing (0: not known).
+  static double measured(const net::Path& p) { return p.app_limited ? 0 : p.kbps; }
+  static constexpr double kMaxQueuePeriods = 2;
+  // The kernel's view of the connection's path (net/tcp_rate.h). A write's own duration says
+  // much less: it waits for the frames before it, and read 125 kbit/s on a link that carried 910.
+  virtual net::Path path() const = 0;
   Server& server_;
   std::shared_ptr<Session> session_;
   Slot slot_;  // the TCP connection's place under the caps
   LatestFrame latest_;
-  bool open_ = false;      // joined and not yet left
-  double write_kbps_ = 0;  // what the link carried while writes waited (0: not yet measured)
+  bool open_ = false;  // joined and not yet left
 };
 
 }  // namespace fluoro::server

@@ -229,14 +229,18 @@ class WsConnection : public SessionStream,
     ws_.binary(true);
     write_timer_.arm(beast::get_lowest_layer(ws_).socket());
     ws_.async_write(asio::buffer(out_frame_->message),
-                    [self = this->shared_from_this(), t = std::chrono::steady_clock::now()](
-                        beast::error_code ec, std::size_t n) {
+                    [self = this->shared_from_this()](beast::error_code ec, std::size_t) {
                       self->write_timer_.disarm();
                       if (ec) return self->gone();
-                      self->wrote(n, std::chrono::steady_clock::now() - t);
+                      self->sent(*self->out_frame_, self->out_frame_->message.size());
                       self->server_.metrics().frames_sent++;
                       self->write_next();
                     });
+  }
+
+  Path path() const override {
+    auto& ws = const_cast<websocket::stream<Stream>&>(ws_);
+    return net::path(beast::get_lowest_layer(ws).socket().native_handle());
   }
 
   void gone() {

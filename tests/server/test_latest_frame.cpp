@@ -20,8 +20,10 @@ TEST(LatestFrame, TheNewestReplacesAStaleUnsentFrame) {
   EXPECT_FALSE(slot.offer(frame(1)).dropped);
   EXPECT_EQ(slot.take()->number, 1u);
   EXPECT_EQ(slot.take(), nullptr);  // taken: the slot is empty
-  EXPECT_FALSE(slot.offer(frame(2)).dropped);
-  EXPECT_TRUE(slot.offer(frame(4)).dropped);  // 2 was never sent: dropped for 4
+  EXPECT_FALSE(slot.offer(frame(2)).behind);
+  const LatestFrame::Offered r = slot.offer(frame(4));
+  EXPECT_EQ(r.dropped, 1);  // 2 was never sent: dropped for 4
+  EXPECT_TRUE(r.behind) << "the link is slower than the stream";
   EXPECT_EQ(slot.take()->number, 4u);
 }
 
@@ -29,7 +31,9 @@ TEST(LatestFrame, TheNewestReplacesAStaleUnsentFrame) {
 TEST(LatestFrame, AnOlderFrameNeverFollowsANewerOne) {
   LatestFrame slot;
   EXPECT_FALSE(slot.offer(frame(6)).dropped);
-  EXPECT_TRUE(slot.offer(frame(5)).dropped);
+  const LatestFrame::Offered r = slot.offer(frame(5));
+  EXPECT_EQ(r.dropped, 1);
+  EXPECT_FALSE(r.behind) << "out of order says nothing of the link";
   EXPECT_EQ(slot.take()->number, 6u);
   EXPECT_TRUE(slot.offer(frame(6)).dropped);  // already taken once
   EXPECT_EQ(slot.take(), nullptr);

@@ -2,6 +2,7 @@
 // order, and key frames when asked, at most one a kMinKeyGap however often.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <functional>
 #include <vector>
 
@@ -100,7 +101,8 @@ TEST(VideoStream, ANewSizeStartsANewStreamFromAnIdr) {
 }
 
 // A congested viewer brings the ceiling down to what its link carried, at once and in the same
-// stream (no IDR); two seconds without a loss and it climbs back, 15 % a second.
+// stream (no IDR); two seconds without a loss and it climbs back, 3 % a second above a measured
+// link.
 TEST(VideoStream, ACongestedViewerLowersTheCeilingUntilItsLinkKeepsUp) {
   VideoStream v;
   sim::VideoOptions o = options(256, 20);
@@ -133,10 +135,23 @@ TEST(VideoStream, ACongestedViewerLowersTheCeilingUntilItsLinkKeepsUp) {
   }
   v.congested(&viewer, 0, t);  // the same backlog, again at once: counted once
   EXPECT_EQ(v.max_kbps(), 680);
-  frames(40);  // 2 s: no loss since the cut
-  EXPECT_GT(v.max_kbps(), 680);
-  EXPECT_LT(v.max_kbps(), 4000);
+  frames(34);  // 1.95 s since the cut
+  EXPECT_EQ(v.max_kbps(), 680) << "held for 2 s";
+  frames(100);  // 5 s more: a probe a second, 3 % each, slowly past what the link carried
+  EXPECT_GE(v.max_kbps(), int(680 * std::pow(VideoStream::kProbe, 4)));
+  EXPECT_LE(v.max_kbps(), int(680 * std::pow(VideoStream::kProbe, 6)) + 1);
+  EXPECT_LT(v.max_kbps(), 800);
+  // A cut without a measurement (0.7 of the ceiling) climbs back quickly: nothing says where
+  // the link's edge is.
+  const int other = 0;
   v.forget(&viewer);
+  frames(1);
+  v.congested(&other, 0, t);
+  frames(1);
+  EXPECT_EQ(v.max_kbps(), 2800);
+  frames(40 + 20 * 3);  // 2 s held, then 3 climbs of 15 %
+  EXPECT_GE(v.max_kbps(), int(2800 * std::pow(VideoStream::kClimb, 2)));
+  v.forget(&other);
   frames(1);
   EXPECT_EQ(v.max_kbps(), 4000);
 }

@@ -194,6 +194,7 @@ void Session::finish(Frame& f) {
   if (!s.recording() && viewers_.closed()) return;
   auto out = std::make_shared<EncodedFrame>();
   out->number = f.number;
+  out->fps = s.fps;
   const bool video = f.wants.message && s.display.format == protocol::PixelFormat::h264;
   protocol::FrameHeader h;
   try {

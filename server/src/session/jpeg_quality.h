@@ -1,7 +1,8 @@
 // A session's JPEG quality under a congested link (issue 29, item 4): JPEG's counterpart of the
 // h264 ceiling (video_stream.h). Every viewer of a session takes the same JPEG payload, so a
-// viewer whose link is slower than the stream (it lost a frame to latest-wins) caps the quality
-// until the frames fit what its writes carried; two seconds without a loss and its cap climbs
+// viewer whose link is slower than the stream (its connection's queue is two periods long, or
+// it lost a frame to latest-wins) caps the quality until the frames fit what its path
+// delivers; two seconds without a loss and its cap climbs
 // back, 5 a second, to the spec's. The others keep their frame rate and get the smaller frames.
 // One trainee a session, the usual case, makes this the per-viewer quality.
 #pragma once
@@ -23,8 +24,9 @@ class JpegQuality {
   int quality(int spec_quality, Clock::time_point now = Clock::now());
   // Encoder threads: a frame of `bytes` went out at `quality`, `fps` frames a second.
   void encoded(int quality, std::size_t bytes, double fps);
-  // Any thread: `viewer` lost a frame; measured_kbps is what its last writes carried (0: not
-  // known). Its cap drops by the ratio of the last frame to what the link carries a period.
+  // Any thread: `viewer` is behind; measured_kbps is what the kernel measured its path to
+  // deliver (0: not known). Its cap drops by the ratio of the last frame to what the link carries a
+  // period.
   void congested(const void* viewer, double measured_kbps, Clock::time_point now = Clock::now());
   void forget(const void* viewer);  // it left
 

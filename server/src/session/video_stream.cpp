@@ -31,9 +31,13 @@ void VideoStream::congested(const void* viewer, double measured_kbps, Clock::tim
   Limit& l = limits_[viewer];
   if (l.kbps > 0 && now - l.cut < std::chrono::milliseconds(500)) return;  // one backlog, once
   const double current = l.kbps > 0 ? std::min(l.kbps, double(kbps_)) : double(kbps_);
-  double next = 0.7 * current;
-  if (measured_kbps > 0) next = std::min(next, 0.85 * measured_kbps);
+  // Under a measured link's rate, and no further: a queue that outlives a cut is the backlog
+  // from before it, draining (cutting 0.7 again then left a 1 Mbit/s link at 0.3 Mbit/s). With
+  // nothing measured, a multiplicative step.
+  const double next = measured_kbps > 0 ? std::min(current, 0.85 * measured_kbps) : 0.7 * current;
   l.kbps = std::max(double(kMinKbps), next);
+  // Just under what the link carried: the climb back probes slowly above it.
+  l.measured = measured_kbps > 0;
   l.cut = l.raised = now;
 }
 
@@ -54,7 +58,7 @@ bool VideoStream::encode(std::uint64_t number, const std::uint8_t* grey, const s
   for (auto it = limits_.begin(); it != limits_.end();) {
     Limit& l = it->second;
     if (now - l.cut > std::chrono::seconds(2) && now - l.raised >= std::chrono::seconds(1)) {
-      l.kbps *= 1.15;
+      l.kbps *= l.measured ? kProbe : kClimb;
       l.raised = now;
     }
     if (l.kbps >= own) {

@@ -5,10 +5,15 @@
 // waits for the next IDR (SessionStream) and asks for one here. Requests coalesce: at most one
 // forced IDR every kMinKeyGap of a second, however many viewers or controls ask.
 //
-// The rate follows the slowest viewer's link: a viewer that lost a frame to latest-wins says
-// so (congested, with the rate its writes measured), and the ceiling drops to what that link
-// carries (multiplicatively, once a half second at most); two seconds without a loss and it
-// climbs back, 15 % a second, to the session's own. With a VBV of one frame no frame is then
+// The rate follows the slowest viewer's link: a viewer whose connection holds more than two
+// periods of queue, or that lost a frame to latest-wins, says so (congested, with the rate the
+// kernel measured its path to deliver; SessionStream), and the ceiling drops
+// to 0.85 of that (without a measurement 0.7 of what it was; once a half second at most). Two
+// seconds without a loss and it climbs back to the session's own ceiling: 3 % a second after a
+// cut to a measured rate, 15 % after one without. The slow probe above a measured link keeps
+// the lag down: each probe that finds the link's edge costs a backlog, and at 3 % a second it
+// finds it about every 7 s, overshooting by a few per cent (15 % a second overshot a 1 Mbit/s
+// link twice as often and by more). With a VBV of one frame no frame is then
 // larger than the link carries in one period, so the viewer's frame rate holds; the others
 // keep theirs too (they get the smaller frames, never fewer). One trainee a session, the
 // usual case, makes this the per-viewer rate.
@@ -30,6 +35,8 @@ class VideoStream {
   using Clock = std::chrono::steady_clock;
   static constexpr double kMinKeyGap = 0.25;  // seconds of frames between forced IDRs
   static constexpr int kMinKbps = 64;         // the lowest ceiling a congested link brings
+  static constexpr double kProbe = 1.03;      // a second's climb above a measured link's rate
+  static constexpr double kClimb = 1.15;      // and after a cut that measured nothing
 
   void want_key();  // any thread
   // Encoder threads: the session streams another format now; a later h264 frame starts a new
@@ -47,8 +54,8 @@ class VideoStream {
               const std::function<bool(const sim::H264Encoder::Unit&)>& send,
               Clock::time_point now = Clock::now());
 
-  // Any thread: `viewer` lost a frame (its link is slower than the stream); measured_kbps is
-  // what its last writes carried (0: not known).
+  // Any thread: `viewer` is behind (its link is slower than the stream); measured_kbps is
+  // what the kernel measured its path to deliver (0: not known).
   void congested(const void* viewer, double measured_kbps, Clock::time_point now = Clock::now());
   void forget(const void* viewer);  // it left
 
@@ -65,6 +72,7 @@ class VideoStream {
   std::uint64_t keys_ = 0;
   struct Limit {
     double kbps = 0;
+    bool measured = false;  // the last cut came from the link's measured rate
     Clock::time_point cut, raised;
   };
   std::map<const void*, Limit> limits_;  // congested viewers

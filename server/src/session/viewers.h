@@ -21,6 +21,7 @@ struct EncodedFrame {
   // message is an h264 access unit: a viewer can show it only after every frame since the last
   // key frame (SessionStream).
   bool video = false, key = false;
+  double fps = 0;  // the stream's rate when it was made: how fast its successors come
   // The frame's own events a WebSocket sends just before message, in order: "motion" (breathing
   // or a heartbeat on), "tips" (devices). Empty: none.
   std::vector<std::string> events;
