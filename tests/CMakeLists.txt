@@ -56,7 +56,7 @@ add_executable(test_server_units server/test_quality.cpp server/test_subtractor.
                server/test_clock.cpp server/test_viewers.cpp server/test_contrast.cpp
                server/test_routes.cpp server/test_operations_units.cpp server/test_recorder.cpp
                server/test_latest_frame.cpp server/test_video_stream.cpp server/test_jpeg_quality.cpp
-               support/renderer.cpp)
+               server/test_tcp_rate.cpp support/renderer.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 target_compile_definitions(test_server_units PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
