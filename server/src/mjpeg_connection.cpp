@@ -50,9 +50,8 @@ class MjpegConnection : public SessionStream,
                  if (!self->writing_) self->write_next();
                });
   }
-  Path path() const override {
-    auto& stream = const_cast<Stream&>(stream_);
-    return net::path(beast::get_lowest_layer(stream).socket().native_handle());
+  Path path() override {
+    return net::path(beast::get_lowest_layer(stream_).socket().native_handle());
   }
   void event(std::string) override {}
   void end(std::string) override {

@@ -108,10 +108,9 @@ class SessionStream : public Subscriber {
   void sent(const EncodedFrame& f, std::size_t bytes) {
     if (!(f.fps > 0)) return;
     const net::Path p = path();
-    const bool behind =
-        p.app_limited
-            ? p.queued_bytes > std::max<std::size_t>(std::size_t(net::kUnsentBytes), 2 * bytes)
-            : p.queued_s() > kMaxQueuePeriods / f.fps;
+    const bool behind = p.app_limited
+                            ? p.queued_bytes > std::max(std::size_t(net::kUnsentBytes), 2 * bytes)
+                            : p.queued_s() > kMaxQueuePeriods / f.fps;
     if (behind) session_->congested(this, measured(p), f.video);
   }
   // The rate to cut to: an app-limited sample measures nothing (0: not known).
@@ -119,7 +118,7 @@ class SessionStream : public Subscriber {
   static constexpr double kMaxQueuePeriods = 2;
   // The kernel's view of the connection's path (net/tcp_rate.h). A write's own duration says
   // much less: it waits for the frames before it, and read 125 kbit/s on a link that carried 910.
-  virtual net::Path path() const = 0;
+  virtual net::Path path() = 0;
   Server& server_;
   std::shared_ptr<Session> session_;
   Slot slot_;  // the TCP connection's place under the caps

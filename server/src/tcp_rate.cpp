@@ -3,7 +3,6 @@
 // own file: <linux/tcp.h> has the fields and glibc's <netinet/tcp.h>, which Asio includes, does
 // not, and the two cannot meet in one translation unit.
 #include <cstddef>
-#include <cstdint>
 
 #include <linux/sockios.h>
 #include <linux/tcp.h>

@@ -238,10 +238,7 @@ class WsConnection : public SessionStream,
                     });
   }
 
-  Path path() const override {
-    auto& ws = const_cast<websocket::stream<Stream>&>(ws_);
-    return net::path(beast::get_lowest_layer(ws).socket().native_handle());
-  }
+  Path path() override { return net::path(beast::get_lowest_layer(ws_).socket().native_handle()); }
 
   void gone() {
     leave();
