@@ -50,6 +50,7 @@ tags:
   - name: service
   - name: volumes
   - name: sessions
+  - name: records
   - name: render
   - name: streams
 
@@ -750,6 +751,90 @@ paths:
     x-fluoro-other-methods:
       '405': {$ref: '#/components/responses/MethodNotAllowed'}
 
+  /v1/sessions/{id}/record:
+    parameters:
+      - $ref: '#/components/parameters/SessionId'
+    get:
+      operationId: getSessionRecord
+      tags: [records]
+      summary: The session's record (live), or the record it left when it ended
+      description: The same answer as `GET /v1/records/{id}` (the record's id is its session's).
+      responses:
+        '200':
+          description: The record.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/SessionRecord'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such record, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/records:
+    get:
+      operationId: listRecords
+      tags: [records]
+      summary: The session records the caller may see (its own; an operator's, all)
+      description: |
+        The ended sessions' records this node keeps (the newest 1000, within 64 MiB; kept in
+        memory: a restart loses them), oldest first, then the live sessions'.
+      responses:
+        '200':
+          description: A line a record.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/RecordList'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
+  /v1/records/{id}:
+    parameters:
+      - name: id
+        in: path
+        required: true
+        description: A record id (its session's id).
+        schema: {type: string, minLength: 1}
+    get:
+      operationId: getRecord
+      tags: [records]
+      summary: One session record, live or ended
+      responses:
+        '200':
+          description: The record.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/SessionRecord'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such record, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
   /v1/render:
     post:
       operationId: renderOnce
@@ -1097,12 +1182,13 @@ components:
     Index:
       type: object
       additionalProperties: false
-      required: [service, protocol_version, volumes, sessions, render, openapi]
+      required: [service, protocol_version, volumes, sessions, records, render, openapi]
       properties:
         service: {type: string, const: fluorod}
         protocol_version: {type: integer, const: 1, description: protocol::kVersion}
         volumes: {type: string, const: /v1/volumes}
         sessions: {type: string, const: /v1/sessions}
+        records: {type: string, const: /v1/records}
         render: {type: string, const: /v1/render}
         openapi: {type: string, const: /v1/openapi.json}
     OpenApiDocument:
@@ -1662,7 +1748,7 @@ components:
         frames_delivered: {type: integer, minimum: 0}
         frames_dropped: {type: integer, minimum: 0}
         ticks_skipped: {type: integer, minimum: 0}
-        fluoro_time_s: {type: number, minimum: 0, description: 'Fluoroscopy (beam-on) time: while frames are due, always in continuous mode, with the pedal down in pedal mode.'}
+        fluoro_time_s: {type: number, minimum: 0, description: 'Fluoroscopy (beam-on) time: a pulse period for each pulse (one a tick while frames are due and someone watches: always in continuous mode, with the pedal down in pedal mode).'}
         air_kerma_mgy: {type: number, minimum: 0, description: Cumulative reference air kerma.}
         dap_gy_cm2: {type: number, minimum: 0, description: Cumulative dose-area product.}
         pulses: {type: integer, minimum: 0, description: One per tick on which a frame is due.}
@@ -1787,6 +1873,189 @@ components:
         truncated: {type: boolean, description: The recording budget was spent; later frames were not kept.}
         dicom:
           type: string
+          pattern: '^/v1/sessions/[^/]+/runs/[0-9]+$'
+
+    RecordList:
+      type: object
+      additionalProperties: false
+      required: [records]
+      properties:
+        records:
+          type: array
+          items: {$ref: '#/components/schemas/RecordLine'}
+
+    RecordLine:
+      description: A record's line in `GET /v1/records`.
+      type: object
+      additionalProperties: false
+      required: [id, owner, volume, started, ended, live, fluoro_time_s, pulses, air_kerma_mgy,
+                 dap_gy_cm2, contrast_ml, runs, href]
+      properties:
+        id: {type: string, minLength: 1}
+        owner: {type: string, description: 'The token name that created the session ("" when the server is open).'}
+        volume: {type: string}
+        started: {type: string, format: date-time}
+        ended: {type: [string, 'null'], format: date-time}
+        live: {type: boolean}
+        fluoro_time_s: {type: number, minimum: 0}
+        pulses: {type: integer, minimum: 0}
+        air_kerma_mgy: {type: number, minimum: 0}
+        dap_gy_cm2: {type: number, minimum: 0}
+        contrast_ml: {type: number, minimum: 0}
+        runs: {type: integer, minimum: 0}
+        href: {type: string, pattern: '^/v1/records/[^/]+$'}
+
+    RecordDose:
+      description: Beam-on time and dose over some pulses (a pulse period each); the objects that
+        include it close themselves (unevaluatedProperties).
+      type: object
+      required: [time_s, pulses, air_kerma_mgy, dap_gy_cm2]
+      properties:
+        time_s: {type: number, minimum: 0}
+        pulses: {type: integer, minimum: 0}
+        air_kerma_mgy: {type: number, minimum: 0, description: 'Reference air kerma (Ka,r) at the IRP.'}
+        dap_gy_cm2: {type: number, minimum: 0, description: Kerma-area product.}
+
+    SessionRecord:
+      description: |
+        What a real lab keeps of a procedure (docs/PROTOCOL.md, "Session records"): when it ran,
+        its irradiation events, its runs, its contrast and its devices. The totals are the
+        session's own (`fluoro_time_s`, `pulses`, `air_kerma_mgy`, `dap_gy_cm2`), and they are the
+        sums of the events' (but `events_omitted`'s).
+      type: object
+      additionalProperties: false
+      required: [id, session, owner, node, volume, started, ended, end_reason, live, duration_s,
+                 fluoro_time_s, pulses, air_kerma_mgy, dap_gy_cm2, fluoroscopy, acquisition,
+                 contrast, devices, devices_omitted, events, events_omitted, runs]
+      properties:
+        id: {type: string, minLength: 1, description: The record's id (its session's).}
+        session: {type: string, minLength: 1}
+        owner: {type: string}
+        node: {type: string, description: '--node-id of the node that ran it.'}
+        volume: {type: string}
+        started: {type: string, format: date-time}
+        ended: {type: [string, 'null'], format: date-time}
+        end_reason: {type: [string, 'null'], description: 'deleted, idle, shutting down, ...'}
+        live: {type: boolean}
+        duration_s: {type: number, minimum: 0, description: From its start to its end (or now).}
+        fluoro_time_s: {type: number, minimum: 0, description: 'Beam-on time, both kinds.'}
+        pulses: {type: integer, minimum: 0}
+        air_kerma_mgy: {type: number, minimum: 0}
+        dap_gy_cm2: {type: number, minimum: 0}
+        fluoroscopy:
+          description: The pulses while not recording.
+          allOf: [{$ref: '#/components/schemas/RecordDose'}]
+          type: object
+          unevaluatedProperties: false
+          required: [events]
+          properties:
+            events: {type: integer, minimum: 0}
+        acquisition:
+          description: The pulses while recording (into runs).
+          allOf: [{$ref: '#/components/schemas/RecordDose'}]
+          type: object
+          unevaluatedProperties: false
+          required: [events, runs]
+          properties:
+            events: {type: integer, minimum: 0}
+            runs: {type: integer, minimum: 0}
+        contrast:
+          type: object
+          additionalProperties: false
+          required: [ml, iodine_mg, injections, vessels]
+          properties:
+            ml: {type: number, minimum: 0, description: 'Contrast injected: rate_ml_s x duration_s, summed.'}
+            iodine_mg: {type: number, minimum: 0}
+            injections: {type: integer, minimum: 0}
+            vessels:
+              type: array
+              items:
+                type: object
+                additionalProperties: false
+                required: [label, vessel, injections, ml, iodine_mg]
+                properties:
+                  label: {type: integer, minimum: 0}
+                  vessel: {type: [string, 'null'], description: The label's name where the volume has one.}
+                  injections: {type: integer, minimum: 1}
+                  ml: {type: number, minimum: 0}
+                  iodine_mg: {type: number, minimum: 0}
+        devices:
+          type: array
+          maxItems: 256
+          items:
+            type: object
+            additionalProperties: false
+            required: [id, kind, first_used]
+            properties:
+              id: {type: string}
+              kind: {type: string, enum: [guidewire, catheter, coil, stent]}
+              first_used: {type: string, format: date-time}
+        devices_omitted: {type: integer, minimum: 0}
+        events:
+          type: array
+          maxItems: 4096
+          items: {$ref: '#/components/schemas/IrradiationEvent'}
+        events_omitted: {type: integer, minimum: 0, description: Events past the first 4096 (in the totals only).}
+        runs:
+          type: array
+          maxItems: 1024
+          items: {$ref: '#/components/schemas/RecordRun'}
+
+    IrradiationEvent:
+      description: |
+        One stretch of beam-on time of one kind: fluoroscopy (not recording), or acquisition into
+        one run. A new one begins when the pedal goes down, recording starts or stops, a new run
+        begins, or after a second without a pulse (nobody watching). The tube and geometry are
+        the means over its pulses (the ABC moves the tube); the angles are its first and last.
+      type: object
+      allOf: [{$ref: '#/components/schemas/RecordDose'}]
+      unevaluatedProperties: false
+      required: [event, kind, started, ended, subtraction, cols, rows, primary_deg, secondary_deg,
+                 kvp, ma, pulse_ms, al_mm, cu_mm, sid_mm, sod_mm, pulse_rate_hz, run]
+      properties:
+        event: {type: integer, minimum: 1}
+        kind: {type: string, enum: [fluoroscopy, acquisition]}
+        started: {type: string, format: date-time, description: Its first pulse.}
+        ended: {type: string, format: date-time, description: A pulse period after its last.}
+        subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        cols: {type: integer, minimum: 1}
+        rows: {type: integer, minimum: 1}
+        primary_deg: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        secondary_deg: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        kvp: {type: number}
+        ma: {type: number}
+        pulse_ms: {type: number}
+        al_mm: {type: number}
+        cu_mm: {type: number}
+        sid_mm: {type: number}
+        sod_mm: {type: number}
+        pulse_rate_hz: {type: number}
+        run: {type: [integer, 'null'], description: The run it recorded into (acquisition with frames).}
+
+    RecordRun:
+      description: |
+        A run in a record: kept when its frames are dropped (`stored` false). Its dose is its
+        events' (every pulse while it recorded, rendered or not).
+      type: object
+      allOf: [{$ref: '#/components/schemas/RecordDose'}]
+      unevaluatedProperties: false
+      required: [run, started, frames, duration_s, subtraction, masks, cols, rows, primary_deg,
+                 secondary_deg, stored, truncated, dicom]
+      properties:
+        run: {type: integer, minimum: 1}
+        started: {type: string, format: date-time}
+        frames: {type: integer, minimum: 0}
+        duration_s: {type: number, minimum: 0}
+        subtraction: {$ref: '#/components/schemas/SubtractionMode'}
+        masks: {type: integer, minimum: 0}
+        cols: {type: integer, minimum: 1}
+        rows: {type: integer, minimum: 1}
+        primary_deg: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        secondary_deg: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        stored: {type: boolean}
+        truncated: {type: boolean}
+        dicom:
+          type: [string, 'null']
           pattern: '^/v1/sessions/[^/]+/runs/[0-9]+$'
 
     InjectionEcho:

@@ -6,13 +6,13 @@
 # fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
+  src/render_service.cpp src/records.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
   src/listener.cpp src/tcp_rate.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
   src/session/stills.cpp src/session/video_stream.cpp src/session/jpeg_quality.cpp
   src/session/frames.cpp
-  src/session/recorder.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+  src/session/recorder.cpp src/session/record.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target
 # makes it, so that the targets compiling it never run the generator side by side.

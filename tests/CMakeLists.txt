@@ -141,7 +141,7 @@ add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
                server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp
-               server/test_video.cpp
+               server/test_video.cpp server/test_records.cpp
                ${PROJECT_SOURCE_DIR}/server/src/routes.cpp ${PROJECT_SOURCE_DIR}/server/src/routing.cpp)
 target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json

@@ -77,6 +77,16 @@ std::shared_ptr<Session> Server::session_for(const std::string& id, const Princi
   return s && who.may_see(s->owner()) ? s : nullptr;
 }
 
+std::string Server::record_text(const std::string& id, const Principal& who) const {
+  if (const auto s = session_for(id, who)) {
+    json record = s->record();
+    record["node"] = config_.node_id;
+    return protocol::dump(record);
+  }
+  if (auto e = records_.find(id); e && who.may_see(e->owner)) return std::move(e->text);
+  throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
+}
+
 bool Server::loopback_bind() const {
   boost::system::error_code ec;
   const auto a = asio::ip::make_address(config_.bind, ec);
@@ -130,6 +140,13 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     sessions_.erase(it);
   }
   s->stop(reason);
+  try {
+    json record = s->record();
+    record["node"] = config_.node_id;
+    records_.keep(record);
+  } catch (const std::exception& e) {  // never stops the ending: the session is gone already
+    FLUORO_LOG(warn, "session " << id << ": its record was not kept: " << e.what());
+  }
   render_->submit_frame([s, done = std::move(done)](Renderer& r) {
     s->release_volume(r);
     if (done) done();
@@ -236,6 +253,7 @@ void Server::route(const Request& req, const Reply& counted) {
                                          {"protocol_version", protocol::kVersion},
                                          {"volumes", "/v1/volumes"},
                                          {"sessions", "/v1/sessions"},
+                                         {"records", "/v1/records"},
                                          {"render", "/v1/render"},
                                          {"openapi", "/v1/openapi.json"}}));
     case Handler::openapi:
@@ -314,6 +332,28 @@ void Server::route(const Request& req, const Reply& counted) {
                        "no session '" + protocol::printable(p[0]) + "'");
       if (p.size() == 1) return counted(json_response(200, runs_of(*s, *recording_)));
       return download_run(s, p[1], counted);
+    }
+    case Handler::record:
+      return counted({200, "application/json", record_text(p[0], req.who), {}});
+    case Handler::records: {
+      // The live sessions' records, then the ended ones (a session ended meanwhile is in both:
+      // its ended line wins).
+      std::vector<std::shared_ptr<Session>> live;
+      {
+        std::lock_guard lock(mutex_);
+        for (const auto& [id, s] : sessions_)
+          if (req.who.may_see(s->owner())) live.push_back(s);
+      }
+      std::map<std::string, json> lines;
+      for (const auto& s : live) lines[s->id()] = record_summary(s->record());
+      json list = json::array();
+      for (const RecordStore::Entry& e : records_.all())
+        if (req.who.may_see(e.owner)) {
+          lines.erase(e.id);
+          list.push_back(e.summary);
+        }
+      for (auto& [id, line] : lines) list.push_back(std::move(line));
+      return counted(json_response(200, {{"records", list}}));
     }
     case Handler::render:
       return render_once(req, counted);

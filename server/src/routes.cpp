@@ -41,6 +41,9 @@ const std::vector<Route>& routes() {
       {"/v1/sessions/{id}/mjpeg", Handler::stream, {{"GET", A::principal, Body::mjpeg}}},
       {"/v1/sessions/{id}/runs", Handler::runs, {{"GET", A::principal, Body::none}}},
       {"/v1/sessions/{id}/runs/{run}", Handler::runs, {{"GET", A::principal, Body::none}}},
+      {"/v1/sessions/{id}/record", Handler::record, {{"GET", A::principal, Body::none}}},
+      {"/v1/records", Handler::records, {{"GET", A::principal, Body::none}}},
+      {"/v1/records/{id}", Handler::record, {{"GET", A::principal, Body::none}}},
       {"/v1/render", Handler::render, {{"POST", A::principal, Body::session}}},
   };
   return table;

@@ -43,7 +43,9 @@ enum class Handler {
   vessels,
   sessions,
   session,
-  runs,  // a session's runs, and one of them
+  runs,     // a session's runs, and one of them
+  record,   // a session's record, live or ended (/v1/sessions/{id}/record, /v1/records/{id})
+  records,  // the records the caller may see
   render,
   stream,
 };

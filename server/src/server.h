@@ -20,6 +20,7 @@
 #include "config.h"
 #include "errors.h"
 #include "metrics.h"
+#include "records.h"
 #include "render_service.h"
 #include "session/session.h"
 #include "volumes.h"
@@ -116,6 +117,8 @@ class Server {
   void load_volume(const Request& req, const Reply& reply);
   void upload_volume(const Request& req, const Reply& reply);
   std::string health() const;
+  // A session's record, live or kept after it ended, when `who` may see it (404 otherwise).
+  std::string record_text(const std::string& id, const Principal& who) const;
 
   Config config_;
   boost::asio::io_context& ioc_;
@@ -128,6 +131,7 @@ class Server {
   TokenStore tokens_;         // read-only after construction
   mutable std::mutex mutex_;  // guards sessions_ (io threads: routes, sessions ending idle)
   std::map<std::string, std::shared_ptr<Session>> sessions_;
+  RecordStore records_;              // the ended sessions' records
   std::atomic<int> connections_{0};  // WebSocket and MJPEG subscribers (the gauge)
 
   // The counts under the caps; shared with the Slots, which may outlive the Server (a

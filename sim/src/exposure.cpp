@@ -52,12 +52,25 @@ DoseRate ExposureMeter::rate(const SessionState& s) const {
   return rate_locked(s);
 }
 
-void ExposureMeter::pulse(const SessionState& s, std::uint64_t count) {
+ExposureMeter::Exposed& ExposureMeter::Exposed::operator+=(const Exposed& o) {
+  time_s += o.time_s;
+  air_kerma_ugy += o.air_kerma_ugy;
+  dap_ugy_cm2 += o.dap_ugy_cm2;
+  pulses += o.pulses;
+  return *this;
+}
+
+ExposureMeter::Exposed ExposureMeter::pulse(const SessionState& s, std::uint64_t count) {
   std::lock_guard lock(mutex_);
   const DoseRate d = rate_locked(s);
-  totals_.air_kerma_ugy += double(count) * d.kerma_irp_ugy;
-  totals_.dap_ugy_cm2 += double(count) * d.dap_ugy_cm2;
+  const Exposed e{double(count) / s.fps, double(count) * d.kerma_irp_ugy,
+                  double(count) * d.dap_ugy_cm2, count};
+  totals_.air_kerma_ugy += e.air_kerma_ugy;
+  totals_.dap_ugy_cm2 += e.dap_ugy_cm2;
   totals_.pulses += count;
+  totals_.time_s += e.time_s;
+  (s.recording() ? totals_.acquisition : totals_.fluoroscopy) += e;
+  return e;
 }
 
 void ExposureMeter::scattered(const ScatterEstimate& e) {

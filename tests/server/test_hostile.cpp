@@ -322,15 +322,6 @@ TEST(Hostile, RacingDeletesAndAttachesEndWithADefiniteAnswer) {
 }
 
 // ---- Tokens ----
-fs::path token_file(const fs::path& dir) {
-  const fs::path f = dir / "tokens.json";
-  std::ofstream(f) << R"({"tokens": [
-    {"name": "instructor", "token": "op-0123456789abcdef", "role": "operator"},
-    {"name": "alice", "token": "alice-0123456789abcdef", "role": "trainee"},
-    {"name": "bob", "token": "bob-0123456789abcdef", "role": "trainee"}]})";
-  return f;
-}
-
 TEST(Hostile, TokensDecideWhoMayDoWhatAndTraineesSeeOnlyTheirOwnSessions) {
   const fs::path dir = scratch("auth");
   Daemon d({"--auth-token-file", token_file(dir).string(), "--data-root", dir.string()});

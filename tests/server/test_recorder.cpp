@@ -130,6 +130,14 @@ TEST(Recorder, TheBudgetDropsOldFinishedRunsThenTruncates) {
     ASSERT_EQ(list.size(), 1u);
     EXPECT_EQ(list[0].run, 2);
     EXPECT_EQ(list[0].frames, 2);
+    // The session's record still has run 1, as it was, its frames gone.
+    const auto history = r.history();
+    ASSERT_EQ(history.size(), 2u);
+    EXPECT_EQ(history[0].run, 1);
+    EXPECT_EQ(history[0].frames, 2);
+    EXPECT_FALSE(history[0].stored);
+    EXPECT_EQ(history[0].bytes, 0);
+    EXPECT_TRUE(history[1].stored);
     f.add(r, 5);
     f.add(r, 6);  // nothing left to drop: the run stops growing
     list = r.list();
@@ -151,6 +159,12 @@ TEST(Recorder, AtMostSixteenRunsASession) {
   const auto list = r.list();
   ASSERT_EQ(list.size(), Recorder::kMaxRuns);
   EXPECT_EQ(list.front().run, 5);
+  const auto history = r.history();
+  ASSERT_EQ(history.size(), 20u);
+  for (int k = 0; k < 20; ++k) {
+    EXPECT_EQ(history[k].run, k + 1);
+    EXPECT_EQ(history[k].stored, k >= 4);
+  }
   EXPECT_EQ(budget->used.load(), std::int64_t(Recorder::kMaxRuns) * kFrameBytes);
 }
 

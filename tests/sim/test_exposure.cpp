@@ -85,9 +85,19 @@ TEST(Exposure, PulsesAddTheirDose) {
   ExposureMeter m;
   const SessionState s = abc_state(0.1);
   const DoseRate d = m.rate(s);
-  m.pulse(s, 30);
-  m.pulse(s, 2);
+  const ExposureMeter::Exposed e = m.pulse(s, 30);
+  EXPECT_EQ(e.pulses, 30u);
+  EXPECT_DOUBLE_EQ(e.air_kerma_ugy, 30 * d.kerma_irp_ugy);
+  SessionState recording = s;
+  recording.record = true;  // streaming continuously: every pulse goes into a run
+  m.pulse(recording, 2);
   EXPECT_EQ(m.totals().pulses, 32u);
+  // Beam-on time is a pulse period a pulse; recording pulses are acquisition's.
+  EXPECT_NEAR(m.totals().time_s, 32 / s.fps, 1e-12);
+  EXPECT_EQ(m.totals().fluoroscopy.pulses, 30u);
+  EXPECT_EQ(m.totals().acquisition.pulses, 2u);
+  EXPECT_NEAR(m.totals().acquisition.time_s, 2 / s.fps, 1e-12);
+  EXPECT_NEAR(m.totals().acquisition.dap_ugy_cm2, 2 * d.dap_ugy_cm2, 1e-9);
   EXPECT_NEAR(m.totals().air_kerma_ugy, 32 * d.kerma_irp_ugy, 1e-9);
   EXPECT_NEAR(m.totals().dap_ugy_cm2, 32 * d.dap_ugy_cm2, 1e-9);
   // The meter's cached rate is the frame function's pulse, to the bit.

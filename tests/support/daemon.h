@@ -168,6 +168,16 @@ class Daemon {
   std::string url_;
 };
 
+// A --auth-token-file in dir: an operator ("instructor", op-...) and two trainees (alice, bob).
+inline fs::path token_file(const fs::path& dir) {
+  const fs::path f = dir / "tokens.json";
+  std::ofstream(f) << R"({"tokens": [
+    {"name": "instructor", "token": "op-0123456789abcdef", "role": "operator"},
+    {"name": "alice", "token": "alice-0123456789abcdef", "role": "trainee"},
+    {"name": "bob", "token": "bob-0123456789abcdef", "role": "trainee"}]})";
+  return f;
+}
+
 inline json get_json(const std::string& url, const std::string& target) {
   auto r = http_request(url, "GET", target);
   EXPECT_EQ(r.status, 200) << target << ": " << r.body;

@@ -58,9 +58,22 @@ Injections::Accepted Injections::accept(const protocol::Control& c, const protoc
   j["peak_mg_ml"] = diluted_mg_ml(injection, model.blood_flow_ml_s);
   Accepted a{injection, model, protocol::dump(j)};
   ++preparing_;
+  Given& g = given_[label];
+  g.label = label;
+  if (const auto n = names_.find(label); n != names_.end()) g.vessel = n->second;
+  ++g.injections;
+  g.ml += in.rate_ml_s * in.duration_s;
+  g.iodine_mg += in.rate_ml_s * in.duration_s * in.concentration_mg_ml;
   echoes_.push_back(a.echo);
   if (echoes_.size() > kKeptInjections) echoes_.erase(echoes_.begin());
   return a;
+}
+
+std::vector<Injections::Given> Injections::given() const {
+  std::lock_guard lock(mutex_);
+  std::vector<Given> out;
+  for (const auto& [label, g] : given_) out.push_back(g);
+  return out;
 }
 
 void Injections::prepared() {

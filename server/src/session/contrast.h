@@ -45,6 +45,15 @@ class Injections {
   void prepared();  // a distance field is done, or failed
 
   std::vector<std::string> echoes() const;  // the last kKeptInjections accepted (JSON)
+  // The contrast given into each vessel label (0: a volume without labels), since the session
+  // began: what the injector delivered once it accepted, whether or not the bolus rendered.
+  struct Given {
+    int label = 0;
+    std::string vessel;  // the label's name, where the volume has one
+    int injections = 0;
+    double ml = 0, iodine_mg = 0;
+  };
+  std::vector<Given> given() const;  // by label
   const std::shared_ptr<const VesselMap>& vessels() const { return vessels_; }
 
  private:
@@ -59,6 +68,7 @@ class Injections {
   std::map<int, glm::dvec3> label_entry_;  // the injection point of each label (computed once)
   int preparing_ = 0;
   std::vector<std::string> echoes_;
+  std::map<int, Given> given_;  // at most one a label of the volume's
 };
 
 // Render thread only: the distance-field sites this session holds on its volume's texture and

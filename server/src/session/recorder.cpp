@@ -82,6 +82,33 @@ void room_for_one(V& v) {
 
 }  // namespace
 
+Recorder::Summary Recorder::summary(const Stored& r) {
+  Summary m;
+  m.run = r.number;
+  m.take = r.take;
+  m.started = utc(r.first_captured, "%Y-%m-%dT%H:%M:%S", false) + "Z";
+  m.frames = int(r.run.frames.size());
+  m.duration_s =
+      r.captured.empty()
+          ? 0
+          : std::chrono::duration<double>(r.captured.back() - r.captured.front()).count();
+  m.subtraction = r.subtraction;
+  m.masks = int(masks_of(r.numbers, r.mask_numbers).size());
+  m.cols = r.run.cols;
+  m.rows = r.run.rows;
+  m.air_kerma_mgy = r.captured.empty() ? 0 : r.kerma1 - r.kerma0;
+  m.dap_gy_cm2 = r.captured.empty() ? 0 : r.dap1 - r.dap0;
+  m.bytes = r.bytes;
+  m.truncated = r.truncated;
+  if (!r.run.frames.empty()) {
+    m.primary_first_deg = r.run.frames.front().primary_deg;
+    m.primary_last_deg = r.run.frames.back().primary_deg;
+    m.secondary_first_deg = r.run.frames.front().secondary_deg;
+    m.secondary_last_deg = r.run.frames.back().secondary_deg;
+  }
+  return m;
+}
+
 void Recorder::add(const FrameIn& f) {
   const sim::SessionState& s = *f.s;
   const int cols = s.detector.cols, rows = s.detector.rows;
@@ -115,10 +142,7 @@ void Recorder::add(const FrameIn& f) {
           std::to_string(r->number);
       if (s.subtraction == protocol::Subtraction::roadmap) d.description += " (roadmap on screen)";
       runs_.push_back(r);
-      while (runs_.size() > kMaxRuns) {
-        budget_->give(runs_.front()->bytes);
-        runs_.pop_front();
-      }
+      while (runs_.size() > kMaxRuns) drop_oldest();
     }
     if (r->truncated) return;
     display = r->display;
@@ -143,8 +167,7 @@ void Recorder::add(const FrameIn& f) {
       return;
     }
     others -= runs_.front()->bytes;
-    budget_->give(runs_.front()->bytes);
-    runs_.pop_front();
+    drop_oldest();
   }
   r->bytes += frame_bytes;
   dicom::RunFrame out;
@@ -176,27 +199,25 @@ void Recorder::add(const FrameIn& f) {
 std::vector<Recorder::Summary> Recorder::list() const {
   std::lock_guard lock(mutex_);
   std::vector<Summary> out;
-  for (const auto& r : runs_) {
-    Summary m;
-    m.run = r->number;
-    m.take = r->take;
-    m.started = utc(r->first_captured, "%Y-%m-%dT%H:%M:%S", false) + "Z";
-    m.frames = int(r->run.frames.size());
-    m.duration_s =
-        r->captured.empty()
-            ? 0
-            : std::chrono::duration<double>(r->captured.back() - r->captured.front()).count();
-    m.subtraction = r->subtraction;
-    m.masks = int(masks_of(r->numbers, r->mask_numbers).size());
-    m.cols = r->run.cols;
-    m.rows = r->run.rows;
-    m.air_kerma_mgy = r->captured.empty() ? 0 : r->kerma1 - r->kerma0;
-    m.dap_gy_cm2 = r->captured.empty() ? 0 : r->dap1 - r->dap0;
-    m.bytes = r->bytes;
-    m.truncated = r->truncated;
-    out.push_back(m);
-  }
+  for (const auto& r : runs_) out.push_back(summary(*r));
   return out;
+}
+
+std::vector<Recorder::Summary> Recorder::history() const {
+  std::lock_guard lock(mutex_);
+  std::vector<Summary> out(dropped_.begin(), dropped_.end());
+  for (const auto& r : runs_) out.push_back(summary(*r));
+  return out;
+}
+
+void Recorder::drop_oldest() {
+  Summary m = summary(*runs_.front());
+  m.stored = false;
+  m.bytes = 0;
+  dropped_.push_back(m);
+  if (dropped_.size() + runs_.size() > kMaxHistory) dropped_.pop_front();
+  budget_->give(runs_.front()->bytes);
+  runs_.pop_front();
 }
 
 std::optional<dicom::Run> Recorder::run(int number) const {

@@ -74,18 +74,28 @@ class Recorder {
     std::int64_t bytes = 0;
     bool truncated = false;
     std::uint64_t take = 0;
+    // The first and last frame's C-arm angles.
+    double primary_first_deg = 0, primary_last_deg = 0;
+    double secondary_first_deg = 0, secondary_last_deg = 0;
+    bool stored = true;  // its frames are held (false: dropped for the budget, or kMaxRuns)
   };
-  std::vector<Summary> list() const;
+  std::vector<Summary> list() const;  // the runs held, oldest first
+  // Every run the session made, held or dropped, oldest first (the last kMaxHistory).
+  std::vector<Summary> history() const;
+  static constexpr std::size_t kMaxHistory = 1024;
   // The run numbered `run` as a DICOM dataset description, or nullopt.
   std::optional<dicom::Run> run(int run) const;
 
  private:
   struct Stored;
+  static Summary summary(const Stored& r);
   std::shared_ptr<RecordingBudget> budget_;
   dicom::Identity identity_;  // with the study UID: the session's runs are one study
   mutable std::mutex mutex_;
   std::deque<std::shared_ptr<Stored>> runs_;
+  std::deque<Summary> dropped_;  // runs no longer held, as they were when dropped
   int next_run_ = 1;
+  void drop_oldest();  // under mutex_: runs_.front() goes, its budget back, its summary kept
 };
 
 }  // namespace fluoro::server

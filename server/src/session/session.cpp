@@ -42,9 +42,10 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       recorder_(deps_.recording,
                 sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
                     .value_or(dicom::Identity{})),
+      record_(id_, owner_, volume_id_),
       scheduler_(deps_.demand, deps_.quality_memory, this) {
-  if (state_.streaming()) beam_since_ = created_;
   if (state_.recording()) state_.take = 1;
+  record_.devices(state_);
 }
 
 Session::~Session() = default;
@@ -56,6 +57,7 @@ void Session::start() {
 }
 
 void Session::stop(const std::string& reason) {
+  record_.ended(reason);
   if (viewers_.close(reason)) clock_.stop(shared_from_this());
 }
 
@@ -80,7 +82,7 @@ void Session::tick() {
   clock_.wait([self = shared_from_this()] { self->tick(); });
   if (!s.streaming() || viewers_.count() == 0) return;
   // The tube pulses on the clock: this tick and any the clock skipped, rendered or not.
-  exposure_.pulse(s, 1 + skipped);
+  record_.pulsed(s, exposure_.pulse(s, 1 + skipped));
   if (!clock_.begin()) {  // the previous frame is still queued or rendering
     ++ticks_skipped_;
     deps_.metrics.ticks_skipped++;
@@ -254,16 +256,8 @@ bool Session::set_state(const sim::SessionState& next) {
        s.detector.cols != before.detector.cols || s.detector.rows != before.detector.rows ||
        s.display.radiograph != before.display.radiograph);
   s.take = before.take + (new_run ? 1 : 0);
-  // Fluoroscopy time is beam-on time: while frames are due, in either stream mode (the dose
-  // counts a pulse a tick over the same time).
-  const bool was = state_.streaming(), is = s.streaming();
-  const auto now = Clock::now();
-  if (was && !is && beam_since_) {
-    beam_s_ += seconds(now - *beam_since_);
-    beam_since_.reset();
-  } else if (!was && is) {
-    beam_since_ = now;
-  }
+  if (before.streaming() && !s.streaming()) record_.beam_off();
+  if (s.devices != before.devices) record_.devices(s);
   state_ = s;
   return new_run && s.subtraction == protocol::Subtraction::dsa;
 }
@@ -279,6 +273,10 @@ void Session::count_dropped() {
   deps_.metrics.frames_dropped++;
 }
 
+json Session::record() const {
+  return record_.to_json(exposure_.totals(), injections_.given(), recorder_.history());
+}
+
 std::string Session::describe() const {
   json inj = json::array();
   for (const auto& i : injections_.echoes()) inj.push_back(json::parse(i));
@@ -287,13 +285,10 @@ std::string Session::describe() const {
   // The state and the beam's clock copied under the lock, the rest made after it: no other lock
   // is taken under mutex_ but Injections' (apply's), the order ARCHITECTURE.md gives.
   sim::SessionState s;
-  double fluoro_s = 0;
   std::string last_error;
   {
     std::lock_guard lock(mutex_);
     s = state_;
-    fluoro_s = beam_s_;
-    if (beam_since_) fluoro_s += seconds(Clock::now() - *beam_since_);
     last_error = last_error_;
   }
   // The settings as the protocol writes a spec (unknown anatomy and no seed as null), then what
@@ -313,7 +308,7 @@ std::string Session::describe() const {
       {"frames_delivered", frames_delivered_.load()},
       {"frames_dropped", frames_dropped_.load()},
       {"ticks_skipped", ticks_skipped_.load()},
-      {"fluoro_time_s", fluoro_s},
+      {"fluoro_time_s", dose.time_s},
       // Cumulative, as a C-arm console shows them; approximate (docs/PHYSICS.md, "Detector and
       // dose").
       {"air_kerma_mgy", dose.air_kerma_ugy / 1000.0},

@@ -4,7 +4,7 @@
 //
 // The Session is the conductor: a frame is plan -> render -> account -> encode, and each piece
 // of state has one owner:
-//   state_, the beam clock, last_error_    mutex_ (io threads apply controls; every frame reads)
+//   state_, last_error_                    mutex_ (io threads apply controls; every frame reads)
 //   the tick grid, the frame in flight     FrameClock (strand; atomics with the render thread)
 //   subscribers                            Viewers (own leaf mutex; never held while calling out)
 //   injections being accepted              Injections (io threads, own mutex)
@@ -16,6 +16,7 @@
 //   the last still frame                   StillCache (leaf mutex)
 //   the H.264 encoder and its key frames   VideoStream (encoder threads; calls Viewers under it)
 //   recorded runs                          Recorder (encoder threads add, io threads read; leaf)
+//   irradiation events, devices used       SessionRecord (strand adds pulses; leaf)
 //   counters                               atomics
 // Lock order: mutex_, then Injections' (apply holds the state while it accepts an injection);
 // VideoStream's, then Viewers' (a unit is delivered under it; Subscriber::frame only posts).
@@ -45,6 +46,7 @@
 #include "fluoro/sim/state.h"
 #include "jpeg_quality.h"
 #include "quality.h"
+#include "record.h"
 #include "recorder.h"
 #include "scheduler.h"
 #include "stills.h"
@@ -123,7 +125,8 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string& owner() const { return owner_; }
   const std::string& volume_id() const { return volume_id_; }
   int subscribers() const { return viewers_.count(); }
-  std::string describe() const;  // JSON: settings, counters, injections
+  std::string describe() const;   // JSON: settings, counters, injections
+  nlohmann::json record() const;  // its record (record.h), live or ended
   const Recorder& runs() const { return recorder_; }
   // Whether run `r` of the list is still growing (the session records into it now).
   bool recording_into(const Recorder::Summary& r) const;
@@ -153,8 +156,9 @@ class Session : public std::enable_shared_from_this<Session> {
   // Contrast off the io threads: the distance field (encoder pool), then its GPU site.
   void prepare(Injections::Accepted a);
 
-  // Under mutex_: the new state, the beam clock, and the run frames go into (a new take when
-  // recording starts or a run's kind changes). True when a DSA run began: it takes a new mask.
+  // Under mutex_: the new state, the record's beam breaks and devices, and the run frames go into
+  // (a new take when recording starts or a run's kind changes). True when a DSA run began: it takes
+  // a new mask.
   bool set_state(const sim::SessionState& s);
   // Under mutex_: an injection through the catheter in.device, its bolus delayed by the lumen's
   // fill and the fill recorded in s. Throws ApiError naming "device".
@@ -173,10 +177,8 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string volume_id_;
   const Clock::time_point created_;
 
-  mutable std::mutex mutex_;  // guards state_, the beam's clock and last_error_
+  mutable std::mutex mutex_;  // guards state_ and last_error_
   sim::SessionState state_;
-  double beam_s_ = 0;  // fluoroscopy time: seconds with the beam on (frames due), before now
-  std::optional<Clock::time_point> beam_since_;  // on since then
   std::string last_error_;
 
   FrameClock clock_;
@@ -189,6 +191,7 @@ class Session : public std::enable_shared_from_this<Session> {
   JpegQuality jpeg_quality_;
   sim::ExposureMeter exposure_;
   Recorder recorder_;
+  SessionRecord record_;
   // Render thread only.
   Boluses boluses_;
   FrameScheduler scheduler_;       // the quality level, bands and the refine slot

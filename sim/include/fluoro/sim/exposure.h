@@ -27,8 +27,15 @@ class ExposureMeter {
  public:
   // One pulse's dose at the state's geometry and tube (cached while they stay the same).
   DoseRate rate(const SessionState& s) const;
-  // `count` pulses at the state's tube, added to the totals.
-  void pulse(const SessionState& s, std::uint64_t count);
+  // What some pulses gave: the beam-on time (a pulse period each, at the state's rate) and dose.
+  struct Exposed {
+    double time_s = 0, air_kerma_ugy = 0, dap_ugy_cm2 = 0;
+    std::uint64_t pulses = 0;
+    Exposed& operator+=(const Exposed& o);
+  };
+  // `count` pulses at the state's tube, added to the totals (to acquisition's while it records,
+  // fluoroscopy's otherwise). Returns what they added.
+  Exposed pulse(const SessionState& s, std::uint64_t count);
   // Render thread: the ABC's tube settings for the next frame, from this frame's mean primary
   // transmission over the measuring area (frames.h, central_transmission); nullopt when the ABC
   // is off, or held while subtracting (a mask is only valid at one kVp).
@@ -42,7 +49,9 @@ class ExposureMeter {
   struct Totals {
     double air_kerma_ugy = 0, dap_ugy_cm2 = 0;  // cumulative, as a C-arm console shows them
     std::uint64_t pulses = 0;
-    double abc_ratio = 0;  // the ABC's last measured / target signal (0: off)
+    double time_s = 0;                 // beam-on (fluoroscopy) time: the pulses' periods
+    Exposed fluoroscopy, acquisition;  // the two parts: not recording, recording (a run)
+    double abc_ratio = 0;              // the ABC's last measured / target signal (0: off)
     bool abc_dose_capped =
         false;                // the last step wanted more current than the dose-rate cap allows
     ScatterEstimate scatter;  // the scatter model's last frame (zero while it is off)
