@@ -83,6 +83,8 @@ Output:
   --fps N                 the spec's fps: a .dcm run's cine rate, the frames' times (default 30)
   --runs-identity WHO     a .dcm run's patient: anonymous (default) or patient (a DICOM CT's
                           name, ID, birth date and sex, when its tags pass the checks)
+  --rdsr FILE             with a .dcm run: its dose as a DICOM X-Ray Radiation Dose SR (one
+                          acquisition event of the sweep's pulses; the run's study)
   --bits 8|16             display bit depth (default 8)
   --devices FILE          interventional devices, {"devices": [...]} as a session spec gives them
                           (docs/PROTOCOL.md, "Devices"); the tips' pixels go in the sidecar

@@ -24,6 +24,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "fluoro/dicom/rdsr.h"
 #include "fluoro/dicom/run.h"
 #include "fluoro/protocol/messages.h"
 #include "fluoro/renderer/attenuation.h"
@@ -146,6 +147,7 @@ class RunWriter {
   RunWriter(const sim::SessionState& s, DisplayOptions display, dicom::Identity identity)
       : state_(s), display_(display), identity_(std::move(identity)) {
     display_.bits = 16;
+    if (identity_.study_uid.empty()) identity_.study_uid = dicom::new_uid();  // the RDSR's too
   }
   void add(const Image& p, const Projection& proj, const CArmPose& pose) {
     dicom::Run& r = run_;
@@ -175,7 +177,8 @@ class RunWriter {
     f.primary_deg = pose.primary_deg;
     f.secondary_deg = pose.secondary_deg;
     r.frames.push_back(std::move(f));
-    meter_.pulse(state_, 1);
+    state_.pose = pose;
+    exposed_ += meter_.pulse(state_, 1);
   }
   void write(const std::string& path) {
     const auto dose = meter_.totals();
@@ -184,12 +187,52 @@ class RunWriter {
     dicom::write_run_file(run_, path);
     std::cout << path << ": DICOM XA, " << run_.frames.size() << " frames\n";
   }
+  // The sweep's dose as an RDSR: one acquisition event (the pulses of the run), in the units of
+  // TID 10001 (Gy m^2, Gy), the run's patient and study.
+  void write_rdsr(const std::string& path) const {
+    if (run_.frames.empty()) throw UsageError("--rdsr: the sweep has no frames");
+    dicom::DoseReport d;
+    d.identity = identity_;
+    d.software_version = "fluoro render";
+    d.date = run_.date;
+    d.time = run_.time;
+    d.started = run_.date + run_.time;
+    d.ended = d.started;
+    dicom::DoseEvent e;
+    e.acquisition = true;
+    e.started = d.started;
+    e.dap_gy_m2 = exposed_.dap_ugy_cm2 * 1e-10;
+    e.dose_rp_gy = exposed_.air_kerma_ugy * 1e-6;
+    e.primary_deg = run_.frames.front().primary_deg;
+    e.primary_end_deg = run_.frames.back().primary_deg;
+    e.secondary_deg = run_.frames.front().secondary_deg;
+    e.secondary_end_deg = run_.frames.back().secondary_deg;
+    e.kvp = state_.tube.kvp;
+    e.ma = state_.tube.ma;
+    e.pulse_ms = state_.tube.pulse_ms;
+    e.pulse_rate_hz = state_.fps;
+    e.duration_s = exposed_.time_s;
+    e.pulses = exposed_.pulses;
+    e.sid_mm = state_.pose.sid_mm;
+    e.sod_mm = state_.pose.sod_mm;
+    d.events = {e};
+    d.dap_total_gy_m2 = d.acquisition_dap_gy_m2 = e.dap_gy_m2;
+    d.dose_rp_total_gy = d.acquisition_dose_rp_gy = e.dose_rp_gy;
+    d.acquisition_time_s = e.duration_s;
+    d.radiographic_frames = e.pulses;
+    const std::string bytes = dicom::write_rdsr(d);
+    std::ofstream f(path, std::ios::binary);
+    f.write(bytes.data(), std::streamsize(bytes.size()));
+    if (!f.flush()) throw std::runtime_error(path + ": cannot write it");
+    std::cout << path << ": DICOM X-Ray Radiation Dose SR, " << e.pulses << " pulses\n";
+  }
 
  private:
   sim::SessionState state_;
   DisplayOptions display_;
   dicom::Identity identity_;
   sim::ExposureMeter meter_;
+  sim::ExposureMeter::Exposed exposed_;
   dicom::Run run_;
 };
 
@@ -232,7 +275,8 @@ int cmd_render(const Options& o) {
                 "--devices",
                 "--fps",
                 "--frame",
-                "--runs-identity"});
+                "--runs-identity",
+                "--rdsr"});
   const auto out = o.str("--out");
   if (!out) throw UsageError("--out FILE is required");
   protocol::SessionSpec spec;
@@ -321,6 +365,8 @@ int cmd_render(const Options& o) {
   const bool dcm = lower_ext(*out) == ".dcm";
   if (dcm && quantity != Quantity::display)
     throw UsageError("--out .dcm holds display images: leave --quantity at display");
+  const auto rdsr = o.str("--rdsr");
+  if (rdsr && !dcm) throw UsageError("--rdsr: give --out RUN.dcm too (the report is the run's)");
   // The CT's patient only when asked (as fluorod --runs-identity); refused tags say why.
   const std::string who = o.str("--runs-identity").value_or("anonymous");
   if (who != "anonymous" && who != "patient")
@@ -432,6 +478,7 @@ int cmd_render(const Options& o) {
               << timing.render_ms << " ms\n";
   }
   if (dcm) run.write(*out);
+  if (rdsr) run.write_rdsr(*rdsr);
   return 0;
 }
 

@@ -835,6 +835,43 @@ paths:
     x-fluoro-other-methods:
       '405': {$ref: '#/components/responses/MethodNotAllowed'}
 
+  /v1/records/{id}/rdsr:
+    parameters:
+      - name: id
+        in: path
+        required: true
+        description: A record id (its session's).
+        schema: {type: string, minLength: 1}
+    get:
+      operationId: getRecordRdsr
+      tags: [records]
+      summary: The record as a DICOM X-Ray Radiation Dose SR (TID 10001)
+      description: |
+        docs/PROTOCOL.md, "Dose reports". A live session's report is PARTIAL (a new instance
+        each time); an ended session's is COMPLETE, the same instance every time.
+      responses:
+        '200':
+          description: The report, a DICOM Part 10 file.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Content-Disposition:
+              required: true
+              schema: {type: string, pattern: '^attachment; filename="fluoro-[^"/]+-rdsr\.dcm"$'}
+          content:
+            application/dicom:
+              schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such record, or another trainee's (field `id`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
   /v1/render:
     post:
       operationId: renderOnce
@@ -1926,7 +1963,7 @@ components:
       additionalProperties: false
       required: [id, session, owner, node, volume, started, ended, end_reason, live, duration_s,
                  fluoro_time_s, pulses, air_kerma_mgy, dap_gy_cm2, fluoroscopy, acquisition,
-                 contrast, devices, devices_omitted, events, events_omitted, runs]
+                 contrast, devices, devices_omitted, events, events_omitted, runs, dicom]
       properties:
         id: {type: string, minLength: 1, description: The record's id (its session's).}
         session: {type: string, minLength: 1}
@@ -2000,6 +2037,20 @@ components:
           type: array
           maxItems: 1024
           items: {$ref: '#/components/schemas/RecordRun'}
+        dicom:
+          description: What its DICOM objects carry (the runs' and the dose report's).
+          type: object
+          additionalProperties: false
+          required: [patient_name, patient_id, birth_date, sex, study_uid, report_series_uid,
+                     report_sop_uid]
+          properties:
+            patient_name: {type: string, description: 'TRAINING^PATIENT unless --runs-identity patient.'}
+            patient_id: {type: string}
+            birth_date: {type: string}
+            sex: {type: string}
+            study_uid: {type: string, pattern: '^[0-9.]+$', description: The runs' study; the dose report's too.}
+            report_series_uid: {type: string, pattern: '^[0-9.]+$'}
+            report_sop_uid: {type: string, pattern: '^[0-9.]+$', description: The dose report's instance once the session ended.}
 
     IrradiationEvent:
       description: |
@@ -2010,10 +2061,11 @@ components:
       type: object
       allOf: [{$ref: '#/components/schemas/RecordDose'}]
       unevaluatedProperties: false
-      required: [event, kind, started, ended, subtraction, cols, rows, primary_deg, secondary_deg,
-                 kvp, ma, pulse_ms, al_mm, cu_mm, sid_mm, sod_mm, pulse_rate_hz, run]
+      required: [event, uid, kind, started, ended, subtraction, cols, rows, primary_deg,
+                 secondary_deg, kvp, ma, pulse_ms, al_mm, cu_mm, sid_mm, sod_mm, pulse_rate_hz, run]
       properties:
         event: {type: integer, minimum: 1}
+        uid: {type: string, pattern: '^[0-9.]+$', description: Its Irradiation Event UID in the dose report.}
         kind: {type: string, enum: [fluoroscopy, acquisition]}
         started: {type: string, format: date-time, description: Its first pulse.}
         ended: {type: string, format: date-time, description: A pulse period after its last.}

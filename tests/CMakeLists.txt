@@ -32,8 +32,8 @@ gtest_discover_tests(test_protocol)
 
 # Recorded runs as DICOM XA: dciodvfy (Debian dicom3tools) and DCMTK reading the files back.
 find_package(DCMTK REQUIRED)
-add_executable(test_dicom dicom/test_dicom.cpp)
-target_link_libraries(test_dicom PRIVATE fluoro_dicom DCMTK::dcmdata GTest::gtest_main)
+add_executable(test_dicom dicom/test_dicom.cpp dicom/test_rdsr.cpp)
+target_link_libraries(test_dicom PRIVATE fluoro_dicom DCMTK::dcmdata DCMTK::dcmsr GTest::gtest_main)
 gtest_discover_tests(test_dicom)
 
 # The simulation (fluoro_sim) in process: its state rules, devices, dose, the settings lists and

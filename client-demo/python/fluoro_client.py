@@ -354,6 +354,20 @@ class Client:
             "GET", f"/v1/sessions/{urllib.parse.quote(session_id)}/runs/{int(run)}")
         return data
 
+    def record(self, record_id: str) -> dict[str, Any]:
+        """A session's record, live or ended (GET /v1/records/{id}; the id is the session's):
+        its totals, irradiation events, runs, contrast and devices."""
+        return self._json("GET", f"/v1/records/{urllib.parse.quote(record_id)}")
+
+    def records(self) -> list[dict[str, Any]]:
+        """A line for each record this client may see (GET /v1/records)."""
+        return self._json("GET", "/v1/records")["records"]
+
+    def rdsr(self, record_id: str) -> bytes:
+        """The record as a DICOM X-Ray Radiation Dose SR file's bytes."""
+        _, _, data = self.request("GET", f"/v1/records/{urllib.parse.quote(record_id)}/rdsr")
+        return data
+
     def render(self, spec: dict[str, Any] | None = None) -> Render:
         """One image of a session spec, without a session (POST /v1/render)."""
         _, headers, data = self.request("POST", "/v1/render", spec or {})

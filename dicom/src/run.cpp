@@ -4,6 +4,8 @@
 // (XRF's positioner has none). docs/PROTOCOL.md, "Recorded runs", lists what each tag holds.
 #include "fluoro/dicom/run.h"
 
+#include "part10.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -353,14 +355,12 @@ std::string new_uid() {
   return dcmGenerateUniqueIdentifier(uid, SITE_INSTANCE_UID_ROOT);
 }
 
-std::string write_run(const Run& run) {
-  auto file = dataset_of(run);
+std::string part10_bytes(DcmFileFormat& file, std::size_t reserve) {
   const E_TransferSyntax xfer = EXS_LittleEndianExplicit;
-  if (OFCondition c = file->validateMetaInfo(xfer); c.bad())
+  if (OFCondition c = file.validateMetaInfo(xfer); c.bad())
     throw std::runtime_error(std::string("DICOM: ") + c.text());
   std::string out;
-  // The pixels, the Modality LUT and the header: one allocation, not a doubling string.
-  out.reserve(run.frames.size() * std::size_t(run.cols) * std::size_t(run.rows) * 2 + (1 << 18));
+  out.reserve(reserve + (1 << 18));
   std::vector<char> buffer(1 << 20);
   DcmOutputBufferStream stream(buffer.data(), offile_off_t(buffer.size()));
   const auto drain = [&] {
@@ -369,15 +369,21 @@ std::string write_run(const Run& run) {
     stream.flushBuffer(p, n);
     out.append(static_cast<const char*>(p), std::size_t(n));
   };
-  file->transferInit();
+  file.transferInit();
   OFCondition c;
-  while ((c = file->write(stream, xfer, EET_ExplicitLength, nullptr)) == EC_StreamNotifyClient)
+  while ((c = file.write(stream, xfer, EET_ExplicitLength, nullptr)) == EC_StreamNotifyClient)
     drain();
-  file->transferEnd();
+  file.transferEnd();
   if (c.bad()) throw std::runtime_error(std::string("DICOM: ") + c.text());
   stream.flush();
   drain();
   return out;
+}
+
+std::string write_run(const Run& run) {
+  auto file = dataset_of(run);
+  // The pixels, the Modality LUT and the header: one allocation, not a doubling string.
+  return part10_bytes(*file, run.frames.size() * std::size_t(run.cols) * std::size_t(run.rows) * 2);
 }
 
 void write_run_file(const Run& run, const std::string& path) {

@@ -335,6 +335,8 @@ void Server::route(const Request& req, const Reply& counted) {
     }
     case Handler::record:
       return counted({200, "application/json", record_text(p[0], req.who), {}});
+    case Handler::rdsr:
+      return download_rdsr(p[0], req.who, counted);
     case Handler::records: {
       // The live sessions' records, then the ended ones (a session ended meanwhile is in both:
       // its ended line wins).

@@ -104,6 +104,23 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
   });
 }
 
+void Server::download_rdsr(const std::string& id, const Principal& who, const Reply& reply) {
+  dicom::DoseReport report = dose_report(json::parse(record_text(id, who)));
+  report.device_uid = device_uid_;
+  report.software_version = std::string("fluorod ") + build_version();
+  asio::post(dicom_writer_, [report = std::move(report), id, reply] {
+    try {
+      reply({200,
+             "application/dicom",
+             dicom::write_rdsr(report),
+             {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-rdsr.dcm\""}},
+             {}});
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "rdsr")));
+    }
+  });
+}
+
 void Server::load_volume(const Request& req, const Reply& reply) {
   struct Load {
     std::string path, series, name, labels;

@@ -12,6 +12,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "fluoro/dicom/rdsr.h"
+
 namespace fluoro::server {
 
 class RecordStore {
@@ -36,5 +38,12 @@ class RecordStore {
 
 // A record's line in GET /v1/records: who, when, and its totals.
 nlohmann::json record_summary(const nlohmann::json& record);
+
+// A record as its DICOM dose report (GET /v1/records/{id}/rdsr): the same totals and events in
+// TID 10001's units. A live session's is PARTIAL, with a new instance UID each time (its content
+// still grows); an ended session's is COMPLETE and the same instance every time.
+dicom::DoseReport dose_report(const nlohmann::json& record);
+// "2026-12-24T18:00:00.123Z" as a DICOM DT ("20261224180000.123000", UTC).
+std::string dicom_datetime(const std::string& iso);
 
 }  // namespace fluoro::server

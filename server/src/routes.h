@@ -46,6 +46,7 @@ enum class Handler {
   runs,     // a session's runs, and one of them
   record,   // a session's record, live or ended (/v1/sessions/{id}/record, /v1/records/{id})
   records,  // the records the caller may see
+  rdsr,     // a record as a DICOM X-Ray Radiation Dose SR
   render,
   stream,
 };

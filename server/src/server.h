@@ -119,6 +119,8 @@ class Server {
   std::string health() const;
   // A session's record, live or kept after it ended, when `who` may see it (404 otherwise).
   std::string record_text(const std::string& id, const Principal& who) const;
+  // GET /v1/records/{id}/rdsr: the record as a DICOM dose report, written on the DICOM thread.
+  void download_rdsr(const std::string& id, const Principal& who, const Reply& reply);
 
   Config config_;
   boost::asio::io_context& ioc_;
@@ -131,7 +133,10 @@ class Server {
   TokenStore tokens_;         // read-only after construction
   mutable std::mutex mutex_;  // guards sessions_ (io threads: routes, sessions ending idle)
   std::map<std::string, std::shared_ptr<Session>> sessions_;
-  RecordStore records_;              // the ended sessions' records
+  RecordStore records_;  // the ended sessions' records
+  // The Device Observer UID of this node's dose reports (the simulated X-ray system; new at
+  // each start).
+  const std::string device_uid_ = dicom::new_uid();
   std::atomic<int> connections_{0};  // WebSocket and MJPEG subscribers (the gauge)
 
   // The counts under the caps; shared with the Slots, which may outlive the Server (a

@@ -280,16 +280,117 @@ class RunsTest(tc.SessionTest):
         finally:
             tc.stop(small)
 
+    def test_the_dose_report_reads_as_the_record(self) -> None:
+        """The RDSR (TID 10001) as pydicom reads it: its accumulated totals and each irradiation
+        event's dose, pulses and tube equal the session's record, in the template's units."""
+        s = self.open(SPEC)
+        self.pedal_run(s, 6)                       # acquisition (record is on): run 1
+        self.client.update_session(s.id, {"record": False})
+        self.pedal_run(s, 4)                       # fluoroscopy
+        self.finished_runs(self.client, s.id, 1)
+        time.sleep(0.3)
+        live = pydicom.dcmread(io.BytesIO(self.client.rdsr(s.id)))
+        self.assertEqual(live.CompletionFlag, "PARTIAL")
+        self.client.delete_session(s.id)
+        record = self.client.record(s.id)
+        self.assertFalse(record["live"])
+        data = self.client.rdsr(s.id)
+        self.assertEqual(self.client.rdsr(s.id), data, "an ended record's report is one instance")
+        with tempfile.NamedTemporaryFile(suffix=".dcm") as f:
+            f.write(data)
+            f.flush()
+            out = subprocess.run(["dciodvfy", f.name], capture_output=True, text=True).stderr
+            dump = subprocess.run(["dsrdump", f.name], capture_output=True, text=True)
+        self.assertIn("XRayRadiationDoseSR", out)
+        self.assertEqual([l for l in out.splitlines() if l.startswith(("Error", "Warning"))], [])
+        self.assertEqual(dump.returncode, 0, dump.stderr)
+        self.assertIn("X-Ray Radiation Dose Report", dump.stdout)
+
+        ds = pydicom.dcmread(io.BytesIO(data))
+        self.assertEqual(ds.SOPClassUID, "1.2.840.10008.5.1.4.1.1.88.67")
+        self.assertEqual(ds.CompletionFlag, "COMPLETE")
+        self.assertEqual(ds.StudyInstanceUID, record["dicom"]["study_uid"])
+        self.assertEqual(ds.SOPInstanceUID, record["dicom"]["report_sop_uid"])
+
+        def items(seq: Any) -> list[tuple[str, Any]]:
+            return [(i.ConceptNameCodeSequence[0].CodeMeaning, i) for i in seq]
+
+        def num(item: Any) -> float:
+            return float(item.MeasuredValueSequence[0].NumericValue)
+
+        root = dict(items(ds.ContentSequence))
+        self.assertEqual(ds.ConceptNameCodeSequence[0].CodeValue, "113701")
+        self.assertEqual(ds.ContentTemplateSequence[0].TemplateIdentifier, "10001")
+        acc = {k: num(v) for k, v in items(root["Accumulated X-Ray Dose Data"].ContentSequence)
+               if v.ValueType == "NUM"}
+
+        def close(a: float, b: float) -> None:
+            self.assertAlmostEqual(a, b, delta=1e-9 * max(abs(b), 1e-12) + 1e-15)
+
+        close(acc["Dose Area Product Total"], record["dap_gy_cm2"] * 1e-4)
+        close(acc["Dose (RP) Total"], record["air_kerma_mgy"] * 1e-3)
+        close(acc["Fluoro Dose Area Product Total"], record["fluoroscopy"]["dap_gy_cm2"] * 1e-4)
+        close(acc["Fluoro Dose (RP) Total"], record["fluoroscopy"]["air_kerma_mgy"] * 1e-3)
+        close(acc["Acquisition Dose (RP) Total"], record["acquisition"]["air_kerma_mgy"] * 1e-3)
+        close(acc["Total Fluoro Time"], record["fluoroscopy"]["time_s"])
+        close(acc["Total Acquisition Time"], record["acquisition"]["time_s"])
+        self.assertEqual(acc["Total Number of Radiographic Frames"],
+                         record["acquisition"]["pulses"])
+        events = [v for k, v in items(ds.ContentSequence) if k == "Irradiation Event X-Ray Data"]
+        self.assertEqual(len(events), len(record["events"]))
+        self.assertEqual(len(events), 2)
+        for item, want in zip(events, record["events"]):
+            got = dict(items(item.ContentSequence))
+            kind = got["Irradiation Event Type"].ConceptCodeSequence[0].CodeMeaning
+            self.assertEqual(kind, {"acquisition": "Stationary Acquisition",
+                                    "fluoroscopy": "Fluoroscopy"}[want["kind"]])
+            self.assertEqual(got["Irradiation Event UID"].UID, want["uid"])
+            close(num(got["Dose Area Product"]), want["dap_gy_cm2"] * 1e-4)
+            close(num(got["Dose (RP)"]), want["air_kerma_mgy"] * 1e-3)
+            self.assertEqual(num(got["Number of Pulses"]), want["pulses"])
+            close(num(got["KVP"]), want["kvp"])
+            close(num(got["Pulse Rate"]), 20)
+            close(num(got["Irradiation Duration"]), want["pulses"] / 20)
+        # Another trainee's, or none: refused by name.
+        with self.assertRaises(FluoroError) as e:
+            self.client.rdsr("s" + "0" * 32)
+        self.assertEqual((e.exception.status, e.exception.field), (404, "id"))
+
     def test_fluoro_render_writes_a_sweep_as_one_run(self) -> None:
         with tempfile.TemporaryDirectory() as d:
             out = pathlib.Path(d) / "sweep.dcm"
+            rdsr = pathlib.Path(d) / "dose.dcm"
             r = subprocess.run([FLUORO, "render", "--phantom", "--dims", "32x32x32",
                                 "--detector-pixels", "64x48", "--sweep", "-10:10:5", "--fps",
-                                "15", "--out", str(out)], capture_output=True, text=True)
+                                "15", "--out", str(out), "--rdsr", str(rdsr)],
+                               capture_output=True, text=True)
             self.assertEqual(r.returncode, 0, r.stderr)
             data = out.read_bytes()
+            report = subprocess.run(["dciodvfy", str(rdsr)], capture_output=True,
+                                    text=True).stderr
+            self.assertIn("XRayRadiationDoseSR", report)
+            self.assertEqual([line for line in report.splitlines()
+                              if line.startswith(("Error", "Warning"))], [])
+            dose = pydicom.dcmread(rdsr)
         self.assertEqual(dciodvfy_errors(data), [])
         ds = pydicom.dcmread(io.BytesIO(data))
+        # The sweep's dose report: one acquisition event of its 5 pulses, the run's study, and
+        # the run's own dose in the template's units (dGy cm^2 and mGy in the run's file).
+        self.assertEqual(dose.StudyInstanceUID, ds.StudyInstanceUID)
+        events = [i for i in dose.ContentSequence
+                  if i.ConceptNameCodeSequence[0].CodeValue == "113706"]
+        self.assertEqual(len(events), 1)
+        got = {i.ConceptNameCodeSequence[0].CodeMeaning: i for i in events[0].ContentSequence}
+        value = lambda name: float(got[name].MeasuredValueSequence[0].NumericValue)  # noqa: E731
+        self.assertEqual(value("Number of Pulses"), 5)
+        self.assertEqual(value("Positioner Primary Angle"), -10)
+        self.assertEqual(value("Positioner Primary End Angle"), 10)
+        self.assertAlmostEqual(value("Irradiation Duration"), 5 / 15, places=9)
+        self.assertAlmostEqual(value("Dose (RP)") * 1000, float(ds.EntranceDoseInmGy),
+                               delta=1e-6 * float(ds.EntranceDoseInmGy))
+        self.assertAlmostEqual(value("Dose Area Product") * 1e5,
+                               float(ds.ImageAndFluoroscopyAreaDoseProduct),
+                               delta=1e-6 * float(ds.ImageAndFluoroscopyAreaDoseProduct))
         self.assertEqual(int(ds.NumberOfFrames), 5)
         self.assertEqual(ds.pixel_array.shape, (5, 48, 64))
         self.assertEqual(float(ds.PositionerPrimaryAngle), -10.0)

@@ -156,15 +156,24 @@ TEST(Records, OnlyTheOwnerAndTheOperatorsSeeARecord) {
     EXPECT_EQ(json::parse(as(op, "GET", "/v1/records/" + id).body)["owner"], "alice");
     EXPECT_EQ(refusal(as(bob, "GET", "/v1/records/" + id)), (P{404, "id"}));
     EXPECT_EQ(refusal(as(bob, "GET", "/v1/sessions/" + id + "/record")), (P{404, "id"}));
+    EXPECT_EQ(refusal(as(bob, "GET", "/v1/records/" + id + "/rdsr")), (P{404, "id"}));
+    const auto rdsr = as(alice, "GET", "/v1/records/" + id + "/rdsr");
+    EXPECT_EQ(rdsr.status, 200);
+    EXPECT_EQ(rdsr.content_type, "application/dicom");
+    EXPECT_EQ(rdsr.body.substr(128, 4), "DICM");
     EXPECT_EQ(json::parse(as(bob, "GET", "/v1/records").body)["records"].size(), 0u);
     EXPECT_EQ(json::parse(as(alice, "GET", "/v1/records").body)["records"].size(), 1u);
     EXPECT_EQ(json::parse(as(op, "GET", "/v1/records").body)["records"].size(), 1u);
     EXPECT_EQ(refusal(as("", "GET", "/v1/records/" + id)), (P{401, "Authorization"}));
     if (!ended) ASSERT_EQ(as(alice, "DELETE", "/v1/sessions/" + id).status, 204);
   }
-  const auto bad = as(op, "GET", "/v1/records/%FF%FE" + std::string(3000, 'x'));
-  EXPECT_EQ(refusal(bad), (P{404, "id"}));
-  EXPECT_TRUE(json::accept(bad.body)) << "the refusal is valid JSON (UTF-8)";
+  for (const std::string& target : {"/v1/records/%FF%FE" + std::string(3000, 'x'),
+                                    "/v1/records/%FF%FE" + std::string(3000, 'x') + "/rdsr",
+                                    std::string("/v1/records/..%2F..%2Fetc%2Fpasswd/rdsr")}) {
+    const auto bad = as(op, "GET", target);
+    EXPECT_EQ(refusal(bad), (P{404, "id"})) << target;
+    EXPECT_TRUE(json::accept(bad.body)) << "the refusal is valid JSON (UTF-8)";
+  }
   EXPECT_EQ(d.stop(), 0);
 }
 

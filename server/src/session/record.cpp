@@ -23,10 +23,14 @@ std::string iso_utc(std::chrono::system_clock::time_point t) {
   return buf;
 }
 
-SessionRecord::SessionRecord(std::string id, std::string owner, std::string volume)
+SessionRecord::SessionRecord(std::string id, std::string owner, std::string volume,
+                             dicom::Identity identity)
     : id_(std::move(id)),
       owner_(std::move(owner)),
       volume_(std::move(volume)),
+      identity_(std::move(identity)),
+      report_series_uid_(dicom::new_uid()),
+      report_sop_uid_(dicom::new_uid()),
       started_(std::chrono::system_clock::now()) {}
 
 void SessionRecord::pulsed(const sim::SessionState& s, const Exposed& e) {
@@ -47,6 +51,7 @@ void SessionRecord::pulsed(const sim::SessionState& s, const Exposed& e) {
     }
     Event n;
     n.number = int(events_.size() + events_omitted_) + 1;
+    n.uid = dicom::new_uid();
     n.acquisition = s.recording();
     n.take = s.take;
     n.started = now;
@@ -135,6 +140,7 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
     const double n = double(std::max<std::uint64_t>(1, e.dose.pulses));
     json j = {
         {"event", e.number},
+        {"uid", e.uid},
         {"kind", e.acquisition ? "acquisition" : "fluoroscopy"},
         {"started", iso_utc(e.started)},
         // The beam goes off a pulse period after the last pulse.
@@ -219,6 +225,15 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
       {"events", events},
       {"events_omitted", events_omitted_},
       {"runs", run_list},
+      // What its DICOM objects carry: the runs' patient and study, the dose report's UIDs.
+      {"dicom",
+       {{"patient_name", identity_.patient_name},
+        {"patient_id", identity_.patient_id},
+        {"birth_date", identity_.birth_date},
+        {"sex", identity_.sex},
+        {"study_uid", identity_.study_uid},
+        {"report_series_uid", report_series_uid_},
+        {"report_sop_uid", report_sop_uid_}}},
   };
   j["fluoro_time_s"] = totals.time_s;  // beam-on time, both kinds
   j["pulses"] = totals.pulses;

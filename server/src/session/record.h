@@ -16,6 +16,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "contrast.h"
+#include "fluoro/dicom/run.h"
 #include "fluoro/sim/exposure.h"
 #include "fluoro/sim/state.h"
 #include "recorder.h"
@@ -28,7 +29,9 @@ class SessionRecord {
   static constexpr std::size_t kMaxEvents = 4096;  // later events count in the totals only
   static constexpr std::size_t kMaxDevices = 256;  // distinct devices listed
 
-  SessionRecord(std::string id, std::string owner, std::string volume);
+  // identity: the patient and study of the session's runs (Recorder::identity), which its
+  // dose report shares.
+  SessionRecord(std::string id, std::string owner, std::string volume, dicom::Identity identity);
 
   // Strand: pulses at state s gave e (ExposureMeter::pulse). A new event begins when the kind
   // changes (recording or not, another run), after the beam went off, or after a gap of over a
@@ -47,6 +50,7 @@ class SessionRecord {
  private:
   struct Event {
     int number = 0;
+    std::string uid;  // its Irradiation Event UID
     bool acquisition = false;
     std::uint64_t take = 0;                               // the run it records into (acquisition)
     std::chrono::system_clock::time_point started, last;  // its first and last pulse
@@ -64,6 +68,8 @@ class SessionRecord {
   };
 
   const std::string id_, owner_, volume_;
+  const dicom::Identity identity_;
+  const std::string report_series_uid_, report_sop_uid_;  // the dose report's, once ended
   const std::chrono::system_clock::time_point started_;
   mutable std::mutex mutex_;
   std::vector<Event> events_;

@@ -79,7 +79,8 @@ class Recorder {
     double secondary_first_deg = 0, secondary_last_deg = 0;
     bool stored = true;  // its frames are held (false: dropped for the budget, or kMaxRuns)
   };
-  std::vector<Summary> list() const;  // the runs held, oldest first
+  std::vector<Summary> list() const;                             // the runs held, oldest first
+  const dicom::Identity& identity() const { return identity_; }  // with the study UID
   // Every run the session made, held or dropped, oldest first (the last kMaxHistory).
   std::vector<Summary> history() const;
   static constexpr std::size_t kMaxHistory = 1024;
