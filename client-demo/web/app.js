@@ -53,6 +53,7 @@ const video = { decoder: null, needKey: true, decoded: 0, keys: 0, errors: 0, me
                 capture: false, picture: null };
 let cases = [];                    // the volumes the server has (GET /v1/volumes)
 let runs = [];                     // the session's recorded runs (GET .../runs)
+let record = null;                 // the session's record (GET .../record)
 
 // The devices panel: the path the wire follows, how far it is in, and what the session shows.
 const WIRE_MIN_MM = 5;             // a shorter wire is taken out of the set
@@ -94,6 +95,7 @@ function stats() {
   return { sessionId, frames, fps, latencyMs: median(latencies), fluoroS, kermaMgy, pedal, pose: { ...state.pose },
            connected: ws?.readyState === WebSocket.OPEN, lastFrame, tube: { ...tube }, subtraction: state.subtraction,
            caseId: state.volume, cases: cases.map((v) => v.id), record: state.record, runs: structuredClone(runs),
+           sessionRecord: structuredClone(record),
            angles: clinicalAngles(state.pose), motion: structuredClone(state.motion),
            motionSignals: structuredClone(motionSignals) };
 }
@@ -491,6 +493,8 @@ setInterval(async () => {   // fluoroscopy time, as the console shows it
     tube = { kvp: s.beam.kvp, ma: s.beam.ma };
     const listed = (await api('GET', `/v1/sessions/${sessionId}/runs`)).runs;
     if (JSON.stringify(listed) !== JSON.stringify(runs)) { runs = listed; showRuns(); }
+    record = await api('GET', `/v1/sessions/${sessionId}/record`);
+    showRecord();
   } catch { /* the socket reports losses */ }
 }, 1000);
 
@@ -522,6 +526,37 @@ async function download(r) {
     say(`Run ${r.run} could not be downloaded: ${e.message}`);
   }
 }
+// --- the session's record: what a lab keeps of the procedure ----------------------------------
+function showRecord() {
+  if (!record) return;
+  const f = record.fluoroscopy, a = record.acquisition, c = record.contrast;
+  $('record-time').textContent = `${record.fluoro_time_s.toFixed(1)} s (fluoroscopy ${f.time_s.toFixed(1)} s, acquisition ${a.time_s.toFixed(1)} s)`;
+  $('record-kerma').textContent = `${record.air_kerma_mgy.toFixed(3)} mGy`;
+  $('record-dap').textContent = `${record.dap_gy_cm2.toFixed(4)} Gy·cm²`;
+  $('record-events').textContent = `${f.events} fluoroscopy, ${a.events} acquisition`;
+  $('record-contrast').textContent = `${c.ml.toFixed(1)} ml` + (c.vessels.length
+    ? ` (${c.vessels.map((v) => `${v.vessel ?? `label ${v.label}`} ${v.ml.toFixed(1)} ml`).join(', ')})` : '');
+  $('record-runs').replaceChildren(...record.runs.map((r) => {
+    const tr = document.createElement('tr');
+    for (const v of [`${r.run}${r.subtraction === 'dsa' ? ' (DSA)' : ''}`, r.frames, r.air_kerma_mgy.toFixed(3), r.dap_gy_cm2.toFixed(4)])
+      tr.append(Object.assign(document.createElement('td'), { textContent: String(v) }));
+    return tr;
+  }));
+}
+// The dose report as DICOM (an X-Ray Radiation Dose SR), through fetch for the token's header.
+$('rdsr').addEventListener('click', async () => {
+  if (!sessionId) return;
+  try {
+    const res = await fetch(`/v1/records/${sessionId}/rdsr`, { headers: token() ? { Authorization: `Bearer ${token()}` } : {} });
+    if (!res.ok) throw new Error((await res.json()).error?.message ?? `HTTP ${res.status}`);
+    const a = Object.assign(document.createElement('a'), {
+      href: URL.createObjectURL(await res.blob()), download: `fluoro-${sessionId}-rdsr.dcm` });
+    a.click();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  } catch (e) {
+    say(`The dose report could not be downloaded: ${e.message}`);
+  }
+});
 $('record').addEventListener('change', (e) => {
   state.record = e.target.checked;
   send('record', { on: state.record });

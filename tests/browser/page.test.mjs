@@ -284,6 +284,27 @@ try {
   await page.uncheck('#breathing');
   await page.uncheck('#heartbeat');
 
+  // The session's record on the page: the server's totals, the injection's contrast, and a dose
+  // report (RDSR) that downloads from the page and passes dciodvfy.
+  s = await stats(page);
+  await sleep(1500);   // the last pulses, and the page's next look at the record
+  const serverRecord = await (await fetch(`${url}v1/records/${s.sessionId}`)).json();
+  check(await until(page, (p) => window.fluoro.stats().sessionRecord?.pulses === p, serverRecord.pulses, 5000),
+        `the page has the session's record (${serverRecord.pulses} pulses, ${serverRecord.fluoroscopy.events} fluoroscopy events)`);
+  const kermaCell = await page.locator('#record-kerma').textContent();
+  check(kermaCell === `${serverRecord.air_kerma_mgy.toFixed(3)} mGy` && serverRecord.air_kerma_mgy > 0,
+        `the record table shows the session's Ka,r ("${kermaCell}")`);
+  const contrastCell = await page.locator('#record-contrast').textContent();
+  check(serverRecord.contrast.injections === 1 && contrastCell.startsWith(`${serverRecord.contrast.ml.toFixed(1)} ml (`),
+        `and its contrast ("${contrastCell}")`);
+  check(serverRecord.fluoroscopy.events >= 3, `the pedal presses are irradiation events (${serverRecord.fluoroscopy.events})`);
+  const [rdsrDownload] = await Promise.all([page.waitForEvent('download'), page.click('#rdsr')]);
+  const rdsrFile = join(mkdtempSync(join(tmpdir(), 'fluoro-rdsr-')), rdsrDownload.suggestedFilename());
+  await rdsrDownload.saveAs(rdsrFile);
+  const rdsrReport = execFileSync('bash', ['-c', `dciodvfy "${rdsrFile}" 2>&1 || true`]).toString();
+  check(/XRayRadiationDoseSR/.test(rdsrReport) && !/^Error/m.test(rdsrReport),
+        `the dose report downloaded from the page (${rdsrDownload.suggestedFilename()}) passes dciodvfy${/^Error/m.test(rdsrReport) ? `:\n${rdsrReport}` : ''}`);
+
   // Cases and recorded runs: the phantom's vessels by name; the real chest CT chosen from the
   // list (an operator loaded it), a run recorded under the pedal, downloaded from the page and
   // checked with dicom3tools' dciodvfy.
