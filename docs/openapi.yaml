@@ -785,8 +785,9 @@ paths:
       tags: [records]
       summary: The session records the caller may see (its own; an operator's, all)
       description: |
-        The ended sessions' records this node keeps (the newest 1000, within 64 MiB; kept in
-        memory: a restart loses them), oldest first, then the live sessions'.
+        The ended sessions' records this node keeps (the newest 1000 the caller may see; with
+        --state-dir from its SQLite database, which outlives restarts), oldest first, then the
+        live sessions'.
       responses:
         '200':
           description: A line a record.
@@ -2042,7 +2043,7 @@ components:
           type: object
           additionalProperties: false
           required: [patient_name, patient_id, birth_date, sex, study_uid, report_series_uid,
-                     report_sop_uid]
+                     report_sop_uid, device_observer_uid]
           properties:
             patient_name: {type: string, description: 'TRAINING^PATIENT unless --runs-identity patient.'}
             patient_id: {type: string}
@@ -2051,6 +2052,7 @@ components:
             study_uid: {type: string, pattern: '^[0-9.]+$', description: The runs' study; the dose report's too.}
             report_series_uid: {type: string, pattern: '^[0-9.]+$'}
             report_sop_uid: {type: string, pattern: '^[0-9.]+$', description: The dose report's instance once the session ended.}
+            device_observer_uid: {type: string, pattern: '^[0-9.]+$', description: 'The node that ran it, as its dose report names the X-ray system (new at each start of a node).'}
 
     IrradiationEvent:
       description: |

@@ -18,6 +18,7 @@ pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)
   libdcmtk-dev                                  # DCMTK: recorded runs as DICOM XA (dicom/)
+  libsqlite3-dev                                # session records under --state-dir (SQLite)
 )
 case "${1:-}" in
   --test)
@@ -26,6 +27,7 @@ case "${1:-}" in
     pkgs+=(clang-format clang-tidy)                    # the format check and clang-tidy in CI
     pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
     pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
+    pkgs+=(sqlite3)                                    # the records database's hostile cases
     pkgs+=(ffmpeg python3-av)                          # H.264 streams: ffprobe, the Python client's decoder
     pkgs+=(xz-utils)                                   # bench/gpu.sh rehearse: the GPU bundle
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there

@@ -30,7 +30,8 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
   DEPENDS embed_openapi.py ${PROJECT_SOURCE_DIR}/docs/openapi.yaml
   COMMENT "Embedding docs/openapi.yaml")
 add_custom_target(fluoro_openapi_json DEPENDS ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
-set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
+find_package(SQLite3 REQUIRED)  # Debian libsqlite3-dev: session records under --state-dir
+set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom SQLite::SQLite3 nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
                        PkgConfig::X264
                        OpenSSL::SSL Threads::Threads)
 # fluoro_build_info in /metrics (metrics.cpp alone, so that a new version rebuilds one file).

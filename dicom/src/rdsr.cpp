@@ -204,6 +204,11 @@ std::string write_rdsr(const DoseReport& r) {
   DcmDataset& d = *file.getDataset();
   if (!r.series_uid.empty())
     ok(d.putAndInsertString(DCM_SeriesInstanceUID, r.series_uid.c_str()), "Series Instance UID");
+  // The instance was created with its content (DCMTK would say "now"): one instance, one file.
+  if (!r.date.empty()) {
+    ok(d.putAndInsertString(DCM_InstanceCreationDate, r.date.c_str()), "Instance Creation Date");
+    ok(d.putAndInsertString(DCM_InstanceCreationTime, r.time.c_str()), "Instance Creation Time");
+  }
   if (!r.sop_uid.empty()) {
     ok(d.putAndInsertString(DCM_SOPInstanceUID, r.sop_uid.c_str()), "SOP Instance UID");
     // The meta header follows the dataset's new instance UID.

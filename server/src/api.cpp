@@ -81,6 +81,7 @@ std::string Server::record_text(const std::string& id, const Principal& who) con
   if (const auto s = session_for(id, who)) {
     json record = s->record();
     record["node"] = config_.node_id;
+    record["dicom"]["device_observer_uid"] = device_uid_;
     return protocol::dump(record);
   }
   if (auto e = records_.find(id); e && who.may_see(e->owner)) return std::move(e->text);
@@ -143,6 +144,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
   try {
     json record = s->record();
     record["node"] = config_.node_id;
+    record["dicom"]["device_observer_uid"] = device_uid_;
     records_.keep(record);
   } catch (const std::exception& e) {  // never stops the ending: the session is gone already
     FLUORO_LOG(warn, "session " << id << ": its record was not kept: " << e.what());
@@ -246,6 +248,7 @@ void Server::route(const Request& req, const Reply& counted) {
       g.gpu_bytes = volumes_->gpu_bytes();
       g.gpu_budget_bytes = volumes_->budget();
       g.queue_depth = render_->queue_depth();
+      g.record_write_errors = records_.write_errors();
       return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
     }
     case Handler::index:
@@ -349,11 +352,13 @@ void Server::route(const Request& req, const Reply& counted) {
       std::map<std::string, json> lines;
       for (const auto& s : live) lines[s->id()] = record_summary(s->record());
       json list = json::array();
-      for (const RecordStore::Entry& e : records_.all())
-        if (req.who.may_see(e.owner)) {
-          lines.erase(e.id);
-          list.push_back(e.summary);
-        }
+      // An operator sees every record, a trainee hers (the store filters: its list is bounded).
+      const bool all = req.who.role == Role::operator_;
+      for (const RecordStore::Entry& e :
+           records_.all(all ? std::nullopt : std::optional<std::string>(req.who.name))) {
+        lines.erase(e.id);
+        list.push_back(e.summary);
+      }
       for (auto& [id, line] : lines) list.push_back(std::move(line));
       return counted(json_response(200, {{"records", list}}));
     }

@@ -106,7 +106,6 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
 
 void Server::download_rdsr(const std::string& id, const Principal& who, const Reply& reply) {
   dicom::DoseReport report = dose_report(json::parse(record_text(id, who)));
-  report.device_uid = device_uid_;
   report.software_version = std::string("fluorod ") + build_version();
   asio::post(dicom_writer_, [report = std::move(report), id, reply] {
     try {

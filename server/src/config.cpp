@@ -59,6 +59,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.port = int(in_range(key, parse_number(key, v), 0, 65535));
   else if (key == "data-root")
     c.data_root = v;
+  else if (key == "state-dir")
+    c.state_dir = v;
   else if (key == "gpu-budget-mb")
     c.gpu_budget_bytes = std::size_t(in_range(key, parse_number(key, v), 1, 1 << 24)) << 20;
   else if (key == "max-sessions")
@@ -165,7 +167,7 @@ const char* usage() {
          "               [--log-format text|json]\n"
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
          "[--session-idle-s S]\n"
-         "               [--runs-identity anonymous|patient]\n"
+         "               [--runs-identity anonymous|patient] [--state-dir DIR]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "
          "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
@@ -192,6 +194,8 @@ const char* usage() {
          "--runs-identity patient lets recorded runs carry a DICOM CT's patient name, ID, birth "
          "date\n"
          "and sex (default: an anonymous training patient).\n"
+         "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 across restarts\n"
+         "(default: in memory, the newest 1000).\n"
          "docs/SECURITY.md has every limit and its default.\n";
 }
 

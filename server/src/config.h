@@ -13,6 +13,7 @@ struct Config {
   std::string bind = "127.0.0.1";
   int port = 8080;        // 0: an ephemeral port (see port_file)
   std::string data_root;  // the only folder volumes load from
+  std::string state_dir;  // what outlives the process (session records); empty: memory only
   std::size_t gpu_budget_bytes = std::size_t(2) << 30;
   int max_sessions = 32;
   double default_fps = 30;

@@ -120,6 +120,9 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
   counter(out, "fluoro_sessions_created_total", "Sessions created.", m.sessions_created);
   counter(out, "fluoro_sessions_ended_total", "Sessions ended (deleted, idle or at shutdown).",
           m.sessions_ended);
+  counter(out, "fluoro_record_write_errors_total",
+          "Ended sessions' records the --state-dir database did not take (kept in memory).",
+          g.record_write_errors);
   m.render_seconds.write(out, "fluoro_render_seconds",
                          "Render time per frame (GPU work and read-back).");
   m.encode_seconds.write(out, "fluoro_encode_seconds",

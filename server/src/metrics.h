@@ -60,6 +60,7 @@ struct Metrics {
 struct Gauges {
   int sessions = 0, connections = 0, volumes = 0;
   std::size_t gpu_bytes = 0, gpu_budget_bytes = 0, queue_depth = 0;
+  std::uint64_t record_write_errors = 0;  // RecordStore's (a counter it keeps)
 };
 
 std::string prometheus_text(const Metrics& m, const Gauges& g);

@@ -133,9 +133,9 @@ class Server {
   TokenStore tokens_;         // read-only after construction
   mutable std::mutex mutex_;  // guards sessions_ (io threads: routes, sessions ending idle)
   std::map<std::string, std::shared_ptr<Session>> sessions_;
-  RecordStore records_;  // the ended sessions' records
+  RecordStore records_{config_.state_dir};  // the ended sessions' records
   // The Device Observer UID of this node's dose reports (the simulated X-ray system; new at
-  // each start).
+  // each start; an ended record keeps the one that made it).
   const std::string device_uid_ = dicom::new_uid();
   std::atomic<int> connections_{0};  // WebSocket and MJPEG subscribers (the gauge)
 

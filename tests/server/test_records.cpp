@@ -177,5 +177,92 @@ TEST(Records, OnlyTheOwnerAndTheOperatorsSeeARecord) {
   EXPECT_EQ(d.stop(), 0);
 }
 
+// With --state-dir the ended sessions' records outlive the process: a session deleted and one
+// ended by the shutdown are both there after a restart, whole, and the dose report of one is the
+// same file (the same instance) as before.
+TEST(Records, AStateDirKeepsTheRecordsAcrossARestart) {
+  const fs::path dir = scratch("state") / "state";  // made by fluorod
+  std::string deleted, shut;
+  json before;
+  std::string rdsr;
+  {
+    Daemon d({"--state-dir", dir.string()});
+    Collector c;
+    c.keep_payloads = false;
+    SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+    spec.record = true;
+    {
+      SessionClient s(d.url(), spec, c.handlers());
+      deleted = s.session_id();
+      ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 6; }));
+      ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + deleted).status, 204);
+    }
+    before = get_json(d.url(), "/v1/records/" + deleted);
+    rdsr = http_request(d.url(), "GET", "/v1/records/" + deleted + "/rdsr").body;
+    Collector c2;
+    SessionClient s2(d.url(), small_spec(32, 20, protocol::PixelFormat::raw16), c2.handlers());
+    shut = s2.session_id();
+    ASSERT_TRUE(c2.wait([&] { return c2.frames.size() >= 3; }));
+    EXPECT_EQ(d.stop(), 0);  // ends the second session: its record is kept as it ends
+  }
+  EXPECT_TRUE(fs::exists(dir / "records.sqlite3"));
+  Daemon d({"--state-dir", dir.string()});
+  const json list = get_json(d.url(), "/v1/records")["records"];
+  ASSERT_EQ(list.size(), 2u) << list;
+  EXPECT_EQ(list[0]["id"], deleted);
+  EXPECT_EQ(list[1]["id"], shut);
+  const json after = get_json(d.url(), "/v1/records/" + deleted);
+  EXPECT_EQ(after, before);
+  EXPECT_GT(after["pulses"].get<int>(), 5);
+  EXPECT_EQ(after["runs"].size(), 1u);
+  const json ended = get_json(d.url(), "/v1/records/" + shut);
+  EXPECT_EQ(ended["end_reason"], "server shutting down");
+  EXPECT_GT(ended["pulses"].get<int>(), 2);
+  EXPECT_TRUE(http_request(d.url(), "GET", "/v1/records/" + deleted + "/rdsr").body == rdsr)
+      << "the same dose report, byte for byte, after the restart";
+  EXPECT_EQ(metric(d.url(), "fluoro_record_write_errors_total"), 0);
+  EXPECT_EQ(d.stop(), 0);
+}
+
+// A state directory that is not what it should be stops fluorod at its start, naming the file
+// and what is wrong: not a database, a link to another file, a schema a newer fluorod wrote.
+TEST(Records, AHostileStateDirIsRefusedAtTheStartByName) {
+  if (std::system("command -v sqlite3 > /dev/null") != 0)
+    FAIL() << "sqlite3 is not installed (scripts/install-deps.sh --test)";
+  const auto refused = [](const fs::path& dir) -> std::string {
+    try {
+      Daemon d({"--state-dir", dir.string()});
+      d.stop();
+      return "";
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+  };
+  const fs::path base = scratch("state-hostile");
+  const fs::path garbage = base / "garbage";
+  fs::create_directories(garbage);
+  std::ofstream(garbage / "records.sqlite3") << std::string(4096, 'x');
+  std::string why = refused(garbage);
+  EXPECT_NE(why.find("records.sqlite3: file is not a database"), std::string::npos) << why;
+
+  const fs::path linked = base / "linked";
+  fs::create_directories(linked);
+  std::ofstream(base / "elsewhere") << "";
+  fs::create_symlink(base / "elsewhere", linked / "records.sqlite3");
+  why = refused(linked);
+  EXPECT_NE(why.find("records.sqlite3"), std::string::npos) << why;
+  EXPECT_EQ(fs::file_size(base / "elsewhere"), 0u) << "the link's target is untouched";
+
+  const fs::path newer = base / "newer";
+  fs::create_directories(newer);
+  ASSERT_EQ(std::system(("sqlite3 " + (newer / "records.sqlite3").string() +
+                         " 'PRAGMA user_version = 99' > /dev/null")
+                            .c_str()),
+            0);
+  why = refused(newer);
+  EXPECT_NE(why.find("its schema is version 99, newer than this fluorod's 1"), std::string::npos)
+      << why;
+}
+
 }  // namespace
 }  // namespace fluoro::test
