@@ -107,13 +107,21 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
 void Server::download_rdsr(const std::string& id, const Principal& who, const Reply& reply) {
   dicom::DoseReport report = dose_report(json::parse(record_text(id, who)));
   report.software_version = std::string("fluorod ") + build_version();
-  asio::post(dicom_writer_, [report = std::move(report), id, reply] {
+  // A report of 4096 events takes about a second to write: it shares the runs' two slots, so
+  // that asking again and again queues nothing.
+  if (downloads_->fetch_add(1) >= kMaxRunDownloads) {
+    (*downloads_)--;
+    throw ApiError(ErrorCode::busy, "",
+                   "two DICOM files are being written already; try again shortly");
+  }
+  std::shared_ptr<void> slot(nullptr, [n = downloads_](void*) { (*n)--; });
+  asio::post(dicom_writer_, [report = std::move(report), id, reply, slot] {
     try {
       reply({200,
              "application/dicom",
              dicom::write_rdsr(report),
              {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-rdsr.dcm\""}},
-             {}});
+             slot});
     } catch (...) {
       reply(error_response(api_error(std::current_exception(), "rdsr")));
     }

@@ -148,8 +148,8 @@ class Server {
   };
   std::shared_ptr<Counts> counts_ = std::make_shared<Counts>();
   std::atomic<int> renders_{0};  // one-shot renders queued or running
-  // Recorded runs written as DICOM: on a thread of their own (never delaying the sessions'
-  // frames on the encoders), at most two written or being sent at once.
+  // Recorded runs and dose reports written as DICOM: on a thread of their own (never delaying
+  // the sessions' frames on the encoders), at most two written or being sent at once.
   static constexpr int kMaxRunDownloads = 2;
   std::shared_ptr<std::atomic<int>> downloads_ = std::make_shared<std::atomic<int>>(0);
   boost::asio::thread_pool dicom_writer_{1};
