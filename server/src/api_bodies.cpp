@@ -94,21 +94,16 @@ VolumeRegistry::Done reply_loaded(const Reply& reply, bool patient_identity) {
 // A session's runs (GET /v1/sessions/{id}/runs), and the budget they share with the others.
 json runs_of(const Session& s, const RecordingBudget& budget) {
   json list = json::array();
-  for (const Recorder::Summary& r : s.runs().list())
-    list.push_back({{"run", r.run},
-                    {"started", r.started},
-                    {"frames", r.frames},
-                    {"duration_s", r.duration_s},
-                    {"subtraction", protocol::to_string(r.subtraction)},
-                    {"masks", r.masks},
-                    {"cols", r.cols},
-                    {"rows", r.rows},
-                    {"air_kerma_mgy", r.air_kerma_mgy},
-                    {"dap_gy_cm2", r.dap_gy_cm2},
-                    {"bytes", r.bytes},
-                    {"recording", s.recording_into(r)},
-                    {"truncated", r.truncated},
-                    {"dicom", "/v1/sessions/" + s.id() + "/runs/" + std::to_string(r.run)}});
+  for (const Recorder::Summary& r : s.runs().list()) {
+    json j = run_fields(r);
+    j.update({{"air_kerma_mgy", r.air_kerma_mgy},
+              {"dap_gy_cm2", r.dap_gy_cm2},
+              {"bytes", r.bytes},
+              {"recording", s.recording_into(r)},
+              {"truncated", r.truncated},
+              {"dicom", "/v1/sessions/" + s.id() + "/runs/" + std::to_string(r.run)}});
+    list.push_back(std::move(j));
+  }
   return {{"runs", list},
           {"recording_budget_bytes", budget.cap},
           {"recording_used_bytes", budget.used.load()}};

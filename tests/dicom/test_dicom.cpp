@@ -14,10 +14,14 @@
 #include <dcmtk/dcmdata/dcfilefo.h>
 #include <dcmtk/dcmdata/dcitem.h>
 
+#include "commands.h"
 #include "fluoro/dicom/run.h"
 
 namespace fluoro::dicom {
 namespace {
+
+using test::run_command;
+using test::temp_file;
 
 // A 32 x 24 run of five frames: a ramp shifted by the frame number, the C-arm rotating 5
 // degrees a frame, a mask at frame 1 and another at frame 4, the blades in from two sides.
@@ -51,21 +55,6 @@ Run sample_run() {
     r.frames.push_back({px, k * 66.7 + (k >= 3 ? 66.7 : 0), -10.0 + 5 * k, 2.0});
   }
   return r;
-}
-
-std::string run_command(const std::string& cmd) {
-  std::string out;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) throw std::runtime_error("cannot run " + cmd);
-  char buf[4096];
-  while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-  pclose(p);
-  return out;
-}
-
-std::filesystem::path temp_file(const std::string& name) {
-  return std::filesystem::temp_directory_path() /
-         ("fluoro-test-" + std::to_string(getpid()) + "-" + name);
 }
 
 double number(DcmItem& d, const DcmTagKey& tag, unsigned long at = 0) {

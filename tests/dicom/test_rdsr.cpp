@@ -15,20 +15,13 @@
 #include <dcmtk/dcmsr/codes/dcm.h>
 #include <dcmtk/dcmsr/dsrdoc.h>
 
+#include "commands.h"
 #include "fluoro/dicom/rdsr.h"
 
 namespace fluoro {
 namespace {
 
-std::string run_command(const std::string& cmd) {
-  std::string out;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) throw std::runtime_error("cannot run " + cmd);
-  char buf[4096];
-  while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-  pclose(p);
-  return out;
-}
+using test::run_command;
 
 // A session's report: one fluoroscopy event and one acquisition, the totals their sums.
 dicom::DoseReport sample_report() {
@@ -74,8 +67,7 @@ dicom::DoseReport sample_report() {
 }
 
 std::filesystem::path write(const dicom::DoseReport& r, const std::string& name) {
-  const auto path = std::filesystem::temp_directory_path() /
-                    ("fluoro-test-" + std::to_string(getpid()) + "-" + name);
+  const auto path = test::temp_file(name);
   const std::string bytes = dicom::write_rdsr(r);
   std::ofstream(path, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
   return path;

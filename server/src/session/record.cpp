@@ -23,6 +23,17 @@ std::string iso_utc(std::chrono::system_clock::time_point t) {
   return buf;
 }
 
+json run_fields(const Recorder::Summary& r) {
+  return {{"run", r.run},
+          {"started", r.started},
+          {"frames", r.frames},
+          {"duration_s", r.duration_s},
+          {"subtraction", protocol::to_string(r.subtraction)},
+          {"masks", r.masks},
+          {"cols", r.cols},
+          {"rows", r.rows}};
+}
+
 SessionRecord::SessionRecord(std::string id, std::string owner, std::string volume,
                              dicom::Identity identity)
     : id_(std::move(id)),
@@ -168,18 +179,11 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
   }
   json run_list = json::array();
   for (const Recorder::Summary& r : runs) {
-    json j = {{"run", r.run},
-              {"started", r.started},
-              {"frames", r.frames},
-              {"duration_s", r.duration_s},
-              {"subtraction", protocol::to_string(r.subtraction)},
-              {"masks", r.masks},
-              {"cols", r.cols},
-              {"rows", r.rows},
-              {"primary_deg", {r.primary_first_deg, r.primary_last_deg}},
+    json j = run_fields(r);
+    j.update({{"primary_deg", {r.primary_first_deg, r.primary_last_deg}},
               {"secondary_deg", {r.secondary_first_deg, r.secondary_last_deg}},
               {"stored", r.stored},
-              {"truncated", r.truncated}};
+              {"truncated", r.truncated}});
     j.update(dose_json(by_take[r.take]));
     j["dicom"] =
         r.stored ? json("/v1/sessions/" + id_ + "/runs/" + std::to_string(r.run)) : json(nullptr);

@@ -81,6 +81,10 @@ class SessionRecord {
   std::string end_reason_;
 };
 
+// What every listing of a run says of it (GET .../runs and a record's runs): its number, start,
+// frames, duration, subtraction, masks and matrix.
+nlohmann::json run_fields(const Recorder::Summary& r);
+
 // ISO 8601 UTC with milliseconds ("2026-12-24T18:00:00.123Z").
 std::string iso_utc(std::chrono::system_clock::time_point t);
 
