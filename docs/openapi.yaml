@@ -873,6 +873,50 @@ paths:
     x-fluoro-other-methods:
       '405': {$ref: '#/components/responses/MethodNotAllowed'}
 
+  /v1/records/{id}/runs/{run}:
+    parameters:
+      - name: id
+        in: path
+        required: true
+        description: A record id (its session's).
+        schema: {type: string, minLength: 1}
+      - name: run
+        in: path
+        required: true
+        description: The run's number (`run` in the record's `runs`).
+        schema: {type: string, minLength: 1}
+    get:
+      operationId: getRecordRun
+      tags: [records]
+      summary: A record's run as DICOM, live or kept on disk after its session ended
+      description: |
+        docs/PROTOCOL.md, "Runs kept on disk". A live session's run is its
+        /v1/sessions/{id}/runs/{run}; an ended session's is the file fluorod --state-dir kept,
+        byte for byte what it downloaded as, until --max-recording-mib takes it (the record's
+        `stored` then says false). 503 while its session's runs are being written as it ends.
+      responses:
+        '200':
+          description: The run, a DICOM Part 10 file.
+          headers:
+            X-Request-Id: {$ref: '#/components/headers/X-Request-Id'}
+            Content-Disposition:
+              required: true
+              schema: {type: string, pattern: '^attachment; filename="fluoro-[^"/]+-run[0-9]+\.dcm"$'}
+          content:
+            application/dicom:
+              schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '403': {$ref: '#/components/responses/Forbidden'}
+        '404':
+          description: No such record, or another trainee's (field `id`); no run of that number kept (field `run`).
+          $ref: '#/components/responses/NotFound'
+        '413': {$ref: '#/components/responses/PayloadTooLarge'}
+        '500': {$ref: '#/components/responses/Internal'}
+        '503': {$ref: '#/components/responses/Busy'}
+    x-fluoro-other-methods:
+      '405': {$ref: '#/components/responses/MethodNotAllowed'}
+
   /v1/render:
     post:
       operationId: renderOnce
@@ -1886,8 +1930,8 @@ components:
           type: array
           maxItems: 16
           items: {$ref: '#/components/schemas/Run'}
-        recording_budget_bytes: {type: integer, minimum: 0, description: '--max-recording-mib, in bytes: all sessions together.'}
-        recording_used_bytes: {type: integer, minimum: 0}
+        recording_budget_bytes: {type: integer, minimum: 0, description: '--max-recording-mib, in bytes: all sessions together (the disk''s with --state-dir).'}
+        recording_used_bytes: {type: integer, minimum: 0, description: 'What the runs hold of it: their frames, and with --state-dir the files kept for ended sessions.'}
 
     Run:
       description: A recorded run.
@@ -1906,7 +1950,7 @@ components:
         rows: {type: integer, minimum: 1}
         air_kerma_mgy: {type: number, minimum: 0, description: Reference air kerma of the run's pulses.}
         dap_gy_cm2: {type: number, minimum: 0, description: Its kerma-area product.}
-        bytes: {type: integer, minimum: 0, description: Memory its frames hold (2 bytes a pixel).}
+        bytes: {type: integer, minimum: 0, description: 'What its frames hold of the budget (2 bytes a pixel; memory, or the disk with --state-dir).'}
         recording: {type: boolean, description: The session records into it now.}
         truncated: {type: boolean, description: The recording budget was spent; later frames were not kept.}
         dicom:
@@ -2088,8 +2132,9 @@ components:
 
     RecordRun:
       description: |
-        A run in a record: kept when its frames are dropped (`stored` false). Its dose is its
-        events' (every pulse while it recorded, rendered or not).
+        A run in a record: listed when its frames are gone (`stored` false: dropped for the
+        budget, or its session ended without --state-dir). Its dose is its events' (every pulse
+        while it recorded, rendered or not).
       type: object
       allOf: [{$ref: '#/components/schemas/RecordDose'}]
       unevaluatedProperties: false
@@ -2110,7 +2155,7 @@ components:
         truncated: {type: boolean}
         dicom:
           type: [string, 'null']
-          pattern: '^/v1/sessions/[^/]+/runs/[0-9]+$'
+          pattern: '^/v1/records/[^/]+/runs/[0-9]+$'
 
     InjectionEcho:
       description: |

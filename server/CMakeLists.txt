@@ -12,7 +12,7 @@ set(FLUORO_SERVER_SOURCES
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
   src/session/stills.cpp src/session/video_stream.cpp src/session/jpeg_quality.cpp
   src/session/frames.cpp
-  src/session/recorder.cpp src/session/record.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
+  src/session/recorder.cpp src/session/run_store.cpp src/session/record.cpp src/session/session.cpp ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 # docs/openapi.yaml as JSON in the binary (GET /v1/openapi.json), with Debian's python3 and its
 # yaml module (scripts/install-deps.sh), whatever python3 comes first on PATH. One custom target
 # makes it, so that the targets compiling it never run the generator side by side.

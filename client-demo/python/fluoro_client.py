@@ -368,6 +368,13 @@ class Client:
         _, _, data = self.request("GET", f"/v1/records/{urllib.parse.quote(record_id)}/rdsr")
         return data
 
+    def record_run(self, record_id: str, run: int) -> bytes:
+        """A record's run as a DICOM file's bytes: the live session's, or once it ended the
+        file fluorod --state-dir kept (FluoroError 503 for the moment it is being written)."""
+        _, _, data = self.request(
+            "GET", f"/v1/records/{urllib.parse.quote(record_id)}/runs/{int(run)}")
+        return data
+
     def render(self, spec: dict[str, Any] | None = None) -> Render:
         """One image of a session spec, without a session (POST /v1/render)."""
         _, headers, data = self.request("POST", "/v1/render", spec or {})

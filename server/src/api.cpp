@@ -14,6 +14,7 @@
 #include "routes.h"
 #include "routing.h"
 #include "server.h"
+#include "session/run_store.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -32,8 +33,11 @@ Server::Server(Config config, asio::io_context& ioc)
                                                 config_.gpu_budget_bytes)),
       encoders_(std::size_t(config_.encode_threads)),
       started_(std::chrono::steady_clock::now()),
-      recording_(std::make_shared<RecordingBudget>(
-          std::int64_t(config_.max_recording_mib * 1024 * 1024))) {
+      recording_(
+          std::make_shared<RecordingBudget>(std::int64_t(config_.max_recording_mib * 1024 * 1024))),
+      run_store_(config_.state_dir.empty()
+                     ? nullptr
+                     : std::make_shared<RunStore>(config_.state_dir, recording_)) {
   if (!config_.auth_token_file.empty()) tokens_ = TokenStore::from_file(config_.auth_token_file);
   if (tokens_.open() && !loopback_bind() && !config_.insecure_open)
     throw std::runtime_error(
@@ -84,7 +88,18 @@ std::string Server::record_text(const std::string& id, const Principal& who) con
     record["dicom"]["device_observer_uid"] = device_uid_;
     return protocol::dump(record);
   }
-  if (auto e = records_.find(id); e && who.may_see(e->owner)) return std::move(e->text);
+  if (auto e = records_.find(id); e && who.may_see(e->owner)) {
+    // Its runs are stored while their files are: the budget may have taken some since it ended
+    // (and without --state-dir none outlives its session).
+    json record = json::parse(e->text);
+    for (json& run : record.at("runs")) {
+      const bool kept =
+          run_store_ && run_store_->has(id, run.at("run").get<int>()) != RunStore::Has::none;
+      run["stored"] = kept;
+      if (!kept) run["dicom"] = nullptr;
+    }
+    return protocol::dump(record);
+  }
   throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
 }
 
@@ -140,6 +155,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     s = it->second;
     sessions_.erase(it);
   }
+  if (run_store_) run_store_->ending(id);  // its runs are written once it is gone
   s->stop(reason);
   try {
     json record = s->record();
@@ -249,6 +265,7 @@ void Server::route(const Request& req, const Reply& counted) {
       g.gpu_budget_bytes = volumes_->budget();
       g.queue_depth = render_->queue_depth();
       g.record_write_errors = records_.write_errors();
+      g.run_write_errors = run_store_ ? run_store_->write_errors() : 0;
       return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
     }
     case Handler::index:
@@ -340,6 +357,8 @@ void Server::route(const Request& req, const Reply& counted) {
       return counted({200, "application/json", record_text(p[0], req.who), {}});
     case Handler::rdsr:
       return download_rdsr(p[0], req.who, counted);
+    case Handler::record_run:
+      return download_record_run(p[0], p[1], req.who, counted);
     case Handler::records: {
       // The live sessions' records, then the ended ones (a session ended meanwhile is in both:
       // its ended line wins).

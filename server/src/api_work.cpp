@@ -3,6 +3,8 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <iterator>
 
 #include <boost/asio/post.hpp>
 
@@ -14,6 +16,7 @@
 #include "fluoro/sim/payload.h"
 #include "log.h"
 #include "routing.h"
+#include "session/run_store.h"
 
 namespace fluoro::server {
 namespace asio = boost::asio;
@@ -54,7 +57,8 @@ void Server::create_session(const Request& req, const Reply& reply) {
         demand_,
         limits(),
         recording_,
-        config_.runs_patient_identity};
+        config_.runs_patient_identity,
+        run_store_};
     s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
     sessions_[id] = s;
   }
@@ -66,38 +70,106 @@ void Server::create_session(const Request& req, const Reply& reply) {
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
 }
 
-// The DICOM file is written on the encoder pool: a long run is hundreds of MB to copy.
-void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
-                          const Reply& reply) {
-  int number = 0;
+namespace {
+
+// A run's number from the path: 1 to 999999, or 0.
+int run_number(const std::string& which) {
   const bool digits =
       !which.empty() && which.size() <= 6 &&
       std::all_of(which.begin(), which.end(), [](char c) { return c >= '0' && c <= '9'; });
-  if (digits) number = std::stoi(which);
-  std::optional<dicom::Run> run;
-  if (number > 0) run = s->runs().run(number);
-  if (!run)
-    throw ApiError(ErrorCode::not_found, "run",
-                   "session " + s->id() + " has no run '" + protocol::printable(which) +
-                       "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
-  run->software_version = std::string("fluorod ") + build_version();
-  // A file being written holds about twice its run: two at a time, counted until sent.
+  return digits ? std::stoi(which) : 0;
+}
+
+std::string attachment(const std::string& id, int number) {
+  return "attachment; filename=\"fluoro-" + id + "-run" + std::to_string(number) + ".dcm\"";
+}
+
+// A file kept by the run store, whole; nullopt when it went meanwhile (the budget took it).
+std::optional<std::string> read_kept(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);  // the store's own file, named by the store
+  if (!in) return std::nullopt;
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw std::runtime_error("a recorded run could not be read from the disk");
+  return bytes;
+}
+
+}  // namespace
+
+// A file being written (or read from the disk) holds about twice its run: two at a time,
+// counted until sent, on a thread of their own.
+Slot Server::dicom_slot() {
   if (downloads_->fetch_add(1) >= kMaxRunDownloads) {
     (*downloads_)--;
     throw ApiError(ErrorCode::busy, "",
-                   "two recorded runs are being written already; try again shortly");
+                   "two DICOM files are being written already; try again shortly");
   }
-  std::shared_ptr<void> slot(nullptr, [n = downloads_](void*) { (*n)--; });
-  asio::post(dicom_writer_, [run = std::move(*run), id = s->id(), number, reply, slot]() mutable {
+  return Slot(nullptr, [n = downloads_](void*) { (*n)--; });
+}
+
+void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
+                          const Reply& reply) {
+  const int number = run_number(which);
+  if (number == 0 || !s->runs().held(number))
+    throw ApiError(ErrorCode::not_found, "run",
+                   "session " + s->id() + " has no run '" + protocol::printable(which) +
+                       "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
+  Slot slot = dicom_slot();
+  // The run's frames are read (from the spool, with --state-dir) on the DICOM thread too.
+  asio::post(dicom_writer_, [s, number, reply, slot] {
     try {
+      std::optional<dicom::Run> run = s->runs().run(number);
+      if (!run)
+        throw ApiError(ErrorCode::not_found, "run",
+                       "session " + s->id() + ": run " + std::to_string(number) +
+                           " was dropped meanwhile (--max-recording-mib)");
+      run->software_version = std::string("fluorod ") + build_version();
       Response r{200,
                  "application/dicom",
-                 dicom::write_run(run),
-                 {{"Content-Disposition", "attachment; filename=\"fluoro-" + id + "-run" +
-                                              std::to_string(number) + ".dcm\""}},
-                 std::move(slot)};
-      run = {};  // the frames are in the file now
+                 dicom::write_run(*run),
+                 {{"Content-Disposition", attachment(s->id(), number)}},
+                 slot};
+      run.reset();  // the frames are in the file now
       reply(std::move(r));
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
+}
+
+void Server::download_record_run(const std::string& id, const std::string& which,
+                                 const Principal& who, const Reply& reply) {
+  if (const auto s = session_for(id, who)) return download_run(s, which, reply);
+  const auto e = records_.find(id);
+  if (!e || !who.may_see(e->owner))
+    throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
+  const int number = run_number(which);
+  std::string path;
+  const auto has =
+      run_store_ && number > 0 ? run_store_->has(id, number, &path) : RunStore::Has::none;
+  if (has == RunStore::Has::writing)
+    throw ApiError(ErrorCode::busy, "",
+                   "run " + std::to_string(number) + " of record " + id +
+                       " is being written to the disk (its session just ended); try again "
+                       "shortly");
+  if (has == RunStore::Has::none)
+    throw ApiError(ErrorCode::not_found, "run",
+                   "record " + id + " has no run '" + protocol::printable(which) +
+                       "' kept (GET /v1/records/" + id +
+                       " lists its runs; an ended session's runs are kept with --state-dir, "
+                       "the oldest going first when --max-recording-mib is spent)");
+  Slot slot = dicom_slot();
+  asio::post(dicom_writer_, [path, id, number, reply, slot] {
+    try {
+      std::optional<std::string> bytes = read_kept(path);
+      if (!bytes)
+        throw ApiError(ErrorCode::not_found, "run",
+                       "record " + id + ": run " + std::to_string(number) +
+                           " was removed meanwhile (--max-recording-mib)");
+      reply({200,
+             "application/dicom",
+             std::move(*bytes),
+             {{"Content-Disposition", attachment(id, number)}},
+             slot});
     } catch (...) {
       reply(error_response(api_error(std::current_exception(), "run")));
     }
@@ -109,12 +181,7 @@ void Server::download_rdsr(const std::string& id, const Principal& who, const Re
   report.software_version = std::string("fluorod ") + build_version();
   // A report of 4096 events takes about a second to write: it shares the runs' two slots, so
   // that asking again and again queues nothing.
-  if (downloads_->fetch_add(1) >= kMaxRunDownloads) {
-    (*downloads_)--;
-    throw ApiError(ErrorCode::busy, "",
-                   "two DICOM files are being written already; try again shortly");
-  }
-  std::shared_ptr<void> slot(nullptr, [n = downloads_](void*) { (*n)--; });
+  Slot slot = dicom_slot();
   asio::post(dicom_writer_, [report = std::move(report), id, reply, slot] {
     try {
       reply({200,

@@ -194,8 +194,9 @@ const char* usage() {
          "--runs-identity patient lets recorded runs carry a DICOM CT's patient name, ID, birth "
          "date\n"
          "and sex (default: an anonymous training patient).\n"
-         "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 across restarts\n"
-         "(default: in memory, the newest 1000).\n"
+         "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 and their runs in\n"
+         "DIR/runs across restarts; --max-recording-mib is then the disk's (default: in memory,\n"
+         "the newest 1000 records, the runs ending with their sessions).\n"
          "docs/SECURITY.md has every limit and its default.\n";
 }
 

@@ -123,6 +123,9 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
   counter(out, "fluoro_record_write_errors_total",
           "Ended sessions' records the --state-dir database did not take (kept in memory).",
           g.record_write_errors);
+  counter(out, "fluoro_run_write_errors_total",
+          "Recorded runs' frames or files the --state-dir disk did not take (a full disk).",
+          g.run_write_errors);
   m.render_seconds.write(out, "fluoro_render_seconds",
                          "Render time per frame (GPU work and read-back).");
   m.encode_seconds.write(out, "fluoro_encode_seconds",

@@ -61,6 +61,7 @@ struct Gauges {
   int sessions = 0, connections = 0, volumes = 0;
   std::size_t gpu_bytes = 0, gpu_budget_bytes = 0, queue_depth = 0;
   std::uint64_t record_write_errors = 0;  // RecordStore's (a counter it keeps)
+  std::uint64_t run_write_errors = 0;     // RunStore's
 };
 
 std::string prometheus_text(const Metrics& m, const Gauges& g);

@@ -45,6 +45,7 @@ const std::vector<Route>& routes() {
       {"/v1/records", Handler::records, {{"GET", A::principal, Body::none}}},
       {"/v1/records/{id}", Handler::record, {{"GET", A::principal, Body::none}}},
       {"/v1/records/{id}/rdsr", Handler::rdsr, {{"GET", A::principal, Body::none}}},
+      {"/v1/records/{id}/runs/{run}", Handler::record_run, {{"GET", A::principal, Body::none}}},
       {"/v1/render", Handler::render, {{"POST", A::principal, Body::session}}},
   };
   return table;

@@ -43,10 +43,11 @@ enum class Handler {
   vessels,
   sessions,
   session,
-  runs,     // a session's runs, and one of them
-  record,   // a session's record, live or ended (/v1/sessions/{id}/record, /v1/records/{id})
-  records,  // the records the caller may see
-  rdsr,     // a record as a DICOM X-Ray Radiation Dose SR
+  runs,        // a session's runs, and one of them
+  record,      // a session's record, live or ended (/v1/sessions/{id}/record, /v1/records/{id})
+  records,     // the records the caller may see
+  rdsr,        // a record as a DICOM X-Ray Radiation Dose SR
+  record_run,  // a record's run as DICOM: the live session's, or the file --state-dir kept
   render,
   stream,
 };

@@ -121,6 +121,11 @@ class Server {
   std::string record_text(const std::string& id, const Principal& who) const;
   // GET /v1/records/{id}/rdsr: the record as a DICOM dose report, written on the DICOM thread.
   void download_rdsr(const std::string& id, const Principal& who, const Reply& reply);
+  // One of the kMaxRunDownloads slots for writing (or reading) a DICOM file; ApiError busy.
+  Slot dicom_slot();
+  // GET /v1/records/{id}/runs/{run}: the live session's run, or the file --state-dir kept.
+  void download_record_run(const std::string& id, const std::string& which, const Principal& who,
+                           const Reply& reply);
 
   Config config_;
   boost::asio::io_context& ioc_;
@@ -157,6 +162,8 @@ class Server {
   std::shared_ptr<FrameDemand> demand_ = std::make_shared<FrameDemand>();
   // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
   std::shared_ptr<RecordingBudget> recording_;
+  // With --state-dir, the runs on disk under the same budget (session/run_store.h).
+  std::shared_ptr<RunStore> run_store_;
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's

@@ -291,9 +291,13 @@ class RunsTest(tc.SessionTest):
         time.sleep(0.3)
         live = pydicom.dcmread(io.BytesIO(self.client.rdsr(s.id)))
         self.assertEqual(live.CompletionFlag, "PARTIAL")
+        self.assertEqual(self.client.record_run(s.id, 1), self.client.run_dicom(s.id, 1),
+                         "a live record's run is its session's")
         self.client.delete_session(s.id)
         record = self.client.record(s.id)
         self.assertFalse(record["live"])
+        self.assertEqual([(r["stored"], r["dicom"]) for r in record["runs"]], [(False, None)],
+                         "without --state-dir a run ends with its session")
         data = self.client.rdsr(s.id)
         self.assertEqual(self.client.rdsr(s.id), data, "an ended record's report is one instance")
         with tempfile.NamedTemporaryFile(suffix=".dcm") as f:

@@ -96,7 +96,7 @@ TEST(Records, ARecordsEventsRunsAndContrastAddUpToTheSessionsOwn) {
   EXPECT_GE(run["frames"].get<int>(), 5);
   EXPECT_LE(run["frames"].get<double>(), run["pulses"].get<double>());
   EXPECT_EQ(run["stored"], true);
-  EXPECT_EQ(run["dicom"], "/v1/sessions/" + id + "/runs/1");
+  EXPECT_EQ(run["dicom"], "/v1/records/" + id + "/runs/1");
   EXPECT_EQ(r["acquisition"]["runs"], 1);
   // Contrast: 2 ml into label 1 and 6 ml into label 2, at 300 mg iodine a ml.
   const json& k = r["contrast"];

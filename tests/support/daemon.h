@@ -84,16 +84,19 @@ inline std::string fluorod_path() {
   return p && *p ? p : FLUOROD_PATH;
 }
 
-// One fluorod process, stopped (SIGTERM) when the object goes.
+// One fluorod process, stopped (SIGTERM) when the object goes. `launcher`: a command that execs
+// fluorod in its place (its arguments last), e.g. unshare(1) to give it a mount of its own.
 class Daemon {
  public:
-  explicit Daemon(std::vector<std::string> args, const fs::path& dir = scratch("daemon"))
+  explicit Daemon(std::vector<std::string> args, const fs::path& dir = scratch("daemon"),
+                  std::vector<std::string> launcher = {})
       : dir_(dir) {
     port_file_ = dir_ / "port";
     log_ = dir_ / "fluorod.log";
     std::vector<std::string> all = {fluorod_path(),      "--port",      "0",    "--port-file",
                                     port_file_.string(), "--log-level", "debug"};
     all.insert(all.end(), args.begin(), args.end());
+    all.insert(all.begin(), launcher.begin(), launcher.end());
     std::vector<char*> argv;
     for (auto& a : all) argv.push_back(a.data());
     argv.push_back(nullptr);

@@ -186,7 +186,7 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
               {"truncated", r.truncated}});
     j.update(dose_json(by_take[r.take]));
     j["dicom"] =
-        r.stored ? json("/v1/sessions/" + id_ + "/runs/" + std::to_string(r.run)) : json(nullptr);
+        r.stored ? json("/v1/records/" + id_ + "/runs/" + std::to_string(r.run)) : json(nullptr);
     run_list.push_back(std::move(j));
   }
   json vessels = json::array();

@@ -4,6 +4,7 @@
 #include <ctime>
 
 #include "fluoro/renderer/image_io.h"
+#include "run_store.h"
 
 namespace fluoro::server {
 
@@ -29,15 +30,34 @@ struct Recorder::Stored {
   bool truncated = false;
   protocol::Subtraction subtraction = protocol::Subtraction::off;
   std::vector<std::uint64_t> mask_numbers;  // each mask's frame number, sorted
+  // With a store: the frames' pixels are in the spool (run.frames' are null), frame k in slot
+  // slots[k], the slots in the order the frames came.
+  std::unique_ptr<RunStore::Spool> spool;
+  std::vector<std::uint32_t> slots;
 };
 
-Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity)
-    : budget_(std::move(budget)), identity_(std::move(identity)) {
+Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity,
+                   std::shared_ptr<RunStore> store, std::string session)
+    : budget_(std::move(budget)),
+      store_(std::move(store)),
+      session_(std::move(session)),
+      identity_(std::move(identity)) {
   if (identity_.study_uid.empty()) identity_.study_uid = dicom::new_uid();
 }
 
+// The session is gone, and no frame comes any more: its spooled runs go to the store to keep.
 Recorder::~Recorder() {
-  for (const auto& r : runs_) budget_->give(r->bytes);
+  for (const auto& r : runs_) {
+    if (r->spool && !r->run.frames.empty()) {
+      try {
+        store_->finish(session_, exported(*r), r->slots, std::move(r->spool), r->bytes);
+        continue;      // the store gives the bytes back once written
+      } catch (...) {  // memory for the hand-over: the run goes, its spool removed
+      }
+    }
+    budget_->give(r->bytes);
+  }
+  if (store_) store_->ended(session_);
 }
 
 namespace {
@@ -141,8 +161,18 @@ void Recorder::add(const FrameIn& f) {
                                                                   : "Fluoroscopy run ") +
           std::to_string(r->number);
       if (s.subtraction == protocol::Subtraction::roadmap) d.description += " (roadmap on screen)";
+      if (!runs_.empty() && runs_.back()->spool) runs_.back()->spool->release();
       runs_.push_back(r);
       while (runs_.size() > kMaxRuns) drop_oldest();
+      if (store_) {
+        try {
+          r->spool = store_->spool(session_, r->number, std::size_t(frame_bytes));
+        } catch (...) {  // no file for it (a full disk, no permission): it keeps no frame
+          r->truncated = true;
+          store_->count_write_error();
+          throw;
+        }
+      }
     }
     if (r->truncated) return;
     display = r->display;
@@ -162,6 +192,7 @@ void Recorder::add(const FrameIn& f) {
   for (const auto& o : runs_)
     if (o != r) others += o->bytes;
   while (!budget_->take(frame_bytes)) {
+    if (store_ && store_->evict_oldest()) continue;  // an ended session's oldest run first
     if (runs_.front() == r || budget_->used.load() - others + frame_bytes > budget_->cap) {
       r->truncated = true;
       return;
@@ -169,9 +200,22 @@ void Recorder::add(const FrameIn& f) {
     others -= runs_.front()->bytes;
     drop_oldest();
   }
-  r->bytes += frame_bytes;
   dicom::RunFrame out;
-  out.pixels = std::move(pixels);
+  // A spooled frame's slot is its own (slots are never reused): the frames' count so far.
+  const auto slot = std::uint32_t(r->slots.size());
+  if (r->spool) {
+    try {
+      r->spool->write(slot, *pixels);
+    } catch (...) {  // a full disk: the run ends here, the stream goes on
+      budget_->give(frame_bytes);
+      r->truncated = true;
+      store_->count_write_error();
+      throw;
+    }
+  } else {
+    out.pixels = std::move(pixels);
+  }
+  r->bytes += frame_bytes;
   out.primary_deg = s.pose.primary_deg;
   out.secondary_deg = s.pose.secondary_deg;
   const auto k =
@@ -179,11 +223,13 @@ void Recorder::add(const FrameIn& f) {
   room_for_one(r->run.frames);
   room_for_one(r->numbers);
   room_for_one(r->captured);
+  if (r->spool) room_for_one(r->slots);
   if (f.mask) room_for_one(r->mask_numbers);
-  // Nothing below allocates: the three stay in step.
+  // Nothing below allocates: the four stay in step.
   r->run.frames.insert(r->run.frames.begin() + k, std::move(out));
   r->numbers.insert(r->numbers.begin() + k, f.number);
   r->captured.insert(r->captured.begin() + k, f.captured);
+  if (r->spool) r->slots.insert(r->slots.begin() + k, slot);
   if (f.mask)
     r->mask_numbers.insert(
         std::upper_bound(r->mask_numbers.begin(), r->mask_numbers.end(), f.number), f.number);
@@ -220,23 +266,49 @@ void Recorder::drop_oldest() {
   runs_.pop_front();
 }
 
-std::optional<dicom::Run> Recorder::run(int number) const {
+dicom::Run Recorder::exported(const Stored& r) {
+  dicom::Run d = r.run;  // the pixels are shared, not copied
+  for (std::size_t k = 0; k < d.frames.size(); ++k)
+    d.frames[k].time_ms =
+        std::chrono::duration<double, std::milli>(r.captured[k] - r.captured[0]).count();
+  d.date = utc(r.captured[0], "%Y%m%d", false);
+  d.time = utc(r.captured[0], "%H%M%S", true);
+  d.air_kerma_mgy = r.kerma1 - r.kerma0;
+  d.dap_gy_cm2 = r.dap1 - r.dap0;
+  if (r.subtraction == protocol::Subtraction::dsa) d.masks = masks_of(r.numbers, r.mask_numbers);
+  return d;
+}
+
+bool Recorder::held(int number) const {
   std::lock_guard lock(mutex_);
-  for (const auto& r : runs_) {
-    if (r->number != number || r->run.frames.empty()) continue;
-    dicom::Run d = r->run;  // the pixels are shared, not copied
-    for (std::size_t k = 0; k < d.frames.size(); ++k)
-      d.frames[k].time_ms =
-          std::chrono::duration<double, std::milli>(r->captured[k] - r->captured[0]).count();
-    d.date = utc(r->captured[0], "%Y%m%d", false);
-    d.time = utc(r->captured[0], "%H%M%S", true);
-    d.air_kerma_mgy = r->kerma1 - r->kerma0;
-    d.dap_gy_cm2 = r->dap1 - r->dap0;
-    if (r->subtraction == protocol::Subtraction::dsa)
-      d.masks = masks_of(r->numbers, r->mask_numbers);
-    return d;
+  return std::any_of(runs_.begin(), runs_.end(),
+                     [&](const auto& r) { return r->number == number && !r->run.frames.empty(); });
+}
+
+std::optional<dicom::Run> Recorder::run(int number) const {
+  dicom::Run d;
+  std::vector<std::uint32_t> slots;
+  int fd = -1;
+  std::string path;
+  std::size_t frame_bytes = 0;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = std::find_if(runs_.begin(), runs_.end(), [&](const auto& r) {
+      return r->number == number && !r->run.frames.empty();
+    });
+    if (it == runs_.end()) return std::nullopt;
+    const Stored& r = **it;
+    d = exported(r);
+    if (!r.spool) return d;
+    // A descriptor of its own: the run may be dropped (its file removed) while it is read.
+    slots = r.slots;
+    fd = r.spool->open_for_reading();
+    path = r.spool->path();
+    frame_bytes = r.spool->frame_bytes();
   }
-  return std::nullopt;
+  const auto pixels = RunStore::read_frames(fd, path, slots, frame_bytes);
+  for (std::size_t k = 0; k < pixels.size(); ++k) d.frames[k].pixels = pixels[k];
+  return d;
 }
 
 }  // namespace fluoro::server

@@ -5,9 +5,12 @@
 // run's first frame to arrive, so that a DSA run's masks subtract in the viewer as they did on
 // the stream. The conversion to 16 bits runs outside the lock. Memory is bounded by a budget the
 // whole server shares: when it is spent the session drops its own oldest finished run, and failing
-// that the current run stops growing (truncated), as it does at dicom::kMaxRunFrames. Encoder
-// threads add frames (in any order: they are kept by frame number); io threads list and export. One
-// leaf mutex.
+// that the current run stops growing (truncated), as it does at dicom::kMaxRunFrames. With a
+// RunStore (fluorod --state-dir) the frames' pixels go to its spool files instead, the budget is
+// the disk's (the oldest finished run of an ended session goes first), and the runs held when the
+// session is gone are handed to the store, which keeps them as DICOM files. Encoder threads add
+// frames (in any order: they are kept by frame number); io threads list and export. One mutex,
+// taken before the store's.
 #pragma once
 
 #include <atomic>
@@ -38,12 +41,16 @@ struct RecordingBudget {
   void give(std::int64_t n) { used -= n; }
 };
 
+class RunStore;
+
 class Recorder {
  public:
   static constexpr std::size_t kMaxRuns = 16;  // per session; the oldest goes first
 
   // `identity`: whose runs these are (sim::run_identity); the study UID is the recorder's own.
-  explicit Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity = {});
+  // `store`: where the frames go (null: memory), under the name `session`.
+  explicit Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity = {},
+                    std::shared_ptr<RunStore> store = nullptr, std::string session = "");
   ~Recorder();
   Recorder(const Recorder&) = delete;
   Recorder& operator=(const Recorder&) = delete;
@@ -84,13 +91,18 @@ class Recorder {
   // Every run the session made, held or dropped, oldest first (the last kMaxHistory).
   std::vector<Summary> history() const;
   static constexpr std::size_t kMaxHistory = 1024;
-  // The run numbered `run` as a DICOM dataset description, or nullopt.
+  // The run numbered `run` as a DICOM dataset description, or nullopt. Reads a spooled run's
+  // frames (outside the lock): throws std::runtime_error when the disk fails.
   std::optional<dicom::Run> run(int run) const;
+  bool held(int run) const;  // it has frames, and run() gives it
 
  private:
   struct Stored;
   static Summary summary(const Stored& r);
+  static dicom::Run exported(const Stored& r);  // frames without pixels when spooled
   std::shared_ptr<RecordingBudget> budget_;
+  std::shared_ptr<RunStore> store_;
+  std::string session_;
   dicom::Identity identity_;  // with the study UID: the session's runs are one study
   mutable std::mutex mutex_;
   std::deque<std::shared_ptr<Stored>> runs_;

@@ -41,7 +41,8 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
                   volume_->entry().vessels),
       recorder_(deps_.recording,
                 sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
-                    .value_or(dicom::Identity{})),
+                    .value_or(dicom::Identity{}),
+                deps_.runs, id_),
       record_(id_, owner_, volume_id_, recorder_.identity()),
       scheduler_(deps_.demand, deps_.quality_memory, this) {
   if (state_.recording()) state_.take = 1;

@@ -71,6 +71,7 @@ struct SessionDeps {
   sim::SessionLimits limits;
   std::shared_ptr<RecordingBudget> recording;  // shared by the server's sessions
   bool runs_patient_identity = false;          // fluorod --runs-identity patient
+  std::shared_ptr<RunStore> runs;              // --state-dir's runs (null: in memory)
 };
 
 class Session : public std::enable_shared_from_this<Session> {
