@@ -7,10 +7,19 @@
 #   prefixes its session ids. If that node is down, the request goes elsewhere and gets a 404,
 #   and the client recreates its session (SessionClient::Options::recreate).
 # - Health checks on GET /healthz every 500 ms; a node is out after 2 failures.
+# - --send-proxy: each connection to a node starts with a PROXY v2 header naming the client
+#   (send-proxy-v2; the health checks' say LOCAL), for nodes started with --trusted-proxy ADDR
+#   (this proxy's address as they see it): their per-address caps and logs then see the clients,
+#   and the checks count against no cap.
 # Used by scripts/run-cluster.sh (loopback) and docker/compose.yaml (containers) alike.
 set -euo pipefail
+send_proxy=""
+if [ "${1:-}" = "--send-proxy" ]; then
+  send_proxy=" send-proxy-v2"
+  shift
+fi
 if [ $# -lt 2 ]; then
-  echo "usage: $0 BIND_ADDR:PORT ID=HOST:PORT [ID=HOST:PORT ...]" >&2
+  echo "usage: $0 [--send-proxy] BIND_ADDR:PORT ID=HOST:PORT [ID=HOST:PORT ...]" >&2
   exit 2
 fi
 bind=$1
@@ -47,5 +56,5 @@ done
 for node in "$@"; do
   id=${node%%=*}
   addr=${node#*=}
-  echo "    server ${id} ${addr} check inter 500ms fall 2 rise 1"
+  echo "    server ${id} ${addr} check inter 500ms fall 2 rise 1${send_proxy}"
 done

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Several fluorod nodes behind HAProxy on loopback: node i listens on PORT+i with --node-id ni,
 # HAProxy on PORT (config from docker/haproxy-config.sh, the same generator the compose file's
-# config comes from). Runs until Ctrl-C, then stops everything.
+# config comes from). HAProxy sends each node a PROXY v2 header (--send-proxy) and the nodes
+# trust it (--trusted-proxy 127.0.0.1), so that their caps and logs see the clients. Runs until
+# Ctrl-C, then stops everything.
 #   bash scripts/run-cluster.sh [--nodes 2] [--port 8080] [-- extra fluorod flags]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,12 +29,13 @@ cleanup() {
 trap cleanup EXIT INT TERM
 servers=()
 for i in $(seq 1 "$nodes"); do
-  ./build/server/fluorod --port $((port + i)) --node-id "n$i" --web-root client-demo/web "$@" \
+  ./build/server/fluorod --port $((port + i)) --node-id "n$i" --web-root client-demo/web \
+    --trusted-proxy 127.0.0.1 "$@" \
     2> >(sed "s/^/[n$i] /" >&2) &
   pids+=($!)
   servers+=("n$i=127.0.0.1:$((port + i))")
 done
-bash docker/haproxy-config.sh "127.0.0.1:$port" "${servers[@]}" > "$run/haproxy.cfg"
+bash docker/haproxy-config.sh --send-proxy "127.0.0.1:$port" "${servers[@]}" > "$run/haproxy.cfg"
 haproxy -db -f "$run/haproxy.cfg" &
 pids+=($!)
 echo "run-cluster: $nodes fluorod node(s) behind HAProxy on http://127.0.0.1:$port"

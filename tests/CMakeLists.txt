@@ -56,7 +56,7 @@ add_executable(test_server_units server/test_quality.cpp server/test_subtractor.
                server/test_clock.cpp server/test_viewers.cpp server/test_contrast.cpp
                server/test_routes.cpp server/test_operations_units.cpp server/test_recorder.cpp
                server/test_latest_frame.cpp server/test_video_stream.cpp server/test_jpeg_quality.cpp
-               server/test_tcp_rate.cpp support/renderer.cpp)
+               server/test_tcp_rate.cpp server/test_proxy_protocol.cpp support/renderer.cpp)
 target_link_libraries(test_server_units PRIVATE fluoro_server GTest::gtest_main)
 target_compile_definitions(test_server_units PRIVATE FLUORO_DATA_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared/data")
 gtest_discover_tests(test_server_units DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
@@ -197,7 +197,7 @@ set_tests_properties(bench.gpu_rehearsal PROPERTIES TIMEOUT 600 RESOURCE_LOCK fl
 # it is on for the protocol tests and the fuzz targets. Suppressions: tests/sanitizers/.
 if(TARGET fluorod-asan)
   set(SUPP ${PROJECT_SOURCE_DIR}/tests/sanitizers)
-  add_test(NAME sanitize.asan_server COMMAND test_server --gtest_filter=Server.*:Hostile.*:Realism.*:Video.*:RunsKept.*)
+  add_test(NAME sanitize.asan_server COMMAND test_server --gtest_filter=Server.*:Hostile.*:Realism.*:Video.*:RunsKept.*:Cluster.AHostileProxy*)
   set_tests_properties(sanitize.asan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
     "FLUOROD=$<TARGET_FILE:fluorod-asan>;FLUORO_RSS_BOUNDS=off;ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1:suppressions=${SUPP}/ubsan.supp")
   add_test(NAME sanitize.tsan_server COMMAND test_server

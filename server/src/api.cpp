@@ -114,9 +114,17 @@ UploadFile::~UploadFile() {
   if (!path.empty()) std::filesystem::remove(path, ec);
 }
 
-Slot Server::admit_connection(const std::string& ip) {
+Slot Server::admit_connection(const std::string& ip, bool proxy_check) {
   auto c = counts_;
   std::lock_guard lock(c->mutex);
+  if (proxy_check) {  // a trusted proxy's health check: under the total only
+    if (c->tcp >= config_.max_connections) return nullptr;
+    ++c->tcp;
+    return Slot(static_cast<void*>(c.get()), [c](void*) {
+      std::lock_guard l(c->mutex);
+      --c->tcp;
+    });
+  }
   if (c->tcp >= config_.max_connections || c->per_ip[ip] >= config_.max_connections_per_ip) {
     if (c->per_ip[ip] == 0) c->per_ip.erase(ip);
     return nullptr;

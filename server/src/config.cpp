@@ -8,6 +8,8 @@
 #include <fstream>
 #include <stdexcept>
 
+#include <arpa/inet.h>
+
 #include <nlohmann/json.hpp>
 
 #include "fluoro/protocol/fields.h"
@@ -51,6 +53,23 @@ void append_list(std::vector<std::string>& out, const std::string& v) {
   }
 }
 
+std::vector<std::string> split_list(const std::string& v) {
+  std::vector<std::string> out;
+  append_list(out, v);
+  return out;
+}
+
+// An IPv4 or IPv6 address, written as inet_ntop writes it (the form a socket's peer compares).
+std::string ip_address(const std::string& key, const std::string& v) {
+  unsigned char raw[sizeof(in6_addr)];
+  char text[INET6_ADDRSTRLEN] = {};
+  const int family = v.find(':') == std::string::npos ? AF_INET : AF_INET6;
+  if (inet_pton(family, v.c_str(), raw) != 1 || !inet_ntop(family, raw, text, sizeof text))
+    throw std::invalid_argument(key + ": '" + v +
+                                "' is not an IP address (one proxy's; no names, no ranges)");
+  return text;
+}
+
 // One setting by its key (flag name without "--", or the config file's key with '_' for '-').
 void set(Config& c, const std::string& key, const std::string& v) {
   if (key == "bind")
@@ -61,6 +80,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.data_root = v;
   else if (key == "state-dir")
     c.state_dir = v;
+  else if (key == "trusted-proxy")
+    for (const std::string& a : split_list(v)) c.trusted_proxies.push_back(ip_address(key, a));
   else if (key == "gpu-budget-mb")
     c.gpu_budget_bytes = std::size_t(in_range(key, parse_number(key, v), 1, 1 << 24)) << 20;
   else if (key == "max-sessions")
@@ -172,6 +193,7 @@ const char* usage() {
          "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
          "                [--allowed-host NAME,...] [--tls-cert CERT.pem --tls-key KEY.pem]\n"
+         "                [--trusted-proxy ADDR,...]\n"
          "  limits:       [--max-connections N] [--max-connections-per-ip N] "
          "[--max-session-connections N]\n"
          "                [--max-uploads N] [--max-renders N] [--max-recording-mib N] "
@@ -197,6 +219,10 @@ const char* usage() {
          "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 and their runs in\n"
          "DIR/runs across restarts; --max-recording-mib is then the disk's (default: in memory,\n"
          "the newest 1000 records, the runs ending with their sessions).\n"
+         "--trusted-proxy ADDR takes the client's address from the PROXY v2 header that proxy "
+         "sends\n"
+         "(HAProxy send-proxy-v2): caps and logs see the client; its health checks (LOCAL) are\n"
+         "under no per-address cap. Its connections without a header are its own.\n"
          "docs/SECURITY.md has every limit and its default.\n";
 }
 

@@ -37,6 +37,10 @@ struct Config {
   std::vector<std::string>
       allowed_hosts;              // Host names; empty: loopback names when bound to loopback
   std::string tls_cert, tls_key;  // PEM files: HTTPS and WSS on the port (both or neither)
+  // Proxies (HAProxy) whose PROXY v2 header names the client: caps and logs see that client,
+  // and their LOCAL connections (health checks) count against no per-address cap. Addresses,
+  // as inet_ntop writes them.
+  std::vector<std::string> trusted_proxies;
 
   // Limits: no client starves the others.
   int max_connections = 512;  // open TCP connections in all

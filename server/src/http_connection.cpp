@@ -50,8 +50,11 @@ const char* file_type(const fs::path& p) {
 template <class Stream>
 class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream>> {
  public:
-  HttpConnection(Stream&& stream, Server& server, Slot slot)
-      : stream_(std::move(stream)), server_(server), slot_(std::move(slot)) {}
+  HttpConnection(Stream&& stream, Server& server, Slot slot, std::string remote)
+      : stream_(std::move(stream)),
+        server_(server),
+        slot_(std::move(slot)),
+        remote_(std::move(remote)) {}
 
   void run() {
     asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
@@ -424,11 +427,13 @@ class HttpConnection : public std::enable_shared_from_this<HttpConnection<Stream
 
 // ---- Entry point ----
 template <class Stream>
-void serve_http(Stream stream, Server& server, Slot slot) {
-  std::make_shared<HttpConnection<Stream>>(std::move(stream), server, std::move(slot))->run();
+void serve_http(Stream stream, Server& server, Slot slot, std::string remote) {
+  std::make_shared<HttpConnection<Stream>>(std::move(stream), server, std::move(slot),
+                                           std::move(remote))
+      ->run();
 }
 
-template void serve_http(beast::tcp_stream, Server&, Slot);
-template void serve_http(TlsStream, Server&, Slot);
+template void serve_http(beast::tcp_stream, Server&, Slot, std::string);
+template void serve_http(TlsStream, Server&, Slot, std::string);
 
 }  // namespace fluoro::server::net

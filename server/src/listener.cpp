@@ -1,11 +1,18 @@
-// The listening socket: accepts, backs off when out of file descriptors, refuses a connection
+// The listening socket: accepts, backs off when out of file descriptors, reads a trusted
+// proxy's PROXY v2 header (proxy_protocol.h) for the client it stands for, refuses a connection
 // over a cap with one short 503, and hands the others to an HTTP connection, TLS or plain. And
 // listen() (server.h): the bind address, the TLS context, the first accept.
+#include <algorithm>
+#include <array>
+#include <vector>
+
+#include <boost/asio/read.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/write.hpp>
 
 #include "log.h"
 #include "net.h"
+#include "proxy_protocol.h"
 #include "routing.h"
 
 namespace fluoro::server {
@@ -13,6 +20,102 @@ namespace net {
 namespace {
 
 constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
+constexpr auto kProxyHeaderTimeout = std::chrono::seconds(5);
+
+// Who a connection is from: its peer, or the client a trusted proxy's header names.
+struct Peer {
+  std::string address;       // for the per-address cap
+  std::string remote;        // "address:port", for the logs
+  bool proxy_check = false;  // the proxy's LOCAL connection (a health check)
+};
+
+// A trusted proxy's connection: its first bytes, peeked, say whether a PROXY v2 header comes
+// (the signature: no HTTP request or TLS hello starts so). If so the header is read (within
+// kProxyHeaderTimeout, its length bounded) and checked; the connection then goes on as the
+// client's. Without one, it is the proxy host's own. A header that is wrong closes it, logged.
+class ProxyRead : public std::enable_shared_from_this<ProxyRead> {
+ public:
+  using Done = std::function<void(tcp::socket, Peer)>;
+  ProxyRead(tcp::socket s, Peer proxy, Done done)
+      : socket_(std::move(s)),
+        timer_(socket_.get_executor()),
+        proxy_(std::move(proxy)),
+        done_(std::move(done)) {}
+  void start() {
+    timer_.expires_after(kProxyHeaderTimeout);
+    timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+      if (ec) return;
+      beast::error_code ignored;
+      self->socket_.close(ignored);  // the read below fails, and says so
+      self->timed_out_ = true;
+    });
+    socket_.async_wait(tcp::socket::wait_read,
+                       [self = shared_from_this()](beast::error_code ec) { self->peek(ec); });
+  }
+
+ private:
+  void peek(beast::error_code ec) {
+    std::array<std::uint8_t, ProxyHeader::kFixed> head{};
+    std::size_t n = 0;
+    if (!ec) n = socket_.receive(asio::buffer(head), tcp::socket::message_peek, ec);
+    if (ec || n == 0) return fail("closed before its first byte");
+    if (!proxy_signature_prefix(head.data(), n)) return finish(proxy_);  // the proxy host's own
+    bytes_.resize(ProxyHeader::kFixed);
+    asio::async_read(socket_, asio::buffer(bytes_),
+                     [self = shared_from_this()](beast::error_code e, std::size_t) {
+                       if (e) return self->fail("its PROXY header cut short");
+                       self->rest();
+                     });
+  }
+  void rest() {
+    std::size_t length = 0;
+    try {
+      length = proxy_header_length(bytes_.data());
+    } catch (const std::exception& e) {
+      return fail(e.what());
+    }
+    bytes_.resize(ProxyHeader::kFixed + length);
+    asio::async_read(socket_, asio::buffer(bytes_.data() + ProxyHeader::kFixed, length),
+                     [self = shared_from_this()](beast::error_code e, std::size_t) {
+                       if (e) return self->fail("its PROXY header cut short");
+                       self->parsed();
+                     });
+  }
+  void parsed() {
+    ProxyHeader h;
+    try {
+      h = parse_proxy_header(bytes_.data(), bytes_.size());
+    } catch (const std::exception& e) {
+      return fail(e.what());
+    }
+    Peer p = proxy_;
+    p.proxy_check = h.local;
+    if (!h.local && !h.address.empty()) {
+      p.address = h.address;
+      p.remote = h.address + ":" + std::to_string(h.port);
+    }
+    finish(std::move(p));
+  }
+  void finish(Peer p) {
+    timer_.cancel();
+    done_(std::move(socket_), std::move(p));
+  }
+  void fail(const std::string& why) {
+    timer_.cancel();
+    FLUORO_LOG(warn, "connection from the trusted proxy "
+                         << proxy_.remote
+                         << " closed: " << (timed_out_ ? "no PROXY header within 5 s" : why));
+    beast::error_code ignored;
+    socket_.close(ignored);
+  }
+
+  tcp::socket socket_;
+  asio::steady_timer timer_;
+  Peer proxy_;
+  Done done_;
+  std::vector<std::uint8_t> bytes_;
+  bool timed_out_ = false;
+};
 
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
@@ -63,7 +166,23 @@ class Listener : public std::enable_shared_from_this<Listener> {
     beast::error_code ec;
     const auto remote = s.remote_endpoint(ec);
     if (ec) return;
-    Slot slot = server_.admit_connection(remote.address().to_string());
+    Peer peer{remote.address().to_string(),
+              remote.address().to_string() + ":" + std::to_string(remote.port())};
+    const auto& trusted = server_.config().trusted_proxies;
+    if (std::find(trusted.begin(), trusted.end(), peer.address) != trusted.end()) {
+      std::make_shared<ProxyRead>(std::move(s), std::move(peer),
+                                  [self = shared_from_this()](tcp::socket c, Peer p) {
+                                    self->serve(std::move(c), std::move(p));
+                                  })
+          ->start();
+      return;
+    }
+    serve(std::move(s), std::move(peer));
+  }
+
+  void serve(tcp::socket s, Peer peer) {
+    beast::error_code ec;
+    Slot slot = server_.admit_connection(peer.address, peer.proxy_check);
     if (!slot) {
       // Over a connection cap: one short answer (before any request is read: the id is the
       // server's), then the socket closes.
@@ -72,7 +191,7 @@ class Listener : public std::enable_shared_from_this<Listener> {
                    "too many connections (--max-connections, --max-connections-per-ip)"));
       LogFields f;
       f.request_id = make_request_id();
-      f.remote = remote.address().to_string() + ":" + std::to_string(remote.port());
+      f.remote = peer.remote;
       f.status = 503;
       FLUORO_EVENT(debug, "http_request", f, "connection refused: over a connection cap");
       const std::string& id = f.request_id;
@@ -91,9 +210,10 @@ class Listener : public std::enable_shared_from_this<Listener> {
     // held them back for ~40 ms.
     s.set_option(tcp::no_delay(true), ec);
     if (tls_)
-      serve_http(TlsStream(beast::tcp_stream(std::move(s)), *tls_), server_, std::move(slot));
+      serve_http(TlsStream(beast::tcp_stream(std::move(s)), *tls_), server_, std::move(slot),
+                 std::move(peer.remote));
     else
-      serve_http(beast::tcp_stream(std::move(s)), server_, std::move(slot));
+      serve_http(beast::tcp_stream(std::move(s)), server_, std::move(slot), std::move(peer.remote));
   }
 
   asio::io_context& ioc_;

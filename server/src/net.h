@@ -70,8 +70,9 @@ inline void bound_unsent(tcp::socket& socket) {
 // instantiates both). `slot` is the TCP connection's place under the caps, moving with it.
 //
 // listener.cpp -> http_connection.cpp: reads requests until the connection closes or upgrades.
+// `remote`: the client as the logs name it, "address:port" (empty: the socket's peer).
 template <class Stream>
-void serve_http(Stream stream, Server& server, Slot slot);
+void serve_http(Stream stream, Server& server, Slot slot, std::string remote);
 // http_connection.cpp -> ws_connection.cpp: accepts the upgrade `req`, then joins the session.
 template <class Stream>
 void serve_websocket(Stream stream, Server& server, std::shared_ptr<Session> session, Slot slot,

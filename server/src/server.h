@@ -95,7 +95,9 @@ class Server {
 
   // Limits. A TCP connection from `ip` (null: over --max-connections or its per-address cap);
   // an upload being received; both released when the Slot goes.
-  Slot admit_connection(const std::string& ip);
+  // `proxy_check`: a --trusted-proxy's LOCAL connection (its health check), under no
+  // per-address cap.
+  Slot admit_connection(const std::string& ip, bool proxy_check = false);
   Slot upload_slot();
   // A new file for an upload's body, created O_EXCL|O_NOFOLLOW in the private upload folder.
   std::shared_ptr<UploadFile> new_upload_file(int& fd);

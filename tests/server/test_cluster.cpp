@@ -1,4 +1,8 @@
 // Two nodes behind HAProxy (docker/haproxy-config.sh, the config the compose file uses too).
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+
 #include "support/daemon.h"
 
 namespace fluoro::test {
@@ -6,12 +10,15 @@ namespace {
 
 class Proxy {
  public:
-  Proxy(const std::vector<const Daemon*>& nodes, const std::vector<std::string>& ids) {
+  // `send_proxy`: a PROXY v2 header on each connection to a node (haproxy-config.sh --send-proxy).
+  Proxy(const std::vector<const Daemon*>& nodes, const std::vector<std::string>& ids,
+        bool send_proxy = false) {
     const fs::path dir = scratch("haproxy");
-    const int port = 20000 + ::getpid() % 20000;
+    port_ = 20000 + ::getpid() % 20000;
+    const int port = port_;
     url_ = "http://127.0.0.1:" + std::to_string(port);
-    std::string cmd =
-        std::string("bash ") + HAPROXY_CONFIG_SCRIPT + " 127.0.0.1:" + std::to_string(port);
+    std::string cmd = std::string("bash ") + HAPROXY_CONFIG_SCRIPT +
+                      (send_proxy ? " --send-proxy" : "") + " 127.0.0.1:" + std::to_string(port);
     for (std::size_t k = 0; k < nodes.size(); ++k)
       cmd += " " + ids[k] + "=" + nodes[k]->url().substr(7);
     cmd += " > " + (dir / "haproxy.cfg").string();
@@ -37,9 +44,11 @@ class Proxy {
     waitpid(pid_, nullptr, 0);
   }
   const std::string& url() const { return url_; }
+  int port() const { return port_; }
 
  private:
   pid_t pid_ = -1;
+  int port_ = 0;
   std::string url_;
 };
 
@@ -121,6 +130,161 @@ TEST(Cluster, SessionsSpreadOverTwoNodesAndSurviveTheLossOfOne) {
   EXPECT_LT(worst, 0.5);
   EXPECT_TRUE(std::none_of(on_n2.events.begin(), on_n2.events.end(),
                            [](auto& e) { return e.type == "recreated"; }));
+}
+
+// A TCP connection from `source` (an address of 127/8: each a client of its own) to port on
+// loopback, `request` written and the answer's head read. The socket stays open while it lives.
+struct Held {
+  int fd = -1;
+  int status = 0;  // the answer's, 0 when none came
+  std::string head;
+  Held(const std::string& source, int port, const std::string& request) {
+    fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in from{}, to{};
+    from.sin_family = to.sin_family = AF_INET;
+    inet_pton(AF_INET, source.c_str(), &from.sin_addr);
+    inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+    to.sin_port = htons(std::uint16_t(port));
+    timeval t{5, 0};
+    setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &t, sizeof t);
+    if (::bind(fd, reinterpret_cast<sockaddr*>(&from), sizeof from) != 0 ||
+        ::connect(fd, reinterpret_cast<sockaddr*>(&to), sizeof to) != 0 ||
+        ::send(fd, request.data(), request.size(), MSG_NOSIGNAL) != ssize_t(request.size()))
+      return;
+    char buf[4096];
+    while (head.find("\r\n\r\n") == std::string::npos && head.size() < 8192) {
+      const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+      if (n <= 0) break;
+      head.append(buf, std::size_t(n));
+    }
+    if (head.rfind("HTTP/1.", 0) == 0 && head.size() > 12) status = std::atoi(head.c_str() + 9);
+  }
+  ~Held() { ::close(fd); }
+  Held(const Held&) = delete;
+  Held& operator=(const Held&) = delete;
+};
+
+std::string get(const std::string& target) {
+  return "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+}
+
+// Behind HAProxy with its PROXY v2 header (--send-proxy; the node --trusted-proxy 127.0.0.1),
+// every client counts as itself: 10 clients (10 addresses of 127/8) with 8 MJPEG viewers each,
+// 80 through the one proxy, are all answered under a per-address cap of 10, where the proxy's
+// one address would have had 10. The cap still holds each client: its 11th connection gets 503.
+// HAProxy's health checks (LOCAL) count against no cap: with the proxy host's own address at its
+// cap, the node stays up behind it. And the node's log names the real clients.
+TEST(Cluster, EightyViewersThroughHaproxyCountAsTheirOwnClients) {
+  if (!have_haproxy())
+    GTEST_SKIP() << "haproxy is not installed (scripts/install-deps.sh --test installs it)";
+  Daemon node({"--node-id", "n1", "--trusted-proxy", "127.0.0.1", "--max-connections-per-ip", "10"},
+              scratch("proxied"));
+  Proxy proxy({&node}, {"n1"}, true);
+  std::vector<std::string> ids;
+  for (int k = 0; k < 10; ++k)
+    ids.push_back(
+        create_session(proxy.url(), R"({"detector": {"cols": 32, "rows": 32}, "fps": 5})"));
+  std::vector<std::unique_ptr<Held>> viewers;
+  for (int k = 0; k < 10; ++k)
+    for (int v = 0; v < 8; ++v)
+      viewers.push_back(std::make_unique<Held>("127.0.1." + std::to_string(k + 1), proxy.port(),
+                                               get("/v1/sessions/" + ids[k] + "/mjpeg")));
+  int answered = 0;
+  for (const auto& h : viewers) answered += h->status == 200;
+  EXPECT_EQ(answered, 80) << viewers.back()->head;
+  EXPECT_EQ(get_json(proxy.url(), "/v1/sessions/" + ids[0])["connections"], 8);
+  EXPECT_NE(node.log().find("remote=127.0.1.7:"), std::string::npos)
+      << "the log names the client, not the proxy";
+  // One client's 11th stream is over its own cap (two more sessions: 8 viewers a session).
+  const std::string a =
+      create_session(proxy.url(), R"({"detector": {"cols": 32, "rows": 32}, "fps": 5})");
+  const std::string b =
+      create_session(proxy.url(), R"({"detector": {"cols": 32, "rows": 32}, "fps": 5})");
+  std::vector<std::unique_ptr<Held>> one;
+  for (int k = 0; k < 11; ++k)
+    one.push_back(std::make_unique<Held>("127.0.2.1", proxy.port(),
+                                         get("/v1/sessions/" + (k % 2 ? a : b) + "/mjpeg")));
+  int ok = 0, busy = 0;
+  for (const auto& h : one) {
+    ok += h->status == 200;
+    busy += h->status == 503;
+  }
+  EXPECT_EQ(ok, 10);
+  EXPECT_EQ(busy, 1);
+  EXPECT_NE(one.back()->head.find("too many connections"), std::string::npos) << one.back()->head;
+  // The proxy host's own connections fill its address's cap; HAProxy's checks still pass (the
+  // node would be marked down after 2 failed checks, 1 s).
+  std::vector<std::unique_ptr<Held>> own;
+  for (int k = 0; k < 10; ++k)
+    own.push_back(
+        std::make_unique<Held>("127.0.0.1", std::stoi(node.url().substr(17)), get("/healthz")));
+  EXPECT_EQ(Held("127.0.0.1", std::stoi(node.url().substr(17)), get("/healthz")).status, 503);
+  std::this_thread::sleep_for(2s);
+  for (int k = 0; k < 5; ++k) {
+    EXPECT_EQ(Held("127.0.3.1", proxy.port(), get("/healthz")).status, 200)
+        << "HAProxy took the node out: its checks were refused";
+    std::this_thread::sleep_for(200ms);
+  }
+  own.clear();
+  EXPECT_EQ(node.stop(), 0);
+}
+
+// A PROXY v2 header: 16 fixed bytes (version/command, family, length) and the address block.
+std::string proxy_v2(std::uint8_t ver_cmd, const std::string& source, std::uint16_t port,
+                     std::size_t claimed = 12) {
+  std::string h("\r\n\r\n\0\r\nQUIT\n", 12);
+  h += char(ver_cmd);
+  h += char(0x11);  // TCP over IPv4
+  h += char(claimed >> 8);
+  h += char(claimed & 0xFF);
+  in_addr a{};
+  inet_pton(AF_INET, source.c_str(), &a);
+  h.append(reinterpret_cast<const char*>(&a), 4);
+  inet_pton(AF_INET, "127.0.0.1", &a);
+  h.append(reinterpret_cast<const char*>(&a), 4);
+  h += char(port >> 8);
+  h += char(port & 0xFF);
+  h += std::string("\x1f\x90", 2);
+  return h;
+}
+
+// Hostile PROXY headers from a trusted address close their own connection, logged by name; a
+// good one names the client in the log; from an address not trusted the same bytes are no header
+// (not HTTP: closed), so nobody else can claim to be another client. The node serves on.
+TEST(Cluster, AHostileProxyHeaderClosesOnlyItsConnection) {
+  Daemon node({"--trusted-proxy", "127.0.0.1"}, scratch("proxy-hostile"));
+  const int port = std::stoi(node.url().substr(17));
+  const Held good("127.0.0.1", port, proxy_v2(0x21, "198.51.100.9", 40000) + get("/healthz"));
+  EXPECT_EQ(good.status, 200) << good.head;
+  EXPECT_EQ(Held("127.0.0.1", port, get("/healthz")).status, 200) << "no header: the proxy's own";
+  EXPECT_EQ(Held("127.0.0.1", port, proxy_v2(0x11, "198.51.100.9", 1) + get("/healthz")).status, 0);
+  EXPECT_EQ(Held("127.0.0.1", port, proxy_v2(0x21, "198.51.100.9", 1, 4000)).status, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(Held("127.0.0.1", port, proxy_v2(0x21, "198.51.100.9", 1, 100)).status, 0)
+      << "a header that lies about its length waits, then closes";
+  const double waited =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GT(waited, 4.0);
+  EXPECT_LT(waited, 5.0 + 1.0);
+  // Not from a trusted proxy: the header is bytes that are not HTTP, the connection closed.
+  const Held untrusted("127.0.0.9", port, proxy_v2(0x21, "198.51.100.7", 1) + get("/healthz"));
+  EXPECT_EQ(untrusted.status, 0) << untrusted.head;
+  EXPECT_EQ(get_json(node.url(), "/healthz")["status"], "ok");
+  const std::string log = node.log();
+  EXPECT_NE(log.find("remote=198.51.100.9:40000"), std::string::npos) << log;
+  EXPECT_EQ(log.find("198.51.100.7"), std::string::npos) << "an untrusted header is never read";
+  EXPECT_NE(log.find("PROXY protocol version 1 (only 2 is taken)"), std::string::npos);
+  EXPECT_NE(log.find("a PROXY header of 4000 bytes (at most 1024)"), std::string::npos);
+  EXPECT_NE(log.find("no PROXY header within 5 s"), std::string::npos);
+  EXPECT_EQ(node.stop(), 0);
+  try {
+    Daemon wrong({"--trusted-proxy", "haproxy.local"}, scratch("proxy-name"));
+    ADD_FAILURE() << "fluorod started with a proxy's name";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("trusted-proxy: 'haproxy.local' is not an IP address"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 // Hostile input (issue 11, docs/SECURITY.md): each attack gets a definite, well-formed answer and
