@@ -28,6 +28,7 @@ case "${1:-}" in
     pkgs+=(python3-websockets python3-numpy prometheus) # the Python client's test, promtool
     pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
     pkgs+=(sqlite3)                                    # the records database's hostile cases
+    pkgs+=(orthanc orthanc-dicomweb)                   # a PACS on loopback (--pacs, STOW-RS)
     pkgs+=(ffmpeg python3-av)                          # H.264 streams: ffprobe, the Python client's decoder
     pkgs+=(xz-utils)                                   # bench/gpu.sh rehearse: the GPU bundle
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there

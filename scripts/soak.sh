@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The soak: fluorod with the built-in phantom, tests/soak.cpp (fluoro-soak) driving 8 sessions
 # with random poses, injections, format changes, reconnects and deletes, and a worker that
-# uploads, uses and deletes a small volume; RSS and descriptor slopes at the end. 30 minutes by
+# uploads, uses and deletes a small volume; RSS and descriptor slopes at the end. The ended
+# sessions' records go to a --state-dir (SQLite), as a node in service keeps them. 30 minutes by
 # default; CI runs 2 (ctest soak.short). Needs a build (scripts/build.sh).
 #   bash scripts/soak.sh [--seconds 1800] [--sessions 8]
 set -euo pipefail
@@ -19,7 +20,8 @@ done
 run=$(mktemp -d)
 trap 'kill "$pid" 2> /dev/null || true; wait "$pid" 2> /dev/null || true; rm -rf "$run"' EXIT
 "$build/cli/fluoro" phantom --dims 48x48x40 --out "$run/soak.nii" > /dev/null
-"$build/server/fluorod" --port 0 --port-file "$run/port" --max-upload-mb 8 --session-idle-s 5 2> "$run/fluorod.log" &
+"$build/server/fluorod" --port 0 --port-file "$run/port" --max-upload-mb 8 --session-idle-s 5 \
+  --state-dir "$run/state" 2> "$run/fluorod.log" &
 pid=$!
 for _ in $(seq 300); do [ -s "$run/port" ] && break; sleep 0.1; done
 [ -s "$run/port" ] || { cat "$run/fluorod.log"; echo "soak: fluorod did not start"; exit 1; }

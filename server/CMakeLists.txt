@@ -6,7 +6,7 @@
 # fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/proxy_protocol.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/records.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
+  src/render_service.cpp src/records.cpp src/pacs.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
   src/listener.cpp src/tcp_rate.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
@@ -60,8 +60,10 @@ if(FLUORO_SANITIZED_DAEMONS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set(FLUORO_SANITIZE_asan ${FLUORO_SANITIZE_asan} PARENT_SCOPE)
   set(FLUORO_SANITIZE_tsan ${FLUORO_SANITIZE_tsan} PARENT_SCOPE)
   foreach(kind asan tsan)
+    # The protocol's HTTP client too: --pacs posts with it.
     add_executable(fluorod-${kind} src/main.cpp ${FLUORO_SERVER_SOURCES}
       ${FLUORO_PROTOCOL_MESSAGES} ${FLUORO_SIM_SOURCES}
+      ${PROJECT_SOURCE_DIR}/protocol/src/client_http.cpp ${PROJECT_SOURCE_DIR}/protocol/src/client_wire_log.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/volume_io.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_checks.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/volume_io_dicom.cpp ${PROJECT_SOURCE_DIR}/renderer/src/volume.cpp
       ${PROJECT_SOURCE_DIR}/renderer/src/contrast.cpp)

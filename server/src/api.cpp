@@ -11,6 +11,7 @@
 #include "fluoro/protocol/json_text.h"
 #include "log.h"
 #include "openapi.h"
+#include "pacs.h"
 #include "routes.h"
 #include "routing.h"
 #include "server.h"
@@ -35,9 +36,18 @@ Server::Server(Config config, asio::io_context& ioc)
       started_(std::chrono::steady_clock::now()),
       recording_(
           std::make_shared<RecordingBudget>(std::int64_t(config_.max_recording_mib * 1024 * 1024))),
-      run_store_(config_.state_dir.empty()
-                     ? nullptr
-                     : std::make_shared<RunStore>(config_.state_dir, recording_)) {
+      pacs_(config_.pacs.empty()
+                ? nullptr
+                : std::make_shared<PacsSender>(config_.pacs, config_.state_dir,
+                                               std::int64_t(config_.pacs_queue_mib * 1024 * 1024))),
+      run_store_(
+          config_.state_dir.empty()
+              ? nullptr
+              : std::make_shared<RunStore>(
+                    config_.state_dir, recording_,
+                    [pacs = pacs_](const std::string& session, int run, const std::string& path) {
+                      if (pacs) pacs->send_file(session + "-run" + std::to_string(run), path);
+                    })) {
   if (!config_.auth_token_file.empty()) tokens_ = TokenStore::from_file(config_.auth_token_file);
   if (tokens_.open() && !loopback_bind() && !config_.insecure_open)
     throw std::runtime_error(
@@ -170,6 +180,12 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     record["node"] = config_.node_id;
     record["dicom"]["device_observer_uid"] = device_uid_;
     records_.keep(record);
+    if (pacs_)  // its dose report, written on the sender's thread
+      pacs_->send(id + "-rdsr", [record] {
+        dicom::DoseReport d = dose_report(record);
+        d.software_version = std::string("fluorod ") + build_version();
+        return dicom::write_rdsr(d);
+      });
   } catch (const std::exception& e) {  // never stops the ending: the session is gone already
     FLUORO_LOG(warn, "session " << id << ": its record was not kept: " << e.what());
   }
@@ -274,6 +290,13 @@ void Server::route(const Request& req, const Reply& counted) {
       g.queue_depth = render_->queue_depth();
       g.record_write_errors = records_.write_errors();
       g.run_write_errors = run_store_ ? run_store_->write_errors() : 0;
+      if (pacs_) {
+        const PacsSender::Counts c = pacs_->counts();
+        g.pacs_sent = c.sent;
+        g.pacs_failures = c.failures;
+        g.pacs_dropped = c.dropped;
+        g.pacs_queue_bytes = c.queued_bytes;
+      }
       return counted({200, "text/plain; version=0.0.4", prometheus_text(metrics_, g), {}});
     }
     case Handler::index:

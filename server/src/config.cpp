@@ -80,6 +80,10 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.data_root = v;
   else if (key == "state-dir")
     c.state_dir = v;
+  else if (key == "pacs")
+    c.pacs = v;
+  else if (key == "pacs-queue-mib")
+    c.pacs_queue_mib = in_range(key, parse_number(key, v), 1, 1 << 20);
   else if (key == "trusted-proxy")
     for (const std::string& a : split_list(v)) c.trusted_proxies.push_back(ip_address(key, a));
   else if (key == "gpu-budget-mb")
@@ -189,6 +193,7 @@ const char* usage() {
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
          "[--session-idle-s S]\n"
          "               [--runs-identity anonymous|patient] [--state-dir DIR]\n"
+         "               [--pacs URL [--pacs-queue-mib N]]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "
          "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
@@ -219,6 +224,8 @@ const char* usage() {
          "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 and their runs in\n"
          "DIR/runs across restarts; --max-recording-mib is then the disk's (default: in memory,\n"
          "the newest 1000 records, the runs ending with their sessions).\n"
+         "--pacs URL sends each run kept and each ended session's dose report to that DICOMweb\n"
+         "root (STOW-RS), from a queue under --state-dir that survives restarts.\n"
          "--trusted-proxy ADDR takes the client's address from the PROXY v2 header that proxy "
          "sends\n"
          "(HAProxy send-proxy-v2): caps and logs see the client; its health checks (LOCAL) are\n"

@@ -123,6 +123,16 @@ std::string prometheus_text(const Metrics& m, const Gauges& g) {
   counter(out, "fluoro_record_write_errors_total",
           "Ended sessions' records the --state-dir database did not take (kept in memory).",
           g.record_write_errors);
+  counter(out, "fluoro_pacs_sent_total", "Objects (runs, dose reports) the PACS stored (--pacs).",
+          g.pacs_sent);
+  counter(out, "fluoro_pacs_errors_total",
+          "Sends to the PACS that failed and will be tried again (down, slow, garbage).",
+          g.pacs_failures);
+  counter(out, "fluoro_pacs_dropped_total",
+          "Objects dropped unsent: refused for good by the PACS, or past --pacs-queue-mib.",
+          g.pacs_dropped);
+  gauge(out, "fluoro_pacs_queue_bytes", "Bytes waiting on disk for the PACS.",
+        double(g.pacs_queue_bytes));
   counter(out, "fluoro_run_write_errors_total",
           "Recorded runs' frames or files the --state-dir disk did not take (a full disk).",
           g.run_write_errors);

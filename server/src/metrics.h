@@ -62,6 +62,8 @@ struct Gauges {
   std::size_t gpu_bytes = 0, gpu_budget_bytes = 0, queue_depth = 0;
   std::uint64_t record_write_errors = 0;  // RecordStore's (a counter it keeps)
   std::uint64_t run_write_errors = 0;     // RunStore's
+  std::uint64_t pacs_sent = 0, pacs_failures = 0, pacs_dropped = 0;  // PacsSender's
+  std::int64_t pacs_queue_bytes = 0;
 };
 
 std::string prometheus_text(const Metrics& m, const Gauges& g);

@@ -201,6 +201,7 @@ void RecordStore::keep(const json& record) {
   Entry e{record.at("id").get<std::string>(), record.at("owner").get<std::string>(),
           protocol::dump(record), record_summary(record)};
   std::lock_guard lock(mutex_);
+  bool written = false;
   if (db_) {
     try {
       Statement put(db_,
@@ -213,6 +214,7 @@ void RecordStore::keep(const json& record) {
       put.text(4, protocol::dump(e.summary));
       put.text(5, e.text);
       if (sqlite3_step(put.s) != SQLITE_DONE) throw std::runtime_error(sqlite3_errmsg(db_));
+      written = true;
     } catch (const std::exception& x) {
       ++write_errors_;
       FLUORO_LOG(error,
@@ -224,6 +226,7 @@ void RecordStore::keep(const json& record) {
     bytes_ -= o.text.size();
     return true;
   });
+  if (written) return;  // the database has it: memory holds only what it refused
   bytes_ += e.text.size();
   records_.push_back(std::move(e));
   while (records_.size() > kMaxRecords || (bytes_ > kMaxBytes && records_.size() > 1)) {

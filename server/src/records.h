@@ -1,9 +1,9 @@
 // The records of sessions that ended (session/record.h), kept for GET /v1/records after their
-// session is gone. In memory, the newest kMaxRecords within kMaxBytes of JSON (the oldest goes
-// first); with a state directory, also in the SQLite database DIR/records.sqlite3 (Debian
-// libsqlite3), where they outlive the process. A database write that fails (a full disk, a
-// read-only file) is logged and counted, and the record stays in memory. Io threads; one leaf
-// mutex (SQLite's calls are made under it).
+// session is gone. Without a state directory in memory, the newest kMaxRecords within kMaxBytes
+// of JSON (the oldest goes first); with one in the SQLite database DIR/records.sqlite3 (Debian
+// libsqlite3), where they outlive the process and take no memory. A database write that fails
+// (a full disk, a read-only file) is logged and counted, and the record is kept in memory
+// instead. Io threads; one leaf mutex (SQLite's calls are made under it).
 #pragma once
 
 #include <atomic>
@@ -53,7 +53,7 @@ class RecordStore {
  private:
   void migrate();  // under construction
   mutable std::mutex mutex_;
-  std::deque<Entry> records_;  // the newest, in memory (all of them without a database)
+  std::deque<Entry> records_;  // in memory: all of them without a database, else its refusals
   std::size_t bytes_ = 0;
   sqlite3* db_ = nullptr;
   std::string path_;

@@ -60,6 +60,7 @@ using Reply = std::function<void(Response)>;  // may be called on any thread, ex
 
 Response error_response(const ApiError& e);
 struct Route;
+class PacsSender;
 // 405 for a method the route does not have: the message and the Allow header list its methods.
 Response method_not_allowed(const std::string& method, const std::string& path, const Route& route);
 
@@ -164,6 +165,8 @@ class Server {
   std::shared_ptr<FrameDemand> demand_ = std::make_shared<FrameDemand>();
   // The sessions' recorded runs (recorder.h); shared: a session may outlive the server.
   std::shared_ptr<RecordingBudget> recording_;
+  // --pacs: runs and dose reports to a PACS (pacs.h); shared with the run store's hook.
+  std::shared_ptr<PacsSender> pacs_;
   // With --state-dir, the runs on disk under the same budget (session/run_store.h).
   std::shared_ptr<RunStore> run_store_;
 };

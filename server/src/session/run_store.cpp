@@ -101,8 +101,11 @@ std::vector<std::shared_ptr<const std::vector<std::uint16_t>>> RunStore::read_fr
   return out;
 }
 
-RunStore::RunStore(const std::string& state_dir, std::shared_ptr<RecordingBudget> budget)
-    : dir_((fs::path(state_dir) / "runs").string()), budget_(std::move(budget)) {
+RunStore::RunStore(const std::string& state_dir, std::shared_ptr<RecordingBudget> budget,
+                   OnFile on_file)
+    : dir_((fs::path(state_dir) / "runs").string()),
+      budget_(std::move(budget)),
+      on_file_(std::move(on_file)) {
   std::error_code ec;
   fs::create_directories(dir_, ec);
   if (ec) throw std::runtime_error("--state-dir: " + dir_ + ": " + ec.message());
@@ -274,14 +277,17 @@ void RunStore::write(Job& job) {
   }
   const auto size = std::int64_t(bytes.size());
   budget_->used += size;  // past the cap by at most its header: the spool's bytes held its frames
-  std::lock_guard lock(mutex_);
-  const Key key{job.session, number};
-  if (const auto old = files_.find(key); old != files_.end()) {  // never: session ids are new
-    budget_->give(old->second.bytes);
-    by_age_.erase(old->second.age);
+  {
+    std::lock_guard lock(mutex_);
+    const Key key{job.session, number};
+    if (const auto old = files_.find(key); old != files_.end()) {  // never: session ids are new
+      budget_->give(old->second.bytes);
+      by_age_.erase(old->second.age);
+    }
+    files_[key] = {path, size, next_age_};
+    by_age_[next_age_++] = key;
   }
-  files_[key] = {path, size, next_age_};
-  by_age_[next_age_++] = key;
+  if (on_file_) on_file_(job.session, number, path);
 }
 
 void RunStore::ending(const std::string& session) {

@@ -13,6 +13,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -33,7 +34,10 @@ class RunStore {
  public:
   // Makes DIR/runs when need be. Throws std::runtime_error naming the folder when it cannot,
   // or when it is a link.
-  RunStore(const std::string& state_dir, std::shared_ptr<RecordingBudget> budget);
+  // on_file: told of each file written (on the store's thread), e.g. to send it to a PACS.
+  using OnFile = std::function<void(const std::string& session, int run, const std::string& path)>;
+  RunStore(const std::string& state_dir, std::shared_ptr<RecordingBudget> budget,
+           OnFile on_file = {});
   ~RunStore();  // writes every run it was handed, then stops
   RunStore(const RunStore&) = delete;
   RunStore& operator=(const RunStore&) = delete;
@@ -111,6 +115,7 @@ class RunStore {
 
   std::string dir_;  // DIR/runs
   std::shared_ptr<RecordingBudget> budget_;
+  OnFile on_file_;
   mutable std::mutex mutex_;
   std::condition_variable wake_;
   std::deque<Job> jobs_;

@@ -1,0 +1,272 @@
+#include "pacs.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
+#include <vector>
+
+#include "fluoro/protocol/client.h"
+#include "fluoro/protocol/messages.h"
+#include "log.h"
+
+namespace fluoro::server {
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr auto kFirstBackoff = std::chrono::seconds(1);
+constexpr auto kLastBackoff = std::chrono::seconds(60);
+constexpr double kPostTimeoutS = 10;  // a PACS slower than this is tried again later
+const char* const kBoundary = "fluoro-stow-rs-7f3a9c";
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(path + ": cannot read it");
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+// Written whole to path + ".tmp", then renamed: the queue never holds half an object.
+void write_whole(const std::string& path, const std::string& bytes) {
+  const std::string part = path + ".tmp";
+  const int fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600);
+  if (fd < 0) throw std::runtime_error(part + ": " + std::strerror(errno));
+  const char* p = bytes.data();
+  std::size_t n = bytes.size();
+  while (n > 0) {
+    const ssize_t w = ::write(fd, p, n);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) {
+      const int e = w < 0 ? errno : ENOSPC;
+      ::close(fd);
+      ::unlink(part.c_str());
+      throw std::runtime_error(part + ": " + std::strerror(e));
+    }
+    p += w;
+    n -= std::size_t(w);
+  }
+  const bool synced = ::fsync(fd) == 0;
+  ::close(fd);
+  if (!synced || ::rename(part.c_str(), path.c_str()) != 0) {
+    const int e = errno;
+    ::unlink(part.c_str());
+    throw std::runtime_error(path + ": " + std::strerror(e));
+  }
+}
+
+}  // namespace
+
+PacsSender::PacsSender(const std::string& url, const std::string& state_dir, std::int64_t max_bytes)
+    : dir_((fs::path(state_dir) / "pacs").string()), max_bytes_(max_bytes) {
+  if (state_dir.empty())
+    throw std::runtime_error("--pacs needs --state-dir: its queue is kept there");
+  const auto scheme = url.find("://");
+  if (scheme == std::string::npos ||
+      (url.compare(0, scheme, "http") != 0 && url.compare(0, scheme, "https") != 0))
+    throw std::runtime_error("--pacs " + url + ": not an http:// or https:// DICOMweb URL");
+  const auto path = url.find('/', scheme + 3);
+  base_ = url.substr(0, path);
+  std::string root = path == std::string::npos ? "" : url.substr(path);
+  while (!root.empty() && root.back() == '/') root.pop_back();
+  target_ = root + "/studies";
+  std::error_code ec;
+  fs::create_directories(dir_, ec);
+  if (ec) throw std::runtime_error("--pacs: " + dir_ + ": " + ec.message());
+  if (fs::symlink_status(dir_).type() != fs::file_type::directory)
+    throw std::runtime_error("--pacs: " + dir_ + " is not a folder (a link is refused)");
+  scan();
+  worker_ = std::thread([this] { work(); });
+}
+
+PacsSender::~PacsSender() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  wake_.notify_all();
+  worker_.join();
+}
+
+void PacsSender::scan() {
+  std::vector<std::pair<std::string, std::int64_t>> found;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir_)) {
+    const std::string name = e.path().filename().string();
+    if (e.symlink_status().type() != fs::file_type::regular) continue;
+    if (e.path().extension() == ".tmp") {  // half written when the node stopped
+      std::error_code ec;
+      fs::remove(e.path(), ec);
+      continue;
+    }
+    if (e.path().extension() != ".dcm" || name.size() < 14 || name[12] != '-') continue;
+    std::error_code ec;
+    found.emplace_back(e.path().string(), std::int64_t(fs::file_size(e.path(), ec)));
+    next_ = std::max<std::uint64_t>(next_, std::stoull(name.substr(0, 12)) + 1);
+  }
+  std::sort(found.begin(), found.end());  // numbered: the oldest first
+  for (auto& [path, bytes] : found) {
+    queue_.push_back({path, bytes});
+    counts_.queued_bytes += bytes;
+  }
+  counts_.queued = queue_.size();
+  if (!queue_.empty())
+    FLUORO_LOG(info, dir_ << ": " << queue_.size() << " object(s) still to send to the PACS");
+}
+
+void PacsSender::send(const std::string& name, std::function<std::string()> make) {
+  {
+    std::lock_guard lock(mutex_);
+    pending_.emplace_back(name, std::move(make));
+  }
+  wake_.notify_one();
+}
+
+void PacsSender::send_file(const std::string& name, const std::string& path) {
+  try {
+    enqueue(name, "", path);
+  } catch (const std::exception& e) {
+    std::lock_guard lock(mutex_);
+    ++counts_.dropped;
+    FLUORO_LOG(error, "PACS: " << name << " not queued: " << e.what());
+  }
+  wake_.notify_one();
+}
+
+void PacsSender::enqueue(const std::string& name, const std::string& bytes,
+                         const std::string& link_from) {
+  std::string path;
+  {
+    std::lock_guard lock(mutex_);
+    char number[16];
+    std::snprintf(number, sizeof number, "%012llu", static_cast<unsigned long long>(next_++));
+    path = dir_ + "/" + number + "-" + name + ".dcm";
+  }
+  std::int64_t size = 0;
+  if (!link_from.empty()) {
+    // A hard link: the run's file may be removed for the budget before it is sent.
+    if (::link(link_from.c_str(), path.c_str()) != 0) write_whole(path, read_file(link_from));
+    std::error_code ec;
+    size = std::int64_t(fs::file_size(path, ec));
+  } else {
+    write_whole(path, bytes);
+    size = std::int64_t(bytes.size());
+  }
+  std::lock_guard lock(mutex_);
+  queue_.push_back({path, size});
+  counts_.queued_bytes += size;
+  // Bounded: the oldest go first (never the one just queued).
+  while (counts_.queued_bytes > max_bytes_ && queue_.size() > 1) {
+    const Queued old = queue_.front();
+    queue_.pop_front();
+    ::unlink(old.path.c_str());
+    counts_.queued_bytes -= old.bytes;
+    ++counts_.dropped;
+    FLUORO_LOG(error,
+               "PACS: " << old.path << " dropped unsent: the queue is past --pacs-queue-mib");
+  }
+  counts_.queued = queue_.size();
+}
+
+void PacsSender::make_pending() {
+  for (;;) {
+    std::pair<std::string, std::function<std::string()>> job;
+    {
+      std::lock_guard lock(mutex_);
+      if (pending_.empty()) return;
+      job = std::move(pending_.front());
+      pending_.pop_front();
+    }
+    try {
+      enqueue(job.first, job.second(), "");
+    } catch (const std::exception& e) {
+      std::lock_guard lock(mutex_);
+      ++counts_.dropped;
+      FLUORO_LOG(error, "PACS: " << job.first << " not queued: " << e.what());
+    }
+  }
+}
+
+bool PacsSender::post(const Queued& q) {
+  const std::string object = read_file(q.path);
+  std::string body = std::string("--") + kBoundary + "\r\nContent-Type: application/dicom\r\n\r\n";
+  body += object;
+  body += std::string("\r\n--") + kBoundary + "--\r\n";
+  const protocol::HttpReply r = protocol::http_request(
+      base_, "POST", target_, body,
+      std::string("multipart/related; type=\"application/dicom\"; boundary=") + kBoundary,
+      kPostTimeoutS);
+  // 200: stored; 202: stored with warnings, unless its Failed SOP Sequence (0008,1198) lists it.
+  const bool failed_sop = r.body.find("\"00081198\"") != std::string::npos &&
+                          r.body.find("\"00081197\"") != std::string::npos;
+  if ((r.status == 200 || r.status == 202) && !failed_sop) return true;
+  if (r.status >= 400 && r.status < 500 && r.status != 408 && r.status != 429) {
+    std::lock_guard lock(mutex_);
+    ++counts_.dropped;
+    FLUORO_LOG(error, "PACS: " << q.path << " refused for good (HTTP " << r.status << "): dropped; "
+                               << protocol::printable(r.body.substr(0, 200)));
+    return false;
+  }
+  if (failed_sop) {
+    std::lock_guard lock(mutex_);
+    ++counts_.dropped;
+    FLUORO_LOG(error, "PACS: " << q.path << " refused (a failed SOP in its answer): dropped");
+    return false;
+  }
+  throw std::runtime_error("HTTP " + std::to_string(r.status));
+}
+
+void PacsSender::work() {
+  auto backoff = std::chrono::duration_cast<std::chrono::milliseconds>(kFirstBackoff);
+  bool failing = false;
+  for (;;) {
+    make_pending();
+    Queued q;
+    {
+      std::unique_lock lock(mutex_);
+      wake_.wait(lock, [&] { return stopping_ || !pending_.empty() || !queue_.empty(); });
+      if (stopping_) break;
+      if (queue_.empty()) continue;
+      q = queue_.front();
+    }
+    bool stored = false;
+    try {
+      stored = post(q);
+      if (failing) FLUORO_LOG(info, "PACS: " << base_ << " takes objects again");
+      failing = false;
+      backoff = std::chrono::duration_cast<std::chrono::milliseconds>(kFirstBackoff);
+    } catch (const std::exception& e) {
+      std::unique_lock lock(mutex_);
+      ++counts_.failures;
+      if (!failing)
+        FLUORO_LOG(warn, "PACS: " << base_ << target_ << " did not take " << q.path << " ("
+                                  << e.what() << "); trying again, backing off to 60 s");
+      failing = true;
+      wake_.wait_for(lock, backoff, [&] { return stopping_; });
+      backoff = std::min(2 * backoff,
+                         std::chrono::duration_cast<std::chrono::milliseconds>(kLastBackoff));
+      if (stopping_) break;
+      continue;
+    }
+    std::lock_guard lock(mutex_);
+    if (!queue_.empty() && queue_.front().path == q.path) {
+      queue_.pop_front();
+      counts_.queued_bytes -= q.bytes;
+      counts_.queued = queue_.size();
+      ::unlink(q.path.c_str());
+    }
+    if (stored) ++counts_.sent;
+  }
+  make_pending();  // what was handed over is on disk for the next start
+}
+
+PacsSender::Counts PacsSender::counts() const {
+  std::lock_guard lock(mutex_);
+  return counts_;
+}
+
+}  // namespace fluoro::server

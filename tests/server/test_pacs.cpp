@@ -1,0 +1,212 @@
+// Runs and dose reports to a PACS (fluorod --pacs, server/src/pacs.h): Debian's Orthanc with
+// its DICOMweb plugin, started by the test on loopback, takes them by STOW-RS; the test reads
+// them back by QIDO-RS and Orthanc's own files. A PACS that is down, then one that answers
+// garbage, then a restart of fluorod: the queue on disk keeps every object, and once Orthanc is
+// up each arrives once, byte for byte what fluorod serves, and dciodvfy finds no error in them.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <set>
+
+#include "support/daemon.h"
+
+namespace fluoro::test {
+namespace {
+
+constexpr const char* kDicomWebPlugin = "/usr/share/orthanc/plugins/libOrthancDicomWeb.so";
+
+class Orthanc {
+ public:
+  Orthanc(const fs::path& dir, int port) : url_("http://127.0.0.1:" + std::to_string(port)) {
+    fs::create_directories(dir / "db");
+    const fs::path config = dir / "orthanc.json";
+    std::ofstream(config) << json{{"Name", "fluoro-test"},
+                                  {"StorageDirectory", (dir / "db").string()},
+                                  {"IndexDirectory", (dir / "db").string()},
+                                  {"HttpPort", port},
+                                  {"DicomServerEnabled", false},
+                                  {"RemoteAccessAllowed", false},
+                                  {"AuthenticationEnabled", false},
+                                  {"Plugins", {kDicomWebPlugin}},
+                                  {"DicomWeb", {{"Enable", true}, {"Root", "/dicom-web/"}}}}
+                                 .dump();
+    std::vector<std::string> args = {"Orthanc", config.string()};
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 2, (dir / "orthanc.log").c_str(),
+                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+    if (posix_spawnp(&pid_, "Orthanc", &fa, nullptr, argv.data(), environ) != 0)
+      throw std::runtime_error("cannot start Orthanc");
+    posix_spawn_file_actions_destroy(&fa);
+    for (int i = 0; i < 100; ++i) {
+      std::this_thread::sleep_for(100ms);
+      try {
+        if (http_request(url_, "GET", "/system", "", "", 1.0).status == 200) return;
+      } catch (const std::exception&) {
+      }
+    }
+    throw std::runtime_error("Orthanc did not come up");
+  }
+  ~Orthanc() {
+    kill(pid_, SIGTERM);
+    waitpid(pid_, nullptr, 0);
+  }
+  const std::string& url() const { return url_; }
+
+ private:
+  std::string url_;
+  pid_t pid_ = -1;
+};
+
+// A "PACS" on port that answers every connection with bytes that are not HTTP, then closes.
+class Garbage {
+ public:
+  explicit Garbage(int port) {
+    fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    int one = 1;
+    setsockopt(fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(std::uint16_t(port));
+    inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+    if (::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || ::listen(fd_, 8) != 0)
+      throw std::runtime_error("cannot listen for the garbage PACS");
+    thread_ = std::thread([this] {
+      for (;;) {
+        const int c = ::accept(fd_, nullptr, nullptr);
+        if (c < 0) return;
+        ++answered;
+        const char junk[] = "\x16\x03garbage, not HTTP\r\n\r\n";
+        (void)::send(c, junk, sizeof junk - 1, MSG_NOSIGNAL);
+        ::close(c);
+      }
+    });
+  }
+  ~Garbage() {
+    ::shutdown(fd_, SHUT_RDWR);
+    ::close(fd_);
+    thread_.join();
+  }
+  std::atomic<int> answered{0};
+
+ private:
+  int fd_ = -1;
+  std::thread thread_;
+};
+
+template <class P>
+bool until(P pred, std::chrono::milliseconds timeout) {
+  for (auto end = std::chrono::steady_clock::now() + timeout;
+       std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(100ms))
+    if (pred()) return true;
+  return false;
+}
+
+int dciodvfy_errors(const std::string& bytes, const fs::path& file) {
+  std::ofstream(file, std::ios::binary) << bytes;
+  const fs::path out = file.string() + ".txt";
+  std::system(("dciodvfy " + file.string() + " > " + out.string() + " 2>&1").c_str());
+  std::ifstream in(out);
+  int errors = 0;
+  for (std::string line; std::getline(in, line);) errors += line.rfind("Error", 0) == 0;
+  return errors;
+}
+
+TEST(Pacs, RunsAndDoseReportsReachAPacsThatWasDownAndNothingIsLost) {
+  ASSERT_EQ(std::system("command -v Orthanc > /dev/null"), 0)
+      << "Orthanc is not installed (scripts/install-deps.sh --test installs orthanc)";
+  ASSERT_TRUE(fs::exists(kDicomWebPlugin)) << "orthanc-dicomweb is not installed";
+  ASSERT_EQ(std::system("command -v dciodvfy > /dev/null"), 0);
+  const fs::path base = scratch("pacs");
+  const fs::path state = base / "state";
+  const int port = 40000 + ::getpid() % 20000;
+  const std::vector<std::string> args = {
+      "--state-dir", state.string(), "--pacs",
+      "http://127.0.0.1:" + std::to_string(port) + "/dicom-web/"};
+  std::string id, run, rdsr;
+  {
+    // The PACS down: a run and a dose report wait on disk.
+    Daemon d(args, scratch("pacs-node1"));
+    Collector c;
+    c.keep_payloads = false;
+    SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+    spec.record = true;
+    {
+      SessionClient s(d.url(), spec, c.handlers());
+      id = s.session_id();
+      ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 6; }));
+      ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + id).status, 204);
+    }
+    ASSERT_TRUE(until(
+        [&] { return http_request(d.url(), "GET", "/v1/records/" + id + "/runs/1").status == 200; },
+        10s));
+    run = http_request(d.url(), "GET", "/v1/records/" + id + "/runs/1").body;
+    rdsr = http_request(d.url(), "GET", "/v1/records/" + id + "/rdsr").body;
+    ASSERT_TRUE(until([&] { return metric(d.url(), "fluoro_pacs_errors_total") >= 1; }, 10s));
+    ASSERT_TRUE(until(
+        [&] {
+          return metric(d.url(), "fluoro_pacs_queue_bytes") == double(run.size() + rdsr.size());
+        },
+        10s))
+        << "both wait on disk";
+    // A PACS that answers garbage: tried again, nothing lost.
+    {
+      Garbage junk(port);
+      const double before = metric(d.url(), "fluoro_pacs_errors_total");
+      EXPECT_TRUE(until([&] { return junk.answered > 0; }, 15s)) << "not tried again";
+      EXPECT_TRUE(until([&] { return metric(d.url(), "fluoro_pacs_errors_total") > before; }, 5s));
+    }
+    EXPECT_EQ(metric(d.url(), "fluoro_pacs_sent_total"), 0);
+    EXPECT_EQ(metric(d.url(), "fluoro_pacs_queue_bytes"), double(run.size() + rdsr.size()));
+    EXPECT_NE(d.log().find("trying again, backing off"), std::string::npos);
+    EXPECT_EQ(d.stop(), 0);
+  }
+  // Restarted, with the PACS up: the queue it kept goes out, each object once.
+  Orthanc pacs(base / "orthanc", port);
+  Daemon d(args, scratch("pacs-node2"));
+  ASSERT_TRUE(until([&] { return metric(d.url(), "fluoro_pacs_sent_total") == 2; }, 20s))
+      << d.log();
+  EXPECT_EQ(metric(d.url(), "fluoro_pacs_queue_bytes"), 0);
+  EXPECT_EQ(metric(d.url(), "fluoro_pacs_dropped_total"), 0);
+  // QIDO-RS: the study holds the run and the report.
+  const json record = get_json(d.url(), "/v1/records/" + id);
+  const std::string study = record["dicom"]["study_uid"];
+  const json found = get_json(pacs.url(), "/dicom-web/studies/" + study + "/instances");
+  std::set<std::string> uids;
+  for (const json& i : found) uids.insert(i["00080018"]["Value"][0].get<std::string>());
+  EXPECT_EQ(uids.size(), 2u) << found.dump().substr(0, 400);
+  EXPECT_TRUE(uids.count(record["dicom"]["report_sop_uid"].get<std::string>()));
+  // Orthanc's files are fluorod's, byte for byte, and dciodvfy finds no error in them.
+  std::set<std::string> bodies;
+  for (const json& i : get_json(pacs.url(), "/instances"))
+    bodies.insert(
+        http_request(pacs.url(), "GET", "/instances/" + i.get<std::string>() + "/file").body);
+  EXPECT_EQ(bodies.size(), 2u);
+  EXPECT_TRUE(bodies.count(run)) << "the run read back is not the one fluorod serves";
+  EXPECT_TRUE(bodies.count(rdsr)) << "the dose report read back is not the one fluorod serves";
+  EXPECT_EQ(dciodvfy_errors(run, base / "run.dcm"), 0);
+  EXPECT_EQ(dciodvfy_errors(rdsr, base / "rdsr.dcm"), 0);
+  // A run kept from now on goes at once.
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+  spec.record = true;
+  {
+    SessionClient s(d.url(), spec, c.handlers());
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 3; }));
+    ASSERT_EQ(http_request(d.url(), "DELETE", "/v1/sessions/" + s.session_id()).status, 204);
+  }
+  EXPECT_TRUE(until([&] { return metric(d.url(), "fluoro_pacs_sent_total") == 4; }, 15s));
+  EXPECT_EQ(get_json(pacs.url(), "/instances").size(), 4u);
+  EXPECT_EQ(d.stop(), 0);
+}
+
+}  // namespace
+}  // namespace fluoro::test
