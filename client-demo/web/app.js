@@ -505,7 +505,7 @@ function showRuns() {
     const li = document.createElement('li');
     const what = r.subtraction === 'dsa' ? 'DSA' : 'fluoro';
     li.textContent = `Run ${r.run}: ${what}, ${r.frames} frames, ${r.duration_s.toFixed(1)} s, ` +
-      `Ka,r ${r.air_kerma_mgy.toFixed(3)} mGy${r.recording ? ' (recording)' : ''}${r.truncated ? ' (memory full: cut short)' : ''} `;
+      `Ka,r ${r.air_kerma_mgy.toFixed(3)} mGy${r.recording ? ' (recording)' : ''}${r.truncated ? ' (recording budget full: cut short)' : ''} `;
     const b = Object.assign(document.createElement('button'), { type: 'button', textContent: 'download .dcm' });
     b.disabled = r.frames === 0;
     b.addEventListener('click', () => download(r));
