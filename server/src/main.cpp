@@ -3,6 +3,7 @@
 // are told, sockets closed, the GPU freed.
 #include <chrono>
 #include <csignal>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <thread>
@@ -20,6 +21,9 @@ using namespace fluoro::server;
 namespace asio = boost::asio;
 
 int main(int argc, char** argv) {
+  // The HTTP client's wire log (FLUORO_WIRE_LOG, tests/conformance) records clients of fluorod's
+  // API; fluorod's own posts to a PACS (--pacs) are another API and stay out of it.
+  ::unsetenv("FLUORO_WIRE_LOG");
   Config config;
   try {
     config = parse_config(argc, argv);
