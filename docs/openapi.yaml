@@ -479,6 +479,17 @@ paths:
       operationId: createSession
       tags: [sessions]
       summary: Create a session (operator or trainee; the token that made it owns it)
+      parameters:
+        - name: continues
+          in: query
+          required: false
+          description: |
+            The record id (`record_id`) of this owner's session lost with its node: with a
+            database the nodes share (`--database`), the new session continues that record from
+            its last checkpoint (same record id, its dose, events, runs and contrast carried
+            on). Without one, or when no live record of this owner has that id, a session with
+            a record of its own, as without the parameter.
+          schema: {type: string, maxLength: 200}
       requestBody: {$ref: '#/components/requestBodies/SessionSpec'}
       responses:
         '201':
@@ -501,7 +512,7 @@ paths:
           description: No such volume, or it was evicted (field `volume`).
           $ref: '#/components/responses/NotFound'
         '409':
-          description: The volume is still loading (field `volume`).
+          description: The volume is still loading (field `volume`); the session to continue is live on this node (field `continues`).
           $ref: '#/components/responses/Conflict'
         '413': {$ref: '#/components/responses/PayloadTooLarge'}
         '500': {$ref: '#/components/responses/Internal'}
@@ -1793,6 +1804,10 @@ components:
         id:
           type: string
           pattern: '^([A-Za-z0-9_]{1,32}-)?s[0-9a-f]{32}$'
+        record_id:
+          type: string
+          pattern: '^([A-Za-z0-9_]{1,32}-)?s[0-9a-f]{32}$'
+          description: Its record's id (GET /v1/records/{id}); a session recreated after its node was lost continues it (`POST /v1/sessions?continues=`).
         volume: {type: string, minLength: 1}
         pose:
           type: object
@@ -2010,10 +2025,19 @@ components:
                  fluoro_time_s, pulses, air_kerma_mgy, dap_gy_cm2, fluoroscopy, acquisition,
                  contrast, devices, devices_omitted, events, events_omitted, runs, dicom]
       properties:
-        id: {type: string, minLength: 1, description: The record's id (its session's).}
+        id:
+          type: string
+          minLength: 1
+          description: The record's id (its session's, or that of the session it continues).
         session: {type: string, minLength: 1}
         owner: {type: string}
-        node: {type: string, description: '--node-id of the node that ran it.'}
+        node: {type: string, description: '--node-id of the node that ran it (its last part).'}
+        continued_from:
+          type: string
+          description: |
+            The node that ran the session before its client recreated it here (that node lost;
+            `POST /v1/sessions?continues=`): the events, runs, contrast and dose from that
+            node's last checkpoint come first.
         volume: {type: string}
         started: {type: string, format: date-time}
         ended: {type: [string, 'null'], format: date-time}
@@ -2156,6 +2180,9 @@ components:
         dicom:
           type: [string, 'null']
           pattern: '^/v1/records/[^/]+/runs/[0-9]+$'
+        recorded_on:
+          type: string
+          description: A run of the part a continued session carries on, recorded on that node (its frames stayed there).
 
     InjectionEcho:
       description: |

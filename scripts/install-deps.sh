@@ -19,6 +19,7 @@ pkgs=(
   python3 python3-yaml                          # docs/openapi.yaml into fluorod (GET /v1/openapi.json)
   libdcmtk-dev                                  # DCMTK: recorded runs as DICOM XA (dicom/)
   libsqlite3-dev                                # session records under --state-dir (SQLite)
+  libpq-dev                                     # session records shared by nodes (--database postgresql://)
 )
 case "${1:-}" in
   --test)
@@ -29,11 +30,12 @@ case "${1:-}" in
     pkgs+=(dicom3tools dcmtk python3-pydicom)          # DICOM runs: dciodvfy, dcmdump, a second reader
     pkgs+=(sqlite3)                                    # the records database's hostile cases
     pkgs+=(orthanc orthanc-dicomweb)                   # a PACS on loopback (--pacs, STOW-RS)
+    pkgs+=(postgresql)                                 # the records shared by nodes (--database)
     pkgs+=(ffmpeg python3-av)                          # H.264 streams: ffprobe, the Python client's decoder
     pkgs+=(xz-utils)                                   # bench/gpu.sh rehearse: the GPU bundle
     command -v npm > /dev/null || pkgs+=(nodejs npm)   # playwright-core (tests/browser); keep a node already there
     ;;
-  --cluster) pkgs+=(haproxy) ;;                        # scripts/run-cluster.sh
+  --cluster) pkgs+=(haproxy postgresql) ;;             # scripts/run-cluster.sh
 esac
 
 missing=()

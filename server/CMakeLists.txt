@@ -6,7 +6,7 @@
 # fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/proxy_protocol.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/records.cpp src/pacs.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
+  src/render_service.cpp src/records.cpp src/record_db_sqlite.cpp src/record_db_postgres.cpp src/pacs.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
   src/listener.cpp src/tcp_rate.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp
@@ -31,7 +31,8 @@ add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp
   COMMENT "Embedding docs/openapi.yaml")
 add_custom_target(fluoro_openapi_json DEPENDS ${CMAKE_CURRENT_BINARY_DIR}/openapi_json.cpp)
 find_package(SQLite3 REQUIRED)  # Debian libsqlite3-dev: session records under --state-dir
-set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom SQLite::SQLite3 nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)  # Debian libpq-dev: --database postgresql://
+set(FLUORO_SERVER_LIBS fluoro_renderer fluoro_dicom SQLite::SQLite3 PkgConfig::LIBPQ nlohmann_json::nlohmann_json Boost::headers PkgConfig::TURBOJPEG
                        PkgConfig::X264
                        OpenSSL::SSL Threads::Threads)
 # fluoro_build_info in /metrics (metrics.cpp alone, so that a new version rebuilds one file).

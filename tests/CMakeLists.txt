@@ -141,7 +141,7 @@ add_executable(test_server server/test_api.cpp server/test_streaming.cpp server/
                server/test_devices.cpp
                server/test_realism.cpp server/test_cluster.cpp server/test_hostile.cpp
                server/test_operations.cpp server/test_motion.cpp server/test_one_frame.cpp
-               server/test_video.cpp server/test_records.cpp server/test_runs_kept.cpp server/test_pacs.cpp
+               server/test_video.cpp server/test_records.cpp server/test_runs_kept.cpp server/test_pacs.cpp server/test_database.cpp
                ${PROJECT_SOURCE_DIR}/server/src/routes.cpp ${PROJECT_SOURCE_DIR}/server/src/routing.cpp)
 target_include_directories(test_server PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 target_link_libraries(test_server PRIVATE fluoro_protocol fluoro_renderer nlohmann_json::nlohmann_json
@@ -197,11 +197,11 @@ set_tests_properties(bench.gpu_rehearsal PROPERTIES TIMEOUT 600 RESOURCE_LOCK fl
 # it is on for the protocol tests and the fuzz targets. Suppressions: tests/sanitizers/.
 if(TARGET fluorod-asan)
   set(SUPP ${PROJECT_SOURCE_DIR}/tests/sanitizers)
-  add_test(NAME sanitize.asan_server COMMAND test_server --gtest_filter=Server.*:Hostile.*:Realism.*:Video.*:RunsKept.*:Cluster.AHostileProxy*:Pacs.*)
+  add_test(NAME sanitize.asan_server COMMAND test_server --gtest_filter=Server.*:Hostile.*:Realism.*:Video.*:RunsKept.*:Cluster.AHostileProxy*:Cluster.ANodeKilled*:Pacs.*:Database.*)
   set_tests_properties(sanitize.asan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
     "FLUOROD=$<TARGET_FILE:fluorod-asan>;FLUORO_RSS_BOUNDS=off;ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1:suppressions=${SUPP}/ubsan.supp")
   add_test(NAME sanitize.tsan_server COMMAND test_server
-    --gtest_filter=Server.FramesArriveAtTheRequestedRate:Server.AClientThatStopsReading*:Server.AnAbruptDisconnect*:Server.ALoadDoesNotStall*:Server.SigtermTells*:Server.MjpegStream*:Hostile.Racing*:Hostile.HostileClients*:Clients.LoadTest*:Video.AViewerThatJoins*:Video.AViewerThatFalls*:RunsKept.*:Pacs.*)
+    --gtest_filter=Server.FramesArriveAtTheRequestedRate:Server.AClientThatStopsReading*:Server.AnAbruptDisconnect*:Server.ALoadDoesNotStall*:Server.SigtermTells*:Server.MjpegStream*:Hostile.Racing*:Hostile.HostileClients*:Clients.LoadTest*:Video.AViewerThatJoins*:Video.AViewerThatFalls*:RunsKept.*:Pacs.*:Database.*)
   set_tests_properties(sanitize.tsan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
     "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
   add_dependencies(test_server fluorod-asan fluorod-tsan)

@@ -329,9 +329,15 @@ class Client:
     def sessions(self) -> list[dict[str, Any]]:
         return self._json("GET", "/v1/sessions")["sessions"]
 
-    def create_session(self, spec: dict[str, Any] | None = None) -> dict[str, Any]:
-        """POST /v1/sessions with a session spec (docs/PROTOCOL.md); the new session."""
-        return self._json("POST", "/v1/sessions", spec or {})
+    def create_session(self, spec: dict[str, Any] | None = None,
+                       continues: str | None = None) -> dict[str, Any]:
+        """POST /v1/sessions with a session spec (docs/PROTOCOL.md); the new session.
+        ``continues``: the record id of a session lost with its node, which this one continues
+        when the nodes share a database (a fresh record otherwise)."""
+        path = "/v1/sessions"
+        if continues:
+            path += "?continues=" + urllib.parse.quote(continues, safe="")
+        return self._json("POST", path, spec or {})
 
     def get_session(self, session_id: str) -> dict[str, Any]:
         return self._json("GET", f"/v1/sessions/{urllib.parse.quote(session_id)}")
@@ -857,7 +863,8 @@ class Session:
         """On a worker thread: creates the session from spec and makes it this client's (True),
         unless close() has begun (False): then nothing would use it, and it is deleted. It runs
         to its end even when close() cancels the recreate that awaits it."""
-        created = self.client.create_session(spec)
+        record = (self.created or {}).get("record_id") or self._id
+        created = self.client.create_session(spec, continues=record)
         with self._cond:
             if not self._closing.is_set():
                 self._id = created["id"]

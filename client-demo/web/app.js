@@ -34,6 +34,7 @@ state.record ??= false;
 state.motion ??= { respiration: { on: false, hold: false }, cardiac: { on: false } };
 let motionSignals = null;          // the last frame's "motion" event
 let sessionId = saved?.id ?? null;
+let recordId = saved?.record ?? sessionId;  // a recreated session continues this record
 let ws = null;
 let seq = 0;
 let pedal = false;
@@ -68,7 +69,7 @@ const dev = {
   tips: [], tipsFrame: null, projection: null, size: [512, 512],
 };
 
-function persist() { localStorage.setItem(STORE, JSON.stringify({ id: sessionId, state })); }
+function persist() { localStorage.setItem(STORE, JSON.stringify({ id: sessionId, record: recordId, state })); }
 
 function say(text, kind = 'error') {
   const m = $('message');
@@ -330,13 +331,16 @@ function openSocket() {
 }
 
 async function createSession() {
-  const s = await api('POST', '/v1/sessions', {
+  // A session recreated continues the lost one's record (when the nodes share a database).
+  const target = recordId ? `/v1/sessions?continues=${encodeURIComponent(recordId)}` : '/v1/sessions';
+  const s = await api('POST', target, {
     volume: state.volume, pose: state.pose, detector: state.detector, fps: FPS,
     stream: 'pedal', pedal: false, format: streamFormat, record: state.record,
     beam: state.beam, effects: state.effects, subtraction: state.subtraction,
     ...(motionAllowed() ? { motion: state.motion } : {}),
   });
   sessionId = s.id;
+  recordId = s.record_id || s.id;
   persist();
   return s;
 }
@@ -441,6 +445,7 @@ $('case').addEventListener('change', async (e) => {
   const old = sessionId;
   state.volume = volume;
   sessionId = null;
+  recordId = null;
   motionSignals = null;
   syncInputs();
   persist();

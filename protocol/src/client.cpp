@@ -9,7 +9,9 @@
 //   SessionClient .... the public API over the Impl (and steady_seconds)
 #include "fluoro/protocol/client.h"
 
+#include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <deque>
 #include <functional>
@@ -144,7 +146,8 @@ struct SessionClient::Impl {
   std::atomic<bool> open{false};
   bool close_reported = false;
   SessionClient::Options options;
-  SessionSpec spec;  // the settings to recreate the session with: those acknowledged (mutex)
+  SessionSpec spec;    // the settings to recreate the session with: those acknowledged (mutex)
+  std::string record;  // the session's record id (io thread): a recreated session continues it
   // Settings sent and not yet answered, by seq: an ack merges one into spec, an error drops it
   // (a refused setting would make every recreation fail). The server answers in order but not
   // always (a control over --max-controls-per-s is dropped unparsed; a slow reader loses old
@@ -215,17 +218,27 @@ struct SessionClient::Impl {
       pending.clear();
       body = to_json(spec);
     }
-    const HttpReply r = http_request(base_url, "POST", "/v1/sessions", body, "application/json",
-                                     30.0, options.token);
+    // A session recreated continues the lost one's record, when a database shared by the nodes
+    // kept it (a fresh session otherwise).
+    const bool plain = !record.empty() && record.size() <= 128 &&
+                       std::all_of(record.begin(), record.end(), [](char c) {
+                         return std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_';
+                       });  // fluorod's ids need no escaping; anything else is not continued
+    const std::string target = plain ? "/v1/sessions?continues=" + record : "/v1/sessions";
+    const HttpReply r =
+        http_request(base_url, "POST", target, body, "application/json", 30.0, options.token);
     if (r.status != 201) throw_refusal(r, "create session");
-    std::string new_id;
+    std::string new_id, new_record;
     try {
-      new_id = json::parse(r.body).at("id").get<std::string>();
+      const json reply = json::parse(r.body);
+      new_id = reply.at("id").get<std::string>();
+      new_record = reply.value("record_id", new_id);
     } catch (const json::exception& e) {
       throw std::runtime_error(std::string("create session: reply has no id: ") + e.what());
     }
     std::lock_guard lock(mutex);
     id = new_id;
+    record = new_record;
     created_json = r.body;
   }
 

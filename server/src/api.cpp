@@ -3,6 +3,7 @@
 // The JSON bodies are api_bodies.cpp's; the routes that start work (a session, a one-shot
 // render, a run's file, loads) are api_work.cpp's.
 #include <algorithm>
+#include <set>
 
 #include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
@@ -61,11 +62,86 @@ Server::Server(Config config, asio::io_context& ioc)
   FLUORO_LOG(info, "built-in phantom loaded (" << config_.phantom_dims.x << "x"
                                                << config_.phantom_dims.y << "x"
                                                << config_.phantom_dims.z << ")");
+  if (records_.persistent()) checkpointer_ = std::thread([this] { checkpoint_loop(); });
+}
+
+void Server::checkpoint_loop() {
+  // Each session's last checkpoint, but its duration (which alone changes every second), and
+  // when it was written.
+  struct Written {
+    std::string text;
+    std::chrono::steady_clock::time_point at;
+  };
+  std::map<std::string, Written> last;
+  std::set<std::string> elsewhere;  // taken over by another node: written there now
+  std::unique_lock lock(checkpoint_mutex_);
+  while (!checkpoint_wake_.wait_for(lock, std::chrono::seconds(1),
+                                    [this] { return checkpoint_stopping_; })) {
+    lock.unlock();
+    std::vector<std::shared_ptr<Session>> live;
+    {
+      std::lock_guard l(mutex_);
+      for (const auto& [id, s] : sessions_) live.push_back(s);
+    }
+    std::map<std::string, Written> now;
+    std::set<std::string> still_elsewhere;
+    const auto t = std::chrono::steady_clock::now();
+    for (const auto& s : live) {
+      if (elsewhere.count(s->id())) {
+        still_elsewhere.insert(s->id());
+        continue;
+      }
+      try {
+        json record = s->record();
+        record["node"] = config_.node_id;
+        record["dicom"]["device_observer_uid"] = device_uid_;
+        json same = record;
+        same.erase("duration_s");
+        std::string text = protocol::dump(same);
+        // A record of thousands of events (megabytes) goes at most at 1 MiB/s of its size: a
+        // second for 1 MiB, four for 4 MiB; most are a few KiB, written each second.
+        const auto it = last.find(s->id());
+        if (it != last.end() &&
+            (it->second.text == text ||
+             t - it->second.at < std::chrono::duration<double>(double(text.size()) / (1 << 20)))) {
+          now[s->id()] = it->second;
+          continue;
+        }
+        switch (records_.checkpoint(record, [&] { return s->live(); })) {
+          case RecordStore::Checkpoint::written:
+            now[s->id()] = {std::move(text), t};
+            break;
+          case RecordStore::Checkpoint::taken_over:
+            FLUORO_LOG(warn, "session " << s->id()
+                                        << ": its record was continued on another node (its "
+                                           "client recreated it there); not checkpointed here");
+            still_elsewhere.insert(s->id());
+            break;
+          case RecordStore::Checkpoint::failed:  // tried again next second
+          case RecordStore::Checkpoint::ended:
+            break;
+        }
+      } catch (const std::exception& e) {  // never ends the thread
+        FLUORO_LOG(error, "session " << s->id() << ": not checkpointed: " << e.what());
+      }
+    }
+    last = std::move(now);
+    elsewhere = std::move(still_elsewhere);
+    lock.lock();
+  }
 }
 
 // The io threads have stopped by now (main.cpp). Sessions end first, then the render thread
 // stops (its queued jobs are dropped) and frees the GPU, then the encoders finish.
 Server::~Server() {
+  if (checkpointer_.joinable()) {
+    {
+      std::lock_guard lock(checkpoint_mutex_);
+      checkpoint_stopping_ = true;
+    }
+    checkpoint_wake_.notify_all();
+    checkpointer_.join();
+  }
   const auto t0 = std::chrono::steady_clock::now();
   auto ms = [&] {
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -91,8 +167,18 @@ std::shared_ptr<Session> Server::session_for(const std::string& id, const Princi
   return s && who.may_see(s->owner()) ? s : nullptr;
 }
 
+std::shared_ptr<Session> Server::session_for_record(const std::string& id,
+                                                    const Principal& who) const {
+  std::lock_guard lock(mutex_);
+  if (auto it = sessions_.find(id); it != sessions_.end())  // a session's id
+    return who.may_see(it->second->owner()) ? it->second : nullptr;
+  for (const auto& [sid, s] : sessions_)  // a session that continues another's record
+    if (s->record_id() == id) return who.may_see(s->owner()) ? s : nullptr;
+  return nullptr;
+}
+
 std::string Server::record_text(const std::string& id, const Principal& who) const {
-  if (const auto s = session_for(id, who)) {
+  if (const auto s = session_for_record(id, who)) {
     json record = s->record();
     record["node"] = config_.node_id;
     record["dicom"]["device_observer_uid"] = device_uid_;
@@ -173,7 +259,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     s = it->second;
     sessions_.erase(it);
   }
-  if (run_store_) run_store_->ending(id);  // its runs are written once it is gone
+  if (run_store_) run_store_->ending(s->record_id());  // its runs are written once it is gone
   s->stop(reason);
   try {
     json record = s->record();
@@ -181,7 +267,7 @@ bool Server::end_session(const std::string& id, const std::string& reason,
     record["dicom"]["device_observer_uid"] = device_uid_;
     records_.keep(record);
     if (pacs_)  // its dose report, written on the sender's thread
-      pacs_->send(id + "-rdsr", [record] {
+      pacs_->send(s->record_id() + "-rdsr", [record] {
         dicom::DoseReport d = dose_report(record);
         d.software_version = std::string("fluorod ") + build_version();
         return dicom::write_rdsr(d);
@@ -400,7 +486,7 @@ void Server::route(const Request& req, const Reply& counted) {
           if (req.who.may_see(s->owner())) live.push_back(s);
       }
       std::map<std::string, json> lines;
-      for (const auto& s : live) lines[s->id()] = record_summary(s->record());
+      for (const auto& s : live) lines[s->record_id()] = record_summary(s->record());
       json list = json::array();
       // An operator sees every record, a trainee hers (the store filters: its list is bounded).
       const bool all = req.who.role == Role::operator_;

@@ -33,10 +33,48 @@ sim::SessionState Server::initial_state(const protocol::SessionSpec& spec,
   return s;
 }
 
+std::shared_ptr<const Continued> Server::continued(const Request& req) {
+  const auto q = parse_query(req.query);
+  const auto c = q.find("continues");
+  if (c == q.end()) return nullptr;
+  const std::string& id = c->second;
+  if (session_for_record(id, req.who))
+    throw ApiError(ErrorCode::conflict, "continues",
+                   "session '" + protocol::printable(id) +
+                       "' is live on this node: connect to it again (GET /v1/sessions/" +
+                       protocol::printable(id) + "/stream)");
+  std::optional<json> record;
+  try {
+    record = records_.take_over(id, req.who.name);
+  } catch (const std::exception& e) {  // the database is away: a session afresh, said so
+    FLUORO_LOG(warn, "a session to continue " << protocol::printable(id)
+                                              << " starts afresh: " << e.what());
+    return nullptr;
+  }
+  // None (or another's, or ended): a session afresh, as before there were records.
+  if (!record) return nullptr;
+  try {
+    return std::make_shared<const Continued>(std::make_shared<const json>(std::move(*record)));
+  } catch (const std::exception& e) {
+    FLUORO_LOG(error,
+               "record " << protocol::printable(id)
+                         << ": its checkpoint is not a record's; a session afresh: " << e.what());
+    return nullptr;
+  }
+}
+
 void Server::create_session(const Request& req, const Reply& reply) {
   const protocol::SessionSpec spec = spec_from(req.body);
   auto lease = volumes_->acquire(spec.volume.value_or("phantom"));
   const sim::SessionState initial = initial_state(spec, lease->entry());
+  {
+    std::lock_guard lock(mutex_);  // asked again below: the database is not asked in vain
+    if (int(sessions_.size()) >= config_.max_sessions)
+      throw ApiError(
+          ErrorCode::too_many_sessions, "",
+          "the server is at its limit of " + std::to_string(config_.max_sessions) + " sessions");
+  }
+  const std::shared_ptr<const Continued> before = continued(req);
   std::shared_ptr<Session> s;
   {
     std::lock_guard lock(mutex_);
@@ -59,14 +97,15 @@ void Server::create_session(const Request& req, const Reply& reply) {
         recording_,
         config_.runs_patient_identity,
         run_store_};
-    s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name);
+    s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name, before);
     sessions_[id] = s;
   }
   metrics_.sessions_created++;
   s->start();
   FLUORO_EVENT(info, "session_created", session_fields(s->id()),
                "session created on volume "
-                   << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name));
+                   << s->volume_id() << (req.who.name.empty() ? "" : " for " + req.who.name)
+                   << (before ? ", continuing record " + before->id : std::string()));
   reply({201, "application/json", s->describe(), {{"Location", "/v1/sessions/" + s->id()}}});
 }
 
@@ -138,7 +177,7 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
 
 void Server::download_record_run(const std::string& id, const std::string& which,
                                  const Principal& who, const Reply& reply) {
-  if (const auto s = session_for(id, who)) return download_run(s, which, reply);
+  if (const auto s = session_for_record(id, who)) return download_run(s, which, reply);
   const auto e = records_.find(id);
   if (!e || !who.may_see(e->owner))
     throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");

@@ -80,6 +80,8 @@ void set(Config& c, const std::string& key, const std::string& v) {
     c.data_root = v;
   else if (key == "state-dir")
     c.state_dir = v;
+  else if (key == "database")
+    c.database = v;
   else if (key == "pacs")
     c.pacs = v;
   else if (key == "pacs-queue-mib")
@@ -193,7 +195,7 @@ const char* usage() {
          "               [--io-threads N] [--encode-threads N] [--max-upload-mb N] "
          "[--session-idle-s S]\n"
          "               [--runs-identity anonymous|patient] [--state-dir DIR]\n"
-         "               [--pacs URL [--pacs-queue-mib N]]\n"
+         "               [--database postgresql://...] [--pacs URL [--pacs-queue-mib N]]\n"
          "               [--phantom-dims NXxNYxNZ] [--port-file FILE] [--web-root DIR] [--node-id "
          "ID]\n"
          "  access:       [--auth-token-file FILE] [--insecure-open] [--allowed-origin URL,...]\n"
@@ -224,6 +226,11 @@ const char* usage() {
          "--state-dir keeps the ended sessions' records in DIR/records.sqlite3 and their runs in\n"
          "DIR/runs across restarts; --max-recording-mib is then the disk's (default: in memory,\n"
          "the newest 1000 records, the runs ending with their sessions).\n"
+         "--database postgresql://USER:PASSWORD@HOST:PORT/DB keeps the records there instead, "
+         "shared\n"
+         "by the nodes behind one proxy: a live session's every second, so that a client's "
+         "session\n"
+         "recreated on another node continues its record (the runs stay under --state-dir).\n"
          "--pacs URL sends each run kept and each ended session's dose report to that DICOMweb\n"
          "root (STOW-RS), from a queue under --state-dir that survives restarts.\n"
          "--trusted-proxy ADDR takes the client's address from the PROXY v2 header that proxy "

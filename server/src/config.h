@@ -14,6 +14,7 @@ struct Config {
   int port = 8080;        // 0: an ephemeral port (see port_file)
   std::string data_root;  // the only folder volumes load from
   std::string state_dir;  // what outlives the process (session records); empty: memory only
+  std::string database;   // postgresql://... the records go to (records.h); empty: SQLite
   std::string pacs;  // a DICOMweb root the runs and dose reports go to (STOW-RS); needs state_dir
   double pacs_queue_mib = 1024;  // what may wait on disk for the PACS
   std::size_t gpu_budget_bytes = std::size_t(2) << 30;

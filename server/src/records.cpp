@@ -1,16 +1,17 @@
 #include "records.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <filesystem>
 #include <iterator>
 #include <set>
 #include <stdexcept>
 
-#include <sqlite3.h>
-
+#include "fluoro/dicom/run.h"
 #include "fluoro/protocol/json_text.h"
 #include "log.h"
+#include "record_db.h"
 #include "session/record.h"
 
 namespace fluoro::server {
@@ -104,96 +105,47 @@ dicom::DoseReport dose_report(const json& r) {
 
 namespace {
 
-// A statement, finalized when it goes.
-struct Statement {
-  Statement(sqlite3* db, const char* sql) {
-    if (sqlite3_prepare_v2(db, sql, -1, &s, nullptr) != SQLITE_OK)
-      throw std::runtime_error(sqlite3_errmsg(db));
-  }
-  ~Statement() { sqlite3_finalize(s); }
-  Statement(const Statement&) = delete;
-  Statement& operator=(const Statement&) = delete;
-  void text(int k, const std::string& v) {
-    sqlite3_bind_text(s, k, v.data(), int(v.size()), SQLITE_TRANSIENT);
-  }
-  std::string column(int k) {
-    const auto* p = reinterpret_cast<const char*>(sqlite3_column_text(s, k));
-    return p ? std::string(p, std::size_t(sqlite3_column_bytes(s, k))) : std::string();
-  }
-  sqlite3_stmt* s = nullptr;
-};
-
-void exec(sqlite3* db, const char* sql, const std::string& path) {
-  char* error = nullptr;
-  if (sqlite3_exec(db, sql, nullptr, nullptr, &error) != SQLITE_OK) {
-    const std::string why = error ? error : sqlite3_errmsg(db);
-    sqlite3_free(error);
-    throw std::runtime_error(path + ": " + why);
-  }
+// Ids fluorod makes: node id, "-s", hex. Anything else is no record's, and is never sent to a
+// database (a NUL, invalid UTF-8, a path's worth of bytes).
+bool plausible_id(const std::string& id) {
+  return !id.empty() && id.size() <= 128 && std::all_of(id.begin(), id.end(), [](char c) {
+    return std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_';
+  });
 }
-
-// The schema, one step a version: migrations_[v - 1] takes a database from v - 1 to v. Never
-// edit a step once released; add one.
-const char* const kMigrations[] = {
-    // 1: the records, their owner for the list's filter, the summary line ready.
-    "CREATE TABLE records (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, "
-    "owner TEXT NOT NULL, started TEXT NOT NULL, summary TEXT NOT NULL, record TEXT NOT NULL);"
-    "CREATE INDEX records_owner ON records (owner, seq);",
-};
-static_assert(std::size(kMigrations) == RecordStore::kSchemaVersion);
 
 }  // namespace
 
-RecordStore::RecordStore(const std::string& state_dir) {
-  if (state_dir.empty()) return;
-  std::error_code ec;
-  std::filesystem::create_directories(state_dir, ec);
-  if (ec) throw std::runtime_error("--state-dir " + state_dir + ": " + ec.message());
-  path_ = (std::filesystem::path(state_dir) / "records.sqlite3").string();
-  const int rc = sqlite3_open_v2(
-      path_.c_str(), &db_,
-      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOFOLLOW | SQLITE_OPEN_FULLMUTEX,
-      nullptr);
-  if (rc != SQLITE_OK) {
-    const std::string why = db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
-    sqlite3_close(db_);
-    db_ = nullptr;
-    throw std::runtime_error(path_ + ": " + why);
-  }
-  try {
-    sqlite3_busy_timeout(db_, 2000);
-    migrate();
-    // WAL: a record written is one append, and a reader never waits for it.
-    exec(db_, "PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;", path_);
-  } catch (...) {
-    sqlite3_close(db_);
-    db_ = nullptr;
-    throw;
-  }
+RecordStore::RecordStore(const std::string& state_dir, const std::string& database,
+                         const std::string& node)
+    : holder_((node.empty() ? "fluorod" : node) + "/" + dicom::new_uid()) {
+  if (state_dir.empty() && database.empty()) return;
+  db_ = RecordDb::open(state_dir, database);
 }
 
-RecordStore::~RecordStore() { sqlite3_close(db_); }
+RecordStore::~RecordStore() = default;
 
-void RecordStore::migrate() {
-  int version = 0;
-  {
-    Statement q(db_, "PRAGMA user_version");  // fails on a file that is not a database
-    if (sqlite3_step(q.s) == SQLITE_ROW) version = sqlite3_column_int(q.s, 0);
-  }
-  if (version > kSchemaVersion)
-    throw std::runtime_error(path_ + ": its schema is version " + std::to_string(version) +
-                             ", newer than this fluorod's " + std::to_string(kSchemaVersion) +
-                             " (a newer fluorod wrote it)");
-  for (int v = version; v < kSchemaVersion; ++v) {
-    exec(db_, "BEGIN IMMEDIATE", path_);
+bool RecordStore::put(const json& record, bool live) {
+  RecordDb::Row row{record.at("id").get<std::string>(),
+                    record.at("owner").get<std::string>(),
+                    record.at("started").get<std::string>(),
+                    live,
+                    holder_,
+                    protocol::dump(record_summary(record)),
+                    protocol::dump(record)};
+  return db_->put(row);
+}
+
+void RecordStore::flush_refused() {
+  while (!records_.empty()) {
     try {
-      exec(db_, kMigrations[v], path_);
-      exec(db_, ("PRAGMA user_version = " + std::to_string(v + 1)).c_str(), path_);
-      exec(db_, "COMMIT", path_);
-    } catch (...) {
-      sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
-      throw;
+      if (!put(json::parse(records_.front().text), false))
+        FLUORO_LOG(warn, db_->name() << ": record " << records_.front().id
+                                     << " was continued by another node: theirs is kept");
+    } catch (const std::exception&) {
+      return;  // still refused: it stays in memory
     }
+    bytes_ -= records_.front().text.size();
+    records_.pop_front();
   }
 }
 
@@ -201,32 +153,28 @@ void RecordStore::keep(const json& record) {
   Entry e{record.at("id").get<std::string>(), record.at("owner").get<std::string>(),
           protocol::dump(record), record_summary(record)};
   std::lock_guard lock(mutex_);
-  bool written = false;
-  if (db_) {
-    try {
-      Statement put(db_,
-                    "INSERT INTO records (id, owner, started, summary, record) VALUES "
-                    "(?1, ?2, ?3, ?4, ?5) ON CONFLICT (id) DO UPDATE SET owner = ?2, "
-                    "started = ?3, summary = ?4, record = ?5");
-      put.text(1, e.id);
-      put.text(2, e.owner);
-      put.text(3, record.at("started").get<std::string>());
-      put.text(4, protocol::dump(e.summary));
-      put.text(5, e.text);
-      if (sqlite3_step(put.s) != SQLITE_DONE) throw std::runtime_error(sqlite3_errmsg(db_));
-      written = true;
-    } catch (const std::exception& x) {
-      ++write_errors_;
-      FLUORO_LOG(error,
-                 path_ << ": record " << e.id << " not written (kept in memory): " << x.what());
-    }
-  }
   std::erase_if(records_, [&](const Entry& o) {
     if (o.id != e.id) return false;
     bytes_ -= o.text.size();
     return true;
   });
-  if (written) return;  // the database has it: memory holds only what it refused
+  if (db_) {
+    try {
+      if (!put(record, false))
+        FLUORO_LOG(warn, db_->name() << ": record " << e.id
+                                     << " was continued by another node: this node's end of it "
+                                        "is not written");
+      if (failing_) FLUORO_LOG(info, db_->name() << ": records are written again");
+      failing_ = false;
+      flush_refused();
+      return;  // the database has it: memory holds only what it refused
+    } catch (const std::exception& x) {
+      ++write_errors_;
+      failing_ = true;
+      FLUORO_LOG(error, db_->name() << ": record " << e.id
+                                    << " not written (kept in memory): " << x.what());
+    }
+  }
   bytes_ += e.text.size();
   records_.push_back(std::move(e));
   while (records_.size() > kMaxRecords || (bytes_ > kMaxBytes && records_.size() > 1)) {
@@ -235,18 +183,53 @@ void RecordStore::keep(const json& record) {
   }
 }
 
+RecordStore::Checkpoint RecordStore::checkpoint(const json& record,
+                                                const std::function<bool()>& still_live) {
+  if (!db_) return Checkpoint::written;
+  std::lock_guard lock(mutex_);
+  if (!still_live()) return Checkpoint::ended;
+  try {
+    const bool ours = put(record, true);
+    if (failing_) FLUORO_LOG(info, db_->name() << ": records are written again");
+    failing_ = false;
+    flush_refused();
+    return ours ? Checkpoint::written : Checkpoint::taken_over;
+  } catch (const std::exception& x) {
+    ++write_errors_;
+    if (!failing_)  // once until the database is back: this comes every second a session
+      FLUORO_LOG(error, db_->name() << ": live records not checkpointed: " << x.what());
+    failing_ = true;
+    return Checkpoint::failed;
+  }
+}
+
+std::optional<json> RecordStore::take_over(const std::string& id, const std::string& owner) {
+  if (!db_ || !plausible_id(id)) return std::nullopt;
+  std::lock_guard lock(mutex_);
+  try {
+    const auto row = db_->get(id);
+    if (!row || !row->live || row->owner != owner) return std::nullopt;
+    const auto taken = db_->take(id, holder_);
+    if (!taken) return std::nullopt;
+    return json::parse(taken->record);
+  } catch (const std::exception& x) {
+    FLUORO_LOG(error, db_->name() << ": record " << id << " not taken over: " << x.what());
+    throw std::runtime_error("the record database could not be asked for record " + id);
+  }
+}
+
 std::optional<RecordStore::Entry> RecordStore::find(const std::string& id) const {
   std::lock_guard lock(mutex_);
   for (const Entry& e : records_)
     if (e.id == id) return e;
-  if (!db_) return std::nullopt;
+  if (!db_ || !plausible_id(id)) return std::nullopt;
   try {
-    Statement q(db_, "SELECT owner, record, summary FROM records WHERE id = ?1");
-    q.text(1, id);
-    if (sqlite3_step(q.s) != SQLITE_ROW) return std::nullopt;
-    return Entry{id, q.column(0), q.column(1), json::parse(q.column(2))};
+    const auto row = db_->get(id);
+    if (!row) return std::nullopt;
+    return Entry{id, row->owner, row->record, json::parse(row->summary)};
   } catch (const std::exception& x) {
-    FLUORO_LOG(error, path_ << ": record " << protocol::printable(id) << " not read: " << x.what());
+    FLUORO_LOG(error,
+               db_->name() << ": record " << protocol::printable(id) << " not read: " << x.what());
     throw std::runtime_error("the record database could not be read");
   }
 }
@@ -261,15 +244,10 @@ std::vector<RecordStore::Entry> RecordStore::all(const std::optional<std::string
   }
   // The database's newest (the lines only), and those in memory it failed to take.
   try {
-    Statement q(db_, owner ? "SELECT id, owner, summary FROM records WHERE owner = ?1 "
-                             "ORDER BY seq DESC LIMIT ?2"
-                           : "SELECT id, owner, summary FROM records ORDER BY seq DESC LIMIT ?2");
-    if (owner) q.text(1, *owner);
-    sqlite3_bind_int64(q.s, 2, sqlite3_int64(kMaxRecords));
-    while (sqlite3_step(q.s) == SQLITE_ROW)
-      out.push_back({q.column(0), q.column(1), "", json::parse(q.column(2))});
+    for (RecordDb::Row& r : db_->list(owner, kMaxRecords))
+      out.push_back({r.id, r.owner, "", json::parse(r.summary)});
   } catch (const std::exception& x) {
-    FLUORO_LOG(error, path_ << ": records not listed: " << x.what());
+    FLUORO_LOG(error, db_->name() << ": records not listed: " << x.what());
     throw std::runtime_error("the record database could not be read");
   }
   std::reverse(out.begin(), out.end());

@@ -1,15 +1,19 @@
-// The records of sessions that ended (session/record.h), kept for GET /v1/records after their
-// session is gone. Without a state directory in memory, the newest kMaxRecords within kMaxBytes
-// of JSON (the oldest goes first); with one in the SQLite database DIR/records.sqlite3 (Debian
-// libsqlite3), where they outlive the process and take no memory. A database write that fails
-// (a full disk, a read-only file) is logged and counted, and the record is kept in memory
-// instead. Io threads; one leaf mutex (SQLite's calls are made under it).
+// The records of sessions (session/record.h), kept for GET /v1/records after their session is
+// gone, and the live sessions' checkpoints. Without a state directory or a database in memory
+// (ended records only), the newest kMaxRecords within kMaxBytes of JSON (the oldest goes
+// first); otherwise in a database (record_db.h: SQLite under --state-dir, or the PostgreSQL of
+// --database that nodes share), where they outlive the process and take no memory. A database
+// write that fails (a full disk, a server gone) is logged and counted, and an ended record is
+// kept in memory instead until the database takes it again. Io threads; one leaf mutex (the
+// database's calls are made under it).
 #pragma once
 
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <functional>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -19,20 +23,20 @@
 
 #include "fluoro/dicom/rdsr.h"
 
-struct sqlite3;
-
 namespace fluoro::server {
+
+class RecordDb;
 
 class RecordStore {
  public:
   static constexpr std::size_t kMaxRecords = 1000;  // in memory; and the most a list gives
   static constexpr std::size_t kMaxBytes = std::size_t(64) << 20;
-  static constexpr int kSchemaVersion = 1;  // PRAGMA user_version; migrations in records.cpp
 
-  // state_dir empty: memory only. Otherwise the folder is made if need be and the database
-  // opened (never through a symbolic link) and migrated. Throws std::runtime_error naming the
-  // file: not a database, a schema newer than this build's, a link, no permission.
-  explicit RecordStore(const std::string& state_dir = "");
+  // Both empty: memory only. Otherwise the database (RecordDb::open) is opened and migrated,
+  // or this throws std::runtime_error naming it: not a database, a schema newer than this
+  // build's, a link, no permission, a server that does not answer. `node` names this process
+  // as its rows' writer (with a random part: a restarted node is another writer).
+  RecordStore(const std::string& state_dir, const std::string& database, const std::string& node);
   ~RecordStore();
   RecordStore(const RecordStore&) = delete;
   RecordStore& operator=(const RecordStore&) = delete;
@@ -42,7 +46,17 @@ class RecordStore {
     std::string text;        // the record, as GET /v1/records/{id} answers it
     nlohmann::json summary;  // its line in GET /v1/records
   };
-  void keep(const nlohmann::json& record);
+  void keep(const nlohmann::json& record);  // an ended session's
+  // A live session's record, at most once a second (Server's checkpointer), written while
+  // still_live() says so under the store's lock (an ending session's final record, keep(),
+  // always comes after it). taken_over: the database refused it because another node took
+  // the record over (the session was continued there); failed: not written (counted).
+  enum class Checkpoint { written, taken_over, failed, ended };
+  Checkpoint checkpoint(const nlohmann::json& record, const std::function<bool()>& still_live);
+  // A live record's last checkpoint, taken over by this process for a session that continues
+  // it: owner's, live (its node gone without ending it). nullopt otherwise. Throws
+  // std::runtime_error when the database cannot be asked.
+  std::optional<nlohmann::json> take_over(const std::string& id, const std::string& owner);
   std::optional<Entry> find(const std::string& id) const;
   // The newest kMaxRecords, oldest first; only `owner`'s when given.
   std::vector<Entry> all(const std::optional<std::string>& owner = std::nullopt) const;
@@ -51,12 +65,14 @@ class RecordStore {
   std::uint64_t write_errors() const { return write_errors_; }
 
  private:
-  void migrate();  // under construction
+  bool put(const nlohmann::json& record, bool live);  // under mutex_; throws
+  void flush_refused();                               // under mutex_
   mutable std::mutex mutex_;
   std::deque<Entry> records_;  // in memory: all of them without a database, else its refusals
   std::size_t bytes_ = 0;
-  sqlite3* db_ = nullptr;
-  std::string path_;
+  std::unique_ptr<RecordDb> db_;
+  const std::string holder_;
+  bool failing_ = false;  // the last write failed (logged once until one succeeds)
   std::atomic<std::uint64_t> write_errors_{0};
 };
 

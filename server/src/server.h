@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -11,6 +12,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <boost/asio/io_context.hpp>
@@ -120,6 +122,13 @@ class Server {
   void load_volume(const Request& req, const Reply& reply);
   void upload_volume(const Request& req, const Reply& reply);
   std::string health() const;
+  // POST /v1/sessions?continues=ID: the record of a session lost with its node, taken over
+  // (records.h take_over); null for a session afresh (no such live record of this owner, or no
+  // database to ask). ApiError conflict when that session is live here.
+  std::shared_ptr<const Continued> continued(const Request& req);
+  // The live session `id` names (its id, or its record's: that of the session it continues),
+  // when `who` may see it.
+  std::shared_ptr<Session> session_for_record(const std::string& id, const Principal& who) const;
   // A session's record, live or kept after it ended, when `who` may see it (404 otherwise).
   std::string record_text(const std::string& id, const Principal& who) const;
   // GET /v1/records/{id}/rdsr: the record as a DICOM dose report, written on the DICOM thread.
@@ -141,7 +150,8 @@ class Server {
   TokenStore tokens_;         // read-only after construction
   mutable std::mutex mutex_;  // guards sessions_ (io threads: routes, sessions ending idle)
   std::map<std::string, std::shared_ptr<Session>> sessions_;
-  RecordStore records_{config_.state_dir};  // the ended sessions' records
+  // The sessions' records: the ended ones, and the live ones' checkpoints (checkpoint()).
+  RecordStore records_{config_.state_dir, config_.database, config_.node_id};
   // The Device Observer UID of this node's dose reports (the simulated X-ray system; new at
   // each start; an ended record keeps the one that made it).
   const std::string device_uid_ = dicom::new_uid();
@@ -169,6 +179,15 @@ class Server {
   std::shared_ptr<PacsSender> pacs_;
   // With --state-dir, the runs on disk under the same budget (session/run_store.h).
   std::shared_ptr<RunStore> run_store_;
+
+  // With a database: each second, the live sessions' records that changed go to it
+  // (RecordStore::checkpoint), so that a node lost loses at most a second of them. A thread of
+  // its own (a database may be slow); stopped first when the server goes.
+  void checkpoint_loop();
+  std::mutex checkpoint_mutex_;
+  std::condition_variable checkpoint_wake_;
+  bool checkpoint_stopping_ = false;  // under checkpoint_mutex_
+  std::thread checkpointer_;
 };
 
 // Serves HTTP and WebSocket on bind:port (port 0: an ephemeral one) on the io_context's

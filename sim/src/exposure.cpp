@@ -120,6 +120,18 @@ double dose_rate_mgy_min(const SessionState& s, const DoseRate& d) {
 
 double dose_rate_cap_mgy_min() { return kDoseRateCapMgyMin; }
 
+void ExposureMeter::carry(const Exposed& fluoroscopy, const Exposed& acquisition) {
+  std::lock_guard lock(mutex_);
+  for (const Exposed* e : {&fluoroscopy, &acquisition}) {
+    totals_.air_kerma_ugy += e->air_kerma_ugy;
+    totals_.dap_ugy_cm2 += e->dap_ugy_cm2;
+    totals_.pulses += e->pulses;
+    totals_.time_s += e->time_s;
+  }
+  totals_.fluoroscopy += fluoroscopy;
+  totals_.acquisition += acquisition;
+}
+
 ExposureMeter::Totals ExposureMeter::totals() const {
   std::lock_guard lock(mutex_);
   return totals_;

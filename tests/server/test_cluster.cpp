@@ -3,7 +3,11 @@
 #include <netinet/in.h>
 #include <sys/socket.h>
 
+#include <ctime>
+#include <set>
+
 #include "support/daemon.h"
+#include "support/postgres.h"
 
 namespace fluoro::test {
 namespace {
@@ -289,6 +293,131 @@ TEST(Cluster, AHostileProxyHeaderClosesOnlyItsConnection) {
 
 // Hostile input (issue 11, docs/SECURITY.md): each attack gets a definite, well-formed answer and
 // the daemon keeps serving.
+
+// The server's ISO 8601 UTC form ("2026-12-24T18:00:00.123Z"), which sorts as time does.
+std::string iso_of(std::chrono::system_clock::time_point t) {
+  const std::time_t secs = std::chrono::system_clock::to_time_t(t);
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[48];
+  const std::size_t n = std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(t.time_since_epoch()).count() % 1000;
+  std::snprintf(buf + n, sizeof buf - n, ".%03dZ", int(ms));
+  return buf;
+}
+
+// A node lost mid-run, nothing lost (issue 31): two nodes behind HAProxy share PostgreSQL; the
+// session's node is killed (SIGKILL) while it records its second run. Its client recreates the
+// session on the other node, which continues the same record: the dose and fluoroscopy time
+// of the lost part are within one checkpoint (a second of pulses) of the last truth read before
+// the kill, the finished run is there once, no run number twice, and the record ends on the
+// node that continued it with the same id.
+TEST(Cluster, ANodeKilledMidRunLosesNoRecord) {
+  if (!have_haproxy())
+    GTEST_SKIP() << "haproxy is not installed (scripts/install-deps.sh --test installs it)";
+  if (!have_postgres()) FAIL() << "postgresql is not installed (scripts/install-deps.sh --test)";
+  Postgres pg(scratch("pg-cluster"), 60000 + ::getpid() % 5000);
+  Daemon n1({"--node-id", "n1", "--database", pg.url(), "--state-dir", scratch("n1-state")},
+            scratch("n1"));
+  Daemon n2({"--node-id", "n2", "--database", pg.url(), "--state-dir", scratch("n2-state")},
+            scratch("n2"));
+  Proxy proxy({&n1, &n2}, {"n1", "n2"});
+  SessionClient::Options recreate;
+  recreate.recreate = true;
+  Collector c;
+  c.keep_payloads = false;
+  SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+  spec.stream = protocol::StreamMode::pedal;
+  spec.pedal = false;
+  SessionClient s(proxy.url(), spec, c.handlers(), recreate);
+  const std::string record_id = s.session_id();
+  const std::string lost_node = node_of(record_id);
+  Daemon& doomed = lost_node == "n1" ? n1 : n2;
+  const auto acked = [&](std::uint64_t seq) {
+    return c.wait_event([&](const protocol::Event& e) { return e.seq == seq; });
+  };
+  // Fluoroscopy, run 1 (finished), then run 2, killed half-way.
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{true})));
+  std::this_thread::sleep_for(600ms);
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{false})));
+  ASSERT_TRUE(acked(s.send(protocol::Record{true})));
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{true})));
+  std::this_thread::sleep_for(600ms);
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{false})));
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{true})));  // run 2
+  json truth;
+  for (int i = 0; i < 8; ++i) {  // 1.6 s of run 2: a checkpoint or more has it
+    truth = get_json(doomed.url(), "/v1/sessions/" + record_id + "/record");
+    std::this_thread::sleep_for(200ms);
+  }
+  const auto wall_kill = std::chrono::system_clock::now();
+  kill(doomed.pid(), SIGKILL);
+  ASSERT_TRUE(c.wait(
+      [&] {
+        return std::any_of(c.events.begin(), c.events.end(),
+                           [](auto& e) { return e.type == "recreated"; });
+      },
+      15s))
+      << "the client did not recreate its session";
+  ASSERT_NE(node_of(s.session_id()), lost_node);
+  const std::size_t frames = c.frame_count();
+  ASSERT_TRUE(c.wait([&] { return c.frames.size() >= frames + 10; })) << "no frames after";
+  ASSERT_TRUE(acked(s.send(protocol::Pedal{false})));
+  std::this_thread::sleep_for(200ms);
+  Daemon& survivor = lost_node == "n1" ? n2 : n1;
+  const json r = get_json(survivor.url(), "/v1/sessions/" + s.session_id() + "/record");
+  std::printf("truth before the kill: %d pulses, %.4f mGy; continued: %s\n",
+              truth["pulses"].get<int>(), truth["air_kerma_mgy"].get<double>(),
+              r.dump().substr(0, 400).c_str());
+  EXPECT_EQ(r["id"], record_id) << "the same record";
+  EXPECT_EQ(r["session"], s.session_id());
+  EXPECT_EQ(r["continued_from"], lost_node);
+  EXPECT_EQ(r["started"], truth["started"]);
+  EXPECT_EQ(r["dicom"]["study_uid"], truth["dicom"]["study_uid"]);
+  // The lost part: the events that began before the kill.
+  const std::string kill_iso = iso_of(wall_kill);
+  double lost_pulses = 0, lost_kerma = 0, lost_time = 0;
+  for (const json& e : r["events"])
+    if (e["started"].get<std::string>() < kill_iso) {
+      lost_pulses += e["pulses"].get<double>();
+      lost_kerma += e["air_kerma_mgy"].get<double>();
+      lost_time += e["time_s"].get<double>();
+    }
+  const double truth_pulses = truth["pulses"].get<double>();
+  // Within one checkpoint (a second: 20 pulses) of the truth, which was read up to 200 ms (4
+  // pulses) before the kill.
+  EXPECT_GE(lost_pulses, truth_pulses - 20 - 1) << r["events"];
+  EXPECT_LE(lost_pulses, truth_pulses + 4 + 1) << r["events"];
+  const double per_pulse = truth["air_kerma_mgy"].get<double>() / truth_pulses;
+  EXPECT_NEAR(lost_kerma, lost_pulses * per_pulse, 1e-6 * lost_pulses);
+  EXPECT_NEAR(lost_time, lost_pulses / 20, 1e-9);
+  // The totals go on from the lost part's: every pulse counted once.
+  double all = 0;
+  for (const json& e : r["events"]) all += e["pulses"].get<double>();
+  EXPECT_EQ(all, r["pulses"].get<double>());
+  EXPECT_GT(r["pulses"].get<double>(), lost_pulses) << "no pulses counted after the recreation";
+  // Run 1 finished before the kill: there once; run 2 (cut by the kill) after it; the new
+  // node's runs numbered on. No number twice.
+  std::set<int> numbers;
+  for (const json& run : r["runs"]) EXPECT_TRUE(numbers.insert(run["run"].get<int>()).second);
+  ASSERT_GE(r["runs"].size(), 2u) << r["runs"];
+  EXPECT_EQ(r["runs"][0]["run"], 1);
+  EXPECT_EQ(r["runs"][0]["frames"], truth["runs"][0]["frames"]);
+  EXPECT_EQ(r["runs"][0]["recorded_on"], lost_node);
+  EXPECT_EQ(r["runs"][1]["run"], 2);
+  // Ended on the survivor: the same record id, through the proxy (its prefix names the dead
+  // node, so HAProxy balances it to the live one).
+  s.close();
+  ASSERT_EQ(
+      http_request(proxy.url(), "DELETE", "/v1/sessions/" + s.session_id(), "", "", 10.0).status,
+      204);
+  const json ended = get_json(proxy.url(), "/v1/records/" + record_id);
+  EXPECT_EQ(ended["live"], false);
+  EXPECT_GE(ended["pulses"].get<int>(), r["pulses"].get<int>());
+  EXPECT_EQ(pg.sql("SELECT count(*), bool_or(live) FROM records WHERE id = '" + record_id + "'"),
+            "1|f");
+}
 
 }  // namespace
 }  // namespace fluoro::test

@@ -260,7 +260,7 @@ TEST(Records, AHostileStateDirIsRefusedAtTheStartByName) {
                             .c_str()),
             0);
   why = refused(newer);
-  EXPECT_NE(why.find("its schema is version 99, newer than this fluorod's 1"), std::string::npos)
+  EXPECT_NE(why.find("its schema is version 99, newer than this fluorod's 2"), std::string::npos)
       << why;
 }
 

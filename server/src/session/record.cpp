@@ -1,6 +1,8 @@
 #include "record.h"
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <ctime>
 #include <map>
 
@@ -34,15 +36,76 @@ json run_fields(const Recorder::Summary& r) {
           {"rows", r.rows}};
 }
 
-SessionRecord::SessionRecord(std::string id, std::string owner, std::string volume,
-                             dicom::Identity identity)
-    : id_(std::move(id)),
+namespace {
+
+// iso_utc's text back ("2026-12-24T18:00:00.123Z"); throws std::invalid_argument otherwise.
+std::chrono::system_clock::time_point parse_iso_utc(const std::string& t) {
+  std::tm tm{};
+  int ms = 0;
+  char z = 0;
+  if (t.size() != 24 ||
+      std::sscanf(t.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d.%3d%c", &tm.tm_year, &tm.tm_mon, &tm.tm_mday,
+                  &tm.tm_hour, &tm.tm_min, &tm.tm_sec, &ms, &z) != 8 ||
+      z != 'Z')
+    throw std::invalid_argument("not an ISO 8601 UTC time: " + t);
+  tm.tm_year -= 1900;
+  tm.tm_mon -= 1;
+  return std::chrono::system_clock::from_time_t(timegm(&tm)) + std::chrono::milliseconds(ms);
+}
+
+sim::ExposureMeter::Exposed exposed(const json& j) {
+  sim::ExposureMeter::Exposed e;
+  e.time_s = j.at("time_s").get<double>();
+  e.pulses = j.at("pulses").get<std::uint64_t>();
+  e.air_kerma_ugy = j.at("air_kerma_mgy").get<double>() * 1000;
+  e.dap_ugy_cm2 = j.at("dap_gy_cm2").get<double>() * 1e6;
+  if (!std::isfinite(e.time_s + e.air_kerma_ugy + e.dap_ugy_cm2) || e.time_s < 0 ||
+      e.air_kerma_ugy < 0 || e.dap_ugy_cm2 < 0)
+    throw std::invalid_argument("a dose that is not one");
+  return e;
+}
+
+}  // namespace
+
+Continued::Continued(std::shared_ptr<const json> r) : record(std::move(r)) {
+  const json& j = *record;
+  id = j.at("id").get<std::string>();
+  const json& d = j.at("dicom");
+  identity.patient_name = d.at("patient_name").get<std::string>();
+  identity.patient_id = d.at("patient_id").get<std::string>();
+  identity.birth_date = d.at("birth_date").get<std::string>();
+  identity.sex = d.at("sex").get<std::string>();
+  identity.study_uid = d.at("study_uid").get<std::string>();
+  fluoroscopy = exposed(j.at("fluoroscopy"));
+  acquisition = exposed(j.at("acquisition"));
+  for (const json& run : j.at("runs")) runs = std::max(runs, run.at("run").get<int>());
+  if (runs < 0 || runs > 1000000) throw std::invalid_argument("a run number out of range");
+  started = parse_iso_utc(j.at("started").get<std::string>());
+  for (const char* k : {"events", "devices"})
+    if (!j.at(k).is_array()) throw std::invalid_argument(std::string(k) + " is not a list");
+  if (!j.at("contrast").at("vessels").is_array())
+    throw std::invalid_argument("contrast.vessels is not a list");
+  (void)d.at("report_series_uid").get<std::string>();
+  (void)d.at("report_sop_uid").get<std::string>();
+}
+
+SessionRecord::SessionRecord(std::string session, std::string owner, std::string volume,
+                             dicom::Identity identity, std::shared_ptr<const Continued> before)
+    : id_(before ? before->id : session),
+      session_(std::move(session)),
       owner_(std::move(owner)),
       volume_(std::move(volume)),
       identity_(std::move(identity)),
+      before_(std::move(before)),
       report_series_uid_(dicom::new_uid()),
       report_sop_uid_(dicom::new_uid()),
-      started_(std::chrono::system_clock::now()) {}
+      started_(std::chrono::system_clock::now()) {
+  if (!before_) return;  // else the same dose report and start as the part it continues
+  const json& d = before_->record->at("dicom");
+  report_series_uid_ = d.at("report_series_uid").get<std::string>();
+  report_sop_uid_ = d.at("report_sop_uid").get<std::string>();
+  started_ = before_->started;
+}
 
 void SessionRecord::pulsed(const sim::SessionState& s, const Exposed& e) {
   if (e.pulses == 0) return;
@@ -133,6 +196,73 @@ json dose_json(const sim::ExposureMeter::Exposed& e) {
           {"dap_gy_cm2", e.dap_ugy_cm2 / 1e6}};
 }
 
+// The part a session continues (b, its last checkpoint) before its own part (j): events and
+// runs first, its own numbered on from them (the recorder numbers its runs on already), the
+// contrast per vessel and the devices joined, within the same bounds as one part's. The dose
+// totals are the exposure meter's, which carried b's on (ExposureMeter::carry).
+void carry_on(json& j, const json& b) {
+  const auto omitted = [](const json& r, const char* k) { return r.at(k).get<std::uint64_t>(); };
+  const std::uint64_t events_before = b.at("events").size() + omitted(b, "events_omitted");
+  json events = b.at("events");
+  for (json& e : j.at("events")) {
+    e["event"] = e.at("event").get<std::uint64_t>() + events_before;
+    events.push_back(std::move(e));
+  }
+  std::uint64_t events_omitted = omitted(j, "events_omitted") + omitted(b, "events_omitted");
+  for (; events.size() > SessionRecord::kMaxEvents; ++events_omitted)
+    events.erase(events.end() - 1);
+  j["events"] = std::move(events);
+  j["events_omitted"] = events_omitted;
+  // Its runs' frames stayed on the node that recorded them (or went to the PACS).
+  json runs = b.at("runs");
+  for (json& r : runs) {
+    r["recorded_on"] = r.value("recorded_on", b.at("node"));
+    r["stored"] = false;
+    r["dicom"] = nullptr;
+  }
+  for (json& r : j.at("runs")) runs.push_back(std::move(r));
+  j["runs"] = std::move(runs);
+  for (const char* part : {"fluoroscopy", "acquisition"})
+    j[part]["events"] = j[part].at("events").get<int>() + b.at(part).at("events").get<int>();
+  j["acquisition"]["runs"] = j["runs"].size();
+  json& contrast = j["contrast"];
+  json vessels = b.at("contrast").at("vessels");
+  for (const json& v : contrast.at("vessels")) {
+    auto same = std::find_if(vessels.begin(), vessels.end(),
+                             [&](const json& o) { return o.at("label") == v.at("label"); });
+    if (same == vessels.end()) {
+      vessels.push_back(v);
+      continue;
+    }
+    for (const char* k : {"ml", "iodine_mg"})
+      (*same)[k] = same->at(k).get<double>() + v.at(k).get<double>();
+    (*same)["injections"] = same->at("injections").get<int>() + v.at("injections").get<int>();
+  }
+  double ml = 0, iodine = 0;
+  int injections = 0;
+  for (const json& v : vessels) {
+    ml += v.at("ml").get<double>();
+    iodine += v.at("iodine_mg").get<double>();
+    injections += v.at("injections").get<int>();
+  }
+  contrast = {{"ml", ml}, {"iodine_mg", iodine}, {"injections", injections}, {"vessels", vessels}};
+  json devices = b.at("devices");
+  std::uint64_t devices_omitted = omitted(j, "devices_omitted") + omitted(b, "devices_omitted");
+  for (const json& d : j.at("devices")) {
+    if (std::any_of(devices.begin(), devices.end(), [&](const json& o) {
+          return o.at("id") == d.at("id") && o.at("kind") == d.at("kind");
+        }))
+      continue;
+    if (devices.size() >= SessionRecord::kMaxDevices)
+      ++devices_omitted;
+    else
+      devices.push_back(d);
+  }
+  j["devices"] = std::move(devices);
+  j["devices_omitted"] = devices_omitted;
+  j["continued_from"] = b.at("node");  // the node it ran on before (its last checkpoint's)
+}
+
 }  // namespace
 
 json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
@@ -212,7 +342,7 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
   acquisition["runs"] = runs.size();
   json j = {
       {"id", id_},
-      {"session", id_},
+      {"session", session_},
       {"owner", owner_},
       {"volume", volume_},
       {"started", iso_utc(started_)},
@@ -243,6 +373,7 @@ json SessionRecord::to_json(const sim::ExposureMeter::Totals& totals,
   j["pulses"] = totals.pulses;
   j["air_kerma_mgy"] = totals.air_kerma_ugy / 1000.0;
   j["dap_gy_cm2"] = totals.dap_ugy_cm2 / 1e6;
+  if (before_) carry_on(j, *before_->record);
   return j;
 }
 

@@ -8,6 +8,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -23,6 +24,20 @@
 
 namespace fluoro::server {
 
+// An earlier part of a session: another node's last checkpoint of its record (records.h,
+// take_over), its node lost. A session that continues it keeps its id, and carries its totals,
+// events, runs, contrast and devices on. Read whole at the start: a checkpoint that is not a
+// record's throws (nlohmann::json's exceptions, std::invalid_argument).
+struct Continued {
+  explicit Continued(std::shared_ptr<const nlohmann::json> record);
+  std::shared_ptr<const nlohmann::json> record;
+  std::string id;            // the record's: the continuing session's record keeps it
+  dicom::Identity identity;  // its runs' patient and study
+  sim::ExposureMeter::Exposed fluoroscopy, acquisition;
+  int runs = 0;  // the highest run number it made
+  std::chrono::system_clock::time_point started;
+};
+
 class SessionRecord {
  public:
   using Exposed = sim::ExposureMeter::Exposed;
@@ -31,7 +46,11 @@ class SessionRecord {
 
   // identity: the patient and study of the session's runs (Recorder::identity), which its
   // dose report shares.
-  SessionRecord(std::string id, std::string owner, std::string volume, dicom::Identity identity);
+  // `before`: the part it continues, listed first, whose record id it keeps (else the
+  // session's id is the record's).
+  SessionRecord(std::string session, std::string owner, std::string volume,
+                dicom::Identity identity, std::shared_ptr<const Continued> before = nullptr);
+  const std::string& id() const { return id_; }
 
   // Strand: pulses at state s gave e (ExposureMeter::pulse). A new event begins when the kind
   // changes (recording or not, another run), after the beam went off, or after a gap of over a
@@ -67,10 +86,11 @@ class SessionRecord {
     std::string id, kind, first_used;
   };
 
-  const std::string id_, owner_, volume_;
+  const std::string id_, session_, owner_, volume_;
   const dicom::Identity identity_;
-  const std::string report_series_uid_, report_sop_uid_;  // the dose report's, once ended
-  const std::chrono::system_clock::time_point started_;
+  const std::shared_ptr<const Continued> before_;
+  std::string report_series_uid_, report_sop_uid_;  // the dose report's, once ended
+  std::chrono::system_clock::time_point started_;
   mutable std::mutex mutex_;
   std::vector<Event> events_;
   std::uint64_t events_omitted_ = 0;

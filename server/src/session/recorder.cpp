@@ -37,11 +37,12 @@ struct Recorder::Stored {
 };
 
 Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity,
-                   std::shared_ptr<RunStore> store, std::string session)
+                   std::shared_ptr<RunStore> store, std::string session, int runs_before)
     : budget_(std::move(budget)),
       store_(std::move(store)),
       session_(std::move(session)),
-      identity_(std::move(identity)) {
+      identity_(std::move(identity)),
+      next_run_(runs_before + 1) {
   if (identity_.study_uid.empty()) identity_.study_uid = dicom::new_uid();
 }
 

@@ -49,8 +49,11 @@ class Recorder {
 
   // `identity`: whose runs these are (sim::run_identity); the study UID is the recorder's own.
   // `store`: where the frames go (null: memory), under the name `session`.
+  // `runs_before`: the runs an earlier part of the session made (a record continued): this
+  // one's are numbered after them.
   explicit Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity = {},
-                    std::shared_ptr<RunStore> store = nullptr, std::string session = "");
+                    std::shared_ptr<RunStore> store = nullptr, std::string session = "",
+                    int runs_before = 0);
   ~Recorder();
   Recorder(const Recorder&) = delete;
   Recorder& operator=(const Recorder&) = delete;

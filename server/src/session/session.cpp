@@ -26,7 +26,8 @@ double seconds(Session::Clock::duration d) { return std::chrono::duration<double
 }  // namespace
 
 Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
-                 sim::SessionState initial, std::string owner)
+                 sim::SessionState initial, std::string owner,
+                 const std::shared_ptr<const Continued>& before)
     : id_(std::move(id)),
       deps_(std::move(deps)),
       owner_(std::move(owner)),
@@ -39,13 +40,16 @@ Session::Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistr
       viewers_(deps_.limits.max_connections),
       injections_(volume_id_, volume_->entry().labels, volume_->entry().label_names,
                   volume_->entry().vessels),
-      recorder_(deps_.recording,
-                sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
-                    .value_or(dicom::Identity{}),
-                deps_.runs, id_),
-      record_(id_, owner_, volume_id_, recorder_.identity()),
+      recorder_(
+          deps_.recording,
+          before ? before->identity
+                 : sim::run_identity(volume_->entry().volume->patient, deps_.runs_patient_identity)
+                       .value_or(dicom::Identity{}),
+          deps_.runs, before ? before->id : id_, before ? before->runs : 0),
+      record_(id_, owner_, volume_id_, recorder_.identity(), before),
       scheduler_(deps_.demand, deps_.quality_memory, this) {
   if (state_.recording()) state_.take = 1;
+  if (before) exposure_.carry(before->fluoroscopy, before->acquisition);
   record_.devices(state_);
 }
 
@@ -302,6 +306,7 @@ std::string Session::describe() const {
       if (d["id"] == l.id) d["lumen_contrast_mg_ml"] = l.mg_ml;
   j.update(json{
       {"id", id_},
+      {"record_id", record_.id()},  // a recreated session continues it: POST ...?continues=
       {"last_seq", s.last_seq},
       {"connections", subs},
       {"frames_rendered", frames_rendered_.load()},

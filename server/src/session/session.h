@@ -78,8 +78,10 @@ class Session : public std::enable_shared_from_this<Session> {
  public:
   using Clock = std::chrono::steady_clock;
   // owner: the principal's name (auth.h) that created it; others (but operators) never see it.
+  // before: the earlier part of the session it continues (its node lost; record.h).
   Session(std::string id, SessionDeps deps, std::shared_ptr<VolumeRegistry::Lease> volume,
-          sim::SessionState initial, std::string owner = "");
+          sim::SessionState initial, std::string owner = "",
+          const std::shared_ptr<const Continued>& before = nullptr);
   ~Session();
 
   void start();                          // begins ticking
@@ -126,8 +128,11 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string& owner() const { return owner_; }
   const std::string& volume_id() const { return volume_id_; }
   int subscribers() const { return viewers_.count(); }
-  std::string describe() const;   // JSON: settings, counters, injections
-  nlohmann::json record() const;  // its record (record.h), live or ended
+  std::string describe() const;                 // JSON: settings, counters, injections
+  nlohmann::json record() const;                // its record (record.h), live or ended
+  bool live() const { return record_.live(); }  // not stopped yet
+  // Its record's id: its own, or that of the session it continues (record.h).
+  const std::string& record_id() const { return record_.id(); }
   const Recorder& runs() const { return recorder_; }
   // Whether run `r` of the list is still growing (the session records into it now).
   bool recording_into(const Recorder::Summary& r) const;

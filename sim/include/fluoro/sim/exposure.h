@@ -57,6 +57,9 @@ class ExposureMeter {
     ScatterEstimate scatter;  // the scatter model's last frame (zero while it is off)
   };
   Totals totals() const;
+  // Dose an earlier part of the session gave (its record's totals, continued on another node):
+  // added to the totals, as if pulsed here.
+  void carry(const Exposed& fluoroscopy, const Exposed& acquisition);
 
  private:
   struct Key {
