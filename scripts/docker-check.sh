@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The container check (not in CI: it needs Docker and about 15 minutes on 2 cores). Starts
 # dockerd if it is not running, makes the debian:12-slim base image with debootstrap when there
-# is none (no registry here), builds the CPU image and the HAProxy image, starts compose.yaml
-# (two nodes and HAProxy, published on 127.0.0.1:8080, a token made for the run), then checks:
-# health, a session created and streamed through HAProxy with the token, a request without the
-# token refused, a node killed and a new session on the other. Prints the image size.
+# is none (no registry here), builds the CPU, HAProxy, PostgreSQL and Orthanc images, starts
+# compose.yaml (two nodes and HAProxy, published on 127.0.0.1:8080, a token and a database
+# password made for the run), then checks: health, a session created and streamed through
+# HAProxy with the token, a request without the token refused, a node killed and a new session
+# on the other, the lost session's record read from PostgreSQL, and an ended session's dose
+# report in Orthanc. Prints the image size.
 #   bash scripts/docker-check.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,6 +32,8 @@ fi
 t0=$(date +%s)
 docker build --network host -q -f docker/Dockerfile.cpu -t fluorod:cpu . > /dev/null
 docker build --network host -q -f docker/Dockerfile.haproxy -t fluoro-haproxy . > /dev/null
+docker build --network host -q -f docker/Dockerfile.postgres -t fluoro-postgres . > /dev/null
+docker build --network host -q -f docker/Dockerfile.orthanc -t fluoro-orthanc . > /dev/null
 echo "docker-check: images built in $(( $(date +%s) - t0 )) s; fluorod:cpu is $(docker image inspect fluorod:cpu --format '{{.Size}}' | awk '{printf "%.0f MB", $1/1e6}')"
 work=$(mktemp -d)
 umask 077
@@ -37,6 +41,11 @@ head -c 24 /dev/urandom | base64 | tr -d '/+=' > "$work/tokens.txt"
 chmod 644 "$work/tokens.txt"   # read by the non-root user in the container
 token=$(cat "$work/tokens.txt")
 export FLUORO_TOKEN_FILE="$work/tokens.txt"
+pw=$(head -c 18 /dev/urandom | base64 | tr -d '/+=')
+echo "$pw" > "$work/db-password.txt"
+echo "{\"database\": \"postgresql://fluoro:$pw@postgres:5432/fluoro\"}" > "$work/database.json"
+chmod 644 "$work/db-password.txt" "$work/database.json"
+export FLUORO_DB_PASSWORD_FILE="$work/db-password.txt" FLUORO_DATABASE_FILE="$work/database.json"
 compose=(docker-compose -p fluorocheck -f docker/compose.yaml)
 trap '"${compose[@]}" down -t 2 > /dev/null 2>&1 || true; rm -rf "$work"' EXIT
 "${compose[@]}" up -d --no-build
@@ -59,4 +68,18 @@ sleep 2
 other=$(curl -sf -H "Authorization: Bearer $token" -XPOST http://127.0.0.1:8080/v1/sessions -d '{"fps":5}' | sed -n 's/.*"id":"\([^"]*\)".*/\1/p')
 [ -n "$other" ] && [ "${other:0:2}" != "${id:0:2}" ] || { echo "docker-check: no session on the surviving node ($other)"; exit 1; }
 echo "docker-check: $node killed; new session $other on the other node; health $(curl -s http://127.0.0.1:8080/healthz | head -c 60)..."
+# The killed node's session: its record's last checkpoint, from PostgreSQL through the other.
+live=$(curl -sf -H "Authorization: Bearer $token" "http://127.0.0.1:8080/v1/records/$id" | grep -o '"live":[a-z]*' || true)
+[ "$live" = '"live":true' ] || { echo "docker-check: the lost session's record is not in the database ($live)"; exit 1; }
+echo "docker-check: the lost session's record read from PostgreSQL through the surviving node"
+curl -sf -H "Authorization: Bearer $token" -XDELETE "http://127.0.0.1:8080/v1/sessions/$other" > /dev/null
+# Its dose report goes to Orthanc by STOW-RS (the only node left answers /metrics).
+sent=0
+for _ in $(seq 30); do
+  sent=$(curl -sf -H "Authorization: Bearer $token" http://127.0.0.1:8080/metrics | sed -n 's/^fluoro_pacs_sent_total \([0-9]*\).*/\1/p')
+  [ "${sent:-0}" -gt 0 ] && break
+  sleep 1
+done
+[ "${sent:-0}" -gt 0 ] || { echo "docker-check: the ended session's dose report did not reach Orthanc"; exit 1; }
+echo "docker-check: the ended session's dose report is in Orthanc"
 echo "docker-check: passed"
