@@ -23,7 +23,7 @@ double nist_mu_per_mm(const char* name, double kev) {
   }
   const double density = c->density;
   FreeCompoundDataNIST(c);
-  return detail::xrl_call(name, CS_Total_CP, name, kev) * density / 10.0;  // cm^-1 -> mm^-1
+  return detail::xrl_compound(CS_Total_CP, name, kev) * density / 10.0;  // cm^-1 -> mm^-1
 }
 
 void check_kev(double kev, const char* what) {

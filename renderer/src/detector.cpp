@@ -201,13 +201,13 @@ double water_equivalent_mm(const Spectrum& s, double transmission) {
     throw std::invalid_argument("transmission must be within (0, 1] (got " +
                                 std::to_string(transmission) + ")");
   // Water's mu (1/mm, xraylib's NIST compound) at the spectrum's energies. A session asks every
-  // frame with the same few spectra, and xraylib parses the compound on each call: kept per
-  // thread for the last energy grid seen.
+  // frame with the same few spectra: kept per thread for the last energy grid seen (the
+  // memo's lock and lookups are then not paid every frame).
   thread_local std::vector<double> kev_seen, mu;
   if (kev_seen != s.kev) {
     mu.resize(s.kev.size());
     for (std::size_t b = 0; b < s.kev.size(); ++b)
-      mu[b] = detail::xrl_call("water", CS_Total_CP, "Water, Liquid", s.kev[b]) / 10.0;
+      mu[b] = detail::xrl_compound(CS_Total_CP, "Water, Liquid", s.kev[b]) / 10.0;
     kev_seen = s.kev;
   }
   auto through = [&](double mm) {
@@ -317,7 +317,7 @@ AbcState abc_step(const AbcState& now, double measured, double target, const Abc
 namespace {
 // Air's mass energy-absorption coefficient, cm^2/g (xraylib).
 double air_mu_en(double kev) {
-  return detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", kev);
+  return detail::xrl_compound(CS_Energy_CP, "Air, Dry (near sea level)", kev);
 }
 
 }  // namespace
@@ -333,8 +333,7 @@ double hvl_mm_al(const Spectrum& s) {
   std::vector<double> weight(s.kev.size()), mu(s.kev.size());  // kerma per bin, Al's mu (1/mm)
   for (std::size_t b = 0; b < s.kev.size(); ++b) {
     const double e = s.kev[b];
-    weight[b] =
-        s.fluence[b] * e * detail::xrl_call("air", CS_Energy_CP, "Air, Dry (near sea level)", e);
+    weight[b] = s.fluence[b] * e * air_mu_en(e);
     mu[b] = detail::xrl_call("Al", CS_Total, 13, e) * 2.699 / 10.0;
   }
   auto kerma = [&](double mm) {

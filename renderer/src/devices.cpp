@@ -80,8 +80,7 @@ double mass_attenuation(const DeviceMaterial& m, double kev) {
   // Iodine is the spectrum's own iodine (element 53), so a lumen and a vessel agree exactly.
   if (m.name == kLumenIodine) return mass_attenuation(Material::iodine, kev);
   double sum = 0;
-  for (const auto& [part, w] : m.parts)
-    sum += w * detail::xrl_call(part, CS_Total_CP, part.c_str(), kev);
+  for (const auto& [part, w] : m.parts) sum += w * detail::xrl_compound(CS_Total_CP, part, kev);
   return sum;
 }
 

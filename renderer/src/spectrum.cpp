@@ -12,7 +12,7 @@ namespace fluoro {
 namespace {
 
 double compound_mu_rho(const char* nist_name, double kev) {
-  return detail::xrl_call(nist_name, CS_Total_CP, nist_name, kev);
+  return detail::xrl_compound(CS_Total_CP, nist_name, kev);
 }
 
 double element_mu_rho(int z, double kev) {

@@ -2,6 +2,8 @@
 // blur keeps the mean, dose scales as it must, bad settings are refused naming the field.
 #include <gtest/gtest.h>
 
+#include <malloc.h>
+
 #include <cmath>
 
 #include "fluoro/renderer/attenuation.h"
@@ -81,6 +83,25 @@ TEST(Detector, DoseScalesWithCurrentPulseAndDistance) {
 // 0.467 by TASMIP's (Boone and Seibert, Med. Phys. 24 (1997) 1661): 7 % above, as the anode's
 // self-filtration that gives the IEC HVLs below hardens the beam the copper sees (without it,
 // 0.456).
+// xraylib 4.1 leaks about 32 bytes on each compound call with a NIST name; a session's dose
+// model made 175 of them, the 5.6 KiB every session left behind (issue 31's churn). The
+// physics asks each compound and energy of xraylib once: a thousand sessions' dose models
+// (the tube output, the HVL, the water-equivalent thickness) take no heap.
+TEST(Detector, TheDoseModelAskedAgainTakesNoMemory) {
+  const TubeSettings t{80, 2.5, 0.1, 1.0};
+  const Spectrum s = Spectrum::tube(t);
+  const auto model = [&] {
+    return dose_per_frame(s, t, Exposure{}, 1100, 750, 0.09, 90000).kerma_irp_ugy + hvl_mm_al(s) +
+           water_equivalent_mm(s, 0.1);
+  };
+  const double first = model();
+  const std::size_t before = mallinfo2().uordblks;
+  for (int i = 0; i < 1000; ++i) ASSERT_EQ(model(), first);
+  const double grown = double(mallinfo2().uordblks) - double(before);
+  std::printf("heap after 1000 dose models: %+.0f bytes (9 MB when each asked xraylib)\n", grown);
+  EXPECT_LT(grown, 64 * 1024);
+}
+
 TEST(Detector, TheTubeOutputFollowsTheFiltration) {
   EXPECT_NEAR(tube_output_ugy_per_mas({80, 2.5, 0, 1.0}), 50.0, 1e-9);
   EXPECT_NEAR(tube_output_ugy_per_mas({100, 2.5, 0, 1.0}), 50.0 * 1.5625, 1e-9);  // kVp^2
