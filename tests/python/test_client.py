@@ -17,6 +17,7 @@ import math
 import os
 import pathlib
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -126,11 +127,12 @@ class GatedClient(Client):
         self.deleted_ids: list[str] = []
         self.deleted = threading.Event()
 
-    def create_session(self, spec: dict[str, Any] | None = None) -> dict[str, Any]:
+    def create_session(self, spec: dict[str, Any] | None = None,
+                       continues: str | None = None) -> dict[str, Any]:
         if self.armed:
             self.entered.set()
             self.release.wait(10)
-        created = super().create_session(spec)
+        created = super().create_session(spec, continues)
         self.created_ids.append(created["id"])
         return created
 
@@ -480,6 +482,53 @@ class ClientTest(SessionTest):
         print("\n" + run.stdout.strip())
         self.assertIn("6 steps", run.stdout)
         self.assertIn("observation float32 (32, 32)", run.stdout)
+
+
+class CrashTest(unittest.TestCase):
+    """fluorod killed (SIGKILL) under a session and started again on its port and --state-dir:
+    the recreating client continues the session's record from its last checkpoint."""
+
+    def test_a_session_recreated_after_a_crash_continues_its_record(self) -> None:
+        with socket.socket() as probe:  # a port to come back on
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        state = tempfile.TemporaryDirectory(prefix="fluoro-pytest-state-")
+        self.addCleanup(state.cleanup)
+        args = [*DAEMON_ARGS, "--state-dir", state.name, "--port", str(port)]
+        first = start(args)
+        client = Client(first.url)
+        s = Session(client, WIDE, recreate=True, give_up_s=20)
+        second = None
+        try:
+            s.next_frame()
+            time.sleep(2.5)  # pulses, and a checkpoint of them
+            old = s.id
+            before = client.record(old)
+            self.assertGreater(before["pulses"], 20)
+            first.proc.kill()
+            first.proc.wait()
+            first.dir.cleanup()
+            second = start(args)
+            self.assertEqual(s.wait_event("recreated", timeout_s=20)["was"], old)
+            self.assertNotEqual(s.id, old)
+            self.assertEqual(s.info()["record_id"], old)
+            s.next_frame()
+            time.sleep(0.5)  # ten more pulses
+            r = client.record(old)
+            self.assertEqual((r["id"], r["session"], r["live"]), (old, s.id, True))
+            self.assertEqual(r["started"], before["started"])
+            self.assertEqual(r["continued_from"], "")  # no --node-id
+            # The pulses before the kill, within a checkpoint (a second: 20), then more.
+            lost = sum(e["pulses"] for e in r["events"]
+                       if e["started"] < before["events"][-1]["ended"])
+            self.assertGreaterEqual(lost, before["pulses"] - 21)
+            self.assertGreater(r["pulses"], lost)
+        finally:
+            s.close()
+            if second is not None:
+                with contextlib.suppress(FluoroError):
+                    client.delete_session(s.id)
+                stop(second)
 
 
 class RateLimitTest(unittest.TestCase):
