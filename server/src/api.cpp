@@ -477,8 +477,8 @@ void Server::route(const Request& req, const Reply& counted) {
     case Handler::record_run:
       return download_record_run(p[0], p[1], req.who, counted);
     case Handler::records: {
-      // The live sessions' records, then the ended ones (a session ended meanwhile is in both:
-      // its ended line wins).
+      // The stored records (ended ones, and other nodes' live checkpoints), then this node's
+      // live sessions' (a session ended meanwhile is in both: its ended line wins).
       std::vector<std::shared_ptr<Session>> live;
       {
         std::lock_guard lock(mutex_);
@@ -492,7 +492,10 @@ void Server::route(const Request& req, const Reply& counted) {
       const bool all = req.who.role == Role::operator_;
       for (const RecordStore::Entry& e :
            records_.all(all ? std::nullopt : std::optional<std::string>(req.who.name))) {
-        lines.erase(e.id);
+        // A session live here has its checkpoint there too, a second older than its line.
+        const auto here = lines.find(e.id);
+        if (here != lines.end() && e.summary.value("live", false)) continue;
+        if (here != lines.end()) lines.erase(here);
         list.push_back(e.summary);
       }
       for (auto& [id, line] : lines) list.push_back(std::move(line));

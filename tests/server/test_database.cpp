@@ -60,6 +60,15 @@ TEST(Database, NodesShareTheRecordsAndTheLiveOnesWithinASecond) {
   EXPECT_EQ(seen["node"], "a");
   EXPECT_DOUBLE_EQ(seen["air_kerma_mgy"].get<double>(), truth["air_kerma_mgy"].get<double>());
   EXPECT_EQ(seen["events"].size(), 1u);
+  // Node a lists its live session once: its own line, not its checkpoint beside it.
+  int lines = 0;
+  const json on_a = get_json(a.url(), "/v1/records");
+  for (const json& line : on_a["records"])
+    if (line["id"] == id) {
+      ++lines;
+      EXPECT_EQ(line["pulses"], truth["pulses"]);
+    }
+  EXPECT_EQ(lines, 1) << on_a;
   s.close();
   ASSERT_EQ(http_request(a.url(), "DELETE", "/v1/sessions/" + id, "", "", 5.0).status, 204);
   // Ended: b has the final record, the same as a's, and lists it.
