@@ -33,16 +33,24 @@ sim::SessionState Server::initial_state(const protocol::SessionSpec& spec,
   return s;
 }
 
+namespace {
+
+// POST ...?continues=ID of a record a session here has.
+ApiError live_here(const std::string& record, const std::string& session) {
+  return ApiError(ErrorCode::conflict, "continues",
+                  "record '" + protocol::printable(record) + "' is session " + session +
+                      "'s, live on this node: connect to it again (/v1/sessions/" + session +
+                      "/ws)");
+}
+
+}  // namespace
+
 std::shared_ptr<const Continued> Server::continued(const Request& req) {
   const auto q = parse_query(req.query);
   const auto c = q.find("continues");
   if (c == q.end()) return nullptr;
   const std::string& id = c->second;
-  if (session_for_record(id, req.who))
-    throw ApiError(ErrorCode::conflict, "continues",
-                   "session '" + protocol::printable(id) +
-                       "' is live on this node: connect to it again (GET /v1/sessions/" +
-                       protocol::printable(id) + "/stream)");
+  if (const auto live = session_for_record(id, req.who)) throw live_here(id, live->id());
   std::optional<json> record;
   try {
     record = records_.take_over(id, req.who.name);
@@ -97,6 +105,9 @@ void Server::create_session(const Request& req, const Reply& reply) {
         recording_,
         config_.runs_patient_identity,
         run_store_};
+    if (before)  // two posts to continue one record: the first has it
+      for (const auto& [other, live] : sessions_)
+        if (live->record_id() == before->id) throw live_here(before->id, other);
     s = std::make_shared<Session>(id, deps, std::move(lease), initial, req.who.name, before);
     sessions_[id] = s;
   }

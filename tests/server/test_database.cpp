@@ -69,6 +69,10 @@ TEST(Database, NodesShareTheRecordsAndTheLiveOnesWithinASecond) {
       EXPECT_EQ(line["pulses"], truth["pulses"]);
     }
   EXPECT_EQ(lines, 1) << on_a;
+  // Continuing a record whose session is live on the node: 409, naming it.
+  const auto twice =
+      http_request(a.url(), "POST", "/v1/sessions?continues=" + id, "{}", "application/json", 5.0);
+  EXPECT_EQ(refusal(twice), std::make_pair(409, std::string("continues"))) << twice.body;
   s.close();
   ASSERT_EQ(http_request(a.url(), "DELETE", "/v1/sessions/" + id, "", "", 5.0).status, 204);
   // Ended: b has the final record, the same as a's, and lists it.
