@@ -58,6 +58,16 @@ class Proxy {
 
 bool have_haproxy() { return std::system("command -v haproxy > /dev/null 2>&1") == 0; }
 
+// Waits (15 s at most) for the client's "recreated" event: its session was made again.
+bool recreated(Collector& c) {
+  return c.wait(
+      [&] {
+        return std::any_of(c.events.begin(), c.events.end(),
+                           [](auto& e) { return e.type == "recreated"; });
+      },
+      15s);
+}
+
 std::string node_of(const std::string& session_id) {
   return session_id.substr(0, session_id.find('-'));
 }
@@ -109,13 +119,7 @@ TEST(Cluster, SessionsSpreadOverTwoNodesAndSurviveTheLossOfOne) {
   ASSERT_TRUE(on_n2.wait([&] { return on_n2.frames.size() >= 5; }));
   kill(n1.pid(), SIGKILL);
   const double t_kill = protocol::steady_seconds();
-  ASSERT_TRUE(on_n1.wait(
-      [&] {
-        return std::any_of(on_n1.events.begin(), on_n1.events.end(),
-                           [](auto& e) { return e.type == "recreated"; });
-      },
-      15s))
-      << "the client on the dead node did not recreate its session";
+  ASSERT_TRUE(recreated(on_n1)) << "the client on the dead node did not recreate its session";
   const double t_back = protocol::steady_seconds();
   EXPECT_EQ(node_of(lost.session_id()), "n2");
   const std::size_t n = on_n1.frame_count();
@@ -353,13 +357,7 @@ TEST(Cluster, ANodeKilledMidRunLosesNoRecord) {
   }
   const auto wall_kill = std::chrono::system_clock::now();
   kill(doomed.pid(), SIGKILL);
-  ASSERT_TRUE(c.wait(
-      [&] {
-        return std::any_of(c.events.begin(), c.events.end(),
-                           [](auto& e) { return e.type == "recreated"; });
-      },
-      15s))
-      << "the client did not recreate its session";
+  ASSERT_TRUE(recreated(c)) << "the client did not recreate its session";
   ASSERT_NE(node_of(s.session_id()), lost_node);
   const std::size_t frames = c.frame_count();
   ASSERT_TRUE(c.wait([&] { return c.frames.size() >= frames + 10; })) << "no frames after";

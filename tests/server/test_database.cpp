@@ -15,14 +15,6 @@ bool acked(Collector& c, std::uint64_t seq) {
   return c.wait_event([&](const protocol::Event& e) { return e.seq == seq; });
 }
 
-template <class P>
-bool until(P pred, std::chrono::milliseconds timeout) {
-  for (auto end = std::chrono::steady_clock::now() + timeout;
-       std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(100ms))
-    if (pred()) return true;
-  return false;
-}
-
 SessionSpec pedal_spec() {
   SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
   spec.stream = protocol::StreamMode::pedal;

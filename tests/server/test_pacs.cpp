@@ -101,14 +101,6 @@ class Garbage {
   std::thread thread_;
 };
 
-template <class P>
-bool until(P pred, std::chrono::milliseconds timeout) {
-  for (auto end = std::chrono::steady_clock::now() + timeout;
-       std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(100ms))
-    if (pred()) return true;
-  return false;
-}
-
 int dciodvfy_errors(const std::string& bytes, const fs::path& file) {
   std::ofstream(file, std::ios::binary) << bytes;
   const fs::path out = file.string() + ".txt";

@@ -33,15 +33,6 @@ protocol::HttpReply kept(const Daemon& d, const std::string& target) {
   }
 }
 
-// Polls pred every 50 ms until it holds (true) or timeout passes (false).
-template <class P>
-bool until(P pred, std::chrono::milliseconds timeout = 20s) {
-  for (auto end = std::chrono::steady_clock::now() + timeout;
-       std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(50ms))
-    if (pred()) return true;
-  return false;
-}
-
 // The session's first run, once it has one.
 json first_run(const Daemon& d, const std::string& id) {
   const json list = runs(d, id);

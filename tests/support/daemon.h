@@ -181,6 +181,15 @@ inline fs::path token_file(const fs::path& dir) {
   return f;
 }
 
+// Polls pred every 50 ms until it holds (true) or timeout passes (false).
+template <class P>
+bool until(P pred, std::chrono::milliseconds timeout = 20s) {
+  for (auto end = std::chrono::steady_clock::now() + timeout;
+       std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(50ms))
+    if (pred()) return true;
+  return false;
+}
+
 inline json get_json(const std::string& url, const std::string& target) {
   auto r = http_request(url, "GET", target);
   EXPECT_EQ(r.status, 200) << target << ": " << r.body;
