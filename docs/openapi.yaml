@@ -1994,6 +1994,15 @@ components:
         started: {type: string, format: date-time}
         ended: {type: [string, 'null'], format: date-time}
         live: {type: boolean}
+        checkpointed:
+          type: string
+          format: date-time
+          description: A live session's checkpoint in the database (its node rewrites it at least every 5 s).
+        lost:
+          type: boolean
+          description: |
+            A live session's checkpoint not written for 20 s: its node is gone. Read with `live`
+            false and `ended` null; a client may still continue it (`?continues=`).
         fluoro_time_s: {type: number, minimum: 0}
         pulses: {type: integer, minimum: 0}
         air_kerma_mgy: {type: number, minimum: 0}
@@ -2043,6 +2052,15 @@ components:
         ended: {type: [string, 'null'], format: date-time}
         end_reason: {type: [string, 'null'], description: 'deleted, idle, shutting down, ...'}
         live: {type: boolean}
+        checkpointed:
+          type: string
+          format: date-time
+          description: A live session's checkpoint in the database (its node rewrites it at least every 5 s).
+        lost:
+          type: boolean
+          description: |
+            A live session's checkpoint not written for 20 s: its node is gone. Read with `live`
+            false and `ended` null; a client may still continue it (`?continues=`).
         duration_s: {type: number, minimum: 0, description: From its start to its end (or now).}
         fluoro_time_s: {type: number, minimum: 0, description: 'Beam-on time, both kinds.'}
         pulses: {type: integer, minimum: 0}
@@ -2182,7 +2200,7 @@ components:
           pattern: '^/v1/records/[^/]+/runs/[0-9]+$'
         recorded_on:
           type: string
-          description: A run of the part a continued session carries on, recorded on that node (its frames stayed there).
+          description: A run of the part a continued session carries on, recorded on that node (its file stayed in that node's --state-dir, and went to its PACS); `stored` says whether this node has it.
 
     InjectionEcho:
       description: |

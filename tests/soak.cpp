@@ -3,8 +3,12 @@
 // format, streamed with random poses at 30 Hz, injections now and then, format changes,
 // reconnects (the WebSocket closed and reattached), then deleted. One more worker uploads a
 // small volume, starts a session on it and deletes both. The daemon's RSS and open file
-// descriptors are sampled every few seconds; the slopes (least squares over the second half, so
-// the warm-up does not count) and every error are reported as a Markdown table.
+// descriptors are sampled every 2 s; the slopes (least squares over the second half, so the
+// warm-up does not count) and every error are reported, with a Markdown table. Memory's slope
+// is given three ways: over every sample, and over each minute's highest and lowest (the
+// ceiling and the floor). The uploads come and go every few seconds and glibc keeps or returns
+// their megabytes, so a single sample sits anywhere in a 15 MiB band, and a fit over samples
+// reads that band's phase as a slope; a leak raises the ceiling and the floor alike.
 //   fluoro-soak --url URL --pid PID --seconds S [--sessions 8] [--volume FILE.nii]
 // Exits 1 when a request failed in a way it should not (a 5xx other than busy, a refused
 // session), or a connection could not be made.
@@ -70,6 +74,22 @@ double slope(const std::vector<std::pair<double, double>>& v) {
   }
   const double n = double(v.size()), d = n * stt - st * st;
   return d == 0 ? 0 : (n * sty - st * sy) / d * 60.0;
+}
+
+// The slope of each `window` seconds' highest (or lowest) sample, per minute.
+double envelope_slope(const std::vector<std::pair<double, double>>& v, double window, bool high) {
+  std::vector<std::pair<double, double>> out;
+  for (std::size_t i = 0; i < v.size();) {
+    const double end = v[i].first + window;
+    double t = 0, y = v[i].second;
+    std::size_t n = 0;
+    for (; i < v.size() && v[i].first < end; ++i, ++n) {
+      t += v[i].first;
+      y = high ? std::max(y, v[i].second) : std::min(y, v[i].second);
+    }
+    out.push_back({t / double(n), y});
+  }
+  return slope(out);
 }
 
 void session_worker(const std::string& url, int seed, double until, Totals& tot) {
@@ -211,8 +231,9 @@ int main(int argc, char** argv) {
   std::vector<std::pair<double, double>> rss, fd;
   std::printf(
       "| t (s) | RSS (MiB) | fds | frames | sessions |\n| ---: | ---: | ---: | ---: | ---: |\n");
-  const double every = std::max(2.0, seconds / 20);
-  for (double next = t0 + every; steady_seconds() < until; next += every) {
+  const double every = std::max(2.0, seconds / 20);  // a row of the table
+  double row = t0 + every;
+  for (double next = t0 + 2; steady_seconds() < until; next += 2) {
     std::this_thread::sleep_for(
         std::chrono::duration<double>(std::max(0.0, next - steady_seconds())));
     const double t = steady_seconds() - t0;
@@ -227,6 +248,8 @@ int main(int argc, char** argv) {
       rss.push_back({t, r / 1024.0});
       fd.push_back({t, double(f)});
     }
+    if (steady_seconds() < row) continue;
+    row += every;
     std::printf("| %.0f | %.1f | %d | %ld | %ld |\n", t, r / 1024.0, f, tot.frames.load(),
                 tot.sessions.load());
     std::fflush(stdout);
@@ -236,12 +259,13 @@ int main(int argc, char** argv) {
   std::printf(
       "\nafter %.0f s with %d session workers%s: %ld frames delivered, %ld sessions, %ld "
       "reconnects, "
-      "%ld injections, %ld uploads; RSS slope %+.2f MiB/min and fd slope %+.2f /min over the "
-      "second half; "
-      "fds at the end %d\n",
+      "%ld injections, %ld uploads; over the second half, RSS slope %+.3f MiB/min (%zu samples), "
+      "its ceiling's %+.3f and its floor's %+.3f (each minute's highest and lowest), fd slope "
+      "%+.2f /min; fds at the end %d\n",
       seconds, sessions, volume.empty() ? "" : " and a volume worker", tot.frames.load(),
       tot.sessions.load(), tot.reconnects.load(), tot.injections.load(), tot.uploads.load(),
-      slope(rss), slope(fd), fds(pid));
+      slope(rss), rss.size(), envelope_slope(rss, 60, true), envelope_slope(rss, 60, false),
+      slope(fd), fds(pid));
   std::printf("errors:");
   {
     std::lock_guard lock(tot.mutex);

@@ -87,6 +87,11 @@ void Server::checkpoint_loop() {
     std::set<std::string> still_elsewhere;
     const auto t = std::chrono::steady_clock::now();
     for (const auto& s : live) {
+      try {
+        s->settle_runs();  // first: the checkpoint lists the runs it kept
+      } catch (const std::exception& e) {
+        FLUORO_LOG(error, "session " << s->id() << ": runs not settled: " << e.what());
+      }
       if (elsewhere.count(s->id())) {
         still_elsewhere.insert(s->id());
         continue;
@@ -99,10 +104,12 @@ void Server::checkpoint_loop() {
         same.erase("duration_s");
         std::string text = protocol::dump(same);
         // A record of thousands of events (megabytes) goes at most at 1 MiB/s of its size: a
-        // second for 1 MiB, four for 4 MiB; most are a few KiB, written each second.
+        // second for 1 MiB, four for 4 MiB; most are a few KiB, written each second. One that
+        // did not change is written again each kHeartbeat, so that other nodes can tell a
+        // node that is gone (RecordStore::kLostAfter).
         const auto it = last.find(s->id());
         if (it != last.end() &&
-            (it->second.text == text ||
+            ((it->second.text == text && t - it->second.at < RecordStore::kHeartbeat) ||
              t - it->second.at < std::chrono::duration<double>(double(text.size()) / (1 << 20)))) {
           now[s->id()] = it->second;
           continue;
@@ -178,22 +185,30 @@ std::shared_ptr<Session> Server::session_for_record(const std::string& id,
 }
 
 std::string Server::record_text(const std::string& id, const Principal& who) const {
+  // A run is stored (here) while the run store has its file: the budget may have taken some
+  // since, and without --state-dir none outlives its session. `carried`: only the runs an
+  // earlier part of a continued record made (the live recorder knows its own).
+  const auto stored_here = [&](json& record, bool carried) {
+    const std::string name = record.at("id");  // the runs' name in the store
+    for (json& run : record.at("runs")) {
+      if (carried && !run.contains("recorded_on")) continue;
+      const int number = run.at("run").get<int>();
+      const bool kept = run_store_ && run_store_->has(name, number) != RunStore::Has::none;
+      run["stored"] = kept;
+      run["dicom"] =
+          kept ? json("/v1/records/" + name + "/runs/" + std::to_string(number)) : json(nullptr);
+    }
+  };
   if (const auto s = session_for_record(id, who)) {
     json record = s->record();
     record["node"] = config_.node_id;
     record["dicom"]["device_observer_uid"] = device_uid_;
+    stored_here(record, true);
     return protocol::dump(record);
   }
   if (auto e = records_.find(id); e && who.may_see(e->owner)) {
-    // Its runs are stored while their files are: the budget may have taken some since it ended
-    // (and without --state-dir none outlives its session).
     json record = json::parse(e->text);
-    for (json& run : record.at("runs")) {
-      const bool kept =
-          run_store_ && run_store_->has(id, run.at("run").get<int>()) != RunStore::Has::none;
-      run["stored"] = kept;
-      if (!kept) run["dicom"] = nullptr;
-    }
+    stored_here(record, false);
     return protocol::dump(record);
   }
   throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
@@ -494,7 +509,9 @@ void Server::route(const Request& req, const Reply& counted) {
            records_.all(all ? std::nullopt : std::optional<std::string>(req.who.name))) {
         // A session live here has its checkpoint there too, a second older than its line.
         const auto here = lines.find(e.id);
-        if (here != lines.end() && e.summary.value("live", false)) continue;
+        if (here != lines.end() &&
+            (e.summary.value("live", false) || e.summary.value("lost", false)))
+          continue;
         if (here != lines.end()) lines.erase(here);
         list.push_back(e.summary);
       }

@@ -156,13 +156,32 @@ Slot Server::dicom_slot() {
   return Slot(nullptr, [n = downloads_](void*) { (*n)--; });
 }
 
+// Where a run not here went: the node that recorded it, when the record says it was another.
+std::string Server::recorded_elsewhere(const json& record, int number) const {
+  for (const json& run : record.value("runs", json::array()))
+    if (run.value("run", 0) == number && run.contains("recorded_on") &&
+        run["recorded_on"] != config_.node_id)
+      return "; it was recorded on node '" + run["recorded_on"].get<std::string>() +
+             "', whose --state-dir keeps its file" +
+             (config_.pacs.empty() ? std::string() : " and which sent it to the PACS");
+  return "";
+}
+
 void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
                           const Reply& reply) {
   const int number = run_number(which);
-  if (number == 0 || !s->runs().held(number))
+  if (number > 0 && !s->runs().held(number)) {
+    // Ended a second or more ago: its file is the store's (under the record's name).
+    if (send_kept(s->runs().name(), number, s->id(), reply)) return;
+    throw ApiError(ErrorCode::not_found, "run",
+                   "session " + s->id() + " has no run " + std::to_string(number) +
+                       " with frames here (GET /v1/sessions/" + s->id() + "/runs lists them)" +
+                       recorded_elsewhere(s->record(), number));
+  }
+  if (number == 0)
     throw ApiError(ErrorCode::not_found, "run",
                    "session " + s->id() + " has no run '" + protocol::printable(which) +
-                       "' with frames (GET /v1/sessions/" + s->id() + "/runs lists them)");
+                       "' (GET /v1/sessions/" + s->id() + "/runs lists them)");
   Slot slot = dicom_slot();
   // The run's frames are read (from the spool, with --state-dir) on the DICOM thread too.
   asio::post(dicom_writer_, [s, number, reply, slot] {
@@ -186,6 +205,35 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
   });
 }
 
+bool Server::send_kept(const std::string& name, int number, const std::string& shown,
+                       const Reply& reply) {
+  std::string path;
+  const auto has = run_store_ ? run_store_->has(name, number, &path) : RunStore::Has::none;
+  if (has == RunStore::Has::none) return false;
+  if (has == RunStore::Has::writing)
+    throw ApiError(ErrorCode::busy, "",
+                   "run " + std::to_string(number) + " of " + shown +
+                       " is being written to the disk (it has just ended); try again shortly");
+  Slot slot = dicom_slot();
+  asio::post(dicom_writer_, [path, shown, number, reply, slot] {
+    try {
+      std::optional<std::string> bytes = read_kept(path);
+      if (!bytes)
+        throw ApiError(ErrorCode::not_found, "run",
+                       shown + ": run " + std::to_string(number) +
+                           " was removed meanwhile (--max-recording-mib)");
+      reply({200,
+             "application/dicom",
+             std::move(*bytes),
+             {{"Content-Disposition", attachment(shown, number)}},
+             slot});
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
+  return true;
+}
+
 void Server::download_record_run(const std::string& id, const std::string& which,
                                  const Principal& who, const Reply& reply) {
   if (const auto s = session_for_record(id, who)) return download_run(s, which, reply);
@@ -193,37 +241,13 @@ void Server::download_record_run(const std::string& id, const std::string& which
   if (!e || !who.may_see(e->owner))
     throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
   const int number = run_number(which);
-  std::string path;
-  const auto has =
-      run_store_ && number > 0 ? run_store_->has(id, number, &path) : RunStore::Has::none;
-  if (has == RunStore::Has::writing)
-    throw ApiError(ErrorCode::busy, "",
-                   "run " + std::to_string(number) + " of record " + id +
-                       " is being written to the disk (its session just ended); try again "
-                       "shortly");
-  if (has == RunStore::Has::none)
-    throw ApiError(ErrorCode::not_found, "run",
-                   "record " + id + " has no run '" + protocol::printable(which) +
-                       "' kept (GET /v1/records/" + id +
-                       " lists its runs; an ended session's runs are kept with --state-dir, "
-                       "the oldest going first when --max-recording-mib is spent)");
-  Slot slot = dicom_slot();
-  asio::post(dicom_writer_, [path, id, number, reply, slot] {
-    try {
-      std::optional<std::string> bytes = read_kept(path);
-      if (!bytes)
-        throw ApiError(ErrorCode::not_found, "run",
-                       "record " + id + ": run " + std::to_string(number) +
-                           " was removed meanwhile (--max-recording-mib)");
-      reply({200,
-             "application/dicom",
-             std::move(*bytes),
-             {{"Content-Disposition", attachment(id, number)}},
-             slot});
-    } catch (...) {
-      reply(error_response(api_error(std::current_exception(), "run")));
-    }
-  });
+  if (number > 0 && send_kept(id, number, id, reply)) return;
+  throw ApiError(ErrorCode::not_found, "run",
+                 "record " + id + " has no run '" + protocol::printable(which) +
+                     "' kept here (GET /v1/records/" + id +
+                     " lists its runs; they are kept with --state-dir, the oldest going first "
+                     "when --max-recording-mib is spent)" +
+                     recorded_elsewhere(json::parse(e->text), number));
 }
 
 void Server::download_rdsr(const std::string& id, const Principal& who, const Reply& reply) {

@@ -22,6 +22,8 @@ json record_summary(const json& r) {
   for (const char* k : {"id", "owner", "volume", "started", "ended", "live", "fluoro_time_s",
                         "pulses", "air_kerma_mgy", "dap_gy_cm2"})
     s[k] = r.at(k);
+  if (r.contains("checkpointed")) s["checkpointed"] = r["checkpointed"];
+  if (r.contains("lost")) s["lost"] = r["lost"];
   s["contrast_ml"] = r.at("contrast").at("ml");
   s["runs"] = r.at("runs").size();
   s["href"] = "/v1/records/" + r.at("id").get<std::string>();
@@ -49,7 +51,7 @@ dicom::DoseReport dose_report(const json& r) {
   d.identity.sex = ids.at("sex");
   d.identity.study_uid = ids.at("study_uid");
   d.device_uid = ids.at("device_observer_uid");  // the node's that ran the session
-  d.complete = !r.at("live").get<bool>();
+  d.complete = !r.at("live").get<bool>() && !r.value("lost", false);
   if (d.complete) {
     d.series_uid = ids.at("report_series_uid");
     d.sop_uid = ids.at("report_sop_uid");
@@ -104,6 +106,25 @@ dicom::DoseReport dose_report(const json& r) {
 }
 
 namespace {
+
+// A live checkpoint its node has not written for kLostAfter (it rewrites one each
+// kHeartbeat at least): the node is gone. It reads as no longer live, and lost, though a
+// client may still continue it. By the writer's wall clock against the reader's: nodes whose
+// clocks differ by much less than this.
+bool lost(const json& r) {
+  if (!r.value("live", false) || !r.contains("checkpointed")) return false;
+  try {
+    return std::chrono::system_clock::now() - parse_iso_utc(r.at("checkpointed")) >
+           RecordStore::kLostAfter;
+  } catch (const std::exception&) {
+    return false;  // a record of ours: never
+  }
+}
+
+void mark_lost(json& r) {
+  r["live"] = false;
+  r["lost"] = true;
+}
 
 // Ids fluorod makes: node id, "-s", hex. Anything else is no record's, and is never sent to a
 // database (a NUL, invalid UTF-8, a path's worth of bytes).
@@ -186,10 +207,12 @@ void RecordStore::keep(const json& record) {
 RecordStore::Checkpoint RecordStore::checkpoint(const json& record,
                                                 const std::function<bool()>& still_live) {
   if (!db_) return Checkpoint::written;
+  json stamped = record;
+  stamped["checkpointed"] = iso_now();
   std::lock_guard lock(mutex_);
   if (!still_live()) return Checkpoint::ended;
   try {
-    const bool ours = put(record, true);
+    const bool ours = put(stamped, true);
     if (failing_) FLUORO_LOG(info, db_->name() << ": records are written again");
     failing_ = false;
     flush_refused();
@@ -226,7 +249,14 @@ std::optional<RecordStore::Entry> RecordStore::find(const std::string& id) const
   try {
     const auto row = db_->get(id);
     if (!row) return std::nullopt;
-    return Entry{id, row->owner, row->record, json::parse(row->summary)};
+    Entry e{id, row->owner, row->record, json::parse(row->summary)};
+    if (lost(e.summary)) {
+      json r = json::parse(e.text);
+      mark_lost(r);
+      mark_lost(e.summary);
+      e.text = protocol::dump(r);
+    }
+    return e;
   } catch (const std::exception& x) {
     FLUORO_LOG(error,
                db_->name() << ": record " << protocol::printable(id) << " not read: " << x.what());
@@ -244,8 +274,10 @@ std::vector<RecordStore::Entry> RecordStore::all(const std::optional<std::string
   }
   // The database's newest (the lines only), and those in memory it failed to take.
   try {
-    for (RecordDb::Row& r : db_->list(owner, kMaxRecords))
+    for (RecordDb::Row& r : db_->list(owner, kMaxRecords)) {
       out.push_back({r.id, r.owner, "", json::parse(r.summary)});
+      if (lost(out.back().summary)) mark_lost(out.back().summary);
+    }
   } catch (const std::exception& x) {
     FLUORO_LOG(error, db_->name() << ": records not listed: " << x.what());
     throw std::runtime_error("the record database could not be read");

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -31,6 +32,10 @@ class RecordStore {
  public:
   static constexpr std::size_t kMaxRecords = 1000;  // in memory; and the most a list gives
   static constexpr std::size_t kMaxBytes = std::size_t(64) << 20;
+  // A live session's checkpoint is written again at least each kHeartbeat, changed or not
+  // (Server's checkpointer); one not written for kLostAfter reads as lost: "live" false, "lost"
+  // true (its node is gone; a client may still continue it).
+  static constexpr std::chrono::seconds kHeartbeat{5}, kLostAfter{20};
 
   // Both empty: memory only. Otherwise the database (RecordDb::open) is opened and migrated,
   // or this throws std::runtime_error naming it: not a database, a schema newer than this
@@ -47,7 +52,8 @@ class RecordStore {
     nlohmann::json summary;  // its line in GET /v1/records
   };
   void keep(const nlohmann::json& record);  // an ended session's
-  // A live session's record, at most once a second (Server's checkpointer), written while
+  // A live session's record, at most once a second (Server's checkpointer), stamped with the
+  // time ("checkpointed") and written while
   // still_live() says so under the store's lock (an ending session's final record, keep(),
   // always comes after it). taken_over: the database refused it because another node took
   // the record over (the session was continued there); failed: not written (counted).

@@ -138,6 +138,11 @@ class Server {
   // GET /v1/records/{id}/runs/{run}: the live session's run, or the file --state-dir kept.
   void download_record_run(const std::string& id, const std::string& which, const Principal& who,
                            const Reply& reply);
+  // The run store's file of run `number` of the runs named `name` (a record's id), sent as
+  // `shown`'s; false when it has none. ApiError busy while it is being written.
+  bool send_kept(const std::string& name, int number, const std::string& shown, const Reply& reply);
+  // "; it was recorded on node N ..." when `record` says run `number` was recorded elsewhere.
+  std::string recorded_elsewhere(const nlohmann::json& record, int number) const;
 
   Config config_;
   boost::asio::io_context& ioc_;
@@ -180,9 +185,11 @@ class Server {
   // With --state-dir, the runs on disk under the same budget (session/run_store.h).
   std::shared_ptr<RunStore> run_store_;
 
-  // With a database: each second, the live sessions' records that changed go to it
-  // (RecordStore::checkpoint), so that a node lost loses at most a second of them. A thread of
-  // its own (a database may be slow); stopped first when the server goes.
+  // With a database: each second, the live sessions' runs whose take ended go to the run store
+  // (Session::settle_runs) and their records that changed to the database
+  // (RecordStore::checkpoint), so that a node lost loses at most a second of records and no
+  // finished run. A thread of its own (a database may be slow); stopped first when the server
+  // goes.
   void checkpoint_loop();
   std::mutex checkpoint_mutex_;
   std::condition_variable checkpoint_wake_;

@@ -4,6 +4,7 @@
 #include <sys/socket.h>
 
 #include <ctime>
+#include <map>
 #include <set>
 
 #include "support/daemon.h"
@@ -322,9 +323,11 @@ TEST(Cluster, ANodeKilledMidRunLosesNoRecord) {
     GTEST_SKIP() << "haproxy is not installed (scripts/install-deps.sh --test installs it)";
   if (!have_postgres()) FAIL() << "postgresql is not installed (scripts/install-deps.sh --test)";
   Postgres pg(scratch("pg-cluster"), 60000 + ::getpid() % 5000);
-  Daemon n1({"--node-id", "n1", "--database", pg.url(), "--state-dir", scratch("n1-state")},
+  const std::map<std::string, fs::path> states = {{"n1", scratch("n1-state")},
+                                                  {"n2", scratch("n2-state")}};
+  Daemon n1({"--node-id", "n1", "--database", pg.url(), "--state-dir", states.at("n1")},
             scratch("n1"));
-  Daemon n2({"--node-id", "n2", "--database", pg.url(), "--state-dir", scratch("n2-state")},
+  Daemon n2({"--node-id", "n2", "--database", pg.url(), "--state-dir", states.at("n2")},
             scratch("n2"));
   Proxy proxy({&n1, &n2}, {"n1", "n2"});
   SessionClient::Options recreate;
@@ -350,6 +353,9 @@ TEST(Cluster, ANodeKilledMidRunLosesNoRecord) {
   std::this_thread::sleep_for(600ms);
   ASSERT_TRUE(acked(s.send(protocol::Pedal{false})));
   ASSERT_TRUE(acked(s.send(protocol::Pedal{true})));  // run 2
+  // Run 1 ended: its file within two seconds, while run 2 records.
+  const fs::path& state = states.at(lost_node);  // scratch() would empty it
+  ASSERT_TRUE(until([&] { return fs::exists(state / "runs" / record_id / "1.dcm"); }, 5s));
   json truth;
   for (int i = 0; i < 8; ++i) {  // 1.6 s of run 2: a checkpoint or more has it
     truth = get_json(doomed.url(), "/v1/sessions/" + record_id + "/record");
@@ -415,6 +421,24 @@ TEST(Cluster, ANodeKilledMidRunLosesNoRecord) {
   EXPECT_GE(ended["pulses"].get<int>(), r["pulses"].get<int>());
   EXPECT_EQ(pg.sql("SELECT count(*), bool_or(live) FROM records WHERE id = '" + record_id + "'"),
             "1|f");
+  // Run 1's file stayed on the lost node's disk: the survivor says where; the lost node,
+  // started again on its --state-dir, serves it with the frames the record counts.
+  const auto elsewhere =
+      http_request(survivor.url(), "GET", "/v1/records/" + record_id + "/runs/1", "", "", 10.0);
+  EXPECT_EQ(refusal(elsewhere), std::make_pair(404, std::string("run")));
+  EXPECT_NE(elsewhere.body.find("recorded on node '" + lost_node + "'"), std::string::npos)
+      << elsewhere.body;
+  Daemon again({"--node-id", lost_node, "--database", pg.url(), "--state-dir", state.string()},
+               scratch(lost_node + "-again"));
+  const auto run1 =
+      http_request(again.url(), "GET", "/v1/records/" + record_id + "/runs/1", "", "", 10.0);
+  ASSERT_EQ(run1.status, 200) << run1.body;
+  const int frames1 = truth["runs"][0]["frames"];
+  EXPECT_EQ(run1.body.substr(128, 4), "DICM");
+  EXPECT_GT(run1.body.size(), std::size_t(frames1) * 32 * 32 * 2) << "run 1's frames";
+  const json there = get_json(again.url(), "/v1/records/" + record_id);
+  EXPECT_EQ(there["runs"][0]["stored"], true);
+  EXPECT_EQ(there["runs"][1]["stored"], false) << "run 2, cut by the kill";
 }
 
 }  // namespace

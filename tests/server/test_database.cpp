@@ -85,6 +85,85 @@ TEST(Database, NodesShareTheRecordsAndTheLiveOnesWithinASecond) {
   EXPECT_EQ(b.log().find(Postgres::kPassword), std::string::npos) << "the password was logged";
 }
 
+// A node gone for good (SIGKILL, never restarted) leaves its live session's checkpoint: a
+// node rewrites each of its live checkpoints at least every 5 s (RecordStore::kHeartbeat), so
+// one older than 20 s reads as lost on the others: "live" false, "lost" true, its dose report
+// PARTIAL; a client may still continue it. And `?continues=` as hostile bytes (invalid UTF-8, a
+// NUL, a path, 6 KB) reaches no database: a session afresh, the node serving on.
+TEST(Database, ALiveRecordWhoseNodeIsGoneReadsAsLost) {
+  if (!have_postgres()) FAIL() << "postgresql is not installed (scripts/install-deps.sh --test)";
+  Postgres pg(scratch("pg-lost"), pg_port());
+  Daemon a({"--node-id", "a", "--database", pg.url()}, scratch("lost-a"));
+  Daemon b({"--node-id", "b", "--database", pg.url()}, scratch("lost-b"));
+  Collector c;
+  c.keep_payloads = false;
+  SessionClient s(a.url(), pedal_spec(), c.handlers());
+  const std::string id = s.session_id();
+  ASSERT_TRUE(acked(c, s.send(protocol::Pedal{true})));
+  std::this_thread::sleep_for(300ms);
+  ASSERT_TRUE(acked(c, s.send(protocol::Pedal{false})));
+  // Nothing changes now, and still the checkpoint is written again within 5 s.
+  const auto checkpointed = [&] {
+    return pg.sql("SELECT record::json->>'checkpointed' FROM records WHERE id = '" + id + "'");
+  };
+  std::string first;
+  ASSERT_TRUE(until([&] { return !(first = checkpointed()).empty(); }, 3s));
+  std::string later;
+  EXPECT_TRUE(until([&] { return (later = checkpointed()) > first; }, 7s))
+      << "the unchanged checkpoint of " << first << " was not written again";
+  EXPECT_FALSE(get_json(b.url(), "/v1/records/" + id).contains("lost"));
+  kill(a.pid(), SIGKILL);
+  // 20 s without a checkpoint, without waiting them: the row's time put back.
+  pg.sql("UPDATE records SET record = replace(record, '" + later +
+         "', '2026-01-01T00:00:00.000Z'), summary = replace(summary, '" + later +
+         "', '2026-01-01T00:00:00.000Z') WHERE id = '" + id + "'");
+  const json r = get_json(b.url(), "/v1/records/" + id);
+  EXPECT_EQ(r["live"], false) << r;
+  EXPECT_EQ(r["lost"], true);
+  EXPECT_EQ(r["ended"], nullptr);
+  EXPECT_EQ(r["node"], "a");
+  bool listed = false;
+  const json list = get_json(b.url(), "/v1/records");
+  for (const json& line : list["records"])
+    if (line["id"] == id) {
+      listed = true;
+      EXPECT_EQ(line["live"], false);
+      EXPECT_EQ(line["lost"], true);
+    }
+  EXPECT_TRUE(listed) << list;
+  const auto rdsr = http_request(b.url(), "GET", "/v1/records/" + id + "/rdsr", "", "", 10.0);
+  ASSERT_EQ(rdsr.status, 200) << rdsr.body;
+  EXPECT_EQ(rdsr.body.substr(128, 4), "DICM");
+  EXPECT_NE(rdsr.body.find("PARTIAL"), std::string::npos) << "a lost record's report is partial";
+  // Hostile continuations: each a session afresh (its record its own), nothing asked of the
+  // database with them, the node serving on.
+  for (const std::string& q :
+       {std::string("%FF%FE%80"), std::string("a%00b"), std::string("..%2F..%2Fetc%2Fpasswd"),
+        std::string(6000, 'x'), std::string("a%27%3B%20DROP%20TABLE%20records%3B--")}) {
+    const auto made = http_request(b.url(), "POST", "/v1/sessions?continues=" + q, "{}",
+                                   "application/json", 10.0);
+    ASSERT_EQ(made.status, 201) << q.substr(0, 40) << ": " << made.body.substr(0, 300);
+    const json m = json::parse(made.body);
+    EXPECT_EQ(m["record_id"], m["id"]) << q.substr(0, 40);
+    EXPECT_EQ(
+        http_request(b.url(), "DELETE", "/v1/sessions/" + m["id"].get<std::string>(), "", "", 10.0)
+            .status,
+        204);
+  }
+  EXPECT_EQ(pg.sql("SELECT count(*) FROM records"), "6") << "the table is whole";
+  // A client may still continue the lost record: the same record, live again on b.
+  const auto back =
+      http_request(b.url(), "POST", "/v1/sessions?continues=" + id, "{}", "application/json", 10.0);
+  ASSERT_EQ(back.status, 201) << back.body;
+  const json continued = json::parse(back.body);
+  EXPECT_EQ(continued["record_id"], id);
+  const json now = get_json(b.url(), "/v1/records/" + id);
+  EXPECT_EQ(now["live"], true);
+  EXPECT_FALSE(now.contains("lost")) << now.dump().substr(0, 300);
+  EXPECT_EQ(now["continued_from"], "a");
+  b.stop();
+}
+
 // The database goes away mid-session: the streams go on, an ended record is kept in memory
 // (and served), the errors are counted and logged once; once the database is back the record
 // reaches it, and a restarted fluorod finds it there.

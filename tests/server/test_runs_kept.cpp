@@ -1,6 +1,7 @@
 // Recorded runs on disk (fluorod --state-dir, session/run_store.h) from a real fluorod: a run
-// spools its frames to a file while it records, is kept as a DICOM file when its session ends
-// and outlives the process byte for byte; the budget is the disk's, the oldest ended run going
+// spools its frames to a file while it records, is kept as a DICOM file a second or two after
+// it ends (its session going on) or when its session ends, and outlives the process byte for
+// byte, a SIGKILL included; the budget is the disk's, the oldest ended run going
 // first; the folder's hostile contents (links, leftovers) are never followed or served; and a
 // full disk (a tmpfs of 1 MiB in a mount namespace of fluorod's own) ends the run, not the stream.
 #include <unistd.h>
@@ -46,10 +47,11 @@ std::vector<std::string> files_in(const fs::path& dir) {
   return out;
 }
 
-// Two runs of a session (record on, off, on again) spool their frames, and are kept as the
-// files they download as; a session the shutdown ended keeps its run too. After a restart every
-// one is there, the same bytes, and what was planted meanwhile (a spool a killed node left, a link
-// named as a run to another file, a folder that is a link) is removed or never followed.
+// Two runs of a session (record on, off, on again) spool their frames, the first kept as its
+// file while the second records, and both as the files they download as; a session the shutdown
+// ended keeps its run too. After a restart every one is there, the same bytes, and what was planted
+// meanwhile (a spool a killed node left, a link named as a run to another file, a folder that is a
+// link) is removed or never followed.
 TEST(RunsKept, AStateDirKeepsEveryFinishedRunAcrossARestartByteForByte) {
   const fs::path dir = scratch("runs-kept") / "state";
   const fs::path secret = scratch("runs-kept-secret") / "secret.dcm";
@@ -70,20 +72,33 @@ TEST(RunsKept, AStateDirKeepsEveryFinishedRunAcrossARestartByteForByte) {
     ASSERT_EQ(list["runs"].size(), 2u) << list;
     const int frames1 = list["runs"][0]["frames"];
     EXPECT_GE(frames1, 6);
-    // While it records, the frames are in the spools, a slot each (32 x 32 x 2 bytes).
+    // While it records, the frames are in the spool, a slot each (32 x 32 x 2 bytes); the run
+    // that ended is its file within two seconds (a second's grace for late frames, at the
+    // server's next second).
     const fs::path folder = dir / "runs" / first;
-    EXPECT_EQ(files_in(folder), (std::vector<std::string>{"1.spool", "2.spool"}));
-    EXPECT_EQ(fs::file_size(folder / "1.spool"), std::uintmax_t(frames1) * 32 * 32 * 2);
-    EXPECT_EQ(list["recording_used_bytes"].get<std::int64_t>(),
-              list["runs"][0]["bytes"].get<std::int64_t>() +
-                  list["runs"][1]["bytes"].get<std::int64_t>());
+    EXPECT_EQ(fs::file_size(folder / "2.spool") % (32 * 32 * 2), 0u);
+    ASSERT_TRUE(until([&] { return fs::exists(folder / "1.dcm"); }, 5s))
+        << "run 1 ended, its session going on, is not a file";
+    EXPECT_EQ(files_in(folder), (std::vector<std::string>{"1.dcm", "2.spool"}));
+    const json now = runs(d, first);
+    ASSERT_EQ(now["runs"].size(), 2u) << now;
+    EXPECT_EQ(now["runs"][0]["frames"], frames1) << "no frame of the ended run added after";
+    EXPECT_EQ(now["runs"][0]["recording"], false);
+    EXPECT_EQ(now["runs"][1]["recording"], true);
+    EXPECT_EQ(
+        now["recording_used_bytes"].get<std::int64_t>(),
+        std::int64_t(fs::file_size(folder / "1.dcm")) + now["runs"][1]["bytes"].get<std::int64_t>())
+        << "the budget holds the file and the spool";
     const auto live = http_request(d.url(), "GET", "/v1/sessions/" + first + "/runs/1");
     ASSERT_EQ(live.status, 200) << live.body;
     run1 = live.body;
     ASSERT_GT(run1.size(), 132u + std::size_t(frames1) * 32 * 32 * 2);
     EXPECT_EQ(run1.substr(128, 4), "DICM");
+    EXPECT_EQ(run1.size(), fs::file_size(folder / "1.dcm")) << "the session's run is the file";
     EXPECT_TRUE(http_request(d.url(), "GET", "/v1/records/" + first + "/runs/1").body == run1)
         << "a live record's run is its session's";
+    EXPECT_EQ(http_request(d.url(), "GET", "/v1/sessions/" + first + "/runs/2").status, 200)
+        << "the run recording now downloads from its spool";
     EXPECT_EQ(get_json(d.url(), "/v1/records/" + first)["runs"][1]["dicom"],
               "/v1/records/" + first + "/runs/2");
 
@@ -145,6 +160,53 @@ TEST(RunsKept, AStateDirKeepsEveryFinishedRunAcrossARestartByteForByte) {
   EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v1/records/sLinked/runs/1")), (P{404, "id"}));
   EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v1/records/no-such/runs/1")), (P{404, "id"}));
   EXPECT_NE(d.log().find("9.dcm: not a recorded run"), std::string::npos) << d.log();
+  EXPECT_EQ(d.stop(), 0);
+}
+
+// A node killed (SIGKILL) while its session records: the run that ended two seconds before is
+// its file, and is there after the restart byte for byte, the record's checkpoint listing it as
+// stored; the run the kill cut (a spool) is gone, and its record says so.
+TEST(RunsKept, ARunEndedBeforeASigkillIsKept) {
+  const fs::path dir = scratch("runs-killed") / "state";
+  std::string id, run1;
+  int frames1 = 0;
+  {
+    Daemon d({"--state-dir", dir.string()}, scratch("runs-killed-1"));
+    Collector c;
+    c.keep_payloads = false;
+    SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+    spec.record = true;
+    SessionClient s(d.url(), spec, c.handlers());
+    id = s.session_id();
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 6; }));
+    patch_and_wait(d, id, c, R"({"record": false})", 2);
+    const fs::path folder = dir / "runs" / id;
+    ASSERT_TRUE(until([&] { return fs::exists(folder / "1.dcm"); }, 5s));
+    frames1 = first_run(d, id)["frames"];
+    run1 = http_request(d.url(), "GET", "/v1/sessions/" + id + "/runs/1").body;
+    patch_and_wait(d, id, c, R"({"record": true})", 4);
+    // The checkpoint that lists run 1 as kept and run 2 begun, then the kill.
+    ASSERT_TRUE(until(
+        [&] { return get_json(d.url(), "/v1/sessions/" + id + "/record")["runs"].size() == 2; }));
+    std::this_thread::sleep_for(1500ms);
+    ASSERT_TRUE(fs::exists(folder / "2.spool"));
+    kill(d.pid(), SIGKILL);
+  }
+  Daemon d({"--state-dir", dir.string()}, scratch("runs-killed-2"));
+  const auto again = http_request(d.url(), "GET", "/v1/records/" + id + "/runs/1");
+  ASSERT_EQ(again.status, 200) << again.body;
+  EXPECT_TRUE(again.body == run1) << "the run as it downloaded before the kill";
+  EXPECT_GT(run1.size(), std::size_t(frames1) * 32 * 32 * 2);
+  const json record = get_json(d.url(), "/v1/records/" + id);
+  EXPECT_EQ(record["live"], true) << "the last checkpoint: its session never ended";
+  ASSERT_EQ(record["runs"].size(), 2u) << record;
+  EXPECT_EQ(record["runs"][0]["frames"], frames1);
+  EXPECT_EQ(record["runs"][0]["stored"], true);
+  EXPECT_EQ(record["runs"][1]["stored"], false) << "the run the kill cut";
+  EXPECT_EQ(record["runs"][1]["dicom"], nullptr);
+  EXPECT_FALSE(fs::exists(dir / "runs" / id / "2.spool"));
+  EXPECT_EQ(refusal(http_request(d.url(), "GET", "/v1/records/" + id + "/runs/2")),
+            (P{404, "run"}));
   EXPECT_EQ(d.stop(), 0);
 }
 

@@ -25,20 +25,6 @@ std::string iso_utc(std::chrono::system_clock::time_point t) {
   return buf;
 }
 
-json run_fields(const Recorder::Summary& r) {
-  return {{"run", r.run},
-          {"started", r.started},
-          {"frames", r.frames},
-          {"duration_s", r.duration_s},
-          {"subtraction", protocol::to_string(r.subtraction)},
-          {"masks", r.masks},
-          {"cols", r.cols},
-          {"rows", r.rows}};
-}
-
-namespace {
-
-// iso_utc's text back ("2026-12-24T18:00:00.123Z"); throws std::invalid_argument otherwise.
 std::chrono::system_clock::time_point parse_iso_utc(const std::string& t) {
   std::tm tm{};
   int ms = 0;
@@ -52,6 +38,19 @@ std::chrono::system_clock::time_point parse_iso_utc(const std::string& t) {
   tm.tm_mon -= 1;
   return std::chrono::system_clock::from_time_t(timegm(&tm)) + std::chrono::milliseconds(ms);
 }
+
+json run_fields(const Recorder::Summary& r) {
+  return {{"run", r.run},
+          {"started", r.started},
+          {"frames", r.frames},
+          {"duration_s", r.duration_s},
+          {"subtraction", protocol::to_string(r.subtraction)},
+          {"masks", r.masks},
+          {"cols", r.cols},
+          {"rows", r.rows}};
+}
+
+namespace {
 
 sim::ExposureMeter::Exposed exposed(const json& j) {
   sim::ExposureMeter::Exposed e;

@@ -107,5 +107,7 @@ nlohmann::json run_fields(const Recorder::Summary& r);
 
 // ISO 8601 UTC with milliseconds ("2026-12-24T18:00:00.123Z").
 std::string iso_utc(std::chrono::system_clock::time_point t);
+// iso_utc's text back; throws std::invalid_argument otherwise.
+std::chrono::system_clock::time_point parse_iso_utc(const std::string& t);
 
 }  // namespace fluoro::server

@@ -34,6 +34,8 @@ struct Recorder::Stored {
   // slots[k], the slots in the order the frames came.
   std::unique_ptr<RunStore::Spool> spool;
   std::vector<std::uint32_t> slots;
+  // When settle() first saw its take ended.
+  std::optional<std::chrono::steady_clock::time_point> ended;
 };
 
 Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity identity,
@@ -140,6 +142,7 @@ void Recorder::add(const FrameIn& f) {
     std::lock_guard lock(mutex_);
     r = runs_.empty() ? nullptr : runs_.back();
     if (r && s.take < r->take) return;  // a late frame of a run already closed
+    if (settled_take_ != 0 && s.take <= settled_take_) return;  // or already in the store
     if (!r || r->take != s.take) {
       r = std::make_shared<Stored>();
       r->number = next_run_++;
@@ -193,7 +196,7 @@ void Recorder::add(const FrameIn& f) {
   for (const auto& o : runs_)
     if (o != r) others += o->bytes;
   while (!budget_->take(frame_bytes)) {
-    if (store_ && store_->evict_oldest()) continue;  // an ended session's oldest run first
+    if (store_ && store_->evict_oldest()) continue;  // the oldest file first (this one's too)
     if (runs_.front() == r || budget_->used.load() - others + frame_bytes > budget_->cap) {
       r->truncated = true;
       return;
@@ -243,17 +246,67 @@ void Recorder::add(const FrameIn& f) {
   r->dap1 = std::max(r->dap1, f.dap_gy_cm2);
 }
 
+void Recorder::settle(std::uint64_t take, bool recording, std::chrono::steady_clock::time_point now,
+                      std::chrono::steady_clock::duration grace) {
+  if (!store_) return;
+  std::lock_guard lock(mutex_);
+  for (const auto& r : runs_)
+    if (!r->ended && !(recording && r->take == take)) r->ended = now;
+  // Oldest first: a take after one still open is not handed over before it.
+  while (!runs_.empty() && runs_.front()->ended && now - *runs_.front()->ended >= grace) {
+    Stored& r = *runs_.front();
+    settled_take_ = std::max(settled_take_, r.take);
+    Summary m = summary(r);
+    bool handed = false;
+    if (r.spool && !r.run.frames.empty()) {
+      try {
+        store_->finish(session_, exported(r), r.slots, std::move(r.spool), r.bytes);
+        handed = true;  // the store gives the bytes back once written
+      } catch (...) {   // memory for the hand-over: the run goes, its spool removed
+      }
+    }
+    if (handed) {
+      m.kept = true;
+      kept_.push_back(m);
+    } else {
+      budget_->give(r.bytes);
+      m.stored = false;
+      m.bytes = 0;
+      dropped_.push_back(m);
+    }
+    runs_.pop_front();
+    bound(kept_);
+    bound(dropped_);
+  }
+}
+
+void Recorder::bound(std::deque<Summary>& d) {
+  if (d.size() > kMaxHistory) d.pop_front();
+}
+
+std::vector<Recorder::Summary> Recorder::with_kept(std::vector<Summary> out) const {
+  for (Summary m : kept_) {
+    m.stored = store_->has(session_, m.run) != RunStore::Has::none;  // the budget may take it
+    out.push_back(m);
+  }
+  std::sort(out.begin(), out.end(),
+            [](const Summary& a, const Summary& b) { return a.run < b.run; });
+  return out;
+}
+
 std::vector<Recorder::Summary> Recorder::list() const {
   std::lock_guard lock(mutex_);
   std::vector<Summary> out;
   for (const auto& r : runs_) out.push_back(summary(*r));
-  return out;
+  return with_kept(std::move(out));
 }
 
 std::vector<Recorder::Summary> Recorder::history() const {
   std::lock_guard lock(mutex_);
   std::vector<Summary> out(dropped_.begin(), dropped_.end());
   for (const auto& r : runs_) out.push_back(summary(*r));
+  out = with_kept(std::move(out));
+  if (out.size() > kMaxHistory) out.erase(out.begin(), out.end() - kMaxHistory);
   return out;
 }
 

@@ -7,10 +7,11 @@
 // whole server shares: when it is spent the session drops its own oldest finished run, and failing
 // that the current run stops growing (truncated), as it does at dicom::kMaxRunFrames. With a
 // RunStore (fluorod --state-dir) the frames' pixels go to its spool files instead, the budget is
-// the disk's (the oldest finished run of an ended session goes first), and the runs held when the
-// session is gone are handed to the store, which keeps them as DICOM files. Encoder threads add
-// frames (in any order: they are kept by frame number); io threads list and export. One mutex,
-// taken before the store's.
+// the disk's (the oldest file goes first), and each run is handed to the store, which keeps it as
+// a DICOM file (and sends it on to a PACS), once its take has ended (settle) or when the session
+// is gone: a node that dies keeps every run finished a second or two before. Encoder threads add
+// frames (in any order: they are kept by frame number); io threads list and export; the server's
+// housekeeping thread settles. One mutex, taken before the store's.
 #pragma once
 
 #include <atomic>
@@ -72,6 +73,14 @@ class Recorder {
   };
   void add(const FrameIn& f);
 
+  // The session's take now (`recording`: whether it records into it). A run whose take ended
+  // (another take, or this one no longer recording) and stayed ended for `grace` is handed to
+  // the store: written as its file while the session goes on. A frame of its take that comes
+  // later (an encoder thread behind by more than `grace`) is dropped. Without a store, nothing.
+  void settle(std::uint64_t take, bool recording, std::chrono::steady_clock::time_point now,
+              std::chrono::steady_clock::duration grace);
+  const std::string& name() const { return session_; }  // the store's name for these runs
+
   struct Summary {
     int run = 0;          // 1, 2, ... in the session
     std::string started;  // ISO 8601 UTC
@@ -88,14 +97,17 @@ class Recorder {
     double primary_first_deg = 0, primary_last_deg = 0;
     double secondary_first_deg = 0, secondary_last_deg = 0;
     bool stored = true;  // its frames are held (false: dropped for the budget, or kMaxRuns)
+    bool kept = false;   // handed to the store (settle): its file is there while `stored`
   };
-  std::vector<Summary> list() const;                             // the runs held, oldest first
+  // The runs held (recorded here, or kept in the store's files), oldest first.
+  std::vector<Summary> list() const;
   const dicom::Identity& identity() const { return identity_; }  // with the study UID
   // Every run the session made, held or dropped, oldest first (the last kMaxHistory).
   std::vector<Summary> history() const;
   static constexpr std::size_t kMaxHistory = 1024;
-  // The run numbered `run` as a DICOM dataset description, or nullopt. Reads a spooled run's
-  // frames (outside the lock): throws std::runtime_error when the disk fails.
+  // The run numbered `run` as a DICOM dataset description, or nullopt (none, or kept: the
+  // store's file has it). Reads a spooled run's frames (outside the lock): throws
+  // std::runtime_error when the disk fails.
   std::optional<dicom::Run> run(int run) const;
   bool held(int run) const;  // it has frames, and run() gives it
 
@@ -109,9 +121,13 @@ class Recorder {
   dicom::Identity identity_;  // with the study UID: the session's runs are one study
   mutable std::mutex mutex_;
   std::deque<std::shared_ptr<Stored>> runs_;
-  std::deque<Summary> dropped_;  // runs no longer held, as they were when dropped
+  std::deque<Summary> dropped_;     // runs no longer held, as they were when dropped
+  std::deque<Summary> kept_;        // runs handed to the store while the session went on
+  std::uint64_t settled_take_ = 0;  // the last take handed over: a frame of it or before is late
   int next_run_ = 1;
   void drop_oldest();  // under mutex_: runs_.front() goes, its budget back, its summary kept
+  std::vector<Summary> with_kept(std::vector<Summary> out) const;  // under mutex_: in order
+  static void bound(std::deque<Summary>& d);                       // kMaxHistory
 };
 
 }  // namespace fluoro::server

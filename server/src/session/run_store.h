@@ -3,8 +3,9 @@
 // finished files and the frames of the runs still recorded, which a Recorder spools to
 // <run>.spool beside them (so that no run has to fit in memory). When a frame finds the budget
 // spent, the oldest finished file goes first (evict_oldest), then the session's own oldest run
-// (the Recorder's to drop). A session's runs are handed over when it is gone (finish), and
-// written on a thread of the store's own: no session, io thread or encoder waits for the disk.
+// (the Recorder's to drop). A run is handed over when its take has ended or its session is gone
+// (finish), and written on a thread of the store's own: no session, io thread or encoder waits
+// for the disk.
 // At the start the store counts the files there, removes what a node killed mid-run left (its
 // spools, half-written files) and, when the budget was lowered, the oldest files past it. Names
 // are checked and links never followed. One leaf mutex.
@@ -71,9 +72,9 @@ class RunStore {
       int fd, const std::string& path, const std::vector<std::uint32_t>& slots,
       std::size_t frame_bytes);
 
-  // A finished run of a session that is gone: `run` as its export describes it (frames without
-  // pixels; frame k in the spool's slot slots[k]), `bytes` of the budget its spool holds. Written
-  // to <run>.dcm on the store's thread; the spool's bytes are given back, the file's taken.
+  // A finished run (its take ended, or its session gone): `run` as its export describes it (frames
+  // without pixels; frame k in the spool's slot slots[k]), `bytes` of the budget its spool holds.
+  // Written to <run>.dcm on the store's thread; the spool's bytes are given back, the file's taken.
   void finish(const std::string& session, dicom::Run run, std::vector<std::uint32_t> slots,
               std::unique_ptr<Spool> spool, std::int64_t bytes);
 

@@ -153,6 +153,18 @@ bool Session::recording_into(const Recorder::Summary& r) const {
   return state_.recording() && state_.take == r.take;
 }
 
+void Session::settle_runs() {
+  std::uint64_t take = 0;
+  bool recording = false;
+  {
+    std::lock_guard lock(mutex_);
+    take = state_.take;
+    recording = state_.recording();
+  }
+  // A second for the frames of an ended take still on an encoder thread.
+  recorder_.settle(take, recording, Clock::now(), std::chrono::seconds(1));
+}
+
 std::string Session::apply(const protocol::Control& c) {
   sim::Applied a;
   std::optional<Injections::Accepted> accepted;

@@ -136,6 +136,9 @@ class Session : public std::enable_shared_from_this<Session> {
   const Recorder& runs() const { return recorder_; }
   // Whether run `r` of the list is still growing (the session records into it now).
   bool recording_into(const Recorder::Summary& r) const;
+  // Hands the runs whose take ended a second ago to the run store (Recorder::settle): called
+  // each second by the server's housekeeping thread.
+  void settle_runs();
 
  private:
   struct Frame;  // one frame from its plan to its message (session.cpp)
