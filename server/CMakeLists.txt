@@ -6,7 +6,7 @@
 # fluoro_sim); the server keeps threads, clocks and viewers.
 set(FLUORO_SERVER_SOURCES
   src/config.cpp src/auth.cpp src/proxy_protocol.cpp src/routing.cpp src/routes.cpp src/log.cpp src/errors.cpp src/metrics.cpp
-  src/render_service.cpp src/records.cpp src/record_db_sqlite.cpp src/record_db_postgres.cpp src/pacs.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
+  src/render_service.cpp src/records.cpp src/record_db_sqlite.cpp src/record_db_postgres.cpp src/pacs.cpp src/files.cpp src/volumes.cpp src/volume_files.cpp src/api.cpp src/api_bodies.cpp src/api_work.cpp
   src/listener.cpp src/tcp_rate.cpp src/http_connection.cpp src/ws_connection.cpp src/mjpeg_connection.cpp
   src/session/clock.cpp src/session/viewers.cpp src/session/contrast.cpp
   src/session/subtractor.cpp src/session/quality.cpp src/session/scheduler.cpp

@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "files.h"
 #include "fluoro/protocol/client.h"
 #include "fluoro/protocol/messages.h"
 #include "log.h"
@@ -30,34 +31,6 @@ std::string read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error(path + ": cannot read it");
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
-
-// Written whole to path + ".tmp", then renamed: the queue never holds half an object.
-void write_whole(const std::string& path, const std::string& bytes) {
-  const std::string part = path + ".tmp";
-  const int fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600);
-  if (fd < 0) throw std::runtime_error(part + ": " + std::strerror(errno));
-  const char* p = bytes.data();
-  std::size_t n = bytes.size();
-  while (n > 0) {
-    const ssize_t w = ::write(fd, p, n);
-    if (w < 0 && errno == EINTR) continue;
-    if (w <= 0) {
-      const int e = w < 0 ? errno : ENOSPC;
-      ::close(fd);
-      ::unlink(part.c_str());
-      throw std::runtime_error(part + ": " + std::strerror(e));
-    }
-    p += w;
-    n -= std::size_t(w);
-  }
-  const bool synced = ::fsync(fd) == 0;
-  ::close(fd);
-  if (!synced || ::rename(part.c_str(), path.c_str()) != 0) {
-    const int e = errno;
-    ::unlink(part.c_str());
-    throw std::runtime_error(path + ": " + std::strerror(e));
-  }
 }
 
 }  // namespace

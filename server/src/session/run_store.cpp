@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "../files.h"
 #include "../log.h"
 #include "../metrics.h"
 #include "recorder.h"
@@ -258,23 +259,7 @@ void RunStore::write(Job& job) {
   const std::string bytes = dicom::write_run(job.run);
   job.run = {};  // the frames are in `bytes` now
   const std::string path = folder(job.session) + "/" + std::to_string(number) + ".dcm";
-  const std::string part = path + ".tmp";  // renamed when whole: a crash leaves no half run
-  const int fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NOFOLLOW | O_CLOEXEC, 0600);
-  if (fd < 0) throw std::runtime_error(why(part, errno));
-  try {
-    write_all(fd, bytes.data(), bytes.size(), 0, part);
-    if (::fsync(fd) != 0) throw std::runtime_error(why(part, errno));
-  } catch (...) {
-    ::close(fd);
-    ::unlink(part.c_str());
-    throw;
-  }
-  ::close(fd);
-  if (::rename(part.c_str(), path.c_str()) != 0) {
-    const int e = errno;
-    ::unlink(part.c_str());
-    throw std::runtime_error(why(path, e));
-  }
+  write_whole(path, bytes);  // a crash leaves no half run
   const auto size = std::int64_t(bytes.size());
   budget_->used += size;  // past the cap by at most its header: the spool's bytes held its frames
   {
