@@ -1943,7 +1943,8 @@ components:
       properties:
         runs:
           type: array
-          maxItems: 16
+          description: 'The runs held: in memory or spooled (16 at most), and with --state-dir those kept as files while the session went on.'
+          maxItems: 1024
           items: {$ref: '#/components/schemas/Run'}
         recording_budget_bytes: {type: integer, minimum: 0, description: '--max-recording-mib, in bytes: all sessions together (the disk''s with --state-dir).'}
         recording_used_bytes: {type: integer, minimum: 0, description: 'What the runs hold of it: their frames, and with --state-dir the files kept for ended sessions.'}
@@ -1971,6 +1972,8 @@ components:
         dicom:
           type: string
           pattern: '^/v1/sessions/[^/]+/runs/[0-9]+$'
+        series_uid: {type: string, pattern: '^[0-9.]{1,64}$', description: 'Its DICOM file''s Series Instance UID (a PACS finds it by it).'}
+        sop_uid: {type: string, pattern: '^[0-9.]{1,64}$', description: Its SOP Instance UID.}
 
     RecordList:
       type: object
@@ -2201,6 +2204,8 @@ components:
         recorded_on:
           type: string
           description: A run of the part a continued session carries on, recorded on that node (its file stayed in that node's --state-dir, and went to its PACS); `stored` says whether this node has it.
+        series_uid: {type: string, pattern: '^[0-9.]{1,64}$', description: 'Its DICOM file''s Series Instance UID (a PACS finds it by it).'}
+        sop_uid: {type: string, pattern: '^[0-9.]{1,64}$', description: Its SOP Instance UID.}
 
     InjectionEcho:
       description: |

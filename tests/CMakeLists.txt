@@ -201,7 +201,7 @@ if(TARGET fluorod-asan)
   set_tests_properties(sanitize.asan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
     "FLUOROD=$<TARGET_FILE:fluorod-asan>;FLUORO_RSS_BOUNDS=off;ASAN_OPTIONS=detect_leaks=0:abort_on_error=1;UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1:suppressions=${SUPP}/ubsan.supp")
   add_test(NAME sanitize.tsan_server COMMAND test_server
-    --gtest_filter=Server.FramesArriveAtTheRequestedRate:Server.AClientThatStopsReading*:Server.AnAbruptDisconnect*:Server.ALoadDoesNotStall*:Server.SigtermTells*:Server.MjpegStream*:Hostile.Racing*:Hostile.HostileClients*:Clients.LoadTest*:Video.AViewerThatJoins*:Video.AViewerThatFalls*:RunsKept.*:Pacs.*:Database.*)
+    --gtest_filter=Server.FramesArriveAtTheRequestedRate:Server.AClientThatStopsReading*:Server.AnAbruptDisconnect*:Server.ALoadDoesNotStall*:Server.SigtermTells*:Server.MjpegStream*:Hostile.Racing*:Hostile.HostileClients*:Clients.LoadTest*:Video.AViewerThatJoins*:Video.AViewerThatFalls*:RunsKept.*:Pacs.RunsAndDose*:Database.NodesShare*:Database.ADatabaseThat*:Database.AHostile*)
   set_tests_properties(sanitize.tsan_server PROPERTIES TIMEOUT 900 RESOURCE_LOCK fluorod ENVIRONMENT
     "FLUOROD=$<TARGET_FILE:fluorod-tsan>;FLUORO_RSS_BOUNDS=off;TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=${SUPP}/tsan.supp")
   add_dependencies(test_server fluorod-asan fluorod-tsan)

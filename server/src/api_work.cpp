@@ -15,6 +15,7 @@
 #include "fluoro/sim/frame.h"
 #include "fluoro/sim/payload.h"
 #include "log.h"
+#include "pacs.h"
 #include "routing.h"
 #include "session/run_store.h"
 
@@ -156,15 +157,60 @@ Slot Server::dicom_slot() {
   return Slot(nullptr, [n = downloads_](void*) { (*n)--; });
 }
 
+namespace {
+
+// Run `number` of a record's runs, or null.
+const json* run_of(const json& record, int number) {
+  if (!record.contains("runs")) return nullptr;
+  for (const json& run : record["runs"])
+    if (run.value("run", 0) == number) return &run;
+  return nullptr;
+}
+
+}  // namespace
+
 // Where a run not here went: the node that recorded it, when the record says it was another.
 std::string Server::recorded_elsewhere(const json& record, int number) const {
-  for (const json& run : record.value("runs", json::array()))
-    if (run.value("run", 0) == number && run.contains("recorded_on") &&
-        run["recorded_on"] != config_.node_id)
-      return "; it was recorded on node '" + run["recorded_on"].get<std::string>() +
-             "', whose --state-dir keeps its file" +
-             (config_.pacs.empty() ? std::string() : " and which sent it to the PACS");
-  return "";
+  const json* run = run_of(record, number);
+  if (!run || !run->contains("recorded_on") || (*run)["recorded_on"] == config_.node_id) return "";
+  return "; it was recorded on node '" + (*run)["recorded_on"].get<std::string>() +
+         "', whose --state-dir keeps its file" +
+         (pacs_ ? std::string(", and the PACS does not have it (yet)")
+                : std::string(" (with --pacs, the PACS would too)"));
+}
+
+bool Server::send_from_pacs(const json& record, int number, const std::string& shown,
+                            const Reply& reply) {
+  const json* run = run_of(record, number);
+  if (!pacs_ || !run || !run->contains("series_uid") || !run->contains("sop_uid")) return false;
+  const std::string study = record.at("dicom").value("study_uid", ""),
+                    series = (*run)["series_uid"], sop = (*run)["sop_uid"];
+  Slot slot = dicom_slot();
+  asio::post(dicom_writer_, [pacs = pacs_, study, series, sop, shown, number, reply, slot,
+                             elsewhere = recorded_elsewhere(record, number)] {
+    try {
+      std::optional<std::string> bytes;
+      try {
+        bytes = pacs->retrieve(study, series, sop);
+      } catch (const std::exception& e) {
+        throw ApiError(ErrorCode::busy, "",
+                       "run " + std::to_string(number) + " of " + shown +
+                           " is not on this node, and the PACS could not give it: " + e.what() +
+                           "; try again shortly");
+      }
+      if (!bytes)
+        throw ApiError(ErrorCode::not_found, "run",
+                       shown + " has no run " + std::to_string(number) + " kept here" + elsewhere);
+      reply({200,
+             "application/dicom",
+             std::move(*bytes),
+             {{"Content-Disposition", attachment(shown, number)}},
+             slot});
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
+  return true;
 }
 
 void Server::download_run(const std::shared_ptr<Session>& s, const std::string& which,
@@ -173,10 +219,12 @@ void Server::download_run(const std::shared_ptr<Session>& s, const std::string& 
   if (number > 0 && !s->runs().held(number)) {
     // Ended a second or more ago: its file is the store's (under the record's name).
     if (send_kept(s->runs().name(), number, s->id(), reply)) return;
+    const json record = s->record();  // a run its node lost with the part before: the PACS's
+    if (send_from_pacs(record, number, s->id(), reply)) return;
     throw ApiError(ErrorCode::not_found, "run",
                    "session " + s->id() + " has no run " + std::to_string(number) +
                        " with frames here (GET /v1/sessions/" + s->id() + "/runs lists them)" +
-                       recorded_elsewhere(s->record(), number));
+                       recorded_elsewhere(record, number));
   }
   if (number == 0)
     throw ApiError(ErrorCode::not_found, "run",
@@ -242,12 +290,14 @@ void Server::download_record_run(const std::string& id, const std::string& which
     throw ApiError(ErrorCode::not_found, "id", "no record '" + protocol::printable(id) + "'");
   const int number = run_number(which);
   if (number > 0 && send_kept(id, number, id, reply)) return;
+  const json record = json::parse(e->text);
+  if (number > 0 && send_from_pacs(record, number, id, reply)) return;
   throw ApiError(ErrorCode::not_found, "run",
                  "record " + id + " has no run '" + protocol::printable(which) +
                      "' kept here (GET /v1/records/" + id +
                      " lists its runs; they are kept with --state-dir, the oldest going first "
                      "when --max-recording-mib is spent)" +
-                     recorded_elsewhere(json::parse(e->text), number));
+                     recorded_elsewhere(record, number));
 }
 
 void Server::download_rdsr(const std::string& id, const Principal& who, const Reply& reply) {

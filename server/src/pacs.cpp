@@ -33,7 +33,51 @@ std::string read_file(const std::string& path) {
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
+bool uid(const std::string& u) {
+  return !u.empty() && u.size() <= 64 &&
+         std::all_of(u.begin(), u.end(), [](char c) { return (c >= '0' && c <= '9') || c == '.'; });
+}
+
+// The first part of a multipart/related answer, or throws saying what it is instead.
+std::string first_part(const protocol::HttpReply& r) {
+  const std::string type = r.header("Content-Type");
+  const auto at = type.find("boundary=");
+  if (type.rfind("multipart/related", 0) != 0 || at == std::string::npos)
+    throw std::runtime_error("not a multipart/related answer (Content-Type '" +
+                             protocol::printable(type.substr(0, 80)) + "')");
+  std::string boundary = type.substr(at + 9);
+  boundary = boundary.substr(0, boundary.find(';'));
+  if (boundary.size() >= 2 && boundary.front() == '"' && boundary.back() == '"')
+    boundary = boundary.substr(1, boundary.size() - 2);
+  if (boundary.empty() || boundary.size() > 200)
+    throw std::runtime_error("a multipart answer without a usable boundary");
+  const std::string dash = "--" + boundary;
+  const auto start = r.body.find(dash);
+  const auto head = start == std::string::npos ? start : r.body.find("\r\n\r\n", start);
+  const auto end = head == std::string::npos ? head : r.body.find("\r\n" + dash, head + 4);
+  if (end == std::string::npos) throw std::runtime_error("a multipart answer without a whole part");
+  std::string part = r.body.substr(head + 4, end - head - 4);
+  if (part.size() < 132 || part.compare(128, 4, "DICM") != 0)
+    throw std::runtime_error("its part is not a DICOM file");
+  return part;
+}
+
 }  // namespace
+
+std::optional<std::string> PacsSender::retrieve(const std::string& study, const std::string& series,
+                                                const std::string& sop) const {
+  if (!uid(study) || !uid(series) || !uid(sop)) return std::nullopt;
+  const protocol::HttpReply r = protocol::http_request(
+      base_, "GET", target_ + "/" + study + "/series/" + series + "/instances/" + sop, "", "",
+      kPostTimeoutS);
+  if (r.status == 404) return std::nullopt;
+  if (r.status != 200) throw std::runtime_error("HTTP " + std::to_string(r.status));
+  std::string part = first_part(r);
+  // Its own SOP Instance UID, as a UI value (padded to even length with a NUL).
+  if (part.find(sop) == std::string::npos)
+    throw std::runtime_error("it answered with another instance");
+  return part;
+}
 
 PacsSender::PacsSender(const std::string& url, const std::string& state_dir, std::int64_t max_bytes)
     : dir_((fs::path(state_dir) / "pacs").string()), max_bytes_(max_bytes) {

@@ -15,6 +15,7 @@
 #include <deque>
 #include <functional>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 
@@ -33,6 +34,14 @@ class PacsSender {
   void send(const std::string& name, std::function<std::string()> make);
   // A file kept elsewhere (a run the run store wrote): linked into the queue, or copied.
   void send_file(const std::string& name, const std::string& path);
+
+  // The instance `sop` of series `series` of study `study` as the PACS keeps it (WADO-RS
+  // retrieve; the first part of its multipart answer), on the caller's thread, within 10 s.
+  // nullopt when the PACS has none, or a UID is not one (digits and dots, 64 at most: nothing
+  // else goes into the URL). Throws std::runtime_error when the PACS cannot be asked or answers
+  // with anything but that instance as a DICOM file.
+  std::optional<std::string> retrieve(const std::string& study, const std::string& series,
+                                      const std::string& sop) const;
 
   struct Counts {
     std::uint64_t sent = 0, failures = 0, dropped = 0;  // objects; attempts that failed

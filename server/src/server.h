@@ -141,6 +141,11 @@ class Server {
   // The run store's file of run `number` of the runs named `name` (a record's id), sent as
   // `shown`'s; false when it has none. ApiError busy while it is being written.
   bool send_kept(const std::string& name, int number, const std::string& shown, const Reply& reply);
+  // Run `number` of `record` from the PACS (--pacs; WADO-RS, on the DICOM thread), sent as
+  // `shown`'s: a run whose file is on another node (a continued record's) or gone from this
+  // one. false when there is no PACS or the record has no UIDs for the run.
+  bool send_from_pacs(const nlohmann::json& record, int number, const std::string& shown,
+                      const Reply& reply);
   // "; it was recorded on node N ..." when `record` says run `number` was recorded elsewhere.
   std::string recorded_elsewhere(const nlohmann::json& record, int number) const;
 

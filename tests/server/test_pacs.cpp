@@ -12,6 +12,7 @@
 #include <set>
 
 #include "support/daemon.h"
+#include "support/postgres.h"
 
 namespace fluoro::test {
 namespace {
@@ -198,6 +199,79 @@ TEST(Pacs, RunsAndDoseReportsReachAPacsThatWasDownAndNothingIsLost) {
   EXPECT_TRUE(until([&] { return metric(d.url(), "fluoro_pacs_sent_total") == 4; }, 15s));
   EXPECT_EQ(get_json(pacs.url(), "/instances").size(), 4u);
   EXPECT_EQ(d.stop(), 0);
+}
+
+// A node lost with its disk (SIGKILL; its --state-dir never seen again): the run it recorded
+// went to the PACS a second after its take ended, the session going on, so another node of
+// the cluster (the same PostgreSQL and PACS) serves it from the PACS (WADO-RS), byte for byte
+// the file the lost node wrote, to the record and to the session that continues it; a PACS that
+// answers garbage then is a 503 naming it, and the node serves on.
+TEST(Pacs, ARunOfANodeLostWithItsDiskComesFromThePacs) {
+  ASSERT_EQ(std::system("command -v Orthanc > /dev/null"), 0)
+      << "Orthanc is not installed (scripts/install-deps.sh --test installs orthanc)";
+  if (!have_postgres()) FAIL() << "postgresql is not installed (scripts/install-deps.sh --test)";
+  const fs::path base = scratch("pacs-lost");
+  const int port = 40000 + ::getpid() % 20000;
+  auto pacs = std::make_unique<Orthanc>(base / "orthanc", port);
+  Postgres pg(scratch("pacs-lost-pg"), 60000 + ::getpid() % 5000);
+  const auto node = [&](const std::string& name) {
+    return std::vector<std::string>{
+        "--node-id",   name,
+        "--database",  pg.url(),
+        "--state-dir", (base / name).string(),
+        "--pacs",      "http://127.0.0.1:" + std::to_string(port) + "/dicom-web/"};
+  };
+  std::string id, run1;
+  {
+    Daemon lost(node("n1"), scratch("pacs-lost-n1"));
+    Collector c;
+    c.keep_payloads = false;
+    SessionSpec spec = small_spec(32, 20, protocol::PixelFormat::raw16);
+    spec.record = true;
+    SessionClient s(lost.url(), spec, c.handlers());
+    id = s.session_id();
+    ASSERT_TRUE(c.wait([&] { return c.frames.size() >= 6; }));
+    ASSERT_EQ(
+        http_request(lost.url(), "PATCH", "/v1/sessions/" + id, R"({"record": false})").status,
+        200);
+    ASSERT_TRUE(until([&] { return metric(lost.url(), "fluoro_pacs_sent_total") == 1; }, 10s))
+        << "the ended run did not reach the PACS while its session went on";
+    run1 = http_request(lost.url(), "GET", "/v1/sessions/" + id + "/runs/1").body;
+    ASSERT_EQ(run1.substr(128, 4), "DICM");
+    std::this_thread::sleep_for(1200ms);  // a checkpoint after it
+    kill(lost.pid(), SIGKILL);
+  }
+  Daemon other(node("n2"), scratch("pacs-lost-n2"));
+  const auto from_pacs =
+      http_request(other.url(), "GET", "/v1/records/" + id + "/runs/1", "", "", 15.0);
+  ASSERT_EQ(from_pacs.status, 200) << from_pacs.body;
+  EXPECT_TRUE(from_pacs.body == run1) << "not the file the lost node wrote";
+  EXPECT_EQ(from_pacs.header("Content-Disposition"),
+            "attachment; filename=\"fluoro-" + id + "-run1.dcm\"");
+  // The session continued here: its run 1 (the lost part's) too.
+  const auto made = http_request(other.url(), "POST", "/v1/sessions?continues=" + id, "{}",
+                                 "application/json", 10.0);
+  ASSERT_EQ(made.status, 201) << made.body;
+  const std::string session = json::parse(made.body)["id"];
+  const auto through_session =
+      http_request(other.url(), "GET", "/v1/sessions/" + session + "/runs/1", "", "", 15.0);
+  ASSERT_EQ(through_session.status, 200) << through_session.body;
+  EXPECT_TRUE(through_session.body == run1);
+  const json record = get_json(other.url(), "/v1/records/" + id);
+  EXPECT_EQ(record["runs"][0]["recorded_on"], "n1");
+  EXPECT_EQ(record["runs"][0]["stored"], false) << "not on this node's disk";
+  // The PACS answering garbage: a 503 that names it; the node serves on.
+  pacs.reset();
+  {
+    Garbage junk(port);
+    const auto refused =
+        http_request(other.url(), "GET", "/v1/records/" + id + "/runs/1", "", "", 15.0);
+    EXPECT_EQ(refused.status, 503) << refused.body;
+    EXPECT_NE(refused.body.find("the PACS could not give it"), std::string::npos) << refused.body;
+  }
+  EXPECT_EQ(http_request(other.url(), "GET", "/healthz").status, 200);
+  EXPECT_EQ(http_request(other.url(), "DELETE", "/v1/sessions/" + session).status, 204);
+  EXPECT_EQ(other.stop(), 0);
 }
 
 }  // namespace

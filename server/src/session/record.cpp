@@ -47,7 +47,9 @@ json run_fields(const Recorder::Summary& r) {
           {"subtraction", protocol::to_string(r.subtraction)},
           {"masks", r.masks},
           {"cols", r.cols},
-          {"rows", r.rows}};
+          {"rows", r.rows},
+          {"series_uid", r.series_uid},
+          {"sop_uid", r.sop_uid}};
 }
 
 namespace {

@@ -102,7 +102,7 @@ class SessionRecord {
 };
 
 // What every listing of a run says of it (GET .../runs and a record's runs): its number, start,
-// frames, duration, subtraction, masks and matrix.
+// frames, duration, subtraction, masks, matrix and DICOM series and instance UIDs.
 nlohmann::json run_fields(const Recorder::Summary& r);
 
 // ISO 8601 UTC with milliseconds ("2026-12-24T18:00:00.123Z").

@@ -123,6 +123,8 @@ Recorder::Summary Recorder::summary(const Stored& r) {
   m.dap_gy_cm2 = r.captured.empty() ? 0 : r.dap1 - r.dap0;
   m.bytes = r.bytes;
   m.truncated = r.truncated;
+  m.series_uid = r.run.series_uid;
+  m.sop_uid = r.run.sop_uid;
   if (!r.run.frames.empty()) {
     m.primary_first_deg = r.run.frames.front().primary_deg;
     m.primary_last_deg = r.run.frames.back().primary_deg;

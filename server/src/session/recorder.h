@@ -94,6 +94,7 @@ class Recorder {
     bool truncated = false;
     std::uint64_t take = 0;
     // The first and last frame's C-arm angles.
+    std::string series_uid, sop_uid;  // its DICOM file's (a PACS has it by them)
     double primary_first_deg = 0, primary_last_deg = 0;
     double secondary_first_deg = 0, secondary_last_deg = 0;
     bool stored = true;  // its frames are held (false: dropped for the budget, or kMaxRuns)
