@@ -10,6 +10,7 @@
 // their megabytes, so a single sample sits anywhere in a 15 MiB band, and a fit over samples
 // reads that band's phase as a slope; a leak raises the ceiling and the floor alike.
 //   fluoro-soak --url URL --pid PID --seconds S [--sessions 8] [--volume FILE.nii]
+//               [--samples FILE.csv]   (every sample: t_s, rss_mib, fds)
 // Exits 1 when a request failed in a way it should not (a 5xx other than busy, a refused
 // session), or a connection could not be made.
 #include <atomic>
@@ -197,7 +198,7 @@ void volume_worker(const std::string& url, const std::string& file, double until
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string url = "http://127.0.0.1:8080", volume;
+  std::string url = "http://127.0.0.1:8080", volume, samples;
   int pid = 0, sessions = 8;
   double seconds = 120;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -212,9 +213,11 @@ int main(int argc, char** argv) {
       sessions = std::stoi(v);
     else if (a == "--volume")
       volume = v;
+    else if (a == "--samples")
+      samples = v;
     else {
       std::cerr << "usage: fluoro-soak --url URL --pid PID --seconds S [--sessions N] [--volume "
-                   "FILE.nii]\n";
+                   "FILE.nii] [--samples FILE.csv]\n";
       return 2;
     }
   }
@@ -231,6 +234,8 @@ int main(int argc, char** argv) {
   std::vector<std::pair<double, double>> rss, fd;
   std::printf(
       "| t (s) | RSS (MiB) | fds | frames | sessions |\n| ---: | ---: | ---: | ---: | ---: |\n");
+  std::ofstream csv;
+  if (!samples.empty()) csv.open(samples), csv << "t_s,rss_mib,fds\n";
   const double every = std::max(2.0, seconds / 20);  // a row of the table
   double row = t0 + every;
   for (double next = t0 + 2; steady_seconds() < until; next += 2) {
@@ -244,6 +249,7 @@ int main(int argc, char** argv) {
       for (auto& w : workers) w.detach();
       return 1;
     }
+    if (csv) csv << t << "," << r / 1024.0 << "," << f << std::endl;
     if (t >= seconds / 2) {
       rss.push_back({t, r / 1024.0});
       fd.push_back({t, double(f)});

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <iterator>
 
 #include <boost/asio/post.hpp>
@@ -144,6 +145,26 @@ std::optional<std::string> read_kept(const std::string& path) {
   return bytes;
 }
 
+// On the DICOM thread: the file `read` gives, as `shown`'s run `number` (an attachment); what
+// it throws as the refusal, and nullopt as 404 saying `gone`.
+void reply_file(asio::thread_pool& pool, Slot slot, const Reply& reply, const std::string& shown,
+                int number, std::function<std::optional<std::string>()> read, std::string gone) {
+  asio::post(pool, [slot = std::move(slot), reply, shown, number, read = std::move(read),
+                    gone = std::move(gone)] {
+    try {
+      std::optional<std::string> bytes = read();
+      if (!bytes) throw ApiError(ErrorCode::not_found, "run", gone);
+      reply({200,
+             "application/dicom",
+             std::move(*bytes),
+             {{"Content-Disposition", attachment(shown, number)}},
+             slot});
+    } catch (...) {
+      reply(error_response(api_error(std::current_exception(), "run")));
+    }
+  });
+}
+
 }  // namespace
 
 // A file being written (or read from the disk) holds about twice its run: two at a time,
@@ -185,31 +206,20 @@ bool Server::send_from_pacs(const json& record, int number, const std::string& s
   if (!pacs_ || !run || !run->contains("series_uid") || !run->contains("sop_uid")) return false;
   const std::string study = record.at("dicom").value("study_uid", ""),
                     series = (*run)["series_uid"], sop = (*run)["sop_uid"];
-  Slot slot = dicom_slot();
-  asio::post(dicom_writer_, [pacs = pacs_, study, series, sop, shown, number, reply, slot,
-                             elsewhere = recorded_elsewhere(record, number)] {
-    try {
-      std::optional<std::string> bytes;
-      try {
-        bytes = pacs->retrieve(study, series, sop);
-      } catch (const std::exception& e) {
-        throw ApiError(ErrorCode::busy, "",
-                       "run " + std::to_string(number) + " of " + shown +
-                           " is not on this node, and the PACS could not give it: " + e.what() +
-                           "; try again shortly");
-      }
-      if (!bytes)
-        throw ApiError(ErrorCode::not_found, "run",
-                       shown + " has no run " + std::to_string(number) + " kept here" + elsewhere);
-      reply({200,
-             "application/dicom",
-             std::move(*bytes),
-             {{"Content-Disposition", attachment(shown, number)}},
-             slot});
-    } catch (...) {
-      reply(error_response(api_error(std::current_exception(), "run")));
-    }
-  });
+  const std::string elsewhere = recorded_elsewhere(record, number);
+  reply_file(
+      dicom_writer_, dicom_slot(), reply, shown, number,
+      [pacs = pacs_, study, series, sop, shown, number] {
+        try {
+          return pacs->retrieve(study, series, sop);
+        } catch (const std::exception& e) {
+          throw ApiError(ErrorCode::busy, "",
+                         "run " + std::to_string(number) + " of " + shown +
+                             " is not on this node, and the PACS could not give it: " + e.what() +
+                             "; try again shortly");
+        }
+      },
+      shown + " has no run " + std::to_string(number) + " kept here" + elsewhere);
   return true;
 }
 
@@ -262,23 +272,9 @@ bool Server::send_kept(const std::string& name, int number, const std::string& s
     throw ApiError(ErrorCode::busy, "",
                    "run " + std::to_string(number) + " of " + shown +
                        " is being written to the disk (it has just ended); try again shortly");
-  Slot slot = dicom_slot();
-  asio::post(dicom_writer_, [path, shown, number, reply, slot] {
-    try {
-      std::optional<std::string> bytes = read_kept(path);
-      if (!bytes)
-        throw ApiError(ErrorCode::not_found, "run",
-                       shown + ": run " + std::to_string(number) +
-                           " was removed meanwhile (--max-recording-mib)");
-      reply({200,
-             "application/dicom",
-             std::move(*bytes),
-             {{"Content-Disposition", attachment(shown, number)}},
-             slot});
-    } catch (...) {
-      reply(error_response(api_error(std::current_exception(), "run")));
-    }
-  });
+  reply_file(
+      dicom_writer_, dicom_slot(), reply, shown, number, [path] { return read_kept(path); },
+      shown + ": run " + std::to_string(number) + " was removed meanwhile (--max-recording-mib)");
   return true;
 }
 
