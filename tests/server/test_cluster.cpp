@@ -28,12 +28,7 @@ class Proxy {
       cmd += " " + ids[k] + "=" + nodes[k]->url().substr(7);
     cmd += " > " + (dir / "haproxy.cfg").string();
     if (std::system(cmd.c_str()) != 0) throw std::runtime_error("haproxy-config.sh failed: " + cmd);
-    std::vector<std::string> args = {"haproxy", "-db", "-f", (dir / "haproxy.cfg").string()};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    if (posix_spawnp(&pid_, "haproxy", nullptr, nullptr, argv.data(), environ) != 0)
-      throw std::runtime_error("cannot start haproxy");
+    pid_ = spawn({"haproxy", "-db", "-f", (dir / "haproxy.cfg").string()});
     // Up once both nodes answer through it.
     for (int i = 0; i < 100; ++i) {
       std::this_thread::sleep_for(100ms);

@@ -34,18 +34,7 @@ class Orthanc {
                                   {"Plugins", {kDicomWebPlugin}},
                                   {"DicomWeb", {{"Enable", true}, {"Root", "/dicom-web/"}}}}
                                  .dump();
-    std::vector<std::string> args = {"Orthanc", config.string()};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, (dir / "orthanc.log").c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-    if (posix_spawnp(&pid_, "Orthanc", &fa, nullptr, argv.data(), environ) != 0)
-      throw std::runtime_error("cannot start Orthanc");
-    posix_spawn_file_actions_destroy(&fa);
+    pid_ = spawn({"Orthanc", config.string()}, dir / "orthanc.log");
     for (int i = 0; i < 100; ++i) {
       std::this_thread::sleep_for(100ms);
       try {

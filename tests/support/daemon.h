@@ -86,6 +86,25 @@ inline std::string fluorod_path() {
 
 // One fluorod process, stopped (SIGTERM) when the object goes. `launcher`: a command that execs
 // fluorod in its place (its arguments last), e.g. unshare(1) to give it a mount of its own.
+// Starts args (args[0] looked up on PATH), its stderr to `log` and stdout to /dev/null (both
+// the test's own when `log` is empty). Throws std::runtime_error naming it when it cannot.
+inline pid_t spawn(std::vector<std::string> args, const fs::path& log = {}) {
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  if (!log.empty()) {
+    posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+  }
+  pid_t pid = -1;
+  const int failed = posix_spawnp(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  if (failed != 0) throw std::runtime_error("cannot start " + args[0]);
+  return pid;
+}
+
 class Daemon {
  public:
   explicit Daemon(std::vector<std::string> args, const fs::path& dir = scratch("daemon"),
@@ -97,16 +116,7 @@ class Daemon {
                                     port_file_.string(), "--log-level", "debug"};
     all.insert(all.end(), args.begin(), args.end());
     all.insert(all.begin(), launcher.begin(), launcher.end());
-    std::vector<char*> argv;
-    for (auto& a : all) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-    if (posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ) != 0)
-      throw std::runtime_error("spawn fluorod");
-    posix_spawn_file_actions_destroy(&fa);
+    pid_ = spawn(all, log_);
     for (int i = 0; i < 300 && !fs::exists(port_file_); ++i) {
       int status;
       if (waitpid(pid_, &status, WNOHANG) == pid_) {
