@@ -5,14 +5,18 @@
 // small volume, starts a session on it and deletes both. The daemon's RSS and open file
 // descriptors are sampled every 2 s; the slopes (least squares over the second half, so the
 // warm-up does not count) and every error are reported, with a Markdown table. Memory's slope
-// is given three ways: over every sample, and over each minute's highest and lowest (the
-// ceiling and the floor). The uploads come and go every few seconds and glibc keeps or returns
-// their megabytes, so a single sample sits anywhere in a 15 MiB band, and a fit over samples
-// reads that band's phase as a slope; a leak raises the ceiling and the floor alike.
+// is given three ways: over every sample, over each minute's highest (the ceiling), and per
+// level. RSS here is bistable: the process holds a block of about 7 MiB for minutes at a time
+// or returns it (docs/BENCHMARKS.md, "The soak again"), so the samples sit on two flat levels, and
+// a fit over all of them reads the time spent on each as a slope (+0.5 MiB/min when the upper level
+// holds the last quarter). A leak raises every level: the samples are split where their sorted
+// values jump by more than 2 MiB, and each level of 30 samples or more over 5 minutes or more is
+// fitted alone.
 //   fluoro-soak --url URL --pid PID --seconds S [--sessions 8] [--volume FILE.nii]
 //               [--samples FILE.csv]   (every sample: t_s, rss_mib, fds)
 // Exits 1 when a request failed in a way it should not (a 5xx other than busy, a refused
 // session), or a connection could not be made.
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -77,8 +81,8 @@ double slope(const std::vector<std::pair<double, double>>& v) {
   return d == 0 ? 0 : (n * sty - st * sy) / d * 60.0;
 }
 
-// The slope of each `window` seconds' highest (or lowest) sample, per minute.
-double envelope_slope(const std::vector<std::pair<double, double>>& v, double window, bool high) {
+// The slope of each `window` seconds' highest sample, per minute.
+double ceiling_slope(const std::vector<std::pair<double, double>>& v, double window) {
   std::vector<std::pair<double, double>> out;
   for (std::size_t i = 0; i < v.size();) {
     const double end = v[i].first + window;
@@ -86,11 +90,31 @@ double envelope_slope(const std::vector<std::pair<double, double>>& v, double wi
     std::size_t n = 0;
     for (; i < v.size() && v[i].first < end; ++i, ++n) {
       t += v[i].first;
-      y = high ? std::max(y, v[i].second) : std::min(y, v[i].second);
+      y = std::max(y, v[i].second);
     }
     out.push_back({t / double(n), y});
   }
   return slope(out);
+}
+
+// Each level's slope (per minute) and mean: the samples split where their sorted values jump
+// by more than `gap`; levels of fewer than 30 samples, or spanning less than 5 minutes, left out.
+std::vector<std::pair<double, double>> level_slopes(std::vector<std::pair<double, double>> v,
+                                                    double gap = 2.0) {
+  std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+  std::vector<std::pair<double, double>> out;
+  for (std::size_t i = 0; i < v.size();) {
+    std::size_t j = i + 1;
+    while (j < v.size() && v[j].second - v[j - 1].second <= gap) ++j;
+    std::vector<std::pair<double, double>> level(v.begin() + long(i), v.begin() + long(j));
+    std::sort(level.begin(), level.end());
+    double mean = 0;
+    for (const auto& p : level) mean += p.second / double(level.size());
+    if (level.size() >= 30 && level.back().first - level.front().first >= 300)
+      out.push_back({slope(level), mean});
+    i = j;
+  }
+  return out;
 }
 
 void session_worker(const std::string& url, int seed, double until, Totals& tot) {
@@ -266,12 +290,15 @@ int main(int argc, char** argv) {
       "\nafter %.0f s with %d session workers%s: %ld frames delivered, %ld sessions, %ld "
       "reconnects, "
       "%ld injections, %ld uploads; over the second half, RSS slope %+.3f MiB/min (%zu samples), "
-      "its ceiling's %+.3f and its floor's %+.3f (each minute's highest and lowest), fd slope "
-      "%+.2f /min; fds at the end %d\n",
+      "its ceiling's %+.3f (each minute's highest), fd slope %+.2f /min; fds at the end %d\n",
       seconds, sessions, volume.empty() ? "" : " and a volume worker", tot.frames.load(),
       tot.sessions.load(), tot.reconnects.load(), tot.injections.load(), tot.uploads.load(),
-      slope(rss), rss.size(), envelope_slope(rss, 60, true), envelope_slope(rss, 60, false),
-      slope(fd), fds(pid));
+      slope(rss), rss.size(), ceiling_slope(rss, 60), slope(fd), fds(pid));
+  const auto levels = level_slopes(rss);
+  std::printf("RSS per level:%s", levels.empty() ? " none of 30 samples over 5 minutes" : "");
+  for (const auto& [per_min, mean] : levels)
+    std::printf(" %+.3f MiB/min at %.1f MiB;", per_min, mean);
+  std::printf("\n");
   std::printf("errors:");
   {
     std::lock_guard lock(tot.mutex);
