@@ -50,17 +50,20 @@ Recorder::Recorder(std::shared_ptr<RecordingBudget> budget, dicom::Identity iden
 
 // The session is gone, and no frame comes any more: its spooled runs go to the store to keep.
 Recorder::~Recorder() {
-  for (const auto& r : runs_) {
-    if (r->spool && !r->run.frames.empty()) {
-      try {
-        store_->finish(session_, exported(*r), r->slots, std::move(r->spool), r->bytes);
-        continue;      // the store gives the bytes back once written
-      } catch (...) {  // memory for the hand-over: the run goes, its spool removed
-      }
-    }
-    budget_->give(r->bytes);
-  }
+  for (const auto& r : runs_) hand_over(*r);
   if (store_) store_->ended(session_);
+}
+
+bool Recorder::hand_over(Stored& r) {
+  if (r.spool && !r.run.frames.empty()) {
+    try {
+      store_->finish(session_, exported(r), r.slots, std::move(r.spool), r.bytes);
+      return true;   // the store gives the bytes back once written
+    } catch (...) {  // memory for the hand-over: the run goes, its spool removed
+    }
+  }
+  budget_->give(r.bytes);
+  return false;
 }
 
 namespace {
@@ -259,19 +262,9 @@ void Recorder::settle(std::uint64_t take, bool recording, std::chrono::steady_cl
     Stored& r = *runs_.front();
     settled_take_ = std::max(settled_take_, r.take);
     Summary m = summary(r);
-    bool handed = false;
-    if (r.spool && !r.run.frames.empty()) {
-      try {
-        store_->finish(session_, exported(r), r.slots, std::move(r.spool), r.bytes);
-        handed = true;  // the store gives the bytes back once written
-      } catch (...) {   // memory for the hand-over: the run goes, its spool removed
-      }
-    }
-    if (handed) {
-      m.kept = true;
+    if (hand_over(r)) {
       kept_.push_back(m);
     } else {
-      budget_->give(r.bytes);
       m.stored = false;
       m.bytes = 0;
       dropped_.push_back(m);

@@ -98,7 +98,6 @@ class Recorder {
     double primary_first_deg = 0, primary_last_deg = 0;
     double secondary_first_deg = 0, secondary_last_deg = 0;
     bool stored = true;  // its frames are held (false: dropped for the budget, or kMaxRuns)
-    bool kept = false;   // handed to the store (settle): its file is there while `stored`
   };
   // The runs held (recorded here, or kept in the store's files), oldest first.
   std::vector<Summary> list() const;
@@ -127,6 +126,9 @@ class Recorder {
   std::uint64_t settled_take_ = 0;  // the last take handed over: a frame of it or before is late
   int next_run_ = 1;
   void drop_oldest();  // under mutex_: runs_.front() goes, its budget back, its summary kept
+  // r's frames to the store to write (true), or its budget given back when it has none or the
+  // store cannot take it (false).
+  bool hand_over(Stored& r);
   std::vector<Summary> with_kept(std::vector<Summary> out) const;  // under mutex_: in order
   static void bound(std::deque<Summary>& d);                       // kMaxHistory
 };
