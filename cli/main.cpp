@@ -32,7 +32,7 @@ Usage:
   fluoro mc (--phantom | --volume PATH | --water-slab MM) [options]
                                                         the photon Monte Carlo of one view:
                                                         primary, scatter, SPR (docs/PHYSICS.md)
-  fluoro mc --spr-table [--photons N] [--json F] [--plot F.png]
+  fluoro mc --spr-table [--photons N] [--count-photons] [--json F] [--plot F.png]
                                                         SPR behind water slabs, with the model
   fluoro detector-qa [--pitch-mm P] [--kerma-ugy K] [--psf-px S] [--electronic E]
                      [--absorbed F] [--point-sampled] [--json F] [--plot F.png]
@@ -112,8 +112,9 @@ Monte Carlo (fluoro mc; the geometry flags above, default SID 1000, a 300 mm det
   --seed N --threads N    the same seed gives the same images; 0 threads: every core
   --out DIR               primary, scatter (and their sigma), scatter-grid .tif and mc.json
   --count-photons         score a count per photon (default: its energy, as a flat panel)
-  --vs-model              the renderer's scatter model against it: SPR, the kernel's width,
-                          MAPE, ZNCC and SSIM of the total image (--with-grid: behind the grid)
+  --vs-model              the renderer's scatter model against it, both counting photons: SPR,
+                          the air gap, the kernel's width, MAPE, ZNCC and SSIM of the total
+                          image (--with-grid: behind the grid's geometry)
 Bench (docs/BENCHMARKS.md):
   --quick                 a small sweep (< 2 min) whose numbers are checked for sanity
   --volumes LIST          phantom-NxNxN, head, chest, abdomen or paths (default: the paper's

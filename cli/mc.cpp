@@ -1,6 +1,6 @@
 // `fluoro mc`: the photon Monte Carlo (renderer/monte_carlo.h) of one view, or the table of
 // scatter-to-primary ratios behind water slabs that docs/PHYSICS.md quotes, each beside the
-// renderer's scatter model (detector.h, estimate_scatter).
+// renderer's scatter model (scatter.h, estimate_scatter).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -147,18 +147,33 @@ int against_model(const Options& o, const Volume& v, const Projection& p, const 
     ProgressBar bar("mc");
     c = check_scatter_model(v, p, s, m, grid, [&](double f) { bar(f); });
   }
+  const ScatterKernel& k = c.model_kernel;
+  char frame[96] = "";
+  if (grid)
+    std::snprintf(frame, sizeof frame, " (a frame's, with the lamellae's penetration: %.3f)",
+                  c.frame_spr);
   std::printf(
-      "%s: water-equivalent %.0f mm; SPR model %.3f, Monte Carlo %.3f (model / MC %.2f); "
-      "kernel fitted %.0f mm (model %.0f); total image MAPE %.2f %% (MC noise %.2f %%), "
-      "ZNCC %.4f, SSIM %.4f; %.3g histories in %.0f s\n",
-      grid ? "behind the grid" : "no grid", c.water_mm, c.model_spr, c.mc_spr,
-      c.model_spr / c.mc_spr, c.fit_sigma_mm, c.model_sigma_mm, 100 * c.mape, 100 * c.mc_noise,
-      c.zncc, c.ssim, c.mc.histories, c.mc.seconds);
-  const nlohmann::json j = {
-      {"grid", grid},       {"water_mm", c.water_mm},         {"model_spr", c.model_spr},
-      {"mc_spr", c.mc_spr}, {"fit_sigma_mm", c.fit_sigma_mm}, {"model_sigma_mm", c.model_sigma_mm},
-      {"mape", c.mape},     {"mc_noise", c.mc_noise},         {"zncc", c.zncc},
-      {"ssim", c.ssim},     {"histories", c.mc.histories},    {"seconds", c.mc.seconds}};
+      "%s: water-equivalent %.0f mm, air gap %.0f mm; SPR model %.3f, Monte Carlo %.3f "
+      "(model / MC %.2f)%s; kernel fitted %.0f mm (model %.0f and %.0f mm, %.2f wide); total "
+      "image MAPE %.2f %% (MC noise %.2f %%), ZNCC %.4f, SSIM %.4f; %.3g photons in %.0f s\n",
+      grid ? "behind the grid's geometry" : "no grid", c.water_mm, c.gap_mm, c.model_spr, c.mc_spr,
+      c.model_spr / c.mc_spr, frame, c.fit_sigma_mm, k.narrow_mm, k.wide_mm, k.wide_share,
+      100 * c.mape, 100 * c.mc_noise, c.zncc, c.ssim, c.mc.histories, c.mc.seconds);
+  const nlohmann::json j = {{"grid", grid},
+                            {"water_mm", c.water_mm},
+                            {"gap_mm", c.gap_mm},
+                            {"model_spr", c.model_spr},
+                            {"frame_spr", c.frame_spr},
+                            {"mc_spr", c.mc_spr},
+                            {"fit_sigma_mm", c.fit_sigma_mm},
+                            {"model_kernel_mm", {k.narrow_mm, k.wide_mm}},
+                            {"model_kernel_wide_share", k.wide_share},
+                            {"mape", c.mape},
+                            {"mc_noise", c.mc_noise},
+                            {"zncc", c.zncc},
+                            {"ssim", c.ssim},
+                            {"histories", c.mc.histories},
+                            {"seconds", c.mc.seconds}};
   if (auto out = o.str("--out")) {
     std::filesystem::create_directories(*out);
     const DisplayOptions raw;
@@ -194,9 +209,10 @@ int one_view(const Options& o) {
     ProgressBar bar("mc");
     r = monte_carlo(v, p, s, m, [&](double f) { bar(f); });
   }
-  // The SPR over the central fifth of the field (by side).
+  // The SPR over the central quarter of the field (half of it by side), where the ABC measures
+  // and the scatter model's SPR holds (detector.h, ScatterModel).
   const double field = m.field_w_mm > 0 ? m.field_w_mm : p.detector.width_mm;
-  const double share = 0.2 * field / p.detector.width_mm;
+  const double share = 0.5 * field / p.detector.width_mm;
   nlohmann::json j = summary(r, share);
   j["mean_kev"] = s.mean_kev();
   std::printf(
@@ -204,6 +220,7 @@ int one_view(const Options& o) {
       "behind a %.0f:1 grid %.3f\n",
       r.histories, r.seconds, r.histories / r.seconds / 1e6, double(r.interactions),
       double(j["spr_open"]), m.grid.ratio, double(j["spr_grid"]));
+  if (auto path = o.str("--json")) std::ofstream(*path) << j.dump(2) << "\n";
   if (auto out = o.str("--out")) {
     std::filesystem::create_directories(*out);
     const DisplayOptions raw;  // line_integral: the values as they are, float32
@@ -231,7 +248,7 @@ int spr_table(const Options& o) {
   const std::vector<double> kvps = {60, 80, 100}, thick = {100, 200, 300}, fields = {100, 300};
   std::printf(
       "| kVp | water mm | field mm | MC SPR | model SPR | model / MC | MC SPR, grid | "
-      "model, grid | MC T_s / T_p |\n|---|---|---|---|---|---|---|---|---|\n");
+      "model, grid | model / MC, grid |\n|---|---|---|---|---|---|---|---|---|\n");
   ProgressBar bar("spr-table");
   const double runs = double(kvps.size() * thick.size() * fields.size());
   int done = 0;
@@ -253,16 +270,16 @@ int spr_table(const Options& o) {
         ++done;
         const double share = 0.5 * field / 300;  // the central quarter of the field
         const double mc = central_spr(r.open, share), mc_grid = central_spr(r.grid, share);
-        const ScatterEstimate model = estimate_scatter(t, field * field, AntiScatterGrid{});
-        std::printf("| %.0f | %.0f | %.0f | %.2f | %.2f | %.2f | %.3f | %.3f | %.3f |\n", kvp, t,
-                    field, mc, model.spr_no_grid, model.spr_no_grid / mc, mc_grid, model.spr,
-                    mc_grid / mc);
+        const double model = slab_spr(t, kGapMm, field, false),
+                     model_grid = slab_spr(t, kGapMm, field, true);
+        std::printf("| %.0f | %.0f | %.0f | %.2f | %.2f | %.2f | %.3f | %.3f | %.2f |\n", kvp, t,
+                    field, mc, model, model / mc, mc_grid, model_grid, model_grid / mc_grid);
         rows.push_back({{"kvp", kvp},
                         {"water_mm", t},
                         {"field_mm", field},
                         {"mc", summary(r, share)},
-                        {"model_spr_open", model.spr_no_grid},
-                        {"model_spr_grid", model.spr}});
+                        {"model_spr_open", model},
+                        {"model_spr_grid", model_grid}});
       }
   if (auto path = o.str("--json")) std::ofstream(*path) << rows.dump(2) << "\n";
   if (auto plot = o.str("--plot")) {

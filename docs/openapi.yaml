@@ -1884,9 +1884,10 @@ components:
               description: The scatter model's last estimate (zeros while it is off).
               type: object
               additionalProperties: false
-              required: [water_equivalent_mm, spr_no_grid, spr]
+              required: [water_equivalent_mm, air_gap_mm, spr_no_grid, spr]
               properties:
                 water_equivalent_mm: {type: number, minimum: 0}
+                air_gap_mm: {type: number, minimum: 0}
                 spr_no_grid: {type: number, minimum: 0}
                 spr: {type: number, minimum: 0}
             collimation: {$ref: '#/components/schemas/EffectsSetting/properties/collimation'}

@@ -5,6 +5,7 @@ add_library(fluoro_renderer
   src/spectrum.cpp
   src/contrast.cpp
   src/detector.cpp
+  src/scatter.cpp
   src/detector_qa.cpp
   src/noise.cpp
   src/bends.cpp

@@ -336,9 +336,13 @@ int run_effects(const EffectsConfig& c) {
     Acquisition blur;
     blur.detector.psf_sigma_px = 0.7;
     rows.push_back({"detector blur", "Gaussian PSF, sigma 0.7 px", "CPU", chain(blur), chain_off});
+    ScatterScene scene;
+    scene.pixel_mm = pixel_mm;
+    scene.centre_to_detector_mm = pose.sid_mm - pose.sod_mm;
     Acquisition scatter;
-    scatter.scatter.spr = 1.0;
-    rows.push_back({"scatter", "SPR 1, 40 mm blur", "CPU", chain(scatter), chain_off});
+    scatter.scatter = estimate_scatter(frame, spectrum, scene).model;
+    rows.push_back({"scatter", "the model's kernels and amplitude, grid in", "CPU", chain(scatter),
+                    chain_off});
     Acquisition shutters;
     shutters.collimation = {0.15, 0.15, 0.1, 0.1};
     rows.push_back({"collimation", "shutters 15/15/10/10 %", "CPU", chain(shutters), chain_off});
@@ -361,15 +365,10 @@ int run_effects(const EffectsConfig& c) {
                                 }
                               }),
                     0.0});
-    rows.push_back(
-        {"scatter model", "water-equivalent thickness over the central quarter, SPR (grid in)",
-         "render thread",
-         median_ms(c.frames,
-                   [&] {
-                     const double t = std::max(central_signal(frame, 1.0, {}), 1e-12);
-                     estimate_scatter(water_equivalent_mm(spectrum, t), 300.0 * 300.0, {});
-                   }),
-         0.0});
+    rows.push_back({"scatter model",
+                    "kernel superposition on a 64-block grid, SPR with and without the grid",
+                    "render thread",
+                    median_ms(c.frames, [&] { estimate_scatter(frame, spectrum, scene); }), 0.0});
     rows.push_back(
         {"ABC", "mean signal over the central quarter, next kVp/mA/pulse/copper", "render thread",
          median_ms(c.frames,

@@ -1,8 +1,8 @@
 // The detector and its dose (detector.h): what reaches the image after the line integrals.
 // Sections:
-//   Blur and scatter ...... the PSF and the scatter kernel (blur, wide_blur), acquire
+//   Blur and scatter ...... the PSF (blur), acquire (the scatter itself: scatter.cpp)
 //   Windows ............... the shutters' field, the ABC's measuring area, DSA's window
-//   Scatter and the ABC ... water-equivalent thickness, the scatter estimate, abc_step
+//   Water and the ABC ..... water-equivalent thickness, abc_step
 //   Dose .................. air kerma, HVL, the tube's output, dose_per_frame
 //   Detection ............. quantum and electronic noise (detect)
 #include "fluoro/renderer/detector.h"
@@ -55,34 +55,6 @@ Image blur(const Image& in, double sigma) {
   return out;
 }
 
-// A wide Gaussian blur, cheaply: box-downsampled by `f`, blurred there, bilinearly upsampled.
-Image wide_blur(const Image& in, double sigma_px) {
-  const int f = std::clamp(int(sigma_px / 4), 1, 16);
-  const int cw = (in.cols + f - 1) / f, ch = (in.rows + f - 1) / f;
-  Image small(cw, ch);
-  std::vector<int> n(std::size_t(cw) * ch, 0);
-  for (int j = 0; j < in.rows; ++j)
-    for (int i = 0; i < in.cols; ++i) {
-      small.at(i / f, j / f) += in.at(i, j);
-      ++n[std::size_t(j / f) * cw + i / f];
-    }
-  for (std::size_t k = 0; k < small.px.size(); ++k) small.px[k] /= n[k];
-  const Image b = blur(small, sigma_px / f);
-  Image out(in.cols, in.rows);
-  for (int j = 0; j < in.rows; ++j) {
-    const double y = std::clamp((j + 0.5) / f - 0.5, 0.0, double(ch - 1));
-    const int y0 = std::min(int(y), std::max(ch - 2, 0)), y1 = std::min(y0 + 1, ch - 1);
-    for (int i = 0; i < in.cols; ++i) {
-      const double x = std::clamp((i + 0.5) / f - 0.5, 0.0, double(cw - 1));
-      const int x0 = std::min(int(x), std::max(cw - 2, 0)), x1 = std::min(x0 + 1, cw - 1);
-      const double fx = x - x0, fy = y - y0;
-      out.at(i, j) = (1 - fy) * ((1 - fx) * b.at(x0, y0) + fx * b.at(x1, y0)) +
-                     fy * ((1 - fx) * b.at(x0, y1) + fx * b.at(x1, y1));
-    }
-  }
-  return out;
-}
-
 }  // namespace
 
 bool Collimation::open(int i, int j, int cols, int rows) const {
@@ -102,7 +74,6 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
   a.collimation.validate();
   if (!std::isfinite(a.scatter.spr) || a.scatter.spr < 0 || a.scatter.spr > 10)
     throw std::invalid_argument("scatter.spr must be within [0, 10]");
-  if (a.scatter.spr > 0) positive("scatter.sigma_mm", a.scatter.sigma_mm, 500);
   positive("pixel_mm", pixel_mm, 100);
   Image t(p.cols, p.rows);
   const bool shutters = a.collimation.any();
@@ -111,9 +82,9 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
       t.at(i, j) =
           !shutters || a.collimation.open(i, j, p.cols, p.rows) ? std::exp(-p.at(i, j)) : 0.0;
   if (a.scatter.spr > 0) {
-    // Scaled so that S / P over the ABC's measuring area is spr, whatever the blur loses past
+    // Scaled so that S / P over the ABC's measuring area is spr, whatever the kernel loses past
     // the field's edges: the ratio the scatter model (estimate_scatter) gives for the centre.
-    const Image s = wide_blur(t, a.scatter.sigma_mm / pixel_mm);
+    const Image s = scatter_image(t, p, a.scatter, pixel_mm);
     const double primary = central_signal(p, 1.0, a.collimation);
     const double blurred = central_mean(s, a.collimation);
     const double k = blurred > 0 ? a.scatter.spr * primary / blurred : a.scatter.spr;
@@ -222,29 +193,6 @@ double water_equivalent_mm(const Spectrum& s, double transmission) {
     (through(mid) > transmission ? lo : hi) = mid;
   }
   return 0.5 * (lo + hi);
-}
-
-ScatterEstimate estimate_scatter(double water_mm, double field_area_mm2, const AntiScatterGrid& g) {
-  if (!std::isfinite(water_mm) || water_mm < 0)
-    throw std::invalid_argument("water_mm must be finite and >= 0");
-  if (!std::isfinite(field_area_mm2) || field_area_mm2 < 0)
-    throw std::invalid_argument("field_area_mm2 must be finite and >= 0");
-  if (g.present) {
-    positive("grid.primary", g.primary, 1);
-    positive("grid.scatter", g.scatter, 1);
-  }
-  // Fitted to the published SPR of water slabs without a grid (docs/PHYSICS.md, "Scatter"):
-  // about 1.5, 4 and 7.5 behind 100, 200 and 300 mm at a 300 x 300 mm field, and about 0.6 of
-  // that at 100 x 100 mm.
-  constexpr double kSideMm = 120.0;
-  const double side = std::sqrt(field_area_mm2);
-  const double field = (1 - std::exp(-side / kSideMm)) / (1 - std::exp(-300.0 / kSideMm));
-  ScatterEstimate e;
-  e.water_mm = water_mm;
-  e.spr_no_grid = 1.5 * std::pow(water_mm / 100.0, 1.45) * field;
-  // Held to the detector chain's range (a 400 mm water-equivalent patient without a grid).
-  e.spr = std::min(e.spr_no_grid * g.scatter_share() / g.primary_share(), 10.0);
-  return e;
 }
 
 AbcState abc_step(const AbcState& now, double measured, double target, const AbcLimits& l) {

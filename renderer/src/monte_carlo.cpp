@@ -468,33 +468,31 @@ ScatterCheck check_scatter_model(const Volume& v, const Projection& p, const Spe
                                  const std::function<void(double)>& progress) {
   McSettings whole = m;
   whole.field_w_mm = whole.field_h_mm = 0;  // the field is the detector
+  whole.score = McScore::photons;           // the renderer's primary and noise are counts
   ScatterCheck c;
   c.grid = grid;
   c.mc = monte_carlo(v, p, s, whole, progress);
   const McTally& t = grid ? c.mc.grid : c.mc.open;
-  c.primary = beer_lambert_primary(v, p, s, m.materials, m.score);
-  // The model's thickness from the photon transmission over the central quarter, as a frame
-  // of the renderer measures it.
-  const Image photons = m.score == McScore::photons
-                            ? c.primary
-                            : beer_lambert_primary(v, p, s, m.materials, McScore::photons);
-  const Collimation open_field;
-  const double transmission = std::max(1e-300, central_mean(photons, open_field));
-  AntiScatterGrid g;
-  g.present = grid;
-  const double field = p.detector.width_mm * p.detector.height_mm;
-  const ScatterEstimate est = estimate_scatter(water_equivalent_mm(s, transmission), field, g);
-  c.water_mm = est.water_mm;
-  c.model_spr = est.spr;
-  c.mc_spr = central_spr(t, 0.5);
-  c.model_sigma_mm = ScatterModel{}.sigma_mm;
+  c.primary = beer_lambert_primary(v, p, s, m.materials, McScore::photons);
   Image line(c.primary.cols, c.primary.rows);
   for (std::size_t k = 0; k < line.px.size(); ++k) line.px[k] = -std::log(c.primary.px[k]);
-  const double pixel_mm = p.detector.width_mm / p.detector.cols;
-  auto model_total = [&](double spr, double sigma) {
+  // The model as a session's frame runs it, on the exact primary's line integrals.
+  ScatterScene scene;
+  scene.centre_to_detector_mm = glm::dot(p.detector_centre - v.grid.box_centre_lps(), p.d);
+  scene.pixel_mm = p.detector.width_mm / p.detector.cols;
+  scene.grid.present = grid;
+  const ScatterEstimate est = estimate_scatter(line, s, scene);
+  c.water_mm = est.water_mm;
+  c.gap_mm = est.gap_mm;
+  // Behind the grid the Monte Carlo scores its geometry alone: so is the model held.
+  c.model_spr = grid ? est.spr_grid_geometric : est.spr_no_grid;
+  c.frame_spr = est.spr;
+  c.model_kernel = est.model.kernel;
+  c.mc_spr = central_spr(t, 0.5);
+  auto model_total = [&](const ScatterModel& sm) {
     Acquisition a;
-    a.scatter = ScatterModel{spr, sigma};
-    Image out = acquire(line, a, pixel_mm, 0);
+    a.scatter = sm;
+    Image out = acquire(line, a, scene.pixel_mm, 0);
     for (double& x : out.px) x = std::exp(-x);
     return out;
   };
@@ -507,14 +505,16 @@ ScatterCheck check_scatter_model(const Volume& v, const Projection& p, const Spe
   }
   c.mc_noise = noise;
   double least = std::numeric_limits<double>::infinity();
-  for (double sigma = 10; sigma <= 200; sigma += 5) {
-    const Image fit = model_total(c.mc_spr, sigma);
+  for (double sigma = 10; sigma <= 400; sigma += 5) {
+    const Image fit = model_total(ScatterModel{c.mc_spr, {sigma, sigma, 0}, {}});
     double e = 0;
     for (std::size_t k = 0; k < fit.px.size(); ++k)
       e += (fit.px[k] - c.mc_total.px[k]) * (fit.px[k] - c.mc_total.px[k]);
     if (e < least) least = e, c.fit_sigma_mm = sigma;
   }
-  c.model_total = model_total(c.model_spr, c.model_sigma_mm);
+  ScatterModel held = est.model;
+  held.spr = c.model_spr;
+  c.model_total = model_total(held);
   const auto [lo, hi] = std::minmax_element(c.mc_total.px.begin(), c.mc_total.px.end());
   c.mape = mape(c.model_total, c.mc_total);
   c.zncc = zncc(c.model_total, c.mc_total);

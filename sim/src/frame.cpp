@@ -47,11 +47,11 @@ FramePlan plan_frame(const SessionState& s, glm::dvec3 box_centre, Physiology::F
 Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_integral) {
   Exposed e;
   e.pulse = pulse;
-  // Only the scatter model and the ABC read the transmission: a frame with neither pays nothing.
-  const bool model = s.effects.scatter && s.effects.scatter_spr <= 0;
-  const bool abc = s.tube.abc && s.subtraction == protocol::Subtraction::off;
-  if (model || abc) e.transmission = central_transmission(s, line_integral);
-  e.scatter = frame_scatter(s, e.transmission);
+  // Only the ABC reads the transmission and only the scatter model the image: a frame with
+  // neither pays nothing.
+  if (s.tube.abc && s.subtraction == protocol::Subtraction::off)
+    e.transmission = central_transmission(s, line_integral);
+  e.scatter = frame_scatter(s, line_integral);
   return e;
 }
 
@@ -80,7 +80,7 @@ Developed develop(Image p, const SessionState& s, const Exposed& e, std::uint64_
   const EffectsState& fx = s.effects;
   Acquisition a;
   a.collimation = fx.collimation;
-  a.scatter.spr = e.scatter.spr;
+  a.scatter = e.scatter.model;
   a.noise = fx.noise;
   a.photons_per_pixel = e.pulse.photons_per_pixel;
   a.detector.psf_sigma_px = fx.blur_px;
@@ -103,20 +103,25 @@ double central_transmission(const SessionState& s, const Image& line_integral) {
   return central_signal(line_integral, 1.0, s.effects.collimation);
 }
 
-ScatterEstimate frame_scatter(const SessionState& s, double transmission) {
+ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral) {
   const EffectsState& fx = s.effects;
-  if (fx.scatter_spr > 0) return {0.0, 0.0, fx.scatter_spr};
-  if (!fx.scatter) return {};
-  AntiScatterGrid g;
-  g.present = fx.grid;
-  const double t = std::clamp(transmission, 1e-12, 1.0);
-  const double field_mm2 = s.detector.width_mm * s.detector.height_mm * fx.collimation.open_share();
-  // The thickness through the beam the frame was rendered with: one bin at the mean energy
-  // in the effective-energy mode.
+  ScatterEstimate e;
+  if (fx.scatter_spr > 0) {
+    e.spr = e.model.spr = fx.scatter_spr;
+    return e;
+  }
+  if (!fx.scatter) return e;
+  ScatterScene scene;
+  // The patient's centre at the isocentre, where a C-arm puts the anatomy it looks at.
+  scene.centre_to_detector_mm = s.pose.sid_mm - s.pose.sod_mm;
+  scene.pixel_mm = s.detector.width_mm / s.detector.cols;
+  scene.collimation = fx.collimation;
+  scene.grid.present = fx.grid;
+  // The line integrals' beam: one bin at the mean energy in the effective-energy mode.
   const auto beam = spectrum(s.tube);
   const Spectrum& through =
       s.tube.polychromatic ? *beam : Spectrum::monochromatic(beam->mean_kev());
-  return estimate_scatter(water_equivalent_mm(through, t), field_mm2, g);
+  return estimate_scatter(line_integral, through, scene);
 }
 
 Frame render_frame(Renderer& r, int volume_id, const SessionState& s, glm::dvec3 box_centre,

@@ -150,10 +150,12 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
   Acquisition a;
   a.scatter.spr = 0.5;
   const Image open = acquire(p, a, 1.0, 1);
-  // A uniform field: S / P = spr far from the edges (the blur clamps at the image border).
+  // A uniform field: S / P = spr over the measuring area; nothing scatters from beyond the
+  // image, so its centre sees a little more than the area's mean and its edges less.
   const double centre = std::exp(-open.at(100, 50)) / std::exp(-1.0) - 1.0;
   std::printf("uniform field: scatter / primary %.4f (spr 0.5)\n", centre);
-  EXPECT_NEAR(centre, 0.5, 0.01);
+  EXPECT_GT(centre, 0.5);
+  EXPECT_LT(centre, 0.55);
   a.collimation = {0.3, 0.3, 0.0, 0.0};  // a 40 % wide field
   const Image narrow = acquire(p, a, 1.0, 1);
   const double narrow_spr = std::exp(-narrow.at(100, 50)) / std::exp(-1.0) - 1.0;
@@ -161,7 +163,8 @@ TEST(Detector, ShuttersStopThePrimaryAndScatterFollowsItsRatio) {
               narrow_spr, std::exp(-narrow.at(5, 50)));
   // The ratio is held over the measuring area (the field's size enters through the SPR the
   // scatter model gives, estimate_scatter), so the centre is near it; the edges get less.
-  EXPECT_NEAR(narrow_spr, 0.5, 0.03);
+  EXPECT_GT(narrow_spr, 0.5);
+  EXPECT_LT(narrow_spr, 0.55);
   EXPECT_LT(std::exp(-narrow.at(61, 50)) / std::exp(-1.0) - 1.0, 0.9 * narrow_spr);
   // Behind the shutters only scatter arrives, far less than the field's signal.
   EXPECT_LT(std::exp(-narrow.at(5, 50)), 0.1 * std::exp(-1.0));
@@ -263,32 +266,84 @@ TEST(Detector, TheGridStopsPartOfThePrimary) {
   EXPECT_DOUBLE_EQ(a.kerma_irp_ugy, b.kerma_irp_ugy);  // the patient's dose is the same
 }
 
-// The scatter model (issue 15, item 6; docs/PHYSICS.md, "Scatter"). Published scatter-to-
-// primary ratios of water slabs without a grid, at the centre of a 300 x 300 mm field at
-// 70-90 kVp: about 1.5 behind 100 mm, 4 behind 200 mm and 7-8 behind 300 mm, and about 60 % of
-// that at 100 x 100 mm (Bushberg, Seibert, Leidholdt and Boone, The Essential Physics of Medical
-// Imaging, 3rd ed., 2012, the chapter on radiography; Kalender, Phys. Med. Biol. 26 (1981) 835).
-// An interventional grid passes T_p 0.72 and T_s 0.12 (IEC 60627's quantities; Aichinger et al.,
-// Radiation Exposure and Image Quality in X-Ray Diagnostic Radiology, 2nd ed., 2012), so
-// behind it the SPR is a sixth: 0.5-1 for an abdomen.
-TEST(Detector, ScatterFollowsThicknessFieldAndGrid) {
-  AntiScatterGrid none;
-  none.present = false;
-  const double field = 300.0 * 300.0;
-  EXPECT_NEAR(estimate_scatter(100, field, none).spr, 1.5, 0.01);
-  EXPECT_NEAR(estimate_scatter(200, field, none).spr, 4.0, 0.2);
-  EXPECT_NEAR(estimate_scatter(300, field, none).spr, 7.5, 0.5);
-  EXPECT_NEAR(
-      estimate_scatter(200, 100.0 * 100.0, none).spr / estimate_scatter(200, field, none).spr, 0.6,
-      0.05);
-  const ScatterEstimate g = estimate_scatter(200, field, AntiScatterGrid{});
-  EXPECT_DOUBLE_EQ(g.spr_no_grid, estimate_scatter(200, field, none).spr);
-  EXPECT_NEAR(g.spr, g.spr_no_grid * 0.12 / 0.72, 1e-12);
-  EXPECT_GT(g.spr, 0.5);
-  EXPECT_LT(g.spr, 1.0);
-  EXPECT_EQ(estimate_scatter(0, field, none).spr, 0.0);
-  EXPECT_THROW(estimate_scatter(-1, field, none), std::invalid_argument);
-  EXPECT_THROW(estimate_scatter(NAN, field, none), std::invalid_argument);
+// The scatter model (scatter.h; docs/PHYSICS.md, "Scatter"), fitted to the photon Monte Carlo
+// (test_monte_carlo holds it against a live run). Here: a frame's superposition on a uniform
+// slab is the slab's closed form, and the SPR moves with thickness, air gap, field, a body that
+// fills half the field, and the grid as transport says.
+namespace {
+// A uniform slab of `water_mm` filling a square field of `field_mm` on a 400 mm detector of
+// 200 pixels (the rest shuttered), its centre `centre_mm` from the detector.
+ScatterEstimate slab(double water_mm, double centre_mm, double field_mm, bool grid,
+                     bool side_empty = false) {
+  const Spectrum s = Spectrum::tube({80, 2.5, 0.0, 1.0});
+  double through = 0, total = 0;
+  for (std::size_t b = 0; b < s.kev.size(); ++b) {
+    through +=
+        s.fluence[b] * std::exp(-Attenuation::water_linear_kev(s.kev[b]).mu_water() * water_mm);
+    total += s.fluence[b];
+  }
+  Image p(200, 200, -std::log(through / total));
+  if (side_empty)  // air over the left side, outside the measuring area
+    for (int j = 0; j < p.rows; ++j)
+      for (int i = 0; i < p.cols / 4; ++i) p.at(i, j) = 0;
+  ScatterScene scene;
+  scene.centre_to_detector_mm = centre_mm;
+  scene.pixel_mm = 2;
+  const double side = 0.5 * (1 - field_mm / 400);
+  scene.collimation = {side, side, side, side};
+  scene.grid.present = grid;
+  return estimate_scatter(p, s, scene);
+}
+}  // namespace
+
+TEST(Detector, ScatterFollowsThicknessGapFieldAndGrid) {
+  // The frame's superposition on a 64-block grid is the slab's closed form.
+  for (double t : {100.0, 200.0, 300.0})
+    for (double gap : {20.0, 250.0})
+      for (double field : {100.0, 300.0}) {
+        const ScatterEstimate e = slab(t, gap + t / 2, field, false);
+        std::printf(
+            "slab %3.0f mm, gap %3.0f, field %3.0f: SPR %.3f (closed form %.3f), "
+            "geometric grid %.4f (%.4f)\n",
+            t, gap, field, e.spr, slab_spr(t, gap, field, false), e.spr_grid_geometric,
+            slab_spr(t, gap, field, true));
+        EXPECT_NEAR(e.water_mm, t, 0.5);
+        EXPECT_NEAR(e.gap_mm, gap, 0.5);
+        EXPECT_NEAR(e.spr / slab_spr(t, gap, field, false), 1, 0.05);
+        EXPECT_NEAR(e.spr_grid_geometric / slab_spr(t, gap, field, true), 1, 0.05);
+      }
+  // Thicker scatters more, a gap less, a larger field more (the Monte Carlo's figures at 80 kVp
+  // in photons: 1.52, 3.81 and 7.10 behind 100, 200, 300 mm at 300 mm and 20 mm; 1.47 at
+  // 230 mm; 1.34 at 100 mm).
+  EXPECT_NEAR(slab_spr(100, 20, 300, false), 1.52, 0.15 * 1.52);
+  EXPECT_NEAR(slab_spr(200, 20, 300, false), 3.81, 0.15 * 3.81);
+  EXPECT_NEAR(slab_spr(300, 20, 300, false), 7.10, 0.15 * 7.10);
+  EXPECT_NEAR(slab_spr(200, 230, 300, false), 1.47, 0.15 * 1.47);
+  EXPECT_NEAR(slab_spr(200, 20, 100, false), 1.34, 0.15 * 1.34);
+  // A body that leaves a quarter of the field: its air scatters nothing, so the centre gets less.
+  const ScatterEstimate full = slab(200, 350, 400, false), part = slab(200, 350, 400, false, true);
+  std::printf("a quarter of the field air: SPR %.3f, full %.3f\n", part.spr, full.spr);
+  EXPECT_LT(part.spr, 0.9 * full.spr);
+  EXPECT_GT(part.spr, 0.6 * full.spr);
+  // Behind the grid: its geometry, plus the lamellae's penetration that makes up T_s / T_p at
+  // IEC 60627's reference (200 mm, 300 mm field, 20 mm gap).
+  const ScatterEstimate ref = slab(200, 120, 300, true);
+  EXPECT_NEAR(ref.spr / ref.spr_no_grid, 0.12 / 0.72, 0.01);
+  EXPECT_LT(ref.spr_grid_geometric, 0.5 * ref.spr);
+  EXPECT_DOUBLE_EQ(ref.model.spr, ref.spr);
+  EXPECT_EQ(slab(0, 350, 300, false).spr, 0.0);
+  // Hostile inputs are named.
+  const Spectrum beam = Spectrum::tube({80, 2.5, 0.0, 1.0});
+  ScatterScene bad;
+  EXPECT_THROW(estimate_scatter(Image{}, beam, bad), std::invalid_argument);
+  bad.centre_to_detector_mm = NAN;
+  EXPECT_THROW(estimate_scatter(Image(8, 8, 1.0), beam, bad), std::invalid_argument);
+  Image nan(8, 8, 1.0);
+  nan.at(3, 3) = NAN;
+  EXPECT_TRUE(std::isfinite(estimate_scatter(nan, beam, ScatterScene{}).spr));
+  EXPECT_THROW(slab_spr(-1, 20, 300, false), std::invalid_argument);
+  EXPECT_THROW(slab_spr(NAN, 20, 300, false), std::invalid_argument);
+  EXPECT_THROW(slab_spr(200, 20, 0, false), std::invalid_argument);
   // The water-equivalent thickness inverts the spectrum's transmission through water.
   const Spectrum s = Spectrum::tube({80, 2.5, 0.1, 1.0});
   for (double mm : {0.0, 50.0, 200.0, 350.0}) {

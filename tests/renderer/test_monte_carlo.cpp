@@ -133,7 +133,7 @@ TEST(MonteCarlo, ItsScatteringAnglesFollowXraylibsCrossSections) {
 struct SlabSpr {
   double open, grid;
 };
-SlabSpr slab_spr(double water_mm, double field_mm, double kvp) {
+SlabSpr mc_slab_spr(double water_mm, double field_mm, double kvp) {
   const Volume v = slab_volume({500, water_mm, 500}, {25, 5, 25}, 0);
   const Projection p = view(0, 30, {0, 0, 0}, 1000, 1000 - water_mm / 2 - 20, 300);
   McSettings m;
@@ -151,8 +151,8 @@ TEST(MonteCarlo, WaterSlabsScatterAsPublished) {
   // at the detector; docs/PHYSICS.md, "Scatter"): about 1.5 and 4 behind 100 and 200 mm, read
   // off curves to about 20 %. The Monte Carlo scores energy (an energy-integrating detector),
   // which weighs the softer scatter less than a photon or exposure count does.
-  const SlabSpr t100 = slab_spr(100, 300, 80), t200 = slab_spr(200, 300, 80);
-  const SlabSpr small = slab_spr(200, 100, 80);
+  const SlabSpr t100 = mc_slab_spr(100, 300, 80), t200 = mc_slab_spr(200, 300, 80);
+  const SlabSpr small = mc_slab_spr(200, 100, 80);
   std::printf(
       "SPR 80 kVp, 300 mm field: %.2f behind 100 mm, %.2f behind 200 mm (100 mm field "
       "%.2f); behind the grid %.3f, %.3f (T_s / T_p %.3f, %.3f)\n",
@@ -168,10 +168,61 @@ TEST(MonteCarlo, WaterSlabsScatterAsPublished) {
   }
 }
 
+TEST(MonteCarlo, ASlabScattersAlikeInEveryView) {
+  // The same 200 mm of water across the beam, seen AP (the slab's thickness along y) and
+  // lateral (along x), the same gap and field: the transport and the detector's frame must not
+  // depend on the view. Photon counts, 80 kVp, 300 mm field, 10^6 photons (SPR error ~1 %).
+  TubeSettings t;
+  const Spectrum s = Spectrum::tube(t);
+  McSettings m;
+  m.photons = 1e6;
+  m.score = McScore::photons;
+  m.field_w_mm = m.field_h_mm = 300;
+  const double sod = 1100 - 100 - 230;
+  double spr[2];
+  for (int lateral = 0; lateral < 2; ++lateral) {
+    const Volume v = lateral ? slab_volume({200, 500, 500}, {5, 25, 25}, 0)
+                             : slab_volume({500, 200, 500}, {25, 5, 25}, 0);
+    const McResult r = monte_carlo(v, view(lateral ? 90 : 0, 30, {0, 0, 0}, 1100, sod, 300), s, m);
+    spr[lateral] = central_spr(r.open, 0.5);
+  }
+  std::printf("SPR AP %.3f, lateral %.3f\n", spr[0], spr[1]);
+  EXPECT_NEAR(spr[1] / spr[0], 1.0, 0.05);
+}
+
+TEST(MonteCarlo, TheScatterModelMatchesItOnWaterSlabs) {
+  // The scatter model (scatter.h) was fitted to this Monte Carlo; held here against a live run
+  // at three corners of the fit (photon counts, 80 kVp, SID 1100, 400 mm detector), without the
+  // grid and behind its geometry: within 15 % (the fit's rms is 3-5 %, each run's error ~2 %).
+  TubeSettings tube;
+  const Spectrum s = Spectrum::tube(tube);
+  struct Case {
+    double water, gap, field;
+  };
+  for (const Case k : {Case{100, 20, 300}, Case{200, 230, 100}, Case{300, 120, 400}}) {
+    const Volume v = slab_volume({500, k.water, 500}, {25, 5, 25}, 0);
+    McSettings m;
+    m.photons = 1e6;
+    m.score = McScore::photons;
+    m.field_w_mm = m.field_h_mm = k.field;
+    const McResult r =
+        monte_carlo(v, view(0, 40, {0, 0, 0}, 1100, 1100 - k.gap - k.water / 2, 400), s, m);
+    const double share = 0.5 * k.field / 400;
+    const double open = central_spr(r.open, share), grid = central_spr(r.grid, share);
+    const double model = slab_spr(k.water, k.gap, k.field, false),
+                 model_grid = slab_spr(k.water, k.gap, k.field, true);
+    std::printf(
+        "%.0f mm, gap %.0f, field %.0f: SPR MC %.3f, model %.3f; grid MC %.4f, model %.4f\n",
+        k.water, k.gap, k.field, open, model, grid, model_grid);
+    EXPECT_NEAR(model / open, 1, 0.15);
+    EXPECT_NEAR(model_grid / grid, 1, 0.15);
+  }
+}
+
 TEST(MonteCarlo, TheScatterModelIsCheckedOnTheExactPrimary) {
-  // Behind 200 mm of water (an energy-integrating detector, 80 kVp): the exact polychromatic
-  // primary is what the Monte Carlo's unscattered photons measure, the model's thickness is
-  // the slab's, its SPR is estimate_scatter's for it, and the fitted kernel is a width in range.
+  // Behind 200 mm of water (80 kVp): the exact polychromatic primary is what the Monte Carlo's
+  // unscattered photons count, the model's thickness is the slab's, its SPR is the slab's
+  // closed form, and the fitted kernel is a width in range.
   const Volume slab = slab_volume({500, 200, 500}, {25, 5, 25}, 0);
   const Projection p = view(0, 30, {0, 0, 0}, 1000, 1000 - 100 - 20, 300);
   McSettings m;
@@ -186,32 +237,30 @@ TEST(MonteCarlo, TheScatterModelIsCheckedOnTheExactPrimary) {
     }
   const double z = (mc - exact) / std::sqrt(var);
   std::printf(
-      "slab: water-equivalent %.1f mm, SPR model %.2f, MC %.2f, kernel fitted %.0f mm; "
-      "the MC's primary against the exact one z %.2f\n",
-      c.water_mm, c.model_spr, c.mc_spr, c.fit_sigma_mm, z);
+      "slab: water-equivalent %.1f mm, gap %.1f mm, SPR model %.2f, MC %.2f, kernel fitted %.0f "
+      "mm; the MC's primary against the exact one z %.2f\n",
+      c.water_mm, c.gap_mm, c.model_spr, c.mc_spr, c.fit_sigma_mm, z);
   EXPECT_LT(std::abs(z), 4.0);
   EXPECT_NEAR(c.water_mm, 200, 10);  // ICRP soft tissue at 1 g/cm^3 against water
-  EXPECT_DOUBLE_EQ(c.model_spr, estimate_scatter(c.water_mm, 300 * 300,
-                                                 [] {
-                                                   AntiScatterGrid g;
-                                                   g.present = false;
-                                                   return g;
-                                                 }())
-                                    .spr);
+  EXPECT_NEAR(c.gap_mm, 20, 5);
+  EXPECT_NEAR(c.model_spr / slab_spr(c.water_mm, c.gap_mm, 300, false), 1, 0.05);
+  EXPECT_NEAR(c.model_spr / c.mc_spr, 1, 0.15);
   EXPECT_NEAR(c.mc_spr, central_spr(c.mc.open, 0.5), 1e-12);
   EXPECT_GE(c.fit_sigma_mm, 10);
-  EXPECT_LE(c.fit_sigma_mm, 200);
-  // On the phantom, AP behind the grid: the figures PHYSICS.md quotes at 1e7 photons, here at
-  // 1e6 (the model's shape follows the Monte Carlo's, its level does not: issue 30's refit).
+  EXPECT_LE(c.fit_sigma_mm, 400);
+  // On the phantom, AP, without and behind the grid: PHYSICS.md's figures at 1e7 photons and
+  // 128 voxels a side, here at 1e6 and 64.
   const Phantom ph = Phantom::thorax();
   const Volume v = ph.voxelize(Phantom::grid({64, 64, 60}, glm::dvec3(0.0)));
   m.photons = 1e6;
-  const ScatterCheck t =
-      check_scatter_model(v, view(0, 32, v.grid.box_centre_lps(), 1100, 750, 400), s, m, true);
-  std::printf("phantom AP, grid: SPR model %.3f, MC %.3f; MAPE %.1f %%, ZNCC %.4f, SSIM %.3f\n",
-              t.model_spr, t.mc_spr, 100 * t.mape, t.zncc, t.ssim);
-  EXPECT_GT(t.zncc, 0.98);
-  EXPECT_GT(t.ssim, 0.7);
+  for (bool grid : {false, true}) {
+    const ScatterCheck t =
+        check_scatter_model(v, view(0, 32, v.grid.box_centre_lps(), 1100, 750, 400), s, m, grid);
+    std::printf("phantom AP%s: SPR model %.3f, MC %.3f; MAPE %.1f %%, ZNCC %.4f, SSIM %.3f\n",
+                grid ? ", grid" : "", t.model_spr, t.mc_spr, 100 * t.mape, t.zncc, t.ssim);
+    EXPECT_GT(t.zncc, 0.99);
+    EXPECT_GT(t.ssim, 0.9);
+  }
 }
 
 TEST(MonteCarlo, RefusesHostileSettingsNamingThem) {

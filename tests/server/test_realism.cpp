@@ -348,13 +348,21 @@ TEST(Realism, TheScatterModelFollowsThePatientAndTheGrid) {
   print_abc("phantom AP, no scatter", without);
   print_abc("phantom AP, scatter and grid", with);
   const json m = with["effects"]["scatter_model"];
-  std::printf("scatter model: %.0f mm water, SPR %.2f without the grid, %.3f behind it\n",
-              m["water_equivalent_mm"].get<double>(), m["spr_no_grid"].get<double>(),
-              m["spr"].get<double>());
+  std::printf(
+      "scatter model: %.0f mm water, %.0f mm air gap, SPR %.2f without the grid, %.3f behind it\n",
+      m["water_equivalent_mm"].get<double>(), m["air_gap_mm"].get<double>(),
+      m["spr_no_grid"].get<double>(), m["spr"].get<double>());
   EXPECT_EQ(with["effects"]["grid"], true);
   EXPECT_GT(m["water_equivalent_mm"].get<double>(), 100);
   EXPECT_LT(m["water_equivalent_mm"].get<double>(), 400);
-  EXPECT_NEAR(m["spr"].get<double>(), m["spr_no_grid"].get<double>() * 0.12 / 0.72, 1e-9);
+  // The isocentre's distance to the detector, less half the thickness.
+  const double centre = with["pose"]["sid_mm"].get<double>() - with["pose"]["sod_mm"].get<double>();
+  EXPECT_NEAR(m["air_gap_mm"].get<double>(), centre - m["water_equivalent_mm"].get<double>() / 2,
+              1e-6);
+  // Behind the grid: about the published T_s / T_p (0.17 at IEC 60627's reference), more at
+  // this air gap, where the scatter that reaches the grid comes nearer its focus.
+  EXPECT_GT(m["spr"].get<double>(), 0.12 * m["spr_no_grid"].get<double>());
+  EXPECT_LT(m["spr"].get<double>(), 0.3 * m["spr_no_grid"].get<double>());
   const double spr = m["spr"];
   const double ratio = with["beam"]["dose_rate_mgy_min"].get<double>() /
                        without["beam"]["dose_rate_mgy_min"].get<double>();
@@ -368,7 +376,7 @@ TEST(Realism, TheScatterModelFollowsThePatientAndTheGrid) {
   const json mb = bare["effects"]["scatter_model"];
   EXPECT_EQ(bare["effects"]["grid"], false);
   EXPECT_NEAR(mb["spr"].get<double>(), mb["spr_no_grid"].get<double>(), 1e-12);
-  EXPECT_GT(mb["spr"].get<double>(), 5 * m["spr"].get<double>());
+  EXPECT_GT(mb["spr"].get<double>(), 3 * m["spr"].get<double>());
 }
 
 TEST(Realism, VesselsGrownFromASeedInAnUploadedContrastCtFillWhenInjected) {

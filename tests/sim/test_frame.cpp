@@ -52,7 +52,8 @@ TEST(Frame, TheStepsInOrderAreTheFrameAndNoEffectsLeaveItAsRendered) {
   s.effects.collimation = Collimation{0.1, 0.05, 0.12, 0};
   const Exposed e = expose(s, pulse_dose(s), rendered);
   EXPECT_GT(e.scatter.spr, 0.1);
-  EXPECT_LT(e.transmission, 1.0);
+  EXPECT_GT(e.scatter.water_mm, 50.0);
+  EXPECT_EQ(e.transmission, 1.0) << "the ABC is off: nothing measures the transmission";
   const Developed a = develop(rendered, s, e, 1), b = develop(rendered, s, e, 7);
   EXPECT_EQ(a.image.px, b.image.px) << "no noise: the frame number changes nothing";
   EXPECT_GT(rel_rms(a.image, rendered), 0.05);

@@ -347,6 +347,7 @@ std::string Session::describe() const {
                         {"dose_rate_mgy_min", sim::dose_rate_mgy_min(s, exposure_.rate(s))},
                         {"dose_rate_cap_mgy_min", sim::dose_rate_cap_mgy_min()}});
   j["effects"]["scatter_model"] = {{"water_equivalent_mm", dose.scatter.water_mm},
+                                   {"air_gap_mm", dose.scatter.gap_mm},
                                    {"spr_no_grid", dose.scatter.spr_no_grid},
                                    {"spr", dose.scatter.spr}};
   return protocol::dump(j);

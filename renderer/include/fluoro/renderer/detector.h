@@ -8,6 +8,7 @@
 #include <cstdint>
 
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/scatter.h"
 #include "fluoro/renderer/spectrum.h"
 
 namespace fluoro {
@@ -17,17 +18,6 @@ struct Exposure {
   double pulse_ms = 8.0;  // pulse width per frame, (0, 1000]
   // Air kerma the tube gives at 1 m per mAs (uGy). 0: the default model, tube_output_ugy_per_mas.
   double output_ugy_per_mas = 0.0;
-};
-
-// The anti-scatter grid in front of the detector, in place by default as on every
-// interventional C-arm: it passes `primary` of the primary beam and `scatter` of the scattered
-// photons (IEC 60627's T_p and T_s; a 15:1, 80 lines/cm interventional grid). The grid costs
-// dose: the ABC makes up for the primary it stops.
-struct AntiScatterGrid {
-  bool present = true;
-  double primary = 0.72, scatter = 0.12;
-  double primary_share() const { return present ? primary : 1.0; }
-  double scatter_share() const { return present ? scatter : 1.0; }
 };
 
 struct DetectorModel {
@@ -65,39 +55,6 @@ DoseRate dose_per_frame(const Spectrum& s, const TubeSettings& t, const Exposure
 // for a seed.
 Image detect(const Image& transmission, double photons_per_pixel, const DetectorModel& d,
              std::uint64_t seed);
-
-// Lead shutters closing in from each edge: the share of the detector's width (left, right) or
-// height (top, bottom) each covers, [0, 0.45]. Behind them the primary beam is stopped; the
-// field's area (and so DAP and scatter) shrinks with them.
-struct Collimation {
-  double left = 0, right = 0, top = 0, bottom = 0;
-  bool any() const { return left > 0 || right > 0 || top > 0 || bottom > 0; }
-  double open_share() const { return (1 - left - right) * (1 - top - bottom); }
-  bool open(int i, int j, int cols, int rows) const;  // pixel (i, j) inside the field
-  void validate() const;  // throws std::invalid_argument naming the side
-  bool operator==(const Collimation&) const = default;
-};
-
-// Scatter as a scatter-to-primary ratio spread by a wide blur: S = k * G_sigma * P, with k such
-// that S / P over the central quarter of the field (the ABC's measuring area) is spr. 0 is off.
-struct ScatterModel {
-  double spr = 0;        // [0, 10], as the detector sees it (behind the grid, if any)
-  double sigma_mm = 40;  // blur width at the detector, (0, 500]
-  bool operator==(const ScatterModel&) const = default;
-};
-
-// The water thickness (mm) whose photon transmission of spectrum `s` equals `transmission`
-// (0, 1]: the patient's water-equivalent thickness. Capped at 1000 mm.
-double water_equivalent_mm(const Spectrum& s, double transmission);
-// The scatter-to-primary ratio at the centre of a field of `field_area_mm2` at the detector
-// behind `water_mm` of water (docs/PHYSICS.md, "Scatter"), at most 10: without a grid
-// 1.5 (t / 100 mm)^1.45 at a 300 x 300 mm field, rising with the field's side d as
-// 1 - exp(-d / 120 mm) (1 at 300 mm); a grid multiplies it by T_s / T_p. Throws
-// std::invalid_argument on a negative or non-finite input.
-struct ScatterEstimate {
-  double water_mm = 0, spr_no_grid = 0, spr = 0;
-};
-ScatterEstimate estimate_scatter(double water_mm, double field_area_mm2, const AntiScatterGrid& g);
 
 // The detector side of one frame, each stage off unless set.
 struct Acquisition {

@@ -26,6 +26,7 @@
 
 #include "fluoro/renderer/geometry.h"
 #include "fluoro/renderer/image.h"
+#include "fluoro/renderer/scatter.h"
 #include "fluoro/renderer/spectrum.h"
 #include "fluoro/renderer/volume.h"
 
@@ -85,18 +86,24 @@ McResult monte_carlo(const Volume& v, const Projection& p, const Spectrum& s, co
 Image beer_lambert_primary(const Volume& v, const Projection& p, const Spectrum& s,
                            const MaterialModel& materials, McScore score, int sub = 4);
 
-// The renderer's scatter model (detector.h) against the Monte Carlo on one view, the field the
-// whole detector, both totals on the exact primary above:
-//  - water_mm: the model's water-equivalent thickness (from the primary's photon transmission
-//    over the central quarter), model_spr the SPR it gives, mc_spr the Monte Carlo's there;
-//  - fit_sigma_mm: the width of the model's Gaussian whose scatter, at the Monte Carlo's SPR,
-//    fits the Monte Carlo's best (least squares over the image);
+// The renderer's scatter model (scatter.h) against the Monte Carlo on one view, the field the
+// whole detector, both counting photons (the renderer's unit), both totals on the exact
+// primary above:
+//  - water_mm, gap_mm: the model's water-equivalent thickness and air gap (the volume's centre
+//    to the detector less half the thickness);
+//  - model_spr: the model's SPR over the central quarter (behind the grid, its geometry alone,
+//    which is what the Monte Carlo's grid scores), mc_spr the Monte Carlo's there, frame_spr
+//    what a session's frame gets (behind the grid, with the lamellae's penetration);
+//  - fit_sigma_mm: the width of one Gaussian of the primary whose scatter, at the Monte Carlo's
+//    SPR, fits the Monte Carlo's best (least squares over the image, 10-400 mm); model_kernel
+//    the model's own two;
 //  - mape, zncc, ssim of the model's total image P + S against the Monte Carlo's (its scatter
 //    smoothed by a 1-pixel Gaussian, the kernel smoothing of its noise), and mc_noise, the mean
 //    relative standard error of the Monte Carlo's total before smoothing: the floor under MAPE.
 struct ScatterCheck {
   bool grid = false;
-  double water_mm = 0, model_spr = 0, mc_spr = 0, fit_sigma_mm = 0, model_sigma_mm = 0;
+  double water_mm = 0, gap_mm = 0, model_spr = 0, mc_spr = 0, frame_spr = 0, fit_sigma_mm = 0;
+  ScatterKernel model_kernel;
   double mape = 0, zncc = 0, ssim = 0, mc_noise = 0;
   McResult mc;
   Image primary, mc_total, model_total;

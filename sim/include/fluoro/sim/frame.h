@@ -52,7 +52,7 @@ FramePlan plan_frame(const SessionState& s, glm::dvec3 box_centre, Physiology::F
 
 struct Exposed {
   DoseRate pulse;           // one pulse's dose; photons_per_pixel is the frame's n0
-  double transmission = 1;  // mean primary exp(-p) over the ABC's area (1 when nothing reads it)
+  double transmission = 1;  // mean primary exp(-p) over the ABC's area (1 without the ABC)
   ScatterEstimate scatter;  // the frame's scatter-to-primary ratio behind the grid (0: none)
 };
 // The rendered line integrals' exposure at one pulse of `pulse` (pulse_dose(s), or a cache).
@@ -89,12 +89,13 @@ Developed develop(Image line_integral, const SessionState& s, const Exposed& e,
                   std::uint64_t number, TemporalFilter* history = nullptr);
 
 // A frame's mean primary transmission exp(-p) over the ABC's measuring area (the centre of the
-// open field): what the scatter model and the ABC both start from, computed once a frame.
+// open field): what the ABC starts from, computed once a frame.
 double central_transmission(const SessionState& s, const Image& line_integral);
-// The scatter-to-primary ratio a frame gets behind the grid: the state's fixed scatter_spr, or
-// the scatter model's from the frame's central transmission (its water-equivalent thickness,
-// through the tube's spectrum) and the open field's area; 0 without scatter.
-ScatterEstimate frame_scatter(const SessionState& s, double transmission);
+// The scatter a frame gets (behind the grid when it is in): the state's fixed scatter_spr, or
+// the scatter model's from the frame's line integrals (scatter.h, estimate_scatter: through
+// the tube's spectrum, the patient's centre at the isocentre, the open field); none without
+// scatter.
+ScatterEstimate frame_scatter(const SessionState& s, const Image& line_integral);
 
 // A frame of a simulation at rest from time 0 (no boluses; the breathing and the heartbeat at
 // phase t_s / period; lumens filled to t_s): planned, rendered and exposed on the caller's

@@ -33,7 +33,7 @@ struct TubeState {
 struct EffectsState {
   bool noise = false;
   double blur_px = 0, scatter_spr = 0;  // scatter_spr > 0: a fixed ratio, not the model's
-  bool scatter = false;                 // the scatter model (detector.h, estimate_scatter)
+  bool scatter = false;                 // the scatter model (scatter.h, estimate_scatter)
   bool grid = true;                     // the anti-scatter grid
   Collimation collimation;
   double temporal_filter = 0;  // recursive filtering's weight w (frame.h, TemporalFilter); 0: off
