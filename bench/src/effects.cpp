@@ -341,8 +341,8 @@ int run_effects(const EffectsConfig& c) {
     scene.centre_to_detector_mm = pose.sid_mm - pose.sod_mm;
     Acquisition scatter;
     scatter.scatter = estimate_scatter(frame, spectrum, scene).model;
-    rows.push_back({"scatter", "the model's kernels and amplitude, grid in", "CPU", chain(scatter),
-                    chain_off});
+    rows.push_back(
+        {"scatter", "the model's kernels and sources, grid in", "CPU", chain(scatter), chain_off});
     Acquisition shutters;
     shutters.collimation = {0.15, 0.15, 0.1, 0.1};
     rows.push_back({"collimation", "shutters 15/15/10/10 %", "CPU", chain(shutters), chain_off});

@@ -3,6 +3,7 @@
 #include "fluoro/renderer/scatter.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
@@ -26,8 +27,8 @@ struct Fit {
 };
 constexpr Fit kOpen = {1.0425, 0.9495, 0.4024, 0.1280, 0.1047, 0.0, 0.2140, 0.6298, 15.095, 0.9421};
 constexpr Fit kGrid = {0.0548, 0.9673, 0.4236, 0.1146, 0.0349, 0.0, 0.2879, 0.1560, 17.538, 0.6752};
-// Past the fit's thickest slab the amplitude is held (a thicker patient's scatter is capped by
-// the SPR's own limit, 10, long before).
+// Past 400 mm the amplitude is held (the fit's thickest slab is 300 mm; a thicker patient's SPR
+// meets its own limit, 10, before that).
 constexpr double kThickestFittedMm = 400;
 constexpr int kBlocks = 64;   // the coarse grid's side at most
 constexpr double kMaxP = 30;  // the source tables' end: a transmission of 1e-13
@@ -123,17 +124,24 @@ std::vector<double> source_table(const std::vector<double>& emitted, double p_c)
   return q;
 }
 
-// Separable Gaussian blur with nothing outside the image (no scatter comes from beyond the
-// field, which the image holds).
-Image blur_zero(const Image& in, double sigma) {
-  // Normalised over the whole Gaussian (to 4 sigma), then cut at the image's size: what falls
-  // past the image is lost, not folded back in.
-  const int full = int(std::ceil(4 * sigma)), r = std::min(full, std::max(in.cols, in.rows));
+// A Gaussian's taps -r..r in units of the image's pixels, normalised over the whole Gaussian
+// (to 4 sigma) and then cut at the image's size n: what falls past the image is lost, not
+// folded back in (no scatter comes from beyond the field, which the image holds).
+std::vector<double> taps(double sigma, int n) {
+  const int full = int(std::ceil(4 * sigma)), r = std::min(full, n);
   double sum = 0;
   for (int i = -full; i <= full; ++i) sum += std::exp(-0.5 * i * i / (sigma * sigma));
   std::vector<double> k(2 * std::size_t(r) + 1);
   const auto centre = k.begin() + r;  // tap d at centre[d]
   for (int i = -r; i <= r; ++i) centre[i] = std::exp(-0.5 * i * i / (sigma * sigma)) / sum;
+  return k;
+}
+
+// Separable Gaussian blur with nothing outside the image.
+Image blur_zero(const Image& in, double sigma) {
+  const std::vector<double> k = taps(sigma, std::max(in.cols, in.rows));
+  const int r = int(k.size() / 2);
+  const auto centre = k.begin() + r;
   Image tmp(in.cols, in.rows), out(in.cols, in.rows);
   for (int j = 0; j < in.rows; ++j)
     for (int i = 0; i < in.cols; ++i) {
@@ -152,6 +160,34 @@ Image blur_zero(const Image& in, double sigma) {
   return out;
 }
 
+// What blur_zero then central_mean() would give, without the image: each pixel's weight is the
+// mean over the central quarter (central_mean's pixels) of its taps, separably.
+double central_blurred(const Image& in, double sigma, const Collimation& c) {
+  const std::vector<double> k = taps(sigma, std::max(in.cols, in.rows));
+  const int r = int(k.size() / 2);
+  // The measuring area's pixels along one axis, as central_mean() takes them.
+  auto weights = [&](double lo_cut, double hi_cut, int n) {
+    const double lo = lo_cut + 0.25 * (1 - lo_cut - hi_cut),
+                 hi = 1 - hi_cut - 0.25 * (1 - lo_cut - hi_cut);
+    const int a = int(lo * n), b = int(std::ceil(hi * n));
+    std::vector<double> w(std::size_t(std::max(n, 0)), 0.0);
+    const auto centre = k.begin() + r;  // tap d at centre[d]
+    for (int i = 0; i < n; ++i)
+      for (int x = std::max(a, i - r); x < std::min(b, i + r + 1); ++x)
+        w[std::size_t(i)] += centre[x - i] / double(b - a);
+    return w;
+  };
+  const std::vector<double> wx = weights(c.left, c.right, in.cols),
+                            wy = weights(c.top, c.bottom, in.rows);
+  double sum = 0;
+  for (int j = 0; j < in.rows; ++j) {
+    double row = 0;
+    for (int i = 0; i < in.cols; ++i) row += wx[std::size_t(i)] * in.at(i, j);
+    sum += wy[std::size_t(j)] * row;
+  }
+  return sum;
+}
+
 int block_of(const Image& img) {
   return std::max(1, (std::max(img.cols, img.rows) + kBlocks - 1) / kBlocks);
 }
@@ -166,16 +202,28 @@ Image spread(const Image& source, const ScatterKernel& k, double block_mm) {
   return narrow;
 }
 
-// Block means of f x f pixels of each image `value(i, j)` fills (several at once, one pass).
+// Block means of f x f pixels of each image `value(i, j)` fills (several at once, one pass),
+// from every (f / 4)-th pixel each way: the kernels are many blocks wide, and a frame of
+// 1024^2 pixels costs what one of 256^2 does.
 template <std::size_t N, class F>
 std::array<Image, N> block_means(int cols, int rows, int f, F value) {
-  const int cw = (cols + f - 1) / f, ch = (rows + f - 1) / f;
+  const int cw = (cols + f - 1) / f, ch = (rows + f - 1) / f, step = std::max(1, f / 4);
+  auto samples = [&](int n) {  // each block's pixels along one axis, at least its first
+    std::vector<int> at;
+    for (int a = 0; a < n; a += f) {
+      const int b = std::min(a + f, n);
+      if (a + step / 2 >= b) at.push_back(a);
+      for (int x = a + step / 2; x < b; x += step) at.push_back(x);
+    }
+    return at;
+  };
+  const std::vector<int> xs = samples(cols), ys = samples(rows);
   std::array<Image, N> out;
   for (Image& o : out) o = Image(cw, ch);
   std::vector<int> n(std::size_t(cw) * ch, 0);
   std::array<double, N> v{};
-  for (int j = 0; j < rows; ++j)
-    for (int i = 0; i < cols; ++i) {
+  for (int j : ys)
+    for (int i : xs) {
       value(i, j, v);
       const std::size_t b = std::size_t(j / f) * cw + std::size_t(i / f);
       for (std::size_t m = 0; m < N; ++m) out[m].px[b] += v[m];
@@ -248,7 +296,10 @@ ScatterEstimate estimate_scatter(const Image& p, const Spectrum& through, const 
   // block half in air would count it): its mean is the pixels' own.
   const double block_mm = f * sc.pixel_mm;
   auto ratio = [&](const Image& q, const Fit& fit) {
-    return central_mean(spread(q, kernel(fit, e.water_mm, e.gap_mm), block_mm), c) / transmission;
+    const ScatterKernel k = kernel(fit, e.water_mm, e.gap_mm);
+    const double narrow = central_blurred(q, k.narrow_mm / block_mm, c),
+                 wide = central_blurred(q, k.wide_mm / block_mm, c);
+    return (narrow + k.wide_share * (wide - narrow)) / transmission;
   };
   e.spr_no_grid = std::min(ratio(q_open, kOpen), 10.0);
   e.spr_grid_geometric = std::min(ratio(q_grid, kGrid), 10.0);

@@ -274,7 +274,7 @@ namespace {
 // A uniform slab of `water_mm` filling a square field of `field_mm` on a 400 mm detector of
 // 200 pixels (the rest shuttered), its centre `centre_mm` from the detector.
 ScatterEstimate slab(double water_mm, double centre_mm, double field_mm, bool grid,
-                     bool side_empty = false) {
+                     bool side_empty = false, int pixels = 200) {
   const Spectrum s = Spectrum::tube({80, 2.5, 0.0, 1.0});
   double through = 0, total = 0;
   for (std::size_t b = 0; b < s.kev.size(); ++b) {
@@ -282,13 +282,13 @@ ScatterEstimate slab(double water_mm, double centre_mm, double field_mm, bool gr
         s.fluence[b] * std::exp(-Attenuation::water_linear_kev(s.kev[b]).mu_water() * water_mm);
     total += s.fluence[b];
   }
-  Image p(200, 200, -std::log(through / total));
+  Image p(pixels, pixels, -std::log(through / total));
   if (side_empty)  // air over the left side, outside the measuring area
     for (int j = 0; j < p.rows; ++j)
       for (int i = 0; i < p.cols / 4; ++i) p.at(i, j) = 0;
   ScatterScene scene;
   scene.centre_to_detector_mm = centre_mm;
-  scene.pixel_mm = 2;
+  scene.pixel_mm = 400.0 / pixels;
   const double side = 0.5 * (1 - field_mm / 400);
   scene.collimation = {side, side, side, side};
   scene.grid.present = grid;
@@ -320,6 +320,11 @@ TEST(Detector, ScatterFollowsThicknessGapFieldAndGrid) {
   EXPECT_NEAR(slab_spr(300, 20, 300, false), 7.10, 0.15 * 7.10);
   EXPECT_NEAR(slab_spr(200, 230, 300, false), 1.47, 0.15 * 1.47);
   EXPECT_NEAR(slab_spr(200, 20, 100, false), 1.34, 0.15 * 1.34);
+  // At 1024^2 pixels (blocks of 16, sampled every 4th pixel each way) the same.
+  const ScatterEstimate fine = slab(200, 350, 300, true, true, 1024),
+                        coarse = slab(200, 350, 300, true, true, 200);
+  std::printf("1024^2: SPR %.4f, at 200^2 %.4f\n", fine.spr, coarse.spr);
+  EXPECT_NEAR(fine.spr / coarse.spr, 1, 0.02);
   // A body that leaves a quarter of the field: its air scatters nothing, so the centre gets less.
   const ScatterEstimate full = slab(200, 350, 400, false), part = slab(200, 350, 400, false, true);
   std::printf("a quarter of the field air: SPR %.3f, full %.3f\n", part.spr, full.spr);
