@@ -1,6 +1,6 @@
 // The detector and its dose (detector.h): what reaches the image after the line integrals.
 // Sections:
-//   Blur and scatter ...... the PSF (blur), acquire (the scatter itself: scatter.cpp)
+//   Blur and scatter ...... acquire (the PSF: compare.h's gaussian_blur; the scatter: scatter.cpp)
 //   Windows ............... the shutters' field, the ABC's measuring area, DSA's window
 //   Water and the ABC ..... water-equivalent thickness, abc_step
 //   Dose .................. air kerma, HVL, the tube's output, dose_per_frame
@@ -13,17 +13,15 @@
 #include <string>
 #include <vector>
 
+#include "checks.h"
+#include "fluoro/renderer/compare.h"
 #include "fluoro/renderer/noise.h"
 #include "xrl_call.h"
 
 namespace fluoro {
 namespace {
 
-void positive(const char* field, double v, double hi) {
-  if (!std::isfinite(v) || v <= 0 || v > hi)
-    throw std::invalid_argument(std::string(field) + " must be within (0, " + std::to_string(hi) +
-                                "] (got " + std::to_string(v) + ")");
-}
+using detail::positive;
 
 constexpr double kJoulePerKev = 1.602176634e-16;
 
@@ -31,29 +29,6 @@ constexpr double kJoulePerKev = 1.602176634e-16;
 // it kVp rises once pulse and copper are spent. Interventional curves hold 70-75 kVp through
 // the middle of their range.
 constexpr double kAbcKneeKvp = 70.0;
-
-// Separable Gaussian blur with clamped edges.
-Image blur(const Image& in, double sigma) {
-  const int r = int(std::ceil(3 * sigma));
-  std::vector<double> k(2 * r + 1);
-  double sum = 0;
-  for (int i = -r; i <= r; ++i) sum += k[i + r] = std::exp(-0.5 * i * i / (sigma * sigma));
-  for (double& w : k) w /= sum;
-  Image tmp(in.cols, in.rows), out(in.cols, in.rows);
-  for (int j = 0; j < in.rows; ++j)
-    for (int i = 0; i < in.cols; ++i) {
-      double a = 0;
-      for (int d = -r; d <= r; ++d) a += k[d + r] * in.at(std::clamp(i + d, 0, in.cols - 1), j);
-      tmp.at(i, j) = a;
-    }
-  for (int j = 0; j < in.rows; ++j)
-    for (int i = 0; i < in.cols; ++i) {
-      double a = 0;
-      for (int d = -r; d <= r; ++d) a += k[d + r] * tmp.at(i, std::clamp(j + d, 0, in.rows - 1));
-      out.at(i, j) = a;
-    }
-  return out;
-}
 
 }  // namespace
 
@@ -97,7 +72,7 @@ Image acquire(const Image& p, const Acquisition& a, double pixel_mm, std::uint64
   } else if (a.detector.psf_sigma_px > 0) {
     if (a.detector.psf_sigma_px > 50)
       throw std::invalid_argument("psf_sigma_px must be within [0, 50]");
-    t = blur(t, a.detector.psf_sigma_px);
+    t = gaussian_blur(t, a.detector.psf_sigma_px);
   }
   for (double& v : t.px) v = -std::log(std::max(v, floor));
   return t;
@@ -349,7 +324,7 @@ Image detect(const Image& t, double n0, const DetectorModel& d, std::uint64_t se
   for (std::size_t k = 0; k < t.px.size(); ++k)
     mean[k] = std::isnan(t.px[k]) ? 0.0 : n0 * std::clamp(t.px[k], 0.0, 1.0);
   noise::detector_counts(seed, mean.data(), mean.size(), d.electronic_sigma, counts.px.data());
-  if (d.psf_sigma_px > 0) counts = blur(counts, d.psf_sigma_px);
+  if (d.psf_sigma_px > 0) counts = gaussian_blur(counts, d.psf_sigma_px);
   for (double& c : counts.px) c /= n0;
   return counts;
 }

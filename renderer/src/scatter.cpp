@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "checks.h"
 #include "fluoro/renderer/detector.h"
 #include "xrl_call.h"
 
@@ -33,11 +34,7 @@ constexpr double kThickestFittedMm = 400;
 constexpr int kBlocks = 64;   // the coarse grid's side at most
 constexpr double kMaxP = 30;  // the source tables' end: a transmission of 1e-13
 
-void positive(const char* field, double v, double hi) {
-  if (!std::isfinite(v) || v <= 0 || v > hi)
-    throw std::invalid_argument(std::string(field) + " must be within (0, " + std::to_string(hi) +
-                                "] (got " + std::to_string(v) + ")");
-}
+using detail::positive;
 
 double amplitude(const Fit& f, double water_mm) {
   const double x = std::min(water_mm, kThickestFittedMm) / 100.0;
@@ -273,10 +270,11 @@ ScatterEstimate estimate_scatter(const Image& p, const Spectrum& through, const 
   }
   const Emission& emitted = emission(through);
   const Collimation& c = sc.collimation;
-  double transmission = central_signal(p, 1.0, c);
+  ScatterEstimate e;
+  e.transmission = central_signal(p, 1.0, c);
+  double transmission = e.transmission;
   if (!(transmission >= 1e-12)) transmission = 1e-12;  // NaN too
   transmission = std::min(transmission, 1.0);
-  ScatterEstimate e;
   e.water_mm = water_equivalent_mm(through, transmission);
   e.gap_mm = std::max(0.0, sc.centre_to_detector_mm - 0.5 * e.water_mm);
   const double p_c = -std::log(transmission);

@@ -48,10 +48,11 @@ Exposed expose(const SessionState& s, const DoseRate& pulse, const Image& line_i
   Exposed e;
   e.pulse = pulse;
   // Only the ABC reads the transmission and only the scatter model the image: a frame with
-  // neither pays nothing.
-  if (s.tube.abc && s.subtraction == protocol::Subtraction::off)
-    e.transmission = central_transmission(s, line_integral);
+  // neither pays nothing, and the ABC takes the model's when it ran.
   e.scatter = frame_scatter(s, line_integral);
+  const bool model = s.effects.scatter && s.effects.scatter_spr <= 0;
+  if (s.tube.abc && s.subtraction == protocol::Subtraction::off)
+    e.transmission = model ? e.scatter.transmission : central_transmission(s, line_integral);
   return e;
 }
 

@@ -85,10 +85,13 @@ struct ScatterScene {
 //  - spr: the frame's, behind the grid when present: spr_grid_geometric plus the lamellae's
 //    penetration, (T_s / T_p - the geometric ratio at IEC 60627's reference) spr_no_grid;
 //    at most 10 (the detector chain's range);
-//  - model: what acquire() applies.
+//  - model: what acquire() applies;
+//  - transmission: the mean primary over the central quarter it started from (as
+//    central_signal gives it, before any clamping), for the ABC to reuse.
 // Throws std::invalid_argument naming the bad input.
 struct ScatterEstimate {
   double water_mm = 0, gap_mm = 0, spr_no_grid = 0, spr_grid_geometric = 0, spr = 0;
+  double transmission = 1;
   ScatterModel model;
 };
 ScatterEstimate estimate_scatter(const Image& line_integral, const Spectrum& through,
